@@ -1,0 +1,1 @@
+//! The learning core of liayn: SAM with the Lipschitz reward (see ../shared/SPEC.md).
