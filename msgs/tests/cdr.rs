@@ -1,0 +1,209 @@
+//! The CDR bytes of the mirrors, against byte sequences encoded by hand from the ROS 2
+//! wire rules (little endian; each primitive aligned to its size from the start of the
+//! payload; a sequence or string is a u32 count first; a string ends with a NUL that its
+//! count includes). A field out of order, of the wrong width or missing changes the bytes.
+
+use byteorder::LittleEndian;
+use liayn_msgs::builtin_interfaces::Time;
+use liayn_msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
+use liayn_msgs::msg::{Action, EnvStep, Reset};
+use liayn_msgs::rosgraph_msgs::Clock;
+use liayn_msgs::sensor_msgs::JointState;
+use liayn_msgs::std_msgs::Header;
+
+/// Little-endian CDR, written by hand.
+#[derive(Default)]
+struct Cdr(Vec<u8>);
+
+impl Cdr {
+    fn align(&mut self, n: usize) -> &mut Self {
+        while self.0.len() % n != 0 {
+            self.0.push(0);
+        }
+        self
+    }
+    fn u8(&mut self, v: u8) -> &mut Self {
+        self.0.push(v);
+        self
+    }
+    fn u32(&mut self, v: u32) -> &mut Self {
+        self.align(4).0.extend(v.to_le_bytes());
+        self
+    }
+    fn i32(&mut self, v: i32) -> &mut Self {
+        self.align(4).0.extend(v.to_le_bytes());
+        self
+    }
+    fn u64(&mut self, v: u64) -> &mut Self {
+        self.align(8).0.extend(v.to_le_bytes());
+        self
+    }
+    fn f64(&mut self, v: f64) -> &mut Self {
+        self.align(8).0.extend(v.to_le_bytes());
+        self
+    }
+    fn str(&mut self, s: &str) -> &mut Self {
+        self.u32(s.len() as u32 + 1);
+        self.0.extend(s.as_bytes());
+        self.0.push(0);
+        self
+    }
+    fn f64s(&mut self, vs: &[f64]) -> &mut Self {
+        self.u32(vs.len() as u32);
+        for v in vs {
+            self.f64(*v);
+        }
+        self
+    }
+    fn header(&mut self, sec: i32, nanosec: u32, frame: &str) -> &mut Self {
+        self.i32(sec).u32(nanosec).str(frame)
+    }
+}
+
+fn check<M>(value: &M, expected: &[u8])
+where
+    M: serde::Serialize + serde::de::DeserializeOwned + PartialEq + std::fmt::Debug,
+{
+    let bytes = cdr_encoding::to_vec::<M, LittleEndian>(value).unwrap();
+    assert_eq!(bytes, expected, "serialized bytes differ");
+    let (back, used) = cdr_encoding::from_bytes::<M, LittleEndian>(expected).unwrap();
+    assert_eq!(used, expected.len());
+    assert_eq!(&back, value);
+}
+
+fn header(sec: i32, nanosec: u32, frame: &str) -> Header {
+    Header {
+        stamp: Time { sec, nanosec },
+        frame_id: frame.into(),
+    }
+}
+
+#[test]
+fn action() {
+    let msg = Action {
+        header: header(1, 2, "ab"),
+        episode: 3,
+        step: 4,
+        data: vec![0.5, -1.0],
+    };
+    let mut e = Cdr::default();
+    e.header(1, 2, "ab").u32(3).u32(4).f64s(&[0.5, -1.0]);
+    // sec 0..4, nanosec 4..8, "ab\0" 8..15, pad, episode 16, step 20, len 24, pad, data 32..48
+    assert_eq!(e.0.len(), 48);
+    check(&msg, &e.0);
+}
+
+#[test]
+fn env_step() {
+    let msg = EnvStep {
+        header: header(0, 8_000_000, ""),
+        episode: 7,
+        step: 1,
+        observation: vec![1.25, 2.5, -3.0],
+        action: vec![0.1, -0.2],
+        reward: 0.75,
+        episode_return: 10.5,
+        terminated: true,
+        truncated: false,
+        reward_term_names: vec!["forward".into(), "ctrl_cost".into()],
+        reward_terms: vec![1.0, -0.25],
+    };
+    let mut e = Cdr::default();
+    e.header(0, 8_000_000, "")
+        .u32(7)
+        .u32(1)
+        .f64s(&[1.25, 2.5, -3.0])
+        .f64s(&[0.1, -0.2])
+        .f64(0.75)
+        .f64(10.5)
+        .u8(1)
+        .u8(0)
+        .u32(2)
+        .str("forward")
+        .str("ctrl_cost")
+        .f64s(&[1.0, -0.25]);
+    check(&msg, &e.0);
+}
+
+#[test]
+fn reset() {
+    let msg = Reset {
+        header: header(5, 0, "x"),
+        reseed: true,
+        seed: 0x0102_0304_0506_0708,
+    };
+    let mut e = Cdr::default();
+    e.header(5, 0, "x").u8(1).u64(0x0102_0304_0506_0708);
+    assert_eq!(e.0.len(), 24);
+    check(&msg, &e.0);
+}
+
+#[test]
+fn joint_state() {
+    let msg = JointState {
+        header: header(3, 500, "world"),
+        name: vec!["thigh_joint".into(), "foot".into()],
+        position: vec![0.1, 0.2],
+        velocity: vec![-1.0, 1.0],
+        effort: vec![],
+    };
+    let mut e = Cdr::default();
+    e.header(3, 500, "world")
+        .u32(2)
+        .str("thigh_joint")
+        .str("foot")
+        .f64s(&[0.1, 0.2])
+        .f64s(&[-1.0, 1.0])
+        .f64s(&[]);
+    check(&msg, &e.0);
+}
+
+#[test]
+fn clock() {
+    let msg = Clock {
+        clock: Time {
+            sec: -2,
+            nanosec: 999_999_999,
+        },
+    };
+    let mut e = Cdr::default();
+    e.i32(-2).u32(999_999_999);
+    check(&msg, &e.0);
+}
+
+#[test]
+fn diagnostic_array() {
+    let msg = DiagnosticArray {
+        header: header(1, 0, ""),
+        status: vec![DiagnosticStatus {
+            level: DiagnosticStatus::WARN,
+            name: "sim".into(),
+            message: "slow".into(),
+            hardware_id: "".into(),
+            values: vec![KeyValue {
+                key: "rate".into(),
+                value: "3".into(),
+            }],
+        }],
+    };
+    let mut e = Cdr::default();
+    e.header(1, 0, "")
+        .u32(1)
+        .u8(1)
+        .str("sim")
+        .str("slow")
+        .str("")
+        .u32(1)
+        .str("rate")
+        .str("3");
+    check(&msg, &e.0);
+}
+
+#[test]
+fn a_swapped_field_is_caught() {
+    // The same Action with episode and step exchanged on the wire decodes differently.
+    let mut e = Cdr::default();
+    e.header(1, 2, "ab").u32(4).u32(3).f64s(&[0.5, -1.0]);
+    let (back, _) = cdr_encoding::from_bytes::<Action, LittleEndian>(&e.0).unwrap();
+    assert_eq!((back.episode, back.step), (4, 3));
+}
