@@ -1,0 +1,861 @@
+//! Fused CPU kernels exposed as candle custom ops (forward and backward).
+//!
+//! One op, [`dense`], is a whole hidden layer of the actor, the critics and the forward model:
+//!
+//! ```text
+//! h   = x W_e^T + b_e                                   (E stacked members, e = 0..E)
+//! z   = gamma_e * (h - mean_j h) / sqrt(var_j h + eps) + beta_e      (if layer_norm)
+//! y   = act(z)                        act in {identity, ReLU, LeakyReLU(slope)}
+//! ```
+//!
+//! Shapes: `x` is `[B, in]` (shared by all members) or `[E, B, in]`; `W` is `[E, out, in]`;
+//! the affine parameters `p` are `[E, 3, out]` (rows bias, gamma, beta) with LayerNorm and
+//! `[E, 1, out]` (bias) without; `y` is `[E, B, out]`.
+//!
+//! Backward, with `dz = dy * act'(y)` and `xhat = (h - mean) * rstd` cached by the forward:
+//!
+//! ```text
+//! dgamma = sum_b dz * xhat          dbeta = sum_b dz
+//! dh     = rstd * (g - mean_j g - xhat * mean_j (g * xhat)),   g = dz * gamma
+//! dbias  = sum_b dh                 dW_e = dh_e^T x_e           dx = sum_e dh_e W_e
+//! ```
+//!
+//! Why a custom op: candle's `LayerNorm` has no backward (gradients silently stop), and its
+//! generic backward computes both matmul gradients even where one side is a constant (the
+//! critic's weights in the actor step). Here each gradient is computed only for an argument
+//! that tracks gradients (`Tensor::track_op`).
+//!
+//! On a device other than the CPU the same function is built from differentiable candle
+//! primitives ([`dense_reference`]); the tests check that both paths agree, values and
+//! gradients, and check the backward against finite differences in f64.
+//!
+//! The matmuls call gemm directly with [`num_threads`] threads (default 1: on the 2-core
+//! machines of this project gemm's threading was measured slower than one thread for these
+//! sizes).
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+use candle_core::{
+    bail, CpuStorage, CustomOp3, DType, Device, InplaceOp2, Layout, Shape, Storage, Tensor,
+    WithDType,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::Result;
+
+type CResult<T> = candle_core::Result<T>;
+
+static NUM_THREADS: AtomicUsize = AtomicUsize::new(1);
+
+/// Sets the number of threads the fused kernels give to gemm (1 = no threading).
+pub fn set_num_threads(n: usize) {
+    NUM_THREADS.store(n.max(1), Ordering::Relaxed);
+}
+
+/// The number of threads the fused kernels give to gemm.
+pub fn num_threads() -> usize {
+    NUM_THREADS.load(Ordering::Relaxed)
+}
+
+/// Element-wise non-linearity after a layer.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Activation {
+    /// `y = z` (output layers).
+    Identity,
+    /// `y = max(0, z)`.
+    Relu,
+    /// `y = z` if `z > 0`, else `slope * z` (the discriminator uses slope 0.1).
+    LeakyRelu(f64),
+}
+
+impl Activation {
+    /// Applies the activation with differentiable candle primitives.
+    pub fn apply(self, z: &Tensor) -> Result<Tensor> {
+        Ok(match self {
+            Activation::Identity => z.clone(),
+            Activation::Relu => z.relu()?,
+            Activation::LeakyRelu(slope) => z.maximum(&(z * slope)?)?,
+        })
+    }
+
+    /// The derivative `act'(z)` as a constant tensor (no graph): 1 where `z > 0`, else
+    /// 0 (ReLU) or the slope (LeakyReLU). Exact almost everywhere, since the activations
+    /// are piecewise linear.
+    pub fn derivative(self, z: &Tensor) -> Result<Tensor> {
+        let z = z.detach();
+        Ok(match self {
+            Activation::Identity => z.ones_like()?,
+            Activation::Relu => z.gt(0.0)?.to_dtype(z.dtype())?,
+            Activation::LeakyRelu(slope) => {
+                let pos = z.gt(0.0)?.to_dtype(z.dtype())?;
+                // pos + slope * (1 - pos)
+                ((&pos * (1.0 - slope))? + slope)?
+            }
+        })
+    }
+
+    #[inline]
+    fn f<T: Real>(self, z: T) -> T {
+        match self {
+            Activation::Identity => z,
+            Activation::Relu => {
+                if z > T::zero() {
+                    z
+                } else {
+                    T::zero()
+                }
+            }
+            Activation::LeakyRelu(s) => {
+                if z > T::zero() {
+                    z
+                } else {
+                    z * T::from_f64(s)
+                }
+            }
+        }
+    }
+
+    /// Derivative read from the output `y` (the sign of `y` is the sign of `z`).
+    #[inline]
+    fn df_from_y<T: Real>(self, y: T) -> T {
+        match self {
+            Activation::Identity => T::one(),
+            Activation::Relu => {
+                if y > T::zero() {
+                    T::one()
+                } else {
+                    T::zero()
+                }
+            }
+            Activation::LeakyRelu(s) => {
+                if y > T::zero() {
+                    T::one()
+                } else {
+                    T::from_f64(s)
+                }
+            }
+        }
+    }
+}
+
+/// The float types the kernels run on.
+pub(crate) trait Real: WithDType {
+    fn sqrt(self) -> Self;
+}
+impl Real for f32 {
+    #[inline]
+    fn sqrt(self) -> Self {
+        f32::sqrt(self)
+    }
+}
+impl Real for f64 {
+    #[inline]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+}
+
+/// A row-major or strided matrix operand for [`matmul`].
+#[derive(Clone, Copy)]
+pub(crate) struct Mat<'a, T> {
+    pub data: &'a [T],
+    /// Stride between rows.
+    pub rs: usize,
+    /// Stride between columns.
+    pub cs: usize,
+}
+
+impl<'a, T> Mat<'a, T> {
+    /// A row-major `rows x cols` matrix.
+    pub fn rows(data: &'a [T], cols: usize) -> Self {
+        Mat { data, rs: cols, cs: 1 }
+    }
+    /// The transpose of a row-major matrix with `cols` columns.
+    pub fn transposed(data: &'a [T], cols: usize) -> Self {
+        Mat { data, rs: 1, cs: cols }
+    }
+}
+
+/// `dst (m x n, row-major) = [dst +] lhs (m x k) * rhs (k x n)` through gemm.
+pub(crate) fn matmul<T: Real>(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: &mut [T],
+    accumulate: bool,
+    lhs: Mat<'_, T>,
+    rhs: Mat<'_, T>,
+) {
+    assert!(dst.len() >= m * n, "matmul: dst too small");
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            dst[..m * n].iter_mut().for_each(|d| *d = T::zero());
+        }
+        return;
+    }
+    // The furthest element each operand reads must lie inside its slice.
+    assert!((m - 1) * lhs.rs + (k - 1) * lhs.cs < lhs.data.len(), "matmul: lhs too small");
+    assert!((k - 1) * rhs.rs + (n - 1) * rhs.cs < rhs.data.len(), "matmul: rhs too small");
+    let threads = num_threads();
+    let parallelism = if threads > 1 {
+        gemm::Parallelism::Rayon(threads)
+    } else {
+        gemm::Parallelism::None
+    };
+    // SAFETY: the bounds of all three operands were checked above; dst does not alias the
+    // operands (it is a unique borrow).
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            accumulate,
+            lhs.data.as_ptr(),
+            lhs.cs as isize,
+            lhs.rs as isize,
+            rhs.data.as_ptr(),
+            rhs.cs as isize,
+            rhs.rs as isize,
+            T::one(),
+            T::one(),
+            false,
+            false,
+            false,
+            parallelism,
+        )
+    }
+}
+
+/// The contiguous CPU slice behind a tensor's storage and layout.
+pub(crate) fn cpu_slice<'a, T: WithDType>(
+    storage: &'a Storage,
+    layout: &Layout,
+) -> CResult<&'a [T]> {
+    let Storage::Cpu(cpu) = storage else {
+        bail!("liayn: expected a CPU tensor")
+    };
+    cpu_storage_slice(cpu, layout)
+}
+
+fn cpu_storage_slice<'a, T: WithDType>(cpu: &'a CpuStorage, layout: &Layout) -> CResult<&'a [T]> {
+    let Some((start, end)) = layout.contiguous_offsets() else {
+        bail!("liayn: expected a contiguous tensor")
+    };
+    Ok(&T::cpu_storage_as_slice(cpu)?[start..end])
+}
+
+/// Sizes of one [`dense`] call.
+#[derive(Clone, Copy, Debug)]
+struct DenseDims {
+    members: usize,
+    batch: usize,
+    inp: usize,
+    out: usize,
+    /// `x` is `[B, in]`, read by every member.
+    shared_x: bool,
+    /// Rows of `p`: 3 with LayerNorm (bias, gamma, beta), 1 without (bias).
+    p_rows: usize,
+}
+
+/// Checks the shapes of a [`dense`] call and returns its sizes.
+fn dense_dims(x: &Shape, w: &Shape, p: &Shape, layer_norm: bool) -> CResult<DenseDims> {
+    let (members, out, inp) = w.dims3()?;
+    let (shared_x, batch) = match x.dims() {
+        &[b, i] if i == inp => (true, b),
+        &[e, b, i] if i == inp && e == members => (false, b),
+        _ => bail!("dense: x {x:?} does not match W {w:?}"),
+    };
+    let p_rows = if layer_norm { 3 } else { 1 };
+    if p.dims() != [members, p_rows, out] {
+        bail!("dense: p {p:?} should be [{members}, {p_rows}, {out}]");
+    }
+    Ok(DenseDims {
+        members,
+        batch,
+        inp,
+        out,
+        shared_x,
+        p_rows,
+    })
+}
+
+/// What the forward keeps for the backward: `xhat` `[E, B, out]` and `rstd` `[E, B]`.
+enum LnCache {
+    F32(Vec<f32>, Vec<f32>),
+    F64(Vec<f64>, Vec<f64>),
+}
+
+trait CacheVec: Sized {
+    fn wrap(xhat: Vec<Self>, rstd: Vec<Self>) -> LnCache;
+    fn unwrap(c: &LnCache) -> Option<(&[Self], &[Self])>;
+}
+impl CacheVec for f32 {
+    fn wrap(xhat: Vec<Self>, rstd: Vec<Self>) -> LnCache {
+        LnCache::F32(xhat, rstd)
+    }
+    fn unwrap(c: &LnCache) -> Option<(&[Self], &[Self])> {
+        match c {
+            LnCache::F32(a, b) => Some((a, b)),
+            LnCache::F64(..) => None,
+        }
+    }
+}
+impl CacheVec for f64 {
+    fn wrap(xhat: Vec<Self>, rstd: Vec<Self>) -> LnCache {
+        LnCache::F64(xhat, rstd)
+    }
+    fn unwrap(c: &LnCache) -> Option<(&[Self], &[Self])> {
+        match c {
+            LnCache::F64(a, b) => Some((a, b)),
+            LnCache::F32(..) => None,
+        }
+    }
+}
+
+/// The fused layer (see the module docs). One instance per forward call: it holds the
+/// LayerNorm statistics of that call for its backward.
+struct DenseOp {
+    act: Activation,
+    layer_norm: bool,
+    eps: f64,
+    cache: Mutex<Option<LnCache>>,
+}
+
+/// LayerNorm's epsilon, PyTorch's default.
+pub const LAYER_NORM_EPS: f64 = 1e-5;
+
+impl DenseOp {
+    fn fwd<T: Real + CacheVec>(&self, d: DenseDims, x: &[T], w: &[T], p: &[T]) -> Vec<T> {
+        let DenseDims {
+            members,
+            batch,
+            inp,
+            out,
+            shared_x,
+            p_rows,
+        } = d;
+        let mut y = vec![T::zero(); members * batch * out];
+        let mut ln = self
+            .layer_norm
+            .then(|| (vec![T::zero(); members * batch * out], vec![T::zero(); members * batch]));
+        let inv_out = T::from_f64(1.0 / out as f64);
+        let eps = T::from_f64(self.eps);
+        for e in 0..members {
+            let xe = if shared_x { x } else { &x[e * batch * inp..(e + 1) * batch * inp] };
+            let we = &w[e * out * inp..(e + 1) * out * inp];
+            let pe = &p[e * p_rows * out..(e + 1) * p_rows * out];
+            let bias = &pe[..out];
+            let ye = &mut y[e * batch * out..(e + 1) * batch * out];
+            for row in ye.chunks_exact_mut(out) {
+                row.copy_from_slice(bias);
+            }
+            // h = x W^T + b, written into y and transformed in place below.
+            matmul(batch, out, inp, ye, true, Mat::rows(xe, inp), Mat::transposed(we, inp));
+            match ln.as_mut() {
+                Some((xhat, rstd)) => {
+                    let (gamma, beta) = (&pe[out..2 * out], &pe[2 * out..3 * out]);
+                    let xhat_e = &mut xhat[e * batch * out..(e + 1) * batch * out];
+                    let rstd_e = &mut rstd[e * batch..(e + 1) * batch];
+                    for ((row, xh), rs) in ye
+                        .chunks_exact_mut(out)
+                        .zip(xhat_e.chunks_exact_mut(out))
+                        .zip(rstd_e.iter_mut())
+                    {
+                        let mut mean = T::zero();
+                        for &v in row.iter() {
+                            mean += v;
+                        }
+                        mean *= inv_out;
+                        let mut var = T::zero();
+                        for &v in row.iter() {
+                            let c = v - mean;
+                            var += c * c;
+                        }
+                        var *= inv_out;
+                        let r = T::one() / (var + eps).sqrt();
+                        *rs = r;
+                        for j in 0..out {
+                            let xn = (row[j] - mean) * r;
+                            xh[j] = xn;
+                            row[j] = self.act.f(gamma[j] * xn + beta[j]);
+                        }
+                    }
+                }
+                None => {
+                    if self.act != Activation::Identity {
+                        for v in ye.iter_mut() {
+                            *v = self.act.f(*v);
+                        }
+                    }
+                }
+            }
+        }
+        if let Some((xhat, rstd)) = ln {
+            *self.cache.lock().unwrap_or_else(|e| e.into_inner()) = Some(T::wrap(xhat, rstd));
+        }
+        y
+    }
+
+    /// Returns `(dx, dW, dp)`, each only where asked for.
+    #[allow(clippy::too_many_arguments)]
+    fn bwd_impl<T: Real + CacheVec>(
+        &self,
+        d: DenseDims,
+        x: &[T],
+        w: &[T],
+        p: &[T],
+        y: &[T],
+        dy: &[T],
+        need: [bool; 3],
+    ) -> CResult<(Option<Vec<T>>, Option<Vec<T>>, Option<Vec<T>>)> {
+        let DenseDims {
+            members,
+            batch,
+            inp,
+            out,
+            shared_x,
+            p_rows,
+        } = d;
+        let [need_x, need_w, need_p] = need;
+        let guard = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+        let cache = match (self.layer_norm, guard.as_ref()) {
+            (false, _) => None,
+            (true, Some(c)) => match T::unwrap(c) {
+                Some(c) => Some(c),
+                None => bail!("dense: cached statistics of another dtype"),
+            },
+            (true, None) => bail!("dense: backward without a forward"),
+        };
+        // dh: gradient w.r.t. the pre-normalisation h, [E, B, out].
+        let mut dh = vec![T::zero(); members * batch * out];
+        let mut dp = need_p.then(|| vec![T::zero(); members * p_rows * out]);
+        let inv_out = T::from_f64(1.0 / out as f64);
+        let mut g = vec![T::zero(); out];
+        for e in 0..members {
+            let span = e * batch * out..(e + 1) * batch * out;
+            let (ye, dye, dhe) = (&y[span.clone()], &dy[span.clone()], &mut dh[span.clone()]);
+            let pe = &p[e * p_rows * out..(e + 1) * p_rows * out];
+            let mut dpe = dp.as_mut().map(|v| &mut v[e * p_rows * out..(e + 1) * p_rows * out]);
+            match cache {
+                Some((xhat, rstd)) => {
+                    let gamma = &pe[out..2 * out];
+                    let xhat_e = &xhat[span.clone()];
+                    let rstd_e = &rstd[e * batch..(e + 1) * batch];
+                    for b in 0..batch {
+                        let r = b * out..(b + 1) * out;
+                        let (yr, dyr, xr) = (&ye[r.clone()], &dye[r.clone()], &xhat_e[r.clone()]);
+                        let mut mean_g = T::zero();
+                        let mut mean_gx = T::zero();
+                        for j in 0..out {
+                            let dz = dyr[j] * self.act.df_from_y(yr[j]);
+                            if let Some(dpe) = dpe.as_deref_mut() {
+                                dpe[out + j] += dz * xr[j]; // dgamma
+                                dpe[2 * out + j] += dz; // dbeta
+                            }
+                            let gj = dz * gamma[j];
+                            g[j] = gj;
+                            mean_g += gj;
+                            mean_gx += gj * xr[j];
+                        }
+                        mean_g *= inv_out;
+                        mean_gx *= inv_out;
+                        let rs = rstd_e[b];
+                        let dhr = &mut dhe[r];
+                        for j in 0..out {
+                            dhr[j] = rs * (g[j] - mean_g - xr[j] * mean_gx);
+                        }
+                    }
+                }
+                None => {
+                    for ((dh, &dy), &y) in dhe.iter_mut().zip(dye).zip(ye) {
+                        *dh = dy * self.act.df_from_y(y);
+                    }
+                }
+            }
+            if let Some(dpe) = dpe {
+                let dbias = &mut dpe[..out];
+                for row in dhe.chunks_exact(out) {
+                    for (db, &v) in dbias.iter_mut().zip(row) {
+                        *db += v;
+                    }
+                }
+            }
+        }
+        let dw = need_w.then(|| {
+            let mut dw = vec![T::zero(); members * out * inp];
+            for e in 0..members {
+                let xe = if shared_x { x } else { &x[e * batch * inp..(e + 1) * batch * inp] };
+                let dhe = &dh[e * batch * out..(e + 1) * batch * out];
+                // dW_e (out x in) = dh_e^T (out x B) * x_e (B x in)
+                matmul(
+                    out,
+                    inp,
+                    batch,
+                    &mut dw[e * out * inp..(e + 1) * out * inp],
+                    false,
+                    Mat::transposed(dhe, out),
+                    Mat::rows(xe, inp),
+                );
+            }
+            dw
+        });
+        let dx = need_x.then(|| {
+            let mut dx = vec![T::zero(); if shared_x { 1 } else { members } * batch * inp];
+            for e in 0..members {
+                let we = &w[e * out * inp..(e + 1) * out * inp];
+                let dhe = &dh[e * batch * out..(e + 1) * batch * out];
+                let (dst, acc) = if shared_x {
+                    (&mut dx[..], e > 0)
+                } else {
+                    (&mut dx[e * batch * inp..(e + 1) * batch * inp], false)
+                };
+                // dx_e (B x in) = dh_e (B x out) * W_e (out x in)
+                matmul(batch, inp, out, dst, acc, Mat::rows(dhe, out), Mat::rows(we, inp));
+            }
+            dx
+        });
+        Ok((dx, dw, dp))
+    }
+}
+
+impl CustomOp3 for DenseOp {
+    fn name(&self) -> &'static str {
+        "liayn-dense"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let d = dense_dims(l1.shape(), l2.shape(), l3.shape(), self.layer_norm)?;
+        let shape = Shape::from((d.members, d.batch, d.out));
+        let out = match (s1, s2, s3) {
+            (CpuStorage::F32(..), CpuStorage::F32(..), CpuStorage::F32(..)) => {
+                let y = self.fwd::<f32>(
+                    d,
+                    cpu_storage_slice(s1, l1)?,
+                    cpu_storage_slice(s2, l2)?,
+                    cpu_storage_slice(s3, l3)?,
+                );
+                CpuStorage::F32(y)
+            }
+            (CpuStorage::F64(..), CpuStorage::F64(..), CpuStorage::F64(..)) => {
+                let y = self.fwd::<f64>(
+                    d,
+                    cpu_storage_slice(s1, l1)?,
+                    cpu_storage_slice(s2, l2)?,
+                    cpu_storage_slice(s3, l3)?,
+                );
+                CpuStorage::F64(y)
+            }
+            _ => bail!("dense: f32 or f64 operands of one dtype expected"),
+        };
+        Ok((out, shape))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        p: &Tensor,
+        y: &Tensor,
+        dy: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let need = [x.track_op(), w.track_op(), p.track_op()];
+        let d = dense_dims(x.shape(), w.shape(), p.shape(), self.layer_norm)?;
+        let dy = dy.contiguous()?;
+        let (xs, xl) = x.storage_and_layout();
+        let (ws, wl) = w.storage_and_layout();
+        let (ps, pl) = p.storage_and_layout();
+        let (ys, yl) = y.storage_and_layout();
+        let (gs, gl) = dy.storage_and_layout();
+        macro_rules! run {
+            ($t:ty) => {{
+                let (dx, dw, dp) = self
+                    .bwd_impl::<$t>(
+                        d,
+                        cpu_slice(&xs, xl)?,
+                        cpu_slice(&ws, wl)?,
+                        cpu_slice(&ps, pl)?,
+                        cpu_slice(&ys, yl)?,
+                        cpu_slice(&gs, gl)?,
+                        need,
+                    )?;
+                let dev = Device::Cpu;
+                (
+                    dx.map(|v| Tensor::from_vec(v, x.shape(), &dev)).transpose()?,
+                    dw.map(|v| Tensor::from_vec(v, w.shape(), &dev)).transpose()?,
+                    dp.map(|v| Tensor::from_vec(v, p.shape(), &dev)).transpose()?,
+                )
+            }};
+        }
+        Ok(match x.dtype() {
+            DType::F32 => run!(f32),
+            DType::F64 => run!(f64),
+            dt => bail!("dense: unsupported dtype {dt:?}"),
+        })
+    }
+}
+
+/// One fused layer, `act(LN(x W^T + b))` for `E` stacked members (see the module docs).
+///
+/// On the CPU this is the fused custom op; elsewhere, [`dense_reference`].
+pub fn dense(
+    x: &Tensor,
+    w: &Tensor,
+    p: &Tensor,
+    layer_norm: bool,
+    act: Activation,
+) -> Result<Tensor> {
+    if !x.device().is_cpu() {
+        return dense_reference(x, w, p, layer_norm, act);
+    }
+    dense_dims(x.shape(), w.shape(), p.shape(), layer_norm)?;
+    let op = DenseOp {
+        act,
+        layer_norm,
+        eps: LAYER_NORM_EPS,
+        cache: Mutex::new(None),
+    };
+    Ok(x.contiguous()?
+        .apply_op3(&w.contiguous()?, &p.contiguous()?, op)?)
+}
+
+/// [`dense`] from differentiable candle primitives: slower, any device, and the
+/// reference the fused op is tested against.
+pub fn dense_reference(
+    x: &Tensor,
+    w: &Tensor,
+    p: &Tensor,
+    layer_norm: bool,
+    act: Activation,
+) -> Result<Tensor> {
+    let d = dense_dims(x.shape(), w.shape(), p.shape(), layer_norm)?;
+    let x3 = if d.shared_x {
+        x.unsqueeze(0)?.broadcast_as((d.members, d.batch, d.inp))?
+    } else {
+        x.clone()
+    };
+    let row = |i: usize| p.narrow(1, i, 1); // [E, 1, out]
+    let h = x3.matmul(&w.transpose(1, 2)?)?.broadcast_add(&row(0)?)?;
+    let z = if layer_norm {
+        layer_norm_reference(&h, &row(1)?, &row(2)?, LAYER_NORM_EPS)?
+    } else {
+        h
+    };
+    act.apply(&z)
+}
+
+/// LayerNorm over the last dimension from differentiable primitives:
+/// `gamma * (h - mean) / sqrt(var + eps) + beta`, biased variance (as PyTorch).
+pub fn layer_norm_reference(h: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64) -> Result<Tensor> {
+    let last = h.rank() - 1;
+    let mean = h.mean_keepdim(last)?;
+    let c = h.broadcast_sub(&mean)?;
+    let var = c.sqr()?.mean_keepdim(last)?;
+    let xhat = c.broadcast_div(&(var + eps)?.sqrt()?)?;
+    Ok(xhat.broadcast_mul(gamma)?.broadcast_add(beta)?)
+}
+
+/// In-place `dst = (1 - tau) * dst + tau * src` (Polyak averaging of target networks).
+pub(crate) struct PolyakOp {
+    pub tau: f64,
+}
+
+impl InplaceOp2 for PolyakOp {
+    fn name(&self) -> &'static str {
+        "liayn-polyak"
+    }
+
+    fn cpu_fwd(
+        &self,
+        dst: &mut CpuStorage,
+        dl: &Layout,
+        src: &CpuStorage,
+        sl: &Layout,
+    ) -> candle_core::Result<()> {
+        fn run<T: Real>(dst: &mut [T], src: &[T], tau: f64) {
+            let (a, b) = (T::from_f64(1.0 - tau), T::from_f64(tau));
+            for (d, &s) in dst.iter_mut().zip(src) {
+                *d = a * *d + b * s;
+            }
+        }
+        let (Some((ds, de)), Some((ss, se))) = (dl.contiguous_offsets(), sl.contiguous_offsets())
+        else {
+            bail!("polyak: contiguous tensors expected")
+        };
+        if de - ds != se - ss {
+            bail!("polyak: size mismatch")
+        }
+        match (dst, src) {
+            (CpuStorage::F32(d), CpuStorage::F32(s)) => run(&mut d[ds..de], &s[ss..se], self.tau),
+            (CpuStorage::F64(d), CpuStorage::F64(s)) => run(&mut d[ds..de], &s[ss..se], self.tau),
+            _ => bail!("polyak: f32 or f64 operands of one dtype expected"),
+        }
+        Ok(())
+    }
+}
+
+/// `sum(t^2)` of a tensor as f64, without building a graph (fast path on the CPU).
+pub fn sum_sq(t: &Tensor) -> Result<f64> {
+    if t.device().is_cpu() && t.is_contiguous() {
+        let (s, l) = t.storage_and_layout();
+        match t.dtype() {
+            DType::F32 => {
+                let v: &[f32] = cpu_slice(&s, l)?;
+                return Ok(v.iter().map(|&a| (a as f64) * (a as f64)).sum());
+            }
+            DType::F64 => {
+                let v: &[f64] = cpu_slice(&s, l)?;
+                return Ok(v.iter().map(|&a| a * a).sum());
+            }
+            _ => {}
+        }
+    }
+    Ok(t.detach().to_dtype(DType::F64)?.sqr()?.sum_all()?.to_scalar::<f64>()?)
+}
+
+/// `sum(a * b)` of two tensors of one shape as f64, without building a graph.
+pub fn dot(a: &Tensor, b: &Tensor) -> Result<f64> {
+    Ok(a.detach()
+        .to_dtype(DType::F64)?
+        .mul(&b.detach().to_dtype(DType::F64)?)?
+        .sum_all()?
+        .to_scalar::<f64>()?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testutil::*;
+    use candle_core::Var;
+
+    struct Case {
+        members: usize,
+        shared_x: bool,
+        layer_norm: bool,
+        act: Activation,
+    }
+
+    fn vars(c: &Case, seed: u64) -> (Var, Var, Var, Tensor) {
+        let (b, inp, out) = (5, 4, 6);
+        let mut r = rng(seed);
+        let x = if c.shared_x {
+            randn(&[b, inp], 1.0, &mut r)
+        } else {
+            randn(&[c.members, b, inp], 1.0, &mut r)
+        };
+        let w = randn(&[c.members, out, inp], 0.7, &mut r);
+        let rows = if c.layer_norm { 3 } else { 1 };
+        // gamma around 1 so the LayerNorm scale is exercised but not degenerate.
+        let p = (randn(&[c.members, rows, out], 0.3, &mut r) + 0.5).unwrap();
+        let cot = randn(&[c.members, b, out], 1.0, &mut r);
+        (
+            Var::from_tensor(&x).unwrap(),
+            Var::from_tensor(&w).unwrap(),
+            Var::from_tensor(&p).unwrap(),
+            cot,
+        )
+    }
+
+    fn cases() -> Vec<Case> {
+        vec![
+            Case { members: 2, shared_x: true, layer_norm: true, act: Activation::Relu },
+            Case { members: 1, shared_x: true, layer_norm: false, act: Activation::LeakyRelu(0.1) },
+            Case { members: 2, shared_x: false, layer_norm: true, act: Activation::Identity },
+            Case { members: 3, shared_x: false, layer_norm: false, act: Activation::Relu },
+        ]
+    }
+
+    #[test]
+    fn fused_dense_matches_reference_values_and_gradients() {
+        for (i, c) in cases().iter().enumerate() {
+            let (x, w, p, cot) = vars(c, 10 + i as u64);
+            let y = dense(&x, &w, &p, c.layer_norm, c.act).unwrap();
+            let y_ref = dense_reference(&x, &w, &p, c.layer_norm, c.act).unwrap();
+            assert_close(&to_vec(&y), &to_vec(&y_ref), 1e-12, 1e-10, "dense values");
+            let g = (y * &cot).unwrap().sum_all().unwrap().backward().unwrap();
+            let g_ref = (y_ref * &cot).unwrap().sum_all().unwrap().backward().unwrap();
+            for (v, name) in [(&x, "dx"), (&w, "dW"), (&p, "dp")] {
+                let a = to_vec(g.get(v.as_tensor()).unwrap());
+                let b = to_vec(g_ref.get(v.as_tensor()).unwrap());
+                assert_close(&a, &b, 1e-11, 1e-9, &format!("case {i} {name}"));
+            }
+        }
+    }
+
+    #[test]
+    fn layer_norm_backward_matches_finite_differences() {
+        // Identity and LeakyReLU keep the loss smooth enough for central differences.
+        for (i, act) in [Activation::Identity, Activation::LeakyRelu(0.1)].into_iter().enumerate() {
+            let c = Case { members: 2, shared_x: true, layer_norm: true, act };
+            let (x, w, p, cot) = vars(&c, 30 + i as u64);
+            let loss = || {
+                dense(&x, &w, &p, true, act).unwrap().mul(&cot).unwrap().sum_all().unwrap()
+            };
+            let g = loss().backward().unwrap();
+            let value = || loss().to_scalar::<f64>().unwrap();
+            for (v, name) in [(&x, "dx"), (&w, "dW"), (&p, "dp")] {
+                let fd = finite_diff(v, 1e-6, value);
+                let an = to_vec(g.get(v.as_tensor()).unwrap());
+                assert_close(&an, &fd, 1e-6, 1e-5, &format!("{act:?} {name}"));
+            }
+        }
+    }
+
+    #[test]
+    fn constant_arguments_get_no_gradient() {
+        let c = Case { members: 2, shared_x: true, layer_norm: true, act: Activation::Relu };
+        let (x, w, p, cot) = vars(&c, 40);
+        let wd = w.as_detached_tensor();
+        let y = dense(&x, &wd, &p.as_detached_tensor(), true, c.act).unwrap();
+        let g = (y * &cot).unwrap().sum_all().unwrap().backward().unwrap();
+        assert!(g.get(&wd).is_none());
+        let gx = to_vec(g.get(x.as_tensor()).unwrap());
+        let y_ref = dense_reference(&x, &w, &p, true, c.act).unwrap();
+        let g_ref = (y_ref * &cot).unwrap().sum_all().unwrap().backward().unwrap();
+        assert_close(&gx, &to_vec(g_ref.get(x.as_tensor()).unwrap()), 1e-11, 1e-9, "dx");
+    }
+
+    #[test]
+    fn f32_forward_agrees_with_f64() {
+        let c = Case { members: 2, shared_x: true, layer_norm: true, act: Activation::Relu };
+        let (x, w, p, _) = vars(&c, 50);
+        let y64 = to_vec(&dense(&x, &w, &p, true, c.act).unwrap());
+        let f = |t: &Var| t.as_tensor().to_dtype(DType::F32).unwrap();
+        let y32 = to_vec(&dense(&f(&x), &f(&w), &f(&p), true, c.act).unwrap());
+        assert_close(&y32, &y64, 1e-5, 1e-4, "f32 vs f64");
+    }
+
+    #[test]
+    fn polyak_moves_target_by_tau() {
+        let t = Tensor::new(&[1.0f32, 2.0, 3.0], &Device::Cpu).unwrap();
+        let s = Tensor::new(&[3.0f32, 2.0, -1.0], &Device::Cpu).unwrap();
+        t.inplace_op2(&s, &PolyakOp { tau: 0.25 }).unwrap();
+        assert_eq!(t.to_vec1::<f32>().unwrap(), vec![1.5, 2.0, 2.0]);
+    }
+
+    #[test]
+    fn matmul_handles_transposed_operands() {
+        // [[1,2],[3,4]] * [[5,6],[7,8]]^T = [[17,23],[39,53]]
+        let a = [1.0f64, 2.0, 3.0, 4.0];
+        let b = [5.0f64, 6.0, 7.0, 8.0];
+        let mut c = [0.0f64; 4];
+        matmul(2, 2, 2, &mut c, false, Mat::rows(&a, 2), Mat::transposed(&b, 2));
+        assert_eq!(c, [17.0, 23.0, 39.0, 53.0]);
+        matmul(2, 2, 2, &mut c, true, Mat::rows(&a, 2), Mat::transposed(&b, 2));
+        assert_eq!(c, [34.0, 46.0, 78.0, 106.0]);
+    }
+}
