@@ -589,11 +589,16 @@ fn normalize_vec(v: &Tensor) -> Result<Tensor> {
     Ok(v.broadcast_div(&(n + SN_EPS)?)?)
 }
 
-/// One power iteration on `w` (`[out, in]`, constant) from `u`: returns the new `(u, v)`.
+/// One power iteration on `w` (`[out, in]`) from `u`: returns the new `(u, v)`, both
+/// detached. Detaching matters: were `u` to keep a graph to `W` (say from the iterations at
+/// construction), the gradient of `sigma = u^T W v` would flow back through every past
+/// iteration and be wrong; the test `penalty_gradient_wrt_phi_matches_finite_differences`
+/// catches that.
 fn power_iteration(w: &Tensor, u: &Tensor) -> Result<(Tensor, Tensor)> {
+    let (w, u) = (w.detach(), u.detach());
     let v = normalize_vec(&w.t()?.matmul(&u.unsqueeze(1)?)?.squeeze(1)?)?;
     let u = normalize_vec(&w.matmul(&v.unsqueeze(1)?)?.squeeze(1)?)?;
-    Ok((u, v))
+    Ok((u.detach(), v.detach()))
 }
 
 impl Discriminator {
@@ -672,7 +677,7 @@ impl Discriminator {
             let w_eff = match l.sn.as_mut() {
                 Some((u, v)) => {
                     if train {
-                        (*u, *v) = power_iteration(&w.detach(), u)?;
+                        (*u, *v) = power_iteration(w, u)?;
                     }
                     // sigma = u^T W v, differentiable through W.
                     let sigma = u.unsqueeze(0)?.matmul(w)?.matmul(&v.unsqueeze(1)?)?; // [1,1]

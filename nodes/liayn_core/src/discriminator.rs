@@ -1,0 +1,291 @@
+//! The discriminator's objective (SPEC "Losses"), expert = positive label:
+//!
+//! ```text
+//! l_phi = E_expert[-log D] + E_replay[-log(1 - D)] - c_H * E[H(D)] + lambda * R(k)
+//! ```
+//!
+//! Erratum: the paper (eq. `varphiloss`) prints the two log terms swapped relative to its own
+//! labelling and reward; the consistent version is the one above: `D -> 1` on expert pairs,
+//! and the reward `-log(1 - D)` is high where the agent looks like the expert. The test
+//! `training_pushes_d_to_one_on_expert_and_rewards_expert_like_pairs` checks exactly that.
+//!
+//! Everything is written on the logits `f` (`D = sigmoid(f)`), numerically stable:
+//! `-log D = softplus(-f)`, `-log(1 - D) = softplus(f)`, and the Bernoulli entropy
+//! `H(D) = D softplus(-f) + (1 - D) softplus(f)`.
+//!
+//! Options:
+//! - one-sided label smoothing: expert labels `y ~ U(0.7, 1.2)` per pair, BCE
+//!   `y softplus(-f) + (1 - y) softplus(f)` (agent labels stay 0);
+//! - entropy bonus `c_H = 0.001` on both batches (the paper's table);
+//! - positive-unlabeled (Xu et al. 2019), expert positive, agent unlabeled, class prior
+//!   `eta = 0.25`, non-negative risk:
+//!   `eta E_E[softplus(-f)] + max(0, E_A[softplus(f)] - eta E_E[softplus(f)])`.
+//!   With PU, label smoothing is not applied.
+
+use candle_core::{DType, Tensor};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::error::config_err;
+use crate::Result;
+
+/// Options of the discriminator loss; `Default` is the paper's configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DiscriminatorLossConfig {
+    /// One-sided uniform label smoothing of the expert labels (`LS` in the paper's
+    /// ablations; off by default).
+    pub label_smoothing: bool,
+    /// Range of the smoothed expert labels, `(0.7, 1.2)`.
+    pub smoothing_range: (f64, f64),
+    /// Entropy bonus scale `c_H`, 0.001.
+    pub entropy_coef: f64,
+    /// Positive-unlabeled objective with class prior `eta` (0.25 in the paper's `PU` run).
+    pub positive_unlabeled: Option<f64>,
+}
+
+impl Default for DiscriminatorLossConfig {
+    fn default() -> Self {
+        DiscriminatorLossConfig {
+            label_smoothing: false,
+            smoothing_range: (0.7, 1.2),
+            entropy_coef: 0.001,
+            positive_unlabeled: None,
+        }
+    }
+}
+
+impl DiscriminatorLossConfig {
+    pub fn validate(&self) -> Result<()> {
+        let (lo, hi) = self.smoothing_range;
+        if !(lo <= hi) {
+            return Err(config_err("discriminator.smoothing_range", "low <= high"));
+        }
+        if !(self.entropy_coef >= 0.0) {
+            return Err(config_err("discriminator.entropy_coef", ">= 0"));
+        }
+        if let Some(eta) = self.positive_unlabeled {
+            if !(eta > 0.0 && eta < 1.0) {
+                return Err(config_err("discriminator.positive_unlabeled", "eta in (0, 1)"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Scalars to log from one loss evaluation.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DiscriminatorMetrics {
+    /// `E_expert[-log D]` (with the smoothed labels, if any).
+    pub expert_loss: f64,
+    /// `E_replay[-log(1 - D)]`.
+    pub agent_loss: f64,
+    /// Mean Bernoulli entropy of `D` over both batches.
+    pub entropy: f64,
+    /// Fraction of expert pairs with `D > 1/2`.
+    pub expert_accuracy: f64,
+    /// Fraction of agent pairs with `D < 1/2`.
+    pub agent_accuracy: f64,
+    /// The total classification loss (penalty excluded).
+    pub loss: f64,
+}
+
+/// `softplus(x) = log(1 + e^x) = max(x, 0) + log(1 + e^{-|x|})`, differentiable.
+pub fn softplus(x: &Tensor) -> Result<Tensor> {
+    Ok((x.relu()? + (x.abs()?.neg()?.exp()? + 1.0)?.log()?)?)
+}
+
+/// `sigmoid(x)` from differentiable primitives.
+pub fn sigmoid(x: &Tensor) -> Result<Tensor> {
+    Ok((x.neg()?.exp()? + 1.0)?.recip()?)
+}
+
+fn scalar(t: &Tensor) -> Result<f64> {
+    Ok(t.to_dtype(DType::F64)?.to_scalar::<f64>()?)
+}
+
+/// The classification part of `l_phi` from expert logits `[Be]` and agent logits `[Ba]`.
+/// Returns the loss (a scalar with its graph) and its metrics. `rng` draws the smoothed
+/// labels.
+pub fn discriminator_loss<R: Rng + ?Sized>(
+    expert_logits: &Tensor,
+    agent_logits: &Tensor,
+    cfg: &DiscriminatorLossConfig,
+    rng: &mut R,
+) -> Result<(Tensor, DiscriminatorMetrics)> {
+    let sp_neg_e = softplus(&expert_logits.neg()?)?; // -log D(expert)
+    let sp_pos_e = softplus(expert_logits)?; // -log(1 - D(expert))
+    let sp_pos_a = softplus(agent_logits)?; // -log(1 - D(agent))
+    let agent_term = sp_pos_a.mean_all()?;
+    let (expert_term, mut loss) = match cfg.positive_unlabeled {
+        Some(eta) => {
+            let pos = (sp_neg_e.mean_all()? * eta)?;
+            let unlabeled = (&agent_term - (sp_pos_e.mean_all()? * eta)?)?.relu()?;
+            (sp_neg_e.mean_all()?, (pos + unlabeled)?)
+        }
+        None => {
+            let expert_term = if cfg.label_smoothing {
+                let (lo, hi) = cfg.smoothing_range;
+                let n = expert_logits.elem_count();
+                let y: Vec<f64> = (0..n).map(|_| lo + (hi - lo) * rng.random::<f64>()).collect();
+                let y = Tensor::from_vec(y, n, expert_logits.device())?.to_dtype(expert_logits.dtype())?;
+                // y * (-log D) + (1 - y) * (-log(1 - D))
+                (y.mul(&sp_neg_e)? + (1.0 - &y)?.mul(&sp_pos_e)?)?.mean_all()?
+            } else {
+                sp_neg_e.mean_all()?
+            };
+            (expert_term.clone(), (expert_term + &agent_term)?)
+        }
+    };
+    let all = Tensor::cat(&[expert_logits, agent_logits], 0)?;
+    let entropy = bernoulli_entropy(&all)?.mean_all()?;
+    if cfg.entropy_coef > 0.0 {
+        loss = (loss - (&entropy * cfg.entropy_coef)?)?;
+    }
+    let frac = |t: &Tensor, positive: bool| -> Result<f64> {
+        let m = if positive { t.gt(0.0)? } else { t.lt(0.0)? };
+        Ok(scalar(&m.to_dtype(DType::F64)?.mean_all()?)?)
+    };
+    let metrics = DiscriminatorMetrics {
+        expert_loss: scalar(&expert_term)?,
+        agent_loss: scalar(&agent_term)?,
+        entropy: scalar(&entropy)?,
+        expert_accuracy: frac(expert_logits, true)?,
+        agent_accuracy: frac(agent_logits, false)?,
+        loss: scalar(&loss)?,
+    };
+    Ok((loss, metrics))
+}
+
+/// `H(sigmoid(f)) = D softplus(-f) + (1 - D) softplus(f)` per logit.
+pub fn bernoulli_entropy(logits: &Tensor) -> Result<Tensor> {
+    let d = sigmoid(logits)?;
+    Ok((d.mul(&softplus(&logits.neg()?)?)? + (1.0 - &d)?.mul(&softplus(logits)?)?)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nets::{Discriminator, DiscriminatorConfig};
+    use crate::reward::{reward_from_logits, RewardForm};
+    use crate::testutil::*;
+    use candle_core::Device;
+
+    fn t(v: &[f64]) -> Tensor {
+        Tensor::new(v, &Device::Cpu).unwrap()
+    }
+
+    fn sp(x: f64) -> f64 {
+        (1.0 + x.exp()).ln()
+    }
+
+    #[test]
+    fn bce_matches_hand_computation_with_expert_as_positive() {
+        let (e, a) = ([2.0, -1.0], [0.5, -3.0]);
+        let cfg = DiscriminatorLossConfig { entropy_coef: 0.0, ..Default::default() };
+        let (loss, m) = discriminator_loss(&t(&e), &t(&a), &cfg, &mut rng(0)).unwrap();
+        let want_e = (sp(-2.0) + sp(1.0)) / 2.0; // -log sigmoid(f)
+        let want_a = (sp(0.5) + sp(-3.0)) / 2.0; // -log(1 - sigmoid(f))
+        assert!((m.expert_loss - want_e).abs() < 1e-12 && (m.agent_loss - want_a).abs() < 1e-12);
+        assert!((loss.to_scalar::<f64>().unwrap() - want_e - want_a).abs() < 1e-12);
+        assert_eq!((m.expert_accuracy, m.agent_accuracy), (0.5, 0.5));
+    }
+
+    #[test]
+    fn softplus_is_stable_for_large_logits() {
+        let v = to_vec(&softplus(&t(&[-800.0, 0.0, 800.0])).unwrap());
+        assert!(v[0] >= 0.0 && v[0] < 1e-300 && (v[1] - 2f64.ln()).abs() < 1e-15 && v[2] == 800.0);
+    }
+
+    #[test]
+    fn entropy_bonus_lowers_the_loss_by_its_scaled_entropy() {
+        let (e, a) = (t(&[0.3, -0.2]), t(&[1.5]));
+        let off = DiscriminatorLossConfig { entropy_coef: 0.0, ..Default::default() };
+        let on = DiscriminatorLossConfig::default();
+        let (l0, _) = discriminator_loss(&e, &a, &off, &mut rng(0)).unwrap();
+        let (l1, m1) = discriminator_loss(&e, &a, &on, &mut rng(0)).unwrap();
+        let h = |f: f64| {
+            let p = 1.0 / (1.0 + (-f).exp());
+            -p * p.ln() - (1.0 - p) * (1.0 - p).ln()
+        };
+        let want_h = (h(0.3) + h(-0.2) + h(1.5)) / 3.0;
+        assert!((m1.entropy - want_h).abs() < 1e-12);
+        let diff = l0.to_scalar::<f64>().unwrap() - l1.to_scalar::<f64>().unwrap();
+        assert!((diff - 0.001 * want_h).abs() < 1e-12);
+    }
+
+    #[test]
+    fn label_smoothing_draws_expert_labels_in_range() {
+        // With f = 0 both softplus terms are log 2 whatever y; use f != 0 and invert the loss
+        // to recover the mean label: y sp(-f) + (1 - y) sp(f) = sp(f) - y f.
+        let f = 1.3;
+        let n = 20_000;
+        let e = Tensor::full(f, n, &Device::Cpu).unwrap();
+        let a = t(&[0.0]);
+        let cfg = DiscriminatorLossConfig { label_smoothing: true, entropy_coef: 0.0, ..Default::default() };
+        let (_, m) = discriminator_loss(&e, &a, &cfg, &mut rng(3)).unwrap();
+        let mean_y = (sp(f) - m.expert_loss) / f;
+        assert!((mean_y - 0.95).abs() < 0.005, "mean label {mean_y}");
+        // Individual labels: with one expert pair the loss pins y, which must lie in range,
+        // and the draws must spread over the range.
+        let mut ys = Vec::new();
+        let mut r = rng(4);
+        for _ in 0..500 {
+            let (_, m) = discriminator_loss(&t(&[f]), &a, &cfg, &mut r).unwrap();
+            ys.push((sp(f) - m.expert_loss) / f);
+        }
+        assert!(ys.iter().all(|y| (0.7 - 1e-9..=1.2 + 1e-9).contains(y)));
+        let (lo, hi) = ys.iter().fold((f64::MAX, f64::MIN), |(l, h), &y| (l.min(y), h.max(y)));
+        assert!(lo < 0.72 && hi > 1.18, "labels span [{lo}, {hi}]");
+    }
+
+    #[test]
+    fn positive_unlabeled_risk_matches_hand_computation_and_clamps() {
+        let eta = 0.25;
+        let cfg = DiscriminatorLossConfig { positive_unlabeled: Some(eta), entropy_coef: 0.0, ..Default::default() };
+        // Active branch: the unlabeled risk exceeds eta * the positives' negative risk.
+        let (e, a) = ([1.0, 2.0], [0.5, 1.0]);
+        let (loss, _) = discriminator_loss(&t(&e), &t(&a), &cfg, &mut rng(0)).unwrap();
+        let pos = eta * (sp(-1.0) + sp(-2.0)) / 2.0;
+        let unl = (sp(0.5) + sp(1.0)) / 2.0 - eta * (sp(1.0) + sp(2.0)) / 2.0;
+        assert!(unl > 0.0);
+        assert!((loss.to_scalar::<f64>().unwrap() - (pos + unl)).abs() < 1e-12);
+        // Clamped branch: agent pairs already scored as negatives, expert pairs as negatives
+        // too (large positive-class negative risk): the unlabeled part is clamped at 0.
+        let (e, a) = ([6.0, 5.0], [-6.0, -5.0]);
+        let (loss, _) = discriminator_loss(&t(&e), &t(&a), &cfg, &mut rng(0)).unwrap();
+        let unl = (sp(-6.0) + sp(-5.0)) / 2.0 - eta * (sp(6.0) + sp(5.0)) / 2.0;
+        assert!(unl < 0.0);
+        let pos = eta * (sp(-6.0) + sp(-5.0)) / 2.0;
+        assert!((loss.to_scalar::<f64>().unwrap() - pos).abs() < 1e-12);
+    }
+
+    /// The erratum (SPEC "Losses"): minimising l_phi must drive D to 1 on expert pairs and to
+    /// 0 on agent pairs, and the minimax reward -log(1 - D) must then be higher on expert-like
+    /// pairs. With the paper's printed (swapped) loss both assertions fail.
+    #[test]
+    fn training_pushes_d_to_one_on_expert_and_rewards_expert_like_pairs() {
+        let mut r = rng(5);
+        let mut d = Discriminator::new(DiscriminatorConfig::paper(3), DType::F64, &Device::Cpu, &mut r).unwrap();
+        let expert = (randn(&[64, 3], 0.3, &mut r) + 1.0).unwrap();
+        let agent = (randn(&[64, 3], 0.3, &mut r) - 1.0).unwrap();
+        let cfg = DiscriminatorLossConfig::default();
+        for _ in 0..200 {
+            let w = d.weights(true).unwrap();
+            let (loss, _) = discriminator_loss(&w.logits(&expert).unwrap(), &w.logits(&agent).unwrap(), &cfg, &mut r).unwrap();
+            let g = loss.backward().unwrap();
+            for v in d.params().vars() {
+                let step = (g.get(v.as_tensor()).unwrap() * 0.5).unwrap();
+                v.set(&(v.as_tensor() - step).unwrap()).unwrap();
+            }
+        }
+        let w = d.weights(false).unwrap();
+        let (fe, fa) = (w.logits(&expert).unwrap(), w.logits(&agent).unwrap());
+        let de = to_vec(&sigmoid(&fe).unwrap());
+        let da = to_vec(&sigmoid(&fa).unwrap());
+        assert!(de.iter().all(|&p| p > 0.5) && da.iter().all(|&p| p < 0.5), "D(expert) {:?}", &de[..4]);
+        let re = to_vec(&reward_from_logits(&fe, RewardForm::Minimax).unwrap());
+        let ra = to_vec(&reward_from_logits(&fa, RewardForm::Minimax).unwrap());
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        assert!(mean(&re) > mean(&ra) + 0.1, "reward expert {} agent {}", mean(&re), mean(&ra));
+    }
+}

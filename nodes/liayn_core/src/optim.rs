@@ -1,0 +1,366 @@
+//! Plain Adam (no weight decay, PyTorch's bias correction) and Polyak averaging, both in
+//! place over a network's [`ParamSet`]:
+//!
+//! ```text
+//! m <- b1 m + (1 - b1) g          v <- b2 v + (1 - b2) g^2
+//! p <- p - (lr / (1 - b1^t)) * m / (sqrt(v) / sqrt(1 - b2^t) + eps)
+//! target <- (1 - tau) target + tau online
+//! ```
+//!
+//! On the CPU the update is one candle in-place op per tensor (no allocation; the moments
+//! live in plain vectors owned by the optimiser); elsewhere it is written with tensor ops.
+//! Gradient clipping by global norm (PyTorch's `clip_grad_norm_`) is folded into the same
+//! pass as a scale on `g`.
+
+use std::cell::RefCell;
+
+use candle_core::backprop::GradStore;
+use candle_core::{bail, CpuStorage, DType, InplaceOp2, Layout, Tensor};
+use serde::{Deserialize, Serialize};
+
+use crate::error::config_err;
+use crate::nets::ParamSet;
+use crate::ops::{sum_sq, PolyakOp};
+use crate::Result;
+
+/// Adam's hyper-parameters; `Default` is PyTorch's (`lr` 1e-3, betas (0.9, 0.999), eps 1e-8).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AdamConfig {
+    pub lr: f64,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+}
+
+impl Default for AdamConfig {
+    fn default() -> Self {
+        AdamConfig {
+            lr: 1e-3,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+        }
+    }
+}
+
+impl AdamConfig {
+    /// PyTorch's defaults with learning rate `lr`.
+    pub fn with_lr(lr: f64) -> Self {
+        AdamConfig { lr, ..Default::default() }
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        if !(self.lr > 0.0) {
+            return Err(config_err("adam.lr", "lr > 0"));
+        }
+        if !((0.0..1.0).contains(&self.beta1) && (0.0..1.0).contains(&self.beta2)) {
+            return Err(config_err("adam.betas", "in [0, 1)"));
+        }
+        if !(self.eps > 0.0) {
+            return Err(config_err("adam.eps", "eps > 0"));
+        }
+        Ok(())
+    }
+}
+
+enum Moments {
+    F32(Vec<f32>, Vec<f32>),
+    F64(Vec<f64>, Vec<f64>),
+    /// Non-CPU devices (and the reference path of the tests).
+    Tensors(Tensor, Tensor),
+}
+
+/// Adam over one [`ParamSet`].
+pub struct Adam {
+    cfg: AdamConfig,
+    params: ParamSet,
+    moments: Vec<Moments>,
+    t: u64,
+}
+
+struct AdamOp<'a> {
+    moments: RefCell<&'a mut Moments>,
+    /// `lr / (1 - b1^t)`.
+    step_size: f64,
+    /// `sqrt(1 - b2^t)`.
+    sqrt_bc2: f64,
+    beta1: f64,
+    beta2: f64,
+    eps: f64,
+    /// Multiplies the gradient (clipping).
+    grad_scale: f64,
+}
+
+impl InplaceOp2 for AdamOp<'_> {
+    fn name(&self) -> &'static str {
+        "liayn-adam"
+    }
+
+    fn cpu_fwd(
+        &self,
+        dst: &mut CpuStorage,
+        dl: &Layout,
+        src: &CpuStorage,
+        sl: &Layout,
+    ) -> candle_core::Result<()> {
+        let (Some((ds, de)), Some((ss, se))) = (dl.contiguous_offsets(), sl.contiguous_offsets())
+        else {
+            bail!("adam: contiguous tensors expected")
+        };
+        if de - ds != se - ss {
+            bail!("adam: gradient size mismatch")
+        }
+        let mut moments = self.moments.borrow_mut();
+        macro_rules! run {
+            ($t:ty, $p:expr, $g:expr, $m:expr, $v:expr) => {{
+                let (b1, b2) = (self.beta1 as $t, self.beta2 as $t);
+                let (c1, c2) = (1.0 - b1, 1.0 - b2);
+                let scale = self.grad_scale as $t;
+                let step = self.step_size as $t;
+                let inv_bc2 = 1.0 / self.sqrt_bc2 as $t;
+                let eps = self.eps as $t;
+                for (((p, &g), m), v) in $p.iter_mut().zip($g).zip($m.iter_mut()).zip($v.iter_mut()) {
+                    let g = g * scale;
+                    *m = b1 * *m + c1 * g;
+                    *v = b2 * *v + c2 * g * g;
+                    *p -= step * *m / (v.sqrt() * inv_bc2 + eps);
+                }
+            }};
+        }
+        match (dst, src, &mut **moments) {
+            (CpuStorage::F32(p), CpuStorage::F32(g), Moments::F32(m, v)) => {
+                run!(f32, &mut p[ds..de], &g[ss..se], m, v)
+            }
+            (CpuStorage::F64(p), CpuStorage::F64(g), Moments::F64(m, v)) => {
+                run!(f64, &mut p[ds..de], &g[ss..se], m, v)
+            }
+            _ => bail!("adam: dtype mismatch between parameter, gradient and moments"),
+        }
+        Ok(())
+    }
+}
+
+impl Adam {
+    /// An optimiser for `params` (shares the variables: updates are seen by the network).
+    pub fn new(params: &ParamSet, cfg: AdamConfig) -> Result<Self> {
+        cfg.validate()?;
+        let moments = params
+            .vars()
+            .iter()
+            .map(|v| -> Result<Moments> {
+                let n = v.elem_count();
+                Ok(match (v.device().is_cpu(), v.dtype()) {
+                    (true, DType::F32) => Moments::F32(vec![0.0; n], vec![0.0; n]),
+                    (true, DType::F64) => Moments::F64(vec![0.0; n], vec![0.0; n]),
+                    _ => Moments::Tensors(v.zeros_like()?, v.zeros_like()?),
+                })
+            })
+            .collect::<Result<_>>()?;
+        Ok(Adam {
+            cfg,
+            params: params.clone(),
+            moments,
+            t: 0,
+        })
+    }
+
+    /// Same, with the moments as tensors updated by tensor ops (the path of non-CPU devices).
+    #[cfg(test)]
+    fn new_tensor_path(params: &ParamSet, cfg: AdamConfig) -> Result<Self> {
+        let mut a = Self::new(params, cfg)?;
+        for (m, v) in a.moments.iter_mut().zip(params.vars()) {
+            *m = Moments::Tensors(v.zeros_like()?, v.zeros_like()?);
+        }
+        Ok(a)
+    }
+
+    pub fn config(&self) -> &AdamConfig {
+        &self.cfg
+    }
+
+    /// The number of steps taken.
+    pub fn steps(&self) -> u64 {
+        self.t
+    }
+
+    /// The gradients of this optimiser's parameters, in order (`None`: not reached).
+    pub fn gradients(&self, grads: &GradStore) -> Vec<Option<Tensor>> {
+        self.params.vars().iter().map(|v| grads.get(v.as_tensor()).cloned()).collect()
+    }
+
+    /// One step on the gradients found in `grads` (parameters without one are left alone, as
+    /// PyTorch does for `grad = None`).
+    pub fn step(&mut self, grads: &GradStore) -> Result<()> {
+        let g = self.gradients(grads);
+        self.step_with(&g, 1.0)
+    }
+
+    /// One step after clipping the global gradient norm to `max_norm`; returns the norm
+    /// before clipping.
+    pub fn step_clipped(&mut self, grads: &GradStore, max_norm: f64) -> Result<f64> {
+        let g = self.gradients(grads);
+        let norm = global_norm(&g)?;
+        self.step_with(&g, clip_scale(norm, max_norm))?;
+        Ok(norm)
+    }
+
+    /// One step on explicit gradients (aligned with the parameter set), each scaled by
+    /// `grad_scale`.
+    pub fn step_with(&mut self, grads: &[Option<Tensor>], grad_scale: f64) -> Result<()> {
+        if grads.len() != self.moments.len() {
+            return Err(crate::Error::Shape {
+                context: "Adam::step_with",
+                expected: self.moments.len().to_string(),
+                got: grads.len().to_string(),
+            });
+        }
+        self.t += 1;
+        let t = self.t as i32;
+        let AdamConfig { lr, beta1, beta2, eps } = self.cfg;
+        let step_size = lr / (1.0 - beta1.powi(t));
+        let sqrt_bc2 = (1.0 - beta2.powi(t)).sqrt();
+        for ((var, g), moments) in self.params.vars().iter().zip(grads).zip(&mut self.moments) {
+            let Some(g) = g else { continue };
+            let g = g.contiguous()?;
+            if let Moments::Tensors(m, v) = moments {
+                let g = (g * grad_scale)?;
+                *m = ((&*m * beta1)? + (&g * (1.0 - beta1))?)?;
+                *v = ((&*v * beta2)? + (g.sqr()? * (1.0 - beta2))?)?;
+                let denom = ((v.sqrt()? / sqrt_bc2)? + eps)?;
+                let update = (m.div(&denom)? * step_size)?;
+                var.set(&(var.as_tensor() - update)?)?;
+                continue;
+            }
+            let op = AdamOp {
+                moments: RefCell::new(moments),
+                step_size,
+                sqrt_bc2,
+                beta1,
+                beta2,
+                eps,
+                grad_scale,
+            };
+            var.as_tensor().inplace_op2(&g, &op)?;
+        }
+        Ok(())
+    }
+}
+
+/// `sqrt(sum_i |g_i|^2)` over the gradients present.
+pub fn global_norm(grads: &[Option<Tensor>]) -> Result<f64> {
+    let mut s = 0.0;
+    for g in grads.iter().flatten() {
+        s += sum_sq(&g.contiguous()?)?;
+    }
+    Ok(s.sqrt())
+}
+
+/// PyTorch's `clip_grad_norm_` factor: `min(1, max_norm / (norm + 1e-6))`.
+pub fn clip_scale(norm: f64, max_norm: f64) -> f64 {
+    (max_norm / (norm + 1e-6)).min(1.0)
+}
+
+/// `target <- (1 - tau) target + tau online`, in place, parameter by parameter.
+pub fn polyak_update(target: &ParamSet, online: &ParamSet, tau: f64) -> Result<()> {
+    target.check_same_structure(online)?;
+    for (t, o) in target.vars().iter().zip(online.vars()) {
+        if t.device().is_cpu() && t.is_contiguous() {
+            t.as_tensor().inplace_op2(&o.as_tensor().contiguous()?, &PolyakOp { tau })?;
+        } else {
+            t.set(&((t.as_tensor() * (1.0 - tau))? + (o.as_tensor() * tau)?)?)?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nets::{Mlp, MlpConfig};
+    use crate::ops::Activation;
+    use crate::testutil::*;
+    use candle_core::Device;
+
+    fn net(seed: u64, dtype: DType) -> Mlp {
+        let cfg = MlpConfig {
+            input: 3,
+            hidden: vec![5],
+            output: 2,
+            members: 2,
+            activation: Activation::Relu,
+            layer_norm: true,
+            hidden_gain: 1.0,
+            output_gain: 1.0,
+        };
+        Mlp::new(cfg, dtype, &Device::Cpu, &mut rng(seed)).unwrap()
+    }
+
+    fn loss(n: &Mlp, x: &Tensor) -> Tensor {
+        n.forward(x).unwrap().sqr().unwrap().sum_all().unwrap()
+    }
+
+    #[test]
+    fn first_step_moves_each_parameter_by_lr_against_the_gradient_sign() {
+        let n = net(1, DType::F64);
+        let x = randn(&[4, 3], 1.0, &mut rng(2));
+        let before = n.params().to_flat().unwrap();
+        let grads = loss(&n, &x).backward().unwrap();
+        let mut opt = Adam::new(n.params(), AdamConfig::with_lr(0.01)).unwrap();
+        let g: Vec<f64> = opt.gradients(&grads).iter().flat_map(|g| to_vec(g.as_ref().unwrap())).collect();
+        opt.step(&grads).unwrap();
+        let after = n.params().to_flat().unwrap();
+        for i in 0..g.len() {
+            // m_hat = g, v_hat = g^2: the step is lr * g / (|g| + eps).
+            let want = before[i] - 0.01 * g[i] / (g[i].abs() + 1e-8);
+            assert!((after[i] - want).abs() < 1e-12, "param {i}: {} vs {want}", after[i]);
+        }
+    }
+
+    #[test]
+    fn in_place_op_matches_tensor_path_over_several_steps_with_clipping() {
+        for dtype in [DType::F64, DType::F32] {
+            let (a, b) = (net(3, dtype), net(3, dtype));
+            let x = randn(&[6, 3], 1.0, &mut rng(4)).to_dtype(dtype).unwrap();
+            let mut oa = Adam::new(a.params(), AdamConfig::with_lr(0.003)).unwrap();
+            let mut ob = Adam::new_tensor_path(b.params(), AdamConfig::with_lr(0.003)).unwrap();
+            for _ in 0..5 {
+                let na = oa.step_clipped(&loss(&a, &x).backward().unwrap(), 0.5).unwrap();
+                let nb = ob.step_clipped(&loss(&b, &x).backward().unwrap(), 0.5).unwrap();
+                assert!(na > 0.5, "clipping inactive");
+                assert!((na - nb).abs() < 1e-4 * na);
+            }
+            let tol = if dtype == DType::F64 { 1e-12 } else { 1e-5 };
+            assert_close(&a.params().to_flat().unwrap(), &b.params().to_flat().unwrap(), tol, tol, "adam paths");
+            assert!(a.params().to_flat().unwrap() != net(3, dtype).params().to_flat().unwrap());
+        }
+    }
+
+    #[test]
+    fn adam_decreases_a_quadratic() {
+        let n = net(5, DType::F32);
+        let x = randn(&[8, 3], 1.0, &mut rng(6)).to_dtype(DType::F32).unwrap();
+        let mut opt = Adam::new(n.params(), AdamConfig::with_lr(0.01)).unwrap();
+        let l0 = loss(&n, &x).to_scalar::<f32>().unwrap();
+        for _ in 0..100 {
+            opt.step(&loss(&n, &x).backward().unwrap()).unwrap();
+        }
+        assert!(loss(&n, &x).to_scalar::<f32>().unwrap() < 0.1 * l0);
+    }
+
+    #[test]
+    fn polyak_update_interpolates_every_parameter() {
+        let (t, o) = (net(7, DType::F64), net(8, DType::F64));
+        let (t0, o0) = (t.params().to_flat().unwrap(), o.params().to_flat().unwrap());
+        polyak_update(t.params(), o.params(), 0.005).unwrap();
+        let t1 = t.params().to_flat().unwrap();
+        for i in 0..t0.len() {
+            assert!((t1[i] - (0.995 * t0[i] + 0.005 * o0[i])).abs() < 1e-15);
+        }
+    }
+
+    #[test]
+    fn clip_scale_follows_pytorch() {
+        assert_eq!(clip_scale(10.0, 40.0), 1.0);
+        assert!((clip_scale(80.0, 40.0) - 40.0 / (80.0 + 1e-6)).abs() < 1e-15);
+    }
+}
