@@ -1,1 +1,150 @@
-//! The paper's six MuJoCo environments.
+//! The paper's six MuJoCo environments, with Gym MuJoCo v3 semantics (InvertedDoublePendulum: v2).
+//!
+//! | name                     | obs | act | frame skip × timestep | reset noise (qpos / qvel)       |
+//! |--------------------------|-----|-----|-----------------------|---------------------------------|
+//! | `InvertedDoublePendulum` |  11 |   1 | 5 × 10 ms             | U(±0.1) / 0.1·N(0,1)            |
+//! | `Hopper`                 |  11 |   3 | 4 × 2 ms              | U(±5e-3) / U(±5e-3)             |
+//! | `Walker2d`               |  17 |   6 | 4 × 2 ms              | U(±5e-3) / U(±5e-3)             |
+//! | `HalfCheetah`            |  17 |   6 | 5 × 10 ms             | U(±0.1) / 0.1·N(0,1)            |
+//! | `Ant`                    | 111 |   8 | 5 × 10 ms             | U(±0.1) / 0.1·N(0,1)            |
+//! | `Humanoid`               | 376 |  17 | 5 × 3 ms              | U(±0.01) / U(±0.01)             |
+//!
+//! Every episode lasts at most 1000 steps. Reaching that limit sets [`Step::truncated`];
+//! a failure (an "unhealthy" state, or the pendulum tip dropping to 1 m) sets
+//! [`Step::terminated`]. The two are independent, as in Gym: the 1000th step of an episode
+//! that also fails on it reports both. Each task's file documents its observation, reward,
+//! termination and noise.
+//!
+//! ```no_run
+//! # fn main() -> Result<(), liayn_env::EnvError> {
+//! let mut env = liayn_env::Env::new("Hopper", 0)?;
+//! let mut obs = env.reset();
+//! loop {
+//!     let step = env.step(&vec![0.0; env.spec().act_dim])?;
+//!     obs = step.obs;
+//!     if step.terminated || step.truncated {
+//!         break;
+//!     }
+//! }
+//! # let _ = obs;
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! # Models
+//!
+//! The MJCF files in `assets/` are this project's, embedded with `include_str!`. Their
+//! physical parameters (bodies, geoms, densities, joints, armature, damping, stiffness,
+//! gears, control ranges, contact and solver settings, timesteps) are those of the Gym
+//! models; the Python test suite compiles each next to Gymnasium's and compares the
+//! compiled `mjModel` field by field. Two spellings differ without changing the physics
+//! beyond rounding (1e-15): Hopper's and Walker2d's body-local coordinates are written
+//! with their exact decimal values, and HalfCheetah's 14 kg total mass comes from a
+//! uniform density instead of the deprecated `settotalmass`.
+//!
+//! # Stepping, as Gym does it
+//!
+//! `ctrl` is set to the action as given (MuJoCo clamps it to `ctrlrange` internally),
+//! `mj_step` runs `frame_skip` times, then `mj_rnePostConstraint` fills `cfrc_ext`. The
+//! control cost uses the unclamped action. Observations and rewards read MuJoCo's data
+//! as it stands after that sequence, so quantities like `site_xpos` or `cinert` are those
+//! MuJoCo computed inside the last `mj_step`, exactly as in Gym. Non-finite actions and
+//! wrong lengths are refused with [`EnvError::BadAction`] before anything is touched.
+//!
+//! # Where the Gym versions differ, and what we chose
+//!
+//! - **Hopper, Walker2d, HalfCheetah, InvertedDoublePendulum:** Gymnasium's v4 keeps the v3
+//!   (v2 for the pendulum) task definitions; we match them. v5 changes things we do not
+//!   take (e.g. Walker2d-v5 gives both feet friction 1.9; v5 pays the healthy reward only
+//!   while healthy).
+//! - **Ant:** v3's observation includes the clipped contact forces (`cfrc_ext`, 84 entries,
+//!   111 in all) and its reward a contact cost. Gymnasium's Ant-v4 excludes both by default
+//!   (`use_contact_forces=False`, 27 entries); with `use_contact_forces=True` it is v3. Ant-v5
+//!   drops the world body's rows (105 entries). We follow v3.
+//! - **Humanoid:** v3 has a contact cost `min(5e-7 Σ cfrc_ext², 10)`; Gymnasium's v4 removed
+//!   it, v5 restored it but with a 348-entry observation. We follow v3 (376 entries, with the
+//!   cost).
+//! - **Contact forces are real.** Gym v3 ran on mujoco-py with MuJoCo 2.x, which no longer
+//!   computed `cfrc_ext` inside `mj_step`, so v3's Ant and Humanoid saw zeros there (and a
+//!   zero contact cost). Like Gymnasium, we call `mj_rnePostConstraint` after stepping, so
+//!   the forces the v3 code meant to observe are present.
+//! - **Healthy reward on the failing step:** paid, as in v3 (`terminate_when_unhealthy`).
+//! - **Reset noise** follows each env's v3 distribution and scale, drawn from the env's own
+//!   ChaCha8 generator (not numpy's), so trajectories are reproducible per seed but are not
+//!   the same draws as Gymnasium's for the same seed.
+//! - **`set_state`** also runs `mj_rnePostConstraint` (Gym's runs only `mj_forward`), so the
+//!   observation right after it reflects the contact forces of the state just set instead
+//!   of those left from an earlier step. This does not change the dynamics.
+//!
+//! # Joints
+//!
+//! [`Env::joint_names`] lists the model's one-degree-of-freedom joints (hinges and slides,
+//! the planar roots of Hopper, Walker2d and HalfCheetah included) in model order, for
+//! `sensor_msgs/JointState`. The free root joint of Ant and Humanoid is not in that list;
+//! read it with [`Env::free_joint`].
+
+mod env;
+mod error;
+mod sim;
+mod tasks;
+
+pub use env::{Env, FreeJointState, RewardTerms, Step};
+pub use error::{EnvError, Result};
+
+/// The fixed description of one environment.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct EnvSpec {
+    /// Canonical name, e.g. `"Hopper"`.
+    pub name: &'static str,
+    /// Length of the observation vector.
+    pub obs_dim: usize,
+    /// Length of the action vector (the number of actuators).
+    pub act_dim: usize,
+    /// Steps per episode before it is truncated (1000 for all six).
+    pub horizon: usize,
+    /// Physics steps per env step.
+    pub frame_skip: usize,
+    /// Physics step length in seconds (the model's `opt.timestep`).
+    pub timestep: f64,
+}
+
+impl EnvSpec {
+    /// Simulated seconds per env step: `frame_skip × timestep` (Gym's `dt`).
+    pub fn dt(&self) -> f64 {
+        self.timestep * self.frame_skip as f64
+    }
+
+    /// The Gym id whose semantics this environment has, e.g. `"Hopper-v3"`.
+    pub fn gym_id(&self) -> String {
+        let version = if self.name == "InvertedDoublePendulum" { 2 } else { 3 };
+        format!("{}-v{version}", self.name)
+    }
+}
+
+/// The six environments, in the paper's order: InvertedDoublePendulum, Hopper, Walker2d,
+/// HalfCheetah, Ant, Humanoid.
+pub fn all_specs() -> &'static [EnvSpec] {
+    &tasks::SPECS
+}
+
+/// Looks an environment up by its canonical name (`"Hopper"`) or its Gym id
+/// (`"Hopper-v3"`, `"InvertedDoublePendulum-v2"`). Case-sensitive.
+pub fn spec(name: &str) -> Result<&'static EnvSpec> {
+    slot_of(name).map(|slot| &tasks::SPECS[slot])
+}
+
+/// The MJCF text of an environment's model, as embedded in the crate.
+pub fn model_xml(name: &str) -> Result<&'static str> {
+    slot_of(name).map(|slot| tasks::TASKS[slot].xml())
+}
+
+/// Index of `name` in the paper's order (also the model-cache slot).
+fn slot_of(name: &str) -> Result<usize> {
+    all_specs()
+        .iter()
+        .position(|s| s.name == name || s.gym_id() == name)
+        .ok_or_else(|| EnvError::UnknownEnv {
+            name: name.to_string(),
+            known: all_specs().iter().map(|s| s.name.to_string()).collect(),
+        })
+}

@@ -1,0 +1,320 @@
+//! [`Env`]: one environment instance, its episode bookkeeping and its public accessors.
+
+use mujoco_rs::prelude::{MjtJoint, MjtObjBase};
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{EnvError, Result};
+use crate::sim::{EnvRng, Sim, Task};
+use crate::{slot_of, tasks, EnvSpec};
+
+/// The parts of one step's reward. Costs are positive numbers that the reward subtracts.
+///
+/// For every env, `reward == forward + healthy - control_cost - contact_cost - balance_cost`
+/// up to rounding (the reward itself is summed in Gym's order).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct RewardTerms {
+    /// Forward progress: weight × (x after - x before) / dt, of the root (Hopper, Walker2d,
+    /// HalfCheetah), the torso frame (Ant) or the centre of mass (Humanoid). 0 for the pendulum.
+    pub forward: f64,
+    /// Survival bonus, paid on every step (the failing one included, as in v3).
+    pub healthy: f64,
+    /// Quadratic action cost, weight × Σ a².
+    pub control_cost: f64,
+    /// Contact-force cost (Ant, Humanoid); 0 elsewhere.
+    pub contact_cost: f64,
+    /// InvertedDoublePendulum only: tip-position plus hinge-velocity penalty; 0 elsewhere.
+    pub balance_cost: f64,
+}
+
+/// What [`Env::step`] returns.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Step {
+    /// Observation after the step.
+    pub obs: Vec<f64>,
+    pub reward: f64,
+    /// The episode failed (unhealthy state, fallen pendulum). Bootstrapping should stop.
+    pub terminated: bool,
+    /// The episode reached its horizon (`elapsed_steps >= horizon`). Not a failure.
+    pub truncated: bool,
+    pub terms: RewardTerms,
+}
+
+/// State of a free (6-dof) root joint, as MuJoCo stores it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FreeJointState {
+    /// The joint's name in the model (`"root"`).
+    pub name: String,
+    /// Position of the body frame in the world frame (m).
+    pub position: [f64; 3],
+    /// Orientation of the body frame in the world frame, quaternion `w, x, y, z` (as stored
+    /// in `qpos`, not re-normalised).
+    pub quaternion_wxyz: [f64; 4],
+    /// Linear velocity in the world frame (m/s).
+    pub linear_velocity: [f64; 3],
+    /// Angular velocity in the body's local frame (rad/s), MuJoCo's convention.
+    pub angular_velocity_local: [f64; 3],
+}
+
+/// Where a one-dof joint lives in `qpos` and `qvel`.
+#[derive(Debug, Clone, Copy)]
+struct JointSlot {
+    qpos: usize,
+    dof: usize,
+}
+
+/// One of the six environments: a MuJoCo simulation, its task, a seeded noise generator
+/// and the step counter of the current episode.
+///
+/// `Env` is `Send` (it can move to a worker thread) but holds mutable simulation state,
+/// so it is not shared between threads.
+pub struct Env {
+    spec: &'static EnvSpec,
+    task: &'static dyn Task,
+    sim: Sim,
+    rng: EnvRng,
+    elapsed_steps: usize,
+    action_low: Vec<f64>,
+    action_high: Vec<f64>,
+    joint_names: Vec<String>,
+    joint_slots: Vec<JointSlot>,
+    free_joint: Option<(String, JointSlot)>,
+}
+
+impl Env {
+    /// Builds environment `name` (canonical name or Gym id, see [`spec`](crate::spec)) with
+    /// its noise generator seeded by `seed`.
+    ///
+    /// The simulation starts at the model's reference pose, without noise. Call
+    /// [`reset`](Env::reset) to start an episode, as with Gym.
+    pub fn new(name: &str, seed: u64) -> Result<Env> {
+        let slot = slot_of(name)?;
+        let (spec, task) = (&tasks::SPECS[slot], tasks::TASKS[slot]);
+        let mut sim = Sim::load(slot, task)?;
+        sim.reset_data();
+        sim.data.forward();
+
+        let model = sim.model();
+        let (action_low, action_high) =
+            model.actuator_ctrlrange().iter().map(|[lo, hi]| (*lo, *hi)).unzip();
+        let mut joint_names = Vec::new();
+        let mut joint_slots = Vec::new();
+        let mut free_joint = None;
+        for (j, kind) in model.jnt_type().iter().enumerate() {
+            let slot = JointSlot {
+                qpos: model.jnt_qposadr()[j] as usize,
+                dof: model.jnt_dofadr()[j] as usize,
+            };
+            let joint_name = model.id_to_name(MjtObjBase::mjOBJ_JOINT, j).unwrap_or_default();
+            match kind {
+                MjtJoint::mjJNT_HINGE | MjtJoint::mjJNT_SLIDE => {
+                    joint_names.push(joint_name.to_string());
+                    joint_slots.push(slot);
+                }
+                MjtJoint::mjJNT_FREE => free_joint = Some((joint_name.to_string(), slot)),
+                // None of the six models has a ball joint.
+                _ => {}
+            }
+        }
+
+        let env = Env {
+            spec,
+            task,
+            sim,
+            rng: EnvRng::seed_from_u64(seed),
+            elapsed_steps: 0,
+            action_low,
+            action_high,
+            joint_names,
+            joint_slots,
+            free_joint,
+        };
+        // Compiled model and task must agree; a mismatch is a build defect, reported once here.
+        let obs_len = env.observation().len();
+        if obs_len != spec.obs_dim {
+            return Err(EnvError::Model {
+                env: spec.name,
+                reason: format!("observation has {obs_len} entries, spec says {}", spec.obs_dim),
+            });
+        }
+        Ok(env)
+    }
+
+    pub fn spec(&self) -> &'static EnvSpec {
+        self.spec
+    }
+
+    /// Replaces the noise generator with a fresh one seeded by `seed`. The current state and
+    /// step count are left alone; the next [`reset`](Env::reset) draws from the new stream.
+    pub fn reseed(&mut self, seed: u64) {
+        self.rng = EnvRng::seed_from_u64(seed);
+    }
+
+    /// Starts an episode: `mj_resetData`, then the reference pose plus the env's reset noise
+    /// (drawn from the env's own generator), then `mj_forward`. Returns the first observation.
+    pub fn reset(&mut self) -> Vec<f64> {
+        self.sim.reset_data();
+        let (nq, nv) = (self.sim.nq(), self.sim.nv());
+        let qpos0 = self.sim.model().qpos0()[..nq].to_vec();
+        let (qpos, qvel) = self.task.initial_state(&qpos0, nv, &mut self.rng);
+        self.sim.write_state(&qpos, &qvel);
+        self.elapsed_steps = 0;
+        self.observation()
+    }
+
+    /// Applies `action` for one env step (`frame_skip` physics steps).
+    ///
+    /// `action` must have `act_dim` finite entries; values outside `[action_low,
+    /// action_high]` are allowed, MuJoCo clamps them and the control cost charges them as
+    /// given (Gym's behaviour). Stepping on after `terminated` or `truncated` continues the
+    /// simulation (and `truncated` stays true); call [`reset`](Env::reset) to start anew.
+    pub fn step(&mut self, action: &[f64]) -> Result<Step> {
+        self.check_action(action)?;
+        let before = self.task.before_step(&self.sim.data);
+        self.sim.advance(action);
+        self.elapsed_steps += 1;
+        let outcome = self.task.outcome(&self.sim.data, before, action, self.sim.dt());
+        Ok(Step {
+            obs: self.observation(),
+            reward: outcome.reward,
+            terminated: outcome.terminated,
+            truncated: self.elapsed_steps >= self.spec.horizon,
+            terms: outcome.terms,
+        })
+    }
+
+    fn check_action(&self, action: &[f64]) -> Result<()> {
+        let bad = |reason: String| EnvError::BadAction { env: self.spec.name, reason };
+        if action.len() != self.spec.act_dim {
+            return Err(bad(format!(
+                "expected {} entries, got {}",
+                self.spec.act_dim,
+                action.len()
+            )));
+        }
+        if let Some(i) = action.iter().position(|a| !a.is_finite()) {
+            return Err(bad(format!("entry {i} is {}", action[i])));
+        }
+        Ok(())
+    }
+
+    /// Sets `qpos` (length `nq`) and `qvel` (length `nv`), then runs `mj_forward` and
+    /// `mj_rnePostConstraint` (see the crate docs for why the second). Simulated time, the
+    /// step count and MuJoCo's solver warm start are left as they are, as in Gym.
+    pub fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<()> {
+        let bad = |reason: String| EnvError::BadState { env: self.spec.name, reason };
+        let (nq, nv) = (self.sim.nq(), self.sim.nv());
+        if qpos.len() != nq || qvel.len() != nv {
+            return Err(bad(format!(
+                "expected qpos of {nq} and qvel of {nv} entries, got {} and {}",
+                qpos.len(),
+                qvel.len()
+            )));
+        }
+        if let Some(i) = qpos.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!("qpos[{i}] is {}", qpos[i])));
+        }
+        if let Some(i) = qvel.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!("qvel[{i}] is {}", qvel[i])));
+        }
+        self.sim.write_state(qpos, qvel);
+        Ok(())
+    }
+
+    /// The observation of the current simulation data (`obs_dim` entries).
+    pub fn observation(&self) -> Vec<f64> {
+        let mut obs = Vec::with_capacity(self.spec.obs_dim);
+        self.task.observe(&self.sim.data, &mut obs);
+        obs
+    }
+
+    pub fn qpos(&self) -> Vec<f64> {
+        self.sim.data.qpos().to_vec()
+    }
+
+    pub fn qvel(&self) -> Vec<f64> {
+        self.sim.data.qvel().to_vec()
+    }
+
+    /// Lower action bounds, the actuators' `ctrlrange` minima.
+    pub fn action_low(&self) -> &[f64] {
+        &self.action_low
+    }
+
+    /// Upper action bounds, the actuators' `ctrlrange` maxima.
+    pub fn action_high(&self) -> &[f64] {
+        &self.action_high
+    }
+
+    /// Names of the model's hinge and slide joints, in model order (planar root joints
+    /// included; the free root joint of Ant and Humanoid is reported by
+    /// [`free_joint`](Env::free_joint) instead).
+    pub fn joint_names(&self) -> &[String] {
+        &self.joint_names
+    }
+
+    /// Positions of the [`joint_names`](Env::joint_names) joints (rad or m), from `qpos`.
+    /// A slide with a reference (Hopper's and Walker2d's `rootz`) reports the absolute
+    /// coordinate, as `qpos` holds it.
+    pub fn joint_positions(&self) -> Vec<f64> {
+        let qpos = self.sim.data.qpos();
+        self.joint_slots.iter().map(|s| qpos[s.qpos]).collect()
+    }
+
+    /// Velocities of the [`joint_names`](Env::joint_names) joints (rad/s or m/s).
+    pub fn joint_velocities(&self) -> Vec<f64> {
+        let qvel = self.sim.data.qvel();
+        self.joint_slots.iter().map(|s| qvel[s.dof]).collect()
+    }
+
+    /// Actuator effort on each [`joint_names`](Env::joint_names) joint (N·m or N): MuJoCo's
+    /// `qfrc_actuator` from its last dynamics evaluation (0 for unactuated joints). After a
+    /// step this is the force applied during the final physics sub-step.
+    pub fn joint_efforts(&self) -> Vec<f64> {
+        let force = self.sim.data.qfrc_actuator();
+        self.joint_slots.iter().map(|s| force[s.dof]).collect()
+    }
+
+    /// The free root joint's pose and velocity (Ant, Humanoid); `None` for the planar envs.
+    pub fn free_joint(&self) -> Option<FreeJointState> {
+        let (name, slot) = self.free_joint.as_ref()?;
+        let (q, v) = (&self.sim.data.qpos()[slot.qpos..], &self.sim.data.qvel()[slot.dof..]);
+        Some(FreeJointState {
+            name: name.clone(),
+            position: [q[0], q[1], q[2]],
+            quaternion_wxyz: [q[3], q[4], q[5], q[6]],
+            linear_velocity: [v[0], v[1], v[2]],
+            angular_velocity_local: [v[3], v[4], v[5]],
+        })
+    }
+
+    /// Simulated time in seconds (MuJoCo's `data.time`; 0 after [`reset`](Env::reset)).
+    pub fn sim_time(&self) -> f64 {
+        self.sim.data.time()
+    }
+
+    /// Steps taken since the last [`reset`](Env::reset) (or since construction).
+    pub fn elapsed_steps(&self) -> usize {
+        self.elapsed_steps
+    }
+
+    /// Simulated seconds per env step (`frame_skip × timestep`).
+    pub fn dt(&self) -> f64 {
+        self.sim.dt()
+    }
+
+    /// The MJCF text this env was compiled from.
+    pub fn model_xml(&self) -> &'static str {
+        self.task.xml()
+    }
+}
+
+impl std::fmt::Debug for Env {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Env")
+            .field("name", &self.spec.name)
+            .field("elapsed_steps", &self.elapsed_steps)
+            .field("sim_time", &self.sim_time())
+            .finish_non_exhaustive()
+    }
+}

@@ -1,0 +1,29 @@
+//! The crate's one error type.
+
+use thiserror::Error;
+
+/// Everything that can go wrong when building or driving an [`Env`](crate::Env).
+///
+/// Every fallible call returns this; nothing in the crate panics on bad input.
+#[derive(Error, Debug, Clone, PartialEq)]
+pub enum EnvError {
+    /// `name` is none of the six environments; `known` lists the valid names.
+    #[error("unknown environment {name:?}; known environments: {}", known.join(", "))]
+    UnknownEnv { name: String, known: Vec<String> },
+
+    /// The action has the wrong length or a non-finite entry. The simulation was not touched.
+    #[error("bad action for {env}: {reason}")]
+    BadAction { env: &'static str, reason: String },
+
+    /// A state given to `set_state` has the wrong length or a non-finite entry.
+    /// The simulation was not touched.
+    #[error("bad state for {env}: {reason}")]
+    BadState { env: &'static str, reason: String },
+
+    /// MuJoCo rejected the embedded model (would mean a broken build or a library mismatch).
+    #[error("MuJoCo model for {env} failed: {reason}")]
+    Model { env: &'static str, reason: String },
+}
+
+/// Shorthand used throughout the crate.
+pub type Result<T, E = EnvError> = std::result::Result<T, E>;

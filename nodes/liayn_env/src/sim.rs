@@ -1,0 +1,193 @@
+//! The shared core: model loading, the Gym stepping sequence, state writes and reset noise.
+//!
+//! Every environment is a [`Task`] (the task-specific parts: observation, reward,
+//! termination, noise scales) on top of one [`Sim`] (the MuJoCo parts, identical for all six).
+
+use std::sync::{Arc, OnceLock};
+
+use mujoco_rs::prelude::{MjData, MjModel};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
+use crate::error::{EnvError, Result};
+use crate::{EnvSpec, RewardTerms};
+
+/// The simulation state type: one `mjData` over a shared, immutable `mjModel`.
+pub(crate) type Data = MjData<Arc<MjModel>>;
+
+/// The random number generator behind the reset noise (seeded by [`Env::new`](crate::Env::new)
+/// and [`Env::reseed`](crate::Env::reseed)).
+pub(crate) type EnvRng = ChaCha8Rng;
+
+/// What one env step produced, in the task's own terms.
+pub(crate) struct Outcome {
+    /// The reward, summed in the same order as Gym sums it.
+    pub reward: f64,
+    pub terms: RewardTerms,
+    /// A failure ("unhealthy") end of the episode, as opposed to the time limit.
+    pub terminated: bool,
+}
+
+/// The task-specific half of an environment. One zero-sized implementor per environment file.
+pub(crate) trait Task: Sync {
+    fn spec(&self) -> &'static EnvSpec;
+
+    /// The MJCF text, embedded at build time.
+    fn xml(&self) -> &'static str;
+
+    /// Start state: the model's reference pose `qpos0` (and zero velocity) plus noise.
+    fn initial_state(&self, qpos0: &[f64], nv: usize, rng: &mut EnvRng) -> (Vec<f64>, Vec<f64>);
+
+    /// Appends the observation of the current `data` to `obs` (which arrives empty).
+    fn observe(&self, data: &Data, obs: &mut Vec<f64>);
+
+    /// Whatever the reward needs from the state before the step (a position, for the
+    /// forward term). Read from `data` as it stands, like Gym does.
+    fn before_step(&self, data: &Data) -> [f64; 2];
+
+    /// Reward terms and termination after the step. `action` is the action as given,
+    /// `dt` the env step length in seconds.
+    fn outcome(&self, data: &Data, before: [f64; 2], action: &[f64], dt: f64) -> Outcome;
+}
+
+/// One compiled model per task, shared by every `Env` of that task (`mjModel` is read-only
+/// during simulation). Compilation errors are kept so every later `Env::new` reports them too.
+fn cached_model(slot: usize, task: &dyn Task) -> Result<Arc<MjModel>> {
+    static MODELS: [OnceLock<std::result::Result<Arc<MjModel>, String>>; 6] =
+        [const { OnceLock::new() }; 6];
+    let env = task.spec().name;
+    let cell = MODELS.get(slot).ok_or_else(|| EnvError::Model {
+        env,
+        reason: format!("no model slot {slot}"),
+    })?;
+    cell.get_or_init(|| {
+        MjModel::from_xml_string(task.xml())
+            .map(Arc::new)
+            .map_err(|e| e.to_string())
+    })
+    .clone()
+    .map_err(|reason| EnvError::Model { env, reason })
+}
+
+/// The MuJoCo side of an environment.
+pub(crate) struct Sim {
+    pub data: Data,
+    frame_skip: usize,
+}
+
+impl Sim {
+    /// Compiles (or reuses) the task's model and checks it against the task's spec, so a
+    /// model edit that changes a dimension fails loudly here rather than in an observation.
+    pub fn load(slot: usize, task: &dyn Task) -> Result<Sim> {
+        let spec = task.spec();
+        let model = cached_model(slot, task)?;
+        let model_error = |reason: String| EnvError::Model { env: spec.name, reason };
+        if model.nu() as usize != spec.act_dim {
+            return Err(model_error(format!(
+                "model has {} actuators, spec says {}",
+                model.nu(),
+                spec.act_dim
+            )));
+        }
+        if model.opt().timestep != spec.timestep {
+            return Err(model_error(format!(
+                "model timestep {} s, spec says {} s",
+                model.opt().timestep,
+                spec.timestep
+            )));
+        }
+        let data = MjData::try_new(model).map_err(|e| model_error(e.to_string()))?;
+        Ok(Sim { data, frame_skip: spec.frame_skip })
+    }
+
+    pub fn model(&self) -> &MjModel {
+        self.data.model()
+    }
+
+    pub fn nq(&self) -> usize {
+        self.model().nq() as usize
+    }
+
+    pub fn nv(&self) -> usize {
+        self.model().nv() as usize
+    }
+
+    /// Env step length: `frame_skip` physics steps (Gym's `dt`, computed the same way).
+    pub fn dt(&self) -> f64 {
+        self.model().opt().timestep * self.frame_skip as f64
+    }
+
+    /// `mj_resetData`: time 0, zero velocities, controls, warm start and derived quantities,
+    /// `qpos = qpos0`.
+    pub fn reset_data(&mut self) {
+        self.data.reset();
+    }
+
+    /// Writes a state whose lengths the caller has checked, then recomputes everything
+    /// derived from it.
+    ///
+    /// Gym's `set_state` runs `mj_forward` only, which leaves `cfrc_ext` (contact forces,
+    /// in the Ant and Humanoid observations) as the previous step computed them. We also run
+    /// `mj_rnePostConstraint`, so the observation right after a state write describes that
+    /// state. Neither function feeds the next `mj_step`, so the dynamics are unchanged.
+    pub fn write_state(&mut self, qpos: &[f64], qvel: &[f64]) {
+        self.data.qpos_mut().copy_from_slice(qpos);
+        self.data.qvel_mut().copy_from_slice(qvel);
+        self.data.forward();
+        self.data.rne_post_constraint();
+    }
+
+    /// Gym's `do_simulation`: `ctrl = action` (MuJoCo clamps it to `ctrlrange` inside the
+    /// actuation stage, leaving `ctrl` itself as given), `frame_skip` calls of `mj_step`,
+    /// then `mj_rnePostConstraint` for the contact forces.
+    ///
+    /// As in Gym, the derived quantities (`xpos`, `site_xpos`, `cinert`, `cvel`,
+    /// `qfrc_actuator`, `qfrc_constraint`, ...) are those of MuJoCo's last evaluation
+    /// inside the final `mj_step`, not of the integrated `qpos`/`qvel`. The observations
+    /// and rewards read them as they are, which is what makes them match Gym's.
+    pub fn advance(&mut self, ctrl: &[f64]) {
+        self.data.ctrl_mut().copy_from_slice(ctrl);
+        for _ in 0..self.frame_skip {
+            self.data.step();
+        }
+        self.data.rne_post_constraint();
+    }
+}
+
+/// Uniform noise on `[-half_width, half_width)`, as numpy's `uniform(-s, s)` draws it.
+pub(crate) fn uniform(rng: &mut EnvRng, half_width: f64) -> f64 {
+    let u: f64 = rng.random();
+    -half_width + (2.0 * half_width) * u
+}
+
+/// Standard normal noise.
+pub(crate) fn standard_normal(rng: &mut EnvRng) -> f64 {
+    rng.sample(StandardNormal)
+}
+
+/// `qpos0 + U(-s, s)` for every coordinate, quaternion entries included (Gym adds the
+/// noise to the raw coordinates and leaves normalisation to MuJoCo).
+pub(crate) fn uniform_around(base: &[f64], half_width: f64, rng: &mut EnvRng) -> Vec<f64> {
+    base.iter().map(|&b| b + uniform(rng, half_width)).collect()
+}
+
+/// `0 + s * N(0, 1)` for `n` velocities.
+pub(crate) fn scaled_normal(n: usize, scale: f64, rng: &mut EnvRng) -> Vec<f64> {
+    (0..n).map(|_| scale * standard_normal(rng)).collect()
+}
+
+/// `0 + U(-s, s)` for `n` velocities.
+pub(crate) fn uniform_zero_mean(n: usize, half_width: f64, rng: &mut EnvRng) -> Vec<f64> {
+    (0..n).map(|_| uniform(rng, half_width)).collect()
+}
+
+/// `sum(a_i^2)`, the quadratic control cost before its weight.
+pub(crate) fn sum_of_squares(values: &[f64]) -> f64 {
+    values.iter().map(|v| v * v).sum()
+}
+
+/// Pushes `values` clipped to `[lo, hi]` (numpy's `clip`).
+pub(crate) fn extend_clipped(obs: &mut Vec<f64>, values: &[f64], lo: f64, hi: f64) {
+    obs.extend(values.iter().map(|v| v.clamp(lo, hi)));
+}
