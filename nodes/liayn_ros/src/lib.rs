@@ -1,1 +1,27 @@
-//! ROS 2 plumbing for liayn.
+//! ROS 2 plumbing for liayn, shared by every node, and the simulator node itself.
+//!
+//! | module | what |
+//! |---|---|
+//! | [`ros_args`] | `--ros-args` as rcl parses them: remaps, `-p`, `--params-file`, `--log-level` |
+//! | [`params`] | parameter declarations, ROS 2 parameter files, typed values |
+//! | [`names`] | node and topic names: expansion and remapping |
+//! | [`context`] | the DDS participant: `ROS_DOMAIN_ID`, loopback only by default |
+//! | [`qos`] | QoS profiles by what a topic carries |
+//! | [`node`] | a node: remapped topics, parameters declared to ROS, `/rosout` |
+//! | [`shutdown`] | SIGINT / SIGTERM |
+//! | [`logging`] | tracing output with `--log-level` |
+//! | [`launch`] | the start-up every node binary shares |
+//! | [`sim_node`] | the MuJoCo simulator node |
+//! | [`random_agent`] | a node answering each step with a uniform random action |
+
+pub mod context;
+pub mod error;
+pub mod logging;
+pub mod names;
+pub mod node;
+pub mod params;
+pub mod qos;
+pub mod ros_args;
+pub mod shutdown;
+
+pub use error::{Error, Result};

@@ -1,0 +1,174 @@
+//! A ROS 2 node as liayn's nodes use it: its name after remapping, its parameters
+//! declared to ROS (read-only while it runs), topics resolved and remapped like rcl does,
+//! log records mirrored to `/rosout`.
+
+use std::collections::BTreeMap;
+
+use liayn_msgs::RosMessage;
+use ros2_client::{
+    Context, MessageTypeName, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
+};
+use ros2_client::log::LogLevel;
+use ros2_client::rosout::RosoutRaw;
+
+use crate::error::{Error, Result};
+use crate::names::{resolve_topic_name, to_ros2_name};
+use crate::params::Params;
+use crate::ros_args::{RemapRule, RosArgs};
+
+/// A node with its resolved name and the remap rules that apply to its topics.
+pub struct RosNode {
+    node: ros2_client::Node,
+    name: NodeName,
+    original_name: String,
+    remaps: Vec<RemapRule>,
+    rosout: bool,
+}
+
+impl RosNode {
+    /// Creates node `name` (its original base name `original_name` is what `node:`
+    /// prefixes of rules refer to) and declares `params` to ROS.
+    pub fn new(
+        context: &Context,
+        name: NodeName,
+        original_name: &str,
+        ros: &RosArgs,
+        params: &Params,
+    ) -> Result<RosNode> {
+        let fixed: BTreeMap<String, ros2_client::ParameterValue> = params
+            .iter()
+            .map(|(k, v)| (k.to_owned(), v.to_ros2()))
+            .collect();
+        let mut options = NodeOptions::new().enable_rosout(ros.rosout_logs);
+        for (k, v) in &fixed {
+            options = options.declare_parameter(k, v.clone());
+        }
+        let options = options.parameter_validator(Box::new(move |name, value| {
+            if fixed.get(name) == Some(value) {
+                Ok(())
+            } else {
+                Err(format!(
+                    "parameter `{name}` is read-only while the node runs; restart it with \
+                     --ros-args -p {name}:=VALUE"
+                ))
+            }
+        }));
+        let fqn = name.fully_qualified_name();
+        let node = context
+            .new_node(name.clone(), options)
+            .map_err(|e| Error::Node {
+                node: fqn,
+                reason: format!("{e:?}"),
+            })?;
+        Ok(RosNode {
+            node,
+            name,
+            original_name: original_name.to_owned(),
+            remaps: ros.remaps.clone(),
+            rosout: ros.rosout_logs,
+        })
+    }
+
+    pub fn name(&self) -> &NodeName {
+        &self.name
+    }
+
+    pub fn fully_qualified_name(&self) -> String {
+        self.name.fully_qualified_name()
+    }
+
+    /// The fully qualified name topic `topic` has for this node, after remapping.
+    pub fn resolve(&self, topic: &str) -> Result<String> {
+        Ok(resolve_topic_name(
+            topic,
+            &self.name,
+            &self.original_name,
+            &self.remaps,
+        )?)
+    }
+
+    fn topic<M: RosMessage>(&self, topic: &str, qos: &QosProfile) -> Result<(rustdds::Topic, String)> {
+        let fqn = self.resolve(topic)?;
+        let name = to_ros2_name(&fqn)?;
+        let topic = self
+            .node
+            .create_topic(&name, MessageTypeName::new(M::PACKAGE, M::NAME), qos)
+            .map_err(|source| Error::Create {
+                what: format!("topic {fqn}"),
+                source,
+            })?;
+        Ok((topic, fqn))
+    }
+
+    /// A publisher of `M` on `topic` (resolved and remapped); also returns the final name.
+    pub fn publisher<M: RosMessage>(
+        &mut self,
+        topic: &str,
+        qos: QosProfile,
+    ) -> Result<(Publisher<M>, String)> {
+        let (dds_topic, fqn) = self.topic::<M>(topic, &qos)?;
+        let publisher = self
+            .node
+            .create_publisher(&dds_topic, Some(qos))
+            .map_err(|source| Error::Create {
+                what: format!("publisher on {fqn}"),
+                source,
+            })?;
+        Ok((publisher, fqn))
+    }
+
+    /// A subscription to `M` on `topic` (resolved and remapped); also returns the final
+    /// name.
+    pub fn subscription<M: RosMessage>(
+        &mut self,
+        topic: &str,
+        qos: QosProfile,
+    ) -> Result<(Subscription<M>, String)> {
+        let (dds_topic, fqn) = self.topic::<M>(topic, &qos)?;
+        let subscription = self
+            .node
+            .create_subscription(&dds_topic, Some(qos))
+            .map_err(|source| Error::Create {
+                what: format!("subscription to {fqn}"),
+                source,
+            })?;
+        Ok((subscription, fqn))
+    }
+
+    /// The background task (discovery, parameter services) to run on the executor.
+    pub fn spinner(&mut self) -> Result<ros2_client::Spinner> {
+        self.node.spinner().map_err(|source| Error::Create {
+            what: "the node's spinner".to_owned(),
+            source,
+        })
+    }
+
+    /// The ros2-client node, for what this wrapper does not cover.
+    pub fn inner(&self) -> &ros2_client::Node {
+        &self.node
+    }
+
+    /// Logs `msg` to stderr and, unless `--disable-rosout-logs`, to `/rosout`.
+    pub fn log(&self, level: LogLevel, msg: &str) {
+        if self.rosout {
+            // rosout_raw also emits the tracing record.
+            self.node.rosout_raw(
+                ros2_client::builtin_interfaces::Time::now(),
+                level,
+                self.name.base_name(),
+                msg,
+                file!(),
+                "",
+                line!(),
+            );
+            return;
+        }
+        match level {
+            LogLevel::Fatal | LogLevel::Error => tracing::error!("{msg}"),
+            LogLevel::Warn => tracing::warn!("{msg}"),
+            LogLevel::Info => tracing::info!("{msg}"),
+            LogLevel::Debug => tracing::debug!("{msg}"),
+        }
+    }
+}
+
