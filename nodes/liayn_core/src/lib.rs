@@ -10,17 +10,31 @@
 //! | [`discriminator`] | the discriminator's loss: BCE, label smoothing, entropy, PU |
 //! | [`reward`] | the surrogate reward from D: minimax, non-saturating, sum |
 //! | [`optim`] | in-place Adam, gradient clipping, Polyak averaging |
+//! | [`critic`] | n-step TD3 target (clipped double Q, target smoothing), Huber critic loss |
+//! | [`actor`] | deterministic policy gradient, clipping, composite gradient |
+//! | [`agent`] | the TD3 learner: critic step, delayed actor step, Polyak targets |
+//! | [`replay`] | FIFO replay, n-step lookahead, rewards recomputed at sampling time |
+//! | [`absorbing`] | absorbing-state wrapping of transitions and trajectories |
+//! | [`noise`] | adaptive parameter noise, Ornstein-Uhlenbeck, Gaussian |
+//! | [`normalizer`] | running mean/std, mergeable, clipped standardisation |
 //!
 //! Numerics: every network works in f32 (training) or f64 (the finite-difference tests).
 //! The fused kernels run gemm single-threaded by default ([`ops::set_num_threads`]); candle's
 //! own matmul (used by the discriminator) follows `RAYON_NUM_THREADS`.
 
+pub mod absorbing;
+pub mod actor;
+pub mod agent;
+pub mod critic;
 pub mod discriminator;
 pub mod error;
 pub mod nets;
+pub mod noise;
+pub mod normalizer;
 pub mod ops;
 pub mod optim;
 pub mod penalty;
+pub mod replay;
 pub mod reward;
 #[cfg(test)]
 pub(crate) mod testutil;

@@ -1,0 +1,246 @@
+//! The TD3 critic step with an n-step target (SPEC "Losses"):
+//!
+//! ```text
+//! a'  = clip(mu'(s_{t+n}) + clip(N(0, sigma^2), -c, c), low, high)      target smoothing (TS)
+//! y   = sum_{k<L} gamma^k r_{t+k} + d * min_i Q'_i(s_{t+n}, a')           clipped double Q (CD)
+//! l_w = sum_i E[ huber(Q_i(s_t, a_t) - y) ]
+//! ```
+//!
+//! `L <= n` is the length of the lookahead window and `d = gamma^L`, or 0 where the window
+//! ends on a failure termination that is not wrapped in absorbing states (the replay computes
+//! both, see [`crate::replay`]). Without TS, `a' = mu'(s_{t+n})`; without CD, `Q'_1` alone.
+//! `huber` is PyTorch's `smooth_l1_loss` with `beta = delta`:
+//! `0.5 d^2` for `|d| <= delta`, `delta (|d| - delta / 2)` beyond.
+//!
+//! The TD3 code knows nothing of imitation: the rewards are in the batch.
+
+use candle_core::{DType, Tensor};
+use rand::Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+use crate::error::config_err;
+use crate::nets::{Actor, TwinCritic};
+use crate::Result;
+
+/// The critic's options; `Default` is the paper's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CriticConfig {
+    /// Adam learning rate, 2.5e-4.
+    pub lr: f64,
+    /// Clipped double Q: the minimum of the twin targets (TD3). Off: `Q'_1` only.
+    pub clipped_double_q: bool,
+    /// Target policy smoothing (TD3).
+    pub target_smoothing: bool,
+    /// Target smoothing noise std `sigma`, 0.2 (in action units).
+    pub target_noise: f64,
+    /// Target smoothing noise clip `c`, 0.5.
+    pub target_noise_clip: f64,
+    /// Huber threshold `delta`, 1.
+    pub huber_delta: f64,
+    /// Optional gradient clipping of the critic by global norm (the paper: none).
+    pub clip_norm: Option<f64>,
+}
+
+impl Default for CriticConfig {
+    fn default() -> Self {
+        CriticConfig {
+            lr: 2.5e-4,
+            clipped_double_q: true,
+            target_smoothing: true,
+            target_noise: 0.2,
+            target_noise_clip: 0.5,
+            huber_delta: 1.0,
+            clip_norm: None,
+        }
+    }
+}
+
+impl CriticConfig {
+    pub fn validate(&self) -> Result<()> {
+        if !(self.lr > 0.0) {
+            return Err(config_err("critic.lr", "lr > 0"));
+        }
+        if !(self.target_noise >= 0.0 && self.target_noise_clip >= 0.0) {
+            return Err(config_err("critic.target_noise", "noise and clip >= 0"));
+        }
+        if !(self.huber_delta > 0.0) {
+            return Err(config_err("critic.huber_delta", "delta > 0"));
+        }
+        Ok(())
+    }
+}
+
+/// One batch of n-step transitions, already in the networks' input space (normalised
+/// states). Rewards were computed at sampling time.
+#[derive(Clone, Debug)]
+pub struct NStepBatch {
+    /// `s_t`, `[B, n]`.
+    pub obs: Tensor,
+    /// `a_t`, `[B, m]`.
+    pub action: Tensor,
+    /// `sum_{k<L} gamma^k r_{t+k}`, `[B]`.
+    pub returns: Tensor,
+    /// `s_{t+L}`, `[B, n]`.
+    pub bootstrap_obs: Tensor,
+    /// `gamma^L`, or 0 after a non-absorbing termination, `[B]`.
+    pub discount: Tensor,
+}
+
+/// `y` of the module docs, `[B]`, without a graph.
+pub fn td_target<R: Rng + ?Sized>(
+    batch: &NStepBatch,
+    actor_target: &Actor,
+    critic_target: &TwinCritic,
+    cfg: &CriticConfig,
+    rng: &mut R,
+) -> Result<Tensor> {
+    let s_n = batch.bootstrap_obs.detach();
+    let mut a_n = actor_target.forward(&s_n)?.detach();
+    if cfg.target_smoothing {
+        let c = cfg.target_noise_clip;
+        let noise: Vec<f64> = (0..a_n.elem_count())
+            .map(|_| (cfg.target_noise * rng.sample::<f64, _>(StandardNormal)).clamp(-c, c))
+            .collect();
+        let noise = Tensor::from_vec(noise, a_n.shape(), a_n.device())?.to_dtype(a_n.dtype())?;
+        let b = actor_target.bounds();
+        let m = b.dim();
+        let low = Tensor::from_slice(&b.low, (1, m), a_n.device())?.to_dtype(a_n.dtype())?;
+        let high = Tensor::from_slice(&b.high, (1, m), a_n.device())?.to_dtype(a_n.dtype())?;
+        a_n = (a_n + noise)?.broadcast_maximum(&low)?.broadcast_minimum(&high)?;
+    }
+    let q_n = critic_target.forward(&s_n, &a_n)?.detach(); // [2, B]
+    let q_n = if cfg.clipped_double_q {
+        q_n.min(0)?
+    } else {
+        q_n.get(0)?
+    };
+    Ok((&batch.returns + batch.discount.mul(&q_n)?)?.detach())
+}
+
+/// Element-wise Huber loss of `d` (PyTorch's `smooth_l1_loss`, `beta = delta`).
+pub fn huber(d: &Tensor, delta: f64) -> Result<Tensor> {
+    let ad = d.abs()?;
+    let quad = ad.clamp(0.0, delta)?;
+    let lin = (&ad - &quad)?;
+    Ok(((quad.sqr()? * 0.5)? + (lin * delta)?)?)
+}
+
+/// Scalars from one critic loss.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CriticMetrics {
+    pub loss: f64,
+    pub q1_mean: f64,
+    pub target_mean: f64,
+    /// Gradient norm before any clipping.
+    pub grad_norm: f64,
+}
+
+/// `l_w` of the module docs (a scalar with its graph to the critics) and its metrics
+/// (`grad_norm` left at 0).
+pub fn critic_loss(
+    critic: &TwinCritic,
+    batch: &NStepBatch,
+    target: &Tensor,
+    cfg: &CriticConfig,
+) -> Result<(Tensor, CriticMetrics)> {
+    let q = critic.forward(&batch.obs, &batch.action)?; // [2, B]
+    let d = q.broadcast_sub(&target.unsqueeze(0)?)?;
+    // Sum over the members of the mean over the batch.
+    let loss = (huber(&d, cfg.huber_delta)?.mean_all()? * q.dim(0)? as f64)?;
+    let f = |t: &Tensor| -> Result<f64> { Ok(t.to_dtype(DType::F64)?.to_scalar::<f64>()?) };
+    let metrics = CriticMetrics {
+        loss: f(&loss)?,
+        q1_mean: f(&q.get(0)?.mean_all()?)?,
+        target_mean: f(&target.mean_all()?)?,
+        grad_norm: 0.0,
+    };
+    Ok((loss, metrics))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nets::ActionBounds;
+    use crate::testutil::*;
+    use candle_core::Device;
+
+    fn nets(seed: u64) -> (Actor, TwinCritic) {
+        let mut r = rng(seed);
+        let actor = Actor::new(3, ActionBounds::symmetric(2, 1.0), vec![8], DType::F64, &Device::Cpu, &mut r).unwrap();
+        let critic = TwinCritic::new(3, 2, vec![8, 8], DType::F64, &Device::Cpu, &mut r).unwrap();
+        (actor, critic)
+    }
+
+    fn batch(b: usize, seed: u64) -> NStepBatch {
+        let mut r = rng(seed);
+        NStepBatch {
+            obs: randn(&[b, 3], 1.0, &mut r),
+            action: randn(&[b, 2], 0.5, &mut r),
+            returns: randn(&[b], 1.0, &mut r),
+            bootstrap_obs: randn(&[b, 3], 1.0, &mut r),
+            discount: Tensor::new(&[0.9f64, 0.0, 0.81, 0.5][..b], &Device::Cpu).unwrap(),
+        }
+    }
+
+    #[test]
+    fn target_without_smoothing_is_returns_plus_discounted_min_q() {
+        let (actor, critic) = nets(1);
+        let bt = batch(4, 2);
+        let cfg = CriticConfig { target_smoothing: false, ..Default::default() };
+        let y = to_vec(&td_target(&bt, &actor, &critic, &cfg, &mut rng(0)).unwrap());
+        let a_n = actor.forward(&bt.bootstrap_obs).unwrap();
+        let q = to_vec(&critic.forward(&bt.bootstrap_obs, &a_n).unwrap());
+        let (ret, disc) = (to_vec(&bt.returns), to_vec(&bt.discount));
+        for i in 0..4 {
+            let want = ret[i] + disc[i] * q[i].min(q[4 + i]);
+            assert!((y[i] - want).abs() < 1e-12, "{i}: {} vs {want}", y[i]);
+        }
+        // The terminal row (discount 0) is the return alone.
+        assert!((y[1] - ret[1]).abs() < 1e-15);
+        // Without CD: Q'_1.
+        let cfg1 = CriticConfig { clipped_double_q: false, ..cfg };
+        let y1 = to_vec(&td_target(&bt, &actor, &critic, &cfg1, &mut rng(0)).unwrap());
+        assert!((y1[0] - (ret[0] + disc[0] * q[0])).abs() < 1e-12);
+    }
+
+    #[test]
+    fn target_smoothing_noise_is_clipped_and_actions_stay_in_bounds() {
+        let (actor, critic) = nets(3);
+        let bt = batch(4, 4);
+        // Huge noise, tiny clip: the smoothed target stays within the clip's reach of the
+        // unsmoothed one (Q is Lipschitz on a bounded set, so a tiny clip moves y little).
+        let cfg = CriticConfig { target_noise: 100.0, target_noise_clip: 1e-6, ..Default::default() };
+        let plain = CriticConfig { target_smoothing: false, ..Default::default() };
+        let y = to_vec(&td_target(&bt, &actor, &critic, &cfg, &mut rng(5)).unwrap());
+        let y0 = to_vec(&td_target(&bt, &actor, &critic, &plain, &mut rng(5)).unwrap());
+        assert_close(&y, &y0, 1e-4, 0.0, "clipped noise");
+        let wide = CriticConfig { target_noise: 0.2, target_noise_clip: 0.5, ..Default::default() };
+        let y2 = to_vec(&td_target(&bt, &actor, &critic, &wide, &mut rng(5)).unwrap());
+        assert!(y2.iter().zip(&y0).any(|(a, b)| (a - b).abs() > 1e-6), "smoothing inactive");
+    }
+
+    #[test]
+    fn huber_is_quadratic_then_linear() {
+        let d = Tensor::new(&[-3.0f64, -1.0, -0.5, 0.0, 0.5, 2.0], &Device::Cpu).unwrap();
+        let h = to_vec(&huber(&d, 1.0).unwrap());
+        assert_eq!(h, vec![2.5, 0.5, 0.125, 0.0, 0.125, 1.5]);
+        let h2 = to_vec(&huber(&d, 2.0).unwrap());
+        assert_eq!(h2[0], 2.0 * (3.0 - 1.0));
+        assert_eq!(h2[5], 2.0);
+    }
+
+    #[test]
+    fn critic_loss_sums_both_members() {
+        let (_, critic) = nets(6);
+        let bt = batch(4, 7);
+        let target = Tensor::new(&[0.5f64, -0.2, 1.0, 0.0], &Device::Cpu).unwrap();
+        let (loss, m) = critic_loss(&critic, &bt, &target, &CriticConfig::default()).unwrap();
+        let q = to_vec(&critic.forward(&bt.obs, &bt.action).unwrap());
+        let t = to_vec(&target);
+        let hub = |d: f64| if d.abs() <= 1.0 { 0.5 * d * d } else { d.abs() - 0.5 };
+        let want: f64 = (0..4).map(|i| hub(q[i] - t[i]) + hub(q[4 + i] - t[i])).sum::<f64>() / 4.0;
+        assert!((loss.to_scalar::<f64>().unwrap() - want).abs() < 1e-12);
+        assert!((m.q1_mean - q[..4].iter().sum::<f64>() / 4.0).abs() < 1e-12);
+    }
+}
