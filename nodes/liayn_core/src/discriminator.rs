@@ -27,6 +27,10 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::config_err;
+use crate::nets::Discriminator;
+use crate::optim::{Adam, AdamConfig};
+use crate::penalty::{gradient_penalty, penalty_points, PenaltyConfig};
+use crate::reward::{reward_from_logits, RewardForm};
 use crate::Result;
 
 /// Options of the discriminator loss; `Default` is the paper's configuration.
@@ -162,6 +166,84 @@ pub fn bernoulli_entropy(logits: &Tensor) -> Result<Tensor> {
     Ok((d.mul(&softplus(&logits.neg()?)?)? + (1.0 - &d)?.mul(&softplus(logits)?)?)?)
 }
 
+/// What one discriminator step reports.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DiscriminatorStepMetrics {
+    pub loss: DiscriminatorMetrics,
+    /// `R(k)` (0 with NoGP).
+    pub penalty: f64,
+    /// Mean `||grad_x D||` at the penalty points (0 with NoGP).
+    pub penalty_grad_norm: f64,
+}
+
+/// The discriminator, its Adam (learning rate 5e-4) and its loss options: the reward learner.
+pub struct DiscriminatorLearner {
+    pub d: Discriminator,
+    pub loss_cfg: DiscriminatorLossConfig,
+    pub penalty_cfg: PenaltyConfig,
+    /// Columns of D's input that are the state (the rest is the action).
+    pub state_dim: usize,
+    opt: Adam,
+}
+
+impl DiscriminatorLearner {
+    pub fn new(
+        d: Discriminator,
+        lr: f64,
+        loss_cfg: DiscriminatorLossConfig,
+        penalty_cfg: PenaltyConfig,
+        state_dim: usize,
+    ) -> Result<Self> {
+        loss_cfg.validate()?;
+        penalty_cfg.validate()?;
+        if state_dim > d.config().input {
+            return Err(config_err("discriminator.state_dim", "larger than the input"));
+        }
+        Ok(DiscriminatorLearner {
+            opt: Adam::new(d.params(), AdamConfig::with_lr(lr))?,
+            d,
+            loss_cfg,
+            penalty_cfg,
+            state_dim,
+        })
+    }
+
+    /// One step on an expert batch and an agent (replay) batch, both `[B, d]` raw `(s, a)`:
+    /// one power iteration, `l_phi` with the penalty, one Adam step.
+    pub fn update<R: Rng + ?Sized>(
+        &mut self,
+        expert: &Tensor,
+        agent: &Tensor,
+        rng: &mut R,
+    ) -> Result<DiscriminatorStepMetrics> {
+        let w = self.d.weights(true)?;
+        let be = expert.dim(0)?;
+        // One forward for both batches.
+        let logits = w.logits(&Tensor::cat(&[expert, agent], 0)?)?;
+        let (fe, fa) = (logits.narrow(0, 0, be)?, logits.narrow(0, be, agent.dim(0)?)?);
+        let (mut loss, metrics) = discriminator_loss(&fe, &fa, &self.loss_cfg, rng)?;
+        let mut out = DiscriminatorStepMetrics {
+            loss: metrics,
+            ..Default::default()
+        };
+        if let Some(points) = penalty_points(&self.penalty_cfg, agent, expert, self.state_dim, rng)? {
+            let p = gradient_penalty(&w, &points, &self.penalty_cfg)?;
+            out.penalty = p.value;
+            out.penalty_grad_norm = p.grad_norm_mean;
+            loss = (loss + p.loss)?;
+        }
+        self.opt.step(&loss.backward()?)?;
+        Ok(out)
+    }
+
+    /// Rewards of raw `(s, a)` rows, `[B]`, with the current `D` (stored `u`, no iteration),
+    /// without a graph.
+    pub fn reward(&mut self, x: &Tensor, form: RewardForm) -> Result<Tensor> {
+        let w = self.d.weights(false)?;
+        Ok(reward_from_logits(&w.logits(&x.detach())?, form)?.detach())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -287,5 +369,25 @@ mod tests {
         let ra = to_vec(&reward_from_logits(&fa, RewardForm::Minimax).unwrap());
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
         assert!(mean(&re) > mean(&ra) + 0.1, "reward expert {} agent {}", mean(&re), mean(&ra));
+    }
+
+    #[test]
+    fn learner_step_with_penalty_separates_expert_from_agent() {
+        let mut r = rng(9);
+        let d = Discriminator::new(DiscriminatorConfig::paper(4), DType::F64, &Device::Cpu, &mut r).unwrap();
+        let mut l = DiscriminatorLearner::new(d, 5e-3, Default::default(), Default::default(), 3).unwrap();
+        let expert = (randn(&[64, 4], 0.3, &mut r) + 1.0).unwrap();
+        let agent = (randn(&[64, 4], 0.3, &mut r) - 1.0).unwrap();
+        let first = l.update(&expert, &agent, &mut r).unwrap();
+        assert!(first.penalty > 0.0 && first.penalty_grad_norm > 0.0);
+        for _ in 0..150 {
+            l.update(&expert, &agent, &mut r).unwrap();
+        }
+        let last = l.update(&expert, &agent, &mut r).unwrap();
+        assert!(last.loss.loss < first.loss.loss);
+        assert!(last.loss.expert_accuracy > 0.95 && last.loss.agent_accuracy > 0.95, "{last:?}");
+        let re = to_vec(&l.reward(&expert, RewardForm::Minimax).unwrap());
+        let ra = to_vec(&l.reward(&agent, RewardForm::Minimax).unwrap());
+        assert!(re.iter().sum::<f64>() > ra.iter().sum::<f64>());
     }
 }

@@ -94,49 +94,6 @@ impl Activation {
             }
         })
     }
-
-    #[inline]
-    fn f<T: Real>(self, z: T) -> T {
-        match self {
-            Activation::Identity => z,
-            Activation::Relu => {
-                if z > T::zero() {
-                    z
-                } else {
-                    T::zero()
-                }
-            }
-            Activation::LeakyRelu(s) => {
-                if z > T::zero() {
-                    z
-                } else {
-                    z * T::from_f64(s)
-                }
-            }
-        }
-    }
-
-    /// Derivative read from the output `y` (the sign of `y` is the sign of `z`).
-    #[inline]
-    fn df_from_y<T: Real>(self, y: T) -> T {
-        match self {
-            Activation::Identity => T::one(),
-            Activation::Relu => {
-                if y > T::zero() {
-                    T::one()
-                } else {
-                    T::zero()
-                }
-            }
-            Activation::LeakyRelu(s) => {
-                if y > T::zero() {
-                    T::one()
-                } else {
-                    T::from_f64(s)
-                }
-            }
-        }
-    }
 }
 
 /// The float types the kernels run on.
@@ -153,6 +110,113 @@ impl Real for f64 {
     #[inline]
     fn sqrt(self) -> Self {
         f64::sqrt(self)
+    }
+}
+
+/// Independent accumulators of the reductions below, so that they vectorise.
+const LANES: usize = 16;
+
+/// `sum_i v_i`.
+#[inline]
+fn lane_sum<T: Real>(v: &[T]) -> T {
+    let mut acc = [T::zero(); LANES];
+    let chunks = v.chunks_exact(LANES);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for i in 0..LANES {
+            acc[i] += c[i];
+        }
+    }
+    let mut s = T::zero();
+    for &r in rest {
+        s += r;
+    }
+    for a in acc {
+        s += a;
+    }
+    s
+}
+
+/// `sum_i (v_i - mean)^2`.
+#[inline]
+fn lane_sum_sq_dev<T: Real>(v: &[T], mean: T) -> T {
+    let mut acc = [T::zero(); LANES];
+    let chunks = v.chunks_exact(LANES);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for i in 0..LANES {
+            let d = c[i] - mean;
+            acc[i] += d * d;
+        }
+    }
+    let mut s = T::zero();
+    for &r in rest {
+        s += (r - mean) * (r - mean);
+    }
+    for a in acc {
+        s += a;
+    }
+    s
+}
+
+/// `sum_i a_i b_i`.
+#[inline]
+fn lane_dot<T: Real>(a: &[T], b: &[T]) -> T {
+    let mut acc = [T::zero(); LANES];
+    let (ca, cb) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for i in 0..LANES {
+            acc[i] += x[i] * y[i];
+        }
+    }
+    let mut s = T::zero();
+    for (&x, &y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    for v in acc {
+        s += v;
+    }
+    s
+}
+
+impl Activation {
+    /// `v <- act(v)`, one branch-free loop per activation.
+    #[inline]
+    fn apply_slice<T: Real>(self, v: &mut [T]) {
+        match self {
+            Activation::Identity => {}
+            Activation::Relu => {
+                for x in v {
+                    *x = if *x > T::zero() { *x } else { T::zero() };
+                }
+            }
+            Activation::LeakyRelu(s) => {
+                let s = T::from_f64(s);
+                for x in v {
+                    *x = if *x > T::zero() { *x } else { *x * s };
+                }
+            }
+        }
+    }
+
+    /// `dz <- dy * act'(z)`, the derivative read from the output `y` (same sign as `z`).
+    #[inline]
+    fn grad_slice<T: Real>(self, y: &[T], dy: &[T], dz: &mut [T]) {
+        match self {
+            Activation::Identity => dz.copy_from_slice(dy),
+            Activation::Relu => {
+                for ((d, &yv), &g) in dz.iter_mut().zip(y).zip(dy) {
+                    *d = if yv > T::zero() { g } else { T::zero() };
+                }
+            }
+            Activation::LeakyRelu(s) => {
+                let s = T::from_f64(s);
+                for ((d, &yv), &g) in dz.iter_mut().zip(y).zip(dy) {
+                    *d = if yv > T::zero() { g } else { g * s };
+                }
+            }
+        }
     }
 }
 
@@ -368,33 +432,21 @@ impl DenseOp {
                         .zip(xhat_e.chunks_exact_mut(out))
                         .zip(rstd_e.iter_mut())
                     {
-                        let mut mean = T::zero();
-                        for &v in row.iter() {
-                            mean += v;
-                        }
-                        mean *= inv_out;
-                        let mut var = T::zero();
-                        for &v in row.iter() {
-                            let c = v - mean;
-                            var += c * c;
-                        }
-                        var *= inv_out;
+                        let mean = lane_sum(row) * inv_out;
+                        let var = lane_sum_sq_dev(row, mean) * inv_out;
                         let r = T::one() / (var + eps).sqrt();
                         *rs = r;
-                        for j in 0..out {
-                            let xn = (row[j] - mean) * r;
-                            xh[j] = xn;
-                            row[j] = self.act.f(gamma[j] * xn + beta[j]);
+                        for ((v, xn), (&g, &b)) in
+                            row.iter_mut().zip(xh.iter_mut()).zip(gamma.iter().zip(beta))
+                        {
+                            let n = (*v - mean) * r;
+                            *xn = n;
+                            *v = g * n + b;
                         }
+                        self.act.apply_slice(row);
                     }
                 }
-                None => {
-                    if self.act != Activation::Identity {
-                        for v in ye.iter_mut() {
-                            *v = self.act.f(*v);
-                        }
-                    }
-                }
+                None => self.act.apply_slice(ye),
             }
         }
         if let Some((xhat, rstd)) = ln {
@@ -451,33 +503,30 @@ impl DenseOp {
                     for b in 0..batch {
                         let r = b * out..(b + 1) * out;
                         let (yr, dyr, xr) = (&ye[r.clone()], &dye[r.clone()], &xhat_e[r.clone()]);
-                        let mut mean_g = T::zero();
-                        let mut mean_gx = T::zero();
-                        for j in 0..out {
-                            let dz = dyr[j] * self.act.df_from_y(yr[j]);
-                            if let Some(dpe) = dpe.as_deref_mut() {
-                                dpe[out + j] += dz * xr[j]; // dgamma
-                                dpe[2 * out + j] += dz; // dbeta
+                        // g = dz = dy * act'(y)
+                        self.act.grad_slice(yr, dyr, &mut g);
+                        if let Some(dpe) = dpe.as_deref_mut() {
+                            let (dgamma, dbeta) = dpe[out..3 * out].split_at_mut(out);
+                            for (((dga, dbe), &dz), &xn) in
+                                dgamma.iter_mut().zip(dbeta.iter_mut()).zip(g.iter()).zip(xr)
+                            {
+                                *dga += dz * xn;
+                                *dbe += dz;
                             }
-                            let gj = dz * gamma[j];
-                            g[j] = gj;
-                            mean_g += gj;
-                            mean_gx += gj * xr[j];
                         }
-                        mean_g *= inv_out;
-                        mean_gx *= inv_out;
+                        // g = dz * gamma = d xhat
+                        for (gj, &ga) in g.iter_mut().zip(gamma) {
+                            *gj *= ga;
+                        }
+                        let mean_g = lane_sum(&g) * inv_out;
+                        let mean_gx = lane_dot(&g, xr) * inv_out;
                         let rs = rstd_e[b];
-                        let dhr = &mut dhe[r];
-                        for j in 0..out {
-                            dhr[j] = rs * (g[j] - mean_g - xr[j] * mean_gx);
+                        for ((dh, &gj), &xn) in dhe[r].iter_mut().zip(g.iter()).zip(xr) {
+                            *dh = rs * (gj - mean_g - xn * mean_gx);
                         }
                     }
                 }
-                None => {
-                    for ((dh, &dy), &y) in dhe.iter_mut().zip(dye).zip(ye) {
-                        *dh = dy * self.act.df_from_y(y);
-                    }
-                }
+                None => self.act.grad_slice(ye, dye, dhe),
             }
             if let Some(dpe) = dpe {
                 let dbias = &mut dpe[..out];
