@@ -197,13 +197,18 @@ mod tests {
     #[test]
     fn string_msg_bytes() {
         // std_msgs/msg/String "hi": header, length 3, 'h' 'i' NUL
-        assert_eq!(CdrWriter::new().string("hi").finish(), [0, 1, 0, 0, 3, 0, 0, 0, b'h', b'i', 0]);
+        assert_eq!(
+            CdrWriter::new().string("hi").finish(),
+            [0, 1, 0, 0, 3, 0, 0, 0, b'h', b'i', 0]
+        );
     }
 
     #[test]
     fn alignment_is_from_after_the_header_and_round_trips() {
         let mut w = CdrWriter::new();
-        w.header(1_700_000_000_123_456_789, "base").strings(&["a", "bc"]).f64s(&[1.5, -2.0]);
+        w.header(1_700_000_000_123_456_789, "base")
+            .strings(&["a", "bc"])
+            .f64s(&[1.5, -2.0]);
         let b = w.finish();
         let mut r = CdrReader::new(&b).unwrap();
         assert_eq!(r.time().unwrap(), 1_700_000_000_123_456_789);
@@ -217,8 +222,14 @@ mod tests {
 
     #[test]
     fn bad_payloads() {
-        assert!(matches!(CdrReader::new(&[0, 1]), Err(CdrError::Short { .. })));
-        assert!(matches!(CdrReader::new(&[0, 0, 0, 0]), Err(CdrError::Header { .. })));
+        assert!(matches!(
+            CdrReader::new(&[0, 1]),
+            Err(CdrError::Short { .. })
+        ));
+        assert!(matches!(
+            CdrReader::new(&[0, 0, 0, 0]),
+            Err(CdrError::Header { .. })
+        ));
         let mut r = CdrReader::new(&[0, 1, 0, 0, 9, 0, 0, 0, b'x']).unwrap();
         assert!(matches!(r.string(), Err(CdrError::Short { .. })));
     }

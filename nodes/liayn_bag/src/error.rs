@@ -46,9 +46,7 @@ pub enum Error {
     },
 
     /// A channel carries messages in an encoding other than CDR.
-    #[error(
-        "{path}: topic {topic} has message encoding {encoding:?}; only cdr is supported"
-    )]
+    #[error("{path}: topic {topic} has message encoding {encoding:?}; only cdr is supported")]
     UnsupportedMessageEncoding {
         path: PathBuf,
         topic: String,
@@ -89,7 +87,9 @@ pub enum Error {
     BadMetadata { path: PathBuf, detail: String },
 
     /// `metadata.yaml` is of a version this crate does not know.
-    #[error("{path}: rosbag2 metadata version {version} is not supported (this reader knows 1 to 9)")]
+    #[error(
+        "{path}: rosbag2 metadata version {version} is not supported (this reader knows 1 to 9)"
+    )]
     UnsupportedMetadataVersion { path: PathBuf, version: i64 },
 
     /// The bag's storage or compression is one this crate does not read.
@@ -158,7 +158,11 @@ pub enum Error {
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 impl Error {
-    pub(crate) fn io(path: impl Into<PathBuf>, action: &'static str, source: std::io::Error) -> Self {
+    pub(crate) fn io(
+        path: impl Into<PathBuf>,
+        action: &'static str,
+        source: std::io::Error,
+    ) -> Self {
         Error::Io {
             path: path.into(),
             action,

@@ -28,7 +28,10 @@ impl BagInfo {
             path: reader.path().to_path_buf(),
             files: reader.files(),
             storage_identifier: "mcap".into(),
-            ros_distro: reader.metadata().map(|m| m.ros_distro.clone()).unwrap_or_default(),
+            ros_distro: reader
+                .metadata()
+                .map(|m| m.ros_distro.clone())
+                .unwrap_or_default(),
             message_count: reader.message_count(),
             time_range: reader.time_range(),
             topics: reader.topics().iter().map(|t| (**t).clone()).collect(),

@@ -55,6 +55,8 @@ pub use error::{Error, Result};
 pub use info::BagInfo;
 pub use metadata::BagMetadata;
 pub use qos::QosProfile;
-pub use reader::{BagMessage, BagReader, FileSummary, Messages, ReadMode, Schema, Topic, Truncation};
+pub use reader::{
+    BagMessage, BagReader, FileSummary, Messages, ReadMode, Schema, Topic, Truncation,
+};
 pub use schema::ros2msg_schema;
 pub use writer::{BagWriter, ChunkCompression, TopicId, TopicSpec, WriterOptions};

@@ -133,7 +133,9 @@ impl BagMetadata {
         let version = inner
             .get("version")
             .and_then(Value::as_i64)
-            .ok_or_else(|| bad("rosbag2_bagfile_information.version is missing or not an integer".into()))?;
+            .ok_or_else(|| {
+                bad("rosbag2_bagfile_information.version is missing or not an integer".into())
+            })?;
         if !(1..=METADATA_VERSION).contains(&version) {
             return Err(Error::UnsupportedMetadataVersion {
                 path: path.to_path_buf(),
@@ -168,7 +170,9 @@ mod tests {
         BagMetadata {
             version: METADATA_VERSION,
             storage_identifier: "mcap".into(),
-            duration: Nanoseconds { nanoseconds: 1_500_000_000 },
+            duration: Nanoseconds {
+                nanoseconds: 1_500_000_000,
+            },
             starting_time: TimeSinceEpoch {
                 nanoseconds_since_epoch: 1_717_000_000_000_000_000,
             },
@@ -191,7 +195,9 @@ mod tests {
                 starting_time: TimeSinceEpoch {
                     nanoseconds_since_epoch: 1_717_000_000_000_000_000,
                 },
-                duration: Nanoseconds { nanoseconds: 1_500_000_000 },
+                duration: Nanoseconds {
+                    nanoseconds: 1_500_000_000,
+                },
                 message_count: 3,
             }],
             custom_data: BTreeMap::new(),
@@ -203,10 +209,18 @@ mod tests {
     fn round_trip_and_layout() {
         let m = sample();
         let text = m.to_yaml();
-        assert!(text.starts_with("rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: mcap\n"));
+        assert!(text.starts_with(
+            "rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: mcap\n"
+        ));
         // version 9: the QoS is a YAML sequence, not a string
-        assert!(text.contains("      offered_qos_profiles:\n      - history: keep_last\n"), "{text}");
-        assert_eq!(BagMetadata::from_yaml(&text, Path::new("m.yaml")).unwrap(), m);
+        assert!(
+            text.contains("      offered_qos_profiles:\n      - history: keep_last\n"),
+            "{text}"
+        );
+        assert_eq!(
+            BagMetadata::from_yaml(&text, Path::new("m.yaml")).unwrap(),
+            m
+        );
     }
 
     #[test]
@@ -222,7 +236,13 @@ mod tests {
             message_count: 1\n  compression_format: \"\"\n  compression_mode: \"\"\n  \
             relative_file_paths:\n    - a_0.mcap\n  files: []\n  custom_data: ~\n  ros_distro: iron\n";
         let m = BagMetadata::from_yaml(text, Path::new("m.yaml")).unwrap();
-        assert_eq!(m.topics_with_message_count[0].topic_metadata.offered_qos_profiles[0].depth, 7);
+        assert_eq!(
+            m.topics_with_message_count[0]
+                .topic_metadata
+                .offered_qos_profiles[0]
+                .depth,
+            7
+        );
         assert!(m.custom_data.is_empty());
     }
 
@@ -230,7 +250,10 @@ mod tests {
     fn errors_name_the_problem() {
         let p = Path::new("bag/metadata.yaml");
         let e = BagMetadata::from_yaml("foo: 1", p).unwrap_err().to_string();
-        assert!(e.contains("bag/metadata.yaml") && e.contains("rosbag2_bagfile_information"), "{e}");
+        assert!(
+            e.contains("bag/metadata.yaml") && e.contains("rosbag2_bagfile_information"),
+            "{e}"
+        );
         let e = BagMetadata::from_yaml("rosbag2_bagfile_information:\n  version: 12\n", p)
             .unwrap_err()
             .to_string();

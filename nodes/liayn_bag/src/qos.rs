@@ -187,7 +187,10 @@ pub fn parse_qos_profiles(value: &Value) -> Result<Vec<QosProfile>, String> {
         Value::Null => Ok(Vec::new()),
         Value::String(text) => parse_qos_profiles_text(text),
         Value::Sequence(items) => items.iter().map(parse_one).collect(),
-        other => Err(format!("expected a sequence or a string, found {}", kind(other))),
+        other => Err(format!(
+            "expected a sequence or a string, found {}",
+            kind(other)
+        )),
     }
 }
 
@@ -196,8 +199,7 @@ pub fn parse_qos_profiles_text(text: &str) -> Result<Vec<QosProfile>, String> {
     if text.trim().is_empty() {
         return Ok(Vec::new());
     }
-    let value: Value =
-        serde_yaml_ng::from_str(text).map_err(|e| format!("not YAML: {e}"))?;
+    let value: Value = serde_yaml_ng::from_str(text).map_err(|e| format!("not YAML: {e}"))?;
     match value {
         Value::String(_) => Err("a string inside the string, expected a sequence".into()),
         other => parse_qos_profiles(&other),
@@ -288,6 +290,8 @@ mod tests {
         assert_eq!(qos_profiles_to_yaml(&[]), "");
         let err = parse_qos_profiles_text("- history: sometimes").unwrap_err();
         assert!(err.contains("history"), "{err}");
-        assert!(parse_qos_profiles_text("[unclosed").unwrap_err().contains("not YAML"));
+        assert!(parse_qos_profiles_text("[unclosed")
+            .unwrap_err()
+            .contains("not YAML"));
     }
 }

@@ -33,7 +33,10 @@ use std::sync::Arc;
 use crate::error::{Error, Result};
 use crate::metadata::{BagMetadata, METADATA_FILE};
 use crate::qos::{parse_qos_profiles_text, QosProfile};
-use crate::records::{self, op, ChannelRecord, ChunkHeader, SchemaRecord, CHUNK_FIXED, FOOTER_RECORD, MAGIC, RECORD_PREFIX};
+use crate::records::{
+    self, op, ChannelRecord, ChunkHeader, SchemaRecord, CHUNK_FIXED, FOOTER_RECORD, MAGIC,
+    RECORD_PREFIX,
+};
 
 /// How much the reader tolerates; see the [module docs](self).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -218,7 +221,10 @@ impl TopicTable {
         let text = String::from_utf8(schema.data.clone()).map_err(|_| Error::Corrupt {
             path: path.to_path_buf(),
             offset,
-            detail: format!("schema {} of topic {} is not UTF-8 text", schema.name, ch.topic),
+            detail: format!(
+                "schema {} of topic {} is not UTF-8 text",
+                schema.name, ch.topic
+            ),
         })?;
         if let Some(&idx) = self.by_name.get(&ch.topic) {
             let existing = &self.topics[idx];
@@ -253,7 +259,11 @@ impl TopicTable {
                 text,
             }),
             offered_qos_profiles: qos,
-            type_description_hash: ch.metadata.get("topic_type_hash").cloned().unwrap_or_default(),
+            type_description_hash: ch
+                .metadata
+                .get("topic_type_hash")
+                .cloned()
+                .unwrap_or_default(),
             message_count: 0,
         });
         self.by_name.insert(ch.topic.clone(), idx);
@@ -302,7 +312,9 @@ fn decompress_chunk(h: &ChunkHeader, data: &[u8]) -> std::result::Result<Vec<u8>
         "zstd" => read_limited(Box::new(
             zstd::stream::read::Decoder::with_buffer(data).map_err(|e| format!("zstd: {e}"))?,
         ))?,
-        "lz4" => read_limited(Box::new(lz4::Decoder::new(data).map_err(|e| format!("lz4: {e}"))?))?,
+        "lz4" => read_limited(Box::new(
+            lz4::Decoder::new(data).map_err(|e| format!("lz4: {e}"))?,
+        ))?,
         other => return Err(format!("unsupported chunk compression {other:?}")),
     };
     if out.len() as u64 != size {
@@ -392,7 +404,9 @@ impl Scanner<'_> {
     }
 
     fn add_channel_record(&mut self, offset: u64, ch: &ChannelRecord) -> Result<()> {
-        let idx = self.table.register(self.path, offset, ch, &self.schemas, self.warnings)?;
+        let idx = self
+            .table
+            .register(self.path, offset, ch, &self.schemas, self.warnings)?;
         self.channels.insert(ch.id, idx);
         Ok(())
     }
@@ -490,13 +504,21 @@ fn scan_file(
         });
     }
     if head.len() < 8 {
-        return Err(truncated(0, "the file ends inside the MCAP magic".into(), 0));
+        return Err(truncated(
+            0,
+            "the file ends inside the MCAP magic".into(),
+            0,
+        ));
     }
 
     // The header record: always first, and needed for the profile.
     let header_prefix_end = 8 + RECORD_PREFIX;
     if size < header_prefix_end {
-        return Err(truncated(8, "the file ends before its header record".into(), 0));
+        return Err(truncated(
+            8,
+            "the file ends before its header record".into(),
+            0,
+        ));
     }
     let prefix = read_at(&mut file, path, 8, RECORD_PREFIX)?;
     let header_len = u64::from_le_bytes(prefix[1..9].try_into().unwrap_or([0; 8]));
@@ -504,11 +526,18 @@ fn scan_file(
         return Err(Error::Corrupt {
             path: path.to_path_buf(),
             offset: 8,
-            detail: format!("the first record is a {}, not a header", records::op_name(prefix[0])),
+            detail: format!(
+                "the first record is a {}, not a header",
+                records::op_name(prefix[0])
+            ),
         });
     }
     if header_len > size - header_prefix_end {
-        return Err(truncated(8, "the file ends inside its header record".into(), 0));
+        return Err(truncated(
+            8,
+            "the file ends inside its header record".into(),
+            0,
+        ));
     }
     let body = read_at(&mut file, path, header_prefix_end, header_len)?;
     let header = records::header(&body).map_err(|detail| Error::Corrupt {
@@ -546,14 +575,19 @@ fn scan_file(
                 detail,
             })?;
             if footer.summary_start != 0 {
-                let problem = if footer.summary_start < data_start || footer.summary_start > tail_at {
+                let problem = if footer.summary_start < data_start || footer.summary_start > tail_at
+                {
                     Err(format!(
                         "the footer puts the summary at byte {}, outside the file's data",
                         footer.summary_start
                     ))
                 } else {
-                    let buf =
-                        read_at(&mut file, path, footer.summary_start, tail_at - footer.summary_start)?;
+                    let buf = read_at(
+                        &mut file,
+                        path,
+                        footer.summary_start,
+                        tail_at - footer.summary_start,
+                    )?;
                     let crc_ok = footer.summary_crc == 0 || {
                         let mut h = crc32fast::Hasher::new();
                         h.update(&buf);
@@ -633,7 +667,13 @@ fn scan_file(
             break;
         }
         if size - pos < RECORD_PREFIX {
-            truncation = Some((pos, format!("the file ends {} bytes into a record's opcode and length", size - pos)));
+            truncation = Some((
+                pos,
+                format!(
+                    "the file ends {} bytes into a record's opcode and length",
+                    size - pos
+                ),
+            ));
             break;
         }
         let prefix = sc.read(pos, RECORD_PREFIX)?;
@@ -722,17 +762,19 @@ fn scan_file(
                         len,
                         start: h.message_start_time,
                         kind: BlockKind::Chunk(h),
-                        channels: Some(BTreeSet::new()),
+                        // known once its message indexes follow; unknown without them
+                        channels: None,
                     });
                     indexes_follow_chunk = true;
                 }
             }
-            op::MESSAGE_INDEX => {
-                if indexes_follow_chunk && len >= 2 {
-                    let id = sc.read(body_at, 2)?;
-                    if let Some(Block { channels: Some(set), .. }) = sc.blocks.last_mut() {
-                        set.insert(u16::from_le_bytes([id[0], id[1]]));
-                    }
+            op::MESSAGE_INDEX if indexes_follow_chunk && len >= 2 => {
+                let id = sc.read(body_at, 2)?;
+                if let Some(block) = sc.blocks.last_mut() {
+                    block
+                        .channels
+                        .get_or_insert_with(BTreeSet::new)
+                        .insert(u16::from_le_bytes([id[0], id[1]]));
                 }
             }
             op::SCHEMA => {
@@ -805,7 +847,8 @@ fn scan_file(
                     ),
                 ));
             }
-            let bounds = (st.message_count > 0).then_some((st.message_start_time, st.message_end_time));
+            let bounds =
+                (st.message_count > 0).then_some((st.message_start_time, st.message_end_time));
             (st.channel_message_counts.clone(), bounds)
         }
         None => (sc.counts.clone(), sc.bounds),
@@ -927,7 +970,10 @@ impl BagReader {
             }
         }
         for x in &self.topics {
-            let listed = meta.topics_with_message_count.iter().any(|t| t.topic_metadata.name == x.name);
+            let listed = meta
+                .topics_with_message_count
+                .iter()
+                .any(|t| t.topic_metadata.name == x.name);
             if !listed && x.message_count > 0 {
                 problems.push(format!(
                     "topic {} ({} messages) is not listed in metadata.yaml",
@@ -938,7 +984,11 @@ impl BagReader {
         if problems.is_empty() {
             return Ok(());
         }
-        let file = self.files.first().map(|f| f.summary.path.clone()).unwrap_or_default();
+        let file = self
+            .files
+            .first()
+            .map(|f| f.summary.path.clone())
+            .unwrap_or_default();
         if self.mode == ReadMode::Strict {
             return Err(Error::MetadataMismatch {
                 metadata: meta_path.clone(),
@@ -947,7 +997,8 @@ impl BagReader {
             });
         }
         for p in problems {
-            self.warnings.push(format!("{}: {p}; using the data", meta_path.display()));
+            self.warnings
+                .push(format!("{}: {p}; using the data", meta_path.display()));
         }
         Ok(())
     }
@@ -970,7 +1021,9 @@ impl BagReader {
     /// The bag information rosbag2 stored inside the first file (`rosbag2` metadata record),
     /// if any: what describes a bare `.mcap`.
     pub fn embedded_metadata(&self) -> Option<&str> {
-        self.files.iter().find_map(|f| f.rosbag2_metadata.as_deref())
+        self.files
+            .iter()
+            .find_map(|f| f.rosbag2_metadata.as_deref())
     }
 
     /// Topics in the order they first appear.
@@ -990,7 +1043,10 @@ impl BagReader {
 
     /// Truncated files (lenient mode only; strict mode refuses them).
     pub fn truncations(&self) -> Vec<Truncation> {
-        self.files.iter().filter_map(|f| f.truncation.clone()).collect()
+        self.files
+            .iter()
+            .filter_map(|f| f.truncation.clone())
+            .collect()
     }
 
     /// What lenient mode let pass.
@@ -1027,7 +1083,12 @@ impl BagReader {
                 .ok_or_else(|| Error::NoSuchTopic {
                     path: self.path.clone(),
                     topic: name.to_string(),
-                    known: self.topics.iter().map(|t| t.name.clone()).collect::<Vec<_>>().join(", "),
+                    known: self
+                        .topics
+                        .iter()
+                        .map(|t| t.name.clone())
+                        .collect::<Vec<_>>()
+                        .join(", "),
                 })?;
             wanted[idx] = true;
         }
@@ -1035,17 +1096,18 @@ impl BagReader {
     }
 }
 
+/// A folder's parsed `metadata.yaml` (with its path), and the data files to read.
+type FolderContents = (Option<(PathBuf, BagMetadata)>, Vec<PathBuf>);
+
 /// Reads `metadata.yaml` in `dir` and resolves its files; without one, lenient mode falls back
 /// to the folder's `.mcap` files.
-fn open_folder(
-    dir: &Path,
-    mode: ReadMode,
-    warnings: &mut Vec<String>,
-) -> Result<(Option<(PathBuf, BagMetadata)>, Vec<PathBuf>)> {
+fn open_folder(dir: &Path, mode: ReadMode, warnings: &mut Vec<String>) -> Result<FolderContents> {
     let meta_path = dir.join(METADATA_FILE);
     if !meta_path.is_file() {
         if mode == ReadMode::Strict {
-            return Err(Error::MissingMetadata { dir: dir.to_path_buf() });
+            return Err(Error::MissingMetadata {
+                dir: dir.to_path_buf(),
+            });
         }
         let mut mcaps: Vec<PathBuf> = std::fs::read_dir(dir)
             .map_err(|e| Error::io(dir, "list", e))?
@@ -1054,7 +1116,9 @@ fn open_folder(
             .collect();
         mcaps.sort();
         if mcaps.is_empty() {
-            return Err(Error::MissingMetadata { dir: dir.to_path_buf() });
+            return Err(Error::MissingMetadata {
+                dir: dir.to_path_buf(),
+            });
         }
         warnings.push(format!(
             "{}: no metadata.yaml; reading the folder's .mcap file(s) alone",
@@ -1069,7 +1133,10 @@ fn open_folder(
             what: format!("storage {:?}", meta.storage_identifier),
         });
     }
-    if !matches!(meta.compression_mode.as_str(), "" | "none" | "None" | "NONE") {
+    if !matches!(
+        meta.compression_mode.as_str(),
+        "" | "none" | "None" | "NONE"
+    ) {
         return Err(Error::UnsupportedStorage {
             path: meta_path,
             what: format!(
@@ -1156,9 +1223,9 @@ impl<'r> Messages<'r> {
             for (bi, b) in f.blocks.iter().enumerate() {
                 // With message indexes, a chunk holding none of the wanted topics is skipped.
                 let relevant = match (&wanted, &b.channels) {
-                    (Some(w), Some(chs)) => chs
-                        .iter()
-                        .any(|c| f.channels.get(c).is_some_and(|&t| w[t])),
+                    (Some(w), Some(chs)) => {
+                        chs.iter().any(|c| f.channels.get(c).is_some_and(|&t| w[t]))
+                    }
                     _ => true,
                 };
                 if relevant {
@@ -1199,7 +1266,12 @@ impl<'r> Messages<'r> {
         };
         let (buf, chunk) = match &block.kind {
             BlockKind::Chunk(h) => {
-                let data = read_at(file, path, block.offset + RECORD_PREFIX + h.header_len, h.compressed_size)?;
+                let data = read_at(
+                    file,
+                    path,
+                    block.offset + RECORD_PREFIX + h.header_len,
+                    h.compressed_size,
+                )?;
                 (decompress_chunk(h, &data).map_err(&corrupt)?, Some(h))
             }
             BlockKind::Loose => (read_at(file, path, block.offset, block.len)?, None),
@@ -1210,10 +1282,9 @@ impl<'r> Messages<'r> {
                 return Ok(());
             }
             let m = records::message(body)?;
-            let topic = *scan
-                .channels
-                .get(&m.channel_id)
-                .ok_or_else(|| format!("message on channel {}, which is not defined", m.channel_id))?;
+            let topic = *scan.channels.get(&m.channel_id).ok_or_else(|| {
+                format!("message on channel {}, which is not defined", m.channel_id)
+            })?;
             if let Some(h) = chunk {
                 check_in_chunk(h, m.log_time)?;
             }
@@ -1251,7 +1322,9 @@ impl Iterator for Messages<'_> {
             let due = match (self.order.get(self.next_block), self.heap.peek()) {
                 (None, _) => false,
                 (Some(_), None) => true,
-                (Some(&(fi, bi)), Some(Reverse(p))) => self.reader.files[fi].blocks[bi].start <= p.key.0,
+                (Some(&(fi, bi)), Some(Reverse(p))) => {
+                    self.reader.files[fi].blocks[bi].start <= p.key.0
+                }
             };
             if !due {
                 return self.heap.pop().map(|Reverse(p)| Ok(p.msg));

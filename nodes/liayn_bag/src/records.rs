@@ -55,15 +55,19 @@ impl<'a> Cursor<'a> {
     }
 
     fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
-        let end = self.pos.checked_add(n).filter(|&e| e <= self.buf.len()).ok_or_else(|| {
-            format!(
-                "{} record of {} bytes is too short: a field at byte {} needs {} bytes",
-                self.what,
-                self.buf.len(),
-                self.pos,
-                n
-            )
-        })?;
+        let end = self
+            .pos
+            .checked_add(n)
+            .filter(|&e| e <= self.buf.len())
+            .ok_or_else(|| {
+                format!(
+                    "{} record of {} bytes is too short: a field at byte {} needs {} bytes",
+                    self.what,
+                    self.buf.len(),
+                    self.pos,
+                    n
+                )
+            })?;
         let out = &self.buf[self.pos..end];
         self.pos = end;
         Ok(out)
@@ -89,7 +93,8 @@ impl<'a> Cursor<'a> {
     pub(crate) fn string(&mut self) -> Result<String, String> {
         let what = self.what;
         let b = self.bytes_u32()?;
-        String::from_utf8(b.to_vec()).map_err(|_| format!("{what} record holds a string that is not UTF-8"))
+        String::from_utf8(b.to_vec())
+            .map_err(|_| format!("{what} record holds a string that is not UTF-8"))
     }
     pub(crate) fn string_map(&mut self) -> Result<BTreeMap<String, String>, String> {
         let body = self.bytes_u32()?;
@@ -283,7 +288,10 @@ pub(crate) fn walk(
     while pos < buf.len() {
         let rest = &buf[pos..];
         if rest.len() < RECORD_PREFIX as usize {
-            return Err(format!("{} stray bytes at offset {pos}, too few for a record", rest.len()));
+            return Err(format!(
+                "{} stray bytes at offset {pos}, too few for a record",
+                rest.len()
+            ));
         }
         let opcode = rest[0];
         let mut len = [0u8; 8];
@@ -315,7 +323,14 @@ mod tests {
         body.extend_from_slice(b"/x");
         let e = channel(&body).unwrap_err();
         assert!(e.contains("too short"), "{e}");
-        assert!(walk(&[5, 255, 255, 255, 255, 255, 255, 255, 255], |_, _, _| Ok(())).is_err());
-        assert!(walk(&[5, 0], |_, _, _| Ok(())).unwrap_err().contains("stray"));
+        assert!(
+            walk(&[5, 255, 255, 255, 255, 255, 255, 255, 255], |_, _, _| Ok(
+                ()
+            ))
+            .is_err()
+        );
+        assert!(walk(&[5, 0], |_, _, _| Ok(()))
+            .unwrap_err()
+            .contains("stray"));
     }
 }

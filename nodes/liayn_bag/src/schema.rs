@@ -27,7 +27,11 @@ pub const DEFINITION_SEPARATOR: &str =
 /// uses `pkg/Type`. List each dependency once; the order is kept.
 pub fn ros2msg_schema(top_level: &str, dependencies: &[(&str, &str)]) -> String {
     let mut out = String::with_capacity(
-        top_level.len() + dependencies.iter().map(|(n, t)| n.len() + t.len() + 90).sum::<usize>(),
+        top_level.len()
+            + dependencies
+                .iter()
+                .map(|(n, t)| n.len() + t.len() + 90)
+                .sum::<usize>(),
     );
     push_section(&mut out, top_level);
     for (name, text) in dependencies {
@@ -104,7 +108,13 @@ mod tests {
         );
         let (top, deps) = split_ros2msg(&text);
         assert_eq!(top, "builtin_interfaces/Time clock\n");
-        assert_eq!(deps, vec![("builtin_interfaces/Time".to_string(), "int32 sec\nuint32 nanosec\n".to_string())]);
+        assert_eq!(
+            deps,
+            vec![(
+                "builtin_interfaces/Time".to_string(),
+                "int32 sec\nuint32 nanosec\n".to_string()
+            )]
+        );
     }
 
     #[test]

@@ -103,7 +103,11 @@ pub struct TopicSpec {
 
 impl TopicSpec {
     /// A topic with the default publisher QoS and no type hash.
-    pub fn new(name: impl Into<String>, type_name: impl Into<String>, schema: impl Into<String>) -> Self {
+    pub fn new(
+        name: impl Into<String>,
+        type_name: impl Into<String>,
+        schema: impl Into<String>,
+    ) -> Self {
         TopicSpec {
             name: name.into(),
             type_name: type_name.into(),
@@ -115,7 +119,9 @@ impl TopicSpec {
 
     fn schema_encoding(&self) -> &'static str {
         if self.schema.starts_with(DEFINITION_SEPARATOR)
-            && self.schema[DEFINITION_SEPARATOR.len()..].trim_start_matches(['\r', '\n']).starts_with("IDL: ")
+            && self.schema[DEFINITION_SEPARATOR.len()..]
+                .trim_start_matches(['\r', '\n'])
+                .starts_with("IDL: ")
         {
             "ros2idl"
         } else {
@@ -201,15 +207,29 @@ fn validate_topic(spec: &TopicSpec) -> Result<()> {
     if spec.name.is_empty() {
         return Err(bad("topic name", &spec.name, "it is empty"));
     }
-    if spec.name.chars().any(|c| c.is_whitespace() || c.is_control()) {
-        return Err(bad("topic name", &spec.name, "it contains whitespace or control characters"));
+    if spec
+        .name
+        .chars()
+        .any(|c| c.is_whitespace() || c.is_control())
+    {
+        return Err(bad(
+            "topic name",
+            &spec.name,
+            "it contains whitespace or control characters",
+        ));
     }
     let parts: Vec<&str> = spec.type_name.split('/').collect();
     let ok = parts.len() == 3
         && parts[1] == "msg"
-        && parts.iter().all(|p| !p.is_empty() && p.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'));
+        && parts
+            .iter()
+            .all(|p| !p.is_empty() && p.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'));
     if !ok {
-        return Err(bad("message type name", &spec.type_name, "expected pkg/msg/Type"));
+        return Err(bad(
+            "message type name",
+            &spec.type_name,
+            "expected pkg/msg/Type",
+        ));
     }
     Ok(())
 }
@@ -242,7 +262,12 @@ impl BagWriter {
         };
         let mcap = mcap::WriteOptions::new()
             .profile("ros2")
-            .library(concat!("liayn_bag/", env!("CARGO_PKG_VERSION"), "; ", "mcap-rust"))
+            .library(concat!(
+                "liayn_bag/",
+                env!("CARGO_PKG_VERSION"),
+                "; ",
+                "mcap-rust"
+            ))
             .compression(compression)
             .compression_level(options.compression_level)
             .compression_threads(options.compression_threads)
@@ -284,7 +309,9 @@ impl BagWriter {
 
     fn mcap(&mut self) -> Result<&mut McapWriter> {
         let path = &self.mcap_path;
-        self.mcap.as_mut().ok_or_else(|| Error::WriterClosed { path: path.clone() })
+        self.mcap
+            .as_mut()
+            .ok_or_else(|| Error::WriterClosed { path: path.clone() })
     }
 
     fn mcap_err(&self, source: mcap::McapError) -> Error {
@@ -313,7 +340,10 @@ impl BagWriter {
         let qos_text = qos_profiles_to_yaml(&spec.offered_qos_profiles);
         let channel_metadata = BTreeMap::from([
             ("offered_qos_profiles".to_string(), qos_text),
-            ("topic_type_hash".to_string(), spec.type_description_hash.clone()),
+            (
+                "topic_type_hash".to_string(),
+                spec.type_description_hash.clone(),
+            ),
         ]);
         let mcap = self.mcap()?;
         // add_schema returns the existing id for an identical schema, so topics of one type share it.
@@ -328,7 +358,10 @@ impl BagWriter {
             + spec.schema.len() as u64
             + spec.type_name.len() as u64
             + spec.name.len() as u64
-            + channel_metadata.iter().map(|(k, v)| (k.len() + v.len()) as u64).sum::<u64>()
+            + channel_metadata
+                .iter()
+                .map(|(k, v)| (k.len() + v.len()) as u64)
+                .sum::<u64>()
             + 32;
         let id = TopicId(self.topics.len());
         self.by_name.insert(spec.name.clone(), id);
@@ -515,7 +548,8 @@ impl BagWriter {
             .into_inner()
             .map_err(|e| Error::io(&self.mcap_path, "write", e.into_error()))?;
         if self.options.sync_on_flush {
-            file.sync_all().map_err(|e| Error::io(&self.mcap_path, "sync", e))?;
+            file.sync_all()
+                .map_err(|e| Error::io(&self.mcap_path, "sync", e))?;
         }
         for t in &mut self.topics {
             t.flushed = t.count;

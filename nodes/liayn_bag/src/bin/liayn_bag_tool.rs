@@ -16,11 +16,16 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use liayn_bag::cdr::CdrWriter;
-use liayn_bag::qos::{Reliability, QosProfile};
-use liayn_bag::{ros2msg_schema, BagReader, BagWriter, ChunkCompression, ReadMode, TopicSpec, WriterOptions};
+use liayn_bag::qos::{QosProfile, Reliability};
+use liayn_bag::{
+    ros2msg_schema, BagReader, BagWriter, ChunkCompression, ReadMode, TopicSpec, WriterOptions,
+};
 
 #[derive(Parser)]
-#[command(name = "liayn-bag-tool", about = "Write a sample rosbag2 MCAP bag, or inspect one")]
+#[command(
+    name = "liayn-bag-tool",
+    about = "Write a sample rosbag2 MCAP bag, or inspect one"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -88,13 +93,17 @@ fn topics() -> [TopicSpec; 3] {
     let joint_states = TopicSpec {
         offered_qos_profiles: vec![QosProfile::sensor_data()],
         // RIHS01 hashes of the Jazzy type descriptions.
-        type_description_hash: "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e".into(),
+        type_description_hash:
+            "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e".into(),
         ..TopicSpec::new(
             "/joint_states",
             "sensor_msgs/msg/JointState",
             ros2msg_schema(
                 JOINT_STATE_MSG,
-                &[("std_msgs/msg/Header", HEADER_MSG), ("builtin_interfaces/msg/Time", TIME_MSG)],
+                &[
+                    ("std_msgs/msg/Header", HEADER_MSG),
+                    ("builtin_interfaces/msg/Time", TIME_MSG),
+                ],
             ),
         )
     };
@@ -105,16 +114,25 @@ fn topics() -> [TopicSpec; 3] {
             reliability: Reliability::BestEffort,
             ..QosProfile::default()
         }],
-        type_description_hash: "RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564".into(),
+        type_description_hash:
+            "RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564".into(),
         ..TopicSpec::new(
             "/clock",
             "rosgraph_msgs/msg/Clock",
-            ros2msg_schema("builtin_interfaces/Time clock\n", &[("builtin_interfaces/msg/Time", TIME_MSG)]),
+            ros2msg_schema(
+                "builtin_interfaces/Time clock\n",
+                &[("builtin_interfaces/msg/Time", TIME_MSG)],
+            ),
         )
     };
     let chatter = TopicSpec {
-        type_description_hash: "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18".into(),
-        ..TopicSpec::new("/chatter", "std_msgs/msg/String", ros2msg_schema("string data\n", &[]))
+        type_description_hash:
+            "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18".into(),
+        ..TopicSpec::new(
+            "/chatter",
+            "std_msgs/msg/String",
+            ros2msg_schema("string data\n", &[]),
+        )
     };
     [joint_states, clock, chatter]
 }
@@ -158,16 +176,28 @@ fn write_sample(
 
         let phase = step as f64 * 0.01 * 2.0 * std::f64::consts::PI;
         let position: Vec<f64> = (0..6).map(|j| 0.4 * (phase + j as f64).sin()).collect();
-        let velocity: Vec<f64> = (0..6).map(|j| 0.4 * 2.0 * std::f64::consts::PI * (phase + j as f64).cos()).collect();
-        let effort: Vec<f64> = (0..6).map(|j| 10.0 * (phase + 0.5 * j as f64).sin()).collect();
+        let velocity: Vec<f64> = (0..6)
+            .map(|j| 0.4 * 2.0 * std::f64::consts::PI * (phase + j as f64).cos())
+            .collect();
+        let effort: Vec<f64> = (0..6)
+            .map(|j| 10.0 * (phase + 0.5 * j as f64).sin())
+            .collect();
         let mut w = CdrWriter::new();
-        w.header(t, "base_link").strings(&JOINTS).f64s(&position).f64s(&velocity).f64s(&effort);
+        w.header(t, "base_link")
+            .strings(&JOINTS)
+            .f64s(&position)
+            .f64s(&velocity)
+            .f64s(&effort);
         bag.write(js, t + 300_000, &w.finish())?;
         count();
 
         if step % 50 == 0 {
             let text = format!("episode 0 step {step}");
-            bag.write(chatter, t + 400_000, &CdrWriter::new().string(&text).finish())?;
+            bag.write(
+                chatter,
+                t + 400_000,
+                &CdrWriter::new().string(&text).finish(),
+            )?;
             count();
         }
     }
@@ -181,7 +211,11 @@ fn write_sample(
 }
 
 fn open(path: &PathBuf, recover: bool) -> Result<BagReader> {
-    let mode = if recover { ReadMode::Lenient } else { ReadMode::Strict };
+    let mode = if recover {
+        ReadMode::Lenient
+    } else {
+        ReadMode::Strict
+    };
     Ok(BagReader::open(path, mode)?)
 }
 
@@ -196,7 +230,11 @@ fn hex(bytes: &[u8]) -> String {
 fn dump(path: PathBuf, recover: bool, topics: Vec<String>, no_data: bool) -> Result<()> {
     let bag = open(&path, recover)?;
     let names: Vec<&str> = topics.iter().map(String::as_str).collect();
-    let messages = if names.is_empty() { bag.messages() } else { bag.messages_on(&names)? };
+    let messages = if names.is_empty() {
+        bag.messages()
+    } else {
+        bag.messages_on(&names)?
+    };
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     for m in messages {
