@@ -34,7 +34,12 @@ const EPISODE: usize = 1000;
 fn action_table(low: &[f64], high: &[f64]) -> Vec<Vec<f64>> {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     (0..ACTION_TABLE)
-        .map(|_| low.iter().zip(high).map(|(&l, &h)| l + (h - l) * rng.random::<f64>()).collect())
+        .map(|_| {
+            low.iter()
+                .zip(high)
+                .map(|(&l, &h)| l + (h - l) * rng.random::<f64>())
+                .collect()
+        })
         .collect()
 }
 
@@ -79,8 +84,11 @@ fn env_rate(spec: &EnvSpec, budget: Duration) -> anyhow::Result<f64> {
 
 fn raw_rust_rate(spec: &EnvSpec, budget: Duration) -> anyhow::Result<f64> {
     let model = MjModel::from_xml_string(model_xml(spec.name)?)?;
-    let (low, high): (Vec<f64>, Vec<f64>) =
-        model.actuator_ctrlrange().iter().map(|[l, h]| (*l, *h)).unzip();
+    let (low, high): (Vec<f64>, Vec<f64>) = model
+        .actuator_ctrlrange()
+        .iter()
+        .map(|[l, h]| (*l, *h))
+        .unzip();
     let actions = action_table(&low, &high);
     let mut data = MjData::new(&model);
     Ok(rate(budget, |k| {
@@ -94,17 +102,31 @@ fn raw_rust_rate(spec: &EnvSpec, budget: Duration) -> anyhow::Result<f64> {
     }))
 }
 
-fn python_rate(python: &Path, script: &Path, spec: &EnvSpec, budget: Duration) -> anyhow::Result<f64> {
+fn python_rate(
+    python: &Path,
+    script: &Path,
+    spec: &EnvSpec,
+    budget: Duration,
+) -> anyhow::Result<f64> {
     let output = Command::new(python)
         .arg(script)
-        .args(["--probe", env!("CARGO_BIN_EXE_liayn-env-probe"), "--env", spec.name])
+        .args([
+            "--probe",
+            env!("CARGO_BIN_EXE_liayn-env-probe"),
+            "--env",
+            spec.name,
+        ])
         .args(["--frame-skip", &spec.frame_skip.to_string()])
         .args(["--seconds", &budget.as_secs_f64().to_string()])
         .args(["--episode", &EPISODE.to_string()])
         .output()
         .map_err(|e| anyhow::anyhow!("cannot run {}: {e}", python.display()))?;
     if !output.status.success() {
-        anyhow::bail!("{} failed: {}", script.display(), String::from_utf8_lossy(&output.stderr));
+        anyhow::bail!(
+            "{} failed: {}",
+            script.display(),
+            String::from_utf8_lossy(&output.stderr)
+        );
     }
     let reply: serde_json::Value = serde_json::from_slice(&output.stdout)?;
     reply["steps_per_s"]
@@ -119,12 +141,17 @@ fn main() -> anyhow::Result<()> {
         .unwrap_or_else(|| workspace.join(".venv/bin/python"));
     let script = workspace.join("tests/python/bench_mujoco_python.py");
     let seconds: f64 = match std::env::var("LIAYN_BENCH_SECONDS") {
-        Ok(s) => s.parse().map_err(|e| anyhow::anyhow!("LIAYN_BENCH_SECONDS={s:?}: {e}"))?,
+        Ok(s) => s
+            .parse()
+            .map_err(|e| anyhow::anyhow!("LIAYN_BENCH_SECONDS={s:?}: {e}"))?,
         Err(_) => 2.0,
     };
     let budget = Duration::from_secs_f64(seconds);
     // `cargo bench` passes `--bench`; any other argument selects environments by name.
-    let wanted: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
+    let wanted: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
 
     println!("env steps per second (1 env step = frame_skip mj_steps), {seconds} s per figure");
     println!(

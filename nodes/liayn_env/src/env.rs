@@ -95,8 +95,11 @@ impl Env {
         sim.data.forward();
 
         let model = sim.model();
-        let (action_low, action_high) =
-            model.actuator_ctrlrange().iter().map(|[lo, hi]| (*lo, *hi)).unzip();
+        let (action_low, action_high) = model
+            .actuator_ctrlrange()
+            .iter()
+            .map(|[lo, hi]| (*lo, *hi))
+            .unzip();
         let mut joint_names = Vec::new();
         let mut joint_slots = Vec::new();
         let mut free_joint = None;
@@ -105,7 +108,9 @@ impl Env {
                 qpos: model.jnt_qposadr()[j] as usize,
                 dof: model.jnt_dofadr()[j] as usize,
             };
-            let joint_name = model.id_to_name(MjtObjBase::mjOBJ_JOINT, j).unwrap_or_default();
+            let joint_name = model
+                .id_to_name(MjtObjBase::mjOBJ_JOINT, j)
+                .unwrap_or_default();
             match kind {
                 MjtJoint::mjJNT_HINGE | MjtJoint::mjJNT_SLIDE => {
                     joint_names.push(joint_name.to_string());
@@ -134,7 +139,10 @@ impl Env {
         if obs_len != spec.obs_dim {
             return Err(EnvError::Model {
                 env: spec.name,
-                reason: format!("observation has {obs_len} entries, spec says {}", spec.obs_dim),
+                reason: format!(
+                    "observation has {obs_len} entries, spec says {}",
+                    spec.obs_dim
+                ),
             });
         }
         Ok(env)
@@ -173,7 +181,9 @@ impl Env {
         let before = self.task.before_step(&self.sim.data);
         self.sim.advance(action);
         self.elapsed_steps += 1;
-        let outcome = self.task.outcome(&self.sim.data, before, action, self.sim.dt());
+        let outcome = self
+            .task
+            .outcome(&self.sim.data, before, action, self.sim.dt());
         Ok(Step {
             obs: self.observation(),
             reward: outcome.reward,
@@ -184,7 +194,10 @@ impl Env {
     }
 
     fn check_action(&self, action: &[f64]) -> Result<()> {
-        let bad = |reason: String| EnvError::BadAction { env: self.spec.name, reason };
+        let bad = |reason: String| EnvError::BadAction {
+            env: self.spec.name,
+            reason,
+        };
         if action.len() != self.spec.act_dim {
             return Err(bad(format!(
                 "expected {} entries, got {}",
@@ -202,7 +215,10 @@ impl Env {
     /// `mj_rnePostConstraint` (see the crate docs for why the second). Simulated time, the
     /// step count and MuJoCo's solver warm start are left as they are, as in Gym.
     pub fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<()> {
-        let bad = |reason: String| EnvError::BadState { env: self.spec.name, reason };
+        let bad = |reason: String| EnvError::BadState {
+            env: self.spec.name,
+            reason,
+        };
         let (nq, nv) = (self.sim.nq(), self.sim.nv());
         if qpos.len() != nq || qvel.len() != nv {
             return Err(bad(format!(
@@ -278,7 +294,10 @@ impl Env {
     /// The free root joint's pose and velocity (Ant, Humanoid); `None` for the planar envs.
     pub fn free_joint(&self) -> Option<FreeJointState> {
         let (name, slot) = self.free_joint.as_ref()?;
-        let (q, v) = (&self.sim.data.qpos()[slot.qpos..], &self.sim.data.qvel()[slot.dof..]);
+        let (q, v) = (
+            &self.sim.data.qpos()[slot.qpos..],
+            &self.sim.data.qvel()[slot.dof..],
+        );
         Some(FreeJointState {
             name: name.clone(),
             position: [q[0], q[1], q[2]],

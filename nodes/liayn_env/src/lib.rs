@@ -116,7 +116,11 @@ impl EnvSpec {
 
     /// The Gym id whose semantics this environment has, e.g. `"Hopper-v3"`.
     pub fn gym_id(&self) -> String {
-        let version = if self.name == "InvertedDoublePendulum" { 2 } else { 3 };
+        let version = if self.name == "InvertedDoublePendulum" {
+            2
+        } else {
+            3
+        };
         format!("{}-v{version}", self.name)
     }
 }

@@ -82,7 +82,10 @@ impl Sim {
     pub fn load(slot: usize, task: &dyn Task) -> Result<Sim> {
         let spec = task.spec();
         let model = cached_model(slot, task)?;
-        let model_error = |reason: String| EnvError::Model { env: spec.name, reason };
+        let model_error = |reason: String| EnvError::Model {
+            env: spec.name,
+            reason,
+        };
         if model.nu() as usize != spec.act_dim {
             return Err(model_error(format!(
                 "model has {} actuators, spec says {}",
@@ -98,7 +101,10 @@ impl Sim {
             )));
         }
         let data = MjData::try_new(model).map_err(|e| model_error(e.to_string()))?;
-        Ok(Sim { data, frame_skip: spec.frame_skip })
+        Ok(Sim {
+            data,
+            frame_skip: spec.frame_skip,
+        })
     }
 
     pub fn model(&self) -> &MjModel {

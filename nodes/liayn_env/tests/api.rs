@@ -2,13 +2,21 @@
 
 use liayn_env::{all_specs, model_xml, spec, Env, EnvError};
 
-const NAMES: [&str; 6] =
-    ["InvertedDoublePendulum", "Hopper", "Walker2d", "HalfCheetah", "Ant", "Humanoid"];
+const NAMES: [&str; 6] = [
+    "InvertedDoublePendulum",
+    "Hopper",
+    "Walker2d",
+    "HalfCheetah",
+    "Ant",
+    "Humanoid",
+];
 
 #[test]
 fn specs_come_in_the_papers_order_with_the_gym_dimensions() {
-    let got: Vec<_> =
-        all_specs().iter().map(|s| (s.name, s.obs_dim, s.act_dim, s.horizon)).collect();
+    let got: Vec<_> = all_specs()
+        .iter()
+        .map(|s| (s.name, s.obs_dim, s.act_dim, s.horizon))
+        .collect();
     assert_eq!(
         got,
         [
@@ -22,9 +30,17 @@ fn specs_come_in_the_papers_order_with_the_gym_dimensions() {
     );
     for s in all_specs() {
         assert_eq!(spec(s.name).unwrap(), s);
-        assert_eq!(spec(&s.gym_id()).unwrap(), s, "Gym id {} is accepted", s.gym_id());
+        assert_eq!(
+            spec(&s.gym_id()).unwrap(),
+            s,
+            "Gym id {} is accepted",
+            s.gym_id()
+        );
     }
-    assert_eq!(spec("InvertedDoublePendulum-v2").unwrap().name, "InvertedDoublePendulum");
+    assert_eq!(
+        spec("InvertedDoublePendulum-v2").unwrap().name,
+        "InvertedDoublePendulum"
+    );
     assert_eq!(spec("Ant-v3").unwrap().name, "Ant");
 }
 
@@ -53,7 +69,9 @@ fn model_timestep_and_frame_skip_match_the_spec() {
         assert_eq!(env.spec(), s);
         assert_eq!(env.dt(), s.timestep * s.frame_skip as f64);
         assert_eq!(env.dt(), s.dt());
-        assert!(env.model_xml().contains(&format!("timestep=\"{}\"", s.timestep)));
+        assert!(env
+            .model_xml()
+            .contains(&format!("timestep=\"{}\"", s.timestep)));
         assert_eq!(env.model_xml(), model_xml(s.name).unwrap());
     }
 }
@@ -66,7 +84,11 @@ fn observations_and_actions_have_the_spec_dimensions() {
         assert_eq!(env.reset().len(), s.obs_dim, "{}", s.name);
         assert_eq!(env.action_low().len(), s.act_dim);
         assert_eq!(env.action_high().len(), s.act_dim);
-        assert!(env.action_low().iter().zip(env.action_high()).all(|(lo, hi)| lo < hi));
+        assert!(env
+            .action_low()
+            .iter()
+            .zip(env.action_high())
+            .all(|(lo, hi)| lo < hi));
         let step = env.step(&vec![0.0; s.act_dim]).unwrap();
         assert_eq!(step.obs.len(), s.obs_dim, "{}", s.name);
         assert!(step.obs.iter().all(|v| v.is_finite()));
@@ -135,9 +157,18 @@ fn bad_states_are_errors_and_leave_the_state_alone() {
         nan[0] = f64::NAN;
         let mut inf = qpos.clone();
         inf[0] = f64::INFINITY;
-        for (q, v) in [(&short, &qvel), (&qpos, &long), (&qpos, &nan), (&inf, &qvel)] {
+        for (q, v) in [
+            (&short, &qvel),
+            (&qpos, &long),
+            (&qpos, &nan),
+            (&inf, &qvel),
+        ] {
             let result = env.set_state(q, v);
-            assert!(matches!(result, Err(EnvError::BadState { .. })), "{}: {result:?}", s.name);
+            assert!(
+                matches!(result, Err(EnvError::BadState { .. })),
+                "{}: {result:?}",
+                s.name
+            );
         }
         assert_eq!(env.qpos(), qpos);
         assert_eq!(env.qvel(), qvel);
@@ -164,7 +195,14 @@ fn joints_are_the_one_dof_joints_in_model_order() {
     let hopper = Env::new("Hopper", 0).unwrap();
     assert_eq!(
         hopper.joint_names(),
-        ["rootx", "rootz", "rooty", "thigh_joint", "leg_joint", "foot_joint"]
+        [
+            "rootx",
+            "rootz",
+            "rooty",
+            "thigh_joint",
+            "leg_joint",
+            "foot_joint"
+        ]
     );
     assert_eq!(hopper.joint_positions(), hopper.qpos());
     assert_eq!(hopper.joint_velocities(), hopper.qvel());
@@ -186,7 +224,10 @@ fn joints_are_the_one_dof_joints_in_model_order() {
         assert_eq!(root.angular_velocity_local, [qvel[3], qvel[4], qvel[5]]);
     }
     let ant = Env::new("Ant", 0).unwrap();
-    assert_eq!(ant.joint_names()[..2], ["hip_1".to_string(), "ankle_1".to_string()]);
+    assert_eq!(
+        ant.joint_names()[..2],
+        ["hip_1".to_string(), "ankle_1".to_string()]
+    );
 }
 
 #[test]

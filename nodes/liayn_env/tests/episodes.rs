@@ -21,7 +21,13 @@ fn rollout(name: &str, seed: u64, steps: usize) -> Vec<(Vec<f64>, f64, bool, boo
     let mut out = vec![(env.reset(), 0.0, false, false)];
     for _ in 0..steps {
         let a = random_action(&env, &mut actions);
-        let Step { obs, reward, terminated, truncated, .. } = env.step(&a).unwrap();
+        let Step {
+            obs,
+            reward,
+            terminated,
+            truncated,
+            ..
+        } = env.step(&a).unwrap();
         out.push((obs, reward, terminated, truncated));
         if terminated || truncated {
             out.push((env.reset(), 0.0, false, false));
@@ -43,9 +49,17 @@ fn same_seed_same_trajectory_bit_for_bit() {
     for s in all_specs() {
         let first = rollout(s.name, 42, 200);
         let second = rollout(s.name, 42, 200);
-        assert!(same_bits(&first, &second), "{} is not deterministic", s.name);
+        assert!(
+            same_bits(&first, &second),
+            "{} is not deterministic",
+            s.name
+        );
         let other = rollout(s.name, 43, 200);
-        assert!(!same_bits(&first, &other), "{}: seeds 42 and 43 gave the same run", s.name);
+        assert!(
+            !same_bits(&first, &other),
+            "{}: seeds 42 and 43 gave the same run",
+            s.name
+        );
     }
 }
 
@@ -102,23 +116,38 @@ fn reset_noise_stays_within_the_documented_bounds() {
             dq.extend(env.qpos().iter().zip(&qpos0).map(|(q, q0)| q - q0));
             dv.extend(env.qvel());
         }
-        assert!(dq.iter().all(|d| d.abs() <= half_width), "{name}: qpos noise out of bounds");
+        assert!(
+            dq.iter().all(|d| d.abs() <= half_width),
+            "{name}: qpos noise out of bounds"
+        );
         let std = |x: &[f64]| {
             let mean = x.iter().sum::<f64>() / x.len() as f64;
             (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64).sqrt()
         };
         // U(-w, w) has standard deviation w / sqrt(3).
         let uniform_std = |w: f64| w / 3f64.sqrt();
-        assert!((std(&dq) / uniform_std(half_width) - 1.0).abs() < 0.1, "{name}: qpos spread");
+        assert!(
+            (std(&dq) / uniform_std(half_width) - 1.0).abs() < 0.1,
+            "{name}: qpos spread"
+        );
         match vel {
             Vel::Uniform(w) => {
-                assert!(dv.iter().all(|d| d.abs() <= w), "{name}: qvel noise out of bounds");
-                assert!((std(&dv) / uniform_std(w) - 1.0).abs() < 0.1, "{name}: qvel spread");
+                assert!(
+                    dv.iter().all(|d| d.abs() <= w),
+                    "{name}: qvel noise out of bounds"
+                );
+                assert!(
+                    (std(&dv) / uniform_std(w) - 1.0).abs() < 0.1,
+                    "{name}: qvel spread"
+                );
             }
             Vel::Normal(scale) => {
                 assert!((std(&dv) / scale - 1.0).abs() < 0.1, "{name}: qvel spread");
                 // A normal, unlike a uniform of the same scale, goes past 2 sigma now and then.
-                assert!(dv.iter().any(|d| d.abs() > 2.0 * scale), "{name}: qvel tails");
+                assert!(
+                    dv.iter().any(|d| d.abs() > 2.0 * scale),
+                    "{name}: qvel tails"
+                );
             }
         }
     }
@@ -136,7 +165,11 @@ fn half_cheetah_never_fails_and_is_truncated_at_exactly_1000_steps() {
         assert_eq!(env.elapsed_steps(), k);
     }
     // Simulated time is 1000 env steps of 5 x 10 ms.
-    assert!((env.sim_time() - 50.0).abs() < 1e-9, "sim time {}", env.sim_time());
+    assert!(
+        (env.sim_time() - 50.0).abs() < 1e-9,
+        "sim time {}",
+        env.sim_time()
+    );
     // A reset starts the count again.
     env.reset();
     assert_eq!(env.elapsed_steps(), 0);
@@ -181,7 +214,10 @@ fn unhealthy_locomotion_states_terminate() {
         qpos[index] = value;
         env.set_state(&qpos, &env.qvel()).unwrap();
         let step = env.step(&vec![0.0; env.spec().act_dim]).unwrap();
-        assert!(step.terminated, "{name} with qpos[{index}] = {value} should fail");
+        assert!(
+            step.terminated,
+            "{name} with qpos[{index}] = {value} should fail"
+        );
         assert!(!step.truncated);
         // v3 still pays the healthy reward on the failing step.
         assert!(step.terms.healthy > 0.0);
@@ -206,7 +242,11 @@ fn reward_is_the_sum_of_its_terms() {
             let step = env.step(&random_action(&env, &mut actions)).unwrap();
             let t = step.terms;
             let sum = t.forward + t.healthy - t.control_cost - t.contact_cost - t.balance_cost;
-            assert!((step.reward - sum).abs() <= 1e-12 * (1.0 + step.reward.abs()), "{}", s.name);
+            assert!(
+                (step.reward - sum).abs() <= 1e-12 * (1.0 + step.reward.abs()),
+                "{}",
+                s.name
+            );
             assert!(t.control_cost >= 0.0 && t.contact_cost >= 0.0 && t.balance_cost >= 0.0);
             contact_seen |= t.contact_cost > 0.0;
             if step.terminated {
@@ -214,7 +254,12 @@ fn reward_is_the_sum_of_its_terms() {
             }
         }
         // Only Ant and Humanoid charge contacts, and both touch the floor within 100 steps.
-        assert_eq!(contact_seen, matches!(s.name, "Ant" | "Humanoid"), "{}", s.name);
+        assert_eq!(
+            contact_seen,
+            matches!(s.name, "Ant" | "Humanoid"),
+            "{}",
+            s.name
+        );
     }
 }
 
@@ -242,6 +287,9 @@ fn forward_reward_is_the_root_displacement_over_dt() {
     let step = env.step(&[0.5, -0.5, 0.2, 0.1, 0.0, -0.3]).unwrap();
     let x_after = env.qpos()[0];
     assert_eq!(step.terms.forward, (x_after - x_before) / env.dt());
-    assert_eq!(step.terms.control_cost, 0.1 * (0.25 + 0.25 + 0.04 + 0.01 + 0.0 + 0.09));
+    assert_eq!(
+        step.terms.control_cost,
+        0.1 * (0.25 + 0.25 + 0.04 + 0.01 + 0.0 + 0.09)
+    );
     assert_eq!(step.terms.healthy, 0.0);
 }

@@ -84,7 +84,9 @@ fn answer(envs: &mut Envs, line: &str) -> anyhow::Result<Value> {
         "reset" => {
             let mut env = Env::new(&request.env, request.seed)?;
             let obs = env.reset();
-            Ok(json!({ "env": env.spec().name, "obs": obs, "qpos": env.qpos(), "qvel": env.qvel() }))
+            Ok(
+                json!({ "env": env.spec().name, "obs": obs, "qpos": env.qpos(), "qvel": env.qvel() }),
+            )
         }
         "spec" => {
             let env = envs.get(&request.env)?;
@@ -103,7 +105,12 @@ fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let stdout = std::io::stdout();
     let mut out = BufWriter::new(stdout.lock());
-    match args.iter().map(String::as_str).collect::<Vec<_>>().as_slice() {
+    match args
+        .iter()
+        .map(String::as_str)
+        .collect::<Vec<_>>()
+        .as_slice()
+    {
         ["--dump-xml", name] => {
             out.write_all(model_xml(name)?.as_bytes())?;
         }

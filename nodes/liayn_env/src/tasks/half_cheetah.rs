@@ -59,7 +59,11 @@ impl Task for HalfCheetah {
         let control_cost = CTRL_COST_WEIGHT * sum_of_squares(action);
         Outcome {
             reward: forward - control_cost,
-            terms: RewardTerms { forward, control_cost, ..RewardTerms::default() },
+            terms: RewardTerms {
+                forward,
+                control_cost,
+                ..RewardTerms::default()
+            },
             terminated: false,
         }
     }

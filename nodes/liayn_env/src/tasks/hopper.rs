@@ -13,8 +13,7 @@
 //! - **Time:** 2 ms RK4 steps, frame skip 4 (8 ms per env step), horizon 1000.
 
 use crate::sim::{
-    extend_clipped, sum_of_squares, uniform_around, uniform_zero_mean, Data, EnvRng, Outcome,
-    Task,
+    extend_clipped, sum_of_squares, uniform_around, uniform_zero_mean, Data, EnvRng, Outcome, Task,
 };
 use crate::{EnvSpec, RewardTerms};
 
@@ -49,7 +48,10 @@ fn inside(value: f64, (lo, hi): (f64, f64)) -> bool {
 
 fn is_healthy(data: &Data) -> bool {
     let (qpos, qvel) = (data.qpos(), data.qvel());
-    let state_ok = qpos[2..].iter().chain(qvel).all(|&s| inside(s, HEALTHY_STATE));
+    let state_ok = qpos[2..]
+        .iter()
+        .chain(qvel)
+        .all(|&s| inside(s, HEALTHY_STATE));
     state_ok && inside(qpos[1], HEALTHY_Z) && inside(qpos[2], HEALTHY_ANGLE)
 }
 

@@ -89,9 +89,8 @@ impl Task for Humanoid {
     fn outcome(&self, data: &Data, before: [f64; 2], _action: &[f64], dt: f64) -> Outcome {
         let forward = FORWARD_WEIGHT * ((mass_center(data)[0] - before[0]) / dt);
         let control_cost = CTRL_COST_WEIGHT * sum_of_squares(data.ctrl());
-        let contact_cost = (CONTACT_COST_WEIGHT
-            * sum_of_squares(data.cfrc_ext().as_flattened()))
-        .min(CONTACT_COST_MAX);
+        let contact_cost = (CONTACT_COST_WEIGHT * sum_of_squares(data.cfrc_ext().as_flattened()))
+            .min(CONTACT_COST_MAX);
         let z = data.qpos()[2];
         let healthy = HEALTHY_Z.0 < z && z < HEALTHY_Z.1;
         Outcome {

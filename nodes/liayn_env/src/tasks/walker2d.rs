@@ -11,8 +11,7 @@
 //! - **Time:** 2 ms RK4 steps, frame skip 4 (8 ms), horizon 1000.
 
 use crate::sim::{
-    extend_clipped, sum_of_squares, uniform_around, uniform_zero_mean, Data, EnvRng, Outcome,
-    Task,
+    extend_clipped, sum_of_squares, uniform_around, uniform_zero_mean, Data, EnvRng, Outcome, Task,
 };
 use crate::{EnvSpec, RewardTerms};
 
