@@ -51,6 +51,12 @@
 //! MuJoCo computed inside the last `mj_step`, exactly as in Gym. Non-finite actions and
 //! wrong lengths are refused with [`EnvError::BadAction`] before anything is touched.
 //!
+//! If the simulation itself blows up (a state with huge velocities, say), MuJoCo resets its
+//! data to the reference pose and warns ("Nan, Inf or huge value in QACC ..."), as it does
+//! under Gym. MuJoCo writes its warnings to stderr and to `MUJOCO_LOG.TXT` in the working
+//! directory unless the program installs a handler (`mujoco_rs::logging`); this library
+//! leaves that process-wide choice to the binary.
+//!
 //! # Where the Gym versions differ, and what we chose
 //!
 //! - **Hopper, Walker2d, HalfCheetah, InvertedDoublePendulum:** Gymnasium's v4 keeps the v3
