@@ -18,7 +18,9 @@ uint32 nanosec    # in [0, 1e9)
 ";
 
 ros_message! {
-    /// A time stamp: `sec` + `nanosec` / 1e9 seconds.
+    /// A time stamp: `sec` + `nanosec` / 1e9 seconds. Ordered by time (the fraction is
+    /// always in [0, 1e9)).
+    #[derive(Copy, Eq, Hash, PartialOrd, Ord)]
     pub struct Time("builtin_interfaces", "Time", TIME_MSG) {
         pub sec: i32,
         pub nanosec: u32,
@@ -27,6 +29,7 @@ ros_message! {
 
 ros_message! {
     /// A duration: `sec` + `nanosec` / 1e9 seconds.
+    #[derive(Copy, Eq, Hash, PartialOrd, Ord)]
     pub struct Duration("builtin_interfaces", "Duration", DURATION_MSG) {
         pub sec: i32,
         pub nanosec: u32,

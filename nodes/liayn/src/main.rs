@@ -1,1 +1,68 @@
-fn main() {}
+//! `liayn`: the command line of liayn, like `ros2`: `liayn <node|tool> [args]
+//! [--ros-args ...]`.
+//!
+//! Each node or tool is a module with its clap `Args` and a `run`; the ROS part of the
+//! command line (`--ros-args ... [--]`, as rcl reads it) is split off before clap sees
+//! the rest, so every node takes remaps, `-p` and `--params-file` the same way.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use liayn_ros::ros_args::{split_ros_args, RosArgs};
+
+mod envs;
+mod random_agent;
+mod sim;
+
+#[derive(Parser)]
+#[command(
+    name = "liayn",
+    version,
+    about = "Off-policy adversarial imitation learning as ROS 2 nodes",
+    after_help = "Nodes also take ROS arguments after --ros-args, as ROS 2 nodes do:\n  \
+        -r from:=to (also __node:=name, __ns:=/ns), -p name:=value, --params-file FILE,\n  \
+        --log-level LEVEL. DDS runs on ROS_DOMAIN_ID, on loopback unless\n  \
+        ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List the environments (name, observation and action sizes, horizon).
+    Envs(envs::Args),
+    /// Run the MuJoCo simulator node.
+    Sim(sim::Args),
+    /// Run a node answering each simulator step with a uniform random action.
+    RandomAgent(random_agent::Args),
+}
+
+fn main() -> ExitCode {
+    let argv: Vec<String> = std::env::args().skip(1).collect();
+    let (own, ros) = match split_ros_args(argv) {
+        Ok(split) => split,
+        Err(e) => {
+            eprintln!("liayn: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let cli = Cli::parse_from(std::iter::once("liayn".to_owned()).chain(own));
+    liayn_ros::logging::init(&ros);
+    match run(cli.command, ros) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("liayn: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
+    match command {
+        Command::Envs(args) => envs::run(args),
+        Command::Sim(args) => sim::run(args, ros),
+        Command::RandomAgent(args) => random_agent::run(args, ros),
+    }
+}

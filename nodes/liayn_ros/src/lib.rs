@@ -16,12 +16,15 @@
 
 pub mod context;
 pub mod error;
+pub mod launch;
 pub mod logging;
 pub mod names;
 pub mod node;
 pub mod params;
 pub mod qos;
+pub mod random_agent;
 pub mod ros_args;
 pub mod shutdown;
+pub mod sim_node;
 
 pub use error::{Error, Result};

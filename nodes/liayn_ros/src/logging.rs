@@ -2,17 +2,32 @@
 
 use tracing_subscriber::EnvFilter;
 
-use crate::ros_args::RosArgs;
+use crate::ros_args::{LogLevel, RosArgs};
 
 /// What is shown when neither `RUST_LOG` nor `--log-level` says otherwise: liayn at info,
-/// the DDS stack only when something is wrong.
-const DEFAULT_FILTER: &str = "info,rustdds=warn,ros2_client=warn";
+/// the DDS stack only when something is wrong. Three rustdds and ros2-client records are
+/// expected on loopback and silenced: the writer's warning for our own participant's
+/// readers (which loopback discovery never gives a locator), the listener's "no
+/// multicast" warning and its error on leaving a group it never joined (`lo` has no
+/// multicast), the warning that `ROS_DISTRO` is unset (no ROS install is needed), and
+/// the discovery database's "inconsistent topic" error for `/clock`: ros2-client's node
+/// spinner reads `/clock` as `builtin_interfaces/Time` where ROS 2 (and our simulator)
+/// publish `rosgraph_msgs/Clock`; the two have the same CDR layout, so it is harmless.
+pub const DEFAULT_FILTER: &str = "info,rustdds=warn,rustdds::rtps::writer=error,\
+    rustdds::network::udp_listener=off,rustdds::discovery::discovery_db=off,\
+    ros2_client=warn,ros2_client::distributions=error";
 
 /// The filter for `ros`: `RUST_LOG` (or the default), then `--log-level LEVEL` for all
 /// targets, then each `--log-level target:=LEVEL`.
 pub fn filter(ros: &RosArgs) -> String {
     let mut directives = match ros.log_level {
-        Some(level) => level.as_tracing_filter().to_owned(),
+        // The level for liayn; the DDS stack stays at warn or quieter, with its noise off.
+        Some(level) => {
+            let dds = if level >= LogLevel::Warn { level } else { LogLevel::Warn };
+            DEFAULT_FILTER
+                .replacen("info", level.as_tracing_filter(), 1)
+                .replace("=warn", &format!("={}", dds.as_tracing_filter()))
+        }
         None => std::env::var("RUST_LOG")
             .ok()
             .filter(|s| !s.trim().is_empty())
@@ -33,4 +48,25 @@ pub fn init(ros: &RosArgs) {
         .with_writer(std::io::stderr)
         .with_target(false)
         .try_init();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ros_args::split_ros_args;
+
+    fn filter_for(args: &str) -> String {
+        filter(&split_ros_args(args.split_whitespace()).unwrap().1)
+    }
+
+    #[test]
+    fn log_levels_become_filter_directives() {
+        let f = filter_for("--ros-args --log-level debug --log-level rustdds:=debug");
+        assert!(f.starts_with("debug,rustdds=warn,"), "{f}");
+        assert!(f.ends_with(",rustdds=debug"), "{f}");
+        assert!(f.contains("rustdds::network::udp_listener=off"), "{f}");
+        let f = filter_for("--ros-args --log-level error");
+        assert!(f.starts_with("error,rustdds=error,"), "{f}");
+        EnvFilter::try_new(f).unwrap();
+    }
 }

@@ -135,12 +135,20 @@ impl RosNode {
         Ok((subscription, fqn))
     }
 
-    /// The background task (discovery, parameter services) to run on the executor.
-    pub fn spinner(&mut self) -> Result<ros2_client::Spinner> {
-        self.node.spinner().map_err(|source| Error::Create {
+    /// Starts the node's background task (discovery, parameter services) on a local
+    /// executor, on which the node's own work then runs.
+    pub fn start_spinner(&mut self) -> Result<Spinning> {
+        let spinner = self.node.spinner().map_err(|source| Error::Create {
             what: "the node's spinner".to_owned(),
             source,
-        })
+        })?;
+        let executor = smol::LocalExecutor::new();
+        let task = executor.spawn(async move {
+            if let Err(e) = spinner.spin().await {
+                tracing::warn!("node spinner stopped: {e:?}");
+            }
+        });
+        Ok(Spinning { executor, task })
     }
 
     /// The ros2-client node, for what this wrapper does not cover.
@@ -172,3 +180,26 @@ impl RosNode {
     }
 }
 
+
+/// A node's spinner running on a local executor.
+pub struct Spinning {
+    executor: smol::LocalExecutor<'static>,
+    task: smol::Task<()>,
+}
+
+impl Spinning {
+    /// Runs `work` to completion, with the spinner alongside.
+    pub fn run<F: std::future::Future>(&self, work: F) -> F::Output {
+        smol::block_on(self.executor.run(work))
+    }
+
+    /// Drops `node` (which tells the spinner to stop and the graph that the node left),
+    /// then lets the spinner finish. Drop the node's publishers and subscriptions
+    /// before, and its context after.
+    pub fn finish(self, node: RosNode) {
+        drop(node);
+        let Spinning { executor, task } = self;
+        let deadline = smol::Timer::after(std::time::Duration::from_secs(2));
+        smol::block_on(executor.run(futures::future::select(task, deadline)));
+    }
+}

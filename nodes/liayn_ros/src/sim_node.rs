@@ -1,0 +1,713 @@
+//! The simulator node: one [`liayn_env::Env`] on ROS 2.
+//!
+//! | topic (relative to the node's namespace) | type | QoS | |
+//! |---|---|---|---|
+//! | `joint_states` | `sensor_msgs/JointState` | [`qos::state_stream`] | out, every step and reset |
+//! | `/clock` | `rosgraph_msgs/Clock` | [`qos::clock`] | out, unless `publish_clock` is false |
+//! | `step` | `liayn_msgs/EnvStep` | [`qos::control`] | out, every step and reset |
+//! | `action` | `liayn_msgs/Action` | [`qos::control`] | in, lock-step mode |
+//! | `reset` | `liayn_msgs/Reset` | [`qos::control`] | in |
+//!
+//! With `policy: none` the node runs in lock-step: it publishes a step and applies the
+//! first action that answers it (same episode and step), then publishes the next step.
+//! An action of the wrong length or with a non-finite value is logged (with the topic and
+//! the problem) and dropped; the node keeps waiting. If no answer comes for
+//! `resend_period` seconds the step is published again, so an agent that joins late or
+//! restarts picks the loop up. With `policy: random` the node acts itself, uniformly
+//! within the action bounds, and reads no `action` topic.
+//!
+//! An episode ends when the task terminates or reaches its horizon; that last step is
+//! published with its flag, not answered, and the node resets at once. Simulated time
+//! (`/clock` and every stamp) runs on across episodes: each episode starts one `dt` after
+//! the previous one ended, so stamps strictly increase.
+
+use std::time::{Duration, Instant};
+
+use futures::{FutureExt, StreamExt};
+use liayn_env::{Env, RewardTerms};
+use liayn_msgs::builtin_interfaces::Time;
+use liayn_msgs::msg::{Action, EnvStep, Reset};
+use liayn_msgs::rosgraph_msgs::Clock;
+use liayn_msgs::sensor_msgs::JointState;
+use liayn_msgs::std_msgs::Header;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use ros2_client::log::LogLevel;
+use ros2_client::{Publisher, WriteError};
+
+use crate::error::{Error, Result};
+use crate::launch::NodeSetup;
+use crate::node::RosNode;
+use crate::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
+use crate::qos;
+
+/// The node's name before remapping.
+pub const NODE_NAME: &str = "sim";
+
+/// How the node chooses actions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Policy {
+    /// Lock-step: wait for an `Action` answering each step.
+    None,
+    /// Uniform random actions inside the node, no `action` topic.
+    Random,
+}
+
+/// The node's parameters.
+pub fn declarations() -> Vec<ParamDecl> {
+    let mut d = common_decls();
+    d.extend([
+        ParamDecl::new("env", ParamValue::String("Hopper".into()), "environment (see `liayn envs`)"),
+        ParamDecl::new("seed", ParamValue::Integer(0), "seed of the environment's reset noise and of policy random"),
+        ParamDecl::new("policy", ParamValue::String("none".into()), "none: lock-step with an agent on `action`; random: uniform random actions"),
+        ParamDecl::new("max_steps", ParamValue::Integer(0), "stop after this many env steps (0: no limit)"),
+        ParamDecl::new("max_episodes", ParamValue::Integer(0), "stop after this many finished episodes (0: no limit)"),
+        ParamDecl::new("rate", ParamValue::Double(0.0), "real-time factor: 1.0 is real time, 0 as fast as possible"),
+        ParamDecl::new("resend_period", ParamValue::Double(1.0), "lock-step: seconds without an answer before the step is published again (0: never)"),
+        ParamDecl::new("progress_period", ParamValue::Double(2.0), "seconds between progress lines (0: none)"),
+        ParamDecl::new("publish_clock", ParamValue::Bool(true), "publish /clock (one simulator per graph should)"),
+    ]);
+    d
+}
+
+/// The parameters, checked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimConfig {
+    pub env: String,
+    pub seed: u64,
+    pub policy: Policy,
+    pub max_steps: u64,
+    pub max_episodes: u64,
+    pub rate: f64,
+    pub resend_period: f64,
+    pub progress_period: f64,
+    pub publish_clock: bool,
+}
+
+impl SimConfig {
+    pub fn from_params(p: &Params) -> Result<SimConfig, ParamError> {
+        let env = p.get_str("env").to_owned();
+        let env = liayn_env::spec(&env)
+            .map_err(|e| p.invalid("env", e.to_string()))?
+            .name
+            .to_owned();
+        let policy = match p.get_str("policy") {
+            "none" => Policy::None,
+            "random" => Policy::Random,
+            _ => return Err(p.invalid("policy", "must be `none` or `random`")),
+        };
+        let non_negative = |key: &str| {
+            let x = p.get_f64(key);
+            if x.is_finite() && x >= 0.0 {
+                Ok(x)
+            } else {
+                Err(p.invalid(key, "must be a finite number >= 0"))
+            }
+        };
+        Ok(SimConfig {
+            env,
+            seed: p.get_u64("seed")?,
+            policy,
+            max_steps: p.get_u64("max_steps")?,
+            max_episodes: p.get_u64("max_episodes")?,
+            rate: non_negative("rate")?,
+            resend_period: non_negative("resend_period")?,
+            progress_period: non_negative("progress_period")?,
+            publish_clock: p.get_bool("publish_clock"),
+        })
+    }
+}
+
+/// What a run did, for the final report.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SimSummary {
+    /// Env steps taken.
+    pub steps: u64,
+    /// Episodes that ended by termination or truncation.
+    pub episodes: u64,
+    /// Episodes cut short by a `reset` request.
+    pub resets: u64,
+    /// Wall-clock seconds from the first published step to the end.
+    pub seconds: f64,
+    /// Task returns of the finished episodes, in order.
+    pub returns: Vec<f64>,
+    /// Actions refused (wrong length, non-finite) and stale answers dropped.
+    pub rejected_actions: u64,
+    pub stale_actions: u64,
+}
+
+impl SimSummary {
+    pub fn steps_per_second(&self) -> f64 {
+        if self.seconds > 0.0 {
+            self.steps as f64 / self.seconds
+        } else {
+            0.0
+        }
+    }
+
+    pub fn mean_return(&self, last: usize) -> Option<f64> {
+        let tail = &self.returns[self.returns.len().saturating_sub(last)..];
+        (!tail.is_empty()).then(|| tail.iter().sum::<f64>() / tail.len() as f64)
+    }
+
+    /// One line, `key=value` pairs, for people and for scripts (the benchmark reads it).
+    pub fn line(&self) -> String {
+        format!(
+            "summary: steps={} episodes={} resets={} seconds={:.3} steps_per_s={:.1} \
+             mean_return={} rejected_actions={} stale_actions={}",
+            self.steps,
+            self.episodes,
+            self.resets,
+            self.seconds,
+            self.steps_per_second(),
+            self.mean_return(usize::MAX)
+                .map_or("nan".to_owned(), |r| format!("{r:.3}")),
+            self.rejected_actions,
+            self.stale_actions,
+        )
+    }
+}
+
+/// The names of the reward terms in `EnvStep::reward_term_names`, in that order.
+pub const REWARD_TERM_NAMES: [&str; 5] =
+    ["forward", "healthy", "control_cost", "contact_cost", "balance_cost"];
+
+fn reward_term_values(terms: &RewardTerms) -> Vec<f64> {
+    // Destructured without `..`: a new term in liayn_env fails to compile here.
+    let RewardTerms {
+        forward,
+        healthy,
+        control_cost,
+        contact_cost,
+        balance_cost,
+    } = *terms;
+    vec![forward, healthy, control_cost, contact_cost, balance_cost]
+}
+
+/// Why an action cannot be applied.
+fn action_problem(action: &[f64], act_dim: usize) -> Option<String> {
+    if action.len() != act_dim {
+        return Some(format!("expected {act_dim} values, got {}", action.len()));
+    }
+    action
+        .iter()
+        .position(|a| !a.is_finite())
+        .map(|i| format!("data[{i}] is {}", action[i]))
+}
+
+/// Topics and their final names.
+struct Outputs {
+    joint_states: Publisher<JointState>,
+    clock: Option<Publisher<Clock>>,
+    step: Publisher<EnvStep>,
+    step_topic: String,
+    /// Monitoring samples dropped because a slow reader's window was full.
+    dropped: u64,
+}
+
+/// The simulation state between steps.
+struct Sim {
+    env: Env,
+    config: SimConfig,
+    act_dim: usize,
+    dt: f64,
+    joint_names: Vec<String>,
+    episode: u32,
+    step: u32,
+    episode_return: f64,
+    /// Simulated seconds before the current episode.
+    time_offset: f64,
+    /// The last published step (re-sent in lock-step when unanswered).
+    pending: EnvStep,
+    summary: SimSummary,
+    started: Option<Instant>,
+    last_progress: (Instant, u64),
+}
+
+impl Sim {
+    fn new(config: SimConfig) -> Result<Sim> {
+        let env = Env::new(&config.env, config.seed)?;
+        let spec = env.spec();
+        let joint_names = env.joint_names().to_vec();
+        let (n, p, v, e) = (
+            joint_names.len(),
+            env.joint_positions().len(),
+            env.joint_velocities().len(),
+            env.joint_efforts().len(),
+        );
+        if p != n || v != n || e != n {
+            return Err(Error::Env(liayn_env::EnvError::Model {
+                env: spec.name,
+                reason: format!(
+                    "{n} joint names but {p} positions, {v} velocities, {e} efforts"
+                ),
+            }));
+        }
+        Ok(Sim {
+            act_dim: spec.act_dim,
+            dt: env.dt(),
+            env,
+            config,
+            joint_names,
+            episode: 0,
+            step: 0,
+            episode_return: 0.0,
+            time_offset: 0.0,
+            pending: EnvStep::default(),
+            summary: SimSummary::default(),
+            started: None,
+            last_progress: (Instant::now(), 0),
+        })
+    }
+
+    fn now(&self) -> Time {
+        Time::from_secs_f64(self.time_offset + self.env.sim_time())
+    }
+
+    fn done(&self) -> bool {
+        let c = &self.config;
+        (c.max_steps > 0 && self.summary.steps >= c.max_steps)
+            || (c.max_episodes > 0 && self.summary.episodes >= c.max_episodes)
+    }
+
+    /// Resets the env and publishes step 0 of the current episode index.
+    fn start_episode(&mut self, out: &mut Outputs) -> Result<()> {
+        let observation = self.env.reset();
+        self.step = 0;
+        self.episode_return = 0.0;
+        let msg = EnvStep {
+            header: Header::stamped(self.now()),
+            episode: self.episode,
+            step: 0,
+            observation,
+            action: Vec::new(),
+            reward: 0.0,
+            episode_return: 0.0,
+            terminated: false,
+            truncated: false,
+            reward_term_names: REWARD_TERM_NAMES.iter().map(|s| (*s).to_owned()).collect(),
+            reward_terms: vec![0.0; REWARD_TERM_NAMES.len()],
+        };
+        self.publish(out, msg)
+    }
+
+    /// Applies `action` (already checked), publishes the step, and on the episode's
+    /// end starts the next one (unless the run is done).
+    fn apply(&mut self, out: &mut Outputs, action: Vec<f64>) -> Result<()> {
+        let step = self.env.step(&action)?;
+        self.step += 1;
+        self.episode_return += step.reward;
+        self.summary.steps += 1;
+        let msg = EnvStep {
+            header: Header::stamped(self.now()),
+            episode: self.episode,
+            step: self.step,
+            observation: step.obs,
+            action,
+            reward: step.reward,
+            episode_return: self.episode_return,
+            terminated: step.terminated,
+            truncated: step.truncated,
+            reward_term_names: REWARD_TERM_NAMES.iter().map(|s| (*s).to_owned()).collect(),
+            reward_terms: reward_term_values(&step.terms),
+        };
+        let last = msg.is_last();
+        self.publish(out, msg)?;
+        if last {
+            self.summary.episodes += 1;
+            self.summary.returns.push(self.episode_return);
+            self.next_episode();
+            if !self.done() {
+                self.start_episode(out)?;
+            }
+        }
+        self.report_progress(false);
+        Ok(())
+    }
+
+    fn next_episode(&mut self) {
+        self.time_offset += self.env.sim_time() + self.dt;
+        self.episode += 1;
+    }
+
+    /// Drops the episode in progress and starts the next (a `reset` request).
+    fn reset(&mut self, out: &mut Outputs, request: &Reset) -> Result<()> {
+        if request.reseed {
+            self.env.reseed(request.seed);
+        }
+        self.summary.resets += 1;
+        tracing::info!(
+            "reset requested at episode {} step {}{}",
+            self.episode,
+            self.step,
+            if request.reseed {
+                format!(", reseeded with {}", request.seed)
+            } else {
+                String::new()
+            }
+        );
+        self.next_episode();
+        self.start_episode(out)
+    }
+
+    fn publish(&mut self, out: &mut Outputs, msg: EnvStep) -> Result<()> {
+        let stamp = msg.header.stamp;
+        if let Some(clock) = &out.clock {
+            monitor(clock.publish(Clock { clock: stamp }), &mut out.dropped);
+        }
+        let joints = JointState {
+            header: Header::stamped(stamp),
+            name: self.joint_names.clone(),
+            position: self.env.joint_positions(),
+            velocity: self.env.joint_velocities(),
+            effort: self.env.joint_efforts(),
+        };
+        monitor(out.joint_states.publish(joints), &mut out.dropped);
+        self.pending = msg.clone();
+        publish_control(&out.step, &out.step_topic, msg)?;
+        if self.started.is_none() {
+            let now = Instant::now();
+            self.started = Some(now);
+            self.last_progress = (now, self.summary.steps);
+        }
+        Ok(())
+    }
+
+    fn report_progress(&mut self, force: bool) {
+        let period = self.config.progress_period;
+        if period <= 0.0 && !force {
+            return;
+        }
+        let (since, steps_then) = self.last_progress;
+        let elapsed = since.elapsed().as_secs_f64();
+        if !force && elapsed < period {
+            return;
+        }
+        let s = &self.summary;
+        let rate = (s.steps - steps_then) as f64 / elapsed.max(1e-9);
+        let returns = match (s.returns.last(), s.mean_return(10)) {
+            (Some(last), Some(mean)) => {
+                format!(", last return {last:.1}, mean of the last 10 {mean:.1}")
+            }
+            _ => String::new(),
+        };
+        tracing::info!(
+            "{}: {} steps ({rate:.0} steps/s), {} episodes{returns}",
+            self.config.env,
+            s.steps,
+            s.episodes
+        );
+        self.last_progress = (Instant::now(), s.steps);
+    }
+
+    /// Waits, if `rate` asks for it, until the wall clock has caught up with the
+    /// simulated time (divided by the real-time factor).
+    async fn throttle(&self) {
+        let (Some(started), rate) = (self.started, self.config.rate) else {
+            return;
+        };
+        if rate <= 0.0 {
+            return;
+        }
+        let sim_elapsed = self.summary.steps as f64 * self.dt;
+        let due = started + Duration::from_secs_f64(sim_elapsed / rate);
+        if due > Instant::now() {
+            smol::Timer::at(due).await;
+        }
+    }
+
+    fn finish(mut self) -> SimSummary {
+        if let Some(started) = self.started {
+            self.summary.seconds = started.elapsed().as_secs_f64();
+        }
+        self.summary
+    }
+}
+
+/// Publishing a monitoring sample: dropping it is fine when a slow reader is behind.
+fn monitor<M>(result: ros2_client::WriteResult<(), M>, dropped: &mut u64) {
+    match result {
+        Ok(()) => {}
+        Err(WriteError::WouldBlock { .. }) => {
+            *dropped += 1;
+            if dropped.is_power_of_two() {
+                tracing::debug!("{dropped} monitoring samples dropped for a slow reader");
+            }
+        }
+        Err(e) => tracing::warn!("publishing a monitoring sample failed: {e}"),
+    }
+}
+
+/// Publishing on a control topic: retried while readers are behind, never dropped.
+fn publish_control<M: serde::Serialize>(
+    publisher: &Publisher<M>,
+    topic: &str,
+    msg: M,
+) -> Result<()> {
+    let mut msg = msg;
+    let mut waits = 0u32;
+    loop {
+        match publisher.publish(msg) {
+            Ok(()) => return Ok(()),
+            Err(WriteError::WouldBlock { data }) => {
+                waits += 1;
+                if waits == 10 {
+                    tracing::warn!("{topic}: a reliable reader has not acknowledged for 1 s");
+                }
+                msg = data;
+            }
+            Err(e) => {
+                return Err(Error::Publish {
+                    topic: topic.to_owned(),
+                    reason: e.to_string(),
+                })
+            }
+        }
+    }
+}
+
+/// Runs the simulator node until its step or episode budget is spent or a signal asks
+/// it to stop.
+pub fn run(setup: NodeSetup) -> Result<SimSummary> {
+    let config = SimConfig::from_params(&setup.params)?;
+    let mut sim = Sim::new(config.clone())?;
+    let (context, mut node) = setup.create_node()?;
+
+    let (joint_states, _) = node.publisher::<JointState>("joint_states", qos::state_stream())?;
+    let clock = if config.publish_clock {
+        Some(node.publisher::<Clock>("/clock", qos::clock())?.0)
+    } else {
+        None
+    };
+    let (step, step_topic) = node.publisher::<EnvStep>("step", qos::control())?;
+    let (resets, reset_topic) = node.subscription::<Reset>("reset", qos::control())?;
+    let actions = match config.policy {
+        Policy::None => Some(node.subscription::<Action>("action", qos::control())?),
+        Policy::Random => None,
+    };
+    let mut out = Outputs {
+        joint_states,
+        clock,
+        step,
+        step_topic,
+        dropped: 0,
+    };
+
+    tracing::info!(
+        "{} on {} (domain {}): env {}, seed {}, policy {:?}, publishing {} and {}",
+        NODE_NAME,
+        node.fully_qualified_name(),
+        context.domain_id(),
+        config.env,
+        config.seed,
+        config.policy,
+        out.step_topic,
+        node.resolve("joint_states")?,
+    );
+    let spinning = node.start_spinner()?;
+    let shutdown = setup.shutdown.clone();
+    let result = spinning.run(async {
+        match &actions {
+            Some((actions, action_topic)) => {
+                let topics = LockStepTopics { actions, action_topic, resets: &resets, reset_topic: &reset_topic };
+                lock_step(&mut sim, &mut out, &node, topics, &shutdown).await
+            }
+            None => free_run(&mut sim, &mut out, &resets, &shutdown).await,
+        }
+    });
+    if out.dropped > 0 {
+        tracing::info!("{} monitoring samples dropped for slow readers", out.dropped);
+    }
+    sim.report_progress(true);
+    let summary = sim.finish();
+    // Endpoints first, then the node (and its spinner), then the participant.
+    drop((out, actions, resets));
+    spinning.finish(node);
+    drop(context);
+    result.map(|()| summary)
+}
+
+async fn free_run(
+    sim: &mut Sim,
+    out: &mut Outputs,
+    resets: &ros2_client::Subscription<Reset>,
+    shutdown: &crate::shutdown::Shutdown,
+) -> Result<()> {
+    let mut rng = StdRng::seed_from_u64(sim.config.seed);
+    let (low, high) = (sim.env.action_low().to_vec(), sim.env.action_high().to_vec());
+    sim.start_episode(out)?;
+    while !sim.done() && !shutdown.requested() {
+        while let Ok(Some((request, _))) = resets.take() {
+            sim.reset(out, &request)?;
+        }
+        let action = low
+            .iter()
+            .zip(&high)
+            .map(|(lo, hi)| rng.random_range(*lo..=*hi))
+            .collect();
+        sim.throttle().await;
+        sim.apply(out, action)?;
+        if sim.summary.steps % 64 == 0 {
+            // Let the spinner (discovery, parameter services) run.
+            smol::future::yield_now().await;
+        }
+    }
+    Ok(())
+}
+
+/// What lock-step reads.
+struct LockStepTopics<'a> {
+    actions: &'a ros2_client::Subscription<Action>,
+    action_topic: &'a str,
+    resets: &'a ros2_client::Subscription<Reset>,
+    reset_topic: &'a str,
+}
+
+async fn lock_step(
+    sim: &mut Sim,
+    out: &mut Outputs,
+    node: &RosNode,
+    topics: LockStepTopics<'_>,
+    shutdown: &crate::shutdown::Shutdown,
+) -> Result<()> {
+    let LockStepTopics { actions, action_topic, resets, reset_topic } = topics;
+    tracing::info!("lock-step: waiting for an agent on {action_topic}");
+    // Publish the first step once someone listens; the periodic re-send covers a reader
+    // that matched us but that we have not matched yet.
+    futures::select! {
+        () = out.step.wait_for_subscription(node.inner()).fuse() => {}
+        () = shutdown.wait().fuse() => return Ok(()),
+    }
+    let action_stream = actions.async_stream();
+    let reset_stream = resets.async_stream();
+    futures::pin_mut!(action_stream, reset_stream);
+    sim.start_episode(out)?;
+    while !sim.done() {
+        let mut resend_timer = StreamExt::fuse(if sim.config.resend_period > 0.0 {
+            smol::Timer::interval(Duration::from_secs_f64(sim.config.resend_period))
+        } else {
+            smol::Timer::never()
+        });
+        let mut resent = false;
+        let action = loop {
+            futures::select! {
+                received = action_stream.select_next_some() => {
+                    let msg = match received {
+                        Ok((msg, _info)) => msg,
+                        Err(e) => {
+                            node.log(LogLevel::Error, &format!("unreadable message on {action_topic}: {e}"));
+                            continue;
+                        }
+                    };
+                    let (want_episode, want_step) = (sim.pending.episode, sim.pending.step);
+                    if (msg.episode, msg.step) != (want_episode, want_step) {
+                        sim.summary.stale_actions += 1;
+                        tracing::warn!(
+                            "{action_topic}: dropped an action for episode {} step {}; waiting for episode {want_episode} step {want_step}",
+                            msg.episode, msg.step
+                        );
+                        continue;
+                    }
+                    if let Some(problem) = action_problem(&msg.data, sim.act_dim) {
+                        sim.summary.rejected_actions += 1;
+                        node.log(LogLevel::Error, &format!(
+                            "rejected action on {action_topic} (episode {want_episode}, step {want_step}): {problem}; still waiting"
+                        ));
+                        continue;
+                    }
+                    break msg.data;
+                }
+                received = reset_stream.select_next_some() => {
+                    match received {
+                        Ok((request, _)) => sim.reset(out, &request)?,
+                        Err(e) => node.log(LogLevel::Error, &format!("unreadable message on {reset_topic}: {e}")),
+                    }
+                }
+                _ = resend_timer.next() => {
+                    if !resent {
+                        tracing::warn!(
+                            "no answer on {action_topic} for {:.1} s; publishing episode {} step {} again",
+                            sim.config.resend_period, sim.pending.episode, sim.pending.step
+                        );
+                        resent = true;
+                    }
+                    publish_control(&out.step, &out.step_topic, sim.pending.clone())?;
+                }
+                () = shutdown.wait().fuse() => return Ok(()),
+            }
+        };
+        sim.throttle().await;
+        sim.apply(out, action)?;
+        if shutdown.requested() {
+            break;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ros_args::split_ros_args;
+
+    fn config(extra: &str) -> Result<SimConfig, ParamError> {
+        let (_, ros) = split_ros_args(format!("--ros-args {extra}").split_whitespace()).unwrap();
+        let p = Params::resolve("/sim", "sim", declarations(), &ros, &[])?;
+        SimConfig::from_params(&p)
+    }
+
+    #[test]
+    fn parameters_are_checked_with_the_key_named() {
+        let c = config("").unwrap();
+        assert_eq!(c.env, "Hopper");
+        assert_eq!(c.policy, Policy::None);
+        let c = config("-p env:=Walker2d-v3 -p policy:=random -p rate:=1").unwrap();
+        assert_eq!(c.env, "Walker2d");
+        assert_eq!(c.policy, Policy::Random);
+        assert_eq!(c.rate, 1.0);
+        for (args, key) in [
+            ("-p env:=Hopperr", "`env`"),
+            ("-p policy:=greedy", "`policy`"),
+            ("-p rate:=-1.0", "`rate`"),
+            ("-p seed:=-3", "`seed`"),
+            ("-p max_steps:=-1", "`max_steps`"),
+        ] {
+            let err = config(args).unwrap_err().to_string();
+            assert!(err.contains(key) && err.contains("command line"), "{args}: {err}");
+        }
+    }
+
+    #[test]
+    fn action_problems_are_named() {
+        assert_eq!(action_problem(&[0.0, 0.1, 0.2], 3), None);
+        assert_eq!(
+            action_problem(&[0.0, 0.1], 3).as_deref(),
+            Some("expected 3 values, got 2")
+        );
+        assert_eq!(
+            action_problem(&[0.0, f64::NAN, 0.2], 3).as_deref(),
+            Some("data[1] is NaN")
+        );
+        assert_eq!(
+            action_problem(&[f64::INFINITY, 0.0, 0.2], 3).as_deref(),
+            Some("data[0] is inf")
+        );
+    }
+
+    #[test]
+    fn episodes_advance_time_and_carry_transitions() {
+        // The simulation bookkeeping without DDS: drive `Sim` through an episode end.
+        let mut sim = Sim::new(config("-p env:=Hopper").unwrap()).unwrap();
+        let t0 = sim.now();
+        sim.env.reset();
+        let step = sim.env.step(&[0.0; 3]).unwrap();
+        assert!(sim.now() > t0);
+        assert_eq!(reward_term_values(&step.terms).len(), REWARD_TERM_NAMES.len());
+        let before = sim.now().as_secs_f64();
+        sim.next_episode();
+        sim.env.reset();
+        let after = sim.now().as_secs_f64();
+        assert!((after - before - sim.dt).abs() < 1e-9, "{before} -> {after}");
+        assert_eq!(sim.episode, 1);
+    }
+}
