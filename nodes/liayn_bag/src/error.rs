@@ -56,8 +56,8 @@ pub enum Error {
     /// The file ends before the MCAP structure does: a writer was killed or a copy was cut.
     /// Open with [`ReadMode::Lenient`](crate::ReadMode::Lenient) to read the complete chunks.
     #[error(
-        "{path}: truncated at byte {offset} of {file_size}: {detail} \
-         (open in lenient/recover mode to read the {complete_chunks} complete chunk(s))"
+        "{path}: truncated at byte {offset} of {file_size}: {detail} ({})",
+        recover_hint(*.complete_chunks)
     )]
     Truncated {
         path: PathBuf,
@@ -152,6 +152,13 @@ pub enum Error {
     /// failed write.
     #[error("{path}: the writer is closed (finished, or failed earlier)")]
     WriterClosed { path: PathBuf },
+}
+
+fn recover_hint(complete_chunks: usize) -> String {
+    match complete_chunks {
+        0 => "no complete chunk to recover".into(),
+        n => format!("open in lenient/recover mode to read the {n} complete chunk(s)"),
+    }
 }
 
 /// This crate's result type.
