@@ -2,15 +2,21 @@
 //!
 //! `cargo bench -p liayn_env [-- NAME ...]` measures, for each environment (or those named):
 //!
-//! 1. **`Env::step`**: the full task (observation, reward, termination, reset at episode
-//!    end) under uniform random actions;
-//! 2. **raw Rust**: the bare loop `ctrl = a; mj_step × frame_skip` through mujoco-rs on the
+//! 1. **`Env::step`, episodes**: the full task (observation, reward, termination) under
+//!    uniform random actions, resetting whenever an episode ends, as training does;
+//! 2. **`Env::step`, 1000**: the same, but resetting only every 1000 steps (stepping on
+//!    through failures, which `Env` allows), so that it visits the same kind of states as
+//!    the raw loops below; the difference to them is the env's own overhead;
+//! 3. **raw Rust**: the bare loop `ctrl = a; mj_step × frame_skip` through mujoco-rs on the
 //!    same compiled MJCF, reset every 1000 steps;
-//! 3. **raw Python**: the same bare loop through the official `mujoco` bindings, by running
+//! 4. **raw Python**: the same bare loop through the official `mujoco` bindings, by running
 //!    `tests/python/bench_mujoco_python.py` (which gets the MJCF from `liayn-env-probe
 //!    --dump-xml`, so it steps the very same model).
 //!
-//! and prints all three with the ratios `Env::step / Python` and `raw Rust / Python`.
+//! and prints them with the like-for-like ratios `Env::step (1000) / Python` and
+//! `raw Rust / Python`. Random policies fail within tens of steps in most tasks, and a
+//! fallen robot in contact with the floor costs MuJoCo more (or, for the pendulum, a cart
+//! against its rail), so figures 1 and 2 differ by the states visited, not by code.
 //! Each figure is the rate over at least `LIAYN_BENCH_SECONDS` seconds (default 2) after a
 //! short warm-up. The Python interpreter is `.venv/bin/python` of the workspace, or
 //! `LIAYN_PYTHON`.
@@ -62,14 +68,20 @@ fn rate(budget: Duration, mut step: impl FnMut(usize)) -> f64 {
     }
 }
 
-fn env_rate(spec: &EnvSpec, budget: Duration) -> anyhow::Result<f64> {
+/// `Env::step` rate; resets when an episode ends (`by_episode`) or every [`EPISODE`] steps.
+fn env_rate(spec: &EnvSpec, budget: Duration, by_episode: bool) -> anyhow::Result<f64> {
     let mut env = Env::new(spec.name, 0)?;
     let actions = action_table(env.action_low(), env.action_high());
     env.reset();
     let mut failure = None;
     let rate = rate(budget, |k| match env.step(&actions[k % ACTION_TABLE]) {
         Ok(step) => {
-            if step.terminated || step.truncated {
+            let over = if by_episode {
+                step.terminated || step.truncated
+            } else {
+                step.truncated
+            };
+            if over {
                 std::hint::black_box(env.reset());
             }
             std::hint::black_box(step.obs);
@@ -155,20 +167,26 @@ fn main() -> anyhow::Result<()> {
 
     println!("env steps per second (1 env step = frame_skip mj_steps), {seconds} s per figure");
     println!(
-        "{:<24} {:>5} {:>14} {:>14} {:>14} {:>11} {:>11}",
-        "env", "skip", "Env::step", "raw Rust", "raw Python", "Env/Python", "raw R/Py"
+        "{:<24} {:>5} {:>12} {:>12} {:>12} {:>12} {:>9} {:>9}",
+        "", "", "Env::step", "Env::step", "raw", "raw", "Env", "raw Rust"
+    );
+    println!(
+        "{:<24} {:>5} {:>12} {:>12} {:>12} {:>12} {:>9} {:>9}",
+        "env", "skip", "(episodes)", "(1000)", "Rust", "Python", "/ Python", "/ Python"
     );
     for spec in all_specs() {
         if !wanted.is_empty() && !wanted.iter().any(|w| w == spec.name) {
             continue;
         }
-        let ours = env_rate(spec, budget)?;
+        let episodes = env_rate(spec, budget, true)?;
+        let ours = env_rate(spec, budget, false)?;
         let raw = raw_rust_rate(spec, budget)?;
         let py = python_rate(&python, &script, spec, budget)?;
         println!(
-            "{:<24} {:>5} {:>14.0} {:>14.0} {:>14.0} {:>10.2}x {:>10.2}x",
+            "{:<24} {:>5} {:>12.0} {:>12.0} {:>12.0} {:>12.0} {:>8.2}x {:>8.2}x",
             spec.name,
             spec.frame_skip,
+            episodes,
             ours,
             raw,
             py,
