@@ -62,12 +62,28 @@ fn cached_model(slot: usize, task: &dyn Task) -> Result<Arc<MjModel>> {
         reason: format!("no model slot {slot}"),
     })?;
     cell.get_or_init(|| {
+        check_library_version()?;
         MjModel::from_xml_string(task.xml())
             .map(Arc::new)
             .map_err(|e| e.to_string())
     })
     .clone()
     .map_err(|reason| EnvError::Model { env, reason })
+}
+
+/// mujoco-rs panics when the loaded `libmujoco` is not the version its bindings were made
+/// for; checking first turns that into an error.
+fn check_library_version() -> std::result::Result<(), String> {
+    // SAFETY: `mj_version` only returns a constant of the loaded library.
+    let linked = unsafe { mujoco_rs::mujoco_c::mj_version() };
+    let expected = mujoco_rs::mujoco_c::mjVERSION_HEADER;
+    if u32::try_from(linked) == Ok(expected) {
+        Ok(())
+    } else {
+        Err(format!(
+            "libmujoco is version {linked}, the bindings expect {expected}"
+        ))
+    }
 }
 
 /// The MuJoCo side of an environment.
