@@ -690,13 +690,15 @@ fn scan_file(
             break;
         }
         if len > avail {
-            truncation = Some((
-                pos,
-                format!(
-                    "a {} record declares {len} bytes but only {avail} remain",
-                    records::op_name(opcode)
-                ),
-            ));
+            let detail = format!(
+                "a {} record declares {len} bytes but only {avail} remain",
+                records::op_name(opcode)
+            );
+            // With a footer at the end the file was finished: this is damage, not a cut.
+            if footer_at.is_some() && mode == ReadMode::Strict {
+                return Err(sc.corrupt(pos, detail));
+            }
+            truncation = Some((pos, detail));
             break;
         }
         let body_at = pos + RECORD_PREFIX;
