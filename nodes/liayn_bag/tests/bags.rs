@@ -814,3 +814,41 @@ fn topic_filter_works_without_message_indexes() {
         assert_eq!(bag.messages_on(&["/a"]).unwrap().count(), 75);
     }
 }
+
+#[test]
+fn split_bag_files_are_merged_in_time_order() {
+    // rosbag2 splits long recordings into NAME_0.mcap, NAME_1.mcap, ... under one metadata.yaml.
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let write = |dir: &Path, times: &[u64]| {
+        let mut w = BagWriter::create(dir, small_chunks()).unwrap();
+        let c = w.add_topic(clock_topic()).unwrap();
+        for &t in times {
+            w.write(c, T0 + t, &CdrWriter::new().time(T0 + t).finish())
+                .unwrap();
+        }
+        w.finish().unwrap()
+    };
+    let first: Vec<u64> = (0..300).map(|k| k * 2).collect();
+    let second: Vec<u64> = (0..300).map(|k| 400 + k * 2 + 1).collect(); // overlaps the first
+    let meta_a = write(&a, &first);
+    write(&b, &second);
+    let split = tmp.path().join("split");
+    std::fs::create_dir(&split).unwrap();
+    std::fs::copy(mcap_file(&a), split.join("split_0.mcap")).unwrap();
+    std::fs::copy(mcap_file(&b), split.join("split_1.mcap")).unwrap();
+    let mut meta = meta_a;
+    meta.relative_file_paths = vec!["split_0.mcap".into(), "split_1.mcap".into()];
+    meta.message_count = 600;
+    meta.topics_with_message_count[0].message_count = 600;
+    meta.write_atomically(&split).unwrap();
+
+    let bag = BagReader::open(&split, ReadMode::Strict).unwrap();
+    assert_eq!(bag.files().len(), 2);
+    assert_eq!(bag.topics().len(), 1, "one topic across both files");
+    assert_eq!(bag.topic("/clock").unwrap().message_count, 600);
+    let times: Vec<u64> = bag.messages().map(|m| m.unwrap().log_time - T0).collect();
+    let mut expected: Vec<u64> = first.iter().chain(&second).copied().collect();
+    expected.sort();
+    assert_eq!(times, expected);
+}
