@@ -33,7 +33,9 @@ Deliberate differences, and how the test deals with them:
 Tolerances: 1e-9 relative (and 1e-9 absolute, for entries near zero). IDP, Ant and
 Humanoid compile to the identical `mjModel` and in practice agree bit for bit; Hopper,
 Walker2d and HalfCheetah compile to within 1e-15 (decimal spellings, density instead of
-`settotalmass`) and agree to about 1e-13 after one step.
+`settotalmass`) and agree to about 1e-13 after one step. Whole trajectories are compared
+too, for as many steps as those 1e-15 differences take to grow past the tolerance
+(chaotic amplification, measured: HalfCheetah reaches 1e-9 after about 50 steps).
 
 Run after `cargo build --release` (the probe is looked up in `$CARGO_TARGET_DIR` or
 `target/`, `release` profile).
@@ -384,3 +386,47 @@ def test_step_matches_gymnasium(case, probe):
         assert terminations > 0, f"{case.name}: no terminal state in the sample"
     if twin is not None:
         assert max(contact_costs) > 0.0
+
+
+# --------------------------------------------------------------------------- trajectories
+
+# Steps over which the trajectories are compared. Bit-identical models can go the whole way;
+# the others only until their 1e-15 model differences, amplified step by step, approach the
+# tolerance (measured over these seeds with a wide margin: HalfCheetah 1e-12 at 10 steps,
+# Walker2d 1e-12 at 100).
+TRAJECTORY_STEPS = {
+    "InvertedDoublePendulum": 200,
+    "Hopper": 100,
+    "Walker2d": 100,
+    "HalfCheetah": 10,
+    "Ant": 200,
+    "Humanoid": 200,
+}
+
+
+@pytest.mark.parametrize("case", CASES, ids=IDS)
+def test_trajectory_matches_gymnasium(case, probe):
+    """Many steps in a row: the solver warm start and everything else carried from step to
+    step must evolve as in Gymnasium. Episodes run on past termination on both sides."""
+    env = make_gym(case.gym_id, **case.gym_kwargs)
+    rng = np.random.default_rng(2)
+    n = TRAJECTORY_STEPS[case.name]
+    for episode in range(3):
+        env.reset(seed=episode)
+        qpos, qvel = env.data.qpos.copy(), env.data.qvel.copy()
+        actions = [random_action(env, rng) for _ in range(n)]
+        ours = probe.ask_ok({
+            "op": "rollout", "env": case.name, "qpos": list(qpos), "qvel": list(qvel),
+            "actions": [list(a) for a in actions],
+        })
+        close(ours["obs_before"], fresh_state(env, qpos, qvel), f"{case.name}: start")
+        for t, (action, step) in enumerate(zip(actions, ours["steps"])):
+            where = f"{case.name}, episode {episode}, step {t + 1}"
+            obs, reward, terminated, _, _ = env.step(action)
+            close(step["obs"], obs, f"{where}: observation")
+            assert step["terminated"] == terminated, where
+            # Humanoid-v4 lacks v3's contact cost; everything else in its reward is v3.
+            our_reward = step["reward"]
+            if case.name == "Humanoid":
+                our_reward += step["terms"]["contact_cost"]
+            close(our_reward, reward, f"{where}: reward")

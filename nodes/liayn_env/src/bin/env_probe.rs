@@ -14,6 +14,9 @@
 //!   requests), sets the state, records the observation, then steps once unless `action`
 //!   is absent. Answer: `obs_before`, and after the step `obs`, `reward`, `terms`,
 //!   `terminated`, `truncated`, `qpos`, `qvel`.
+//! - `{"op": "rollout", "env": "Hopper", "qpos": [..], "qvel": [..], "actions": [[..], ..]}`:
+//!   like `step`, but applies the actions one after the other in one episode. Answer:
+//!   `obs_before`, then `steps`, one `{obs, reward, terms, terminated, truncated}` per action.
 //! - `{"op": "reset", "env": "Hopper", "seed": 3}`: a new env seeded with `seed`, reset once.
 //!   Answer: `obs`, `qpos`, `qvel`.
 //! - `{"op": "spec", "env": "Hopper"}`: `spec`, `joint_names`, `action_low`, `action_high`.
@@ -39,6 +42,7 @@ struct Request {
     qpos: Option<Vec<f64>>,
     qvel: Option<Vec<f64>>,
     action: Option<Vec<f64>>,
+    actions: Option<Vec<Vec<f64>>>,
 }
 
 fn default_op() -> String {
@@ -81,6 +85,22 @@ fn answer(envs: &mut Envs, line: &str) -> anyhow::Result<Value> {
             }
             Ok(reply)
         }
+        "rollout" => {
+            let env = envs.get(&request.env)?;
+            env.reset();
+            let (Some(qpos), Some(qvel), Some(actions)) =
+                (&request.qpos, &request.qvel, &request.actions)
+            else {
+                bail!("a rollout request needs qpos, qvel and actions");
+            };
+            env.set_state(qpos, qvel)?;
+            let obs_before = env.observation();
+            let steps = actions
+                .iter()
+                .map(|a| env.step(a))
+                .collect::<Result<Vec<_>, _>>()?;
+            Ok(json!({ "env": env.spec().name, "obs_before": obs_before, "steps": steps }))
+        }
         "reset" => {
             let mut env = Env::new(&request.env, request.seed)?;
             let obs = env.reset();
@@ -97,7 +117,7 @@ fn answer(envs: &mut Envs, line: &str) -> anyhow::Result<Value> {
                 "action_high": env.action_high(),
             }))
         }
-        other => bail!("unknown op {other:?} (expected step, reset or spec)"),
+        other => bail!("unknown op {other:?} (expected step, rollout, reset or spec)"),
     }
 }
 
