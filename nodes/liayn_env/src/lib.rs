@@ -74,6 +74,9 @@
 //!   computed `cfrc_ext` inside `mj_step`, so v3's Ant and Humanoid saw zeros there (and a
 //!   zero contact cost). Like Gymnasium, we call `mj_rnePostConstraint` after stepping, so
 //!   the forces the v3 code meant to observe are present.
+//! - **MuJoCo version:** the physics is MuJoCo 3.17's, the same library Gymnasium runs on
+//!   here. Gym v3 ran on MuJoCo 1.5/2.x, whose solver and collision code differ in detail,
+//!   so numbers from that era are reproduced in distribution, not bit for bit.
 //! - **Healthy reward on the failing step:** paid, as in v3 (`terminate_when_unhealthy`).
 //! - **Reset noise** follows each env's v3 distribution and scale, drawn from the env's own
 //!   ChaCha8 generator (not numpy's), so trajectories are reproducible per seed but are not
