@@ -31,6 +31,33 @@ fn randn(shape: &[usize], rng: &mut rand_chacha::ChaCha8Rng) -> Tensor {
     Tensor::from_vec(v, shape, &Device::Cpu).unwrap()
 }
 
+/// On-CPU time of this thread in ms (Linux: /proc/thread-self/schedstat), so that the
+/// figures hold on a machine shared with other work; wall time where unavailable.
+struct Clock {
+    wall: Instant,
+    cpu_ns: Option<u64>,
+}
+
+fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
+impl Clock {
+    fn now() -> Self {
+        Clock { wall: Instant::now(), cpu_ns: thread_cpu_ns() }
+    }
+    /// `(cpu ms, wall ms)` since `self`.
+    fn elapsed(&self) -> (f64, f64) {
+        let wall = self.wall.elapsed().as_secs_f64() * 1e3;
+        let cpu = match (self.cpu_ns, thread_cpu_ns()) {
+            (Some(a), Some(b)) => (b - a) as f64 / 1e6,
+            _ => wall,
+        };
+        (cpu, wall)
+    }
+}
+
 fn stats(mut v: Vec<f64>) -> (f64, f64, f64) {
     v.sort_by(|a, b| a.total_cmp(b));
     let mean = v.iter().sum::<f64>() / v.len() as f64;
@@ -64,32 +91,81 @@ fn main() -> liayn_core::Result<()> {
     };
     let window = randn(&[BATCH * 10, OBS + ACT], &mut rng);
 
-    let (mut t_d, mut t_agent, mut t_total, mut t_reward) = (vec![], vec![], vec![], vec![]);
+    if std::env::var_os("LIAYN_BREAKDOWN").is_some() {
+        breakdown(&mut agent, &batch, &mut rng)?;
+        return Ok(());
+    }
+    let mut t: [Vec<(f64, f64)>; 4] = Default::default();
     for i in 0..iters + 30 {
-        let t0 = Instant::now();
+        let c0 = Clock::now();
         disc.update(&expert, &agent_x, &mut rng)?;
-        let t1 = Instant::now();
+        let d = c0.elapsed();
+        let c1 = Clock::now();
         agent.update(&batch, None, &mut rng)?;
-        let t2 = Instant::now();
+        let a = c1.elapsed();
+        let c2 = Clock::now();
         let r = disc.reward(&window, RewardForm::Minimax)?;
         std::hint::black_box(r);
-        let t3 = Instant::now();
+        let rw = c2.elapsed();
         if i >= 30 {
-            t_d.push((t1 - t0).as_secs_f64() * 1e3);
-            t_agent.push((t2 - t1).as_secs_f64() * 1e3);
-            t_total.push((t2 - t0).as_secs_f64() * 1e3);
-            t_reward.push((t3 - t2).as_secs_f64() * 1e3);
+            t[0].push(d);
+            t[1].push(a);
+            t[2].push((d.0 + a.0, d.1 + a.1));
+            t[3].push(rw);
         }
     }
     println!("liayn_core iteration bench: batch {BATCH}, obs {OBS}, act {ACT}, {iters} iterations, fused-kernel threads {threads}");
-    for (name, v) in [
-        ("D step (WGAN-GP)", t_d),
-        ("agent step (critic + actor/2)", t_agent),
-        ("iteration (D + agent)", t_total),
-        ("reward of 2560 rows", t_reward),
-    ] {
-        let (mean, med, p90) = stats(v);
-        println!("{name:32} mean {mean:7.3} ms   median {med:7.3} ms   p90 {p90:7.3} ms");
+    println!("(cpu = on-CPU time of the thread, robust to other load; wall = elapsed)");
+    let names = ["D step (WGAN-GP)", "agent step (critic + actor/2)", "iteration (D + agent)", "reward of 2560 rows"];
+    for (name, v) in names.iter().zip(t) {
+        let (cpu, _, cpu90) = stats(v.iter().map(|x| x.0).collect());
+        let (wall, wall_med, _) = stats(v.iter().map(|x| x.1).collect());
+        println!("{name:32} cpu mean {cpu:7.3} ms (p90 {cpu90:7.3})   wall mean {wall:7.3} median {wall_med:7.3} ms");
     }
+    Ok(())
+}
+
+/// Times the pieces of the agent step, one at a time (`LIAYN_BREAKDOWN=1`).
+fn breakdown(agent: &mut Td3Agent, batch: &NStepBatch, rng: &mut rand_chacha::ChaCha8Rng) -> liayn_core::Result<()> {
+    use liayn_core::critic::{critic_loss, td_target, CriticConfig};
+    let cfg = CriticConfig::default();
+    let n = std::env::var("LIAYN_BENCH_ITERS").ok().and_then(|s| s.parse().ok()).unwrap_or(200);
+    let only = std::env::var("LIAYN_BREAKDOWN").unwrap_or_default();
+    let time = |name: &str, f: &mut dyn FnMut() -> liayn_core::Result<()>| -> liayn_core::Result<()> {
+        if only.len() > 1 && !name.starts_with(only.as_str()) {
+            return Ok(());
+        }
+        for _ in 0..20 {
+            f()?;
+        }
+        let mut v = Vec::new();
+        for _ in 0..n {
+            let c = Clock::now();
+            f()?;
+            v.push(c.elapsed());
+        }
+        let (cpu, cpu_med, _) = stats(v.iter().map(|x| x.0).collect());
+        let (wall, _, _) = stats(v.iter().map(|x| x.1).collect());
+        let _ = cpu_med; // schedstat ticks are coarse: only the mean is meaningful
+        println!("{name:36} cpu mean {cpu:7.3} ms   wall mean {wall:7.3} ms");
+        Ok(())
+    };
+    let a = randn(&[256, 400], rng);
+    let w = randn(&[400, 300], rng);
+    let wt = randn(&[300, 400], rng).t()?;
+    time("raw matmul 256x400x300 (61 MFLOP)", &mut || a.matmul(&w).map(drop).map_err(Into::into))?;
+    time("raw matmul, transposed rhs", &mut || a.matmul(&wt).map(drop).map_err(Into::into))?;
+    let y = td_target(batch, &agent.actor_target, &agent.critic_target, &cfg, rng)?;
+    time("td target", &mut || td_target(batch, &agent.actor_target, &agent.critic_target, &cfg, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1)).map(drop))?;
+    time("critic forward (2 members)", &mut || agent.critic.forward(&batch.obs, &batch.action).map(drop))?;
+    time("critic loss fwd+bwd", &mut || critic_loss(&agent.critic, batch, &y, &cfg)?.0.backward().map(drop).map_err(Into::into))?;
+    let g = critic_loss(&agent.critic, batch, &y, &cfg)?.0.backward()?;
+    let mut opt = liayn_core::optim::Adam::new(agent.critic.params(), liayn_core::optim::AdamConfig::with_lr(1e-9))?;
+    time("adam step on the critic", &mut || opt.step(&g))?;
+    let (t, o) = (agent.critic_target.params().clone(), agent.critic.params().clone());
+    time("polyak on the critic", &mut || liayn_core::optim::polyak_update(&t, &o, 1e-9))?;
+    time("actor loss fwd+bwd", &mut || liayn_core::actor::actor_loss(&agent.actor, &agent.critic, &batch.obs)?.backward().map(drop).map_err(Into::into))?;
+    let mut r2 = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+    time("agent update (alone)", &mut || agent.update(batch, None, &mut r2).map(drop))?;
     Ok(())
 }

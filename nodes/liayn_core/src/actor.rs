@@ -74,7 +74,7 @@ pub struct ActorMetrics {
 /// its weight gradients is computed).
 pub fn actor_loss(actor: &Actor, critic: &TwinCritic, obs: &Tensor) -> Result<Tensor> {
     let a = actor.forward(obs)?;
-    Ok(critic.forward_frozen(obs, &a)?.get(0)?.mean_all()?.neg()?)
+    Ok(critic.q1_frozen(obs, &a)?.mean_all()?.neg()?)
 }
 
 /// The reward of actions for the states of the batch, `[B, m] -> [B]`, differentiable in the

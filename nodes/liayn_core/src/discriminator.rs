@@ -29,7 +29,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::config_err;
 use crate::nets::Discriminator;
 use crate::optim::{Adam, AdamConfig};
-use crate::penalty::{gradient_penalty, penalty_points, PenaltyConfig};
+use crate::penalty::{penalty_from_gradient, penalty_points, PenaltyConfig};
 use crate::reward::{reward_from_logits, RewardForm};
 use crate::Result;
 
@@ -217,20 +217,26 @@ impl DiscriminatorLearner {
         rng: &mut R,
     ) -> Result<DiscriminatorStepMetrics> {
         let w = self.d.weights(true)?;
-        let be = expert.dim(0)?;
-        // One forward for both batches.
-        let logits = w.logits(&Tensor::cat(&[expert, agent], 0)?)?;
-        let (fe, fa) = (logits.narrow(0, 0, be)?, logits.narrow(0, be, agent.dim(0)?)?);
+        let (be, ba) = (expert.dim(0)?, agent.dim(0)?);
+        let points = penalty_points(&self.penalty_cfg, agent, expert, self.state_dim, rng)?;
+        // One forward for the expert, agent and penalty rows; input gradients of the last.
+        let x = match &points {
+            Some(p) => Tensor::cat(&[expert, agent, p], 0)?,
+            None => Tensor::cat(&[expert, agent], 0)?,
+        };
+        let (logits, grad_f) = w.evaluate(&x, be + ba)?;
+        let (fe, fa) = (logits.narrow(0, 0, be)?, logits.narrow(0, be, ba)?);
         let (mut loss, metrics) = discriminator_loss(&fe, &fa, &self.loss_cfg, rng)?;
         let mut out = DiscriminatorStepMetrics {
             loss: metrics,
             ..Default::default()
         };
-        if let Some(points) = penalty_points(&self.penalty_cfg, agent, expert, self.state_dim, rng)? {
-            let p = gradient_penalty(&w, &points, &self.penalty_cfg)?;
-            out.penalty = p.value;
-            out.penalty_grad_norm = p.grad_norm_mean;
-            loss = (loss + p.loss)?;
+        if let Some(p) = &points {
+            let fp = logits.narrow(0, be + ba, p.dim(0)?)?;
+            let pen = penalty_from_gradient(&fp, &grad_f, &self.penalty_cfg)?;
+            out.penalty = pen.value;
+            out.penalty_grad_norm = pen.grad_norm_mean;
+            loss = (loss + pen.loss)?;
         }
         self.opt.step(&loss.backward()?)?;
         Ok(out)

@@ -20,7 +20,7 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use crate::error::config_err;
-use crate::ops::{dense, dense_reference, Activation};
+use crate::ops::{activation_mask, dense, dense_reference, Activation};
 use crate::{Error, Result};
 
 /// The parameters of one network, in a fixed order, with their names.
@@ -285,18 +285,36 @@ impl Mlp {
         self.run(x, true, false)
     }
 
+    /// [`Mlp::forward_frozen`] of member `e` alone, `[B, in] -> [1, B, out]` (the actor's
+    /// loss needs `Q_1` only: half the critic's work).
+    pub fn forward_member_frozen(&self, x: &Tensor, e: usize) -> Result<Tensor> {
+        if e >= self.cfg.members {
+            return Err(config_err("mlp.member", format!("{e} >= {}", self.cfg.members)));
+        }
+        self.run_with(x, true, false, Some(e))
+    }
+
     /// [`Mlp::forward`] from plain candle primitives (the reference of the tests).
     pub fn forward_reference(&self, x: &Tensor) -> Result<Tensor> {
         self.run(x, false, true)
     }
 
     fn run(&self, x: &Tensor, frozen: bool, reference: bool) -> Result<Tensor> {
+        self.run_with(x, frozen, reference, None)
+    }
+
+    fn run_with(&self, x: &Tensor, frozen: bool, reference: bool, member: Option<usize>) -> Result<Tensor> {
         let mut h = x.clone();
         for l in &self.layers {
             let (w, p) = if frozen {
                 (l.w.as_detached_tensor(), l.p.as_detached_tensor())
             } else {
                 (l.w.as_tensor().clone(), l.p.as_tensor().clone())
+            };
+            // A narrowed leading dimension stays contiguous: no copy.
+            let (w, p) = match member {
+                Some(e) => (w.narrow(0, e, 1)?, p.narrow(0, e, 1)?),
+                None => (w, p),
             };
             h = if reference {
                 dense_reference(&h, &w, &p, l.layer_norm, l.act)?
@@ -502,6 +520,11 @@ impl TwinCritic {
     /// Both critics with the parameters held constant (gradients reach `s` and `a` only).
     pub fn forward_frozen(&self, s: &Tensor, a: &Tensor) -> Result<Tensor> {
         Ok(self.mlp.forward_frozen(&Self::input(s, a)?)?.squeeze(2)?)
+    }
+
+    /// `Q_1` alone with the parameters held constant, `[B]` (the actor's loss).
+    pub fn q1_frozen(&self, s: &Tensor, a: &Tensor) -> Result<Tensor> {
+        Ok(self.mlp.forward_member_frozen(&Self::input(s, a)?, 0)?.squeeze(0)?.squeeze(1)?)
     }
 
     /// [`TwinCritic::forward`] from plain candle primitives.
@@ -719,28 +742,27 @@ pub struct DiscriminatorWeights {
 }
 
 impl DiscriminatorWeights {
-    fn act(&self) -> Activation {
-        Activation::LeakyRelu(self.slope)
-    }
-
-    /// Pre-activations `z_l = W_l a_{l-1} + b_l` of every layer; the last one is the logit.
-    fn pre_activations(&self, x: &Tensor) -> Result<Vec<Tensor>> {
-        let mut zs = Vec::with_capacity(self.layers.len());
+    /// The hidden outputs `a_l = act(W_l a_{l-1} + b_l)` and the logits `[N]`, each layer one
+    /// fused op ([`crate::ops::dense`], differentiable w.r.t. its input and weights).
+    fn forward_layers(&self, x: &Tensor) -> Result<(Vec<Tensor>, Tensor)> {
+        let n = self.layers.len();
+        let mut hidden = Vec::with_capacity(n - 1);
         let mut a = x.clone();
         for (i, (w, b)) in self.layers.iter().enumerate() {
-            let z = a.matmul(&w.t()?)?.broadcast_add(b)?;
-            if i + 1 < self.layers.len() {
-                a = self.act().apply(&z)?;
+            let act = if i + 1 < n { Activation::LeakyRelu(self.slope) } else { Activation::Identity };
+            let out = b.dim(0)?;
+            let y = dense(&a, &w.unsqueeze(0)?, &b.reshape((1, 1, out))?, false, act)?.squeeze(0)?;
+            if i + 1 < n {
+                hidden.push(y.clone());
             }
-            zs.push(z);
+            a = y;
         }
-        Ok(zs)
+        Ok((hidden, a.squeeze(1)?))
     }
 
     /// The logits `f(x)`, `[B]` (`D = sigmoid(f)`).
     pub fn logits(&self, x: &Tensor) -> Result<Tensor> {
-        let zs = self.pre_activations(x)?;
-        Ok(zs[zs.len() - 1].squeeze(1)?)
+        Ok(self.forward_layers(x)?.1)
     }
 
     /// `D(x) = sigmoid(f(x))`, `[B]`.
@@ -761,21 +783,32 @@ impl DiscriminatorWeights {
     /// Note `grad_x D = D (1 - D) grad_x f`; the penalty uses `grad_x D` (see
     /// [`crate::penalty`]).
     pub fn logits_and_input_grad(&self, x: &Tensor) -> Result<(Tensor, Tensor)> {
-        let zs = self.pre_activations(x)?;
+        self.evaluate(x, 0)
+    }
+
+    /// The logits of all `N` rows of `x`, and the input gradient of the rows `grad_from..N`
+    /// only, `[N - grad_from, in]`: one forward for a discriminator step's expert, agent and
+    /// penalty rows together.
+    pub fn evaluate(&self, x: &Tensor, grad_from: usize) -> Result<(Tensor, Tensor)> {
+        let (hidden, logits) = self.forward_layers(x)?;
+        let rows = x.dim(0)? - grad_from.min(x.dim(0)?);
         let n = self.layers.len();
-        let logits = zs[n - 1].squeeze(1)?;
-        // [1, h] -> broadcast over the batch at the first mask.
+        // [1, h] -> broadcast over the rows at the first mask.
         let mut g = self.layers[n - 1].0.clone();
         for l in (0..n - 1).rev() {
-            let mask = self.act().derivative(&zs[l])?; // [B, h_l]
+            let mask = activation_mask(&hidden[l].narrow(0, grad_from, rows)?, self.act())?;
             g = mask.broadcast_mul(&g)?.matmul(&self.layers[l].0)?;
         }
         let g = if n == 1 {
-            g.broadcast_as(x.shape())?.contiguous()?
+            g.broadcast_as((rows, x.dim(1)?))?.contiguous()?
         } else {
             g
         };
         Ok((logits, g))
+    }
+
+    fn act(&self) -> Activation {
+        Activation::LeakyRelu(self.slope)
     }
 }
 
@@ -858,6 +891,7 @@ mod tests {
         let q_ref = critic.forward_reference(&s, &a).unwrap();
         assert_close(&to_vec(&q), &to_vec(&q_ref), 1e-12, 1e-10, "q");
         let qv = to_vec(&q);
+        assert_close(&to_vec(&critic.q1_frozen(&s, &a).unwrap()), &qv[..7], 1e-12, 1e-10, "q1 alone");
         assert!(qv[..7].iter().zip(&qv[7..]).any(|(a, b)| (a - b).abs() > 1e-6), "members identical");
         let g = q.sum_all().unwrap().backward().unwrap();
         let g_ref = q_ref.sum_all().unwrap().backward().unwrap();

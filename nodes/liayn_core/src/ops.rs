@@ -389,6 +389,8 @@ struct DenseOp {
     act: Activation,
     layer_norm: bool,
     eps: f64,
+    /// Some argument tracks gradients: keep what the backward needs.
+    keep_cache: bool,
     cache: Mutex<Option<LnCache>>,
 }
 
@@ -396,7 +398,9 @@ struct DenseOp {
 pub const LAYER_NORM_EPS: f64 = 1e-5;
 
 impl DenseOp {
-    fn fwd<T: Real + CacheVec>(&self, d: DenseDims, x: &[T], w: &[T], p: &[T]) -> Vec<T> {
+    /// The forward; keeps the LayerNorm statistics for the backward when `self.keep_cache`.
+    #[inline(always)]
+    fn fwd_generic<T: Real + CacheVec>(&self, d: DenseDims, x: &[T], w: &[T], p: &[T]) -> Vec<T> {
         let DenseDims {
             members,
             batch,
@@ -405,48 +409,54 @@ impl DenseOp {
             shared_x,
             p_rows,
         } = d;
-        let mut y = vec![T::zero(); members * batch * out];
-        let mut ln = self
-            .layer_norm
-            .then(|| (vec![T::zero(); members * batch * out], vec![T::zero(); members * batch]));
+        // Every buffer is written once, front to back: no zero-filling.
+        let mut y = Vec::with_capacity(members * batch * out);
+        for e in 0..members {
+            let bias = &p[e * p_rows * out..e * p_rows * out + out];
+            for _ in 0..batch {
+                y.extend_from_slice(bias);
+            }
+        }
+        let mut ln = (self.layer_norm && self.keep_cache).then(|| {
+            (Vec::with_capacity(members * batch * out), Vec::with_capacity(members * batch))
+        });
+        let mut row_xhat = if self.layer_norm && !self.keep_cache { vec![T::zero(); out] } else { Vec::new() };
         let inv_out = T::from_f64(1.0 / out as f64);
         let eps = T::from_f64(self.eps);
         for e in 0..members {
             let xe = if shared_x { x } else { &x[e * batch * inp..(e + 1) * batch * inp] };
             let we = &w[e * out * inp..(e + 1) * out * inp];
             let pe = &p[e * p_rows * out..(e + 1) * p_rows * out];
-            let bias = &pe[..out];
             let ye = &mut y[e * batch * out..(e + 1) * batch * out];
-            for row in ye.chunks_exact_mut(out) {
-                row.copy_from_slice(bias);
-            }
-            // h = x W^T + b, written into y and transformed in place below.
+            // h = x W^T + b, accumulated onto the bias rows, transformed in place below.
             matmul(batch, out, inp, ye, true, Mat::rows(xe, inp), Mat::transposed(we, inp));
-            match ln.as_mut() {
-                Some((xhat, rstd)) => {
-                    let (gamma, beta) = (&pe[out..2 * out], &pe[2 * out..3 * out]);
-                    let xhat_e = &mut xhat[e * batch * out..(e + 1) * batch * out];
-                    let rstd_e = &mut rstd[e * batch..(e + 1) * batch];
-                    for ((row, xh), rs) in ye
-                        .chunks_exact_mut(out)
-                        .zip(xhat_e.chunks_exact_mut(out))
-                        .zip(rstd_e.iter_mut())
-                    {
-                        let mean = lane_sum(row) * inv_out;
-                        let var = lane_sum_sq_dev(row, mean) * inv_out;
-                        let r = T::one() / (var + eps).sqrt();
-                        *rs = r;
-                        for ((v, xn), (&g, &b)) in
-                            row.iter_mut().zip(xh.iter_mut()).zip(gamma.iter().zip(beta))
-                        {
-                            let n = (*v - mean) * r;
-                            *xn = n;
-                            *v = g * n + b;
-                        }
-                        self.act.apply_slice(row);
+            if !self.layer_norm {
+                self.act.apply_slice(ye);
+                continue;
+            }
+            let (gamma, beta) = (&pe[out..2 * out], &pe[2 * out..3 * out]);
+            for row in ye.chunks_exact_mut(out) {
+                let mean = lane_sum(row) * inv_out;
+                let var = lane_sum_sq_dev(row, mean) * inv_out;
+                let r = T::one() / (var + eps).sqrt();
+                let xh: &[T] = match ln.as_mut() {
+                    Some((xhat, rstd)) => {
+                        rstd.push(r);
+                        let start = xhat.len();
+                        xhat.extend(row.iter().map(|&v| (v - mean) * r));
+                        &xhat[start..]
                     }
+                    None => {
+                        for (xn, &v) in row_xhat.iter_mut().zip(row.iter()) {
+                            *xn = (v - mean) * r;
+                        }
+                        &row_xhat
+                    }
+                };
+                for ((v, &xn), (&g, &b)) in row.iter_mut().zip(xh).zip(gamma.iter().zip(beta)) {
+                    *v = g * xn + b;
                 }
-                None => self.act.apply_slice(ye),
+                self.act.apply_slice(row);
             }
         }
         if let Some((xhat, rstd)) = ln {
@@ -455,9 +465,38 @@ impl DenseOp {
         y
     }
 
+    fn fwd<T: Real + CacheVec>(&self, d: DenseDims, x: &[T], w: &[T], p: &[T]) -> Vec<T> {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx512() {
+            // SAFETY: the CPU supports the features the function is compiled for.
+            return unsafe { dense_fwd_v4(self, d, x, w, p) };
+        }
+        self.fwd_generic(d, x, w, p)
+    }
+
     /// Returns `(dx, dW, dp)`, each only where asked for.
     #[allow(clippy::too_many_arguments)]
     fn bwd_impl<T: Real + CacheVec>(
+        &self,
+        d: DenseDims,
+        x: &[T],
+        w: &[T],
+        p: &[T],
+        y: &[T],
+        dy: &[T],
+        need: [bool; 3],
+    ) -> CResult<(Option<Vec<T>>, Option<Vec<T>>, Option<Vec<T>>)> {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx512() {
+            // SAFETY: the CPU supports the features the function is compiled for.
+            return unsafe { dense_bwd_v4(self, d, x, w, p, y, dy, need) };
+        }
+        self.bwd_generic(d, x, w, p, y, dy, need)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn bwd_generic<T: Real + CacheVec>(
         &self,
         d: DenseDims,
         x: &[T],
@@ -574,6 +613,47 @@ impl DenseOp {
     }
 }
 
+/// Whether the CPU has the AVX-512 subset the kernels are compiled for (cached by std).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn has_avx512() -> bool {
+    std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512vl")
+        && std::arch::is_x86_feature_detected!("avx512dq")
+        && std::arch::is_x86_feature_detected!("avx512bw")
+        && std::arch::is_x86_feature_detected!("fma")
+}
+
+// The element-wise loops of the fused op, compiled a second time with AVX-512 (the crate is
+// built for the x86-64 baseline, SSE2 only); gemm dispatches on its own.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2,fma")]
+unsafe fn dense_fwd_v4<T: Real + CacheVec>(
+    op: &DenseOp,
+    d: DenseDims,
+    x: &[T],
+    w: &[T],
+    p: &[T],
+) -> Vec<T> {
+    op.fwd_generic(d, x, w, p)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn dense_bwd_v4<T: Real + CacheVec>(
+    op: &DenseOp,
+    d: DenseDims,
+    x: &[T],
+    w: &[T],
+    p: &[T],
+    y: &[T],
+    dy: &[T],
+    need: [bool; 3],
+) -> CResult<(Option<Vec<T>>, Option<Vec<T>>, Option<Vec<T>>)> {
+    op.bwd_generic(d, x, w, p, y, dy, need)
+}
+
 impl CustomOp3 for DenseOp {
     fn name(&self) -> &'static str {
         "liayn-dense"
@@ -672,14 +752,20 @@ pub fn dense(
         return dense_reference(x, w, p, layer_norm, act);
     }
     dense_dims(x.shape(), w.shape(), p.shape(), layer_norm)?;
+    let keep_cache = x.track_op() || w.track_op() || p.track_op();
     let op = DenseOp {
         act,
         layer_norm,
         eps: LAYER_NORM_EPS,
+        keep_cache,
         cache: Mutex::new(None),
     };
-    Ok(x.contiguous()?
-        .apply_op3(&w.contiguous()?, &p.contiguous()?, op)?)
+    let (x, w, p) = (x.contiguous()?, w.contiguous()?, p.contiguous()?);
+    Ok(if keep_cache {
+        x.apply_op3(&w, &p, op)?
+    } else {
+        x.apply_op3_no_bwd(&w, &p, &op)?
+    })
 }
 
 /// [`dense`] from differentiable candle primitives: slower, any device, and the
@@ -716,6 +802,35 @@ pub fn layer_norm_reference(h: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64)
     let var = c.sqr()?.mean_keepdim(last)?;
     let xhat = c.broadcast_div(&(var + eps)?.sqrt()?)?;
     Ok(xhat.broadcast_mul(gamma)?.broadcast_add(beta)?)
+}
+
+/// `act'(z)` read from the activation's output `y = act(z)` (same sign as `z`), as a constant
+/// tensor: 1 where `y > 0`, else 0 (ReLU) or the slope (LeakyReLU). One pass on the CPU.
+pub fn activation_mask(y: &Tensor, act: Activation) -> Result<Tensor> {
+    if !y.device().is_cpu() {
+        return act.derivative(y);
+    }
+    struct MaskOp(Activation);
+    impl candle_core::CustomOp1 for MaskOp {
+        fn name(&self) -> &'static str {
+            "liayn-activation-mask"
+        }
+        fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> CResult<(CpuStorage, Shape)> {
+            fn run<T: Real>(act: Activation, y: &[T]) -> Vec<T> {
+                let ones = vec![T::one(); y.len()];
+                let mut m = vec![T::zero(); y.len()];
+                act.grad_slice(y, &ones, &mut m);
+                m
+            }
+            let out = match s {
+                CpuStorage::F32(_) => CpuStorage::F32(run(self.0, cpu_storage_slice(s, l)?)),
+                CpuStorage::F64(_) => CpuStorage::F64(run(self.0, cpu_storage_slice(s, l)?)),
+                _ => bail!("activation mask: f32 or f64 expected"),
+            };
+            Ok((out, l.shape().clone()))
+        }
+    }
+    Ok(y.detach().contiguous()?.apply_op1_no_bwd(&MaskOp(act))?)
 }
 
 /// In-place `dst = (1 - tau) * dst + tau * src` (Polyak averaging of target networks).

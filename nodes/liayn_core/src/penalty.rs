@@ -145,8 +145,13 @@ pub fn penalty_points<R: Rng + ?Sized>(
 /// `grad_x D(x)` (or `grad_x f(x)` with `on_logit`), `[B, d]`, differentiable w.r.t. `phi`.
 pub fn input_gradient(w: &DiscriminatorWeights, x: &Tensor, on_logit: bool) -> Result<Tensor> {
     let (logits, g) = w.logits_and_input_grad(x)?;
+    chain_sigmoid(&logits, &g, on_logit)
+}
+
+/// `grad_x D = D (1 - D) grad_x f` from the logits and `grad_x f` (unchanged with `on_logit`).
+fn chain_sigmoid(logits: &Tensor, g: &Tensor, on_logit: bool) -> Result<Tensor> {
     if on_logit {
-        return Ok(g);
+        return Ok(g.clone());
     }
     // dD/df = D (1 - D), from the logits with differentiable primitives.
     let p = (logits.neg()?.exp()? + 1.0)?.recip()?;
@@ -175,7 +180,14 @@ pub fn gradient_penalty(
     points: &Tensor,
     cfg: &PenaltyConfig,
 ) -> Result<PenaltyOutput> {
-    let norms = row_norms(&input_gradient(w, points, cfg.on_logit)?)?;
+    let (logits, g) = w.logits_and_input_grad(points)?;
+    penalty_from_gradient(&logits, &g, cfg)
+}
+
+/// The penalty from the points' logits `[B]` and logit input gradients `[B, d]` (as given by
+/// [`DiscriminatorWeights::evaluate`]).
+pub fn penalty_from_gradient(logits: &Tensor, grad_f: &Tensor, cfg: &PenaltyConfig) -> Result<PenaltyOutput> {
+    let norms = row_norms(&chain_sigmoid(logits, grad_f, cfg.on_logit)?)?;
     let excess = (&norms - cfg.k)?;
     let excess = if cfg.one_sided { excess.relu()? } else { excess };
     let r = excess.sqr()?.mean_all()?;
