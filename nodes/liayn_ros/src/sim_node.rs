@@ -12,8 +12,8 @@
 //! first action that answers it (same episode and step), then publishes the next step.
 //! An action of the wrong length or with a non-finite value is logged (with the topic and
 //! the problem) and dropped; the node keeps waiting. If no answer comes for
-//! `resend_period` seconds the step is published again, so an agent that joins late or
-//! restarts picks the loop up. With `policy: random` the node acts itself, uniformly
+//! `resend_period` seconds the step (with its `joint_states` and `/clock`) is published
+//! again, so an agent that joins late or restarts picks the loop up. With `policy: random` the node acts itself, uniformly
 //! within the action bounds, and reads no `action` topic.
 //!
 //! An episode ends when the task terminates or reaches its horizon; that last step is
@@ -631,7 +631,8 @@ async fn lock_step(
                         );
                         resent = true;
                     }
-                    publish_control(&out.step, &out.step_topic, sim.pending.clone())?;
+                    // The whole frame: a late joiner also wants the state and the time.
+                    sim.publish(out, sim.pending.clone())?;
                 }
                 () = shutdown.wait().fuse() => return Ok(()),
             }
