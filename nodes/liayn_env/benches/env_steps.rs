@@ -17,9 +17,10 @@
 //! `raw Rust / Python`. Random policies fail within tens of steps in most tasks, and a
 //! fallen robot in contact with the floor costs MuJoCo more (or, for the pendulum, a cart
 //! against its rail), so figures 1 and 2 differ by the states visited, not by code.
-//! Each figure is the rate over at least `LIAYN_BENCH_SECONDS` seconds (default 2) after a
-//! short warm-up. The Python interpreter is `.venv/bin/python` of the workspace, or
-//! `LIAYN_PYTHON`.
+//! Each figure is the best of [`ROUNDS`] timed rounds that together last
+//! `LIAYN_BENCH_SECONDS` seconds (default 2), after a short warm-up: on a shared machine the
+//! best round is the one least disturbed by other processes (as `timeit` takes the minimum).
+//! The Python interpreter is `.venv/bin/python` of the workspace, or `LIAYN_PYTHON`.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -36,6 +37,8 @@ const CHUNK: usize = 256;
 const ACTION_TABLE: usize = 4096;
 /// Env steps between resets in the raw loops (the time limit).
 const EPISODE: usize = 1000;
+/// Timed rounds per figure; the figure is the best round's rate.
+const ROUNDS: usize = 5;
 
 fn action_table(low: &[f64], high: &[f64]) -> Vec<Vec<f64>> {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -49,23 +52,32 @@ fn action_table(low: &[f64], high: &[f64]) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// Runs `step(k)` for k = 0, 1, ... in chunks until `budget` has passed; returns steps/s.
+/// Runs `step(k)` for k = 0, 1, ... in [`ROUNDS`] rounds sharing `budget`, reading the clock
+/// between chunks; returns the best round's steps/s.
 fn rate(budget: Duration, mut step: impl FnMut(usize)) -> f64 {
     for k in 0..200 {
         step(k); // warm-up
     }
-    let began = Instant::now();
-    let mut steps = 0;
-    loop {
-        for k in steps..steps + CHUNK {
-            step(k);
-        }
-        steps += CHUNK;
-        let elapsed = began.elapsed();
-        if elapsed >= budget {
-            return steps as f64 / elapsed.as_secs_f64();
+    let round_budget = budget / ROUNDS as u32;
+    let mut k = 200;
+    let mut best: f64 = 0.0;
+    for _ in 0..ROUNDS {
+        let began = Instant::now();
+        let mut steps = 0;
+        loop {
+            for _ in 0..CHUNK {
+                step(k);
+                k += 1;
+            }
+            steps += CHUNK;
+            let elapsed = began.elapsed();
+            if elapsed >= round_budget {
+                best = best.max(steps as f64 / elapsed.as_secs_f64());
+                break;
+            }
         }
     }
+    best
 }
 
 /// `Env::step` rate; resets when an episode ends (`by_episode`) or every [`EPISODE`] steps.
@@ -130,6 +142,7 @@ fn python_rate(
         ])
         .args(["--frame-skip", &spec.frame_skip.to_string()])
         .args(["--seconds", &budget.as_secs_f64().to_string()])
+        .args(["--rounds", &ROUNDS.to_string()])
         .args(["--episode", &EPISODE.to_string()])
         .output()
         .map_err(|e| anyhow::anyhow!("cannot run {}: {e}", python.display()))?;
@@ -165,7 +178,9 @@ fn main() -> anyhow::Result<()> {
         .filter(|a| !a.starts_with("--"))
         .collect();
 
-    println!("env steps per second (1 env step = frame_skip mj_steps), {seconds} s per figure");
+    println!(
+        "env steps per second (1 env step = frame_skip mj_steps), best of {ROUNDS} rounds in {seconds} s"
+    );
     println!(
         "{:<24} {:>5} {:>12} {:>12} {:>12} {:>12} {:>9} {:>9}",
         "", "", "Env::step", "Env::step", "raw", "raw", "Env", "raw Rust"
