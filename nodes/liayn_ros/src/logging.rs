@@ -10,11 +10,13 @@ use crate::ros_args::{LogLevel, RosArgs};
 /// readers (which loopback discovery never gives a locator), the listener's "no
 /// multicast" warning and its error on leaving a group it never joined (`lo` has no
 /// multicast), the warning that `ROS_DISTRO` is unset (no ROS install is needed), and
-/// the discovery database's "inconsistent topic" error for `/clock`: ros2-client's node
+/// the sender's warning about discovery datagrams over 1500 bytes (loopback's MTU is 64
+/// KiB), the discovery database's "inconsistent topic" error for `/clock`: ros2-client's node
 /// spinner reads `/clock` as `builtin_interfaces/Time` where ROS 2 (and our simulator)
 /// publish `rosgraph_msgs/Clock`; the two have the same CDR layout, so it is harmless.
 pub const DEFAULT_FILTER: &str = "info,rustdds=warn,rustdds::rtps::writer=error,\
-    rustdds::network::udp_listener=off,rustdds::discovery::discovery_db=off,\
+    rustdds::network::udp_listener=off,rustdds::network::udp_sender=error,\
+    rustdds::discovery::discovery_db=off,\
     ros2_client=warn,ros2_client::distributions=error";
 
 /// The filter for `ros`: `RUST_LOG` (or the default), then `--log-level LEVEL` for all

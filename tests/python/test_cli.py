@@ -1,0 +1,124 @@
+"""The `liayn` command line: listings, errors, parameters."""
+
+import json
+
+import pytest
+
+from conftest import ROOT, run_liayn
+
+# The Gymnasium env that carries each liayn env's semantics (see test_envs_vs_gymnasium).
+GYM_IDS = {
+    "InvertedDoublePendulum": ("InvertedDoublePendulum-v4", {}),
+    "Hopper": ("Hopper-v4", {}),
+    "Walker2d": ("Walker2d-v4", {}),
+    "HalfCheetah": ("HalfCheetah-v4", {}),
+    "Ant": ("Ant-v4", {"use_contact_forces": True}),
+    "Humanoid": ("Humanoid-v4", {}),
+}
+
+
+def test_envs_json_is_exactly_the_listing():
+    out = run_liayn("envs", "--json")
+    assert out.returncode == 0, out.stderr
+    rows = json.loads(out.stdout)
+    assert [r["name"] for r in rows] == list(GYM_IDS)
+    assert all(list(r) == ["name", "obs_dim", "act_dim", "horizon"] for r in rows), rows
+
+
+def test_envs_sizes_match_gymnasium():
+    import gymnasium
+
+    rows = json.loads(run_liayn("envs", "--json").stdout)
+    for r in rows:
+        gym_id, kwargs = GYM_IDS[r["name"]]
+        env = gymnasium.make(gym_id, **kwargs)
+        try:
+            assert r["obs_dim"] == env.observation_space.shape[0], gym_id
+            assert r["act_dim"] == env.action_space.shape[0], gym_id
+            assert r["horizon"] == env.spec.max_episode_steps, gym_id
+        finally:
+            env.close()
+
+
+def test_envs_table():
+    out = run_liayn("envs")
+    assert out.returncode == 0
+    lines = out.stdout.splitlines()
+    assert lines[0].split() == ["name", "obs_dim", "act_dim", "horizon"]
+    assert [line.split()[0] for line in lines[1:]] == list(GYM_IDS)
+    assert lines[2].split() == ["Hopper", "11", "3", "1000"]
+
+
+def test_help_lists_the_nodes():
+    out = run_liayn("--help")
+    assert out.returncode == 0
+    for sub in ("envs", "sim", "random-agent"):
+        assert sub in out.stdout
+    assert "--ros-args" in out.stdout
+
+
+def test_unknown_env_is_a_clear_error():
+    out = run_liayn("sim", "--env", "Hoper")
+    assert out.returncode != 0
+    assert 'unknown environment "Hoper"' in out.stderr
+    assert "Hopper, Walker2d, HalfCheetah" in out.stderr
+    out = run_liayn("random-agent", "--env", "Hoper")
+    assert out.returncode != 0 and 'unknown environment "Hoper"' in out.stderr
+
+
+@pytest.mark.parametrize(
+    "args, code, needles",
+    [
+        (["--ros-args", "--remapp", "a:=b"], 2, ["unknown argument `--remapp`"]),
+        (["--ros-args", "-p"], 2, ["`-p` needs a value"]),
+        (["--ros-args", "-p", "seed=3"], 2, ["expected `name:=value`"]),
+        (["--ros-args", "-p", "seed:=abc"], 1, ["`seed`", "an integer", "command line -p"]),
+        (["--ros-args", "-p", "sed:=3"], 1, ["unknown parameter `sed`", "env, "]),
+        (["--ros-args", "-p", "rate:=-1.0"], 1, ["`rate`", ">= 0"]),
+        (["--ros-args", "-p", "policy:=greedy"], 1, ["`policy`", "`none` or `random`"]),
+        (["--seed", "1", "--ros-args", "-p", "seed:=2"], 1, ["set both by command-line flag --seed"]),
+        (["--ros-args", "-r", "__ns:=w0"], 1, ["must be absolute"]),
+    ],
+)
+def test_bad_ros_args_say_what_is_wrong(args, code, needles):
+    out = run_liayn("sim", *args)
+    assert out.returncode == code, out.stderr
+    for needle in needles:
+        assert needle in out.stderr, out.stderr
+
+
+def test_bad_params_files_name_the_key_and_the_file(tmp_path):
+    cases = {
+        "unknown.yaml": ("sim:\n  ros__parameters:\n    sed: 3\n", "unknown parameter `sed`"),
+        "typed.yaml": ("/**/sim:\n  ros__parameters:\n    seed: three\n", "parameter `seed`"),
+        "broken.yaml": ("sim:\n  ros__parameters: [\n", "not YAML"),
+    }
+    for name, (text, needle) in cases.items():
+        path = tmp_path / name
+        path.write_text(text)
+        out = run_liayn("sim", "--ros-args", "--params-file", str(path))
+        assert out.returncode == 1, (name, out.stderr)
+        assert needle in out.stderr and str(path) in out.stderr, (name, out.stderr)
+    missing = tmp_path / "missing.yaml"
+    out = run_liayn("sim", "--ros-args", "--params-file", str(missing))
+    assert out.returncode == 1 and str(missing) in out.stderr and "cannot read" in out.stderr
+
+
+def test_the_shipped_params_file_runs(tmp_path):
+    out = run_liayn(
+        "sim", "--policy", "random", "--steps", "50",
+        "--ros-args", "--params-file", str(ROOT / "params" / "sim.yaml"),
+        "-r", "__ns:=/cli_params",
+    )
+    assert out.returncode == 0, out.stderr
+    assert "summary: steps=50 " in out.stdout
+
+
+def test_params_file_values_apply(tmp_path):
+    path = tmp_path / "p.yaml"
+    path.write_text("/**:\n  ros__parameters:\n    max_episodes: 2\n"
+                    "/cli/sim:\n  ros__parameters:\n    env: InvertedDoublePendulum\n    policy: random\n")
+    out = run_liayn("sim", "--ros-args", "--params-file", str(path), "-r", "__ns:=/cli")
+    assert out.returncode == 0, out.stderr
+    assert "summary: steps=" in out.stdout and " episodes=2 " in out.stdout, out.stdout
+    assert "env InvertedDoublePendulum" in out.stderr
