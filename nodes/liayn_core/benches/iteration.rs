@@ -27,7 +27,9 @@ const ACT: usize = 3;
 
 fn randn(shape: &[usize], rng: &mut rand_chacha::ChaCha8Rng) -> Tensor {
     let n: usize = shape.iter().product();
-    let v: Vec<f32> = (0..n).map(|_| Distribution::<f32>::sample(&StandardNormal, rng)).collect();
+    let v: Vec<f32> = (0..n)
+        .map(|_| Distribution::<f32>::sample(&StandardNormal, rng))
+        .collect();
     Tensor::from_vec(v, shape, &Device::Cpu).unwrap()
 }
 
@@ -45,7 +47,10 @@ fn thread_cpu_ns() -> Option<u64> {
 
 impl Clock {
     fn now() -> Self {
-        Clock { wall: Instant::now(), cpu_ns: thread_cpu_ns() }
+        Clock {
+            wall: Instant::now(),
+            cpu_ns: thread_cpu_ns(),
+        }
     }
     /// `(cpu ms, wall ms)` since `self`.
     fn elapsed(&self) -> (f64, f64) {
@@ -68,16 +73,34 @@ fn main() -> liayn_core::Result<()> {
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         std::env::set_var("RAYON_NUM_THREADS", "1");
     }
-    let threads = std::env::var("LIAYN_THREADS").ok().and_then(|s| s.parse().ok()).unwrap_or(1);
+    let threads = std::env::var("LIAYN_THREADS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1);
     liayn_core::ops::set_num_threads(threads);
-    let iters: usize = std::env::var("LIAYN_BENCH_ITERS").ok().and_then(|s| s.parse().ok()).unwrap_or(300);
+    let iters: usize = std::env::var("LIAYN_BENCH_ITERS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(300);
 
     let dev = Device::Cpu;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let actor = Actor::new(OBS, ActionBounds::symmetric(ACT, 1.0), vec![300, 200], DType::F32, &dev, &mut rng)?;
+    let actor = Actor::new(
+        OBS,
+        ActionBounds::symmetric(ACT, 1.0),
+        vec![300, 200],
+        DType::F32,
+        &dev,
+        &mut rng,
+    )?;
     let critic = TwinCritic::new(OBS, ACT, vec![400, 300], DType::F32, &dev, &mut rng)?;
     let mut agent = Td3Agent::new(actor, critic, AgentConfig::default())?;
-    let d = Discriminator::new(DiscriminatorConfig::paper(OBS + ACT), DType::F32, &dev, &mut rng)?;
+    let d = Discriminator::new(
+        DiscriminatorConfig::paper(OBS + ACT),
+        DType::F32,
+        &dev,
+        &mut rng,
+    )?;
     let mut disc = DiscriminatorLearner::new(d, 5e-4, Default::default(), Default::default(), OBS)?;
 
     let expert = randn(&[BATCH, OBS + ACT], &mut rng);
@@ -116,7 +139,12 @@ fn main() -> liayn_core::Result<()> {
     }
     println!("liayn_core iteration bench: batch {BATCH}, obs {OBS}, act {ACT}, {iters} iterations, fused-kernel threads {threads}");
     println!("(cpu = on-CPU time of the thread, robust to other load; wall = elapsed)");
-    let names = ["D step (WGAN-GP)", "agent step (critic + actor/2)", "iteration (D + agent)", "reward of 2560 rows"];
+    let names = [
+        "D step (WGAN-GP)",
+        "agent step (critic + actor/2)",
+        "iteration (D + agent)",
+        "reward of 2560 rows",
+    ];
     for (name, v) in names.iter().zip(t) {
         let (cpu, _, cpu90) = stats(v.iter().map(|x| x.0).collect());
         let (wall, wall_med, _) = stats(v.iter().map(|x| x.1).collect());
@@ -126,46 +154,90 @@ fn main() -> liayn_core::Result<()> {
 }
 
 /// Times the pieces of the agent step, one at a time (`LIAYN_BREAKDOWN=1`).
-fn breakdown(agent: &mut Td3Agent, batch: &NStepBatch, rng: &mut rand_chacha::ChaCha8Rng) -> liayn_core::Result<()> {
+fn breakdown(
+    agent: &mut Td3Agent,
+    batch: &NStepBatch,
+    rng: &mut rand_chacha::ChaCha8Rng,
+) -> liayn_core::Result<()> {
     use liayn_core::critic::{critic_loss, td_target, CriticConfig};
     let cfg = CriticConfig::default();
-    let n = std::env::var("LIAYN_BENCH_ITERS").ok().and_then(|s| s.parse().ok()).unwrap_or(200);
+    let n = std::env::var("LIAYN_BENCH_ITERS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(200);
     let only = std::env::var("LIAYN_BREAKDOWN").unwrap_or_default();
-    let time = |name: &str, f: &mut dyn FnMut() -> liayn_core::Result<()>| -> liayn_core::Result<()> {
-        if only.len() > 1 && !name.starts_with(only.as_str()) {
-            return Ok(());
-        }
-        for _ in 0..20 {
-            f()?;
-        }
-        let mut v = Vec::new();
-        for _ in 0..n {
-            let c = Clock::now();
-            f()?;
-            v.push(c.elapsed());
-        }
-        let (cpu, cpu_med, _) = stats(v.iter().map(|x| x.0).collect());
-        let (wall, _, _) = stats(v.iter().map(|x| x.1).collect());
-        let _ = cpu_med; // schedstat ticks are coarse: only the mean is meaningful
-        println!("{name:36} cpu mean {cpu:7.3} ms   wall mean {wall:7.3} ms");
-        Ok(())
-    };
+    let time =
+        |name: &str, f: &mut dyn FnMut() -> liayn_core::Result<()>| -> liayn_core::Result<()> {
+            if only.len() > 1 && !name.starts_with(only.as_str()) {
+                return Ok(());
+            }
+            for _ in 0..20 {
+                f()?;
+            }
+            let mut v = Vec::new();
+            for _ in 0..n {
+                let c = Clock::now();
+                f()?;
+                v.push(c.elapsed());
+            }
+            let (cpu, cpu_med, _) = stats(v.iter().map(|x| x.0).collect());
+            let (wall, _, _) = stats(v.iter().map(|x| x.1).collect());
+            let _ = cpu_med; // schedstat ticks are coarse: only the mean is meaningful
+            println!("{name:36} cpu mean {cpu:7.3} ms   wall mean {wall:7.3} ms");
+            Ok(())
+        };
     let a = randn(&[256, 400], rng);
     let w = randn(&[400, 300], rng);
     let wt = randn(&[300, 400], rng).t()?;
-    time("raw matmul 256x400x300 (61 MFLOP)", &mut || a.matmul(&w).map(drop).map_err(Into::into))?;
-    time("raw matmul, transposed rhs", &mut || a.matmul(&wt).map(drop).map_err(Into::into))?;
+    time("raw matmul 256x400x300 (61 MFLOP)", &mut || {
+        a.matmul(&w).map(drop).map_err(Into::into)
+    })?;
+    time("raw matmul, transposed rhs", &mut || {
+        a.matmul(&wt).map(drop).map_err(Into::into)
+    })?;
     let y = td_target(batch, &agent.actor_target, &agent.critic_target, &cfg, rng)?;
-    time("td target", &mut || td_target(batch, &agent.actor_target, &agent.critic_target, &cfg, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1)).map(drop))?;
-    time("critic forward (2 members)", &mut || agent.critic.forward(&batch.obs, &batch.action).map(drop))?;
-    time("critic loss fwd+bwd", &mut || critic_loss(&agent.critic, batch, &y, &cfg)?.0.backward().map(drop).map_err(Into::into))?;
+    time("td target", &mut || {
+        td_target(
+            batch,
+            &agent.actor_target,
+            &agent.critic_target,
+            &cfg,
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(1),
+        )
+        .map(drop)
+    })?;
+    time("critic forward (2 members)", &mut || {
+        agent.critic.forward(&batch.obs, &batch.action).map(drop)
+    })?;
+    time("critic loss fwd+bwd", &mut || {
+        critic_loss(&agent.critic, batch, &y, &cfg)?
+            .0
+            .backward()
+            .map(drop)
+            .map_err(Into::into)
+    })?;
     let g = critic_loss(&agent.critic, batch, &y, &cfg)?.0.backward()?;
-    let mut opt = liayn_core::optim::Adam::new(agent.critic.params(), liayn_core::optim::AdamConfig::with_lr(1e-9))?;
+    let mut opt = liayn_core::optim::Adam::new(
+        agent.critic.params(),
+        liayn_core::optim::AdamConfig::with_lr(1e-9),
+    )?;
     time("adam step on the critic", &mut || opt.step(&g))?;
-    let (t, o) = (agent.critic_target.params().clone(), agent.critic.params().clone());
-    time("polyak on the critic", &mut || liayn_core::optim::polyak_update(&t, &o, 1e-9))?;
-    time("actor loss fwd+bwd", &mut || liayn_core::actor::actor_loss(&agent.actor, &agent.critic, &batch.obs)?.backward().map(drop).map_err(Into::into))?;
+    let (t, o) = (
+        agent.critic_target.params().clone(),
+        agent.critic.params().clone(),
+    );
+    time("polyak on the critic", &mut || {
+        liayn_core::optim::polyak_update(&t, &o, 1e-9)
+    })?;
+    time("actor loss fwd+bwd", &mut || {
+        liayn_core::actor::actor_loss(&agent.actor, &agent.critic, &batch.obs)?
+            .backward()
+            .map(drop)
+            .map_err(Into::into)
+    })?;
     let mut r2 = rand_chacha::ChaCha8Rng::seed_from_u64(2);
-    time("agent update (alone)", &mut || agent.update(batch, None, &mut r2).map(drop))?;
+    time("agent update (alone)", &mut || {
+        agent.update(batch, None, &mut r2).map(drop)
+    })?;
     Ok(())
 }

@@ -117,7 +117,14 @@ pub fn wrap_trajectory(
     (0..n)
         .flat_map(|t| {
             let last = t + 1 == n;
-            wrap_transition(&obs[t], &actions[t], &next_obs[t], last && terminated, last && !terminated, mode)
+            wrap_transition(
+                &obs[t],
+                &actions[t],
+                &next_obs[t],
+                last && terminated,
+                last && !terminated,
+                mode,
+            )
         })
         .collect()
 }
@@ -128,7 +135,14 @@ mod tests {
 
     #[test]
     fn failure_becomes_two_transitions_ending_on_the_absorbing_loop() {
-        let w = wrap_transition(&[1.0, 2.0], &[0.3], &[3.0, 4.0], true, true, AbsorbingMode::On);
+        let w = wrap_transition(
+            &[1.0, 2.0],
+            &[0.3],
+            &[3.0, 4.0],
+            true,
+            true,
+            AbsorbingMode::On,
+        );
         assert_eq!(w.len(), 2);
         assert_eq!(w[0].obs, vec![1.0, 2.0, 0.0]);
         assert_eq!(w[0].next_obs, vec![0.0, 0.0, 1.0]);
@@ -155,7 +169,9 @@ mod tests {
         let acts = vec![vec![0.1f32]; 4];
         let w = wrap_trajectory(&obs, &acts, &next, true, AbsorbingMode::On);
         assert_eq!(w.len(), 5);
-        assert!(w[..3].iter().all(|t| !t.episode_end && !is_absorbing(&t.next_obs)));
+        assert!(w[..3]
+            .iter()
+            .all(|t| !t.episode_end && !is_absorbing(&t.next_obs)));
         assert!(is_absorbing(&w[3].next_obs) && w[4].episode_end);
         let w = wrap_trajectory(&obs, &acts, &next, false, AbsorbingMode::On);
         assert_eq!(w.len(), 4);

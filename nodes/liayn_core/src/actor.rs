@@ -94,14 +94,20 @@ pub fn actor_gradients(
     let loss = actor_loss(actor, critic, obs)?;
     let grads = loss.backward()?;
     let vars = actor.params().vars();
-    let g_m: Vec<Option<Tensor>> = vars.iter().map(|v| grads.get(v.as_tensor()).cloned()).collect();
+    let g_m: Vec<Option<Tensor>> = vars
+        .iter()
+        .map(|v| grads.get(v.as_tensor()).cloned())
+        .collect();
     let loss_value = loss.to_dtype(DType::F64)?.to_scalar::<f64>()?;
     let (true, Some(reward)) = (cfg.composite_gradient, reward) else {
         return Ok((g_m, loss_value, None));
     };
     let r = reward(&actor.forward(obs)?)?.mean_all()?.neg()?;
     let grads_r = r.backward()?;
-    let g_a: Vec<Option<Tensor>> = vars.iter().map(|v| grads_r.get(v.as_tensor()).cloned()).collect();
+    let g_a: Vec<Option<Tensor>> = vars
+        .iter()
+        .map(|v| grads_r.get(v.as_tensor()).cloned())
+        .collect();
     // Both are descent directions (negated ascent ones); the cosine is the same.
     let (mut ip, mut nm, mut na) = (0.0, 0.0, 0.0);
     for (m, a) in g_m.iter().zip(&g_a) {
@@ -161,7 +167,15 @@ mod tests {
 
     fn nets(seed: u64) -> (Actor, TwinCritic) {
         let mut r = rng(seed);
-        let actor = Actor::new(3, ActionBounds::symmetric(2, 1.0), vec![6, 5], DType::F64, &Device::Cpu, &mut r).unwrap();
+        let actor = Actor::new(
+            3,
+            ActionBounds::symmetric(2, 1.0),
+            vec![6, 5],
+            DType::F64,
+            &Device::Cpu,
+            &mut r,
+        )
+        .unwrap();
         // Larger last layer so tanh is not in its linear regime only.
         let last = &actor.params().vars()[4];
         last.set(&(last.as_tensor() * 100.0).unwrap()).unwrap();
@@ -179,9 +193,17 @@ mod tests {
         let (g, _, cos) = actor_gradients(&actor, &critic, &obs, None, &cfg).unwrap();
         assert!(cos.is_none());
         for (i, v) in actor.params().vars().iter().enumerate() {
-            let fd = finite_diff(v, 1e-6, || actor_loss(&actor, &critic, &obs).unwrap().to_scalar::<f64>().unwrap());
+            let fd = finite_diff(v, 1e-6, || {
+                actor_loss(&actor, &critic, &obs)
+                    .unwrap()
+                    .to_scalar::<f64>()
+                    .unwrap()
+            });
             let an = to_vec(g[i].as_ref().unwrap());
-            assert!(an.iter().any(|x| x.abs() > 1e-6), "param {i}: zero gradient");
+            assert!(
+                an.iter().any(|x| x.abs() > 1e-6),
+                "param {i}: zero gradient"
+            );
             assert_close(&an, &fd, 1e-6, 1e-5, &format!("actor param {i}"));
         }
     }
@@ -192,11 +214,25 @@ mod tests {
         let obs = randn(&[32, 3], 1.0, &mut rng(4));
         let c0 = critic.params().to_flat().unwrap();
         let mut opt = Adam::new(actor.params(), AdamConfig::with_lr(1e-3)).unwrap();
-        let l0 = actor_loss(&actor, &critic, &obs).unwrap().to_scalar::<f64>().unwrap();
+        let l0 = actor_loss(&actor, &critic, &obs)
+            .unwrap()
+            .to_scalar::<f64>()
+            .unwrap();
         for _ in 0..20 {
-            actor_update(&actor, &critic, &mut opt, &obs, None, &ActorConfig::default()).unwrap();
+            actor_update(
+                &actor,
+                &critic,
+                &mut opt,
+                &obs,
+                None,
+                &ActorConfig::default(),
+            )
+            .unwrap();
         }
-        let l1 = actor_loss(&actor, &critic, &obs).unwrap().to_scalar::<f64>().unwrap();
+        let l1 = actor_loss(&actor, &critic, &obs)
+            .unwrap()
+            .to_scalar::<f64>()
+            .unwrap();
         assert!(l1 < l0, "{l1} !< {l0}");
         assert_eq!(critic.params().to_flat().unwrap(), c0);
     }
@@ -205,17 +241,29 @@ mod tests {
     fn composite_gradient_adds_the_reward_direction_only_when_aligned() {
         let (actor, critic) = nets(5);
         let obs = randn(&[8, 3], 1.0, &mut rng(6));
-        let cfg = ActorConfig { composite_gradient: true, ..Default::default() };
-        let flat = |g: &[Option<Tensor>]| -> Vec<f64> { g.iter().flat_map(|t| to_vec(t.as_ref().unwrap())).collect() };
+        let cfg = ActorConfig {
+            composite_gradient: true,
+            ..Default::default()
+        };
+        let flat = |g: &[Option<Tensor>]| -> Vec<f64> {
+            g.iter().flat_map(|t| to_vec(t.as_ref().unwrap())).collect()
+        };
         let (g_m, _, _) = actor_gradients(&actor, &critic, &obs, None, &cfg).unwrap();
         let g_m = flat(&g_m);
         // r = the critic itself: g_a = g_m, cos = 1, g_c = 2 g_m.
         let same = |a: &Tensor| -> Result<Tensor> { Ok(critic.forward_frozen(&obs, a)?.get(0)?) };
         let (g_c, _, cos) = actor_gradients(&actor, &critic, &obs, Some(&same), &cfg).unwrap();
         assert!((cos.unwrap() - 1.0).abs() < 1e-9);
-        assert_close(&flat(&g_c), &g_m.iter().map(|x| 2.0 * x).collect::<Vec<_>>(), 1e-12, 1e-9, "aligned");
+        assert_close(
+            &flat(&g_c),
+            &g_m.iter().map(|x| 2.0 * x).collect::<Vec<_>>(),
+            1e-12,
+            1e-9,
+            "aligned",
+        );
         // r = -Q_1: cos = -1, the reward's direction is dropped.
-        let opposite = |a: &Tensor| -> Result<Tensor> { Ok(critic.forward_frozen(&obs, a)?.get(0)?.neg()?) };
+        let opposite =
+            |a: &Tensor| -> Result<Tensor> { Ok(critic.forward_frozen(&obs, a)?.get(0)?.neg()?) };
         let (g_c, _, cos) = actor_gradients(&actor, &critic, &obs, Some(&opposite), &cfg).unwrap();
         assert!((cos.unwrap() + 1.0).abs() < 1e-9);
         assert_close(&flat(&g_c), &g_m, 1e-12, 1e-9, "opposed");

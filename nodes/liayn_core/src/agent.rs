@@ -96,12 +96,22 @@ impl Td3Agent {
         reward: Option<RewardOfActions<'_>>,
         rng: &mut R,
     ) -> Result<AgentMetrics> {
-        let y = td_target(batch, &self.actor_target, &self.critic_target, &self.cfg.critic, rng)?;
+        let y = td_target(
+            batch,
+            &self.actor_target,
+            &self.critic_target,
+            &self.cfg.critic,
+            rng,
+        )?;
         let (loss, mut critic) = critic_loss(&self.critic, batch, &y, &self.cfg.critic)?;
         let grads = loss.backward()?;
         let g = self.critic_opt.gradients(&grads);
         critic.grad_norm = global_norm(&g)?;
-        let scale = self.cfg.critic.clip_norm.map_or(1.0, |c| clip_scale(critic.grad_norm, c));
+        let scale = self
+            .cfg
+            .critic
+            .clip_norm
+            .map_or(1.0, |c| clip_scale(critic.grad_norm, c));
         self.critic_opt.step_with(&g, scale)?;
         drop((grads, g, loss));
         self.critic_steps += 1;
@@ -114,8 +124,16 @@ impl Td3Agent {
                 reward,
                 &self.cfg.actor,
             )?;
-            polyak_update(self.actor_target.params(), self.actor.params(), self.cfg.tau)?;
-            polyak_update(self.critic_target.params(), self.critic.params(), self.cfg.tau)?;
+            polyak_update(
+                self.actor_target.params(),
+                self.actor.params(),
+                self.cfg.tau,
+            )?;
+            polyak_update(
+                self.critic_target.params(),
+                self.critic.params(),
+                self.cfg.tau,
+            )?;
             Some(m)
         } else {
             None
@@ -134,9 +152,23 @@ mod tests {
     #[test]
     fn actor_and_targets_move_every_second_step_and_critic_fits_a_constant_return() {
         let mut r = rng(1);
-        let actor = Actor::new(3, ActionBounds::symmetric(1, 1.0), vec![8], DType::F64, &Device::Cpu, &mut r).unwrap();
+        let actor = Actor::new(
+            3,
+            ActionBounds::symmetric(1, 1.0),
+            vec![8],
+            DType::F64,
+            &Device::Cpu,
+            &mut r,
+        )
+        .unwrap();
         let critic = TwinCritic::new(3, 1, vec![16, 16], DType::F64, &Device::Cpu, &mut r).unwrap();
-        let cfg = AgentConfig { critic: CriticConfig { lr: 3e-3, ..Default::default() }, ..Default::default() };
+        let cfg = AgentConfig {
+            critic: CriticConfig {
+                lr: 3e-3,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
         let mut agent = Td3Agent::new(actor, critic, cfg).unwrap();
         let b = 32;
         // Terminal transitions with return 1: Q must go to 1 whatever the targets do.

@@ -107,7 +107,9 @@ pub fn td_target<R: Rng + ?Sized>(
         let m = b.dim();
         let low = Tensor::from_slice(&b.low, (1, m), a_n.device())?.to_dtype(a_n.dtype())?;
         let high = Tensor::from_slice(&b.high, (1, m), a_n.device())?.to_dtype(a_n.dtype())?;
-        a_n = (a_n + noise)?.broadcast_maximum(&low)?.broadcast_minimum(&high)?;
+        a_n = (a_n + noise)?
+            .broadcast_maximum(&low)?
+            .broadcast_minimum(&high)?;
     }
     let q_n = critic_target.forward(&s_n, &a_n)?.detach(); // [2, B]
     let q_n = if cfg.clipped_double_q {
@@ -167,7 +169,15 @@ mod tests {
 
     fn nets(seed: u64) -> (Actor, TwinCritic) {
         let mut r = rng(seed);
-        let actor = Actor::new(3, ActionBounds::symmetric(2, 1.0), vec![8], DType::F64, &Device::Cpu, &mut r).unwrap();
+        let actor = Actor::new(
+            3,
+            ActionBounds::symmetric(2, 1.0),
+            vec![8],
+            DType::F64,
+            &Device::Cpu,
+            &mut r,
+        )
+        .unwrap();
         let critic = TwinCritic::new(3, 2, vec![8, 8], DType::F64, &Device::Cpu, &mut r).unwrap();
         (actor, critic)
     }
@@ -187,7 +197,10 @@ mod tests {
     fn target_without_smoothing_is_returns_plus_discounted_min_q() {
         let (actor, critic) = nets(1);
         let bt = batch(4, 2);
-        let cfg = CriticConfig { target_smoothing: false, ..Default::default() };
+        let cfg = CriticConfig {
+            target_smoothing: false,
+            ..Default::default()
+        };
         let y = to_vec(&td_target(&bt, &actor, &critic, &cfg, &mut rng(0)).unwrap());
         let a_n = actor.forward(&bt.bootstrap_obs).unwrap();
         let q = to_vec(&critic.forward(&bt.bootstrap_obs, &a_n).unwrap());
@@ -199,7 +212,10 @@ mod tests {
         // The terminal row (discount 0) is the return alone.
         assert!((y[1] - ret[1]).abs() < 1e-15);
         // Without CD: Q'_1.
-        let cfg1 = CriticConfig { clipped_double_q: false, ..cfg };
+        let cfg1 = CriticConfig {
+            clipped_double_q: false,
+            ..cfg
+        };
         let y1 = to_vec(&td_target(&bt, &actor, &critic, &cfg1, &mut rng(0)).unwrap());
         assert!((y1[0] - (ret[0] + disc[0] * q[0])).abs() < 1e-12);
     }
@@ -210,14 +226,28 @@ mod tests {
         let bt = batch(4, 4);
         // Huge noise, tiny clip: the smoothed target stays within the clip's reach of the
         // unsmoothed one (Q is Lipschitz on a bounded set, so a tiny clip moves y little).
-        let cfg = CriticConfig { target_noise: 100.0, target_noise_clip: 1e-6, ..Default::default() };
-        let plain = CriticConfig { target_smoothing: false, ..Default::default() };
+        let cfg = CriticConfig {
+            target_noise: 100.0,
+            target_noise_clip: 1e-6,
+            ..Default::default()
+        };
+        let plain = CriticConfig {
+            target_smoothing: false,
+            ..Default::default()
+        };
         let y = to_vec(&td_target(&bt, &actor, &critic, &cfg, &mut rng(5)).unwrap());
         let y0 = to_vec(&td_target(&bt, &actor, &critic, &plain, &mut rng(5)).unwrap());
         assert_close(&y, &y0, 1e-4, 0.0, "clipped noise");
-        let wide = CriticConfig { target_noise: 0.2, target_noise_clip: 0.5, ..Default::default() };
+        let wide = CriticConfig {
+            target_noise: 0.2,
+            target_noise_clip: 0.5,
+            ..Default::default()
+        };
         let y2 = to_vec(&td_target(&bt, &actor, &critic, &wide, &mut rng(5)).unwrap());
-        assert!(y2.iter().zip(&y0).any(|(a, b)| (a - b).abs() > 1e-6), "smoothing inactive");
+        assert!(
+            y2.iter().zip(&y0).any(|(a, b)| (a - b).abs() > 1e-6),
+            "smoothing inactive"
+        );
     }
 
     #[test]
@@ -238,8 +268,17 @@ mod tests {
         let (loss, m) = critic_loss(&critic, &bt, &target, &CriticConfig::default()).unwrap();
         let q = to_vec(&critic.forward(&bt.obs, &bt.action).unwrap());
         let t = to_vec(&target);
-        let hub = |d: f64| if d.abs() <= 1.0 { 0.5 * d * d } else { d.abs() - 0.5 };
-        let want: f64 = (0..4).map(|i| hub(q[i] - t[i]) + hub(q[4 + i] - t[i])).sum::<f64>() / 4.0;
+        let hub = |d: f64| {
+            if d.abs() <= 1.0 {
+                0.5 * d * d
+            } else {
+                d.abs() - 0.5
+            }
+        };
+        let want: f64 = (0..4)
+            .map(|i| hub(q[i] - t[i]) + hub(q[4 + i] - t[i]))
+            .sum::<f64>()
+            / 4.0;
         assert!((loss.to_scalar::<f64>().unwrap() - want).abs() < 1e-12);
         assert!((m.q1_mean - q[..4].iter().sum::<f64>() / 4.0).abs() < 1e-12);
     }

@@ -69,7 +69,10 @@ impl DiscriminatorLossConfig {
         }
         if let Some(eta) = self.positive_unlabeled {
             if !(eta > 0.0 && eta < 1.0) {
-                return Err(config_err("discriminator.positive_unlabeled", "eta in (0, 1)"));
+                return Err(config_err(
+                    "discriminator.positive_unlabeled",
+                    "eta in (0, 1)",
+                ));
             }
         }
         Ok(())
@@ -130,8 +133,11 @@ pub fn discriminator_loss<R: Rng + ?Sized>(
             let expert_term = if cfg.label_smoothing {
                 let (lo, hi) = cfg.smoothing_range;
                 let n = expert_logits.elem_count();
-                let y: Vec<f64> = (0..n).map(|_| lo + (hi - lo) * rng.random::<f64>()).collect();
-                let y = Tensor::from_vec(y, n, expert_logits.device())?.to_dtype(expert_logits.dtype())?;
+                let y: Vec<f64> = (0..n)
+                    .map(|_| lo + (hi - lo) * rng.random::<f64>())
+                    .collect();
+                let y = Tensor::from_vec(y, n, expert_logits.device())?
+                    .to_dtype(expert_logits.dtype())?;
                 // y * (-log D) + (1 - y) * (-log(1 - D))
                 (y.mul(&sp_neg_e)? + (1.0 - &y)?.mul(&sp_pos_e)?)?.mean_all()?
             } else {
@@ -197,7 +203,10 @@ impl DiscriminatorLearner {
         loss_cfg.validate()?;
         penalty_cfg.validate()?;
         if state_dim > d.config().input {
-            return Err(config_err("discriminator.state_dim", "larger than the input"));
+            return Err(config_err(
+                "discriminator.state_dim",
+                "larger than the input",
+            ));
         }
         Ok(DiscriminatorLearner {
             opt: Adam::new(d.params(), AdamConfig::with_lr(lr))?,
@@ -269,7 +278,10 @@ mod tests {
     #[test]
     fn bce_matches_hand_computation_with_expert_as_positive() {
         let (e, a) = ([2.0, -1.0], [0.5, -3.0]);
-        let cfg = DiscriminatorLossConfig { entropy_coef: 0.0, ..Default::default() };
+        let cfg = DiscriminatorLossConfig {
+            entropy_coef: 0.0,
+            ..Default::default()
+        };
         let (loss, m) = discriminator_loss(&t(&e), &t(&a), &cfg, &mut rng(0)).unwrap();
         let want_e = (sp(-2.0) + sp(1.0)) / 2.0; // -log sigmoid(f)
         let want_a = (sp(0.5) + sp(-3.0)) / 2.0; // -log(1 - sigmoid(f))
@@ -287,7 +299,10 @@ mod tests {
     #[test]
     fn entropy_bonus_lowers_the_loss_by_its_scaled_entropy() {
         let (e, a) = (t(&[0.3, -0.2]), t(&[1.5]));
-        let off = DiscriminatorLossConfig { entropy_coef: 0.0, ..Default::default() };
+        let off = DiscriminatorLossConfig {
+            entropy_coef: 0.0,
+            ..Default::default()
+        };
         let on = DiscriminatorLossConfig::default();
         let (l0, _) = discriminator_loss(&e, &a, &off, &mut rng(0)).unwrap();
         let (l1, m1) = discriminator_loss(&e, &a, &on, &mut rng(0)).unwrap();
@@ -309,7 +324,11 @@ mod tests {
         let n = 20_000;
         let e = Tensor::full(f, n, &Device::Cpu).unwrap();
         let a = t(&[0.0]);
-        let cfg = DiscriminatorLossConfig { label_smoothing: true, entropy_coef: 0.0, ..Default::default() };
+        let cfg = DiscriminatorLossConfig {
+            label_smoothing: true,
+            entropy_coef: 0.0,
+            ..Default::default()
+        };
         let (_, m) = discriminator_loss(&e, &a, &cfg, &mut rng(3)).unwrap();
         let mean_y = (sp(f) - m.expert_loss) / f;
         assert!((mean_y - 0.95).abs() < 0.005, "mean label {mean_y}");
@@ -322,14 +341,20 @@ mod tests {
             ys.push((sp(f) - m.expert_loss) / f);
         }
         assert!(ys.iter().all(|y| (0.7 - 1e-9..=1.2 + 1e-9).contains(y)));
-        let (lo, hi) = ys.iter().fold((f64::MAX, f64::MIN), |(l, h), &y| (l.min(y), h.max(y)));
+        let (lo, hi) = ys
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(l, h), &y| (l.min(y), h.max(y)));
         assert!(lo < 0.72 && hi > 1.18, "labels span [{lo}, {hi}]");
     }
 
     #[test]
     fn positive_unlabeled_risk_matches_hand_computation_and_clamps() {
         let eta = 0.25;
-        let cfg = DiscriminatorLossConfig { positive_unlabeled: Some(eta), entropy_coef: 0.0, ..Default::default() };
+        let cfg = DiscriminatorLossConfig {
+            positive_unlabeled: Some(eta),
+            entropy_coef: 0.0,
+            ..Default::default()
+        };
         // Active branch: the unlabeled risk exceeds eta * the positives' negative risk.
         let (e, a) = ([1.0, 2.0], [0.5, 1.0]);
         let (loss, _) = discriminator_loss(&t(&e), &t(&a), &cfg, &mut rng(0)).unwrap();
@@ -353,13 +378,25 @@ mod tests {
     #[test]
     fn training_pushes_d_to_one_on_expert_and_rewards_expert_like_pairs() {
         let mut r = rng(5);
-        let mut d = Discriminator::new(DiscriminatorConfig::paper(3), DType::F64, &Device::Cpu, &mut r).unwrap();
+        let mut d = Discriminator::new(
+            DiscriminatorConfig::paper(3),
+            DType::F64,
+            &Device::Cpu,
+            &mut r,
+        )
+        .unwrap();
         let expert = (randn(&[64, 3], 0.3, &mut r) + 1.0).unwrap();
         let agent = (randn(&[64, 3], 0.3, &mut r) - 1.0).unwrap();
         let cfg = DiscriminatorLossConfig::default();
         for _ in 0..200 {
             let w = d.weights(true).unwrap();
-            let (loss, _) = discriminator_loss(&w.logits(&expert).unwrap(), &w.logits(&agent).unwrap(), &cfg, &mut r).unwrap();
+            let (loss, _) = discriminator_loss(
+                &w.logits(&expert).unwrap(),
+                &w.logits(&agent).unwrap(),
+                &cfg,
+                &mut r,
+            )
+            .unwrap();
             let g = loss.backward().unwrap();
             for v in d.params().vars() {
                 let step = (g.get(v.as_tensor()).unwrap() * 0.5).unwrap();
@@ -370,18 +407,34 @@ mod tests {
         let (fe, fa) = (w.logits(&expert).unwrap(), w.logits(&agent).unwrap());
         let de = to_vec(&sigmoid(&fe).unwrap());
         let da = to_vec(&sigmoid(&fa).unwrap());
-        assert!(de.iter().all(|&p| p > 0.5) && da.iter().all(|&p| p < 0.5), "D(expert) {:?}", &de[..4]);
+        assert!(
+            de.iter().all(|&p| p > 0.5) && da.iter().all(|&p| p < 0.5),
+            "D(expert) {:?}",
+            &de[..4]
+        );
         let re = to_vec(&reward_from_logits(&fe, RewardForm::Minimax).unwrap());
         let ra = to_vec(&reward_from_logits(&fa, RewardForm::Minimax).unwrap());
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-        assert!(mean(&re) > mean(&ra) + 0.1, "reward expert {} agent {}", mean(&re), mean(&ra));
+        assert!(
+            mean(&re) > mean(&ra) + 0.1,
+            "reward expert {} agent {}",
+            mean(&re),
+            mean(&ra)
+        );
     }
 
     #[test]
     fn learner_step_with_penalty_separates_expert_from_agent() {
         let mut r = rng(9);
-        let d = Discriminator::new(DiscriminatorConfig::paper(4), DType::F64, &Device::Cpu, &mut r).unwrap();
-        let mut l = DiscriminatorLearner::new(d, 5e-3, Default::default(), Default::default(), 3).unwrap();
+        let d = Discriminator::new(
+            DiscriminatorConfig::paper(4),
+            DType::F64,
+            &Device::Cpu,
+            &mut r,
+        )
+        .unwrap();
+        let mut l =
+            DiscriminatorLearner::new(d, 5e-3, Default::default(), Default::default(), 3).unwrap();
         let expert = (randn(&[64, 4], 0.3, &mut r) + 1.0).unwrap();
         let agent = (randn(&[64, 4], 0.3, &mut r) - 1.0).unwrap();
         let first = l.update(&expert, &agent, &mut r).unwrap();
@@ -391,7 +444,10 @@ mod tests {
         }
         let last = l.update(&expert, &agent, &mut r).unwrap();
         assert!(last.loss.loss < first.loss.loss);
-        assert!(last.loss.expert_accuracy > 0.95 && last.loss.agent_accuracy > 0.95, "{last:?}");
+        assert!(
+            last.loss.expert_accuracy > 0.95 && last.loss.agent_accuracy > 0.95,
+            "{last:?}"
+        );
         let re = to_vec(&l.reward(&expert, RewardForm::Minimax).unwrap());
         let ra = to_vec(&l.reward(&agent, RewardForm::Minimax).unwrap());
         assert!(re.iter().sum::<f64>() > ra.iter().sum::<f64>());

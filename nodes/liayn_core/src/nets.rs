@@ -71,7 +71,11 @@ impl ParamSet {
 
     pub(crate) fn check_same_structure(&self, other: &ParamSet) -> Result<()> {
         let same = self.vars.len() == other.vars.len()
-            && self.vars.iter().zip(&other.vars).all(|(a, b)| a.shape() == b.shape());
+            && self
+                .vars
+                .iter()
+                .zip(&other.vars)
+                .all(|(a, b)| a.shape() == b.shape());
         if same {
             Ok(())
         } else {
@@ -87,7 +91,12 @@ impl ParamSet {
     pub fn to_flat(&self) -> Result<Vec<f64>> {
         let mut out = Vec::with_capacity(self.elem_count());
         for v in &self.vars {
-            out.extend(v.as_tensor().flatten_all()?.to_dtype(DType::F64)?.to_vec1::<f64>()?);
+            out.extend(
+                v.as_tensor()
+                    .flatten_all()?
+                    .to_dtype(DType::F64)?
+                    .to_vec1::<f64>()?,
+            );
         }
         Ok(out)
     }
@@ -127,10 +136,18 @@ impl ParamSet {
 /// PyTorch's `orthogonal_`. Returned row-major, in f64.
 pub fn orthogonal<R: Rng + ?Sized>(rows: usize, cols: usize, gain: f64, rng: &mut R) -> Vec<f64> {
     // Work on a tall r x c matrix (r >= c) and orthonormalise its columns.
-    let (r, c) = if rows < cols { (cols, rows) } else { (rows, cols) };
+    let (r, c) = if rows < cols {
+        (cols, rows)
+    } else {
+        (rows, cols)
+    };
     // Column-major storage of the tall matrix: q[j] is column j.
     let mut q: Vec<Vec<f64>> = (0..c)
-        .map(|_| (0..r).map(|_| rng.sample::<f64, _>(StandardNormal)).collect())
+        .map(|_| {
+            (0..r)
+                .map(|_| rng.sample::<f64, _>(StandardNormal))
+                .collect()
+        })
         .collect();
     for j in 0..c {
         // Modified Gram-Schmidt, run twice for orthogonality to machine precision. The
@@ -185,7 +202,10 @@ pub struct MlpConfig {
 impl MlpConfig {
     fn validate(&self) -> Result<()> {
         if self.input == 0 || self.output == 0 || self.hidden.contains(&0) {
-            return Err(config_err("mlp.sizes", "every layer needs at least one unit"));
+            return Err(config_err(
+                "mlp.sizes",
+                "every layer needs at least one unit",
+            ));
         }
         if self.members == 0 {
             return Err(config_err("mlp.members", "at least one member"));
@@ -232,8 +252,14 @@ impl Mlp {
         for l in 0..n_layers {
             let (inp, out) = (sizes[l], sizes[l + 1]);
             let hidden = l + 1 < n_layers;
-            let gain = if hidden { cfg.hidden_gain } else { cfg.output_gain };
-            let w: Vec<f64> = (0..e).flat_map(|_| orthogonal(out, inp, gain, rng)).collect();
+            let gain = if hidden {
+                cfg.hidden_gain
+            } else {
+                cfg.output_gain
+            };
+            let w: Vec<f64> = (0..e)
+                .flat_map(|_| orthogonal(out, inp, gain, rng))
+                .collect();
             let layer_norm = hidden && cfg.layer_norm;
             let rows = if layer_norm { 3 } else { 1 };
             let mut p = vec![0.0; e * rows * out];
@@ -254,7 +280,11 @@ impl Mlp {
                 w,
                 p,
                 layer_norm,
-                act: if hidden { cfg.activation } else { Activation::Identity },
+                act: if hidden {
+                    cfg.activation
+                } else {
+                    Activation::Identity
+                },
             });
         }
         Ok(Mlp {
@@ -289,7 +319,10 @@ impl Mlp {
     /// loss needs `Q_1` only: half the critic's work).
     pub fn forward_member_frozen(&self, x: &Tensor, e: usize) -> Result<Tensor> {
         if e >= self.cfg.members {
-            return Err(config_err("mlp.member", format!("{e} >= {}", self.cfg.members)));
+            return Err(config_err(
+                "mlp.member",
+                format!("{e} >= {}", self.cfg.members),
+            ));
         }
         self.run_with(x, true, false, Some(e))
     }
@@ -303,7 +336,13 @@ impl Mlp {
         self.run_with(x, frozen, reference, None)
     }
 
-    fn run_with(&self, x: &Tensor, frozen: bool, reference: bool, member: Option<usize>) -> Result<Tensor> {
+    fn run_with(
+        &self,
+        x: &Tensor,
+        frozen: bool,
+        reference: bool,
+        member: Option<usize>,
+    ) -> Result<Tensor> {
         let mut h = x.clone();
         for l in &self.layers {
             let (w, p) = if frozen {
@@ -412,7 +451,9 @@ impl Actor {
         device: &Device,
         rng: &mut R,
     ) -> Result<Self> {
-        if bounds.low.len() != bounds.high.len() || bounds.low.iter().zip(&bounds.high).any(|(l, h)| l >= h) {
+        if bounds.low.len() != bounds.high.len()
+            || bounds.low.iter().zip(&bounds.high).any(|(l, h)| l >= h)
+        {
             return Err(config_err("actor.bounds", "low < high, same length"));
         }
         let cfg = MlpConfig {
@@ -434,8 +475,18 @@ impl Actor {
         let dev = mlp.params.vars[0].device().clone();
         let dt = mlp.params.vars[0].dtype();
         let m = bounds.dim();
-        let mid: Vec<f64> = bounds.low.iter().zip(&bounds.high).map(|(l, h)| (h + l) / 2.0).collect();
-        let half: Vec<f64> = bounds.low.iter().zip(&bounds.high).map(|(l, h)| (h - l) / 2.0).collect();
+        let mid: Vec<f64> = bounds
+            .low
+            .iter()
+            .zip(&bounds.high)
+            .map(|(l, h)| (h + l) / 2.0)
+            .collect();
+        let half: Vec<f64> = bounds
+            .low
+            .iter()
+            .zip(&bounds.high)
+            .map(|(l, h)| (h - l) / 2.0)
+            .collect();
         Ok(Actor {
             mid: tensor_from_f64(&mid, &[1, m], dt, &dev)?,
             half: tensor_from_f64(&half, &[1, m], dt, &dev)?,
@@ -455,7 +506,10 @@ impl Actor {
     }
 
     fn squash(&self, z: &Tensor) -> Result<Tensor> {
-        Ok(z.squeeze(0)?.tanh()?.broadcast_mul(&self.half)?.broadcast_add(&self.mid)?)
+        Ok(z.squeeze(0)?
+            .tanh()?
+            .broadcast_mul(&self.half)?
+            .broadcast_add(&self.mid)?)
     }
 
     pub fn params(&self) -> &ParamSet {
@@ -524,12 +578,19 @@ impl TwinCritic {
 
     /// `Q_1` alone with the parameters held constant, `[B]` (the actor's loss).
     pub fn q1_frozen(&self, s: &Tensor, a: &Tensor) -> Result<Tensor> {
-        Ok(self.mlp.forward_member_frozen(&Self::input(s, a)?, 0)?.squeeze(0)?.squeeze(1)?)
+        Ok(self
+            .mlp
+            .forward_member_frozen(&Self::input(s, a)?, 0)?
+            .squeeze(0)?
+            .squeeze(1)?)
     }
 
     /// [`TwinCritic::forward`] from plain candle primitives.
     pub fn forward_reference(&self, s: &Tensor, a: &Tensor) -> Result<Tensor> {
-        Ok(self.mlp.forward_reference(&Self::input(s, a)?)?.squeeze(2)?)
+        Ok(self
+            .mlp
+            .forward_reference(&Self::input(s, a)?)?
+            .squeeze(2)?)
     }
 
     pub fn params(&self) -> &ParamSet {
@@ -633,7 +694,10 @@ impl Discriminator {
         rng: &mut R,
     ) -> Result<Self> {
         if cfg.input == 0 || cfg.hidden.contains(&0) {
-            return Err(config_err("discriminator.sizes", "every layer needs a unit"));
+            return Err(config_err(
+                "discriminator.sizes",
+                "every layer needs a unit",
+            ));
         }
         if !(cfg.slope > 0.0 && cfg.slope < 1.0) {
             return Err(config_err("discriminator.slope", "in (0, 1)"));
@@ -653,10 +717,7 @@ impl Discriminator {
                 format!("l{l}.weight"),
                 tensor_from_f64(&w_host, &[out, inp], dtype, device)?,
             )?;
-            let b = params.push(
-                format!("l{l}.bias"),
-                Tensor::zeros(out, dtype, device)?,
-            )?;
+            let b = params.push(format!("l{l}.bias"), Tensor::zeros(out, dtype, device)?)?;
             let with_sn = match cfg.spectral_norm {
                 SpectralNormScope::Off => false,
                 SpectralNormScope::AllLayers => true,
@@ -704,7 +765,12 @@ impl Discriminator {
                     }
                     // sigma = u^T W v, differentiable through W.
                     let sigma = u.unsqueeze(0)?.matmul(w)?.matmul(&v.unsqueeze(1)?)?; // [1,1]
-                    sigmas.push(sigma.to_dtype(DType::F64)?.flatten_all()?.to_vec1::<f64>()?[0]);
+                    sigmas.push(
+                        sigma
+                            .to_dtype(DType::F64)?
+                            .flatten_all()?
+                            .to_vec1::<f64>()?[0],
+                    );
                     w.broadcast_div(&sigma)?
                 }
                 None => w.clone(),
@@ -723,7 +789,10 @@ impl Discriminator {
         let mut out = Vec::new();
         for l in &self.layers {
             if let Some((u, v)) = &l.sn {
-                let s = u.unsqueeze(0)?.matmul(&l.w.as_detached_tensor())?.matmul(&v.unsqueeze(1)?)?;
+                let s = u
+                    .unsqueeze(0)?
+                    .matmul(&l.w.as_detached_tensor())?
+                    .matmul(&v.unsqueeze(1)?)?;
                 out.push(s.to_dtype(DType::F64)?.flatten_all()?.to_vec1::<f64>()?[0]);
             }
         }
@@ -749,9 +818,14 @@ impl DiscriminatorWeights {
         let mut hidden = Vec::with_capacity(n - 1);
         let mut a = x.clone();
         for (i, (w, b)) in self.layers.iter().enumerate() {
-            let act = if i + 1 < n { Activation::LeakyRelu(self.slope) } else { Activation::Identity };
+            let act = if i + 1 < n {
+                Activation::LeakyRelu(self.slope)
+            } else {
+                Activation::Identity
+            };
             let out = b.dim(0)?;
-            let y = dense(&a, &w.unsqueeze(0)?, &b.reshape((1, 1, out))?, false, act)?.squeeze(0)?;
+            let y =
+                dense(&a, &w.unsqueeze(0)?, &b.reshape((1, 1, out))?, false, act)?.squeeze(0)?;
             if i + 1 < n {
                 hidden.push(y.clone());
             }
@@ -822,7 +896,8 @@ mod tests {
     fn jacobi_max_eigenvalue(mut a: Vec<Vec<f64>>) -> f64 {
         let n = a.len();
         for _sweep in 0..100 {
-            let off: f64 = (0..n).flat_map(|i| (0..n).map(move |j| (i, j)))
+            let off: f64 = (0..n)
+                .flat_map(|i| (0..n).map(move |j| (i, j)))
                 .filter(|(i, j)| i != j)
                 .map(|(i, j)| a[i][j] * a[i][j])
                 .sum();
@@ -860,7 +935,11 @@ mod tests {
         let mut r = rng(1);
         for (rows, cols) in [(3, 7), (7, 3), (5, 5)] {
             let w = orthogonal(rows, cols, 2.0, &mut r);
-            let (k, n) = if rows <= cols { (rows, cols) } else { (cols, rows) };
+            let (k, n) = if rows <= cols {
+                (rows, cols)
+            } else {
+                (cols, rows)
+            };
             for i in 0..k {
                 for j in 0..k {
                     // Inner product of rows (wide) or columns (tall) i and j.
@@ -891,8 +970,20 @@ mod tests {
         let q_ref = critic.forward_reference(&s, &a).unwrap();
         assert_close(&to_vec(&q), &to_vec(&q_ref), 1e-12, 1e-10, "q");
         let qv = to_vec(&q);
-        assert_close(&to_vec(&critic.q1_frozen(&s, &a).unwrap()), &qv[..7], 1e-12, 1e-10, "q1 alone");
-        assert!(qv[..7].iter().zip(&qv[7..]).any(|(a, b)| (a - b).abs() > 1e-6), "members identical");
+        assert_close(
+            &to_vec(&critic.q1_frozen(&s, &a).unwrap()),
+            &qv[..7],
+            1e-12,
+            1e-10,
+            "q1 alone",
+        );
+        assert!(
+            qv[..7]
+                .iter()
+                .zip(&qv[7..])
+                .any(|(a, b)| (a - b).abs() > 1e-6),
+            "members identical"
+        );
         let g = q.sum_all().unwrap().backward().unwrap();
         let g_ref = q_ref.sum_all().unwrap().backward().unwrap();
         for v in critic.params().vars() {
@@ -905,7 +996,10 @@ mod tests {
     #[test]
     fn actor_stays_inside_bounds_and_target_copy_is_independent() {
         let mut r = rng(3);
-        let bounds = ActionBounds { low: vec![-2.0, 0.0], high: vec![2.0, 1.0] };
+        let bounds = ActionBounds {
+            low: vec![-2.0, 0.0],
+            high: vec![2.0, 1.0],
+        };
         let actor = Actor::new(4, bounds, vec![8, 8], DType::F64, &Device::Cpu, &mut r).unwrap();
         // Scale the output layer up so tanh saturates.
         let last = &actor.params().vars()[4];
@@ -913,7 +1007,10 @@ mod tests {
         let s = randn(&[64, 4], 3.0, &mut r);
         let a = to_vec(&actor.forward(&s).unwrap());
         for row in a.chunks(2) {
-            assert!((-2.0..=2.0).contains(&row[0]) && (0.0..=1.0).contains(&row[1]), "{row:?}");
+            assert!(
+                (-2.0..=2.0).contains(&row[0]) && (0.0..=1.0).contains(&row[1]),
+                "{row:?}"
+            );
         }
         assert!(a.chunks(2).any(|r| r[0] > 1.9) && a.chunks(2).any(|r| r[1] < 0.1));
         let target = actor.deep_copy().unwrap();
@@ -925,7 +1022,15 @@ mod tests {
     #[test]
     fn perturbation_leaves_layer_norm_parameters() {
         let mut r = rng(4);
-        let actor = Actor::new(4, ActionBounds::symmetric(2, 1.0), vec![8], DType::F64, &Device::Cpu, &mut r).unwrap();
+        let actor = Actor::new(
+            4,
+            ActionBounds::symmetric(2, 1.0),
+            vec![8],
+            DType::F64,
+            &Device::Cpu,
+            &mut r,
+        )
+        .unwrap();
         let noisy = actor.perturbed(0.1, &mut r).unwrap();
         let (a, b) = (actor.params().vars(), noisy.params().vars());
         let dw = to_vec(&(a[0].as_tensor() - b[0].as_tensor()).unwrap());
@@ -939,7 +1044,13 @@ mod tests {
     #[test]
     fn spectral_norm_matches_top_singular_value() {
         let mut r = rng(5);
-        let mut d = Discriminator::new(DiscriminatorConfig::paper(6), DType::F64, &Device::Cpu, &mut r).unwrap();
+        let mut d = Discriminator::new(
+            DiscriminatorConfig::paper(6),
+            DType::F64,
+            &Device::Cpu,
+            &mut r,
+        )
+        .unwrap();
         // Make the weights far from orthogonal, so the check is not trivial.
         for v in d.params().vars().iter().step_by(2) {
             v.set(&randn(v.dims(), 1.0, &mut r)).unwrap();
@@ -953,20 +1064,34 @@ mod tests {
             let (out, inp) = v.dims2().unwrap();
             let w = to_vec(v.as_tensor());
             let wtw: Vec<Vec<f64>> = (0..inp)
-                .map(|i| (0..inp).map(|j| (0..out).map(|k| w[k * inp + i] * w[k * inp + j]).sum()).collect())
+                .map(|i| {
+                    (0..inp)
+                        .map(|j| (0..out).map(|k| w[k * inp + i] * w[k * inp + j]).sum())
+                        .collect()
+                })
                 .collect();
             let top = jacobi_max_eigenvalue(wtw).sqrt();
-            assert!((sigmas[l] - top).abs() < 1e-6 * top, "layer {l}: {} vs {top}", sigmas[l]);
+            assert!(
+                (sigmas[l] - top).abs() < 1e-6 * top,
+                "layer {l}: {} vs {top}",
+                sigmas[l]
+            );
         }
         // The normalised weights have unit spectral norm, so the whole map is 1-Lipschitz in
         // f: check a crude bound on random pairs.
         let wts = d.weights(false).unwrap();
         let x = randn(&[32, 6], 3.0, &mut r);
         let y = randn(&[32, 6], 3.0, &mut r);
-        let (fx, fy) = (to_vec(&wts.logits(&x).unwrap()), to_vec(&wts.logits(&y).unwrap()));
+        let (fx, fy) = (
+            to_vec(&wts.logits(&x).unwrap()),
+            to_vec(&wts.logits(&y).unwrap()),
+        );
         let (xv, yv) = (to_vec(&x), to_vec(&y));
         for i in 0..32 {
-            let dist: f64 = (0..6).map(|j| (xv[i * 6 + j] - yv[i * 6 + j]).powi(2)).sum::<f64>().sqrt();
+            let dist: f64 = (0..6)
+                .map(|j| (xv[i * 6 + j] - yv[i * 6 + j]).powi(2))
+                .sum::<f64>()
+                .sqrt();
             assert!((fx[i] - fy[i]).abs() <= dist * (1.0 + 1e-6));
         }
     }
@@ -974,10 +1099,16 @@ mod tests {
     #[test]
     fn hidden_only_scope_leaves_output_layer_unnormalised() {
         let mut r = rng(6);
-        let cfg = DiscriminatorConfig { spectral_norm: SpectralNormScope::HiddenOnly, ..DiscriminatorConfig::paper(4) };
+        let cfg = DiscriminatorConfig {
+            spectral_norm: SpectralNormScope::HiddenOnly,
+            ..DiscriminatorConfig::paper(4)
+        };
         let mut d = Discriminator::new(cfg, DType::F64, &Device::Cpu, &mut r).unwrap();
         assert_eq!(d.weights(true).unwrap().sigmas.len(), 2);
-        let off = DiscriminatorConfig { spectral_norm: SpectralNormScope::Off, ..DiscriminatorConfig::paper(4) };
+        let off = DiscriminatorConfig {
+            spectral_norm: SpectralNormScope::Off,
+            ..DiscriminatorConfig::paper(4)
+        };
         let mut d = Discriminator::new(off, DType::F64, &Device::Cpu, &mut r).unwrap();
         assert!(d.weights(true).unwrap().sigmas.is_empty());
     }
@@ -985,7 +1116,13 @@ mod tests {
     #[test]
     fn discriminator_input_gradient_matches_finite_differences() {
         let mut r = rng(7);
-        let mut d = Discriminator::new(DiscriminatorConfig::paper(5), DType::F64, &Device::Cpu, &mut r).unwrap();
+        let mut d = Discriminator::new(
+            DiscriminatorConfig::paper(5),
+            DType::F64,
+            &Device::Cpu,
+            &mut r,
+        )
+        .unwrap();
         for v in d.params().vars() {
             v.set(&randn(v.dims(), 0.8, &mut r)).unwrap();
         }
@@ -998,11 +1135,32 @@ mod tests {
         // sum_b c_b f(x_b): its x-gradient is c_b * grad f(x_b), row by row.
         let analytic = to_vec(&g.broadcast_mul(&c.unsqueeze(1).unwrap()).unwrap());
         let fd = finite_diff(&x, 1e-6, || {
-            wts.logits(x.as_tensor()).unwrap().mul(&c).unwrap().sum_all().unwrap().to_scalar::<f64>().unwrap()
+            wts.logits(x.as_tensor())
+                .unwrap()
+                .mul(&c)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .to_scalar::<f64>()
+                .unwrap()
         });
         assert_close(&analytic, &fd, 1e-7, 1e-6, "grad_x f");
         // And it equals candle's own first-order input gradient.
-        let auto = wts.logits(x.as_tensor()).unwrap().mul(&c).unwrap().sum_all().unwrap().backward().unwrap();
-        assert_close(&analytic, &to_vec(auto.get(x.as_tensor()).unwrap()), 1e-12, 1e-10, "vs autograd");
+        let auto = wts
+            .logits(x.as_tensor())
+            .unwrap()
+            .mul(&c)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        assert_close(
+            &analytic,
+            &to_vec(auto.get(x.as_tensor()).unwrap()),
+            1e-12,
+            1e-10,
+            "vs autograd",
+        );
     }
 }

@@ -144,10 +144,20 @@ mod tests {
             let mean = v.iter().sum::<f64>() / n as f64;
             let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
             assert!(mean.abs() < 0.05, "dim {d}: mean {mean}");
-            assert!((var / want_var - 1.0).abs() < 0.12, "dim {d}: var {var} vs {want_var}");
-            let cov = (0..n - lag).map(|i| (v[i] - mean) * (v[i + lag] - mean)).sum::<f64>() / (n - lag) as f64;
+            assert!(
+                (var / want_var - 1.0).abs() < 0.12,
+                "dim {d}: var {var} vs {want_var}"
+            );
+            let cov = (0..n - lag)
+                .map(|i| (v[i] - mean) * (v[i + lag] - mean))
+                .sum::<f64>()
+                / (n - lag) as f64;
             let want_rho = (1.0 - 0.15 * 0.01f64).powi(lag as i32);
-            assert!((cov / var - want_rho).abs() < 0.08, "dim {d}: rho {} vs {want_rho}", cov / var);
+            assert!(
+                (cov / var - want_rho).abs() < 0.08,
+                "dim {d}: rho {} vs {want_rho}",
+                cov / var
+            );
         }
         ou.reset();
         assert!(ou.sample(&mut r).iter().all(|x| x.abs() < 0.1));
@@ -173,15 +183,30 @@ mod tests {
     #[test]
     fn param_noise_adaptation_drives_the_action_distance_to_its_target() {
         let mut r = rng(3);
-        let actor = Actor::new(5, ActionBounds::symmetric(3, 1.0), vec![32, 32], DType::F64, &Device::Cpu, &mut r).unwrap();
+        let actor = Actor::new(
+            5,
+            ActionBounds::symmetric(3, 1.0),
+            vec![32, 32],
+            DType::F64,
+            &Device::Cpu,
+            &mut r,
+        )
+        .unwrap();
         // A last layer large enough for the actions to react to the noise.
         let last = &actor.params().vars()[4];
         last.set(&(last.as_tensor() * 50.0).unwrap()).unwrap();
         let s = randn(&[128, 5], 1.0, &mut r);
         let clean = actor.forward(&s).unwrap();
-        let mut noise = AdaptiveParamNoise { std: 3.0, ..Default::default() };
+        let mut noise = AdaptiveParamNoise {
+            std: 3.0,
+            ..Default::default()
+        };
         let dist = |std: f64, r: &mut rand_chacha::ChaCha8Rng| {
-            action_distance(&actor.perturbed(std, r).unwrap().forward(&s).unwrap(), &clean).unwrap()
+            action_distance(
+                &actor.perturbed(std, r).unwrap().forward(&s).unwrap(),
+                &clean,
+            )
+            .unwrap()
         };
         assert!(dist(3.0, &mut r) > 0.2, "start too far");
         for _ in 0..400 {
@@ -189,6 +214,10 @@ mod tests {
             noise.adapt(d);
         }
         let mean_d: f64 = (0..20).map(|_| dist(noise.std, &mut r)).sum::<f64>() / 20.0;
-        assert!(noise.std < 3.0 && (mean_d - 0.2).abs() < 0.05, "std {} distance {mean_d}", noise.std);
+        assert!(
+            noise.std < 3.0 && (mean_d - 0.2).abs() < 0.05,
+            "std {} distance {mean_d}",
+            noise.std
+        );
     }
 }

@@ -44,7 +44,16 @@ impl RunningMeanStd {
     }
     /// Population variance (0 before any data).
     pub fn var(&self) -> Vec<f64> {
-        self.m2.iter().map(|m| if self.count > 0.0 { m / self.count } else { 0.0 }).collect()
+        self.m2
+            .iter()
+            .map(|m| {
+                if self.count > 0.0 {
+                    m / self.count
+                } else {
+                    0.0
+                }
+            })
+            .collect()
     }
     /// `sqrt(var + 1e-8)`.
     pub fn std(&self) -> Vec<f64> {
@@ -120,7 +129,9 @@ impl RunningMeanStd {
         let (dt, dev) = (x.dtype(), x.device());
         let m = Tensor::from_slice(&self.mean, (1, self.dim()), dev)?.to_dtype(dt)?;
         let s = Tensor::from_slice(&self.std(), (1, self.dim()), dev)?.to_dtype(dt)?;
-        Ok(x.broadcast_sub(&m)?.broadcast_div(&s)?.clamp(-NORMALIZER_CLIP, NORMALIZER_CLIP)?)
+        Ok(x.broadcast_sub(&m)?
+            .broadcast_div(&s)?
+            .clamp(-NORMALIZER_CLIP, NORMALIZER_CLIP)?)
     }
 }
 
@@ -167,8 +178,22 @@ mod tests {
         let far = s.normalize(&[1e6, -1e6, 7.0]);
         assert_eq!(&far[..2], &[5.0, -5.0]);
         let t = Tensor::from_vec(vec![1e6f32, -1e6, 7.0], (1, 3), &Device::Cpu).unwrap();
-        let zt = s.normalize_tensor(&t).unwrap().to_dtype(DType::F32).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        assert_close(&zt.iter().map(|&x| x as f64).collect::<Vec<_>>(), &far.iter().map(|&x| x as f64).collect::<Vec<_>>(), 1e-5, 1e-5, "tensor path");
+        let zt = s
+            .normalize_tensor(&t)
+            .unwrap()
+            .to_dtype(DType::F32)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        assert_close(
+            &zt.iter().map(|&x| x as f64).collect::<Vec<_>>(),
+            &far.iter().map(|&x| x as f64).collect::<Vec<_>>(),
+            1e-5,
+            1e-5,
+            "tensor path",
+        );
         assert!(s.update(&[1.0, 2.0]).is_err());
     }
 }

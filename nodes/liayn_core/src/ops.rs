@@ -29,9 +29,10 @@
 //! primitives ([`dense_reference`]); the tests check that both paths agree, values and
 //! gradients, and check the backward against finite differences in f64.
 //!
-//! The matmuls call gemm directly with [`num_threads`] threads (default 1: on the 2-core
-//! machines of this project gemm's threading was measured slower than one thread for these
-//! sizes).
+//! Threads ([`set_num_threads`], default 1): with more, the stacked members of a layer (the
+//! twin critics) run in parallel, each member's gemm on one thread; a single-member layer
+//! gives gemm the threads. One thread is the default because on the shared 2-core machines
+//! of this project threading was measured slower than one thread.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
@@ -233,11 +234,19 @@ pub(crate) struct Mat<'a, T> {
 impl<'a, T> Mat<'a, T> {
     /// A row-major `rows x cols` matrix.
     pub fn rows(data: &'a [T], cols: usize) -> Self {
-        Mat { data, rs: cols, cs: 1 }
+        Mat {
+            data,
+            rs: cols,
+            cs: 1,
+        }
     }
     /// The transpose of a row-major matrix with `cols` columns.
     pub fn transposed(data: &'a [T], cols: usize) -> Self {
-        Mat { data, rs: 1, cs: cols }
+        Mat {
+            data,
+            rs: 1,
+            cs: cols,
+        }
     }
 }
 
@@ -262,9 +271,19 @@ pub(crate) fn matmul<T: Real>(
         return;
     }
     // The furthest element each operand reads must lie inside its slice.
-    assert!((m - 1) * lhs.rs + (k - 1) * lhs.cs < lhs.data.len(), "matmul: lhs too small");
-    assert!((k - 1) * rhs.rs + (n - 1) * rhs.cs < rhs.data.len(), "matmul: rhs too small");
-    let threads = num_threads();
+    assert!(
+        (m - 1) * lhs.rs + (k - 1) * lhs.cs < lhs.data.len(),
+        "matmul: lhs too small"
+    );
+    assert!(
+        (k - 1) * rhs.rs + (n - 1) * rhs.cs < rhs.data.len(),
+        "matmul: rhs too small"
+    );
+    let threads = if IN_MEMBER_TASK.with(|c| c.get()) {
+        1
+    } else {
+        num_threads()
+    };
     let parallelism = if threads > 1 {
         gemm::Parallelism::Rayon(threads)
     } else {
@@ -399,6 +418,7 @@ pub const LAYER_NORM_EPS: f64 = 1e-5;
 
 impl DenseOp {
     /// The forward; keeps the LayerNorm statistics for the backward when `self.keep_cache`.
+    /// Members run in parallel when [`member_parallel`] says so.
     #[inline(always)]
     fn fwd_generic<T: Real + CacheVec>(&self, d: DenseDims, x: &[T], w: &[T], p: &[T]) -> Vec<T> {
         let DenseDims {
@@ -409,7 +429,7 @@ impl DenseOp {
             shared_x,
             p_rows,
         } = d;
-        // Every buffer is written once, front to back: no zero-filling.
+        // y starts as the bias rows: the matmul accumulates onto them.
         let mut y = Vec::with_capacity(members * batch * out);
         for e in 0..members {
             let bias = &p[e * p_rows * out..e * p_rows * out + out];
@@ -417,52 +437,103 @@ impl DenseOp {
                 y.extend_from_slice(bias);
             }
         }
-        let mut ln = (self.layer_norm && self.keep_cache).then(|| {
-            (Vec::with_capacity(members * batch * out), Vec::with_capacity(members * batch))
-        });
-        let mut row_xhat = if self.layer_norm && !self.keep_cache { vec![T::zero(); out] } else { Vec::new() };
-        let inv_out = T::from_f64(1.0 / out as f64);
-        let eps = T::from_f64(self.eps);
-        for e in 0..members {
-            let xe = if shared_x { x } else { &x[e * batch * inp..(e + 1) * batch * inp] };
-            let we = &w[e * out * inp..(e + 1) * out * inp];
-            let pe = &p[e * p_rows * out..(e + 1) * p_rows * out];
-            let ye = &mut y[e * batch * out..(e + 1) * batch * out];
-            // h = x W^T + b, accumulated onto the bias rows, transformed in place below.
-            matmul(batch, out, inp, ye, true, Mat::rows(xe, inp), Mat::transposed(we, inp));
-            if !self.layer_norm {
-                self.act.apply_slice(ye);
-                continue;
-            }
-            let (gamma, beta) = (&pe[out..2 * out], &pe[2 * out..3 * out]);
-            for row in ye.chunks_exact_mut(out) {
-                let mean = lane_sum(row) * inv_out;
-                let var = lane_sum_sq_dev(row, mean) * inv_out;
-                let r = T::one() / (var + eps).sqrt();
-                let xh: &[T] = match ln.as_mut() {
-                    Some((xhat, rstd)) => {
-                        rstd.push(r);
-                        let start = xhat.len();
-                        xhat.extend(row.iter().map(|&v| (v - mean) * r));
-                        &xhat[start..]
-                    }
-                    None => {
-                        for (xn, &v) in row_xhat.iter_mut().zip(row.iter()) {
-                            *xn = (v - mean) * r;
-                        }
-                        &row_xhat
-                    }
-                };
-                for ((v, &xn), (&g, &b)) in row.iter_mut().zip(xh).zip(gamma.iter().zip(beta)) {
-                    *v = g * xn + b;
-                }
-                self.act.apply_slice(row);
-            }
+        let keep = self.layer_norm && self.keep_cache;
+        let mut xhat = if keep {
+            vec![T::zero(); members * batch * out]
+        } else {
+            Vec::new()
+        };
+        let mut rstd = if keep {
+            vec![T::zero(); members * batch]
+        } else {
+            Vec::new()
+        };
+        let mut tasks: Vec<(usize, &mut [T], Option<&mut [T]>, Option<&mut [T]>)> =
+            Vec::with_capacity(members);
+        let mut xh_chunks = xhat.chunks_mut(batch * out.max(1));
+        let mut rs_chunks = rstd.chunks_mut(batch.max(1));
+        for (e, ye) in y.chunks_mut(batch * out).enumerate() {
+            tasks.push((
+                e,
+                ye,
+                if keep { xh_chunks.next() } else { None },
+                if keep { rs_chunks.next() } else { None },
+            ));
         }
-        if let Some((xhat, rstd)) = ln {
+        let task =
+            |(e, ye, xhat_e, rstd_e): (usize, &mut [T], Option<&mut [T]>, Option<&mut [T]>)| {
+                let xe = if shared_x {
+                    x
+                } else {
+                    &x[e * batch * inp..(e + 1) * batch * inp]
+                };
+                let we = &w[e * out * inp..(e + 1) * out * inp];
+                let pe = &p[e * p_rows * out..(e + 1) * p_rows * out];
+                self.fwd_member(batch, inp, out, xe, we, pe, ye, xhat_e, rstd_e);
+            };
+        run_member_tasks(members, tasks, task);
+        if keep {
             *self.cache.lock().unwrap_or_else(|e| e.into_inner()) = Some(T::wrap(xhat, rstd));
         }
         y
+    }
+
+    /// One member of the forward: `ye` holds the bias rows on entry, the output on exit.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn fwd_member<T: Real>(
+        &self,
+        batch: usize,
+        inp: usize,
+        out: usize,
+        xe: &[T],
+        we: &[T],
+        pe: &[T],
+        ye: &mut [T],
+        mut xhat_e: Option<&mut [T]>,
+        mut rstd_e: Option<&mut [T]>,
+    ) {
+        // h = x W^T + b, transformed in place below.
+        matmul(
+            batch,
+            out,
+            inp,
+            ye,
+            true,
+            Mat::rows(xe, inp),
+            Mat::transposed(we, inp),
+        );
+        if !self.layer_norm {
+            self.act.apply_slice(ye);
+            return;
+        }
+        let inv_out = T::from_f64(1.0 / out as f64);
+        let eps = T::from_f64(self.eps);
+        let (gamma, beta) = (&pe[out..2 * out], &pe[2 * out..3 * out]);
+        let mut scratch = if xhat_e.is_none() {
+            vec![T::zero(); out]
+        } else {
+            Vec::new()
+        };
+        for (b, row) in ye.chunks_exact_mut(out).enumerate() {
+            let mean = lane_sum(row) * inv_out;
+            let var = lane_sum_sq_dev(row, mean) * inv_out;
+            let r = T::one() / (var + eps).sqrt();
+            if let Some(rs) = rstd_e.as_deref_mut() {
+                rs[b] = r;
+            }
+            let xh: &mut [T] = match xhat_e.as_deref_mut() {
+                Some(xh) => &mut xh[b * out..(b + 1) * out],
+                None => &mut scratch,
+            };
+            for (xn, &v) in xh.iter_mut().zip(row.iter()) {
+                *xn = (v - mean) * r;
+            }
+            for ((v, &xn), (&g, &bb)) in row.iter_mut().zip(xh.iter()).zip(gamma.iter().zip(beta)) {
+                *v = g * xn + bb;
+            }
+            self.act.apply_slice(row);
+        }
     }
 
     fn fwd<T: Real + CacheVec>(&self, d: DenseDims, x: &[T], w: &[T], p: &[T]) -> Vec<T> {
@@ -524,92 +595,182 @@ impl DenseOp {
             },
             (true, None) => bail!("dense: backward without a forward"),
         };
-        // dh: gradient w.r.t. the pre-normalisation h, [E, B, out].
+        // dh: gradient w.r.t. the pre-normalisation h, [E, B, out] (scratch).
         let mut dh = vec![T::zero(); members * batch * out];
         let mut dp = need_p.then(|| vec![T::zero(); members * p_rows * out]);
-        let inv_out = T::from_f64(1.0 / out as f64);
-        let mut g = vec![T::zero(); out];
-        for e in 0..members {
+        let mut dw = need_w.then(|| vec![T::zero(); members * out * inp]);
+        // With a shared x, each member's dx goes to its own block, summed below.
+        let mut dx = need_x.then(|| vec![T::zero(); members * batch * inp]);
+        let mut tasks = Vec::with_capacity(members);
+        {
+            let mut dp_it = dp.as_mut().map(|v| v.chunks_mut(p_rows * out));
+            let mut dw_it = dw.as_mut().map(|v| v.chunks_mut((out * inp).max(1)));
+            let mut dx_it = dx.as_mut().map(|v| v.chunks_mut((batch * inp).max(1)));
+            for (e, dhe) in dh.chunks_mut(batch * out).enumerate() {
+                let dpe = dp_it.as_mut().and_then(|c| c.next());
+                let dwe = dw_it.as_mut().and_then(|c| c.next());
+                let dxe = dx_it.as_mut().and_then(|c| c.next());
+                tasks.push((e, dhe, dpe, dwe, dxe));
+            }
+        }
+        let task = |(e, dhe, dpe, dwe, dxe): (
+            usize,
+            &mut [T],
+            Option<&mut [T]>,
+            Option<&mut [T]>,
+            Option<&mut [T]>,
+        )| {
             let span = e * batch * out..(e + 1) * batch * out;
-            let (ye, dye, dhe) = (&y[span.clone()], &dy[span.clone()], &mut dh[span.clone()]);
+            let xe = if shared_x {
+                x
+            } else {
+                &x[e * batch * inp..(e + 1) * batch * inp]
+            };
+            let we = &w[e * out * inp..(e + 1) * out * inp];
             let pe = &p[e * p_rows * out..(e + 1) * p_rows * out];
-            let mut dpe = dp.as_mut().map(|v| &mut v[e * p_rows * out..(e + 1) * p_rows * out]);
-            match cache {
-                Some((xhat, rstd)) => {
-                    let gamma = &pe[out..2 * out];
-                    let xhat_e = &xhat[span.clone()];
-                    let rstd_e = &rstd[e * batch..(e + 1) * batch];
-                    for b in 0..batch {
-                        let r = b * out..(b + 1) * out;
-                        let (yr, dyr, xr) = (&ye[r.clone()], &dye[r.clone()], &xhat_e[r.clone()]);
-                        // g = dz = dy * act'(y)
-                        self.act.grad_slice(yr, dyr, &mut g);
-                        if let Some(dpe) = dpe.as_deref_mut() {
-                            let (dgamma, dbeta) = dpe[out..3 * out].split_at_mut(out);
-                            for (((dga, dbe), &dz), &xn) in
-                                dgamma.iter_mut().zip(dbeta.iter_mut()).zip(g.iter()).zip(xr)
-                            {
-                                *dga += dz * xn;
-                                *dbe += dz;
-                            }
-                        }
-                        // g = dz * gamma = d xhat
-                        for (gj, &ga) in g.iter_mut().zip(gamma) {
-                            *gj *= ga;
-                        }
-                        let mean_g = lane_sum(&g) * inv_out;
-                        let mean_gx = lane_dot(&g, xr) * inv_out;
-                        let rs = rstd_e[b];
-                        for ((dh, &gj), &xn) in dhe[r].iter_mut().zip(g.iter()).zip(xr) {
-                            *dh = rs * (gj - mean_g - xn * mean_gx);
-                        }
+            let cache_e =
+                cache.map(|(xh, rs)| (&xh[span.clone()], &rs[e * batch..(e + 1) * batch]));
+            self.bwd_member(
+                batch,
+                inp,
+                out,
+                xe,
+                we,
+                pe,
+                &y[span.clone()],
+                &dy[span],
+                cache_e,
+                dhe,
+                dpe,
+                dwe,
+                dxe,
+            );
+        };
+        run_member_tasks(members, tasks, task);
+        let dx = dx.map(|mut v| {
+            if shared_x && members > 1 {
+                let n = batch * inp;
+                let (first, rest) = v.split_at_mut(n);
+                for block in rest.chunks_exact(n) {
+                    for (a, &b) in first.iter_mut().zip(block) {
+                        *a += b;
                     }
                 }
-                None => self.act.grad_slice(ye, dye, dhe),
+                v.truncate(n);
             }
-            if let Some(dpe) = dpe {
-                let dbias = &mut dpe[..out];
-                for row in dhe.chunks_exact(out) {
-                    for (db, &v) in dbias.iter_mut().zip(row) {
-                        *db += v;
+            v
+        });
+        Ok((dx, dw, dp))
+    }
+
+    /// One member of the backward (see the module docs for the formulas).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn bwd_member<T: Real>(
+        &self,
+        batch: usize,
+        inp: usize,
+        out: usize,
+        xe: &[T],
+        we: &[T],
+        pe: &[T],
+        ye: &[T],
+        dye: &[T],
+        cache: Option<(&[T], &[T])>,
+        dhe: &mut [T],
+        mut dpe: Option<&mut [T]>,
+        dwe: Option<&mut [T]>,
+        dxe: Option<&mut [T]>,
+    ) {
+        let inv_out = T::from_f64(1.0 / out as f64);
+        match cache {
+            Some((xhat_e, rstd_e)) => {
+                let gamma = &pe[out..2 * out];
+                let mut g = vec![T::zero(); out];
+                for b in 0..batch {
+                    let r = b * out..(b + 1) * out;
+                    let (yr, dyr, xr) = (&ye[r.clone()], &dye[r.clone()], &xhat_e[r.clone()]);
+                    // g = dz = dy * act'(y)
+                    self.act.grad_slice(yr, dyr, &mut g);
+                    if let Some(dpe) = dpe.as_deref_mut() {
+                        let (dgamma, dbeta) = dpe[out..3 * out].split_at_mut(out);
+                        for (((dga, dbe), &dz), &xn) in dgamma
+                            .iter_mut()
+                            .zip(dbeta.iter_mut())
+                            .zip(g.iter())
+                            .zip(xr)
+                        {
+                            *dga += dz * xn;
+                            *dbe += dz;
+                        }
                     }
+                    // g = dz * gamma = d xhat
+                    for (gj, &ga) in g.iter_mut().zip(gamma) {
+                        *gj *= ga;
+                    }
+                    let mean_g = lane_sum(&g) * inv_out;
+                    let mean_gx = lane_dot(&g, xr) * inv_out;
+                    let rs = rstd_e[b];
+                    for ((dh, &gj), &xn) in dhe[r].iter_mut().zip(g.iter()).zip(xr) {
+                        *dh = rs * (gj - mean_g - xn * mean_gx);
+                    }
+                }
+            }
+            None => self.act.grad_slice(ye, dye, dhe),
+        }
+        if let Some(dpe) = dpe {
+            let dbias = &mut dpe[..out];
+            for row in dhe.chunks_exact(out) {
+                for (db, &v) in dbias.iter_mut().zip(row) {
+                    *db += v;
                 }
             }
         }
-        let dw = need_w.then(|| {
-            let mut dw = vec![T::zero(); members * out * inp];
-            for e in 0..members {
-                let xe = if shared_x { x } else { &x[e * batch * inp..(e + 1) * batch * inp] };
-                let dhe = &dh[e * batch * out..(e + 1) * batch * out];
-                // dW_e (out x in) = dh_e^T (out x B) * x_e (B x in)
-                matmul(
-                    out,
-                    inp,
-                    batch,
-                    &mut dw[e * out * inp..(e + 1) * out * inp],
-                    false,
-                    Mat::transposed(dhe, out),
-                    Mat::rows(xe, inp),
-                );
-            }
-            dw
+        if let Some(dwe) = dwe {
+            // dW_e (out x in) = dh_e^T (out x B) * x_e (B x in)
+            matmul(
+                out,
+                inp,
+                batch,
+                dwe,
+                false,
+                Mat::transposed(dhe, out),
+                Mat::rows(xe, inp),
+            );
+        }
+        if let Some(dxe) = dxe {
+            // dx_e (B x in) = dh_e (B x out) * W_e (out x in)
+            matmul(
+                batch,
+                inp,
+                out,
+                dxe,
+                false,
+                Mat::rows(dhe, out),
+                Mat::rows(we, inp),
+            );
+        }
+    }
+}
+
+thread_local! {
+    /// Set inside a member task: gemm then stays on its thread.
+    static IN_MEMBER_TASK: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs one task per member of a fused layer, on parallel threads when there is more than one
+/// member and more than one thread allowed ([`set_num_threads`]); gemm then runs on one
+/// thread inside each task: coarse tasks, little synchronisation.
+fn run_member_tasks<I: Send>(members: usize, tasks: Vec<I>, f: impl Fn(I) + Sync + Send) {
+    if members > 1 && num_threads() > 1 {
+        use rayon::prelude::*;
+        tasks.into_par_iter().for_each(|t| {
+            let was = IN_MEMBER_TASK.with(|c| c.replace(true));
+            f(t);
+            IN_MEMBER_TASK.with(|c| c.set(was));
         });
-        let dx = need_x.then(|| {
-            let mut dx = vec![T::zero(); if shared_x { 1 } else { members } * batch * inp];
-            for e in 0..members {
-                let we = &w[e * out * inp..(e + 1) * out * inp];
-                let dhe = &dh[e * batch * out..(e + 1) * batch * out];
-                let (dst, acc) = if shared_x {
-                    (&mut dx[..], e > 0)
-                } else {
-                    (&mut dx[e * batch * inp..(e + 1) * batch * inp], false)
-                };
-                // dx_e (B x in) = dh_e (B x out) * W_e (out x in)
-                matmul(batch, inp, out, dst, acc, Mat::rows(dhe, out), Mat::rows(we, inp));
-            }
-            dx
-        });
-        Ok((dx, dw, dp))
+    } else {
+        tasks.into_iter().for_each(f);
     }
 }
 
@@ -712,21 +873,23 @@ impl CustomOp3 for DenseOp {
         let (gs, gl) = dy.storage_and_layout();
         macro_rules! run {
             ($t:ty) => {{
-                let (dx, dw, dp) = self
-                    .bwd_impl::<$t>(
-                        d,
-                        cpu_slice(&xs, xl)?,
-                        cpu_slice(&ws, wl)?,
-                        cpu_slice(&ps, pl)?,
-                        cpu_slice(&ys, yl)?,
-                        cpu_slice(&gs, gl)?,
-                        need,
-                    )?;
+                let (dx, dw, dp) = self.bwd_impl::<$t>(
+                    d,
+                    cpu_slice(&xs, xl)?,
+                    cpu_slice(&ws, wl)?,
+                    cpu_slice(&ps, pl)?,
+                    cpu_slice(&ys, yl)?,
+                    cpu_slice(&gs, gl)?,
+                    need,
+                )?;
                 let dev = Device::Cpu;
                 (
-                    dx.map(|v| Tensor::from_vec(v, x.shape(), &dev)).transpose()?,
-                    dw.map(|v| Tensor::from_vec(v, w.shape(), &dev)).transpose()?,
-                    dp.map(|v| Tensor::from_vec(v, p.shape(), &dev)).transpose()?,
+                    dx.map(|v| Tensor::from_vec(v, x.shape(), &dev))
+                        .transpose()?,
+                    dw.map(|v| Tensor::from_vec(v, w.shape(), &dev))
+                        .transpose()?,
+                    dp.map(|v| Tensor::from_vec(v, p.shape(), &dev))
+                        .transpose()?,
                 )
             }};
         }
@@ -888,7 +1051,11 @@ pub fn sum_sq(t: &Tensor) -> Result<f64> {
             _ => {}
         }
     }
-    Ok(t.detach().to_dtype(DType::F64)?.sqr()?.sum_all()?.to_scalar::<f64>()?)
+    Ok(t.detach()
+        .to_dtype(DType::F64)?
+        .sqr()?
+        .sum_all()?
+        .to_scalar::<f64>()?)
 }
 
 /// `sum(a * b)` of two tensors of one shape as f64, without building a graph.
@@ -936,10 +1103,30 @@ mod tests {
 
     fn cases() -> Vec<Case> {
         vec![
-            Case { members: 2, shared_x: true, layer_norm: true, act: Activation::Relu },
-            Case { members: 1, shared_x: true, layer_norm: false, act: Activation::LeakyRelu(0.1) },
-            Case { members: 2, shared_x: false, layer_norm: true, act: Activation::Identity },
-            Case { members: 3, shared_x: false, layer_norm: false, act: Activation::Relu },
+            Case {
+                members: 2,
+                shared_x: true,
+                layer_norm: true,
+                act: Activation::Relu,
+            },
+            Case {
+                members: 1,
+                shared_x: true,
+                layer_norm: false,
+                act: Activation::LeakyRelu(0.1),
+            },
+            Case {
+                members: 2,
+                shared_x: false,
+                layer_norm: true,
+                act: Activation::Identity,
+            },
+            Case {
+                members: 3,
+                shared_x: false,
+                layer_norm: false,
+                act: Activation::Relu,
+            },
         ]
     }
 
@@ -951,7 +1138,12 @@ mod tests {
             let y_ref = dense_reference(&x, &w, &p, c.layer_norm, c.act).unwrap();
             assert_close(&to_vec(&y), &to_vec(&y_ref), 1e-12, 1e-10, "dense values");
             let g = (y * &cot).unwrap().sum_all().unwrap().backward().unwrap();
-            let g_ref = (y_ref * &cot).unwrap().sum_all().unwrap().backward().unwrap();
+            let g_ref = (y_ref * &cot)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
             for (v, name) in [(&x, "dx"), (&w, "dW"), (&p, "dp")] {
                 let a = to_vec(g.get(v.as_tensor()).unwrap());
                 let b = to_vec(g_ref.get(v.as_tensor()).unwrap());
@@ -960,14 +1152,61 @@ mod tests {
         }
     }
 
+    /// The member-parallel path (threads > 1) gives the sequential results. The thread count is
+    /// global; other tests running meanwhile stay correct either way, only slower or faster.
+    #[test]
+    fn member_parallel_path_matches_reference() {
+        set_num_threads(2);
+        for (i, c) in cases().iter().enumerate().filter(|(_, c)| c.members > 1) {
+            let (x, w, p, cot) = vars(c, 60 + i as u64);
+            let y = dense(&x, &w, &p, c.layer_norm, c.act).unwrap();
+            let y_ref = dense_reference(&x, &w, &p, c.layer_norm, c.act).unwrap();
+            assert_close(
+                &to_vec(&y),
+                &to_vec(&y_ref),
+                1e-12,
+                1e-10,
+                "parallel values",
+            );
+            let g = (y * &cot).unwrap().sum_all().unwrap().backward().unwrap();
+            let g_ref = (y_ref * &cot)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            for v in [&x, &w, &p] {
+                let (a, b) = (
+                    to_vec(g.get(v.as_tensor()).unwrap()),
+                    to_vec(g_ref.get(v.as_tensor()).unwrap()),
+                );
+                assert_close(&a, &b, 1e-11, 1e-9, &format!("parallel case {i}"));
+            }
+        }
+        set_num_threads(1);
+    }
+
     #[test]
     fn layer_norm_backward_matches_finite_differences() {
         // Identity and LeakyReLU keep the loss smooth enough for central differences.
-        for (i, act) in [Activation::Identity, Activation::LeakyRelu(0.1)].into_iter().enumerate() {
-            let c = Case { members: 2, shared_x: true, layer_norm: true, act };
+        for (i, act) in [Activation::Identity, Activation::LeakyRelu(0.1)]
+            .into_iter()
+            .enumerate()
+        {
+            let c = Case {
+                members: 2,
+                shared_x: true,
+                layer_norm: true,
+                act,
+            };
             let (x, w, p, cot) = vars(&c, 30 + i as u64);
             let loss = || {
-                dense(&x, &w, &p, true, act).unwrap().mul(&cot).unwrap().sum_all().unwrap()
+                dense(&x, &w, &p, true, act)
+                    .unwrap()
+                    .mul(&cot)
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
             };
             let g = loss().backward().unwrap();
             let value = || loss().to_scalar::<f64>().unwrap();
@@ -981,7 +1220,12 @@ mod tests {
 
     #[test]
     fn constant_arguments_get_no_gradient() {
-        let c = Case { members: 2, shared_x: true, layer_norm: true, act: Activation::Relu };
+        let c = Case {
+            members: 2,
+            shared_x: true,
+            layer_norm: true,
+            act: Activation::Relu,
+        };
         let (x, w, p, cot) = vars(&c, 40);
         let wd = w.as_detached_tensor();
         let y = dense(&x, &wd, &p.as_detached_tensor(), true, c.act).unwrap();
@@ -989,13 +1233,29 @@ mod tests {
         assert!(g.get(&wd).is_none());
         let gx = to_vec(g.get(x.as_tensor()).unwrap());
         let y_ref = dense_reference(&x, &w, &p, true, c.act).unwrap();
-        let g_ref = (y_ref * &cot).unwrap().sum_all().unwrap().backward().unwrap();
-        assert_close(&gx, &to_vec(g_ref.get(x.as_tensor()).unwrap()), 1e-11, 1e-9, "dx");
+        let g_ref = (y_ref * &cot)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        assert_close(
+            &gx,
+            &to_vec(g_ref.get(x.as_tensor()).unwrap()),
+            1e-11,
+            1e-9,
+            "dx",
+        );
     }
 
     #[test]
     fn f32_forward_agrees_with_f64() {
-        let c = Case { members: 2, shared_x: true, layer_norm: true, act: Activation::Relu };
+        let c = Case {
+            members: 2,
+            shared_x: true,
+            layer_norm: true,
+            act: Activation::Relu,
+        };
         let (x, w, p, _) = vars(&c, 50);
         let y64 = to_vec(&dense(&x, &w, &p, true, c.act).unwrap());
         let f = |t: &Var| t.as_tensor().to_dtype(DType::F32).unwrap();
@@ -1017,9 +1277,25 @@ mod tests {
         let a = [1.0f64, 2.0, 3.0, 4.0];
         let b = [5.0f64, 6.0, 7.0, 8.0];
         let mut c = [0.0f64; 4];
-        matmul(2, 2, 2, &mut c, false, Mat::rows(&a, 2), Mat::transposed(&b, 2));
+        matmul(
+            2,
+            2,
+            2,
+            &mut c,
+            false,
+            Mat::rows(&a, 2),
+            Mat::transposed(&b, 2),
+        );
         assert_eq!(c, [17.0, 23.0, 39.0, 53.0]);
-        matmul(2, 2, 2, &mut c, true, Mat::rows(&a, 2), Mat::transposed(&b, 2));
+        matmul(
+            2,
+            2,
+            2,
+            &mut c,
+            true,
+            Mat::rows(&a, 2),
+            Mat::transposed(&b, 2),
+        );
         assert_eq!(c, [34.0, 46.0, 78.0, 106.0]);
     }
 }

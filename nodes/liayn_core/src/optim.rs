@@ -46,7 +46,10 @@ impl Default for AdamConfig {
 impl AdamConfig {
     /// PyTorch's defaults with learning rate `lr`.
     pub fn with_lr(lr: f64) -> Self {
-        AdamConfig { lr, ..Default::default() }
+        AdamConfig {
+            lr,
+            ..Default::default()
+        }
     }
 
     pub fn validate(&self) -> Result<()> {
@@ -119,7 +122,8 @@ impl InplaceOp2 for AdamOp<'_> {
                 let step = self.step_size as $t;
                 let inv_bc2 = 1.0 / self.sqrt_bc2 as $t;
                 let eps = self.eps as $t;
-                for (((p, &g), m), v) in $p.iter_mut().zip($g).zip($m.iter_mut()).zip($v.iter_mut()) {
+                for (((p, &g), m), v) in $p.iter_mut().zip($g).zip($m.iter_mut()).zip($v.iter_mut())
+                {
                     let g = g * scale;
                     *m = b1 * *m + c1 * g;
                     *v = b2 * *v + c2 * g * g;
@@ -185,7 +189,11 @@ impl Adam {
 
     /// The gradients of this optimiser's parameters, in order (`None`: not reached).
     pub fn gradients(&self, grads: &GradStore) -> Vec<Option<Tensor>> {
-        self.params.vars().iter().map(|v| grads.get(v.as_tensor()).cloned()).collect()
+        self.params
+            .vars()
+            .iter()
+            .map(|v| grads.get(v.as_tensor()).cloned())
+            .collect()
     }
 
     /// One step on the gradients found in `grads` (parameters without one are left alone, as
@@ -216,7 +224,12 @@ impl Adam {
         }
         self.t += 1;
         let t = self.t as i32;
-        let AdamConfig { lr, beta1, beta2, eps } = self.cfg;
+        let AdamConfig {
+            lr,
+            beta1,
+            beta2,
+            eps,
+        } = self.cfg;
         let step_size = lr / (1.0 - beta1.powi(t));
         let sqrt_bc2 = (1.0 - beta2.powi(t)).sqrt();
         for ((var, g), moments) in self.params.vars().iter().zip(grads).zip(&mut self.moments) {
@@ -265,7 +278,8 @@ pub fn polyak_update(target: &ParamSet, online: &ParamSet, tau: f64) -> Result<(
     target.check_same_structure(online)?;
     for (t, o) in target.vars().iter().zip(online.vars()) {
         if t.device().is_cpu() && t.is_contiguous() {
-            t.as_tensor().inplace_op2(&o.as_tensor().contiguous()?, &PolyakOp { tau })?;
+            t.as_tensor()
+                .inplace_op2(&o.as_tensor().contiguous()?, &PolyakOp { tau })?;
         } else {
             t.set(&((t.as_tensor() * (1.0 - tau))? + (o.as_tensor() * tau)?)?)?;
         }
@@ -306,13 +320,21 @@ mod tests {
         let before = n.params().to_flat().unwrap();
         let grads = loss(&n, &x).backward().unwrap();
         let mut opt = Adam::new(n.params(), AdamConfig::with_lr(0.01)).unwrap();
-        let g: Vec<f64> = opt.gradients(&grads).iter().flat_map(|g| to_vec(g.as_ref().unwrap())).collect();
+        let g: Vec<f64> = opt
+            .gradients(&grads)
+            .iter()
+            .flat_map(|g| to_vec(g.as_ref().unwrap()))
+            .collect();
         opt.step(&grads).unwrap();
         let after = n.params().to_flat().unwrap();
         for i in 0..g.len() {
             // m_hat = g, v_hat = g^2: the step is lr * g / (|g| + eps).
             let want = before[i] - 0.01 * g[i] / (g[i].abs() + 1e-8);
-            assert!((after[i] - want).abs() < 1e-12, "param {i}: {} vs {want}", after[i]);
+            assert!(
+                (after[i] - want).abs() < 1e-12,
+                "param {i}: {} vs {want}",
+                after[i]
+            );
         }
     }
 
@@ -324,13 +346,23 @@ mod tests {
             let mut oa = Adam::new(a.params(), AdamConfig::with_lr(0.003)).unwrap();
             let mut ob = Adam::new_tensor_path(b.params(), AdamConfig::with_lr(0.003)).unwrap();
             for _ in 0..5 {
-                let na = oa.step_clipped(&loss(&a, &x).backward().unwrap(), 0.5).unwrap();
-                let nb = ob.step_clipped(&loss(&b, &x).backward().unwrap(), 0.5).unwrap();
+                let na = oa
+                    .step_clipped(&loss(&a, &x).backward().unwrap(), 0.5)
+                    .unwrap();
+                let nb = ob
+                    .step_clipped(&loss(&b, &x).backward().unwrap(), 0.5)
+                    .unwrap();
                 assert!(na > 0.5, "clipping inactive");
                 assert!((na - nb).abs() < 1e-4 * na);
             }
             let tol = if dtype == DType::F64 { 1e-12 } else { 1e-5 };
-            assert_close(&a.params().to_flat().unwrap(), &b.params().to_flat().unwrap(), tol, tol, "adam paths");
+            assert_close(
+                &a.params().to_flat().unwrap(),
+                &b.params().to_flat().unwrap(),
+                tol,
+                tol,
+                "adam paths",
+            );
             assert!(a.params().to_flat().unwrap() != net(3, dtype).params().to_flat().unwrap());
         }
     }
@@ -338,7 +370,9 @@ mod tests {
     #[test]
     fn adam_decreases_a_quadratic() {
         let n = net(5, DType::F32);
-        let x = randn(&[8, 3], 1.0, &mut rng(6)).to_dtype(DType::F32).unwrap();
+        let x = randn(&[8, 3], 1.0, &mut rng(6))
+            .to_dtype(DType::F32)
+            .unwrap();
         let mut opt = Adam::new(n.params(), AdamConfig::with_lr(0.01)).unwrap();
         let l0 = loss(&n, &x).to_scalar::<f32>().unwrap();
         for _ in 0..100 {

@@ -135,7 +135,11 @@ pub fn penalty_points<R: Rng + ?Sized>(
                 .map(|_| std * rng.sample::<f64, _>(StandardNormal))
                 .collect();
             let eps = Tensor::from_vec(eps, (b, d), &dev)?.to_dtype(dt)?;
-            let base = if cfg.kind == PenaltyKind::Dragan { &expert } else { &agent };
+            let base = if cfg.kind == PenaltyKind::Dragan {
+                &expert
+            } else {
+                &agent
+            };
             (base + eps)?
         }
     };
@@ -186,10 +190,18 @@ pub fn gradient_penalty(
 
 /// The penalty from the points' logits `[B]` and logit input gradients `[B, d]` (as given by
 /// [`DiscriminatorWeights::evaluate`]).
-pub fn penalty_from_gradient(logits: &Tensor, grad_f: &Tensor, cfg: &PenaltyConfig) -> Result<PenaltyOutput> {
+pub fn penalty_from_gradient(
+    logits: &Tensor,
+    grad_f: &Tensor,
+    cfg: &PenaltyConfig,
+) -> Result<PenaltyOutput> {
     let norms = row_norms(&chain_sigmoid(logits, grad_f, cfg.on_logit)?)?;
     let excess = (&norms - cfg.k)?;
-    let excess = if cfg.one_sided { excess.relu()? } else { excess };
+    let excess = if cfg.one_sided {
+        excess.relu()?
+    } else {
+        excess
+    };
     let r = excess.sqr()?.mean_all()?;
     let value = r.to_dtype(DType::F64)?.to_scalar::<f64>()?;
     let grad_norm_mean = norms.mean_all()?.to_dtype(DType::F64)?.to_scalar::<f64>()?;
@@ -249,9 +261,17 @@ mod tests {
             let mut d = small_d(scope, 100 + i as u64);
             let mut r = rng(200 + i as u64);
             let points = randn(&[9, 5], 1.0, &mut r);
-            let cfg = PenaltyConfig { k, on_logit, one_sided, ..Default::default() };
+            let cfg = PenaltyConfig {
+                k,
+                on_logit,
+                one_sided,
+                ..Default::default()
+            };
             let out = gradient_penalty(&d.weights(false).unwrap(), &points, &cfg).unwrap();
-            assert!(out.value > 1e-6, "case {i}: penalty inactive, the test would be vacuous");
+            assert!(
+                out.value > 1e-6,
+                "case {i}: penalty inactive, the test would be vacuous"
+            );
             let grads = out.loss.backward().unwrap();
             let vars = d.params().vars().to_vec();
             for (j, v) in vars.iter().enumerate() {
@@ -260,7 +280,10 @@ mod tests {
                 let an = match grads.get(v.as_tensor()) {
                     Some(g) => to_vec(g),
                     None => {
-                        assert!(on_logit && j % 2 == 1, "case {i}: no gradient for param {j}");
+                        assert!(
+                            on_logit && j % 2 == 1,
+                            "case {i}: no gradient for param {j}"
+                        );
                         vec![0.0; v.elem_count()]
                     }
                 };
@@ -285,7 +308,13 @@ mod tests {
         // Autograd of sum D(x) w.r.t. x is the same row-wise gradient.
         let p = w.probabilities(x.as_tensor()).unwrap();
         let auto = p.sum_all().unwrap().backward().unwrap();
-        assert_close(&g, &to_vec(auto.get(x.as_tensor()).unwrap()), 1e-12, 1e-9, "grad D");
+        assert_close(
+            &g,
+            &to_vec(auto.get(x.as_tensor()).unwrap()),
+            1e-12,
+            1e-9,
+            "grad D",
+        );
     }
     use candle_core::Var;
 
@@ -297,18 +326,35 @@ mod tests {
         let (a, e) = (to_vec(&agent), to_vec(&expert));
         // WGAN-GP, one u per pair: every row is on the segment with a single u.
         let cfg = PenaltyConfig::default();
-        let x = to_vec(&penalty_points(&cfg, &agent, &expert, 2, &mut r).unwrap().unwrap());
+        let x = to_vec(
+            &penalty_points(&cfg, &agent, &expert, 2, &mut r)
+                .unwrap()
+                .unwrap(),
+        );
         let mut us = Vec::new();
         for i in 0..2000 {
-            let u: Vec<f64> = (0..3).map(|j| (x[i * 3 + j] - e[i * 3 + j]) / (a[i * 3 + j] - e[i * 3 + j])).collect();
-            assert!(u.iter().all(|&v| (v - u[0]).abs() < 1e-9 && (0.0..=1.0).contains(&v)), "{u:?}");
+            let u: Vec<f64> = (0..3)
+                .map(|j| (x[i * 3 + j] - e[i * 3 + j]) / (a[i * 3 + j] - e[i * 3 + j]))
+                .collect();
+            assert!(
+                u.iter()
+                    .all(|&v| (v - u[0]).abs() < 1e-9 && (0.0..=1.0).contains(&v)),
+                "{u:?}"
+            );
             us.push(u[0]);
         }
         let mean_u = us.iter().sum::<f64>() / us.len() as f64;
         assert!((mean_u - 0.5).abs() < 0.03, "u not uniform: mean {mean_u}");
         // Separate u: state columns share one u, the action column has its own.
-        let cfg = PenaltyConfig { separate_u: true, ..Default::default() };
-        let x = to_vec(&penalty_points(&cfg, &agent, &expert, 2, &mut r).unwrap().unwrap());
+        let cfg = PenaltyConfig {
+            separate_u: true,
+            ..Default::default()
+        };
+        let x = to_vec(
+            &penalty_points(&cfg, &agent, &expert, 2, &mut r)
+                .unwrap()
+                .unwrap(),
+        );
         let mut differ = 0;
         for i in 0..2000 {
             let u = |j: usize| (x[i * 3 + j] - e[i * 3 + j]) / (a[i * 3 + j] - e[i * 3 + j]);
@@ -318,15 +364,35 @@ mod tests {
         assert!(differ > 1900);
         // DRAGAN: around the expert with variance 10; NAGARD: around the agent.
         for (kind, base) in [(PenaltyKind::Dragan, &e), (PenaltyKind::Nagard, &a)] {
-            let cfg = PenaltyConfig { kind, ..Default::default() };
-            let x = to_vec(&penalty_points(&cfg, &agent, &expert, 2, &mut r).unwrap().unwrap());
+            let cfg = PenaltyConfig {
+                kind,
+                ..Default::default()
+            };
+            let x = to_vec(
+                &penalty_points(&cfg, &agent, &expert, 2, &mut r)
+                    .unwrap()
+                    .unwrap(),
+            );
             let n = x.len() as f64;
             let mean: f64 = x.iter().zip(base.iter()).map(|(p, b)| p - b).sum::<f64>() / n;
-            let var: f64 = x.iter().zip(base.iter()).map(|(p, b)| (p - b - mean).powi(2)).sum::<f64>() / n;
-            assert!(mean.abs() < 0.15 && (var - 10.0).abs() < 0.6, "{kind:?}: mean {mean} var {var}");
+            let var: f64 = x
+                .iter()
+                .zip(base.iter())
+                .map(|(p, b)| (p - b - mean).powi(2))
+                .sum::<f64>()
+                / n;
+            assert!(
+                mean.abs() < 0.15 && (var - 10.0).abs() < 0.6,
+                "{kind:?}: mean {mean} var {var}"
+            );
         }
-        let none = PenaltyConfig { kind: PenaltyKind::NoGp, ..Default::default() };
-        assert!(penalty_points(&none, &agent, &expert, 2, &mut r).unwrap().is_none());
+        let none = PenaltyConfig {
+            kind: PenaltyKind::NoGp,
+            ..Default::default()
+        };
+        assert!(penalty_points(&none, &agent, &expert, 2, &mut r)
+            .unwrap()
+            .is_none());
     }
 
     #[test]
@@ -339,14 +405,20 @@ mod tests {
         let w = d.weights(false).unwrap();
         let x = randn(&[16, 5], 1.0, &mut rng(12));
         // With SN every layer, ||grad D|| <= 1/4 < k = 1.
-        let one = PenaltyConfig { one_sided: true, ..Default::default() };
+        let one = PenaltyConfig {
+            one_sided: true,
+            ..Default::default()
+        };
         let two = PenaltyConfig::default();
         let p1 = gradient_penalty(&w, &x, &one).unwrap();
         let p2 = gradient_penalty(&w, &x, &two).unwrap();
         assert!(p1.grad_norm_mean < 0.25);
         assert_eq!(p1.value, 0.0);
         assert!(p2.value > 0.5, "{}", p2.value);
-        let lam = PenaltyConfig { lambda: 3.0, ..Default::default() };
+        let lam = PenaltyConfig {
+            lambda: 3.0,
+            ..Default::default()
+        };
         let p3 = gradient_penalty(&w, &x, &lam).unwrap();
         assert!((p3.loss.to_scalar::<f64>().unwrap() - 3.0 * p2.value).abs() < 1e-12);
     }

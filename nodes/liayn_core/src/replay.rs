@@ -121,7 +121,11 @@ impl ReplayBuffer {
             got: got.to_string(),
         };
         if t.obs.len() != self.obs_dim || t.next_obs.len() != self.obs_dim {
-            return Err(shape_err("replay obs", self.obs_dim, t.obs.len().max(t.next_obs.len())));
+            return Err(shape_err(
+                "replay obs",
+                self.obs_dim,
+                t.obs.len().max(t.next_obs.len()),
+            ));
         }
         if t.action.len() != self.act_dim {
             return Err(shape_err("replay action", self.act_dim, t.action.len()));
@@ -162,8 +166,10 @@ impl ReplayBuffer {
         let (o, a) = (self.obs_dim, self.act_dim);
         for i in slots {
             out.obs.extend_from_slice(&self.obs[i * o..(i + 1) * o]);
-            out.action.extend_from_slice(&self.action[i * a..(i + 1) * a]);
-            out.next_obs.extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
+            out.action
+                .extend_from_slice(&self.action[i * a..(i + 1) * a]);
+            out.next_obs
+                .extend_from_slice(&self.next_obs[i * o..(i + 1) * o]);
             out.rows += 1;
         }
     }
@@ -208,7 +214,10 @@ impl ReplayBuffer {
             return Err(crate::error::config_err("replay.n_step", "at least 1"));
         }
         if let Some(&k) = ages.iter().find(|&&k| k >= self.len) {
-            return Err(Error::NotEnoughData(format!("age {k} >= {} stored", self.len)));
+            return Err(Error::NotEnoughData(format!(
+                "age {k} >= {} stored",
+                self.len
+            )));
         }
         let windows: Vec<usize> = ages.iter().map(|&k| self.window(k, n)).collect();
         let mut all = TransitionBatch::default();
@@ -244,8 +253,10 @@ impl ReplayBuffer {
             offset += l;
             let last = self.slot(k + l - 1);
             out.returns.push(ret as f32);
-            out.discount.push(if self.terminal[last] { 0.0 } else { g as f32 });
-            out.bootstrap_obs.extend_from_slice(&self.next_obs[last * o..(last + 1) * o]);
+            out.discount
+                .push(if self.terminal[last] { 0.0 } else { g as f32 });
+            out.bootstrap_obs
+                .extend_from_slice(&self.next_obs[last * o..(last + 1) * o]);
         }
         Ok(out)
     }
@@ -275,11 +286,24 @@ mod tests {
         Ok((0..b.rows).map(|i| b.obs[i * 2] + 1.0).collect())
     }
 
-    fn push_episode(buf: &mut ReplayBuffer, start: f32, len: usize, terminated: bool, mode: AbsorbingMode) {
+    fn push_episode(
+        buf: &mut ReplayBuffer,
+        start: f32,
+        len: usize,
+        terminated: bool,
+        mode: AbsorbingMode,
+    ) {
         for t in 0..len {
             let s = start + t as f32;
             let last = t + 1 == len;
-            for tr in wrap_transition(&[s], &[0.5], &[s + 1.0], last && terminated, last && !terminated, mode) {
+            for tr in wrap_transition(
+                &[s],
+                &[0.5],
+                &[s + 1.0],
+                last && terminated,
+                last && !terminated,
+                mode,
+            ) {
                 buf.push(&tr).unwrap();
             }
         }
@@ -299,8 +323,15 @@ mod tests {
         let s = buf.n_step(&[2], 3, gamma, &mut rf).unwrap();
         assert_eq!(s.window, vec![3]);
         assert!((s.returns[0] - (3.0 + 0.5 * 4.0 + 0.25 * 1.0)).abs() < 1e-6);
-        assert_eq!(s.bootstrap_obs, vec![0.0, 1.0], "bootstraps from the absorbing state");
-        assert!((s.discount[0] - 0.125).abs() < 1e-7, "absorbing is not terminal");
+        assert_eq!(
+            s.bootstrap_obs,
+            vec![0.0, 1.0],
+            "bootstraps from the absorbing state"
+        );
+        assert!(
+            (s.discount[0] - 0.125).abs() < 1e-7,
+            "absorbing is not terminal"
+        );
         // From age 3 (state 3) with n = 10: stops at the absorbing self-loop (episode end).
         let s = buf.n_step(&[3], 10, gamma, &mut rf).unwrap();
         assert_eq!(s.window, vec![2]);
@@ -322,7 +353,9 @@ mod tests {
         let mut buf = ReplayBuffer::new(100, 1, 1).unwrap();
         push_episode(&mut buf, 0.0, 3, true, AbsorbingMode::Off);
         push_episode(&mut buf, 10.0, 2, false, AbsorbingMode::Off);
-        let mut rf = |b: &TransitionBatch| -> Result<Vec<f32>> { Ok(b.obs.iter().map(|s| s + 1.0).collect()) };
+        let mut rf = |b: &TransitionBatch| -> Result<Vec<f32>> {
+            Ok(b.obs.iter().map(|s| s + 1.0).collect())
+        };
         let s = buf.n_step(&[1, 0], 10, 0.9, &mut rf).unwrap();
         assert_eq!(s.window, vec![2, 3]);
         assert!((s.returns[0] - (2.0 + 0.9 * 3.0)).abs() < 1e-6);
@@ -351,7 +384,13 @@ mod tests {
     fn fifo_overwrites_the_oldest() {
         let mut buf = ReplayBuffer::new(3, 1, 1).unwrap();
         for i in 0..5 {
-            let t = Transition { obs: vec![i as f32], action: vec![0.0], next_obs: vec![0.0], terminal: false, episode_end: false };
+            let t = Transition {
+                obs: vec![i as f32],
+                action: vec![0.0],
+                next_obs: vec![0.0],
+                terminal: false,
+                episode_end: false,
+            };
             buf.push(&t).unwrap();
         }
         assert_eq!(buf.len(), 3);
@@ -361,6 +400,14 @@ mod tests {
         let ages = buf.sample_indices(1000, &mut rng(1)).unwrap();
         assert!(ages.iter().all(|&k| k < 3) && (0..3).all(|k| ages.contains(&k)));
         assert_eq!(buf.gather(&[0, 2]).obs, vec![2.0, 4.0]);
-        assert!(buf.push(&Transition { obs: vec![], action: vec![0.0], next_obs: vec![], terminal: false, episode_end: false }).is_err());
+        assert!(buf
+            .push(&Transition {
+                obs: vec![],
+                action: vec![0.0],
+                next_obs: vec![],
+                terminal: false,
+                episode_end: false
+            })
+            .is_err());
     }
 }

@@ -11,12 +11,19 @@ pub fn rng(seed: u64) -> ChaCha8Rng {
 
 pub fn randn(shape: &[usize], scale: f64, rng: &mut ChaCha8Rng) -> Tensor {
     let n: usize = shape.iter().product();
-    let v: Vec<f64> = (0..n).map(|_| scale * Distribution::<f64>::sample(&StandardNormal, rng)).collect();
+    let v: Vec<f64> = (0..n)
+        .map(|_| scale * Distribution::<f64>::sample(&StandardNormal, rng))
+        .collect();
     Tensor::from_vec(v, shape, &Device::Cpu).unwrap()
 }
 
 pub fn to_vec(t: &Tensor) -> Vec<f64> {
-    t.flatten_all().unwrap().to_dtype(DType::F64).unwrap().to_vec1::<f64>().unwrap()
+    t.flatten_all()
+        .unwrap()
+        .to_dtype(DType::F64)
+        .unwrap()
+        .to_vec1::<f64>()
+        .unwrap()
 }
 
 /// Central finite differences of `f` w.r.t. every entry of `var` (f64).
@@ -27,14 +34,17 @@ pub fn finite_diff(var: &Var, h: f64, mut f: impl FnMut() -> f64) -> Vec<f64> {
     for i in 0..base.len() {
         let mut p = base.clone();
         p[i] += h;
-        var.set(&Tensor::from_vec(p.clone(), &shape, &Device::Cpu).unwrap()).unwrap();
+        var.set(&Tensor::from_vec(p.clone(), &shape, &Device::Cpu).unwrap())
+            .unwrap();
         let fp = f();
         p[i] -= 2.0 * h;
-        var.set(&Tensor::from_vec(p, &shape, &Device::Cpu).unwrap()).unwrap();
+        var.set(&Tensor::from_vec(p, &shape, &Device::Cpu).unwrap())
+            .unwrap();
         let fm = f();
         out.push((fp - fm) / (2.0 * h));
     }
-    var.set(&Tensor::from_vec(base, &shape, &Device::Cpu).unwrap()).unwrap();
+    var.set(&Tensor::from_vec(base, &shape, &Device::Cpu).unwrap())
+        .unwrap();
     out
 }
 
@@ -43,7 +53,10 @@ pub fn assert_close(a: &[f64], b: &[f64], atol: f64, rtol: f64, what: &str) {
     assert_eq!(a.len(), b.len(), "{what}: lengths differ");
     let mut worst = (0usize, 0.0f64);
     for (i, (x, y)) in a.iter().zip(b).enumerate() {
-        assert!(x.is_finite() && y.is_finite(), "{what}: non-finite at {i}: {x} vs {y}");
+        assert!(
+            x.is_finite() && y.is_finite(),
+            "{what}: non-finite at {i}: {x} vs {y}"
+        );
         let excess = (x - y).abs() - (atol + rtol * y.abs());
         if excess > worst.1 {
             worst = (i, excess);
