@@ -134,7 +134,7 @@ fn the_random_agent_closes_the_loop() {
         domain,
         &["sim", "--env", "Hopper", "--steps", "300", "--ros-args", "-r", &ns_rule],
     );
-    let _agent = spawn_liayn(
+    let mut agent = spawn_liayn(
         "loop_agent",
         domain,
         &["random-agent", "--env", "Hopper", "--ros-args", "-r", &ns_rule],
@@ -146,6 +146,21 @@ fn the_random_agent_closes_the_loop() {
     let out = sim.stdout_text();
     assert!(out.contains("summary: steps=300 "), "{out}");
     assert!(out.contains("rejected_actions=0"), "{out}");
+
+    // SIGTERM stops the agent as cleanly as SIGINT: it reports what it sent.
+    // SAFETY: kill(2) on the pid of our own child.
+    unsafe {
+        libc::kill(agent.child.id() as libc::pid_t, libc::SIGTERM);
+    }
+    let status = agent.wait_exit(Duration::from_secs(10)).expect("SIGTERM did not stop the agent");
+    assert!(status.success(), "{status}: {}", agent.stderr_text());
+    let sent: u64 = agent
+        .stdout_text()
+        .trim()
+        .strip_prefix("summary: actions=")
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no summary: {}", agent.stdout_text()));
+    assert!(sent >= 300, "{sent} actions for 300 steps");
 }
 
 #[test]
