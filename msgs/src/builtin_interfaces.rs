@@ -91,13 +91,33 @@ mod tests {
 
     #[test]
     fn nanos_round_trip_with_a_non_negative_fraction() {
-        for nanos in [0, 1, 999_999_999, 1_000_000_000, 1_500_000_000, -1, -1_500_000_000] {
+        for nanos in [
+            0,
+            1,
+            999_999_999,
+            1_000_000_000,
+            1_500_000_000,
+            -1,
+            -1_500_000_000,
+        ] {
             let t = Time::from_nanos(nanos);
             assert!(t.nanosec < 1_000_000_000);
             assert_eq!(t.to_nanos(), nanos);
         }
-        assert_eq!(Time::from_nanos(-1_500_000_000), Time { sec: -2, nanosec: 500_000_000 });
-        assert_eq!(Time::from_secs_f64(0.008), Time { sec: 0, nanosec: 8_000_000 });
+        assert_eq!(
+            Time::from_nanos(-1_500_000_000),
+            Time {
+                sec: -2,
+                nanosec: 500_000_000
+            }
+        );
+        assert_eq!(
+            Time::from_secs_f64(0.008),
+            Time {
+                sec: 0,
+                nanosec: 8_000_000
+            }
+        );
         assert_eq!(Time::from_secs_f64(2.5).as_secs_f64(), 2.5);
     }
 }

@@ -25,8 +25,8 @@ pub enum RosType {
 }
 
 const PRIMITIVES: &[&str] = &[
-    "bool", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64",
-    "float32", "float64", "string", "wstring",
+    "bool", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64", "float32",
+    "float64", "string", "wstring",
 ];
 
 impl RosType {
@@ -184,7 +184,10 @@ fn parse_type(token: &str, package: &str) -> Result<RosType, String> {
             return Ok(RosType::Sequence(Box::new(element)));
         }
         if let Some(bound) = inner.strip_prefix("<=") {
-            return Ok(RosType::BoundedSequence(Box::new(element), parse_size(bound, token)?));
+            return Ok(RosType::BoundedSequence(
+                Box::new(element),
+                parse_size(bound, token)?,
+            ));
         }
         return Ok(RosType::Array(Box::new(element), parse_size(inner, token)?));
     }
@@ -200,11 +203,15 @@ fn parse_type(token: &str, package: &str) -> Result<RosType, String> {
         _ => return Err(format!("`{token}` is not a type")),
     };
     let good_pkg = pkg.starts_with(|c: char| c.is_ascii_lowercase())
-        && pkg.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_');
+        && pkg
+            .chars()
+            .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_');
     let good_ty = ty.starts_with(|c: char| c.is_ascii_uppercase())
         && ty.chars().all(|c| c.is_ascii_alphanumeric());
     if !good_pkg || !good_ty {
-        return Err(format!("`{token}` is neither a primitive type nor `pkg/Type`"));
+        return Err(format!(
+            "`{token}` is neither a primitive type nor `pkg/Type`"
+        ));
     }
     Ok(RosType::Message(format!("{pkg}/msg/{ty}")))
 }
@@ -236,7 +243,9 @@ fn check_constant_name(name: &str) -> Result<(), String> {
     if ok {
         Ok(())
     } else {
-        Err(format!("`{name}` is not a constant name (UPPER_SNAKE_CASE)"))
+        Err(format!(
+            "`{name}` is not a constant name (UPPER_SNAKE_CASE)"
+        ))
     }
 }
 
@@ -320,9 +329,26 @@ mod tests {
                     float32 gain 1.5     # with a default\n";
         let layout = parse_msg("pkg/msg/Thing", text).unwrap();
         let names: Vec<_> = layout.fields.iter().map(|f| f.name.as_str()).collect();
-        assert_eq!(names, ["header", "other", "xs", "fixed", "bounded", "short_name", "gain"]);
-        assert_eq!(layout.fields[0].ty, RosType::Message("pkg/msg/Header".into()));
-        assert_eq!(layout.fields[1].ty, RosType::Message("std_msgs/msg/Header".into()));
+        assert_eq!(
+            names,
+            [
+                "header",
+                "other",
+                "xs",
+                "fixed",
+                "bounded",
+                "short_name",
+                "gain"
+            ]
+        );
+        assert_eq!(
+            layout.fields[0].ty,
+            RosType::Message("pkg/msg/Header".into())
+        );
+        assert_eq!(
+            layout.fields[1].ty,
+            RosType::Message("std_msgs/msg/Header".into())
+        );
         assert_eq!(layout.fields[2].ty, seq(RosType::Primitive("float64")));
         assert_eq!(
             layout.fields[3].ty,
@@ -363,9 +389,15 @@ mod tests {
 
         let swapped = [good[1].clone(), good[0].clone()];
         let err = check_layout("p/msg/T", text, &swapped).unwrap_err();
-        assert!(matches!(err, LayoutMismatch::Field { index: 0, .. }), "{err}");
+        assert!(
+            matches!(err, LayoutMismatch::Field { index: 0, .. }),
+            "{err}"
+        );
 
-        let wrong_type = [good[0].clone(), field("b", seq(RosType::Primitive("float32")))];
+        let wrong_type = [
+            good[0].clone(),
+            field("b", seq(RosType::Primitive("float32"))),
+        ];
         assert!(matches!(
             check_layout("p/msg/T", text, &wrong_type),
             Err(LayoutMismatch::Field { index: 1, .. })
@@ -374,7 +406,11 @@ mod tests {
         let short = [good[0].clone()];
         assert!(matches!(
             check_layout("p/msg/T", text, &short),
-            Err(LayoutMismatch::Count { msg_count: 2, rust_count: 1, .. })
+            Err(LayoutMismatch::Count {
+                msg_count: 2,
+                rust_count: 1,
+                ..
+            })
         ));
     }
 }

@@ -240,5 +240,7 @@ pub fn all_messages() -> Vec<MessageSpec> {
 
 /// Looks a mirrored type up by its full name (`pkg/msg/Type`).
 pub fn find_message(type_name: &str) -> Option<MessageSpec> {
-    all_messages().into_iter().find(|m| m.type_name == type_name)
+    all_messages()
+        .into_iter()
+        .find(|m| m.type_name == type_name)
 }

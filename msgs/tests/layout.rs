@@ -36,11 +36,18 @@ fn every_referenced_message_is_mirrored() {
 fn the_package_msg_files_are_the_crate_definitions() {
     // The CMake package lists the same files the crate include_str!s.
     let cmake = include_str!("../CMakeLists.txt");
-    for spec in all_messages().iter().filter(|s| s.type_name.starts_with("liayn_msgs/")) {
+    for spec in all_messages()
+        .iter()
+        .filter(|s| s.type_name.starts_with("liayn_msgs/"))
+    {
         let file = format!("msg/{}.msg", spec.type_name.rsplit('/').next().unwrap());
-        assert!(cmake.contains(&format!("\"{file}\"")), "CMakeLists.txt does not list {file}");
-        let on_disk = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/").to_owned() + &file)
-            .unwrap();
+        assert!(
+            cmake.contains(&format!("\"{file}\"")),
+            "CMakeLists.txt does not list {file}"
+        );
+        let on_disk =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/").to_owned() + &file)
+                .unwrap();
         assert_eq!(on_disk, spec.definition, "{file}");
     }
 }
@@ -61,8 +68,16 @@ fn schema_text_carries_each_dependency_once() {
     let sections: Vec<&str> = schema.split(&"=".repeat(80)).collect();
     assert_eq!(sections.len(), 3, "{schema}");
     assert!(sections[0].contains("float64[] observation"));
-    assert!(sections[1].starts_with("\nMSG: std_msgs/Header\n"), "{}", sections[1]);
-    assert!(sections[2].starts_with("\nMSG: builtin_interfaces/Time\n"), "{}", sections[2]);
+    assert!(
+        sections[1].starts_with("\nMSG: std_msgs/Header\n"),
+        "{}",
+        sections[1]
+    );
+    assert!(
+        sections[2].starts_with("\nMSG: builtin_interfaces/Time\n"),
+        "{}",
+        sections[2]
+    );
     // DiagnosticArray needs Header, Time, DiagnosticStatus and KeyValue.
     let schema = liayn_msgs::diagnostic_msgs::DiagnosticArray::schema_text();
     for dep in [

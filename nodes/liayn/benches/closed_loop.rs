@@ -77,11 +77,14 @@ fn sim_rate(steps: u64, with_agent: bool, run: u16) -> f64 {
         .expect("start liayn sim");
     let _agent = with_agent.then(|| {
         Killed(
-            liayn(&["random-agent", "--env", ENV, "--ros-args", "-r", &ns], domain)
-                .stdout(Stdio::null())
-                .stderr(Stdio::inherit())
-                .spawn()
-                .expect("start liayn random-agent"),
+            liayn(
+                &["random-agent", "--env", ENV, "--ros-args", "-r", &ns],
+                domain,
+            )
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("start liayn random-agent"),
         )
     });
     let deadline = Instant::now() + Duration::from_secs(600);

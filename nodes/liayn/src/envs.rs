@@ -31,9 +31,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string(&rows)?);
         return Ok(());
     }
-    println!("{:<24} {:>7} {:>7} {:>7}", "name", "obs_dim", "act_dim", "horizon");
+    println!(
+        "{:<24} {:>7} {:>7} {:>7}",
+        "name", "obs_dim", "act_dim", "horizon"
+    );
     for r in rows {
-        println!("{:<24} {:>7} {:>7} {:>7}", r.name, r.obs_dim, r.act_dim, r.horizon);
+        println!(
+            "{:<24} {:>7} {:>7} {:>7}",
+            r.name, r.obs_dim, r.act_dim, r.horizon
+        );
     }
     Ok(())
 }

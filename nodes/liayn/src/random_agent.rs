@@ -22,10 +22,16 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
         flags.push(("env", "--env", ParamValue::String(env)));
     }
     if let Some(seed) = args.seed {
-        let seed = i64::try_from(seed).map_err(|_| anyhow::anyhow!("--seed {seed} is too large"))?;
+        let seed =
+            i64::try_from(seed).map_err(|_| anyhow::anyhow!("--seed {seed} is too large"))?;
         flags.push(("seed", "--seed", ParamValue::Integer(seed)));
     }
-    let setup = NodeSetup::new(random_agent::NODE_NAME, random_agent::declarations(), ros, &flags)?;
+    let setup = NodeSetup::new(
+        random_agent::NODE_NAME,
+        random_agent::declarations(),
+        ros,
+        &flags,
+    )?;
     let sent = random_agent::run(setup)?;
     println!("summary: actions={sent}");
     Ok(())

@@ -40,13 +40,25 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
         flags.push(("policy", "--policy", ParamValue::String(policy)));
     }
     if let Some(steps) = args.steps {
-        flags.push(("max_steps", "--steps", ParamValue::Integer(as_i64(steps, "--steps")?)));
+        flags.push((
+            "max_steps",
+            "--steps",
+            ParamValue::Integer(as_i64(steps, "--steps")?),
+        ));
     }
     if let Some(episodes) = args.episodes {
-        flags.push(("max_episodes", "--episodes", ParamValue::Integer(as_i64(episodes, "--episodes")?)));
+        flags.push((
+            "max_episodes",
+            "--episodes",
+            ParamValue::Integer(as_i64(episodes, "--episodes")?),
+        ));
     }
     if let Some(seed) = args.seed {
-        flags.push(("seed", "--seed", ParamValue::Integer(as_i64(seed, "--seed")?)));
+        flags.push((
+            "seed",
+            "--seed",
+            ParamValue::Integer(as_i64(seed, "--seed")?),
+        ));
     }
     if let Some(rate) = args.rate {
         flags.push(("rate", "--rate", ParamValue::Double(rate)));

@@ -21,14 +21,33 @@ fn joint_states_carry_the_model_joints() {
     let mut sim = spawn_liayn(
         "joints",
         domain,
-        &["sim", "--env", "Walker2d", "--policy", "random", "--rate", "1", "--ros-args", "-r", &ns_rule],
+        &[
+            "sim",
+            "--env",
+            "Walker2d",
+            "--policy",
+            "random",
+            "--rate",
+            "1",
+            "--ros-args",
+            "-r",
+            &ns_rule,
+        ],
     );
     let (_context, mut node) = test_node(domain, "joints_probe");
-    let joints = subscribe::<JointState>(&mut node, &format!("{ns}/joint_states"), qos::state_stream());
+    let joints = subscribe::<JointState>(
+        &mut node,
+        &format!("{ns}/joint_states"),
+        qos::state_stream(),
+    );
     let clock = subscribe::<Clock>(&mut node, "/clock", qos::clock());
 
-    let first = recv_where(&joints, LONG, |_| true)
-        .unwrap_or_else(|| panic!("no joint_states from the node; its log:\n{}", sim.stderr_text()));
+    let first = recv_where(&joints, LONG, |_| true).unwrap_or_else(|| {
+        panic!(
+            "no joint_states from the node; its log:\n{}",
+            sim.stderr_text()
+        )
+    });
     let env = liayn_env::Env::new("Walker2d", 0).unwrap();
     assert_eq!(first.name, env.joint_names());
     assert!(!first.name.is_empty());
@@ -53,7 +72,16 @@ fn bad_actions_are_logged_and_the_node_keeps_serving() {
     let mut sim = spawn_liayn(
         "bad",
         domain,
-        &["sim", "--env", "Hopper", "--steps", "2", "--ros-args", "-r", &ns_rule],
+        &[
+            "sim",
+            "--env",
+            "Hopper",
+            "--steps",
+            "2",
+            "--ros-args",
+            "-r",
+            &ns_rule,
+        ],
     );
     let (_context, mut node) = test_node(domain, "bad_probe");
     let steps = subscribe::<EnvStep>(&mut node, &format!("{ns}/step"), qos::control());
@@ -72,7 +100,8 @@ fn bad_actions_are_logged_and_the_node_keeps_serving() {
     };
 
     actions.publish(answer(vec![0.1, 0.2])).unwrap();
-    let wrong_dim = format!("rejected action on {action_topic} (episode 0, step 0): expected 3 values, got 2");
+    let wrong_dim =
+        format!("rejected action on {action_topic} (episode 0, step 0): expected 3 values, got 2");
     assert!(
         wait_for_text(LONG, &wrong_dim, || sim.stderr_text()),
         "no log of the short action; node log:\n{}",
@@ -89,7 +118,12 @@ fn bad_actions_are_logged_and_the_node_keeps_serving() {
     assert!(recv_where(&steps, Duration::from_millis(300), |s| s.step == 1).is_none());
 
     // A stale answer is dropped too; the right one is applied and echoed.
-    actions.publish(Action { step: 5, ..answer(vec![0.0; 3]) }).unwrap();
+    actions
+        .publish(Action {
+            step: 5,
+            ..answer(vec![0.0; 3])
+        })
+        .unwrap();
     let good = vec![0.5, -0.25, 1.0];
     actions.publish(answer(good.clone())).unwrap();
     let s1 = recv_where(&steps, LONG, |s| s.step == 1)
@@ -101,8 +135,15 @@ fn bad_actions_are_logged_and_the_node_keeps_serving() {
     assert!((s1.reward - s1.episode_return).abs() < 1e-12);
 
     // The second step is the last of the run (--steps 2): the node exits by itself.
-    actions.publish(Action { step: 1, ..answer(vec![0.0; 3]) }).unwrap();
-    let status = sim.wait_exit(LONG).expect("the node did not stop after --steps 2");
+    actions
+        .publish(Action {
+            step: 1,
+            ..answer(vec![0.0; 3])
+        })
+        .unwrap();
+    let status = sim
+        .wait_exit(LONG)
+        .expect("the node did not stop after --steps 2");
     assert!(status.success(), "{status}: {}", sim.stderr_text());
     let out = sim.stdout_text();
     assert!(out.contains("summary: steps=2 "), "{out}");
@@ -120,9 +161,15 @@ fn sigint_stops_the_node_cleanly() {
         sim.stderr_text()
     );
     sim.interrupt();
-    let status = sim.wait_exit(Duration::from_secs(10)).expect("SIGINT did not stop the node");
+    let status = sim
+        .wait_exit(Duration::from_secs(10))
+        .expect("SIGINT did not stop the node");
     assert!(status.success(), "{status}: {}", sim.stderr_text());
-    assert!(sim.stdout_text().contains("summary: steps=0 "), "{}", sim.stdout_text());
+    assert!(
+        sim.stdout_text().contains("summary: steps=0 "),
+        "{}",
+        sim.stdout_text()
+    );
 }
 
 #[test]
@@ -132,12 +179,28 @@ fn the_random_agent_closes_the_loop() {
     let mut sim = spawn_liayn(
         "loop_sim",
         domain,
-        &["sim", "--env", "Hopper", "--steps", "300", "--ros-args", "-r", &ns_rule],
+        &[
+            "sim",
+            "--env",
+            "Hopper",
+            "--steps",
+            "300",
+            "--ros-args",
+            "-r",
+            &ns_rule,
+        ],
     );
     let mut agent = spawn_liayn(
         "loop_agent",
         domain,
-        &["random-agent", "--env", "Hopper", "--ros-args", "-r", &ns_rule],
+        &[
+            "random-agent",
+            "--env",
+            "Hopper",
+            "--ros-args",
+            "-r",
+            &ns_rule,
+        ],
     );
     let status = sim
         .wait_exit(Duration::from_secs(60))
@@ -152,7 +215,9 @@ fn the_random_agent_closes_the_loop() {
     unsafe {
         libc::kill(agent.child.id() as libc::pid_t, libc::SIGTERM);
     }
-    let status = agent.wait_exit(Duration::from_secs(10)).expect("SIGTERM did not stop the agent");
+    let status = agent
+        .wait_exit(Duration::from_secs(10))
+        .expect("SIGTERM did not stop the agent");
     assert!(status.success(), "{status}: {}", agent.stderr_text());
     let sent: u64 = agent
         .stdout_text()

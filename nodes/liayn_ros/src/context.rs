@@ -83,7 +83,9 @@ impl DdsConfig {
                 .parse::<u16>()
                 .ok()
                 .filter(|d| *d <= MAX_DOMAIN_ID)
-                .ok_or_else(|| DdsConfigError::DomainId { value: v.to_owned() })?,
+                .ok_or_else(|| DdsConfigError::DomainId {
+                    value: v.to_owned(),
+                })?,
         };
         let range = match range.map(str::to_ascii_uppercase).as_deref() {
             None | Some("") | Some("LOCALHOST") => DiscoveryRange::Localhost,

@@ -25,7 +25,11 @@ pub fn filter(ros: &RosArgs) -> String {
     let mut directives = match ros.log_level {
         // The level for liayn; the DDS stack stays at warn or quieter, with its noise off.
         Some(level) => {
-            let dds = if level >= LogLevel::Warn { level } else { LogLevel::Warn };
+            let dds = if level >= LogLevel::Warn {
+                level
+            } else {
+                LogLevel::Warn
+            };
             DEFAULT_FILTER
                 .replacen("info", level.as_tracing_filter(), 1)
                 .replace("=warn", &format!("={}", dds.as_tracing_filter()))

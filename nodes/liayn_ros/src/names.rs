@@ -43,7 +43,10 @@ pub fn resolve_node_name(
         .find(|r| r.from == "__ns")
         .map_or(default_ns, |r| r.to.as_str());
     if !ns.starts_with('/') {
-        return Err(name_error(ns, "a node namespace must be absolute (start with `/`)"));
+        return Err(name_error(
+            ns,
+            "a node namespace must be absolute (start with `/`)",
+        ));
     }
     check_tokens(ns, ns.trim_start_matches('/'), ns == "/")?;
     check_tokens(name, name, false)?;
@@ -64,7 +67,10 @@ fn check_tokens(whole: &str, body: &str, allow_empty: bool) -> Result<(), NameEr
         if token.is_empty() {
             return Err(name_error(whole, "empty token (a `//` or a trailing `/`)"));
         }
-        if let Some(c) = token.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '_')) {
+        if let Some(c) = token
+            .chars()
+            .find(|c| !(c.is_ascii_alphanumeric() || *c == '_'))
+        {
             return Err(name_error(whole, format!("`{c}` is not allowed")));
         }
         if token.starts_with(|c: char| c.is_ascii_digit()) {
@@ -124,7 +130,11 @@ pub fn resolve_topic_name(
         if rule.from.starts_with("__") {
             continue; // __node, __ns: node rules
         }
-        if rule.node.as_deref().is_some_and(|n| n != original_node_name) {
+        if rule
+            .node
+            .as_deref()
+            .is_some_and(|n| n != original_node_name)
+        {
             continue;
         }
         if expand_topic_name(&rule.from, node)? == expanded {
@@ -155,7 +165,10 @@ mod tests {
     fn node_rules_rename_and_move_the_node() {
         let n = resolve_node_name("sim", "/", &[]).unwrap();
         assert_eq!(n.fully_qualified_name(), "/sim");
-        let rules = [rule(None, "__ns", "/w0"), rule(Some("sim"), "__node", "sim0")];
+        let rules = [
+            rule(None, "__ns", "/w0"),
+            rule(Some("sim"), "__node", "sim0"),
+        ];
         let n = resolve_node_name("sim", "/", &rules).unwrap();
         assert_eq!(n.fully_qualified_name(), "/w0/sim0");
         // A rule for another node does not apply.
@@ -163,7 +176,10 @@ mod tests {
         assert_eq!(n.fully_qualified_name(), "/w0/agent");
         // The first matching rule wins.
         let rules = [rule(None, "__node", "a"), rule(None, "__node", "b")];
-        assert_eq!(resolve_node_name("sim", "/", &rules).unwrap().base_name(), "a");
+        assert_eq!(
+            resolve_node_name("sim", "/", &rules).unwrap().base_name(),
+            "a"
+        );
         assert!(resolve_node_name("sim", "/", &[rule(None, "__ns", "w0")]).is_err());
         assert!(resolve_node_name("sim", "/", &[rule(None, "__ns", "/w0/")]).is_err());
         assert!(resolve_node_name("sim", "/", &[rule(None, "__node", "9lives")]).is_err());
@@ -173,8 +189,14 @@ mod tests {
     fn expansion_follows_ros2_rules() {
         let root = NodeName::new("/", "sim").unwrap();
         let w0 = NodeName::new("/w0", "sim").unwrap();
-        assert_eq!(expand_topic_name("joint_states", &root).unwrap(), "/joint_states");
-        assert_eq!(expand_topic_name("joint_states", &w0).unwrap(), "/w0/joint_states");
+        assert_eq!(
+            expand_topic_name("joint_states", &root).unwrap(),
+            "/joint_states"
+        );
+        assert_eq!(
+            expand_topic_name("joint_states", &w0).unwrap(),
+            "/w0/joint_states"
+        );
         assert_eq!(expand_topic_name("/clock", &w0).unwrap(), "/clock");
         assert_eq!(expand_topic_name("~/debug", &w0).unwrap(), "/w0/sim/debug");
         assert_eq!(expand_topic_name("~", &root).unwrap(), "/sim");

@@ -5,11 +5,11 @@
 use std::collections::BTreeMap;
 
 use liayn_msgs::RosMessage;
+use ros2_client::log::LogLevel;
+use ros2_client::rosout::RosoutRaw;
 use ros2_client::{
     Context, MessageTypeName, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
 };
-use ros2_client::log::LogLevel;
-use ros2_client::rosout::RosoutRaw;
 
 use crate::error::{Error, Result};
 use crate::names::{resolve_topic_name, to_ros2_name};
@@ -87,7 +87,11 @@ impl RosNode {
         )?)
     }
 
-    fn topic<M: RosMessage>(&self, topic: &str, qos: &QosProfile) -> Result<(rustdds::Topic, String)> {
+    fn topic<M: RosMessage>(
+        &self,
+        topic: &str,
+        qos: &QosProfile,
+    ) -> Result<(rustdds::Topic, String)> {
         let fqn = self.resolve(topic)?;
         let name = to_ros2_name(&fqn)?;
         let topic = self
@@ -179,7 +183,6 @@ impl RosNode {
         }
     }
 }
-
 
 /// A node's spinner running on a local executor.
 pub struct Spinning {

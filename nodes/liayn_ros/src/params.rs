@@ -147,9 +147,9 @@ impl ParamValue {
         match (self, ty) {
             (v, ty) if v.param_type() == ty => Some(v),
             (ParamValue::Integer(i), ParamType::Double) => Some(ParamValue::Double(i as f64)),
-            (ParamValue::IntegerArray(v), ParamType::DoubleArray) => {
-                Some(ParamValue::DoubleArray(v.into_iter().map(|i| i as f64).collect()))
-            }
+            (ParamValue::IntegerArray(v), ParamType::DoubleArray) => Some(ParamValue::DoubleArray(
+                v.into_iter().map(|i| i as f64).collect(),
+            )),
             // An empty YAML list has no element type; it fits any array.
             (ParamValue::StringArray(v), ParamType::BoolArray) if v.is_empty() => {
                 Some(ParamValue::BoolArray(Vec::new()))
@@ -522,13 +522,15 @@ impl Params {
         let expected = decl.default.param_type();
         let name = decl.name;
         let got = format!("{} {value}", value.param_type());
-        let value = value.coerce(expected).ok_or_else(|| ParamError::WrongType {
-            key: key.to_owned(),
-            node: self.node.clone(),
-            from: source.clone(),
-            expected,
-            got,
-        })?;
+        let value = value
+            .coerce(expected)
+            .ok_or_else(|| ParamError::WrongType {
+                key: key.to_owned(),
+                node: self.node.clone(),
+                from: source.clone(),
+                expected,
+                got,
+            })?;
         self.values.insert(name, (value, source));
         Ok(())
     }
@@ -655,7 +657,10 @@ mod tests {
         assert_eq!(v("Hopper"), ParamValue::String("Hopper".into()));
         assert_eq!(v("'7'"), ParamValue::String("7".into()));
         assert_eq!(v("[1, 2.5]"), ParamValue::DoubleArray(vec![1.0, 2.5]));
-        assert_eq!(v("[a, b]"), ParamValue::StringArray(vec!["a".into(), "b".into()]));
+        assert_eq!(
+            v("[a, b]"),
+            ParamValue::StringArray(vec!["a".into(), "b".into()])
+        );
         assert_eq!(v("[true]"), ParamValue::BoolArray(vec![true]));
         for bad in ["", "~", "{a: 1}", "[1, a]", "[[1]]"] {
             assert!(ParamValue::from_yaml_str(bad).is_err(), "{bad}");
@@ -686,7 +691,11 @@ mod tests {
              \x20   noise:\n      sigma: 0.5\n\
              w1:\n  sim:\n    ros__parameters:\n      seed: 9\n",
         );
-        let b = write(&dir, "b.yaml", "/**/sim:\n  ros__parameters:\n    env: Walker2d\n");
+        let b = write(
+            &dir,
+            "b.yaml",
+            "/**/sim:\n  ros__parameters:\n    env: Walker2d\n",
+        );
         let ros = ros_args(&[&a, &b], "-p sim:seed:=4 -p agent:seed:=5");
         let p = Params::resolve("/w0/sim", "sim", decls(), &ros, &[]).unwrap();
         assert!(p.get_bool("use_sim_time"));
@@ -713,7 +722,11 @@ mod tests {
                 assert!(err.contains(needle), "`{needle}` missing from: {err}");
             }
         };
-        check("unknown.yaml", "sim:\n  ros__parameters:\n    sed: 3\n", &["`sed`", "unknown"]);
+        check(
+            "unknown.yaml",
+            "sim:\n  ros__parameters:\n    sed: 3\n",
+            &["`sed`", "unknown"],
+        );
         check(
             "type.yaml",
             "sim:\n  ros__parameters:\n    seed: abc\n",
@@ -724,22 +737,28 @@ mod tests {
             "sim:\n  ros__parameters:\n    rate: fast\n",
             &["`rate`", "a double"],
         );
-        check("null.yaml", "sim:\n  ros__parameters:\n    seed:\n", &["`seed`", "null"]);
+        check(
+            "null.yaml",
+            "sim:\n  ros__parameters:\n    seed:\n",
+            &["`seed`", "null"],
+        );
         check("syntax.yaml", "sim:\n  ros__parameters: [\n", &["not YAML"]);
         check("flat.yaml", "seed: 3\n", &["seed"]);
         check("empty.yaml", "sim: {}\n", &["no `ros__parameters`"]);
         check("list.yaml", "- sim\n", &["top level"]);
         let missing = dir.join("missing.yaml");
-        let err = Params::resolve("/sim", "sim", decls(), &ros_args(&[&missing], ""), &[])
-            .unwrap_err();
+        let err =
+            Params::resolve("/sim", "sim", decls(), &ros_args(&[&missing], ""), &[]).unwrap_err();
         assert!(err.to_string().contains("missing.yaml"), "{err}");
     }
 
     #[test]
     fn command_line_values_are_checked_too() {
-        let err = Params::resolve("/sim", "sim", decls(), &ros_args(&[], "-p sed:=1"), &[])
-            .unwrap_err();
-        assert!(matches!(&err, ParamError::Unknown { key, from: Source::CommandLine, .. } if key == "sed"));
+        let err =
+            Params::resolve("/sim", "sim", decls(), &ros_args(&[], "-p sed:=1"), &[]).unwrap_err();
+        assert!(
+            matches!(&err, ParamError::Unknown { key, from: Source::CommandLine, .. } if key == "sed")
+        );
         let err = Params::resolve("/sim", "sim", decls(), &ros_args(&[], "-p seed:=1.5"), &[])
             .unwrap_err();
         assert!(err.to_string().contains("`seed`"), "{err}");

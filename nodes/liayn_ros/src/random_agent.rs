@@ -28,8 +28,16 @@ pub const NODE_NAME: &str = "random_agent";
 pub fn declarations() -> Vec<ParamDecl> {
     let mut d = common_decls();
     d.extend([
-        ParamDecl::new("env", ParamValue::String("Hopper".into()), "the simulator's environment, for the action bounds"),
-        ParamDecl::new("seed", ParamValue::Integer(0), "seed of the action generator"),
+        ParamDecl::new(
+            "env",
+            ParamValue::String("Hopper".into()),
+            "the simulator's environment, for the action bounds",
+        ),
+        ParamDecl::new(
+            "seed",
+            ParamValue::Integer(0),
+            "seed of the action generator",
+        ),
     ]);
     d
 }

@@ -162,7 +162,9 @@ fn split_rule<'a>(
         value: rule.to_owned(),
         problem: problem.to_owned(),
     };
-    let (lhs, rhs) = rule.split_once(":=").ok_or_else(|| bad("expected `name:=value`"))?;
+    let (lhs, rhs) = rule
+        .split_once(":=")
+        .ok_or_else(|| bad("expected `name:=value`"))?;
     let (node, lhs) = match lhs.split_once(':') {
         Some((node, lhs)) => (Some(node), lhs),
         None => (None, lhs),
@@ -286,7 +288,12 @@ mod tests {
     #[test]
     fn errors_say_what_was_wrong() {
         let err = split("--ros-args --remapp a:=b").unwrap_err();
-        assert_eq!(err, RosArgsError::Unknown { arg: "--remapp".into() });
+        assert_eq!(
+            err,
+            RosArgsError::Unknown {
+                arg: "--remapp".into()
+            }
+        );
         assert!(err.to_string().contains("--remapp"));
 
         let err = split("--ros-args -p").unwrap_err();

@@ -57,15 +57,51 @@ pub enum Policy {
 pub fn declarations() -> Vec<ParamDecl> {
     let mut d = common_decls();
     d.extend([
-        ParamDecl::new("env", ParamValue::String("Hopper".into()), "environment (see `liayn envs`)"),
-        ParamDecl::new("seed", ParamValue::Integer(0), "seed of the environment's reset noise and of policy random"),
-        ParamDecl::new("policy", ParamValue::String("none".into()), "none: lock-step with an agent on `action`; random: uniform random actions"),
-        ParamDecl::new("max_steps", ParamValue::Integer(0), "stop after this many env steps (0: no limit)"),
-        ParamDecl::new("max_episodes", ParamValue::Integer(0), "stop after this many finished episodes (0: no limit)"),
-        ParamDecl::new("rate", ParamValue::Double(0.0), "real-time factor: 1.0 is real time, 0 as fast as possible"),
-        ParamDecl::new("resend_period", ParamValue::Double(1.0), "lock-step: seconds without an answer before the step is published again (0: never)"),
-        ParamDecl::new("progress_period", ParamValue::Double(2.0), "seconds between progress lines (0: none)"),
-        ParamDecl::new("publish_clock", ParamValue::Bool(true), "publish /clock (one simulator per graph should)"),
+        ParamDecl::new(
+            "env",
+            ParamValue::String("Hopper".into()),
+            "environment (see `liayn envs`)",
+        ),
+        ParamDecl::new(
+            "seed",
+            ParamValue::Integer(0),
+            "seed of the environment's reset noise and of policy random",
+        ),
+        ParamDecl::new(
+            "policy",
+            ParamValue::String("none".into()),
+            "none: lock-step with an agent on `action`; random: uniform random actions",
+        ),
+        ParamDecl::new(
+            "max_steps",
+            ParamValue::Integer(0),
+            "stop after this many env steps (0: no limit)",
+        ),
+        ParamDecl::new(
+            "max_episodes",
+            ParamValue::Integer(0),
+            "stop after this many finished episodes (0: no limit)",
+        ),
+        ParamDecl::new(
+            "rate",
+            ParamValue::Double(0.0),
+            "real-time factor: 1.0 is real time, 0 as fast as possible",
+        ),
+        ParamDecl::new(
+            "resend_period",
+            ParamValue::Double(1.0),
+            "lock-step: seconds without an answer before the step is published again (0: never)",
+        ),
+        ParamDecl::new(
+            "progress_period",
+            ParamValue::Double(2.0),
+            "seconds between progress lines (0: none)",
+        ),
+        ParamDecl::new(
+            "publish_clock",
+            ParamValue::Bool(true),
+            "publish /clock (one simulator per graph should)",
+        ),
     ]);
     d
 }
@@ -169,8 +205,13 @@ impl SimSummary {
 }
 
 /// The names of the reward terms in `EnvStep::reward_term_names`, in that order.
-pub const REWARD_TERM_NAMES: [&str; 5] =
-    ["forward", "healthy", "control_cost", "contact_cost", "balance_cost"];
+pub const REWARD_TERM_NAMES: [&str; 5] = [
+    "forward",
+    "healthy",
+    "control_cost",
+    "contact_cost",
+    "balance_cost",
+];
 
 fn reward_term_values(terms: &RewardTerms) -> Vec<f64> {
     // Destructured without `..`: a new term in liayn_env fails to compile here.
@@ -238,9 +279,7 @@ impl Sim {
         if p != n || v != n || e != n {
             return Err(Error::Env(liayn_env::EnvError::Model {
                 env: spec.name,
-                reason: format!(
-                    "{n} joint names but {p} positions, {v} velocities, {e} efforts"
-                ),
+                reason: format!("{n} joint names but {p} positions, {v} velocities, {e} efforts"),
             }));
         }
         Ok(Sim {
@@ -509,14 +548,22 @@ pub fn run(setup: NodeSetup) -> Result<SimSummary> {
     let result = spinning.run(async {
         match &actions {
             Some((actions, action_topic)) => {
-                let topics = LockStepTopics { actions, action_topic, resets: &resets, reset_topic: &reset_topic };
+                let topics = LockStepTopics {
+                    actions,
+                    action_topic,
+                    resets: &resets,
+                    reset_topic: &reset_topic,
+                };
                 lock_step(&mut sim, &mut out, &node, topics, &shutdown).await
             }
             None => free_run(&mut sim, &mut out, &resets, &shutdown).await,
         }
     });
     if out.dropped > 0 {
-        tracing::info!("{} monitoring samples dropped for slow readers", out.dropped);
+        tracing::info!(
+            "{} monitoring samples dropped for slow readers",
+            out.dropped
+        );
     }
     sim.report_progress(true);
     let summary = sim.finish();
@@ -534,7 +581,10 @@ async fn free_run(
     shutdown: &crate::shutdown::Shutdown,
 ) -> Result<()> {
     let mut rng = StdRng::seed_from_u64(sim.config.seed);
-    let (low, high) = (sim.env.action_low().to_vec(), sim.env.action_high().to_vec());
+    let (low, high) = (
+        sim.env.action_low().to_vec(),
+        sim.env.action_high().to_vec(),
+    );
     sim.start_episode(out)?;
     while !sim.done() && !shutdown.requested() {
         while let Ok(Some((request, _))) = resets.take() {
@@ -547,7 +597,7 @@ async fn free_run(
             .collect();
         sim.throttle().await;
         sim.apply(out, action)?;
-        if sim.summary.steps % 64 == 0 {
+        if sim.summary.steps.is_multiple_of(64) {
             // Let the spinner (discovery, parameter services) run.
             smol::future::yield_now().await;
         }
@@ -570,7 +620,12 @@ async fn lock_step(
     topics: LockStepTopics<'_>,
     shutdown: &crate::shutdown::Shutdown,
 ) -> Result<()> {
-    let LockStepTopics { actions, action_topic, resets, reset_topic } = topics;
+    let LockStepTopics {
+        actions,
+        action_topic,
+        resets,
+        reset_topic,
+    } = topics;
     tracing::info!("lock-step: waiting for an agent on {action_topic}");
     // Publish the first step once someone listens; the periodic re-send covers a reader
     // that matched us but that we have not matched yet.
@@ -674,7 +729,10 @@ mod tests {
             ("-p max_steps:=-1", "`max_steps`"),
         ] {
             let err = config(args).unwrap_err().to_string();
-            assert!(err.contains(key) && err.contains("command line"), "{args}: {err}");
+            assert!(
+                err.contains(key) && err.contains("command line"),
+                "{args}: {err}"
+            );
         }
     }
 
@@ -703,12 +761,18 @@ mod tests {
         sim.env.reset();
         let step = sim.env.step(&[0.0; 3]).unwrap();
         assert!(sim.now() > t0);
-        assert_eq!(reward_term_values(&step.terms).len(), REWARD_TERM_NAMES.len());
+        assert_eq!(
+            reward_term_values(&step.terms).len(),
+            REWARD_TERM_NAMES.len()
+        );
         let before = sim.now().as_secs_f64();
         sim.next_episode();
         sim.env.reset();
         let after = sim.now().as_secs_f64();
-        assert!((after - before - sim.dt).abs() < 1e-9, "{before} -> {after}");
+        assert!(
+            (after - before - sim.dt).abs() < 1e-9,
+            "{before} -> {after}"
+        );
         assert_eq!(sim.episode, 1);
     }
 }

@@ -88,16 +88,24 @@ pub fn spawn_liayn(tag: &str, domain: u16, args: &[&str]) -> ChildGuard {
         .stderr(File::create(&stderr).unwrap())
         .spawn()
         .expect("start liayn");
-    ChildGuard { child, stdout, stderr }
+    ChildGuard {
+        child,
+        stdout,
+        stderr,
+    }
 }
 
 /// A ros2-client node of the test itself on `domain`, on loopback.
 pub fn test_node(domain: u16, name: &str) -> (Context, Node) {
-    let context = DdsConfig::localhost(domain).create_context().expect("DDS participant");
+    let context = DdsConfig::localhost(domain)
+        .create_context()
+        .expect("DDS participant");
     let node = context
         .new_node(
             NodeName::new("/", name).unwrap(),
-            NodeOptions::new().enable_rosout(false).start_parameter_services(false),
+            NodeOptions::new()
+                .enable_rosout(false)
+                .start_parameter_services(false),
         )
         .expect("node");
     (context, node)
