@@ -115,7 +115,10 @@ impl Td3Agent {
         self.critic_opt.step_with(&g, scale)?;
         drop((grads, g, loss));
         self.critic_steps += 1;
-        let actor = if self.critic_steps % self.cfg.actor.update_delay == 0 {
+        let actor = if self
+            .critic_steps
+            .is_multiple_of(self.cfg.actor.update_delay)
+        {
             let m = actor_update(
                 &self.actor,
                 &self.critic,

@@ -153,7 +153,7 @@ pub fn discriminator_loss<R: Rng + ?Sized>(
     }
     let frac = |t: &Tensor, positive: bool| -> Result<f64> {
         let m = if positive { t.gt(0.0)? } else { t.lt(0.0)? };
-        Ok(scalar(&m.to_dtype(DType::F64)?.mean_all()?)?)
+        scalar(&m.to_dtype(DType::F64)?.mean_all()?)
     };
     let metrics = DiscriminatorMetrics {
         expert_loss: scalar(&expert_term)?,

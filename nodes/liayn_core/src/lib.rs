@@ -22,6 +22,9 @@
 //! The fused kernels run gemm single-threaded by default ([`ops::set_num_threads`]); candle's
 //! own matmul (used by the discriminator) follows `RAYON_NUM_THREADS`.
 
+// Validation writes `!(x > 0.0)` on purpose: it also rejects NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod absorbing;
 pub mod actor;
 pub mod agent;

@@ -893,6 +893,7 @@ mod tests {
 
     /// Largest eigenvalue of a symmetric matrix by cyclic Jacobi rotations (an SVD reference
     /// independent of power iteration).
+    #[allow(clippy::needless_range_loop)]
     fn jacobi_max_eigenvalue(mut a: Vec<Vec<f64>>) -> f64 {
         let n = a.len();
         for _sweep in 0..100 {

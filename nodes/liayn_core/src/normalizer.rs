@@ -63,7 +63,7 @@ impl RunningMeanStd {
     /// Adds a batch of rows (flat, row-major).
     pub fn update(&mut self, rows: &[f32]) -> Result<()> {
         let d = self.dim();
-        if d == 0 || rows.len() % d != 0 {
+        if d == 0 || !rows.len().is_multiple_of(d) {
             return Err(Error::Shape {
                 context: "RunningMeanStd::update",
                 expected: format!("a multiple of {d}"),

@@ -316,6 +316,19 @@ pub(crate) fn matmul<T: Real>(
     }
 }
 
+/// `(dx, dW, dp)` of one fused layer, each present only where asked for.
+type Grads3<T> = (Option<Vec<T>>, Option<Vec<T>>, Option<Vec<T>>);
+/// One member's forward outputs: index, `y`, `xhat` and `rstd` blocks.
+type FwdTask<'a, T> = (usize, &'a mut [T], Option<&'a mut [T]>, Option<&'a mut [T]>);
+/// One member's backward outputs: index, `dh`, `dp`, `dW` and `dx` blocks.
+type BwdTask<'a, T> = (
+    usize,
+    &'a mut [T],
+    Option<&'a mut [T]>,
+    Option<&'a mut [T]>,
+    Option<&'a mut [T]>,
+);
+
 /// The contiguous CPU slice behind a tensor's storage and layout.
 pub(crate) fn cpu_slice<'a, T: WithDType>(
     storage: &'a Storage,
@@ -350,9 +363,9 @@ struct DenseDims {
 /// Checks the shapes of a [`dense`] call and returns its sizes.
 fn dense_dims(x: &Shape, w: &Shape, p: &Shape, layer_norm: bool) -> CResult<DenseDims> {
     let (members, out, inp) = w.dims3()?;
-    let (shared_x, batch) = match x.dims() {
-        &[b, i] if i == inp => (true, b),
-        &[e, b, i] if i == inp && e == members => (false, b),
+    let (shared_x, batch) = match *x.dims() {
+        [b, i] if i == inp => (true, b),
+        [e, b, i] if i == inp && e == members => (false, b),
         _ => bail!("dense: x {x:?} does not match W {w:?}"),
     };
     let p_rows = if layer_norm { 3 } else { 1 };
@@ -448,8 +461,7 @@ impl DenseOp {
         } else {
             Vec::new()
         };
-        let mut tasks: Vec<(usize, &mut [T], Option<&mut [T]>, Option<&mut [T]>)> =
-            Vec::with_capacity(members);
+        let mut tasks: Vec<FwdTask<'_, T>> = Vec::with_capacity(members);
         let mut xh_chunks = xhat.chunks_mut(batch * out.max(1));
         let mut rs_chunks = rstd.chunks_mut(batch.max(1));
         for (e, ye) in y.chunks_mut(batch * out).enumerate() {
@@ -460,17 +472,16 @@ impl DenseOp {
                 if keep { rs_chunks.next() } else { None },
             ));
         }
-        let task =
-            |(e, ye, xhat_e, rstd_e): (usize, &mut [T], Option<&mut [T]>, Option<&mut [T]>)| {
-                let xe = if shared_x {
-                    x
-                } else {
-                    &x[e * batch * inp..(e + 1) * batch * inp]
-                };
-                let we = &w[e * out * inp..(e + 1) * out * inp];
-                let pe = &p[e * p_rows * out..(e + 1) * p_rows * out];
-                self.fwd_member(batch, inp, out, xe, we, pe, ye, xhat_e, rstd_e);
+        let task = |(e, ye, xhat_e, rstd_e): FwdTask<'_, T>| {
+            let xe = if shared_x {
+                x
+            } else {
+                &x[e * batch * inp..(e + 1) * batch * inp]
             };
+            let we = &w[e * out * inp..(e + 1) * out * inp];
+            let pe = &p[e * p_rows * out..(e + 1) * p_rows * out];
+            self.fwd_member(batch, inp, out, xe, we, pe, ye, xhat_e, rstd_e);
+        };
         run_member_tasks(members, tasks, task);
         if keep {
             *self.cache.lock().unwrap_or_else(|e| e.into_inner()) = Some(T::wrap(xhat, rstd));
@@ -556,7 +567,7 @@ impl DenseOp {
         y: &[T],
         dy: &[T],
         need: [bool; 3],
-    ) -> CResult<(Option<Vec<T>>, Option<Vec<T>>, Option<Vec<T>>)> {
+    ) -> CResult<Grads3<T>> {
         #[cfg(target_arch = "x86_64")]
         if has_avx512() {
             // SAFETY: the CPU supports the features the function is compiled for.
@@ -576,7 +587,7 @@ impl DenseOp {
         y: &[T],
         dy: &[T],
         need: [bool; 3],
-    ) -> CResult<(Option<Vec<T>>, Option<Vec<T>>, Option<Vec<T>>)> {
+    ) -> CResult<Grads3<T>> {
         let DenseDims {
             members,
             batch,
@@ -613,13 +624,7 @@ impl DenseOp {
                 tasks.push((e, dhe, dpe, dwe, dxe));
             }
         }
-        let task = |(e, dhe, dpe, dwe, dxe): (
-            usize,
-            &mut [T],
-            Option<&mut [T]>,
-            Option<&mut [T]>,
-            Option<&mut [T]>,
-        )| {
+        let task = |(e, dhe, dpe, dwe, dxe): BwdTask<'_, T>| {
             let span = e * batch * out..(e + 1) * batch * out;
             let xe = if shared_x {
                 x
@@ -687,7 +692,7 @@ impl DenseOp {
             Some((xhat_e, rstd_e)) => {
                 let gamma = &pe[out..2 * out];
                 let mut g = vec![T::zero(); out];
-                for b in 0..batch {
+                for (b, &rs) in rstd_e.iter().enumerate().take(batch) {
                     let r = b * out..(b + 1) * out;
                     let (yr, dyr, xr) = (&ye[r.clone()], &dye[r.clone()], &xhat_e[r.clone()]);
                     // g = dz = dy * act'(y)
@@ -710,7 +715,6 @@ impl DenseOp {
                     }
                     let mean_g = lane_sum(&g) * inv_out;
                     let mean_gx = lane_dot(&g, xr) * inv_out;
-                    let rs = rstd_e[b];
                     for ((dh, &gj), &xn) in dhe[r].iter_mut().zip(g.iter()).zip(xr) {
                         *dh = rs * (gj - mean_g - xn * mean_gx);
                     }
@@ -811,7 +815,7 @@ unsafe fn dense_bwd_v4<T: Real + CacheVec>(
     y: &[T],
     dy: &[T],
     need: [bool; 3],
-) -> CResult<(Option<Vec<T>>, Option<Vec<T>>, Option<Vec<T>>)> {
+) -> CResult<Grads3<T>> {
     op.bwd_generic(d, x, w, p, y, dy, need)
 }
 
