@@ -13,7 +13,7 @@ std_msgs/Header header      # stamp: simulated time of `observation`; frame_id: 
 uint32 episode              # 0-based index of the episode since the node started
 uint32 step                 # steps taken so far in this episode
 float64[] observation       # s_k, the task's observation vector (obs_dim values)
-float64[] action            # a_{k-1} as the environment applied it (empty at step 0)
+float64[] action            # a_{k-1} as sent (MuJoCo clamps it to ctrlrange); empty at step 0
 float64 reward              # r_{k-1}, the task reward of the transition (0 at step 0)
 float64 episode_return      # sum of the task rewards of this episode up to this step
 bool terminated             # s_k is terminal under the task's termination rule
