@@ -84,11 +84,12 @@ pub fn run(setup: NodeSetup) -> Result<u64> {
     let mut warned_episode = None;
     let result: Result<()> = spinning.run(async {
         let stream = steps.async_stream();
-        futures::pin_mut!(stream);
+        let stop = shutdown.wait().fuse();
+        futures::pin_mut!(stream, stop);
         loop {
             let received = futures::select! {
                 r = stream.select_next_some() => r,
-                () = shutdown.wait().fuse() => return Ok(()),
+                () = stop => return Ok(()),
             };
             let msg = match received {
                 Ok((msg, _)) => msg,

@@ -629,20 +629,24 @@ async fn lock_step(
     tracing::info!("lock-step: waiting for an agent on {action_topic}");
     // Publish the first step once someone listens; the periodic re-send covers a reader
     // that matched us but that we have not matched yet.
+    // One stop future and one timer for the whole run: re-arming them per step is cheaper
+    // than making new ones (each is a registration with the reactor).
+    let stop = shutdown.wait().fuse();
+    futures::pin_mut!(stop);
     futures::select! {
         () = out.step.wait_for_subscription(node.inner()).fuse() => {}
-        () = shutdown.wait().fuse() => return Ok(()),
+        () = stop => return Ok(()),
     }
     let action_stream = actions.async_stream();
     let reset_stream = resets.async_stream();
     futures::pin_mut!(action_stream, reset_stream);
+    let resend_period = Duration::from_secs_f64(sim.config.resend_period);
+    let mut resend_timer = StreamExt::fuse(smol::Timer::never());
     sim.start_episode(out)?;
     while !sim.done() {
-        let mut resend_timer = StreamExt::fuse(if sim.config.resend_period > 0.0 {
-            smol::Timer::interval(Duration::from_secs_f64(sim.config.resend_period))
-        } else {
-            smol::Timer::never()
-        });
+        if sim.config.resend_period > 0.0 {
+            resend_timer.get_mut().set_interval(resend_period);
+        }
         let mut resent = false;
         let action = loop {
             futures::select! {
@@ -689,7 +693,7 @@ async fn lock_step(
                     // The whole frame: a late joiner also wants the state and the time.
                     sim.publish(out, sim.pending.clone())?;
                 }
-                () = shutdown.wait().fuse() => return Ok(()),
+                () = stop => return Ok(()),
             }
         };
         sim.throttle().await;
