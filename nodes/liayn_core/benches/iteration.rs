@@ -114,6 +114,12 @@ fn main() -> liayn_core::Result<()> {
     };
     let window = randn(&[BATCH * 10, OBS + ACT], &mut rng);
 
+    if std::env::var_os("LIAYN_D_ONLY").is_some() {
+        for _ in 0..iters {
+            disc.update(&expert, &agent_x, &mut rng)?;
+        }
+        return Ok(());
+    }
     if std::env::var_os("LIAYN_BREAKDOWN").is_some() {
         breakdown(&mut agent, &batch, &mut rng)?;
         return Ok(());

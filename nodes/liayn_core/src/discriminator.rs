@@ -254,8 +254,8 @@ impl DiscriminatorLearner {
     /// Rewards of raw `(s, a)` rows, `[B]`, with the current `D` (stored `u`, no iteration),
     /// without a graph.
     pub fn reward(&mut self, x: &Tensor, form: RewardForm) -> Result<Tensor> {
-        let w = self.d.weights(false)?;
-        Ok(reward_from_logits(&w.logits(&x.detach())?, form)?.detach())
+        let w = self.d.weights(false)?.detached();
+        Ok(reward_from_logits(&w.logits(&x.detach())?, form)?)
     }
 }
 

@@ -811,6 +811,19 @@ pub struct DiscriminatorWeights {
 }
 
 impl DiscriminatorWeights {
+    /// The same weights without their graph (inference: rewards, diagnostics).
+    pub fn detached(&self) -> DiscriminatorWeights {
+        DiscriminatorWeights {
+            layers: self
+                .layers
+                .iter()
+                .map(|(w, b)| (w.detach(), b.detach()))
+                .collect(),
+            slope: self.slope,
+            sigmas: self.sigmas.clone(),
+        }
+    }
+
     /// The hidden outputs `a_l = act(W_l a_{l-1} + b_l)` and the logits `[N]`, each layer one
     /// fused op ([`crate::ops::dense`], differentiable w.r.t. its input and weights).
     fn forward_layers(&self, x: &Tensor) -> Result<(Vec<Tensor>, Tensor)> {

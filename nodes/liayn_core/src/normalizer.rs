@@ -114,14 +114,24 @@ impl RunningMeanStd {
 
     /// `clip((x - mean) / std, -5, 5)` of rows (flat, row-major).
     pub fn normalize(&self, rows: &[f32]) -> Vec<f32> {
-        let (mean, std) = (&self.mean, self.std());
-        rows.chunks_exact(self.dim().max(1))
-            .flat_map(|row| {
-                row.iter().zip(mean).zip(&std).map(|((&x, m), s)| {
-                    ((x as f64 - m) / s).clamp(-NORMALIZER_CLIP, NORMALIZER_CLIP) as f32
-                })
-            })
-            .collect()
+        self.normalize_rows(rows, self.dim())
+    }
+
+    /// Rows of `row_len >= dim` values: the first `dim` columns normalised, the rest (the
+    /// absorbing flag of wrapped states) copied as they are.
+    pub fn normalize_rows(&self, rows: &[f32], row_len: usize) -> Vec<f32> {
+        let (d, mean, std) = (self.dim(), &self.mean, self.std());
+        let mut out = Vec::with_capacity(rows.len());
+        for row in rows.chunks_exact(row_len.max(1)) {
+            for (j, &x) in row.iter().enumerate() {
+                out.push(if j < d {
+                    ((x as f64 - mean[j]) / std[j]).clamp(-NORMALIZER_CLIP, NORMALIZER_CLIP) as f32
+                } else {
+                    x
+                });
+            }
+        }
+        out
     }
 
     /// The same on a `[B, dim]` tensor (no gradient is needed through it).
@@ -195,5 +205,9 @@ mod tests {
             "tensor path",
         );
         assert!(s.update(&[1.0, 2.0]).is_err());
+        // Wrapped states: the flag column passes through.
+        let wrapped = s.normalize_rows(&[1e6, -1e6, 7.0, 1.0], 4);
+        assert_eq!(&wrapped[..3], &far[..]);
+        assert_eq!(wrapped[3], 1.0);
     }
 }

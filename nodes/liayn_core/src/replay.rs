@@ -16,8 +16,10 @@
 //! ([`crate::absorbing`]) a failure ends on `(s_abs, a, s_abs)`, not terminal either, so the
 //! target bootstraps from the absorbing state.
 
+use candle_core::{DType, Device, Tensor};
 use rand::Rng;
 
+use crate::critic::NStepBatch;
 use crate::{Error, Result};
 
 /// One stored transition (owned).
@@ -41,6 +43,26 @@ pub struct TransitionBatch {
     pub next_obs: Vec<f32>,
 }
 
+impl TransitionBatch {
+    /// D's input `(s, a)`, `[rows, obs_dim + act_dim]` (raw, not normalised).
+    pub fn state_action(&self, device: &Device, dtype: DType) -> Result<Tensor> {
+        let (o, a) = (
+            self.obs.len() / self.rows.max(1),
+            self.action.len() / self.rows.max(1),
+        );
+        let mut x = Vec::with_capacity(self.rows * (o + a));
+        for (s, u) in self
+            .obs
+            .chunks_exact(o.max(1))
+            .zip(self.action.chunks_exact(a.max(1)))
+        {
+            x.extend_from_slice(s);
+            x.extend_from_slice(u);
+        }
+        Ok(Tensor::from_vec(x, (self.rows, o + a), device)?.to_dtype(dtype)?)
+    }
+}
+
 /// An n-step sample in flat row-major arrays (see the module docs).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct NStepSample {
@@ -57,6 +79,36 @@ pub struct NStepSample {
     pub discount: Vec<f32>,
     /// `L` of each row.
     pub window: Vec<usize>,
+}
+
+impl NStepSample {
+    /// The tensors of the agent step; `normalize` maps flat raw state rows to the networks'
+    /// input space (e.g. [`crate::normalizer::RunningMeanStd::normalize_rows`]).
+    pub fn to_batch(
+        &self,
+        normalize: &dyn Fn(&[f32]) -> Vec<f32>,
+        device: &Device,
+        dtype: DType,
+    ) -> Result<NStepBatch> {
+        let b = self.rows;
+        let t = |v: Vec<f32>, cols: Option<usize>| -> Result<Tensor> {
+            let t = match cols {
+                Some(c) => Tensor::from_vec(v, (b, c), device)?,
+                None => Tensor::from_vec(v, b, device)?,
+            };
+            Ok(t.to_dtype(dtype)?)
+        };
+        let obs = normalize(&self.obs);
+        let boot = normalize(&self.bootstrap_obs);
+        let (o, a) = (obs.len() / b.max(1), self.action.len() / b.max(1));
+        Ok(NStepBatch {
+            obs: t(obs, Some(o))?,
+            action: t(self.action.clone(), Some(a))?,
+            returns: t(self.returns.clone(), None)?,
+            bootstrap_obs: t(boot, Some(o))?,
+            discount: t(self.discount.clone(), None)?,
+        })
+    }
 }
 
 /// A function from a batch of transitions to their rewards (one per row).
@@ -409,5 +461,34 @@ mod tests {
                 episode_end: false
             })
             .is_err());
+    }
+
+    #[test]
+    fn samples_become_tensors_for_d_and_the_agent() {
+        let mut buf = ReplayBuffer::new(10, 2, 1).unwrap();
+        push_episode(&mut buf, 0.0, 3, false, AbsorbingMode::On);
+        let d_in = buf
+            .gather(&[1, 2])
+            .state_action(&Device::Cpu, DType::F64)
+            .unwrap();
+        assert_eq!(
+            d_in.to_vec2::<f64>().unwrap(),
+            vec![vec![1.0, 0.0, 0.5], vec![2.0, 0.0, 0.5]]
+        );
+        let mut rf = reward_from_obs;
+        let s = buf.n_step(&[0, 1], 2, 0.5, &mut rf).unwrap();
+        let double = |v: &[f32]| v.iter().map(|x| 2.0 * x).collect::<Vec<f32>>();
+        let b = s.to_batch(&double, &Device::Cpu, DType::F32).unwrap();
+        assert_eq!(b.obs.dims(), &[2, 2]);
+        assert_eq!(
+            b.obs.to_vec2::<f32>().unwrap(),
+            vec![vec![0.0, 0.0], vec![2.0, 0.0]]
+        );
+        assert_eq!(b.bootstrap_obs.to_vec2::<f32>().unwrap()[0], vec![4.0, 0.0]);
+        assert_eq!(
+            b.returns.to_vec1::<f32>().unwrap(),
+            vec![1.0 + 0.5 * 2.0, 2.0 + 0.5 * 3.0]
+        );
+        assert_eq!(b.discount.to_vec1::<f32>().unwrap(), vec![0.25, 0.25]);
     }
 }
