@@ -201,6 +201,12 @@ fn breakdown(
     time("raw matmul, transposed rhs", &mut || {
         a.matmul(&wt).map(drop).map_err(Into::into)
     })?;
+    let a14 = randn(&[256, 14], rng);
+    let w14 = randn(&[400, 14], rng).t()?;
+    time("raw matmul 256x14x400 (2.9 MFLOP)", &mut || a14.matmul(&w14).map(drop).map_err(Into::into))?;
+    let a300 = randn(&[256, 300], rng);
+    let w1 = randn(&[1, 300], rng).t()?;
+    time("raw matmul 256x300x1", &mut || a300.matmul(&w1).map(drop).map_err(Into::into))?;
     let y = td_target(batch, &agent.actor_target, &agent.critic_target, &cfg, rng)?;
     time("td target", &mut || {
         td_target(

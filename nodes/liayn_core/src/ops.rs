@@ -490,9 +490,32 @@ impl DenseOp {
     }
 
     /// One member of the forward: `ye` holds the bias rows on entry, the output on exit.
+    /// The element-wise loops run compiled for AVX-512 where the CPU has it (the crate is
+    /// built for the x86-64 baseline); gemm dispatches on its own.
+    #[allow(clippy::too_many_arguments)]
+    fn fwd_member<T: Real>(
+        &self,
+        batch: usize,
+        inp: usize,
+        out: usize,
+        xe: &[T],
+        we: &[T],
+        pe: &[T],
+        ye: &mut [T],
+        xhat_e: Option<&mut [T]>,
+        rstd_e: Option<&mut [T]>,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx512() {
+            // SAFETY: the CPU has the features the function is compiled for.
+            return unsafe { fwd_member_v4(self, batch, inp, out, xe, we, pe, ye, xhat_e, rstd_e) };
+        }
+        self.fwd_member_generic(batch, inp, out, xe, we, pe, ye, xhat_e, rstd_e)
+    }
+
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn fwd_member<T: Real>(
+    fn fwd_member_generic<T: Real>(
         &self,
         batch: usize,
         inp: usize,
@@ -548,11 +571,6 @@ impl DenseOp {
     }
 
     fn fwd<T: Real + CacheVec>(&self, d: DenseDims, x: &[T], w: &[T], p: &[T]) -> Vec<T> {
-        #[cfg(target_arch = "x86_64")]
-        if has_avx512() {
-            // SAFETY: the CPU supports the features the function is compiled for.
-            return unsafe { dense_fwd_v4(self, d, x, w, p) };
-        }
         self.fwd_generic(d, x, w, p)
     }
 
@@ -568,11 +586,6 @@ impl DenseOp {
         dy: &[T],
         need: [bool; 3],
     ) -> CResult<Grads3<T>> {
-        #[cfg(target_arch = "x86_64")]
-        if has_avx512() {
-            // SAFETY: the CPU supports the features the function is compiled for.
-            return unsafe { dense_bwd_v4(self, d, x, w, p, y, dy, need) };
-        }
         self.bwd_generic(d, x, w, p, y, dy, need)
     }
 
@@ -668,10 +681,42 @@ impl DenseOp {
         Ok((dx, dw, dp))
     }
 
-    /// One member of the backward (see the module docs for the formulas).
+    /// One member of the backward (see the module docs for the formulas); AVX-512 as
+    /// [`DenseOp::fwd_member`].
+    #[allow(clippy::too_many_arguments)]
+    fn bwd_member<T: Real>(
+        &self,
+        batch: usize,
+        inp: usize,
+        out: usize,
+        xe: &[T],
+        we: &[T],
+        pe: &[T],
+        ye: &[T],
+        dye: &[T],
+        cache: Option<(&[T], &[T])>,
+        dhe: &mut [T],
+        dpe: Option<&mut [T]>,
+        dwe: Option<&mut [T]>,
+        dxe: Option<&mut [T]>,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx512() {
+            // SAFETY: the CPU has the features the function is compiled for.
+            return unsafe {
+                bwd_member_v4(
+                    self, batch, inp, out, xe, we, pe, ye, dye, cache, dhe, dpe, dwe, dxe,
+                )
+            };
+        }
+        self.bwd_member_generic(
+            batch, inp, out, xe, we, pe, ye, dye, cache, dhe, dpe, dwe, dxe,
+        )
+    }
+
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn bwd_member<T: Real>(
+    fn bwd_member_generic<T: Real>(
         &self,
         batch: usize,
         inp: usize,
@@ -789,34 +834,46 @@ fn has_avx512() -> bool {
         && std::arch::is_x86_feature_detected!("fma")
 }
 
-// The element-wise loops of the fused op, compiled a second time with AVX-512 (the crate is
-// built for the x86-64 baseline, SSE2 only); gemm dispatches on its own.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2,fma")]
-unsafe fn dense_fwd_v4<T: Real + CacheVec>(
+#[allow(clippy::too_many_arguments)]
+unsafe fn fwd_member_v4<T: Real>(
     op: &DenseOp,
-    d: DenseDims,
-    x: &[T],
-    w: &[T],
-    p: &[T],
-) -> Vec<T> {
-    op.fwd_generic(d, x, w, p)
+    batch: usize,
+    inp: usize,
+    out: usize,
+    xe: &[T],
+    we: &[T],
+    pe: &[T],
+    ye: &mut [T],
+    xhat_e: Option<&mut [T]>,
+    rstd_e: Option<&mut [T]>,
+) {
+    op.fwd_member_generic(batch, inp, out, xe, we, pe, ye, xhat_e, rstd_e)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn dense_bwd_v4<T: Real + CacheVec>(
+unsafe fn bwd_member_v4<T: Real>(
     op: &DenseOp,
-    d: DenseDims,
-    x: &[T],
-    w: &[T],
-    p: &[T],
-    y: &[T],
-    dy: &[T],
-    need: [bool; 3],
-) -> CResult<Grads3<T>> {
-    op.bwd_generic(d, x, w, p, y, dy, need)
+    batch: usize,
+    inp: usize,
+    out: usize,
+    xe: &[T],
+    we: &[T],
+    pe: &[T],
+    ye: &[T],
+    dye: &[T],
+    cache: Option<(&[T], &[T])>,
+    dhe: &mut [T],
+    dpe: Option<&mut [T]>,
+    dwe: Option<&mut [T]>,
+    dxe: Option<&mut [T]>,
+) {
+    op.bwd_member_generic(
+        batch, inp, out, xe, we, pe, ye, dye, cache, dhe, dpe, dwe, dxe,
+    )
 }
 
 impl CustomOp3 for DenseOp {
