@@ -118,7 +118,7 @@ impl Real for f64 {
 const LANES: usize = 16;
 
 /// `sum_i v_i`.
-#[inline]
+#[inline(always)]
 fn lane_sum<T: Real>(v: &[T]) -> T {
     let mut acc = [T::zero(); LANES];
     let chunks = v.chunks_exact(LANES);
@@ -139,7 +139,7 @@ fn lane_sum<T: Real>(v: &[T]) -> T {
 }
 
 /// `sum_i (v_i - mean)^2`.
-#[inline]
+#[inline(always)]
 fn lane_sum_sq_dev<T: Real>(v: &[T], mean: T) -> T {
     let mut acc = [T::zero(); LANES];
     let chunks = v.chunks_exact(LANES);
@@ -161,7 +161,7 @@ fn lane_sum_sq_dev<T: Real>(v: &[T], mean: T) -> T {
 }
 
 /// `sum_i a_i b_i`.
-#[inline]
+#[inline(always)]
 fn lane_dot<T: Real>(a: &[T], b: &[T]) -> T {
     let mut acc = [T::zero(); LANES];
     let (ca, cb) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
@@ -183,7 +183,7 @@ fn lane_dot<T: Real>(a: &[T], b: &[T]) -> T {
 
 impl Activation {
     /// `v <- act(v)`, one branch-free loop per activation.
-    #[inline]
+    #[inline(always)]
     fn apply_slice<T: Real>(self, v: &mut [T]) {
         match self {
             Activation::Identity => {}
@@ -202,7 +202,7 @@ impl Activation {
     }
 
     /// `dz <- dy * act'(z)`, the derivative read from the output `y` (same sign as `z`).
-    #[inline]
+    #[inline(always)]
     fn grad_slice<T: Real>(self, y: &[T], dy: &[T], dz: &mut [T]) {
         match self {
             Activation::Identity => dz.copy_from_slice(dy),

@@ -114,34 +114,103 @@ impl InplaceOp2 for AdamOp<'_> {
             bail!("adam: gradient size mismatch")
         }
         let mut moments = self.moments.borrow_mut();
-        macro_rules! run {
-            ($t:ty, $p:expr, $g:expr, $m:expr, $v:expr) => {{
-                let (b1, b2) = (self.beta1 as $t, self.beta2 as $t);
-                let (c1, c2) = (1.0 - b1, 1.0 - b2);
-                let scale = self.grad_scale as $t;
-                let step = self.step_size as $t;
-                let inv_bc2 = 1.0 / self.sqrt_bc2 as $t;
-                let eps = self.eps as $t;
-                for (((p, &g), m), v) in $p.iter_mut().zip($g).zip($m.iter_mut()).zip($v.iter_mut())
-                {
-                    let g = g * scale;
-                    *m = b1 * *m + c1 * g;
-                    *v = b2 * *v + c2 * g * g;
-                    *p -= step * *m / (v.sqrt() * inv_bc2 + eps);
-                }
-            }};
-        }
+        let h = AdamHyper {
+            b1: self.beta1,
+            b2: self.beta2,
+            scale: self.grad_scale,
+            step: self.step_size,
+            inv_bc2: 1.0 / self.sqrt_bc2,
+            eps: self.eps,
+        };
         match (dst, src, &mut **moments) {
             (CpuStorage::F32(p), CpuStorage::F32(g), Moments::F32(m, v)) => {
-                run!(f32, &mut p[ds..de], &g[ss..se], m, v)
+                adam_dispatch(h, &mut p[ds..de], &g[ss..se], m, v)
             }
             (CpuStorage::F64(p), CpuStorage::F64(g), Moments::F64(m, v)) => {
-                run!(f64, &mut p[ds..de], &g[ss..se], m, v)
+                adam_dispatch(h, &mut p[ds..de], &g[ss..se], m, v)
             }
             _ => bail!("adam: dtype mismatch between parameter, gradient and moments"),
         }
         Ok(())
     }
+}
+
+#[derive(Clone, Copy)]
+struct AdamHyper {
+    b1: f64,
+    b2: f64,
+    scale: f64,
+    step: f64,
+    inv_bc2: f64,
+    eps: f64,
+}
+
+trait AdamFloat:
+    Copy
+    + std::ops::Mul<Output = Self>
+    + std::ops::Add<Output = Self>
+    + std::ops::Div<Output = Self>
+    + std::ops::SubAssign
+{
+    fn of(v: f64) -> Self;
+    fn sqrt(self) -> Self;
+}
+impl AdamFloat for f32 {
+    fn of(v: f64) -> Self {
+        v as f32
+    }
+    fn sqrt(self) -> Self {
+        f32::sqrt(self)
+    }
+}
+impl AdamFloat for f64 {
+    fn of(v: f64) -> Self {
+        v
+    }
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+}
+
+#[inline(always)]
+fn adam_kernel<T: AdamFloat>(h: AdamHyper, p: &mut [T], g: &[T], m: &mut [T], v: &mut [T]) {
+    let (b1, b2) = (T::of(h.b1), T::of(h.b2));
+    let (c1, c2) = (T::of(1.0 - h.b1), T::of(1.0 - h.b2));
+    let (scale, step, inv_bc2, eps) = (
+        T::of(h.scale),
+        T::of(h.step),
+        T::of(h.inv_bc2),
+        T::of(h.eps),
+    );
+    for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+        let g = g * scale;
+        *m = b1 * *m + c1 * g;
+        *v = b2 * *v + c2 * g * g;
+        *p -= step * *m / (v.sqrt() * inv_bc2 + eps);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+unsafe fn adam_kernel_v4<T: AdamFloat>(
+    h: AdamHyper,
+    p: &mut [T],
+    g: &[T],
+    m: &mut [T],
+    v: &mut [T],
+) {
+    adam_kernel(h, p, g, m, v)
+}
+
+/// The update loop, compiled for AVX-512 where the CPU has it.
+fn adam_dispatch<T: AdamFloat>(h: AdamHyper, p: &mut [T], g: &[T], m: &mut [T], v: &mut [T]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma")
+    {
+        // SAFETY: the CPU has the features the function is compiled for.
+        return unsafe { adam_kernel_v4(h, p, g, m, v) };
+    }
+    adam_kernel(h, p, g, m, v)
 }
 
 impl Adam {
