@@ -19,8 +19,17 @@
 //! | [`normalizer`] | running mean/std, mergeable, clipped standardisation |
 //!
 //! Numerics: every network works in f32 (training) or f64 (the finite-difference tests).
-//! The fused kernels run gemm single-threaded by default ([`ops::set_num_threads`]); candle's
-//! own matmul (used by the discriminator) follows `RAYON_NUM_THREADS`.
+//!
+//! Threads: the fused kernels run single-threaded by default ([`ops::set_num_threads`]); with
+//! more, the two critics of a stacked layer run on two rayon tasks (the caller waits unless it
+//! is itself inside the rayon pool, e.g. a loop under `ThreadPool::install`). candle's own
+//! matmul (the discriminator's input-gradient chain) follows `RAYON_NUM_THREADS`. Binaries
+//! should use mimalloc as the global allocator (the bench does).
+//!
+//! Performance: `cargo bench -p liayn_core --bench iteration` times one iteration (batch 256,
+//! Hopper sizes): about 13-14 ms of on-CPU time on one thread of the 2-core dev machine
+//! (D step ~2.4 ms, agent step ~11 ms), of which ~60% is inside gemm (~96 GFLOP/s). See the
+//! bench's `LIAYN_BREAKDOWN=1` for the pieces.
 
 // Validation writes `!(x > 0.0)` on purpose: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
