@@ -452,4 +452,34 @@ mod tests {
         let ra = to_vec(&l.reward(&agent, RewardForm::Minimax).unwrap());
         assert!(re.iter().sum::<f64>() > ra.iter().sum::<f64>());
     }
+
+    #[test]
+    fn learner_without_penalty_and_with_pu_runs() {
+        use crate::penalty::PenaltyKind;
+        let mut r = rng(10);
+        let d = Discriminator::new(
+            DiscriminatorConfig::paper(4),
+            DType::F32,
+            &Device::Cpu,
+            &mut r,
+        )
+        .unwrap();
+        let pen = PenaltyConfig {
+            kind: PenaltyKind::NoGp,
+            ..Default::default()
+        };
+        let loss = DiscriminatorLossConfig {
+            positive_unlabeled: Some(0.25),
+            ..Default::default()
+        };
+        let mut l = DiscriminatorLearner::new(d, 5e-4, loss, pen, 3).unwrap();
+        let x = randn(&[8, 4], 1.0, &mut r).to_dtype(DType::F32).unwrap();
+        let m = l.update(&x, &(&x + 1.0).unwrap(), &mut r).unwrap();
+        assert_eq!((m.penalty, m.penalty_grad_norm), (0.0, 0.0));
+        assert!(m.loss.loss.is_finite());
+        for kind in [PenaltyKind::Dragan, PenaltyKind::Nagard] {
+            l.penalty_cfg.kind = kind;
+            assert!(l.update(&x, &(&x + 1.0).unwrap(), &mut r).unwrap().penalty > 0.0);
+        }
+    }
 }

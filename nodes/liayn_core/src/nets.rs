@@ -879,6 +879,12 @@ impl DiscriminatorWeights {
     pub fn evaluate(&self, x: &Tensor, grad_from: usize) -> Result<(Tensor, Tensor)> {
         let (hidden, logits) = self.forward_layers(x)?;
         let rows = x.dim(0)? - grad_from.min(x.dim(0)?);
+        if rows == 0 {
+            return Ok((
+                logits,
+                Tensor::zeros((0, x.dim(1)?), x.dtype(), x.device())?,
+            ));
+        }
         let n = self.layers.len();
         // [1, h] -> broadcast over the rows at the first mask.
         let mut g = self.layers[n - 1].0.clone();
