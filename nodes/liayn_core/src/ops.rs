@@ -34,6 +34,7 @@
 //! gives gemm the threads. One thread is the default because on the shared 2-core machines
 //! of this project threading was measured slower than one thread.
 
+use std::mem::MaybeUninit;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
@@ -250,84 +251,102 @@ impl<'a, T> Mat<'a, T> {
     }
 }
 
-/// `dst (m x n, row-major) = [dst +] lhs (m x k) * rhs (k x n)` through gemm.
-pub(crate) fn matmul<T: Real>(
+/// `dst (m x n, row-major) = lhs (m x k) * rhs (k x n)` into uninitialised memory; returns
+/// the now initialised `m * n` prefix of `dst`. gemm with `read_dst = false` stores every
+/// element without reading any (and writes zeros when `k = 0`), so no zero-fill is needed.
+pub(crate) fn matmul_uninit<'a, T: Real>(
     m: usize,
     n: usize,
     k: usize,
-    dst: &mut [T],
-    accumulate: bool,
+    dst: &'a mut [MaybeUninit<T>],
     lhs: Mat<'_, T>,
     rhs: Mat<'_, T>,
-) {
+) -> &'a mut [T] {
     assert!(dst.len() >= m * n, "matmul: dst too small");
-    if m == 0 || n == 0 {
-        return;
-    }
-    if k == 0 {
-        if !accumulate {
-            dst[..m * n].iter_mut().for_each(|d| *d = T::zero());
+    let dst = &mut dst[..m * n];
+    if k == 0 || m == 0 || n == 0 {
+        for d in dst.iter_mut() {
+            d.write(T::zero());
         }
-        return;
-    }
-    // The furthest element each operand reads must lie inside its slice.
-    assert!(
-        (m - 1) * lhs.rs + (k - 1) * lhs.cs < lhs.data.len(),
-        "matmul: lhs too small"
-    );
-    assert!(
-        (k - 1) * rhs.rs + (n - 1) * rhs.cs < rhs.data.len(),
-        "matmul: rhs too small"
-    );
-    let threads = if IN_MEMBER_TASK.with(|c| c.get()) {
-        1
     } else {
-        num_threads()
-    };
-    let parallelism = if threads > 1 {
-        gemm::Parallelism::Rayon(threads)
-    } else {
-        gemm::Parallelism::None
-    };
-    // SAFETY: the bounds of all three operands were checked above; dst does not alias the
-    // operands (it is a unique borrow).
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst.as_mut_ptr(),
-            1,
-            n as isize,
-            accumulate,
-            lhs.data.as_ptr(),
-            lhs.cs as isize,
-            lhs.rs as isize,
-            rhs.data.as_ptr(),
-            rhs.cs as isize,
-            rhs.rs as isize,
-            T::one(),
-            T::one(),
-            false,
-            false,
-            false,
-            parallelism,
-        )
+        assert!(
+            (m - 1) * lhs.rs + (k - 1) * lhs.cs < lhs.data.len(),
+            "matmul: lhs too small"
+        );
+        assert!(
+            (k - 1) * rhs.rs + (n - 1) * rhs.cs < rhs.data.len(),
+            "matmul: rhs too small"
+        );
+        // SAFETY: bounds checked above; gemm only writes dst (read_dst = false).
+        unsafe {
+            gemm::gemm(
+                m,
+                n,
+                k,
+                dst.as_mut_ptr() as *mut T,
+                1,
+                n as isize,
+                false,
+                lhs.data.as_ptr(),
+                lhs.cs as isize,
+                lhs.rs as isize,
+                rhs.data.as_ptr(),
+                rhs.cs as isize,
+                rhs.rs as isize,
+                T::zero(),
+                T::one(),
+                false,
+                false,
+                false,
+                gemm_parallelism(),
+            )
+        }
     }
+    // SAFETY: every element of dst was written just above.
+    unsafe { &mut *(dst as *mut [MaybeUninit<T>] as *mut [T]) }
+}
+
+/// The spare capacity of `v` (of `n` elements) cut in blocks of `block`.
+fn uninit_blocks<T>(
+    v: &mut Vec<T>,
+    n: usize,
+    block: usize,
+) -> std::slice::ChunksMut<'_, MaybeUninit<T>> {
+    v.reserve_exact(n.saturating_sub(v.len()));
+    v.spare_capacity_mut()[..n].chunks_mut(block.max(1))
 }
 
 /// `(dx, dW, dp)` of one fused layer, each present only where asked for.
 type Grads3<T> = (Option<Vec<T>>, Option<Vec<T>>, Option<Vec<T>>);
 /// One member's forward outputs: index, `y`, `xhat` and `rstd` blocks.
-type FwdTask<'a, T> = (usize, &'a mut [T], Option<&'a mut [T]>, Option<&'a mut [T]>);
+type FwdTask<'a, T> = (
+    usize,
+    &'a mut [MaybeUninit<T>],
+    Option<&'a mut [T]>,
+    Option<&'a mut [T]>,
+);
 /// One member's backward outputs: index, `dh`, `dp`, `dW` and `dx` blocks.
 type BwdTask<'a, T> = (
     usize,
     &'a mut [T],
     Option<&'a mut [T]>,
-    Option<&'a mut [T]>,
-    Option<&'a mut [T]>,
+    Option<&'a mut [MaybeUninit<T>]>,
+    Option<&'a mut [MaybeUninit<T>]>,
 );
+
+/// gemm's threads: one inside a member task, else [`num_threads`].
+fn gemm_parallelism() -> gemm::Parallelism {
+    let threads = if IN_MEMBER_TASK.with(|c| c.get()) {
+        1
+    } else {
+        num_threads()
+    };
+    if threads > 1 {
+        gemm::Parallelism::Rayon(threads)
+    } else {
+        gemm::Parallelism::None
+    }
+}
 
 /// The contiguous CPU slice behind a tensor's storage and layout.
 pub(crate) fn cpu_slice<'a, T: WithDType>(
@@ -442,14 +461,8 @@ impl DenseOp {
             shared_x,
             p_rows,
         } = d;
-        // y starts as the bias rows: the matmul accumulates onto them.
-        let mut y = Vec::with_capacity(members * batch * out);
-        for e in 0..members {
-            let bias = &p[e * p_rows * out..e * p_rows * out + out];
-            for _ in 0..batch {
-                y.extend_from_slice(bias);
-            }
-        }
+        let n_out = members * batch * out;
+        let mut y: Vec<T> = Vec::with_capacity(n_out);
         let keep = self.layer_norm && self.keep_cache;
         let mut xhat = if keep {
             vec![T::zero(); members * batch * out]
@@ -464,7 +477,7 @@ impl DenseOp {
         let mut tasks: Vec<FwdTask<'_, T>> = Vec::with_capacity(members);
         let mut xh_chunks = xhat.chunks_mut(batch * out.max(1));
         let mut rs_chunks = rstd.chunks_mut(batch.max(1));
-        for (e, ye) in y.chunks_mut(batch * out).enumerate() {
+        for (e, ye) in uninit_blocks(&mut y, n_out, batch * out).enumerate() {
             tasks.push((
                 e,
                 ye,
@@ -483,13 +496,15 @@ impl DenseOp {
             self.fwd_member(batch, inp, out, xe, we, pe, ye, xhat_e, rstd_e);
         };
         run_member_tasks(members, tasks, task);
+        // SAFETY: each member task wrote its whole block (fwd_member's matmul_uninit).
+        unsafe { y.set_len(n_out) };
         if keep {
             *self.cache.lock().unwrap_or_else(|e| e.into_inner()) = Some(T::wrap(xhat, rstd));
         }
         y
     }
 
-    /// One member of the forward: `ye` holds the bias rows on entry, the output on exit.
+    /// One member of the forward, written into the uninitialised block `ye`.
     /// The element-wise loops run compiled for AVX-512 where the CPU has it (the crate is
     /// built for the x86-64 baseline); gemm dispatches on its own.
     #[allow(clippy::too_many_arguments)]
@@ -501,7 +516,7 @@ impl DenseOp {
         xe: &[T],
         we: &[T],
         pe: &[T],
-        ye: &mut [T],
+        ye: &mut [MaybeUninit<T>],
         xhat_e: Option<&mut [T]>,
         rstd_e: Option<&mut [T]>,
     ) {
@@ -523,22 +538,27 @@ impl DenseOp {
         xe: &[T],
         we: &[T],
         pe: &[T],
-        ye: &mut [T],
+        ye: &mut [MaybeUninit<T>],
         mut xhat_e: Option<&mut [T]>,
         mut rstd_e: Option<&mut [T]>,
     ) {
-        // h = x W^T + b, transformed in place below.
-        matmul(
+        // h = x W^T + b, transformed in place below, row by row (rows stay in L1).
+        let ye = matmul_uninit(
             batch,
             out,
             inp,
             ye,
-            true,
             Mat::rows(xe, inp),
             Mat::transposed(we, inp),
         );
+        let bias = &pe[..out];
         if !self.layer_norm {
-            self.act.apply_slice(ye);
+            for row in ye.chunks_exact_mut(out) {
+                for (v, &b) in row.iter_mut().zip(bias) {
+                    *v += b;
+                }
+                self.act.apply_slice(row);
+            }
             return;
         }
         let inv_out = T::from_f64(1.0 / out as f64);
@@ -550,6 +570,9 @@ impl DenseOp {
             Vec::new()
         };
         for (b, row) in ye.chunks_exact_mut(out).enumerate() {
+            for (v, &bb) in row.iter_mut().zip(bias) {
+                *v += bb;
+            }
             let mean = lane_sum(row) * inv_out;
             let var = lane_sum_sq_dev(row, mean) * inv_out;
             let r = T::one() / (var + eps).sqrt();
@@ -622,14 +645,16 @@ impl DenseOp {
         // dh: gradient w.r.t. the pre-normalisation h, [E, B, out] (scratch).
         let mut dh = vec![T::zero(); members * batch * out];
         let mut dp = need_p.then(|| vec![T::zero(); members * p_rows * out]);
-        let mut dw = need_w.then(|| vec![T::zero(); members * out * inp]);
-        // With a shared x, each member's dx goes to its own block, summed below.
-        let mut dx = need_x.then(|| vec![T::zero(); members * batch * inp]);
+        // dW and dx are written whole by gemm: no zero-fill. With a shared x, each member's
+        // dx goes to its own block, summed below.
+        let (n_dw, n_dx) = (members * out * inp, members * batch * inp);
+        let mut dw: Option<Vec<T>> = need_w.then(|| Vec::with_capacity(n_dw));
+        let mut dx: Option<Vec<T>> = need_x.then(|| Vec::with_capacity(n_dx));
         let mut tasks = Vec::with_capacity(members);
         {
             let mut dp_it = dp.as_mut().map(|v| v.chunks_mut(p_rows * out));
-            let mut dw_it = dw.as_mut().map(|v| v.chunks_mut((out * inp).max(1)));
-            let mut dx_it = dx.as_mut().map(|v| v.chunks_mut((batch * inp).max(1)));
+            let mut dw_it = dw.as_mut().map(|v| uninit_blocks(v, n_dw, out * inp));
+            let mut dx_it = dx.as_mut().map(|v| uninit_blocks(v, n_dx, batch * inp));
             for (e, dhe) in dh.chunks_mut(batch * out).enumerate() {
                 let dpe = dp_it.as_mut().and_then(|c| c.next());
                 let dwe = dw_it.as_mut().and_then(|c| c.next());
@@ -665,6 +690,13 @@ impl DenseOp {
             );
         };
         run_member_tasks(members, tasks, task);
+        // SAFETY: each member task wrote its whole dW and dx blocks (matmul_uninit).
+        if let Some(v) = dw.as_mut() {
+            unsafe { v.set_len(n_dw) };
+        }
+        if let Some(v) = dx.as_mut() {
+            unsafe { v.set_len(n_dx) };
+        }
         let dx = dx.map(|mut v| {
             if shared_x && members > 1 {
                 let n = batch * inp;
@@ -697,8 +729,8 @@ impl DenseOp {
         cache: Option<(&[T], &[T])>,
         dhe: &mut [T],
         dpe: Option<&mut [T]>,
-        dwe: Option<&mut [T]>,
-        dxe: Option<&mut [T]>,
+        dwe: Option<&mut [MaybeUninit<T>]>,
+        dxe: Option<&mut [MaybeUninit<T>]>,
     ) {
         #[cfg(target_arch = "x86_64")]
         if has_avx512() {
@@ -729,8 +761,8 @@ impl DenseOp {
         cache: Option<(&[T], &[T])>,
         dhe: &mut [T],
         mut dpe: Option<&mut [T]>,
-        dwe: Option<&mut [T]>,
-        dxe: Option<&mut [T]>,
+        dwe: Option<&mut [MaybeUninit<T>]>,
+        dxe: Option<&mut [MaybeUninit<T>]>,
     ) {
         let inv_out = T::from_f64(1.0 / out as f64);
         match cache {
@@ -777,24 +809,22 @@ impl DenseOp {
         }
         if let Some(dwe) = dwe {
             // dW_e (out x in) = dh_e^T (out x B) * x_e (B x in)
-            matmul(
+            matmul_uninit(
                 out,
                 inp,
                 batch,
                 dwe,
-                false,
                 Mat::transposed(dhe, out),
                 Mat::rows(xe, inp),
             );
         }
         if let Some(dxe) = dxe {
             // dx_e (B x in) = dh_e (B x out) * W_e (out x in)
-            matmul(
+            matmul_uninit(
                 batch,
                 inp,
                 out,
                 dxe,
-                false,
                 Mat::rows(dhe, out),
                 Mat::rows(we, inp),
             );
@@ -845,7 +875,7 @@ unsafe fn fwd_member_v4<T: Real>(
     xe: &[T],
     we: &[T],
     pe: &[T],
-    ye: &mut [T],
+    ye: &mut [MaybeUninit<T>],
     xhat_e: Option<&mut [T]>,
     rstd_e: Option<&mut [T]>,
 ) {
@@ -868,8 +898,8 @@ unsafe fn bwd_member_v4<T: Real>(
     cache: Option<(&[T], &[T])>,
     dhe: &mut [T],
     dpe: Option<&mut [T]>,
-    dwe: Option<&mut [T]>,
-    dxe: Option<&mut [T]>,
+    dwe: Option<&mut [MaybeUninit<T>]>,
+    dxe: Option<&mut [MaybeUninit<T>]>,
 ) {
     op.bwd_member_generic(
         batch, inp, out, xe, we, pe, ye, dye, cache, dhe, dpe, dwe, dxe,
@@ -1337,26 +1367,14 @@ mod tests {
         // [[1,2],[3,4]] * [[5,6],[7,8]]^T = [[17,23],[39,53]]
         let a = [1.0f64, 2.0, 3.0, 4.0];
         let b = [5.0f64, 6.0, 7.0, 8.0];
-        let mut c = [0.0f64; 4];
-        matmul(
-            2,
-            2,
-            2,
-            &mut c,
-            false,
-            Mat::rows(&a, 2),
-            Mat::transposed(&b, 2),
-        );
+        let mut c = [MaybeUninit::<f64>::uninit(); 4];
+        let c = matmul_uninit(2, 2, 2, &mut c, Mat::rows(&a, 2), Mat::transposed(&b, 2));
         assert_eq!(c, [17.0, 23.0, 39.0, 53.0]);
-        matmul(
-            2,
-            2,
-            2,
-            &mut c,
-            true,
-            Mat::rows(&a, 2),
-            Mat::transposed(&b, 2),
+        // k = 0: zeros, written without reading.
+        let mut z = [MaybeUninit::<f64>::uninit(); 4];
+        assert_eq!(
+            matmul_uninit(2, 2, 0, &mut z, Mat::rows(&a, 0), Mat::rows(&b, 2)),
+            [0.0; 4]
         );
-        assert_eq!(c, [34.0, 46.0, 78.0, 106.0]);
     }
 }
