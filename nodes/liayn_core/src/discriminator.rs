@@ -255,7 +255,7 @@ impl DiscriminatorLearner {
     /// without a graph.
     pub fn reward(&mut self, x: &Tensor, form: RewardForm) -> Result<Tensor> {
         let w = self.d.weights(false)?.detached();
-        Ok(reward_from_logits(&w.logits(&x.detach())?, form)?)
+        reward_from_logits(&w.logits(&x.detach())?, form)
     }
 }
 
