@@ -16,6 +16,7 @@ use liayn_msgs::std_msgs::Header;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use ros2_client::log::LogLevel;
+use ros2_client::WriteError;
 
 use crate::error::{Error, Result};
 use crate::launch::NodeSetup;
@@ -123,14 +124,22 @@ pub fn run(setup: NodeSetup) -> Result<u64> {
                 step: msg.step,
                 data,
             };
-            actions
-                .async_publish(action)
-                .await
-                .map_err(|e| Error::Publish {
-                    topic: action_topic.clone(),
-                    reason: e.to_string(),
-                })?;
-            sent += 1;
+            match actions.async_publish(action).await {
+                Ok(()) => sent += 1,
+                // The simulator re-sends a step it got no answer to: dropping is safe.
+                Err(WriteError::WouldBlock { .. }) => tracing::warn!(
+                    "{action_topic}: the simulator has not acknowledged earlier actions; \
+                     dropped the answer to episode {} step {}",
+                    msg.episode,
+                    msg.step
+                ),
+                Err(e) => {
+                    return Err(Error::Publish {
+                        topic: action_topic.clone(),
+                        reason: e.to_string(),
+                    })
+                }
+            }
         }
     });
     tracing::info!("{NODE_NAME}: {sent} actions sent");

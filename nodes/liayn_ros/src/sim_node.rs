@@ -40,6 +40,7 @@ use crate::launch::NodeSetup;
 use crate::node::RosNode;
 use crate::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
 use crate::qos;
+use crate::shutdown::Shutdown;
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "sim";
@@ -244,6 +245,7 @@ struct Outputs {
     step_topic: String,
     /// Monitoring samples dropped because a slow reader's window was full.
     dropped: u64,
+    shutdown: Shutdown,
 }
 
 /// The simulation state between steps.
@@ -403,7 +405,7 @@ impl Sim {
         };
         monitor(out.joint_states.publish(joints), &mut out.dropped);
         self.pending = msg.clone();
-        publish_control(&out.step, &out.step_topic, msg)?;
+        publish_control(&out.step, &out.step_topic, msg, &out.shutdown)?;
         if self.started.is_none() {
             let now = Instant::now();
             self.started = Some(now);
@@ -477,17 +479,20 @@ fn monitor<M>(result: ros2_client::WriteResult<(), M>, dropped: &mut u64) {
     }
 }
 
-/// Publishing on a control topic: retried while readers are behind, never dropped.
+/// Publishing on a control topic: retried while readers are behind, never dropped, but
+/// given up when the node is asked to stop.
 fn publish_control<M: serde::Serialize>(
     publisher: &Publisher<M>,
     topic: &str,
     msg: M,
+    shutdown: &Shutdown,
 ) -> Result<()> {
     let mut msg = msg;
     let mut waits = 0u32;
     loop {
         match publisher.publish(msg) {
             Ok(()) => return Ok(()),
+            Err(WriteError::WouldBlock { .. }) if shutdown.requested() => return Ok(()),
             Err(WriteError::WouldBlock { data }) => {
                 waits += 1;
                 if waits == 10 {
@@ -530,6 +535,7 @@ pub fn run(setup: NodeSetup) -> Result<SimSummary> {
         step,
         step_topic,
         dropped: 0,
+        shutdown: setup.shutdown.clone(),
     };
 
     tracing::info!(
@@ -578,7 +584,7 @@ async fn free_run(
     sim: &mut Sim,
     out: &mut Outputs,
     resets: &ros2_client::Subscription<Reset>,
-    shutdown: &crate::shutdown::Shutdown,
+    shutdown: &Shutdown,
 ) -> Result<()> {
     let mut rng = StdRng::seed_from_u64(sim.config.seed);
     let (low, high) = (
@@ -618,7 +624,7 @@ async fn lock_step(
     out: &mut Outputs,
     node: &RosNode,
     topics: LockStepTopics<'_>,
-    shutdown: &crate::shutdown::Shutdown,
+    shutdown: &Shutdown,
 ) -> Result<()> {
     let LockStepTopics {
         actions,
