@@ -168,8 +168,13 @@ def test_joint_states_and_clock_decoded_by_cyclone(liayn, domain_id, ros_namespa
     dds = Cyclone(domain_id)
     joints = dds.reader(f"{ros_namespace}/joint_states", JointState)
     clock = dds.reader("/clock", Clock)
+    # A sensor-data style subscriber (best effort, depth 5) matches the reliable writer too.
+    sensor = DataReader(dds.dp, dds._topic(f"{ros_namespace}/joint_states", JointState), qos=Qos(
+        Policy.Reliability.BestEffort, Policy.History.KeepLast(5),
+        Policy.DataRepresentation(use_cdrv0_representation=True)))
 
     samples = take_until(joints, lambda ss: len(ss) >= 40, 60, sim)
+    assert len(take_until(sensor, lambda ss: len(ss) >= 5, 30, sim)) >= 5
 
     expected = one_dof_joint_names(gym_model("hopper.xml"))
     assert expected == ["rootx", "rootz", "rooty", "thigh_joint", "leg_joint", "foot_joint"]
