@@ -548,6 +548,10 @@ impl Params {
         }
     }
 
+    // The typed getters panic when a node reads a parameter it did not declare, or as
+    // another type than declared: a bug in that node, which its first start shows (and
+    // each node's unit test resolves its declarations), never a user's input error.
+
     pub fn get_bool(&self, key: &str) -> bool {
         match self.value(key) {
             ParamValue::Bool(b) => *b,
