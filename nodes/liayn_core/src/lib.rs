@@ -21,8 +21,8 @@
 //! Numerics: every network works in f32 (training) or f64 (the finite-difference tests).
 //!
 //! Threads: the fused kernels run single-threaded by default ([`ops::set_num_threads`]); with
-//! more, the two critics of a stacked layer run on two rayon tasks (the caller waits unless it
-//! is itself inside the rayon pool, e.g. a loop under `ThreadPool::install`). candle's own
+//! more, the two critics of a stacked layer run in parallel (the caller computes one, a rayon
+//! worker the other). candle's own
 //! matmul (the discriminator's input-gradient chain) follows `RAYON_NUM_THREADS`. Binaries
 //! should use mimalloc as the global allocator (the bench does).
 //!

@@ -839,14 +839,26 @@ thread_local! {
 
 /// Runs one task per member of a fused layer, on parallel threads when there is more than one
 /// member and more than one thread allowed ([`set_num_threads`]); gemm then runs on one
-/// thread inside each task: coarse tasks, little synchronisation.
+/// thread inside each task: coarse tasks, little synchronisation, and the calling thread
+/// takes one of them.
 fn run_member_tasks<I: Send>(members: usize, tasks: Vec<I>, f: impl Fn(I) + Sync + Send) {
+    let in_task = |t: I| {
+        let was = IN_MEMBER_TASK.with(|c| c.replace(true));
+        f(t);
+        IN_MEMBER_TASK.with(|c| c.set(was));
+    };
     if members > 1 && num_threads() > 1 {
-        use rayon::prelude::*;
-        tasks.into_par_iter().for_each(|t| {
-            let was = IN_MEMBER_TASK.with(|c| c.replace(true));
-            f(t);
-            IN_MEMBER_TASK.with(|c| c.set(was));
+        // The caller runs the first member itself; the others go to rayon's pool.
+        let in_task = &in_task;
+        rayon::in_place_scope(|scope| {
+            let mut tasks = tasks.into_iter();
+            let first = tasks.next();
+            for t in tasks {
+                scope.spawn(move |_| in_task(t));
+            }
+            if let Some(t) = first {
+                in_task(t);
+            }
         });
     } else {
         tasks.into_iter().for_each(f);
@@ -856,7 +868,7 @@ fn run_member_tasks<I: Send>(members: usize, tasks: Vec<I>, f: impl Fn(I) + Sync
 /// Whether the CPU has the AVX-512 subset the kernels are compiled for (cached by std).
 #[cfg(target_arch = "x86_64")]
 #[inline]
-fn has_avx512() -> bool {
+pub(crate) fn has_avx512() -> bool {
     std::arch::is_x86_feature_detected!("avx512f")
         && std::arch::is_x86_feature_detected!("avx512vl")
         && std::arch::is_x86_feature_detected!("avx512dq")

@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::config_err;
 use crate::nets::ParamSet;
-use crate::ops::{sum_sq, PolyakOp};
+use crate::ops::{sum_sq, PolyakOp, Real};
 use crate::Result;
 
 /// Adam's hyper-parameters; `Default` is PyTorch's (`lr` 1e-3, betas (0.9, 0.999), eps 1e-8).
@@ -145,42 +145,15 @@ struct AdamHyper {
     eps: f64,
 }
 
-trait AdamFloat:
-    Copy
-    + std::ops::Mul<Output = Self>
-    + std::ops::Add<Output = Self>
-    + std::ops::Div<Output = Self>
-    + std::ops::SubAssign
-{
-    fn of(v: f64) -> Self;
-    fn sqrt(self) -> Self;
-}
-impl AdamFloat for f32 {
-    fn of(v: f64) -> Self {
-        v as f32
-    }
-    fn sqrt(self) -> Self {
-        f32::sqrt(self)
-    }
-}
-impl AdamFloat for f64 {
-    fn of(v: f64) -> Self {
-        v
-    }
-    fn sqrt(self) -> Self {
-        f64::sqrt(self)
-    }
-}
-
 #[inline(always)]
-fn adam_kernel<T: AdamFloat>(h: AdamHyper, p: &mut [T], g: &[T], m: &mut [T], v: &mut [T]) {
-    let (b1, b2) = (T::of(h.b1), T::of(h.b2));
-    let (c1, c2) = (T::of(1.0 - h.b1), T::of(1.0 - h.b2));
+fn adam_kernel<T: Real>(h: AdamHyper, p: &mut [T], g: &[T], m: &mut [T], v: &mut [T]) {
+    let (b1, b2) = (T::from_f64(h.b1), T::from_f64(h.b2));
+    let (c1, c2) = (T::from_f64(1.0 - h.b1), T::from_f64(1.0 - h.b2));
     let (scale, step, inv_bc2, eps) = (
-        T::of(h.scale),
-        T::of(h.step),
-        T::of(h.inv_bc2),
-        T::of(h.eps),
+        T::from_f64(h.scale),
+        T::from_f64(h.step),
+        T::from_f64(h.inv_bc2),
+        T::from_f64(h.eps),
     );
     for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
         let g = g * scale;
@@ -191,22 +164,15 @@ fn adam_kernel<T: AdamFloat>(h: AdamHyper, p: &mut [T], g: &[T], m: &mut [T], v:
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
-unsafe fn adam_kernel_v4<T: AdamFloat>(
-    h: AdamHyper,
-    p: &mut [T],
-    g: &[T],
-    m: &mut [T],
-    v: &mut [T],
-) {
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2,fma")]
+unsafe fn adam_kernel_v4<T: Real>(h: AdamHyper, p: &mut [T], g: &[T], m: &mut [T], v: &mut [T]) {
     adam_kernel(h, p, g, m, v)
 }
 
 /// The update loop, compiled for AVX-512 where the CPU has it.
-fn adam_dispatch<T: AdamFloat>(h: AdamHyper, p: &mut [T], g: &[T], m: &mut [T], v: &mut [T]) {
+fn adam_dispatch<T: Real>(h: AdamHyper, p: &mut [T], g: &[T], m: &mut [T], v: &mut [T]) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma")
-    {
+    if crate::ops::has_avx512() {
         // SAFETY: the CPU has the features the function is compiled for.
         return unsafe { adam_kernel_v4(h, p, g, m, v) };
     }
