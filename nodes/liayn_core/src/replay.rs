@@ -22,6 +22,13 @@ use rand::Rng;
 use crate::critic::NStepBatch;
 use crate::{Error, Result};
 
+/// The paper's replay capacity, 100k transitions.
+pub const PAPER_CAPACITY: usize = 100_000;
+/// The paper's lookahead `n`, 10.
+pub const PAPER_N_STEP: usize = 10;
+/// The paper's discount `gamma`, 0.99 (its Hopper configs use 0.995).
+pub const PAPER_GAMMA: f64 = 0.99;
+
 /// One stored transition (owned).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Transition {
