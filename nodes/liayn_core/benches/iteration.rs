@@ -201,6 +201,13 @@ fn breakdown(
     time("raw matmul, transposed rhs", &mut || {
         a.matmul(&wt).map(drop).map_err(Into::into)
     })?;
+    let dh = randn(&[256, 300], rng);
+    let dht = randn(&[300, 256], rng);
+    let xin = randn(&[256, 400], rng);
+    time("raw dW: dh^T (strided) x", &mut || dh.t()?.matmul(&xin).map(drop).map_err(Into::into))?;
+    time("raw dW: dh^T (contiguous) x", &mut || dht.matmul(&xin).map(drop).map_err(Into::into))?;
+    let w300 = randn(&[300, 400], rng);
+    time("raw dx: dh W", &mut || dh.matmul(&w300).map(drop).map_err(Into::into))?;
     let a14 = randn(&[256, 14], rng);
     let w14 = randn(&[400, 14], rng).t()?;
     time("raw matmul 256x14x400 (2.9 MFLOP)", &mut || a14.matmul(&w14).map(drop).map_err(Into::into))?;
