@@ -1143,14 +1143,8 @@ pub fn sum_sq(t: &Tensor) -> Result<f64> {
     if t.device().is_cpu() && t.is_contiguous() {
         let (s, l) = t.storage_and_layout();
         match t.dtype() {
-            DType::F32 => {
-                let v: &[f32] = cpu_slice(&s, l)?;
-                return Ok(v.iter().map(|&a| (a as f64) * (a as f64)).sum());
-            }
-            DType::F64 => {
-                let v: &[f64] = cpu_slice(&s, l)?;
-                return Ok(v.iter().map(|&a| a * a).sum());
-            }
+            DType::F32 => return Ok(sum_sq_dispatch(cpu_slice::<f32>(&s, l)?)),
+            DType::F64 => return Ok(sum_sq_dispatch(cpu_slice::<f64>(&s, l)?)),
             _ => {}
         }
     }
@@ -1159,6 +1153,36 @@ pub fn sum_sq(t: &Tensor) -> Result<f64> {
         .sqr()?
         .sum_all()?
         .to_scalar::<f64>()?)
+}
+
+/// `sum v_i^2` accumulated in f64 over `LANES` lanes (vectorisable).
+#[inline(always)]
+fn sum_sq_lanes<T: Real>(v: &[T]) -> f64 {
+    let mut acc = [0f64; LANES];
+    let chunks = v.chunks_exact(LANES);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for i in 0..LANES {
+            let x = c[i].to_f64();
+            acc[i] += x * x;
+        }
+    }
+    rest.iter().map(|x| x.to_f64() * x.to_f64()).sum::<f64>() + acc.iter().sum::<f64>()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2,fma")]
+unsafe fn sum_sq_v4<T: Real>(v: &[T]) -> f64 {
+    sum_sq_lanes(v)
+}
+
+fn sum_sq_dispatch<T: Real>(v: &[T]) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx512() {
+        // SAFETY: the CPU has the features the function is compiled for.
+        return unsafe { sum_sq_v4(v) };
+    }
+    sum_sq_lanes(v)
 }
 
 /// `sum(a * b)` of two tensors of one shape as f64, without building a graph.
@@ -1364,6 +1388,22 @@ mod tests {
         let f = |t: &Var| t.as_tensor().to_dtype(DType::F32).unwrap();
         let y32 = to_vec(&dense(&f(&x), &f(&w), &f(&p), true, c.act).unwrap());
         assert_close(&y32, &y64, 1e-5, 1e-4, "f32 vs f64");
+    }
+
+    #[test]
+    fn sum_sq_matches_a_naive_sum_with_a_ragged_tail() {
+        let v: Vec<f64> = (0..37).map(|i| (i as f64 - 11.0) * 0.37).collect();
+        let want: f64 = v.iter().map(|x| x * x).sum();
+        let t64 = Tensor::new(v.as_slice(), &Device::Cpu).unwrap();
+        assert!((sum_sq(&t64).unwrap() - want).abs() < 1e-9 * want);
+        let t32 = t64.to_dtype(DType::F32).unwrap();
+        assert!((sum_sq(&t32).unwrap() - want).abs() < 1e-5 * want);
+        // Non-contiguous input takes the tensor path.
+        let m = Tensor::new(&[[1.0f32, 2.0], [3.0, 4.0]], &Device::Cpu)
+            .unwrap()
+            .t()
+            .unwrap();
+        assert_eq!(sum_sq(&m).unwrap(), 30.0);
     }
 
     #[test]
