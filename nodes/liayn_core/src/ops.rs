@@ -1014,10 +1014,11 @@ pub fn dense(
     layer_norm: bool,
     act: Activation,
 ) -> Result<Tensor> {
-    if !x.device().is_cpu() {
+    let d = dense_dims(x.shape(), w.shape(), p.shape(), layer_norm)?;
+    // Other devices, and empty batches (no work, and chunking by zero is not allowed).
+    if !x.device().is_cpu() || d.batch == 0 || d.inp == 0 || d.out == 0 {
         return dense_reference(x, w, p, layer_norm, act);
     }
-    dense_dims(x.shape(), w.shape(), p.shape(), layer_norm)?;
     let keep_cache = x.track_op() || w.track_op() || p.track_op();
     let op = DenseOp {
         act,
@@ -1388,6 +1389,19 @@ mod tests {
         let f = |t: &Var| t.as_tensor().to_dtype(DType::F32).unwrap();
         let y32 = to_vec(&dense(&f(&x), &f(&w), &f(&p), true, c.act).unwrap());
         assert_close(&y32, &y64, 1e-5, 1e-4, "f32 vs f64");
+    }
+
+    #[test]
+    fn empty_batch_gives_an_empty_output() {
+        let c = Case {
+            members: 2,
+            shared_x: true,
+            layer_norm: true,
+            act: Activation::Relu,
+        };
+        let (_, w, p, _) = vars(&c, 70);
+        let x = Tensor::zeros((0, 4), DType::F64, &Device::Cpu).unwrap();
+        assert_eq!(dense(&x, &w, &p, true, c.act).unwrap().dims(), &[2, 0, 6]);
     }
 
     #[test]
