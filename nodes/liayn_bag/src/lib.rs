@@ -42,6 +42,7 @@
 //! No DDS here: recorder, player and demo loader nodes build on this crate.
 
 pub mod cdr;
+pub mod demos;
 mod error;
 pub mod info;
 pub mod metadata;
@@ -51,6 +52,10 @@ mod records;
 pub mod schema;
 pub mod writer;
 
+pub use demos::{
+    DemoBagWriter, DemoEpisode, DemoError, DemoOptions, DemoSet, DemoTransition, DemoWriterOptions,
+    DimensionMismatch, EpisodeEnd, EpisodeRecord,
+};
 pub use error::{Error, Result};
 pub use info::BagInfo;
 pub use metadata::BagMetadata;
