@@ -6,6 +6,10 @@
 //! `cargo bench -p liayn_core --bench iteration` (release). Threads: the fused kernels use
 //! `LIAYN_THREADS` (default 1) and candle's own matmul `RAYON_NUM_THREADS` (set to 1 here
 //! unless given).
+//!
+//! In the same run it then times the same networks in PyTorch (`iteration_torch.py`, best of
+//! 1 and 2 threads) when a Python with torch is found (`LIAYN_TORCH_PYTHON`, else
+//! `.venv-bench/bin/python` made by `launch_scripts/bench_setup.sh`), and prints the ratios.
 
 use std::time::Instant;
 
@@ -151,12 +155,87 @@ fn main() -> liayn_core::Result<()> {
         "iteration (D + agent)",
         "reward of 2560 rows",
     ];
+    let mut ours = Vec::new();
     for (name, v) in names.iter().zip(t) {
         let (cpu, _, cpu90) = stats(v.iter().map(|x| x.0).collect());
         let (wall, wall_med, _) = stats(v.iter().map(|x| x.1).collect());
         println!("{name:32} cpu mean {cpu:7.3} ms (p90 {cpu90:7.3})   wall mean {wall:7.3} median {wall_med:7.3} ms");
+        ours.push((name.to_string(), cpu, wall));
     }
+
+    // Batch-1 actor inference, the acting path of a rollout worker.
+    let s1 = randn(&[1, OBS], &mut rng);
+    let actor = &agent.actor;
+    let mut v = Vec::new();
+    for i in 0..3000 {
+        let c = Clock::now();
+        std::hint::black_box(actor.forward(&s1)?);
+        if i >= 500 {
+            v.push(c.elapsed());
+        }
+    }
+    let (cpu, _, _) = stats(v.iter().map(|x| x.0 * 1e3).collect());
+    let (wall, _, _) = stats(v.iter().map(|x| x.1 * 1e3).collect());
+    println!("{:32} cpu mean {cpu:7.2} us   wall mean {wall:7.2} us", "actor inference (batch 1)");
+    ours.push(("actor inference (batch 1)".into(), cpu / 1e3, wall / 1e3));
+
+    compare_with_torch(&ours, iters);
     Ok(())
+}
+
+/// Runs the PyTorch twin at 1 and 2 threads and prints, per part, the best PyTorch figure
+/// against ours (wall time: the user-facing cost) and the speed-up.
+fn compare_with_torch(ours: &[(String, f64, f64)], iters: usize) {
+    let python = std::env::var("LIAYN_TORCH_PYTHON").unwrap_or_else(|_| {
+        concat!(env!("CARGO_MANIFEST_DIR"), "/../../.venv-bench/bin/python").to_string()
+    });
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/iteration_torch.py");
+    let mut best: std::collections::BTreeMap<String, (f64, usize)> = Default::default();
+    for threads in [1usize, 2] {
+        let out = std::process::Command::new(&python)
+            .args([script, "--threads", &threads.to_string(), "--iters", &iters.to_string()])
+            .output();
+        let out = match out {
+            Ok(o) if o.status.success() => o,
+            Ok(o) => {
+                println!("\nPyTorch reference failed ({python}): {}", String::from_utf8_lossy(&o.stderr));
+                return;
+            }
+            Err(e) => {
+                println!("\nno PyTorch reference ({python}: {e}); run launch_scripts/bench_setup.sh");
+                return;
+            }
+        };
+        let text = String::from_utf8_lossy(&out.stdout);
+        print!("\n{text}");
+        for line in text.lines() {
+            // "<name>  cpu mean X ms   wall mean Y ms" (or us for the inference line)
+            let Some((name, rest)) = line.split_once(" cpu mean ") else { continue };
+            let Some((_, wall)) = rest.split_once("wall mean ") else { continue };
+            let mut it = wall.split_whitespace();
+            let (Some(val), Some(unit)) = (it.next(), it.next()) else { continue };
+            let Ok(mut val) = val.parse::<f64>() else { continue };
+            if unit == "us" {
+                val /= 1e3;
+            }
+            let e = best.entry(name.trim().to_string()).or_insert((f64::INFINITY, 0));
+            if val < e.0 {
+                *e = (val, threads);
+            }
+        }
+    }
+    println!("\nliayn_core vs PyTorch (wall, PyTorch best of 1 and 2 threads), same run:");
+    for (name, _cpu, wall) in ours {
+        if let Some((torch, threads)) = best.get(name) {
+            let (scale, unit) = if *torch < 0.1 { (1e3, "us") } else { (1.0, "ms") };
+            println!(
+                "{name:32} liayn {:8.3} {unit}   pytorch {:8.3} {unit} ({threads} thr)   speed-up {:5.2}x",
+                wall * scale,
+                torch * scale,
+                torch / wall
+            );
+        }
+    }
 }
 
 /// Times the pieces of the agent step, one at a time (`LIAYN_BREAKDOWN=1`).

@@ -149,6 +149,19 @@ def main():
         cpu = 1e3 * sum(x[1] for x in v) / len(v)
         print(f"{name:32} cpu mean {cpu:7.3f} ms   wall mean {wall:7.3f} ms")
 
+    # Batch-1 actor inference, the acting path of a rollout worker.
+    s1 = torch.randn(1, OBS)
+    walls, cpus = [], []
+    with torch.no_grad():
+        for i in range(3000):
+            w0, c0 = time.perf_counter(), time.process_time()
+            actor(s1)
+            if i >= 500:
+                walls.append(time.perf_counter() - w0)
+                cpus.append(time.process_time() - c0)
+    print(f"{'actor inference (batch 1)':32} cpu mean {1e6 * sum(cpus) / len(cpus):7.2f} us   "
+          f"wall mean {1e6 * sum(walls) / len(walls):7.2f} us")
+
 
 if __name__ == "__main__":
     main()
