@@ -26,10 +26,11 @@ pub fn state_stream() -> QosProfile {
         .history(History::KeepLast { depth: 10 })
 }
 
-/// `/clock`: like [`state_stream`] with depth 1; only the latest time matters
-/// (rclcpp's clock subscription asks for best effort, depth 1, which this matches).
+/// `/clock`: the same as [`state_stream`]. rclcpp's clock subscription asks for best
+/// effort, depth 1, which this matches; a reliable reader gets every tick it can keep up
+/// with (a depth of 1 here would drop every tick sent before the previous one's ack).
 pub fn clock() -> QosProfile {
-    state_stream().history(History::KeepLast { depth: 1 })
+    state_stream()
 }
 
 /// Lock-step control topics (`step`, `action`, `reset`): reliable, volatile, keep-last
