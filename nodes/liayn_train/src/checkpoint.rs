@@ -1,0 +1,481 @@
+//! Checkpoints that resume exactly: `run_dir/checkpoints/step_<env steps>/` holds
+//!
+//! - `state.safetensors`: every network's parameters (online and target), every Adam's
+//!   moments, the discriminator's spectral-norm `u, v`, the demonstration pairs, and per
+//!   worker its replay (obs, action, next obs, terminal, episode end, task reward), its
+//!   perturbed actor and the actions of its current episode;
+//! - `manifest.json`: counters, Adam step counts, the normaliser, the parameter-noise scale,
+//!   the OU states, every random generator's state (ChaCha8 seed, stream, word position),
+//!   each worker's episode index and current observation;
+//! - `params.yaml`: the configuration (the run's own file format).
+//!
+//! `run_dir/checkpoints/latest` names the newest. Resuming rebuilds a trainer from the
+//! configuration and overwrites every piece of state; each worker's current episode is
+//! replayed from its reset with its saved actions and must land on the saved observation
+//! bit for bit (see [`crate::worker`]). A checkpoint is written to a temporary folder and
+//! renamed, so a crash leaves the previous one intact.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device, Tensor};
+use liayn_core::nets::{ActionBounds, Actor, ParamSet};
+use liayn_core::noise::{AdaptiveParamNoise, OrnsteinUhlenbeck};
+use liayn_core::normalizer::RunningMeanStd;
+use liayn_core::replay::Transition;
+use rand_chacha::ChaCha8Rng;
+use rand::SeedableRng;
+use safetensors::tensor::{Dtype, TensorView};
+use safetensors::SafeTensors;
+use serde_json::{json, Value};
+
+use crate::config::TrainConfig;
+use crate::demos::ExpertData;
+use crate::error::{ckpt_err, io_err, Result, TrainError};
+use crate::learner::{Adam, AdamState};
+use crate::trainer::Trainer;
+use crate::worker::{act_clean, ObsNormalizer};
+
+/// The manifest's format version.
+pub const FORMAT_VERSION: u64 = 1;
+
+/// Named tensors on their way to or from a safetensors file.
+#[derive(Default)]
+struct Tensors {
+    map: BTreeMap<String, (Dtype, Vec<usize>, Vec<u8>)>,
+}
+
+impl Tensors {
+    fn f32(&mut self, name: impl Into<String>, shape: Vec<usize>, data: &[f32]) {
+        let bytes = data.iter().flat_map(|x| x.to_le_bytes()).collect();
+        self.map.insert(name.into(), (Dtype::F32, shape, bytes));
+    }
+    fn f64(&mut self, name: impl Into<String>, data: &[f64]) {
+        let bytes = data.iter().flat_map(|x| x.to_le_bytes()).collect();
+        self.map.insert(name.into(), (Dtype::F64, vec![data.len()], bytes));
+    }
+    fn u8(&mut self, name: impl Into<String>, data: Vec<u8>) {
+        self.map.insert(name.into(), (Dtype::U8, vec![data.len()], data));
+    }
+    fn params(&mut self, prefix: &str, p: &ParamSet) -> Result<()> {
+        for (v, n) in p.vars().iter().zip(p.names()) {
+            let data = v.as_tensor().flatten_all()?.to_vec1::<f32>()?;
+            self.f32(format!("{prefix}/{n}"), v.dims().to_vec(), &data);
+        }
+        Ok(())
+    }
+    fn adam(&mut self, prefix: &str, a: &Adam) {
+        for (i, (m, v)) in a.state().m.iter().zip(&a.state().v).enumerate() {
+            self.f32(format!("{prefix}.m.{i}"), vec![m.len()], m);
+            self.f32(format!("{prefix}.v.{i}"), vec![v.len()], v);
+        }
+    }
+    fn write(&self, path: &Path) -> Result<()> {
+        let views: Vec<(String, TensorView<'_>)> = self
+            .map
+            .iter()
+            .map(|(k, (dt, shape, bytes))| Ok((k.clone(), TensorView::new(*dt, shape.clone(), bytes).map_err(|e| ckpt_err(path, e.to_string()))?)))
+            .collect::<Result<_>>()?;
+        safetensors::serialize_to_file(views, None, path).map_err(|e| ckpt_err(path, e.to_string()))
+    }
+}
+
+/// A loaded safetensors file with typed accessors that name what is missing.
+struct Loaded<'a> {
+    st: SafeTensors<'a>,
+    path: &'a Path,
+}
+
+impl Loaded<'_> {
+    fn view(&self, name: &str, dt: Dtype) -> Result<TensorView<'_>> {
+        let v = self.st.tensor(name).map_err(|e| ckpt_err(self.path, format!("tensor {name}: {e}")))?;
+        if v.dtype() != dt {
+            return Err(ckpt_err(self.path, format!("tensor {name} is {:?}, expected {dt:?}", v.dtype())));
+        }
+        Ok(v)
+    }
+    fn f32(&self, name: &str) -> Result<Vec<f32>> {
+        let v = self.view(name, Dtype::F32)?;
+        Ok(v.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
+    }
+    fn f64(&self, name: &str) -> Result<Vec<f64>> {
+        let v = self.view(name, Dtype::F64)?;
+        Ok(v.data().chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().unwrap_or([0; 8]))).collect())
+    }
+    fn u8(&self, name: &str) -> Result<Vec<u8>> {
+        Ok(self.view(name, Dtype::U8)?.data().to_vec())
+    }
+    fn params(&self, prefix: &str, p: &ParamSet) -> Result<()> {
+        for (v, n) in p.vars().iter().zip(p.names()) {
+            let name = format!("{prefix}/{n}");
+            let data = self.f32(&name)?;
+            if data.len() != v.elem_count() {
+                return Err(ckpt_err(self.path, format!("tensor {name} has {} values, the network {}", data.len(), v.elem_count())));
+            }
+            v.set(&Tensor::from_vec(data, v.shape(), &Device::Cpu)?)?;
+        }
+        Ok(())
+    }
+    fn adam(&self, prefix: &str, a: &mut Adam, t: u64) -> Result<()> {
+        let n = a.state().m.len();
+        let mut s = AdamState { t, m: Vec::with_capacity(n), v: Vec::with_capacity(n) };
+        for i in 0..n {
+            s.m.push(self.f32(&format!("{prefix}.m.{i}"))?);
+            s.v.push(self.f32(&format!("{prefix}.v.{i}"))?);
+        }
+        a.set_state(s)
+    }
+}
+
+fn rng_json(r: &ChaCha8Rng) -> Value {
+    let seed: String = r.get_seed().iter().map(|b| format!("{b:02x}")).collect();
+    json!({"seed": seed, "stream": r.get_stream(), "word_pos": r.get_word_pos().to_string()})
+}
+
+fn rng_from_json(v: &Value, path: &Path) -> Result<ChaCha8Rng> {
+    let bad = || ckpt_err(path, format!("bad generator state {v}"));
+    let hex = v["seed"].as_str().ok_or_else(bad)?;
+    if hex.len() != 64 {
+        return Err(bad());
+    }
+    let mut seed = [0u8; 32];
+    for (i, b) in seed.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|_| bad())?;
+    }
+    let mut r = ChaCha8Rng::from_seed(seed);
+    r.set_stream(v["stream"].as_u64().ok_or_else(bad)?);
+    r.set_word_pos(v["word_pos"].as_str().and_then(|s| s.parse::<u128>().ok()).ok_or_else(bad)?);
+    Ok(r)
+}
+
+fn get_u64(m: &Value, key: &str, path: &Path) -> Result<u64> {
+    m[key].as_u64().ok_or_else(|| ckpt_err(path, format!("manifest: `{key}` missing")))
+}
+
+fn get_f64(m: &Value, key: &str, path: &Path) -> Result<f64> {
+    match &m[key] {
+        Value::Null => Ok(f64::NAN),
+        v => v.as_f64().ok_or_else(|| ckpt_err(path, format!("manifest: `{key}` is not a number"))),
+    }
+}
+
+fn from_json<T: serde::de::DeserializeOwned>(v: &Value, what: &str, path: &Path) -> Result<T> {
+    serde_json::from_value(v.clone()).map_err(|e| ckpt_err(path, format!("manifest: {what}: {e}")))
+}
+
+fn json_f64(x: f64) -> Value {
+    if x.is_finite() { json!(x) } else { Value::Null }
+}
+
+/// Writes a checkpoint of `t` under `run_dir/checkpoints/`; returns its directory.
+pub fn save(t: &Trainer, run_dir: &Path, elapsed_s: f64, csv_rows: u64) -> Result<PathBuf> {
+    let root = run_dir.join("checkpoints");
+    std::fs::create_dir_all(&root).map_err(io_err(&root))?;
+    let name = format!("step_{:012}", t.env_steps);
+    let dir = root.join(&name);
+    let tmp = root.join(format!(".tmp_{name}"));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(io_err(&tmp))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(io_err(&tmp))?;
+    let mut ts = Tensors::default();
+    ts.params("actor", t.agent.actor.params())?;
+    ts.params("actor_target", t.agent.actor_target.params())?;
+    ts.params("critic", t.agent.critic.params())?;
+    ts.params("critic_target", t.agent.critic_target.params())?;
+    ts.adam("opt.actor", &t.agent.actor_opt);
+    ts.adam("opt.critic", &t.agent.critic_opt);
+    if let Some(d) = &t.disc {
+        ts.params("discriminator", d.d.params())?;
+        ts.adam("opt.discriminator", &d.opt);
+        for (l, uv) in d.sn.uv.iter().enumerate() {
+            if let Some((u, v)) = uv {
+                ts.f32(format!("sn.{l}.u"), u.dims().to_vec(), &u.to_vec1::<f32>()?);
+                ts.f32(format!("sn.{l}.v"), v.dims().to_vec(), &v.to_vec1::<f32>()?);
+            }
+        }
+    }
+    if let Some(e) = &t.expert {
+        ts.f32("expert.pairs", vec![e.rows, e.width], &e.pairs);
+    }
+    let mut workers = Vec::new();
+    for w in &t.workers {
+        let p = format!("w{}", w.rank);
+        let (len, o, a) = (w.replay.len(), w.replay.obs_dim(), w.replay.act_dim());
+        let (mut obs, mut act, mut next) = (Vec::with_capacity(len * o), Vec::with_capacity(len * a), Vec::with_capacity(len * o));
+        let (mut term, mut end) = (Vec::with_capacity(len), Vec::with_capacity(len));
+        for k in 0..len {
+            let tr = w.replay.get(k).ok_or_else(|| ckpt_err(&tmp, "replay shorter than its length"))?;
+            obs.extend(tr.obs);
+            act.extend(tr.action);
+            next.extend(tr.next_obs);
+            term.push(tr.terminal as u8);
+            end.push(tr.episode_end as u8);
+        }
+        ts.f32(format!("{p}.replay.obs"), vec![len, o], &obs);
+        ts.f32(format!("{p}.replay.action"), vec![len, a], &act);
+        ts.f32(format!("{p}.replay.next_obs"), vec![len, o], &next);
+        ts.u8(format!("{p}.replay.terminal"), term);
+        ts.u8(format!("{p}.replay.episode_end"), end);
+        if let Some(r) = &w.task_rewards {
+            let r: Vec<f32> = r.iter().copied().collect();
+            ts.f32(format!("{p}.replay.task_reward"), vec![r.len()], &r);
+        }
+        if let Some(pa) = &w.perturbed {
+            ts.params(&format!("{p}.perturbed"), pa.params())?;
+        }
+        ts.f64(format!("{p}.episode_actions"), &w.episode_actions);
+        ts.f64(format!("{p}.obs"), &w.obs);
+        workers.push(json!({
+            "rank": w.rank,
+            "episode": w.episode,
+            "env_steps": w.env_steps,
+            "episode_return": w.episode_return,
+            "rng": rng_json(&w.rng),
+            "ou": w.ou.as_ref().map(serde_json::to_value).transpose().map_err(|e| ckpt_err(&tmp, e.to_string()))?,
+            "finished": w.finished.iter().map(|(r, l)| json!([r, l])).collect::<Vec<_>>(),
+        }));
+    }
+    let (sums, counts): (Vec<f64>, Vec<f64>) = t.acc.state().iter().map(|&(s, n)| (s, n as f64)).unzip();
+    ts.f64("metrics.sums", &sums);
+    ts.f64("metrics.counts", &counts);
+    ts.write(&tmp.join("state.safetensors"))?;
+    let manifest = json!({
+        "format_version": FORMAT_VERSION,
+        "env": t.cfg.env,
+        "iteration": t.iteration,
+        "env_steps": t.env_steps,
+        "evaluations": t.evaluations,
+        "csv_rows": csv_rows,
+        "elapsed_s": elapsed_s,
+        "next_checkpoint": t.next_checkpoint,
+        "critic_steps": t.agent.critic_steps,
+        "adam_t": {
+            "actor": t.agent.actor_opt.state().t,
+            "critic": t.agent.critic_opt.state().t,
+            "discriminator": t.disc.as_ref().map(|d| d.opt.state().t),
+        },
+        "normalizer": serde_json::to_value(&t.norm.rms).map_err(|e| ckpt_err(&tmp, e.to_string()))?,
+        "param_noise": serde_json::to_value(&t.param_noise).map_err(|e| ckpt_err(&tmp, e.to_string()))?,
+        "last_distance": json_f64(t.last_distance),
+        "best_eval_return": json_f64(t.best_eval_return),
+        "last_eval": t.last_eval.as_ref().map(|e| json!([json_f64(e.return_mean), json_f64(e.return_std), json_f64(e.length_mean), json_f64(e.c_validity)])),
+        "expert": t.expert.as_ref().map(|e| json!({"return_mean": e.return_mean, "return_std": e.return_std, "trajectories": e.trajectories})),
+        "learner_rng": rng_json(&t.learner_rng),
+        "workers": workers,
+    });
+    let text = serde_json::to_string_pretty(&manifest).map_err(|e| ckpt_err(&tmp, e.to_string()))?;
+    std::fs::write(tmp.join("manifest.json"), text).map_err(io_err(tmp.join("manifest.json")))?;
+    std::fs::write(tmp.join("params.yaml"), t.cfg.to_yaml()).map_err(io_err(tmp.join("params.yaml")))?;
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir).map_err(io_err(&dir))?;
+    }
+    std::fs::rename(&tmp, &dir).map_err(io_err(&dir))?;
+    std::fs::write(root.join("latest"), format!("{name}\n")).map_err(io_err(root.join("latest")))?;
+    prune(&root, t.cfg.checkpoint_keep)?;
+    Ok(dir)
+}
+
+/// Keeps the newest `keep` checkpoints.
+fn prune(root: &Path, keep: usize) -> Result<()> {
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(root)
+        .map_err(io_err(root))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir() && p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("step_")))
+        .collect();
+    dirs.sort();
+    let n = dirs.len().saturating_sub(keep);
+    for d in &dirs[..n] {
+        std::fs::remove_dir_all(d).map_err(io_err(d))?;
+    }
+    Ok(())
+}
+
+/// The checkpoint directory `path` names: a checkpoint itself (has `manifest.json`), or a run
+/// directory / its `checkpoints/` folder (then the one `latest` names).
+pub fn resolve(path: &Path) -> Result<PathBuf> {
+    if path.join("manifest.json").is_file() {
+        return Ok(path.to_owned());
+    }
+    for root in [path.join("checkpoints"), path.to_owned()] {
+        let latest = root.join("latest");
+        if latest.is_file() {
+            let name = std::fs::read_to_string(&latest).map_err(io_err(&latest))?;
+            let dir = root.join(name.trim());
+            if dir.join("manifest.json").is_file() {
+                return Ok(dir);
+            }
+            return Err(ckpt_err(&latest, format!("names {}, which holds no checkpoint", dir.display())));
+        }
+    }
+    Err(ckpt_err(path, "neither a checkpoint (manifest.json) nor a run directory with checkpoints/latest"))
+}
+
+/// The run directory a checkpoint directory belongs to (`run/checkpoints/step_x` -> `run`).
+pub fn run_dir_of(ckpt: &Path) -> Option<PathBuf> {
+    Some(ckpt.parent()?.parent()?.to_owned())
+}
+
+fn read_manifest(dir: &Path) -> Result<Value> {
+    let path = dir.join("manifest.json");
+    let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
+    let m: Value = serde_json::from_str(&text).map_err(|e| ckpt_err(&path, e.to_string()))?;
+    if m["format_version"].as_u64() != Some(FORMAT_VERSION) {
+        return Err(ckpt_err(&path, format!("format version {}, this trainer reads {FORMAT_VERSION}", m["format_version"])));
+    }
+    Ok(m)
+}
+
+/// Rebuilds the trainer of checkpoint `path` (see [`resolve`]). `adjust` may change the
+/// configuration's non-algorithmic fields first (e.g. extend `total_env_steps`).
+pub fn load(path: &Path, adjust: impl FnOnce(&mut TrainConfig)) -> Result<Trainer> {
+    let dir = resolve(path)?;
+    let m = read_manifest(&dir)?;
+    let mut cfg = TrainConfig::from_file(&dir.join("params.yaml"))?;
+    adjust(&mut cfg);
+    let st_path = dir.join("state.safetensors");
+    let bytes = std::fs::read(&st_path).map_err(io_err(&st_path))?;
+    let st = Loaded { st: SafeTensors::deserialize(&bytes).map_err(|e| ckpt_err(&st_path, e.to_string()))?, path: &st_path };
+    let expert = match cfg.mode {
+        crate::config::Mode::TaskReward => None,
+        crate::config::Mode::Imitation => {
+            let pairs = st.f32("expert.pairs")?;
+            let shape = st.view("expert.pairs", Dtype::F32)?.shape().to_vec();
+            let e = &m["expert"];
+            Some(ExpertData {
+                rows: shape[0],
+                width: shape[1],
+                pairs,
+                return_mean: get_f64(e, "return_mean", &dir)?,
+                return_std: get_f64(e, "return_std", &dir)?,
+                trajectories: get_u64(e, "trajectories", &dir)? as usize,
+            })
+        }
+    };
+    let mut t = Trainer::new(cfg, expert)?;
+    st.params("actor", t.agent.actor.params())?;
+    st.params("actor_target", t.agent.actor_target.params())?;
+    st.params("critic", t.agent.critic.params())?;
+    st.params("critic_target", t.agent.critic_target.params())?;
+    let at = &m["adam_t"];
+    st.adam("opt.actor", &mut t.agent.actor_opt, get_u64(at, "actor", &dir)?)?;
+    st.adam("opt.critic", &mut t.agent.critic_opt, get_u64(at, "critic", &dir)?)?;
+    t.agent.critic_steps = get_u64(&m, "critic_steps", &dir)?;
+    if let Some(d) = t.disc.as_mut() {
+        st.params("discriminator", d.d.params())?;
+        st.adam("opt.discriminator", &mut d.opt, get_u64(at, "discriminator", &dir)?)?;
+        for (l, uv) in d.sn.uv.iter_mut().enumerate() {
+            if let Some((u, v)) = uv {
+                let (nu, nv) = (u.elem_count(), v.elem_count());
+                *u = Tensor::from_vec(st.f32(&format!("sn.{l}.u"))?, nu, &Device::Cpu)?;
+                *v = Tensor::from_vec(st.f32(&format!("sn.{l}.v"))?, nv, &Device::Cpu)?;
+            }
+        }
+    }
+    let (sums, counts) = (st.f64("metrics.sums")?, st.f64("metrics.counts")?);
+    t.acc = crate::metrics::Accumulator::from_state(sums.into_iter().zip(counts).map(|(s, n)| (s, n as u64)).collect())
+        .ok_or_else(|| ckpt_err(&st_path, "metrics accumulator of another width"))?;
+    t.norm.rms = from_json::<RunningMeanStd>(&m["normalizer"], "normalizer", &dir)?;
+    t.param_noise = from_json::<AdaptiveParamNoise>(&m["param_noise"], "param_noise", &dir)?;
+    t.learner_rng = rng_from_json(&m["learner_rng"], &dir)?;
+    t.iteration = get_u64(&m, "iteration", &dir)?;
+    t.env_steps = get_u64(&m, "env_steps", &dir)?;
+    t.evaluations = get_u64(&m, "evaluations", &dir)?;
+    t.elapsed_before_s = get_f64(&m, "elapsed_s", &dir)?;
+    t.next_checkpoint = get_u64(&m, "next_checkpoint", &dir)?;
+    t.last_distance = get_f64(&m, "last_distance", &dir)?;
+    t.best_eval_return = match get_f64(&m, "best_eval_return", &dir)? {
+        x if x.is_nan() => f64::NEG_INFINITY,
+        x => x,
+    };
+    t.last_eval = m["last_eval"].as_array().map(|v| {
+        let f = |i: usize| v.get(i).and_then(Value::as_f64).unwrap_or(f64::NAN);
+        crate::trainer::EvalResult { return_mean: f(0), return_std: f(1), length_mean: f(2), c_validity: f(3) }
+    });
+    let ws = m["workers"].as_array().ok_or_else(|| ckpt_err(&dir, "manifest: no workers"))?;
+    if ws.len() != t.workers.len() {
+        return Err(ckpt_err(&dir, format!("{} workers saved, the configuration has {}", ws.len(), t.workers.len())));
+    }
+    for (w, wm) in t.workers.iter_mut().zip(ws) {
+        let p = format!("w{}", w.rank);
+        let (o, a) = (w.replay.obs_dim(), w.replay.act_dim());
+        let (obs, act, next) = (st.f32(&format!("{p}.replay.obs"))?, st.f32(&format!("{p}.replay.action"))?, st.f32(&format!("{p}.replay.next_obs"))?);
+        let (term, end) = (st.u8(&format!("{p}.replay.terminal"))?, st.u8(&format!("{p}.replay.episode_end"))?);
+        let rewards = match w.task_rewards {
+            Some(_) => Some(st.f32(&format!("{p}.replay.task_reward"))?),
+            None => None,
+        };
+        let len = term.len();
+        if obs.len() != len * o || act.len() != len * a || next.len() != len * o || end.len() != len {
+            return Err(ckpt_err(&st_path, format!("{p}: replay arrays of inconsistent sizes")));
+        }
+        for k in 0..len {
+            let tr = Transition {
+                obs: obs[k * o..(k + 1) * o].to_vec(),
+                action: act[k * a..(k + 1) * a].to_vec(),
+                next_obs: next[k * o..(k + 1) * o].to_vec(),
+                terminal: term[k] != 0,
+                episode_end: end[k] != 0,
+            };
+            w.push(&tr, rewards.as_ref().map_or(0.0, |r| r[k]))?;
+        }
+        if let Some(pa) = &w.perturbed {
+            st.params(&format!("{p}.perturbed"), pa.params())?;
+        }
+        w.episode = get_u64(wm, "episode", &dir)?;
+        w.env_steps = get_u64(wm, "env_steps", &dir)?;
+        w.episode_return = get_f64(wm, "episode_return", &dir)?;
+        w.rng = rng_from_json(&wm["rng"], &dir)?;
+        if let Some(ou) = w.ou.as_mut() {
+            *ou = from_json::<OrnsteinUhlenbeck>(&wm["ou"], "ou", &dir)?;
+        }
+        w.finished = wm["finished"]
+            .as_array()
+            .map(|v| v.iter().filter_map(|x| Some((x[0].as_f64()?, x[1].as_u64()? as usize))).collect())
+            .unwrap_or_default();
+        let expect = st.f64(&format!("{p}.obs"))?;
+        w.replay_episode(st.f64(&format!("{p}.episode_actions"))?, &expect)
+            .map_err(|e| ckpt_err(&dir, e.to_string()))?;
+    }
+    Ok(t)
+}
+
+/// A trained actor with its observation normaliser: the clean policy `mu_theta` of a
+/// checkpoint (the experts of the imitation runs).
+pub struct Policy {
+    pub env: String,
+    pub actor: Actor,
+    pub norm: ObsNormalizer,
+}
+
+impl Policy {
+    /// Loads the actor of checkpoint `path` (see [`resolve`]).
+    pub fn load(path: &Path) -> Result<Self> {
+        let dir = resolve(path)?;
+        let m = read_manifest(&dir)?;
+        let cfg = TrainConfig::from_file(&dir.join("params.yaml"))?;
+        let spec = liayn_env::spec(&cfg.env)?;
+        let env = liayn_env::Env::new(&cfg.env, 0)?;
+        let bounds = ActionBounds { low: env.action_low().to_vec(), high: env.action_high().to_vec() };
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let actor = Actor::new(cfg.obs_dim(spec.obs_dim), bounds, cfg.actor_hidden.clone(), DType::F32, &Device::Cpu, &mut rng)?;
+        let st_path = dir.join("state.safetensors");
+        let bytes = std::fs::read(&st_path).map_err(io_err(&st_path))?;
+        let st = Loaded { st: SafeTensors::deserialize(&bytes).map_err(|e| ckpt_err(&st_path, e.to_string()))?, path: &st_path };
+        st.params("actor", actor.params())?;
+        let mut norm = ObsNormalizer::new(spec.obs_dim, cfg.normalize_obs, cfg.absorbing);
+        norm.rms = from_json(&m["normalizer"], "normalizer", &dir)?;
+        Ok(Policy { env: cfg.env, actor, norm })
+    }
+
+    /// `mu_theta(s)` for one env observation.
+    pub fn act(&self, obs: &[f64]) -> Result<Vec<f64>> {
+        act_clean(&self.actor, self.norm.input(obs))
+    }
+}
+
+impl From<safetensors::SafeTensorError> for TrainError {
+    fn from(e: safetensors::SafeTensorError) -> Self {
+        ckpt_err(PathBuf::new(), e.to_string())
+    }
+}

@@ -1,0 +1,71 @@
+//! The command line of a training run, shared by the `liayn-train` binary and the `liayn
+//! train` subcommand:
+//!
+//! ```text
+//! liayn-train --run-dir runs/td3_idp --ros-args --params-file params/td3_expert_idp.yaml [-p seed:=1]
+//! liayn-train --resume runs/td3_idp [--total-env-steps 2000000]
+//! liayn-train --print-params            # the paper's defaults as a params file
+//! ```
+
+use std::path::PathBuf;
+
+use liayn_ros::ros_args::RosArgs;
+
+use crate::config::TrainConfig;
+use crate::error::{Result, TrainError};
+use crate::trainer::RunOptions;
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct TrainArgs {
+    /// The run directory (params.yaml, metrics.csv, learning_curve.png, checkpoints/).
+    /// Default: runs/<env>_<mode>_seed<seed>.
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// Resume the run of this directory (its latest checkpoint) or of this checkpoint.
+    #[arg(long, value_name = "DIR", conflicts_with = "run_dir")]
+    pub resume: Option<PathBuf>,
+    /// With --resume: train on to this many env steps instead of the saved total.
+    #[arg(long, requires = "resume")]
+    pub total_env_steps: Option<u64>,
+    /// No progress bar (it is only drawn on a terminal anyway).
+    #[arg(long)]
+    pub no_progress: bool,
+    /// Print the configuration as a params file (the paper's defaults, or the
+    /// --ros-args files and -p values applied) and exit.
+    #[arg(long)]
+    pub print_params: bool,
+}
+
+/// Runs what `args` and the `--ros-args` block `ros` ask for.
+pub fn run(args: TrainArgs, ros: &RosArgs) -> Result<()> {
+    if let Some(dir) = &args.resume {
+        if !ros.params_files.is_empty() || !ros.params.is_empty() {
+            return Err(TrainError::Config {
+                key: "--resume",
+                problem: "a resumed run keeps its saved configuration; give no --params-file or -p".into(),
+            });
+        }
+        crate::resume(dir, args.total_env_steps, !args.no_progress, true)?;
+        return Ok(());
+    }
+    let cfg = TrainConfig::from_ros_args(ros)?;
+    if args.print_params {
+        print!("{}", cfg.to_yaml());
+        return Ok(());
+    }
+    let run_dir = args.run_dir.unwrap_or_else(|| {
+        let mode = match cfg.mode {
+            crate::config::Mode::Imitation => "sam",
+            crate::config::Mode::TaskReward => "td3",
+        };
+        PathBuf::from("runs").join(format!("{}_{mode}_seed{}", cfg.env, cfg.seed))
+    });
+    if run_dir.join("checkpoints").join("latest").exists() {
+        return Err(TrainError::Config {
+            key: "--run-dir",
+            problem: format!("{} already holds a run; use --resume {0} to go on, or another --run-dir", run_dir.display()),
+        });
+    }
+    crate::train(cfg, &RunOptions { run_dir, progress: !args.no_progress, log: true })?;
+    Ok(())
+}

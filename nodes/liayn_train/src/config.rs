@@ -1,0 +1,828 @@
+//! [`TrainConfig`]: every hyper-parameter of the paper's table (appendix "Hyper-parameters")
+//! and every ablation switch of SPEC.md, in one flat struct. `Default` is the paper.
+//!
+//! Read from one ROS 2 parameter file, node `liayn_train`:
+//!
+//! ```yaml
+//! liayn_train:
+//!   ros__parameters:
+//!     env: Hopper
+//!     mode: imitation
+//!     penalty: {kind: wgan_gp, lambda: 10.0}   # nested maps are dotted keys: penalty.lambda
+//! ```
+//!
+//! The file is resolved by [`liayn_ros::params`] (the parser every node uses), so the rules
+//! are ROS 2's: an unknown key or a value of the wrong type in the `liayn_train` block is an
+//! error naming the key and the file; an integer is accepted for a double; `-p key:=value`
+//! on the command line overrides the file. Choice-valued keys are strings (`mode:
+//! task_reward`), checked with the same kind of error.
+//!
+//! Where the authors' reference implementation differs from the paper (SPEC "Where the
+//! authors' reference implementation differs"), the paper is the default and the reference
+//! an option where one exists here: `discriminator.spectral_norm: hidden`,
+//! `penalty.separate_u: true`, `discriminator.input_clip: 5.0`, `gamma: 0.995` (Hopper).
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use liayn_core::absorbing::AbsorbingMode;
+use liayn_core::actor::ActorConfig;
+use liayn_core::agent::AgentConfig;
+use liayn_core::critic::CriticConfig;
+use liayn_core::discriminator::DiscriminatorLossConfig;
+use liayn_core::nets::SpectralNormScope;
+use liayn_core::penalty::{PenaltyConfig, PenaltyKind};
+use liayn_core::reward::RewardForm;
+use liayn_ros::params::{node_matches, read_params_file, ParamDecl, ParamError, ParamValue, Params};
+use liayn_ros::ros_args::{split_ros_args, RosArgs};
+
+use crate::error::{Result, TrainError};
+
+/// The node name the parameter file addresses.
+pub const NODE_NAME: &str = "liayn_train";
+
+/// What the agent learns from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// SAM: the reward is `r_phi` from the discriminator, trained against demonstrations.
+    Imitation,
+    /// TD3 on the environment's reward, no discriminator (trains the experts).
+    TaskReward,
+}
+
+/// Action-space exploration noise `eta_t`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ActionNoiseKind {
+    /// Ornstein-Uhlenbeck, reset at episode end (the paper).
+    Ou,
+    /// I.i.d. Gaussian (the exploration ablation's "Action").
+    Gaussian,
+    /// None (the ablation's "Param" alone, with `noise.param: true`).
+    None,
+}
+
+/// Where the demonstrations come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DemoSourceKind {
+    /// Roll out the clean actor of a `task_reward` checkpoint (`demos.path`) for N episodes.
+    Expert,
+    /// A rosbag2 bag of `EnvStep` messages (liayn_bag's loader, see the crate README).
+    Bag,
+}
+
+/// A value of a [`TrainConfig`] field as a ROS 2 parameter, and back.
+pub trait ParamField: Sized {
+    fn to_param(&self) -> ParamValue;
+    /// `value` has the declared type (the resolver checked it); domain errors name `key`.
+    fn from_param(value: &ParamValue, key: &str, params: &Params) -> std::result::Result<Self, ParamError>;
+}
+
+impl ParamField for bool {
+    fn to_param(&self) -> ParamValue {
+        ParamValue::Bool(*self)
+    }
+    fn from_param(v: &ParamValue, key: &str, p: &Params) -> std::result::Result<Self, ParamError> {
+        match v {
+            ParamValue::Bool(b) => Ok(*b),
+            _ => Err(p.invalid(key, "must be a bool")),
+        }
+    }
+}
+
+impl ParamField for f64 {
+    fn to_param(&self) -> ParamValue {
+        ParamValue::Double(*self)
+    }
+    fn from_param(v: &ParamValue, key: &str, p: &Params) -> std::result::Result<Self, ParamError> {
+        match v {
+            ParamValue::Double(x) if x.is_finite() => Ok(*x),
+            ParamValue::Double(_) => Err(p.invalid(key, "must be finite")),
+            _ => Err(p.invalid(key, "must be a double")),
+        }
+    }
+}
+
+impl ParamField for u64 {
+    fn to_param(&self) -> ParamValue {
+        ParamValue::Integer(i64::try_from(*self).unwrap_or(i64::MAX))
+    }
+    fn from_param(v: &ParamValue, key: &str, p: &Params) -> std::result::Result<Self, ParamError> {
+        match v {
+            ParamValue::Integer(i) => u64::try_from(*i).map_err(|_| p.invalid(key, "must be >= 0")),
+            _ => Err(p.invalid(key, "must be an integer")),
+        }
+    }
+}
+
+impl ParamField for usize {
+    fn to_param(&self) -> ParamValue {
+        ParamValue::Integer(i64::try_from(*self).unwrap_or(i64::MAX))
+    }
+    fn from_param(v: &ParamValue, key: &str, p: &Params) -> std::result::Result<Self, ParamError> {
+        let u = u64::from_param(v, key, p)?;
+        usize::try_from(u).map_err(|_| p.invalid(key, "too large"))
+    }
+}
+
+impl ParamField for String {
+    fn to_param(&self) -> ParamValue {
+        ParamValue::String(self.clone())
+    }
+    fn from_param(v: &ParamValue, key: &str, p: &Params) -> std::result::Result<Self, ParamError> {
+        match v {
+            ParamValue::String(s) => Ok(s.clone()),
+            _ => Err(p.invalid(key, "must be a string")),
+        }
+    }
+}
+
+impl ParamField for Vec<usize> {
+    fn to_param(&self) -> ParamValue {
+        ParamValue::IntegerArray(self.iter().map(|&x| x as i64).collect())
+    }
+    fn from_param(v: &ParamValue, key: &str, p: &Params) -> std::result::Result<Self, ParamError> {
+        match v {
+            ParamValue::IntegerArray(xs) => xs
+                .iter()
+                .map(|&x| usize::try_from(x).map_err(|_| p.invalid(key, "sizes must be >= 0")))
+                .collect(),
+            _ => Err(p.invalid(key, "must be an integer array")),
+        }
+    }
+}
+
+impl ParamField for (f64, f64) {
+    fn to_param(&self) -> ParamValue {
+        ParamValue::DoubleArray(vec![self.0, self.1])
+    }
+    fn from_param(v: &ParamValue, key: &str, p: &Params) -> std::result::Result<Self, ParamError> {
+        match v {
+            ParamValue::DoubleArray(xs) if xs.len() == 2 => Ok((xs[0], xs[1])),
+            _ => Err(p.invalid(key, "must be a list of two doubles [low, high]")),
+        }
+    }
+}
+
+/// Choice-valued fields: spelled as strings in the file.
+macro_rules! choice {
+    ($ty:ty { $($name:literal => $variant:expr),+ $(,)? }) => {
+        impl ParamField for $ty {
+            fn to_param(&self) -> ParamValue {
+                $(if *self == $variant { return ParamValue::String($name.to_owned()); })+
+                unreachable!("every variant has a name")
+            }
+            fn from_param(v: &ParamValue, key: &str, p: &Params) -> std::result::Result<Self, ParamError> {
+                let ParamValue::String(s) = v else {
+                    return Err(p.invalid(key, "must be a string"));
+                };
+                $(if s == $name { return Ok($variant); })+
+                Err(p.invalid(key, format!("must be one of: {}", [$($name),+].join(", "))))
+            }
+        }
+    };
+}
+
+choice!(Mode { "imitation" => Mode::Imitation, "task_reward" => Mode::TaskReward });
+choice!(ActionNoiseKind {
+    "ou" => ActionNoiseKind::Ou,
+    "gaussian" => ActionNoiseKind::Gaussian,
+    "none" => ActionNoiseKind::None,
+});
+choice!(DemoSourceKind { "expert" => DemoSourceKind::Expert, "bag" => DemoSourceKind::Bag });
+choice!(SpectralNormScope {
+    "all" => SpectralNormScope::AllLayers,
+    "hidden" => SpectralNormScope::HiddenOnly,
+    "off" => SpectralNormScope::Off,
+});
+choice!(PenaltyKind {
+    "wgan_gp" => PenaltyKind::WganGp,
+    "dragan" => PenaltyKind::Dragan,
+    "nagard" => PenaltyKind::Nagard,
+    "none" => PenaltyKind::NoGp,
+});
+choice!(RewardForm {
+    "minimax" => RewardForm::Minimax,
+    "non_saturating" => RewardForm::NonSaturating,
+    "sum" => RewardForm::Sum,
+});
+
+/// Defines [`TrainConfig`] once: field, type, default, parameter key and the one-line doc
+/// (the doc is also the parameter's description).
+macro_rules! train_config {
+    ($( #[doc = $doc:literal] $field:ident : $ty:ty = $default:expr => $key:literal, )*) => {
+        /// Every hyper-parameter and switch of a training run; `Default` is the paper's.
+        /// Each field's doc gives the paper's symbol and default, then the parameter key.
+        #[derive(Clone, Debug, PartialEq)]
+        pub struct TrainConfig {
+            $( #[doc = $doc] #[doc = concat!("\n\nParameter `", $key, "`.")] pub $field: $ty, )*
+        }
+
+        impl Default for TrainConfig {
+            fn default() -> Self {
+                TrainConfig { $( $field: $default, )* }
+            }
+        }
+
+        impl TrainConfig {
+            /// Every parameter key, in declaration order.
+            pub const KEYS: &'static [&'static str] = &[$($key),*];
+
+            /// The parameter declarations (key, the paper's default, doc).
+            pub fn declarations() -> Vec<ParamDecl> {
+                let d = TrainConfig::default();
+                vec![$( ParamDecl::new($key, ParamField::to_param(&d.$field), $doc.trim()), )*]
+            }
+
+            fn from_resolved(p: &Params) -> std::result::Result<Self, ParamError> {
+                let values: BTreeMap<&str, &ParamValue> = p.iter().collect();
+                Ok(TrainConfig {
+                    $( $field: ParamField::from_param(values[$key], $key, p)?, )*
+                })
+            }
+
+            /// Every `(key, value)` of this configuration, in declaration order.
+            pub fn to_params(&self) -> Vec<(&'static str, ParamValue)> {
+                vec![$( ($key, ParamField::to_param(&self.$field)), )*]
+            }
+        }
+    };
+}
+
+train_config! {
+    /// Environment (see `liayn envs`); the paper runs all six.
+    env: String = "Hopper".to_owned() => "env",
+    /// `imitation` (SAM: reward `r_phi` from D, D never sees the task reward) or `task_reward` (TD3 on the env reward, no D); default imitation.
+    mode: Mode = Mode::Imitation => "mode",
+    /// Base random seed; worker r uses `seed + 1e6 (r + 1)` (reference formula); the paper: seeds 0-4.
+    seed: u64 = 0 => "seed",
+    /// Rollout workers `n`, each with its own env, noise and replay; gradients averaged over them; 16.
+    workers: usize = 16 => "workers",
+    /// Stop after this many env steps summed over the workers; 0: no limit (the paper ran for a fixed wall-clock instead).
+    total_env_steps: u64 = 10_000_000 => "total_env_steps",
+    /// Stop after this many hours of training, summed over resumes; the paper: 12 (48 for some runs); 0: no limit.
+    wall_clock_hours: f64 = 12.0 => "wall_clock_hours",
+    /// Rollout length: env steps per worker per iteration, 2.
+    rollout_len: usize = 2 => "rollout_len",
+    /// Training steps per iteration, 2.
+    train_steps: usize = 2 => "train_steps",
+    /// Reward (discriminator) training steps per training step, 1.
+    d_steps: usize = 1 => "d_steps",
+    /// Agent training steps (critic, delayed actor, targets) per training step, 1.
+    agent_steps: usize = 1 => "agent_steps",
+    /// Mini-batch size per worker; the effective batch is `workers x batch_size`, 64 (1024 in all).
+    batch_size: usize = 64 => "batch_size",
+    /// Env steps per worker with uniform random actions before any training; the paper: 0 (TD3: 25000).
+    warmup_steps: u64 = 0 => "warmup_steps",
+    /// Discount factor `gamma`, 0.99 (the reference's Hopper configs: 0.995).
+    gamma: f64 = 0.99 => "gamma",
+    /// Multi-step lookahead `n` of the TD target, 10.
+    n_step: usize = 10 => "n_step",
+    /// Replay buffer size per worker (FIFO), 100000.
+    replay_capacity: usize = 100_000 => "replay_capacity",
+    /// Absorbing-state wrapping of failure terminations, agent and expert (DAC); on.
+    absorbing: bool = true => "absorbing",
+    /// Online observation normalisation of actor and critic inputs (running mean/std, clip 5); on.
+    normalize_obs: bool = true => "normalize_obs",
+    /// Actor `mu_theta` hidden sizes, 300-200.
+    actor_hidden: Vec<usize> = vec![300, 200] => "actor.hidden",
+    /// Actor learning rate, 2.5e-4.
+    actor_lr: f64 = 2.5e-4 => "actor.lr",
+    /// Actor gradient clip norm, 40.
+    actor_clip_norm: f64 = 40.0 => "actor.clip_norm",
+    /// Actor update delay (TD3): one actor step every this many critic steps, 2.
+    actor_update_delay: u64 = 2 => "actor.update_delay",
+    /// Composite gradient `g_c = g_m + max(0, cos(g_m, g_a)) g_a` (imitation only); off.
+    composite_gradient: bool = false => "actor.composite_gradient",
+    /// Twin critics `Q_omega1/2` hidden sizes, 400-300.
+    critic_hidden: Vec<usize> = vec![400, 300] => "critic.hidden",
+    /// Critic learning rate, 2.5e-4.
+    critic_lr: f64 = 2.5e-4 => "critic.lr",
+    /// Critic weight decay scale (L2 in the gradient, as PyTorch's Adam), 0.
+    critic_weight_decay: f64 = 0.0 => "critic.weight_decay",
+    /// Huber loss for the critic (off: `0.5 (Q - y)^2`); on.
+    huber: bool = true => "critic.huber",
+    /// Huber threshold `delta`, 1.
+    huber_delta: f64 = 1.0 => "critic.huber_delta",
+    /// Critic gradient clip norm; 0: none (the paper).
+    critic_clip_norm: f64 = 0.0 => "critic.clip_norm",
+    /// Clipped double Q (CD): min of the twin targets; on.
+    clipped_double_q: bool = true => "critic.clipped_double_q",
+    /// Target policy smoothing (TS); on.
+    target_smoothing: bool = true => "critic.target_smoothing",
+    /// Target smoothing noise `sigma`, 0.2.
+    target_noise: f64 = 0.2 => "critic.target_noise",
+    /// Target smoothing noise clip `c`, 0.5.
+    target_noise_clip: f64 = 0.5 => "critic.target_noise_clip",
+    /// Polyak scale `tau` of the actor and critic targets, 0.005.
+    tau: f64 = 0.005 => "tau",
+    /// Discriminator `D_phi` hidden sizes, 100-100.
+    d_hidden: Vec<usize> = vec![100, 100] => "discriminator.hidden",
+    /// Discriminator learning rate, 5e-4.
+    d_lr: f64 = 5e-4 => "discriminator.lr",
+    /// LeakyReLU slope of D, 0.1.
+    d_leaky_slope: f64 = 0.1 => "discriminator.leaky_slope",
+    /// Spectral norm of D: `all` layers (the paper), `hidden` only (reference), `off` (NoGP / GP baselines).
+    spectral_norm: SpectralNormScope = SpectralNormScope::AllLayers => "discriminator.spectral_norm",
+    /// One-sided label smoothing of the expert labels (LS); off.
+    label_smoothing: bool = false => "discriminator.label_smoothing",
+    /// Range of the smoothed expert labels, U(0.7, 1.2).
+    smoothing_range: (f64, f64) = (0.7, 1.2) => "discriminator.smoothing_range",
+    /// Entropy bonus scale on D's Bernoulli entropy, 0.001.
+    entropy_coef: f64 = 0.001 => "discriminator.entropy_coef",
+    /// Positive-unlabeled objective (PU, Xu et al. 2019); off.
+    positive_unlabeled: bool = false => "discriminator.positive_unlabeled",
+    /// PU class prior `eta`, 0.25.
+    pu_eta: f64 = 0.25 => "discriminator.pu_eta",
+    /// Online batch-norm of D's state input (ablation); off. Not in liayn_core yet: true is refused.
+    d_input_batch_norm: bool = false => "discriminator.input_batch_norm",
+    /// Clamp D's raw inputs to [-c, c] (the reference: 5); 0: off (the paper).
+    d_input_clip: f64 = 0.0 => "discriminator.input_clip",
+    /// Reward from D: `minimax` `-log(1 - D + eps)` (default), `non_saturating` `log(D + eps)`, or `sum`.
+    reward_form: RewardForm = RewardForm::Minimax => "reward.form",
+    /// Gradient penalty points `zeta`: `wgan_gp` (default), `dragan`, `nagard`, `none` (NoGP).
+    penalty_kind: PenaltyKind = PenaltyKind::WganGp => "penalty.kind",
+    /// Penalty target norm `k`, 1.
+    penalty_k: f64 = 1.0 => "penalty.k",
+    /// Penalty scale `lambda`, 10.
+    penalty_lambda: f64 = 10.0 => "penalty.lambda",
+    /// One-sided penalty `max(0, ||grad D|| - k)^2`; off (two-sided).
+    penalty_one_sided: bool = false => "penalty.one_sided",
+    /// WGAN-GP: separate `u` for the state and action parts (reference); off.
+    penalty_separate_u: bool = false => "penalty.separate_u",
+    /// DRAGAN / NAGARD perturbation variance, 10.
+    penalty_noise_variance: f64 = 10.0 => "penalty.noise_variance",
+    /// Penalise the logit's gradient instead of D's; off (the paper's D in [0, 1]).
+    penalty_on_logit: bool = false => "penalty.on_logit",
+    /// Adaptive parameter noise on the actor (Plappert et al. 2018); on.
+    param_noise: bool = true => "noise.param",
+    /// Initial parameter-noise std `sigma_a`, 0.2.
+    param_noise_std: f64 = 0.2 => "noise.param_std",
+    /// Target action distance of the parameter noise, 0.2.
+    param_noise_distance: f64 = 0.2 => "noise.param_target_distance",
+    /// Adaptation factor `alpha` of the parameter noise, 1.01.
+    param_noise_coefficient: f64 = 1.01 => "noise.param_coefficient",
+    /// Parameter-noise adaptation every this many iterations, 50.
+    param_noise_every: u64 = 50 => "noise.param_adapt_every",
+    /// Action noise `eta_t`: `ou` (default), `gaussian`, `none`.
+    action_noise: ActionNoiseKind = ActionNoiseKind::Ou => "noise.action",
+    /// Action noise std `sigma_b`, 0.2.
+    action_noise_std: f64 = 0.2 => "noise.action_std",
+    /// OU mean reversion `theta` (the baselines' 0.15).
+    ou_theta: f64 = 0.15 => "noise.ou_theta",
+    /// OU time step `dt` (the baselines' 0.01).
+    ou_dt: f64 = 0.01 => "noise.ou_dt",
+    /// Demonstrations from `expert` (roll out a task_reward checkpoint) or `bag`.
+    demo_source: DemoSourceKind = DemoSourceKind::Expert => "demos.source",
+    /// The expert checkpoint (run dir or checkpoint dir) or the bag directory.
+    demo_path: String = String::new() => "demos.path",
+    /// Number of demonstrations N (the first N of the pool), 10.
+    demo_count: usize = 10 => "demos.num",
+    /// Temporal dropout `u`: keep transitions `i0 + k u`, `i0 ~ U{0..u-1}`, 20.
+    demo_subsample: usize = 20 => "demos.subsample",
+    /// Seed of the subsampling offsets (and of the expert rollouts), 0.
+    demo_seed: u64 = 0 => "demos.seed",
+    /// Evaluate the clean actor every this many iterations (rank 0, own env), 10.
+    eval_every: u64 = 10 => "eval.every",
+    /// Evaluation episodes, with the task reward, 10.
+    eval_episodes: usize = 10 => "eval.episodes",
+    /// Checkpoint every this many env steps (summed over workers); 0: only at the end.
+    checkpoint_every: u64 = 100_000 => "checkpoint.every_env_steps",
+    /// Checkpoints kept on disk (the oldest are removed), 2.
+    checkpoint_keep: usize = 2 => "checkpoint.keep",
+    /// Threads of the fused kernels (twin critics in parallel with 2); not a hyper-parameter, 1.
+    threads: usize = 1 => "threads",
+}
+
+impl TrainConfig {
+    /// Reads `path` (ROS 2 parameter file, node `liayn_train`), defaults for what it leaves out.
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let (_, ros) = split_ros_args([
+            "--ros-args".to_owned(),
+            "--params-file".to_owned(),
+            path.display().to_string(),
+        ])?;
+        Self::from_ros_args(&ros)
+    }
+
+    /// Resolves the `--ros-args` block of a command line: its `--params-file`s in order, then
+    /// its `-p`s. Each file must address `liayn_train` (exactly or through a wildcard).
+    pub fn from_ros_args(ros: &RosArgs) -> Result<Self> {
+        let fqn = format!("/{NODE_NAME}");
+        for file in &ros.params_files {
+            let entries = read_params_file(file)?;
+            if !entries.iter().any(|e| node_matches(&e.node_pattern, &fqn)) {
+                return Err(ParamError::File {
+                    file: file.clone(),
+                    problem: format!(
+                        "no `{NODE_NAME}: ros__parameters:` block (nodes in it: {})",
+                        entries
+                            .iter()
+                            .map(|e| e.node_pattern.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                }
+                .into());
+            }
+        }
+        let params = Params::resolve(&fqn, NODE_NAME, Self::declarations(), ros, &[])?;
+        let cfg = Self::from_resolved(&params)?;
+        cfg.check().map_err(|(key, problem)| params.invalid(key, problem))?;
+        Ok(cfg)
+    }
+
+    /// Checks every domain; the error names the key.
+    pub fn validate(&self) -> Result<()> {
+        self.check().map_err(|(key, problem)| TrainError::Config { key, problem })
+    }
+
+    fn check(&self) -> std::result::Result<(), (&'static str, String)> {
+        let err = |key: &'static str, p: &str| Err((key, p.to_owned()));
+        if liayn_env::spec(&self.env).is_err() {
+            let names: Vec<&str> = liayn_env::all_specs().iter().map(|s| s.name).collect();
+            return Err(("env", format!("unknown environment; known: {}", names.join(", "))));
+        }
+        for (key, v) in [
+            ("workers", self.workers),
+            ("rollout_len", self.rollout_len),
+            ("train_steps", self.train_steps),
+            ("batch_size", self.batch_size),
+            ("n_step", self.n_step),
+            ("replay_capacity", self.replay_capacity),
+            ("threads", self.threads),
+        ] {
+            if v == 0 {
+                return err(key, "must be >= 1");
+            }
+        }
+        if !(self.gamma > 0.0 && self.gamma < 1.0) {
+            return err("gamma", "must be in (0, 1)");
+        }
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return err("tau", "must be in (0, 1]");
+        }
+        for (key, lr) in [
+            ("actor.lr", self.actor_lr),
+            ("critic.lr", self.critic_lr),
+            ("discriminator.lr", self.d_lr),
+        ] {
+            if !(lr > 0.0) {
+                return err(key, "must be > 0");
+            }
+        }
+        for (key, h) in [
+            ("actor.hidden", &self.actor_hidden),
+            ("critic.hidden", &self.critic_hidden),
+            ("discriminator.hidden", &self.d_hidden),
+        ] {
+            if h.contains(&0) {
+                return err(key, "every layer needs at least one unit");
+            }
+        }
+        if self.actor_update_delay == 0 {
+            return err("actor.update_delay", "must be >= 1");
+        }
+        if !(self.actor_clip_norm > 0.0) {
+            return err("actor.clip_norm", "must be > 0");
+        }
+        if !(self.critic_clip_norm >= 0.0) {
+            return err("critic.clip_norm", "must be >= 0 (0: none)");
+        }
+        if !(self.critic_weight_decay >= 0.0) {
+            return err("critic.weight_decay", "must be >= 0");
+        }
+        if !(self.huber_delta > 0.0) {
+            return err("critic.huber_delta", "must be > 0");
+        }
+        if !(self.target_noise >= 0.0 && self.target_noise_clip >= 0.0) {
+            return err("critic.target_noise", "noise and clip must be >= 0");
+        }
+        if !(self.d_leaky_slope > 0.0 && self.d_leaky_slope < 1.0) {
+            return err("discriminator.leaky_slope", "must be in (0, 1)");
+        }
+        if self.smoothing_range.0 > self.smoothing_range.1 {
+            return err("discriminator.smoothing_range", "low must be <= high");
+        }
+        if !(self.entropy_coef >= 0.0) {
+            return err("discriminator.entropy_coef", "must be >= 0");
+        }
+        if !(self.pu_eta > 0.0 && self.pu_eta < 1.0) {
+            return err("discriminator.pu_eta", "must be in (0, 1)");
+        }
+        if self.d_input_batch_norm {
+            return err(
+                "discriminator.input_batch_norm",
+                "not available: liayn_core's discriminator has no input batch-norm with the \
+                 input-gradient ops the penalty needs (docs/decisions/0001)",
+            );
+        }
+        if !(self.d_input_clip >= 0.0) {
+            return err("discriminator.input_clip", "must be >= 0 (0: off)");
+        }
+        if !(self.penalty_k >= 0.0) {
+            return err("penalty.k", "must be >= 0");
+        }
+        if !(self.penalty_lambda >= 0.0) {
+            return err("penalty.lambda", "must be >= 0");
+        }
+        if !(self.penalty_noise_variance >= 0.0) {
+            return err("penalty.noise_variance", "must be >= 0");
+        }
+        if !(self.param_noise_std > 0.0) {
+            return err("noise.param_std", "must be > 0");
+        }
+        if !(self.param_noise_distance > 0.0) {
+            return err("noise.param_target_distance", "must be > 0");
+        }
+        if !(self.param_noise_coefficient > 1.0) {
+            return err("noise.param_coefficient", "must be > 1");
+        }
+        if self.param_noise && self.param_noise_every == 0 {
+            return err("noise.param_adapt_every", "must be >= 1");
+        }
+        if !(self.action_noise_std >= 0.0) {
+            return err("noise.action_std", "must be >= 0");
+        }
+        if !(self.ou_theta >= 0.0 && self.ou_dt > 0.0) {
+            return err("noise.ou_theta", "theta >= 0 and dt > 0");
+        }
+        if !(self.wall_clock_hours >= 0.0) {
+            return err("wall_clock_hours", "must be >= 0 (0: no limit)");
+        }
+        if self.mode == Mode::Imitation {
+            if self.d_steps == 0 {
+                return err("d_steps", "imitation needs at least one discriminator step");
+            }
+            if self.demo_path.is_empty() {
+                return err("demos.path", "imitation needs demonstrations: an expert checkpoint or a bag");
+            }
+            if self.demo_count == 0 {
+                return err("demos.num", "must be >= 1");
+            }
+            if self.demo_subsample == 0 {
+                return err("demos.subsample", "must be >= 1 (1 keeps every transition)");
+            }
+            if self.demo_source == DemoSourceKind::Bag {
+                return err(
+                    "demos.source",
+                    "bag: liayn_bag's demo loader is not linked into the trainer yet; \
+                     use `expert` (see nodes/liayn_train/README.md)",
+                );
+            }
+        }
+        if self.composite_gradient && self.mode == Mode::TaskReward {
+            return err("actor.composite_gradient", "needs a learned reward (mode: imitation)");
+        }
+        if self.eval_every == 0 {
+            return err("eval.every", "must be >= 1");
+        }
+        if self.checkpoint_keep == 0 {
+            return err("checkpoint.keep", "must be >= 1");
+        }
+        Ok(())
+    }
+
+    /// The configuration as a ROS 2 parameter file (what [`TrainConfig::from_file`] reads
+    /// back to an equal value); dotted keys are written as nested maps.
+    pub fn to_yaml(&self) -> String {
+        let mut out = format!("{NODE_NAME}:\n  ros__parameters:\n");
+        let mut group: Option<&str> = None;
+        for (key, value) in self.to_params() {
+            let (prefix, name) = match key.split_once('.') {
+                Some((p, n)) => (Some(p), n),
+                None => (None, key),
+            };
+            if prefix != group {
+                if let Some(p) = prefix {
+                    let _ = writeln!(out, "    {p}:");
+                }
+                group = prefix;
+            }
+            let indent = if prefix.is_some() { "      " } else { "    " };
+            let _ = writeln!(out, "{indent}{name}: {}", yaml_value(&value));
+        }
+        out
+    }
+
+    /// The stored state size: the env's state plus the absorbing flag, if any.
+    pub fn obs_dim(&self, env_obs_dim: usize) -> usize {
+        self.absorbing_mode().obs_dim(env_obs_dim)
+    }
+
+    pub fn absorbing_mode(&self) -> AbsorbingMode {
+        if self.absorbing {
+            AbsorbingMode::On
+        } else {
+            AbsorbingMode::Off
+        }
+    }
+
+    /// liayn_core's agent options.
+    pub fn agent_config(&self) -> AgentConfig {
+        AgentConfig {
+            actor: ActorConfig {
+                lr: self.actor_lr,
+                clip_norm: self.actor_clip_norm,
+                update_delay: self.actor_update_delay,
+                composite_gradient: self.composite_gradient,
+            },
+            critic: CriticConfig {
+                lr: self.critic_lr,
+                clipped_double_q: self.clipped_double_q,
+                target_smoothing: self.target_smoothing,
+                target_noise: self.target_noise,
+                target_noise_clip: self.target_noise_clip,
+                // Huber with an infinite threshold is exactly 0.5 d^2.
+                huber_delta: if self.huber {
+                    self.huber_delta
+                } else {
+                    f64::INFINITY
+                },
+                clip_norm: (self.critic_clip_norm > 0.0).then_some(self.critic_clip_norm),
+            },
+            tau: self.tau,
+        }
+    }
+
+    /// liayn_core's discriminator-loss options.
+    pub fn d_loss_config(&self) -> DiscriminatorLossConfig {
+        DiscriminatorLossConfig {
+            label_smoothing: self.label_smoothing,
+            smoothing_range: self.smoothing_range,
+            entropy_coef: self.entropy_coef,
+            positive_unlabeled: self.positive_unlabeled.then_some(self.pu_eta),
+        }
+    }
+
+    /// liayn_core's penalty options.
+    pub fn penalty_config(&self) -> PenaltyConfig {
+        PenaltyConfig {
+            kind: self.penalty_kind,
+            k: self.penalty_k,
+            lambda: self.penalty_lambda,
+            one_sided: self.penalty_one_sided,
+            separate_u: self.penalty_separate_u,
+            noise_variance: self.penalty_noise_variance,
+            on_logit: self.penalty_on_logit,
+        }
+    }
+
+    /// Env steps of one iteration, all workers together.
+    pub fn env_steps_per_iteration(&self) -> u64 {
+        (self.workers * self.rollout_len) as u64
+    }
+}
+
+/// A parameter value in YAML flow syntax. Doubles use Rust's shortest round-trip form with a
+/// decimal point or exponent, so they read back as doubles with the same bits.
+fn yaml_value(v: &ParamValue) -> String {
+    fn double(x: f64) -> String {
+        let s = format!("{x:?}");
+        if s.contains(['.', 'e', 'E']) || s.contains("inf") || s.contains("NaN") {
+            s
+        } else {
+            format!("{s}.0")
+        }
+    }
+    fn string(s: &str) -> String {
+        serde_json::to_string(s).unwrap_or_else(|_| format!("{s:?}"))
+    }
+    match v {
+        ParamValue::Bool(b) => b.to_string(),
+        ParamValue::Integer(i) => i.to_string(),
+        ParamValue::Double(x) => double(*x),
+        ParamValue::String(s) => string(s),
+        ParamValue::BoolArray(xs) => format!("[{}]", xs.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(", ")),
+        ParamValue::IntegerArray(xs) => format!("[{}]", xs.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(", ")),
+        ParamValue::DoubleArray(xs) => format!("[{}]", xs.iter().map(|&x| double(x)).collect::<Vec<_>>().join(", ")),
+        ParamValue::StringArray(xs) => format!("[{}]", xs.iter().map(|s| string(s)).collect::<Vec<_>>().join(", ")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(name: &str, text: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("liayn_train_cfg_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    #[test]
+    fn defaults_are_the_papers_table() {
+        let c = TrainConfig::default();
+        // Appendix "Hyper-parameters", table hptable, and SPEC.md.
+        assert_eq!(c.workers, 16);
+        assert_eq!(c.batch_size, 64);
+        assert_eq!(c.workers * c.batch_size, 1024, "effective batch");
+        assert_eq!((c.rollout_len, c.train_steps, c.d_steps, c.agent_steps), (2, 2, 1, 1));
+        assert_eq!((c.eval_every, c.eval_episodes), (10, 10));
+        assert_eq!((c.actor_lr, c.critic_lr, c.d_lr), (2.5e-4, 2.5e-4, 5e-4));
+        assert_eq!((c.actor_clip_norm, c.critic_weight_decay), (40.0, 0.0));
+        assert_eq!((c.gamma, c.n_step, c.tau), (0.99, 10, 0.005));
+        assert_eq!(c.replay_capacity, 100_000);
+        assert_eq!((c.param_noise_std, c.action_noise_std, c.param_noise_every), (0.2, 0.2, 50));
+        assert_eq!((c.target_noise, c.target_noise_clip, c.actor_update_delay), (0.2, 0.5, 2));
+        assert_eq!((c.entropy_coef, c.smoothing_range, c.pu_eta), (0.001, (0.7, 1.2), 0.25));
+        assert_eq!((c.penalty_kind, c.penalty_k, c.penalty_lambda), (PenaltyKind::WganGp, 1.0, 10.0));
+        assert_eq!((c.actor_hidden.as_slice(), c.critic_hidden.as_slice(), c.d_hidden.as_slice()), (&[300, 200][..], &[400, 300][..], &[100, 100][..]));
+        assert_eq!((c.demo_count, c.demo_subsample), (10, 20));
+        assert_eq!(c.spectral_norm, SpectralNormScope::AllLayers);
+        assert_eq!(c.reward_form, RewardForm::Minimax);
+        assert_eq!(c.action_noise, ActionNoiseKind::Ou);
+        assert!(c.param_noise && c.absorbing && c.huber && c.clipped_double_q && c.target_smoothing);
+        assert!(!c.label_smoothing && !c.positive_unlabeled && !c.penalty_one_sided && !c.composite_gradient);
+        // The core's own defaults agree with ours where both have one.
+        assert_eq!(c.agent_config(), AgentConfig::default());
+        assert_eq!(c.d_loss_config(), DiscriminatorLossConfig::default());
+        assert_eq!(c.penalty_config(), PenaltyConfig::default());
+        // Every key is declared once.
+        let mut keys = TrainConfig::KEYS.to_vec();
+        keys.sort();
+        keys.dedup();
+        assert_eq!(keys.len(), TrainConfig::KEYS.len());
+    }
+
+    #[test]
+    fn yaml_round_trip_is_exact() {
+        let c = TrainConfig {
+            env: "InvertedDoublePendulum".into(),
+            mode: Mode::TaskReward,
+            actor_lr: 1.0 / 3.0,
+            gamma: 0.995,
+            smoothing_range: (1e-9, 0.1),
+            penalty_kind: PenaltyKind::Nagard,
+            demo_path: "runs/x y/\"q\"".into(),
+            actor_hidden: vec![7],
+            ..TrainConfig::default()
+        };
+        let p = write("round.yaml", &c.to_yaml());
+        let back = TrainConfig::from_file(&p).unwrap();
+        assert_eq!(back, c);
+        assert_eq!(back.actor_lr.to_bits(), c.actor_lr.to_bits());
+    }
+
+    #[test]
+    fn unknown_key_names_key_and_file() {
+        let p = write(
+            "unknown.yaml",
+            "liayn_train:\n  ros__parameters:\n    env: Hopper\n    actor:\n      lrr: 0.1\n",
+        );
+        let e = TrainConfig::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("actor.lrr") && e.contains("unknown.yaml"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_names_key_and_file() {
+        let p = write("type.yaml", "liayn_train:\n  ros__parameters:\n    batch_size: 6.5\n");
+        let e = TrainConfig::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("batch_size") && e.contains("type.yaml") && e.contains("integer"), "{e}");
+        let p = write("type2.yaml", "liayn_train:\n  ros__parameters:\n    gamma: fast\n");
+        let e = TrainConfig::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("gamma") && e.contains("type2.yaml"), "{e}");
+        // An integer for a double is accepted, as in ROS 2.
+        let p = write("int.yaml", "liayn_train:\n  ros__parameters:\n    mode: task_reward\n    penalty: {lambda: 3}\n");
+        assert_eq!(TrainConfig::from_file(&p).unwrap().penalty_lambda, 3.0);
+    }
+
+    #[test]
+    fn bad_choice_and_domain_name_key_and_file() {
+        let p = write("choice.yaml", "liayn_train:\n  ros__parameters:\n    penalty: {kind: wgan}\n");
+        let e = TrainConfig::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("penalty.kind") && e.contains("choice.yaml") && e.contains("dragan"), "{e}");
+        let p = write("dom.yaml", "liayn_train:\n  ros__parameters:\n    gamma: 1.5\n    mode: task_reward\n");
+        let e = TrainConfig::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("gamma") && e.contains("dom.yaml"), "{e}");
+        let p = write("neg.yaml", "liayn_train:\n  ros__parameters:\n    seed: -1\n");
+        let e = TrainConfig::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("seed") && e.contains("neg.yaml"), "{e}");
+        let p = write("other.yaml", "sim:\n  ros__parameters:\n    seed: 1\n");
+        let e = TrainConfig::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("liayn_train") && e.contains("other.yaml"), "{e}");
+    }
+
+    #[test]
+    fn params_files_of_the_repo_load() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../params");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let name = path.file_name().unwrap().to_string_lossy().to_string();
+            if !(name.starts_with("sam_") || name.starts_with("td3_")) {
+                continue;
+            }
+            let c = TrainConfig::from_file(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+            if name.starts_with("td3_") {
+                assert_eq!(c.mode, Mode::TaskReward, "{name}");
+            } else {
+                assert_eq!(c.mode, Mode::Imitation, "{name}");
+            }
+            n += 1;
+        }
+        assert!(n >= 4, "only {n} training params files");
+    }
+}

@@ -1,0 +1,220 @@
+//! Expert demonstrations for the discriminator (SPEC "Observations and demonstrations").
+//!
+//! A [`DemoSource`] hands over whole trajectories; [`ExpertData::build`] keeps the first N,
+//! applies temporal dropout (trajectory `j` keeps transitions `i0_j + k u`, `0 <= k <
+//! floor(l / u)`, with `i0_j` from [`subsample_offset`], the formula of liayn_bag's loader,
+//! so a bag and an in-memory source of the same episodes give the same pairs) and wraps
+//! absorbing states: a trajectory that ended in a failure termination also contributes
+//! `(s_abs, 0)`, real states carry flag 0. D sees `(s, a)` pairs only.
+//!
+//! Sources: [`ExpertRollout`] rolls out the clean actor of a `task_reward` checkpoint; a
+//! bag source (liayn_bag's `DemoSet`) plugs in through the same trait.
+
+use std::path::PathBuf;
+
+use liayn_core::absorbing::{absorbing_state, AbsorbingMode};
+use liayn_env::Env;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::checkpoint::Policy;
+use crate::error::{Result, TrainError};
+use crate::worker::mix_seed;
+
+/// One expert trajectory, not subsampled.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DemoTrajectory {
+    /// `s_t`, env-sized.
+    pub obs: Vec<Vec<f64>>,
+    /// `a_t`.
+    pub actions: Vec<Vec<f64>>,
+    /// It ended in a failure termination (else a time-out).
+    pub terminated: bool,
+    /// Sum of its task rewards.
+    pub expert_return: f64,
+}
+
+/// Where demonstrations come from.
+pub trait DemoSource {
+    /// The first `n` trajectories of the pool, in the pool's order (fewer is an error).
+    fn trajectories(&mut self, n: usize) -> Result<Vec<DemoTrajectory>>;
+    /// One line saying what the source is, for the log.
+    fn describe(&self) -> String;
+}
+
+/// Trajectories already in memory (tests, or a loader's output converted).
+pub struct InMemory(pub Vec<DemoTrajectory>);
+
+impl DemoSource for InMemory {
+    fn trajectories(&mut self, n: usize) -> Result<Vec<DemoTrajectory>> {
+        if self.0.len() < n {
+            return Err(TrainError::Demos(format!("{} trajectories in memory, {n} asked for", self.0.len())));
+        }
+        Ok(self.0[..n].to_vec())
+    }
+    fn describe(&self) -> String {
+        format!("{} trajectories in memory", self.0.len())
+    }
+}
+
+/// Rolls out a trained policy's clean actor: episode `j` starts from the env reset after
+/// `reseed(mix_seed(seed, j))`, so the pool is fixed by `(checkpoint, seed)`.
+pub struct ExpertRollout {
+    pub checkpoint: PathBuf,
+    pub env: String,
+    pub seed: u64,
+}
+
+impl DemoSource for ExpertRollout {
+    fn trajectories(&mut self, n: usize) -> Result<Vec<DemoTrajectory>> {
+        let policy = Policy::load(&self.checkpoint)?;
+        if policy.env != self.env {
+            return Err(TrainError::Demos(format!(
+                "expert {} was trained on {}, not {}",
+                self.checkpoint.display(),
+                policy.env,
+                self.env
+            )));
+        }
+        let mut env = Env::new(&self.env, self.seed)?;
+        (0..n)
+            .map(|j| {
+                env.reseed(mix_seed(self.seed, j as u64));
+                let mut s = env.reset();
+                let mut t = DemoTrajectory { obs: vec![], actions: vec![], terminated: false, expert_return: 0.0 };
+                loop {
+                    let a = policy.act(&s)?;
+                    let step = env.step(&a)?;
+                    t.obs.push(s);
+                    t.actions.push(a);
+                    t.expert_return += step.reward;
+                    s = step.obs;
+                    if step.terminated || step.truncated {
+                        t.terminated = step.terminated;
+                        return Ok(t);
+                    }
+                }
+            })
+            .collect()
+    }
+    fn describe(&self) -> String {
+        format!("clean actor of {} rolled out on {} (seed {})", self.checkpoint.display(), self.env, self.seed)
+    }
+}
+
+/// The subsampling offset `i0` of kept trajectory `j` for `seed` and `u` (liayn_bag's
+/// `subsample_offset`): `ChaCha8Rng::seed_from_u64(seed)`, stream `j`, `random_range(0..u)`.
+pub fn subsample_offset(seed: u64, j: usize, u: usize) -> usize {
+    if u <= 1 {
+        return 0;
+    }
+    let u = u32::try_from(u).unwrap_or(u32::MAX);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(j as u64);
+    rng.random_range(0..u) as usize
+}
+
+/// The expert `(s, a)` pairs D trains on, flat rows of `obs_dim + act_dim` f32.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExpertData {
+    pub rows: usize,
+    pub width: usize,
+    pub pairs: Vec<f32>,
+    /// Mean and population std of the kept trajectories' returns.
+    pub return_mean: f64,
+    pub return_std: f64,
+    pub trajectories: usize,
+}
+
+impl ExpertData {
+    /// Keeps the first `n` trajectories of `source`, subsamples with `u` and `seed`, wraps.
+    pub fn build(source: &mut dyn DemoSource, n: usize, u: usize, seed: u64, absorbing: AbsorbingMode) -> Result<Self> {
+        let trajs = source.trajectories(n)?;
+        let (obs_dim, act_dim) = match trajs.first().and_then(|t| Some((t.obs.first()?.len(), t.actions.first()?.len()))) {
+            Some(d) => d,
+            None => return Err(TrainError::Demos(format!("{}: no transitions", source.describe()))),
+        };
+        let width = absorbing.obs_dim(obs_dim) + act_dim;
+        let mut pairs = Vec::new();
+        for (j, t) in trajs.iter().enumerate() {
+            let l = t.obs.len();
+            if t.actions.len() != l || t.obs.iter().any(|s| s.len() != obs_dim) || t.actions.iter().any(|a| a.len() != act_dim) {
+                return Err(TrainError::Demos(format!("trajectory {j}: inconsistent sizes")));
+            }
+            let i0 = subsample_offset(seed, j, u);
+            for k in 0..l / u.max(1) {
+                let i = i0 + k * u.max(1);
+                pairs.extend(t.obs[i].iter().map(|&x| x as f32));
+                if absorbing == AbsorbingMode::On {
+                    pairs.push(0.0);
+                }
+                pairs.extend(t.actions[i].iter().map(|&x| x as f32));
+            }
+            if t.terminated && absorbing == AbsorbingMode::On {
+                pairs.extend(absorbing_state(obs_dim));
+                pairs.extend(std::iter::repeat_n(0.0f32, act_dim));
+            }
+        }
+        let rets: Vec<f64> = trajs.iter().map(|t| t.expert_return).collect();
+        let (return_mean, return_std) = mean_std(&rets);
+        Ok(ExpertData { rows: pairs.len() / width, width, pairs, return_mean, return_std, trajectories: trajs.len() })
+    }
+
+    /// `rows` pairs drawn uniformly with replacement, flat.
+    pub fn sample<R: Rng + ?Sized>(&self, rows: usize, rng: &mut R, out: &mut Vec<f32>) {
+        for _ in 0..rows {
+            let i = rng.random_range(0..self.rows);
+            out.extend_from_slice(&self.pairs[i * self.width..(i + 1) * self.width]);
+        }
+    }
+}
+
+/// Mean and population standard deviation (ddof 0).
+pub fn mean_std(v: &[f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn traj(len: usize, terminated: bool) -> DemoTrajectory {
+        DemoTrajectory {
+            obs: (0..len).map(|t| vec![t as f64, -(t as f64)]).collect(),
+            actions: (0..len).map(|t| vec![t as f64 * 0.5]).collect(),
+            terminated,
+            expert_return: len as f64,
+        }
+    }
+
+    #[test]
+    fn temporal_dropout_keeps_floor_l_over_u_transitions_from_the_offset() {
+        let mut src = InMemory(vec![traj(1000, false), traj(999, false), traj(57, true), traj(5, false)]);
+        let d = ExpertData::build(&mut src, 3, 20, 7, AbsorbingMode::On).unwrap();
+        assert_eq!(d.width, 2 + 1 + 1);
+        // 50 + 49 + 2 subsampled pairs, plus one absorbing pair for the failed trajectory.
+        assert_eq!(d.rows, 50 + 49 + 2 + 1);
+        let rows: Vec<&[f32]> = d.pairs.chunks(4).collect();
+        for (j, range) in [(0usize, 0..50usize), (1, 50..99), (2, 99..101)] {
+            let i0 = subsample_offset(7, j, 20);
+            for (k, r) in range.enumerate() {
+                let t = (i0 + 20 * k) as f32;
+                assert_eq!(rows[r], &[t, -t, 0.0, t * 0.5], "trajectory {j} pair {k}");
+            }
+        }
+        assert_eq!(rows[101], &[0.0, 0.0, 1.0, 0.0], "absorbing pair");
+        // The offsets differ across trajectories and stay below u.
+        let offs: Vec<usize> = (0..10).map(|j| subsample_offset(7, j, 20)).collect();
+        assert!(offs.iter().all(|&o| o < 20) && offs.windows(2).any(|w| w[0] != w[1]), "{offs:?}");
+        assert_eq!((d.return_mean, d.trajectories), ((1000.0 + 999.0 + 57.0) / 3.0, 3));
+        // Without wrapping: no flag, no absorbing pair.
+        let d = ExpertData::build(&mut src, 3, 20, 7, AbsorbingMode::Off).unwrap();
+        assert_eq!((d.width, d.rows), (3, 101));
+        assert!(ExpertData::build(&mut src, 5, 20, 7, AbsorbingMode::Off).is_err());
+    }
+}

@@ -1,0 +1,58 @@
+//! liayn_train: the single-process trainer of liayn, Algorithm 1 of the paper (SAM) with
+//! `W` rollout workers in one process, and TD3 on the task reward (the experts).
+//!
+//! | module | what |
+//! |---|---|
+//! | [`config`] | [`TrainConfig`]: every hyper-parameter and ablation switch, paper defaults, ROS 2 params YAML |
+//! | [`learner`] | the TD3 and discriminator learners on liayn_core's losses, with exportable state |
+//! | [`worker`] | a rollout worker: env, seeds, exploration noise, replay |
+//! | [`demos`] | demonstration sources, temporal dropout, absorbing wrapping of expert pairs |
+//! | [`trainer`] | the loop of Algorithm 1, evaluation, the run directory |
+//! | [`checkpoint`] | exact checkpoints (safetensors + JSON manifest), resume, trained policies |
+//! | [`metrics`] | the metrics CSV, the learning-curve PNG |
+//!
+//! ```no_run
+//! # fn main() -> liayn_train::Result<()> {
+//! use liayn_train::{train, RunOptions, TrainConfig};
+//! let cfg = TrainConfig::from_file("params/td3_expert_idp.yaml".as_ref())?;
+//! let summary = train(cfg, &RunOptions { run_dir: "runs/td3_idp".into(), progress: true, log: true })?;
+//! println!("best return {}", summary.best_eval_return);
+//! # Ok(())
+//! # }
+//! ```
+
+pub mod checkpoint;
+pub mod cli;
+pub mod config;
+pub mod demos;
+pub mod error;
+pub mod learner;
+pub mod metrics;
+pub mod trainer;
+pub mod worker;
+
+pub use config::TrainConfig;
+pub use error::{Result, TrainError};
+pub use trainer::{EvalResult, RunOptions, Summary, Trainer};
+
+/// Trains a fresh run with `cfg` into `opts.run_dir` (Algorithm 1, or TD3 with
+/// `mode: task_reward`).
+pub fn train(cfg: TrainConfig, opts: &RunOptions) -> Result<Summary> {
+    Trainer::from_config(cfg)?.run(opts)
+}
+
+/// Resumes the run of checkpoint `path` (a checkpoint dir, or a run dir: its latest
+/// checkpoint) into its own run directory, optionally with a new `total_env_steps`.
+pub fn resume(path: &std::path::Path, total_env_steps: Option<u64>, progress: bool, log: bool) -> Result<Summary> {
+    let ckpt = checkpoint::resolve(path)?;
+    let run_dir = checkpoint::run_dir_of(&ckpt).ok_or_else(|| TrainError::Checkpoint {
+        path: ckpt.clone(),
+        problem: "not inside a run directory (run/checkpoints/step_x)".into(),
+    })?;
+    let mut trainer = checkpoint::load(&ckpt, |c| {
+        if let Some(n) = total_env_steps {
+            c.total_env_steps = n;
+        }
+    })?;
+    trainer.run(&RunOptions { run_dir, progress, log })
+}

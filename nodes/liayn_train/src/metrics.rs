@@ -1,0 +1,251 @@
+//! What a run shows: the metrics CSV (one row per evaluation), the log line, the learning
+//! curve PNG and the progress bar.
+
+use std::fs::{File, OpenOptions};
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+
+use plotters::prelude::*;
+
+use crate::error::{io_err, Result, TrainError};
+
+/// The CSV's columns, in order. Every column but the last two ([`TIMING_COLUMNS`]) is a
+/// function of the configuration and seed alone.
+pub const COLUMNS: &[&str] = &[
+    "iteration",
+    "env_steps",
+    "eval_return_mean",
+    "eval_return_std",
+    "eval_length_mean",
+    "eval_c_validity",
+    "train_return_mean",
+    "train_length_mean",
+    "train_episodes",
+    "critic_loss",
+    "q1_mean",
+    "td_target_mean",
+    "critic_grad_norm",
+    "actor_loss",
+    "actor_grad_norm",
+    "composite_cos",
+    "d_loss",
+    "d_expert_loss",
+    "d_agent_loss",
+    "d_entropy",
+    "d_expert_accuracy",
+    "d_agent_accuracy",
+    "d_expert",
+    "d_agent",
+    "penalty",
+    "penalty_grad_norm",
+    "reward_mean",
+    "param_noise_std",
+    "param_noise_distance",
+    "wall_clock_s",
+    "env_steps_per_s",
+];
+
+/// The columns that depend on the machine's speed.
+pub const TIMING_COLUMNS: &[&str] = &["wall_clock_s", "env_steps_per_s"];
+
+/// Running means of the training metrics between two rows.
+#[derive(Clone, Debug, Default)]
+pub struct Accumulator {
+    sums: Vec<(f64, u64)>,
+}
+
+impl Accumulator {
+    pub fn new() -> Self {
+        Accumulator { sums: vec![(0.0, 0); COLUMNS.len()] }
+    }
+
+    fn index(name: &str) -> usize {
+        COLUMNS.iter().position(|c| *c == name).unwrap_or_else(|| panic!("no metrics column {name}"))
+    }
+
+    /// Adds one value to the mean of column `name`.
+    pub fn add(&mut self, name: &str, value: f64) {
+        let e = &mut self.sums[Self::index(name)];
+        e.0 += value;
+        e.1 += 1;
+    }
+
+    /// Sets column `name` (a value that is not averaged).
+    pub fn set(&mut self, name: &str, value: f64) {
+        self.sums[Self::index(name)] = (value, 1);
+    }
+
+    /// The sums and counts (checkpoints).
+    pub fn state(&self) -> &[(f64, u64)] {
+        &self.sums
+    }
+
+    /// Restores [`Accumulator::state`].
+    pub fn from_state(sums: Vec<(f64, u64)>) -> Option<Self> {
+        (sums.len() == COLUMNS.len()).then_some(Accumulator { sums })
+    }
+
+    /// The row (means; NaN where nothing was added), and a reset.
+    pub fn take(&mut self) -> Vec<f64> {
+        let row = self.sums.iter().map(|&(s, n)| if n == 0 { f64::NAN } else { s / n as f64 }).collect();
+        *self = Accumulator::new();
+        row
+    }
+}
+
+/// One CSV cell: shortest round-trip decimal, empty for NaN.
+pub fn cell(x: f64) -> String {
+    if x.is_nan() {
+        String::new()
+    } else if x.fract() == 0.0 && x.abs() < 1e15 {
+        format!("{}", x as i64)
+    } else {
+        format!("{x:?}")
+    }
+}
+
+/// The metrics CSV, appended row by row.
+pub struct CsvLog {
+    path: PathBuf,
+    file: File,
+    pub rows: u64,
+}
+
+impl CsvLog {
+    /// Creates the file with its header, or (resuming) keeps its header and first `rows` rows
+    /// and drops any later ones (written after the checkpoint resumed from).
+    pub fn open(path: &Path, resume_rows: Option<u64>) -> Result<Self> {
+        let header = COLUMNS.join(",");
+        let rows = match resume_rows {
+            None => {
+                std::fs::write(path, format!("{header}\n")).map_err(io_err(path))?;
+                0
+            }
+            Some(n) => {
+                let f = File::open(path).map_err(io_err(path))?;
+                let lines: Vec<String> = BufReader::new(f).lines().collect::<std::io::Result<_>>().map_err(io_err(path))?;
+                if lines.first().map(String::as_str) != Some(header.as_str()) || (lines.len() as u64) < n + 1 {
+                    return Err(TrainError::Checkpoint {
+                        path: path.to_owned(),
+                        problem: format!("metrics CSV has {} rows or another header, the checkpoint expects {n}", lines.len().saturating_sub(1)),
+                    });
+                }
+                let kept: String = lines[..n as usize + 1].iter().map(|l| format!("{l}\n")).collect();
+                std::fs::write(path, kept).map_err(io_err(path))?;
+                n
+            }
+        };
+        let file = OpenOptions::new().append(true).open(path).map_err(io_err(path))?;
+        Ok(CsvLog { path: path.to_owned(), file, rows })
+    }
+
+    pub fn write(&mut self, row: &[f64]) -> Result<()> {
+        let line: Vec<String> = row.iter().map(|&x| cell(x)).collect();
+        writeln!(self.file, "{}", line.join(",")).map_err(io_err(&self.path))?;
+        self.file.flush().map_err(io_err(&self.path))?;
+        self.rows += 1;
+        Ok(())
+    }
+}
+
+/// `(env_steps, eval_return_mean, eval_return_std)` of every row of a metrics CSV that has
+/// an evaluation.
+pub fn read_curve(path: &Path) -> Result<Vec<(f64, f64, f64)>> {
+    let f = File::open(path).map_err(io_err(path))?;
+    let mut lines = BufReader::new(f).lines();
+    let header = lines.next().transpose().map_err(io_err(path))?.unwrap_or_default();
+    let cols: Vec<&str> = header.split(',').collect();
+    let at = |name: &str| cols.iter().position(|c| *c == name);
+    let (Some(s), Some(m), Some(d)) = (at("env_steps"), at("eval_return_mean"), at("eval_return_std")) else {
+        return Ok(Vec::new());
+    };
+    let mut out = Vec::new();
+    for line in lines {
+        let line = line.map_err(io_err(path))?;
+        let v: Vec<&str> = line.split(',').collect();
+        let get = |i: usize| v.get(i).and_then(|x| x.parse::<f64>().ok());
+        if let (Some(s), Some(m)) = (get(s), get(m)) {
+            out.push((s, m, get(d).unwrap_or(0.0)));
+        }
+    }
+    Ok(out)
+}
+
+/// Draws return against env steps (mean, and a band of +- half a std as the paper's plots)
+/// into a PNG, with TrueType text (DejaVu through fontconfig).
+pub fn plot_curve(path: &Path, title: &str, curve: &[(f64, f64, f64)]) -> Result<()> {
+    let err = |e: String| TrainError::Plot { path: path.to_owned(), problem: e };
+    let root = BitMapBackend::new(path, (960, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let x_max = curve.iter().map(|p| p.0).fold(1.0, f64::max);
+    let (lo, hi) = curve.iter().fold((f64::MAX, f64::MIN), |(l, h), p| (l.min(p.1 - 0.5 * p.2), h.max(p.1 + 0.5 * p.2)));
+    let (lo, hi) = if curve.is_empty() { (0.0, 1.0) } else { (lo, hi) };
+    let pad = ((hi - lo) * 0.05).max(1e-3);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 24))
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(72)
+        .build_cartesian_2d(0.0..x_max, (lo - pad)..(hi + pad))
+        .map_err(|e| err(e.to_string()))?;
+    chart
+        .configure_mesh()
+        .x_desc("env steps")
+        .y_desc("evaluation return")
+        .x_label_formatter(&|x| match *x {
+            x if x >= 1e6 => format!("{:.2}M", x / 1e6),
+            x if x >= 1e4 => format!("{:.0}k", x / 1e3),
+            x => format!("{x:.0}"),
+        })
+        .label_style(("sans-serif", 16))
+        .draw()
+        .map_err(|e| err(e.to_string()))?;
+    let band: Vec<(f64, f64)> = curve
+        .iter()
+        .map(|p| (p.0, p.1 + 0.5 * p.2))
+        .chain(curve.iter().rev().map(|p| (p.0, p.1 - 0.5 * p.2)))
+        .collect();
+    chart.draw_series(std::iter::once(Polygon::new(band, BLUE.mix(0.2)))).map_err(|e| err(e.to_string()))?;
+    chart
+        .draw_series(LineSeries::new(curve.iter().map(|p| (p.0, p.1)), BLUE.stroke_width(2)))
+        .map_err(|e| err(e.to_string()))?
+        .label("mean +- std/2 over the evaluation episodes")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()
+        .map_err(|e| err(e.to_string()))?;
+    root.present().map_err(|e| err(e.to_string()))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cells_round_trip_and_nan_is_empty() {
+        for x in [0.1, 1.0 / 3.0, -2.5e-9, 1e20, 12.0, -0.0] {
+            assert_eq!(cell(x).parse::<f64>().unwrap(), x);
+        }
+        assert_eq!(cell(f64::NAN), "");
+        assert_eq!(cell(12.0), "12");
+    }
+
+    #[test]
+    fn accumulator_means_and_resets() {
+        let mut a = Accumulator::new();
+        a.add("critic_loss", 1.0);
+        a.add("critic_loss", 2.0);
+        a.set("iteration", 7.0);
+        let row = a.take();
+        assert_eq!(row[Accumulator::index("critic_loss")], 1.5);
+        assert_eq!(row[0], 7.0);
+        assert!(row[Accumulator::index("d_loss")].is_nan());
+        assert!(a.take()[0].is_nan());
+    }
+}

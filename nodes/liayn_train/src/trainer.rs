@@ -1,0 +1,567 @@
+//! Algorithm 1 (SAM), in one process with `W` rollout workers, top to bottom:
+//!
+//! ```text
+//! every iteration:
+//!   each worker: rollout_len (2) env steps with mu_{theta+eps}(s) + eta into its replay
+//!   normaliser <- the observations of all workers' new steps
+//!   train_steps (2) times:
+//!     d_steps (1) D steps     (imitation)  agent batch: B from each worker's replay,
+//!                                           expert batch: B per worker from the demos
+//!     agent_steps (1) steps                 n-step batch: B from each worker's replay,
+//!                                           rewards r_phi computed now with the latest D
+//!                                           (task_reward: the env's stored reward)
+//!   every 50 iterations: adapt the parameter-noise std (mean distance over workers)
+//!   every eval.every iterations: evaluate the clean mu_theta (rank 0's own env), log a row
+//! ```
+//!
+//! Gradient averaging: the paper averages W per-worker gradients of mean losses over
+//! batches of B. Here the W batches are concatenated into one batch of W B rows and one
+//! step is taken on its mean loss. For losses that are means over the rows (critic, actor,
+//! BCE, entropy, penalty) the two are the same gradient, one backward instead of W.
+//! Non-linear functions of the batch differ: the PU risk's hinge, the composite gradient's
+//! cosine and the gradient clipping act on the pooled batch / averaged gradient (the paper's
+//! MPI code clips after averaging too, since it steps with the aggregate).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use candle_core::{DType, Device, Tensor};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use liayn_core::critic::NStepBatch;
+use liayn_core::nets::{ActionBounds, Actor, DiscriminatorConfig, TwinCritic};
+use liayn_core::noise::AdaptiveParamNoise;
+use liayn_core::penalty::soft_c_validity;
+use liayn_core::reward::reward_from_logits;
+use liayn_env::{Env, EnvSpec};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::config::{Mode, TrainConfig};
+use crate::demos::{mean_std, ExpertData, ExpertRollout};
+use crate::error::{io_err, Result, TrainError};
+use crate::learner::{new_discriminator, DiscriminatorLearner, Td3Learner};
+use crate::metrics::{plot_curve, read_curve, Accumulator, CsvLog};
+use crate::worker::{act_clean, mix_seed, ObsNormalizer, Worker};
+
+/// How a run talks to a person and where it writes; not part of the algorithm.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// The run directory: params.yaml, metrics.csv, learning_curve.png, checkpoints/.
+    pub run_dir: PathBuf,
+    /// Draw a progress bar (only shown on a terminal).
+    pub progress: bool,
+    /// Print one line per evaluation.
+    pub log: bool,
+}
+
+/// The result of one evaluation of the clean actor.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EvalResult {
+    pub return_mean: f64,
+    pub return_std: f64,
+    pub length_mean: f64,
+    /// Mean soft C-validity indicator at `(s, mu(s))` (imitation), NaN otherwise.
+    pub c_validity: f64,
+}
+
+/// What a finished run reports.
+#[derive(Clone, Debug)]
+pub struct Summary {
+    pub iterations: u64,
+    pub env_steps: u64,
+    pub wall_clock_s: f64,
+    pub last_eval: Option<EvalResult>,
+    pub best_eval_return: f64,
+    pub run_dir: PathBuf,
+}
+
+/// The whole learning state of a run.
+pub struct Trainer {
+    pub cfg: TrainConfig,
+    pub spec: &'static EnvSpec,
+    pub bounds: ActionBounds,
+    pub agent: Td3Learner,
+    pub disc: Option<DiscriminatorLearner>,
+    pub expert: Option<ExpertData>,
+    pub workers: Vec<Worker>,
+    pub norm: ObsNormalizer,
+    pub param_noise: AdaptiveParamNoise,
+    pub learner_rng: ChaCha8Rng,
+    pub eval_env: Env,
+    /// Iterations done.
+    pub iteration: u64,
+    /// Env steps done, all workers.
+    pub env_steps: u64,
+    /// Evaluations done.
+    pub evaluations: u64,
+    /// Wall-clock seconds of training before this process (resumes).
+    pub elapsed_before_s: f64,
+    /// Env steps at which the next checkpoint is due.
+    pub next_checkpoint: u64,
+    pub last_distance: f64,
+    pub last_eval: Option<EvalResult>,
+    pub best_eval_return: f64,
+    pub acc: Accumulator,
+}
+
+/// The evaluation env's base seed: `seed + 1e6` (the reference's).
+fn eval_seed(seed: u64) -> u64 {
+    seed.wrapping_add(1_000_000)
+}
+
+impl Trainer {
+    /// A fresh trainer (iteration 0). `expert` is required in imitation mode.
+    pub fn new(cfg: TrainConfig, expert: Option<ExpertData>) -> Result<Self> {
+        cfg.validate()?;
+        liayn_core::ops::set_num_threads(cfg.threads);
+        let spec = liayn_env::spec(&cfg.env)?;
+        let eval_env = Env::new(&cfg.env, eval_seed(cfg.seed))?;
+        let bounds = ActionBounds { low: eval_env.action_low().to_vec(), high: eval_env.action_high().to_vec() };
+        let obs_dim = cfg.obs_dim(spec.obs_dim);
+        let dev = Device::Cpu;
+        // Stream 0 of the base seed: the networks' initial parameters, in this order.
+        let mut init_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        let actor = Actor::new(obs_dim, bounds.clone(), cfg.actor_hidden.clone(), DType::F32, &dev, &mut init_rng)?;
+        let critic = TwinCritic::new(obs_dim, spec.act_dim, cfg.critic_hidden.clone(), DType::F32, &dev, &mut init_rng)?;
+        let disc = match cfg.mode {
+            Mode::Imitation => {
+                let d_cfg = DiscriminatorConfig {
+                    input: obs_dim + spec.act_dim,
+                    hidden: cfg.d_hidden.clone(),
+                    slope: cfg.d_leaky_slope,
+                    spectral_norm: cfg.spectral_norm,
+                };
+                Some(DiscriminatorLearner::new(
+                    new_discriminator(d_cfg, &mut init_rng)?,
+                    cfg.d_lr,
+                    cfg.d_loss_config(),
+                    cfg.penalty_config(),
+                    obs_dim,
+                    cfg.d_input_clip,
+                )?)
+            }
+            Mode::TaskReward => None,
+        };
+        if cfg.mode == Mode::Imitation {
+            match &expert {
+                Some(e) if e.width == obs_dim + spec.act_dim => {}
+                Some(e) => return Err(TrainError::Demos(format!("expert pairs have width {}, D takes {}", e.width, obs_dim + spec.act_dim))),
+                None => return Err(TrainError::Demos("imitation needs demonstrations".into())),
+            }
+        }
+        let agent = Td3Learner::new(actor, critic, cfg.agent_config(), cfg.critic_weight_decay)?;
+        let param_noise = AdaptiveParamNoise {
+            std: cfg.param_noise_std,
+            desired_distance: cfg.param_noise_distance,
+            coefficient: cfg.param_noise_coefficient,
+        };
+        let workers = (0..cfg.workers)
+            .map(|r| Worker::new(&cfg, r, &agent.actor, param_noise.std))
+            .collect::<Result<Vec<_>>>()?;
+        let mut learner_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        learner_rng.set_stream(1);
+        Ok(Trainer {
+            norm: ObsNormalizer::new(spec.obs_dim, cfg.normalize_obs, cfg.absorbing),
+            next_checkpoint: cfg.checkpoint_every,
+            cfg,
+            spec,
+            bounds,
+            agent,
+            disc,
+            expert,
+            workers,
+            param_noise,
+            learner_rng,
+            eval_env,
+            iteration: 0,
+            env_steps: 0,
+            evaluations: 0,
+            elapsed_before_s: 0.0,
+            last_distance: f64::NAN,
+            last_eval: None,
+            best_eval_return: f64::NEG_INFINITY,
+            acc: Accumulator::new(),
+        })
+    }
+
+    /// A fresh trainer with its demonstrations from the configured source.
+    pub fn from_config(cfg: TrainConfig) -> Result<Self> {
+        let expert = match cfg.mode {
+            Mode::TaskReward => None,
+            Mode::Imitation => {
+                let mut src = ExpertRollout { checkpoint: PathBuf::from(&cfg.demo_path), env: cfg.env.clone(), seed: cfg.demo_seed };
+                Some(ExpertData::build(&mut src, cfg.demo_count, cfg.demo_subsample, cfg.demo_seed, cfg.absorbing_mode())?)
+            }
+        };
+        Self::new(cfg, expert)
+    }
+
+    fn in_warmup(&self) -> bool {
+        self.workers.first().is_some_and(|w| w.env_steps < self.cfg.warmup_steps)
+    }
+
+    /// One iteration of Algorithm 1 (without the evaluation).
+    pub fn iteration(&mut self) -> Result<()> {
+        self.iteration += 1;
+        let warm = self.in_warmup();
+        let mut seen = Vec::with_capacity(self.workers.len() * self.cfg.rollout_len * self.spec.obs_dim);
+        let (param_noise, std) = (self.cfg.param_noise, self.param_noise.std);
+        for w in &mut self.workers {
+            for _ in 0..self.cfg.rollout_len {
+                seen.extend(w.obs.iter().map(|&x| x as f32));
+                let a = w.act(&self.agent.actor, &self.norm, &self.bounds, warm)?;
+                if w.step(&a)? {
+                    w.episode += 1;
+                    w.begin_episode(param_noise.then_some((&self.agent.actor, std)))?;
+                }
+            }
+        }
+        self.env_steps += self.cfg.env_steps_per_iteration();
+        self.norm.update(&seen)?;
+        if warm {
+            return Ok(());
+        }
+        for _ in 0..self.cfg.train_steps {
+            if self.cfg.mode == Mode::Imitation {
+                for _ in 0..self.cfg.d_steps {
+                    self.d_step()?;
+                }
+            }
+            for _ in 0..self.cfg.agent_steps {
+                self.agent_step()?;
+            }
+        }
+        if self.cfg.param_noise && self.iteration % self.cfg.param_noise_every == 0 {
+            let mut d = 0.0;
+            for w in &mut self.workers {
+                d += w.param_noise_distance(&self.agent.actor, self.param_noise.std, &self.norm, self.cfg.batch_size)?;
+            }
+            self.last_distance = d / self.workers.len() as f64;
+            self.param_noise.adapt(self.last_distance);
+        }
+        self.acc.add("param_noise_std", if self.cfg.param_noise { self.param_noise.std } else { f64::NAN });
+        if !self.last_distance.is_nan() {
+            self.acc.add("param_noise_distance", self.last_distance);
+        }
+        Ok(())
+    }
+
+    /// One discriminator step: `B` agent pairs from each worker's replay, `B` expert pairs
+    /// per worker, pooled.
+    fn d_step(&mut self) -> Result<()> {
+        let (Some(disc), Some(expert)) = (self.disc.as_mut(), self.expert.as_ref()) else {
+            return Ok(());
+        };
+        let b = self.cfg.batch_size;
+        let width = expert.width;
+        let (mut agent_rows, mut expert_rows) = (Vec::with_capacity(b * width * self.workers.len()), Vec::new());
+        for w in &mut self.workers {
+            let ages = w.replay.sample_indices(b, &mut w.rng)?;
+            let tb = w.replay.gather(&ages);
+            let (o, a) = (w.replay.obs_dim(), w.replay.act_dim());
+            for i in 0..tb.rows {
+                agent_rows.extend_from_slice(&tb.obs[i * o..(i + 1) * o]);
+                agent_rows.extend_from_slice(&tb.action[i * a..(i + 1) * a]);
+            }
+            expert.sample(b, &mut w.rng, &mut expert_rows);
+        }
+        let n = agent_rows.len() / width;
+        let agent = Tensor::from_vec(agent_rows, (n, width), &Device::Cpu)?;
+        let expert = Tensor::from_vec(expert_rows, (n, width), &Device::Cpu)?;
+        let m = disc.update(&expert, &agent, &mut self.learner_rng)?;
+        let acc = &mut self.acc;
+        acc.add("d_loss", m.loss.loss);
+        acc.add("d_expert_loss", m.loss.expert_loss);
+        acc.add("d_agent_loss", m.loss.agent_loss);
+        acc.add("d_entropy", m.loss.entropy);
+        acc.add("d_expert_accuracy", m.loss.expert_accuracy);
+        acc.add("d_agent_accuracy", m.loss.agent_accuracy);
+        acc.add("d_expert", m.d_expert);
+        acc.add("d_agent", m.d_agent);
+        acc.add("penalty", m.penalty);
+        acc.add("penalty_grad_norm", m.penalty_grad_norm);
+        Ok(())
+    }
+
+    /// One agent step on `B` n-step samples from each worker's replay, pooled.
+    fn agent_step(&mut self) -> Result<()> {
+        let (b, n, gamma) = (self.cfg.batch_size, self.cfg.n_step, self.cfg.gamma);
+        let form = self.cfg.reward_form;
+        let (mut obs, mut act, mut ret, mut boot, mut disc_v) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut reward_sum, mut reward_n) = (0.0f64, 0usize);
+        for w in &mut self.workers {
+            let ages = w.replay.sample_indices(b, &mut w.rng)?;
+            let sample = match self.disc.as_mut() {
+                Some(disc) => {
+                    let mut rf = |tb: &liayn_core::replay::TransitionBatch| -> liayn_core::Result<Vec<f32>> {
+                        let (o, a) = (tb.obs.len() / tb.rows.max(1), tb.action.len() / tb.rows.max(1));
+                        let s = Tensor::from_slice(&tb.obs, (tb.rows, o), &Device::Cpu)?;
+                        let ac = Tensor::from_slice(&tb.action, (tb.rows, a), &Device::Cpu)?;
+                        let x = Tensor::cat(&[&s, &ac], 1)?;
+                        let r = disc.reward(&x, form).map_err(|e| liayn_core::Error::NotEnoughData(e.to_string()))?;
+                        let r = r.to_vec1::<f32>()?;
+                        reward_sum += r.iter().map(|&x| x as f64).sum::<f64>();
+                        reward_n += r.len();
+                        Ok(r)
+                    };
+                    w.replay.n_step(&ages, n, gamma, &mut rf)?
+                }
+                None => {
+                    let (rewards, windows) = w.task_rewards_for(&ages, n)?;
+                    reward_sum += rewards.iter().map(|&x| x as f64).sum::<f64>();
+                    reward_n += rewards.len();
+                    let mut rf = |tb: &liayn_core::replay::TransitionBatch| -> liayn_core::Result<Vec<f32>> {
+                        if tb.rows != rewards.len() {
+                            return Err(liayn_core::Error::NotEnoughData("task reward windows differ from the replay's".into()));
+                        }
+                        Ok(rewards.clone())
+                    };
+                    let s = w.replay.n_step(&ages, n, gamma, &mut rf)?;
+                    if s.window != windows {
+                        return Err(TrainError::Config { key: "n_step", problem: "task reward windows differ from the replay's".into() });
+                    }
+                    s
+                }
+            };
+            obs.extend(sample.obs);
+            act.extend(sample.action);
+            ret.extend(sample.returns);
+            boot.extend(sample.bootstrap_obs);
+            disc_v.extend(sample.discount);
+        }
+        let rows = ret.len();
+        let (od, ad) = (self.norm.width(), self.spec.act_dim);
+        let raw_obs = Tensor::from_slice(&obs, (rows, od), &Device::Cpu)?;
+        let batch = NStepBatch {
+            obs: Tensor::from_vec(self.norm.normalize(&obs), (rows, od), &Device::Cpu)?,
+            action: Tensor::from_vec(act, (rows, ad), &Device::Cpu)?,
+            returns: Tensor::from_vec(ret, rows, &Device::Cpu)?,
+            bootstrap_obs: Tensor::from_vec(self.norm.normalize(&boot), (rows, od), &Device::Cpu)?,
+            discount: Tensor::from_vec(disc_v, rows, &Device::Cpu)?,
+        };
+        let m = match (self.cfg.composite_gradient, self.disc.as_mut()) {
+            (true, Some(disc)) => {
+                let w = disc.weights(false)?;
+                let r = |a: &Tensor| -> liayn_core::Result<Tensor> {
+                    let x = Tensor::cat(&[&raw_obs, a], 1)?;
+                    let f = w.logits(&x).map_err(|e| liayn_core::Error::NotEnoughData(e.to_string()))?;
+                    reward_from_logits(&f, form)
+                };
+                self.agent.update(&batch, Some(&r), &mut self.learner_rng)?
+            }
+            _ => self.agent.update(&batch, None, &mut self.learner_rng)?,
+        };
+        let acc = &mut self.acc;
+        acc.add("reward_mean", reward_sum / reward_n.max(1) as f64);
+        acc.add("critic_loss", m.critic.loss);
+        acc.add("q1_mean", m.critic.q1_mean);
+        acc.add("td_target_mean", m.critic.target_mean);
+        acc.add("critic_grad_norm", m.critic.grad_norm);
+        if let Some(a) = m.actor {
+            acc.add("actor_loss", a.loss);
+            acc.add("actor_grad_norm", a.grad_norm);
+            if let Some(c) = a.composite_cos {
+                acc.add("composite_cos", c);
+            }
+        }
+        Ok(())
+    }
+
+    /// Evaluates the clean actor for `eval.episodes` episodes with the task reward on the
+    /// evaluation env. Episode `j` of evaluation `e` starts after
+    /// `reseed(mix_seed(mix_seed(seed + 1e6, e), j))`.
+    pub fn evaluate(&mut self) -> Result<EvalResult> {
+        let base = mix_seed(eval_seed(self.cfg.seed), self.evaluations);
+        self.evaluations += 1;
+        let (mut returns, mut lengths, mut pairs) = (Vec::new(), Vec::new(), Vec::new());
+        for j in 0..self.cfg.eval_episodes {
+            self.eval_env.reseed(mix_seed(base, j as u64));
+            let mut s = self.eval_env.reset();
+            let (mut ret, mut len) = (0.0, 0usize);
+            loop {
+                let a = act_clean(&self.agent.actor, self.norm.input(&s))?;
+                if self.disc.is_some() && len % 10 == 0 {
+                    pairs.extend(s.iter().map(|&x| x as f32));
+                    if self.cfg.absorbing {
+                        pairs.push(0.0);
+                    }
+                    pairs.extend(a.iter().map(|&x| x as f32));
+                }
+                let step = self.eval_env.step(&a)?;
+                ret += step.reward;
+                len += 1;
+                s = step.obs;
+                if step.terminated || step.truncated {
+                    break;
+                }
+            }
+            returns.push(ret);
+            lengths.push(len as f64);
+        }
+        let (return_mean, return_std) = mean_std(&returns);
+        let c_validity = match self.disc.as_mut() {
+            Some(disc) if !pairs.is_empty() => {
+                let width = self.norm.width() + self.spec.act_dim;
+                let rows = pairs.len() / width;
+                let x = Tensor::from_vec(pairs, (rows, width), &Device::Cpu)?;
+                let norms = disc.input_grad_norms(&x)?;
+                let c = soft_c_validity(&norms, self.cfg.penalty_k);
+                c.iter().sum::<f64>() / c.len() as f64
+            }
+            _ => f64::NAN,
+        };
+        let r = EvalResult { return_mean, return_std, length_mean: mean_std(&lengths).0, c_validity };
+        if r.return_mean > self.best_eval_return {
+            self.best_eval_return = r.return_mean;
+        }
+        self.last_eval = Some(r.clone());
+        Ok(r)
+    }
+
+    /// The metrics row of the evaluation just done.
+    fn metrics_row(&mut self, eval: &EvalResult, wall_clock_s: f64, steps_per_s: f64) -> Vec<f64> {
+        let finished: Vec<(f64, usize)> = self.workers.iter_mut().flat_map(|w| std::mem::take(&mut w.finished)).collect();
+        let acc = &mut self.acc;
+        acc.set("iteration", self.iteration as f64);
+        acc.set("env_steps", self.env_steps as f64);
+        acc.set("eval_return_mean", eval.return_mean);
+        acc.set("eval_return_std", eval.return_std);
+        acc.set("eval_length_mean", eval.length_mean);
+        acc.set("eval_c_validity", eval.c_validity);
+        acc.set("train_episodes", finished.len() as f64);
+        for (r, l) in &finished {
+            acc.add("train_return_mean", *r);
+            acc.add("train_length_mean", *l as f64);
+        }
+        acc.set("wall_clock_s", wall_clock_s);
+        acc.set("env_steps_per_s", steps_per_s);
+        acc.take()
+    }
+
+    /// Runs until `total_env_steps` (or the wall-clock limit), writing the run directory.
+    /// A fresh run creates the directory; a resumed one (see [`crate::checkpoint`]) appends.
+    pub fn run(&mut self, opts: &RunOptions) -> Result<Summary> {
+        let dir = &opts.run_dir;
+        std::fs::create_dir_all(dir.join("checkpoints")).map_err(io_err(dir))?;
+        let params = dir.join("params.yaml");
+        std::fs::write(&params, self.cfg.to_yaml()).map_err(io_err(&params))?;
+        let csv_path = dir.join("metrics.csv");
+        let resumed = self.iteration > 0;
+        let mut csv = CsvLog::open(&csv_path, resumed.then_some(self.evaluations))?;
+        let total = self.cfg.total_env_steps;
+        let limit_s = self.cfg.wall_clock_hours * 3600.0;
+        let pb = if opts.progress && total > 0 {
+            let pb = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr_with_hz(4));
+            pb.set_style(
+                ProgressStyle::with_template("{elapsed_precise} [{bar:32}] {human_pos}/{human_len} env steps {per_sec} | {msg}")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar())
+                    .progress_chars("=> "),
+            );
+            pb.set_position(self.env_steps);
+            pb
+        } else {
+            ProgressBar::hidden()
+        };
+        let say = |line: String| {
+            if opts.log {
+                if pb.is_hidden() {
+                    println!("{line}");
+                } else {
+                    pb.println(line);
+                }
+            }
+        };
+        if opts.log {
+            say(format!(
+                "liayn_train: {} {} on {} with {} workers, seed {}, run dir {}{}",
+                if resumed { "resuming" } else { "starting" },
+                match self.cfg.mode { Mode::Imitation => "SAM imitation", Mode::TaskReward => "TD3 (task reward)" },
+                self.cfg.env,
+                self.cfg.workers,
+                self.cfg.seed,
+                dir.display(),
+                if resumed { format!(" at iteration {}", self.iteration) } else { String::new() },
+            ));
+            if let Some(e) = &self.expert {
+                say(format!("demonstrations: {} trajectories, {} pairs, expert return {:.1} ({:.1})", e.trajectories, e.rows, e.return_mean, e.return_std));
+            }
+        }
+        let start = Instant::now();
+        let (start_steps, start_iter) = (self.env_steps, self.iteration);
+        let mut window = (Instant::now(), self.env_steps, self.iteration);
+        loop {
+            let elapsed = self.elapsed_before_s + start.elapsed().as_secs_f64();
+            if (total > 0 && self.env_steps >= total) || (limit_s > 0.0 && elapsed >= limit_s) {
+                break;
+            }
+            self.iteration()?;
+            pb.set_position(self.env_steps);
+            if self.iteration % self.cfg.eval_every == 0 {
+                let eval = self.evaluate()?;
+                let dt = window.0.elapsed().as_secs_f64().max(1e-9);
+                let sps = (self.env_steps - window.1) as f64 / dt;
+                let its = (self.iteration - window.2) as f64 / dt;
+                window = (Instant::now(), self.env_steps, self.iteration);
+                let wall = self.elapsed_before_s + start.elapsed().as_secs_f64();
+                let row = self.metrics_row(&eval, wall, sps);
+                csv.write(&row)?;
+                let get = |name: &str| row[crate::metrics::COLUMNS.iter().position(|c| *c == name).unwrap_or(0)];
+                let mut line = format!(
+                    "it {:>8} | env steps {:>9} | eval return {:>9.2} +- {:>7.2} (len {:>6.1}) | critic {:.4} q1 {:.2}",
+                    self.iteration, self.env_steps, eval.return_mean, eval.return_std, eval.length_mean, get("critic_loss"), get("q1_mean"),
+                );
+                if self.disc.is_some() {
+                    line += &format!(" | D(e) {:.3} D(a) {:.3} pen {:.4} C {:.3}", get("d_expert"), get("d_agent"), get("penalty"), eval.c_validity);
+                }
+                line += &format!(" | {sps:.0} steps/s, {its:.1} it/s, {:.0} s", wall);
+                say(line);
+                pb.set_message(format!("{its:.1} it/s | last eval {:.1}", eval.return_mean));
+            }
+            if self.cfg.checkpoint_every > 0 && self.env_steps >= self.next_checkpoint {
+                self.next_checkpoint += self.cfg.checkpoint_every * ((self.env_steps - self.next_checkpoint) / self.cfg.checkpoint_every + 1);
+                self.save_checkpoint(dir, self.elapsed_before_s + start.elapsed().as_secs_f64(), csv.rows)?;
+                plot_curve(&dir.join("learning_curve.png"), &self.plot_title(), &read_curve(&csv_path)?)?;
+            }
+        }
+        let wall = self.elapsed_before_s + start.elapsed().as_secs_f64();
+        if self.iteration > start_iter || !resumed {
+            self.save_checkpoint(dir, wall, csv.rows)?;
+        }
+        plot_curve(&dir.join("learning_curve.png"), &self.plot_title(), &read_curve(&csv_path)?)?;
+        pb.finish_and_clear();
+        let dt = start.elapsed().as_secs_f64().max(1e-9);
+        say(format!(
+            "liayn_train: done: {} iterations, {} env steps ({:.0} steps/s this session), {:.0} s in all, best eval return {:.2}",
+            self.iteration,
+            self.env_steps,
+            (self.env_steps - start_steps) as f64 / dt,
+            wall,
+            self.best_eval_return
+        ));
+        Ok(Summary {
+            iterations: self.iteration,
+            env_steps: self.env_steps,
+            wall_clock_s: wall,
+            last_eval: self.last_eval.clone(),
+            best_eval_return: self.best_eval_return,
+            run_dir: dir.clone(),
+        })
+    }
+
+    fn plot_title(&self) -> String {
+        let what = match self.cfg.mode {
+            Mode::Imitation => {
+                let kind = crate::config::ParamField::to_param(&self.cfg.penalty_kind);
+                format!("SAM ({kind}, k {}, lambda {})", self.cfg.penalty_k, self.cfg.penalty_lambda)
+            }
+            Mode::TaskReward => "TD3, task reward".to_owned(),
+        };
+        format!("{}: {what}, {} workers, seed {}", self.cfg.env, self.cfg.workers, self.cfg.seed)
+    }
+
+    /// Writes a checkpoint of the whole state into `run_dir/checkpoints/` (see
+    /// [`crate::checkpoint`]).
+    pub fn save_checkpoint(&self, run_dir: &Path, elapsed_s: f64, csv_rows: u64) -> Result<PathBuf> {
+        crate::checkpoint::save(self, run_dir, elapsed_s, csv_rows)
+    }
+}

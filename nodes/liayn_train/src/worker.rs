@@ -1,0 +1,321 @@
+//! One rollout worker (rank `r`): its environment, exploration noise, random generator and
+//! replay buffer (the paper: each worker samples its mini-batch from its own replay).
+//!
+//! Seeds (documented in docs/decisions/0002-trainer.md):
+//!
+//! ```text
+//! s_r           = seed + 1_000_000 (r + 1)        the reference implementation's formula
+//! worker rng    = ChaCha8Rng::seed_from_u64(s_r)  noise, perturbations, batch indices
+//! episode e     : env.reseed(mix_seed(s_r, e)) then env.reset()
+//! ```
+//!
+//! Reseeding each episode from `(s_r, e)` makes an episode's start state a function of
+//! its index alone, so a checkpoint taken mid-episode resumes exactly: the episode is
+//! replayed from its reset with the actions already taken (MuJoCo is deterministic; the
+//! solver's warm start comes out the same, which restoring `qpos, qvel` would not give).
+
+use std::collections::VecDeque;
+
+use candle_core::{DType, Device, Tensor};
+use liayn_core::absorbing::{wrap_transition, AbsorbingMode};
+use liayn_core::nets::{ActionBounds, Actor};
+use liayn_core::noise::{action_distance, GaussianActionNoise, OrnsteinUhlenbeck};
+use liayn_core::normalizer::RunningMeanStd;
+use liayn_core::replay::ReplayBuffer;
+use liayn_env::Env;
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rand::SeedableRng;
+
+use crate::config::{ActionNoiseKind, TrainConfig};
+use crate::error::{Result, TrainError};
+
+/// `splitmix64`, the finaliser used to derive seeds.
+pub fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// A seed derived from a base seed and an index: `splitmix64(base ^ splitmix64(index))`.
+pub fn mix_seed(base: u64, index: u64) -> u64 {
+    splitmix64(base ^ splitmix64(index))
+}
+
+/// The seed of worker `rank`: `seed + 1e6 (rank + 1)` (the reference implementation's).
+pub fn worker_seed(seed: u64, rank: usize) -> u64 {
+    seed.wrapping_add(1_000_000 * (rank as u64 + 1))
+}
+
+/// The actor's and critic's view of observations: the env part standardised by the running
+/// statistics and clipped to [-5, 5], the absorbing flag (if any) passed through as is.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObsNormalizer {
+    pub rms: RunningMeanStd,
+    pub enabled: bool,
+    pub absorbing: bool,
+}
+
+impl ObsNormalizer {
+    pub fn new(env_obs_dim: usize, enabled: bool, absorbing: bool) -> Self {
+        ObsNormalizer { rms: RunningMeanStd::new(env_obs_dim), enabled, absorbing }
+    }
+
+    fn env_dim(&self) -> usize {
+        self.rms.dim()
+    }
+
+    /// Stored width (env part plus flag).
+    pub fn width(&self) -> usize {
+        self.env_dim() + self.absorbing as usize
+    }
+
+    /// Adds env-sized observations (flat rows) to the statistics.
+    pub fn update(&mut self, env_rows: &[f32]) -> Result<()> {
+        if self.enabled && !env_rows.is_empty() {
+            self.rms.update(env_rows)?;
+        }
+        Ok(())
+    }
+
+    /// Normalises stored-width rows (flat).
+    pub fn normalize(&self, rows: &[f32]) -> Vec<f32> {
+        if !self.enabled {
+            return rows.to_vec();
+        }
+        let (d, w) = (self.env_dim(), self.width());
+        let mut out = Vec::with_capacity(rows.len());
+        for row in rows.chunks_exact(w) {
+            out.extend(self.rms.normalize(&row[..d]));
+            out.extend_from_slice(&row[d..]);
+        }
+        out
+    }
+
+    /// The network input for one env-sized observation: normalised, flag 0 appended.
+    pub fn input(&self, env_obs: &[f64]) -> Vec<f32> {
+        let mut row: Vec<f32> = env_obs.iter().map(|&x| x as f32).collect();
+        if self.absorbing {
+            row.push(0.0);
+        }
+        self.normalize(&row)
+    }
+}
+
+/// Runs the actor on one network input row.
+pub fn act_clean(actor: &Actor, input: Vec<f32>) -> Result<Vec<f64>> {
+    let n = input.len();
+    let x = Tensor::from_vec(input, (1, n), &Device::Cpu)?;
+    Ok(actor.forward(&x)?.flatten_all()?.to_dtype(DType::F64)?.to_vec1::<f64>()?)
+}
+
+/// Episodes finished since the last metrics row: `(return, length)`.
+pub type Finished = Vec<(f64, usize)>;
+
+/// One rollout worker.
+pub struct Worker {
+    pub rank: usize,
+    /// `s_r`.
+    pub seed: u64,
+    pub env: Env,
+    pub rng: ChaCha8Rng,
+    pub replay: ReplayBuffer,
+    /// The task reward of each stored transition, aligned with the replay's ages; only in
+    /// `task_reward` mode (in imitation the reward comes from D and the task reward is never
+    /// stored where a learner could read it).
+    pub task_rewards: Option<VecDeque<f32>>,
+    /// `episode_end` of each stored transition, aligned with the replay's ages.
+    pub episode_ends: VecDeque<bool>,
+    /// The current observation (env-sized).
+    pub obs: Vec<f64>,
+    /// Index `e` of the current episode.
+    pub episode: u64,
+    /// The actions taken so far in the current episode, flat.
+    pub episode_actions: Vec<f64>,
+    pub episode_return: f64,
+    pub env_steps: u64,
+    /// The actor with this episode's parameter noise (param noise on).
+    pub perturbed: Option<Actor>,
+    pub ou: Option<OrnsteinUhlenbeck>,
+    pub gaussian: Option<GaussianActionNoise>,
+    pub finished: Finished,
+    absorbing: AbsorbingMode,
+    act_dim: usize,
+}
+
+impl Worker {
+    /// A worker with an empty replay, at the start of its first episode.
+    pub fn new(cfg: &TrainConfig, rank: usize, actor: &Actor, param_std: f64) -> Result<Self> {
+        let seed = worker_seed(cfg.seed, rank);
+        let env = Env::new(&cfg.env, seed)?;
+        let spec = env.spec();
+        let (act_dim, absorbing) = (spec.act_dim, cfg.absorbing_mode());
+        let mut w = Worker {
+            rank,
+            seed,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            replay: ReplayBuffer::new(cfg.replay_capacity, absorbing.obs_dim(spec.obs_dim), act_dim)?,
+            task_rewards: (cfg.mode == crate::config::Mode::TaskReward).then(VecDeque::new),
+            episode_ends: VecDeque::new(),
+            obs: Vec::new(),
+            episode: 0,
+            episode_actions: Vec::new(),
+            episode_return: 0.0,
+            env_steps: 0,
+            perturbed: None,
+            ou: (cfg.action_noise == ActionNoiseKind::Ou).then(|| {
+                let mut ou = OrnsteinUhlenbeck::new(act_dim, cfg.action_noise_std);
+                ou.theta = cfg.ou_theta;
+                ou.dt = cfg.ou_dt;
+                ou
+            }),
+            gaussian: (cfg.action_noise == ActionNoiseKind::Gaussian)
+                .then(|| GaussianActionNoise::new(act_dim, cfg.action_noise_std)),
+            finished: Vec::new(),
+            absorbing,
+            act_dim,
+            env,
+        };
+        w.begin_episode(cfg.param_noise.then_some((actor, param_std)))?;
+        Ok(w)
+    }
+
+    /// Resets the env for episode `self.episode`, the OU process, and draws this episode's
+    /// parameter perturbation.
+    pub fn begin_episode(&mut self, perturb: Option<(&Actor, f64)>) -> Result<()> {
+        self.env.reseed(mix_seed(self.seed, self.episode));
+        self.obs = self.env.reset();
+        self.episode_actions.clear();
+        self.episode_return = 0.0;
+        if let Some(ou) = &mut self.ou {
+            ou.reset();
+        }
+        self.perturbed = match perturb {
+            Some((actor, std)) => Some(actor.perturbed(std, &mut self.rng)?),
+            None => None,
+        };
+        Ok(())
+    }
+
+    /// The action for the current observation: uniform in the bounds during warm-up, else
+    /// `mu_{theta + eps}(s) + eta`, clipped to the bounds.
+    pub fn act(&mut self, actor: &Actor, norm: &ObsNormalizer, bounds: &ActionBounds, warmup: bool) -> Result<Vec<f64>> {
+        if warmup {
+            return Ok((0..self.act_dim).map(|i| self.rng.random_range(bounds.low[i]..=bounds.high[i])).collect());
+        }
+        let policy = self.perturbed.as_ref().unwrap_or(actor);
+        let mut a = act_clean(policy, norm.input(&self.obs))?;
+        if let Some(ou) = &mut self.ou {
+            for (x, n) in a.iter_mut().zip(ou.sample(&mut self.rng)) {
+                *x += n;
+            }
+        }
+        if let Some(g) = &self.gaussian {
+            for (x, n) in a.iter_mut().zip(g.sample(&mut self.rng)) {
+                *x += n;
+            }
+        }
+        for (i, x) in a.iter_mut().enumerate() {
+            *x = x.clamp(bounds.low[i], bounds.high[i]);
+        }
+        Ok(a)
+    }
+
+    /// Steps the env with `action` and stores the (wrapped) transitions. Returns whether the
+    /// episode ended; the caller then calls [`Worker::begin_episode`] after `episode += 1`.
+    pub fn step(&mut self, action: &[f64]) -> Result<bool> {
+        let step = self.env.step(action)?;
+        self.episode_actions.extend_from_slice(action);
+        let f = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+        let transitions = wrap_transition(
+            &f(&self.obs),
+            &f(action),
+            &f(&step.obs),
+            step.terminated,
+            step.truncated,
+            self.absorbing,
+        );
+        for (i, t) in transitions.iter().enumerate() {
+            // The absorbing self-loop (i = 1) earns no task reward.
+            let r = if i == 0 { step.reward as f32 } else { 0.0 };
+            self.push(t, r)?;
+        }
+        self.obs = step.obs;
+        self.episode_return += step.reward;
+        self.env_steps += 1;
+        let done = step.terminated || step.truncated;
+        if done {
+            self.finished.push((self.episode_return, self.episode_actions.len() / self.act_dim));
+        }
+        Ok(done)
+    }
+
+    /// Pushes one transition with its task reward (kept only in task_reward mode).
+    pub fn push(&mut self, t: &liayn_core::replay::Transition, task_reward: f32) -> Result<()> {
+        if self.replay.len() == self.replay.capacity() {
+            self.episode_ends.pop_front();
+            if let Some(r) = &mut self.task_rewards {
+                r.pop_front();
+            }
+        }
+        self.replay.push(t)?;
+        self.episode_ends.push_back(t.episode_end);
+        if let Some(r) = &mut self.task_rewards {
+            r.push_back(task_reward);
+        }
+        Ok(())
+    }
+
+    /// The stored task rewards of every transition of the n-step windows at `ages`, in the
+    /// order liayn_core's `ReplayBuffer::n_step` asks for them, with the window lengths.
+    pub fn task_rewards_for(&self, ages: &[usize], n: usize) -> Result<(Vec<f32>, Vec<usize>)> {
+        let rewards = self.task_rewards.as_ref().ok_or_else(|| TrainError::Config {
+            key: "mode",
+            problem: "task rewards are only stored in task_reward mode".into(),
+        })?;
+        let len = self.episode_ends.len();
+        let (mut out, mut windows) = (Vec::new(), Vec::with_capacity(ages.len()));
+        for &k in ages {
+            let mut l = 0;
+            while l < n && k + l < len {
+                l += 1;
+                out.push(rewards[k + l - 1]);
+                if self.episode_ends[k + l - 1] {
+                    break;
+                }
+            }
+            windows.push(l);
+        }
+        Ok((out, windows))
+    }
+
+    /// The action distance between a fresh perturbation of `actor` (std `std`) and `actor`
+    /// itself on `batch` states of this worker's replay (normalised).
+    pub fn param_noise_distance(&mut self, actor: &Actor, std: f64, norm: &ObsNormalizer, batch: usize) -> Result<f64> {
+        let ages = self.replay.sample_indices(batch, &mut self.rng)?;
+        let tb = self.replay.gather(&ages);
+        let x = Tensor::from_vec(norm.normalize(&tb.obs), (tb.rows, self.replay.obs_dim()), &Device::Cpu)?;
+        let noisy = actor.perturbed(std, &mut self.rng)?;
+        Ok(action_distance(&noisy.forward(&x)?, &actor.forward(&x)?)?)
+    }
+
+    /// Replays the current episode after a restore: reseed, reset, the saved actions. The
+    /// final observation must equal `expect_obs` bit for bit.
+    pub fn replay_episode(&mut self, actions: Vec<f64>, expect_obs: &[f64]) -> Result<()> {
+        self.env.reseed(mix_seed(self.seed, self.episode));
+        let mut obs = self.env.reset();
+        for a in actions.chunks(self.act_dim) {
+            obs = self.env.step(a)?.obs;
+        }
+        if obs.iter().map(|x| x.to_bits()).ne(expect_obs.iter().map(|x| x.to_bits())) {
+            return Err(TrainError::Checkpoint {
+                path: Default::default(),
+                problem: format!("worker {}: replaying episode {} did not reproduce its state", self.rank, self.episode),
+            });
+        }
+        self.obs = obs;
+        self.episode_actions = actions;
+        Ok(())
+    }
+}

@@ -1,0 +1,18 @@
+# SAM with the WGAN-GP gradient penalty (k = 1, lambda = 10) on Hopper: the paper's main
+# configuration (appendix "Hyper-parameters"); every value left out is the paper's default
+# (`liayn-train --print-params` lists them). 16 workers of batch 64 (effective 1024),
+# 10 demonstrations subsampled with u = 20, absorbing states, 12 h of wall-clock.
+#
+# Demonstrations: the clean actor of the TD3 expert run (params/td3_expert_hopper.yaml).
+# The reference implementation differs in a few places (SPEC.md); switch them on here:
+#   discriminator: {spectral_norm: hidden, input_clip: 5.0}, penalty: {separate_u: true},
+#   gamma: 0.995 (its Hopper configs).
+#
+#   liayn-train --run-dir runs/sam_wgangp_hopper --ros-args --params-file params/sam_wgangp_hopper.yaml
+liayn_train:
+  ros__parameters:
+    env: Hopper
+    mode: imitation
+    seed: 0
+    penalty: {kind: wgan_gp, k: 1.0, lambda: 10.0}
+    demos: {source: expert, path: runs/td3_expert_hopper, num: 10, subsample: 20}
