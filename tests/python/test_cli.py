@@ -122,3 +122,20 @@ def test_params_file_values_apply(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "summary: steps=" in out.stdout and " episodes=2 " in out.stdout, out.stdout
     assert "env InvertedDoublePendulum" in out.stderr
+
+
+def test_bad_dds_environment_is_refused():
+    import os
+    import subprocess
+
+    from conftest import release_binary
+
+    for var, value, needle in [
+        ("ROS_DOMAIN_ID", "300", "ROS_DOMAIN_ID=`300`: must be an integer in 0..=232"),
+        ("ROS_DOMAIN_ID", "x", "ROS_DOMAIN_ID=`x`"),
+        ("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF", "ROS_AUTOMATIC_DISCOVERY_RANGE=`OFF`"),
+    ]:
+        env = dict(os.environ, ROS_DOMAIN_ID="1", **{var: value})
+        out = subprocess.run([str(release_binary("liayn")), "sim"], capture_output=True,
+                             text=True, timeout=60, env=env)
+        assert out.returncode == 1 and needle in out.stderr, out.stderr
