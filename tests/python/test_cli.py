@@ -135,7 +135,8 @@ def test_bad_dds_environment_is_refused():
         ("ROS_DOMAIN_ID", "x", "ROS_DOMAIN_ID=`x`"),
         ("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF", "ROS_AUTOMATIC_DISCOVERY_RANGE=`OFF`"),
     ]:
-        env = dict(os.environ, ROS_DOMAIN_ID="1", **{var: value})
+        env = dict(os.environ, ROS_DOMAIN_ID="1")
+        env[var] = value
         out = subprocess.run([str(release_binary("liayn")), "sim"], capture_output=True,
                              text=True, timeout=60, env=env)
         assert out.returncode == 1 and needle in out.stderr, out.stderr
