@@ -3,8 +3,8 @@
 #
 # The paper's experts were PPO runs of ~20M steps; ours are TD3 runs, which reach the expert
 # returns in a fraction of that on one CPU core. Choices (not the paper's, which has no TD3
-# expert): standard TD3 settings (Fujimoto et al. 2018, updated): 1 worker, batch 256,
-# 1-step targets, learning rates 3e-4, Gaussian action noise 0.1, no parameter noise,
+# expert): the TD3 paper's settings (Fujimoto et al. 2018): 1 worker, batch 100,
+# 1-step targets, learning rates 1e-3, Gaussian action noise 0.1, no parameter noise,
 # uniform random actions for the first steps, failure terminations without absorbing
 # states. One gradient step per env step (rollout 2, 2 training steps), as TD3.
 #
@@ -17,13 +17,13 @@ liayn_train:
     workers: 1
     total_env_steps: 1000000
     wall_clock_hours: 0.0
-    batch_size: 256
+    batch_size: 100
     n_step: 1
     warmup_steps: 25000
     replay_capacity: 1000000
     absorbing: false
-    actor: {lr: 0.0003}
-    critic: {lr: 0.0003}
+    actor: {lr: 0.001}
+    critic: {lr: 0.001}
     noise: {param: false, action: gaussian, action_std: 0.1}
     eval: {every: 2500, episodes: 10}
     checkpoint: {every_env_steps: 20000, keep: 2}

@@ -37,6 +37,9 @@ enum Command {
     Sim(sim::Args),
     /// Run a node answering each simulator step with a uniform random action.
     RandomAgent(random_agent::Args),
+    /// Train in one process: SAM imitation (Algorithm 1) or TD3 on the task reward
+    /// (parameters: node liayn_train; see params/*.yaml).
+    Train(liayn_train::cli::TrainArgs),
 }
 
 fn main() -> ExitCode {
@@ -64,5 +67,6 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
         Command::Envs(args) => envs::run(args),
         Command::Sim(args) => sim::run(args, ros),
         Command::RandomAgent(args) => random_agent::run(args, ros),
+        Command::Train(args) => Ok(liayn_train::cli::run(args, &ros)?),
     }
 }

@@ -23,8 +23,8 @@ use liayn_core::nets::{ActionBounds, Actor, ParamSet};
 use liayn_core::noise::{AdaptiveParamNoise, OrnsteinUhlenbeck};
 use liayn_core::normalizer::RunningMeanStd;
 use liayn_core::replay::Transition;
-use rand_chacha::ChaCha8Rng;
 use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use safetensors::tensor::{Dtype, TensorView};
 use safetensors::SafeTensors;
 use serde_json::{json, Value};
@@ -52,10 +52,12 @@ impl Tensors {
     }
     fn f64(&mut self, name: impl Into<String>, data: &[f64]) {
         let bytes = data.iter().flat_map(|x| x.to_le_bytes()).collect();
-        self.map.insert(name.into(), (Dtype::F64, vec![data.len()], bytes));
+        self.map
+            .insert(name.into(), (Dtype::F64, vec![data.len()], bytes));
     }
     fn u8(&mut self, name: impl Into<String>, data: Vec<u8>) {
-        self.map.insert(name.into(), (Dtype::U8, vec![data.len()], data));
+        self.map
+            .insert(name.into(), (Dtype::U8, vec![data.len()], data));
     }
     fn params(&mut self, prefix: &str, p: &ParamSet) -> Result<()> {
         for (v, n) in p.vars().iter().zip(p.names()) {
@@ -74,7 +76,13 @@ impl Tensors {
         let views: Vec<(String, TensorView<'_>)> = self
             .map
             .iter()
-            .map(|(k, (dt, shape, bytes))| Ok((k.clone(), TensorView::new(*dt, shape.clone(), bytes).map_err(|e| ckpt_err(path, e.to_string()))?)))
+            .map(|(k, (dt, shape, bytes))| {
+                Ok((
+                    k.clone(),
+                    TensorView::new(*dt, shape.clone(), bytes)
+                        .map_err(|e| ckpt_err(path, e.to_string()))?,
+                ))
+            })
             .collect::<Result<_>>()?;
         safetensors::serialize_to_file(views, None, path).map_err(|e| ckpt_err(path, e.to_string()))
     }
@@ -88,19 +96,31 @@ struct Loaded<'a> {
 
 impl Loaded<'_> {
     fn view(&self, name: &str, dt: Dtype) -> Result<TensorView<'_>> {
-        let v = self.st.tensor(name).map_err(|e| ckpt_err(self.path, format!("tensor {name}: {e}")))?;
+        let v = self
+            .st
+            .tensor(name)
+            .map_err(|e| ckpt_err(self.path, format!("tensor {name}: {e}")))?;
         if v.dtype() != dt {
-            return Err(ckpt_err(self.path, format!("tensor {name} is {:?}, expected {dt:?}", v.dtype())));
+            return Err(ckpt_err(
+                self.path,
+                format!("tensor {name} is {:?}, expected {dt:?}", v.dtype()),
+            ));
         }
         Ok(v)
     }
     fn f32(&self, name: &str) -> Result<Vec<f32>> {
         let v = self.view(name, Dtype::F32)?;
-        Ok(v.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
+        Ok(v.data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect())
     }
     fn f64(&self, name: &str) -> Result<Vec<f64>> {
         let v = self.view(name, Dtype::F64)?;
-        Ok(v.data().chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().unwrap_or([0; 8]))).collect())
+        Ok(v.data()
+            .chunks_exact(8)
+            .map(|b| f64::from_le_bytes(b.try_into().unwrap_or([0; 8])))
+            .collect())
     }
     fn u8(&self, name: &str) -> Result<Vec<u8>> {
         Ok(self.view(name, Dtype::U8)?.data().to_vec())
@@ -110,7 +130,14 @@ impl Loaded<'_> {
             let name = format!("{prefix}/{n}");
             let data = self.f32(&name)?;
             if data.len() != v.elem_count() {
-                return Err(ckpt_err(self.path, format!("tensor {name} has {} values, the network {}", data.len(), v.elem_count())));
+                return Err(ckpt_err(
+                    self.path,
+                    format!(
+                        "tensor {name} has {} values, the network {}",
+                        data.len(),
+                        v.elem_count()
+                    ),
+                ));
             }
             v.set(&Tensor::from_vec(data, v.shape(), &Device::Cpu)?)?;
         }
@@ -118,7 +145,11 @@ impl Loaded<'_> {
     }
     fn adam(&self, prefix: &str, a: &mut Adam, t: u64) -> Result<()> {
         let n = a.state().m.len();
-        let mut s = AdamState { t, m: Vec::with_capacity(n), v: Vec::with_capacity(n) };
+        let mut s = AdamState {
+            t,
+            m: Vec::with_capacity(n),
+            v: Vec::with_capacity(n),
+        };
         for i in 0..n {
             s.m.push(self.f32(&format!("{prefix}.m.{i}"))?);
             s.v.push(self.f32(&format!("{prefix}.v.{i}"))?);
@@ -144,18 +175,27 @@ fn rng_from_json(v: &Value, path: &Path) -> Result<ChaCha8Rng> {
     }
     let mut r = ChaCha8Rng::from_seed(seed);
     r.set_stream(v["stream"].as_u64().ok_or_else(bad)?);
-    r.set_word_pos(v["word_pos"].as_str().and_then(|s| s.parse::<u128>().ok()).ok_or_else(bad)?);
+    r.set_word_pos(
+        v["word_pos"]
+            .as_str()
+            .and_then(|s| s.parse::<u128>().ok())
+            .ok_or_else(bad)?,
+    );
     Ok(r)
 }
 
 fn get_u64(m: &Value, key: &str, path: &Path) -> Result<u64> {
-    m[key].as_u64().ok_or_else(|| ckpt_err(path, format!("manifest: `{key}` missing")))
+    m[key]
+        .as_u64()
+        .ok_or_else(|| ckpt_err(path, format!("manifest: `{key}` missing")))
 }
 
 fn get_f64(m: &Value, key: &str, path: &Path) -> Result<f64> {
     match &m[key] {
         Value::Null => Ok(f64::NAN),
-        v => v.as_f64().ok_or_else(|| ckpt_err(path, format!("manifest: `{key}` is not a number"))),
+        v => v
+            .as_f64()
+            .ok_or_else(|| ckpt_err(path, format!("manifest: `{key}` is not a number"))),
     }
 }
 
@@ -164,7 +204,11 @@ fn from_json<T: serde::de::DeserializeOwned>(v: &Value, what: &str, path: &Path)
 }
 
 fn json_f64(x: f64) -> Value {
-    if x.is_finite() { json!(x) } else { Value::Null }
+    if x.is_finite() {
+        json!(x)
+    } else {
+        Value::Null
+    }
 }
 
 /// Writes a checkpoint of `t` under `run_dir/checkpoints/`; returns its directory.
@@ -202,10 +246,17 @@ pub fn save(t: &Trainer, run_dir: &Path, elapsed_s: f64, csv_rows: u64) -> Resul
     for w in &t.workers {
         let p = format!("w{}", w.rank);
         let (len, o, a) = (w.replay.len(), w.replay.obs_dim(), w.replay.act_dim());
-        let (mut obs, mut act, mut next) = (Vec::with_capacity(len * o), Vec::with_capacity(len * a), Vec::with_capacity(len * o));
+        let (mut obs, mut act, mut next) = (
+            Vec::with_capacity(len * o),
+            Vec::with_capacity(len * a),
+            Vec::with_capacity(len * o),
+        );
         let (mut term, mut end) = (Vec::with_capacity(len), Vec::with_capacity(len));
         for k in 0..len {
-            let tr = w.replay.get(k).ok_or_else(|| ckpt_err(&tmp, "replay shorter than its length"))?;
+            let tr = w
+                .replay
+                .get(k)
+                .ok_or_else(|| ckpt_err(&tmp, "replay shorter than its length"))?;
             obs.extend(tr.obs);
             act.extend(tr.action);
             next.extend(tr.next_obs);
@@ -236,7 +287,8 @@ pub fn save(t: &Trainer, run_dir: &Path, elapsed_s: f64, csv_rows: u64) -> Resul
             "finished": w.finished.iter().map(|(r, l)| json!([r, l])).collect::<Vec<_>>(),
         }));
     }
-    let (sums, counts): (Vec<f64>, Vec<f64>) = t.acc.state().iter().map(|&(s, n)| (s, n as f64)).unzip();
+    let (sums, counts): (Vec<f64>, Vec<f64>) =
+        t.acc.state().iter().map(|&(s, n)| (s, n as f64)).unzip();
     ts.f64("metrics.sums", &sums);
     ts.f64("metrics.counts", &counts);
     ts.write(&tmp.join("state.safetensors"))?;
@@ -264,14 +316,17 @@ pub fn save(t: &Trainer, run_dir: &Path, elapsed_s: f64, csv_rows: u64) -> Resul
         "learner_rng": rng_json(&t.learner_rng),
         "workers": workers,
     });
-    let text = serde_json::to_string_pretty(&manifest).map_err(|e| ckpt_err(&tmp, e.to_string()))?;
+    let text =
+        serde_json::to_string_pretty(&manifest).map_err(|e| ckpt_err(&tmp, e.to_string()))?;
     std::fs::write(tmp.join("manifest.json"), text).map_err(io_err(tmp.join("manifest.json")))?;
-    std::fs::write(tmp.join("params.yaml"), t.cfg.to_yaml()).map_err(io_err(tmp.join("params.yaml")))?;
+    std::fs::write(tmp.join("params.yaml"), t.cfg.to_yaml())
+        .map_err(io_err(tmp.join("params.yaml")))?;
     if dir.exists() {
         std::fs::remove_dir_all(&dir).map_err(io_err(&dir))?;
     }
     std::fs::rename(&tmp, &dir).map_err(io_err(&dir))?;
-    std::fs::write(root.join("latest"), format!("{name}\n")).map_err(io_err(root.join("latest")))?;
+    std::fs::write(root.join("latest"), format!("{name}\n"))
+        .map_err(io_err(root.join("latest")))?;
     prune(&root, t.cfg.checkpoint_keep)?;
     Ok(dir)
 }
@@ -281,7 +336,11 @@ fn prune(root: &Path, keep: usize) -> Result<()> {
     let mut dirs: Vec<PathBuf> = std::fs::read_dir(root)
         .map_err(io_err(root))?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_dir() && p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("step_")))
+        .filter(|p| {
+            p.is_dir()
+                && p.file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with("step_"))
+        })
         .collect();
     dirs.sort();
     let n = dirs.len().saturating_sub(keep);
@@ -305,10 +364,16 @@ pub fn resolve(path: &Path) -> Result<PathBuf> {
             if dir.join("manifest.json").is_file() {
                 return Ok(dir);
             }
-            return Err(ckpt_err(&latest, format!("names {}, which holds no checkpoint", dir.display())));
+            return Err(ckpt_err(
+                &latest,
+                format!("names {}, which holds no checkpoint", dir.display()),
+            ));
         }
     }
-    Err(ckpt_err(path, "neither a checkpoint (manifest.json) nor a run directory with checkpoints/latest"))
+    Err(ckpt_err(
+        path,
+        "neither a checkpoint (manifest.json) nor a run directory with checkpoints/latest",
+    ))
 }
 
 /// The run directory a checkpoint directory belongs to (`run/checkpoints/step_x` -> `run`).
@@ -321,7 +386,13 @@ fn read_manifest(dir: &Path) -> Result<Value> {
     let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
     let m: Value = serde_json::from_str(&text).map_err(|e| ckpt_err(&path, e.to_string()))?;
     if m["format_version"].as_u64() != Some(FORMAT_VERSION) {
-        return Err(ckpt_err(&path, format!("format version {}, this trainer reads {FORMAT_VERSION}", m["format_version"])));
+        return Err(ckpt_err(
+            &path,
+            format!(
+                "format version {}, this trainer reads {FORMAT_VERSION}",
+                m["format_version"]
+            ),
+        ));
     }
     Ok(m)
 }
@@ -335,7 +406,10 @@ pub fn load(path: &Path, adjust: impl FnOnce(&mut TrainConfig)) -> Result<Traine
     adjust(&mut cfg);
     let st_path = dir.join("state.safetensors");
     let bytes = std::fs::read(&st_path).map_err(io_err(&st_path))?;
-    let st = Loaded { st: SafeTensors::deserialize(&bytes).map_err(|e| ckpt_err(&st_path, e.to_string()))?, path: &st_path };
+    let st = Loaded {
+        st: SafeTensors::deserialize(&bytes).map_err(|e| ckpt_err(&st_path, e.to_string()))?,
+        path: &st_path,
+    };
     let expert = match cfg.mode {
         crate::config::Mode::TaskReward => None,
         crate::config::Mode::Imitation => {
@@ -358,12 +432,24 @@ pub fn load(path: &Path, adjust: impl FnOnce(&mut TrainConfig)) -> Result<Traine
     st.params("critic", t.agent.critic.params())?;
     st.params("critic_target", t.agent.critic_target.params())?;
     let at = &m["adam_t"];
-    st.adam("opt.actor", &mut t.agent.actor_opt, get_u64(at, "actor", &dir)?)?;
-    st.adam("opt.critic", &mut t.agent.critic_opt, get_u64(at, "critic", &dir)?)?;
+    st.adam(
+        "opt.actor",
+        &mut t.agent.actor_opt,
+        get_u64(at, "actor", &dir)?,
+    )?;
+    st.adam(
+        "opt.critic",
+        &mut t.agent.critic_opt,
+        get_u64(at, "critic", &dir)?,
+    )?;
     t.agent.critic_steps = get_u64(&m, "critic_steps", &dir)?;
     if let Some(d) = t.disc.as_mut() {
         st.params("discriminator", d.d.params())?;
-        st.adam("opt.discriminator", &mut d.opt, get_u64(at, "discriminator", &dir)?)?;
+        st.adam(
+            "opt.discriminator",
+            &mut d.opt,
+            get_u64(at, "discriminator", &dir)?,
+        )?;
         for (l, uv) in d.sn.uv.iter_mut().enumerate() {
             if let Some((u, v)) = uv {
                 let (nu, nv) = (u.elem_count(), v.elem_count());
@@ -373,8 +459,13 @@ pub fn load(path: &Path, adjust: impl FnOnce(&mut TrainConfig)) -> Result<Traine
         }
     }
     let (sums, counts) = (st.f64("metrics.sums")?, st.f64("metrics.counts")?);
-    t.acc = crate::metrics::Accumulator::from_state(sums.into_iter().zip(counts).map(|(s, n)| (s, n as u64)).collect())
-        .ok_or_else(|| ckpt_err(&st_path, "metrics accumulator of another width"))?;
+    t.acc = crate::metrics::Accumulator::from_state(
+        sums.into_iter()
+            .zip(counts)
+            .map(|(s, n)| (s, n as u64))
+            .collect(),
+    )
+    .ok_or_else(|| ckpt_err(&st_path, "metrics accumulator of another width"))?;
     t.norm.rms = from_json::<RunningMeanStd>(&m["normalizer"], "normalizer", &dir)?;
     t.param_noise = from_json::<AdaptiveParamNoise>(&m["param_noise"], "param_noise", &dir)?;
     t.learner_rng = rng_from_json(&m["learner_rng"], &dir)?;
@@ -390,24 +481,49 @@ pub fn load(path: &Path, adjust: impl FnOnce(&mut TrainConfig)) -> Result<Traine
     };
     t.last_eval = m["last_eval"].as_array().map(|v| {
         let f = |i: usize| v.get(i).and_then(Value::as_f64).unwrap_or(f64::NAN);
-        crate::trainer::EvalResult { return_mean: f(0), return_std: f(1), length_mean: f(2), c_validity: f(3) }
+        crate::trainer::EvalResult {
+            return_mean: f(0),
+            return_std: f(1),
+            length_mean: f(2),
+            c_validity: f(3),
+        }
     });
-    let ws = m["workers"].as_array().ok_or_else(|| ckpt_err(&dir, "manifest: no workers"))?;
+    let ws = m["workers"]
+        .as_array()
+        .ok_or_else(|| ckpt_err(&dir, "manifest: no workers"))?;
     if ws.len() != t.workers.len() {
-        return Err(ckpt_err(&dir, format!("{} workers saved, the configuration has {}", ws.len(), t.workers.len())));
+        return Err(ckpt_err(
+            &dir,
+            format!(
+                "{} workers saved, the configuration has {}",
+                ws.len(),
+                t.workers.len()
+            ),
+        ));
     }
     for (w, wm) in t.workers.iter_mut().zip(ws) {
         let p = format!("w{}", w.rank);
         let (o, a) = (w.replay.obs_dim(), w.replay.act_dim());
-        let (obs, act, next) = (st.f32(&format!("{p}.replay.obs"))?, st.f32(&format!("{p}.replay.action"))?, st.f32(&format!("{p}.replay.next_obs"))?);
-        let (term, end) = (st.u8(&format!("{p}.replay.terminal"))?, st.u8(&format!("{p}.replay.episode_end"))?);
+        let (obs, act, next) = (
+            st.f32(&format!("{p}.replay.obs"))?,
+            st.f32(&format!("{p}.replay.action"))?,
+            st.f32(&format!("{p}.replay.next_obs"))?,
+        );
+        let (term, end) = (
+            st.u8(&format!("{p}.replay.terminal"))?,
+            st.u8(&format!("{p}.replay.episode_end"))?,
+        );
         let rewards = match w.task_rewards {
             Some(_) => Some(st.f32(&format!("{p}.replay.task_reward"))?),
             None => None,
         };
         let len = term.len();
-        if obs.len() != len * o || act.len() != len * a || next.len() != len * o || end.len() != len {
-            return Err(ckpt_err(&st_path, format!("{p}: replay arrays of inconsistent sizes")));
+        if obs.len() != len * o || act.len() != len * a || next.len() != len * o || end.len() != len
+        {
+            return Err(ckpt_err(
+                &st_path,
+                format!("{p}: replay arrays of inconsistent sizes"),
+            ));
         }
         for k in 0..len {
             let tr = Transition {
@@ -431,7 +547,11 @@ pub fn load(path: &Path, adjust: impl FnOnce(&mut TrainConfig)) -> Result<Traine
         }
         w.finished = wm["finished"]
             .as_array()
-            .map(|v| v.iter().filter_map(|x| Some((x[0].as_f64()?, x[1].as_u64()? as usize))).collect())
+            .map(|v| {
+                v.iter()
+                    .filter_map(|x| Some((x[0].as_f64()?, x[1].as_u64()? as usize)))
+                    .collect()
+            })
             .unwrap_or_default();
         let expect = st.f64(&format!("{p}.obs"))?;
         w.replay_episode(st.f64(&format!("{p}.episode_actions"))?, &expect)
@@ -456,16 +576,33 @@ impl Policy {
         let cfg = TrainConfig::from_file(&dir.join("params.yaml"))?;
         let spec = liayn_env::spec(&cfg.env)?;
         let env = liayn_env::Env::new(&cfg.env, 0)?;
-        let bounds = ActionBounds { low: env.action_low().to_vec(), high: env.action_high().to_vec() };
+        let bounds = ActionBounds {
+            low: env.action_low().to_vec(),
+            high: env.action_high().to_vec(),
+        };
         let mut rng = ChaCha8Rng::seed_from_u64(0);
-        let actor = Actor::new(cfg.obs_dim(spec.obs_dim), bounds, cfg.actor_hidden.clone(), DType::F32, &Device::Cpu, &mut rng)?;
+        let actor = Actor::new(
+            cfg.obs_dim(spec.obs_dim),
+            bounds,
+            cfg.actor_hidden.clone(),
+            DType::F32,
+            &Device::Cpu,
+            &mut rng,
+        )?;
         let st_path = dir.join("state.safetensors");
         let bytes = std::fs::read(&st_path).map_err(io_err(&st_path))?;
-        let st = Loaded { st: SafeTensors::deserialize(&bytes).map_err(|e| ckpt_err(&st_path, e.to_string()))?, path: &st_path };
+        let st = Loaded {
+            st: SafeTensors::deserialize(&bytes).map_err(|e| ckpt_err(&st_path, e.to_string()))?,
+            path: &st_path,
+        };
         st.params("actor", actor.params())?;
         let mut norm = ObsNormalizer::new(spec.obs_dim, cfg.normalize_obs, cfg.absorbing);
         norm.rms = from_json(&m["normalizer"], "normalizer", &dir)?;
-        Ok(Policy { env: cfg.env, actor, norm })
+        Ok(Policy {
+            env: cfg.env,
+            actor,
+            norm,
+        })
     }
 
     /// `mu_theta(s)` for one env observation.

@@ -38,21 +38,27 @@ pub struct TrainArgs {
 
 /// Runs what `args` and the `--ros-args` block `ros` ask for.
 pub fn run(args: TrainArgs, ros: &RosArgs) -> Result<()> {
+    // candle's own matmul (the discriminator) threads with rayon; one thread keeps the
+    // cores for the envs on a shared machine. Set before rayon's pool starts.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
     if let Some(dir) = &args.resume {
         if !ros.params_files.is_empty() || !ros.params.is_empty() {
             return Err(TrainError::Config {
                 key: "--resume",
-                problem: "a resumed run keeps its saved configuration; give no --params-file or -p".into(),
+                problem: "a resumed run keeps its saved configuration; give no --params-file or -p"
+                    .into(),
             });
         }
         crate::resume(dir, args.total_env_steps, !args.no_progress, true)?;
         return Ok(());
     }
-    let cfg = TrainConfig::from_ros_args(ros)?;
     if args.print_params {
-        print!("{}", cfg.to_yaml());
+        print!("{}", TrainConfig::from_ros_args_unchecked(ros)?.to_yaml());
         return Ok(());
     }
+    let cfg = TrainConfig::from_ros_args(ros)?;
     let run_dir = args.run_dir.unwrap_or_else(|| {
         let mode = match cfg.mode {
             crate::config::Mode::Imitation => "sam",
@@ -63,9 +69,19 @@ pub fn run(args: TrainArgs, ros: &RosArgs) -> Result<()> {
     if run_dir.join("checkpoints").join("latest").exists() {
         return Err(TrainError::Config {
             key: "--run-dir",
-            problem: format!("{} already holds a run; use --resume {0} to go on, or another --run-dir", run_dir.display()),
+            problem: format!(
+                "{} already holds a run; use --resume {0} to go on, or another --run-dir",
+                run_dir.display()
+            ),
         });
     }
-    crate::train(cfg, &RunOptions { run_dir, progress: !args.no_progress, log: true })?;
+    crate::train(
+        cfg,
+        &RunOptions {
+            run_dir,
+            progress: !args.no_progress,
+            log: true,
+        },
+    )?;
     Ok(())
 }

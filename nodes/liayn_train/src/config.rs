@@ -34,7 +34,9 @@ use liayn_core::discriminator::DiscriminatorLossConfig;
 use liayn_core::nets::SpectralNormScope;
 use liayn_core::penalty::{PenaltyConfig, PenaltyKind};
 use liayn_core::reward::RewardForm;
-use liayn_ros::params::{node_matches, read_params_file, ParamDecl, ParamError, ParamValue, Params};
+use liayn_ros::params::{
+    node_matches, read_params_file, ParamDecl, ParamError, ParamValue, Params,
+};
 use liayn_ros::ros_args::{split_ros_args, RosArgs};
 
 use crate::error::{Result, TrainError};
@@ -75,7 +77,11 @@ pub enum DemoSourceKind {
 pub trait ParamField: Sized {
     fn to_param(&self) -> ParamValue;
     /// `value` has the declared type (the resolver checked it); domain errors name `key`.
-    fn from_param(value: &ParamValue, key: &str, params: &Params) -> std::result::Result<Self, ParamError>;
+    fn from_param(
+        value: &ParamValue,
+        key: &str,
+        params: &Params,
+    ) -> std::result::Result<Self, ParamError>;
 }
 
 impl ParamField for bool {
@@ -408,6 +414,19 @@ impl TrainConfig {
     /// Resolves the `--ros-args` block of a command line: its `--params-file`s in order, then
     /// its `-p`s. Each file must address `liayn_train` (exactly or through a wildcard).
     pub fn from_ros_args(ros: &RosArgs) -> Result<Self> {
+        let (cfg, params) = Self::resolve(ros)?;
+        cfg.check()
+            .map_err(|(key, problem)| params.invalid(key, problem))?;
+        Ok(cfg)
+    }
+
+    /// [`TrainConfig::from_ros_args`] without the domain checks (types and keys are still
+    /// checked): `--print-params` shows an incomplete configuration too.
+    pub fn from_ros_args_unchecked(ros: &RosArgs) -> Result<Self> {
+        Ok(Self::resolve(ros)?.0)
+    }
+
+    fn resolve(ros: &RosArgs) -> Result<(Self, Params)> {
         let fqn = format!("/{NODE_NAME}");
         for file in &ros.params_files {
             let entries = read_params_file(file)?;
@@ -427,21 +446,23 @@ impl TrainConfig {
             }
         }
         let params = Params::resolve(&fqn, NODE_NAME, Self::declarations(), ros, &[])?;
-        let cfg = Self::from_resolved(&params)?;
-        cfg.check().map_err(|(key, problem)| params.invalid(key, problem))?;
-        Ok(cfg)
+        Ok((Self::from_resolved(&params)?, params))
     }
 
     /// Checks every domain; the error names the key.
     pub fn validate(&self) -> Result<()> {
-        self.check().map_err(|(key, problem)| TrainError::Config { key, problem })
+        self.check()
+            .map_err(|(key, problem)| TrainError::Config { key, problem })
     }
 
     fn check(&self) -> std::result::Result<(), (&'static str, String)> {
         let err = |key: &'static str, p: &str| Err((key, p.to_owned()));
         if liayn_env::spec(&self.env).is_err() {
             let names: Vec<&str> = liayn_env::all_specs().iter().map(|s| s.name).collect();
-            return Err(("env", format!("unknown environment; known: {}", names.join(", "))));
+            return Err((
+                "env",
+                format!("unknown environment; known: {}", names.join(", ")),
+            ));
         }
         for (key, v) in [
             ("workers", self.workers),
@@ -555,7 +576,10 @@ impl TrainConfig {
                 return err("d_steps", "imitation needs at least one discriminator step");
             }
             if self.demo_path.is_empty() {
-                return err("demos.path", "imitation needs demonstrations: an expert checkpoint or a bag");
+                return err(
+                    "demos.path",
+                    "imitation needs demonstrations: an expert checkpoint or a bag",
+                );
             }
             if self.demo_count == 0 {
                 return err("demos.num", "must be >= 1");
@@ -572,7 +596,10 @@ impl TrainConfig {
             }
         }
         if self.composite_gradient && self.mode == Mode::TaskReward {
-            return err("actor.composite_gradient", "needs a learned reward (mode: imitation)");
+            return err(
+                "actor.composite_gradient",
+                "needs a learned reward (mode: imitation)",
+            );
         }
         if self.eval_every == 0 {
             return err("eval.every", "must be >= 1");
@@ -693,10 +720,28 @@ fn yaml_value(v: &ParamValue) -> String {
         ParamValue::Integer(i) => i.to_string(),
         ParamValue::Double(x) => double(*x),
         ParamValue::String(s) => string(s),
-        ParamValue::BoolArray(xs) => format!("[{}]", xs.iter().map(|b| b.to_string()).collect::<Vec<_>>().join(", ")),
-        ParamValue::IntegerArray(xs) => format!("[{}]", xs.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(", ")),
-        ParamValue::DoubleArray(xs) => format!("[{}]", xs.iter().map(|&x| double(x)).collect::<Vec<_>>().join(", ")),
-        ParamValue::StringArray(xs) => format!("[{}]", xs.iter().map(|s| string(s)).collect::<Vec<_>>().join(", ")),
+        ParamValue::BoolArray(xs) => format!(
+            "[{}]",
+            xs.iter()
+                .map(|b| b.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        ParamValue::IntegerArray(xs) => format!(
+            "[{}]",
+            xs.iter()
+                .map(|i| i.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        ParamValue::DoubleArray(xs) => format!(
+            "[{}]",
+            xs.iter().map(|&x| double(x)).collect::<Vec<_>>().join(", ")
+        ),
+        ParamValue::StringArray(xs) => format!(
+            "[{}]",
+            xs.iter().map(|s| string(s)).collect::<Vec<_>>().join(", ")
+        ),
     }
 }
 
@@ -719,23 +764,52 @@ mod tests {
         assert_eq!(c.workers, 16);
         assert_eq!(c.batch_size, 64);
         assert_eq!(c.workers * c.batch_size, 1024, "effective batch");
-        assert_eq!((c.rollout_len, c.train_steps, c.d_steps, c.agent_steps), (2, 2, 1, 1));
+        assert_eq!(
+            (c.rollout_len, c.train_steps, c.d_steps, c.agent_steps),
+            (2, 2, 1, 1)
+        );
         assert_eq!((c.eval_every, c.eval_episodes), (10, 10));
         assert_eq!((c.actor_lr, c.critic_lr, c.d_lr), (2.5e-4, 2.5e-4, 5e-4));
         assert_eq!((c.actor_clip_norm, c.critic_weight_decay), (40.0, 0.0));
         assert_eq!((c.gamma, c.n_step, c.tau), (0.99, 10, 0.005));
         assert_eq!(c.replay_capacity, 100_000);
-        assert_eq!((c.param_noise_std, c.action_noise_std, c.param_noise_every), (0.2, 0.2, 50));
-        assert_eq!((c.target_noise, c.target_noise_clip, c.actor_update_delay), (0.2, 0.5, 2));
-        assert_eq!((c.entropy_coef, c.smoothing_range, c.pu_eta), (0.001, (0.7, 1.2), 0.25));
-        assert_eq!((c.penalty_kind, c.penalty_k, c.penalty_lambda), (PenaltyKind::WganGp, 1.0, 10.0));
-        assert_eq!((c.actor_hidden.as_slice(), c.critic_hidden.as_slice(), c.d_hidden.as_slice()), (&[300, 200][..], &[400, 300][..], &[100, 100][..]));
+        assert_eq!(
+            (c.param_noise_std, c.action_noise_std, c.param_noise_every),
+            (0.2, 0.2, 50)
+        );
+        assert_eq!(
+            (c.target_noise, c.target_noise_clip, c.actor_update_delay),
+            (0.2, 0.5, 2)
+        );
+        assert_eq!(
+            (c.entropy_coef, c.smoothing_range, c.pu_eta),
+            (0.001, (0.7, 1.2), 0.25)
+        );
+        assert_eq!(
+            (c.penalty_kind, c.penalty_k, c.penalty_lambda),
+            (PenaltyKind::WganGp, 1.0, 10.0)
+        );
+        assert_eq!(
+            (
+                c.actor_hidden.as_slice(),
+                c.critic_hidden.as_slice(),
+                c.d_hidden.as_slice()
+            ),
+            (&[300, 200][..], &[400, 300][..], &[100, 100][..])
+        );
         assert_eq!((c.demo_count, c.demo_subsample), (10, 20));
         assert_eq!(c.spectral_norm, SpectralNormScope::AllLayers);
         assert_eq!(c.reward_form, RewardForm::Minimax);
         assert_eq!(c.action_noise, ActionNoiseKind::Ou);
-        assert!(c.param_noise && c.absorbing && c.huber && c.clipped_double_q && c.target_smoothing);
-        assert!(!c.label_smoothing && !c.positive_unlabeled && !c.penalty_one_sided && !c.composite_gradient);
+        assert!(
+            c.param_noise && c.absorbing && c.huber && c.clipped_double_q && c.target_smoothing
+        );
+        assert!(
+            !c.label_smoothing
+                && !c.positive_unlabeled
+                && !c.penalty_one_sided
+                && !c.composite_gradient
+        );
         // The core's own defaults agree with ours where both have one.
         assert_eq!(c.agent_config(), AgentConfig::default());
         assert_eq!(c.d_loss_config(), DiscriminatorLossConfig::default());
@@ -778,26 +852,50 @@ mod tests {
 
     #[test]
     fn wrong_type_names_key_and_file() {
-        let p = write("type.yaml", "liayn_train:\n  ros__parameters:\n    batch_size: 6.5\n");
+        let p = write(
+            "type.yaml",
+            "liayn_train:\n  ros__parameters:\n    batch_size: 6.5\n",
+        );
         let e = TrainConfig::from_file(&p).unwrap_err().to_string();
-        assert!(e.contains("batch_size") && e.contains("type.yaml") && e.contains("integer"), "{e}");
-        let p = write("type2.yaml", "liayn_train:\n  ros__parameters:\n    gamma: fast\n");
+        assert!(
+            e.contains("batch_size") && e.contains("type.yaml") && e.contains("integer"),
+            "{e}"
+        );
+        let p = write(
+            "type2.yaml",
+            "liayn_train:\n  ros__parameters:\n    gamma: fast\n",
+        );
         let e = TrainConfig::from_file(&p).unwrap_err().to_string();
         assert!(e.contains("gamma") && e.contains("type2.yaml"), "{e}");
         // An integer for a double is accepted, as in ROS 2.
-        let p = write("int.yaml", "liayn_train:\n  ros__parameters:\n    mode: task_reward\n    penalty: {lambda: 3}\n");
+        let p = write(
+            "int.yaml",
+            "liayn_train:\n  ros__parameters:\n    mode: task_reward\n    penalty: {lambda: 3}\n",
+        );
         assert_eq!(TrainConfig::from_file(&p).unwrap().penalty_lambda, 3.0);
     }
 
     #[test]
     fn bad_choice_and_domain_name_key_and_file() {
-        let p = write("choice.yaml", "liayn_train:\n  ros__parameters:\n    penalty: {kind: wgan}\n");
+        let p = write(
+            "choice.yaml",
+            "liayn_train:\n  ros__parameters:\n    penalty: {kind: wgan}\n",
+        );
         let e = TrainConfig::from_file(&p).unwrap_err().to_string();
-        assert!(e.contains("penalty.kind") && e.contains("choice.yaml") && e.contains("dragan"), "{e}");
-        let p = write("dom.yaml", "liayn_train:\n  ros__parameters:\n    gamma: 1.5\n    mode: task_reward\n");
+        assert!(
+            e.contains("penalty.kind") && e.contains("choice.yaml") && e.contains("dragan"),
+            "{e}"
+        );
+        let p = write(
+            "dom.yaml",
+            "liayn_train:\n  ros__parameters:\n    gamma: 1.5\n    mode: task_reward\n",
+        );
         let e = TrainConfig::from_file(&p).unwrap_err().to_string();
         assert!(e.contains("gamma") && e.contains("dom.yaml"), "{e}");
-        let p = write("neg.yaml", "liayn_train:\n  ros__parameters:\n    seed: -1\n");
+        let p = write(
+            "neg.yaml",
+            "liayn_train:\n  ros__parameters:\n    seed: -1\n",
+        );
         let e = TrainConfig::from_file(&p).unwrap_err().to_string();
         assert!(e.contains("seed") && e.contains("neg.yaml"), "{e}");
         let p = write("other.yaml", "sim:\n  ros__parameters:\n    seed: 1\n");

@@ -48,7 +48,10 @@ pub struct InMemory(pub Vec<DemoTrajectory>);
 impl DemoSource for InMemory {
     fn trajectories(&mut self, n: usize) -> Result<Vec<DemoTrajectory>> {
         if self.0.len() < n {
-            return Err(TrainError::Demos(format!("{} trajectories in memory, {n} asked for", self.0.len())));
+            return Err(TrainError::Demos(format!(
+                "{} trajectories in memory, {n} asked for",
+                self.0.len()
+            )));
         }
         Ok(self.0[..n].to_vec())
     }
@@ -81,7 +84,12 @@ impl DemoSource for ExpertRollout {
             .map(|j| {
                 env.reseed(mix_seed(self.seed, j as u64));
                 let mut s = env.reset();
-                let mut t = DemoTrajectory { obs: vec![], actions: vec![], terminated: false, expert_return: 0.0 };
+                let mut t = DemoTrajectory {
+                    obs: vec![],
+                    actions: vec![],
+                    terminated: false,
+                    expert_return: 0.0,
+                };
                 loop {
                     let a = policy.act(&s)?;
                     let step = env.step(&a)?;
@@ -98,7 +106,12 @@ impl DemoSource for ExpertRollout {
             .collect()
     }
     fn describe(&self) -> String {
-        format!("clean actor of {} rolled out on {} (seed {})", self.checkpoint.display(), self.env, self.seed)
+        format!(
+            "clean actor of {} rolled out on {} (seed {})",
+            self.checkpoint.display(),
+            self.env,
+            self.seed
+        )
     }
 }
 
@@ -128,18 +141,37 @@ pub struct ExpertData {
 
 impl ExpertData {
     /// Keeps the first `n` trajectories of `source`, subsamples with `u` and `seed`, wraps.
-    pub fn build(source: &mut dyn DemoSource, n: usize, u: usize, seed: u64, absorbing: AbsorbingMode) -> Result<Self> {
+    pub fn build(
+        source: &mut dyn DemoSource,
+        n: usize,
+        u: usize,
+        seed: u64,
+        absorbing: AbsorbingMode,
+    ) -> Result<Self> {
         let trajs = source.trajectories(n)?;
-        let (obs_dim, act_dim) = match trajs.first().and_then(|t| Some((t.obs.first()?.len(), t.actions.first()?.len()))) {
+        let (obs_dim, act_dim) = match trajs
+            .first()
+            .and_then(|t| Some((t.obs.first()?.len(), t.actions.first()?.len())))
+        {
             Some(d) => d,
-            None => return Err(TrainError::Demos(format!("{}: no transitions", source.describe()))),
+            None => {
+                return Err(TrainError::Demos(format!(
+                    "{}: no transitions",
+                    source.describe()
+                )))
+            }
         };
         let width = absorbing.obs_dim(obs_dim) + act_dim;
         let mut pairs = Vec::new();
         for (j, t) in trajs.iter().enumerate() {
             let l = t.obs.len();
-            if t.actions.len() != l || t.obs.iter().any(|s| s.len() != obs_dim) || t.actions.iter().any(|a| a.len() != act_dim) {
-                return Err(TrainError::Demos(format!("trajectory {j}: inconsistent sizes")));
+            if t.actions.len() != l
+                || t.obs.iter().any(|s| s.len() != obs_dim)
+                || t.actions.iter().any(|a| a.len() != act_dim)
+            {
+                return Err(TrainError::Demos(format!(
+                    "trajectory {j}: inconsistent sizes"
+                )));
             }
             let i0 = subsample_offset(seed, j, u);
             for k in 0..l / u.max(1) {
@@ -157,7 +189,14 @@ impl ExpertData {
         }
         let rets: Vec<f64> = trajs.iter().map(|t| t.expert_return).collect();
         let (return_mean, return_std) = mean_std(&rets);
-        Ok(ExpertData { rows: pairs.len() / width, width, pairs, return_mean, return_std, trajectories: trajs.len() })
+        Ok(ExpertData {
+            rows: pairs.len() / width,
+            width,
+            pairs,
+            return_mean,
+            return_std,
+            trajectories: trajs.len(),
+        })
     }
 
     /// `rows` pairs drawn uniformly with replacement, flat.
@@ -176,7 +215,10 @@ pub fn mean_std(v: &[f64]) -> (f64, f64) {
     }
     let n = v.len() as f64;
     let m = v.iter().sum::<f64>() / n;
-    (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt())
+    (
+        m,
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt(),
+    )
 }
 
 #[cfg(test)]
@@ -194,7 +236,12 @@ mod tests {
 
     #[test]
     fn temporal_dropout_keeps_floor_l_over_u_transitions_from_the_offset() {
-        let mut src = InMemory(vec![traj(1000, false), traj(999, false), traj(57, true), traj(5, false)]);
+        let mut src = InMemory(vec![
+            traj(1000, false),
+            traj(999, false),
+            traj(57, true),
+            traj(5, false),
+        ]);
         let d = ExpertData::build(&mut src, 3, 20, 7, AbsorbingMode::On).unwrap();
         assert_eq!(d.width, 2 + 1 + 1);
         // 50 + 49 + 2 subsampled pairs, plus one absorbing pair for the failed trajectory.
@@ -210,8 +257,14 @@ mod tests {
         assert_eq!(rows[101], &[0.0, 0.0, 1.0, 0.0], "absorbing pair");
         // The offsets differ across trajectories and stay below u.
         let offs: Vec<usize> = (0..10).map(|j| subsample_offset(7, j, 20)).collect();
-        assert!(offs.iter().all(|&o| o < 20) && offs.windows(2).any(|w| w[0] != w[1]), "{offs:?}");
-        assert_eq!((d.return_mean, d.trajectories), ((1000.0 + 999.0 + 57.0) / 3.0, 3));
+        assert!(
+            offs.iter().all(|&o| o < 20) && offs.windows(2).any(|w| w[0] != w[1]),
+            "{offs:?}"
+        );
+        assert_eq!(
+            (d.return_mean, d.trajectories),
+            ((1000.0 + 999.0 + 57.0) / 3.0, 3)
+        );
         // Without wrapping: no flag, no absorbing pair.
         let d = ExpertData::build(&mut src, 3, 20, 7, AbsorbingMode::Off).unwrap();
         assert_eq!((d.width, d.rows), (3, 101));

@@ -22,8 +22,12 @@ use candle_core::{bail, CpuStorage, DType, InplaceOp2, Layout, Tensor};
 use liayn_core::actor::{actor_gradients, ActorMetrics, RewardOfActions};
 use liayn_core::agent::{AgentConfig, AgentMetrics};
 use liayn_core::critic::{critic_loss, td_target, NStepBatch};
-use liayn_core::discriminator::{discriminator_loss, DiscriminatorLossConfig, DiscriminatorMetrics};
-use liayn_core::nets::{orthogonal, Actor, Discriminator, DiscriminatorConfig, ParamSet, SpectralNormScope, TwinCritic};
+use liayn_core::discriminator::{
+    discriminator_loss, DiscriminatorLossConfig, DiscriminatorMetrics,
+};
+use liayn_core::nets::{
+    orthogonal, Actor, Discriminator, DiscriminatorConfig, ParamSet, SpectralNormScope, TwinCritic,
+};
 use liayn_core::ops::{activation_mask, dense, Activation};
 use liayn_core::optim::{clip_scale, global_norm, polyak_update, AdamConfig};
 use liayn_core::penalty::{penalty_from_gradient, penalty_points, row_norms, PenaltyConfig};
@@ -67,8 +71,15 @@ impl InplaceOp2 for AdamOp<'_> {
         "liayn-train-adam"
     }
 
-    fn cpu_fwd(&self, dst: &mut CpuStorage, dl: &Layout, src: &CpuStorage, sl: &Layout) -> candle_core::Result<()> {
-        let (Some((ds, de)), Some((ss, se))) = (dl.contiguous_offsets(), sl.contiguous_offsets()) else {
+    fn cpu_fwd(
+        &self,
+        dst: &mut CpuStorage,
+        dl: &Layout,
+        src: &CpuStorage,
+        sl: &Layout,
+    ) -> candle_core::Result<()> {
+        let (Some((ds, de)), Some((ss, se))) = (dl.contiguous_offsets(), sl.contiguous_offsets())
+        else {
             bail!("adam: contiguous tensors expected")
         };
         let (CpuStorage::F32(p), CpuStorage::F32(g)) = (dst, src) else {
@@ -134,8 +145,14 @@ impl Adam {
     pub fn set_state(&mut self, s: AdamState) -> Result<()> {
         let ok = s.m.len() == self.state.m.len()
             && s.v.len() == self.state.v.len()
-            && s.m.iter().zip(&self.state.m).all(|(a, b)| a.len() == b.len())
-            && s.v.iter().zip(&self.state.v).all(|(a, b)| a.len() == b.len());
+            && s.m
+                .iter()
+                .zip(&self.state.m)
+                .all(|(a, b)| a.len() == b.len())
+            && s.v
+                .iter()
+                .zip(&self.state.v)
+                .all(|(a, b)| a.len() == b.len());
         if !ok {
             return Err(TrainError::Config {
                 key: "adam.state",
@@ -148,7 +165,11 @@ impl Adam {
 
     /// The gradients of this optimiser's parameters, in order.
     pub fn gradients(&self, grads: &candle_core::backprop::GradStore) -> Vec<Option<Tensor>> {
-        self.params.vars().iter().map(|v| grads.get(v.as_tensor()).cloned()).collect()
+        self.params
+            .vars()
+            .iter()
+            .map(|v| grads.get(v.as_tensor()).cloned())
+            .collect()
     }
 
     /// One step on explicit gradients (aligned with the parameter set), scaled by `grad_scale`.
@@ -156,12 +177,21 @@ impl Adam {
         if grads.len() != self.state.m.len() {
             return Err(TrainError::Config {
                 key: "adam.gradients",
-                problem: format!("{} gradients for {} parameters", grads.len(), self.state.m.len()),
+                problem: format!(
+                    "{} gradients for {} parameters",
+                    grads.len(),
+                    self.state.m.len()
+                ),
             });
         }
         self.state.t += 1;
         let t = self.state.t as i32;
-        let AdamConfig { lr, beta1, beta2, eps } = self.cfg;
+        let AdamConfig {
+            lr,
+            beta1,
+            beta2,
+            eps,
+        } = self.cfg;
         let step_size = lr / (1.0 - beta1.powi(t));
         let sqrt_bc2 = (1.0 - beta2.powi(t)).sqrt();
         for (((var, g), m), v) in self
@@ -212,13 +242,22 @@ pub struct Td3Learner {
 
 impl Td3Learner {
     /// Targets start as copies of the online networks.
-    pub fn new(actor: Actor, critic: TwinCritic, cfg: AgentConfig, critic_weight_decay: f64) -> Result<Self> {
+    pub fn new(
+        actor: Actor,
+        critic: TwinCritic,
+        cfg: AgentConfig,
+        critic_weight_decay: f64,
+    ) -> Result<Self> {
         cfg.validate()?;
         Ok(Td3Learner {
             actor_target: actor.deep_copy()?,
             critic_target: critic.deep_copy()?,
             actor_opt: Adam::new(actor.params(), AdamConfig::with_lr(cfg.actor.lr), 0.0)?,
-            critic_opt: Adam::new(critic.params(), AdamConfig::with_lr(cfg.critic.lr), critic_weight_decay)?,
+            critic_opt: Adam::new(
+                critic.params(),
+                AdamConfig::with_lr(cfg.critic.lr),
+                critic_weight_decay,
+            )?,
             actor,
             critic,
             cfg,
@@ -234,23 +273,51 @@ impl Td3Learner {
         reward: Option<RewardOfActions<'_>>,
         rng: &mut R,
     ) -> Result<AgentMetrics> {
-        let y = td_target(batch, &self.actor_target, &self.critic_target, &self.cfg.critic, rng)?;
+        let y = td_target(
+            batch,
+            &self.actor_target,
+            &self.critic_target,
+            &self.cfg.critic,
+            rng,
+        )?;
         let (loss, mut critic) = critic_loss(&self.critic, batch, &y, &self.cfg.critic)?;
         let grads = loss.backward()?;
         let g = self.critic_opt.gradients(&grads);
         critic.grad_norm = global_norm(&g)?;
-        let scale = self.cfg.critic.clip_norm.map_or(1.0, |c| clip_scale(critic.grad_norm, c));
+        let scale = self
+            .cfg
+            .critic
+            .clip_norm
+            .map_or(1.0, |c| clip_scale(critic.grad_norm, c));
         self.critic_opt.step_with(&g, scale)?;
         drop((grads, g, loss));
         self.critic_steps += 1;
-        let actor = if self.critic_steps % self.cfg.actor.update_delay == 0 {
-            let (g, loss, composite_cos) =
-                actor_gradients(&self.actor, &self.critic, &batch.obs, reward, &self.cfg.actor)?;
+        let actor = if self.critic_steps.is_multiple_of(self.cfg.actor.update_delay) {
+            let (g, loss, composite_cos) = actor_gradients(
+                &self.actor,
+                &self.critic,
+                &batch.obs,
+                reward,
+                &self.cfg.actor,
+            )?;
             let grad_norm = global_norm(&g)?;
-            self.actor_opt.step_with(&g, clip_scale(grad_norm, self.cfg.actor.clip_norm))?;
-            polyak_update(self.actor_target.params(), self.actor.params(), self.cfg.tau)?;
-            polyak_update(self.critic_target.params(), self.critic.params(), self.cfg.tau)?;
-            Some(ActorMetrics { loss, grad_norm, composite_cos })
+            self.actor_opt
+                .step_with(&g, clip_scale(grad_norm, self.cfg.actor.clip_norm))?;
+            polyak_update(
+                self.actor_target.params(),
+                self.actor.params(),
+                self.cfg.tau,
+            )?;
+            polyak_update(
+                self.critic_target.params(),
+                self.critic.params(),
+                self.cfg.tau,
+            )?;
+            Some(ActorMetrics {
+                loss,
+                grad_norm,
+                composite_cos,
+            })
         } else {
             None
         };
@@ -313,7 +380,8 @@ pub fn new_discriminator<R: Rng + Clone>(
         }
         let u0: Vec<f64> = (0..out).map(|_| replay.sample(StandardNormal)).collect();
         let w = vars[2 * l].as_tensor();
-        let mut u = normalize_vec(&Tensor::from_slice(&u0, out, w.device())?.to_dtype(DType::F32)?)?;
+        let mut u =
+            normalize_vec(&Tensor::from_slice(&u0, out, w.device())?.to_dtype(DType::F32)?)?;
         let mut v = Tensor::zeros(inp, DType::F32, w.device())?;
         for _ in 0..SN_INIT_ITERATIONS {
             (u, v) = power_iteration(w, &u)?;
@@ -336,9 +404,14 @@ impl DWeights {
         let mut hidden = Vec::with_capacity(n - 1);
         let mut a = x.clone();
         for (i, (w, b)) in self.layers.iter().enumerate() {
-            let act = if i + 1 < n { Activation::LeakyRelu(self.slope) } else { Activation::Identity };
+            let act = if i + 1 < n {
+                Activation::LeakyRelu(self.slope)
+            } else {
+                Activation::Identity
+            };
             let out = b.dim(0)?;
-            let y = dense(&a, &w.unsqueeze(0)?, &b.reshape((1, 1, out))?, false, act)?.squeeze(0)?;
+            let y =
+                dense(&a, &w.unsqueeze(0)?, &b.reshape((1, 1, out))?, false, act)?.squeeze(0)?;
             if i + 1 < n {
                 hidden.push(y.clone());
             }
@@ -360,10 +433,17 @@ impl DWeights {
         let n = self.layers.len();
         let mut g = self.layers[n - 1].0.clone();
         for l in (0..n - 1).rev() {
-            let mask = activation_mask(&hidden[l].narrow(0, grad_from, rows)?, Activation::LeakyRelu(self.slope))?;
+            let mask = activation_mask(
+                &hidden[l].narrow(0, grad_from, rows)?,
+                Activation::LeakyRelu(self.slope),
+            )?;
             g = mask.broadcast_mul(&g)?.matmul(&self.layers[l].0)?;
         }
-        let g = if n == 1 { g.broadcast_as((rows, x.dim(1)?))?.contiguous()? } else { g };
+        let g = if n == 1 {
+            g.broadcast_as((rows, x.dim(1)?))?.contiguous()?
+        } else {
+            g
+        };
         Ok((logits, g))
     }
 }
@@ -434,16 +514,28 @@ impl DiscriminatorLearner {
             };
             layers.push((w_eff, b.clone()));
         }
-        Ok(DWeights { layers, slope: self.d.config().slope })
+        Ok(DWeights {
+            layers,
+            slope: self.d.config().slope,
+        })
     }
 
     fn clip(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(if self.input_clip > 0.0 { x.clamp(-self.input_clip, self.input_clip)? } else { x.clone() })
+        Ok(if self.input_clip > 0.0 {
+            x.clamp(-self.input_clip, self.input_clip)?
+        } else {
+            x.clone()
+        })
     }
 
     /// One step on an expert batch and an agent batch, both `[B, d]` raw `(s, a)` (as
     /// `liayn_core::discriminator::DiscriminatorLearner::update`).
-    pub fn update<R: Rng + ?Sized>(&mut self, expert: &Tensor, agent: &Tensor, rng: &mut R) -> Result<DStepMetrics> {
+    pub fn update<R: Rng + ?Sized>(
+        &mut self,
+        expert: &Tensor,
+        agent: &Tensor,
+        rng: &mut R,
+    ) -> Result<DStepMetrics> {
         let (expert, agent) = (self.clip(expert)?, self.clip(agent)?);
         let w = self.weights(true)?;
         let (be, ba) = (expert.dim(0)?, agent.dim(0)?);
@@ -457,7 +549,9 @@ impl DiscriminatorLearner {
         let (mut loss, metrics) = discriminator_loss(&fe, &fa, &self.loss_cfg, rng)?;
         let mean_d = |f: &Tensor| -> Result<f64> {
             Ok(candle_core::Tensor::to_scalar::<f64>(
-                &candle_nn_sigmoid(&f.detach())?.mean_all()?.to_dtype(DType::F64)?,
+                &candle_nn_sigmoid(&f.detach())?
+                    .mean_all()?
+                    .to_dtype(DType::F64)?,
             )?)
         };
         let mut out = DStepMetrics {
@@ -520,7 +614,9 @@ mod tests {
 
     fn randn(shape: &[usize], rng: &mut ChaCha8Rng) -> Tensor {
         let n: usize = shape.iter().product();
-        let v: Vec<f32> = (0..n).map(|_| rng.sample::<f32, _>(StandardNormal)).collect();
+        let v: Vec<f32> = (0..n)
+            .map(|_| rng.sample::<f32, _>(StandardNormal))
+            .collect();
         Tensor::from_vec(v, shape, &Device::Cpu).unwrap()
     }
 
@@ -531,8 +627,19 @@ mod tests {
     /// Panics with the number of differing entries and the largest difference.
     fn same(a: &ParamSet, b: &ParamSet, what: &str) {
         let (x, y) = (a.to_flat().unwrap(), b.to_flat().unwrap());
-        let diff: Vec<f64> = x.iter().zip(&y).filter(|(p, q)| p.to_bits() != q.to_bits()).map(|(p, q)| (p - q).abs()).collect();
-        assert!(diff.is_empty(), "{what}: {} of {} entries differ, max {:e}", diff.len(), x.len(), diff.iter().fold(0.0f64, |m, d| m.max(*d)));
+        let diff: Vec<f64> = x
+            .iter()
+            .zip(&y)
+            .filter(|(p, q)| p.to_bits() != q.to_bits())
+            .map(|(p, q)| (p - q).abs())
+            .collect();
+        assert!(
+            diff.is_empty(),
+            "{what}: {} of {} entries differ, max {:e}",
+            diff.len(),
+            x.len(),
+            diff.iter().fold(0.0f64, |m, d| m.max(*d))
+        );
     }
 
     /// Our TD3 step (and our Adam) against liayn_core's `Td3Agent::update`, bit for bit,
@@ -541,7 +648,15 @@ mod tests {
     fn td3_step_is_bit_identical_to_core() {
         let make = || {
             let mut r = ChaCha8Rng::seed_from_u64(7);
-            let a = Actor::new(5, ActionBounds::symmetric(2, 1.0), vec![16, 8], DType::F32, &Device::Cpu, &mut r).unwrap();
+            let a = Actor::new(
+                5,
+                ActionBounds::symmetric(2, 1.0),
+                vec![16, 8],
+                DType::F32,
+                &Device::Cpu,
+                &mut r,
+            )
+            .unwrap();
             let c = TwinCritic::new(5, 2, vec![16, 12], DType::F32, &Device::Cpu, &mut r).unwrap();
             (a, c)
         };
@@ -568,10 +683,26 @@ mod tests {
             let m2 = ours.update(&batch, None, &mut r2).unwrap();
             assert_eq!(m1, m2, "metrics at step {step}");
             assert!(m1.critic.grad_norm > 0.05, "clipping inactive");
-            same(core.actor.params(), ours.actor.params(), &format!("actor at {step}"));
-            same(core.critic.params(), ours.critic.params(), &format!("critic at {step}"));
-            same(core.critic_target.params(), ours.critic_target.params(), "critic target");
-            same(core.actor_target.params(), ours.actor_target.params(), "actor target");
+            same(
+                core.actor.params(),
+                ours.actor.params(),
+                &format!("actor at {step}"),
+            );
+            same(
+                core.critic.params(),
+                ours.critic.params(),
+                &format!("critic at {step}"),
+            );
+            same(
+                core.critic_target.params(),
+                ours.critic_target.params(),
+                "critic target",
+            );
+            same(
+                core.actor_target.params(),
+                ours.actor_target.params(),
+                "actor target",
+            );
         }
         assert_eq!(ours.critic_steps, 6);
         assert_eq!(ours.actor_opt.state().t, 3);
@@ -582,15 +713,33 @@ mod tests {
     /// rewards of both agree.
     #[test]
     fn discriminator_step_is_bit_identical_to_core() {
-        for scope in [SpectralNormScope::AllLayers, SpectralNormScope::HiddenOnly, SpectralNormScope::Off] {
-            let cfg = DiscriminatorConfig { spectral_norm: scope, ..DiscriminatorConfig::paper(6) };
+        for scope in [
+            SpectralNormScope::AllLayers,
+            SpectralNormScope::HiddenOnly,
+            SpectralNormScope::Off,
+        ] {
+            let cfg = DiscriminatorConfig {
+                spectral_norm: scope,
+                ..DiscriminatorConfig::paper(6)
+            };
             let mut r = ChaCha8Rng::seed_from_u64(3);
             let core_d = Discriminator::new(cfg.clone(), DType::F32, &Device::Cpu, &mut r).unwrap();
-            let pen = PenaltyConfig { kind: PenaltyKind::WganGp, ..Default::default() };
-            let mut core = liayn_core::discriminator::DiscriminatorLearner::new(core_d, 5e-3, Default::default(), pen.clone(), 4).unwrap();
+            let pen = PenaltyConfig {
+                kind: PenaltyKind::WganGp,
+                ..Default::default()
+            };
+            let mut core = liayn_core::discriminator::DiscriminatorLearner::new(
+                core_d,
+                5e-3,
+                Default::default(),
+                pen.clone(),
+                4,
+            )
+            .unwrap();
             let mut r = ChaCha8Rng::seed_from_u64(3);
             let ours_d = new_discriminator(cfg, &mut r).unwrap();
-            let mut ours = DiscriminatorLearner::new(ours_d, 5e-3, Default::default(), pen, 4, 0.0).unwrap();
+            let mut ours =
+                DiscriminatorLearner::new(ours_d, 5e-3, Default::default(), pen, 4, 0.0).unwrap();
             same(core.d.params(), ours.d.params(), "init");
             let mut data = ChaCha8Rng::seed_from_u64(4);
             let (mut r1, mut r2) = (ChaCha8Rng::seed_from_u64(5), ChaCha8Rng::seed_from_u64(5));
@@ -600,17 +749,34 @@ mod tests {
                 let m1 = core.update(&e, &a, &mut r1).unwrap();
                 let m2 = ours.update(&e, &a, &mut r2).unwrap();
                 assert_eq!(m1.loss, m2.loss, "{scope:?} step {step}");
-                assert_eq!((m1.penalty, m1.penalty_grad_norm), (m2.penalty, m2.penalty_grad_norm));
+                assert_eq!(
+                    (m1.penalty, m1.penalty_grad_norm),
+                    (m2.penalty, m2.penalty_grad_norm)
+                );
                 assert!(m2.penalty > 0.0);
-                same(core.d.params(), ours.d.params(), &format!("{scope:?} step {step}"));
+                same(
+                    core.d.params(),
+                    ours.d.params(),
+                    &format!("{scope:?} step {step}"),
+                );
             }
             let x = randn(&[8, 6], &mut data);
             let (a, b) = (
-                core.reward(&x, RewardForm::Minimax).unwrap().to_vec1::<f32>().unwrap(),
-                ours.reward(&x, RewardForm::Minimax).unwrap().to_vec1::<f32>().unwrap(),
+                core.reward(&x, RewardForm::Minimax)
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap(),
+                ours.reward(&x, RewardForm::Minimax)
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap(),
             );
             assert_eq!(a, b, "{scope:?} rewards");
-            assert!(ours.input_grad_norms(&x).unwrap().iter().all(|g| g.is_finite() && *g > 0.0));
+            assert!(ours
+                .input_grad_norms(&x)
+                .unwrap()
+                .iter()
+                .all(|g| g.is_finite() && *g > 0.0));
         }
     }
 
@@ -619,7 +785,15 @@ mod tests {
     fn core_agent_is_deterministic() {
         let make = || {
             let mut r = ChaCha8Rng::seed_from_u64(7);
-            let a = Actor::new(5, ActionBounds::symmetric(2, 1.0), vec![16, 8], DType::F32, &Device::Cpu, &mut r).unwrap();
+            let a = Actor::new(
+                5,
+                ActionBounds::symmetric(2, 1.0),
+                vec![16, 8],
+                DType::F32,
+                &Device::Cpu,
+                &mut r,
+            )
+            .unwrap();
             let c = TwinCritic::new(5, 2, vec![16, 12], DType::F32, &Device::Cpu, &mut r).unwrap();
             Td3Agent::new(a, c, AgentConfig::default()).unwrap()
         };
@@ -633,33 +807,100 @@ mod tests {
             bootstrap_obs: randn(&[b, 5], &mut data),
             discount: Tensor::full(0.9f32, b, &Device::Cpu).unwrap(),
         };
-        let y0 = td_target(&batch, &x.actor_target, &x.critic_target, &x.cfg.critic, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
-        let y1 = td_target(&batch, &y.actor_target, &y.critic_target, &y.cfg.critic, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
-        assert_eq!(y0.to_vec1::<f32>().unwrap(), y1.to_vec1::<f32>().unwrap(), "td target");
-        let q0 = x.critic.forward(&batch.obs, &batch.action).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        let q1 = y.critic.forward(&batch.obs, &batch.action).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let y0 = td_target(
+            &batch,
+            &x.actor_target,
+            &x.critic_target,
+            &x.cfg.critic,
+            &mut ChaCha8Rng::seed_from_u64(1),
+        )
+        .unwrap();
+        let y1 = td_target(
+            &batch,
+            &y.actor_target,
+            &y.critic_target,
+            &y.cfg.critic,
+            &mut ChaCha8Rng::seed_from_u64(1),
+        )
+        .unwrap();
+        assert_eq!(
+            y0.to_vec1::<f32>().unwrap(),
+            y1.to_vec1::<f32>().unwrap(),
+            "td target"
+        );
+        let q0 = x
+            .critic
+            .forward(&batch.obs, &batch.action)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let q1 = y
+            .critic
+            .forward(&batch.obs, &batch.action)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
         assert_eq!(q0, q1, "critic forward");
         let (l0, _) = critic_loss(&x.critic, &batch, &y0, &x.cfg.critic).unwrap();
         let (l1, _) = critic_loss(&y.critic, &batch, &y1, &y.cfg.critic).unwrap();
         let (g0, g1) = (l0.backward().unwrap(), l1.backward().unwrap());
-        for (i, (v0, v1)) in x.critic.params().vars().iter().zip(y.critic.params().vars()).enumerate() {
-            let a = g0.get(v0.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
-            let b = g1.get(v1.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
-            let n = a.iter().zip(&b).filter(|(p, q)| p.to_bits() != q.to_bits()).count();
+        for (i, (v0, v1)) in x
+            .critic
+            .params()
+            .vars()
+            .iter()
+            .zip(y.critic.params().vars())
+            .enumerate()
+        {
+            let a = g0
+                .get(v0.as_tensor())
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
+            let b = g1
+                .get(v1.as_tensor())
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
+            let n = a
+                .iter()
+                .zip(&b)
+                .filter(|(p, q)| p.to_bits() != q.to_bits())
+                .count();
             assert_eq!(n, 0, "critic gradient {i}: {n} of {} differ", a.len());
         }
         let (mut r1, mut r2) = (ChaCha8Rng::seed_from_u64(9), ChaCha8Rng::seed_from_u64(9));
         for step in 0..4 {
             x.update(&batch, None, &mut r1).unwrap();
             y.update(&batch, None, &mut r2).unwrap();
-            same(x.critic.params(), y.critic.params(), &format!("core critic at {step}"));
+            same(
+                x.critic.params(),
+                y.critic.params(),
+                &format!("core critic at {step}"),
+            );
         }
     }
 
     #[test]
     fn adam_state_round_trip_continues_identically() {
         let mut r = ChaCha8Rng::seed_from_u64(1);
-        let a = Actor::new(3, ActionBounds::symmetric(1, 1.0), vec![8], DType::F32, &Device::Cpu, &mut r).unwrap();
+        let a = Actor::new(
+            3,
+            ActionBounds::symmetric(1, 1.0),
+            vec![8],
+            DType::F32,
+            &Device::Cpu,
+            &mut r,
+        )
+        .unwrap();
         let x = randn(&[4, 3], &mut r);
         let mut opt = Adam::new(a.params(), AdamConfig::with_lr(1e-2), 1e-3).unwrap();
         let loss = |a: &Actor| a.forward(&x).unwrap().sqr().unwrap().sum_all().unwrap();

@@ -21,6 +21,9 @@
 //! # }
 //! ```
 
+// `!(x > 0.0)` rejects NaN too, on purpose; ParamError is large but met once, at start-up.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::result_large_err)]
+
 pub mod checkpoint;
 pub mod cli;
 pub mod config;
@@ -43,7 +46,12 @@ pub fn train(cfg: TrainConfig, opts: &RunOptions) -> Result<Summary> {
 
 /// Resumes the run of checkpoint `path` (a checkpoint dir, or a run dir: its latest
 /// checkpoint) into its own run directory, optionally with a new `total_env_steps`.
-pub fn resume(path: &std::path::Path, total_env_steps: Option<u64>, progress: bool, log: bool) -> Result<Summary> {
+pub fn resume(
+    path: &std::path::Path,
+    total_env_steps: Option<u64>,
+    progress: bool,
+    log: bool,
+) -> Result<Summary> {
     let ckpt = checkpoint::resolve(path)?;
     let run_dir = checkpoint::run_dir_of(&ckpt).ok_or_else(|| TrainError::Checkpoint {
         path: ckpt.clone(),
@@ -54,5 +62,9 @@ pub fn resume(path: &std::path::Path, total_env_steps: Option<u64>, progress: bo
             c.total_env_steps = n;
         }
     })?;
-    trainer.run(&RunOptions { run_dir, progress, log })
+    trainer.run(&RunOptions {
+        run_dir,
+        progress,
+        log,
+    })
 }

@@ -56,11 +56,16 @@ pub struct Accumulator {
 
 impl Accumulator {
     pub fn new() -> Self {
-        Accumulator { sums: vec![(0.0, 0); COLUMNS.len()] }
+        Accumulator {
+            sums: vec![(0.0, 0); COLUMNS.len()],
+        }
     }
 
     fn index(name: &str) -> usize {
-        COLUMNS.iter().position(|c| *c == name).unwrap_or_else(|| panic!("no metrics column {name}"))
+        COLUMNS
+            .iter()
+            .position(|c| *c == name)
+            .unwrap_or_else(|| panic!("no metrics column {name}"))
     }
 
     /// Adds one value to the mean of column `name`.
@@ -87,7 +92,11 @@ impl Accumulator {
 
     /// The row (means; NaN where nothing was added), and a reset.
     pub fn take(&mut self) -> Vec<f64> {
-        let row = self.sums.iter().map(|&(s, n)| if n == 0 { f64::NAN } else { s / n as f64 }).collect();
+        let row = self
+            .sums
+            .iter()
+            .map(|&(s, n)| if n == 0 { f64::NAN } else { s / n as f64 })
+            .collect();
         *self = Accumulator::new();
         row
     }
@@ -123,20 +132,38 @@ impl CsvLog {
             }
             Some(n) => {
                 let f = File::open(path).map_err(io_err(path))?;
-                let lines: Vec<String> = BufReader::new(f).lines().collect::<std::io::Result<_>>().map_err(io_err(path))?;
-                if lines.first().map(String::as_str) != Some(header.as_str()) || (lines.len() as u64) < n + 1 {
+                let lines: Vec<String> = BufReader::new(f)
+                    .lines()
+                    .collect::<std::io::Result<_>>()
+                    .map_err(io_err(path))?;
+                if lines.first().map(String::as_str) != Some(header.as_str())
+                    || (lines.len() as u64) < n + 1
+                {
                     return Err(TrainError::Checkpoint {
                         path: path.to_owned(),
-                        problem: format!("metrics CSV has {} rows or another header, the checkpoint expects {n}", lines.len().saturating_sub(1)),
+                        problem: format!(
+                            "metrics CSV has {} rows or another header, the checkpoint expects {n}",
+                            lines.len().saturating_sub(1)
+                        ),
                     });
                 }
-                let kept: String = lines[..n as usize + 1].iter().map(|l| format!("{l}\n")).collect();
+                let kept: String = lines[..n as usize + 1]
+                    .iter()
+                    .map(|l| format!("{l}\n"))
+                    .collect();
                 std::fs::write(path, kept).map_err(io_err(path))?;
                 n
             }
         };
-        let file = OpenOptions::new().append(true).open(path).map_err(io_err(path))?;
-        Ok(CsvLog { path: path.to_owned(), file, rows })
+        let file = OpenOptions::new()
+            .append(true)
+            .open(path)
+            .map_err(io_err(path))?;
+        Ok(CsvLog {
+            path: path.to_owned(),
+            file,
+            rows,
+        })
     }
 
     pub fn write(&mut self, row: &[f64]) -> Result<()> {
@@ -153,10 +180,18 @@ impl CsvLog {
 pub fn read_curve(path: &Path) -> Result<Vec<(f64, f64, f64)>> {
     let f = File::open(path).map_err(io_err(path))?;
     let mut lines = BufReader::new(f).lines();
-    let header = lines.next().transpose().map_err(io_err(path))?.unwrap_or_default();
+    let header = lines
+        .next()
+        .transpose()
+        .map_err(io_err(path))?
+        .unwrap_or_default();
     let cols: Vec<&str> = header.split(',').collect();
     let at = |name: &str| cols.iter().position(|c| *c == name);
-    let (Some(s), Some(m), Some(d)) = (at("env_steps"), at("eval_return_mean"), at("eval_return_std")) else {
+    let (Some(s), Some(m), Some(d)) = (
+        at("env_steps"),
+        at("eval_return_mean"),
+        at("eval_return_std"),
+    ) else {
         return Ok(Vec::new());
     };
     let mut out = Vec::new();
@@ -174,12 +209,21 @@ pub fn read_curve(path: &Path) -> Result<Vec<(f64, f64, f64)>> {
 /// Draws return against env steps (mean, and a band of +- half a std as the paper's plots)
 /// into a PNG, with TrueType text (DejaVu through fontconfig).
 pub fn plot_curve(path: &Path, title: &str, curve: &[(f64, f64, f64)]) -> Result<()> {
-    let err = |e: String| TrainError::Plot { path: path.to_owned(), problem: e };
+    let err = |e: String| TrainError::Plot {
+        path: path.to_owned(),
+        problem: e,
+    };
     let root = BitMapBackend::new(path, (960, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
     let x_max = curve.iter().map(|p| p.0).fold(1.0, f64::max);
-    let (lo, hi) = curve.iter().fold((f64::MAX, f64::MIN), |(l, h), p| (l.min(p.1 - 0.5 * p.2), h.max(p.1 + 0.5 * p.2)));
-    let (lo, hi) = if curve.is_empty() { (0.0, 1.0) } else { (lo, hi) };
+    let (lo, hi) = curve.iter().fold((f64::MAX, f64::MIN), |(l, h), p| {
+        (l.min(p.1 - 0.5 * p.2), h.max(p.1 + 0.5 * p.2))
+    });
+    let (lo, hi) = if curve.is_empty() {
+        (0.0, 1.0)
+    } else {
+        (lo, hi)
+    };
     let pad = ((hi - lo) * 0.05).max(1e-3);
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 24))
@@ -205,9 +249,14 @@ pub fn plot_curve(path: &Path, title: &str, curve: &[(f64, f64, f64)]) -> Result
         .map(|p| (p.0, p.1 + 0.5 * p.2))
         .chain(curve.iter().rev().map(|p| (p.0, p.1 - 0.5 * p.2)))
         .collect();
-    chart.draw_series(std::iter::once(Polygon::new(band, BLUE.mix(0.2)))).map_err(|e| err(e.to_string()))?;
     chart
-        .draw_series(LineSeries::new(curve.iter().map(|p| (p.0, p.1)), BLUE.stroke_width(2)))
+        .draw_series(std::iter::once(Polygon::new(band, BLUE.mix(0.2))))
+        .map_err(|e| err(e.to_string()))?;
+    chart
+        .draw_series(LineSeries::new(
+            curve.iter().map(|p| (p.0, p.1)),
+            BLUE.stroke_width(2),
+        ))
         .map_err(|e| err(e.to_string()))?
         .label("mean +- std/2 over the evaluation episodes")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));

@@ -116,13 +116,30 @@ impl Trainer {
         liayn_core::ops::set_num_threads(cfg.threads);
         let spec = liayn_env::spec(&cfg.env)?;
         let eval_env = Env::new(&cfg.env, eval_seed(cfg.seed))?;
-        let bounds = ActionBounds { low: eval_env.action_low().to_vec(), high: eval_env.action_high().to_vec() };
+        let bounds = ActionBounds {
+            low: eval_env.action_low().to_vec(),
+            high: eval_env.action_high().to_vec(),
+        };
         let obs_dim = cfg.obs_dim(spec.obs_dim);
         let dev = Device::Cpu;
         // Stream 0 of the base seed: the networks' initial parameters, in this order.
         let mut init_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-        let actor = Actor::new(obs_dim, bounds.clone(), cfg.actor_hidden.clone(), DType::F32, &dev, &mut init_rng)?;
-        let critic = TwinCritic::new(obs_dim, spec.act_dim, cfg.critic_hidden.clone(), DType::F32, &dev, &mut init_rng)?;
+        let actor = Actor::new(
+            obs_dim,
+            bounds.clone(),
+            cfg.actor_hidden.clone(),
+            DType::F32,
+            &dev,
+            &mut init_rng,
+        )?;
+        let critic = TwinCritic::new(
+            obs_dim,
+            spec.act_dim,
+            cfg.critic_hidden.clone(),
+            DType::F32,
+            &dev,
+            &mut init_rng,
+        )?;
         let disc = match cfg.mode {
             Mode::Imitation => {
                 let d_cfg = DiscriminatorConfig {
@@ -145,7 +162,13 @@ impl Trainer {
         if cfg.mode == Mode::Imitation {
             match &expert {
                 Some(e) if e.width == obs_dim + spec.act_dim => {}
-                Some(e) => return Err(TrainError::Demos(format!("expert pairs have width {}, D takes {}", e.width, obs_dim + spec.act_dim))),
+                Some(e) => {
+                    return Err(TrainError::Demos(format!(
+                        "expert pairs have width {}, D takes {}",
+                        e.width,
+                        obs_dim + spec.act_dim
+                    )))
+                }
                 None => return Err(TrainError::Demos("imitation needs demonstrations".into())),
             }
         }
@@ -189,22 +212,35 @@ impl Trainer {
         let expert = match cfg.mode {
             Mode::TaskReward => None,
             Mode::Imitation => {
-                let mut src = ExpertRollout { checkpoint: PathBuf::from(&cfg.demo_path), env: cfg.env.clone(), seed: cfg.demo_seed };
-                Some(ExpertData::build(&mut src, cfg.demo_count, cfg.demo_subsample, cfg.demo_seed, cfg.absorbing_mode())?)
+                let mut src = ExpertRollout {
+                    checkpoint: PathBuf::from(&cfg.demo_path),
+                    env: cfg.env.clone(),
+                    seed: cfg.demo_seed,
+                };
+                Some(ExpertData::build(
+                    &mut src,
+                    cfg.demo_count,
+                    cfg.demo_subsample,
+                    cfg.demo_seed,
+                    cfg.absorbing_mode(),
+                )?)
             }
         };
         Self::new(cfg, expert)
     }
 
     fn in_warmup(&self) -> bool {
-        self.workers.first().is_some_and(|w| w.env_steps < self.cfg.warmup_steps)
+        self.workers
+            .first()
+            .is_some_and(|w| w.env_steps < self.cfg.warmup_steps)
     }
 
     /// One iteration of Algorithm 1 (without the evaluation).
     pub fn iteration(&mut self) -> Result<()> {
         self.iteration += 1;
         let warm = self.in_warmup();
-        let mut seen = Vec::with_capacity(self.workers.len() * self.cfg.rollout_len * self.spec.obs_dim);
+        let mut seen =
+            Vec::with_capacity(self.workers.len() * self.cfg.rollout_len * self.spec.obs_dim);
         let (param_noise, std) = (self.cfg.param_noise, self.param_noise.std);
         for w in &mut self.workers {
             for _ in 0..self.cfg.rollout_len {
@@ -231,15 +267,27 @@ impl Trainer {
                 self.agent_step()?;
             }
         }
-        if self.cfg.param_noise && self.iteration % self.cfg.param_noise_every == 0 {
+        if self.cfg.param_noise && self.iteration.is_multiple_of(self.cfg.param_noise_every) {
             let mut d = 0.0;
             for w in &mut self.workers {
-                d += w.param_noise_distance(&self.agent.actor, self.param_noise.std, &self.norm, self.cfg.batch_size)?;
+                d += w.param_noise_distance(
+                    &self.agent.actor,
+                    self.param_noise.std,
+                    &self.norm,
+                    self.cfg.batch_size,
+                )?;
             }
             self.last_distance = d / self.workers.len() as f64;
             self.param_noise.adapt(self.last_distance);
         }
-        self.acc.add("param_noise_std", if self.cfg.param_noise { self.param_noise.std } else { f64::NAN });
+        self.acc.add(
+            "param_noise_std",
+            if self.cfg.param_noise {
+                self.param_noise.std
+            } else {
+                f64::NAN
+            },
+        );
         if !self.last_distance.is_nan() {
             self.acc.add("param_noise_distance", self.last_distance);
         }
@@ -254,7 +302,10 @@ impl Trainer {
         };
         let b = self.cfg.batch_size;
         let width = expert.width;
-        let (mut agent_rows, mut expert_rows) = (Vec::with_capacity(b * width * self.workers.len()), Vec::new());
+        let (mut agent_rows, mut expert_rows) = (
+            Vec::with_capacity(b * width * self.workers.len()),
+            Vec::new(),
+        );
         for w in &mut self.workers {
             let ages = w.replay.sample_indices(b, &mut w.rng)?;
             let tb = w.replay.gather(&ages);
@@ -287,38 +338,51 @@ impl Trainer {
     fn agent_step(&mut self) -> Result<()> {
         let (b, n, gamma) = (self.cfg.batch_size, self.cfg.n_step, self.cfg.gamma);
         let form = self.cfg.reward_form;
-        let (mut obs, mut act, mut ret, mut boot, mut disc_v) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut obs, mut act, mut ret, mut boot, mut disc_v) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let (mut reward_sum, mut reward_n) = (0.0f64, 0usize);
         for w in &mut self.workers {
             let ages = w.replay.sample_indices(b, &mut w.rng)?;
             let sample = match self.disc.as_mut() {
                 Some(disc) => {
-                    let mut rf = |tb: &liayn_core::replay::TransitionBatch| -> liayn_core::Result<Vec<f32>> {
-                        let (o, a) = (tb.obs.len() / tb.rows.max(1), tb.action.len() / tb.rows.max(1));
-                        let s = Tensor::from_slice(&tb.obs, (tb.rows, o), &Device::Cpu)?;
-                        let ac = Tensor::from_slice(&tb.action, (tb.rows, a), &Device::Cpu)?;
-                        let x = Tensor::cat(&[&s, &ac], 1)?;
-                        let r = disc.reward(&x, form).map_err(|e| liayn_core::Error::NotEnoughData(e.to_string()))?;
-                        let r = r.to_vec1::<f32>()?;
-                        reward_sum += r.iter().map(|&x| x as f64).sum::<f64>();
-                        reward_n += r.len();
-                        Ok(r)
-                    };
+                    let mut rf =
+                        |tb: &liayn_core::replay::TransitionBatch| -> liayn_core::Result<Vec<f32>> {
+                            let (o, a) = (
+                                tb.obs.len() / tb.rows.max(1),
+                                tb.action.len() / tb.rows.max(1),
+                            );
+                            let s = Tensor::from_slice(&tb.obs, (tb.rows, o), &Device::Cpu)?;
+                            let ac = Tensor::from_slice(&tb.action, (tb.rows, a), &Device::Cpu)?;
+                            let x = Tensor::cat(&[&s, &ac], 1)?;
+                            let r = disc
+                                .reward(&x, form)
+                                .map_err(|e| liayn_core::Error::NotEnoughData(e.to_string()))?;
+                            let r = r.to_vec1::<f32>()?;
+                            reward_sum += r.iter().map(|&x| x as f64).sum::<f64>();
+                            reward_n += r.len();
+                            Ok(r)
+                        };
                     w.replay.n_step(&ages, n, gamma, &mut rf)?
                 }
                 None => {
                     let (rewards, windows) = w.task_rewards_for(&ages, n)?;
                     reward_sum += rewards.iter().map(|&x| x as f64).sum::<f64>();
                     reward_n += rewards.len();
-                    let mut rf = |tb: &liayn_core::replay::TransitionBatch| -> liayn_core::Result<Vec<f32>> {
-                        if tb.rows != rewards.len() {
-                            return Err(liayn_core::Error::NotEnoughData("task reward windows differ from the replay's".into()));
-                        }
-                        Ok(rewards.clone())
-                    };
+                    let mut rf =
+                        |tb: &liayn_core::replay::TransitionBatch| -> liayn_core::Result<Vec<f32>> {
+                            if tb.rows != rewards.len() {
+                                return Err(liayn_core::Error::NotEnoughData(
+                                    "task reward windows differ from the replay's".into(),
+                                ));
+                            }
+                            Ok(rewards.clone())
+                        };
                     let s = w.replay.n_step(&ages, n, gamma, &mut rf)?;
                     if s.window != windows {
-                        return Err(TrainError::Config { key: "n_step", problem: "task reward windows differ from the replay's".into() });
+                        return Err(TrainError::Config {
+                            key: "n_step",
+                            problem: "task reward windows differ from the replay's".into(),
+                        });
                     }
                     s
                 }
@@ -344,7 +408,9 @@ impl Trainer {
                 let w = disc.weights(false)?;
                 let r = |a: &Tensor| -> liayn_core::Result<Tensor> {
                     let x = Tensor::cat(&[&raw_obs, a], 1)?;
-                    let f = w.logits(&x).map_err(|e| liayn_core::Error::NotEnoughData(e.to_string()))?;
+                    let f = w
+                        .logits(&x)
+                        .map_err(|e| liayn_core::Error::NotEnoughData(e.to_string()))?;
                     reward_from_logits(&f, form)
                 };
                 self.agent.update(&batch, Some(&r), &mut self.learner_rng)?
@@ -410,7 +476,12 @@ impl Trainer {
             }
             _ => f64::NAN,
         };
-        let r = EvalResult { return_mean, return_std, length_mean: mean_std(&lengths).0, c_validity };
+        let r = EvalResult {
+            return_mean,
+            return_std,
+            length_mean: mean_std(&lengths).0,
+            c_validity,
+        };
         if r.return_mean > self.best_eval_return {
             self.best_eval_return = r.return_mean;
         }
@@ -420,7 +491,11 @@ impl Trainer {
 
     /// The metrics row of the evaluation just done.
     fn metrics_row(&mut self, eval: &EvalResult, wall_clock_s: f64, steps_per_s: f64) -> Vec<f64> {
-        let finished: Vec<(f64, usize)> = self.workers.iter_mut().flat_map(|w| std::mem::take(&mut w.finished)).collect();
+        let finished: Vec<(f64, usize)> = self
+            .workers
+            .iter_mut()
+            .flat_map(|w| std::mem::take(&mut w.finished))
+            .collect();
         let acc = &mut self.acc;
         acc.set("iteration", self.iteration as f64);
         acc.set("env_steps", self.env_steps as f64);
@@ -451,7 +526,8 @@ impl Trainer {
         let total = self.cfg.total_env_steps;
         let limit_s = self.cfg.wall_clock_hours * 3600.0;
         let pb = if opts.progress && total > 0 {
-            let pb = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr_with_hz(4));
+            let pb =
+                ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr_with_hz(4));
             pb.set_style(
                 ProgressStyle::with_template("{elapsed_precise} [{bar:32}] {human_pos}/{human_len} env steps {per_sec} | {msg}")
                     .unwrap_or_else(|_| ProgressStyle::default_bar())
@@ -475,15 +551,25 @@ impl Trainer {
             say(format!(
                 "liayn_train: {} {} on {} with {} workers, seed {}, run dir {}{}",
                 if resumed { "resuming" } else { "starting" },
-                match self.cfg.mode { Mode::Imitation => "SAM imitation", Mode::TaskReward => "TD3 (task reward)" },
+                match self.cfg.mode {
+                    Mode::Imitation => "SAM imitation",
+                    Mode::TaskReward => "TD3 (task reward)",
+                },
                 self.cfg.env,
                 self.cfg.workers,
                 self.cfg.seed,
                 dir.display(),
-                if resumed { format!(" at iteration {}", self.iteration) } else { String::new() },
+                if resumed {
+                    format!(" at iteration {}", self.iteration)
+                } else {
+                    String::new()
+                },
             ));
             if let Some(e) = &self.expert {
-                say(format!("demonstrations: {} trajectories, {} pairs, expert return {:.1} ({:.1})", e.trajectories, e.rows, e.return_mean, e.return_std));
+                say(format!(
+                    "demonstrations: {} trajectories, {} pairs, expert return {:.1} ({:.1})",
+                    e.trajectories, e.rows, e.return_mean, e.return_std
+                ));
             }
         }
         let start = Instant::now();
@@ -496,7 +582,7 @@ impl Trainer {
             }
             self.iteration()?;
             pb.set_position(self.env_steps);
-            if self.iteration % self.cfg.eval_every == 0 {
+            if self.iteration.is_multiple_of(self.cfg.eval_every) {
                 let eval = self.evaluate()?;
                 let dt = window.0.elapsed().as_secs_f64().max(1e-9);
                 let sps = (self.env_steps - window.1) as f64 / dt;
@@ -505,29 +591,53 @@ impl Trainer {
                 let wall = self.elapsed_before_s + start.elapsed().as_secs_f64();
                 let row = self.metrics_row(&eval, wall, sps);
                 csv.write(&row)?;
-                let get = |name: &str| row[crate::metrics::COLUMNS.iter().position(|c| *c == name).unwrap_or(0)];
+                let get = |name: &str| {
+                    row[crate::metrics::COLUMNS
+                        .iter()
+                        .position(|c| *c == name)
+                        .unwrap_or(0)]
+                };
                 let mut line = format!(
                     "it {:>8} | env steps {:>9} | eval return {:>9.2} +- {:>7.2} (len {:>6.1}) | critic {:.4} q1 {:.2}",
                     self.iteration, self.env_steps, eval.return_mean, eval.return_std, eval.length_mean, get("critic_loss"), get("q1_mean"),
                 );
                 if self.disc.is_some() {
-                    line += &format!(" | D(e) {:.3} D(a) {:.3} pen {:.4} C {:.3}", get("d_expert"), get("d_agent"), get("penalty"), eval.c_validity);
+                    line += &format!(
+                        " | D(e) {:.3} D(a) {:.3} pen {:.4} C {:.3}",
+                        get("d_expert"),
+                        get("d_agent"),
+                        get("penalty"),
+                        eval.c_validity
+                    );
                 }
                 line += &format!(" | {sps:.0} steps/s, {its:.1} it/s, {:.0} s", wall);
                 say(line);
                 pb.set_message(format!("{its:.1} it/s | last eval {:.1}", eval.return_mean));
             }
             if self.cfg.checkpoint_every > 0 && self.env_steps >= self.next_checkpoint {
-                self.next_checkpoint += self.cfg.checkpoint_every * ((self.env_steps - self.next_checkpoint) / self.cfg.checkpoint_every + 1);
-                self.save_checkpoint(dir, self.elapsed_before_s + start.elapsed().as_secs_f64(), csv.rows)?;
-                plot_curve(&dir.join("learning_curve.png"), &self.plot_title(), &read_curve(&csv_path)?)?;
+                self.next_checkpoint += self.cfg.checkpoint_every
+                    * ((self.env_steps - self.next_checkpoint) / self.cfg.checkpoint_every + 1);
+                self.save_checkpoint(
+                    dir,
+                    self.elapsed_before_s + start.elapsed().as_secs_f64(),
+                    csv.rows,
+                )?;
+                plot_curve(
+                    &dir.join("learning_curve.png"),
+                    &self.plot_title(),
+                    &read_curve(&csv_path)?,
+                )?;
             }
         }
         let wall = self.elapsed_before_s + start.elapsed().as_secs_f64();
         if self.iteration > start_iter || !resumed {
             self.save_checkpoint(dir, wall, csv.rows)?;
         }
-        plot_curve(&dir.join("learning_curve.png"), &self.plot_title(), &read_curve(&csv_path)?)?;
+        plot_curve(
+            &dir.join("learning_curve.png"),
+            &self.plot_title(),
+            &read_curve(&csv_path)?,
+        )?;
         pb.finish_and_clear();
         let dt = start.elapsed().as_secs_f64().max(1e-9);
         say(format!(
@@ -552,16 +662,27 @@ impl Trainer {
         let what = match self.cfg.mode {
             Mode::Imitation => {
                 let kind = crate::config::ParamField::to_param(&self.cfg.penalty_kind);
-                format!("SAM ({kind}, k {}, lambda {})", self.cfg.penalty_k, self.cfg.penalty_lambda)
+                format!(
+                    "SAM ({kind}, k {}, lambda {})",
+                    self.cfg.penalty_k, self.cfg.penalty_lambda
+                )
             }
             Mode::TaskReward => "TD3, task reward".to_owned(),
         };
-        format!("{}: {what}, {} workers, seed {}", self.cfg.env, self.cfg.workers, self.cfg.seed)
+        format!(
+            "{}: {what}, {} workers, seed {}",
+            self.cfg.env, self.cfg.workers, self.cfg.seed
+        )
     }
 
     /// Writes a checkpoint of the whole state into `run_dir/checkpoints/` (see
     /// [`crate::checkpoint`]).
-    pub fn save_checkpoint(&self, run_dir: &Path, elapsed_s: f64, csv_rows: u64) -> Result<PathBuf> {
+    pub fn save_checkpoint(
+        &self,
+        run_dir: &Path,
+        elapsed_s: f64,
+        csv_rows: u64,
+    ) -> Result<PathBuf> {
         crate::checkpoint::save(self, run_dir, elapsed_s, csv_rows)
     }
 }

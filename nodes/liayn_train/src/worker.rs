@@ -24,8 +24,8 @@ use liayn_core::normalizer::RunningMeanStd;
 use liayn_core::replay::ReplayBuffer;
 use liayn_env::Env;
 use rand::Rng;
-use rand_chacha::ChaCha8Rng;
 use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 use crate::config::{ActionNoiseKind, TrainConfig};
 use crate::error::{Result, TrainError};
@@ -59,7 +59,11 @@ pub struct ObsNormalizer {
 
 impl ObsNormalizer {
     pub fn new(env_obs_dim: usize, enabled: bool, absorbing: bool) -> Self {
-        ObsNormalizer { rms: RunningMeanStd::new(env_obs_dim), enabled, absorbing }
+        ObsNormalizer {
+            rms: RunningMeanStd::new(env_obs_dim),
+            enabled,
+            absorbing,
+        }
     }
 
     fn env_dim(&self) -> usize {
@@ -107,7 +111,11 @@ impl ObsNormalizer {
 pub fn act_clean(actor: &Actor, input: Vec<f32>) -> Result<Vec<f64>> {
     let n = input.len();
     let x = Tensor::from_vec(input, (1, n), &Device::Cpu)?;
-    Ok(actor.forward(&x)?.flatten_all()?.to_dtype(DType::F64)?.to_vec1::<f64>()?)
+    Ok(actor
+        .forward(&x)?
+        .flatten_all()?
+        .to_dtype(DType::F64)?
+        .to_vec1::<f64>()?)
 }
 
 /// Episodes finished since the last metrics row: `(return, length)`.
@@ -155,7 +163,11 @@ impl Worker {
             rank,
             seed,
             rng: ChaCha8Rng::seed_from_u64(seed),
-            replay: ReplayBuffer::new(cfg.replay_capacity, absorbing.obs_dim(spec.obs_dim), act_dim)?,
+            replay: ReplayBuffer::new(
+                cfg.replay_capacity,
+                absorbing.obs_dim(spec.obs_dim),
+                act_dim,
+            )?,
             task_rewards: (cfg.mode == crate::config::Mode::TaskReward).then(VecDeque::new),
             episode_ends: VecDeque::new(),
             obs: Vec::new(),
@@ -200,9 +212,17 @@ impl Worker {
 
     /// The action for the current observation: uniform in the bounds during warm-up, else
     /// `mu_{theta + eps}(s) + eta`, clipped to the bounds.
-    pub fn act(&mut self, actor: &Actor, norm: &ObsNormalizer, bounds: &ActionBounds, warmup: bool) -> Result<Vec<f64>> {
+    pub fn act(
+        &mut self,
+        actor: &Actor,
+        norm: &ObsNormalizer,
+        bounds: &ActionBounds,
+        warmup: bool,
+    ) -> Result<Vec<f64>> {
         if warmup {
-            return Ok((0..self.act_dim).map(|i| self.rng.random_range(bounds.low[i]..=bounds.high[i])).collect());
+            return Ok((0..self.act_dim)
+                .map(|i| self.rng.random_range(bounds.low[i]..=bounds.high[i]))
+                .collect());
         }
         let policy = self.perturbed.as_ref().unwrap_or(actor);
         let mut a = act_clean(policy, norm.input(&self.obs))?;
@@ -246,7 +266,10 @@ impl Worker {
         self.env_steps += 1;
         let done = step.terminated || step.truncated;
         if done {
-            self.finished.push((self.episode_return, self.episode_actions.len() / self.act_dim));
+            self.finished.push((
+                self.episode_return,
+                self.episode_actions.len() / self.act_dim,
+            ));
         }
         Ok(done)
     }
@@ -270,10 +293,13 @@ impl Worker {
     /// The stored task rewards of every transition of the n-step windows at `ages`, in the
     /// order liayn_core's `ReplayBuffer::n_step` asks for them, with the window lengths.
     pub fn task_rewards_for(&self, ages: &[usize], n: usize) -> Result<(Vec<f32>, Vec<usize>)> {
-        let rewards = self.task_rewards.as_ref().ok_or_else(|| TrainError::Config {
-            key: "mode",
-            problem: "task rewards are only stored in task_reward mode".into(),
-        })?;
+        let rewards = self
+            .task_rewards
+            .as_ref()
+            .ok_or_else(|| TrainError::Config {
+                key: "mode",
+                problem: "task rewards are only stored in task_reward mode".into(),
+            })?;
         let len = self.episode_ends.len();
         let (mut out, mut windows) = (Vec::new(), Vec::with_capacity(ages.len()));
         for &k in ages {
@@ -292,10 +318,20 @@ impl Worker {
 
     /// The action distance between a fresh perturbation of `actor` (std `std`) and `actor`
     /// itself on `batch` states of this worker's replay (normalised).
-    pub fn param_noise_distance(&mut self, actor: &Actor, std: f64, norm: &ObsNormalizer, batch: usize) -> Result<f64> {
+    pub fn param_noise_distance(
+        &mut self,
+        actor: &Actor,
+        std: f64,
+        norm: &ObsNormalizer,
+        batch: usize,
+    ) -> Result<f64> {
         let ages = self.replay.sample_indices(batch, &mut self.rng)?;
         let tb = self.replay.gather(&ages);
-        let x = Tensor::from_vec(norm.normalize(&tb.obs), (tb.rows, self.replay.obs_dim()), &Device::Cpu)?;
+        let x = Tensor::from_vec(
+            norm.normalize(&tb.obs),
+            (tb.rows, self.replay.obs_dim()),
+            &Device::Cpu,
+        )?;
         let noisy = actor.perturbed(std, &mut self.rng)?;
         Ok(action_distance(&noisy.forward(&x)?, &actor.forward(&x)?)?)
     }
@@ -308,10 +344,17 @@ impl Worker {
         for a in actions.chunks(self.act_dim) {
             obs = self.env.step(a)?.obs;
         }
-        if obs.iter().map(|x| x.to_bits()).ne(expect_obs.iter().map(|x| x.to_bits())) {
+        if obs
+            .iter()
+            .map(|x| x.to_bits())
+            .ne(expect_obs.iter().map(|x| x.to_bits()))
+        {
             return Err(TrainError::Checkpoint {
                 path: Default::default(),
-                problem: format!("worker {}: replaying episode {} did not reproduce its state", self.rank, self.episode),
+                problem: format!(
+                    "worker {}: replaying episode {} did not reproduce its state",
+                    self.rank, self.episode
+                ),
             });
         }
         self.obs = obs;

@@ -17,7 +17,11 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn opts(dir: &Path) -> RunOptions {
-    RunOptions { run_dir: dir.to_owned(), progress: false, log: false }
+    RunOptions {
+        run_dir: dir.to_owned(),
+        progress: false,
+        log: false,
+    }
 }
 
 /// Small networks and batches, 2 workers: seconds per run.
@@ -50,14 +54,20 @@ fn expert() -> &'static PathBuf {
     static EXPERT: OnceLock<PathBuf> = OnceLock::new();
     EXPERT.get_or_init(|| {
         let dir = tmp("expert");
-        let cfg = TrainConfig { total_env_steps: 600, ..small(Mode::TaskReward) };
+        let cfg = TrainConfig {
+            total_env_steps: 600,
+            ..small(Mode::TaskReward)
+        };
         train(cfg, &opts(&dir)).unwrap();
         dir
     })
 }
 
 fn imitation() -> TrainConfig {
-    TrainConfig { demo_path: expert().display().to_string(), ..small(Mode::Imitation) }
+    TrainConfig {
+        demo_path: expert().display().to_string(),
+        ..small(Mode::Imitation)
+    }
 }
 
 /// The CSV without the timing columns.
@@ -66,7 +76,9 @@ fn metrics(dir: &Path) -> Vec<Vec<String>> {
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     assert_eq!(header, COLUMNS);
-    let keep: Vec<usize> = (0..header.len()).filter(|&i| !TIMING_COLUMNS.contains(&header[i])).collect();
+    let keep: Vec<usize> = (0..header.len())
+        .filter(|&i| !TIMING_COLUMNS.contains(&header[i]))
+        .collect();
     lines
         .map(|l| {
             let v: Vec<&str> = l.split(',').collect();
@@ -76,9 +88,15 @@ fn metrics(dir: &Path) -> Vec<Vec<String>> {
 }
 
 fn column(rows: &[Vec<String>], name: &str) -> Vec<f64> {
-    let keep: Vec<&str> = COLUMNS.iter().copied().filter(|c| !TIMING_COLUMNS.contains(c)).collect();
+    let keep: Vec<&str> = COLUMNS
+        .iter()
+        .copied()
+        .filter(|c| !TIMING_COLUMNS.contains(c))
+        .collect();
     let i = keep.iter().position(|c| *c == name).unwrap();
-    rows.iter().map(|r| r[i].parse::<f64>().unwrap_or(f64::NAN)).collect()
+    rows.iter()
+        .map(|r| r[i].parse::<f64>().unwrap_or(f64::NAN))
+        .collect()
 }
 
 fn check_run_dir(dir: &Path, rows: usize) {
@@ -86,7 +104,11 @@ fn check_run_dir(dir: &Path, rows: usize) {
     assert_eq!(m.len(), rows, "rows in metrics.csv");
     let png = std::fs::read(dir.join("learning_curve.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
-    assert!(png.len() > 10_000, "a plot with text and lines, not a blank image: {} bytes", png.len());
+    assert!(
+        png.len() > 10_000,
+        "a plot with text and lines, not a blank image: {} bytes",
+        png.len()
+    );
     let ckpt = checkpoint::resolve(dir).unwrap();
     assert!(ckpt.join("state.safetensors").is_file() && ckpt.join("manifest.json").is_file());
     assert!(dir.join("params.yaml").is_file());
@@ -101,7 +123,10 @@ fn td3_run_writes_csv_png_and_checkpoint() {
     // 600 steps, 4 per iteration, a row every 10 iterations.
     check_run_dir(dir, 15);
     let m = metrics(dir);
-    assert!(column(&m, "d_loss").iter().all(|x| x.is_nan()), "no discriminator in task_reward mode");
+    assert!(
+        column(&m, "d_loss").iter().all(|x| x.is_nan()),
+        "no discriminator in task_reward mode"
+    );
     assert!(column(&m, "reward_mean").iter().all(|x| x.is_finite()));
     // The checkpoint's policy loads and acts inside the bounds.
     let p = checkpoint::Policy::load(dir).unwrap();
@@ -116,12 +141,23 @@ fn imitation_run_writes_csv_png_and_checkpoint() {
     assert_eq!((s.env_steps, s.iterations), (400, 100));
     check_run_dir(&dir, 10);
     let m = metrics(&dir);
-    for c in ["d_loss", "d_expert", "d_agent", "penalty", "penalty_grad_norm", "eval_c_validity", "reward_mean"] {
+    for c in [
+        "d_loss",
+        "d_expert",
+        "d_agent",
+        "penalty",
+        "penalty_grad_norm",
+        "eval_c_validity",
+        "reward_mean",
+    ] {
         assert!(column(&m, c).iter().all(|x| x.is_finite()), "{c}");
     }
     // D learns to tell the expert from the agent.
     let (de, da) = (column(&m, "d_expert"), column(&m, "d_agent"));
-    assert!(de.last().unwrap() > da.last().unwrap(), "D(expert) {de:?} D(agent) {da:?}");
+    assert!(
+        de.last().unwrap() > da.last().unwrap(),
+        "D(expert) {de:?} D(agent) {da:?}"
+    );
     // The task reward is stored nowhere a learner reads in imitation mode.
     let t = checkpoint::load(&dir, |_| {}).unwrap();
     assert!(t.workers.iter().all(|w| w.task_rewards.is_none()));
@@ -133,7 +169,14 @@ fn same_seed_same_metrics_other_seed_other_metrics() {
     let (a, b, c) = (tmp("seed_a"), tmp("seed_b"), tmp("seed_c"));
     train(imitation(), &opts(&a)).unwrap();
     train(imitation(), &opts(&b)).unwrap();
-    train(TrainConfig { seed: 4, ..imitation() }, &opts(&c)).unwrap();
+    train(
+        TrainConfig {
+            seed: 4,
+            ..imitation()
+        },
+        &opts(&c),
+    )
+    .unwrap();
     let (ma, mb, mc) = (metrics(&a), metrics(&b), metrics(&c));
     assert_eq!(ma, mb, "same seed, different metrics");
     assert_ne!(ma, mc, "another seed gave the same metrics");
@@ -141,7 +184,13 @@ fn same_seed_same_metrics_other_seed_other_metrics() {
 
 fn actor_bits(dir: &Path) -> Vec<u32> {
     let p = checkpoint::Policy::load(dir).unwrap();
-    p.actor.params().to_flat().unwrap().iter().map(|&x| (x as f32).to_bits()).collect()
+    p.actor
+        .params()
+        .to_flat()
+        .unwrap()
+        .iter()
+        .map(|&x| (x as f32).to_bits())
+        .collect()
 }
 
 /// A run stopped after 25 iterations (mid-episode for some worker, mid-way between two
@@ -153,22 +202,53 @@ fn resume_is_bit_identical_to_an_uninterrupted_run() {
             Mode::Imitation => imitation(),
             Mode::TaskReward => small(Mode::TaskReward),
         };
-        let (full, part) = (tmp(&format!("full_{mode:?}")), tmp(&format!("part_{mode:?}")));
-        train(TrainConfig { total_env_steps: 200, ..base.clone() }, &opts(&full)).unwrap();
-        train(TrainConfig { total_env_steps: 100, ..base.clone() }, &opts(&part)).unwrap();
+        let (full, part) = (
+            tmp(&format!("full_{mode:?}")),
+            tmp(&format!("part_{mode:?}")),
+        );
+        train(
+            TrainConfig {
+                total_env_steps: 200,
+                ..base.clone()
+            },
+            &opts(&full),
+        )
+        .unwrap();
+        train(
+            TrainConfig {
+                total_env_steps: 100,
+                ..base.clone()
+            },
+            &opts(&part),
+        )
+        .unwrap();
         let t = checkpoint::load(&part, |_| {}).unwrap();
         assert_eq!(t.iteration, 25);
-        assert!(t.workers.iter().any(|w| !w.episode_actions.is_empty()), "checkpoint not mid-episode");
+        assert!(
+            t.workers.iter().any(|w| !w.episode_actions.is_empty()),
+            "checkpoint not mid-episode"
+        );
         let s = resume(&part, Some(200), false, false).unwrap();
         assert_eq!(s.env_steps, 200);
-        assert_eq!(metrics(&part), metrics(&full), "{mode:?}: resumed metrics differ");
+        assert_eq!(
+            metrics(&part),
+            metrics(&full),
+            "{mode:?}: resumed metrics differ"
+        );
         assert_eq!(metrics(&full).len(), 5);
-        assert_eq!(actor_bits(&part), actor_bits(&full), "{mode:?}: resumed actor differs");
+        assert_eq!(
+            actor_bits(&part),
+            actor_bits(&full),
+            "{mode:?}: resumed actor differs"
+        );
     }
 }
 
 #[test]
 fn a_bad_resume_path_is_named() {
-    let e = checkpoint::resolve(Path::new("/nonexistent/run")).err().unwrap().to_string();
+    let e = checkpoint::resolve(Path::new("/nonexistent/run"))
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("/nonexistent/run"), "{e}");
 }

@@ -10,19 +10,18 @@ use liayn_ros::ros_args::split_ros_args;
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 #[derive(Parser)]
-#[command(name = "liayn-train", version, about = "Train SAM (imitation) or TD3 (task reward) on one of the six MuJoCo tasks",
-    after_help = "Parameters: --ros-args --params-file FILE (node liayn_train) and -p key:=value.")]
+#[command(
+    name = "liayn-train",
+    version,
+    about = "Train SAM (imitation) or TD3 (task reward) on one of the six MuJoCo tasks",
+    after_help = "Parameters: --ros-args --params-file FILE (node liayn_train) and -p key:=value."
+)]
 struct Cli {
     #[command(flatten)]
     args: liayn_train::cli::TrainArgs,
 }
 
 fn main() -> ExitCode {
-    // candle's own matmul (the discriminator) threads with rayon; one thread keeps runs
-    // reproducible in speed on a shared machine and leaves the cores to the envs.
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        std::env::set_var("RAYON_NUM_THREADS", "1");
-    }
     let argv: Vec<String> = std::env::args().skip(1).collect();
     let (own, ros) = match split_ros_args(argv) {
         Ok(split) => split,
