@@ -17,6 +17,11 @@
 //! | [`absorbing`] | absorbing-state wrapping of transitions and trajectories |
 //! | [`noise`] | adaptive parameter noise, Ornstein-Uhlenbeck, Gaussian |
 //! | [`normalizer`] | running mean/std, mergeable, clipped standardisation |
+//! | [`forward_model`] | the forward model `f_psi` of PURPLE, regression on replay transitions |
+//! | [`diagnostics`] | exact per-sample Jacobians: `G`, `\|d mu/ds\|`, `H`; soft C-validity |
+//! | [`purple`] | the model-based reward preconditioner `kappa`, running `sigma_on` |
+//! | [`bound`] | the paper's bound on `\|grad Q\|` (Theorem 2, Corollary 1) and a corrected one |
+//! | [`red`] | the RED baseline: random target, predictor on expert pairs, reward |
 //!
 //! Numerics: every network works in f32 (training) or f64 (the finite-difference tests).
 //!
@@ -37,15 +42,20 @@
 pub mod absorbing;
 pub mod actor;
 pub mod agent;
+pub mod bound;
 pub mod critic;
+pub mod diagnostics;
 pub mod discriminator;
 pub mod error;
+pub mod forward_model;
 pub mod nets;
 pub mod noise;
 pub mod normalizer;
 pub mod ops;
 pub mod optim;
 pub mod penalty;
+pub mod purple;
+pub mod red;
 pub mod replay;
 pub mod reward;
 #[cfg(test)]
