@@ -69,7 +69,7 @@ pub enum ActionNoiseKind {
 pub enum DemoSourceKind {
     /// Roll out the clean actor of a `task_reward` checkpoint (`demos.path`) for N episodes.
     Expert,
-    /// A rosbag2 bag of `EnvStep` messages (liayn_bag's loader, see the crate README).
+    /// A rosbag2 bag of `EnvStep` messages (`demos.path`, topic `demos.topic`), liayn_bag's loader.
     Bag,
 }
 
@@ -382,6 +382,8 @@ train_config! {
     demo_source: DemoSourceKind = DemoSourceKind::Expert => "demos.source",
     /// The expert checkpoint (run dir or checkpoint dir) or the bag directory.
     demo_path: String = String::new() => "demos.path",
+    /// Bag source: the `liayn_msgs/EnvStep` topic, `/w0/step`.
+    demo_topic: String = "/w0/step".to_owned() => "demos.topic",
     /// Number of demonstrations N (the first N of the pool), 10.
     demo_count: usize = 10 => "demos.num",
     /// Temporal dropout `u`: keep transitions `i0 + k u`, `i0 ~ U{0..u-1}`, 20.
@@ -586,13 +588,6 @@ impl TrainConfig {
             }
             if self.demo_subsample == 0 {
                 return err("demos.subsample", "must be >= 1 (1 keeps every transition)");
-            }
-            if self.demo_source == DemoSourceKind::Bag {
-                return err(
-                    "demos.source",
-                    "bag: liayn_bag's demo loader is not linked into the trainer yet; \
-                     use `expert` (see nodes/liayn_train/README.md)",
-                );
             }
         }
         if self.composite_gradient && self.mode == Mode::TaskReward {

@@ -115,6 +115,54 @@ impl DemoSource for ExpertRollout {
     }
 }
 
+/// Demonstrations from a rosbag2 bag of `liayn_msgs/EnvStep` messages (liayn_bag's loader):
+/// the first N complete episodes in bag order, read whole (`subsample_every: 1`) so that the
+/// trainer subsamples them as any other source, with the same offsets as the loader's.
+pub struct BagDemos {
+    pub bag: PathBuf,
+    pub topic: String,
+    pub env: String,
+}
+
+impl DemoSource for BagDemos {
+    fn trajectories(&mut self, n: usize) -> Result<Vec<DemoTrajectory>> {
+        let spec = liayn_env::spec(&self.env)?;
+        let opts = liayn_bag::DemoOptions {
+            topic: self.topic.clone(),
+            num_episodes: n,
+            subsample_every: 1,
+            seed: 0,
+            expect_obs_dim: Some(spec.obs_dim),
+            expect_act_dim: Some(spec.act_dim),
+            env_name: Some(self.env.clone()),
+            read_mode: liayn_bag::ReadMode::Strict,
+        };
+        let set = liayn_bag::DemoSet::load(&self.bag, &opts)
+            .map_err(|e| TrainError::Demos(e.to_string()))?;
+        if set.episodes.len() < n {
+            return Err(TrainError::Demos(format!(
+                "{}: {} complete episodes on {}, {n} asked for",
+                self.bag.display(),
+                set.episodes.len(),
+                self.topic
+            )));
+        }
+        Ok(set
+            .episodes
+            .into_iter()
+            .map(|e| DemoTrajectory {
+                obs: e.transitions.iter().map(|t| t.obs.clone()).collect(),
+                actions: e.transitions.iter().map(|t| t.action.clone()).collect(),
+                terminated: e.terminated,
+                expert_return: e.expert_return,
+            })
+            .collect())
+    }
+    fn describe(&self) -> String {
+        format!("bag {} topic {}", self.bag.display(), self.topic)
+    }
+}
+
 /// The subsampling offset `i0` of kept trajectory `j` for `seed` and `u` (liayn_bag's
 /// `subsample_offset`): `ChaCha8Rng::seed_from_u64(seed)`, stream `j`, `random_range(0..u)`.
 pub fn subsample_offset(seed: u64, j: usize, u: usize) -> usize {
@@ -269,5 +317,71 @@ mod tests {
         let d = ExpertData::build(&mut src, 3, 20, 7, AbsorbingMode::Off).unwrap();
         assert_eq!((d.width, d.rows), (3, 101));
         assert!(ExpertData::build(&mut src, 5, 20, 7, AbsorbingMode::Off).is_err());
+    }
+
+    /// Episodes written to a bag with liayn_bag's writer and read back through [`BagDemos`]
+    /// give the same expert pairs as the same episodes in memory, and the same offsets as
+    /// liayn_bag's own subsampling.
+    #[test]
+    fn bag_source_gives_the_pairs_of_the_in_memory_source() {
+        use liayn_bag::{DemoBagWriter, DemoWriterOptions, EpisodeEnd, EpisodeRecord};
+        let dir = std::env::temp_dir().join(format!("liayn_train_bag_{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let (obs_dim, act_dim) = (11, 1);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut trajs = Vec::new();
+        let opts = DemoWriterOptions {
+            env_name: Some("InvertedDoublePendulum".into()),
+            ..Default::default()
+        };
+        let mut w = DemoBagWriter::create(&dir, opts).unwrap();
+        for (len, terminated) in [(43usize, true), (60, false), (25, true)] {
+            let obs: Vec<Vec<f64>> = (0..=len)
+                .map(|_| (0..obs_dim).map(|_| rng.random::<f64>()).collect())
+                .collect();
+            let actions: Vec<Vec<f64>> = (0..len)
+                .map(|_| (0..act_dim).map(|_| rng.random::<f64>() - 0.5).collect())
+                .collect();
+            let rewards: Vec<f64> = (0..len).map(|_| rng.random::<f64>()).collect();
+            let end = if terminated {
+                EpisodeEnd::Terminated
+            } else {
+                EpisodeEnd::Truncated
+            };
+            w.write_episode(&EpisodeRecord {
+                observations: obs.clone(),
+                actions: actions.clone(),
+                rewards: rewards.clone(),
+                end,
+            })
+            .unwrap();
+            trajs.push(DemoTrajectory {
+                obs: obs[..len].to_vec(),
+                actions,
+                terminated,
+                expert_return: rewards.iter().sum(),
+            });
+        }
+        w.finish().unwrap();
+        let mut bag = BagDemos {
+            bag: dir.clone(),
+            topic: liayn_bag::demos::DEFAULT_TOPIC.into(),
+            env: "InvertedDoublePendulum".into(),
+        };
+        let from_bag = ExpertData::build(&mut bag, 3, 4, 9, AbsorbingMode::On).unwrap();
+        let from_mem = ExpertData::build(&mut InMemory(trajs), 3, 4, 9, AbsorbingMode::On).unwrap();
+        assert_eq!(from_bag.pairs, from_mem.pairs);
+        assert_eq!(from_bag.rows, 10 + 15 + 6 + 2);
+        assert!((from_bag.return_mean - from_mem.return_mean).abs() < 1e-9);
+        for j in 0..3 {
+            assert_eq!(
+                subsample_offset(9, j, 4),
+                liayn_bag::demos::subsample_offset(9, j, 4)
+            );
+        }
+        assert!(
+            ExpertData::build(&mut bag, 4, 4, 9, AbsorbingMode::On).is_err(),
+            "only 3 episodes in the bag"
+        );
     }
 }

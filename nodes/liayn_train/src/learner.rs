@@ -292,7 +292,10 @@ impl Td3Learner {
         self.critic_opt.step_with(&g, scale)?;
         drop((grads, g, loss));
         self.critic_steps += 1;
-        let actor = if self.critic_steps.is_multiple_of(self.cfg.actor.update_delay) {
+        let actor = if self
+            .critic_steps
+            .is_multiple_of(self.cfg.actor.update_delay)
+        {
             let (g, loss, composite_cos) = actor_gradients(
                 &self.actor,
                 &self.critic,

@@ -36,8 +36,9 @@ use liayn_env::{Env, EnvSpec};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::config::DemoSourceKind;
 use crate::config::{Mode, TrainConfig};
-use crate::demos::{mean_std, ExpertData, ExpertRollout};
+use crate::demos::{mean_std, BagDemos, DemoSource, ExpertData, ExpertRollout};
 use crate::error::{io_err, Result, TrainError};
 use crate::learner::{new_discriminator, DiscriminatorLearner, Td3Learner};
 use crate::metrics::{plot_curve, read_curve, Accumulator, CsvLog};
@@ -212,13 +213,20 @@ impl Trainer {
         let expert = match cfg.mode {
             Mode::TaskReward => None,
             Mode::Imitation => {
-                let mut src = ExpertRollout {
-                    checkpoint: PathBuf::from(&cfg.demo_path),
-                    env: cfg.env.clone(),
-                    seed: cfg.demo_seed,
+                let mut src: Box<dyn DemoSource> = match cfg.demo_source {
+                    DemoSourceKind::Expert => Box::new(ExpertRollout {
+                        checkpoint: PathBuf::from(&cfg.demo_path),
+                        env: cfg.env.clone(),
+                        seed: cfg.demo_seed,
+                    }),
+                    DemoSourceKind::Bag => Box::new(BagDemos {
+                        bag: PathBuf::from(&cfg.demo_path),
+                        topic: cfg.demo_topic.clone(),
+                        env: cfg.env.clone(),
+                    }),
                 };
                 Some(ExpertData::build(
-                    &mut src,
+                    src.as_mut(),
                     cfg.demo_count,
                     cfg.demo_subsample,
                     cfg.demo_seed,
