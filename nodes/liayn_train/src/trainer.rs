@@ -537,9 +537,11 @@ impl Trainer {
             let pb =
                 ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr_with_hz(4));
             pb.set_style(
-                ProgressStyle::with_template("{elapsed_precise} [{bar:32}] {human_pos}/{human_len} env steps {per_sec} | {msg}")
-                    .unwrap_or_else(|_| ProgressStyle::default_bar())
-                    .progress_chars("=> "),
+                ProgressStyle::with_template(
+                    "{elapsed_precise} [{bar:32}] {human_pos}/{human_len} env steps | {msg}",
+                )
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
             );
             pb.set_position(self.env_steps);
             pb
@@ -620,7 +622,10 @@ impl Trainer {
                 }
                 line += &format!(" | {sps:.0} steps/s, {its:.1} it/s, {:.0} s", wall);
                 say(line);
-                pb.set_message(format!("{its:.1} it/s | last eval {:.1}", eval.return_mean));
+                pb.set_message(format!(
+                    "{sps:.0} steps/s, {its:.1} it/s | last eval {:.1}",
+                    eval.return_mean
+                ));
             }
             if self.cfg.checkpoint_every > 0 && self.env_steps >= self.next_checkpoint {
                 self.next_checkpoint += self.cfg.checkpoint_every
