@@ -1,0 +1,745 @@
+//! The recorder node: DDS topics into a rosbag2 MCAP bag, like `ros2 bag record -s mcap`.
+//!
+//! The node subscribes to the topics it is given (resolved against its namespace and
+//! remapped, as any node's topics) or, with `all`, to every ROS topic it discovers, once a
+//! publisher of the topic is discovered: the type comes from discovery, the publishers'
+//! QoS become the topic's `offered_qos_profiles` and shape the subscription
+//! ([`crate::qos`]). Messages are stored as they arrive, serialized bytes untouched
+//! ([`crate::raw`]), with the log time the time DDS received them and the publish time the
+//! publisher's source timestamp.
+//!
+//! The schema of each type comes from `liayn_msgs`. A type it does not define is not
+//! recorded (a warning names the topic and the type) unless `unknown_types` is
+//! `empty_schema`: then it is recorded with an empty schema, which keeps the bytes, the
+//! type name and the QoS, and which `ros2 bag play` and this crate's player replay, but
+//! which tools that decode messages from the bag's schemas cannot decode.
+//!
+//! A signal (SIGINT, SIGTERM) stops the node and finishes the bag. A recorder killed
+//! outright leaves its complete chunks readable: the bag writer closes a chunk at least
+//! every second of log time ([`liayn_bag::writer`]).
+
+use std::cell::RefCell;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::PathBuf;
+use std::rc::Rc;
+use std::time::{Duration, Instant};
+
+use futures::{FutureExt, StreamExt};
+use liayn_bag::{BagWriter, ChunkCompression, TopicId, TopicSpec, WriterOptions};
+use liayn_ros::launch::NodeSetup;
+use liayn_ros::names::to_ros2_name;
+use liayn_ros::node::RosNode;
+use liayn_ros::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
+use liayn_ros::ros_args::RosArgs;
+use liayn_ros::shutdown::Shutdown;
+use ros2_client::MessageTypeName;
+use rustdds::discovery::DiscoveredWriterData;
+
+use crate::error::{Error, Result};
+use crate::qos::{describe, offered_profile, recording_qos};
+use crate::raw::{
+    ros_topic_of, ros_type_of, split_ros_type, timestamp_ns, RawAdapter, RawMessage, RawReader,
+};
+
+/// The node's name before remapping.
+pub const NODE_NAME: &str = "recorder";
+
+/// How often the node looks for new publishers.
+const DISCOVERY_PERIOD: Duration = Duration::from_millis(100);
+
+pub fn declarations() -> Vec<ParamDecl> {
+    let mut d = common_decls();
+    d.extend([
+        ParamDecl::new(
+            "output",
+            ParamValue::String(String::new()),
+            "the bag folder to create (empty: rosbag2_YYYY_MM_DD-HH_MM_SS, UTC, here)",
+        ),
+        ParamDecl::new(
+            "topics",
+            ParamValue::StringArray(Vec::new()),
+            "topics to record, resolved against the node's namespace and remapped",
+        ),
+        ParamDecl::new(
+            "all",
+            ParamValue::Bool(false),
+            "record every ROS topic discovered (instead of `topics`)",
+        ),
+        ParamDecl::new(
+            "unknown_types",
+            ParamValue::String("skip".into()),
+            "a type liayn_msgs does not define: `skip` it or record it with an `empty_schema`",
+        ),
+        ParamDecl::new(
+            "compression",
+            ParamValue::String("zstd".into()),
+            "MCAP chunk compression: zstd, lz4 or none",
+        ),
+        ParamDecl::new(
+            "progress_period",
+            ParamValue::Double(2.0),
+            "seconds between progress lines (0: none)",
+        ),
+    ]);
+    d
+}
+
+/// What to do with a type whose definition liayn_msgs does not have.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum UnknownTypes {
+    Skip,
+    EmptySchema,
+}
+
+/// The parameters, checked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordConfig {
+    pub output: PathBuf,
+    /// Topic names as given (before resolution); empty with `all`.
+    pub topics: Vec<String>,
+    pub all: bool,
+    pub unknown_types: UnknownTypes,
+    pub compression: ChunkCompression,
+    pub progress_period: f64,
+}
+
+/// The value of a string-array parameter.
+pub(crate) fn string_array(p: &Params, key: &str) -> Vec<String> {
+    p.iter()
+        .find_map(|(k, v)| match v {
+            ParamValue::StringArray(items) if k == key => Some(items.clone()),
+            _ => None,
+        })
+        .unwrap_or_default()
+}
+
+impl RecordConfig {
+    pub fn from_params(p: &Params) -> Result<RecordConfig, ParamError> {
+        let topics = string_array(p, "topics");
+        let all = p.get_bool("all");
+        if topics.is_empty() && !all {
+            return Err(p.invalid(
+                "topics",
+                "name the topics to record, or record all of them (`all`, --all)",
+            ));
+        }
+        if !topics.is_empty() && all {
+            return Err(p.invalid("all", "give either topics or `all`, not both"));
+        }
+        let unknown_types = match p.get_str("unknown_types") {
+            "skip" => UnknownTypes::Skip,
+            "empty_schema" => UnknownTypes::EmptySchema,
+            _ => return Err(p.invalid("unknown_types", "must be `skip` or `empty_schema`")),
+        };
+        let compression = match p.get_str("compression") {
+            "zstd" => ChunkCompression::Zstd,
+            "lz4" => ChunkCompression::Lz4,
+            "none" => ChunkCompression::None,
+            _ => return Err(p.invalid("compression", "must be `zstd`, `lz4` or `none`")),
+        };
+        let progress_period = p.get_f64("progress_period");
+        if !(progress_period.is_finite() && progress_period >= 0.0) {
+            return Err(p.invalid("progress_period", "must be a finite number >= 0"));
+        }
+        let output = match p.get_str("output") {
+            "" => PathBuf::from(default_bag_name(std::time::SystemTime::now())),
+            path => PathBuf::from(path),
+        };
+        Ok(RecordConfig {
+            output,
+            topics,
+            all,
+            unknown_types,
+            compression,
+            progress_period,
+        })
+    }
+}
+
+/// `rosbag2_YYYY_MM_DD-HH_MM_SS` for `now` in UTC, the name `ros2 bag record` gives a bag.
+pub fn default_bag_name(now: std::time::SystemTime) -> String {
+    let secs = now
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "rosbag2_{year:04}_{month:02}_{day:02}-{:02}_{:02}_{:02}",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+/// One recorded topic in the summary.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TopicCount {
+    pub name: String,
+    pub type_name: String,
+    pub messages: u64,
+}
+
+/// What a recording did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordSummary {
+    pub bag: PathBuf,
+    pub topics: Vec<TopicCount>,
+    /// Topics seen but not recorded, with why.
+    pub skipped: Vec<(String, String)>,
+    /// Wall-clock seconds from the start to the stop.
+    pub seconds: f64,
+}
+
+impl RecordSummary {
+    pub fn messages(&self) -> u64 {
+        self.topics.iter().map(|t| t.messages).sum()
+    }
+
+    /// `summary: ...` and a `topic: ...` line per topic, `key=value` pairs for scripts.
+    pub fn report(&self) -> String {
+        let mut out = format!(
+            "summary: bag={} messages={} topics={} seconds={:.3}\n",
+            self.bag.display(),
+            self.messages(),
+            self.topics.len(),
+            self.seconds
+        );
+        for t in &self.topics {
+            out.push_str(&format!(
+                "topic: {} type={} messages={}\n",
+                t.name, t.type_name, t.messages
+            ));
+        }
+        out
+    }
+}
+
+/// The bag and the counts, shared by the topic tasks.
+struct Recording {
+    bag: Option<BagWriter>,
+    topics: Vec<(TopicId, TopicCount)>,
+    /// The first write error; it stops the recording.
+    failed: Option<liayn_bag::Error>,
+    shutdown: Shutdown,
+}
+
+impl Recording {
+    fn store(&mut self, index: usize, msg: &RawMessage, log_time: u64, publish_time: u64) {
+        if self.failed.is_some() {
+            return;
+        }
+        let (Some(bag), Some((id, count))) = (self.bag.as_mut(), self.topics.get_mut(index)) else {
+            return;
+        };
+        match bag.write_with_publish_time(*id, log_time, publish_time, &msg.to_cdr()) {
+            Ok(()) => count.messages += 1,
+            Err(e) => {
+                tracing::error!("recording stops: {e}");
+                self.failed = Some(e);
+                self.shutdown.request();
+            }
+        }
+    }
+
+    fn progress(&self) -> String {
+        let total: u64 = self.topics.iter().map(|(_, t)| t.messages).sum();
+        let per_topic: Vec<String> = self
+            .topics
+            .iter()
+            .map(|(_, t)| format!("{} {}", t.name, t.messages))
+            .collect();
+        format!("{total} messages: {}", per_topic.join(", "))
+    }
+}
+
+/// What the node knows of one ROS topic it saw on the graph.
+enum Seen {
+    /// Subscribed, with the reader's reliability and durability.
+    Recording {
+        type_name: String,
+        reliable: bool,
+        latched: bool,
+        writers: BTreeSet<rustdds::GUID>,
+    },
+    /// Not recorded, and the reason was logged.
+    Skipped,
+}
+
+/// The topics of the graph, grouped: (type name, writers' data).
+fn graph_topics(
+    participant: &rustdds::DomainParticipant,
+) -> BTreeMap<String, Vec<(String, DiscoveredWriterData)>> {
+    let mut topics: BTreeMap<String, Vec<(String, DiscoveredWriterData)>> = BTreeMap::new();
+    for w in participant.discovered_writers() {
+        let data = &w.publication_topic_data;
+        if let Some(topic) = ros_topic_of(&data.topic_name) {
+            let dds_type = data.type_name.clone();
+            topics.entry(topic).or_default().push((dds_type, w));
+        }
+    }
+    topics
+}
+
+/// The RIHS01 type hash that ROS 2 (Jazzy) middlewares put in an endpoint's user data as
+/// `typehash=RIHS01_...;`.
+fn type_hash(user_data: &[u8]) -> Option<String> {
+    let text = std::str::from_utf8(user_data).ok()?;
+    text.split(';')
+        .find_map(|kv| kv.trim().strip_prefix("typehash="))
+        .filter(|h| h.starts_with("RIHS01_"))
+        .map(str::to_owned)
+}
+
+/// The recorder's DDS side: the node, where to subscribe, what it has seen.
+struct Graph<'a> {
+    node: &'a RosNode,
+    participant: rustdds::DomainParticipant,
+    subscriber: rustdds::Subscriber,
+    config: &'a RecordConfig,
+    /// Resolved names of the requested topics (empty with `all`).
+    wanted: BTreeSet<String>,
+    seen: BTreeMap<String, Seen>,
+    skipped: Vec<(String, String)>,
+}
+
+impl Graph<'_> {
+    fn skip(&mut self, topic: &str, reason: String, requested: bool) {
+        if requested {
+            tracing::warn!("not recording {topic}: {reason}");
+        } else {
+            tracing::info!("not recording {topic}: {reason}");
+        }
+        self.skipped.push((topic.to_owned(), reason));
+        self.seen.insert(topic.to_owned(), Seen::Skipped);
+    }
+
+    /// Subscribes to the wanted topics that have appeared since the last call; returns the
+    /// new readers with their indexes in the recording.
+    fn discover(&mut self, recording: &RefCell<Recording>) -> Result<Vec<(usize, RawReader)>> {
+        let mut new = Vec::new();
+        for (topic, writers) in graph_topics(&self.participant) {
+            let requested = self.wanted.contains(&topic);
+            if !self.config.all && !requested {
+                continue;
+            }
+            if let Some(seen) = self.seen.get_mut(&topic) {
+                if let Seen::Recording {
+                    type_name,
+                    reliable,
+                    latched,
+                    writers: known,
+                } = seen
+                {
+                    check_late_writers(&topic, type_name, *reliable, *latched, known, &writers);
+                }
+                continue;
+            }
+            let dds_type = &writers[0].0;
+            let Some(type_name) = ros_type_of(dds_type) else {
+                self.skip(
+                    &topic,
+                    format!("DDS type {dds_type} is not a ROS 2 message type"),
+                    requested,
+                );
+                continue;
+            };
+            if writers.iter().any(|(t, _)| t != dds_type) {
+                tracing::warn!(
+                    "{topic}: publishers of several types; recording those of {type_name}"
+                );
+            }
+            let writers: Vec<&DiscoveredWriterData> = writers
+                .iter()
+                .filter(|(t, _)| t == dds_type)
+                .map(|(_, w)| w)
+                .collect();
+            let schema = match liayn_msgs::find_message(&type_name) {
+                Some(spec) => (spec.schema_text)(),
+                None if self.config.unknown_types == UnknownTypes::EmptySchema => {
+                    tracing::warn!(
+                        "{topic}: liayn_msgs does not define {type_name}; recording it with an \
+                         empty schema (readers that decode by schema cannot decode it)"
+                    );
+                    String::new()
+                }
+                None => {
+                    self.skip(
+                        &topic,
+                        format!(
+                            "liayn_msgs does not define {type_name}, so the bag would have no \
+                             schema for it (record it anyway with unknown_types:=empty_schema, \
+                             --unknown-types empty_schema)"
+                        ),
+                        requested,
+                    );
+                    continue;
+                }
+            };
+            let offers: Vec<_> = writers
+                .iter()
+                .map(|w| offered_profile(&w.publication_topic_data))
+                .collect();
+            let qos = recording_qos(&offers);
+            let reader = self.subscribe(&topic, &type_name, &qos)?;
+            let spec = TopicSpec {
+                name: topic.clone(),
+                type_name: type_name.clone(),
+                schema,
+                offered_qos_profiles: offers,
+                type_description_hash: writers
+                    .iter()
+                    .find_map(|w| type_hash(&w.user_data))
+                    .unwrap_or_default(),
+            };
+            let mut rec = recording.borrow_mut();
+            let Some(bag) = rec.bag.as_mut() else {
+                // Only after the run, when the bag is being finished.
+                return Ok(new);
+            };
+            let id = bag.add_topic(spec)?;
+            let index = rec.topics.len();
+            rec.topics.push((
+                id,
+                TopicCount {
+                    name: topic.clone(),
+                    type_name: type_name.clone(),
+                    messages: 0,
+                },
+            ));
+            tracing::info!(
+                "recording {topic} ({type_name}): {} publisher(s), subscribed {}",
+                writers.len(),
+                describe(&qos)
+            );
+            self.seen.insert(
+                topic,
+                Seen::Recording {
+                    type_name,
+                    reliable: matches!(
+                        qos.reliability,
+                        ros2_client::qos::Reliability::Reliable { .. }
+                    ),
+                    latched: qos.durability == ros2_client::qos::Durability::TransientLocal,
+                    writers: writers
+                        .iter()
+                        .map(|w| w.publication_topic_data.key)
+                        .collect(),
+                },
+            );
+            new.push((index, reader));
+        }
+        Ok(new)
+    }
+
+    fn subscribe(
+        &self,
+        topic: &str,
+        type_name: &str,
+        qos: &ros2_client::QosProfile,
+    ) -> Result<RawReader> {
+        let create = |source| Error::Create {
+            what: format!("a subscription to {topic}"),
+            source,
+        };
+        let (pkg, ty) = split_ros_type(type_name).ok_or_else(|| Error::Create {
+            what: format!("a subscription to {topic}"),
+            source: ros2_client::CreateError::BadParameter {
+                reason: format!("type {type_name} is not pkg/msg/Type"),
+            },
+        })?;
+        let dds_topic = self
+            .node
+            .inner()
+            .create_topic(&to_ros2_name(topic)?, MessageTypeName::new(pkg, ty), qos)
+            .map_err(create)?;
+        self.subscriber
+            .create_simple_datareader_no_key::<RawMessage, RawAdapter>(&dds_topic, Some(qos.into()))
+            .map_err(|e| create(e.into()))
+    }
+}
+
+/// Warns once about each publisher that joined a recorded topic and that the subscription
+/// cannot match (or that publishes another type).
+fn check_late_writers(
+    topic: &str,
+    type_name: &str,
+    reliable: bool,
+    latched: bool,
+    known: &mut BTreeSet<rustdds::GUID>,
+    writers: &[(String, DiscoveredWriterData)],
+) {
+    for (dds_type, w) in writers {
+        let data = &w.publication_topic_data;
+        if !known.insert(data.key) {
+            continue;
+        }
+        let offer = offered_profile(data);
+        let problem = if ros_type_of(dds_type).as_deref() != Some(type_name) {
+            Some(format!("it publishes {dds_type}"))
+        } else if reliable && offer.reliability == liayn_bag::qos::Reliability::BestEffort {
+            Some("it is best effort and the subscription reliable".to_owned())
+        } else if latched && offer.durability == liayn_bag::qos::Durability::Volatile {
+            Some("it is volatile and the subscription transient local".to_owned())
+        } else {
+            None
+        };
+        match problem {
+            Some(p) => tracing::warn!(
+                "{topic}: a publisher joined whose messages are not recorded: {p} \
+                 (the subscription was made for the publishers present when it was created)"
+            ),
+            None => tracing::info!("{topic}: another publisher joined"),
+        }
+    }
+}
+
+/// Runs the recorder until a signal asks it to stop (or writing the bag fails).
+pub fn run_node(setup: NodeSetup) -> Result<RecordSummary> {
+    let config = RecordConfig::from_params(&setup.params)?;
+    let options = WriterOptions {
+        compression: config.compression,
+        ..WriterOptions::default()
+    };
+    // The bag first: a folder that exists fails before anything joins the graph.
+    let bag = BagWriter::create(&config.output, options)?;
+    let bag_path = bag.path().to_path_buf();
+    let (context, mut node) = setup.create_node()?;
+    let wanted = config
+        .topics
+        .iter()
+        .map(|t| node.resolve(t))
+        .collect::<Result<BTreeSet<_>, _>>()?;
+    let participant = context.domain_participant();
+    let subscriber = participant
+        .create_subscriber(&rustdds::QosPolicyBuilder::new().build())
+        .map_err(|e| Error::Create {
+            what: "a DDS subscriber".into(),
+            source: e.into(),
+        })?;
+    let recording = Rc::new(RefCell::new(Recording {
+        bag: Some(bag),
+        topics: Vec::new(),
+        failed: None,
+        shutdown: setup.shutdown.clone(),
+    }));
+    tracing::info!(
+        "{} on {} (domain {}): recording {} into {}",
+        NODE_NAME,
+        node.fully_qualified_name(),
+        context.domain_id(),
+        if config.all {
+            "every topic".to_owned()
+        } else {
+            wanted.iter().cloned().collect::<Vec<_>>().join(", ")
+        },
+        bag_path.display()
+    );
+    let spinning = node.start_spinner()?;
+    let mut graph = Graph {
+        node: &node,
+        participant,
+        subscriber,
+        config: &config,
+        wanted,
+        seen: BTreeMap::new(),
+        skipped: Vec::new(),
+    };
+
+    let started = Instant::now();
+    let readers = smol::LocalExecutor::new();
+    let mut tasks: Vec<smol::Task<()>> = Vec::new();
+    let shutdown = setup.shutdown.clone();
+    let result: Result<()> = spinning.run(readers.run(async {
+        let stop = shutdown.wait().fuse();
+        futures::pin_mut!(stop);
+        let mut last_progress = Instant::now();
+        loop {
+            for (index, reader) in graph.discover(&recording)? {
+                tasks.push(readers.spawn(read_topic(reader, index, recording.clone())));
+            }
+            if recording.borrow().failed.is_some() {
+                return Ok(());
+            }
+            let period = config.progress_period;
+            if period > 0.0 && last_progress.elapsed().as_secs_f64() >= period {
+                tracing::info!("{}", recording.borrow().progress());
+                last_progress = Instant::now();
+            }
+            futures::select! {
+                () = stop => return Ok(()),
+                _ = FutureExt::fuse(smol::Timer::after(DISCOVERY_PERIOD)) => {}
+            }
+        }
+    }));
+    // The readers go first, then the bag is finished, then the node and the participant.
+    drop(tasks);
+    drop(readers);
+    let seconds = started.elapsed().as_secs_f64();
+    let skipped = std::mem::take(&mut graph.skipped);
+    drop(graph);
+    let mut rec = recording.borrow_mut();
+    let finished = rec.bag.take().map(BagWriter::finish);
+    let failed = rec.failed.take();
+    let topics: Vec<TopicCount> = rec.topics.iter().map(|(_, t)| t.clone()).collect();
+    drop(rec);
+    tracing::info!("stopped: {}", recording.borrow().progress());
+    spinning.finish(node);
+    drop(context);
+    result?;
+    if let Some(e) = failed {
+        return Err(e.into());
+    }
+    if let Some(finished) = finished {
+        finished?;
+    }
+    Ok(RecordSummary {
+        bag: bag_path,
+        topics,
+        skipped,
+        seconds,
+    })
+}
+
+/// Stores every message that arrives on `reader` as topic `index` of the recording.
+async fn read_topic(reader: RawReader, index: usize, recording: Rc<RefCell<Recording>>) {
+    let stream = reader.as_async_stream();
+    futures::pin_mut!(stream);
+    let mut errors = 0u64;
+    while let Some(received) = stream.next().await {
+        match received {
+            Ok(change) => {
+                let log_time = timestamp_ns(change.receive_instant);
+                let publish_time = change
+                    .source_timestamp()
+                    .filter(|t| *t != rustdds::Timestamp::INVALID)
+                    .map_or(log_time, timestamp_ns);
+                let msg = change.into_value();
+                recording
+                    .borrow_mut()
+                    .store(index, &msg, log_time, publish_time);
+            }
+            Err(e) => {
+                errors += 1;
+                if errors.is_power_of_two() {
+                    let topic = recording
+                        .borrow()
+                        .topics
+                        .get(index)
+                        .map(|(_, t)| t.name.clone())
+                        .unwrap_or_default();
+                    tracing::warn!("{topic}: a sample could not be read ({errors} so far): {e}");
+                }
+            }
+        }
+    }
+}
+
+/// Command-line arguments of `liayn record`: shorthands for the node's parameters.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Topics to record (parameter `topics`).
+    pub topics: Vec<String>,
+    /// Record every topic discovered (parameter `all`).
+    #[arg(short = 'a', long)]
+    pub all: bool,
+    /// The bag folder to create (parameter `output`; default rosbag2_<date>-<time>).
+    #[arg(short = 'o', long)]
+    pub output: Option<String>,
+    /// `skip` types liayn_msgs does not define, or record them with an `empty_schema`
+    /// (parameter `unknown_types`).
+    #[arg(long)]
+    pub unknown_types: Option<String>,
+    /// MCAP chunk compression: zstd, lz4 or none (parameter `compression`).
+    #[arg(long)]
+    pub compression: Option<String>,
+}
+
+/// Runs the recorder with command-line arguments `args` and the ROS arguments `ros`.
+pub fn run(args: Args, ros: RosArgs) -> Result<RecordSummary> {
+    let mut flags = Vec::new();
+    if !args.topics.is_empty() {
+        flags.push(("topics", "TOPICS", ParamValue::StringArray(args.topics)));
+    }
+    if args.all {
+        flags.push(("all", "--all", ParamValue::Bool(true)));
+    }
+    if let Some(output) = args.output {
+        flags.push(("output", "--output", ParamValue::String(output)));
+    }
+    if let Some(u) = args.unknown_types {
+        flags.push(("unknown_types", "--unknown-types", ParamValue::String(u)));
+    }
+    if let Some(c) = args.compression {
+        flags.push(("compression", "--compression", ParamValue::String(c)));
+    }
+    let setup = NodeSetup::new(NODE_NAME, declarations(), ros, &flags)?;
+    run_node(setup)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use liayn_ros::ros_args::split_ros_args;
+
+    fn config(extra: &str) -> Result<RecordConfig, ParamError> {
+        let (_, ros) = split_ros_args(format!("--ros-args {extra}").split_whitespace()).unwrap();
+        let p = Params::resolve("/recorder", NODE_NAME, declarations(), &ros, &[])?;
+        RecordConfig::from_params(&p)
+    }
+
+    #[test]
+    fn parameters_are_checked_with_the_key_named() {
+        let c = config("-p all:=true -p output:=/tmp/x").unwrap();
+        assert!(c.all && c.topics.is_empty());
+        assert_eq!(c.output, PathBuf::from("/tmp/x"));
+        assert_eq!(c.unknown_types, UnknownTypes::Skip);
+        assert_eq!(c.compression, ChunkCompression::Zstd);
+        let c = config("-p topics:=[/a,b] -p compression:=none -p unknown_types:=empty_schema")
+            .unwrap();
+        assert_eq!(c.topics, ["/a", "b"]);
+        assert_eq!(c.compression, ChunkCompression::None);
+        assert_eq!(c.unknown_types, UnknownTypes::EmptySchema);
+        assert!(c.output.to_string_lossy().starts_with("rosbag2_"));
+        for (args, key) in [
+            ("", "`topics`"),
+            ("-p all:=true -p topics:=[/a]", "`all`"),
+            ("-p all:=true -p compression:=brotli", "`compression`"),
+            ("-p all:=true -p unknown_types:=guess", "`unknown_types`"),
+            ("-p all:=true -p progress_period:=-1.0", "`progress_period`"),
+        ] {
+            let err = config(args).unwrap_err().to_string();
+            assert!(err.contains(key), "{args}: {err}");
+        }
+    }
+
+    #[test]
+    fn bag_names_are_dated_like_ros2_bag() {
+        let t = std::time::UNIX_EPOCH + Duration::from_secs(1_709_210_096); // 2024-02-29T12:34:56Z
+        assert_eq!(default_bag_name(t), "rosbag2_2024_02_29-12_34_56");
+        assert_eq!(
+            default_bag_name(std::time::UNIX_EPOCH),
+            "rosbag2_1970_01_01-00_00_00"
+        );
+    }
+
+    #[test]
+    fn type_hashes_come_from_user_data() {
+        let h = "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18";
+        assert_eq!(
+            type_hash(format!("typehash={h};").as_bytes()).as_deref(),
+            Some(h)
+        );
+        assert_eq!(type_hash(b"other=1;"), None);
+        assert_eq!(type_hash(b"typehash=md5;"), None);
+        assert_eq!(type_hash(&[0xff, 0xfe]), None);
+    }
+}
