@@ -40,6 +40,15 @@ enum Command {
     /// Train in one process: SAM imitation (Algorithm 1) or TD3 on the task reward
     /// (parameters: node liayn_train; see params/*.yaml).
     Train(liayn_train::cli::TrainArgs),
+    /// Record topics into a rosbag2 MCAP bag, like `ros2 bag record` (node recorder).
+    Record(liayn_rosbag::record::Args),
+    /// Play a rosbag2 MCAP bag onto its topics, like `ros2 bag play` (node player).
+    Play(liayn_rosbag::play::Args),
+    /// Tools on bags: `liayn bag info BAG`.
+    Bag {
+        #[command(subcommand)]
+        command: liayn_rosbag::bag::Command,
+    },
 }
 
 fn main() -> ExitCode {
@@ -68,5 +77,17 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
         Command::Sim(args) => sim::run(args, ros),
         Command::RandomAgent(args) => random_agent::run(args, ros),
         Command::Train(args) => Ok(liayn_train::cli::run(args, &ros)?),
+        Command::Record(args) => {
+            print!("{}", liayn_rosbag::record::run(args, ros)?.report());
+            Ok(())
+        }
+        Command::Play(args) => {
+            print!("{}", liayn_rosbag::play::run(args, ros)?.report());
+            Ok(())
+        }
+        Command::Bag { command } => {
+            print!("{}", liayn_rosbag::bag::run(command)?);
+            Ok(())
+        }
     }
 }
