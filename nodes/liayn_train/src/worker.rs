@@ -362,3 +362,76 @@ impl Worker {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Mode;
+    use liayn_core::nets::ActionBounds;
+    use liayn_core::replay::TransitionBatch;
+
+    /// The stored task rewards stay aligned with liayn_core's replay ages across FIFO
+    /// overwrites, episode ends and absorbing transitions: each transition's reward is its
+    /// own id (`obs[0]`), so the rewards handed to `n_step` must be the ids of the rows it
+    /// asks about, and the windows must agree.
+    #[test]
+    fn task_rewards_follow_the_replay_through_overwrites() {
+        let cfg = TrainConfig {
+            env: "InvertedDoublePendulum".into(),
+            mode: Mode::TaskReward,
+            replay_capacity: 7,
+            workers: 1,
+            param_noise: false,
+            ..TrainConfig::default()
+        };
+        let mut r = ChaCha8Rng::seed_from_u64(0);
+        let actor = Actor::new(
+            12,
+            ActionBounds::symmetric(1, 1.0),
+            vec![4],
+            DType::F32,
+            &Device::Cpu,
+            &mut r,
+        )
+        .unwrap();
+        let mut w = Worker::new(&cfg, 0, &actor, 0.2).unwrap();
+        let mut id = 0.0f32;
+        // Episodes of 3, 2 (failure, wrapped into 2 + absorbing self-loop), 4 steps.
+        for (len, fail) in [(3, false), (2, true), (4, false), (1, true), (3, false)] {
+            for t in 0..len {
+                let last = t + 1 == len;
+                let s = [id; 11];
+                for tr in wrap_transition(
+                    &s,
+                    &[0.0],
+                    &s,
+                    last && fail,
+                    last && !fail,
+                    AbsorbingMode::On,
+                ) {
+                    let mut tr = tr;
+                    tr.obs[0] = id; // the id, also on the absorbing self-loop
+                    w.push(&tr, id).unwrap();
+                    id += 1.0;
+                }
+            }
+        }
+        assert_eq!(w.replay.len(), 7);
+        assert_eq!(
+            (w.episode_ends.len(), w.task_rewards.as_ref().unwrap().len()),
+            (7, 7)
+        );
+        let ages: Vec<usize> = (0..7).collect();
+        for n in [1, 2, 3, 10] {
+            let (rewards, windows) = w.task_rewards_for(&ages, n).unwrap();
+            let mut seen = Vec::new();
+            let mut rf = |tb: &TransitionBatch| -> liayn_core::Result<Vec<f32>> {
+                seen = (0..tb.rows).map(|i| tb.obs[i * 12]).collect();
+                Ok(rewards.clone())
+            };
+            let s = w.replay.n_step(&ages, n, 0.5, &mut rf).unwrap();
+            assert_eq!(s.window, windows, "n = {n}");
+            assert_eq!(seen, rewards, "n = {n}: rewards of other transitions");
+        }
+    }
+}
