@@ -716,11 +716,36 @@ mod tests {
     /// rewards of both agree.
     #[test]
     fn discriminator_step_is_bit_identical_to_core() {
-        for scope in [
-            SpectralNormScope::AllLayers,
-            SpectralNormScope::HiddenOnly,
-            SpectralNormScope::Off,
-        ] {
+        use liayn_core::discriminator::DiscriminatorLossConfig as L;
+        let smoothing = L {
+            label_smoothing: true,
+            ..L::default()
+        };
+        let pu = L {
+            positive_unlabeled: Some(0.25),
+            ..L::default()
+        };
+        let cases = [
+            (
+                SpectralNormScope::AllLayers,
+                PenaltyKind::WganGp,
+                L::default(),
+            ),
+            (
+                SpectralNormScope::HiddenOnly,
+                PenaltyKind::WganGp,
+                L::default(),
+            ),
+            (SpectralNormScope::Off, PenaltyKind::WganGp, L::default()),
+            (SpectralNormScope::AllLayers, PenaltyKind::Dragan, smoothing),
+            (SpectralNormScope::AllLayers, PenaltyKind::Nagard, pu),
+            (
+                SpectralNormScope::AllLayers,
+                PenaltyKind::NoGp,
+                L::default(),
+            ),
+        ];
+        for (scope, kind, loss_cfg) in cases {
             let cfg = DiscriminatorConfig {
                 spectral_norm: scope,
                 ..DiscriminatorConfig::paper(6)
@@ -728,21 +753,20 @@ mod tests {
             let mut r = ChaCha8Rng::seed_from_u64(3);
             let core_d = Discriminator::new(cfg.clone(), DType::F32, &Device::Cpu, &mut r).unwrap();
             let pen = PenaltyConfig {
-                kind: PenaltyKind::WganGp,
+                kind,
                 ..Default::default()
             };
             let mut core = liayn_core::discriminator::DiscriminatorLearner::new(
                 core_d,
                 5e-3,
-                Default::default(),
+                loss_cfg.clone(),
                 pen.clone(),
                 4,
             )
             .unwrap();
             let mut r = ChaCha8Rng::seed_from_u64(3);
             let ours_d = new_discriminator(cfg, &mut r).unwrap();
-            let mut ours =
-                DiscriminatorLearner::new(ours_d, 5e-3, Default::default(), pen, 4, 0.0).unwrap();
+            let mut ours = DiscriminatorLearner::new(ours_d, 5e-3, loss_cfg, pen, 4, 0.0).unwrap();
             same(core.d.params(), ours.d.params(), "init");
             let mut data = ChaCha8Rng::seed_from_u64(4);
             let (mut r1, mut r2) = (ChaCha8Rng::seed_from_u64(5), ChaCha8Rng::seed_from_u64(5));
@@ -756,7 +780,7 @@ mod tests {
                     (m1.penalty, m1.penalty_grad_norm),
                     (m2.penalty, m2.penalty_grad_norm)
                 );
-                assert!(m2.penalty > 0.0);
+                assert_eq!(m2.penalty > 0.0, kind != PenaltyKind::NoGp);
                 same(
                     core.d.params(),
                     ours.d.params(),
