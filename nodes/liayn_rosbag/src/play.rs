@@ -13,7 +13,8 @@
 //! (`wait_for_subscribers`) and then for `delay` seconds, so that subscribers started
 //! together with it do not miss the first messages of a volatile topic: a reader that
 //! a writer has matched may not yet have matched the writer. After the last message it
-//! waits (up to a second per topic) for reliable subscribers to acknowledge.
+//! waits (up to a second per topic) for reliable subscribers to acknowledge, then stays
+//! half a second more (`LINGER` says why).
 //!
 //! A bag that cannot be opened or read (missing, empty, truncated, not MCAP, corrupt) is an
 //! error that names the file and what is wrong with it, before anything joins the graph;
@@ -46,6 +47,11 @@ pub const NODE_NAME: &str = "player";
 /// How long the node waits, after the last message, for each reliable topic's readers to
 /// acknowledge.
 const ACK_WAIT: Duration = Duration::from_secs(1);
+
+/// How long the node then stays on the graph. A rustdds reader stops handing out the
+/// samples of a writer that has left, even those it received and acknowledged but was not
+/// asked for yet; this gives readers that poll time to take the last messages.
+const LINGER: Duration = Duration::from_millis(500);
 
 pub fn declarations() -> Vec<ParamDecl> {
     let mut d = common_decls();
@@ -508,6 +514,7 @@ pub fn run_node(setup: NodeSetup) -> Result<PlaySummary> {
                 );
             }
         }
+        std::thread::sleep(LINGER);
     }
     let summary = PlaySummary {
         topics: outputs.iter().map(|o| o.played.clone()).collect(),

@@ -402,8 +402,9 @@ fn plays_every_message_with_its_spacing_at_rates_1_and_2() {
         assert_eq!(
             got.len(),
             N as usize,
-            "rate {rate}: {} of {N}:\n{}",
+            "rate {rate}: {} of {N} (positions {:?}):\n{}",
             got.len(),
+            got.iter().map(|(_, m)| m.position[0]).collect::<Vec<_>>(),
             player.stderr_text()
         );
         for (k, (_, m)) in got.iter().enumerate() {
@@ -737,8 +738,9 @@ fn a_killed_recorder_leaves_its_complete_chunks() {
         recorder.stderr_text()
     );
     std::thread::sleep(Duration::from_millis(500));
-    // 3 s at 100 Hz: chunks close every second of log time.
-    for k in 0..300 {
+    // 3.5 s at 100 Hz: chunks close every second of log time, and the last half second
+    // is in the open chunk when the recorder is killed.
+    for k in 0..350 {
         js.publish(joints(k)).unwrap();
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -752,7 +754,7 @@ fn a_killed_recorder_leaves_its_complete_chunks() {
     let bag = BagReader::open(&bag_dir, ReadMode::Lenient).unwrap();
     let n = bag.message_count();
     assert!(
-        (100..300).contains(&n),
+        (100..350).contains(&n),
         "{n} messages in the complete chunks"
     );
     for (k, m) in bag.messages().enumerate() {
