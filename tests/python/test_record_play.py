@@ -323,7 +323,7 @@ def test_play_a_rosbags_bag_to_cyclone(liayn, tmp_path, domain_id, ros_namespace
     reliable_joints = dds.reader(f"{ns}/joint_states", JointState, cyclone_qos(reliable=True))
     player = liayn("play", str(tmp_path / "from_rosbags"), "--rate", str(rate),
                    "--remap", f"/chatter:={ns}/chatter", "-m", f"/joint_states:={ns}/joint_states",
-                   "--wait-for-subscribers", "--delay", "0.5", tag="play")
+                   "--wait-for-subscribers", tag="play")
     got = take_timed(readers, lambda g: len(g["chatter"]) >= 10 and len(g["joints"]) >= 30, 60, player)
     assert player.wait(timeout=30) == 0, player.stderr()
     assert "panicked" not in player.stderr()

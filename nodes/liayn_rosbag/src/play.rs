@@ -10,9 +10,9 @@
 //! `rosgraph_msgs/Clock` on `/clock` at that rate: the bag time that playback has reached.
 //!
 //! Before playing, the node can wait until every topic has a matched subscription
-//! (`wait_for_subscribers`) and then for `delay` seconds, so that subscribers started
-//! together with it do not miss the first messages of a volatile topic: a reader that
-//! a writer has matched may not yet have matched the writer. After the last message it
+//! (`wait_for_subscribers`, followed by [`DISCOVERY_GRACE`]) and then for `delay` seconds,
+//! so that subscribers started together with it do not miss the first messages of a
+//! volatile topic: a reader that a writer has matched may not yet have matched the writer. After the last message it
 //! waits (up to a second per topic) for reliable subscribers to acknowledge, then stays
 //! half a second more (`LINGER` says why).
 //!
@@ -28,6 +28,13 @@ use futures::future::FusedFuture;
 use futures::FutureExt;
 use liayn_bag::{BagReader, ReadMode};
 use liayn_msgs::builtin_interfaces::Time;
+
+/// How long the player waits after every topic has matched a subscriber. Matching is
+/// one-sided: our writer has seen the reader, but the reader's participant may not yet
+/// have processed our writer's announcement, and a volatile reader (Cyclone DDS's, seen in
+/// CI) then drops the samples sent before it did. Discovery on loopback settles well
+/// within this.
+pub const DISCOVERY_GRACE: Duration = Duration::from_millis(500);
 use liayn_msgs::rosgraph_msgs::Clock;
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::names::to_ros2_name;
@@ -445,6 +452,10 @@ pub fn run_node(setup: NodeSetup) -> Result<PlaySummary> {
                     () = stop => return Ok(false),
                 }
             }
+            futures::select! {
+                _ = FutureExt::fuse(smol::Timer::after(DISCOVERY_GRACE)) => {}
+                () = stop => return Ok(false),
+            }
         }
         if config.delay > 0.0 {
             futures::select! {
@@ -559,8 +570,8 @@ pub struct Args {
     /// Seconds to wait before the first message (parameter `delay`).
     #[arg(short = 'd', long)]
     pub delay: Option<f64>,
-    /// Before playing, wait until every topic has a subscriber (parameter
-    /// `wait_for_subscribers`).
+    /// Before playing, wait until every topic has a subscriber, then half a second for
+    /// discovery to settle on the subscriber's side (parameter `wait_for_subscribers`).
     #[arg(long)]
     pub wait_for_subscribers: bool,
     /// Play the complete chunks of a truncated bag (parameter `recover`).
