@@ -7,4 +7,4 @@ liayn_train:
     mode: imitation
     seed: 0
     penalty: {kind: dragan, k: 1.0, lambda: 10.0, noise_variance: 10.0}
-    demos: {source: expert, path: runs/td3_expert_hopper, num: 10, subsample: 20}
+    demos: {source: bag, path: bags/hopper_expert, topic: /w0/step, num: 10, subsample: 20}

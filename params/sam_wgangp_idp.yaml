@@ -3,7 +3,7 @@
 # (`liayn-train --print-params` lists them). 16 workers of batch 64 (effective 1024),
 # 10 demonstrations subsampled with u = 20, absorbing states, 12 h of wall-clock.
 #
-# Demonstrations: the clean actor of the TD3 expert run (params/td3_expert_idp.yaml).
+# Demonstrations: the first 10 episodes of the shipped bag of the TD3 expert (experts/, bags/).
 # The reference implementation differs in a few places (SPEC.md); switch them on here:
 #   discriminator: {spectral_norm: hidden, input_clip: 5.0}, penalty: {separate_u: true},
 #   gamma: 0.995 (its Hopper configs).
@@ -15,4 +15,4 @@ liayn_train:
     mode: imitation
     seed: 0
     penalty: {kind: wgan_gp, k: 1.0, lambda: 10.0}
-    demos: {source: expert, path: runs/td3_expert_idp, num: 10, subsample: 20}
+    demos: {source: bag, path: bags/idp_expert, topic: /w0/step, num: 10, subsample: 20}

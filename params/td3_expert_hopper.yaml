@@ -1,5 +1,5 @@
-# TD3 on the task reward, Hopper: trains the expert whose clean actor the
-# imitation runs roll out for demonstrations (`demos.path: runs/td3_expert_hopper`).
+# TD3 on the task reward, Hopper: the expert (`liayn expert --env Hopper`). Its best policy,
+# exported to experts/Hopper/, is what `liayn demos --env Hopper` rolls out into bags/.
 #
 # The paper's experts were PPO runs of ~20M steps; ours are TD3 runs, which reach the expert
 # returns in a fraction of that on one CPU core. Choices (not the paper's, which has no TD3

@@ -1,5 +1,5 @@
-# TD3 on the task reward, InvertedDoublePendulum: trains the expert whose clean actor the
-# imitation runs roll out for demonstrations (`demos.path: runs/td3_expert_idp`).
+# TD3 on the task reward, InvertedDoublePendulum: the expert (`liayn expert --env InvertedDoublePendulum`). Its best policy,
+# exported to experts/InvertedDoublePendulum/, is what `liayn demos --env InvertedDoublePendulum` rolls out into bags/.
 #
 # The paper's experts were PPO runs of ~20M steps; ours are TD3 runs, which reach the expert
 # returns in a fraction of that on one CPU core. Choices (not the paper's, which has no TD3

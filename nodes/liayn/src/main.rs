@@ -10,7 +10,9 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use liayn_ros::ros_args::{split_ros_args, RosArgs};
 
+mod demos;
 mod envs;
+mod expert;
 mod random_agent;
 mod sim;
 
@@ -40,6 +42,12 @@ enum Command {
     /// Train in one process: SAM imitation (Algorithm 1) or TD3 on the task reward
     /// (parameters: node liayn_train; see params/*.yaml).
     Train(liayn_train::cli::TrainArgs),
+    /// Train an expert with the task reward (TD3) from params/td3_expert_<env>.yaml.
+    Expert(expert::Args),
+    /// Write the clean actor of a checkpoint (or a policy) as a policy file for other tools.
+    ExportPolicy(expert::ExportArgs),
+    /// Roll out an expert through the simulator node and record the episodes into a bag.
+    Demos(demos::Args),
     /// Record topics into a rosbag2 MCAP bag, like `ros2 bag record` (node recorder).
     Record(liayn_rosbag::record::Args),
     /// Play a rosbag2 MCAP bag onto its topics, like `ros2 bag play` (node player).
@@ -77,6 +85,9 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
         Command::Sim(args) => sim::run(args, ros),
         Command::RandomAgent(args) => random_agent::run(args, ros),
         Command::Train(args) => Ok(liayn_train::cli::run(args, &ros)?),
+        Command::Expert(args) => expert::run(args, ros),
+        Command::ExportPolicy(args) => expert::export(args),
+        Command::Demos(args) => demos::run(args, ros),
         Command::Record(args) => {
             print!("{}", liayn_rosbag::record::run(args, ros)?.report());
             Ok(())

@@ -28,7 +28,9 @@
 //! the bag ends (recording stopped, or a truncated bag read with [`ReadMode::Lenient`]).
 //! Anything else that does not fit the sequence (a step skipped or repeated, an `episode`
 //! number that changes mid-episode, a `step > 0` right after an episode ended) is an error:
-//! it means lost or mixed messages, and dropping it would hide that.
+//! it means lost or mixed messages, and dropping it would hide that. A message equal to the
+//! one before it is the lock-step simulator's re-send of a step nobody answered in time; it
+//! is skipped and counted ([`DemoSet::resent_messages`]).
 //!
 //! Absorbing states are not applied here (the learning core does that, `absorbing.rs`): each
 //! transition keeps `terminated` and `truncated` as recorded, and each episode says how it
@@ -561,6 +563,9 @@ pub struct DemoSet {
     pub episodes_in_bag: usize,
     /// Incomplete episodes dropped (each has a warning).
     pub dropped_episodes: usize,
+    /// Messages skipped as the simulator's re-sends of the message before them (a
+    /// lock-step step nobody answered in time is published again, unchanged).
+    pub resent_messages: u64,
     /// Mean of the kept episodes' expert returns.
     pub return_mean: f64,
     /// Their standard deviation (population, ddof 0, as `numpy.std`).
@@ -597,6 +602,8 @@ struct OpenEpisode {
     last_step: u32,
     /// its messages so far, if it is one of the first N (else empty)
     steps: Vec<EnvStep>,
+    /// its latest message, to recognise the simulator's re-send of it
+    last: EnvStep,
 }
 
 /// Where one message sits, for errors.
@@ -746,6 +753,7 @@ impl DemoSet {
         let mut started = false;
         let mut leading_skipped = 0u64;
         let mut dropped = 0usize;
+        let mut resends = 0u64;
         for (index, msg) in reader.messages_on(&[topic.as_str()])?.enumerate() {
             let msg = msg?;
             let index = index as u64;
@@ -767,6 +775,14 @@ impl DemoSet {
                 loader.check_dim(&at, "action", step.action.len())?;
             }
 
+            // The lock-step simulator re-publishes a step nobody answered: the same message
+            // again. It is one step, not a repeated one.
+            if let Some(ep) = open.as_ref() {
+                if step == ep.last {
+                    resends += 1;
+                    continue;
+                }
+            }
             if step.step == 0 {
                 if step.is_last() {
                     return Err(loader.sequence(
@@ -797,6 +813,7 @@ impl DemoSet {
                     first_log_time: msg.log_time,
                     episode: step.episode,
                     last_step: 0,
+                    last: step.clone(),
                     steps: if keep { vec![step] } else { Vec::new() },
                 });
                 continue;
@@ -835,6 +852,7 @@ impl DemoSet {
                 ));
             }
             ep.last_step = step.step;
+            ep.last = step.clone();
             let last = step.is_last();
             if !ep.steps.is_empty() {
                 ep.steps.push(step);
@@ -921,6 +939,7 @@ impl DemoSet {
             episodes,
             episodes_in_bag: complete,
             dropped_episodes: dropped,
+            resent_messages: resends,
             return_mean,
             return_std,
             warnings,

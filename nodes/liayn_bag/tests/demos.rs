@@ -732,15 +732,13 @@ fn inconsistent_sequences_are_errors_that_say_where() {
     );
     assert!(text.contains(DEFAULT_TOPIC), "{text}");
 
-    // a repeated step
+    // a repeated step with other content (an exact copy is a re-send, see below)
+    let mut other = step_msg(0, 1, None);
+    other.observation[0] += 1.0;
     let err = load_steps(
         &tmp,
         "repeat",
-        &[
-            step_msg(0, 0, None),
-            step_msg(0, 1, None),
-            step_msg(0, 1, None),
-        ],
+        &[step_msg(0, 0, None), step_msg(0, 1, None), other],
     )
     .unwrap_err();
     assert!(
@@ -909,4 +907,27 @@ fn bad_options_and_bad_episodes_are_errors() {
         matches!(err, DemoError::Bag(Error::NotFound { .. })),
         "{err:?}"
     );
+}
+
+#[test]
+fn the_simulators_resends_are_one_step_each_and_counted() {
+    let tmp = tempfile::tempdir().unwrap();
+    // Step 0 re-sent twice before an agent answered, step 2 once.
+    let steps = [
+        step_msg(0, 0, None),
+        step_msg(0, 0, None),
+        step_msg(0, 0, None),
+        step_msg(0, 1, None),
+        step_msg(0, 2, None),
+        step_msg(0, 2, None),
+        step_msg(0, 3, Some(EpisodeEnd::Truncated)),
+    ];
+    let set = load_steps(&tmp, "resent", &steps).unwrap();
+    assert_eq!(set.resent_messages, 3);
+    assert_eq!((set.episodes_in_bag, set.dropped_episodes), (1, 0));
+    let ep = &set.episodes[0];
+    assert_eq!(ep.len, 3);
+    let firsts: Vec<&[f64]> = ep.transitions.iter().map(|t| t.obs.as_slice()).collect();
+    assert_eq!(firsts, [obs(0, 0).as_slice(), &obs(0, 1), &obs(0, 2)]);
+    assert!(set.warnings.is_empty(), "{:?}", set.warnings);
 }

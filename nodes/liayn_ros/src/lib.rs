@@ -12,12 +12,14 @@
 //! | [`logging`] | tracing output with `--log-level` |
 //! | [`launch`] | the start-up every node binary shares |
 //! | [`sim_node`] | the MuJoCo simulator node |
+//! | [`agent`] | the agent side of lock-step, for any policy |
 //! | [`random_agent`] | a node answering each step with a uniform random action |
 
 // The errors carry the key, the node and where a value came from, so a person can fix the
 // command line from the message alone; they occur at start-up, never per message.
 #![allow(clippy::result_large_err)]
 
+pub mod agent;
 pub mod context;
 pub mod error;
 pub mod launch;

@@ -99,6 +99,12 @@ pub fn declarations() -> Vec<ParamDecl> {
             "seconds between progress lines (0: none)",
         ),
         ParamDecl::new(
+            "wait_for_subscribers",
+            ParamValue::Integer(1),
+            "lock-step: publish the first step once `step` has this many subscribers (the agent, \
+             a recorder, ...); above 1, half a second more for their side of discovery",
+        ),
+        ParamDecl::new(
             "publish_clock",
             ParamValue::Bool(true),
             "publish /clock (one simulator per graph should)",
@@ -119,6 +125,7 @@ pub struct SimConfig {
     pub resend_period: f64,
     pub progress_period: f64,
     pub publish_clock: bool,
+    pub wait_for_subscribers: usize,
 }
 
 impl SimConfig {
@@ -151,6 +158,8 @@ impl SimConfig {
             resend_period: non_negative("resend_period")?,
             progress_period: non_negative("progress_period")?,
             publish_clock: p.get_bool("publish_clock"),
+            wait_for_subscribers: usize::try_from(p.get_u64("wait_for_subscribers")?)
+                .map_err(|_| p.invalid("wait_for_subscribers", "too large"))?,
         })
     }
 }
@@ -642,6 +651,23 @@ async fn lock_step(
     futures::select! {
         () = out.step.wait_for_subscription(node.inner()).fuse() => {}
         () = stop => return Ok(()),
+    }
+    let wanted = sim.config.wait_for_subscribers;
+    if wanted > 1 {
+        // Everyone who must see the first step (a recorder besides the agent): the re-send
+        // would reach them later, but a recording should start at step 0.
+        while out.step.get_subscription_count(node.inner()) < wanted {
+            futures::select! {
+                _ = FutureExt::fuse(smol::Timer::after(Duration::from_millis(20))) => {}
+                () = stop => return Ok(()),
+            }
+        }
+        // Matching is one-sided: our writer has seen their readers, they may not yet have
+        // seen our writer and would drop what comes first.
+        futures::select! {
+            _ = FutureExt::fuse(smol::Timer::after(Duration::from_millis(500))) => {}
+            () = stop => return Ok(()),
+        }
     }
     let action_stream = actions.async_stream();
     let reset_stream = resets.async_stream();

@@ -71,6 +71,11 @@ pub fn declarations() -> Vec<ParamDecl> {
             "a type liayn_msgs does not define: `skip` it or record it with an `empty_schema`",
         ),
         ParamDecl::new(
+            "custom_data",
+            ParamValue::StringArray(Vec::new()),
+            "KEY=VALUE pairs stored as custom_data in metadata.yaml (ros2 bag record --custom-data)",
+        ),
+        ParamDecl::new(
             "compression",
             ParamValue::String("zstd".into()),
             "MCAP chunk compression: zstd, lz4 or none",
@@ -101,6 +106,7 @@ pub struct RecordConfig {
     pub unknown_types: UnknownTypes,
     pub compression: ChunkCompression,
     pub progress_period: f64,
+    pub custom_data: BTreeMap<String, String>,
 }
 
 /// The value of a string-array parameter.
@@ -145,7 +151,22 @@ impl RecordConfig {
             "" => PathBuf::from(default_bag_name(std::time::SystemTime::now())),
             path => PathBuf::from(path),
         };
+        let mut custom_data = BTreeMap::new();
+        for pair in string_array(p, "custom_data") {
+            match pair.split_once('=') {
+                Some((k, v)) if !k.is_empty() => {
+                    custom_data.insert(k.to_owned(), v.to_owned());
+                }
+                _ => {
+                    return Err(p.invalid(
+                        "custom_data",
+                        format!("`{pair}` is not KEY=VALUE"),
+                    ))
+                }
+            }
+        }
         Ok(RecordConfig {
+            custom_data,
             output,
             topics,
             all,
@@ -507,6 +528,7 @@ pub fn run_node(setup: NodeSetup) -> Result<RecordSummary> {
     let config = RecordConfig::from_params(&setup.params)?;
     let options = WriterOptions {
         compression: config.compression,
+        custom_data: config.custom_data.clone(),
         ..WriterOptions::default()
     };
     // The bag first: a folder that exists fails before anything joins the graph.
@@ -661,6 +683,9 @@ pub struct Args {
     /// MCAP chunk compression: zstd, lz4 or none (parameter `compression`).
     #[arg(long)]
     pub compression: Option<String>,
+    /// KEY=VALUE stored as custom_data in metadata.yaml; repeatable (parameter `custom_data`).
+    #[arg(long, value_name = "KEY=VALUE")]
+    pub custom_data: Vec<String>,
 }
 
 /// Runs the recorder with command-line arguments `args` and the ROS arguments `ros`.
@@ -680,6 +705,13 @@ pub fn run(args: Args, ros: RosArgs) -> Result<RecordSummary> {
     }
     if let Some(c) = args.compression {
         flags.push(("compression", "--compression", ParamValue::String(c)));
+    }
+    if !args.custom_data.is_empty() {
+        flags.push((
+            "custom_data",
+            "--custom-data",
+            ParamValue::StringArray(args.custom_data),
+        ));
     }
     let setup = NodeSetup::new(NODE_NAME, declarations(), ros, &flags)?;
     run_node(setup)

@@ -18,8 +18,8 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use candle_core::{DType, Device, Tensor};
-use liayn_core::nets::{ActionBounds, Actor, ParamSet};
+use candle_core::{Device, Tensor};
+use liayn_core::nets::ParamSet;
 use liayn_core::noise::{AdaptiveParamNoise, OrnsteinUhlenbeck};
 use liayn_core::normalizer::RunningMeanStd;
 use liayn_core::replay::Transition;
@@ -34,23 +34,23 @@ use crate::demos::ExpertData;
 use crate::error::{ckpt_err, io_err, Result, TrainError};
 use crate::learner::{Adam, AdamState};
 use crate::trainer::Trainer;
-use crate::worker::{act_clean, ObsNormalizer};
+pub use crate::policy::Policy;
 
 /// The manifest's format version.
 pub const FORMAT_VERSION: u64 = 1;
 
 /// Named tensors on their way to or from a safetensors file.
 #[derive(Default)]
-struct Tensors {
+pub(crate) struct Tensors {
     map: BTreeMap<String, (Dtype, Vec<usize>, Vec<u8>)>,
 }
 
 impl Tensors {
-    fn f32(&mut self, name: impl Into<String>, shape: Vec<usize>, data: &[f32]) {
+    pub(crate) fn f32(&mut self, name: impl Into<String>, shape: Vec<usize>, data: &[f32]) {
         let bytes = data.iter().flat_map(|x| x.to_le_bytes()).collect();
         self.map.insert(name.into(), (Dtype::F32, shape, bytes));
     }
-    fn f64(&mut self, name: impl Into<String>, data: &[f64]) {
+    pub(crate) fn f64(&mut self, name: impl Into<String>, data: &[f64]) {
         let bytes = data.iter().flat_map(|x| x.to_le_bytes()).collect();
         self.map
             .insert(name.into(), (Dtype::F64, vec![data.len()], bytes));
@@ -73,6 +73,14 @@ impl Tensors {
         }
     }
     fn write(&self, path: &Path) -> Result<()> {
+        self.write_with(path, None)
+    }
+    /// Writes the file with `metadata` in its header.
+    pub(crate) fn write_with(
+        &self,
+        path: &Path,
+        metadata: Option<std::collections::HashMap<String, String>>,
+    ) -> Result<()> {
         let views: Vec<(String, TensorView<'_>)> = self
             .map
             .iter()
@@ -84,14 +92,14 @@ impl Tensors {
                 ))
             })
             .collect::<Result<_>>()?;
-        safetensors::serialize_to_file(views, None, path).map_err(|e| ckpt_err(path, e.to_string()))
+        safetensors::serialize_to_file(views, metadata, path).map_err(|e| ckpt_err(path, e.to_string()))
     }
 }
 
 /// A loaded safetensors file with typed accessors that name what is missing.
-struct Loaded<'a> {
-    st: SafeTensors<'a>,
-    path: &'a Path,
+pub(crate) struct Loaded<'a> {
+    pub(crate) st: SafeTensors<'a>,
+    pub(crate) path: &'a Path,
 }
 
 impl Loaded<'_> {
@@ -108,14 +116,14 @@ impl Loaded<'_> {
         }
         Ok(v)
     }
-    fn f32(&self, name: &str) -> Result<Vec<f32>> {
+    pub(crate) fn f32(&self, name: &str) -> Result<Vec<f32>> {
         let v = self.view(name, Dtype::F32)?;
         Ok(v.data()
             .chunks_exact(4)
             .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
             .collect())
     }
-    fn f64(&self, name: &str) -> Result<Vec<f64>> {
+    pub(crate) fn f64(&self, name: &str) -> Result<Vec<f64>> {
         let v = self.view(name, Dtype::F64)?;
         Ok(v.data()
             .chunks_exact(8)
@@ -125,7 +133,7 @@ impl Loaded<'_> {
     fn u8(&self, name: &str) -> Result<Vec<u8>> {
         Ok(self.view(name, Dtype::U8)?.data().to_vec())
     }
-    fn params(&self, prefix: &str, p: &ParamSet) -> Result<()> {
+    pub(crate) fn params(&self, prefix: &str, p: &ParamSet) -> Result<()> {
         for (v, n) in p.vars().iter().zip(p.names()) {
             let name = format!("{prefix}/{n}");
             let data = self.f32(&name)?;
@@ -381,7 +389,7 @@ pub fn run_dir_of(ckpt: &Path) -> Option<PathBuf> {
     Some(ckpt.parent()?.parent()?.to_owned())
 }
 
-fn read_manifest(dir: &Path) -> Result<Value> {
+pub(crate) fn read_manifest(dir: &Path) -> Result<Value> {
     let path = dir.join("manifest.json");
     let text = std::fs::read_to_string(&path).map_err(io_err(&path))?;
     let m: Value = serde_json::from_str(&text).map_err(|e| ckpt_err(&path, e.to_string()))?;
@@ -558,57 +566,6 @@ pub fn load(path: &Path, adjust: impl FnOnce(&mut TrainConfig)) -> Result<Traine
             .map_err(|e| ckpt_err(&dir, e.to_string()))?;
     }
     Ok(t)
-}
-
-/// A trained actor with its observation normaliser: the clean policy `mu_theta` of a
-/// checkpoint (the experts of the imitation runs).
-pub struct Policy {
-    pub env: String,
-    pub actor: Actor,
-    pub norm: ObsNormalizer,
-}
-
-impl Policy {
-    /// Loads the actor of checkpoint `path` (see [`resolve`]).
-    pub fn load(path: &Path) -> Result<Self> {
-        let dir = resolve(path)?;
-        let m = read_manifest(&dir)?;
-        let cfg = TrainConfig::from_file(&dir.join("params.yaml"))?;
-        let spec = liayn_env::spec(&cfg.env)?;
-        let env = liayn_env::Env::new(&cfg.env, 0)?;
-        let bounds = ActionBounds {
-            low: env.action_low().to_vec(),
-            high: env.action_high().to_vec(),
-        };
-        let mut rng = ChaCha8Rng::seed_from_u64(0);
-        let actor = Actor::new(
-            cfg.obs_dim(spec.obs_dim),
-            bounds,
-            cfg.actor_hidden.clone(),
-            DType::F32,
-            &Device::Cpu,
-            &mut rng,
-        )?;
-        let st_path = dir.join("state.safetensors");
-        let bytes = std::fs::read(&st_path).map_err(io_err(&st_path))?;
-        let st = Loaded {
-            st: SafeTensors::deserialize(&bytes).map_err(|e| ckpt_err(&st_path, e.to_string()))?,
-            path: &st_path,
-        };
-        st.params("actor", actor.params())?;
-        let mut norm = ObsNormalizer::new(spec.obs_dim, cfg.normalize_obs, cfg.absorbing);
-        norm.rms = from_json(&m["normalizer"], "normalizer", &dir)?;
-        Ok(Policy {
-            env: cfg.env,
-            actor,
-            norm,
-        })
-    }
-
-    /// `mu_theta(s)` for one env observation.
-    pub fn act(&self, obs: &[f64]) -> Result<Vec<f64>> {
-        act_clean(&self.actor, self.norm.input(obs))
-    }
 }
 
 impl From<safetensors::SafeTensorError> for TrainError {

@@ -31,6 +31,7 @@ pub mod demos;
 pub mod error;
 pub mod learner;
 pub mod metrics;
+pub mod policy;
 pub mod trainer;
 pub mod worker;
 

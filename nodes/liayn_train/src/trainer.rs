@@ -44,6 +44,10 @@ use crate::learner::{new_discriminator, DiscriminatorLearner, Td3Learner};
 use crate::metrics::{plot_curve, read_curve, Accumulator, CsvLog};
 use crate::worker::{act_clean, mix_seed, ObsNormalizer, Worker};
 
+/// The folder of a run that holds the policy of its best evaluation so far
+/// ([`crate::policy`] format), rewritten at each new best.
+pub const BEST_POLICY_DIR: &str = "best_policy";
+
 /// How a run talks to a person and where it writes; not part of the algorithm.
 #[derive(Clone, Debug)]
 pub struct RunOptions {
@@ -593,7 +597,12 @@ impl Trainer {
             self.iteration()?;
             pb.set_position(self.env_steps);
             if self.iteration.is_multiple_of(self.cfg.eval_every) {
+                let best_before = self.best_eval_return;
                 let eval = self.evaluate()?;
+                if self.best_eval_return > best_before {
+                    let source = format!("run {}, best evaluation so far", dir.display());
+                    self.export_policy(&dir.join(BEST_POLICY_DIR), source, Some(&eval))?;
+                }
                 let dt = window.0.elapsed().as_secs_f64().max(1e-9);
                 let sps = (self.env_steps - window.1) as f64 / dt;
                 let its = (self.iteration - window.2) as f64 / dt;
@@ -686,6 +695,26 @@ impl Trainer {
             "{}: {what}, {} workers, seed {}",
             self.cfg.env, self.cfg.workers, self.cfg.seed
         )
+    }
+
+    /// Exports the clean actor and the normaliser as it is now (see [`crate::policy`]).
+    pub fn export_policy(
+        &self,
+        dir: &Path,
+        source: String,
+        eval: Option<&EvalResult>,
+    ) -> Result<PathBuf> {
+        let policy = crate::policy::Policy {
+            env: self.cfg.env.clone(),
+            actor: self.agent.actor.deep_copy()?,
+            norm: self.norm.clone(),
+            provenance: crate::policy::Provenance {
+                source: format!("{source}, iteration {}", self.iteration),
+                env_steps: self.env_steps,
+                eval_return: eval.map(|e| (e.return_mean, e.return_std)),
+            },
+        };
+        policy.export(dir)
     }
 
     /// Writes a checkpoint of the whole state into `run_dir/checkpoints/` (see
