@@ -12,7 +12,11 @@ find_package(std_msgs REQUIRED)
 set(msg_files
   "msg/Action.msg"
   "msg/EnvStep.msg"
+  "msg/Evaluation.msg"
   "msg/Reset.msg"
+  "msg/Tensor.msg"
+  "msg/TransitionBatch.msg"
+  "msg/Weights.msg"
 )
 
 rosidl_generate_interfaces(${PROJECT_NAME}

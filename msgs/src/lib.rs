@@ -235,6 +235,10 @@ pub fn all_messages() -> Vec<MessageSpec> {
         MessageSpec::of::<msg::EnvStep>(),
         MessageSpec::of::<msg::Action>(),
         MessageSpec::of::<msg::Reset>(),
+        MessageSpec::of::<msg::Tensor>(),
+        MessageSpec::of::<msg::Weights>(),
+        MessageSpec::of::<msg::TransitionBatch>(),
+        MessageSpec::of::<msg::Evaluation>(),
     ]
 }
 

@@ -46,3 +46,71 @@ ros_message! {
         pub seed: u64,
     }
 }
+
+ros_message! {
+    /// One named tensor of a [`Weights`] set: name, shape, dtype and row-major data.
+    pub struct Tensor("liayn_msgs", "Tensor", include_str!("../msg/Tensor.msg")) {
+        pub name: String,
+        pub shape: Vec<u32>,
+        pub dtype: String,
+        pub data: Vec<f32>,
+    }
+}
+
+ros_message! {
+    /// The weights of one network, published as the latest value on `/weights/<name>`.
+    /// See `msg/Weights.msg` for the checksum (FNV-1a 64) and what a receiver checks.
+    pub struct Weights("liayn_msgs", "Weights", include_str!("../msg/Weights.msg")) {
+        pub header: Header,
+        pub name: String,
+        pub version: u64,
+        pub learner_step: u64,
+        pub env_steps: u64,
+        pub tensors: Vec<Tensor>,
+        pub checksum: u64,
+    }
+}
+
+ros_message! {
+    /// Reward-less transitions of one rollout worker, flat row-major arrays (see
+    /// `msg/TransitionBatch.msg` for the layout and the flags).
+    pub struct TransitionBatch("liayn_msgs", "TransitionBatch", include_str!("../msg/TransitionBatch.msg")) {
+        pub header: Header,
+        pub worker: u32,
+        pub sequence: u64,
+        pub env_steps: u64,
+        pub obs_dim: u32,
+        pub act_dim: u32,
+        pub obs: Vec<f32>,
+        pub action: Vec<f32>,
+        pub next_obs: Vec<f32>,
+        pub terminated: Vec<bool>,
+        pub truncated: Vec<bool>,
+        pub absorbing: Vec<bool>,
+    }
+}
+
+impl TransitionBatch {
+    /// The number of rows (the length of the flag arrays).
+    pub fn rows(&self) -> usize {
+        self.terminated.len()
+    }
+}
+
+ros_message! {
+    /// One evaluation of the clean actor over N episodes, published on `/eval`.
+    pub struct Evaluation("liayn_msgs", "Evaluation", include_str!("../msg/Evaluation.msg")) {
+        pub header: Header,
+        pub env: String,
+        pub env_steps: u64,
+        pub iteration: u64,
+        pub actor_version: u64,
+        pub episodes: u32,
+        pub return_mean: f64,
+        pub return_std: f64,
+        pub length_mean: f64,
+        pub length_std: f64,
+        pub returns: Vec<f64>,
+        pub lengths: Vec<u32>,
+    }
+}

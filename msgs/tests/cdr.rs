@@ -6,7 +6,7 @@
 use byteorder::LittleEndian;
 use liayn_msgs::builtin_interfaces::Time;
 use liayn_msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
-use liayn_msgs::msg::{Action, EnvStep, Reset};
+use liayn_msgs::msg::{Action, EnvStep, Evaluation, Reset, Tensor, TransitionBatch, Weights};
 use liayn_msgs::rosgraph_msgs::Clock;
 use liayn_msgs::sensor_msgs::JointState;
 use liayn_msgs::std_msgs::Header;
@@ -46,6 +46,31 @@ impl Cdr {
         self.u32(s.len() as u32 + 1);
         self.0.extend(s.as_bytes());
         self.0.push(0);
+        self
+    }
+    fn f32(&mut self, v: f32) -> &mut Self {
+        self.align(4).0.extend(v.to_le_bytes());
+        self
+    }
+    fn f32s(&mut self, vs: &[f32]) -> &mut Self {
+        self.u32(vs.len() as u32);
+        for v in vs {
+            self.f32(*v);
+        }
+        self
+    }
+    fn u32s(&mut self, vs: &[u32]) -> &mut Self {
+        self.u32(vs.len() as u32);
+        for v in vs {
+            self.u32(*v);
+        }
+        self
+    }
+    fn bools(&mut self, vs: &[bool]) -> &mut Self {
+        self.u32(vs.len() as u32);
+        for v in vs {
+            self.u8(*v as u8);
+        }
         self
     }
     fn f64s(&mut self, vs: &[f64]) -> &mut Self {
@@ -196,6 +221,114 @@ fn diagnostic_array() {
         .u32(1)
         .str("rate")
         .str("3");
+    check(&msg, &e.0);
+}
+
+#[test]
+fn weights() {
+    let msg = Weights {
+        header: header(2, 3, ""),
+        name: "actor".into(),
+        version: 7,
+        learner_step: 100,
+        env_steps: 2000,
+        tensors: vec![
+            Tensor {
+                name: "l0.weight".into(),
+                shape: vec![2, 1],
+                dtype: "float32".into(),
+                data: vec![0.5, -1.5],
+            },
+            Tensor {
+                name: "b".into(),
+                shape: vec![],
+                dtype: "float32".into(),
+                data: vec![3.0],
+            },
+        ],
+        checksum: 0x0123_4567_89ab_cdef,
+    };
+    let mut e = Cdr::default();
+    e.header(2, 3, "")
+        .str("actor")
+        .u64(7)
+        .u64(100)
+        .u64(2000)
+        .u32(2)
+        .str("l0.weight")
+        .u32s(&[2, 1])
+        .str("float32")
+        .f32s(&[0.5, -1.5])
+        .str("b")
+        .u32s(&[])
+        .str("float32")
+        .f32s(&[3.0])
+        .u64(0x0123_4567_89ab_cdef);
+    check(&msg, &e.0);
+}
+
+#[test]
+fn transition_batch() {
+    let msg = TransitionBatch {
+        header: header(1, 0, ""),
+        worker: 3,
+        sequence: 9,
+        env_steps: 42,
+        obs_dim: 2,
+        act_dim: 1,
+        obs: vec![1.0, 2.0, 3.0, 4.0],
+        action: vec![0.25, -0.25],
+        next_obs: vec![3.0, 4.0, 5.0, 6.0],
+        terminated: vec![false, true],
+        truncated: vec![false, false],
+        absorbing: vec![false, false],
+    };
+    let mut e = Cdr::default();
+    e.header(1, 0, "")
+        .u32(3)
+        .u64(9)
+        .u64(42)
+        .u32(2)
+        .u32(1)
+        .f32s(&[1.0, 2.0, 3.0, 4.0])
+        .f32s(&[0.25, -0.25])
+        .f32s(&[3.0, 4.0, 5.0, 6.0])
+        .bools(&[false, true])
+        .bools(&[false, false])
+        .bools(&[false, false]);
+    check(&msg, &e.0);
+    assert_eq!(msg.rows(), 2);
+}
+
+#[test]
+fn evaluation() {
+    let msg = Evaluation {
+        header: header(4, 0, ""),
+        env: "Hopper".into(),
+        env_steps: 10_000,
+        iteration: 5_000,
+        actor_version: 12,
+        episodes: 2,
+        return_mean: 2.0,
+        return_std: 1.0,
+        length_mean: 15.0,
+        length_std: 5.0,
+        returns: vec![1.0, 3.0],
+        lengths: vec![10, 20],
+    };
+    let mut e = Cdr::default();
+    e.header(4, 0, "")
+        .str("Hopper")
+        .u64(10_000)
+        .u64(5_000)
+        .u64(12)
+        .u32(2)
+        .f64(2.0)
+        .f64(1.0)
+        .f64(15.0)
+        .f64(5.0)
+        .f64s(&[1.0, 3.0])
+        .u32s(&[10, 20]);
     check(&msg, &e.0);
 }
 

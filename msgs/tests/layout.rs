@@ -8,7 +8,7 @@ use liayn_msgs::{all_messages, find_message, RosMessage};
 #[test]
 fn every_rust_type_matches_its_msg_definition() {
     let specs = all_messages();
-    assert_eq!(specs.len(), 11);
+    assert_eq!(specs.len(), 15);
     for spec in specs {
         check_layout(spec.type_name, spec.definition, &(spec.fields)())
             .unwrap_or_else(|e| panic!("{e}"));
@@ -88,4 +88,17 @@ fn schema_text_carries_each_dependency_once() {
     ] {
         assert_eq!(schema.matches(dep).count(), 1, "{dep} in\n{schema}");
     }
+}
+
+#[test]
+fn weights_schema_carries_the_tensor_type() {
+    let schema = liayn_msgs::msg::Weights::schema_text();
+    for dep in [
+        "MSG: std_msgs/Header",
+        "MSG: builtin_interfaces/Time",
+        "MSG: liayn_msgs/Tensor",
+    ] {
+        assert_eq!(schema.matches(dep).count(), 1, "{dep} in\n{schema}");
+    }
+    assert!(schema.contains("float32[] data"), "{schema}");
 }

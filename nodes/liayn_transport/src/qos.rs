@@ -1,0 +1,100 @@
+//! The three kinds of topic the nodes use, and what each means on either transport.
+//!
+//! | kind | carries | DDS profile | in-process | publisher when a reader is behind |
+//! |---|---|---|---|---|
+//! | [`QosKind::Latest`] | weights | reliable, transient local, keep last 1 | one slot per subscriber, replaced; a new subscriber gets the current value at once | never waits in-process; DDS waits up to [`LATEST_WAIT`] for the previous version's ack, then [`PublishError::Backpressure`] |
+//! | [`QosKind::Stream`] | transitions | reliable, volatile, keep last [`STREAM_DEPTH`] | a bounded queue of [`STREAM_DEPTH`] per subscriber | waits up to [`STREAM_WAIT`] for room, then [`PublishError::Backpressure`] with the message given back |
+//! | [`QosKind::Events`] | evaluations, diagnostics | reliable, volatile, keep last [`EVENTS_DEPTH`] | a queue of [`EVENTS_DEPTH`] per subscriber, oldest overwritten | never waits (DDS: up to [`EVENTS_WAIT`]) |
+//!
+//! A stream never loses a message silently: in-process the publisher gets the
+//! back-pressure error; over DDS a reader's history can still overwrite samples its
+//! application has not taken yet (rustdds acknowledges what reached the reader's cache),
+//! so the subscription checks the writer's sequence numbers and reports a gap as
+//! [`RecvError::Lost`].
+//!
+//! [`PublishError::Backpressure`]: crate::PublishError::Backpressure
+//! [`RecvError::Lost`]: crate::RecvError::Lost
+
+use std::time::Duration;
+
+use ros2_client::qos::{Durability, History, WhenFull};
+use ros2_client::QosProfile;
+
+/// What a topic carries, which decides its QoS on either transport.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum QosKind {
+    /// The latest value (weights): a late joiner gets it at once.
+    Latest,
+    /// A reliable stream (transitions) with back-pressure.
+    Stream,
+    /// Occasional events (evaluations, diagnostics).
+    Events,
+}
+
+/// Queue depth of a stream, per subscriber (and the DDS history depth).
+pub const STREAM_DEPTH: usize = 256;
+/// How long a stream publisher waits for room before it reports back-pressure.
+pub const STREAM_WAIT: Duration = Duration::from_millis(500);
+/// Depth of an events topic.
+pub const EVENTS_DEPTH: usize = 10;
+/// DDS only: how long a latest-value writer waits for the previous value's ack.
+pub const LATEST_WAIT: Duration = Duration::from_secs(1);
+/// DDS only: how long an events writer waits for room.
+pub const EVENTS_WAIT: Duration = Duration::from_millis(100);
+
+impl QosKind {
+    /// The queue depth per subscriber.
+    pub fn depth(self) -> usize {
+        match self {
+            QosKind::Latest => 1,
+            QosKind::Stream => STREAM_DEPTH,
+            QosKind::Events => EVENTS_DEPTH,
+        }
+    }
+
+    /// The DDS profile of this kind, for writers and readers alike.
+    pub fn profile(self) -> QosProfile {
+        let (durability, wait) = match self {
+            QosKind::Latest => (Durability::TransientLocal, LATEST_WAIT),
+            QosKind::Stream => (Durability::Volatile, STREAM_WAIT),
+            QosKind::Events => (Durability::Volatile, EVENTS_WAIT),
+        };
+        QosProfile::publisher_default()
+            .reliability_reliable(WhenFull::Wait(wait))
+            .durability(durability)
+            .history(History::KeepLast {
+                depth: self.depth(),
+            })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ros2_client::qos::Reliability;
+
+    #[test]
+    fn profiles_are_what_the_table_says() {
+        let latest = QosKind::Latest.profile();
+        assert_eq!(latest.durability, Durability::TransientLocal);
+        assert_eq!(latest.history, History::KeepLast { depth: 1 });
+        let stream = QosKind::Stream.profile();
+        assert_eq!(stream.durability, Durability::Volatile);
+        assert_eq!(
+            stream.history,
+            History::KeepLast {
+                depth: STREAM_DEPTH
+            }
+        );
+        assert_eq!(
+            stream.reliability,
+            Reliability::Reliable {
+                when_full: WhenFull::Wait(STREAM_WAIT)
+            }
+        );
+        assert_eq!(
+            QosKind::Events.profile().history,
+            History::KeepLast { depth: 10 }
+        );
+    }
+}
