@@ -13,6 +13,7 @@ set(msg_files
   "msg/Action.msg"
   "msg/EnvStep.msg"
   "msg/Evaluation.msg"
+  "msg/LipschitzDiagnostics.msg"
   "msg/Reset.msg"
   "msg/Tensor.msg"
   "msg/TransitionBatch.msg"

@@ -7,7 +7,8 @@
     Messages of liayn, off-policy adversarial imitation learning as ROS 2 nodes:
     environment steps, actions and reset requests exchanged with the simulator node;
     transition batches, weights (named tensors with a version and a checksum) and
-    evaluation results exchanged between the learning nodes.
+    evaluation results exchanged between the learning nodes; the Lipschitz diagnostics
+    (C-validity, G, H, PURPLE's kappa, the bound on the critic's gradient) of each evaluation.
     The Rust crate in the same folder mirrors these definitions (it include_str!s the
     .msg files), so ROS 2 nodes in any language and the liayn nodes share one source.
   </description>

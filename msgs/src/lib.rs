@@ -239,6 +239,7 @@ pub fn all_messages() -> Vec<MessageSpec> {
         MessageSpec::of::<msg::Weights>(),
         MessageSpec::of::<msg::TransitionBatch>(),
         MessageSpec::of::<msg::Evaluation>(),
+        MessageSpec::of::<msg::LipschitzDiagnostics>(),
     ]
 }
 

@@ -114,3 +114,35 @@ ros_message! {
         pub lengths: Vec<u32>,
     }
 }
+
+ros_message! {
+    /// The Lipschitz diagnostics of one evaluation (see `msg/LipschitzDiagnostics.msg` for
+    /// each field); NaN where a quantity was not measured.
+    pub struct LipschitzDiagnostics("liayn_msgs", "LipschitzDiagnostics", include_str!("../msg/LipschitzDiagnostics.msg")) {
+        pub header: Header,
+        pub env_steps: u64,
+        pub iteration: u64,
+        pub pairs: u32,
+        pub c_validity_mean: f64,
+        pub c_validity_min: f64,
+        pub grad_d_norm_mean: f64,
+        pub grad_d_norm_max: f64,
+        pub d_expert_mean: f64,
+        pub d_agent_mean: f64,
+        pub reward_lipschitz_max: f64,
+        pub g_mean: f64,
+        pub g_max: f64,
+        pub actor_jacobian_mean: f64,
+        pub actor_jacobian_max: f64,
+        pub h_mean: f64,
+        pub h_max: f64,
+        pub kappa_mean: f64,
+        pub kappa_min: f64,
+        pub q_grad_norm_mean: f64,
+        pub q_grad_norm_max: f64,
+        pub gamma_sq_c: f64,
+        pub q_lipschitz_bound: f64,
+        pub premise_holds: bool,
+        pub weight_staleness: u32,
+    }
+}

@@ -6,7 +6,9 @@
 use byteorder::LittleEndian;
 use liayn_msgs::builtin_interfaces::Time;
 use liayn_msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
-use liayn_msgs::msg::{Action, EnvStep, Evaluation, Reset, Tensor, TransitionBatch, Weights};
+use liayn_msgs::msg::{
+    Action, EnvStep, Evaluation, LipschitzDiagnostics, Reset, Tensor, TransitionBatch, Weights,
+};
 use liayn_msgs::rosgraph_msgs::Clock;
 use liayn_msgs::sensor_msgs::JointState;
 use liayn_msgs::std_msgs::Header;
@@ -330,6 +332,56 @@ fn evaluation() {
         .f64s(&[1.0, 3.0])
         .u32s(&[10, 20]);
     check(&msg, &e.0);
+}
+
+#[test]
+fn lipschitz_diagnostics() {
+    // Twenty-one float64s in declaration order, each distinct so that a swap shows; NaN and
+    // +inf travel as their IEEE bits.
+    let f: Vec<f64> = (0..21).map(|i| 0.5 + i as f64).collect();
+    let msg = LipschitzDiagnostics {
+        header: header(7, 8, "eval"),
+        env_steps: 20_000,
+        iteration: 5_000,
+        pairs: 123,
+        c_validity_mean: f[0],
+        c_validity_min: f[1],
+        grad_d_norm_mean: f[2],
+        grad_d_norm_max: f[3],
+        d_expert_mean: f[4],
+        d_agent_mean: f[5],
+        reward_lipschitz_max: f[6],
+        g_mean: f[7],
+        g_max: f[8],
+        actor_jacobian_mean: f[9],
+        actor_jacobian_max: f[10],
+        h_mean: f[11],
+        h_max: f[12],
+        kappa_mean: f[13],
+        kappa_min: f[14],
+        q_grad_norm_mean: f[15],
+        q_grad_norm_max: f[16],
+        gamma_sq_c: f[17],
+        q_lipschitz_bound: f64::INFINITY,
+        premise_holds: true,
+        weight_staleness: 3,
+    };
+    let mut e = Cdr::default();
+    e.header(7, 8, "eval").u64(20_000).u64(5_000).u32(123);
+    for &x in &f[..18] {
+        e.f64(x);
+    }
+    e.f64(f64::INFINITY).u8(1).u32(3);
+    check(&msg, &e.0);
+    // NaN (not measured) survives the round trip bit for bit.
+    let nan = LipschitzDiagnostics {
+        g_mean: f64::NAN,
+        ..msg
+    };
+    let bytes = cdr_encoding::to_vec::<_, LittleEndian>(&nan).unwrap();
+    let (back, _) =
+        cdr_encoding::from_bytes::<LipschitzDiagnostics, LittleEndian>(&bytes).unwrap();
+    assert!(back.g_mean.is_nan() && back.q_lipschitz_bound == f64::INFINITY);
 }
 
 #[test]
