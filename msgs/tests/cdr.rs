@@ -379,8 +379,7 @@ fn lipschitz_diagnostics() {
         ..msg
     };
     let bytes = cdr_encoding::to_vec::<_, LittleEndian>(&nan).unwrap();
-    let (back, _) =
-        cdr_encoding::from_bytes::<LipschitzDiagnostics, LittleEndian>(&bytes).unwrap();
+    let (back, _) = cdr_encoding::from_bytes::<LipschitzDiagnostics, LittleEndian>(&bytes).unwrap();
     assert!(back.g_mean.is_nan() && back.q_lipschitz_bound == f64::INFINITY);
 }
 

@@ -1,10 +1,12 @@
 //! Checkpoints that resume exactly: `run_dir/checkpoints/step_<env steps>/` holds
 //!
 //! - `state.safetensors`: every network's parameters (online and target), every Adam's
-//!   moments, the discriminator's spectral-norm `u, v`, the demonstration pairs, and per
+//!   moments, the discriminator's spectral-norm `u, v`, the forward model `f_psi` (if any),
+//!   the demonstration pairs, and per
 //!   worker its replay (obs, action, next obs, terminal, episode end, task reward), its
 //!   perturbed actor and the actions of its current episode;
-//! - `manifest.json`: counters, Adam step counts, the normaliser, the parameter-noise scale,
+//! - `manifest.json`: counters, Adam step counts, the normaliser, PURPLE's running moments
+//!   (if any), the parameter-noise scale,
 //!   the OU states, every random generator's state (ChaCha8 seed, stream, word position),
 //!   each worker's episode index and current observation;
 //! - `params.yaml`: the configuration (the run's own file format).
@@ -33,8 +35,8 @@ use crate::config::TrainConfig;
 use crate::demos::ExpertData;
 use crate::error::{ckpt_err, io_err, Result, TrainError};
 use crate::learner::{Adam, AdamState};
-use crate::trainer::Trainer;
 pub use crate::policy::Policy;
+use crate::trainer::Trainer;
 
 /// The manifest's format version.
 pub const FORMAT_VERSION: u64 = 1;
@@ -92,7 +94,8 @@ impl Tensors {
                 ))
             })
             .collect::<Result<_>>()?;
-        safetensors::serialize_to_file(views, metadata, path).map_err(|e| ckpt_err(path, e.to_string()))
+        safetensors::serialize_to_file(views, metadata, path)
+            .map_err(|e| ckpt_err(path, e.to_string()))
     }
 }
 
@@ -247,6 +250,10 @@ pub fn save(t: &Trainer, run_dir: &Path, elapsed_s: f64, csv_rows: u64) -> Resul
             }
         }
     }
+    if let Some(fm) = &t.forward_model {
+        ts.params("forward_model", fm.model.params())?;
+        ts.adam("opt.forward_model", &fm.opt);
+    }
     if let Some(e) = &t.expert {
         ts.f32("expert.pairs", vec![e.rows, e.width], &e.pairs);
     }
@@ -314,7 +321,9 @@ pub fn save(t: &Trainer, run_dir: &Path, elapsed_s: f64, csv_rows: u64) -> Resul
             "actor": t.agent.actor_opt.state().t,
             "critic": t.agent.critic_opt.state().t,
             "discriminator": t.disc.as_ref().map(|d| d.opt.state().t),
+            "forward_model": t.forward_model.as_ref().map(|f| f.opt.state().t),
         },
+        "purple": t.purple.as_ref().map(serde_json::to_value).transpose().map_err(|e| ckpt_err(&tmp, e.to_string()))?,
         "normalizer": serde_json::to_value(&t.norm.rms).map_err(|e| ckpt_err(&tmp, e.to_string()))?,
         "param_noise": serde_json::to_value(&t.param_noise).map_err(|e| ckpt_err(&tmp, e.to_string()))?,
         "last_distance": json_f64(t.last_distance),
@@ -412,6 +421,17 @@ pub fn load(path: &Path, adjust: impl FnOnce(&mut TrainConfig)) -> Result<Traine
     let m = read_manifest(&dir)?;
     let mut cfg = TrainConfig::from_file(&dir.join("params.yaml"))?;
     adjust(&mut cfg);
+    // A checkpoint of a trainer without the forward model (its params.yaml predates the
+    // `forward_model.*` keys, whose default is on) resumes without one, as it ran.
+    if cfg.uses_forward_model() && m["adam_t"]["forward_model"].is_null() {
+        if cfg.uses_purple() {
+            return Err(ckpt_err(
+                &dir,
+                "purple.enabled but the checkpoint holds no forward model",
+            ));
+        }
+        cfg.fm_enabled = false;
+    }
     let st_path = dir.join("state.safetensors");
     let bytes = std::fs::read(&st_path).map_err(io_err(&st_path))?;
     let st = Loaded {
@@ -464,6 +484,23 @@ pub fn load(path: &Path, adjust: impl FnOnce(&mut TrainConfig)) -> Result<Traine
                 *u = Tensor::from_vec(st.f32(&format!("sn.{l}.u"))?, nu, &Device::Cpu)?;
                 *v = Tensor::from_vec(st.f32(&format!("sn.{l}.v"))?, nv, &Device::Cpu)?;
             }
+        }
+    }
+    if let Some(fm) = t.forward_model.as_mut() {
+        st.params("forward_model", fm.model.params())?;
+        st.adam(
+            "opt.forward_model",
+            &mut fm.opt,
+            get_u64(at, "forward_model", &dir)?,
+        )?;
+    }
+    if let Some(p) = t.purple.as_mut() {
+        *p = from_json::<liayn_core::purple::Purple>(&m["purple"], "purple", &dir)?;
+        if p.config() != &t.cfg.purple_config() {
+            return Err(ckpt_err(
+                &dir,
+                "PURPLE's saved options differ from params.yaml",
+            ));
         }
     }
     let (sums, counts) = (st.f64("metrics.sums")?, st.f64("metrics.counts")?);

@@ -30,9 +30,13 @@ use liayn_core::absorbing::AbsorbingMode;
 use liayn_core::actor::ActorConfig;
 use liayn_core::agent::AgentConfig;
 use liayn_core::critic::CriticConfig;
+use liayn_core::diagnostics::JacobianNorm;
 use liayn_core::discriminator::DiscriminatorLossConfig;
+use liayn_core::forward_model::{ForwardModelConfig, ForwardTarget};
 use liayn_core::nets::SpectralNormScope;
+use liayn_core::ops::Activation;
 use liayn_core::penalty::{PenaltyConfig, PenaltyKind};
+use liayn_core::purple::{KappaMode, PurpleConfig};
 use liayn_core::reward::RewardForm;
 use liayn_ros::params::{
     node_matches, read_params_file, ParamDecl, ParamError, ParamValue, Params,
@@ -71,6 +75,15 @@ pub enum DemoSourceKind {
     Expert,
     /// A rosbag2 bag of `EnvStep` messages (`demos.path`, topic `demos.topic`), liayn_bag's loader.
     Bag,
+}
+
+/// The forward model's activation and output-layer gain (its sizes are `forward_model.hidden`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ForwardPreset {
+    /// ReLU, output gain 1 (SPEC's table: ReLU, no normalisation; liayn_core's `paper`).
+    Paper,
+    /// LeakyReLU(0.1), output gain 0.01 (the authors' `agents/forward.py`).
+    Reference,
 }
 
 /// A value of a [`TrainConfig`] field as a ROS 2 parameter, and back.
@@ -206,6 +219,22 @@ choice!(PenaltyKind {
     "dragan" => PenaltyKind::Dragan,
     "nagard" => PenaltyKind::Nagard,
     "none" => PenaltyKind::NoGp,
+});
+choice!(ForwardPreset {
+    "paper" => ForwardPreset::Paper,
+    "reference" => ForwardPreset::Reference,
+});
+choice!(ForwardTarget {
+    "next_state" => ForwardTarget::NextState,
+    "delta" => ForwardTarget::Delta,
+});
+choice!(JacobianNorm {
+    "frobenius" => JacobianNorm::Frobenius,
+    "sum_proxy" => JacobianNorm::SumProxy,
+});
+choice!(KappaMode {
+    "per_pair" => KappaMode::PerPair,
+    "per_batch" => KappaMode::BatchScalar,
 });
 choice!(RewardForm {
     "minimax" => RewardForm::Minimax,
@@ -394,6 +423,30 @@ train_config! {
     eval_every: u64 = 10 => "eval.every",
     /// Evaluation episodes, with the task reward, 10.
     eval_episodes: usize = 10 => "eval.episodes",
+    /// Train the forward model `f_psi: (s, a) -> s'` (G and H diagnostics, PURPLE): one Adam step of MSE regression per agent step on the agent's replay batch (the reference's schedule); imitation mode only (task_reward runs never train it); on (its cost, measured: docs/decisions/0003-forward-model-purple.md).
+    fm_enabled: bool = true => "forward_model.enabled",
+    /// Forward model activation and output gain: `paper` (ReLU, gain 1; SPEC's table) or `reference` (LeakyReLU 0.1, gain 0.01).
+    fm_preset: ForwardPreset = ForwardPreset::Paper => "forward_model.preset",
+    /// Forward model hidden sizes; the paper gives none, the reference 100-100 (this project's choice, docs/decisions/0003).
+    fm_hidden: Vec<usize> = vec![100, 100] => "forward_model.hidden",
+    /// Forward model learning rate: the actor's, 2.5e-4 (reference).
+    fm_lr: f64 = 2.5e-4 => "forward_model.lr",
+    /// What `f_psi` regresses: `next_state` `s'` (the paper's `f_psi`, reference) or `delta` (`f = s + MLP`; G is still of `s'`).
+    fm_target: ForwardTarget = ForwardTarget::NextState => "forward_model.target",
+    /// Norm of the Jacobians in G, M = `||d mu/ds||` and PURPLE's G: `frobenius` (the paper) or `sum_proxy` `||J^T 1||` (the reference).
+    diag_jacobian: JacobianNorm = JacobianNorm::Frobenius => "diagnostics.jacobian",
+    /// PURPLE: critic rewards `r~ = kappa r`, `kappa = max(kappa_min, exp(-alpha max(0, G - tau)^2 / sigma_on))`; needs `forward_model.enabled`; off.
+    purple_enabled: bool = false => "purple.enabled",
+    /// PURPLE's `tau`, the Lipschitz constant asked of `f_psi`; the paper: 6 or 7.
+    purple_tau: f64 = 6.0 => "purple.tau",
+    /// PURPLE's `alpha`, 1.
+    purple_alpha: f64 = 1.0 => "purple.alpha",
+    /// PURPLE's `kappa_min`, 0.7.
+    purple_kappa_min: f64 = 0.7 => "purple.kappa_min",
+    /// `per_pair` kappa (the paper) or one `per_batch` scalar from the batch-mean excess (the reference).
+    purple_kappa: KappaMode = KappaMode::PerPair => "purple.kappa",
+    /// `per_batch`: the window of recent batch means behind `sigma_on`, 10 (reference).
+    purple_window: usize = 10 => "purple.window",
     /// Checkpoint every this many env steps (summed over workers); 0: only at the end.
     checkpoint_every: u64 = 100_000 => "checkpoint.every_env_steps",
     /// Checkpoints kept on disk (the oldest are removed), 2.
@@ -596,6 +649,42 @@ impl TrainConfig {
                 "needs a learned reward (mode: imitation)",
             );
         }
+        if !(self.fm_lr > 0.0) {
+            return err("forward_model.lr", "must be > 0");
+        }
+        if self.fm_hidden.contains(&0) {
+            return err(
+                "forward_model.hidden",
+                "every layer needs at least one unit",
+            );
+        }
+        if self.purple_enabled {
+            if self.mode != Mode::Imitation {
+                return err(
+                    "purple.enabled",
+                    "PURPLE preconditions the learned reward: needs mode: imitation",
+                );
+            }
+            if !self.fm_enabled {
+                return err(
+                    "purple.enabled",
+                    "PURPLE's kappa is computed from G of the forward model: purple.enabled: \
+                     true needs forward_model.enabled: true",
+                );
+            }
+        }
+        if !(self.purple_tau >= 0.0) {
+            return err("purple.tau", "must be >= 0");
+        }
+        if !(self.purple_alpha >= 0.0) {
+            return err("purple.alpha", "must be >= 0");
+        }
+        if !(self.purple_kappa_min > 0.0 && self.purple_kappa_min <= 1.0) {
+            return err("purple.kappa_min", "must be in (0, 1]");
+        }
+        if self.purple_window == 0 {
+            return err("purple.window", "must be >= 1");
+        }
         if self.eval_every == 0 {
             return err("eval.every", "must be >= 1");
         }
@@ -687,6 +776,46 @@ impl TrainConfig {
             separate_u: self.penalty_separate_u,
             noise_variance: self.penalty_noise_variance,
             on_logit: self.penalty_on_logit,
+        }
+    }
+
+    /// Whether this run trains a forward model (imitation mode and `forward_model.enabled`).
+    pub fn uses_forward_model(&self) -> bool {
+        self.mode == Mode::Imitation && self.fm_enabled
+    }
+
+    /// Whether this run preconditions its rewards with PURPLE.
+    pub fn uses_purple(&self) -> bool {
+        self.uses_forward_model() && self.purple_enabled
+    }
+
+    /// liayn_core's forward-model options for states of `state_dim` (flag included) and
+    /// actions of `action_dim`.
+    pub fn forward_model_config(&self, state_dim: usize, action_dim: usize) -> ForwardModelConfig {
+        let (activation, output_gain) = match self.fm_preset {
+            ForwardPreset::Paper => (Activation::Relu, 1.0),
+            ForwardPreset::Reference => (Activation::LeakyRelu(0.1), 0.01),
+        };
+        ForwardModelConfig {
+            state_dim,
+            action_dim,
+            hidden: self.fm_hidden.clone(),
+            activation,
+            target: self.fm_target,
+            lr: self.fm_lr,
+            output_gain,
+        }
+    }
+
+    /// liayn_core's PURPLE options; G is measured with `diagnostics.jacobian`.
+    pub fn purple_config(&self) -> PurpleConfig {
+        PurpleConfig {
+            kappa_min: self.purple_kappa_min,
+            alpha: self.purple_alpha,
+            tau: self.purple_tau,
+            mode: self.purple_kappa,
+            norm: self.diag_jacobian,
+            window: self.purple_window,
         }
     }
 
@@ -805,6 +934,34 @@ mod tests {
                 && !c.penalty_one_sided
                 && !c.composite_gradient
         );
+        // PURPLE (section "Towards fulfilling the premise"): off, tau 6, alpha 1, kappa_min
+        // 0.7, per pair, Frobenius G; the forward model on (imitation) at the actor's lr.
+        assert_eq!(
+            (
+                c.purple_enabled,
+                c.purple_tau,
+                c.purple_alpha,
+                c.purple_kappa_min
+            ),
+            (false, 6.0, 1.0, 0.7)
+        );
+        assert_eq!(c.purple_config(), PurpleConfig::default());
+        assert_eq!(c.diag_jacobian, JacobianNorm::Frobenius);
+        assert!(c.uses_forward_model() && !c.uses_purple());
+        assert_eq!(c.fm_lr, c.actor_lr);
+        let fm = c.forward_model_config(12, 3);
+        assert_eq!(
+            (fm.activation, fm.target, fm.output_gain),
+            (Activation::Relu, ForwardTarget::NextState, 1.0)
+        );
+        let r = TrainConfig {
+            fm_preset: ForwardPreset::Reference,
+            ..TrainConfig::default()
+        };
+        assert_eq!(
+            r.forward_model_config(12, 3),
+            ForwardModelConfig::reference(12, 3)
+        );
         // The core's own defaults agree with ours where both have one.
         assert_eq!(c.agent_config(), AgentConfig::default());
         assert_eq!(c.d_loss_config(), DiscriminatorLossConfig::default());
@@ -899,13 +1056,65 @@ mod tests {
     }
 
     #[test]
+    fn purple_needs_the_forward_model_and_names_both_keys() {
+        let p = write(
+            "purple.yaml",
+            "liayn_train:\n  ros__parameters:\n    demos: {path: x}\n    purple: {enabled: true}\n    forward_model: {enabled: false}\n",
+        );
+        let e = TrainConfig::from_file(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("purple.enabled")
+                && e.contains("forward_model.enabled")
+                && e.contains("purple.yaml"),
+            "{e}"
+        );
+        let p = write(
+            "purple_td3.yaml",
+            "liayn_train:\n  ros__parameters:\n    mode: task_reward\n    purple: {enabled: true}\n",
+        );
+        let e = TrainConfig::from_file(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("purple.enabled") && e.contains("imitation"),
+            "{e}"
+        );
+        let p = write(
+            "purple_ok.yaml",
+            "liayn_train:\n  ros__parameters:\n    demos: {path: x}\n    purple: {enabled: true, tau: 7.0, kappa: per_batch}\n    diagnostics: {jacobian: sum_proxy}\n",
+        );
+        let c = TrainConfig::from_file(&p).unwrap();
+        assert!(c.uses_purple());
+        assert_eq!(
+            c.purple_config(),
+            PurpleConfig {
+                tau: 7.0,
+                ..PurpleConfig::reference()
+            }
+        );
+        let p = write(
+            "kappa.yaml",
+            "liayn_train:\n  ros__parameters:\n    purple: {kappa: batch}\n",
+        );
+        let e = TrainConfig::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("purple.kappa") && e.contains("per_pair"), "{e}");
+        // Task-reward runs never train the forward model, whatever the switch says.
+        assert!(!TrainConfig {
+            mode: Mode::TaskReward,
+            ..TrainConfig::default()
+        }
+        .uses_forward_model());
+    }
+
+    #[test]
     fn params_files_of_the_repo_load() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../params");
         let mut n = 0;
         for entry in std::fs::read_dir(&dir).unwrap() {
             let path = entry.unwrap().path();
             let name = path.file_name().unwrap().to_string_lossy().to_string();
-            if !(name.starts_with("sam_") || name.starts_with("td3_")) {
+            if !(name.starts_with("sam_")
+                || name.starts_with("td3_")
+                || name.starts_with("purple_"))
+            {
                 continue;
             }
             let c = TrainConfig::from_file(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
@@ -914,6 +1123,7 @@ mod tests {
             } else {
                 assert_eq!(c.mode, Mode::Imitation, "{name}");
             }
+            assert_eq!(c.uses_purple(), name.starts_with("purple_"), "{name}");
             n += 1;
         }
         assert!(n >= 4, "only {n} training params files");

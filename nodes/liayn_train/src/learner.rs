@@ -8,7 +8,9 @@
 //!   `critic_loss` and `actor_gradients`;
 //! - [`DiscriminatorLearner`]: the D step of `liayn_core::discriminator::DiscriminatorLearner`
 //!   on core's `penalty_points`, `discriminator_loss` and `penalty_from_gradient`, with the
-//!   spectral-norm power-iteration vectors `u, v` held here ([`SnState`]).
+//!   spectral-norm power-iteration vectors `u, v` held here ([`SnState`]);
+//! - [`ForwardModelLearner`]: the regression step of `liayn_core::forward_model::
+//!   ForwardModelLearner` (core's `ForwardModel::loss`, one Adam step) with this module's Adam.
 //!
 //! Why not core's `Td3Agent` and `DiscriminatorLearner` themselves: their optimiser moments,
 //! step counters and the SN vectors are private, so a checkpoint could not restore them.
@@ -25,12 +27,15 @@ use liayn_core::critic::{critic_loss, td_target, NStepBatch};
 use liayn_core::discriminator::{
     discriminator_loss, DiscriminatorLossConfig, DiscriminatorMetrics,
 };
+use liayn_core::forward_model::{batch_tensors, ForwardModel, ForwardModelMetrics};
 use liayn_core::nets::{
     orthogonal, Actor, Discriminator, DiscriminatorConfig, ParamSet, SpectralNormScope, TwinCritic,
 };
+use liayn_core::normalizer::RunningMeanStd;
 use liayn_core::ops::{activation_mask, dense, Activation};
 use liayn_core::optim::{clip_scale, global_norm, polyak_update, AdamConfig};
 use liayn_core::penalty::{penalty_from_gradient, penalty_points, row_norms, PenaltyConfig};
+use liayn_core::replay::TransitionBatch;
 use liayn_core::reward::{reward_from_logits, RewardForm};
 use rand::Rng;
 use rand_distr::StandardNormal;
@@ -601,6 +606,86 @@ impl DiscriminatorLearner {
     }
 }
 
+/// What the diagnostics read of D at a batch of raw `(s, a)` rows (see
+/// [`DiscriminatorLearner::probe`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DProbe {
+    /// `D(x)` per row.
+    pub d: Vec<f64>,
+    /// `||grad_x D||` per row (of the logit with `penalty.on_logit`: the penalty's norm).
+    pub grad_norm: Vec<f64>,
+    /// `||grad_x f||` per row, `f` the logit (`grad D = D (1 - D) grad f`).
+    pub logit_grad_norm: Vec<f64>,
+}
+
+impl DiscriminatorLearner {
+    /// `D`, `||grad D||` and `||grad f||` at raw `(s, a)` rows with the current D (stored
+    /// `u`, no iteration, inputs clipped as in training), no graph.
+    pub fn probe(&mut self, x: &Tensor) -> Result<DProbe> {
+        let x = self.clip(&x.detach())?;
+        let (logits, g) = self.weights(false)?.evaluate(&x, 0)?;
+        let (logits, g) = (logits.detach(), g.detach());
+        let p = candle_nn_sigmoid(&logits)?;
+        let to_vec =
+            |t: &Tensor| -> Result<Vec<f64>> { Ok(t.to_dtype(DType::F64)?.to_vec1::<f64>()?) };
+        let logit_grad_norm = to_vec(&row_norms(&g)?)?;
+        // As `input_grad_norms`, in the same f32 ops (the C-validity column is unchanged).
+        let grad_norm = if self.penalty_cfg.on_logit {
+            logit_grad_norm.clone()
+        } else {
+            to_vec(&row_norms(
+                &g.broadcast_mul(&(&p * (1.0 - &p)?)?.unsqueeze(1)?)?,
+            )?)?
+        };
+        let d = to_vec(&p)?;
+        Ok(DProbe {
+            d,
+            grad_norm,
+            logit_grad_norm,
+        })
+    }
+}
+
+/// The forward model `f_psi` and its Adam: one regression step per agent step (as
+/// `liayn_core::forward_model::ForwardModelLearner`, whose Adam moments are private; pinned to
+/// it bit for bit in the tests).
+pub struct ForwardModelLearner {
+    pub model: ForwardModel,
+    pub opt: Adam,
+}
+
+impl ForwardModelLearner {
+    pub fn new(model: ForwardModel) -> Result<Self> {
+        let opt = Adam::new(model.params(), AdamConfig::with_lr(model.config().lr), 0.0)?;
+        Ok(ForwardModelLearner { model, opt })
+    }
+
+    /// One Adam step on the MSE of `(s, a, s')` (raw stored states; `obs_norm` standardises
+    /// the state input inside `f`).
+    pub fn update(
+        &mut self,
+        s: &Tensor,
+        a: &Tensor,
+        s_next: &Tensor,
+        obs_norm: Option<&RunningMeanStd>,
+    ) -> Result<ForwardModelMetrics> {
+        let loss = self.model.loss(s, a, s_next, obs_norm)?;
+        let value = loss.to_dtype(DType::F64)?.to_scalar::<f64>()?;
+        self.opt.step(&loss.backward()?)?;
+        Ok(ForwardModelMetrics { loss: value })
+    }
+
+    /// [`ForwardModelLearner::update`] on the one-step transitions of a replay batch.
+    pub fn update_on_batch(
+        &mut self,
+        batch: &TransitionBatch,
+        obs_norm: Option<&RunningMeanStd>,
+    ) -> Result<ForwardModelMetrics> {
+        let (s, a, s_next) = batch_tensors(batch, &candle_core::Device::Cpu, DType::F32)?;
+        self.update(&s, &a, &s_next, obs_norm)
+    }
+}
+
 fn candle_nn_sigmoid(x: &Tensor) -> Result<Tensor> {
     Ok(liayn_core::discriminator::sigmoid(x)?)
 }
@@ -914,6 +999,97 @@ mod tests {
                 &format!("core critic at {step}"),
             );
         }
+    }
+
+    /// Our forward-model step (and our Adam) against liayn_core's `ForwardModelLearner`, bit
+    /// for bit, with the observation normaliser inside `f` and both targets.
+    #[test]
+    fn forward_model_step_is_bit_identical_to_core() {
+        use liayn_core::forward_model::{ForwardModelConfig, ForwardTarget};
+        for target in [ForwardTarget::NextState, ForwardTarget::Delta] {
+            let cfg = ForwardModelConfig {
+                hidden: vec![16, 12],
+                target,
+                lr: 1e-3,
+                ..ForwardModelConfig::reference(5, 2)
+            };
+            let make = || {
+                ForwardModel::new(
+                    cfg.clone(),
+                    DType::F32,
+                    &Device::Cpu,
+                    &mut ChaCha8Rng::seed_from_u64(11),
+                )
+                .unwrap()
+            };
+            let mut core = liayn_core::forward_model::ForwardModelLearner::new(make()).unwrap();
+            let mut ours = ForwardModelLearner::new(make()).unwrap();
+            let mut norm = RunningMeanStd::new(4); // the 5th state column is a flag
+            let mut data = ChaCha8Rng::seed_from_u64(12);
+            for step in 0..5 {
+                let rows: Vec<f32> = (0..40)
+                    .map(|_| 2.0 * data.sample::<f32, _>(StandardNormal) + 1.0)
+                    .collect();
+                norm.update(&rows).unwrap();
+                let tb = TransitionBatch {
+                    rows: 8,
+                    obs: randn(&[8, 5], &mut data)
+                        .flatten_all()
+                        .unwrap()
+                        .to_vec1()
+                        .unwrap(),
+                    action: randn(&[8, 2], &mut data)
+                        .flatten_all()
+                        .unwrap()
+                        .to_vec1()
+                        .unwrap(),
+                    next_obs: randn(&[8, 5], &mut data)
+                        .flatten_all()
+                        .unwrap()
+                        .to_vec1()
+                        .unwrap(),
+                };
+                let m1 = core.update_on_batch(&tb, Some(&norm)).unwrap();
+                let m2 = ours.update_on_batch(&tb, Some(&norm)).unwrap();
+                assert_eq!(m1, m2, "{target:?} loss at step {step}");
+                same(
+                    core.model.params(),
+                    ours.model.params(),
+                    &format!("{target:?} step {step}"),
+                );
+            }
+            assert_eq!(ours.opt.state().t, 5);
+        }
+    }
+
+    #[test]
+    fn probe_agrees_with_the_penalty_norms_and_d() {
+        let cfg = DiscriminatorConfig::paper(6);
+        let mut r = ChaCha8Rng::seed_from_u64(3);
+        let mut d = DiscriminatorLearner::new(
+            new_discriminator(cfg, &mut r).unwrap(),
+            5e-3,
+            DiscriminatorLossConfig::default(),
+            PenaltyConfig::default(),
+            4,
+            0.0,
+        )
+        .unwrap();
+        let x = randn(&[7, 6], &mut r);
+        let p = d.probe(&x).unwrap();
+        assert_eq!(p.grad_norm, d.input_grad_norms(&x).unwrap());
+        let want: Vec<f64> = candle_nn_sigmoid(&d.logits(&x).unwrap())
+            .unwrap()
+            .to_dtype(DType::F64)
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        assert_eq!(p.d, want);
+        assert!(p
+            .logit_grad_norm
+            .iter()
+            .zip(&p.grad_norm)
+            .all(|(f, g)| f > g));
     }
 
     #[test]

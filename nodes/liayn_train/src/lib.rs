@@ -10,6 +10,7 @@
 //! | [`trainer`] | the loop of Algorithm 1, evaluation, the run directory |
 //! | [`checkpoint`] | exact checkpoints (safetensors + JSON manifest), resume, trained policies |
 //! | [`metrics`] | the metrics CSV, the learning-curve PNG |
+//! | [`diagnostics`] | the Lipschitz diagnostics of an evaluation (C-validity, G, M, H, the bound), the `LipschitzDiagnostics` message |
 //!
 //! ```no_run
 //! # fn main() -> liayn_train::Result<()> {
@@ -28,6 +29,7 @@ pub mod checkpoint;
 pub mod cli;
 pub mod config;
 pub mod demos;
+pub mod diagnostics;
 pub mod error;
 pub mod learner;
 pub mod metrics;

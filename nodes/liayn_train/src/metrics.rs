@@ -9,8 +9,20 @@ use plotters::prelude::*;
 
 use crate::error::{io_err, Result, TrainError};
 
-/// The CSV's columns, in order. Every column but the last two ([`TIMING_COLUMNS`]) is a
-/// function of the configuration and seed alone.
+/// The CSV's columns, in order. Every column but [`TIMING_COLUMNS`] is a function of the
+/// configuration and seed alone. Columns are only ever appended (a run written by an older
+/// trainer resumes: its header is a prefix of this one, see [`CsvLog::open`]).
+///
+/// The Lipschitz diagnostics of each evaluation (`eval_*` after the timing columns; see
+/// [`crate::diagnostics`]): `eval_c_validity` (mean) and `_min`, `eval_grad_d_norm_*`
+/// (`||grad_{s,a} D||`), `eval_d_expert` / `eval_d_agent` (D on the demonstrations / the
+/// evaluation pairs), `eval_reward_lipschitz_max` (`delta`), `eval_g_*` (G, with the forward
+/// model), `eval_actor_jacobian_*` (M), `eval_h_*` (H), `eval_q_grad_norm_*`
+/// (`||grad_{s,a} Q_1||`), `eval_gamma_sq_c`, `eval_premise_holds` (1/0),
+/// `eval_q_lipschitz_bound` (Corollary 1 as printed) and `_corrected`, `eval_kappa_*`
+/// (PURPLE's kappa at the evaluation pairs). Training: `fm_loss` (the forward model's MSE),
+/// `kappa_mean` / `kappa_min` (PURPLE's kappa on the critic's rewards), `purple_sigma`
+/// (`sigma_on`).
 pub const COLUMNS: &[&str] = &[
     "iteration",
     "env_steps",
@@ -43,7 +55,36 @@ pub const COLUMNS: &[&str] = &[
     "param_noise_distance",
     "wall_clock_s",
     "env_steps_per_s",
+    "eval_c_validity_min",
+    "eval_grad_d_norm_mean",
+    "eval_grad_d_norm_max",
+    "eval_d_expert",
+    "eval_d_agent",
+    "eval_reward_lipschitz_max",
+    "eval_g_mean",
+    "eval_g_p90",
+    "eval_g_max",
+    "eval_actor_jacobian_mean",
+    "eval_actor_jacobian_max",
+    "eval_h_mean",
+    "eval_h_p90",
+    "eval_h_max",
+    "eval_q_grad_norm_mean",
+    "eval_q_grad_norm_max",
+    "eval_gamma_sq_c",
+    "eval_premise_holds",
+    "eval_q_lipschitz_bound",
+    "eval_q_lipschitz_bound_corrected",
+    "eval_kappa_mean",
+    "eval_kappa_min",
+    "fm_loss",
+    "kappa_mean",
+    "kappa_min",
+    "purple_sigma",
 ];
+
+/// The columns of the first format (before the diagnostics), a prefix of [`COLUMNS`].
+pub const COLUMNS_V1: usize = 31;
 
 /// The columns that depend on the machine's speed.
 pub const TIMING_COLUMNS: &[&str] = &["wall_clock_s", "env_steps_per_s"];
@@ -75,6 +116,22 @@ impl Accumulator {
         e.1 += 1;
     }
 
+    /// Keeps the smallest value of column `name` since the last row.
+    pub fn min(&mut self, name: &str, value: f64) {
+        let e = &mut self.sums[Self::index(name)];
+        if e.1 == 0 || value < e.0 {
+            *e = (value, 1);
+        }
+    }
+
+    /// The current value of column `name` (NaN where nothing was added), without a reset.
+    pub fn peek(&self, name: &str) -> f64 {
+        match self.sums[Self::index(name)] {
+            (_, 0) => f64::NAN,
+            (s, n) => s / n as f64,
+        }
+    }
+
     /// Sets column `name` (a value that is not averaged).
     pub fn set(&mut self, name: &str, value: f64) {
         self.sums[Self::index(name)] = (value, 1);
@@ -85,9 +142,14 @@ impl Accumulator {
         &self.sums
     }
 
-    /// Restores [`Accumulator::state`].
-    pub fn from_state(sums: Vec<(f64, u64)>) -> Option<Self> {
-        (sums.len() == COLUMNS.len()).then_some(Accumulator { sums })
+    /// Restores [`Accumulator::state`]; a state of an older trainer (a prefix of the columns,
+    /// at least [`COLUMNS_V1`]) gets empty new columns.
+    pub fn from_state(mut sums: Vec<(f64, u64)>) -> Option<Self> {
+        if sums.len() < COLUMNS_V1 || sums.len() > COLUMNS.len() {
+            return None;
+        }
+        sums.resize(COLUMNS.len(), (0.0, 0));
+        Some(Accumulator { sums })
     }
 
     /// The row (means; NaN where nothing was added), and a reset.
@@ -122,7 +184,9 @@ pub struct CsvLog {
 
 impl CsvLog {
     /// Creates the file with its header, or (resuming) keeps its header and first `rows` rows
-    /// and drops any later ones (written after the checkpoint resumed from).
+    /// and drops any later ones (written after the checkpoint resumed from). A file of an
+    /// older trainer (its header a prefix of [`COLUMNS`]) gets the new header, its rows empty
+    /// cells in the new columns.
     pub fn open(path: &Path, resume_rows: Option<u64>) -> Result<Self> {
         let header = COLUMNS.join(",");
         let rows = match resume_rows {
@@ -136,9 +200,14 @@ impl CsvLog {
                     .lines()
                     .collect::<std::io::Result<_>>()
                     .map_err(io_err(path))?;
-                if lines.first().map(String::as_str) != Some(header.as_str())
-                    || (lines.len() as u64) < n + 1
-                {
+                let old_cols = lines
+                    .first()
+                    .map(|h| h.split(',').collect::<Vec<_>>())
+                    .unwrap_or_default();
+                let prefix = old_cols.len() >= COLUMNS_V1
+                    && old_cols.len() <= COLUMNS.len()
+                    && old_cols[..] == COLUMNS[..old_cols.len()];
+                if !prefix || (lines.len() as u64) < n + 1 {
                     return Err(TrainError::Checkpoint {
                         path: path.to_owned(),
                         problem: format!(
@@ -147,9 +216,13 @@ impl CsvLog {
                         ),
                     });
                 }
-                let kept: String = lines[..n as usize + 1]
-                    .iter()
-                    .map(|l| format!("{l}\n"))
+                let pad = ",".repeat(COLUMNS.len() - old_cols.len());
+                let kept: String = std::iter::once(format!("{header}\n"))
+                    .chain(
+                        lines[1..n as usize + 1]
+                            .iter()
+                            .map(|l| format!("{l}{pad}\n")),
+                    )
                     .collect();
                 std::fs::write(path, kept).map_err(io_err(path))?;
                 n
@@ -283,6 +356,48 @@ mod tests {
         }
         assert_eq!(cell(f64::NAN), "");
         assert_eq!(cell(12.0), "12");
+    }
+
+    #[test]
+    fn a_csv_of_the_first_format_resumes_with_the_new_columns() {
+        let dir = std::env::temp_dir().join(format!("liayn_train_csv_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("metrics.csv");
+        let old = COLUMNS[..COLUMNS_V1].join(",");
+        let row = vec!["1"; COLUMNS_V1].join(",");
+        std::fs::write(&p, format!("{old}\n{row}\n{row}\n{row}\n")).unwrap();
+        let mut log = CsvLog::open(&p, Some(2)).unwrap();
+        log.write(&vec![2.0; COLUMNS.len()]).unwrap();
+        let text = std::fs::read_to_string(&p).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 4);
+        assert_eq!(lines[0], COLUMNS.join(","));
+        assert!(lines[1..]
+            .iter()
+            .all(|l| l.split(',').count() == COLUMNS.len()));
+        assert!(lines[1].ends_with(",,") && lines[3].ends_with(",2"));
+        // Another header does not resume.
+        std::fs::write(&p, "a,b\n1,2\n").unwrap();
+        assert!(CsvLog::open(&p, Some(1)).is_err());
+        // The accumulator of the first format too.
+        let a = Accumulator::from_state(vec![(1.0, 1); COLUMNS_V1]).unwrap();
+        assert_eq!(a.state().len(), COLUMNS.len());
+        assert!(Accumulator::from_state(vec![(1.0, 1); 3]).is_none());
+        assert_eq!(COLUMNS[COLUMNS_V1 - 1], "env_steps_per_s");
+    }
+
+    #[test]
+    fn accumulator_min_and_peek() {
+        let mut a = Accumulator::new();
+        assert!(a.peek("kappa_min").is_nan());
+        for k in [0.9, 0.75, 0.8] {
+            a.min("kappa_min", k);
+            a.add("kappa_mean", k);
+        }
+        assert_eq!(a.peek("kappa_min"), 0.75);
+        assert!((a.peek("kappa_mean") - 0.8166666666666667).abs() < 1e-12);
+        let row = a.take();
+        assert_eq!(row[Accumulator::index("kappa_min")], 0.75);
     }
 
     #[test]

@@ -8,10 +8,14 @@
 //!     d_steps (1) D steps     (imitation)  agent batch: B from each worker's replay,
 //!                                           expert batch: B per worker from the demos
 //!     agent_steps (1) steps                 n-step batch: B from each worker's replay,
-//!                                           rewards r_phi computed now with the latest D
+//!                                           f_psi: one regression step on the batch's
+//!                                           (s, a, s') (forward_model.enabled)
+//!                                           rewards r_phi computed now with the latest D,
+//!                                           times PURPLE's kappa from G of f_psi (purple)
 //!                                           (task_reward: the env's stored reward)
 //!   every 50 iterations: adapt the parameter-noise std (mean distance over workers)
-//!   every eval.every iterations: evaluate the clean mu_theta (rank 0's own env), log a row
+//!   every eval.every iterations: evaluate the clean mu_theta (rank 0's own env), measure the
+//!                                 Lipschitz diagnostics at its pairs, log a row
 //! ```
 //!
 //! Gradient averaging: the paper averages W per-worker gradients of mean losses over
@@ -28,9 +32,11 @@ use std::time::Instant;
 use candle_core::{DType, Device, Tensor};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use liayn_core::critic::NStepBatch;
+use liayn_core::forward_model::ForwardModel;
 use liayn_core::nets::{ActionBounds, Actor, DiscriminatorConfig, TwinCritic};
 use liayn_core::noise::AdaptiveParamNoise;
-use liayn_core::penalty::soft_c_validity;
+use liayn_core::purple::Purple;
+use liayn_core::replay::TransitionBatch;
 use liayn_core::reward::reward_from_logits;
 use liayn_env::{Env, EnvSpec};
 use rand::SeedableRng;
@@ -39,8 +45,9 @@ use rand_chacha::ChaCha8Rng;
 use crate::config::DemoSourceKind;
 use crate::config::{Mode, TrainConfig};
 use crate::demos::{mean_std, BagDemos, DemoSource, ExpertData, ExpertRollout};
+use crate::diagnostics::{evaluation_diagnostics, DiagnosticsInputs, EvalDiagnostics};
 use crate::error::{io_err, Result, TrainError};
-use crate::learner::{new_discriminator, DiscriminatorLearner, Td3Learner};
+use crate::learner::{new_discriminator, DiscriminatorLearner, ForwardModelLearner, Td3Learner};
 use crate::metrics::{plot_curve, read_curve, Accumulator, CsvLog};
 use crate::worker::{act_clean, mix_seed, ObsNormalizer, Worker};
 
@@ -107,6 +114,13 @@ pub struct Trainer {
     pub last_eval: Option<EvalResult>,
     pub best_eval_return: f64,
     pub acc: Accumulator,
+    /// The forward model `f_psi` and its Adam (imitation with `forward_model.enabled`).
+    pub forward_model: Option<ForwardModelLearner>,
+    /// PURPLE's preconditioner and its running `sigma_on` (with `purple.enabled`).
+    pub purple: Option<Purple>,
+    /// The Lipschitz diagnostics of the last evaluation (imitation), for the metrics row and
+    /// a diagnostics topic ([`crate::diagnostics::lipschitz_message`]).
+    pub last_diagnostics: Option<EvalDiagnostics>,
 }
 
 /// The evaluation env's base seed: `seed + 1e6` (the reference's).
@@ -177,6 +191,24 @@ impl Trainer {
                 None => return Err(TrainError::Demos("imitation needs demonstrations".into())),
             }
         }
+        // f_psi's initial parameters come last from stream 0, so a run without the forward
+        // model draws the same actor, critic and D.
+        let forward_model = if cfg.uses_forward_model() {
+            let fm = ForwardModel::new(
+                cfg.forward_model_config(obs_dim, spec.act_dim),
+                DType::F32,
+                &dev,
+                &mut init_rng,
+            )?;
+            Some(ForwardModelLearner::new(fm)?)
+        } else {
+            None
+        };
+        let purple = if cfg.uses_purple() {
+            Some(Purple::new(cfg.purple_config())?)
+        } else {
+            None
+        };
         let agent = Td3Learner::new(actor, critic, cfg.agent_config(), cfg.critic_weight_decay)?;
         let param_noise = AdaptiveParamNoise {
             std: cfg.param_noise_std,
@@ -209,6 +241,9 @@ impl Trainer {
             last_eval: None,
             best_eval_return: f64::NEG_INFINITY,
             acc: Accumulator::new(),
+            forward_model,
+            purple,
+            last_diagnostics: None,
         })
     }
 
@@ -346,15 +381,39 @@ impl Trainer {
         Ok(())
     }
 
-    /// One agent step on `B` n-step samples from each worker's replay, pooled.
+    /// One agent step on `B` n-step samples from each worker's replay, pooled; first the
+    /// forward model's regression step on the same samples' one-step transitions.
     fn agent_step(&mut self) -> Result<()> {
         let (b, n, gamma) = (self.cfg.batch_size, self.cfg.n_step, self.cfg.gamma);
         let form = self.cfg.reward_form;
         let (mut obs, mut act, mut ret, mut boot, mut disc_v) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let (mut reward_sum, mut reward_n) = (0.0f64, 0usize);
-        for w in &mut self.workers {
-            let ages = w.replay.sample_indices(b, &mut w.rng)?;
+        // Each worker's indices from its own generator (drawn before any reward: the same
+        // draws as sampling worker by worker).
+        let all_ages = self
+            .workers
+            .iter_mut()
+            .map(|w| w.replay.sample_indices(b, &mut w.rng))
+            .collect::<liayn_core::Result<Vec<_>>>()?;
+        // The forward model and the diagnostics see the normaliser's statistics (`None` with
+        // `normalize_obs: false`: raw inputs), as the reference standardises f_psi's input.
+        let obs_norm = self.norm.enabled.then_some(&self.norm.rms);
+        if let Some(fm) = self.forward_model.as_mut() {
+            let mut tb = TransitionBatch::default();
+            for (w, ages) in self.workers.iter().zip(&all_ages) {
+                let t = w.replay.gather(ages);
+                tb.rows += t.rows;
+                tb.obs.extend(t.obs);
+                tb.action.extend(t.action);
+                tb.next_obs.extend(t.next_obs);
+            }
+            let m = fm.update_on_batch(&tb, obs_norm)?;
+            self.acc.add("fm_loss", m.loss);
+        }
+        let fm = self.forward_model.as_ref().map(|f| &f.model);
+        let (mut kappa_sum, mut kappa_n, mut kappa_min) = (0.0f64, 0usize, f64::INFINITY);
+        for (w, ages) in self.workers.iter_mut().zip(all_ages) {
             let sample = match self.disc.as_mut() {
                 Some(disc) => {
                     let mut rf =
@@ -369,7 +428,15 @@ impl Trainer {
                             let r = disc
                                 .reward(&x, form)
                                 .map_err(|e| liayn_core::Error::NotEnoughData(e.to_string()))?;
-                            let r = r.to_vec1::<f32>()?;
+                            let mut r = r.to_vec1::<f32>()?;
+                            if let (Some(p), Some(fm)) = (self.purple.as_mut(), fm) {
+                                // r~ = kappa r at every (s, a) of every window.
+                                let k = p.kappa_at(fm, &s, &ac, obs_norm)?;
+                                kappa_sum += k.iter().sum::<f64>();
+                                kappa_n += k.len();
+                                kappa_min = k.iter().copied().fold(kappa_min, f64::min);
+                                r = Purple::precondition(&r, &k)?;
+                            }
                             reward_sum += r.iter().map(|&x| x as f64).sum::<f64>();
                             reward_n += r.len();
                             Ok(r)
@@ -430,6 +497,11 @@ impl Trainer {
             _ => self.agent.update(&batch, None, &mut self.learner_rng)?,
         };
         let acc = &mut self.acc;
+        if let Some(p) = &self.purple {
+            acc.add("kappa_mean", kappa_sum / kappa_n.max(1) as f64);
+            acc.min("kappa_min", kappa_min);
+            acc.add("purple_sigma", p.sigma());
+        }
         acc.add("reward_mean", reward_sum / reward_n.max(1) as f64);
         acc.add("critic_loss", m.critic.loss);
         acc.add("q1_mean", m.critic.q1_mean);
@@ -477,17 +549,11 @@ impl Trainer {
             lengths.push(len as f64);
         }
         let (return_mean, return_std) = mean_std(&returns);
-        let c_validity = match self.disc.as_mut() {
-            Some(disc) if !pairs.is_empty() => {
-                let width = self.norm.width() + self.spec.act_dim;
-                let rows = pairs.len() / width;
-                let x = Tensor::from_vec(pairs, (rows, width), &Device::Cpu)?;
-                let norms = disc.input_grad_norms(&x)?;
-                let c = soft_c_validity(&norms, self.cfg.penalty_k);
-                c.iter().sum::<f64>() / c.len() as f64
-            }
-            _ => f64::NAN,
-        };
+        self.last_diagnostics = self.diagnose(pairs)?;
+        let c_validity = self
+            .last_diagnostics
+            .as_ref()
+            .map_or(f64::NAN, |d| d.c_validity.mean);
         let r = EvalResult {
             return_mean,
             return_std,
@@ -499,6 +565,38 @@ impl Trainer {
         }
         self.last_eval = Some(r.clone());
         Ok(r)
+    }
+
+    /// The Lipschitz diagnostics at the evaluation pairs (flat `(s, a)` rows), `None` without
+    /// a discriminator or pairs.
+    fn diagnose(&mut self, pairs: Vec<f32>) -> Result<Option<EvalDiagnostics>> {
+        let (Some(disc), Some(expert)) = (self.disc.as_mut(), self.expert.as_ref()) else {
+            return Ok(None);
+        };
+        if pairs.is_empty() {
+            return Ok(None);
+        }
+        let (width, m) = (self.norm.width(), self.spec.act_dim);
+        let rows = pairs.len() / (width + m);
+        let x = Tensor::from_vec(pairs, (rows, width + m), &Device::Cpu)?;
+        let expert = Tensor::from_slice(&expert.pairs, (expert.rows, expert.width), &Device::Cpu)?;
+        let inputs = DiagnosticsInputs {
+            cfg: &self.cfg,
+            actor: &self.agent.actor,
+            critic: &self.agent.critic,
+            forward_model: self.forward_model.as_ref().map(|f| &f.model),
+            purple: self.purple.as_ref(),
+            obs_norm: self.norm.enabled.then_some(&self.norm.rms),
+            train_kappa: (self.acc.peek("kappa_mean"), self.acc.peek("kappa_min")),
+        };
+        let d = evaluation_diagnostics(
+            &inputs,
+            disc,
+            &expert,
+            &x.narrow(1, 0, width)?,
+            &x.narrow(1, width, m)?,
+        )?;
+        Ok(Some(d))
     }
 
     /// The metrics row of the evaluation just done.
@@ -522,6 +620,48 @@ impl Trainer {
         }
         acc.set("wall_clock_s", wall_clock_s);
         acc.set("env_steps_per_s", steps_per_s);
+        if let Some(d) = &self.last_diagnostics {
+            let opt = |s: Option<&liayn_core::diagnostics::Stats>,
+                       f: fn(&liayn_core::diagnostics::Stats) -> f64| {
+                s.map_or(f64::NAN, f)
+            };
+            let bound = |b: Option<liayn_core::bound::BoundReport>,
+                         f: fn(&liayn_core::bound::BoundReport) -> f64| {
+                b.as_ref().map_or(f64::NAN, f)
+            };
+            for (name, v) in [
+                ("eval_c_validity_min", d.c_validity.min),
+                ("eval_grad_d_norm_mean", d.grad_d_norm.mean),
+                ("eval_grad_d_norm_max", d.grad_d_norm.max),
+                ("eval_d_expert", d.d_expert_mean),
+                ("eval_d_agent", d.d_agent_mean),
+                ("eval_reward_lipschitz_max", d.reward_lipschitz.max),
+                ("eval_g_mean", opt(d.g.as_ref(), |s| s.mean)),
+                ("eval_g_p90", d.g_p90),
+                ("eval_g_max", opt(d.g.as_ref(), |s| s.max)),
+                ("eval_actor_jacobian_mean", d.actor_jacobian.mean),
+                ("eval_actor_jacobian_max", d.actor_jacobian.max),
+                ("eval_h_mean", opt(d.h.as_ref(), |s| s.mean)),
+                ("eval_h_p90", d.h_p90),
+                ("eval_h_max", opt(d.h.as_ref(), |s| s.max)),
+                ("eval_q_grad_norm_mean", d.q_grad_norm.mean),
+                ("eval_q_grad_norm_max", d.q_grad_norm.max),
+                ("eval_gamma_sq_c", bound(d.bound, |b| b.gamma_sq_c)),
+                (
+                    "eval_premise_holds",
+                    bound(d.bound, |b| b.premise as u8 as f64),
+                ),
+                ("eval_q_lipschitz_bound", bound(d.bound, |b| b.bound)),
+                (
+                    "eval_q_lipschitz_bound_corrected",
+                    bound(d.bound_corrected, |b| b.bound),
+                ),
+                ("eval_kappa_mean", opt(d.eval_kappa.as_ref(), |s| s.mean)),
+                ("eval_kappa_min", opt(d.eval_kappa.as_ref(), |s| s.min)),
+            ] {
+                acc.set(name, v);
+            }
+        }
         acc.take()
     }
 
@@ -622,11 +762,35 @@ impl Trainer {
                 );
                 if self.disc.is_some() {
                     line += &format!(
-                        " | D(e) {:.3} D(a) {:.3} pen {:.4} C {:.3}",
+                        " | D(e) {:.3} D(a) {:.3} pen {:.4} C {:.3} |gD| {:.3} M {:.2} |gQ| {:.1}",
                         get("d_expert"),
                         get("d_agent"),
                         get("penalty"),
-                        eval.c_validity
+                        eval.c_validity,
+                        get("eval_grad_d_norm_mean"),
+                        get("eval_actor_jacobian_mean"),
+                        get("eval_q_grad_norm_mean"),
+                    );
+                }
+                if self.forward_model.is_some() {
+                    line += &format!(
+                        " | G {:.2} (max {:.2}) H {:.1} (max {:.1}) premise {}",
+                        get("eval_g_mean"),
+                        get("eval_g_max"),
+                        get("eval_h_mean"),
+                        get("eval_h_max"),
+                        if get("eval_premise_holds") == 1.0 {
+                            "yes"
+                        } else {
+                            "no"
+                        },
+                    );
+                }
+                if self.purple.is_some() {
+                    line += &format!(
+                        " | kappa {:.3} (min {:.3})",
+                        get("kappa_mean"),
+                        get("kappa_min")
                     );
                 }
                 line += &format!(" | {sps:.0} steps/s, {its:.1} it/s, {:.0} s", wall);
@@ -684,8 +848,13 @@ impl Trainer {
         let what = match self.cfg.mode {
             Mode::Imitation => {
                 let kind = crate::config::ParamField::to_param(&self.cfg.penalty_kind);
+                let purple = if self.cfg.uses_purple() {
+                    format!(" + PURPLE (tau {})", self.cfg.purple_tau)
+                } else {
+                    String::new()
+                };
                 format!(
-                    "SAM ({kind}, k {}, lambda {})",
+                    "SAM ({kind}, k {}, lambda {}){purple}",
                     self.cfg.penalty_k, self.cfg.penalty_lambda
                 )
             }

@@ -66,7 +66,17 @@ fn expert() -> &'static PathBuf {
 fn imitation() -> TrainConfig {
     TrainConfig {
         demo_path: expert().display().to_string(),
+        fm_hidden: vec![16, 16],
         ..small(Mode::Imitation)
+    }
+}
+
+/// SAM with PURPLE, at a tau low enough that kappa < 1 happens in a short run.
+fn purple() -> TrainConfig {
+    TrainConfig {
+        purple_enabled: true,
+        purple_tau: 0.5,
+        ..imitation()
     }
 }
 
@@ -149,9 +159,74 @@ fn imitation_run_writes_csv_png_and_checkpoint() {
         "penalty_grad_norm",
         "eval_c_validity",
         "reward_mean",
+        // The Lipschitz diagnostics, the forward model on by default.
+        "eval_c_validity_min",
+        "eval_grad_d_norm_mean",
+        "eval_grad_d_norm_max",
+        "eval_d_expert",
+        "eval_d_agent",
+        "eval_reward_lipschitz_max",
+        "eval_g_mean",
+        "eval_g_p90",
+        "eval_g_max",
+        "eval_actor_jacobian_mean",
+        "eval_actor_jacobian_max",
+        "eval_h_mean",
+        "eval_h_p90",
+        "eval_h_max",
+        "eval_q_grad_norm_mean",
+        "eval_q_grad_norm_max",
+        "eval_gamma_sq_c",
+        "eval_premise_holds",
+        "fm_loss",
     ] {
         assert!(column(&m, c).iter().all(|x| x.is_finite()), "{c}");
     }
+    // The bounds are +inf where the premise gamma^2 C < 1 fails, finite where it holds.
+    for c in ["eval_q_lipschitz_bound", "eval_q_lipschitz_bound_corrected"] {
+        assert!(column(&m, c).iter().all(|x| !x.is_nan() && *x > 0.0), "{c}");
+    }
+    for (b, p) in column(&m, "eval_q_lipschitz_bound")
+        .iter()
+        .zip(column(&m, "eval_premise_holds"))
+    {
+        assert_eq!(b.is_finite(), p == 1.0, "bound {b} premise {p}");
+    }
+    for c in ["kappa_mean", "kappa_min", "purple_sigma", "eval_kappa_mean"] {
+        assert!(
+            column(&m, c).iter().all(|x| x.is_nan()),
+            "{c} without PURPLE"
+        );
+    }
+    // Orderings every row must satisfy: min <= mean <= max, p90 <= max, H = gamma^2 G^2 ...
+    let at = |c: &str| column(&m, c);
+    for (lo, hi) in [
+        ("eval_c_validity_min", "eval_c_validity"),
+        ("eval_grad_d_norm_mean", "eval_grad_d_norm_max"),
+        ("eval_g_mean", "eval_g_max"),
+        ("eval_g_p90", "eval_g_max"),
+        ("eval_h_mean", "eval_h_max"),
+        ("eval_actor_jacobian_mean", "eval_actor_jacobian_max"),
+        ("eval_q_grad_norm_mean", "eval_q_grad_norm_max"),
+    ] {
+        assert!(
+            at(lo).iter().zip(at(hi)).all(|(a, b)| *a <= b),
+            "{lo} <= {hi}"
+        );
+    }
+    assert!(at("eval_c_validity").iter().all(|c| *c > 0.0 && *c <= 1.0));
+    // gamma^2 C = gamma^2 max(G)^2 max(1, max(M)^2), from the row's own maxima.
+    for ((c, g), a) in at("eval_gamma_sq_c")
+        .iter()
+        .zip(at("eval_g_max"))
+        .zip(at("eval_actor_jacobian_max"))
+    {
+        let want = 0.99f64.powi(2) * g * g * (a * a).max(1.0);
+        assert!((c - want).abs() <= 1e-9 * want, "{c} vs {want}");
+    }
+    // The forward model learns: its regression loss falls.
+    let fm = at("fm_loss");
+    assert!(fm.last().unwrap() < fm.first().unwrap(), "fm_loss {fm:?}");
     // D learns to tell the expert from the agent.
     let (de, da) = (column(&m, "d_expert"), column(&m, "d_agent"));
     assert!(
@@ -242,6 +317,130 @@ fn resume_is_bit_identical_to_an_uninterrupted_run() {
             "{mode:?}: resumed actor differs"
         );
     }
+}
+
+/// The same, with the forward model and PURPLE on (per pair and per batch): f_psi's weights
+/// and Adam state and PURPLE's running moments resume exactly.
+#[test]
+fn resume_is_bit_identical_with_forward_model_and_purple() {
+    use liayn_core::purple::KappaMode;
+    for kappa in [KappaMode::PerPair, KappaMode::BatchScalar] {
+        let base = TrainConfig {
+            purple_kappa: kappa,
+            ..purple()
+        };
+        let (full, part) = (
+            tmp(&format!("pfull_{kappa:?}")),
+            tmp(&format!("ppart_{kappa:?}")),
+        );
+        train(
+            TrainConfig {
+                total_env_steps: 200,
+                ..base.clone()
+            },
+            &opts(&full),
+        )
+        .unwrap();
+        train(
+            TrainConfig {
+                total_env_steps: 100,
+                ..base.clone()
+            },
+            &opts(&part),
+        )
+        .unwrap();
+        let t = checkpoint::load(&part, |_| {}).unwrap();
+        assert!(t.forward_model.is_some() && t.purple.is_some());
+        assert!(t.purple.as_ref().unwrap().moments().count() > 0.0);
+        resume(&part, Some(200), false, false).unwrap();
+        let m = metrics(&full);
+        assert_eq!(metrics(&part), m, "{kappa:?}: resumed metrics differ");
+        assert_eq!(
+            actor_bits(&part),
+            actor_bits(&full),
+            "{kappa:?}: resumed actor differs"
+        );
+        // PURPLE acted: kappa below 1 somewhere, never below kappa_min.
+        let (kmean, kmin) = (column(&m, "kappa_mean"), column(&m, "kappa_min"));
+        assert!(kmin.iter().all(|k| *k >= 0.7 && *k <= 1.0), "{kmin:?}");
+        assert!(kmean.iter().any(|k| *k < 1.0), "{kmean:?}");
+        assert!(column(&m, "purple_sigma")
+            .iter()
+            .all(|x| x.is_finite() && *x > 0.0));
+        assert!(column(&m, "eval_kappa_mean").iter().all(|x| x.is_finite()));
+    }
+}
+
+/// The forward model is a pure observer without PURPLE: every other column of a SAM run is
+/// the same with it on and off; PURPLE changes the run.
+#[test]
+fn forward_model_alone_changes_nothing_else() {
+    let (on, off, with_purple) = (tmp("fm_on"), tmp("fm_off"), tmp("fm_purple"));
+    let steps = 120;
+    train(
+        TrainConfig {
+            total_env_steps: steps,
+            ..imitation()
+        },
+        &opts(&on),
+    )
+    .unwrap();
+    train(
+        TrainConfig {
+            total_env_steps: steps,
+            fm_enabled: false,
+            ..imitation()
+        },
+        &opts(&off),
+    )
+    .unwrap();
+    train(
+        TrainConfig {
+            total_env_steps: steps,
+            ..purple()
+        },
+        &opts(&with_purple),
+    )
+    .unwrap();
+    let (a, b, c) = (metrics(&on), metrics(&off), metrics(&with_purple));
+    let fm_cols = [
+        "eval_g_mean",
+        "eval_g_p90",
+        "eval_g_max",
+        "eval_h_mean",
+        "eval_h_p90",
+        "eval_h_max",
+        "eval_gamma_sq_c",
+        "eval_premise_holds",
+        "eval_q_lipschitz_bound",
+        "eval_q_lipschitz_bound_corrected",
+        "fm_loss",
+    ];
+    for name in COLUMNS.iter().filter(|c| !TIMING_COLUMNS.contains(c)) {
+        let (x, y) = (column(&a, name), column(&b, name));
+        let same = x.iter().zip(&y).all(|(p, q)| p.to_bits() == q.to_bits());
+        if fm_cols.contains(name) {
+            assert!(
+                y.iter().all(|v| v.is_nan()),
+                "{name} without the forward model"
+            );
+            assert!(
+                x.iter().all(|v| !v.is_nan()),
+                "{name} with the forward model"
+            );
+        } else {
+            assert!(
+                same,
+                "{name} changed with the forward model: {x:?} vs {y:?}"
+            );
+        }
+    }
+    assert_eq!(actor_bits(&on), actor_bits(&off));
+    assert_ne!(
+        column(&a, "critic_loss"),
+        column(&c, "critic_loss"),
+        "PURPLE changed nothing"
+    );
 }
 
 #[test]
