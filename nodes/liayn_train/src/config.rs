@@ -423,14 +423,28 @@ train_config! {
     eval_every: u64 = 10 => "eval.every",
     /// Evaluation episodes, with the task reward, 10.
     eval_episodes: usize = 10 => "eval.episodes",
-    /// Train the forward model `f_psi: (s, a) -> s'` (G and H diagnostics, PURPLE): one Adam step of MSE regression per agent step on the agent's replay batch (the reference's schedule); imitation mode only (task_reward runs never train it); on (its cost, measured: docs/decisions/0003-forward-model-purple.md).
+    // The forward model's size and default, measured (`cargo test --release -p liayn_train
+    // --test cost -- --ignored --nocapture`; Hopper, 16 workers x batch 64, n = 10, the
+    // 2-core machine at load average 5-7, so +-5% noise): one SAM iteration 0.311 s without
+    // f_psi; with f_psi 100-100 ReLU 0.306 s, 100-100 LeakyReLU 0.294 s, 256-256 ReLU 0.310 s
+    // (within the noise; alone, one regression step on 1024 rows takes 3.6 ms at 100-100 and
+    // 9.2 ms at 256-256, i.e. ~2% and ~6% of an iteration's two agent steps). Hence on by
+    // default in imitation mode. PURPLE is the expensive part: per pair it needs the full
+    // Jacobian G at every (s, a) of every n-step window (10240 rows per agent step): 208 ms
+    // per agent step at 100-100 and 713 ms at 256-256 (`||J^T 1||`: 43 / 176 ms); an
+    // iteration with PURPLE per pair takes 0.857 s (2.8x SAM) at 100-100 and 1.608 s (5.2x)
+    // at 256-256; the reference's per-batch kappa with `||J^T 1||` 0.356 s (1.15x). The paper
+    // gives no size; 100-100 (the reference's) is the choice, at a third of 256-256's cost.
+    /// Train the forward model `f_psi: (s, a) -> s'` (G and H diagnostics, PURPLE): one Adam step of MSE regression per agent step on the agent's replay batch (the reference's schedule); imitation mode only (task_reward runs never train it); on (~2% of an iteration).
     fm_enabled: bool = true => "forward_model.enabled",
     /// Forward model activation and output gain: `paper` (ReLU, gain 1; SPEC's table) or `reference` (LeakyReLU 0.1, gain 0.01).
     fm_preset: ForwardPreset = ForwardPreset::Paper => "forward_model.preset",
-    /// Forward model hidden sizes; the paper gives none, the reference 100-100 (this project's choice, docs/decisions/0003).
+    /// Forward model hidden sizes; the paper gives none: 100-100, the reference's (this project's choice, measured above).
     fm_hidden: Vec<usize> = vec![100, 100] => "forward_model.hidden",
     /// Forward model learning rate: the actor's, 2.5e-4 (reference).
     fm_lr: f64 = 2.5e-4 => "forward_model.lr",
+    /// Standardise `f_psi`'s state input with the agent's observation statistics (the reference); off: raw `(s, a)` (G in raw coordinates then carries `1 / std` of each state dimension: 1e4 on a constant one, e.g. IDP's three constraint forces, and G, H and kappa saturate).
+    fm_normalize_input: bool = false => "forward_model.normalize_input",
     /// What `f_psi` regresses: `next_state` `s'` (the paper's `f_psi`, reference) or `delta` (`f = s + MLP`; G is still of `s'`).
     fm_target: ForwardTarget = ForwardTarget::NextState => "forward_model.target",
     /// Norm of the Jacobians in G, M = `||d mu/ds||` and PURPLE's G: `frobenius` (the paper) or `sum_proxy` `||J^T 1||` (the reference).

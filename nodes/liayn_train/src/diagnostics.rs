@@ -14,6 +14,12 @@
 //!              as printed, liayn_core::bound; "corrected" form beside it)
 //! ```
 //!
+//! All Jacobians are w.r.t. the raw `(s, a)`: `M` and `||grad Q||` include the observation
+//! normaliser's derivative `1 / std` (the actor and critic see `norm(s)`), and so does `G`
+//! where `f_psi` standardises its input (`forward_model.normalize_input`). On a state
+//! dimension that never varies (`std = 1e-4`) that factor is 1e4: InvertedDoublePendulum's
+//! three constraint-force entries are such, which makes `M` and `||grad Q||` large there.
+//!
 //! `G` and `M` use `diagnostics.jacobian` (Frobenius, or the reference's `||J^T 1||`). The
 //! Jacobians are liayn_core's exact batched ones (`liayn_core::diagnostics`, tested against
 //! finite differences there); D is the trainer's own ([`DiscriminatorLearner::probe`]: its
@@ -87,6 +93,8 @@ pub struct DiagnosticsInputs<'a> {
     pub purple: Option<&'a Purple>,
     /// The observation normaliser the actor and critic see (`None`: raw inputs).
     pub obs_norm: Option<&'a RunningMeanStd>,
+    /// The one inside `f_psi` (`forward_model.normalize_input`; `None`: raw inputs).
+    pub fm_obs_norm: Option<&'a RunningMeanStd>,
     /// PURPLE's training kappa since the previous evaluation, `(mean, min)` (NaN without).
     pub train_kappa: (f64, f64),
 }
@@ -187,7 +195,7 @@ pub fn evaluation_diagnostics(
         bound_corrected: None,
     };
     if let Some(fm) = inp.forward_model {
-        let g = forward_model_jacobian_norms(fm, s, a, inp.obs_norm, norm)?;
+        let g = forward_model_jacobian_norms(fm, s, a, inp.fm_obs_norm, norm)?;
         let h = h_values(cfg.gamma, &g, &m);
         let kappa = inp.purple.map(|p| p.kappa_frozen(&g));
         let kappa_sup = kappa

@@ -396,9 +396,9 @@ impl Trainer {
             .iter_mut()
             .map(|w| w.replay.sample_indices(b, &mut w.rng))
             .collect::<liayn_core::Result<Vec<_>>>()?;
-        // The forward model and the diagnostics see the normaliser's statistics (`None` with
-        // `normalize_obs: false`: raw inputs), as the reference standardises f_psi's input.
-        let obs_norm = self.norm.enabled.then_some(&self.norm.rms);
+        // f_psi sees raw (s, a), or (forward_model.normalize_input, the reference) the
+        // agent's observation statistics inside f.
+        let obs_norm = (self.norm.enabled && self.cfg.fm_normalize_input).then_some(&self.norm.rms);
         if let Some(fm) = self.forward_model.as_mut() {
             let mut tb = TransitionBatch::default();
             for (w, ages) in self.workers.iter().zip(&all_ages) {
@@ -587,6 +587,8 @@ impl Trainer {
             forward_model: self.forward_model.as_ref().map(|f| &f.model),
             purple: self.purple.as_ref(),
             obs_norm: self.norm.enabled.then_some(&self.norm.rms),
+            fm_obs_norm: (self.norm.enabled && self.cfg.fm_normalize_input)
+                .then_some(&self.norm.rms),
             train_kappa: (self.acc.peek("kappa_mean"), self.acc.peek("kappa_min")),
         };
         let d = evaluation_diagnostics(
