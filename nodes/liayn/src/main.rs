@@ -13,6 +13,8 @@ use liayn_ros::ros_args::{split_ros_args, RosArgs};
 mod demos;
 mod envs;
 mod expert;
+mod learner;
+mod policy;
 mod random_agent;
 mod sim;
 
@@ -42,6 +44,11 @@ enum Command {
     /// Train in one process: SAM imitation (Algorithm 1) or TD3 on the task reward
     /// (parameters: node liayn_train; see params/*.yaml).
     Train(liayn_train::cli::TrainArgs),
+    /// Run the policy node of a rollout worker: acts in its simulator node with the newest
+    /// actor and exploration, publishes transitions (node policy).
+    Policy(policy::Args),
+    /// Run SAM's learners as a node fed by policy nodes (params: the trainer's file).
+    Learner(learner::Args),
     /// Train an expert with the task reward (TD3) from params/td3_expert_<env>.yaml.
     Expert(expert::Args),
     /// Write the clean actor of a checkpoint (or a policy) as a policy file for other tools.
@@ -85,6 +92,8 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
         Command::Sim(args) => sim::run(args, ros),
         Command::RandomAgent(args) => random_agent::run(args, ros),
         Command::Train(args) => Ok(liayn_train::cli::run(args, &ros)?),
+        Command::Policy(args) => policy::run(args, ros),
+        Command::Learner(args) => learner::run(args, ros),
         Command::Expert(args) => expert::run(args, ros),
         Command::ExportPolicy(args) => expert::export(args),
         Command::Demos(args) => demos::run(args, ros),

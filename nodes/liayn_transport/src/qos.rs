@@ -37,8 +37,10 @@ pub const STREAM_DEPTH: usize = 256;
 pub const STREAM_WAIT: Duration = Duration::from_millis(500);
 /// Depth of an events topic.
 pub const EVENTS_DEPTH: usize = 10;
-/// DDS only: how long a latest-value writer waits for the previous value's ack.
-pub const LATEST_WAIT: Duration = Duration::from_secs(1);
+/// DDS only: how long a latest-value writer waits for the previous value's ack. Short: a
+/// reader that died keeps its match until its lease runs out, and every publish would wait
+/// this long for it; a newer value follows soon anyway (the caller counts what did not go).
+pub const LATEST_WAIT: Duration = Duration::from_millis(20);
 /// DDS only: how long an events writer waits for room.
 pub const EVENTS_WAIT: Duration = Duration::from_millis(100);
 

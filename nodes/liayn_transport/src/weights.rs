@@ -187,7 +187,7 @@ pub enum WeightsError {
         got: u64,
         computed: u64,
     },
-    #[error("weights `{set}` version {version}: tensor `{tensor}`[{index}] is {value}")]
+    #[error("weights `{set}` version {version} refused: tensor `{tensor}`[{index}] is {value}")]
     NonFinite {
         set: String,
         version: u64,

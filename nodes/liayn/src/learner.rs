@@ -1,0 +1,39 @@
+//! `liayn learner`: SAM's learners as a node fed by policy nodes
+//! ([`liayn_nodes::learner_node`]). The configuration is the trainer's params file.
+
+use std::path::PathBuf;
+
+use liayn_nodes::learner_node::{self, LearnerOptions};
+use liayn_ros::launch::NodeSetup;
+use liayn_ros::ros_args::RosArgs;
+use liayn_train::TrainConfig;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Where eval.csv and learning_curve.png go (default runs/<env>_learner_seed<seed>).
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+}
+
+pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
+    // The `liayn_train:` block of the params files (and -p) configure the learning; the
+    // node itself takes only names, remaps and logging from the ROS arguments.
+    let cfg = TrainConfig::from_ros_args(&ros)?;
+    let node_ros = RosArgs {
+        params: Vec::new(),
+        params_files: Vec::new(),
+        ..ros
+    };
+    let run_dir = args
+        .run_dir
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}_learner_seed{}", cfg.env, cfg.seed)));
+    let setup = NodeSetup::new(
+        learner_node::NODE_NAME,
+        liayn_ros::params::common_decls(),
+        node_ros,
+        &[],
+    )?;
+    let summary = learner_node::run(setup, cfg, &LearnerOptions { run_dir })?;
+    println!("{}", summary.line());
+    Ok(())
+}

@@ -1,0 +1,136 @@
+//! The node suite as a ROS 2 graph of separate processes on loopback DDS: a learner, two
+//! simulator nodes and two policy nodes (one worker namespace each), SAM with WGAN-GP on
+//! InvertedDoublePendulum from the shipped bag.
+//!
+//! Shown: the graph comes up and trains (evaluations arrive on `/eval`, the actor version
+//! grows); killing one policy node leaves training going; a policy node started late gets
+//! the current actor at once; a bad weight message (a NaN) is refused by the policy nodes,
+//! which go on; Ctrl-C ends the learner cleanly with its CSV and learning curve written.
+
+mod common;
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use common::*;
+use liayn_msgs::builtin_interfaces::Time;
+use liayn_msgs::msg::{Evaluation, Tensor, Weights};
+use liayn_transport::QosKind;
+
+const ENV: &str = "InvertedDoublePendulum";
+
+fn repo_root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().parent().unwrap()
+}
+
+fn spawn_worker(tag: &str, domain: u16, rank: u32) -> (ChildGuard, ChildGuard) {
+    let ns = format!("__ns:=/w{rank}");
+    let clock = format!("publish_clock:={}", rank == 0);
+    let sim = spawn_liayn(
+        &format!("{tag}_sim{rank}"),
+        domain,
+        &["sim", "--env", ENV, "--seed", &rank.to_string(), "--ros-args", "-r", &ns, "-p", &clock],
+    );
+    let policy = spawn_liayn(
+        &format!("{tag}_policy{rank}"),
+        domain,
+        &["policy", "--env", ENV, "--rank", &rank.to_string(), "--ros-args", "-r", &ns],
+    );
+    (sim, policy)
+}
+
+/// Evaluations until `n` more arrived.
+fn evaluations(sub: &ros2_client::Subscription<Evaluation>, n: usize, timeout: Duration) -> Vec<Evaluation> {
+    let deadline = Instant::now() + timeout;
+    let mut got = Vec::new();
+    while got.len() < n && Instant::now() < deadline {
+        if let Some(e) = recv_where(sub, Duration::from_millis(200), |_| true) {
+            got.push(e);
+        }
+    }
+    got
+}
+
+#[test]
+fn the_graph_trains_survives_a_dead_worker_and_refuses_bad_weights() {
+    let domain = domain_for(2);
+    let run_dir = std::env::temp_dir().join(format!("liayn_graph_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&run_dir);
+    let params = repo_root().join("params/sam_wgangp_idp.yaml");
+    let bag = repo_root().join("bags/idp_expert");
+    let demos = format!("demos.path:={}", bag.display());
+    let mut learner = spawn_liayn(
+        "graph_learner",
+        domain,
+        &[
+            "learner", "--run-dir", run_dir.to_str().unwrap(), "--ros-args",
+            "--params-file", params.to_str().unwrap(),
+            "-p", "workers:=2", "-p", "eval.every:=20", "-p", "eval.episodes:=2",
+            "-p", &demos,
+        ],
+    );
+    let (_context, mut node) = test_node(domain, "observer");
+    let evals = subscribe::<Evaluation>(&mut node, "/eval", QosKind::Events.profile());
+    let bad = publisher::<Weights>(&mut node, "/weights/actor", QosKind::Latest.profile());
+    let (_sim0, _policy0) = spawn_worker("graph", domain, 0);
+    let (_sim1, policy1) = spawn_worker("graph", domain, 1);
+
+    let first = evaluations(&evals, 2, Duration::from_secs(120));
+    assert_eq!(first.len(), 2, "learner: {}", learner.stderr_text());
+    assert!(first[1].iteration > first[0].iteration && first[1].actor_version > first[0].actor_version);
+    assert!(first.iter().all(|e| e.env == ENV && e.episodes == 2 && e.return_mean.is_finite()));
+
+    // One worker dies: training goes on with the other.
+    drop(policy1);
+    assert!(
+        wait_for_text(Duration::from_secs(30), "training goes on without it", || learner.stderr_text()),
+        "{}",
+        learner.stderr_text()
+    );
+    let later = evaluations(&evals, 2, Duration::from_secs(90));
+    assert_eq!(later.len(), 2, "learner: {}", learner.stderr_text());
+    assert!(later[0].iteration > first[1].iteration);
+
+    // A late joiner (worker 1 again) gets the current actor at once, not version 1.
+    let late = spawn_liayn(
+        "graph_late",
+        domain,
+        &["policy", "--env", ENV, "--rank", "1", "--ros-args", "-r", "__ns:=/w1"],
+    );
+    assert!(
+        wait_for_text(Duration::from_secs(30), "loaded actor version", || late.stderr_text()),
+        "{}",
+        late.stderr_text()
+    );
+    assert!(!late.stderr_text().contains("loaded actor version 1 "), "{}", late.stderr_text());
+
+    // A broken producer publishes a NaN: every policy node refuses it and goes on.
+    let nan = Weights {
+        name: "actor".into(),
+        version: 1 << 40,
+        tensors: vec![Tensor {
+            name: "l0.weight".into(),
+            shape: vec![1],
+            dtype: "float32".into(),
+            data: vec![f32::NAN],
+        }],
+        header: liayn_msgs::std_msgs::Header::stamped(Time::default()),
+        ..Weights::default()
+    };
+    bad.publish(nan).unwrap();
+    assert!(
+        wait_for_text(Duration::from_secs(30), "refused", || late.stderr_text()),
+        "{}",
+        late.stderr_text()
+    );
+    let after = evaluations(&evals, 1, Duration::from_secs(90));
+    assert_eq!(after.len(), 1, "training goes on: {}", learner.stderr_text());
+
+    learner.interrupt();
+    let status = learner.wait_exit(Duration::from_secs(60)).expect("the learner stops on SIGINT");
+    assert!(status.success(), "{}", learner.stderr_text());
+    assert!(learner.stdout_text().contains("summary: iterations="), "{}", learner.stdout_text());
+    let csv = std::fs::read_to_string(run_dir.join("eval.csv")).unwrap();
+    assert!(csv.lines().count() >= 5, "{csv}");
+    assert!(run_dir.join("learning_curve.png").is_file());
+}

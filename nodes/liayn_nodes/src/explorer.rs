@@ -1,0 +1,315 @@
+//! Acting with exploration, away from the environment (SPEC "Exploration"): the policy
+//! node's part of a rollout worker. `a = mu_{theta + eps}(s) + eta`, clipped to the bounds,
+//! with `eps` the episode's parameter perturbation (adaptive: its scale follows the action
+//! distance between the perturbed and the clean actor on recent states, Plappert et al.
+//! 2018) and `eta` Ornstein-Uhlenbeck (or Gaussian) action noise, reset at episode end.
+//!
+//! Before the first actor weights arrive the explorer acts uniformly within the bounds
+//! (the learner has nothing to say yet; TD3's warm-up does the same).
+//!
+//! The weights it loads are the set `actor` ([`actor_layout`]): the actor's parameters in
+//! their `ParamSet` order, then `obs.mean` and `obs.var` of the observation normaliser
+//! (running statistics of every observation the learners have seen), as f32.
+
+use candle_core::{DType, Device, Tensor};
+use liayn_core::nets::{ActionBounds, Actor};
+use liayn_core::noise::{action_distance, AdaptiveParamNoise, GaussianActionNoise, OrnsteinUhlenbeck};
+use liayn_core::normalizer::NORMALIZER_CLIP;
+use liayn_transport::{Layout, NamedTensor, ReceivedWeights, WeightsError};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// The weight set the explorer loads.
+pub const ACTOR_SET: &str = "actor";
+const VAR_EPS: f64 = 1e-8;
+/// Recent network inputs kept for the parameter-noise distance.
+const RECENT: usize = 64;
+
+/// Which action noise.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ActionNoise {
+    Ou,
+    Gaussian,
+    None,
+}
+
+/// How the explorer explores.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExplorerConfig {
+    pub obs_dim: usize,
+    pub bounds: ActionBounds,
+    pub hidden: Vec<usize>,
+    /// The actor sees `[s, 0]` (absorbing-state wrapping on).
+    pub absorbing_flag: bool,
+    pub action_noise: ActionNoise,
+    pub action_noise_std: f64,
+    pub param_noise: bool,
+    /// Steps between adaptations of the parameter-noise scale.
+    pub adapt_every: u64,
+    pub seed: u64,
+}
+
+/// The layout of the `actor` weight set for an actor of `input` inputs (`obs_dim`, plus
+/// one with the absorbing flag) and `obs_dim` normaliser columns.
+pub fn actor_layout(actor: &Actor, obs_dim: usize) -> Layout {
+    let mut entries = Layout::of_params(actor.params()).entries().to_vec();
+    entries.push(("obs.mean".into(), vec![obs_dim]));
+    entries.push(("obs.var".into(), vec![obs_dim]));
+    Layout::new(entries)
+}
+
+/// The tensors of the `actor` set (what a policy trainer publishes).
+pub fn actor_tensors(
+    actor: &Actor,
+    obs_mean: &[f64],
+    obs_var: &[f64],
+) -> Result<Vec<NamedTensor>, WeightsError> {
+    let mut t = liayn_transport::weights::tensors_of(actor.params(), ACTOR_SET)?;
+    let f = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+    t.push(NamedTensor::new("obs.mean", vec![obs_mean.len()], f(obs_mean)));
+    t.push(NamedTensor::new("obs.var", vec![obs_var.len()], f(obs_var)));
+    Ok(t)
+}
+
+/// The acting half of a rollout worker.
+pub struct Explorer {
+    cfg: ExplorerConfig,
+    rng: ChaCha8Rng,
+    /// The clean actor and its normaliser, once weights arrived.
+    actor: Option<(Actor, Vec<f64>, Vec<f64>)>,
+    /// The actor with this episode's parameter noise.
+    perturbed: Option<Actor>,
+    param_noise: AdaptiveParamNoise,
+    ou: Option<OrnsteinUhlenbeck>,
+    gaussian: Option<GaussianActionNoise>,
+    recent: Vec<Vec<f32>>,
+    steps: u64,
+    /// The version of the weights acting now (0: none yet).
+    pub version: u64,
+}
+
+impl Explorer {
+    pub fn new(cfg: ExplorerConfig) -> Explorer {
+        let m = cfg.bounds.dim();
+        Explorer {
+            rng: ChaCha8Rng::seed_from_u64(cfg.seed),
+            actor: None,
+            perturbed: None,
+            param_noise: AdaptiveParamNoise::default(),
+            ou: (cfg.action_noise == ActionNoise::Ou)
+                .then(|| OrnsteinUhlenbeck::new(m, cfg.action_noise_std)),
+            gaussian: (cfg.action_noise == ActionNoise::Gaussian)
+                .then(|| GaussianActionNoise::new(m, cfg.action_noise_std)),
+            recent: Vec::new(),
+            steps: 0,
+            version: 0,
+            cfg,
+        }
+    }
+
+    /// An actor of the configured shape (its weights are loaded next).
+    fn blank_actor(&self) -> candle_core::Result<Actor> {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        Actor::new(
+            self.cfg.obs_dim + self.cfg.absorbing_flag as usize,
+            self.cfg.bounds.clone(),
+            self.cfg.hidden.clone(),
+            DType::F32,
+            &Device::Cpu,
+            &mut rng,
+        )
+        .map_err(|e| candle_core::Error::Msg(e.to_string()))
+    }
+
+    /// The layout the explorer accepts.
+    pub fn layout(&self) -> Layout {
+        let actor = self.blank_actor().expect("an actor of a checked configuration");
+        actor_layout(&actor, self.cfg.obs_dim)
+    }
+
+    /// Loads accepted weights (see [`actor_layout`]); the current episode goes on with its
+    /// perturbation of the old actor, the next one perturbs the new.
+    pub fn load(&mut self, w: &ReceivedWeights) -> Result<(), WeightsError> {
+        let actor = self.blank_actor().map_err(|e| WeightsError::Tensor {
+            set: w.name.clone(),
+            tensor: String::new(),
+            reason: e.to_string(),
+        })?;
+        let n_params = actor.params().vars().len();
+        let (params, stats) = w.tensors.split_at(n_params.min(w.tensors.len()));
+        let sub = ReceivedWeights {
+            tensors: params.to_vec(),
+            ..w.clone()
+        };
+        sub.load_into(actor.params())?;
+        let stat = |i: usize| stats[i].data.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+        let had = self.actor.is_some();
+        self.actor = Some((actor, stat(0), stat(1)));
+        self.version = w.version;
+        if !had {
+            self.begin_episode();
+        }
+        Ok(())
+    }
+
+    /// The network input of an env observation.
+    fn input(&self, obs: &[f64]) -> Vec<f32> {
+        let Some((_, mean, var)) = &self.actor else {
+            return Vec::new();
+        };
+        let mut x: Vec<f32> = obs
+            .iter()
+            .zip(mean.iter().zip(var))
+            .map(|(&s, (&m, &v))| ((s - m) / (v + VAR_EPS).sqrt()).clamp(-NORMALIZER_CLIP, NORMALIZER_CLIP) as f32)
+            .collect();
+        if self.cfg.absorbing_flag {
+            x.push(0.0);
+        }
+        x
+    }
+
+    /// A new episode: reset the OU process, draw a new parameter perturbation.
+    pub fn begin_episode(&mut self) {
+        if let Some(ou) = &mut self.ou {
+            ou.reset();
+        }
+        self.perturbed = match (&self.actor, self.cfg.param_noise) {
+            (Some((actor, _, _)), true) => actor.perturbed(self.param_noise.std, &mut self.rng).ok(),
+            _ => None,
+        };
+    }
+
+    /// The exploratory action for env observation `obs`.
+    pub fn act(&mut self, obs: &[f64]) -> anyhow::Result<Vec<f64>> {
+        let b = &self.cfg.bounds;
+        let Some((actor, _, _)) = &self.actor else {
+            return Ok((0..b.dim())
+                .map(|i| self.rng.random_range(b.low[i]..=b.high[i]))
+                .collect());
+        };
+        let x = self.input(obs);
+        let policy = self.perturbed.as_ref().unwrap_or(actor);
+        let n = x.len();
+        let input = Tensor::from_vec(x.clone(), (1, n), &Device::Cpu)?;
+        let mut a = policy
+            .forward(&input)?
+            .flatten_all()?
+            .to_dtype(DType::F64)?
+            .to_vec1::<f64>()?;
+        if let Some(ou) = &mut self.ou {
+            for (v, e) in a.iter_mut().zip(ou.sample(&mut self.rng)) {
+                *v += e;
+            }
+        }
+        if let Some(g) = &self.gaussian {
+            for (v, e) in a.iter_mut().zip(g.sample(&mut self.rng)) {
+                *v += e;
+            }
+        }
+        for (i, v) in a.iter_mut().enumerate() {
+            *v = v.clamp(b.low[i], b.high[i]);
+        }
+        if self.recent.len() == RECENT {
+            self.recent.remove(0);
+        }
+        self.recent.push(x);
+        self.steps += 1;
+        if self.cfg.param_noise && self.steps.is_multiple_of(self.cfg.adapt_every) {
+            self.adapt()?;
+        }
+        Ok(a)
+    }
+
+    /// Adapts the parameter-noise scale on the recent inputs.
+    fn adapt(&mut self) -> anyhow::Result<()> {
+        let (Some((actor, _, _)), Some(perturbed)) = (&self.actor, &self.perturbed) else {
+            return Ok(());
+        };
+        let rows = self.recent.len();
+        let width = self.recent[0].len();
+        let x = Tensor::from_vec(self.recent.concat(), (rows, width), &Device::Cpu)?;
+        let d = action_distance(&actor.forward(&x)?, &perturbed.forward(&x)?)?;
+        self.param_noise.adapt(d);
+        Ok(())
+    }
+
+    /// The current parameter-noise scale.
+    pub fn param_noise_std(&self) -> f64 {
+        self.param_noise.std
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use liayn_transport::{Counters, WeightsDecoder, WeightsEncoder};
+    use liayn_msgs::builtin_interfaces::Time;
+
+    fn config(param_noise: bool, noise: ActionNoise) -> ExplorerConfig {
+        ExplorerConfig {
+            obs_dim: 3,
+            bounds: ActionBounds::symmetric(2, 1.0),
+            hidden: vec![8, 8],
+            absorbing_flag: true,
+            action_noise: noise,
+            action_noise_std: 0.2,
+            param_noise,
+            adapt_every: 5,
+            seed: 3,
+        }
+    }
+
+    fn weights_for(e: &Explorer, seed: u64, version_bump: usize) -> ReceivedWeights {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let actor = Actor::new(4, ActionBounds::symmetric(2, 1.0), vec![8, 8], DType::F32, &Device::Cpu, &mut rng).unwrap();
+        let mut enc = WeightsEncoder::new(ACTOR_SET);
+        let mut msg = None;
+        for _ in 0..=version_bump {
+            msg = Some(enc.encode(actor_tensors(&actor, &[1.0, 2.0, 3.0], &[4.0, 1.0, 0.25]).unwrap(), Counters::default(), Time::default()).unwrap());
+        }
+        let mut dec = WeightsDecoder::new(ACTOR_SET, e.layout());
+        dec.decode(msg.unwrap()).unwrap()
+    }
+
+    #[test]
+    fn acts_uniformly_before_weights_and_with_the_actor_after() {
+        let mut e = Explorer::new(config(false, ActionNoise::None));
+        let a = e.act(&[0.0, 0.0, 0.0]).unwrap();
+        assert!(a.iter().all(|x| (-1.0..=1.0).contains(x)) && e.version == 0);
+        let w = weights_for(&e, 7, 1);
+        e.load(&w).unwrap();
+        assert_eq!(e.version, 2);
+        // Clean, no noise: the actor's own output on the normalised input [s, 0].
+        let s = [3.0, 0.0, 3.5];
+        let got = e.act(&s).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let actor = Actor::new(4, ActionBounds::symmetric(2, 1.0), vec![8, 8], DType::F32, &Device::Cpu, &mut rng).unwrap();
+        let x = Tensor::from_vec(vec![1.0f32, -2.0, 1.0, 0.0], (1, 4), &Device::Cpu).unwrap();
+        let want: Vec<f32> = actor.forward(&x).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - *w as f64).abs() < 1e-6, "{got:?} vs {want:?}");
+        }
+    }
+
+    #[test]
+    fn noise_stays_in_bounds_and_param_noise_adapts() {
+        let mut e = Explorer::new(config(true, ActionNoise::Ou));
+        e.load(&weights_for(&e, 1, 0)).unwrap();
+        let before = e.param_noise_std();
+        for k in 0..20 {
+            let a = e.act(&[k as f64 * 0.1, 1.0, -1.0]).unwrap();
+            assert!(a.iter().all(|x| (-1.0..=1.0).contains(x)), "{a:?}");
+        }
+        assert_ne!(e.param_noise_std(), before, "adapted every 5 steps");
+    }
+
+    #[test]
+    fn same_seed_same_actions() {
+        let run = || {
+            let mut e = Explorer::new(config(true, ActionNoise::Ou));
+            e.load(&weights_for(&e, 1, 0)).unwrap();
+            (0..10).map(|k| e.act(&[k as f64, 0.5, 0.0]).unwrap()).collect::<Vec<_>>()
+        };
+        assert_eq!(run(), run());
+    }
+}

@@ -1,0 +1,13 @@
+//! The liayn node suite (issue 5): nodes thin over liayn_core, written once against
+//! [`liayn_transport::Transport`] so that they run as separate processes on DDS or
+//! composed in one process.
+//!
+//! | module | what |
+//! |---|---|
+//! | [`explorer`] | acting with parameter + OU noise, away from the env (pure) |
+//! | [`learner_node`] | SAM's learners fed by the policy nodes' transitions, actor weights out |
+//! | [`policy_node`] | the policy node: lock-step with a simulator, transitions out, actor in |
+
+pub mod explorer;
+pub mod learner_node;
+pub mod policy_node;

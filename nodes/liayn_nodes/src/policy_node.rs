@@ -1,0 +1,367 @@
+//! The policy node: one rollout worker's acting half, in lock-step with its simulator node.
+//!
+//! | topic | type | QoS kind | |
+//! |---|---|---|---|
+//! | `step` | `liayn_msgs/EnvStep` | Events | in, from the simulator (relative: the worker's namespace) |
+//! | `action` | `liayn_msgs/Action` | Events | out, one per step that does not end its episode |
+//! | `/transitions` | `liayn_msgs/TransitionBatch` | Stream | out, reward-less, absorbing-wrapped |
+//! | `/weights/actor` | `liayn_msgs/Weights` | Latest | in, the newest actor ([`crate::explorer`]) |
+//!
+//! The node acts only once `/transitions` has a subscriber (a learner). Each step message is paired with the one before it into a transition `(s, a, s')`,
+//! wrapped for absorbing states and queued; every `rollout_len` env steps (and at the end
+//! of an episode) the queue goes out as one batch, numbered per worker, with the worker's
+//! env-step counter, the counters the learners pace on. Pacing the other way: the learner
+//! runs one iteration per `rollout_len` steps of every worker and stamps its actor weights
+//! with the iteration (`learner_step`); a worker more than `max_lead_steps` env steps ahead
+//! of `learner_step * rollout_len` waits before it acts, so the workers cannot run away
+//! from the learner (the ratio of Algorithm 1 holds within that slack). A batch the stream cannot take
+//! (back-pressure: the learners are behind) is retried, the simulator waiting meanwhile:
+//! transitions are never dropped. A re-sent step (the simulator got no answer in time) is
+//! answered again with the same action and adds no transition. Weight messages are checked
+//! ([`liayn_transport::WeightsReceiver`]): a NaN, a wrong shape or a stale version is
+//! refused with a logged error and acting goes on with the weights it had.
+
+use std::time::Duration;
+
+use liayn_core::absorbing::{wrap_transition, AbsorbingMode};
+use liayn_core::nets::ActionBounds;
+use liayn_core::replay::Transition;
+use liayn_msgs::msg::{Action, EnvStep, TransitionBatch, Weights};
+use liayn_msgs::std_msgs::Header;
+use liayn_ros::launch::NodeSetup;
+use liayn_ros::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
+use liayn_ros::shutdown::Shutdown;
+use liayn_transport::batch::{batch_of, BatchOrigin};
+use liayn_transport::{Dds, PublishError, QosKind, Transport, WeightsDecoder, WeightsReceiver};
+
+use crate::explorer::{ActionNoise, Explorer, ExplorerConfig, ACTOR_SET};
+
+/// The node's name before remapping.
+pub const NODE_NAME: &str = "policy";
+
+pub fn declarations() -> Vec<ParamDecl> {
+    let mut d = common_decls();
+    d.extend([
+        ParamDecl::new("env", ParamValue::String("Hopper".into()), "the simulator's environment"),
+        ParamDecl::new("seed", ParamValue::Integer(0), "the base seed of the run"),
+        ParamDecl::new("rank", ParamValue::Integer(0), "this worker's rank; its seed is seed + 1e6 (rank + 1), as the reference's"),
+        ParamDecl::new("absorbing", ParamValue::Bool(true), "wrap failure terminations with absorbing states"),
+        ParamDecl::new("actor_hidden", ParamValue::IntegerArray(vec![300, 200]), "the actor's hidden sizes"),
+        ParamDecl::new("action_noise", ParamValue::String("ou".into()), "ou, gaussian or none"),
+        ParamDecl::new("action_noise_std", ParamValue::Double(0.2), "sigma of the action noise"),
+        ParamDecl::new("param_noise", ParamValue::Bool(true), "adaptive parameter-space noise"),
+        ParamDecl::new("adapt_every", ParamValue::Integer(100), "env steps between parameter-noise adaptations (50 iterations of 2 steps)"),
+        ParamDecl::new("rollout_len", ParamValue::Integer(2), "env steps per transition batch: the learner's rollout_len (Algorithm 1 collects 2 per iteration)"),
+        ParamDecl::new("max_lead_steps", ParamValue::Integer(100), "wait before acting while this worker is more env steps ahead of what the learner consumed (0: never wait)"),
+        ParamDecl::new("max_steps", ParamValue::Integer(0), "stop after this many env steps (0: no limit)"),
+    ]);
+    d
+}
+
+/// The parameters, checked.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PolicyConfig {
+    pub env: String,
+    pub rank: u32,
+    pub absorbing: AbsorbingMode,
+    pub explorer: ExplorerConfig,
+    pub rollout_len: u64,
+    pub max_lead_steps: u64,
+    pub max_steps: u64,
+}
+
+/// The worker seed of the reference implementation: `seed + 1e6 (rank + 1)`.
+pub fn worker_seed(seed: u64, rank: u32) -> u64 {
+    seed.wrapping_add(1_000_000 * (u64::from(rank) + 1))
+}
+
+impl PolicyConfig {
+    pub fn from_params(p: &Params) -> Result<PolicyConfig, ParamError> {
+        let spec = liayn_env::spec(p.get_str("env")).map_err(|e| p.invalid("env", e.to_string()))?;
+        let env = liayn_env::Env::new(spec.name, 0).map_err(|e| p.invalid("env", e.to_string()))?;
+        let bounds = ActionBounds {
+            low: env.action_low().to_vec(),
+            high: env.action_high().to_vec(),
+        };
+        let action_noise = match p.get_str("action_noise") {
+            "ou" => ActionNoise::Ou,
+            "gaussian" => ActionNoise::Gaussian,
+            "none" => ActionNoise::None,
+            _ => return Err(p.invalid("action_noise", "must be ou, gaussian or none")),
+        };
+        let positive = |key: &str| match p.get_u64(key) {
+            Ok(0) => Err(p.invalid(key, "must be at least 1")),
+            other => other,
+        };
+        let hidden = p
+            .iter()
+            .find_map(|(k, v)| match v {
+                ParamValue::IntegerArray(items) if k == "actor_hidden" => Some(items.clone()),
+                _ => None,
+            })
+            .unwrap_or_default()
+            .iter()
+            .map(|&h| usize::try_from(h).ok().filter(|&h| h > 0))
+            .collect::<Option<Vec<usize>>>()
+            .filter(|h| !h.is_empty())
+            .ok_or_else(|| p.invalid("actor_hidden", "must be positive sizes"))?;
+        let std = p.get_f64("action_noise_std");
+        if !(std.is_finite() && std >= 0.0) {
+            return Err(p.invalid("action_noise_std", "must be a finite number >= 0"));
+        }
+        let rank = u32::try_from(p.get_u64("rank")?).map_err(|_| p.invalid("rank", "too large"))?;
+        let absorbing = p.get_bool("absorbing");
+        Ok(PolicyConfig {
+            env: spec.name.to_owned(),
+            rank,
+            absorbing: if absorbing { AbsorbingMode::On } else { AbsorbingMode::Off },
+            explorer: ExplorerConfig {
+                obs_dim: spec.obs_dim,
+                bounds,
+                hidden,
+                absorbing_flag: absorbing,
+                action_noise,
+                action_noise_std: std,
+                param_noise: p.get_bool("param_noise"),
+                adapt_every: positive("adapt_every")?,
+                seed: worker_seed(p.get_u64("seed")?, rank),
+            },
+            rollout_len: positive("rollout_len")?,
+            max_lead_steps: p.get_u64("max_lead_steps")?,
+            max_steps: p.get_u64("max_steps")?,
+        })
+    }
+}
+
+/// What a run did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PolicySummary {
+    pub env_steps: u64,
+    pub episodes: u64,
+    pub batches: u64,
+    pub rows: u64,
+    pub actor_version: u64,
+    pub refused_weights: u64,
+    pub resent_steps: u64,
+}
+
+impl PolicySummary {
+    /// `summary: key=value ...` for scripts.
+    pub fn line(&self) -> String {
+        format!(
+            "summary: env_steps={} episodes={} batches={} rows={} actor_version={} refused_weights={} resent_steps={}",
+            self.env_steps, self.episodes, self.batches, self.rows, self.actor_version, self.refused_weights, self.resent_steps
+        )
+    }
+}
+
+/// Runs the node on DDS until a signal asks it to stop (or `max_steps`).
+pub fn run(setup: NodeSetup) -> anyhow::Result<PolicySummary> {
+    let config = PolicyConfig::from_params(&setup.params)?;
+    let (context, node) = setup.create_node()?;
+    let mut transport = Dds::new(node)?;
+    tracing::info!(
+        "{NODE_NAME} on {} (domain {}): worker {} of {}, seed {}",
+        transport.fully_qualified_name(),
+        context.domain_id(),
+        config.rank,
+        config.env,
+        config.explorer.seed
+    );
+    let summary = serve(&mut transport, &config, &setup.shutdown);
+    transport.finish();
+    drop(context);
+    summary
+}
+
+/// The node's loop on any transport (DDS or in-process).
+pub fn serve<T: Transport>(
+    t: &mut T,
+    config: &PolicyConfig,
+    shutdown: &Shutdown,
+) -> anyhow::Result<PolicySummary> {
+    let mut steps = t.subscription::<EnvStep>("step", QosKind::Events)?;
+    let actions = t.publisher::<Action>("action", QosKind::Events)?;
+    let transitions = t.publisher::<TransitionBatch>("/transitions", QosKind::Stream)?;
+    let mut explorer = Explorer::new(config.explorer.clone());
+    let mut weights = WeightsReceiver::new(
+        t.subscription::<Weights>("/weights/actor", QosKind::Latest)?,
+        WeightsDecoder::new(ACTOR_SET, explorer.layout()),
+    );
+    tracing::info!(
+        "answering {} on {}, publishing {}, actor from {}",
+        steps.topic(),
+        actions.topic(),
+        transitions.topic(),
+        weights.subscription().topic()
+    );
+    // Transitions nobody takes would be lost: act only once a learner listens (then half
+    // a second more, for its side of discovery to see us).
+    // (The node's graph learns of its own writer a moment after creating it.)
+    t.idle(Duration::from_millis(200));
+    if transitions.subscription_count() == 0 {
+        tracing::info!("waiting for a learner on {}", transitions.topic());
+        while transitions.subscription_count() == 0 {
+            if shutdown.requested() {
+                return Ok(PolicySummary::default());
+            }
+            t.idle(Duration::from_millis(50));
+        }
+        t.idle(Duration::from_millis(500));
+    }
+    let obs_dim = config.explorer.obs_dim;
+    let mut summary = PolicySummary::default();
+    let mut previous: Option<EnvStep> = None;
+    let mut last_answer: Option<Action> = None;
+    let mut queue: Vec<Transition> = Vec::new();
+    let mut since_publish = 0u64;
+    let mut sequence = 0u64;
+    let mut warned_random = false;
+    // The learner's iterations so far, as its latest actor weights say.
+    let mut consumed = 0u64;
+    let mut loads = 0u64;
+    let mut flush = |queue: &mut Vec<Transition>, summary: &mut PolicySummary| -> anyhow::Result<bool> {
+        if queue.is_empty() {
+            return Ok(true);
+        }
+        let origin = BatchOrigin {
+            worker: config.rank,
+            sequence,
+            env_steps: summary.env_steps,
+        };
+        let stamp = liayn_msgs::builtin_interfaces::Time::default();
+        let mut batch = batch_of(origin, config.absorbing.obs_dim(obs_dim), config.explorer.bounds.dim(), queue, config.absorbing, stamp)?;
+        loop {
+            match transitions.publish(batch) {
+                Ok(()) => break,
+                Err(PublishError::Backpressure { message, .. }) => {
+                    if shutdown.requested() {
+                        return Ok(false);
+                    }
+                    tracing::debug!("{}: learners behind, retrying batch {sequence}", transitions.topic());
+                    batch = message;
+                }
+                Err(e) => anyhow::bail!("{}: {e}", transitions.topic()),
+            }
+        }
+        summary.batches += 1;
+        summary.rows += queue.len() as u64;
+        sequence += 1;
+        queue.clear();
+        Ok(true)
+    };
+    while !shutdown.requested() && (config.max_steps == 0 || summary.env_steps < config.max_steps) {
+        if let Some(w) = weights.poll()? {
+            consumed = w.counters.learner_step;
+            match explorer.load(&w) {
+                // The first, then every 100th: a learner publishes one per iteration.
+                Ok(()) if loads == 0 || w.version.is_multiple_of(100) => {
+                    loads += 1;
+                    tracing::info!("loaded actor version {} (learner step {})", w.version, w.counters.learner_step)
+                }
+                Ok(()) => {
+                    loads += 1;
+                    tracing::debug!("loaded actor version {}", w.version)
+                }
+                Err(e) => tracing::error!("{}: {e}", weights.subscription().topic()),
+            }
+        }
+        let Some(step) = steps.recv_timeout(Duration::from_millis(50))? else {
+            continue;
+        };
+        if step.observation.len() != obs_dim {
+            tracing::error!(
+                "{}: observation of {} values, {} has {obs_dim}; ignored",
+                steps.topic(),
+                step.observation.len(),
+                config.env
+            );
+            continue;
+        }
+        if previous.as_ref() == Some(&step) {
+            // A re-send: our answer was lost or late. Answer again, add nothing.
+            summary.resent_steps += 1;
+            if let Some(a) = &last_answer {
+                let _ = actions.publish(a.clone());
+            }
+            continue;
+        }
+        if let Some(prev) = previous.take() {
+            if step.step > 0 && prev.episode == step.episode && prev.step + 1 == step.step {
+                let f = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+                queue.extend(wrap_transition(
+                    &f(&prev.observation),
+                    &f(&step.action),
+                    &f(&step.observation),
+                    step.terminated,
+                    step.truncated,
+                    config.absorbing,
+                ));
+                summary.env_steps += 1;
+                since_publish += 1;
+            } else if step.step > 0 {
+                tracing::warn!(
+                    "{}: episode {} step {} does not follow episode {} step {}; no transition",
+                    steps.topic(),
+                    step.episode,
+                    step.step,
+                    prev.episode,
+                    prev.step
+                );
+            }
+        }
+        let last = step.terminated || step.truncated;
+        if since_publish >= config.rollout_len || last {
+            if !flush(&mut queue, &mut summary)? {
+                break;
+            }
+            since_publish = 0;
+        }
+        if last {
+            summary.episodes += 1;
+            explorer.begin_episode();
+            previous = Some(step);
+            continue;
+        }
+        if config.max_lead_steps > 0 {
+            let mut waited = false;
+            while summary.env_steps > consumed * config.rollout_len + config.max_lead_steps
+                && !shutdown.requested()
+            {
+                if !waited {
+                    tracing::debug!("{} env steps ahead of the learner; waiting", summary.env_steps - consumed * config.rollout_len);
+                    waited = true;
+                }
+                if let Some(w) = weights.recv_timeout(Duration::from_millis(50))? {
+                    consumed = w.counters.learner_step;
+                    match explorer.load(&w) {
+                        Ok(()) => tracing::debug!("loaded actor version {}", w.version),
+                        Err(e) => tracing::error!("{}: {e}", weights.subscription().topic()),
+                    }
+                }
+            }
+        }
+        if explorer.version == 0 && !warned_random {
+            tracing::info!("no actor weights yet: acting uniformly at random");
+            warned_random = true;
+        }
+        let data = explorer.act(&step.observation)?;
+        let answer = Action {
+            header: Header::stamped(step.header.stamp),
+            episode: step.episode,
+            step: step.step,
+            data,
+        };
+        if let Err(e) = actions.publish(answer.clone()) {
+            // The simulator re-sends the step; we answer then.
+            tracing::warn!("{}: {e}", actions.topic());
+        }
+        last_answer = Some(answer);
+        previous = Some(step);
+    }
+    flush(&mut queue, &mut summary)?;
+    summary.actor_version = explorer.version;
+    summary.refused_weights = weights.refused();
+    tracing::info!("{NODE_NAME}: {}", summary.line());
+    Ok(summary)
+}
