@@ -159,27 +159,15 @@ fn imitation_run_writes_csv_png_and_checkpoint() {
         "penalty_grad_norm",
         "eval_c_validity",
         "reward_mean",
-        // The Lipschitz diagnostics, the forward model on by default.
-        "eval_c_validity_min",
-        "eval_grad_d_norm_mean",
-        "eval_grad_d_norm_max",
-        "eval_d_expert",
-        "eval_d_agent",
-        "eval_reward_lipschitz_max",
-        "eval_g_mean",
-        "eval_g_p90",
-        "eval_g_max",
-        "eval_actor_jacobian_mean",
-        "eval_actor_jacobian_max",
-        "eval_h_mean",
-        "eval_h_p90",
-        "eval_h_max",
-        "eval_q_grad_norm_mean",
-        "eval_q_grad_norm_max",
-        "eval_gamma_sq_c",
-        "eval_premise_holds",
         "fm_loss",
     ] {
+        assert!(column(&m, c).iter().all(|x| x.is_finite()), "{c}");
+    }
+    // Every Lipschitz diagnostic, the forward model on by default; the bounds and kappa below.
+    for c in COLUMNS[liayn_train::metrics::COLUMNS_V1..]
+        .iter()
+        .filter(|c| !c.contains("bound") && !c.contains("kappa") && **c != "purple_sigma")
+    {
         assert!(column(&m, c).iter().all(|x| x.is_finite()), "{c}");
     }
     // The bounds are +inf where the premise gamma^2 C < 1 fails, finite where it holds.
@@ -268,6 +256,19 @@ fn actor_bits(dir: &Path) -> Vec<u32> {
         .collect()
 }
 
+/// Runs `base` for 200 env steps into one directory and for 100 into another: `(full, half)`.
+fn full_and_half(base: &TrainConfig, name: &str) -> (PathBuf, PathBuf) {
+    let (full, half) = (tmp(&format!("full_{name}")), tmp(&format!("part_{name}")));
+    for (dir, steps) in [(&full, 200), (&half, 100)] {
+        let cfg = TrainConfig {
+            total_env_steps: steps,
+            ..base.clone()
+        };
+        train(cfg, &opts(dir)).unwrap();
+    }
+    (full, half)
+}
+
 /// A run stopped after 25 iterations (mid-episode for some worker, mid-way between two
 /// metric rows) and resumed in a new trainer reproduces the uninterrupted run bit for bit.
 #[test]
@@ -277,26 +278,7 @@ fn resume_is_bit_identical_to_an_uninterrupted_run() {
             Mode::Imitation => imitation(),
             Mode::TaskReward => small(Mode::TaskReward),
         };
-        let (full, part) = (
-            tmp(&format!("full_{mode:?}")),
-            tmp(&format!("part_{mode:?}")),
-        );
-        train(
-            TrainConfig {
-                total_env_steps: 200,
-                ..base.clone()
-            },
-            &opts(&full),
-        )
-        .unwrap();
-        train(
-            TrainConfig {
-                total_env_steps: 100,
-                ..base.clone()
-            },
-            &opts(&part),
-        )
-        .unwrap();
+        let (full, part) = full_and_half(&base, &format!("{mode:?}"));
         let t = checkpoint::load(&part, |_| {}).unwrap();
         assert_eq!(t.iteration, 25);
         assert!(
@@ -329,26 +311,7 @@ fn resume_is_bit_identical_with_forward_model_and_purple() {
             purple_kappa: kappa,
             ..purple()
         };
-        let (full, part) = (
-            tmp(&format!("pfull_{kappa:?}")),
-            tmp(&format!("ppart_{kappa:?}")),
-        );
-        train(
-            TrainConfig {
-                total_env_steps: 200,
-                ..base.clone()
-            },
-            &opts(&full),
-        )
-        .unwrap();
-        train(
-            TrainConfig {
-                total_env_steps: 100,
-                ..base.clone()
-            },
-            &opts(&part),
-        )
-        .unwrap();
+        let (full, part) = full_and_half(&base, &format!("purple_{kappa:?}"));
         let t = checkpoint::load(&part, |_| {}).unwrap();
         assert!(t.forward_model.is_some() && t.purple.is_some());
         assert!(t.purple.as_ref().unwrap().moments().count() > 0.0);
