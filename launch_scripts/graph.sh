@@ -1,0 +1,95 @@
+#!/usr/bin/env bash
+# Launches one experiment as a ROS 2 graph of separate processes on this machine:
+# the learner node and W rollout workers (a simulator node + a policy node each, in
+# namespace /w<rank>), every node's output in runs/<name>/logs/<node>.log.
+#
+#   launch_scripts/graph.sh PARAMS_FILE [WORKERS] [-- extra --ros-args for the learner]
+#   launch_scripts/graph.sh params/sam_wgangp_idp.yaml 2
+#
+# The environment and the seed come from the params file (its `liayn_train:` block, as for
+# `liayn train`). Ctrl-C (or SIGTERM) stops every node with SIGINT, so each finishes what it
+# writes; the exit status is 0 only if every node ended well (the first failure's status
+# otherwise, and the failing nodes are named). Runs on ROS_DOMAIN_ID (default 0), loopback.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+
+if [[ $# -lt 1 || ! -f "$1" ]]; then
+    echo "usage: $0 PARAMS_FILE [WORKERS] [-- learner ROS args]" >&2
+    exit 2
+fi
+params=$1
+workers=${2:-1}
+shift $(( $# >= 2 ? 2 : 1 ))
+[[ "${1:-}" == "--" ]] && shift
+liayn=target/release/liayn
+if [[ ! -x $liayn ]]; then
+    echo "$liayn is missing: run launch_scripts/setup.sh first" >&2
+    exit 2
+fi
+field() { sed -n "s/^ *$1: *\([^ #]*\).*/\1/p" "$params" | head -n 1; }
+env_name=$(field env)
+seed=$(field seed)
+seed=${seed:-0}
+name=$(basename "$params" .yaml)_w${workers}
+run_dir=runs/graph_$name
+logs=$run_dir/logs
+mkdir -p "$logs"
+
+declare -A pids
+start() {  # start NODE_LABEL ARGS...
+    local label=$1
+    shift
+    # Its own session: a Ctrl-C on the terminal reaches this script only, which passes one
+    # SIGINT on (a second one would make a node exit at once).
+    setsid "$liayn" "$@" >"$logs/$label.log" 2>&1 &
+    pids[$label]=$!
+    echo "started $label (pid ${pids[$label]}): liayn $*"
+}
+
+stop_all() {
+    trap - INT TERM
+    echo "stopping every node"
+    for label in "${!pids[@]}"; do
+        kill -INT "${pids[$label]}" 2>/dev/null
+    done
+}
+trap stop_all INT TERM
+
+start learner learner --run-dir "$run_dir" --ros-args --params-file "$params" \
+    -p "workers:=$workers" "$@"
+for ((rank = 0; rank < workers; rank++)); do
+    clock=false
+    [[ $rank == 0 ]] && clock=true
+    start "sim$rank" sim --env "$env_name" --seed $((seed + rank)) \
+        --ros-args -r "__ns:=/w$rank" -p "publish_clock:=$clock"
+    start "policy$rank" policy --env "$env_name" --rank "$rank" --seed "$seed" \
+        --ros-args -r "__ns:=/w$rank"
+done
+echo "logs in $logs; the learner's evaluations:"
+tail -n +1 -F "$logs/learner.log" 2>/dev/null --pid "${pids[learner]}" | grep --line-buffered "eval return\|summary:\|error" &
+tail_pid=$!
+
+# The learner ends the run (total_env_steps, or Ctrl-C); the workers follow it.
+wait "${pids[learner]}"
+learner_status=$?
+[[ $learner_status -ne 0 ]] || stop_all
+status=$learner_status
+failed=()
+[[ $learner_status -eq 0 ]] || failed+=(learner)
+for label in "${!pids[@]}"; do
+    [[ $label == learner ]] && continue
+    # A node stopped by our SIGINT exits 0; one that died earlier reports its status.
+    wait "${pids[$label]}"
+    s=$?
+    if [[ $s -ne 0 ]]; then
+        failed+=("$label")
+        [[ $status -ne 0 ]] || status=$s
+    fi
+done
+kill "$tail_pid" 2>/dev/null
+if [[ ${#failed[@]} -gt 0 ]]; then
+    echo "nodes that did not end well: ${failed[*]} (see $logs)" >&2
+else
+    echo "every node ended well; results in $run_dir"
+fi
+exit "$status"
