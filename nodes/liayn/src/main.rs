@@ -17,6 +17,7 @@ mod learner;
 mod policy;
 mod random_agent;
 mod sim;
+mod train;
 
 #[derive(Parser)]
 #[command(
@@ -42,7 +43,7 @@ enum Command {
     /// Run a node answering each simulator step with a uniform random action.
     RandomAgent(random_agent::Args),
     /// Train in one process: SAM imitation (Algorithm 1) or TD3 on the task reward
-    /// (parameters: node liayn_train; see params/*.yaml).
+    /// (parameters: node liayn_train; see params/*.yaml); publishes its diagnostics.
     Train(liayn_train::cli::TrainArgs),
     /// Run the policy node of a rollout worker: acts in its simulator node with the newest
     /// actor and exploration, publishes transitions (node policy).
@@ -91,7 +92,7 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
         Command::Envs(args) => envs::run(args),
         Command::Sim(args) => sim::run(args, ros),
         Command::RandomAgent(args) => random_agent::run(args, ros),
-        Command::Train(args) => Ok(liayn_train::cli::run(args, &ros)?),
+        Command::Train(args) => train::run(args, ros),
         Command::Policy(args) => policy::run(args, ros),
         Command::Learner(args) => learner::run(args, ros),
         Command::Expert(args) => expert::run(args, ros),

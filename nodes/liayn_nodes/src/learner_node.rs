@@ -4,7 +4,7 @@
 //! |---|---|---|---|
 //! | `/transitions` | `liayn_msgs/TransitionBatch` | Stream | in, from every policy node |
 //! | `/weights/actor` | `liayn_msgs/Weights` | Latest | out, after every iteration ([`crate::explorer`]) |
-//! | `/eval` | `liayn_msgs/Evaluation` | Events | out, every `eval.every` iterations |
+//! | `/eval`, `/diagnostics`, `/diagnostics/lipschitz` | see [`crate::diagnostics`] | Events | out, every `eval.every` iterations (also into `<run dir>/diagnostics/`) |
 //!
 //! It holds the same learning state as the single-process trainer ([`liayn_train::Trainer`]:
 //! per-worker replays, normaliser, discriminator, TD3 agent, demonstrations from the
@@ -29,8 +29,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use liayn_core::absorbing::is_absorbing;
-use liayn_msgs::msg::{Evaluation, TransitionBatch, Weights};
-use liayn_msgs::std_msgs::Header;
+use liayn_msgs::msg::{TransitionBatch, Weights};
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::shutdown::Shutdown;
 use liayn_train::config::Mode;
@@ -38,6 +37,7 @@ use liayn_train::{TrainConfig, Trainer};
 use liayn_transport::batch::rows_of;
 use liayn_transport::{Counters, Dds, QosKind, Transport, WeightsEncoder};
 
+use crate::diagnostics::{DiagnosticsOut, DEFAULT_WARN_BELOW};
 use crate::explorer::{actor_tensors, ACTOR_SET};
 
 /// The node's name before remapping.
@@ -139,7 +139,7 @@ pub fn serve<T: Transport>(
 
     let mut batches = t.subscription::<TransitionBatch>("/transitions", QosKind::Stream)?;
     let actor_out = t.publisher::<Weights>("/weights/actor", QosKind::Latest)?;
-    let eval_out = t.publisher::<Evaluation>("/eval", QosKind::Events)?;
+    let mut diagnostics = DiagnosticsOut::new(t, NODE_NAME, DEFAULT_WARN_BELOW)?;
     let mut encoder = WeightsEncoder::new(ACTOR_SET);
     let publish_actor = |trainer: &Trainer, encoder: &mut WeightsEncoder, iteration: u64| -> anyhow::Result<u64> {
         let rms = &trainer.norm.rms;
@@ -158,13 +158,13 @@ pub fn serve<T: Transport>(
     // The initial actor at once, so the workers act with mu_theta from the start.
     publish_actor(&trainer, &mut encoder, 0)?;
     tracing::info!(
-        "taking {} from {workers} workers, publishing {} and {}",
+        "taking {} from {workers} workers, publishing {}, /eval and /diagnostics",
         batches.topic(),
         actor_out.topic(),
-        eval_out.topic()
     );
 
     std::fs::create_dir_all(&opts.run_dir)?;
+    diagnostics.record_to(&opts.run_dir.join("diagnostics"))?;
     let csv_path = opts.run_dir.join("eval.csv");
     let mut csv = String::from(
         "iteration,env_steps,wall_clock_s,eval_return_mean,eval_return_std,eval_length_mean,c_validity,actor_version\n",
@@ -234,25 +234,12 @@ pub fn serve<T: Transport>(
                 );
                 std::fs::write(&csv_path, &csv)?;
                 curve.push((trainer.env_steps as f64, e.return_mean, e.return_std));
-                let msg = Evaluation {
-                    header: Header::default(),
-                    env: trainer.cfg.env.clone(),
-                    env_steps: trainer.env_steps,
-                    iteration: trainer.iteration,
-                    actor_version: summary.actor_version,
-                    episodes: trainer.cfg.eval_episodes as u32,
-                    return_mean: e.return_mean,
-                    return_std: e.return_std,
-                    length_mean: e.length_mean,
-                    ..Evaluation::default()
-                };
-                if let Err(err) = eval_out.publish(msg) {
-                    tracing::warn!("{}: {err}", eval_out.topic());
-                }
+                diagnostics.publish(&trainer, &e, summary.actor_version, 0);
             }
         }
     }
     summary.env_steps = trainer.env_steps;
+    diagnostics.finish();
     if !curve.is_empty() {
         let title = format!("{}: SAM over DDS, {workers} policy nodes, seed {}", trainer.cfg.env, trainer.cfg.seed);
         liayn_train::metrics::plot_curve(&opts.run_dir.join("learning_curve.png"), &title, &curve)?;

@@ -4,10 +4,12 @@
 //!
 //! | module | what |
 //! |---|---|
+//! | [`diagnostics`] | `/diagnostics/lipschitz`, `/diagnostics`, `/eval` after each evaluation, and a bag of them |
 //! | [`explorer`] | acting with parameter + OU noise, away from the env (pure) |
 //! | [`learner_node`] | SAM's learners fed by the policy nodes' transitions, actor weights out |
 //! | [`policy_node`] | the policy node: lock-step with a simulator, transitions out, actor in |
 
+pub mod diagnostics;
 pub mod explorer;
 pub mod learner_node;
 pub mod policy_node;

@@ -38,6 +38,15 @@ pub struct TrainArgs {
 
 /// Runs what `args` and the `--ros-args` block `ros` ask for.
 pub fn run(args: TrainArgs, ros: &RosArgs) -> Result<()> {
+    run_observed(args, ros, &mut crate::NoObserver)
+}
+
+/// [`run`], telling `observer` about each evaluation.
+pub fn run_observed(
+    args: TrainArgs,
+    ros: &RosArgs,
+    observer: &mut dyn crate::Observer,
+) -> Result<()> {
     // candle's own matmul (the discriminator) threads with rayon; one thread keeps the
     // cores for the envs on a shared machine. Set before rayon's pool starts.
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
@@ -51,7 +60,7 @@ pub fn run(args: TrainArgs, ros: &RosArgs) -> Result<()> {
                     .into(),
             });
         }
-        crate::resume(dir, args.total_env_steps, !args.no_progress, true)?;
+        crate::resume_observed(dir, args.total_env_steps, !args.no_progress, true, observer)?;
         return Ok(());
     }
     if args.print_params {
@@ -75,13 +84,13 @@ pub fn run(args: TrainArgs, ros: &RosArgs) -> Result<()> {
             ),
         });
     }
-    crate::train(
-        cfg,
+    crate::Trainer::from_config(cfg)?.run_observed(
         &RunOptions {
             run_dir,
             progress: !args.no_progress,
             log: true,
         },
+        observer,
     )?;
     Ok(())
 }

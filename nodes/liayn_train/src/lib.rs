@@ -39,7 +39,7 @@ pub mod worker;
 
 pub use config::TrainConfig;
 pub use error::{Result, TrainError};
-pub use trainer::{EvalResult, RunOptions, Summary, Trainer};
+pub use trainer::{EvalResult, NoObserver, Observer, RunOptions, Summary, Trainer};
 
 /// Trains a fresh run with `cfg` into `opts.run_dir` (Algorithm 1, or TD3 with
 /// `mode: task_reward`).
@@ -55,6 +55,17 @@ pub fn resume(
     progress: bool,
     log: bool,
 ) -> Result<Summary> {
+    resume_observed(path, total_env_steps, progress, log, &mut NoObserver)
+}
+
+/// [`resume`] with an [`Observer`] of the evaluations.
+pub fn resume_observed(
+    path: &std::path::Path,
+    total_env_steps: Option<u64>,
+    progress: bool,
+    log: bool,
+    observer: &mut dyn Observer,
+) -> Result<Summary> {
     let ckpt = checkpoint::resolve(path)?;
     let run_dir = checkpoint::run_dir_of(&ckpt).ok_or_else(|| TrainError::Checkpoint {
         path: ckpt.clone(),
@@ -65,9 +76,12 @@ pub fn resume(
             c.total_env_steps = n;
         }
     })?;
-    trainer.run(&RunOptions {
-        run_dir,
-        progress,
-        log,
-    })
+    trainer.run_observed(
+        &RunOptions {
+            run_dir,
+            progress,
+            log,
+        },
+        observer,
+    )
 }

@@ -51,6 +51,28 @@ use crate::learner::{new_discriminator, DiscriminatorLearner, ForwardModelLearne
 use crate::metrics::{plot_curve, read_curve, Accumulator, CsvLog};
 use crate::worker::{act_clean, mix_seed, ObsNormalizer, Worker};
 
+/// Told about each evaluation of a run ([`Trainer::run_observed`]); an observer that
+/// fails says so itself (logs) and the run goes on.
+pub trait Observer {
+    /// The run starts (or resumes) into `opts.run_dir`.
+    fn started(&mut self, _trainer: &Trainer, _opts: &RunOptions) {}
+    fn evaluated(&mut self, trainer: &Trainer, eval: &EvalResult);
+    /// The run ended (its last checkpoint is written).
+    fn finished(&mut self, _trainer: &Trainer) {}
+    /// Asked before each iteration: stop now (a signal, say)? The run then ends as at its
+    /// budget: last checkpoint, curve, summary.
+    fn should_stop(&self) -> bool {
+        false
+    }
+}
+
+/// Observes nothing.
+pub struct NoObserver;
+
+impl Observer for NoObserver {
+    fn evaluated(&mut self, _: &Trainer, _: &EvalResult) {}
+}
+
 /// The folder of a run that holds the policy of its best evaluation so far
 /// ([`crate::policy`] format), rewritten at each new best.
 pub const BEST_POLICY_DIR: &str = "best_policy";
@@ -670,6 +692,13 @@ impl Trainer {
     /// Runs until `total_env_steps` (or the wall-clock limit), writing the run directory.
     /// A fresh run creates the directory; a resumed one (see [`crate::checkpoint`]) appends.
     pub fn run(&mut self, opts: &RunOptions) -> Result<Summary> {
+        self.run_observed(opts, &mut NoObserver)
+    }
+
+    /// [`Trainer::run`], telling `observer` about each evaluation (a node publishing the
+    /// diagnostics, say).
+    pub fn run_observed(&mut self, opts: &RunOptions, observer: &mut dyn Observer) -> Result<Summary> {
+        observer.started(self, opts);
         let dir = &opts.run_dir;
         std::fs::create_dir_all(dir.join("checkpoints")).map_err(io_err(dir))?;
         let params = dir.join("params.yaml");
@@ -736,11 +765,19 @@ impl Trainer {
             if (total > 0 && self.env_steps >= total) || (limit_s > 0.0 && elapsed >= limit_s) {
                 break;
             }
+            if observer.should_stop() {
+                say(format!(
+                    "liayn_train: stopping at iteration {} as asked; writing the checkpoint",
+                    self.iteration
+                ));
+                break;
+            }
             self.iteration()?;
             pb.set_position(self.env_steps);
             if self.iteration.is_multiple_of(self.cfg.eval_every) {
                 let best_before = self.best_eval_return;
                 let eval = self.evaluate()?;
+                observer.evaluated(self, &eval);
                 if self.best_eval_return > best_before {
                     let source = format!("run {}, best evaluation so far", dir.display());
                     self.export_policy(&dir.join(BEST_POLICY_DIR), source, Some(&eval))?;
@@ -827,6 +864,7 @@ impl Trainer {
             &read_curve(&csv_path)?,
         )?;
         pb.finish_and_clear();
+        observer.finished(self);
         let dt = start.elapsed().as_secs_f64().max(1e-9);
         say(format!(
             "liayn_train: done: {} iterations, {} env steps ({:.0} steps/s this session), {:.0} s in all, best eval return {:.2}",
