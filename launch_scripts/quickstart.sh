@@ -1,9 +1,14 @@
 #!/usr/bin/env bash
-# The README's first command: set everything up on a fresh machine, then run the main job.
-# For now the main job is the MuJoCo simulator node driving Hopper with uniform random
-# actions, publishing joint_states, /clock and step on ROS 2 (loopback DDS, ROS_DOMAIN_ID
-# honoured), printing its progress. Extra arguments go to `liayn sim`.
+# The README's first command: set everything up on a fresh machine, then run the main job:
+# SAM with the WGAN-GP penalty on Hopper, imitating the shipped expert from its bag
+# (bags/hopper_expert, 10 demonstrations subsampled by 20), as the node suite composed in
+# one process (`liayn graph`: the learner and 2 rollout workers, each a MuJoCo simulator
+# node and a policy node, over loopback DDS on ROS_DOMAIN_ID). It prints an evaluation
+# line every 10 iterations and writes runs/quickstart/eval.csv, learning_curve.png and the
+# diagnostics bag. Ctrl-C ends it cleanly. Extra arguments go to the --ros-args of the
+# run, e.g. `-p total_env_steps:=200000`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash launch_scripts/setup.sh
-exec target/release/liayn sim --env Hopper --policy random --steps 20000 "$@"
+exec target/release/liayn graph --workers 2 --run-dir runs/quickstart \
+    --ros-args --params-file params/sam_wgangp_hopper.yaml -p total_env_steps:=1000000 "$@"

@@ -13,6 +13,7 @@ use liayn_ros::ros_args::{split_ros_args, RosArgs};
 mod demos;
 mod envs;
 mod expert;
+mod graph;
 mod learner;
 mod policy;
 mod random_agent;
@@ -48,6 +49,9 @@ enum Command {
     /// Run the policy node of a rollout worker: acts in its simulator node with the newest
     /// actor and exploration, publishes transitions (node policy).
     Policy(policy::Args),
+    /// Run the whole node suite composed in this process: the learner and W workers
+    /// (sim + policy), over loopback DDS (params: the trainer's file).
+    Graph(graph::Args),
     /// Run SAM's learners as a node fed by policy nodes (params: the trainer's file).
     Learner(learner::Args),
     /// Train an expert with the task reward (TD3) from params/td3_expert_<env>.yaml.
@@ -94,6 +98,7 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
         Command::RandomAgent(args) => random_agent::run(args, ros),
         Command::Train(args) => train::run(args, ros),
         Command::Policy(args) => policy::run(args, ros),
+        Command::Graph(args) => graph::run(args, ros),
         Command::Learner(args) => learner::run(args, ros),
         Command::Expert(args) => expert::run(args, ros),
         Command::ExportPolicy(args) => expert::export(args),

@@ -130,20 +130,31 @@ impl Explorer {
     /// Loads accepted weights (see [`actor_layout`]); the current episode goes on with its
     /// perturbation of the old actor, the next one perturbs the new.
     pub fn load(&mut self, w: &ReceivedWeights) -> Result<(), WeightsError> {
-        let actor = self.blank_actor().map_err(|e| WeightsError::Tensor {
-            set: w.name.clone(),
-            tensor: String::new(),
-            reason: e.to_string(),
-        })?;
+        // The actor is built once (its initialisation is not free) and then overwritten.
+        let (actor, old_stats) = match self.actor.take() {
+            Some((actor, mean, var)) => (actor, Some((mean, var))),
+            None => (
+                self.blank_actor().map_err(|e| WeightsError::Tensor {
+                    set: w.name.clone(),
+                    tensor: String::new(),
+                    reason: e.to_string(),
+                })?,
+                None,
+            ),
+        };
         let n_params = actor.params().vars().len();
         let (params, stats) = w.tensors.split_at(n_params.min(w.tensors.len()));
         let sub = ReceivedWeights {
             tensors: params.to_vec(),
             ..w.clone()
         };
-        sub.load_into(actor.params())?;
+        let had = self.version > 0;
+        if let Err(e) = sub.load_into(actor.params()) {
+            // Validated before, so unexpected; act on with what there was.
+            self.actor = old_stats.map(|(mean, var)| (actor, mean, var));
+            return Err(e);
+        }
         let stat = |i: usize| stats[i].data.iter().map(|&x| x as f64).collect::<Vec<f64>>();
-        let had = self.actor.is_some();
         self.actor = Some((actor, stat(0), stat(1)));
         self.version = w.version;
         if !had {

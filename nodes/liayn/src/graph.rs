@@ -1,0 +1,137 @@
+//! `liayn graph`: the whole node suite composed in this process, like a ROS 2 component
+//! container: the learner node and `W` rollout workers (a simulator node and a policy
+//! node each, in `/w<rank>`), each node on its own thread with its own DDS participant,
+//! talking over loopback DDS exactly as separate processes do (other processes on the
+//! same `ROS_DOMAIN_ID` see the same graph). The learner ends the run (at
+//! `total_env_steps`, or on Ctrl-C); the other nodes then stop. The exit status is 0 only
+//! if every node ended well; a node that failed is named.
+
+use std::path::PathBuf;
+use std::thread;
+
+use anyhow::Context;
+use liayn_nodes::{learner_node, policy_node};
+use liayn_ros::launch::NodeSetup;
+use liayn_ros::params::ParamValue;
+use liayn_ros::ros_args::{RemapRule, RosArgs};
+use liayn_ros::sim_node;
+use liayn_train::TrainConfig;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Rollout workers (overrides the params file's `workers`).
+    #[arg(long)]
+    workers: Option<usize>,
+    /// Where the learner writes (default runs/graph_<env>_seed<seed>).
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+}
+
+/// `ros` with only names and logging (no parameters), in namespace `ns` if given.
+fn node_args(ros: &RosArgs, ns: Option<String>) -> RosArgs {
+    let mut r = RosArgs {
+        params: Vec::new(),
+        params_files: Vec::new(),
+        ..ros.clone()
+    };
+    if let Some(ns) = ns {
+        r.remaps.retain(|m| m.from != "__ns");
+        r.remaps.insert(
+            0,
+            RemapRule {
+                node: None,
+                from: "__ns".into(),
+                to: ns,
+            },
+        );
+    }
+    r
+}
+
+pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
+    let mut cfg = TrainConfig::from_ros_args(&ros)?;
+    if let Some(w) = args.workers {
+        anyhow::ensure!(w > 0, "--workers must be at least 1");
+        cfg.workers = w;
+    }
+    let (env, seed, workers) = (cfg.env.clone(), cfg.seed, cfg.workers);
+    let run_dir = args
+        .run_dir
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("graph_{env}_seed{seed}")));
+    let int = |v: u64| ParamValue::Integer(v as i64);
+    let mut nodes: Vec<(String, thread::JoinHandle<anyhow::Result<()>>)> = Vec::new();
+    let learner_setup = NodeSetup::new(
+        learner_node::NODE_NAME,
+        liayn_ros::params::common_decls(),
+        node_args(&ros, None),
+        &[],
+    )?;
+    let shutdown = learner_setup.shutdown.clone();
+    let opts = learner_node::LearnerOptions {
+        run_dir: run_dir.clone(),
+    };
+    let learner = thread::Builder::new().name("learner".into()).spawn(move || -> anyhow::Result<()> {
+        let summary = learner_node::run(learner_setup, cfg, &opts)?;
+        println!("{}", summary.line());
+        Ok(())
+    })?;
+    for rank in 0..workers {
+        let ns = Some(format!("/w{rank}"));
+        let sim_setup = NodeSetup::new(
+            sim_node::NODE_NAME,
+            sim_node::declarations(),
+            node_args(&ros, ns.clone()),
+            &[
+                ("env", "liayn graph", ParamValue::String(env.clone())),
+                ("seed", "liayn graph", int(seed + rank as u64)),
+                ("publish_clock", "liayn graph", ParamValue::Bool(rank == 0)),
+                ("progress_period", "liayn graph", ParamValue::Double(0.0)),
+            ],
+        )?;
+        let policy_setup = NodeSetup::new(
+            policy_node::NODE_NAME,
+            policy_node::declarations(),
+            node_args(&ros, ns),
+            &[
+                ("env", "liayn graph", ParamValue::String(env.clone())),
+                ("seed", "liayn graph", int(seed)),
+                ("rank", "liayn graph", int(rank as u64)),
+            ],
+        )?;
+        nodes.push((
+            format!("/w{rank}/sim"),
+            thread::Builder::new()
+                .name(format!("sim{rank}"))
+                .spawn(move || sim_node::run(sim_setup).map(|_| ()).map_err(Into::into))?,
+        ));
+        nodes.push((
+            format!("/w{rank}/policy"),
+            thread::Builder::new()
+                .name(format!("policy{rank}"))
+                .spawn(move || policy_node::run(policy_setup).map(|_| ()))?,
+        ));
+    }
+    let learner_result = learner
+        .join()
+        .map_err(|_| anyhow::anyhow!("the learner node panicked"))?;
+    // The learner is done: stop the workers as Ctrl-C would.
+    shutdown.request();
+    let mut failed = Vec::new();
+    for (name, handle) in nodes {
+        match handle.join() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => {
+                eprintln!("liayn graph: node {name} failed: {e:#}");
+                failed.push(name);
+            }
+            Err(_) => {
+                eprintln!("liayn graph: node {name} panicked");
+                failed.push(name);
+            }
+        }
+    }
+    learner_result.context("the learner node failed")?;
+    anyhow::ensure!(failed.is_empty(), "nodes that did not end well: {}", failed.join(", "));
+    println!("every node ended well; results in {}", run_dir.display());
+    Ok(())
+}
