@@ -134,3 +134,34 @@ fn the_graph_trains_survives_a_dead_worker_and_refuses_bad_weights() {
     assert!(csv.lines().count() >= 5, "{csv}");
     assert!(run_dir.join("learning_curve.png").is_file());
 }
+
+#[test]
+fn the_composed_graph_runs_to_its_budget_and_every_node_ends_well() {
+    let domain = domain_for(3);
+    let run_dir = std::env::temp_dir().join(format!("liayn_composed_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&run_dir);
+    let params = repo_root().join("params/sam_wgangp_idp.yaml");
+    let demos = format!("demos.path:={}", repo_root().join("bags/idp_expert").display());
+    let (_context, mut node) = test_node(domain, "observer");
+    let evals = subscribe::<Evaluation>(&mut node, "/eval", QosKind::Events.profile());
+    let mut graph = spawn_liayn(
+        "composed",
+        domain,
+        &[
+            "graph", "--workers", "2", "--run-dir", run_dir.to_str().unwrap(), "--ros-args",
+            "--params-file", params.to_str().unwrap(), "-p", &demos,
+            "-p", "total_env_steps:=1200", "-p", "eval.every:=50", "-p", "eval.episodes:=2",
+        ],
+    );
+    // Seen from another process: the composed graph is an ordinary ROS 2 graph.
+    let seen = evaluations(&evals, 1, Duration::from_secs(120));
+    let status = graph.wait_exit(Duration::from_secs(180)).expect("the graph ends at its budget");
+    assert!(status.success(), "{}", graph.stderr_text());
+    assert_eq!(seen.len(), 1, "{}", graph.stderr_text());
+    let out = graph.stdout_text();
+    assert!(out.contains("every node ended well"), "{out}");
+    // 1200 env steps of 2 workers x 2 per iteration: about 300 iterations, 6 evaluations.
+    let csv = std::fs::read_to_string(run_dir.join("eval.csv")).unwrap();
+    assert!(csv.lines().count() >= 6, "{csv}");
+    assert!(run_dir.join("diagnostics").join("metadata.yaml").is_file());
+}
