@@ -15,6 +15,7 @@ mod envs;
 mod expert;
 mod graph;
 mod learner;
+mod plot;
 mod policy;
 mod random_agent;
 mod sim;
@@ -60,6 +61,9 @@ enum Command {
     ExportPolicy(expert::ExportArgs),
     /// Roll out an expert through the simulator node and record the episodes into a bag.
     Demos(demos::Args),
+    /// Plot runs side by side (return, indicator, G, ... against env steps) into one PNG,
+    /// with a markdown table of their last and best values.
+    Plot(plot::Args),
     /// Record topics into a rosbag2 MCAP bag, like `ros2 bag record` (node recorder).
     Record(liayn_rosbag::record::Args),
     /// Play a rosbag2 MCAP bag onto its topics, like `ros2 bag play` (node player).
@@ -98,6 +102,7 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
         Command::RandomAgent(args) => random_agent::run(args, ros),
         Command::Train(args) => train::run(args, ros),
         Command::Policy(args) => policy::run(args, ros),
+        Command::Plot(args) => plot::run(args),
         Command::Graph(args) => graph::run(args, ros),
         Command::Learner(args) => learner::run(args, ros),
         Command::Expert(args) => expert::run(args, ros),

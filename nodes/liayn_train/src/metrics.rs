@@ -345,9 +345,125 @@ pub fn plot_curve(path: &Path, title: &str, curve: &[(f64, f64, f64)]) -> Result
     Ok(())
 }
 
+/// One curve of a comparison plot: `(x, y, spread)` points and its label.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Series {
+    pub label: String,
+    pub points: Vec<(f64, f64, f64)>,
+}
+
+/// The `(x, y, spread)` of every row of a CSV (a run's `metrics.csv`, or a learner's
+/// `eval.csv`) where `x` and `y` are numbers; `spread` is 0 without a column for it. A
+/// missing column is an error naming the columns there are.
+pub fn read_series(path: &Path, x: &str, y: &str, spread: Option<&str>) -> Result<Vec<(f64, f64, f64)>> {
+    let f = File::open(path).map_err(io_err(path))?;
+    let mut lines = BufReader::new(f).lines();
+    let header = lines.next().transpose().map_err(io_err(path))?.unwrap_or_default();
+    let cols: Vec<&str> = header.split(',').collect();
+    let at = |name: &str| {
+        cols.iter().position(|c| *c == name).ok_or_else(|| TrainError::Plot {
+            path: path.to_owned(),
+            problem: format!("no column `{name}`; the columns are {}", cols.join(", ")),
+        })
+    };
+    let (xi, yi) = (at(x)?, at(y)?);
+    let si = spread.map(at).transpose()?;
+    let mut out = Vec::new();
+    for line in lines {
+        let line = line.map_err(io_err(path))?;
+        let v: Vec<&str> = line.split(',').collect();
+        let get = |i: usize| v.get(i).and_then(|c| c.parse::<f64>().ok()).filter(|c| c.is_finite());
+        if let (Some(a), Some(b)) = (get(xi), get(yi)) {
+            out.push((a, b, si.and_then(get).unwrap_or(0.0)));
+        }
+    }
+    Ok(out)
+}
+
+/// Several curves on one chart (a band of +- half the spread around each), into a PNG.
+pub fn plot_series(path: &Path, title: &str, x_desc: &str, y_desc: &str, series: &[Series]) -> Result<()> {
+    let err = |e: String| TrainError::Plot {
+        path: path.to_owned(),
+        problem: e,
+    };
+    let all = || series.iter().flat_map(|s| s.points.iter());
+    let x_max = all().map(|p| p.0).fold(1.0, f64::max);
+    let (lo, hi) = all().fold((f64::MAX, f64::MIN), |(l, h), p| (l.min(p.1 - 0.5 * p.2), h.max(p.1 + 0.5 * p.2)));
+    let (lo, hi) = if lo > hi { (0.0, 1.0) } else { (lo, hi) };
+    let pad = ((hi - lo) * 0.05).max(1e-3);
+    let root = BitMapBackend::new(path, (1100, 650)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(80)
+        .build_cartesian_2d(0.0..x_max, (lo - pad)..(hi + pad))
+        .map_err(|e| err(e.to_string()))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .x_label_formatter(&|x| match *x {
+            x if x >= 1e6 => format!("{:.2}M", x / 1e6),
+            x if x >= 1e4 => format!("{:.0}k", x / 1e3),
+            x => format!("{x:.0}"),
+        })
+        .label_style(("sans-serif", 16))
+        .draw()
+        .map_err(|e| err(e.to_string()))?;
+    for (k, s) in series.iter().enumerate() {
+        let color = Palette99::pick(k).to_rgba();
+        let band: Vec<(f64, f64)> = s
+            .points
+            .iter()
+            .map(|p| (p.0, p.1 + 0.5 * p.2))
+            .chain(s.points.iter().rev().map(|p| (p.0, p.1 - 0.5 * p.2)))
+            .collect();
+        chart
+            .draw_series(std::iter::once(Polygon::new(band, color.mix(0.15))))
+            .map_err(|e| err(e.to_string()))?;
+        chart
+            .draw_series(LineSeries::new(s.points.iter().map(|p| (p.0, p.1)), color.stroke_width(2)))
+            .map_err(|e| err(e.to_string()))?
+            .label(s.label.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()
+        .map_err(|e| err(e.to_string()))?;
+    root.present().map_err(|e| err(e.to_string()))?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn series_are_read_by_column_name_and_plotted_together() {
+        let dir = std::env::temp_dir().join(format!("liayn_series_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let csv = dir.join("m.csv");
+        std::fs::write(&csv, "env_steps,ret,sd\n10,1.5,0.5\n20,,1\n30,2.5,\n").unwrap();
+        let s = read_series(&csv, "env_steps", "ret", Some("sd")).unwrap();
+        assert_eq!(s, vec![(10.0, 1.5, 0.5), (30.0, 2.5, 0.0)]);
+        let e = read_series(&csv, "env_steps", "return", None).unwrap_err().to_string();
+        assert!(e.contains("no column `return`") && e.contains("env_steps, ret, sd"), "{e}");
+        let png = dir.join("p.png");
+        let series = [
+            Series { label: "a".into(), points: s.clone() },
+            Series { label: "b".into(), points: vec![(5.0, 0.0, 0.0), (25.0, 3.0, 1.0)] },
+        ];
+        plot_series(&png, "t", "env steps", "return", &series).unwrap();
+        assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn cells_round_trip_and_nan_is_empty() {

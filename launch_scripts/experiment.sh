@@ -1,0 +1,115 @@
+#!/usr/bin/env bash
+# One figure of the paper, reproduced: runs its variants (seeds x settings) with `liayn
+# train`, then writes the figure (PNG) and a markdown table with `liayn plot`.
+#
+#   launch_scripts/experiment.sh NAME [ENV] [--full] [--seeds N]
+#
+# NAME (figure of the paper):
+#   gp_vs_nogp     GP vs NoGP vs NoGP-SN vs NoGP-SN-LS (return)
+#   gp_variants    WGAN-GP vs DRAGAN vs NAGARD (return and C-validity indicator)
+#   lambda         gradient-penalty weight 1e-3 .. 10 (return and indicator)
+#   purple         SAM vs PURPLE tau 6 vs tau 7 (return, G and H)
+#   reward_forms   minimax vs non-saturating vs sum
+#   absorbing      absorbing-state wrapping on vs off
+# ENV: InvertedDoublePendulum (default) or Hopper; demonstrations from the shipped bag.
+#
+# Budget: reduced by default so that a figure fits this machine (4 workers, 100k env
+# steps per run: the plot's title says so); --full runs the paper's (16 workers, 10M env
+# steps, 12 h per run). Runs go to runs/exp_<NAME>_<env>/<variant>_s<seed>/ and resume if
+# present; the figure and table to runs/exp_<NAME>_<env>/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+name=${1:-}
+shift || true
+env=InvertedDoublePendulum
+full=false
+seeds=1
+while [[ $# -gt 0 ]]; do
+    case $1 in
+        --full) full=true ;;
+        --seeds) seeds=$2; shift ;;
+        InvertedDoublePendulum|Hopper) env=$1 ;;
+        *) echo "unknown argument $1" >&2; exit 2 ;;
+    esac
+    shift
+done
+short=$([[ $env == Hopper ]] && echo hopper || echo idp)
+base=params/sam_wgangp_$short.yaml
+liayn=target/release/liayn
+
+# Variants: label and the -p overrides that make it.
+declare -a labels overrides
+variant() { labels+=("$1"); overrides+=("$2"); }
+case $name in
+    gp_vs_nogp)
+        variant GP ""
+        variant NoGP "-p penalty.kind:=none"
+        variant NoGP-SN "-p penalty.kind:=none -p discriminator.spectral_norm:=off"
+        variant NoGP-SN-LS "-p penalty.kind:=none -p discriminator.spectral_norm:=off -p discriminator.label_smoothing:=true" ;;
+    gp_variants)
+        variant WGAN-GP "-p penalty.kind:=wgan_gp"
+        variant DRAGAN "-p penalty.kind:=dragan"
+        variant NAGARD "-p penalty.kind:=nagard" ;;
+    lambda)
+        for l in 0.001 0.01 0.1 1.0 10.0; do variant "lambda=$l" "-p penalty.lambda:=$l"; done ;;
+    purple)
+        variant SAM ""
+        variant "PURPLE-tau6" "-p purple.enabled:=true -p purple.tau:=6.0"
+        variant "PURPLE-tau7" "-p purple.enabled:=true -p purple.tau:=7.0" ;;
+    reward_forms)
+        for f in minimax non_saturating sum; do variant "$f" "-p reward.form:=$f"; done ;;
+    absorbing)
+        variant absorbing "-p absorbing:=true"
+        variant no-absorbing "-p absorbing:=false" ;;
+    *)
+        sed -n '2,20p' "$0" >&2
+        exit 2 ;;
+esac
+
+if $full; then
+    budget=(-p workers:=16 -p total_env_steps:=10000000)
+    budget_text="paper budget: 16 workers, 10M env steps"
+else
+    steps=${EXP_STEPS:-100000}   # EXP_STEPS: a smaller budget still, for a smoke run
+    budget=(-p workers:=4 -p "total_env_steps:=$steps" -p wall_clock_hours:=0.0)
+    budget_text="reduced budget: 4 workers, $steps env steps"
+fi
+out=runs/exp_${name}_$short
+mkdir -p "$out"
+plots=()
+for i in "${!labels[@]}"; do
+    label=${labels[$i]}
+    for ((seed = 0; seed < seeds; seed++)); do
+        dir=$out/${label}_s$seed
+        if [[ -f $dir/checkpoints/latest ]]; then
+            echo "== $label seed $seed: resuming $dir"
+            "$liayn" train --resume "$dir" --no-progress || true
+        else
+            echo "== $label seed $seed: $dir"
+            # shellcheck disable=SC2086 # the overrides are words
+            "$liayn" train --run-dir "$dir" --no-progress --ros-args --params-file "$base" \
+                -p "env:=$env" -p "seed:=$seed" "${budget[@]}" ${overrides[$i]}
+        fi
+        plots+=("$dir:$label s$seed")
+    done
+done
+
+title="$env, $name ($budget_text)"
+{
+    echo "# $title"
+    echo
+    echo "## evaluation return"
+    "$liayn" plot -o "$out/return.png" --title "$title: return" "${plots[@]}"
+    echo
+    echo "## C-validity indicator"
+    "$liayn" plot -o "$out/c_validity.png" --title "$title: C-validity" --y eval_c_validity --spread "" "${plots[@]}"
+    if [[ $name == purple ]]; then
+        for col in eval_g_mean eval_h_mean; do
+            echo
+            echo "## $col"
+            "$liayn" plot -o "$out/$col.png" --title "$title: $col" --y "$col" --spread "" "${plots[@]}"
+        done
+    fi
+} | tee "$out/table.md"
+echo "figures and table in $out"
