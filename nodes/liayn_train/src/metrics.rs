@@ -282,67 +282,11 @@ pub fn read_curve(path: &Path) -> Result<Vec<(f64, f64, f64)>> {
 /// Draws return against env steps (mean, and a band of +- half a std as the paper's plots)
 /// into a PNG, with TrueType text (DejaVu through fontconfig).
 pub fn plot_curve(path: &Path, title: &str, curve: &[(f64, f64, f64)]) -> Result<()> {
-    let err = |e: String| TrainError::Plot {
-        path: path.to_owned(),
-        problem: e,
+    let series = Series {
+        label: "mean +- std/2 over the evaluation episodes".into(),
+        points: curve.to_vec(),
     };
-    let root = BitMapBackend::new(path, (960, 600)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-    let x_max = curve.iter().map(|p| p.0).fold(1.0, f64::max);
-    let (lo, hi) = curve.iter().fold((f64::MAX, f64::MIN), |(l, h), p| {
-        (l.min(p.1 - 0.5 * p.2), h.max(p.1 + 0.5 * p.2))
-    });
-    let (lo, hi) = if curve.is_empty() {
-        (0.0, 1.0)
-    } else {
-        (lo, hi)
-    };
-    let pad = ((hi - lo) * 0.05).max(1e-3);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 24))
-        .margin(16)
-        .x_label_area_size(48)
-        .y_label_area_size(72)
-        .build_cartesian_2d(0.0..x_max, (lo - pad)..(hi + pad))
-        .map_err(|e| err(e.to_string()))?;
-    chart
-        .configure_mesh()
-        .x_desc("env steps")
-        .y_desc("evaluation return")
-        .x_label_formatter(&|x| match *x {
-            x if x >= 1e6 => format!("{:.2}M", x / 1e6),
-            x if x >= 1e4 => format!("{:.0}k", x / 1e3),
-            x => format!("{x:.0}"),
-        })
-        .label_style(("sans-serif", 16))
-        .draw()
-        .map_err(|e| err(e.to_string()))?;
-    let band: Vec<(f64, f64)> = curve
-        .iter()
-        .map(|p| (p.0, p.1 + 0.5 * p.2))
-        .chain(curve.iter().rev().map(|p| (p.0, p.1 - 0.5 * p.2)))
-        .collect();
-    chart
-        .draw_series(std::iter::once(Polygon::new(band, BLUE.mix(0.2))))
-        .map_err(|e| err(e.to_string()))?;
-    chart
-        .draw_series(LineSeries::new(
-            curve.iter().map(|p| (p.0, p.1)),
-            BLUE.stroke_width(2),
-        ))
-        .map_err(|e| err(e.to_string()))?
-        .label("mean +- std/2 over the evaluation episodes")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::LowerRight)
-        .draw()
-        .map_err(|e| err(e.to_string()))?;
-    root.present().map_err(|e| err(e.to_string()))?;
-    Ok(())
+    plot_series(path, title, "env steps", "evaluation return", &[series])
 }
 
 /// One curve of a comparison plot: `(x, y, spread)` points and its label.
