@@ -103,6 +103,11 @@ fn the_graph_trains_survives_a_dead_worker_and_refuses_bad_weights() {
         late.stderr_text()
     );
     assert!(!late.stderr_text().contains("loaded actor version 1 "), "{}", late.stderr_text());
+    assert!(
+        wait_for_text(Duration::from_secs(30), "worker 1 restarted", || learner.stderr_text()),
+        "{}",
+        learner.stderr_text()
+    );
 
     // A broken producer publishes a NaN: every policy node refuses it and goes on.
     let nan = Weights {

@@ -281,6 +281,12 @@ fn ingest(
         }
     };
     let ledger = &mut ledgers[rank];
+    // A policy node started again under the same rank counts from 0 again.
+    if ledger.next_sequence.is_some() && (batch.sequence == 0 || batch.env_steps < ledger.env_steps) {
+        tracing::info!("worker {rank} restarted: its counters begin again");
+        ledger.next_sequence = None;
+        ledger.env_steps = 0;
+    }
     if let Some(want) = ledger.next_sequence {
         if batch.sequence != want {
             tracing::warn!(
