@@ -79,6 +79,7 @@ ros_message! {
         pub worker: u32,
         pub sequence: u64,
         pub env_steps: u64,
+        pub actor_version: u64,
         pub obs_dim: u32,
         pub act_dim: u32,
         pub obs: Vec<f32>,

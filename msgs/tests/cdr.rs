@@ -276,6 +276,7 @@ fn transition_batch() {
         worker: 3,
         sequence: 9,
         env_steps: 42,
+        actor_version: 7,
         obs_dim: 2,
         act_dim: 1,
         obs: vec![1.0, 2.0, 3.0, 4.0],
@@ -290,6 +291,7 @@ fn transition_batch() {
         .u32(3)
         .u64(9)
         .u64(42)
+        .u64(7)
         .u32(2)
         .u32(1)
         .f32s(&[1.0, 2.0, 3.0, 4.0])

@@ -134,7 +134,8 @@ fn the_graph_trains_survives_a_dead_worker_and_refuses_bad_weights() {
     learner.interrupt();
     let status = learner.wait_exit(Duration::from_secs(60)).expect("the learner stops on SIGINT");
     assert!(status.success(), "{}", learner.stderr_text());
-    assert!(learner.stdout_text().contains("summary: iterations="), "{}", learner.stdout_text());
+    let out = learner.stdout_text();
+    assert!(out.contains("summary: iterations=") && out.contains(" max_staleness="), "{out}");
     let csv = std::fs::read_to_string(run_dir.join("eval.csv")).unwrap();
     assert!(csv.lines().count() >= 5, "{csv}");
     assert!(run_dir.join("learning_curve.png").is_file());

@@ -11,9 +11,10 @@
 //! configured source) and runs the same learning steps; only the rollouts happen elsewhere.
 //! Schedule (Algorithm 1's ratio, paced on the env-step counters the batches carry, not on
 //! time): one iteration (`train_steps` x (`d_steps` D steps + `agent_steps` agent steps))
-//! for every `rollout_len` new env steps of *each* of the `workers` workers (a worker
-//! silent for 5 s is left out until it sends again, so one dead policy node does not stop
-//! training; every worker must have sent once before the first). Evaluation is
+//! for every `rollout_len` new env steps of *each* of the `workers` workers (a worker with
+//! no steps to pay that has been silent for 5 s is left out until it sends again, so one
+//! dead policy node does not stop training, while one waiting for us always counts; every
+//! worker must have sent once before the first). Evaluation is
 //! the trainer's own (the clean actor, 10 episodes, task reward, in this process).
 //!
 //! A batch from a rank outside `0..workers`, of the wrong dimensions, with non-finite
@@ -21,6 +22,10 @@
 //! wrong; the node goes on. The configuration is the trainer's (`liayn_train:` block of the
 //! params file, e.g. `params/sam_wgangp_idp.yaml`), so one file describes an experiment
 //! whether it runs in one process or as a graph.
+//!
+//! Weight staleness (how many actor versions behind the newest the actor that produced a
+//! batch was; batches carry their `actor_version`) goes into the diagnostics as the largest
+//! since the previous evaluation.
 //!
 //! This first cut keeps the critic, policy and discriminator learners in one node; the
 //! split into three nodes exchanging critic and discriminator weights is the next step.
@@ -60,18 +65,21 @@ pub struct LearnerSummary {
     pub evaluations: u64,
     pub last_return: Option<f64>,
     pub actor_version: u64,
+    /// The most actor versions a batch's acting actor was behind the newest.
+    pub max_staleness: u32,
 }
 
 impl LearnerSummary {
     pub fn line(&self) -> String {
         format!(
-            "summary: iterations={} env_steps={} batches={} refused_batches={} evaluations={} actor_version={} last_return={}",
+            "summary: iterations={} env_steps={} batches={} refused_batches={} evaluations={} actor_version={} max_staleness={} last_return={}",
             self.iterations,
             self.env_steps,
             self.batches,
             self.refused_batches,
             self.evaluations,
             self.actor_version,
+            self.max_staleness,
             self.last_return.map_or("nan".to_owned(), |r| format!("{r:.3}"))
         )
     }
@@ -172,35 +180,50 @@ pub fn serve<T: Transport>(
     let mut curve = Vec::new();
     let start = Instant::now();
     let mut ledgers = vec![WorkerLedger::default(); workers];
+    let mut left_out = vec![false; workers];
     let mut summary = LearnerSummary::default();
+    // The largest weight staleness of the batches since the last evaluation.
+    let mut staleness = 0u32;
     while !shutdown.requested() && (total == 0 || trainer.env_steps < total) {
         let received = batches.recv_timeout(Duration::from_millis(20)).unwrap_or_else(|e| {
             tracing::error!("{}: {e}", batches.topic());
             None
         });
         if let Some(batch) = received {
+            // How many actor versions behind the newest the acting actor was.
+            if batch.actor_version > 0 {
+                let behind = encoder.last_version().saturating_sub(batch.actor_version);
+                staleness = staleness.max(u32::try_from(behind).unwrap_or(u32::MAX));
+            }
             ingest(&mut trainer, &mut ledgers, &mut summary, &batch, batches.topic(), (obs_dim, act_dim))?;
         }
-        // Algorithm 1: an iteration per `rollout_len` env steps of every (active) worker.
+        // Algorithm 1: an iteration per `rollout_len` env steps of every worker taking part.
+        // A worker with steps to pay always takes part; one without takes part unless it
+        // has been silent for WORKER_TIMEOUT (dead: training goes on without it). A worker
+        // paced by us (waiting for a newer actor) is silent but has steps to pay.
         loop {
             let now = Instant::now();
-            let active: Vec<usize> = (0..workers).filter(|&r| ledgers[r].active(now)).collect();
-            for (r, l) in ledgers.iter_mut().enumerate() {
-                if l.last_seen.is_some() && !active.contains(&r) && l.credit > 0 {
+            let taking_part: Vec<usize> = (0..workers)
+                .filter(|&r| ledgers[r].credit >= rollout || ledgers[r].active(now))
+                .collect();
+            for r in 0..workers {
+                let out = !taking_part.contains(&r);
+                if out && !left_out[r] && ledgers[r].last_seen.is_some() {
                     tracing::warn!("worker {r}: nothing for {WORKER_TIMEOUT:?}; training goes on without it");
-                    l.credit = 0;
                 }
+                left_out[r] = out;
             }
             // Every worker must have started (each replay feeds every D and agent step).
             if ledgers.iter().any(|l| l.last_seen.is_none())
-                || active.iter().any(|&r| ledgers[r].credit < rollout)
+                || taking_part.is_empty()
+                || taking_part.iter().any(|&r| ledgers[r].credit < rollout)
             {
                 break;
             }
             if shutdown.requested() {
                 break;
             }
-            for &r in &active {
+            for &r in &taking_part {
                 ledgers[r].credit -= rollout;
             }
             trainer.iteration()?;
@@ -234,7 +257,9 @@ pub fn serve<T: Transport>(
                 );
                 std::fs::write(&csv_path, &csv)?;
                 curve.push((trainer.env_steps as f64, e.return_mean, e.return_std));
-                diagnostics.publish(&trainer, &e, summary.actor_version, 0);
+                diagnostics.publish(&trainer, &e, summary.actor_version, staleness);
+                summary.max_staleness = summary.max_staleness.max(staleness);
+                staleness = 0;
             }
         }
     }

@@ -220,7 +220,7 @@ pub fn serve<T: Transport>(
     // The learner's iterations so far, as its latest actor weights say.
     let mut consumed = 0u64;
     let mut loads = 0u64;
-    let mut flush = |queue: &mut Vec<Transition>, summary: &mut PolicySummary| -> anyhow::Result<bool> {
+    let mut flush = |queue: &mut Vec<Transition>, summary: &mut PolicySummary, actor_version: u64| -> anyhow::Result<bool> {
         if queue.is_empty() {
             return Ok(true);
         }
@@ -228,6 +228,7 @@ pub fn serve<T: Transport>(
             worker: config.rank,
             sequence,
             env_steps: summary.env_steps,
+            actor_version,
         };
         let stamp = liayn_msgs::builtin_interfaces::Time::default();
         let mut batch = batch_of(origin, config.absorbing.obs_dim(obs_dim), config.explorer.bounds.dim(), queue, config.absorbing, stamp)?;
@@ -312,7 +313,7 @@ pub fn serve<T: Transport>(
         }
         let last = step.terminated || step.truncated;
         if since_publish >= config.rollout_len || last {
-            if !flush(&mut queue, &mut summary)? {
+            if !flush(&mut queue, &mut summary, explorer.version)? {
                 break;
             }
             since_publish = 0;
@@ -359,7 +360,7 @@ pub fn serve<T: Transport>(
         last_answer = Some(answer);
         previous = Some(step);
     }
-    flush(&mut queue, &mut summary)?;
+    flush(&mut queue, &mut summary, explorer.version)?;
     summary.actor_version = explorer.version;
     summary.refused_weights = weights.refused();
     tracing::info!("{NODE_NAME}: {}", summary.line());

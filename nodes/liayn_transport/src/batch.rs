@@ -27,6 +27,8 @@ pub struct BatchOrigin {
     pub worker: u32,
     pub sequence: u64,
     pub env_steps: u64,
+    /// The version of the actor weights that acted (0: none yet).
+    pub actor_version: u64,
 }
 
 /// The batch of `rows`, all with `obs_dim` / `act_dim` values.
@@ -51,6 +53,7 @@ pub fn batch_of(
         worker: origin.worker,
         sequence: origin.sequence,
         env_steps: origin.env_steps,
+        actor_version: origin.actor_version,
         obs_dim: dim(obs_dim, "obs_dim")?,
         act_dim: dim(act_dim, "act_dim")?,
         ..TransitionBatch::default()
@@ -136,6 +139,7 @@ mod tests {
         worker: 2,
         sequence: 5,
         env_steps: 300,
+        actor_version: 4,
     };
 
     #[test]
