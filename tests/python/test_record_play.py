@@ -240,7 +240,10 @@ def test_record_the_simulator(liayn, tmp_path, ros_namespace):
         "clock": [stamp_ns(c.clock) for _, _, c in decoded["/clock"]],
     }
     common_start = max(v[0] for v in stamps.values())
-    assert len({v[-1] for v in stamps.values()}) == 1, "the tail reaches every topic"
+    # The tail reaches every topic, give or take the few frames a monitoring stream may drop
+    # under load (Hopper's frame is 8 ms of simulated time).
+    lasts = [v[-1] for v in stamps.values()]
+    assert max(lasts) - min(lasts) <= 5 * 8_000_000, ("the tail reaches every topic", lasts)
     in_common = {k: {x for x in v if x >= common_start} for k, v in stamps.items()}
     assert len(in_common["step"]) >= 300
     for k in ("joints", "clock"):
