@@ -887,7 +887,11 @@ impl Trainer {
     fn plot_title(&self) -> String {
         let what = match self.cfg.mode {
             Mode::Imitation => {
-                let kind = crate::config::ParamField::to_param(&self.cfg.penalty_kind);
+                // The choice's name, not its YAML form (which quotes it).
+                let kind = match crate::config::ParamField::to_param(&self.cfg.penalty_kind) {
+                    liayn_ros::params::ParamValue::String(name) => name,
+                    other => other.to_string(),
+                };
                 let purple = if self.cfg.uses_purple() {
                     format!(" + PURPLE (tau {})", self.cfg.purple_tau)
                 } else {
