@@ -32,7 +32,7 @@ use liayn_ros::launch::NodeSetup;
 use liayn_ros::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
 use liayn_ros::shutdown::Shutdown;
 use liayn_transport::batch::{batch_of, BatchOrigin};
-use liayn_transport::{Dds, PublishError, QosKind, Transport, WeightsDecoder, WeightsReceiver};
+use liayn_transport::{Dds, PublishError, QosKind, ReceivedWeights, Transport, WeightsDecoder, WeightsReceiver};
 
 use crate::explorer::{ActionNoise, Explorer, ExplorerConfig, ACTOR_SET};
 
@@ -253,19 +253,7 @@ pub fn serve<T: Transport>(
     };
     while !shutdown.requested() && (config.max_steps == 0 || summary.env_steps < config.max_steps) {
         if let Some(w) = weights.poll()? {
-            consumed = w.counters.learner_step;
-            match explorer.load(&w) {
-                // The first, then every 100th: a learner publishes one per iteration.
-                Ok(()) if loads == 0 || w.version.is_multiple_of(100) => {
-                    loads += 1;
-                    tracing::info!("loaded actor version {} (learner step {})", w.version, w.counters.learner_step)
-                }
-                Ok(()) => {
-                    loads += 1;
-                    tracing::debug!("loaded actor version {}", w.version)
-                }
-                Err(e) => tracing::error!("{}: {e}", weights.subscription().topic()),
-            }
+            accept(&mut explorer, &w, &mut consumed, &mut loads, weights.subscription().topic());
         }
         let Some(step) = steps.recv_timeout(Duration::from_millis(50))? else {
             continue;
@@ -334,11 +322,7 @@ pub fn serve<T: Transport>(
                     waited = true;
                 }
                 if let Some(w) = weights.recv_timeout(Duration::from_millis(50))? {
-                    consumed = w.counters.learner_step;
-                    match explorer.load(&w) {
-                        Ok(()) => tracing::debug!("loaded actor version {}", w.version),
-                        Err(e) => tracing::error!("{}: {e}", weights.subscription().topic()),
-                    }
+                    accept(&mut explorer, &w, &mut consumed, &mut loads, weights.subscription().topic());
                 }
             }
         }
@@ -365,4 +349,21 @@ pub fn serve<T: Transport>(
     summary.refused_weights = weights.refused();
     tracing::info!("{NODE_NAME}: {}", summary.line());
     Ok(summary)
+}
+
+/// Loads accepted weights into the explorer and notes the learner's iteration; logs the
+/// first load and every 100th version (a learner publishes one per iteration).
+fn accept(explorer: &mut Explorer, w: &ReceivedWeights, consumed: &mut u64, loads: &mut u64, topic: &str) {
+    *consumed = w.counters.learner_step;
+    match explorer.load(w) {
+        Ok(()) => {
+            if *loads == 0 || w.version.is_multiple_of(100) {
+                tracing::info!("loaded actor version {} (learner step {})", w.version, w.counters.learner_step);
+            } else {
+                tracing::debug!("loaded actor version {}", w.version);
+            }
+            *loads += 1;
+        }
+        Err(e) => tracing::error!("{topic}: {e}"),
+    }
 }
