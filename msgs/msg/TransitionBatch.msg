@@ -12,6 +12,8 @@
 
 std_msgs/Header header      # stamp: simulated time of the last row's s'
 uint32 worker               # rank of the rollout worker (its namespace /w<rank>)
+uint64 incarnation          # drawn at random when the worker starts; a new value under the same
+                            # rank means the worker restarted and sequence/env_steps begin again
 uint64 sequence             # 0, 1, 2, ... per worker: one more for each batch it publishes
 uint64 env_steps            # env steps this worker has taken in total, this batch included
 uint64 actor_version        # liayn_msgs/Weights version of the actor that acted (0: none yet)

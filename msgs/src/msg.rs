@@ -77,6 +77,7 @@ ros_message! {
     pub struct TransitionBatch("liayn_msgs", "TransitionBatch", include_str!("../msg/TransitionBatch.msg")) {
         pub header: Header,
         pub worker: u32,
+        pub incarnation: u64,
         pub sequence: u64,
         pub env_steps: u64,
         pub actor_version: u64,

@@ -274,6 +274,7 @@ fn transition_batch() {
     let msg = TransitionBatch {
         header: header(1, 0, ""),
         worker: 3,
+        incarnation: 0xdead_beef_0bad_cafe,
         sequence: 9,
         env_steps: 42,
         actor_version: 7,
@@ -289,6 +290,7 @@ fn transition_batch() {
     let mut e = Cdr::default();
     e.header(1, 0, "")
         .u32(3)
+        .u64(0xdead_beef_0bad_cafe)
         .u64(9)
         .u64(42)
         .u64(7)

@@ -105,6 +105,8 @@ pub fn run(setup: NodeSetup, cfg: TrainConfig, opts: &LearnerOptions) -> anyhow:
 /// Per worker: what was received, and the env steps not yet paid for by an iteration.
 #[derive(Clone, Default)]
 struct WorkerLedger {
+    /// The incarnation of the worker's batches so far; `None` before the first.
+    incarnation: Option<u64>,
     next_sequence: Option<u64>,
     env_steps: u64,
     credit: u64,
@@ -116,7 +118,41 @@ struct WorkerLedger {
 /// a policy node that died does not stop the training.
 const WORKER_TIMEOUT: Duration = Duration::from_secs(5);
 
+/// What one batch told a worker's ledger.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Receipt {
+    /// The worker started again (a new incarnation): its counters began again.
+    restarted: bool,
+    /// Batches skipped in its sequence just before this one.
+    missing: u64,
+    /// It had been silent past the timeout.
+    back: bool,
+    /// Env steps the batch adds (credit for the schedule).
+    new_env_steps: u64,
+}
+
 impl WorkerLedger {
+    /// Books one batch of the worker.
+    fn receive(&mut self, incarnation: u64, sequence: u64, env_steps: u64, now: Instant) -> Receipt {
+        // A policy node started again under the same rank has a new incarnation and counts
+        // from 0 again; its first batches may have been lost to discovery, so neither
+        // sequence 0 nor fewer env steps is a reliable sign.
+        let restarted = self.incarnation.is_some_and(|known| known != incarnation);
+        if restarted {
+            self.next_sequence = None;
+            self.env_steps = 0;
+        }
+        self.incarnation = Some(incarnation);
+        let missing = self.next_sequence.map_or(0, |want| sequence.saturating_sub(want));
+        self.next_sequence = Some(sequence + 1);
+        let back = self.last_seen.is_some_and(|t| now.duration_since(t) >= WORKER_TIMEOUT);
+        self.last_seen = Some(now);
+        let new_env_steps = env_steps.saturating_sub(self.env_steps);
+        self.env_steps = self.env_steps.max(env_steps);
+        self.credit += new_env_steps;
+        Receipt { restarted, missing, back, new_env_steps }
+    }
+
     /// Counts in the schedule: has sent, and not gone silent.
     fn active(&self, now: Instant) -> bool {
         self.last_seen.is_some_and(|t| now.duration_since(t) < WORKER_TIMEOUT)
@@ -305,31 +341,22 @@ fn ingest(
             return Ok(());
         }
     };
-    let ledger = &mut ledgers[rank];
-    // A policy node started again under the same rank counts from 0 again.
-    if ledger.next_sequence.is_some() && (batch.sequence == 0 || batch.env_steps < ledger.env_steps) {
+    let receipt = ledgers[rank].receive(batch.incarnation, batch.sequence, batch.env_steps, Instant::now());
+    if receipt.restarted {
         tracing::info!("worker {rank} restarted: its counters begin again");
-        ledger.next_sequence = None;
-        ledger.env_steps = 0;
     }
-    if let Some(want) = ledger.next_sequence {
-        if batch.sequence != want {
-            tracing::warn!(
-                "{topic}: worker {rank} sent batch {} after {}: {} batch(es) missing",
-                batch.sequence,
-                want.saturating_sub(1),
-                batch.sequence.saturating_sub(want)
-            );
-        }
+    if receipt.missing > 0 {
+        tracing::warn!(
+            "{topic}: worker {rank} sent batch {} after {}: {} batch(es) missing",
+            batch.sequence,
+            batch.sequence - receipt.missing - 1,
+            receipt.missing
+        );
     }
-    ledger.next_sequence = Some(batch.sequence + 1);
-    if ledger.last_seen.is_some_and(|t| t.elapsed() >= WORKER_TIMEOUT) {
+    if receipt.back {
         tracing::info!("worker {rank} is back");
     }
-    ledger.last_seen = Some(Instant::now());
-    let steps = batch.env_steps.saturating_sub(ledger.env_steps);
-    ledger.env_steps = batch.env_steps;
-    ledger.credit += steps;
+    let steps = receipt.new_env_steps;
     let env_obs_dim = trainer.spec.obs_dim;
     let w = &mut trainer.workers[rank];
     let mut seen = Vec::new();
@@ -343,4 +370,32 @@ fn ingest(
     trainer.env_steps += steps;
     trainer.norm.update(&seen)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_ledger_counts_steps_gaps_and_restarts() {
+        let t0 = Instant::now();
+        let mut l = WorkerLedger::default();
+        let r = l.receive(7, 0, 40, t0);
+        assert_eq!(r, Receipt { restarted: false, missing: 0, back: false, new_env_steps: 40 });
+        // Batch 1 lost: a gap of one, credit for both batches' steps.
+        let r = l.receive(7, 2, 120, t0);
+        assert_eq!((r.missing, r.new_env_steps), (1, 80));
+        assert_eq!(l.credit, 120);
+        // Silent past the timeout, then back.
+        let later = t0 + WORKER_TIMEOUT + Duration::from_millis(1);
+        assert!(!l.active(later));
+        assert!(l.receive(7, 3, 160, later).back);
+        // A restart whose first batches were lost: sequence 4 and more env steps than the
+        // old incarnation had, which only the incarnation tells from a late batch.
+        let r = l.receive(8, 4, 200, later);
+        assert_eq!(r, Receipt { restarted: true, missing: 0, back: false, new_env_steps: 200 });
+        assert_eq!(l.credit, 160 + 200);
+        // The same incarnation again is no restart.
+        assert!(!l.receive(8, 5, 240, later).restarted);
+    }
 }

@@ -156,6 +156,19 @@ impl PolicySummary {
 }
 
 /// Runs the node on DDS until a signal asks it to stop (or `max_steps`).
+/// A value that differs between two starts of a policy node (even under the same seed), so
+/// that the learner tells a restarted worker from a late batch of the old one. It is not
+/// seeded on purpose: it never reaches the learning, only the learner's bookkeeping.
+fn new_incarnation() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u32(std::process::id());
+    if let Ok(t) = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH) {
+        h.write_u128(t.as_nanos());
+    }
+    h.finish()
+}
+
 pub fn run(setup: NodeSetup) -> anyhow::Result<PolicySummary> {
     let config = PolicyConfig::from_params(&setup.params)?;
     let (context, node) = setup.create_node()?;
@@ -216,6 +229,7 @@ pub fn serve<T: Transport>(
     let mut queue: Vec<Transition> = Vec::new();
     let mut since_publish = 0u64;
     let mut sequence = 0u64;
+    let incarnation = new_incarnation();
     let mut warned_random = false;
     // The learner's iterations so far, as its latest actor weights say.
     let mut consumed = 0u64;
@@ -226,6 +240,7 @@ pub fn serve<T: Transport>(
         }
         let origin = BatchOrigin {
             worker: config.rank,
+            incarnation,
             sequence,
             env_steps: summary.env_steps,
             actor_version,

@@ -25,6 +25,8 @@ pub struct BatchError {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct BatchOrigin {
     pub worker: u32,
+    /// Drawn when the worker starts: a new value under the same rank is a restart.
+    pub incarnation: u64,
     pub sequence: u64,
     pub env_steps: u64,
     /// The version of the actor weights that acted (0: none yet).
@@ -51,6 +53,7 @@ pub fn batch_of(
     let mut b = TransitionBatch {
         header: Header::stamped(stamp),
         worker: origin.worker,
+        incarnation: origin.incarnation,
         sequence: origin.sequence,
         env_steps: origin.env_steps,
         actor_version: origin.actor_version,
@@ -137,6 +140,7 @@ mod tests {
 
     const ORIGIN: BatchOrigin = BatchOrigin {
         worker: 2,
+        incarnation: 77,
         sequence: 5,
         env_steps: 300,
         actor_version: 4,
