@@ -27,6 +27,8 @@
 std_msgs/Header header      # stamp: when the producer took these weights
 string name                 # the parameter set: "actor", "critic", "discriminator", ...
 uint64 version              # increases with each publication of this set (1 is the first)
+uint64 incarnation          # drawn at random when the producer starts: a new value means a
+                            # new (e.g. resumed) producer, whose learner_step may have gone back
 uint64 learner_step         # the producer's update steps on this set when it was taken
 uint64 env_steps            # env steps (all workers) the producer had consumed by then
 liayn_msgs/Tensor[] tensors # the parameters, in the set's fixed order

@@ -64,6 +64,7 @@ ros_message! {
         pub header: Header,
         pub name: String,
         pub version: u64,
+        pub incarnation: u64,
         pub learner_step: u64,
         pub env_steps: u64,
         pub tensors: Vec<Tensor>,

@@ -232,6 +232,7 @@ fn weights() {
         header: header(2, 3, ""),
         name: "actor".into(),
         version: 7,
+        incarnation: 0x0bad_f00d,
         learner_step: 100,
         env_steps: 2000,
         tensors: vec![
@@ -254,6 +255,7 @@ fn weights() {
     e.header(2, 3, "")
         .str("actor")
         .u64(7)
+        .u64(0x0bad_f00d)
         .u64(100)
         .u64(2000)
         .u32(2)

@@ -25,6 +25,10 @@ pub struct Args {
     /// Where the learner writes (default runs/graph_<env>_seed<seed>).
     #[arg(long)]
     run_dir: Option<PathBuf>,
+    /// Go on from the run directory's latest checkpoint (the learner's state; the
+    /// workers start afresh).
+    #[arg(long)]
+    resume: bool,
 }
 
 /// `ros` with only names and logging (no parameters), in namespace `ns` if given.
@@ -69,6 +73,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
     let shutdown = learner_setup.shutdown.clone();
     let opts = learner_node::LearnerOptions {
         run_dir: run_dir.clone(),
+        resume: args.resume,
     };
     let learner = thread::Builder::new().name("learner".into()).spawn(move || -> anyhow::Result<()> {
         let summary = learner_node::run(learner_setup, cfg, &opts)?;

@@ -10,9 +10,14 @@ use liayn_train::TrainConfig;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Where eval.csv and learning_curve.png go (default runs/<env>_learner_seed<seed>).
+    /// Where eval.csv, learning_curve.png and checkpoints/ go (default
+    /// runs/<env>_learner_seed<seed>).
     #[arg(long)]
     run_dir: Option<PathBuf>,
+    /// Go on from the run directory's latest checkpoint: weights, optimisers, replays,
+    /// normaliser, RNG and the actor's version numbers (policy nodes may keep running).
+    #[arg(long)]
+    resume: bool,
 }
 
 pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
@@ -33,7 +38,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
         node_ros,
         &[],
     )?;
-    let summary = learner_node::run(setup, cfg, &LearnerOptions { run_dir })?;
+    let summary = learner_node::run(setup, cfg, &LearnerOptions { run_dir, resume: args.resume })?;
     println!("{}", summary.line());
     Ok(())
 }

@@ -66,13 +66,13 @@ fn the_graph_trains_survives_a_dead_worker_and_refuses_bad_weights() {
             "learner", "--run-dir", run_dir.to_str().unwrap(), "--ros-args",
             "--params-file", params.to_str().unwrap(),
             "-p", "workers:=2", "-p", "eval.every:=20", "-p", "eval.episodes:=2",
-            "-p", &demos,
+            "-p", &demos, "-p", "checkpoint.every_env_steps:=400",
         ],
     );
     let (_context, mut node) = test_node(domain, "observer");
     let evals = subscribe::<Evaluation>(&mut node, "/eval", QosKind::Events.profile());
     let bad = publisher::<Weights>(&mut node, "/weights/actor", QosKind::Latest.profile());
-    let (_sim0, _policy0) = spawn_worker("graph", domain, 0);
+    let (_sim0, policy0) = spawn_worker("graph", domain, 0);
     let (_sim1, policy1) = spawn_worker("graph", domain, 1);
 
     let first = evaluations(&evals, 2, Duration::from_secs(120));
@@ -80,7 +80,7 @@ fn the_graph_trains_survives_a_dead_worker_and_refuses_bad_weights() {
     assert!(first[1].iteration > first[0].iteration && first[1].actor_version > first[0].actor_version);
     assert!(first.iter().all(|e| e.env == ENV && e.episodes == 2 && e.return_mean.is_finite()));
 
-    // One worker dies: training goes on with the other.
+    // One worker dies (SIGKILL, no goodbye): training goes on with the other.
     drop(policy1);
     assert!(
         wait_for_text(Duration::from_secs(30), "training goes on without it", || learner.stderr_text()),
@@ -92,6 +92,9 @@ fn the_graph_trains_survives_a_dead_worker_and_refuses_bad_weights() {
     assert!(later[0].iteration > first[1].iteration);
 
     // A late joiner (worker 1 again) gets the current actor at once, not version 1.
+    // (That the learner then takes its batches as a new incarnation is the ledger's unit
+    // test: rustdds 0.15 peers that still hold a SIGKILLed participant, for its 50 s lease,
+    // may not hear one started on its UDP ports; docs/decisions/0003-node-suite.md.)
     let late = spawn_liayn(
         "graph_late",
         domain,
@@ -103,11 +106,6 @@ fn the_graph_trains_survives_a_dead_worker_and_refuses_bad_weights() {
         late.stderr_text()
     );
     assert!(!late.stderr_text().contains("loaded actor version 1 "), "{}", late.stderr_text());
-    assert!(
-        wait_for_text(Duration::from_secs(30), "worker 1 restarted", || learner.stderr_text()),
-        "{}",
-        learner.stderr_text()
-    );
 
     // A broken producer publishes a NaN: every policy node refuses it and goes on.
     let nan = Weights {
@@ -124,9 +122,9 @@ fn the_graph_trains_survives_a_dead_worker_and_refuses_bad_weights() {
     };
     bad.publish(nan).unwrap();
     assert!(
-        wait_for_text(Duration::from_secs(30), "refused", || late.stderr_text()),
+        wait_for_text(Duration::from_secs(30), "refused", || policy0.stderr_text()),
         "{}",
-        late.stderr_text()
+        policy0.stderr_text()
     );
     let after = evaluations(&evals, 1, Duration::from_secs(90));
     assert_eq!(after.len(), 1, "training goes on: {}", learner.stderr_text());
@@ -139,6 +137,40 @@ fn the_graph_trains_survives_a_dead_worker_and_refuses_bad_weights() {
     let csv = std::fs::read_to_string(run_dir.join("eval.csv")).unwrap();
     assert!(csv.lines().count() >= 5, "{csv}");
     assert!(run_dir.join("learning_curve.png").is_file());
+    assert!(learner.stderr_text().contains("checkpoint "), "periodic checkpoints: {}", learner.stderr_text());
+    let stopped_at: u64 = out
+        .split("iterations=")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .expect("the summary names the iterations");
+
+    // The learner's state was saved at Ctrl-C. A learner resumed from it goes on with the
+    // policy nodes that kept running: they take its newer versions and feed it again.
+    let mut resumed = spawn_liayn(
+        "graph_resumed",
+        domain,
+        &[
+            "learner", "--run-dir", run_dir.to_str().unwrap(), "--resume", "--ros-args",
+            "--params-file", params.to_str().unwrap(), "-p", "workers:=2", "-p", &demos,
+        ],
+    );
+    assert!(
+        wait_for_text(Duration::from_secs(60), "resuming from", || resumed.stderr_text()),
+        "{}",
+        resumed.stderr_text()
+    );
+    let went_on = evaluations(&evals, 1, Duration::from_secs(90));
+    assert_eq!(went_on.len(), 1, "the resumed learner trains: {}", resumed.stderr_text());
+    assert!(went_on[0].iteration > stopped_at, "{} after {stopped_at}", went_on[0].iteration);
+    assert!(went_on[0].actor_version > after[0].actor_version);
+    resumed.interrupt();
+    assert!(resumed.wait_exit(Duration::from_secs(60)).is_some_and(|s| s.success()), "{}", resumed.stderr_text());
+    // One CSV across both: the rows before the stop, then the resumed run's.
+    let csv = std::fs::read_to_string(run_dir.join("eval.csv")).unwrap();
+    let iterations: Vec<u64> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    assert!(iterations.windows(2).all(|w| w[0] < w[1]), "{csv}");
+    assert!(iterations.contains(&went_on[0].iteration), "{csv}");
 }
 
 #[test]

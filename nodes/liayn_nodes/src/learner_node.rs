@@ -27,6 +27,18 @@
 //! batch was; batches carry their `actor_version`) goes into the diagnostics as the largest
 //! since the previous evaluation.
 //!
+//! Checkpoints (`<run dir>/checkpoints/`, every `checkpoint.every_env_steps` and at the end,
+//! Ctrl-C included) hold the trainer's whole state plus the last actor version; `--resume`
+//! goes on from the latest. Policy nodes may keep running across a learner restart: the
+//! resumed learner numbers its versions past any its predecessor can have published after
+//! the checkpoint (they refuse a version not newer than one they hold), its weights carry a
+//! new incarnation (so their pacing counts again from it), it credits a worker's first batch
+//! with that batch's own env steps only, and a resumed worker that stays silent is left out
+//! like a dead one.
+//!
+//! A policy node started again under its rank carries a new `incarnation` in its batches:
+//! the learner begins that worker's counters again.
+//!
 //! This first cut keeps the critic, policy and discriminator learners in one node; the
 //! split into three nodes exchanging critic and discriminator weights is the next step.
 
@@ -51,8 +63,11 @@ pub const NODE_NAME: &str = "learner";
 /// Where the learner writes.
 #[derive(Clone, Debug)]
 pub struct LearnerOptions {
-    /// `eval.csv` and `learning_curve.png` go here.
+    /// `eval.csv`, `learning_curve.png`, `checkpoints/` and `diagnostics/` go here.
     pub run_dir: PathBuf,
+    /// Go on from the run directory's latest checkpoint (its params, with the given
+    /// `total_env_steps`) instead of starting afresh.
+    pub resume: bool,
 }
 
 /// What a run did.
@@ -114,6 +129,17 @@ struct WorkerLedger {
     last_seen: Option<Instant>,
 }
 
+/// What the learner keeps in its checkpoints besides the trainer's state.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+struct LearnerState {
+    /// The last actor version published before the checkpoint.
+    actor_version: u64,
+    /// The most iterations (hence actor versions) that can follow a checkpoint before the
+    /// next one: a resumed learner numbers its versions past them, since the policy nodes
+    /// refuse any version not newer than one they already have.
+    version_margin: u64,
+}
+
 /// A worker silent this long is left out of the schedule (until it sends again), so that
 /// a policy node that died does not stop the training.
 const WORKER_TIMEOUT: Duration = Duration::from_secs(5);
@@ -133,14 +159,17 @@ struct Receipt {
 
 impl WorkerLedger {
     /// Books one batch of the worker.
-    fn receive(&mut self, incarnation: u64, sequence: u64, env_steps: u64, now: Instant) -> Receipt {
+    /// `env_steps` is the worker's total so far, `batch_steps` how many of them the batch
+    /// holds: the first batch of an incarnation is credited with its own steps only (a
+    /// worker may have run long before this learner, e.g. a resumed one, heard it).
+    fn receive(&mut self, incarnation: u64, sequence: u64, env_steps: u64, batch_steps: u64, now: Instant) -> Receipt {
         // A policy node started again under the same rank has a new incarnation and counts
         // from 0 again; its first batches may have been lost to discovery, so neither
         // sequence 0 nor fewer env steps is a reliable sign.
         let restarted = self.incarnation.is_some_and(|known| known != incarnation);
-        if restarted {
+        if restarted || self.incarnation.is_none() {
             self.next_sequence = None;
-            self.env_steps = 0;
+            self.env_steps = env_steps.saturating_sub(batch_steps);
         }
         self.incarnation = Some(incarnation);
         let missing = self.next_sequence.map_or(0, |want| sequence.saturating_sub(want));
@@ -173,18 +202,56 @@ pub fn serve<T: Transport>(
     let rollout = cfg.rollout_len as u64;
     let total = cfg.total_env_steps;
     let eval_every = cfg.eval_every;
-    let mut trainer = Trainer::from_config(cfg)?;
+    let (mut trainer, resumed) = if opts.resume {
+        let ckpt = liayn_train::checkpoint::resolve(&opts.run_dir)?;
+        let state: LearnerState = serde_json::from_value(liayn_train::checkpoint::node_state(&ckpt)?)
+            .map_err(|e| anyhow::anyhow!("{}: not a learner node's checkpoint: {e}", ckpt.display()))?;
+        let trainer = liayn_train::checkpoint::load(&ckpt, |c| c.total_env_steps = total)?;
+        tracing::info!(
+            "resuming from {} at iteration {}, {} env steps, actor version {}",
+            ckpt.display(),
+            trainer.iteration,
+            trainer.env_steps,
+            state.actor_version
+        );
+        (trainer, Some(state))
+    } else {
+        (Trainer::from_config(cfg)?, None)
+    };
     // The rollouts are the policy nodes': the trainer's own workers only hold the replays,
     // and the parameter noise is adapted where the perturbed actors live.
+    let (own_rollout_len, own_param_noise) = (trainer.cfg.rollout_len, trainer.cfg.param_noise);
     trainer.cfg.rollout_len = 0;
     trainer.cfg.param_noise = false;
     let workers = trainer.workers.len();
     let (obs_dim, act_dim) = (trainer.norm.width(), trainer.spec.act_dim);
+    // Iterations between two checkpoints: each pays `rollout` env steps of at least one
+    // worker, and a burst may pay what every worker had in credit.
+    // Without periodic checkpoints a crash may follow any number of versions.
+    let version_margin = match trainer.cfg.checkpoint_every {
+        0 => u64::from(u32::MAX),
+        every => every.div_ceil(rollout) + 2 * workers as u64 + 1,
+    };
+    let save = |trainer: &mut Trainer, actor_version: u64, elapsed_s: f64, csv_rows: u64| -> anyhow::Result<()> {
+        // The params as the run's file gave them (the checkpoint must load as a trainer).
+        trainer.cfg.rollout_len = own_rollout_len;
+        trainer.cfg.param_noise = own_param_noise;
+        let state = LearnerState { actor_version, version_margin };
+        let saved = liayn_train::checkpoint::save_with(trainer, &opts.run_dir, elapsed_s, csv_rows, serde_json::to_value(state)?);
+        trainer.cfg.rollout_len = 0;
+        trainer.cfg.param_noise = false;
+        let dir = saved?;
+        tracing::info!("checkpoint {} (iteration {}, actor version {actor_version})", dir.display(), trainer.iteration);
+        Ok(())
+    };
 
     let mut batches = t.subscription::<TransitionBatch>("/transitions", QosKind::Stream)?;
     let actor_out = t.publisher::<Weights>("/weights/actor", QosKind::Latest)?;
     let mut diagnostics = DiagnosticsOut::new(t, NODE_NAME, DEFAULT_WARN_BELOW)?;
-    let mut encoder = WeightsEncoder::new(ACTOR_SET);
+    let mut encoder = match resumed {
+        Some(state) => WeightsEncoder::resuming(ACTOR_SET, state.actor_version + state.version_margin),
+        None => WeightsEncoder::new(ACTOR_SET),
+    };
     let publish_actor = |trainer: &Trainer, encoder: &mut WeightsEncoder, iteration: u64| -> anyhow::Result<u64> {
         let rms = &trainer.norm.rms;
         let tensors = actor_tensors(&trainer.agent.actor, rms.mean(), &rms.var())?;
@@ -199,8 +266,8 @@ pub fn serve<T: Transport>(
         }
         Ok(encoder.last_version())
     };
-    // The initial actor at once, so the workers act with mu_theta from the start.
-    publish_actor(&trainer, &mut encoder, 0)?;
+    // The initial (or resumed) actor at once, so the workers act with mu_theta from the start.
+    publish_actor(&trainer, &mut encoder, trainer.iteration)?;
     tracing::info!(
         "taking {} from {workers} workers, publishing {}, /eval and /diagnostics",
         batches.topic(),
@@ -210,12 +277,18 @@ pub fn serve<T: Transport>(
     std::fs::create_dir_all(&opts.run_dir)?;
     diagnostics.record_to(&opts.run_dir.join("diagnostics"))?;
     let csv_path = opts.run_dir.join("eval.csv");
-    let mut csv = String::from(
-        "iteration,env_steps,wall_clock_s,eval_return_mean,eval_return_std,eval_length_mean,c_validity,actor_version\n",
-    );
-    let mut curve = Vec::new();
+    let (mut csv, mut curve) = eval_rows(&csv_path, resumed.map(|_| trainer.iteration))?;
+    let mut csv_rows = csv.lines().count().saturating_sub(1) as u64;
+    let elapsed_before = trainer.elapsed_before_s;
     let start = Instant::now();
     let mut ledgers = vec![WorkerLedger::default(); workers];
+    // A resumed worker's replay already holds data, so it need not send before the first
+    // iteration: it counts as heard now, and is left out if it stays silent (it may be gone).
+    for (ledger, w) in ledgers.iter_mut().zip(&trainer.workers) {
+        if !w.replay.is_empty() {
+            ledger.last_seen = Some(Instant::now());
+        }
+    }
     let mut left_out = vec![false; workers];
     let mut summary = LearnerSummary::default();
     // The largest weight staleness of the batches since the last evaluation.
@@ -249,7 +322,8 @@ pub fn serve<T: Transport>(
                 }
                 left_out[r] = out;
             }
-            // Every worker must have started (each replay feeds every D and agent step).
+            // Every worker must have started (each replay feeds every D and agent step);
+            // a resumed one has, through its restored replay.
             if ledgers.iter().any(|l| l.last_seen.is_none())
                 || taking_part.is_empty()
                 || taking_part.iter().any(|&r| ledgers[r].credit < rollout)
@@ -267,7 +341,7 @@ pub fn serve<T: Transport>(
             summary.actor_version = publish_actor(&trainer, &mut encoder, trainer.iteration)?;
             if trainer.iteration.is_multiple_of(eval_every) {
                 let e = trainer.evaluate()?;
-                let wall = start.elapsed().as_secs_f64();
+                let wall = elapsed_before + start.elapsed().as_secs_f64();
                 summary.evaluations += 1;
                 summary.last_return = Some(e.return_mean);
                 tracing::info!(
@@ -292,14 +366,22 @@ pub fn serve<T: Transport>(
                     summary.actor_version
                 );
                 std::fs::write(&csv_path, &csv)?;
+                csv_rows += 1;
                 curve.push((trainer.env_steps as f64, e.return_mean, e.return_std));
                 diagnostics.publish(&trainer, &e, summary.actor_version, staleness);
                 summary.max_staleness = summary.max_staleness.max(staleness);
                 staleness = 0;
             }
+            let every = trainer.cfg.checkpoint_every;
+            if every > 0 && trainer.env_steps >= trainer.next_checkpoint {
+                trainer.next_checkpoint += every * ((trainer.env_steps - trainer.next_checkpoint) / every + 1);
+                save(&mut trainer, encoder.last_version(), elapsed_before + start.elapsed().as_secs_f64(), csv_rows)?;
+            }
         }
     }
     summary.env_steps = trainer.env_steps;
+    // The last state, on Ctrl-C as at the end of the budget: `--resume` goes on from here.
+    save(&mut trainer, encoder.last_version(), elapsed_before + start.elapsed().as_secs_f64(), csv_rows)?;
     diagnostics.finish();
     if !curve.is_empty() {
         let title = format!("{}: SAM over DDS, {workers} policy nodes, seed {}", trainer.cfg.env, trainer.cfg.seed);
@@ -307,6 +389,42 @@ pub fn serve<T: Transport>(
     }
     tracing::info!("{NODE_NAME}: {}", summary.line());
     Ok(summary)
+}
+
+/// (env steps, return mean, return std) per evaluation.
+type Curve = Vec<(f64, f64, f64)>;
+
+/// The evaluation CSV to go on with and its learning curve: a fresh header, or (resuming
+/// at `iteration`) the rows of `path` up to that iteration, since later ones belong to a
+/// run that was lost after the checkpoint.
+fn eval_rows(path: &std::path::Path, resume_at: Option<u64>) -> anyhow::Result<(String, Curve)> {
+    const HEADER: &str =
+        "iteration,env_steps,wall_clock_s,eval_return_mean,eval_return_std,eval_length_mean,c_validity,actor_version\n";
+    let mut csv = String::from(HEADER);
+    let mut curve = Vec::new();
+    let Some(iteration) = resume_at else {
+        return Ok((csv, curve));
+    };
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((csv, curve)),
+        Err(e) => anyhow::bail!("{}: {e}", path.display()),
+    };
+    for (n, line) in text.lines().enumerate().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let num = |i: usize| -> anyhow::Result<f64> {
+            f.get(i)
+                .and_then(|v| v.parse::<f64>().ok())
+                .ok_or_else(|| anyhow::anyhow!("{} line {}: column {i} is not a number: {line:?}", path.display(), n + 1))
+        };
+        if num(0)? as u64 > iteration {
+            break;
+        }
+        curve.push((num(1)?, num(3)?, num(4)?));
+        csv.push_str(line);
+        csv.push('\n');
+    }
+    Ok((csv, curve))
 }
 
 /// Stores one batch in its worker's replay (and the normaliser), or refuses it with a
@@ -341,7 +459,9 @@ fn ingest(
             return Ok(());
         }
     };
-    let receipt = ledgers[rank].receive(batch.incarnation, batch.sequence, batch.env_steps, Instant::now());
+    // The env steps in this batch: one row each, but for the absorbing self-loops.
+    let batch_steps = rows.iter().filter(|r| !is_absorbing(&r.obs)).count() as u64;
+    let receipt = ledgers[rank].receive(batch.incarnation, batch.sequence, batch.env_steps, batch_steps, Instant::now());
     if receipt.restarted {
         tracing::info!("worker {rank} restarted: its counters begin again");
     }
@@ -380,22 +500,33 @@ mod tests {
     fn a_ledger_counts_steps_gaps_and_restarts() {
         let t0 = Instant::now();
         let mut l = WorkerLedger::default();
-        let r = l.receive(7, 0, 40, t0);
+        let r = l.receive(7, 0, 40, 40, t0);
         assert_eq!(r, Receipt { restarted: false, missing: 0, back: false, new_env_steps: 40 });
         // Batch 1 lost: a gap of one, credit for both batches' steps.
-        let r = l.receive(7, 2, 120, t0);
+        let r = l.receive(7, 2, 120, 40, t0);
         assert_eq!((r.missing, r.new_env_steps), (1, 80));
         assert_eq!(l.credit, 120);
         // Silent past the timeout, then back.
         let later = t0 + WORKER_TIMEOUT + Duration::from_millis(1);
         assert!(!l.active(later));
-        assert!(l.receive(7, 3, 160, later).back);
+        assert!(l.receive(7, 3, 160, 40, later).back);
         // A restart whose first batches were lost: sequence 4 and more env steps than the
         // old incarnation had, which only the incarnation tells from a late batch.
-        let r = l.receive(8, 4, 200, later);
-        assert_eq!(r, Receipt { restarted: true, missing: 0, back: false, new_env_steps: 200 });
-        assert_eq!(l.credit, 160 + 200);
+        // It is credited with the steps its batch holds, not the ones lost.
+        let r = l.receive(8, 4, 200, 40, later);
+        assert_eq!(r, Receipt { restarted: true, missing: 0, back: false, new_env_steps: 40 });
+        assert_eq!(l.credit, 160 + 40);
         // The same incarnation again is no restart.
-        assert!(!l.receive(8, 5, 240, later).restarted);
+        assert!(!l.receive(8, 5, 240, 40, later).restarted);
+        assert_eq!(l.credit, 160 + 80);
+    }
+
+    #[test]
+    fn a_learner_heard_late_credits_only_what_it_receives() {
+        // A worker 10 000 steps in when a (resumed) learner first hears it.
+        let mut l = WorkerLedger::default();
+        let r = l.receive(3, 250, 10_000, 40, Instant::now());
+        assert_eq!((r.restarted, r.missing, r.new_env_steps), (false, 0, 40));
+        assert_eq!(l.receive(3, 251, 10_040, 40, Instant::now()).new_env_steps, 40);
     }
 }

@@ -156,19 +156,6 @@ impl PolicySummary {
 }
 
 /// Runs the node on DDS until a signal asks it to stop (or `max_steps`).
-/// A value that differs between two starts of a policy node (even under the same seed), so
-/// that the learner tells a restarted worker from a late batch of the old one. It is not
-/// seeded on purpose: it never reaches the learning, only the learner's bookkeeping.
-fn new_incarnation() -> u64 {
-    use std::hash::{BuildHasher, Hasher};
-    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
-    h.write_u32(std::process::id());
-    if let Ok(t) = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH) {
-        h.write_u128(t.as_nanos());
-    }
-    h.finish()
-}
-
 pub fn run(setup: NodeSetup) -> anyhow::Result<PolicySummary> {
     let config = PolicyConfig::from_params(&setup.params)?;
     let (context, node) = setup.create_node()?;
@@ -229,10 +216,9 @@ pub fn serve<T: Transport>(
     let mut queue: Vec<Transition> = Vec::new();
     let mut since_publish = 0u64;
     let mut sequence = 0u64;
-    let incarnation = new_incarnation();
+    let incarnation = liayn_transport::weights::incarnation();
     let mut warned_random = false;
-    // The learner's iterations so far, as its latest actor weights say.
-    let mut consumed = 0u64;
+    let mut pacing = Pacing::default();
     let mut loads = 0u64;
     let mut flush = |queue: &mut Vec<Transition>, summary: &mut PolicySummary, actor_version: u64| -> anyhow::Result<bool> {
         if queue.is_empty() {
@@ -268,7 +254,7 @@ pub fn serve<T: Transport>(
     };
     while !shutdown.requested() && (config.max_steps == 0 || summary.env_steps < config.max_steps) {
         if let Some(w) = weights.poll()? {
-            accept(&mut explorer, &w, &mut consumed, &mut loads, weights.subscription().topic());
+            accept(&mut explorer, &w, &mut pacing, summary.env_steps, &mut loads, weights.subscription().topic());
         }
         let Some(step) = steps.recv_timeout(Duration::from_millis(50))? else {
             continue;
@@ -329,15 +315,13 @@ pub fn serve<T: Transport>(
         }
         if config.max_lead_steps > 0 {
             let mut waited = false;
-            while summary.env_steps > consumed * config.rollout_len + config.max_lead_steps
-                && !shutdown.requested()
-            {
+            while pacing.lead(summary.env_steps, config.rollout_len) > config.max_lead_steps && !shutdown.requested() {
                 if !waited {
-                    tracing::debug!("{} env steps ahead of the learner; waiting", summary.env_steps - consumed * config.rollout_len);
+                    tracing::debug!("{} env steps ahead of the learner; waiting", pacing.lead(summary.env_steps, config.rollout_len));
                     waited = true;
                 }
                 if let Some(w) = weights.recv_timeout(Duration::from_millis(50))? {
-                    accept(&mut explorer, &w, &mut consumed, &mut loads, weights.subscription().topic());
+                    accept(&mut explorer, &w, &mut pacing, summary.env_steps, &mut loads, weights.subscription().topic());
                 }
             }
         }
@@ -366,10 +350,46 @@ pub fn serve<T: Transport>(
     Ok(summary)
 }
 
+/// How far this worker is ahead of the learner, from the counters: env steps taken minus
+/// `rollout_len` per learner iteration, both counted from the moment this worker first heard
+/// the learner (a late joiner is paced from then on), or heard a new one (a learner resumed
+/// from a checkpoint never received the steps its predecessor had not yet paid for).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct Pacing {
+    /// (learner incarnation, this worker's env steps, the learner's iteration) when the
+    /// count began.
+    base: Option<(u64, u64, u64)>,
+    /// The learner's iteration, as its latest actor weights say.
+    learner_step: u64,
+}
+
+impl Pacing {
+    fn heard(&mut self, incarnation: u64, learner_step: u64, env_steps: u64) {
+        match self.base {
+            Some((known, _, _)) if known == incarnation => {}
+            Some(_) => {
+                tracing::info!("a new learner (at iteration {learner_step}): pacing counts again from here");
+                self.base = Some((incarnation, env_steps, learner_step));
+            }
+            None => self.base = Some((incarnation, env_steps, learner_step)),
+        }
+        self.learner_step = learner_step;
+    }
+
+    /// Env steps ahead of `rollout_len` per learner iteration (all of them before the
+    /// learner is heard).
+    fn lead(&self, env_steps: u64, rollout_len: u64) -> u64 {
+        let (_, env0, step0) = self.base.unwrap_or((0, 0, 0));
+        env_steps
+            .saturating_sub(env0)
+            .saturating_sub(self.learner_step.saturating_sub(step0) * rollout_len)
+    }
+}
+
 /// Loads accepted weights into the explorer and notes the learner's iteration; logs the
 /// first load and every 100th version (a learner publishes one per iteration).
-fn accept(explorer: &mut Explorer, w: &ReceivedWeights, consumed: &mut u64, loads: &mut u64, topic: &str) {
-    *consumed = w.counters.learner_step;
+fn accept(explorer: &mut Explorer, w: &ReceivedWeights, pacing: &mut Pacing, env_steps: u64, loads: &mut u64, topic: &str) {
+    pacing.heard(w.incarnation, w.counters.learner_step, env_steps);
     match explorer.load(w) {
         Ok(()) => {
             if *loads == 0 || w.version.is_multiple_of(100) {
@@ -380,5 +400,32 @@ fn accept(explorer: &mut Explorer, w: &ReceivedWeights, consumed: &mut u64, load
             *loads += 1;
         }
         Err(e) => tracing::error!("{topic}: {e}"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Pacing;
+
+    #[test]
+    fn pacing_counts_from_when_the_learner_was_heard() {
+        let mut p = Pacing::default();
+        assert_eq!(p.lead(30, 2), 30);
+        // From the start: the learner at iteration 0 when this worker had 0 steps.
+        p.heard(1, 0, 0);
+        p.heard(1, 10, 30);
+        assert_eq!(p.lead(30, 2), 10);
+        // A late joiner: the learner at iteration 5000 when it had taken 0 steps.
+        let mut late = Pacing::default();
+        late.heard(1, 5000, 0);
+        assert_eq!(late.lead(100, 2), 100);
+        late.heard(1, 5040, 100);
+        assert_eq!(late.lead(100, 2), 20);
+        // A resumed learner (a new incarnation), even at the same iteration as its
+        // predecessor: counting begins again.
+        p.heard(2, 10, 500);
+        assert_eq!(p.lead(500, 2), 0);
+        p.heard(2, 12, 520);
+        assert_eq!(p.lead(520, 2), 16);
     }
 }

@@ -224,6 +224,12 @@ fn json_f64(x: f64) -> Value {
 
 /// Writes a checkpoint of `t` under `run_dir/checkpoints/`; returns its directory.
 pub fn save(t: &Trainer, run_dir: &Path, elapsed_s: f64, csv_rows: u64) -> Result<PathBuf> {
+    save_with(t, run_dir, elapsed_s, csv_rows, Value::Null)
+}
+
+/// [`save`], with `node` (the state of whoever drives the trainer, e.g. the learner node's
+/// weight versions) kept in the manifest under `"node"`; [`node_state`] reads it back.
+pub fn save_with(t: &Trainer, run_dir: &Path, elapsed_s: f64, csv_rows: u64, node: Value) -> Result<PathBuf> {
     let root = run_dir.join("checkpoints");
     std::fs::create_dir_all(&root).map_err(io_err(&root))?;
     let name = format!("step_{:012}", t.env_steps);
@@ -332,6 +338,7 @@ pub fn save(t: &Trainer, run_dir: &Path, elapsed_s: f64, csv_rows: u64) -> Resul
         "expert": t.expert.as_ref().map(|e| json!({"return_mean": e.return_mean, "return_std": e.return_std, "trajectories": e.trajectories})),
         "learner_rng": rng_json(&t.learner_rng),
         "workers": workers,
+        "node": node,
     });
     let text =
         serde_json::to_string_pretty(&manifest).map_err(|e| ckpt_err(&tmp, e.to_string()))?;
@@ -391,6 +398,13 @@ pub fn resolve(path: &Path) -> Result<PathBuf> {
         path,
         "neither a checkpoint (manifest.json) nor a run directory with checkpoints/latest",
     ))
+}
+
+/// What [`save_with`] kept under `"node"` in checkpoint `path` (see [`resolve`]);
+/// `Value::Null` for a checkpoint written by [`save`].
+pub fn node_state(path: &Path) -> Result<Value> {
+    let dir = resolve(path)?;
+    Ok(read_manifest(&dir)?.get("node").cloned().unwrap_or(Value::Null))
 }
 
 /// The run directory a checkpoint directory belongs to (`run/checkpoints/step_x` -> `run`).

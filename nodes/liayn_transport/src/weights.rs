@@ -100,6 +100,8 @@ pub struct Counters {
 pub struct ReceivedWeights {
     pub name: String,
     pub version: u64,
+    /// The producer's incarnation (see [`incarnation`]).
+    pub incarnation: u64,
     pub counters: Counters,
     pub stamp: Time,
     /// In the order of the decoder's layout.
@@ -302,11 +304,26 @@ pub fn tensors_of(params: &ParamSet, set: &str) -> Result<Vec<NamedTensor>, Weig
         .collect()
 }
 
+/// A value that differs between two starts of a producer or worker (even under the same
+/// seed): messages carry it so that a receiver tells a restarted peer, whose counters began
+/// again, from an old one. Not seeded on purpose: it only reaches bookkeeping, never the
+/// learning.
+pub fn incarnation() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u32(std::process::id());
+    if let Ok(t) = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH) {
+        h.write_u128(t.as_nanos());
+    }
+    h.finish()
+}
+
 /// Numbers and encodes the publications of one parameter set.
 #[derive(Clone, Debug)]
 pub struct WeightsEncoder {
     name: String,
     last_version: u64,
+    incarnation: u64,
 }
 
 impl WeightsEncoder {
@@ -321,6 +338,7 @@ impl WeightsEncoder {
         WeightsEncoder {
             name: name.into(),
             last_version,
+            incarnation: incarnation(),
         }
     }
 
@@ -369,6 +387,7 @@ impl WeightsEncoder {
             header: Header::stamped(stamp),
             name: self.name.clone(),
             version,
+            incarnation: self.incarnation,
             learner_step: counters.learner_step,
             env_steps: counters.env_steps,
             checksum: weights_checksum(&out),
@@ -480,6 +499,7 @@ impl WeightsDecoder {
         Ok(ReceivedWeights {
             name: msg.name,
             version: msg.version,
+            incarnation: msg.incarnation,
             counters: Counters {
                 learner_step: msg.learner_step,
                 env_steps: msg.env_steps,
