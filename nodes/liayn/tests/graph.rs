@@ -203,3 +203,50 @@ fn the_composed_graph_runs_to_its_budget_and_every_node_ends_well() {
     assert!(csv.lines().count() >= 6, "{csv}");
     assert!(run_dir.join("diagnostics").join("metadata.yaml").is_file());
 }
+
+/// The demonstrations reach the learner as a bag player's messages (`demos.source: topic`),
+/// not from a file it opens: it takes the first 10 complete episodes it hears, the same ones
+/// (same returns) as the bag loader reads, then trains to its budget.
+#[test]
+fn the_learner_takes_its_demonstrations_from_a_bag_player() {
+    let domain = domain_for(4);
+    let run_dir = std::env::temp_dir().join(format!("liayn_played_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&run_dir);
+    let params = repo_root().join("params/sam_wgangp_idp.yaml");
+    let bag = repo_root().join("bags/idp_expert");
+    let mut learner = spawn_liayn(
+        "played_learner",
+        domain,
+        &[
+            "learner", "--run-dir", run_dir.to_str().unwrap(), "--ros-args",
+            "--params-file", params.to_str().unwrap(),
+            "-p", "workers:=1", "-p", "total_env_steps:=200", "-p", "eval.every:=50", "-p", "eval.episodes:=1",
+            "-p", "demos.source:=topic", "-p", "demos.topic:=/expert/step",
+        ],
+    );
+    let mut player = spawn_liayn(
+        "played_player",
+        domain,
+        &["play", bag.to_str().unwrap(), "--topics", "/w0/step", "-m", "/w0/step:=/expert/step", "--wait-for-subscribers"],
+    );
+    assert!(
+        wait_for_text(Duration::from_secs(60), "heard 10 demonstration episodes on /expert/step", || learner.stderr_text()),
+        "learner: {}\nplayer: {}",
+        learner.stderr_text(),
+        player.stderr_text()
+    );
+    assert!(player.wait_exit(Duration::from_secs(60)).is_some_and(|s| s.success()), "{}", player.stderr_text());
+    let (_sim, _policy) = spawn_worker("played", domain, 0);
+    let status = learner.wait_exit(Duration::from_secs(120)).expect("the learner ends at its budget");
+    assert!(status.success(), "{}", learner.stderr_text());
+    // The same episodes as the bag loader's first 10: their mean return is the README's
+    // (checked against the bag by tests/python/test_experts.py).
+    let ckpt = run_dir.join("checkpoints");
+    let latest = std::fs::read_to_string(ckpt.join("latest")).unwrap();
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(ckpt.join(latest.trim()).join("manifest.json")).unwrap()).unwrap();
+    let expert = &manifest["expert"];
+    assert_eq!(expert["trajectories"], 10, "{expert}");
+    let mean = expert["return_mean"].as_f64().unwrap();
+    assert!((mean - 9327.5).abs() < 0.05, "{expert}");
+}

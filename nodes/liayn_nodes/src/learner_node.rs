@@ -49,7 +49,9 @@ use liayn_core::absorbing::is_absorbing;
 use liayn_msgs::msg::{TransitionBatch, Weights};
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::shutdown::Shutdown;
-use liayn_train::config::Mode;
+use liayn_msgs::msg::EnvStep;
+use liayn_train::config::{DemoSourceKind, Mode};
+use liayn_train::demos::{DemoTrajectory, EpisodeAssembler, InMemory};
 use liayn_train::{TrainConfig, Trainer};
 use liayn_transport::batch::rows_of;
 use liayn_transport::{Counters, Dds, QosKind, Transport, WeightsEncoder};
@@ -215,6 +217,11 @@ pub fn serve<T: Transport>(
             state.actor_version
         );
         (trainer, Some(state))
+    } else if cfg.mode == Mode::Imitation && cfg.demo_source == DemoSourceKind::Topic {
+        let Some(mut demos) = hear_demonstrations(t, &cfg, shutdown)? else {
+            return Ok(LearnerSummary::default());
+        };
+        (Trainer::from_config_with(cfg, Some(&mut demos))?, None)
     } else {
         (Trainer::from_config(cfg)?, None)
     };
@@ -389,6 +396,65 @@ pub fn serve<T: Transport>(
     }
     tracing::info!("{NODE_NAME}: {}", summary.line());
     Ok(summary)
+}
+
+/// The first `demos.num` complete episodes heard on `demos.topic` (a bag player replaying
+/// demonstrations), checked against the environment's sizes; `None` if asked to stop first.
+/// An episode of the wrong sizes or with a lost message is dropped with a logged reason.
+fn hear_demonstrations<T: Transport>(t: &mut T, cfg: &TrainConfig, shutdown: &Shutdown) -> anyhow::Result<Option<InMemory>> {
+    let spec = liayn_env::spec(&cfg.env)?;
+    let mut steps = t.subscription::<EnvStep>(&cfg.demo_topic, QosKind::Stream)?;
+    let want = cfg.demo_count;
+    tracing::info!("waiting for {want} demonstration episodes on {} (e.g. liayn play BAG --wait-for-subscribers)", steps.topic());
+    let mut asm = EpisodeAssembler::default();
+    let mut episodes: Vec<DemoTrajectory> = Vec::new();
+    let (mut reported_drops, mut last_report) = (0usize, Instant::now());
+    while episodes.len() < want {
+        if shutdown.requested() {
+            return Ok(None);
+        }
+        let msg = match steps.recv_timeout(Duration::from_millis(100)) {
+            Ok(Some(m)) => m,
+            Ok(None) => continue,
+            Err(e) => {
+                tracing::warn!("{}: {e}", steps.topic());
+                continue;
+            }
+        };
+        if let Some(ep) = asm.push(&msg) {
+            let sizes_ok = ep.obs.iter().all(|o| o.len() == spec.obs_dim) && ep.actions.iter().all(|a| a.len() == spec.act_dim);
+            if sizes_ok {
+                episodes.push(ep);
+            } else {
+                tracing::error!(
+                    "{}: episode {} has observations of {} and actions of {} values; {} has {} and {}; dropped",
+                    steps.topic(),
+                    msg.episode,
+                    ep.obs.first().map_or(0, Vec::len),
+                    ep.actions.first().map_or(0, Vec::len),
+                    cfg.env,
+                    spec.obs_dim,
+                    spec.act_dim
+                );
+            }
+        }
+        for why in &asm.dropped()[reported_drops..] {
+            tracing::warn!("{}: {why}; dropped", steps.topic());
+        }
+        reported_drops = asm.dropped().len();
+        if last_report.elapsed() >= Duration::from_secs(5) {
+            tracing::info!("{} of {want} demonstration episodes so far", episodes.len());
+            last_report = Instant::now();
+        }
+    }
+    let returns: Vec<f64> = episodes.iter().map(|e| e.expert_return).collect();
+    tracing::info!(
+        "heard {want} demonstration episodes on {} (returns {:.1} .. {:.1})",
+        steps.topic(),
+        returns.iter().copied().fold(f64::INFINITY, f64::min),
+        returns.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+    );
+    Ok(Some(InMemory(episodes)))
 }
 
 /// (env steps, return mean, return std) per evaluation.

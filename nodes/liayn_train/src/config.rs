@@ -75,6 +75,10 @@ pub enum DemoSourceKind {
     Expert,
     /// A rosbag2 bag of `EnvStep` messages (`demos.path`, topic `demos.topic`), liayn_bag's loader.
     Bag,
+    /// Live `EnvStep` messages on `demos.topic`: a bag player replaying demonstrations
+    /// (`liayn play BAG -m /w0/step:=/expert/step --wait-for-subscribers`). The learner node
+    /// takes the first N complete episodes it hears; `liayn train` has no topics.
+    Topic,
 }
 
 /// The forward model's activation and output-layer gain (its sizes are `forward_model.hidden`).
@@ -208,7 +212,11 @@ choice!(ActionNoiseKind {
     "gaussian" => ActionNoiseKind::Gaussian,
     "none" => ActionNoiseKind::None,
 });
-choice!(DemoSourceKind { "expert" => DemoSourceKind::Expert, "bag" => DemoSourceKind::Bag });
+choice!(DemoSourceKind {
+    "expert" => DemoSourceKind::Expert,
+    "bag" => DemoSourceKind::Bag,
+    "topic" => DemoSourceKind::Topic,
+});
 choice!(SpectralNormScope {
     "all" => SpectralNormScope::AllLayers,
     "hidden" => SpectralNormScope::HiddenOnly,
@@ -644,7 +652,7 @@ impl TrainConfig {
             if self.d_steps == 0 {
                 return err("d_steps", "imitation needs at least one discriminator step");
             }
-            if self.demo_path.is_empty() {
+            if self.demo_path.is_empty() && self.demo_source != DemoSourceKind::Topic {
                 return err(
                     "demos.path",
                     "imitation needs demonstrations: an expert checkpoint or a bag",

@@ -163,6 +163,66 @@ impl DemoSource for BagDemos {
     }
 }
 
+/// Builds whole trajectories from a live stream of `liayn_msgs/EnvStep` messages (a bag
+/// player, or a simulator driven by an expert), in the order their episodes complete.
+///
+/// An episode begins with its step 0 and is complete at the step that terminates or
+/// truncates it; `obs` are `s_0 .. s_{T-1}`, `actions[k]` is the action of step `k + 1`
+/// (`a_k`), the return sums the rewards of steps 1..T. An exact re-send of the previous
+/// message (the lock-step simulator's) is skipped. A message out of sequence (lost, or a
+/// new episode before the end) drops the episode in progress, which is counted and named
+/// in [`EpisodeAssembler::dropped`]; the next step 0 starts afresh.
+#[derive(Default)]
+pub struct EpisodeAssembler {
+    current: Option<(u32, DemoTrajectory, u32)>,
+    last: Option<liayn_msgs::msg::EnvStep>,
+    dropped: Vec<String>,
+}
+
+impl EpisodeAssembler {
+    /// Takes one message; returns the trajectory it completes, if any.
+    pub fn push(&mut self, m: &liayn_msgs::msg::EnvStep) -> Option<DemoTrajectory> {
+        if self.last.as_ref() == Some(m) {
+            return None;
+        }
+        self.last = Some(m.clone());
+        if m.step == 0 {
+            if let Some((episode, _, step)) = self.current.take() {
+                self.dropped.push(format!("episode {episode} ended without a last step after step {step}"));
+            }
+            if m.terminated || m.truncated {
+                self.dropped.push(format!("episode {} ends at its step 0", m.episode));
+                return None;
+            }
+            let t = DemoTrajectory { obs: vec![m.observation.clone()], actions: vec![], terminated: false, expert_return: 0.0 };
+            self.current = Some((m.episode, t, 0));
+            return None;
+        }
+        let (episode, mut t, step) = self.current.take()?;
+        if m.episode != episode || m.step != step + 1 {
+            self.dropped.push(format!(
+                "episode {episode}: step {} of episode {} came after step {step}",
+                m.step, m.episode
+            ));
+            return None;
+        }
+        t.actions.push(m.action.clone());
+        t.expert_return += m.reward;
+        if m.terminated || m.truncated {
+            t.terminated = m.terminated;
+            return Some(t);
+        }
+        t.obs.push(m.observation.clone());
+        self.current = Some((episode, t, m.step));
+        None
+    }
+
+    /// Why episodes were dropped so far.
+    pub fn dropped(&self) -> &[String] {
+        &self.dropped
+    }
+}
+
 /// The subsampling offset `i0` of kept trajectory `j` for `seed` and `u` (liayn_bag's
 /// `subsample_offset`): `ChaCha8Rng::seed_from_u64(seed)`, stream `j`, `random_range(0..u)`.
 pub fn subsample_offset(seed: u64, j: usize, u: usize) -> usize {
@@ -280,6 +340,47 @@ mod tests {
             terminated,
             expert_return: len as f64,
         }
+    }
+
+    /// The messages a simulator publishes for `t` (episode `episode`), reward 1 a step.
+    fn messages(t: &DemoTrajectory, episode: u32) -> Vec<liayn_msgs::msg::EnvStep> {
+        let len = t.actions.len();
+        (0..=len)
+            .map(|k| liayn_msgs::msg::EnvStep {
+                episode,
+                step: k as u32,
+                // s_T is whatever the env gave; not part of the trajectory.
+                observation: t.obs.get(k).cloned().unwrap_or_else(|| vec![99.0, 99.0]),
+                action: if k == 0 { vec![] } else { t.actions[k - 1].clone() },
+                reward: if k == 0 { 0.0 } else { 1.0 },
+                terminated: k == len && t.terminated,
+                truncated: k == len && !t.terminated,
+                ..Default::default()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn live_messages_assemble_into_the_trajectories_they_came_from() {
+        let (a, b, c) = (traj(4, true), traj(6, false), traj(3, false));
+        let mut stream = Vec::new();
+        // Joined mid-episode: the tail of an earlier one is ignored.
+        stream.extend(messages(&traj(5, false), 7).into_iter().skip(2));
+        stream.extend(messages(&a, 8));
+        // A re-send of the step before (the lock-step sim's) is skipped.
+        let mut bm = messages(&b, 9);
+        bm.insert(3, bm[2].clone());
+        stream.extend(bm);
+        // An episode with a lost message is dropped, the next one is whole.
+        let mut lost = messages(&traj(5, false), 10);
+        lost.remove(2);
+        stream.extend(lost);
+        stream.extend(messages(&c, 11));
+        let mut asm = EpisodeAssembler::default();
+        let got: Vec<DemoTrajectory> = stream.iter().filter_map(|m| asm.push(m)).collect();
+        assert_eq!(got, vec![a, b, c]);
+        assert_eq!(asm.dropped().len(), 1, "{:?}", asm.dropped());
+        assert!(asm.dropped()[0].contains("episode 10"), "{:?}", asm.dropped());
     }
 
     #[test]

@@ -271,9 +271,23 @@ impl Trainer {
 
     /// A fresh trainer with its demonstrations from the configured source.
     pub fn from_config(cfg: TrainConfig) -> Result<Self> {
-        let expert = match cfg.mode {
-            Mode::TaskReward => None,
-            Mode::Imitation => {
+        Self::from_config_with(cfg, None)
+    }
+
+    /// [`Trainer::from_config`], the demonstrations from `demos` if given (e.g. a node's
+    /// episodes heard on a topic) instead of the configured source; kept, subsampled and
+    /// wrapped by `demos.num`, `demos.subsample` and `demos.seed` all the same.
+    pub fn from_config_with(cfg: TrainConfig, demos: Option<&mut dyn DemoSource>) -> Result<Self> {
+        let expert = match (cfg.mode, demos) {
+            (Mode::TaskReward, _) => None,
+            (Mode::Imitation, Some(src)) => Some(ExpertData::build(
+                src,
+                cfg.demo_count,
+                cfg.demo_subsample,
+                cfg.demo_seed,
+                cfg.absorbing_mode(),
+            )?),
+            (Mode::Imitation, None) => {
                 let mut src: Box<dyn DemoSource> = match cfg.demo_source {
                     DemoSourceKind::Expert => Box::new(ExpertRollout {
                         checkpoint: PathBuf::from(&cfg.demo_path),
@@ -285,6 +299,14 @@ impl Trainer {
                         topic: cfg.demo_topic.clone(),
                         env: cfg.env.clone(),
                     }),
+                    DemoSourceKind::Topic => {
+                        return Err(TrainError::Config {
+                            key: "demos.source",
+                            problem: "`topic` is heard by the learner node (liayn learner, liayn graph); \
+                                      here use `bag` (demos.path: the bag) or `expert`"
+                                .into(),
+                        })
+                    }
                 };
                 Some(ExpertData::build(
                     src.as_mut(),
