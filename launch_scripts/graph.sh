@@ -7,7 +7,9 @@
 #   launch_scripts/graph.sh params/sam_wgangp_idp.yaml 2
 #
 # The environment and the seed come from the params file (its `liayn_train:` block, as for
-# `liayn train`). Ctrl-C (or SIGTERM) stops every node with SIGINT, so each finishes what it
+# `liayn train`). Demonstrations from a bag (`demos: {source: bag, path: ..., topic: ...}`)
+# reach the learner through a bag player node (`liayn play`, topic /expert/step), as they
+# would from `ros2 bag play`; LIAYN_DEMOS=file makes the learner read the bag itself. Ctrl-C (or SIGTERM) stops every node with SIGINT, so each finishes what it
 # writes; the exit status is 0 only if every node ended well (the first failure's status
 # otherwise, and the failing nodes are named). Runs on ROS_DOMAIN_ID (default 0), loopback.
 set -uo pipefail
@@ -55,8 +57,21 @@ stop_all() {
 }
 trap stop_all INT TERM
 
+demos_line=$(grep -m 1 '^ *demos: *{' "$params" || true)
+demos_field() { sed -n "s/.*[{ ,]$1: *\([^,} ]*\).*/\1/p" <<<"$demos_line"; }
+player_args=()
+if [[ "${LIAYN_DEMOS:-player}" == player && "$(demos_field source)" == bag ]]; then
+    bag=$(demos_field path)
+    topic=$(demos_field topic)
+    topic=${topic:-/w0/step}
+    player_args=(-p demos.source:=topic -p demos.topic:=/expert/step)
+fi
 start learner learner --run-dir "$run_dir" --ros-args --params-file "$params" \
-    -p "workers:=$workers" "$@"
+    -p "workers:=$workers" "${player_args[@]}" "$@"
+if [[ ${#player_args[@]} -gt 0 ]]; then
+    # Plays once the learner listens; the learner takes the first demos.num episodes.
+    start player play "$bag" --topics "$topic" -m "$topic:=/expert/step" --wait-for-subscribers
+fi
 for ((rank = 0; rank < workers; rank++)); do
     clock=false
     [[ $rank == 0 ]] && clock=true

@@ -2,7 +2,9 @@
 //! container: the learner node and `W` rollout workers (a simulator node and a policy
 //! node each, in `/w<rank>`), each node on its own thread with its own DDS participant,
 //! talking over loopback DDS exactly as separate processes do (other processes on the
-//! same `ROS_DOMAIN_ID` see the same graph). The learner ends the run (at
+//! same `ROS_DOMAIN_ID` see the same graph). Demonstrations from a bag are played to the
+//! learner by a bag player node on `/expert/step` (`--demos-from-file`: the learner reads
+//! the bag itself). The learner ends the run (at
 //! `total_env_steps`, or on Ctrl-C); the other nodes then stop. The exit status is 0 only
 //! if every node ended well; a node that failed is named.
 
@@ -15,7 +17,11 @@ use liayn_ros::launch::NodeSetup;
 use liayn_ros::params::ParamValue;
 use liayn_ros::ros_args::{RemapRule, RosArgs};
 use liayn_ros::sim_node;
+use liayn_train::config::{DemoSourceKind, Mode};
 use liayn_train::TrainConfig;
+
+/// Where the bag player of the composed graph publishes the demonstrations.
+const EXPERT_TOPIC: &str = "/expert/step";
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -29,6 +35,10 @@ pub struct Args {
     /// workers start afresh).
     #[arg(long)]
     resume: bool,
+    /// Let the learner read the demonstration bag itself instead of hearing it from a
+    /// bag player node.
+    #[arg(long)]
+    demos_from_file: bool,
 }
 
 /// `ros` with only names and logging (no parameters), in namespace `ns` if given.
@@ -64,6 +74,35 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|| PathBuf::from("runs").join(format!("graph_{env}_seed{seed}")));
     let int = |v: u64| ParamValue::Integer(v as i64);
     let mut nodes: Vec<(String, thread::JoinHandle<anyhow::Result<()>>)> = Vec::new();
+    // Demonstrations from a bag reach the learner through a bag player node, as from
+    // `ros2 bag play` (the learner takes the first demos.num episodes it hears).
+    let play_demos = cfg.mode == Mode::Imitation && cfg.demo_source == DemoSourceKind::Bag && !args.resume && !args.demos_from_file;
+    if play_demos {
+        let mut player_ros = node_args(&ros, None);
+        player_ros.remaps.push(RemapRule {
+            node: None,
+            from: cfg.demo_topic.clone(),
+            to: EXPERT_TOPIC.into(),
+        });
+        let player_setup = NodeSetup::new(
+            liayn_rosbag::play::NODE_NAME,
+            liayn_rosbag::play::declarations(),
+            player_ros,
+            &[
+                ("bag", "liayn graph", ParamValue::String(cfg.demo_path.clone())),
+                ("topics", "liayn graph", ParamValue::StringArray(vec![cfg.demo_topic.clone()])),
+                ("wait_for_subscribers", "liayn graph", ParamValue::Bool(true)),
+            ],
+        )?;
+        cfg.demo_source = DemoSourceKind::Topic;
+        cfg.demo_topic = EXPERT_TOPIC.into();
+        nodes.push((
+            "/player".into(),
+            thread::Builder::new()
+                .name("player".into())
+                .spawn(move || liayn_rosbag::play::run_node(player_setup).map(|_| ()).map_err(Into::into))?,
+        ));
+    }
     let learner_setup = NodeSetup::new(
         learner_node::NODE_NAME,
         liayn_ros::params::common_decls(),

@@ -198,6 +198,8 @@ fn the_composed_graph_runs_to_its_budget_and_every_node_ends_well() {
     assert_eq!(seen.len(), 1, "{}", graph.stderr_text());
     let out = graph.stdout_text();
     assert!(out.contains("every node ended well"), "{out}");
+    // Its bag player node played the demonstrations to the learner.
+    assert!(graph.stderr_text().contains("heard 10 demonstration episodes on /expert/step"), "{}", graph.stderr_text());
     // 1200 env steps of 2 workers x 2 per iteration: about 300 iterations, 6 evaluations.
     let csv = std::fs::read_to_string(run_dir.join("eval.csv")).unwrap();
     assert!(csv.lines().count() >= 6, "{csv}");
