@@ -74,7 +74,9 @@ pub fn run(args: Args, mut ros: RosArgs) -> anyhow::Result<()> {
             print_params: false,
         }
     };
-    Ok(liayn_train::cli::run(train, &ros)?)
+    // The trainer as a node (as `liayn train`): /eval and the diagnostics on the graph, and
+    // Ctrl-C stops it with a checkpoint.
+    crate::train::run(train, ros)
 }
 
 #[derive(clap::Args)]
