@@ -113,6 +113,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
     let opts = learner_node::LearnerOptions {
         run_dir: run_dir.clone(),
         resume: args.resume,
+        remote_discriminator: false,
     };
     let learner = thread::Builder::new().name("learner".into()).spawn(move || -> anyhow::Result<()> {
         let summary = learner_node::run(learner_setup, cfg, &opts)?;

@@ -18,6 +18,10 @@ pub struct Args {
     /// normaliser, RNG and the actor's version numbers (policy nodes may keep running).
     #[arg(long)]
     resume: bool,
+    /// Take D from a discriminator trainer node (`liayn discriminator`, same params file)
+    /// instead of training it here.
+    #[arg(long)]
+    remote_discriminator: bool,
 }
 
 pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
@@ -38,7 +42,34 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
         node_ros,
         &[],
     )?;
-    let summary = learner_node::run(setup, cfg, &LearnerOptions { run_dir, resume: args.resume })?;
+    let summary = learner_node::run(
+        setup,
+        cfg, &LearnerOptions {
+            run_dir,
+            resume: args.resume,
+            remote_discriminator: args.remote_discriminator,
+        },
+    )?;
+    println!("{}", summary.line());
+    Ok(())
+}
+
+/// `liayn discriminator`: the discriminator trainer node ([`liayn_nodes::discriminator_node`]);
+/// the learner takes its weights with `--remote-discriminator`. Same params file.
+pub fn run_discriminator(ros: RosArgs) -> anyhow::Result<()> {
+    let cfg = TrainConfig::from_ros_args(&ros)?;
+    let node_ros = RosArgs {
+        params: Vec::new(),
+        params_files: Vec::new(),
+        ..ros
+    };
+    let setup = NodeSetup::new(
+        liayn_nodes::discriminator_node::NODE_NAME,
+        liayn_ros::params::common_decls(),
+        node_ros,
+        &[],
+    )?;
+    let summary = liayn_nodes::discriminator_node::run(setup, cfg)?;
     println!("{}", summary.line());
     Ok(())
 }

@@ -55,6 +55,9 @@ enum Command {
     Graph(graph::Args),
     /// Run SAM's learners as a node fed by policy nodes (params: the trainer's file).
     Learner(learner::Args),
+    /// Run the discriminator trainer node: D steps on its replays and the demonstrations,
+    /// D weights out for `liayn learner --remote-discriminator` (params: the trainer's file).
+    Discriminator,
     /// Train an expert with the task reward (TD3) from params/td3_expert_<env>.yaml.
     Expert(expert::Args),
     /// Write the clean actor of a checkpoint (or a policy) as a policy file for other tools.
@@ -105,6 +108,7 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
         Command::Plot(args) => plot::run(args),
         Command::Graph(args) => graph::run(args, ros),
         Command::Learner(args) => learner::run(args, ros),
+        Command::Discriminator => learner::run_discriminator(ros),
         Command::Expert(args) => expert::run(args, ros),
         Command::ExportPolicy(args) => expert::export(args),
         Command::Demos(args) => demos::run(args, ros),

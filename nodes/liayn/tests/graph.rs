@@ -252,3 +252,46 @@ fn the_learner_takes_its_demonstrations_from_a_bag_player() {
     let mean = expert["return_mean"].as_f64().unwrap();
     assert!((mean - 9327.5).abs() < 0.05, "{expert}");
 }
+
+/// The discriminator trained in its own node: the learner (`--remote-discriminator`) takes
+/// its weights for the rewards and waits for the D of each iteration; both run to the
+/// budget on the same schedule, and training goes through evaluations as usual.
+#[test]
+fn a_discriminator_trainer_node_trains_d_for_the_learner() {
+    let domain = domain_for(5);
+    let run_dir = std::env::temp_dir().join(format!("liayn_remote_d_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&run_dir);
+    let params = repo_root().join("params/sam_wgangp_idp.yaml");
+    let demos = format!("demos.path:={}", repo_root().join("bags/idp_expert").display());
+    let common = [
+        "--params-file", params.to_str().unwrap(), "-p", &demos, "-p", "workers:=1",
+        "-p", "total_env_steps:=400", "-p", "warmup_steps:=100", "-p", "eval.every:=50", "-p", "eval.episodes:=1",
+    ];
+    let learner_args: Vec<&str> = ["learner", "--run-dir", run_dir.to_str().unwrap(), "--remote-discriminator", "--ros-args"]
+        .into_iter()
+        .chain(common)
+        .collect();
+    let mut learner = spawn_liayn("remote_d_learner", domain, &learner_args);
+    let d_args: Vec<&str> = ["discriminator", "--ros-args"].into_iter().chain(common).collect();
+    let mut disc = spawn_liayn("remote_d_disc", domain, &d_args);
+    let _sim = spawn_liayn("remote_d_sim", domain, &["sim", "--env", ENV, "--ros-args", "-r", "__ns:=/w0"]);
+    let _policy = spawn_liayn(
+        "remote_d_policy",
+        domain,
+        &["policy", "--env", ENV, "--rank", "0", "--ros-args", "-r", "__ns:=/w0", "-p", "trainers:=2"],
+    );
+    let status = learner.wait_exit(Duration::from_secs(150)).expect("the learner ends at its budget");
+    assert!(status.success(), "{}", learner.stderr_text());
+    let status = disc.wait_exit(Duration::from_secs(60)).expect("the discriminator trainer ends at its budget");
+    assert!(status.success(), "{}", disc.stderr_text());
+    let log = learner.stderr_text();
+    assert!(log.contains("loaded discriminator version"), "{log}");
+    let iterations = |out: String| -> u64 {
+        out.split("iterations=").nth(1).and_then(|s| s.split_whitespace().next()).and_then(|n| n.parse().ok()).unwrap()
+    };
+    let (li, di) = (iterations(learner.stdout_text()), iterations(disc.stdout_text()));
+    // The learner's iteration k ran with the D of D's iteration k.
+    assert!(di >= li && li >= 150, "learner {li} iterations, discriminator {di}");
+    let csv = std::fs::read_to_string(run_dir.join("eval.csv")).unwrap();
+    assert!(csv.lines().count() >= 4, "{csv}");
+}

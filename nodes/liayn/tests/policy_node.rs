@@ -72,8 +72,9 @@ fn policy_node_streams_transitions_and_takes_only_good_weights() {
     let weights = publisher::<Weights>(&mut node, "/weights/actor", QosKind::Latest.profile());
     let mut encoder = WeightsEncoder::new(ACTOR_SET);
     // Published before the policy node exists: it must still get it (transient local).
-    // The learner is at iteration 25: the worker may run 25 x 2 + 100 (max_lead_steps)
-    // env steps, then it waits for the learner.
+    // The learner is at iteration 25 when the worker first hears it: pacing counts from
+    // there, so the worker may run 100 (max_lead_steps) env steps, then it waits for the
+    // learner's next iterations.
     weights.publish(actor_message(&mut encoder, 25, false)).unwrap();
 
     let remap = format!("__ns:={ns}");
@@ -92,7 +93,7 @@ fn policy_node_streams_transitions_and_takes_only_good_weights() {
         got.push(b);
     }
     let held = got.last().unwrap().env_steps;
-    assert!((150..=152).contains(&held), "stopped at {held} env steps");
+    assert!((100..=102).contains(&held), "stopped at {held} env steps");
 
     weights.publish(actor_message(&mut encoder, 25, true)).unwrap();
     assert!(

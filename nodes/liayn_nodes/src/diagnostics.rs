@@ -52,7 +52,10 @@ fn cdr<M: serde::Serialize>(msg: &M) -> Option<Vec<u8>> {
 /// The status of one evaluation's diagnostics, every field also as a key-value pair.
 pub fn status_of(m: &LipschitzDiagnostics, name: &str, warn_below: f64) -> DiagnosticStatus {
     let (level, message) = if m.c_validity_mean.is_nan() {
-        (DiagnosticStatus::OK, "no discriminator: nothing to check".to_owned())
+        (
+            DiagnosticStatus::OK,
+            "no discriminator: nothing to check".to_owned(),
+        )
     } else if m.c_validity_mean < warn_below {
         (
             DiagnosticStatus::WARN,
@@ -130,7 +133,9 @@ impl DiagnosticsOut {
         while path.exists() {
             path = dir.with_file_name(format!(
                 "{}_{k}",
-                dir.file_name().and_then(|n| n.to_str()).unwrap_or("diagnostics")
+                dir.file_name()
+                    .and_then(|n| n.to_str())
+                    .unwrap_or("diagnostics")
             ));
             k += 1;
         }
@@ -147,7 +152,11 @@ impl DiagnosticsOut {
                 DiagnosticArray::TYPE_NAME,
                 DiagnosticArray::schema_text(),
             ))?,
-            bag.add_topic(spec(self.eval.topic(), Evaluation::TYPE_NAME, Evaluation::schema_text()))?,
+            bag.add_topic(spec(
+                self.eval.topic(),
+                Evaluation::TYPE_NAME,
+                Evaluation::schema_text(),
+            ))?,
         ];
         tracing::info!("recording the diagnostics into {}", path.display());
         self.bag = Some((bag, ids));
@@ -155,7 +164,13 @@ impl DiagnosticsOut {
     }
 
     /// The messages of the evaluation `eval` that `trainer` just ran.
-    pub fn publish(&mut self, trainer: &Trainer, eval: &EvalResult, actor_version: u64, staleness: u32) {
+    pub fn publish(
+        &mut self,
+        trainer: &Trainer,
+        eval: &EvalResult,
+        actor_version: u64,
+        staleness: u32,
+    ) {
         let (ns, stamp) = now();
         let lipschitz = match &trainer.last_diagnostics {
             Some(d) => lipschitz_message(d, trainer.env_steps, trainer.iteration, stamp, staleness),

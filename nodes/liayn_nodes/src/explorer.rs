@@ -13,7 +13,9 @@
 
 use candle_core::{DType, Device, Tensor};
 use liayn_core::nets::{ActionBounds, Actor};
-use liayn_core::noise::{action_distance, AdaptiveParamNoise, GaussianActionNoise, OrnsteinUhlenbeck};
+use liayn_core::noise::{
+    action_distance, AdaptiveParamNoise, GaussianActionNoise, OrnsteinUhlenbeck,
+};
 use liayn_core::normalizer::NORMALIZER_CLIP;
 use liayn_transport::{Layout, NamedTensor, ReceivedWeights, WeightsError};
 use rand::{Rng, SeedableRng};
@@ -66,7 +68,11 @@ pub fn actor_tensors(
 ) -> Result<Vec<NamedTensor>, WeightsError> {
     let mut t = liayn_transport::weights::tensors_of(actor.params(), ACTOR_SET)?;
     let f = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
-    t.push(NamedTensor::new("obs.mean", vec![obs_mean.len()], f(obs_mean)));
+    t.push(NamedTensor::new(
+        "obs.mean",
+        vec![obs_mean.len()],
+        f(obs_mean),
+    ));
     t.push(NamedTensor::new("obs.var", vec![obs_var.len()], f(obs_var)));
     Ok(t)
 }
@@ -123,7 +129,9 @@ impl Explorer {
 
     /// The layout the explorer accepts.
     pub fn layout(&self) -> Layout {
-        let actor = self.blank_actor().expect("an actor of a checked configuration");
+        let actor = self
+            .blank_actor()
+            .expect("an actor of a checked configuration");
         actor_layout(&actor, self.cfg.obs_dim)
     }
 
@@ -154,7 +162,13 @@ impl Explorer {
             self.actor = old_stats.map(|(mean, var)| (actor, mean, var));
             return Err(e);
         }
-        let stat = |i: usize| stats[i].data.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+        let stat = |i: usize| {
+            stats[i]
+                .data
+                .iter()
+                .map(|&x| x as f64)
+                .collect::<Vec<f64>>()
+        };
         self.actor = Some((actor, stat(0), stat(1)));
         self.version = w.version;
         if !had {
@@ -171,7 +185,9 @@ impl Explorer {
         let mut x: Vec<f32> = obs
             .iter()
             .zip(mean.iter().zip(var))
-            .map(|(&s, (&m, &v))| ((s - m) / (v + VAR_EPS).sqrt()).clamp(-NORMALIZER_CLIP, NORMALIZER_CLIP) as f32)
+            .map(|(&s, (&m, &v))| {
+                ((s - m) / (v + VAR_EPS).sqrt()).clamp(-NORMALIZER_CLIP, NORMALIZER_CLIP) as f32
+            })
             .collect();
         if self.cfg.absorbing_flag {
             x.push(0.0);
@@ -185,7 +201,9 @@ impl Explorer {
             ou.reset();
         }
         self.perturbed = match (&self.actor, self.cfg.param_noise) {
-            (Some((actor, _, _)), true) => actor.perturbed(self.param_noise.std, &mut self.rng).ok(),
+            (Some((actor, _, _)), true) => {
+                actor.perturbed(self.param_noise.std, &mut self.rng).ok()
+            }
             _ => None,
         };
     }
@@ -253,8 +271,8 @@ impl Explorer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use liayn_transport::{Counters, WeightsDecoder, WeightsEncoder};
     use liayn_msgs::builtin_interfaces::Time;
+    use liayn_transport::{Counters, WeightsDecoder, WeightsEncoder};
 
     fn config(param_noise: bool, noise: ActionNoise) -> ExplorerConfig {
         ExplorerConfig {
@@ -272,11 +290,26 @@ mod tests {
 
     fn weights_for(e: &Explorer, seed: u64, version_bump: usize) -> ReceivedWeights {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let actor = Actor::new(4, ActionBounds::symmetric(2, 1.0), vec![8, 8], DType::F32, &Device::Cpu, &mut rng).unwrap();
+        let actor = Actor::new(
+            4,
+            ActionBounds::symmetric(2, 1.0),
+            vec![8, 8],
+            DType::F32,
+            &Device::Cpu,
+            &mut rng,
+        )
+        .unwrap();
         let mut enc = WeightsEncoder::new(ACTOR_SET);
         let mut msg = None;
         for _ in 0..=version_bump {
-            msg = Some(enc.encode(actor_tensors(&actor, &[1.0, 2.0, 3.0], &[4.0, 1.0, 0.25]).unwrap(), Counters::default(), Time::default()).unwrap());
+            msg = Some(
+                enc.encode(
+                    actor_tensors(&actor, &[1.0, 2.0, 3.0], &[4.0, 1.0, 0.25]).unwrap(),
+                    Counters::default(),
+                    Time::default(),
+                )
+                .unwrap(),
+            );
         }
         let mut dec = WeightsDecoder::new(ACTOR_SET, e.layout());
         dec.decode(msg.unwrap()).unwrap()
@@ -294,9 +327,23 @@ mod tests {
         let s = [3.0, 0.0, 3.5];
         let got = e.act(&s).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(7);
-        let actor = Actor::new(4, ActionBounds::symmetric(2, 1.0), vec![8, 8], DType::F32, &Device::Cpu, &mut rng).unwrap();
+        let actor = Actor::new(
+            4,
+            ActionBounds::symmetric(2, 1.0),
+            vec![8, 8],
+            DType::F32,
+            &Device::Cpu,
+            &mut rng,
+        )
+        .unwrap();
         let x = Tensor::from_vec(vec![1.0f32, -2.0, 1.0, 0.0], (1, 4), &Device::Cpu).unwrap();
-        let want: Vec<f32> = actor.forward(&x).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+        let want: Vec<f32> = actor
+            .forward(&x)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
         for (g, w) in got.iter().zip(&want) {
             assert!((g - *w as f64).abs() < 1e-6, "{got:?} vs {want:?}");
         }
@@ -319,7 +366,9 @@ mod tests {
         let run = || {
             let mut e = Explorer::new(config(true, ActionNoise::Ou));
             e.load(&weights_for(&e, 1, 0)).unwrap();
-            (0..10).map(|k| e.act(&[k as f64, 0.5, 0.0]).unwrap()).collect::<Vec<_>>()
+            (0..10)
+                .map(|k| e.act(&[k as f64, 0.5, 0.0]).unwrap())
+                .collect::<Vec<_>>()
         };
         assert_eq!(run(), run());
     }

@@ -45,19 +45,17 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use liayn_core::absorbing::is_absorbing;
 use liayn_msgs::msg::{TransitionBatch, Weights};
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::shutdown::Shutdown;
-use liayn_msgs::msg::EnvStep;
 use liayn_train::config::{DemoSourceKind, Mode};
-use liayn_train::demos::{DemoTrajectory, EpisodeAssembler, InMemory};
 use liayn_train::{TrainConfig, Trainer};
-use liayn_transport::batch::rows_of;
-use liayn_transport::{Counters, Dds, QosKind, Transport, WeightsEncoder};
+use liayn_transport::{Counters, Dds, QosKind, Transport, WeightsDecoder, WeightsEncoder, WeightsReceiver};
 
 use crate::diagnostics::{DiagnosticsOut, DEFAULT_WARN_BELOW};
 use crate::explorer::{actor_tensors, ACTOR_SET};
+use crate::discriminator_node::{discriminator_layout, load_discriminator, DISCRIMINATOR_SET};
+use crate::feed::Feed;
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "learner";
@@ -70,6 +68,9 @@ pub struct LearnerOptions {
     /// Go on from the run directory's latest checkpoint (its params, with the given
     /// `total_env_steps`) instead of starting afresh.
     pub resume: bool,
+    /// D is trained by a discriminator trainer node ([`crate::discriminator_node`]); this
+    /// node loads its weights from `/weights/discriminator` and takes no D steps.
+    pub remote_discriminator: bool,
 }
 
 /// What a run did.
@@ -103,7 +104,11 @@ impl LearnerSummary {
 }
 
 /// Runs the node on DDS until a signal asks it to stop or `total_env_steps` is reached.
-pub fn run(setup: NodeSetup, cfg: TrainConfig, opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
+pub fn run(
+    setup: NodeSetup,
+    cfg: TrainConfig,
+    opts: &LearnerOptions,
+) -> anyhow::Result<LearnerSummary> {
     let (context, node) = setup.create_node()?;
     let mut transport = Dds::new(node)?;
     tracing::info!(
@@ -119,18 +124,6 @@ pub fn run(setup: NodeSetup, cfg: TrainConfig, opts: &LearnerOptions) -> anyhow:
     summary
 }
 
-/// Per worker: what was received, and the env steps not yet paid for by an iteration.
-#[derive(Clone, Default)]
-struct WorkerLedger {
-    /// The incarnation of the worker's batches so far; `None` before the first.
-    incarnation: Option<u64>,
-    next_sequence: Option<u64>,
-    env_steps: u64,
-    credit: u64,
-    /// When its last batch came; `None` before the first.
-    last_seen: Option<Instant>,
-}
-
 /// What the learner keeps in its checkpoints besides the trainer's state.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 struct LearnerState {
@@ -140,54 +133,6 @@ struct LearnerState {
     /// next one: a resumed learner numbers its versions past them, since the policy nodes
     /// refuse any version not newer than one they already have.
     version_margin: u64,
-}
-
-/// A worker silent this long is left out of the schedule (until it sends again), so that
-/// a policy node that died does not stop the training.
-const WORKER_TIMEOUT: Duration = Duration::from_secs(5);
-
-/// What one batch told a worker's ledger.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct Receipt {
-    /// The worker started again (a new incarnation): its counters began again.
-    restarted: bool,
-    /// Batches skipped in its sequence just before this one.
-    missing: u64,
-    /// It had been silent past the timeout.
-    back: bool,
-    /// Env steps the batch adds (credit for the schedule).
-    new_env_steps: u64,
-}
-
-impl WorkerLedger {
-    /// Books one batch of the worker.
-    /// `env_steps` is the worker's total so far, `batch_steps` how many of them the batch
-    /// holds: the first batch of an incarnation is credited with its own steps only (a
-    /// worker may have run long before this learner, e.g. a resumed one, heard it).
-    fn receive(&mut self, incarnation: u64, sequence: u64, env_steps: u64, batch_steps: u64, now: Instant) -> Receipt {
-        // A policy node started again under the same rank has a new incarnation and counts
-        // from 0 again; its first batches may have been lost to discovery, so neither
-        // sequence 0 nor fewer env steps is a reliable sign.
-        let restarted = self.incarnation.is_some_and(|known| known != incarnation);
-        if restarted || self.incarnation.is_none() {
-            self.next_sequence = None;
-            self.env_steps = env_steps.saturating_sub(batch_steps);
-        }
-        self.incarnation = Some(incarnation);
-        let missing = self.next_sequence.map_or(0, |want| sequence.saturating_sub(want));
-        self.next_sequence = Some(sequence + 1);
-        let back = self.last_seen.is_some_and(|t| now.duration_since(t) >= WORKER_TIMEOUT);
-        self.last_seen = Some(now);
-        let new_env_steps = env_steps.saturating_sub(self.env_steps);
-        self.env_steps = self.env_steps.max(env_steps);
-        self.credit += new_env_steps;
-        Receipt { restarted, missing, back, new_env_steps }
-    }
-
-    /// Counts in the schedule: has sent, and not gone silent.
-    fn active(&self, now: Instant) -> bool {
-        self.last_seen.is_some_and(|t| now.duration_since(t) < WORKER_TIMEOUT)
-    }
 }
 
 /// The node's loop on any transport.
@@ -206,8 +151,10 @@ pub fn serve<T: Transport>(
     let eval_every = cfg.eval_every;
     let (mut trainer, resumed) = if opts.resume {
         let ckpt = liayn_train::checkpoint::resolve(&opts.run_dir)?;
-        let state: LearnerState = serde_json::from_value(liayn_train::checkpoint::node_state(&ckpt)?)
-            .map_err(|e| anyhow::anyhow!("{}: not a learner node's checkpoint: {e}", ckpt.display()))?;
+        let state: LearnerState =
+            serde_json::from_value(liayn_train::checkpoint::node_state(&ckpt)?).map_err(|e| {
+                anyhow::anyhow!("{}: not a learner node's checkpoint: {e}", ckpt.display())
+            })?;
         let trainer = liayn_train::checkpoint::load(&ckpt, |c| c.total_env_steps = total)?;
         tracing::info!(
             "resuming from {} at iteration {}, {} env steps, actor version {}",
@@ -218,7 +165,7 @@ pub fn serve<T: Transport>(
         );
         (trainer, Some(state))
     } else if cfg.mode == Mode::Imitation && cfg.demo_source == DemoSourceKind::Topic {
-        let Some(mut demos) = hear_demonstrations(t, &cfg, shutdown)? else {
+        let Some(mut demos) = crate::feed::hear_demonstrations(t, &cfg, shutdown)? else {
             return Ok(LearnerSummary::default());
         };
         (Trainer::from_config_with(cfg, Some(&mut demos))?, None)
@@ -231,7 +178,6 @@ pub fn serve<T: Transport>(
     trainer.cfg.rollout_len = 0;
     trainer.cfg.param_noise = false;
     let workers = trainer.workers.len();
-    let (obs_dim, act_dim) = (trainer.norm.width(), trainer.spec.act_dim);
     // Iterations between two checkpoints: each pays `rollout` env steps of at least one
     // worker, and a burst may pay what every worker had in credit.
     // Without periodic checkpoints a crash may follow any number of versions.
@@ -239,40 +185,76 @@ pub fn serve<T: Transport>(
         0 => u64::from(u32::MAX),
         every => every.div_ceil(rollout) + 2 * workers as u64 + 1,
     };
-    let save = |trainer: &mut Trainer, actor_version: u64, elapsed_s: f64, csv_rows: u64| -> anyhow::Result<()> {
+    let save = |trainer: &mut Trainer,
+                actor_version: u64,
+                elapsed_s: f64,
+                csv_rows: u64|
+     -> anyhow::Result<()> {
         // The params as the run's file gave them (the checkpoint must load as a trainer).
         trainer.cfg.rollout_len = own_rollout_len;
         trainer.cfg.param_noise = own_param_noise;
-        let state = LearnerState { actor_version, version_margin };
-        let saved = liayn_train::checkpoint::save_with(trainer, &opts.run_dir, elapsed_s, csv_rows, serde_json::to_value(state)?);
+        let state = LearnerState {
+            actor_version,
+            version_margin,
+        };
+        let saved = liayn_train::checkpoint::save_with(
+            trainer,
+            &opts.run_dir,
+            elapsed_s,
+            csv_rows,
+            serde_json::to_value(state)?,
+        );
         trainer.cfg.rollout_len = 0;
         trainer.cfg.param_noise = false;
         let dir = saved?;
-        tracing::info!("checkpoint {} (iteration {}, actor version {actor_version})", dir.display(), trainer.iteration);
+        tracing::info!(
+            "checkpoint {} (iteration {}, actor version {actor_version})",
+            dir.display(),
+            trainer.iteration
+        );
         Ok(())
     };
 
     let mut batches = t.subscription::<TransitionBatch>("/transitions", QosKind::Stream)?;
     let actor_out = t.publisher::<Weights>("/weights/actor", QosKind::Latest)?;
     let mut diagnostics = DiagnosticsOut::new(t, NODE_NAME, DEFAULT_WARN_BELOW)?;
+    let mut remote_d = if opts.remote_discriminator {
+        let disc = trainer.disc.as_ref().ok_or_else(|| anyhow::anyhow!("--remote-discriminator: this run has no discriminator"))?;
+        trainer.remote_discriminator = true;
+        let layout = discriminator_layout(disc);
+        Some(RemoteDiscriminator {
+            weights: WeightsReceiver::new(
+                t.subscription::<Weights>("/weights/discriminator", QosKind::Latest)?,
+                WeightsDecoder::new(DISCRIMINATOR_SET, layout),
+            ),
+            base: None,
+            held: 0,
+            waiting_since: None,
+        })
+    } else {
+        None
+    };
     let mut encoder = match resumed {
-        Some(state) => WeightsEncoder::resuming(ACTOR_SET, state.actor_version + state.version_margin),
+        Some(state) => {
+            WeightsEncoder::resuming(ACTOR_SET, state.actor_version + state.version_margin)
+        }
         None => WeightsEncoder::new(ACTOR_SET),
     };
-    let publish_actor = |trainer: &Trainer, encoder: &mut WeightsEncoder, iteration: u64| -> anyhow::Result<u64> {
-        let rms = &trainer.norm.rms;
-        let tensors = actor_tensors(&trainer.agent.actor, rms.mean(), &rms.var())?;
-        let counters = Counters {
-            learner_step: iteration,
-            env_steps: trainer.env_steps,
+    let publish_actor =
+        |trainer: &Trainer, encoder: &mut WeightsEncoder, iteration: u64| -> anyhow::Result<u64> {
+            let rms = &trainer.norm.rms;
+            let tensors = actor_tensors(&trainer.agent.actor, rms.mean(), &rms.var())?;
+            let counters = Counters {
+                learner_step: iteration,
+                env_steps: trainer.env_steps,
+            };
+            let msg = encoder.encode(tensors, counters, Default::default())?;
+            if let Err(e) = actor_out.publish(msg) {
+                // Latest value: the next version goes out after the next iteration anyway.
+                tracing::debug!("{}: {e}", actor_out.topic());
+            }
+            Ok(encoder.last_version())
         };
-        let msg = encoder.encode(tensors, counters, Default::default())?;
-        if let Err(e) = actor_out.publish(msg) {
-            // Latest value: the next version goes out after the next iteration anyway.
-            tracing::debug!("{}: {e}", actor_out.topic());
-        }
-        Ok(encoder.last_version())
-    };
     // The initial (or resumed) actor at once, so the workers act with mu_theta from the start.
     publish_actor(&trainer, &mut encoder, trainer.iteration)?;
     tracing::info!(
@@ -288,61 +270,35 @@ pub fn serve<T: Transport>(
     let mut csv_rows = csv.lines().count().saturating_sub(1) as u64;
     let elapsed_before = trainer.elapsed_before_s;
     let start = Instant::now();
-    let mut ledgers = vec![WorkerLedger::default(); workers];
-    // A resumed worker's replay already holds data, so it need not send before the first
-    // iteration: it counts as heard now, and is left out if it stays silent (it may be gone).
-    for (ledger, w) in ledgers.iter_mut().zip(&trainer.workers) {
-        if !w.replay.is_empty() {
-            ledger.last_seen = Some(Instant::now());
-        }
-    }
-    let mut left_out = vec![false; workers];
+    let mut feed = Feed::new(&trainer, rollout);
     let mut summary = LearnerSummary::default();
     // The largest weight staleness of the batches since the last evaluation.
     let mut staleness = 0u32;
     while !shutdown.requested() && (total == 0 || trainer.env_steps < total) {
-        let received = batches.recv_timeout(Duration::from_millis(20)).unwrap_or_else(|e| {
-            tracing::error!("{}: {e}", batches.topic());
-            None
-        });
+        let received = batches
+            .recv_timeout(Duration::from_millis(20))
+            .unwrap_or_else(|e| {
+                tracing::error!("{}: {e}", batches.topic());
+                None
+            });
         if let Some(batch) = received {
             // How many actor versions behind the newest the acting actor was.
             if batch.actor_version > 0 {
                 let behind = encoder.last_version().saturating_sub(batch.actor_version);
                 staleness = staleness.max(u32::try_from(behind).unwrap_or(u32::MAX));
             }
-            ingest(&mut trainer, &mut ledgers, &mut summary, &batch, batches.topic(), (obs_dim, act_dim))?;
+            feed.ingest(&mut trainer, &batch, batches.topic())?;
+            (summary.batches, summary.refused_batches) = (feed.batches, feed.refused);
         }
         // Algorithm 1: an iteration per `rollout_len` env steps of every worker taking part.
-        // A worker with steps to pay always takes part; one without takes part unless it
-        // has been silent for WORKER_TIMEOUT (dead: training goes on without it). A worker
-        // paced by us (waiting for a newer actor) is silent but has steps to pay.
-        loop {
-            let now = Instant::now();
-            let taking_part: Vec<usize> = (0..workers)
-                .filter(|&r| ledgers[r].credit >= rollout || ledgers[r].active(now))
-                .collect();
-            for r in 0..workers {
-                let out = !taking_part.contains(&r);
-                if out && !left_out[r] && ledgers[r].last_seen.is_some() {
-                    tracing::warn!("worker {r}: nothing for {WORKER_TIMEOUT:?}; training goes on without it");
-                }
-                left_out[r] = out;
-            }
-            // Every worker must have started (each replay feeds every D and agent step);
-            // a resumed one has, through its restored replay.
-            if ledgers.iter().any(|l| l.last_seen.is_none())
-                || taking_part.is_empty()
-                || taking_part.iter().any(|&r| ledgers[r].credit < rollout)
-            {
-                break;
-            }
-            if shutdown.requested() {
-                break;
-            }
-            for &r in &taking_part {
-                ledgers[r].credit -= rollout;
-            }
+        if let Some(r) = remote_d.as_mut() {
+            r.take(&mut trainer)?;
+        }
+        // With a remote D, iteration k waits for the D of its iteration k.
+        let d_ready = |trainer: &Trainer, remote_d: &mut Option<RemoteDiscriminator>| {
+            remote_d.as_mut().is_none_or(|r| r.ready_for(trainer.iteration + 1))
+        };
+        while !shutdown.requested() && d_ready(&trainer, &mut remote_d) && feed.take_iteration(Instant::now()) {
             trainer.iteration()?;
             summary.iterations = trainer.iteration;
             summary.actor_version = publish_actor(&trainer, &mut encoder, trainer.iteration)?;
@@ -381,80 +337,86 @@ pub fn serve<T: Transport>(
             }
             let every = trainer.cfg.checkpoint_every;
             if every > 0 && trainer.env_steps >= trainer.next_checkpoint {
-                trainer.next_checkpoint += every * ((trainer.env_steps - trainer.next_checkpoint) / every + 1);
-                save(&mut trainer, encoder.last_version(), elapsed_before + start.elapsed().as_secs_f64(), csv_rows)?;
+                trainer.next_checkpoint +=
+                    every * ((trainer.env_steps - trainer.next_checkpoint) / every + 1);
+                save(
+                    &mut trainer,
+                    encoder.last_version(),
+                    elapsed_before + start.elapsed().as_secs_f64(),
+                    csv_rows,
+                )?;
             }
         }
     }
     summary.env_steps = trainer.env_steps;
     // The last state, on Ctrl-C as at the end of the budget: `--resume` goes on from here.
-    save(&mut trainer, encoder.last_version(), elapsed_before + start.elapsed().as_secs_f64(), csv_rows)?;
+    save(
+        &mut trainer,
+        encoder.last_version(),
+        elapsed_before + start.elapsed().as_secs_f64(),
+        csv_rows,
+    )?;
     diagnostics.finish();
     if !curve.is_empty() {
-        let title = format!("{}: SAM over DDS, {workers} policy nodes, seed {}", trainer.cfg.env, trainer.cfg.seed);
+        let title = format!(
+            "{}: SAM over DDS, {workers} policy nodes, seed {}",
+            trainer.cfg.env, trainer.cfg.seed
+        );
         liayn_train::metrics::plot_curve(&opts.run_dir.join("learning_curve.png"), &title, &curve)?;
     }
     tracing::info!("{NODE_NAME}: {}", summary.line());
     Ok(summary)
 }
 
-/// The first `demos.num` complete episodes heard on `demos.topic` (a bag player replaying
-/// demonstrations), checked against the environment's sizes; `None` if asked to stop first.
-/// An episode of the wrong sizes or with a lost message is dropped with a logged reason.
-fn hear_demonstrations<T: Transport>(t: &mut T, cfg: &TrainConfig, shutdown: &Shutdown) -> anyhow::Result<Option<InMemory>> {
-    let spec = liayn_env::spec(&cfg.env)?;
-    let mut steps = t.subscription::<EnvStep>(&cfg.demo_topic, QosKind::Stream)?;
-    let want = cfg.demo_count;
-    tracing::info!("waiting for {want} demonstration episodes on {} (e.g. liayn play BAG --wait-for-subscribers)", steps.topic());
-    let mut asm = EpisodeAssembler::default();
-    let mut episodes: Vec<DemoTrajectory> = Vec::new();
-    let (mut reported_drops, mut last_report) = (0usize, Instant::now());
-    while episodes.len() < want {
-        if shutdown.requested() {
-            return Ok(None);
-        }
-        let msg = match steps.recv_timeout(Duration::from_millis(100)) {
-            Ok(Some(m)) => m,
-            Ok(None) => continue,
-            Err(e) => {
-                tracing::warn!("{}: {e}", steps.topic());
-                continue;
-            }
+/// The discriminator of a remote trainer, as this node holds it.
+struct RemoteDiscriminator {
+    weights: WeightsReceiver,
+    /// (D's incarnation, this node's iteration, D's iteration) when that D was first heard:
+    /// a restarted D counts its iterations from there.
+    base: Option<(u64, u64, u64)>,
+    /// D's iteration of the weights loaded.
+    held: u64,
+    waiting_since: Option<Instant>,
+}
+
+impl RemoteDiscriminator {
+    /// Loads the newest D weights waiting, if any.
+    fn take(&mut self, trainer: &mut Trainer) -> anyhow::Result<()> {
+        let Some(w) = self.weights.poll()? else {
+            return Ok(());
         };
-        if let Some(ep) = asm.push(&msg) {
-            let sizes_ok = ep.obs.iter().all(|o| o.len() == spec.obs_dim) && ep.actions.iter().all(|a| a.len() == spec.act_dim);
-            if sizes_ok {
-                episodes.push(ep);
-            } else {
-                tracing::error!(
-                    "{}: episode {} has observations of {} and actions of {} values; {} has {} and {}; dropped",
-                    steps.topic(),
-                    msg.episode,
-                    ep.obs.first().map_or(0, Vec::len),
-                    ep.actions.first().map_or(0, Vec::len),
-                    cfg.env,
-                    spec.obs_dim,
-                    spec.act_dim
-                );
+        let disc = trainer.disc.as_mut().expect("checked at start");
+        if let Err(e) = load_discriminator(disc, &w) {
+            tracing::error!("{}: {e}", self.weights.subscription().topic());
+            return Ok(());
+        }
+        if self.base.is_none_or(|(known, _, _)| known != w.incarnation) {
+            if self.base.is_some() {
+                tracing::warn!("a new discriminator trainer (at its iteration {}): counting its iterations from here", w.counters.learner_step);
+            }
+            self.base = Some((w.incarnation, trainer.iteration, w.counters.learner_step));
+        }
+        self.held = w.counters.learner_step;
+        if w.version == 1 || w.version.is_multiple_of(1000) {
+            tracing::info!("loaded discriminator version {} (its iteration {})", w.version, w.counters.learner_step);
+        }
+        Ok(())
+    }
+
+    /// Whether the D held is the one of this node's iteration `k` (logs a long wait).
+    fn ready_for(&mut self, k: u64) -> bool {
+        let ready = self.base.is_some_and(|(_, k0, d0)| self.held.saturating_sub(d0) >= k.saturating_sub(k0));
+        if ready {
+            self.waiting_since = None;
+        } else {
+            let since = *self.waiting_since.get_or_insert_with(Instant::now);
+            if since.elapsed() >= Duration::from_secs(5) {
+                tracing::info!("iteration {k} waits for the discriminator trainer (it is at {})", self.held);
+                self.waiting_since = Some(Instant::now());
             }
         }
-        for why in &asm.dropped()[reported_drops..] {
-            tracing::warn!("{}: {why}; dropped", steps.topic());
-        }
-        reported_drops = asm.dropped().len();
-        if last_report.elapsed() >= Duration::from_secs(5) {
-            tracing::info!("{} of {want} demonstration episodes so far", episodes.len());
-            last_report = Instant::now();
-        }
+        ready
     }
-    let returns: Vec<f64> = episodes.iter().map(|e| e.expert_return).collect();
-    tracing::info!(
-        "heard {want} demonstration episodes on {} (returns {:.1} .. {:.1})",
-        steps.topic(),
-        returns.iter().copied().fold(f64::INFINITY, f64::min),
-        returns.iter().copied().fold(f64::NEG_INFINITY, f64::max)
-    );
-    Ok(Some(InMemory(episodes)))
 }
 
 /// (env steps, return mean, return std) per evaluation.
@@ -479,9 +441,13 @@ fn eval_rows(path: &std::path::Path, resume_at: Option<u64>) -> anyhow::Result<(
     for (n, line) in text.lines().enumerate().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
         let num = |i: usize| -> anyhow::Result<f64> {
-            f.get(i)
-                .and_then(|v| v.parse::<f64>().ok())
-                .ok_or_else(|| anyhow::anyhow!("{} line {}: column {i} is not a number: {line:?}", path.display(), n + 1))
+            f.get(i).and_then(|v| v.parse::<f64>().ok()).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "{} line {}: column {i} is not a number: {line:?}",
+                    path.display(),
+                    n + 1
+                )
+            })
         };
         if num(0)? as u64 > iteration {
             break;
@@ -491,108 +457,4 @@ fn eval_rows(path: &std::path::Path, resume_at: Option<u64>) -> anyhow::Result<(
         csv.push('\n');
     }
     Ok((csv, curve))
-}
-
-/// Stores one batch in its worker's replay (and the normaliser), or refuses it with a
-/// logged error.
-fn ingest(
-    trainer: &mut Trainer,
-    ledgers: &mut [WorkerLedger],
-    summary: &mut LearnerSummary,
-    batch: &TransitionBatch,
-    topic: &str,
-    (obs_dim, act_dim): (usize, usize),
-) -> anyhow::Result<()> {
-    summary.batches += 1;
-    let rank = batch.worker as usize;
-    let workers = ledgers.len();
-    let refuse = |why: String, summary: &mut LearnerSummary| {
-        summary.refused_batches += 1;
-        tracing::error!(
-            "{topic}: batch {} of worker {}: {why}; refused",
-            batch.sequence,
-            batch.worker
-        );
-    };
-    if rank >= workers {
-        refuse(format!("this run has workers 0..{workers}"), summary);
-        return Ok(());
-    }
-    let rows = match rows_of(batch, obs_dim, act_dim) {
-        Ok(rows) => rows,
-        Err(e) => {
-            refuse(e.to_string(), summary);
-            return Ok(());
-        }
-    };
-    // The env steps in this batch: one row each, but for the absorbing self-loops.
-    let batch_steps = rows.iter().filter(|r| !is_absorbing(&r.obs)).count() as u64;
-    let receipt = ledgers[rank].receive(batch.incarnation, batch.sequence, batch.env_steps, batch_steps, Instant::now());
-    if receipt.restarted {
-        tracing::info!("worker {rank} restarted: its counters begin again");
-    }
-    if receipt.missing > 0 {
-        tracing::warn!(
-            "{topic}: worker {rank} sent batch {} after {}: {} batch(es) missing",
-            batch.sequence,
-            batch.sequence - receipt.missing - 1,
-            receipt.missing
-        );
-    }
-    if receipt.back {
-        tracing::info!("worker {rank} is back");
-    }
-    let steps = receipt.new_env_steps;
-    let env_obs_dim = trainer.spec.obs_dim;
-    let w = &mut trainer.workers[rank];
-    let mut seen = Vec::new();
-    for row in &rows {
-        w.push(row, 0.0)?;
-        if !is_absorbing(&row.obs) {
-            seen.extend_from_slice(&row.obs[..env_obs_dim]);
-        }
-    }
-    w.env_steps += steps;
-    trainer.env_steps += steps;
-    trainer.norm.update(&seen)?;
-    Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_ledger_counts_steps_gaps_and_restarts() {
-        let t0 = Instant::now();
-        let mut l = WorkerLedger::default();
-        let r = l.receive(7, 0, 40, 40, t0);
-        assert_eq!(r, Receipt { restarted: false, missing: 0, back: false, new_env_steps: 40 });
-        // Batch 1 lost: a gap of one, credit for both batches' steps.
-        let r = l.receive(7, 2, 120, 40, t0);
-        assert_eq!((r.missing, r.new_env_steps), (1, 80));
-        assert_eq!(l.credit, 120);
-        // Silent past the timeout, then back.
-        let later = t0 + WORKER_TIMEOUT + Duration::from_millis(1);
-        assert!(!l.active(later));
-        assert!(l.receive(7, 3, 160, 40, later).back);
-        // A restart whose first batches were lost: sequence 4 and more env steps than the
-        // old incarnation had, which only the incarnation tells from a late batch.
-        // It is credited with the steps its batch holds, not the ones lost.
-        let r = l.receive(8, 4, 200, 40, later);
-        assert_eq!(r, Receipt { restarted: true, missing: 0, back: false, new_env_steps: 40 });
-        assert_eq!(l.credit, 160 + 40);
-        // The same incarnation again is no restart.
-        assert!(!l.receive(8, 5, 240, 40, later).restarted);
-        assert_eq!(l.credit, 160 + 80);
-    }
-
-    #[test]
-    fn a_learner_heard_late_credits_only_what_it_receives() {
-        // A worker 10 000 steps in when a (resumed) learner first hears it.
-        let mut l = WorkerLedger::default();
-        let r = l.receive(3, 250, 10_000, 40, Instant::now());
-        assert_eq!((r.restarted, r.missing, r.new_env_steps), (false, 0, 40));
-        assert_eq!(l.receive(3, 251, 10_040, 40, Instant::now()).new_env_steps, 40);
-    }
 }

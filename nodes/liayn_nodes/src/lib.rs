@@ -5,11 +5,15 @@
 //! | module | what |
 //! |---|---|
 //! | [`diagnostics`] | `/diagnostics/lipschitz`, `/diagnostics`, `/eval` after each evaluation, and a bag of them |
+//! | [`discriminator_node`] | the discriminator trainer: D steps on its replays and the demonstrations, D weights out |
 //! | [`explorer`] | acting with parameter + OU noise, away from the env (pure) |
+//! | [`feed`] | transitions into a trainer's replays, and Algorithm 1's schedule over the workers |
 //! | [`learner_node`] | SAM's learners fed by the policy nodes' transitions, actor weights out |
 //! | [`policy_node`] | the policy node: lock-step with a simulator, transitions out, actor in |
 
 pub mod diagnostics;
+pub mod discriminator_node;
 pub mod explorer;
+pub mod feed;
 pub mod learner_node;
 pub mod policy_node;

@@ -32,7 +32,9 @@ use liayn_ros::launch::NodeSetup;
 use liayn_ros::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
 use liayn_ros::shutdown::Shutdown;
 use liayn_transport::batch::{batch_of, BatchOrigin};
-use liayn_transport::{Dds, PublishError, QosKind, ReceivedWeights, Transport, WeightsDecoder, WeightsReceiver};
+use liayn_transport::{
+    Dds, PublishError, QosKind, ReceivedWeights, Transport, WeightsDecoder, WeightsReceiver,
+};
 
 use crate::explorer::{ActionNoise, Explorer, ExplorerConfig, ACTOR_SET};
 
@@ -54,6 +56,7 @@ pub fn declarations() -> Vec<ParamDecl> {
         ParamDecl::new("rollout_len", ParamValue::Integer(2), "env steps per transition batch: the learner's rollout_len (Algorithm 1 collects 2 per iteration)"),
         ParamDecl::new("max_lead_steps", ParamValue::Integer(100), "wait before acting while this worker is more env steps ahead of what the learner consumed (0: never wait)"),
         ParamDecl::new("max_steps", ParamValue::Integer(0), "stop after this many env steps (0: no limit)"),
+        ParamDecl::new("trainers", ParamValue::Integer(1), "act once this many nodes take /transitions (2: a learner and a discriminator trainer), so none misses the first batches"),
     ]);
     d
 }
@@ -68,6 +71,8 @@ pub struct PolicyConfig {
     pub rollout_len: u64,
     pub max_lead_steps: u64,
     pub max_steps: u64,
+    /// Subscribers to `/transitions` to wait for before acting.
+    pub trainers: usize,
 }
 
 /// The worker seed of the reference implementation: `seed + 1e6 (rank + 1)`.
@@ -77,7 +82,8 @@ pub fn worker_seed(seed: u64, rank: u32) -> u64 {
 
 impl PolicyConfig {
     pub fn from_params(p: &Params) -> Result<PolicyConfig, ParamError> {
-        let spec = liayn_env::spec(p.get_str("env")).map_err(|e| p.invalid("env", e.to_string()))?;
+        let spec =
+            liayn_env::spec(p.get_str("env")).map_err(|e| p.invalid("env", e.to_string()))?;
         let env = liayn_env::Env::new(spec.name, 0).map_err(|e| p.invalid("env", e.to_string()))?;
         let bounds = ActionBounds {
             low: env.action_low().to_vec(),
@@ -114,7 +120,11 @@ impl PolicyConfig {
         Ok(PolicyConfig {
             env: spec.name.to_owned(),
             rank,
-            absorbing: if absorbing { AbsorbingMode::On } else { AbsorbingMode::Off },
+            absorbing: if absorbing {
+                AbsorbingMode::On
+            } else {
+                AbsorbingMode::Off
+            },
             explorer: ExplorerConfig {
                 obs_dim: spec.obs_dim,
                 bounds,
@@ -129,6 +139,7 @@ impl PolicyConfig {
             rollout_len: positive("rollout_len")?,
             max_lead_steps: p.get_u64("max_lead_steps")?,
             max_steps: p.get_u64("max_steps")?,
+            trainers: usize::try_from(positive("trainers")?).map_err(|_| p.invalid("trainers", "too large"))?,
         })
     }
 }
@@ -199,9 +210,9 @@ pub fn serve<T: Transport>(
     // a second more, for its side of discovery to see us).
     // (The node's graph learns of its own writer a moment after creating it.)
     t.idle(Duration::from_millis(200));
-    if transitions.subscription_count() == 0 {
-        tracing::info!("waiting for a learner on {}", transitions.topic());
-        while transitions.subscription_count() == 0 {
+    if transitions.subscription_count() < config.trainers {
+        tracing::info!("waiting for {} trainer(s) on {}", config.trainers, transitions.topic());
+        while transitions.subscription_count() < config.trainers {
             if shutdown.requested() {
                 return Ok(PolicySummary::default());
             }
@@ -220,7 +231,10 @@ pub fn serve<T: Transport>(
     let mut warned_random = false;
     let mut pacing = Pacing::default();
     let mut loads = 0u64;
-    let mut flush = |queue: &mut Vec<Transition>, summary: &mut PolicySummary, actor_version: u64| -> anyhow::Result<bool> {
+    let mut flush = |queue: &mut Vec<Transition>,
+                     summary: &mut PolicySummary,
+                     actor_version: u64|
+     -> anyhow::Result<bool> {
         if queue.is_empty() {
             return Ok(true);
         }
@@ -232,7 +246,14 @@ pub fn serve<T: Transport>(
             actor_version,
         };
         let stamp = liayn_msgs::builtin_interfaces::Time::default();
-        let mut batch = batch_of(origin, config.absorbing.obs_dim(obs_dim), config.explorer.bounds.dim(), queue, config.absorbing, stamp)?;
+        let mut batch = batch_of(
+            origin,
+            config.absorbing.obs_dim(obs_dim),
+            config.explorer.bounds.dim(),
+            queue,
+            config.absorbing,
+            stamp,
+        )?;
         loop {
             match transitions.publish(batch) {
                 Ok(()) => break,
@@ -240,7 +261,10 @@ pub fn serve<T: Transport>(
                     if shutdown.requested() {
                         return Ok(false);
                     }
-                    tracing::debug!("{}: learners behind, retrying batch {sequence}", transitions.topic());
+                    tracing::debug!(
+                        "{}: learners behind, retrying batch {sequence}",
+                        transitions.topic()
+                    );
                     batch = message;
                 }
                 Err(e) => anyhow::bail!("{}: {e}", transitions.topic()),
@@ -254,7 +278,14 @@ pub fn serve<T: Transport>(
     };
     while !shutdown.requested() && (config.max_steps == 0 || summary.env_steps < config.max_steps) {
         if let Some(w) = weights.poll()? {
-            accept(&mut explorer, &w, &mut pacing, summary.env_steps, &mut loads, weights.subscription().topic());
+            accept(
+                &mut explorer,
+                &w,
+                &mut pacing,
+                summary.env_steps,
+                &mut loads,
+                weights.subscription().topic(),
+            );
         }
         let Some(step) = steps.recv_timeout(Duration::from_millis(50))? else {
             continue;
@@ -315,13 +346,25 @@ pub fn serve<T: Transport>(
         }
         if config.max_lead_steps > 0 {
             let mut waited = false;
-            while pacing.lead(summary.env_steps, config.rollout_len) > config.max_lead_steps && !shutdown.requested() {
+            while pacing.lead(summary.env_steps, config.rollout_len) > config.max_lead_steps
+                && !shutdown.requested()
+            {
                 if !waited {
-                    tracing::debug!("{} env steps ahead of the learner; waiting", pacing.lead(summary.env_steps, config.rollout_len));
+                    tracing::debug!(
+                        "{} env steps ahead of the learner; waiting",
+                        pacing.lead(summary.env_steps, config.rollout_len)
+                    );
                     waited = true;
                 }
                 if let Some(w) = weights.recv_timeout(Duration::from_millis(50))? {
-                    accept(&mut explorer, &w, &mut pacing, summary.env_steps, &mut loads, weights.subscription().topic());
+                    accept(
+                        &mut explorer,
+                        &w,
+                        &mut pacing,
+                        summary.env_steps,
+                        &mut loads,
+                        weights.subscription().topic(),
+                    );
                 }
             }
         }
@@ -368,7 +411,9 @@ impl Pacing {
         match self.base {
             Some((known, _, _)) if known == incarnation => {}
             Some(_) => {
-                tracing::info!("a new learner (at iteration {learner_step}): pacing counts again from here");
+                tracing::info!(
+                    "a new learner (at iteration {learner_step}): pacing counts again from here"
+                );
                 self.base = Some((incarnation, env_steps, learner_step));
             }
             None => self.base = Some((incarnation, env_steps, learner_step)),
@@ -388,12 +433,23 @@ impl Pacing {
 
 /// Loads accepted weights into the explorer and notes the learner's iteration; logs the
 /// first load and every 100th version (a learner publishes one per iteration).
-fn accept(explorer: &mut Explorer, w: &ReceivedWeights, pacing: &mut Pacing, env_steps: u64, loads: &mut u64, topic: &str) {
+fn accept(
+    explorer: &mut Explorer,
+    w: &ReceivedWeights,
+    pacing: &mut Pacing,
+    env_steps: u64,
+    loads: &mut u64,
+    topic: &str,
+) {
     pacing.heard(w.incarnation, w.counters.learner_step, env_steps);
     match explorer.load(w) {
         Ok(()) => {
             if *loads == 0 || w.version.is_multiple_of(100) {
-                tracing::info!("loaded actor version {} (learner step {})", w.version, w.counters.learner_step);
+                tracing::info!(
+                    "loaded actor version {} (learner step {})",
+                    w.version,
+                    w.counters.learner_step
+                );
             } else {
                 tracing::debug!("loaded actor version {}", w.version);
             }

@@ -138,6 +138,9 @@ pub struct Trainer {
     pub acc: Accumulator,
     /// The forward model `f_psi` and its Adam (imitation with `forward_model.enabled`).
     pub forward_model: Option<ForwardModelLearner>,
+    /// D is trained elsewhere (a discriminator trainer node) and its weights loaded into
+    /// `disc`: [`Trainer::iteration`] then takes no D steps.
+    pub remote_discriminator: bool,
     /// PURPLE's preconditioner and its running `sigma_on` (with `purple.enabled`).
     pub purple: Option<Purple>,
     /// The Lipschitz diagnostics of the last evaluation (imitation), for the metrics row and
@@ -258,6 +261,7 @@ impl Trainer {
             iteration: 0,
             env_steps: 0,
             evaluations: 0,
+            remote_discriminator: false,
             elapsed_before_s: 0.0,
             last_distance: f64::NAN,
             last_eval: None,
@@ -349,7 +353,7 @@ impl Trainer {
             return Ok(());
         }
         for _ in 0..self.cfg.train_steps {
-            if self.cfg.mode == Mode::Imitation {
+            if self.cfg.mode == Mode::Imitation && !self.remote_discriminator {
                 for _ in 0..self.cfg.d_steps {
                     self.d_step()?;
                 }
@@ -381,6 +385,20 @@ impl Trainer {
         );
         if !self.last_distance.is_nan() {
             self.acc.add("param_noise_distance", self.last_distance);
+        }
+        Ok(())
+    }
+
+    /// The discriminator's share of one iteration (a discriminator trainer node's): the
+    /// `train_steps x d_steps` D steps of [`Trainer::iteration`] on the replays as they
+    /// stand, none during the warm-up, no rollouts and no agent steps.
+    pub fn discriminator_iteration(&mut self) -> Result<()> {
+        self.iteration += 1;
+        if self.in_warmup() || self.cfg.mode != Mode::Imitation {
+            return Ok(());
+        }
+        for _ in 0..self.cfg.train_steps * self.cfg.d_steps {
+            self.d_step()?;
         }
         Ok(())
     }

@@ -1,0 +1,252 @@
+//! The discriminator trainer node: trains D (the chosen gradient penalty, spectral norm,
+//! label smoothing, PU, as configured) on replay batches and expert batches, and publishes
+//! D's weights for the learner node, which computes the rewards and the diagnostics with
+//! them (`liayn learner --remote-discriminator`).
+//!
+//! | topic | type | QoS kind | |
+//! |---|---|---|---|
+//! | `/transitions` | `liayn_msgs/TransitionBatch` | Stream | in, from every policy node (its own copy of each replay) |
+//! | `demos.topic` | `liayn_msgs/EnvStep` | Stream | in, with `demos.source: topic` (a bag player) |
+//! | `/weights/discriminator` | `liayn_msgs/Weights` | Latest | out, after every iteration |
+//!
+//! It holds the trainer's state that D needs (per-worker replays, the demonstrations, D and
+//! its Adam) and runs the D steps of Algorithm 1 on the same schedule as the learner
+//! ([`crate::feed`]): `train_steps x d_steps` D steps per iteration, none in the warm-up.
+//! The weights carry D's iteration as `learner_step`; the learner runs its iteration `k`
+//! once it holds D after iteration `k`, so that its agent steps see the D of the
+//! single-process order (D steps first, then agent steps). The weights are D's parameters
+//! followed by each spectral-normalised layer's power-iteration vectors `sn.<l>.u`,
+//! `sn.<l>.v`, so that the receiver computes exactly D's effective weights.
+//!
+//! Policy nodes should wait for both trainers before acting (`-p trainers:=2`), so that
+//! neither misses the first batches.
+
+use std::time::{Duration, Instant};
+
+use candle_core::{Device, Tensor as CandleTensor};
+use liayn_msgs::msg::{TransitionBatch, Weights};
+use liayn_ros::launch::NodeSetup;
+use liayn_ros::shutdown::Shutdown;
+use liayn_train::config::{DemoSourceKind, Mode};
+use liayn_train::learner::DiscriminatorLearner;
+use liayn_train::{TrainConfig, Trainer};
+use liayn_transport::weights::{tensors_of, Layout, NamedTensor, ReceivedWeights, WeightsError};
+use liayn_transport::{Counters, Dds, QosKind, Transport, WeightsEncoder};
+
+use crate::feed::Feed;
+
+/// The node's name before remapping.
+pub const NODE_NAME: &str = "discriminator";
+
+/// The weights' set name (`Weights.name`) and topic suffix.
+pub const DISCRIMINATOR_SET: &str = "discriminator";
+
+/// D's parameters, then the `u, v` of each spectral-normalised layer.
+pub fn discriminator_tensors(disc: &DiscriminatorLearner) -> Result<Vec<NamedTensor>, WeightsError> {
+    let mut t = tensors_of(disc.d.params(), DISCRIMINATOR_SET)?;
+    for (l, uv) in disc.sn.uv.iter().enumerate() {
+        if let Some((u, v)) = uv {
+            for (name, x) in [(format!("sn.{l}.u"), u), (format!("sn.{l}.v"), v)] {
+                let data = x.to_vec1::<f32>().map_err(|e| WeightsError::Tensor {
+                    set: DISCRIMINATOR_SET.into(),
+                    tensor: name.clone(),
+                    reason: e.to_string(),
+                })?;
+                t.push(NamedTensor::new(name, x.dims().to_vec(), data));
+            }
+        }
+    }
+    Ok(t)
+}
+
+/// The layout of [`discriminator_tensors`] for a receiver holding `disc`.
+pub fn discriminator_layout(disc: &DiscriminatorLearner) -> Layout {
+    let mut entries = Layout::of_params(disc.d.params()).entries().to_vec();
+    for (l, uv) in disc.sn.uv.iter().enumerate() {
+        if let Some((u, v)) = uv {
+            entries.push((format!("sn.{l}.u"), u.dims().to_vec()));
+            entries.push((format!("sn.{l}.v"), v.dims().to_vec()));
+        }
+    }
+    Layout::new(entries)
+}
+
+/// Writes accepted weights (checked against [`discriminator_layout`]) into `disc`.
+pub fn load_discriminator(disc: &mut DiscriminatorLearner, w: &ReceivedWeights) -> Result<(), WeightsError> {
+    let n = disc.d.params().vars().len();
+    let (params, sn) = w.tensors.split_at(n.min(w.tensors.len()));
+    ReceivedWeights {
+        tensors: params.to_vec(),
+        ..w.clone()
+    }
+    .load_into(disc.d.params())?;
+    let mut sn = sn.iter();
+    for uv in disc.sn.uv.iter_mut() {
+        if let Some((u, v)) = uv.as_mut() {
+            for x in [u, v] {
+                let t = sn.next().ok_or_else(|| WeightsError::Tensor {
+                    set: w.name.clone(),
+                    tensor: "sn".into(),
+                    reason: "fewer power-iteration vectors than layers with spectral norm".into(),
+                })?;
+                *x = CandleTensor::from_slice(&t.data, t.shape.as_slice(), &Device::Cpu).map_err(|e| WeightsError::Tensor {
+                    set: w.name.clone(),
+                    tensor: t.name.clone(),
+                    reason: e.to_string(),
+                })?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// What a run did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DiscriminatorSummary {
+    pub iterations: u64,
+    pub env_steps: u64,
+    pub batches: u64,
+    pub refused_batches: u64,
+    pub version: u64,
+}
+
+impl DiscriminatorSummary {
+    pub fn line(&self) -> String {
+        format!(
+            "summary: iterations={} env_steps={} batches={} refused_batches={} version={}",
+            self.iterations, self.env_steps, self.batches, self.refused_batches, self.version
+        )
+    }
+}
+
+/// Runs the node on DDS until a signal asks it to stop or `total_env_steps` is reached.
+pub fn run(setup: NodeSetup, cfg: TrainConfig) -> anyhow::Result<DiscriminatorSummary> {
+    let (context, node) = setup.create_node()?;
+    let mut transport = Dds::new(node)?;
+    tracing::info!(
+        "{NODE_NAME} on {} (domain {}): {} workers on {}",
+        transport.fully_qualified_name(),
+        context.domain_id(),
+        cfg.workers,
+        cfg.env
+    );
+    let summary = serve(&mut transport, cfg, &setup.shutdown);
+    transport.finish();
+    drop(context);
+    summary
+}
+
+/// The node's loop on any transport.
+pub fn serve<T: Transport>(t: &mut T, cfg: TrainConfig, shutdown: &Shutdown) -> anyhow::Result<DiscriminatorSummary> {
+    anyhow::ensure!(cfg.mode == Mode::Imitation, "the discriminator trainer runs imitation (mode: imitation)");
+    let rollout = cfg.rollout_len as u64;
+    let total = cfg.total_env_steps;
+    let mut trainer = if cfg.demo_source == DemoSourceKind::Topic {
+        let Some(mut demos) = crate::feed::hear_demonstrations(t, &cfg, shutdown)? else {
+            return Ok(DiscriminatorSummary::default());
+        };
+        Trainer::from_config_with(cfg, Some(&mut demos))?
+    } else {
+        Trainer::from_config(cfg)?
+    };
+    trainer.cfg.rollout_len = 0;
+    trainer.cfg.param_noise = false;
+    let mut batches = t.subscription::<TransitionBatch>("/transitions", QosKind::Stream)?;
+    let out = t.publisher::<Weights>("/weights/discriminator", QosKind::Latest)?;
+    let mut encoder = WeightsEncoder::new(DISCRIMINATOR_SET);
+    let publish = |trainer: &Trainer, encoder: &mut WeightsEncoder| -> anyhow::Result<u64> {
+        let disc = trainer.disc.as_ref().expect("imitation has a discriminator");
+        let counters = Counters {
+            learner_step: trainer.iteration,
+            env_steps: trainer.env_steps,
+        };
+        let msg = encoder.encode(discriminator_tensors(disc)?, counters, Default::default())?;
+        if let Err(e) = out.publish(msg) {
+            tracing::debug!("{}: {e}", out.topic());
+        }
+        Ok(encoder.last_version())
+    };
+    publish(&trainer, &mut encoder)?;
+    tracing::info!("taking {} from {} workers, publishing {}", batches.topic(), trainer.workers.len(), out.topic());
+    let mut feed = Feed::new(&trainer, rollout);
+    let mut summary = DiscriminatorSummary::default();
+    let mut last_log = Instant::now();
+    while !shutdown.requested() && (total == 0 || trainer.env_steps < total) {
+        match batches.recv_timeout(Duration::from_millis(20)) {
+            Ok(Some(batch)) => feed.ingest(&mut trainer, &batch, batches.topic())?,
+            Ok(None) => {}
+            Err(e) => tracing::error!("{}: {e}", batches.topic()),
+        }
+        while !shutdown.requested() && feed.take_iteration(Instant::now()) {
+            trainer.discriminator_iteration()?;
+            summary.version = publish(&trainer, &mut encoder)?;
+        }
+        if last_log.elapsed() >= Duration::from_secs(10) {
+            tracing::info!(
+                "it {:>7} | env steps {:>8} | D version {}",
+                trainer.iteration,
+                trainer.env_steps,
+                summary.version
+            );
+            last_log = Instant::now();
+        }
+    }
+    summary.iterations = trainer.iteration;
+    summary.env_steps = trainer.env_steps;
+    (summary.batches, summary.refused_batches) = (feed.batches, feed.refused);
+    tracing::info!("{NODE_NAME}: {}", summary.line());
+    Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use liayn_core::discriminator::DiscriminatorLossConfig;
+    use liayn_core::nets::{DiscriminatorConfig, SpectralNormScope};
+    use liayn_core::penalty::PenaltyConfig;
+    use liayn_train::learner::new_discriminator;
+    use liayn_transport::WeightsDecoder;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn learner(seed: u64, scope: SpectralNormScope) -> DiscriminatorLearner {
+        let cfg = DiscriminatorConfig {
+            spectral_norm: scope,
+            ..DiscriminatorConfig::paper(5)
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        DiscriminatorLearner::new(
+            new_discriminator(cfg, &mut rng).unwrap(),
+            1e-3,
+            DiscriminatorLossConfig::default(),
+            PenaltyConfig::default(),
+            3,
+            0.0,
+        )
+        .unwrap()
+    }
+
+    /// What a receiver loads gives the sender's D bit for bit, the spectral-norm vectors
+    /// included (without them the effective weights W / sigma(W) would differ).
+    #[test]
+    fn a_received_discriminator_is_the_sent_one() {
+        for scope in [SpectralNormScope::AllLayers, SpectralNormScope::HiddenOnly, SpectralNormScope::Off] {
+            let mut sent = learner(1, scope);
+            // Move u, v away from their initial values, as training does.
+            for _ in 0..3 {
+                sent.weights(true).unwrap();
+            }
+            let mut got = learner(2, scope);
+            let msg = WeightsEncoder::new(DISCRIMINATOR_SET)
+                .encode(discriminator_tensors(&sent).unwrap(), Counters::default(), Default::default())
+                .unwrap();
+            let w = WeightsDecoder::new(DISCRIMINATOR_SET, discriminator_layout(&got)).decode(msg).unwrap();
+            let x = CandleTensor::from_vec((0..20).map(|i| (i as f32 * 0.37).sin()).collect::<Vec<f32>>(), (4, 5), &Device::Cpu).unwrap();
+            let before = got.logits(&x).unwrap().to_vec1::<f32>().unwrap();
+            load_discriminator(&mut got, &w).unwrap();
+            let want = sent.logits(&x).unwrap().to_vec1::<f32>().unwrap();
+            assert_ne!(before, want, "{scope:?}: the two D differ before");
+            assert_eq!(got.logits(&x).unwrap().to_vec1::<f32>().unwrap(), want, "{scope:?}");
+        }
+    }
+}

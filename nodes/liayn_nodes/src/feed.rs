@@ -1,0 +1,351 @@
+//! Feeding a trainer from remote rollout workers: the batches on `/transitions` go into each
+//! worker's replay (and the normaliser), and the schedule of Algorithm 1 decides when an
+//! iteration is due. Shared by the nodes that hold replays (the learner, the discriminator
+//! trainer), so that they count the same env steps the same way.
+//!
+//! Schedule (paced on the env-step counters the batches carry, not on time): one
+//! iteration for every `rollout_len` new env steps of *each* worker taking part. A worker
+//! with steps still to pay always takes part; one without that has been silent for 5 s is
+//! left out until it sends again (a dead policy node does not stop training, while one
+//! waiting for a newer actor always counts); every worker whose replay is empty must have
+//! sent once before the first iteration.
+
+use std::time::{Duration, Instant};
+
+use liayn_core::absorbing::is_absorbing;
+use liayn_msgs::msg::{EnvStep, TransitionBatch};
+use liayn_ros::shutdown::Shutdown;
+use liayn_train::demos::{DemoTrajectory, EpisodeAssembler, InMemory};
+use liayn_train::{TrainConfig, Trainer};
+use liayn_transport::batch::rows_of;
+use liayn_transport::{QosKind, Transport};
+
+/// Per worker: what was received, and the env steps not yet paid for by an iteration.
+#[derive(Clone, Default)]
+pub(crate) struct WorkerLedger {
+    /// The incarnation of the worker's batches so far; `None` before the first.
+    incarnation: Option<u64>,
+    next_sequence: Option<u64>,
+    env_steps: u64,
+    credit: u64,
+    /// When its last batch came; `None` before the first.
+    last_seen: Option<Instant>,
+}
+
+/// A worker silent this long is left out of the schedule (until it sends again), so that
+/// a policy node that died does not stop the training.
+pub const WORKER_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// What one batch told a worker's ledger.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Receipt {
+    /// The worker started again (a new incarnation): its counters began again.
+    restarted: bool,
+    /// Batches skipped in its sequence just before this one.
+    missing: u64,
+    /// It had been silent past the timeout.
+    back: bool,
+    /// Env steps the batch adds (credit for the schedule).
+    new_env_steps: u64,
+}
+
+impl WorkerLedger {
+    /// Books one batch of the worker.
+    /// `env_steps` is the worker's total so far, `batch_steps` how many of them the batch
+    /// holds: the first batch of an incarnation is credited with its own steps only (a
+    /// worker may have run long before this learner, e.g. a resumed one, heard it).
+    fn receive(
+        &mut self,
+        incarnation: u64,
+        sequence: u64,
+        env_steps: u64,
+        batch_steps: u64,
+        now: Instant,
+    ) -> Receipt {
+        // A policy node started again under the same rank has a new incarnation and counts
+        // from 0 again; its first batches may have been lost to discovery, so neither
+        // sequence 0 nor fewer env steps is a reliable sign.
+        let restarted = self.incarnation.is_some_and(|known| known != incarnation);
+        if restarted || self.incarnation.is_none() {
+            self.next_sequence = None;
+            self.env_steps = env_steps.saturating_sub(batch_steps);
+        }
+        self.incarnation = Some(incarnation);
+        let missing = self
+            .next_sequence
+            .map_or(0, |want| sequence.saturating_sub(want));
+        self.next_sequence = Some(sequence + 1);
+        let back = self
+            .last_seen
+            .is_some_and(|t| now.duration_since(t) >= WORKER_TIMEOUT);
+        self.last_seen = Some(now);
+        let new_env_steps = env_steps.saturating_sub(self.env_steps);
+        self.env_steps = self.env_steps.max(env_steps);
+        self.credit += new_env_steps;
+        Receipt {
+            restarted,
+            missing,
+            back,
+            new_env_steps,
+        }
+    }
+
+    /// Counts in the schedule: has sent, and not gone silent.
+    fn active(&self, now: Instant) -> bool {
+        self.last_seen
+            .is_some_and(|t| now.duration_since(t) < WORKER_TIMEOUT)
+    }
+}
+
+/// The ledgers of all workers and the schedule over them.
+pub struct Feed {
+    ledgers: Vec<WorkerLedger>,
+    left_out: Vec<bool>,
+    rollout: u64,
+    /// Batches received, and of them refused.
+    pub batches: u64,
+    pub refused: u64,
+}
+
+impl Feed {
+    /// For `trainer`'s workers, `rollout` env steps per worker and iteration. A worker whose
+    /// replay already holds data (a resumed trainer) need not send before the first
+    /// iteration: it counts as heard now, and is left out if it stays silent.
+    pub fn new(trainer: &Trainer, rollout: u64) -> Feed {
+        let mut ledgers = vec![WorkerLedger::default(); trainer.workers.len()];
+        for (ledger, w) in ledgers.iter_mut().zip(&trainer.workers) {
+            if !w.replay.is_empty() {
+                ledger.last_seen = Some(Instant::now());
+            }
+        }
+        Feed {
+            left_out: vec![false; ledgers.len()],
+            ledgers,
+            rollout,
+            batches: 0,
+            refused: 0,
+        }
+    }
+
+    /// Whether an iteration is due now; if so, its env steps are debited.
+    pub fn take_iteration(&mut self, now: Instant) -> bool {
+        let (ledgers, rollout) = (&mut self.ledgers, self.rollout);
+        let taking_part: Vec<usize> = (0..ledgers.len())
+            .filter(|&r| ledgers[r].credit >= rollout || ledgers[r].active(now))
+            .collect();
+        for (r, left_out) in self.left_out.iter_mut().enumerate() {
+            let out = !taking_part.contains(&r);
+            if out && !*left_out && ledgers[r].last_seen.is_some() {
+                tracing::warn!(
+                    "worker {r}: nothing for {WORKER_TIMEOUT:?}; training goes on without it"
+                );
+            }
+            *left_out = out;
+        }
+        if ledgers.iter().any(|l| l.last_seen.is_none())
+            || taking_part.is_empty()
+            || taking_part.iter().any(|&r| ledgers[r].credit < rollout)
+        {
+            return false;
+        }
+        for &r in &taking_part {
+            ledgers[r].credit -= rollout;
+        }
+        true
+    }
+
+    /// Stores one batch in its worker's replay (and the normaliser), or refuses it with a
+    /// logged error.
+    pub fn ingest(
+        &mut self,
+        trainer: &mut Trainer,
+        batch: &TransitionBatch,
+        topic: &str,
+    ) -> anyhow::Result<()> {
+        self.batches += 1;
+        let rank = batch.worker as usize;
+        let workers = self.ledgers.len();
+        let (obs_dim, act_dim) = (trainer.norm.width(), trainer.spec.act_dim);
+        let refuse = |why: String, refused: &mut u64| {
+            *refused += 1;
+            tracing::error!(
+                "{topic}: batch {} of worker {}: {why}; refused",
+                batch.sequence,
+                batch.worker
+            );
+        };
+        if rank >= workers {
+            refuse(
+                format!("this run has workers 0..{workers}"),
+                &mut self.refused,
+            );
+            return Ok(());
+        }
+        let rows = match rows_of(batch, obs_dim, act_dim) {
+            Ok(rows) => rows,
+            Err(e) => {
+                refuse(e.to_string(), &mut self.refused);
+                return Ok(());
+            }
+        };
+        // The env steps in this batch: one row each, but for the absorbing self-loops.
+        let batch_steps = rows.iter().filter(|r| !is_absorbing(&r.obs)).count() as u64;
+        let receipt = self.ledgers[rank].receive(
+            batch.incarnation,
+            batch.sequence,
+            batch.env_steps,
+            batch_steps,
+            Instant::now(),
+        );
+        if receipt.restarted {
+            tracing::info!("worker {rank} restarted: its counters begin again");
+        }
+        if receipt.missing > 0 {
+            tracing::warn!(
+                "{topic}: worker {rank} sent batch {} after {}: {} batch(es) missing",
+                batch.sequence,
+                batch.sequence - receipt.missing - 1,
+                receipt.missing
+            );
+        }
+        if receipt.back {
+            tracing::info!("worker {rank} is back");
+        }
+        let steps = receipt.new_env_steps;
+        let env_obs_dim = trainer.spec.obs_dim;
+        let w = &mut trainer.workers[rank];
+        let mut seen = Vec::new();
+        for row in &rows {
+            w.push(row, 0.0)?;
+            if !is_absorbing(&row.obs) {
+                seen.extend_from_slice(&row.obs[..env_obs_dim]);
+            }
+        }
+        w.env_steps += steps;
+        trainer.env_steps += steps;
+        trainer.norm.update(&seen)?;
+        Ok(())
+    }
+}
+
+/// The first `demos.num` complete episodes heard on `demos.topic` (a bag player replaying
+/// demonstrations), checked against the environment's sizes; `None` if asked to stop first.
+/// An episode of the wrong sizes or with a lost message is dropped with a logged reason.
+pub fn hear_demonstrations<T: Transport>(
+    t: &mut T,
+    cfg: &TrainConfig,
+    shutdown: &Shutdown,
+) -> anyhow::Result<Option<InMemory>> {
+    let spec = liayn_env::spec(&cfg.env)?;
+    let mut steps = t.subscription::<EnvStep>(&cfg.demo_topic, QosKind::Stream)?;
+    let want = cfg.demo_count;
+    tracing::info!("waiting for {want} demonstration episodes on {} (e.g. liayn play BAG --wait-for-subscribers)", steps.topic());
+    let mut asm = EpisodeAssembler::default();
+    let mut episodes: Vec<DemoTrajectory> = Vec::new();
+    let (mut reported_drops, mut last_report) = (0usize, Instant::now());
+    while episodes.len() < want {
+        if shutdown.requested() {
+            return Ok(None);
+        }
+        let msg = match steps.recv_timeout(Duration::from_millis(100)) {
+            Ok(Some(m)) => m,
+            Ok(None) => continue,
+            Err(e) => {
+                tracing::warn!("{}: {e}", steps.topic());
+                continue;
+            }
+        };
+        if let Some(ep) = asm.push(&msg) {
+            let sizes_ok = ep.obs.iter().all(|o| o.len() == spec.obs_dim)
+                && ep.actions.iter().all(|a| a.len() == spec.act_dim);
+            if sizes_ok {
+                episodes.push(ep);
+            } else {
+                tracing::error!(
+                    "{}: episode {} has observations of {} and actions of {} values; {} has {} and {}; dropped",
+                    steps.topic(),
+                    msg.episode,
+                    ep.obs.first().map_or(0, Vec::len),
+                    ep.actions.first().map_or(0, Vec::len),
+                    cfg.env,
+                    spec.obs_dim,
+                    spec.act_dim
+                );
+            }
+        }
+        for why in &asm.dropped()[reported_drops..] {
+            tracing::warn!("{}: {why}; dropped", steps.topic());
+        }
+        reported_drops = asm.dropped().len();
+        if last_report.elapsed() >= Duration::from_secs(5) {
+            tracing::info!("{} of {want} demonstration episodes so far", episodes.len());
+            last_report = Instant::now();
+        }
+    }
+    let returns: Vec<f64> = episodes.iter().map(|e| e.expert_return).collect();
+    tracing::info!(
+        "heard {want} demonstration episodes on {} (returns {:.1} .. {:.1})",
+        steps.topic(),
+        returns.iter().copied().fold(f64::INFINITY, f64::min),
+        returns.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+    );
+    Ok(Some(InMemory(episodes)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_ledger_counts_steps_gaps_and_restarts() {
+        let t0 = Instant::now();
+        let mut l = WorkerLedger::default();
+        let r = l.receive(7, 0, 40, 40, t0);
+        assert_eq!(
+            r,
+            Receipt {
+                restarted: false,
+                missing: 0,
+                back: false,
+                new_env_steps: 40
+            }
+        );
+        // Batch 1 lost: a gap of one, credit for both batches' steps.
+        let r = l.receive(7, 2, 120, 40, t0);
+        assert_eq!((r.missing, r.new_env_steps), (1, 80));
+        assert_eq!(l.credit, 120);
+        // Silent past the timeout, then back.
+        let later = t0 + WORKER_TIMEOUT + Duration::from_millis(1);
+        assert!(!l.active(later));
+        assert!(l.receive(7, 3, 160, 40, later).back);
+        // A restart whose first batches were lost: sequence 4 and more env steps than the
+        // old incarnation had, which only the incarnation tells from a late batch.
+        // It is credited with the steps its batch holds, not the ones lost.
+        let r = l.receive(8, 4, 200, 40, later);
+        assert_eq!(
+            r,
+            Receipt {
+                restarted: true,
+                missing: 0,
+                back: false,
+                new_env_steps: 40
+            }
+        );
+        assert_eq!(l.credit, 160 + 40);
+        // The same incarnation again is no restart.
+        assert!(!l.receive(8, 5, 240, 40, later).restarted);
+        assert_eq!(l.credit, 160 + 80);
+    }
+
+    #[test]
+    fn a_learner_heard_late_credits_only_what_it_receives() {
+        // A worker 10 000 steps in when a (resumed) learner first hears it.
+        let mut l = WorkerLedger::default();
+        let r = l.receive(3, 250, 10_000, 40, Instant::now());
+        assert_eq!((r.restarted, r.missing, r.new_env_steps), (false, 0, 40));
+        assert_eq!(
+            l.receive(3, 251, 10_040, 40, Instant::now()).new_env_steps,
+            40
+        );
+    }
+}
