@@ -9,7 +9,9 @@
 # The environment and the seed come from the params file (its `liayn_train:` block, as for
 # `liayn train`). Demonstrations from a bag (`demos: {source: bag, path: ..., topic: ...}`)
 # reach the learner through a bag player node (`liayn play`, topic /expert/step), as they
-# would from `ros2 bag play`; LIAYN_DEMOS=file makes the learner read the bag itself. Ctrl-C (or SIGTERM) stops every node with SIGINT, so each finishes what it
+# would from `ros2 bag play`; LIAYN_DEMOS=file makes the learner read the bag itself.
+# LIAYN_D_NODE=1 trains the discriminator in its own node (`liayn discriminator`); the
+# learner then takes its weights, and both read the demonstration bag themselves. Ctrl-C (or SIGTERM) stops every node with SIGINT, so each finishes what it
 # writes; the exit status is 0 only if every node ended well (the first failure's status
 # otherwise, and the failing nodes are named). Runs on ROS_DOMAIN_ID (default 0), loopback.
 set -uo pipefail
@@ -60,14 +62,24 @@ trap stop_all INT TERM
 demos_line=$(grep -m 1 '^ *demos: *{' "$params" || true)
 demos_field() { sed -n "s/.*[{ ,]$1: *\([^,} ]*\).*/\1/p" <<<"$demos_line"; }
 player_args=()
-if [[ "${LIAYN_DEMOS:-player}" == player && "$(demos_field source)" == bag ]]; then
+d_node=${LIAYN_D_NODE:-0}
+learner_flags=()
+trainers=1
+if [[ $d_node == 1 ]]; then
+    learner_flags=(--remote-discriminator)
+    trainers=2
+fi
+if [[ "${LIAYN_DEMOS:-player}" == player && $d_node != 1 && "$(demos_field source)" == bag ]]; then
     bag=$(demos_field path)
     topic=$(demos_field topic)
     topic=${topic:-/w0/step}
     player_args=(-p demos.source:=topic -p demos.topic:=/expert/step)
 fi
-start learner learner --run-dir "$run_dir" --ros-args --params-file "$params" \
+start learner learner --run-dir "$run_dir" "${learner_flags[@]}" --ros-args --params-file "$params" \
     -p "workers:=$workers" "${player_args[@]}" "$@"
+if [[ $d_node == 1 ]]; then
+    start discriminator discriminator --ros-args --params-file "$params" -p "workers:=$workers" "$@"
+fi
 if [[ ${#player_args[@]} -gt 0 ]]; then
     # Plays once the learner listens; the learner takes the first demos.num episodes.
     start player play "$bag" --topics "$topic" -m "$topic:=/expert/step" --wait-for-subscribers
@@ -78,7 +90,7 @@ for ((rank = 0; rank < workers; rank++)); do
     start "sim$rank" sim --env "$env_name" --seed $((seed + rank)) \
         --ros-args -r "__ns:=/w$rank" -p "publish_clock:=$clock"
     start "policy$rank" policy --env "$env_name" --rank "$rank" --seed "$seed" \
-        --ros-args -r "__ns:=/w$rank"
+        --ros-args -r "__ns:=/w$rank" -p "trainers:=$trainers"
 done
 echo "logs in $logs; the learner's evaluations:"
 tail -n +1 -F "$logs/learner.log" 2>/dev/null --pid "${pids[learner]}" | grep --line-buffered "eval return\|summary:\|error" &

@@ -39,6 +39,10 @@ pub struct Args {
     /// bag player node.
     #[arg(long)]
     demos_from_file: bool,
+    /// Train the discriminator in its own node (`liayn discriminator`) and take its weights
+    /// in the learner (both then read the demonstration bag themselves).
+    #[arg(long)]
+    remote_discriminator: bool,
 }
 
 /// `ros` with only names and logging (no parameters), in namespace `ns` if given.
@@ -76,7 +80,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
     let mut nodes: Vec<(String, thread::JoinHandle<anyhow::Result<()>>)> = Vec::new();
     // Demonstrations from a bag reach the learner through a bag player node, as from
     // `ros2 bag play` (the learner takes the first demos.num episodes it hears).
-    let play_demos = cfg.mode == Mode::Imitation && cfg.demo_source == DemoSourceKind::Bag && !args.resume && !args.demos_from_file;
+    let play_demos = cfg.mode == Mode::Imitation && cfg.demo_source == DemoSourceKind::Bag && !args.resume && !args.demos_from_file && !args.remote_discriminator;
     if play_demos {
         let mut player_ros = node_args(&ros, None);
         player_ros.remaps.push(RemapRule {
@@ -113,8 +117,30 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
     let opts = learner_node::LearnerOptions {
         run_dir: run_dir.clone(),
         resume: args.resume,
-        remote_discriminator: false,
+        remote_discriminator: args.remote_discriminator,
     };
+    if args.remote_discriminator {
+        let d_setup = NodeSetup::new(
+            liayn_nodes::discriminator_node::NODE_NAME,
+            liayn_ros::params::common_decls(),
+            node_args(&ros, None),
+            &[],
+        )?;
+        let d_cfg = cfg.clone();
+        let d_opts = liayn_nodes::discriminator_node::DiscriminatorOptions {
+            run_dir: run_dir.join("discriminator"),
+            resume: args.resume,
+        };
+        nodes.push((
+            "/discriminator".into(),
+            thread::Builder::new().name("discriminator".into()).spawn(move || -> anyhow::Result<()> {
+                let summary = liayn_nodes::discriminator_node::run(d_setup, d_cfg, &d_opts)?;
+                println!("discriminator {}", summary.line());
+                Ok(())
+            })?,
+        ));
+    }
+    let trainers = if args.remote_discriminator { 2 } else { 1 };
     let learner = thread::Builder::new().name("learner".into()).spawn(move || -> anyhow::Result<()> {
         let summary = learner_node::run(learner_setup, cfg, &opts)?;
         println!("{}", summary.line());
@@ -141,6 +167,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
                 ("env", "liayn graph", ParamValue::String(env.clone())),
                 ("seed", "liayn graph", int(seed)),
                 ("rank", "liayn graph", int(rank as u64)),
+                ("trainers", "liayn graph", int(trainers)),
             ],
         )?;
         nodes.push((

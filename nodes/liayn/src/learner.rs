@@ -56,8 +56,21 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
 
 /// `liayn discriminator`: the discriminator trainer node ([`liayn_nodes::discriminator_node`]);
 /// the learner takes its weights with `--remote-discriminator`. Same params file.
-pub fn run_discriminator(ros: RosArgs) -> anyhow::Result<()> {
+#[derive(clap::Args)]
+pub struct DiscriminatorArgs {
+    /// Where checkpoints/ go (default runs/<env>_discriminator_seed<seed>).
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+    /// Go on from the run directory's latest checkpoint.
+    #[arg(long)]
+    resume: bool,
+}
+
+pub fn run_discriminator(args: DiscriminatorArgs, ros: RosArgs) -> anyhow::Result<()> {
     let cfg = TrainConfig::from_ros_args(&ros)?;
+    let run_dir = args
+        .run_dir
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}_discriminator_seed{}", cfg.env, cfg.seed)));
     let node_ros = RosArgs {
         params: Vec::new(),
         params_files: Vec::new(),
@@ -69,7 +82,11 @@ pub fn run_discriminator(ros: RosArgs) -> anyhow::Result<()> {
         node_ros,
         &[],
     )?;
-    let summary = liayn_nodes::discriminator_node::run(setup, cfg)?;
+    let opts = liayn_nodes::discriminator_node::DiscriminatorOptions {
+        run_dir,
+        resume: args.resume,
+    };
+    let summary = liayn_nodes::discriminator_node::run(setup, cfg, &opts)?;
     println!("{}", summary.line());
     Ok(())
 }

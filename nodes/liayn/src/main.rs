@@ -57,7 +57,7 @@ enum Command {
     Learner(learner::Args),
     /// Run the discriminator trainer node: D steps on its replays and the demonstrations,
     /// D weights out for `liayn learner --remote-discriminator` (params: the trainer's file).
-    Discriminator,
+    Discriminator(learner::DiscriminatorArgs),
     /// Train an expert with the task reward (TD3) from params/td3_expert_<env>.yaml.
     Expert(expert::Args),
     /// Write the clean actor of a checkpoint (or a policy) as a policy file for other tools.
@@ -108,7 +108,7 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
         Command::Plot(args) => plot::run(args),
         Command::Graph(args) => graph::run(args, ros),
         Command::Learner(args) => learner::run(args, ros),
-        Command::Discriminator => learner::run_discriminator(ros),
+        Command::Discriminator(args) => learner::run_discriminator(args, ros),
         Command::Expert(args) => expert::run(args, ros),
         Command::ExportPolicy(args) => expert::export(args),
         Command::Demos(args) => demos::run(args, ros),

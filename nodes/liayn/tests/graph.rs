@@ -272,7 +272,8 @@ fn a_discriminator_trainer_node_trains_d_for_the_learner() {
         .chain(common)
         .collect();
     let mut learner = spawn_liayn("remote_d_learner", domain, &learner_args);
-    let d_args: Vec<&str> = ["discriminator", "--ros-args"].into_iter().chain(common).collect();
+    let d_dir = run_dir.join("discriminator");
+    let d_args: Vec<&str> = ["discriminator", "--run-dir", d_dir.to_str().unwrap(), "--ros-args"].into_iter().chain(common).collect();
     let mut disc = spawn_liayn("remote_d_disc", domain, &d_args);
     let _sim = spawn_liayn("remote_d_sim", domain, &["sim", "--env", ENV, "--ros-args", "-r", "__ns:=/w0"]);
     let _policy = spawn_liayn(
@@ -294,4 +295,11 @@ fn a_discriminator_trainer_node_trains_d_for_the_learner() {
     assert!(di >= li && li >= 150, "learner {li} iterations, discriminator {di}");
     let csv = std::fs::read_to_string(run_dir.join("eval.csv")).unwrap();
     assert!(csv.lines().count() >= 4, "{csv}");
+    // Both trainers wrote their last state, the discriminator with its weights version.
+    let latest = std::fs::read_to_string(d_dir.join("checkpoints/latest")).unwrap();
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d_dir.join("checkpoints").join(latest.trim()).join("manifest.json")).unwrap()).unwrap();
+    let version: u64 = disc.stdout_text().split("version=").nth(1).and_then(|s| s.trim().parse().ok()).unwrap();
+    assert_eq!(manifest["node"]["weights_version"], version, "{}", manifest["node"]);
+    assert!(run_dir.join("checkpoints/latest").is_file());
 }

@@ -18,6 +18,9 @@
 //! followed by each spectral-normalised layer's power-iteration vectors `sn.<l>.u`,
 //! `sn.<l>.v`, so that the receiver computes exactly D's effective weights.
 //!
+//! Checkpoints (`<run dir>/checkpoints/`, periodic and at the end) hold its trainer's state
+//! and its last weights version; `--resume` goes on from the latest.
+//!
 //! Policy nodes should wait for both trainers before acting (`-p trainers:=2`), so that
 //! neither misses the first batches.
 
@@ -27,13 +30,13 @@ use candle_core::{Device, Tensor as CandleTensor};
 use liayn_msgs::msg::{TransitionBatch, Weights};
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::shutdown::Shutdown;
-use liayn_train::config::{DemoSourceKind, Mode};
+use liayn_train::config::Mode;
 use liayn_train::learner::DiscriminatorLearner;
 use liayn_train::{TrainConfig, Trainer};
 use liayn_transport::weights::{tensors_of, Layout, NamedTensor, ReceivedWeights, WeightsError};
 use liayn_transport::{Counters, Dds, QosKind, Transport, WeightsEncoder};
 
-use crate::feed::Feed;
+use crate::feed::{open_trainer, Feed, NodeCheckpoints};
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "discriminator";
@@ -119,8 +122,17 @@ impl DiscriminatorSummary {
     }
 }
 
+/// Where the node keeps its checkpoints, and whether it goes on from them.
+#[derive(Clone, Debug)]
+pub struct DiscriminatorOptions {
+    /// `checkpoints/` goes here (every `checkpoint.every_env_steps` and at the end).
+    pub run_dir: std::path::PathBuf,
+    /// Go on from the run directory's latest checkpoint.
+    pub resume: bool,
+}
+
 /// Runs the node on DDS until a signal asks it to stop or `total_env_steps` is reached.
-pub fn run(setup: NodeSetup, cfg: TrainConfig) -> anyhow::Result<DiscriminatorSummary> {
+pub fn run(setup: NodeSetup, cfg: TrainConfig, opts: &DiscriminatorOptions) -> anyhow::Result<DiscriminatorSummary> {
     let (context, node) = setup.create_node()?;
     let mut transport = Dds::new(node)?;
     tracing::info!(
@@ -130,30 +142,34 @@ pub fn run(setup: NodeSetup, cfg: TrainConfig) -> anyhow::Result<DiscriminatorSu
         cfg.workers,
         cfg.env
     );
-    let summary = serve(&mut transport, cfg, &setup.shutdown);
+    let summary = serve(&mut transport, cfg, opts, &setup.shutdown);
     transport.finish();
     drop(context);
     summary
 }
 
 /// The node's loop on any transport.
-pub fn serve<T: Transport>(t: &mut T, cfg: TrainConfig, shutdown: &Shutdown) -> anyhow::Result<DiscriminatorSummary> {
+pub fn serve<T: Transport>(
+    t: &mut T,
+    cfg: TrainConfig,
+    opts: &DiscriminatorOptions,
+    shutdown: &Shutdown,
+) -> anyhow::Result<DiscriminatorSummary> {
     anyhow::ensure!(cfg.mode == Mode::Imitation, "the discriminator trainer runs imitation (mode: imitation)");
     let rollout = cfg.rollout_len as u64;
     let total = cfg.total_env_steps;
-    let mut trainer = if cfg.demo_source == DemoSourceKind::Topic {
-        let Some(mut demos) = crate::feed::hear_demonstrations(t, &cfg, shutdown)? else {
-            return Ok(DiscriminatorSummary::default());
-        };
-        Trainer::from_config_with(cfg, Some(&mut demos))?
-    } else {
-        Trainer::from_config(cfg)?
+    let Some((mut trainer, resumed)) = open_trainer(t, cfg, &opts.run_dir, opts.resume, shutdown)? else {
+        return Ok(DiscriminatorSummary::default());
     };
-    trainer.cfg.rollout_len = 0;
-    trainer.cfg.param_noise = false;
+    let checkpoints = NodeCheckpoints::hold(&mut trainer, opts.run_dir.clone());
+    let start = Instant::now();
+    let elapsed_before = trainer.elapsed_before_s;
     let mut batches = t.subscription::<TransitionBatch>("/transitions", QosKind::Stream)?;
     let out = t.publisher::<Weights>("/weights/discriminator", QosKind::Latest)?;
-    let mut encoder = WeightsEncoder::new(DISCRIMINATOR_SET);
+    let mut encoder = match resumed {
+        Some(state) => WeightsEncoder::resuming(DISCRIMINATOR_SET, state.next_version_after()),
+        None => WeightsEncoder::new(DISCRIMINATOR_SET),
+    };
     let publish = |trainer: &Trainer, encoder: &mut WeightsEncoder| -> anyhow::Result<u64> {
         let disc = trainer.disc.as_ref().expect("imitation has a discriminator");
         let counters = Counters {
@@ -180,6 +196,11 @@ pub fn serve<T: Transport>(t: &mut T, cfg: TrainConfig, shutdown: &Shutdown) -> 
         while !shutdown.requested() && feed.take_iteration(Instant::now()) {
             trainer.discriminator_iteration()?;
             summary.version = publish(&trainer, &mut encoder)?;
+            let every = trainer.cfg.checkpoint_every;
+            if every > 0 && trainer.env_steps >= trainer.next_checkpoint {
+                trainer.next_checkpoint += every * ((trainer.env_steps - trainer.next_checkpoint) / every + 1);
+                checkpoints.save(&mut trainer, encoder.last_version(), elapsed_before + start.elapsed().as_secs_f64(), 0)?;
+            }
         }
         if last_log.elapsed() >= Duration::from_secs(10) {
             tracing::info!(
@@ -191,6 +212,7 @@ pub fn serve<T: Transport>(t: &mut T, cfg: TrainConfig, shutdown: &Shutdown) -> 
             last_log = Instant::now();
         }
     }
+    checkpoints.save(&mut trainer, encoder.last_version(), elapsed_before + start.elapsed().as_secs_f64(), 0)?;
     summary.iterations = trainer.iteration;
     summary.env_steps = trainer.env_steps;
     (summary.batches, summary.refused_batches) = (feed.batches, feed.refused);

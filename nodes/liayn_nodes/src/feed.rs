@@ -292,6 +292,114 @@ pub fn hear_demonstrations<T: Transport>(
     Ok(Some(InMemory(episodes)))
 }
 
+/// What a trainer node keeps in its checkpoints besides the trainer's state.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct NodeState {
+    /// The last weights version the node published before the checkpoint.
+    pub weights_version: u64,
+    /// The most iterations (hence versions) that can follow a checkpoint before the next
+    /// one: a resumed node numbers its versions past them, since receivers refuse any
+    /// version not newer than one they already have.
+    pub version_margin: u64,
+}
+
+impl NodeState {
+    /// The last version a resumed node counts as used: nothing its predecessor can have
+    /// sent after the checkpoint is newer.
+    pub fn next_version_after(&self) -> u64 {
+        self.weights_version + self.version_margin
+    }
+}
+
+/// The trainer a node holds: from the run directory's latest checkpoint (`resume`), from
+/// demonstrations heard on `demos.topic` (`demos.source: topic`), or from the params.
+/// `None`: asked to stop while waiting for demonstrations. Hold it with
+/// [`NodeCheckpoints::hold`].
+pub fn open_trainer<T: Transport>(
+    t: &mut T,
+    cfg: TrainConfig,
+    run_dir: &std::path::Path,
+    resume: bool,
+    shutdown: &Shutdown,
+) -> anyhow::Result<Option<(Trainer, Option<NodeState>)>> {
+    let total = cfg.total_env_steps;
+    let (trainer, resumed) = if resume {
+        let ckpt = liayn_train::checkpoint::resolve(run_dir)?;
+        let state: NodeState = serde_json::from_value(liayn_train::checkpoint::node_state(&ckpt)?)
+            .map_err(|e| anyhow::anyhow!("{}: not a trainer node's checkpoint: {e}", ckpt.display()))?;
+        let trainer = liayn_train::checkpoint::load(&ckpt, |c| c.total_env_steps = total)?;
+        tracing::info!(
+            "resuming from {} at iteration {}, {} env steps, weights version {}",
+            ckpt.display(),
+            trainer.iteration,
+            trainer.env_steps,
+            state.weights_version
+        );
+        (trainer, Some(state))
+    } else if cfg.mode == liayn_train::config::Mode::Imitation
+        && cfg.demo_source == liayn_train::config::DemoSourceKind::Topic
+    {
+        let Some(mut demos) = hear_demonstrations(t, &cfg, shutdown)? else {
+            return Ok(None);
+        };
+        (Trainer::from_config_with(cfg, Some(&mut demos))?, None)
+    } else {
+        (Trainer::from_config(cfg)?, None)
+    };
+    Ok(Some((trainer, resumed)))
+}
+
+/// Writes a trainer node's checkpoints into `<run dir>/checkpoints/`.
+pub struct NodeCheckpoints {
+    run_dir: std::path::PathBuf,
+    rollout_len: usize,
+    param_noise: bool,
+    version_margin: u64,
+}
+
+impl NodeCheckpoints {
+    /// Takes `trainer` (as [`open_trainer`] gave it) into a node. Its rollouts are the
+    /// policy nodes': its workers only hold the replays (`rollout_len` 0 from now on), and
+    /// the parameter noise is adapted where the perturbed actors live; the checkpoints
+    /// keep the params as the run's file gave them.
+    pub fn hold(trainer: &mut Trainer, run_dir: std::path::PathBuf) -> NodeCheckpoints {
+        let (rollout, workers) = (trainer.cfg.rollout_len as u64, trainer.workers.len() as u64);
+        // Iterations between two checkpoints: each pays `rollout` env steps of at least one
+        // worker, and a burst may pay what every worker had in credit. Without periodic
+        // checkpoints a crash may follow any number of versions.
+        let version_margin = match trainer.cfg.checkpoint_every {
+            0 => u64::from(u32::MAX),
+            every => every.div_ceil(rollout.max(1)) + 2 * workers + 1,
+        };
+        let held = NodeCheckpoints {
+            run_dir,
+            rollout_len: trainer.cfg.rollout_len,
+            param_noise: trainer.cfg.param_noise,
+            version_margin,
+        };
+        trainer.cfg.rollout_len = 0;
+        trainer.cfg.param_noise = false;
+        held
+    }
+
+    /// A checkpoint of `trainer` and the node's `weights_version`.
+    pub fn save(&self, trainer: &mut Trainer, weights_version: u64, elapsed_s: f64, csv_rows: u64) -> anyhow::Result<()> {
+        // The params as the run's file gave them (the checkpoint must load as a trainer).
+        let held = (trainer.cfg.rollout_len, trainer.cfg.param_noise);
+        trainer.cfg.rollout_len = self.rollout_len;
+        trainer.cfg.param_noise = self.param_noise;
+        let state = NodeState {
+            weights_version,
+            version_margin: self.version_margin,
+        };
+        let saved = liayn_train::checkpoint::save_with(trainer, &self.run_dir, elapsed_s, csv_rows, serde_json::to_value(state)?);
+        (trainer.cfg.rollout_len, trainer.cfg.param_noise) = held;
+        let dir = saved?;
+        tracing::info!("checkpoint {} (iteration {}, weights version {weights_version})", dir.display(), trainer.iteration);
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

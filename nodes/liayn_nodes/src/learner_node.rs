@@ -48,14 +48,14 @@ use std::time::{Duration, Instant};
 use liayn_msgs::msg::{TransitionBatch, Weights};
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::shutdown::Shutdown;
-use liayn_train::config::{DemoSourceKind, Mode};
+use liayn_train::config::Mode;
 use liayn_train::{TrainConfig, Trainer};
 use liayn_transport::{Counters, Dds, QosKind, Transport, WeightsDecoder, WeightsEncoder, WeightsReceiver};
 
 use crate::diagnostics::{DiagnosticsOut, DEFAULT_WARN_BELOW};
 use crate::explorer::{actor_tensors, ACTOR_SET};
 use crate::discriminator_node::{discriminator_layout, load_discriminator, DISCRIMINATOR_SET};
-use crate::feed::Feed;
+use crate::feed::{open_trainer, Feed, NodeCheckpoints};
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "learner";
@@ -124,17 +124,6 @@ pub fn run(
     summary
 }
 
-/// What the learner keeps in its checkpoints besides the trainer's state.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-struct LearnerState {
-    /// The last actor version published before the checkpoint.
-    actor_version: u64,
-    /// The most iterations (hence actor versions) that can follow a checkpoint before the
-    /// next one: a resumed learner numbers its versions past them, since the policy nodes
-    /// refuse any version not newer than one they already have.
-    version_margin: u64,
-}
-
 /// The node's loop on any transport.
 pub fn serve<T: Transport>(
     t: &mut T,
@@ -149,70 +138,13 @@ pub fn serve<T: Transport>(
     let rollout = cfg.rollout_len as u64;
     let total = cfg.total_env_steps;
     let eval_every = cfg.eval_every;
-    let (mut trainer, resumed) = if opts.resume {
-        let ckpt = liayn_train::checkpoint::resolve(&opts.run_dir)?;
-        let state: LearnerState =
-            serde_json::from_value(liayn_train::checkpoint::node_state(&ckpt)?).map_err(|e| {
-                anyhow::anyhow!("{}: not a learner node's checkpoint: {e}", ckpt.display())
-            })?;
-        let trainer = liayn_train::checkpoint::load(&ckpt, |c| c.total_env_steps = total)?;
-        tracing::info!(
-            "resuming from {} at iteration {}, {} env steps, actor version {}",
-            ckpt.display(),
-            trainer.iteration,
-            trainer.env_steps,
-            state.actor_version
-        );
-        (trainer, Some(state))
-    } else if cfg.mode == Mode::Imitation && cfg.demo_source == DemoSourceKind::Topic {
-        let Some(mut demos) = crate::feed::hear_demonstrations(t, &cfg, shutdown)? else {
-            return Ok(LearnerSummary::default());
-        };
-        (Trainer::from_config_with(cfg, Some(&mut demos))?, None)
-    } else {
-        (Trainer::from_config(cfg)?, None)
+    let Some((mut trainer, resumed)) = open_trainer(t, cfg, &opts.run_dir, opts.resume, shutdown)? else {
+        return Ok(LearnerSummary::default());
     };
-    // The rollouts are the policy nodes': the trainer's own workers only hold the replays,
-    // and the parameter noise is adapted where the perturbed actors live.
-    let (own_rollout_len, own_param_noise) = (trainer.cfg.rollout_len, trainer.cfg.param_noise);
-    trainer.cfg.rollout_len = 0;
-    trainer.cfg.param_noise = false;
+    let checkpoints = NodeCheckpoints::hold(&mut trainer, opts.run_dir.clone());
     let workers = trainer.workers.len();
-    // Iterations between two checkpoints: each pays `rollout` env steps of at least one
-    // worker, and a burst may pay what every worker had in credit.
-    // Without periodic checkpoints a crash may follow any number of versions.
-    let version_margin = match trainer.cfg.checkpoint_every {
-        0 => u64::from(u32::MAX),
-        every => every.div_ceil(rollout) + 2 * workers as u64 + 1,
-    };
-    let save = |trainer: &mut Trainer,
-                actor_version: u64,
-                elapsed_s: f64,
-                csv_rows: u64|
-     -> anyhow::Result<()> {
-        // The params as the run's file gave them (the checkpoint must load as a trainer).
-        trainer.cfg.rollout_len = own_rollout_len;
-        trainer.cfg.param_noise = own_param_noise;
-        let state = LearnerState {
-            actor_version,
-            version_margin,
-        };
-        let saved = liayn_train::checkpoint::save_with(
-            trainer,
-            &opts.run_dir,
-            elapsed_s,
-            csv_rows,
-            serde_json::to_value(state)?,
-        );
-        trainer.cfg.rollout_len = 0;
-        trainer.cfg.param_noise = false;
-        let dir = saved?;
-        tracing::info!(
-            "checkpoint {} (iteration {}, actor version {actor_version})",
-            dir.display(),
-            trainer.iteration
-        );
-        Ok(())
+    let save = |trainer: &mut Trainer, actor_version: u64, elapsed_s: f64, csv_rows: u64| {
+        checkpoints.save(trainer, actor_version, elapsed_s, csv_rows)
     };
 
     let mut batches = t.subscription::<TransitionBatch>("/transitions", QosKind::Stream)?;
@@ -236,7 +168,7 @@ pub fn serve<T: Transport>(
     };
     let mut encoder = match resumed {
         Some(state) => {
-            WeightsEncoder::resuming(ACTOR_SET, state.actor_version + state.version_margin)
+            WeightsEncoder::resuming(ACTOR_SET, state.next_version_after())
         }
         None => WeightsEncoder::new(ACTOR_SET),
     };
