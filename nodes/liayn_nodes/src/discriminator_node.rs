@@ -34,7 +34,7 @@ use liayn_train::config::Mode;
 use liayn_train::learner::DiscriminatorLearner;
 use liayn_train::{TrainConfig, Trainer};
 use liayn_transport::weights::{tensors_of, Layout, NamedTensor, ReceivedWeights, WeightsError};
-use liayn_transport::{Counters, Dds, QosKind, Transport, WeightsEncoder};
+use liayn_transport::{Counters, QosKind, Transport, WeightsEncoder};
 
 use crate::feed::{open_trainer, Feed, NodeCheckpoints};
 
@@ -133,19 +133,8 @@ pub struct DiscriminatorOptions {
 
 /// Runs the node on DDS until a signal asks it to stop or `total_env_steps` is reached.
 pub fn run(setup: NodeSetup, cfg: TrainConfig, opts: &DiscriminatorOptions) -> anyhow::Result<DiscriminatorSummary> {
-    let (context, node) = setup.create_node()?;
-    let mut transport = Dds::new(node)?;
-    tracing::info!(
-        "{NODE_NAME} on {} (domain {}): {} workers on {}",
-        transport.fully_qualified_name(),
-        context.domain_id(),
-        cfg.workers,
-        cfg.env
-    );
-    let summary = serve(&mut transport, cfg, opts, &setup.shutdown);
-    transport.finish();
-    drop(context);
-    summary
+    let shutdown = setup.shutdown.clone();
+    crate::feed::on_dds(&setup, NODE_NAME, &cfg.clone(), |t| serve(t, cfg, opts, &shutdown))
 }
 
 /// The node's loop on any transport.
@@ -196,9 +185,7 @@ pub fn serve<T: Transport>(
         while !shutdown.requested() && feed.take_iteration(Instant::now()) {
             trainer.discriminator_iteration()?;
             summary.version = publish(&trainer, &mut encoder)?;
-            let every = trainer.cfg.checkpoint_every;
-            if every > 0 && trainer.env_steps >= trainer.next_checkpoint {
-                trainer.next_checkpoint += every * ((trainer.env_steps - trainer.next_checkpoint) / every + 1);
+            if checkpoints.due(&mut trainer) {
                 checkpoints.save(&mut trainer, encoder.last_version(), elapsed_before + start.elapsed().as_secs_f64(), 0)?;
             }
         }

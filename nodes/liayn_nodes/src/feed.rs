@@ -382,6 +382,17 @@ impl NodeCheckpoints {
         held
     }
 
+    /// Whether a periodic checkpoint is due (every `checkpoint.every_env_steps`); if so,
+    /// the next one is scheduled.
+    pub fn due(&self, trainer: &mut Trainer) -> bool {
+        let every = trainer.cfg.checkpoint_every;
+        if every == 0 || trainer.env_steps < trainer.next_checkpoint {
+            return false;
+        }
+        trainer.next_checkpoint += every * ((trainer.env_steps - trainer.next_checkpoint) / every + 1);
+        true
+    }
+
     /// A checkpoint of `trainer` and the node's `weights_version`.
     pub fn save(&self, trainer: &mut Trainer, weights_version: u64, elapsed_s: f64, csv_rows: u64) -> anyhow::Result<()> {
         // The params as the run's file gave them (the checkpoint must load as a trainer).
@@ -398,6 +409,28 @@ impl NodeCheckpoints {
         tracing::info!("checkpoint {} (iteration {}, weights version {weights_version})", dir.display(), trainer.iteration);
         Ok(())
     }
+}
+
+/// Runs a trainer node's loop `serve` on a DDS participant of `setup`, logged as `node`.
+pub fn on_dds<R>(
+    setup: &liayn_ros::launch::NodeSetup,
+    node: &str,
+    cfg: &TrainConfig,
+    serve: impl FnOnce(&mut liayn_transport::Dds) -> anyhow::Result<R>,
+) -> anyhow::Result<R> {
+    let (context, participant) = setup.create_node()?;
+    let mut transport = liayn_transport::Dds::new(participant)?;
+    tracing::info!(
+        "{node} on {} (domain {}): {} workers on {}",
+        transport.fully_qualified_name(),
+        context.domain_id(),
+        cfg.workers,
+        cfg.env
+    );
+    let result = serve(&mut transport);
+    transport.finish();
+    drop(context);
+    result
 }
 
 #[cfg(test)]

@@ -50,7 +50,7 @@ use liayn_ros::launch::NodeSetup;
 use liayn_ros::shutdown::Shutdown;
 use liayn_train::config::Mode;
 use liayn_train::{TrainConfig, Trainer};
-use liayn_transport::{Counters, Dds, QosKind, Transport, WeightsDecoder, WeightsEncoder, WeightsReceiver};
+use liayn_transport::{Counters, QosKind, Transport, WeightsDecoder, WeightsEncoder, WeightsReceiver};
 
 use crate::diagnostics::{DiagnosticsOut, DEFAULT_WARN_BELOW};
 use crate::explorer::{actor_tensors, ACTOR_SET};
@@ -104,24 +104,9 @@ impl LearnerSummary {
 }
 
 /// Runs the node on DDS until a signal asks it to stop or `total_env_steps` is reached.
-pub fn run(
-    setup: NodeSetup,
-    cfg: TrainConfig,
-    opts: &LearnerOptions,
-) -> anyhow::Result<LearnerSummary> {
-    let (context, node) = setup.create_node()?;
-    let mut transport = Dds::new(node)?;
-    tracing::info!(
-        "{NODE_NAME} on {} (domain {}): {} workers on {}",
-        transport.fully_qualified_name(),
-        context.domain_id(),
-        cfg.workers,
-        cfg.env
-    );
-    let summary = serve(&mut transport, cfg, opts, &setup.shutdown);
-    transport.finish();
-    drop(context);
-    summary
+pub fn run(setup: NodeSetup, cfg: TrainConfig, opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
+    let shutdown = setup.shutdown.clone();
+    crate::feed::on_dds(&setup, NODE_NAME, &cfg.clone(), |t| serve(t, cfg, opts, &shutdown))
 }
 
 /// The node's loop on any transport.
@@ -267,10 +252,7 @@ pub fn serve<T: Transport>(
                 summary.max_staleness = summary.max_staleness.max(staleness);
                 staleness = 0;
             }
-            let every = trainer.cfg.checkpoint_every;
-            if every > 0 && trainer.env_steps >= trainer.next_checkpoint {
-                trainer.next_checkpoint +=
-                    every * ((trainer.env_steps - trainer.next_checkpoint) / every + 1);
+            if checkpoints.due(&mut trainer) {
                 save(
                     &mut trainer,
                     encoder.last_version(),
