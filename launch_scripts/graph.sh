@@ -93,7 +93,7 @@ for ((rank = 0; rank < workers; rank++)); do
         --ros-args -r "__ns:=/w$rank" -p "trainers:=$trainers"
 done
 echo "logs in $logs; the learner's evaluations:"
-tail -n +1 -F "$logs/learner.log" 2>/dev/null --pid "${pids[learner]}" | grep --line-buffered "eval return\|summary:\|error" &
+tail -n +1 -F "$logs/learner.log" 2>/dev/null --pid "${pids[learner]}" | grep --line-buffered "eval return\|progress:\|summary:\|error" &
 tail_pid=$!
 
 # The learner ends the run (total_env_steps, or Ctrl-C); the workers follow it.

@@ -191,7 +191,9 @@ pub fn serve<T: Transport>(
     let mut summary = LearnerSummary::default();
     // The largest weight staleness of the batches since the last evaluation.
     let mut staleness = 0u32;
+    let mut progress = Progress::new(total, trainer.env_steps, trainer.iteration);
     while !shutdown.requested() && (total == 0 || trainer.env_steps < total) {
+        progress.report(trainer.env_steps, trainer.iteration, summary.last_return);
         let received = batches
             .recv_timeout(Duration::from_millis(20))
             .unwrap_or_else(|e| {
@@ -280,6 +282,60 @@ pub fn serve<T: Transport>(
     }
     tracing::info!("{NODE_NAME}: {}", summary.line());
     Ok(summary)
+}
+
+/// A progress line every [`Progress::PERIOD`] (a node's log is a file as often as a
+/// terminal, so a line, not a bar): env steps of the budget, rates, time left, last return.
+struct Progress {
+    total: u64,
+    start: Instant,
+    last: Instant,
+    from: (u64, u64),
+}
+
+impl Progress {
+    const PERIOD: Duration = Duration::from_secs(10);
+
+    fn new(total: u64, env_steps: u64, iteration: u64) -> Progress {
+        let now = Instant::now();
+        Progress { total, start: now, last: now, from: (env_steps, iteration) }
+    }
+
+    fn report(&mut self, env_steps: u64, iteration: u64, last_return: Option<f64>) {
+        if self.last.elapsed() < Self::PERIOD {
+            return;
+        }
+        self.last = Instant::now();
+        let dt = self.start.elapsed().as_secs_f64().max(1e-9);
+        let steps_per_s = env_steps.saturating_sub(self.from.0) as f64 / dt;
+        let its_per_s = iteration.saturating_sub(self.from.1) as f64 / dt;
+        let budget = if self.total > 0 {
+            let left = self.total.saturating_sub(env_steps) as f64 / steps_per_s.max(1e-9);
+            format!(
+                "{env_steps}/{} env steps ({:.1}%), ~{} left",
+                self.total,
+                100.0 * env_steps as f64 / self.total as f64,
+                clock(left)
+            )
+        } else {
+            format!("{env_steps} env steps")
+        };
+        let last = last_return.map_or("no evaluation yet".to_owned(), |r| format!("last eval return {r:.1}"));
+        tracing::info!("progress: {budget} | {steps_per_s:.0} env steps/s, {its_per_s:.1} it/s | {last}");
+    }
+}
+
+/// `seconds` as `1h02m`, `3m05s` or `42s`.
+fn clock(seconds: f64) -> String {
+    if !seconds.is_finite() {
+        return "?".into();
+    }
+    let s = seconds.round() as u64;
+    match (s / 3600, (s / 60) % 60, s % 60) {
+        (0, 0, sec) => format!("{sec}s"),
+        (0, m, sec) => format!("{m}m{sec:02}s"),
+        (h, m, _) => format!("{h}h{m:02}m"),
+    }
 }
 
 /// The discriminator of a remote trainer, as this node holds it.
@@ -371,4 +427,17 @@ fn eval_rows(path: &std::path::Path, resume_at: Option<u64>) -> anyhow::Result<(
         csv.push('\n');
     }
     Ok((csv, curve))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn time_left_reads_as_a_clock() {
+        assert_eq!(clock(42.4), "42s");
+        assert_eq!(clock(185.0), "3m05s");
+        assert_eq!(clock(3720.0), "1h02m");
+        assert_eq!(clock(f64::INFINITY), "?");
+    }
 }
