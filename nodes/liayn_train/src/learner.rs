@@ -23,7 +23,7 @@ use std::cell::RefCell;
 use candle_core::{bail, CpuStorage, DType, InplaceOp2, Layout, Tensor};
 use liayn_core::actor::{actor_gradients, ActorMetrics, RewardOfActions};
 use liayn_core::agent::{AgentConfig, AgentMetrics};
-use liayn_core::critic::{critic_loss, td_target, NStepBatch};
+use liayn_core::critic::{critic_loss, td_target, CriticMetrics, NStepBatch};
 use liayn_core::discriminator::{
     discriminator_loss, DiscriminatorLossConfig, DiscriminatorMetrics,
 };
@@ -270,14 +270,29 @@ impl Td3Learner {
         })
     }
 
-    /// One agent step on `batch` (as `liayn_core::agent::Td3Agent::update`). `reward` is used
-    /// by the composite actor gradient only.
+    /// One agent step on `batch` (as `liayn_core::agent::Td3Agent::update`): the critic
+    /// step, then on every `update_delay`-th the actor step and both Polyak updates. `reward`
+    /// is used by the composite actor gradient only.
     pub fn update<R: Rng + ?Sized>(
         &mut self,
         batch: &NStepBatch,
         reward: Option<RewardOfActions<'_>>,
         rng: &mut R,
     ) -> Result<AgentMetrics> {
+        let critic = self.critic_update(batch, rng)?;
+        let actor = if self.actor_due() {
+            let m = self.actor_update(&batch.obs, reward)?;
+            self.polyak_targets()?;
+            Some(m)
+        } else {
+            None
+        };
+        Ok(AgentMetrics { critic, actor })
+    }
+
+    /// The critic's half of an agent step: the TD3 target from the target networks, one
+    /// Adam step on the twin critics.
+    pub fn critic_update<R: Rng + ?Sized>(&mut self, batch: &NStepBatch, rng: &mut R) -> Result<CriticMetrics> {
         let y = td_target(
             batch,
             &self.actor_target,
@@ -297,39 +312,40 @@ impl Td3Learner {
         self.critic_opt.step_with(&g, scale)?;
         drop((grads, g, loss));
         self.critic_steps += 1;
-        let actor = if self
-            .critic_steps
-            .is_multiple_of(self.cfg.actor.update_delay)
-        {
-            let (g, loss, composite_cos) = actor_gradients(
-                &self.actor,
-                &self.critic,
-                &batch.obs,
-                reward,
-                &self.cfg.actor,
-            )?;
-            let grad_norm = global_norm(&g)?;
-            self.actor_opt
-                .step_with(&g, clip_scale(grad_norm, self.cfg.actor.clip_norm))?;
-            polyak_update(
-                self.actor_target.params(),
-                self.actor.params(),
-                self.cfg.tau,
-            )?;
-            polyak_update(
-                self.critic_target.params(),
-                self.critic.params(),
-                self.cfg.tau,
-            )?;
-            Some(ActorMetrics {
-                loss,
-                grad_norm,
-                composite_cos,
-            })
-        } else {
-            None
-        };
-        Ok(AgentMetrics { critic, actor })
+        Ok(critic)
+    }
+
+    /// Whether the critic step just taken is one the actor follows (every `update_delay`-th).
+    pub fn actor_due(&self) -> bool {
+        self.critic_steps.is_multiple_of(self.cfg.actor.update_delay)
+    }
+
+    /// The actor's half: one Adam step on `-Q_1(s, mu(s))` over the normalised states `obs`.
+    pub fn actor_update(&mut self, obs: &Tensor, reward: Option<RewardOfActions<'_>>) -> Result<ActorMetrics> {
+        let (g, loss, composite_cos) = actor_gradients(&self.actor, &self.critic, obs, reward, &self.cfg.actor)?;
+        let grad_norm = global_norm(&g)?;
+        self.actor_opt
+            .step_with(&g, clip_scale(grad_norm, self.cfg.actor.clip_norm))?;
+        Ok(ActorMetrics {
+            loss,
+            grad_norm,
+            composite_cos,
+        })
+    }
+
+    /// The actor target towards the actor (after an actor step).
+    pub fn polyak_actor_target(&mut self) -> Result<()> {
+        Ok(polyak_update(self.actor_target.params(), self.actor.params(), self.cfg.tau)?)
+    }
+
+    /// The critic target towards the critic (after an actor step).
+    pub fn polyak_critic_target(&mut self) -> Result<()> {
+        Ok(polyak_update(self.critic_target.params(), self.critic.params(), self.cfg.tau)?)
+    }
+
+    fn polyak_targets(&mut self) -> Result<()> {
+        self.polyak_actor_target()?;
+        self.polyak_critic_target()
     }
 }
 
