@@ -11,7 +11,9 @@
 # reach the learner through a bag player node (`liayn play`, topic /expert/step), as they
 # would from `ros2 bag play`; LIAYN_DEMOS=file makes the learner read the bag itself.
 # LIAYN_D_NODE=1 trains the discriminator in its own node (`liayn discriminator`); the
-# learner then takes its weights, and both read the demonstration bag themselves. Ctrl-C (or SIGTERM) stops every node with SIGINT, so each finishes what it
+# learner then takes its weights, and both read the demonstration bag themselves.
+# LIAYN_ACTOR_NODE=1 trains the actor in a policy trainer node (`liayn policy-trainer`);
+# the learner is then the critic trainer. Ctrl-C (or SIGTERM) stops every node with SIGINT, so each finishes what it
 # writes; the exit status is 0 only if every node ended well (the first failure's status
 # otherwise, and the failing nodes are named). Runs on ROS_DOMAIN_ID (default 0), loopback.
 set -uo pipefail
@@ -63,13 +65,18 @@ demos_line=$(grep -m 1 '^ *demos: *{' "$params" || true)
 demos_field() { sed -n "s/.*[{ ,]$1: *\([^,} ]*\).*/\1/p" <<<"$demos_line"; }
 player_args=()
 d_node=${LIAYN_D_NODE:-0}
+actor_node=${LIAYN_ACTOR_NODE:-0}
 learner_flags=()
 trainers=1
 if [[ $d_node == 1 ]]; then
-    learner_flags=(--remote-discriminator)
-    trainers=2
+    learner_flags+=(--remote-discriminator)
+    trainers=$((trainers + 1))
 fi
-if [[ "${LIAYN_DEMOS:-player}" == player && $d_node != 1 && "$(demos_field source)" == bag ]]; then
+if [[ $actor_node == 1 ]]; then
+    learner_flags+=(--remote-actor)
+    trainers=$((trainers + 1))
+fi
+if [[ "${LIAYN_DEMOS:-player}" == player && $d_node != 1 && $actor_node != 1 && "$(demos_field source)" == bag ]]; then
     bag=$(demos_field path)
     topic=$(demos_field topic)
     topic=${topic:-/w0/step}
@@ -78,7 +85,10 @@ fi
 start learner learner --run-dir "$run_dir" "${learner_flags[@]}" --ros-args --params-file "$params" \
     -p "workers:=$workers" "${player_args[@]}" "$@"
 if [[ $d_node == 1 ]]; then
-    start discriminator discriminator --ros-args --params-file "$params" -p "workers:=$workers" "$@"
+    start discriminator discriminator --run-dir "$run_dir/discriminator" --ros-args --params-file "$params" -p "workers:=$workers" "$@"
+fi
+if [[ $actor_node == 1 ]]; then
+    start policy_trainer policy-trainer --run-dir "$run_dir/policy_trainer" --ros-args --params-file "$params" -p "workers:=$workers" "$@"
 fi
 if [[ ${#player_args[@]} -gt 0 ]]; then
     # Plays once the learner listens; the learner takes the first demos.num episodes.

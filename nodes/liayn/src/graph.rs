@@ -43,6 +43,10 @@ pub struct Args {
     /// in the learner (both then read the demonstration bag themselves).
     #[arg(long)]
     remote_discriminator: bool,
+    /// Train the actor in a policy trainer node (`liayn policy-trainer`); the learner is
+    /// then the critic trainer.
+    #[arg(long)]
+    remote_actor: bool,
 }
 
 /// `ros` with only names and logging (no parameters), in namespace `ns` if given.
@@ -80,7 +84,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
     let mut nodes: Vec<(String, thread::JoinHandle<anyhow::Result<()>>)> = Vec::new();
     // Demonstrations from a bag reach the learner through a bag player node, as from
     // `ros2 bag play` (the learner takes the first demos.num episodes it hears).
-    let play_demos = cfg.mode == Mode::Imitation && cfg.demo_source == DemoSourceKind::Bag && !args.resume && !args.demos_from_file && !args.remote_discriminator;
+    let play_demos = cfg.mode == Mode::Imitation && cfg.demo_source == DemoSourceKind::Bag && !args.resume && !args.demos_from_file && !args.remote_discriminator && !args.remote_actor;
     if play_demos {
         let mut player_ros = node_args(&ros, None);
         player_ros.remaps.push(RemapRule {
@@ -118,7 +122,31 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
         run_dir: run_dir.clone(),
         resume: args.resume,
         remote_discriminator: args.remote_discriminator,
+        remote_actor: args.remote_actor,
     };
+    if args.remote_actor {
+        let pt_setup = NodeSetup::new(
+            liayn_nodes::policy_trainer_node::NODE_NAME,
+            liayn_ros::params::common_decls(),
+            node_args(&ros, None),
+            &[],
+        )?;
+        let (pt_cfg, pt_opts) = (
+            cfg.clone(),
+            liayn_nodes::policy_trainer_node::PolicyTrainerOptions {
+                run_dir: run_dir.join("policy_trainer"),
+                resume: args.resume,
+            },
+        );
+        nodes.push((
+            "/policy_trainer".into(),
+            thread::Builder::new().name("policy_trainer".into()).spawn(move || -> anyhow::Result<()> {
+                let summary = liayn_nodes::policy_trainer_node::run(pt_setup, pt_cfg, &pt_opts)?;
+                println!("policy trainer {}", summary.line());
+                Ok(())
+            })?,
+        ));
+    }
     if args.remote_discriminator {
         let d_setup = NodeSetup::new(
             liayn_nodes::discriminator_node::NODE_NAME,
@@ -140,7 +168,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
             })?,
         ));
     }
-    let trainers = if args.remote_discriminator { 2 } else { 1 };
+    let trainers = 1 + usize::from(args.remote_discriminator) + usize::from(args.remote_actor);
     let learner = thread::Builder::new().name("learner".into()).spawn(move || -> anyhow::Result<()> {
         let summary = learner_node::run(learner_setup, cfg, &opts)?;
         println!("{}", summary.line());
@@ -167,7 +195,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
                 ("env", "liayn graph", ParamValue::String(env.clone())),
                 ("seed", "liayn graph", int(seed)),
                 ("rank", "liayn graph", int(rank as u64)),
-                ("trainers", "liayn graph", int(trainers)),
+                ("trainers", "liayn graph", int(trainers as u64)),
             ],
         )?;
         nodes.push((

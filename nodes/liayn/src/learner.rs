@@ -22,6 +22,10 @@ pub struct Args {
     /// instead of training it here.
     #[arg(long)]
     remote_discriminator: bool,
+    /// Be the critic trainer: take the actor and its target from a policy trainer node
+    /// (`liayn policy-trainer`, same params file) and publish the critic.
+    #[arg(long)]
+    remote_actor: bool,
 }
 
 pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
@@ -48,6 +52,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
             run_dir,
             resume: args.resume,
             remote_discriminator: args.remote_discriminator,
+            remote_actor: args.remote_actor,
         },
     )?;
     println!("{}", summary.line());
@@ -57,8 +62,8 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
 /// `liayn discriminator`: the discriminator trainer node ([`liayn_nodes::discriminator_node`]);
 /// the learner takes its weights with `--remote-discriminator`. Same params file.
 #[derive(clap::Args)]
-pub struct DiscriminatorArgs {
-    /// Where checkpoints/ go (default runs/<env>_discriminator_seed<seed>).
+pub struct TrainerNodeArgs {
+    /// Where checkpoints/ go (default runs/<env>_<node>_seed<seed>).
     #[arg(long)]
     run_dir: Option<PathBuf>,
     /// Go on from the run directory's latest checkpoint.
@@ -66,7 +71,7 @@ pub struct DiscriminatorArgs {
     resume: bool,
 }
 
-pub fn run_discriminator(args: DiscriminatorArgs, ros: RosArgs) -> anyhow::Result<()> {
+pub fn run_discriminator(args: TrainerNodeArgs, ros: RosArgs) -> anyhow::Result<()> {
     let cfg = TrainConfig::from_ros_args(&ros)?;
     let run_dir = args
         .run_dir
@@ -87,6 +92,33 @@ pub fn run_discriminator(args: DiscriminatorArgs, ros: RosArgs) -> anyhow::Resul
         resume: args.resume,
     };
     let summary = liayn_nodes::discriminator_node::run(setup, cfg, &opts)?;
+    println!("{}", summary.line());
+    Ok(())
+}
+
+/// `liayn policy-trainer`: the policy trainer node ([`liayn_nodes::policy_trainer_node`]);
+/// the learner is its critic trainer with `--remote-actor`. Same params file.
+pub fn run_policy_trainer(args: TrainerNodeArgs, ros: RosArgs) -> anyhow::Result<()> {
+    let cfg = TrainConfig::from_ros_args(&ros)?;
+    let run_dir = args
+        .run_dir
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}_policy_trainer_seed{}", cfg.env, cfg.seed)));
+    let node_ros = RosArgs {
+        params: Vec::new(),
+        params_files: Vec::new(),
+        ..ros
+    };
+    let setup = NodeSetup::new(
+        liayn_nodes::policy_trainer_node::NODE_NAME,
+        liayn_ros::params::common_decls(),
+        node_ros,
+        &[],
+    )?;
+    let opts = liayn_nodes::policy_trainer_node::PolicyTrainerOptions {
+        run_dir,
+        resume: args.resume,
+    };
+    let summary = liayn_nodes::policy_trainer_node::run(setup, cfg, &opts)?;
     println!("{}", summary.line());
     Ok(())
 }

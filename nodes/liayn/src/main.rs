@@ -57,7 +57,10 @@ enum Command {
     Learner(learner::Args),
     /// Run the discriminator trainer node: D steps on its replays and the demonstrations,
     /// D weights out for `liayn learner --remote-discriminator` (params: the trainer's file).
-    Discriminator(learner::DiscriminatorArgs),
+    Discriminator(learner::TrainerNodeArgs),
+    /// Run the policy trainer node: actor steps against the critic of `liayn learner
+    /// --remote-actor`, actor and actor target out (params: the trainer's file).
+    PolicyTrainer(learner::TrainerNodeArgs),
     /// Train an expert with the task reward (TD3) from params/td3_expert_<env>.yaml.
     Expert(expert::Args),
     /// Write the clean actor of a checkpoint (or a policy) as a policy file for other tools.
@@ -109,6 +112,7 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
         Command::Graph(args) => graph::run(args, ros),
         Command::Learner(args) => learner::run(args, ros),
         Command::Discriminator(args) => learner::run_discriminator(args, ros),
+        Command::PolicyTrainer(args) => learner::run_policy_trainer(args, ros),
         Command::Expert(args) => expert::run(args, ros),
         Command::ExportPolicy(args) => expert::export(args),
         Command::Demos(args) => demos::run(args, ros),

@@ -286,7 +286,7 @@ fn a_discriminator_trainer_node_trains_d_for_the_learner() {
     let status = disc.wait_exit(Duration::from_secs(60)).expect("the discriminator trainer ends at its budget");
     assert!(status.success(), "{}", disc.stderr_text());
     let log = learner.stderr_text();
-    assert!(log.contains("loaded discriminator version"), "{log}");
+    assert!(log.contains("/weights/discriminator: loaded version"), "{log}");
     let iterations = |out: String| -> u64 {
         out.split("iterations=").nth(1).and_then(|s| s.split_whitespace().next()).and_then(|n| n.parse().ok()).unwrap()
     };
@@ -302,4 +302,52 @@ fn a_discriminator_trainer_node_trains_d_for_the_learner() {
     let version: u64 = disc.stdout_text().split("version=").nth(1).and_then(|s| s.trim().parse().ok()).unwrap();
     assert_eq!(manifest["node"]["weights_version"], version, "{}", manifest["node"]);
     assert!(run_dir.join("checkpoints/latest").is_file());
+}
+
+/// The critic and the actor trained in two nodes: the learner as critic trainer
+/// (`--remote-actor`) and the policy trainer, in lock-step on each other's weights; the
+/// policy node acts with the policy trainer's actor, the learner evaluates it.
+#[test]
+fn critic_and_policy_trainer_nodes_train_in_lock_step() {
+    let domain = domain_for(6);
+    let run_dir = std::env::temp_dir().join(format!("liayn_remote_actor_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&run_dir);
+    let params = repo_root().join("params/sam_wgangp_idp.yaml");
+    let demos = format!("demos.path:={}", repo_root().join("bags/idp_expert").display());
+    let common = [
+        "--params-file", params.to_str().unwrap(), "-p", &demos, "-p", "workers:=1",
+        "-p", "total_env_steps:=400", "-p", "warmup_steps:=100", "-p", "eval.every:=50", "-p", "eval.episodes:=1",
+    ];
+    let learner_args: Vec<&str> = ["learner", "--run-dir", run_dir.to_str().unwrap(), "--remote-actor", "--ros-args"]
+        .into_iter()
+        .chain(common)
+        .collect();
+    let mut learner = spawn_liayn("remote_actor_learner", domain, &learner_args);
+    let pt_dir = run_dir.join("policy_trainer");
+    let pt_args: Vec<&str> = ["policy-trainer", "--run-dir", pt_dir.to_str().unwrap(), "--ros-args"].into_iter().chain(common).collect();
+    let mut trainer = spawn_liayn("remote_actor_pt", domain, &pt_args);
+    let _sim = spawn_liayn("remote_actor_sim", domain, &["sim", "--env", ENV, "--ros-args", "-r", "__ns:=/w0"]);
+    let policy = spawn_liayn(
+        "remote_actor_policy",
+        domain,
+        &["policy", "--env", ENV, "--rank", "0", "--ros-args", "-r", "__ns:=/w0", "-p", "trainers:=2"],
+    );
+    let status = learner.wait_exit(Duration::from_secs(150)).expect("the learner ends at its budget");
+    assert!(status.success(), "{}", learner.stderr_text());
+    let status = trainer.wait_exit(Duration::from_secs(60)).expect("the policy trainer ends at its budget");
+    assert!(status.success(), "{}", trainer.stderr_text());
+    let field = |out: String, key: &str| -> u64 {
+        out.split(&format!("{key}=")).nth(1).and_then(|s| s.split_whitespace().next()).and_then(|n| n.parse().ok()).unwrap()
+    };
+    let (li, pi) = (field(learner.stdout_text(), "iterations"), field(trainer.stdout_text(), "iterations"));
+    let actor_steps = field(trainer.stdout_text(), "actor_steps");
+    // Lock-step: the policy trainer's iteration k follows the critic's k, which follows its k - 1.
+    assert!(li >= 150 && (pi == li || pi + 1 == li), "critic trainer {li} iterations, policy trainer {pi}");
+    // Warm-up 100 env steps = 50 iterations without learning, then one actor step each.
+    assert!(actor_steps + 51 >= pi && actor_steps > 0, "{actor_steps} actor steps in {pi} iterations");
+    // The policy node acted with the policy trainer's actor.
+    assert!(policy.stderr_text().contains("loaded actor version"), "{}", policy.stderr_text());
+    let csv = std::fs::read_to_string(run_dir.join("eval.csv")).unwrap();
+    assert!(csv.lines().count() >= 4, "{csv}");
+    assert!(pt_dir.join("checkpoints/latest").is_file());
 }

@@ -36,7 +36,7 @@ use liayn_train::{TrainConfig, Trainer};
 use liayn_transport::weights::{tensors_of, Layout, NamedTensor, ReceivedWeights, WeightsError};
 use liayn_transport::{Counters, QosKind, Transport, WeightsEncoder};
 
-use crate::feed::{open_trainer, Feed, NodeCheckpoints};
+use crate::feed::{open_trainer, Budget, Feed, NodeCheckpoints};
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "discriminator";
@@ -176,9 +176,11 @@ pub fn serve<T: Transport>(
     let mut feed = Feed::new(&trainer, rollout);
     let mut summary = DiscriminatorSummary::default();
     let mut last_log = Instant::now();
-    while !shutdown.requested() && (total == 0 || trainer.env_steps < total) {
+    let mut budget = Budget::new(total);
+    while budget.go_on(&trainer, &feed, shutdown) {
         match batches.recv_timeout(Duration::from_millis(20)) {
-            Ok(Some(batch)) => feed.ingest(&mut trainer, &batch, batches.topic())?,
+            Ok(Some(batch)) if budget.taking(&trainer) => feed.ingest(&mut trainer, &batch, batches.topic())?,
+            Ok(Some(_)) => {}
             Ok(None) => {}
             Err(e) => tracing::error!("{}: {e}", batches.topic()),
         }

@@ -77,6 +77,17 @@ pub fn actor_tensors(
     Ok(t)
 }
 
+/// Loads the actor's parameters of accepted `actor` weights (checked against
+/// [`actor_layout`]) into `actor`; the normaliser statistics after them are not loaded.
+pub fn load_actor(actor: &Actor, w: &ReceivedWeights) -> Result<(), WeightsError> {
+    let n = actor.params().vars().len();
+    ReceivedWeights {
+        tensors: w.tensors[..n.min(w.tensors.len())].to_vec(),
+        ..w.clone()
+    }
+    .load_into(actor.params())
+}
+
 /// The acting half of a rollout worker.
 pub struct Explorer {
     cfg: ExplorerConfig,

@@ -127,6 +127,18 @@ impl Feed {
         }
     }
 
+    /// Whether an iteration could run on what was received (without debiting it): at the
+    /// end of the budget a node pays what it owes before it stops.
+    pub fn owes(&self, now: Instant) -> bool {
+        let (ledgers, rollout) = (&self.ledgers, self.rollout);
+        let taking_part: Vec<usize> = (0..ledgers.len())
+            .filter(|&r| ledgers[r].credit >= rollout || ledgers[r].active(now))
+            .collect();
+        !(ledgers.iter().any(|l| l.last_seen.is_none())
+            || taking_part.is_empty()
+            || taking_part.iter().any(|&r| ledgers[r].credit < rollout))
+    }
+
     /// Whether an iteration is due now; if so, its env steps are debited.
     pub fn take_iteration(&mut self, now: Instant) -> bool {
         let (ledgers, rollout) = (&mut self.ledgers, self.rollout);
@@ -408,6 +420,129 @@ impl NodeCheckpoints {
         let dir = saved?;
         tracing::info!("checkpoint {} (iteration {}, weights version {weights_version})", dir.display(), trainer.iteration);
         Ok(())
+    }
+}
+
+/// A parameter set another trainer node trains (D, the critic, the actor), as this node
+/// holds it: the newest weights loaded, and the other node's iteration they come from.
+/// Iterations are counted from when this node first heard that node's incarnation, so a
+/// peer restarted without a checkpoint does not stall it.
+pub struct RemoteSet {
+    pub weights: liayn_transport::WeightsReceiver,
+    /// (peer incarnation, this node's iteration, the peer's iteration) when first heard.
+    base: Option<(u64, u64, u64)>,
+    /// The peer's iteration and version of the weights loaded.
+    pub held: u64,
+    pub version: u64,
+    waiting_since: Option<Instant>,
+}
+
+impl RemoteSet {
+    pub fn new(weights: liayn_transport::WeightsReceiver) -> RemoteSet {
+        RemoteSet {
+            weights,
+            base: None,
+            held: 0,
+            version: 0,
+            waiting_since: None,
+        }
+    }
+
+    /// Loads the newest weights waiting, if any, with `load`; `iteration` is this node's.
+    pub fn take(
+        &mut self,
+        trainer: &mut Trainer,
+        load: impl FnOnce(&mut Trainer, &liayn_transport::ReceivedWeights) -> Result<(), liayn_transport::weights::WeightsError>,
+    ) -> anyhow::Result<()> {
+        let Some(w) = self.weights.poll()? else {
+            return Ok(());
+        };
+        let topic = self.weights.subscription().topic().to_owned();
+        if let Err(e) = load(trainer, &w) {
+            tracing::error!("{topic}: {e}");
+            return Ok(());
+        }
+        if self.base.is_none_or(|(known, _, _)| known != w.incarnation) {
+            if self.base.is_some() {
+                tracing::warn!("{topic}: a new producer (at its iteration {}): counting its iterations from here", w.counters.learner_step);
+            }
+            self.base = Some((w.incarnation, trainer.iteration, w.counters.learner_step));
+        }
+        self.held = w.counters.learner_step;
+        self.version = w.version;
+        if w.version == 1 || w.version.is_multiple_of(1000) {
+            tracing::info!("{topic}: loaded version {} (its iteration {})", w.version, w.counters.learner_step);
+        }
+        Ok(())
+    }
+
+    /// Whether the weights held come from the peer's iteration `k` (counted as this node's
+    /// iterations are) or later; a long wait is logged.
+    pub fn ready_for(&mut self, k: u64) -> bool {
+        let ready = self.base.is_some_and(|(_, k0, p0)| self.held.saturating_sub(p0) >= k.saturating_sub(k0));
+        if ready {
+            self.waiting_since = None;
+        } else {
+            let since = *self.waiting_since.get_or_insert_with(Instant::now);
+            if since.elapsed() >= Duration::from_secs(5) {
+                tracing::info!(
+                    "waiting for {} of iteration {k} (the producer is at {})",
+                    self.weights.subscription().topic(),
+                    self.held
+                );
+                self.waiting_since = Some(Instant::now());
+            }
+        }
+        ready
+    }
+}
+
+/// When a trainer node's loop ends: on a stop request, or once `total` env steps came in
+/// and the iterations they pay for are done. Those last iterations may wait for a peer
+/// trainer; one that does not answer for [`Budget::DRAIN_WAIT`] ends the run anyway.
+pub struct Budget {
+    total: u64,
+    /// (iteration, when it last moved) once the budget was reached.
+    draining: Option<(u64, Instant)>,
+}
+
+impl Budget {
+    pub const DRAIN_WAIT: Duration = Duration::from_secs(20);
+
+    pub fn new(total: u64) -> Budget {
+        Budget { total, draining: None }
+    }
+
+    /// Whether batches are still taken (the budget not reached): what comes after it
+    /// would only make more iterations due.
+    pub fn taking(&self, trainer: &Trainer) -> bool {
+        self.total == 0 || trainer.env_steps < self.total
+    }
+
+    /// Whether the loop goes on.
+    pub fn go_on(&mut self, trainer: &Trainer, feed: &Feed, shutdown: &Shutdown) -> bool {
+        if shutdown.requested() {
+            return false;
+        }
+        if self.total == 0 || trainer.env_steps < self.total {
+            return true;
+        }
+        if !feed.owes(Instant::now()) {
+            return false;
+        }
+        match self.draining {
+            Some((it, since)) if it == trainer.iteration => {
+                if since.elapsed() < Self::DRAIN_WAIT {
+                    return true;
+                }
+                tracing::warn!("budget reached; iteration {} waited {:?} for a peer trainer: stopping", trainer.iteration + 1, Self::DRAIN_WAIT);
+                false
+            }
+            _ => {
+                self.draining = Some((trainer.iteration, Instant::now()));
+                true
+            }
+        }
     }
 }
 

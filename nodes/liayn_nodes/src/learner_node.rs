@@ -53,9 +53,10 @@ use liayn_train::{TrainConfig, Trainer};
 use liayn_transport::{Counters, QosKind, Transport, WeightsDecoder, WeightsEncoder, WeightsReceiver};
 
 use crate::diagnostics::{DiagnosticsOut, DEFAULT_WARN_BELOW};
-use crate::explorer::{actor_tensors, ACTOR_SET};
+use crate::explorer::{actor_layout, actor_tensors, load_actor, ACTOR_SET};
+use crate::policy_trainer_node::{ACTOR_TARGET_SET, CRITIC_SET};
 use crate::discriminator_node::{discriminator_layout, load_discriminator, DISCRIMINATOR_SET};
-use crate::feed::{open_trainer, Feed, NodeCheckpoints};
+use crate::feed::{open_trainer, Budget, Feed, NodeCheckpoints, RemoteSet};
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "learner";
@@ -71,6 +72,10 @@ pub struct LearnerOptions {
     /// D is trained by a discriminator trainer node ([`crate::discriminator_node`]); this
     /// node loads its weights from `/weights/discriminator` and takes no D steps.
     pub remote_discriminator: bool,
+    /// The actor is trained by a policy trainer node ([`crate::policy_trainer_node`]): this
+    /// node takes critic steps only, publishes `/weights/critic` and loads the actor and
+    /// its target.
+    pub remote_actor: bool,
 }
 
 /// What a run did.
@@ -133,51 +138,73 @@ pub fn serve<T: Transport>(
     };
 
     let mut batches = t.subscription::<TransitionBatch>("/transitions", QosKind::Stream)?;
-    let actor_out = t.publisher::<Weights>("/weights/actor", QosKind::Latest)?;
     let mut diagnostics = DiagnosticsOut::new(t, NODE_NAME, DEFAULT_WARN_BELOW)?;
     let mut remote_d = if opts.remote_discriminator {
         let disc = trainer.disc.as_ref().ok_or_else(|| anyhow::anyhow!("--remote-discriminator: this run has no discriminator"))?;
         trainer.remote_discriminator = true;
         let layout = discriminator_layout(disc);
-        Some(RemoteDiscriminator {
-            weights: WeightsReceiver::new(
-                t.subscription::<Weights>("/weights/discriminator", QosKind::Latest)?,
-                WeightsDecoder::new(DISCRIMINATOR_SET, layout),
-            ),
-            base: None,
-            held: 0,
-            waiting_since: None,
-        })
+        Some(RemoteSet::new(WeightsReceiver::new(
+            t.subscription::<Weights>("/weights/discriminator", QosKind::Latest)?,
+            WeightsDecoder::new(DISCRIMINATOR_SET, layout),
+        )))
     } else {
         None
     };
-    let mut encoder = match resumed {
-        Some(state) => {
-            WeightsEncoder::resuming(ACTOR_SET, state.next_version_after())
-        }
-        None => WeightsEncoder::new(ACTOR_SET),
+    // With a policy trainer, this node is the critic trainer: it publishes the critic and
+    // holds the actor (for evaluation and the diagnostics) and the actor target (for the
+    // TD target) that the policy trainer publishes.
+    let mut remote_actor = if opts.remote_actor {
+        anyhow::ensure!(
+            !trainer.cfg.composite_gradient,
+            "--remote-actor: actor.composite_gradient needs D in the policy trainer, which it does not hold yet"
+        );
+        trainer.remote_actor = true;
+        let stats = trainer.norm.rms.mean().len();
+        Some((
+            RemoteSet::new(WeightsReceiver::new(
+                t.subscription::<Weights>("/weights/actor", QosKind::Latest)?,
+                WeightsDecoder::new(ACTOR_SET, actor_layout(&trainer.agent.actor, stats)),
+            )),
+            RemoteSet::new(WeightsReceiver::new(
+                t.subscription::<Weights>("/weights/actor_target", QosKind::Latest)?,
+                WeightsDecoder::for_params(ACTOR_TARGET_SET, trainer.agent.actor_target.params()),
+            )),
+        ))
+    } else {
+        None
     };
-    let publish_actor =
-        |trainer: &Trainer, encoder: &mut WeightsEncoder, iteration: u64| -> anyhow::Result<u64> {
+    let out_set = if opts.remote_actor { CRITIC_SET } else { ACTOR_SET };
+    let weights_out = t.publisher::<Weights>(&format!("/weights/{out_set}"), QosKind::Latest)?;
+    let mut encoder = match resumed {
+        Some(state) => WeightsEncoder::resuming(out_set, state.next_version_after()),
+        None => WeightsEncoder::new(out_set),
+    };
+    // The actor (and its normaliser) for the policy nodes, or the critic for the policy
+    // trainer, after every iteration.
+    let publish = |trainer: &Trainer, encoder: &mut WeightsEncoder| -> anyhow::Result<u64> {
+        let tensors = if opts.remote_actor {
+            liayn_transport::weights::tensors_of(trainer.agent.critic.params(), CRITIC_SET)?
+        } else {
             let rms = &trainer.norm.rms;
-            let tensors = actor_tensors(&trainer.agent.actor, rms.mean(), &rms.var())?;
-            let counters = Counters {
-                learner_step: iteration,
-                env_steps: trainer.env_steps,
-            };
-            let msg = encoder.encode(tensors, counters, Default::default())?;
-            if let Err(e) = actor_out.publish(msg) {
-                // Latest value: the next version goes out after the next iteration anyway.
-                tracing::debug!("{}: {e}", actor_out.topic());
-            }
-            Ok(encoder.last_version())
+            actor_tensors(&trainer.agent.actor, rms.mean(), &rms.var())?
         };
-    // The initial (or resumed) actor at once, so the workers act with mu_theta from the start.
-    publish_actor(&trainer, &mut encoder, trainer.iteration)?;
+        let counters = Counters {
+            learner_step: trainer.iteration,
+            env_steps: trainer.env_steps,
+        };
+        let msg = encoder.encode(tensors, counters, Default::default())?;
+        if let Err(e) = weights_out.publish(msg) {
+            // Latest value: the next version goes out after the next iteration anyway.
+            tracing::debug!("{}: {e}", weights_out.topic());
+        }
+        Ok(encoder.last_version())
+    };
+    // The initial (or resumed) weights at once, so the workers act with mu_theta from the start.
+    publish(&trainer, &mut encoder)?;
     tracing::info!(
         "taking {} from {workers} workers, publishing {}, /eval and /diagnostics",
         batches.topic(),
-        actor_out.topic(),
+        weights_out.topic(),
     );
 
     std::fs::create_dir_all(&opts.run_dir)?;
@@ -192,7 +219,8 @@ pub fn serve<T: Transport>(
     // The largest weight staleness of the batches since the last evaluation.
     let mut staleness = 0u32;
     let mut progress = Progress::new(total, trainer.env_steps, trainer.iteration);
-    while !shutdown.requested() && (total == 0 || trainer.env_steps < total) {
+    let mut budget = Budget::new(total);
+    while budget.go_on(&trainer, &feed, shutdown) {
         progress.report(trainer.env_steps, trainer.iteration, summary.last_return);
         let received = batches
             .recv_timeout(Duration::from_millis(20))
@@ -200,10 +228,11 @@ pub fn serve<T: Transport>(
                 tracing::error!("{}: {e}", batches.topic());
                 None
             });
-        if let Some(batch) = received {
+        if let Some(batch) = received.filter(|_| budget.taking(&trainer)) {
             // How many actor versions behind the newest the acting actor was.
             if batch.actor_version > 0 {
-                let behind = encoder.last_version().saturating_sub(batch.actor_version);
+                let newest = remote_actor.as_ref().map_or(encoder.last_version(), |(a, _)| a.version);
+                let behind = newest.saturating_sub(batch.actor_version);
                 staleness = staleness.max(u32::try_from(behind).unwrap_or(u32::MAX));
             }
             feed.ingest(&mut trainer, &batch, batches.topic())?;
@@ -211,16 +240,27 @@ pub fn serve<T: Transport>(
         }
         // Algorithm 1: an iteration per `rollout_len` env steps of every worker taking part.
         if let Some(r) = remote_d.as_mut() {
-            r.take(&mut trainer)?;
+            r.take(&mut trainer, |t, w| load_discriminator(t.disc.as_mut().expect("checked at start"), w))?;
         }
-        // With a remote D, iteration k waits for the D of its iteration k.
-        let d_ready = |trainer: &Trainer, remote_d: &mut Option<RemoteDiscriminator>| {
+        if let Some((actor, target)) = remote_actor.as_mut() {
+            actor.take(&mut trainer, |t, w| load_actor(&t.agent.actor, w))?;
+            target.take(&mut trainer, |t, w| w.load_into(t.agent.actor_target.params()))?;
+        }
+        // With a remote D, iteration k waits for the D of D's iteration k; with a remote
+        // actor, for the actor target of the policy trainer's iteration k - 1 (the one
+        // that followed our critic k - 1).
+        let peers_ready = |trainer: &Trainer, remote_d: &mut Option<RemoteSet>, remote_actor: &mut Option<(RemoteSet, RemoteSet)>| {
             remote_d.as_mut().is_none_or(|r| r.ready_for(trainer.iteration + 1))
+                && remote_actor.as_mut().is_none_or(|(_, target)| target.ready_for(trainer.iteration))
         };
-        while !shutdown.requested() && d_ready(&trainer, &mut remote_d) && feed.take_iteration(Instant::now()) {
+        while !shutdown.requested()
+            && peers_ready(&trainer, &mut remote_d, &mut remote_actor)
+            && feed.take_iteration(Instant::now())
+        {
             trainer.iteration()?;
             summary.iterations = trainer.iteration;
-            summary.actor_version = publish_actor(&trainer, &mut encoder, trainer.iteration)?;
+            let published = publish(&trainer, &mut encoder)?;
+            summary.actor_version = remote_actor.as_ref().map_or(published, |(a, _)| a.version);
             if trainer.iteration.is_multiple_of(eval_every) {
                 let e = trainer.evaluate()?;
                 let wall = elapsed_before + start.elapsed().as_secs_f64();
@@ -335,57 +375,6 @@ fn clock(seconds: f64) -> String {
         (0, 0, sec) => format!("{sec}s"),
         (0, m, sec) => format!("{m}m{sec:02}s"),
         (h, m, _) => format!("{h}h{m:02}m"),
-    }
-}
-
-/// The discriminator of a remote trainer, as this node holds it.
-struct RemoteDiscriminator {
-    weights: WeightsReceiver,
-    /// (D's incarnation, this node's iteration, D's iteration) when that D was first heard:
-    /// a restarted D counts its iterations from there.
-    base: Option<(u64, u64, u64)>,
-    /// D's iteration of the weights loaded.
-    held: u64,
-    waiting_since: Option<Instant>,
-}
-
-impl RemoteDiscriminator {
-    /// Loads the newest D weights waiting, if any.
-    fn take(&mut self, trainer: &mut Trainer) -> anyhow::Result<()> {
-        let Some(w) = self.weights.poll()? else {
-            return Ok(());
-        };
-        let disc = trainer.disc.as_mut().expect("checked at start");
-        if let Err(e) = load_discriminator(disc, &w) {
-            tracing::error!("{}: {e}", self.weights.subscription().topic());
-            return Ok(());
-        }
-        if self.base.is_none_or(|(known, _, _)| known != w.incarnation) {
-            if self.base.is_some() {
-                tracing::warn!("a new discriminator trainer (at its iteration {}): counting its iterations from here", w.counters.learner_step);
-            }
-            self.base = Some((w.incarnation, trainer.iteration, w.counters.learner_step));
-        }
-        self.held = w.counters.learner_step;
-        if w.version == 1 || w.version.is_multiple_of(1000) {
-            tracing::info!("loaded discriminator version {} (its iteration {})", w.version, w.counters.learner_step);
-        }
-        Ok(())
-    }
-
-    /// Whether the D held is the one of this node's iteration `k` (logs a long wait).
-    fn ready_for(&mut self, k: u64) -> bool {
-        let ready = self.base.is_some_and(|(_, k0, d0)| self.held.saturating_sub(d0) >= k.saturating_sub(k0));
-        if ready {
-            self.waiting_since = None;
-        } else {
-            let since = *self.waiting_since.get_or_insert_with(Instant::now);
-            if since.elapsed() >= Duration::from_secs(5) {
-                tracing::info!("iteration {k} waits for the discriminator trainer (it is at {})", self.held);
-                self.waiting_since = Some(Instant::now());
-            }
-        }
-        ready
     }
 }
 

@@ -9,6 +9,7 @@
 //! | [`explorer`] | acting with parameter + OU noise, away from the env (pure) |
 //! | [`feed`] | transitions into a trainer's replays, and Algorithm 1's schedule over the workers |
 //! | [`learner_node`] | SAM's learners fed by the policy nodes' transitions, actor weights out |
+//! | [`policy_trainer_node`] | the policy trainer: actor steps against the critic trainer's critic, actor and actor target out |
 //! | [`policy_node`] | the policy node: lock-step with a simulator, transitions out, actor in |
 
 pub mod diagnostics;
@@ -17,3 +18,4 @@ pub mod explorer;
 pub mod feed;
 pub mod learner_node;
 pub mod policy_node;
+pub mod policy_trainer_node;

@@ -141,6 +141,9 @@ pub struct Trainer {
     /// D is trained elsewhere (a discriminator trainer node) and its weights loaded into
     /// `disc`: [`Trainer::iteration`] then takes no D steps.
     pub remote_discriminator: bool,
+    /// The actor is trained elsewhere (a policy trainer node) and the actor and its target
+    /// loaded into `agent`: the agent steps are critic steps only.
+    pub remote_actor: bool,
     /// PURPLE's preconditioner and its running `sigma_on` (with `purple.enabled`).
     pub purple: Option<Purple>,
     /// The Lipschitz diagnostics of the last evaluation (imitation), for the metrics row and
@@ -262,6 +265,7 @@ impl Trainer {
             env_steps: 0,
             evaluations: 0,
             remote_discriminator: false,
+            remote_actor: false,
             elapsed_before_s: 0.0,
             last_distance: f64::NAN,
             last_eval: None,
@@ -401,6 +405,39 @@ impl Trainer {
             self.d_step()?;
         }
         Ok(())
+    }
+
+    /// The actor's share of one iteration (a policy trainer node's, against the critic it
+    /// holds): for every `update_delay`-th of the iteration's `train_steps x agent_steps`
+    /// critic steps, one actor step on `B` states from each worker's replay (normalised),
+    /// then the actor target's Polyak step. None in the warm-up. Returns the actor steps.
+    pub fn actor_iteration(&mut self) -> Result<usize> {
+        self.iteration += 1;
+        if self.in_warmup() {
+            return Ok(0);
+        }
+        let mut steps = 0;
+        for _ in 0..self.cfg.train_steps * self.cfg.agent_steps {
+            self.agent.critic_steps += 1;
+            if !self.agent.actor_due() {
+                continue;
+            }
+            let b = self.cfg.batch_size;
+            let mut obs = Vec::new();
+            for w in &mut self.workers {
+                let ages = w.replay.sample_indices(b, &mut w.rng)?;
+                obs.extend(w.replay.gather(&ages).obs);
+            }
+            let od = self.norm.width();
+            let rows = obs.len() / od;
+            let x = Tensor::from_vec(self.norm.normalize(&obs), (rows, od), &Device::Cpu)?;
+            let m = self.agent.actor_update(&x, None)?;
+            self.agent.polyak_actor_target()?;
+            self.acc.add("actor_loss", m.loss);
+            self.acc.add("actor_grad_norm", m.grad_norm);
+            steps += 1;
+        }
+        Ok(steps)
     }
 
     /// One discriminator step: `B` agent pairs from each worker's replay, `B` expert pairs
@@ -544,7 +581,16 @@ impl Trainer {
             bootstrap_obs: Tensor::from_vec(self.norm.normalize(&boot), (rows, od), &Device::Cpu)?,
             discount: Tensor::from_vec(disc_v, rows, &Device::Cpu)?,
         };
-        let m = match (self.cfg.composite_gradient, self.disc.as_mut()) {
+        let m = if self.remote_actor {
+            // The actor and its target are a policy trainer's: the critic step, and the
+            // critic target's Polyak step where the actor step would follow.
+            let critic = self.agent.critic_update(&batch, &mut self.learner_rng)?;
+            if self.agent.actor_due() {
+                self.agent.polyak_critic_target()?;
+            }
+            liayn_core::agent::AgentMetrics { critic, actor: None }
+        } else {
+            match (self.cfg.composite_gradient, self.disc.as_mut()) {
             (true, Some(disc)) => {
                 let w = disc.weights(false)?;
                 let r = |a: &Tensor| -> liayn_core::Result<Tensor> {
@@ -557,6 +603,7 @@ impl Trainer {
                 self.agent.update(&batch, Some(&r), &mut self.learner_rng)?
             }
             _ => self.agent.update(&batch, None, &mut self.learner_rng)?,
+            }
         };
         let acc = &mut self.acc;
         if let Some(p) = &self.purple {

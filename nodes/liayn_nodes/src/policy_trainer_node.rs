@@ -1,0 +1,176 @@
+//! The policy trainer node: trains the actor against the newest critic and publishes the
+//! actor (for the policy nodes) and the actor target (for the critic trainer's TD target).
+//! The learner node is then the critic trainer (`liayn learner --remote-actor`): it trains
+//! the twin critics on its replays with the rewards of D, publishes the critic, and
+//! evaluates the actor it receives.
+//!
+//! | topic | type | QoS kind | |
+//! |---|---|---|---|
+//! | `/transitions` | `liayn_msgs/TransitionBatch` | Stream | in, from every policy node (its own copy of each replay) |
+//! | `/weights/critic` | `liayn_msgs/Weights` | Latest | in, from the critic trainer after each of its iterations |
+//! | `/weights/actor` | `liayn_msgs/Weights` | Latest | out: the actor and the observation normaliser |
+//! | `/weights/actor_target` | `liayn_msgs/Weights` | Latest | out: the actor target |
+//!
+//! Order, as in one process: the critic trainer's iteration `k` takes its critic steps with
+//! the actor target of this node's iteration `k - 1`; this node's iteration `k` takes the
+//! actor step (every `update_delay`-th critic step) with the critic of the critic
+//! trainer's iteration `k`, then the actor target's Polyak step. The actor's batch is drawn
+//! from this node's own replays (the single process reuses the critic's batch), normalised
+//! with this node's own running statistics of the same transitions.
+//!
+//! Policy nodes wait for every trainer on `/transitions` (`-p trainers:=2`, 3 with a
+//! discriminator trainer). Checkpoints as the other trainer nodes.
+
+use std::time::{Duration, Instant};
+
+use liayn_msgs::msg::{TransitionBatch, Weights};
+use liayn_ros::launch::NodeSetup;
+use liayn_ros::shutdown::Shutdown;
+use liayn_train::config::{DemoSourceKind, Mode};
+use liayn_train::{TrainConfig, Trainer};
+use liayn_transport::weights::tensors_of;
+use liayn_transport::{Counters, QosKind, Transport, WeightsDecoder, WeightsEncoder, WeightsReceiver};
+
+use crate::explorer::{actor_tensors, ACTOR_SET};
+use crate::feed::{open_trainer, Budget, Feed, NodeCheckpoints, RemoteSet};
+
+/// The node's name before remapping.
+pub const NODE_NAME: &str = "policy_trainer";
+
+/// The set names (`Weights.name`, and the topics `/weights/<name>`).
+pub const CRITIC_SET: &str = "critic";
+pub const ACTOR_TARGET_SET: &str = "actor_target";
+
+/// Where the node keeps its checkpoints, and whether it goes on from them.
+#[derive(Clone, Debug)]
+pub struct PolicyTrainerOptions {
+    pub run_dir: std::path::PathBuf,
+    pub resume: bool,
+}
+
+/// What a run did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PolicyTrainerSummary {
+    pub iterations: u64,
+    pub actor_steps: u64,
+    pub env_steps: u64,
+    pub batches: u64,
+    pub refused_batches: u64,
+    pub version: u64,
+}
+
+impl PolicyTrainerSummary {
+    pub fn line(&self) -> String {
+        format!(
+            "summary: iterations={} actor_steps={} env_steps={} batches={} refused_batches={} version={}",
+            self.iterations, self.actor_steps, self.env_steps, self.batches, self.refused_batches, self.version
+        )
+    }
+}
+
+/// Runs the node on DDS until a signal asks it to stop or `total_env_steps` is reached.
+pub fn run(setup: NodeSetup, cfg: TrainConfig, opts: &PolicyTrainerOptions) -> anyhow::Result<PolicyTrainerSummary> {
+    let shutdown = setup.shutdown.clone();
+    crate::feed::on_dds(&setup, NODE_NAME, &cfg.clone(), |t| serve(t, cfg, opts, &shutdown))
+}
+
+/// The node's loop on any transport.
+pub fn serve<T: Transport>(
+    t: &mut T,
+    cfg: TrainConfig,
+    opts: &PolicyTrainerOptions,
+    shutdown: &Shutdown,
+) -> anyhow::Result<PolicyTrainerSummary> {
+    anyhow::ensure!(cfg.mode == Mode::Imitation, "the policy trainer runs imitation (mode: imitation)");
+    anyhow::ensure!(
+        !cfg.composite_gradient,
+        "actor.composite_gradient needs D in the policy trainer, which it does not hold yet"
+    );
+    anyhow::ensure!(
+        cfg.demo_source != DemoSourceKind::Topic,
+        "the policy trainer builds its trainer from a demonstration file (demos.source: bag or expert), not a topic"
+    );
+    let rollout = cfg.rollout_len as u64;
+    let total = cfg.total_env_steps;
+    let Some((mut trainer, resumed)) = open_trainer(t, cfg, &opts.run_dir, opts.resume, shutdown)? else {
+        return Ok(PolicyTrainerSummary::default());
+    };
+    let checkpoints = NodeCheckpoints::hold(&mut trainer, opts.run_dir.clone());
+    let (start, elapsed_before) = (Instant::now(), trainer.elapsed_before_s);
+    let mut batches = t.subscription::<TransitionBatch>("/transitions", QosKind::Stream)?;
+    let mut critic = RemoteSet::new(WeightsReceiver::new(
+        t.subscription::<Weights>("/weights/critic", QosKind::Latest)?,
+        WeightsDecoder::for_params(CRITIC_SET, trainer.agent.critic.params()),
+    ));
+    let actor_out = t.publisher::<Weights>("/weights/actor", QosKind::Latest)?;
+    let target_out = t.publisher::<Weights>("/weights/actor_target", QosKind::Latest)?;
+    let first = resumed.map_or(0, |s| s.next_version_after());
+    let (mut actor_enc, mut target_enc) = (
+        WeightsEncoder::resuming(ACTOR_SET, first),
+        WeightsEncoder::resuming(ACTOR_TARGET_SET, first),
+    );
+    let mut publish = |trainer: &Trainer| -> anyhow::Result<u64> {
+        let counters = Counters {
+            learner_step: trainer.iteration,
+            env_steps: trainer.env_steps,
+        };
+        let rms = &trainer.norm.rms;
+        let actor = actor_enc.encode(actor_tensors(&trainer.agent.actor, rms.mean(), &rms.var())?, counters, Default::default())?;
+        let target = target_enc.encode(tensors_of(trainer.agent.actor_target.params(), ACTOR_TARGET_SET)?, counters, Default::default())?;
+        // The critic trainer waits for the target; the policy nodes for the actor.
+        for (out, msg) in [(&target_out, target), (&actor_out, actor)] {
+            if let Err(e) = out.publish(msg) {
+                tracing::debug!("{}: {e}", out.topic());
+            }
+        }
+        Ok(actor_enc.last_version())
+    };
+    let mut summary = PolicyTrainerSummary {
+        version: publish(&trainer)?,
+        ..Default::default()
+    };
+    tracing::info!(
+        "taking {} from {} workers and {}, publishing {} and {}",
+        batches.topic(),
+        trainer.workers.len(),
+        critic.weights.subscription().topic(),
+        actor_out.topic(),
+        target_out.topic()
+    );
+    let mut feed = Feed::new(&trainer, rollout);
+    let mut last_log = Instant::now();
+    let mut budget = Budget::new(total);
+    while budget.go_on(&trainer, &feed, shutdown) {
+        match batches.recv_timeout(Duration::from_millis(20)) {
+            Ok(Some(batch)) if budget.taking(&trainer) => feed.ingest(&mut trainer, &batch, batches.topic())?,
+            Ok(Some(_)) => {}
+            Ok(None) => {}
+            Err(e) => tracing::error!("{}: {e}", batches.topic()),
+        }
+        critic.take(&mut trainer, |t, w| w.load_into(t.agent.critic.params()))?;
+        // Iteration k takes the critic of the critic trainer's iteration k.
+        while !shutdown.requested() && critic.ready_for(trainer.iteration + 1) && feed.take_iteration(Instant::now()) {
+            summary.actor_steps += trainer.actor_iteration()? as u64;
+            summary.version = publish(&trainer)?;
+            if checkpoints.due(&mut trainer) {
+                checkpoints.save(&mut trainer, summary.version, elapsed_before + start.elapsed().as_secs_f64(), 0)?;
+            }
+        }
+        if last_log.elapsed() >= Duration::from_secs(10) {
+            tracing::info!(
+                "it {:>7} | env steps {:>8} | actor steps {} | actor v{}",
+                trainer.iteration,
+                trainer.env_steps,
+                summary.actor_steps,
+                summary.version
+            );
+            last_log = Instant::now();
+        }
+    }
+    checkpoints.save(&mut trainer, summary.version, elapsed_before + start.elapsed().as_secs_f64(), 0)?;
+    summary.iterations = trainer.iteration;
+    summary.env_steps = trainer.env_steps;
+    (summary.batches, summary.refused_batches) = (feed.batches, feed.refused);
+    tracing::info!("{NODE_NAME}: {}", summary.line());
+    Ok(summary)
+}
