@@ -140,3 +140,26 @@ def test_bad_dds_environment_is_refused():
         out = subprocess.run([str(release_binary("liayn")), "sim"], capture_output=True,
                              text=True, timeout=60, env=env)
         assert out.returncode == 1 and needle in out.stderr, out.stderr
+
+
+@pytest.mark.parametrize("launch", sorted((ROOT / "launch_scripts").glob("*.launch.xml")), ids=lambda p: p.name)
+def test_launch_files_run_real_commands(launch):
+    """The ROS 2 launch files (untested under ros2 launch here: no ROS 2 on this machine)
+    are well-formed and every node they start is a liayn subcommand whose flags it knows."""
+    import re
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(launch).getroot()
+    args = {a.get("name"): a.get("default") for a in root.iter("arg")}
+    cmds = [e.get("cmd") for e in root.iter("executable")]
+    assert cmds, launch
+    for cmd in cmds:
+        cmd = re.sub(r"\$\(var (\w+)\)", lambda m: args[m.group(1)], cmd)
+        words = cmd.split()
+        assert words[0] == "liayn", cmd
+        own = words[1:words.index("--ros-args")] if "--ros-args" in words else words[1:]
+        sub, flags = own[0], [w for w in own[1:] if w.startswith("--")]
+        out = run_liayn(sub, "--help")
+        assert out.returncode == 0, (cmd, out.stderr)
+        for f in flags:
+            assert f in out.stdout, (cmd, f)
