@@ -3,7 +3,11 @@
 //! | topic | type | QoS kind | |
 //! |---|---|---|---|
 //! | `/transitions` | `liayn_msgs/TransitionBatch` | Stream | in, from every policy node |
-//! | `/weights/actor` | `liayn_msgs/Weights` | Latest | out, after every iteration ([`crate::explorer`]) |
+//! | `/weights/actor` | `liayn_msgs/Weights` | Latest | out, after every iteration ([`crate::explorer`]); in with `--remote-actor` |
+//! | `/weights/critic` | `liayn_msgs/Weights` | Latest | out with `--remote-actor`, after every iteration |
+//! | `/weights/actor_target` | `liayn_msgs/Weights` | Latest | in with `--remote-actor` ([`crate::policy_trainer_node`]) |
+//! | `/weights/discriminator` | `liayn_msgs/Weights` | Latest | in with `--remote-discriminator` ([`crate::discriminator_node`]) |
+//! | `demos.topic` | `liayn_msgs/EnvStep` | Stream | in with `demos.source: topic` (a bag player) |
 //! | `/eval`, `/diagnostics`, `/diagnostics/lipschitz` | see [`crate::diagnostics`] | Events | out, every `eval.every` iterations (also into `<run dir>/diagnostics/`) |
 //!
 //! It holds the same learning state as the single-process trainer ([`liayn_train::Trainer`]:
@@ -14,8 +18,8 @@
 //! for every `rollout_len` new env steps of *each* of the `workers` workers (a worker with
 //! no steps to pay that has been silent for 5 s is left out until it sends again, so one
 //! dead policy node does not stop training, while one waiting for us always counts; every
-//! worker must have sent once before the first). Evaluation is
-//! the trainer's own (the clean actor, 10 episodes, task reward, in this process).
+//! worker must have sent once before the first; see [`crate::feed`]). Evaluation is the
+//! trainer's own (the clean actor, 10 episodes, task reward, in this process).
 //!
 //! A batch from a rank outside `0..workers`, of the wrong dimensions, with non-finite
 //! values, or out of sequence is refused with a logged error naming the worker and what is
@@ -39,8 +43,10 @@
 //! A policy node started again under its rank carries a new `incarnation` in its batches:
 //! the learner begins that worker's counters again.
 //!
-//! This first cut keeps the critic, policy and discriminator learners in one node; the
-//! split into three nodes exchanging critic and discriminator weights is the next step.
+//! By default the node holds all three learners. With `--remote-discriminator` D is trained
+//! by the discriminator trainer node and loaded here; with `--remote-actor` the actor is
+//! the policy trainer node's, and this node is the critic trainer (critic steps only). Each
+//! iteration waits for the peers' weights of the matching iteration ([`crate::feed::RemoteSet`]).
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
