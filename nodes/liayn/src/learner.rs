@@ -122,3 +122,27 @@ pub fn run_policy_trainer(args: TrainerNodeArgs, ros: RosArgs) -> anyhow::Result
     println!("{}", summary.line());
     Ok(())
 }
+
+#[derive(clap::Args)]
+pub struct EvaluatorArgs {
+    /// Where eval.csv and learning_curve.png go (default runs/<env>_evaluator_seed<seed>).
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+}
+
+/// `liayn evaluator`: the evaluator node ([`liayn_nodes::evaluator_node`]). Same params file.
+pub fn run_evaluator(args: EvaluatorArgs, ros: RosArgs) -> anyhow::Result<()> {
+    let cfg = TrainConfig::from_ros_args(&ros)?;
+    let run_dir = args
+        .run_dir
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}_evaluator_seed{}", cfg.env, cfg.seed)));
+    let node_ros = RosArgs {
+        params: Vec::new(),
+        params_files: Vec::new(),
+        ..ros
+    };
+    let setup = NodeSetup::new(liayn_nodes::evaluator_node::NODE_NAME, liayn_ros::params::common_decls(), node_ros, &[])?;
+    let summary = liayn_nodes::evaluator_node::run(setup, cfg, &run_dir)?;
+    println!("{}", summary.line());
+    Ok(())
+}

@@ -61,6 +61,10 @@ enum Command {
     /// Run the policy trainer node: actor steps against the critic of `liayn learner
     /// --remote-actor`, actor and actor target out (params: the trainer's file).
     PolicyTrainer(learner::TrainerNodeArgs),
+    /// Run the evaluator node: the clean actor of /weights/actor every eval.every learner
+    /// iterations, the trainer's evaluation protocol, /eval/evaluator out (params: the
+    /// trainer's file).
+    Evaluator(learner::EvaluatorArgs),
     /// Train an expert with the task reward (TD3) from params/td3_expert_<env>.yaml.
     Expert(expert::Args),
     /// Write the clean actor of a checkpoint (or a policy) as a policy file for other tools.
@@ -113,6 +117,7 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
         Command::Learner(args) => learner::run(args, ros),
         Command::Discriminator(args) => learner::run_discriminator(args, ros),
         Command::PolicyTrainer(args) => learner::run_policy_trainer(args, ros),
+        Command::Evaluator(args) => learner::run_evaluator(args, ros),
         Command::Expert(args) => expert::run(args, ros),
         Command::ExportPolicy(args) => expert::export(args),
         Command::Demos(args) => demos::run(args, ros),

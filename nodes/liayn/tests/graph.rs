@@ -351,3 +351,57 @@ fn critic_and_policy_trainer_nodes_train_in_lock_step() {
     assert!(csv.lines().count() >= 4, "{csv}");
     assert!(pt_dir.join("checkpoints/latest").is_file());
 }
+
+/// The evaluator node evaluates the actor it hears with the trainer's own protocol: where it
+/// evaluates the same actor version as the learner did, the episodes are the same.
+#[test]
+fn the_evaluator_node_evaluates_as_the_learner_does() {
+    let domain = domain_for(7);
+    let run_dir = std::env::temp_dir().join(format!("liayn_evaluator_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&run_dir);
+    let params = repo_root().join("params/sam_wgangp_idp.yaml");
+    let demos = format!("demos.path:={}", repo_root().join("bags/idp_expert").display());
+    let common = [
+        "--params-file", params.to_str().unwrap(), "-p", &demos, "-p", "workers:=1",
+        "-p", "total_env_steps:=600", "-p", "warmup_steps:=100", "-p", "eval.every:=40", "-p", "eval.episodes:=2",
+    ];
+    let (_context, mut node) = test_node(domain, "observer");
+    let learner_evals = subscribe::<Evaluation>(&mut node, "/eval", QosKind::Events.profile());
+    let evaluator_evals = subscribe::<Evaluation>(&mut node, "/eval/evaluator", QosKind::Events.profile());
+    let eval_dir = run_dir.join("evaluator");
+    let ev_args: Vec<&str> = ["evaluator", "--run-dir", eval_dir.to_str().unwrap(), "--ros-args"].into_iter().chain(common).collect();
+    let mut evaluator = spawn_liayn("evaluator_node", domain, &ev_args);
+    assert!(wait_for_text(Duration::from_secs(30), "evaluating /weights/actor", || evaluator.stderr_text()), "{}", evaluator.stderr_text());
+    let learner_args: Vec<&str> = ["learner", "--run-dir", run_dir.to_str().unwrap(), "--ros-args"].into_iter().chain(common).collect();
+    let mut learner = spawn_liayn("evaluator_learner", domain, &learner_args);
+    let _sim = spawn_liayn("evaluator_sim", domain, &["sim", "--env", ENV, "--ros-args", "-r", "__ns:=/w0"]);
+    let _policy = spawn_liayn("evaluator_policy", domain, &["policy", "--env", ENV, "--rank", "0", "--ros-args", "-r", "__ns:=/w0"]);
+    // Taken while the nodes run (a reader may lose what a writer that left had sent).
+    let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+    let deadline = Instant::now() + Duration::from_secs(150);
+    while learner.is_running() && Instant::now() < deadline {
+        ours.extend(recv_where(&learner_evals, Duration::from_millis(50), |_| true));
+        theirs.extend(recv_where(&evaluator_evals, Duration::from_millis(50), |_| true));
+    }
+    let status = learner.wait_exit(Duration::from_secs(10)).expect("the learner ends at its budget");
+    assert!(status.success(), "{}", learner.stderr_text());
+    theirs.extend(evaluations(&evaluator_evals, 1, Duration::from_secs(5)));
+    evaluator.interrupt();
+    assert!(evaluator.wait_exit(Duration::from_secs(20)).is_some_and(|s| s.success()), "{}", evaluator.stderr_text());
+    assert!(!theirs.is_empty(), "evaluator: {}", evaluator.stderr_text());
+    let same: Vec<(&Evaluation, &Evaluation)> = theirs
+        .iter()
+        .filter_map(|e| ours.iter().find(|o| o.actor_version == e.actor_version).map(|o| (o, e)))
+        .collect();
+    assert!(!same.is_empty(), "no evaluation of the same actor: learner {:?}, evaluator {:?}",
+        ours.iter().map(|e| (e.iteration, e.actor_version)).collect::<Vec<_>>(),
+        theirs.iter().map(|e| (e.iteration, e.actor_version)).collect::<Vec<_>>());
+    // The same episodes; the returns agree to float rounding (the evaluator normalises the
+    // observation in f64 from the statistics in the message, the learner in f32).
+    for (o, e) in same {
+        assert_eq!((o.iteration, o.episodes, o.length_mean), (e.iteration, e.episodes, e.length_mean), "{o:?}\n{e:?}");
+        assert!((o.return_mean - e.return_mean).abs() <= 1e-6 * o.return_mean.abs().max(1.0), "{o:?}\n{e:?}");
+        assert_eq!((&o.lengths, o.returns.len()), (&e.lengths, e.episodes as usize), "{o:?}\n{e:?}");
+    }
+    assert!(eval_dir.join("eval.csv").is_file());
+}

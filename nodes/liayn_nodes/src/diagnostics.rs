@@ -196,6 +196,13 @@ impl DiagnosticsOut {
             return_mean: eval.return_mean,
             return_std: eval.return_std,
             length_mean: eval.length_mean,
+            length_std: {
+                let n = eval.lengths.len().max(1) as f64;
+                let m = eval.lengths.iter().map(|&l| f64::from(l)).sum::<f64>() / n;
+                (eval.lengths.iter().map(|&l| (f64::from(l) - m).powi(2)).sum::<f64>() / n).sqrt()
+            },
+            returns: eval.returns.clone(),
+            lengths: eval.lengths.clone(),
             ..Evaluation::default()
         };
         if let Some((bag, ids)) = &mut self.bag {

@@ -6,6 +6,7 @@
 //! |---|---|
 //! | [`diagnostics`] | `/diagnostics/lipschitz`, `/diagnostics`, `/eval` after each evaluation, and a bag of them |
 //! | [`discriminator_node`] | the discriminator trainer: D steps on its replays and the demonstrations, D weights out |
+//! | [`evaluator_node`] | the evaluator: the clean actor of `/weights/actor`, the trainer's protocol, `/eval/evaluator` out |
 //! | [`explorer`] | acting with parameter + OU noise, away from the env (pure) |
 //! | [`feed`] | transitions into a trainer's replays, and Algorithm 1's schedule over the workers |
 //! | [`learner_node`] | SAM's learners fed by the policy nodes' transitions, actor weights out |
@@ -14,6 +15,7 @@
 
 pub mod diagnostics;
 pub mod discriminator_node;
+pub mod evaluator_node;
 pub mod explorer;
 pub mod feed;
 pub mod learner_node;

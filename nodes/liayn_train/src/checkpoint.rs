@@ -545,6 +545,8 @@ pub fn load(path: &Path, adjust: impl FnOnce(&mut TrainConfig)) -> Result<Traine
             return_std: f(1),
             length_mean: f(2),
             c_validity: f(3),
+            returns: Vec::new(),
+            lengths: Vec::new(),
         }
     });
     let ws = m["workers"]

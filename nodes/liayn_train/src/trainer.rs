@@ -96,6 +96,9 @@ pub struct EvalResult {
     pub length_mean: f64,
     /// Mean soft C-validity indicator at `(s, mu(s))` (imitation), NaN otherwise.
     pub c_validity: f64,
+    /// Per episode (empty for an evaluation restored from a checkpoint).
+    pub returns: Vec<f64>,
+    pub lengths: Vec<u32>,
 }
 
 /// What a finished run reports.
@@ -668,6 +671,8 @@ impl Trainer {
             return_std,
             length_mean: mean_std(&lengths).0,
             c_validity,
+            returns,
+            lengths: lengths.iter().map(|&l| l as u32).collect(),
         };
         if r.return_mean > self.best_eval_return {
             self.best_eval_return = r.return_mean;
