@@ -24,7 +24,7 @@ use liayn_msgs::msg::{Evaluation, Weights};
 use liayn_msgs::std_msgs::Header;
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::shutdown::Shutdown;
-use liayn_train::worker::mix_seed;
+use liayn_train::trainer::run_evaluation;
 use liayn_train::TrainConfig;
 use liayn_transport::{QosKind, Transport, WeightsDecoder, WeightsReceiver};
 
@@ -48,31 +48,6 @@ impl EvaluatorSummary {
             self.last_return.map_or("nan".to_owned(), |r| format!("{r:.3}"))
         )
     }
-}
-
-/// The returns and lengths of evaluation `index` (0-based) of the clean actor of
-/// `explorer` on `env`, seeded as the trainer seeds it.
-pub fn evaluate(explorer: &mut Explorer, env: &mut Env, seed: u64, index: u64, episodes: usize) -> anyhow::Result<(Vec<f64>, Vec<u32>)> {
-    let base = mix_seed(seed.wrapping_add(1_000_000), index);
-    let (mut returns, mut lengths) = (Vec::new(), Vec::new());
-    for j in 0..episodes {
-        env.reseed(mix_seed(base, j as u64));
-        let mut s = env.reset();
-        let (mut ret, mut len) = (0.0, 0u32);
-        loop {
-            let a = explorer.act(&s)?;
-            let step = env.step(&a)?;
-            ret += step.reward;
-            len += 1;
-            s = step.obs;
-            if step.terminated || step.truncated {
-                break;
-            }
-        }
-        returns.push(ret);
-        lengths.push(len);
-    }
-    Ok((returns, lengths))
 }
 
 /// Runs the node on DDS until a signal asks it to stop.
@@ -122,7 +97,9 @@ pub fn serve<T: Transport>(t: &mut T, cfg: TrainConfig, run_dir: &std::path::Pat
         }
         explorer.load(&w)?;
         let index = iteration / cfg.eval_every - 1;
-        let (returns, lengths) = evaluate(&mut explorer, &mut env, cfg.seed, index, cfg.eval_episodes)?;
+        let (returns, lengths) = run_evaluation(&mut env, cfg.seed, index, cfg.eval_episodes, |s, _| {
+            explorer.act(s).map_err(|e| liayn_train::TrainError::Candle(candle_core::Error::Msg(format!("the actor: {e}"))))
+        })?;
         let (mean, std) = mean_std(&returns);
         let length_mean = lengths.iter().map(|&l| f64::from(l)).sum::<f64>() / lengths.len() as f64;
         tracing::info!(

@@ -159,6 +159,39 @@ fn eval_seed(seed: u64) -> u64 {
     seed.wrapping_add(1_000_000)
 }
 
+/// The evaluation protocol (the paper's: the clean actor, the task reward): evaluation
+/// `index` (0-based) of a run of `seed` plays `episodes` episodes on `env`, episode `j`
+/// starting after `reseed(mix_seed(mix_seed(seed + 1e6, index), j))`; `act(s, t)` gives the
+/// action at step `t` of the episode. Returns the episodes' returns and lengths.
+pub fn run_evaluation(
+    env: &mut Env,
+    seed: u64,
+    index: u64,
+    episodes: usize,
+    mut act: impl FnMut(&[f64], usize) -> Result<Vec<f64>>,
+) -> Result<(Vec<f64>, Vec<u32>)> {
+    let base = mix_seed(eval_seed(seed), index);
+    let (mut returns, mut lengths) = (Vec::new(), Vec::new());
+    for j in 0..episodes {
+        env.reseed(mix_seed(base, j as u64));
+        let mut s = env.reset();
+        let (mut ret, mut len) = (0.0, 0usize);
+        loop {
+            let a = act(&s, len)?;
+            let step = env.step(&a)?;
+            ret += step.reward;
+            len += 1;
+            s = step.obs;
+            if step.terminated || step.truncated {
+                break;
+            }
+        }
+        returns.push(ret);
+        lengths.push(len as u32);
+    }
+    Ok((returns, lengths))
+}
+
 impl Trainer {
     /// A fresh trainer (iteration 0). `expert` is required in imitation mode.
     pub fn new(cfg: TrainConfig, expert: Option<ExpertData>) -> Result<Self> {
@@ -633,33 +666,23 @@ impl Trainer {
     /// evaluation env. Episode `j` of evaluation `e` starts after
     /// `reseed(mix_seed(mix_seed(seed + 1e6, e), j))`.
     pub fn evaluate(&mut self) -> Result<EvalResult> {
-        let base = mix_seed(eval_seed(self.cfg.seed), self.evaluations);
+        let index = self.evaluations;
         self.evaluations += 1;
-        let (mut returns, mut lengths, mut pairs) = (Vec::new(), Vec::new(), Vec::new());
-        for j in 0..self.cfg.eval_episodes {
-            self.eval_env.reseed(mix_seed(base, j as u64));
-            let mut s = self.eval_env.reset();
-            let (mut ret, mut len) = (0.0, 0usize);
-            loop {
-                let a = act_clean(&self.agent.actor, self.norm.input(&s))?;
-                if self.disc.is_some() && len % 10 == 0 {
-                    pairs.extend(s.iter().map(|&x| x as f32));
-                    if self.cfg.absorbing {
-                        pairs.push(0.0);
-                    }
-                    pairs.extend(a.iter().map(|&x| x as f32));
+        let mut pairs = Vec::new();
+        let (actor, norm, absorbing, collect) = (&self.agent.actor, &self.norm, self.cfg.absorbing, self.disc.is_some());
+        let (returns, lengths) = run_evaluation(&mut self.eval_env, self.cfg.seed, index, self.cfg.eval_episodes, |s, t| {
+            let a = act_clean(actor, norm.input(s))?;
+            // Every 10th visited pair, for the diagnostics (the indicator on the agent's states).
+            if collect && t % 10 == 0 {
+                pairs.extend(s.iter().map(|&x| x as f32));
+                if absorbing {
+                    pairs.push(0.0);
                 }
-                let step = self.eval_env.step(&a)?;
-                ret += step.reward;
-                len += 1;
-                s = step.obs;
-                if step.terminated || step.truncated {
-                    break;
-                }
+                pairs.extend(a.iter().map(|&x| x as f32));
             }
-            returns.push(ret);
-            lengths.push(len as f64);
-        }
+            Ok(a)
+        })?;
+        let lengths_f: Vec<f64> = lengths.iter().map(|&l| f64::from(l)).collect();
         let (return_mean, return_std) = mean_std(&returns);
         self.last_diagnostics = self.diagnose(pairs)?;
         let c_validity = self
@@ -669,10 +692,10 @@ impl Trainer {
         let r = EvalResult {
             return_mean,
             return_std,
-            length_mean: mean_std(&lengths).0,
+            length_mean: mean_std(&lengths_f).0,
             c_validity,
             returns,
-            lengths: lengths.iter().map(|&l| l as u32).collect(),
+            lengths,
         };
         if r.return_mean > self.best_eval_return {
             self.best_eval_return = r.return_mean;
