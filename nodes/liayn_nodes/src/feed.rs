@@ -127,41 +127,40 @@ impl Feed {
         }
     }
 
-    /// Whether an iteration could run on what was received (without debiting it): at the
-    /// end of the budget a node pays what it owes before it stops.
-    pub fn owes(&self, now: Instant) -> bool {
+    /// The workers taking part now, and whether an iteration is due on them: every
+    /// worker has been heard, and each taking part has its `rollout` env steps to pay.
+    fn schedule(&self, now: Instant) -> (Vec<usize>, bool) {
         let (ledgers, rollout) = (&self.ledgers, self.rollout);
         let taking_part: Vec<usize> = (0..ledgers.len())
             .filter(|&r| ledgers[r].credit >= rollout || ledgers[r].active(now))
             .collect();
-        !(ledgers.iter().any(|l| l.last_seen.is_none())
-            || taking_part.is_empty()
-            || taking_part.iter().any(|&r| ledgers[r].credit < rollout))
+        let due = ledgers.iter().all(|l| l.last_seen.is_some())
+            && !taking_part.is_empty()
+            && taking_part.iter().all(|&r| ledgers[r].credit >= rollout);
+        (taking_part, due)
+    }
+
+    /// Whether an iteration could run on what was received (without debiting it): at the
+    /// end of the budget a node pays what it owes before it stops.
+    pub fn owes(&self, now: Instant) -> bool {
+        self.schedule(now).1
     }
 
     /// Whether an iteration is due now; if so, its env steps are debited.
     pub fn take_iteration(&mut self, now: Instant) -> bool {
-        let (ledgers, rollout) = (&mut self.ledgers, self.rollout);
-        let taking_part: Vec<usize> = (0..ledgers.len())
-            .filter(|&r| ledgers[r].credit >= rollout || ledgers[r].active(now))
-            .collect();
+        let (taking_part, due) = self.schedule(now);
         for (r, left_out) in self.left_out.iter_mut().enumerate() {
             let out = !taking_part.contains(&r);
-            if out && !*left_out && ledgers[r].last_seen.is_some() {
-                tracing::warn!(
-                    "worker {r}: nothing for {WORKER_TIMEOUT:?}; training goes on without it"
-                );
+            if out && !*left_out && self.ledgers[r].last_seen.is_some() {
+                tracing::warn!("worker {r}: nothing for {WORKER_TIMEOUT:?}; training goes on without it");
             }
             *left_out = out;
         }
-        if ledgers.iter().any(|l| l.last_seen.is_none())
-            || taking_part.is_empty()
-            || taking_part.iter().any(|&r| ledgers[r].credit < rollout)
-        {
+        if !due {
             return false;
         }
         for &r in &taking_part {
-            ledgers[r].credit -= rollout;
+            self.ledgers[r].credit -= self.rollout;
         }
         true
     }
@@ -571,6 +570,28 @@ pub fn on_dds<R>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_schedule_waits_for_every_worker_and_leaves_out_a_silent_one() {
+        let t0 = Instant::now();
+        let mut f = Feed {
+            ledgers: vec![WorkerLedger::default(); 2],
+            left_out: vec![false; 2],
+            rollout: 2,
+            batches: 0,
+            refused: 0,
+        };
+        f.ledgers[0].receive(1, 0, 4, 4, t0);
+        assert!(!f.owes(t0) && !f.take_iteration(t0), "worker 1 has never sent");
+        f.ledgers[1].receive(2, 0, 2, 2, t0);
+        assert!(f.take_iteration(t0), "both have 2 env steps to pay");
+        assert!(!f.take_iteration(t0), "worker 1 has none left and is alive: wait for it");
+        // Worker 1 silent past the timeout: left out; worker 0 still has 2 steps to pay.
+        let later = t0 + WORKER_TIMEOUT + Duration::from_millis(1);
+        assert!(f.owes(later) && f.take_iteration(later));
+        assert!(f.left_out[1] && !f.left_out[0]);
+        assert!(!f.take_iteration(later), "nobody has steps to pay");
+    }
 
     #[test]
     fn a_ledger_counts_steps_gaps_and_restarts() {
