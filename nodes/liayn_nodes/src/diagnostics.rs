@@ -203,7 +203,6 @@ impl DiagnosticsOut {
             },
             returns: eval.returns.clone(),
             lengths: eval.lengths.clone(),
-            ..Evaluation::default()
         };
         if let Some((bag, ids)) = &mut self.bag {
             let payloads = [cdr(&lipschitz), cdr(&array), cdr(&evaluation)];
