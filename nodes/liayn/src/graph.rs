@@ -133,7 +133,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
         )?;
         let (pt_cfg, pt_opts) = (
             cfg.clone(),
-            liayn_nodes::policy_trainer_node::PolicyTrainerOptions {
+            liayn_nodes::feed::TrainerNodeOptions {
                 run_dir: run_dir.join("policy_trainer"),
                 resume: args.resume,
             },
@@ -155,7 +155,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
             &[],
         )?;
         let d_cfg = cfg.clone();
-        let d_opts = liayn_nodes::discriminator_node::DiscriminatorOptions {
+        let d_opts = liayn_nodes::feed::TrainerNodeOptions {
             run_dir: run_dir.join("discriminator"),
             resume: args.resume,
         };

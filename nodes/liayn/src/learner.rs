@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+use liayn_nodes::feed::TrainerNodeOptions;
 use liayn_nodes::learner_node::{self, LearnerOptions};
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::ros_args::RosArgs;
@@ -31,31 +32,14 @@ pub struct Args {
 pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
     // The `liayn_train:` block of the params files (and -p) configure the learning; the
     // node itself takes only names, remaps and logging from the ROS arguments.
-    let cfg = TrainConfig::from_ros_args(&ros)?;
-    let node_ros = RosArgs {
-        params: Vec::new(),
-        params_files: Vec::new(),
-        ..ros
+    let (cfg, run_dir, setup) = node_of(learner_node::NODE_NAME, args.run_dir, ros)?;
+    let opts = LearnerOptions {
+        run_dir,
+        resume: args.resume,
+        remote_discriminator: args.remote_discriminator,
+        remote_actor: args.remote_actor,
     };
-    let run_dir = args
-        .run_dir
-        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}_learner_seed{}", cfg.env, cfg.seed)));
-    let setup = NodeSetup::new(
-        learner_node::NODE_NAME,
-        liayn_ros::params::common_decls(),
-        node_ros,
-        &[],
-    )?;
-    let summary = learner_node::run(
-        setup,
-        cfg, &LearnerOptions {
-            run_dir,
-            resume: args.resume,
-            remote_discriminator: args.remote_discriminator,
-            remote_actor: args.remote_actor,
-        },
-    )?;
-    println!("{}", summary.line());
+    println!("{}", learner_node::run(setup, cfg, &opts)?.line());
     Ok(())
 }
 
@@ -71,55 +55,36 @@ pub struct TrainerNodeArgs {
     resume: bool,
 }
 
-pub fn run_discriminator(args: TrainerNodeArgs, ros: RosArgs) -> anyhow::Result<()> {
+/// The configuration (the `liayn_train:` block of the params files), the run directory
+/// (`--run-dir`, default `runs/<env>_<node>_seed<seed>`) and the node's setup (names,
+/// remaps and logging from the ROS arguments) of a trainer-side node.
+fn node_of(node: &'static str, run_dir: Option<PathBuf>, ros: RosArgs) -> anyhow::Result<(TrainConfig, PathBuf, NodeSetup)> {
     let cfg = TrainConfig::from_ros_args(&ros)?;
-    let run_dir = args
-        .run_dir
-        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}_discriminator_seed{}", cfg.env, cfg.seed)));
+    let run_dir = run_dir.unwrap_or_else(|| PathBuf::from("runs").join(format!("{}_{node}_seed{}", cfg.env, cfg.seed)));
     let node_ros = RosArgs {
         params: Vec::new(),
         params_files: Vec::new(),
         ..ros
     };
-    let setup = NodeSetup::new(
-        liayn_nodes::discriminator_node::NODE_NAME,
-        liayn_ros::params::common_decls(),
-        node_ros,
-        &[],
-    )?;
-    let opts = liayn_nodes::discriminator_node::DiscriminatorOptions {
-        run_dir,
-        resume: args.resume,
-    };
-    let summary = liayn_nodes::discriminator_node::run(setup, cfg, &opts)?;
-    println!("{}", summary.line());
+    let setup = NodeSetup::new(node, liayn_ros::params::common_decls(), node_ros, &[])?;
+    Ok((cfg, run_dir, setup))
+}
+
+pub fn run_discriminator(args: TrainerNodeArgs, ros: RosArgs) -> anyhow::Result<()> {
+    use liayn_nodes::discriminator_node as d;
+    let (cfg, run_dir, setup) = node_of(d::NODE_NAME, args.run_dir, ros)?;
+    let opts = TrainerNodeOptions { run_dir, resume: args.resume };
+    println!("{}", d::run(setup, cfg, &opts)?.line());
     Ok(())
 }
 
 /// `liayn policy-trainer`: the policy trainer node ([`liayn_nodes::policy_trainer_node`]);
 /// the learner is its critic trainer with `--remote-actor`. Same params file.
 pub fn run_policy_trainer(args: TrainerNodeArgs, ros: RosArgs) -> anyhow::Result<()> {
-    let cfg = TrainConfig::from_ros_args(&ros)?;
-    let run_dir = args
-        .run_dir
-        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}_policy_trainer_seed{}", cfg.env, cfg.seed)));
-    let node_ros = RosArgs {
-        params: Vec::new(),
-        params_files: Vec::new(),
-        ..ros
-    };
-    let setup = NodeSetup::new(
-        liayn_nodes::policy_trainer_node::NODE_NAME,
-        liayn_ros::params::common_decls(),
-        node_ros,
-        &[],
-    )?;
-    let opts = liayn_nodes::policy_trainer_node::PolicyTrainerOptions {
-        run_dir,
-        resume: args.resume,
-    };
-    let summary = liayn_nodes::policy_trainer_node::run(setup, cfg, &opts)?;
-    println!("{}", summary.line());
+    use liayn_nodes::policy_trainer_node as p;
+    let (cfg, run_dir, setup) = node_of(p::NODE_NAME, args.run_dir, ros)?;
+    let opts = TrainerNodeOptions { run_dir, resume: args.resume };
+    println!("{}", p::run(setup, cfg, &opts)?.line());
     Ok(())
 }
 
@@ -132,17 +97,8 @@ pub struct EvaluatorArgs {
 
 /// `liayn evaluator`: the evaluator node ([`liayn_nodes::evaluator_node`]). Same params file.
 pub fn run_evaluator(args: EvaluatorArgs, ros: RosArgs) -> anyhow::Result<()> {
-    let cfg = TrainConfig::from_ros_args(&ros)?;
-    let run_dir = args
-        .run_dir
-        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}_evaluator_seed{}", cfg.env, cfg.seed)));
-    let node_ros = RosArgs {
-        params: Vec::new(),
-        params_files: Vec::new(),
-        ..ros
-    };
-    let setup = NodeSetup::new(liayn_nodes::evaluator_node::NODE_NAME, liayn_ros::params::common_decls(), node_ros, &[])?;
-    let summary = liayn_nodes::evaluator_node::run(setup, cfg, &run_dir)?;
-    println!("{}", summary.line());
+    use liayn_nodes::evaluator_node as e;
+    let (cfg, run_dir, setup) = node_of(e::NODE_NAME, args.run_dir, ros)?;
+    println!("{}", e::run(setup, cfg, &run_dir)?.line());
     Ok(())
 }

@@ -36,7 +36,7 @@ use liayn_train::{TrainConfig, Trainer};
 use liayn_transport::weights::{tensors_of, Layout, NamedTensor, ReceivedWeights, WeightsError};
 use liayn_transport::{Counters, QosKind, Transport, WeightsEncoder};
 
-use crate::feed::{open_trainer, Budget, Feed, NodeCheckpoints};
+use crate::feed::{open_trainer, Budget, Feed, NodeCheckpoints, TrainerNodeOptions};
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "discriminator";
@@ -122,17 +122,8 @@ impl DiscriminatorSummary {
     }
 }
 
-/// Where the node keeps its checkpoints, and whether it goes on from them.
-#[derive(Clone, Debug)]
-pub struct DiscriminatorOptions {
-    /// `checkpoints/` goes here (every `checkpoint.every_env_steps` and at the end).
-    pub run_dir: std::path::PathBuf,
-    /// Go on from the run directory's latest checkpoint.
-    pub resume: bool,
-}
-
 /// Runs the node on DDS until a signal asks it to stop or `total_env_steps` is reached.
-pub fn run(setup: NodeSetup, cfg: TrainConfig, opts: &DiscriminatorOptions) -> anyhow::Result<DiscriminatorSummary> {
+pub fn run(setup: NodeSetup, cfg: TrainConfig, opts: &TrainerNodeOptions) -> anyhow::Result<DiscriminatorSummary> {
     let shutdown = setup.shutdown.clone();
     crate::feed::on_dds(&setup, NODE_NAME, &cfg.clone(), |t| serve(t, cfg, opts, &shutdown))
 }
@@ -141,7 +132,7 @@ pub fn run(setup: NodeSetup, cfg: TrainConfig, opts: &DiscriminatorOptions) -> a
 pub fn serve<T: Transport>(
     t: &mut T,
     cfg: TrainConfig,
-    opts: &DiscriminatorOptions,
+    opts: &TrainerNodeOptions,
     shutdown: &Shutdown,
 ) -> anyhow::Result<DiscriminatorSummary> {
     anyhow::ensure!(cfg.mode == Mode::Imitation, "the discriminator trainer runs imitation (mode: imitation)");

@@ -303,6 +303,16 @@ pub fn hear_demonstrations<T: Transport>(
     Ok(Some(InMemory(episodes)))
 }
 
+/// Where a trainer node (discriminator, policy trainer) keeps its checkpoints, and whether
+/// it goes on from them.
+#[derive(Clone, Debug)]
+pub struct TrainerNodeOptions {
+    /// `checkpoints/` goes here (every `checkpoint.every_env_steps` and at the end).
+    pub run_dir: std::path::PathBuf,
+    /// Go on from the run directory's latest checkpoint.
+    pub resume: bool,
+}
+
 /// What a trainer node keeps in its checkpoints besides the trainer's state.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct NodeState {

@@ -32,7 +32,7 @@ use liayn_transport::weights::tensors_of;
 use liayn_transport::{Counters, QosKind, Transport, WeightsDecoder, WeightsEncoder, WeightsReceiver};
 
 use crate::explorer::{actor_tensors, ACTOR_SET};
-use crate::feed::{open_trainer, Budget, Feed, NodeCheckpoints, RemoteSet};
+use crate::feed::{open_trainer, Budget, Feed, NodeCheckpoints, RemoteSet, TrainerNodeOptions};
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "policy_trainer";
@@ -40,13 +40,6 @@ pub const NODE_NAME: &str = "policy_trainer";
 /// The set names (`Weights.name`, and the topics `/weights/<name>`).
 pub const CRITIC_SET: &str = "critic";
 pub const ACTOR_TARGET_SET: &str = "actor_target";
-
-/// Where the node keeps its checkpoints, and whether it goes on from them.
-#[derive(Clone, Debug)]
-pub struct PolicyTrainerOptions {
-    pub run_dir: std::path::PathBuf,
-    pub resume: bool,
-}
 
 /// What a run did.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -69,7 +62,7 @@ impl PolicyTrainerSummary {
 }
 
 /// Runs the node on DDS until a signal asks it to stop or `total_env_steps` is reached.
-pub fn run(setup: NodeSetup, cfg: TrainConfig, opts: &PolicyTrainerOptions) -> anyhow::Result<PolicyTrainerSummary> {
+pub fn run(setup: NodeSetup, cfg: TrainConfig, opts: &TrainerNodeOptions) -> anyhow::Result<PolicyTrainerSummary> {
     let shutdown = setup.shutdown.clone();
     crate::feed::on_dds(&setup, NODE_NAME, &cfg.clone(), |t| serve(t, cfg, opts, &shutdown))
 }
@@ -78,7 +71,7 @@ pub fn run(setup: NodeSetup, cfg: TrainConfig, opts: &PolicyTrainerOptions) -> a
 pub fn serve<T: Transport>(
     t: &mut T,
     cfg: TrainConfig,
-    opts: &PolicyTrainerOptions,
+    opts: &TrainerNodeOptions,
     shutdown: &Shutdown,
 ) -> anyhow::Result<PolicyTrainerSummary> {
     anyhow::ensure!(cfg.mode == Mode::Imitation, "the policy trainer runs imitation (mode: imitation)");
