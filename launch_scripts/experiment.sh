@@ -13,10 +13,14 @@
 #   absorbing      absorbing-state wrapping on vs off
 # ENV: InvertedDoublePendulum (default) or Hopper; demonstrations from the shipped bag.
 #
-# Budget: reduced by default so that a figure fits this machine (4 workers, 100k env
-# steps per run: the plot's title says so); --full runs the paper's (16 workers, 10M env
-# steps, 12 h per run). Runs go to runs/exp_<NAME>_<env>/<variant>_s<seed>/ and resume if
-# present; the figure and table to runs/exp_<NAME>_<env>/.
+# Budget: reduced by default so that a figure fits this machine: 1 worker (one iteration of
+# Algorithm 1 per 2 env steps, batch 64), EXP_STEPS env steps per run (100k; 300k on Hopper),
+# an evaluation of 10 episodes every 1000 iterations; the plot's title says so. --full runs
+# the paper's (16 workers, 10M env steps, 12 h per run, evaluation every 10 iterations).
+# A variant is named by its overrides, so a run shared by several figures (the base
+# configuration is GP, WGAN-GP, lambda = 10 and SAM) is trained once: runs go to
+# runs/exp_<env>/<overrides>_s<seed>/ and resume if present; each figure and its table to
+# runs/exp_<env>/<NAME>/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -48,19 +52,21 @@ case $name in
         variant NoGP-SN "-p penalty.kind:=none -p discriminator.spectral_norm:=off"
         variant NoGP-SN-LS "-p penalty.kind:=none -p discriminator.spectral_norm:=off -p discriminator.label_smoothing:=true" ;;
     gp_variants)
-        variant WGAN-GP "-p penalty.kind:=wgan_gp"
+        variant WGAN-GP ""
         variant DRAGAN "-p penalty.kind:=dragan"
         variant NAGARD "-p penalty.kind:=nagard" ;;
     lambda)
-        for l in 0.001 0.01 0.1 1.0 10.0; do variant "lambda=$l" "-p penalty.lambda:=$l"; done ;;
+        for l in 0.001 0.01 0.1 1.0; do variant "lambda=$l" "-p penalty.lambda:=$l"; done
+        variant "lambda=10" "" ;;
     purple)
         variant SAM ""
         variant "PURPLE-tau6" "-p purple.enabled:=true -p purple.tau:=6.0"
         variant "PURPLE-tau7" "-p purple.enabled:=true -p purple.tau:=7.0" ;;
     reward_forms)
-        for f in minimax non_saturating sum; do variant "$f" "-p reward.form:=$f"; done ;;
+        variant minimax ""
+        for f in non_saturating sum; do variant "$f" "-p reward.form:=$f"; done ;;
     absorbing)
-        variant absorbing "-p absorbing:=true"
+        variant absorbing ""
         variant no-absorbing "-p absorbing:=false" ;;
     *)
         sed -n '2,20p' "$0" >&2
@@ -71,17 +77,28 @@ if $full; then
     budget=(-p workers:=16 -p total_env_steps:=10000000)
     budget_text="paper budget: 16 workers, 10M env steps"
 else
-    steps=${EXP_STEPS:-100000}   # EXP_STEPS: a smaller budget still, for a smoke run
-    budget=(-p workers:=4 -p "total_env_steps:=$steps" -p wall_clock_hours:=0.0)
-    budget_text="reduced budget: 4 workers, $steps env steps"
+    default_steps=$([[ $env == Hopper ]] && echo 300000 || echo 100000)
+    steps=${EXP_STEPS:-$default_steps}   # EXP_STEPS: another budget (a smoke run: a few thousand)
+    every=${EXP_EVAL_EVERY:-1000}        # iterations between evaluations
+    budget=(-p workers:=1 -p "total_env_steps:=$steps" -p wall_clock_hours:=0.0
+            -p "eval.every:=$every" -p eval.episodes:=10)
+    budget_text="reduced budget: 1 worker, $([[ $steps -ge 1000 ]] && echo "$((steps / 1000))k" || echo "$steps") env steps"
 fi
-out=runs/exp_${name}_$short
+root=${EXP_ROOT:-runs}/exp_$short   # EXP_ROOT: another folder for the runs
+out=$root/$name
 mkdir -p "$out"
+# The run directory of a variant: its overrides as a name ("base" for none).
+slug() {
+    local s=${1//-p /}
+    s=${s//:=/=}
+    s=${s// /,}
+    echo "${s:-base}"
+}
 plots=()
 for i in "${!labels[@]}"; do
     label=${labels[$i]}
     for ((seed = 0; seed < seeds; seed++)); do
-        dir=$out/${label}_s$seed
+        dir=$root/$(slug "${overrides[$i]}")_s$seed
         if [[ -f $dir/checkpoints/latest ]]; then
             echo "== $label seed $seed: resuming $dir"
             "$liayn" train --resume "$dir" --no-progress || true
@@ -91,7 +108,7 @@ for i in "${!labels[@]}"; do
             "$liayn" train --run-dir "$dir" --no-progress --ros-args --params-file "$base" \
                 -p "env:=$env" -p "seed:=$seed" "${budget[@]}" ${overrides[$i]}
         fi
-        plots+=("$dir:$label s$seed")
+        plots+=("$dir:$label")
     done
 done
 

@@ -163,3 +163,36 @@ def test_launch_files_run_real_commands(launch):
         assert out.returncode == 0, (cmd, out.stderr)
         for f in flags:
             assert f in out.stdout, (cmd, f)
+
+
+def test_experiment_script_trains_each_variant_once_and_writes_its_figure(tmp_path):
+    """`experiment.sh` at a smoke budget: the variants' runs, the PNGs and the table; a run
+    shared by two figures (the base configuration) is trained once and then resumed."""
+    import os
+    import subprocess
+
+    from conftest import next_domain_id
+
+    env = dict(os.environ, EXP_ROOT=str(tmp_path), EXP_STEPS="48", EXP_EVAL_EVERY="8",
+               ROS_DOMAIN_ID=str(next_domain_id()))
+
+    def experiment(name):
+        out = subprocess.run(["bash", "launch_scripts/experiment.sh", name], cwd=ROOT, env=env,
+                             capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, out.stdout + out.stderr
+        return out.stdout
+
+    first = experiment("absorbing")
+    root = tmp_path / "exp_idp"
+    assert sorted(p.name for p in root.iterdir()) == ["absorbing", "absorbing=false_s0", "base_s0"]
+    table = (root / "absorbing" / "table.md").read_text()
+    assert "reduced budget: 1 worker" in table
+    rows = [line for line in table.splitlines() if line.startswith("| absorbing |") or line.startswith("| no-absorbing |")]
+    assert len(rows) == 4, table  # two variants, in the return table and the C-validity table
+    assert all(r.split("|")[3].strip() == "3" for r in rows), rows  # 3 evaluations of 48 steps
+    for png in ["return.png", "c_validity.png"]:
+        assert (root / "absorbing" / png).stat().st_size > 1000
+    assert "resuming" not in first
+    second = experiment("reward_forms")
+    assert f"resuming {root / 'base_s0'}" in second, second
+    assert (root / "reward_forms" / "table.md").read_text().count("| minimax |") == 2

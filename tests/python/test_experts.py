@@ -33,9 +33,15 @@ BAGS = ROOT / "bags"
 SHORT = {"InvertedDoublePendulum": "idp"}
 # The bar of issue 4 (mean over the first 10 demonstrations).
 BAR = {"InvertedDoublePendulum": 9000.0, "Hopper": 3300.0, "Walker2d": 4000.0, "HalfCheetah": 8000.0}
-GYM_ID = {"InvertedDoublePendulum": "InvertedDoublePendulum-v4", "Hopper": "Hopper-v4",
-          "Walker2d": "Walker2d-v4", "HalfCheetah": "HalfCheetah-v4", "Ant": "Ant-v4",
-          "Humanoid": "Humanoid-v4"}
+# Gymnasium's env with each liayn env's semantics (Ant: with the contact forces, as ours).
+GYM_ID = {"InvertedDoublePendulum": ("InvertedDoublePendulum-v4", {}), "Hopper": ("Hopper-v4", {}),
+          "Walker2d": ("Walker2d-v4", {}), "HalfCheetah": ("HalfCheetah-v4", {}),
+          "Ant": ("Ant-v4", {"use_contact_forces": True}), "Humanoid": ("Humanoid-v4", {})}
+
+
+def gym_make(env: str):
+    gym_id, kwargs = GYM_ID[env]
+    return gym.make(gym_id, **kwargs)
 
 SHIPPED = sorted(p.parent.name for p in EXPERTS.glob("*/policy.safetensors"))
 
@@ -106,7 +112,7 @@ def test_policy_file_is_as_documented(env):
         assert (f"actor.l{i}.ln_gain" in t) == has_ln and (f"actor.l{i}.ln_shift" in t) == has_ln
     assert t["obs.mean"].shape == t["obs.var"].shape == (n,)
     assert (t["obs.var"] >= 0).all() and t["obs.count"][0] > 0
-    space = gym.make(GYM_ID[env]).action_space
+    space = gym_make(env).action_space
     np.testing.assert_array_equal(t["action.low"], space.low.astype(np.float64))
     np.testing.assert_array_equal(t["action.high"], space.high.astype(np.float64))
 
@@ -115,7 +121,7 @@ def test_policy_file_is_as_documented(env):
 def test_expert_reaches_the_bar_in_gymnasium(env):
     """Three episodes in Gymnasium's environment, which shares no code with ours."""
     policy = NumpyPolicy(EXPERTS / env / "policy.safetensors")
-    gym_env = gym.make(GYM_ID[env])
+    gym_env = gym_make(env)
     returns = []
     for seed in range(3):
         obs, _ = gym_env.reset(seed=1000 + seed)
@@ -128,6 +134,11 @@ def test_expert_reaches_the_bar_in_gymnasium(env):
     bar = BAR.get(env)
     if bar is not None:
         assert np.mean(returns) >= bar, returns
+    else:
+        # No bar (Ant, Humanoid: as far as this machine went): Gymnasium's returns must still
+        # be those of the policy that recorded the bag.
+        recorded = [e[-1].episode_return for e in episodes_of(env)]
+        assert 0.5 * min(recorded) <= np.mean(returns) <= 1.5 * max(recorded), (returns, recorded)
 
 
 def bag_of(env: str) -> Path:

@@ -4,16 +4,18 @@
 //! ```text
 //! liayn plot -o fig.png runs/sam_idp:SAM runs/nogp_idp:NoGP               # return vs env steps
 //! liayn plot -o c.png --y eval_c_validity --spread "" runs/a:WGAN-GP runs/b:DRAGAN
+//! liayn plot -o fig.png runs/gp_s0:GP runs/gp_s1:GP runs/nogp_s0:NoGP      # GP: two seeds, mean +- std
 //! ```
 
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use liayn_train::metrics::{plot_series, read_series, Series};
+use liayn_train::metrics::{merge_seeds, plot_series, read_series, Series};
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// RUN[:LABEL]: a run directory (its metrics.csv, else eval.csv) or a CSV file.
+    /// RUN[:LABEL]: a run directory (its metrics.csv, else eval.csv) or a CSV file; runs
+    /// given the same label are seeds of one variant, drawn as their mean +- std.
     #[arg(required = true)]
     runs: Vec<String>,
     /// The PNG to write.
@@ -59,22 +61,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         series.push(Series { label, points });
     }
     let title = if args.title.is_empty() { format!("{} against {}", args.y, args.x) } else { args.title.clone() };
-    plot_series(&args.output, &title, &args.x, &args.y, &series)?;
-    // The table: each run's last and best value, and where.
-    println!("| run | points | last {x} | last {y} | best {y} | at {x} |", x = args.x, y = args.y);
-    println!("|---|---|---|---|---|---|");
-    for s in &series {
+    // Runs given the same label are the seeds of one variant: one curve, mean +- std.
+    let merged = merge_seeds(&series);
+    let curves: Vec<Series> = merged.iter().map(|(s, _)| Series { label: s.label.clone(), points: s.points.clone() }).collect();
+    plot_series(&args.output, &title, &args.x, &args.y, &curves)?;
+    // The table: per variant the last value, the mean of the last five (an evaluation is
+    // noisy), the mean over the run, and the best value and where it was.
+    println!(
+        "| run | seeds | points | last {x} | last {y} | {y}, mean of last 5 | {y}, mean over run | best {y} | at {x} |",
+        x = args.x,
+        y = args.y
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for (s, seeds) in &merged {
+        let ys: Vec<f64> = s.points.iter().map(|p| p.1).collect();
+        let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
         let last = s.points.last();
         let best = s.points.iter().max_by(|a, b| a.1.total_cmp(&b.1));
-        let f = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{v:.1}"));
+        let f = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{v:.3}"));
         println!(
-            "| {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             s.label,
+            seeds,
             s.points.len(),
-            f(last.map(|p| p.0)),
+            last.map_or("-".to_owned(), |p| format!("{:.0}", p.0)),
             f(last.map(|p| p.1)),
+            f(mean(&ys[ys.len().saturating_sub(5)..])),
+            f(mean(&ys)),
             f(best.map(|p| p.1)),
-            f(best.map(|p| p.0))
+            best.map_or("-".to_owned(), |p| format!("{:.0}", p.0)),
         );
     }
     eprintln!("wrote {}", args.output.display());

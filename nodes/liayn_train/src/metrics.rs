@@ -324,6 +324,41 @@ pub fn read_series(path: &Path, x: &str, y: &str, spread: Option<&str>) -> Resul
     Ok(out)
 }
 
+/// Runs of the same label (the seeds of one variant) merged into one curve: at each `x`
+/// that every seed reports, the mean over seeds, with a spread of twice their standard
+/// deviation (so the band is mean +- std). A label with one run is left as it is.
+pub fn merge_seeds(series: &[Series]) -> Vec<(Series, usize)> {
+    let mut labels: Vec<&str> = Vec::new();
+    for s in series {
+        if !labels.contains(&s.label.as_str()) {
+            labels.push(&s.label);
+        }
+    }
+    labels
+        .into_iter()
+        .map(|label| {
+            let runs: Vec<&Series> = series.iter().filter(|s| s.label == label).collect();
+            if runs.len() == 1 {
+                return (Series { label: label.to_owned(), points: runs[0].points.clone() }, 1);
+            }
+            let at = |run: &Series, x: f64| run.points.iter().find(|p| p.0 == x).map(|p| p.1);
+            let points = runs[0]
+                .points
+                .iter()
+                .filter_map(|p| {
+                    let ys: Option<Vec<f64>> = runs.iter().map(|r| at(r, p.0)).collect();
+                    let ys = ys?;
+                    let n = ys.len() as f64;
+                    let mean = ys.iter().sum::<f64>() / n;
+                    let var = ys.iter().map(|y| (y - mean).powi(2)).sum::<f64>() / n;
+                    Some((p.0, mean, 2.0 * var.sqrt()))
+                })
+                .collect();
+            (Series { label: format!("{label} ({} seeds)", runs.len()), points }, runs.len())
+        })
+        .collect()
+}
+
 /// Several curves on one chart (a band of +- half the spread around each), into a PNG.
 pub fn plot_series(path: &Path, title: &str, x_desc: &str, y_desc: &str, series: &[Series]) -> Result<()> {
     let err = |e: String| TrainError::Plot {
@@ -407,6 +442,23 @@ mod tests {
         plot_series(&png, "t", "env steps", "return", &series).unwrap();
         assert!(std::fs::metadata(&png).unwrap().len() > 1000);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn seeds_of_one_label_merge_on_their_common_steps() {
+        let run = |label: &str, points: Vec<(f64, f64, f64)>| Series { label: label.into(), points };
+        let merged = merge_seeds(&[
+            run("GP", vec![(10.0, 1.0, 9.0), (20.0, 3.0, 9.0), (30.0, 5.0, 9.0)]),
+            run("NoGP", vec![(10.0, 7.0, 0.5)]),
+            run("GP", vec![(10.0, 3.0, 9.0), (20.0, 7.0, 9.0)]),
+        ]);
+        assert_eq!(merged.len(), 2);
+        let (gp, n) = &merged[0];
+        assert_eq!((gp.label.as_str(), *n), ("GP (2 seeds)", 2));
+        // Mean and twice the (population) std of {1, 3} and {3, 7}; step 30 is not common.
+        assert_eq!(gp.points, vec![(10.0, 2.0, 2.0), (20.0, 5.0, 4.0)]);
+        let (nogp, n) = &merged[1];
+        assert_eq!((nogp.label.as_str(), *n, nogp.points.clone()), ("NoGP", 1, vec![(10.0, 7.0, 0.5)]));
     }
 
     #[test]
