@@ -14,7 +14,7 @@
 # ENV: InvertedDoublePendulum (default) or Hopper; demonstrations from the shipped bag.
 #
 # Budget: reduced by default so that a figure fits this machine: 1 worker (one iteration of
-# Algorithm 1 per 2 env steps, batch 64), EXP_STEPS env steps per run (100k; 300k on Hopper),
+# Algorithm 1 per 2 env steps, batch 64), EXP_STEPS env steps per run (100k; 500k on Hopper),
 # an evaluation of 10 episodes every 1000 iterations; the plot's title says so. --full runs
 # the paper's (16 workers, 10M env steps, 12 h per run, evaluation every 10 iterations).
 # A variant is named by its overrides, so a run shared by several figures (the base
@@ -77,11 +77,11 @@ if $full; then
     budget=(-p workers:=16 -p total_env_steps:=10000000)
     budget_text="paper budget: 16 workers, 10M env steps"
 else
-    default_steps=$([[ $env == Hopper ]] && echo 300000 || echo 100000)
+    default_steps=$([[ $env == Hopper ]] && echo 500000 || echo 100000)
     steps=${EXP_STEPS:-$default_steps}   # EXP_STEPS: another budget (a smoke run: a few thousand)
     every=${EXP_EVAL_EVERY:-1000}        # iterations between evaluations
     budget=(-p workers:=1 -p "total_env_steps:=$steps" -p wall_clock_hours:=0.0
-            -p "eval.every:=$every" -p eval.episodes:=10)
+            -p "eval.every:=$every" -p eval.episodes:=10 -p checkpoint.every_env_steps:=25000)
     budget_text="reduced budget: 1 worker, $([[ $steps -ge 1000 ]] && echo "$((steps / 1000))k" || echo "$steps") env steps"
 fi
 root=${EXP_ROOT:-runs}/exp_$short   # EXP_ROOT: another folder for the runs

@@ -113,8 +113,9 @@ def test_policy_file_is_as_documented(env):
     assert t["obs.mean"].shape == t["obs.var"].shape == (n,)
     assert (t["obs.var"] >= 0).all() and t["obs.count"][0] > 0
     space = gym_make(env).action_space
-    np.testing.assert_array_equal(t["action.low"], space.low.astype(np.float64))
-    np.testing.assert_array_equal(t["action.high"], space.high.astype(np.float64))
+    # Gymnasium keeps its bounds in float32 (Humanoid: -0.4), the policy file in float64.
+    np.testing.assert_array_equal(t["action.low"].astype(np.float32), space.low)
+    np.testing.assert_array_equal(t["action.high"].astype(np.float32), space.high)
 
 
 @pytest.mark.parametrize("env", SHIPPED)
@@ -201,7 +202,9 @@ def test_shipped_bag_holds_the_experts_episodes(env):
     first = episodes[0]
     # Message k + 1 carries the action taken in the state of message k.
     for k in range(min(200, len(first) - 1)):
-        np.testing.assert_allclose(first[k + 1].action, policy(first[k].observation), atol=2e-4)
+        # The node acts in float32: on Humanoid (376 inputs) that is off the float64 pass by
+        # up to ~3e-4; a wrong layer or normaliser is off by orders of magnitude more.
+        np.testing.assert_allclose(first[k + 1].action, policy(first[k].observation), atol=1e-3)
     returns = np.array([e[-1].episode_return for e in episodes[:10]])
     np.testing.assert_allclose(returns, [sum(m.reward for m in e) for e in episodes[:10]], rtol=1e-9)
     bar = BAR.get(env)
@@ -235,6 +238,16 @@ def test_demos_records_a_bag_the_loader_and_rosbags_agree_on(tmp_path, ros_names
     np.testing.assert_allclose([m.episode_return for m in ends], returns, atol=1e-3)
     meta = yaml.safe_load((tmp_path / "demos" / "metadata.yaml").read_text())
     assert meta["rosbag2_bagfile_information"]["custom_data"] == {"liayn_env": "InvertedDoublePendulum"}
+
+
+def test_demos_records_the_last_episode_whole(tmp_path, ros_namespace):
+    """The simulator's final step is in the bag. Humanoid's large messages used to be lost
+    when the simulator left the graph right after publishing them: the read-back check of
+    `liayn demos` then found the last episode incomplete."""
+    out = run_liayn("demos", "--env", "Humanoid", "--episodes", "1", "-o", str(tmp_path / "h"),
+                    "--ros-args", "-r", f"__ns:={ros_namespace}", timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "episodes=1 " in out.stdout.splitlines()[-1], out.stdout
 
 
 def test_demos_refuses_a_policy_of_another_env(tmp_path):

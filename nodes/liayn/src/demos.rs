@@ -12,8 +12,10 @@
 //! the steps are on `/w0/step`, the trainer's default demonstration topic.
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::thread;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use liayn_ros::agent::{serve, AgentSpec};
@@ -26,6 +28,8 @@ use crate::expert::{load_policy, short_name};
 
 /// The agent node's name before remapping.
 const AGENT_NODE: &str = "expert_agent";
+/// How long the recorder may take to write the last published messages.
+const RECORDER_CATCH_UP: Duration = Duration::from_secs(30);
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -130,9 +134,13 @@ pub fn run(args: Args, mut ros: RosArgs) -> anyhow::Result<()> {
         output.display()
     );
 
-    let recorder = thread::Builder::new()
-        .name("recorder".into())
-        .spawn(move || liayn_rosbag::record::run_node(record_setup))?;
+    let written = Arc::new(AtomicU64::new(0));
+    let recorder = {
+        let written = written.clone();
+        thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || liayn_rosbag::record::run_node_counting(record_setup, written))?
+    };
     let obs_dim = liayn_env::spec(&env)?.obs_dim;
     let agent_env = env.clone();
     let agent = thread::Builder::new()
@@ -148,8 +156,20 @@ pub fn run(args: Args, mut ros: RosArgs) -> anyhow::Result<()> {
             })
         })?;
     let sim = sim_node::run(sim_setup);
-    // The recorder acknowledges reliably; give the last samples time to land.
-    thread::sleep(Duration::from_millis(1000));
+    // The recorder subscribes reliably: wait until it has written every step and joint
+    // state the simulator published (a loaded machine delays the last ones by seconds),
+    // or give up after a while and let the read-back below name what is missing.
+    if let Ok(summary) = &sim {
+        let expected = 2 * summary.published;
+        let deadline = Instant::now() + RECORDER_CATCH_UP;
+        while written.load(Ordering::Relaxed) < expected && Instant::now() < deadline && !shutdown.requested() {
+            thread::sleep(Duration::from_millis(20));
+        }
+        let got = written.load(Ordering::Relaxed);
+        if got < expected {
+            tracing::warn!("the recorder holds {got} of the {expected} messages published after {RECORDER_CATCH_UP:?}");
+        }
+    }
     let interrupted = shutdown.requested();
     shutdown.request();
     let agent = agent.join().map_err(|_| anyhow::anyhow!("the agent node panicked"))?;

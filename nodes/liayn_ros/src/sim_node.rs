@@ -44,6 +44,8 @@ use crate::shutdown::Shutdown;
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "sim";
+/// How long a simulator that reached its step or episode limit stays in the graph.
+const FINAL_LINGER: Duration = Duration::from_secs(1);
 
 /// How the node chooses actions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -180,6 +182,9 @@ pub struct SimSummary {
     /// Actions refused (wrong length, non-finite) and stale answers dropped.
     pub rejected_actions: u64,
     pub stale_actions: u64,
+    /// Step messages published, re-sends of an unanswered step included (each with its
+    /// `joint_states`): what a recorder of both topics should hold at the end.
+    pub published: u64,
 }
 
 impl SimSummary {
@@ -413,6 +418,7 @@ impl Sim {
             effort: self.env.joint_efforts(),
         };
         monitor(out.joint_states.publish(joints), &mut out.dropped);
+        self.summary.published += 1;
         self.pending = msg.clone();
         publish_control(&out.step, &out.step_topic, msg, &out.shutdown)?;
         if self.started.is_none() {
@@ -572,7 +578,15 @@ pub fn run(setup: NodeSetup) -> Result<SimSummary> {
                 lock_step(&mut sim, &mut out, &node, topics, &shutdown).await
             }
             None => free_run(&mut sim, &mut out, &resets, &shutdown).await,
+        }?;
+        // Done by its own limits: the last steps may still be on their way (a reliable
+        // writer resends until acknowledged, which needs the participant alive, and
+        // ros2-client does not expose the writer's wait for acknowledgements). Stay up a
+        // moment before leaving the graph, so a recorder gets the final episode whole.
+        if !shutdown.requested() {
+            smol::Timer::after(FINAL_LINGER).await;
         }
+        Ok(())
     });
     if out.dropped > 0 {
         tracing::info!(

@@ -22,6 +22,8 @@ use std::cell::RefCell;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
 use std::rc::Rc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use futures::{FutureExt, StreamExt};
@@ -251,6 +253,8 @@ struct Recording {
     /// The first write error; it stops the recording.
     failed: Option<liayn_bag::Error>,
     shutdown: Shutdown,
+    /// Messages written so far, for a caller in the same process that waits for them.
+    written: Option<Arc<AtomicU64>>,
 }
 
 impl Recording {
@@ -262,7 +266,12 @@ impl Recording {
             return;
         };
         match bag.write_with_publish_time(*id, log_time, publish_time, &msg.to_cdr()) {
-            Ok(()) => count.messages += 1,
+            Ok(()) => {
+                count.messages += 1;
+                if let Some(w) = &self.written {
+                    w.fetch_add(1, Ordering::Relaxed);
+                }
+            }
             Err(e) => {
                 tracing::error!("recording stops: {e}");
                 self.failed = Some(e);
@@ -525,6 +534,16 @@ fn check_late_writers(
 
 /// Runs the recorder until a signal asks it to stop (or writing the bag fails).
 pub fn run_node(setup: NodeSetup) -> Result<RecordSummary> {
+    record(setup, None)
+}
+
+/// [`run_node`], counting the messages written into `written` as they land, so that a
+/// caller composing it with the publishers can stop it once everything is in the bag.
+pub fn run_node_counting(setup: NodeSetup, written: Arc<AtomicU64>) -> Result<RecordSummary> {
+    record(setup, Some(written))
+}
+
+fn record(setup: NodeSetup, written: Option<Arc<AtomicU64>>) -> Result<RecordSummary> {
     let config = RecordConfig::from_params(&setup.params)?;
     let options = WriterOptions {
         compression: config.compression,
@@ -552,6 +571,7 @@ pub fn run_node(setup: NodeSetup) -> Result<RecordSummary> {
         topics: Vec::new(),
         failed: None,
         shutdown: setup.shutdown.clone(),
+        written,
     }));
     tracing::info!(
         "{} on {} (domain {}): recording {} into {}",

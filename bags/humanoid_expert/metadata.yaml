@@ -1,0 +1,67 @@
+rosbag2_bagfile_information:
+  version: 9
+  storage_identifier: mcap
+  duration:
+    nanoseconds: 10333788947
+  starting_time:
+    nanoseconds_since_epoch: 1797183935161654441
+  message_count: 5194
+  topics_with_message_count:
+  - topic_metadata:
+      name: /w0/joint_states
+      type: sensor_msgs/msg/JointState
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: ''
+    message_count: 2597
+  - topic_metadata:
+      name: /w0/step
+      type: liayn_msgs/msg/EnvStep
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: ''
+    message_count: 2597
+  compression_format: ''
+  compression_mode: ''
+  relative_file_paths:
+  - humanoid_expert_0.mcap
+  files:
+  - path: humanoid_expert_0.mcap
+    starting_time:
+      nanoseconds_since_epoch: 1797183935161654441
+    duration:
+      nanoseconds: 10333788947
+    message_count: 5194
+  custom_data:
+    liayn_env: Humanoid
+  ros_distro: jazzy
