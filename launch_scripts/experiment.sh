@@ -2,7 +2,7 @@
 # One figure of the paper, reproduced: runs its variants (seeds x settings) with `liayn
 # train`, then writes the figure (PNG) and a markdown table with `liayn plot`.
 #
-#   launch_scripts/experiment.sh NAME [ENV] [--full] [--seeds N]
+#   launch_scripts/experiment.sh NAME [ENV] [--full] [--seeds N] [--only LABEL,...] [--plot-only]
 #
 # NAME (figure of the paper):
 #   gp_vs_nogp     GP vs NoGP vs NoGP-SN vs NoGP-SN-LS (return)
@@ -20,7 +20,9 @@
 # A variant is named by its overrides, so a run shared by several figures (the base
 # configuration is GP, WGAN-GP, lambda = 10 and SAM) is trained once: runs go to
 # runs/exp_<env>/<overrides>_s<seed>/ and resume if present; each figure and its table to
-# runs/exp_<env>/<NAME>/.
+# runs/exp_<env>/<NAME>/. --only trains just the variants named (labels as below) and
+# --plot-only trains none; either way the figure shows every variant whose run exists, cut at
+# this figure's budget (a shared run may have gone further for another figure).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -29,10 +31,14 @@ shift || true
 env=InvertedDoublePendulum
 full=false
 seeds=1
+only=""
+plot_only=false
 while [[ $# -gt 0 ]]; do
     case $1 in
         --full) full=true ;;
         --seeds) seeds=$2; shift ;;
+        --only) only=",$2,"; shift ;;
+        --plot-only) plot_only=true ;;
         InvertedDoublePendulum|Hopper) env=$1 ;;
         *) echo "unknown argument $1" >&2; exit 2 ;;
     esac
@@ -74,7 +80,8 @@ case $name in
 esac
 
 if $full; then
-    budget=(-p workers:=16 -p total_env_steps:=10000000)
+    steps=10000000
+    budget=(-p workers:=16 -p total_env_steps:=$steps)
     budget_text="paper budget: 16 workers, 10M env steps"
 else
     default_steps=$([[ $env == Hopper ]] && echo 500000 || echo 100000)
@@ -95,37 +102,54 @@ slug() {
     echo "${s:-base}"
 }
 plots=()
+missing=()
 for i in "${!labels[@]}"; do
     label=${labels[$i]}
+    train=true
+    if $plot_only || [[ -n $only && $only != *",$label,"* ]]; then train=false; fi
     for ((seed = 0; seed < seeds; seed++)); do
         dir=$root/$(slug "${overrides[$i]}")_s$seed
-        if [[ -f $dir/checkpoints/latest ]]; then
+        if ! $train; then
+            :
+        elif [[ -f $dir/checkpoints/latest ]]; then
             echo "== $label seed $seed: resuming $dir"
-            "$liayn" train --resume "$dir" --no-progress || true
+            "$liayn" train --resume "$dir" --total-env-steps "$steps" --no-progress || true
         else
             echo "== $label seed $seed: $dir"
             # shellcheck disable=SC2086 # the overrides are words
             "$liayn" train --run-dir "$dir" --no-progress --ros-args --params-file "$base" \
                 -p "env:=$env" -p "seed:=$seed" "${budget[@]}" ${overrides[$i]}
         fi
-        plots+=("$dir:$label")
+        if [[ -f $dir/metrics.csv ]]; then
+            plots+=("$dir:$label")
+        else
+            missing+=("$label seed $seed")
+        fi
     done
 done
+if [[ ${#plots[@]} -eq 0 ]]; then
+    echo "no run of $name exists yet under $root" >&2
+    exit 1
+fi
 
 title="$env, $name ($budget_text)"
 {
     echo "# $title"
     echo
+    if [[ ${#missing[@]} -gt 0 ]]; then
+        echo "Not run yet: $(IFS=,; echo "${missing[*]}" | sed 's/,/, /g')."
+        echo
+    fi
     echo "## evaluation return"
-    "$liayn" plot -o "$out/return.png" --title "$title: return" "${plots[@]}"
+    "$liayn" plot --until "$steps" -o "$out/return.png" --title "$title: return" "${plots[@]}"
     echo
     echo "## C-validity indicator"
-    "$liayn" plot -o "$out/c_validity.png" --title "$title: C-validity" --y eval_c_validity --spread "" "${plots[@]}"
+    "$liayn" plot --until "$steps" -o "$out/c_validity.png" --title "$title: C-validity" --y eval_c_validity --spread "" "${plots[@]}"
     if [[ $name == purple ]]; then
         for col in eval_g_mean eval_h_mean; do
             echo
             echo "## $col"
-            "$liayn" plot -o "$out/$col.png" --title "$title: $col" --y "$col" --spread "" "${plots[@]}"
+            "$liayn" plot --until "$steps" -o "$out/$col.png" --title "$title: $col" --y "$col" --spread "" "${plots[@]}"
         done
     fi
 } | tee "$out/table.md"

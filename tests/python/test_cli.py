@@ -176,8 +176,8 @@ def test_experiment_script_trains_each_variant_once_and_writes_its_figure(tmp_pa
     env = dict(os.environ, EXP_ROOT=str(tmp_path), EXP_STEPS="48", EXP_EVAL_EVERY="8",
                ROS_DOMAIN_ID=str(next_domain_id()))
 
-    def experiment(name):
-        out = subprocess.run(["bash", "launch_scripts/experiment.sh", name], cwd=ROOT, env=env,
+    def experiment(name, *flags):
+        out = subprocess.run(["bash", "launch_scripts/experiment.sh", name, *flags], cwd=ROOT, env=env,
                              capture_output=True, text=True, timeout=300)
         assert out.returncode == 0, out.stdout + out.stderr
         return out.stdout
@@ -196,3 +196,18 @@ def test_experiment_script_trains_each_variant_once_and_writes_its_figure(tmp_pa
     second = experiment("reward_forms")
     assert f"resuming {root / 'base_s0'}" in second, second
     assert (root / "reward_forms" / "table.md").read_text().count("| minimax |") == 2
+    # --plot-only trains nothing and says what is missing; --only trains what it names.
+    experiment("gp_variants", "--plot-only")
+    table = (root / "gp_variants" / "table.md").read_text()
+    assert "Not run yet: DRAGAN seed 0, NAGARD seed 0." in table and "| WGAN-GP |" in table, table
+    assert not (root / "penalty.kind=dragan_s0").exists()
+    experiment("gp_variants", "--only", "NAGARD")
+    assert (root / "penalty.kind=nagard_s0" / "metrics.csv").is_file()
+    assert not (root / "penalty.kind=dragan_s0").exists()
+    assert "Not run yet: DRAGAN seed 0." in (root / "gp_variants" / "table.md").read_text()
+    # A smaller budget afterwards: the runs are not trained further and the figure is cut.
+    env["EXP_STEPS"] = "24"
+    experiment("absorbing")
+    rows = [line for line in (root / "absorbing" / "table.md").read_text().splitlines() if line.startswith("| absorbing |")]
+    assert [r.split("|")[3].strip() for r in rows] == ["1", "1"], rows
+    assert len((root / "base_s0" / "metrics.csv").read_text().splitlines()) == 1 + 3

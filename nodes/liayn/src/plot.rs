@@ -30,6 +30,9 @@ pub struct Args {
     /// The column of the band's width (empty: none).
     #[arg(long, default_value = "eval_return_std")]
     spread: String,
+    /// Leave out the points beyond this x (a run that went on past the figure's budget).
+    #[arg(long)]
+    until: Option<f64>,
     /// The chart's title.
     #[arg(long, default_value = "")]
     title: String,
@@ -56,8 +59,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             _ => (spec.as_str(), spec.clone()),
         };
         let csv = csv_of(Path::new(path));
-        let points = read_series(&csv, &args.x, &args.y, spread)
+        let mut points = read_series(&csv, &args.x, &args.y, spread)
             .with_context(|| format!("reading {}", csv.display()))?;
+        if let Some(until) = args.until {
+            points.retain(|p| p.0 <= until);
+        }
         series.push(Series { label, points });
     }
     let title = if args.title.is_empty() { format!("{} against {}", args.y, args.x) } else { args.title.clone() };
