@@ -136,11 +136,13 @@ pub fn serve<T: Transport>(
     shutdown: &Shutdown,
 ) -> anyhow::Result<DiscriminatorSummary> {
     anyhow::ensure!(cfg.mode == Mode::Imitation, "the discriminator trainer runs imitation (mode: imitation)");
-    let rollout = cfg.rollout_len as u64;
     let total = cfg.total_env_steps;
     let Some((mut trainer, resumed)) = open_trainer(t, cfg, &opts.run_dir, opts.resume, shutdown)? else {
         return Ok(DiscriminatorSummary::default());
     };
+    // The run's own settings (a resumed run keeps its checkpoint's; only the budget is
+    // this launch's), read before the checkpoints take rollout_len over.
+    let rollout = trainer.cfg.rollout_len as u64;
     let checkpoints = NodeCheckpoints::hold(&mut trainer, opts.run_dir.clone());
     let start = Instant::now();
     let elapsed_before = trainer.elapsed_before_s;

@@ -131,12 +131,14 @@ pub fn serve<T: Transport>(
         cfg.mode == Mode::Imitation,
         "the learner node runs imitation (mode: imitation); task-reward runs need rewards in the transitions"
     );
-    let rollout = cfg.rollout_len as u64;
     let total = cfg.total_env_steps;
-    let eval_every = cfg.eval_every;
     let Some((mut trainer, resumed)) = open_trainer(t, cfg, &opts.run_dir, opts.resume, shutdown)? else {
         return Ok(LearnerSummary::default());
     };
+    // The run's own settings (a resumed run keeps its checkpoint's; only the budget is
+    // this launch's), read before the checkpoints take rollout_len over.
+    let rollout = trainer.cfg.rollout_len as u64;
+    let eval_every = trainer.cfg.eval_every;
     let checkpoints = NodeCheckpoints::hold(&mut trainer, opts.run_dir.clone());
     let workers = trainer.workers.len();
     let save = |trainer: &mut Trainer, actor_version: u64, elapsed_s: f64, csv_rows: u64| {

@@ -83,11 +83,13 @@ pub fn serve<T: Transport>(
         cfg.demo_source != DemoSourceKind::Topic,
         "the policy trainer builds its trainer from a demonstration file (demos.source: bag or expert), not a topic"
     );
-    let rollout = cfg.rollout_len as u64;
     let total = cfg.total_env_steps;
     let Some((mut trainer, resumed)) = open_trainer(t, cfg, &opts.run_dir, opts.resume, shutdown)? else {
         return Ok(PolicyTrainerSummary::default());
     };
+    // The run's own settings (a resumed run keeps its checkpoint's; only the budget is
+    // this launch's), read before the checkpoints take rollout_len over.
+    let rollout = trainer.cfg.rollout_len as u64;
     let checkpoints = NodeCheckpoints::hold(&mut trainer, opts.run_dir.clone());
     let (start, elapsed_before) = (Instant::now(), trainer.elapsed_before_s);
     let mut batches = t.subscription::<TransitionBatch>("/transitions", QosKind::Stream)?;

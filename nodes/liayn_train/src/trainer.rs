@@ -147,6 +147,10 @@ pub struct Trainer {
     /// The actor is trained elsewhere (a policy trainer node) and the actor and its target
     /// loaded into `agent`: the agent steps are critic steps only.
     pub remote_actor: bool,
+    /// The iterations of the warm-up (actions at random, no learning): those that start
+    /// with fewer than `warmup_steps` env steps per worker behind them. Fixed at the start,
+    /// so that trainer nodes, which count the steps they received, agree on it.
+    pub warmup_iterations: u64,
     /// PURPLE's preconditioner and its running `sigma_on` (with `purple.enabled`).
     pub purple: Option<Purple>,
     /// The Lipschitz diagnostics of the last evaluation (imitation), for the metrics row and
@@ -196,6 +200,7 @@ impl Trainer {
     /// A fresh trainer (iteration 0). `expert` is required in imitation mode.
     pub fn new(cfg: TrainConfig, expert: Option<ExpertData>) -> Result<Self> {
         cfg.validate()?;
+        let warmup_iterations = cfg.warmup_steps.div_ceil(cfg.rollout_len.max(1) as u64);
         liayn_core::ops::set_num_threads(cfg.threads);
         let spec = liayn_env::spec(&cfg.env)?;
         let eval_env = Env::new(&cfg.env, eval_seed(cfg.seed))?;
@@ -302,6 +307,7 @@ impl Trainer {
             evaluations: 0,
             remote_discriminator: false,
             remote_actor: false,
+            warmup_iterations,
             elapsed_before_s: 0.0,
             last_distance: f64::NAN,
             last_eval: None,
@@ -364,10 +370,10 @@ impl Trainer {
         Self::new(cfg, expert)
     }
 
+    /// Whether the iteration in progress (`self.iteration`, already counted) is one of the
+    /// warm-up's: iteration `k` starts with `(k - 1) x rollout_len` env steps per worker.
     fn in_warmup(&self) -> bool {
-        self.workers
-            .first()
-            .is_some_and(|w| w.env_steps < self.cfg.warmup_steps)
+        self.iteration <= self.warmup_iterations
     }
 
     /// One iteration of Algorithm 1 (without the evaluation).

@@ -414,3 +414,29 @@ fn a_bad_resume_path_is_named() {
         .to_string();
     assert!(e.contains("/nonexistent/run"), "{e}");
 }
+
+#[test]
+fn warm_up_is_counted_in_iterations_so_trainer_nodes_agree() {
+    use liayn_train::trainer::Trainer;
+    // 5 warm-up steps at 2 steps per iteration: iterations 1..=3 start with 0, 2 and 4
+    // steps behind them, so they are the warm-up's; iteration 4 learns.
+    let cfg = TrainConfig {
+        warmup_steps: 5,
+        rollout_len: 2,
+        workers: 1,
+        ..small(Mode::TaskReward)
+    };
+    let mut single = Trainer::from_config(cfg.clone()).unwrap();
+    assert_eq!(single.warmup_iterations, 3);
+    for _ in 0..3 {
+        single.iteration().unwrap();
+    }
+    assert_eq!(single.agent.critic_steps, 0);
+    single.iteration().unwrap();
+    assert_eq!(single.agent.critic_steps, cfg.train_steps as u64 * cfg.agent_steps as u64);
+    // A trainer node holds no rollouts (rollout_len 0) and counts only received steps:
+    // it keeps the warm-up it was built with.
+    let mut node = Trainer::from_config(cfg).unwrap();
+    node.cfg.rollout_len = 0;
+    assert_eq!(node.warmup_iterations, 3);
+}
