@@ -16,6 +16,7 @@
 # the learner is then the critic trainer. Ctrl-C (or SIGTERM) stops every node with SIGINT, so each finishes what it
 # writes; the exit status is 0 only if every node ended well (the first failure's status
 # otherwise, and the failing nodes are named). Runs on ROS_DOMAIN_ID (default 0), loopback.
+# The learner writes into runs/graph_<params>_w<W>/ (LIAYN_RUN_DIR: another folder).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 
@@ -37,7 +38,7 @@ env_name=$(field env)
 seed=$(field seed)
 seed=${seed:-0}
 name=$(basename "$params" .yaml)_w${workers}
-run_dir=runs/graph_$name
+run_dir=${LIAYN_RUN_DIR:-runs/graph_$name}
 logs=$run_dir/logs
 mkdir -p "$logs"
 
