@@ -2,7 +2,7 @@
 # One figure of the paper, reproduced: runs its variants (seeds x settings) with `liayn
 # train`, then writes the figure (PNG) and a markdown table with `liayn plot`.
 #
-#   launch_scripts/experiment.sh NAME [ENV] [--full] [--seeds N] [--only LABEL,...] [--plot-only]
+#   launch_scripts/experiment.sh NAME [ENV] [--full] [--seeds N] [--sn all|hidden] [--only LABEL,...] [--plot-only]
 #
 # NAME (figure of the paper):
 #   gp_vs_nogp     GP vs NoGP vs NoGP-SN vs NoGP-SN-LS (return)
@@ -12,6 +12,12 @@
 #   reward_forms   minimax vs non-saturating vs sum
 #   absorbing      absorbing-state wrapping on vs off
 # ENV: InvertedDoublePendulum (default) or Hopper; demonstrations from the shipped bag.
+#
+# --sn: where D has spectral norm, in every variant that keeps it. The paper says every
+# layer (`all`), and then ||grad D|| <= 1/4 (a 1-Lipschitz logit under a sigmoid): the
+# C-validity indicator is 1 whatever the penalty. The paper's indicator figures come from
+# the reference implementation, with spectral norm on the hidden layers only, so
+# gp_variants and lambda default to `hidden`; the other figures to `all`.
 #
 # Budget: reduced by default so that a figure fits this machine: 1 worker (one iteration of
 # Algorithm 1 per 2 env steps, batch 64), EXP_STEPS env steps per run (100k; 500k on Hopper),
@@ -33,12 +39,14 @@ full=false
 seeds=1
 only=""
 plot_only=false
+sn=""
 while [[ $# -gt 0 ]]; do
     case $1 in
         --full) full=true ;;
         --seeds) seeds=$2; shift ;;
         --only) only=",$2,"; shift ;;
         --plot-only) plot_only=true ;;
+        --sn) sn=$2; shift ;;
         InvertedDoublePendulum|Hopper) env=$1 ;;
         *) echo "unknown argument $1" >&2; exit 2 ;;
     esac
@@ -75,8 +83,21 @@ case $name in
         variant absorbing ""
         variant no-absorbing "-p absorbing:=false" ;;
     *)
-        sed -n '2,20p' "$0" >&2
+        sed -n '2,/^set -euo/p' "$0" | sed '$d' >&2
         exit 2 ;;
+esac
+if [[ -z $sn ]]; then
+    case $name in gp_variants|lambda) sn=hidden ;; *) sn=all ;; esac
+fi
+case $sn in
+    all) sn_text="" ;;
+    hidden)
+        sn_text=", spectral norm on hidden layers"
+        for i in "${!overrides[@]}"; do
+            # A variant without spectral norm stays without.
+            [[ ${overrides[$i]} == *spectral_norm* ]] || overrides[$i]="-p discriminator.spectral_norm:=hidden${overrides[$i]:+ ${overrides[$i]}}"
+        done ;;
+    *) echo "--sn is all or hidden, not $sn" >&2; exit 2 ;;
 esac
 
 if $full; then
@@ -132,7 +153,7 @@ if [[ ${#plots[@]} -eq 0 ]]; then
     exit 1
 fi
 
-title="$env, $name ($budget_text)"
+title="$env, $name ($budget_text$sn_text)"
 {
     echo "# $title"
     echo
