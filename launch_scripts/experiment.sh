@@ -124,6 +124,7 @@ slug() {
 }
 plots=()
 missing=()
+failed=()
 for i in "${!labels[@]}"; do
     label=${labels[$i]}
     train=true
@@ -134,12 +135,13 @@ for i in "${!labels[@]}"; do
             :
         elif [[ -f $dir/checkpoints/latest ]]; then
             echo "== $label seed $seed: resuming $dir"
-            "$liayn" train --resume "$dir" --total-env-steps "$steps" --no-progress || true
+            "$liayn" train --resume "$dir" --total-env-steps "$steps" --no-progress || failed+=("$label seed $seed")
         else
             echo "== $label seed $seed: $dir"
+            # A run that fails (its error is in the output above) does not stop the others.
             # shellcheck disable=SC2086 # the overrides are words
             "$liayn" train --run-dir "$dir" --no-progress --ros-args --params-file "$base" \
-                -p "env:=$env" -p "seed:=$seed" "${budget[@]}" ${overrides[$i]}
+                -p "env:=$env" -p "seed:=$seed" "${budget[@]}" ${overrides[$i]} || failed+=("$label seed $seed")
         fi
         if [[ -f $dir/metrics.csv ]]; then
             plots+=("$dir:$label")
@@ -161,6 +163,10 @@ title="$env, $name ($budget_text$sn_text)"
         echo "Not run yet: $(IFS=,; echo "${missing[*]}" | sed 's/,/, /g')."
         echo
     fi
+    if [[ ${#failed[@]} -gt 0 ]]; then
+        echo "Failed (drawn up to where they stopped): $(IFS=,; echo "${failed[*]}" | sed 's/,/, /g')."
+        echo
+    fi
     echo "## evaluation return"
     "$liayn" plot --until "$steps" -o "$out/return.png" --title "$title: return" "${plots[@]}"
     echo
@@ -175,3 +181,4 @@ title="$env, $name ($budget_text$sn_text)"
     fi
 } | tee "$out/table.md"
 echo "figures and table in $out"
+[[ ${#failed[@]} -eq 0 ]] || { echo "failed: ${failed[*]}" >&2; exit 1; }

@@ -101,9 +101,13 @@ pub fn softplus(x: &Tensor) -> Result<Tensor> {
     Ok((x.relu()? + (x.abs()?.neg()?.exp()? + 1.0)?.log()?)?)
 }
 
-/// `sigmoid(x)` from differentiable primitives.
+/// `sigmoid(x) = exp(-softplus(-x))`, from differentiable primitives. Not as
+/// `1 / (1 + e^-x)`: where `e^-x` overflows (x < -88 in f32, a confident unconstrained D)
+/// that form's gradient is `0 x inf = NaN`, which reached the weights through the entropy
+/// bonus and the penalty and made NoGP-SN runs stop with NaN actions. (`(1 + tanh(x/2)) / 2`
+/// is stable too but loses the tail's relative precision that `log D` needs.)
 pub fn sigmoid(x: &Tensor) -> Result<Tensor> {
-    Ok((x.neg()?.exp()? + 1.0)?.recip()?)
+    Ok(softplus(&x.neg()?)?.neg()?.exp()?)
 }
 
 fn scalar(t: &Tensor) -> Result<f64> {
@@ -294,6 +298,22 @@ mod tests {
     fn softplus_is_stable_for_large_logits() {
         let v = to_vec(&softplus(&t(&[-800.0, 0.0, 800.0])).unwrap());
         assert!(v[0] >= 0.0 && v[0] < 1e-300 && (v[1] - 2f64.ln()).abs() < 1e-15 && v[2] == 800.0);
+    }
+
+    #[test]
+    fn sigmoid_and_entropy_have_finite_gradients_at_saturated_logits() {
+        use candle_core::{Device, Var};
+        for dt in [DType::F32, DType::F64] {
+            let f = Var::from_tensor(&Tensor::new(&[-800.0f64, -90.0, 0.0, 90.0, 800.0], &Device::Cpu).unwrap().to_dtype(dt).unwrap()).unwrap();
+            let d = sigmoid(f.as_tensor()).unwrap();
+            let v = to_vec(&d);
+            assert!(v[0] == 0.0 && v[1] < 1e-30 && v[2] == 0.5 && v[3] == 1.0 && v[4] == 1.0, "{dt:?} {v:?}");
+            for loss in [d.sum_all().unwrap(), bernoulli_entropy(f.as_tensor()).unwrap().sum_all().unwrap()] {
+                let g = loss.backward().unwrap();
+                let g = to_vec(g.get(f.as_tensor()).unwrap());
+                assert!(g.iter().all(|x| x.is_finite()), "{dt:?} {g:?}");
+            }
+        }
     }
 
     #[test]

@@ -157,8 +157,9 @@ fn chain_sigmoid(logits: &Tensor, g: &Tensor, on_logit: bool) -> Result<Tensor> 
     if on_logit {
         return Ok(g.clone());
     }
-    // dD/df = D (1 - D), from the logits with differentiable primitives.
-    let p = (logits.neg()?.exp()? + 1.0)?.recip()?;
+    // dD/df = D (1 - D), from the logits with differentiable primitives (a sigmoid whose
+    // own gradient stays finite at saturated logits).
+    let p = crate::discriminator::sigmoid(logits)?;
     let dsig = (&p * (1.0 - &p)?)?;
     Ok(g.broadcast_mul(&dsig.unsqueeze(1)?)?)
 }
