@@ -373,7 +373,8 @@ pub fn plot_series(path: &Path, title: &str, x_desc: &str, y_desc: &str, series:
     let root = BitMapBackend::new(path, (1100, 650)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
     let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
+        // A long title (an experiment's, with its budget) in a smaller font, to fit.
+        .caption(title, ("sans-serif", if title.chars().count() > 90 { 15 } else { 22 }))
         .margin(16)
         .x_label_area_size(48)
         .y_label_area_size(80)
