@@ -16,7 +16,9 @@
 # the learner is then the critic trainer. Ctrl-C (or SIGTERM) stops every node with SIGINT, so each finishes what it
 # writes; the exit status is 0 only if every node ended well (the first failure's status
 # otherwise, and the failing nodes are named). Runs on ROS_DOMAIN_ID (default 0), loopback.
-# The learner writes into runs/graph_<params>_w<W>/ (LIAYN_RUN_DIR: another folder).
+# The learner writes into runs/graph_<params>_w<W>/ (LIAYN_RUN_DIR: another folder);
+# LIAYN_RESUME=1 makes the trainer nodes go on from their latest checkpoints there (the
+# workers start afresh and take the current actor), with the budget of this launch.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 
@@ -68,6 +70,9 @@ player_args=()
 d_node=${LIAYN_D_NODE:-0}
 actor_node=${LIAYN_ACTOR_NODE:-0}
 learner_flags=()
+resume_flags=()
+[[ ${LIAYN_RESUME:-0} == 1 ]] && resume_flags=(--resume)
+learner_flags+=("${resume_flags[@]}")
 trainers=1
 if [[ $d_node == 1 ]]; then
     learner_flags+=(--remote-discriminator)
@@ -86,10 +91,10 @@ fi
 start learner learner --run-dir "$run_dir" "${learner_flags[@]}" --ros-args --params-file "$params" \
     -p "workers:=$workers" "${player_args[@]}" "$@"
 if [[ $d_node == 1 ]]; then
-    start discriminator discriminator --run-dir "$run_dir/discriminator" --ros-args --params-file "$params" -p "workers:=$workers" "$@"
+    start discriminator discriminator --run-dir "$run_dir/discriminator" "${resume_flags[@]}" --ros-args --params-file "$params" -p "workers:=$workers" "$@"
 fi
 if [[ $actor_node == 1 ]]; then
-    start policy_trainer policy-trainer --run-dir "$run_dir/policy_trainer" --ros-args --params-file "$params" -p "workers:=$workers" "$@"
+    start policy_trainer policy-trainer --run-dir "$run_dir/policy_trainer" "${resume_flags[@]}" --ros-args --params-file "$params" -p "workers:=$workers" "$@"
 fi
 if [[ ${#player_args[@]} -gt 0 ]]; then
     # Plays once the learner listens; the learner takes the first demos.num episodes.
