@@ -215,3 +215,32 @@ def test_experiment_script_trains_each_variant_once_and_writes_its_figure(tmp_pa
     rows = [line for line in (root / "absorbing" / "table.md").read_text().splitlines() if line.startswith("| absorbing |")]
     assert [r.split("|")[3].strip() for r in rows] == ["1", "1"], rows
     assert len((root / "base_s0" / "metrics.csv").read_text().splitlines()) == 1 + 3
+
+
+def test_graph_script_runs_the_node_suite_and_resumes_it(tmp_path):
+    """`graph.sh`: learner, bag player, simulator and policy node as separate processes over
+    DDS, to a small budget; then again with LIAYN_RESUME=1 to a larger one."""
+    import os
+    import subprocess
+
+    from conftest import next_domain_id
+
+    env = dict(os.environ, LIAYN_RUN_DIR=str(tmp_path / "g"), ROS_DOMAIN_ID=str(next_domain_id()))
+
+    def graph(steps, **extra):
+        out = subprocess.run(
+            ["bash", "launch_scripts/graph.sh", "params/sam_wgangp_idp.yaml", "1", "--",
+             "-p", f"total_env_steps:={steps}", "-p", "wall_clock_hours:=0.0", "-p", "eval.every:=16",
+             "-p", "eval.episodes:=1", "-p", "checkpoint.every_env_steps:=32"],
+            cwd=ROOT, env=dict(env, **extra), capture_output=True, text=True, timeout=240)
+        assert out.returncode == 0 and "every node ended well" in out.stdout, out.stdout + out.stderr
+        return out.stdout
+
+    first = graph(64)
+    assert "summary: iterations=32 " in first, first
+    rows = (tmp_path / "g" / "eval.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == ["16", "32"], rows
+    second = graph(96, LIAYN_RESUME="1")
+    assert "summary: iterations=48 " in second, second
+    rows = (tmp_path / "g" / "eval.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == ["16", "32", "48"], rows
