@@ -6,6 +6,7 @@
 #
 #   single  liayn train            (W workers stepped in the trainer's process)
 #   graph   liayn graph            (learner + W sim/policy node pairs composed in one process, DDS)
+#   bus     liayn graph --in-process (the same, composed on the in-process bus: no DDS)
 #   procs   launch_scripts/graph.sh (the same nodes as 1 + 2W processes, DDS)
 #   split   liayn graph --remote-discriminator --remote-actor (the learner as critic
 #           trainer, the discriminator and policy trainer nodes, W workers; composed, DDS)
@@ -40,10 +41,12 @@ for w in 1 2 4; do
         --ros-args --params-file "$params" "${budget[@]}")
     graph=$(seconds "$liayn" graph --workers "$w" --run-dir "$out/graph_$w" \
         --ros-args --params-file "$params" "${budget[@]}")
+    bus=$(seconds "$liayn" graph --in-process --workers "$w" --run-dir "$out/bus_$w" \
+        --ros-args --params-file "$params" "${budget[@]}")
     procs=$(seconds launch_scripts/graph.sh "$params" "$w" -- "${budget[@]}")
     split=$(seconds "$liayn" graph --workers "$w" --remote-discriminator --remote-actor --run-dir "$out/split_$w" \
         --ros-args --params-file "$params" "${budget[@]}")
-    for mode in single graph procs split; do
+    for mode in single graph bus procs split; do
         t=${!mode}
         awk -v m="$mode" -v w="$w" -v s="$steps" -v t="$t" -v i="$iterations" -v r="$single" \
             'BEGIN { printf "%-7s %3d %9d %8.1f %10.1f %8.1f %9.2f\n", m, w, s, t, s / t, i / t, r / t }'

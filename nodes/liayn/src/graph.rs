@@ -7,6 +7,12 @@
 //! the bag itself). The learner ends the run (at
 //! `total_env_steps`, or on Ctrl-C); the other nodes then stop. The exit status is 0 only
 //! if every node ended well; a node that failed is named.
+//!
+//! `--in-process` composes the same nodes on an in-process bus instead (the
+//! `liayn_transport::InProcess` transport: no serialisation, no discovery, no DDS
+//! participant), as a ROS 2 component container with intra-process communication does,
+//! except that the graph is then invisible to ROS 2 tools; the learner reads the
+//! demonstration bag itself.
 
 use std::path::PathBuf;
 use std::thread;
@@ -19,6 +25,7 @@ use liayn_ros::ros_args::{RemapRule, RosArgs};
 use liayn_ros::sim_node;
 use liayn_train::config::{DemoSourceKind, Mode};
 use liayn_train::TrainConfig;
+use liayn_transport::{Bus, InProcess};
 
 /// Where the bag player of the composed graph publishes the demonstrations.
 const EXPERT_TOPIC: &str = "/expert/step";
@@ -47,6 +54,24 @@ pub struct Args {
     /// then the critic trainer.
     #[arg(long)]
     remote_actor: bool,
+    /// Compose the nodes on an in-process bus instead of loopback DDS (faster; the graph
+    /// is not visible to ROS 2 tools).
+    #[arg(long)]
+    in_process: bool,
+}
+
+/// Runs a node's `serve` on the composed graph's bus, or its DDS `run`.
+macro_rules! on_wire {
+    ($bus:expr, $setup:expr, |$t:ident, $shutdown:ident| $serve:expr, $dds:expr) => {
+        match $bus {
+            Some(bus) => {
+                let mut $t = InProcess::for_setup(bus, &$setup);
+                let $shutdown = $setup.shutdown.clone();
+                $serve
+            }
+            None => $dds,
+        }
+    };
 }
 
 /// `ros` with only names and logging (no parameters), in namespace `ns` if given.
@@ -84,7 +109,14 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
     let mut nodes: Vec<(String, thread::JoinHandle<anyhow::Result<()>>)> = Vec::new();
     // Demonstrations from a bag reach the learner through a bag player node, as from
     // `ros2 bag play` (the learner takes the first demos.num episodes it hears).
-    let play_demos = cfg.mode == Mode::Imitation && cfg.demo_source == DemoSourceKind::Bag && !args.resume && !args.demos_from_file && !args.remote_discriminator && !args.remote_actor;
+    let bus = args.in_process.then(Bus::new);
+    let play_demos = cfg.mode == Mode::Imitation
+        && cfg.demo_source == DemoSourceKind::Bag
+        && !args.resume
+        && !args.demos_from_file
+        && !args.remote_discriminator
+        && !args.remote_actor
+        && bus.is_none();
     if play_demos {
         let mut player_ros = node_args(&ros, None);
         player_ros.remaps.push(RemapRule {
@@ -138,10 +170,16 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
                 resume: args.resume,
             },
         );
+        let pt_bus = bus.clone();
         nodes.push((
             "/policy_trainer".into(),
             thread::Builder::new().name("policy_trainer".into()).spawn(move || -> anyhow::Result<()> {
-                let summary = liayn_nodes::policy_trainer_node::run(pt_setup, pt_cfg, &pt_opts)?;
+                let summary = on_wire!(
+                    pt_bus,
+                    pt_setup,
+                    |t, shutdown| liayn_nodes::policy_trainer_node::serve(&mut t, pt_cfg, &pt_opts, &shutdown),
+                    liayn_nodes::policy_trainer_node::run(pt_setup, pt_cfg, &pt_opts)
+                )?;
                 println!("policy trainer {}", summary.line());
                 Ok(())
             })?,
@@ -159,18 +197,30 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
             run_dir: run_dir.join("discriminator"),
             resume: args.resume,
         };
+        let d_bus = bus.clone();
         nodes.push((
             "/discriminator".into(),
             thread::Builder::new().name("discriminator".into()).spawn(move || -> anyhow::Result<()> {
-                let summary = liayn_nodes::discriminator_node::run(d_setup, d_cfg, &d_opts)?;
+                let summary = on_wire!(
+                    d_bus,
+                    d_setup,
+                    |t, shutdown| liayn_nodes::discriminator_node::serve(&mut t, d_cfg, &d_opts, &shutdown),
+                    liayn_nodes::discriminator_node::run(d_setup, d_cfg, &d_opts)
+                )?;
                 println!("discriminator {}", summary.line());
                 Ok(())
             })?,
         ));
     }
     let trainers = 1 + usize::from(args.remote_discriminator) + usize::from(args.remote_actor);
+    let learner_bus = bus.clone();
     let learner = thread::Builder::new().name("learner".into()).spawn(move || -> anyhow::Result<()> {
-        let summary = learner_node::run(learner_setup, cfg, &opts)?;
+        let summary = on_wire!(
+            learner_bus,
+            learner_setup,
+            |t, shutdown| learner_node::serve(&mut t, cfg, &opts, &shutdown),
+            learner_node::run(learner_setup, cfg, &opts)
+        )?;
         println!("{}", summary.line());
         Ok(())
     })?;
@@ -198,17 +248,36 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
                 ("trainers", "liayn graph", int(trainers as u64)),
             ],
         )?;
+        let (sim_bus, policy_bus) = (bus.clone(), bus.clone());
         nodes.push((
             format!("/w{rank}/sim"),
-            thread::Builder::new()
-                .name(format!("sim{rank}"))
-                .spawn(move || sim_node::run(sim_setup).map(|_| ()).map_err(Into::into))?,
+            thread::Builder::new().name(format!("sim{rank}")).spawn(move || -> anyhow::Result<()> {
+                on_wire!(
+                    sim_bus,
+                    sim_setup,
+                    |t, shutdown| {
+                        let config = sim_node::SimConfig::from_params(&sim_setup.params)?;
+                        liayn_nodes::sim::serve(&mut t, config, &shutdown)
+                    },
+                    sim_node::run(sim_setup).map_err(anyhow::Error::from)
+                )
+                .map(|_| ())
+            })?,
         ));
         nodes.push((
             format!("/w{rank}/policy"),
-            thread::Builder::new()
-                .name(format!("policy{rank}"))
-                .spawn(move || policy_node::run(policy_setup).map(|_| ()))?,
+            thread::Builder::new().name(format!("policy{rank}")).spawn(move || -> anyhow::Result<()> {
+                on_wire!(
+                    policy_bus,
+                    policy_setup,
+                    |t, shutdown| {
+                        let config = policy_node::PolicyConfig::from_params(&policy_setup.params)?;
+                        policy_node::serve(&mut t, &config, &shutdown)
+                    },
+                    policy_node::run(policy_setup)
+                )
+                .map(|_| ())
+            })?,
         ));
     }
     let learner_result = learner

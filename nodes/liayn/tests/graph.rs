@@ -206,6 +206,38 @@ fn the_composed_graph_runs_to_its_budget_and_every_node_ends_well() {
     assert!(run_dir.join("diagnostics").join("metadata.yaml").is_file());
 }
 
+/// The same nodes composed on the in-process bus (`--in-process`): they train to the
+/// budget and end well, with no DDS in between (an observer on the domain hears nothing).
+#[test]
+fn the_graph_composed_on_the_in_process_bus_runs_to_its_budget_without_dds() {
+    let domain = domain_for(9);
+    let run_dir = std::env::temp_dir().join(format!("liayn_bus_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&run_dir);
+    let params = repo_root().join("params/sam_wgangp_idp.yaml");
+    let demos = format!("demos.path:={}", repo_root().join("bags/idp_expert").display());
+    let (_context, mut node) = test_node(domain, "observer");
+    let evals = subscribe::<Evaluation>(&mut node, "/eval", QosKind::Events.profile());
+    let mut graph = spawn_liayn(
+        "bus",
+        domain,
+        &[
+            "graph", "--in-process", "--workers", "2", "--run-dir", run_dir.to_str().unwrap(), "--ros-args",
+            "--params-file", params.to_str().unwrap(), "-p", &demos,
+            "-p", "total_env_steps:=1200", "-p", "eval.every:=50", "-p", "eval.episodes:=2",
+        ],
+    );
+    let status = graph.wait_exit(Duration::from_secs(180)).expect("the graph ends at its budget");
+    assert!(status.success(), "{}", graph.stderr_text());
+    let out = graph.stdout_text();
+    assert!(out.contains("every node ended well"), "{out}");
+    assert!(out.contains("policy: summary") || graph.stderr_text().contains("policy: summary"), "{out}");
+    let csv = std::fs::read_to_string(run_dir.join("eval.csv")).unwrap();
+    assert!(csv.lines().count() >= 6, "{csv}");
+    assert!(run_dir.join("checkpoints").join("latest").exists());
+    // Six evaluations were published on the bus, none on DDS.
+    assert!(evaluations(&evals, 1, Duration::from_secs(2)).is_empty());
+}
+
 /// The demonstrations reach the learner as a bag player's messages (`demos.source: topic`),
 /// not from a file it opens: it takes the first 10 complete episodes it hears, the same ones
 /// (same returns) as the bag loader reads, then trains to its budget.

@@ -12,6 +12,7 @@
 //! | [`learner_node`] | SAM's learners fed by the policy nodes' transitions, actor weights out |
 //! | [`policy_trainer_node`] | the policy trainer: actor steps against the critic trainer's critic, actor and actor target out |
 //! | [`policy_node`] | the policy node: lock-step with a simulator, transitions out, actor in |
+//! | [`sim`] | the simulator node on any transport (the composed graph's in-process bus) |
 
 pub mod diagnostics;
 pub mod discriminator_node;
@@ -21,3 +22,4 @@ pub mod feed;
 pub mod learner_node;
 pub mod policy_node;
 pub mod policy_trainer_node;
+pub mod sim;

@@ -251,6 +251,17 @@ fn action_problem(action: &[f64], act_dim: usize) -> Option<String> {
         .map(|i| format!("data[{i}] is {}", action[i]))
 }
 
+/// Where a simulation's messages go: ros2-client publishers in this node, any
+/// transport in the node suite's composed graph (liayn_nodes::sim).
+pub trait SimOutputs {
+    /// Monitoring (`/clock`): may be dropped for a slow reader.
+    fn clock(&mut self, msg: Clock);
+    /// Monitoring (`joint_states`): may be dropped for a slow reader.
+    fn joint_state(&mut self, msg: JointState);
+    /// Control (`step`): never dropped; an error ends the run.
+    fn step(&mut self, msg: EnvStep) -> Result<()>;
+}
+
 /// Topics and their final names.
 struct Outputs {
     joint_states: Publisher<JointState>,
@@ -262,8 +273,25 @@ struct Outputs {
     shutdown: Shutdown,
 }
 
-/// The simulation state between steps.
-struct Sim {
+impl SimOutputs for Outputs {
+    fn clock(&mut self, msg: Clock) {
+        if let Some(clock) = &self.clock {
+            monitor(clock.publish(msg), &mut self.dropped);
+        }
+    }
+
+    fn joint_state(&mut self, msg: JointState) {
+        monitor(self.joint_states.publish(msg), &mut self.dropped);
+    }
+
+    fn step(&mut self, msg: EnvStep) -> Result<()> {
+        publish_control(&self.step, &self.step_topic, msg, &self.shutdown)
+    }
+}
+
+/// The simulation state between steps: one env, its episodes, simulated time and the
+/// summary, whatever carries the messages.
+pub struct Simulation {
     env: Env,
     config: SimConfig,
     act_dim: usize,
@@ -281,8 +309,8 @@ struct Sim {
     last_progress: (Instant, u64),
 }
 
-impl Sim {
-    fn new(config: SimConfig) -> Result<Sim> {
+impl Simulation {
+    pub fn new(config: SimConfig) -> Result<Simulation> {
         let env = Env::new(&config.env, config.seed)?;
         let spec = env.spec();
         let joint_names = env.joint_names().to_vec();
@@ -298,7 +326,7 @@ impl Sim {
                 reason: format!("{n} joint names but {p} positions, {v} velocities, {e} efforts"),
             }));
         }
-        Ok(Sim {
+        Ok(Simulation {
             act_dim: spec.act_dim,
             dt: env.dt(),
             env,
@@ -319,14 +347,28 @@ impl Sim {
         Time::from_secs_f64(self.time_offset + self.env.sim_time())
     }
 
-    fn done(&self) -> bool {
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    pub fn summary(&self) -> &SimSummary {
+        &self.summary
+    }
+
+    /// The last published step: the one an action must answer.
+    pub fn pending(&self) -> &EnvStep {
+        &self.pending
+    }
+
+    /// Whether the step or episode budget is spent.
+    pub fn done(&self) -> bool {
         let c = &self.config;
         (c.max_steps > 0 && self.summary.steps >= c.max_steps)
             || (c.max_episodes > 0 && self.summary.episodes >= c.max_episodes)
     }
 
     /// Resets the env and publishes step 0 of the current episode index.
-    fn start_episode(&mut self, out: &mut Outputs) -> Result<()> {
+    pub fn start_episode(&mut self, out: &mut impl SimOutputs) -> Result<()> {
         let observation = self.env.reset();
         self.step = 0;
         self.episode_return = 0.0;
@@ -348,7 +390,7 @@ impl Sim {
 
     /// Applies `action` (already checked), publishes the step, and on the episode's
     /// end starts the next one (unless the run is done).
-    fn apply(&mut self, out: &mut Outputs, action: Vec<f64>) -> Result<()> {
+    pub fn apply(&mut self, out: &mut impl SimOutputs, action: Vec<f64>) -> Result<()> {
         let step = self.env.step(&action)?;
         self.step += 1;
         self.episode_return += step.reward;
@@ -386,7 +428,7 @@ impl Sim {
     }
 
     /// Drops the episode in progress and starts the next (a `reset` request).
-    fn reset(&mut self, out: &mut Outputs, request: &Reset) -> Result<()> {
+    pub fn reset(&mut self, out: &mut impl SimOutputs, request: &Reset) -> Result<()> {
         if request.reseed {
             self.env.reseed(request.seed);
         }
@@ -405,10 +447,17 @@ impl Sim {
         self.start_episode(out)
     }
 
-    fn publish(&mut self, out: &mut Outputs, msg: EnvStep) -> Result<()> {
+    /// Publishes the pending step again (with its joint state and time): an agent that
+    /// joined late or lost the first gets it.
+    pub fn resend(&mut self, out: &mut impl SimOutputs) -> Result<()> {
+        let msg = self.pending.clone();
+        self.publish(out, msg)
+    }
+
+    fn publish(&mut self, out: &mut impl SimOutputs, msg: EnvStep) -> Result<()> {
         let stamp = msg.header.stamp;
-        if let Some(clock) = &out.clock {
-            monitor(clock.publish(Clock { clock: stamp }), &mut out.dropped);
+        if self.config.publish_clock {
+            out.clock(Clock { clock: stamp });
         }
         let joints = JointState {
             header: Header::stamped(stamp),
@@ -417,10 +466,10 @@ impl Sim {
             velocity: self.env.joint_velocities(),
             effort: self.env.joint_efforts(),
         };
-        monitor(out.joint_states.publish(joints), &mut out.dropped);
+        out.joint_state(joints);
         self.summary.published += 1;
         self.pending = msg.clone();
-        publish_control(&out.step, &out.step_topic, msg, &out.shutdown)?;
+        out.step(msg)?;
         if self.started.is_none() {
             let now = Instant::now();
             self.started = Some(now);
@@ -429,7 +478,8 @@ impl Sim {
         Ok(())
     }
 
-    fn report_progress(&mut self, force: bool) {
+    /// A progress line every `progress_period` seconds (now, if `force`).
+    pub fn report_progress(&mut self, force: bool) {
         let period = self.config.progress_period;
         if period <= 0.0 && !force {
             return;
@@ -456,23 +506,43 @@ impl Sim {
         self.last_progress = (Instant::now(), s.steps);
     }
 
-    /// Waits, if `rate` asks for it, until the wall clock has caught up with the
-    /// simulated time (divided by the real-time factor).
-    async fn throttle(&self) {
+    /// When the next step is due if `rate` asks for real time: the wall clock caught up
+    /// with the simulated time (divided by the real-time factor). None: at once.
+    pub fn due(&self) -> Option<Instant> {
         let (Some(started), rate) = (self.started, self.config.rate) else {
-            return;
+            return None;
         };
         if rate <= 0.0 {
-            return;
+            return None;
         }
         let sim_elapsed = self.summary.steps as f64 * self.dt;
-        let due = started + Duration::from_secs_f64(sim_elapsed / rate);
-        if due > Instant::now() {
+        Some(started + Duration::from_secs_f64(sim_elapsed / rate)).filter(|due| *due > Instant::now())
+    }
+
+    async fn throttle(&self) {
+        if let Some(due) = self.due() {
             smol::Timer::at(due).await;
         }
     }
 
-    fn finish(mut self) -> SimSummary {
+    /// Counts an action that answered `(episode, step)` while `pending` waits for another.
+    pub fn stale_action(&mut self) {
+        self.summary.stale_actions += 1;
+    }
+
+    /// Checks an action that answers the pending step: its length and its values. The
+    /// problem, if any, is counted and named.
+    pub fn check_action(&mut self, action: &[f64]) -> std::result::Result<(), String> {
+        match action_problem(action, self.act_dim) {
+            None => Ok(()),
+            Some(problem) => {
+                self.summary.rejected_actions += 1;
+                Err(problem)
+            }
+        }
+    }
+
+    pub fn finish(mut self) -> SimSummary {
         if let Some(started) = self.started {
             self.summary.seconds = started.elapsed().as_secs_f64();
         }
@@ -529,7 +599,7 @@ fn publish_control<M: serde::Serialize>(
 /// it to stop.
 pub fn run(setup: NodeSetup) -> Result<SimSummary> {
     let config = SimConfig::from_params(&setup.params)?;
-    let mut sim = Sim::new(config.clone())?;
+    let mut sim = Simulation::new(config.clone())?;
     let (context, mut node) = setup.create_node()?;
 
     let (joint_states, _) = node.publisher::<JointState>("joint_states", qos::state_stream())?;
@@ -604,7 +674,7 @@ pub fn run(setup: NodeSetup) -> Result<SimSummary> {
 }
 
 async fn free_run(
-    sim: &mut Sim,
+    sim: &mut Simulation,
     out: &mut Outputs,
     resets: &ros2_client::Subscription<Reset>,
     shutdown: &Shutdown,
@@ -643,7 +713,7 @@ struct LockStepTopics<'a> {
 }
 
 async fn lock_step(
-    sim: &mut Sim,
+    sim: &mut Simulation,
     out: &mut Outputs,
     node: &RosNode,
     topics: LockStepTopics<'_>,
@@ -706,15 +776,14 @@ async fn lock_step(
                     };
                     let (want_episode, want_step) = (sim.pending.episode, sim.pending.step);
                     if (msg.episode, msg.step) != (want_episode, want_step) {
-                        sim.summary.stale_actions += 1;
+                        sim.stale_action();
                         tracing::warn!(
                             "{action_topic}: dropped an action for episode {} step {}; waiting for episode {want_episode} step {want_step}",
                             msg.episode, msg.step
                         );
                         continue;
                     }
-                    if let Some(problem) = action_problem(&msg.data, sim.act_dim) {
-                        sim.summary.rejected_actions += 1;
+                    if let Err(problem) = sim.check_action(&msg.data) {
                         node.log(LogLevel::Error, &format!(
                             "rejected action on {action_topic} (episode {want_episode}, step {want_step}): {problem}; still waiting"
                         ));
@@ -737,7 +806,7 @@ async fn lock_step(
                         resent = true;
                     }
                     // The whole frame: a late joiner also wants the state and the time.
-                    sim.publish(out, sim.pending.clone())?;
+                    sim.resend(out)?;
                 }
                 () = stop => return Ok(()),
             }
@@ -805,8 +874,8 @@ mod tests {
 
     #[test]
     fn episodes_advance_time_and_carry_transitions() {
-        // The simulation bookkeeping without DDS: drive `Sim` through an episode end.
-        let mut sim = Sim::new(config("-p env:=Hopper").unwrap()).unwrap();
+        // The simulation bookkeeping without DDS: drive it through an episode end.
+        let mut sim = Simulation::new(config("-p env:=Hopper").unwrap()).unwrap();
         let t0 = sim.now();
         sim.env.reset();
         let step = sim.env.step(&[0.0; 3]).unwrap();
@@ -824,5 +893,61 @@ mod tests {
             "{before} -> {after}"
         );
         assert_eq!(sim.episode, 1);
+    }
+
+    /// What a simulation published, in order.
+    #[derive(Default)]
+    struct Recorded {
+        clocks: Vec<Clock>,
+        joint_states: Vec<JointState>,
+        steps: Vec<EnvStep>,
+    }
+
+    impl SimOutputs for Recorded {
+        fn clock(&mut self, msg: Clock) {
+            self.clocks.push(msg);
+        }
+        fn joint_state(&mut self, msg: JointState) {
+            self.joint_states.push(msg);
+        }
+        fn step(&mut self, msg: EnvStep) -> Result<()> {
+            self.steps.push(msg);
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_simulation_publishes_every_step_with_its_joints_and_clock_and_starts_the_next_episode() {
+        let mut sim = Simulation::new(config("-p env:=InvertedDoublePendulum -p max_episodes:=2").unwrap()).unwrap();
+        let mut out = Recorded::default();
+        sim.start_episode(&mut out).unwrap();
+        // A large push tips the pendulum over within a few steps.
+        while !sim.done() {
+            let answer = (sim.pending().episode, sim.pending().step);
+            assert_eq!(answer, (out.steps.last().unwrap().episode, out.steps.last().unwrap().step));
+            assert_eq!(sim.check_action(&[f64::NAN]), Err("data[0] is NaN".to_owned()));
+            sim.check_action(&[1.0]).unwrap();
+            sim.apply(&mut out, vec![1.0]).unwrap();
+        }
+        let summary = sim.finish();
+        assert_eq!(summary.episodes, 2);
+        assert_eq!(summary.rejected_actions, summary.steps);
+        // Every step message has its joint state and clock at the same stamp, and stamps
+        // strictly increase across the episodes.
+        assert_eq!(out.steps.len() as u64, summary.published);
+        assert_eq!(out.joint_states.len(), out.steps.len());
+        assert_eq!(out.clocks.len(), out.steps.len());
+        for (i, step) in out.steps.iter().enumerate() {
+            assert_eq!(out.joint_states[i].header.stamp, step.header.stamp);
+            assert_eq!(out.clocks[i].clock, step.header.stamp);
+            if i > 0 {
+                assert!(step.header.stamp.as_secs_f64() > out.steps[i - 1].header.stamp.as_secs_f64());
+            }
+        }
+        let last_of_first = out.steps.iter().position(|s| s.is_last()).unwrap();
+        assert_eq!((out.steps[last_of_first + 1].episode, out.steps[last_of_first + 1].step), (1, 0));
+        assert!(out.steps.last().unwrap().is_last());
+        assert_eq!(summary.returns.len(), 2);
+        assert_eq!(summary.returns[0], out.steps[last_of_first].episode_return);
     }
 }
