@@ -15,6 +15,9 @@ use crate::{Error, Result};
 /// The clip of normalised observations, 5.
 pub const NORMALIZER_CLIP: f64 = 5.0;
 const VAR_EPS: f64 = 1e-8;
+/// A dimension whose variance is at most this never varied in the data (InvertedDoublePendulum's
+/// constraint forces are exactly 0 under MuJoCo >= 2).
+pub const CONSTANT_VAR: f64 = 1e-12;
 
 /// Running mean and variance per dimension.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -112,6 +115,27 @@ impl RunningMeanStd {
         Ok(())
     }
 
+    /// The dimensions that never varied: variance at most [`CONSTANT_VAR`] after two or more
+    /// observations (none before).
+    pub fn constant_dims(&self) -> Vec<bool> {
+        let seen = self.count >= 2.0;
+        self.var().iter().map(|&v| seen && v <= CONSTANT_VAR).collect()
+    }
+
+    /// These statistics with every constant dimension made infinitely wide, for diagnostics
+    /// only: normalising still maps such a dimension to 0 (its values sit at the mean), but
+    /// its derivative `1 / std` becomes 0 instead of `1 / sqrt(1e-8) = 1e4`, so a Jacobian
+    /// through the normaliser leaves out the directions in which the state never moves.
+    pub fn without_constant_dims(&self) -> RunningMeanStd {
+        let mut out = self.clone();
+        for (m2, constant) in out.m2.iter_mut().zip(self.constant_dims()) {
+            if constant {
+                *m2 = f64::INFINITY;
+            }
+        }
+        out
+    }
+
     /// `clip((x - mean) / std, -5, 5)` of rows (flat, row-major).
     pub fn normalize(&self, rows: &[f32]) -> Vec<f32> {
         self.normalize_rows(rows, self.dim())
@@ -154,6 +178,28 @@ mod tests {
     fn data(n: usize, seed: u64) -> Vec<f32> {
         let t = (randn(&[n, 3], 2.0, &mut rng(seed)) + 7.0).unwrap();
         to_vec(&t).into_iter().map(|x| x as f32).collect()
+    }
+
+    #[test]
+    fn constant_dimensions_normalise_to_zero_with_a_zero_derivative_in_the_diagnostic_view() {
+        let mut rms = RunningMeanStd::new(3);
+        assert_eq!(rms.constant_dims(), vec![false; 3], "no data: nothing is known constant");
+        // Column 1 never moves (a constraint force), columns 0 and 2 do.
+        let rows: Vec<f32> = (0..50).flat_map(|i| [i as f32 * 0.1, 0.0, (i as f32).sin()]).collect();
+        rms.update(&rows).unwrap();
+        assert_eq!(rms.constant_dims(), vec![false, true, false]);
+        let view = rms.without_constant_dims();
+        assert_eq!(view.normalize(&rows[..3]), rms.normalize(&rows[..3]));
+        let s = Tensor::from_slice(&rows, (50, 3), &Device::Cpu).unwrap();
+        let (z, dz) = crate::forward_model::standardize_state(&s, &rms).unwrap();
+        let (zv, dzv) = crate::forward_model::standardize_state(&s, &view).unwrap();
+        assert_eq!(to_vec(&z), to_vec(&zv));
+        let (dz, dzv) = (to_vec(&dz), to_vec(&dzv));
+        for r in 0..50 {
+            assert!((dz[3 * r + 1] - 1e4).abs() < 1.0, "{}", dz[3 * r + 1]);
+            assert_eq!(dzv[3 * r + 1], 0.0);
+            assert_eq!((dzv[3 * r], dzv[3 * r + 2]), (dz[3 * r], dz[3 * r + 2]));
+        }
     }
 
     #[test]

@@ -457,6 +457,8 @@ train_config! {
     fm_target: ForwardTarget = ForwardTarget::NextState => "forward_model.target",
     /// Norm of the Jacobians in G, M = `||d mu/ds||` and PURPLE's G: `frobenius` (the paper) or `sum_proxy` `||J^T 1||` (the reference).
     diag_jacobian: JacobianNorm = JacobianNorm::Frobenius => "diagnostics.jacobian",
+    /// Diagnostics only: leave the state dimensions that never varied (running variance 0: IDP's constraint forces, where the normaliser's `1 / std` is 1e4) out of the Jacobians of `M`, `||grad Q||` and `G`; false (the full Jacobians, as defined).
+    diag_skip_constant_dims: bool = false => "diagnostics.skip_constant_dims",
     /// PURPLE: critic rewards `r~ = kappa r`, `kappa = max(kappa_min, exp(-alpha max(0, G - tau)^2 / sigma_on))`; needs `forward_model.enabled`; off.
     purple_enabled: bool = false => "purple.enabled",
     /// PURPLE's `tau`, the Lipschitz constant asked of `f_psi`; the paper: 6 or 7.

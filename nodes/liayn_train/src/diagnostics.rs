@@ -18,7 +18,9 @@
 //! normaliser's derivative `1 / std` (the actor and critic see `norm(s)`), and so does `G`
 //! where `f_psi` standardises its input (`forward_model.normalize_input`). On a state
 //! dimension that never varies (`std = 1e-4`) that factor is 1e4: InvertedDoublePendulum's
-//! three constraint-force entries are such, which makes `M` and `||grad Q||` large there.
+//! three constraint-force entries are such, which makes `M` and `||grad Q||` large there;
+//! `diagnostics.skip_constant_dims` leaves those entries out (the trainer hands in
+//! `RunningMeanStd::without_constant_dims`).
 //!
 //! `G` and `M` use `diagnostics.jacobian` (Frobenius, or the reference's `||J^T 1||`). The
 //! Jacobians are liayn_core's exact batched ones (`liayn_core::diagnostics`, tested against

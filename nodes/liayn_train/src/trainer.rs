@@ -723,15 +723,21 @@ impl Trainer {
         let rows = pairs.len() / (width + m);
         let x = Tensor::from_vec(pairs, (rows, width + m), &Device::Cpu)?;
         let expert = Tensor::from_slice(&expert.pairs, (expert.rows, expert.width), &Device::Cpu)?;
+        // The normaliser the Jacobians go through (diagnostics.skip_constant_dims: its
+        // constant dimensions left out; the actor and PURPLE's training kappa keep the real one).
+        let diag_norm = if self.cfg.diag_skip_constant_dims {
+            std::borrow::Cow::Owned(self.norm.rms.without_constant_dims())
+        } else {
+            std::borrow::Cow::Borrowed(&self.norm.rms)
+        };
         let inputs = DiagnosticsInputs {
             cfg: &self.cfg,
             actor: &self.agent.actor,
             critic: &self.agent.critic,
             forward_model: self.forward_model.as_ref().map(|f| &f.model),
             purple: self.purple.as_ref(),
-            obs_norm: self.norm.enabled.then_some(&self.norm.rms),
-            fm_obs_norm: (self.norm.enabled && self.cfg.fm_normalize_input)
-                .then_some(&self.norm.rms),
+            obs_norm: self.norm.enabled.then_some(&*diag_norm),
+            fm_obs_norm: (self.norm.enabled && self.cfg.fm_normalize_input).then_some(&*diag_norm),
             train_kappa: (self.acc.peek("kappa_mean"), self.acc.peek("kappa_min")),
         };
         let d = evaluation_diagnostics(

@@ -440,3 +440,29 @@ fn warm_up_is_counted_in_iterations_so_trainer_nodes_agree() {
     node.cfg.rollout_len = 0;
     assert_eq!(node.warmup_iterations, 3);
 }
+
+/// `diagnostics.skip_constant_dims` changes the diagnostics and nothing else: on
+/// InvertedDoublePendulum, whose constraint-force entries are always 0, `M` and `||grad Q||`
+/// lose the normaliser's 1e4 on those entries; training (returns, losses) is the same.
+#[test]
+fn skipping_constant_dimensions_changes_only_the_jacobian_diagnostics() {
+    let (full, skip) = (tmp("jac_full"), tmp("jac_skip"));
+    train(imitation(), &opts(&full)).unwrap();
+    train(
+        TrainConfig {
+            diag_skip_constant_dims: true,
+            ..imitation()
+        },
+        &opts(&skip),
+    )
+    .unwrap();
+    let (mf, ms) = (metrics(&full), metrics(&skip));
+    for c in ["eval_return_mean", "critic_loss", "d_loss", "eval_c_validity"] {
+        assert_eq!(column(&mf, c), column(&ms, c), "{c}");
+    }
+    for c in ["eval_actor_jacobian_mean", "eval_q_grad_norm_mean"] {
+        for (f, s) in column(&mf, c).into_iter().zip(column(&ms, c)) {
+            assert!(f > 100.0 && s > 0.0 && s < f / 10.0, "{c}: {f} with every dimension, {s} without the constant ones");
+        }
+    }
+}
