@@ -155,16 +155,21 @@ if [[ ${#plots[@]} -eq 0 ]]; then
     exit 1
 fi
 
+# "a, b, c" of the arguments.
+listed() {
+    local IFS=,
+    echo "$*" | sed 's/,/, /g'
+}
 title="$env, $name ($budget_text$sn_text)"
 {
     echo "# $title"
     echo
     if [[ ${#missing[@]} -gt 0 ]]; then
-        echo "Not run yet: $(IFS=,; echo "${missing[*]}" | sed 's/,/, /g')."
+        echo "Not run yet: $(listed "${missing[@]}")."
         echo
     fi
     if [[ ${#failed[@]} -gt 0 ]]; then
-        echo "Failed (drawn up to where they stopped): $(IFS=,; echo "${failed[*]}" | sed 's/,/, /g')."
+        echo "Failed (drawn up to where they stopped): $(listed "${failed[@]}")."
         echo
     fi
     echo "## evaluation return"

@@ -215,6 +215,22 @@ def test_experiment_script_trains_each_variant_once_and_writes_its_figure(tmp_pa
     rows = [line for line in (root / "absorbing" / "table.md").read_text().splitlines() if line.startswith("| absorbing |")]
     assert [r.split("|")[3].strip() for r in rows] == ["1", "1"], rows
     assert len((root / "base_s0" / "metrics.csv").read_text().splitlines()) == 1 + 3
+    # A variant that fails (here: its checkpoint is damaged, so it cannot go on to a larger
+    # budget) does not stop the figure: the others are trained and drawn, the failed one is
+    # drawn up to where it stopped and named, and the script's exit status says so.
+    ckpt = root / "absorbing=false_s0" / "checkpoints"
+    for f in ckpt.rglob("state.safetensors"):
+        f.write_bytes(b"not a safetensors file")
+    env["EXP_STEPS"] = "64"
+    out = subprocess.run(["bash", "launch_scripts/experiment.sh", "absorbing"], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 1, out.stdout + out.stderr
+    assert "failed: no-absorbing seed 0" in out.stderr, out.stderr
+    table = (root / "absorbing" / "table.md").read_text()
+    assert "Failed (drawn up to where they stopped): no-absorbing seed 0." in table, table
+    points = {line.split("|")[1].strip(): line.split("|")[3].strip() for line in table.splitlines()
+              if line.startswith("| absorbing |") or line.startswith("| no-absorbing |")}
+    assert points == {"absorbing": "4", "no-absorbing": "3"}, table
 
 
 def test_graph_script_runs_the_node_suite_and_resumes_it(tmp_path):
