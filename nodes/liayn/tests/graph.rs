@@ -9,7 +9,7 @@
 
 mod common;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -173,69 +173,70 @@ fn the_graph_trains_survives_a_dead_worker_and_refuses_bad_weights() {
     assert!(iterations.contains(&went_on[0].iteration), "{csv}");
 }
 
-#[test]
-fn the_composed_graph_runs_to_its_budget_and_every_node_ends_well() {
-    let domain = domain_for(3);
-    let run_dir = std::env::temp_dir().join(format!("liayn_composed_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&run_dir);
-    let params = repo_root().join("params/sam_wgangp_idp.yaml");
-    let demos = format!("demos.path:={}", repo_root().join("bags/idp_expert").display());
-    let (_context, mut node) = test_node(domain, "observer");
-    let evals = subscribe::<Evaluation>(&mut node, "/eval", QosKind::Events.profile());
-    let mut graph = spawn_liayn(
-        "composed",
-        domain,
-        &[
-            "graph", "--workers", "2", "--run-dir", run_dir.to_str().unwrap(), "--ros-args",
-            "--params-file", params.to_str().unwrap(), "-p", &demos,
-            "-p", "total_env_steps:=1200", "-p", "eval.every:=50", "-p", "eval.episodes:=2",
-        ],
-    );
-    // Seen from another process: the composed graph is an ordinary ROS 2 graph.
-    let seen = evaluations(&evals, 1, Duration::from_secs(120));
-    let status = graph.wait_exit(Duration::from_secs(180)).expect("the graph ends at its budget");
-    assert!(status.success(), "{}", graph.stderr_text());
-    assert_eq!(seen.len(), 1, "{}", graph.stderr_text());
-    let out = graph.stdout_text();
-    assert!(out.contains("every node ended well"), "{out}");
-    // Its bag player node played the demonstrations to the learner.
-    assert!(graph.stderr_text().contains("heard 10 demonstration episodes on /expert/step"), "{}", graph.stderr_text());
-    // 1200 env steps of 2 workers x 2 per iteration: about 300 iterations, 6 evaluations.
-    let csv = std::fs::read_to_string(run_dir.join("eval.csv")).unwrap();
-    assert!(csv.lines().count() >= 6, "{csv}");
-    assert!(run_dir.join("diagnostics").join("metadata.yaml").is_file());
+/// What one `liayn graph` run of [`composed_run`] left.
+struct ComposedRun {
+    graph: ChildGuard,
+    /// The evaluations an observer on the domain heard while the graph ran.
+    heard: Vec<Evaluation>,
+    run_dir: PathBuf,
 }
 
-/// The same nodes composed on the in-process bus (`--in-process`): they train to the
-/// budget and end well, with no DDS in between (an observer on the domain hears nothing).
-#[test]
-fn the_graph_composed_on_the_in_process_bus_runs_to_its_budget_without_dds() {
-    let domain = domain_for(9);
-    let run_dir = std::env::temp_dir().join(format!("liayn_bus_{}", std::process::id()));
+/// `liayn graph` with `extra` flags (2 workers, IDP from the shipped bag, 1200 env steps, an
+/// evaluation every 50 iterations), run to its end beside an observer of `/eval`; it must end
+/// well, with every node, and its evaluations in its run dir: 1200 env steps of 2 workers x 2
+/// per iteration are about 300 iterations, 6 evaluations.
+fn composed_run(index: u16, tag: &str, extra: &[&str]) -> ComposedRun {
+    let domain = domain_for(index);
+    let run_dir = std::env::temp_dir().join(format!("liayn_{tag}_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&run_dir);
     let params = repo_root().join("params/sam_wgangp_idp.yaml");
     let demos = format!("demos.path:={}", repo_root().join("bags/idp_expert").display());
     let (_context, mut node) = test_node(domain, "observer");
     let evals = subscribe::<Evaluation>(&mut node, "/eval", QosKind::Events.profile());
-    let mut graph = spawn_liayn(
-        "bus",
-        domain,
-        &[
-            "graph", "--in-process", "--workers", "2", "--run-dir", run_dir.to_str().unwrap(), "--ros-args",
-            "--params-file", params.to_str().unwrap(), "-p", &demos,
-            "-p", "total_env_steps:=1200", "-p", "eval.every:=50", "-p", "eval.episodes:=2",
-        ],
-    );
-    let status = graph.wait_exit(Duration::from_secs(180)).expect("the graph ends at its budget");
+    let mut args = vec!["graph", "--workers", "2", "--run-dir", run_dir.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&[
+        "--ros-args", "--params-file", params.to_str().unwrap(), "-p", &demos,
+        "-p", "total_env_steps:=1200", "-p", "eval.every:=50", "-p", "eval.episodes:=2",
+    ]);
+    let mut graph = spawn_liayn(tag, domain, &args);
+    let deadline = Instant::now() + Duration::from_secs(180);
+    let mut heard = Vec::new();
+    while graph.is_running() {
+        assert!(Instant::now() < deadline, "the graph did not end at its budget: {}", graph.stderr_text());
+        if let Some(e) = recv_where(&evals, Duration::from_millis(200), |_| true) {
+            heard.push(e);
+        }
+    }
+    heard.extend(evaluations(&evals, 10, Duration::from_millis(500)));
+    let status = graph.wait_exit(Duration::from_secs(5)).unwrap();
     assert!(status.success(), "{}", graph.stderr_text());
-    let out = graph.stdout_text();
-    assert!(out.contains("every node ended well"), "{out}");
-    assert!(out.contains("policy: summary") || graph.stderr_text().contains("policy: summary"), "{out}");
+    assert!(graph.stdout_text().contains("every node ended well"), "{}", graph.stdout_text());
     let csv = std::fs::read_to_string(run_dir.join("eval.csv")).unwrap();
     assert!(csv.lines().count() >= 6, "{csv}");
     assert!(run_dir.join("checkpoints").join("latest").exists());
-    // Six evaluations were published on the bus, none on DDS.
-    assert!(evaluations(&evals, 1, Duration::from_secs(2)).is_empty());
+    ComposedRun { graph, heard, run_dir }
+}
+
+#[test]
+fn the_composed_graph_runs_to_its_budget_and_every_node_ends_well() {
+    let run = composed_run(3, "composed", &[]);
+    // Seen from another process: the composed graph is an ordinary ROS 2 graph.
+    assert!(!run.heard.is_empty(), "{}", run.graph.stderr_text());
+    // Its bag player node played the demonstrations to the learner.
+    let log = run.graph.stderr_text();
+    assert!(log.contains("heard 10 demonstration episodes on /expert/step"), "{log}");
+    assert!(run.run_dir.join("diagnostics").join("metadata.yaml").is_file());
+}
+
+/// The same nodes composed on the in-process bus (`--in-process`): they train to the
+/// budget and end well with no DDS in between: the observer on the domain hears nothing.
+#[test]
+fn the_graph_composed_on_the_in_process_bus_runs_to_its_budget_without_dds() {
+    let run = composed_run(9, "bus", &["--in-process"]);
+    assert!(run.heard.is_empty(), "{:?}", run.heard.len());
+    let log = run.graph.stderr_text() + &run.graph.stdout_text();
+    assert!(log.contains("policy: summary: env_steps="), "{log}");
 }
 
 /// The demonstrations reach the learner as a bag player's messages (`demos.source: topic`),
