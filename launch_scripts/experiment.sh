@@ -8,7 +8,7 @@
 #   gp_vs_nogp     GP vs NoGP vs NoGP-SN vs NoGP-SN-LS (return)
 #   gp_variants    WGAN-GP vs DRAGAN vs NAGARD (return and C-validity indicator)
 #   lambda         gradient-penalty weight 1e-3 .. 10 (return and indicator)
-#   purple         SAM vs PURPLE tau 6 vs tau 7 (return, G and H)
+#   purple         SAM vs PURPLE tau 6 vs tau 7, and tau 6 with the reference's per-batch kappa (return, G and H)
 #   reward_forms   minimax vs non-saturating vs sum
 #   absorbing      absorbing-state wrapping on vs off
 # ENV: InvertedDoublePendulum (default) or Hopper; demonstrations from the shipped bag.
@@ -75,7 +75,9 @@ case $name in
     purple)
         variant SAM ""
         variant "PURPLE-tau6" "-p purple.enabled:=true -p purple.tau:=6.0"
-        variant "PURPLE-tau7" "-p purple.enabled:=true -p purple.tau:=7.0" ;;
+        variant "PURPLE-tau7" "-p purple.enabled:=true -p purple.tau:=7.0"
+        # The reference's kappa: one per batch, sigma_on over a window of 10 batch means.
+        variant "PURPLE-tau6-batch" "-p purple.enabled:=true -p purple.tau:=6.0 -p purple.kappa:=per_batch" ;;
     reward_forms)
         variant minimax ""
         for f in non_saturating sum; do variant "$f" "-p reward.form:=$f"; done ;;
