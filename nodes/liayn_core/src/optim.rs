@@ -23,13 +23,17 @@ use crate::nets::ParamSet;
 use crate::ops::{sum_sq, PolyakOp, Real};
 use crate::Result;
 
-/// Adam's hyper-parameters; `Default` is PyTorch's (`lr` 1e-3, betas (0.9, 0.999), eps 1e-8).
+/// Adam's hyper-parameters; `Default` is PyTorch's (`lr` 1e-3, betas (0.9, 0.999), eps 1e-8,
+/// no weight decay).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AdamConfig {
     pub lr: f64,
     pub beta1: f64,
     pub beta2: f64,
     pub eps: f64,
+    /// PyTorch's L2 weight decay: `g <- g + weight_decay * p` after the gradient's scaling.
+    #[serde(default)]
+    pub weight_decay: f64,
 }
 
 impl Default for AdamConfig {
@@ -39,6 +43,7 @@ impl Default for AdamConfig {
             beta1: 0.9,
             beta2: 0.999,
             eps: 1e-8,
+            weight_decay: 0.0,
         }
     }
 }
@@ -62,6 +67,9 @@ impl AdamConfig {
         if !(self.eps > 0.0) {
             return Err(config_err("adam.eps", "eps > 0"));
         }
+        if !(self.weight_decay >= 0.0 && self.weight_decay.is_finite()) {
+            return Err(config_err("adam.weight_decay", "a finite weight decay >= 0"));
+        }
         Ok(())
     }
 }
@@ -71,6 +79,15 @@ enum Moments {
     F64(Vec<f64>, Vec<f64>),
     /// Non-CPU devices (and the reference path of the tests).
     Tensors(Tensor, Tensor),
+}
+
+/// What a checkpoint of an f32 [`Adam`] holds: the step count and, per parameter tensor,
+/// the first and second moments.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AdamState {
+    pub t: u64,
+    pub m: Vec<Vec<f32>>,
+    pub v: Vec<Vec<f32>>,
 }
 
 /// Adam over one [`ParamSet`].
@@ -92,6 +109,7 @@ struct AdamOp<'a> {
     eps: f64,
     /// Multiplies the gradient (clipping).
     grad_scale: f64,
+    weight_decay: f64,
 }
 
 impl InplaceOp2 for AdamOp<'_> {
@@ -121,6 +139,7 @@ impl InplaceOp2 for AdamOp<'_> {
             step: self.step_size,
             inv_bc2: 1.0 / self.sqrt_bc2,
             eps: self.eps,
+            wd: self.weight_decay,
         };
         match (dst, src, &mut **moments) {
             (CpuStorage::F32(p), CpuStorage::F32(g), Moments::F32(m, v)) => {
@@ -143,20 +162,26 @@ struct AdamHyper {
     step: f64,
     inv_bc2: f64,
     eps: f64,
+    wd: f64,
 }
 
 #[inline(always)]
 fn adam_kernel<T: Real>(h: AdamHyper, p: &mut [T], g: &[T], m: &mut [T], v: &mut [T]) {
     let (b1, b2) = (T::from_f64(h.b1), T::from_f64(h.b2));
     let (c1, c2) = (T::from_f64(1.0 - h.b1), T::from_f64(1.0 - h.b2));
-    let (scale, step, inv_bc2, eps) = (
+    let (scale, step, inv_bc2, eps, wd) = (
         T::from_f64(h.scale),
         T::from_f64(h.step),
         T::from_f64(h.inv_bc2),
         T::from_f64(h.eps),
+        T::from_f64(h.wd),
     );
+    let decay = h.wd != 0.0;
     for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
-        let g = g * scale;
+        let mut g = g * scale;
+        if decay {
+            g += wd * *p;
+        }
         *m = b1 * *m + c1 * g;
         *v = b2 * *v + c2 * g * g;
         *p -= step * *m / (v.sqrt() * inv_bc2 + eps);
@@ -222,6 +247,40 @@ impl Adam {
         self.t
     }
 
+    /// The state a checkpoint saves (f32 moments on the CPU; other optimisers have none to give).
+    pub fn state(&self) -> Result<AdamState> {
+        let (mut m, mut v) = (Vec::new(), Vec::new());
+        for moments in &self.moments {
+            let Moments::F32(mi, vi) = moments else {
+                return Err(config_err("adam.state", "the state of an f32 optimiser on the CPU"));
+            };
+            m.push(mi.clone());
+            v.push(vi.clone());
+        }
+        Ok(AdamState { t: self.t, m, v })
+    }
+
+    /// Restores a state saved by [`Adam::state`]: the same parameter shapes, f32 on the CPU.
+    pub fn set_state(&mut self, s: AdamState) -> Result<()> {
+        let sizes: Vec<usize> = self.params.vars().iter().map(|v| v.elem_count()).collect();
+        let fits = |x: &[Vec<f32>]| x.len() == sizes.len() && x.iter().zip(&sizes).all(|(a, &n)| a.len() == n);
+        if !fits(&s.m) || !fits(&s.v) {
+            return Err(crate::Error::Shape {
+                context: "Adam::set_state",
+                expected: format!("moments of sizes {sizes:?}"),
+                got: format!("{:?}", s.m.iter().map(Vec::len).collect::<Vec<_>>()),
+            });
+        }
+        if !self.moments.iter().all(|m| matches!(m, Moments::F32(..))) {
+            return Err(config_err("adam.state", "the state of an f32 optimiser on the CPU"));
+        }
+        for ((moments, m), v) in self.moments.iter_mut().zip(s.m).zip(s.v) {
+            *moments = Moments::F32(m, v);
+        }
+        self.t = s.t;
+        Ok(())
+    }
+
     /// The gradients of this optimiser's parameters, in order (`None`: not reached).
     pub fn gradients(&self, grads: &GradStore) -> Vec<Option<Tensor>> {
         self.params
@@ -264,6 +323,7 @@ impl Adam {
             beta1,
             beta2,
             eps,
+            weight_decay,
         } = self.cfg;
         let step_size = lr / (1.0 - beta1.powi(t));
         let sqrt_bc2 = (1.0 - beta2.powi(t)).sqrt();
@@ -271,7 +331,10 @@ impl Adam {
             let Some(g) = g else { continue };
             let g = g.contiguous()?;
             if let Moments::Tensors(m, v) = moments {
-                let g = (g * grad_scale)?;
+                let mut g = (g * grad_scale)?;
+                if weight_decay != 0.0 {
+                    g = (g + (var.as_tensor() * weight_decay)?)?;
+                }
                 *m = ((&*m * beta1)? + (&g * (1.0 - beta1))?)?;
                 *v = ((&*v * beta2)? + (g.sqr()? * (1.0 - beta2))?)?;
                 let denom = ((v.sqrt()? / sqrt_bc2)? + eps)?;
@@ -287,6 +350,7 @@ impl Adam {
                 beta2,
                 eps,
                 grad_scale,
+                weight_decay,
             };
             var.as_tensor().inplace_op2(&g, &op)?;
         }
@@ -374,12 +438,16 @@ mod tests {
     }
 
     #[test]
-    fn in_place_op_matches_tensor_path_over_several_steps_with_clipping() {
-        for dtype in [DType::F64, DType::F32] {
+    fn in_place_op_matches_tensor_path_over_several_steps_with_clipping_and_weight_decay() {
+        for (dtype, weight_decay) in [(DType::F64, 0.0), (DType::F32, 0.0), (DType::F64, 0.05), (DType::F32, 0.05)] {
             let (a, b) = (net(3, dtype), net(3, dtype));
             let x = randn(&[6, 3], 1.0, &mut rng(4)).to_dtype(dtype).unwrap();
-            let mut oa = Adam::new(a.params(), AdamConfig::with_lr(0.003)).unwrap();
-            let mut ob = Adam::new_tensor_path(b.params(), AdamConfig::with_lr(0.003)).unwrap();
+            let cfg = AdamConfig {
+                weight_decay,
+                ..AdamConfig::with_lr(0.003)
+            };
+            let mut oa = Adam::new(a.params(), cfg.clone()).unwrap();
+            let mut ob = Adam::new_tensor_path(b.params(), cfg).unwrap();
             for _ in 0..5 {
                 let na = oa
                     .step_clipped(&loss(&a, &x).backward().unwrap(), 0.5)
@@ -400,6 +468,51 @@ mod tests {
             );
             assert!(a.params().to_flat().unwrap() != net(3, dtype).params().to_flat().unwrap());
         }
+    }
+
+    #[test]
+    fn weight_decay_adds_lambda_p_to_the_gradient() {
+        // One step from a zero gradient: m = wd p (1 - b1), v = (wd p)^2 (1 - b2), so the
+        // bias-corrected step is lr * sign(p).
+        let n = net(9, DType::F64);
+        let before = n.params().to_flat().unwrap();
+        let zeros: Vec<Option<Tensor>> = n.params().vars().iter().map(|v| Some(v.zeros_like().unwrap())).collect();
+        let mut opt = Adam::new(n.params(), AdamConfig { weight_decay: 0.1, ..AdamConfig::with_lr(0.01) }).unwrap();
+        opt.step_with(&zeros, 1.0).unwrap();
+        for (b, a) in before.iter().zip(n.params().to_flat().unwrap()) {
+            let want = b - 0.01 * (0.1 * b) / ((0.1 * b).abs() + 1e-8);
+            assert!((a - want).abs() < 1e-12, "{a} vs {want}");
+        }
+        assert!(AdamConfig { weight_decay: -1.0, ..AdamConfig::default() }.validate().is_err());
+    }
+
+    #[test]
+    fn a_restored_state_goes_on_bit_for_bit_and_a_foreign_one_is_refused() {
+        let (a, b) = (net(11, DType::F32), net(11, DType::F32));
+        let x = randn(&[6, 3], 1.0, &mut rng(12)).to_dtype(DType::F32).unwrap();
+        let cfg = AdamConfig { weight_decay: 1e-3, ..AdamConfig::with_lr(0.01) };
+        let mut oa = Adam::new(a.params(), cfg.clone()).unwrap();
+        for _ in 0..3 {
+            oa.step(&loss(&a, &x).backward().unwrap()).unwrap();
+        }
+        // b: the same weights and optimiser state, restored.
+        for (vb, va) in b.params().vars().iter().zip(a.params().vars()) {
+            vb.set(va.as_tensor()).unwrap();
+        }
+        let mut ob = Adam::new(b.params(), cfg.clone()).unwrap();
+        ob.set_state(oa.state().unwrap()).unwrap();
+        assert_eq!(ob.steps(), 3);
+        for _ in 0..3 {
+            oa.step(&loss(&a, &x).backward().unwrap()).unwrap();
+            ob.step(&loss(&b, &x).backward().unwrap()).unwrap();
+        }
+        assert_eq!(a.params().to_flat().unwrap(), b.params().to_flat().unwrap());
+        assert_eq!(oa.state().unwrap(), ob.state().unwrap());
+        let mut small = oa.state().unwrap();
+        small.m[0].pop();
+        assert!(ob.set_state(small).is_err());
+        let f64_opt = Adam::new(net(11, DType::F64).params(), cfg).unwrap();
+        assert!(f64_opt.state().is_err());
     }
 
     #[test]

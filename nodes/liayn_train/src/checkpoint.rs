@@ -68,11 +68,13 @@ impl Tensors {
         }
         Ok(())
     }
-    fn adam(&mut self, prefix: &str, a: &Adam) {
-        for (i, (m, v)) in a.state().m.iter().zip(&a.state().v).enumerate() {
+    fn adam(&mut self, prefix: &str, a: &Adam) -> Result<()> {
+        let state = a.state()?;
+        for (i, (m, v)) in state.m.iter().zip(&state.v).enumerate() {
             self.f32(format!("{prefix}.m.{i}"), vec![m.len()], m);
             self.f32(format!("{prefix}.v.{i}"), vec![v.len()], v);
         }
+        Ok(())
     }
     fn write(&self, path: &Path) -> Result<()> {
         self.write_with(path, None)
@@ -155,7 +157,7 @@ impl Loaded<'_> {
         Ok(())
     }
     fn adam(&self, prefix: &str, a: &mut Adam, t: u64) -> Result<()> {
-        let n = a.state().m.len();
+        let n = a.state()?.m.len();
         let mut s = AdamState {
             t,
             m: Vec::with_capacity(n),
@@ -165,7 +167,7 @@ impl Loaded<'_> {
             s.m.push(self.f32(&format!("{prefix}.m.{i}"))?);
             s.v.push(self.f32(&format!("{prefix}.v.{i}"))?);
         }
-        a.set_state(s)
+        Ok(a.set_state(s)?)
     }
 }
 
@@ -244,11 +246,11 @@ pub fn save_with(t: &Trainer, run_dir: &Path, elapsed_s: f64, csv_rows: u64, nod
     ts.params("actor_target", t.agent.actor_target.params())?;
     ts.params("critic", t.agent.critic.params())?;
     ts.params("critic_target", t.agent.critic_target.params())?;
-    ts.adam("opt.actor", &t.agent.actor_opt);
-    ts.adam("opt.critic", &t.agent.critic_opt);
+    ts.adam("opt.actor", &t.agent.actor_opt)?;
+    ts.adam("opt.critic", &t.agent.critic_opt)?;
     if let Some(d) = &t.disc {
         ts.params("discriminator", d.d.params())?;
-        ts.adam("opt.discriminator", &d.opt);
+        ts.adam("opt.discriminator", &d.opt)?;
         for (l, uv) in d.sn.uv.iter().enumerate() {
             if let Some((u, v)) = uv {
                 ts.f32(format!("sn.{l}.u"), u.dims().to_vec(), &u.to_vec1::<f32>()?);
@@ -258,7 +260,7 @@ pub fn save_with(t: &Trainer, run_dir: &Path, elapsed_s: f64, csv_rows: u64, nod
     }
     if let Some(fm) = &t.forward_model {
         ts.params("forward_model", fm.model.params())?;
-        ts.adam("opt.forward_model", &fm.opt);
+        ts.adam("opt.forward_model", &fm.opt)?;
     }
     if let Some(e) = &t.expert {
         ts.f32("expert.pairs", vec![e.rows, e.width], &e.pairs);
@@ -324,10 +326,10 @@ pub fn save_with(t: &Trainer, run_dir: &Path, elapsed_s: f64, csv_rows: u64, nod
         "next_checkpoint": t.next_checkpoint,
         "critic_steps": t.agent.critic_steps,
         "adam_t": {
-            "actor": t.agent.actor_opt.state().t,
-            "critic": t.agent.critic_opt.state().t,
-            "discriminator": t.disc.as_ref().map(|d| d.opt.state().t),
-            "forward_model": t.forward_model.as_ref().map(|f| f.opt.state().t),
+            "actor": t.agent.actor_opt.steps(),
+            "critic": t.agent.critic_opt.steps(),
+            "discriminator": t.disc.as_ref().map(|d| d.opt.steps()),
+            "forward_model": t.forward_model.as_ref().map(|f| f.opt.steps()),
         },
         "purple": t.purple.as_ref().map(serde_json::to_value).transpose().map_err(|e| ckpt_err(&tmp, e.to_string()))?,
         "normalizer": serde_json::to_value(&t.norm.rms).map_err(|e| ckpt_err(&tmp, e.to_string()))?,

@@ -1,8 +1,8 @@
 //! The two learners of Algorithm 1, composed from liayn_core's losses, with every piece of
 //! their state readable and writable, so that a checkpoint resumes bit for bit:
 //!
-//! - [`Adam`]: liayn_core's update rule (`optim.rs`, same arithmetic in the same order),
-//!   with its moments and step count exposed ([`AdamState`]);
+//! - [`Adam`]: liayn_core's own (`optim.rs`), whose moments and step count a checkpoint
+//!   reads and restores ([`AdamState`]);
 //! - [`Td3Learner`]: the TD3 agent step of `liayn_core::agent::Td3Agent::update` (critic
 //!   step, actor every `update_delay`-th, Polyak targets), on core's `td_target`,
 //!   `critic_loss` and `actor_gradients`;
@@ -10,17 +10,15 @@
 //!   on core's `penalty_points`, `discriminator_loss` and `penalty_from_gradient`, with the
 //!   spectral-norm power-iteration vectors `u, v` held here ([`SnState`]);
 //! - [`ForwardModelLearner`]: the regression step of `liayn_core::forward_model::
-//!   ForwardModelLearner` (core's `ForwardModel::loss`, one Adam step) with this module's Adam.
+//!   ForwardModelLearner` (core's `ForwardModel::loss`, one Adam step).
 //!
-//! Why not core's `Td3Agent` and `DiscriminatorLearner` themselves: their optimiser moments,
-//! step counters and the SN vectors are private, so a checkpoint could not restore them.
-//! This module is the stop-gap until liayn_core exposes that state (see
+//! Why not core's `Td3Agent` and `DiscriminatorLearner` themselves: their optimisers, step
+//! counters and SN vectors are private, so a checkpoint could not restore them. This module
+//! is the stop-gap until liayn_core exposes that state too (its Adam does now; see
 //! docs/decisions/0002-trainer.md); the tests below pin it to core's own learners bit for
 //! bit, so the two cannot drift apart silently.
 
-use std::cell::RefCell;
-
-use candle_core::{bail, CpuStorage, DType, InplaceOp2, Layout, Tensor};
+use candle_core::{DType, Tensor};
 use liayn_core::actor::{actor_gradients, ActorMetrics, RewardOfActions};
 use liayn_core::agent::{AgentConfig, AgentMetrics};
 use liayn_core::critic::{critic_loss, td_target, CriticMetrics, NStepBatch};
@@ -29,208 +27,19 @@ use liayn_core::discriminator::{
 };
 use liayn_core::forward_model::{batch_tensors, ForwardModel, ForwardModelMetrics};
 use liayn_core::nets::{
-    orthogonal, Actor, Discriminator, DiscriminatorConfig, ParamSet, SpectralNormScope, TwinCritic,
+    orthogonal, Actor, Discriminator, DiscriminatorConfig, SpectralNormScope, TwinCritic,
 };
 use liayn_core::normalizer::RunningMeanStd;
 use liayn_core::ops::{activation_mask, dense, Activation};
 use liayn_core::optim::{clip_scale, global_norm, polyak_update, AdamConfig};
+pub use liayn_core::optim::{Adam, AdamState};
 use liayn_core::penalty::{penalty_from_gradient, penalty_points, row_norms, PenaltyConfig};
 use liayn_core::replay::TransitionBatch;
 use liayn_core::reward::{reward_from_logits, RewardForm};
 use rand::Rng;
 use rand_distr::StandardNormal;
 
-use crate::error::{Result, TrainError};
-
-/// Adam's state: step count and, per parameter tensor, the first and second moments.
-#[derive(Clone, Debug, PartialEq)]
-pub struct AdamState {
-    pub t: u64,
-    pub m: Vec<Vec<f32>>,
-    pub v: Vec<Vec<f32>>,
-}
-
-/// Plain Adam over one f32 CPU [`ParamSet`] (PyTorch's update, as liayn_core's), optionally
-/// with PyTorch's L2 weight decay (`g <- g + wd * p`, after clipping).
-pub struct Adam {
-    cfg: AdamConfig,
-    weight_decay: f64,
-    params: ParamSet,
-    state: AdamState,
-}
-
-struct AdamOp<'a> {
-    m: RefCell<&'a mut Vec<f32>>,
-    v: RefCell<&'a mut Vec<f32>>,
-    step_size: f64,
-    sqrt_bc2: f64,
-    beta1: f64,
-    beta2: f64,
-    eps: f64,
-    grad_scale: f64,
-    weight_decay: f64,
-}
-
-impl InplaceOp2 for AdamOp<'_> {
-    fn name(&self) -> &'static str {
-        "liayn-train-adam"
-    }
-
-    fn cpu_fwd(
-        &self,
-        dst: &mut CpuStorage,
-        dl: &Layout,
-        src: &CpuStorage,
-        sl: &Layout,
-    ) -> candle_core::Result<()> {
-        let (Some((ds, de)), Some((ss, se))) = (dl.contiguous_offsets(), sl.contiguous_offsets())
-        else {
-            bail!("adam: contiguous tensors expected")
-        };
-        let (CpuStorage::F32(p), CpuStorage::F32(g)) = (dst, src) else {
-            bail!("adam: f32 parameters and gradients expected")
-        };
-        let (p, g) = (&mut p[ds..de], &g[ss..se]);
-        let (mut m, mut v) = (self.m.borrow_mut(), self.v.borrow_mut());
-        if p.len() != g.len() || m.len() != p.len() || v.len() != p.len() {
-            bail!("adam: size mismatch between parameter, gradient and moments")
-        }
-        // The same expression, in the same order and precision, as liayn_core's AdamOp.
-        let (b1, b2) = (self.beta1 as f32, self.beta2 as f32);
-        let (c1, c2) = ((1.0 - self.beta1) as f32, (1.0 - self.beta2) as f32);
-        let scale = self.grad_scale as f32;
-        let step = self.step_size as f32;
-        let inv_bc2 = (1.0 / self.sqrt_bc2) as f32;
-        let eps = self.eps as f32;
-        let wd = self.weight_decay as f32;
-        for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
-            let mut g = g * scale;
-            if wd != 0.0 {
-                g += wd * *p;
-            }
-            *m = b1 * *m + c1 * g;
-            *v = b2 * *v + c2 * g * g;
-            *p -= step * *m / (v.sqrt() * inv_bc2 + eps);
-        }
-        Ok(())
-    }
-}
-
-impl Adam {
-    /// An optimiser for `params` (f32 on the CPU; shares the variables with the network).
-    pub fn new(params: &ParamSet, cfg: AdamConfig, weight_decay: f64) -> Result<Self> {
-        cfg.validate()?;
-        let mut m = Vec::new();
-        for v in params.vars() {
-            if v.dtype() != DType::F32 || !v.device().is_cpu() {
-                return Err(TrainError::Config {
-                    key: "dtype",
-                    problem: "the trainer runs f32 on the CPU".into(),
-                });
-            }
-            m.push(vec![0.0f32; v.elem_count()]);
-        }
-        Ok(Adam {
-            cfg,
-            weight_decay,
-            params: params.clone(),
-            state: AdamState {
-                t: 0,
-                v: m.clone(),
-                m,
-            },
-        })
-    }
-
-    pub fn state(&self) -> &AdamState {
-        &self.state
-    }
-
-    /// Restores a state saved by [`Adam::state`] (same parameter shapes).
-    pub fn set_state(&mut self, s: AdamState) -> Result<()> {
-        let ok = s.m.len() == self.state.m.len()
-            && s.v.len() == self.state.v.len()
-            && s.m
-                .iter()
-                .zip(&self.state.m)
-                .all(|(a, b)| a.len() == b.len())
-            && s.v
-                .iter()
-                .zip(&self.state.v)
-                .all(|(a, b)| a.len() == b.len());
-        if !ok {
-            return Err(TrainError::Config {
-                key: "adam.state",
-                problem: "moment shapes differ from the network's".into(),
-            });
-        }
-        self.state = s;
-        Ok(())
-    }
-
-    /// The gradients of this optimiser's parameters, in order.
-    pub fn gradients(&self, grads: &candle_core::backprop::GradStore) -> Vec<Option<Tensor>> {
-        self.params
-            .vars()
-            .iter()
-            .map(|v| grads.get(v.as_tensor()).cloned())
-            .collect()
-    }
-
-    /// One step on explicit gradients (aligned with the parameter set), scaled by `grad_scale`.
-    pub fn step_with(&mut self, grads: &[Option<Tensor>], grad_scale: f64) -> Result<()> {
-        if grads.len() != self.state.m.len() {
-            return Err(TrainError::Config {
-                key: "adam.gradients",
-                problem: format!(
-                    "{} gradients for {} parameters",
-                    grads.len(),
-                    self.state.m.len()
-                ),
-            });
-        }
-        self.state.t += 1;
-        let t = self.state.t as i32;
-        let AdamConfig {
-            lr,
-            beta1,
-            beta2,
-            eps,
-        } = self.cfg;
-        let step_size = lr / (1.0 - beta1.powi(t));
-        let sqrt_bc2 = (1.0 - beta2.powi(t)).sqrt();
-        for (((var, g), m), v) in self
-            .params
-            .vars()
-            .iter()
-            .zip(grads)
-            .zip(self.state.m.iter_mut())
-            .zip(self.state.v.iter_mut())
-        {
-            let Some(g) = g else { continue };
-            let g = g.contiguous()?;
-            let op = AdamOp {
-                m: RefCell::new(m),
-                v: RefCell::new(v),
-                step_size,
-                sqrt_bc2,
-                beta1,
-                beta2,
-                eps,
-                grad_scale,
-                weight_decay: self.weight_decay,
-            };
-            var.as_tensor().inplace_op2(&g, &op)?;
-        }
-        Ok(())
-    }
-
-    /// One step on the gradients found in `grads`.
-    pub fn step(&mut self, grads: &candle_core::backprop::GradStore) -> Result<()> {
-        let g = self.gradients(grads);
-        self.step_with(&g, 1.0)
-    }
-}
+use crate::error::Result;
 
 /// Actor, twin critics, their targets and optimisers: the TD3 learner.
 pub struct Td3Learner {
@@ -257,11 +66,13 @@ impl Td3Learner {
         Ok(Td3Learner {
             actor_target: actor.deep_copy()?,
             critic_target: critic.deep_copy()?,
-            actor_opt: Adam::new(actor.params(), AdamConfig::with_lr(cfg.actor.lr), 0.0)?,
+            actor_opt: Adam::new(actor.params(), AdamConfig::with_lr(cfg.actor.lr))?,
             critic_opt: Adam::new(
                 critic.params(),
-                AdamConfig::with_lr(cfg.critic.lr),
-                critic_weight_decay,
+                AdamConfig {
+                    weight_decay: critic_weight_decay,
+                    ..AdamConfig::with_lr(cfg.critic.lr)
+                },
             )?,
             actor,
             critic,
@@ -510,7 +321,7 @@ impl DiscriminatorLearner {
         loss_cfg.validate()?;
         penalty_cfg.validate()?;
         Ok(DiscriminatorLearner {
-            opt: Adam::new(d.params(), AdamConfig::with_lr(lr), 0.0)?,
+            opt: Adam::new(d.params(), AdamConfig::with_lr(lr))?,
             d,
             sn,
             loss_cfg,
@@ -672,7 +483,7 @@ pub struct ForwardModelLearner {
 
 impl ForwardModelLearner {
     pub fn new(model: ForwardModel) -> Result<Self> {
-        let opt = Adam::new(model.params(), AdamConfig::with_lr(model.config().lr), 0.0)?;
+        let opt = Adam::new(model.params(), AdamConfig::with_lr(model.config().lr))?;
         Ok(ForwardModelLearner { model, opt })
     }
 
@@ -711,7 +522,7 @@ mod tests {
     use super::*;
     use candle_core::Device;
     use liayn_core::agent::Td3Agent;
-    use liayn_core::nets::ActionBounds;
+    use liayn_core::nets::{ActionBounds, ParamSet};
     use liayn_core::penalty::PenaltyKind;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
@@ -722,10 +533,6 @@ mod tests {
             .map(|_| rng.sample::<f32, _>(StandardNormal))
             .collect();
         Tensor::from_vec(v, shape, &Device::Cpu).unwrap()
-    }
-
-    fn bits(p: &ParamSet) -> Vec<u64> {
-        p.to_flat().unwrap().into_iter().map(f64::to_bits).collect()
     }
 
     /// Panics with the number of differing entries and the largest difference.
@@ -809,7 +616,7 @@ mod tests {
             );
         }
         assert_eq!(ours.critic_steps, 6);
-        assert_eq!(ours.actor_opt.state().t, 3);
+        assert_eq!(ours.actor_opt.steps(), 3);
     }
 
     /// Our D step (power iteration, penalty, loss, Adam) against liayn_core's
@@ -1074,7 +881,7 @@ mod tests {
                     &format!("{target:?} step {step}"),
                 );
             }
-            assert_eq!(ours.opt.state().t, 5);
+            assert_eq!(ours.opt.steps(), 5);
         }
     }
 
@@ -1106,40 +913,5 @@ mod tests {
             .iter()
             .zip(&p.grad_norm)
             .all(|(f, g)| f > g));
-    }
-
-    #[test]
-    fn adam_state_round_trip_continues_identically() {
-        let mut r = ChaCha8Rng::seed_from_u64(1);
-        let a = Actor::new(
-            3,
-            ActionBounds::symmetric(1, 1.0),
-            vec![8],
-            DType::F32,
-            &Device::Cpu,
-            &mut r,
-        )
-        .unwrap();
-        let x = randn(&[4, 3], &mut r);
-        let mut opt = Adam::new(a.params(), AdamConfig::with_lr(1e-2), 1e-3).unwrap();
-        let loss = |a: &Actor| a.forward(&x).unwrap().sqr().unwrap().sum_all().unwrap();
-        for _ in 0..3 {
-            opt.step(&loss(&a).backward().unwrap()).unwrap();
-        }
-        let b = a.deep_copy().unwrap();
-        let mut opt_b = Adam::new(b.params(), AdamConfig::with_lr(1e-2), 1e-3).unwrap();
-        opt_b.set_state(opt.state().clone()).unwrap();
-        for _ in 0..3 {
-            opt.step(&loss(&a).backward().unwrap()).unwrap();
-            opt_b.step(&loss(&b).backward().unwrap()).unwrap();
-        }
-        same(a.params(), b.params(), "restored adam");
-        assert_eq!(opt_b.state().t, 6);
-        // A fresh optimiser (zero moments) does not continue the same way.
-        let c = a.deep_copy().unwrap();
-        let mut opt_c = Adam::new(c.params(), AdamConfig::with_lr(1e-2), 1e-3).unwrap();
-        opt.step(&loss(&a).backward().unwrap()).unwrap();
-        opt_c.step(&loss(&c).backward().unwrap()).unwrap();
-        assert_ne!(bits(a.params()), bits(c.params()));
     }
 }
