@@ -451,7 +451,7 @@ train_config! {
     fm_hidden: Vec<usize> = vec![100, 100] => "forward_model.hidden",
     /// Forward model learning rate: the actor's, 2.5e-4 (reference).
     fm_lr: f64 = 2.5e-4 => "forward_model.lr",
-    /// Standardise `f_psi`'s state input with the agent's observation statistics (the reference); off: raw `(s, a)` (G in raw coordinates then carries `1 / std` of each state dimension: 1e4 on a constant one, e.g. IDP's three constraint forces, and G, H and kappa saturate).
+    /// Standardise `f_psi`'s state input with the agent's observation statistics (the reference); off: raw `(s, a)` (G in raw coordinates then carries `1 / std` of each state dimension: 1e4 on a constant one, e.g. two of IDP's three constraint forces, and G, H and kappa saturate).
     fm_normalize_input: bool = false => "forward_model.normalize_input",
     /// What `f_psi` regresses: `next_state` `s'` (the paper's `f_psi`, reference) or `delta` (`f = s + MLP`; G is still of `s'`).
     fm_target: ForwardTarget = ForwardTarget::NextState => "forward_model.target",

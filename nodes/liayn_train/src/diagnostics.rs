@@ -18,7 +18,7 @@
 //! normaliser's derivative `1 / std` (the actor and critic see `norm(s)`), and so does `G`
 //! where `f_psi` standardises its input (`forward_model.normalize_input`). On a state
 //! dimension that never varies (`std = 1e-4`) that factor is 1e4: InvertedDoublePendulum's
-//! three constraint-force entries are such, which makes `M` and `||grad Q||` large there;
+//! two constraint-force entries (the hinges'; the rail's varies) are such, which makes `M` and `||grad Q||` large there;
 //! `diagnostics.skip_constant_dims` leaves those entries out (the trainer hands in
 //! `RunningMeanStd::without_constant_dims`).
 //!
