@@ -8,6 +8,7 @@
 //!
 //! As in TD3, the targets move with the delayed actor step.
 
+use candle_core::Tensor;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -57,6 +58,11 @@ pub struct AgentMetrics {
 }
 
 /// Actor, twin critics, their targets and optimisers.
+///
+/// The optimisers and the step counter are reachable ([`Td3Agent::actor_opt`],
+/// [`Td3Agent::set_critic_steps`], ...) so that a checkpoint restores them and a resumed
+/// run goes on bit for bit. The halves of [`Td3Agent::update`] are public too: in the node
+/// suite the critic trainer takes the critic steps and the policy trainer the actor steps.
 pub struct Td3Agent {
     pub cfg: AgentConfig,
     pub actor: Actor,
@@ -72,11 +78,15 @@ impl Td3Agent {
     /// Targets start as copies of the online networks.
     pub fn new(actor: Actor, critic: TwinCritic, cfg: AgentConfig) -> Result<Self> {
         cfg.validate()?;
+        let critic_opt = AdamConfig {
+            weight_decay: cfg.critic.weight_decay,
+            ..AdamConfig::with_lr(cfg.critic.lr)
+        };
         Ok(Td3Agent {
             actor_target: actor.deep_copy()?,
             critic_target: critic.deep_copy()?,
             actor_opt: Adam::new(actor.params(), AdamConfig::with_lr(cfg.actor.lr))?,
-            critic_opt: Adam::new(critic.params(), AdamConfig::with_lr(cfg.critic.lr))?,
+            critic_opt: Adam::new(critic.params(), critic_opt)?,
             actor,
             critic,
             cfg,
@@ -84,18 +94,63 @@ impl Td3Agent {
         })
     }
 
-    /// Critic steps taken so far.
+    /// Critic steps taken (or counted) so far; the actor steps on every `update_delay`-th.
     pub fn critic_steps(&self) -> u64 {
         self.critic_steps
     }
 
-    /// One agent step on `batch`. `reward` is used by the composite actor gradient only.
+    /// Restores the counter (a checkpoint's).
+    pub fn set_critic_steps(&mut self, steps: u64) {
+        self.critic_steps = steps;
+    }
+
+    /// Counts a critic step taken elsewhere: a policy trainer holds a copy of the critic
+    /// and follows the critic trainer's schedule to know when its actor is due.
+    pub fn count_remote_critic_step(&mut self) {
+        self.critic_steps += 1;
+    }
+
+    pub fn actor_opt(&self) -> &Adam {
+        &self.actor_opt
+    }
+    pub fn actor_opt_mut(&mut self) -> &mut Adam {
+        &mut self.actor_opt
+    }
+    pub fn critic_opt(&self) -> &Adam {
+        &self.critic_opt
+    }
+    pub fn critic_opt_mut(&mut self) -> &mut Adam {
+        &mut self.critic_opt
+    }
+
+    /// One agent step on `batch`: the critic step, then on every `update_delay`-th the
+    /// actor step and both Polyak updates. `reward` is used by the composite actor
+    /// gradient only.
     pub fn update<R: Rng + ?Sized>(
         &mut self,
         batch: &NStepBatch,
         reward: Option<RewardOfActions<'_>>,
         rng: &mut R,
     ) -> Result<AgentMetrics> {
+        let critic = self.critic_update(batch, rng)?;
+        let actor = if self.actor_due() {
+            let m = self.actor_update(&batch.obs, reward)?;
+            self.polyak_actor_target()?;
+            self.polyak_critic_target()?;
+            Some(m)
+        } else {
+            None
+        };
+        Ok(AgentMetrics { critic, actor })
+    }
+
+    /// The critic's half of an agent step: the TD3 target from the target networks, one
+    /// Adam step on the twin critics (clipped by global norm if configured).
+    pub fn critic_update<R: Rng + ?Sized>(
+        &mut self,
+        batch: &NStepBatch,
+        rng: &mut R,
+    ) -> Result<CriticMetrics> {
         let y = td_target(
             batch,
             &self.actor_target,
@@ -113,35 +168,44 @@ impl Td3Agent {
             .clip_norm
             .map_or(1.0, |c| clip_scale(critic.grad_norm, c));
         self.critic_opt.step_with(&g, scale)?;
-        drop((grads, g, loss));
         self.critic_steps += 1;
-        let actor = if self
-            .critic_steps
+        Ok(critic)
+    }
+
+    /// Whether the critic step just taken is one the actor follows.
+    pub fn actor_due(&self) -> bool {
+        self.critic_steps
             .is_multiple_of(self.cfg.actor.update_delay)
-        {
-            let m = actor_update(
-                &self.actor,
-                &self.critic,
-                &mut self.actor_opt,
-                &batch.obs,
-                reward,
-                &self.cfg.actor,
-            )?;
-            polyak_update(
-                self.actor_target.params(),
-                self.actor.params(),
-                self.cfg.tau,
-            )?;
-            polyak_update(
-                self.critic_target.params(),
-                self.critic.params(),
-                self.cfg.tau,
-            )?;
-            Some(m)
-        } else {
-            None
-        };
-        Ok(AgentMetrics { critic, actor })
+    }
+
+    /// The actor's half: one Adam step on `-Q_1(s, mu(s))` over the (normalised) states `obs`.
+    pub fn actor_update(
+        &mut self,
+        obs: &Tensor,
+        reward: Option<RewardOfActions<'_>>,
+    ) -> Result<ActorMetrics> {
+        actor_update(
+            &self.actor,
+            &self.critic,
+            &mut self.actor_opt,
+            obs,
+            reward,
+            &self.cfg.actor,
+        )
+    }
+
+    /// `theta' <- (1 - tau) theta' + tau theta` (after an actor step).
+    pub fn polyak_actor_target(&mut self) -> Result<()> {
+        polyak_update(self.actor_target.params(), self.actor.params(), self.cfg.tau)
+    }
+
+    /// `omega' <- (1 - tau) omega' + tau omega` (after an actor step).
+    pub fn polyak_critic_target(&mut self) -> Result<()> {
+        polyak_update(
+            self.critic_target.params(),
+            self.critic.params(),
+            self.cfg.tau,
+        )
     }
 }
 
@@ -195,5 +259,78 @@ mod tests {
         let q = to_vec(&agent.critic.forward(&batch.obs, &batch.action).unwrap());
         assert!(q.iter().all(|v| (v - 1.0).abs() < 0.1), "{:?}", &q[..4]);
         assert!(m1.critic.loss > 0.0 && m1.critic.grad_norm > 0.0);
+    }
+
+    fn small_agent(seed: u64, cfg: AgentConfig) -> Td3Agent {
+        let mut r = rng(seed);
+        let actor = Actor::new(
+            3,
+            ActionBounds::symmetric(1, 1.0),
+            vec![8],
+            DType::F32,
+            &Device::Cpu,
+            &mut r,
+        )
+        .unwrap();
+        let critic = TwinCritic::new(3, 1, vec![16, 16], DType::F32, &Device::Cpu, &mut r).unwrap();
+        Td3Agent::new(actor, critic, cfg).unwrap()
+    }
+
+    fn f32_batch(seed: u64) -> NStepBatch {
+        let mut r = rng(seed);
+        let f = |t: Tensor| t.to_dtype(DType::F32).unwrap();
+        let b = 16;
+        NStepBatch {
+            obs: f(randn(&[b, 3], 1.0, &mut r)),
+            action: f(randn(&[b, 1], 0.5, &mut r).clamp(-1.0, 1.0).unwrap()),
+            returns: f(randn(&[b], 1.0, &mut r)),
+            bootstrap_obs: f(randn(&[b, 3], 1.0, &mut r)),
+            discount: Tensor::full(0.9f32, b, &Device::Cpu).unwrap(),
+        }
+    }
+
+    /// What a checkpoint does: the weights, both optimisers and the counter copied into a
+    /// fresh agent, which then takes the same steps as the original, bit for bit (with the
+    /// critic's weight decay and the delayed actor in play).
+    #[test]
+    fn an_agent_restored_from_its_state_goes_on_bit_for_bit() {
+        let mut cfg = AgentConfig::default();
+        cfg.critic.weight_decay = 1e-2;
+        let mut a = small_agent(2, cfg.clone());
+        let mut r = rng(3);
+        for i in 0..3 {
+            a.update(&f32_batch(10 + i), None, &mut r).unwrap();
+        }
+        let mut b = small_agent(4, cfg);
+        for (to, from) in [
+            (b.actor.params(), a.actor.params()),
+            (b.actor_target.params(), a.actor_target.params()),
+            (b.critic.params(), a.critic.params()),
+            (b.critic_target.params(), a.critic_target.params()),
+        ] {
+            to.copy_from(from).unwrap();
+        }
+        b.actor_opt_mut().set_state(a.actor_opt().state().unwrap()).unwrap();
+        b.critic_opt_mut().set_state(a.critic_opt().state().unwrap()).unwrap();
+        b.set_critic_steps(a.critic_steps());
+        let mut r2 = r.clone();
+        for i in 0..3 {
+            let batch = f32_batch(20 + i);
+            let (ma, mb) = (
+                a.update(&batch, None, &mut r).unwrap(),
+                b.update(&batch, None, &mut r2).unwrap(),
+            );
+            assert_eq!(ma, mb, "metrics at step {i}");
+            assert_eq!(ma.actor.is_some(), i % 2 == 0, "the actor steps on every second");
+        }
+        for (x, y) in [
+            (a.actor.params(), b.actor.params()),
+            (a.critic.params(), b.critic.params()),
+            (a.critic_target.params(), b.critic_target.params()),
+        ] {
+            assert_eq!(x.to_flat().unwrap(), y.to_flat().unwrap());
+        }
+        assert_eq!((b.critic_steps(), b.actor_opt().steps()), (6, 3));
+        assert_eq!(b.critic_opt().config().weight_decay, 1e-2);
     }
 }

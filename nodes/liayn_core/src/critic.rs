@@ -40,6 +40,9 @@ pub struct CriticConfig {
     pub huber_delta: f64,
     /// Optional gradient clipping of the critic by global norm (the paper: none).
     pub clip_norm: Option<f64>,
+    /// L2 weight decay of the critic's Adam (PyTorch's `weight_decay`; the paper: 0).
+    #[serde(default)]
+    pub weight_decay: f64,
 }
 
 impl Default for CriticConfig {
@@ -52,6 +55,7 @@ impl Default for CriticConfig {
             target_noise_clip: 0.5,
             huber_delta: 1.0,
             clip_norm: None,
+            weight_decay: 0.0,
         }
     }
 }
@@ -66,6 +70,9 @@ impl CriticConfig {
         }
         if !(self.huber_delta > 0.0) {
             return Err(config_err("critic.huber_delta", "delta > 0"));
+        }
+        if !(self.weight_decay >= 0.0) {
+            return Err(config_err("critic.weight_decay", ">= 0"));
         }
         Ok(())
     }

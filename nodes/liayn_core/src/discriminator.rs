@@ -29,7 +29,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::config_err;
 use crate::nets::Discriminator;
 use crate::optim::{Adam, AdamConfig};
-use crate::penalty::{penalty_from_gradient, penalty_points, PenaltyConfig};
+use crate::penalty::{penalty_from_gradient, penalty_points, row_norms, PenaltyConfig};
 use crate::reward::{reward_from_logits, RewardForm};
 use crate::Result;
 
@@ -184,15 +184,35 @@ pub struct DiscriminatorStepMetrics {
     pub penalty: f64,
     /// Mean `||grad_x D||` at the penalty points (0 with NoGP).
     pub penalty_grad_norm: f64,
+    /// Mean `D` on the expert and on the agent pairs of the step.
+    pub d_expert: f64,
+    pub d_agent: f64,
+}
+
+/// What the diagnostics read of D at a batch of `(s, a)` rows ([`DiscriminatorLearner::probe`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DiscriminatorProbe {
+    /// `D(x)` per row.
+    pub d: Vec<f64>,
+    /// `||grad_x D||` per row (of the logit with `penalty.on_logit`: the penalty's norm).
+    pub grad_norm: Vec<f64>,
+    /// `||grad_x f||` per row, `f` the logit (`grad D = D (1 - D) grad f`).
+    pub logit_grad_norm: Vec<f64>,
 }
 
 /// The discriminator, its Adam (learning rate 5e-4) and its loss options: the reward learner.
+///
+/// Its Adam is reachable ([`DiscriminatorLearner::opt`]) and so are D's power-iteration
+/// vectors (`d.sn_vectors()`), so that a checkpoint restores the learner bit for bit.
 pub struct DiscriminatorLearner {
     pub d: Discriminator,
     pub loss_cfg: DiscriminatorLossConfig,
     pub penalty_cfg: PenaltyConfig,
     /// Columns of D's input that are the state (the rest is the action).
     pub state_dim: usize,
+    /// Clamp of every input entry to `[-c, c]` before D sees it (0: none; the reference
+    /// clips its normalised inputs at 5).
+    pub input_clip: f64,
     opt: Adam,
 }
 
@@ -218,6 +238,32 @@ impl DiscriminatorLearner {
             loss_cfg,
             penalty_cfg,
             state_dim,
+            input_clip: 0.0,
+        })
+    }
+
+    /// The same learner with its inputs clamped to `[-clip, clip]` (0: none).
+    pub fn with_input_clip(mut self, clip: f64) -> Result<Self> {
+        if !(clip >= 0.0) {
+            return Err(config_err("discriminator.input_clip", ">= 0"));
+        }
+        self.input_clip = clip;
+        Ok(self)
+    }
+
+    pub fn opt(&self) -> &Adam {
+        &self.opt
+    }
+    pub fn opt_mut(&mut self) -> &mut Adam {
+        &mut self.opt
+    }
+
+    /// `x` as D sees it (clamped with `input_clip`).
+    pub fn clip_inputs(&self, x: &Tensor) -> Result<Tensor> {
+        Ok(if self.input_clip > 0.0 {
+            x.clamp(-self.input_clip, self.input_clip)?
+        } else {
+            x.clone()
         })
     }
 
@@ -229,19 +275,23 @@ impl DiscriminatorLearner {
         agent: &Tensor,
         rng: &mut R,
     ) -> Result<DiscriminatorStepMetrics> {
+        let (expert, agent) = (self.clip_inputs(expert)?, self.clip_inputs(agent)?);
         let w = self.d.weights(true)?;
         let (be, ba) = (expert.dim(0)?, agent.dim(0)?);
-        let points = penalty_points(&self.penalty_cfg, agent, expert, self.state_dim, rng)?;
+        let points = penalty_points(&self.penalty_cfg, &agent, &expert, self.state_dim, rng)?;
         // One forward for the expert, agent and penalty rows; input gradients of the last.
         let x = match &points {
-            Some(p) => Tensor::cat(&[expert, agent, p], 0)?,
-            None => Tensor::cat(&[expert, agent], 0)?,
+            Some(p) => Tensor::cat(&[&expert, &agent, p], 0)?,
+            None => Tensor::cat(&[&expert, &agent], 0)?,
         };
         let (logits, grad_f) = w.evaluate(&x, be + ba)?;
         let (fe, fa) = (logits.narrow(0, 0, be)?, logits.narrow(0, be, ba)?);
         let (mut loss, metrics) = discriminator_loss(&fe, &fa, &self.loss_cfg, rng)?;
+        let mean_d = |f: &Tensor| scalar(&sigmoid(&f.detach())?.mean_all()?);
         let mut out = DiscriminatorStepMetrics {
             loss: metrics,
+            d_expert: mean_d(&fe)?,
+            d_agent: mean_d(&fa)?,
             ..Default::default()
         };
         if let Some(p) = &points {
@@ -255,11 +305,40 @@ impl DiscriminatorLearner {
         Ok(out)
     }
 
+    /// Logits of raw `(s, a)` rows with the current D (stored `u`, no iteration), with their
+    /// graph to the inputs and to `phi`.
+    pub fn logits(&mut self, x: &Tensor) -> Result<Tensor> {
+        let x = self.clip_inputs(x)?;
+        self.d.weights(false)?.logits(&x)
+    }
+
     /// Rewards of raw `(s, a)` rows, `[B]`, with the current `D` (stored `u`, no iteration),
     /// without a graph.
     pub fn reward(&mut self, x: &Tensor, form: RewardForm) -> Result<Tensor> {
+        let x = self.clip_inputs(&x.detach())?;
         let w = self.d.weights(false)?.detached();
-        reward_from_logits(&w.logits(&x.detach())?, form)
+        reward_from_logits(&w.logits(&x)?, form)
+    }
+
+    /// `D`, `||grad D||` and `||grad f||` at raw `(s, a)` rows with the current D (stored
+    /// `u`, no iteration, inputs clipped as in training), no graph.
+    pub fn probe(&mut self, x: &Tensor) -> Result<DiscriminatorProbe> {
+        let x = self.clip_inputs(&x.detach())?;
+        let (logits, g) = self.d.weights(false)?.detached().evaluate(&x, 0)?;
+        let p = sigmoid(&logits)?;
+        let to_vec = |t: &Tensor| -> Result<Vec<f64>> { Ok(t.to_dtype(DType::F64)?.to_vec1::<f64>()?) };
+        let logit_grad_norm = to_vec(&row_norms(&g)?)?;
+        let grad_norm = if self.penalty_cfg.on_logit {
+            logit_grad_norm.clone()
+        } else {
+            // grad D = D (1 - D) grad f
+            to_vec(&row_norms(&g.broadcast_mul(&(&p * (1.0 - &p)?)?.unsqueeze(1)?)?)?)?
+        };
+        Ok(DiscriminatorProbe {
+            d: to_vec(&p)?,
+            grad_norm,
+            logit_grad_norm,
+        })
     }
 }
 
@@ -500,6 +579,92 @@ mod tests {
         for kind in [PenaltyKind::Dragan, PenaltyKind::Nagard] {
             l.penalty_cfg.kind = kind;
             assert!(l.update(&x, &(&x + 1.0).unwrap(), &mut r).unwrap().penalty > 0.0);
+        }
+    }
+
+    fn f32_learner(seed: u64, scope: crate::nets::SpectralNormScope) -> DiscriminatorLearner {
+        let cfg = DiscriminatorConfig {
+            spectral_norm: scope,
+            ..DiscriminatorConfig::paper(4)
+        };
+        let d = Discriminator::new(cfg, DType::F32, &Device::Cpu, &mut rng(seed)).unwrap();
+        DiscriminatorLearner::new(d, 5e-3, Default::default(), Default::default(), 3).unwrap()
+    }
+
+    fn f32_randn(shape: &[usize], shift: f64, r: &mut rand_chacha::ChaCha8Rng) -> Tensor {
+        (randn(shape, 1.0, r) + shift).unwrap().to_dtype(DType::F32).unwrap()
+    }
+
+    #[test]
+    fn probe_agrees_with_the_logits_and_the_penalty_norm() {
+        let mut l = f32_learner(11, crate::nets::SpectralNormScope::AllLayers);
+        let mut r = rng(12);
+        let x = f32_randn(&[7, 4], 0.0, &mut r);
+        l.update(&(&x + 1.0).unwrap(), &x, &mut r).unwrap();
+        let p = l.probe(&x).unwrap();
+        let f = l.logits(&x).unwrap();
+        assert_eq!(p.d, to_vec(&sigmoid(&f).unwrap().to_dtype(DType::F64).unwrap()));
+        // grad D = D (1 - D) grad f < grad f, and on_logit makes them one.
+        assert!(p.logit_grad_norm.iter().zip(&p.grad_norm).all(|(f, g)| f > g && *g > 0.0));
+        l.penalty_cfg.on_logit = true;
+        let q = l.probe(&x).unwrap();
+        assert_eq!(q.grad_norm, q.logit_grad_norm);
+        assert_eq!(q.logit_grad_norm, p.logit_grad_norm);
+    }
+
+    #[test]
+    fn input_clip_clamps_what_d_sees_in_training_rewards_and_probes() {
+        let mut r = rng(13);
+        let x = f32_randn(&[6, 4], 0.0, &mut r);
+        let far = (&x * 100.0).unwrap();
+        let mut l = f32_learner(14, crate::nets::SpectralNormScope::AllLayers)
+            .with_input_clip(0.5)
+            .unwrap();
+        let clamped = far.clamp(-0.5, 0.5).unwrap();
+        let form = RewardForm::Minimax;
+        assert_eq!(
+            to_vec(&l.reward(&far, form).unwrap().to_dtype(DType::F64).unwrap()),
+            to_vec(&l.reward(&clamped, form).unwrap().to_dtype(DType::F64).unwrap())
+        );
+        assert_eq!(l.probe(&far).unwrap(), l.probe(&clamped).unwrap());
+        // A step on far inputs is the step on clamped ones.
+        let mut twin = f32_learner(14, crate::nets::SpectralNormScope::AllLayers);
+        let (mut r1, mut r2) = (rng(15), rng(15));
+        let m1 = l.update(&(&far + 50.0).unwrap(), &far, &mut r1).unwrap();
+        let m2 = twin
+            .update(&(&far + 50.0).unwrap().clamp(-0.5, 0.5).unwrap(), &clamped, &mut r2)
+            .unwrap();
+        assert_eq!(m1, m2);
+        assert_eq!(l.d.params().to_flat().unwrap(), twin.d.params().to_flat().unwrap());
+        assert!(f32_learner(1, crate::nets::SpectralNormScope::Off).with_input_clip(-1.0).is_err());
+    }
+
+    /// What a checkpoint does: D's weights, its power-iteration vectors and its Adam copied
+    /// into a learner built from another seed, which then steps as the original, bit for bit.
+    #[test]
+    fn a_learner_restored_from_its_state_goes_on_bit_for_bit() {
+        use crate::nets::SpectralNormScope;
+        for scope in [SpectralNormScope::AllLayers, SpectralNormScope::HiddenOnly, SpectralNormScope::Off] {
+            let mut a = f32_learner(16, scope);
+            let mut r = rng(17);
+            for _ in 0..3 {
+                let x = f32_randn(&[16, 4], 0.0, &mut r);
+                a.update(&(&x + 1.0).unwrap(), &x, &mut r).unwrap();
+            }
+            let mut b = f32_learner(18, scope);
+            b.d.params().copy_from(a.d.params()).unwrap();
+            let uv = a.d.sn_vectors().into_iter().map(|x| x.map(|(u, v)| (u.clone(), v.clone()))).collect();
+            b.d.set_sn_vectors(uv).unwrap();
+            b.opt_mut().set_state(a.opt().state().unwrap()).unwrap();
+            let mut r2 = r.clone();
+            for step in 0..3 {
+                let x = f32_randn(&[16, 4], 0.0, &mut r);
+                let _ = f32_randn(&[16, 4], 0.0, &mut r2);
+                let e = (&x + 1.0).unwrap();
+                assert_eq!(a.update(&e, &x, &mut r).unwrap(), b.update(&e, &x, &mut r2).unwrap(), "{scope:?} {step}");
+                assert_eq!(a.d.params().to_flat().unwrap(), b.d.params().to_flat().unwrap());
+            }
+            assert_eq!(a.d.sigmas().unwrap(), b.d.sigmas().unwrap());
         }
     }
 }

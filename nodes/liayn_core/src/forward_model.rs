@@ -311,6 +311,14 @@ impl ForwardModelLearner {
         self.opt.steps()
     }
 
+    /// Its Adam, for a checkpoint to save and restore.
+    pub fn opt(&self) -> &Adam {
+        &self.opt
+    }
+    pub fn opt_mut(&mut self) -> &mut Adam {
+        &mut self.opt
+    }
+
     /// One Adam step on the MSE of `(s, a, s')`.
     pub fn update(
         &mut self,

@@ -784,6 +784,60 @@ impl Discriminator {
         })
     }
 
+    /// The power-iteration vectors `(u [out], v [in])` of each layer (`None`: a layer
+    /// without spectral norm). They are state like the weights: a checkpoint or a weight
+    /// message carries them, so that a copy computes the same `sigma`.
+    pub fn sn_vectors(&self) -> Vec<Option<(&Tensor, &Tensor)>> {
+        self.layers
+            .iter()
+            .map(|l| l.sn.as_ref().map(|(u, v)| (u, v)))
+            .collect()
+    }
+
+    /// Replaces the vectors of [`Discriminator::sn_vectors`], one entry per layer, each of
+    /// the shape it replaces (converted to the weights' dtype and device).
+    pub fn set_sn_vectors(&mut self, uv: Vec<Option<(Tensor, Tensor)>>) -> Result<()> {
+        let bad = |got: String| crate::Error::Shape {
+            context: "Discriminator::set_sn_vectors",
+            expected: format!(
+                "{:?}",
+                self.layers
+                    .iter()
+                    .map(|l| l.sn.as_ref().map(|(u, v)| (u.dims().to_vec(), v.dims().to_vec())))
+                    .collect::<Vec<_>>()
+            ),
+            got,
+        };
+        if uv.len() != self.layers.len() {
+            return Err(bad(format!("{} layers", uv.len())));
+        }
+        for (l, new) in self.layers.iter().zip(&uv) {
+            let fits = match (&l.sn, new) {
+                (None, None) => true,
+                (Some((u, v)), Some((nu, nv))) => u.dims() == nu.dims() && v.dims() == nv.dims(),
+                _ => false,
+            };
+            if !fits {
+                return Err(bad(format!(
+                    "{:?}",
+                    uv.iter()
+                        .map(|x| x.as_ref().map(|(u, v)| (u.dims().to_vec(), v.dims().to_vec())))
+                        .collect::<Vec<_>>()
+                )));
+            }
+        }
+        for (l, new) in self.layers.iter_mut().zip(uv) {
+            if let Some((u, v)) = new {
+                let w = l.w.as_tensor();
+                let to = |x: Tensor| -> Result<Tensor> {
+                    Ok(x.to_device(w.device())?.to_dtype(w.dtype())?.detach())
+                };
+                l.sn = Some((to(u)?, to(v)?));
+            }
+        }
+        Ok(())
+    }
+
     /// The stored `sigma = u^T W v` of each normalised layer (no iteration).
     pub fn sigmas(&self) -> Result<Vec<f64>> {
         let mut out = Vec::new();
@@ -1131,6 +1185,41 @@ mod tests {
         };
         let mut d = Discriminator::new(off, DType::F64, &Device::Cpu, &mut r).unwrap();
         assert!(d.weights(true).unwrap().sigmas.is_empty());
+    }
+
+    #[test]
+    fn sn_vectors_copied_into_a_twin_give_its_sigmas_and_foreign_ones_are_refused() {
+        let cfg = DiscriminatorConfig {
+            spectral_norm: SpectralNormScope::HiddenOnly,
+            ..DiscriminatorConfig::paper(4)
+        };
+        let mut a = Discriminator::new(cfg.clone(), DType::F32, &Device::Cpu, &mut rng(8)).unwrap();
+        for _ in 0..3 {
+            a.weights(true).unwrap();
+        }
+        // b: a's weights with the initial u, v of another seed.
+        let mut b = Discriminator::new(cfg, DType::F32, &Device::Cpu, &mut rng(9)).unwrap();
+        b.params().copy_from(a.params()).unwrap();
+        assert_ne!(a.sigmas().unwrap(), b.sigmas().unwrap());
+        let owned = |d: &Discriminator| -> Vec<Option<(Tensor, Tensor)>> {
+            d.sn_vectors()
+                .into_iter()
+                .map(|x| x.map(|(u, v)| (u.clone(), v.clone())))
+                .collect()
+        };
+        assert!(owned(&a)[2].is_none(), "the output layer has no spectral norm");
+        b.set_sn_vectors(owned(&a)).unwrap();
+        assert_eq!(a.sigmas().unwrap(), b.sigmas().unwrap());
+        assert_eq!(a.weights(true).unwrap().sigmas, b.weights(true).unwrap().sigmas);
+        let mut short = owned(&a);
+        short.pop();
+        assert!(b.set_sn_vectors(short).is_err());
+        let mut swapped = owned(&a);
+        swapped.swap(0, 1);
+        assert!(b.set_sn_vectors(swapped).is_err());
+        let mut missing = owned(&a);
+        missing[0] = None;
+        assert!(b.set_sn_vectors(missing).is_err());
     }
 
     #[test]

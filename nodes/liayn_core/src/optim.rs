@@ -260,6 +260,23 @@ impl Adam {
         Ok(AdamState { t: self.t, m, v })
     }
 
+    /// The f32 moments `(m, v)` of each parameter tensor, borrowed (what [`Adam::state`]
+    /// copies): a checkpoint writes them without a copy.
+    pub fn moments(&self) -> Result<Vec<(&[f32], &[f32])>> {
+        self.moments
+            .iter()
+            .map(|moments| match moments {
+                Moments::F32(m, v) => Ok((m.as_slice(), v.as_slice())),
+                _ => Err(config_err("adam.state", "the state of an f32 optimiser on the CPU")),
+            })
+            .collect()
+    }
+
+    /// The number of parameter tensors it steps.
+    pub fn tensor_count(&self) -> usize {
+        self.moments.len()
+    }
+
     /// Restores a state saved by [`Adam::state`]: the same parameter shapes, f32 on the CPU.
     pub fn set_state(&mut self, s: AdamState) -> Result<()> {
         let sizes: Vec<usize> = self.params.vars().iter().map(|v| v.elem_count()).collect();
@@ -508,11 +525,14 @@ mod tests {
         }
         assert_eq!(a.params().to_flat().unwrap(), b.params().to_flat().unwrap());
         assert_eq!(oa.state().unwrap(), ob.state().unwrap());
+        let (state, borrowed) = (oa.state().unwrap(), oa.moments().unwrap());
+        assert_eq!(borrowed.len(), oa.tensor_count());
+        assert!(borrowed.iter().zip(&state.m).zip(&state.v).all(|(((m, v), sm), sv)| m == sm && v == sv));
         let mut small = oa.state().unwrap();
         small.m[0].pop();
         assert!(ob.set_state(small).is_err());
         let f64_opt = Adam::new(net(11, DType::F64).params(), cfg).unwrap();
-        assert!(f64_opt.state().is_err());
+        assert!(f64_opt.state().is_err() && f64_opt.moments().is_err());
     }
 
     #[test]

@@ -31,7 +31,7 @@ use liayn_msgs::msg::{TransitionBatch, Weights};
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::shutdown::Shutdown;
 use liayn_train::config::Mode;
-use liayn_train::learner::DiscriminatorLearner;
+use liayn_core::discriminator::DiscriminatorLearner;
 use liayn_train::{TrainConfig, Trainer};
 use liayn_transport::weights::{tensors_of, Layout, NamedTensor, ReceivedWeights, WeightsError};
 use liayn_transport::{Counters, QosKind, Transport, WeightsEncoder};
@@ -47,7 +47,7 @@ pub const DISCRIMINATOR_SET: &str = "discriminator";
 /// D's parameters, then the `u, v` of each spectral-normalised layer.
 pub fn discriminator_tensors(disc: &DiscriminatorLearner) -> Result<Vec<NamedTensor>, WeightsError> {
     let mut t = tensors_of(disc.d.params(), DISCRIMINATOR_SET)?;
-    for (l, uv) in disc.sn.uv.iter().enumerate() {
+    for (l, uv) in disc.d.sn_vectors().into_iter().enumerate() {
         if let Some((u, v)) = uv {
             for (name, x) in [(format!("sn.{l}.u"), u), (format!("sn.{l}.v"), v)] {
                 let data = x.to_vec1::<f32>().map_err(|e| WeightsError::Tensor {
@@ -65,7 +65,7 @@ pub fn discriminator_tensors(disc: &DiscriminatorLearner) -> Result<Vec<NamedTen
 /// The layout of [`discriminator_tensors`] for a receiver holding `disc`.
 pub fn discriminator_layout(disc: &DiscriminatorLearner) -> Layout {
     let mut entries = Layout::of_params(disc.d.params()).entries().to_vec();
-    for (l, uv) in disc.sn.uv.iter().enumerate() {
+    for (l, uv) in disc.d.sn_vectors().into_iter().enumerate() {
         if let Some((u, v)) = uv {
             entries.push((format!("sn.{l}.u"), u.dims().to_vec()));
             entries.push((format!("sn.{l}.v"), v.dims().to_vec()));
@@ -84,23 +84,30 @@ pub fn load_discriminator(disc: &mut DiscriminatorLearner, w: &ReceivedWeights) 
     }
     .load_into(disc.d.params())?;
     let mut sn = sn.iter();
-    for uv in disc.sn.uv.iter_mut() {
-        if let Some((u, v)) = uv.as_mut() {
-            for x in [u, v] {
-                let t = sn.next().ok_or_else(|| WeightsError::Tensor {
-                    set: w.name.clone(),
-                    tensor: "sn".into(),
-                    reason: "fewer power-iteration vectors than layers with spectral norm".into(),
-                })?;
-                *x = CandleTensor::from_slice(&t.data, t.shape.as_slice(), &Device::Cpu).map_err(|e| WeightsError::Tensor {
-                    set: w.name.clone(),
-                    tensor: t.name.clone(),
-                    reason: e.to_string(),
-                })?;
-            }
-        }
+    let mut next = || -> Result<CandleTensor, WeightsError> {
+        let t = sn.next().ok_or_else(|| WeightsError::Tensor {
+            set: w.name.clone(),
+            tensor: "sn".into(),
+            reason: "fewer power-iteration vectors than layers with spectral norm".into(),
+        })?;
+        CandleTensor::from_slice(&t.data, t.shape.as_slice(), &Device::Cpu).map_err(|e| WeightsError::Tensor {
+            set: w.name.clone(),
+            tensor: t.name.clone(),
+            reason: e.to_string(),
+        })
+    };
+    let mut uv = Vec::new();
+    for layer in disc.d.sn_vectors() {
+        uv.push(match layer {
+            Some(_) => Some((next()?, next()?)),
+            None => None,
+        });
     }
-    Ok(())
+    disc.d.set_sn_vectors(uv).map_err(|e| WeightsError::Tensor {
+        set: w.name.clone(),
+        tensor: "sn".into(),
+        reason: e.to_string(),
+    })
 }
 
 /// What a run did.
@@ -206,9 +213,8 @@ pub fn serve<T: Transport>(
 mod tests {
     use super::*;
     use liayn_core::discriminator::DiscriminatorLossConfig;
-    use liayn_core::nets::{DiscriminatorConfig, SpectralNormScope};
+    use liayn_core::nets::{Discriminator, DiscriminatorConfig, SpectralNormScope};
     use liayn_core::penalty::PenaltyConfig;
-    use liayn_train::learner::new_discriminator;
     use liayn_transport::WeightsDecoder;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
@@ -220,12 +226,11 @@ mod tests {
         };
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         DiscriminatorLearner::new(
-            new_discriminator(cfg, &mut rng).unwrap(),
+            Discriminator::new(cfg, candle_core::DType::F32, &Device::Cpu, &mut rng).unwrap(),
             1e-3,
             DiscriminatorLossConfig::default(),
             PenaltyConfig::default(),
             3,
-            0.0,
         )
         .unwrap()
     }
@@ -238,7 +243,7 @@ mod tests {
             let mut sent = learner(1, scope);
             // Move u, v away from their initial values, as training does.
             for _ in 0..3 {
-                sent.weights(true).unwrap();
+                sent.d.weights(true).unwrap();
             }
             let mut got = learner(2, scope);
             let msg = WeightsEncoder::new(DISCRIMINATOR_SET)

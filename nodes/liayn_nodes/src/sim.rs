@@ -12,7 +12,7 @@ use liayn_msgs::msg::{Action, EnvStep, Reset};
 use liayn_msgs::rosgraph_msgs::Clock;
 use liayn_msgs::sensor_msgs::JointState;
 use liayn_ros::shutdown::Shutdown;
-use liayn_ros::sim_node::{Policy, SimConfig, SimOutputs, SimSummary, Simulation};
+use liayn_ros::sim_node::{Policy, Rejection, SimConfig, SimOutputs, SimSummary, Simulation};
 use liayn_transport::{PublishError, Publisher, QosKind, Transport};
 
 /// How often the loop looks at `reset` and the shutdown flag while it waits for an action.
@@ -120,23 +120,11 @@ pub fn serve<T: Transport>(t: &mut T, config: SimConfig, shutdown: &Shutdown) ->
                     continue;
                 }
             };
-            let (want_episode, want_step) = (sim.pending().episode, sim.pending().step);
-            if (msg.episode, msg.step) != (want_episode, want_step) {
-                sim.stale_action();
-                tracing::warn!(
-                    "{action_topic}: dropped an action for episode {} step {}; waiting for episode {want_episode} step {want_step}",
-                    msg.episode,
-                    msg.step
-                );
-                continue;
+            match sim.answer(&msg) {
+                Ok(()) => break msg.data,
+                Err(r @ Rejection::Stale { .. }) => tracing::warn!("{}", r.describe(&action_topic)),
+                Err(r) => tracing::error!("{}", r.describe(&action_topic)),
             }
-            if let Err(problem) = sim.check_action(&msg.data) {
-                tracing::error!(
-                    "rejected action on {action_topic} (episode {want_episode}, step {want_step}): {problem}; still waiting"
-                );
-                continue;
-            }
-            break msg.data;
         };
         if let Some(due) = sim.due() {
             std::thread::sleep(due.saturating_duration_since(Instant::now()));

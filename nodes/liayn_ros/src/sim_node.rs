@@ -289,6 +289,31 @@ impl SimOutputs for Outputs {
     }
 }
 
+/// Why [`Simulation::answer`] refused an action.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Rejection {
+    /// It answers another step (a late or duplicated answer): dropped, worth a warning.
+    Stale { got: (u32, u32), pending: (u32, u32) },
+    /// It answers the pending step but cannot be applied: an error.
+    Invalid { pending: (u32, u32), problem: String },
+}
+
+impl Rejection {
+    /// The log line for an action received on `topic`.
+    pub fn describe(&self, topic: &str) -> String {
+        match self {
+            Rejection::Stale { got, pending } => format!(
+                "{topic}: dropped an action for episode {} step {}; waiting for episode {} step {}",
+                got.0, got.1, pending.0, pending.1
+            ),
+            Rejection::Invalid { pending, problem } => format!(
+                "rejected action on {topic} (episode {}, step {}): {problem}; still waiting",
+                pending.0, pending.1
+            ),
+        }
+    }
+}
+
 /// The simulation state between steps: one env, its episodes, simulated time and the
 /// summary, whatever carries the messages.
 pub struct Simulation {
@@ -525,19 +550,26 @@ impl Simulation {
         }
     }
 
-    /// Counts an action that answered `(episode, step)` while `pending` waits for another.
-    pub fn stale_action(&mut self) {
-        self.summary.stale_actions += 1;
-    }
-
-    /// Checks an action that answers the pending step: its length and its values. The
-    /// problem, if any, is counted and named.
-    pub fn check_action(&mut self, action: &[f64]) -> std::result::Result<(), String> {
-        match action_problem(action, self.act_dim) {
+    /// Whether `action` answers the pending step and can be applied: it names the pending
+    /// `(episode, step)` and has the right length and finite values. A refusal is counted
+    /// (stale or rejected) and says why; the step stays pending.
+    pub fn answer(&mut self, action: &Action) -> std::result::Result<(), Rejection> {
+        let (episode, step) = (self.pending.episode, self.pending.step);
+        if (action.episode, action.step) != (episode, step) {
+            self.summary.stale_actions += 1;
+            return Err(Rejection::Stale {
+                got: (action.episode, action.step),
+                pending: (episode, step),
+            });
+        }
+        match action_problem(&action.data, self.act_dim) {
             None => Ok(()),
             Some(problem) => {
                 self.summary.rejected_actions += 1;
-                Err(problem)
+                Err(Rejection::Invalid {
+                    pending: (episode, step),
+                    problem,
+                })
             }
         }
     }
@@ -774,22 +806,11 @@ async fn lock_step(
                             continue;
                         }
                     };
-                    let (want_episode, want_step) = (sim.pending.episode, sim.pending.step);
-                    if (msg.episode, msg.step) != (want_episode, want_step) {
-                        sim.stale_action();
-                        tracing::warn!(
-                            "{action_topic}: dropped an action for episode {} step {}; waiting for episode {want_episode} step {want_step}",
-                            msg.episode, msg.step
-                        );
-                        continue;
+                    match sim.answer(&msg) {
+                        Ok(()) => break msg.data,
+                        Err(r @ Rejection::Stale { .. }) => tracing::warn!("{}", r.describe(&action_topic)),
+                        Err(r) => node.log(LogLevel::Error, &r.describe(&action_topic)),
                     }
-                    if let Err(problem) = sim.check_action(&msg.data) {
-                        node.log(LogLevel::Error, &format!(
-                            "rejected action on {action_topic} (episode {want_episode}, step {want_step}): {problem}; still waiting"
-                        ));
-                        continue;
-                    }
-                    break msg.data;
                 }
                 received = reset_stream.select_next_some() => {
                     match received {
@@ -923,15 +944,27 @@ mod tests {
         sim.start_episode(&mut out).unwrap();
         // A large push tips the pendulum over within a few steps.
         while !sim.done() {
-            let answer = (sim.pending().episode, sim.pending().step);
-            assert_eq!(answer, (out.steps.last().unwrap().episode, out.steps.last().unwrap().step));
-            assert_eq!(sim.check_action(&[f64::NAN]), Err("data[0] is NaN".to_owned()));
-            sim.check_action(&[1.0]).unwrap();
+            let (episode, step) = (sim.pending().episode, sim.pending().step);
+            assert_eq!((episode, step), (out.steps.last().unwrap().episode, out.steps.last().unwrap().step));
+            let action = |episode, step, data: f64| Action { episode, step, data: vec![data], ..Default::default() };
+            assert_eq!(
+                sim.answer(&action(episode, step, f64::NAN)),
+                Err(Rejection::Invalid { pending: (episode, step), problem: "data[0] is NaN".to_owned() })
+            );
+            assert_eq!(
+                sim.answer(&action(episode, step + 1, 1.0)),
+                Err(Rejection::Stale { got: (episode, step + 1), pending: (episode, step) })
+            );
+            sim.answer(&action(episode, step, 1.0)).unwrap();
             sim.apply(&mut out, vec![1.0]).unwrap();
         }
         let summary = sim.finish();
         assert_eq!(summary.episodes, 2);
-        assert_eq!(summary.rejected_actions, summary.steps);
+        assert_eq!((summary.rejected_actions, summary.stale_actions), (summary.steps, summary.steps));
+        assert_eq!(
+            Rejection::Invalid { pending: (0, 3), problem: "data[0] is NaN".into() }.describe("/action"),
+            "rejected action on /action (episode 0, step 3): data[0] is NaN; still waiting"
+        );
         // Every step message has its joint state and clock at the same stamp, and stamps
         // strictly increase across the episodes.
         assert_eq!(out.steps.len() as u64, summary.published);

@@ -34,7 +34,7 @@ use serde_json::{json, Value};
 use crate::config::TrainConfig;
 use crate::demos::ExpertData;
 use crate::error::{ckpt_err, io_err, Result, TrainError};
-use crate::learner::{Adam, AdamState};
+use liayn_core::optim::{Adam, AdamState};
 pub use crate::policy::Policy;
 use crate::trainer::Trainer;
 
@@ -69,8 +69,7 @@ impl Tensors {
         Ok(())
     }
     fn adam(&mut self, prefix: &str, a: &Adam) -> Result<()> {
-        let state = a.state()?;
-        for (i, (m, v)) in state.m.iter().zip(&state.v).enumerate() {
+        for (i, (m, v)) in a.moments()?.into_iter().enumerate() {
             self.f32(format!("{prefix}.m.{i}"), vec![m.len()], m);
             self.f32(format!("{prefix}.v.{i}"), vec![v.len()], v);
         }
@@ -157,7 +156,7 @@ impl Loaded<'_> {
         Ok(())
     }
     fn adam(&self, prefix: &str, a: &mut Adam, t: u64) -> Result<()> {
-        let n = a.state()?.m.len();
+        let n = a.tensor_count();
         let mut s = AdamState {
             t,
             m: Vec::with_capacity(n),
@@ -246,12 +245,12 @@ pub fn save_with(t: &Trainer, run_dir: &Path, elapsed_s: f64, csv_rows: u64, nod
     ts.params("actor_target", t.agent.actor_target.params())?;
     ts.params("critic", t.agent.critic.params())?;
     ts.params("critic_target", t.agent.critic_target.params())?;
-    ts.adam("opt.actor", &t.agent.actor_opt)?;
-    ts.adam("opt.critic", &t.agent.critic_opt)?;
+    ts.adam("opt.actor", t.agent.actor_opt())?;
+    ts.adam("opt.critic", t.agent.critic_opt())?;
     if let Some(d) = &t.disc {
         ts.params("discriminator", d.d.params())?;
-        ts.adam("opt.discriminator", &d.opt)?;
-        for (l, uv) in d.sn.uv.iter().enumerate() {
+        ts.adam("opt.discriminator", d.opt())?;
+        for (l, uv) in d.d.sn_vectors().into_iter().enumerate() {
             if let Some((u, v)) = uv {
                 ts.f32(format!("sn.{l}.u"), u.dims().to_vec(), &u.to_vec1::<f32>()?);
                 ts.f32(format!("sn.{l}.v"), v.dims().to_vec(), &v.to_vec1::<f32>()?);
@@ -260,7 +259,7 @@ pub fn save_with(t: &Trainer, run_dir: &Path, elapsed_s: f64, csv_rows: u64, nod
     }
     if let Some(fm) = &t.forward_model {
         ts.params("forward_model", fm.model.params())?;
-        ts.adam("opt.forward_model", &fm.opt)?;
+        ts.adam("opt.forward_model", fm.opt())?;
     }
     if let Some(e) = &t.expert {
         ts.f32("expert.pairs", vec![e.rows, e.width], &e.pairs);
@@ -324,12 +323,12 @@ pub fn save_with(t: &Trainer, run_dir: &Path, elapsed_s: f64, csv_rows: u64, nod
         "csv_rows": csv_rows,
         "elapsed_s": elapsed_s,
         "next_checkpoint": t.next_checkpoint,
-        "critic_steps": t.agent.critic_steps,
+        "critic_steps": t.agent.critic_steps(),
         "adam_t": {
-            "actor": t.agent.actor_opt.steps(),
-            "critic": t.agent.critic_opt.steps(),
-            "discriminator": t.disc.as_ref().map(|d| d.opt.steps()),
-            "forward_model": t.forward_model.as_ref().map(|f| f.opt.steps()),
+            "actor": t.agent.actor_opt().steps(),
+            "critic": t.agent.critic_opt().steps(),
+            "discriminator": t.disc.as_ref().map(|d| d.opt().steps()),
+            "forward_model": t.forward_model.as_ref().map(|f| f.opt().steps()),
         },
         "purple": t.purple.as_ref().map(serde_json::to_value).transpose().map_err(|e| ckpt_err(&tmp, e.to_string()))?,
         "normalizer": serde_json::to_value(&t.norm.rms).map_err(|e| ckpt_err(&tmp, e.to_string()))?,
@@ -478,35 +477,42 @@ pub fn load(path: &Path, adjust: impl FnOnce(&mut TrainConfig)) -> Result<Traine
     let at = &m["adam_t"];
     st.adam(
         "opt.actor",
-        &mut t.agent.actor_opt,
+        t.agent.actor_opt_mut(),
         get_u64(at, "actor", &dir)?,
     )?;
     st.adam(
         "opt.critic",
-        &mut t.agent.critic_opt,
+        t.agent.critic_opt_mut(),
         get_u64(at, "critic", &dir)?,
     )?;
-    t.agent.critic_steps = get_u64(&m, "critic_steps", &dir)?;
+    t.agent.set_critic_steps(get_u64(&m, "critic_steps", &dir)?);
     if let Some(d) = t.disc.as_mut() {
         st.params("discriminator", d.d.params())?;
         st.adam(
             "opt.discriminator",
-            &mut d.opt,
+            d.opt_mut(),
             get_u64(at, "discriminator", &dir)?,
         )?;
-        for (l, uv) in d.sn.uv.iter_mut().enumerate() {
-            if let Some((u, v)) = uv {
-                let (nu, nv) = (u.elem_count(), v.elem_count());
-                *u = Tensor::from_vec(st.f32(&format!("sn.{l}.u"))?, nu, &Device::Cpu)?;
-                *v = Tensor::from_vec(st.f32(&format!("sn.{l}.v"))?, nv, &Device::Cpu)?;
-            }
+        let mut uv = Vec::new();
+        for (l, old) in d.d.sn_vectors().into_iter().enumerate() {
+            uv.push(match old {
+                Some((u, v)) => {
+                    let (nu, nv) = (u.elem_count(), v.elem_count());
+                    Some((
+                        Tensor::from_vec(st.f32(&format!("sn.{l}.u"))?, nu, &Device::Cpu)?,
+                        Tensor::from_vec(st.f32(&format!("sn.{l}.v"))?, nv, &Device::Cpu)?,
+                    ))
+                }
+                None => None,
+            });
         }
+        d.d.set_sn_vectors(uv)?;
     }
     if let Some(fm) = t.forward_model.as_mut() {
         st.params("forward_model", fm.model.params())?;
         st.adam(
             "opt.forward_model",
-            &mut fm.opt,
+            fm.opt_mut(),
             get_u64(at, "forward_model", &dir)?,
         )?;
     }

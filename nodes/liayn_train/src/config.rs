@@ -775,6 +775,7 @@ impl TrainConfig {
                     f64::INFINITY
                 },
                 clip_norm: (self.critic_clip_norm > 0.0).then_some(self.critic_clip_norm),
+                weight_decay: self.critic_weight_decay,
             },
             tau: self.tau,
         }

@@ -47,7 +47,7 @@ use liayn_msgs::std_msgs::Header;
 
 use crate::config::TrainConfig;
 use crate::error::{Result, TrainError};
-use crate::learner::DiscriminatorLearner;
+use liayn_core::discriminator::DiscriminatorLearner;
 
 /// Every diagnostic of one evaluation, as batch statistics over its pairs.
 #[derive(Clone, Debug, PartialEq)]

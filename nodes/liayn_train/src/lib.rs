@@ -31,7 +31,6 @@ pub mod config;
 pub mod demos;
 pub mod diagnostics;
 pub mod error;
-pub mod learner;
 pub mod metrics;
 pub mod policy;
 pub mod trainer;

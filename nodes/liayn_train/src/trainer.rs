@@ -31,9 +31,11 @@ use std::time::Instant;
 
 use candle_core::{DType, Device, Tensor};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use liayn_core::agent::Td3Agent;
 use liayn_core::critic::NStepBatch;
-use liayn_core::forward_model::ForwardModel;
-use liayn_core::nets::{ActionBounds, Actor, DiscriminatorConfig, TwinCritic};
+use liayn_core::discriminator::DiscriminatorLearner;
+use liayn_core::forward_model::{ForwardModel, ForwardModelLearner};
+use liayn_core::nets::{ActionBounds, Actor, Discriminator, DiscriminatorConfig, TwinCritic};
 use liayn_core::noise::AdaptiveParamNoise;
 use liayn_core::purple::Purple;
 use liayn_core::replay::TransitionBatch;
@@ -47,7 +49,6 @@ use crate::config::{Mode, TrainConfig};
 use crate::demos::{mean_std, BagDemos, DemoSource, ExpertData, ExpertRollout};
 use crate::diagnostics::{evaluation_diagnostics, DiagnosticsInputs, EvalDiagnostics};
 use crate::error::{io_err, Result, TrainError};
-use crate::learner::{new_discriminator, DiscriminatorLearner, ForwardModelLearner, Td3Learner};
 use crate::metrics::{plot_curve, read_curve, Accumulator, CsvLog};
 use crate::worker::{act_clean, mix_seed, ObsNormalizer, Worker};
 
@@ -117,7 +118,7 @@ pub struct Trainer {
     pub cfg: TrainConfig,
     pub spec: &'static EnvSpec,
     pub bounds: ActionBounds,
-    pub agent: Td3Learner,
+    pub agent: Td3Agent,
     pub disc: Option<DiscriminatorLearner>,
     pub expert: Option<ExpertData>,
     pub workers: Vec<Worker>,
@@ -236,14 +237,16 @@ impl Trainer {
                     slope: cfg.d_leaky_slope,
                     spectral_norm: cfg.spectral_norm,
                 };
-                Some(DiscriminatorLearner::new(
-                    new_discriminator(d_cfg, &mut init_rng)?,
-                    cfg.d_lr,
-                    cfg.d_loss_config(),
-                    cfg.penalty_config(),
-                    obs_dim,
-                    cfg.d_input_clip,
-                )?)
+                Some(
+                    DiscriminatorLearner::new(
+                        Discriminator::new(d_cfg, DType::F32, &dev, &mut init_rng)?,
+                        cfg.d_lr,
+                        cfg.d_loss_config(),
+                        cfg.penalty_config(),
+                        obs_dim,
+                    )?
+                    .with_input_clip(cfg.d_input_clip)?,
+                )
             }
             Mode::TaskReward => None,
         };
@@ -278,7 +281,7 @@ impl Trainer {
         } else {
             None
         };
-        let agent = Td3Learner::new(actor, critic, cfg.agent_config(), cfg.critic_weight_decay)?;
+        let agent = Td3Agent::new(actor, critic, cfg.agent_config())?;
         let param_noise = AdaptiveParamNoise {
             std: cfg.param_noise_std,
             desired_distance: cfg.param_noise_distance,
@@ -460,7 +463,7 @@ impl Trainer {
         }
         let mut steps = 0;
         for _ in 0..self.cfg.train_steps * self.cfg.agent_steps {
-            self.agent.critic_steps += 1;
+            self.agent.count_remote_critic_step();
             if !self.agent.actor_due() {
                 continue;
             }
@@ -566,10 +569,7 @@ impl Trainer {
                             let s = Tensor::from_slice(&tb.obs, (tb.rows, o), &Device::Cpu)?;
                             let ac = Tensor::from_slice(&tb.action, (tb.rows, a), &Device::Cpu)?;
                             let x = Tensor::cat(&[&s, &ac], 1)?;
-                            let r = disc
-                                .reward(&x, form)
-                                .map_err(|e| liayn_core::Error::NotEnoughData(e.to_string()))?;
-                            let mut r = r.to_vec1::<f32>()?;
+                            let mut r = disc.reward(&x, form)?.to_vec1::<f32>()?;
                             if let (Some(p), Some(fm)) = (self.purple.as_mut(), fm) {
                                 // r~ = kappa r at every (s, a) of every window.
                                 let k = p.kappa_at(fm, &s, &ac, obs_norm)?;
@@ -634,13 +634,12 @@ impl Trainer {
         } else {
             match (self.cfg.composite_gradient, self.disc.as_mut()) {
             (true, Some(disc)) => {
-                let w = disc.weights(false)?;
+                // D's graph to the actions stays: the composite gradient goes through it.
+                let w = disc.d.weights(false)?;
+                let disc = &*disc;
                 let r = |a: &Tensor| -> liayn_core::Result<Tensor> {
-                    let x = Tensor::cat(&[&raw_obs, a], 1)?;
-                    let f = w
-                        .logits(&x)
-                        .map_err(|e| liayn_core::Error::NotEnoughData(e.to_string()))?;
-                    reward_from_logits(&f, form)
+                    let x = disc.clip_inputs(&Tensor::cat(&[&raw_obs, a], 1)?)?;
+                    reward_from_logits(&w.logits(&x)?, form)
                 };
                 self.agent.update(&batch, Some(&r), &mut self.learner_rng)?
             }

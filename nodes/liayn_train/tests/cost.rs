@@ -117,7 +117,7 @@ fn forward_model_pieces() {
     use candle_core::{DType, Device, Tensor};
     use liayn_core::diagnostics::forward_model_jacobian_norms;
     use liayn_core::forward_model::ForwardModel;
-    use liayn_train::learner::ForwardModelLearner;
+    use liayn_core::forward_model::ForwardModelLearner;
     use rand::{Rng, SeedableRng};
     let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let mut randn = |rows: usize, cols: usize| {

@@ -431,9 +431,9 @@ fn warm_up_is_counted_in_iterations_so_trainer_nodes_agree() {
     for _ in 0..3 {
         single.iteration().unwrap();
     }
-    assert_eq!(single.agent.critic_steps, 0);
+    assert_eq!(single.agent.critic_steps(), 0);
     single.iteration().unwrap();
-    assert_eq!(single.agent.critic_steps, cfg.train_steps as u64 * cfg.agent_steps as u64);
+    assert_eq!(single.agent.critic_steps(), cfg.train_steps as u64 * cfg.agent_steps as u64);
     // A trainer node holds no rollouts (rollout_len 0) and counts only received steps:
     // it keeps the warm-up it was built with.
     let mut node = Trainer::from_config(cfg).unwrap();
