@@ -286,13 +286,20 @@ fn the_learner_takes_its_demonstrations_from_a_bag_player() {
     assert!((mean - 9327.5).abs() < 0.05, "{expert}");
 }
 
-/// The discriminator trained in its own node: the learner (`--remote-discriminator`) takes
-/// its weights for the rewards and waits for the D of each iteration; both run to the
-/// budget on the same schedule, and training goes through evaluations as usual.
-#[test]
-fn a_discriminator_trainer_node_trains_d_for_the_learner() {
-    let domain = domain_for(5);
-    let run_dir = std::env::temp_dir().join(format!("liayn_remote_d_{}", std::process::id()));
+/// A learner node with `learner_flag` and a second trainer node (`liayn <second>`, run dir
+/// `<run dir>/<second>`) on one worker (a simulator and a policy node that waits for both
+/// trainers), IDP at 400 env steps; both trainers have ended well when it returns.
+struct SplitTrainers {
+    run_dir: PathBuf,
+    second_dir: PathBuf,
+    learner: ChildGuard,
+    second: ChildGuard,
+    policy: ChildGuard,
+    _sim: ChildGuard,
+}
+
+fn run_split_trainers(tag: &str, domain: u16, learner_flag: &str, second: &str) -> SplitTrainers {
+    let run_dir = std::env::temp_dir().join(format!("liayn_{tag}_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&run_dir);
     let params = repo_root().join("params/sam_wgangp_idp.yaml");
     let demos = format!("demos.path:={}", repo_root().join("bags/idp_expert").display());
@@ -300,41 +307,56 @@ fn a_discriminator_trainer_node_trains_d_for_the_learner() {
         "--params-file", params.to_str().unwrap(), "-p", &demos, "-p", "workers:=1",
         "-p", "total_env_steps:=400", "-p", "warmup_steps:=100", "-p", "eval.every:=50", "-p", "eval.episodes:=1",
     ];
-    let learner_args: Vec<&str> = ["learner", "--run-dir", run_dir.to_str().unwrap(), "--remote-discriminator", "--ros-args"]
+    let learner_args: Vec<&str> = ["learner", "--run-dir", run_dir.to_str().unwrap(), learner_flag, "--ros-args"]
         .into_iter()
         .chain(common)
         .collect();
-    let mut learner = spawn_liayn("remote_d_learner", domain, &learner_args);
-    let d_dir = run_dir.join("discriminator");
-    let d_args: Vec<&str> = ["discriminator", "--run-dir", d_dir.to_str().unwrap(), "--ros-args"].into_iter().chain(common).collect();
-    let mut disc = spawn_liayn("remote_d_disc", domain, &d_args);
-    let _sim = spawn_liayn("remote_d_sim", domain, &["sim", "--env", ENV, "--ros-args", "-r", "__ns:=/w0"]);
-    let _policy = spawn_liayn(
-        "remote_d_policy",
+    let mut learner = spawn_liayn(&format!("{tag}_learner"), domain, &learner_args);
+    let second_dir = run_dir.join(second);
+    let second_args: Vec<&str> =
+        [second, "--run-dir", second_dir.to_str().unwrap(), "--ros-args"].into_iter().chain(common).collect();
+    let mut second_node = spawn_liayn(&format!("{tag}_{second}"), domain, &second_args);
+    let sim = spawn_liayn(&format!("{tag}_sim"), domain, &["sim", "--env", ENV, "--ros-args", "-r", "__ns:=/w0"]);
+    let policy = spawn_liayn(
+        &format!("{tag}_policy"),
         domain,
         &["policy", "--env", ENV, "--rank", "0", "--ros-args", "-r", "__ns:=/w0", "-p", "trainers:=2"],
     );
     let status = learner.wait_exit(Duration::from_secs(150)).expect("the learner ends at its budget");
     assert!(status.success(), "{}", learner.stderr_text());
-    let status = disc.wait_exit(Duration::from_secs(60)).expect("the discriminator trainer ends at its budget");
-    assert!(status.success(), "{}", disc.stderr_text());
-    let log = learner.stderr_text();
+    let status = second_node.wait_exit(Duration::from_secs(60)).unwrap_or_else(|| panic!("{second} ends at its budget"));
+    assert!(status.success(), "{}", second_node.stderr_text());
+    let csv = std::fs::read_to_string(run_dir.join("eval.csv")).unwrap();
+    assert!(csv.lines().count() >= 4, "the learner evaluated as usual: {csv}");
+    assert!(run_dir.join("checkpoints/latest").is_file());
+    assert!(second_dir.join("checkpoints/latest").is_file());
+    SplitTrainers { run_dir, second_dir, learner, second: second_node, policy, _sim: sim }
+}
+
+/// The number after `key=` in a node's summary line.
+fn summary_field(out: &str, key: &str) -> u64 {
+    out.split(&format!("{key}=")).nth(1).and_then(|s| s.split_whitespace().next()).and_then(|n| n.parse().ok()).unwrap()
+}
+
+/// The discriminator trained in its own node: the learner (`--remote-discriminator`) takes
+/// its weights for the rewards and waits for the D of each iteration; both run to the
+/// budget on the same schedule, and training goes through evaluations as usual.
+#[test]
+fn a_discriminator_trainer_node_trains_d_for_the_learner() {
+    let run = run_split_trainers("remote_d", domain_for(5), "--remote-discriminator", "discriminator");
+    let log = run.learner.stderr_text();
     assert!(log.contains("/weights/discriminator: loaded version"), "{log}");
-    let iterations = |out: String| -> u64 {
-        out.split("iterations=").nth(1).and_then(|s| s.split_whitespace().next()).and_then(|n| n.parse().ok()).unwrap()
-    };
-    let (li, di) = (iterations(learner.stdout_text()), iterations(disc.stdout_text()));
+    let (li, di) = (summary_field(&run.learner.stdout_text(), "iterations"), summary_field(&run.second.stdout_text(), "iterations"));
     // The learner's iteration k ran with the D of D's iteration k.
     assert!(di >= li && li >= 150, "learner {li} iterations, discriminator {di}");
-    let csv = std::fs::read_to_string(run_dir.join("eval.csv")).unwrap();
-    assert!(csv.lines().count() >= 4, "{csv}");
-    // Both trainers wrote their last state, the discriminator with its weights version.
-    let latest = std::fs::read_to_string(d_dir.join("checkpoints/latest")).unwrap();
+    // The discriminator's last checkpoint names its last weights version.
+    let ckpt = run.second_dir.join("checkpoints");
+    let latest = std::fs::read_to_string(ckpt.join("latest")).unwrap();
     let manifest: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d_dir.join("checkpoints").join(latest.trim()).join("manifest.json")).unwrap()).unwrap();
-    let version: u64 = disc.stdout_text().split("version=").nth(1).and_then(|s| s.trim().parse().ok()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(ckpt.join(latest.trim()).join("manifest.json")).unwrap()).unwrap();
+    let version: u64 = run.second.stdout_text().split("version=").nth(1).and_then(|s| s.trim().parse().ok()).unwrap();
     assert_eq!(manifest["node"]["weights_version"], version, "{}", manifest["node"]);
-    assert!(run_dir.join("checkpoints/latest").is_file());
+    let _ = std::fs::remove_dir_all(&run.run_dir);
 }
 
 /// The critic and the actor trained in two nodes: the learner as critic trainer
@@ -342,47 +364,17 @@ fn a_discriminator_trainer_node_trains_d_for_the_learner() {
 /// policy node acts with the policy trainer's actor, the learner evaluates it.
 #[test]
 fn critic_and_policy_trainer_nodes_train_in_lock_step() {
-    let domain = domain_for(6);
-    let run_dir = std::env::temp_dir().join(format!("liayn_remote_actor_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&run_dir);
-    let params = repo_root().join("params/sam_wgangp_idp.yaml");
-    let demos = format!("demos.path:={}", repo_root().join("bags/idp_expert").display());
-    let common = [
-        "--params-file", params.to_str().unwrap(), "-p", &demos, "-p", "workers:=1",
-        "-p", "total_env_steps:=400", "-p", "warmup_steps:=100", "-p", "eval.every:=50", "-p", "eval.episodes:=1",
-    ];
-    let learner_args: Vec<&str> = ["learner", "--run-dir", run_dir.to_str().unwrap(), "--remote-actor", "--ros-args"]
-        .into_iter()
-        .chain(common)
-        .collect();
-    let mut learner = spawn_liayn("remote_actor_learner", domain, &learner_args);
-    let pt_dir = run_dir.join("policy_trainer");
-    let pt_args: Vec<&str> = ["policy-trainer", "--run-dir", pt_dir.to_str().unwrap(), "--ros-args"].into_iter().chain(common).collect();
-    let mut trainer = spawn_liayn("remote_actor_pt", domain, &pt_args);
-    let _sim = spawn_liayn("remote_actor_sim", domain, &["sim", "--env", ENV, "--ros-args", "-r", "__ns:=/w0"]);
-    let policy = spawn_liayn(
-        "remote_actor_policy",
-        domain,
-        &["policy", "--env", ENV, "--rank", "0", "--ros-args", "-r", "__ns:=/w0", "-p", "trainers:=2"],
-    );
-    let status = learner.wait_exit(Duration::from_secs(150)).expect("the learner ends at its budget");
-    assert!(status.success(), "{}", learner.stderr_text());
-    let status = trainer.wait_exit(Duration::from_secs(60)).expect("the policy trainer ends at its budget");
-    assert!(status.success(), "{}", trainer.stderr_text());
-    let field = |out: String, key: &str| -> u64 {
-        out.split(&format!("{key}=")).nth(1).and_then(|s| s.split_whitespace().next()).and_then(|n| n.parse().ok()).unwrap()
-    };
-    let (li, pi) = (field(learner.stdout_text(), "iterations"), field(trainer.stdout_text(), "iterations"));
-    let actor_steps = field(trainer.stdout_text(), "actor_steps");
+    let run = run_split_trainers("remote_actor", domain_for(6), "--remote-actor", "policy-trainer");
+    let trainer_out = run.second.stdout_text();
+    let (li, pi) = (summary_field(&run.learner.stdout_text(), "iterations"), summary_field(&trainer_out, "iterations"));
+    let actor_steps = summary_field(&trainer_out, "actor_steps");
     // Lock-step: the policy trainer's iteration k follows the critic's k, which follows its k - 1.
     assert!(li >= 150 && (pi == li || pi + 1 == li), "critic trainer {li} iterations, policy trainer {pi}");
     // Warm-up 100 env steps = 50 iterations without learning, then one actor step each.
     assert!(actor_steps + 51 >= pi && actor_steps > 0, "{actor_steps} actor steps in {pi} iterations");
     // The policy node acted with the policy trainer's actor.
-    assert!(policy.stderr_text().contains("loaded actor version"), "{}", policy.stderr_text());
-    let csv = std::fs::read_to_string(run_dir.join("eval.csv")).unwrap();
-    assert!(csv.lines().count() >= 4, "{csv}");
-    assert!(pt_dir.join("checkpoints/latest").is_file());
+    assert!(run.policy.stderr_text().contains("loaded actor version"), "{}", run.policy.stderr_text());
+    let _ = std::fs::remove_dir_all(&run.run_dir);
 }
 
 /// The evaluator node evaluates the actor it hears with the trainer's own protocol: where it
