@@ -325,8 +325,11 @@ pub fn read_series(path: &Path, x: &str, y: &str, spread: Option<&str>) -> Resul
 }
 
 /// Runs of the same label (the seeds of one variant) merged into one curve: at each `x`
-/// that every seed reports, the mean over seeds, with a spread of twice their standard
-/// deviation (so the band is mean +- std). A label with one run is left as it is.
+/// of the first seed that every seed reports, the mean over seeds, with a spread of twice
+/// their standard deviation (so the band is mean +- std). A label with one run is left as it
+/// is. A seed "reports" `x` if it has a point within a quarter of the first seed's smallest
+/// step: the node suite's evaluations land a transition or two apart from seed to seed
+/// (100001 and 100000), and an exact match would drop most of them.
 pub fn merge_seeds(series: &[Series]) -> Vec<(Series, usize)> {
     let mut labels: Vec<&str> = Vec::new();
     for s in series {
@@ -341,7 +344,20 @@ pub fn merge_seeds(series: &[Series]) -> Vec<(Series, usize)> {
             if runs.len() == 1 {
                 return (Series { label: label.to_owned(), points: runs[0].points.clone() }, 1);
             }
-            let at = |run: &Series, x: f64| run.points.iter().find(|p| p.0 == x).map(|p| p.1);
+            let step = runs[0]
+                .points
+                .windows(2)
+                .map(|w| w[1].0 - w[0].0)
+                .filter(|d| *d > 0.0)
+                .fold(f64::INFINITY, f64::min);
+            let tolerance = if step.is_finite() { 0.25 * step } else { 0.0 };
+            let at = |run: &Series, x: f64| {
+                run.points
+                    .iter()
+                    .filter(|p| (p.0 - x).abs() <= tolerance)
+                    .min_by(|a, b| (a.0 - x).abs().total_cmp(&(b.0 - x).abs()))
+                    .map(|p| p.1)
+            };
             let points = runs[0]
                 .points
                 .iter()
@@ -460,6 +476,17 @@ mod tests {
         assert_eq!(gp.points, vec![(10.0, 2.0, 2.0), (20.0, 5.0, 4.0)]);
         let (nogp, n) = &merged[1];
         assert_eq!((nogp.label.as_str(), *n, nogp.points.clone()), ("NoGP", 1, vec![(10.0, 7.0, 0.5)]));
+    }
+
+    #[test]
+    fn seeds_whose_steps_differ_by_a_transition_still_merge_at_each_evaluation() {
+        let run = |points: Vec<(f64, f64, f64)>| Series { label: "suite".into(), points };
+        let merged = merge_seeds(&[
+            run(vec![(2000.0, 1.0, 0.0), (4001.0, 3.0, 0.0), (6000.0, 5.0, 0.0)]),
+            // 4000 is nearer to 4001 than 4002; 6900 is too far from 6000 to count.
+            run(vec![(2001.0, 3.0, 0.0), (4000.0, 5.0, 0.0), (4002.0, 100.0, 0.0), (6900.0, 9.0, 0.0)]),
+        ]);
+        assert_eq!(merged[0].0.points, vec![(2000.0, 2.0, 2.0), (4001.0, 4.0, 2.0)]);
     }
 
     #[test]
