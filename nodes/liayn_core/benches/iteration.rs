@@ -3,13 +3,14 @@
 //! (n-step TD3 target), and the actor step with Polyak targets every 2nd iteration. Also
 //! times the sampling-time reward of a full n-step batch (256 x 10 rows through D).
 //!
-//! `cargo bench -p liayn_core --bench iteration` (release). Threads: the fused kernels use
-//! `LIAYN_THREADS` (default 1) and candle's own matmul `RAYON_NUM_THREADS` (set to 1 here
-//! unless given).
+//! `cargo bench -p liayn_core --bench iteration` (release). Threads: everything is timed
+//! with 1 and with 2 kernel threads (`LIAYN_THREADS=N`: N only); candle's own matmul follows
+//! `RAYON_NUM_THREADS` (set to 1 here unless given).
 //!
-//! In the same run it then times the same networks in PyTorch (`iteration_torch.py`, best of
-//! 1 and 2 threads) when a Python with torch is found (`LIAYN_TORCH_PYTHON`, else
-//! `.venv-bench/bin/python` made by `launch_scripts/bench_setup.sh`), and prints the ratios.
+//! In the same run it then times the same networks in PyTorch (`iteration_torch.py`, 1 and 2
+//! threads) when a Python with torch is found (`LIAYN_TORCH_PYTHON`, else
+//! `.venv-bench/bin/python` made by `launch_scripts/bench_setup.sh`), and prints each side's
+//! best against the other's, with the ratios.
 
 use std::time::Instant;
 
@@ -77,11 +78,15 @@ fn main() -> liayn_core::Result<()> {
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         std::env::set_var("RAYON_NUM_THREADS", "1");
     }
-    let threads = std::env::var("LIAYN_THREADS")
+    // LIAYN_THREADS=N times N kernel threads only; by default both 1 and 2 are timed.
+    let thread_counts: Vec<usize> = match std::env::var("LIAYN_THREADS")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(1);
-    liayn_core::ops::set_num_threads(threads);
+    {
+        Some(n) => vec![n],
+        None => vec![1, 2],
+    };
+    liayn_core::ops::set_num_threads(thread_counts[0]);
     let iters: usize = std::env::var("LIAYN_BENCH_ITERS")
         .ok()
         .and_then(|s| s.parse().ok())
@@ -128,16 +133,182 @@ fn main() -> liayn_core::Result<()> {
         breakdown(&mut agent, &batch, &mut rng)?;
         return Ok(());
     }
-    let mut t: [Vec<(f64, f64)>; 4] = Default::default();
+    // Rounds interleave both sides and both thread counts, and each side keeps its best
+    // (lowest) mean per part: on a shared VM the machine's speed drifts by tens of percent
+    // within a minute, and interleaving lets neither side draw only the slow minutes.
+    let rounds: usize = std::env::var("LIAYN_BENCH_ROUNDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3);
+    let torch = TorchReference::find();
+    let mut ours = Best::default();
+    let mut theirs = Best::default();
+    for round in 1..=rounds {
+        for &threads in &thread_counts {
+            let parts = liayn_core::ops::with_num_threads(threads, || {
+                time_parts(
+                    &mut disc, &mut agent, &expert, &agent_x, &batch, &window, iters, &mut rng,
+                )
+            })?;
+            println!("round {round}/{rounds}: liayn_core, batch {BATCH}, obs {OBS}, act {ACT}, {iters} iterations, kernel threads {threads}");
+            println!(
+                "(cpu = on-CPU time of the calling thread, in scheduler ticks; wall = elapsed)"
+            );
+            for (name, cpu, wall, wall_med) in parts {
+                let (k, unit) = unit_of(&name);
+                println!(
+                    "{name:32} cpu mean {:8.3} {unit}   wall mean {:8.3} median {:8.3} {unit}",
+                    cpu * k,
+                    wall * k,
+                    wall_med * k
+                );
+                ours.offer(&name, wall, threads);
+            }
+            println!();
+        }
+        if let Some(torch) = &torch {
+            for threads in [1usize, 2] {
+                match torch.run(threads, iters) {
+                    Ok(text) => {
+                        println!("round {round}/{rounds}: {text}");
+                        for (name, wall) in parse_torch(&text) {
+                            theirs.offer(&name, wall, threads);
+                        }
+                    }
+                    Err(e) => println!("PyTorch reference failed: {e}"),
+                }
+            }
+        }
+    }
+    if torch.is_none() {
+        println!("no PyTorch reference found: run launch_scripts/bench_setup.sh (or set LIAYN_TORCH_PYTHON)");
+    }
+    println!("best of {rounds} rounds, wall; each side's best thread count:");
+    for (name, wall, threads) in &ours.0 {
+        let (k, unit) = unit_of(name);
+        match theirs.get(name) {
+            Some((torch, torch_threads)) => println!(
+                "{name:32} liayn {:8.3} {unit} ({threads} thr)   pytorch {:8.3} {unit} ({torch_threads} thr)   speed-up {:5.2}x",
+                wall * k,
+                torch * k,
+                torch / wall
+            ),
+            None => println!("{name:32} liayn {:8.3} {unit} ({threads} thr)", wall * k),
+        }
+    }
+    Ok(())
+}
+
+/// Scale and unit a part is printed in (its times are kept in ms).
+fn unit_of(name: &str) -> (f64, &'static str) {
+    if name.contains("inference") {
+        (1e3, "us")
+    } else {
+        (1.0, "ms")
+    }
+}
+
+/// Per part, the lowest wall time seen (ms) and the thread count that gave it.
+#[derive(Default)]
+struct Best(Vec<(String, f64, usize)>);
+
+impl Best {
+    fn offer(&mut self, name: &str, wall: f64, threads: usize) {
+        match self.0.iter_mut().find(|(n, ..)| n == name) {
+            Some(best) if best.1 <= wall => {}
+            Some(best) => *best = (name.to_string(), wall, threads),
+            None => self.0.push((name.to_string(), wall, threads)),
+        }
+    }
+    fn get(&self, name: &str) -> Option<(f64, usize)> {
+        self.0
+            .iter()
+            .find(|(n, ..)| n == name)
+            .map(|&(_, w, t)| (w, t))
+    }
+}
+
+/// The PyTorch twin of this bench (`iteration_torch.py`) and the Python that runs it.
+struct TorchReference {
+    python: String,
+}
+
+impl TorchReference {
+    fn find() -> Option<Self> {
+        let python = std::env::var("LIAYN_TORCH_PYTHON").unwrap_or_else(|_| {
+            concat!(env!("CARGO_MANIFEST_DIR"), "/../../.venv-bench/bin/python").to_string()
+        });
+        std::path::Path::new(&python)
+            .exists()
+            .then_some(TorchReference { python })
+    }
+
+    /// The script's report at `threads` threads.
+    fn run(&self, threads: usize, iters: usize) -> Result<String, String> {
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/iteration_torch.py");
+        let out = std::process::Command::new(&self.python)
+            .args([
+                script,
+                "--threads",
+                &threads.to_string(),
+                "--iters",
+                &iters.to_string(),
+            ])
+            .output()
+            .map_err(|e| format!("{}: {e}", self.python))?;
+        if !out.status.success() {
+            return Err(format!(
+                "{}: {}",
+                self.python,
+                String::from_utf8_lossy(&out.stderr)
+            ));
+        }
+        Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+    }
+}
+
+/// `(part, wall mean in ms)` from the PyTorch script's lines
+/// `"<name>  cpu mean X ms   wall mean Y ms"` (or `us`).
+fn parse_torch(text: &str) -> Vec<(String, f64)> {
+    text.lines()
+        .filter_map(|line| {
+            let (name, rest) = line.split_once(" cpu mean ")?;
+            let (_, wall) = rest.split_once("wall mean ")?;
+            let mut it = wall.split_whitespace();
+            let val: f64 = it.next()?.parse().ok()?;
+            let scale = if it.next()? == "us" { 1e-3 } else { 1.0 };
+            Some((name.trim().to_string(), val * scale))
+        })
+        .collect()
+}
+
+/// One part's timing: name, mean of the on-CPU time, mean and median of the wall time, in
+/// ms.
+type PartTiming = (String, f64, f64, f64);
+
+/// Times `iters` iterations (after 30 of warm-up) and batch-1 actor inference on the
+/// calling thread's kernel-thread setting.
+#[allow(clippy::too_many_arguments)]
+fn time_parts(
+    disc: &mut DiscriminatorLearner,
+    agent: &mut Td3Agent,
+    expert: &Tensor,
+    agent_x: &Tensor,
+    batch: &NStepBatch,
+    window: &Tensor,
+    iters: usize,
+    rng: &mut rand_chacha::ChaCha8Rng,
+) -> liayn_core::Result<Vec<PartTiming>> {
+    let mut t: [Vec<(f64, f64)>; 5] = Default::default();
     for i in 0..iters + 30 {
         let c0 = Clock::now();
-        disc.update(&expert, &agent_x, &mut rng)?;
+        disc.update(expert, agent_x, rng)?;
         let d = c0.elapsed();
         let c1 = Clock::now();
-        agent.update(&batch, None, &mut rng)?;
+        agent.update(batch, None, rng)?;
         let a = c1.elapsed();
         let c2 = Clock::now();
-        let r = disc.reward(&window, RewardForm::Minimax)?;
+        let r = disc.reward(window, RewardForm::Minimax)?;
         std::hint::black_box(r);
         let rw = c2.elapsed();
         if i >= 30 {
@@ -147,95 +318,31 @@ fn main() -> liayn_core::Result<()> {
             t[3].push(rw);
         }
     }
-    println!("liayn_core iteration bench: batch {BATCH}, obs {OBS}, act {ACT}, {iters} iterations, fused-kernel threads {threads}");
-    println!("(cpu = on-CPU time of the thread, robust to other load; wall = elapsed)");
+    // Batch-1 actor inference, the acting path of a rollout worker.
+    let s1 = randn(&[1, OBS], rng);
+    for i in 0..3000 {
+        let c = Clock::now();
+        std::hint::black_box(agent.actor.forward(&s1)?);
+        if i >= 500 {
+            t[4].push(c.elapsed());
+        }
+    }
     let names = [
         "D step (WGAN-GP)",
         "agent step (critic + actor/2)",
         "iteration (D + agent)",
         "reward of 2560 rows",
+        "actor inference (batch 1)",
     ];
-    let mut ours = Vec::new();
-    for (name, v) in names.iter().zip(t) {
-        let (cpu, _, cpu90) = stats(v.iter().map(|x| x.0).collect());
-        let (wall, wall_med, _) = stats(v.iter().map(|x| x.1).collect());
-        println!("{name:32} cpu mean {cpu:7.3} ms (p90 {cpu90:7.3})   wall mean {wall:7.3} median {wall_med:7.3} ms");
-        ours.push((name.to_string(), cpu, wall));
-    }
-
-    // Batch-1 actor inference, the acting path of a rollout worker.
-    let s1 = randn(&[1, OBS], &mut rng);
-    let actor = &agent.actor;
-    let mut v = Vec::new();
-    for i in 0..3000 {
-        let c = Clock::now();
-        std::hint::black_box(actor.forward(&s1)?);
-        if i >= 500 {
-            v.push(c.elapsed());
-        }
-    }
-    let (cpu, _, _) = stats(v.iter().map(|x| x.0 * 1e3).collect());
-    let (wall, _, _) = stats(v.iter().map(|x| x.1 * 1e3).collect());
-    println!("{:32} cpu mean {cpu:7.2} us   wall mean {wall:7.2} us", "actor inference (batch 1)");
-    ours.push(("actor inference (batch 1)".into(), cpu / 1e3, wall / 1e3));
-
-    compare_with_torch(&ours, iters);
-    Ok(())
-}
-
-/// Runs the PyTorch twin at 1 and 2 threads and prints, per part, the best PyTorch figure
-/// against ours (wall time: the user-facing cost) and the speed-up.
-fn compare_with_torch(ours: &[(String, f64, f64)], iters: usize) {
-    let python = std::env::var("LIAYN_TORCH_PYTHON").unwrap_or_else(|_| {
-        concat!(env!("CARGO_MANIFEST_DIR"), "/../../.venv-bench/bin/python").to_string()
-    });
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/iteration_torch.py");
-    let mut best: std::collections::BTreeMap<String, (f64, usize)> = Default::default();
-    for threads in [1usize, 2] {
-        let out = std::process::Command::new(&python)
-            .args([script, "--threads", &threads.to_string(), "--iters", &iters.to_string()])
-            .output();
-        let out = match out {
-            Ok(o) if o.status.success() => o,
-            Ok(o) => {
-                println!("\nPyTorch reference failed ({python}): {}", String::from_utf8_lossy(&o.stderr));
-                return;
-            }
-            Err(e) => {
-                println!("\nno PyTorch reference ({python}: {e}); run launch_scripts/bench_setup.sh");
-                return;
-            }
-        };
-        let text = String::from_utf8_lossy(&out.stdout);
-        print!("\n{text}");
-        for line in text.lines() {
-            // "<name>  cpu mean X ms   wall mean Y ms" (or us for the inference line)
-            let Some((name, rest)) = line.split_once(" cpu mean ") else { continue };
-            let Some((_, wall)) = rest.split_once("wall mean ") else { continue };
-            let mut it = wall.split_whitespace();
-            let (Some(val), Some(unit)) = (it.next(), it.next()) else { continue };
-            let Ok(mut val) = val.parse::<f64>() else { continue };
-            if unit == "us" {
-                val /= 1e3;
-            }
-            let e = best.entry(name.trim().to_string()).or_insert((f64::INFINITY, 0));
-            if val < e.0 {
-                *e = (val, threads);
-            }
-        }
-    }
-    println!("\nliayn_core vs PyTorch (wall, PyTorch best of 1 and 2 threads), same run:");
-    for (name, _cpu, wall) in ours {
-        if let Some((torch, threads)) = best.get(name) {
-            let (scale, unit) = if *torch < 0.1 { (1e3, "us") } else { (1.0, "ms") };
-            println!(
-                "{name:32} liayn {:8.3} {unit}   pytorch {:8.3} {unit} ({threads} thr)   speed-up {:5.2}x",
-                wall * scale,
-                torch * scale,
-                torch / wall
-            );
-        }
-    }
+    Ok(names
+        .iter()
+        .zip(t)
+        .map(|(name, v)| {
+            let (cpu, _, _) = stats(v.iter().map(|x| x.0).collect());
+            let (wall, wall_med, _) = stats(v.iter().map(|x| x.1).collect());
+            (name.to_string(), cpu, wall, wall_med)
+        })
+        .collect())
 }
 
 /// Times the pieces of the agent step, one at a time (`LIAYN_BREAKDOWN=1`).
@@ -283,16 +390,26 @@ fn breakdown(
     let dh = randn(&[256, 300], rng);
     let dht = randn(&[300, 256], rng);
     let xin = randn(&[256, 400], rng);
-    time("raw dW: dh^T (strided) x", &mut || dh.t()?.matmul(&xin).map(drop).map_err(Into::into))?;
-    time("raw dW: dh^T (contiguous) x", &mut || dht.matmul(&xin).map(drop).map_err(Into::into))?;
+    time("raw dW: dh^T (strided) x", &mut || {
+        dh.t()?.matmul(&xin).map(drop).map_err(Into::into)
+    })?;
+    time("raw dW: dh^T (contiguous) x", &mut || {
+        dht.matmul(&xin).map(drop).map_err(Into::into)
+    })?;
     let w300 = randn(&[300, 400], rng);
-    time("raw dx: dh W", &mut || dh.matmul(&w300).map(drop).map_err(Into::into))?;
+    time("raw dx: dh W", &mut || {
+        dh.matmul(&w300).map(drop).map_err(Into::into)
+    })?;
     let a14 = randn(&[256, 14], rng);
     let w14 = randn(&[400, 14], rng).t()?;
-    time("raw matmul 256x14x400 (2.9 MFLOP)", &mut || a14.matmul(&w14).map(drop).map_err(Into::into))?;
+    time("raw matmul 256x14x400 (2.9 MFLOP)", &mut || {
+        a14.matmul(&w14).map(drop).map_err(Into::into)
+    })?;
     let a300 = randn(&[256, 300], rng);
     let w1 = randn(&[1, 300], rng).t()?;
-    time("raw matmul 256x300x1", &mut || a300.matmul(&w1).map(drop).map_err(Into::into))?;
+    time("raw matmul 256x300x1", &mut || {
+        a300.matmul(&w1).map(drop).map_err(Into::into)
+    })?;
     let y = td_target(batch, &agent.actor_target, &agent.critic_target, &cfg, rng)?;
     time("td target", &mut || {
         td_target(
@@ -303,6 +420,15 @@ fn breakdown(
             &mut rand_chacha::ChaCha8Rng::seed_from_u64(1),
         )
         .map(drop)
+    })?;
+    time("target actor forward", &mut || {
+        agent.actor_target.forward(&batch.bootstrap_obs).map(drop)
+    })?;
+    time("target critic forward", &mut || {
+        agent
+            .critic_target
+            .forward(&batch.bootstrap_obs, &batch.action)
+            .map(drop)
     })?;
     time("critic forward (2 members)", &mut || {
         agent.critic.forward(&batch.obs, &batch.action).map(drop)

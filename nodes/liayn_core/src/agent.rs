@@ -196,7 +196,11 @@ impl Td3Agent {
 
     /// `theta' <- (1 - tau) theta' + tau theta` (after an actor step).
     pub fn polyak_actor_target(&mut self) -> Result<()> {
-        polyak_update(self.actor_target.params(), self.actor.params(), self.cfg.tau)
+        polyak_update(
+            self.actor_target.params(),
+            self.actor.params(),
+            self.cfg.tau,
+        )
     }
 
     /// `omega' <- (1 - tau) omega' + tau omega` (after an actor step).
@@ -261,6 +265,56 @@ mod tests {
         assert!(m1.critic.loss > 0.0 && m1.critic.grad_norm > 0.0);
     }
 
+    /// The paper's agent at Hopper's sizes and batch 256 (every kernel split taken) trains
+    /// to the same bits at 1 and 2 kernel threads: the thread count is a speed setting only.
+    #[test]
+    fn one_and_two_kernel_threads_train_the_same_bits() {
+        let run = |threads: usize| {
+            crate::ops::with_num_threads(threads, || {
+                let mut r = rng(8);
+                let actor = Actor::new(
+                    11,
+                    ActionBounds::symmetric(3, 1.0),
+                    vec![300, 200],
+                    DType::F32,
+                    &Device::Cpu,
+                    &mut r,
+                )
+                .unwrap();
+                let critic =
+                    TwinCritic::new(11, 3, vec![400, 300], DType::F32, &Device::Cpu, &mut r)
+                        .unwrap();
+                let mut agent = Td3Agent::new(actor, critic, AgentConfig::default()).unwrap();
+                let f = |t: Tensor| t.to_dtype(DType::F32).unwrap();
+                let mut metrics = Vec::new();
+                for _ in 0..4 {
+                    let batch = NStepBatch {
+                        obs: f(randn(&[256, 11], 1.0, &mut r)),
+                        action: f(randn(&[256, 3], 0.5, &mut r).clamp(-1.0, 1.0).unwrap()),
+                        returns: f(randn(&[256], 1.0, &mut r)),
+                        bootstrap_obs: f(randn(&[256, 11], 1.0, &mut r)),
+                        discount: Tensor::full(0.9f32, 256, &Device::Cpu).unwrap(),
+                    };
+                    metrics.push(agent.update(&batch, None, &mut r).unwrap());
+                }
+                let flat = |p: &crate::nets::ParamSet| -> Vec<u64> {
+                    p.to_flat().unwrap().iter().map(|v| v.to_bits()).collect()
+                };
+                (
+                    metrics,
+                    flat(agent.actor.params()),
+                    flat(agent.critic.params()),
+                    flat(agent.critic_target.params()),
+                )
+            })
+        };
+        let (one, two) = (run(1), run(2));
+        assert_eq!(one.0, two.0, "metrics");
+        assert!(one.1 == two.1, "actor weights differ");
+        assert!(one.2 == two.2, "critic weights differ");
+        assert!(one.3 == two.3, "target critic weights differ");
+    }
+
     fn small_agent(seed: u64, cfg: AgentConfig) -> Td3Agent {
         let mut r = rng(seed);
         let actor = Actor::new(
@@ -310,8 +364,12 @@ mod tests {
         ] {
             to.copy_from(from).unwrap();
         }
-        b.actor_opt_mut().set_state(a.actor_opt().state().unwrap()).unwrap();
-        b.critic_opt_mut().set_state(a.critic_opt().state().unwrap()).unwrap();
+        b.actor_opt_mut()
+            .set_state(a.actor_opt().state().unwrap())
+            .unwrap();
+        b.critic_opt_mut()
+            .set_state(a.critic_opt().state().unwrap())
+            .unwrap();
         b.set_critic_steps(a.critic_steps());
         let mut r2 = r.clone();
         for i in 0..3 {
@@ -321,7 +379,11 @@ mod tests {
                 b.update(&batch, None, &mut r2).unwrap(),
             );
             assert_eq!(ma, mb, "metrics at step {i}");
-            assert_eq!(ma.actor.is_some(), i % 2 == 0, "the actor steps on every second");
+            assert_eq!(
+                ma.actor.is_some(),
+                i % 2 == 0,
+                "the actor steps on every second"
+            );
         }
         for (x, y) in [
             (a.actor.params(), b.actor.params()),

@@ -9,6 +9,7 @@
 //! | [`penalty`] | gradient penalties (WGAN-GP, DRAGAN, NAGARD, NoGP), soft C-validity |
 //! | [`discriminator`] | the discriminator's loss: BCE, label smoothing, entropy, PU |
 //! | [`reward`] | the surrogate reward from D: minimax, non-saturating, sum |
+//! | [`pool`] | the kernels' second thread, handed work at spin-lock latency |
 //! | [`optim`] | in-place Adam, gradient clipping, Polyak averaging |
 //! | [`critic`] | n-step TD3 target (clipped double Q, target smoothing), Huber critic loss |
 //! | [`actor`] | deterministic policy gradient, clipping, composite gradient |
@@ -54,6 +55,7 @@ pub mod normalizer;
 pub mod ops;
 pub mod optim;
 pub mod penalty;
+pub mod pool;
 pub mod purple;
 pub mod red;
 pub mod replay;

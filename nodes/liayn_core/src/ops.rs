@@ -50,14 +50,32 @@ type CResult<T> = candle_core::Result<T>;
 
 static NUM_THREADS: AtomicUsize = AtomicUsize::new(1);
 
-/// Sets the number of threads the fused kernels give to gemm (1 = no threading).
+thread_local! {
+    /// [`with_num_threads`]' override for this thread; 0: none.
+    static THREADS_HERE: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+/// Sets the number of threads of the fused kernels, process-wide (1 = no threading; 2 = the
+/// calling thread and the helper thread of [`crate::pool`]; more = rayon).
 pub fn set_num_threads(n: usize) {
     NUM_THREADS.store(n.max(1), Ordering::Relaxed);
 }
 
-/// The number of threads the fused kernels give to gemm.
+/// The number of threads of the fused kernels on this thread.
 pub fn num_threads() -> usize {
-    NUM_THREADS.load(Ordering::Relaxed)
+    match THREADS_HERE.with(|c| c.get()) {
+        0 => NUM_THREADS.load(Ordering::Relaxed),
+        n => n,
+    }
+}
+
+/// Runs `f` with `n` kernel threads for the calling thread only (tests and benchmarks that
+/// compare thread counts side by side, unaffected by [`set_num_threads`] elsewhere).
+pub fn with_num_threads<R>(n: usize, f: impl FnOnce() -> R) -> R {
+    let was = THREADS_HERE.with(|c| c.replace(n.max(1)));
+    let r = f();
+    THREADS_HERE.with(|c| c.set(was));
+    r
 }
 
 /// Element-wise non-linearity after a layer.
@@ -254,6 +272,11 @@ impl<'a, T> Mat<'a, T> {
 /// `dst (m x n, row-major) = lhs (m x k) * rhs (k x n)` into uninitialised memory; returns
 /// the now initialised `m * n` prefix of `dst`. gemm with `read_dst = false` stores every
 /// element without reading any (and writes zeros when `k = 0`), so no zero-fill is needed.
+///
+/// With two threads ([`set_num_threads`]) outside a member task, a product of at least
+/// [`SPLIT_FLOPS`] is cut into two halves of rows, the second computed by the helper thread
+/// ([`crate::pool`]): each element is the same dot product either way, so the result does
+/// not depend on the split.
 pub(crate) fn matmul_uninit<'a, T: Real>(
     m: usize,
     n: usize,
@@ -264,6 +287,70 @@ pub(crate) fn matmul_uninit<'a, T: Real>(
 ) -> &'a mut [T] {
     assert!(dst.len() >= m * n, "matmul: dst too small");
     let dst = &mut dst[..m * n];
+    if m >= 16 && 2 * m * n * k >= SPLIT_FLOPS && split_rows() {
+        let m1 = m / 2;
+        let (top, bottom) = dst.split_at_mut(m1 * n);
+        let lhs_bottom = Mat {
+            data: &lhs.data[m1 * lhs.rs..],
+            ..lhs
+        };
+        crate::pool::join(
+            || {
+                matmul_rows(m1, n, k, top, lhs, rhs);
+            },
+            || {
+                matmul_rows(m - m1, n, k, bottom, lhs_bottom, rhs);
+            },
+        );
+        // SAFETY: both halves were written whole by matmul_rows.
+        return unsafe { &mut *(dst as *mut [MaybeUninit<T>] as *mut [T]) };
+    }
+    matmul_rows(m, n, k, dst, lhs, rhs)
+}
+
+/// The smallest batch that a single-member layer cuts into two blocks of rows.
+const ROW_BLOCK_MIN: usize = 32;
+
+/// Runs two blocks of one layer's rows: on the caller and the helper thread when
+/// [`split_rows`] allows, else one after the other. Either way gemm stays on one thread
+/// inside each.
+fn run_row_blocks(a: impl FnOnce(), b: impl FnOnce() + Send) {
+    let in_task = |f: &mut dyn FnMut()| {
+        let was = IN_MEMBER_TASK.with(|c| c.replace(true));
+        f();
+        IN_MEMBER_TASK.with(|c| c.set(was));
+    };
+    if split_rows() {
+        let (mut a, mut b) = (Some(a), Some(b));
+        crate::pool::join(
+            || in_task(&mut || (a.take().unwrap())()),
+            || in_task(&mut || (b.take().unwrap())()),
+        );
+    } else {
+        a();
+        b();
+    }
+}
+
+/// The smallest product (in FLOPs) that [`matmul_uninit`] splits over two threads: below it
+/// (~20 us of work) the handoff is not worth it.
+const SPLIT_FLOPS: usize = 2_000_000;
+
+/// Whether a matmul here may take the helper thread: two threads allowed, and not already
+/// inside a member task (which has one thread to itself).
+fn split_rows() -> bool {
+    num_threads() == 2 && !IN_MEMBER_TASK.with(|c| c.get())
+}
+
+/// [`matmul_uninit`] on the calling thread (gemm threads as [`gemm_parallelism`]).
+fn matmul_rows<'a, T: Real>(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: &'a mut [MaybeUninit<T>],
+    lhs: Mat<'_, T>,
+    rhs: Mat<'_, T>,
+) -> &'a mut [T] {
     if k == 0 || m == 0 || n == 0 {
         for d in dst.iter_mut() {
             d.write(T::zero());
@@ -341,7 +428,9 @@ fn gemm_parallelism() -> gemm::Parallelism {
     } else {
         num_threads()
     };
-    if threads > 1 {
+    // Two threads are spent on the members (above); a single-member layer's gemm on two
+    // threads through rayon was measured slower than one.
+    if threads > 2 {
         gemm::Parallelism::Rayon(threads)
     } else {
         gemm::Parallelism::None
@@ -450,7 +539,8 @@ pub const LAYER_NORM_EPS: f64 = 1e-5;
 
 impl DenseOp {
     /// The forward; keeps the LayerNorm statistics for the backward when `self.keep_cache`.
-    /// Members run in parallel when [`member_parallel`] says so.
+    /// Members (or a single member's two blocks of rows) run in parallel when two threads
+    /// are allowed ([`set_num_threads`]).
     #[inline(always)]
     fn fwd_generic<T: Real + CacheVec>(&self, d: DenseDims, x: &[T], w: &[T], p: &[T]) -> Vec<T> {
         let DenseDims {
@@ -458,8 +548,8 @@ impl DenseOp {
             batch,
             inp,
             out,
-            shared_x,
             p_rows,
+            ..
         } = d;
         let n_out = members * batch * out;
         let mut y: Vec<T> = Vec::with_capacity(n_out);
@@ -474,10 +564,71 @@ impl DenseOp {
         } else {
             Vec::new()
         };
+        if members == 1 && batch >= ROW_BLOCK_MIN && split_rows() {
+            // One member: two blocks of rows, the second on the helper thread. Each row's
+            // output is the same whichever block computes it (LayerNorm is per row, and the
+            // gemm row split is bit for bit, see the tests).
+            let b1 = batch / 2;
+            let (y1, y2) = y.spare_capacity_mut()[..n_out].split_at_mut(b1 * out);
+            let (xh1, xh2) = match keep {
+                true => {
+                    let (a, b) = xhat.split_at_mut(b1 * out);
+                    (Some(a), Some(b))
+                }
+                false => (None, None),
+            };
+            let (rs1, rs2) = match keep {
+                true => {
+                    let (a, b) = rstd.split_at_mut(b1);
+                    (Some(a), Some(b))
+                }
+                false => (None, None),
+            };
+            let (x1, x2) = x[..batch * inp].split_at(b1 * inp);
+            let p1 = &p[..p_rows * out];
+            run_row_blocks(
+                || self.fwd_member(b1, inp, out, x1, w, p1, y1, xh1, rs1),
+                || self.fwd_member(batch - b1, inp, out, x2, w, p1, y2, xh2, rs2),
+            );
+        } else {
+            self.fwd_members(d, x, w, p, &mut y, keep, &mut xhat, &mut rstd);
+        }
+        // SAFETY: each member task (or row block) wrote its whole block (fwd_member's
+        // matmul_uninit).
+        unsafe { y.set_len(n_out) };
+        if keep {
+            *self.cache.lock().unwrap_or_else(|e| e.into_inner()) = Some(T::wrap(xhat, rstd));
+        }
+        y
+    }
+
+    /// The forward's members, one task each ([`run_member_tasks`]), into the spare capacity
+    /// of `y`.
+    #[allow(clippy::too_many_arguments)]
+    fn fwd_members<T: Real>(
+        &self,
+        d: DenseDims,
+        x: &[T],
+        w: &[T],
+        p: &[T],
+        y: &mut Vec<T>,
+        keep: bool,
+        xhat: &mut [T],
+        rstd: &mut [T],
+    ) {
+        let DenseDims {
+            members,
+            batch,
+            inp,
+            out,
+            shared_x,
+            p_rows,
+        } = d;
+        let n_out = members * batch * out;
         let mut tasks: Vec<FwdTask<'_, T>> = Vec::with_capacity(members);
         let mut xh_chunks = xhat.chunks_mut(batch * out.max(1));
         let mut rs_chunks = rstd.chunks_mut(batch.max(1));
-        for (e, ye) in uninit_blocks(&mut y, n_out, batch * out).enumerate() {
+        for (e, ye) in uninit_blocks(y, n_out, batch * out).enumerate() {
             tasks.push((
                 e,
                 ye,
@@ -496,12 +647,6 @@ impl DenseOp {
             self.fwd_member(batch, inp, out, xe, we, pe, ye, xhat_e, rstd_e);
         };
         run_member_tasks(members, tasks, task);
-        // SAFETY: each member task wrote its whole block (fwd_member's matmul_uninit).
-        unsafe { y.set_len(n_out) };
-        if keep {
-            *self.cache.lock().unwrap_or_else(|e| e.into_inner()) = Some(T::wrap(xhat, rstd));
-        }
-        y
     }
 
     /// One member of the forward, written into the uninitialised block `ye`.
@@ -650,11 +795,123 @@ impl DenseOp {
         let (n_dw, n_dx) = (members * out * inp, members * batch * inp);
         let mut dw: Option<Vec<T>> = need_w.then(|| Vec::with_capacity(n_dw));
         let mut dx: Option<Vec<T>> = need_x.then(|| Vec::with_capacity(n_dx));
+        if members == 1 && batch >= ROW_BLOCK_MIN {
+            // One member: dh, dp and dx in two blocks of rows (the second on the helper
+            // thread when allowed), then dW over all rows. The two blocks' dp are summed
+            // whether or not a thread was free, so the result never depends on one.
+            let b1 = batch / 2;
+            let (dh1, dh2) = dh.split_at_mut(b1 * out);
+            let mut dp2 = dp.as_ref().map(|v| vec![T::zero(); v.len()]);
+            let (dp1, dp2r) = (dp.as_deref_mut(), dp2.as_deref_mut());
+            let (dx1, dx2) = match dx.as_mut() {
+                Some(v) => {
+                    let (a, b) = v.spare_capacity_mut()[..n_dx].split_at_mut(b1 * inp);
+                    (Some(a), Some(b))
+                }
+                None => (None, None),
+            };
+            let (y1, y2) = y[..batch * out].split_at(b1 * out);
+            let (g1, g2) = dy[..batch * out].split_at(b1 * out);
+            let (c1, c2) = match cache {
+                Some((xh, rs)) => {
+                    let (xa, xb) = xh[..batch * out].split_at(b1 * out);
+                    let (ra, rb) = rs[..batch].split_at(b1);
+                    (Some((xa, ra)), Some((xb, rb)))
+                }
+                None => (None, None),
+            };
+            let p1 = &p[..p_rows * out];
+            let b2 = batch - b1;
+            run_row_blocks(
+                || self.bwd_member(b1, inp, out, x, w, p1, y1, g1, c1, dh1, dp1, None, dx1),
+                || self.bwd_member(b2, inp, out, x, w, p1, y2, g2, c2, dh2, dp2r, None, dx2),
+            );
+            if let (Some(a), Some(b)) = (dp.as_mut(), dp2) {
+                for (u, v) in a.iter_mut().zip(b) {
+                    *u += v;
+                }
+            }
+            if let Some(v) = dw.as_mut() {
+                // dW (out x in) = dh^T (out x B) * x (B x in), split by rows of dW.
+                matmul_uninit(
+                    out,
+                    inp,
+                    batch,
+                    &mut v.spare_capacity_mut()[..n_dw],
+                    Mat::transposed(&dh, out),
+                    Mat::rows(&x[..batch * inp], inp),
+                );
+            }
+        } else {
+            self.bwd_members(
+                d,
+                x,
+                w,
+                p,
+                y,
+                dy,
+                cache,
+                &mut dh,
+                dp.as_deref_mut(),
+                dw.as_mut(),
+                dx.as_mut(),
+            );
+        }
+        // SAFETY: dW and dx were written whole (matmul_uninit), by the member tasks or the
+        // row blocks.
+        if let Some(v) = dw.as_mut() {
+            unsafe { v.set_len(n_dw) };
+        }
+        if let Some(v) = dx.as_mut() {
+            unsafe { v.set_len(n_dx) };
+        }
+        let dx = dx.map(|mut v| {
+            if shared_x && members > 1 {
+                let n = batch * inp;
+                let (first, rest) = v.split_at_mut(n);
+                for block in rest.chunks_exact(n) {
+                    for (a, &b) in first.iter_mut().zip(block) {
+                        *a += b;
+                    }
+                }
+                v.truncate(n);
+            }
+            v
+        });
+        Ok((dx, dw, dp))
+    }
+
+    /// The backward's members, one task each ([`run_member_tasks`]); dW and dx go to the
+    /// spare capacity of their vectors.
+    #[allow(clippy::too_many_arguments)]
+    fn bwd_members<T: Real>(
+        &self,
+        d: DenseDims,
+        x: &[T],
+        w: &[T],
+        p: &[T],
+        y: &[T],
+        dy: &[T],
+        cache: Option<(&[T], &[T])>,
+        dh: &mut [T],
+        dp: Option<&mut [T]>,
+        dw: Option<&mut Vec<T>>,
+        dx: Option<&mut Vec<T>>,
+    ) {
+        let DenseDims {
+            members,
+            batch,
+            inp,
+            out,
+            shared_x,
+            p_rows,
+        } = d;
+        let (n_dw, n_dx) = (members * out * inp, members * batch * inp);
         let mut tasks = Vec::with_capacity(members);
         {
-            let mut dp_it = dp.as_mut().map(|v| v.chunks_mut(p_rows * out));
-            let mut dw_it = dw.as_mut().map(|v| uninit_blocks(v, n_dw, out * inp));
-            let mut dx_it = dx.as_mut().map(|v| uninit_blocks(v, n_dx, batch * inp));
+            let mut dp_it = dp.map(|v| v.chunks_mut(p_rows * out));
+            let mut dw_it = dw.map(|v| uninit_blocks(v, n_dw, out * inp));
+            let mut dx_it = dx.map(|v| uninit_blocks(v, n_dx, batch * inp));
             for (e, dhe) in dh.chunks_mut(batch * out).enumerate() {
                 let dpe = dp_it.as_mut().and_then(|c| c.next());
                 let dwe = dw_it.as_mut().and_then(|c| c.next());
@@ -690,27 +947,6 @@ impl DenseOp {
             );
         };
         run_member_tasks(members, tasks, task);
-        // SAFETY: each member task wrote its whole dW and dx blocks (matmul_uninit).
-        if let Some(v) = dw.as_mut() {
-            unsafe { v.set_len(n_dw) };
-        }
-        if let Some(v) = dx.as_mut() {
-            unsafe { v.set_len(n_dx) };
-        }
-        let dx = dx.map(|mut v| {
-            if shared_x && members > 1 {
-                let n = batch * inp;
-                let (first, rest) = v.split_at_mut(n);
-                for block in rest.chunks_exact(n) {
-                    for (a, &b) in first.iter_mut().zip(block) {
-                        *a += b;
-                    }
-                }
-                v.truncate(n);
-            }
-            v
-        });
-        Ok((dx, dw, dp))
     }
 
     /// One member of the backward (see the module docs for the formulas); AVX-512 as
@@ -847,7 +1083,17 @@ fn run_member_tasks<I: Send>(members: usize, tasks: Vec<I>, f: impl Fn(I) + Sync
         f(t);
         IN_MEMBER_TASK.with(|c| c.set(was));
     };
-    if members > 1 && num_threads() > 1 {
+    if members > 1 && num_threads() == 2 {
+        // Two threads: the caller takes the first half of the members, the spinning helper
+        // thread the second (rayon's futex wake-ups ate the whole gain, see crate::pool).
+        let mut first = tasks;
+        let second = first.split_off(first.len().div_ceil(2));
+        let in_task = &in_task;
+        crate::pool::join(
+            || first.into_iter().for_each(in_task),
+            move || second.into_iter().for_each(in_task),
+        );
+    } else if members > 1 && num_threads() > 2 {
         // The caller runs the first member itself; the others go to rayon's pool.
         let in_task = &in_task;
         rayon::in_place_scope(|scope| {
@@ -1280,11 +1526,13 @@ mod tests {
         }
     }
 
-    /// The member-parallel path (threads > 1) gives the sequential results. The thread count is
-    /// global; other tests running meanwhile stay correct either way, only slower or faster.
+    /// The member-parallel path (2 threads) gives the sequential results.
     #[test]
     fn member_parallel_path_matches_reference() {
-        set_num_threads(2);
+        with_num_threads(2, member_parallel_cases)
+    }
+
+    fn member_parallel_cases() {
         for (i, c) in cases().iter().enumerate().filter(|(_, c)| c.members > 1) {
             let (x, w, p, cot) = vars(c, 60 + i as u64);
             let y = dense(&x, &w, &p, c.layer_norm, c.act).unwrap();
@@ -1311,7 +1559,103 @@ mod tests {
                 assert_close(&a, &b, 1e-11, 1e-9, &format!("parallel case {i}"));
             }
         }
-        set_num_threads(1);
+    }
+
+    /// A layer's values and gradients are the same bits at 1 and 2 threads, for one member
+    /// (two blocks of rows on two threads) and for two (one member per thread), f32, with a
+    /// batch and widths large enough that every split is taken.
+    #[test]
+    fn one_and_two_threads_give_the_same_bits() {
+        for &(members, layer_norm, act) in &[
+            (1usize, true, Activation::Relu),
+            (1, false, Activation::LeakyRelu(0.1)),
+            (2, true, Activation::Relu),
+        ] {
+            let mut r = rng(70 + members as u64);
+            let f = |t: Tensor| t.to_dtype(DType::F32).unwrap();
+            let (b, inp, out) = (96, 80, 120);
+            let x = Var::from_tensor(&f(randn(&[b, inp], 1.0, &mut r))).unwrap();
+            let w = Var::from_tensor(&f(randn(&[members, out, inp], 0.2, &mut r))).unwrap();
+            let rows = if layer_norm { 3 } else { 1 };
+            let p = Var::from_tensor(&f(
+                (randn(&[members, rows, out], 0.3, &mut r) + 0.5).unwrap()
+            ))
+            .unwrap();
+            let cot = f(randn(&[members, b, out], 1.0, &mut r));
+            let run = |threads: usize| {
+                with_num_threads(threads, || {
+                    let y = dense(&x, &w, &p, layer_norm, act).unwrap();
+                    let g = (&y * &cot).unwrap().sum_all().unwrap().backward().unwrap();
+                    let mut bits: Vec<Vec<u32>> =
+                        vec![y.flatten_all().unwrap().to_vec1::<f32>().unwrap()]
+                            .into_iter()
+                            .chain([&x, &w, &p].iter().map(|v| {
+                                g.get(v.as_tensor())
+                                    .unwrap()
+                                    .flatten_all()
+                                    .unwrap()
+                                    .to_vec1::<f32>()
+                                    .unwrap()
+                            }))
+                            .map(|v| v.iter().map(|x| x.to_bits()).collect())
+                            .collect();
+                    bits.shrink_to_fit();
+                    bits
+                })
+            };
+            assert!(
+                run(1) == run(2),
+                "{members} member(s): 1 and 2 threads differ"
+            );
+        }
+    }
+
+    /// The two-thread row split computes each element as the same dot product as one gemm
+    /// over all rows: bit for bit, for the layouts the layers use (row-major and transposed
+    /// operands), so a thread count or a busy helper never changes a result.
+    #[test]
+    fn a_product_split_in_two_row_blocks_is_bit_identical_to_one_gemm() {
+        let mut r = rng(5);
+        for &(m, n, k, lhs_t, rhs_t) in &[
+            (256usize, 300usize, 400usize, false, true),
+            (300, 400, 256, true, false),
+            (256, 400, 300, false, false),
+            (255, 17, 64, false, true),
+        ] {
+            let a: Vec<f32> = to_vec(&randn(&[m * k], 1.0, &mut r))
+                .iter()
+                .map(|&v| v as f32)
+                .collect();
+            let b: Vec<f32> = to_vec(&randn(&[k * n], 1.0, &mut r))
+                .iter()
+                .map(|&v| v as f32)
+                .collect();
+            let lhs = if lhs_t {
+                Mat::transposed(&a, m)
+            } else {
+                Mat::rows(&a, k)
+            };
+            let rhs = if rhs_t {
+                Mat::transposed(&b, k)
+            } else {
+                Mat::rows(&b, n)
+            };
+            let mut whole = Vec::with_capacity(m * n);
+            let whole = matmul_rows(m, n, k, whole.spare_capacity_mut(), lhs, rhs).to_vec();
+            let m1 = m / 2;
+            let mut top = Vec::with_capacity(m1 * n);
+            let top = matmul_rows(m1, n, k, top.spare_capacity_mut(), lhs, rhs).to_vec();
+            let lhs_bottom = Mat {
+                data: &lhs.data[m1 * lhs.rs..],
+                ..lhs
+            };
+            let mut bottom = Vec::with_capacity((m - m1) * n);
+            let bottom =
+                matmul_rows(m - m1, n, k, bottom.spare_capacity_mut(), lhs_bottom, rhs).to_vec();
+            let split: Vec<u32> = top.iter().chain(&bottom).map(|v| v.to_bits()).collect();
+            let one: Vec<u32> = whole.iter().map(|v| v.to_bits()).collect();
+            assert!(split == one, "{m}x{n}x{k}: the split differs from one gemm");
+        }
     }
 
     #[test]
