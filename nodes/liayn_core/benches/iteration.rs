@@ -322,7 +322,7 @@ fn time_parts(
     let s1 = randn(&[1, OBS], rng);
     for i in 0..3000 {
         let c = Clock::now();
-        std::hint::black_box(agent.actor.forward(&s1)?);
+        std::hint::black_box(agent.actor.forward_frozen(&s1)?);
         if i >= 500 {
             t[4].push(c.elapsed());
         }
@@ -422,12 +422,12 @@ fn breakdown(
         .map(drop)
     })?;
     time("target actor forward", &mut || {
-        agent.actor_target.forward(&batch.bootstrap_obs).map(drop)
+        agent.actor_target.forward_frozen(&batch.bootstrap_obs).map(drop)
     })?;
     time("target critic forward", &mut || {
         agent
             .critic_target
-            .forward(&batch.bootstrap_obs, &batch.action)
+            .forward_frozen(&batch.bootstrap_obs, &batch.action)
             .map(drop)
     })?;
     time("critic forward (2 members)", &mut || {

@@ -103,7 +103,9 @@ pub fn td_target<R: Rng + ?Sized>(
     rng: &mut R,
 ) -> Result<Tensor> {
     let s_n = batch.bootstrap_obs.detach();
-    let mut a_n = actor_target.forward(&s_n)?.detach();
+    // Frozen forwards: the target networks get no gradient, so no graph or LayerNorm
+    // statistics are kept for them.
+    let mut a_n = actor_target.forward_frozen(&s_n)?.detach();
     if cfg.target_smoothing {
         let c = cfg.target_noise_clip;
         let noise: Vec<f64> = (0..a_n.elem_count())
@@ -118,7 +120,7 @@ pub fn td_target<R: Rng + ?Sized>(
             .broadcast_maximum(&low)?
             .broadcast_minimum(&high)?;
     }
-    let q_n = critic_target.forward(&s_n, &a_n)?.detach(); // [2, B]
+    let q_n = critic_target.forward_frozen(&s_n, &a_n)?.detach(); // [2, B]
     let q_n = if cfg.clipped_double_q {
         q_n.min(0)?
     } else {

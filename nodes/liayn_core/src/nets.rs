@@ -500,6 +500,12 @@ impl Actor {
         self.squash(&self.mlp.forward(s)?)
     }
 
+    /// [`Actor::forward`] with the parameters held constant: no graph to them and no
+    /// LayerNorm statistics kept for a backward (acting, and the target actor).
+    pub fn forward_frozen(&self, s: &Tensor) -> Result<Tensor> {
+        self.squash(&self.mlp.forward_frozen(s)?)
+    }
+
     /// [`Actor::forward`] from plain candle primitives.
     pub fn forward_reference(&self, s: &Tensor) -> Result<Tensor> {
         self.squash(&self.mlp.forward_reference(s)?)

@@ -220,6 +220,29 @@ impl Activation {
         }
     }
 
+    /// [`Activation::grad_slice`] into uninitialised memory, every element written.
+    #[inline(always)]
+    fn grad_slice_uninit<T: Real>(self, y: &[T], dy: &[T], dz: &mut [MaybeUninit<T>]) {
+        match self {
+            Activation::Identity => {
+                for (d, &g) in dz.iter_mut().zip(dy) {
+                    d.write(g);
+                }
+            }
+            Activation::Relu => {
+                for ((d, &yv), &g) in dz.iter_mut().zip(y).zip(dy) {
+                    d.write(if yv > T::zero() { g } else { T::zero() });
+                }
+            }
+            Activation::LeakyRelu(s) => {
+                let s = T::from_f64(s);
+                for ((d, &yv), &g) in dz.iter_mut().zip(y).zip(dy) {
+                    d.write(if yv > T::zero() { g } else { g * s });
+                }
+            }
+        }
+    }
+
     /// `dz <- dy * act'(z)`, the derivative read from the output `y` (same sign as `z`).
     #[inline(always)]
     fn grad_slice<T: Real>(self, y: &[T], dy: &[T], dz: &mut [T]) {
@@ -308,8 +331,13 @@ pub(crate) fn matmul_uninit<'a, T: Real>(
     matmul_rows(m, n, k, dst, lhs, rhs)
 }
 
-/// The smallest batch that a single-member layer cuts into two blocks of rows.
-const ROW_BLOCK_MIN: usize = 32;
+/// Whether a single-member layer of these sizes is cut into two blocks of rows: a batch of
+/// at least 32 and a product of at least [`SPLIT_FLOPS`]. It depends on the shapes only,
+/// never on the threads, because the backward sums the blocks' bias and LayerNorm
+/// gradients in this order whether or not the helper took a block.
+fn row_blocks(batch: usize, inp: usize, out: usize) -> bool {
+    batch >= 32 && 2 * batch * inp * out >= SPLIT_FLOPS
+}
 
 /// Runs two blocks of one layer's rows: on the caller and the helper thread when
 /// [`split_rows`] allows, else one after the other. Either way gemm stays on one thread
@@ -332,9 +360,10 @@ fn run_row_blocks(a: impl FnOnce(), b: impl FnOnce() + Send) {
     }
 }
 
-/// The smallest product (in FLOPs) that [`matmul_uninit`] splits over two threads: below it
-/// (~20 us of work) the handoff is not worth it.
-const SPLIT_FLOPS: usize = 2_000_000;
+/// The smallest product (in FLOPs, ~10 us of gemm) that is split over two threads. The
+/// iteration bench was fastest at this threshold among 0.2, 1, 2, 4 and 16 MFLOP: the small
+/// first layers (11-14 inputs) are worth splitting for their LayerNorm work.
+const SPLIT_FLOPS: usize = 1_000_000;
 
 /// Whether a matmul here may take the helper thread: two threads allowed, and not already
 /// inside a member task (which has one thread to itself).
@@ -409,13 +438,13 @@ type Grads3<T> = (Option<Vec<T>>, Option<Vec<T>>, Option<Vec<T>>);
 type FwdTask<'a, T> = (
     usize,
     &'a mut [MaybeUninit<T>],
-    Option<&'a mut [T]>,
-    Option<&'a mut [T]>,
+    Option<&'a mut [MaybeUninit<T>]>,
+    Option<&'a mut [MaybeUninit<T>]>,
 );
 /// One member's backward outputs: index, `dh`, `dp`, `dW` and `dx` blocks.
 type BwdTask<'a, T> = (
     usize,
-    &'a mut [T],
+    &'a mut [MaybeUninit<T>],
     Option<&'a mut [T]>,
     Option<&'a mut [MaybeUninit<T>]>,
     Option<&'a mut [MaybeUninit<T>]>,
@@ -554,17 +583,15 @@ impl DenseOp {
         let n_out = members * batch * out;
         let mut y: Vec<T> = Vec::with_capacity(n_out);
         let keep = self.layer_norm && self.keep_cache;
-        let mut xhat = if keep {
-            vec![T::zero(); members * batch * out]
+        // Written whole by the members (each row's xhat and rstd): no zero-fill.
+        let (n_xhat, n_rstd) = if keep {
+            (members * batch * out, members * batch)
         } else {
-            Vec::new()
+            (0, 0)
         };
-        let mut rstd = if keep {
-            vec![T::zero(); members * batch]
-        } else {
-            Vec::new()
-        };
-        if members == 1 && batch >= ROW_BLOCK_MIN && split_rows() {
+        let mut xhat: Vec<T> = Vec::with_capacity(n_xhat);
+        let mut rstd: Vec<T> = Vec::with_capacity(n_rstd);
+        if members == 1 && row_blocks(batch, inp, out) && split_rows() {
             // One member: two blocks of rows, the second on the helper thread. Each row's
             // output is the same whichever block computes it (LayerNorm is per row, and the
             // gemm row split is bit for bit, see the tests).
@@ -572,14 +599,14 @@ impl DenseOp {
             let (y1, y2) = y.spare_capacity_mut()[..n_out].split_at_mut(b1 * out);
             let (xh1, xh2) = match keep {
                 true => {
-                    let (a, b) = xhat.split_at_mut(b1 * out);
+                    let (a, b) = xhat.spare_capacity_mut()[..n_xhat].split_at_mut(b1 * out);
                     (Some(a), Some(b))
                 }
                 false => (None, None),
             };
             let (rs1, rs2) = match keep {
                 true => {
-                    let (a, b) = rstd.split_at_mut(b1);
+                    let (a, b) = rstd.spare_capacity_mut()[..n_rstd].split_at_mut(b1);
                     (Some(a), Some(b))
                 }
                 false => (None, None),
@@ -591,11 +618,24 @@ impl DenseOp {
                 || self.fwd_member(batch - b1, inp, out, x2, w, p1, y2, xh2, rs2),
             );
         } else {
-            self.fwd_members(d, x, w, p, &mut y, keep, &mut xhat, &mut rstd);
+            self.fwd_members(
+                d,
+                x,
+                w,
+                p,
+                &mut y,
+                keep,
+                &mut xhat.spare_capacity_mut()[..n_xhat],
+                &mut rstd.spare_capacity_mut()[..n_rstd],
+            );
         }
-        // SAFETY: each member task (or row block) wrote its whole block (fwd_member's
-        // matmul_uninit).
-        unsafe { y.set_len(n_out) };
+        // SAFETY: each member task (or row block) wrote its whole block of y (fwd_member's
+        // matmul_uninit) and, when kept, every row's xhat and rstd.
+        unsafe {
+            y.set_len(n_out);
+            xhat.set_len(n_xhat);
+            rstd.set_len(n_rstd);
+        }
         if keep {
             *self.cache.lock().unwrap_or_else(|e| e.into_inner()) = Some(T::wrap(xhat, rstd));
         }
@@ -613,8 +653,8 @@ impl DenseOp {
         p: &[T],
         y: &mut Vec<T>,
         keep: bool,
-        xhat: &mut [T],
-        rstd: &mut [T],
+        xhat: &mut [MaybeUninit<T>],
+        rstd: &mut [MaybeUninit<T>],
     ) {
         let DenseDims {
             members,
@@ -662,8 +702,8 @@ impl DenseOp {
         we: &[T],
         pe: &[T],
         ye: &mut [MaybeUninit<T>],
-        xhat_e: Option<&mut [T]>,
-        rstd_e: Option<&mut [T]>,
+        xhat_e: Option<&mut [MaybeUninit<T>]>,
+        rstd_e: Option<&mut [MaybeUninit<T>]>,
     ) {
         #[cfg(target_arch = "x86_64")]
         if has_avx512() {
@@ -684,8 +724,8 @@ impl DenseOp {
         we: &[T],
         pe: &[T],
         ye: &mut [MaybeUninit<T>],
-        mut xhat_e: Option<&mut [T]>,
-        mut rstd_e: Option<&mut [T]>,
+        mut xhat_e: Option<&mut [MaybeUninit<T>]>,
+        mut rstd_e: Option<&mut [MaybeUninit<T>]>,
     ) {
         // h = x W^T + b, transformed in place below, row by row (rows stay in L1).
         let ye = matmul_uninit(
@@ -709,8 +749,8 @@ impl DenseOp {
         let inv_out = T::from_f64(1.0 / out as f64);
         let eps = T::from_f64(self.eps);
         let (gamma, beta) = (&pe[out..2 * out], &pe[2 * out..3 * out]);
-        let mut scratch = if xhat_e.is_none() {
-            vec![T::zero(); out]
+        let mut scratch: Vec<MaybeUninit<T>> = if xhat_e.is_none() {
+            vec![MaybeUninit::uninit(); out]
         } else {
             Vec::new()
         };
@@ -722,15 +762,17 @@ impl DenseOp {
             let var = lane_sum_sq_dev(row, mean) * inv_out;
             let r = T::one() / (var + eps).sqrt();
             if let Some(rs) = rstd_e.as_deref_mut() {
-                rs[b] = r;
+                rs[b].write(r);
             }
-            let xh: &mut [T] = match xhat_e.as_deref_mut() {
+            let xh: &mut [MaybeUninit<T>] = match xhat_e.as_deref_mut() {
                 Some(xh) => &mut xh[b * out..(b + 1) * out],
                 None => &mut scratch,
             };
             for (xn, &v) in xh.iter_mut().zip(row.iter()) {
-                *xn = (v - mean) * r;
+                xn.write((v - mean) * r);
             }
+            // SAFETY: every element of this row's xh was written just above.
+            let xh = unsafe { &*(xh as *const [MaybeUninit<T>] as *const [T]) };
             for ((v, &xn), (&g, &bb)) in row.iter_mut().zip(xh.iter()).zip(gamma.iter().zip(beta)) {
                 *v = g * xn + bb;
             }
@@ -787,20 +829,22 @@ impl DenseOp {
             },
             (true, None) => bail!("dense: backward without a forward"),
         };
-        // dh: gradient w.r.t. the pre-normalisation h, [E, B, out] (scratch).
-        let mut dh = vec![T::zero(); members * batch * out];
+        // dh: gradient w.r.t. the pre-normalisation h, [E, B, out] (scratch), written whole
+        // by the members: no zero-fill.
+        let n_dh = members * batch * out;
+        let mut dh: Vec<T> = Vec::with_capacity(n_dh);
         let mut dp = need_p.then(|| vec![T::zero(); members * p_rows * out]);
         // dW and dx are written whole by gemm: no zero-fill. With a shared x, each member's
         // dx goes to its own block, summed below.
         let (n_dw, n_dx) = (members * out * inp, members * batch * inp);
         let mut dw: Option<Vec<T>> = need_w.then(|| Vec::with_capacity(n_dw));
         let mut dx: Option<Vec<T>> = need_x.then(|| Vec::with_capacity(n_dx));
-        if members == 1 && batch >= ROW_BLOCK_MIN {
+        if members == 1 && row_blocks(batch, inp, out) {
             // One member: dh, dp and dx in two blocks of rows (the second on the helper
             // thread when allowed), then dW over all rows. The two blocks' dp are summed
             // whether or not a thread was free, so the result never depends on one.
             let b1 = batch / 2;
-            let (dh1, dh2) = dh.split_at_mut(b1 * out);
+            let (dh1, dh2) = dh.spare_capacity_mut()[..n_dh].split_at_mut(b1 * out);
             let mut dp2 = dp.as_ref().map(|v| vec![T::zero(); v.len()]);
             let (dp1, dp2r) = (dp.as_deref_mut(), dp2.as_deref_mut());
             let (dx1, dx2) = match dx.as_mut() {
@@ -831,6 +875,8 @@ impl DenseOp {
                     *u += v;
                 }
             }
+            // SAFETY: both blocks wrote every row of dh.
+            unsafe { dh.set_len(n_dh) };
             if let Some(v) = dw.as_mut() {
                 // dW (out x in) = dh^T (out x B) * x (B x in), split by rows of dW.
                 matmul_uninit(
@@ -851,7 +897,7 @@ impl DenseOp {
                 y,
                 dy,
                 cache,
-                &mut dh,
+                &mut dh.spare_capacity_mut()[..n_dh],
                 dp.as_deref_mut(),
                 dw.as_mut(),
                 dx.as_mut(),
@@ -893,7 +939,7 @@ impl DenseOp {
         y: &[T],
         dy: &[T],
         cache: Option<(&[T], &[T])>,
-        dh: &mut [T],
+        dh: &mut [MaybeUninit<T>],
         dp: Option<&mut [T]>,
         dw: Option<&mut Vec<T>>,
         dx: Option<&mut Vec<T>>,
@@ -963,7 +1009,7 @@ impl DenseOp {
         ye: &[T],
         dye: &[T],
         cache: Option<(&[T], &[T])>,
-        dhe: &mut [T],
+        dhe: &mut [MaybeUninit<T>],
         dpe: Option<&mut [T]>,
         dwe: Option<&mut [MaybeUninit<T>]>,
         dxe: Option<&mut [MaybeUninit<T>]>,
@@ -995,7 +1041,7 @@ impl DenseOp {
         ye: &[T],
         dye: &[T],
         cache: Option<(&[T], &[T])>,
-        dhe: &mut [T],
+        dhe: &mut [MaybeUninit<T>],
         mut dpe: Option<&mut [T]>,
         dwe: Option<&mut [MaybeUninit<T>]>,
         dxe: Option<&mut [MaybeUninit<T>]>,
@@ -1029,12 +1075,14 @@ impl DenseOp {
                     let mean_g = lane_sum(&g) * inv_out;
                     let mean_gx = lane_dot(&g, xr) * inv_out;
                     for ((dh, &gj), &xn) in dhe[r].iter_mut().zip(g.iter()).zip(xr) {
-                        *dh = rs * (gj - mean_g - xn * mean_gx);
+                        dh.write(rs * (gj - mean_g - xn * mean_gx));
                     }
                 }
             }
-            None => self.act.grad_slice(ye, dye, dhe),
+            None => self.act.grad_slice_uninit(ye, dye, dhe),
         }
+        // SAFETY: every row of dhe was written just above.
+        let dhe = unsafe { &*(dhe as *const [MaybeUninit<T>] as *const [T]) };
         if let Some(dpe) = dpe {
             let dbias = &mut dpe[..out];
             for row in dhe.chunks_exact(out) {
@@ -1134,8 +1182,8 @@ unsafe fn fwd_member_v4<T: Real>(
     we: &[T],
     pe: &[T],
     ye: &mut [MaybeUninit<T>],
-    xhat_e: Option<&mut [T]>,
-    rstd_e: Option<&mut [T]>,
+    xhat_e: Option<&mut [MaybeUninit<T>]>,
+    rstd_e: Option<&mut [MaybeUninit<T>]>,
 ) {
     op.fwd_member_generic(batch, inp, out, xe, we, pe, ye, xhat_e, rstd_e)
 }
@@ -1154,7 +1202,7 @@ unsafe fn bwd_member_v4<T: Real>(
     ye: &[T],
     dye: &[T],
     cache: Option<(&[T], &[T])>,
-    dhe: &mut [T],
+    dhe: &mut [MaybeUninit<T>],
     dpe: Option<&mut [T]>,
     dwe: Option<&mut [MaybeUninit<T>]>,
     dxe: Option<&mut [MaybeUninit<T>]>,
@@ -1573,7 +1621,7 @@ mod tests {
         ] {
             let mut r = rng(70 + members as u64);
             let f = |t: Tensor| t.to_dtype(DType::F32).unwrap();
-            let (b, inp, out) = (96, 80, 120);
+            let (b, inp, out) = (256, 200, 200); // 20 MFLOP: every split is taken
             let x = Var::from_tensor(&f(randn(&[b, inp], 1.0, &mut r))).unwrap();
             let w = Var::from_tensor(&f(randn(&[members, out, inp], 0.2, &mut r))).unwrap();
             let rows = if layer_norm { 3 } else { 1 };

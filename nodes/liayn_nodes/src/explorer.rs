@@ -232,7 +232,7 @@ impl Explorer {
         let n = x.len();
         let input = Tensor::from_vec(x.clone(), (1, n), &Device::Cpu)?;
         let mut a = policy
-            .forward(&input)?
+            .forward_frozen(&input)?
             .flatten_all()?
             .to_dtype(DType::F64)?
             .to_vec1::<f64>()?;

@@ -112,7 +112,7 @@ pub fn act_clean(actor: &Actor, input: Vec<f32>) -> Result<Vec<f64>> {
     let n = input.len();
     let x = Tensor::from_vec(input, (1, n), &Device::Cpu)?;
     Ok(actor
-        .forward(&x)?
+        .forward_frozen(&x)?
         .flatten_all()?
         .to_dtype(DType::F64)?
         .to_vec1::<f64>()?)
