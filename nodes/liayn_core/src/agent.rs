@@ -13,7 +13,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::actor::{actor_update, ActorConfig, ActorMetrics, RewardOfActions};
-use crate::critic::{critic_loss, td_target, CriticConfig, CriticMetrics, NStepBatch};
+use crate::critic::{critic_gradients, critic_loss, td_target, CriticConfig, CriticMetrics, NStepBatch};
 use crate::error::config_err;
 use crate::nets::{Actor, TwinCritic};
 use crate::optim::{clip_scale, global_norm, polyak_update, Adam, AdamConfig};
@@ -158,9 +158,13 @@ impl Td3Agent {
             &self.cfg.critic,
             rng,
         )?;
-        let (loss, mut critic) = critic_loss(&self.critic, batch, &y, &self.cfg.critic)?;
-        let grads = loss.backward()?;
-        let g = self.critic_opt.gradients(&grads);
+        let (g, mut critic) = match critic_gradients(&self.critic, batch, &y, &self.cfg.critic)? {
+            Some(tape_free) => tape_free,
+            None => {
+                let (loss, metrics) = critic_loss(&self.critic, batch, &y, &self.cfg.critic)?;
+                (self.critic_opt.gradients(&loss.backward()?), metrics)
+            }
+        };
         critic.grad_norm = global_norm(&g)?;
         let scale = self
             .cfg

@@ -19,8 +19,11 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
+use std::mem::MaybeUninit;
+
 use crate::error::config_err;
 use crate::nets::{Actor, TwinCritic};
+use crate::ops::{cpu_slice, member_backward, member_forward, run_pair, MemberLayer, Real};
 use crate::Result;
 
 /// The critic's options; `Default` is the paper's.
@@ -169,6 +172,159 @@ pub fn critic_loss(
     Ok((loss, metrics))
 }
 
+/// [`critic_loss`] and its gradients (aligned with the critic's [`crate::nets::ParamSet`]) in
+/// one pass per critic, without candle's autograd: the forward, the Huber cotangent
+/// `clamp(Q_i - y, -delta, delta) / B` and the backward of each critic run back to back on
+/// one thread, the two critics side by side when two kernel threads are allowed. Same
+/// kernels as the layers' own forward and backward. `None` off the CPU or for a dtype other
+/// than f32/f64: the caller then takes the autograd path.
+pub fn critic_gradients(
+    critic: &TwinCritic,
+    batch: &NStepBatch,
+    target: &Tensor,
+    cfg: &CriticConfig,
+) -> Result<Option<(Vec<Option<Tensor>>, CriticMetrics)>> {
+    let x = TwinCritic::input(&batch.obs, &batch.action)?.contiguous()?;
+    let on_cpu = x.device().is_cpu() && critic.params().vars().iter().all(|v| v.device().is_cpu());
+    if !on_cpu {
+        return Ok(None);
+    }
+    Ok(match x.dtype() {
+        DType::F32 => Some(critic_gradients_typed::<f32>(critic, &x, target, cfg)?),
+        DType::F64 => Some(critic_gradients_typed::<f64>(critic, &x, target, cfg)?),
+        _ => None,
+    })
+}
+
+fn critic_gradients_typed<T: Real>(
+    critic: &TwinCritic,
+    x: &Tensor,
+    target: &Tensor,
+    cfg: &CriticConfig,
+) -> Result<(Vec<Option<Tensor>>, CriticMetrics)> {
+    let (batch, inp) = x.dims2()?;
+    let mlp = critic.mlp();
+    let members = mlp.config().members;
+    let y: Vec<T> = target.to_dtype(x.dtype())?.flatten_all()?.to_vec1::<T>()?;
+    if y.len() != batch || mlp.config().output != 1 || mlp.config().input != inp {
+        return Err(crate::Error::Shape {
+            context: "critic_gradients",
+            expected: format!("a target of {batch} and a critic of input {inp}, output 1"),
+            got: format!(
+                "a target of {} and a critic of input {}, output {}",
+                y.len(),
+                mlp.config().input,
+                mlp.config().output
+            ),
+        });
+    }
+    let parts = mlp.layer_parts();
+    // Read guards on every parameter, held for the pass (nothing writes them meanwhile).
+    let guards: Vec<_> = parts
+        .iter()
+        .map(|(w, p, ..)| (w.storage_and_layout(), p.storage_and_layout()))
+        .collect();
+    let (xs, xl) = x.storage_and_layout();
+    let x_data: &[T] = cpu_slice(&xs, xl)?;
+    let mut full: Vec<(&[T], &[T], usize, usize, usize)> = Vec::with_capacity(parts.len());
+    for ((w, p, ..), ((ws, wl), (ps, pl))) in parts.iter().zip(&guards) {
+        let (_, out, l_in) = w.dims3()?;
+        let rows = p.dims3()?.1;
+        full.push((cpu_slice(ws, wl)?, cpu_slice(ps, pl)?, out, l_in, rows));
+    }
+    let member_layers = |e: usize| -> Vec<MemberLayer<'_, T>> {
+        full.iter()
+            .zip(&parts)
+            .map(|(&(w, p, out, l_in, rows), &(_, _, layer_norm, act))| MemberLayer {
+                w: &w[e * out * l_in..(e + 1) * out * l_in],
+                p: &p[e * rows * out..(e + 1) * rows * out],
+                inp: l_in,
+                out,
+                layer_norm,
+                act,
+            })
+            .collect()
+    };
+    // Gradient buffers: dW written whole by its member, dp accumulated from zero.
+    let mut dws: Vec<Vec<T>> = full
+        .iter()
+        .map(|&(_, _, out, l_in, _)| Vec::with_capacity(members * out * l_in))
+        .collect();
+    let mut dps: Vec<Vec<T>> = full
+        .iter()
+        .map(|&(_, _, out, _, rows)| vec![T::zero(); members * rows * out])
+        .collect();
+    let mut per_member: Vec<Vec<(&mut [MaybeUninit<T>], &mut [T])>> =
+        (0..members).map(|_| Vec::new()).collect();
+    for ((dw, dp), &(_, _, out, l_in, rows)) in dws.iter_mut().zip(dps.iter_mut()).zip(&full) {
+        let n = members * out * l_in;
+        let dw_blocks = dw.spare_capacity_mut()[..n].chunks_mut(out * l_in);
+        for ((e, dwe), dpe) in dw_blocks.enumerate().zip(dp.chunks_mut(rows * out)) {
+            per_member[e].push((dwe, dpe));
+        }
+    }
+    let delta = T::from_f64(cfg.huber_delta);
+    let inv_b = T::from_f64(1.0 / batch as f64);
+    // One critic: forward, Huber loss and cotangent, backward. Returns (loss, mean Q).
+    let run = |e: usize, grads: &mut [(&mut [MaybeUninit<T>], &mut [T])]| -> (f64, f64) {
+        let layers = member_layers(e);
+        let tape = member_forward(&layers, x_data, batch);
+        let q = tape.output();
+        let (mut loss, mut q_sum) = (0.0f64, 0.0f64);
+        let dq: Vec<T> = q
+            .iter()
+            .zip(&y)
+            .map(|(&qi, &yi)| {
+                let d = qi - yi;
+                let ad = d.to_f64().abs();
+                let dl = cfg.huber_delta;
+                loss += if ad <= dl { 0.5 * ad * ad } else { dl * (ad - 0.5 * dl) };
+                q_sum += qi.to_f64();
+                let g = if d > delta {
+                    delta
+                } else if d < T::zero() - delta {
+                    T::zero() - delta
+                } else {
+                    d
+                };
+                g * inv_b
+            })
+            .collect();
+        member_backward(&layers, x_data, batch, &tape, dq, grads);
+        (loss / batch as f64, q_sum / batch as f64)
+    };
+    let mut results = vec![(0.0, 0.0); members];
+    {
+        let mut slots: Vec<_> = results.iter_mut().zip(per_member.iter_mut()).collect();
+        if members == 2 {
+            let (first, second) = slots.split_at_mut(1);
+            let ((r0, g0), (r1, g1)) = (&mut first[0], &mut second[0]);
+            run_pair(|| **r0 = run(0, g0), || **r1 = run(1, g1));
+        } else {
+            for (e, (r, g)) in slots.iter_mut().enumerate() {
+                **r = run(e, g);
+            }
+        }
+    }
+    drop(per_member);
+    let dev = x.device().clone();
+    let mut grads = Vec::with_capacity(2 * parts.len());
+    for ((mut dw, dp), (w, p, ..)) in dws.into_iter().zip(dps).zip(&parts) {
+        // SAFETY: each member wrote its whole dW block (matmul_uninit).
+        unsafe { dw.set_len(w.elem_count()) };
+        grads.push(Some(Tensor::from_vec(dw, w.shape(), &dev)?));
+        grads.push(Some(Tensor::from_vec(dp, p.shape(), &dev)?));
+    }
+    let y_mean = y.iter().map(|v| v.to_f64()).sum::<f64>() / batch as f64;
+    let metrics = CriticMetrics {
+        loss: results.iter().map(|r| r.0).sum(),
+        q1_mean: results[0].1,
+        target_mean: y_mean,
+        grad_norm: 0.0,
+    };
+    Ok((grads, metrics))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -290,5 +446,34 @@ mod tests {
             / 4.0;
         assert!((loss.to_scalar::<f64>().unwrap() - want).abs() < 1e-12);
         assert!((m.q1_mean - q[..4].iter().sum::<f64>() / 4.0).abs() < 1e-12);
+    }
+
+    /// The tape-free pass gives candle autograd's loss, metrics and gradients (f64, with
+    /// LayerNorm, both Huber regimes in the batch), at 1 and at 2 kernel threads.
+    #[test]
+    fn tape_free_critic_gradients_match_autograd() {
+        let (_, critic) = nets(31);
+        let mut bt = batch(4, 32);
+        // Targets far from Q for some rows: the linear part of the Huber loss.
+        bt.returns = Tensor::new(&[3.0f64, -0.2, 0.1, -4.0], &Device::Cpu).unwrap();
+        let cfg = CriticConfig::default();
+        let target = (&bt.returns + 0.0).unwrap();
+        let (loss, m_ref) = critic_loss(&critic, &bt, &target, &cfg).unwrap();
+        let g_ref = loss.backward().unwrap();
+        for threads in [1, 2] {
+            let (g, m) = crate::ops::with_num_threads(threads, || {
+                critic_gradients(&critic, &bt, &target, &cfg).unwrap().unwrap()
+            });
+            assert!((m.loss - m_ref.loss).abs() < 1e-12, "{} vs {}", m.loss, m_ref.loss);
+            assert!((m.q1_mean - m_ref.q1_mean).abs() < 1e-12);
+            assert!((m.target_mean - m_ref.target_mean).abs() < 1e-12);
+            let vars = critic.params().vars();
+            assert_eq!(g.len(), vars.len());
+            for (gi, v) in g.iter().zip(vars) {
+                let a = to_vec(gi.as_ref().unwrap());
+                let b = to_vec(g_ref.get(v.as_tensor()).unwrap());
+                assert_close(&a, &b, 1e-12, 1e-10, &format!("{threads} threads"));
+            }
+        }
     }
 }

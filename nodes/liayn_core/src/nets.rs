@@ -304,6 +304,15 @@ impl Mlp {
         &self.params
     }
 
+    /// Each layer's `(W, p, layer_norm, activation)`, in order (the parameter set holds
+    /// `W_0, p_0, W_1, p_1, ...`): what the tape-free passes of [`crate::critic`] read.
+    pub(crate) fn layer_parts(&self) -> Vec<(&Var, &Var, bool, Activation)> {
+        self.layers
+            .iter()
+            .map(|l| (&l.w, &l.p, l.layer_norm, l.act))
+            .collect()
+    }
+
     /// `[B, in]` or `[E, B, in]` -> `[E, B, out]`, gradients to the parameters.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         self.run(x, false, false)
@@ -568,7 +577,7 @@ impl TwinCritic {
         })
     }
 
-    fn input(s: &Tensor, a: &Tensor) -> Result<Tensor> {
+    pub(crate) fn input(s: &Tensor, a: &Tensor) -> Result<Tensor> {
         Ok(Tensor::cat(&[s, a], 1)?)
     }
 

@@ -1298,6 +1298,139 @@ impl CustomOp3 for DenseOp {
     }
 }
 
+/// One member's layer of a stacked MLP, as the tape-free passes see it.
+pub(crate) struct MemberLayer<'a, T> {
+    /// `[out, in]`.
+    pub w: &'a [T],
+    /// `[3, out]` (bias, gamma, beta) with LayerNorm, `[1, out]` (bias) without.
+    pub p: &'a [T],
+    pub inp: usize,
+    pub out: usize,
+    pub layer_norm: bool,
+    pub act: Activation,
+}
+
+impl<T> MemberLayer<'_, T> {
+    fn op(&self) -> DenseOp {
+        DenseOp {
+            act: self.act,
+            layer_norm: self.layer_norm,
+            eps: LAYER_NORM_EPS,
+            keep_cache: false,
+            cache: Mutex::new(None),
+        }
+    }
+}
+
+/// What one member's forward keeps for its backward: each layer's output and, with
+/// LayerNorm, its `(xhat, rstd)`.
+pub(crate) struct MemberTape<T> {
+    outs: Vec<Vec<T>>,
+    caches: Vec<Option<(Vec<T>, Vec<T>)>>,
+}
+
+impl<T> MemberTape<T> {
+    /// The last layer's output, `[B, out]`.
+    pub fn output(&self) -> &[T] {
+        self.outs.last().map_or(&[], Vec::as_slice)
+    }
+}
+
+/// One member's forward through `layers` on `x` (`[B, in]`), on the calling thread, by the
+/// same kernels as [`dense`] (so the same values, bit for bit).
+pub(crate) fn member_forward<T: Real>(
+    layers: &[MemberLayer<'_, T>],
+    x: &[T],
+    batch: usize,
+) -> MemberTape<T> {
+    let mut tape = MemberTape {
+        outs: Vec::with_capacity(layers.len()),
+        caches: Vec::with_capacity(layers.len()),
+    };
+    for (l, layer) in layers.iter().enumerate() {
+        let (inp, out) = (layer.inp, layer.out);
+        let input = if l == 0 { x } else { &tape.outs[l - 1] };
+        let mut y: Vec<T> = Vec::with_capacity(batch * out);
+        let (mut xhat, mut rstd) = match layer.layer_norm {
+            true => (Vec::with_capacity(batch * out), Vec::with_capacity(batch)),
+            false => (Vec::new(), Vec::new()),
+        };
+        let ln = layer.layer_norm;
+        layer.op().fwd_member(
+            batch,
+            inp,
+            out,
+            &input[..batch * inp],
+            layer.w,
+            layer.p,
+            &mut y.spare_capacity_mut()[..batch * out],
+            ln.then(|| &mut xhat.spare_capacity_mut()[..batch * out]),
+            ln.then(|| &mut rstd.spare_capacity_mut()[..batch]),
+        );
+        // SAFETY: fwd_member wrote y whole, and every row's xhat and rstd with LayerNorm.
+        unsafe {
+            y.set_len(batch * out);
+            if ln {
+                xhat.set_len(batch * out);
+                rstd.set_len(batch);
+            }
+        }
+        tape.outs.push(y);
+        tape.caches.push(ln.then_some((xhat, rstd)));
+    }
+    tape
+}
+
+/// One member's backward from `dy`, the cotangent of its output: writes each layer's `dW`
+/// into `grads[l].0` (`[out, in]`, written whole) and adds its `dp` to `grads[l].1`
+/// (`[rows, out]`, zeroed by the caller). No gradient to `x` is formed.
+pub(crate) fn member_backward<T: Real>(
+    layers: &[MemberLayer<'_, T>],
+    x: &[T],
+    batch: usize,
+    tape: &MemberTape<T>,
+    dy: Vec<T>,
+    grads: &mut [(&mut [MaybeUninit<T>], &mut [T])],
+) {
+    let mut dy = dy;
+    for (l, layer) in layers.iter().enumerate().rev() {
+        let (inp, out) = (layer.inp, layer.out);
+        let input = if l == 0 { x } else { &tape.outs[l - 1] };
+        let cache = tape.caches[l]
+            .as_ref()
+            .map(|(xh, rs)| (xh.as_slice(), rs.as_slice()));
+        let mut dh: Vec<T> = Vec::with_capacity(batch * out);
+        let mut dx: Vec<T> = Vec::with_capacity(if l > 0 { batch * inp } else { 0 });
+        let (dw, dp) = &mut grads[l];
+        layer.op().bwd_member(
+            batch,
+            inp,
+            out,
+            &input[..batch * inp],
+            layer.w,
+            layer.p,
+            &tape.outs[l],
+            &dy,
+            cache,
+            &mut dh.spare_capacity_mut()[..batch * out],
+            Some(&mut **dp),
+            Some(&mut **dw),
+            (l > 0).then(|| &mut dx.spare_capacity_mut()[..batch * inp]),
+        );
+        if l > 0 {
+            // SAFETY: bwd_member wrote dx whole (matmul_uninit).
+            unsafe { dx.set_len(batch * inp) };
+            dy = dx;
+        }
+    }
+}
+
+/// Runs `a` and `b`, on the calling and the helper thread when two kernel threads are
+/// allowed, each with gemm on its own thread (the two members of the tape-free passes).
+pub(crate) fn run_pair(a: impl FnOnce() + Send, b: impl FnOnce() + Send) {
+    run_row_blocks(a, b)
+}
+
 /// One fused layer, `act(LN(x W^T + b))` for `E` stacked members (see the module docs).
 ///
 /// On the CPU this is the fused custom op; elsewhere, [`dense_reference`].
