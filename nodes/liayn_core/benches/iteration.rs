@@ -433,7 +433,7 @@ fn breakdown(
     time("critic forward (2 members)", &mut || {
         agent.critic.forward(&batch.obs, &batch.action).map(drop)
     })?;
-    time("critic loss fwd+bwd", &mut || {
+    time("critic loss fwd+bwd (autograd)", &mut || {
         critic_loss(&agent.critic, batch, &y, &cfg)?
             .0
             .backward()
@@ -453,11 +453,17 @@ fn breakdown(
     time("polyak on the critic", &mut || {
         liayn_core::optim::polyak_update(&t, &o, 1e-9)
     })?;
-    time("actor loss fwd+bwd", &mut || {
+    time("actor loss fwd+bwd (autograd)", &mut || {
         liayn_core::actor::actor_loss(&agent.actor, &agent.critic, &batch.obs)?
             .backward()
             .map(drop)
             .map_err(Into::into)
+    })?;
+    time("critic gradients (tape-free)", &mut || {
+        liayn_core::critic::critic_gradients(&agent.critic, batch, &y, &cfg).map(drop)
+    })?;
+    time("policy gradients (tape-free)", &mut || {
+        liayn_core::actor::policy_gradients(&agent.actor, &agent.critic, &batch.obs).map(drop)
     })?;
     let mut r2 = rand_chacha::ChaCha8Rng::seed_from_u64(2);
     time("agent update (alone)", &mut || {

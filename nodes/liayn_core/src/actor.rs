@@ -14,9 +14,11 @@
 use candle_core::{DType, Tensor};
 use serde::{Deserialize, Serialize};
 
+use std::mem::MaybeUninit;
+
 use crate::error::config_err;
-use crate::nets::{Actor, TwinCritic};
-use crate::ops::{dot, sum_sq};
+use crate::nets::{member_grads, Actor, TwinCritic};
+use crate::ops::{cpu_slice, dot, member_backward, member_forward, run_pair, sum_sq, Real};
 use crate::optim::{clip_scale, global_norm, Adam};
 use crate::Result;
 
@@ -77,6 +79,118 @@ pub fn actor_loss(actor: &Actor, critic: &TwinCritic, obs: &Tensor) -> Result<Te
     Ok(critic.q1_frozen(obs, &a)?.mean_all()?.neg()?)
 }
 
+/// The deterministic policy gradient of [`actor_loss`] (aligned with the actor's
+/// [`crate::nets::ParamSet`]) and the loss, without candle's autograd: actor forward,
+/// squashing, `Q_1` forward, then `Q_1`'s backward to the action (no critic weight gradient)
+/// and the actor's backward, on each half of the batch, the halves side by side when two
+/// kernel threads are allowed. The halves' gradients are summed in the same order either
+/// way. `None` off the CPU or for a dtype other than f32/f64 (the caller then takes the
+/// autograd path).
+pub fn policy_gradients(
+    actor: &Actor,
+    critic: &TwinCritic,
+    obs: &Tensor,
+) -> Result<Option<(Vec<Option<Tensor>>, f64)>> {
+    if !obs.device().is_cpu() {
+        return Ok(None);
+    }
+    let obs = obs.contiguous()?;
+    match obs.dtype() {
+        DType::F32 => policy_gradients_typed::<f32>(actor, critic, &obs),
+        DType::F64 => policy_gradients_typed::<f64>(actor, critic, &obs),
+        _ => Ok(None),
+    }
+}
+
+fn policy_gradients_typed<T: Real>(
+    actor: &Actor,
+    critic: &TwinCritic,
+    obs: &Tensor,
+) -> Result<Option<(Vec<Option<Tensor>>, f64)>> {
+    let (batch, n) = obs.dims2()?;
+    let m = actor.bounds().dim();
+    if actor.mlp().config().input != n || critic.mlp().config().input != n + m {
+        return Err(crate::Error::Shape {
+            context: "policy_gradients",
+            expected: format!(
+                "states of {} dims",
+                actor.mlp().config().input
+            ),
+            got: format!("{n}"),
+        });
+    }
+    let (Some(actor_view), Some(critic_view)) = (actor.mlp().view(), critic.mlp().view()) else {
+        return Ok(None);
+    };
+    let actor_layers = actor_view.member::<T>(0)?;
+    let q1_layers = critic_view.member::<T>(0)?;
+    let (half, mid) = actor.squash_affine();
+    let half: Vec<T> = half.flatten_all()?.to_vec1::<T>()?;
+    let mid: Vec<T> = mid.flatten_all()?.to_vec1::<T>()?;
+    let (os, ol) = obs.storage_and_layout();
+    let s_all: &[T] = cpu_slice(&os, ol)?;
+    let neg_inv_b = T::zero() - T::from_f64(1.0 / batch as f64);
+    // One block of rows: its share of the loss, and its gradients into `grads`.
+    let run = |rows: std::ops::Range<usize>, grads: &mut [(&mut [MaybeUninit<T>], &mut [T])]| -> f64 {
+        let nb = rows.len();
+        let s = &s_all[rows.start * n..rows.end * n];
+        let tape = member_forward(&actor_layers, s, nb);
+        // a = half * tanh(z) + mid, and Q_1's input [s, a].
+        let t: Vec<T> = tape.output().iter().map(|&z| z.tanh()).collect();
+        let mut xq: Vec<T> = Vec::with_capacity(nb * (n + m));
+        for (sr, tr) in s.chunks_exact(n).zip(t.chunks_exact(m)) {
+            xq.extend_from_slice(sr);
+            xq.extend(tr.iter().zip(&half).zip(&mid).map(|((&tj, &h), &c)| h * tj + c));
+        }
+        let q_tape = member_forward(&q1_layers, &xq, nb);
+        let loss: f64 = q_tape.output().iter().map(|q| -q.to_f64()).sum::<f64>() / batch as f64;
+        // d loss / d Q_1 = -1/B per row; Q_1 is frozen: only the gradient to its input.
+        let dxq = member_backward(&q1_layers, &xq, nb, &q_tape, vec![neg_inv_b; nb], None, true)
+            .expect("asked for dx");
+        // d a / d z = half * (1 - tanh^2), on the action columns of Q_1's input gradient.
+        let mut dz: Vec<T> = Vec::with_capacity(nb * m);
+        for (dr, tr) in dxq.chunks_exact(n + m).zip(t.chunks_exact(m)) {
+            dz.extend(
+                dr[n..]
+                    .iter()
+                    .zip(tr)
+                    .zip(&half)
+                    .map(|((&da, &tj), &h)| da * h * (T::one() - tj * tj)),
+            );
+        }
+        member_backward(&actor_layers, s, nb, &tape, dz, Some(grads), false);
+        loss
+    };
+    // Two blocks of rows, each with its own gradient buffers, summed after.
+    let b1 = batch / 2;
+    let (mut bufs_a, mut bufs_b) = (actor_view.grad_buffers::<T>(), actor_view.grad_buffers::<T>());
+    let (mut loss_a, mut loss_b) = (0.0, 0.0);
+    {
+        let mut ga = member_grads(&mut bufs_a, 1);
+        let mut gb = member_grads(&mut bufs_b, 1);
+        let (ga, gb) = (&mut ga[0], &mut gb[0]);
+        run_pair(|| loss_a = run(0..b1, ga), || loss_b = run(b1..batch, gb));
+    }
+    for ((dw_a, dp_a), (dw_b, dp_b)) in bufs_a.iter_mut().zip(&mut bufs_b) {
+        // SAFETY: both blocks' member_backward wrote their whole dW.
+        unsafe {
+            dw_a.set_len(dw_a.capacity());
+            dw_b.set_len(dw_b.capacity());
+        }
+        for (u, &v) in dw_a.iter_mut().zip(dw_b.iter()) {
+            *u += v;
+        }
+        for (u, &v) in dp_a.iter_mut().zip(dp_b.iter()) {
+            *u += v;
+        }
+        // grads_to_tensors sets the length again.
+        unsafe { dw_a.set_len(0) };
+    }
+    // SAFETY: dW was written whole above (both blocks, summed).
+    let grads = unsafe { actor_view.grads_to_tensors(bufs_a)? };
+    Ok(Some((grads, loss_a + loss_b)))
+}
+
 /// The reward of actions for the states of the batch, `[B, m] -> [B]`, differentiable in the
 /// actions (the closure captures the states in D's input space).
 pub type RewardOfActions<'a> = &'a dyn Fn(&Tensor) -> Result<Tensor>;
@@ -91,6 +205,12 @@ pub fn actor_gradients(
     reward: Option<RewardOfActions<'_>>,
     cfg: &ActorConfig,
 ) -> Result<(Vec<Option<Tensor>>, f64, Option<f64>)> {
+    let composite = cfg.composite_gradient && reward.is_some();
+    if !composite {
+        if let Some((g, loss)) = policy_gradients(actor, critic, obs)? {
+            return Ok((g, loss, None));
+        }
+    }
     let loss = actor_loss(actor, critic, obs)?;
     let grads = loss.backward()?;
     let vars = actor.params().vars();
@@ -267,5 +387,30 @@ mod tests {
         let (g_c, _, cos) = actor_gradients(&actor, &critic, &obs, Some(&opposite), &cfg).unwrap();
         assert!((cos.unwrap() + 1.0).abs() < 1e-9);
         assert_close(&flat(&g_c), &g_m, 1e-12, 1e-9, "opposed");
+    }
+
+    /// The tape-free policy gradient gives autograd's loss and gradients (f64, LayerNorm in
+    /// both nets, tanh off its linear regime), at 1 and 2 kernel threads, for an even, an odd
+    /// and a one-row batch.
+    #[test]
+    fn tape_free_policy_gradient_matches_autograd() {
+        let (actor, critic) = nets(7);
+        for b in [6, 5, 1] {
+            let obs = randn(&[b, 3], 1.0, &mut rng(8 + b as u64));
+            let loss = actor_loss(&actor, &critic, &obs).unwrap();
+            let g_ref = loss.backward().unwrap();
+            let loss_ref = loss.to_scalar::<f64>().unwrap();
+            for threads in [1, 2] {
+                let (g, l) = crate::ops::with_num_threads(threads, || {
+                    policy_gradients(&actor, &critic, &obs).unwrap().unwrap()
+                });
+                assert!((l - loss_ref).abs() < 1e-12, "batch {b}: {l} vs {loss_ref}");
+                for (gi, v) in g.iter().zip(actor.params().vars()) {
+                    let a = to_vec(gi.as_ref().unwrap());
+                    let r = to_vec(g_ref.get(v.as_tensor()).unwrap());
+                    assert_close(&a, &r, 1e-12, 1e-10, &format!("batch {b}, {threads} threads"));
+                }
+            }
+        }
     }
 }

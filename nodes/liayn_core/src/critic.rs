@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use std::mem::MaybeUninit;
 
 use crate::error::config_err;
-use crate::nets::{Actor, TwinCritic};
+use crate::nets::{member_grads, Actor, TwinCritic};
 use crate::ops::{cpu_slice, member_backward, member_forward, run_pair, MemberLayer, Real};
 use crate::Result;
 
@@ -185,15 +185,14 @@ pub fn critic_gradients(
     cfg: &CriticConfig,
 ) -> Result<Option<(Vec<Option<Tensor>>, CriticMetrics)>> {
     let x = TwinCritic::input(&batch.obs, &batch.action)?.contiguous()?;
-    let on_cpu = x.device().is_cpu() && critic.params().vars().iter().all(|v| v.device().is_cpu());
-    if !on_cpu {
+    if !x.device().is_cpu() {
         return Ok(None);
     }
-    Ok(match x.dtype() {
-        DType::F32 => Some(critic_gradients_typed::<f32>(critic, &x, target, cfg)?),
-        DType::F64 => Some(critic_gradients_typed::<f64>(critic, &x, target, cfg)?),
-        _ => None,
-    })
+    match x.dtype() {
+        DType::F32 => critic_gradients_typed::<f32>(critic, &x, target, cfg),
+        DType::F64 => critic_gradients_typed::<f64>(critic, &x, target, cfg),
+        _ => Ok(None),
+    }
 }
 
 fn critic_gradients_typed<T: Real>(
@@ -201,7 +200,7 @@ fn critic_gradients_typed<T: Real>(
     x: &Tensor,
     target: &Tensor,
     cfg: &CriticConfig,
-) -> Result<(Vec<Option<Tensor>>, CriticMetrics)> {
+) -> Result<Option<(Vec<Option<Tensor>>, CriticMetrics)>> {
     let (batch, inp) = x.dims2()?;
     let mlp = critic.mlp();
     let members = mlp.config().members;
@@ -218,60 +217,22 @@ fn critic_gradients_typed<T: Real>(
             ),
         });
     }
-    let parts = mlp.layer_parts();
-    // Read guards on every parameter, held for the pass (nothing writes them meanwhile).
-    let guards: Vec<_> = parts
-        .iter()
-        .map(|(w, p, ..)| (w.storage_and_layout(), p.storage_and_layout()))
-        .collect();
+    let Some(view) = mlp.view() else {
+        return Ok(None);
+    };
     let (xs, xl) = x.storage_and_layout();
     let x_data: &[T] = cpu_slice(&xs, xl)?;
-    let mut full: Vec<(&[T], &[T], usize, usize, usize)> = Vec::with_capacity(parts.len());
-    for ((w, p, ..), ((ws, wl), (ps, pl))) in parts.iter().zip(&guards) {
-        let (_, out, l_in) = w.dims3()?;
-        let rows = p.dims3()?.1;
-        full.push((cpu_slice(ws, wl)?, cpu_slice(ps, pl)?, out, l_in, rows));
-    }
-    let member_layers = |e: usize| -> Vec<MemberLayer<'_, T>> {
-        full.iter()
-            .zip(&parts)
-            .map(|(&(w, p, out, l_in, rows), &(_, _, layer_norm, act))| MemberLayer {
-                w: &w[e * out * l_in..(e + 1) * out * l_in],
-                p: &p[e * rows * out..(e + 1) * rows * out],
-                inp: l_in,
-                out,
-                layer_norm,
-                act,
-            })
-            .collect()
-    };
-    // Gradient buffers: dW written whole by its member, dp accumulated from zero.
-    let mut dws: Vec<Vec<T>> = full
-        .iter()
-        .map(|&(_, _, out, l_in, _)| Vec::with_capacity(members * out * l_in))
-        .collect();
-    let mut dps: Vec<Vec<T>> = full
-        .iter()
-        .map(|&(_, _, out, _, rows)| vec![T::zero(); members * rows * out])
-        .collect();
-    let mut per_member: Vec<Vec<(&mut [MaybeUninit<T>], &mut [T])>> =
-        (0..members).map(|_| Vec::new()).collect();
-    for ((dw, dp), &(_, _, out, l_in, rows)) in dws.iter_mut().zip(dps.iter_mut()).zip(&full) {
-        let n = members * out * l_in;
-        let dw_blocks = dw.spare_capacity_mut()[..n].chunks_mut(out * l_in);
-        for ((e, dwe), dpe) in dw_blocks.enumerate().zip(dp.chunks_mut(rows * out)) {
-            per_member[e].push((dwe, dpe));
-        }
-    }
+    let layers: Vec<Vec<MemberLayer<'_, T>>> =
+        (0..members).map(|e| view.member(e)).collect::<Result<_>>()?;
+    let mut bufs = view.grad_buffers::<T>();
     let delta = T::from_f64(cfg.huber_delta);
     let inv_b = T::from_f64(1.0 / batch as f64);
     // One critic: forward, Huber loss and cotangent, backward. Returns (loss, mean Q).
-    let run = |e: usize, grads: &mut [(&mut [MaybeUninit<T>], &mut [T])]| -> (f64, f64) {
-        let layers = member_layers(e);
-        let tape = member_forward(&layers, x_data, batch);
-        let q = tape.output();
+    let run = |layers: &[MemberLayer<'_, T>], grads: &mut [(&mut [MaybeUninit<T>], &mut [T])]| {
+        let tape = member_forward(layers, x_data, batch);
         let (mut loss, mut q_sum) = (0.0f64, 0.0f64);
-        let dq: Vec<T> = q
+        let dq: Vec<T> = tape
+            .output()
             .iter()
             .zip(&y)
             .map(|(&qi, &yi)| {
@@ -280,6 +241,7 @@ fn critic_gradients_typed<T: Real>(
                 let dl = cfg.huber_delta;
                 loss += if ad <= dl { 0.5 * ad * ad } else { dl * (ad - 0.5 * dl) };
                 q_sum += qi.to_f64();
+                // d huber / d Q = clamp(Q - y, -delta, delta), then the batch mean's 1/B.
                 let g = if d > delta {
                     delta
                 } else if d < T::zero() - delta {
@@ -290,39 +252,32 @@ fn critic_gradients_typed<T: Real>(
                 g * inv_b
             })
             .collect();
-        member_backward(&layers, x_data, batch, &tape, dq, grads);
+        member_backward(layers, x_data, batch, &tape, dq, Some(grads), false);
         (loss / batch as f64, q_sum / batch as f64)
     };
     let mut results = vec![(0.0, 0.0); members];
     {
-        let mut slots: Vec<_> = results.iter_mut().zip(per_member.iter_mut()).collect();
+        let mut per = member_grads(&mut bufs, members);
         if members == 2 {
-            let (first, second) = slots.split_at_mut(1);
-            let ((r0, g0), (r1, g1)) = (&mut first[0], &mut second[0]);
-            run_pair(|| **r0 = run(0, g0), || **r1 = run(1, g1));
+            let (g0, g1) = per.split_at_mut(1);
+            let (r0, r1) = results.split_at_mut(1);
+            let (l0, l1) = (&layers[0], &layers[1]);
+            run_pair(|| r0[0] = run(l0, &mut g0[0]), || r1[0] = run(l1, &mut g1[0]));
         } else {
-            for (e, (r, g)) in slots.iter_mut().enumerate() {
-                **r = run(e, g);
+            for ((r, g), l) in results.iter_mut().zip(per.iter_mut()).zip(&layers) {
+                *r = run(l, g);
             }
         }
     }
-    drop(per_member);
-    let dev = x.device().clone();
-    let mut grads = Vec::with_capacity(2 * parts.len());
-    for ((mut dw, dp), (w, p, ..)) in dws.into_iter().zip(dps).zip(&parts) {
-        // SAFETY: each member wrote its whole dW block (matmul_uninit).
-        unsafe { dw.set_len(w.elem_count()) };
-        grads.push(Some(Tensor::from_vec(dw, w.shape(), &dev)?));
-        grads.push(Some(Tensor::from_vec(dp, p.shape(), &dev)?));
-    }
-    let y_mean = y.iter().map(|v| v.to_f64()).sum::<f64>() / batch as f64;
+    // SAFETY: member_backward wrote every member's dW whole.
+    let grads = unsafe { view.grads_to_tensors(bufs)? };
     let metrics = CriticMetrics {
         loss: results.iter().map(|r| r.0).sum(),
         q1_mean: results[0].1,
-        target_mean: y_mean,
+        target_mean: y.iter().map(|v| v.to_f64()).sum::<f64>() / batch as f64,
         grad_norm: 0.0,
     };
-    Ok((grads, metrics))
+    Ok(Some((grads, metrics)))
 }
 
 #[cfg(test)]

@@ -224,6 +224,90 @@ struct DenseLayer {
     act: Activation,
 }
 
+/// A parameter's storage held for reading (candle's lock guard, type-erased), and its layout.
+type ReadGuard<'a> = (
+    Box<dyn std::ops::Deref<Target = candle_core::Storage> + 'a>,
+    &'a candle_core::Layout,
+);
+
+fn read_guard(v: &Var) -> ReadGuard<'_> {
+    let (storage, layout) = v.storage_and_layout();
+    (Box::new(storage), layout)
+}
+
+/// An [`Mlp`]'s parameters held for reading (the parameter set holds `W_0, p_0, W_1, p_1,
+/// ...`, one layer after another): nothing writes them while a view lives.
+pub(crate) struct MlpView<'a> {
+    layers: Vec<(&'a DenseLayer, ReadGuard<'a>, ReadGuard<'a>)>,
+}
+
+impl MlpView<'_> {
+    /// Member `e`'s layers as slices.
+    pub(crate) fn member<T: crate::ops::Real>(&self, e: usize) -> Result<Vec<crate::ops::MemberLayer<'_, T>>> {
+        self.layers
+            .iter()
+            .map(|(l, (ws, wl), (ps, pl))| {
+                let (_, out, inp) = l.w.dims3()?;
+                let rows = l.p.dims3()?.1;
+                let w: &[T] = crate::ops::cpu_slice(ws, wl)?;
+                let p: &[T] = crate::ops::cpu_slice(ps, pl)?;
+                Ok(crate::ops::MemberLayer {
+                    w: &w[e * out * inp..(e + 1) * out * inp],
+                    p: &p[e * rows * out..(e + 1) * rows * out],
+                    inp,
+                    out,
+                    layer_norm: l.layer_norm,
+                    act: l.act,
+                })
+            })
+            .collect()
+    }
+
+    /// Gradient buffers, one `(dW, dp)` per layer for all members: `dW` empty with the
+    /// capacity of `W` (to be written whole, [`member_grads`]), `dp` zeroed (accumulated).
+    pub(crate) fn grad_buffers<T: crate::ops::Real>(&self) -> Vec<(Vec<T>, Vec<T>)> {
+        self.layers
+            .iter()
+            .map(|(l, ..)| (Vec::with_capacity(l.w.elem_count()), vec![T::zero(); l.p.elem_count()]))
+            .collect()
+    }
+
+    /// The buffers of [`MlpView::grad_buffers`] as gradient tensors, in the order of the
+    /// parameter set.
+    ///
+    /// # Safety
+    /// Every member's block of every `dW` has been written whole through [`member_grads`].
+    pub(crate) unsafe fn grads_to_tensors<T: crate::ops::Real>(
+        &self,
+        grads: Vec<(Vec<T>, Vec<T>)>,
+    ) -> Result<Vec<Option<Tensor>>> {
+        let mut out = Vec::with_capacity(2 * grads.len());
+        for ((mut dw, dp), (l, ..)) in grads.into_iter().zip(&self.layers) {
+            // SAFETY: the caller's promise.
+            unsafe { dw.set_len(l.w.elem_count()) };
+            out.push(Some(Tensor::from_vec(dw, l.w.shape(), l.w.device())?));
+            out.push(Some(Tensor::from_vec(dp, l.p.shape(), l.p.device())?));
+        }
+        Ok(out)
+    }
+}
+
+/// Per member, per layer, the `(dW, dp)` blocks of [`MlpView::grad_buffers`]' buffers.
+pub(crate) type MemberGrads<'a, T> = Vec<(&'a mut [std::mem::MaybeUninit<T>], &'a mut [T])>;
+
+/// Cuts [`MlpView::grad_buffers`]' buffers into each of `members` members' blocks.
+pub(crate) fn member_grads<T>(bufs: &mut [(Vec<T>, Vec<T>)], members: usize) -> Vec<MemberGrads<'_, T>> {
+    let mut per: Vec<MemberGrads<'_, T>> = (0..members).map(|_| Vec::new()).collect();
+    for (dw, dp) in bufs.iter_mut() {
+        let (n_w, n_p) = (dw.capacity() / members, dp.len() / members);
+        let dw_blocks = dw.spare_capacity_mut()[..n_w * members].chunks_mut(n_w.max(1));
+        for ((e, dwe), dpe) in dw_blocks.enumerate().zip(dp.chunks_mut(n_p.max(1))) {
+            per[e].push((dwe, dpe));
+        }
+    }
+    per
+}
+
 /// A multi-layer perceptron with `E` stacked members: `[B, in]` or `[E, B, in]` ->
 /// `[E, B, out]`. Hidden layers are `act(LN(W x + b))`, the output layer is linear.
 #[derive(Clone, Debug)]
@@ -304,13 +388,19 @@ impl Mlp {
         &self.params
     }
 
-    /// Each layer's `(W, p, layer_norm, activation)`, in order (the parameter set holds
-    /// `W_0, p_0, W_1, p_1, ...`): what the tape-free passes of [`crate::critic`] read.
-    pub(crate) fn layer_parts(&self) -> Vec<(&Var, &Var, bool, Activation)> {
-        self.layers
-            .iter()
-            .map(|l| (&l.w, &l.p, l.layer_norm, l.act))
-            .collect()
+    /// Read access to the parameters as CPU slices (the tape-free passes); `None` for
+    /// parameters off the CPU.
+    pub(crate) fn view(&self) -> Option<MlpView<'_>> {
+        if !self.params.vars.iter().all(|v| v.device().is_cpu()) {
+            return None;
+        }
+        Some(MlpView {
+            layers: self
+                .layers
+                .iter()
+                .map(|l| (l, read_guard(&l.w), read_guard(&l.p)))
+                .collect(),
+        })
     }
 
     /// `[B, in]` or `[E, B, in]` -> `[E, B, out]`, gradients to the parameters.
@@ -518,6 +608,11 @@ impl Actor {
     /// [`Actor::forward`] from plain candle primitives.
     pub fn forward_reference(&self, s: &Tensor) -> Result<Tensor> {
         self.squash(&self.mlp.forward_reference(s)?)
+    }
+
+    /// `(half, mid)` of the squashing `a = half * tanh(z) + mid`, `[1, m]` each.
+    pub(crate) fn squash_affine(&self) -> (&Tensor, &Tensor) {
+        (&self.half, &self.mid)
     }
 
     fn squash(&self, z: &Tensor) -> Result<Tensor> {

@@ -119,17 +119,26 @@ impl Activation {
 /// The float types the kernels run on.
 pub(crate) trait Real: WithDType {
     fn sqrt(self) -> Self;
+    fn tanh(self) -> Self;
 }
 impl Real for f32 {
     #[inline]
     fn sqrt(self) -> Self {
         f32::sqrt(self)
     }
+    #[inline]
+    fn tanh(self) -> Self {
+        f32::tanh(self)
+    }
 }
 impl Real for f64 {
     #[inline]
     fn sqrt(self) -> Self {
         f64::sqrt(self)
+    }
+    #[inline]
+    fn tanh(self) -> Self {
+        f64::tanh(self)
     }
 }
 
@@ -1381,17 +1390,19 @@ pub(crate) fn member_forward<T: Real>(
     tape
 }
 
-/// One member's backward from `dy`, the cotangent of its output: writes each layer's `dW`
-/// into `grads[l].0` (`[out, in]`, written whole) and adds its `dp` to `grads[l].1`
-/// (`[rows, out]`, zeroed by the caller). No gradient to `x` is formed.
+/// One member's backward from `dy`, the cotangent of its output. With `grads`, writes
+/// each layer's `dW` into `grads[l].0` (`[out, in]`, written whole) and adds its `dp` to
+/// `grads[l].1` (`[rows, out]`, zeroed by the caller); without, no parameter gradient is
+/// formed (a frozen network). Returns the gradient to `x` when `need_dx` is set.
 pub(crate) fn member_backward<T: Real>(
     layers: &[MemberLayer<'_, T>],
     x: &[T],
     batch: usize,
     tape: &MemberTape<T>,
     dy: Vec<T>,
-    grads: &mut [(&mut [MaybeUninit<T>], &mut [T])],
-) {
+    mut grads: Option<&mut [(&mut [MaybeUninit<T>], &mut [T])]>,
+    need_dx: bool,
+) -> Option<Vec<T>> {
     let mut dy = dy;
     for (l, layer) in layers.iter().enumerate().rev() {
         let (inp, out) = (layer.inp, layer.out);
@@ -1399,9 +1410,16 @@ pub(crate) fn member_backward<T: Real>(
         let cache = tape.caches[l]
             .as_ref()
             .map(|(xh, rs)| (xh.as_slice(), rs.as_slice()));
+        let want_dx = l > 0 || need_dx;
         let mut dh: Vec<T> = Vec::with_capacity(batch * out);
-        let mut dx: Vec<T> = Vec::with_capacity(if l > 0 { batch * inp } else { 0 });
-        let (dw, dp) = &mut grads[l];
+        let mut dx: Vec<T> = Vec::with_capacity(if want_dx { batch * inp } else { 0 });
+        let (dw, dp) = match grads.as_deref_mut() {
+            Some(g) => {
+                let (dw, dp) = &mut g[l];
+                (Some(&mut **dw), Some(&mut **dp))
+            }
+            None => (None, None),
+        };
         layer.op().bwd_member(
             batch,
             inp,
@@ -1413,16 +1431,18 @@ pub(crate) fn member_backward<T: Real>(
             &dy,
             cache,
             &mut dh.spare_capacity_mut()[..batch * out],
-            Some(&mut **dp),
-            Some(&mut **dw),
-            (l > 0).then(|| &mut dx.spare_capacity_mut()[..batch * inp]),
+            dp,
+            dw,
+            want_dx.then(|| &mut dx.spare_capacity_mut()[..batch * inp]),
         );
-        if l > 0 {
-            // SAFETY: bwd_member wrote dx whole (matmul_uninit).
-            unsafe { dx.set_len(batch * inp) };
-            dy = dx;
+        if !want_dx {
+            return None;
         }
+        // SAFETY: bwd_member wrote dx whole (matmul_uninit).
+        unsafe { dx.set_len(batch * inp) };
+        dy = dx;
     }
+    need_dx.then_some(dy)
 }
 
 /// Runs `a` and `b`, on the calling and the helper thread when two kernel threads are
