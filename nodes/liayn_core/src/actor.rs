@@ -14,11 +14,9 @@
 use candle_core::{DType, Tensor};
 use serde::{Deserialize, Serialize};
 
-use std::mem::MaybeUninit;
-
 use crate::error::config_err;
 use crate::nets::{member_grads, Actor, TwinCritic};
-use crate::ops::{cpu_slice, dot, member_backward, member_forward, run_pair, sum_sq, Real};
+use crate::ops::{cpu_slice, dot, member_backward, member_forward, run_pair, sum_sq, LayerGrads, Real};
 use crate::optim::{clip_scale, global_norm, Adam};
 use crate::Result;
 
@@ -131,7 +129,7 @@ fn policy_gradients_typed<T: Real>(
     let s_all: &[T] = cpu_slice(&os, ol)?;
     let neg_inv_b = T::zero() - T::from_f64(1.0 / batch as f64);
     // One block of rows: its share of the loss, and its gradients into `grads`.
-    let run = |rows: std::ops::Range<usize>, grads: &mut [(&mut [MaybeUninit<T>], &mut [T])]| -> f64 {
+    let run = |rows: std::ops::Range<usize>, grads: &mut [LayerGrads<'_, T>]| -> f64 {
         let nb = rows.len();
         let s = &s_all[rows.start * n..rows.end * n];
         let tape = member_forward(&actor_layers, s, nb);

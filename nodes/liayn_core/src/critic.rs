@@ -19,11 +19,9 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use std::mem::MaybeUninit;
-
 use crate::error::config_err;
 use crate::nets::{member_grads, Actor, TwinCritic};
-use crate::ops::{cpu_slice, member_backward, member_forward, run_pair, MemberLayer, Real};
+use crate::ops::{cpu_slice, member_backward, member_forward, run_pair, LayerGrads, MemberLayer, Real};
 use crate::Result;
 
 /// The critic's options; `Default` is the paper's.
@@ -228,7 +226,7 @@ fn critic_gradients_typed<T: Real>(
     let delta = T::from_f64(cfg.huber_delta);
     let inv_b = T::from_f64(1.0 / batch as f64);
     // One critic: forward, Huber loss and cotangent, backward. Returns (loss, mean Q).
-    let run = |layers: &[MemberLayer<'_, T>], grads: &mut [(&mut [MaybeUninit<T>], &mut [T])]| {
+    let run = |layers: &[MemberLayer<'_, T>], grads: &mut [LayerGrads<'_, T>]| {
         let tape = member_forward(layers, x_data, batch);
         let (mut loss, mut q_sum) = (0.0f64, 0.0f64);
         let dq: Vec<T> = tape

@@ -26,16 +26,17 @@
 //!
 //! Numerics: every network works in f32 (training) or f64 (the finite-difference tests).
 //!
-//! Threads: the fused kernels run single-threaded by default ([`ops::set_num_threads`]); with
-//! more, the two critics of a stacked layer run in parallel (the caller computes one, a rayon
-//! worker the other). candle's own
-//! matmul (the discriminator's input-gradient chain) follows `RAYON_NUM_THREADS`. Binaries
-//! should use mimalloc as the global allocator (the bench does).
+//! Threads: the fused kernels run single-threaded by default ([`ops::set_num_threads`]);
+//! with 2, a helper thread ([`pool`]) takes half of each layer (one critic, or half of the
+//! rows), with the same results bit for bit. The critic and actor steps skip candle's
+//! autograd (the tape-free passes of [`ops`]); candle's autograd remains the reference they
+//! are tested against, and the path off the CPU. candle's own matmul (the discriminator's
+//! input-gradient chain) follows `RAYON_NUM_THREADS`. Binaries should use mimalloc as the
+//! global allocator (the bench does).
 //!
 //! Performance: `cargo bench -p liayn_core --bench iteration` times one iteration (batch 256,
-//! Hopper sizes): about 13-14 ms of on-CPU time on one thread of the 2-core dev machine
-//! (D step ~2.4 ms, agent step ~11 ms), of which ~60% is inside gemm (~96 GFLOP/s). See the
-//! bench's `LIAYN_BREAKDOWN=1` for the pieces.
+//! Hopper sizes) at 1 and 2 threads against PyTorch in the same run (README, "Benchmarks"); see
+//! the bench's `LIAYN_BREAKDOWN=1` for the pieces.
 
 // Validation writes `!(x > 0.0)` on purpose: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]

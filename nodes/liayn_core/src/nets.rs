@@ -293,7 +293,7 @@ impl MlpView<'_> {
 }
 
 /// Per member, per layer, the `(dW, dp)` blocks of [`MlpView::grad_buffers`]' buffers.
-pub(crate) type MemberGrads<'a, T> = Vec<(&'a mut [std::mem::MaybeUninit<T>], &'a mut [T])>;
+pub(crate) type MemberGrads<'a, T> = Vec<crate::ops::LayerGrads<'a, T>>;
 
 /// Cuts [`MlpView::grad_buffers`]' buffers into each of `members` members' blocks.
 pub(crate) fn member_grads<T>(bufs: &mut [(Vec<T>, Vec<T>)], members: usize) -> Vec<MemberGrads<'_, T>> {

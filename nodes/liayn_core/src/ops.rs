@@ -29,10 +29,19 @@
 //! primitives ([`dense_reference`]); the tests check that both paths agree, values and
 //! gradients, and check the backward against finite differences in f64.
 //!
-//! Threads ([`set_num_threads`], default 1): with more, the stacked members of a layer (the
-//! twin critics) run in parallel, each member's gemm on one thread; a single-member layer
-//! gives gemm the threads. One thread is the default because on the shared 2-core machines
-//! of this project threading was measured slower than one thread.
+//! Threads ([`set_num_threads`], default 1). With 2, the calling thread and the helper
+//! thread of [`crate::pool`] share each layer: a stacked layer's members (the twin critics)
+//! one each, a single-member layer's rows in two blocks, a large product's rows in two
+//! halves. Each output element is computed the same way whichever thread computes it, and
+//! the blocks' bias and LayerNorm gradients are summed in a fixed order, so 1 and 2 threads
+//! give the same bits (tested). With more than 2, members go to rayon and gemm threads
+//! itself (rayon's futex wake-ups cost more than they save at these sizes on 2 cores).
+//!
+//! The tape-free passes ([`member_forward`], [`member_backward`]) run one member of an MLP
+//! forward and backward on plain slices with the same kernels, without candle's graph: the
+//! critic and actor steps use them ([`crate::critic::critic_gradients`],
+//! [`crate::actor::policy_gradients`]), so that no gradient is zero-filled and summed into
+//! by candle's backward and each thread gets one whole critic (or half of the batch).
 
 use std::mem::MaybeUninit;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -1307,6 +1316,10 @@ impl CustomOp3 for DenseOp {
     }
 }
 
+/// One layer's `(dW, dp)` blocks for the tape-free backward: `dW` written whole, `dp`
+/// accumulated into.
+pub(crate) type LayerGrads<'a, T> = (&'a mut [MaybeUninit<T>], &'a mut [T]);
+
 /// One member's layer of a stacked MLP, as the tape-free passes see it.
 pub(crate) struct MemberLayer<'a, T> {
     /// `[out, in]`.
@@ -1400,7 +1413,7 @@ pub(crate) fn member_backward<T: Real>(
     batch: usize,
     tape: &MemberTape<T>,
     dy: Vec<T>,
-    mut grads: Option<&mut [(&mut [MaybeUninit<T>], &mut [T])]>,
+    mut grads: Option<&mut [LayerGrads<'_, T>]>,
     need_dx: bool,
 ) -> Option<Vec<T>> {
     let mut dy = dy;
