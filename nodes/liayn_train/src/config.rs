@@ -475,8 +475,11 @@ train_config! {
     checkpoint_every: u64 = 100_000 => "checkpoint.every_env_steps",
     /// Checkpoints kept on disk (the oldest are removed), 2.
     checkpoint_keep: usize = 2 => "checkpoint.keep",
-    /// Threads of the fused kernels (twin critics in parallel with 2); not a hyper-parameter, 1.
-    threads: usize = 1 => "threads",
+    /// Threads of the learning kernels, 2: the trainer's thread and one helper, which takes
+    /// one critic (or half of a batch's rows) of each step and spins while an update runs.
+    /// The results are the same bits at 1 and 2; use 1 on a machine shared with other work.
+    /// Not a hyper-parameter.
+    threads: usize = 2 => "threads",
 }
 
 impl TrainConfig {
