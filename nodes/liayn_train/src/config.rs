@@ -475,10 +475,7 @@ train_config! {
     checkpoint_every: u64 = 100_000 => "checkpoint.every_env_steps",
     /// Checkpoints kept on disk (the oldest are removed), 2.
     checkpoint_keep: usize = 2 => "checkpoint.keep",
-    /// Threads of the learning kernels, 2: the trainer's thread and one helper, which takes
-    /// one critic (or half of a batch's rows) of each step and spins while an update runs.
-    /// The results are the same bits at 1 and 2; use 1 on a machine shared with other work.
-    /// Not a hyper-parameter.
+    /// Threads of the learning step, 2 (a helper takes one critic or half the rows; it spins during updates); the same bits as 1, which suits a shared machine. Not a hyper-parameter.
     threads: usize = 2 => "threads",
 }
 
