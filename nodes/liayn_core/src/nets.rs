@@ -308,6 +308,9 @@ pub(crate) fn member_grads<T>(bufs: &mut [(Vec<T>, Vec<T>)], members: usize) -> 
     per
 }
 
+/// The shapes of a discriminator's power-iteration vectors `(u, v)`, per layer.
+pub type SnShapes = Vec<Option<(Vec<usize>, Vec<usize>)>>;
+
 /// A multi-layer perceptron with `E` stacked members: `[B, in]` or `[E, B, in]` ->
 /// `[E, B, out]`. Hidden layers are `act(LN(W x + b))`, the output layer is linear.
 #[derive(Clone, Debug)]
@@ -904,37 +907,29 @@ impl Discriminator {
             .collect()
     }
 
+    /// The shapes `(u, v)` of [`Discriminator::sn_vectors`], one entry per layer (`None`
+    /// where the layer has no spectral norm).
+    pub fn sn_shapes(&self) -> SnShapes {
+        self.sn_vectors()
+            .into_iter()
+            .map(|uv| uv.map(|(u, v)| (u.dims().to_vec(), v.dims().to_vec())))
+            .collect()
+    }
+
     /// Replaces the vectors of [`Discriminator::sn_vectors`], one entry per layer, each of
     /// the shape it replaces (converted to the weights' dtype and device).
     pub fn set_sn_vectors(&mut self, uv: Vec<Option<(Tensor, Tensor)>>) -> Result<()> {
-        let bad = |got: String| crate::Error::Shape {
-            context: "Discriminator::set_sn_vectors",
-            expected: format!(
-                "{:?}",
-                self.layers
-                    .iter()
-                    .map(|l| l.sn.as_ref().map(|(u, v)| (u.dims().to_vec(), v.dims().to_vec())))
-                    .collect::<Vec<_>>()
-            ),
-            got,
-        };
-        if uv.len() != self.layers.len() {
-            return Err(bad(format!("{} layers", uv.len())));
-        }
-        for (l, new) in self.layers.iter().zip(&uv) {
-            let fits = match (&l.sn, new) {
-                (None, None) => true,
-                (Some((u, v)), Some((nu, nv))) => u.dims() == nu.dims() && v.dims() == nv.dims(),
-                _ => false,
-            };
-            if !fits {
-                return Err(bad(format!(
-                    "{:?}",
-                    uv.iter()
-                        .map(|x| x.as_ref().map(|(u, v)| (u.dims().to_vec(), v.dims().to_vec())))
-                        .collect::<Vec<_>>()
-                )));
-            }
+        let got: SnShapes = uv
+            .iter()
+            .map(|x| x.as_ref().map(|(u, v)| (u.dims().to_vec(), v.dims().to_vec())))
+            .collect();
+        let expected = self.sn_shapes();
+        if got != expected {
+            return Err(crate::Error::Shape {
+                context: "Discriminator::set_sn_vectors",
+                expected: format!("{expected:?}"),
+                got: format!("{got:?}"),
+            });
         }
         for (l, new) in self.layers.iter_mut().zip(uv) {
             if let Some((u, v)) = new {

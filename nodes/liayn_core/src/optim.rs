@@ -249,14 +249,11 @@ impl Adam {
 
     /// The state a checkpoint saves (f32 moments on the CPU; other optimisers have none to give).
     pub fn state(&self) -> Result<AdamState> {
-        let (mut m, mut v) = (Vec::new(), Vec::new());
-        for moments in &self.moments {
-            let Moments::F32(mi, vi) = moments else {
-                return Err(config_err("adam.state", "the state of an f32 optimiser on the CPU"));
-            };
-            m.push(mi.clone());
-            v.push(vi.clone());
-        }
+        let (m, v) = self
+            .moments()?
+            .into_iter()
+            .map(|(m, v)| (m.to_vec(), v.to_vec()))
+            .unzip();
         Ok(AdamState { t: self.t, m, v })
     }
 

@@ -65,10 +65,10 @@ pub fn discriminator_tensors(disc: &DiscriminatorLearner) -> Result<Vec<NamedTen
 /// The layout of [`discriminator_tensors`] for a receiver holding `disc`.
 pub fn discriminator_layout(disc: &DiscriminatorLearner) -> Layout {
     let mut entries = Layout::of_params(disc.d.params()).entries().to_vec();
-    for (l, uv) in disc.d.sn_vectors().into_iter().enumerate() {
-        if let Some((u, v)) = uv {
-            entries.push((format!("sn.{l}.u"), u.dims().to_vec()));
-            entries.push((format!("sn.{l}.v"), v.dims().to_vec()));
+    for (l, shapes) in disc.d.sn_shapes().into_iter().enumerate() {
+        if let Some((u, v)) = shapes {
+            entries.push((format!("sn.{l}.u"), u));
+            entries.push((format!("sn.{l}.v"), v));
         }
     }
     Layout::new(entries)
@@ -97,7 +97,7 @@ pub fn load_discriminator(disc: &mut DiscriminatorLearner, w: &ReceivedWeights) 
         })
     };
     let mut uv = Vec::new();
-    for layer in disc.d.sn_vectors() {
+    for layer in disc.d.sn_shapes() {
         uv.push(match layer {
             Some(_) => Some((next()?, next()?)),
             None => None,

@@ -494,15 +494,12 @@ pub fn load(path: &Path, adjust: impl FnOnce(&mut TrainConfig)) -> Result<Traine
             get_u64(at, "discriminator", &dir)?,
         )?;
         let mut uv = Vec::new();
-        for (l, old) in d.d.sn_vectors().into_iter().enumerate() {
-            uv.push(match old {
-                Some((u, v)) => {
-                    let (nu, nv) = (u.elem_count(), v.elem_count());
-                    Some((
-                        Tensor::from_vec(st.f32(&format!("sn.{l}.u"))?, nu, &Device::Cpu)?,
-                        Tensor::from_vec(st.f32(&format!("sn.{l}.v"))?, nv, &Device::Cpu)?,
-                    ))
-                }
+        for (l, shapes) in d.d.sn_shapes().into_iter().enumerate() {
+            uv.push(match shapes {
+                Some((su, sv)) => Some((
+                    Tensor::from_vec(st.f32(&format!("sn.{l}.u"))?, su, &Device::Cpu)?,
+                    Tensor::from_vec(st.f32(&format!("sn.{l}.v"))?, sv, &Device::Cpu)?,
+                )),
                 None => None,
             });
         }
