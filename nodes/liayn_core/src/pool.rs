@@ -5,7 +5,9 @@
 //! microseconds twice per layer, and the benchmark measured no gain from a second core at
 //! all. Here one helper thread spins on an atomic while work keeps coming (it parks after
 //! [`SPIN`] without any), and the caller spins for the helper's half, so a handoff costs
-//! about a cache-line transfer.
+//! about a cache-line transfer. Both yield between checks once they have spun for
+//! [`YIELD_AFTER`], so that on a machine with more busy threads than cores (several trainer
+//! processes, a simulator) a spinning thread does not hold a core that the other half needs.
 //!
 //! [`join`] is the only entry point. When the helper is busy (nested calls, or a second
 //! thread of the process training at the same time), the second half runs inline on the
@@ -20,6 +22,10 @@ use std::time::{Duration, Instant};
 
 /// How long the idle helper spins before it parks.
 const SPIN: Duration = Duration::from_millis(1);
+
+/// How long a spinning thread (the idle helper, or a caller waiting for the helper's half)
+/// spins before it yields between checks.
+const YIELD_AFTER: Duration = Duration::from_micros(50);
 
 /// The helper's slot states.
 const EMPTY: u8 = 0;
@@ -85,8 +91,17 @@ impl Helper {
                 continue;
             }
             spins += 1;
-            if !spins.is_multiple_of(64) || idle_since.elapsed() < SPIN {
+            if !spins.is_multiple_of(64) {
                 std::hint::spin_loop();
+                continue;
+            }
+            let idle = idle_since.elapsed();
+            if idle < SPIN {
+                // Past the first stretch, offer the core to other runnable threads between
+                // checks: a machine with more busy threads than cores keeps its progress.
+                if idle > YIELD_AFTER {
+                    std::thread::yield_now();
+                }
                 continue;
             }
             self.parked.store(true, Ordering::SeqCst);
@@ -130,8 +145,16 @@ where
         }
     }
     let ours = catch_unwind(AssertUnwindSafe(a));
+    let waiting_since = Instant::now();
+    let mut spins = 0u32;
     while h.state.load(Ordering::Acquire) != DONE {
-        std::hint::spin_loop();
+        spins = spins.wrapping_add(1);
+        // The helper may have lost its core to another process: after a short spin, yield.
+        if spins.is_multiple_of(64) && waiting_since.elapsed() > YIELD_AFTER {
+            std::thread::yield_now();
+        } else {
+            std::hint::spin_loop();
+        }
     }
     // SAFETY: DONE hands `panic` back to the caller.
     let theirs = unsafe { (*h.panic.get()).take() };
