@@ -435,7 +435,8 @@ impl NodeCheckpoints {
 /// A parameter set another trainer node trains (D, the critic, the actor), as this node
 /// holds it: the newest weights loaded, and the other node's iteration they come from.
 /// Iterations are counted from when this node first heard that node's incarnation, so a
-/// peer restarted without a checkpoint does not stall it.
+/// peer restarted without a checkpoint does not stall it; a peer first heard ahead of this
+/// node is counted in step with it.
 pub struct RemoteSet {
     pub weights: liayn_transport::WeightsReceiver,
     /// (peer incarnation, this node's iteration, the peer's iteration) when first heard.
@@ -475,11 +476,18 @@ impl RemoteSet {
             if self.base.is_some() {
                 tracing::warn!("{topic}: a new producer (at its iteration {}): counting its iterations from here", w.counters.learner_step);
             }
-            self.base = Some((w.incarnation, trainer.iteration, w.counters.learner_step));
+            // A producer first heard ahead of this node (it published before this node's
+            // reader matched, as a faster peer of a fresh start does) is counted in step with
+            // this node: its iteration p is this node's p. Counting from its first message
+            // instead would make this node wait, at the budget, for an iteration the producer
+            // never trains.
+            let peer = w.counters.learner_step.min(trainer.iteration);
+            self.base = Some((w.incarnation, trainer.iteration, peer));
         }
+        let first = self.version == 0;
         self.held = w.counters.learner_step;
         self.version = w.version;
-        if w.version == 1 || w.version.is_multiple_of(1000) {
+        if first || w.version == 1 || w.version.is_multiple_of(1000) {
             tracing::info!("{topic}: loaded version {} (its iteration {})", w.version, w.counters.learner_step);
         }
         Ok(())
