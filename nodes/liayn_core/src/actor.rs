@@ -15,7 +15,7 @@ use candle_core::{DType, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::error::config_err;
-use crate::nets::{member_grads, Actor, TwinCritic};
+use crate::nets::{grads_written, member_grads, Actor, TwinCritic};
 use crate::ops::{cpu_slice, dot, member_backward, member_forward, run_pair, sum_sq, LayerGrads, Real};
 use crate::optim::{clip_scale, global_norm, Adam};
 use crate::Result;
@@ -169,23 +169,17 @@ fn policy_gradients_typed<T: Real>(
         let (ga, gb) = (&mut ga[0], &mut gb[0]);
         run_pair(|| loss_a = run(0..b1, ga), || loss_b = run(b1..batch, gb));
     }
-    for ((dw_a, dp_a), (dw_b, dp_b)) in bufs_a.iter_mut().zip(&mut bufs_b) {
-        // SAFETY: both blocks' member_backward wrote their whole dW.
-        unsafe {
-            dw_a.set_len(dw_a.capacity());
-            dw_b.set_len(dw_b.capacity());
-        }
-        for (u, &v) in dw_a.iter_mut().zip(dw_b.iter()) {
-            *u += v;
-        }
-        for (u, &v) in dp_a.iter_mut().zip(dp_b.iter()) {
-            *u += v;
-        }
-        // grads_to_tensors sets the length again.
-        unsafe { dw_a.set_len(0) };
+    // SAFETY: both blocks' member_backward wrote their whole dW.
+    unsafe {
+        grads_written(&mut bufs_a);
+        grads_written(&mut bufs_b);
     }
-    // SAFETY: dW was written whole above (both blocks, summed).
-    let grads = unsafe { actor_view.grads_to_tensors(bufs_a)? };
+    for ((dw_a, dp_a), (dw_b, dp_b)) in bufs_a.iter_mut().zip(&bufs_b) {
+        for (u, &v) in dw_a.iter_mut().chain(dp_a.iter_mut()).zip(dw_b.iter().chain(dp_b)) {
+            *u += v;
+        }
+    }
+    let grads = actor_view.grads_to_tensors(bufs_a)?;
     Ok(Some((grads, loss_a + loss_b)))
 }
 

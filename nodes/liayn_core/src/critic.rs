@@ -20,7 +20,7 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use crate::error::config_err;
-use crate::nets::{member_grads, Actor, TwinCritic};
+use crate::nets::{grads_written, member_grads, Actor, TwinCritic};
 use crate::ops::{cpu_slice, member_backward, member_forward, run_pair, LayerGrads, MemberLayer, Real};
 use crate::Result;
 
@@ -268,7 +268,8 @@ fn critic_gradients_typed<T: Real>(
         }
     }
     // SAFETY: member_backward wrote every member's dW whole.
-    let grads = unsafe { view.grads_to_tensors(bufs)? };
+    unsafe { grads_written(&mut bufs) };
+    let grads = view.grads_to_tensors(bufs)?;
     let metrics = CriticMetrics {
         loss: results.iter().map(|r| r.0).sum(),
         q1_mean: results[0].1,

@@ -272,23 +272,29 @@ impl MlpView<'_> {
             .collect()
     }
 
-    /// The buffers of [`MlpView::grad_buffers`] as gradient tensors, in the order of the
-    /// parameter set.
-    ///
-    /// # Safety
-    /// Every member's block of every `dW` has been written whole through [`member_grads`].
-    pub(crate) unsafe fn grads_to_tensors<T: crate::ops::Real>(
+    /// The buffers of [`MlpView::grad_buffers`], once written, as gradient tensors in the
+    /// order of the parameter set.
+    pub(crate) fn grads_to_tensors<T: crate::ops::Real>(
         &self,
         grads: Vec<(Vec<T>, Vec<T>)>,
     ) -> Result<Vec<Option<Tensor>>> {
         let mut out = Vec::with_capacity(2 * grads.len());
-        for ((mut dw, dp), (l, ..)) in grads.into_iter().zip(&self.layers) {
-            // SAFETY: the caller's promise.
-            unsafe { dw.set_len(l.w.elem_count()) };
+        for ((dw, dp), (l, ..)) in grads.into_iter().zip(&self.layers) {
             out.push(Some(Tensor::from_vec(dw, l.w.shape(), l.w.device())?));
             out.push(Some(Tensor::from_vec(dp, l.p.shape(), l.p.device())?));
         }
         Ok(out)
+    }
+}
+
+/// Marks every `dW` of [`MlpView::grad_buffers`]' buffers as written (its full length).
+///
+/// # Safety
+/// Every member's block of every `dW` has been written whole through [`member_grads`].
+pub(crate) unsafe fn grads_written<T>(bufs: &mut [(Vec<T>, Vec<T>)]) {
+    for (dw, _) in bufs {
+        // SAFETY: the caller's promise; grad_buffers made the capacity exactly W's size.
+        unsafe { dw.set_len(dw.capacity()) };
     }
 }
 

@@ -238,7 +238,8 @@ impl Activation {
         }
     }
 
-    /// [`Activation::grad_slice`] into uninitialised memory, every element written.
+    /// `dz <- dy * act'(z)` (see [`Activation::grad_slice`]) into uninitialised memory, every
+    /// element written.
     #[inline(always)]
     fn grad_slice_uninit<T: Real>(self, y: &[T], dy: &[T], dz: &mut [MaybeUninit<T>]) {
         match self {
@@ -264,20 +265,10 @@ impl Activation {
     /// `dz <- dy * act'(z)`, the derivative read from the output `y` (same sign as `z`).
     #[inline(always)]
     fn grad_slice<T: Real>(self, y: &[T], dy: &[T], dz: &mut [T]) {
-        match self {
-            Activation::Identity => dz.copy_from_slice(dy),
-            Activation::Relu => {
-                for ((d, &yv), &g) in dz.iter_mut().zip(y).zip(dy) {
-                    *d = if yv > T::zero() { g } else { T::zero() };
-                }
-            }
-            Activation::LeakyRelu(s) => {
-                let s = T::from_f64(s);
-                for ((d, &yv), &g) in dz.iter_mut().zip(y).zip(dy) {
-                    *d = if yv > T::zero() { g } else { g * s };
-                }
-            }
-        }
+        // SAFETY: an initialised slice seen as MaybeUninit, and only initialised values are
+        // written into it.
+        let dz = unsafe { &mut *(dz as *mut [T] as *mut [MaybeUninit<T>]) };
+        self.grad_slice_uninit(y, dy, dz)
     }
 }
 
@@ -357,10 +348,10 @@ fn row_blocks(batch: usize, inp: usize, out: usize) -> bool {
     batch >= 32 && 2 * batch * inp * out >= SPLIT_FLOPS
 }
 
-/// Runs two blocks of one layer's rows: on the caller and the helper thread when
-/// [`split_rows`] allows, else one after the other. Either way gemm stays on one thread
-/// inside each.
-fn run_row_blocks(a: impl FnOnce(), b: impl FnOnce() + Send) {
+/// Runs two independent halves of one step (two blocks of a layer's rows, two critics, two
+/// halves of a batch): on the caller and the helper thread when [`split_rows`] allows, else
+/// one after the other. Either way gemm stays on one thread inside each.
+pub(crate) fn run_pair(a: impl FnOnce(), b: impl FnOnce() + Send) {
     let in_task = |f: &mut dyn FnMut()| {
         let was = IN_MEMBER_TASK.with(|c| c.replace(true));
         f();
@@ -631,7 +622,7 @@ impl DenseOp {
             };
             let (x1, x2) = x[..batch * inp].split_at(b1 * inp);
             let p1 = &p[..p_rows * out];
-            run_row_blocks(
+            run_pair(
                 || self.fwd_member(b1, inp, out, x1, w, p1, y1, xh1, rs1),
                 || self.fwd_member(batch - b1, inp, out, x2, w, p1, y2, xh2, rs2),
             );
@@ -884,7 +875,7 @@ impl DenseOp {
             };
             let p1 = &p[..p_rows * out];
             let b2 = batch - b1;
-            run_row_blocks(
+            run_pair(
                 || self.bwd_member(b1, inp, out, x, w, p1, y1, g1, c1, dh1, dp1, None, dx1),
                 || self.bwd_member(b2, inp, out, x, w, p1, y2, g2, c2, dh2, dp2r, None, dx2),
             );
@@ -1456,12 +1447,6 @@ pub(crate) fn member_backward<T: Real>(
         dy = dx;
     }
     need_dx.then_some(dy)
-}
-
-/// Runs `a` and `b`, on the calling and the helper thread when two kernel threads are
-/// allowed, each with gemm on its own thread (the two members of the tape-free passes).
-pub(crate) fn run_pair(a: impl FnOnce() + Send, b: impl FnOnce() + Send) {
-    run_row_blocks(a, b)
 }
 
 /// One fused layer, `act(LN(x W^T + b))` for `E` stacked members (see the module docs).
