@@ -13,11 +13,11 @@
 #   absorbing      absorbing-state wrapping on vs off
 # ENV: InvertedDoublePendulum (default) or Hopper; demonstrations from the shipped bag.
 #
-# --sn: where D has spectral norm, in every variant that keeps it. The paper says every
-# layer (`all`), and then ||grad D|| <= 1/4 (a 1-Lipschitz logit under a sigmoid): the
-# C-validity indicator is 1 whatever the penalty. The paper's indicator figures come from
-# the reference implementation, with spectral norm on the hidden layers only, so
-# gp_variants and lambda default to `hidden`; the other figures to `all`.
+# --sn: where D has spectral norm, in every variant that keeps it. Without it, the
+# defaults (docs/decisions/0005): the hidden layers only, as in the reference code that made
+# the paper's figures. `all` is the paper's text; with it and `-p penalty.on_logit:=false`
+# ||grad D|| <= 1/4 (a 1-Lipschitz logit under a sigmoid) and the C-validity indicator is 1
+# whatever the penalty. Runs made before decision 0005 used `all` and the penalty on D.
 #
 # Budget: reduced by default so that a figure fits this machine: 1 worker (one iteration of
 # Algorithm 1 per 2 env steps, batch 64), EXP_STEPS env steps per run (100k; 500k on Hopper),
@@ -88,16 +88,13 @@ case $name in
         sed -n '2,/^set -euo/p' "$0" | sed '$d' >&2
         exit 2 ;;
 esac
-if [[ -z $sn ]]; then
-    case $name in gp_variants|lambda) sn=hidden ;; *) sn=all ;; esac
-fi
 case $sn in
-    all) sn_text="" ;;
-    hidden)
-        sn_text=", spectral norm on hidden layers"
+    "") sn_text="" ;;
+    all|hidden)
+        sn_text=", spectral norm on $sn layers"
         for i in "${!overrides[@]}"; do
             # A variant without spectral norm stays without.
-            [[ ${overrides[$i]} == *spectral_norm* ]] || overrides[$i]="-p discriminator.spectral_norm:=hidden${overrides[$i]:+ ${overrides[$i]}}"
+            [[ ${overrides[$i]} == *spectral_norm* ]] || overrides[$i]="-p discriminator.spectral_norm:=$sn${overrides[$i]:+ ${overrides[$i]}}"
         done ;;
     *) echo "--sn is all or hidden, not $sn" >&2; exit 2 ;;
 esac

@@ -10,6 +10,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use liayn_ros::ros_args::{split_ros_args, RosArgs};
 
+mod card;
 mod demos;
 mod envs;
 mod expert;
@@ -78,6 +79,11 @@ enum Command {
     Record(liayn_rosbag::record::Args),
     /// Play a rosbag2 MCAP bag onto its topics, like `ros2 bag play` (node player).
     Play(liayn_rosbag::play::Args),
+    /// The benchmark card: `liayn card import RUN --env ENV --seed K`, `liayn card build`.
+    Card {
+        #[command(subcommand)]
+        command: card::Command,
+    },
     /// Tools on bags: `liayn bag info BAG`.
     Bag {
         #[command(subcommand)]
@@ -113,6 +119,7 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
         Command::Train(args) => train::run(args, ros),
         Command::Policy(args) => policy::run(args, ros),
         Command::Plot(args) => plot::run(args),
+        Command::Card { command } => card::run(command),
         Command::Graph(args) => graph::run(args, ros),
         Command::Learner(args) => learner::run(args, ros),
         Command::Discriminator(args) => learner::run_discriminator(args, ros),

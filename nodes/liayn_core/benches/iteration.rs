@@ -120,6 +120,8 @@ fn main() -> liayn_core::Result<()> {
         returns: randn(&[BATCH], &mut rng),
         bootstrap_obs: randn(&[BATCH, OBS], &mut rng),
         discount: Tensor::full(0.99f32.powi(10), BATCH, &dev)?,
+        bootstrap_absorbing: None,
+        actor_rows: None,
     };
     let window = randn(&[BATCH * 10, OBS + ACT], &mut rng);
 

@@ -124,7 +124,7 @@ impl Td3Agent {
     }
 
     /// One agent step on `batch`: the critic step, then on every `update_delay`-th the
-    /// actor step and both Polyak updates. `reward` is used by the composite actor
+    /// actor step (on [`NStepBatch::actor_obs`]) and both Polyak updates. `reward` is used by the composite actor
     /// gradient only.
     pub fn update<R: Rng + ?Sized>(
         &mut self,
@@ -134,10 +134,15 @@ impl Td3Agent {
     ) -> Result<AgentMetrics> {
         let critic = self.critic_update(batch, rng)?;
         let actor = if self.actor_due() {
-            let m = self.actor_update(&batch.obs, reward)?;
+            // The actor loss leaves the absorbing rows out; with none left it takes no step
+            // (DAC), the targets still move.
+            let m = match batch.actor_obs()? {
+                Some(obs) => Some(self.actor_update(&obs, reward)?),
+                None => None,
+            };
             self.polyak_actor_target()?;
             self.polyak_critic_target()?;
-            Some(m)
+            m
         } else {
             None
         };
@@ -253,6 +258,8 @@ mod tests {
             returns: Tensor::ones(b, DType::F64, &Device::Cpu).unwrap(),
             bootstrap_obs: randn(&[b, 3], 1.0, &mut r),
             discount: Tensor::zeros(b, DType::F64, &Device::Cpu).unwrap(),
+            bootstrap_absorbing: None,
+            actor_rows: None,
         };
         let at0 = agent.actor_target.params().to_flat().unwrap();
         let m1 = agent.update(&batch, None, &mut r).unwrap();
@@ -298,6 +305,8 @@ mod tests {
                         returns: f(randn(&[256], 1.0, &mut r)),
                         bootstrap_obs: f(randn(&[256, 11], 1.0, &mut r)),
                         discount: Tensor::full(0.9f32, 256, &Device::Cpu).unwrap(),
+                        bootstrap_absorbing: None,
+                        actor_rows: None,
                     };
                     metrics.push(agent.update(&batch, None, &mut r).unwrap());
                 }
@@ -344,6 +353,8 @@ mod tests {
             returns: f(randn(&[b], 1.0, &mut r)),
             bootstrap_obs: f(randn(&[b, 3], 1.0, &mut r)),
             discount: Tensor::full(0.9f32, b, &Device::Cpu).unwrap(),
+            bootstrap_absorbing: None,
+            actor_rows: None,
         }
     }
 

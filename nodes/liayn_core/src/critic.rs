@@ -9,6 +9,13 @@
 //! `L <= n` is the length of the lookahead window and `d = gamma^L`, or 0 where the window
 //! ends on a failure termination that is not wrapped in absorbing states (the replay computes
 //! both, see [`crate::replay`]). Without TS, `a' = mu'(s_{t+n})`; without CD, `Q'_1` alone.
+//!
+//! Where `s_{t+n}` is the absorbing state (the rows flagged in
+//! [`NStepBatch::bootstrap_absorbing`]), `a' = 0`, as in DAC's code: the only action ever
+//! stored at `s_abs` is 0, so `Q'(s_abs, 0)` is the only value there that the critic fits.
+//! Bootstrapping from `mu'(s_abs) + noise` would read a value nothing trains, and through
+//! the absorbing self-loop its error grows by about `1 / (1 - gamma)`.
+//!
 //! `huber` is PyTorch's `smooth_l1_loss` with `beta = delta`:
 //! `0.5 d^2` for `|d| <= delta`, `delta (|d| - delta / 2)` beyond.
 //!
@@ -93,6 +100,46 @@ pub struct NStepBatch {
     pub bootstrap_obs: Tensor,
     /// `gamma^L`, or 0 after a non-absorbing termination, `[B]`.
     pub discount: Tensor,
+    /// 1 where `s_{t+L}` is the absorbing state, else 0, `[B]` (dtype of `discount`): the
+    /// target's next action is 0 there (module docs). `None`: no row is.
+    pub bootstrap_absorbing: Option<Tensor>,
+    /// The rows whose `s_t` is not the absorbing state (`u32` indices), the only ones the
+    /// actor loss sees, as in DAC: the policy never acts in `s_abs`. `None`: every row.
+    pub actor_rows: Option<Tensor>,
+}
+
+impl NStepBatch {
+    /// The flags of absorbing rows, from the raw rows' flags: `obs_absorbing[i]` (`s_t`)
+    /// and `bootstrap_absorbing[i]` (`s_{t+L}`).
+    pub fn with_absorbing_rows(mut self, obs_absorbing: &[bool], bootstrap_absorbing: &[bool]) -> Result<Self> {
+        let b = self.discount.dim(0)?;
+        if obs_absorbing.len() != b || bootstrap_absorbing.len() != b {
+            return Err(crate::Error::Shape {
+                context: "absorbing row flags",
+                expected: b.to_string(),
+                got: format!("{} and {}", obs_absorbing.len(), bootstrap_absorbing.len()),
+            });
+        }
+        let dev = self.discount.device().clone();
+        let flags: Vec<f32> = bootstrap_absorbing.iter().map(|&f| f as u8 as f32).collect();
+        self.bootstrap_absorbing =
+            Some(Tensor::from_vec(flags, b, &dev)?.to_dtype(self.discount.dtype())?);
+        let rows: Vec<u32> = (0..b as u32).filter(|&i| !obs_absorbing[i as usize]).collect();
+        let n = rows.len();
+        self.actor_rows = Some(Tensor::from_vec(rows, n, &dev)?);
+        Ok(self)
+    }
+
+    /// The states of the actor loss: `obs` without the absorbing rows; `None` when every
+    /// row is absorbing (the actor then takes no step, as in DAC).
+    pub fn actor_obs(&self) -> Result<Option<Tensor>> {
+        match &self.actor_rows {
+            None => Ok(Some(self.obs.clone())),
+            Some(rows) if rows.dim(0)? == 0 => Ok(None),
+            Some(rows) if rows.dim(0)? == self.obs.dim(0)? => Ok(Some(self.obs.clone())),
+            Some(rows) => Ok(Some(self.obs.index_select(rows, 0)?)),
+        }
+    }
 }
 
 /// `y` of the module docs, `[B]`, without a graph.
@@ -120,6 +167,11 @@ pub fn td_target<R: Rng + ?Sized>(
         a_n = (a_n + noise)?
             .broadcast_maximum(&low)?
             .broadcast_minimum(&high)?;
+    }
+    if let Some(abs) = &batch.bootstrap_absorbing {
+        // a' = 0 at s_abs (module docs).
+        let keep = abs.to_dtype(a_n.dtype())?.affine(-1.0, 1.0)?.unsqueeze(1)?;
+        a_n = a_n.broadcast_mul(&keep)?;
     }
     let q_n = critic_target.forward_frozen(&s_n, &a_n)?.detach(); // [2, B]
     let q_n = if cfg.clipped_double_q {
@@ -309,6 +361,8 @@ mod tests {
             returns: randn(&[b], 1.0, &mut r),
             bootstrap_obs: randn(&[b, 3], 1.0, &mut r),
             discount: Tensor::new(&[0.9f64, 0.0, 0.81, 0.5][..b], &Device::Cpu).unwrap(),
+            bootstrap_absorbing: None,
+            actor_rows: None,
         }
     }
 
@@ -337,6 +391,33 @@ mod tests {
         };
         let y1 = to_vec(&td_target(&bt, &actor, &critic, &cfg1, &mut rng(0)).unwrap());
         assert!((y1[0] - (ret[0] + disc[0] * q[0])).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_target_action_at_an_absorbing_bootstrap_state_is_zero_even_with_smoothing() {
+        let (actor, critic) = nets(11);
+        let flags = [false, true, false, true];
+        let bt = batch(4, 12).with_absorbing_rows(&[true, false, false, false], &flags).unwrap();
+        let y = to_vec(&td_target(&bt, &actor, &critic, &CriticConfig::default(), &mut rng(3)).unwrap());
+        let zero = Tensor::zeros((4, 2), DType::F64, &Device::Cpu).unwrap();
+        let q0 = to_vec(&critic.forward(&bt.bootstrap_obs, &zero).unwrap());
+        let a_n = actor.forward(&bt.bootstrap_obs).unwrap();
+        let q_pi = to_vec(&critic.forward(&bt.bootstrap_obs, &a_n).unwrap());
+        let (ret, disc) = (to_vec(&bt.returns), to_vec(&bt.discount));
+        for i in [1, 3] {
+            let want = ret[i] + disc[i] * q0[i].min(q0[4 + i]);
+            assert!((y[i] - want).abs() < 1e-12, "row {i}: {} vs {want}", y[i]);
+        }
+        // The other rows bootstrap from the (smoothed) policy action, not from 0.
+        let plain0 = ret[0] + disc[0] * q0[0].min(q0[4]);
+        assert!((y[0] - plain0).abs() > 1e-9, "row 0 must use mu'(s)");
+        assert!((y[0] - (ret[0] + disc[0] * q_pi[0].min(q_pi[4]))).abs() < 0.5);
+        // The actor sees the non-absorbing rows only, in order.
+        let o = to_vec(&bt.actor_obs().unwrap().unwrap());
+        assert_eq!(o, to_vec(&bt.obs)[3..].to_vec());
+        let all = batch(2, 1).with_absorbing_rows(&[true, true], &[true, true]).unwrap();
+        assert!(all.actor_obs().unwrap().is_none(), "no row left for the actor");
+        assert!(batch(2, 1).with_absorbing_rows(&[true], &[true, true]).is_err());
     }
 
     #[test]

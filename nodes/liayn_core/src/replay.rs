@@ -114,6 +114,8 @@ impl NStepSample {
             returns: t(self.returns.clone(), None)?,
             bootstrap_obs: t(boot, Some(o))?,
             discount: t(self.discount.clone(), None)?,
+            bootstrap_absorbing: None,
+            actor_rows: None,
         })
     }
 }
@@ -199,6 +201,16 @@ impl ReplayBuffer {
         self.head = (self.head + 1) % self.capacity;
         self.len = (self.len + 1).min(self.capacity);
         Ok(())
+    }
+
+    /// How many stored transitions have a state `s` with `pred(s)`.
+    pub fn count_obs(&self, pred: impl Fn(&[f32]) -> bool) -> usize {
+        (0..self.len)
+            .filter(|&k| {
+                let i = self.slot(k);
+                pred(&self.obs[i * self.obs_dim..(i + 1) * self.obs_dim])
+            })
+            .count()
     }
 
     /// The slot of the `k`-th oldest transition.

@@ -325,6 +325,10 @@ train_config! {
     replay_capacity: usize = 100_000 => "replay_capacity",
     /// Absorbing-state wrapping of failure terminations, agent and expert (DAC); on.
     absorbing: bool = true => "absorbing",
+    /// With absorbing states: the TD target's action at an absorbing bootstrap state is 0 (the only action stored there) and absorbing rows are left out of the actor loss, as in DAC's code; off: `mu'(s_abs)` + noise and every row (docs/decisions/0005); on.
+    absorbing_zero_action: bool = true => "absorbing_zero_action",
+    /// With absorbing states: the self-loop `(s_abs, 0, s_abs)` bootstraps (DAC); off: it is terminal, the paper's "gamma = 0 once the absorbing state is reached"; on.
+    absorbing_bootstrap: bool = true => "absorbing_bootstrap",
     /// Online observation normalisation of actor and critic inputs (running mean/std, clip 5); on.
     normalize_obs: bool = true => "normalize_obs",
     /// Actor `mu_theta` hidden sizes, 300-200.
@@ -365,8 +369,8 @@ train_config! {
     d_lr: f64 = 5e-4 => "discriminator.lr",
     /// LeakyReLU slope of D, 0.1.
     d_leaky_slope: f64 = 0.1 => "discriminator.leaky_slope",
-    /// Spectral norm of D: `all` layers (the paper), `hidden` only (reference), `off` (NoGP / GP baselines).
-    spectral_norm: SpectralNormScope = SpectralNormScope::AllLayers => "discriminator.spectral_norm",
+    /// Spectral norm of D: `hidden` layers only (the authors' reference, default: docs/decisions/0005), `all` layers (the paper's text), `off` (NoGP / GP baselines).
+    spectral_norm: SpectralNormScope = SpectralNormScope::HiddenOnly => "discriminator.spectral_norm",
     /// One-sided label smoothing of the expert labels (LS); off.
     label_smoothing: bool = false => "discriminator.label_smoothing",
     /// Range of the smoothed expert labels, U(0.7, 1.2).
@@ -379,8 +383,8 @@ train_config! {
     pu_eta: f64 = 0.25 => "discriminator.pu_eta",
     /// Online batch-norm of D's state input (ablation); off. Not in liayn_core yet: true is refused.
     d_input_batch_norm: bool = false => "discriminator.input_batch_norm",
-    /// Clamp D's raw inputs to [-c, c] (the reference: 5); 0: off (the paper).
-    d_input_clip: f64 = 0.0 => "discriminator.input_clip",
+    /// Clamp D's raw inputs to [-c, c]; 5 (the reference, default: docs/decisions/0005); 0: off (the paper's text).
+    d_input_clip: f64 = 5.0 => "discriminator.input_clip",
     /// Reward from D: `minimax` `-log(1 - D + eps)` (default), `non_saturating` `log(D + eps)`, or `sum`.
     reward_form: RewardForm = RewardForm::Minimax => "reward.form",
     /// Gradient penalty points `zeta`: `wgan_gp` (default), `dragan`, `nagard`, `none` (NoGP).
@@ -389,14 +393,14 @@ train_config! {
     penalty_k: f64 = 1.0 => "penalty.k",
     /// Penalty scale `lambda`, 10.
     penalty_lambda: f64 = 10.0 => "penalty.lambda",
-    /// One-sided penalty `max(0, ||grad D|| - k)^2`; off (two-sided).
-    penalty_one_sided: bool = false => "penalty.one_sided",
+    /// One-sided penalty `max(0, ||grad|| - k)^2`; on (the reference, docs/decisions/0005); off: two-sided (the paper's text).
+    penalty_one_sided: bool = true => "penalty.one_sided",
     /// WGAN-GP: separate `u` for the state and action parts (reference); off.
     penalty_separate_u: bool = false => "penalty.separate_u",
     /// DRAGAN / NAGARD perturbation variance, 10.
     penalty_noise_variance: f64 = 10.0 => "penalty.noise_variance",
-    /// Penalise the logit's gradient instead of D's; off (the paper's D in [0, 1]).
-    penalty_on_logit: bool = false => "penalty.on_logit",
+    /// Penalise the gradient of D's logit; on (the reference and DAC, docs/decisions/0005: the paper's text penalises D in [0, 1], whose gradient is at most 1/4 under spectral norm on every layer, so k = 1 cannot be met); off: D's gradient.
+    penalty_on_logit: bool = true => "penalty.on_logit",
     /// Adaptive parameter noise on the actor (Plappert et al. 2018); on.
     param_noise: bool = true => "noise.param",
     /// Initial parameter-noise std `sigma_a`, 0.2.
@@ -947,17 +951,19 @@ mod tests {
             (&[300, 200][..], &[400, 300][..], &[100, 100][..])
         );
         assert_eq!((c.demo_count, c.demo_subsample), (10, 20));
-        assert_eq!(c.spectral_norm, SpectralNormScope::AllLayers);
+        // Where the paper's text cannot be met as written, the reference's combination
+        // (docs/decisions/0005): the logit's gradient, one-sided, spectral norm on the hidden
+        // layers, D's inputs clipped to [-5, 5]; and DAC's action at s_abs.
+        assert_eq!(c.spectral_norm, SpectralNormScope::HiddenOnly);
+        assert!(c.penalty_on_logit && c.penalty_one_sided && c.d_input_clip == 5.0);
+        assert!(c.absorbing_zero_action && c.absorbing_bootstrap);
         assert_eq!(c.reward_form, RewardForm::Minimax);
         assert_eq!(c.action_noise, ActionNoiseKind::Ou);
         assert!(
             c.param_noise && c.absorbing && c.huber && c.clipped_double_q && c.target_smoothing
         );
         assert!(
-            !c.label_smoothing
-                && !c.positive_unlabeled
-                && !c.penalty_one_sided
-                && !c.composite_gradient
+            !c.label_smoothing && !c.positive_unlabeled && !c.composite_gradient
         );
         // PURPLE (section "Towards fulfilling the premise"): off, tau 6, alpha 1, kappa_min
         // 0.7, per pair, Frobenius G; the forward model on (imitation) at the actor's lr.

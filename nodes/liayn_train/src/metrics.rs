@@ -22,7 +22,12 @@ use crate::error::{io_err, Result, TrainError};
 /// `eval_q_lipschitz_bound` (Corollary 1 as printed) and `_corrected`, `eval_kappa_*`
 /// (PURPLE's kappa at the evaluation pairs). Training: `fm_loss` (the forward model's MSE),
 /// `kappa_mean` / `kappa_min` (PURPLE's kappa on the critic's rewards), `purple_sigma`
-/// (`sigma_on`).
+/// (`sigma_on`). The values a collapse moves (`crate::trainer::ValueProbe`):
+/// `eval_reward_mean` / `eval_q1_mean` (r_phi and Q_1 at the evaluation pairs),
+/// `eval_d_absorbing` / `eval_reward_absorbing` (D and r_phi at `(s_abs, 0)`),
+/// `eval_q1_absorbing` / `eval_q2_absorbing` (`Q_i(s_abs, 0)`),
+/// `eval_q_target_absorbing_zero` / `_policy` (`min Q'(s_abs, 0)` and
+/// `min Q'(s_abs, mu'(s_abs))`), `replay_absorbing_fraction`.
 pub const COLUMNS: &[&str] = &[
     "iteration",
     "env_steps",
@@ -81,6 +86,15 @@ pub const COLUMNS: &[&str] = &[
     "kappa_mean",
     "kappa_min",
     "purple_sigma",
+    "eval_reward_mean",
+    "eval_q1_mean",
+    "eval_d_absorbing",
+    "eval_reward_absorbing",
+    "eval_q1_absorbing",
+    "eval_q2_absorbing",
+    "eval_q_target_absorbing_zero",
+    "eval_q_target_absorbing_policy",
+    "replay_absorbing_fraction",
 ];
 
 /// The columns of the first format (before the diagnostics), a prefix of [`COLUMNS`].

@@ -31,6 +31,7 @@ use std::time::Instant;
 
 use candle_core::{DType, Device, Tensor};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use liayn_core::absorbing::is_absorbing;
 use liayn_core::agent::Td3Agent;
 use liayn_core::critic::NStepBatch;
 use liayn_core::discriminator::DiscriminatorLearner;
@@ -102,6 +103,44 @@ pub struct EvalResult {
     pub lengths: Vec<u32>,
 }
 
+/// The reward and critic values of one evaluation ([`Trainer::value_probe`]); NaN where
+/// they do not apply (no discriminator, no absorbing states, no pairs).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ValueProbe {
+    /// Mean `r_phi` and mean `Q_1` at the evaluation pairs `(s, mu(s))`.
+    pub eval_reward_mean: f64,
+    pub eval_q1_mean: f64,
+    /// `D(s_abs, 0)` and `r_phi(s_abs, 0)`.
+    pub d_absorbing: f64,
+    pub reward_absorbing: f64,
+    /// `Q_1(s_abs, 0)`, `Q_2(s_abs, 0)`: what the critics fit at the absorbing pair.
+    pub q1_absorbing: f64,
+    pub q2_absorbing: f64,
+    /// `min_i Q'_i(s_abs, 0)`: the bootstrap value at `s_abs` with `absorbing_zero_action`.
+    pub q_target_absorbing_zero: f64,
+    /// `min_i Q'_i(s_abs, mu'(s_abs))`: the bootstrap value without it.
+    pub q_target_absorbing_policy: f64,
+    /// Share of the stored transitions (all workers) whose state is `s_abs`.
+    pub replay_absorbing_fraction: f64,
+}
+
+impl Default for ValueProbe {
+    fn default() -> Self {
+        let nan = f64::NAN;
+        ValueProbe {
+            eval_reward_mean: nan,
+            eval_q1_mean: nan,
+            d_absorbing: nan,
+            reward_absorbing: nan,
+            q1_absorbing: nan,
+            q2_absorbing: nan,
+            q_target_absorbing_zero: nan,
+            q_target_absorbing_policy: nan,
+            replay_absorbing_fraction: nan,
+        }
+    }
+}
+
 /// What a finished run reports.
 #[derive(Clone, Debug)]
 pub struct Summary {
@@ -157,6 +196,8 @@ pub struct Trainer {
     /// The Lipschitz diagnostics of the last evaluation (imitation), for the metrics row and
     /// a diagnostics topic ([`crate::diagnostics::lipschitz_message`]).
     pub last_diagnostics: Option<EvalDiagnostics>,
+    /// The reward and critic values of the last evaluation.
+    pub last_values: ValueProbe,
 }
 
 /// The evaluation env's base seed: `seed + 1e6` (the reference's).
@@ -319,6 +360,7 @@ impl Trainer {
             forward_model,
             purple,
             last_diagnostics: None,
+            last_values: ValueProbe::default(),
         })
     }
 
@@ -469,11 +511,23 @@ impl Trainer {
             }
             let b = self.cfg.batch_size;
             let mut obs = Vec::new();
+            let od = self.norm.width();
+            let zero_action = self.cfg.absorbing && self.cfg.absorbing_zero_action;
             for w in &mut self.workers {
                 let ages = w.replay.sample_indices(b, &mut w.rng)?;
-                obs.extend(w.replay.gather(&ages).obs);
+                let sampled = w.replay.gather(&ages).obs;
+                // As in the agent step: no actor loss on the absorbing rows.
+                obs.extend(
+                    sampled
+                        .chunks_exact(od)
+                        .filter(|s| !(zero_action && is_absorbing(s)))
+                        .flatten(),
+                );
             }
-            let od = self.norm.width();
+            if obs.is_empty() {
+                self.agent.polyak_actor_target()?;
+                continue;
+            }
             let rows = obs.len() / od;
             let x = Tensor::from_vec(self.norm.normalize(&obs), (rows, od), &Device::Cpu)?;
             let m = self.agent.actor_update(&x, None)?;
@@ -615,14 +669,24 @@ impl Trainer {
         }
         let rows = ret.len();
         let (od, ad) = (self.norm.width(), self.spec.act_dim);
-        let raw_obs = Tensor::from_slice(&obs, (rows, od), &Device::Cpu)?;
-        let batch = NStepBatch {
+        let mut raw_obs = Tensor::from_slice(&obs, (rows, od), &Device::Cpu)?;
+        let mut batch = NStepBatch {
             obs: Tensor::from_vec(self.norm.normalize(&obs), (rows, od), &Device::Cpu)?,
             action: Tensor::from_vec(act, (rows, ad), &Device::Cpu)?,
             returns: Tensor::from_vec(ret, rows, &Device::Cpu)?,
             bootstrap_obs: Tensor::from_vec(self.norm.normalize(&boot), (rows, od), &Device::Cpu)?,
             discount: Tensor::from_vec(disc_v, rows, &Device::Cpu)?,
+            bootstrap_absorbing: None,
+            actor_rows: None,
         };
+        if self.cfg.absorbing && self.cfg.absorbing_zero_action {
+            let flags = |v: &[f32]| v.chunks_exact(od).map(is_absorbing).collect::<Vec<bool>>();
+            batch = batch.with_absorbing_rows(&flags(&obs), &flags(&boot))?;
+            if let Some(r) = &batch.actor_rows {
+                // The composite gradient's reward sees the actor's rows.
+                raw_obs = raw_obs.index_select(r, 0)?;
+            }
+        }
         let m = if self.remote_actor {
             // The actor and its target are a policy trainer's: the critic step, and the
             // critic target's Polyak step where the actor step would follow.
@@ -689,6 +753,7 @@ impl Trainer {
         })?;
         let lengths_f: Vec<f64> = lengths.iter().map(|&l| f64::from(l)).collect();
         let (return_mean, return_std) = mean_std(&returns);
+        self.last_values = self.value_probe(&pairs)?;
         self.last_diagnostics = self.diagnose(pairs)?;
         let c_validity = self
             .last_diagnostics
@@ -707,6 +772,53 @@ impl Trainer {
         }
         self.last_eval = Some(r.clone());
         Ok(r)
+    }
+
+    /// What the reward and the critics say at the evaluation pairs (flat `(s, a)` rows, as
+    /// [`Trainer::diagnose`] takes them) and at the absorbing pair `(s_abs, 0)`: the values a
+    /// collapse into early falls moves (metrics columns `eval_reward_mean` ...
+    /// `replay_absorbing_fraction`, [`ValueProbe`]).
+    fn value_probe(&mut self, pairs: &[f32]) -> Result<ValueProbe> {
+        let mut v = ValueProbe::default();
+        let (width, m) = (self.norm.width(), self.spec.act_dim);
+        let form = self.cfg.reward_form;
+        let dev = Device::Cpu;
+        let mean = |t: &Tensor| -> Result<f64> { Ok(t.to_dtype(DType::F64)?.mean_all()?.to_scalar::<f64>()?) };
+        let rows = pairs.len() / (width + m);
+        if rows > 0 {
+            let x = Tensor::from_slice(pairs, (rows, width + m), &dev)?;
+            let (s, a) = (x.narrow(1, 0, width)?, x.narrow(1, width, m)?);
+            let s_raw: Vec<f32> = s.flatten_all()?.to_vec1()?;
+            let s_n = Tensor::from_vec(self.norm.normalize(&s_raw), (rows, width), &dev)?;
+            v.eval_q1_mean = mean(&self.agent.critic.forward_frozen(&s_n, &a)?.get(0)?)?;
+            if let Some(disc) = self.disc.as_mut() {
+                v.eval_reward_mean = mean(&disc.reward(&x, form)?)?;
+            }
+        }
+        if !self.cfg.absorbing {
+            return Ok(v);
+        }
+        let s_abs = liayn_core::absorbing::absorbing_state(self.spec.obs_dim);
+        let s_n = Tensor::from_vec(self.norm.normalize(&s_abs), (1, width), &dev)?;
+        let zero = Tensor::zeros((1, m), DType::F32, &dev)?;
+        let q = self.agent.critic.forward_frozen(&s_n, &zero)?.flatten_all()?.to_vec1::<f32>()?;
+        (v.q1_absorbing, v.q2_absorbing) = (f64::from(q[0]), f64::from(q[1]));
+        let min_q = |q: Tensor| -> Result<f64> { Ok(f64::from(q.min(0)?.flatten_all()?.to_vec1::<f32>()?[0])) };
+        v.q_target_absorbing_zero = min_q(self.agent.critic_target.forward_frozen(&s_n, &zero)?)?;
+        let mu = self.agent.actor_target.forward_frozen(&s_n)?;
+        v.q_target_absorbing_policy = min_q(self.agent.critic_target.forward_frozen(&s_n, &mu)?)?;
+        if let Some(disc) = self.disc.as_mut() {
+            let x = Tensor::cat(&[&Tensor::from_vec(s_abs, (1, width), &dev)?, &zero], 1)?;
+            v.d_absorbing = mean(&liayn_core::discriminator::sigmoid(&disc.logits(&x)?)?)?;
+            v.reward_absorbing = mean(&disc.reward(&x, form)?)?;
+        }
+        let (mut absorbing, mut stored) = (0usize, 0usize);
+        for w in &self.workers {
+            absorbing += w.replay.count_obs(is_absorbing);
+            stored += w.replay.len();
+        }
+        v.replay_absorbing_fraction = absorbing as f64 / stored.max(1) as f64;
+        Ok(v)
     }
 
     /// The Lipschitz diagnostics at the evaluation pairs (flat `(s, a)` rows), `None` without
@@ -770,6 +882,20 @@ impl Trainer {
         }
         acc.set("wall_clock_s", wall_clock_s);
         acc.set("env_steps_per_s", steps_per_s);
+        let v = &self.last_values;
+        for (name, x) in [
+            ("eval_reward_mean", v.eval_reward_mean),
+            ("eval_q1_mean", v.eval_q1_mean),
+            ("eval_d_absorbing", v.d_absorbing),
+            ("eval_reward_absorbing", v.reward_absorbing),
+            ("eval_q1_absorbing", v.q1_absorbing),
+            ("eval_q2_absorbing", v.q2_absorbing),
+            ("eval_q_target_absorbing_zero", v.q_target_absorbing_zero),
+            ("eval_q_target_absorbing_policy", v.q_target_absorbing_policy),
+            ("replay_absorbing_fraction", v.replay_absorbing_fraction),
+        ] {
+            acc.set(name, x);
+        }
         if let Some(d) = &self.last_diagnostics {
             let opt = |s: Option<&liayn_core::diagnostics::Stats>,
                        f: fn(&liayn_core::diagnostics::Stats) -> f64| {

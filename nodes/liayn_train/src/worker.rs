@@ -17,7 +17,7 @@
 use std::collections::VecDeque;
 
 use candle_core::{DType, Device, Tensor};
-use liayn_core::absorbing::{wrap_transition, AbsorbingMode};
+use liayn_core::absorbing::{is_absorbing, wrap_transition, AbsorbingMode};
 use liayn_core::nets::{ActionBounds, Actor};
 use liayn_core::noise::{action_distance, GaussianActionNoise, OrnsteinUhlenbeck};
 use liayn_core::normalizer::RunningMeanStd;
@@ -149,6 +149,8 @@ pub struct Worker {
     pub gaussian: Option<GaussianActionNoise>,
     pub finished: Finished,
     absorbing: AbsorbingMode,
+    /// `absorbing_bootstrap: false`: the stored self-loop `(s_abs, 0, s_abs)` is terminal.
+    absorbing_loop_terminal: bool,
     act_dim: usize,
 }
 
@@ -186,6 +188,7 @@ impl Worker {
                 .then(|| GaussianActionNoise::new(act_dim, cfg.action_noise_std)),
             finished: Vec::new(),
             absorbing,
+            absorbing_loop_terminal: cfg.absorbing && !cfg.absorbing_bootstrap,
             act_dim,
             env,
         };
@@ -274,8 +277,17 @@ impl Worker {
         Ok(done)
     }
 
-    /// Pushes one transition with its task reward (kept only in task_reward mode).
+    /// Pushes one transition with its task reward (kept only in task_reward mode). With
+    /// `absorbing_bootstrap: false` the absorbing self-loop is stored as terminal: its value
+    /// is its one reward (gamma = 0 once `s_abs` is reached).
     pub fn push(&mut self, t: &liayn_core::replay::Transition, task_reward: f32) -> Result<()> {
+        if self.absorbing_loop_terminal && is_absorbing(&t.obs) && !t.terminal {
+            let t = liayn_core::replay::Transition {
+                terminal: true,
+                ..t.clone()
+            };
+            return self.push(&t, task_reward);
+        }
         if self.replay.len() == self.replay.capacity() {
             self.episode_ends.pop_front();
             if let Some(r) = &mut self.task_rewards {

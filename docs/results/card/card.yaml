@@ -1,0 +1,20 @@
+# The benchmark card's setup, read by `liayn card build` (docs/results/card.md).
+# expert_return: the mean return of the demonstrations the runs imitate (the first 10
+# episodes of the shipped bag, as the trainer prints it: "expert return").
+protocol: >
+  SAM with the defaults of docs/decisions/0005 (`params/sam_wgangp_<env>.yaml` or the Hopper
+  file with `env` and `demos.path` set), from the shipped bags (10 demonstrations subsampled
+  by u = 20), 1 worker of batch 64 at the reduced budget of the experiments: an evaluation of
+  10 episodes every 1000 iterations (2000 env steps), `threads: 1`; runs made by
+  `launch_scripts/card.sh`. The paper runs 16 workers (effective batch 1024) for 10M env
+  steps or 12 h.
+anchors:
+  - "DAC (Kostrikov et al. 2019): 1M env steps."
+  - "IQ-Learn (Garg et al. 2021): 500k env steps."
+  - "ValueDICE (Kostrikov et al. 2020): 100k env steps."
+  - "The paper: 10M env steps with 16 workers (12 h of wall clock)."
+envs:
+  InvertedDoublePendulum: {expert_return: 9327.5, budget: 100000, seeds: 5}
+  Hopper: {expert_return: 3337.3, budget: 500000, seeds: 5}
+  Walker2d: {expert_return: 4317.9, budget: 500000, seeds: 3}
+  HalfCheetah: {expert_return: 9559.8, budget: 500000, seeds: 3}

@@ -1,0 +1,97 @@
+#!/usr/bin/env bash
+# The benchmark card (docs/results/card.md): its runs, and the card rebuilt from their CSVs.
+#
+#   launch_scripts/card.sh run ENV SEED [--suite] [-p key:=value ...]   # train, or resume, one run
+#   launch_scripts/card.sh import                                        # every run's CSV into docs/results/card/
+#   launch_scripts/card.sh build                                         # docs/results/card.md from the CSVs
+#
+# A run trains SAM with the default configuration on ENV (InvertedDoublePendulum, Hopper,
+# Walker2d, HalfCheetah, Ant, Humanoid) from its shipped bag, 1 worker, the budget of
+# docs/results/card/card.yaml, an evaluation of 10 episodes every 1000 iterations, a
+# checkpoint every 20k env steps, into runs/card/<ENV>/seed<SEED> (--suite: the node suite
+# composed on the in-process bus, `liayn graph --in-process`, into runs/card/<ENV>/node_suite/seed<SEED>).
+# Run it again to resume a run where its last checkpoint left it. Ctrl-C (SIGINT) stops
+# it with a checkpoint. Each run has a ROS_DOMAIN_ID of its own (its diagnostics topics),
+# 30 + a number from ENV and SEED, unless ROS_DOMAIN_ID is set.
+# `-p` values after ENV SEED are extra overrides of a fresh run (an ablation; give such a run
+# another folder with CARD_RUNS=runs/ablation/NAME).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+liayn=target/release/liayn
+runs=${CARD_RUNS:-runs/card}
+
+budget_of() {
+    awk -v env="$1" '$1 == env":" { for (i = 1; i <= NF; i++) if ($i == "budget:") { gsub(",", "", $(i+1)); print $(i+1) } }' \
+        docs/results/card/card.yaml
+}
+bag_of() {
+    case $1 in
+        InvertedDoublePendulum) echo bags/idp_expert ;;
+        Hopper) echo bags/hopper_expert ;;
+        Walker2d) echo bags/walker2d_expert ;;
+        HalfCheetah) echo bags/halfcheetah_expert ;;
+        Ant) echo bags/ant_expert ;;
+        Humanoid) echo bags/humanoid_expert ;;
+        *) echo "unknown env $1" >&2; exit 2 ;;
+    esac
+}
+
+cmd=${1:-}
+shift || true
+case $cmd in
+run)
+    env=${1:?ENV}; seed=${2:?SEED}; shift 2
+    suite=false
+    extra=()
+    while [[ $# -gt 0 ]]; do
+        case $1 in
+            --suite) suite=true ;;
+            -p) extra+=(-p "$2"); shift ;;
+            *) echo "unknown argument $1" >&2; exit 2 ;;
+        esac
+        shift
+    done
+    budget=$(budget_of "$env")
+    [[ -n $budget ]] || { echo "no budget for $env in docs/results/card/card.yaml" >&2; exit 2; }
+    envs=(InvertedDoublePendulum Hopper Walker2d HalfCheetah Ant Humanoid)
+    for i in "${!envs[@]}"; do [[ ${envs[$i]} == "$env" ]] && e=$i; done
+    offset=0; $suite && offset=5
+    export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$((30 + 10 * e + seed + offset))}
+    params=(--ros-args --params-file params/sam_wgangp_hopper.yaml -p env:="$env"
+        -p demos.path:="$(bag_of "$env")" -p seed:="$seed" -p workers:=1 -p threads:=1
+        -p total_env_steps:="$budget" -p wall_clock_hours:=0.0 -p eval.every:=1000
+        -p eval.episodes:=10 -p checkpoint.every_env_steps:=20000 "${extra[@]}")
+    if $suite; then
+        dir=$runs/$env/node_suite/seed$seed
+        if [[ -e $dir/checkpoints/latest ]]; then
+            exec $liayn graph --in-process --workers 1 --resume --run-dir "$dir" "${params[@]}"
+        fi
+        mkdir -p "$(dirname "$dir")"
+        exec $liayn graph --in-process --workers 1 --run-dir "$dir" "${params[@]}"
+    fi
+    dir=$runs/$env/seed$seed
+    if [[ -e $dir/checkpoints/latest ]]; then
+        exec $liayn train --resume "$dir" --no-progress
+    fi
+    mkdir -p "$(dirname "$dir")"
+    exec $liayn train --run-dir "$dir" --no-progress "${params[@]}"
+    ;;
+import)
+    shopt -s nullglob
+    for d in "$runs"/*/seed* "$runs"/*/node_suite/seed*; do
+        rel=${d#"$runs"/}
+        env=${rel%%/*}
+        seed=${d##*/seed}
+        variant=()
+        [[ $rel == */node_suite/* ]] && variant=(--variant node_suite)
+        $liayn card import "$d" --env "$env" --seed "$seed" "${variant[@]}"
+    done
+    ;;
+build)
+    $liayn card build
+    ;;
+*)
+    sed -n 2,20p "$0" >&2
+    exit 2
+    ;;
+esac
