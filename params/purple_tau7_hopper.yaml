@@ -13,7 +13,7 @@
 # batch.
 # Cost: per-pair kappa needs the full Jacobian at every (s, a) of every 10-step window,
 # about 2.8x the time of a SAM iteration on this machine (Hopper sizes; see
-# nodes/liayn_train/src/config.rs). The authors' reference implementation differs (SPEC.md);
+# nodes/liayn_train/src/config.rs). The authors' reference implementation differs (docs/method.md);
 # its PURPLE, ~1.15x SAM, is
 #   purple: {kappa: per_batch}, diagnostics: {jacobian: sum_proxy},
 #   forward_model: {preset: reference, normalize_input: true}

@@ -4,7 +4,7 @@
 # 10 demonstrations subsampled with u = 20, absorbing states, 12 h of wall-clock.
 #
 # Demonstrations: the first 10 episodes of the shipped bag of the TD3 expert (experts/, bags/).
-# The reference implementation differs in a few places (SPEC.md); switch them on here:
+# The reference implementation differs in a few places (docs/method.md); switch them on here:
 #   discriminator: {spectral_norm: hidden, input_clip: 5.0}, penalty: {separate_u: true},
 #   gamma: 0.995 (its Hopper configs).
 #

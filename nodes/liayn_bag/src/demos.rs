@@ -10,7 +10,7 @@
 //!     m_{k+1}.observation, m_{k+1}.reward, m_{k+1}.terminated, m_{k+1}.truncated)
 //! ```
 //!
-//! # Loading (SPEC "Observations and demonstrations")
+//! # Loading (docs/method.md "Observations and demonstrations")
 //!
 //! [`DemoSet::load`] reads the topic in log-time order, splits it into episodes, keeps the
 //! first `N` complete ones in bag order (paper default 10) and applies temporal dropout with

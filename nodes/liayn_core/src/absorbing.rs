@@ -1,4 +1,4 @@
-//! Absorbing states (Kostrikov et al. 2019, DAC; SPEC "Absorbing states").
+//! Absorbing states (Kostrikov et al. 2019, DAC; docs/method.md "Absorbing states").
 //!
 //! With wrapping on, every state carries one extra flag (0 for real states). A failure
 //! termination (not a time-out) at `(s_T, a_T)` becomes

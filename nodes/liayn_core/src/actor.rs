@@ -1,4 +1,4 @@
-//! The deterministic policy gradient step (SPEC "Losses"):
+//! The deterministic policy gradient step (docs/method.md "Losses"):
 //!
 //! ```text
 //! l_theta = -E_s[ Q_1(s, mu_theta(s)) ]           critic held constant

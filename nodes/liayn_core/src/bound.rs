@@ -20,7 +20,7 @@
 //! ```
 //!
 //! (`kappa = 1` without PURPLE.) The premise of Corollary 1 is `gamma^2 C < 1`; without it
-//! the infinite-horizon bound is `+inf`. The SPEC's `H = gamma^2 G^2 max(1, M^2)` is this
+//! the infinite-horizon bound is `+inf`. The `H = gamma^2 G^2 max(1, M^2)` of docs/method.md "Diagnostics" is this
 //! `gamma^2 C` with the suprema dropped.
 //!
 //! Two steps of the printed proofs do not hold, and a linear counterexample violates the

@@ -1,4 +1,4 @@
-//! The TD3 critic step with an n-step target (SPEC "Losses"):
+//! The TD3 critic step with an n-step target (docs/method.md "Losses"):
 //!
 //! ```text
 //! a'  = clip(mu'(s_{t+n}) + clip(N(0, sigma^2), -c, c), low, high)      target smoothing (TS)

@@ -1,4 +1,4 @@
-//! The Lipschitz diagnostics (SPEC "Diagnostics"; paper section "Diagnosing C-validity" and
+//! The Lipschitz diagnostics (docs/method.md "Diagnostics"; paper section "Diagnosing C-validity" and
 //! figure "purplepsi"), exact and per sample:
 //!
 //! ```text

@@ -1,4 +1,4 @@
-//! The discriminator's objective (SPEC "Losses"), expert = positive label:
+//! The discriminator's objective (docs/method.md "Losses"), expert = positive label:
 //!
 //! ```text
 //! l_phi = E_expert[-log D] + E_replay[-log(1 - D)] - c_H * E[H(D)] + lambda * R(k)
@@ -471,7 +471,7 @@ mod tests {
         assert!((loss.to_scalar::<f64>().unwrap() - pos).abs() < 1e-12);
     }
 
-    /// The erratum (SPEC "Losses"): minimising l_phi must drive D to 1 on expert pairs and to
+    /// The erratum (docs/method.md "Losses"): minimising l_phi must drive D to 1 on expert pairs and to
     /// 0 on agent pairs, and the minimax reward -log(1 - D) must then be higher on expert-like
     /// pairs. With the paper's printed (swapped) loss both assertions fail.
     #[test]

@@ -1,4 +1,4 @@
-//! The forward model `f_psi: (s, a) -> s'` of PURPLE and the G/H diagnostics (SPEC "Networks",
+//! The forward model `f_psi: (s, a) -> s'` of PURPLE and the G/H diagnostics (docs/method.md "Networks",
 //! "PURPLE"; paper section "Towards fulfilling the premise"), learned by regression on replay
 //! transitions:
 //!
@@ -18,7 +18,7 @@
 //! accurately (small steps: `s' ~ s`) and starts near `G = sqrt(n)` instead of near 0.
 //!
 //! Size: the paper gives none. [`ForwardModelConfig::paper`] takes 256-256 ReLU, no
-//! normalisation (the SPEC's table: ReLU, none), orthogonal init; the authors' reference is
+//! normalisation (docs/method.md "Networks": ReLU, none), orthogonal init; the authors' reference is
 //! [`ForwardModelConfig::reference`]: 100-100 LeakyReLU(0.1), output gain 0.01.
 //! The learning rate is the actor's (2.5e-4), as in the reference.
 //!
@@ -59,7 +59,7 @@ pub struct ForwardModelConfig {
     pub action_dim: usize,
     /// Hidden sizes: 256-256 (not given by the paper); the reference 100-100.
     pub hidden: Vec<usize>,
-    /// ReLU (the SPEC's table); the reference LeakyReLU(0.1).
+    /// ReLU (docs/method.md "Networks"); the reference LeakyReLU(0.1).
     pub activation: Activation,
     /// Next state (default) or delta.
     pub target: ForwardTarget,

@@ -1,4 +1,4 @@
-//! The learning core of liayn: SAM with the Lipschitz reward (see ../shared/SPEC.md).
+//! The learning core of liayn: SAM with the Lipschitz reward (see docs/method.md).
 //!
 //! Pure library: no ROS, no MuJoCo. One file per concept:
 //!

@@ -1,5 +1,5 @@
 //! The networks: actor `mu_theta`, twin critics `Q_omega1/2`, discriminator `D_phi` and the
-//! generic MLP they are made of (SPEC "Networks").
+//! generic MLP they are made of (docs/method.md "Networks").
 //!
 //! | net | layers | activation | normalisation |
 //! |---|---|---|---|

@@ -1,4 +1,4 @@
-//! Exploration noise (SPEC "Exploration"): `a_t = mu_{theta + eps}(s_t) + eta_t`.
+//! Exploration noise (docs/method.md "Exploration"): `a_t = mu_{theta + eps}(s_t) + eta_t`.
 //!
 //! - [`AdaptiveParamNoise`] (Plappert et al. 2018): `eps ~ N(0, sigma^2)` on the actor's
 //!   weights and biases; every 50 iterations `sigma` is multiplied by `alpha = 1.01` if the

@@ -1,4 +1,4 @@
-//! Running observation statistics for the actor and critic inputs (SPEC "Observations"):
+//! Running observation statistics for the actor and critic inputs (docs/method.md "Observations and demonstrations"):
 //! mean and variance over every observation seen, mergeable across workers (Chan et al.'s
 //! parallel update), and `clip((x - mean) / std, -5, 5)` with `std = sqrt(var + 1e-8)`.
 //!

@@ -1,4 +1,4 @@
-//! Gradient penalties on the discriminator (SPEC "Losses"; paper eq. `varphilossgp`):
+//! Gradient penalties on the discriminator (docs/method.md "Losses"; paper eq. `varphilossgp`):
 //!
 //! ```text
 //! R(k) = E_{x ~ zeta} [ (||grad_x D(x)|| - k)^2 ]            two-sided (default)
@@ -214,7 +214,7 @@ pub fn penalty_from_gradient(
 }
 
 /// The soft C-validity pseudo-indicator `exp(-max(0, ||g|| - k)^2)` of each norm
-/// (SPEC "Diagnostics"): 1 where the `k`-Lipschitz premise holds.
+/// (docs/method.md "Diagnostics"): 1 where the `k`-Lipschitz premise holds.
 pub fn soft_c_validity(norms: &[f64], k: f64) -> Vec<f64> {
     norms
         .iter()

@@ -1,4 +1,4 @@
-//! PURPLE, the model-based reward preconditioner (SPEC "PURPLE"; paper section "Towards
+//! PURPLE, the model-based reward preconditioner (docs/method.md "PURPLE"; paper section "Towards
 //! fulfilling the premise", eqs. `precondrewf1`, `precondrewf2`):
 //!
 //! ```text

@@ -1,5 +1,5 @@
 //! RED, random expert distillation (Wang et al. 2019), the paper's non-adversarial baseline
-//! (SPEC "Baselines"; paper section on RED and PU): a fixed random target network `f` and a
+//! (docs/method.md "Baselines and ablations"; paper section on RED and PU): a fixed random target network `f` and a
 //! predictor `f_hat` trained on expert pairs only, before (or alongside) the policy; the
 //! reward is high where the predictor has learned the target, i.e. on the expert's support.
 //!

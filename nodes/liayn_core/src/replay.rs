@@ -1,6 +1,6 @@
 //! The replay buffer: FIFO of `capacity` (100k) reward-less transitions, sampled with an
 //! n-step lookahead whose rewards are computed at sampling time by a function passed in (the
-//! latest discriminator), never stored (SPEC "Losses", "The loop").
+//! latest discriminator), never stored (docs/method.md "Losses", "The loop").
 //!
 //! For a sampled index `t`, the window is `t, t+1, ..., t+L-1` with `L <= n`: it stops after
 //! a transition that ends its episode, or at the newest transition stored. Then

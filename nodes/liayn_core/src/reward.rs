@@ -1,4 +1,4 @@
-//! The surrogate reward from the discriminator (SPEC "Losses"), computed at sampling time with
+//! The surrogate reward from the discriminator (docs/method.md "Losses"), computed at sampling time with
 //! the latest `D`, never stored. From the logits `f`, `D = sigmoid(f)`, `eps = 1e-8`:
 //!
 //! ```text

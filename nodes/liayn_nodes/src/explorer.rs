@@ -1,4 +1,4 @@
-//! Acting with exploration, away from the environment (SPEC "Exploration"): the policy
+//! Acting with exploration, away from the environment (docs/method.md "Exploration"): the policy
 //! node's part of a rollout worker. `a = mu_{theta + eps}(s) + eta`, clipped to the bounds,
 //! with `eps` the episode's parameter perturbation (adaptive: its scale follows the action
 //! distance between the perturbed and the clean actor on recent states, Plappert et al.

@@ -1,5 +1,5 @@
 //! [`TrainConfig`]: every hyper-parameter of the paper's table (appendix "Hyper-parameters")
-//! and every ablation switch of SPEC.md, in one flat struct. `Default` is the paper.
+//! and every ablation switch of docs/method.md, in one flat struct. `Default` is the paper.
 //!
 //! Read from one ROS 2 parameter file, node `liayn_train`:
 //!
@@ -17,8 +17,8 @@
 //! on the command line overrides the file. Choice-valued keys are strings (`mode:
 //! task_reward`), checked with the same kind of error.
 //!
-//! Where the authors' reference implementation differs from the paper (SPEC "Where the
-//! authors' reference implementation differs"), the paper is the default and the reference
+//! Where the authors' reference implementation differs from the paper (docs/method.md "Where the
+//! authors' reference implementation differs from the paper"), the paper is the default and the reference
 //! an option where one exists here: `discriminator.spectral_norm: hidden`,
 //! `penalty.separate_u: true`, `discriminator.input_clip: 5.0`, `gamma: 0.995` (Hopper).
 
@@ -84,7 +84,7 @@ pub enum DemoSourceKind {
 /// The forward model's activation and output-layer gain (its sizes are `forward_model.hidden`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ForwardPreset {
-    /// ReLU, output gain 1 (SPEC's table: ReLU, no normalisation; liayn_core's `paper`).
+    /// ReLU, output gain 1 (docs/method.md "Networks": ReLU, no normalisation; liayn_core's `paper`).
     Paper,
     /// LeakyReLU(0.1), output gain 0.01 (the authors' `agents/forward.py`).
     Reference,
@@ -445,7 +445,7 @@ train_config! {
     // gives no size; 100-100 (the reference's) is the choice, at a third of 256-256's cost.
     /// Train the forward model `f_psi: (s, a) -> s'` (G and H diagnostics, PURPLE): one Adam step of MSE regression per agent step on the agent's replay batch (the reference's schedule); imitation mode only (task_reward runs never train it); on (~2% of an iteration).
     fm_enabled: bool = true => "forward_model.enabled",
-    /// Forward model activation and output gain: `paper` (ReLU, gain 1; SPEC's table) or `reference` (LeakyReLU 0.1, gain 0.01).
+    /// Forward model activation and output gain: `paper` (ReLU, gain 1; docs/method.md "Networks") or `reference` (LeakyReLU 0.1, gain 0.01).
     fm_preset: ForwardPreset = ForwardPreset::Paper => "forward_model.preset",
     /// Forward model hidden sizes; the paper gives none: 100-100, the reference's (this project's choice, measured above).
     fm_hidden: Vec<usize> = vec![100, 100] => "forward_model.hidden",
@@ -909,7 +909,7 @@ mod tests {
     #[test]
     fn defaults_are_the_papers_table() {
         let c = TrainConfig::default();
-        // Appendix "Hyper-parameters", table hptable, and SPEC.md.
+        // Appendix "Hyper-parameters", table hptable, and docs/method.md.
         assert_eq!(c.workers, 16);
         assert_eq!(c.batch_size, 64);
         assert_eq!(c.workers * c.batch_size, 1024, "effective batch");

@@ -1,4 +1,4 @@
-//! Expert demonstrations for the discriminator (SPEC "Observations and demonstrations").
+//! Expert demonstrations for the discriminator (docs/method.md "Observations and demonstrations").
 //!
 //! A [`DemoSource`] hands over whole trajectories; [`ExpertData::build`] keeps the first N,
 //! applies temporal dropout (trajectory `j` keeps transitions `i0_j + k u`, `0 <= k <

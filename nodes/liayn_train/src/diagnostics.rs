@@ -1,4 +1,4 @@
-//! The Lipschitz diagnostics of one evaluation (SPEC "Diagnostics"; paper sections
+//! The Lipschitz diagnostics of one evaluation (docs/method.md "Diagnostics"; paper sections
 //! "Diagnosing C-validity", "Towards fulfilling the premise" and Corollary 1), measured on the
 //! evaluation pairs `(s, a = mu(s))` of the clean actor (every 10th evaluation step, raw state
 //! with the absorbing flag 0, the action the evaluation took):
