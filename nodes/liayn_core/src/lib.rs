@@ -35,7 +35,7 @@
 //! global allocator (the bench does).
 //!
 //! Performance: `cargo bench -p liayn_core --bench iteration` times one iteration (batch 256,
-//! Hopper sizes) at 1 and 2 threads against PyTorch in the same run (README, "Benchmarks"); see
+//! Hopper sizes) at 1 and 2 threads against PyTorch in the same run (docs/benchmarks.md); see
 //! the bench's `LIAYN_BREAKDOWN=1` for the pieces.
 
 // Validation writes `!(x > 0.0)` on purpose: it also rejects NaN.
