@@ -1,5 +1,5 @@
 # The Lipschitz diagnostics of one evaluation of the clean actor (paper sections "Diagnosing
-# C-validity" and "Towards fulfilling the premise"; SPEC.md "Diagnostics"), one message per
+# C-validity" and "Towards fulfilling the premise"; docs/method.md "Diagnostics"), one message per
 # evaluation, for a diagnostics topic. Plain named numbers, so that Foxglove and PlotJuggler
 # plot each field directly.
 #
