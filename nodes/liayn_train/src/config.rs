@@ -1,5 +1,6 @@
 //! [`TrainConfig`]: every hyper-parameter of the paper's table (appendix "Hyper-parameters")
-//! and every ablation switch of docs/method.md, in one flat struct. `Default` is the paper.
+//! and every ablation switch of docs/method.md, in one flat struct. `Default` is the paper,
+//! but for the choices of docs/decisions/0005 (below).
 //!
 //! Read from one ROS 2 parameter file, node `liayn_train`:
 //!
@@ -18,9 +19,12 @@
 //! task_reward`), checked with the same kind of error.
 //!
 //! Where the authors' reference implementation differs from the paper (docs/method.md "Where the
-//! authors' reference implementation differs from the paper"), the paper is the default and the reference
-//! an option where one exists here: `discriminator.spectral_norm: hidden`,
-//! `penalty.separate_u: true`, `discriminator.input_clip: 5.0`, `gamma: 0.995` (Hopper).
+//! authors' reference implementation differs from the paper"), the paper is the default and the
+//! reference an option where one exists here (`penalty.separate_u: true`, `gamma: 0.995` on
+//! Hopper), except where the paper's text cannot be met as written: there the default is what
+//! measured best, starting from the reference (docs/decisions/0005: the penalty on D's logit,
+//! one-sided, spectral norm on the hidden layers, D's inputs clipped to [-5, 5]; DAC's zero
+//! action at an absorbing bootstrap state), and the literal reading stays a switch.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -996,7 +1000,15 @@ mod tests {
         // The core's own defaults agree with ours where both have one.
         assert_eq!(c.agent_config(), AgentConfig::default());
         assert_eq!(c.d_loss_config(), DiscriminatorLossConfig::default());
-        assert_eq!(c.penalty_config(), PenaltyConfig::default());
+        // The core's penalty default is the paper's text; the trainer's is decision 0005's.
+        assert_eq!(
+            c.penalty_config(),
+            PenaltyConfig {
+                on_logit: true,
+                one_sided: true,
+                ..PenaltyConfig::default()
+            }
+        );
         // Every key is declared once.
         let mut keys = TrainConfig::KEYS.to_vec();
         keys.sort();

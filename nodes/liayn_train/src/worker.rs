@@ -446,4 +446,36 @@ mod tests {
             assert_eq!(seen, rewards, "n = {n}: rewards of other transitions");
         }
     }
+
+    #[test]
+    fn without_absorbing_bootstrap_the_self_loop_is_stored_terminal_and_ends_the_target() {
+        let mut r = ChaCha8Rng::seed_from_u64(0);
+        let actor = Actor::new(12, ActionBounds::symmetric(1, 1.0), vec![4], DType::F32, &Device::Cpu, &mut r)
+            .unwrap();
+        for bootstrap in [true, false] {
+            let cfg = TrainConfig {
+                env: "InvertedDoublePendulum".into(),
+                workers: 1,
+                param_noise: false,
+                absorbing_bootstrap: bootstrap,
+                ..TrainConfig::default()
+            };
+            let mut w = Worker::new(&cfg, 0, &actor, 0.2).unwrap();
+            let s = [1.0f32; 11];
+            // A failure after 2 steps: (s, a, s), (s, a, s_abs), (s_abs, 0, s_abs).
+            for (t, fail) in [(0, false), (1, true)] {
+                for tr in wrap_transition(&s, &[0.5], &s, fail, false, AbsorbingMode::On) {
+                    w.push(&tr, t as f32).unwrap();
+                }
+            }
+            let terminal: Vec<bool> = (0..3).map(|k| w.replay.get(k).unwrap().terminal).collect();
+            assert_eq!(terminal, vec![false, false, !bootstrap], "bootstrap {bootstrap}");
+            let mut ones = |tb: &TransitionBatch| -> liayn_core::Result<Vec<f32>> { Ok(vec![1.0; tb.rows]) };
+            let n = w.replay.n_step(&[0, 2], 10, 0.5, &mut ones).unwrap();
+            // From the first state: r + 0.5 r + 0.25 r_abs, then gamma^3 Q'(s_abs) or nothing.
+            assert_eq!(n.returns, vec![1.75, 1.0]);
+            let want = if bootstrap { vec![0.125, 0.5] } else { vec![0.0, 0.0] };
+            assert_eq!(n.discount, want, "bootstrap {bootstrap}");
+        }
+    }
 }
