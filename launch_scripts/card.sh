@@ -64,7 +64,7 @@ run)
     if $suite; then
         dir=$runs/$env/node_suite/seed$seed
         if [[ -e $dir/checkpoints/latest ]]; then
-            exec $liayn graph --in-process --workers 1 --resume --run-dir "$dir" "${params[@]}"
+            exec $liayn graph --in-process --resume --run-dir "$dir"
         fi
         mkdir -p "$(dirname "$dir")"
         exec $liayn graph --in-process --workers 1 --run-dir "$dir" "${params[@]}"

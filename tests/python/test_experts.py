@@ -4,7 +4,7 @@
 - The policy file is parsed by hand (the safetensors layout: 8-byte header length, JSON
   header, raw little-endian tensors) and its forward pass written in NumPy from the
   documentation (nodes/liayn_train/src/policy.rs); that policy then acts in Gymnasium's own
-  MuJoCo environment and must reach the expert bar of issue 4.
+  MuJoCo environment and must reach its expert bar (BAR below).
 - The bag is read with `rosbags` (the folder and the bare .mcap) and with the Python `mcap`
   reader decoding every message from the schemas in the file (`mcap-ros2-support`); the
   counts must match metadata.yaml; the bag's actions are the NumPy policy's actions on the
@@ -31,7 +31,7 @@ from conftest import ROOT, run_liayn
 EXPERTS = ROOT / "experts"
 BAGS = ROOT / "bags"
 SHORT = {"InvertedDoublePendulum": "idp"}
-# The bar of issue 4 (mean over the first 10 demonstrations).
+# The return each shipped expert must reach (mean over the first 10 demonstrations).
 BAR = {"InvertedDoublePendulum": 9000.0, "Hopper": 3300.0, "Walker2d": 4000.0, "HalfCheetah": 8000.0}
 # Gymnasium's env with each liayn env's semantics (Ant: with the contact forces, as ours).
 GYM_ID = {"InvertedDoublePendulum": ("InvertedDoublePendulum-v4", {}), "Hopper": ("Hopper-v4", {}),

@@ -95,8 +95,25 @@ fn node_args(ros: &RosArgs, ns: Option<String>) -> RosArgs {
     r
 }
 
+/// The configuration of a resumed run: the one its latest checkpoint saved. Parameters
+/// given beside `--resume` are refused: a run goes on as it started.
+fn resumed_config(run_dir: Option<&PathBuf>, ros: &RosArgs) -> anyhow::Result<TrainConfig> {
+    let dir = run_dir.context("--resume goes on from a run: give its --run-dir")?;
+    anyhow::ensure!(
+        ros.params_files.is_empty() && ros.params.is_empty(),
+        "--resume goes on with the configuration saved in {}'s latest checkpoint; give no --params-file or -p",
+        dir.display()
+    );
+    let ckpt = liayn_train::checkpoint::resolve(dir)?;
+    Ok(TrainConfig::from_file(&ckpt.join("params.yaml"))?)
+}
+
 pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
-    let mut cfg = TrainConfig::from_ros_args(&ros)?;
+    let mut cfg = if args.resume {
+        resumed_config(args.run_dir.as_ref(), &ros)?
+    } else {
+        TrainConfig::from_ros_args(&ros)?
+    };
     if let Some(w) = args.workers {
         anyhow::ensure!(w > 0, "--workers must be at least 1");
         cfg.workers = w;
@@ -105,6 +122,16 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
     let run_dir = args
         .run_dir
         .unwrap_or_else(|| PathBuf::from("runs").join(format!("graph_{env}_seed{seed}")));
+    // A finished or interrupted run is never overwritten unasked.
+    if !args.resume {
+        for held in ["checkpoints/latest", "eval.csv"] {
+            anyhow::ensure!(
+                !run_dir.join(held).exists(),
+                "{} already holds a run ({held}); use --resume --run-dir {0} to go on, or another --run-dir",
+                run_dir.display()
+            );
+        }
+    }
     let int = |v: u64| ParamValue::Integer(v as i64);
     let mut nodes: Vec<(String, thread::JoinHandle<anyhow::Result<()>>)> = Vec::new();
     // Demonstrations from a bag reach the learner through a bag player node, as from

@@ -237,6 +237,28 @@ fn the_graph_composed_on_the_in_process_bus_runs_to_its_budget_without_dds() {
     assert!(run.heard.is_empty(), "{:?}", run.heard.len());
     let log = run.graph.stderr_text() + &run.graph.stdout_text();
     assert!(log.contains("policy: summary: env_steps="), "{log}");
+    // The finished run is not overwritten unasked: its dir is refused without --resume ...
+    let dir = run.run_dir.to_str().unwrap();
+    let csv_before = std::fs::read_to_string(run.run_dir.join("eval.csv")).unwrap();
+    let params = repo_root().join("params/sam_wgangp_idp.yaml");
+    let mut again = spawn_liayn(
+        "bus_again",
+        domain_for(9),
+        &["graph", "--in-process", "--run-dir", dir, "--ros-args", "--params-file", params.to_str().unwrap()],
+    );
+    let status = again.wait_exit(Duration::from_secs(30)).unwrap();
+    assert!(!status.success() && again.stderr_text().contains("already holds a run"), "{}", again.stderr_text());
+    assert_eq!(std::fs::read_to_string(run.run_dir.join("eval.csv")).unwrap(), csv_before);
+    // ... parameters beside --resume are refused with the reason ...
+    let mut with_p = spawn_liayn("bus_resume_p", domain_for(9), &["graph", "--in-process", "--resume", "--run-dir", dir, "--ros-args", "-p", "seed:=3"]);
+    assert!(!with_p.wait_exit(Duration::from_secs(30)).unwrap().success());
+    assert!(with_p.stderr_text().contains("give no --params-file or -p"), "{}", with_p.stderr_text());
+    // ... and --resume --run-dir alone goes on with the saved configuration, to a new budget
+    // only where one is given in the saved params (here the same: it ends at once, well).
+    let mut resumed = spawn_liayn("bus_resume", domain_for(9), &["graph", "--in-process", "--resume", "--run-dir", dir]);
+    let status = resumed.wait_exit(Duration::from_secs(120)).unwrap();
+    assert!(status.success(), "{}", resumed.stderr_text());
+    assert!(resumed.stdout_text().contains("every node ended well"), "{}", resumed.stdout_text());
 }
 
 /// The demonstrations reach the learner as a bag player's messages (`demos.source: topic`),

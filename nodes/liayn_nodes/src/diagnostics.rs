@@ -1,4 +1,4 @@
-//! The diagnostics of a training run, live and recorded (issue 6, item 2).
+//! The diagnostics of a training run, live and recorded.
 //!
 //! After each evaluation:
 //!

@@ -229,7 +229,8 @@ pub fn serve<T: Transport>(
     let mut progress = Progress::new(total, trainer.env_steps, trainer.iteration);
     let mut budget = Budget::new(total);
     while budget.go_on(&trainer, &feed, shutdown) {
-        progress.report(trainer.env_steps, trainer.iteration, summary.last_return);
+        let expert_return = trainer.expert.as_ref().map(|e| e.return_mean);
+        progress.report(trainer.env_steps, trainer.iteration, summary.last_return, expert_return);
         let received = batches
             .recv_timeout(Duration::from_millis(20))
             .unwrap_or_else(|e| {
@@ -349,7 +350,7 @@ impl Progress {
         Progress { total, start: now, last: now, from: (env_steps, iteration) }
     }
 
-    fn report(&mut self, env_steps: u64, iteration: u64, last_return: Option<f64>) {
+    fn report(&mut self, env_steps: u64, iteration: u64, last_return: Option<f64>, expert_return: Option<f64>) {
         if self.last.elapsed() < Self::PERIOD {
             return;
         }
@@ -368,7 +369,12 @@ impl Progress {
         } else {
             format!("{env_steps} env steps")
         };
-        let last = last_return.map_or("no evaluation yet".to_owned(), |r| format!("last eval return {r:.1}"));
+        let last = match (last_return, expert_return) {
+            (None, _) => "no evaluation yet".to_owned(),
+            (Some(r), None) => format!("last eval return {r:.1}"),
+            // Side by side with the demonstrations' return: how far imitation has come.
+            (Some(r), Some(e)) => format!("last eval return {r:.1} | expert {e:.1} ({:.0}%)", 100.0 * r / e),
+        };
         tracing::info!("progress: {budget} | {steps_per_s:.0} env steps/s, {its_per_s:.1} it/s | {last}");
     }
 }

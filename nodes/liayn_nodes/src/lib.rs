@@ -1,4 +1,4 @@
-//! The liayn node suite (issue 5): nodes thin over liayn_core, written once against
+//! The liayn node suite: nodes thin over liayn_core, written once against
 //! [`liayn_transport::Transport`] so that they run as separate processes on DDS or
 //! composed in one process.
 //!

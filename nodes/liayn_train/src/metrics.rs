@@ -293,14 +293,49 @@ pub fn read_curve(path: &Path) -> Result<Vec<(f64, f64, f64)>> {
     Ok(out)
 }
 
-/// Draws return against env steps (mean, and a band of +- half a std as the paper's plots)
-/// into a PNG, with TrueType text (DejaVu through fontconfig).
+/// Evaluations beyond which the learning curve is drawn smoothed.
+pub const SMOOTH_FROM: usize = 30;
+
+/// Draws return against env steps into a PNG, with TrueType text (DejaVu through
+/// fontconfig). Up to [`SMOOTH_FROM`] evaluations: their means, with a band of +- half a std
+/// over the episodes (as the paper's plots). Beyond, the curve of many noisy evaluations would
+/// be a band of noise: each evaluation's mean is drawn as it is, and over it the mean of a
+/// trailing window of `n / 30` evaluations with a band of +- their std ([`smooth`]).
 pub fn plot_curve(path: &Path, title: &str, curve: &[(f64, f64, f64)]) -> Result<()> {
-    let series = Series {
-        label: "mean +- std/2 over the evaluation episodes".into(),
-        points: curve.to_vec(),
-    };
-    plot_series(path, title, "env steps", "evaluation return", &[series])
+    if curve.len() <= SMOOTH_FROM {
+        let series = Series {
+            label: "mean +- std/2 over the evaluation episodes".into(),
+            points: curve.to_vec(),
+        };
+        return plot_series(path, title, "env steps", "evaluation return", &[series]);
+    }
+    let window = curve.len() / SMOOTH_FROM;
+    let series = [
+        Series {
+            label: "each evaluation (mean over its episodes)".into(),
+            points: curve.iter().map(|p| (p.0, p.1, 0.0)).collect(),
+        },
+        Series {
+            label: format!("mean of the last {window} evaluations +- their std"),
+            points: smooth(curve, window),
+        },
+    ];
+    plot_series(path, title, "env steps", "evaluation return", &series)
+}
+
+/// The trailing mean of `window` points' `y` at each point (fewer at the start), with twice
+/// their standard deviation as the spread (so that [`plot_series`]'s band is +- one std).
+pub fn smooth(points: &[(f64, f64, f64)], window: usize) -> Vec<(f64, f64, f64)> {
+    let window = window.max(1);
+    (0..points.len())
+        .map(|i| {
+            let ys: Vec<f64> = points[(i + 1).saturating_sub(window)..=i].iter().map(|p| p.1).collect();
+            let n = ys.len() as f64;
+            let mean = ys.iter().sum::<f64>() / n;
+            let var = ys.iter().map(|y| (y - mean).powi(2)).sum::<f64>() / n;
+            (points[i].0, mean, 2.0 * var.sqrt())
+        })
+        .collect()
 }
 
 /// One curve of a comparison plot: `(x, y, spread)` points and its label.
@@ -454,6 +489,21 @@ pub fn plot_series(path: &Path, title: &str, x_desc: &str, y_desc: &str, series:
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_long_curve_is_smoothed_by_a_trailing_window_and_still_drawn() {
+        let pts = [(1.0, 2.0, 9.0), (2.0, 4.0, 9.0), (3.0, 0.0, 9.0), (4.0, 6.0, 9.0)];
+        let s = smooth(&pts, 2);
+        assert_eq!(s[0], (1.0, 2.0, 0.0));
+        assert_eq!(s[1], (2.0, 3.0, 2.0));
+        assert_eq!(s[3], (4.0, 3.0, 6.0));
+        let dir = std::env::temp_dir().join(format!("liayn_smooth_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let long: Vec<(f64, f64, f64)> = (0..300).map(|i| (i as f64 * 2000.0, (i % 7) as f64 * 100.0, 5.0)).collect();
+        plot_curve(&dir.join("c.png"), "long", &long).unwrap();
+        assert!(std::fs::metadata(dir.join("c.png")).unwrap().len() > 1000);
+        std::fs::remove_dir_all(&dir).ok();
+    }
 
     #[test]
     fn series_are_read_by_column_name_and_plotted_together() {
