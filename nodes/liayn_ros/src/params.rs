@@ -20,9 +20,9 @@
 //! Values apply in order: the declared default, then each file in command-line order
 //! (entries in file order), then the program's own flags, then `-p`. A value must have
 //! the declared type; an integer is accepted for a double. An unknown key in an entry
-//! that names the node exactly, or in a `-p` without a node prefix, is an error; an
-//! entry that reaches the node through a wildcard may carry parameters of other nodes
-//! and their unknown keys are skipped.
+//! that names the node (its last token is the node's name: `sim`, `/w0/sim`, `/**/sim`),
+//! or in a `-p` without a node prefix, is an error; an entry for any node (`/**`,
+//! `/w0/*`) may carry parameters of other nodes and their unknown keys are skipped.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -467,7 +467,10 @@ impl Params {
                 if !node_matches(&entry.node_pattern, fqn) {
                     continue;
                 }
-                let exact = !entry.node_pattern.contains('*');
+                // An entry names this node when its last token is the node's name (`sim`,
+                // `/w0/sim`, `/**/sim`): its keys are all meant for it, so an unknown one is
+                // a typo. Only an entry for any node (`/**`, `/w0/*`) may carry other nodes' keys.
+                let exact = entry.node_pattern.rsplit('/').next().is_some_and(|last| !last.contains('*'));
                 for (key, value) in entry.values {
                     let source = Source::File(file.clone());
                     if !exact && params.decl(&key).is_none() {
@@ -780,5 +783,17 @@ mod tests {
         let p = Params::resolve("/sim", "sim", decls(), &ros_args(&[], ""), &[]).unwrap();
         let err = p.invalid("seed", "must be odd");
         assert!(err.to_string().contains("the default"), "{err}");
+    }
+
+    #[test]
+    fn an_unknown_key_in_an_entry_naming_the_node_through_a_wildcard_is_an_error() {
+        let dir = tmpdir("wild_unknown");
+        let f = write(&dir, "w.yaml", "/**/sim:\n  ros__parameters:\n    seed: 3\n    bogus_key: 7\n");
+        let e = Params::resolve("/w0/sim", "sim", decls(), &ros_args(&[&f], ""), &[]).unwrap_err();
+        assert!(e.to_string().contains("unknown parameter `bogus_key`"), "{e}");
+        // An entry for any node still carries other nodes' keys.
+        let any = write(&dir, "any.yaml", "/**:\n  ros__parameters:\n    seed: 3\n    bogus_key: 7\n");
+        let p = Params::resolve("/w0/sim", "sim", decls(), &ros_args(&[&any], ""), &[]).unwrap();
+        assert_eq!(p.get_i64("seed"), 3);
     }
 }
