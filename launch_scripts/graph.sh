@@ -129,6 +129,9 @@ for label in "${!pids[@]}"; do
         [[ $status -ne 0 ]] || status=$s
     fi
 done
+# tail -F --pid ends within a second or so of the learner: let it print the learner's last
+# lines (its summary) before the pipe is cut.
+for _ in $(seq 20); do kill -0 "$tail_pid" 2>/dev/null || break; sleep 0.2; done
 kill "$tail_pid" 2>/dev/null
 if [[ ${#failed[@]} -gt 0 ]]; then
     echo "nodes that did not end well: ${failed[*]} (see $logs)" >&2

@@ -197,18 +197,18 @@ def test_experiment_script_trains_each_variant_once_and_writes_its_figure(tmp_pa
     assert f"resuming {root / 'base_s0'}" in second, second
     assert (root / "reward_forms" / "table.md").read_text().count("| minimax |") == 2
     # --plot-only trains nothing and says what is missing; --only trains what it names.
-    experiment("gp_variants", "--plot-only", "--sn", "all")
+    experiment("gp_variants", "--plot-only")
     table = (root / "gp_variants" / "table.md").read_text()
     assert "Not run yet: DRAGAN seed 0, NAGARD seed 0." in table and "| WGAN-GP |" in table, table
     assert not (root / "penalty.kind=dragan_s0").exists()
-    # gp_variants puts spectral norm on the hidden layers by default (the reference's), so
-    # that the indicator can move: its variants are runs of their own.
-    experiment("gp_variants", "--only", "NAGARD")
-    assert (root / "discriminator.spectral_norm=hidden,penalty.kind=nagard_s0" / "metrics.csv").is_file()
-    params = (root / "discriminator.spectral_norm=hidden,penalty.kind=nagard_s0" / "params.yaml").read_text()
-    assert 'spectral_norm: "hidden"' in params and 'kind: "nagard"' in params, params
+    # --sn all puts spectral norm on every layer (the paper's text) in each variant: they are
+    # runs of their own.
+    experiment("gp_variants", "--only", "NAGARD", "--sn", "all")
+    assert (root / "discriminator.spectral_norm=all,penalty.kind=nagard_s0" / "metrics.csv").is_file()
+    params = (root / "discriminator.spectral_norm=all,penalty.kind=nagard_s0" / "params.yaml").read_text()
+    assert 'spectral_norm: "all"' in params and 'kind: "nagard"' in params, params
     table = (root / "gp_variants" / "table.md").read_text()
-    assert "spectral norm on hidden layers" in table and "Not run yet: WGAN-GP seed 0, DRAGAN seed 0." in table, table
+    assert "spectral norm on all layers" in table and "Not run yet: WGAN-GP seed 0, DRAGAN seed 0." in table, table
     # A smaller budget afterwards: the runs are not trained further and the figure is cut.
     env["EXP_STEPS"] = "24"
     experiment("absorbing")

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import re
 import struct
+import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -256,6 +257,20 @@ def test_demos_refuses_a_policy_of_another_env(tmp_path):
     assert out.returncode == 1
     assert "trained on InvertedDoublePendulum, not Hopper" in out.stderr, out.stderr
     assert not (tmp_path / "x").exists(), "nothing is recorded"
+
+
+def test_demos_refuses_an_existing_bag_folder_at_once(tmp_path):
+    """The default output of every shipped env exists: the refusal comes before any node
+    starts (it used to come after 60 s of lock-step waiting, from the recorder)."""
+    (tmp_path / "held").mkdir()
+    (tmp_path / "held" / "metadata.yaml").write_text("kept\n")
+    start = time.monotonic()
+    out = run_liayn("demos", "--env", "InvertedDoublePendulum", "--episodes", "1",
+                    "-o", str(tmp_path / "held"), timeout=30)
+    assert out.returncode == 1, out.stderr
+    assert "already exists and is not empty" in out.stderr and "--output" in out.stderr, out.stderr
+    assert time.monotonic() - start < 10, "refused before any node started"
+    assert (tmp_path / "held" / "metadata.yaml").read_text() == "kept\n"
 
 
 def test_export_policy_round_trips_and_names_bad_sources(tmp_path):

@@ -68,6 +68,8 @@ pub fn run(args: Args, mut ros: RosArgs) -> anyhow::Result<()> {
     let output = args
         .output
         .unwrap_or_else(|| PathBuf::from("bags").join(format!("{}_expert", short_name(&env))));
+    // Before any node starts: the recorder would refuse it only once the episodes are in.
+    liayn_bag::writer::check_new_bag_folder(&output).context("choose another --output, or remove it first")?;
     if !ros.remaps.iter().any(|r| r.from == "__ns") {
         ros.remaps.insert(
             0,

@@ -227,6 +227,10 @@ fn the_composed_graph_runs_to_its_budget_and_every_node_ends_well() {
     let log = run.graph.stderr_text();
     assert!(log.contains("heard 10 demonstration episodes on /expert/step"), "{log}");
     assert!(run.run_dir.join("diagnostics").join("metadata.yaml").is_file());
+    // A healthy start reports no error: not ros2-client's count of 0 before discovery.
+    assert!(!log.contains("not known to node"), "{log}");
+    let errors: Vec<&str> = log.lines().filter(|l| l.contains("ERROR")).collect();
+    assert!(errors.is_empty(), "{errors:#?}");
 }
 
 /// The same nodes composed on the in-process bus (`--in-process`): they train to the

@@ -234,17 +234,24 @@ fn validate_topic(spec: &TopicSpec) -> Result<()> {
     Ok(())
 }
 
+/// Refuses a bag folder that exists and is not empty, as [`BagWriter::create`] would: a
+/// tool that writes a bag at the end of a long run checks first, before it starts.
+pub fn check_new_bag_folder(dir: &Path) -> Result<()> {
+    if dir.exists() {
+        let mut entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, "list", e))?;
+        if entries.next().is_some() {
+            return Err(Error::BagExists { path: dir.to_owned() });
+        }
+    }
+    Ok(())
+}
+
 impl BagWriter {
     /// Creates the bag folder `dir` (which must not exist, or be empty) and starts
     /// `<folder name>_0.mcap` in it, as `ros2 bag record -s mcap -o dir` does.
     pub fn create(dir: impl AsRef<Path>, options: WriterOptions) -> Result<BagWriter> {
         let dir = dir.as_ref().to_path_buf();
-        if dir.exists() {
-            let mut entries = std::fs::read_dir(&dir).map_err(|e| Error::io(&dir, "list", e))?;
-            if entries.next().is_some() {
-                return Err(Error::BagExists { path: dir });
-            }
-        }
+        check_new_bag_folder(&dir)?;
         std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, "create folder", e))?;
         let stem = dir
             .file_name()

@@ -1,6 +1,8 @@
 //! Log output: tracing to stderr, with the levels of `--log-level` and `RUST_LOG`.
 
-use tracing_subscriber::EnvFilter;
+use tracing_subscriber::layer::{Context, Layer, SubscriberExt};
+use tracing_subscriber::util::SubscriberInitExt;
+use tracing_subscriber::{fmt, EnvFilter};
 
 use crate::ros_args::{LogLevel, RosArgs};
 
@@ -49,11 +51,48 @@ pub fn filter(ros: &RosArgs) -> String {
 /// ros2-client log through the `log` crate, which tracing-subscriber also collects.
 pub fn init(ros: &RosArgs) {
     let filter = EnvFilter::try_new(filter(ros)).unwrap_or_else(|_| EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_target(false)
+    let _ = tracing_subscriber::registry()
+        .with(filter)
+        .with(QuietZeroMatchCounts)
+        .with(fmt::layer().with_writer(std::io::stderr).with_target(false))
         .try_init();
+}
+
+/// ros2-client logs an ERROR each time the match count of a publisher or a subscription is
+/// asked before its first peer matched (`get_subscription_count: Publisher ... not known to
+/// node.`): that is the ordinary count of 0 while discovery runs, and nodes that wait for
+/// their peers ask many times a second. Those records are dropped; every other record of
+/// ros2-client goes through the filter as before.
+pub struct QuietZeroMatchCounts;
+
+/// Whether a log message is ros2-client's report of a count of 0 before the first match.
+pub fn is_zero_match_count_noise(message: &str) -> bool {
+    (message.starts_with("get_subscription_count: Publisher") || message.starts_with("get_publisher_count: Subscriber"))
+        && message.ends_with("not known to node.")
+}
+
+impl<S: tracing::Subscriber> Layer<S> for QuietZeroMatchCounts {
+    fn event_enabled(&self, event: &tracing::Event<'_>, _: Context<'_, S>) -> bool {
+        struct Message(bool);
+        impl tracing::field::Visit for Message {
+            fn record_str(&mut self, field: &tracing::field::Field, value: &str) {
+                if field.name() == "message" {
+                    self.0 |= is_zero_match_count_noise(value);
+                }
+            }
+            fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn std::fmt::Debug) {
+                if field.name() == "message" {
+                    self.0 |= is_zero_match_count_noise(&format!("{value:?}"));
+                }
+            }
+        }
+        if *event.metadata().level() > tracing::Level::ERROR {
+            return true;
+        }
+        let mut m = Message(false);
+        event.record(&mut m);
+        !m.0
+    }
 }
 
 #[cfg(test)]
@@ -63,6 +102,16 @@ mod tests {
 
     fn filter_for(args: &str) -> String {
         filter(&split_ros_args(args.split_whitespace()).unwrap().1)
+    }
+
+    #[test]
+    fn only_the_zero_match_count_reports_are_dropped() {
+        assert!(is_zero_match_count_noise(
+            "get_subscription_count: Publisher GUID {01.0f.aa.bb} not known to node."
+        ));
+        assert!(is_zero_match_count_noise("get_publisher_count: Subscriber GUID {x} not known to node."));
+        assert!(!is_zero_match_count_noise("get_subscription_count: something else failed"));
+        assert!(!is_zero_match_count_noise("wait_for_reader requires a running Spinner"));
     }
 
     #[test]
