@@ -273,6 +273,26 @@ def test_demos_refuses_an_existing_bag_folder_at_once(tmp_path):
     assert (tmp_path / "held" / "metadata.yaml").read_text() == "kept\n"
 
 
+def test_a_policy_file_with_a_nan_or_an_absurd_weight_is_refused(tmp_path):
+    """Files are checked like weight messages: `liayn demos` refuses a damaged expert with
+    the file, the tensor and the value, and records nothing."""
+    src = EXPERTS / "InvertedDoublePendulum" / "policy.safetensors"
+    raw = bytearray(src.read_bytes())
+    (n,) = struct.unpack("<Q", raw[:8])
+    start = 8 + n + json.loads(raw[8:8 + n])["actor.l1.weight"]["data_offsets"][0]
+    for value, says in [(float("nan"), "is NaN"), (1e30, "beyond")]:
+        bad = bytearray(raw)
+        bad[start:start + 4] = struct.pack("<f", value)
+        folder = tmp_path / f"bad_{says.split()[-1]}"
+        folder.mkdir()
+        (folder / "policy.safetensors").write_bytes(bytes(bad))
+        out = run_liayn("demos", "--env", "InvertedDoublePendulum", "--policy", str(folder),
+                        "--episodes", "1", "-o", str(tmp_path / "never"), timeout=30)
+        assert out.returncode == 1, out.stdout + out.stderr
+        assert "actor.l1.weight" in out.stderr and says in out.stderr, out.stderr
+        assert not (tmp_path / "never").exists(), "nothing is recorded"
+
+
 def test_export_policy_round_trips_and_names_bad_sources(tmp_path):
     out = run_liayn("export-policy", str(EXPERTS / "Hopper"), "-o", str(tmp_path / "copy"))
     assert out.returncode == 0, out.stderr

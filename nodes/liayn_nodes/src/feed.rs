@@ -345,10 +345,9 @@ pub fn open_trainer<T: Transport>(
 ) -> anyhow::Result<Option<(Trainer, Option<NodeState>)>> {
     let total = cfg.total_env_steps;
     let (trainer, resumed) = if resume {
-        let ckpt = liayn_train::checkpoint::resolve(run_dir)?;
+        let (trainer, ckpt) = liayn_train::checkpoint::load_newest_intact(run_dir, |c| c.total_env_steps = total)?;
         let state: NodeState = serde_json::from_value(liayn_train::checkpoint::node_state(&ckpt)?)
             .map_err(|e| anyhow::anyhow!("{}: not a trainer node's checkpoint: {e}", ckpt.display()))?;
-        let trainer = liayn_train::checkpoint::load(&ckpt, |c| c.total_env_steps = total)?;
         tracing::info!(
             "resuming from {} at iteration {}, {} env steps, weights version {}",
             ckpt.display(),

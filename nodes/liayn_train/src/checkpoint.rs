@@ -100,6 +100,25 @@ impl Tensors {
     }
 }
 
+/// The largest weight magnitude a file's network may hold. Trained weights here stay far
+/// below 1e3; a larger one is a damaged or foreign file, not a network to act with.
+pub const MAX_WEIGHT_MAGNITUDE: f32 = 1e6;
+
+/// Refuses network weights that are not finite or absurdly large, naming the file, the
+/// tensor and the value: a file is checked like a weights message.
+pub(crate) fn check_weights(path: &Path, name: &str, data: &[f32]) -> Result<()> {
+    if let Some(j) = data.iter().position(|x| !x.is_finite()) {
+        return Err(ckpt_err(path, format!("tensor {name}: value {j} is {}", data[j])));
+    }
+    if let Some(j) = data.iter().position(|x| x.abs() > MAX_WEIGHT_MAGNITUDE) {
+        return Err(ckpt_err(
+            path,
+            format!("tensor {name}: value {j} is {:e}, beyond +-{MAX_WEIGHT_MAGNITUDE:e}", data[j]),
+        ));
+    }
+    Ok(())
+}
+
 /// A loaded safetensors file with typed accessors that name what is missing.
 pub(crate) struct Loaded<'a> {
     pub(crate) st: SafeTensors<'a>,
@@ -151,6 +170,7 @@ impl Loaded<'_> {
                     ),
                 ));
             }
+            check_weights(self.path, &name, &data)?;
             v.set(&Tensor::from_vec(data, v.shape(), &Device::Cpu)?)?;
         }
         Ok(())
@@ -163,8 +183,14 @@ impl Loaded<'_> {
             v: Vec::with_capacity(n),
         };
         for i in 0..n {
-            s.m.push(self.f32(&format!("{prefix}.m.{i}"))?);
-            s.v.push(self.f32(&format!("{prefix}.v.{i}"))?);
+            for (kind, out) in [("m", &mut s.m), ("v", &mut s.v)] {
+                let name = format!("{prefix}.{kind}.{i}");
+                let data = self.f32(&name)?;
+                if let Some(j) = data.iter().position(|x| !x.is_finite()) {
+                    return Err(ckpt_err(self.path, format!("tensor {name}: value {j} is {}", data[j])));
+                }
+                out.push(data);
+            }
         }
         Ok(a.set_state(s)?)
     }
@@ -350,8 +376,10 @@ pub fn save_with(t: &Trainer, run_dir: &Path, elapsed_s: f64, csv_rows: u64, nod
         std::fs::remove_dir_all(&dir).map_err(io_err(&dir))?;
     }
     std::fs::rename(&tmp, &dir).map_err(io_err(&dir))?;
-    std::fs::write(root.join("latest"), format!("{name}\n"))
-        .map_err(io_err(root.join("latest")))?;
+    // `latest` is replaced whole (a rename), never left half written.
+    let (latest, latest_tmp) = (root.join("latest"), root.join(".latest.tmp"));
+    std::fs::write(&latest_tmp, format!("{name}\n")).map_err(io_err(&latest_tmp))?;
+    std::fs::rename(&latest_tmp, &latest).map_err(io_err(&latest))?;
     prune(&root, t.cfg.checkpoint_keep)?;
     Ok(dir)
 }
@@ -427,6 +455,55 @@ pub(crate) fn read_manifest(dir: &Path) -> Result<Value> {
         ));
     }
     Ok(m)
+}
+
+/// [`load`] of the newest checkpoint of a run that loads: the one `latest` names, else
+/// (it is damaged: truncated, NaN weights, ...) the previous ones, newest first, each
+/// failure logged with its reason and the one used named. `path` naming one checkpoint
+/// itself loads that one only. Returns the trainer and the checkpoint it came from.
+pub fn load_newest_intact(path: &Path, adjust: impl Fn(&mut TrainConfig)) -> Result<(Trainer, PathBuf)> {
+    if path.join("manifest.json").is_file() {
+        return Ok((load(path, adjust)?, path.to_owned()));
+    }
+    let named = resolve(path);
+    let root = [path.join("checkpoints"), path.to_owned()]
+        .into_iter()
+        .find(|r| r.join("latest").is_file())
+        .unwrap_or_else(|| path.join("checkpoints"));
+    let mut candidates: Vec<PathBuf> = named.iter().cloned().collect();
+    let mut older: Vec<PathBuf> = std::fs::read_dir(&root)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("step_")))
+                .filter(|p| p.join("manifest.json").is_file())
+                .collect()
+        })
+        .unwrap_or_default();
+    older.sort(); // step_<zero-padded env steps>: name order is age order
+    candidates.extend(older.into_iter().rev().filter(|p| named.as_ref().map_or(true, |n| n != p)));
+    let mut first_err = None;
+    for (k, dir) in candidates.iter().enumerate() {
+        match load(dir, &adjust) {
+            Ok(t) => {
+                if k > 0 {
+                    eprintln!(
+                        "liayn_train: resuming from {}, the newest checkpoint that loads (the newer ones are damaged)",
+                        dir.display()
+                    );
+                }
+                return Ok((t, dir.clone()));
+            }
+            Err(e) => {
+                eprintln!("liayn_train: checkpoint {} cannot be resumed: {e}", dir.display());
+                first_err.get_or_insert(e);
+            }
+        }
+    }
+    Err(match (named, first_err) {
+        (Err(e), None) => e,
+        (_, Some(e)) => e,
+        (Ok(_), None) => ckpt_err(path, "no checkpoint to resume"),
+    })
 }
 
 /// Rebuilds the trainer of checkpoint `path` (see [`resolve`]). `adjust` may change the

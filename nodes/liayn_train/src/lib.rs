@@ -65,15 +65,14 @@ pub fn resume_observed(
     log: bool,
     observer: &mut dyn Observer,
 ) -> Result<Summary> {
-    let ckpt = checkpoint::resolve(path)?;
-    let run_dir = checkpoint::run_dir_of(&ckpt).ok_or_else(|| TrainError::Checkpoint {
-        path: ckpt.clone(),
-        problem: "not inside a run directory (run/checkpoints/step_x)".into(),
-    })?;
-    let mut trainer = checkpoint::load(&ckpt, |c| {
+    let (mut trainer, ckpt) = checkpoint::load_newest_intact(path, |c| {
         if let Some(n) = total_env_steps {
             c.total_env_steps = n;
         }
+    })?;
+    let run_dir = checkpoint::run_dir_of(&ckpt).ok_or_else(|| TrainError::Checkpoint {
+        path: ckpt.clone(),
+        problem: "not inside a run directory (run/checkpoints/step_x)".into(),
     })?;
     trainer.run_observed(
         &RunOptions {

@@ -192,11 +192,17 @@ impl Policy {
                         ),
                     ));
                 }
+                crate::checkpoint::check_weights(file, &format!("actor.l{i}.{what}"), &data)?;
                 v.set(&Tensor::from_vec(data, v.shape(), &Device::Cpu)?)?;
             }
         }
         let mut norm = ObsNormalizer::new(spec.obs_dim, normalize, absorbing);
         let (mean, var, count) = (st.f64("obs.mean")?, st.f64("obs.var")?, st.f64("obs.count")?);
+        for (name, values) in [("obs.mean", &mean), ("obs.var", &var), ("obs.count", &count)] {
+            if let Some(j) = values.iter().position(|x| !x.is_finite() || (name != "obs.mean" && *x < 0.0)) {
+                return Err(ckpt_err(file, format!("tensor {name}: value {j} is {}", values[j])));
+            }
+        }
         if mean.len() != spec.obs_dim || var.len() != spec.obs_dim || count.len() != 1 {
             return Err(ckpt_err(
                 file,

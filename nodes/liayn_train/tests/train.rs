@@ -406,6 +406,51 @@ fn forward_model_alone_changes_nothing_else() {
     );
 }
 
+/// Sets the first value of tensor `name` of a safetensors file to `value` (f32).
+fn poke_f32(file: &Path, name: &str, value: f32) {
+    let mut bytes = std::fs::read(file).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let start = header[name]["data_offsets"][0].as_u64().unwrap() as usize + 8 + n;
+    bytes[start..start + 4].copy_from_slice(&value.to_le_bytes());
+    std::fs::write(file, bytes).unwrap();
+}
+
+/// A damaged newest checkpoint (a NaN or an absurd weight, a truncated file) is refused with
+/// the file, the tensor and the problem, and resuming the run falls back to the previous one.
+#[test]
+fn damaged_checkpoints_are_refused_and_resume_falls_back_to_the_newest_intact_one() {
+    let dir = tmp("damaged");
+    let cfg = TrainConfig { checkpoint_every: 100, checkpoint_keep: 2, ..small(Mode::TaskReward) };
+    train(cfg, &opts(&dir)).unwrap();
+    let ckpts = dir.join("checkpoints");
+    let (older, newest) = (ckpts.join("step_000000000300"), ckpts.join("step_000000000400"));
+    assert!(older.is_dir() && newest.is_dir());
+    assert_eq!(std::fs::read_to_string(ckpts.join("latest")).unwrap().trim(), "step_000000000400");
+    assert!(!ckpts.join(".latest.tmp").exists(), "latest is renamed into place");
+    let state = newest.join("state.safetensors");
+    let intact = std::fs::read(&state).unwrap();
+    let tensor = "actor/l0.weight";
+    for (value, says) in [(f32::NAN, "is NaN"), (1e30, "beyond")] {
+        std::fs::write(&state, &intact).unwrap();
+        poke_f32(&state, tensor, value);
+        let e = checkpoint::load(&newest, |_| {}).err().expect("a damaged checkpoint loads").to_string();
+        assert!(e.contains("state.safetensors") && e.contains(tensor) && e.contains(says), "{e}");
+        let (t, from) = checkpoint::load_newest_intact(&dir, |_| {}).unwrap();
+        assert_eq!((from, t.env_steps), (older.clone(), 300));
+    }
+    std::fs::write(&state, &intact[..intact.len() / 2]).unwrap();
+    let (_, from) = checkpoint::load_newest_intact(&dir, |_| {}).unwrap();
+    assert_eq!(from, older);
+    // Resuming the run goes on from there; a checkpoint named itself has no fallback.
+    let s = resume(&dir, Some(500), false, false).unwrap();
+    assert_eq!(s.env_steps, 500);
+    let last = checkpoint::resolve(&dir).unwrap();
+    assert!(last.ends_with("step_000000000500"), "{}", last.display());
+    std::fs::write(last.join("state.safetensors"), b"junk").unwrap();
+    assert!(checkpoint::load_newest_intact(&last, |_| {}).is_err());
+}
+
 #[test]
 fn a_bad_resume_path_is_named() {
     let e = checkpoint::resolve(Path::new("/nonexistent/run"))
