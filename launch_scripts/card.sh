@@ -21,8 +21,7 @@ liayn=target/release/liayn
 runs=${CARD_RUNS:-runs/card}
 
 budget_of() {
-    awk -v env="$1" '$1 == env":" { for (i = 1; i <= NF; i++) if ($i == "budget:") { gsub(",", "", $(i+1)); print $(i+1) } }' \
-        docs/results/card/card.yaml
+    grep -E "env: $1," docs/results/card/card.yaml | sed -E 's/.*budget: ([0-9]+).*/\1/'
 }
 bag_of() {
     case $1 in
@@ -88,6 +87,17 @@ import)
     done
     ;;
 build)
+    # Every seed's curve per env, then the card.
+    shopt -s nullglob
+    for d in docs/results/card/*/; do
+        env=$(basename "$d")
+        csvs=("$d"seed*.csv)
+        [[ ${#csvs[@]} -gt 0 ]] || continue
+        series=()
+        for c in "${csvs[@]}"; do s=${c##*/seed}; series+=("$c:seed ${s%.csv}"); done
+        $liayn plot -o "docs/results/card/$env.png" --spread "" \
+            --title "$env: SAM, every seed (card protocol)" "${series[@]}" > /dev/null
+    done
     $liayn card build
     ;;
 *)

@@ -18,7 +18,6 @@
 //!   return; those that start in the second half of the budget are counted apart;
 //! - the soft C-validity indicator, mean of the last 5 evaluations.
 
-use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -67,11 +66,14 @@ pub struct CardSetup {
     /// The other methods' budgets, shown beside the card.
     #[serde(default)]
     pub anchors: Vec<String>,
-    pub envs: BTreeMap<String, EnvSetup>,
+    /// In the card's order.
+    pub envs: Vec<EnvSetup>,
 }
 
 #[derive(Debug, Deserialize)]
 pub struct EnvSetup {
+    /// The environment (`liayn envs`), also the folder of its CSVs.
+    pub env: String,
     /// The expert's return: the mean of the demonstrations the runs imitate.
     pub expert_return: f64,
     /// Env steps of each run.
@@ -268,11 +270,12 @@ pub fn build(setup: &CardSetup, dir: &Path) -> anyhow::Result<String> {
     );
     let _ = writeln!(
         md,
-        "| env | topology | expert | seeds (asked) | reached 90% | env steps to 90%: median (range) | wall clock to 90%: median (range) | mean of last 5, per seed | mean of last 5 / expert | collapses (in 2nd half) | C-validity, last 5 |"
+        "| env | topology | expert | seeds run of asked | reached 90% | env steps to 90%: median (range) | wall clock to 90%: median (range) | mean of last 5, per seed | mean of last 5 / expert | collapses (in 2nd half) | C-validity, last 5 |"
     );
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
     let mut details = String::new();
-    for (env, s) in &setup.envs {
+    for s in &setup.envs {
+        let env = &s.env;
         let mut variants = vec![("single process".to_owned(), dir.join(env))];
         if let Ok(rd) = std::fs::read_dir(dir.join(env)) {
             let mut subs: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_dir()).collect();
@@ -304,11 +307,11 @@ pub fn build(setup: &CardSetup, dir: &Path) -> anyhow::Result<String> {
             let short = results.iter().filter(|r| r.last_env_steps < 0.98 * s.budget).count();
             let _ = writeln!(
                 md,
-                "| {env} | {variant} | {:.0} | {}{} ({}) | {}/{} | {} | {} | {} | {} | {} ({}) | {} |",
+                "| {env} | {variant} | {:.0} | {} of {}{} | {}/{} | {} | {} | {} | {} | {} ({}) | {} |",
                 s.expert_return,
                 results.len(),
-                if short > 0 { format!(", {short} short of {}", ksteps(s.budget)) } else { String::new() },
                 s.seeds,
+                if short > 0 { format!(" ({short} not yet at {})", ksteps(s.budget)) } else { String::new() },
                 reached.len(),
                 results.len(),
                 fmt_range(steps, &ksteps),
@@ -334,6 +337,14 @@ pub fn build(setup: &CardSetup, dir: &Path) -> anyhow::Result<String> {
                     },
                 );
             }
+        }
+    }
+    let curves: Vec<&EnvSetup> = setup.envs.iter().filter(|s| dir.join(format!("{}.png", s.env)).is_file()).collect();
+    if !curves.is_empty() {
+        let _ = writeln!(md, "\n## Learning curves (every seed)\n");
+        for s in curves {
+            let rel = dir.file_name().map_or(String::new(), |d| d.to_string_lossy().into_owned());
+            let _ = writeln!(md, "![{}]({rel}/{}.png)\n", s.env, s.env);
         }
     }
     let _ = writeln!(md, "\n## Per seed\n");
@@ -398,11 +409,11 @@ mod tests {
         let back = std::fs::read_to_string(card.join("Hopper/seed3.csv")).unwrap();
         assert_eq!(back, "env_steps,wall_clock_s,eval_return_mean,eval_c_validity\n2000,10,50,0.9\n4000,20,95,\n");
         let setup: CardSetup = serde_yaml_ng::from_str(
-            "protocol: test\nenvs:\n  Hopper: {expert_return: 100.0, budget: 4000, seeds: 5}\n",
+            "protocol: test\nenvs:\n  - {env: Hopper, expert_return: 100.0, budget: 4000, seeds: 5}\n",
         )
         .unwrap();
         let md = build(&setup, &card).unwrap();
-        assert!(md.contains("| Hopper | single process | 100 | 1 (5) | 1/1 | 4k (4k-4k) |"), "{md}");
+        assert!(md.contains("| Hopper | single process | 100 | 1 of 5 | 1/1 | 4k (4k-4k) |"), "{md}");
         // A CSV without the returns is refused with its columns named.
         std::fs::write(rd.join("metrics.csv"), "iteration,env_steps\n1,2\n").unwrap();
         let e = run(Command::Import { run: rd.clone(), env: "Hopper".into(), seed: 0, variant: None, dir: card.clone() })
