@@ -12,7 +12,7 @@ use liayn_msgs::msg::{Action, EnvStep, Reset};
 use liayn_msgs::rosgraph_msgs::Clock;
 use liayn_msgs::sensor_msgs::JointState;
 use liayn_ros::shutdown::Shutdown;
-use liayn_ros::sim_node::{Policy, Rejection, SimConfig, SimOutputs, SimSummary, Simulation};
+use liayn_ros::sim_node::{log_resend, Policy, SimConfig, SimOutputs, SimSummary, Simulation};
 use liayn_transport::{PublishError, Publisher, QosKind, Transport};
 
 /// How often the loop looks at `reset` and the shutdown flag while it waits for an action.
@@ -80,6 +80,7 @@ pub fn serve<T: Transport>(t: &mut T, config: SimConfig, shutdown: &Shutdown) ->
     }
     let resend_period = Duration::from_secs_f64(sim.config().resend_period);
     sim.start_episode(&mut out)?;
+    let mut answered = false;
     'run: while !sim.done() {
         let mut since = Instant::now();
         let mut resent = false;
@@ -102,12 +103,8 @@ pub fn serve<T: Transport>(t: &mut T, config: SimConfig, shutdown: &Shutdown) ->
                 Ok(None) => {
                     if !resend_period.is_zero() && since.elapsed() >= resend_period {
                         if !resent {
-                            tracing::warn!(
-                                "no answer on {action_topic} for {:.1} s; publishing episode {} step {} again",
-                                resend_period.as_secs_f64(),
-                                sim.pending().episode,
-                                sim.pending().step
-                            );
+                            let p = sim.pending();
+                            log_resend(answered, &action_topic, resend_period.as_secs_f64(), p.episode, p.step);
                             resent = true;
                         }
                         sim.resend(&mut out)?;
@@ -121,9 +118,11 @@ pub fn serve<T: Transport>(t: &mut T, config: SimConfig, shutdown: &Shutdown) ->
                 }
             };
             match sim.answer(&msg) {
-                Ok(()) => break msg.data,
-                Err(r @ Rejection::Stale { .. }) => tracing::warn!("{}", r.describe(&action_topic)),
-                Err(r) => tracing::error!("{}", r.describe(&action_topic)),
+                Ok(()) => {
+                    answered = true;
+                    break msg.data;
+                }
+                Err(r) => r.log(&action_topic),
             }
         };
         if let Some(due) = sim.due() {

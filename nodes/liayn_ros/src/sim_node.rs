@@ -298,7 +298,35 @@ pub enum Rejection {
     Invalid { pending: (u32, u32), problem: String },
 }
 
+/// The line for a step re-published after `period` s without an answer: before the first
+/// answer of the run the agent is still starting (it waits for its first weights, say), which
+/// is no problem; later, a missing answer is one.
+pub fn log_resend(answered_before: bool, topic: &str, period: f64, episode: u32, step: u32) {
+    if answered_before {
+        tracing::warn!("no answer on {topic} for {period:.1} s; publishing episode {episode} step {step} again");
+    } else {
+        tracing::info!("waiting for an agent on {topic}; publishing episode {episode} step {step} again every {period:.1} s");
+    }
+}
+
 impl Rejection {
+    /// Whether this is an answer to a step already answered: after a re-send, every copy
+    /// of the step is answered, and the later answers arrive once the step has moved on.
+    /// Expected, counted, and logged at debug level only; an answer to a step not yet
+    /// published, or to another episode's future, is a real problem (another agent, say).
+    pub fn is_late_duplicate(&self) -> bool {
+        matches!(self, Rejection::Stale { got, pending } if got < pending)
+    }
+
+    /// Logs a rejected action received on `topic` at the level it deserves.
+    pub fn log(&self, topic: &str) {
+        match self {
+            r if r.is_late_duplicate() => tracing::debug!("{}", r.describe(topic)),
+            r @ Rejection::Stale { .. } => tracing::warn!("{}", r.describe(topic)),
+            r => tracing::error!("{}", r.describe(topic)),
+        }
+    }
+
     /// The log line for an action received on `topic`.
     pub fn describe(&self, topic: &str) -> String {
         match self {
@@ -791,6 +819,7 @@ async fn lock_step(
     let resend_period = Duration::from_secs_f64(sim.config.resend_period);
     let mut resend_timer = StreamExt::fuse(smol::Timer::never());
     sim.start_episode(out)?;
+    let mut answered = false;
     while !sim.done() {
         if sim.config.resend_period > 0.0 {
             resend_timer.get_mut().set_interval(resend_period);
@@ -807,9 +836,12 @@ async fn lock_step(
                         }
                     };
                     match sim.answer(&msg) {
-                        Ok(()) => break msg.data,
-                        Err(r @ Rejection::Stale { .. }) => tracing::warn!("{}", r.describe(&action_topic)),
-                        Err(r) => node.log(LogLevel::Error, &r.describe(&action_topic)),
+                        Ok(()) => {
+                            answered = true;
+                            break msg.data;
+                        }
+                        Err(r @ Rejection::Invalid { .. }) => node.log(LogLevel::Error, &r.describe(&action_topic)),
+                        Err(r) => r.log(&action_topic),
                     }
                 }
                 received = reset_stream.select_next_some() => {
@@ -820,10 +852,7 @@ async fn lock_step(
                 }
                 _ = resend_timer.next() => {
                     if !resent {
-                        tracing::warn!(
-                            "no answer on {action_topic} for {:.1} s; publishing episode {} step {} again",
-                            sim.config.resend_period, sim.pending.episode, sim.pending.step
-                        );
+                        log_resend(answered, &action_topic, sim.config.resend_period, sim.pending.episode, sim.pending.step);
                         resent = true;
                     }
                     // The whole frame: a late joiner also wants the state and the time.
@@ -961,6 +990,12 @@ mod tests {
         let summary = sim.finish();
         assert_eq!(summary.episodes, 2);
         assert_eq!((summary.rejected_actions, summary.stale_actions), (summary.steps, summary.steps));
+        // An answer to a step already answered (after a re-send) is expected; one ahead of
+        // the pending step is not.
+        assert!(Rejection::Stale { got: (0, 2), pending: (0, 3) }.is_late_duplicate());
+        assert!(Rejection::Stale { got: (0, 9), pending: (1, 0) }.is_late_duplicate());
+        assert!(!Rejection::Stale { got: (0, 4), pending: (0, 3) }.is_late_duplicate());
+        assert!(!Rejection::Stale { got: (2, 0), pending: (1, 5) }.is_late_duplicate());
         assert_eq!(
             Rejection::Invalid { pending: (0, 3), problem: "data[0] is NaN".into() }.describe("/action"),
             "rejected action on /action (episode 0, step 3): data[0] is NaN; still waiting"
