@@ -273,3 +273,9 @@ def test_graph_script_runs_the_node_suite_and_resumes_it(tmp_path):
     assert steps2 >= 96 and it1 + (96 - steps1) // 2 <= it2 <= it1 + (steps2 - steps1) // 2, (steps1, second)
     rows = (tmp_path / "g" / "eval.csv").read_text().splitlines()
     assert [r.split(",")[0] for r in rows[1:]] == [str(k) for k in range(16, it2 + 1, 16)], rows
+    # The run dir alone resumes the learner node with the checkpoint's configuration (here at
+    # its budget already: it ends at once, well, without a worker).
+    out = subprocess.run([str(ROOT / "target/release/liayn"), "learner", "--resume", "--run-dir", str(tmp_path / "g")],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert f"at iteration {it2}, {steps2} env steps" in out.stderr, out.stderr

@@ -104,6 +104,11 @@ fn resumed_config(run_dir: Option<&PathBuf>, ros: &RosArgs) -> anyhow::Result<Tr
         "--resume goes on with the configuration saved in {}'s latest checkpoint; give no --params-file or -p",
         dir.display()
     );
+    saved_config(dir)
+}
+
+/// The configuration saved in the latest checkpoint of the run in `dir`.
+pub fn saved_config(dir: &std::path::Path) -> anyhow::Result<TrainConfig> {
     let ckpt = liayn_train::checkpoint::resolve(dir)?;
     Ok(TrainConfig::from_file(&ckpt.join("params.yaml"))?)
 }

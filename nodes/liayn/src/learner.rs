@@ -32,7 +32,7 @@ pub struct Args {
 pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
     // The `liayn_train:` block of the params files (and -p) configure the learning; the
     // node itself takes only names, remaps and logging from the ROS arguments.
-    let (cfg, run_dir, setup) = node_of(learner_node::NODE_NAME, args.run_dir, ros)?;
+    let (cfg, run_dir, setup) = node_of(learner_node::NODE_NAME, args.run_dir, args.resume, ros)?;
     let opts = LearnerOptions {
         run_dir,
         resume: args.resume,
@@ -58,8 +58,22 @@ pub struct TrainerNodeArgs {
 /// The configuration (the `liayn_train:` block of the params files), the run directory
 /// (`--run-dir`, default `runs/<env>_<node>_seed<seed>`) and the node's setup (names,
 /// remaps and logging from the ROS arguments) of a trainer-side node.
-fn node_of(node: &'static str, run_dir: Option<PathBuf>, ros: RosArgs) -> anyhow::Result<(TrainConfig, PathBuf, NodeSetup)> {
-    let cfg = TrainConfig::from_ros_args(&ros)?;
+///
+/// Resuming with no params file and no `-p`, the configuration is the one the run's latest
+/// checkpoint saved, so `--resume --run-dir DIR` alone goes on; with them, the checkpoint's
+/// configuration is still the one trained with, and only their `total_env_steps` applies (a
+/// new budget).
+fn node_of(
+    node: &'static str,
+    run_dir: Option<PathBuf>,
+    resume: bool,
+    ros: RosArgs,
+) -> anyhow::Result<(TrainConfig, PathBuf, NodeSetup)> {
+    let cfg = match (&run_dir, resume && ros.params_files.is_empty() && ros.params.is_empty()) {
+        (Some(dir), true) => crate::graph::saved_config(dir)?,
+        (None, true) => anyhow::bail!("--resume goes on from a run: give its --run-dir"),
+        _ => TrainConfig::from_ros_args(&ros)?,
+    };
     let run_dir = run_dir.unwrap_or_else(|| PathBuf::from("runs").join(format!("{}_{node}_seed{}", cfg.env, cfg.seed)));
     let node_ros = RosArgs {
         params: Vec::new(),
@@ -72,7 +86,7 @@ fn node_of(node: &'static str, run_dir: Option<PathBuf>, ros: RosArgs) -> anyhow
 
 pub fn run_discriminator(args: TrainerNodeArgs, ros: RosArgs) -> anyhow::Result<()> {
     use liayn_nodes::discriminator_node as d;
-    let (cfg, run_dir, setup) = node_of(d::NODE_NAME, args.run_dir, ros)?;
+    let (cfg, run_dir, setup) = node_of(d::NODE_NAME, args.run_dir, args.resume, ros)?;
     let opts = TrainerNodeOptions { run_dir, resume: args.resume };
     println!("{}", d::run(setup, cfg, &opts)?.line());
     Ok(())
@@ -82,7 +96,7 @@ pub fn run_discriminator(args: TrainerNodeArgs, ros: RosArgs) -> anyhow::Result<
 /// the learner is its critic trainer with `--remote-actor`. Same params file.
 pub fn run_policy_trainer(args: TrainerNodeArgs, ros: RosArgs) -> anyhow::Result<()> {
     use liayn_nodes::policy_trainer_node as p;
-    let (cfg, run_dir, setup) = node_of(p::NODE_NAME, args.run_dir, ros)?;
+    let (cfg, run_dir, setup) = node_of(p::NODE_NAME, args.run_dir, args.resume, ros)?;
     let opts = TrainerNodeOptions { run_dir, resume: args.resume };
     println!("{}", p::run(setup, cfg, &opts)?.line());
     Ok(())
@@ -98,7 +112,7 @@ pub struct EvaluatorArgs {
 /// `liayn evaluator`: the evaluator node ([`liayn_nodes::evaluator_node`]). Same params file.
 pub fn run_evaluator(args: EvaluatorArgs, ros: RosArgs) -> anyhow::Result<()> {
     use liayn_nodes::evaluator_node as e;
-    let (cfg, run_dir, setup) = node_of(e::NODE_NAME, args.run_dir, ros)?;
+    let (cfg, run_dir, setup) = node_of(e::NODE_NAME, args.run_dir, false, ros)?;
     println!("{}", e::run(setup, cfg, &run_dir)?.line());
     Ok(())
 }
