@@ -682,9 +682,10 @@ impl Trainer {
         if self.cfg.absorbing && self.cfg.absorbing_zero_action {
             let flags = |v: &[f32]| v.chunks_exact(od).map(is_absorbing).collect::<Vec<bool>>();
             batch = batch.with_absorbing_rows(&flags(&obs), &flags(&boot))?;
-            if let Some(r) = &batch.actor_rows {
+            match &batch.actor_rows {
                 // The composite gradient's reward sees the actor's rows.
-                raw_obs = raw_obs.index_select(r, 0)?;
+                Some(r) if self.cfg.composite_gradient && r.dim(0)? < rows => raw_obs = raw_obs.index_select(r, 0)?,
+                _ => {}
             }
         }
         let m = if self.remote_actor {
