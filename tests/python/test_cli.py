@@ -279,3 +279,35 @@ def test_graph_script_runs_the_node_suite_and_resumes_it(tmp_path):
                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stdout + out.stderr
     assert f"at iteration {it2}, {steps2} env steps" in out.stderr, out.stderr
+
+
+def test_graph_with_a_bad_demonstration_source_fails_within_30_s_with_the_reason(tmp_path):
+    """The composed graph does not wait for demonstrations that cannot come: a missing or
+    foreign bag ends it with the bag player's error, a bag with fewer episodes than demos.num
+    with the learner's account of what it heard."""
+    import os
+    import subprocess
+    import time
+
+    from conftest import next_domain_id
+
+    (tmp_path / "not_a_bag").mkdir()
+    (tmp_path / "not_a_bag" / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    cases = [
+        (["-p", f"demos.path:={tmp_path / 'missing'}"], "missing"),
+        (["-p", f"demos.path:={tmp_path / 'not_a_bag'}"], "not_a_bag"),
+        (["-p", "demos.path:=bags/idp_expert", "-p", "demos.num:=50"], "heard 16 of the 50 demonstration episodes"),
+    ]
+    for extra, says in cases:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain_id()))
+        start = time.monotonic()
+        out = subprocess.run(
+            [str(ROOT / "target/release/liayn"), "graph", "--workers", "1", "--run-dir", str(tmp_path / "run"),
+             "--ros-args", "--params-file", "params/sam_wgangp_idp.yaml", *extra],
+            cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+        took = time.monotonic() - start
+        assert out.returncode != 0, out.stdout + out.stderr
+        assert says in out.stderr, out.stderr
+        assert took < 30, f"{took:.1f} s"
+        assert "results in" not in out.stdout and not (tmp_path / "run").exists(), out.stdout
+

@@ -312,6 +312,24 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
             })?,
         ));
     }
+    // A node that fails while the learner runs (the bag player on a bad bag, say) ends the
+    // run at once with its error: the learner would otherwise wait for what cannot come.
+    let mut early_failure = None;
+    while !learner.is_finished() && early_failure.is_none() {
+        if let Some(i) = nodes.iter().position(|(_, h)| h.is_finished()) {
+            let (name, handle) = nodes.remove(i);
+            match handle.join() {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => early_failure = Some(format!("node {name} failed: {e:#}")),
+                Err(_) => early_failure = Some(format!("node {name} panicked")),
+            }
+            if let Some(why) = &early_failure {
+                eprintln!("liayn graph: {why}; stopping every node");
+                shutdown.request();
+            }
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
     let learner_result = learner
         .join()
         .map_err(|_| anyhow::anyhow!("the learner node panicked"))?;
@@ -331,8 +349,15 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
             }
         }
     }
+    if let Some(why) = early_failure {
+        anyhow::bail!("{why}");
+    }
     learner_result.context("the learner node failed")?;
     anyhow::ensure!(failed.is_empty(), "nodes that did not end well: {}", failed.join(", "));
-    println!("every node ended well; results in {}", run_dir.display());
+    if run_dir.exists() {
+        println!("every node ended well; results in {}", run_dir.display());
+    } else {
+        println!("every node ended well; stopped before training, so no run was written");
+    }
     Ok(())
 }

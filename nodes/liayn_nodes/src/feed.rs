@@ -254,12 +254,32 @@ pub fn hear_demonstrations<T: Transport>(
     let mut asm = EpisodeAssembler::default();
     let mut episodes: Vec<DemoTrajectory> = Vec::new();
     let (mut reported_drops, mut last_report) = (0usize, Instant::now());
+    // Bounded: before the first message, demos.timeout_s; after it, a silence of 10 s (a
+    // player that played its whole bag, or died) ends the wait with what was heard.
+    let first_wait = Duration::from_secs_f64(cfg.demo_timeout_s);
+    let silence = first_wait.min(Duration::from_secs(10));
+    let (mut last_heard, mut heard_any) = (Instant::now(), false);
     while episodes.len() < want {
         if shutdown.requested() {
             return Ok(None);
         }
+        let waited = last_heard.elapsed();
+        if waited >= if heard_any { silence } else { first_wait } {
+            anyhow::bail!(
+                "{}: heard {} of the {want} demonstration episodes needed (demos.num){}, then nothing for {:.0} s: \
+                 is a bag player running (liayn play BAG --wait-for-subscribers), and does its bag hold {want} complete episodes of {}?",
+                steps.topic(),
+                episodes.len(),
+                if asm.dropped().is_empty() { String::new() } else { format!(" ({} dropped)", asm.dropped().len()) },
+                waited.as_secs_f64(),
+                cfg.env
+            );
+        }
         let msg = match steps.recv_timeout(Duration::from_millis(100)) {
-            Ok(Some(m)) => m,
+            Ok(Some(m)) => {
+                (last_heard, heard_any) = (Instant::now(), true);
+                m
+            }
             Ok(None) => continue,
             Err(e) => {
                 tracing::warn!("{}: {e}", steps.topic());

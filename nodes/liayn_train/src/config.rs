@@ -435,6 +435,8 @@ train_config! {
     demo_subsample: usize = 20 => "demos.subsample",
     /// Seed of the subsampling offsets (and of the expert rollouts), 0.
     demo_seed: u64 = 0 => "demos.seed",
+    /// `demos.source: topic`: how long to wait for the first demonstration message, in seconds, before failing with what was heard; once messages came, a silence of 10 s (or this, if shorter) ends the wait; 300.
+    demo_timeout_s: f64 = 300.0 => "demos.timeout_s",
     /// Evaluate the clean actor every this many iterations (rank 0, own env), 10.
     eval_every: u64 = 10 => "eval.every",
     /// Evaluation episodes, with the task reward, 10.
@@ -667,6 +669,9 @@ impl TrainConfig {
                     "demos.path",
                     "imitation needs demonstrations: an expert checkpoint or a bag",
                 );
+            }
+            if !(self.demo_timeout_s > 0.0 && self.demo_timeout_s.is_finite()) {
+                return err("demos.timeout_s", "must be a number of seconds > 0");
             }
             if self.demo_count == 0 {
                 return err("demos.num", "must be >= 1");
