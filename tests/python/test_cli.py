@@ -75,6 +75,7 @@ def test_unknown_env_is_a_clear_error():
         (["--ros-args", "-p", "seed:=abc"], 1, ["`seed`", "an integer", "command line -p"]),
         (["--ros-args", "-p", "sed:=3"], 1, ["unknown parameter `sed`", "env, "]),
         (["--ros-args", "-p", "rate:=-1.0"], 1, ["`rate`", ">= 0"]),
+        (["--rate", "-1"], 1, ["`rate`", ">= 0"]),
         (["--ros-args", "-p", "policy:=greedy"], 1, ["`policy`", "`none` or `random`"]),
         (["--seed", "1", "--ros-args", "-p", "seed:=2"], 1, ["set both by command-line flag --seed"]),
         (["--ros-args", "-r", "__ns:=w0"], 1, ["must be absolute"]),
@@ -134,6 +135,7 @@ def test_bad_dds_environment_is_refused():
         ("ROS_DOMAIN_ID", "300", "ROS_DOMAIN_ID=`300`: must be an integer in 0..=232"),
         ("ROS_DOMAIN_ID", "x", "ROS_DOMAIN_ID=`x`"),
         ("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF", "ROS_AUTOMATIC_DISCOVERY_RANGE=`OFF`"),
+        ("LIAYN_UNRESPONSIVE_READER_TIMEOUT", "-1", "LIAYN_UNRESPONSIVE_READER_TIMEOUT=`-1`: must be"),
     ]:
         env = dict(os.environ, ROS_DOMAIN_ID="1")
         env[var] = value
@@ -279,6 +281,13 @@ def test_graph_script_runs_the_node_suite_and_resumes_it(tmp_path):
                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stdout + out.stderr
     assert f"at iteration {it2}, {steps2} env steps" in out.stderr, out.stderr
+    # The one-process trainer does not take it: it says which command does, and leaves the
+    # run as it was.
+    before = sorted(p.name for p in (tmp_path / "g").iterdir())
+    out = subprocess.run([str(ROOT / "target/release/liayn"), "train", "--resume", str(tmp_path / "g")],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1 and "liayn graph --resume --run-dir" in out.stderr, out.stderr
+    assert sorted(p.name for p in (tmp_path / "g").iterdir()) == before
 
 
 def test_graph_with_a_bad_demonstration_source_fails_within_30_s_with_the_reason(tmp_path):

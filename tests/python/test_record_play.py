@@ -296,6 +296,60 @@ def test_killed_recorder_leaves_a_readable_bag(liayn, tmp_path, ros_namespace):
     assert seen == total
     assert len(bag_tool_dump("--recover", "--no-data", bag)) == total
 
+    # `liayn bag reindex` makes it whole for every reader, keeping every complete message.
+    reindexed = run_liayn("bag", "reindex", str(bag))
+    assert reindexed.returncode == 0, reindexed.stderr
+    assert f"with {total} messages" in reindexed.stdout, reindexed.stdout
+    assert (bag / f"{mcap_path.name}.truncated").is_file()
+    assert_whole_for_every_reader(bag, total)
+    again = run_liayn("bag", "reindex", str(bag))
+    assert again.returncode == 0 and "nothing to do" in again.stdout, again.stdout
+
+
+def assert_whole_for_every_reader(bag: Path, total: int) -> None:
+    """The bag opens in liayn's strict reader, in mcap's indexed reader and in rosbags, each
+    with `total` messages that decode from the bag's own schemas."""
+    strict = run_liayn("bag", "info", str(bag))
+    assert strict.returncode == 0, strict.stderr
+    assert info_counts(strict.stdout)[0] == total
+    (mcap_path,) = bag.glob("*.mcap")
+    with mcap_path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert reader.get_summary().statistics.message_count == total
+        assert sum(1 for _ in reader.iter_decoded_messages()) == total
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        assert reader.message_count == total
+        decoded = [reader.deserialize(raw, conn.msgtype) for conn, _, raw in reader.messages()]
+        assert len(decoded) == total
+
+
+def test_a_quiet_topic_is_safe_in_the_file_within_the_chunk_period(liayn, tmp_path, ros_namespace):
+    # The simulator publishes 300 steps and stops. No later message closes the chunk that
+    # holds the last of them, so the recorder's timer must: killed 2.5 s later, the bag
+    # holds every message the recorder had received (its last progress line says how many).
+    bag = tmp_path / "quiet"
+    ns = ros_namespace
+    topics = [f"{ns}/joint_states", f"{ns}/step", "/clock"]
+    rec = liayn("record", "-o", str(bag), *topics, "--ros-args", "-p", "progress_period:=0.2", tag="record")
+    assert rec.wait_for_stderr(f"into {bag}"), rec.stderr()
+    sim = liayn("sim", "--env", "Hopper", "--policy", "random", "--rate", "1", "--steps", "300",
+                "--ros-args", "-r", f"__ns:={ns}", tag="sim")
+    assert sim.wait(timeout=60) == 0, sim.stderr()
+    time.sleep(2.5)
+    rec.kill()  # SIGKILL
+    received = [int(n) for n in re.findall(r"(\d+) messages: ", rec.stderr())]
+    assert received and received[-1] >= 600, rec.stderr()
+    # the count had stopped growing: the recorder had everything the simulator sent
+    assert received[-1] == received[-5], received[-8:]
+    lenient = run_liayn("bag", "info", "--recover", str(bag))
+    assert lenient.returncode == 0, lenient.stderr
+    total, _topics = info_counts(lenient.stdout)
+    assert total == received[-1], (total, received[-1])
+    assert run_liayn("bag", "reindex", str(bag)).returncode == 0
+    assert_whole_for_every_reader(bag, total)
+
 
 # --- playing ------------------------------------------------------------------------------
 

@@ -27,7 +27,8 @@ pub struct Args {
     #[arg(long)]
     seed: Option<u64>,
     /// Real-time factor, 0 for as fast as possible (parameter `rate`).
-    #[arg(long)]
+    // A negative value reaches the parameter check, which says what is allowed.
+    #[arg(long, allow_negative_numbers = true)]
     rate: Option<f64>,
 }
 

@@ -150,6 +150,9 @@ pub enum Error {
 
     /// The writer was used after [`BagWriter::finish`](crate::BagWriter::finish) or after a
     /// failed write.
+    #[error("{path}: cannot reindex: {detail}")]
+    CannotReindex { path: PathBuf, detail: String },
+
     #[error("{path}: the writer is closed (finished, or failed earlier)")]
     WriterClosed { path: PathBuf },
 }

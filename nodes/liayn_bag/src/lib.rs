@@ -33,6 +33,7 @@
 //! | --- | --- |
 //! | [`writer`] | [`BagWriter`]: crash-safe writing (complete chunks survive a kill) |
 //! | [`reader`] | [`BagReader`]: strict or lenient (recovering) reading, log-time order |
+//! | [`reindex`] | [`reindex()`](reindex::reindex): a killed recording made whole for every reader |
 //! | [`info`] | [`BagInfo`]: `ros2 bag info`-like summary |
 //! | [`metadata`] | `metadata.yaml` (de)serialisation |
 //! | [`qos`] | offered QoS profiles in rosbag2's YAML forms |
@@ -49,6 +50,7 @@ pub mod metadata;
 pub mod qos;
 pub mod reader;
 mod records;
+pub mod reindex;
 pub mod schema;
 pub mod writer;
 

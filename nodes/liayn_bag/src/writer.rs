@@ -250,15 +250,27 @@ impl BagWriter {
     /// Creates the bag folder `dir` (which must not exist, or be empty) and starts
     /// `<folder name>_0.mcap` in it, as `ros2 bag record -s mcap -o dir` does.
     pub fn create(dir: impl AsRef<Path>, options: WriterOptions) -> Result<BagWriter> {
-        let dir = dir.as_ref().to_path_buf();
-        check_new_bag_folder(&dir)?;
-        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, "create folder", e))?;
+        let dir = dir.as_ref();
         let stem = dir
             .file_name()
             .and_then(|s| s.to_str())
             .filter(|s| !s.is_empty() && *s != "." && *s != "..")
             .unwrap_or("bag");
         let file_name = format!("{stem}_0.mcap");
+        Self::create_named(dir, &file_name, options)
+    }
+
+    /// [`create`](Self::create) with the `.mcap` file named `file_name` instead of
+    /// `<folder name>_0.mcap` (a rewrite that must keep the name its metadata lists).
+    pub fn create_named(
+        dir: impl AsRef<Path>,
+        file_name: &str,
+        options: WriterOptions,
+    ) -> Result<BagWriter> {
+        let dir = dir.as_ref().to_path_buf();
+        check_new_bag_folder(&dir)?;
+        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, "create folder", e))?;
+        let file_name = file_name.to_owned();
         let mcap_path = dir.join(&file_name);
         let file = File::create_new(&mcap_path).map_err(|e| Error::io(&mcap_path, "create", e))?;
 
@@ -437,6 +449,23 @@ impl BagWriter {
             self.flush()?;
         }
         Ok(())
+    }
+
+    /// Closes the open chunk if its first message was logged at least
+    /// [`WriterOptions::max_chunk_duration_ns`] before `now_ns` (nanoseconds since the epoch, the
+    /// clock of the log times). A recorder calls this on a timer, so that messages on a topic
+    /// that has gone quiet are safe in the file within that bound even though no later message
+    /// closes their chunk. Returns whether it flushed.
+    pub fn flush_if_older_than_bound(&mut self, now_ns: u64) -> Result<bool> {
+        let (Some(max), Some((first, _))) = (self.options.max_chunk_duration_ns, self.chunk_span.bounds)
+        else {
+            return Ok(false);
+        };
+        if now_ns.saturating_sub(first) < max {
+            return Ok(false);
+        }
+        self.flush()?;
+        Ok(true)
     }
 
     /// Closes the open chunk, flushes the file (and syncs it if asked) and rewrites

@@ -18,6 +18,8 @@
 
 use std::time::Duration;
 
+use anyhow::Context;
+
 use liayn_env::Env;
 use liayn_msgs::builtin_interfaces::Time;
 use liayn_msgs::msg::{Evaluation, Weights};
@@ -80,7 +82,8 @@ pub fn serve<T: Transport>(t: &mut T, cfg: TrainConfig, run_dir: &std::path::Pat
         WeightsDecoder::new(ACTOR_SET, explorer.layout()),
     );
     let out = t.publisher::<Evaluation>("/eval/evaluator", QosKind::Events)?;
-    std::fs::create_dir_all(run_dir)?;
+    std::fs::create_dir_all(run_dir)
+        .with_context(|| format!("{}: cannot create the run directory", run_dir.display()))?;
     let csv_path = run_dir.join("eval.csv");
     let mut csv = String::from("iteration,env_steps,eval_return_mean,eval_return_std,eval_length_mean,actor_version\n");
     let mut curve = Vec::new();

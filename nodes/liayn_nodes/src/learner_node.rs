@@ -49,6 +49,8 @@
 //! iteration waits for the peers' weights of the matching iteration ([`crate::feed::RemoteSet`]).
 
 use std::path::PathBuf;
+
+use anyhow::Context;
 use std::time::{Duration, Instant};
 
 use liayn_msgs::msg::{TransitionBatch, Weights};
@@ -215,7 +217,8 @@ pub fn serve<T: Transport>(
         weights_out.topic(),
     );
 
-    std::fs::create_dir_all(&opts.run_dir)?;
+    std::fs::create_dir_all(&opts.run_dir)
+        .with_context(|| format!("{}: cannot create the run directory", opts.run_dir.display()))?;
     diagnostics.record_to(&opts.run_dir.join("diagnostics"))?;
     let csv_path = opts.run_dir.join("eval.csv");
     let (mut csv, mut curve) = eval_rows(&csv_path, resumed.map(|_| trainer.iteration))?;
@@ -359,12 +362,16 @@ impl Progress {
         let steps_per_s = env_steps.saturating_sub(self.from.0) as f64 / dt;
         let its_per_s = iteration.saturating_sub(self.from.1) as f64 / dt;
         let budget = if self.total > 0 {
-            let left = self.total.saturating_sub(env_steps) as f64 / steps_per_s.max(1e-9);
+            // No env step since the start (workers not there yet): no rate to extrapolate.
+            let left = if steps_per_s > 0.0 {
+                format!("~{} left", clock(self.total.saturating_sub(env_steps) as f64 / steps_per_s))
+            } else {
+                "time left unknown until env steps arrive".to_owned()
+            };
             format!(
-                "{env_steps}/{} env steps ({:.1}%), ~{} left",
+                "{env_steps}/{} env steps ({:.1}%), {left}",
                 self.total,
                 100.0 * env_steps as f64 / self.total as f64,
-                clock(left)
             )
         } else {
             format!("{env_steps} env steps")
@@ -383,6 +390,9 @@ impl Progress {
 fn clock(seconds: f64) -> String {
     if !seconds.is_finite() {
         return "?".into();
+    }
+    if seconds > 999.0 * 3600.0 {
+        return "more than 999h".into();
     }
     let s = seconds.round() as u64;
     match (s / 3600, (s / 60) % 60, s % 60) {
@@ -442,5 +452,6 @@ mod tests {
         assert_eq!(clock(185.0), "3m05s");
         assert_eq!(clock(3720.0), "1h02m");
         assert_eq!(clock(f64::INFINITY), "?");
+        assert_eq!(clock(2.0e12), "more than 999h");
     }
 }

@@ -212,7 +212,7 @@ mod tests {
         let summary = sim.join().unwrap().unwrap();
         assert_eq!(summary.episodes, 1);
         assert_eq!(summary.steps + 1, seen);
-        assert_eq!(summary.stale_actions, 1);
+        assert_eq!((summary.foreign_actions, summary.stale_actions), (1, 0));
         assert_eq!(summary.rejected_actions, 2);
         assert!(summary.published >= seen + 1, "{summary:?}");
     }

@@ -6,8 +6,10 @@
 //! | `ROS_DOMAIN_ID` | the DDS domain, 0 when unset; at most [`MAX_DOMAIN_ID`] |
 //! | `ROS_AUTOMATIC_DISCOVERY_RANGE` | `LOCALHOST` (the default here) or `SUBNET` / `SYSTEM_DEFAULT` (every interface) |
 //! | `ROS_LOCALHOST_ONLY` | `1` forces localhost, as in ROS 2 Humble |
+//! | `LIAYN_UNRESPONSIVE_READER_TIMEOUT` | seconds a reliable reader may leave data unacknowledged before it stops holding back writers ([`UNRESPONSIVE_READER_TIMEOUT`] when unset; `0`: never, RustDDS's own behaviour) |
 //!
-//! On loopback the participant advertises only 127.0.0.1, joins and sends multicast on
+//! On loopback the participant binds its sockets to 127.0.0.1 (datagrams from other hosts
+//! are never received, whatever they carry), advertises only 127.0.0.1, joins and sends multicast on
 //! no interface (Linux's `lo` has no multicast), and finds its peers by unicast SPDP to
 //! the well-known ports of the first participants on 127.0.0.1 (rustdds' same-host
 //! discovery). A peer (Cyclone DDS, Fast DDS) must be configured for loopback the same
@@ -26,6 +28,14 @@ pub const MAX_DOMAIN_ID: u16 = 232;
 /// they can collide with ports the kernel hands out; ROS 2 advises 0..=101 on Linux.
 pub const MAX_SAFE_DOMAIN_ID: u16 = 101;
 
+/// How long a matched reliable reader may leave data unacknowledged before it stops holding
+/// back this process's writers (a reader killed outright otherwise blocks them, once their
+/// send window is full, for its participant's whole lease: 50 s for RustDDS). 1 s: far above
+/// an acknowledgement's round trip on a loaded machine (milliseconds), far below the lease.
+/// A reader so excluded still gets every sample and repair it asks for while the writer
+/// holds it, and rejoins the window once it is less than half a window behind.
+pub const UNRESPONSIVE_READER_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(1);
+
 /// Which interfaces DDS discovery and traffic use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DiscoveryRange {
@@ -40,6 +50,8 @@ pub enum DiscoveryRange {
 pub struct DdsConfig {
     pub domain_id: u16,
     pub range: DiscoveryRange,
+    /// `None`: a dead reader holds writers back for its whole lease.
+    pub unresponsive_reader_timeout: Option<std::time::Duration>,
 }
 
 /// A DDS setting from the environment that cannot be used.
@@ -51,6 +63,8 @@ pub enum DdsConfigError {
         "ROS_AUTOMATIC_DISCOVERY_RANGE=`{value}`: liayn supports LOCALHOST, SUBNET and SYSTEM_DEFAULT"
     )]
     Range { value: String },
+    #[error("LIAYN_UNRESPONSIVE_READER_TIMEOUT=`{value}`: must be a number of seconds >= 0")]
+    ReaderTimeout { value: String },
 }
 
 impl DdsConfig {
@@ -59,17 +73,22 @@ impl DdsConfig {
         DdsConfig {
             domain_id,
             range: DiscoveryRange::Localhost,
+            unresponsive_reader_timeout: Some(UNRESPONSIVE_READER_TIMEOUT),
         }
     }
 
     /// From `ROS_DOMAIN_ID`, `ROS_AUTOMATIC_DISCOVERY_RANGE` and `ROS_LOCALHOST_ONLY`.
     pub fn from_env() -> Result<DdsConfig, DdsConfigError> {
         let get = |k: &str| std::env::var(k).ok().map(|v| v.trim().to_owned());
-        DdsConfig::from_vars(
+        let mut config = DdsConfig::from_vars(
             get("ROS_DOMAIN_ID").as_deref(),
             get("ROS_AUTOMATIC_DISCOVERY_RANGE").as_deref(),
             get("ROS_LOCALHOST_ONLY").as_deref(),
-        )
+        )?;
+        if let Some(v) = get("LIAYN_UNRESPONSIVE_READER_TIMEOUT").filter(|v| !v.is_empty()) {
+            config.unresponsive_reader_timeout = reader_timeout(&v)?;
+        }
+        Ok(config)
     }
 
     fn from_vars(
@@ -101,7 +120,10 @@ impl DdsConfig {
         } else {
             range
         };
-        Ok(DdsConfig { domain_id, range })
+        Ok(DdsConfig {
+            range,
+            ..DdsConfig::localhost(domain_id)
+        })
     }
 
     /// Creates the participant and the ros2-client context around it.
@@ -114,12 +136,34 @@ impl DdsConfig {
             );
         }
         let mut builder = DomainParticipantBuilder::new(self.domain_id).same_host_loopback(true);
-        if self.range == DiscoveryRange::Localhost {
-            builder = builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]);
+        if let Some(timeout) = self.unresponsive_reader_timeout {
+            builder = builder.unresponsive_reader_timeout(timeout);
+        }
+        match self.range {
+            DiscoveryRange::Localhost => {
+                let loopback = IpAddr::V4(Ipv4Addr::LOCALHOST);
+                builder = builder.with_only_networks([loopback]).bind_address(loopback);
+            }
+            DiscoveryRange::Subnet => tracing::info!(
+                "ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET: DDS listens on every interface; any host \
+                 that reaches this one can send to this node's RTPS ports (domain {})",
+                self.domain_id
+            ),
         }
         let participant = builder.build()?;
         Context::from_domain_participant(participant)
     }
+}
+
+fn reader_timeout(value: &str) -> Result<Option<std::time::Duration>, DdsConfigError> {
+    let seconds: f64 = value
+        .parse()
+        .ok()
+        .filter(|s: &f64| s.is_finite() && *s >= 0.0)
+        .ok_or_else(|| DdsConfigError::ReaderTimeout {
+            value: value.to_owned(),
+        })?;
+    Ok((seconds > 0.0).then(|| std::time::Duration::from_secs_f64(seconds)))
 }
 
 #[cfg(test)]
@@ -141,5 +185,10 @@ mod tests {
             assert!(err.to_string().contains(bad), "{err}");
         }
         assert!(DdsConfig::from_vars(None, Some("OFF"), None).is_err());
+        assert_eq!(reader_timeout("0").unwrap(), None);
+        assert_eq!(reader_timeout("2.5").unwrap(), Some(std::time::Duration::from_millis(2500)));
+        for bad in ["-1", "x", "inf"] {
+            assert!(reader_timeout(bad).unwrap_err().to_string().contains(bad));
+        }
     }
 }

@@ -20,6 +20,8 @@ use crate::ros_args::{RemapRule, RosArgs};
 pub struct RosNode {
     node: ros2_client::Node,
     name: NodeName,
+    /// This process's DDS participant, to tell its own discovery info from others'.
+    participant: ros2_client::Gid,
     original_name: String,
     remaps: Vec<RemapRule>,
     rosout: bool,
@@ -62,6 +64,7 @@ impl RosNode {
             })?;
         Ok(RosNode {
             node,
+            participant: rustdds::RTPSEntity::guid(&context.domain_participant()).into(),
             name,
             original_name: original_name.to_owned(),
             remaps: ros.remaps.clone(),
@@ -152,7 +155,18 @@ impl RosNode {
                 tracing::warn!("node spinner stopped: {e:?}");
             }
         });
-        Ok(Spinning { executor, task })
+        let watch = self.node.status_receiver().map(|events| {
+            executor.spawn(warn_of_namesakes(
+                events,
+                self.name.clone(),
+                self.participant,
+            ))
+        });
+        Ok(Spinning {
+            executor,
+            task,
+            _namesakes: watch,
+        })
     }
 
     /// The ros2-client node, for what this wrapper does not cover.
@@ -184,10 +198,44 @@ impl RosNode {
     }
 }
 
+/// Warns, once per other participant, when a node of another process has this node's exact
+/// name and namespace: their topics, parameter services and `/rosout` logger would mix (two
+/// simulators of one name answer each other's agents). `ros2 node list` warns the same way.
+async fn warn_of_namesakes(
+    events: async_channel::Receiver<ros2_client::NodeEvent>,
+    name: NodeName,
+    own_participant: ros2_client::Gid,
+) {
+    let mut warned = std::collections::BTreeSet::new();
+    while let Ok(event) = events.recv().await {
+        let ros2_client::NodeEvent::ParticipantEntities(info) = event else {
+            continue;
+        };
+        if info.gid() == own_participant || warned.contains(&format!("{:?}", info.gid())) {
+            continue;
+        }
+        let namesake = info
+            .nodes()
+            .iter()
+            .any(|n| n.namespace() == name.namespace() && n.name() == name.base_name());
+        if namesake {
+            warned.insert(format!("{:?}", info.gid()));
+            tracing::warn!(
+                "another node named {} is on the graph (DDS participant {:?}): nodes of one name \
+                 mix their topics and services; rename one (--ros-args -r __node:=NAME) or give \
+                 it a namespace (-r __ns:=/NS)",
+                name.fully_qualified_name(),
+                info.gid()
+            );
+        }
+    }
+}
+
 /// A node's spinner running on a local executor.
 pub struct Spinning {
     executor: smol::LocalExecutor<'static>,
     task: smol::Task<()>,
+    _namesakes: Option<smol::Task<()>>,
 }
 
 impl Spinning {
@@ -201,7 +249,12 @@ impl Spinning {
     /// before, and its context after.
     pub fn finish(self, node: RosNode) {
         drop(node);
-        let Spinning { executor, task } = self;
+        let Spinning {
+            executor,
+            task,
+            _namesakes,
+        } = self;
+        drop(_namesakes);
         let deadline = smol::Timer::after(std::time::Duration::from_secs(2));
         smol::block_on(executor.run(futures::future::select(task, deadline)));
     }

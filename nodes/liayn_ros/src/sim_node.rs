@@ -182,6 +182,9 @@ pub struct SimSummary {
     /// Actions refused (wrong length, non-finite) and stale answers dropped.
     pub rejected_actions: u64,
     pub stale_actions: u64,
+    /// Actions refused because they answer a step this simulator has not published: another
+    /// simulator publishes on the same step topic (two nodes of one name, say).
+    pub foreign_actions: u64,
     /// Step messages published, re-sends of an unanswered step included (each with its
     /// `joint_states`): what a recorder of both topics should hold at the end.
     pub published: u64,
@@ -205,7 +208,7 @@ impl SimSummary {
     pub fn line(&self) -> String {
         format!(
             "summary: steps={} episodes={} resets={} seconds={:.3} steps_per_s={:.1} \
-             mean_return={} rejected_actions={} stale_actions={}",
+             mean_return={} rejected_actions={} stale_actions={} foreign_actions={}",
             self.steps,
             self.episodes,
             self.resets,
@@ -215,6 +218,7 @@ impl SimSummary {
                 .map_or("nan".to_owned(), |r| format!("{r:.3}")),
             self.rejected_actions,
             self.stale_actions,
+            self.foreign_actions,
         )
     }
 }
@@ -292,8 +296,11 @@ impl SimOutputs for Outputs {
 /// Why [`Simulation::answer`] refused an action.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Rejection {
-    /// It answers another step (a late or duplicated answer): dropped, worth a warning.
+    /// It answers a step already answered (a late or duplicated answer): dropped.
     Stale { got: (u32, u32), pending: (u32, u32) },
+    /// It answers a step this simulator has not published yet: it was sent to another
+    /// simulator on the same topic. Refused, worth a warning.
+    Foreign { got: (u32, u32), pending: (u32, u32) },
     /// It answers the pending step but cannot be applied: an error.
     Invalid { pending: (u32, u32), problem: String },
 }
@@ -315,14 +322,14 @@ impl Rejection {
     /// Expected, counted, and logged at debug level only; an answer to a step not yet
     /// published, or to another episode's future, is a real problem (another agent, say).
     pub fn is_late_duplicate(&self) -> bool {
-        matches!(self, Rejection::Stale { got, pending } if got < pending)
+        matches!(self, Rejection::Stale { .. })
     }
 
     /// Logs a rejected action received on `topic` at the level it deserves.
     pub fn log(&self, topic: &str) {
         match self {
             r if r.is_late_duplicate() => tracing::debug!("{}", r.describe(topic)),
-            r @ Rejection::Stale { .. } => tracing::warn!("{}", r.describe(topic)),
+            r @ Rejection::Foreign { .. } => tracing::warn!("{}", r.describe(topic)),
             r => tracing::error!("{}", r.describe(topic)),
         }
     }
@@ -332,6 +339,12 @@ impl Rejection {
         match self {
             Rejection::Stale { got, pending } => format!(
                 "{topic}: dropped an action for episode {} step {}; waiting for episode {} step {}",
+                got.0, got.1, pending.0, pending.1
+            ),
+            Rejection::Foreign { got, pending } => format!(
+                "{topic}: refused an action for episode {} step {}, a step this simulator has not \
+                 published (it waits for episode {} step {}): another simulator publishes on the \
+                 same step topic; give each its own name or namespace",
                 got.0, got.1, pending.0, pending.1
             ),
             Rejection::Invalid { pending, problem } => format!(
@@ -583,10 +596,18 @@ impl Simulation {
     /// (stale or rejected) and says why; the step stays pending.
     pub fn answer(&mut self, action: &Action) -> std::result::Result<(), Rejection> {
         let (episode, step) = (self.pending.episode, self.pending.step);
-        if (action.episode, action.step) != (episode, step) {
+        let got = (action.episode, action.step);
+        if got > (episode, step) {
+            self.summary.foreign_actions += 1;
+            return Err(Rejection::Foreign {
+                got,
+                pending: (episode, step),
+            });
+        }
+        if got < (episode, step) {
             self.summary.stale_actions += 1;
             return Err(Rejection::Stale {
-                got: (action.episode, action.step),
+                got,
                 pending: (episode, step),
             });
         }
@@ -982,20 +1003,26 @@ mod tests {
             );
             assert_eq!(
                 sim.answer(&action(episode, step + 1, 1.0)),
-                Err(Rejection::Stale { got: (episode, step + 1), pending: (episode, step) })
+                Err(Rejection::Foreign { got: (episode, step + 1), pending: (episode, step) })
             );
+            if step > 0 {
+                assert_eq!(
+                    sim.answer(&action(episode, step - 1, 1.0)),
+                    Err(Rejection::Stale { got: (episode, step - 1), pending: (episode, step) })
+                );
+            }
             sim.answer(&action(episode, step, 1.0)).unwrap();
             sim.apply(&mut out, vec![1.0]).unwrap();
         }
         let summary = sim.finish();
         assert_eq!(summary.episodes, 2);
-        assert_eq!((summary.rejected_actions, summary.stale_actions), (summary.steps, summary.steps));
+        assert_eq!((summary.rejected_actions, summary.foreign_actions), (summary.steps, summary.steps));
+        assert_eq!(summary.stale_actions, summary.steps - 2);
         // An answer to a step already answered (after a re-send) is expected; one ahead of
         // the pending step is not.
         assert!(Rejection::Stale { got: (0, 2), pending: (0, 3) }.is_late_duplicate());
         assert!(Rejection::Stale { got: (0, 9), pending: (1, 0) }.is_late_duplicate());
-        assert!(!Rejection::Stale { got: (0, 4), pending: (0, 3) }.is_late_duplicate());
-        assert!(!Rejection::Stale { got: (2, 0), pending: (1, 5) }.is_late_duplicate());
+        assert!(!Rejection::Foreign { got: (0, 4), pending: (0, 3) }.is_late_duplicate());
         assert_eq!(
             Rejection::Invalid { pending: (0, 3), problem: "data[0] is NaN".into() }.describe("/action"),
             "rejected action on /action (episode 0, step 3): data[0] is NaN; still waiting"

@@ -9,6 +9,17 @@ use liayn_bag::{BagReader, ReadMode};
 pub enum Command {
     /// Print a bag's files, duration, topics and counts, like `ros2 bag info`.
     Info(InfoArgs),
+    /// Make a bag left by a killed recorder whole for every reader (mcap, rosbags, ros2 bag),
+    /// like `ros2 bag reindex`: every complete message is rewritten into a file with a summary
+    /// and footer, and metadata.yaml is rebuilt. The original file is kept as
+    /// `<name>.mcap.truncated`.
+    Reindex(ReindexArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ReindexArgs {
+    /// The bag folder (or its metadata.yaml).
+    pub bag: PathBuf,
 }
 
 #[derive(Debug, clap::Args)]
@@ -31,5 +42,6 @@ pub fn run(command: Command) -> crate::Result<String> {
             };
             Ok(BagReader::open(&args.bag, mode)?.info().to_string())
         }
+        Command::Reindex(args) => Ok(format!("{}\n", liayn_bag::reindex::reindex(&args.bag)?)),
     }
 }

@@ -16,7 +16,9 @@
 //!
 //! A signal (SIGINT, SIGTERM) stops the node and finishes the bag. A recorder killed
 //! outright leaves its complete chunks readable: the bag writer closes a chunk at least
-//! every second of log time ([`liayn_bag::writer`]).
+//! every second of log time ([`liayn_bag::writer`]), and the node closes the open chunk once
+//! its first message is a second old even when no message follows, so a kill loses at most
+//! the last ~1.1 s. `liayn bag reindex` makes such a bag whole for every reader.
 
 use std::cell::RefCell;
 use std::collections::{BTreeMap, BTreeSet};
@@ -277,6 +279,23 @@ impl Recording {
                 self.failed = Some(e);
                 self.shutdown.request();
             }
+        }
+    }
+
+    /// Closes the open chunk once it is a chunk period old, so a kill loses at most that much
+    /// of a topic that went quiet (the writer closes chunks on writes; this is the timer).
+    fn flush_quiet_chunk(&mut self) {
+        if self.failed.is_some() {
+            return;
+        }
+        let Some(bag) = self.bag.as_mut() else { return };
+        let now_ns = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64);
+        if let Err(e) = bag.flush_if_older_than_bound(now_ns) {
+            tracing::error!("recording stops: {e}");
+            self.failed = Some(e);
+            self.shutdown.request();
         }
     }
 
@@ -608,6 +627,7 @@ fn record(setup: NodeSetup, written: Option<Arc<AtomicU64>>) -> Result<RecordSum
             for (index, reader) in graph.discover(&recording)? {
                 tasks.push(readers.spawn(read_topic(reader, index, recording.clone())));
             }
+            recording.borrow_mut().flush_quiet_chunk();
             if recording.borrow().failed.is_some() {
                 return Ok(());
             }

@@ -130,13 +130,28 @@ impl ParamField for f64 {
     }
 }
 
+/// Counts that must be at least 1 ([`TrainConfig::check`]).
+const AT_LEAST_ONE: [&str; 7] = [
+    "workers",
+    "rollout_len",
+    "train_steps",
+    "batch_size",
+    "n_step",
+    "replay_capacity",
+    "threads",
+];
+
 impl ParamField for u64 {
     fn to_param(&self) -> ParamValue {
         ParamValue::Integer(i64::try_from(*self).unwrap_or(i64::MAX))
     }
     fn from_param(v: &ParamValue, key: &str, p: &Params) -> std::result::Result<Self, ParamError> {
         match v {
-            ParamValue::Integer(i) => u64::try_from(*i).map_err(|_| p.invalid(key, "must be >= 0")),
+            ParamValue::Integer(i) => u64::try_from(*i).map_err(|_| {
+                // the bound the later check holds this key to, so the message is the same
+                let bound = if AT_LEAST_ONE.contains(&key) { "must be >= 1" } else { "must be >= 0" };
+                p.invalid(key, bound)
+            }),
             _ => Err(p.invalid(key, "must be an integer")),
         }
     }
@@ -553,15 +568,15 @@ impl TrainConfig {
                 format!("unknown environment; known: {}", names.join(", ")),
             ));
         }
-        for (key, v) in [
-            ("workers", self.workers),
-            ("rollout_len", self.rollout_len),
-            ("train_steps", self.train_steps),
-            ("batch_size", self.batch_size),
-            ("n_step", self.n_step),
-            ("replay_capacity", self.replay_capacity),
-            ("threads", self.threads),
-        ] {
+        for (key, v) in AT_LEAST_ONE.into_iter().zip([
+            self.workers,
+            self.rollout_len,
+            self.train_steps,
+            self.batch_size,
+            self.n_step,
+            self.replay_capacity,
+            self.threads,
+        ]) {
             if v == 0 {
                 return err(key, "must be >= 1");
             }
@@ -656,6 +671,13 @@ impl TrainConfig {
         }
         if !(self.ou_theta >= 0.0 && self.ou_dt > 0.0) {
             return err("noise.ou_theta", "theta >= 0 and dt > 0");
+        }
+        if self.total_env_steps == 0 && self.wall_clock_hours == 0.0 {
+            return err(
+                "total_env_steps",
+                "is 0 (no limit) and so is wall_clock_hours: the run would never end; set one \
+                 of them (Ctrl-C still stops a run with a checkpoint)",
+            );
         }
         if !(self.wall_clock_hours >= 0.0) {
             return err("wall_clock_hours", "must be >= 0 (0: no limit)");
@@ -1098,6 +1120,19 @@ mod tests {
         );
         let e = TrainConfig::from_file(&p).unwrap_err().to_string();
         assert!(e.contains("seed") && e.contains("neg.yaml"), "{e}");
+        // A count below 1 gets the bound the check holds it to, negative or zero.
+        for v in ["-64", "0"] {
+            let p = write("batch.yaml", &format!("liayn_train:\n  ros__parameters:\n    batch_size: {v}\n"));
+            let e = TrainConfig::from_file(&p).unwrap_err().to_string();
+            assert!(e.contains("batch_size") && e.contains("must be >= 1"), "{e}");
+        }
+        // No env-step budget and no wall clock: a run that never ends is refused.
+        let p = write(
+            "forever.yaml",
+            "liayn_train:\n  ros__parameters:\n    total_env_steps: 0\n    wall_clock_hours: 0.0\n",
+        );
+        let e = TrainConfig::from_file(&p).unwrap_err().to_string();
+        assert!(e.contains("total_env_steps") && e.contains("never end"), "{e}");
         let p = write("other.yaml", "sim:\n  ros__parameters:\n    seed: 1\n");
         let e = TrainConfig::from_file(&p).unwrap_err().to_string();
         assert!(e.contains("liayn_train") && e.contains("other.yaml"), "{e}");

@@ -26,10 +26,11 @@ pub enum TrainError {
     #[error(transparent)]
     Env(#[from] liayn_env::EnvError),
     /// A file could not be read or written.
-    #[error("{}: {source}", path.display())]
+    // Not a `source`: the message already ends with it, and an error chain would say it twice.
+    #[error("{}: {error}", path.display())]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// A checkpoint that cannot be written or read back.
     #[error("checkpoint {}: {problem}", path.display())]
@@ -54,7 +55,7 @@ pub type Result<T> = std::result::Result<T, TrainError>;
 /// Shorthand for an I/O error on `path`.
 pub(crate) fn io_err(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> TrainError {
     let path = path.into();
-    move |source| TrainError::Io { path, source }
+    move |error| TrainError::Io { path, error }
 }
 
 /// Shorthand for a checkpoint error on `path`.

@@ -74,6 +74,17 @@ pub fn resume_observed(
         path: ckpt.clone(),
         problem: "not inside a run directory (run/checkpoints/step_x)".into(),
     })?;
+    // A node-suite run (`liayn graph`) keeps eval.csv, not metrics.csv: its learner resumes it.
+    if !run_dir.join("metrics.csv").exists() && run_dir.join("eval.csv").exists() {
+        return Err(TrainError::Checkpoint {
+            path: run_dir.clone(),
+            problem: format!(
+                "a node-suite run (eval.csv, no metrics.csv); resume it with \
+                 `liayn graph --resume --run-dir {}`",
+                run_dir.display()
+            ),
+        });
+    }
     trainer.run_observed(
         &RunOptions {
             run_dir,

@@ -274,6 +274,9 @@ impl Policy {
         }
         // Whole or not at all: a reader never sees a half-written file.
         let tmp = dir.join(format!(".{POLICY_FILE}.tmp"));
+        // A folder we cannot write into is reported as the policy file we were asked for,
+        // before the serializer's own temporary file gets in the message.
+        std::fs::File::create(&tmp).map_err(io_err(&file))?;
         t.write_with(&tmp, Some(meta))?;
         // safetensors creates files readable by their owner only; this one is to be shared.
         let shared = std::os::unix::fs::PermissionsExt::from_mode(0o644);
