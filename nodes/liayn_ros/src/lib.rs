@@ -30,6 +30,7 @@ pub mod params;
 pub mod qos;
 pub mod random_agent;
 pub mod ros_args;
+pub mod rosout;
 pub mod shutdown;
 pub mod sim_node;
 

@@ -54,6 +54,7 @@ pub fn init(ros: &RosArgs) {
     let _ = tracing_subscriber::registry()
         .with(filter)
         .with(QuietZeroMatchCounts)
+        .with(crate::rosout::RosoutLayer)
         .with(fmt::layer().with_writer(std::io::stderr).with_target(false))
         .try_init();
 }

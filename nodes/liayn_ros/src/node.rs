@@ -62,6 +62,12 @@ impl RosNode {
                 node: fqn,
                 reason: format!("{e:?}"),
             })?;
+        if ros.rosout_logs {
+            crate::rosout::attach(
+                crate::rosout::logger_name(&name.fully_qualified_name()),
+                node.rosout_writer(),
+            );
+        }
         Ok(RosNode {
             node,
             participant: rustdds::RTPSEntity::guid(&context.domain_participant()).into(),
@@ -174,26 +180,22 @@ impl RosNode {
         &self.node
     }
 
-    /// Logs `msg` to stderr and, unless `--disable-rosout-logs`, to `/rosout`.
+    /// Logs `msg` to stderr and, unless `--disable-rosout-logs`, to `/rosout` (through
+    /// [`crate::rosout`], as every record of the node's thread).
     pub fn log(&self, level: LogLevel, msg: &str) {
-        if self.rosout {
-            // rosout_raw also emits the tracing record.
-            self.node.rosout_raw(
-                ros2_client::builtin_interfaces::Time::now(),
-                level,
-                self.name.base_name(),
-                msg,
-                file!(),
-                "",
-                line!(),
-            );
-            return;
-        }
         match level {
             LogLevel::Fatal | LogLevel::Error => tracing::error!("{msg}"),
             LogLevel::Warn => tracing::warn!("{msg}"),
             LogLevel::Info => tracing::info!("{msg}"),
             LogLevel::Debug => tracing::debug!("{msg}"),
+        }
+    }
+}
+
+impl Drop for RosNode {
+    fn drop(&mut self) {
+        if self.rosout {
+            crate::rosout::detach(&crate::rosout::logger_name(&self.name.fully_qualified_name()));
         }
     }
 }

@@ -1,0 +1,163 @@
+"""liayn's nodes against the ROS 2 client library itself: rclpy on its default middleware
+(Fast DDS, `rmw_fastrtps_cpp`), from the PyPI wheels of ROS 2 Kilted, with no ROS install.
+
+What a ROS 2 user reaches for first: the standard message types liayn publishes, the graph
+(node names, namespaces, each node's publishers), the parameter services, `/rosout`, and
+bags recorded from and played to rclpy nodes. Each test has a ROS_DOMAIN_ID of its own and
+keeps Fast DDS on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), as liayn is by default.
+
+Run after `cargo build --release --workspace --bins`.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rcl_interfaces.msg import Log, Parameter, ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from conftest import ROOT, run_liayn  # noqa: E402
+
+HOPPER_JOINTS = ["rootx", "rootz", "rooty", "thigh_joint", "leg_joint", "foot_joint"]
+
+
+@pytest.fixture
+def ros(domain_id, monkeypatch):
+    """An rclpy node on the test's domain, on loopback."""
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = rclpy.create_node("probe", context=context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    node.spin_until = lambda done, timeout: _spin_until(executor, done, timeout)
+    yield node
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.shutdown(context=context)
+
+
+def _spin_until(executor, done, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if done():
+            return True
+        executor.spin_once(timeout_sec=0.05)
+    return done()
+
+
+def call(node, srv_type, name: str, request, timeout: float = 10.0):
+    client = node.create_client(srv_type, name)
+    assert node.spin_until(client.service_is_ready, timeout), f"{name} never appeared"
+    future = client.call_async(request)
+    assert node.spin_until(future.done, timeout), f"{name} gave no answer in {timeout} s"
+    return future.result()
+
+
+def test_the_simulator_as_rclpy_sees_it(liayn, ros, ros_namespace):
+    ns = ros_namespace
+    rosout = []
+    ros.create_subscription(
+        Log, "/rosout", rosout.append,
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    joints, clocks = [], []
+    ros.create_subscription(JointState, f"{ns}/joint_states", joints.append, 10)
+    ros.create_subscription(Clock, "/clock", clocks.append, 10)
+    sim = liayn("sim", "--env", "Hopper", "--policy", "random", "--rate", "1", "--ros-args", "-r", f"__ns:={ns}")
+
+    # Standard types, decoded by rclpy's own type support.
+    assert ros.spin_until(lambda: len(joints) >= 20 and len(clocks) >= 20, 30), sim.stderr()
+    assert list(joints[-1].name) == HOPPER_JOINTS and len(joints[-1].position) == 6
+    assert clocks[-1].clock.sec * 10**9 + clocks[-1].clock.nanosec > 0
+
+    # The graph: the node, its namespace, what it publishes and subscribes to, typed.
+    assert ("sim", ns) in ros.get_node_names_and_namespaces()
+    pubs = dict(ros.get_publisher_names_and_types_by_node("sim", ns))
+    assert pubs[f"{ns}/joint_states"] == ["sensor_msgs/msg/JointState"], pubs
+    assert pubs[f"{ns}/step"] == ["liayn_msgs/msg/EnvStep"], pubs
+    assert pubs["/clock"] == ["rosgraph_msgs/msg/Clock"], pubs
+    assert "/rosout" in pubs, pubs
+
+    # /rosout: the node's own log lines, under its rcl logger name.
+    logger = ns.strip("/").replace("/", ".") + ".sim"
+    assert ros.spin_until(lambda: any(m.name == logger and m.msg.startswith("sim on ") for m in rosout), 15), \
+        [(m.name, m.msg) for m in rosout]
+    progress = [m for m in rosout if m.name == logger and "steps/s" in m.msg]
+    assert ros.spin_until(lambda: any(m.name == logger and "steps/s" in m.msg for m in rosout), 10)
+    assert all(m.level == Log.INFO for m in progress)
+
+    # Parameter services: list, get, and a set refused with the reason.
+    listed = call(ros, ListParameters, f"{ns}/sim/list_parameters", ListParameters.Request())
+    assert {"env", "rate", "policy", "use_sim_time"} <= set(listed.result.names), listed.result.names
+    got = call(ros, GetParameters, f"{ns}/sim/get_parameters", GetParameters.Request(names=["env", "rate"]))
+    assert got.values[0].type == ParameterType.PARAMETER_STRING and got.values[0].string_value == "Hopper"
+    assert got.values[1].type == ParameterType.PARAMETER_DOUBLE and got.values[1].double_value == 1.0
+    started = time.monotonic()
+    refused = call(ros, SetParameters, f"{ns}/sim/set_parameters", SetParameters.Request(parameters=[
+        Parameter(name="rate", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=2.0))]))
+    assert time.monotonic() - started < 5
+    assert not refused.results[0].successful
+    assert "read-only while the node runs" in refused.results[0].reason, refused.results[0].reason
+    sim.kill()
+
+
+def joint_state(i: int) -> JointState:
+    m = JointState()
+    m.header.stamp.sec, m.header.frame_id = i, "base"
+    m.name, m.position, m.velocity = ["a", "b"], [float(i), -0.5 * i], [1.0, 2.0]
+    return m
+
+
+def test_a_bag_recorded_from_rclpy_plays_back_to_rclpy(liayn, ros, ros_namespace, tmp_path):
+    topic = f"{ros_namespace}/joints"
+    publisher = ros.create_publisher(JointState, topic, 10)
+    bag = tmp_path / "joints"
+    rec = liayn("record", "-o", str(bag), topic, tag="record")
+    assert rec.wait_for_stderr(f"into {bag}"), rec.stderr()
+    # The recorder subscribes once it discovers the publisher; then 100 numbered messages.
+    assert rec.wait_for_stderr(f"recording {topic} (", timeout=30), rec.stderr()
+    ros.spin_until(lambda: False, 1.0)
+    for i in range(100):
+        publisher.publish(joint_state(i))
+        ros.spin_until(lambda: False, 0.01)
+    ros.spin_until(lambda: False, 1.0)
+    rec.interrupt()
+    assert rec.wait(timeout=30) == 0, rec.stderr()
+    assert "messages=100 " in rec.stdout(), rec.stdout()
+
+    heard = []
+    ros.create_subscription(JointState, f"{ros_namespace}/replay", heard.append, 100)
+    player = liayn("play", str(bag), "--wait-for-subscribers", "--remap", f"{topic}:={ros_namespace}/replay",
+                   tag="play")
+    assert ros.spin_until(lambda: player.proc.poll() is not None, 60), player.stderr()
+    ros.spin_until(lambda: len(heard) >= 100, 5)
+    assert [m.header.stamp.sec for m in heard] == list(range(100)), [m.header.stamp.sec for m in heard][:5]
+    assert list(heard[7].name) == ["a", "b"] and list(heard[7].position) == [7.0, -3.5]
+
+
+def test_training_diagnostics_reach_rclpy(liayn, ros, tmp_path):
+    arrays = []
+    ros.create_subscription(DiagnosticArray, "/diagnostics", arrays.append, 10)
+    trainer = liayn(
+        "train", "--run-dir", str(tmp_path / "run"), "--no-progress", "--ros-args",
+        "--params-file", str(ROOT / "params/sam_wgangp_idp.yaml"),
+        "-p", "workers:=1", "-p", "batch_size:=32", "-p", "total_env_steps:=1000",
+        "-p", "eval.every:=25", "-p", "eval.episodes:=1", tag="train",
+    )
+    ros.spin_until(lambda: trainer.proc.poll() is not None, 240)
+    assert trainer.wait(timeout=30) == 0, trainer.stderr()
+    ros.spin_until(lambda: False, 0.5)
+    assert arrays, trainer.stderr()
+    status = arrays[-1].status[0]
+    assert status.name == "liayn_train: lipschitz" and status.level in (b"\x00", b"\x01", 0, 1)
+    keys = {kv.key for kv in status.values}
+    assert {"c_validity_mean", "iteration", "env_steps"} <= keys, keys
