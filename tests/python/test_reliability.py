@@ -249,8 +249,10 @@ def test_two_nodes_of_one_name_are_warned_of_and_refuse_each_others_actions(liay
     # sees. Each simulator names the other on the graph, and refuses the answers meant for
     # the other (steps it has not published) instead of counting them stale.
     sims = [
-        liayn("sim", "--env", "Hopper", "--steps", "400", "--ros-args", "-r", f"__ns:={ros_namespace}",
-              tag=f"sim{k}")
+        # Seeds of their own: their episodes end at different steps, so an answer to one
+        # simulator's step can name a step the other has not reached.
+        liayn("sim", "--env", "Hopper", "--steps", "400", "--seed", str(k + 1),
+              "--ros-args", "-r", f"__ns:={ros_namespace}", tag=f"sim{k}")
         for k in range(2)
     ]
     agent = liayn("random-agent", "--env", "Hopper", "--ros-args", "-r", f"__ns:={ros_namespace}", tag="agent")
