@@ -117,7 +117,8 @@ fn bad_actions_are_logged_and_the_node_keeps_serving() {
     // Neither was applied: no step 1 yet.
     assert!(recv_where(&steps, Duration::from_millis(300), |s| s.step == 1).is_none());
 
-    // A stale answer is dropped too; the right one is applied and echoed.
+    // An answer to a step not yet published (another simulator's) is refused too; the
+    // right one is applied and echoed.
     actions
         .publish(Action {
             step: 5,
@@ -147,7 +148,7 @@ fn bad_actions_are_logged_and_the_node_keeps_serving() {
     assert!(status.success(), "{status}: {}", sim.stderr_text());
     let out = sim.stdout_text();
     assert!(out.contains("summary: steps=2 "), "{out}");
-    assert!(out.contains("rejected_actions=2 stale_actions=1"), "{out}");
+    assert!(out.contains("rejected_actions=2 stale_actions=0 foreign_actions=1"), "{out}");
 }
 
 #[test]
