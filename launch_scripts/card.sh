@@ -17,7 +17,7 @@
 # another folder with CARD_RUNS=runs/ablation/NAME).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-liayn=target/release/liayn
+liayn=${LIAYN:-target/release/liayn}
 runs=${CARD_RUNS:-runs/card}
 
 budget_of() {

@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 3354233408
+    nanoseconds: 187200000000
   starting_time:
-    nanoseconds_since_epoch: 1797183292591210166
+    nanoseconds_since_epoch: 0
   message_count: 7490
   topics_with_message_count:
   - topic_metadata:
@@ -58,9 +58,9 @@ rosbag2_bagfile_information:
   files:
   - path: ant_expert_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797183292591210166
+      nanoseconds_since_epoch: 0
     duration:
-      nanoseconds: 3354233408
+      nanoseconds: 187200000000
     message_count: 7490
   custom_data:
     liayn_env: Ant

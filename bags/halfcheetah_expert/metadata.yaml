@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 10217483890
+    nanoseconds: 800750000000
   starting_time:
-    nanoseconds_since_epoch: 1797176639925053920
+    nanoseconds_since_epoch: 0
   message_count: 32032
   topics_with_message_count:
   - topic_metadata:
@@ -58,9 +58,9 @@ rosbag2_bagfile_information:
   files:
   - path: halfcheetah_expert_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797176639925053920
+      nanoseconds_since_epoch: 0
     duration:
-      nanoseconds: 10217483890
+      nanoseconds: 800750000000
     message_count: 32032
   custom_data:
     liayn_env: HalfCheetah

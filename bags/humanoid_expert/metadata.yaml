@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 10333788947
+    nanoseconds: 38940000000
   starting_time:
-    nanoseconds_since_epoch: 1797183935161654441
+    nanoseconds_since_epoch: 0
   message_count: 5194
   topics_with_message_count:
   - topic_metadata:
@@ -58,9 +58,9 @@ rosbag2_bagfile_information:
   files:
   - path: humanoid_expert_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797183935161654441
+      nanoseconds_since_epoch: 0
     duration:
-      nanoseconds: 10333788947
+      nanoseconds: 38940000000
     message_count: 5194
   custom_data:
     liayn_env: Humanoid

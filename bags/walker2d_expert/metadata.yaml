@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 7694770423
+    nanoseconds: 128120000000
   starting_time:
-    nanoseconds_since_epoch: 1797162224523311458
+    nanoseconds_since_epoch: 0
   message_count: 32032
   topics_with_message_count:
   - topic_metadata:
@@ -58,9 +58,9 @@ rosbag2_bagfile_information:
   files:
   - path: walker2d_expert_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797162224523311458
+      nanoseconds_since_epoch: 0
     duration:
-      nanoseconds: 7694770423
+      nanoseconds: 128120000000
     message_count: 32032
   custom_data:
     liayn_env: Walker2d

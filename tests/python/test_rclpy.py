@@ -95,19 +95,62 @@ def test_the_simulator_as_rclpy_sees_it(liayn, ros, ros_namespace):
     assert ros.spin_until(lambda: any(m.name == logger and "steps/s" in m.msg for m in rosout), 10)
     assert all(m.level == Log.INFO for m in progress)
 
-    # Parameter services: list, get, and a set refused with the reason.
+    # Parameter services: list, get, and a set of a fixed parameter refused with the reason.
     listed = call(ros, ListParameters, f"{ns}/sim/list_parameters", ListParameters.Request())
     assert {"env", "rate", "policy", "use_sim_time"} <= set(listed.result.names), listed.result.names
     got = call(ros, GetParameters, f"{ns}/sim/get_parameters", GetParameters.Request(names=["env", "rate"]))
     assert got.values[0].type == ParameterType.PARAMETER_STRING and got.values[0].string_value == "Hopper"
     assert got.values[1].type == ParameterType.PARAMETER_DOUBLE and got.values[1].double_value == 1.0
     started = time.monotonic()
-    refused = call(ros, SetParameters, f"{ns}/sim/set_parameters", SetParameters.Request(parameters=[
-        Parameter(name="rate", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=2.0))]))
+    refused = set_parameter(ros, f"{ns}/sim", "env", string("Walker2d"))
     assert time.monotonic() - started < 5
-    assert not refused.results[0].successful
-    assert "read-only while the node runs" in refused.results[0].reason, refused.results[0].reason
+    assert not refused.successful
+    assert "read-only while the node runs" in refused.reason and "rate" in refused.reason, refused.reason
+    assert not set_parameter(ros, f"{ns}/sim", "rate", double(-1.0)).successful
+
+    # A live parameter: `rate` (the real-time factor) set to 4 makes simulated time run
+    # four times as fast as the wall clock from the next step on.
+    def sim_seconds_per_second(window: float) -> float:
+        ros.spin_until(lambda: False, 0.3)
+        first, t0 = stamp(clocks[-1]), time.monotonic()
+        ros.spin_until(lambda: False, window)
+        return (stamp(clocks[-1]) - first) / (time.monotonic() - t0)
+
+    before = sim_seconds_per_second(2.0)
+    accepted = set_parameter(ros, f"{ns}/sim", "rate", double(4.0))
+    assert accepted.successful, accepted.reason
+    assert sim.wait_for_stderr("parameter rate set: 1 -> 4", 5), sim.stderr()
+    after = sim_seconds_per_second(2.0)
+    assert 0.8 < before < 1.2 and 3.2 < after < 4.8, (before, after)
+    got = call(ros, GetParameters, f"{ns}/sim/get_parameters", GetParameters.Request(names=["rate"]))
+    assert got.values[0].double_value == 4.0
     sim.kill()
+
+
+def stamp(clock) -> float:
+    return clock.clock.sec + clock.clock.nanosec * 1e-9
+
+
+def double(x: float) -> ParameterValue:
+    return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=x)
+
+
+def integer(i: int) -> ParameterValue:
+    return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=i)
+
+
+def boolean(b: bool) -> ParameterValue:
+    return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=b)
+
+
+def string(text: str) -> ParameterValue:
+    return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=text)
+
+
+def set_parameter(node, fqn: str, name: str, value: ParameterValue):
+    response = call(node, SetParameters, f"{fqn}/set_parameters",
+                    SetParameters.Request(parameters=[Parameter(name=name, value=value)]))
+    return response.results[0]
 
 
 def joint_state(i: int) -> JointState:
@@ -161,3 +204,93 @@ def test_training_diagnostics_reach_rclpy(liayn, ros, tmp_path):
     assert status.name == "liayn_train: lipschitz" and status.level in (b"\x00", b"\x01", 0, 1)
     keys = {kv.key for kv in status.values}
     assert {"c_validity_mean", "iteration", "env_steps"} <= keys, keys
+
+
+def timed_get(node, fqn: str, names: list[str]):
+    """get_parameters on `fqn`, and how long the answer took once the service was there."""
+    client = node.create_client(GetParameters, f"{fqn}/get_parameters")
+    assert node.spin_until(client.service_is_ready, 60), f"{fqn}/get_parameters never appeared"
+    times = []
+    for _ in range(3):
+        started = time.monotonic()
+        future = client.call_async(GetParameters.Request(names=names))
+        assert node.spin_until(future.done, 10), f"{fqn}/get_parameters gave no answer in 10 s"
+        times.append(time.monotonic() - started)
+    node.destroy_client(client)
+    return future.result(), min(times)
+
+
+def test_every_node_of_a_training_graph_answers_its_parameter_services(liayn, ros, tmp_path, capsys):
+    """While a split graph trains (learner, discriminator, policy trainer, simulator, policy
+    node; an evaluator and a bag player beside it), every node lists and gets its
+    parameters; the learner takes a live `eval.every` and refuses a fixed `gamma`."""
+    params = str(ROOT / "params/sam_wgangp_idp.yaml")
+    graph = liayn(
+        "graph", "--workers", "1", "--remote-discriminator", "--remote-actor",
+        "--run-dir", str(tmp_path / "run"), "--ros-args", "--params-file", params,
+        "-p", "total_env_steps:=1000000", "-p", "eval.every:=100000", "-p", "eval.episodes:=1",
+        "-p", "batch_size:=32", tag="graph")
+    evaluator = liayn("evaluator", "--run-dir", str(tmp_path / "evaluator"), "--ros-args",
+                      "--params-file", params, "-p", "eval.episodes:=1", tag="evaluator")
+    player = liayn("play", str(ROOT / "bags/idp_expert"), "--loop", "--ros-args",
+                   "-r", "__ns:=/replay", "-r", "/w0/step:=/replay/step", tag="player")
+    assert graph.wait_for_stderr("taking /transitions", 120), graph.stderr()
+    ros.spin_until(lambda: False, 3)
+
+    nodes = {
+        "/learner": "gamma", "/discriminator": "use_sim_time", "/policy_trainer": "use_sim_time",
+        "/w0/sim": "env", "/w0/policy": "env", "/evaluator": "use_sim_time", "/replay/player": "bag",
+    }
+    latencies = {}
+    for fqn, key in nodes.items():
+        listed = call(ros, ListParameters, f"{fqn}/list_parameters", ListParameters.Request(), timeout=60)
+        assert key in listed.result.names, (fqn, listed.result.names)
+        got, latencies[fqn] = timed_get(ros, fqn, [key])
+        assert got.values[0].type != ParameterType.PARAMETER_NOT_SET, fqn
+    with capsys.disabled():
+        print("\nget_parameters answer times while training (best of 3):",
+              {k: f"{v * 1000:.1f} ms" for k, v in latencies.items()})
+    assert all(t < 0.5 for t in latencies.values()), latencies
+    assert graph.proc.poll() is None and evaluator.proc.poll() is None and player.proc.poll() is None
+
+    got, _ = timed_get(ros, "/learner", ["gamma", "eval.every"])
+    assert abs(got.values[0].double_value - 0.99) < 1e-9 and got.values[1].integer_value == 100000
+    refused = set_parameter(ros, "/learner", "gamma", double(0.995))
+    assert not refused.successful and "read-only while the node runs" in refused.reason, refused.reason
+    # eval.every from 100000 to 20: evaluations (and their log lines) start at once.
+    assert "eval return" not in graph.stderr()
+    accepted = set_parameter(ros, "/learner", "eval.every", integer(20))
+    assert accepted.successful, accepted.reason
+    assert graph.wait_for_stderr("parameter eval.every set to 20", 10), graph.stderr()
+    assert graph.wait_for_stderr("eval return", 60), graph.stderr()[-3000:]
+    graph.interrupt()
+    assert graph.wait(60) == 0, graph.stderr()[-3000:]
+
+
+def test_a_paused_trainer_holds_and_goes_on(liayn, ros, tmp_path):
+    """`liayn train` with `paused` set true stops before its next iteration, and goes on when
+    it is set false; its configuration is on its parameter services."""
+    trainer = liayn(
+        "train", "--run-dir", str(tmp_path / "run"), "--no-progress", "--ros-args",
+        "--params-file", str(ROOT / "params/sam_wgangp_idp.yaml"),
+        "-p", "workers:=1", "-p", "batch_size:=32", "-p", "total_env_steps:=100000",
+        "-p", "eval.every:=25", "-p", "eval.episodes:=1", tag="train")
+    assert trainer.wait_for_stderr("recording the diagnostics", 60), trainer.stderr()
+    got, _ = timed_get(ros, "/liayn_train", ["env", "paused", "total_env_steps"])
+    assert got.values[0].string_value == "InvertedDoublePendulum", got.values
+    assert got.values[1].bool_value is False and got.values[2].integer_value == 100000
+    assert set_parameter(ros, "/liayn_train", "paused", boolean(True)).successful
+    deadline = time.monotonic() + 30
+    while "paused at iteration" not in trainer.stdout() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert "paused at iteration" in trainer.stdout(), trainer.stdout()[-2000:]
+    held = trainer.stdout().count("eval return")
+    ros.spin_until(lambda: False, 3)
+    assert trainer.stdout().count("eval return") == held
+    assert set_parameter(ros, "/liayn_train", "paused", boolean(False)).successful
+    deadline = time.monotonic() + 30
+    while trainer.stdout().count("eval return") <= held and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert "resumed at iteration" in trainer.stdout() and trainer.stdout().count("eval return") > held
+    trainer.interrupt()
+    assert trainer.wait(60) == 0, trainer.stderr()[-2000:]

@@ -37,7 +37,7 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as RosbagsWriter
 from rosbags.typesys import Stores, get_typestore
 
-from conftest import release_binary, run_liayn
+from conftest import ROOT, release_binary, run_liayn
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 HOPPER_JOINTS = ["rootx", "rootz", "rooty", "thigh_joint", "leg_joint", "foot_joint"]
@@ -493,3 +493,20 @@ def test_bad_bags_fail_clearly(tmp_path):
     res = run_liayn("play", str(bad))
     assert res.returncode == 1 and "message 0 (topic /chatter" in res.stderr, res.stderr
     assert "panicked" not in res.stderr
+
+
+def test_a_shipped_bag_is_in_simulated_time_and_plays_for_it(liayn, tmp_path):
+    """`liayn demos` records with use_sim_time: the Hopper bag's log times are the
+    simulator's /clock (16 episodes of 1001 steps at 8 ms: 128.1 s), and `liayn play` takes
+    that long divided by the rate (16 here, 8 s; README: rate 1 measured)."""
+    meta = (ROOT / "bags/hopper_expert/metadata.yaml").read_text()
+    duration_s = int(re.search(r"duration:\s*\n\s*nanoseconds: (\d+)", meta).group(1)) * 1e-9
+    assert abs(duration_s - 16 * 1001 * 0.008) < 0.1, duration_s
+    with open(next((ROOT / "bags/hopper_expert").glob("*.mcap")), "rb") as f:
+        steps = [m.log_time for _s, c, m in make_reader(f).iter_messages(topics=["/w0/step"])]
+    gaps = np.diff(np.array(steps, dtype=np.int64))
+    assert (gaps >= 0).all() and np.median(gaps) == 8_000_000, np.unique(gaps)[:10]
+    player = liayn("play", str(ROOT / "bags/hopper_expert"), "--rate", "16", tag="play")
+    assert player.wait(timeout=60) == 0, player.stderr()
+    played = float(re.search(r"played \d+ messages in ([0-9.]+) s", player.stderr()).group(1))
+    assert abs(played - duration_s / 16) / (duration_s / 16) < 0.05, played

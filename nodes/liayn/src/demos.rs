@@ -3,7 +3,8 @@
 //! Three nodes composed in this process, talking over DDS as separate processes would:
 //! the simulator node (lock-step, `N` episodes), an agent node answering each step with the
 //! expert's clean action, and the recorder node writing `step` and `joint_states` into a
-//! rosbag2 MCAP bag (with `custom_data` `liayn_env: ENV`). The simulator waits for both
+//! rosbag2 MCAP bag (with `custom_data` `liayn_env: ENV`), stamped with the simulator's
+//! `/clock` (`use_sim_time`), so the bag lasts the simulated time of its episodes. The simulator waits for both
 //! the agent and the recorder before its first step. When it is done, the recorder is
 //! stopped, the bag is read back with the learners' loader and checked against what the
 //! simulator did (same episodes, same returns, bit for bit), and the returns are printed.
@@ -115,6 +116,8 @@ pub fn run(args: Args, mut ros: RosArgs) -> anyhow::Result<()> {
                 "liayn demos",
                 ParamValue::StringArray(vec![format!("{}={env}", liayn_bag::demos::ENV_KEY)]),
             ),
+            // Log times in simulated time: the bag plays at the robot's speed.
+            ("use_sim_time", "liayn demos", ParamValue::Bool(true)),
         ],
     )?;
     let agent_setup = NodeSetup::new(

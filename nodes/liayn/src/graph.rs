@@ -27,6 +27,36 @@ use liayn_train::config::{DemoSourceKind, Mode};
 use liayn_train::TrainConfig;
 use liayn_transport::{Bus, InProcess};
 
+/// A trainer node's parameters (discriminator, policy trainer): the run's configuration,
+/// shown, not live.
+fn trainer_declarations() -> Vec<liayn_ros::params::ParamDecl> {
+    let mut d = liayn_ros::params::common_decls();
+    d.extend(TrainConfig::declarations());
+    d
+}
+
+/// How fast the composed graph's bag player feeds the demonstrations to the learner, in
+/// messages per second: the learner only needs them in order, and this is a pace it keeps
+/// on a loaded machine (its subscription keeps a bounded history; faster, it loses steps).
+const DEMO_MESSAGES_PER_S: f64 = 1500.0;
+
+/// The playback rate that plays `topic` of `bag` at [`DEMO_MESSAGES_PER_S`] (bags recorded
+/// in simulated time last as long as their episodes: Hopper's 16 x 1000 steps, 128 s); 1 for
+/// a bag that cannot be read here (the player then says what is wrong with it).
+fn demo_play_rate(bag: &str, topic: &str) -> f64 {
+    let Ok(reader) = liayn_bag::BagReader::open(bag, liayn_bag::ReadMode::Strict) else {
+        return 1.0;
+    };
+    let messages = reader.topic(topic).map_or(0, |t| t.message_count);
+    match reader.time_range() {
+        Some((first, last)) if last > first && messages > 0 => {
+            let seconds = (last - first) as f64 * 1e-9;
+            (seconds * DEMO_MESSAGES_PER_S / messages as f64).max(1e-3)
+        }
+        _ => 1.0,
+    }
+}
+
 /// Where the bag player of the composed graph publishes the demonstrations.
 const EXPERT_TOPIC: &str = "/expert/step";
 
@@ -164,6 +194,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
                 ("bag", "liayn graph", ParamValue::String(cfg.demo_path.clone())),
                 ("topics", "liayn graph", ParamValue::StringArray(vec![cfg.demo_topic.clone()])),
                 ("wait_for_subscribers", "liayn graph", ParamValue::Bool(true)),
+                ("rate", "liayn graph", ParamValue::Double(demo_play_rate(&cfg.demo_path, &cfg.demo_topic))),
             ],
         )?;
         cfg.demo_source = DemoSourceKind::Topic;
@@ -175,11 +206,18 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
                 .spawn(move || liayn_rosbag::play::run_node(player_setup).map(|_| ()).map_err(Into::into))?,
         ));
     }
+    // The learner shows the run's configuration as its parameters (`ros2 param get
+    // /learner gamma`); `eval.every` and `paused` can be set while it trains.
+    let run_values: Vec<_> = cfg
+        .to_params()
+        .into_iter()
+        .map(|(key, value)| (key, "the run's configuration", value))
+        .collect();
     let learner_setup = NodeSetup::new(
         learner_node::NODE_NAME,
-        liayn_ros::params::common_decls(),
+        liayn_train::config::node_declarations(false),
         node_args(&ros, None),
-        &[],
+        &run_values,
     )?;
     let shutdown = learner_setup.shutdown.clone();
     let opts = learner_node::LearnerOptions {
@@ -191,9 +229,9 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
     if args.remote_actor {
         let pt_setup = NodeSetup::new(
             liayn_nodes::policy_trainer_node::NODE_NAME,
-            liayn_ros::params::common_decls(),
+            trainer_declarations(),
             node_args(&ros, None),
-            &[],
+            &run_values,
         )?;
         let (pt_cfg, pt_opts) = (
             cfg.clone(),
@@ -220,9 +258,9 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
     if args.remote_discriminator {
         let d_setup = NodeSetup::new(
             liayn_nodes::discriminator_node::NODE_NAME,
-            liayn_ros::params::common_decls(),
+            trainer_declarations(),
             node_args(&ros, None),
-            &[],
+            &run_values,
         )?;
         let d_cfg = cfg.clone();
         let d_opts = liayn_nodes::feed::TrainerNodeOptions {

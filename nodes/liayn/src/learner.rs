@@ -80,7 +80,21 @@ fn node_of(
         params_files: Vec::new(),
         ..ros
     };
-    let setup = NodeSetup::new(node, liayn_ros::params::common_decls(), node_ros, &[])?;
+    // The node shows the run's configuration as its parameters; the learner's `eval.every`
+    // and `paused` are live.
+    let declarations = if node == learner_node::NODE_NAME {
+        liayn_train::config::node_declarations(false)
+    } else {
+        let mut d = liayn_ros::params::common_decls();
+        d.extend(TrainConfig::declarations());
+        d
+    };
+    let values: Vec<_> = cfg
+        .to_params()
+        .into_iter()
+        .map(|(key, value)| (key, "the run's configuration", value))
+        .collect();
+    let setup = NodeSetup::new(node, declarations, node_ros, &values)?;
     Ok((cfg, run_dir, setup))
 }
 

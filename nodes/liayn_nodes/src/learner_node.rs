@@ -57,7 +57,7 @@ use liayn_msgs::msg::{TransitionBatch, Weights};
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::shutdown::Shutdown;
 use liayn_train::config::Mode;
-use liayn_train::{TrainConfig, Trainer};
+use liayn_train::{LiveSettings, TrainConfig, Trainer};
 use liayn_transport::{Counters, QosKind, Transport, WeightsDecoder, WeightsEncoder, WeightsReceiver};
 
 use crate::diagnostics::{DiagnosticsOut, DEFAULT_WARN_BELOW};
@@ -140,7 +140,10 @@ pub fn serve<T: Transport>(
     // The run's own settings (a resumed run keeps its checkpoint's; only the budget is
     // this launch's), read before the checkpoints take rollout_len over.
     let rollout = trainer.cfg.rollout_len as u64;
-    let eval_every = trainer.cfg.eval_every;
+    let mut eval_every = trainer.cfg.eval_every;
+    // `ros2 param set` of `eval.every` and `paused` (DDS only), applied between iterations.
+    let live = t.live_parameters();
+    let mut paused = false;
     let checkpoints = NodeCheckpoints::hold(&mut trainer, opts.run_dir.clone());
     let workers = trainer.workers.len();
     let save = |trainer: &mut Trainer, actor_version: u64, elapsed_s: f64, csv_rows: u64| {
@@ -234,6 +237,21 @@ pub fn serve<T: Transport>(
     while budget.go_on(&trainer, &feed, shutdown) {
         let expert_return = trainer.expert.as_ref().map(|e| e.return_mean);
         progress.report(trainer.env_steps, trainer.iteration, summary.last_return, expert_return);
+        for (name, value) in live.as_ref().map(|l| l.take()).unwrap_or_default() {
+            let mut settings = LiveSettings {
+                eval_every,
+                checkpoint_every: trainer.cfg.checkpoint_every,
+                paused,
+            };
+            if !liayn_train::config::apply_live_parameter(&mut settings, &name, &value)
+                || settings.checkpoint_every != trainer.cfg.checkpoint_every
+            {
+                tracing::warn!("parameter {name} = {value} is not live here; ignored");
+                continue;
+            }
+            tracing::info!("parameter {name} set to {value} (from iteration {})", trainer.iteration);
+            (eval_every, paused) = (settings.eval_every, settings.paused);
+        }
         let received = batches
             .recv_timeout(Duration::from_millis(20))
             .unwrap_or_else(|e| {
@@ -265,7 +283,8 @@ pub fn serve<T: Transport>(
             remote_d.as_mut().is_none_or(|r| r.ready_for(trainer.iteration + 1))
                 && remote_actor.as_mut().is_none_or(|(_, target)| target.ready_for(trainer.iteration))
         };
-        while !shutdown.requested()
+        while !paused
+            && !shutdown.requested()
             && peers_ready(&trainer, &mut remote_d, &mut remote_actor)
             && feed.take_iteration(Instant::now())
         {

@@ -1,6 +1,8 @@
 //! A ROS 2 node as liayn's nodes use it: its name after remapping, its parameters
-//! declared to ROS (read-only while it runs), topics resolved and remapped like rcl does,
-//! log records mirrored to `/rosout`.
+//! declared to ROS (read-only while it runs, except those declared live, which the node
+//! takes from [`LiveParams`] and applies at a point of its loop), topics resolved and
+//! remapped like rcl does, log records mirrored to `/rosout`, the parameter services served
+//! from a thread of their own.
 
 use std::collections::BTreeMap;
 
@@ -13,7 +15,7 @@ use ros2_client::{
 
 use crate::error::{Error, Result};
 use crate::names::{resolve_topic_name, to_ros2_name};
-use crate::params::Params;
+use crate::params::{ParamValue, Params};
 use crate::ros_args::{RemapRule, RosArgs};
 
 /// A node with its resolved name and the remap rules that apply to its topics.
@@ -25,6 +27,31 @@ pub struct RosNode {
     original_name: String,
     remaps: Vec<RemapRule>,
     rosout: bool,
+    live: LiveParams,
+}
+
+/// The accepted sets of a node's live parameters not yet applied, shared between the
+/// parameter services (the spinner's thread) and the node's loop.
+#[derive(Clone, Default)]
+pub struct LiveParams {
+    pending: std::sync::Arc<std::sync::Mutex<Vec<(String, ParamValue)>>>,
+}
+
+impl LiveParams {
+    fn push(&self, name: &str, value: ParamValue) {
+        self.lock().push((name.to_owned(), value));
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Vec<(String, ParamValue)>> {
+        // A panic while holding the lock leaves a Vec that is still whole.
+        self.pending.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// The sets accepted since the last call, oldest first (a parameter set twice
+    /// appears twice; apply them in order).
+    pub fn take(&self) -> Vec<(String, ParamValue)> {
+        std::mem::take(&mut *self.lock())
+    }
 }
 
 impl RosNode {
@@ -37,23 +64,53 @@ impl RosNode {
         ros: &RosArgs,
         params: &Params,
     ) -> Result<RosNode> {
-        let fixed: BTreeMap<String, ros2_client::ParameterValue> = params
+        let declared: BTreeMap<String, ros2_client::ParameterValue> = params
             .iter()
             .map(|(k, v)| (k.to_owned(), v.to_ros2()))
             .collect();
+        let live_checks = params.live();
+        let live = LiveParams::default();
         let mut options = NodeOptions::new().enable_rosout(ros.rosout_logs);
-        for (k, v) in &fixed {
+        for (k, v) in &declared {
             options = options.declare_parameter(k, v.clone());
         }
+        let live_names = live_checks.keys().copied().collect::<Vec<_>>().join(", ");
+        let checks = live_checks.clone();
         let options = options.parameter_validator(Box::new(move |name, value| {
-            if fixed.get(name) == Some(value) {
-                Ok(())
-            } else {
-                Err(format!(
-                    "parameter `{name}` is read-only while the node runs; restart it with \
-                     --ros-args -p {name}:=VALUE"
-                ))
+            let Some(current) = declared.get(name) else {
+                return Err(format!("no parameter `{name}`"));
+            };
+            let Some(check) = checks.get(name) else {
+                if current == value {
+                    return Ok(());
+                }
+                let live = if live_names.is_empty() {
+                    "this node has none that can".to_owned()
+                } else {
+                    format!("those that can: {live_names}")
+                };
+                return Err(format!(
+                    "parameter `{name}` is read-only while the node runs ({live}); restart it \
+                     with --ros-args -p {name}:=VALUE"
+                ));
+            };
+            let (Some(new), Some(old)) = (ParamValue::from_ros2(value), ParamValue::from_ros2(current))
+            else {
+                return Err(format!("parameter `{name}`: unsupported value type"));
+            };
+            if new.param_type() != old.param_type() {
+                return Err(format!("parameter `{name}` is {}, not {}", old.param_type(), new.param_type()));
             }
+            check(&new).map_err(|reason| format!("parameter `{name}` {reason}"))
+        }));
+        let pending = live.clone();
+        let options = options.parameter_set_action(Box::new(move |name, value| {
+            if live_checks.contains_key(name) {
+                if let Some(v) = ParamValue::from_ros2(value) {
+                    pending.push(name, v);
+                }
+            }
+            Ok(())
         }));
         let fqn = name.fully_qualified_name();
         let node = context
@@ -75,7 +132,14 @@ impl RosNode {
             original_name: original_name.to_owned(),
             remaps: ros.remaps.clone(),
             rosout: ros.rosout_logs,
+            live,
         })
+    }
+
+    /// The values set over the parameter services for this node's live parameters
+    /// ([`crate::params::ParamDecl::live`]), for its loop to take and apply.
+    pub fn live_parameters(&self) -> LiveParams {
+        self.live.clone()
     }
 
     pub fn name(&self) -> &NodeName {
@@ -148,30 +212,60 @@ impl RosNode {
         Ok((subscription, fqn))
     }
 
-    /// Starts the node's background task (discovery, parameter services) on a local
-    /// executor, on which the node's own work then runs.
+    /// Starts the node's background task (discovery, graph events, parameter services) on
+    /// a thread of its own, so that the parameter services answer at once however long the
+    /// node's own work holds its thread (a learner in its gradient steps). The node's own
+    /// async work then runs on the returned [`Spinning`]'s runtime.
     pub fn start_spinner(&mut self) -> Result<Spinning> {
         let spinner = self.node.spinner().map_err(|source| Error::Create {
             what: "the node's spinner".to_owned(),
             source,
         })?;
-        let executor = smol::LocalExecutor::new();
-        let task = executor.spawn(async move {
-            if let Err(e) = spinner.spin().await {
-                tracing::warn!("node spinner stopped: {e:?}");
-            }
+        let namesakes = self
+            .node
+            .status_receiver()
+            .map(|events| warn_of_namesakes(events, self.name.clone(), self.participant));
+        let node_failure = |reason: String| Error::Node {
+            node: self.fully_qualified_name(),
+            reason,
+        };
+        let runtime = current_thread_runtime()
+            .map_err(|e| node_failure(format!("cannot start its async runtime: {e}")))?;
+        let spinner_runtime = current_thread_runtime()
+            .map_err(|e| node_failure(format!("cannot start its spinner's runtime: {e}")))?;
+        // The spinner thread logs as the node does (its records reach the node's /rosout).
+        let rosout = self.rosout.then(|| {
+            (
+                crate::rosout::logger_name(&self.fully_qualified_name()),
+                self.node.rosout_writer(),
+            )
         });
-        let watch = self.node.status_receiver().map(|events| {
-            executor.spawn(warn_of_namesakes(
-                events,
-                self.name.clone(),
-                self.participant,
-            ))
-        });
+        let thread = std::thread::Builder::new()
+            .name(format!("spin {}", self.fully_qualified_name()))
+            .spawn(move || {
+                let logger = rosout.map(|(logger, writer)| {
+                    crate::rosout::attach(logger.clone(), writer);
+                    logger
+                });
+                spinner_runtime.block_on(async move {
+                    let watch = namesakes.map(tokio::task::spawn);
+                    if let Err(e) = spinner.spin().await {
+                        tracing::warn!("node spinner stopped: {e:?}");
+                    }
+                    if let Some(watch) = watch {
+                        watch.abort();
+                    }
+                });
+                // The `/rosout` writer goes before the thread's locals are torn down
+                // (dropping it then would log into a thread-local already gone).
+                if let Some(logger) = logger {
+                    crate::rosout::detach(&logger);
+                }
+            })
+            .map_err(|e| node_failure(format!("cannot start its spinner thread: {e}")))?;
         Ok(Spinning {
-            executor,
-            task,
-            _namesakes: watch,
+            runtime,
+            spinner: thread,
         })
     }
 
@@ -233,31 +327,43 @@ async fn warn_of_namesakes(
     }
 }
 
-/// A node's spinner running on a local executor.
+/// A runtime for one thread: the node's work, or its spinner. Timers only: the DDS side
+/// has its own threads (rustdds), which wake the node's futures.
+fn current_thread_runtime() -> std::io::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_time()
+        .build()
+}
+
+/// How long [`Spinning::finish`] waits for the spinner to stop.
+const SPINNER_STOP_BOUND: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// A node's spinner on its own thread, and the runtime of the node's own async work.
 pub struct Spinning {
-    executor: smol::LocalExecutor<'static>,
-    task: smol::Task<()>,
-    _namesakes: Option<smol::Task<()>>,
+    runtime: tokio::runtime::Runtime,
+    spinner: std::thread::JoinHandle<()>,
 }
 
 impl Spinning {
-    /// Runs `work` to completion, with the spinner alongside.
+    /// Runs `work` to completion on the node's runtime (on this thread).
     pub fn run<F: std::future::Future>(&self, work: F) -> F::Output {
-        smol::block_on(self.executor.run(work))
+        self.runtime.block_on(work)
     }
 
     /// Drops `node` (which tells the spinner to stop and the graph that the node left),
-    /// then lets the spinner finish. Drop the node's publishers and subscriptions
-    /// before, and its context after.
+    /// then waits up to 2 s for the spinner to finish. Drop the node's publishers and
+    /// subscriptions before, and its context after.
     pub fn finish(self, node: RosNode) {
+        let name = node.fully_qualified_name();
         drop(node);
-        let Spinning {
-            executor,
-            task,
-            _namesakes,
-        } = self;
-        drop(_namesakes);
-        let deadline = smol::Timer::after(std::time::Duration::from_secs(2));
-        smol::block_on(executor.run(futures::future::select(task, deadline)));
+        let deadline = std::time::Instant::now() + SPINNER_STOP_BOUND;
+        while !self.spinner.is_finished() && std::time::Instant::now() < deadline {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        if self.spinner.is_finished() {
+            let _ = self.spinner.join();
+        } else {
+            tracing::debug!("{name}: the spinner did not stop within {SPINNER_STOP_BOUND:?}; left behind");
+        }
     }
 }

@@ -127,6 +127,23 @@ impl ParamValue {
     }
 
     /// The same value as ros2-client declares it.
+    /// A value set over the parameter services; `None` for types liayn never declares
+    /// (byte arrays, not set).
+    pub fn from_ros2(value: &ros2_client::ParameterValue) -> Option<ParamValue> {
+        use ros2_client::ParameterValue as P;
+        Some(match value.clone() {
+            P::Boolean(b) => ParamValue::Bool(b),
+            P::Integer(i) => ParamValue::Integer(i),
+            P::Double(x) => ParamValue::Double(x),
+            P::String(s) => ParamValue::String(s),
+            P::BooleanArray(v) => ParamValue::BoolArray(v),
+            P::IntegerArray(v) => ParamValue::IntegerArray(v),
+            P::DoubleArray(v) => ParamValue::DoubleArray(v),
+            P::StringArray(v) => ParamValue::StringArray(v),
+            _ => return None,
+        })
+    }
+
     pub fn to_ros2(&self) -> ros2_client::ParameterValue {
         use ros2_client::ParameterValue as P;
         match self.clone() {
@@ -223,6 +240,10 @@ fn array(items: Vec<ParamValue>) -> Result<ParamValue, String> {
         .ok_or_else(|| "the items of a list must all have one type".to_owned())
 }
 
+/// Checks a new value of a live parameter (its type is already the declared one): the
+/// reason it is refused, or `Ok`.
+pub type LiveCheck = fn(&ParamValue) -> Result<(), String>;
+
 /// One parameter a node declares.
 #[derive(Debug, Clone)]
 pub struct ParamDecl {
@@ -231,11 +252,60 @@ pub struct ParamDecl {
     pub default: ParamValue,
     /// One line: what it does, its unit or choices.
     pub doc: &'static str,
+    /// Settable while the node runs (`ros2 param set`), with this check; `None`: fixed
+    /// once the node started.
+    pub live: Option<LiveCheck>,
 }
 
 impl ParamDecl {
     pub fn new(name: &'static str, default: ParamValue, doc: &'static str) -> ParamDecl {
-        ParamDecl { name, default, doc }
+        ParamDecl {
+            name,
+            default,
+            doc,
+            live: None,
+        }
+    }
+
+    /// The parameter may be set while the node runs, to values `check` accepts; the node
+    /// applies a change at a point of its loop it defines (and logs it).
+    pub fn live(mut self, check: LiveCheck) -> ParamDecl {
+        self.live = Some(check);
+        self
+    }
+}
+
+/// Checks for [`ParamDecl::live`].
+pub mod live {
+    use super::ParamValue;
+
+    /// Any value of the declared type.
+    pub fn any(_: &ParamValue) -> Result<(), String> {
+        Ok(())
+    }
+
+    /// An integer of at least 1.
+    pub fn at_least_one(v: &ParamValue) -> Result<(), String> {
+        match v {
+            ParamValue::Integer(i) if *i >= 1 => Ok(()),
+            _ => Err("must be at least 1".into()),
+        }
+    }
+
+    /// An integer of at least 0.
+    pub fn non_negative_integer(v: &ParamValue) -> Result<(), String> {
+        match v {
+            ParamValue::Integer(i) if *i >= 0 => Ok(()),
+            _ => Err("must be at least 0".into()),
+        }
+    }
+
+    /// A finite double of at least 0.
+    pub fn non_negative(v: &ParamValue) -> Result<(), String> {
+        match v {
+            ParamValue::Double(x) if x.is_finite() && *x >= 0.0 => Ok(()),
+            _ => Err("must be a finite number >= 0".into()),
+        }
     }
 }
 
@@ -605,6 +675,14 @@ impl Params {
     }
 
     /// Every parameter with its value, in name order (to declare them to ROS).
+    /// The parameters settable while the node runs, with their checks.
+    pub fn live(&self) -> BTreeMap<&'static str, LiveCheck> {
+        self.decls
+            .iter()
+            .filter_map(|d| d.live.map(|check| (d.name, check)))
+            .collect()
+    }
+
     pub fn iter(&self) -> impl Iterator<Item = (&'static str, &ParamValue)> {
         self.values.iter().map(|(k, (v, _))| (*k, v))
     }

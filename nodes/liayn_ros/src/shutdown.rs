@@ -53,7 +53,7 @@ impl Shutdown {
     /// Resolves once shutdown is requested (checked every 20 ms).
     pub async fn wait(&self) {
         while !self.requested() {
-            smol::Timer::after(Duration::from_millis(20)).await;
+            tokio::time::sleep(Duration::from_millis(20)).await;
         }
     }
 }

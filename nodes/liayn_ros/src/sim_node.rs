@@ -37,7 +37,7 @@ use ros2_client::{Publisher, WriteError};
 
 use crate::error::{Error, Result};
 use crate::launch::NodeSetup;
-use crate::node::RosNode;
+use crate::node::{LiveParams, RosNode};
 use crate::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
 use crate::qos;
 use crate::shutdown::Shutdown;
@@ -88,8 +88,10 @@ pub fn declarations() -> Vec<ParamDecl> {
         ParamDecl::new(
             "rate",
             ParamValue::Double(0.0),
-            "real-time factor: 1.0 is real time, 0 as fast as possible",
-        ),
+            "real-time factor: 1.0 is real time, 0 as fast as possible (live: takes effect at \
+             the next step)",
+        )
+        .live(crate::params::live::non_negative),
         ParamDecl::new(
             "resend_period",
             ParamValue::Double(1.0),
@@ -372,7 +374,12 @@ pub struct Simulation {
     pending: EnvStep,
     summary: SimSummary,
     started: Option<Instant>,
+    /// Where real-time pacing counts from: the start, or the last change of `rate`
+    /// (wall clock, steps then).
+    paced_from: Option<(Instant, u64)>,
     last_progress: (Instant, u64),
+    /// Values of the live parameters (`rate`) set while running.
+    live: LiveParams,
 }
 
 impl Simulation {
@@ -405,8 +412,29 @@ impl Simulation {
             pending: EnvStep::default(),
             summary: SimSummary::default(),
             started: None,
+            paced_from: None,
             last_progress: (Instant::now(), 0),
+            live: LiveParams::default(),
         })
+    }
+
+    /// Applies the live parameters set since the last step (`rate`: pacing goes on from
+    /// this step at the new factor).
+    pub fn apply_live_parameters(&mut self) {
+        for (name, value) in self.live.take() {
+            match (name.as_str(), value) {
+                ("rate", ParamValue::Double(rate)) => {
+                    tracing::info!(
+                        "parameter rate set: {} -> {rate} (from step {})",
+                        self.config.rate,
+                        self.summary.steps
+                    );
+                    self.config.rate = rate;
+                    self.paced_from = Some((Instant::now(), self.summary.steps));
+                }
+                (name, value) => tracing::warn!("parameter {name} = {value} is not live here; ignored"),
+            }
+        }
     }
 
     fn now(&self) -> Time {
@@ -581,13 +609,15 @@ impl Simulation {
         if rate <= 0.0 {
             return None;
         }
-        let sim_elapsed = self.summary.steps as f64 * self.dt;
-        Some(started + Duration::from_secs_f64(sim_elapsed / rate)).filter(|due| *due > Instant::now())
+        let (from, steps_then) = self.paced_from.unwrap_or((started, 0));
+        let sim_elapsed = self.summary.steps.saturating_sub(steps_then) as f64 * self.dt;
+        Some(from + Duration::from_secs_f64(sim_elapsed / rate)).filter(|due| *due > Instant::now())
     }
 
-    async fn throttle(&self) {
+    async fn throttle(&mut self) {
+        self.apply_live_parameters();
         if let Some(due) = self.due() {
-            smol::Timer::at(due).await;
+            tokio::time::sleep_until(due.into()).await;
         }
     }
 
@@ -682,6 +712,7 @@ pub fn run(setup: NodeSetup) -> Result<SimSummary> {
     let config = SimConfig::from_params(&setup.params)?;
     let mut sim = Simulation::new(config.clone())?;
     let (context, mut node) = setup.create_node()?;
+    sim.live = node.live_parameters();
 
     let (joint_states, _) = node.publisher::<JointState>("joint_states", qos::state_stream())?;
     let clock = if config.publish_clock {
@@ -735,7 +766,7 @@ pub fn run(setup: NodeSetup) -> Result<SimSummary> {
         // ros2-client does not expose the writer's wait for acknowledgements). Stay up a
         // moment before leaving the graph, so a recorder gets the final episode whole.
         if !shutdown.requested() {
-            smol::Timer::after(FINAL_LINGER).await;
+            tokio::time::sleep(FINAL_LINGER).await;
         }
         Ok(())
     });
@@ -779,7 +810,7 @@ async fn free_run(
         sim.apply(out, action)?;
         if sim.summary.steps.is_multiple_of(64) {
             // Let the spinner (discovery, parameter services) run.
-            smol::future::yield_now().await;
+            tokio::task::yield_now().await;
         }
     }
     Ok(())
@@ -823,14 +854,14 @@ async fn lock_step(
         // would reach them later, but a recording should start at step 0.
         while out.step.get_subscription_count(node.inner()) < wanted {
             futures::select! {
-                _ = FutureExt::fuse(smol::Timer::after(Duration::from_millis(20))) => {}
+                _ = FutureExt::fuse(tokio::time::sleep(Duration::from_millis(20))) => {}
                 () = stop => return Ok(()),
             }
         }
         // Matching is one-sided: our writer has seen their readers, they may not yet have
         // seen our writer and would drop what comes first.
         futures::select! {
-            _ = FutureExt::fuse(smol::Timer::after(Duration::from_millis(500))) => {}
+            _ = FutureExt::fuse(tokio::time::sleep(Duration::from_millis(500))) => {}
             () = stop => return Ok(()),
         }
     }
@@ -838,16 +869,19 @@ async fn lock_step(
     let reset_stream = resets.async_stream();
     futures::pin_mut!(action_stream, reset_stream);
     let resend_period = Duration::from_secs_f64(sim.config.resend_period);
-    let mut resend_timer = StreamExt::fuse(smol::Timer::never());
+    // One timer for the whole run, re-armed at each step: cheaper than a new one per step.
+    let resend_enabled = sim.config.resend_period > 0.0;
+    let resend_timer = tokio::time::sleep(resend_period);
+    futures::pin_mut!(resend_timer);
     sim.start_episode(out)?;
     let mut answered = false;
     while !sim.done() {
-        if sim.config.resend_period > 0.0 {
-            resend_timer.get_mut().set_interval(resend_period);
+        if resend_enabled {
+            resend_timer.as_mut().reset(tokio::time::Instant::now() + resend_period);
         }
         let mut resent = false;
         let action = loop {
-            futures::select! {
+            tokio::select! {
                 received = action_stream.select_next_some() => {
                     let msg = match received {
                         Ok((msg, _info)) => msg,
@@ -871,7 +905,8 @@ async fn lock_step(
                         Err(e) => node.log(LogLevel::Error, &format!("unreadable message on {reset_topic}: {e}")),
                     }
                 }
-                _ = resend_timer.next() => {
+                () = resend_timer.as_mut(), if resend_enabled => {
+                    resend_timer.as_mut().reset(tokio::time::Instant::now() + resend_period);
                     if !resent {
                         log_resend(answered, &action_topic, sim.config.resend_period, sim.pending.episode, sim.pending.step);
                         resent = true;
@@ -879,7 +914,7 @@ async fn lock_step(
                     // The whole frame: a late joiner also wants the state and the time.
                     sim.resend(out)?;
                 }
-                () = stop => return Ok(()),
+                () = &mut stop => return Ok(()),
             }
         };
         sim.throttle().await;

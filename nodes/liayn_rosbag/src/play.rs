@@ -280,7 +280,7 @@ where
         }
         let wake = clock.as_ref().map_or(due, |c| c.next.min(due));
         futures::select! {
-            _ = FutureExt::fuse(smol::Timer::at(wake)) => {}
+            _ = FutureExt::fuse(tokio::time::sleep_until(wake.into())) => {}
             () = stop => return false,
         }
     }
@@ -448,18 +448,18 @@ pub fn run_node(setup: NodeSetup) -> Result<PlaySummary> {
                 .any(|o| o.writer.matched_subscriptions() == 0)
             {
                 futures::select! {
-                    _ = FutureExt::fuse(smol::Timer::after(Duration::from_millis(20))) => {}
+                    _ = FutureExt::fuse(tokio::time::sleep(Duration::from_millis(20))) => {}
                     () = stop => return Ok(false),
                 }
             }
             futures::select! {
-                _ = FutureExt::fuse(smol::Timer::after(DISCOVERY_GRACE)) => {}
+                _ = FutureExt::fuse(tokio::time::sleep(DISCOVERY_GRACE)) => {}
                 () = stop => return Ok(false),
             }
         }
         if config.delay > 0.0 {
             futures::select! {
-                _ = FutureExt::fuse(smol::Timer::after(Duration::from_secs_f64(config.delay))) => {}
+                _ = FutureExt::fuse(tokio::time::sleep(Duration::from_secs_f64(config.delay))) => {}
                 () = stop => return Ok(false),
             }
         }
@@ -511,7 +511,7 @@ pub fn run_node(setup: NodeSetup) -> Result<PlaySummary> {
                 return Ok(true);
             }
             // Let the spinner run between passes of a short bag.
-            smol::future::yield_now().await;
+            tokio::task::yield_now().await;
         }
     });
     let seconds = first_message.map_or(0.0, |t| t.elapsed().as_secs_f64());

@@ -6,7 +6,9 @@
 //! QoS become the topic's `offered_qos_profiles` and shape the subscription
 //! ([`crate::qos`]). Messages are stored as they arrive, serialized bytes untouched
 //! ([`crate::raw`]), with the log time the time DDS received them and the publish time the
-//! publisher's source timestamp.
+//! publisher's source timestamp. With `use_sim_time` (as `ros2 bag record --use-sim-time`)
+//! the log time is the newest `/clock` instead (0 before the first), so the bag plays at
+//! the speed of the simulated robot, not at the speed the recorder happened to run.
 //!
 //! The schema of each type comes from `liayn_msgs`. A type it does not define is not
 //! recorded (a warning names the topic and the type) unless `unknown_types` is
@@ -30,6 +32,7 @@ use std::time::{Duration, Instant};
 
 use futures::{FutureExt, StreamExt};
 use liayn_bag::{BagWriter, ChunkCompression, TopicId, TopicSpec, WriterOptions};
+use liayn_msgs::rosgraph_msgs::Clock;
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::names::to_ros2_name;
 use liayn_ros::node::RosNode;
@@ -578,6 +581,16 @@ fn record(setup: NodeSetup, written: Option<Arc<AtomicU64>>) -> Result<RecordSum
         .iter()
         .map(|t| node.resolve(t))
         .collect::<Result<BTreeSet<_>, _>>()?;
+    let sim_clock = if setup.params.get_bool("use_sim_time") {
+        let (clock, name) = node.subscription::<Clock>("/clock", liayn_ros::qos::clock())?;
+        tracing::info!("use_sim_time: log times are the simulated time of {name}");
+        Some(Rc::new(SimClock {
+            clock,
+            now_ns: std::cell::Cell::new(0),
+        }))
+    } else {
+        None
+    };
     let participant = context.domain_participant();
     let subscriber = participant
         .create_subscriber(&rustdds::QosPolicyBuilder::new().build())
@@ -616,16 +629,17 @@ fn record(setup: NodeSetup, written: Option<Arc<AtomicU64>>) -> Result<RecordSum
     };
 
     let started = Instant::now();
-    let readers = smol::LocalExecutor::new();
-    let mut tasks: Vec<smol::Task<()>> = Vec::new();
+    // The readers are tasks of this thread (they share the recording); dropping the set
+    // cancels them.
+    let readers = tokio::task::LocalSet::new();
     let shutdown = setup.shutdown.clone();
-    let result: Result<()> = spinning.run(readers.run(async {
+    let result: Result<()> = spinning.run(readers.run_until(async {
         let stop = shutdown.wait().fuse();
         futures::pin_mut!(stop);
         let mut last_progress = Instant::now();
         loop {
             for (index, reader) in graph.discover(&recording)? {
-                tasks.push(readers.spawn(read_topic(reader, index, recording.clone())));
+                tokio::task::spawn_local(read_topic(reader, index, recording.clone(), sim_clock.clone()));
             }
             recording.borrow_mut().flush_quiet_chunk();
             if recording.borrow().failed.is_some() {
@@ -638,12 +652,11 @@ fn record(setup: NodeSetup, written: Option<Arc<AtomicU64>>) -> Result<RecordSum
             }
             futures::select! {
                 () = stop => return Ok(()),
-                _ = FutureExt::fuse(smol::Timer::after(DISCOVERY_PERIOD)) => {}
+                _ = FutureExt::fuse(tokio::time::sleep(DISCOVERY_PERIOD)) => {}
             }
         }
     }));
     // The readers go first, then the bag is finished, then the node and the participant.
-    drop(tasks);
     drop(readers);
     let seconds = started.elapsed().as_secs_f64();
     let skipped = std::mem::take(&mut graph.skipped);
@@ -654,6 +667,7 @@ fn record(setup: NodeSetup, written: Option<Arc<AtomicU64>>) -> Result<RecordSum
     let topics: Vec<TopicCount> = rec.topics.iter().map(|(_, t)| t.clone()).collect();
     drop(rec);
     tracing::info!("stopped: {}", recording.borrow().progress());
+    drop(sim_clock);
     spinning.finish(node);
     drop(context);
     result?;
@@ -671,19 +685,44 @@ fn record(setup: NodeSetup, written: Option<Arc<AtomicU64>>) -> Result<RecordSum
     })
 }
 
+/// The node's time with `use_sim_time`: the newest `/clock` heard.
+struct SimClock {
+    clock: ros2_client::Subscription<Clock>,
+    now_ns: std::cell::Cell<u64>,
+}
+
+impl SimClock {
+    /// The newest `/clock` (every sample the subscription holds is taken first, so a
+    /// message that follows its step's clock on the wire gets that step's time).
+    fn now_ns(&self) -> u64 {
+        while let Ok(Some((msg, _))) = self.clock.take() {
+            let t = msg.clock;
+            let ns = u64::try_from(t.sec).unwrap_or(0) * 1_000_000_000 + u64::from(t.nanosec);
+            self.now_ns.set(self.now_ns.get().max(ns));
+        }
+        self.now_ns.get()
+    }
+}
+
 /// Stores every message that arrives on `reader` as topic `index` of the recording.
-async fn read_topic(reader: RawReader, index: usize, recording: Rc<RefCell<Recording>>) {
+async fn read_topic(
+    reader: RawReader,
+    index: usize,
+    recording: Rc<RefCell<Recording>>,
+    sim_clock: Option<Rc<SimClock>>,
+) {
     let stream = reader.as_async_stream();
     futures::pin_mut!(stream);
     let mut errors = 0u64;
     while let Some(received) = stream.next().await {
         match received {
             Ok(change) => {
-                let log_time = timestamp_ns(change.receive_instant);
+                let received = timestamp_ns(change.receive_instant);
+                let log_time = sim_clock.as_ref().map_or(received, |c| c.now_ns());
                 let publish_time = change
                     .source_timestamp()
                     .filter(|t| *t != rustdds::Timestamp::INVALID)
-                    .map_or(log_time, timestamp_ns);
+                    .map_or(received, timestamp_ns);
                 let msg = change.into_value();
                 recording
                     .borrow_mut()

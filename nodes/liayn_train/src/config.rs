@@ -504,6 +504,41 @@ train_config! {
     threads: usize = 2 => "threads",
 }
 
+/// The parameters a learner node declares to ROS (`liayn train`'s node, the learner of
+/// `liayn graph`): the node's common ones, every key of [`TrainConfig`], with `eval.every`
+/// (and, with `live_checkpoints`, `checkpoint.every_env_steps`) settable while it trains,
+/// and the live switch `paused`. Give them the run's values with [`TrainConfig::to_params`].
+pub fn node_declarations(live_checkpoints: bool) -> Vec<ParamDecl> {
+    use liayn_ros::params::live;
+    let mut d = liayn_ros::params::common_decls();
+    d.extend(TrainConfig::declarations().into_iter().map(|decl| match decl.name {
+        "eval.every" => decl.live(live::at_least_one),
+        "checkpoint.every_env_steps" if live_checkpoints => decl.live(live::non_negative_integer),
+        _ => decl,
+    }));
+    d.push(
+        ParamDecl::new(
+            "paused",
+            ParamValue::Bool(false),
+            "live: true holds training before its next iteration (the workers wait), false goes on",
+        )
+        .live(live::any),
+    );
+    d
+}
+
+/// A change of a learner node's live parameters (from [`liayn_ros::node::LiveParams`])
+/// applied to `live`; false for a parameter that is not live there.
+pub fn apply_live_parameter(live: &mut crate::LiveSettings, name: &str, value: &ParamValue) -> bool {
+    match (name, value) {
+        ("eval.every", ParamValue::Integer(n)) if *n >= 1 => live.eval_every = *n as u64,
+        ("checkpoint.every_env_steps", ParamValue::Integer(n)) if *n >= 0 => live.checkpoint_every = *n as u64,
+        ("paused", ParamValue::Bool(b)) => live.paused = *b,
+        _ => return false,
+    }
+    true
+}
+
 impl TrainConfig {
     /// Reads `path` (ROS 2 parameter file, node `liayn_train`), defaults for what it leaves out.
     pub fn from_file(path: &Path) -> Result<Self> {

@@ -38,7 +38,7 @@ pub mod worker;
 
 pub use config::TrainConfig;
 pub use error::{Result, TrainError};
-pub use trainer::{EvalResult, NoObserver, Observer, RunOptions, Summary, Trainer};
+pub use trainer::{EvalResult, LiveSettings, NoObserver, Observer, RunOptions, Summary, Trainer};
 
 /// Trains a fresh run with `cfg` into `opts.run_dir` (Algorithm 1, or TD3 with
 /// `mode: task_reward`).

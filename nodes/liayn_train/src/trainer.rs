@@ -27,7 +27,7 @@
 //! MPI code clips after averaging too, since it steps with the aggregate).
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use candle_core::{DType, Device, Tensor};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -66,6 +66,22 @@ pub trait Observer {
     fn should_stop(&self) -> bool {
         false
     }
+    /// Asked before each iteration (and every 50 ms while paused) with the settings in
+    /// force: change them to change the run from this iteration on (a node's live
+    /// parameters, set with `ros2 param set`).
+    fn adjust(&mut self, _live: &mut LiveSettings) {}
+}
+
+/// The settings of a run that may change while it trains; the trainer applies a change
+/// before the next iteration and logs it. A change is saved with the next checkpoint.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LiveSettings {
+    /// `eval.every`: iterations between evaluations (at least 1).
+    pub eval_every: u64,
+    /// `checkpoint.every_env_steps` (0: only at the end).
+    pub checkpoint_every: u64,
+    /// `paused`: no iteration runs (the wall-clock budget does not count the pause).
+    pub paused: bool,
 }
 
 /// Observes nothing.
@@ -417,6 +433,28 @@ impl Trainer {
 
     /// Whether the iteration in progress (`self.iteration`, already counted) is one of the
     /// warm-up's: iteration `k` starts with `(k - 1) x rollout_len` env steps per worker.
+    /// Takes the evaluation and checkpoint periods of `live` (logging each change); the
+    /// next checkpoint is then the first multiple of the new period past this step.
+    fn apply_live(&mut self, live: &LiveSettings, say: &dyn Fn(String)) {
+        if live.eval_every != self.cfg.eval_every && live.eval_every > 0 {
+            say(format!(
+                "liayn_train: eval.every {} -> {} (from iteration {})",
+                self.cfg.eval_every, live.eval_every, self.iteration
+            ));
+            self.cfg.eval_every = live.eval_every;
+        }
+        if live.checkpoint_every != self.cfg.checkpoint_every {
+            say(format!(
+                "liayn_train: checkpoint.every_env_steps {} -> {} (at env step {})",
+                self.cfg.checkpoint_every, live.checkpoint_every, self.env_steps
+            ));
+            self.cfg.checkpoint_every = live.checkpoint_every;
+            if live.checkpoint_every > 0 {
+                self.next_checkpoint = (self.env_steps / live.checkpoint_every + 1) * live.checkpoint_every;
+            }
+        }
+    }
+
     fn in_warmup(&self) -> bool {
         self.iteration <= self.warmup_iterations
     }
@@ -1010,13 +1048,37 @@ impl Trainer {
                 ));
             }
         }
-        let start = Instant::now();
+        let mut start = Instant::now();
         let (start_steps, start_iter) = (self.env_steps, self.iteration);
         let mut window = (Instant::now(), self.env_steps, self.iteration);
         loop {
             let elapsed = self.elapsed_before_s + start.elapsed().as_secs_f64();
             if (total > 0 && self.env_steps >= total) || (limit_s > 0.0 && elapsed >= limit_s) {
                 break;
+            }
+            let mut live = LiveSettings {
+                eval_every: self.cfg.eval_every,
+                checkpoint_every: self.cfg.checkpoint_every,
+                paused: false,
+            };
+            observer.adjust(&mut live);
+            self.apply_live(&live, &say);
+            if live.paused {
+                let paused_at = Instant::now();
+                say(format!("liayn_train: paused at iteration {} (parameter paused)", self.iteration));
+                while live.paused && !observer.should_stop() {
+                    std::thread::sleep(Duration::from_millis(50));
+                    observer.adjust(&mut live);
+                    self.apply_live(&live, &say);
+                }
+                // The budget and the rates count training time, not the pause.
+                start += paused_at.elapsed();
+                window.0 += paused_at.elapsed();
+                say(format!(
+                    "liayn_train: resumed at iteration {} after {:.1} s paused",
+                    self.iteration,
+                    paused_at.elapsed().as_secs_f64()
+                ));
             }
             if observer.should_stop() {
                 say(format!(

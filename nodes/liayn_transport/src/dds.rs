@@ -3,11 +3,11 @@
 //! [`liayn_ros::context`] (loopback only unless asked otherwise), so ROS 2 tools see
 //! every topic.
 //!
-//! The node's spinner (discovery, parameter services) runs whenever this transport
-//! waits: in [`Subscription::recv_timeout`], in the `wait_for_*` calls and in
-//! [`Transport::idle`]. Data flows without it (rustdds has its own threads), but a node
-//! that never waits should call [`Transport::idle`] now and then so that its graph view
-//! stays current.
+//! The node's spinner (discovery, graph events, parameter services) runs on a thread of its
+//! own ([`liayn_ros::node::RosNode::start_spinner`]), so the node answers `ros2 param` while
+//! it computes; data flows on rustdds's own threads. Waits (in
+//! [`Subscription::recv_timeout`], the `wait_for_*` calls and [`Transport::idle`]) run on
+//! the node's tokio runtime.
 //!
 //! The endpoints share the node: they are neither `Send` nor `Sync`, and live on the
 //! thread that created the transport, as in a single-threaded ROS 2 executor.
@@ -17,7 +17,6 @@ use std::collections::HashMap;
 use std::rc::Rc;
 use std::time::Duration;
 
-use futures::FutureExt;
 use liayn_ros::node::{RosNode, Spinning};
 use ros2_client::Gid;
 use ros2_client::{MessageInfo, WriteError};
@@ -35,7 +34,7 @@ struct Shared {
 
 impl Shared {
     fn idle(&self, duration: Duration) {
-        self.spinning.run(smol::Timer::after(duration));
+        self.spinning.run(async move { tokio::time::sleep(duration).await });
     }
 }
 
@@ -131,6 +130,10 @@ impl Transport for Dds {
     fn idle(&self, duration: Duration) {
         self.shared.idle(duration);
     }
+
+    fn live_parameters(&self) -> Option<liayn_ros::node::LiveParams> {
+        Some(self.shared.node.borrow().live_parameters())
+    }
 }
 
 struct DdsPublisher<M: Message> {
@@ -225,13 +228,12 @@ impl<M: Message> SubscribeBackend<M> for DdsSubscription<M> {
             return Ok(Some(msg));
         }
         let received = {
-            let take = self.subscription.async_take().fuse();
-            let timer = smol::Timer::after(timeout).fuse();
-            futures::pin_mut!(take, timer);
+            let take = self.subscription.async_take();
+            // The timer is made on the runtime (tokio's timers need its context).
             self.shared.spinning.run(async {
-                futures::select! {
+                tokio::select! {
                     r = take => Some(r),
-                    _ = timer => None,
+                    () = tokio::time::sleep(timeout) => None,
                 }
             })
         };

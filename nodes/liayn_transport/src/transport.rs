@@ -101,6 +101,11 @@ pub trait Transport {
     /// Waits `duration`, letting the transport do its background work meanwhile (DDS:
     /// the node's discovery and parameter services).
     fn idle(&self, duration: Duration);
+    /// The node's live parameters as `ros2 param set` changes them (DDS); `None` where the
+    /// transport has no ROS node (the in-process bus).
+    fn live_parameters(&self) -> Option<liayn_ros::node::LiveParams> {
+        None
+    }
 }
 
 /// What a transport implements for a publisher.
