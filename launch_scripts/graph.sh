@@ -97,8 +97,14 @@ if [[ $actor_node == 1 ]]; then
     start policy_trainer policy-trainer --run-dir "$run_dir/policy_trainer" "${resume_flags[@]}" --ros-args --params-file "$params" -p "workers:=$workers" "$@"
 fi
 if [[ ${#player_args[@]} -gt 0 ]]; then
-    # Plays once the learner listens; the learner takes the first demos.num episodes.
-    start player play "$bag" --topics "$topic" -m "$topic:=/expert/step" --wait-for-subscribers
+    # Plays once the learner listens; the learner takes the first demos.num episodes. The
+    # bags are in simulated time (Hopper's 16 episodes: 128 s): play ~1500 messages/s, a
+    # pace the learner keeps (as `liayn graph` does).
+    info=$($liayn bag info "$bag")
+    seconds=$(sed -nE 's/^Duration: +([0-9.]+)s.*/\1/p' <<<"$info")
+    count=$(grep -E "Topic: $topic " <<<"$info" | sed -nE 's/.*Count: ([0-9]+).*/\1/p')
+    rate=$(awk -v s="${seconds:-0}" -v n="${count:-0}" 'BEGIN { r = (n > 0 && s > 0) ? s * 1500 / n : 1; printf "%.4f", (r < 0.001 ? 0.001 : r) }')
+    start player play "$bag" --topics "$topic" -m "$topic:=/expert/step" --wait-for-subscribers --rate "$rate"
 fi
 for ((rank = 0; rank < workers; rank++)); do
     clock=false

@@ -288,7 +288,8 @@ fn the_learner_takes_its_demonstrations_from_a_bag_player() {
     let mut player = spawn_liayn(
         "played_player",
         domain,
-        &["play", bag.to_str().unwrap(), "--topics", "/w0/step", "-m", "/w0/step:=/expert/step", "--wait-for-subscribers"],
+        // The bag is in simulated time (800 s): 50 times as fast, ~1000 messages/s.
+        &["play", bag.to_str().unwrap(), "--topics", "/w0/step", "-m", "/w0/step:=/expert/step", "--wait-for-subscribers", "--rate", "50"],
     );
     assert!(
         wait_for_text(Duration::from_secs(60), "heard 10 demonstration episodes on /expert/step", || learner.stderr_text()),
