@@ -225,11 +225,16 @@ def test_every_node_of_a_training_graph_answers_its_parameter_services(liayn, ro
     node; an evaluator and a bag player beside it), every node lists and gets its
     parameters; the learner takes a live `eval.every` and refuses a fixed `gamma`."""
     params = str(ROOT / "params/sam_wgangp_idp.yaml")
+    rosout = []
+    ros.create_subscription(
+        Log, "/rosout", rosout.append,
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
     graph = liayn(
         "graph", "--workers", "1", "--remote-discriminator", "--remote-actor",
         "--run-dir", str(tmp_path / "run"), "--ros-args", "--params-file", params,
         "-p", "total_env_steps:=1000000", "-p", "eval.every:=100000", "-p", "eval.episodes:=1",
         "-p", "batch_size:=32", tag="graph")
+    graph_started = time.monotonic()
     evaluator = liayn("evaluator", "--run-dir", str(tmp_path / "evaluator"), "--ros-args",
                       "--params-file", params, "-p", "eval.episodes:=1", tag="evaluator")
     player = liayn("play", str(ROOT / "bags/idp_expert"), "--loop", "--ros-args",
@@ -263,6 +268,15 @@ def test_every_node_of_a_training_graph_answers_its_parameter_services(liayn, ro
     assert accepted.successful, accepted.reason
     assert graph.wait_for_stderr("parameter eval.every set to 20", 10), graph.stderr()
     assert graph.wait_for_stderr("eval return", 60), graph.stderr()[-3000:]
+    # The graph's nodes log to /rosout under their rcl logger names, and a healthy run
+    # prints no WARN or ERROR line in its first 30 s (nor after, up to here).
+    assert ros.spin_until(lambda: {"learner", "w0.sim"} <= {m.name for m in rosout}, 10), \
+        sorted({m.name for m in rosout})
+    assert ros.spin_until(lambda: any(m.name == "learner" and "eval return" in m.msg for m in rosout), 10), \
+        [m.msg for m in rosout if m.name == "learner"][-5:]
+    ros.spin_until(lambda: False, max(0.0, 30 - (time.monotonic() - graph_started)))
+    noisy = [line for line in graph.stderr().splitlines() if "WARN" in line or "ERROR" in line]
+    assert not noisy, noisy[:5]
     graph.interrupt()
     assert graph.wait(60) == 0, graph.stderr()[-3000:]
 
