@@ -220,12 +220,6 @@ def timed_get(node, fqn: str, names: list[str]):
     return future.result(), min(times)
 
 
-# Known flaky (issue 17's note, session 10): in 3 of 5 quiet local runs rclpy (Fast DDS)
-# never saw one service of a composed graph's node (`/learner/get_parameters`, once
-# `/policy_trainer/get_parameters`) within 60 s, though the same node's `list_parameters`
-# had just answered; a discovery (SEDP) problem between RustDDS and Fast DDS not yet found.
-# When it is seen, every assertion here holds (CI passed it on 14065b3).
-@pytest.mark.xfail(strict=False, reason="Fast DDS sometimes misses a composed graph's service endpoints (issue 17)")
 def test_every_node_of_a_training_graph_answers_its_parameter_services(liayn, ros, tmp_path, capsys):
     """While a split graph trains (learner, discriminator, policy trainer, simulator, policy
     node; an evaluator and a bag player beside it), every node lists and gets its
