@@ -83,14 +83,24 @@ pub fn run(args: Args, mut ros: RosArgs) -> anyhow::Result<()> {
 pub struct ExportArgs {
     /// A checkpoint, a run directory (its latest checkpoint) or a policy file / folder.
     source: PathBuf,
-    /// The folder to write policy.safetensors into.
+    /// The folder to write policy.safetensors (or policy.onnx) into.
     #[arg(short, long)]
     output: PathBuf,
+    /// `safetensors` (liayn's policy file) or `onnx` (the forward pass as an ONNX model:
+    /// observation in, action out; docs/deploy.md).
+    #[arg(long, default_value = "safetensors", value_parser = ["safetensors", "onnx"])]
+    format: String,
+    /// The ONNX model's element type: float64 (exact) or float32.
+    #[arg(long, default_value = "float64")]
+    onnx_dtype: liayn_train::onnx::OnnxDtype,
 }
 
 pub fn export(args: ExportArgs) -> anyhow::Result<()> {
     let policy = load_policy(&args.source)?;
-    let file = policy.export(&args.output)?;
+    let file = match args.format.as_str() {
+        "onnx" => policy.export_onnx(&args.output, args.onnx_dtype)?,
+        _ => policy.export(&args.output)?,
+    };
     println!(
         "exported the {} policy of {} ({} env steps{}) to {}",
         policy.env,

@@ -32,6 +32,7 @@ pub mod demos;
 pub mod diagnostics;
 pub mod error;
 pub mod metrics;
+pub mod onnx;
 pub mod policy;
 pub mod trainer;
 pub mod worker;

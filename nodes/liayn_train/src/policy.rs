@@ -32,7 +32,8 @@
 //! ```
 //!
 //! `tests/python/test_experts.py` runs the shipped experts with exactly this, in NumPy, in
-//! Gymnasium's own environments.
+//! Gymnasium's own environments. [`Policy::export_onnx`] writes the same forward pass as an
+//! ONNX model ([`crate::onnx`], docs/deploy.md).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -51,6 +52,8 @@ use crate::worker::{act_clean, ObsNormalizer};
 
 /// The file name of an exported policy inside its directory.
 pub const POLICY_FILE: &str = "policy.safetensors";
+/// The file name of an ONNX export inside its directory.
+pub const ONNX_FILE: &str = "policy.onnx";
 /// `format` in the metadata.
 pub const FORMAT: &str = "liayn-policy";
 /// `format_version` in the metadata.
@@ -120,8 +123,8 @@ impl Policy {
     /// A policy exported by [`Policy::export`].
     pub fn load_exported(file: &Path) -> Result<Self> {
         let bytes = std::fs::read(file).map_err(io_err(file))?;
-        let (_, header) = SafeTensors::read_metadata(&bytes)
-            .map_err(|e| ckpt_err(file, format!("not a safetensors file: {e}")))?;
+        let (_, header) =
+            SafeTensors::read_metadata(&bytes).map_err(|e| ckpt_err(file, format!("not a safetensors file: {e}")))?;
         let meta: HashMap<String, String> = header.metadata().clone().unwrap_or_default();
         let get = |key: &str| {
             meta.get(key)
@@ -199,7 +202,10 @@ impl Policy {
         let mut norm = ObsNormalizer::new(spec.obs_dim, normalize, absorbing);
         let (mean, var, count) = (st.f64("obs.mean")?, st.f64("obs.var")?, st.f64("obs.count")?);
         for (name, values) in [("obs.mean", &mean), ("obs.var", &var), ("obs.count", &count)] {
-            if let Some(j) = values.iter().position(|x| !x.is_finite() || (name != "obs.mean" && *x < 0.0)) {
+            if let Some(j) = values
+                .iter()
+                .position(|x| !x.is_finite() || (name != "obs.mean" && *x < 0.0))
+            {
                 return Err(ckpt_err(file, format!("tensor {name}: value {j} is {}", values[j])));
             }
         }
@@ -240,7 +246,11 @@ impl Policy {
         for (i, pair) in self.actor.params().vars().chunks_exact(2).enumerate() {
             let (w, p) = (pair[0].as_tensor(), pair[1].as_tensor());
             let (out, inp) = (w.dims()[1], w.dims()[2]);
-            t.f32(format!("actor.l{i}.weight"), vec![out, inp], &w.flatten_all()?.to_vec1()?);
+            t.f32(
+                format!("actor.l{i}.weight"),
+                vec![out, inp],
+                &w.flatten_all()?.to_vec1()?,
+            );
             let rows: Vec<f32> = p.flatten_all()?.to_vec1()?;
             t.f32(format!("actor.l{i}.bias"), vec![out], &rows[..out]);
             if p.dims()[1] == 3 {
@@ -248,7 +258,24 @@ impl Policy {
                 t.f32(format!("actor.l{i}.ln_shift"), vec![out], &rows[2 * out..]);
             }
         }
+        let meta = self.metadata();
+        // Whole or not at all: a reader never sees a half-written file.
+        let tmp = dir.join(format!(".{POLICY_FILE}.tmp"));
+        // A folder we cannot write into is reported as the policy file we were asked for,
+        // before the serializer's own temporary file gets in the message.
+        std::fs::File::create(&tmp).map_err(io_err(&file))?;
+        t.write_with(&tmp, Some(meta))?;
+        // safetensors creates files readable by their owner only; this one is to be shared.
+        let shared = std::os::unix::fs::PermissionsExt::from_mode(0o644);
+        std::fs::set_permissions(&tmp, shared).map_err(io_err(&tmp))?;
+        std::fs::rename(&tmp, &file).map_err(io_err(&file))?;
+        Ok(file)
+    }
+
+    /// The metadata of the exported formats (see the module documentation).
+    fn metadata(&self) -> HashMap<String, String> {
         let cfg = self.actor.mlp().config();
+        let b = self.actor.bounds();
         let hidden: Vec<String> = cfg.hidden.iter().map(|h| h.to_string()).collect();
         let mut meta: HashMap<String, String> = [
             ("format", FORMAT.to_owned()),
@@ -272,15 +299,51 @@ impl Policy {
             meta.insert("eval_return_mean".into(), mean.to_string());
             meta.insert("eval_return_std".into(), std.to_string());
         }
-        // Whole or not at all: a reader never sees a half-written file.
-        let tmp = dir.join(format!(".{POLICY_FILE}.tmp"));
-        // A folder we cannot write into is reported as the policy file we were asked for,
-        // before the serializer's own temporary file gets in the message.
-        std::fs::File::create(&tmp).map_err(io_err(&file))?;
-        t.write_with(&tmp, Some(meta))?;
-        // safetensors creates files readable by their owner only; this one is to be shared.
-        let shared = std::os::unix::fs::PermissionsExt::from_mode(0o644);
-        std::fs::set_permissions(&tmp, shared).map_err(io_err(&tmp))?;
+        meta
+    }
+
+    /// The actor's layers, in float64 (the weights are float32 and convert exactly).
+    fn layers(&self) -> Result<Vec<crate::onnx::Layer>> {
+        let mut layers = Vec::new();
+        for pair in self.actor.params().vars().chunks_exact(2) {
+            let (w, p) = (pair[0].as_tensor(), pair[1].as_tensor());
+            let (out, inp) = (w.dims()[1], w.dims()[2]);
+            let weight: Vec<f32> = w.flatten_all()?.to_vec1()?;
+            let rows: Vec<f32> = p.flatten_all()?.to_vec1()?;
+            let wide = |v: &[f32]| v.iter().map(|x| f64::from(*x)).collect::<Vec<f64>>();
+            layers.push(crate::onnx::Layer {
+                weight: wide(&weight),
+                out,
+                inp,
+                bias: wide(&rows[..out]),
+                layer_norm: (p.dims()[1] == 3).then(|| (wide(&rows[out..2 * out]), wide(&rows[2 * out..]))),
+            });
+        }
+        Ok(layers)
+    }
+
+    /// Writes `dir/policy.onnx` (see [`crate::onnx`]); returns its path.
+    pub fn export_onnx(&self, dir: &Path, dtype: crate::onnx::OnnxDtype) -> Result<PathBuf> {
+        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+        let file = dir.join(ONNX_FILE);
+        let rms = &self.norm.rms;
+        let normalizer = self.norm.enabled.then(|| {
+            let std = rms.var().iter().map(|v| (v + 1e-8).sqrt()).collect();
+            (rms.mean().to_vec(), std, liayn_core::normalizer::NORMALIZER_CLIP)
+        });
+        let b = self.actor.bounds();
+        let graph = crate::onnx::PolicyGraph {
+            obs_dim: rms.dim(),
+            normalizer,
+            layers: self.layers()?,
+            layer_norm_eps: liayn_core::ops::LAYER_NORM_EPS,
+            low: b.low.clone(),
+            high: b.high.clone(),
+            metadata: self.metadata().into_iter().collect(),
+        };
+        let bytes = crate::onnx::model_bytes(&graph, dtype);
+        let tmp = dir.join(format!(".{ONNX_FILE}.tmp"));
+        std::fs::write(&tmp, bytes).map_err(io_err(&file))?;
         std::fs::rename(&tmp, &file).map_err(io_err(&file))?;
         Ok(file)
     }
