@@ -268,6 +268,14 @@ def test_every_node_of_a_training_graph_answers_its_parameter_services(liayn, ro
     assert accepted.successful, accepted.reason
     assert graph.wait_for_stderr("parameter eval.every set to 20", 10), graph.stderr()
     assert graph.wait_for_stderr("eval return", 60), graph.stderr()[-3000:]
+    # The policy node's exploration noise is live too; its environment is not.
+    accepted = set_parameter(ros, "/w0/policy", "action_noise_std", double(0.05))
+    assert accepted.successful, accepted.reason
+    assert graph.wait_for_stderr("parameter action_noise_std set to 0.05", 10), graph.stderr()[-3000:]
+    refused = set_parameter(ros, "/w0/policy", "env", string("Hopper"))
+    assert not refused.successful and "read-only while the node runs" in refused.reason, refused.reason
+    negative = set_parameter(ros, "/w0/policy", "action_noise_std", double(-1.0))
+    assert not negative.successful and ">= 0" in negative.reason, negative.reason
     # The graph's nodes log to /rosout under their rcl logger names, and a healthy run
     # prints no WARN or ERROR line in its first 30 s (nor after, up to here).
     assert ros.spin_until(lambda: {"learner", "w0.sim"} <= {m.name for m in rosout}, 10), \

@@ -124,6 +124,18 @@ impl Explorer {
         }
     }
 
+    /// Sets sigma of the action noise (OU or Gaussian) from the next step on; the OU
+    /// process keeps its state, so the change is smooth.
+    pub fn set_action_noise_std(&mut self, std: f64) {
+        self.cfg.action_noise_std = std;
+        if let Some(ou) = &mut self.ou {
+            ou.sigma = std;
+        }
+        if let Some(g) = &mut self.gaussian {
+            g.sigma = std;
+        }
+    }
+
     /// An actor of the configured shape (its weights are loaded next).
     fn blank_actor(&self) -> candle_core::Result<Actor> {
         let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -370,6 +382,25 @@ mod tests {
             assert!(a.iter().all(|x| (-1.0..=1.0).contains(x)), "{a:?}");
         }
         assert_ne!(e.param_noise_std(), before, "adapted every 5 steps");
+    }
+
+    #[test]
+    fn a_live_noise_std_of_zero_acts_with_the_clean_actor() {
+        for noise in [ActionNoise::Ou, ActionNoise::Gaussian] {
+            let mut clean = Explorer::new(config(false, ActionNoise::None));
+            let mut noisy = Explorer::new(config(false, noise));
+            let w = weights_for(&clean, 3, 0);
+            clean.load(&w).unwrap();
+            noisy.load(&w).unwrap();
+            let s = [0.5, -0.2, 1.0];
+            assert_ne!(noisy.act(&s).unwrap(), clean.act(&s).unwrap(), "{noise:?}");
+            noisy.set_action_noise_std(0.0);
+            // OU: its state decays from what it was; after the reset of an episode it is 0.
+            if let Some(ou) = &mut noisy.ou {
+                ou.reset();
+            }
+            assert_eq!(noisy.act(&s).unwrap(), clean.act(&s).unwrap(), "{noise:?}");
+        }
     }
 
     #[test]

@@ -50,7 +50,8 @@ pub fn declarations() -> Vec<ParamDecl> {
         ParamDecl::new("absorbing", ParamValue::Bool(true), "wrap failure terminations with absorbing states"),
         ParamDecl::new("actor_hidden", ParamValue::IntegerArray(vec![300, 200]), "the actor's hidden sizes"),
         ParamDecl::new("action_noise", ParamValue::String("ou".into()), "ou, gaussian or none"),
-        ParamDecl::new("action_noise_std", ParamValue::Double(0.2), "sigma of the action noise"),
+        ParamDecl::new("action_noise_std", ParamValue::Double(0.2), "sigma of the action noise (live: from the next step)")
+            .live(liayn_ros::params::live::non_negative),
         ParamDecl::new("param_noise", ParamValue::Bool(true), "adaptive parameter-space noise"),
         ParamDecl::new("adapt_every", ParamValue::Integer(100), "env steps between parameter-noise adaptations (50 iterations of 2 steps)"),
         ParamDecl::new("rollout_len", ParamValue::Integer(2), "env steps per transition batch: the learner's rollout_len (Algorithm 1 collects 2 per iteration)"),
@@ -276,7 +277,18 @@ pub fn serve<T: Transport>(
         queue.clear();
         Ok(true)
     };
+    // `ros2 param set` of `action_noise_std` (DDS only), applied before the next step.
+    let live = t.live_parameters();
     while !shutdown.requested() && (config.max_steps == 0 || summary.env_steps < config.max_steps) {
+        for (name, value) in live.as_ref().map(|l| l.take()).unwrap_or_default() {
+            match (name.as_str(), &value) {
+                ("action_noise_std", liayn_ros::params::ParamValue::Double(std)) => {
+                    explorer.set_action_noise_std(*std);
+                    tracing::info!("parameter action_noise_std set to {std} (from env step {})", summary.env_steps);
+                }
+                _ => tracing::warn!("parameter {name} = {value} is not live here; ignored"),
+            }
+        }
         if let Some(w) = weights.poll()? {
             accept(
                 &mut explorer,
