@@ -91,10 +91,12 @@ fn the_graph_trains_survives_a_dead_worker_and_refuses_bad_weights() {
     assert_eq!(later.len(), 2, "learner: {}", learner.stderr_text());
     assert!(later[0].iteration > first[1].iteration);
 
-    // A late joiner (worker 1 again) gets the current actor at once, not version 1.
-    // (That the learner then takes its batches as a new incarnation is the ledger's unit
-    // test: rustdds 0.15 peers that still hold a SIGKILLed participant, for its 50 s lease,
-    // may not hear one started on its UDP ports; docs/decisions/0003-node-suite.md.)
+    // Worker 1 started again (on the UDP ports of the SIGKILLed one, whose participant the
+    // learner still holds): it gets the current actor at once, not version 1, and the
+    // learner takes its batches as a new incarnation within seconds (before the RustDDS
+    // patch of docs/decisions/0003-node-suite.md, in 3 of 6 runs never, for the dead
+    // participant's 50 s lease).
+    let restarted = std::time::Instant::now();
     let late = spawn_liayn(
         "graph_late",
         domain,
@@ -106,6 +108,12 @@ fn the_graph_trains_survives_a_dead_worker_and_refuses_bad_weights() {
         late.stderr_text()
     );
     assert!(!late.stderr_text().contains("loaded actor version 1 "), "{}", late.stderr_text());
+    assert!(
+        wait_for_text(Duration::from_secs(15), "worker 1 restarted", || learner.stderr_text()),
+        "the learner never took the restarted worker's batches: {}",
+        learner.stderr_text()
+    );
+    eprintln!("the restarted worker's batches reached the learner {:.1} s after its start", restarted.elapsed().as_secs_f64());
 
     // A broken producer publishes a NaN: every policy node refuses it and goes on.
     let nan = Weights {
