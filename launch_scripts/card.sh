@@ -10,7 +10,8 @@
 # docs/results/card/card.yaml, an evaluation of 10 episodes every 1000 iterations, a
 # checkpoint every 20k env steps, into runs/card/<ENV>/seed<SEED> (--suite: the node suite
 # composed on the in-process bus, `liayn graph --in-process`, into runs/card/<ENV>/node_suite/seed<SEED>).
-# Run it again to resume a run where its last checkpoint left it. Ctrl-C (SIGINT) stops
+# Run it again to resume a run where its last checkpoint left it, on to the budget of
+# card.yaml as it is now (a run made under a smaller budget goes on). Ctrl-C (SIGINT) stops
 # it with a checkpoint. Each run has a ROS_DOMAIN_ID of its own (its diagnostics topics),
 # 30 + a number from ENV and SEED, unless ROS_DOMAIN_ID is set.
 # `-p` values after ENV SEED are extra overrides of a fresh run (an ablation; give such a run
@@ -70,7 +71,7 @@ run)
     fi
     dir=$runs/$env/seed$seed
     if [[ -e $dir/checkpoints/latest ]]; then
-        exec $liayn train --resume "$dir" --no-progress
+        exec $liayn train --resume "$dir" --total-env-steps "$budget" --no-progress
     fi
     mkdir -p "$(dirname "$dir")"
     exec $liayn train --run-dir "$dir" --no-progress "${params[@]}"

@@ -22,7 +22,7 @@ def test_envs_json_is_exactly_the_listing():
     assert out.returncode == 0, out.stderr
     rows = json.loads(out.stdout)
     assert [r["name"] for r in rows] == list(GYM_IDS)
-    assert all(list(r) == ["name", "obs_dim", "act_dim", "horizon"] for r in rows), rows
+    assert all(list(r) == ["name", "obs_dim", "act_dim", "horizon", "dt"] for r in rows), rows
 
 
 def test_envs_sizes_match_gymnasium():
@@ -44,9 +44,9 @@ def test_envs_table():
     out = run_liayn("envs")
     assert out.returncode == 0
     lines = out.stdout.splitlines()
-    assert lines[0].split() == ["name", "obs_dim", "act_dim", "horizon"]
+    assert lines[0].split()[:5] == ["name", "obs_dim", "act_dim", "horizon", "dt"]
     assert [line.split()[0] for line in lines[1:]] == list(GYM_IDS)
-    assert lines[2].split() == ["Hopper", "11", "3", "1000"]
+    assert lines[2].split() == ["Hopper", "11", "3", "1000", "0.0080", "built", "in"]
 
 
 def test_help_lists_the_nodes():

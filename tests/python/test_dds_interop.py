@@ -74,7 +74,7 @@ QOS = Qos(
 )
 
 HOPPER_DT = 0.008  # frame_skip 4 x timestep 2 ms
-REWARD_TERMS = ["forward", "healthy", "control_cost", "contact_cost", "balance_cost"]
+REWARD_TERMS = ["forward", "healthy", "control_cost", "contact_cost", "balance_cost", "distance_cost"]
 
 
 def stamp(header: Header) -> float:

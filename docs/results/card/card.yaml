@@ -14,7 +14,7 @@ anchors:
   - "ValueDICE (Kostrikov et al. 2020): 100k env steps."
   - "The paper: 10M env steps with 16 workers (12 h of wall clock)."
 envs:
-  - {env: InvertedDoublePendulum, expert_return: 9327.5, budget: 100000, seeds: 5}
+  - {env: InvertedDoublePendulum, expert_return: 9327.5, budget: 200000, seeds: 5}
   - {env: Hopper, expert_return: 3337.3, budget: 500000, seeds: 5}
   - {env: Walker2d, expert_return: 4317.9, budget: 500000, seeds: 3}
   - {env: HalfCheetah, expert_return: 9559.8, budget: 500000, seeds: 3}

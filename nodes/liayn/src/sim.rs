@@ -10,9 +10,12 @@ use liayn_ros::sim_node;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Environment (parameter `env`; see `liayn envs`).
-    #[arg(long)]
+    /// Environment (parameter `env`; see `liayn envs`): a built-in env's name or a task file.
+    #[arg(long, conflicts_with = "task")]
     env: Option<String>,
+    /// A task file (docs/task_files.md): the same as `--env FILE`.
+    #[arg(long)]
+    task: Option<String>,
     /// `none`: lock-step with an agent on `action`; `random`: uniform random actions
     /// (parameter `policy`).
     #[arg(long)]
@@ -36,6 +39,9 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
     let mut flags = Vec::new();
     if let Some(env) = args.env {
         flags.push(("env", "--env", ParamValue::String(env)));
+    }
+    if let Some(task) = args.task {
+        flags.push(("env", "--task", ParamValue::String(task)));
     }
     if let Some(policy) = args.policy {
         flags.push(("policy", "--policy", ParamValue::String(policy)));

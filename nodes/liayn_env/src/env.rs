@@ -6,11 +6,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{EnvError, Result};
 use crate::sim::{EnvRng, Sim, Task};
-use crate::{slot_of, tasks, EnvSpec};
+use crate::{resolve, EnvSpec, Resolved};
 
 /// The parts of one step's reward. Costs are positive numbers that the reward subtracts.
 ///
-/// For every env, `reward == forward + healthy - control_cost - contact_cost - balance_cost`
+/// For every env, `reward == forward + healthy - control_cost - contact_cost - balance_cost
+/// - distance_cost`
 /// up to rounding (the reward itself is summed in Gym's order).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct RewardTerms {
@@ -25,6 +26,9 @@ pub struct RewardTerms {
     pub contact_cost: f64,
     /// InvertedDoublePendulum only: tip-position plus hinge-velocity penalty; 0 elsewhere.
     pub balance_cost: f64,
+    /// Task files only (`reward.distance`): weight × the distance between two points.
+    #[serde(default)]
+    pub distance_cost: f64,
 }
 
 /// What [`Env::step`] returns.
@@ -76,6 +80,7 @@ pub struct Env {
     elapsed_steps: usize,
     action_low: Vec<f64>,
     action_high: Vec<f64>,
+    actuator_names: Vec<String>,
     joint_names: Vec<String>,
     joint_slots: Vec<JointSlot>,
     free_joint: Option<(String, JointSlot)>,
@@ -88,18 +93,28 @@ impl Env {
     /// The simulation starts at the model's reference pose, without noise. Call
     /// [`reset`](Env::reset) to start an episode, as with Gym.
     pub fn new(name: &str, seed: u64) -> Result<Env> {
-        let slot = slot_of(name)?;
-        let (spec, task) = (&tasks::SPECS[slot], tasks::TASKS[slot]);
-        let mut sim = Sim::load(slot, task)?;
+        let (task, model): (&'static dyn Task, _) = match resolve(name)? {
+            Resolved::Builtin(slot) => {
+                let task = crate::tasks::TASKS[slot];
+                (task, crate::sim::cached_model(slot, task)?)
+            }
+            Resolved::File(task) => (task, task.model()),
+        };
+        let spec = task.spec();
+        let mut sim = Sim::load(model, task)?;
         sim.reset_data();
         sim.data.forward();
 
         let model = sim.model();
-        let (action_low, action_high) = model
-            .actuator_ctrlrange()
+        let actuator_ids = task.actuator_ids(model.nu() as usize);
+        let (action_low, action_high) = actuator_ids
             .iter()
-            .map(|[lo, hi]| (*lo, *hi))
+            .map(|&a| (model.actuator_ctrlrange()[a][0], model.actuator_ctrlrange()[a][1]))
             .unzip();
+        let actuator_names = actuator_ids
+            .iter()
+            .map(|&a| crate::sim::actuator_name(model, a))
+            .collect();
         let mut joint_names = Vec::new();
         let mut joint_slots = Vec::new();
         let mut free_joint = None;
@@ -116,8 +131,11 @@ impl Env {
                     joint_names.push(joint_name.to_string());
                     joint_slots.push(slot);
                 }
-                MjtJoint::mjJNT_FREE => free_joint = Some((joint_name.to_string(), slot)),
-                // None of the six models has a ball joint.
+                MjtJoint::mjJNT_FREE if free_joint.is_none() => {
+                    free_joint = Some((joint_name.to_string(), slot))
+                }
+                // None of the six models has a ball joint; a task file's model may. Its
+                // orientation is not a `sensor_msgs/JointState` position.
                 _ => {}
             }
         }
@@ -130,6 +148,7 @@ impl Env {
             elapsed_steps: 0,
             action_low,
             action_high,
+            actuator_names,
             joint_names,
             joint_slots,
             free_joint,
@@ -260,6 +279,11 @@ impl Env {
     /// Upper action bounds, the actuators' `ctrlrange` maxima.
     pub fn action_high(&self) -> &[f64] {
         &self.action_high
+    }
+
+    /// Names of the actuators the action's entries drive, in action order.
+    pub fn actuator_names(&self) -> &[String] {
+        &self.actuator_names
     }
 
     /// Names of the model's hinge and slide joints, in model order (planar root joints

@@ -8,7 +8,10 @@ use thiserror::Error;
 #[derive(Error, Debug, Clone, PartialEq)]
 pub enum EnvError {
     /// `name` is none of the six environments; `known` lists the valid names.
-    #[error("unknown environment {name:?}; known environments: {}", known.join(", "))]
+    #[error(
+        "unknown environment {name:?}; known environments: {} (or a task file, a path ending in .yaml)",
+        known.join(", ")
+    )]
     UnknownEnv { name: String, known: Vec<String> },
 
     /// The action has the wrong length or a non-finite entry. The simulation was not touched.
@@ -19,6 +22,11 @@ pub enum EnvError {
     /// The simulation was not touched.
     #[error("bad state for {env}: {reason}")]
     BadState { env: &'static str, reason: String },
+
+    /// A task file cannot be read, does not parse, or names what its model lacks. `reason`
+    /// names the key (and the joint, actuator, body, sensor or site) at fault.
+    #[error("task file {path}: {reason}")]
+    TaskFile { path: String, reason: String },
 
     /// MuJoCo rejected the embedded model (would mean a broken build or a library mismatch).
     #[error("MuJoCo model for {env} failed: {reason}")]

@@ -85,6 +85,15 @@
 //!   observation right after it reflects the contact forces of the state just set instead
 //!   of those left from an earlier step. This does not change the dynamics.
 //!
+//! # Task files
+//!
+//! Any MJCF model becomes an environment through a YAML task file (observation terms by
+//! joint, sensor and body name; driven actuators and their command interface; frame skip;
+//! reset keyframe and noise; termination bounds; horizon; optional reward terms). Its path
+//! works wherever a name does: `Env::new("robot/task.yaml", 0)`. It is read and checked
+//! against its compiled model once per process, and every error names the key at fault
+//! ([`EnvError::TaskFile`]). The format: `docs/task_files.md` in the repository.
+//!
 //! # Joints
 //!
 //! [`Env::joint_names`] lists the model's one-degree-of-freedom joints (hinges and slides,
@@ -95,10 +104,12 @@
 mod env;
 mod error;
 mod sim;
+mod task_file;
 mod tasks;
 
 pub use env::{Env, FreeJointState, RewardTerms, Step};
 pub use error::{EnvError, Result};
+pub use task_file::{CommandInterface, TaskFileInfo};
 
 /// The fixed description of one environment.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -123,7 +134,8 @@ impl EnvSpec {
         self.timestep * self.frame_skip as f64
     }
 
-    /// The Gym id whose semantics this environment has, e.g. `"Hopper-v3"`.
+    /// The Gym id whose semantics this environment has, e.g. `"Hopper-v3"` (meaningful for
+    /// the six built-in environments only).
     pub fn gym_id(&self) -> String {
         let version = if self.name == "InvertedDoublePendulum" {
             2
@@ -140,18 +152,56 @@ pub fn all_specs() -> &'static [EnvSpec] {
     &tasks::SPECS
 }
 
-/// Looks an environment up by its canonical name (`"Hopper"`) or its Gym id
-/// (`"Hopper-v3"`, `"InvertedDoublePendulum-v2"`). Case-sensitive.
+/// Looks an environment up by its canonical name (`"Hopper"`), its Gym id
+/// (`"Hopper-v3"`, `"InvertedDoublePendulum-v2"`), a task file's path (`robot/task.yaml`,
+/// read and checked on first use, see [`task_file_info`]) or the name of a task file
+/// already loaded in this process. Case-sensitive.
 pub fn spec(name: &str) -> Result<&'static EnvSpec> {
-    slot_of(name).map(|slot| &tasks::SPECS[slot])
+    Ok(match resolve(name)? {
+        Resolved::Builtin(slot) => &tasks::SPECS[slot],
+        Resolved::File(task) => sim::Task::spec(task),
+    })
 }
 
-/// The MJCF text of an environment's model, as embedded in the crate.
+/// The MJCF text of an environment's model: embedded in the crate, or a task file's model
+/// file as read (without the files it includes).
 pub fn model_xml(name: &str) -> Result<&'static str> {
-    slot_of(name).map(|slot| tasks::TASKS[slot].xml())
+    Ok(match resolve(name)? {
+        Resolved::Builtin(slot) => tasks::TASKS[slot].xml(),
+        Resolved::File(task) => sim::Task::xml(task),
+    })
 }
 
-/// Index of `name` in the paper's order (also the model-cache slot).
+/// What a task file says beyond its spec (its paths, actuators and command interface), or
+/// `None` for a built-in environment. Loads the task file if `name` is its path.
+pub fn task_file_info(name: &str) -> Result<Option<TaskFileInfo>> {
+    Ok(match resolve(name)? {
+        Resolved::Builtin(_) => None,
+        Resolved::File(task) => Some(task.info()),
+    })
+}
+
+/// Where an environment's definition comes from.
+pub(crate) enum Resolved {
+    /// One of the six, by its index in the paper's order.
+    Builtin(usize),
+    File(&'static task_file::FileTask),
+}
+
+pub(crate) fn resolve(name: &str) -> Result<Resolved> {
+    if let Ok(slot) = slot_of(name) {
+        return Ok(Resolved::Builtin(slot));
+    }
+    if let Some(task) = task_file::registered(name) {
+        return Ok(Resolved::File(task));
+    }
+    if task_file::looks_like_task_file(name) {
+        return task_file::load(name).map(Resolved::File);
+    }
+    slot_of(name).map(Resolved::Builtin)
+}
+
+/// Index of a built-in env's `name` in the paper's order (also the model-cache slot).
 fn slot_of(name: &str) -> Result<usize> {
     all_specs()
         .iter()

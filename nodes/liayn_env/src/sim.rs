@@ -5,7 +5,7 @@
 
 use std::sync::{Arc, OnceLock};
 
-use mujoco_rs::prelude::{MjData, MjModel};
+use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase, MjtTrn};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -33,8 +33,14 @@ pub(crate) struct Outcome {
 pub(crate) trait Task: Sync {
     fn spec(&self) -> &'static EnvSpec;
 
-    /// The MJCF text, embedded at build time.
+    /// The MJCF text, embedded at build time (a task file's: its model file as read).
     fn xml(&self) -> &'static str;
+
+    /// The actuators (`ctrl` indices) the action's entries drive, in order. The six
+    /// built-in tasks drive all `nu` in model order; a task file may choose.
+    fn actuator_ids(&self, nu: usize) -> Vec<usize> {
+        (0..nu).collect()
+    }
 
     /// Start state: the model's reference pose `qpos0` (and zero velocity) plus noise.
     fn initial_state(&self, qpos0: &[f64], nv: usize, rng: &mut EnvRng) -> (Vec<f64>, Vec<f64>);
@@ -53,7 +59,7 @@ pub(crate) trait Task: Sync {
 
 /// One compiled model per task, shared by every `Env` of that task (`mjModel` is read-only
 /// during simulation). Compilation errors are kept so every later `Env::new` reports them too.
-fn cached_model(slot: usize, task: &dyn Task) -> Result<Arc<MjModel>> {
+pub(crate) fn cached_model(slot: usize, task: &dyn Task) -> Result<Arc<MjModel>> {
     static MODELS: [OnceLock<std::result::Result<Arc<MjModel>, String>>; 6] =
         [const { OnceLock::new() }; 6];
     let env = task.spec().name;
@@ -73,7 +79,7 @@ fn cached_model(slot: usize, task: &dyn Task) -> Result<Arc<MjModel>> {
 
 /// mujoco-rs panics when the loaded `libmujoco` is not the version its bindings were made
 /// for; checking first turns that into an error.
-fn check_library_version() -> std::result::Result<(), String> {
+pub(crate) fn check_library_version() -> std::result::Result<(), String> {
     // SAFETY: `mj_version` only returns a constant of the loaded library.
     let linked = unsafe { mujoco_rs::mujoco_c::mj_version() };
     let expected = mujoco_rs::mujoco_c::mjVERSION_HEADER;
@@ -90,22 +96,24 @@ fn check_library_version() -> std::result::Result<(), String> {
 pub(crate) struct Sim {
     pub data: Data,
     frame_skip: usize,
+    /// `ctrl` index of each action entry.
+    actuator_ids: Vec<usize>,
 }
 
 impl Sim {
     /// Compiles (or reuses) the task's model and checks it against the task's spec, so a
     /// model edit that changes a dimension fails loudly here rather than in an observation.
-    pub fn load(slot: usize, task: &dyn Task) -> Result<Sim> {
+    pub fn load(model: Arc<MjModel>, task: &dyn Task) -> Result<Sim> {
         let spec = task.spec();
-        let model = cached_model(slot, task)?;
         let model_error = |reason: String| EnvError::Model {
             env: spec.name,
             reason,
         };
-        if model.nu() as usize != spec.act_dim {
+        let actuator_ids = task.actuator_ids(model.nu() as usize);
+        if actuator_ids.len() != spec.act_dim {
             return Err(model_error(format!(
-                "model has {} actuators, spec says {}",
-                model.nu(),
+                "the task drives {} actuators, spec says {}",
+                actuator_ids.len(),
                 spec.act_dim
             )));
         }
@@ -120,6 +128,7 @@ impl Sim {
         Ok(Sim {
             data,
             frame_skip: spec.frame_skip,
+            actuator_ids,
         })
     }
 
@@ -168,12 +177,32 @@ impl Sim {
     /// `qfrc_actuator`, `qfrc_constraint`, ...) are those of MuJoCo's last evaluation
     /// inside the final `mj_step`, not of the integrated `qpos`/`qvel`. The observations
     /// and rewards read them as they are, which is what makes them match Gym's.
-    pub fn advance(&mut self, ctrl: &[f64]) {
-        self.data.ctrl_mut().copy_from_slice(ctrl);
+    ///
+    /// A task that drives only some actuators leaves the others' `ctrl` at 0.
+    pub fn advance(&mut self, action: &[f64]) {
+        let ctrl = self.data.ctrl_mut();
+        for (&a, &i) in action.iter().zip(&self.actuator_ids) {
+            ctrl[i] = a;
+        }
         for _ in 0..self.frame_skip {
             self.data.step();
         }
         self.data.rne_post_constraint();
+    }
+}
+
+/// An actuator's name; an unnamed one (Gymnasium's reacher has two) is called by the
+/// joint it drives, else `actuator<i>`.
+pub(crate) fn actuator_name(model: &MjModel, a: usize) -> String {
+    match model.id_to_name(MjtObjBase::mjOBJ_ACTUATOR, a) {
+        Some(name) if !name.is_empty() => name.to_string(),
+        _ => {
+            let joint = (model.actuator_trntype()[a] == MjtTrn::mjTRN_JOINT)
+                .then(|| model.id_to_name(MjtObjBase::mjOBJ_JOINT, model.actuator_trnid()[a][0] as usize))
+                .flatten()
+                .filter(|n| !n.is_empty());
+            joint.map_or_else(|| format!("actuator{a}"), str::to_string)
+        }
     }
 }
 

@@ -241,7 +241,7 @@ fn reward_is_the_sum_of_its_terms() {
         for _ in 0..100 {
             let step = env.step(&random_action(&env, &mut actions)).unwrap();
             let t = step.terms;
-            let sum = t.forward + t.healthy - t.control_cost - t.contact_cost - t.balance_cost;
+            let sum = t.forward + t.healthy - t.control_cost - t.contact_cost - t.balance_cost - t.distance_cost;
             assert!(
                 (step.reward - sum).abs() <= 1e-12 * (1.0 + step.reward.abs()),
                 "{}",

@@ -226,12 +226,13 @@ impl SimSummary {
 }
 
 /// The names of the reward terms in `EnvStep::reward_term_names`, in that order.
-pub const REWARD_TERM_NAMES: [&str; 5] = [
+pub const REWARD_TERM_NAMES: [&str; 6] = [
     "forward",
     "healthy",
     "control_cost",
     "contact_cost",
     "balance_cost",
+    "distance_cost",
 ];
 
 fn reward_term_values(terms: &RewardTerms) -> Vec<f64> {
@@ -242,8 +243,16 @@ fn reward_term_values(terms: &RewardTerms) -> Vec<f64> {
         control_cost,
         contact_cost,
         balance_cost,
+        distance_cost,
     } = *terms;
-    vec![forward, healthy, control_cost, contact_cost, balance_cost]
+    vec![
+        forward,
+        healthy,
+        control_cost,
+        contact_cost,
+        balance_cost,
+        distance_cost,
+    ]
 }
 
 /// Why an action cannot be applied.

@@ -596,12 +596,9 @@ impl TrainConfig {
 
     fn check(&self) -> std::result::Result<(), (&'static str, String)> {
         let err = |key: &'static str, p: &str| Err((key, p.to_owned()));
-        if liayn_env::spec(&self.env).is_err() {
-            let names: Vec<&str> = liayn_env::all_specs().iter().map(|s| s.name).collect();
-            return Err((
-                "env",
-                format!("unknown environment; known: {}", names.join(", ")),
-            ));
+        // The env error says which names exist, or what is wrong in a task file.
+        if let Err(e) = liayn_env::spec(&self.env) {
+            return Err(("env", e.to_string()));
         }
         for (key, v) in AT_LEAST_ONE.into_iter().zip([
             self.workers,

@@ -1,0 +1,1163 @@
+//! Tasks from any MJCF model: a YAML task file next to the user's model says what to
+//! observe, what to actuate, how often to act, how to reset, when an episode ends and,
+//! optionally, how to score it. The format is documented in `docs/task_files.md`.
+//!
+//! A task file is read, checked against its compiled model and registered once per process
+//! ([`load`]); afterwards its name and its path both work wherever a built-in env's name
+//! does (`Env::new`, [`spec`](crate::spec), every node's `env` parameter).
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+use mujoco_rs::prelude::{MjData, MjModel, MjtBias, MjtJoint, MjtObjBase};
+use serde::Deserialize;
+
+use crate::error::{EnvError, Result};
+use crate::sim::{standard_normal, sum_of_squares, uniform, Data, EnvRng, Outcome, Task};
+use crate::{EnvSpec, RewardTerms};
+
+// ---------------------------------------------------------------------------------------
+// The file, as written
+// ---------------------------------------------------------------------------------------
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TaskFileText {
+    name: String,
+    model: String,
+    control: ControlText,
+    observation: Vec<ObservationTerm>,
+    #[serde(default)]
+    reset: ResetText,
+    #[serde(default = "default_horizon")]
+    horizon: usize,
+    #[serde(default)]
+    terminate_when: Vec<Bound>,
+    #[serde(default)]
+    reward: RewardText,
+}
+
+fn default_horizon() -> usize {
+    1000
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ControlText {
+    frame_skip: usize,
+    /// `all` (model order) or a list of actuator names (the action's order).
+    actuators: Option<Selection>,
+    command_interface: CommandInterface,
+}
+
+/// What the action's entries command on the robot, as a ros2_control command interface.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CommandInterface {
+    /// Target positions, for position servos (`<position>` actuators).
+    Position,
+    /// Target velocities, for velocity servos (`<velocity>` actuators).
+    Velocity,
+    /// Forces or torques, for motors (`<motor>` actuators).
+    Effort,
+}
+
+impl CommandInterface {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            CommandInterface::Position => "position",
+            CommandInterface::Velocity => "velocity",
+            CommandInterface::Effort => "effort",
+        }
+    }
+}
+
+/// `all`, or a list of names.
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum Selection {
+    Keyword(String),
+    Names(Vec<String>),
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "snake_case")]
+enum ObservationTerm {
+    JointPositions(JointsTerm),
+    JointVelocities(JointsTerm),
+    Sensors(NamesTerm),
+    BodyPositions(NamesTerm),
+    BodyVelocities(NamesTerm),
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct JointsTerm {
+    joints: Option<Selection>,
+    #[serde(default)]
+    exclude: Vec<String>,
+    clip: Option<[f64; 2]>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NamesTerm {
+    names: Vec<String>,
+    clip: Option<[f64; 2]>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct ResetText {
+    keyframe: Option<String>,
+    #[serde(default)]
+    qpos_noise: Noise,
+    #[serde(default)]
+    qvel_noise: Noise,
+}
+
+/// Reset noise: a number is a uniform half-width; `{normal: std}` is Gaussian.
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq)]
+#[serde(untagged)]
+enum Noise {
+    Uniform(f64),
+    Tagged(TaggedNoise),
+}
+
+impl Default for Noise {
+    fn default() -> Self {
+        Noise::Uniform(0.0)
+    }
+}
+
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "snake_case")]
+enum TaggedNoise {
+    Uniform(f64),
+    Normal(f64),
+}
+
+/// One bound of the healthy region: the episode terminates when the quantity leaves the
+/// open interval `(min, max)`.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Bound {
+    joint: Option<String>,
+    body_height: Option<String>,
+    sensor: Option<String>,
+    min: Option<f64>,
+    max: Option<f64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RewardText {
+    forward: Option<ForwardText>,
+    #[serde(default)]
+    healthy: f64,
+    #[serde(default)]
+    control_cost: f64,
+    distance: Option<DistanceText>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ForwardText {
+    body: String,
+    #[serde(default = "one")]
+    weight: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DistanceText {
+    from: PointText,
+    to: PointText,
+    #[serde(default = "one")]
+    weight: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PointText {
+    body: Option<String>,
+    site: Option<String>,
+}
+
+// ---------------------------------------------------------------------------------------
+// The task, resolved against its model
+// ---------------------------------------------------------------------------------------
+
+/// A slice of MuJoCo's data that one observation term reads.
+#[derive(Debug, Clone)]
+enum Source {
+    Qpos(Vec<usize>),
+    Qvel(Vec<usize>),
+    Sensors(Vec<usize>),
+    BodyPositions(Vec<usize>),
+    /// `mj_objectVelocity` of each body in the world frame: angular (3) then linear (3).
+    BodyVelocities(Vec<usize>),
+}
+
+#[derive(Debug, Clone)]
+struct Term {
+    source: Source,
+    clip: Option<[f64; 2]>,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Quantity {
+    Qpos(usize),
+    BodyHeight(usize),
+    Sensor(usize),
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Point {
+    Body(usize),
+    Site(usize),
+}
+
+/// A task read from a task file, checked against its compiled model.
+pub(crate) struct FileTask {
+    spec: &'static EnvSpec,
+    path: PathBuf,
+    model_path: PathBuf,
+    model_text: &'static str,
+    model: Arc<MjModel>,
+    /// `ctrl` index of each action entry.
+    actuators: Vec<usize>,
+    actuator_names: Vec<String>,
+    command_interface: CommandInterface,
+    terms: Vec<Term>,
+    reset_qpos: Vec<f64>,
+    reset_qvel: Vec<f64>,
+    qpos_noise: TaggedNoise,
+    qvel_noise: TaggedNoise,
+    healthy_bounds: Vec<(Quantity, f64, f64)>,
+    forward: Option<(usize, f64)>,
+    healthy_reward: f64,
+    control_cost_weight: f64,
+    distance: Option<(Point, Point, f64)>,
+}
+
+/// What a loaded task file says beyond its [`EnvSpec`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct TaskFileInfo {
+    /// The task file, as an absolute path.
+    pub path: PathBuf,
+    /// The MJCF model it names, as an absolute path.
+    pub model: PathBuf,
+    /// The actuators the action's entries drive, in order.
+    pub actuators: Vec<String>,
+    pub command_interface: CommandInterface,
+    /// Whether the file defines a reward (for evaluation and experts).
+    pub has_reward: bool,
+}
+
+impl FileTask {
+    pub(crate) fn model(&self) -> Arc<MjModel> {
+        self.model.clone()
+    }
+
+    pub(crate) fn info(&self) -> TaskFileInfo {
+        TaskFileInfo {
+            path: self.path.clone(),
+            model: self.model_path.clone(),
+            actuators: self.actuator_names.clone(),
+            command_interface: self.command_interface,
+            has_reward: self.forward.is_some()
+                || self.healthy_reward != 0.0
+                || self.control_cost_weight != 0.0
+                || self.distance.is_some(),
+        }
+    }
+
+    fn quantity(&self, data: &Data, q: Quantity) -> f64 {
+        match q {
+            Quantity::Qpos(i) => data.qpos()[i],
+            Quantity::BodyHeight(b) => data.xpos()[b][2],
+            Quantity::Sensor(i) => data.sensordata()[i],
+        }
+    }
+
+    fn point(&self, data: &Data, p: Point) -> [f64; 3] {
+        match p {
+            Point::Body(b) => data.xpos()[b],
+            Point::Site(s) => data.site_xpos()[s],
+        }
+    }
+}
+
+/// Appends the observation terms' values, in order, clipped where a term says so.
+fn observe_terms(terms: &[Term], data: &Data, obs: &mut Vec<f64>) {
+    for term in terms {
+        let start = obs.len();
+        match &term.source {
+            Source::Qpos(idx) => obs.extend(idx.iter().map(|&i| data.qpos()[i])),
+            Source::Qvel(idx) => obs.extend(idx.iter().map(|&i| data.qvel()[i])),
+            Source::Sensors(idx) => obs.extend(idx.iter().map(|&i| data.sensordata()[i])),
+            Source::BodyPositions(bodies) => {
+                for &b in bodies {
+                    obs.extend_from_slice(&data.xpos()[b]);
+                }
+            }
+            Source::BodyVelocities(bodies) => {
+                for &b in bodies {
+                    obs.extend(data.object_velocity(MjtObjBase::mjOBJ_BODY, b, false));
+                }
+            }
+        }
+        if let Some([lo, hi]) = term.clip {
+            for v in &mut obs[start..] {
+                *v = v.clamp(lo, hi);
+            }
+        }
+    }
+}
+
+fn draw(noise: TaggedNoise, rng: &mut EnvRng) -> f64 {
+    match noise {
+        TaggedNoise::Uniform(0.0) | TaggedNoise::Normal(0.0) => 0.0,
+        TaggedNoise::Uniform(half_width) => uniform(rng, half_width),
+        TaggedNoise::Normal(std) => std * standard_normal(rng),
+    }
+}
+
+impl Task for FileTask {
+    fn spec(&self) -> &'static EnvSpec {
+        self.spec
+    }
+
+    fn actuator_ids(&self, _nu: usize) -> Vec<usize> {
+        self.actuators.clone()
+    }
+
+    fn xml(&self) -> &'static str {
+        self.model_text
+    }
+
+    fn initial_state(&self, _qpos0: &[f64], _nv: usize, rng: &mut EnvRng) -> (Vec<f64>, Vec<f64>) {
+        let qpos = self
+            .reset_qpos
+            .iter()
+            .map(|&q| q + draw(self.qpos_noise, rng))
+            .collect();
+        let qvel = self
+            .reset_qvel
+            .iter()
+            .map(|&v| v + draw(self.qvel_noise, rng))
+            .collect();
+        (qpos, qvel)
+    }
+
+    fn observe(&self, data: &Data, obs: &mut Vec<f64>) {
+        observe_terms(&self.terms, data, obs)
+    }
+
+    fn before_step(&self, data: &Data) -> [f64; 2] {
+        match self.forward {
+            Some((body, _)) => [data.xpos()[body][0], 0.0],
+            None => [0.0, 0.0],
+        }
+    }
+
+    fn outcome(&self, data: &Data, before: [f64; 2], action: &[f64], dt: f64) -> Outcome {
+        let forward = self
+            .forward
+            .map_or(0.0, |(body, w)| w * (data.xpos()[body][0] - before[0]) / dt);
+        let control_cost = self.control_cost_weight * sum_of_squares(action);
+        let distance_cost = self.distance.map_or(0.0, |(a, b, w)| {
+            let (pa, pb) = (self.point(data, a), self.point(data, b));
+            w * pa.iter().zip(pb).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+        });
+        let terminated = self.healthy_bounds.iter().any(|&(q, lo, hi)| {
+            let v = self.quantity(data, q);
+            !(lo < v && v < hi)
+        });
+        Outcome {
+            reward: forward + self.healthy_reward - control_cost - distance_cost,
+            terms: RewardTerms {
+                forward,
+                healthy: self.healthy_reward,
+                control_cost,
+                distance_cost,
+                ..RewardTerms::default()
+            },
+            terminated,
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Reading and checking
+// ---------------------------------------------------------------------------------------
+
+/// A problem in a task file, said with the key it is at.
+struct Problem(String);
+
+fn problem<T>(text: impl Into<String>) -> std::result::Result<T, Problem> {
+    Err(Problem(text.into()))
+}
+
+/// `$VAR` and `${VAR}` in the model path come from the environment.
+fn expand_env_vars(text: &str) -> std::result::Result<String, Problem> {
+    let mut out = String::new();
+    let mut rest = text;
+    while let Some(at) = rest.find('$') {
+        out.push_str(&rest[..at]);
+        let after = &rest[at + 1..];
+        let (name, tail) = if let Some(inner) = after.strip_prefix('{') {
+            let Some(end) = inner.find('}') else {
+                return problem(format!("model: unclosed ${{ in {text:?}"));
+            };
+            (&inner[..end], &inner[end + 1..])
+        } else {
+            let end = after
+                .find(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+                .unwrap_or(after.len());
+            (&after[..end], &after[end..])
+        };
+        if name.is_empty() {
+            return problem(format!("model: a `$` without a variable name in {text:?}"));
+        }
+        match std::env::var(name) {
+            Ok(value) => out.push_str(&value),
+            Err(_) => return problem(format!("model: environment variable {name} (in {text:?}) is not set")),
+        }
+        rest = tail;
+    }
+    out.push_str(rest);
+    Ok(out)
+}
+
+/// The names of the model's objects of one kind, in model order.
+fn names_of(model: &MjModel, kind: MjtObjBase, count: usize) -> Vec<String> {
+    (0..count)
+        .map(|i| model.id_to_name(kind, i).unwrap_or_default().to_string())
+        .collect()
+}
+
+fn find(
+    model: &MjModel,
+    kind: MjtObjBase,
+    what: &str,
+    name: &str,
+    key: &str,
+    all: &[String],
+) -> std::result::Result<usize, Problem> {
+    model.name_to_id(kind, name).ok_or_else(|| {
+        let listed: Vec<&str> = all.iter().map(String::as_str).filter(|n| !n.is_empty()).collect();
+        Problem(format!(
+            "{key}: {what} {name:?} is not in the model; its {what}s: {}",
+            if listed.is_empty() {
+                "none".to_string()
+            } else {
+                listed.join(", ")
+            }
+        ))
+    })
+}
+
+/// Width in `qpos` and `qvel` of a joint of each kind.
+fn joint_widths(kind: MjtJoint) -> (usize, usize) {
+    match kind {
+        MjtJoint::mjJNT_FREE => (7, 6),
+        MjtJoint::mjJNT_BALL => (4, 3),
+        _ => (1, 1),
+    }
+}
+
+fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Problem> {
+    if text.name.is_empty()
+        || !text
+            .name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        return problem(format!(
+            "name: {:?} must be non-empty letters, digits, `_` or `-`",
+            text.name
+        ));
+    }
+    if crate::all_specs()
+        .iter()
+        .any(|s| s.name == text.name || s.gym_id() == text.name)
+    {
+        return problem(format!(
+            "name: {:?} is a built-in environment's name; choose another",
+            text.name
+        ));
+    }
+    let expanded = expand_env_vars(&text.model)?;
+    let model_path = path.parent().unwrap_or(Path::new(".")).join(expanded);
+    let model_path = model_path
+        .canonicalize()
+        .map_err(|e| Problem(format!("model: {}: {e}", model_path.display())))?;
+    let model_text =
+        std::fs::read_to_string(&model_path).map_err(|e| Problem(format!("model: {}: {e}", model_path.display())))?;
+    crate::sim::check_library_version().map_err(Problem)?;
+    let model = MjModel::from_xml(&model_path)
+        .map_err(|e| Problem(format!("model: MuJoCo cannot load {}: {e}", model_path.display())))?;
+    let model = Arc::new(model);
+
+    let njnt = model.njnt() as usize;
+    let joint_names = names_of(&model, MjtObjBase::mjOBJ_JOINT, njnt);
+    let actuator_names_all: Vec<String> = (0..model.nu() as usize)
+        .map(|a| crate::sim::actuator_name(&model, a))
+        .collect();
+    let body_names = names_of(&model, MjtObjBase::mjOBJ_BODY, model.nbody() as usize);
+    let sensor_names = names_of(&model, MjtObjBase::mjOBJ_SENSOR, model.nsensor() as usize);
+    let site_names = names_of(&model, MjtObjBase::mjOBJ_SITE, model.nsite() as usize);
+    let joint = |name: &str, key: &str| find(&model, MjtObjBase::mjOBJ_JOINT, "joint", name, key, &joint_names);
+    let body = |name: &str, key: &str| find(&model, MjtObjBase::mjOBJ_BODY, "body", name, key, &body_names);
+    let sensor = |name: &str, key: &str| find(&model, MjtObjBase::mjOBJ_SENSOR, "sensor", name, key, &sensor_names);
+    let site = |name: &str, key: &str| find(&model, MjtObjBase::mjOBJ_SITE, "site", name, key, &site_names);
+
+    // Control.
+    if text.control.frame_skip == 0 {
+        return problem("control.frame_skip: must be at least 1");
+    }
+    let actuators: Vec<usize> = match &text.control.actuators {
+        None => (0..model.nu() as usize).collect(),
+        Some(Selection::Keyword(k)) if k == "all" => (0..model.nu() as usize).collect(),
+        Some(Selection::Keyword(k)) => {
+            return problem(format!(
+                "control.actuators: {k:?}: give `all` or a list of actuator names"
+            ))
+        }
+        Some(Selection::Names(names)) => names
+            .iter()
+            .enumerate()
+            .map(|(k, n)| {
+                // By the names `Env::actuator_names` reports (an unnamed actuator by its joint).
+                actuator_names_all.iter().position(|a| a == n).ok_or_else(|| {
+                    Problem(format!(
+                        "control.actuators[{k}]: actuator {n:?} is not in the model; its actuators: {}",
+                        actuator_names_all.join(", ")
+                    ))
+                })
+            })
+            .collect::<std::result::Result<_, _>>()?,
+    };
+    if actuators.is_empty() {
+        return problem("control.actuators: the model has no actuators to drive");
+    }
+    for (k, &a) in actuators.iter().enumerate() {
+        if actuators[..k].contains(&a) {
+            return problem(format!(
+                "control.actuators: {:?} is listed twice",
+                actuator_names_all[a]
+            ));
+        }
+        check_interface(&model, a, &actuator_names_all[a], text.control.command_interface)?;
+        let [lo, hi] = model.actuator_ctrlrange()[a];
+        if !model.actuator_ctrllimited()[a] || !(lo < hi) {
+            return problem(format!(
+                "control.actuators: actuator {:?} has no control range (ctrlrange and \
+                 ctrllimited in the MJCF); the policy's action bounds come from it",
+                actuator_names_all[a]
+            ));
+        }
+    }
+    let actuator_names: Vec<String> = actuators.iter().map(|&a| actuator_names_all[a].clone()).collect();
+
+    // Observation.
+    if text.observation.is_empty() {
+        return problem("observation: give at least one term");
+    }
+    let jnt_type = model.jnt_type();
+    let mut terms = Vec::new();
+    for (k, term) in text.observation.iter().enumerate() {
+        let key = |inner: &str| format!("observation[{k}].{inner}");
+        let term = match term {
+            ObservationTerm::JointPositions(t) | ObservationTerm::JointVelocities(t) => {
+                let positions = matches!(term, ObservationTerm::JointPositions(_));
+                let kind = if positions {
+                    "joint_positions"
+                } else {
+                    "joint_velocities"
+                };
+                let chosen: Vec<usize> = match &t.joints {
+                    None => (0..njnt).collect(),
+                    Some(Selection::Keyword(w)) if w == "all" => (0..njnt).collect(),
+                    Some(Selection::Keyword(w)) => {
+                        return problem(format!(
+                            "{}: {w:?}: give `all` or a list of joint names",
+                            key(&format!("{kind}.joints"))
+                        ))
+                    }
+                    Some(Selection::Names(names)) => names
+                        .iter()
+                        .enumerate()
+                        .map(|(i, n)| joint(n, &key(&format!("{kind}.joints[{i}]"))))
+                        .collect::<std::result::Result<_, _>>()?,
+                };
+                let mut excluded = Vec::new();
+                for (i, n) in t.exclude.iter().enumerate() {
+                    let j = joint(n, &key(&format!("{kind}.exclude[{i}]")))?;
+                    if !chosen.contains(&j) {
+                        return problem(format!(
+                            "{}: joint {n:?} is not among the chosen joints",
+                            key(&format!("{kind}.exclude[{i}]"))
+                        ));
+                    }
+                    excluded.push(j);
+                }
+                let mut idx = Vec::new();
+                for j in chosen.into_iter().filter(|j| !excluded.contains(j)) {
+                    let (nq, nv) = joint_widths(jnt_type[j]);
+                    if positions {
+                        let a = model.jnt_qposadr()[j] as usize;
+                        idx.extend(a..a + nq);
+                    } else {
+                        let a = model.jnt_dofadr()[j] as usize;
+                        idx.extend(a..a + nv);
+                    }
+                }
+                let source = if positions {
+                    Source::Qpos(idx)
+                } else {
+                    Source::Qvel(idx)
+                };
+                Term {
+                    source,
+                    clip: check_clip(t.clip, &key(&format!("{kind}.clip")))?,
+                }
+            }
+            ObservationTerm::Sensors(t) => {
+                let mut idx = Vec::new();
+                for (i, n) in t.names.iter().enumerate() {
+                    let s = sensor(n, &key(&format!("sensors.names[{i}]")))?;
+                    let (adr, dim) = (model.sensor_adr()[s] as usize, model.sensor_dim()[s] as usize);
+                    idx.extend(adr..adr + dim);
+                }
+                Term {
+                    source: Source::Sensors(idx),
+                    clip: check_clip(t.clip, &key("sensors.clip"))?,
+                }
+            }
+            ObservationTerm::BodyPositions(t) | ObservationTerm::BodyVelocities(t) => {
+                let positions = matches!(term, ObservationTerm::BodyPositions(_));
+                let kind = if positions { "body_positions" } else { "body_velocities" };
+                let bodies = t
+                    .names
+                    .iter()
+                    .enumerate()
+                    .map(|(i, n)| body(n, &key(&format!("{kind}.names[{i}]"))))
+                    .collect::<std::result::Result<Vec<_>, _>>()?;
+                let source = if positions {
+                    Source::BodyPositions(bodies)
+                } else {
+                    Source::BodyVelocities(bodies)
+                };
+                Term {
+                    source,
+                    clip: check_clip(t.clip, &key(&format!("{kind}.clip")))?,
+                }
+            }
+        };
+        terms.push(term);
+    }
+
+    // Reset.
+    let mut data =
+        MjData::try_new(model.clone()).map_err(|e| Problem(format!("model: MuJoCo cannot make its data: {e}")))?;
+    if let Some(name) = &text.reset.keyframe {
+        let keys = names_of(&model, MjtObjBase::mjOBJ_KEY, model.nkey() as usize);
+        let k = find(&model, MjtObjBase::mjOBJ_KEY, "keyframe", name, "reset.keyframe", &keys)?;
+        data.reset_keyframe(k)
+            .map_err(|e| Problem(format!("reset.keyframe: {e}")))?;
+    } else {
+        data.reset();
+    }
+    let reset_qpos = data.qpos().to_vec();
+    let reset_qvel = data.qvel().to_vec();
+    let tagged = |n: Noise, key: &str| {
+        let t = match n {
+            Noise::Uniform(w) | Noise::Tagged(TaggedNoise::Uniform(w)) => TaggedNoise::Uniform(w),
+            Noise::Tagged(TaggedNoise::Normal(s)) => TaggedNoise::Normal(s),
+        };
+        match t {
+            TaggedNoise::Uniform(w) | TaggedNoise::Normal(w) if !(w.is_finite() && w >= 0.0) => {
+                problem(format!("{key}: {w} must be a finite number >= 0"))
+            }
+            _ => Ok(t),
+        }
+    };
+    let qpos_noise = tagged(text.reset.qpos_noise, "reset.qpos_noise")?;
+    let qvel_noise = tagged(text.reset.qvel_noise, "reset.qvel_noise")?;
+
+    // Horizon and termination.
+    if text.horizon == 0 {
+        return problem("horizon: must be at least 1");
+    }
+    let mut healthy_bounds = Vec::new();
+    for (k, b) in text.terminate_when.iter().enumerate() {
+        let key = |inner: &str| format!("terminate_when[{k}].{inner}");
+        let quantity = match (&b.joint, &b.body_height, &b.sensor) {
+            (Some(j), None, None) => {
+                let id = joint(j, &key("joint"))?;
+                if joint_widths(jnt_type[id]) != (1, 1) {
+                    return problem(format!("{}: joint {j:?} is not a hinge or slide", key("joint")));
+                }
+                Quantity::Qpos(model.jnt_qposadr()[id] as usize)
+            }
+            (None, Some(name), None) => Quantity::BodyHeight(body(name, &key("body_height"))?),
+            (None, None, Some(name)) => {
+                let s = sensor(name, &key("sensor"))?;
+                if model.sensor_dim()[s] != 1 {
+                    return problem(format!("{}: sensor {name:?} is not a scalar", key("sensor")));
+                }
+                Quantity::Sensor(model.sensor_adr()[s] as usize)
+            }
+            _ => {
+                return problem(format!(
+                    "terminate_when[{k}]: give exactly one of joint, body_height or sensor"
+                ))
+            }
+        };
+        let (lo, hi) = (b.min.unwrap_or(f64::NEG_INFINITY), b.max.unwrap_or(f64::INFINITY));
+        if b.min.is_none() && b.max.is_none() || !(lo < hi) {
+            return problem(format!("terminate_when[{k}]: give min, max or both, with min < max"));
+        }
+        healthy_bounds.push((quantity, lo, hi));
+    }
+
+    // Reward.
+    let forward = match &text.reward.forward {
+        Some(f) => Some((body(&f.body, "reward.forward.body")?, f.weight)),
+        None => None,
+    };
+    let point = |p: &PointText, key: &str| match (&p.body, &p.site) {
+        (Some(b), None) => Ok(Point::Body(body(b, &format!("{key}.body"))?)),
+        (None, Some(s)) => Ok(Point::Site(site(s, &format!("{key}.site"))?)),
+        _ => problem(format!("{key}: give exactly one of body or site")),
+    };
+    let distance = match &text.reward.distance {
+        Some(d) => Some((
+            point(&d.from, "reward.distance.from")?,
+            point(&d.to, "reward.distance.to")?,
+            d.weight,
+        )),
+        None => None,
+    };
+    for (key, v) in [
+        ("reward.healthy", text.reward.healthy),
+        ("reward.control_cost", text.reward.control_cost),
+    ] {
+        if !v.is_finite() {
+            return problem(format!("{key}: {v} is not a finite number"));
+        }
+    }
+
+    data.forward();
+    let mut obs = Vec::new();
+    observe_terms(&terms, &data, &mut obs);
+    if obs.is_empty() {
+        return problem("observation: the terms select nothing");
+    }
+    // Leaked: a task lives as long as the process (see `load`), like a built-in env's spec.
+    let spec: &'static EnvSpec = Box::leak(Box::new(EnvSpec {
+        name: Box::leak(text.name.clone().into_boxed_str()),
+        obs_dim: obs.len(),
+        act_dim: actuators.len(),
+        horizon: text.horizon,
+        frame_skip: text.control.frame_skip,
+        timestep: model.opt().timestep,
+    }));
+    Ok(FileTask {
+        spec,
+        path: path.to_path_buf(),
+        model_path,
+        model_text: Box::leak(model_text.into_boxed_str()),
+        model,
+        actuators,
+        actuator_names,
+        command_interface: text.control.command_interface,
+        terms,
+        reset_qpos,
+        reset_qvel,
+        qpos_noise,
+        qvel_noise,
+        healthy_bounds,
+        forward,
+        healthy_reward: text.reward.healthy,
+        control_cost_weight: text.reward.control_cost,
+        distance,
+    })
+}
+
+fn check_clip(clip: Option<[f64; 2]>, key: &str) -> std::result::Result<Option<[f64; 2]>, Problem> {
+    match clip {
+        Some([lo, hi]) if !(lo < hi) => problem(format!("{key}: [{lo}, {hi}] needs lo < hi")),
+        other => Ok(other),
+    }
+}
+
+/// An actuator's MuJoCo kind must fit the command interface the task declares: a command
+/// meant as a position sent to a motor is a torque of that many N·m.
+fn check_interface(
+    model: &MjModel,
+    a: usize,
+    name: &str,
+    interface: CommandInterface,
+) -> std::result::Result<(), Problem> {
+    let bias = model.actuator_biastype()[a];
+    let prm = model.actuator_biasprm()[a];
+    let kind = match bias {
+        MjtBias::mjBIAS_NONE => CommandInterface::Effort,
+        MjtBias::mjBIAS_AFFINE if prm[1] < 0.0 => CommandInterface::Position,
+        MjtBias::mjBIAS_AFFINE if prm[1] == 0.0 && prm[2] < 0.0 => CommandInterface::Velocity,
+        _ => {
+            return problem(format!(
+                "control.command_interface: actuator {name:?} is neither a motor nor a \
+                 position or velocity servo (bias type {bias:?}); liayn cannot say what its \
+                 commands mean"
+            ))
+        }
+    };
+    if kind != interface {
+        return problem(format!(
+            "control.command_interface: is {}, but actuator {name:?} takes {} commands \
+             (a {} actuator in the MJCF)",
+            interface.as_str(),
+            kind.as_str(),
+            match kind {
+                CommandInterface::Effort => "motor",
+                CommandInterface::Position => "position",
+                CommandInterface::Velocity => "velocity",
+            }
+        ));
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// The registry
+// ---------------------------------------------------------------------------------------
+
+/// Task files loaded in this process, by absolute path and by task name.
+#[derive(Default)]
+struct Registry {
+    by_path: HashMap<PathBuf, &'static FileTask>,
+    by_name: HashMap<String, &'static FileTask>,
+}
+
+fn registry() -> &'static Mutex<Registry> {
+    static REGISTRY: std::sync::OnceLock<Mutex<Registry>> = std::sync::OnceLock::new();
+    REGISTRY.get_or_init(Default::default)
+}
+
+/// Whether an env name is a task file's path rather than a name.
+pub(crate) fn looks_like_task_file(name: &str) -> bool {
+    name.ends_with(".yaml") || name.ends_with(".yml")
+}
+
+/// A task file already loaded under this name or path.
+pub(crate) fn registered(name: &str) -> Option<&'static FileTask> {
+    let registry = registry().lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(t) = registry.by_name.get(name) {
+        return Some(t);
+    }
+    let path = Path::new(name).canonicalize().ok()?;
+    registry.by_path.get(&path).copied()
+}
+
+/// Reads, checks and registers a task file (once per process and path; a second load of
+/// the same path returns the first). The task is kept for the life of the process.
+pub(crate) fn load(path: &str) -> Result<&'static FileTask> {
+    let fail = |reason: String| EnvError::TaskFile {
+        path: path.to_string(),
+        reason,
+    };
+    let absolute = Path::new(path)
+        .canonicalize()
+        .map_err(|e| fail(format!("cannot read it: {e}")))?;
+    if let Some(t) = registry()
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .by_path
+        .get(&absolute)
+    {
+        return Ok(t);
+    }
+    let text = std::fs::read_to_string(&absolute).map_err(|e| fail(format!("cannot read it: {e}")))?;
+    // Enums as one-key maps (`- joint_positions: {..}`), not YAML tags.
+    let parsed: TaskFileText =
+        serde_yaml_ng::with::singleton_map_recursive::deserialize(serde_yaml_ng::Deserializer::from_str(&text))
+            .map_err(|e| fail(e.to_string()))?;
+    let task = resolve(parsed, &absolute).map_err(|Problem(p)| fail(p))?;
+    let mut registry = registry().lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(t) = registry.by_path.get(&absolute) {
+        return Ok(t); // another thread loaded it meanwhile
+    }
+    if let Some(other) = registry.by_name.get(task.spec.name) {
+        return Err(fail(format!(
+            "name: {:?} is already the name of the task loaded from {}",
+            task.spec.name,
+            other.path.display()
+        )));
+    }
+    let task: &'static FileTask = Box::leak(Box::new(task));
+    registry.by_path.insert(absolute, task);
+    registry.by_name.insert(task.spec.name.to_string(), task);
+    Ok(task)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Env;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    /// A cart on a rail (slide `x`) carrying a pole (hinge `swing`); a motor on each, and
+    /// a position servo on the pole; a keyframe, a sensor and a site.
+    const MODEL: &str = r#"<mujoco model="cart">
+  <option timestep="0.01"/>
+  <worldbody>
+    <body name="goal" pos="1 0 0"><geom type="sphere" size="0.05" contype="0" conaffinity="0"/></body>
+    <body name="cart" pos="0 0 0.5">
+      <joint name="x" type="slide" axis="1 0 0"/>
+      <geom type="box" size="0.1 0.1 0.1" mass="1"/>
+      <body name="pole">
+        <joint name="swing" type="hinge" axis="0 1 0"/>
+        <geom type="capsule" fromto="0 0 0 0 0 0.5" size="0.02" mass="1"/>
+        <site name="tip" pos="0 0 0.5"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor name="push" joint="x" ctrlrange="-2 2" ctrllimited="true"/>
+    <motor name="twist" joint="swing" ctrlrange="-1 1" ctrllimited="true"/>
+    <position name="hold" joint="swing" kp="5" ctrlrange="-1 1" ctrllimited="true"/>
+  </actuator>
+  <sensor><jointpos name="swing_angle" joint="swing"/></sensor>
+  <keyframe><key name="tilted" qpos="0.25 0.5"/></keyframe>
+</mujoco>"#;
+
+    const TASK: &str = r#"
+name: NAME
+model: cart.xml
+control:
+  frame_skip: 2
+  actuators: [twist, push]
+  command_interface: effort
+observation:
+  - joint_positions: {}
+  - joint_velocities: {clip: [-1, 1]}
+  - sensors: {names: [swing_angle]}
+  - body_positions: {names: [pole]}
+reset:
+  keyframe: tilted
+horizon: 7
+terminate_when:
+  - {joint: swing, min: -1.0, max: 1.0}
+reward:
+  forward: {body: cart, weight: 2.0}
+  healthy: 0.5
+  control_cost: 0.1
+  distance: {from: {site: tip}, to: {body: goal}}
+"#;
+
+    /// A fresh directory holding the model and a task file (with a unique task name).
+    fn write_task(task: &str) -> (PathBuf, String) {
+        static COUNT: AtomicUsize = AtomicUsize::new(0);
+        let n = COUNT.fetch_add(1, Ordering::Relaxed);
+        let dir = std::env::temp_dir().join(format!("liayn_task_file_{}_{n}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("cart.xml"), MODEL).unwrap();
+        let name = format!("cart_{n}");
+        let path = dir.join("task.yaml");
+        std::fs::write(&path, task.replace("NAME", &name)).unwrap();
+        (path, name)
+    }
+
+    fn load_error(task: &str) -> String {
+        let (path, _) = write_task(task);
+        match Env::new(path.to_str().unwrap(), 0) {
+            Ok(_) => panic!("the task file was accepted:\n{task}"),
+            Err(e) => {
+                assert!(matches!(e, EnvError::TaskFile { .. }), "{e:?}");
+                e.to_string()
+            }
+        }
+    }
+
+    #[test]
+    fn a_task_file_maps_names_to_the_models_data() {
+        let (path, name) = write_task(TASK);
+        let mut env = Env::new(path.to_str().unwrap(), 0).unwrap();
+        let spec = *env.spec();
+        assert_eq!(
+            (spec.name, spec.obs_dim, spec.act_dim),
+            (name.as_str(), 2 + 2 + 1 + 3, 2)
+        );
+        assert_eq!((spec.horizon, spec.frame_skip, spec.timestep), (7, 2, 0.01));
+        assert_eq!(env.actuator_names(), ["twist", "push"]);
+        assert_eq!(
+            (env.action_low(), env.action_high()),
+            (&[-1.0, -2.0][..], &[1.0, 2.0][..])
+        );
+        assert_eq!(env.joint_names(), ["x", "swing"]);
+        // Known by its name from now on, in this process.
+        assert_eq!(crate::spec(&name).unwrap(), env.spec());
+        let info = crate::task_file_info(&name).unwrap().unwrap();
+        assert_eq!(info.command_interface, CommandInterface::Effort);
+        assert!(info.has_reward);
+
+        // No noise: the reset is the keyframe.
+        let obs = env.reset();
+        assert_eq!(env.qpos(), [0.25, 0.5]);
+        assert_eq!(&obs[..5], &[0.25, 0.5, 0.0, 0.0, 0.5]);
+
+        // Action entry 0 drives `twist` (ctrl 1), entry 1 `push` (ctrl 0); `hold` stays at 0.
+        let x0 = env.qpos()[0];
+        let step = env.step(&[0.0, 2.0]).unwrap();
+        assert!(env.qpos()[0] > x0, "the cart was pushed forward");
+        // The body's frame as MuJoCo computed it inside the last physics step (as Gym's Ant
+        // reads `xpos`): it lags the integrated `qpos` by a physics step, so from rest, under
+        // a constant push, it has moved less.
+        let from_qpos = 2.0 * (env.qpos()[0] - x0) / 0.02;
+        assert!(step.terms.forward > 0.0 && step.terms.forward < from_qpos);
+        assert_eq!(step.terms.healthy, 0.5);
+        assert!((step.terms.control_cost - 0.1 * 4.0).abs() < 1e-12);
+        assert!(step.terms.distance_cost > 0.0);
+        let t = step.terms;
+        assert!((step.reward - (t.forward + t.healthy - t.control_cost - t.distance_cost)).abs() < 1e-12);
+        assert!(!step.terminated && !step.truncated);
+        assert!(step.obs[2..4].iter().all(|v| v.abs() <= 1.0), "velocities are clipped");
+
+        // Tilting the pole past 1 rad leaves the healthy region.
+        env.set_state(&[0.0, 1.2], &[0.0, 0.0]).unwrap();
+        let s = env.step(&[0.0, 0.0]).unwrap();
+        assert!(s.terminated, "{:?} {:?}", env.qpos(), s);
+        for _ in 0..5 {
+            env.step(&[0.0, 0.0]).unwrap();
+        }
+        assert!(env.step(&[0.0, 0.0]).unwrap().truncated, "horizon 7");
+    }
+
+    #[test]
+    fn reset_noise_is_seeded() {
+        let (path, _) = write_task(&TASK.replace("keyframe: tilted", "qpos_noise: 0.1\n  qvel_noise: {normal: 0.2}"));
+        let path = path.to_str().unwrap();
+        let (mut a, mut b) = (Env::new(path, 3).unwrap(), Env::new(path, 3).unwrap());
+        assert_eq!(a.reset(), b.reset());
+        assert!(a.qpos().iter().all(|q| q.abs() <= 0.1) && a.qpos() != [0.0, 0.0]);
+        let mut c = Env::new(path, 4).unwrap();
+        assert_ne!(a.reset(), c.reset());
+    }
+
+    #[test]
+    fn bad_task_files_name_the_key_and_what_is_missing() {
+        let cases: &[(&str, &str, &[&str])] = &[
+            (
+                "joints: [swing]",
+                "joints: [swing, elbow]",
+                &["observation[0].joint_positions.joints[1]", "\"elbow\"", "x, swing"],
+            ),
+            (
+                "actuators: [twist, push]",
+                "actuators: [twist, shove]",
+                &["control.actuators[1]", "\"shove\"", "push, twist, hold"],
+            ),
+            (
+                "command_interface: effort",
+                "command_interface: position",
+                &["command_interface", "\"twist\"", "effort"],
+            ),
+            (
+                "actuators: [twist, push]",
+                "actuators: [hold]",
+                &["\"hold\"", "position"],
+            ),
+            (
+                "keyframe: tilted",
+                "keyframe: upright",
+                &["reset.keyframe", "\"upright\"", "tilted"],
+            ),
+            ("horizon: 7", "horizon: 7\nhorizn: 8", &["horizn"]),
+            (
+                "names: [swing_angle]",
+                "names: [angle]",
+                &["observation[2].sensors.names[0]", "swing_angle"],
+            ),
+            (
+                "{site: tip}",
+                "{site: top}",
+                &["reward.distance.from.site", "\"top\"", "tip"],
+            ),
+            (
+                "{joint: swing, min: -1.0, max: 1.0}",
+                "{joint: swing}",
+                &["terminate_when[0]", "min, max"],
+            ),
+            ("model: cart.xml", "model: missing.xml", &["model:", "missing.xml"]),
+            (
+                "model: cart.xml",
+                "model: ${LIAYN_TEST_UNSET_VARIABLE}/cart.xml",
+                &["LIAYN_TEST_UNSET_VARIABLE", "not set"],
+            ),
+            ("name: NAME", "name: Hopper", &["name:", "built-in"]),
+            ("frame_skip: 2", "frame_skip: 0", &["control.frame_skip"]),
+            ("- joint_positions: {}", "- joint_angles: {}", &["joint_angles"]),
+        ];
+        // Without the joints key the first case would have nothing to replace.
+        let base = TASK.replace("- joint_positions: {}", "- joint_positions: {joints: [swing]}");
+        for (from, to, wanted) in cases {
+            let text = if base.contains(from) {
+                base.replace(from, to)
+            } else {
+                TASK.replace(from, to)
+            };
+            assert_ne!(text, base, "case {from:?} replaced something");
+            let message = load_error(&text);
+            for w in *wanted {
+                assert!(message.contains(w), "{message:?} should contain {w:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_position_servo_task_takes_position_commands() {
+        let task = TASK
+            .replace("actuators: [twist, push]", "actuators: [hold]")
+            .replace("command_interface: effort", "command_interface: position");
+        let (path, _) = write_task(&task);
+        let mut env = Env::new(path.to_str().unwrap(), 0).unwrap();
+        env.reset();
+        for _ in 0..5 {
+            env.step(&[0.0]).unwrap();
+        }
+        let angle = env.qpos()[1];
+        assert!(
+            angle.abs() < 0.5,
+            "the servo pulls the pole from 0.5 rad towards 0: {angle}"
+        );
+    }
+
+    #[test]
+    fn env_variables_in_the_model_path_are_expanded() {
+        assert_eq!(
+            expand_env_vars("plain/path.xml").ok(),
+            Some("plain/path.xml".to_string())
+        );
+        std::env::set_var("LIAYN_TEST_MODEL_DIR", "/models");
+        assert_eq!(
+            expand_env_vars("${LIAYN_TEST_MODEL_DIR}/a.xml").ok(),
+            Some("/models/a.xml".into())
+        );
+        assert_eq!(
+            expand_env_vars("$LIAYN_TEST_MODEL_DIR/a.xml").ok(),
+            Some("/models/a.xml".into())
+        );
+        assert!(expand_env_vars("${LIAYN_TEST_MODEL_DIR/a.xml").is_err());
+        assert!(expand_env_vars("$/a.xml").is_err());
+    }
+}
