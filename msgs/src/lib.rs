@@ -31,6 +31,7 @@ pub mod msg;
 pub mod rosgraph_msgs;
 pub mod sensor_msgs;
 pub mod std_msgs;
+pub mod trajectory_msgs;
 
 pub use definition::{Field, RosType};
 

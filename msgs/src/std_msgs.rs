@@ -27,3 +27,51 @@ impl Header {
         }
     }
 }
+
+/// `std_msgs/msg/MultiArrayDimension`.
+pub const MULTI_ARRAY_DIMENSION_MSG: &str = "\
+string label   # label of given dimension
+uint32 size    # size of given dimension (in type units)
+uint32 stride  # stride of given dimension
+";
+
+/// `std_msgs/msg/MultiArrayLayout`.
+pub const MULTI_ARRAY_LAYOUT_MSG: &str = "\
+MultiArrayDimension[] dim # Array of dimension properties
+uint32 data_offset        # padding elements at front of data
+";
+
+/// `std_msgs/msg/Float64MultiArray`.
+pub const FLOAT64_MULTI_ARRAY_MSG: &str = "\
+# Please look at the MultiArrayLayout message definition for
+# documentation on all multiarrays.
+
+MultiArrayLayout  layout        # specification of data layout
+float64[]         data          # array of data
+";
+
+ros_message! {
+    /// One dimension of a multi-array's layout.
+    pub struct MultiArrayDimension("std_msgs", "MultiArrayDimension", MULTI_ARRAY_DIMENSION_MSG) {
+        pub label: String,
+        pub size: u32,
+        pub stride: u32,
+    }
+}
+
+ros_message! {
+    /// A multi-array's shape (empty for a plain vector, as ros2_control's controllers send).
+    pub struct MultiArrayLayout("std_msgs", "MultiArrayLayout", MULTI_ARRAY_LAYOUT_MSG) {
+        pub dim: Vec<MultiArrayDimension>,
+        pub data_offset: u32,
+    }
+}
+
+ros_message! {
+    /// What ros2_control's forward command controllers (position, velocity, effort) take on
+    /// `<controller>/commands`: one value per configured joint, in the controller's order.
+    pub struct Float64MultiArray("std_msgs", "Float64MultiArray", FLOAT64_MULTI_ARRAY_MSG) {
+        pub layout: MultiArrayLayout,
+        pub data: Vec<f64>,
+    }
+}

@@ -10,6 +10,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use liayn_ros::ros_args::{split_ros_args, RosArgs};
 
+mod bag_convert;
 mod card;
 mod demos;
 mod envs;
@@ -84,11 +85,22 @@ enum Command {
         #[command(subcommand)]
         command: card::Command,
     },
-    /// Tools on bags: `liayn bag info BAG`.
+    /// Tools on bags: `liayn bag info BAG`, `liayn bag convert BAG --task FILE -o OUT ...`.
     Bag {
         #[command(subcommand)]
-        command: liayn_rosbag::bag::Command,
+        command: BagCommand,
     },
+}
+
+#[derive(clap::Subcommand)]
+enum BagCommand {
+    #[command(flatten)]
+    Tools(liayn_rosbag::bag::Command),
+    /// Make a demonstration bag (liayn_msgs/EnvStep) for a task from a plain bag of
+    /// sensor_msgs/JointState and controller commands (std_msgs/Float64MultiArray or
+    /// trajectory_msgs/JointTrajectory): joints matched by name, resampled at the task's
+    /// control period, split into episodes; prints what it matched, held, skipped and dropped.
+    Convert(bag_convert::Args),
 }
 
 fn main() -> ExitCode {
@@ -136,8 +148,12 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
             print!("{}", liayn_rosbag::play::run(args, ros)?.report());
             Ok(())
         }
-        Command::Bag { command } => {
+        Command::Bag { command: BagCommand::Tools(command) } => {
             print!("{}", liayn_rosbag::bag::run(command)?);
+            Ok(())
+        }
+        Command::Bag { command: BagCommand::Convert(args) } => {
+            print!("{}", bag_convert::run(args)?);
             Ok(())
         }
     }

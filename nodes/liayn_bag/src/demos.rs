@@ -235,6 +235,12 @@ pub fn encode_env_step(step: &EnvStep) -> DemoResult<Vec<u8>> {
 /// follow the message (the alignment padding some DDS implementations append); more mean
 /// the payload is of another type.
 pub fn decode_env_step(cdr: &[u8]) -> Result<EnvStep, DecodeError> {
+    decode_cdr(cdr)
+}
+
+/// Decodes a CDR payload (either byte order, plain CDR) as a message of type `T`, with the
+/// same rule on trailing bytes as [`decode_env_step`].
+pub fn decode_cdr<T: serde::de::DeserializeOwned>(cdr: &[u8]) -> Result<T, DecodeError> {
     let Some((header, body)) = cdr.split_at_checked(4) else {
         return Err(DecodeError(format!(
             "payload is {} bytes, shorter than the 4-byte encapsulation header",
@@ -242,8 +248,8 @@ pub fn decode_env_step(cdr: &[u8]) -> Result<EnvStep, DecodeError> {
         )));
     };
     let decoded = match [header[0], header[1]] {
-        [0x00, 0x01] => cdr_encoding::from_bytes::<EnvStep, LittleEndian>(body),
-        [0x00, 0x00] => cdr_encoding::from_bytes::<EnvStep, BigEndian>(body),
+        [0x00, 0x01] => cdr_encoding::from_bytes::<T, LittleEndian>(body),
+        [0x00, 0x00] => cdr_encoding::from_bytes::<T, BigEndian>(body),
         _ => {
             return Err(DecodeError(format!(
                 "encapsulation header {header:02x?} is not plain CDR (00 00 or 00 01)"

@@ -43,6 +43,7 @@
 //! No DDS here: recorder, player and demo loader nodes build on this crate.
 
 pub mod cdr;
+pub mod convert;
 pub mod demos;
 mod error;
 pub mod info;

@@ -5,7 +5,7 @@ use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{EnvError, Result};
-use crate::sim::{EnvRng, Sim, Task};
+use crate::sim::{EnvRng, ObservedState, Sim, Task};
 use crate::{resolve, EnvSpec, Resolved};
 
 /// The parts of one step's reward. Costs are positive numbers that the reward subtracts.
@@ -58,6 +58,14 @@ pub struct FreeJointState {
     pub linear_velocity: [f64; 3],
     /// Angular velocity in the body's local frame (rad/s), MuJoCo's convention.
     pub angular_velocity_local: [f64; 3],
+}
+
+/// Where the entries of a joint-state message go in `(qpos, qvel)`: pairs of (index in the
+/// message, index in the state). Made by [`Env::joint_state_map`].
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct JointStateMap {
+    position: Vec<(usize, usize)>,
+    velocity: Vec<(usize, usize)>,
 }
 
 /// Where a one-dof joint lives in `qpos` and `qvel`.
@@ -256,6 +264,88 @@ impl Env {
         Ok(())
     }
 
+    /// How the entries of `sensor_msgs/JointState` messages with these `names` (any order,
+    /// extra joints ignored) fill the state, for [`observe_joint_state`](Env::observe_joint_state).
+    /// Refused, with every missing name, when the observation needs a joint the messages do
+    /// not carry, a velocity they lack (`has_velocities` false), or a free or ball joint
+    /// (whose pose a JointState does not hold).
+    pub fn joint_state_map(&self, names: &[String], has_velocities: bool) -> Result<JointStateMap> {
+        let model = self.sim.model();
+        let njnt = model.njnt() as usize;
+        let kinds = model.jnt_type();
+        let (qpos_adr, dof_adr) = (model.jnt_qposadr(), model.jnt_dofadr());
+        let joint_name = |j: usize| model.id_to_name(MjtObjBase::mjOBJ_JOINT, j).unwrap_or_default().to_string();
+        let (nq, nv) = (self.sim.nq(), self.sim.nv());
+        let (need_qpos, need_qvel): (Vec<usize>, Vec<usize>) = match self.task.observed_state() {
+            ObservedState::All => ((0..nq).collect(), (0..nv).collect()),
+            ObservedState::Parts { qpos, qvel } => (qpos, qvel),
+        };
+        let mut map = JointStateMap::default();
+        let mut missing = Vec::new();
+        for j in 0..njnt {
+            let one_dof = matches!(kinds[j], MjtJoint::mjJNT_HINGE | MjtJoint::mjJNT_SLIDE);
+            let (q0, d0) = (qpos_adr[j] as usize, dof_adr[j] as usize);
+            let (wq, wv) = match kinds[j] {
+                MjtJoint::mjJNT_FREE => (7, 6),
+                MjtJoint::mjJNT_BALL => (4, 3),
+                _ => (1, 1),
+            };
+            let wants_q = need_qpos.iter().any(|i| (q0..q0 + wq).contains(i));
+            let wants_v = need_qvel.iter().any(|i| (d0..d0 + wv).contains(i));
+            let name = joint_name(j);
+            let found = names.iter().position(|n| *n == name);
+            match (one_dof, found) {
+                (true, Some(i)) => {
+                    map.position.push((i, q0));
+                    if has_velocities {
+                        map.velocity.push((i, d0));
+                    } else if wants_v {
+                        missing.push(format!("{name} (velocity: the joint states have none)"));
+                    }
+                }
+                (true, None) if wants_q || wants_v => missing.push(name),
+                (false, _) if wants_q || wants_v => {
+                    missing.push(format!("{name} (a free or ball joint: not in a JointState)"))
+                }
+                _ => {}
+            }
+        }
+        if missing.is_empty() {
+            Ok(map)
+        } else {
+            Err(EnvError::MissingJoints { env: self.spec.name, missing })
+        }
+    }
+
+    /// The observation at the state a joint-state message describes: the model's reference
+    /// pose and zero velocity, overwritten by the message's joints as `map` places them,
+    /// then `mj_forward` (and the contact forces). Lengths are checked; the episode's step
+    /// count is left alone.
+    pub fn observe_joint_state(&mut self, map: &JointStateMap, position: &[f64], velocity: &[f64]) -> Result<Vec<f64>> {
+        let short = map.position.iter().any(|&(i, _)| i >= position.len())
+            || map.velocity.iter().any(|&(i, _)| i >= velocity.len());
+        if short {
+            return Err(EnvError::BadState {
+                env: self.spec.name,
+                reason: format!(
+                    "joint state has {} positions and {} velocities, fewer than its names",
+                    position.len(),
+                    velocity.len()
+                ),
+            });
+        }
+        let mut qpos = self.sim.model().qpos0()[..self.sim.nq()].to_vec();
+        let mut qvel = vec![0.0; self.sim.nv()];
+        for &(i, q) in &map.position {
+            qpos[q] = position[i];
+        }
+        for &(i, d) in &map.velocity {
+            qvel[d] = velocity[i];
+        }
+        self.set_state(&qpos, &qvel)?;
+        Ok(self.observation())
+    }
+
     /// The observation of the current simulation data (`obs_dim` entries).
     pub fn observation(&self) -> Vec<f64> {
         let mut obs = Vec::with_capacity(self.spec.obs_dim);
@@ -284,6 +374,23 @@ impl Env {
     /// Names of the actuators the action's entries drive, in action order.
     pub fn actuator_names(&self) -> &[String] {
         &self.actuator_names
+    }
+
+    /// The joint each action entry's actuator drives (its transmission), in action order;
+    /// `None` for an actuator on a tendon or a site. A controller's command for that joint
+    /// is the entry's value.
+    pub fn actuator_joint_names(&self) -> Vec<Option<String>> {
+        let model = self.sim.model();
+        self.task
+            .actuator_ids(model.nu() as usize)
+            .into_iter()
+            .map(|a| {
+                (model.actuator_trntype()[a] == mujoco_rs::prelude::MjtTrn::mjTRN_JOINT)
+                    .then(|| model.id_to_name(MjtObjBase::mjOBJ_JOINT, model.actuator_trnid()[a][0] as usize))
+                    .flatten()
+                    .map(str::to_string)
+            })
+            .collect()
     }
 
     /// Names of the model's hinge and slide joints, in model order (planar root joints

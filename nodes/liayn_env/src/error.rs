@@ -23,6 +23,10 @@ pub enum EnvError {
     #[error("bad state for {env}: {reason}")]
     BadState { env: &'static str, reason: String },
 
+    /// Joint states lack joints (or velocities) the observation needs; `missing` says which.
+    #[error("joint states cannot give {env}'s observation: missing {}", missing.join(", "))]
+    MissingJoints { env: &'static str, missing: Vec<String> },
+
     /// A task file cannot be read, does not parse, or names what its model lacks. `reason`
     /// names the key (and the joint, actuator, body, sensor or site) at fault.
     #[error("task file {path}: {reason}")]

@@ -107,7 +107,7 @@ mod sim;
 mod task_file;
 mod tasks;
 
-pub use env::{Env, FreeJointState, RewardTerms, Step};
+pub use env::{Env, FreeJointState, JointStateMap, RewardTerms, Step};
 pub use error::{EnvError, Result};
 pub use task_file::{CommandInterface, TaskFileInfo};
 

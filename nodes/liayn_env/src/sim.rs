@@ -29,12 +29,26 @@ pub(crate) struct Outcome {
     pub terminated: bool,
 }
 
+/// Which parts of `(qpos, qvel)` an observation depends on.
+pub(crate) enum ObservedState {
+    /// All of it (the built-in tasks, and task files that observe bodies or sensors,
+    /// which depend on the whole kinematic chain).
+    All,
+    /// These `qpos` and `qvel` indices only.
+    Parts { qpos: Vec<usize>, qvel: Vec<usize> },
+}
+
 /// The task-specific half of an environment. One zero-sized implementor per environment file.
 pub(crate) trait Task: Sync {
     fn spec(&self) -> &'static EnvSpec;
 
     /// The MJCF text, embedded at build time (a task file's: its model file as read).
     fn xml(&self) -> &'static str;
+
+    /// The parts of the state the observation reads, for building it from joint states.
+    fn observed_state(&self) -> ObservedState {
+        ObservedState::All
+    }
 
     /// The actuators (`ctrl` indices) the action's entries drive, in order. The six
     /// built-in tasks drive all `nu` in model order; a task file may choose.

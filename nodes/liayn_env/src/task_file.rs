@@ -14,7 +14,7 @@ use mujoco_rs::prelude::{MjData, MjModel, MjtBias, MjtJoint, MjtObjBase};
 use serde::Deserialize;
 
 use crate::error::{EnvError, Result};
-use crate::sim::{standard_normal, sum_of_squares, uniform, Data, EnvRng, Outcome, Task};
+use crate::sim::{standard_normal, sum_of_squares, uniform, Data, EnvRng, ObservedState, Outcome, Task};
 use crate::{EnvSpec, RewardTerms};
 
 // ---------------------------------------------------------------------------------------
@@ -332,6 +332,19 @@ fn draw(noise: TaggedNoise, rng: &mut EnvRng) -> f64 {
 impl Task for FileTask {
     fn spec(&self) -> &'static EnvSpec {
         self.spec
+    }
+
+    fn observed_state(&self) -> ObservedState {
+        let mut qpos = Vec::new();
+        let mut qvel = Vec::new();
+        for term in &self.terms {
+            match &term.source {
+                Source::Qpos(idx) => qpos.extend(idx),
+                Source::Qvel(idx) => qvel.extend(idx),
+                _ => return ObservedState::All,
+            }
+        }
+        ObservedState::Parts { qpos, qvel }
     }
 
     fn actuator_ids(&self, _nu: usize) -> Vec<usize> {
@@ -1140,6 +1153,46 @@ reward:
             angle.abs() < 0.5,
             "the servo pulls the pole from 0.5 rad towards 0: {angle}"
         );
+    }
+
+    #[test]
+    fn joint_states_give_the_observation_by_name() {
+        let (path, _) = write_task(TASK);
+        let mut env = Env::new(path.to_str().unwrap(), 0).unwrap();
+        env.set_state(&[0.3, -0.4], &[0.5, 0.25]).unwrap();
+        let expected = env.observation();
+        // Any order, an extra joint ignored.
+        let names: Vec<String> = ["elbow", "swing", "x"].map(String::from).to_vec();
+        let map = env.joint_state_map(&names, true).unwrap();
+        env.reset();
+        let obs = env
+            .observe_joint_state(&map, &[9.0, -0.4, 0.3], &[9.0, 0.25, 0.5])
+            .unwrap();
+        assert_eq!(obs, expected);
+        assert!(
+            env.observe_joint_state(&map, &[0.0, 0.0], &[]).is_err(),
+            "arrays shorter than the names"
+        );
+
+        // The observation reads `x` and the velocities: both must be there.
+        let err = env.joint_state_map(&["swing".to_string()], true).unwrap_err();
+        assert!(
+            matches!(&err, EnvError::MissingJoints { missing, .. } if missing == &["x"]),
+            "{err}"
+        );
+        let err = env.joint_state_map(&names, false).unwrap_err().to_string();
+        assert!(err.contains("x (velocity") && err.contains("swing (velocity"), "{err}");
+
+        // A task that observes positions of `swing` only needs nothing else.
+        let task = TASK
+            .replace("- joint_positions: {}", "- joint_positions: {joints: [swing]}")
+            .replace("  - joint_velocities: {clip: [-1, 1]}\n", "")
+            .replace("  - sensors: {names: [swing_angle]}\n", "")
+            .replace("  - body_positions: {names: [pole]}\n", "");
+        let (path, _) = write_task(&task);
+        let env = Env::new(path.to_str().unwrap(), 0).unwrap();
+        assert_eq!(env.spec().obs_dim, 1);
+        assert!(env.joint_state_map(&["swing".to_string()], false).is_ok());
     }
 
     #[test]

@@ -134,7 +134,8 @@ impl DemoSource for BagDemos {
             seed: 0,
             expect_obs_dim: Some(spec.obs_dim),
             expect_act_dim: Some(spec.act_dim),
-            env_name: Some(self.env.clone()),
+            // The canonical name (a task file's `name`, not its path), as bags record it.
+            env_name: Some(spec.name.to_string()),
             read_mode: liayn_bag::ReadMode::Strict,
         };
         let set = liayn_bag::DemoSet::load(&self.bag, &opts)

@@ -1,0 +1,208 @@
+//! `liayn bag convert`: a plain ROS 2 bag of joint states and controller commands as a
+//! demonstration bag of `liayn_msgs/EnvStep` for a task ([`liayn_bag::convert`] aligns,
+//! [`liayn_env::Env::observe_joint_state`] makes the task's observations).
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context};
+use liayn_bag::convert::{align, read_plain, ConvertOptions, Split, TrajectoryField};
+use liayn_bag::{BagReader, DemoBagWriter, DemoWriterOptions, EpisodeEnd, EpisodeRecord, ReadMode};
+use liayn_env::{CommandInterface, Env};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The plain bag: a folder, its metadata.yaml, or an .mcap file.
+    pub bag: PathBuf,
+    /// The task the demonstrations are for: a task file (docs/task_files.md) or a built-in env.
+    #[arg(long)]
+    pub task: String,
+    /// The demonstration bag to write (a new folder).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// The `sensor_msgs/JointState` topic.
+    #[arg(long, default_value = "/joint_states")]
+    pub joint_states: String,
+    /// The command topic: `std_msgs/Float64MultiArray` (a forward command controller's
+    /// `<controller>/commands`) or `trajectory_msgs/JointTrajectory`.
+    #[arg(long)]
+    pub commands: String,
+    /// The joints a Float64MultiArray's entries command, in order (the controller's `joints`
+    /// parameter), comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub command_joints: Vec<String>,
+    /// Where episodes end: `gap:SECONDS` (joint states pause longer), `reset:/TOPIC` (a
+    /// message on it), or `length:STEPS`.
+    #[arg(long, default_value = "gap:0.5")]
+    pub split: Split,
+    /// How long after a tick a command still answers that tick's state, in seconds
+    /// (default: half the control period).
+    #[arg(long)]
+    pub latency: Option<f64>,
+    /// A tick whose newest joint state is older than this ends its stretch, in seconds
+    /// (default: three control periods, at least 0.1 s).
+    #[arg(long)]
+    pub max_state_age: Option<f64>,
+    /// The EnvStep topic to write (the trainers' `demos.topic`).
+    #[arg(long, default_value = liayn_bag::demos::DEFAULT_TOPIC)]
+    pub topic: String,
+    /// Read a truncated bag's complete chunks (a killed recording) instead of refusing it.
+    #[arg(long)]
+    pub recover: bool,
+}
+
+fn ns(seconds: f64, what: &str) -> anyhow::Result<u64> {
+    if !(seconds.is_finite() && seconds >= 0.0) {
+        bail!("{what} must be a number of seconds >= 0, got {seconds}");
+    }
+    Ok((seconds * 1e9).round() as u64)
+}
+
+/// Converts, and returns the report to print.
+pub fn run(args: Args) -> anyhow::Result<String> {
+    let mut env = Env::new(&args.task, 0)?;
+    let spec = *env.spec();
+    let interface = liayn_env::task_file_info(&args.task)?.map_or(CommandInterface::Effort, |i| i.command_interface);
+    let period_ns = ns(spec.dt(), "the control period")?;
+    let options = ConvertOptions {
+        joint_states_topic: args.joint_states.clone(),
+        command_topic: args.commands.clone(),
+        command_joints: args.command_joints.clone(),
+        trajectory_field: match interface {
+            CommandInterface::Position => TrajectoryField::Positions,
+            CommandInterface::Velocity => TrajectoryField::Velocities,
+            CommandInterface::Effort => TrajectoryField::Effort,
+        },
+        period_ns,
+        latency_ns: match args.latency {
+            Some(s) => ns(s, "--latency")?,
+            None => period_ns / 2,
+        },
+        max_state_age_ns: match args.max_state_age {
+            Some(s) => ns(s, "--max-state-age")?,
+            None => (3 * period_ns).max(100_000_000),
+        },
+        split: args.split.clone(),
+    };
+    let mode = if args.recover {
+        ReadMode::Lenient
+    } else {
+        ReadMode::Strict
+    };
+    let bag = BagReader::open(&args.bag, mode)?;
+    let streams = read_plain(&bag, &options).with_context(|| format!("{}", args.bag.display()))?;
+
+    // Joint states to observations: refused, with the missing names, if they fall short.
+    let map = env
+        .joint_state_map(&streams.joint_names, streams.has_velocities)
+        .with_context(|| format!("{} on {}", args.bag.display(), args.joint_states))?;
+    let model_joints = env.joint_names().to_vec();
+    let ignored: Vec<&String> = streams
+        .joint_names
+        .iter()
+        .filter(|n| !model_joints.contains(n))
+        .collect();
+
+    // Commands to actions: each driven actuator's entry is the command of its joint.
+    let mut action_from_command = Vec::new();
+    for (k, joint) in env.actuator_joint_names().into_iter().enumerate() {
+        let actuator = &env.actuator_names()[k];
+        let Some(joint) = joint else {
+            bail!(
+                "actuator {actuator:?} drives no joint (a tendon or site transmission): its command cannot be \
+                 read from a joint's command"
+            );
+        };
+        let Some(i) = streams.command_joints.iter().position(|c| *c == joint) else {
+            bail!(
+                "the commands on {} do not cover actuator {actuator:?} (joint {joint:?}); they command: {}",
+                args.commands,
+                streams.command_joints.join(", ")
+            );
+        };
+        action_from_command.push(i);
+    }
+
+    let (episodes, report) = align(&streams, &options)?;
+    if episodes.is_empty() {
+        bail!(
+            "{}: no episode of at least two control steps ({report})",
+            args.bag.display()
+        );
+    }
+    let (low, high) = (env.action_low().to_vec(), env.action_high().to_vec());
+    let mut outside_bounds = 0usize;
+    let mut writer = DemoBagWriter::create(
+        &args.output,
+        DemoWriterOptions {
+            topic: args.topic.clone(),
+            env_name: Some(spec.name.to_string()),
+            step_period_ns: period_ns.max(1),
+            ..DemoWriterOptions::default()
+        },
+    )?;
+    let mut lengths = Vec::new();
+    for steps in &episodes {
+        let mut observations = Vec::with_capacity(steps.len());
+        for s in steps {
+            observations.push(env.observe_joint_state(&map, &s.position, &s.velocity)?);
+        }
+        let actions: Vec<Vec<f64>> = steps[..steps.len() - 1]
+            .iter()
+            .map(|s| action_from_command.iter().map(|&i| s.command[i]).collect())
+            .collect();
+        outside_bounds += actions
+            .iter()
+            .filter(|a| {
+                a.iter()
+                    .zip(low.iter().zip(&high))
+                    .any(|(v, (lo, hi))| v < lo || v > hi)
+            })
+            .count();
+        let t = actions.len();
+        lengths.push(t);
+        writer.write_episode(&EpisodeRecord {
+            observations,
+            actions,
+            rewards: vec![0.0; t],
+            end: EpisodeEnd::Truncated,
+        })?;
+    }
+    let meta = writer.finish()?;
+    let mut out = String::new();
+    out.push_str(&format!(
+        "{} -> {} ({}, {} messages on {})\n",
+        args.bag.display(),
+        args.output.display(),
+        spec.name,
+        meta.message_count,
+        args.topic
+    ));
+    out.push_str(&format!(
+        "joints matched by name: {} of the bag's {}; ignored (not in the model): {}\n",
+        streams.joint_names.len() - ignored.len(),
+        streams.joint_names.len(),
+        if ignored.is_empty() {
+            "none".to_string()
+        } else {
+            ignored.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ")
+        }
+    ));
+    out.push_str(&format!(
+        "actions from {} ({}): {}\n",
+        args.commands,
+        interface.as_str(),
+        env.actuator_names()
+            .iter()
+            .zip(&action_from_command)
+            .map(|(a, &i)| format!("{a} <- {}", streams.command_joints[i]))
+            .collect::<Vec<_>>()
+            .join(", ")
+    ));
+    out.push_str(&format!("resampled at {:.4} s: {report}\n", spec.dt()));
+    out.push_str(&format!(
+        "episode lengths (transitions): {}; actions outside the actuators' ranges: {outside_bounds} (kept as \
+         recorded; MuJoCo clamps them)\n",
+        lengths.iter().map(usize::to_string).collect::<Vec<_>>().join(", ")
+    ));
+    Ok(out)
+}

@@ -1,0 +1,588 @@
+//! Demonstrations from plain ROS 2 bags: `sensor_msgs/JointState` on one topic and the
+//! commands a controller sent on another (`std_msgs/Float64MultiArray`, as ros2_control's
+//! forward command controllers take, or `trajectory_msgs/JointTrajectory`), resampled at
+//! the task's control period and split into episodes.
+//!
+//! This module reads and aligns; it knows nothing of MuJoCo. The caller turns each aligned
+//! joint state into the task's observation (`liayn_env::Env::observe_joint_state`) and
+//! writes the episodes with [`DemoBagWriter`](crate::DemoBagWriter) (`liayn bag convert`).
+//!
+//! # Alignment
+//!
+//! Ticks fall every `period` from the first moment both a joint state and a command have
+//! been seen (per episode). At tick `t`:
+//! - the state is the newest joint state received at or before `t`;
+//! - the action is the newest command received at or before `t + latency`: a controller
+//!   reads a state and answers it a little later, and with `latency` (default half a
+//!   period) that answer is paired with the state it answered.
+//!
+//! A state or command used at more than one tick (the topic is slower than the control
+//! rate) is counted as *held*; messages never used (faster than the control rate) as
+//! *skipped*. A tick whose state is older than `max_state_age` ends the episode there.
+//!
+//! Times are the bag's log times (receive times; `ros2 bag record --use-sim-time` makes
+//! them simulated time), the one clock every message has.
+
+use std::fmt;
+
+use liayn_msgs::sensor_msgs::JointState;
+use liayn_msgs::std_msgs::Float64MultiArray;
+use liayn_msgs::trajectory_msgs::JointTrajectory;
+use liayn_msgs::RosMessage;
+
+use crate::demos::decode_cdr;
+use crate::reader::BagReader;
+
+/// What the command topic carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandKind {
+    Float64MultiArray,
+    /// The first point's positions, velocities or efforts (by the task's command interface).
+    JointTrajectory(TrajectoryField),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrajectoryField {
+    Positions,
+    Velocities,
+    Effort,
+}
+
+/// Where an episode ends.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Split {
+    /// A message on this topic (any type) starts a new episode.
+    ResetTopic(String),
+    /// A gap of more than this many seconds between joint states starts a new episode.
+    Gap(f64),
+    /// Every this many ticks.
+    Length(usize),
+}
+
+impl std::str::FromStr for Split {
+    type Err = String;
+    /// `reset:/topic`, `gap:SECONDS` or `length:TICKS`.
+    fn from_str(text: &str) -> Result<Split, String> {
+        let bad = || format!("{text:?}: give reset:/TOPIC, gap:SECONDS or length:TICKS");
+        let (kind, value) = text.split_once(':').ok_or_else(bad)?;
+        match kind {
+            "reset" if value.starts_with('/') => Ok(Split::ResetTopic(value.to_string())),
+            "gap" => match value.parse::<f64>() {
+                Ok(g) if g > 0.0 && g.is_finite() => Ok(Split::Gap(g)),
+                _ => Err(bad()),
+            },
+            "length" => match value.parse::<usize>() {
+                Ok(n) if n > 0 => Ok(Split::Length(n)),
+                _ => Err(bad()),
+            },
+            _ => Err(bad()),
+        }
+    }
+}
+
+/// What to read and how to align it.
+#[derive(Debug, Clone)]
+pub struct ConvertOptions {
+    pub joint_states_topic: String,
+    pub command_topic: String,
+    /// For `Float64MultiArray`, the joints its entries command, in order (the controller's
+    /// `joints` parameter). A `JointTrajectory` names them itself.
+    pub command_joints: Vec<String>,
+    pub trajectory_field: TrajectoryField,
+    /// The task's control period, ns.
+    pub period_ns: u64,
+    /// How long after a tick a command still answers that tick's state, ns.
+    pub latency_ns: u64,
+    /// A tick whose newest joint state is older than this ends its episode, ns.
+    pub max_state_age_ns: u64,
+    pub split: Split,
+}
+
+/// A joint state or a command, at its log time.
+#[derive(Debug, Clone, PartialEq)]
+struct Sample {
+    time_ns: u64,
+    values: Vec<f64>,
+    velocities: Vec<f64>,
+}
+
+/// The plain bag's data, decoded, with joint states in the first message's name order.
+#[derive(Debug, Clone)]
+pub struct PlainStreams {
+    /// The joint names of the joint-state topic, as its first message has them.
+    pub joint_names: Vec<String>,
+    /// Whether every joint state carries velocities.
+    pub has_velocities: bool,
+    /// The joints the commands' entries are for, in their order.
+    pub command_joints: Vec<String>,
+    pub command_kind: CommandKind,
+    joint_states: Vec<Sample>,
+    commands: Vec<Sample>,
+    resets: Vec<u64>,
+}
+
+/// One aligned step: the joint state (positions, velocities in `joint_names` order) and the
+/// command (in `command_joints` order) of one tick.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AlignedStep {
+    pub time_ns: u64,
+    pub position: Vec<f64>,
+    pub velocity: Vec<f64>,
+    pub command: Vec<f64>,
+}
+
+/// What the conversion matched, held, skipped and dropped.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Report {
+    pub joint_state_messages: usize,
+    pub command_messages: usize,
+    pub episodes: usize,
+    pub ticks: usize,
+    /// Ticks that reused the state or the command of the tick before.
+    pub held_states: usize,
+    pub held_commands: usize,
+    /// Messages no tick used.
+    pub skipped_states: usize,
+    pub skipped_commands: usize,
+    /// Joint states before the first command of their episode (no action to pair them with).
+    pub dropped_before_first_command: usize,
+    /// Episodes cut short because the joint states stopped (older than `max_state_age`).
+    pub stale_cuts: usize,
+}
+
+impl fmt::Display for Report {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{} joint states and {} commands -> {} episodes, {} steps; held (reused at a later tick): {} states, \
+             {} commands; skipped (between ticks): {} states, {} commands; dropped before the first command: {} \
+             states; episodes cut at stale joint states: {}",
+            self.joint_state_messages,
+            self.command_messages,
+            self.episodes,
+            self.ticks,
+            self.held_states,
+            self.held_commands,
+            self.skipped_states,
+            self.skipped_commands,
+            self.dropped_before_first_command,
+            self.stale_cuts
+        )
+    }
+}
+
+/// A problem with a plain bag, said with the topic or message at fault.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct ConvertError(pub String);
+
+fn err<T>(text: impl Into<String>) -> Result<T, ConvertError> {
+    Err(ConvertError(text.into()))
+}
+
+/// Reorders `values` (in `names` order) into `order`; `None` if a name of `order` is absent.
+fn reorder(names: &[String], values: &[f64], order: &[String]) -> Option<Vec<f64>> {
+    order
+        .iter()
+        .map(|n| names.iter().position(|m| m == n).and_then(|i| values.get(i).copied()))
+        .collect()
+}
+
+/// Reads the joint-state, command and reset topics of a bag.
+pub fn read_plain(bag: &BagReader, options: &ConvertOptions) -> Result<PlainStreams, ConvertError> {
+    let topic_type = |name: &str| -> Result<String, ConvertError> {
+        bag.topic(name).map(|t| t.type_name.clone()).ok_or_else(|| {
+            let known: Vec<String> = bag
+                .topics()
+                .iter()
+                .map(|t| format!("{} ({})", t.name, t.type_name))
+                .collect();
+            ConvertError(format!("the bag has no topic {name}; its topics: {}", known.join(", ")))
+        })
+    };
+    let js_type = topic_type(&options.joint_states_topic)?;
+    if js_type != JointState::TYPE_NAME {
+        return err(format!(
+            "{} is {js_type}, not {}",
+            options.joint_states_topic,
+            JointState::TYPE_NAME
+        ));
+    }
+    let cmd_type = topic_type(&options.command_topic)?;
+    let command_kind = match cmd_type.as_str() {
+        t if t == Float64MultiArray::TYPE_NAME => CommandKind::Float64MultiArray,
+        t if t == JointTrajectory::TYPE_NAME => CommandKind::JointTrajectory(options.trajectory_field),
+        other => {
+            return err(format!(
+                "{} is {other}; commands must be {} or {}",
+                options.command_topic,
+                Float64MultiArray::TYPE_NAME,
+                JointTrajectory::TYPE_NAME
+            ))
+        }
+    };
+    if command_kind == CommandKind::Float64MultiArray && options.command_joints.is_empty() {
+        return err(format!(
+            "{} is {}, which names no joints: give the joints its entries command, in order (the \
+             controller's `joints` parameter)",
+            options.command_topic,
+            Float64MultiArray::TYPE_NAME
+        ));
+    }
+    let mut topics = vec![options.joint_states_topic.as_str(), options.command_topic.as_str()];
+    if let Split::ResetTopic(t) = &options.split {
+        topic_type(t)?;
+        topics.push(t);
+    }
+
+    let mut joint_names: Option<Vec<String>> = None;
+    let mut has_velocities = true;
+    let mut command_joints = (command_kind == CommandKind::Float64MultiArray).then(|| options.command_joints.clone());
+    let (mut joint_states, mut commands, mut resets) = (Vec::new(), Vec::new(), Vec::new());
+    let messages = bag.messages_on(&topics).map_err(|e| ConvertError(e.to_string()))?;
+    for message in messages {
+        let m = message.map_err(|e| ConvertError(e.to_string()))?;
+        let at = |what: &str| format!("{} message at log time {} ns: {what}", m.topic_name(), m.log_time);
+        if m.topic_name() == options.joint_states_topic {
+            let js: JointState = decode_cdr(&m.data).map_err(|e| ConvertError(at(&e.to_string())))?;
+            if js.position.len() != js.name.len() {
+                return err(at(&format!(
+                    "{} names but {} positions",
+                    js.name.len(),
+                    js.position.len()
+                )));
+            }
+            let order = joint_names.get_or_insert_with(|| js.name.clone());
+            let position = reorder(&js.name, &js.position, order)
+                .ok_or_else(|| ConvertError(at("its joints differ from the first joint state's")))?;
+            let velocity = if js.velocity.len() == js.name.len() {
+                reorder(&js.name, &js.velocity, order).unwrap_or_default()
+            } else {
+                has_velocities = false;
+                Vec::new()
+            };
+            joint_states.push(Sample {
+                time_ns: m.log_time,
+                values: position,
+                velocities: velocity,
+            });
+        } else if m.topic_name() == options.command_topic {
+            let values = match command_kind {
+                CommandKind::Float64MultiArray => {
+                    let c: Float64MultiArray = decode_cdr(&m.data).map_err(|e| ConvertError(at(&e.to_string())))?;
+                    if c.data.len() != options.command_joints.len() {
+                        return err(at(&format!(
+                            "{} entries, but {} command joints were given ({})",
+                            c.data.len(),
+                            options.command_joints.len(),
+                            options.command_joints.join(", ")
+                        )));
+                    }
+                    c.data
+                }
+                CommandKind::JointTrajectory(field) => {
+                    let t: JointTrajectory = decode_cdr(&m.data).map_err(|e| ConvertError(at(&e.to_string())))?;
+                    let names = command_joints.get_or_insert_with(|| t.joint_names.clone());
+                    let Some(point) = t.points.first() else {
+                        return err(at("a trajectory without points"));
+                    };
+                    let values = match field {
+                        TrajectoryField::Positions => &point.positions,
+                        TrajectoryField::Velocities => &point.velocities,
+                        TrajectoryField::Effort => &point.effort,
+                    };
+                    reorder(&t.joint_names, values, names).ok_or_else(|| {
+                        ConvertError(at(&format!(
+                            "its first point's {field:?} do not cover the joints {}",
+                            names.join(", ")
+                        )))
+                    })?
+                }
+            };
+            commands.push(Sample {
+                time_ns: m.log_time,
+                values,
+                velocities: Vec::new(),
+            });
+        } else {
+            resets.push(m.log_time);
+        }
+    }
+    let Some(joint_names) = joint_names else {
+        return err(format!("{} has no messages", options.joint_states_topic));
+    };
+    if commands.is_empty() {
+        return err(format!("{} has no messages", options.command_topic));
+    }
+    Ok(PlainStreams {
+        joint_names,
+        has_velocities: has_velocities && !joint_states.is_empty(),
+        command_joints: command_joints.unwrap_or_default(),
+        command_kind,
+        joint_states,
+        commands,
+        resets,
+    })
+}
+
+/// The index of the newest sample at or before `t` (samples sorted by time), if any.
+fn newest_at(samples: &[Sample], t: u64) -> Option<usize> {
+    samples.partition_point(|s| s.time_ns <= t).checked_sub(1)
+}
+
+/// Splits the streams into episodes of aligned steps, at the control period.
+pub fn align(
+    streams: &PlainStreams,
+    options: &ConvertOptions,
+) -> Result<(Vec<Vec<AlignedStep>>, Report), ConvertError> {
+    if options.period_ns == 0 {
+        return err("the control period must be positive");
+    }
+    let (states, commands) = (&streams.joint_states, &streams.commands);
+    let mut report = Report {
+        joint_state_messages: states.len(),
+        command_messages: commands.len(),
+        ..Report::default()
+    };
+    // Episode boundaries, as time ranges [start, end).
+    let end_of_time = states
+        .last()
+        .map_or(0, |s| s.time_ns)
+        .max(commands.last().map_or(0, |c| c.time_ns))
+        + 1;
+    let first = states.first().map_or(0, |s| s.time_ns);
+    let mut bounds: Vec<(u64, u64)> = match &options.split {
+        Split::ResetTopic(_) => {
+            let mut cuts: Vec<u64> = streams.resets.iter().copied().filter(|&t| t > first).collect();
+            cuts.dedup();
+            let mut starts = vec![first];
+            starts.extend(&cuts);
+            starts
+                .iter()
+                .zip(cuts.iter().chain([&end_of_time]))
+                .map(|(&a, &b)| (a, b))
+                .collect()
+        }
+        Split::Gap(seconds) => {
+            let gap = (seconds * 1e9) as u64;
+            let mut out = Vec::new();
+            let mut start = first;
+            for w in states.windows(2) {
+                if w[1].time_ns - w[0].time_ns > gap {
+                    out.push((start, w[1].time_ns));
+                    start = w[1].time_ns;
+                }
+            }
+            out.push((start, end_of_time));
+            out
+        }
+        Split::Length(_) => vec![(first, end_of_time)],
+    };
+    bounds.retain(|(a, b)| a < b);
+
+    let mut episodes = Vec::new();
+    let mut used_states = vec![false; states.len()];
+    let mut used_commands = vec![false; commands.len()];
+    for (start, end) in bounds {
+        // Stretches of fresh joint states within the episode's range; a stale stretch (the
+        // states stopped) ends one, and the next starts at the next joint state.
+        let mut stretch_start = start;
+        let mut steps: Vec<AlignedStep> = Vec::new();
+        while stretch_start < end {
+            let first_state = states.partition_point(|s| s.time_ns < stretch_start);
+            let first_command = commands.partition_point(|c| c.time_ns < start);
+            let (Some(s0), Some(c0)) = (states.get(first_state), commands.get(first_command)) else {
+                break;
+            };
+            if s0.time_ns >= end || c0.time_ns >= end {
+                break;
+            }
+            // The first tick: a state and a command answering it both exist.
+            let t0 = s0.time_ns.max(c0.time_ns.saturating_sub(options.latency_ns));
+            report.dropped_before_first_command += states[first_state..]
+                .iter()
+                .take_while(|s| s.time_ns <= t0)
+                .count()
+                .saturating_sub(1);
+            let (mut last_s, mut last_c) = (None, None);
+            let mut t = t0;
+            let mut stale_at = None;
+            // No ticks past the episode's last joint state: nothing to observe there.
+            let last_state = states[states.partition_point(|s| s.time_ns < end) - 1].time_ns;
+            while t < end && t <= last_state {
+                let (Some(si), Some(ci)) = (newest_at(states, t), newest_at(commands, t + options.latency_ns)) else {
+                    break;
+                };
+                if commands[ci].time_ns >= end {
+                    break;
+                }
+                if t - states[si].time_ns > options.max_state_age_ns {
+                    report.stale_cuts += 1;
+                    stale_at = Some(t);
+                    break;
+                }
+                if last_s == Some(si) {
+                    report.held_states += 1;
+                }
+                if last_c == Some(ci) {
+                    report.held_commands += 1;
+                }
+                used_states[si] = true;
+                used_commands[ci] = true;
+                (last_s, last_c) = (Some(si), Some(ci));
+                steps.push(AlignedStep {
+                    time_ns: t,
+                    position: states[si].values.clone(),
+                    velocity: states[si].velocities.clone(),
+                    command: commands[ci].values.clone(),
+                });
+                t += options.period_ns;
+            }
+            let stretch = std::mem::take(&mut steps);
+            match options.split {
+                Split::Length(n) => episodes.extend(stretch.chunks(n).map(<[AlignedStep]>::to_vec)),
+                _ => episodes.push(stretch),
+            }
+            match stale_at {
+                Some(t) => stretch_start = t,
+                None => break,
+            }
+        }
+    }
+    // An episode needs a state after its last action: at least two ticks.
+    episodes.retain(|e| e.len() >= 2);
+    report.episodes = episodes.len();
+    report.ticks = episodes.iter().map(Vec::len).sum();
+    report.skipped_states = used_states.iter().filter(|u| !**u).count();
+    report.skipped_commands = used_commands.iter().filter(|u| !**u).count();
+    Ok((episodes, report))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(t_ms: u64, v: f64) -> Sample {
+        Sample {
+            time_ns: t_ms * 1_000_000,
+            values: vec![v],
+            velocities: vec![-v],
+        }
+    }
+
+    fn streams(states: Vec<Sample>, commands: Vec<Sample>, resets: Vec<u64>) -> PlainStreams {
+        PlainStreams {
+            joint_names: vec!["j".into()],
+            has_velocities: true,
+            command_joints: vec!["j".into()],
+            command_kind: CommandKind::Float64MultiArray,
+            joint_states: states,
+            commands,
+            resets,
+        }
+    }
+
+    fn options(period_ms: u64, split: Split) -> ConvertOptions {
+        ConvertOptions {
+            joint_states_topic: "/joint_states".into(),
+            command_topic: "/c/commands".into(),
+            command_joints: vec!["j".into()],
+            trajectory_field: TrajectoryField::Positions,
+            period_ns: period_ms * 1_000_000,
+            latency_ns: period_ms * 500_000,
+            max_state_age_ns: 2 * period_ms * 1_000_000,
+            split,
+        }
+    }
+
+    #[test]
+    fn a_controller_at_the_control_rate_is_paired_state_by_state() {
+        // States every 10 ms; each answered 2 ms later by a command equal to the state.
+        let states: Vec<Sample> = (0..10).map(|k| sample(10 * k, k as f64)).collect();
+        let commands: Vec<Sample> = (0..10).map(|k| sample(10 * k + 2, k as f64)).collect();
+        let (episodes, report) = align(&streams(states, commands, vec![]), &options(10, Split::Gap(1.0))).unwrap();
+        assert_eq!(episodes.len(), 1);
+        let e = &episodes[0];
+        assert_eq!(e.len(), 10);
+        for (k, step) in e.iter().enumerate() {
+            assert_eq!(
+                (step.position[0], step.command[0], step.velocity[0]),
+                (k as f64, k as f64, -(k as f64))
+            );
+        }
+        assert_eq!(
+            (
+                report.held_states,
+                report.held_commands,
+                report.skipped_states,
+                report.skipped_commands
+            ),
+            (0, 0, 0, 0)
+        );
+    }
+
+    #[test]
+    fn faster_states_are_skipped_and_slower_commands_held() {
+        // States at 1 kHz, commands at 50 Hz, control period 10 ms.
+        let states: Vec<Sample> = (0..100).map(|k| sample(k, k as f64)).collect();
+        let commands: Vec<Sample> = (0..5).map(|k| sample(20 * k, 100.0 + k as f64)).collect();
+        let (episodes, report) = align(&streams(states, commands, vec![]), &options(10, Split::Gap(1.0))).unwrap();
+        let e = &episodes[0];
+        assert_eq!(
+            e.iter().map(|s| s.position[0]).collect::<Vec<_>>(),
+            (0..10).map(|k| 10.0 * k as f64).collect::<Vec<_>>()
+        );
+        assert_eq!(
+            e[1].command[0], 100.0,
+            "the 20 ms command answers the state at 20 ms, not 10 ms"
+        );
+        assert_eq!(e[2].command[0], 101.0);
+        assert!(report.held_commands >= 4 && report.skipped_states >= 90, "{report}");
+    }
+
+    #[test]
+    fn episodes_split_by_gap_reset_topic_and_length() {
+        let mut states: Vec<Sample> = (0..10).map(|k| sample(10 * k, 0.0)).collect();
+        states.extend((0..10).map(|k| sample(1000 + 10 * k, 1.0)));
+        let commands: Vec<Sample> = states
+            .iter()
+            .map(|s| Sample {
+                time_ns: s.time_ns + 1_000_000,
+                ..s.clone()
+            })
+            .collect();
+        let by_gap = align(
+            &streams(states.clone(), commands.clone(), vec![]),
+            &options(10, Split::Gap(0.5)),
+        )
+        .unwrap();
+        assert_eq!(by_gap.0.iter().map(Vec::len).collect::<Vec<_>>(), [10, 10]);
+        assert!(by_gap.0[1].iter().all(|s| s.position[0] == 1.0));
+
+        let reset = streams(states.clone(), commands.clone(), vec![45_000_000]);
+        let by_reset = align(&reset, &options(10, Split::ResetTopic("/reset".into()))).unwrap();
+        assert_eq!(by_reset.0[0].len(), 5, "ticks 0..40 ms, then the reset at 45 ms");
+        assert_eq!(by_reset.0[1][0].time_ns, 50_000_000);
+
+        // Without a split at the gap, ticks go on two periods past the last state (held),
+        // stop where the states are older than 20 ms, and start again at the next state.
+        let by_length = align(&streams(states, commands, vec![]), &options(10, Split::Length(4))).unwrap();
+        assert_eq!(
+            by_length.0.iter().map(Vec::len).collect::<Vec<_>>(),
+            [4, 4, 4, 4, 4, 2],
+            "{}",
+            by_length.1
+        );
+        assert_eq!((by_length.1.stale_cuts, by_length.1.held_states), (1, 2));
+    }
+
+    #[test]
+    fn split_specs_parse_or_say_what_is_allowed() {
+        assert_eq!("gap:0.5".parse::<Split>(), Ok(Split::Gap(0.5)));
+        assert_eq!("length:1000".parse::<Split>(), Ok(Split::Length(1000)));
+        assert_eq!("reset:/reset".parse::<Split>(), Ok(Split::ResetTopic("/reset".into())));
+        for bad in ["gap:-1", "length:0", "reset:x", "time:3", "gap"] {
+            assert!(bad.parse::<Split>().unwrap_err().contains("reset:/TOPIC"), "{bad}");
+        }
+    }
+}

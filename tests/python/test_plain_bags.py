@@ -1,0 +1,164 @@
+"""Demonstrations from plain ROS 2 bags (`liayn bag convert`): a scripted controller drives
+dm_control's walker (the `mujoco` Python bindings), and `rosbags`' own writer records its
+`sensor_msgs/JointState` at the physics rate and its `std_msgs/Float64MultiArray` commands at
+the control rate, as a ros2_control forward effort controller would take them: joint names
+in another order than the model's, an extra joint, the controller's own joint order.
+
+The converted bag is read back by `rosbags` (the EnvStep type from the bag's own schema) and
+held to what the controller saw and did; then SAM trains from it with the task file.
+
+Run after `cargo build --release --workspace --bins`.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as RosbagsWriter
+from rosbags.typesys import Stores, get_typestore
+
+from conftest import ROOT, run_liayn
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+TASK = ROOT / "tasks" / "dmc_walker.yaml"
+SUITE = Path(importlib.util.find_spec("dm_control").submodule_search_locations[0]) / "suite"
+START_NS = 1_750_000_000_000_000_000
+FRAME_SKIP = 10  # the task's: 25 ms over 2.5 ms physics steps
+# The forward effort controller's `joints`, in its own order.
+CONTROLLER_JOINTS = ["left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle"]
+
+
+@pytest.fixture(autouse=True)
+def model_dirs(monkeypatch, tmp_path):
+    monkeypatch.setenv("DM_CONTROL_SUITE", str(SUITE))
+    monkeypatch.chdir(tmp_path)
+
+
+def task_observation(m, d):
+    keep = [i for i in range(m.njnt) if m.joint(i).name != "rootx"]
+    return np.concatenate([d.qpos[[m.jnt_qposadr[i] for i in keep]], np.clip(d.qvel, -10, 10)])
+
+
+def record_scripted_controller(bag: Path, episodes: int = 3, steps: int = 60, drop_joint: str | None = None):
+    """Runs the controller; writes the plain bag; returns per episode the (observation,
+    action in actuator order) pairs the controller had."""
+    m = mujoco.MjModel.from_xml_path(str(SUITE / "walker.xml"))
+    d = mujoco.MjData(m)
+    JointState = TYPESTORE.types["sensor_msgs/msg/JointState"]
+    Header = TYPESTORE.types["std_msgs/msg/Header"]
+    Time = TYPESTORE.types["builtin_interfaces/msg/Time"]
+    Array = TYPESTORE.types["std_msgs/msg/Float64MultiArray"]
+    Layout = TYPESTORE.types["std_msgs/msg/MultiArrayLayout"]
+    names = [m.joint(i).name for i in range(m.njnt)]
+    published = [n for n in reversed(names) if n != drop_joint] + ["gripper_finger"]  # another order, an extra joint
+    actuator_joints = [m.joint(m.actuator_trnid[a][0]).name for a in range(m.nu)]
+    rng = np.random.default_rng(7)
+    truth = []
+    writer = RosbagsWriter(bag, version=9, storage_plugin=StoragePlugin.MCAP)
+    with writer:
+        js_conn = writer.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=TYPESTORE)
+        cmd_conn = writer.add_connection("/forward_effort_controller/commands", "std_msgs/msg/Float64MultiArray",
+                                         typestore=TYPESTORE)
+        t = START_NS
+        for e in range(episodes):
+            mujoco.mj_resetData(m, d)
+            d.qpos[:] = m.qpos0 + rng.uniform(-0.05, 0.05, m.nq)
+            mujoco.mj_forward(m, d)
+            phase = rng.uniform(0, 2 * np.pi, m.nu)
+            pairs = []
+            for k in range(steps * FRAME_SKIP + 1):
+                # Joint states at every physics step (400 Hz).
+                stamp = Time(sec=t // 10**9, nanosec=t % 10**9)
+                pos = dict(zip(names, d.qpos[[m.jnt_qposadr[i] for i in range(m.njnt)]]))
+                vel = dict(zip(names, d.qvel[[m.jnt_dofadr[i] for i in range(m.njnt)]]))
+                msg = JointState(header=Header(stamp=stamp, frame_id=""), name=published,
+                                 position=np.array([pos.get(n, 0.0) for n in published]),
+                                 velocity=np.array([vel.get(n, 0.0) for n in published]),
+                                 effort=np.zeros(len(published)))
+                writer.write(js_conn, t, bytes(TYPESTORE.serialize_cdr(msg, "sensor_msgs/msg/JointState")))
+                if k % FRAME_SKIP == 0 and k < steps * FRAME_SKIP:
+                    # The controller reads this state and answers 1 ms later (40 Hz).
+                    obs = task_observation(m, d)
+                    action = np.clip(0.8 * np.sin(2 * np.pi * 1.5 * d.time + phase) - 0.05 * d.qvel[3:], -1, 1)
+                    by_joint = dict(zip(actuator_joints, action))
+                    cmd = Array(layout=Layout(dim=[], data_offset=0),
+                                data=np.array([by_joint[j] for j in CONTROLLER_JOINTS]))
+                    writer.write(cmd_conn, t + 1_000_000,
+                                 bytes(TYPESTORE.serialize_cdr(cmd, "std_msgs/msg/Float64MultiArray")))
+                    d.ctrl[:] = action
+                    pairs.append((obs, action))
+                elif k == steps * FRAME_SKIP:
+                    pairs.append((task_observation(m, d), None))
+                mujoco.mj_step(m, d)
+                t += 2_500_000
+            truth.append(pairs)
+            t += 2_000_000_000  # a 2 s pause between episodes
+    return truth
+
+
+def convert(plain: Path, out: Path, *extra: str):
+    return run_liayn("bag", "convert", str(plain), "--task", str(TASK), "-o", str(out),
+                     "--commands", "/forward_effort_controller/commands",
+                     "--command-joints", ",".join(CONTROLLER_JOINTS), *extra, timeout=120)
+
+
+def test_a_plain_bag_becomes_demonstrations_rosbags_reads(tmp_path):
+    plain, demos = tmp_path / "plain", tmp_path / "demos"
+    truth = record_scripted_controller(plain)
+    out = convert(plain, demos)
+    assert out.returncode == 0, out.stderr
+    assert "ignored (not in the model): gripper_finger" in out.stdout, out.stdout
+    assert "right_hip <- right_hip" in out.stdout and "left_hip <- left_hip" in out.stdout, out.stdout
+    assert "-> 3 episodes" in out.stdout, out.stdout
+
+    with AnyReader([demos], default_typestore=TYPESTORE) as reader:
+        (conn,) = [c for c in reader.connections if c.topic == "/w0/step"]
+        assert conn.msgtype == "liayn_msgs/msg/EnvStep"
+        steps = [reader.deserialize(raw, conn.msgtype) for conn, _, raw in reader.messages(connections=[conn])]
+    episodes = {}
+    for s in steps:
+        episodes.setdefault(s.episode, []).append(s)
+    assert len(episodes) == 3
+    for e, pairs in enumerate(truth):
+        got = episodes[e]
+        assert [s.step for s in got] == list(range(len(pairs)))
+        assert got[-1].truncated and not got[-1].terminated
+        for k, (obs, action) in enumerate(pairs):
+            np.testing.assert_allclose(got[k].observation, obs, rtol=0, atol=1e-12, err_msg=f"episode {e} step {k}")
+            if k > 0:
+                # Step k carries the action taken at step k - 1, in the task's actuator order.
+                np.testing.assert_allclose(got[k].action, pairs[k - 1][1], rtol=0, atol=0)
+
+
+def test_a_plain_bag_that_lacks_a_joint_is_refused_with_its_name(tmp_path):
+    plain = tmp_path / "plain"
+    record_scripted_controller(plain, episodes=1, steps=5, drop_joint="left_knee")
+    out = convert(plain, tmp_path / "demos")
+    assert out.returncode != 0
+    assert "missing left_knee" in out.stderr, out.stderr
+    assert not (tmp_path / "demos").exists()
+    # A command topic that names no joints needs --command-joints.
+    out = run_liayn("bag", "convert", str(plain), "--task", str(TASK), "-o", str(tmp_path / "d2"),
+                    "--commands", "/forward_effort_controller/commands")
+    assert out.returncode != 0 and "the controller's `joints` parameter" in out.stderr, out.stderr
+
+
+def test_sam_trains_from_a_converted_bag(tmp_path):
+    plain, demos = tmp_path / "plain", tmp_path / "demos"
+    record_scripted_controller(plain, episodes=3, steps=60)
+    assert convert(plain, demos).returncode == 0
+    run = tmp_path / "run"
+    out = run_liayn("train", "--run-dir", str(run), "--no-progress", "--ros-args",
+                    "--params-file", str(ROOT / "params" / "sam_wgangp_hopper.yaml"),
+                    "-p", f"env:={TASK}", "-p", f"demos.path:={demos}", "-p", "demos.num:=3",
+                    "-p", "demos.subsample:=1", "-p", "total_env_steps:=1200", "-p", "eval.every:=200",
+                    "-p", "eval.episodes:=1", "-p", "threads:=1", "-p", "workers:=1", cwd=tmp_path, timeout=300)
+    assert out.returncode == 0, out.stderr
+    rows = (run / "metrics.csv").read_text().splitlines()
+    assert len(rows) >= 3 and rows[-1].split(",")[1] == "1200", rows[-3:]
