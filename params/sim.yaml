@@ -4,9 +4,11 @@
 # here is the default; see `liayn_ros::sim_node::declarations` for the documentation.
 /**/sim:
   ros__parameters:
-    env: Hopper            # one of `liayn envs`
+    env: Hopper            # one of `liayn envs`, or a task file (docs/task_files.md)
     seed: 0                # reset noise (and policy random)
-    policy: none           # none: lock-step with an agent on `action`; random: in-node uniform
+    policy: none           # none: lock-step with an agent on `action`; random: in-node uniform;
+                           # commands: free-running at `rate`, applying the newest `commands`
+    command_joints: []     # policy commands: the joints of the command entries (empty: the actuators)
     max_steps: 0           # stop after this many env steps (0: no limit)
     max_episodes: 0        # stop after this many finished episodes (0: no limit)
     rate: 0.0              # real-time factor (1.0: real time, 0: as fast as possible)

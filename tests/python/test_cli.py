@@ -76,7 +76,7 @@ def test_unknown_env_is_a_clear_error():
         (["--ros-args", "-p", "sed:=3"], 1, ["unknown parameter `sed`", "env, "]),
         (["--ros-args", "-p", "rate:=-1.0"], 1, ["`rate`", ">= 0"]),
         (["--rate", "-1"], 1, ["`rate`", ">= 0"]),
-        (["--ros-args", "-p", "policy:=greedy"], 1, ["`policy`", "`none` or `random`"]),
+        (["--ros-args", "-p", "policy:=greedy"], 1, ["`policy`", "`none`, `random` or `commands`"]),
         (["--seed", "1", "--ros-args", "-p", "seed:=2"], 1, ["set both by command-line flag --seed"]),
         (["--ros-args", "-r", "__ns:=w0"], 1, ["must be absolute"]),
     ],

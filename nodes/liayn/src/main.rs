@@ -13,6 +13,7 @@ use liayn_ros::ros_args::{split_ros_args, RosArgs};
 mod bag_convert;
 mod card;
 mod demos;
+mod deploy;
 mod envs;
 mod expert;
 mod graph;
@@ -67,6 +68,9 @@ enum Command {
     /// iterations, the trainer's evaluation protocol, /eval/evaluator out (params: the
     /// trainer's file).
     Evaluator(learner::EvaluatorArgs),
+    /// Run a policy as a controller: joint states in, commands out at the task's control
+    /// rate, a watchdog and the loop's timing on /diagnostics.
+    Deploy(deploy::Args),
     /// Train an expert with the task reward (TD3) from params/td3_expert_<env>.yaml.
     Expert(expert::Args),
     /// Write the clean actor of a checkpoint (or a policy) as a policy file for other tools.
@@ -138,6 +142,7 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
         Command::PolicyTrainer(args) => learner::run_policy_trainer(args, ros),
         Command::Evaluator(args) => learner::run_evaluator(args, ros),
         Command::Expert(args) => expert::run(args, ros),
+        Command::Deploy(args) => deploy::run(args, ros),
         Command::ExportPolicy(args) => expert::export(args),
         Command::Demos(args) => demos::run(args, ros),
         Command::Record(args) => {

@@ -20,6 +20,7 @@ pub mod evaluator_node;
 pub mod explorer;
 pub mod feed;
 pub mod learner_node;
+pub mod deploy_node;
 pub mod policy_node;
 pub mod policy_trainer_node;
 pub mod sim;

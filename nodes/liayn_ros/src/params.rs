@@ -653,6 +653,13 @@ impl Params {
         }
     }
 
+    pub fn get_strings(&self, key: &str) -> &[String] {
+        match self.value(key) {
+            ParamValue::StringArray(v) => v,
+            other => panic!("parameter `{key}` is declared as {}", other.param_type()),
+        }
+    }
+
     /// An error for parameter `key`'s value, saying where the value came from.
     pub fn invalid(&self, key: &str, problem: impl Into<String>) -> ParamError {
         let (value, source) = self

@@ -7,6 +7,7 @@
 //! | `step` | `liayn_msgs/EnvStep` | [`qos::control`] | out, every step and reset |
 //! | `action` | `liayn_msgs/Action` | [`qos::control`] | in, lock-step mode |
 //! | `reset` | `liayn_msgs/Reset` | [`qos::control`] | in |
+//! | `commands` | `std_msgs/Float64MultiArray` | [`qos::state_stream`] | in, `policy: commands` |
 //!
 //! With `policy: none` the node runs in lock-step: it publishes a step and applies the
 //! first action that answers it (same episode and step), then publishes the next step.
@@ -14,7 +15,12 @@
 //! the problem) and dropped; the node keeps waiting. If no answer comes for
 //! `resend_period` seconds the step (with its `joint_states` and `/clock`) is published
 //! again, so an agent that joins late or restarts picks the loop up. With `policy: random` the node acts itself, uniformly
-//! within the action bounds, and reads no `action` topic.
+//! within the action bounds, and reads no `action` topic. With `policy: commands` it runs
+//! free at `rate` (real time at 1, as a robot or mujoco_ros2_control would) and applies,
+//! at each step, the newest command received on `commands`: a ros2_control forward
+//! command controller's input, one value per joint of `command_joints` (its `joints`
+//! parameter; empty: the task's actuators in order). Until the first command it applies
+//! zeros; a command of the wrong length or with a non-finite value is refused and logged.
 //!
 //! An episode ends when the task terminates or reaches its horizon; that last step is
 //! published with its flag, not answered, and the node resets at once. Simulated time
@@ -29,7 +35,7 @@ use liayn_msgs::builtin_interfaces::Time;
 use liayn_msgs::msg::{Action, EnvStep, Reset};
 use liayn_msgs::rosgraph_msgs::Clock;
 use liayn_msgs::sensor_msgs::JointState;
-use liayn_msgs::std_msgs::Header;
+use liayn_msgs::std_msgs::{Float64MultiArray, Header};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use ros2_client::log::LogLevel;
@@ -54,6 +60,8 @@ pub enum Policy {
     None,
     /// Uniform random actions inside the node, no `action` topic.
     Random,
+    /// Free-running at `rate`, applying the newest command of `commands`.
+    Commands,
 }
 
 /// The node's parameters.
@@ -73,7 +81,14 @@ pub fn declarations() -> Vec<ParamDecl> {
         ParamDecl::new(
             "policy",
             ParamValue::String("none".into()),
-            "none: lock-step with an agent on `action`; random: uniform random actions",
+            "none: lock-step with an agent on `action`; random: uniform random actions; commands: \
+             free-running at `rate`, applying the newest `commands` (std_msgs/Float64MultiArray)",
+        ),
+        ParamDecl::new(
+            "command_joints",
+            ParamValue::StringArray(Vec::new()),
+            "policy commands: the joints the entries of `commands` are for, in order (a forward \
+             command controller's `joints`); empty: the task's actuators in order",
         ),
         ParamDecl::new(
             "max_steps",
@@ -123,6 +138,8 @@ pub struct SimConfig {
     pub env: String,
     pub seed: u64,
     pub policy: Policy,
+    /// `policy: commands`: the joints of the command entries (empty: the actuators in order).
+    pub command_joints: Vec<String>,
     pub max_steps: u64,
     pub max_episodes: u64,
     pub rate: f64,
@@ -142,7 +159,8 @@ impl SimConfig {
         let policy = match p.get_str("policy") {
             "none" => Policy::None,
             "random" => Policy::Random,
-            _ => return Err(p.invalid("policy", "must be `none` or `random`")),
+            "commands" => Policy::Commands,
+            _ => return Err(p.invalid("policy", "must be `none`, `random` or `commands`")),
         };
         let non_negative = |key: &str| {
             let x = p.get_f64(key);
@@ -152,10 +170,17 @@ impl SimConfig {
                 Err(p.invalid(key, "must be a finite number >= 0"))
             }
         };
+        if policy == Policy::Commands && p.get_f64("rate") <= 0.0 {
+            return Err(p.invalid(
+                "rate",
+                "policy commands runs against the wall clock: give a real-time factor > 0 (1 is real time)",
+            ));
+        }
         Ok(SimConfig {
             env,
             seed: p.get_u64("seed")?,
             policy,
+            command_joints: p.get_strings("command_joints").to_vec(),
             max_steps: p.get_u64("max_steps")?,
             max_episodes: p.get_u64("max_episodes")?,
             rate: non_negative("rate")?,
@@ -190,6 +215,11 @@ pub struct SimSummary {
     /// Step messages published, re-sends of an unanswered step included (each with its
     /// `joint_states`): what a recorder of both topics should hold at the end.
     pub published: u64,
+    /// `policy: commands`: commands received, refused (wrong length, non-finite), and steps
+    /// taken with zeros before the first command.
+    pub commands: u64,
+    pub rejected_commands: u64,
+    pub steps_before_first_command: u64,
 }
 
 impl SimSummary {
@@ -210,7 +240,8 @@ impl SimSummary {
     pub fn line(&self) -> String {
         format!(
             "summary: steps={} episodes={} resets={} seconds={:.3} steps_per_s={:.1} \
-             mean_return={} rejected_actions={} stale_actions={} foreign_actions={}",
+             mean_return={} rejected_actions={} stale_actions={} foreign_actions={} commands={} \
+             rejected_commands={} steps_before_first_command={} returns={}",
             self.steps,
             self.episodes,
             self.resets,
@@ -221,6 +252,10 @@ impl SimSummary {
             self.rejected_actions,
             self.stale_actions,
             self.foreign_actions,
+            self.commands,
+            self.rejected_commands,
+            self.steps_before_first_command,
+            self.returns.iter().map(|r| format!("{r:.3}")).collect::<Vec<_>>().join(","),
         )
     }
 }
@@ -733,7 +768,17 @@ pub fn run(setup: NodeSetup) -> Result<SimSummary> {
     let (resets, reset_topic) = node.subscription::<Reset>("reset", qos::control())?;
     let actions = match config.policy {
         Policy::None => Some(node.subscription::<Action>("action", qos::control())?),
-        Policy::Random => None,
+        Policy::Random | Policy::Commands => None,
+    };
+    let commands = match config.policy {
+        Policy::Commands => {
+            let map = CommandMap::new(&sim.env, &config.command_joints)
+                .map_err(|problem| setup.params.invalid("command_joints", problem))?;
+            let (sub, topic) = node.subscription::<Float64MultiArray>("commands", qos::state_stream())?;
+            tracing::info!("free-running at rate {}, applying the newest command of {topic}", config.rate);
+            Some((sub, topic, map))
+        }
+        _ => None,
     };
     let mut out = Outputs {
         joint_states,
@@ -768,7 +813,7 @@ pub fn run(setup: NodeSetup) -> Result<SimSummary> {
                 };
                 lock_step(&mut sim, &mut out, &node, topics, &shutdown).await
             }
-            None => free_run(&mut sim, &mut out, &resets, &shutdown).await,
+            None => free_run(&mut sim, &mut out, &resets, commands.as_ref(), &shutdown).await,
         }?;
         // Done by its own limits: the last steps may still be on their way (a reliable
         // writer resends until acknowledged, which needs the participant alive, and
@@ -788,16 +833,73 @@ pub fn run(setup: NodeSetup) -> Result<SimSummary> {
     sim.report_progress(true);
     let summary = sim.finish();
     // Endpoints first, then the node (and its spinner), then the participant.
-    drop((out, actions, resets));
+    drop((out, actions, resets, commands));
     spinning.finish(node);
     drop(context);
     result.map(|()| summary)
+}
+
+/// How the entries of a `Float64MultiArray` command become an action.
+pub struct CommandMap {
+    /// For each action entry, the index of its value in a command.
+    entry_of_action: Vec<usize>,
+    command_len: usize,
+    /// The names of the command entries, for messages.
+    names: Vec<String>,
+}
+
+impl CommandMap {
+    /// With `command_joints` empty, a command is the action itself; else each actuator
+    /// takes the command of the joint it drives, and every actuator's joint must be listed.
+    pub fn new(env: &Env, command_joints: &[String]) -> std::result::Result<CommandMap, String> {
+        if command_joints.is_empty() {
+            return Ok(CommandMap {
+                entry_of_action: (0..env.spec().act_dim).collect(),
+                command_len: env.spec().act_dim,
+                names: env.actuator_names().to_vec(),
+            });
+        }
+        let mut entry_of_action = Vec::new();
+        for (k, joint) in env.actuator_joint_names().into_iter().enumerate() {
+            let actuator = &env.actuator_names()[k];
+            let found = joint.as_ref().and_then(|j| command_joints.iter().position(|c| c == j));
+            let Some(i) = found else {
+                return Err(format!(
+                    "the joint of actuator {actuator:?} ({}) is not among them",
+                    joint.map_or("it drives no joint".to_string(), |j| format!("{j:?}"))
+                ));
+            };
+            entry_of_action.push(i);
+        }
+        Ok(CommandMap {
+            entry_of_action,
+            command_len: command_joints.len(),
+            names: command_joints.to_vec(),
+        })
+    }
+
+    /// The action of a command, or why it cannot be one.
+    pub fn action(&self, data: &[f64]) -> std::result::Result<Vec<f64>, String> {
+        if data.len() != self.command_len {
+            return Err(format!(
+                "{} values, expected {} ({})",
+                data.len(),
+                self.command_len,
+                self.names.join(", ")
+            ));
+        }
+        if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+            return Err(format!("data[{i}] ({}) is {}", self.names[i], data[i]));
+        }
+        Ok(self.entry_of_action.iter().map(|&i| data[i]).collect())
+    }
 }
 
 async fn free_run(
     sim: &mut Simulation,
     out: &mut Outputs,
     resets: &ros2_client::Subscription<Reset>,
+    commands: Option<&(ros2_client::Subscription<Float64MultiArray>, String, CommandMap)>,
     shutdown: &Shutdown,
 ) -> Result<()> {
     let mut rng = StdRng::seed_from_u64(sim.config.seed);
@@ -805,17 +907,45 @@ async fn free_run(
         sim.env.action_low().to_vec(),
         sim.env.action_high().to_vec(),
     );
+    // Policy commands: zeros until the first command, then the newest one, held.
+    let mut held: Option<Vec<f64>> = None;
     sim.start_episode(out)?;
     while !sim.done() && !shutdown.requested() {
         while let Ok(Some((request, _))) = resets.take() {
             sim.reset(out, &request)?;
         }
-        let action = low
-            .iter()
-            .zip(&high)
-            .map(|(lo, hi)| rng.random_range(*lo..=*hi))
-            .collect();
         sim.throttle().await;
+        let action = match commands {
+            None => low
+                .iter()
+                .zip(&high)
+                .map(|(lo, hi)| rng.random_range(*lo..=*hi))
+                .collect(),
+            Some((sub, topic, map)) => {
+                while let Ok(Some((command, _))) = sub.take() {
+                    sim.summary.commands += 1;
+                    match map.action(&command.data) {
+                        Ok(action) => held = Some(action),
+                        Err(problem) => {
+                            sim.summary.rejected_commands += 1;
+                            if sim.summary.rejected_commands.is_power_of_two() {
+                                tracing::error!(
+                                    "refused a command on {topic}: {problem} ({} refused so far)",
+                                    sim.summary.rejected_commands
+                                );
+                            }
+                        }
+                    }
+                }
+                match &held {
+                    Some(action) => action.clone(),
+                    None => {
+                        sim.summary.steps_before_first_command += 1;
+                        vec![0.0; low.len()]
+                    }
+                }
+            }
+        };
         sim.apply(out, action)?;
         if sim.summary.steps.is_multiple_of(64) {
             // Let the spinner (discovery, parameter services) run.
