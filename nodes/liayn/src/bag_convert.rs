@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use liayn_bag::convert::{align, read_plain, ConvertOptions, Split, TrajectoryField};
 use liayn_bag::{BagReader, DemoBagWriter, DemoWriterOptions, EpisodeEnd, EpisodeRecord, ReadMode};
-use liayn_env::{CommandInterface, Env};
+use liayn_env::{CommandInterface, CommandLayout, Env};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -103,24 +103,8 @@ pub fn run(args: Args) -> anyhow::Result<String> {
         .collect();
 
     // Commands to actions: each driven actuator's entry is the command of its joint.
-    let mut action_from_command = Vec::new();
-    for (k, joint) in env.actuator_joint_names().into_iter().enumerate() {
-        let actuator = &env.actuator_names()[k];
-        let Some(joint) = joint else {
-            bail!(
-                "actuator {actuator:?} drives no joint (a tendon or site transmission): its command cannot be \
-                 read from a joint's command"
-            );
-        };
-        let Some(i) = streams.command_joints.iter().position(|c| *c == joint) else {
-            bail!(
-                "the commands on {} do not cover actuator {actuator:?} (joint {joint:?}); they command: {}",
-                args.commands,
-                streams.command_joints.join(", ")
-            );
-        };
-        action_from_command.push(i);
-    }
+    let layout = CommandLayout::new(&env, &streams.command_joints)
+        .map_err(|problem| anyhow::anyhow!("the commands on {}: {problem}", args.commands))?;
 
     let (episodes, report) = align(&streams, &options)?;
     if episodes.is_empty() {
@@ -148,8 +132,12 @@ pub fn run(args: Args) -> anyhow::Result<String> {
         }
         let actions: Vec<Vec<f64>> = steps[..steps.len() - 1]
             .iter()
-            .map(|s| action_from_command.iter().map(|&i| s.command[i]).collect())
-            .collect();
+            .map(|s| {
+                layout
+                    .action_of(&s.command)
+                    .map_err(|p| anyhow::anyhow!("a command on {}: {p}", args.commands))
+            })
+            .collect::<anyhow::Result<_>>()?;
         outside_bounds += actions
             .iter()
             .filter(|a| {
@@ -193,8 +181,8 @@ pub fn run(args: Args) -> anyhow::Result<String> {
         interface.as_str(),
         env.actuator_names()
             .iter()
-            .zip(&action_from_command)
-            .map(|(a, &i)| format!("{a} <- {}", streams.command_joints[i]))
+            .zip(layout.command_joints_of_actions())
+            .map(|(a, j)| format!("{a} <- {j}"))
             .collect::<Vec<_>>()
             .join(", ")
     ));

@@ -101,12 +101,14 @@
 //! `sensor_msgs/JointState`. The free root joint of Ant and Humanoid is not in that list;
 //! read it with [`Env::free_joint`].
 
+mod commands;
 mod env;
 mod error;
 mod sim;
 mod task_file;
 mod tasks;
 
+pub use commands::CommandLayout;
 pub use env::{Env, FreeJointState, JointStateMap, RewardTerms, Step};
 pub use error::{EnvError, Result};
 pub use task_file::{CommandInterface, TaskFileInfo};

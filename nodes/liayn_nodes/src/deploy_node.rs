@@ -26,7 +26,7 @@
 
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use liayn_env::{CommandInterface, Env, JointStateMap};
+use liayn_env::{CommandInterface, CommandLayout, Env, JointStateMap};
 use liayn_msgs::builtin_interfaces::{Duration as RosDuration, Time};
 use liayn_msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
 use liayn_msgs::sensor_msgs::JointState;
@@ -144,57 +144,6 @@ impl DeployConfig {
             diagnostics_period: positive("diagnostics_period")?,
             max_commands: p.get_u64("max_commands")?,
         })
-    }
-}
-
-/// Which action entry goes to which command entry.
-#[derive(Debug, Clone, PartialEq)]
-pub struct CommandLayout {
-    pub joints: Vec<String>,
-    /// For each command entry, the action entry it carries.
-    action_of_entry: Vec<usize>,
-}
-
-impl CommandLayout {
-    /// Every command joint must be driven by one of the task's actuators, and every
-    /// actuator's joint must be commanded.
-    pub fn new(env: &Env, command_joints: &[String]) -> Result<CommandLayout, String> {
-        let actuator_joints = env.actuator_joint_names();
-        let named: Vec<String> = actuator_joints
-            .iter()
-            .zip(env.actuator_names())
-            .map(|(j, a)| {
-                j.clone()
-                    .ok_or_else(|| format!("actuator {a:?} drives no joint (a tendon or site)"))
-            })
-            .collect::<Result<_, _>>()?;
-        let joints = if command_joints.is_empty() {
-            named.clone()
-        } else {
-            command_joints.to_vec()
-        };
-        let action_of_entry = joints
-            .iter()
-            .map(|j| {
-                named.iter().position(|n| n == j).ok_or_else(|| {
-                    format!(
-                        "joint {j:?} is driven by none of the task's actuators (their joints: {})",
-                        named.join(", ")
-                    )
-                })
-            })
-            .collect::<Result<Vec<_>, _>>()?;
-        if let Some(missing) = named.iter().find(|n| !joints.contains(n)) {
-            return Err(format!("the command would not carry the task's joint {missing:?}"));
-        }
-        Ok(CommandLayout {
-            joints,
-            action_of_entry,
-        })
-    }
-
-    pub fn command_of(&self, action: &[f64]) -> Vec<f64> {
-        self.action_of_entry.iter().map(|&k| action[k]).collect()
     }
 }
 
@@ -344,6 +293,10 @@ pub fn run(setup: NodeSetup) -> anyhow::Result<DeploySummary> {
         );
     }
     let layout = CommandLayout::new(&env, &config.command_joints)
+        .and_then(|l| match l.undriven().as_slice() {
+            [] => Ok(l),
+            undriven => Err(format!("no actuator of the task drives {}", undriven.join(", "))),
+        })
         .map_err(|problem| setup.params.invalid("command_joints", problem))?;
     let interface = liayn_env::task_file_info(&config.env)?.map_or(CommandInterface::Effort, |i| i.command_interface);
 
@@ -526,21 +479,6 @@ fn point_of(interface: CommandInterface, values: Vec<f64>) -> JointTrajectoryPoi
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn the_command_carries_each_joints_actuator_entry_in_the_controllers_order() {
-        let env = Env::new("Hopper", 0).unwrap();
-        let default = CommandLayout::new(&env, &[]).unwrap();
-        assert_eq!(default.joints, ["thigh_joint", "leg_joint", "foot_joint"]);
-        assert_eq!(default.command_of(&[1.0, 2.0, 3.0]), [1.0, 2.0, 3.0]);
-        let order: Vec<String> = ["foot_joint", "thigh_joint", "leg_joint"].map(String::from).to_vec();
-        let layout = CommandLayout::new(&env, &order).unwrap();
-        assert_eq!(layout.command_of(&[1.0, 2.0, 3.0]), [3.0, 1.0, 2.0]);
-        let err = CommandLayout::new(&env, &order[..2]).unwrap_err();
-        assert!(err.contains("leg_joint"), "{err}");
-        let err = CommandLayout::new(&env, &["rootx".to_string()]).unwrap_err();
-        assert!(err.contains("rootx") && err.contains("thigh_joint"), "{err}");
-    }
 
     #[test]
     fn loop_statistics_and_the_watchdog_status() {

@@ -772,7 +772,7 @@ pub fn run(setup: NodeSetup) -> Result<SimSummary> {
     };
     let commands = match config.policy {
         Policy::Commands => {
-            let map = CommandMap::new(&sim.env, &config.command_joints)
+            let map = liayn_env::CommandLayout::new(&sim.env, &config.command_joints)
                 .map_err(|problem| setup.params.invalid("command_joints", problem))?;
             let (sub, topic) = node.subscription::<Float64MultiArray>("commands", qos::state_stream())?;
             tracing::info!("free-running at rate {}, applying the newest command of {topic}", config.rate);
@@ -839,67 +839,11 @@ pub fn run(setup: NodeSetup) -> Result<SimSummary> {
     result.map(|()| summary)
 }
 
-/// How the entries of a `Float64MultiArray` command become an action.
-pub struct CommandMap {
-    /// For each action entry, the index of its value in a command.
-    entry_of_action: Vec<usize>,
-    command_len: usize,
-    /// The names of the command entries, for messages.
-    names: Vec<String>,
-}
-
-impl CommandMap {
-    /// With `command_joints` empty, a command is the action itself; else each actuator
-    /// takes the command of the joint it drives, and every actuator's joint must be listed.
-    pub fn new(env: &Env, command_joints: &[String]) -> std::result::Result<CommandMap, String> {
-        if command_joints.is_empty() {
-            return Ok(CommandMap {
-                entry_of_action: (0..env.spec().act_dim).collect(),
-                command_len: env.spec().act_dim,
-                names: env.actuator_names().to_vec(),
-            });
-        }
-        let mut entry_of_action = Vec::new();
-        for (k, joint) in env.actuator_joint_names().into_iter().enumerate() {
-            let actuator = &env.actuator_names()[k];
-            let found = joint.as_ref().and_then(|j| command_joints.iter().position(|c| c == j));
-            let Some(i) = found else {
-                return Err(format!(
-                    "the joint of actuator {actuator:?} ({}) is not among them",
-                    joint.map_or("it drives no joint".to_string(), |j| format!("{j:?}"))
-                ));
-            };
-            entry_of_action.push(i);
-        }
-        Ok(CommandMap {
-            entry_of_action,
-            command_len: command_joints.len(),
-            names: command_joints.to_vec(),
-        })
-    }
-
-    /// The action of a command, or why it cannot be one.
-    pub fn action(&self, data: &[f64]) -> std::result::Result<Vec<f64>, String> {
-        if data.len() != self.command_len {
-            return Err(format!(
-                "{} values, expected {} ({})",
-                data.len(),
-                self.command_len,
-                self.names.join(", ")
-            ));
-        }
-        if let Some(i) = data.iter().position(|v| !v.is_finite()) {
-            return Err(format!("data[{i}] ({}) is {}", self.names[i], data[i]));
-        }
-        Ok(self.entry_of_action.iter().map(|&i| data[i]).collect())
-    }
-}
-
 async fn free_run(
     sim: &mut Simulation,
     out: &mut Outputs,
     resets: &ros2_client::Subscription<Reset>,
-    commands: Option<&(ros2_client::Subscription<Float64MultiArray>, String, CommandMap)>,
+    commands: Option<&(ros2_client::Subscription<Float64MultiArray>, String, liayn_env::CommandLayout)>,
     shutdown: &Shutdown,
 ) -> Result<()> {
     let mut rng = StdRng::seed_from_u64(sim.config.seed);
@@ -924,7 +868,7 @@ async fn free_run(
             Some((sub, topic, map)) => {
                 while let Ok(Some((command, _))) = sub.take() {
                     sim.summary.commands += 1;
-                    match map.action(&command.data) {
+                    match map.action_of(&command.data) {
                         Ok(action) => held = Some(action),
                         Err(problem) => {
                             sim.summary.rejected_commands += 1;
