@@ -8,6 +8,7 @@
     seed: 0                # reset noise (and policy random)
     policy: none           # none: lock-step with an agent on `action`; random: in-node uniform;
                            # commands: free-running at `rate`, applying the newest `commands`
+    episode_pause: 0.0     # policy random or commands: seconds of silence between episodes
     command_joints: []     # policy commands: the joints of the command entries (empty: the actuators)
     max_steps: 0           # stop after this many env steps (0: no limit)
     max_episodes: 0        # stop after this many finished episodes (0: no limit)

@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
-use liayn_bag::convert::{align, read_plain, ConvertOptions, Split, TrajectoryField};
+use liayn_bag::convert::{align, read_plain, Alignment, ConvertOptions, Split, TrajectoryField};
 use liayn_bag::{BagReader, DemoBagWriter, DemoWriterOptions, EpisodeEnd, EpisodeRecord, ReadMode};
 use liayn_env::{CommandInterface, CommandLayout, Env};
 
@@ -34,7 +34,11 @@ pub struct Args {
     /// message on it), or `length:STEPS`.
     #[arg(long, default_value = "gap:0.5")]
     pub split: Split,
-    /// How long after a tick a command still answers that tick's state, in seconds
+    /// A step per command with the state it answered (`commands`: for a controller at the
+    /// task's control rate), or ticks on a grid of the control period (`grid`).
+    #[arg(long, default_value = "commands")]
+    pub align: Alignment,
+    /// Grid alignment: how long after a state a command still answers it, in seconds
     /// (default: half the control period).
     #[arg(long)]
     pub latency: Option<f64>,
@@ -82,6 +86,7 @@ pub fn run(args: Args) -> anyhow::Result<String> {
             None => (3 * period_ns).max(100_000_000),
         },
         split: args.split.clone(),
+        alignment: args.align,
     };
     let mode = if args.recover {
         ReadMode::Lenient

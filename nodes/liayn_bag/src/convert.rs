@@ -11,10 +11,13 @@
 //!
 //! Ticks fall every `period` from the first moment both a joint state and a command have
 //! been seen (per episode). At tick `t`:
-//! - the state is the newest joint state received at or before `t`;
-//! - the action is the newest command received at or before `t + latency`: a controller
-//!   reads a state and answers it a little later, and with `latency` (default half a
-//!   period) that answer is paired with the state it answered.
+//! - the state is the joint state nearest to `t` within half a period (so a stream at the
+//!   control rate, jittered, is taken state by state), else the newest before `t` (held);
+//! - the action is the newest command received up to `latency` after that state: a
+//!   controller reads a state and answers it a little later, and with `latency` (default
+//!   half a period) that answer is paired with the state it answered.
+//!
+//! No tick lies past the episode's last joint state.
 //!
 //! A state or command used at more than one tick (the topic is slower than the control
 //! rate) is counted as *held*; messages never used (faster than the control rate) as
@@ -32,6 +35,9 @@ use liayn_msgs::RosMessage;
 
 use crate::demos::decode_cdr;
 use crate::reader::BagReader;
+
+/// How much later than a command its state may have been logged (commands alignment).
+const ORDER_TOLERANCE_NS: u64 = 5_000_000;
 
 /// What the command topic carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -96,6 +102,32 @@ pub struct ConvertOptions {
     /// A tick whose newest joint state is older than this ends its episode, ns.
     pub max_state_age_ns: u64,
     pub split: Split,
+    pub alignment: Alignment,
+}
+
+/// What a step of the converted episodes is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Alignment {
+    /// One step per command, with the newest joint state at its time (the state the
+    /// controller answered; up to a quarter of a state interval, at most 5 ms, later, as two
+    /// topics' receive times may come in either order). For a controller that runs at the task's control rate, as most
+    /// do: exact whatever the jitter of the recorded times. Refused when the commands' mean
+    /// interval is off the control period by more than a quarter.
+    Commands,
+    /// Ticks every control period, each with the state nearest to it and the command that
+    /// answered that state (see the module docs): for commands at another rate.
+    Grid,
+}
+
+impl std::str::FromStr for Alignment {
+    type Err = String;
+    fn from_str(text: &str) -> Result<Alignment, String> {
+        match text {
+            "commands" => Ok(Alignment::Commands),
+            "grid" => Ok(Alignment::Grid),
+            _ => Err(format!("{text:?}: give commands or grid")),
+        }
+    }
 }
 
 /// A joint state or a command, at its log time.
@@ -330,6 +362,23 @@ fn newest_at(samples: &[Sample], t: u64) -> Option<usize> {
     samples.partition_point(|s| s.time_ns <= t).checked_sub(1)
 }
 
+/// The state of the tick at `t`: the state nearest to `t` within `half_window` (a stream at
+/// the control rate, jittered, is taken state by state), else the newest before `t` (held).
+fn state_for_tick(states: &[Sample], t: u64, half_window: u64) -> Option<usize> {
+    let after = states.partition_point(|s| s.time_ns < t);
+    let before = after.checked_sub(1);
+    let distance = |i: usize| states[i].time_ns.abs_diff(t);
+    let nearest = match (before, states.get(after).map(|_| after)) {
+        (Some(b), Some(a)) => Some(if distance(a) < distance(b) { a } else { b }),
+        (b, a) => b.or(a),
+    }?;
+    if distance(nearest) <= half_window {
+        Some(nearest)
+    } else {
+        before
+    }
+}
+
 /// Splits the streams into episodes of aligned steps, at the control period.
 pub fn align(
     streams: &PlainStreams,
@@ -383,7 +432,95 @@ pub fn align(
     let mut episodes = Vec::new();
     let mut used_states = vec![false; states.len()];
     let mut used_commands = vec![false; commands.len()];
-    for (start, end) in bounds {
+    if options.alignment == Alignment::Commands {
+        // Mean intervals within episodes (pauses between them left out): robust to the jitter
+        // and bursts of recorded receive times.
+        let mean_interval = |times: &mut dyn Iterator<Item = u64>| {
+            let times: Vec<u64> = times.collect();
+            let (mut span, mut gaps) = (0u64, 0u64);
+            for &(start, end) in &bounds {
+                let inside: Vec<u64> = times.iter().copied().filter(|t| start <= *t && *t < end).collect();
+                if let (Some(first), Some(last)) = (inside.first(), inside.last()) {
+                    span += last - first;
+                    gaps += inside.len() as u64 - 1;
+                }
+            }
+            (gaps > 0).then(|| span / gaps)
+        };
+        let mean = mean_interval(&mut commands.iter().map(|c| c.time_ns)).unwrap_or(options.period_ns);
+        // Two topics' receive times may come in either order: a command may be logged just
+        // before the state it answers. Up to a quarter of a state interval (and at most 5 ms)
+        // after the command, a state still counts as the one it answered.
+        let state_interval = mean_interval(&mut states.iter().map(|s| s.time_ns)).unwrap_or(options.period_ns);
+        let tolerance = (state_interval / 4).min(ORDER_TOLERANCE_NS);
+        let off = mean.abs_diff(options.period_ns) as f64 / options.period_ns as f64;
+        if off > 0.25 {
+            return err(format!(
+                "the commands come every {:.4} s (mean), the task's control period is {:.4} s: align on a \
+                 grid of the control period instead (--align grid)",
+                mean as f64 * 1e-9,
+                options.period_ns as f64 * 1e-9
+            ));
+        }
+        for &(start, end) in &bounds {
+            let mut steps: Vec<AlignedStep> = Vec::new();
+            let mut last_s = None;
+            let first_state = states.partition_point(|s| s.time_ns < start);
+            for (ci, c) in commands
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| start <= c.time_ns && c.time_ns < end)
+            {
+                let si = match newest_at(states, c.time_ns + tolerance) {
+                    Some(si) if si >= first_state => si,
+                    _ => continue,
+                };
+                if c.time_ns.saturating_sub(states[si].time_ns) > options.max_state_age_ns {
+                    report.stale_cuts += 1;
+                    episodes.push(std::mem::take(&mut steps));
+                    last_s = None;
+                    continue;
+                }
+                if last_s == Some(si) {
+                    report.held_states += 1;
+                }
+                last_s = Some(si);
+                used_states[si] = true;
+                used_commands[ci] = true;
+                steps.push(AlignedStep {
+                    time_ns: c.time_ns,
+                    position: states[si].values.clone(),
+                    velocity: states[si].velocities.clone(),
+                    command: c.values.clone(),
+                });
+            }
+            // The state after the last command's, a control period on, closes the episode
+            // (a controller need not answer the final state).
+            if let (Some(last), Some(ls)) = (steps.last().cloned(), last_s) {
+                let next = state_for_tick(states, states[ls].time_ns + options.period_ns, options.period_ns / 2)
+                    .filter(|&i| i > ls && states[i].time_ns < end);
+                if let Some(i) = next {
+                    used_states[i] = true;
+                    steps.push(AlignedStep {
+                        time_ns: states[i].time_ns,
+                        position: states[i].values.clone(),
+                        velocity: states[i].velocities.clone(),
+                        command: last.command,
+                    });
+                }
+            }
+            match options.split {
+                Split::Length(n) => episodes.extend(steps.chunks(n).map(<[AlignedStep]>::to_vec)),
+                _ => episodes.push(steps),
+            }
+        }
+    }
+    let grid_bounds = if options.alignment == Alignment::Grid {
+        bounds
+    } else {
+        Vec::new()
+    };
+    for (start, end) in grid_bounds {
         // Stretches of fresh joint states within the episode's range; a stale stretch (the
         // states stopped) ends one, and the next starts at the next joint state.
         let mut stretch_start = start;
@@ -410,13 +547,17 @@ pub fn align(
             // No ticks past the episode's last joint state: nothing to observe there.
             let last_state = states[states.partition_point(|s| s.time_ns < end) - 1].time_ns;
             while t < end && t <= last_state {
-                let (Some(si), Some(ci)) = (newest_at(states, t), newest_at(commands, t + options.latency_ns)) else {
+                let Some(si) = state_for_tick(states, t, options.period_ns / 2) else {
+                    break;
+                };
+                // The command answering that state: the newest up to `latency` after it.
+                let Some(ci) = newest_at(commands, states[si].time_ns.max(t) + options.latency_ns) else {
                     break;
                 };
                 if commands[ci].time_ns >= end {
                     break;
                 }
-                if t - states[si].time_ns > options.max_state_age_ns {
+                if t.saturating_sub(states[si].time_ns) > options.max_state_age_ns {
                     report.stale_cuts += 1;
                     stale_at = Some(t);
                     break;
@@ -492,6 +633,7 @@ mod tests {
             latency_ns: period_ms * 500_000,
             max_state_age_ns: 2 * period_ms * 1_000_000,
             split,
+            alignment: Alignment::Grid,
         }
     }
 
@@ -574,6 +716,78 @@ mod tests {
             by_length.1
         );
         assert_eq!((by_length.1.stale_cuts, by_length.1.held_states), (1, 2));
+    }
+
+    #[test]
+    fn a_jittered_stream_at_the_control_rate_is_taken_state_by_state() {
+        // States every 20 ms +- 3 ms (log times of a real-time simulator), answered 1 ms later.
+        let jitter = [0i64, 3, -3, 2, -2, 3, 0, -3, 1, 2];
+        let states: Vec<Sample> = (0..10)
+            .map(|k| Sample {
+                time_ns: ((20 * k + 100) as i64 + jitter[k as usize]) as u64 * 1_000_000,
+                values: vec![k as f64],
+                velocities: vec![0.0],
+            })
+            .collect();
+        let commands: Vec<Sample> = states
+            .iter()
+            .map(|s| Sample {
+                time_ns: s.time_ns + 1_000_000,
+                ..s.clone()
+            })
+            .collect();
+        let (episodes, report) = align(&streams(states, commands, vec![]), &options(20, Split::Gap(1.0))).unwrap();
+        let e = &episodes[0];
+        assert_eq!(
+            e.iter().map(|s| s.position[0]).collect::<Vec<_>>(),
+            (0..10).map(f64::from).collect::<Vec<_>>()
+        );
+        assert!(
+            e.iter().all(|s| s.command == s.position),
+            "each state with its own answer"
+        );
+        assert_eq!((report.held_states, report.skipped_states), (0, 0), "{report}");
+    }
+
+    #[test]
+    fn aligned_on_commands_each_command_takes_the_state_it_answered() {
+        // A loaded recorder: states every 20 ms, received up to 9 ms late, in bursts; each
+        // answered 1 ms after it was received.
+        let late = [0u64, 9, 0, 8, 1, 9, 0, 7, 2, 9];
+        // Command 3 is logged 2 ms before the state it answers.
+        let states: Vec<Sample> = (0..10).map(|k| sample(20 * k + late[k as usize], k as f64)).collect();
+        let mut commands: Vec<Sample> = states
+            .iter()
+            .map(|s| Sample {
+                time_ns: s.time_ns + 1_000_000,
+                ..s.clone()
+            })
+            .collect();
+        commands[3].time_ns -= 3_000_000;
+        let aligned = ConvertOptions {
+            alignment: Alignment::Commands,
+            ..options(20, Split::Gap(1.0))
+        };
+        let (episodes, report) = align(&streams(states.clone(), commands.clone(), vec![]), &aligned).unwrap();
+        assert_eq!(
+            episodes[0].iter().map(|s| s.position[0]).collect::<Vec<_>>(),
+            (0..10).map(f64::from).collect::<Vec<_>>()
+        );
+        assert!(episodes[0].iter().all(|s| s.command == s.position));
+        assert_eq!(
+            (report.held_states, report.skipped_states, report.skipped_commands),
+            (0, 0, 0),
+            "{report}"
+        );
+        // Commands at twice the control period are refused, with the way out.
+        let slow = ConvertOptions {
+            alignment: Alignment::Commands,
+            ..options(10, Split::Gap(1.0))
+        };
+        assert!(align(&streams(states, commands, vec![]), &slow)
+            .unwrap_err()
+            .0
+            .contains("--align grid"));
     }
 
     #[test]

@@ -85,6 +85,13 @@ pub fn declarations() -> Vec<ParamDecl> {
              free-running at `rate`, applying the newest `commands` (std_msgs/Float64MultiArray)",
         ),
         ParamDecl::new(
+            "episode_pause",
+            ParamValue::Double(0.0),
+            "policy random or commands: seconds between an episode's end and the next one's start \
+             (wall clock; simulated time runs on as much, times `rate`), publishing nothing: a \
+             robot being put back, and the gap that splits a recording into episodes",
+        ),
+        ParamDecl::new(
             "command_joints",
             ParamValue::StringArray(Vec::new()),
             "policy commands: the joints the entries of `commands` are for, in order (a forward \
@@ -140,6 +147,8 @@ pub struct SimConfig {
     pub policy: Policy,
     /// `policy: commands`: the joints of the command entries (empty: the actuators in order).
     pub command_joints: Vec<String>,
+    /// Free-running modes: wall-clock seconds of silence between episodes.
+    pub episode_pause: f64,
     pub max_steps: u64,
     pub max_episodes: u64,
     pub rate: f64,
@@ -181,6 +190,7 @@ impl SimConfig {
             seed: p.get_u64("seed")?,
             policy,
             command_joints: p.get_strings("command_joints").to_vec(),
+            episode_pause: non_negative("episode_pause")?,
             max_steps: p.get_u64("max_steps")?,
             max_episodes: p.get_u64("max_episodes")?,
             rate: non_negative("rate")?,
@@ -424,6 +434,8 @@ pub struct Simulation {
     last_progress: (Instant, u64),
     /// Values of the live parameters (`rate`) set while running.
     live: LiveParams,
+    /// An episode ended and the next starts after `episode_pause`.
+    start_pending: bool,
 }
 
 impl Simulation {
@@ -459,6 +471,7 @@ impl Simulation {
             paced_from: None,
             last_progress: (Instant::now(), 0),
             live: LiveParams::default(),
+            start_pending: false,
         })
     }
 
@@ -553,11 +566,28 @@ impl Simulation {
             self.summary.returns.push(self.episode_return);
             self.next_episode();
             if !self.done() {
-                self.start_episode(out)?;
+                if self.config.episode_pause > 0.0 && self.config.policy != Policy::None {
+                    self.start_pending = true;
+                } else {
+                    self.start_episode(out)?;
+                }
             }
         }
         self.report_progress(false);
         Ok(())
+    }
+
+    /// Free-running modes with `episode_pause`: waits it out (simulated time runs on as
+    /// much, times the real-time factor), then starts the next episode, paced from now.
+    async fn pause_then_start(&mut self, out: &mut impl SimOutputs) -> Result<()> {
+        if !std::mem::take(&mut self.start_pending) {
+            return Ok(());
+        }
+        let pause = self.config.episode_pause;
+        tokio::time::sleep(Duration::from_secs_f64(pause)).await;
+        self.time_offset += pause * if self.config.rate > 0.0 { self.config.rate } else { 1.0 };
+        self.paced_from = Some((Instant::now(), self.summary.steps));
+        self.start_episode(out)
     }
 
     fn next_episode(&mut self) {
@@ -891,6 +921,7 @@ async fn free_run(
             }
         };
         sim.apply(out, action)?;
+        sim.pause_then_start(out).await?;
         if sim.summary.steps.is_multiple_of(64) {
             // Let the spinner (discovery, parameter services) run.
             tokio::task::yield_now().await;

@@ -1,0 +1,81 @@
+#!/usr/bin/env bash
+# Your own robot, end to end, on a model nobody here wrote: Gymnasium's reacher under the
+# task file tasks/gym_reacher.yaml.
+#
+#   1. the robot: `liayn sim --policy commands --rate 1` runs the model in real time and takes
+#      ros2_control-style effort commands (a 0.5 s pause between episodes, as a robot put back);
+#   2. a scripted controller, a real ROS 2 peer (rclpy, launch_scripts/scripted_reacher.py),
+#      drives it, and `liayn record` records /reacher/joint_states and its commands;
+#   3. `liayn bag convert` makes the demonstrations;
+#   4. SAM trains from them with the task file;
+#   5. `liayn deploy` runs the learnt policy against the simulator, and the task returns of
+#      the scripted controller, the imitation and zero commands are printed side by side.
+#
+#   launch_scripts/example_own_robot.sh [OUT_DIR] [DEMO_EPISODES] [ENV_STEPS]
+#                                        (default runs/example_reacher 20 50000)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out=${1:-runs/example_reacher}
+episodes=${2:-20}
+steps=${3:-50000}
+liayn=target/release/liayn
+task=tasks/gym_reacher.yaml
+ns=/reacher
+commands=$ns/forward_effort_controller/commands
+export GYMNASIUM_MUJOCO_ASSETS
+GYMNASIUM_MUJOCO_ASSETS=$(.venv/bin/python -c "import gymnasium, os; print(os.path.dirname(gymnasium.__file__))")/envs/mujoco/assets
+export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-59} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+[[ -e $out ]] && { echo "$out exists; give another OUT_DIR or remove it" >&2; exit 2; }
+mkdir -p "$out"
+pids=()
+trap 'for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done' EXIT
+
+value() { grep '^summary:' "$1" | tr ' ' '\n' | sed -n "s/^$2=//p"; }
+mean() { tr ',' '\n' | awk '{ s += $1; n++ } END { if (n) printf "%.2f", s / n; else print "nan" }'; }
+# A free-running simulator of the task for N episodes (seed S), its summary in LOG.
+robot() {  # robot N S LOG
+    "$liayn" sim --task "$task" --policy commands --rate 1 --episodes "$1" --seed "$2" \
+        --ros-args -r __ns:=$ns -r commands:=$commands -p episode_pause:=0.5 >"$3" 2>&1
+}
+
+echo "1-2. recording $episodes episodes of the scripted controller (rclpy) on $task"
+"$liayn" record -o "$out/plain" $ns/joint_states $commands >"$out/record.log" 2>&1 &
+recorder=$!; pids+=($recorder)
+.venv/bin/python launch_scripts/scripted_reacher.py --ros-args -r __ns:=$ns >"$out/controller.log" 2>&1 &
+controller=$!; pids+=($controller)
+sleep 2  # both discovered before the first state
+robot $((episodes + 1)) 1 "$out/sim_scripted.log"
+sleep 1
+kill -INT $controller $recorder
+wait $controller $recorder || true
+# The first episode may start before the controller's first answer: left out of the mean,
+# here and in the two runs below, which replay the same reset seed.
+scripted=$(value "$out/sim_scripted.log" returns | cut -d, -f2-)
+echo "   scripted controller returns: $scripted"
+
+echo "3. converting"
+"$liayn" bag convert "$out/plain" --task "$task" -o "$out/demos" --joint-states $ns/joint_states \
+    --commands $commands --command-joints joint0,joint1 --split gap:0.25 | tee "$out/convert.log"
+
+echo "4. SAM from the demonstrations, $steps env steps"
+"$liayn" train --run-dir "$out/sam" --no-progress --ros-args --params-file params/sam_wgangp_hopper.yaml \
+    -p env:="$task" -p demos.path:="$out/demos" -p demos.num:="$episodes" -p demos.subsample:=1 \
+    -p total_env_steps:="$steps" -p eval.every:=1000 -p eval.episodes:=10 -p threads:=1 >"$out/train.log" 2>&1
+tail -n 2 "$out/train.log"
+
+echo "5. the learnt policy as a controller (liayn deploy) against the simulator"
+"$liayn" deploy --env "$task" --policy "$out/sam" --ros-args -r __ns:=$ns -r commands:=$commands \
+    -p command_joints:="[joint0, joint1]" >"$out/deploy.log" 2>&1 &
+deploy=$!; pids+=($deploy)
+sleep 2
+robot $((episodes + 1)) 1 "$out/sim_deployed.log"
+kill -INT $deploy; wait $deploy || true
+deployed=$(value "$out/sim_deployed.log" returns | cut -d, -f2-)
+robot $((episodes + 1)) 1 "$out/sim_zero.log"  # nobody commands: zero torques
+zero=$(value "$out/sim_zero.log" returns | cut -d, -f2-)
+
+{
+    echo "task $task, $episodes demonstrations, SAM for $steps env steps (1 worker)"
+    echo "mean task return over the same $episodes episodes (reset seed 1, the first left out): scripted controller $(echo "$scripted" | mean), imitation deployed $(echo "$deployed" | mean), zero commands $(echo "$zero" | mean)"
+    echo "deploy loop: $(grep '^summary:' "$out/deploy.log" | cut -d' ' -f2-)"
+} | tee "$out/report.txt"
