@@ -7,7 +7,7 @@
 #   2. a scripted controller, a real ROS 2 peer (rclpy, launch_scripts/scripted_reacher.py),
 #      drives it, and `liayn record` records /reacher/joint_states and its commands;
 #   3. `liayn bag convert` makes the demonstrations;
-#   4. SAM trains from them with the task file;
+#   4. SAM trains from them with the task file (1 worker, as the benchmark card);
 #   5. `liayn deploy` runs the learnt policy against the simulator, and the task returns of
 #      the scripted controller, the imitation and zero commands are printed side by side.
 #
@@ -60,7 +60,7 @@ echo "3. converting"
 echo "4. SAM from the demonstrations, $steps env steps"
 "$liayn" train --run-dir "$out/sam" --no-progress --ros-args --params-file params/sam_wgangp_hopper.yaml \
     -p env:="$task" -p demos.path:="$out/demos" -p demos.num:="$episodes" -p demos.subsample:=1 \
-    -p total_env_steps:="$steps" -p eval.every:=1000 -p eval.episodes:=10 -p threads:=1 >"$out/train.log" 2>&1
+    -p total_env_steps:="$steps" -p workers:=1 -p eval.every:=1000 -p eval.episodes:=10 -p threads:=1 >"$out/train.log" 2>&1
 tail -n 2 "$out/train.log"
 
 echo "5. the learnt policy as a controller (liayn deploy) against the simulator"
