@@ -430,3 +430,45 @@ def test_trajectory_matches_gymnasium(case, probe):
             if case.name == "Humanoid":
                 our_reward += step["terms"]["contact_cost"]
             close(our_reward, reward, f"{where}: reward")
+
+
+# --------------------------------------------------------------------------- paper-era variants
+
+# name, base case, where the contact-force entries sit in the observation
+ZERO_CONTACT_VARIANTS = [
+    ("AntZeroContacts", CASES[4], slice(27, 111)),
+    ("HumanoidZeroContacts", CASES[5], slice(292, 376)),
+]
+
+
+@pytest.mark.parametrize("variant", ZERO_CONTACT_VARIANTS, ids=[v[0] for v in ZERO_CONTACT_VARIANTS])
+def test_zero_contact_variant_is_gymnasium_with_the_contact_forces_zero(variant, probe):
+    """The paper's environments ran on mujoco-py with MuJoCo 2.0, where `cfrc_ext` read zero
+    (openai/gym#1541). The variant is Gymnasium's env with those entries zeroed and no
+    contact cost: same dynamics, same other observation entries, same other reward terms."""
+    name, case, contacts = variant
+    env = make_gym(case.gym_id, **case.gym_kwargs)
+    states = gym_states(env, seed=sum(map(ord, name)), episodes=2)
+    rng = np.random.default_rng(3)
+    real_contact_costs = []
+    for i, (qpos, qvel) in enumerate(states):
+        where = f"{name}, state {i}"
+        action = random_action(env, rng)
+        obs_before = fresh_state(env, qpos, qvel)
+        obs_before[contacts] = 0.0
+        obs, reward, terminated, _, info = env.step(action)
+        obs[contacts] = 0.0
+        if case.name == "Ant":
+            # Ant-v4 with contact forces charges their cost; the variant does not.
+            real_contact_costs.append(env.contact_cost)
+            reward = reward + env.contact_cost
+        ours = probe.ask_ok({"env": name, "qpos": list(qpos), "qvel": list(qvel), "action": list(action)})
+        close(ours["obs_before"], obs_before, f"{where}: observation at the state")
+        close(ours["obs"], obs, f"{where}: observation after the step")
+        close(ours["qpos"], env.data.qpos, f"{where}: qpos after the step")
+        close(ours["qvel"], env.data.qvel, f"{where}: qvel after the step")
+        assert ours["terminated"] == terminated, where
+        close(ours["reward"], reward, f"{where}: reward")
+        assert ours["terms"]["contact_cost"] == 0.0, where
+    if real_contact_costs:
+        assert max(real_contact_costs) > 0.0  # the sample has contacts to zero

@@ -56,7 +56,7 @@ fn is_task_file(path: &Path) -> bool {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut rows: Vec<Row> = liayn_env::all_specs()
+    let mut rows: Vec<Row> = liayn_env::builtin_specs()
         .iter()
         .map(|s| Row {
             name: s.name.to_string(),

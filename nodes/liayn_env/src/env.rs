@@ -131,17 +131,13 @@ impl Env {
                 qpos: model.jnt_qposadr()[j] as usize,
                 dof: model.jnt_dofadr()[j] as usize,
             };
-            let joint_name = model
-                .id_to_name(MjtObjBase::mjOBJ_JOINT, j)
-                .unwrap_or_default();
+            let joint_name = model.id_to_name(MjtObjBase::mjOBJ_JOINT, j).unwrap_or_default();
             match kind {
                 MjtJoint::mjJNT_HINGE | MjtJoint::mjJNT_SLIDE => {
                     joint_names.push(joint_name.to_string());
                     joint_slots.push(slot);
                 }
-                MjtJoint::mjJNT_FREE if free_joint.is_none() => {
-                    free_joint = Some((joint_name.to_string(), slot))
-                }
+                MjtJoint::mjJNT_FREE if free_joint.is_none() => free_joint = Some((joint_name.to_string(), slot)),
                 // None of the six models has a ball joint; a task file's model may. Its
                 // orientation is not a `sensor_msgs/JointState` position.
                 _ => {}
@@ -166,10 +162,7 @@ impl Env {
         if obs_len != spec.obs_dim {
             return Err(EnvError::Model {
                 env: spec.name,
-                reason: format!(
-                    "observation has {obs_len} entries, spec says {}",
-                    spec.obs_dim
-                ),
+                reason: format!("observation has {obs_len} entries, spec says {}", spec.obs_dim),
             });
         }
         Ok(env)
@@ -208,9 +201,7 @@ impl Env {
         let before = self.task.before_step(&self.sim.data);
         self.sim.advance(action);
         self.elapsed_steps += 1;
-        let outcome = self
-            .task
-            .outcome(&self.sim.data, before, action, self.sim.dt());
+        let outcome = self.task.outcome(&self.sim.data, before, action, self.sim.dt());
         Ok(Step {
             obs: self.observation(),
             reward: outcome.reward,
@@ -274,7 +265,12 @@ impl Env {
         let njnt = model.njnt() as usize;
         let kinds = model.jnt_type();
         let (qpos_adr, dof_adr) = (model.jnt_qposadr(), model.jnt_dofadr());
-        let joint_name = |j: usize| model.id_to_name(MjtObjBase::mjOBJ_JOINT, j).unwrap_or_default().to_string();
+        let joint_name = |j: usize| {
+            model
+                .id_to_name(MjtObjBase::mjOBJ_JOINT, j)
+                .unwrap_or_default()
+                .to_string()
+        };
         let (nq, nv) = (self.sim.nq(), self.sim.nv());
         let (need_qpos, need_qvel): (Vec<usize>, Vec<usize>) = match self.task.observed_state() {
             ObservedState::All => ((0..nq).collect(), (0..nv).collect()),
@@ -313,7 +309,10 @@ impl Env {
         if missing.is_empty() {
             Ok(map)
         } else {
-            Err(EnvError::MissingJoints { env: self.spec.name, missing })
+            Err(EnvError::MissingJoints {
+                env: self.spec.name,
+                missing,
+            })
         }
     }
 
@@ -425,10 +424,7 @@ impl Env {
     /// The free root joint's pose and velocity (Ant, Humanoid); `None` for the planar envs.
     pub fn free_joint(&self) -> Option<FreeJointState> {
         let (name, slot) = self.free_joint.as_ref()?;
-        let (q, v) = (
-            &self.sim.data.qpos()[slot.qpos..],
-            &self.sim.data.qvel()[slot.dof..],
-        );
+        let (q, v) = (&self.sim.data.qpos()[slot.qpos..], &self.sim.data.qvel()[slot.dof..]);
         Some(FreeJointState {
             name: name.clone(),
             position: [q[0], q[1], q[2]],

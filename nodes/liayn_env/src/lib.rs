@@ -73,7 +73,9 @@
 //! - **Contact forces are real.** Gym v3 ran on mujoco-py with MuJoCo 2.x, which no longer
 //!   computed `cfrc_ext` inside `mj_step`, so v3's Ant and Humanoid saw zeros there (and a
 //!   zero contact cost). Like Gymnasium, we call `mj_rnePostConstraint` after stepping, so
-//!   the forces the v3 code meant to observe are present.
+//!   the forces the v3 code meant to observe are present. The paper-era behaviour is there
+//!   as two more environments, `AntZeroContacts` and `HumanoidZeroContacts`: the same
+//!   observation size and dynamics, the contact-force entries and the contact cost zero.
 //! - **MuJoCo version:** the physics is MuJoCo 3.17's, the same library Gymnasium runs on
 //!   here. Gym v3 ran on MuJoCo 1.5/2.x, whose solver and collision code differ in detail,
 //!   so numbers from that era are reproduced in distribution, not bit for bit.
@@ -139,11 +141,7 @@ impl EnvSpec {
     /// The Gym id whose semantics this environment has, e.g. `"Hopper-v3"` (meaningful for
     /// the six built-in environments only).
     pub fn gym_id(&self) -> String {
-        let version = if self.name == "InvertedDoublePendulum" {
-            2
-        } else {
-            3
-        };
+        let version = if self.name == "InvertedDoublePendulum" { 2 } else { 3 };
         format!("{}-v{version}", self.name)
     }
 }
@@ -151,6 +149,13 @@ impl EnvSpec {
 /// The six environments, in the paper's order: InvertedDoublePendulum, Hopper, Walker2d,
 /// HalfCheetah, Ant, Humanoid.
 pub fn all_specs() -> &'static [EnvSpec] {
+    &tasks::SPECS[..tasks::PAPER_ENVS]
+}
+
+/// The paper's six and the paper-era variants of Ant and Humanoid (`AntZeroContacts`,
+/// `HumanoidZeroContacts`: contact forces and contact cost zero, as under mujoco-py with
+/// MuJoCo 2.0): every environment built into this crate.
+pub fn builtin_specs() -> &'static [EnvSpec] {
     &tasks::SPECS
 }
 
@@ -185,7 +190,7 @@ pub fn task_file_info(name: &str) -> Result<Option<TaskFileInfo>> {
 
 /// Where an environment's definition comes from.
 pub(crate) enum Resolved {
-    /// One of the six, by its index in the paper's order.
+    /// One of the built-in eight, by its index in [`builtin_specs`].
     Builtin(usize),
     File(&'static task_file::FileTask),
 }
@@ -205,11 +210,11 @@ pub(crate) fn resolve(name: &str) -> Result<Resolved> {
 
 /// Index of a built-in env's `name` in the paper's order (also the model-cache slot).
 fn slot_of(name: &str) -> Result<usize> {
-    all_specs()
+    builtin_specs()
         .iter()
         .position(|s| s.name == name || s.gym_id() == name)
         .ok_or_else(|| EnvError::UnknownEnv {
             name: name.to_string(),
-            known: all_specs().iter().map(|s| s.name.to_string()).collect(),
+            known: builtin_specs().iter().map(|s| s.name.to_string()).collect(),
         })
 }

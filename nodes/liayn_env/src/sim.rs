@@ -1,7 +1,7 @@
 //! The shared core: model loading, the Gym stepping sequence, state writes and reset noise.
 //!
 //! Every environment is a [`Task`] (the task-specific parts: observation, reward,
-//! termination, noise scales) on top of one [`Sim`] (the MuJoCo parts, identical for all six).
+//! termination, noise scales) on top of one [`Sim`] (the MuJoCo parts, identical for all).
 
 use std::sync::{Arc, OnceLock};
 
@@ -19,6 +19,17 @@ pub(crate) type Data = MjData<Arc<MjModel>>;
 /// The random number generator behind the reset noise (seeded by [`Env::new`](crate::Env::new)
 /// and [`Env::reseed`](crate::Env::reseed)).
 pub(crate) type EnvRng = ChaCha8Rng;
+
+/// What Ant's and Humanoid's contact-force observation entries and contact cost read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum ContactForces {
+    /// `cfrc_ext` as `mj_rnePostConstraint` computes it after each step (Gymnasium; what the
+    /// v3 code meant).
+    Computed,
+    /// Zero, as under mujoco-py with MuJoCo ≥ 2.0, where the paper's experts and runs were
+    /// made (openai/gym#1541). Same dimensions; the dynamics do not change.
+    Zero,
+}
 
 /// What one env step produced, in the task's own terms.
 pub(crate) struct Outcome {
@@ -74,8 +85,8 @@ pub(crate) trait Task: Sync {
 /// One compiled model per task, shared by every `Env` of that task (`mjModel` is read-only
 /// during simulation). Compilation errors are kept so every later `Env::new` reports them too.
 pub(crate) fn cached_model(slot: usize, task: &dyn Task) -> Result<Arc<MjModel>> {
-    static MODELS: [OnceLock<std::result::Result<Arc<MjModel>, String>>; 6] =
-        [const { OnceLock::new() }; 6];
+    static MODELS: [OnceLock<std::result::Result<Arc<MjModel>, String>>; crate::tasks::BUILTIN] =
+        [const { OnceLock::new() }; crate::tasks::BUILTIN];
     let env = task.spec().name;
     let cell = MODELS.get(slot).ok_or_else(|| EnvError::Model {
         env,
@@ -100,9 +111,7 @@ pub(crate) fn check_library_version() -> std::result::Result<(), String> {
     if u32::try_from(linked) == Ok(expected) {
         Ok(())
     } else {
-        Err(format!(
-            "libmujoco is version {linked}, the bindings expect {expected}"
-        ))
+        Err(format!("libmujoco is version {linked}, the bindings expect {expected}"))
     }
 }
 
@@ -119,10 +128,7 @@ impl Sim {
     /// model edit that changes a dimension fails loudly here rather than in an observation.
     pub fn load(model: Arc<MjModel>, task: &dyn Task) -> Result<Sim> {
         let spec = task.spec();
-        let model_error = |reason: String| EnvError::Model {
-            env: spec.name,
-            reason,
-        };
+        let model_error = |reason: String| EnvError::Model { env: spec.name, reason };
         let actuator_ids = task.actuator_ids(model.nu() as usize);
         if actuator_ids.len() != spec.act_dim {
             return Err(model_error(format!(

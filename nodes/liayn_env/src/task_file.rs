@@ -498,7 +498,7 @@ fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Pro
             text.name
         ));
     }
-    if crate::all_specs()
+    if crate::builtin_specs()
         .iter()
         .any(|s| s.name == text.name || s.gym_id() == text.name)
     {

@@ -30,12 +30,7 @@ fn specs_come_in_the_papers_order_with_the_gym_dimensions() {
     );
     for s in all_specs() {
         assert_eq!(spec(s.name).unwrap(), s);
-        assert_eq!(
-            spec(&s.gym_id()).unwrap(),
-            s,
-            "Gym id {} is accepted",
-            s.gym_id()
-        );
+        assert_eq!(spec(&s.gym_id()).unwrap(), s, "Gym id {} is accepted", s.gym_id());
     }
     assert_eq!(
         spec("InvertedDoublePendulum-v2").unwrap().name,
@@ -52,9 +47,11 @@ fn unknown_names_are_refused_with_the_list_of_valid_ones() {
             panic!("expected UnknownEnv for {bad:?}, got {err:?}");
         };
         assert_eq!(name, bad);
-        assert_eq!(known, &NAMES.map(String::from));
+        let mut expected: Vec<String> = NAMES.map(String::from).into();
+        expected.extend(["AntZeroContacts".to_owned(), "HumanoidZeroContacts".to_owned()]);
+        assert_eq!(known, &expected);
         let message = err.to_string();
-        for valid in NAMES {
+        for valid in &expected {
             assert!(message.contains(valid), "{message:?} lists {valid}");
         }
         assert!(matches!(Env::new(bad, 0), Err(EnvError::UnknownEnv { .. })));
@@ -69,9 +66,7 @@ fn model_timestep_and_frame_skip_match_the_spec() {
         assert_eq!(env.spec(), s);
         assert_eq!(env.dt(), s.timestep * s.frame_skip as f64);
         assert_eq!(env.dt(), s.dt());
-        assert!(env
-            .model_xml()
-            .contains(&format!("timestep=\"{}\"", s.timestep)));
+        assert!(env.model_xml().contains(&format!("timestep=\"{}\"", s.timestep)));
         assert_eq!(env.model_xml(), model_xml(s.name).unwrap());
     }
 }
@@ -84,11 +79,7 @@ fn observations_and_actions_have_the_spec_dimensions() {
         assert_eq!(env.reset().len(), s.obs_dim, "{}", s.name);
         assert_eq!(env.action_low().len(), s.act_dim);
         assert_eq!(env.action_high().len(), s.act_dim);
-        assert!(env
-            .action_low()
-            .iter()
-            .zip(env.action_high())
-            .all(|(lo, hi)| lo < hi));
+        assert!(env.action_low().iter().zip(env.action_high()).all(|(lo, hi)| lo < hi));
         let step = env.step(&vec![0.0; s.act_dim]).unwrap();
         assert_eq!(step.obs.len(), s.obs_dim, "{}", s.name);
         assert!(step.obs.iter().all(|v| v.is_finite()));
@@ -157,12 +148,7 @@ fn bad_states_are_errors_and_leave_the_state_alone() {
         nan[0] = f64::NAN;
         let mut inf = qpos.clone();
         inf[0] = f64::INFINITY;
-        for (q, v) in [
-            (&short, &qvel),
-            (&qpos, &long),
-            (&qpos, &nan),
-            (&inf, &qvel),
-        ] {
+        for (q, v) in [(&short, &qvel), (&qpos, &long), (&qpos, &nan), (&inf, &qvel)] {
             let result = env.set_state(q, v);
             assert!(
                 matches!(result, Err(EnvError::BadState { .. })),
@@ -195,14 +181,7 @@ fn joints_are_the_one_dof_joints_in_model_order() {
     let hopper = Env::new("Hopper", 0).unwrap();
     assert_eq!(
         hopper.joint_names(),
-        [
-            "rootx",
-            "rootz",
-            "rooty",
-            "thigh_joint",
-            "leg_joint",
-            "foot_joint"
-        ]
+        ["rootx", "rootz", "rooty", "thigh_joint", "leg_joint", "foot_joint"]
     );
     assert_eq!(hopper.joint_positions(), hopper.qpos());
     assert_eq!(hopper.joint_velocities(), hopper.qvel());
@@ -224,10 +203,7 @@ fn joints_are_the_one_dof_joints_in_model_order() {
         assert_eq!(root.angular_velocity_local, [qvel[3], qvel[4], qvel[5]]);
     }
     let ant = Env::new("Ant", 0).unwrap();
-    assert_eq!(
-        ant.joint_names()[..2],
-        ["hip_1".to_string(), "ankle_1".to_string()]
-    );
+    assert_eq!(ant.joint_names()[..2], ["hip_1".to_string(), "ankle_1".to_string()]);
 }
 
 #[test]
@@ -255,4 +231,47 @@ fn env_can_move_to_another_thread() {
     let (env, step) = handle.join().unwrap();
     assert_eq!(env.elapsed_steps(), 1);
     assert_eq!(step.obs.len(), 17);
+}
+
+/// The paper-era variants: the base env's dimensions and dynamics, with the contact-force
+/// entries of the observation and the contact cost zero.
+#[test]
+fn zero_contact_variants_step_like_their_base_with_the_contact_forces_zero() {
+    for (base, variant, contact_entries) in [
+        ("Ant", "AntZeroContacts", 27..111),
+        ("Humanoid", "HumanoidZeroContacts", 292..376),
+    ] {
+        let (b, v) = (spec(base).unwrap(), spec(variant).unwrap());
+        assert_eq!(
+            (v.obs_dim, v.act_dim, v.horizon, v.frame_skip, v.timestep),
+            (b.obs_dim, b.act_dim, b.horizon, b.frame_skip, b.timestep)
+        );
+        assert!(liayn_env::builtin_specs().contains(v) && !all_specs().contains(v));
+        let mut real = Env::new(base, 3).unwrap();
+        let mut zero = Env::new(variant, 3).unwrap();
+        let (o_real, o_zero) = (real.reset(), zero.reset());
+        assert_eq!(o_real[..contact_entries.start], o_zero[..contact_entries.start]);
+        let mut saw_contact = false;
+        for t in 0..60 {
+            // A fixed open-loop gait: enough to put feet on the ground and the body down.
+            let action: Vec<f64> = (0..b.act_dim)
+                .map(|i| 0.4 * real.action_high()[i] * ((t as f64) * 0.3 + i as f64).sin())
+                .collect();
+            let (sr, sz) = (real.step(&action).unwrap(), zero.step(&action).unwrap());
+            assert_eq!(real.qpos(), zero.qpos(), "{variant}: step {t}: dynamics differ");
+            assert_eq!(real.qvel(), zero.qvel());
+            assert_eq!(
+                sr.obs[..contact_entries.start],
+                sz.obs[..contact_entries.start]
+            );
+            assert!(sz.obs[contact_entries.clone()].iter().all(|&x| x == 0.0));
+            assert_eq!(sz.terms.contact_cost, 0.0);
+            assert!((sz.reward - (sr.reward + sr.terms.contact_cost)).abs() < 1e-12);
+            saw_contact |= sr.obs[contact_entries.clone()].iter().any(|&x| x != 0.0);
+            if sr.terminated {
+                break;
+            }
+        }
+        assert!(saw_contact, "{base}: the sample never touched the ground");
+    }
 }

@@ -15,9 +15,11 @@
 //! Gym v3 with mujoco-py ≥ 2.0 never ran `mj_rnePostConstraint`, so its `cfrc_ext` (and the
 //! 84 observation entries and the contact cost built on it) were all zero. Like Gymnasium
 //! we compute the contact forces after each step, which is what the v3 code meant.
+//! `AntZeroContacts` is the paper-era variant: the same 111 entries, the 84 of the contact
+//! forces and the contact cost zero, the dynamics unchanged.
 
 use crate::sim::{
-    extend_clipped, scaled_normal, sum_of_squares, uniform_around, Data, EnvRng, Outcome, Task,
+    extend_clipped, scaled_normal, sum_of_squares, uniform_around, ContactForces, Data, EnvRng, Outcome, Task,
 };
 use crate::{EnvSpec, RewardTerms};
 
@@ -28,6 +30,12 @@ pub(crate) const SPEC: EnvSpec = EnvSpec {
     horizon: 1000,
     frame_skip: 5,
     timestep: 0.01,
+};
+
+/// The paper-era Ant: contact forces read zero (see the module docs).
+pub(crate) const ZERO_CONTACTS_SPEC: EnvSpec = EnvSpec {
+    name: "AntZeroContacts",
+    ..SPEC
 };
 
 const XML: &str = include_str!("../../assets/ant.xml");
@@ -43,18 +51,31 @@ const RESET_NOISE: f64 = 0.1;
 /// Body 1 is the torso (body 0 is the world).
 const TORSO: usize = 1;
 
-pub(crate) struct Ant;
+pub(crate) struct Ant {
+    pub(crate) contact_forces: ContactForces,
+}
 
-fn clipped_contact_forces(data: &Data) -> Vec<f64> {
-    let mut forces = Vec::with_capacity(6 * data.cfrc_ext().len());
-    let (lo, hi) = CONTACT_FORCE_RANGE;
-    extend_clipped(&mut forces, data.cfrc_ext().as_flattened(), lo, hi);
-    forces
+impl Ant {
+    fn clipped_contact_forces(&self, data: &Data) -> Vec<f64> {
+        let wrenches = data.cfrc_ext().as_flattened();
+        match self.contact_forces {
+            ContactForces::Computed => {
+                let mut forces = Vec::with_capacity(wrenches.len());
+                let (lo, hi) = CONTACT_FORCE_RANGE;
+                extend_clipped(&mut forces, wrenches, lo, hi);
+                forces
+            }
+            ContactForces::Zero => vec![0.0; wrenches.len()],
+        }
+    }
 }
 
 impl Task for Ant {
     fn spec(&self) -> &'static EnvSpec {
-        &SPEC
+        match self.contact_forces {
+            ContactForces::Computed => &SPEC,
+            ContactForces::Zero => &ZERO_CONTACTS_SPEC,
+        }
     }
 
     fn xml(&self) -> &'static str {
@@ -70,7 +91,7 @@ impl Task for Ant {
     fn observe(&self, data: &Data, obs: &mut Vec<f64>) {
         obs.extend_from_slice(&data.qpos()[2..]);
         obs.extend_from_slice(data.qvel());
-        obs.extend(clipped_contact_forces(data));
+        obs.extend(self.clipped_contact_forces(data));
     }
 
     fn before_step(&self, data: &Data) -> [f64; 2] {
@@ -81,7 +102,7 @@ impl Task for Ant {
     fn outcome(&self, data: &Data, before: [f64; 2], action: &[f64], dt: f64) -> Outcome {
         let forward = (data.xpos()[TORSO][0] - before[0]) / dt;
         let control_cost = CTRL_COST_WEIGHT * sum_of_squares(action);
-        let contact_cost = CONTACT_COST_WEIGHT * sum_of_squares(&clipped_contact_forces(data));
+        let contact_cost = CONTACT_COST_WEIGHT * sum_of_squares(&self.clipped_contact_forces(data));
         let (qpos, qvel) = (data.qpos(), data.qvel());
         let finite = qpos.iter().chain(qvel).all(|v| v.is_finite());
         let (lo, hi) = HEALTHY_Z;

@@ -12,9 +12,7 @@
 //! - **Reset:** `qpos0 + U(-5e-3, 5e-3)`, `qvel = U(-5e-3, 5e-3)`.
 //! - **Time:** 2 ms RK4 steps, frame skip 4 (8 ms per env step), horizon 1000.
 
-use crate::sim::{
-    extend_clipped, sum_of_squares, uniform_around, uniform_zero_mean, Data, EnvRng, Outcome, Task,
-};
+use crate::sim::{extend_clipped, sum_of_squares, uniform_around, uniform_zero_mean, Data, EnvRng, Outcome, Task};
 use crate::{EnvSpec, RewardTerms};
 
 pub(crate) const SPEC: EnvSpec = EnvSpec {
@@ -48,10 +46,7 @@ fn inside(value: f64, (lo, hi): (f64, f64)) -> bool {
 
 fn is_healthy(data: &Data) -> bool {
     let (qpos, qvel) = (data.qpos(), data.qvel());
-    let state_ok = qpos[2..]
-        .iter()
-        .chain(qvel)
-        .all(|&s| inside(s, HEALTHY_STATE));
+    let state_ok = qpos[2..].iter().chain(qvel).all(|&s| inside(s, HEALTHY_STATE));
     state_ok && inside(qpos[1], HEALTHY_Z) && inside(qpos[2], HEALTHY_ANGLE)
 }
 

@@ -18,8 +18,10 @@
 //! so its contact cost was always 0; we compute the forces, as the v3 code intended.
 //! Gymnasium's Humanoid-v4 drops the contact cost; its v5 restores it but removes the
 //! world body's (always-zero) rows from the observation (348 entries). We keep v3's 376.
+//! `HumanoidZeroContacts` is the paper-era variant: the same 376 entries, the 84 of
+//! `cfrc_ext` and the contact cost zero, the dynamics unchanged.
 
-use crate::sim::{sum_of_squares, uniform_around, uniform_zero_mean, Data, EnvRng, Outcome, Task};
+use crate::sim::{sum_of_squares, uniform_around, uniform_zero_mean, ContactForces, Data, EnvRng, Outcome, Task};
 use crate::{EnvSpec, RewardTerms};
 
 pub(crate) const SPEC: EnvSpec = EnvSpec {
@@ -29,6 +31,12 @@ pub(crate) const SPEC: EnvSpec = EnvSpec {
     horizon: 1000,
     frame_skip: 5,
     timestep: 0.003,
+};
+
+/// The paper-era Humanoid: contact forces read zero (see the module docs).
+pub(crate) const ZERO_CONTACTS_SPEC: EnvSpec = EnvSpec {
+    name: "HumanoidZeroContacts",
+    ..SPEC
 };
 
 const XML: &str = include_str!("../../assets/humanoid.xml");
@@ -43,7 +51,19 @@ const HEALTHY_REWARD: f64 = 5.0;
 const HEALTHY_Z: (f64, f64) = (1.0, 2.0);
 const RESET_NOISE: f64 = 1e-2;
 
-pub(crate) struct Humanoid;
+pub(crate) struct Humanoid {
+    pub(crate) contact_forces: ContactForces,
+}
+
+impl Humanoid {
+    fn contact_forces(&self, data: &Data) -> Vec<f64> {
+        let wrenches = data.cfrc_ext().as_flattened();
+        match self.contact_forces {
+            ContactForces::Computed => wrenches.to_vec(),
+            ContactForces::Zero => vec![0.0; wrenches.len()],
+        }
+    }
+}
 
 /// Horizontal position of the whole-body centre of mass.
 fn mass_center(data: &Data) -> [f64; 2] {
@@ -60,7 +80,10 @@ fn mass_center(data: &Data) -> [f64; 2] {
 
 impl Task for Humanoid {
     fn spec(&self) -> &'static EnvSpec {
-        &SPEC
+        match self.contact_forces {
+            ContactForces::Computed => &SPEC,
+            ContactForces::Zero => &ZERO_CONTACTS_SPEC,
+        }
     }
 
     fn xml(&self) -> &'static str {
@@ -79,7 +102,7 @@ impl Task for Humanoid {
         obs.extend_from_slice(data.cinert().as_flattened());
         obs.extend_from_slice(data.cvel().as_flattened());
         obs.extend_from_slice(data.qfrc_actuator());
-        obs.extend_from_slice(data.cfrc_ext().as_flattened());
+        obs.extend(self.contact_forces(data));
     }
 
     fn before_step(&self, data: &Data) -> [f64; 2] {
@@ -89,8 +112,7 @@ impl Task for Humanoid {
     fn outcome(&self, data: &Data, before: [f64; 2], _action: &[f64], dt: f64) -> Outcome {
         let forward = FORWARD_WEIGHT * ((mass_center(data)[0] - before[0]) / dt);
         let control_cost = CTRL_COST_WEIGHT * sum_of_squares(data.ctrl());
-        let contact_cost = (CONTACT_COST_WEIGHT * sum_of_squares(data.cfrc_ext().as_flattened()))
-            .min(CONTACT_COST_MAX);
+        let contact_cost = (CONTACT_COST_WEIGHT * sum_of_squares(&self.contact_forces(data))).min(CONTACT_COST_MAX);
         let z = data.qpos()[2];
         let healthy = HEALTHY_Z.0 < z && z < HEALTHY_Z.1;
         Outcome {

@@ -10,9 +10,7 @@
 //! - **Reset:** `qpos0 + U(-5e-3, 5e-3)`, `qvel = U(-5e-3, 5e-3)`.
 //! - **Time:** 2 ms RK4 steps, frame skip 4 (8 ms), horizon 1000.
 
-use crate::sim::{
-    extend_clipped, sum_of_squares, uniform_around, uniform_zero_mean, Data, EnvRng, Outcome, Task,
-};
+use crate::sim::{extend_clipped, sum_of_squares, uniform_around, uniform_zero_mean, Data, EnvRng, Outcome, Task};
 use crate::{EnvSpec, RewardTerms};
 
 pub(crate) const SPEC: EnvSpec = EnvSpec {
