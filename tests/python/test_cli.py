@@ -14,6 +14,9 @@ GYM_IDS = {
     "HalfCheetah": ("HalfCheetah-v4", {}),
     "Ant": ("Ant-v4", {"use_contact_forces": True}),
     "Humanoid": ("Humanoid-v4", {}),
+    # The paper-era variants: the same sizes, contact forces zero.
+    "AntZeroContacts": ("Ant-v4", {"use_contact_forces": True}),
+    "HumanoidZeroContacts": ("Humanoid-v4", {}),
 }
 
 
