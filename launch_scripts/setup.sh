@@ -11,7 +11,7 @@ ROOT=$PWD
 
 log() { printf '\033[1;34m[setup]\033[0m %s\n' "$*"; }
 
-apt_packages=(pkg-config libfontconfig1-dev libfreetype6-dev fonts-dejavu-core strace)
+apt_packages=(pkg-config libfontconfig1-dev libfreetype6-dev fonts-dejavu-core strace iproute2)
 missing=()
 for p in "${apt_packages[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
 if ((${#missing[@]})); then
