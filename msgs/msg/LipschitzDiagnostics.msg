@@ -32,4 +32,4 @@ float64 q_grad_norm_max         # ... its largest value
 float64 gamma_sq_c              # gamma^2 C with C = A^2 max(1, B^2) (paper, Lemma (b))
 float64 q_lipschitz_bound       # Corollary 1: kappa delta / sqrt(1 - gamma^2 C); +inf where the premise fails
 bool premise_holds              # gamma^2 C < 1 (false where not measured)
-uint32 weight_staleness         # learner updates between the evaluated actor and the newest; 0 in the single-process trainer
+uint32 weight_staleness         # largest learner iterations by which the acting actor of a batch was behind, since the last evaluation; 0 in the single-process trainer

@@ -3,7 +3,7 @@
 //! | topic | type | QoS kind | |
 //! |---|---|---|---|
 //! | `/transitions` | `liayn_msgs/TransitionBatch` | Stream | in, from every policy node |
-//! | `/weights/actor` | `liayn_msgs/Weights` | Latest | out, after every iteration ([`crate::explorer`]); in with `--remote-actor` |
+//! | `/weights/actor` | `liayn_msgs/Weights` | Latest | out, after every `weights.every` iterations ([`crate::explorer`]); in with `--remote-actor` |
 //! | `/weights/critic` | `liayn_msgs/Weights` | Latest | out with `--remote-actor`, after every iteration |
 //! | `/weights/actor_target` | `liayn_msgs/Weights` | Latest | in with `--remote-actor` ([`crate::policy_trainer_node`]) |
 //! | `/weights/discriminator` | `liayn_msgs/Weights` | Latest | in with `--remote-discriminator` ([`crate::discriminator_node`]) |
@@ -27,9 +27,11 @@
 //! params file, e.g. `params/sam_wgangp_idp.yaml`), so one file describes an experiment
 //! whether it runs in one process or as a graph.
 //!
-//! Weight staleness (how many actor versions behind the newest the actor that produced a
-//! batch was; batches carry their `actor_version`) goes into the diagnostics as the largest
-//! since the previous evaluation.
+//! Weight staleness (how many learner iterations old the actor that produced a batch was;
+//! batches carry their `actor_version`; with `--remote-actor`, versions behind the policy
+//! trainer's newest) goes into the diagnostics as the largest since the previous
+//! evaluation. It is the policy nodes' pacing lead (`max_lead_steps / rollout_len`
+//! iterations at most) plus up to `weights.every` iterations between two actors sent.
 //!
 //! Checkpoints (`<run dir>/checkpoints/`, every `checkpoint.every_env_steps` and at the end,
 //! Ctrl-C included) hold the trainer's whole state plus the last actor version; `--resume`
@@ -61,10 +63,10 @@ use liayn_train::{LiveSettings, TrainConfig, Trainer};
 use liayn_transport::{Counters, QosKind, Transport, WeightsDecoder, WeightsEncoder, WeightsReceiver};
 
 use crate::diagnostics::{DiagnosticsOut, DEFAULT_WARN_BELOW};
-use crate::explorer::{actor_layout, actor_tensors, load_actor, ACTOR_SET};
-use crate::policy_trainer_node::{ACTOR_TARGET_SET, CRITIC_SET};
 use crate::discriminator_node::{discriminator_layout, load_discriminator, DISCRIMINATOR_SET};
+use crate::explorer::{actor_layout, actor_tensors, load_actor, ACTOR_SET};
 use crate::feed::{open_trainer, Budget, Feed, NodeCheckpoints, RemoteSet};
+use crate::policy_trainer_node::{ACTOR_TARGET_SET, CRITIC_SET};
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "learner";
@@ -141,6 +143,7 @@ pub fn serve<T: Transport>(
     // this launch's), read before the checkpoints take rollout_len over.
     let rollout = trainer.cfg.rollout_len as u64;
     let mut eval_every = trainer.cfg.eval_every;
+    let weights_every = trainer.cfg.weights_every.max(1);
     // `ros2 param set` of `eval.every` and `paused` (DDS only), applied between iterations.
     let live = t.live_parameters();
     let mut paused = false;
@@ -153,7 +156,10 @@ pub fn serve<T: Transport>(
     let mut batches = t.subscription::<TransitionBatch>("/transitions", QosKind::Stream)?;
     let mut diagnostics = DiagnosticsOut::new(t, NODE_NAME, DEFAULT_WARN_BELOW)?;
     let mut remote_d = if opts.remote_discriminator {
-        let disc = trainer.disc.as_ref().ok_or_else(|| anyhow::anyhow!("--remote-discriminator: this run has no discriminator"))?;
+        let disc = trainer
+            .disc
+            .as_ref()
+            .ok_or_else(|| anyhow::anyhow!("--remote-discriminator: this run has no discriminator"))?;
         trainer.remote_discriminator = true;
         let layout = discriminator_layout(disc);
         Some(RemoteSet::new(WeightsReceiver::new(
@@ -213,7 +219,8 @@ pub fn serve<T: Transport>(
         Ok(encoder.last_version())
     };
     // The initial (or resumed) weights at once, so the workers act with mu_theta from the start.
-    publish(&trainer, &mut encoder)?;
+    let mut published = Published::default();
+    published.record(publish(&trainer, &mut encoder)?, trainer.iteration);
     tracing::info!(
         "taking {} from {workers} workers, publishing {}, /eval and /diagnostics",
         batches.topic(),
@@ -252,17 +259,18 @@ pub fn serve<T: Transport>(
             tracing::info!("parameter {name} set to {value} (from iteration {})", trainer.iteration);
             (eval_every, paused) = (settings.eval_every, settings.paused);
         }
-        let received = batches
-            .recv_timeout(Duration::from_millis(20))
-            .unwrap_or_else(|e| {
-                tracing::error!("{}: {e}", batches.topic());
-                None
-            });
+        let received = batches.recv_timeout(Duration::from_millis(20)).unwrap_or_else(|e| {
+            tracing::error!("{}: {e}", batches.topic());
+            None
+        });
         if let Some(batch) = received.filter(|_| budget.taking(&trainer)) {
-            // How many actor versions behind the newest the acting actor was.
+            // How far behind the learner the acting actor was: in iterations for our own
+            // actor, in versions for a policy trainer's.
             if batch.actor_version > 0 {
-                let newest = remote_actor.as_ref().map_or(encoder.last_version(), |(a, _)| a.version);
-                let behind = newest.saturating_sub(batch.actor_version);
+                let behind = match remote_actor.as_ref() {
+                    Some((a, _)) => a.version.saturating_sub(batch.actor_version),
+                    None => published.iterations_behind(batch.actor_version, trainer.iteration),
+                };
                 staleness = staleness.max(u32::try_from(behind).unwrap_or(u32::MAX));
             }
             feed.ingest(&mut trainer, &batch, batches.topic())?;
@@ -270,7 +278,9 @@ pub fn serve<T: Transport>(
         }
         // Algorithm 1: an iteration per `rollout_len` env steps of every worker taking part.
         if let Some(r) = remote_d.as_mut() {
-            r.take(&mut trainer, |t, w| load_discriminator(t.disc.as_mut().expect("checked at start"), w))?;
+            r.take(&mut trainer, |t, w| {
+                load_discriminator(t.disc.as_mut().expect("checked at start"), w)
+            })?;
         }
         if let Some((actor, target)) = remote_actor.as_mut() {
             actor.take(&mut trainer, |t, w| load_actor(&t.agent.actor, w))?;
@@ -279,10 +289,13 @@ pub fn serve<T: Transport>(
         // With a remote D, iteration k waits for the D of D's iteration k; with a remote
         // actor, for the actor target of the policy trainer's iteration k - 1 (the one
         // that followed our critic k - 1).
-        let peers_ready = |trainer: &Trainer, remote_d: &mut Option<RemoteSet>, remote_actor: &mut Option<(RemoteSet, RemoteSet)>| {
-            remote_d.as_mut().is_none_or(|r| r.ready_for(trainer.iteration + 1))
-                && remote_actor.as_mut().is_none_or(|(_, target)| target.ready_for(trainer.iteration))
-        };
+        let peers_ready =
+            |trainer: &Trainer, remote_d: &mut Option<RemoteSet>, remote_actor: &mut Option<(RemoteSet, RemoteSet)>| {
+                remote_d.as_mut().is_none_or(|r| r.ready_for(trainer.iteration + 1))
+                    && remote_actor
+                        .as_mut()
+                        .is_none_or(|(_, target)| target.ready_for(trainer.iteration))
+            };
         while !paused
             && !shutdown.requested()
             && peers_ready(&trainer, &mut remote_d, &mut remote_actor)
@@ -290,8 +303,12 @@ pub fn serve<T: Transport>(
         {
             trainer.iteration()?;
             summary.iterations = trainer.iteration;
-            let published = publish(&trainer, &mut encoder)?;
-            summary.actor_version = remote_actor.as_ref().map_or(published, |(a, _)| a.version);
+            // The critic for a policy trainer goes out every iteration (its iteration k
+            // waits for our k); the actor for the policy nodes every `weights.every`.
+            if opts.remote_actor || trainer.iteration.is_multiple_of(weights_every) {
+                published.record(publish(&trainer, &mut encoder)?, trainer.iteration);
+            }
+            summary.actor_version = remote_actor.as_ref().map_or(encoder.last_version(), |(a, _)| a.version);
             if trainer.iteration.is_multiple_of(eval_every) {
                 let e = trainer.evaluate()?;
                 let wall = elapsed_before + start.elapsed().as_secs_f64();
@@ -336,6 +353,10 @@ pub fn serve<T: Transport>(
         }
     }
     summary.env_steps = trainer.env_steps;
+    if !opts.remote_actor && !trainer.iteration.is_multiple_of(weights_every) {
+        publish(&trainer, &mut encoder)?;
+        summary.actor_version = encoder.last_version();
+    }
     // The last state, on Ctrl-C as at the end of the budget: `--resume` goes on from here.
     save(
         &mut trainer,
@@ -355,6 +376,37 @@ pub fn serve<T: Transport>(
     Ok(summary)
 }
 
+/// The learner iteration at which each recent actor version went out, so that a batch's
+/// staleness counts iterations whatever `weights.every` is.
+#[derive(Default)]
+struct Published {
+    /// (version, iteration), oldest first; versions increase.
+    recent: std::collections::VecDeque<(u64, u64)>,
+}
+
+impl Published {
+    const KEEP: usize = 4096;
+
+    fn record(&mut self, version: u64, iteration: u64) {
+        if self.recent.len() == Self::KEEP {
+            self.recent.pop_front();
+        }
+        self.recent.push_back((version, iteration));
+    }
+
+    /// Iterations since `version` went out; a version older than any kept counts from the
+    /// oldest kept (a lower bound), one not published here (another incarnation's) as 0.
+    fn iterations_behind(&self, version: u64, now: u64) -> u64 {
+        let at = match self.recent.binary_search_by_key(&version, |&(v, _)| v) {
+            Ok(i) => self.recent[i].1,
+            Err(0) => self.recent.front().map_or(now, |&(_, it)| it),
+            Err(i) if i == self.recent.len() => now,
+            Err(i) => self.recent[i - 1].1,
+        };
+        now.saturating_sub(at)
+    }
+}
+
 /// A progress line every [`Progress::PERIOD`] (a node's log is a file as often as a
 /// terminal, so a line, not a bar): env steps of the budget, rates, time left, last return.
 struct Progress {
@@ -369,7 +421,12 @@ impl Progress {
 
     fn new(total: u64, env_steps: u64, iteration: u64) -> Progress {
         let now = Instant::now();
-        Progress { total, start: now, last: now, from: (env_steps, iteration) }
+        Progress {
+            total,
+            start: now,
+            last: now,
+            from: (env_steps, iteration),
+        }
     }
 
     fn report(&mut self, env_steps: u64, iteration: u64, last_return: Option<f64>, expert_return: Option<f64>) {
@@ -383,7 +440,10 @@ impl Progress {
         let budget = if self.total > 0 {
             // No env step since the start (workers not there yet): no rate to extrapolate.
             let left = if steps_per_s > 0.0 {
-                format!("~{} left", clock(self.total.saturating_sub(env_steps) as f64 / steps_per_s))
+                format!(
+                    "~{} left",
+                    clock(self.total.saturating_sub(env_steps) as f64 / steps_per_s)
+                )
             } else {
                 "time left unknown until env steps arrive".to_owned()
             };
@@ -472,5 +532,28 @@ mod tests {
         assert_eq!(clock(3720.0), "1h02m");
         assert_eq!(clock(f64::INFINITY), "?");
         assert_eq!(clock(2.0e12), "more than 999h");
+    }
+}
+
+#[cfg(test)]
+mod staleness_tests {
+    use super::Published;
+
+    #[test]
+    fn staleness_counts_iterations_since_the_version_went_out() {
+        let mut p = Published::default();
+        for (version, iteration) in [(5, 0), (6, 10), (7, 20)] {
+            p.record(version, iteration);
+        }
+        assert_eq!(p.iterations_behind(7, 23), 3);
+        assert_eq!(p.iterations_behind(6, 23), 13);
+        // Older than any kept: at least as old as the oldest kept.
+        assert_eq!(p.iterations_behind(2, 23), 23);
+        // Not one of ours (a predecessor's newer numbering): no claim.
+        assert_eq!(p.iterations_behind(9, 23), 0);
+        for k in 0..(Published::KEEP as u64 + 10) {
+            p.record(100 + k, 100 + k);
+        }
+        assert_eq!(p.recent.len(), Published::KEEP);
     }
 }

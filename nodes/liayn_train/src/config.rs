@@ -502,6 +502,8 @@ train_config! {
     checkpoint_keep: usize = 2 => "checkpoint.keep",
     /// Threads of the learning step, 2 (a helper takes one critic or half the rows; it spins during updates); the same bits as 1, which suits a shared machine. Not a hyper-parameter.
     threads: usize = 2 => "threads",
+    /// Node suite: the learner publishes the actor every this many iterations (and its last at the end), so a policy node's copy is at most this many iterations behind, on top of its pacing lead (docs/decisions/0008); 10. One process: unused.
+    weights_every: u64 = 10 => "weights.every",
 }
 
 /// The parameters a learner node declares to ROS (`liayn train`'s node, the learner of
@@ -778,6 +780,9 @@ impl TrainConfig {
         }
         if self.eval_every == 0 {
             return err("eval.every", "must be >= 1");
+        }
+        if self.weights_every == 0 {
+            return err("weights.every", "must be >= 1");
         }
         if self.checkpoint_keep == 0 {
             return err("checkpoint.keep", "must be >= 1");
