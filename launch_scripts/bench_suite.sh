@@ -17,7 +17,8 @@
 #
 #   launch_scripts/bench_suite.sh [B] [W...]        (default B = 4000, W = 1 2 4)
 #
-# Extra learner parameters for every configuration: BENCH_PARAMS="-p weights.every:=1".
+# Extra learner parameters for every configuration: BENCH_PARAMS="-p weights.every:=1";
+# fewer configurations: BENCH_MODES="single bus" (single must be among them).
 # Run it on a quiet machine: it measures wall clock.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -54,7 +55,7 @@ run_mode() {  # run_mode MODE W STEPS: seconds of one configuration
     esac
 }
 
-modes=(single graph bus procs split)
+read -r -a modes <<<"${BENCH_MODES:-single graph bus procs split}"
 printf '%-7s %3s %10s %9s %9s %9s %9s %8s\n' mode W "steps/s" "vs single" steady "vs single" "start-up" "3B s"
 for w in "${worker_counts[@]}"; do
     short=$((per_worker * w))
