@@ -40,7 +40,37 @@ GYM_ID = {"InvertedDoublePendulum": ("InvertedDoublePendulum-v4", {}), "Hopper":
           "Ant": ("Ant-v4", {"use_contact_forces": True}), "Humanoid": ("Humanoid-v4", {})}
 
 
+# The paper-era variants: the base env with the contact-force entries of the observation
+# zero and no contact cost (name: base env, where the entries sit).
+ZERO_CONTACTS = {"AntZeroContacts": ("Ant", slice(27, 111)), "HumanoidZeroContacts": ("Humanoid", slice(292, 376))}
+
+
+class ZeroContacts(gym.Wrapper):
+    """Gymnasium's Ant-v4 (with contact forces) or Humanoid-v4 as the mujoco-py 2 era saw
+    them: the contact-force observation entries read zero and the reward has no contact
+    cost (Humanoid-v4 has none to take out)."""
+
+    def __init__(self, env, contacts: slice):
+        super().__init__(env)
+        self.contacts = contacts
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        obs[self.contacts] = 0.0
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        obs[self.contacts] = 0.0
+        if hasattr(self.env.unwrapped, "contact_cost") and "reward_ctrl" in info:
+            reward += self.env.unwrapped.contact_cost  # Ant-v4 charged it; the variant does not
+        return obs, reward, terminated, truncated, info
+
+
 def gym_make(env: str):
+    if env in ZERO_CONTACTS:
+        base, contacts = ZERO_CONTACTS[env]
+        return ZeroContacts(gym_make(base), contacts)
     gym_id, kwargs = GYM_ID[env]
     return gym.make(gym_id, **kwargs)
 
