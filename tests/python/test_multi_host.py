@@ -5,7 +5,7 @@ node runs with `ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET` and finds the others by mu
 the link, as on a robot's LAN; nothing is on loopback.
 
 Shown: training runs to its budget; a worker host that dies (both its processes SIGKILLed)
-and comes back at once is heard again as a new incarnation within seconds; the peer on
+and comes back at once is heard again as a new incarnation within 5 s; the peer on
 the fourth host decodes the learner's `/diagnostics` and `/eval`.
 """
 
@@ -119,7 +119,11 @@ def test_learner_and_workers_on_three_hosts_with_a_peer_on_a_fourth(lan, tmp_pat
         restarted = time.monotonic()
         nodes += start_worker(lan, 1, domain_id, tmp_path, 1)
         assert learner.wait_for_stderr("worker 1 restarted", timeout=15), learner.stderr()
-        print(f"worker host 1 heard again {time.monotonic() - restarted:.1f} s after its restart")
+        heard_after = time.monotonic() - restarted
+        print(f"worker host 1 heard again {heard_after:.1f} s after its restart")
+        # Measured 1.3-2.5 s (3 runs, two trainings running beside them). Before the RustDDS
+        # patch of decision 0003, a restarted worker could go unheard for the dead one's 50 s lease.
+        assert heard_after <= 5.0, f"the restarted worker host was heard only after {heard_after:.1f} s"
 
         # Training runs to its budget and ends well.
         assert learner.wait(timeout=240) == 0, learner.stderr()
