@@ -72,6 +72,9 @@ pub struct Args {
     /// workers start afresh).
     #[arg(long)]
     resume: bool,
+    /// With --resume: train on to this many env steps (default: the run's own budget).
+    #[arg(long, requires = "resume")]
+    total_env_steps: Option<u64>,
     /// Let the learner read the demonstration bag itself instead of hearing it from a
     /// bag player node.
     #[arg(long)]
@@ -145,7 +148,11 @@ pub fn saved_config(dir: &std::path::Path) -> anyhow::Result<TrainConfig> {
 
 pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
     let mut cfg = if args.resume {
-        resumed_config(args.run_dir.as_ref(), &ros)?
+        let mut cfg = resumed_config(args.run_dir.as_ref(), &ros)?;
+        if let Some(total) = args.total_env_steps {
+            cfg.total_env_steps = total;
+        }
+        cfg
     } else {
         TrainConfig::from_ros_args(&ros)?
     };
