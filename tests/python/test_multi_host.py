@@ -80,10 +80,13 @@ PEER = textwrap.dedent(
     names, arrays, returns = set(), 0, []
     deadline = time.monotonic() + float(seconds)
     while time.monotonic() < deadline:
+        # The learner's writers dispose their instances when it ends: Cyclone hands those
+        # over as InvalidSample, which carry no data.
         for array in diagnostics.take(N=100):
-            arrays += 1
-            names.update(status.name for status in array.status)
-        returns += [e.return_mean for e in evals.take(N=100)]
+            if isinstance(array, DiagnosticArray):
+                arrays += 1
+                names.update(status.name for status in array.status)
+        returns += [e.return_mean for e in evals.take(N=100) if isinstance(e, Evaluation)]
         time.sleep(0.05)
     print(json.dumps({"arrays": arrays, "names": sorted(names), "returns": returns}))
     """
