@@ -13,6 +13,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import textwrap
@@ -75,6 +76,35 @@ def test_a_killed_reader_does_not_stall_the_simulator(liayn, tmp_path, ros_names
     # the simulator says which reader it stopped waiting for
     assert "has acknowledged nothing for 1s: it no longer holds back this writer" in sim.stderr()
     assert "panicked" not in sim.stderr()
+
+
+def test_nodes_stopped_and_continued_go_on(liayn, tmp_path, ros_namespace):
+    # SIGSTOP then SIGCONT (Ctrl-Z and fg, a debugger, a laptop's suspend): on Linux the
+    # DDS threads' poll() returns EINTR after the stop even without signal handlers
+    # (signal(7)). RustDDS took that for a failure and ended its event loops: the node
+    # lived on, deaf and mute (a composed training graph stopped for 10 s never trained
+    # again). Both ends of a reliable stream are stopped here, then continued.
+    topic = f"{ros_namespace}/step"
+    bag = tmp_path / "bag"
+    rec = liayn("record", "-o", str(bag), topic, tag="rec")
+    assert rec.wait_for_stderr(f"into {bag}"), rec.stderr()
+    sim = liayn("sim", "--env", "Hopper", "--policy", "random", "--rate", "1", "--steps", "750",
+                "--ros-args", "-r", f"__ns:={ros_namespace}", tag="sim")
+    assert rec.wait_for_stderr(f"recording {topic} ("), rec.stderr() + sim.stderr()
+    time.sleep(1.0)
+    for node in (sim, rec):
+        node.proc.send_signal(signal.SIGSTOP)
+    time.sleep(1.0)
+    for node in (sim, rec):
+        node.proc.send_signal(signal.SIGCONT)
+    continued_at = time.time_ns()
+    assert sim.wait(timeout=60) == 0, sim.stderr()
+    rec.interrupt()
+    assert rec.wait(timeout=30) == 0, rec.stderr()
+    after = [lt for lt, *_ in step_log_times(bag, topic) if lt > continued_at]
+    assert len(after) > 300, f"{len(after)} steps recorded after SIGCONT"  # of ~500 left (8 ms each)
+    for node in (sim, rec):
+        assert "poll failed" not in node.stderr() and "Failed in waiting of poll" not in node.stderr(), node.stderr()
 
 
 # --- ports that only this host reaches ---------------------------------------------------
