@@ -382,8 +382,10 @@ fn a_discriminator_trainer_node_trains_d_for_the_learner() {
     let log = run.learner.stderr_text();
     assert!(log.contains("/weights/discriminator: loaded version"), "{log}");
     let (li, di) = (summary_field(&run.learner.stdout_text(), "iterations"), summary_field(&run.second.stdout_text(), "iterations"));
-    // The learner's iteration k ran with the D of D's iteration k.
-    assert!(di >= li && li >= 150, "learner {li} iterations, discriminator {di}");
+    // The learner's iteration k ran with the D of D's iteration k, to the last one: D's
+    // last weights reached the learner although D left right after sending them.
+    assert!(li >= 150 && di == li, "learner {li} iterations, discriminator {di}");
+    assert!(!log.contains("for a peer trainer: stopping"), "the learner's last iteration waited for D: {log}");
     // The discriminator's last checkpoint names its last weights version.
     let ckpt = run.second_dir.join("checkpoints");
     let latest = std::fs::read_to_string(ckpt.join("latest")).unwrap();
@@ -403,8 +405,12 @@ fn critic_and_policy_trainer_nodes_train_in_lock_step() {
     let trainer_out = run.second.stdout_text();
     let (li, pi) = (summary_field(&run.learner.stdout_text(), "iterations"), summary_field(&trainer_out, "iterations"));
     let actor_steps = summary_field(&trainer_out, "actor_steps");
-    // Lock-step: the policy trainer's iteration k follows the critic's k, which follows its k - 1.
-    assert!(li >= 150 && (pi == li || pi + 1 == li), "critic trainer {li} iterations, policy trainer {pi}");
+    // Lock-step: the policy trainer's iteration k follows the critic's k, which follows its
+    // k - 1; both reach the last iteration without waiting out a peer that left.
+    assert!(li >= 150 && pi == li, "critic trainer {li} iterations, policy trainer {pi}");
+    for (name, log) in [("critic trainer", run.learner.stderr_text()), ("policy trainer", run.second.stderr_text())] {
+        assert!(!log.contains("for a peer trainer: stopping"), "the {name}'s last iteration waited for its peer: {log}");
+    }
     // Warm-up 100 env steps = 50 iterations without learning, then one actor step each.
     assert!(actor_steps + 51 >= pi && actor_steps > 0, "{actor_steps} actor steps in {pi} iterations");
     // The policy node acted with the policy trainer's actor.

@@ -36,7 +36,7 @@ use liayn_train::{TrainConfig, Trainer};
 use liayn_transport::weights::{tensors_of, Layout, NamedTensor, ReceivedWeights, WeightsError};
 use liayn_transport::{Counters, QosKind, Transport, WeightsEncoder};
 
-use crate::feed::{open_trainer, Budget, Feed, NodeCheckpoints, TrainerNodeOptions};
+use crate::feed::{LAST_WEIGHTS_WAIT, open_trainer, Budget, Feed, NodeCheckpoints, TrainerNodeOptions};
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "discriminator";
@@ -202,6 +202,8 @@ pub fn serve<T: Transport>(
         }
     }
     checkpoints.save(&mut trainer, encoder.last_version(), elapsed_before + start.elapsed().as_secs_f64(), 0)?;
+    // The critic trainer's last iteration waits for our last D.
+    out.flush(LAST_WEIGHTS_WAIT);
     summary.iterations = trainer.iteration;
     summary.env_steps = trainer.env_steps;
     (summary.batches, summary.refused_batches) = (feed.batches, feed.refused);

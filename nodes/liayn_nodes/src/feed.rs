@@ -451,6 +451,10 @@ impl NodeCheckpoints {
     }
 }
 
+/// How long a trainer node waits, before it leaves, for its peers to acknowledge its last
+/// weights (they may wait on them to end their own last iteration).
+pub const LAST_WEIGHTS_WAIT: Duration = Duration::from_secs(2);
+
 /// A parameter set another trainer node trains (D, the critic, the actor), as this node
 /// holds it: the newest weights loaded, and the other node's iteration they come from.
 /// Iterations are counted from when this node first heard that node's incarnation, so a
@@ -483,9 +487,34 @@ impl RemoteSet {
         trainer: &mut Trainer,
         load: impl FnOnce(&mut Trainer, &liayn_transport::ReceivedWeights) -> Result<(), liayn_transport::weights::WeightsError>,
     ) -> anyhow::Result<()> {
-        let Some(w) = self.weights.poll()? else {
-            return Ok(());
-        };
+        match self.weights.poll()? {
+            Some(w) => self.load(trainer, w, load),
+            None => Ok(()),
+        }
+    }
+
+    /// Waits up to `timeout` for the next weights and loads them as [`RemoteSet::take`]
+    /// does. A node that holds the env steps of its next iteration but not this peer's
+    /// weights waits here rather than on its transitions, so that it wakes when they
+    /// arrive instead of at the end of a transition wait.
+    pub fn wait(
+        &mut self,
+        trainer: &mut Trainer,
+        timeout: Duration,
+        load: impl FnOnce(&mut Trainer, &liayn_transport::ReceivedWeights) -> Result<(), liayn_transport::weights::WeightsError>,
+    ) -> anyhow::Result<()> {
+        match self.weights.recv_timeout(timeout)? {
+            Some(w) => self.load(trainer, w, load),
+            None => Ok(()),
+        }
+    }
+
+    fn load(
+        &mut self,
+        trainer: &mut Trainer,
+        w: liayn_transport::ReceivedWeights,
+        load: impl FnOnce(&mut Trainer, &liayn_transport::ReceivedWeights) -> Result<(), liayn_transport::weights::WeightsError>,
+    ) -> anyhow::Result<()> {
         let topic = self.weights.subscription().topic().to_owned();
         if let Err(e) = load(trainer, &w) {
             tracing::error!("{topic}: {e}");

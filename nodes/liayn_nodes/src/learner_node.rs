@@ -259,10 +259,33 @@ pub fn serve<T: Transport>(
             tracing::info!("parameter {name} set to {value} (from iteration {})", trainer.iteration);
             (eval_every, paused) = (settings.eval_every, settings.paused);
         }
-        let received = batches.recv_timeout(Duration::from_millis(20)).unwrap_or_else(|e| {
-            tracing::error!("{}: {e}", batches.topic());
+        // With the env steps of the next iteration in hand, only a peer trainer's weights
+        // can hold it up: wait on that peer's topic, so that their arrival starts the
+        // iteration (a wait on the transitions would sleep through it).
+        let wait = Duration::from_millis(20);
+        let k = trainer.iteration;
+        let owed = !paused && feed.owes(Instant::now());
+        let mut waited = false;
+        if let Some(r) = remote_d.as_mut() {
+            if owed && !r.ready_for(k + 1) {
+                r.wait(&mut trainer, wait, |t, w| load_discriminator(t.disc.as_mut().expect("checked at start"), w))?;
+                waited = true;
+            }
+        }
+        if let Some((_, target)) = remote_actor.as_mut() {
+            if owed && !waited && !target.ready_for(k) {
+                target.wait(&mut trainer, wait, |t, w| w.load_into(t.agent.actor_target.params()))?;
+                waited = true;
+            }
+        }
+        let received = if waited {
             None
-        });
+        } else {
+            batches.recv_timeout(wait).unwrap_or_else(|e| {
+                tracing::error!("{}: {e}", batches.topic());
+                None
+            })
+        };
         if let Some(batch) = received.filter(|_| budget.taking(&trainer)) {
             // How far behind the learner the acting actor was: in iterations for our own
             // actor, in versions for a policy trainer's.
@@ -364,6 +387,8 @@ pub fn serve<T: Transport>(
         elapsed_before + start.elapsed().as_secs_f64(),
         csv_rows,
     )?;
+    // A policy trainer's last iteration waits for our last critic.
+    weights_out.flush(crate::feed::LAST_WEIGHTS_WAIT);
     diagnostics.finish();
     if !curve.is_empty() {
         let title = format!(

@@ -32,7 +32,7 @@ use liayn_transport::weights::tensors_of;
 use liayn_transport::{Counters, QosKind, Transport, WeightsDecoder, WeightsEncoder, WeightsReceiver};
 
 use crate::explorer::{actor_tensors, ACTOR_SET};
-use crate::feed::{open_trainer, Budget, Feed, NodeCheckpoints, RemoteSet, TrainerNodeOptions};
+use crate::feed::{LAST_WEIGHTS_WAIT, open_trainer, Budget, Feed, NodeCheckpoints, RemoteSet, TrainerNodeOptions};
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "policy_trainer";
@@ -136,13 +136,19 @@ pub fn serve<T: Transport>(
     let mut last_log = Instant::now();
     let mut budget = Budget::new(total);
     while budget.go_on(&trainer, &feed, shutdown) {
-        match batches.recv_timeout(Duration::from_millis(20)) {
-            Ok(Some(batch)) if budget.taking(&trainer) => feed.ingest(&mut trainer, &batch, batches.topic())?,
-            Ok(Some(_)) => {}
-            Ok(None) => {}
-            Err(e) => tracing::error!("{}: {e}", batches.topic()),
+        // With the env steps of the next iteration in hand, only the critic can hold it
+        // up: wait on its topic, so that its arrival starts the iteration.
+        if feed.owes(Instant::now()) && !critic.ready_for(trainer.iteration + 1) {
+            critic.wait(&mut trainer, Duration::from_millis(20), |t, w| w.load_into(t.agent.critic.params()))?;
+        } else {
+            match batches.recv_timeout(Duration::from_millis(20)) {
+                Ok(Some(batch)) if budget.taking(&trainer) => feed.ingest(&mut trainer, &batch, batches.topic())?,
+                Ok(Some(_)) => {}
+                Ok(None) => {}
+                Err(e) => tracing::error!("{}: {e}", batches.topic()),
+            }
+            critic.take(&mut trainer, |t, w| w.load_into(t.agent.critic.params()))?;
         }
-        critic.take(&mut trainer, |t, w| w.load_into(t.agent.critic.params()))?;
         // Iteration k takes the critic of the critic trainer's iteration k.
         while !shutdown.requested() && critic.ready_for(trainer.iteration + 1) && feed.take_iteration(Instant::now()) {
             summary.actor_steps += trainer.actor_iteration()? as u64;
@@ -163,6 +169,9 @@ pub fn serve<T: Transport>(
         }
     }
     checkpoints.save(&mut trainer, summary.version, elapsed_before + start.elapsed().as_secs_f64(), 0)?;
+    // The critic trainer's last iteration waits for our last actor target.
+    target_out.flush(LAST_WEIGHTS_WAIT);
+    actor_out.flush(LAST_WEIGHTS_WAIT);
     summary.iterations = trainer.iteration;
     summary.env_steps = trainer.env_steps;
     (summary.batches, summary.refused_batches) = (feed.batches, feed.refused);

@@ -164,6 +164,10 @@ impl<M: Message> PublishBackend<M> for DdsPublisher<M> {
             .get_subscription_count(self.shared.node.borrow().inner())
     }
 
+    fn delivered(&self, timeout: Duration) -> bool {
+        self.publisher.wait_for_acknowledgments(timeout).unwrap_or(false)
+    }
+
     fn idle(&self, duration: Duration) {
         self.shared.idle(duration);
     }

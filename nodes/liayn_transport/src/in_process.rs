@@ -193,6 +193,9 @@ impl<M: Message> PublishBackend<M> for InProcessPublisher<M> {
     fn subscription_count(&self) -> usize {
         lock(&self.topic.state).queues.len()
     }
+    fn delivered(&self, _timeout: Duration) -> bool {
+        true
+    }
     fn idle(&self, duration: Duration) {
         std::thread::sleep(duration);
     }

@@ -112,6 +112,8 @@ pub trait Transport {
 pub(crate) trait PublishBackend<M> {
     fn publish(&self, topic: &str, msg: M) -> Result<(), PublishError<M>>;
     fn subscription_count(&self) -> usize;
+    /// Waits up to `timeout` until every matched reader has what was published.
+    fn delivered(&self, timeout: Duration) -> bool;
     fn idle(&self, duration: Duration);
 }
 
@@ -175,6 +177,19 @@ impl<M> Publisher<M> {
     /// The subscriptions matched now (DDS: as discovery knows them).
     pub fn subscription_count(&self) -> usize {
         self.backend.subscription_count()
+    }
+
+    /// Waits up to `timeout` until every matched reader has all that was published (DDS:
+    /// acknowledged it; in-process it is in their queues already); false, with a warning,
+    /// on time-out. A node calls it after its last weights, before it leaves: a
+    /// participant that closes at once loses the samples it has not sent yet, and its
+    /// peers would wait for them in vain.
+    pub fn flush(&self, timeout: Duration) -> bool {
+        let delivered = self.backend.delivered(timeout);
+        if !delivered {
+            tracing::warn!("{}: not every reader acknowledged the last message within {timeout:?}", self.topic);
+        }
+        delivered
     }
 
     /// Waits until at least `n` subscriptions are matched; false on time-out.
