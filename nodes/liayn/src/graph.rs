@@ -107,6 +107,20 @@ macro_rules! on_wire {
     };
 }
 
+/// Runs a trainer node's thread on one kernel thread when the trainers are split
+/// (`threads` is not used there). The split's three trainers already run side by side on
+/// the cores the workers share, and a kernel helper spinning for each of their steps took
+/// those cores from them: IDP, 1 worker, 2 cores, `weights.lag` 1, 2000 and 6000 env steps,
+/// 156-157 env steps/s (two runs) on one thread each, 112-126 with `threads` 2
+/// (docs/decisions/0010).
+fn on_split_threads<R>(split: bool, node: impl FnOnce() -> R) -> R {
+    if split {
+        liayn_core::ops::with_num_threads(1, node)
+    } else {
+        node()
+    }
+}
+
 /// `ros` with only names and logging (no parameters), in namespace `ns` if given.
 fn node_args(ros: &RosArgs, ns: Option<String>) -> RosArgs {
     let mut r = RosArgs {
@@ -251,12 +265,14 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
         nodes.push((
             "/policy_trainer".into(),
             thread::Builder::new().name("policy_trainer".into()).spawn(move || -> anyhow::Result<()> {
-                let summary = on_wire!(
-                    pt_bus,
-                    pt_setup,
-                    |t, shutdown| liayn_nodes::policy_trainer_node::serve(&mut t, pt_cfg, &pt_opts, &shutdown),
-                    liayn_nodes::policy_trainer_node::run(pt_setup, pt_cfg, &pt_opts)
-                )?;
+                let summary = on_split_threads(true, || {
+                    on_wire!(
+                        pt_bus,
+                        pt_setup,
+                        |t, shutdown| liayn_nodes::policy_trainer_node::serve(&mut t, pt_cfg, &pt_opts, &shutdown),
+                        liayn_nodes::policy_trainer_node::run(pt_setup, pt_cfg, &pt_opts)
+                    )
+                })?;
                 println!("policy trainer {}", summary.line());
                 Ok(())
             })?,
@@ -278,12 +294,14 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
         nodes.push((
             "/discriminator".into(),
             thread::Builder::new().name("discriminator".into()).spawn(move || -> anyhow::Result<()> {
-                let summary = on_wire!(
-                    d_bus,
-                    d_setup,
-                    |t, shutdown| liayn_nodes::discriminator_node::serve(&mut t, d_cfg, &d_opts, &shutdown),
-                    liayn_nodes::discriminator_node::run(d_setup, d_cfg, &d_opts)
-                )?;
+                let summary = on_split_threads(true, || {
+                    on_wire!(
+                        d_bus,
+                        d_setup,
+                        |t, shutdown| liayn_nodes::discriminator_node::serve(&mut t, d_cfg, &d_opts, &shutdown),
+                        liayn_nodes::discriminator_node::run(d_setup, d_cfg, &d_opts)
+                    )
+                })?;
                 println!("discriminator {}", summary.line());
                 Ok(())
             })?,
@@ -292,12 +310,14 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
     let trainers = 1 + usize::from(args.remote_discriminator) + usize::from(args.remote_actor);
     let learner_bus = bus.clone();
     let learner = thread::Builder::new().name("learner".into()).spawn(move || -> anyhow::Result<()> {
-        let summary = on_wire!(
-            learner_bus,
-            learner_setup,
-            |t, shutdown| learner_node::serve(&mut t, cfg, &opts, &shutdown),
-            learner_node::run(learner_setup, cfg, &opts)
-        )?;
+        let summary = on_split_threads(trainers > 1, || {
+            on_wire!(
+                learner_bus,
+                learner_setup,
+                |t, shutdown| learner_node::serve(&mut t, cfg, &opts, &shutdown),
+                learner_node::run(learner_setup, cfg, &opts)
+            )
+        })?;
         println!("{}", summary.line());
         Ok(())
     })?;

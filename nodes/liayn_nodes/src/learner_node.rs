@@ -144,6 +144,10 @@ pub fn serve<T: Transport>(
     let rollout = trainer.cfg.rollout_len as u64;
     let mut eval_every = trainer.cfg.eval_every;
     let weights_every = trainer.cfg.weights_every.max(1);
+    // Split trainers: the peer iterations that iteration k + 1 needs (`weights.lag` late).
+    let lag = trainer.cfg.weights_lag;
+    let d_for_next = move |k: u64| (k + 1).saturating_sub(lag);
+    let target_for_next = move |k: u64| k.saturating_sub(lag);
     // `ros2 param set` of `eval.every` and `paused` (DDS only), applied between iterations.
     let live = t.live_parameters();
     let mut paused = false;
@@ -267,13 +271,13 @@ pub fn serve<T: Transport>(
         let owed = !paused && feed.owes(Instant::now());
         let mut waited = false;
         if let Some(r) = remote_d.as_mut() {
-            if owed && !r.ready_for(k + 1) {
+            if owed && !r.ready_for(d_for_next(k)) {
                 r.wait(&mut trainer, wait, |t, w| load_discriminator(t.disc.as_mut().expect("checked at start"), w))?;
                 waited = true;
             }
         }
         if let Some((_, target)) = remote_actor.as_mut() {
-            if owed && !waited && !target.ready_for(k) {
+            if owed && !waited && !target.ready_for(target_for_next(k)) {
                 target.wait(&mut trainer, wait, |t, w| w.load_into(t.agent.actor_target.params()))?;
                 waited = true;
             }
@@ -311,13 +315,13 @@ pub fn serve<T: Transport>(
         }
         // With a remote D, iteration k waits for the D of D's iteration k; with a remote
         // actor, for the actor target of the policy trainer's iteration k - 1 (the one
-        // that followed our critic k - 1).
+        // that followed our critic k - 1); `weights.lag` iterations earlier ones do.
         let peers_ready =
             |trainer: &Trainer, remote_d: &mut Option<RemoteSet>, remote_actor: &mut Option<(RemoteSet, RemoteSet)>| {
-                remote_d.as_mut().is_none_or(|r| r.ready_for(trainer.iteration + 1))
+                remote_d.as_mut().is_none_or(|r| r.ready_for(d_for_next(trainer.iteration)))
                     && remote_actor
                         .as_mut()
-                        .is_none_or(|(_, target)| target.ready_for(trainer.iteration))
+                        .is_none_or(|(_, target)| target.ready_for(target_for_next(trainer.iteration)))
             };
         while !paused
             && !shutdown.requested()

@@ -104,26 +104,33 @@ pub fn serve<T: Transport>(
         WeightsEncoder::resuming(ACTOR_SET, first),
         WeightsEncoder::resuming(ACTOR_TARGET_SET, first),
     );
-    let mut publish = |trainer: &Trainer| -> anyhow::Result<u64> {
+    // The actor target after every iteration (the critic trainer's next one waits for it);
+    // the actor for the policy nodes every `weights.every` iterations, as the learner sends
+    // its own, and at the start and the end.
+    let weights_every = trainer.cfg.weights_every.max(1);
+    // Returns the versions of the actor and of the target: the target's, one per iteration,
+    // is the one checkpoints keep (both encoders resume after it, so neither goes back).
+    let mut publish = |trainer: &Trainer, with_actor: bool| -> anyhow::Result<(u64, u64)> {
         let counters = Counters {
             learner_step: trainer.iteration,
             env_steps: trainer.env_steps,
         };
-        let rms = &trainer.norm.rms;
-        let actor = actor_enc.encode(actor_tensors(&trainer.agent.actor, rms.mean(), &rms.var())?, counters, Default::default())?;
         let target = target_enc.encode(tensors_of(trainer.agent.actor_target.params(), ACTOR_TARGET_SET)?, counters, Default::default())?;
-        // The critic trainer waits for the target; the policy nodes for the actor.
-        for (out, msg) in [(&target_out, target), (&actor_out, actor)] {
-            if let Err(e) = out.publish(msg) {
-                tracing::debug!("{}: {e}", out.topic());
+        if let Err(e) = target_out.publish(target) {
+            tracing::debug!("{}: {e}", target_out.topic());
+        }
+        if with_actor {
+            let rms = &trainer.norm.rms;
+            let actor = actor_enc.encode(actor_tensors(&trainer.agent.actor, rms.mean(), &rms.var())?, counters, Default::default())?;
+            if let Err(e) = actor_out.publish(actor) {
+                tracing::debug!("{}: {e}", actor_out.topic());
             }
         }
-        Ok(actor_enc.last_version())
+        Ok((actor_enc.last_version(), target_enc.last_version()))
     };
-    let mut summary = PolicyTrainerSummary {
-        version: publish(&trainer)?,
-        ..Default::default()
-    };
+    let mut summary = PolicyTrainerSummary::default();
+    let mut saved_version;
+    (summary.version, saved_version) = publish(&trainer, true)?;
     tracing::info!(
         "taking {} from {} workers and {}, publishing {} and {}",
         batches.topic(),
@@ -133,12 +140,15 @@ pub fn serve<T: Transport>(
         target_out.topic()
     );
     let mut feed = Feed::new(&trainer, rollout);
+    // The critic iteration that our iteration k + 1 needs (`weights.lag` late).
+    let lag = trainer.cfg.weights_lag;
+    let critic_for_next = move |k: u64| (k + 1).saturating_sub(lag);
     let mut last_log = Instant::now();
     let mut budget = Budget::new(total);
     while budget.go_on(&trainer, &feed, shutdown) {
         // With the env steps of the next iteration in hand, only the critic can hold it
         // up: wait on its topic, so that its arrival starts the iteration.
-        if feed.owes(Instant::now()) && !critic.ready_for(trainer.iteration + 1) {
+        if feed.owes(Instant::now()) && !critic.ready_for(critic_for_next(trainer.iteration)) {
             critic.wait(&mut trainer, Duration::from_millis(20), |t, w| w.load_into(t.agent.critic.params()))?;
         } else {
             match batches.recv_timeout(Duration::from_millis(20)) {
@@ -150,11 +160,11 @@ pub fn serve<T: Transport>(
             critic.take(&mut trainer, |t, w| w.load_into(t.agent.critic.params()))?;
         }
         // Iteration k takes the critic of the critic trainer's iteration k.
-        while !shutdown.requested() && critic.ready_for(trainer.iteration + 1) && feed.take_iteration(Instant::now()) {
+        while !shutdown.requested() && critic.ready_for(critic_for_next(trainer.iteration)) && feed.take_iteration(Instant::now()) {
             summary.actor_steps += trainer.actor_iteration()? as u64;
-            summary.version = publish(&trainer)?;
+            (summary.version, saved_version) = publish(&trainer, trainer.iteration.is_multiple_of(weights_every))?;
             if checkpoints.due(&mut trainer) {
-                checkpoints.save(&mut trainer, summary.version, elapsed_before + start.elapsed().as_secs_f64(), 0)?;
+                checkpoints.save(&mut trainer, saved_version, elapsed_before + start.elapsed().as_secs_f64(), 0)?;
             }
         }
         if last_log.elapsed() >= Duration::from_secs(10) {
@@ -168,7 +178,10 @@ pub fn serve<T: Transport>(
             last_log = Instant::now();
         }
     }
-    checkpoints.save(&mut trainer, summary.version, elapsed_before + start.elapsed().as_secs_f64(), 0)?;
+    if !trainer.iteration.is_multiple_of(weights_every) {
+        (summary.version, saved_version) = publish(&trainer, true)?;
+    }
+    checkpoints.save(&mut trainer, saved_version, elapsed_before + start.elapsed().as_secs_f64(), 0)?;
     // The critic trainer's last iteration waits for our last actor target.
     target_out.flush(LAST_WEIGHTS_WAIT);
     actor_out.flush(LAST_WEIGHTS_WAIT);
