@@ -333,7 +333,7 @@ struct SplitTrainers {
     _sim: ChildGuard,
 }
 
-fn run_split_trainers(tag: &str, domain: u16, learner_flag: &str, second: &str) -> SplitTrainers {
+fn run_split_trainers(tag: &str, domain: u16, learner_flag: &str, second: &str, extra: &[&str]) -> SplitTrainers {
     let run_dir = std::env::temp_dir().join(format!("liayn_{tag}_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&run_dir);
     let params = repo_root().join("params/sam_wgangp_idp.yaml");
@@ -342,14 +342,15 @@ fn run_split_trainers(tag: &str, domain: u16, learner_flag: &str, second: &str) 
         "--params-file", params.to_str().unwrap(), "-p", &demos, "-p", "workers:=1",
         "-p", "total_env_steps:=400", "-p", "warmup_steps:=100", "-p", "eval.every:=50", "-p", "eval.episodes:=1",
     ];
+    let common: Vec<&str> = common.into_iter().chain(extra.iter().copied()).collect();
     let learner_args: Vec<&str> = ["learner", "--run-dir", run_dir.to_str().unwrap(), learner_flag, "--ros-args"]
         .into_iter()
-        .chain(common)
+        .chain(common.iter().copied())
         .collect();
     let mut learner = spawn_liayn(&format!("{tag}_learner"), domain, &learner_args);
     let second_dir = run_dir.join(second);
     let second_args: Vec<&str> =
-        [second, "--run-dir", second_dir.to_str().unwrap(), "--ros-args"].into_iter().chain(common).collect();
+        [second, "--run-dir", second_dir.to_str().unwrap(), "--ros-args"].into_iter().chain(common.iter().copied()).collect();
     let mut second_node = spawn_liayn(&format!("{tag}_{second}"), domain, &second_args);
     let sim = spawn_liayn(&format!("{tag}_sim"), domain, &["sim", "--env", ENV, "--ros-args", "-r", "__ns:=/w0"]);
     let policy = spawn_liayn(
@@ -378,7 +379,7 @@ fn summary_field(out: &str, key: &str) -> u64 {
 /// budget on the same schedule, and training goes through evaluations as usual.
 #[test]
 fn a_discriminator_trainer_node_trains_d_for_the_learner() {
-    let run = run_split_trainers("remote_d", domain_for(5), "--remote-discriminator", "discriminator");
+    let run = run_split_trainers("remote_d", domain_for(5), "--remote-discriminator", "discriminator", &[]);
     let log = run.learner.stderr_text();
     assert!(log.contains("/weights/discriminator: loaded version"), "{log}");
     let (li, di) = (summary_field(&run.learner.stdout_text(), "iterations"), summary_field(&run.second.stdout_text(), "iterations"));
@@ -401,7 +402,18 @@ fn a_discriminator_trainer_node_trains_d_for_the_learner() {
 /// policy node acts with the policy trainer's actor, the learner evaluates it.
 #[test]
 fn critic_and_policy_trainer_nodes_train_in_lock_step() {
-    let run = run_split_trainers("remote_actor", domain_for(6), "--remote-actor", "policy-trainer");
+    split_actor_and_critic("remote_actor", domain_for(6), &[]);
+}
+
+/// With `weights.lag` 1 the two trainers may each be an iteration behind the other's
+/// weights (they run side by side), and still both train every iteration to the last.
+#[test]
+fn critic_and_policy_trainer_nodes_train_side_by_side_with_a_lag() {
+    split_actor_and_critic("remote_actor_lag", domain_for(8), &["-p", "weights.lag:=1"]);
+}
+
+fn split_actor_and_critic(tag: &str, domain: u16, extra: &[&str]) {
+    let run = run_split_trainers(tag, domain, "--remote-actor", "policy-trainer", extra);
     let trainer_out = run.second.stdout_text();
     let (li, pi) = (summary_field(&run.learner.stdout_text(), "iterations"), summary_field(&trainer_out, "iterations"));
     let actor_steps = summary_field(&trainer_out, "actor_steps");
