@@ -6,7 +6,8 @@
 #   launch_scripts/card.sh build                                         # docs/results/card.md from the CSVs
 #
 # A run trains SAM with the default configuration on ENV (InvertedDoublePendulum, Hopper,
-# Walker2d, HalfCheetah, Ant, Humanoid) from its shipped bag, 1 worker, the budget of
+# Walker2d, HalfCheetah, AntZeroContacts, HumanoidZeroContacts: the bags of the Ant and
+# Humanoid experts hold those variants, docs/decisions/0009) from its shipped bag, 1 worker, the budget of
 # docs/results/card/card.yaml, an evaluation of 10 episodes every 1000 iterations, a
 # checkpoint every 20k env steps, into runs/card/<ENV>/seed<SEED> (--suite: the node suite
 # composed on the in-process bus, `liayn graph --in-process`, into runs/card/<ENV>/node_suite/seed<SEED>).
@@ -30,8 +31,8 @@ bag_of() {
         Hopper) echo bags/hopper_expert ;;
         Walker2d) echo bags/walker2d_expert ;;
         HalfCheetah) echo bags/halfcheetah_expert ;;
-        Ant) echo bags/ant_expert ;;
-        Humanoid) echo bags/humanoid_expert ;;
+        Ant | AntZeroContacts) echo bags/ant_expert ;;
+        Humanoid | HumanoidZeroContacts) echo bags/humanoid_expert ;;
         *) echo "unknown env $1" >&2; exit 2 ;;
     esac
 }
@@ -54,7 +55,8 @@ run)
     budget=$(budget_of "$env")
     [[ -n $budget ]] || { echo "no budget for $env in docs/results/card/card.yaml" >&2; exit 2; }
     envs=(InvertedDoublePendulum Hopper Walker2d HalfCheetah Ant Humanoid)
-    for i in "${!envs[@]}"; do [[ ${envs[$i]} == "$env" ]] && e=$i; done
+    # A zero-contact variant takes its base env's domain (the card runs one or the other).
+    for i in "${!envs[@]}"; do [[ ${envs[$i]} == "${env%ZeroContacts}" ]] && e=$i; done
     offset=0; $suite && offset=5
     export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$((30 + 10 * e + seed + offset))}
     params=(--ros-args --params-file params/sam_wgangp_hopper.yaml -p env:="$env"

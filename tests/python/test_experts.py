@@ -31,9 +31,14 @@ from conftest import ROOT, run_liayn
 
 EXPERTS = ROOT / "experts"
 BAGS = ROOT / "bags"
-SHORT = {"InvertedDoublePendulum": "idp"}
+# The bag folder of each expert (`bags/<short>_expert`): the zero-contact experts' bags keep
+# the paper's env names (docs/decisions/0009); the bag's metadata names the variant.
+SHORT = {"InvertedDoublePendulum": "idp", "AntZeroContacts": "ant", "HumanoidZeroContacts": "humanoid"}
 # The return each shipped expert must reach (mean over the first 10 demonstrations).
-BAR = {"InvertedDoublePendulum": 9000.0, "Hopper": 3300.0, "Walker2d": 4000.0, "HalfCheetah": 8000.0}
+BAR = {"InvertedDoublePendulum": 9000.0, "Hopper": 3300.0, "Walker2d": 4000.0, "HalfCheetah": 8000.0,
+       "AntZeroContacts": 4000.0}
+# And the mean length of those episodes where an expert could fall early (issue 15).
+LENGTH_BAR = {"AntZeroContacts": 900.0}
 # Gymnasium's env with each liayn env's semantics (Ant: with the contact forces, as ours).
 GYM_ID = {"InvertedDoublePendulum": ("InvertedDoublePendulum-v4", {}), "Hopper": ("Hopper-v4", {}),
           "Walker2d": ("Walker2d-v4", {}), "HalfCheetah": ("HalfCheetah-v4", {}),
@@ -241,6 +246,9 @@ def test_shipped_bag_holds_the_experts_episodes(env):
     bar = BAR.get(env)
     if bar is not None:
         assert returns.mean() >= bar, returns
+    lengths = np.array([len(e) - 1 for e in episodes[:10]])  # transitions: messages after the reset
+    if env in LENGTH_BAR:
+        assert lengths.mean() > LENGTH_BAR[env], lengths
     # The README's table of expert returns says the same (mean and std over the first 10).
     readme = (ROOT / "README.md").read_text()
     section = readme.split("## Experts and demonstrations", 1)[-1].split("\n## ", 1)[0]

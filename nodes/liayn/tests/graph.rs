@@ -383,8 +383,9 @@ fn a_discriminator_trainer_node_trains_d_for_the_learner() {
     let log = run.learner.stderr_text();
     assert!(log.contains("/weights/discriminator: loaded version"), "{log}");
     let (li, di) = (summary_field(&run.learner.stdout_text(), "iterations"), summary_field(&run.second.stdout_text(), "iterations"));
-    // The learner's iteration k ran with the D of D's iteration k, to the last one: D's
-    // last weights reached the learner although D left right after sending them.
+    // The learner's iteration k ran with the D of D's iteration k - 1 (`weights.lag` 1) or
+    // later, to the last one: D's last weights reached the learner although D left right
+    // after sending them.
     assert!(li >= 150 && di == li, "learner {li} iterations, discriminator {di}");
     assert!(!log.contains("for a peer trainer: stopping"), "the learner's last iteration waited for D: {log}");
     // The discriminator's last checkpoint names its last weights version.
@@ -402,14 +403,14 @@ fn a_discriminator_trainer_node_trains_d_for_the_learner() {
 /// policy node acts with the policy trainer's actor, the learner evaluates it.
 #[test]
 fn critic_and_policy_trainer_nodes_train_in_lock_step() {
-    split_actor_and_critic("remote_actor", domain_for(6), &[]);
+    split_actor_and_critic("remote_actor", domain_for(6), &["-p", "weights.lag:=0"]);
 }
 
-/// With `weights.lag` 1 the two trainers may each be an iteration behind the other's
-/// weights (they run side by side), and still both train every iteration to the last.
+/// With `weights.lag` 1 (the default) the two trainers may each be an iteration behind the
+/// other's weights (they run side by side), and still both train every iteration to the last.
 #[test]
 fn critic_and_policy_trainer_nodes_train_side_by_side_with_a_lag() {
-    split_actor_and_critic("remote_actor_lag", domain_for(8), &["-p", "weights.lag:=1"]);
+    split_actor_and_critic("remote_actor_lag", domain_for(8), &[]);
 }
 
 fn split_actor_and_critic(tag: &str, domain: u16, extra: &[&str]) {
@@ -417,8 +418,8 @@ fn split_actor_and_critic(tag: &str, domain: u16, extra: &[&str]) {
     let trainer_out = run.second.stdout_text();
     let (li, pi) = (summary_field(&run.learner.stdout_text(), "iterations"), summary_field(&trainer_out, "iterations"));
     let actor_steps = summary_field(&trainer_out, "actor_steps");
-    // Lock-step: the policy trainer's iteration k follows the critic's k, which follows its
-    // k - 1; both reach the last iteration without waiting out a peer that left.
+    // Each iteration's peer weights come from `weights.lag` iterations earlier or later;
+    // both reach the last iteration without waiting out a peer that left.
     assert!(li >= 150 && pi == li, "critic trainer {li} iterations, policy trainer {pi}");
     for (name, log) in [("critic trainer", run.learner.stderr_text()), ("policy trainer", run.second.stderr_text())] {
         assert!(!log.contains("for a peer trainer: stopping"), "the {name}'s last iteration waited for its peer: {log}");

@@ -504,8 +504,8 @@ train_config! {
     threads: usize = 2 => "threads",
     /// Node suite: the learner publishes the actor every this many iterations (and its last at the end), so a policy node's copy is at most this many iterations behind, on top of its pacing lead (docs/decisions/0008); 10. One process: unused.
     weights_every: u64 = 10 => "weights.every",
-    /// Split trainers: how many iterations late a trainer node may take its peer's weights. 0: lock-step, the single process's order (the critic trainer's iteration k waits for D of k and the actor target of k - 1, the policy trainer's k for the critic of k); 1: each may be one iteration behind, so the critic and policy trainers run side by side (docs/decisions/0010). One process and the composed graph: unused.
-    weights_lag: u64 = 0 => "weights.lag",
+    /// Split trainers: how many iterations late a trainer node may take its peer's weights. 0: lock-step, the single process's order (the critic trainer's iteration k waits for D of k and the actor target of k - 1, the policy trainer's k for the critic of k), repeatable; 1: each may be one iteration behind, so the critic and policy trainers run side by side (docs/decisions/0010: 0.54x of the single process against 0.41x, learning within the single process's band); 1. One process and the composed graph: unused.
+    weights_lag: u64 = 1 => "weights.lag",
 }
 
 /// The parameters a learner node declares to ROS (`liayn train`'s node, the learner of
