@@ -152,6 +152,10 @@ fn the_graph_trains_survives_a_dead_worker_and_refuses_bad_weights() {
         .and_then(|s| s.split_whitespace().next())
         .and_then(|n| n.parse().ok())
         .expect("the summary names the iterations");
+    // What the first learner published and the test has not read yet stays readable after
+    // it left (RustDDS keeps a lost Writer's delivered samples): read it off first, so that
+    // what comes next is the resumed learner's.
+    while recv_where(&evals, Duration::from_millis(500), |_| true).is_some() {}
 
     // The learner's state was saved at Ctrl-C. A learner resumed from it goes on with the
     // policy nodes that kept running: they take its newer versions and feed it again.
