@@ -144,10 +144,8 @@ pub fn serve<T: Transport>(
     let rollout = trainer.cfg.rollout_len as u64;
     let mut eval_every = trainer.cfg.eval_every;
     let weights_every = trainer.cfg.weights_every.max(1);
-    // Split trainers: the peer iterations that iteration k + 1 needs (`weights.lag` late).
+    // Split trainers: a peer's weights may come `weights.lag` iterations late.
     let lag = trainer.cfg.weights_lag;
-    let d_for_next = move |k: u64| (k + 1).saturating_sub(lag);
-    let target_for_next = move |k: u64| k.saturating_sub(lag);
     // `ros2 param set` of `eval.every` and `paused` (DDS only), applied between iterations.
     let live = t.live_parameters();
     let mut paused = false;
@@ -269,18 +267,10 @@ pub fn serve<T: Transport>(
         let wait = Duration::from_millis(20);
         let k = trainer.iteration;
         let owed = !paused && feed.owes(Instant::now());
-        let mut waited = false;
-        if let Some(r) = remote_d.as_mut() {
-            if owed && !r.ready_for(d_for_next(k)) {
-                r.wait(&mut trainer, wait, |t, w| load_discriminator(t.disc.as_mut().expect("checked at start"), w))?;
-                waited = true;
-            }
-        }
-        if let Some((_, target)) = remote_actor.as_mut() {
-            if owed && !waited && !target.ready_for(target_for_next(k)) {
-                target.wait(&mut trainer, wait, |t, w| w.load_into(t.agent.actor_target.params()))?;
-                waited = true;
-            }
+        let blocking = if owed { blocking_peer(k, lag, &mut remote_d, &mut remote_actor) } else { None };
+        let waited = blocking.is_some();
+        if let Some((peer, load)) = blocking {
+            peer.wait(&mut trainer, wait, load)?;
         }
         let received = if waited {
             None
@@ -305,27 +295,15 @@ pub fn serve<T: Transport>(
         }
         // Algorithm 1: an iteration per `rollout_len` env steps of every worker taking part.
         if let Some(r) = remote_d.as_mut() {
-            r.take(&mut trainer, |t, w| {
-                load_discriminator(t.disc.as_mut().expect("checked at start"), w)
-            })?;
+            r.take(&mut trainer, load_remote_discriminator)?;
         }
         if let Some((actor, target)) = remote_actor.as_mut() {
             actor.take(&mut trainer, |t, w| load_actor(&t.agent.actor, w))?;
-            target.take(&mut trainer, |t, w| w.load_into(t.agent.actor_target.params()))?;
+            target.take(&mut trainer, load_remote_actor_target)?;
         }
-        // With a remote D, iteration k waits for the D of D's iteration k; with a remote
-        // actor, for the actor target of the policy trainer's iteration k - 1 (the one
-        // that followed our critic k - 1); `weights.lag` iterations earlier ones do.
-        let peers_ready =
-            |trainer: &Trainer, remote_d: &mut Option<RemoteSet>, remote_actor: &mut Option<(RemoteSet, RemoteSet)>| {
-                remote_d.as_mut().is_none_or(|r| r.ready_for(d_for_next(trainer.iteration)))
-                    && remote_actor
-                        .as_mut()
-                        .is_none_or(|(_, target)| target.ready_for(target_for_next(trainer.iteration)))
-            };
         while !paused
             && !shutdown.requested()
-            && peers_ready(&trainer, &mut remote_d, &mut remote_actor)
+            && blocking_peer(trainer.iteration, lag, &mut remote_d, &mut remote_actor).is_none()
             && feed.take_iteration(Instant::now())
         {
             trainer.iteration()?;
@@ -495,6 +473,36 @@ impl Progress {
 }
 
 /// `seconds` as `1h02m`, `3m05s` or `42s`.
+/// How a peer trainer's weights go into this trainer.
+type LoadWeights = fn(&mut Trainer, &liayn_transport::ReceivedWeights) -> Result<(), liayn_transport::weights::WeightsError>;
+
+fn load_remote_discriminator(t: &mut Trainer, w: &liayn_transport::ReceivedWeights) -> Result<(), liayn_transport::weights::WeightsError> {
+    load_discriminator(t.disc.as_mut().expect("a remote D is only opened for a trainer with D"), w)
+}
+
+fn load_remote_actor_target(t: &mut Trainer, w: &liayn_transport::ReceivedWeights) -> Result<(), liayn_transport::weights::WeightsError> {
+    w.load_into(t.agent.actor_target.params())
+}
+
+/// The peer trainer whose weights iteration `k + 1` still lacks, if any (the D first), and
+/// how they load. With a remote D it needs the D of D's iteration `k + 1`; with a remote
+/// actor, the actor target of the policy trainer's iteration `k` (the one that followed our
+/// critic `k`); `lag` iterations earlier ones do.
+fn blocking_peer<'a>(
+    k: u64,
+    lag: u64,
+    remote_d: &'a mut Option<RemoteSet>,
+    remote_actor: &'a mut Option<(RemoteSet, RemoteSet)>,
+) -> Option<(&'a mut RemoteSet, LoadWeights)> {
+    if let Some(d) = remote_d.as_mut() {
+        if !d.ready_for((k + 1).saturating_sub(lag)) {
+            return Some((d, load_remote_discriminator));
+        }
+    }
+    let (_, target) = remote_actor.as_mut()?;
+    (!target.ready_for(k.saturating_sub(lag))).then_some((target, load_remote_actor_target as LoadWeights))
+}
+
 fn clock(seconds: f64) -> String {
     if !seconds.is_finite() {
         return "?".into();
