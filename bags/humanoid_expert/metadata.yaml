@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 38940000000
+    nanoseconds: 240225000000
   starting_time:
     nanoseconds_since_epoch: 0
-  message_count: 5194
+  message_count: 32032
   topics_with_message_count:
   - topic_metadata:
       name: /w0/joint_states
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: ''
-    message_count: 2597
+    message_count: 16016
   - topic_metadata:
       name: /w0/step
       type: liayn_msgs/msg/EnvStep
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: ''
-    message_count: 2597
+    message_count: 16016
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -60,8 +60,8 @@ rosbag2_bagfile_information:
     starting_time:
       nanoseconds_since_epoch: 0
     duration:
-      nanoseconds: 38940000000
-    message_count: 5194
+      nanoseconds: 240225000000
+    message_count: 32032
   custom_data:
-    liayn_env: Humanoid
+    liayn_env: HumanoidZeroContacts
   ros_distro: jazzy

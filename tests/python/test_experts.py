@@ -36,9 +36,9 @@ BAGS = ROOT / "bags"
 SHORT = {"InvertedDoublePendulum": "idp", "AntZeroContacts": "ant", "HumanoidZeroContacts": "humanoid"}
 # The return each shipped expert must reach (mean over the first 10 demonstrations).
 BAR = {"InvertedDoublePendulum": 9000.0, "Hopper": 3300.0, "Walker2d": 4000.0, "HalfCheetah": 8000.0,
-       "AntZeroContacts": 4000.0}
+       "AntZeroContacts": 4000.0, "HumanoidZeroContacts": 5000.0}
 # And the mean length of those episodes where an expert could fall early (issue 15).
-LENGTH_BAR = {"AntZeroContacts": 900.0}
+LENGTH_BAR = {"AntZeroContacts": 900.0, "HumanoidZeroContacts": 900.0}
 # Gymnasium's env with each liayn env's semantics (Ant: with the contact forces, as ours).
 GYM_ID = {"InvertedDoublePendulum": ("InvertedDoublePendulum-v4", {}), "Hopper": ("Hopper-v4", {}),
           "Walker2d": ("Walker2d-v4", {}), "HalfCheetah": ("HalfCheetah-v4", {}),
@@ -172,8 +172,8 @@ def test_expert_reaches_the_bar_in_gymnasium(env):
     if bar is not None:
         assert np.mean(returns) >= bar, returns
     else:
-        # No bar (Ant, Humanoid: as far as this machine went): Gymnasium's returns must still
-        # be those of the policy that recorded the bag.
+        # No bar (an expert shipped as far as this machine went): Gymnasium's returns must
+        # still be those of the policy that recorded the bag.
         recorded = [e[-1].episode_return for e in episodes_of(env)]
         assert 0.5 * min(recorded) <= np.mean(returns) <= 1.5 * max(recorded), (returns, recorded)
 
@@ -283,7 +283,7 @@ def test_demos_records_the_last_episode_whole(tmp_path, ros_namespace):
     """The simulator's final step is in the bag. Humanoid's large messages used to be lost
     when the simulator left the graph right after publishing them: the read-back check of
     `liayn demos` then found the last episode incomplete."""
-    out = run_liayn("demos", "--env", "Humanoid", "--episodes", "1", "-o", str(tmp_path / "h"),
+    out = run_liayn("demos", "--env", "HumanoidZeroContacts", "--episodes", "1", "-o", str(tmp_path / "h"),
                     "--ros-args", "-r", f"__ns:={ros_namespace}", timeout=120)
     assert out.returncode == 0, out.stderr
     assert "episodes=1 " in out.stdout.splitlines()[-1], out.stdout

@@ -19,3 +19,4 @@ envs:
   - {env: Walker2d, expert_return: 4317.9, budget: 500000, seeds: 3}
   - {env: HalfCheetah, expert_return: 9559.8, budget: 500000, seeds: 3}
   - {env: AntZeroContacts, expert_return: 5166.6, budget: 1000000, seeds: 3}
+  - {env: HumanoidZeroContacts, expert_return: 5436.3, budget: 1000000, seeds: 3}
