@@ -210,8 +210,9 @@ pub struct DiscriminatorLearner {
     pub penalty_cfg: PenaltyConfig,
     /// Columns of D's input that are the state (the rest is the action).
     pub state_dim: usize,
-    /// Clamp of every input entry to `[-c, c]` before D sees it (0: none; the reference
-    /// clips its normalised inputs at 5).
+    /// Clamp of every input entry to `[-c, c]` before D sees it (0: none). The reference
+    /// clamps D's raw state inputs at 5 (a clamp named for standardised inputs; its D
+    /// standardises only with `d_batch_norm`, off by default).
     pub input_clip: f64,
     opt: Adam,
 }
