@@ -108,13 +108,7 @@ enum BagCommand {
 }
 
 fn main() -> ExitCode {
-    // Every node, like `liayn train`, runs candle's own rayon pool (the discriminator's
-    // matmuls) on one thread, keeping the cores for the kernel threads and the other nodes.
-    // Unset, candle also reads /proc/cpuinfo on every parallel op (candle-core 0.11
-    // `get_num_threads`): measured at ~4% of the learner node's time. Set before any thread.
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        std::env::set_var("RAYON_NUM_THREADS", "1");
-    }
+    liayn_train::cli::one_candle_thread();
     let argv: Vec<String> = std::env::args().skip(1).collect();
     let (own, ros) = match split_ros_args(argv) {
         Ok(split) => split,

@@ -36,6 +36,17 @@ pub struct TrainArgs {
     pub print_params: bool,
 }
 
+/// Puts candle's own rayon pool (the discriminator's matmuls) on one thread, unless
+/// `RAYON_NUM_THREADS` says otherwise: the cores stay for the kernel threads, the envs and
+/// the other nodes. Unset, candle also reads /proc/cpuinfo on every parallel op
+/// (candle-core 0.11 `get_num_threads`): measured at ~4% of the learner node's time. Call
+/// it first thing in `main`, before any thread starts.
+pub fn one_candle_thread() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+}
+
 /// Runs what `args` and the `--ros-args` block `ros` ask for.
 pub fn run(args: TrainArgs, ros: &RosArgs) -> Result<()> {
     run_observed(args, ros, &mut crate::NoObserver)
@@ -47,11 +58,6 @@ pub fn run_observed(
     ros: &RosArgs,
     observer: &mut dyn crate::Observer,
 ) -> Result<()> {
-    // candle's own matmul (the discriminator) threads with rayon; one thread keeps the
-    // cores for the envs on a shared machine. Set before rayon's pool starts.
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        std::env::set_var("RAYON_NUM_THREADS", "1");
-    }
     if let Some(dir) = &args.resume {
         if !ros.params_files.is_empty() || !ros.params.is_empty() {
             return Err(TrainError::Config {

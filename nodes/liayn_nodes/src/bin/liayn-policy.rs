@@ -6,6 +6,7 @@ use liayn_ros::launch::NodeSetup;
 use liayn_ros::ros_args::split_ros_args;
 
 fn main() -> ExitCode {
+    liayn_train::cli::one_candle_thread();
     let (own, ros) = match split_ros_args(std::env::args().skip(1)) {
         Ok(split) => split,
         Err(e) => {

@@ -22,6 +22,7 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
+    liayn_train::cli::one_candle_thread();
     let argv: Vec<String> = std::env::args().skip(1).collect();
     let (own, ros) = match split_ros_args(argv) {
         Ok(split) => split,
