@@ -31,6 +31,19 @@ pub(crate) enum ContactForces {
     Zero,
 }
 
+impl ContactForces {
+    /// The contact-force observation entries: every body's `cfrc_ext` wrench, flattened,
+    /// each entry clamped to `range` if given; all zero for [`ContactForces::Zero`].
+    pub(crate) fn entries(self, data: &Data, range: Option<(f64, f64)>) -> Vec<f64> {
+        let wrenches = data.cfrc_ext().as_flattened();
+        match (self, range) {
+            (ContactForces::Zero, _) => vec![0.0; wrenches.len()],
+            (ContactForces::Computed, None) => wrenches.to_vec(),
+            (ContactForces::Computed, Some((lo, hi))) => wrenches.iter().map(|v| v.clamp(lo, hi)).collect(),
+        }
+    }
+}
+
 /// What one env step produced, in the task's own terms.
 pub(crate) struct Outcome {
     /// The reward, summed in the same order as Gym sums it.

@@ -19,7 +19,7 @@
 //! forces and the contact cost zero, the dynamics unchanged.
 
 use crate::sim::{
-    extend_clipped, scaled_normal, sum_of_squares, uniform_around, ContactForces, Data, EnvRng, Outcome, Task,
+    scaled_normal, sum_of_squares, uniform_around, ContactForces, Data, EnvRng, Outcome, Task,
 };
 use crate::{EnvSpec, RewardTerms};
 
@@ -57,16 +57,7 @@ pub(crate) struct Ant {
 
 impl Ant {
     fn clipped_contact_forces(&self, data: &Data) -> Vec<f64> {
-        let wrenches = data.cfrc_ext().as_flattened();
-        match self.contact_forces {
-            ContactForces::Computed => {
-                let mut forces = Vec::with_capacity(wrenches.len());
-                let (lo, hi) = CONTACT_FORCE_RANGE;
-                extend_clipped(&mut forces, wrenches, lo, hi);
-                forces
-            }
-            ContactForces::Zero => vec![0.0; wrenches.len()],
-        }
+        self.contact_forces.entries(data, Some(CONTACT_FORCE_RANGE))
     }
 }
 

@@ -57,11 +57,7 @@ pub(crate) struct Humanoid {
 
 impl Humanoid {
     fn contact_forces(&self, data: &Data) -> Vec<f64> {
-        let wrenches = data.cfrc_ext().as_flattened();
-        match self.contact_forces {
-            ContactForces::Computed => wrenches.to_vec(),
-            ContactForces::Zero => vec![0.0; wrenches.len()],
-        }
+        self.contact_forces.entries(data, None)
     }
 }
 
