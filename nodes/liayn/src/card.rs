@@ -133,7 +133,8 @@ pub fn run(command: Command) -> anyhow::Result<()> {
 }
 
 /// The rows of `names` (required) and `optional` columns (NaN when absent) of a CSV whose
-/// `names[0]` and `names[2]` cells are numbers.
+/// `names[0]` and `names[2]` cells are numbers. An optional `eval_x` is also found as `x`,
+/// the name the node suite's `eval.csv` gives it (`c_validity`).
 fn read_columns(path: &Path, names: &[&str], optional: &[&str]) -> anyhow::Result<Vec<Eval>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let mut lines = text.lines();
@@ -146,7 +147,7 @@ fn read_columns(path: &Path, names: &[&str], optional: &[&str]) -> anyhow::Resul
             None => bail!("{}: no column `{n}`; it has {}", path.display(), header.join(", ")),
         }
     }
-    idx.extend(optional.iter().map(|n| at(n)));
+    idx.extend(optional.iter().map(|n| at(n).or_else(|| n.strip_prefix("eval_").and_then(at))));
     let mut rows = Vec::new();
     for (k, line) in lines.enumerate() {
         let cells: Vec<&str> = line.split(',').collect();
@@ -414,6 +415,18 @@ mod tests {
         .unwrap();
         let md = build(&setup, &card).unwrap();
         assert!(md.contains("| Hopper | single process | 100 | 1 of 5 | 1/1 | 4k (4k-4k) |"), "{md}");
+        // The node suite's eval.csv names the indicator `c_validity`.
+        let suite = dir.join("suite");
+        std::fs::create_dir_all(&suite).unwrap();
+        std::fs::write(
+            suite.join("eval.csv"),
+            "iteration,env_steps,wall_clock_s,eval_return_mean,eval_return_std,eval_length_mean,c_validity,actor_version\n1000,2000,12.8,159.9,285.0,142.9,0.998,101\n",
+        )
+        .unwrap();
+        run(Command::Import { run: suite, env: "Hopper".into(), seed: 0, variant: Some("node_suite".into()), dir: card.clone() })
+            .unwrap();
+        let back = std::fs::read_to_string(card.join("Hopper/node_suite/seed0.csv")).unwrap();
+        assert_eq!(back, "env_steps,wall_clock_s,eval_return_mean,eval_c_validity\n2000,12.8,159.9,0.998\n");
         // A CSV without the returns is refused with its columns named.
         std::fs::write(rd.join("metrics.csv"), "iteration,env_steps\n1,2\n").unwrap();
         let e = run(Command::Import { run: rd.clone(), env: "Hopper".into(), seed: 0, variant: None, dir: card.clone() })
