@@ -472,7 +472,6 @@ impl Progress {
     }
 }
 
-/// `seconds` as `1h02m`, `3m05s` or `42s`.
 /// How a peer trainer's weights go into this trainer.
 type LoadWeights = fn(&mut Trainer, &liayn_transport::ReceivedWeights) -> Result<(), liayn_transport::weights::WeightsError>;
 
@@ -503,6 +502,7 @@ fn blocking_peer<'a>(
     (!target.ready_for(k.saturating_sub(lag))).then_some((target, load_remote_actor_target as LoadWeights))
 }
 
+/// `seconds` as `1h02m`, `3m05s` or `42s`.
 fn clock(seconds: f64) -> String {
     if !seconds.is_finite() {
         return "?".into();
