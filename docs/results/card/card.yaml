@@ -1,6 +1,8 @@
 # The benchmark card's setup, read by `liayn card build` (docs/results/card.md).
 # expert_return: the mean return of the demonstrations the runs imitate (the first 10
 # episodes of the shipped bag, as the trainer prints it: "expert return").
+# variant_seeds: the seeds asked of a second topology (its folder, e.g. node_suite), where
+# they differ from seeds.
 protocol: >
   SAM with the defaults of docs/decisions/0005 (`params/sam_wgangp_<env>.yaml` or the Hopper
   file with `env` and `demos.path` set), from the shipped bags (10 demonstrations subsampled
@@ -15,7 +17,7 @@ anchors:
   - "The paper: 10M env steps with 16 workers (12 h of wall clock)."
 envs:
   - {env: InvertedDoublePendulum, expert_return: 9327.5, budget: 200000, seeds: 5}
-  - {env: Hopper, expert_return: 3337.3, budget: 500000, seeds: 5}
+  - {env: Hopper, expert_return: 3337.3, budget: 500000, seeds: 5, variant_seeds: {node_suite: 3}}
   - {env: Walker2d, expert_return: 4317.9, budget: 500000, seeds: 3}
   - {env: HalfCheetah, expert_return: 9559.8, budget: 500000, seeds: 3}
   - {env: AntZeroContacts, expert_return: 5166.6, budget: 1000000, seeds: 3}

@@ -80,6 +80,10 @@ pub struct EnvSetup {
     pub budget: f64,
     /// Seeds the card asks for.
     pub seeds: usize,
+    /// Seeds asked of a second topology (its folder name, e.g. `node_suite`), where it
+    /// asks fewer or more than `seeds`.
+    #[serde(default)]
+    pub variant_seeds: std::collections::BTreeMap<String, usize>,
 }
 
 /// One evaluation row of a card CSV.
@@ -284,6 +288,12 @@ pub fn build(setup: &CardSetup, dir: &Path) -> anyhow::Result<String> {
             variants.extend(subs.into_iter().map(|p| (p.file_name().unwrap().to_string_lossy().replace('_', " "), p)));
         }
         for (variant, folder) in variants {
+            let asked = if variant == "single process" {
+                s.seeds
+            } else {
+                let name = folder.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                s.variant_seeds.get(&name).copied().unwrap_or(s.seeds)
+            };
             let seeds = seeds_in(&folder)?;
             if seeds.is_empty() && variant != "single process" {
                 continue;
@@ -311,7 +321,7 @@ pub fn build(setup: &CardSetup, dir: &Path) -> anyhow::Result<String> {
                 "| {env} | {variant} | {:.0} | {} of {}{} | {}/{} | {} | {} | {} | {} | {} ({}) | {} |",
                 s.expert_return,
                 results.len(),
-                s.seeds,
+                asked,
                 if short > 0 { format!(" ({short} not yet at {})", ksteps(s.budget)) } else { String::new() },
                 reached.len(),
                 results.len(),
@@ -427,6 +437,16 @@ mod tests {
             .unwrap();
         let back = std::fs::read_to_string(card.join("Hopper/node_suite/seed0.csv")).unwrap();
         assert_eq!(back, "env_steps,wall_clock_s,eval_return_mean,eval_c_validity\n2000,12.8,159.9,0.998\n");
+        // The node suite asks its own number of seeds where the card names one, else the env's.
+        let md = build(&setup, &card).unwrap();
+        assert!(md.contains("| Hopper | node suite | 100 | 1 of 5 (1 not yet at 4k) |"), "{md}");
+        let setup: CardSetup = serde_yaml_ng::from_str(
+            "protocol: test\nenvs:\n  - {env: Hopper, expert_return: 100.0, budget: 4000, seeds: 5, variant_seeds: {node_suite: 3}}\n",
+        )
+        .unwrap();
+        let md = build(&setup, &card).unwrap();
+        assert!(md.contains("| Hopper | single process | 100 | 1 of 5 |"), "{md}");
+        assert!(md.contains("| Hopper | node suite | 100 | 1 of 3 (1 not yet at 4k) |"), "{md}");
         // A CSV without the returns is refused with its columns named.
         std::fs::write(rd.join("metrics.csv"), "iteration,env_steps\n1,2\n").unwrap();
         let e = run(Command::Import { run: rd.clone(), env: "Hopper".into(), seed: 0, variant: None, dir: card.clone() })
