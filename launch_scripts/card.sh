@@ -5,7 +5,8 @@
 #   launch_scripts/card.sh import                                        # every run's CSV into docs/results/card/
 #   launch_scripts/card.sh build                                         # docs/results/card.md from the CSVs
 #
-# A run trains SAM with the default configuration on ENV (InvertedDoublePendulum, Hopper,
+# A run trains SAM with the default configuration (the env's params/sam_wgangp_<env>.yaml, else
+# the Hopper file) on ENV (InvertedDoublePendulum, Hopper,
 # Walker2d, HalfCheetah, AntZeroContacts, HumanoidZeroContacts: the bags of the Ant and
 # Humanoid experts hold those variants, docs/decisions/0009) from its shipped bag, 1 worker, the budget of
 # docs/results/card/card.yaml, an evaluation of 10 episodes every 1000 iterations, a
@@ -59,7 +60,13 @@ run)
     for i in "${!envs[@]}"; do [[ ${envs[$i]} == "${env%ZeroContacts}" ]] && e=$i; done
     offset=0; $suite && offset=5
     export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$((30 + 10 * e + seed + offset))}
-    params=(--ros-args --params-file params/sam_wgangp_hopper.yaml -p env:="$env"
+    # The env's own SAM file where it has one (HalfCheetah: 1-step targets, decision 0011),
+    # else the Hopper file, the paper's configuration, with env and bag set.
+    short=$(tr '[:upper:]' '[:lower:]' <<< "${env%ZeroContacts}")
+    [[ $env == InvertedDoublePendulum ]] && short=idp
+    params_file=params/sam_wgangp_$short.yaml
+    [[ -f $params_file ]] || params_file=params/sam_wgangp_hopper.yaml
+    params=(--ros-args --params-file "$params_file" -p env:="$env"
         -p demos.path:="$(bag_of "$env")" -p seed:="$seed" -p workers:=1 -p threads:=1
         -p total_env_steps:="$budget" -p wall_clock_hours:=0.0 -p eval.every:=1000
         -p eval.episodes:=10 -p checkpoint.every_env_steps:=20000 "${extra[@]}")

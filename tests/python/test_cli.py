@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from conftest import ROOT, run_liayn
+from conftest import ROOT, release_binary, run_liayn
 
 # The Gymnasium env that carries each liayn env's semantics (see test_envs_vs_gymnasium).
 GYM_IDS = {
@@ -323,3 +323,29 @@ def test_graph_with_a_bad_demonstration_source_fails_within_30_s_with_the_reason
         assert took < 30, f"{took:.1f} s"
         assert "results in" not in out.stdout and not (tmp_path / "run").exists(), out.stdout
 
+
+
+@pytest.mark.parametrize("env,n_step", [("HalfCheetah", 1), ("Hopper", 10), ("AntZeroContacts", 10)])
+def test_card_runs_take_the_envs_own_sam_file(tmp_path, env, n_step):
+    """`card.sh run` trains from the env's params/sam_wgangp_<env>.yaml where there is one
+    (HalfCheetah's 1-step targets, decision 0011), else the Hopper file: the configuration
+    it hands the trainer, printed by the real binary."""
+    import os
+    import subprocess
+
+    # The trainer's command line, printed as a params file instead of run.
+    shim = tmp_path / "liayn"
+    shim.write_text(
+        "#!/usr/bin/env bash\n"
+        "[[ $1 == train ]] || exit 9\n"
+        "shift; while [[ $1 != --ros-args ]]; do shift; done\n"
+        f"exec {release_binary('liayn')} train --print-params \"$@\"\n"
+    )
+    shim.chmod(0o755)
+    env_vars = dict(os.environ, LIAYN=str(shim), CARD_RUNS=str(tmp_path / "runs"), ROS_DOMAIN_ID="0")
+    out = subprocess.run(["bash", "launch_scripts/card.sh", "run", env, "0"], cwd=ROOT, env=env_vars,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert f"    env: \"{env}\"" in out.stdout, out.stdout
+    assert f"    n_step: {n_step}\n" in out.stdout, out.stdout
+    assert "    workers: 1\n" in out.stdout, out.stdout
