@@ -26,14 +26,12 @@ runs=${CARD_RUNS:-runs/card}
 budget_of() {
     grep -E "env: $1," docs/results/card/card.yaml | sed -E 's/.*budget: ([0-9]+).*/\1/'
 }
-bag_of() {
-    case $1 in
-        InvertedDoublePendulum) echo bags/idp_expert ;;
-        Hopper) echo bags/hopper_expert ;;
-        Walker2d) echo bags/walker2d_expert ;;
-        HalfCheetah) echo bags/halfcheetah_expert ;;
-        Ant | AntZeroContacts) echo bags/ant_expert ;;
-        Humanoid | HumanoidZeroContacts) echo bags/humanoid_expert ;;
+# The short name of the env's files: params/sam_wgangp_<short>.yaml, bags/<short>_expert
+# (the zero-contact variants share their base env's; expert::short_name in Rust).
+short_of() {
+    case ${1%ZeroContacts} in
+        InvertedDoublePendulum) echo idp ;;
+        Hopper | Walker2d | HalfCheetah | Ant | Humanoid) tr '[:upper:]' '[:lower:]' <<< "${1%ZeroContacts}" ;;
         *) echo "unknown env $1" >&2; exit 2 ;;
     esac
 }
@@ -62,12 +60,11 @@ run)
     export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$((30 + 10 * e + seed + offset))}
     # The env's own SAM file where it has one (HalfCheetah: 1-step targets, decision 0011),
     # else the Hopper file, the paper's configuration, with env and bag set.
-    short=$(tr '[:upper:]' '[:lower:]' <<< "${env%ZeroContacts}")
-    [[ $env == InvertedDoublePendulum ]] && short=idp
+    short=$(short_of "$env")
     params_file=params/sam_wgangp_$short.yaml
     [[ -f $params_file ]] || params_file=params/sam_wgangp_hopper.yaml
     params=(--ros-args --params-file "$params_file" -p env:="$env"
-        -p demos.path:="$(bag_of "$env")" -p seed:="$seed" -p workers:=1 -p threads:=1
+        -p demos.path:=bags/"$short"_expert -p seed:="$seed" -p workers:=1 -p threads:=1
         -p total_env_steps:="$budget" -p wall_clock_hours:=0.0 -p eval.every:=1000
         -p eval.episodes:=10 -p checkpoint.every_env_steps:=20000 "${extra[@]}")
     if $suite; then

@@ -325,13 +325,16 @@ def test_graph_with_a_bad_demonstration_source_fails_within_30_s_with_the_reason
 
 
 
-@pytest.mark.parametrize("env,n_step", [("HalfCheetah", 1), ("Hopper", 10), ("AntZeroContacts", 10)])
-def test_card_runs_take_the_envs_own_sam_file(tmp_path, env, n_step):
+@pytest.mark.parametrize("env,n_step,bag", [("HalfCheetah", 1, "halfcheetah"), ("Hopper", 10, "hopper"),
+                                            ("AntZeroContacts", 10, "ant"),
+                                            ("InvertedDoublePendulum", 10, "idp")])
+def test_card_runs_take_the_envs_own_sam_file(tmp_path, env, n_step, bag):
     """`card.sh run` trains from the env's params/sam_wgangp_<env>.yaml where there is one
     (HalfCheetah's 1-step targets, decision 0011), else the Hopper file: the configuration
     it hands the trainer, printed by the real binary."""
     import os
     import subprocess
+    from conftest import next_domain_id
 
     # The trainer's command line, printed as a params file instead of run.
     shim = tmp_path / "liayn"
@@ -342,10 +345,12 @@ def test_card_runs_take_the_envs_own_sam_file(tmp_path, env, n_step):
         f"exec {release_binary('liayn')} train --print-params \"$@\"\n"
     )
     shim.chmod(0o755)
-    env_vars = dict(os.environ, LIAYN=str(shim), CARD_RUNS=str(tmp_path / "runs"), ROS_DOMAIN_ID="0")
+    env_vars = dict(os.environ, LIAYN=str(shim), CARD_RUNS=str(tmp_path / "runs"),
+                    ROS_DOMAIN_ID=str(next_domain_id()))
     out = subprocess.run(["bash", "launch_scripts/card.sh", "run", env, "0"], cwd=ROOT, env=env_vars,
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert f"    env: \"{env}\"" in out.stdout, out.stdout
     assert f"    n_step: {n_step}\n" in out.stdout, out.stdout
+    assert f"bags/{bag}_expert" in out.stdout, out.stdout
     assert "    workers: 1\n" in out.stdout, out.stdout
