@@ -326,7 +326,8 @@ def test_graph_with_a_bad_demonstration_source_fails_within_30_s_with_the_reason
 
 
 @pytest.mark.parametrize("env,n_step,bag", [("HalfCheetah", 1, "halfcheetah"), ("Hopper", 10, "hopper"),
-                                            ("AntZeroContacts", 10, "ant"),
+                                            ("AntZeroContacts", 1, "ant"),
+                                            ("HumanoidZeroContacts", 10, "humanoid"),
                                             ("InvertedDoublePendulum", 10, "idp")])
 def test_card_runs_take_the_envs_own_sam_file(tmp_path, env, n_step, bag):
     """`card.sh run` trains from the env's params/sam_wgangp_<env>.yaml where there is one
@@ -354,3 +355,24 @@ def test_card_runs_take_the_envs_own_sam_file(tmp_path, env, n_step, bag):
     assert f"    n_step: {n_step}\n" in out.stdout, out.stdout
     assert f"bags/{bag}_expert" in out.stdout, out.stdout
     assert "    workers: 1\n" in out.stdout, out.stdout
+
+
+@pytest.mark.parametrize("params_file", sorted(p.name for p in (ROOT / "params").glob("*.yaml")
+                                               if "liayn_train:" in p.read_text()))
+def test_every_shipped_trainer_file_loads_and_names_a_bag_of_its_env(params_file):
+    """Each trainer file in params/ is accepted by the real binary, and one that trains
+    from a bag names a shipped bag recorded in the file's own env (the bag's metadata)."""
+    import subprocess
+    import yaml
+
+    out = subprocess.run([str(release_binary("liayn")), "train", "--print-params", "--ros-args",
+                          "--params-file", f"params/{params_file}"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    printed = yaml.safe_load(out.stdout)["liayn_train"]["ros__parameters"]
+    if printed["mode"] != "imitation" or printed["demos"]["source"] != "bag":
+        return
+    metadata = ROOT / printed["demos"]["path"] / "metadata.yaml"
+    assert metadata.is_file(), f"{params_file}: no bag at {metadata.parent}"
+    assert f"liayn_env: {printed['env']}\n" in metadata.read_text(), \
+        f"{params_file}: {metadata.parent.name} was not recorded in {printed['env']}"
