@@ -83,7 +83,8 @@ pub fn serve<T: Transport>(t: &mut T, config: SimConfig, shutdown: &Shutdown) ->
     let mut answered = false;
     'run: while !sim.done() {
         let mut since = Instant::now();
-        let mut resent = false;
+        let mut published = since;
+        let mut reported = false;
         let action = loop {
             if shutdown.requested() {
                 break 'run;
@@ -93,6 +94,7 @@ pub fn serve<T: Transport>(t: &mut T, config: SimConfig, shutdown: &Shutdown) ->
                     Ok(Some(request)) => {
                         sim.reset(&mut out, &request)?;
                         since = Instant::now();
+                        (published, reported) = (since, false);
                     }
                     Ok(None) => break,
                     Err(e) => tracing::error!("{}: {e}", resets.topic()),
@@ -102,11 +104,9 @@ pub fn serve<T: Transport>(t: &mut T, config: SimConfig, shutdown: &Shutdown) ->
                 Ok(Some(msg)) => msg,
                 Ok(None) => {
                     if !resend_period.is_zero() && since.elapsed() >= resend_period {
-                        if !resent {
-                            let p = sim.pending();
-                            log_resend(answered, &action_topic, resend_period.as_secs_f64(), p.episode, p.step);
-                            resent = true;
-                        }
+                        let p = sim.pending();
+                        log_resend(answered, &action_topic, resend_period.as_secs_f64(),
+                            published.elapsed().as_secs_f64(), (p.episode, p.step), &mut reported);
                         sim.resend(&mut out)?;
                         since = Instant::now();
                     }

@@ -14,7 +14,9 @@
 //! An action of the wrong length or with a non-finite value is logged (with the topic and
 //! the problem) and dropped; the node keeps waiting. If no answer comes for
 //! `resend_period` seconds the step (with its `joint_states` and `/clock`) is published
-//! again, so an agent that joins late or restarts picks the loop up. With `policy: random` the node acts itself, uniformly
+//! again, so an agent that joins late or restarts picks the loop up ([`log_resend`]: a
+//! warning once a step has waited [`STALL_WARNING_S`] after earlier answers; shorter waits
+//! are routine). With `policy: random` the node acts itself, uniformly
 //! within the action bounds, and reads no `action` topic. With `policy: commands` it runs
 //! free at `rate` (real time at 1, as a robot or mujoco_ros2_control would) and applies,
 //! at each step, the newest command received on `commands`: a ros2_control forward
@@ -361,14 +363,64 @@ pub enum Rejection {
     Invalid { pending: (u32, u32), problem: String },
 }
 
-/// The line for a step re-published after `period` s without an answer: before the first
-/// answer of the run the agent is still starting (it waits for its first weights, say), which
-/// is no problem; later, a missing answer is one.
-pub fn log_resend(answered_before: bool, topic: &str, period: f64, episode: u32, step: u32) {
-    if answered_before {
-        tracing::warn!("no answer on {topic} for {period:.1} s; publishing episode {episode} step {step} again");
-    } else {
-        tracing::info!("waiting for an agent on {topic}; publishing episode {episode} step {step} again every {period:.1} s");
+/// How long a step may go unanswered, once the agent has answered before, until the
+/// re-send is worth a warning. Shorter waits are routine in a training graph: a learner
+/// that paces its workers holds the policy nodes while it evaluates (10 Hopper episodes
+/// take about a second here).
+pub const STALL_WARNING_S: f64 = 5.0;
+
+/// What a re-send of an unanswered step tells the user.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ResendReport {
+    /// No answer yet in this run: the agent is still starting (it waits for its first
+    /// weights, say). One info line.
+    Starting,
+    /// A short wait after earlier answers (a pacing learner, a lost message): debug only.
+    Routine,
+    /// No answer for [`STALL_WARNING_S`] or more after earlier answers: the agent is
+    /// stuck or gone. One warning per step.
+    Stalled,
+}
+
+impl ResendReport {
+    /// The report for a re-send `waited` seconds after the step was first published.
+    pub fn of(answered_before: bool, waited: f64) -> Self {
+        if !answered_before {
+            ResendReport::Starting
+        } else if waited >= STALL_WARNING_S {
+            ResendReport::Stalled
+        } else {
+            ResendReport::Routine
+        }
+    }
+}
+
+/// Logs a re-send of the step `(episode, step)`, `waited` seconds after it was first
+/// published, re-sent every `period` s. `reported` is the step's own flag: a step gets one
+/// info or warning line at most (the routine lines before it are debug).
+pub fn log_resend(
+    answered_before: bool,
+    topic: &str,
+    period: f64,
+    waited: f64,
+    (episode, step): (u32, u32),
+    reported: &mut bool,
+) {
+    if *reported {
+        return;
+    }
+    match ResendReport::of(answered_before, waited) {
+        ResendReport::Starting => {
+            tracing::info!("waiting for an agent on {topic}; publishing episode {episode} step {step} again every {period:.1} s");
+            *reported = true;
+        }
+        ResendReport::Routine => {
+            tracing::debug!("no answer on {topic} for {waited:.1} s; publishing episode {episode} step {step} again");
+        }
+        ResendReport::Stalled => {
+            tracing::warn!("no answer on {topic} for {waited:.1} s; publishing episode {episode} step {step} again every {period:.1} s");
+            *reported = true;
+        }
     }
 }
 
@@ -993,7 +1045,8 @@ async fn lock_step(
         if resend_enabled {
             resend_timer.as_mut().reset(tokio::time::Instant::now() + resend_period);
         }
-        let mut resent = false;
+        let mut published = Instant::now();
+        let mut reported = false;
         let action = loop {
             tokio::select! {
                 received = action_stream.select_next_some() => {
@@ -1015,16 +1068,17 @@ async fn lock_step(
                 }
                 received = reset_stream.select_next_some() => {
                     match received {
-                        Ok((request, _)) => sim.reset(out, &request)?,
+                        Ok((request, _)) => {
+                            sim.reset(out, &request)?;
+                            (published, reported) = (Instant::now(), false);
+                        }
                         Err(e) => node.log(LogLevel::Error, &format!("unreadable message on {reset_topic}: {e}")),
                     }
                 }
                 () = resend_timer.as_mut(), if resend_enabled => {
                     resend_timer.as_mut().reset(tokio::time::Instant::now() + resend_period);
-                    if !resent {
-                        log_resend(answered, &action_topic, sim.config.resend_period, sim.pending.episode, sim.pending.step);
-                        resent = true;
-                    }
+                    log_resend(answered, &action_topic, sim.config.resend_period,
+                        published.elapsed().as_secs_f64(), (sim.pending.episode, sim.pending.step), &mut reported);
                     // The whole frame: a late joiner also wants the state and the time.
                     sim.resend(out)?;
                 }
@@ -1044,6 +1098,24 @@ async fn lock_step(
 mod tests {
     use super::*;
     use crate::ros_args::split_ros_args;
+
+    #[test]
+    fn a_resend_warns_only_once_the_agent_has_answered_and_then_stalled() {
+        assert_eq!(ResendReport::of(false, 30.0), ResendReport::Starting);
+        // A pacing learner's evaluation: a second or two, debug only.
+        assert_eq!(ResendReport::of(true, 1.0), ResendReport::Routine);
+        assert_eq!(ResendReport::of(true, STALL_WARNING_S - 0.1), ResendReport::Routine);
+        assert_eq!(ResendReport::of(true, STALL_WARNING_S), ResendReport::Stalled);
+    }
+
+    #[test]
+    fn a_stalled_step_is_reported_once() {
+        let mut reported = false;
+        log_resend(true, "/w0/action", 1.0, 1.0, (3, 7), &mut reported);
+        assert!(!reported, "a routine re-send is not the step's report");
+        log_resend(true, "/w0/action", 1.0, 6.0, (3, 7), &mut reported);
+        assert!(reported);
+    }
 
     fn config(extra: &str) -> Result<SimConfig, ParamError> {
         let (_, ros) = split_ros_args(format!("--ros-args {extra}").split_whitespace()).unwrap();
