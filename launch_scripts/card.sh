@@ -90,6 +90,10 @@ import)
         seed=${d##*/seed}
         variant=()
         [[ $rel == */node_suite/* ]] && variant=(--variant node_suite)
+        if [[ ! -e $d/metrics.csv && ! -e $d/eval.csv ]]; then
+            echo "skipping $d: no evaluation yet" >&2
+            continue
+        fi
         $liayn card import "$d" --env "$env" --seed "$seed" "${variant[@]}"
     done
     ;;
