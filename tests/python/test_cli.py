@@ -331,8 +331,8 @@ def test_graph_with_a_bad_demonstration_source_fails_within_30_s_with_the_reason
                                             ("InvertedDoublePendulum", 10, "idp")])
 def test_card_runs_take_the_envs_own_sam_file(tmp_path, env, n_step, bag):
     """`card.sh run` trains from the env's params/sam_wgangp_<env>.yaml where there is one
-    (HalfCheetah's 1-step targets, decision 0011), else the Hopper file: the configuration
-    it hands the trainer, printed by the real binary."""
+    (the 1-step targets of HalfCheetah and Ant, decisions 0011 and 0012), else the Hopper
+    file: the configuration it hands the trainer, printed by the real binary."""
     import os
     import subprocess
     from conftest import next_domain_id

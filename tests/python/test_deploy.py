@@ -23,6 +23,8 @@ from test_rclpy import ros  # noqa: E402,F401  (the rclpy node fixture)
 HOPPER_JOINTS = ["rootx", "rootz", "rooty", "thigh_joint", "leg_joint", "foot_joint"]
 # The shipped Hopper expert's return in lock-step (the first 10 episodes of its bag).
 HOPPER_EXPERT_LOCK_STEP = 3337.3
+# Over twice what the hopper returns when it collapses under zero torque (119-149).
+ZERO_TORQUE_RETURN_BOUND = 300.0
 
 
 def level(status) -> int:
@@ -30,9 +32,12 @@ def level(status) -> int:
     return status.level[0] if isinstance(status.level, bytes) else status.level
 
 
+def line_of(text: str) -> str:
+    return next(line for line in text.splitlines() if line.startswith("summary:"))
+
+
 def summary(text: str) -> dict[str, str]:
-    line = next(line for line in text.splitlines() if line.startswith("summary:"))
-    return dict(kv.split("=", 1) for kv in line.split()[1:])
+    return dict(kv.split("=", 1) for kv in line_of(text).split()[1:])
 
 
 def test_the_deployed_expert_drives_the_free_running_simulator(liayn, ros_namespace):
@@ -50,8 +55,16 @@ def test_the_deployed_expert_drives_the_free_running_simulator(liayn, ros_namesp
     assert int(s["rejected_commands"]) == 0 and int(s["steps_before_first_command"]) < 300, s
     assert int(s["episodes"]) == 2
     # At 125 Hz against an unsynchronised simulator the expert acts on states up to a
-    # control period old; it must still hop through both episodes near its lock-step return.
-    assert float(s["mean_return"]) > 0.8 * HOPPER_EXPERT_LOCK_STEP, (s, d)
+    # control period old, a delay that varies with the phase of the two clocks. It hops
+    # through most episodes at its lock-step return, but can fall in one (CI saw 1 of 2
+    # episodes end at step 441 once; 14 of 14 episodes here held, 8 of them with both cores
+    # busy). So: one episode at the expert's lock-step return shows the loop holds the gait,
+    # and neither episode may be a zero-torque collapse (Gymnasium's Hopper-v4 with zero
+    # action returns 119-149, seeds 0-2), which is what a broken loop gives.
+    returns = [float(r) for r in s["returns"].split(",")]
+    report = f"sim: {line_of(sim.stdout())}\ndeploy: {line_of(deploy.stdout())}"
+    assert max(returns) > 0.8 * HOPPER_EXPERT_LOCK_STEP, report
+    assert min(returns) > ZERO_TORQUE_RETURN_BOUND, report
     assert abs(float(d["period_mean_ms"]) - 8.0) < 0.5, d
     assert float(d["latency_mean_ms"]) < 8.0 + 5.0, d
 
