@@ -58,8 +58,8 @@ run)
     for i in "${!envs[@]}"; do [[ ${envs[$i]} == "${env%ZeroContacts}" ]] && e=$i; done
     offset=0; $suite && offset=5
     export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$((30 + 10 * e + seed + offset))}
-    # The env's own SAM file where it has one (HalfCheetah and Ant: 1-step targets, decisions
-    # 0011 and 0012), else the Hopper file, the paper's configuration, with env and bag set.
+    # The env's own SAM file where it has one (HalfCheetah, Ant and Humanoid: 1-step targets,
+    # decisions 0011-0013), else the Hopper file, the paper's configuration, with env and bag set.
     short=$(short_of "$env")
     params_file=params/sam_wgangp_$short.yaml
     [[ -f $params_file ]] || params_file=params/sam_wgangp_hopper.yaml

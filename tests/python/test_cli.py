@@ -327,12 +327,12 @@ def test_graph_with_a_bad_demonstration_source_fails_within_30_s_with_the_reason
 
 @pytest.mark.parametrize("env,n_step,bag", [("HalfCheetah", 1, "halfcheetah"), ("Hopper", 10, "hopper"),
                                             ("AntZeroContacts", 1, "ant"),
-                                            ("HumanoidZeroContacts", 10, "humanoid"),
+                                            ("HumanoidZeroContacts", 1, "humanoid"),
                                             ("InvertedDoublePendulum", 10, "idp")])
 def test_card_runs_take_the_envs_own_sam_file(tmp_path, env, n_step, bag):
     """`card.sh run` trains from the env's params/sam_wgangp_<env>.yaml where there is one
-    (the 1-step targets of HalfCheetah and Ant, decisions 0011 and 0012), else the Hopper
-    file: the configuration it hands the trainer, printed by the real binary."""
+    (the 1-step targets of HalfCheetah, Ant and Humanoid, decisions 0011-0013), else the
+    Hopper file: the configuration it hands the trainer, printed by the real binary."""
     import os
     import subprocess
     from conftest import next_domain_id

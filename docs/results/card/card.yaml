@@ -5,8 +5,8 @@
 # they differ from seeds.
 protocol: >
   SAM with the defaults of docs/decisions/0005 (`params/sam_wgangp_<env>.yaml` or the Hopper
-  file with `env` and `demos.path` set; HalfCheetah's and Ant's files take 1-step TD
-  targets, docs/decisions/0011 and 0012), from the shipped bags (10 demonstrations subsampled
+  file with `env` and `demos.path` set; the files of HalfCheetah, Ant and Humanoid take
+  1-step TD targets, docs/decisions/0011-0013), from the shipped bags (10 demonstrations subsampled
   by u = 20), 1 worker of batch 64 at the reduced budget of the experiments: an evaluation of
   10 episodes every 1000 iterations (2000 env steps), `threads: 1`; runs made by
   `launch_scripts/card.sh`. The paper runs 16 workers (effective batch 1024) for 10M env
