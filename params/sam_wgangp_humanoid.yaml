@@ -3,7 +3,7 @@
 # the Hopper file's configuration (params/sam_wgangp_hopper.yaml, the paper's main one) with
 # 1-step TD targets in place of the paper's 10-step ones. At the card's budget (1 worker)
 # the 10-step targets were at 0.15 of the expert at 326k env steps; 1-step targets reach
-# 90% of it near 250k (docs/decisions/0013). `n_step: 10` is the paper's setting.
+# 90% of it at 204k (docs/decisions/0013). `n_step: 10` is the paper's setting.
 #
 #   liayn-train --run-dir runs/sam_wgangp_humanoid --ros-args --params-file params/sam_wgangp_humanoid.yaml
 liayn_train:
