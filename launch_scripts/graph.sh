@@ -13,9 +13,21 @@
 # LIAYN_D_NODE=1 trains the discriminator in its own node (`liayn discriminator`); the
 # learner then takes its weights, and both read the demonstration bag themselves.
 # LIAYN_ACTOR_NODE=1 trains the actor in a policy trainer node (`liayn policy-trainer`);
-# the learner is then the critic trainer. Ctrl-C (or SIGTERM) stops every node with SIGINT, so each finishes what it
-# writes; the exit status is 0 only if every node ended well (the first failure's status
-# otherwise, and the failing nodes are named). Runs on ROS_DOMAIN_ID (default 0), loopback.
+# the learner is then the critic trainer. Runs on ROS_DOMAIN_ID (default 0), loopback.
+#
+# Every node is required, as ros2 launch's required nodes are (launch_scripts/supervise.bash
+# has the details): the run ends well when the learner exits 0 (its budget, or Ctrl-C);
+# the bag player and the split trainer nodes may end 0 before it (done). Any node that
+# ends otherwise (an error, a crash, kill -9), or a simulator or policy node that ends at
+# all, stops every other node (SIGINT, SIGKILL after LIAYN_KILL_AFTER = 3 s) and the script
+# exits non-zero within ~3.5 s, naming the node and how it ended. Ctrl-C (or SIGTERM)
+# stops every node with SIGINT, so each finishes what it writes (SIGKILL after
+# LIAYN_STOP_TIMEOUT = 10 s, or at a second Ctrl-C); the exit status is 0 only if every
+# node ended well (the first failure's status otherwise, and the failing nodes are named).
+# LIAYN_RESPAWN=1 restarts a simulator or policy node that ended, with the same arguments,
+# after LIAYN_RESPAWN_DELAY seconds (default 1; LIAYN_RESPAWN_MAX: restarts per node,
+# default no limit); the learner takes it back as a new incarnation. The learner, the
+# trainers and the player stay required.
 # The learner writes into runs/graph_<params>_w<W>/ (LIAYN_RUN_DIR: another folder);
 # LIAYN_RESUME=1 makes the trainer nodes go on from their latest checkpoints there (the
 # workers start afresh and take the current actor), with the budget of this launch.
@@ -44,25 +56,10 @@ run_dir=${LIAYN_RUN_DIR:-runs/graph_$name}
 logs=$run_dir/logs
 mkdir -p "$logs"
 
-declare -A pids
-start() {  # start NODE_LABEL ARGS...
-    local label=$1
-    shift
-    # Its own session: a Ctrl-C on the terminal reaches this script only, which passes one
-    # SIGINT on (a second one would make a node exit at once).
-    setsid "$liayn" "$@" >"$logs/$label.log" 2>&1 &
-    pids[$label]=$!
-    echo "started $label (pid ${pids[$label]}): liayn $*"
-}
-
-stop_all() {
-    trap - INT TERM
-    echo "stopping every node"
-    for label in "${!pids[@]}"; do
-        kill -INT "${pids[$label]}" 2>/dev/null
-    done
-}
-trap stop_all INT TERM
+sv_liayn=$liayn
+sv_logs=$logs
+# shellcheck source=launch_scripts/supervise.bash
+source launch_scripts/supervise.bash
 
 demos_line=$(grep -m 1 '^ *demos: *{' "$params" || true)
 demos_field() { sed -n "s/.*[{ ,]$1: *\([^,} ]*\).*/\1/p" <<<"$demos_line"; }
@@ -88,13 +85,13 @@ if [[ "${LIAYN_DEMOS:-player}" == player && $d_node != 1 && $actor_node != 1 && 
     topic=${topic:-/w0/step}
     player_args=(-p demos.source:=topic -p demos.topic:=/expert/step)
 fi
-start learner learner --run-dir "$run_dir" "${learner_flags[@]}" --ros-args --params-file "$params" \
+sv_start learner end learner --run-dir "$run_dir" "${learner_flags[@]}" --ros-args --params-file "$params" \
     -p "workers:=$workers" "${player_args[@]}" "$@"
 if [[ $d_node == 1 ]]; then
-    start discriminator discriminator --run-dir "$run_dir/discriminator" "${resume_flags[@]}" --ros-args --params-file "$params" -p "workers:=$workers" "$@"
+    sv_start discriminator once discriminator --run-dir "$run_dir/discriminator" "${resume_flags[@]}" --ros-args --params-file "$params" -p "workers:=$workers" "$@"
 fi
 if [[ $actor_node == 1 ]]; then
-    start policy_trainer policy-trainer --run-dir "$run_dir/policy_trainer" "${resume_flags[@]}" --ros-args --params-file "$params" -p "workers:=$workers" "$@"
+    sv_start policy_trainer once policy-trainer --run-dir "$run_dir/policy_trainer" "${resume_flags[@]}" --ros-args --params-file "$params" -p "workers:=$workers" "$@"
 fi
 if [[ ${#player_args[@]} -gt 0 ]]; then
     # Plays once the learner listens; the learner takes the first demos.num episodes. The
@@ -104,44 +101,27 @@ if [[ ${#player_args[@]} -gt 0 ]]; then
     seconds=$(sed -nE 's/^Duration: +([0-9.]+)s.*/\1/p' <<<"$info")
     count=$(grep -E "Topic: $topic " <<<"$info" | sed -nE 's/.*Count: ([0-9]+).*/\1/p')
     rate=$(awk -v s="${seconds:-0}" -v n="${count:-0}" 'BEGIN { r = (n > 0 && s > 0) ? s * 1500 / n : 1; printf "%.4f", (r < 0.001 ? 0.001 : r) }')
-    start player play "$bag" --topics "$topic" -m "$topic:=/expert/step" --wait-for-subscribers --rate "$rate"
+    sv_start player once play "$bag" --topics "$topic" -m "$topic:=/expert/step" --wait-for-subscribers --rate "$rate"
 fi
 for ((rank = 0; rank < workers; rank++)); do
     clock=false
     [[ $rank == 0 ]] && clock=true
-    start "sim$rank" sim --env "$env_name" --seed $((seed + rank)) \
+    sv_start "sim$rank" worker sim --env "$env_name" --seed $((seed + rank)) \
         --ros-args -r "__ns:=/w$rank" -p "publish_clock:=$clock"
-    start "policy$rank" policy --env "$env_name" --rank "$rank" --seed "$seed" \
+    sv_start "policy$rank" worker policy --env "$env_name" --rank "$rank" --seed "$seed" \
         --ros-args -r "__ns:=/w$rank" -p "trainers:=$trainers"
 done
 echo "logs in $logs; the learner's evaluations:"
-tail -n +1 -F "$logs/learner.log" 2>/dev/null --pid "${pids[learner]}" | grep --line-buffered "eval return\|progress:\|summary:\|error" &
+tail -n +1 -F -s 0.2 "$logs/learner.log" 2>/dev/null --pid "${sv_pid[learner]}" | grep --line-buffered "eval return\|progress:\|summary:\|error" &
 tail_pid=$!
 
-# The learner ends the run (total_env_steps, or Ctrl-C); the workers follow it.
-wait "${pids[learner]}"
-learner_status=$?
-[[ $learner_status -ne 0 ]] || stop_all
-status=$learner_status
-failed=()
-[[ $learner_status -eq 0 ]] || failed+=(learner)
-for label in "${!pids[@]}"; do
-    [[ $label == learner ]] && continue
-    # A node stopped by our SIGINT exits 0; one that died earlier reports its status.
-    wait "${pids[$label]}"
-    s=$?
-    if [[ $s -ne 0 ]]; then
-        failed+=("$label")
-        [[ $status -ne 0 ]] || status=$s
-    fi
-done
-# tail -F --pid ends within a second or so of the learner: let it print the learner's last
-# lines (its summary) before the pipe is cut.
-for _ in $(seq 20); do kill -0 "$tail_pid" 2>/dev/null || break; sleep 0.2; done
+sv_run
+status=$?
+# tail -F --pid ends within 0.2 s of the learner: let it print the learner's last lines
+# (its summary) before the pipe is cut.
+for _ in $(seq 10); do kill -0 "$tail_pid" 2>/dev/null || break; sleep 0.1; done
 kill "$tail_pid" 2>/dev/null
-if [[ ${#failed[@]} -gt 0 ]]; then
-    echo "nodes that did not end well: ${failed[*]} (see $logs)" >&2
-else
+if [[ $status -eq 0 ]]; then
     echo "every node ended well; results in $run_dir"
 fi
 exit "$status"

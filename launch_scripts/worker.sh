@@ -9,7 +9,13 @@
 # each other by multicast on the link. The worker waits for the learner's actor, is paced
 # by it, and can be stopped or killed and started again at any time: the learner takes it
 # back as a new incarnation. It runs until stopped: when a learner's run ends, it waits for
-# the next learner. Ctrl-C (or SIGTERM) stops both nodes with SIGINT. Logs in
+# the next learner. Ctrl-C (or SIGTERM) stops both nodes with SIGINT (SIGKILL after
+# LIAYN_STOP_TIMEOUT = 10 s, or at a second Ctrl-C). Both nodes are required: if one ends
+# on its own (an error, a crash, kill -9), the other gets SIGINT, SIGKILL after
+# LIAYN_KILL_AFTER = 3 s, and the script exits non-zero within ~3.5 s, naming the node and
+# how it ended. LIAYN_RESPAWN=1 restarts a node that ended instead, with the same
+# arguments, after LIAYN_RESPAWN_DELAY seconds (default 1; LIAYN_RESPAWN_MAX restarts per
+# node, default no limit); details in launch_scripts/supervise.bash. Logs in
 # runs/worker<RANK>_logs/ (LIAYN_LOGS: another folder).
 set -uo pipefail
 cd "$(dirname "$0")/.."
@@ -26,18 +32,14 @@ logs=${LIAYN_LOGS:-runs/worker${rank}_logs}
 mkdir -p "$logs"
 clock=false
 [[ $rank == 0 ]] && clock=true
-setsid "$liayn" sim --env "$env_name" --seed $((seed + rank)) \
-    --ros-args -r "__ns:=/w$rank" -p "publish_clock:=$clock" >"$logs/sim.log" 2>&1 &
-sim=$!
-setsid "$liayn" policy --env "$env_name" --rank "$rank" --seed "$seed" \
-    --ros-args -r "__ns:=/w$rank" >"$logs/policy.log" 2>&1 &
-policy=$!
-echo "worker $rank: sim (pid $sim), policy (pid $policy), logs in $logs"
-trap 'kill -INT $sim $policy 2>/dev/null' INT TERM
-# Until a signal, or until one of the two ends on its own (an error): then both stop.
-wait -n $sim $policy
-kill -INT $sim $policy 2>/dev/null
-wait $policy
-status=$?
-wait $sim
-exit $status
+sv_liayn=$liayn
+sv_logs=$logs
+# shellcheck source=launch_scripts/supervise.bash
+source launch_scripts/supervise.bash
+sv_start sim worker sim --env "$env_name" --seed $((seed + rank)) \
+    --ros-args -r "__ns:=/w$rank" -p "publish_clock:=$clock"
+sv_start policy worker policy --env "$env_name" --rank "$rank" --seed "$seed" \
+    --ros-args -r "__ns:=/w$rank"
+echo "worker $rank: sim (pid ${sv_pid[sim]}), policy (pid ${sv_pid[policy]}), logs in $logs"
+# Until a signal, or until one of the two ends on its own.
+sv_run

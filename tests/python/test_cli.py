@@ -79,6 +79,7 @@ def test_unknown_env_is_a_clear_error():
         (["--ros-args", "-p", "sed:=3"], 1, ["unknown parameter `sed`", "env, "]),
         (["--ros-args", "-p", "rate:=-1.0"], 1, ["`rate`", ">= 0"]),
         (["--rate", "-1"], 1, ["`rate`", ">= 0"]),
+        (["--steps", "-5"], 2, ["--steps", "-5 is negative; give a whole number >= 0"]),
         (["--ros-args", "-p", "policy:=greedy"], 1, ["`policy`", "`none`, `random` or `commands`"]),
         (["--seed", "1", "--ros-args", "-p", "seed:=2"], 1, ["set both by command-line flag --seed"]),
         (["--ros-args", "-r", "__ns:=w0"], 1, ["must be absolute"]),
@@ -303,14 +304,29 @@ def test_graph_with_a_bad_demonstration_source_fails_within_30_s_with_the_reason
 
     from conftest import next_domain_id
 
+    from rosbags.rosbag2 import StoragePlugin
+    from rosbags.rosbag2 import Writer as RosbagsWriter
+    from rosbags.typesys import Stores, get_typestore
+
     (tmp_path / "not_a_bag").mkdir()
     (tmp_path / "not_a_bag" / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    # A bag whose demonstration topic holds std_msgs/String (written by rosbags): refused
+    # before any node starts, naming the type found and the one expected (it once gave
+    # 2000 `unreadable message` warnings, then waited out demos.timeout_s, 300 s).
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    string = store.types["std_msgs/msg/String"]
+    with RosbagsWriter(tmp_path / "strings", version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection("/w0/step", "std_msgs/msg/String", typestore=store)
+        for k in range(2000):
+            w.write(conn, 1_000_000 * (k + 1), bytes(store.serialize_cdr(string(data=f"x{k}"), "std_msgs/msg/String")))
     cases = [
-        (["-p", f"demos.path:={tmp_path / 'missing'}"], "missing"),
-        (["-p", f"demos.path:={tmp_path / 'not_a_bag'}"], "not_a_bag"),
-        (["-p", "demos.path:=bags/idp_expert", "-p", "demos.num:=50"], "heard 16 of the 50 demonstration episodes"),
+        (["-p", f"demos.path:={tmp_path / 'missing'}"], "missing", 30),
+        (["-p", f"demos.path:={tmp_path / 'not_a_bag'}"], "not_a_bag", 30),
+        (["-p", "demos.path:=bags/idp_expert", "-p", "demos.num:=50"], "heard 16 of the 50 demonstration episodes", 30),
+        (["-p", f"demos.path:={tmp_path / 'strings'}", "-p", "demos.topic:=/w0/step"],
+         "holds std_msgs/msg/String, not demonstrations: demos.topic must be a topic of type liayn_msgs/msg/EnvStep", 10),
     ]
-    for extra, says in cases:
+    for extra, says, bound in cases:
         env = dict(os.environ, ROS_DOMAIN_ID=str(next_domain_id()))
         start = time.monotonic()
         out = subprocess.run(
@@ -320,8 +336,9 @@ def test_graph_with_a_bad_demonstration_source_fails_within_30_s_with_the_reason
         took = time.monotonic() - start
         assert out.returncode != 0, out.stdout + out.stderr
         assert says in out.stderr, out.stderr
-        assert took < 30, f"{took:.1f} s"
+        assert took < bound, f"{took:.1f} s"
         assert "results in" not in out.stdout and not (tmp_path / "run").exists(), out.stdout
+        assert out.stderr.count("unreadable message") <= 10, out.stderr[-2000:]
 
 
 

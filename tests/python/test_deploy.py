@@ -1,6 +1,8 @@
 """`liayn deploy`, the policy as a controller node, against the free-running simulator
 (`liayn sim --policy commands --rate 1`, real time, as a robot or mujoco_ros2_control runs)
-and against rclpy (the ROS 2 client library on Fast DDS) as the robot's side.
+and against rclpy (the ROS 2 client library on Fast DDS) as the robot's side: the watchdog,
+bad joint states mid-run, and SIGTERM/SIGINT, each ending with the safe command on the
+command topic within one control period.
 
 Run after `cargo build --release --workspace --bins`.
 """
@@ -8,6 +10,7 @@ Run after `cargo build --release --workspace --bins`.
 from __future__ import annotations
 
 import re
+import signal
 import time
 
 import pytest
@@ -115,3 +118,186 @@ def test_the_watchdog_holds_a_safe_command_and_warns(liayn, ros, ros_namespace):
     d = summary(deploy.stdout())
     assert int(d["stale_ticks"]) > 0 and int(d["commands"]) > 200, d
     assert re.match(r"[0-9.]+", d["jitter_max_ms"])
+
+
+# The shipped Hopper task: 125 Hz, an effort interface, so the safe command is zero torque.
+PERIOD_NS = 8_000_000
+STANDING = [0.0, 1.25, 0.0, 0.0, 0.0, 0.0]
+
+
+def is_safe(data) -> bool:
+    return len(data) == 3 and all(v == 0.0 for v in data)
+
+
+class Robot:
+    """The robot's side, in rclpy: joint states out at 100 Hz, the deploy node's commands in
+    (with their DDS source timestamps, the deploy node's wall clock at the write), and
+    /diagnostics."""
+
+    def __init__(self, ros, ns: str):
+        self.ros = ros
+        self.commands: list[tuple[int, list[float]]] = []
+        self.statuses = []
+        self.name = f"{ns}/deploy: control loop"
+        ros.create_subscription(
+            Float64MultiArray, f"{ns}/commands",
+            lambda msg, info: self.commands.append((info["source_timestamp"], list(msg.data))), 200)
+        ros.create_subscription(DiagnosticArray, "/diagnostics", self.statuses.append, 50)
+        self.states = ros.create_publisher(JointState, f"{ns}/joint_states", 10)
+
+    def good(self) -> JointState:
+        return JointState(header=self.stamp(), name=HOPPER_JOINTS, position=STANDING,
+                          velocity=[0.0] * 6, effort=[0.0] * 6)
+
+    def stamp(self, ahead_s: float = 0.0):
+        from std_msgs.msg import Header
+        header = Header()
+        ns = time.time_ns() + int(ahead_s * 1e9)
+        header.stamp.sec, header.stamp.nanosec = divmod(ns, 10**9)
+        return header
+
+    def publish_for(self, seconds: float, make, until=None) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and not (until and until()):
+            self.states.publish(make())
+            self.ros.spin_until(lambda: False, 0.01)
+
+    def mine(self):
+        return [s for a in self.statuses for s in a.status if s.name == self.name]
+
+    def commands_between(self, t0: int, t1: int):
+        return [(ts, d) for ts, d in self.commands if t0 < ts <= t1]
+
+
+def start_deploy(liayn, ns):
+    return liayn("deploy", "--env", "Hopper", "--policy", str(ROOT / "experts" / "Hopper"),
+                 "--ros-args", "-r", f"__ns:={ns}", "-p", "state_timeout:=0.1",
+                 "-p", "diagnostics_period:=0.5")
+
+
+def acting(robot: Robot, deploy) -> None:
+    """Good states until the node acts on them (non-zero torques, an OK status)."""
+    robot.publish_for(30, robot.good, until=lambda: robot.commands and not is_safe(robot.commands[-1][1])
+                      and any(level(s) == 0 for s in robot.mine()))
+    assert robot.commands and not is_safe(robot.commands[-1][1]), deploy.stderr()
+    robot.publish_for(1.0, robot.good)
+    assert not is_safe(robot.commands[-1][1])
+
+
+def test_a_bad_state_mid_run_holds_the_safe_command_and_the_node_goes_on(liayn, ros, ros_namespace):  # noqa: F811
+    ns = ros_namespace
+    robot = Robot(ros, ns)
+    deploy = start_deploy(liayn, ns)
+    acting(robot, deploy)
+
+    def nan_position():
+        m = robot.good()
+        m.position = [0.0, 1.25, 0.0, float("nan"), 0.0, 0.0]
+        return m
+
+    def unknown_names():
+        m = robot.good()
+        m.name = ["hip", "knee", "ankle", "a", "b", "c"]
+        return m
+
+    def from_the_future():
+        m = robot.good()
+        m.header = robot.stamp(ahead_s=3600.0)
+        return m
+
+    cases = [
+        (nan_position, "not finite", ["thigh_joint", "position is nan"]),
+        (unknown_names, "missing joints", ["thigh_joint", "unknown to the task: hip, knee, ankle, a, b, c"]),
+        (from_the_future, "from the future", ["header stamp", "ahead of"]),
+    ]
+    for make, problem, words in cases:
+        n_status = len(robot.mine())
+        sent = time.time_ns()
+        robot.publish_for(1.0, make)
+        resumed = time.time_ns()
+        assert deploy.proc.poll() is None, (problem, deploy.stderr()[-2000:])
+        # Every command published more than one control period after the bad state was
+        # sent is the safe command (one tick may have raced the state's delivery); the
+        # first comes within two periods.
+        held = robot.commands_between(sent, resumed)
+        late = [(ts, d) for ts, d in held if ts > sent + PERIOD_NS]
+        assert len(late) > 50, (problem, len(held))
+        assert all(is_safe(d) for _, d in late), (problem, [d for _, d in late if not is_safe(d)][:3])
+        first_safe = next(ts for ts, d in held if is_safe(d))
+        assert first_safe - sent <= 2 * PERIOD_NS, (problem, (first_safe - sent) / 1e6)
+        print(f"{problem}: first safe command {(first_safe - sent) / 1e6:.2f} ms after the bad state")
+        # An ERROR on /diagnostics naming the problem; the node is still there.
+        errors = [s for s in robot.mine()[n_status:] if level(s) == 2]
+        assert errors, (problem, [(level(s), s.message) for s in robot.mine()[n_status:]])
+        text = (errors[0].message + " " + " ".join(kv.value for kv in errors[0].values)).lower()
+        assert problem in text and all(w.lower() in text for w in words), text
+        assert deploy.proc.poll() is None, deploy.stderr()
+        # Good states again: it acts again, and says OK.
+        n_status = len(robot.mine())
+        robot.publish_for(1.0, robot.good)
+        assert not is_safe(robot.commands[-1][1]), problem
+        assert any(not is_safe(d) for ts, d in robot.commands if ts > resumed), problem
+        assert robot.ros.spin_until(lambda: any(level(s) == 0 for s in robot.mine()[n_status:]), 2), problem
+
+    # The bad states were logged at most once a second each way, with a count.
+    lines = [line for line in deploy.stderr().splitlines() if "bad joint state on" in line]
+    assert 3 <= len(lines) <= 9, lines
+    assert "bad states since the last report" in deploy.stderr() or len(lines) == 3, lines
+    deploy.interrupt()
+    assert deploy.wait(timeout=15) == 0, deploy.stderr()
+    d = summary(deploy.stdout())
+    assert int(d["bad_states"]) > 100 and int(d["bad_ticks"]) > 200, d
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_signal_ends_the_node_with_the_safe_command(liayn, ros, ros_namespace, sig):  # noqa: F811
+    ns = ros_namespace
+    robot = Robot(ros, ns)
+    deploy = start_deploy(liayn, ns)
+    acting(robot, deploy)
+    # The states go on while the node stops, as a robot's would.
+    sent = time.time_ns()
+    deploy.proc.send_signal(sig)
+    robot.publish_for(10.0, robot.good, until=lambda: deploy.proc.poll() is not None)
+    assert deploy.wait(timeout=5) == 0, deploy.stderr()
+    robot.ros.spin_until(lambda: False, 0.5)
+    before = [d for ts, d in robot.commands if ts <= sent]
+    after = robot.commands_between(sent, time.time_ns())
+    assert before and not is_safe(before[-1]), before[-3:]
+    # The last command on the topic is the safe command, published within one control period
+    # of the signal (at the node's next tick), and at most one policy command (a tick already
+    # under way) came between.
+    assert after, "nothing after the signal"
+    last_ts, last = after[-1]
+    assert is_safe(last), after
+    print(f"{sig.name}: safe command {(last_ts - sent) / 1e6:.2f} ms after the signal, {len(after)} command(s) after it")
+    # (plus 4 ms for the tick's own lateness on a loaded machine)
+    assert last_ts - sent <= PERIOD_NS + 4_000_000, (last_ts - sent) / 1e6
+    assert len(after) <= 2, after
+    assert "published the safe command [0, 0, 0] on the way out" in deploy.stderr(), deploy.stderr()
+
+
+def test_a_policy_of_another_task_of_the_same_sizes_is_refused_unless_forced(tmp_path):
+    """Issue 38, point 7: HalfCheetah and Walker2d both have 17 observations and 6 actions,
+    and `deploy --env HalfCheetah --policy experts/Walker2d` started without a word."""
+    from conftest import run_liayn
+
+    out = run_liayn("deploy", "--env", "HalfCheetah", "--policy", str(ROOT / "experts" / "Walker2d"),
+                    "--commands", "1")
+    assert out.returncode == 1, out.stderr
+    assert "was trained on Walker2d, not on the task HalfCheetah" in out.stderr, out.stderr
+    assert "--force" in out.stderr, out.stderr
+    # With --force it runs (one tick without a robot: the safe command), and warns.
+    out = run_liayn("deploy", "--env", "HalfCheetah", "--policy", str(ROOT / "experts" / "Walker2d"),
+                    "--commands", "1", "--force", "--ros-args", "-p", "state_timeout:=0.05", timeout=60)
+    assert "running it because of force" in out.stderr, out.stderr
+    # An ONNX export is named as such (was `not a safetensors file: header too large`).
+    onnx = tmp_path / "onnx"
+    assert run_liayn("export-policy", str(ROOT / "experts" / "Hopper"), "-o", str(onnx), "--format", "onnx").returncode == 0
+    out = run_liayn("deploy", "--env", "Hopper", "--policy", str(onnx / "policy.onnx"), "--commands", "1")
+    assert out.returncode == 1 and "an ONNX model (for onnxruntime and the like), not liayn's policy file" in out.stderr, out.stderr
+    # export-policy into an existing file names it (was `File exists (os error 17)`).
+    existing = tmp_path / "a_file"
+    existing.write_text("x")
+    out = run_liayn("export-policy", str(ROOT / "experts" / "Hopper"), "-o", str(existing))
+    assert out.returncode == 1 and f"{existing}: exists and is not a folder" in out.stderr, out.stderr

@@ -45,7 +45,8 @@ def task_observation(m, d):
     return np.concatenate([d.qpos[[m.jnt_qposadr[i] for i in keep]], np.clip(d.qvel, -10, 10)])
 
 
-def record_scripted_controller(bag: Path, episodes: int = 3, steps: int = 60, drop_joint: str | None = None):
+def record_scripted_controller(bag: Path, episodes: int = 3, steps: int = 60, drop_joint: str | None = None,
+                               nan_command_in_episode: int | None = None):
     """Runs the controller; writes the plain bag; returns per episode the (observation,
     action in actuator order) pairs the controller had."""
     m = mujoco.MjModel.from_xml_path(str(SUITE / "walker.xml"))
@@ -87,6 +88,8 @@ def record_scripted_controller(bag: Path, episodes: int = 3, steps: int = 60, dr
                     obs = task_observation(m, d)
                     action = np.clip(0.8 * np.sin(2 * np.pi * 1.5 * d.time + phase) - 0.05 * d.qvel[3:], -1, 1)
                     by_joint = dict(zip(actuator_joints, action))
+                    if e == nan_command_in_episode and k == (steps // 2) * FRAME_SKIP:
+                        by_joint = {j: float("nan") for j in by_joint}
                     cmd = Array(layout=Layout(dim=[], data_offset=0),
                                 data=np.array([by_joint[j] for j in CONTROLLER_JOINTS]))
                     writer.write(cmd_conn, t + 1_000_000,
@@ -147,6 +150,22 @@ def test_a_plain_bag_that_lacks_a_joint_is_refused_with_its_name(tmp_path):
     out = run_liayn("bag", "convert", str(plain), "--task", str(TASK), "-o", str(tmp_path / "d2"),
                     "--commands", "/forward_effort_controller/commands")
     assert out.returncode != 0 and "the controller's `joints` parameter" in out.stderr, out.stderr
+
+
+def test_a_conversion_that_fails_half_way_leaves_no_bag(tmp_path):
+    """Issue 38, point 6: a NaN command in the last of 3 episodes failed the conversion,
+    and the output folder was still a valid bag of the 2 episodes before it: training took
+    it, and a rerun was refused because the folder existed."""
+    plain = tmp_path / "plain"
+    record_scripted_controller(plain, episodes=3, steps=10, nan_command_in_episode=2)
+    out = convert(plain, tmp_path / "demos")
+    assert out.returncode != 0, out.stdout + out.stderr
+    assert f"{tmp_path / 'demos'}: not written" in out.stderr, out.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plain"], sorted(p.name for p in tmp_path.iterdir())
+    # A clean bag then converts into the same folder name.
+    record_scripted_controller(tmp_path / "plain_ok", episodes=1, steps=10)
+    assert convert(tmp_path / "plain_ok", tmp_path / "demos").returncode == 0
+    assert (tmp_path / "demos" / "demos_0.mcap").is_file() and (tmp_path / "demos" / "metadata.yaml").is_file()
 
 
 def test_sam_trains_from_a_converted_bag(tmp_path):

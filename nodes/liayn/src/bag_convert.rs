@@ -61,8 +61,41 @@ fn ns(seconds: f64, what: &str) -> anyhow::Result<u64> {
     Ok((seconds * 1e9).round() as u64)
 }
 
-/// Converts, and returns the report to print.
+/// Converts, and returns the report to print. The bag is written into a scratch folder
+/// beside `--output` (`.NAME.partial`) and moved into place only when whole: a conversion
+/// that fails half-way leaves nothing that looks like a bag.
 pub fn run(args: Args) -> anyhow::Result<String> {
+    let out = &args.output;
+    if out.exists() {
+        bail!("{}: exists; give a new --output folder (nothing was written)", out.display());
+    }
+    let name = out
+        .file_name()
+        .and_then(|n| n.to_str())
+        .filter(|n| !n.is_empty() && *n != "..")
+        .ok_or_else(|| anyhow::anyhow!("{}: not a folder name for the bag", out.display()))?
+        .to_owned();
+    let scratch = out.with_file_name(format!(".{name}.partial"));
+    if scratch.exists() {
+        // Left by a conversion that was killed: never a bag, safe to replace.
+        std::fs::remove_dir_all(&scratch)
+            .with_context(|| format!("{}: cannot remove the scratch folder of an earlier conversion", scratch.display()))?;
+    }
+    match convert_into(&args, &scratch, &format!("{name}_0.mcap")) {
+        Ok(report) => {
+            std::fs::rename(&scratch, out).with_context(|| {
+                format!("{}: cannot move the converted bag into place from {}", out.display(), scratch.display())
+            })?;
+            Ok(report)
+        }
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&scratch);
+            Err(e.context(format!("{}: not written", out.display())))
+        }
+    }
+}
+
+fn convert_into(args: &Args, dir: &std::path::Path, file_name: &str) -> anyhow::Result<String> {
     let mut env = Env::new(&args.task, 0)?;
     let spec = *env.spec();
     let interface = liayn_env::task_file_info(&args.task)?.map_or(CommandInterface::Effort, |i| i.command_interface);
@@ -120,8 +153,9 @@ pub fn run(args: Args) -> anyhow::Result<String> {
     }
     let (low, high) = (env.action_low().to_vec(), env.action_high().to_vec());
     let mut outside_bounds = 0usize;
-    let mut writer = DemoBagWriter::create(
-        &args.output,
+    let mut writer = DemoBagWriter::create_named(
+        dir,
+        file_name,
         DemoWriterOptions {
             topic: args.topic.clone(),
             env_name: Some(spec.name.to_string()),

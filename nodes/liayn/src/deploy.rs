@@ -17,6 +17,10 @@ pub struct Args {
     /// Stop after this many ticks, 0 for no limit (parameter `max_commands`).
     #[arg(long)]
     commands: Option<u64>,
+    /// Run a policy trained on another task of the same sizes, with a warning (parameter
+    /// `force`).
+    #[arg(long)]
+    force: bool,
 }
 
 pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
@@ -30,6 +34,9 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
     if let Some(n) = args.commands {
         let n = i64::try_from(n).map_err(|_| anyhow::anyhow!("--commands {n} is too large"))?;
         flags.push(("max_commands", "--commands", ParamValue::Integer(n)));
+    }
+    if args.force {
+        flags.push(("force", "--force", ParamValue::Bool(true)));
     }
     let setup = NodeSetup::new(deploy_node::NODE_NAME, deploy_node::declarations(), ros, &flags)?;
     let summary = deploy_node::run(setup)?;

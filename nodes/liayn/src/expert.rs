@@ -96,6 +96,12 @@ pub struct ExportArgs {
 }
 
 pub fn export(args: ExportArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        !args.output.exists() || args.output.is_dir(),
+        "{}: exists and is not a folder; -o names the folder that policy.{} goes into",
+        args.output.display(),
+        if args.format == "onnx" { "onnx" } else { "safetensors" }
+    );
     let policy = load_policy(&args.source)?;
     let file = match args.format.as_str() {
         "onnx" => policy.export_onnx(&args.output, args.onnx_dtype)?,

@@ -57,6 +57,28 @@ fn demo_play_rate(bag: &str, topic: &str) -> f64 {
     }
 }
 
+/// Refuses a demonstration bag whose topic is not `liayn_msgs/msg/EnvStep` before any node
+/// starts, naming the type found and the one expected (the learner would otherwise hear
+/// only messages it cannot decode). A bag that does not open, or lacks the topic, is left
+/// to the bag player, which says what is wrong with it.
+fn check_demo_bag_type(bag: &str, topic: &str) -> anyhow::Result<()> {
+    use liayn_msgs::RosMessage;
+    let Ok(reader) = liayn_bag::BagReader::open(bag, liayn_bag::ReadMode::Strict) else {
+        return Ok(());
+    };
+    if let Some(t) = reader.topic(topic) {
+        let want = liayn_msgs::msg::EnvStep::TYPE_NAME;
+        anyhow::ensure!(
+            t.type_name == want,
+            "{bag}: topic {topic} holds {}, not demonstrations: demos.topic must be a topic of type {want} \
+             (`liayn bag info {bag}` lists each topic's type; `liayn bag convert` makes such a bag from joint \
+             states and commands)",
+            t.type_name
+        );
+    }
+    Ok(())
+}
+
 /// Where the bag player of the composed graph publishes the demonstrations.
 const EXPERT_TOPIC: &str = "/expert/step";
 
@@ -156,8 +178,7 @@ fn resumed_config(run_dir: Option<&PathBuf>, ros: &RosArgs) -> anyhow::Result<Tr
 
 /// The configuration saved in the latest checkpoint of the run in `dir`.
 pub fn saved_config(dir: &std::path::Path) -> anyhow::Result<TrainConfig> {
-    let ckpt = liayn_train::checkpoint::resolve(dir)?;
-    Ok(TrainConfig::from_file(&ckpt.join("params.yaml"))?)
+    Ok(liayn_train::checkpoint::saved_config(dir)?.0)
 }
 
 pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
@@ -201,6 +222,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
         && !args.remote_actor
         && bus.is_none();
     if play_demos {
+        check_demo_bag_type(&cfg.demo_path, &cfg.demo_topic)?;
         let mut player_ros = node_args(&ros, None);
         player_ros.remaps.push(RemapRule {
             node: None,

@@ -21,18 +21,28 @@ pub struct Args {
     #[arg(long)]
     policy: Option<String>,
     /// Stop after this many env steps, 0 for no limit (parameter `max_steps`).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = count)]
     steps: Option<u64>,
     /// Stop after this many finished episodes, 0 for no limit (parameter `max_episodes`).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = count)]
     episodes: Option<u64>,
     /// Seed of the reset noise and of the random policy (parameter `seed`).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = count)]
     seed: Option<u64>,
     /// Real-time factor, 0 for as fast as possible (parameter `rate`).
     // A negative value reaches the parameter check, which says what is allowed.
     #[arg(long, allow_negative_numbers = true)]
     rate: Option<f64>,
+}
+
+/// A count flag's value: a whole number >= 0. A negative one is named as such (clap alone
+/// took `-5` for an unknown flag: `unexpected argument '-5'`).
+fn count(value: &str) -> Result<u64, String> {
+    match value.parse::<i128>() {
+        Ok(v) if v < 0 => Err(format!("{value} is negative; give a whole number >= 0 (0: no limit)")),
+        Ok(v) => u64::try_from(v).map_err(|_| format!("{value} is too large")),
+        Err(_) => Err(format!("{value} is not a whole number")),
+    }
 }
 
 pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {

@@ -354,6 +354,16 @@ pub struct DemoBagWriter {
 impl DemoBagWriter {
     /// Creates the bag folder `dir` (see [`BagWriter::create`]) with the `EnvStep` topic.
     pub fn create(dir: impl AsRef<Path>, options: DemoWriterOptions) -> DemoResult<Self> {
+        Self::create_in(dir, None, options)
+    }
+
+    /// [`create`](Self::create) with the `.mcap` file named `file_name` (a bag written into
+    /// a scratch folder and moved into place once whole keeps its final folder's name).
+    pub fn create_named(dir: impl AsRef<Path>, file_name: &str, options: DemoWriterOptions) -> DemoResult<Self> {
+        Self::create_in(dir, Some(file_name), options)
+    }
+
+    fn create_in(dir: impl AsRef<Path>, file_name: Option<&str>, options: DemoWriterOptions) -> DemoResult<Self> {
         let DemoWriterOptions {
             topic,
             env_name,
@@ -370,7 +380,10 @@ impl DemoBagWriter {
         if let Some(env) = env_name {
             bag.custom_data.insert(ENV_KEY.into(), env);
         }
-        let mut writer = BagWriter::create(dir, bag)?;
+        let mut writer = match file_name {
+            Some(name) => BagWriter::create_named(dir, name, bag)?,
+            None => BagWriter::create(dir, bag)?,
+        };
         let topic = writer.add_topic(env_step_topic(topic))?;
         Ok(DemoBagWriter {
             bag: writer,

@@ -68,6 +68,19 @@ pub struct JointStateMap {
     velocity: Vec<(usize, usize)>,
 }
 
+impl JointStateMap {
+    /// The message's entries whose positions the state takes (indices into `name` and
+    /// `position`), for checking them before [`Env::observe_joint_state`].
+    pub fn position_entries(&self) -> impl Iterator<Item = usize> + '_ {
+        self.position.iter().map(|&(i, _)| i)
+    }
+
+    /// The message's entries whose velocities the state takes (indices into `velocity`).
+    pub fn velocity_entries(&self) -> impl Iterator<Item = usize> + '_ {
+        self.velocity.iter().map(|&(i, _)| i)
+    }
+}
+
 /// Where a one-dof joint lives in `qpos` and `qvel`.
 #[derive(Debug, Clone, Copy)]
 struct JointSlot {

@@ -49,6 +49,9 @@ struct ControlText {
     /// `all` (model order) or a list of actuator names (the action's order).
     actuators: Option<Selection>,
     command_interface: CommandInterface,
+    /// What `liayn deploy` holds the actuators at when it cannot act (one value per action
+    /// entry); default: zero effort or velocity, the last measured positions.
+    safe_command: Option<Vec<f64>>,
 }
 
 /// What the action's entries command on the robot, as a ros2_control command interface.
@@ -234,6 +237,7 @@ pub(crate) struct FileTask {
     actuators: Vec<usize>,
     actuator_names: Vec<String>,
     command_interface: CommandInterface,
+    safe_command: Option<Vec<f64>>,
     terms: Vec<Term>,
     reset_qpos: Vec<f64>,
     reset_qvel: Vec<f64>,
@@ -256,6 +260,9 @@ pub struct TaskFileInfo {
     /// The actuators the action's entries drive, in order.
     pub actuators: Vec<String>,
     pub command_interface: CommandInterface,
+    /// `control.safe_command`: what a controller holds the actuators at when it cannot act,
+    /// one value per action entry (in action order), within each actuator's `ctrlrange`.
+    pub safe_command: Option<Vec<f64>>,
     /// Whether the file defines a reward (for evaluation and experts).
     pub has_reward: bool,
 }
@@ -271,6 +278,7 @@ impl FileTask {
             model: self.model_path.clone(),
             actuators: self.actuator_names.clone(),
             command_interface: self.command_interface,
+            safe_command: self.safe_command.clone(),
             has_reward: self.forward.is_some()
                 || self.healthy_reward != 0.0
                 || self.control_cost_weight != 0.0
@@ -579,6 +587,25 @@ fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Pro
         }
     }
     let actuator_names: Vec<String> = actuators.iter().map(|&a| actuator_names_all[a].clone()).collect();
+    if let Some(safe) = &text.control.safe_command {
+        if safe.len() != actuators.len() {
+            return problem(format!(
+                "control.safe_command: {} values, but the task drives {} actuators ({})",
+                safe.len(),
+                actuators.len(),
+                actuator_names.join(", ")
+            ));
+        }
+        for (k, (&v, &a)) in safe.iter().zip(&actuators).enumerate() {
+            let [lo, hi] = model.actuator_ctrlrange()[a];
+            if !(v.is_finite() && lo <= v && v <= hi) {
+                return problem(format!(
+                    "control.safe_command[{k}]: {v} for actuator {:?} is outside its ctrlrange [{lo}, {hi}]",
+                    actuator_names_all[a]
+                ));
+            }
+        }
+    }
 
     // Observation.
     if text.observation.is_empty() {
@@ -793,6 +820,7 @@ fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Pro
         actuators,
         actuator_names,
         command_interface: text.control.command_interface,
+        safe_command: text.control.safe_command.clone(),
         terms,
         reset_qpos,
         reset_qvel,
@@ -1023,6 +1051,7 @@ reward:
         let info = crate::task_file_info(&name).unwrap().unwrap();
         assert_eq!(info.command_interface, CommandInterface::Effort);
         assert!(info.has_reward);
+        assert_eq!(info.safe_command, None);
 
         // No noise: the reset is the keyframe.
         let obs = env.reset();
@@ -1054,6 +1083,17 @@ reward:
             env.step(&[0.0, 0.0]).unwrap();
         }
         assert!(env.step(&[0.0, 0.0]).unwrap().truncated, "horizon 7");
+    }
+
+    #[test]
+    fn a_safe_command_is_read_in_action_order() {
+        let task = TASK.replace(
+            "command_interface: effort",
+            "command_interface: effort\n  safe_command: [0.5, -1.5]",
+        );
+        let (path, _) = write_task(&task);
+        let info = crate::task_file_info(path.to_str().unwrap()).unwrap().unwrap();
+        assert_eq!(info.safe_command, Some(vec![0.5, -1.5]));
     }
 
     #[test]
@@ -1120,6 +1160,21 @@ reward:
             ("name: NAME", "name: Hopper", &["name:", "built-in"]),
             ("frame_skip: 2", "frame_skip: 0", &["control.frame_skip"]),
             ("- joint_positions: {}", "- joint_angles: {}", &["joint_angles"]),
+            (
+                "command_interface: effort",
+                "command_interface: effort\n  safe_command: [0.0]",
+                &["control.safe_command", "1 values", "2 actuators", "twist, push"],
+            ),
+            (
+                "command_interface: effort",
+                "command_interface: effort\n  safe_command: [0.0, 5.0]",
+                &["control.safe_command[1]", "\"push\"", "ctrlrange [-2, 2]"],
+            ),
+            (
+                "command_interface: effort",
+                "command_interface: effort\n  safe_command: [.nan, 0.0]",
+                &["control.safe_command[0]", "NaN"],
+            ),
         ];
         // Without the joints key the first case would have nothing to replace.
         let base = TASK.replace("- joint_positions: {}", "- joint_positions: {joints: [swing]}");

@@ -4,7 +4,7 @@
 //! |---|---|---|
 //! | `joint_states` | `sensor_msgs/JointState` | in: the robot's (or `liayn sim`'s) joint states |
 //! | `commands` | `std_msgs/Float64MultiArray` or `trajectory_msgs/JointTrajectory` | out, every tick |
-//! | `/diagnostics` | `diagnostic_msgs/DiagnosticArray` | out: the loop's period, jitter, latency, watchdog |
+//! | `/diagnostics` | `diagnostic_msgs/DiagnosticArray` | out: the loop's period, jitter, latency, watchdog, bad states |
 //!
 //! On a wall-clock timer at the task's control period it takes the newest joint state,
 //! computes the task's observation from it (joints matched by name,
@@ -13,16 +13,28 @@
 //! forward command controller (`<controller>/commands`) or a joint trajectory controller
 //! takes. Remap `commands` to the controller's topic.
 //!
-//! **Watchdog.** When no joint state is newer than `state_timeout`, the node publishes a
-//! safe command instead (zeros for effort and velocity interfaces; for a position
-//! interface, the last measured positions, or nothing before the first state) and raises a
-//! WARN status on `/diagnostics` at once, and an OK one when states come back.
+//! **It fails safe.** Whenever it cannot act on a good state, it publishes the **safe
+//! command** ([`safe_command`]: the task file's `control.safe_command` if it has one, else
+//! zeros for effort and velocity interfaces and the last measured positions for a position
+//! interface, nothing before the first good state):
 //!
-//! **Diagnostics**, every `diagnostics_period` s and at each watchdog change: the tick
+//! - **watchdog:** no joint state newer than `state_timeout`: a WARN status on
+//!   `/diagnostics` at once, an OK one when states come back;
+//! - **bad states** ([`StateCheck`], [`StampCheck`]): a policy joint missing from the
+//!   message (or names the task does not know instead), arrays that do not match the names,
+//!   a NaN or infinite position or velocity, a state published more than `stamp_tolerance`
+//!   ahead of this node's clock or behind it, a header stamp jumping that far from its
+//!   stream's clock: an ERROR status naming the problem at once, a log line at most once a
+//!   second (with the count), and the node goes on; it acts again on the next good state;
+//! - **every way out** (SIGINT, SIGTERM, `max_commands`, an error, a panic here or in
+//!   another thread): the [`SafeExit`] guard publishes the safe command once more as the
+//!   loop is left and waits (at most 0.5 s) for the command's readers to acknowledge it.
+//!
+//! **Diagnostics**, every `diagnostics_period` s and at each change of condition: the tick
 //! period (mean), its jitter (standard deviation and worst deviation from the control
 //! period), the state-to-command latency (from the joint state's source timestamp, stamped
-//! by its publisher, to the command's publication: the wait for the tick plus the compute)
-//! and the age of the newest state.
+//! by its publisher, to the command's publication: the wait for the tick plus the compute),
+//! the counts of commands, held ticks and refused states, and the problem of the last one.
 
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -36,12 +48,21 @@ use liayn_ros::launch::NodeSetup;
 use liayn_ros::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
 use liayn_ros::qos;
 use liayn_train::policy::Policy;
+use ros2_client::Publisher;
 
 pub const NODE_NAME: &str = "deploy";
 
 /// `DiagnosticStatus` levels.
 const OK: u8 = 0;
 const WARN: u8 = 1;
+const ERROR: u8 = 2;
+
+/// How long the node waits, on its way out, for the readers of its commands to acknowledge
+/// the safe command.
+const SAFE_EXIT_FLUSH: Duration = Duration::from_millis(500);
+
+/// The period of the bad-state log line (with the count since the last one).
+const BAD_STATE_LOG_PERIOD: Duration = Duration::from_secs(1);
 
 pub fn declarations() -> Vec<ParamDecl> {
     let mut d = common_decls();
@@ -78,6 +99,13 @@ pub fn declarations() -> Vec<ParamDecl> {
             "seconds without a newer joint state before the watchdog holds the safe command",
         ),
         ParamDecl::new(
+            "stamp_tolerance",
+            ParamValue::Double(1.0),
+            "seconds: a joint state published this far ahead of or behind this node's clock (its \
+             DDS source timestamp), or whose header stamp jumps this far from the clock of its \
+             stream, is refused and the safe command held; 0: no stamp checks",
+        ),
+        ParamDecl::new(
             "diagnostics_period",
             ParamValue::Double(1.0),
             "seconds between /diagnostics statuses",
@@ -86,6 +114,11 @@ pub fn declarations() -> Vec<ParamDecl> {
             "max_commands",
             ParamValue::Integer(0),
             "stop after this many ticks (0: no limit)",
+        ),
+        ParamDecl::new(
+            "force",
+            ParamValue::Bool(false),
+            "run a policy trained for another task of the same sizes (with a WARN)",
         ),
     ]);
     d
@@ -106,6 +139,8 @@ pub struct DeployConfig {
     pub command_joints: Vec<String>,
     pub period: Duration,
     pub state_timeout: Duration,
+    /// `None`: `stamp_tolerance` 0, no stamp checks.
+    pub stamp_tolerance: Option<Duration>,
     pub diagnostics_period: Duration,
     pub max_commands: u64,
 }
@@ -141,6 +176,11 @@ impl DeployConfig {
             command_joints: p.get_strings("command_joints").to_vec(),
             period,
             state_timeout: positive("state_timeout")?,
+            stamp_tolerance: match p.get_f64("stamp_tolerance") {
+                0.0 => None,
+                x if x.is_finite() && x > 0.0 => Some(Duration::from_secs_f64(x)),
+                _ => return Err(p.invalid("stamp_tolerance", "must be a number of seconds > 0, or 0 for no stamp checks")),
+            },
             diagnostics_period: positive("diagnostics_period")?,
             max_commands: p.get_u64("max_commands")?,
         })
@@ -197,8 +237,37 @@ pub struct LoopStats {
     pub deviation: Stat,
     pub latency: Stat,
     pub compute: Stat,
+    /// Ticks that held the safe command for want of a fresh state (or before the first).
     pub stale_ticks: u64,
+    /// Ticks that held the safe command because the newest state was refused.
+    pub bad_ticks: u64,
+    /// Joint states refused ([`BadState`]).
+    pub bad_states: u64,
     pub commands: u64,
+}
+
+/// Why the node acts or holds the safe command at a tick.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Condition {
+    /// No joint state yet.
+    Waiting,
+    /// The newest state is this many seconds old (more than `state_timeout`).
+    Stale(f64),
+    /// The newest state was refused.
+    Bad(BadState),
+    /// Acting on a fresh, good state.
+    Good,
+}
+
+impl Condition {
+    /// Whether two conditions are the same case (for reporting changes): the same variant,
+    /// and for a bad state the same kind of problem.
+    fn same_case(&self, other: &Condition) -> bool {
+        match (self, other) {
+            (Condition::Bad(a), Condition::Bad(b)) => a.kind == b.kind,
+            (a, b) => std::mem::discriminant(a) == std::mem::discriminant(b),
+        }
+    }
 }
 
 impl LoopStats {
@@ -207,31 +276,40 @@ impl LoopStats {
     }
 
     /// The status line of `/diagnostics`.
-    pub fn status(&self, name: &str, period: Duration, stale: Option<f64>) -> DiagnosticStatus {
-        let (level, message) = match stale {
-            Some(age) => (
+    pub fn status(&self, name: &str, period: Duration, condition: &Condition) -> DiagnosticStatus {
+        let (level, message) = match condition {
+            Condition::Waiting => (WARN, "no joint state yet: holding the safe command".to_string()),
+            Condition::Stale(age) => (
                 WARN,
                 format!("joint states stale ({:.0} ms old): holding the safe command", age * 1e3),
             ),
-            None => (OK, format!("controlling at {:.1} Hz", 1.0 / period.as_secs_f64())),
+            Condition::Bad(bad) => (ERROR, format!("bad joint state ({bad}): holding the safe command")),
+            Condition::Good => (OK, format!("controlling at {:.1} Hz", 1.0 / period.as_secs_f64())),
         };
         let kv = |key: &str, value: String| KeyValue { key: key.into(), value };
+        let mut values = vec![
+            kv("period_target_ms", Self::ms(period.as_secs_f64())),
+            kv("period_mean_ms", Self::ms(self.interval.mean())),
+            kv("jitter_std_ms", Self::ms(self.interval.std())),
+            kv("jitter_max_ms", Self::ms(self.deviation.max())),
+            kv("latency_mean_ms", Self::ms(self.latency.mean())),
+            kv("latency_max_ms", Self::ms(self.latency.max())),
+            kv("compute_mean_ms", Self::ms(self.compute.mean())),
+            kv("commands", self.commands.to_string()),
+            kv("stale_ticks", self.stale_ticks.to_string()),
+            kv("bad_ticks", self.bad_ticks.to_string()),
+            kv("bad_states", self.bad_states.to_string()),
+        ];
+        if let Condition::Bad(bad) = condition {
+            values.push(kv("problem", bad.kind.as_str().to_string()));
+            values.push(kv("detail", bad.detail.clone()));
+        }
         DiagnosticStatus {
             level,
             name: name.to_string(),
             message,
             hardware_id: String::new(),
-            values: vec![
-                kv("period_target_ms", Self::ms(period.as_secs_f64())),
-                kv("period_mean_ms", Self::ms(self.interval.mean())),
-                kv("jitter_std_ms", Self::ms(self.interval.std())),
-                kv("jitter_max_ms", Self::ms(self.deviation.max())),
-                kv("latency_mean_ms", Self::ms(self.latency.mean())),
-                kv("latency_max_ms", Self::ms(self.latency.max())),
-                kv("compute_mean_ms", Self::ms(self.compute.mean())),
-                kv("commands", self.commands.to_string()),
-                kv("stale_ticks", self.stale_ticks.to_string()),
-            ],
+            values,
         }
     }
 }
@@ -247,10 +325,12 @@ impl DeploySummary {
     pub fn line(&self) -> String {
         let s = &self.stats;
         format!(
-            "summary: commands={} stale_ticks={} seconds={:.3} period_mean_ms={:.3} jitter_std_ms={:.3} \
-             jitter_max_ms={:.3} latency_mean_ms={:.3} latency_max_ms={:.3} compute_mean_ms={:.3}",
+            "summary: commands={} stale_ticks={} bad_ticks={} bad_states={} seconds={:.3} period_mean_ms={:.3} \
+             jitter_std_ms={:.3} jitter_max_ms={:.3} latency_mean_ms={:.3} latency_max_ms={:.3} compute_mean_ms={:.3}",
             s.commands,
             s.stale_ticks,
+            s.bad_ticks,
+            s.bad_states,
             self.seconds,
             s.interval.mean() * 1e3,
             s.interval.std() * 1e3,
@@ -262,16 +342,429 @@ impl DeploySummary {
     }
 }
 
+// ---------------------------------------------------------------------------------------
+// Bad states
+// ---------------------------------------------------------------------------------------
+
+/// What is wrong with a refused joint state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BadKind {
+    /// Its arrays do not match its names, or a name is repeated, or it does not decode.
+    Malformed,
+    /// A joint the policy needs is absent (the message may name joints the task lacks).
+    MissingJoints,
+    /// A NaN or infinite position or velocity, or a policy output that is not finite.
+    NonFinite,
+    /// Published ahead of this node's clock, or its header stamp jumped ahead.
+    FromTheFuture,
+    /// Published long before it arrived, or its header stamp jumped back.
+    FromThePast,
+}
+
+impl BadKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            BadKind::Malformed => "malformed",
+            BadKind::MissingJoints => "missing joints",
+            BadKind::NonFinite => "not finite",
+            BadKind::FromTheFuture => "from the future",
+            BadKind::FromThePast => "from the past",
+        }
+    }
+}
+
+/// A refused joint state: the kind of problem and what exactly.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BadState {
+    pub kind: BadKind,
+    pub detail: String,
+}
+
+impl BadState {
+    fn new(kind: BadKind, detail: impl Into<String>) -> BadState {
+        BadState {
+            kind,
+            detail: detail.into(),
+        }
+    }
+}
+
+impl std::fmt::Display for BadState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.kind.as_str(), self.detail)
+    }
+}
+
+/// Checks the content of joint states against the task: names, array lengths, the joints
+/// the observation needs (and, for a position interface, the command joints, whose
+/// positions the safe command holds), finite values. Keeps the joint map of the last
+/// names seen.
+pub struct StateCheck {
+    /// The task's hinge and slide joints (what a JointState can carry).
+    task_joints: Vec<String>,
+    /// Joints whose positions the message must carry besides the observation's.
+    held_joints: Vec<String>,
+    map: Option<(Vec<String>, bool, Result<JointStateMap, BadState>)>,
+}
+
+impl StateCheck {
+    /// `held_joints`: the command joints for a position interface (their measured
+    /// positions are the safe command), else empty.
+    pub fn new(env: &Env, held_joints: Vec<String>) -> StateCheck {
+        StateCheck {
+            task_joints: env.joint_names().to_vec(),
+            held_joints,
+            map: None,
+        }
+    }
+
+    /// The joint map of a good state's names, or why the state is refused.
+    pub fn check(&mut self, env: &Env, msg: &JointState) -> Result<&JointStateMap, BadState> {
+        let n = msg.name.len();
+        if msg.position.len() != n {
+            return Err(BadState::new(
+                BadKind::Malformed,
+                format!("{n} names but {} positions", msg.position.len()),
+            ));
+        }
+        if !(msg.velocity.is_empty() || msg.velocity.len() == n) {
+            return Err(BadState::new(
+                BadKind::Malformed,
+                format!("{n} names but {} velocities", msg.velocity.len()),
+            ));
+        }
+        if let Some(k) = (1..n).find(|&k| msg.name[..k].contains(&msg.name[k])) {
+            return Err(BadState::new(
+                BadKind::Malformed,
+                format!("joint {:?} is named twice", msg.name[k]),
+            ));
+        }
+        let has_velocities = n > 0 && msg.velocity.len() == n;
+        let cached = self
+            .map
+            .as_ref()
+            .is_some_and(|(names, v, _)| *names == msg.name && *v == has_velocities);
+        if !cached {
+            let mapped = env
+                .joint_state_map(&msg.name, has_velocities)
+                .map_err(|e| self.missing(e.to_string(), &msg.name))
+                .and_then(|m| match self.held_joints.iter().find(|j| !msg.name.contains(j)) {
+                    Some(j) => Err(self.missing(
+                        format!("no position of command joint {j}, which the safe command holds"),
+                        &msg.name,
+                    )),
+                    None => Ok(m),
+                });
+            self.map = Some((msg.name.clone(), has_velocities, mapped));
+        }
+        let (_, _, mapped) = self.map.as_ref().expect("set above");
+        let map = mapped.as_ref().map_err(Clone::clone)?;
+        for i in map.position_entries() {
+            if !msg.position[i].is_finite() {
+                return Err(BadState::new(
+                    BadKind::NonFinite,
+                    format!("joint {}: position is {}", msg.name[i], msg.position[i]),
+                ));
+            }
+        }
+        for i in map.velocity_entries() {
+            if !msg.velocity[i].is_finite() {
+                return Err(BadState::new(
+                    BadKind::NonFinite,
+                    format!("joint {}: velocity is {}", msg.name[i], msg.velocity[i]),
+                ));
+            }
+        }
+        Ok(map)
+    }
+
+    fn missing(&self, what: String, names: &[String]) -> BadState {
+        let unknown: Vec<&str> = names
+            .iter()
+            .filter(|n| !self.task_joints.contains(n))
+            .map(String::as_str)
+            .collect();
+        let detail = if unknown.is_empty() {
+            what
+        } else {
+            format!("{what}; joints unknown to the task: {}", unknown.join(", "))
+        };
+        BadState::new(BadKind::MissingJoints, detail)
+    }
+}
+
+/// Checks the times of joint states: the DDS source timestamp (the publisher's wall clock
+/// at the write) against this node's wall clock, and the header stamp against the clock of
+/// its own stream. The header stamp is compared with the stamp of the last accepted state
+/// advanced by the source time elapsed since, so that a simulator's stamps (simulated time
+/// from 0) are taken as well as a robot's (its wall clock). A stream whose stamps jumped
+/// is taken again once they have run on steadily from their new origin for the tolerance
+/// (a restarted clock), or after the watchdog ([`StampCheck::forget`]). A header stamp of
+/// zero (unstamped) is not checked.
+#[derive(Debug, Clone)]
+pub struct StampCheck {
+    tolerance_ns: i64,
+    /// (header, source) of the last accepted stamped state.
+    anchor: Option<(i64, i64)>,
+    /// A stream that jumped: (header, source) of its newest state, and the source time of
+    /// the first state after the jump.
+    candidate: Option<(i64, i64, i64)>,
+}
+
+impl StampCheck {
+    pub fn new(tolerance: Duration) -> StampCheck {
+        StampCheck {
+            tolerance_ns: tolerance.as_nanos().min(i64::MAX as u128) as i64,
+            anchor: None,
+            candidate: None,
+        }
+    }
+
+    /// The state's stamps (ns since the epoch) at `now_ns` on this node's wall clock.
+    pub fn check(&mut self, header_ns: i64, source_ns: i64, now_ns: i64) -> Result<(), BadState> {
+        let tol = self.tolerance_ns;
+        let secs = |ns: i64| ns as f64 * 1e-9;
+        if source_ns - now_ns > tol {
+            return Err(BadState::new(
+                BadKind::FromTheFuture,
+                format!(
+                    "published {:.3} s ahead of this node's clock (stamp_tolerance {:.3} s): the two clocks disagree",
+                    secs(source_ns - now_ns),
+                    secs(tol)
+                ),
+            ));
+        }
+        if now_ns - source_ns > tol {
+            return Err(BadState::new(
+                BadKind::FromThePast,
+                format!(
+                    "published {:.3} s before it arrived (stamp_tolerance {:.3} s)",
+                    secs(now_ns - source_ns),
+                    secs(tol)
+                ),
+            ));
+        }
+        if header_ns == 0 {
+            return Ok(());
+        }
+        let Some((h0, s0)) = self.anchor else {
+            self.anchor = Some((header_ns, source_ns));
+            return Ok(());
+        };
+        let jump = (header_ns - h0) - (source_ns - s0);
+        if jump.abs() <= tol {
+            self.anchor = Some((header_ns, source_ns));
+            self.candidate = None;
+            return Ok(());
+        }
+        // A jump: refused, unless the stamps have run on steadily from the jump for `tol`.
+        let since = match self.candidate {
+            Some((hc, sc, since)) if ((header_ns - hc) - (source_ns - sc)).abs() <= tol => since,
+            _ => source_ns,
+        };
+        if source_ns - since >= tol {
+            self.anchor = Some((header_ns, source_ns));
+            self.candidate = None;
+            return Ok(());
+        }
+        self.candidate = Some((header_ns, source_ns, since));
+        let (kind, way) = if jump > 0 {
+            (BadKind::FromTheFuture, "ahead of")
+        } else {
+            (BadKind::FromThePast, "behind")
+        };
+        Err(BadState::new(
+            kind,
+            format!(
+                "header stamp {:.3} s {way} the stream's clock (stamp_tolerance {:.3} s)",
+                secs(jump.abs()),
+                secs(tol)
+            ),
+        ))
+    }
+
+    /// Forgets the stream's clock (after a silence: the next stream may have another).
+    pub fn forget(&mut self) {
+        self.anchor = None;
+        self.candidate = None;
+    }
+}
+
+/// A log line at most once a `period`, with the count of events since the last one.
+#[derive(Debug, Clone)]
+pub struct RateLimit {
+    period: Duration,
+    last: Option<Instant>,
+    count: u64,
+}
+
+impl RateLimit {
+    pub fn new(period: Duration) -> RateLimit {
+        RateLimit {
+            period,
+            last: None,
+            count: 0,
+        }
+    }
+
+    /// Counts an event at `now`; `Some(n)` when a line is due, `n` the events since the last
+    /// line (this one included).
+    pub fn hit(&mut self, now: Instant) -> Option<u64> {
+        self.count += 1;
+        match self.last {
+            Some(t) if now.duration_since(t) < self.period => None,
+            _ => {
+                self.last = Some(now);
+                Some(std::mem::take(&mut self.count))
+            }
+        }
+    }
+
+    /// Events counted since the last line, and a fresh start.
+    pub fn reset(&mut self) -> u64 {
+        self.last = None;
+        std::mem::take(&mut self.count)
+    }
+}
+
+/// The safe command, in command order: `configured` (the task file's
+/// `control.safe_command`, through the command layout) if given; otherwise zeros for an
+/// effort or velocity interface, and for a position interface the last measured positions
+/// of the command joints (`None` before the first good state: nothing is published).
+pub fn safe_command(
+    interface: CommandInterface,
+    configured: Option<&[f64]>,
+    last_positions: Option<&[f64]>,
+    joints: usize,
+) -> Option<Vec<f64>> {
+    if let Some(c) = configured {
+        return Some(c.to_vec());
+    }
+    match interface {
+        CommandInterface::Position => last_positions.map(<[f64]>::to_vec),
+        CommandInterface::Effort | CommandInterface::Velocity => Some(vec![0.0; joints]),
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// The node
+// ---------------------------------------------------------------------------------------
+
 fn wall_nanos() -> i64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos() as i64)
 }
 
-/// The newest joint state and when its publisher stamped it (wall-clock ns).
+/// The command publisher, of either type.
+struct CommandOut {
+    f64_out: Option<Publisher<Float64MultiArray>>,
+    traj_out: Option<Publisher<JointTrajectory>>,
+    joints: Vec<String>,
+    interface: CommandInterface,
+    period: Duration,
+}
+
+/// Where commands go: the command topic, or a test's record.
+trait CommandSink {
+    /// Publishes one command; whether the write succeeded.
+    fn publish(&self, values: Vec<f64>) -> bool;
+    /// Waits up to `max_wait` for every matched reader to acknowledge what was published.
+    fn flush(&self, max_wait: Duration) -> bool;
+}
+
+impl CommandSink for CommandOut {
+    fn publish(&self, values: Vec<f64>) -> bool {
+        if let Some(p) = &self.f64_out {
+            p.publish(Float64MultiArray {
+                data: values,
+                ..Default::default()
+            })
+            .is_ok()
+        } else if let Some(p) = &self.traj_out {
+            let point = JointTrajectoryPoint {
+                time_from_start: RosDuration::from_nanos(self.period.as_nanos() as i64),
+                ..point_of(self.interface, values)
+            };
+            p.publish(JointTrajectory {
+                header: Header::stamped(Time::from_nanos(wall_nanos())),
+                joint_names: self.joints.clone(),
+                points: vec![point],
+            })
+            .is_ok()
+        } else {
+            false
+        }
+    }
+
+    fn flush(&self, max_wait: Duration) -> bool {
+        let acked = match (&self.f64_out, &self.traj_out) {
+            (Some(p), _) => p.wait_for_acknowledgments(max_wait),
+            (_, Some(p)) => p.wait_for_acknowledgments(max_wait),
+            _ => Ok(true),
+        };
+        acked.unwrap_or(false)
+    }
+}
+
+/// The one place the node leaves through: dropped on every way out of the control loop (its
+/// end, an error, a signal, a panic unwinding), it publishes the safe command of the moment
+/// and waits briefly for its acknowledgement, before the node and its participant go.
+struct SafeExit<S: CommandSink> {
+    out: S,
+    /// The safe command as of the last tick (`None`: nothing to hold yet).
+    safe: Option<Vec<f64>>,
+}
+
+impl<S: CommandSink> Drop for SafeExit<S> {
+    fn drop(&mut self) {
+        let why = if std::thread::panicking() {
+            "on a panic"
+        } else {
+            "on the way out"
+        };
+        match self.safe.take() {
+            Some(values) => {
+                let sent = self.out.publish(values.clone());
+                let acked = sent && self.out.flush(SAFE_EXIT_FLUSH);
+                let values: Vec<String> = values.iter().map(|v| format!("{v}")).collect();
+                if acked {
+                    tracing::info!("published the safe command [{}] {why}", values.join(", "));
+                } else {
+                    tracing::warn!(
+                        "published the safe command [{}] {why}; {} within {:?}",
+                        values.join(", "),
+                        if sent {
+                            "not every reader acknowledged it"
+                        } else {
+                            "the write failed"
+                        },
+                        SAFE_EXIT_FLUSH
+                    );
+                }
+            }
+            None => tracing::info!("no safe command to publish {why} (no joint state measured yet)"),
+        }
+    }
+}
+
+/// The newest joint state, when its publisher stamped it (wall-clock ns), when it was taken,
+/// and the verdict of the checks.
 struct Latest {
     msg: JointState,
     stamped_ns: i64,
+    arrived: Instant,
+    verdict: Result<(), BadState>,
+}
+
+/// Makes a panic anywhere in the process (another thread's included) ask the loop to stop,
+/// so that it leaves through [`SafeExit`] at its next tick; the previous hook still runs.
+fn stop_on_panic(shutdown: liayn_ros::shutdown::Shutdown) {
+    let previous = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        shutdown.request();
+        previous(info);
+    }));
 }
 
 pub fn run(setup: NodeSetup) -> anyhow::Result<DeploySummary> {
@@ -292,13 +785,36 @@ pub fn run(setup: NodeSetup) -> anyhow::Result<DeploySummary> {
             spec.act_dim
         );
     }
+    // Sizes that agree say nothing of what the numbers mean (HalfCheetah's and Walker2d's
+    // are both 17 and 6): the policy's own task must be this one.
+    if policy_spec.name != spec.name {
+        let what = format!(
+            "the policy {} was trained on {}, not on the task {} (the sizes agree: {} observations, {} actions)",
+            config.policy, policy_spec.name, spec.name, spec.obs_dim, spec.act_dim
+        );
+        anyhow::ensure!(setup.params.get_bool("force"), "{what}; refused (`-p force:=true` or --force runs it anyway)");
+        tracing::warn!("{what}; running it because of force");
+    }
     let layout = CommandLayout::new(&env, &config.command_joints)
         .and_then(|l| match l.undriven().as_slice() {
             [] => Ok(l),
             undriven => Err(format!("no actuator of the task drives {}", undriven.join(", "))),
         })
         .map_err(|problem| setup.params.invalid("command_joints", problem))?;
-    let interface = liayn_env::task_file_info(&config.env)?.map_or(CommandInterface::Effort, |i| i.command_interface);
+    let info = liayn_env::task_file_info(&config.env)?;
+    let interface = info.as_ref().map_or(CommandInterface::Effort, |i| i.command_interface);
+    let configured_safe: Option<Vec<f64>> = info
+        .as_ref()
+        .and_then(|i| i.safe_command.as_deref())
+        .map(|action| layout.command_of(action));
+    let mut check = StateCheck::new(
+        &env,
+        match interface {
+            CommandInterface::Position if configured_safe.is_none() => layout.joints.clone(),
+            _ => Vec::new(),
+        },
+    );
+    let mut stamps = config.stamp_tolerance.map(StampCheck::new);
 
     let (context, mut node) = setup.create_node()?;
     let (states, states_topic) = node.subscription::<JointState>("joint_states", qos::state_stream())?;
@@ -315,8 +831,13 @@ pub fn run(setup: NodeSetup) -> anyhow::Result<DeploySummary> {
     let (diagnostics, _) =
         node.publisher::<DiagnosticArray>("/diagnostics", liayn_transport::qos::QosKind::Events.profile())?;
     let status_name = format!("{}: control loop", node.fully_qualified_name());
+    let safe_text = match (&configured_safe, interface) {
+        (Some(c), _) => format!("the task's safe_command {c:?}"),
+        (None, CommandInterface::Position) => "the last measured positions".to_string(),
+        (None, _) => "zeros".to_string(),
+    };
     tracing::info!(
-        "{} on {} (domain {}): {} policy {} at {:.1} Hz, {} -> {} ({}, {}: {})",
+        "{} on {} (domain {}): {} policy {} at {:.1} Hz, {} -> {} ({}, {}: {}); safe command: {}",
         NODE_NAME,
         node.fully_qualified_name(),
         context.domain_id(),
@@ -330,24 +851,47 @@ pub fn run(setup: NodeSetup) -> anyhow::Result<DeploySummary> {
             CommandType::JointTrajectory => "trajectory_msgs/JointTrajectory",
         },
         interface.as_str(),
-        layout.joints.join(", ")
+        layout.joints.join(", "),
+        safe_text
     );
     let spinning = node.start_spinner()?;
     let shutdown = setup.shutdown.clone();
+    stop_on_panic(shutdown.clone());
     let started = Instant::now();
     let mut stats = LoopStats::default();
+    // Declared after the node, its spinner and its context, so dropped before them, on every
+    // way out (a panic unwinding included).
+    let mut exit = SafeExit {
+        out: CommandOut {
+            f64_out,
+            traj_out,
+            joints: layout.joints.clone(),
+            interface,
+            period: config.period,
+        },
+        safe: safe_command(interface, configured_safe.as_deref(), None, layout.joints.len()),
+    };
     let result: anyhow::Result<()> = spinning.run(async {
+        let exit = &mut exit;
         let mut ticker = tokio::time::interval(config.period);
         ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let mut latest: Option<Latest> = None;
-        let mut map: Option<(Vec<String>, JointStateMap)> = None;
         let mut last_tick: Option<Instant> = None;
         let mut last_positions: Option<Vec<f64>> = None;
-        let mut was_stale: Option<bool> = None;
+        let mut previous: Option<Condition> = None;
         let mut last_diagnostics = Instant::now();
         let mut window = LoopStats::default();
-        while !shutdown.requested() && (config.max_commands == 0 || stats.commands < config.max_commands) {
+        let mut bad_log = RateLimit::new(BAD_STATE_LOG_PERIOD);
+        while config.max_commands == 0 || stats.commands < config.max_commands {
+            if shutdown.requested() {
+                break;
+            }
             ticker.tick().await;
+            // A signal (or a panic elsewhere) during the wait: leave at this tick, through
+            // `exit`, which publishes the safe command.
+            if shutdown.requested() {
+                break;
+            }
             let tick = Instant::now();
             if let Some(prev) = last_tick {
                 let dt = tick.duration_since(prev).as_secs_f64();
@@ -357,87 +901,173 @@ pub fn run(setup: NodeSetup) -> anyhow::Result<DeploySummary> {
                 }
             }
             last_tick = Some(tick);
-            while let Ok(Some((msg, info))) = states.take() {
-                let stamped_ns = info.source_timestamp().map_or_else(wall_nanos, |t| t.to_nanos());
-                latest = Some(Latest { msg, stamped_ns });
+
+            // The newest state, checked as it arrives.
+            let mut taken: Option<(JointState, i64)> = None;
+            let mut undecodable: Option<String> = None;
+            loop {
+                match states.take() {
+                    Ok(Some((msg, info))) => {
+                        let stamped_ns = info.source_timestamp().map_or_else(wall_nanos, |t| t.to_nanos());
+                        taken = Some((msg, stamped_ns));
+                        undecodable = None;
+                    }
+                    Ok(None) => break,
+                    Err(e) => {
+                        undecodable = Some(format!("{e:?}"));
+                        break;
+                    }
+                }
             }
-            let age = latest.as_ref().map(|l| (wall_nanos() - l.stamped_ns) as f64 * 1e-9);
-            let stale = match age {
-                Some(a) if a <= config.state_timeout.as_secs_f64() => None,
-                Some(a) => Some(a),
-                None => Some(f64::INFINITY),
-            };
-            let command: Option<Vec<f64>> = match (&stale, &latest) {
-                (None, Some(l)) => {
-                    if map.as_ref().is_none_or(|(names, _)| *names != l.msg.name) {
-                        let m = env.joint_state_map(&l.msg.name, l.msg.velocity.len() == l.msg.name.len())?;
-                        map = Some((l.msg.name.clone(), m));
-                    }
-                    let (_, m) = map.as_ref().expect("set above");
-                    let obs = env.observe_joint_state(m, &l.msg.position, &l.msg.velocity)?;
-                    let action = policy.act(&obs)?;
-                    last_positions = Some(
-                        layout
-                            .joints
-                            .iter()
-                            .map(|j| {
-                                l.msg
-                                    .name
-                                    .iter()
-                                    .position(|n| n == j)
-                                    .map_or(0.0, |i| l.msg.position[i])
-                            })
-                            .collect(),
+            let now_ns = wall_nanos();
+            if let Some(problem) = undecodable {
+                latest = Some(Latest {
+                    msg: JointState::default(),
+                    stamped_ns: now_ns,
+                    arrived: tick,
+                    verdict: Err(BadState::new(BadKind::Malformed, format!("cannot decode it: {problem}"))),
+                });
+            } else if let Some((msg, stamped_ns)) = taken {
+                let verdict = check.check(&env, &msg).map(|_| ()).and_then(|()| match &mut stamps {
+                    Some(st) => st.check(msg.header.stamp.to_nanos(), stamped_ns, now_ns),
+                    None => Ok(()),
+                });
+                latest = Some(Latest {
+                    msg,
+                    stamped_ns,
+                    arrived: tick,
+                    verdict,
+                });
+            }
+            if let Some(l) = latest.as_ref().filter(|l| l.arrived == tick && l.verdict.is_err()) {
+                stats.bad_states += 1;
+                window.bad_states += 1;
+                if let (Err(bad), Some(n)) = (&l.verdict, bad_log.hit(tick)) {
+                    tracing::warn!(
+                        "bad joint state on {states_topic} ({bad}): holding the safe command \
+                         ({n} bad state{} since the last report)",
+                        if n == 1 { "" } else { "s" }
                     );
-                    Some(layout.command_of(&action))
                 }
-                _ => {
-                    stats.stale_ticks += 1;
-                    window.stale_ticks += 1;
-                    match interface {
-                        CommandInterface::Position => last_positions.clone(),
-                        _ => Some(vec![0.0; layout.joints.len()]),
+            }
+
+            // What to do at this tick.
+            let mut condition = match &latest {
+                None => Condition::Waiting,
+                Some(l) => match &l.verdict {
+                    Err(bad) if tick.duration_since(l.arrived) <= config.state_timeout => Condition::Bad(bad.clone()),
+                    Err(_) => Condition::Stale(tick.duration_since(l.arrived).as_secs_f64()),
+                    Ok(()) => {
+                        let age = (now_ns - l.stamped_ns) as f64 * 1e-9;
+                        if age > config.state_timeout.as_secs_f64() {
+                            Condition::Stale(age)
+                        } else {
+                            Condition::Good
+                        }
+                    }
+                },
+            };
+            let mut command: Option<Vec<f64>> = None;
+            if let (true, Some(l)) = (condition == Condition::Good, latest.as_mut()) {
+                let acted = check
+                    .check(&env, &l.msg)
+                    .map(Clone::clone)
+                    .and_then(|map| {
+                        env.observe_joint_state(&map, &l.msg.position, &l.msg.velocity)
+                            .map_err(|e| BadState::new(BadKind::NonFinite, e.to_string()))
+                    })
+                    .and_then(|obs| {
+                        policy
+                            .act(&obs)
+                            .map_err(|e| BadState::new(BadKind::NonFinite, format!("the policy failed: {e}")))
+                    })
+                    .and_then(|action| match action.iter().position(|a| !a.is_finite()) {
+                        Some(i) => Err(BadState::new(
+                            BadKind::NonFinite,
+                            format!("the policy's action[{i}] is {}", action[i]),
+                        )),
+                        None => Ok(action),
+                    });
+                match acted {
+                    Ok(action) => {
+                        if matches!(interface, CommandInterface::Position) {
+                            let positions: Option<Vec<f64>> = layout
+                                .joints
+                                .iter()
+                                .map(|j| l.msg.name.iter().position(|n| n == j).map(|i| l.msg.position[i]))
+                                .collect();
+                            if positions.is_some() {
+                                last_positions = positions;
+                            }
+                        }
+                        command = Some(layout.command_of(&action));
+                    }
+                    Err(bad) => {
+                        tracing::warn!("cannot act on the joint state on {states_topic} ({bad}): holding the safe command");
+                        l.verdict = Err(bad.clone());
+                        condition = Condition::Bad(bad);
                     }
                 }
-            };
-            if let Some(values) = command {
-                if let Some(p) = &f64_out {
-                    let _ = p.publish(Float64MultiArray {
-                        data: values,
-                        ..Default::default()
-                    });
-                } else if let Some(p) = &traj_out {
-                    let point = JointTrajectoryPoint {
-                        time_from_start: RosDuration::from_nanos(config.period.as_nanos() as i64),
-                        ..point_of(interface, values)
-                    };
-                    let _ = p.publish(JointTrajectory {
-                        header: Header::stamped(Time::from_nanos(wall_nanos())),
-                        joint_names: layout.joints.clone(),
-                        points: vec![point],
-                    });
+            }
+            if matches!(condition, Condition::Waiting | Condition::Stale(_)) {
+                if let Some(st) = &mut stamps {
+                    st.forget();
                 }
+            }
+            exit.safe = safe_command(
+                interface,
+                configured_safe.as_deref(),
+                last_positions.as_deref(),
+                layout.joints.len(),
+            );
+            let acting = command.is_some();
+            if !acting {
+                for s in [&mut stats, &mut window] {
+                    match condition {
+                        Condition::Bad(_) => s.bad_ticks += 1,
+                        _ => s.stale_ticks += 1,
+                    }
+                }
+                command = exit.safe.clone();
+            }
+            if let Some(values) = command {
+                exit.out.publish(values);
                 for s in [&mut stats, &mut window] {
                     s.commands += 1;
                     s.compute.add(tick.elapsed().as_secs_f64());
-                    if let (None, Some(l)) = (&stale, &latest) {
+                    if let (true, Some(l)) = (acting, &latest) {
                         s.latency.add((wall_nanos() - l.stamped_ns) as f64 * 1e-9);
                     }
                 }
             }
-            let changed = was_stale != Some(stale.is_some());
+
+            let changed = previous.as_ref().is_none_or(|p| !p.same_case(&condition));
             if changed {
-                match stale {
-                    Some(a) if a.is_finite() => tracing::warn!(
+                let was_bad = matches!(previous, Some(Condition::Bad(_)));
+                match &condition {
+                    Condition::Stale(a) => tracing::warn!(
                         "no joint state on {states_topic} for {:.0} ms: holding the safe command",
                         a * 1e3
                     ),
-                    Some(_) => tracing::info!("waiting for joint states on {states_topic}"),
-                    None => tracing::info!("joint states on {states_topic}: controlling"),
+                    Condition::Waiting => tracing::info!("waiting for joint states on {states_topic}"),
+                    Condition::Good if was_bad => {
+                        let n = bad_log.reset();
+                        tracing::info!(
+                            "good joint states on {states_topic} again: controlling{}",
+                            if n > 0 {
+                                format!(" ({n} more bad state{} before)", if n == 1 { "" } else { "s" })
+                            } else {
+                                String::new()
+                            }
+                        )
+                    }
+                    Condition::Good => tracing::info!("joint states on {states_topic}: controlling"),
+                    // Logged as it arrived (rate-limited).
+                    Condition::Bad(_) => {}
                 }
             }
             if changed || last_diagnostics.elapsed() >= config.diagnostics_period {
-                let status = window.status(&status_name, config.period, stale);
+                let status = window.status(&status_name, config.period, &condition);
                 let _ = diagnostics.publish(DiagnosticArray {
                     header: Header::stamped(Time::from_nanos(wall_nanos())),
                     status: vec![status],
@@ -445,15 +1075,19 @@ pub fn run(setup: NodeSetup) -> anyhow::Result<DeploySummary> {
                 window = LoopStats::default();
                 last_diagnostics = Instant::now();
             }
-            was_stale = Some(stale.is_some());
+            previous = Some(condition);
         }
         Ok(())
     });
+    if shutdown.requested() {
+        tracing::info!("stopping: holding the safe command");
+    }
+    drop(exit);
     let summary = DeploySummary {
         stats,
         seconds: started.elapsed().as_secs_f64(),
     };
-    drop((states, f64_out, traj_out, diagnostics));
+    drop((states, diagnostics));
     spinning.finish(node);
     drop(context);
     result.map(|()| summary)
@@ -480,8 +1114,10 @@ fn point_of(interface: CommandInterface, values: Vec<f64>) -> JointTrajectoryPoi
 mod tests {
     use super::*;
 
+    const SEC: i64 = 1_000_000_000;
+
     #[test]
-    fn loop_statistics_and_the_watchdog_status() {
+    fn loop_statistics_and_the_status_of_each_condition() {
         let mut s = LoopStats::default();
         for dt in [0.010, 0.012, 0.008] {
             s.interval.add(dt);
@@ -490,15 +1126,278 @@ mod tests {
         assert!((s.interval.mean() - 0.010).abs() < 1e-12);
         assert!((s.deviation.max() - 0.002).abs() < 1e-12);
         assert!((s.interval.std() - (8e-6f64 / 3.0).sqrt()).abs() < 1e-9);
-        let ok = s.status("loop", Duration::from_millis(10), None);
+        let period = Duration::from_millis(10);
+        let ok = s.status("loop", period, &Condition::Good);
         assert_eq!(ok.level, OK);
         assert!(ok.message.contains("100.0 Hz"));
-        let warn = s.status("loop", Duration::from_millis(10), Some(0.25));
+        let warn = s.status("loop", period, &Condition::Stale(0.25));
         assert_eq!(warn.level, WARN);
         assert!(warn.message.contains("250 ms"), "{}", warn.message);
         assert!(warn
             .values
             .iter()
             .any(|kv| kv.key == "jitter_max_ms" && kv.value == "2.000"));
+        assert_eq!(s.status("loop", period, &Condition::Waiting).level, WARN);
+        let bad = BadState::new(BadKind::NonFinite, "joint thigh_joint: position is NaN");
+        let error = s.status("loop", period, &Condition::Bad(bad));
+        assert_eq!(error.level, ERROR);
+        assert!(error.message.contains("not finite: joint thigh_joint: position is NaN"), "{}", error.message);
+        assert!(error.message.contains("holding the safe command"));
+        let value = |key: &str| error.values.iter().find(|kv| kv.key == key).map(|kv| kv.value.clone());
+        assert_eq!(value("problem").as_deref(), Some("not finite"));
+        assert!(value("detail").unwrap().contains("thigh_joint"));
+        assert!(value("bad_states").is_some() && value("bad_ticks").is_some());
+    }
+
+    fn names(list: &[&str]) -> Vec<String> {
+        list.iter().map(|s| s.to_string()).collect()
+    }
+
+    const HOPPER: [&str; 6] = ["rootx", "rootz", "rooty", "thigh_joint", "leg_joint", "foot_joint"];
+
+    fn hopper_state() -> JointState {
+        JointState {
+            name: names(&HOPPER),
+            position: vec![0.0, 1.25, 0.0, 0.0, 0.0, 0.0],
+            velocity: vec![0.0; 6],
+            effort: vec![0.0; 6],
+            ..Default::default()
+        }
+    }
+
+    fn kind_of(check: &mut StateCheck, env: &Env, msg: &JointState) -> Result<(), (BadKind, String)> {
+        check
+            .check(env, msg)
+            .map(|_| ())
+            .map_err(|b| (b.kind, b.detail))
+    }
+
+    #[test]
+    fn the_state_check_refuses_what_the_policy_cannot_act_on() {
+        let env = Env::new("Hopper", 0).unwrap();
+        let mut check = StateCheck::new(&env, Vec::new());
+        let good = hopper_state();
+        assert_eq!(kind_of(&mut check, &env, &good), Ok(()));
+        // Any order, and extra joints the task does not know, are fine.
+        let mut shuffled = good.clone();
+        shuffled.name.reverse();
+        shuffled.position.reverse();
+        shuffled.name.push("gripper".into());
+        shuffled.position.push(0.3);
+        shuffled.velocity.push(f64::NAN); // not a joint of the task: not looked at
+        shuffled.velocity.truncate(7);
+        assert_eq!(kind_of(&mut check, &env, &shuffled), Ok(()));
+
+        // NaN and Inf, position or velocity, named by joint.
+        let mut nan = good.clone();
+        nan.position[3] = f64::NAN;
+        let (kind, detail) = kind_of(&mut check, &env, &nan).unwrap_err();
+        assert_eq!(kind, BadKind::NonFinite);
+        assert!(detail.contains("thigh_joint") && detail.contains("position is NaN"), "{detail}");
+        let mut inf = good.clone();
+        inf.velocity[5] = f64::INFINITY;
+        let (kind, detail) = kind_of(&mut check, &env, &inf).unwrap_err();
+        assert_eq!(kind, BadKind::NonFinite);
+        assert!(detail.contains("foot_joint") && detail.contains("velocity is inf"), "{detail}");
+        // The same names after a bad state: good again.
+        assert_eq!(kind_of(&mut check, &env, &good), Ok(()));
+
+        // Names the task does not know: the missing joints, and the unknown names.
+        let mut unknown = good.clone();
+        unknown.name = names(&["a", "b", "c", "d", "e", "f"]);
+        let (kind, detail) = kind_of(&mut check, &env, &unknown).unwrap_err();
+        assert_eq!(kind, BadKind::MissingJoints);
+        assert!(detail.contains("thigh_joint") && detail.contains("unknown to the task: a, b, c, d, e, f"), "{detail}");
+        // One joint of the policy absent.
+        let mut missing = good.clone();
+        missing.name.remove(4);
+        missing.position.remove(4);
+        missing.velocity.remove(4);
+        let (kind, detail) = kind_of(&mut check, &env, &missing).unwrap_err();
+        assert_eq!(kind, BadKind::MissingJoints);
+        assert!(detail.contains("leg_joint") && !detail.contains("unknown"), "{detail}");
+        // No velocities, which Hopper's observation needs.
+        let mut no_velocities = good.clone();
+        no_velocities.velocity.clear();
+        assert_eq!(kind_of(&mut check, &env, &no_velocities).unwrap_err().0, BadKind::MissingJoints);
+
+        // Arrays that do not match the names, a name given twice.
+        let mut short = good.clone();
+        short.position.pop();
+        let (kind, detail) = kind_of(&mut check, &env, &short).unwrap_err();
+        assert_eq!((kind, detail.as_str()), (BadKind::Malformed, "6 names but 5 positions"));
+        let mut short_v = good.clone();
+        short_v.velocity.truncate(3);
+        assert_eq!(kind_of(&mut check, &env, &short_v).unwrap_err().0, BadKind::Malformed);
+        let mut twice = good.clone();
+        twice.name[5] = "thigh_joint".into();
+        let (kind, detail) = kind_of(&mut check, &env, &twice).unwrap_err();
+        assert_eq!(kind, BadKind::Malformed);
+        assert!(detail.contains("\"thigh_joint\" is named twice"), "{detail}");
+        assert_eq!(kind_of(&mut check, &env, &good), Ok(()));
+    }
+
+    #[test]
+    fn a_position_interface_needs_the_command_joints_positions() {
+        let env = Env::new("Hopper", 0).unwrap();
+        let held = names(&["thigh_joint", "leg_joint", "foot_joint"]);
+        let mut check = StateCheck::new(&env, held);
+        assert_eq!(kind_of(&mut check, &env, &hopper_state()), Ok(()));
+        // A command joint the message does not carry: no position to hold.
+        let mut check = StateCheck::new(&env, names(&["thigh_joint", "knee"]));
+        let (kind, detail) = kind_of(&mut check, &env, &hopper_state()).unwrap_err();
+        assert_eq!(kind, BadKind::MissingJoints);
+        assert!(detail.contains("command joint knee"), "{detail}");
+    }
+
+    #[test]
+    fn stamps_from_the_future_or_the_past_are_refused() {
+        let tol = Duration::from_secs(1);
+        let now = 1_700_000_000 * SEC;
+        // The source timestamp against this node's clock.
+        let mut st = StampCheck::new(tol);
+        let e = st.check(0, now + 2 * SEC, now).unwrap_err();
+        assert_eq!(e.kind, BadKind::FromTheFuture);
+        assert!(e.detail.contains("2.000 s ahead"), "{}", e.detail);
+        let e = st.check(0, now - 5 * SEC, now).unwrap_err();
+        assert_eq!(e.kind, BadKind::FromThePast);
+        assert!(e.detail.contains("5.000 s before it arrived"), "{}", e.detail);
+        assert!(st.check(0, now + SEC / 2, now).is_ok(), "within the tolerance");
+        assert!(st.check(0, now, now).is_ok(), "unstamped: no header check");
+
+        // The header stamp against its stream's clock: simulated time from 0, in step with
+        // the source timestamps.
+        let mut st = StampCheck::new(tol);
+        let tick = SEC / 100;
+        for k in 0..10 {
+            assert!(st.check(5 * SEC + k * tick, now + k * tick, now + k * tick).is_ok());
+        }
+        // One stamp an hour ahead, then one 10 s back: refused; the stream then goes on.
+        let t = now + 10 * tick;
+        let e = st.check(3605 * SEC, t, t).unwrap_err();
+        assert_eq!(e.kind, BadKind::FromTheFuture);
+        assert!(e.detail.contains("header stamp 3599.900 s") && e.detail.contains("ahead of"), "{}", e.detail);
+        let t = now + 11 * tick;
+        let e = st.check(5 * SEC + 11 * tick - 10 * SEC, t, t).unwrap_err();
+        assert_eq!(e.kind, BadKind::FromThePast);
+        assert!(e.detail.contains("behind"), "{}", e.detail);
+        let t = now + 12 * tick;
+        assert!(st.check(5 * SEC + 12 * tick, t, t).is_ok());
+
+        // A clock restarted at 0 mid-stream: refused until it has run on steadily for the
+        // tolerance, then taken.
+        let restart = now + 13 * tick;
+        let mut refused = 0;
+        for k in 0..150 {
+            let t = restart + k * tick;
+            if st.check(k * tick + 1, t, t).is_err() {
+                refused += 1;
+            }
+        }
+        assert_eq!(refused, 100, "refused for 1 s of steady stamps, then taken");
+        // After a silence the next stream's clock is taken at once.
+        st.forget();
+        let t = restart + 200 * tick;
+        assert!(st.check(99_999 * SEC, t, t).is_ok());
+    }
+
+    #[test]
+    fn repeated_lines_are_rate_limited_with_a_count() {
+        let mut limit = RateLimit::new(Duration::from_secs(1));
+        let t0 = Instant::now();
+        assert_eq!(limit.hit(t0), Some(1));
+        let mut lines = Vec::new();
+        for k in 1..=250u64 {
+            // 100 events a second for 2.5 s
+            if let Some(n) = limit.hit(t0 + Duration::from_millis(10 * k)) {
+                lines.push(n);
+            }
+        }
+        assert_eq!(lines, [100, 100]);
+        assert_eq!(limit.reset(), 50);
+        assert_eq!(limit.hit(t0 + Duration::from_secs(3)), Some(1));
+    }
+
+    #[test]
+    fn the_safe_command_of_each_interface() {
+        // Effort and velocity: zeros, from the start.
+        assert_eq!(safe_command(CommandInterface::Effort, None, None, 3), Some(vec![0.0; 3]));
+        assert_eq!(
+            safe_command(CommandInterface::Velocity, None, Some(&[0.5, 0.2]), 2),
+            Some(vec![0.0; 2])
+        );
+        // Position: the last measured positions; nothing before the first.
+        assert_eq!(safe_command(CommandInterface::Position, None, None, 2), None);
+        assert_eq!(
+            safe_command(CommandInterface::Position, None, Some(&[0.5, -0.2]), 2),
+            Some(vec![0.5, -0.2])
+        );
+        // The task file's safe_command, whatever the interface.
+        for interface in [CommandInterface::Effort, CommandInterface::Velocity, CommandInterface::Position] {
+            assert_eq!(
+                safe_command(interface, Some(&[0.1, 0.2]), Some(&[0.5, -0.2]), 2),
+                Some(vec![0.1, 0.2])
+            );
+        }
+    }
+
+    /// Commands as a test sees them.
+    #[derive(Clone, Default)]
+    struct Record(std::sync::Arc<std::sync::Mutex<Vec<Vec<f64>>>>);
+
+    impl CommandSink for Record {
+        fn publish(&self, values: Vec<f64>) -> bool {
+            self.0.lock().unwrap().push(values);
+            true
+        }
+        fn flush(&self, _: Duration) -> bool {
+            true
+        }
+    }
+
+    #[test]
+    fn every_way_out_publishes_the_safe_command_once() {
+        // The end of the loop (a signal, max_commands, an error returned).
+        let record = Record::default();
+        {
+            let mut exit = SafeExit {
+                out: record.clone(),
+                safe: None,
+            };
+            exit.out.publish(vec![0.3, -1.0, 1.0]);
+            exit.safe = Some(vec![0.0; 3]);
+        }
+        assert_eq!(*record.0.lock().unwrap(), [vec![0.3, -1.0, 1.0], vec![0.0; 3]]);
+
+        // A panic in the loop: the guard publishes while the stack unwinds.
+        let record = Record::default();
+        let inner = record.clone();
+        let result = std::panic::catch_unwind(move || {
+            let mut exit = SafeExit { out: inner, safe: None };
+            exit.out.publish(vec![0.3, -1.0, 1.0]);
+            exit.safe = Some(vec![0.25, 0.5]);
+            panic!("a bug in the loop");
+        });
+        assert!(result.is_err());
+        assert_eq!(*record.0.lock().unwrap(), [vec![0.3, -1.0, 1.0], vec![0.25, 0.5]]);
+
+        // Nothing to hold yet (a position interface before the first state): nothing sent.
+        let record = Record::default();
+        drop(SafeExit {
+            out: record.clone(),
+            safe: None,
+        });
+        assert!(record.0.lock().unwrap().is_empty());
+    }
+
+    #[test]
+    fn conditions_change_by_case() {
+        let nan = Condition::Bad(BadState::new(BadKind::NonFinite, "a"));
+        let nan2 = Condition::Bad(BadState::new(BadKind::NonFinite, "b"));
+        let missing = Condition::Bad(BadState::new(BadKind::MissingJoints, "a"));
+        assert!(nan.same_case(&nan2));
+        assert!(!nan.same_case(&missing));
+        assert!(Condition::Stale(0.2).same_case(&Condition::Stale(0.3)));
+        assert!(!Condition::Good.same_case(&nan));
     }
 }

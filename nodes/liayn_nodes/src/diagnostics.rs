@@ -139,7 +139,8 @@ impl DiagnosticsOut {
             ));
             k += 1;
         }
-        let mut bag = BagWriter::create(&path, WriterOptions::default())?;
+        let mut bag = BagWriter::create(&path, WriterOptions::default())
+            .map_err(|e| anyhow::anyhow!("{}: cannot start the diagnostics bag: {e}", path.display()))?;
         let spec = |name: &str, ty: &str, schema: String| TopicSpec::new(name, ty, schema);
         let ids = [
             bag.add_topic(spec(

@@ -153,7 +153,7 @@ pub fn serve<T: Transport>(
     let checkpoints = NodeCheckpoints::hold(&mut trainer, opts.run_dir.clone());
     let start = Instant::now();
     let elapsed_before = trainer.elapsed_before_s;
-    let mut batches = t.subscription::<TransitionBatch>("/transitions", QosKind::Stream)?;
+    let mut batches = t.stream_subscription::<TransitionBatch>("/transitions", trainer.workers.len())?;
     let out = t.publisher::<Weights>("/weights/discriminator", QosKind::Latest)?;
     let mut encoder = match resumed {
         Some(state) => WeightsEncoder::resuming(DISCRIMINATOR_SET, state.next_version_after()),
@@ -184,6 +184,7 @@ pub fn serve<T: Transport>(
             Ok(None) => {}
             Err(e) => tracing::error!("{}: {e}", batches.topic()),
         }
+        feed.report_wait(Instant::now(), batches.topic(), Some(batches.publisher_count()));
         while !shutdown.requested() && feed.take_iteration(Instant::now()) {
             trainer.discriminator_iteration()?;
             summary.version = publish(&trainer, &mut encoder)?;

@@ -7,8 +7,12 @@
 //! iteration for every `rollout_len` new env steps of *each* worker taking part. A worker
 //! with steps still to pay always takes part; one without that has been silent for 5 s is
 //! left out until it sends again (a dead policy node does not stop training, while one
-//! waiting for a newer actor always counts); every worker whose replay is empty must have
-//! sent once before the first iteration.
+//! waiting for a newer actor always counts). A worker the learner has never heard (its
+//! writer not discovered, or a node that never started) is waited for [`WORKER_TIMEOUT`]
+//! after the first batch of any worker, then left out in the same way until it sends: a
+//! graph of 16 workers does not hang on one of them. Its replay stays empty, and an
+//! iteration samples only the replays that hold data. While no iteration is due, the
+//! feed says every 10 s which workers it waits for, what it lacks from each, and for how long.
 
 use std::time::{Duration, Instant};
 
@@ -18,7 +22,7 @@ use liayn_ros::shutdown::Shutdown;
 use liayn_train::demos::{DemoTrajectory, EpisodeAssembler, InMemory};
 use liayn_train::{TrainConfig, Trainer};
 use liayn_transport::batch::rows_of;
-use liayn_transport::{QosKind, Transport};
+use liayn_transport::Transport;
 
 /// Per worker: what was received, and the env steps not yet paid for by an iteration.
 #[derive(Clone, Default)]
@@ -97,11 +101,22 @@ impl WorkerLedger {
     }
 }
 
+/// How often a feed that has no iteration due says what it waits for.
+pub const WAIT_REPORT_EVERY: Duration = Duration::from_secs(10);
+
 /// The ledgers of all workers and the schedule over them.
 pub struct Feed {
     ledgers: Vec<WorkerLedger>,
     left_out: Vec<bool>,
     rollout: u64,
+    /// When the first batch of any worker came (or the feed started, for a resumed one):
+    /// the never-heard workers are waited for [`WORKER_TIMEOUT`] from then.
+    first_heard: Option<Instant>,
+    /// When the feed started, when the last iteration was taken (or the feed started), and
+    /// when the feed last said what it waits for.
+    started: Instant,
+    last_iteration: Instant,
+    last_wait_report: Option<Instant>,
     /// Batches received, and of them refused.
     pub batches: u64,
     pub refused: u64,
@@ -112,32 +127,124 @@ impl Feed {
     /// replay already holds data (a resumed trainer) need not send before the first
     /// iteration: it counts as heard now, and is left out if it stays silent.
     pub fn new(trainer: &Trainer, rollout: u64) -> Feed {
+        let now = Instant::now();
         let mut ledgers = vec![WorkerLedger::default(); trainer.workers.len()];
+        let mut resumed = false;
         for (ledger, w) in ledgers.iter_mut().zip(&trainer.workers) {
             if !w.replay.is_empty() {
-                ledger.last_seen = Some(Instant::now());
+                ledger.last_seen = Some(now);
+                resumed = true;
             }
         }
+        Feed::with_ledgers(ledgers, rollout, now, resumed)
+    }
+
+    fn with_ledgers(ledgers: Vec<WorkerLedger>, rollout: u64, now: Instant, resumed: bool) -> Feed {
         Feed {
             left_out: vec![false; ledgers.len()],
             ledgers,
             rollout,
+            first_heard: resumed.then_some(now),
+            started: now,
+            last_iteration: now,
+            last_wait_report: None,
             batches: 0,
             refused: 0,
         }
     }
 
-    /// The workers taking part now, and whether an iteration is due on them: every
-    /// worker has been heard, and each taking part has its `rollout` env steps to pay.
+    /// Whether the workers never heard are still waited for before any iteration: until
+    /// [`WORKER_TIMEOUT`] after the first batch of any worker.
+    fn waiting_for_unheard(&self, now: Instant) -> bool {
+        self.ledgers.iter().any(|l| l.last_seen.is_none())
+            && self
+                .first_heard
+                .is_none_or(|t| now.duration_since(t) < WORKER_TIMEOUT)
+    }
+
+    /// The workers taking part now, and whether an iteration is due on them: every worker
+    /// has been heard (or waited for long enough), and each taking part has its `rollout`
+    /// env steps to pay.
     fn schedule(&self, now: Instant) -> (Vec<usize>, bool) {
         let (ledgers, rollout) = (&self.ledgers, self.rollout);
         let taking_part: Vec<usize> = (0..ledgers.len())
             .filter(|&r| ledgers[r].credit >= rollout || ledgers[r].active(now))
             .collect();
-        let due = ledgers.iter().all(|l| l.last_seen.is_some())
+        let due = !self.waiting_for_unheard(now)
             && !taking_part.is_empty()
             && taking_part.iter().all(|&r| ledgers[r].credit >= rollout);
         (taking_part, due)
+    }
+
+    /// What the schedule waits for now, worker by worker (`None` when an iteration is due):
+    /// the workers never heard, and those taking part that have not sent their next
+    /// `rollout` env steps, each with how long.
+    pub fn waiting_for(&self, now: Instant) -> Option<String> {
+        let (taking_part, due) = self.schedule(now);
+        if due {
+            return None;
+        }
+        let since = |t: Instant| format!("{:.0} s", now.duration_since(t).as_secs_f64());
+        let mut parts = Vec::new();
+        let unheard: Vec<String> = (0..self.ledgers.len())
+            .filter(|&r| self.ledgers[r].last_seen.is_none())
+            .map(|r| r.to_string())
+            .collect();
+        if !unheard.is_empty() {
+            let bound = match self.first_heard {
+                Some(t) if self.waiting_for_unheard(now) => format!(
+                    "; waited for {} after the first worker's, left out after {:.0} s",
+                    since(t),
+                    WORKER_TIMEOUT.as_secs_f64()
+                ),
+                Some(_) => "; left out until they send".to_owned(),
+                None => " (no worker heard yet)".to_owned(),
+            };
+            parts.push(format!(
+                "worker(s) {}: no batch yet, {} since this node started{bound}",
+                unheard.join(", "),
+                since(self.started)
+            ));
+        }
+        for &r in &taking_part {
+            let l = &self.ledgers[r];
+            if l.credit < self.rollout {
+                parts.push(format!(
+                    "worker {r}: {} of its {} env steps for the next iteration, its last batch {} ago",
+                    l.credit,
+                    self.rollout,
+                    l.last_seen.map_or_else(|| "never".to_owned(), since)
+                ));
+            }
+        }
+        if parts.is_empty() {
+            parts.push("no worker has sent for the last 5 s".to_owned());
+        }
+        Some(parts.join("; "))
+    }
+
+    /// Says (at WARN, every [`WAIT_REPORT_EVERY`]) what the schedule waits for once no
+    /// iteration has been due for that long; `matched` adds how many publishers of the
+    /// topic discovery has matched (DDS), against the workers expected.
+    pub fn report_wait(&mut self, now: Instant, topic: &str, matched: Option<usize>) {
+        if now.duration_since(self.last_iteration) < WAIT_REPORT_EVERY
+            || self
+                .last_wait_report
+                .is_some_and(|t| now.duration_since(t) < WAIT_REPORT_EVERY)
+        {
+            return;
+        }
+        let Some(what) = self.waiting_for(now) else {
+            return;
+        };
+        self.last_wait_report = Some(now);
+        let matched = matched.map_or(String::new(), |m| {
+            format!(" ({m} publisher(s) of {topic} matched, {} workers expected)", self.ledgers.len())
+        });
+        tracing::warn!(
+            "no iteration for {:.0} s: waiting for {what}{matched}",
+            now.duration_since(self.last_iteration).as_secs_f64()
+        );
     }
 
     /// Whether an iteration could run on what was received (without debiting it): at the
@@ -151,8 +258,15 @@ impl Feed {
         let (taking_part, due) = self.schedule(now);
         for (r, left_out) in self.left_out.iter_mut().enumerate() {
             let out = !taking_part.contains(&r);
-            if out && !*left_out && self.ledgers[r].last_seen.is_some() {
-                tracing::warn!("worker {r}: nothing for {WORKER_TIMEOUT:?}; training goes on without it");
+            if out && !*left_out && (due || self.ledgers[r].last_seen.is_some()) {
+                if self.ledgers[r].last_seen.is_some() {
+                    tracing::warn!("worker {r}: nothing for {WORKER_TIMEOUT:?}; training goes on without it");
+                } else {
+                    tracing::warn!(
+                        "worker {r}: no batch yet, {WORKER_TIMEOUT:?} after the first worker's; training goes on \
+                         without it until it sends"
+                    );
+                }
             }
             *left_out = out;
         }
@@ -162,6 +276,8 @@ impl Feed {
         for &r in &taking_part {
             self.ledgers[r].credit -= self.rollout;
         }
+        self.last_iteration = now;
+        self.last_wait_report = None;
         true
     }
 
@@ -201,6 +317,7 @@ impl Feed {
         };
         // The env steps in this batch: one row each, but for the absorbing self-loops.
         let batch_steps = rows.iter().filter(|r| !is_absorbing(&r.obs)).count() as u64;
+        self.first_heard.get_or_insert_with(Instant::now);
         let receipt = self.ledgers[rank].receive(
             batch.incarnation,
             batch.sequence,
@@ -239,6 +356,10 @@ impl Feed {
     }
 }
 
+/// [`liayn_transport::qos::STREAM_DEPTH`]s of demonstration steps a learner's reader holds
+/// before it takes them.
+const DEMO_READER_SLOTS: usize = 16;
+
 /// The first `demos.num` complete episodes heard on `demos.topic` (a bag player replaying
 /// demonstrations), checked against the environment's sizes; `None` if asked to stop first.
 /// An episode of the wrong sizes or with a lost message is dropped with a logged reason.
@@ -248,7 +369,10 @@ pub fn hear_demonstrations<T: Transport>(
     shutdown: &Shutdown,
 ) -> anyhow::Result<Option<InMemory>> {
     let spec = liayn_env::spec(&cfg.env)?;
-    let mut steps = t.subscription::<EnvStep>(&cfg.demo_topic, QosKind::Stream)?;
+    // Room for a few seconds of the player (1500 messages/s from `liayn graph` and
+    // graph.sh) while this node is starved at start-up: with 256, a 16-worker graph of
+    // separate processes lost a demonstration step (1 run of 1).
+    let mut steps = t.stream_subscription::<EnvStep>(&cfg.demo_topic, DEMO_READER_SLOTS)?;
     let want = cfg.demo_count;
     tracing::info!("waiting for {want} demonstration episodes on {} (e.g. liayn play BAG --wait-for-subscribers)", steps.topic());
     let mut asm = EpisodeAssembler::default();
@@ -259,6 +383,10 @@ pub fn hear_demonstrations<T: Transport>(
     let first_wait = Duration::from_secs_f64(cfg.demo_timeout_s);
     let silence = first_wait.min(Duration::from_secs(10));
     let (mut last_heard, mut heard_any) = (Instant::now(), false);
+    // Messages that do not decode as EnvStep: a player on a topic of another type. Logged
+    // once a second with a count; 10 s of them and nothing readable ends the wait.
+    let (mut unreadable, mut unreadable_logged, mut first_unreadable) = (0u64, 0u64, None::<Instant>);
+    let mut last_unreadable_log = Instant::now() - Duration::from_secs(1);
     while episodes.len() < want {
         if shutdown.requested() {
             return Ok(None);
@@ -281,6 +409,28 @@ pub fn hear_demonstrations<T: Transport>(
                 m
             }
             Ok(None) => continue,
+            Err(e @ liayn_transport::RecvError::Read { .. }) => {
+                unreadable += 1;
+                let first = *first_unreadable.get_or_insert_with(Instant::now);
+                if !heard_any && first.elapsed() >= Duration::from_secs(10) {
+                    anyhow::bail!(
+                        "{}: {unreadable} message(s) in {:.0} s, none of them a {} ({e}): the publisher plays \
+                         a topic of another type (for a bag, `liayn bag info BAG` lists each topic's type)",
+                        steps.topic(),
+                        first.elapsed().as_secs_f64(),
+                        <EnvStep as liayn_msgs::RosMessage>::TYPE_NAME
+                    );
+                }
+                if last_unreadable_log.elapsed() >= Duration::from_secs(1) {
+                    tracing::warn!(
+                        "{e} ({} such message(s) since the last report; expected {})",
+                        unreadable - unreadable_logged,
+                        <EnvStep as liayn_msgs::RosMessage>::TYPE_NAME
+                    );
+                    (unreadable_logged, last_unreadable_log) = (unreadable, Instant::now());
+                }
+                continue;
+            }
             Err(e) => {
                 tracing::warn!("{}: {e}", steps.topic());
                 continue;
@@ -366,7 +516,15 @@ pub fn open_trainer<T: Transport>(
     let total = cfg.total_env_steps;
     let (trainer, resumed) = if resume {
         let (trainer, ckpt) = liayn_train::checkpoint::load_newest_intact(run_dir, |c| c.total_env_steps = total)?;
-        let state: NodeState = serde_json::from_value(liayn_train::checkpoint::node_state(&ckpt)?)
+        let node = liayn_train::checkpoint::node_state(&ckpt)?;
+        anyhow::ensure!(
+            !node.is_null(),
+            "{}: a checkpoint of a single-process run (`liayn train`), not of a trainer node; resume it with \
+             `liayn train --resume {}`",
+            ckpt.display(),
+            run_dir.display()
+        );
+        let state: NodeState = serde_json::from_value(node)
             .map_err(|e| anyhow::anyhow!("{}: not a trainer node's checkpoint: {e}", ckpt.display()))?;
         tracing::info!(
             "resuming from {} at iteration {}, {} env steps, weights version {}",
@@ -640,14 +798,9 @@ mod tests {
     #[test]
     fn the_schedule_waits_for_every_worker_and_leaves_out_a_silent_one() {
         let t0 = Instant::now();
-        let mut f = Feed {
-            ledgers: vec![WorkerLedger::default(); 2],
-            left_out: vec![false; 2],
-            rollout: 2,
-            batches: 0,
-            refused: 0,
-        };
+        let mut f = Feed::with_ledgers(vec![WorkerLedger::default(); 2], 2, t0, false);
         f.ledgers[0].receive(1, 0, 4, 4, t0);
+        f.first_heard = Some(t0);
         assert!(!f.owes(t0) && !f.take_iteration(t0), "worker 1 has never sent");
         f.ledgers[1].receive(2, 0, 2, 2, t0);
         assert!(f.take_iteration(t0), "both have 2 env steps to pay");
@@ -657,6 +810,37 @@ mod tests {
         assert!(f.owes(later) && f.take_iteration(later));
         assert!(f.left_out[1] && !f.left_out[0]);
         assert!(!f.take_iteration(later), "nobody has steps to pay");
+    }
+
+    #[test]
+    fn a_worker_never_heard_is_waited_for_then_left_out_until_it_sends() {
+        let t0 = Instant::now();
+        let mut f = Feed::with_ledgers(vec![WorkerLedger::default(); 3], 2, t0, false);
+        assert!(f.waiting_for(t0).unwrap().contains("no worker heard yet"));
+        let t1 = t0 + Duration::from_secs(3);
+        f.first_heard = Some(t1);
+        f.ledgers[0].receive(1, 0, 2, 2, t1);
+        f.ledgers[1].receive(2, 0, 2, 2, t1);
+        assert!(!f.take_iteration(t1), "worker 2 is still waited for");
+        let what = f.waiting_for(t1).unwrap();
+        assert!(what.contains("worker(s) 2: no batch yet, 3 s since this node started"), "{what}");
+        // The bound of a dead worker after the first batch: worker 2 is left out.
+        let t2 = t1 + WORKER_TIMEOUT;
+        f.ledgers[0].receive(1, 1, 4, 2, t2);
+        f.ledgers[1].receive(2, 1, 4, 2, t2);
+        assert!(f.take_iteration(t2), "workers 0 and 1 pay, worker 2 is left out");
+        assert!(f.left_out[2] && !f.left_out[0] && !f.left_out[1]);
+        assert!(f.take_iteration(t2) && !f.take_iteration(t2), "their second batches' steps");
+        // Worker 2 sends: it takes part again, and the schedule waits for its steps.
+        f.ledgers[2].receive(3, 0, 2, 2, t2);
+        f.ledgers[0].receive(1, 2, 6, 2, t2);
+        f.ledgers[1].receive(2, 2, 6, 2, t2);
+        assert!(f.take_iteration(t2) && !f.left_out[2]);
+        f.ledgers[0].receive(1, 3, 8, 2, t2);
+        f.ledgers[1].receive(2, 3, 8, 2, t2);
+        assert!(!f.take_iteration(t2), "worker 2 is alive and owes its next steps");
+        let what = f.waiting_for(t2).unwrap();
+        assert!(what.contains("worker 2: 0 of its 2 env steps"), "{what}");
     }
 
     #[test]

@@ -155,7 +155,7 @@ pub fn serve<T: Transport>(
         checkpoints.save(trainer, actor_version, elapsed_s, csv_rows)
     };
 
-    let mut batches = t.subscription::<TransitionBatch>("/transitions", QosKind::Stream)?;
+    let mut batches = t.stream_subscription::<TransitionBatch>("/transitions", trainer.workers.len())?;
     let mut diagnostics = DiagnosticsOut::new(t, NODE_NAME, DEFAULT_WARN_BELOW)?;
     let mut remote_d = if opts.remote_discriminator {
         let disc = trainer
@@ -229,6 +229,9 @@ pub fn serve<T: Transport>(
         weights_out.topic(),
     );
 
+    if let Some(limit) = trainer.cfg.unlimited_budget_note(false) {
+        tracing::info!("{limit}");
+    }
     std::fs::create_dir_all(&opts.run_dir)
         .with_context(|| format!("{}: cannot create the run directory", opts.run_dir.display()))?;
     diagnostics.record_to(&opts.run_dir.join("diagnostics"))?;
@@ -280,6 +283,9 @@ pub fn serve<T: Transport>(
                 None
             })
         };
+        if !paused && !waited {
+            feed.report_wait(Instant::now(), batches.topic(), Some(batches.publisher_count()));
+        }
         if let Some(batch) = received.filter(|_| budget.taking(&trainer)) {
             // How far behind the learner the acting actor was: in iterations for our own
             // actor, in versions for a policy trainer's.

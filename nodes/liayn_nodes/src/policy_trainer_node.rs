@@ -92,7 +92,7 @@ pub fn serve<T: Transport>(
     let rollout = trainer.cfg.rollout_len as u64;
     let checkpoints = NodeCheckpoints::hold(&mut trainer, opts.run_dir.clone());
     let (start, elapsed_before) = (Instant::now(), trainer.elapsed_before_s);
-    let mut batches = t.subscription::<TransitionBatch>("/transitions", QosKind::Stream)?;
+    let mut batches = t.stream_subscription::<TransitionBatch>("/transitions", trainer.workers.len())?;
     let mut critic = RemoteSet::new(WeightsReceiver::new(
         t.subscription::<Weights>("/weights/critic", QosKind::Latest)?,
         WeightsDecoder::for_params(CRITIC_SET, trainer.agent.critic.params()),
@@ -157,6 +157,7 @@ pub fn serve<T: Transport>(
                 Ok(None) => {}
                 Err(e) => tracing::error!("{}: {e}", batches.topic()),
             }
+            feed.report_wait(Instant::now(), batches.topic(), Some(batches.publisher_count()));
             critic.take(&mut trainer, |t, w| w.load_into(t.agent.critic.params()))?;
         }
         // Iteration k takes the critic of the critic trainer's iteration k.

@@ -122,7 +122,7 @@ pub fn serve<T: Transport>(t: &mut T, config: SimConfig, shutdown: &Shutdown) ->
                     answered = true;
                     break msg.data;
                 }
-                Err(r) => r.log(&action_topic),
+                Err(r) => sim.log_rejection(&r, &action_topic),
             }
         };
         if let Some(due) = sim.due() {

@@ -126,3 +126,53 @@ mod tests {
         EnvFilter::try_new(f).unwrap();
     }
 }
+
+
+/// Lets a repeated log line through at most once per `period`, and counts the ones held
+/// back in between (a flood of the same WARN, e.g. one per refused action, becomes one line
+/// a second with a count).
+#[derive(Debug, Clone)]
+pub struct RateLimit {
+    period: std::time::Duration,
+    last: Option<std::time::Instant>,
+    held_back: u64,
+}
+
+impl RateLimit {
+    pub fn new(period: std::time::Duration) -> RateLimit {
+        RateLimit { period, last: None, held_back: 0 }
+    }
+
+    /// `Some(n)` when a line may be logged now, `n` being how many were held back since the
+    /// last one; `None` (counted) otherwise.
+    pub fn allow(&mut self, now: std::time::Instant) -> Option<u64> {
+        match self.last {
+            Some(t) if now.duration_since(t) < self.period => {
+                self.held_back += 1;
+                None
+            }
+            _ => {
+                self.last = Some(now);
+                Some(std::mem::take(&mut self.held_back))
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod rate_limit_tests {
+    use super::RateLimit;
+    use std::time::{Duration, Instant};
+
+    #[test]
+    fn a_flood_becomes_one_line_a_period_with_a_count() {
+        let mut r = RateLimit::new(Duration::from_secs(1));
+        let t0 = Instant::now();
+        assert_eq!(r.allow(t0), Some(0));
+        for k in 1..=100 {
+            assert_eq!(r.allow(t0 + Duration::from_millis(k * 9)), None);
+        }
+        assert_eq!(r.allow(t0 + Duration::from_secs(1)), Some(100));
+        assert_eq!(r.allow(t0 + Duration::from_millis(1500)), None);
+    }
+}

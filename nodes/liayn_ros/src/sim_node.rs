@@ -488,6 +488,9 @@ pub struct Simulation {
     live: LiveParams,
     /// An episode ended and the next starts after `episode_pause`.
     start_pending: bool,
+    /// Refused actions are logged once a second with a count: a namesake simulator's
+    /// agent sends one per step (22887 lines in 20 s, once).
+    rejections_logged: crate::logging::RateLimit,
 }
 
 impl Simulation {
@@ -524,7 +527,25 @@ impl Simulation {
             last_progress: (Instant::now(), 0),
             live: LiveParams::default(),
             start_pending: false,
+            rejections_logged: crate::logging::RateLimit::new(Duration::from_secs(1)),
         })
+    }
+
+    /// Logs a refused action received on `topic` (see [`Rejection::log`]); a namesake's
+    /// actions (one per step of the other simulator) at most once a second, with how many
+    /// were held back. Invalid actions are each logged: each is its agent's bug.
+    pub fn log_rejection(&mut self, rejection: &Rejection, topic: &str) {
+        if !matches!(rejection, Rejection::Foreign { .. }) {
+            return rejection.log(topic);
+        }
+        if let Some(held_back) = self.rejections_logged.allow(Instant::now()) {
+            let more = if held_back > 0 {
+                format!(" ({held_back} more refused since the last report)")
+            } else {
+                String::new()
+            };
+            tracing::warn!("{}{more}", rejection.describe(topic));
+        }
     }
 
     /// Applies the live parameters set since the last step (`rate`: pacing goes on from
@@ -1063,7 +1084,7 @@ async fn lock_step(
                             break msg.data;
                         }
                         Err(r @ Rejection::Invalid { .. }) => node.log(LogLevel::Error, &r.describe(&action_topic)),
-                        Err(r) => r.log(&action_topic),
+                        Err(r) => sim.log_rejection(&r, &action_topic),
                     }
                 }
                 received = reset_stream.select_next_some() => {

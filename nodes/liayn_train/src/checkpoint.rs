@@ -465,22 +465,13 @@ pub fn load_newest_intact(path: &Path, adjust: impl Fn(&mut TrainConfig)) -> Res
     if path.join("manifest.json").is_file() {
         return Ok((load(path, adjust)?, path.to_owned()));
     }
-    let named = resolve(path);
-    let root = [path.join("checkpoints"), path.to_owned()]
-        .into_iter()
-        .find(|r| r.join("latest").is_file())
-        .unwrap_or_else(|| path.join("checkpoints"));
-    let mut candidates: Vec<PathBuf> = named.iter().cloned().collect();
-    let mut older: Vec<PathBuf> = std::fs::read_dir(&root)
-        .map(|rd| {
-            rd.filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("step_")))
-                .filter(|p| p.join("manifest.json").is_file())
-                .collect()
-        })
-        .unwrap_or_default();
-    older.sort(); // step_<zero-padded env steps>: name order is age order
-    candidates.extend(older.into_iter().rev().filter(|p| named.as_ref().map_or(true, |n| n != p)));
+    let (named, candidates) = resume_candidates(path);
+    if let (Err(e), Some(first)) = (&named, candidates.first()) {
+        eprintln!(
+            "liayn_train: {e}; resuming from the newest checkpoint folder instead, {}",
+            first.display()
+        );
+    }
     let mut first_err = None;
     for (k, dir) in candidates.iter().enumerate() {
         match load(dir, &adjust) {
@@ -503,6 +494,54 @@ pub fn load_newest_intact(path: &Path, adjust: impl Fn(&mut TrainConfig)) -> Res
         (Err(e), None) => e,
         (_, Some(e)) => e,
         (Ok(_), None) => ckpt_err(path, "no checkpoint to resume"),
+    })
+}
+
+/// The checkpoints a resume of run directory `path` tries, newest first: the one
+/// `checkpoints/latest` names (if it names one), then every `step_*` folder with a
+/// manifest. Also what `latest` resolved to (its error: missing, empty, dangling).
+fn resume_candidates(path: &Path) -> (Result<PathBuf>, Vec<PathBuf>) {
+    let named = resolve(path);
+    let root = [path.join("checkpoints"), path.to_owned()]
+        .into_iter()
+        .find(|r| r.join("latest").is_file())
+        .unwrap_or_else(|| path.join("checkpoints"));
+    let mut candidates: Vec<PathBuf> = named.iter().cloned().collect();
+    let mut older: Vec<PathBuf> = std::fs::read_dir(&root)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("step_")))
+                .filter(|p| p.join("manifest.json").is_file())
+                .collect()
+        })
+        .unwrap_or_default();
+    older.sort(); // step_<zero-padded env steps>: name order is age order
+    candidates.extend(older.into_iter().rev().filter(|p| named.as_ref().map_or(true, |n| n != p)));
+    (named, candidates)
+}
+
+/// The run's own saved configuration, as a resume of `path` will take it: the
+/// `params.yaml` of the newest checkpoint a resume tries that has one that reads (the
+/// settings are the run's whichever checkpoint the resume falls back to), and that
+/// checkpoint.
+pub fn saved_config(path: &Path) -> Result<(TrainConfig, PathBuf)> {
+    let candidates = if path.join("manifest.json").is_file() {
+        vec![path.to_owned()]
+    } else {
+        resume_candidates(path).1
+    };
+    let mut first_err = None;
+    for dir in candidates {
+        match TrainConfig::from_file(&dir.join("params.yaml")) {
+            Ok(cfg) => return Ok((cfg, dir)),
+            Err(e) => {
+                first_err.get_or_insert(e);
+            }
+        }
+    }
+    Err(match first_err {
+        Some(e) => e.into(),
+        None => ckpt_err(path, "no checkpoint to resume (no checkpoints/step_* folder with a manifest)"),
     })
 }
 

@@ -287,6 +287,22 @@ macro_rules! train_config {
         }
 
         impl TrainConfig {
+    /// What a budget of `total_env_steps: 0` means, said at the start of a run (`None` for
+    /// a run with an env-step budget).
+    /// `wall_clock`: whether this trainer ends at `wall_clock_hours` (the single process
+    /// does; the node suite's learner trains until stopped).
+    pub fn unlimited_budget_note(&self, wall_clock: bool) -> Option<String> {
+        (self.total_env_steps == 0).then(|| match wall_clock {
+            true if self.wall_clock_hours > 0.0 => format!(
+                "total_env_steps is 0: no env-step limit; the run ends after wall_clock_hours ({} h) of training, or on Ctrl-C",
+                self.wall_clock_hours
+            ),
+            _ => "total_env_steps is 0: no env-step limit; this node trains until it is stopped (Ctrl-C, SIGTERM)".to_owned(),
+        })
+    }
+}
+
+impl TrainConfig {
             /// Every parameter key, in declaration order.
             pub const KEYS: &'static [&'static str] = &[$($key),*];
 
@@ -970,6 +986,15 @@ fn yaml_value(v: &ParamValue) -> String {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_run_without_an_env_step_budget_says_what_ends_it() {
+        let cfg = super::TrainConfig { total_env_steps: 0, wall_clock_hours: 12.0, ..Default::default() };
+        assert!(cfg.unlimited_budget_note(true).unwrap().contains("wall_clock_hours (12 h)"));
+        assert!(cfg.unlimited_budget_note(false).unwrap().contains("until it is stopped"));
+        let cfg = super::TrainConfig { total_env_steps: 10, ..cfg };
+        assert!(cfg.unlimited_budget_note(true).is_none());
+    }
+
     use super::*;
 
     fn write(name: &str, text: &str) -> std::path::PathBuf {

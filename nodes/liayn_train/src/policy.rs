@@ -123,8 +123,17 @@ impl Policy {
     /// A policy exported by [`Policy::export`].
     pub fn load_exported(file: &Path) -> Result<Self> {
         let bytes = std::fs::read(file).map_err(io_err(file))?;
-        let (_, header) =
-            SafeTensors::read_metadata(&bytes).map_err(|e| ckpt_err(file, format!("not a safetensors file: {e}")))?;
+        let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| {
+            if file.extension().is_some_and(|x| x.eq_ignore_ascii_case("onnx")) {
+                ckpt_err(
+                    file,
+                    "an ONNX model (for onnxruntime and the like), not liayn's policy file: give the \
+                     policy.safetensors that `liayn export-policy` writes (without --format onnx), or a checkpoint",
+                )
+            } else {
+                ckpt_err(file, format!("not a safetensors file: {e}"))
+            }
+        })?;
         let meta: HashMap<String, String> = header.metadata().clone().unwrap_or_default();
         let get = |key: &str| {
             meta.get(key)

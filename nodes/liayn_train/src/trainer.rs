@@ -551,7 +551,7 @@ impl Trainer {
             let mut obs = Vec::new();
             let od = self.norm.width();
             let zero_action = self.cfg.absorbing && self.cfg.absorbing_zero_action;
-            for w in &mut self.workers {
+            for w in self.workers.iter_mut().filter(|w| !w.replay.is_empty()) {
                 let ages = w.replay.sample_indices(b, &mut w.rng)?;
                 let sampled = w.replay.gather(&ages).obs;
                 // As in the agent step: no actor loss on the absorbing rows.
@@ -589,7 +589,9 @@ impl Trainer {
             Vec::with_capacity(b * width * self.workers.len()),
             Vec::new(),
         );
-        for w in &mut self.workers {
+        // A worker the learner has not heard from yet (left out at start, see the node
+        // suite's feed) has an empty replay: it adds no rows until it sends.
+        for w in self.workers.iter_mut().filter(|w| !w.replay.is_empty()) {
             let ages = w.replay.sample_indices(b, &mut w.rng)?;
             let tb = w.replay.gather(&ages);
             let (o, a) = (w.replay.obs_dim(), w.replay.act_dim());
@@ -627,10 +629,11 @@ impl Trainer {
         let (mut reward_sum, mut reward_n) = (0.0f64, 0usize);
         // Each worker's indices from its own generator (drawn before any reward: the same
         // draws as sampling worker by worker).
+        // A worker with an empty replay (not heard from yet) adds no rows.
         let all_ages = self
             .workers
             .iter_mut()
-            .map(|w| w.replay.sample_indices(b, &mut w.rng))
+            .map(|w| (!w.replay.is_empty()).then(|| w.replay.sample_indices(b, &mut w.rng)).transpose())
             .collect::<liayn_core::Result<Vec<_>>>()?;
         // f_psi sees raw (s, a), or (forward_model.normalize_input, the reference) the
         // agent's observation statistics inside f.
@@ -638,6 +641,7 @@ impl Trainer {
         if let Some(fm) = self.forward_model.as_mut() {
             let mut tb = TransitionBatch::default();
             for (w, ages) in self.workers.iter().zip(&all_ages) {
+                let Some(ages) = ages else { continue };
                 let t = w.replay.gather(ages);
                 tb.rows += t.rows;
                 tb.obs.extend(t.obs);
@@ -650,6 +654,7 @@ impl Trainer {
         let fm = self.forward_model.as_ref().map(|f| &f.model);
         let (mut kappa_sum, mut kappa_n, mut kappa_min) = (0.0f64, 0usize, f64::INFINITY);
         for (w, ages) in self.workers.iter_mut().zip(all_ages) {
+            let Some(ages) = ages else { continue };
             let sample = match self.disc.as_mut() {
                 Some(disc) => {
                     let mut rf =
@@ -1041,6 +1046,9 @@ impl Trainer {
                     String::new()
                 },
             ));
+            if let Some(limit) = self.cfg.unlimited_budget_note(true) {
+                say(format!("liayn_train: {limit}"));
+            }
             if let Some(e) = &self.expert {
                 say(format!(
                     "demonstrations: {} trajectories, {} pairs, expert return {:.1} ({:.1})",

@@ -452,6 +452,40 @@ fn damaged_checkpoints_are_refused_and_resume_falls_back_to_the_newest_intact_on
 }
 
 #[test]
+fn a_resume_whose_latest_is_missing_empty_or_dangling_keeps_the_runs_settings() {
+    // The settings a default config does not have: a resume that fell back to the
+    // defaults (eval.every 10, checkpoint.every_env_steps 100000) would show them.
+    let dir = tmp("latest_gone");
+    let cfg = TrainConfig { checkpoint_every: 100, checkpoint_keep: 3, eval_every: 30, ..small(Mode::TaskReward) };
+    train(cfg, &opts(&dir)).unwrap();
+    let ckpts = dir.join("checkpoints");
+    let latest = ckpts.join("latest");
+    let newest = ckpts.join("step_000000000400");
+    for (case, damage) in [
+        ("missing", None),
+        ("empty", Some("")),
+        ("dangling", Some("step_000000009999")),
+    ] {
+        match damage {
+            None => std::fs::remove_file(&latest).unwrap(),
+            Some(name) => std::fs::write(&latest, name).unwrap(),
+        }
+        let (saved, from) = checkpoint::saved_config(&dir).unwrap();
+        assert_eq!(from, newest, "{case}");
+        assert_eq!((saved.eval_every, saved.checkpoint_every), (30, 100), "{case}");
+        let (t, from) = checkpoint::load_newest_intact(&dir, |_| {}).unwrap();
+        assert_eq!((from, t.env_steps), (newest.clone(), 400), "{case}");
+        assert_eq!((t.cfg.eval_every, t.cfg.checkpoint_every), (30, 100), "{case}");
+        std::fs::write(&latest, "step_000000000400").unwrap();
+    }
+    // A resume after such a fallback checkpoints on the run's own schedule.
+    std::fs::remove_file(&latest).unwrap();
+    let s = resume(&dir, Some(600), false, false).unwrap();
+    assert_eq!(s.env_steps, 600);
+    assert!(ckpts.join("step_000000000500").is_dir(), "checkpoint.every_env_steps 100 kept");
+}
+
+#[test]
 fn a_bad_resume_path_is_named() {
     let e = checkpoint::resolve(Path::new("/nonexistent/run"))
         .err()

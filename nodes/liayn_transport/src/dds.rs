@@ -109,11 +109,45 @@ impl Transport for Dds {
         topic: &str,
         kind: QosKind,
     ) -> Result<Subscription<M>, Error> {
+        self.subscription_with(topic, kind, kind.profile())
+    }
+
+    fn stream_subscription<M: Message>(
+        &mut self,
+        topic: &str,
+        publishers: usize,
+    ) -> Result<Subscription<M>, Error> {
+        // RustDDS acknowledges a sample once it is in the reader's cache, and a keyless
+        // topic's keep-last history counts the samples of all its writers together: with
+        // 16 workers and the learner evaluating, a cache of 256 overwrote hundreds of
+        // batches (the writers never waited). A workers' lead is bounded by its
+        // `max_lead_steps` (~50 batches by default), far below 256 each.
+        let depth = crate::qos::STREAM_DEPTH * publishers.max(1);
+        let profile = QosKind::Stream.profile().history(ros2_client::qos::History::KeepLast { depth });
+        self.subscription_with(topic, QosKind::Stream, profile)
+    }
+
+    fn idle(&self, duration: Duration) {
+        self.shared.idle(duration);
+    }
+
+    fn live_parameters(&self) -> Option<liayn_ros::node::LiveParams> {
+        Some(self.shared.node.borrow().live_parameters())
+    }
+}
+
+impl Dds {
+    fn subscription_with<M: Message>(
+        &mut self,
+        topic: &str,
+        kind: QosKind,
+        profile: ros2_client::QosProfile,
+    ) -> Result<Subscription<M>, Error> {
         let (subscription, name) = self
             .shared
             .node
             .borrow_mut()
-            .subscription::<M>(topic, kind.profile())?;
+            .subscription::<M>(topic, profile)?;
         Ok(Subscription::new(
             name,
             kind,
@@ -125,14 +159,6 @@ impl Transport for Dds {
                 shared: self.shared.clone(),
             }),
         ))
-    }
-
-    fn idle(&self, duration: Duration) {
-        self.shared.idle(duration);
-    }
-
-    fn live_parameters(&self) -> Option<liayn_ros::node::LiveParams> {
-        Some(self.shared.node.borrow().live_parameters())
     }
 }
 

@@ -98,6 +98,18 @@ pub trait Transport {
         topic: &str,
         kind: QosKind,
     ) -> Result<Subscription<M>, Error>;
+    /// A subscription to a [`QosKind::Stream`] topic that `publishers` publishers feed
+    /// (the workers of `/transitions`): it holds [`crate::qos::STREAM_DEPTH`] untaken
+    /// messages per publisher, so that no publisher's burst overwrites another's while the
+    /// node is busy (an evaluation). In-process every publisher already waits for room.
+    fn stream_subscription<M: Message>(
+        &mut self,
+        topic: &str,
+        publishers: usize,
+    ) -> Result<Subscription<M>, Error> {
+        let _ = publishers;
+        self.subscription(topic, QosKind::Stream)
+    }
     /// Waits `duration`, letting the transport do its background work meanwhile (DDS:
     /// the node's discovery and parameter services).
     fn idle(&self, duration: Duration);

@@ -468,3 +468,82 @@ fn in_process_endpoints_must_agree_on_type_and_kind() {
     }
     .into_message();
 }
+
+/// 40 participants on one host and domain, as `liayn graph` composes for the paper's 16
+/// workers: every publisher is matched with its subscriber and delivers. Participant ids
+/// 12 and above once never met each other (RustDDS probed ids 0..12 only, and `lo` has no
+/// multicast); a match event lost to a full status channel left ros2-client's count at 0.
+#[test]
+fn forty_participants_on_one_host_all_discover_each_other() {
+    const PAIRS: usize = 20;
+    let mut g = dds(20, "forty");
+    let mut ends = Vec::new();
+    for i in 0..PAIRS {
+        let mut a = g.node(&format!("a{i}"), "");
+        let mut b = g.node(&format!("b{i}"), "");
+        let out = a.publisher::<TransitionBatch>(&format!("pair{i}"), QosKind::Stream).unwrap();
+        let sub = b.subscription::<TransitionBatch>(&format!("pair{i}"), QosKind::Stream).unwrap();
+        ends.push((a, b, out, sub));
+    }
+    let deadline = std::time::Instant::now() + Duration::from_secs(40);
+    let unmatched = |ends: &[(Dds, Dds, liayn_transport::Publisher<TransitionBatch>, _)]| -> Vec<usize> {
+        (0..ends.len()).filter(|&i| ends[i].2.subscription_count() == 0).collect()
+    };
+    while !unmatched(&ends).is_empty() && std::time::Instant::now() < deadline {
+        ends[0].0.idle(Duration::from_millis(200));
+    }
+    assert!(unmatched(&ends).is_empty(), "pairs never matched: {:?}", unmatched(&ends));
+    for (i, (_, _, out, sub)) in ends.iter_mut().enumerate() {
+        out.publish(batch(i as u64)).unwrap();
+        let got = sub.recv_timeout(LONG).unwrap().map(|b| b.sequence);
+        assert_eq!(got, Some(i as u64), "pair {i}");
+    }
+}
+
+/// A stream subscription for several publishers keeps each one's burst while the
+/// application takes nothing (a learner evaluating): with one keep-last history of
+/// `STREAM_DEPTH` for all of them, 4 publishers of 200 lost hundreds.
+#[test]
+fn a_stream_subscription_for_many_publishers_loses_nothing_of_their_bursts() {
+    const PUBLISHERS: usize = 4;
+    const EACH: u64 = 200;
+    let mut g = dds(21, "many");
+    let mut learner = g.node("learner", "");
+    let mut sub = learner.stream_subscription::<TransitionBatch>("/transitions_many", PUBLISHERS).unwrap();
+    let mut workers: Vec<_> = (0..PUBLISHERS).map(|i| g.node(&format!("w{i}"), "")).collect();
+    let outs: Vec<_> = workers
+        .iter_mut()
+        .map(|w| w.publisher::<TransitionBatch>("/transitions_many", QosKind::Stream).unwrap())
+        .collect();
+    assert!(outs.iter().all(|o| o.wait_for_subscribers(1, LONG)));
+    assert!(sub.wait_for_publishers(PUBLISHERS, LONG));
+    // Each writer's first sample is taken before the flood: from then on every loss is
+    // reported (a reader learns where each writer's stream starts from its first sample).
+    for o in &outs {
+        o.publish(batch(0)).unwrap();
+    }
+    let mut first = 0;
+    while first < PUBLISHERS {
+        if sub.recv_timeout(LONG).unwrap().is_some() {
+            first += 1;
+        }
+    }
+    for s in 1..=EACH {
+        for o in &outs {
+            o.publish(batch(s)).unwrap();
+        }
+    }
+    for o in &outs {
+        assert!(o.flush(LONG), "every sample reached the reader's cache");
+    }
+    let (mut received, mut lost) = (0u64, 0u64);
+    loop {
+        match sub.recv_timeout(Duration::from_millis(1500)) {
+            Ok(Some(_)) => received += 1,
+            Ok(None) => break,
+            Err(RecvError::Lost { missed, .. }) => lost += missed,
+            Err(e) => panic!("{e}"),
+        }
+    }
+    assert_eq!((received, lost), (PUBLISHERS as u64 * EACH, 0));
+}
