@@ -22,7 +22,7 @@
 # all, stops every other node (SIGINT, SIGKILL after LIAYN_KILL_AFTER = 3 s) and the script
 # exits non-zero within ~3.5 s, naming the node and how it ended. Ctrl-C (or SIGTERM)
 # stops every node with SIGINT, so each finishes what it writes (SIGKILL after
-# LIAYN_STOP_TIMEOUT = 10 s, or at a second Ctrl-C); the exit status is 0 only if every
+# LIAYN_STOP_TIMEOUT = 10 s, or at a second Ctrl-C at least 1 s after the first); the exit status is 0 only if every
 # node ended well (the first failure's status otherwise, and the failing nodes are named).
 # LIAYN_RESPAWN=1 restarts a simulator or policy node that ended, with the same arguments,
 # after LIAYN_RESPAWN_DELAY seconds (default 1; LIAYN_RESPAWN_MAX: restarts per node,

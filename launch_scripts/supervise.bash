@@ -154,7 +154,18 @@ sv_stop() {  # sv_stop SECONDS
     done
 }
 
-sv_on_signal() { sv_signals=$((sv_signals + 1)); }
+# A signal within 1 s of the one before is the same stop, not a second one: `timeout`,
+# for one, signals the script and then its process group, and the script got both (an
+# escalation to SIGKILL 0 s into the stop killed a learner before its last checkpoint).
+sv_last_signal_us=0
+sv_on_signal() {
+    local now
+    now=$(sv_us)
+    if ((sv_signals == 0 || now - sv_last_signal_us >= 1000000)); then
+        sv_signals=$((sv_signals + 1))
+        sv_last_signal_us=$now
+    fi
+}
 sv_on_exit() {  # the script ends with nodes still running: an error of its own
     ((${#sv_pid[@]} == 0)) || sv_stop "$sv_kill_after"
     [[ -z $sv_timer ]] || kill "$sv_timer" 2>/dev/null

@@ -429,6 +429,20 @@ def test_graph_script_ends_every_node_within_5_s_of_a_required_node_killed(tmp_p
         assert sorted(g.pids()) == ["learner", "player", "policy0", "sim0"], out
         assert g.running_nodes() == [], out
         print(f"{victim} killed, {hung or 'none'} hung: graph.sh exited {g.proc.returncode} after {took:.2f} s")
+        if victim == "learner":
+            # Issue 38, point 9: the killed learner's diagnostics bag holds the evaluations
+            # eval.csv has (each is flushed at once; the last one may be cut between the
+            # two writes), once `liayn bag reindex` has made the bag whole.
+            from conftest import run_liayn
+
+            bag = tmp_path / "g" / "diagnostics"
+            rows = len((tmp_path / "g" / "eval.csv").read_text().splitlines()) - 1
+            fixed = run_liayn("bag", "reindex", str(bag))
+            assert fixed.returncode == 0, fixed.stderr
+            (mcap_file,) = [p for p in bag.iterdir() if p.suffix == ".mcap"]
+            with open(mcap_file, "rb") as f:
+                evals = sum(1 for _ in make_reader(f).iter_messages(topics=["/eval"]))
+            assert rows >= 1 and evals >= rows - 1, (evals, rows)
     finally:
         g.kill()
 

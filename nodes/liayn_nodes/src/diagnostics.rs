@@ -217,6 +217,15 @@ impl DiagnosticsOut {
                 }
             }
         }
+        // Each evaluation's messages are safe in the file at once (a chunk of their own):
+        // evaluations are seconds apart, and a learner killed with SIGKILL lost the ones
+        // still in the open chunk (eval.csv had them, the bag did not).
+        if let Some((bag, _)) = &mut self.bag {
+            if let Err(e) = bag.flush() {
+                tracing::error!("diagnostics bag: {e}; not recording any more");
+                self.bag = None;
+            }
+        }
         if let Err(e) = self.lipschitz.publish(lipschitz) {
             tracing::warn!("{}: {e}", self.lipschitz.topic());
         }

@@ -516,6 +516,7 @@ pub fn open_trainer<T: Transport>(
     let total = cfg.total_env_steps;
     let (trainer, resumed) = if resume {
         let (trainer, ckpt) = liayn_train::checkpoint::load_newest_intact(run_dir, |c| c.total_env_steps = total)?;
+        liayn_train::checkpoint::check_room_for_a_checkpoint(run_dir, &ckpt)?;
         let node = liayn_train::checkpoint::node_state(&ckpt)?;
         anyhow::ensure!(
             !node.is_null(),

@@ -520,6 +520,47 @@ fn resume_candidates(path: &Path) -> (Result<PathBuf>, Vec<PathBuf>) {
     (named, candidates)
 }
 
+/// Refuses a resume whose run directory has less room than checkpoint `ckpt` takes (a
+/// resume on a full disk once trained 400 iterations before its first checkpoint failed).
+pub fn check_room_for_a_checkpoint(run_dir: &Path, ckpt: &Path) -> Result<()> {
+    let size: u64 = std::fs::read_dir(ckpt)
+        .map_err(io_err(ckpt))?
+        .filter_map(|e| e.ok()?.metadata().ok())
+        .filter(|m| m.is_file())
+        .map(|m| m.len())
+        .sum();
+    let Some(free) = free_bytes(run_dir) else {
+        return Ok(()); // a file system that does not say: the first checkpoint will
+    };
+    room_for(run_dir, ckpt, size, free)
+}
+
+/// The rule of [`check_room_for_a_checkpoint`]: the checkpoint's size and a tenth more.
+fn room_for(run_dir: &Path, ckpt: &Path, size: u64, free: u64) -> Result<()> {
+    if free < size + size / 10 {
+        return Err(ckpt_err(
+            run_dir,
+            format!(
+                "{:.1} MB free on its file system, and a checkpoint takes {:.1} MB ({}): free some space before resuming",
+                free as f64 / 1e6,
+                size as f64 / 1e6,
+                ckpt.display()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Bytes an unprivileged writer may still use on `dir`'s file system.
+fn free_bytes(dir: &Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: `c` is a NUL-terminated path and `st` a statvfs the call fills.
+    let rc = unsafe { libc::statvfs(c.as_ptr(), &mut st) };
+    (rc == 0).then(|| st.f_bavail as u64 * st.f_frsize as u64)
+}
+
 /// The run's own saved configuration, as a resume of `path` will take it: the
 /// `params.yaml` of the newest checkpoint a resume tries that has one that reads (the
 /// settings are the run's whichever checkpoint the resume falls back to), and that
@@ -745,5 +786,20 @@ pub fn load(path: &Path, adjust: impl FnOnce(&mut TrainConfig)) -> Result<Traine
 impl From<safetensors::SafeTensorError> for TrainError {
     fn from(e: safetensors::SafeTensorError) -> Self {
         ckpt_err(PathBuf::new(), e.to_string())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_resume_needs_room_for_a_checkpoint() {
+        let (run, ckpt) = (Path::new("/r"), Path::new("/r/checkpoints/step_1"));
+        let e = room_for(run, ckpt, 10_000_000, 9_000_000).unwrap_err().to_string();
+        assert!(e.contains("/r") && e.contains("9.0 MB free") && e.contains("takes 10.0 MB"), "{e}");
+        assert!(room_for(run, ckpt, 10_000_000, 12_000_000).is_ok());
+        // The file system says how much room it has.
+        assert!(free_bytes(&std::env::temp_dir()).is_some_and(|b| b > 0));
     }
 }

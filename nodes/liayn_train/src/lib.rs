@@ -75,6 +75,7 @@ pub fn resume_observed(
         path: ckpt.clone(),
         problem: "not inside a run directory (run/checkpoints/step_x)".into(),
     })?;
+    checkpoint::check_room_for_a_checkpoint(&run_dir, &ckpt)?;
     // A node-suite run (`liayn graph`) keeps eval.csv, not metrics.csv: its learner resumes it.
     if !run_dir.join("metrics.csv").exists() && run_dir.join("eval.csv").exists() {
         return Err(TrainError::Checkpoint {
