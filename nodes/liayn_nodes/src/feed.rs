@@ -258,8 +258,11 @@ impl Feed {
         let (taking_part, due) = self.schedule(now);
         for (r, left_out) in self.left_out.iter_mut().enumerate() {
             let out = !taking_part.contains(&r);
-            if out && !*left_out && (due || self.ledgers[r].last_seen.is_some()) {
-                if self.ledgers[r].last_seen.is_some() {
+            let heard = self.ledgers[r].last_seen.is_some();
+            // A worker never heard is left out (and said so) only once the schedule stops
+            // waiting for it, at the first iteration without it.
+            if out && !*left_out && (heard || due) {
+                if heard {
                     tracing::warn!("worker {r}: nothing for {WORKER_TIMEOUT:?}; training goes on without it");
                 } else {
                     tracing::warn!(
@@ -267,8 +270,10 @@ impl Feed {
                          without it until it sends"
                     );
                 }
+                *left_out = true;
+            } else if !out {
+                *left_out = false;
             }
-            *left_out = out;
         }
         if !due {
             return false;
@@ -823,6 +828,7 @@ mod tests {
         f.ledgers[0].receive(1, 0, 2, 2, t1);
         f.ledgers[1].receive(2, 0, 2, 2, t1);
         assert!(!f.take_iteration(t1), "worker 2 is still waited for");
+        assert!(!f.left_out[2], "not left out (nor said to be) while it is waited for");
         let what = f.waiting_for(t1).unwrap();
         assert!(what.contains("worker(s) 2: no batch yet, 3 s since this node started"), "{what}");
         // The bound of a dead worker after the first batch: worker 2 is left out.
