@@ -10,7 +10,7 @@ per worker; the steady rate 2BW / (t(3B) - t(B)) leaves start-up out.
 The hosts share this machine's cores: the measured rate is what docs/scale.md's model
 predicts for W workers on one machine of that many cores, not on W machines.
 
-    sudo launch_scripts/bench_hosts.py [--steps B] [--workers 1 2 4]
+    sudo launch_scripts/bench_hosts.py [--steps B] [--workers 1 2 4] [--out DIR]
 """
 
 from __future__ import annotations
@@ -78,12 +78,15 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=4000, help="B: env steps per worker of the short run")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2, 4])
     ap.add_argument("--domain", type=int, default=58)
+    ap.add_argument("--out", type=Path, help="keep every run's logs in this new folder (default: a temporary one)")
     args = ap.parse_args()
     if not can_make_hosts():
         sys.exit("needs root and iproute2 (network namespaces)")
     print(f"{'W':>3} {'single steady':>14} {'hosts steady':>13} {'ratio':>6} {'hosts start-up':>15}")
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=False)  # never mix two benchmarks' logs
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp)
+        out = args.out or Path(tmp)
         for w in args.workers:
             short, long = args.steps * w, 3 * args.steps * w
             ts = [single(w, n, out) for n in (short, long)]

@@ -9,6 +9,7 @@ Run after `cargo build --release --workspace --bins`.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import subprocess
@@ -48,10 +49,16 @@ def test_own_robot_example_from_demonstrations_to_deployment(tmp_path):
     assert episodes >= 4, convert
     assert "joint0 <- joint0" in convert and "joint1 <- joint1" in convert, convert
 
-    # The report: the scripted controller beats doing nothing; the deploy node ran.
+    # The report: the scripted controller beats doing nothing; the deploy node drove the
+    # robot. 1500 env steps of SAM are too few to learn the reacher (the README's table has
+    # the budgets that do), so the test asserts what this budget can show: the deployed
+    # policy's commands reached the robot and moved it otherwise than zero commands did on
+    # the same episodes (here -40 against -7.4), and every one was a number.
     report = (out / "report.txt").read_text()
     m = re.search(r"scripted controller ([-0-9.]+), imitation deployed ([-0-9.]+), zero commands ([-0-9.]+)", report)
     assert m, report
     scripted, deployed, zero = map(float, m.groups())
     assert scripted > zero + 0.5, report
+    assert math.isfinite(deployed) and abs(deployed - zero) > 0.5, report
+    assert re.search(r"bad_ticks=0 bad_states=0", report), report
     assert re.search(r"commands=(\d+)", report) and int(re.search(r"commands=(\d+)", report).group(1)) > 100, report

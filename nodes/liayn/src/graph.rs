@@ -18,10 +18,12 @@ use std::path::PathBuf;
 use std::thread;
 
 use anyhow::Context;
+use liayn_nodes::feed::TrainerNodeOptions;
 use liayn_nodes::{learner_node, policy_node};
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::params::ParamValue;
 use liayn_ros::ros_args::{RemapRule, RosArgs};
+use liayn_ros::shutdown::Shutdown;
 use liayn_ros::sim_node;
 use liayn_train::config::{DemoSourceKind, Mode};
 use liayn_train::TrainConfig;
@@ -41,42 +43,35 @@ fn trainer_declarations() -> Vec<liayn_ros::params::ParamDecl> {
 const DEMO_MESSAGES_PER_S: f64 = 1500.0;
 
 /// The playback rate that plays `topic` of `bag` at [`DEMO_MESSAGES_PER_S`] (bags recorded
-/// in simulated time last as long as their episodes: Hopper's 16 x 1000 steps, 128 s); 1 for
-/// a bag that cannot be read here (the player then says what is wrong with it).
-fn demo_play_rate(bag: &str, topic: &str) -> f64 {
-    let Ok(reader) = liayn_bag::BagReader::open(bag, liayn_bag::ReadMode::Strict) else {
-        return 1.0;
-    };
-    let messages = reader.topic(topic).map_or(0, |t| t.message_count);
-    match reader.time_range() {
-        Some((first, last)) if last > first && messages > 0 => {
-            let seconds = (last - first) as f64 * 1e-9;
-            (seconds * DEMO_MESSAGES_PER_S / messages as f64).max(1e-3)
-        }
-        _ => 1.0,
-    }
-}
-
-/// Refuses a demonstration bag whose topic is not `liayn_msgs/msg/EnvStep` before any node
-/// starts, naming the type found and the one expected (the learner would otherwise hear
-/// only messages it cannot decode). A bag that does not open, or lacks the topic, is left
-/// to the bag player, which says what is wrong with it.
-fn check_demo_bag_type(bag: &str, topic: &str) -> anyhow::Result<()> {
+/// in simulated time last as long as their episodes: Hopper's 16 x 1000 steps, 128 s), once
+/// the bag is known to hold demonstrations there: a topic that is not
+/// `liayn_msgs/msg/EnvStep` is refused before any node starts, naming the type found and
+/// the one expected (the learner would otherwise hear only messages it cannot decode). A
+/// bag that does not open, or lacks the topic, plays at rate 1 and is left to the bag
+/// player, which says what is wrong with it.
+fn demo_play_rate(bag: &str, topic: &str) -> anyhow::Result<f64> {
     use liayn_msgs::RosMessage;
     let Ok(reader) = liayn_bag::BagReader::open(bag, liayn_bag::ReadMode::Strict) else {
-        return Ok(());
+        return Ok(1.0);
     };
-    if let Some(t) = reader.topic(topic) {
-        let want = liayn_msgs::msg::EnvStep::TYPE_NAME;
-        anyhow::ensure!(
-            t.type_name == want,
-            "{bag}: topic {topic} holds {}, not demonstrations: demos.topic must be a topic of type {want} \
-             (`liayn bag info {bag}` lists each topic's type; `liayn bag convert` makes such a bag from joint \
-             states and commands)",
-            t.type_name
-        );
-    }
-    Ok(())
+    let Some(t) = reader.topic(topic) else {
+        return Ok(1.0);
+    };
+    let want = liayn_msgs::msg::EnvStep::TYPE_NAME;
+    anyhow::ensure!(
+        t.type_name == want,
+        "{bag}: topic {topic} holds {}, not demonstrations: demos.topic must be a topic of type {want} \
+         (`liayn bag info {bag}` lists each topic's type; `liayn bag convert` makes such a bag from joint \
+         states and commands)",
+        t.type_name
+    );
+    Ok(match reader.time_range() {
+        Some((first, last)) if last > first && t.message_count > 0 => {
+            let seconds = (last - first) as f64 * 1e-9;
+            (seconds * DEMO_MESSAGES_PER_S / t.message_count as f64).max(1e-3)
+        }
+        _ => 1.0,
+    })
 }
 
 /// Where the bag player of the composed graph publishes the demonstrations.
@@ -181,24 +176,15 @@ pub fn saved_config(dir: &std::path::Path) -> anyhow::Result<TrainConfig> {
     Ok(liayn_train::checkpoint::saved_config(dir)?.0)
 }
 
+/// A node of the graph on its thread, by its name.
+type NodeThread = (String, thread::JoinHandle<anyhow::Result<()>>);
+
 pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
-    let mut cfg = if args.resume {
-        let mut cfg = resumed_config(args.run_dir.as_ref(), &ros)?;
-        if let Some(total) = args.total_env_steps {
-            cfg.total_env_steps = total;
-        }
-        cfg
-    } else {
-        TrainConfig::from_ros_args(&ros)?
-    };
-    if let Some(w) = args.workers {
-        anyhow::ensure!(w > 0, "--workers must be at least 1");
-        cfg.workers = w;
-    }
-    let (env, seed, workers) = (cfg.env.clone(), cfg.seed, cfg.workers);
+    let mut cfg = graph_config(&args, &ros)?;
     let run_dir = args
         .run_dir
-        .unwrap_or_else(|| PathBuf::from("runs").join(format!("graph_{env}_seed{seed}")));
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("graph_{}_seed{}", cfg.env, cfg.seed)));
     // A finished or interrupted run is never overwritten unasked.
     if !args.resume {
         for held in ["checkpoints/latest", "eval.csv"] {
@@ -209,8 +195,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
             );
         }
     }
-    let int = |v: u64| ParamValue::Integer(v as i64);
-    let mut nodes: Vec<(String, thread::JoinHandle<anyhow::Result<()>>)> = Vec::new();
+    let mut nodes: Vec<NodeThread> = Vec::new();
     // Demonstrations from a bag reach the learner through a bag player node, as from
     // `ros2 bag play` (the learner takes the first demos.num episodes it hears).
     let bus = args.in_process.then(Bus::new);
@@ -222,32 +207,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
         && !args.remote_actor
         && bus.is_none();
     if play_demos {
-        check_demo_bag_type(&cfg.demo_path, &cfg.demo_topic)?;
-        let mut player_ros = node_args(&ros, None);
-        player_ros.remaps.push(RemapRule {
-            node: None,
-            from: cfg.demo_topic.clone(),
-            to: EXPERT_TOPIC.into(),
-        });
-        let player_setup = NodeSetup::new(
-            liayn_rosbag::play::NODE_NAME,
-            liayn_rosbag::play::declarations(),
-            player_ros,
-            &[
-                ("bag", "liayn graph", ParamValue::String(cfg.demo_path.clone())),
-                ("topics", "liayn graph", ParamValue::StringArray(vec![cfg.demo_topic.clone()])),
-                ("wait_for_subscribers", "liayn graph", ParamValue::Bool(true)),
-                ("rate", "liayn graph", ParamValue::Double(demo_play_rate(&cfg.demo_path, &cfg.demo_topic))),
-            ],
-        )?;
-        cfg.demo_source = DemoSourceKind::Topic;
-        cfg.demo_topic = EXPERT_TOPIC.into();
-        nodes.push((
-            "/player".into(),
-            thread::Builder::new()
-                .name("player".into())
-                .spawn(move || liayn_rosbag::play::run_node(player_setup).map(|_| ()).map_err(Into::into))?,
-        ));
+        nodes.push(spawn_player(&mut cfg, &ros)?);
     }
     // The learner shows the run's configuration as its parameters (`ros2 param get
     // /learner gamma`); `eval.every` and `paused` can be set while it trains.
@@ -263,73 +223,28 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
         &run_values,
     )?;
     let shutdown = learner_setup.shutdown.clone();
+    let split = SplitRun {
+        cfg: &cfg,
+        ros: &ros,
+        run_values: &run_values,
+        run_dir: &run_dir,
+        resume: args.resume,
+        bus: &bus,
+    };
+    if args.remote_actor {
+        nodes.push(split.spawn(POLICY_TRAINER)?);
+    }
+    if args.remote_discriminator {
+        nodes.push(split.spawn(DISCRIMINATOR)?);
+    }
+    let trainers = 1 + usize::from(args.remote_discriminator) + usize::from(args.remote_actor);
     let opts = learner_node::LearnerOptions {
         run_dir: run_dir.clone(),
         resume: args.resume,
         remote_discriminator: args.remote_discriminator,
         remote_actor: args.remote_actor,
     };
-    if args.remote_actor {
-        let pt_setup = NodeSetup::new(
-            liayn_nodes::policy_trainer_node::NODE_NAME,
-            trainer_declarations(),
-            node_args(&ros, None),
-            &run_values,
-        )?;
-        let (pt_cfg, pt_opts) = (
-            cfg.clone(),
-            liayn_nodes::feed::TrainerNodeOptions {
-                run_dir: run_dir.join("policy_trainer"),
-                resume: args.resume,
-            },
-        );
-        let pt_bus = bus.clone();
-        nodes.push((
-            "/policy_trainer".into(),
-            thread::Builder::new().name("policy_trainer".into()).spawn(move || -> anyhow::Result<()> {
-                let summary = on_split_threads(true, || {
-                    on_wire!(
-                        pt_bus,
-                        pt_setup,
-                        |t, shutdown| liayn_nodes::policy_trainer_node::serve(&mut t, pt_cfg, &pt_opts, &shutdown),
-                        liayn_nodes::policy_trainer_node::run(pt_setup, pt_cfg, &pt_opts)
-                    )
-                })?;
-                println!("policy trainer {}", summary.line());
-                Ok(())
-            })?,
-        ));
-    }
-    if args.remote_discriminator {
-        let d_setup = NodeSetup::new(
-            liayn_nodes::discriminator_node::NODE_NAME,
-            trainer_declarations(),
-            node_args(&ros, None),
-            &run_values,
-        )?;
-        let d_cfg = cfg.clone();
-        let d_opts = liayn_nodes::feed::TrainerNodeOptions {
-            run_dir: run_dir.join("discriminator"),
-            resume: args.resume,
-        };
-        let d_bus = bus.clone();
-        nodes.push((
-            "/discriminator".into(),
-            thread::Builder::new().name("discriminator".into()).spawn(move || -> anyhow::Result<()> {
-                let summary = on_split_threads(true, || {
-                    on_wire!(
-                        d_bus,
-                        d_setup,
-                        |t, shutdown| liayn_nodes::discriminator_node::serve(&mut t, d_cfg, &d_opts, &shutdown),
-                        liayn_nodes::discriminator_node::run(d_setup, d_cfg, &d_opts)
-                    )
-                })?;
-                println!("discriminator {}", summary.line());
-                Ok(())
-            })?,
-        ));
-    }
-    let trainers = 1 + usize::from(args.remote_discriminator) + usize::from(args.remote_actor);
+    let (env, seed, workers) = (cfg.env.clone(), cfg.seed, cfg.workers);
     let learner_bus = bus.clone();
     let learner = thread::Builder::new().name("learner".into()).spawn(move || -> anyhow::Result<()> {
         let summary = on_split_threads(trainers > 1, || {
@@ -344,63 +259,196 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
         Ok(())
     })?;
     for rank in 0..workers {
-        let ns = Some(format!("/w{rank}"));
-        let sim_setup = NodeSetup::new(
-            sim_node::NODE_NAME,
-            sim_node::declarations(),
-            node_args(&ros, ns.clone()),
-            &[
-                ("env", "liayn graph", ParamValue::String(env.clone())),
-                ("seed", "liayn graph", int(seed + rank as u64)),
-                ("publish_clock", "liayn graph", ParamValue::Bool(rank == 0)),
-                ("progress_period", "liayn graph", ParamValue::Double(0.0)),
-            ],
-        )?;
-        let policy_setup = NodeSetup::new(
-            policy_node::NODE_NAME,
-            policy_node::declarations(),
-            node_args(&ros, ns),
-            &[
-                ("env", "liayn graph", ParamValue::String(env.clone())),
-                ("seed", "liayn graph", int(seed)),
-                ("rank", "liayn graph", int(rank as u64)),
-                ("trainers", "liayn graph", int(trainers as u64)),
-            ],
-        )?;
-        let (sim_bus, policy_bus) = (bus.clone(), bus.clone());
-        nodes.push((
-            format!("/w{rank}/sim"),
-            thread::Builder::new().name(format!("sim{rank}")).spawn(move || -> anyhow::Result<()> {
-                on_wire!(
-                    sim_bus,
-                    sim_setup,
-                    |t, shutdown| {
-                        let config = sim_node::SimConfig::from_params(&sim_setup.params)?;
-                        liayn_nodes::sim::serve(&mut t, config, &shutdown)
-                    },
-                    sim_node::run(sim_setup).map_err(anyhow::Error::from)
-                )
-                .map(|_| ())
-            })?,
-        ));
-        nodes.push((
-            format!("/w{rank}/policy"),
-            thread::Builder::new().name(format!("policy{rank}")).spawn(move || -> anyhow::Result<()> {
-                on_wire!(
-                    policy_bus,
-                    policy_setup,
-                    |t, shutdown| {
-                        let config = policy_node::PolicyConfig::from_params(&policy_setup.params)?;
-                        policy_node::serve(&mut t, &config, &shutdown)
-                    },
-                    policy_node::run(policy_setup)
-                )
-                .map(|_| ())
-            })?,
-        ));
+        nodes.extend(spawn_worker(rank, (&env, seed, trainers), &ros, &bus)?);
     }
-    // A node that fails while the learner runs (the bag player on a bad bag, say) ends the
-    // run at once with its error: the learner would otherwise wait for what cannot come.
+    supervise(learner, nodes, &shutdown)?;
+    if run_dir.exists() {
+        println!("every node ended well; results in {}", run_dir.display());
+    } else {
+        println!("every node ended well; stopped before training, so no run was written");
+    }
+    Ok(())
+}
+
+/// The run's configuration: the one saved in a resumed run (with `--total-env-steps`),
+/// else the parameters; `--workers` over either.
+fn graph_config(args: &Args, ros: &RosArgs) -> anyhow::Result<TrainConfig> {
+    let mut cfg = if args.resume {
+        let mut cfg = resumed_config(args.run_dir.as_ref(), ros)?;
+        if let Some(total) = args.total_env_steps {
+            cfg.total_env_steps = total;
+        }
+        cfg
+    } else {
+        TrainConfig::from_ros_args(ros)?
+    };
+    if let Some(w) = args.workers {
+        anyhow::ensure!(w > 0, "--workers must be at least 1");
+        cfg.workers = w;
+    }
+    Ok(cfg)
+}
+
+/// The bag player of the demonstrations, playing them on [`EXPERT_TOPIC`]; `cfg` then has
+/// the learner hear them there.
+fn spawn_player(cfg: &mut TrainConfig, ros: &RosArgs) -> anyhow::Result<NodeThread> {
+    let rate = demo_play_rate(&cfg.demo_path, &cfg.demo_topic)?;
+    let mut player_ros = node_args(ros, None);
+    player_ros.remaps.push(RemapRule {
+        node: None,
+        from: cfg.demo_topic.clone(),
+        to: EXPERT_TOPIC.into(),
+    });
+    let player_setup = NodeSetup::new(
+        liayn_rosbag::play::NODE_NAME,
+        liayn_rosbag::play::declarations(),
+        player_ros,
+        &[
+            ("bag", "liayn graph", ParamValue::String(cfg.demo_path.clone())),
+            ("topics", "liayn graph", ParamValue::StringArray(vec![cfg.demo_topic.clone()])),
+            ("wait_for_subscribers", "liayn graph", ParamValue::Bool(true)),
+            ("rate", "liayn graph", ParamValue::Double(rate)),
+        ],
+    )?;
+    cfg.demo_source = DemoSourceKind::Topic;
+    cfg.demo_topic = EXPERT_TOPIC.into();
+    Ok((
+        "/player".into(),
+        thread::Builder::new()
+            .name("player".into())
+            .spawn(move || liayn_rosbag::play::run_node(player_setup).map(|_| ()).map_err(Into::into))?,
+    ))
+}
+
+/// A trainer node split off the learner: its names, its loop on the bus, its DDS run.
+struct SplitTrainer<S> {
+    /// The node's name, its thread's, and its run directory's under the run's.
+    name: &'static str,
+    /// How its summary line starts.
+    label: &'static str,
+    serve: fn(&mut InProcess, TrainConfig, &TrainerNodeOptions, &Shutdown) -> anyhow::Result<S>,
+    run: fn(NodeSetup, TrainConfig, &TrainerNodeOptions) -> anyhow::Result<S>,
+    line: fn(&S) -> String,
+}
+
+const POLICY_TRAINER: SplitTrainer<liayn_nodes::policy_trainer_node::PolicyTrainerSummary> = SplitTrainer {
+    name: liayn_nodes::policy_trainer_node::NODE_NAME,
+    label: "policy trainer",
+    serve: liayn_nodes::policy_trainer_node::serve::<InProcess>,
+    run: liayn_nodes::policy_trainer_node::run,
+    line: liayn_nodes::policy_trainer_node::PolicyTrainerSummary::line,
+};
+
+const DISCRIMINATOR: SplitTrainer<liayn_nodes::discriminator_node::DiscriminatorSummary> = SplitTrainer {
+    name: liayn_nodes::discriminator_node::NODE_NAME,
+    label: "discriminator",
+    serve: liayn_nodes::discriminator_node::serve::<InProcess>,
+    run: liayn_nodes::discriminator_node::run,
+    line: liayn_nodes::discriminator_node::DiscriminatorSummary::line,
+};
+
+/// What every split trainer node of the run is started with.
+struct SplitRun<'a> {
+    cfg: &'a TrainConfig,
+    ros: &'a RosArgs,
+    run_values: &'a [(&'static str, &'static str, ParamValue)],
+    run_dir: &'a std::path::Path,
+    resume: bool,
+    bus: &'a Option<Bus>,
+}
+
+impl SplitRun<'_> {
+    fn spawn<S: 'static>(&self, trainer: SplitTrainer<S>) -> anyhow::Result<NodeThread> {
+        let setup = NodeSetup::new(trainer.name, trainer_declarations(), node_args(self.ros, None), self.run_values)?;
+        let cfg = self.cfg.clone();
+        let opts = TrainerNodeOptions {
+            run_dir: self.run_dir.join(trainer.name),
+            resume: self.resume,
+        };
+        let bus = self.bus.clone();
+        let thread = thread::Builder::new().name(trainer.name.into()).spawn(move || -> anyhow::Result<()> {
+            let summary = on_split_threads(true, || {
+                on_wire!(
+                    bus,
+                    setup,
+                    |t, shutdown| (trainer.serve)(&mut t, cfg, &opts, &shutdown),
+                    (trainer.run)(setup, cfg, &opts)
+                )
+            })?;
+            println!("{} {}", trainer.label, (trainer.line)(&summary));
+            Ok(())
+        })?;
+        Ok((format!("/{}", trainer.name), thread))
+    }
+}
+
+/// The simulator and policy nodes of worker `rank`, in `/w<rank>`.
+fn spawn_worker(
+    rank: usize,
+    (env, seed, trainers): (&str, u64, usize),
+    ros: &RosArgs,
+    bus: &Option<Bus>,
+) -> anyhow::Result<[NodeThread; 2]> {
+    let int = |v: u64| ParamValue::Integer(v as i64);
+    let ns = Some(format!("/w{rank}"));
+    let sim_setup = NodeSetup::new(
+        sim_node::NODE_NAME,
+        sim_node::declarations(),
+        node_args(ros, ns.clone()),
+        &[
+            ("env", "liayn graph", ParamValue::String(env.to_owned())),
+            ("seed", "liayn graph", int(seed + rank as u64)),
+            ("publish_clock", "liayn graph", ParamValue::Bool(rank == 0)),
+            ("progress_period", "liayn graph", ParamValue::Double(0.0)),
+        ],
+    )?;
+    let policy_setup = NodeSetup::new(
+        policy_node::NODE_NAME,
+        policy_node::declarations(),
+        node_args(ros, ns),
+        &[
+            ("env", "liayn graph", ParamValue::String(env.to_owned())),
+            ("seed", "liayn graph", int(seed)),
+            ("rank", "liayn graph", int(rank as u64)),
+            ("trainers", "liayn graph", int(trainers as u64)),
+        ],
+    )?;
+    let (sim_bus, policy_bus) = (bus.clone(), bus.clone());
+    let sim = thread::Builder::new().name(format!("sim{rank}")).spawn(move || -> anyhow::Result<()> {
+        on_wire!(
+            sim_bus,
+            sim_setup,
+            |t, shutdown| {
+                let config = sim_node::SimConfig::from_params(&sim_setup.params)?;
+                liayn_nodes::sim::serve(&mut t, config, &shutdown)
+            },
+            sim_node::run(sim_setup).map_err(anyhow::Error::from)
+        )
+        .map(|_| ())
+    })?;
+    let policy = thread::Builder::new().name(format!("policy{rank}")).spawn(move || -> anyhow::Result<()> {
+        on_wire!(
+            policy_bus,
+            policy_setup,
+            |t, shutdown| {
+                let config = policy_node::PolicyConfig::from_params(&policy_setup.params)?;
+                policy_node::serve(&mut t, &config, &shutdown)
+            },
+            policy_node::run(policy_setup)
+        )
+        .map(|_| ())
+    })?;
+    Ok([(format!("/w{rank}/sim"), sim), (format!("/w{rank}/policy"), policy)])
+}
+
+/// Waits for the learner, then stops and joins every other node. A node that fails while
+/// the learner runs (the bag player on a bad bag, say) ends the run at once with its
+/// error: the learner would otherwise wait for what cannot come.
+fn supervise(
+    learner: thread::JoinHandle<anyhow::Result<()>>,
+    mut nodes: Vec<NodeThread>,
+    shutdown: &Shutdown,
+) -> anyhow::Result<()> {
     let mut early_failure = None;
     while !learner.is_finished() && early_failure.is_none() {
         if let Some(i) = nodes.iter().position(|(_, h)| h.is_finished()) {
@@ -441,10 +489,5 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
     }
     learner_result.context("the learner node failed")?;
     anyhow::ensure!(failed.is_empty(), "nodes that did not end well: {}", failed.join(", "));
-    if run_dir.exists() {
-        println!("every node ended well; results in {}", run_dir.display());
-    } else {
-        println!("every node ended well; stopped before training, so no run was written");
-    }
     Ok(())
 }

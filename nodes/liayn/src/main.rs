@@ -8,7 +8,7 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use liayn_ros::ros_args::{split_ros_args, RosArgs};
+use liayn_ros::ros_args::RosArgs;
 
 mod bag_convert;
 mod card;
@@ -107,25 +107,14 @@ enum BagCommand {
     Convert(bag_convert::Args),
 }
 
+liayn_ros::executable_allocator!();
+
 fn main() -> ExitCode {
     liayn_train::cli::one_candle_thread();
-    let argv: Vec<String> = std::env::args().skip(1).collect();
-    let (own, ros) = match split_ros_args(argv) {
-        Ok(split) => split,
-        Err(e) => {
-            eprintln!("liayn: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    let cli = Cli::parse_from(std::iter::once("liayn".to_owned()).chain(own));
-    liayn_ros::logging::init(&ros);
-    match run(cli.command, ros) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("liayn: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    // `{:#}`: the error with its causes.
+    liayn_ros::entry::main("liayn", |own, ros| {
+        run(liayn_ros::entry::parse::<Cli>("liayn", own).command, ros).map_err(|e| format!("{e:#}"))
+    })
 }
 
 fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {

@@ -388,19 +388,79 @@ pub fn align(
         return err("the control period must be positive");
     }
     let (states, commands) = (&streams.joint_states, &streams.commands);
-    let mut report = Report {
-        joint_state_messages: states.len(),
-        command_messages: commands.len(),
-        ..Report::default()
+    let mut tally = Tally {
+        report: Report {
+            joint_state_messages: states.len(),
+            command_messages: commands.len(),
+            ..Report::default()
+        },
+        used_states: vec![false; states.len()],
+        used_commands: vec![false; commands.len()],
+        episodes: Vec::new(),
     };
-    // Episode boundaries, as time ranges [start, end).
+    let bounds = episode_bounds(streams, &options.split);
+    match options.alignment {
+        Alignment::Commands => align_on_commands(streams, &bounds, options, &mut tally)?,
+        Alignment::Grid => align_on_grid(streams, &bounds, options, &mut tally),
+    }
+    let Tally {
+        mut report,
+        used_states,
+        used_commands,
+        mut episodes,
+    } = tally;
+    // An episode needs a state after its last action: at least two ticks.
+    episodes.retain(|e| e.len() >= 2);
+    report.episodes = episodes.len();
+    report.ticks = episodes.iter().map(Vec::len).sum();
+    report.skipped_states = used_states.iter().filter(|u| !**u).count();
+    report.skipped_commands = used_commands.iter().filter(|u| !**u).count();
+    Ok((episodes, report))
+}
+
+/// What an alignment has made and used so far.
+struct Tally {
+    report: Report,
+    used_states: Vec<bool>,
+    used_commands: Vec<bool>,
+    episodes: Vec<Vec<AlignedStep>>,
+}
+
+impl Tally {
+    /// A step of state `si` and the values of `command`, both marked used.
+    fn step(&mut self, states: &[Sample], si: usize, time_ns: u64, command: (Option<usize>, &[f64])) -> AlignedStep {
+        self.used_states[si] = true;
+        if let Some(ci) = command.0 {
+            self.used_commands[ci] = true;
+        }
+        AlignedStep {
+            time_ns,
+            position: states[si].values.clone(),
+            velocity: states[si].velocities.clone(),
+            command: command.1.to_vec(),
+        }
+    }
+
+    /// An episode's steps, cut to the split's length where it has one.
+    fn close(&mut self, steps: Vec<AlignedStep>, split: &Split) {
+        match split {
+            Split::Length(n) => self.episodes.extend(steps.chunks(*n).map(<[AlignedStep]>::to_vec)),
+            _ => self.episodes.push(steps),
+        }
+    }
+}
+
+/// The episodes' time ranges `[start, end)`: at each reset, at each pause in the joint
+/// states longer than the gap, or the whole recording (cut to length later).
+fn episode_bounds(streams: &PlainStreams, split: &Split) -> Vec<(u64, u64)> {
+    let (states, commands) = (&streams.joint_states, &streams.commands);
     let end_of_time = states
         .last()
         .map_or(0, |s| s.time_ns)
         .max(commands.last().map_or(0, |c| c.time_ns))
         + 1;
     let first = states.first().map_or(0, |s| s.time_ns);
-    let mut bounds: Vec<(u64, u64)> = match &options.split {
+    let mut bounds: Vec<(u64, u64)> = match split {
         Split::ResetTopic(_) => {
             let mut cuts: Vec<u64> = streams.resets.iter().copied().filter(|&t| t > first).collect();
             cuts.dedup();
@@ -428,175 +488,159 @@ pub fn align(
         Split::Length(_) => vec![(first, end_of_time)],
     };
     bounds.retain(|(a, b)| a < b);
+    bounds
+}
 
-    let mut episodes = Vec::new();
-    let mut used_states = vec![false; states.len()];
-    let mut used_commands = vec![false; commands.len()];
-    if options.alignment == Alignment::Commands {
-        // Mean intervals within episodes (pauses between them left out): robust to the jitter
-        // and bursts of recorded receive times.
-        let mean_interval = |times: &mut dyn Iterator<Item = u64>| {
-            let times: Vec<u64> = times.collect();
-            let (mut span, mut gaps) = (0u64, 0u64);
-            for &(start, end) in &bounds {
-                let inside: Vec<u64> = times.iter().copied().filter(|t| start <= *t && *t < end).collect();
-                if let (Some(first), Some(last)) = (inside.first(), inside.last()) {
-                    span += last - first;
-                    gaps += inside.len() as u64 - 1;
-                }
-            }
-            (gaps > 0).then(|| span / gaps)
-        };
-        let mean = mean_interval(&mut commands.iter().map(|c| c.time_ns)).unwrap_or(options.period_ns);
-        // Two topics' receive times may come in either order: a command may be logged just
-        // before the state it answers. Up to a quarter of a state interval (and at most 5 ms)
-        // after the command, a state still counts as the one it answered.
-        let state_interval = mean_interval(&mut states.iter().map(|s| s.time_ns)).unwrap_or(options.period_ns);
-        let tolerance = (state_interval / 4).min(ORDER_TOLERANCE_NS);
-        let off = mean.abs_diff(options.period_ns) as f64 / options.period_ns as f64;
-        if off > 0.25 {
-            return err(format!(
-                "the commands come every {:.4} s (mean), the task's control period is {:.4} s: align on a \
-                 grid of the control period instead (--align grid)",
-                mean as f64 * 1e-9,
-                options.period_ns as f64 * 1e-9
-            ));
-        }
-        for &(start, end) in &bounds {
-            let mut steps: Vec<AlignedStep> = Vec::new();
-            let mut last_s = None;
-            let first_state = states.partition_point(|s| s.time_ns < start);
-            for (ci, c) in commands
-                .iter()
-                .enumerate()
-                .filter(|(_, c)| start <= c.time_ns && c.time_ns < end)
-            {
-                let si = match newest_at(states, c.time_ns + tolerance) {
-                    Some(si) if si >= first_state => si,
-                    _ => continue,
-                };
-                if c.time_ns.saturating_sub(states[si].time_ns) > options.max_state_age_ns {
-                    report.stale_cuts += 1;
-                    episodes.push(std::mem::take(&mut steps));
-                    last_s = None;
-                    continue;
-                }
-                if last_s == Some(si) {
-                    report.held_states += 1;
-                }
-                last_s = Some(si);
-                used_states[si] = true;
-                used_commands[ci] = true;
-                steps.push(AlignedStep {
-                    time_ns: c.time_ns,
-                    position: states[si].values.clone(),
-                    velocity: states[si].velocities.clone(),
-                    command: c.values.clone(),
-                });
-            }
-            // The state after the last command's, a control period on, closes the episode
-            // (a controller need not answer the final state).
-            if let (Some(last), Some(ls)) = (steps.last().cloned(), last_s) {
-                let next = state_for_tick(states, states[ls].time_ns + options.period_ns, options.period_ns / 2)
-                    .filter(|&i| i > ls && states[i].time_ns < end);
-                if let Some(i) = next {
-                    used_states[i] = true;
-                    steps.push(AlignedStep {
-                        time_ns: states[i].time_ns,
-                        position: states[i].values.clone(),
-                        velocity: states[i].velocities.clone(),
-                        command: last.command,
-                    });
-                }
-            }
-            match options.split {
-                Split::Length(n) => episodes.extend(steps.chunks(n).map(<[AlignedStep]>::to_vec)),
-                _ => episodes.push(steps),
-            }
+/// Mean interval of `times` within the episodes (pauses between them left out): robust to
+/// the jitter and bursts of recorded receive times.
+fn mean_interval(times: impl Iterator<Item = u64>, bounds: &[(u64, u64)]) -> Option<u64> {
+    let times: Vec<u64> = times.collect();
+    let (mut span, mut gaps) = (0u64, 0u64);
+    for &(start, end) in bounds {
+        let inside: Vec<u64> = times.iter().copied().filter(|t| start <= *t && *t < end).collect();
+        if let (Some(first), Some(last)) = (inside.first(), inside.last()) {
+            span += last - first;
+            gaps += inside.len() as u64 - 1;
         }
     }
-    let grid_bounds = if options.alignment == Alignment::Grid {
-        bounds
-    } else {
-        Vec::new()
-    };
-    for (start, end) in grid_bounds {
+    (gaps > 0).then(|| span / gaps)
+}
+
+/// `--align commands`: one step per recorded command, with the newest state it answered.
+fn align_on_commands(
+    streams: &PlainStreams,
+    bounds: &[(u64, u64)],
+    options: &ConvertOptions,
+    tally: &mut Tally,
+) -> Result<(), ConvertError> {
+    let (states, commands) = (&streams.joint_states, &streams.commands);
+    let mean = mean_interval(commands.iter().map(|c| c.time_ns), bounds).unwrap_or(options.period_ns);
+    // Two topics' receive times may come in either order: a command may be logged just
+    // before the state it answers. Up to a quarter of a state interval (and at most 5 ms)
+    // after the command, a state still counts as the one it answered.
+    let state_interval = mean_interval(states.iter().map(|s| s.time_ns), bounds).unwrap_or(options.period_ns);
+    let tolerance = (state_interval / 4).min(ORDER_TOLERANCE_NS);
+    let off = mean.abs_diff(options.period_ns) as f64 / options.period_ns as f64;
+    if off > 0.25 {
+        return err(format!(
+            "the commands come every {:.4} s (mean), the task's control period is {:.4} s: align on a \
+             grid of the control period instead (--align grid)",
+            mean as f64 * 1e-9,
+            options.period_ns as f64 * 1e-9
+        ));
+    }
+    for &(start, end) in bounds {
+        let mut steps: Vec<AlignedStep> = Vec::new();
+        let mut last_s = None;
+        let first_state = states.partition_point(|s| s.time_ns < start);
+        for (ci, c) in commands
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| start <= c.time_ns && c.time_ns < end)
+        {
+            let si = match newest_at(states, c.time_ns + tolerance) {
+                Some(si) if si >= first_state => si,
+                _ => continue,
+            };
+            if c.time_ns.saturating_sub(states[si].time_ns) > options.max_state_age_ns {
+                tally.report.stale_cuts += 1;
+                tally.episodes.push(std::mem::take(&mut steps));
+                last_s = None;
+                continue;
+            }
+            if last_s == Some(si) {
+                tally.report.held_states += 1;
+            }
+            last_s = Some(si);
+            steps.push(tally.step(states, si, c.time_ns, (Some(ci), &c.values)));
+        }
+        // The state after the last command's, a control period on, closes the episode
+        // (a controller need not answer the final state).
+        if let (Some(last), Some(ls)) = (steps.last().cloned(), last_s) {
+            let next = state_for_tick(states, states[ls].time_ns + options.period_ns, options.period_ns / 2)
+                .filter(|&i| i > ls && states[i].time_ns < end);
+            if let Some(i) = next {
+                steps.push(tally.step(states, i, states[i].time_ns, (None, &last.command)));
+            }
+        }
+        tally.close(steps, &options.split);
+    }
+    Ok(())
+}
+
+/// `--align grid`: one step per control period, the state nearest the tick and the
+/// command answering it within the latency.
+fn align_on_grid(streams: &PlainStreams, bounds: &[(u64, u64)], options: &ConvertOptions, tally: &mut Tally) {
+    for &(start, end) in bounds {
         // Stretches of fresh joint states within the episode's range; a stale stretch (the
         // states stopped) ends one, and the next starts at the next joint state.
         let mut stretch_start = start;
-        let mut steps: Vec<AlignedStep> = Vec::new();
         while stretch_start < end {
-            let first_state = states.partition_point(|s| s.time_ns < stretch_start);
-            let first_command = commands.partition_point(|c| c.time_ns < start);
-            let (Some(s0), Some(c0)) = (states.get(first_state), commands.get(first_command)) else {
-                break;
-            };
-            if s0.time_ns >= end || c0.time_ns >= end {
-                break;
-            }
-            // The first tick: a state and a command answering it both exist.
-            let t0 = s0.time_ns.max(c0.time_ns.saturating_sub(options.latency_ns));
-            report.dropped_before_first_command += states[first_state..]
-                .iter()
-                .take_while(|s| s.time_ns <= t0)
-                .count()
-                .saturating_sub(1);
-            let (mut last_s, mut last_c) = (None, None);
-            let mut t = t0;
-            let mut stale_at = None;
-            // No ticks past the episode's last joint state: nothing to observe there.
-            let last_state = states[states.partition_point(|s| s.time_ns < end) - 1].time_ns;
-            while t < end && t <= last_state {
-                let Some(si) = state_for_tick(states, t, options.period_ns / 2) else {
-                    break;
-                };
-                // The command answering that state: the newest up to `latency` after it.
-                let Some(ci) = newest_at(commands, states[si].time_ns.max(t) + options.latency_ns) else {
-                    break;
-                };
-                if commands[ci].time_ns >= end {
-                    break;
-                }
-                if t.saturating_sub(states[si].time_ns) > options.max_state_age_ns {
-                    report.stale_cuts += 1;
-                    stale_at = Some(t);
-                    break;
-                }
-                if last_s == Some(si) {
-                    report.held_states += 1;
-                }
-                if last_c == Some(ci) {
-                    report.held_commands += 1;
-                }
-                used_states[si] = true;
-                used_commands[ci] = true;
-                (last_s, last_c) = (Some(si), Some(ci));
-                steps.push(AlignedStep {
-                    time_ns: t,
-                    position: states[si].values.clone(),
-                    velocity: states[si].velocities.clone(),
-                    command: commands[ci].values.clone(),
-                });
-                t += options.period_ns;
-            }
-            let stretch = std::mem::take(&mut steps);
-            match options.split {
-                Split::Length(n) => episodes.extend(stretch.chunks(n).map(<[AlignedStep]>::to_vec)),
-                _ => episodes.push(stretch),
-            }
-            match stale_at {
+            match grid_stretch(streams, (start, end), stretch_start, options, tally) {
                 Some(t) => stretch_start = t,
                 None => break,
             }
         }
     }
-    // An episode needs a state after its last action: at least two ticks.
-    episodes.retain(|e| e.len() >= 2);
-    report.episodes = episodes.len();
-    report.ticks = episodes.iter().map(Vec::len).sum();
-    report.skipped_states = used_states.iter().filter(|u| !**u).count();
-    report.skipped_commands = used_commands.iter().filter(|u| !**u).count();
-    Ok((episodes, report))
+}
+
+/// One stretch of the grid from `stretch_start`, closed into the tally; the time it went
+/// stale at, where the next stretch starts, if it did.
+fn grid_stretch(
+    streams: &PlainStreams,
+    (start, end): (u64, u64),
+    stretch_start: u64,
+    options: &ConvertOptions,
+    tally: &mut Tally,
+) -> Option<u64> {
+    let (states, commands) = (&streams.joint_states, &streams.commands);
+    let first_state = states.partition_point(|s| s.time_ns < stretch_start);
+    let first_command = commands.partition_point(|c| c.time_ns < start);
+    let (s0, c0) = (states.get(first_state)?, commands.get(first_command)?);
+    if s0.time_ns >= end || c0.time_ns >= end {
+        return None;
+    }
+    // The first tick: a state and a command answering it both exist.
+    let t0 = s0.time_ns.max(c0.time_ns.saturating_sub(options.latency_ns));
+    tally.report.dropped_before_first_command += states[first_state..]
+        .iter()
+        .take_while(|s| s.time_ns <= t0)
+        .count()
+        .saturating_sub(1);
+    let (mut last_s, mut last_c) = (None, None);
+    let mut t = t0;
+    let mut stale_at = None;
+    let mut steps = Vec::new();
+    // No ticks past the episode's last joint state: nothing to observe there.
+    let last_state = states[states.partition_point(|s| s.time_ns < end) - 1].time_ns;
+    while t < end && t <= last_state {
+        let Some(si) = state_for_tick(states, t, options.period_ns / 2) else {
+            break;
+        };
+        // The command answering that state: the newest up to `latency` after it.
+        let Some(ci) = newest_at(commands, states[si].time_ns.max(t) + options.latency_ns) else {
+            break;
+        };
+        if commands[ci].time_ns >= end {
+            break;
+        }
+        if t.saturating_sub(states[si].time_ns) > options.max_state_age_ns {
+            tally.report.stale_cuts += 1;
+            stale_at = Some(t);
+            break;
+        }
+        if last_s == Some(si) {
+            tally.report.held_states += 1;
+        }
+        if last_c == Some(ci) {
+            tally.report.held_commands += 1;
+        }
+        (last_s, last_c) = (Some(si), Some(ci));
+        steps.push(tally.step(states, si, t, (Some(ci), &commands[ci].values)));
+        t += options.period_ns;
+    }
+    tally.close(steps, &options.split);
+    stale_at
 }
 
 #[cfg(test)]

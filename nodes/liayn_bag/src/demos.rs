@@ -689,23 +689,232 @@ impl Loader<'_> {
     }
 }
 
+fn check_options(options: &DemoOptions) -> DemoResult<()> {
+    if options.num_episodes == 0 {
+        return Err(DemoError::InvalidOption {
+            option: "num_episodes",
+            reason: "must be at least 1".into(),
+        });
+    }
+    if options.subsample_every == 0 {
+        return Err(DemoError::InvalidOption {
+            option: "subsample_every",
+            reason: "must be at least 1 (1 keeps every transition)".into(),
+        });
+    }
+    Ok(())
+}
+
+/// The demonstration topic is in the bag, of type `EnvStep`, and the bag was recorded on
+/// the expected env (when both are known).
+fn check_topic(reader: &BagReader, bag_path: &Path, options: &DemoOptions) -> DemoResult<()> {
+    let topic = &options.topic;
+    let Some(found) = reader.topic(topic) else {
+        return Err(DemoError::NoSuchTopic {
+            bag: bag_path.to_path_buf(),
+            topic: topic.clone(),
+            known: match reader.topics() {
+                [] => "none".into(),
+                all => all
+                    .iter()
+                    .map(|t| format!("{} ({})", t.name, t.type_name))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            },
+        });
+    };
+    if found.type_name != EnvStep::TYPE_NAME {
+        return Err(DemoError::WrongType {
+            bag: bag_path.to_path_buf(),
+            topic: topic.clone(),
+            found: found.type_name.clone(),
+        });
+    }
+    if let (Some(expected), Some(recorded)) = (&options.env_name, recorded_env(reader)) {
+        if *expected != recorded {
+            return Err(DemoError::EnvMismatch {
+                bag: bag_path.to_path_buf(),
+                recorded,
+                expected: expected.clone(),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Episodes assembled from the messages in log-time order: the first `keep` complete ones
+/// (log time of step 0, messages) kept; later ones only checked and counted.
+struct Assembly {
+    keep: usize,
+    kept: Vec<(u64, Vec<EnvStep>)>,
+    complete: usize,
+    open: Option<OpenEpisode>,
+    /// A step 0 was seen.
+    started: bool,
+    /// Messages before the first step 0.
+    leading_skipped: u64,
+    dropped: usize,
+    resends: u64,
+}
+
+impl Assembly {
+    /// Takes message `index` (log time `log_time`, CDR `data`).
+    fn take(
+        &mut self,
+        loader: &mut Loader,
+        index: u64,
+        log_time: u64,
+        data: &[u8],
+        warnings: &mut Vec<String>,
+    ) -> DemoResult<()> {
+        let step = decode_env_step(data).map_err(|e| DemoError::Decode {
+            bag: loader.bag.to_path_buf(),
+            topic: loader.topic.to_string(),
+            index,
+            log_time,
+            detail: e.0,
+        })?;
+        let at = At {
+            index,
+            log_time,
+            episode: step.episode,
+            step: step.step,
+        };
+        loader.check_dim(&at, "observation", step.observation.len())?;
+        if step.step > 0 {
+            loader.check_dim(&at, "action", step.action.len())?;
+        }
+        // The lock-step simulator re-publishes a step nobody answered: the same message
+        // again. It is one step, not a repeated one.
+        if self.open.as_ref().is_some_and(|ep| step == ep.last) {
+            self.resends += 1;
+            return Ok(());
+        }
+        if step.step == 0 {
+            return self.start(loader, &at, step, warnings);
+        }
+        let Some(ep) = self.open.as_mut() else {
+            if self.started {
+                return Err(loader.sequence(
+                    &at,
+                    "follows the end of an episode; the next message should be step 0".into(),
+                ));
+            }
+            self.leading_skipped += 1;
+            return Ok(());
+        };
+        if step.episode != ep.episode {
+            return Err(loader.sequence(
+                &at,
+                format!(
+                    "episode number changed from {} to {} without a step 0 \
+                     (episode {} started at message {})",
+                    ep.episode, step.episode, ep.episode, ep.first_index
+                ),
+            ));
+        }
+        if Some(step.step) != ep.last_step.checked_add(1) {
+            return Err(loader.sequence(
+                &at,
+                format!(
+                    "expected step {} after step {} (episode started at message {}): \
+                     messages lost, repeated or mixed",
+                    u64::from(ep.last_step) + 1,
+                    ep.last_step,
+                    ep.first_index
+                ),
+            ));
+        }
+        ep.last_step = step.step;
+        ep.last = step.clone();
+        let last = step.is_last();
+        if !ep.steps.is_empty() {
+            ep.steps.push(step);
+        }
+        if last {
+            self.complete += 1;
+            if let Some(ep) = self.open.take() {
+                if !ep.steps.is_empty() {
+                    self.kept.push((ep.first_log_time, ep.steps));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// A step 0: a new episode opens; an open one was abandoned (a reset) and is dropped.
+    fn start(&mut self, loader: &Loader, at: &At, step: EnvStep, warnings: &mut Vec<String>) -> DemoResult<()> {
+        if step.is_last() {
+            return Err(loader.sequence(
+                at,
+                "step 0 is marked terminated or truncated; an episode starts at step 0 \
+                 and ends after at least one transition"
+                    .into(),
+            ));
+        }
+        if let Some(ep) = self.open.take() {
+            self.dropped += 1;
+            warnings.push(format!(
+                "{}: topic {}: episode {} (from message {}, log time {}) was \
+                 abandoned after {} step(s) when step 0 of episode {} began at message \
+                 {} (a reset); dropped",
+                loader.bag.display(),
+                loader.topic,
+                ep.episode,
+                ep.first_index,
+                fmt_time(ep.first_log_time),
+                ep.last_step,
+                step.episode,
+                at.index,
+            ));
+        }
+        self.started = true;
+        let keep = self.kept.len() < self.keep;
+        self.open = Some(OpenEpisode {
+            first_index: at.index,
+            first_log_time: at.log_time,
+            episode: step.episode,
+            last_step: 0,
+            last: step.clone(),
+            steps: if keep { vec![step] } else { Vec::new() },
+        });
+        Ok(())
+    }
+
+    /// The end of the bag: what came before the first episode and an episode left open
+    /// are dropped, with a warning each.
+    fn finish(mut self, bag_path: &Path, topic: &str, warnings: &mut Vec<String>) -> Self {
+        if self.leading_skipped > 0 {
+            self.dropped += 1;
+            warnings.push(format!(
+                "{}: topic {topic}: {} message(s) before the first step 0 \
+                 (recording started mid-episode); dropped",
+                bag_path.display(),
+                self.leading_skipped
+            ));
+        }
+        if let Some(ep) = self.open.take() {
+            self.dropped += 1;
+            warnings.push(format!(
+                "{}: topic {topic}: the bag ends in the middle of episode {} (from message {}, \
+                 log time {}, {} step(s) so far); this incomplete episode was dropped",
+                bag_path.display(),
+                ep.episode,
+                ep.first_index,
+                fmt_time(ep.first_log_time),
+                ep.last_step,
+            ));
+        }
+        self
+    }
+}
+
 impl DemoSet {
     /// Loads demonstrations from the bag at `bag_path` (a bag folder, its `metadata.yaml`, or
     /// a bare `.mcap`); see the [module docs](self).
     pub fn load(bag_path: impl AsRef<Path>, options: &DemoOptions) -> DemoResult<DemoSet> {
         let bag_path = bag_path.as_ref();
-        if options.num_episodes == 0 {
-            return Err(DemoError::InvalidOption {
-                option: "num_episodes",
-                reason: "must be at least 1".into(),
-            });
-        }
-        if options.subsample_every == 0 {
-            return Err(DemoError::InvalidOption {
-                option: "subsample_every",
-                reason: "must be at least 1 (1 keeps every transition)".into(),
-            });
-        }
+        check_options(options)?;
         let reader = BagReader::open(bag_path, options.read_mode)?;
         let mut warnings: Vec<String> = reader.warnings().to_vec();
         for t in reader.truncations() {
@@ -718,40 +927,8 @@ impl DemoSet {
                 t.complete_chunks
             ));
         }
-
+        check_topic(&reader, bag_path, options)?;
         let topic = &options.topic;
-        let Some(found) = reader.topic(topic) else {
-            return Err(DemoError::NoSuchTopic {
-                bag: bag_path.to_path_buf(),
-                topic: topic.clone(),
-                known: match reader.topics() {
-                    [] => "none".into(),
-                    all => all
-                        .iter()
-                        .map(|t| format!("{} ({})", t.name, t.type_name))
-                        .collect::<Vec<_>>()
-                        .join(", "),
-                },
-            });
-        };
-        if found.type_name != EnvStep::TYPE_NAME {
-            return Err(DemoError::WrongType {
-                bag: bag_path.to_path_buf(),
-                topic: topic.clone(),
-                found: found.type_name.clone(),
-            });
-        }
-        if let (Some(expected), Some(recorded)) = (&options.env_name, recorded_env(&reader)) {
-            if *expected != recorded {
-                return Err(DemoError::EnvMismatch {
-                    bag: bag_path.to_path_buf(),
-                    recorded,
-                    expected: expected.clone(),
-                });
-            }
-        }
-
-        let env = options.env_name.clone().unwrap_or_else(|| "the env".into());
         let mut loader = Loader {
             bag: bag_path,
             topic,
@@ -761,151 +938,29 @@ impl DemoSet {
             act_dim: options
                 .expect_act_dim
                 .map(|d| (d, "expect_act_dim".to_string())),
-            env,
+            env: options.env_name.clone().unwrap_or_else(|| "the env".into()),
         };
-
-        // The first N complete episodes (log time of step 0, messages); later ones are only
-        // checked and counted.
-        let mut kept: Vec<(u64, Vec<EnvStep>)> = Vec::new();
-        let mut complete = 0usize;
-        let mut open: Option<OpenEpisode> = None;
-        let mut started = false;
-        let mut leading_skipped = 0u64;
-        let mut dropped = 0usize;
-        let mut resends = 0u64;
+        let mut assembly = Assembly {
+            keep: options.num_episodes,
+            kept: Vec::new(),
+            complete: 0,
+            open: None,
+            started: false,
+            leading_skipped: 0,
+            dropped: 0,
+            resends: 0,
+        };
         for (index, msg) in reader.messages_on(&[topic.as_str()])?.enumerate() {
             let msg = msg?;
-            let index = index as u64;
-            let step = decode_env_step(&msg.data).map_err(|e| DemoError::Decode {
-                bag: bag_path.to_path_buf(),
-                topic: topic.clone(),
-                index,
-                log_time: msg.log_time,
-                detail: e.0,
-            })?;
-            let at = At {
-                index,
-                log_time: msg.log_time,
-                episode: step.episode,
-                step: step.step,
-            };
-            loader.check_dim(&at, "observation", step.observation.len())?;
-            if step.step > 0 {
-                loader.check_dim(&at, "action", step.action.len())?;
-            }
-
-            // The lock-step simulator re-publishes a step nobody answered: the same message
-            // again. It is one step, not a repeated one.
-            if let Some(ep) = open.as_ref() {
-                if step == ep.last {
-                    resends += 1;
-                    continue;
-                }
-            }
-            if step.step == 0 {
-                if step.is_last() {
-                    return Err(loader.sequence(
-                        &at,
-                        "step 0 is marked terminated or truncated; an episode starts at step 0 \
-                         and ends after at least one transition"
-                            .into(),
-                    ));
-                }
-                if let Some(ep) = open.take() {
-                    dropped += 1;
-                    warnings.push(format!(
-                        "{}: topic {topic}: episode {} (from message {}, log time {}) was \
-                         abandoned after {} step(s) when step 0 of episode {} began at message \
-                         {index} (a reset); dropped",
-                        bag_path.display(),
-                        ep.episode,
-                        ep.first_index,
-                        fmt_time(ep.first_log_time),
-                        ep.last_step,
-                        step.episode,
-                    ));
-                }
-                started = true;
-                let keep = kept.len() < options.num_episodes;
-                open = Some(OpenEpisode {
-                    first_index: index,
-                    first_log_time: msg.log_time,
-                    episode: step.episode,
-                    last_step: 0,
-                    last: step.clone(),
-                    steps: if keep { vec![step] } else { Vec::new() },
-                });
-                continue;
-            }
-
-            let Some(ep) = open.as_mut() else {
-                if started {
-                    return Err(loader.sequence(
-                        &at,
-                        "follows the end of an episode; the next message should be step 0".into(),
-                    ));
-                }
-                leading_skipped += 1;
-                continue;
-            };
-            if step.episode != ep.episode {
-                return Err(loader.sequence(
-                    &at,
-                    format!(
-                        "episode number changed from {} to {} without a step 0 \
-                         (episode {} started at message {})",
-                        ep.episode, step.episode, ep.episode, ep.first_index
-                    ),
-                ));
-            }
-            if Some(step.step) != ep.last_step.checked_add(1) {
-                return Err(loader.sequence(
-                    &at,
-                    format!(
-                        "expected step {} after step {} (episode started at message {}): \
-                         messages lost, repeated or mixed",
-                        u64::from(ep.last_step) + 1,
-                        ep.last_step,
-                        ep.first_index
-                    ),
-                ));
-            }
-            ep.last_step = step.step;
-            ep.last = step.clone();
-            let last = step.is_last();
-            if !ep.steps.is_empty() {
-                ep.steps.push(step);
-            }
-            if last {
-                complete += 1;
-                if let Some(ep) = open.take() {
-                    if !ep.steps.is_empty() {
-                        kept.push((ep.first_log_time, ep.steps));
-                    }
-                }
-            }
+            assembly.take(&mut loader, index as u64, msg.log_time, &msg.data, &mut warnings)?;
         }
-
-        if leading_skipped > 0 {
-            dropped += 1;
-            warnings.push(format!(
-                "{}: topic {topic}: {leading_skipped} message(s) before the first step 0 \
-                 (recording started mid-episode); dropped",
-                bag_path.display()
-            ));
-        }
-        if let Some(ep) = open {
-            dropped += 1;
-            warnings.push(format!(
-                "{}: topic {topic}: the bag ends in the middle of episode {} (from message {}, \
-                 log time {}, {} step(s) so far); this incomplete episode was dropped",
-                bag_path.display(),
-                ep.episode,
-                ep.first_index,
-                fmt_time(ep.first_log_time),
-                ep.last_step,
-            ));
-        }
+        let Assembly {
+            kept,
+            complete,
+            dropped,
+            resends,
+            ..
+        } = assembly.finish(bag_path, topic, &mut warnings);
         if complete < options.num_episodes {
             return Err(DemoError::NotEnoughEpisodes {
                 bag: bag_path.to_path_buf(),

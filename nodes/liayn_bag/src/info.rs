@@ -78,14 +78,10 @@ fn seconds(ns: u64) -> String {
     format!("{}.{:09}", ns / 1_000_000_000, ns % 1_000_000_000)
 }
 
-/// `Mon DD YYYY HH:MM:SS.nnnnnnnnn (sec.nsec)` in UTC, the shape of `ros2 bag info`'s times.
-fn date_time(ns: u64) -> String {
-    const MONTHS: [&str; 12] = [
-        "Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec",
-    ];
-    let secs = ns / 1_000_000_000;
-    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
-    // Civil date from days since 1970-01-01 (proleptic Gregorian; H. Hinnant's algorithm).
+/// `(year, month 1-12, day 1-31)` of the day `days` after 1970-01-01, proleptic Gregorian
+/// (H. Hinnant's `civil_from_days`). The one calendar of the crate and of the recorder's
+/// bag names.
+pub fn civil_date(days: i64) -> (i64, i64, i64) {
     let z = days + 719_468;
     let era = z.div_euclid(146_097);
     let doe = z - era * 146_097;
@@ -94,7 +90,17 @@ fn date_time(ns: u64) -> String {
     let mp = (5 * doy + 2) / 153;
     let day = doy - (153 * mp + 2) / 5 + 1;
     let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
+    (yoe + era * 400 + i64::from(month <= 2), month, day)
+}
+
+/// `Mon DD YYYY HH:MM:SS.nnnnnnnnn (sec.nsec)` in UTC, the shape of `ros2 bag info`'s times.
+fn date_time(ns: u64) -> String {
+    const MONTHS: [&str; 12] = [
+        "Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec",
+    ];
+    let secs = ns / 1_000_000_000;
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    let (year, month, day) = civil_date(days);
     format!(
         "{} {:>2} {} {:02}:{:02}:{:02}.{:09} ({})",
         MONTHS[(month - 1) as usize],
@@ -173,6 +179,17 @@ impl fmt::Display for BagInfo {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn civil_dates_across_leap_days_centuries_and_the_epoch() {
+        assert_eq!(civil_date(0), (1970, 1, 1));
+        assert_eq!(civil_date(-1), (1969, 12, 31));
+        assert_eq!(civil_date(11_016), (2000, 2, 29)); // a leap century
+        assert_eq!(civil_date(11_017), (2000, 3, 1));
+        assert_eq!(civil_date(47_540), (2100, 2, 28)); // 2100 is not a leap year
+        assert_eq!(civil_date(47_541), (2100, 3, 1));
+        assert_eq!(civil_date(20_810), (2026, 12, 23));
+    }
 
     #[test]
     fn formats() {

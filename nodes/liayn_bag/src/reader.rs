@@ -473,151 +473,9 @@ fn scan_file(
     table: &mut TopicTable,
     warnings: &mut Vec<String>,
 ) -> Result<FileScan> {
-    let mut file = File::open(path).map_err(|e| match e.kind() {
-        std::io::ErrorKind::NotFound => Error::NotFound {
-            path: path.to_path_buf(),
-        },
-        _ => Error::io(path, "open", e),
-    })?;
-    let size = file
-        .metadata()
-        .map_err(|e| Error::io(path, "stat", e))?
-        .len();
-    if size == 0 {
-        return Err(Error::EmptyFile {
-            path: path.to_path_buf(),
-        });
-    }
-    let truncated = |offset: u64, detail: String, complete_chunks: usize| Error::Truncated {
-        path: path.to_path_buf(),
-        offset,
-        file_size: size,
-        detail,
-        complete_chunks,
-    };
-
-    let head = read_at(&mut file, path, 0, size.min(8))?;
-    if head[..] != MAGIC[..head.len()] {
-        return Err(Error::NotMcap {
-            path: path.to_path_buf(),
-            found: describe_bytes(&head),
-        });
-    }
-    if head.len() < 8 {
-        return Err(truncated(
-            0,
-            "the file ends inside the MCAP magic".into(),
-            0,
-        ));
-    }
-
-    // The header record: always first, and needed for the profile.
-    let header_prefix_end = 8 + RECORD_PREFIX;
-    if size < header_prefix_end {
-        return Err(truncated(
-            8,
-            "the file ends before its header record".into(),
-            0,
-        ));
-    }
-    let prefix = read_at(&mut file, path, 8, RECORD_PREFIX)?;
-    let header_len = u64::from_le_bytes(prefix[1..9].try_into().unwrap_or([0; 8]));
-    if prefix[0] != op::HEADER {
-        return Err(Error::Corrupt {
-            path: path.to_path_buf(),
-            offset: 8,
-            detail: format!(
-                "the first record is a {}, not a header",
-                records::op_name(prefix[0])
-            ),
-        });
-    }
-    if header_len > size - header_prefix_end {
-        return Err(truncated(
-            8,
-            "the file ends inside its header record".into(),
-            0,
-        ));
-    }
-    let body = read_at(&mut file, path, header_prefix_end, header_len)?;
-    let header = records::header(&body).map_err(|detail| Error::Corrupt {
-        path: path.to_path_buf(),
-        offset: 8,
-        detail,
-    })?;
-    if header.profile != "ros2" {
-        if mode == ReadMode::Lenient && header.profile.is_empty() {
-            warnings.push(format!(
-                "{}: MCAP profile is empty; reading it as ros2 since its channels are checked anyway",
-                path.display()
-            ));
-        } else {
-            return Err(Error::UnsupportedProfile {
-                path: path.to_path_buf(),
-                profile: header.profile,
-            });
-        }
-    }
-    let data_start = header_prefix_end + header_len;
-
-    // Footer and summary, if the file was finished.
-    let mut footer_at: Option<u64> = None;
-    let mut summary: Option<SummarySection> = None;
-    if size >= data_start + FOOTER_RECORD + 8 {
-        let tail_at = size - FOOTER_RECORD - 8;
-        let tail = read_at(&mut file, path, tail_at, FOOTER_RECORD + 8)?;
-        let len = u64::from_le_bytes(tail[1..9].try_into().unwrap_or([0; 8]));
-        if tail[0] == op::FOOTER && len == 20 && tail[FOOTER_RECORD as usize..] == MAGIC[..] {
-            footer_at = Some(tail_at);
-            let footer = records::footer(&tail[9..29]).map_err(|detail| Error::Corrupt {
-                path: path.to_path_buf(),
-                offset: tail_at,
-                detail,
-            })?;
-            if footer.summary_start != 0 {
-                let problem = if footer.summary_start < data_start || footer.summary_start > tail_at
-                {
-                    Err(format!(
-                        "the footer puts the summary at byte {}, outside the file's data",
-                        footer.summary_start
-                    ))
-                } else {
-                    let buf = read_at(
-                        &mut file,
-                        path,
-                        footer.summary_start,
-                        tail_at - footer.summary_start,
-                    )?;
-                    let crc_ok = footer.summary_crc == 0 || {
-                        let mut h = crc32fast::Hasher::new();
-                        h.update(&buf);
-                        h.update(&tail[..25]);
-                        h.finalize() == footer.summary_crc
-                    };
-                    if crc_ok {
-                        parse_summary(&buf)
-                    } else {
-                        Err("the summary section's CRC does not match".to_string())
-                    }
-                };
-                match problem {
-                    Ok(s) => summary = Some(s),
-                    Err(detail) if mode == ReadMode::Strict => {
-                        return Err(Error::Corrupt {
-                            path: path.to_path_buf(),
-                            offset: footer.summary_start,
-                            detail,
-                        })
-                    }
-                    Err(detail) => warnings.push(format!(
-                        "{}: {detail}; reading every chunk instead",
-                        path.display()
-                    )),
-                }
-            }
-        }
-    }
-
+    let (mut file, size) = open_mcap(path)?;
+    let (header, data_start) = read_header(&mut file, path, size, mode, warnings)?;
+    let (footer_at, summary) = read_summary(&mut file, path, size, data_start, mode, warnings)?;
     // Use the summary only if it accounts for every channel with messages.
     let summary = summary.filter(|s| {
         s.stats.as_ref().is_some_and(|st| {
@@ -652,179 +510,7 @@ fn scan_file(
         None => None,
     };
 
-    // Walk the data section.
-    let mut pos = data_start;
-    let mut truncation: Option<(u64, String)> = None;
-    let mut loose: Option<(u64, u64, u64)> = None; // (start offset, end offset, min log time)
-    let mut indexes_follow_chunk = false;
-    let mut complete = false;
-    while truncation.is_none() {
-        if pos == size {
-            truncation = Some((
-                pos,
-                "the file ends without a data-end record, summary or footer: the writer did not finish".into(),
-            ));
-            break;
-        }
-        if size - pos < RECORD_PREFIX {
-            truncation = Some((
-                pos,
-                format!(
-                    "the file ends {} bytes into a record's opcode and length",
-                    size - pos
-                ),
-            ));
-            break;
-        }
-        let prefix = sc.read(pos, RECORD_PREFIX)?;
-        let opcode = prefix[0];
-        let len = u64::from_le_bytes(prefix[1..9].try_into().unwrap_or([0; 8]));
-        let avail = size - pos - RECORD_PREFIX;
-        if opcode == op::CHUNK && len == u64::MAX {
-            truncation = Some((
-                pos,
-                "a chunk that was never closed (its header is still the writer's placeholder): \
-                 the writer stopped while writing it"
-                    .into(),
-            ));
-            break;
-        }
-        if len > avail {
-            let detail = format!(
-                "a {} record declares {len} bytes but only {avail} remain",
-                records::op_name(opcode)
-            );
-            // With a footer at the end the file was finished: this is damage, not a cut.
-            if footer_at.is_some() && mode == ReadMode::Strict {
-                return Err(sc.corrupt(pos, detail));
-            }
-            truncation = Some((pos, detail));
-            break;
-        }
-        let body_at = pos + RECORD_PREFIX;
-        let next = body_at + len;
-        if opcode != op::MESSAGE_INDEX {
-            indexes_follow_chunk = false;
-        }
-        if opcode != op::MESSAGE && !matches!(opcode, op::SCHEMA | op::CHANNEL) {
-            // a chunk, index or summary record ends a run of loose messages
-            if let Some((start, end, min_t)) = loose.take() {
-                sc.blocks.push(Block {
-                    offset: start,
-                    len: end - start,
-                    start: min_t,
-                    kind: BlockKind::Loose,
-                    channels: None,
-                });
-            }
-        }
-        match opcode {
-            op::HEADER => return Err(sc.corrupt(pos, "a second header record")),
-            op::CHUNK => {
-                let fixed = sc.read(body_at, (CHUNK_FIXED - 8).min(len))?;
-                let clen = if fixed.len() as u64 >= CHUNK_FIXED - 8 {
-                    u32::from_le_bytes(fixed[28..32].try_into().unwrap_or([0; 4])) as u64
-                } else {
-                    0
-                };
-                let head_len = (CHUNK_FIXED + clen).min(len);
-                let head = sc.read(body_at, head_len)?;
-                let h = records::chunk_header(&head).map_err(|d| sc.corrupt(pos, d))?;
-                if h.header_len + h.compressed_size > len {
-                    return Err(sc.corrupt(
-                        pos,
-                        format!(
-                            "chunk declares {} compressed bytes, more than its record holds",
-                            h.compressed_size
-                        ),
-                    ));
-                }
-                if !matches!(h.compression.as_str(), "" | "zstd" | "lz4") {
-                    return Err(Error::UnsupportedStorage {
-                        path: path.to_path_buf(),
-                        what: format!("chunk compression {:?}", h.compression),
-                    });
-                }
-                let mut keep = true;
-                if sc.scan_contents {
-                    let data = sc.read(body_at + h.header_len, h.compressed_size)?;
-                    match sc.scan_chunk(pos, &h, &data) {
-                        Ok(()) => {}
-                        Err(e @ Error::Corrupt { .. }) if mode == ReadMode::Lenient => {
-                            sc.warnings.push(format!("skipped a chunk: {e}"));
-                            keep = false;
-                        }
-                        Err(e) => return Err(e),
-                    }
-                }
-                if keep {
-                    sc.chunk_count += 1;
-                    sc.blocks.push(Block {
-                        offset: pos,
-                        len,
-                        start: h.message_start_time,
-                        kind: BlockKind::Chunk(h),
-                        // known once its message indexes follow; unknown without them
-                        channels: None,
-                    });
-                    indexes_follow_chunk = true;
-                }
-            }
-            op::MESSAGE_INDEX if indexes_follow_chunk && len >= 2 => {
-                let id = sc.read(body_at, 2)?;
-                if let Some(block) = sc.blocks.last_mut() {
-                    block
-                        .channels
-                        .get_or_insert_with(BTreeSet::new)
-                        .insert(u16::from_le_bytes([id[0], id[1]]));
-                }
-            }
-            op::SCHEMA => {
-                let body = sc.read(body_at, len)?;
-                sc.add_schema(pos, &body)?;
-            }
-            op::CHANNEL => {
-                let body = sc.read(body_at, len)?;
-                sc.add_channel(pos, &body)?;
-            }
-            op::MESSAGE => {
-                let head = sc.read(body_at, len.min(22))?;
-                let m = records::message(&head).map_err(|d| sc.corrupt(pos, d))?;
-                if sc.scan_contents {
-                    sc.count_message(pos, m.channel_id, m.log_time)?;
-                }
-                loose = Some(match loose {
-                    None => (pos, next, m.log_time),
-                    Some((start, _, t)) => (start, next, t.min(m.log_time)),
-                });
-            }
-            op::METADATA => {
-                let body = sc.read(body_at, len)?;
-                match records::metadata(&body) {
-                    Ok(r) if r.name == "rosbag2" => {
-                        sc.rosbag2_metadata = r.metadata.get("serialized_metadata").cloned();
-                    }
-                    Ok(_) => {}
-                    Err(d) => return Err(sc.corrupt(pos, d)),
-                }
-            }
-            op::DATA_END | op::FOOTER => {
-                complete = true;
-                break;
-            }
-            _ => {}
-        }
-        pos = next;
-    }
-    if let Some((start, end, min_t)) = loose.take() {
-        sc.blocks.push(Block {
-            offset: start,
-            len: end - start,
-            start: min_t,
-            kind: BlockKind::Loose,
-            channels: None,
-        });
-    }
+    let (pos, complete, mut truncation) = sc.walk_data(data_start, size, footer_at.is_some(), mode)?;
     // Data complete but no footer: the summary was cut off.
     if complete && footer_at.is_none() {
         truncation = Some((
@@ -834,7 +520,7 @@ fn scan_file(
     }
     if let Some((offset, detail)) = &truncation {
         if mode == ReadMode::Strict {
-            return Err(truncated(*offset, detail.clone(), sc.chunk_count));
+            return Err(truncated(path, size, *offset, detail.clone(), sc.chunk_count));
         }
     }
 
@@ -879,6 +565,337 @@ fn scan_file(
         truncation,
         rosbag2_metadata: sc.rosbag2_metadata,
     })
+}
+
+/// The error of a file cut at `offset`.
+fn truncated(path: &Path, size: u64, offset: u64, detail: String, complete_chunks: usize) -> Error {
+    Error::Truncated {
+        path: path.to_path_buf(),
+        offset,
+        file_size: size,
+        detail,
+        complete_chunks,
+    }
+}
+
+/// The file opened, with its size, once it is known to start with the MCAP magic.
+fn open_mcap(path: &Path) -> Result<(File, u64)> {
+    let mut file = File::open(path).map_err(|e| match e.kind() {
+        std::io::ErrorKind::NotFound => Error::NotFound {
+            path: path.to_path_buf(),
+        },
+        _ => Error::io(path, "open", e),
+    })?;
+    let size = file
+        .metadata()
+        .map_err(|e| Error::io(path, "stat", e))?
+        .len();
+    if size == 0 {
+        return Err(Error::EmptyFile {
+            path: path.to_path_buf(),
+        });
+    }
+    let head = read_at(&mut file, path, 0, size.min(8))?;
+    if head[..] != MAGIC[..head.len()] {
+        return Err(Error::NotMcap {
+            path: path.to_path_buf(),
+            found: describe_bytes(&head),
+        });
+    }
+    if head.len() < 8 {
+        return Err(truncated(path, size, 0, "the file ends inside the MCAP magic".into(), 0));
+    }
+    Ok((file, size))
+}
+
+/// The header record (always first, and needed for the profile) and the offset of the
+/// data section after it.
+fn read_header(
+    file: &mut File,
+    path: &Path,
+    size: u64,
+    mode: ReadMode,
+    warnings: &mut Vec<String>,
+) -> Result<(records::Header, u64)> {
+    let header_prefix_end = 8 + RECORD_PREFIX;
+    if size < header_prefix_end {
+        return Err(truncated(path, size, 8, "the file ends before its header record".into(), 0));
+    }
+    let prefix = read_at(file, path, 8, RECORD_PREFIX)?;
+    let header_len = u64::from_le_bytes(prefix[1..9].try_into().unwrap_or([0; 8]));
+    if prefix[0] != op::HEADER {
+        return Err(Error::Corrupt {
+            path: path.to_path_buf(),
+            offset: 8,
+            detail: format!(
+                "the first record is a {}, not a header",
+                records::op_name(prefix[0])
+            ),
+        });
+    }
+    if header_len > size - header_prefix_end {
+        return Err(truncated(path, size, 8, "the file ends inside its header record".into(), 0));
+    }
+    let body = read_at(file, path, header_prefix_end, header_len)?;
+    let header = records::header(&body).map_err(|detail| Error::Corrupt {
+        path: path.to_path_buf(),
+        offset: 8,
+        detail,
+    })?;
+    if header.profile != "ros2" {
+        if mode == ReadMode::Lenient && header.profile.is_empty() {
+            warnings.push(format!(
+                "{}: MCAP profile is empty; reading it as ros2 since its channels are checked anyway",
+                path.display()
+            ));
+        } else {
+            return Err(Error::UnsupportedProfile {
+                path: path.to_path_buf(),
+                profile: header.profile,
+            });
+        }
+    }
+    Ok((header, header_prefix_end + header_len))
+}
+
+/// The footer's offset and the summary section, if the file was finished. A damaged
+/// summary is an error when strict; when lenient, a warning, and the chunks are read.
+fn read_summary(
+    file: &mut File,
+    path: &Path,
+    size: u64,
+    data_start: u64,
+    mode: ReadMode,
+    warnings: &mut Vec<String>,
+) -> Result<(Option<u64>, Option<SummarySection>)> {
+    if size < data_start + FOOTER_RECORD + 8 {
+        return Ok((None, None));
+    }
+    let tail_at = size - FOOTER_RECORD - 8;
+    let tail = read_at(file, path, tail_at, FOOTER_RECORD + 8)?;
+    let len = u64::from_le_bytes(tail[1..9].try_into().unwrap_or([0; 8]));
+    if !(tail[0] == op::FOOTER && len == 20 && tail[FOOTER_RECORD as usize..] == MAGIC[..]) {
+        return Ok((None, None));
+    }
+    let footer = records::footer(&tail[9..29]).map_err(|detail| Error::Corrupt {
+        path: path.to_path_buf(),
+        offset: tail_at,
+        detail,
+    })?;
+    if footer.summary_start == 0 {
+        return Ok((Some(tail_at), None));
+    }
+    let problem = if footer.summary_start < data_start || footer.summary_start > tail_at {
+        Err(format!(
+            "the footer puts the summary at byte {}, outside the file's data",
+            footer.summary_start
+        ))
+    } else {
+        let buf = read_at(file, path, footer.summary_start, tail_at - footer.summary_start)?;
+        let crc_ok = footer.summary_crc == 0 || {
+            let mut h = crc32fast::Hasher::new();
+            h.update(&buf);
+            h.update(&tail[..25]);
+            h.finalize() == footer.summary_crc
+        };
+        if crc_ok {
+            parse_summary(&buf)
+        } else {
+            Err("the summary section's CRC does not match".to_string())
+        }
+    };
+    match problem {
+        Ok(s) => Ok((Some(tail_at), Some(s))),
+        Err(detail) if mode == ReadMode::Strict => Err(Error::Corrupt {
+            path: path.to_path_buf(),
+            offset: footer.summary_start,
+            detail,
+        }),
+        Err(detail) => {
+            warnings.push(format!("{}: {detail}; reading every chunk instead", path.display()));
+            Ok((Some(tail_at), None))
+        }
+    }
+}
+
+/// A run of messages outside chunks: (start offset, end offset, min log time).
+type Loose = Option<(u64, u64, u64)>;
+
+impl Scanner<'_> {
+    /// Walks the data section from `data_start`: where it stopped, whether it reached the
+    /// data end (or footer), and where and why it was cut, if it was.
+    fn walk_data(
+        &mut self,
+        data_start: u64,
+        size: u64,
+        finished: bool,
+        mode: ReadMode,
+    ) -> Result<(u64, bool, Option<(u64, String)>)> {
+        let mut pos = data_start;
+        let mut loose: Loose = None;
+        let mut indexes_follow_chunk = false;
+        let mut complete = false;
+        let truncation = loop {
+            if pos == size {
+                break Some((
+                    pos,
+                    "the file ends without a data-end record, summary or footer: the writer did not finish".into(),
+                ));
+            }
+            if size - pos < RECORD_PREFIX {
+                break Some((
+                    pos,
+                    format!("the file ends {} bytes into a record's opcode and length", size - pos),
+                ));
+            }
+            let prefix = self.read(pos, RECORD_PREFIX)?;
+            let opcode = prefix[0];
+            let len = u64::from_le_bytes(prefix[1..9].try_into().unwrap_or([0; 8]));
+            let avail = size - pos - RECORD_PREFIX;
+            if opcode == op::CHUNK && len == u64::MAX {
+                break Some((
+                    pos,
+                    "a chunk that was never closed (its header is still the writer's placeholder): \
+                     the writer stopped while writing it"
+                        .into(),
+                ));
+            }
+            if len > avail {
+                let detail = format!(
+                    "a {} record declares {len} bytes but only {avail} remain",
+                    records::op_name(opcode)
+                );
+                // With a footer at the end the file was finished: this is damage, not a cut.
+                if finished && mode == ReadMode::Strict {
+                    return Err(self.corrupt(pos, detail));
+                }
+                break Some((pos, detail));
+            }
+            let body_at = pos + RECORD_PREFIX;
+            let next = body_at + len;
+            if opcode != op::MESSAGE_INDEX {
+                indexes_follow_chunk = false;
+            }
+            if opcode != op::MESSAGE && !matches!(opcode, op::SCHEMA | op::CHANNEL) {
+                // a chunk, index or summary record ends a run of loose messages
+                self.close_loose(&mut loose);
+            }
+            match opcode {
+                op::HEADER => return Err(self.corrupt(pos, "a second header record")),
+                op::CHUNK => indexes_follow_chunk = self.chunk_record(pos, len, mode)?,
+                op::MESSAGE_INDEX if indexes_follow_chunk && len >= 2 => {
+                    let id = self.read(body_at, 2)?;
+                    if let Some(block) = self.blocks.last_mut() {
+                        block
+                            .channels
+                            .get_or_insert_with(BTreeSet::new)
+                            .insert(u16::from_le_bytes([id[0], id[1]]));
+                    }
+                }
+                op::SCHEMA => {
+                    let body = self.read(body_at, len)?;
+                    self.add_schema(pos, &body)?;
+                }
+                op::CHANNEL => {
+                    let body = self.read(body_at, len)?;
+                    self.add_channel(pos, &body)?;
+                }
+                op::MESSAGE => {
+                    let head = self.read(body_at, len.min(22))?;
+                    let m = records::message(&head).map_err(|d| self.corrupt(pos, d))?;
+                    if self.scan_contents {
+                        self.count_message(pos, m.channel_id, m.log_time)?;
+                    }
+                    loose = Some(match loose {
+                        None => (pos, next, m.log_time),
+                        Some((start, _, t)) => (start, next, t.min(m.log_time)),
+                    });
+                }
+                op::METADATA => {
+                    let body = self.read(body_at, len)?;
+                    match records::metadata(&body) {
+                        Ok(r) if r.name == "rosbag2" => {
+                            self.rosbag2_metadata = r.metadata.get("serialized_metadata").cloned();
+                        }
+                        Ok(_) => {}
+                        Err(d) => return Err(self.corrupt(pos, d)),
+                    }
+                }
+                op::DATA_END | op::FOOTER => {
+                    complete = true;
+                    break None;
+                }
+                _ => {}
+            }
+            pos = next;
+        };
+        self.close_loose(&mut loose);
+        Ok((pos, complete, truncation))
+    }
+
+    /// Ends a run of loose messages as a block.
+    fn close_loose(&mut self, loose: &mut Loose) {
+        if let Some((start, end, min_t)) = loose.take() {
+            self.blocks.push(Block {
+                offset: start,
+                len: end - start,
+                start: min_t,
+                kind: BlockKind::Loose,
+                channels: None,
+            });
+        }
+    }
+
+    /// The chunk record at `pos` of `len` bytes: checked, scanned when there is no usable
+    /// summary, and kept as a block; whether it was kept (its message indexes follow).
+    fn chunk_record(&mut self, pos: u64, len: u64, mode: ReadMode) -> Result<bool> {
+        let body_at = pos + RECORD_PREFIX;
+        let fixed = self.read(body_at, (CHUNK_FIXED - 8).min(len))?;
+        let clen = if fixed.len() as u64 >= CHUNK_FIXED - 8 {
+            u32::from_le_bytes(fixed[28..32].try_into().unwrap_or([0; 4])) as u64
+        } else {
+            0
+        };
+        let head_len = (CHUNK_FIXED + clen).min(len);
+        let head = self.read(body_at, head_len)?;
+        let h = records::chunk_header(&head).map_err(|d| self.corrupt(pos, d))?;
+        if h.header_len + h.compressed_size > len {
+            return Err(self.corrupt(
+                pos,
+                format!(
+                    "chunk declares {} compressed bytes, more than its record holds",
+                    h.compressed_size
+                ),
+            ));
+        }
+        if !matches!(h.compression.as_str(), "" | "zstd" | "lz4") {
+            return Err(Error::UnsupportedStorage {
+                path: self.path.to_path_buf(),
+                what: format!("chunk compression {:?}", h.compression),
+            });
+        }
+        if self.scan_contents {
+            let data = self.read(body_at + h.header_len, h.compressed_size)?;
+            match self.scan_chunk(pos, &h, &data) {
+                Ok(()) => {}
+                Err(e @ Error::Corrupt { .. }) if mode == ReadMode::Lenient => {
+                    self.warnings.push(format!("skipped a chunk: {e}"));
+                    return Ok(false);
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        self.chunk_count += 1;
+        self.blocks.push(Block {
+            offset: pos,
+            len,
+            start: h.message_start_time,
+            kind: BlockKind::Chunk(h),
+            // known once its message indexes follow; unknown without them
+            channels: None,
+        });
+        Ok(true)
+    }
 }
 
 /// An open bag.

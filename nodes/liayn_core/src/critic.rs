@@ -151,23 +151,7 @@ pub fn td_target<R: Rng + ?Sized>(
     rng: &mut R,
 ) -> Result<Tensor> {
     let s_n = batch.bootstrap_obs.detach();
-    // Frozen forwards: the target networks get no gradient, so no graph or LayerNorm
-    // statistics are kept for them.
-    let mut a_n = actor_target.forward_frozen(&s_n)?.detach();
-    if cfg.target_smoothing {
-        let c = cfg.target_noise_clip;
-        let noise: Vec<f64> = (0..a_n.elem_count())
-            .map(|_| (cfg.target_noise * rng.sample::<f64, _>(StandardNormal)).clamp(-c, c))
-            .collect();
-        let noise = Tensor::from_vec(noise, a_n.shape(), a_n.device())?.to_dtype(a_n.dtype())?;
-        let b = actor_target.bounds();
-        let m = b.dim();
-        let low = Tensor::from_slice(&b.low, (1, m), a_n.device())?.to_dtype(a_n.dtype())?;
-        let high = Tensor::from_slice(&b.high, (1, m), a_n.device())?.to_dtype(a_n.dtype())?;
-        a_n = (a_n + noise)?
-            .broadcast_maximum(&low)?
-            .broadcast_minimum(&high)?;
-    }
+    let mut a_n = target_action(&s_n, actor_target, cfg, rng)?;
     if let Some(abs) = &batch.bootstrap_absorbing {
         // a' = 0 at s_abs (module docs).
         let keep = abs.to_dtype(a_n.dtype())?.affine(-1.0, 1.0)?.unsqueeze(1)?;
@@ -180,6 +164,34 @@ pub fn td_target<R: Rng + ?Sized>(
         q_n.get(0)?
     };
     Ok((&batch.returns + batch.discount.mul(&q_n)?)?.detach())
+}
+
+/// `a'` of the module docs at the bootstrap states `s_n`: the target actor's action, with
+/// TD3's clipped smoothing noise when it is on, kept inside the action bounds.
+fn target_action<R: Rng + ?Sized>(
+    s_n: &Tensor,
+    actor_target: &Actor,
+    cfg: &CriticConfig,
+    rng: &mut R,
+) -> Result<Tensor> {
+    // Frozen forward: the target network gets no gradient, so no graph or LayerNorm
+    // statistics are kept for it.
+    let a_n = actor_target.forward_frozen(s_n)?.detach();
+    if !cfg.target_smoothing {
+        return Ok(a_n);
+    }
+    let c = cfg.target_noise_clip;
+    let noise: Vec<f64> = (0..a_n.elem_count())
+        .map(|_| (cfg.target_noise * rng.sample::<f64, _>(StandardNormal)).clamp(-c, c))
+        .collect();
+    let noise = Tensor::from_vec(noise, a_n.shape(), a_n.device())?.to_dtype(a_n.dtype())?;
+    let b = actor_target.bounds();
+    let m = b.dim();
+    let low = Tensor::from_slice(&b.low, (1, m), a_n.device())?.to_dtype(a_n.dtype())?;
+    let high = Tensor::from_slice(&b.high, (1, m), a_n.device())?.to_dtype(a_n.dtype())?;
+    Ok((a_n + noise)?
+        .broadcast_maximum(&low)?
+        .broadcast_minimum(&high)?)
 }
 
 /// Element-wise Huber loss of `d` (PyTorch's `smooth_l1_loss`, `beta = delta`).
@@ -448,6 +460,24 @@ mod tests {
             y2.iter().zip(&y0).any(|(a, b)| (a - b).abs() > 1e-6),
             "smoothing inactive"
         );
+        // Noise far beyond the bounds, no clip: every smoothed action is still inside
+        // them, and some sit on a bound (the noise did push them out).
+        let huge = CriticConfig {
+            target_noise: 100.0,
+            target_noise_clip: 1e3,
+            ..Default::default()
+        };
+        let a = target_action(&bt.bootstrap_obs, &actor, &huge, &mut rng(6)).unwrap();
+        let (low, high) = (&actor.bounds().low, &actor.bounds().high);
+        let rows = a.to_dtype(DType::F64).unwrap().to_vec2::<f64>().unwrap();
+        let mut on_a_bound = 0;
+        for row in &rows {
+            for (j, v) in row.iter().enumerate() {
+                assert!(low[j] <= *v && *v <= high[j], "action {v} outside [{}, {}]", low[j], high[j]);
+                on_a_bound += usize::from(*v == low[j] || *v == high[j]);
+            }
+        }
+        assert!(on_a_bound > rows.len(), "the noise never reached a bound: {rows:?}");
     }
 
     #[test]

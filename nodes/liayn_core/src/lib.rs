@@ -32,7 +32,8 @@
 //! autograd (the tape-free passes of [`ops`]); candle's autograd remains the reference they
 //! are tested against, and the path off the CPU. candle's own matmul (the discriminator's
 //! input-gradient chain) follows `RAYON_NUM_THREADS`. Binaries should use mimalloc as the
-//! global allocator (the bench does).
+//! global allocator (the bench does; every executable gets it from
+//! `liayn_ros::executable_allocator!`).
 //!
 //! Performance: `cargo bench -p liayn_core --bench iteration` times one iteration (batch 256,
 //! Hopper sizes) at 1 and 2 threads against PyTorch in the same run (docs/benchmarks.md); see

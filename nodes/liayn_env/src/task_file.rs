@@ -495,26 +495,7 @@ fn joint_widths(kind: MjtJoint) -> (usize, usize) {
 }
 
 fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Problem> {
-    if text.name.is_empty()
-        || !text
-            .name
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
-    {
-        return problem(format!(
-            "name: {:?} must be non-empty letters, digits, `_` or `-`",
-            text.name
-        ));
-    }
-    if crate::builtin_specs()
-        .iter()
-        .any(|s| s.name == text.name || s.gym_id() == text.name)
-    {
-        return problem(format!(
-            "name: {:?} is a built-in environment's name; choose another",
-            text.name
-        ));
-    }
+    check_name(&text.name)?;
     let expanded = expand_env_vars(&text.model)?;
     let model_path = path.parent().unwrap_or(Path::new(".")).join(expanded);
     let model_path = model_path
@@ -526,276 +507,18 @@ fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Pro
     let model = MjModel::from_xml(&model_path)
         .map_err(|e| Problem(format!("model: MuJoCo cannot load {}: {e}", model_path.display())))?;
     let model = Arc::new(model);
+    let names = Lookup::of(&model);
 
-    let njnt = model.njnt() as usize;
-    let joint_names = names_of(&model, MjtObjBase::mjOBJ_JOINT, njnt);
-    let actuator_names_all: Vec<String> = (0..model.nu() as usize)
-        .map(|a| crate::sim::actuator_name(&model, a))
-        .collect();
-    let body_names = names_of(&model, MjtObjBase::mjOBJ_BODY, model.nbody() as usize);
-    let sensor_names = names_of(&model, MjtObjBase::mjOBJ_SENSOR, model.nsensor() as usize);
-    let site_names = names_of(&model, MjtObjBase::mjOBJ_SITE, model.nsite() as usize);
-    let joint = |name: &str, key: &str| find(&model, MjtObjBase::mjOBJ_JOINT, "joint", name, key, &joint_names);
-    let body = |name: &str, key: &str| find(&model, MjtObjBase::mjOBJ_BODY, "body", name, key, &body_names);
-    let sensor = |name: &str, key: &str| find(&model, MjtObjBase::mjOBJ_SENSOR, "sensor", name, key, &sensor_names);
-    let site = |name: &str, key: &str| find(&model, MjtObjBase::mjOBJ_SITE, "site", name, key, &site_names);
-
-    // Control.
-    if text.control.frame_skip == 0 {
-        return problem("control.frame_skip: must be at least 1");
-    }
-    let actuators: Vec<usize> = match &text.control.actuators {
-        None => (0..model.nu() as usize).collect(),
-        Some(Selection::Keyword(k)) if k == "all" => (0..model.nu() as usize).collect(),
-        Some(Selection::Keyword(k)) => {
-            return problem(format!(
-                "control.actuators: {k:?}: give `all` or a list of actuator names"
-            ))
-        }
-        Some(Selection::Names(names)) => names
-            .iter()
-            .enumerate()
-            .map(|(k, n)| {
-                // By the names `Env::actuator_names` reports (an unnamed actuator by its joint).
-                actuator_names_all.iter().position(|a| a == n).ok_or_else(|| {
-                    Problem(format!(
-                        "control.actuators[{k}]: actuator {n:?} is not in the model; its actuators: {}",
-                        actuator_names_all.join(", ")
-                    ))
-                })
-            })
-            .collect::<std::result::Result<_, _>>()?,
-    };
-    if actuators.is_empty() {
-        return problem("control.actuators: the model has no actuators to drive");
-    }
-    for (k, &a) in actuators.iter().enumerate() {
-        if actuators[..k].contains(&a) {
-            return problem(format!(
-                "control.actuators: {:?} is listed twice",
-                actuator_names_all[a]
-            ));
-        }
-        check_interface(&model, a, &actuator_names_all[a], text.control.command_interface)?;
-        let [lo, hi] = model.actuator_ctrlrange()[a];
-        if !model.actuator_ctrllimited()[a] || !(lo < hi) {
-            return problem(format!(
-                "control.actuators: actuator {:?} has no control range (ctrlrange and \
-                 ctrllimited in the MJCF); the policy's action bounds come from it",
-                actuator_names_all[a]
-            ));
-        }
-    }
-    let actuator_names: Vec<String> = actuators.iter().map(|&a| actuator_names_all[a].clone()).collect();
-    if let Some(safe) = &text.control.safe_command {
-        if safe.len() != actuators.len() {
-            return problem(format!(
-                "control.safe_command: {} values, but the task drives {} actuators ({})",
-                safe.len(),
-                actuators.len(),
-                actuator_names.join(", ")
-            ));
-        }
-        for (k, (&v, &a)) in safe.iter().zip(&actuators).enumerate() {
-            let [lo, hi] = model.actuator_ctrlrange()[a];
-            if !(v.is_finite() && lo <= v && v <= hi) {
-                return problem(format!(
-                    "control.safe_command[{k}]: {v} for actuator {:?} is outside its ctrlrange [{lo}, {hi}]",
-                    actuator_names_all[a]
-                ));
-            }
-        }
-    }
-
-    // Observation.
-    if text.observation.is_empty() {
-        return problem("observation: give at least one term");
-    }
-    let jnt_type = model.jnt_type();
-    let mut terms = Vec::new();
-    for (k, term) in text.observation.iter().enumerate() {
-        let key = |inner: &str| format!("observation[{k}].{inner}");
-        let term = match term {
-            ObservationTerm::JointPositions(t) | ObservationTerm::JointVelocities(t) => {
-                let positions = matches!(term, ObservationTerm::JointPositions(_));
-                let kind = if positions {
-                    "joint_positions"
-                } else {
-                    "joint_velocities"
-                };
-                let chosen: Vec<usize> = match &t.joints {
-                    None => (0..njnt).collect(),
-                    Some(Selection::Keyword(w)) if w == "all" => (0..njnt).collect(),
-                    Some(Selection::Keyword(w)) => {
-                        return problem(format!(
-                            "{}: {w:?}: give `all` or a list of joint names",
-                            key(&format!("{kind}.joints"))
-                        ))
-                    }
-                    Some(Selection::Names(names)) => names
-                        .iter()
-                        .enumerate()
-                        .map(|(i, n)| joint(n, &key(&format!("{kind}.joints[{i}]"))))
-                        .collect::<std::result::Result<_, _>>()?,
-                };
-                let mut excluded = Vec::new();
-                for (i, n) in t.exclude.iter().enumerate() {
-                    let j = joint(n, &key(&format!("{kind}.exclude[{i}]")))?;
-                    if !chosen.contains(&j) {
-                        return problem(format!(
-                            "{}: joint {n:?} is not among the chosen joints",
-                            key(&format!("{kind}.exclude[{i}]"))
-                        ));
-                    }
-                    excluded.push(j);
-                }
-                let mut idx = Vec::new();
-                for j in chosen.into_iter().filter(|j| !excluded.contains(j)) {
-                    let (nq, nv) = joint_widths(jnt_type[j]);
-                    if positions {
-                        let a = model.jnt_qposadr()[j] as usize;
-                        idx.extend(a..a + nq);
-                    } else {
-                        let a = model.jnt_dofadr()[j] as usize;
-                        idx.extend(a..a + nv);
-                    }
-                }
-                let source = if positions {
-                    Source::Qpos(idx)
-                } else {
-                    Source::Qvel(idx)
-                };
-                Term {
-                    source,
-                    clip: check_clip(t.clip, &key(&format!("{kind}.clip")))?,
-                }
-            }
-            ObservationTerm::Sensors(t) => {
-                let mut idx = Vec::new();
-                for (i, n) in t.names.iter().enumerate() {
-                    let s = sensor(n, &key(&format!("sensors.names[{i}]")))?;
-                    let (adr, dim) = (model.sensor_adr()[s] as usize, model.sensor_dim()[s] as usize);
-                    idx.extend(adr..adr + dim);
-                }
-                Term {
-                    source: Source::Sensors(idx),
-                    clip: check_clip(t.clip, &key("sensors.clip"))?,
-                }
-            }
-            ObservationTerm::BodyPositions(t) | ObservationTerm::BodyVelocities(t) => {
-                let positions = matches!(term, ObservationTerm::BodyPositions(_));
-                let kind = if positions { "body_positions" } else { "body_velocities" };
-                let bodies = t
-                    .names
-                    .iter()
-                    .enumerate()
-                    .map(|(i, n)| body(n, &key(&format!("{kind}.names[{i}]"))))
-                    .collect::<std::result::Result<Vec<_>, _>>()?;
-                let source = if positions {
-                    Source::BodyPositions(bodies)
-                } else {
-                    Source::BodyVelocities(bodies)
-                };
-                Term {
-                    source,
-                    clip: check_clip(t.clip, &key(&format!("{kind}.clip")))?,
-                }
-            }
-        };
-        terms.push(term);
-    }
-
-    // Reset.
-    let mut data =
-        MjData::try_new(model.clone()).map_err(|e| Problem(format!("model: MuJoCo cannot make its data: {e}")))?;
-    if let Some(name) = &text.reset.keyframe {
-        let keys = names_of(&model, MjtObjBase::mjOBJ_KEY, model.nkey() as usize);
-        let k = find(&model, MjtObjBase::mjOBJ_KEY, "keyframe", name, "reset.keyframe", &keys)?;
-        data.reset_keyframe(k)
-            .map_err(|e| Problem(format!("reset.keyframe: {e}")))?;
-    } else {
-        data.reset();
-    }
-    let reset_qpos = data.qpos().to_vec();
-    let reset_qvel = data.qvel().to_vec();
-    let tagged = |n: Noise, key: &str| {
-        let t = match n {
-            Noise::Uniform(w) | Noise::Tagged(TaggedNoise::Uniform(w)) => TaggedNoise::Uniform(w),
-            Noise::Tagged(TaggedNoise::Normal(s)) => TaggedNoise::Normal(s),
-        };
-        match t {
-            TaggedNoise::Uniform(w) | TaggedNoise::Normal(w) if !(w.is_finite() && w >= 0.0) => {
-                problem(format!("{key}: {w} must be a finite number >= 0"))
-            }
-            _ => Ok(t),
-        }
-    };
-    let qpos_noise = tagged(text.reset.qpos_noise, "reset.qpos_noise")?;
-    let qvel_noise = tagged(text.reset.qvel_noise, "reset.qvel_noise")?;
-
-    // Horizon and termination.
+    let (actuators, actuator_names) = resolve_control(&text.control, &names)?;
+    let terms = resolve_observation(&text.observation, &names)?;
+    let reset = resolve_reset(&text.reset, &model, &names)?;
     if text.horizon == 0 {
         return problem("horizon: must be at least 1");
     }
-    let mut healthy_bounds = Vec::new();
-    for (k, b) in text.terminate_when.iter().enumerate() {
-        let key = |inner: &str| format!("terminate_when[{k}].{inner}");
-        let quantity = match (&b.joint, &b.body_height, &b.sensor) {
-            (Some(j), None, None) => {
-                let id = joint(j, &key("joint"))?;
-                if joint_widths(jnt_type[id]) != (1, 1) {
-                    return problem(format!("{}: joint {j:?} is not a hinge or slide", key("joint")));
-                }
-                Quantity::Qpos(model.jnt_qposadr()[id] as usize)
-            }
-            (None, Some(name), None) => Quantity::BodyHeight(body(name, &key("body_height"))?),
-            (None, None, Some(name)) => {
-                let s = sensor(name, &key("sensor"))?;
-                if model.sensor_dim()[s] != 1 {
-                    return problem(format!("{}: sensor {name:?} is not a scalar", key("sensor")));
-                }
-                Quantity::Sensor(model.sensor_adr()[s] as usize)
-            }
-            _ => {
-                return problem(format!(
-                    "terminate_when[{k}]: give exactly one of joint, body_height or sensor"
-                ))
-            }
-        };
-        let (lo, hi) = (b.min.unwrap_or(f64::NEG_INFINITY), b.max.unwrap_or(f64::INFINITY));
-        if b.min.is_none() && b.max.is_none() || !(lo < hi) {
-            return problem(format!("terminate_when[{k}]: give min, max or both, with min < max"));
-        }
-        healthy_bounds.push((quantity, lo, hi));
-    }
+    let healthy_bounds = resolve_termination(&text.terminate_when, &names)?;
+    let (forward, distance) = resolve_reward(&text.reward, &names)?;
 
-    // Reward.
-    let forward = match &text.reward.forward {
-        Some(f) => Some((body(&f.body, "reward.forward.body")?, f.weight)),
-        None => None,
-    };
-    let point = |p: &PointText, key: &str| match (&p.body, &p.site) {
-        (Some(b), None) => Ok(Point::Body(body(b, &format!("{key}.body"))?)),
-        (None, Some(s)) => Ok(Point::Site(site(s, &format!("{key}.site"))?)),
-        _ => problem(format!("{key}: give exactly one of body or site")),
-    };
-    let distance = match &text.reward.distance {
-        Some(d) => Some((
-            point(&d.from, "reward.distance.from")?,
-            point(&d.to, "reward.distance.to")?,
-            d.weight,
-        )),
-        None => None,
-    };
-    for (key, v) in [
-        ("reward.healthy", text.reward.healthy),
-        ("reward.control_cost", text.reward.control_cost),
-    ] {
-        if !v.is_finite() {
-            return problem(format!("{key}: {v} is not a finite number"));
-        }
-    }
-
+    let mut data = reset.data;
     data.forward();
     let mut obs = Vec::new();
     observe_terms(&terms, &data, &mut obs);
@@ -822,16 +545,359 @@ fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Pro
         command_interface: text.control.command_interface,
         safe_command: text.control.safe_command.clone(),
         terms,
-        reset_qpos,
-        reset_qvel,
-        qpos_noise,
-        qvel_noise,
+        reset_qpos: reset.qpos,
+        reset_qvel: reset.qvel,
+        qpos_noise: reset.qpos_noise,
+        qvel_noise: reset.qvel_noise,
         healthy_bounds,
         forward,
         healthy_reward: text.reward.healthy,
         control_cost_weight: text.reward.control_cost,
         distance,
     })
+}
+
+/// A task's name: a file-system and ROS friendly word, not a built-in environment's.
+fn check_name(name: &str) -> std::result::Result<(), Problem> {
+    if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+        return problem(format!("name: {name:?} must be non-empty letters, digits, `_` or `-`"));
+    }
+    if crate::builtin_specs()
+        .iter()
+        .any(|s| s.name == name || s.gym_id() == name)
+    {
+        return problem(format!("name: {name:?} is a built-in environment's name; choose another"));
+    }
+    Ok(())
+}
+
+/// The model's named objects, looked up by name with errors that list what there is.
+struct Lookup<'m> {
+    model: &'m MjModel,
+    joints: Vec<String>,
+    /// By the names `Env::actuator_names` reports (an unnamed actuator by its joint).
+    actuators: Vec<String>,
+    bodies: Vec<String>,
+    sensors: Vec<String>,
+    sites: Vec<String>,
+}
+
+impl<'m> Lookup<'m> {
+    fn of(model: &'m MjModel) -> Self {
+        Lookup {
+            model,
+            joints: names_of(model, MjtObjBase::mjOBJ_JOINT, model.njnt() as usize),
+            actuators: (0..model.nu() as usize)
+                .map(|a| crate::sim::actuator_name(model, a))
+                .collect(),
+            bodies: names_of(model, MjtObjBase::mjOBJ_BODY, model.nbody() as usize),
+            sensors: names_of(model, MjtObjBase::mjOBJ_SENSOR, model.nsensor() as usize),
+            sites: names_of(model, MjtObjBase::mjOBJ_SITE, model.nsite() as usize),
+        }
+    }
+
+    fn joint(&self, name: &str, key: &str) -> std::result::Result<usize, Problem> {
+        find(self.model, MjtObjBase::mjOBJ_JOINT, "joint", name, key, &self.joints)
+    }
+
+    fn body(&self, name: &str, key: &str) -> std::result::Result<usize, Problem> {
+        find(self.model, MjtObjBase::mjOBJ_BODY, "body", name, key, &self.bodies)
+    }
+
+    fn sensor(&self, name: &str, key: &str) -> std::result::Result<usize, Problem> {
+        find(self.model, MjtObjBase::mjOBJ_SENSOR, "sensor", name, key, &self.sensors)
+    }
+
+    fn site(&self, name: &str, key: &str) -> std::result::Result<usize, Problem> {
+        find(self.model, MjtObjBase::mjOBJ_SITE, "site", name, key, &self.sites)
+    }
+}
+
+/// `control`: the driven actuators (model indices, in the action's order) and their names.
+fn resolve_control(
+    control: &ControlText,
+    names: &Lookup,
+) -> std::result::Result<(Vec<usize>, Vec<String>), Problem> {
+    let model = names.model;
+    if control.frame_skip == 0 {
+        return problem("control.frame_skip: must be at least 1");
+    }
+    let actuators: Vec<usize> = match &control.actuators {
+        None => (0..model.nu() as usize).collect(),
+        Some(Selection::Keyword(k)) if k == "all" => (0..model.nu() as usize).collect(),
+        Some(Selection::Keyword(k)) => {
+            return problem(format!(
+                "control.actuators: {k:?}: give `all` or a list of actuator names"
+            ))
+        }
+        Some(Selection::Names(list)) => list
+            .iter()
+            .enumerate()
+            .map(|(k, n)| {
+                names.actuators.iter().position(|a| a == n).ok_or_else(|| {
+                    Problem(format!(
+                        "control.actuators[{k}]: actuator {n:?} is not in the model; its actuators: {}",
+                        names.actuators.join(", ")
+                    ))
+                })
+            })
+            .collect::<std::result::Result<_, _>>()?,
+    };
+    if actuators.is_empty() {
+        return problem("control.actuators: the model has no actuators to drive");
+    }
+    for (k, &a) in actuators.iter().enumerate() {
+        if actuators[..k].contains(&a) {
+            return problem(format!(
+                "control.actuators: {:?} is listed twice",
+                names.actuators[a]
+            ));
+        }
+        check_interface(model, a, &names.actuators[a], control.command_interface)?;
+        let [lo, hi] = model.actuator_ctrlrange()[a];
+        if !model.actuator_ctrllimited()[a] || !(lo < hi) {
+            return problem(format!(
+                "control.actuators: actuator {:?} has no control range (ctrlrange and \
+                 ctrllimited in the MJCF); the policy's action bounds come from it",
+                names.actuators[a]
+            ));
+        }
+    }
+    let actuator_names: Vec<String> = actuators.iter().map(|&a| names.actuators[a].clone()).collect();
+    if let Some(safe) = &control.safe_command {
+        if safe.len() != actuators.len() {
+            return problem(format!(
+                "control.safe_command: {} values, but the task drives {} actuators ({})",
+                safe.len(),
+                actuators.len(),
+                actuator_names.join(", ")
+            ));
+        }
+        for (k, (&v, &a)) in safe.iter().zip(&actuators).enumerate() {
+            let [lo, hi] = model.actuator_ctrlrange()[a];
+            if !(v.is_finite() && lo <= v && v <= hi) {
+                return problem(format!(
+                    "control.safe_command[{k}]: {v} for actuator {:?} is outside its ctrlrange [{lo}, {hi}]",
+                    names.actuators[a]
+                ));
+            }
+        }
+    }
+    Ok((actuators, actuator_names))
+}
+
+/// `observation`: each term's slice of MuJoCo's data.
+fn resolve_observation(terms: &[ObservationTerm], names: &Lookup) -> std::result::Result<Vec<Term>, Problem> {
+    if terms.is_empty() {
+        return problem("observation: give at least one term");
+    }
+    let model = names.model;
+    let mut out = Vec::new();
+    for (k, term) in terms.iter().enumerate() {
+        let key = |inner: &str| format!("observation[{k}].{inner}");
+        let term = match term {
+            ObservationTerm::JointPositions(t) => joints_term(t, true, k, names)?,
+            ObservationTerm::JointVelocities(t) => joints_term(t, false, k, names)?,
+            ObservationTerm::Sensors(t) => {
+                let mut idx = Vec::new();
+                for (i, n) in t.names.iter().enumerate() {
+                    let s = names.sensor(n, &key(&format!("sensors.names[{i}]")))?;
+                    let (adr, dim) = (model.sensor_adr()[s] as usize, model.sensor_dim()[s] as usize);
+                    idx.extend(adr..adr + dim);
+                }
+                Term {
+                    source: Source::Sensors(idx),
+                    clip: check_clip(t.clip, &key("sensors.clip"))?,
+                }
+            }
+            ObservationTerm::BodyPositions(t) | ObservationTerm::BodyVelocities(t) => {
+                let positions = matches!(term, ObservationTerm::BodyPositions(_));
+                let kind = if positions { "body_positions" } else { "body_velocities" };
+                let bodies = t
+                    .names
+                    .iter()
+                    .enumerate()
+                    .map(|(i, n)| names.body(n, &key(&format!("{kind}.names[{i}]"))))
+                    .collect::<std::result::Result<Vec<_>, _>>()?;
+                let source = if positions {
+                    Source::BodyPositions(bodies)
+                } else {
+                    Source::BodyVelocities(bodies)
+                };
+                Term {
+                    source,
+                    clip: check_clip(t.clip, &key(&format!("{kind}.clip")))?,
+                }
+            }
+        };
+        out.push(term);
+    }
+    Ok(out)
+}
+
+/// A `joint_positions` (`positions`) or `joint_velocities` term, the `k`-th.
+fn joints_term(t: &JointsTerm, positions: bool, k: usize, names: &Lookup) -> std::result::Result<Term, Problem> {
+    let model = names.model;
+    let kind = if positions { "joint_positions" } else { "joint_velocities" };
+    let key = |inner: &str| format!("observation[{k}].{kind}.{inner}");
+    let njnt = model.njnt() as usize;
+    let chosen: Vec<usize> = match &t.joints {
+        None => (0..njnt).collect(),
+        Some(Selection::Keyword(w)) if w == "all" => (0..njnt).collect(),
+        Some(Selection::Keyword(w)) => {
+            return problem(format!("{}: {w:?}: give `all` or a list of joint names", key("joints")))
+        }
+        Some(Selection::Names(list)) => list
+            .iter()
+            .enumerate()
+            .map(|(i, n)| names.joint(n, &key(&format!("joints[{i}]"))))
+            .collect::<std::result::Result<_, _>>()?,
+    };
+    let mut excluded = Vec::new();
+    for (i, n) in t.exclude.iter().enumerate() {
+        let j = names.joint(n, &key(&format!("exclude[{i}]")))?;
+        if !chosen.contains(&j) {
+            return problem(format!(
+                "{}: joint {n:?} is not among the chosen joints",
+                key(&format!("exclude[{i}]"))
+            ));
+        }
+        excluded.push(j);
+    }
+    let jnt_type = model.jnt_type();
+    let mut idx = Vec::new();
+    for j in chosen.into_iter().filter(|j| !excluded.contains(j)) {
+        let (nq, nv) = joint_widths(jnt_type[j]);
+        if positions {
+            let a = model.jnt_qposadr()[j] as usize;
+            idx.extend(a..a + nq);
+        } else {
+            let a = model.jnt_dofadr()[j] as usize;
+            idx.extend(a..a + nv);
+        }
+    }
+    let source = if positions {
+        Source::Qpos(idx)
+    } else {
+        Source::Qvel(idx)
+    };
+    Ok(Term {
+        source,
+        clip: check_clip(t.clip, &key("clip"))?,
+    })
+}
+
+/// `reset`, resolved: the data at the reset state, that state, and the noise around it.
+struct Reset {
+    data: Data,
+    qpos: Vec<f64>,
+    qvel: Vec<f64>,
+    qpos_noise: TaggedNoise,
+    qvel_noise: TaggedNoise,
+}
+
+fn resolve_reset(reset: &ResetText, model: &Arc<MjModel>, names: &Lookup) -> std::result::Result<Reset, Problem> {
+    let mut data =
+        MjData::try_new(model.clone()).map_err(|e| Problem(format!("model: MuJoCo cannot make its data: {e}")))?;
+    if let Some(name) = &reset.keyframe {
+        let keys = names_of(model, MjtObjBase::mjOBJ_KEY, model.nkey() as usize);
+        let k = find(names.model, MjtObjBase::mjOBJ_KEY, "keyframe", name, "reset.keyframe", &keys)?;
+        data.reset_keyframe(k)
+            .map_err(|e| Problem(format!("reset.keyframe: {e}")))?;
+    } else {
+        data.reset();
+    }
+    let tagged = |n: Noise, key: &str| {
+        let t = match n {
+            Noise::Uniform(w) | Noise::Tagged(TaggedNoise::Uniform(w)) => TaggedNoise::Uniform(w),
+            Noise::Tagged(TaggedNoise::Normal(s)) => TaggedNoise::Normal(s),
+        };
+        match t {
+            TaggedNoise::Uniform(w) | TaggedNoise::Normal(w) if !(w.is_finite() && w >= 0.0) => {
+                problem(format!("{key}: {w} must be a finite number >= 0"))
+            }
+            _ => Ok(t),
+        }
+    };
+    Ok(Reset {
+        qpos: data.qpos().to_vec(),
+        qvel: data.qvel().to_vec(),
+        qpos_noise: tagged(reset.qpos_noise, "reset.qpos_noise")?,
+        qvel_noise: tagged(reset.qvel_noise, "reset.qvel_noise")?,
+        data,
+    })
+}
+
+/// `terminate_when`: the healthy region, one `(quantity, min, max)` per bound.
+fn resolve_termination(bounds: &[Bound], names: &Lookup) -> std::result::Result<Vec<(Quantity, f64, f64)>, Problem> {
+    let model = names.model;
+    let jnt_type = model.jnt_type();
+    let mut healthy_bounds = Vec::new();
+    for (k, b) in bounds.iter().enumerate() {
+        let key = |inner: &str| format!("terminate_when[{k}].{inner}");
+        let quantity = match (&b.joint, &b.body_height, &b.sensor) {
+            (Some(j), None, None) => {
+                let id = names.joint(j, &key("joint"))?;
+                if joint_widths(jnt_type[id]) != (1, 1) {
+                    return problem(format!("{}: joint {j:?} is not a hinge or slide", key("joint")));
+                }
+                Quantity::Qpos(model.jnt_qposadr()[id] as usize)
+            }
+            (None, Some(name), None) => Quantity::BodyHeight(names.body(name, &key("body_height"))?),
+            (None, None, Some(name)) => {
+                let s = names.sensor(name, &key("sensor"))?;
+                if model.sensor_dim()[s] != 1 {
+                    return problem(format!("{}: sensor {name:?} is not a scalar", key("sensor")));
+                }
+                Quantity::Sensor(model.sensor_adr()[s] as usize)
+            }
+            _ => {
+                return problem(format!(
+                    "terminate_when[{k}]: give exactly one of joint, body_height or sensor"
+                ))
+            }
+        };
+        let (lo, hi) = (b.min.unwrap_or(f64::NEG_INFINITY), b.max.unwrap_or(f64::INFINITY));
+        if b.min.is_none() && b.max.is_none() || !(lo < hi) {
+            return problem(format!("terminate_when[{k}]: give min, max or both, with min < max"));
+        }
+        healthy_bounds.push((quantity, lo, hi));
+    }
+    Ok(healthy_bounds)
+}
+
+/// The forward and distance terms of a resolved reward.
+type ResolvedReward = (Option<(usize, f64)>, Option<(Point, Point, f64)>);
+
+/// `reward`: its forward and distance terms (the healthy and control-cost weights are
+/// numbers, checked finite).
+fn resolve_reward(reward: &RewardText, names: &Lookup) -> std::result::Result<ResolvedReward, Problem> {
+    let forward = match &reward.forward {
+        Some(f) => Some((names.body(&f.body, "reward.forward.body")?, f.weight)),
+        None => None,
+    };
+    let point = |p: &PointText, key: &str| match (&p.body, &p.site) {
+        (Some(b), None) => Ok(Point::Body(names.body(b, &format!("{key}.body"))?)),
+        (None, Some(s)) => Ok(Point::Site(names.site(s, &format!("{key}.site"))?)),
+        _ => problem(format!("{key}: give exactly one of body or site")),
+    };
+    let distance = match &reward.distance {
+        Some(d) => Some((
+            point(&d.from, "reward.distance.from")?,
+            point(&d.to, "reward.distance.to")?,
+            d.weight,
+        )),
+        None => None,
+    };
+    for (key, v) in [
+        ("reward.healthy", reward.healthy),
+        ("reward.control_cost", reward.control_cost),
+    ] {
+        if !v.is_finite() {
+            return problem(format!("{key}: {v} is not a finite number"));
+        }
+    }
+    Ok((forward, distance))
 }
 
 fn check_clip(clip: Option<[f64; 2]>, key: &str) -> std::result::Result<Option<[f64; 2]>, Problem> {

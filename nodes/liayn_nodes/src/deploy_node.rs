@@ -45,6 +45,7 @@ use liayn_msgs::sensor_msgs::JointState;
 use liayn_msgs::std_msgs::{Float64MultiArray, Header};
 use liayn_msgs::trajectory_msgs::{JointTrajectory, JointTrajectoryPoint};
 use liayn_ros::launch::NodeSetup;
+use liayn_ros::logging::RateLimit;
 use liayn_ros::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
 use liayn_ros::qos;
 use liayn_train::policy::Policy;
@@ -590,43 +591,6 @@ impl StampCheck {
     }
 }
 
-/// A log line at most once a `period`, with the count of events since the last one.
-#[derive(Debug, Clone)]
-pub struct RateLimit {
-    period: Duration,
-    last: Option<Instant>,
-    count: u64,
-}
-
-impl RateLimit {
-    pub fn new(period: Duration) -> RateLimit {
-        RateLimit {
-            period,
-            last: None,
-            count: 0,
-        }
-    }
-
-    /// Counts an event at `now`; `Some(n)` when a line is due, `n` the events since the last
-    /// line (this one included).
-    pub fn hit(&mut self, now: Instant) -> Option<u64> {
-        self.count += 1;
-        match self.last {
-            Some(t) if now.duration_since(t) < self.period => None,
-            _ => {
-                self.last = Some(now);
-                Some(std::mem::take(&mut self.count))
-            }
-        }
-    }
-
-    /// Events counted since the last line, and a fresh start.
-    pub fn reset(&mut self) -> u64 {
-        self.last = None;
-        std::mem::take(&mut self.count)
-    }
-}
-
 /// The safe command, in command order: `configured` (the task file's
 /// `control.safe_command`, through the command layout) if given; otherwise zeros for an
 /// effort or velocity interface, and for a position interface the last measured positions
@@ -769,9 +733,138 @@ fn stop_on_panic(shutdown: liayn_ros::shutdown::Shutdown) {
 
 pub fn run(setup: NodeSetup) -> anyhow::Result<DeploySummary> {
     let config = DeployConfig::from_params(&setup.params)?;
-    let mut env = Env::new(&config.env, 0)?;
+    let env = Env::new(&config.env, 0)?;
+    let policy = load_policy_for(&config, &env, setup.params.get_bool("force"))?;
+    let layout = CommandLayout::new(&env, &config.command_joints)
+        .and_then(|l| match l.undriven().as_slice() {
+            [] => Ok(l),
+            undriven => Err(format!("no actuator of the task drives {}", undriven.join(", "))),
+        })
+        .map_err(|problem| setup.params.invalid("command_joints", problem))?;
+    let info = liayn_env::task_file_info(&config.env)?;
+    let interface = info.as_ref().map_or(CommandInterface::Effort, |i| i.command_interface);
+    let configured_safe: Option<Vec<f64>> = info
+        .as_ref()
+        .and_then(|i| i.safe_command.as_deref())
+        .map(|action| layout.command_of(action));
+    let check = StateCheck::new(
+        &env,
+        match interface {
+            CommandInterface::Position if configured_safe.is_none() => layout.joints.clone(),
+            _ => Vec::new(),
+        },
+    );
+
+    let (context, mut node) = setup.create_node()?;
+    let (states, states_topic) = node.subscription::<JointState>("joint_states", qos::state_stream())?;
+    let (f64_out, traj_out, commands_topic) = match config.command_type {
+        CommandType::Float64MultiArray => {
+            let (p, t) = node.publisher::<Float64MultiArray>("commands", qos::state_stream())?;
+            (Some(p), None, t)
+        }
+        CommandType::JointTrajectory => {
+            let (p, t) = node.publisher::<JointTrajectory>("commands", qos::state_stream())?;
+            (None, Some(p), t)
+        }
+    };
+    let (diagnostics, _) =
+        node.publisher::<DiagnosticArray>("/diagnostics", liayn_transport::qos::QosKind::Events.profile())?;
+    let safe_text = match (&configured_safe, interface) {
+        (Some(c), _) => format!("the task's safe_command {c:?}"),
+        (None, CommandInterface::Position) => "the last measured positions".to_string(),
+        (None, _) => "zeros".to_string(),
+    };
+    tracing::info!(
+        "{} on {} (domain {}): {} policy {} at {:.1} Hz, {} -> {} ({}, {}: {}); safe command: {}",
+        NODE_NAME,
+        node.fully_qualified_name(),
+        context.domain_id(),
+        env.spec().name,
+        config.policy,
+        1.0 / config.period.as_secs_f64(),
+        states_topic,
+        commands_topic,
+        match config.command_type {
+            CommandType::Float64MultiArray => "std_msgs/Float64MultiArray",
+            CommandType::JointTrajectory => "trajectory_msgs/JointTrajectory",
+        },
+        interface.as_str(),
+        layout.joints.join(", "),
+        safe_text
+    );
+    let status_name = format!("{}: control loop", node.fully_qualified_name());
+    let spinning = node.start_spinner()?;
+    let shutdown = setup.shutdown.clone();
+    stop_on_panic(shutdown.clone());
+    let started = Instant::now();
+    // Declared after the node, its spinner and its context, so dropped before them, on every
+    // way out (a panic unwinding included).
+    let mut exit = SafeExit {
+        out: CommandOut {
+            f64_out,
+            traj_out,
+            joints: layout.joints.clone(),
+            interface,
+            period: config.period,
+        },
+        safe: safe_command(interface, configured_safe.as_deref(), None, layout.joints.len()),
+    };
+    let mut control = Controller {
+        stamps: config.stamp_tolerance.map(StampCheck::new),
+        config: &config,
+        env,
+        policy,
+        check,
+        layout,
+        interface,
+        configured_safe,
+        states_topic,
+        status_name,
+        stats: LoopStats::default(),
+        window: LoopStats::default(),
+        latest: None,
+        last_tick: None,
+        last_positions: None,
+        previous: None,
+        last_diagnostics: Instant::now(),
+        bad_log: RateLimit::new(BAD_STATE_LOG_PERIOD),
+    };
+    let result: anyhow::Result<()> = spinning.run(async {
+        let mut ticker = tokio::time::interval(config.period);
+        ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        while config.max_commands == 0 || control.stats.commands < config.max_commands {
+            if shutdown.requested() {
+                break;
+            }
+            ticker.tick().await;
+            // A signal (or a panic elsewhere) during the wait: leave at this tick, through
+            // `exit`, which publishes the safe command.
+            if shutdown.requested() {
+                break;
+            }
+            control.tick(&states, &mut exit, &diagnostics);
+        }
+        Ok(())
+    });
+    if shutdown.requested() {
+        tracing::info!("stopping: holding the safe command");
+    }
+    drop(exit);
+    let summary = DeploySummary {
+        stats: control.stats,
+        seconds: started.elapsed().as_secs_f64(),
+    };
+    drop((states, diagnostics));
+    spinning.finish(node);
+    drop(context);
+    result.map(|()| summary)
+}
+
+/// The policy of `config`, refused unless it was made for the task of `env`: sizes that
+/// disagree always; another task of the same sizes unless `force` (with a WARN).
+fn load_policy_for(config: &DeployConfig, env: &Env, force: bool) -> anyhow::Result<Policy> {
     let policy = Policy::load(std::path::Path::new(&config.policy))?;
-    let spec = *env.spec();
+    let spec = env.spec();
     let policy_spec = liayn_env::spec(&policy.env)?;
     if (policy_spec.obs_dim, policy_spec.act_dim) != (spec.obs_dim, spec.act_dim) {
         anyhow::bail!(
@@ -792,305 +885,265 @@ pub fn run(setup: NodeSetup) -> anyhow::Result<DeploySummary> {
             "the policy {} was trained on {}, not on the task {} (the sizes agree: {} observations, {} actions)",
             config.policy, policy_spec.name, spec.name, spec.obs_dim, spec.act_dim
         );
-        anyhow::ensure!(setup.params.get_bool("force"), "{what}; refused (`-p force:=true` or --force runs it anyway)");
+        anyhow::ensure!(force, "{what}; refused (`-p force:=true` or --force runs it anyway)");
         tracing::warn!("{what}; running it because of force");
     }
-    let layout = CommandLayout::new(&env, &config.command_joints)
-        .and_then(|l| match l.undriven().as_slice() {
-            [] => Ok(l),
-            undriven => Err(format!("no actuator of the task drives {}", undriven.join(", "))),
-        })
-        .map_err(|problem| setup.params.invalid("command_joints", problem))?;
-    let info = liayn_env::task_file_info(&config.env)?;
-    let interface = info.as_ref().map_or(CommandInterface::Effort, |i| i.command_interface);
-    let configured_safe: Option<Vec<f64>> = info
-        .as_ref()
-        .and_then(|i| i.safe_command.as_deref())
-        .map(|action| layout.command_of(action));
-    let mut check = StateCheck::new(
-        &env,
-        match interface {
-            CommandInterface::Position if configured_safe.is_none() => layout.joints.clone(),
-            _ => Vec::new(),
-        },
-    );
-    let mut stamps = config.stamp_tolerance.map(StampCheck::new);
+    Ok(policy)
+}
 
-    let (context, mut node) = setup.create_node()?;
-    let (states, states_topic) = node.subscription::<JointState>("joint_states", qos::state_stream())?;
-    let (f64_out, traj_out, commands_topic) = match config.command_type {
-        CommandType::Float64MultiArray => {
-            let (p, t) = node.publisher::<Float64MultiArray>("commands", qos::state_stream())?;
-            (Some(p), None, t)
+/// The control loop's state between ticks, and what it acts with.
+struct Controller<'c> {
+    config: &'c DeployConfig,
+    env: Env,
+    policy: Policy,
+    check: StateCheck,
+    stamps: Option<StampCheck>,
+    layout: CommandLayout,
+    interface: CommandInterface,
+    /// The task file's `control.safe_command`, in command order.
+    configured_safe: Option<Vec<f64>>,
+    states_topic: String,
+    status_name: String,
+    /// Since the start, and since the last diagnostics.
+    stats: LoopStats,
+    window: LoopStats,
+    latest: Option<Latest>,
+    last_tick: Option<Instant>,
+    last_positions: Option<Vec<f64>>,
+    previous: Option<Condition>,
+    last_diagnostics: Instant,
+    bad_log: RateLimit,
+}
+
+impl Controller<'_> {
+    /// One tick: the newest state taken and checked, a command from the policy or the safe
+    /// command published, and the change of condition reported.
+    fn tick(
+        &mut self,
+        states: &ros2_client::Subscription<JointState>,
+        exit: &mut SafeExit<CommandOut>,
+        diagnostics: &Publisher<DiagnosticArray>,
+    ) {
+        let tick = Instant::now();
+        if let Some(prev) = self.last_tick {
+            let dt = tick.duration_since(prev).as_secs_f64();
+            for s in [&mut self.stats, &mut self.window] {
+                s.interval.add(dt);
+                s.deviation.add((dt - self.config.period.as_secs_f64()).abs());
+            }
         }
-        CommandType::JointTrajectory => {
-            let (p, t) = node.publisher::<JointTrajectory>("commands", qos::state_stream())?;
-            (None, Some(p), t)
+        self.last_tick = Some(tick);
+        let now_ns = self.take_newest(states, tick);
+        let mut condition = self.condition(tick, now_ns);
+        let mut command = None;
+        if condition == Condition::Good {
+            match self.act() {
+                Ok(values) => command = Some(values),
+                Err(bad) => condition = Condition::Bad(bad),
+            }
         }
-    };
-    let (diagnostics, _) =
-        node.publisher::<DiagnosticArray>("/diagnostics", liayn_transport::qos::QosKind::Events.profile())?;
-    let status_name = format!("{}: control loop", node.fully_qualified_name());
-    let safe_text = match (&configured_safe, interface) {
-        (Some(c), _) => format!("the task's safe_command {c:?}"),
-        (None, CommandInterface::Position) => "the last measured positions".to_string(),
-        (None, _) => "zeros".to_string(),
-    };
-    tracing::info!(
-        "{} on {} (domain {}): {} policy {} at {:.1} Hz, {} -> {} ({}, {}: {}); safe command: {}",
-        NODE_NAME,
-        node.fully_qualified_name(),
-        context.domain_id(),
-        spec.name,
-        config.policy,
-        1.0 / config.period.as_secs_f64(),
-        states_topic,
-        commands_topic,
-        match config.command_type {
-            CommandType::Float64MultiArray => "std_msgs/Float64MultiArray",
-            CommandType::JointTrajectory => "trajectory_msgs/JointTrajectory",
-        },
-        interface.as_str(),
-        layout.joints.join(", "),
-        safe_text
-    );
-    let spinning = node.start_spinner()?;
-    let shutdown = setup.shutdown.clone();
-    stop_on_panic(shutdown.clone());
-    let started = Instant::now();
-    let mut stats = LoopStats::default();
-    // Declared after the node, its spinner and its context, so dropped before them, on every
-    // way out (a panic unwinding included).
-    let mut exit = SafeExit {
-        out: CommandOut {
-            f64_out,
-            traj_out,
-            joints: layout.joints.clone(),
-            interface,
-            period: config.period,
-        },
-        safe: safe_command(interface, configured_safe.as_deref(), None, layout.joints.len()),
-    };
-    let result: anyhow::Result<()> = spinning.run(async {
-        let exit = &mut exit;
-        let mut ticker = tokio::time::interval(config.period);
-        ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-        let mut latest: Option<Latest> = None;
-        let mut last_tick: Option<Instant> = None;
-        let mut last_positions: Option<Vec<f64>> = None;
-        let mut previous: Option<Condition> = None;
-        let mut last_diagnostics = Instant::now();
-        let mut window = LoopStats::default();
-        let mut bad_log = RateLimit::new(BAD_STATE_LOG_PERIOD);
-        while config.max_commands == 0 || stats.commands < config.max_commands {
-            if shutdown.requested() {
-                break;
+        if matches!(condition, Condition::Waiting | Condition::Stale(_)) {
+            if let Some(st) = &mut self.stamps {
+                st.forget();
             }
-            ticker.tick().await;
-            // A signal (or a panic elsewhere) during the wait: leave at this tick, through
-            // `exit`, which publishes the safe command.
-            if shutdown.requested() {
-                break;
-            }
-            let tick = Instant::now();
-            if let Some(prev) = last_tick {
-                let dt = tick.duration_since(prev).as_secs_f64();
-                for s in [&mut stats, &mut window] {
-                    s.interval.add(dt);
-                    s.deviation.add((dt - config.period.as_secs_f64()).abs());
-                }
-            }
-            last_tick = Some(tick);
-
-            // The newest state, checked as it arrives.
-            let mut taken: Option<(JointState, i64)> = None;
-            let mut undecodable: Option<String> = None;
-            loop {
-                match states.take() {
-                    Ok(Some((msg, info))) => {
-                        let stamped_ns = info.source_timestamp().map_or_else(wall_nanos, |t| t.to_nanos());
-                        taken = Some((msg, stamped_ns));
-                        undecodable = None;
-                    }
-                    Ok(None) => break,
-                    Err(e) => {
-                        undecodable = Some(format!("{e:?}"));
-                        break;
-                    }
-                }
-            }
-            let now_ns = wall_nanos();
-            if let Some(problem) = undecodable {
-                latest = Some(Latest {
-                    msg: JointState::default(),
-                    stamped_ns: now_ns,
-                    arrived: tick,
-                    verdict: Err(BadState::new(BadKind::Malformed, format!("cannot decode it: {problem}"))),
-                });
-            } else if let Some((msg, stamped_ns)) = taken {
-                let verdict = check.check(&env, &msg).map(|_| ()).and_then(|()| match &mut stamps {
-                    Some(st) => st.check(msg.header.stamp.to_nanos(), stamped_ns, now_ns),
-                    None => Ok(()),
-                });
-                latest = Some(Latest {
-                    msg,
-                    stamped_ns,
-                    arrived: tick,
-                    verdict,
-                });
-            }
-            if let Some(l) = latest.as_ref().filter(|l| l.arrived == tick && l.verdict.is_err()) {
-                stats.bad_states += 1;
-                window.bad_states += 1;
-                if let (Err(bad), Some(n)) = (&l.verdict, bad_log.hit(tick)) {
-                    tracing::warn!(
-                        "bad joint state on {states_topic} ({bad}): holding the safe command \
-                         ({n} bad state{} since the last report)",
-                        if n == 1 { "" } else { "s" }
-                    );
-                }
-            }
-
-            // What to do at this tick.
-            let mut condition = match &latest {
-                None => Condition::Waiting,
-                Some(l) => match &l.verdict {
-                    Err(bad) if tick.duration_since(l.arrived) <= config.state_timeout => Condition::Bad(bad.clone()),
-                    Err(_) => Condition::Stale(tick.duration_since(l.arrived).as_secs_f64()),
-                    Ok(()) => {
-                        let age = (now_ns - l.stamped_ns) as f64 * 1e-9;
-                        if age > config.state_timeout.as_secs_f64() {
-                            Condition::Stale(age)
-                        } else {
-                            Condition::Good
-                        }
-                    }
-                },
-            };
-            let mut command: Option<Vec<f64>> = None;
-            if let (true, Some(l)) = (condition == Condition::Good, latest.as_mut()) {
-                let acted = check
-                    .check(&env, &l.msg)
-                    .map(Clone::clone)
-                    .and_then(|map| {
-                        env.observe_joint_state(&map, &l.msg.position, &l.msg.velocity)
-                            .map_err(|e| BadState::new(BadKind::NonFinite, e.to_string()))
-                    })
-                    .and_then(|obs| {
-                        policy
-                            .act(&obs)
-                            .map_err(|e| BadState::new(BadKind::NonFinite, format!("the policy failed: {e}")))
-                    })
-                    .and_then(|action| match action.iter().position(|a| !a.is_finite()) {
-                        Some(i) => Err(BadState::new(
-                            BadKind::NonFinite,
-                            format!("the policy's action[{i}] is {}", action[i]),
-                        )),
-                        None => Ok(action),
-                    });
-                match acted {
-                    Ok(action) => {
-                        if matches!(interface, CommandInterface::Position) {
-                            let positions: Option<Vec<f64>> = layout
-                                .joints
-                                .iter()
-                                .map(|j| l.msg.name.iter().position(|n| n == j).map(|i| l.msg.position[i]))
-                                .collect();
-                            if positions.is_some() {
-                                last_positions = positions;
-                            }
-                        }
-                        command = Some(layout.command_of(&action));
-                    }
-                    Err(bad) => {
-                        tracing::warn!("cannot act on the joint state on {states_topic} ({bad}): holding the safe command");
-                        l.verdict = Err(bad.clone());
-                        condition = Condition::Bad(bad);
-                    }
-                }
-            }
-            if matches!(condition, Condition::Waiting | Condition::Stale(_)) {
-                if let Some(st) = &mut stamps {
-                    st.forget();
-                }
-            }
-            exit.safe = safe_command(
-                interface,
-                configured_safe.as_deref(),
-                last_positions.as_deref(),
-                layout.joints.len(),
-            );
-            let acting = command.is_some();
-            if !acting {
-                for s in [&mut stats, &mut window] {
-                    match condition {
-                        Condition::Bad(_) => s.bad_ticks += 1,
-                        _ => s.stale_ticks += 1,
-                    }
-                }
-                command = exit.safe.clone();
-            }
-            if let Some(values) = command {
-                exit.out.publish(values);
-                for s in [&mut stats, &mut window] {
-                    s.commands += 1;
-                    s.compute.add(tick.elapsed().as_secs_f64());
-                    if let (true, Some(l)) = (acting, &latest) {
-                        s.latency.add((wall_nanos() - l.stamped_ns) as f64 * 1e-9);
-                    }
-                }
-            }
-
-            let changed = previous.as_ref().is_none_or(|p| !p.same_case(&condition));
-            if changed {
-                let was_bad = matches!(previous, Some(Condition::Bad(_)));
-                match &condition {
-                    Condition::Stale(a) => tracing::warn!(
-                        "no joint state on {states_topic} for {:.0} ms: holding the safe command",
-                        a * 1e3
-                    ),
-                    Condition::Waiting => tracing::info!("waiting for joint states on {states_topic}"),
-                    Condition::Good if was_bad => {
-                        let n = bad_log.reset();
-                        tracing::info!(
-                            "good joint states on {states_topic} again: controlling{}",
-                            if n > 0 {
-                                format!(" ({n} more bad state{} before)", if n == 1 { "" } else { "s" })
-                            } else {
-                                String::new()
-                            }
-                        )
-                    }
-                    Condition::Good => tracing::info!("joint states on {states_topic}: controlling"),
-                    // Logged as it arrived (rate-limited).
-                    Condition::Bad(_) => {}
-                }
-            }
-            if changed || last_diagnostics.elapsed() >= config.diagnostics_period {
-                let status = window.status(&status_name, config.period, &condition);
-                let _ = diagnostics.publish(DiagnosticArray {
-                    header: Header::stamped(Time::from_nanos(wall_nanos())),
-                    status: vec![status],
-                });
-                window = LoopStats::default();
-                last_diagnostics = Instant::now();
-            }
-            previous = Some(condition);
         }
-        Ok(())
-    });
-    if shutdown.requested() {
-        tracing::info!("stopping: holding the safe command");
+        exit.safe = safe_command(
+            self.interface,
+            self.configured_safe.as_deref(),
+            self.last_positions.as_deref(),
+            self.layout.joints.len(),
+        );
+        let acting = command.is_some();
+        if !acting {
+            for s in [&mut self.stats, &mut self.window] {
+                match condition {
+                    Condition::Bad(_) => s.bad_ticks += 1,
+                    _ => s.stale_ticks += 1,
+                }
+            }
+            command = exit.safe.clone();
+        }
+        if let Some(values) = command {
+            exit.out.publish(values);
+            for s in [&mut self.stats, &mut self.window] {
+                s.commands += 1;
+                s.compute.add(tick.elapsed().as_secs_f64());
+                if let (true, Some(l)) = (acting, &self.latest) {
+                    s.latency.add((wall_nanos() - l.stamped_ns) as f64 * 1e-9);
+                }
+            }
+        }
+        self.report(condition, diagnostics);
     }
-    drop(exit);
-    let summary = DeploySummary {
-        stats,
-        seconds: started.elapsed().as_secs_f64(),
-    };
-    drop((states, diagnostics));
-    spinning.finish(node);
-    drop(context);
-    result.map(|()| summary)
+
+    /// Takes every joint state that arrived since the last tick and keeps the newest,
+    /// checked; a refused one is counted and logged (rate-limited). The wall clock (ns)
+    /// the states were checked against.
+    fn take_newest(&mut self, states: &ros2_client::Subscription<JointState>, tick: Instant) -> i64 {
+        let mut taken: Option<(JointState, i64)> = None;
+        let mut undecodable: Option<String> = None;
+        loop {
+            match states.take() {
+                Ok(Some((msg, info))) => {
+                    let stamped_ns = info.source_timestamp().map_or_else(wall_nanos, |t| t.to_nanos());
+                    taken = Some((msg, stamped_ns));
+                    undecodable = None;
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    undecodable = Some(format!("{e:?}"));
+                    break;
+                }
+            }
+        }
+        let now_ns = wall_nanos();
+        if let Some(problem) = undecodable {
+            self.latest = Some(Latest {
+                msg: JointState::default(),
+                stamped_ns: now_ns,
+                arrived: tick,
+                verdict: Err(BadState::new(BadKind::Malformed, format!("cannot decode it: {problem}"))),
+            });
+        } else if let Some((msg, stamped_ns)) = taken {
+            let verdict = self.check.check(&self.env, &msg).map(|_| ()).and_then(|()| match &mut self.stamps {
+                Some(st) => st.check(msg.header.stamp.to_nanos(), stamped_ns, now_ns),
+                None => Ok(()),
+            });
+            self.latest = Some(Latest {
+                msg,
+                stamped_ns,
+                arrived: tick,
+                verdict,
+            });
+        }
+        if let Some(l) = self.latest.as_ref().filter(|l| l.arrived == tick && l.verdict.is_err()) {
+            self.stats.bad_states += 1;
+            self.window.bad_states += 1;
+            if let (Err(bad), Some(n)) = (&l.verdict, self.bad_log.hit(tick)) {
+                tracing::warn!(
+                    "bad joint state on {} ({bad}): holding the safe command \
+                     ({n} bad state{} since the last report)",
+                    self.states_topic,
+                    if n == 1 { "" } else { "s" }
+                );
+            }
+        }
+        now_ns
+    }
+
+    /// What to do at this tick, from the newest state.
+    fn condition(&self, tick: Instant, now_ns: i64) -> Condition {
+        let timeout = self.config.state_timeout;
+        match &self.latest {
+            None => Condition::Waiting,
+            Some(l) => match &l.verdict {
+                Err(bad) if tick.duration_since(l.arrived) <= timeout => Condition::Bad(bad.clone()),
+                Err(_) => Condition::Stale(tick.duration_since(l.arrived).as_secs_f64()),
+                Ok(()) => {
+                    let age = (now_ns - l.stamped_ns) as f64 * 1e-9;
+                    if age > timeout.as_secs_f64() {
+                        Condition::Stale(age)
+                    } else {
+                        Condition::Good
+                    }
+                }
+            },
+        }
+    }
+
+    /// The policy's command for the newest (good) state; a state it cannot act on is
+    /// refused from then on, and the reason returned.
+    fn act(&mut self) -> Result<Vec<f64>, BadState> {
+        let Some(l) = self.latest.as_mut() else {
+            return Err(BadState::new(BadKind::Malformed, "no joint state".to_string()));
+        };
+        let (env, policy) = (&mut self.env, &self.policy);
+        let acted = self
+            .check
+            .check(env, &l.msg)
+            .map(Clone::clone)
+            .and_then(|map| {
+                env.observe_joint_state(&map, &l.msg.position, &l.msg.velocity)
+                    .map_err(|e| BadState::new(BadKind::NonFinite, e.to_string()))
+            })
+            .and_then(|obs| {
+                policy
+                    .act(&obs)
+                    .map_err(|e| BadState::new(BadKind::NonFinite, format!("the policy failed: {e}")))
+            })
+            .and_then(|action| match action.iter().position(|a| !a.is_finite()) {
+                Some(i) => Err(BadState::new(
+                    BadKind::NonFinite,
+                    format!("the policy's action[{i}] is {}", action[i]),
+                )),
+                None => Ok(action),
+            });
+        match acted {
+            Ok(action) => {
+                if matches!(self.interface, CommandInterface::Position) {
+                    let positions: Option<Vec<f64>> = self
+                        .layout
+                        .joints
+                        .iter()
+                        .map(|j| l.msg.name.iter().position(|n| n == j).map(|i| l.msg.position[i]))
+                        .collect();
+                    if positions.is_some() {
+                        self.last_positions = positions;
+                    }
+                }
+                Ok(self.layout.command_of(&action))
+            }
+            Err(bad) => {
+                tracing::warn!(
+                    "cannot act on the joint state on {} ({bad}): holding the safe command",
+                    self.states_topic
+                );
+                l.verdict = Err(bad.clone());
+                Err(bad)
+            }
+        }
+    }
+
+    /// A log line at each change of condition; the diagnostics at each change and every
+    /// `diagnostics_period`.
+    fn report(&mut self, condition: Condition, diagnostics: &Publisher<DiagnosticArray>) {
+        let topic = &self.states_topic;
+        let changed = self.previous.as_ref().is_none_or(|p| !p.same_case(&condition));
+        if changed {
+            let was_bad = matches!(self.previous, Some(Condition::Bad(_)));
+            match &condition {
+                Condition::Stale(a) => tracing::warn!(
+                    "no joint state on {topic} for {:.0} ms: holding the safe command",
+                    a * 1e3
+                ),
+                Condition::Waiting => tracing::info!("waiting for joint states on {topic}"),
+                Condition::Good if was_bad => {
+                    let n = self.bad_log.reset();
+                    tracing::info!(
+                        "good joint states on {topic} again: controlling{}",
+                        if n > 0 {
+                            format!(" ({n} more bad state{} before)", if n == 1 { "" } else { "s" })
+                        } else {
+                            String::new()
+                        }
+                    )
+                }
+                Condition::Good => tracing::info!("joint states on {topic}: controlling"),
+                // Logged as it arrived (rate-limited).
+                Condition::Bad(_) => {}
+            }
+        }
+        if changed || self.last_diagnostics.elapsed() >= self.config.diagnostics_period {
+            let status = self.window.status(&self.status_name, self.config.period, &condition);
+            let _ = diagnostics.publish(DiagnosticArray {
+                header: Header::stamped(Time::from_nanos(wall_nanos())),
+                status: vec![status],
+            });
+            self.window = LoopStats::default();
+            self.last_diagnostics = Instant::now();
+        }
+        self.previous = Some(condition);
+    }
 }
 
 fn point_of(interface: CommandInterface, values: Vec<f64>) -> JointTrajectoryPoint {
@@ -1299,23 +1352,6 @@ mod tests {
         st.forget();
         let t = restart + 200 * tick;
         assert!(st.check(99_999 * SEC, t, t).is_ok());
-    }
-
-    #[test]
-    fn repeated_lines_are_rate_limited_with_a_count() {
-        let mut limit = RateLimit::new(Duration::from_secs(1));
-        let t0 = Instant::now();
-        assert_eq!(limit.hit(t0), Some(1));
-        let mut lines = Vec::new();
-        for k in 1..=250u64 {
-            // 100 events a second for 2.5 s
-            if let Some(n) = limit.hit(t0 + Duration::from_millis(10 * k)) {
-                lines.push(n);
-            }
-        }
-        assert_eq!(lines, [100, 100]);
-        assert_eq!(limit.reset(), 50);
-        assert_eq!(limit.hit(t0 + Duration::from_secs(3)), Some(1));
     }
 
     #[test]

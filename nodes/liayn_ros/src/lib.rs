@@ -10,6 +10,7 @@
 //! | [`node`] | a node: remapped topics, parameters declared to ROS, `/rosout` |
 //! | [`shutdown`] | SIGINT / SIGTERM |
 //! | [`logging`] | tracing output with `--log-level` |
+//! | [`entry`] | the `main` of every executable: arguments, logging, errors, exit codes, allocator |
 //! | [`launch`] | the start-up every node binary shares |
 //! | [`sim_node`] | the MuJoCo simulator node |
 //! | [`agent`] | the agent side of lock-step, for any policy |
@@ -21,6 +22,7 @@
 
 pub mod agent;
 pub mod context;
+pub mod entry;
 pub mod error;
 pub mod launch;
 pub mod logging;

@@ -157,6 +157,18 @@ impl RateLimit {
             }
         }
     }
+
+    /// Counts an event at `now`; `Some(n)` when a line is due, `n` the events since the last
+    /// line, this one included.
+    pub fn hit(&mut self, now: std::time::Instant) -> Option<u64> {
+        self.allow(now).map(|held_back| held_back + 1)
+    }
+
+    /// The events held back since the last line, and a fresh start: the next one is logged.
+    pub fn reset(&mut self) -> u64 {
+        self.last = None;
+        std::mem::take(&mut self.held_back)
+    }
 }
 
 #[cfg(test)]
@@ -174,5 +186,22 @@ mod rate_limit_tests {
         }
         assert_eq!(r.allow(t0 + Duration::from_secs(1)), Some(100));
         assert_eq!(r.allow(t0 + Duration::from_millis(1500)), None);
+    }
+
+    #[test]
+    fn hits_count_themselves_and_a_reset_starts_afresh() {
+        let mut limit = RateLimit::new(Duration::from_secs(1));
+        let t0 = Instant::now();
+        assert_eq!(limit.hit(t0), Some(1));
+        let mut lines = Vec::new();
+        for k in 1..=250u64 {
+            // 100 events a second for 2.5 s
+            if let Some(n) = limit.hit(t0 + Duration::from_millis(10 * k)) {
+                lines.push(n);
+            }
+        }
+        assert_eq!(lines, [100, 100]);
+        assert_eq!(limit.reset(), 50);
+        assert_eq!(limit.hit(t0 + Duration::from_secs(3)), Some(1));
     }
 }

@@ -472,8 +472,8 @@ train_config! {
     eval_every: u64 = 10 => "eval.every",
     /// Evaluation episodes, with the task reward, 10.
     eval_episodes: usize = 10 => "eval.episodes",
-    // The forward model's size and default, measured (`cargo test --release -p liayn_train
-    // --test cost -- --ignored --nocapture`; Hopper, 16 workers x batch 64, n = 10, the
+    // The forward model's size and default, measured (`cargo run --release -p liayn_train
+    // --example cost`; Hopper, 16 workers x batch 64, n = 10, the
     // 2-core machine at load average 5-7, so +-5% noise): one SAM iteration 0.311 s without
     // f_psi; with f_psi 100-100 ReLU 0.306 s, 100-100 LeakyReLU 0.294 s, 256-256 ReLU 0.310 s
     // (within the noise; alone, one regression step on 1024 rows takes 3.6 ms at 100-100 and

@@ -14,8 +14,7 @@ use std::path::PathBuf;
 
 use liayn_core::absorbing::{absorbing_state, AbsorbingMode};
 use liayn_env::Env;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use rand::Rng;
 
 use crate::checkpoint::Policy;
 use crate::error::{Result, TrainError};
@@ -224,17 +223,9 @@ impl EpisodeAssembler {
     }
 }
 
-/// The subsampling offset `i0` of kept trajectory `j` for `seed` and `u` (liayn_bag's
-/// `subsample_offset`): `ChaCha8Rng::seed_from_u64(seed)`, stream `j`, `random_range(0..u)`.
-pub fn subsample_offset(seed: u64, j: usize, u: usize) -> usize {
-    if u <= 1 {
-        return 0;
-    }
-    let u = u32::try_from(u).unwrap_or(u32::MAX);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(j as u64);
-    rng.random_range(0..u) as usize
-}
+/// The subsampling offset `i0` of kept trajectory `j`: one rule for bags and in-memory
+/// demonstrations, kept where the bag loader uses it.
+pub use liayn_bag::demos::subsample_offset;
 
 /// The expert `(s, a)` pairs D trains on, flat rows of `obs_dim + act_dim` f32.
 #[derive(Clone, Debug, PartialEq)]
@@ -333,6 +324,8 @@ pub fn mean_std(v: &[f64]) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
 
     fn traj(len: usize, terminated: bool) -> DemoTrajectory {
         DemoTrajectory {
@@ -475,12 +468,6 @@ mod tests {
         assert_eq!(from_bag.pairs, from_mem.pairs);
         assert_eq!(from_bag.rows, 10 + 15 + 6 + 2);
         assert!((from_bag.return_mean - from_mem.return_mean).abs() < 1e-9);
-        for j in 0..3 {
-            assert_eq!(
-                subsample_offset(9, j, 4),
-                liayn_bag::demos::subsample_offset(9, j, 4)
-            );
-        }
         assert!(
             ExpertData::build(&mut bag, 4, 4, 9, AbsorbingMode::On).is_err(),
             "only 3 episodes in the bag"

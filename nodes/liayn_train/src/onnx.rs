@@ -63,13 +63,27 @@ impl std::str::FromStr for OnnxDtype {
 
 /// One layer of the actor: `W` is `[out, inp]`, row-major.
 #[derive(Clone, Debug)]
-pub struct Layer {
-    pub weight: Vec<f64>,
+pub struct Layer<T = f64> {
+    pub weight: Vec<T>,
     pub out: usize,
     pub inp: usize,
-    pub bias: Vec<f64>,
+    pub bias: Vec<T>,
     /// LayerNorm gain and shift (hidden layers).
-    pub layer_norm: Option<(Vec<f64>, Vec<f64>)>,
+    pub layer_norm: Option<(Vec<T>, Vec<T>)>,
+}
+
+impl Layer<f32> {
+    /// The same layer in float64 (every float32 converts exactly).
+    pub fn widened(self) -> Layer {
+        let wide = |v: Vec<f32>| v.into_iter().map(f64::from).collect::<Vec<f64>>();
+        Layer {
+            weight: wide(self.weight),
+            out: self.out,
+            inp: self.inp,
+            bias: wide(self.bias),
+            layer_norm: self.layer_norm.map(|(g, s)| (wide(g), wide(s))),
+        }
+    }
 }
 
 /// What the graph is made from (see [`crate::policy::Policy::export_onnx`]).

@@ -252,19 +252,12 @@ impl Policy {
         let b = self.actor.bounds();
         t.f64("action.low", &b.low);
         t.f64("action.high", &b.high);
-        for (i, pair) in self.actor.params().vars().chunks_exact(2).enumerate() {
-            let (w, p) = (pair[0].as_tensor(), pair[1].as_tensor());
-            let (out, inp) = (w.dims()[1], w.dims()[2]);
-            t.f32(
-                format!("actor.l{i}.weight"),
-                vec![out, inp],
-                &w.flatten_all()?.to_vec1()?,
-            );
-            let rows: Vec<f32> = p.flatten_all()?.to_vec1()?;
-            t.f32(format!("actor.l{i}.bias"), vec![out], &rows[..out]);
-            if p.dims()[1] == 3 {
-                t.f32(format!("actor.l{i}.ln_gain"), vec![out], &rows[out..2 * out]);
-                t.f32(format!("actor.l{i}.ln_shift"), vec![out], &rows[2 * out..]);
+        for (i, l) in self.actor_layers()?.into_iter().enumerate() {
+            t.f32(format!("actor.l{i}.weight"), vec![l.out, l.inp], &l.weight);
+            t.f32(format!("actor.l{i}.bias"), vec![l.out], &l.bias);
+            if let Some((gain, shift)) = l.layer_norm {
+                t.f32(format!("actor.l{i}.ln_gain"), vec![l.out], &gain);
+                t.f32(format!("actor.l{i}.ln_shift"), vec![l.out], &shift);
             }
         }
         let meta = self.metadata();
@@ -311,24 +304,29 @@ impl Policy {
         meta
     }
 
-    /// The actor's layers, in float64 (the weights are float32 and convert exactly).
-    fn layers(&self) -> Result<Vec<crate::onnx::Layer>> {
+    /// The actor's layers as its parameters hold them, input layer first: per layer a
+    /// weight `[out, inp]` and a row block of bias, then LayerNorm gain and shift on the
+    /// hidden layers. The one walk of the parameters that both export formats read.
+    fn actor_layers(&self) -> Result<Vec<crate::onnx::Layer<f32>>> {
         let mut layers = Vec::new();
         for pair in self.actor.params().vars().chunks_exact(2) {
             let (w, p) = (pair[0].as_tensor(), pair[1].as_tensor());
             let (out, inp) = (w.dims()[1], w.dims()[2]);
-            let weight: Vec<f32> = w.flatten_all()?.to_vec1()?;
             let rows: Vec<f32> = p.flatten_all()?.to_vec1()?;
-            let wide = |v: &[f32]| v.iter().map(|x| f64::from(*x)).collect::<Vec<f64>>();
             layers.push(crate::onnx::Layer {
-                weight: wide(&weight),
+                weight: w.flatten_all()?.to_vec1()?,
                 out,
                 inp,
-                bias: wide(&rows[..out]),
-                layer_norm: (p.dims()[1] == 3).then(|| (wide(&rows[out..2 * out]), wide(&rows[2 * out..]))),
+                bias: rows[..out].to_vec(),
+                layer_norm: (p.dims()[1] == 3).then(|| (rows[out..2 * out].to_vec(), rows[2 * out..].to_vec())),
             });
         }
         Ok(layers)
+    }
+
+    /// The actor's layers in float64 (the weights are float32 and convert exactly).
+    fn layers(&self) -> Result<Vec<crate::onnx::Layer>> {
+        Ok(self.actor_layers()?.into_iter().map(crate::onnx::Layer::widened).collect())
     }
 
     /// Writes `dir/policy.onnx` (see [`crate::onnx`]); returns its path.

@@ -434,7 +434,12 @@ fn in_process_stream_backpressure() {
 fn dds_stream_backpressure() {
     // Over DDS the reader's cache acknowledges, so a slow application shows as
     // reported losses at the subscriber (or, with a stalled reader, back-pressure).
-    stream_backpressure(dds(2, "bp"));
+    // Three depths into a subscriber that takes nothing: one of the two must show.
+    let (refused, lost) = stream_backpressure(dds(2, "bp"));
+    assert!(
+        refused + lost > 0,
+        "3 x STREAM_DEPTH messages into a reader of STREAM_DEPTH: neither refused nor lost"
+    );
 }
 
 #[test]

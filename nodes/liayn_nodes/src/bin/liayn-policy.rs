@@ -3,37 +3,27 @@
 use std::process::ExitCode;
 
 use liayn_ros::launch::NodeSetup;
-use liayn_ros::ros_args::split_ros_args;
+
+liayn_ros::executable_allocator!();
 
 fn main() -> ExitCode {
     liayn_train::cli::one_candle_thread();
-    let (own, ros) = match split_ros_args(std::env::args().skip(1)) {
-        Ok(split) => split,
-        Err(e) => {
-            eprintln!("liayn-policy: {e}");
-            return ExitCode::from(2);
+    liayn_ros::entry::main("liayn-policy", |own, ros| {
+        if !own.is_empty() {
+            return Err(format!(
+                "unexpected arguments {own:?}; parameters go after --ros-args (-p name:=value)"
+            ));
         }
-    };
-    if !own.is_empty() {
-        eprintln!("liayn-policy: unexpected arguments {own:?}; parameters go after --ros-args (-p name:=value)");
-        return ExitCode::from(2);
-    }
-    liayn_ros::logging::init(&ros);
-    let run = || -> anyhow::Result<()> {
-        let setup = NodeSetup::new(
-            liayn_nodes::policy_node::NODE_NAME,
-            liayn_nodes::policy_node::declarations(),
-            ros,
-            &[],
-        )?;
-        println!("{}", liayn_nodes::policy_node::run(setup)?.line());
-        Ok(())
-    };
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("liayn-policy: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+        let run = || -> anyhow::Result<()> {
+            let setup = NodeSetup::new(
+                liayn_nodes::policy_node::NODE_NAME,
+                liayn_nodes::policy_node::declarations(),
+                ros,
+                &[],
+            )?;
+            println!("{}", liayn_nodes::policy_node::run(setup)?.line());
+            Ok(())
+        };
+        run().map_err(|e| format!("{e:#}"))
+    })
 }

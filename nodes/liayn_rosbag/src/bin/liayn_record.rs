@@ -3,7 +3,6 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use liayn_ros::ros_args::split_ros_args;
 
 #[derive(Parser)]
 #[command(
@@ -16,25 +15,12 @@ struct Cli {
     args: liayn_rosbag::record::Args,
 }
 
+liayn_ros::executable_allocator!();
+
 fn main() -> ExitCode {
-    let argv: Vec<String> = std::env::args().skip(1).collect();
-    let (own, ros) = match split_ros_args(argv) {
-        Ok(split) => split,
-        Err(e) => {
-            eprintln!("liayn-record: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    let cli = Cli::parse_from(std::iter::once("liayn-record".to_owned()).chain(own));
-    liayn_ros::logging::init(&ros);
-    match liayn_rosbag::record::run(cli.args, ros) {
-        Ok(summary) => {
-            print!("{}", summary.report());
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("liayn-record: error: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    liayn_ros::entry::main("liayn-record", |own, ros| {
+        let cli = liayn_ros::entry::parse::<Cli>("liayn-record", own);
+        print!("{}", liayn_rosbag::record::run(cli.args, ros)?.report());
+        Ok::<(), liayn_rosbag::Error>(())
+    })
 }

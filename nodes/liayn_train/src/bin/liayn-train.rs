@@ -3,11 +3,8 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use liayn_ros::ros_args::split_ros_args;
 
-// Measured ~25% faster training steps with candle than the system allocator.
-#[global_allocator]
-static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+liayn_ros::executable_allocator!();
 
 #[derive(Parser)]
 #[command(
@@ -23,20 +20,7 @@ struct Cli {
 
 fn main() -> ExitCode {
     liayn_train::cli::one_candle_thread();
-    let argv: Vec<String> = std::env::args().skip(1).collect();
-    let (own, ros) = match split_ros_args(argv) {
-        Ok(split) => split,
-        Err(e) => {
-            eprintln!("liayn-train: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    let cli = Cli::parse_from(std::iter::once("liayn-train".to_owned()).chain(own));
-    match liayn_train::cli::run(cli.args, &ros) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("liayn-train: error: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    liayn_ros::entry::main("liayn-train", |own, ros| {
+        liayn_train::cli::run(liayn_ros::entry::parse::<Cli>("liayn-train", own).args, &ros)
+    })
 }

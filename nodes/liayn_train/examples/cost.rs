@@ -3,8 +3,11 @@
 //! asserted (the numbers depend on the machine and its load):
 //!
 //! ```sh
-//! cargo test --release -p liayn_train --test cost -- --ignored --nocapture
+//! cargo run --release -p liayn_train --example cost
 //! ```
+//!
+//! An example, not a test: it asserts nothing, and `cargo test` only builds it (so it
+//! keeps compiling).
 //!
 //! Configurations run in interleaved rounds (so a change of load hits all alike); each
 //! reports the median seconds per iteration (2 env steps per worker, 2 D steps, 2 agent
@@ -18,8 +21,15 @@ use liayn_core::purple::KappaMode;
 use liayn_train::config::{DemoSourceKind, ForwardPreset, Mode, TrainConfig};
 use liayn_train::Trainer;
 
-#[test]
-#[ignore = "a measurement: run with --ignored --nocapture"]
+// The allocator of the executables, so the costs are theirs.
+liayn_ros::executable_allocator!();
+
+fn main() {
+    forward_model_and_purple_cost_per_iteration();
+    println!();
+    forward_model_pieces();
+}
+
 fn forward_model_and_purple_cost_per_iteration() {
     let bag = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bags/hopper_expert");
     let base = TrainConfig {
@@ -111,8 +121,6 @@ fn forward_model_and_purple_cost_per_iteration() {
 /// The pieces alone: one forward-model step on the pooled agent batch (1024 rows), and `G`
 /// on the rows of one agent step's n-step windows (16 x 64 x 10), Hopper sizes (n = 12 with
 /// the absorbing flag, m = 3).
-#[test]
-#[ignore = "a measurement: run with --ignored --nocapture"]
 fn forward_model_pieces() {
     use candle_core::{DType, Device, Tensor};
     use liayn_core::diagnostics::forward_model_jacobian_norms;
