@@ -56,7 +56,13 @@ def release_binary(name: str) -> Path:
 
 
 def next_domain_id() -> int:
-    """A domain id in 1..=101 that no other test of this run has."""
+    """A domain id in 1..=101 that no other test of this run has. Under pytest-xdist each
+    worker takes ids from its own share of the span, so tests running side by side in two
+    workers never share a domain."""
+    worker, workers = os.environ.get("PYTEST_XDIST_WORKER"), os.environ.get("PYTEST_XDIST_WORKER_COUNT")
+    if worker and workers:
+        share = _DOMAIN_SPAN // int(workers)
+        return 1 + int(worker.removeprefix("gw")) * share + next(_counter) % share
     return 1 + (os.getpid() * 13 + next(_counter)) % _DOMAIN_SPAN
 
 

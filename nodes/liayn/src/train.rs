@@ -38,11 +38,8 @@ impl Observer for NodeObserver {
         self.shutdown.requested()
     }
     fn adjust(&mut self, live: &mut LiveSettings) {
-        for (name, value) in self.live.take() {
-            if !liayn_train::config::apply_live_parameter(live, &name, &value) {
-                tracing::warn!("parameter {name} = {value} is not live here; ignored");
-            }
-        }
+        self.live
+            .apply(|name, value| liayn_train::config::apply_live_parameter(live, name, value));
     }
 }
 

@@ -173,12 +173,12 @@ impl DiagnosticsOut {
         staleness: u32,
     ) {
         let (ns, stamp) = now();
-        let lipschitz = match &trainer.last_diagnostics {
-            Some(d) => lipschitz_message(d, trainer.env_steps, trainer.iteration, stamp, staleness),
+        let lipschitz = match &trainer.last_diagnostics() {
+            Some(d) => lipschitz_message(d, trainer.env_steps(), trainer.iterations(), stamp, staleness),
             None => LipschitzDiagnostics {
                 header: Header::stamped(stamp),
-                env_steps: trainer.env_steps,
-                iteration: trainer.iteration,
+                env_steps: trainer.env_steps(),
+                iteration: trainer.iterations(),
                 c_validity_mean: f64::NAN,
                 ..LipschitzDiagnostics::default()
             },
@@ -189,11 +189,11 @@ impl DiagnosticsOut {
         };
         let evaluation = Evaluation {
             header: Header::stamped(stamp),
-            env: trainer.cfg.env.clone(),
-            env_steps: trainer.env_steps,
-            iteration: trainer.iteration,
+            env: trainer.cfg().env.clone(),
+            env_steps: trainer.env_steps(),
+            iteration: trainer.iterations(),
             actor_version,
-            episodes: trainer.cfg.eval_episodes as u32,
+            episodes: trainer.cfg().eval_episodes as u32,
             return_mean: eval.return_mean,
             return_std: eval.return_std,
             length_mean: eval.length_mean,
@@ -264,7 +264,7 @@ impl Observer for DiagnosticsOut {
     }
     fn evaluated(&mut self, trainer: &Trainer, eval: &EvalResult) {
         // The single-process trainer evaluates the actor it trains: version = iteration.
-        self.publish(trainer, eval, trainer.iteration, 0);
+        self.publish(trainer, eval, trainer.iterations(), 0);
     }
     fn finished(&mut self, _trainer: &Trainer) {
         self.finish();

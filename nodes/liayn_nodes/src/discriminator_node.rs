@@ -149,21 +149,21 @@ pub fn serve<T: Transport>(
     };
     // The run's own settings (a resumed run keeps its checkpoint's; only the budget is
     // this launch's), read before the checkpoints take rollout_len over.
-    let rollout = trainer.cfg.rollout_len as u64;
+    let rollout = trainer.cfg().rollout_len as u64;
     let checkpoints = NodeCheckpoints::hold(&mut trainer, opts.run_dir.clone());
     let start = Instant::now();
-    let elapsed_before = trainer.elapsed_before_s;
-    let mut batches = t.stream_subscription::<TransitionBatch>("/transitions", trainer.workers.len())?;
+    let elapsed_before = trainer.elapsed_before_s();
+    let mut batches = t.stream_subscription::<TransitionBatch>("/transitions", trainer.worker_count())?;
     let out = t.publisher::<Weights>("/weights/discriminator", QosKind::Latest)?;
     let mut encoder = match resumed {
         Some(state) => WeightsEncoder::resuming(DISCRIMINATOR_SET, state.next_version_after()),
         None => WeightsEncoder::new(DISCRIMINATOR_SET),
     };
     let publish = |trainer: &Trainer, encoder: &mut WeightsEncoder| -> anyhow::Result<u64> {
-        let disc = trainer.disc.as_ref().expect("imitation has a discriminator");
+        let disc = trainer.discriminator().expect("imitation has a discriminator");
         let counters = Counters {
-            learner_step: trainer.iteration,
-            env_steps: trainer.env_steps,
+            learner_step: trainer.iterations(),
+            env_steps: trainer.env_steps(),
         };
         let msg = encoder.encode(discriminator_tensors(disc)?, counters, Default::default())?;
         if let Err(e) = out.publish(msg) {
@@ -172,7 +172,7 @@ pub fn serve<T: Transport>(
         Ok(encoder.last_version())
     };
     publish(&trainer, &mut encoder)?;
-    tracing::info!("taking {} from {} workers, publishing {}", batches.topic(), trainer.workers.len(), out.topic());
+    tracing::info!("taking {} from {} workers, publishing {}", batches.topic(), trainer.worker_count(), out.topic());
     let mut feed = Feed::new(&trainer, rollout);
     let mut summary = DiscriminatorSummary::default();
     let mut last_log = Instant::now();
@@ -195,8 +195,8 @@ pub fn serve<T: Transport>(
         if last_log.elapsed() >= Duration::from_secs(10) {
             tracing::info!(
                 "it {:>7} | env steps {:>8} | D version {}",
-                trainer.iteration,
-                trainer.env_steps,
+                trainer.iterations(),
+                trainer.env_steps(),
                 summary.version
             );
             last_log = Instant::now();
@@ -205,8 +205,8 @@ pub fn serve<T: Transport>(
     checkpoints.save(&mut trainer, encoder.last_version(), elapsed_before + start.elapsed().as_secs_f64(), 0)?;
     // The critic trainer's last iteration waits for our last D.
     out.flush(LAST_WEIGHTS_WAIT);
-    summary.iterations = trainer.iteration;
-    summary.env_steps = trainer.env_steps;
+    summary.iterations = trainer.iterations();
+    summary.env_steps = trainer.env_steps();
     (summary.batches, summary.refused_batches) = (feed.batches, feed.refused);
     tracing::info!("{NODE_NAME}: {}", summary.line());
     Ok(summary)

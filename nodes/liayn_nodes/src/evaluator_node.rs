@@ -26,6 +26,7 @@ use liayn_msgs::msg::{Evaluation, Weights};
 use liayn_msgs::std_msgs::Header;
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::shutdown::Shutdown;
+use liayn_train::metrics::{CsvLog, Keep, EVALUATOR_COLUMNS};
 use liayn_train::trainer::run_evaluation;
 use liayn_train::TrainConfig;
 use liayn_transport::{QosKind, Transport, WeightsDecoder, WeightsReceiver};
@@ -85,7 +86,7 @@ pub fn serve<T: Transport>(t: &mut T, cfg: TrainConfig, run_dir: &std::path::Pat
     std::fs::create_dir_all(run_dir)
         .with_context(|| format!("{}: cannot create the run directory", run_dir.display()))?;
     let csv_path = run_dir.join("eval.csv");
-    let mut csv = String::from("iteration,env_steps,eval_return_mean,eval_return_std,eval_length_mean,actor_version\n");
+    let mut csv = CsvLog::open_with(&csv_path, EVALUATOR_COLUMNS, EVALUATOR_COLUMNS.len(), Keep::Nothing)?;
     let mut curve = Vec::new();
     tracing::info!("evaluating {} every {} iterations, publishing {}", weights.subscription().topic(), cfg.eval_every, out.topic());
     let mut summary = EvaluatorSummary::default();
@@ -127,8 +128,14 @@ pub fn serve<T: Transport>(t: &mut T, cfg: TrainConfig, run_dir: &std::path::Pat
         if let Err(e) = out.publish(msg) {
             tracing::warn!("{}: {e}", out.topic());
         }
-        csv += &format!("{iteration},{},{mean},{std},{length_mean},{}\n", w.counters.env_steps, w.version);
-        std::fs::write(&csv_path, &csv)?;
+        csv.write(&[
+            iteration as f64,
+            w.counters.env_steps as f64,
+            mean,
+            std,
+            length_mean,
+            w.version as f64,
+        ])?;
         curve.push((w.counters.env_steps as f64, mean, std));
         summary.evaluations += 1;
         summary.last_return = Some(mean);

@@ -128,10 +128,10 @@ impl Feed {
     /// iteration: it counts as heard now, and is left out if it stays silent.
     pub fn new(trainer: &Trainer, rollout: u64) -> Feed {
         let now = Instant::now();
-        let mut ledgers = vec![WorkerLedger::default(); trainer.workers.len()];
+        let mut ledgers = vec![WorkerLedger::default(); trainer.worker_count()];
         let mut resumed = false;
-        for (ledger, w) in ledgers.iter_mut().zip(&trainer.workers) {
-            if !w.replay.is_empty() {
+        for (rank, ledger) in ledgers.iter_mut().enumerate() {
+            if trainer.worker_has_data(rank) {
                 ledger.last_seen = Some(now);
                 resumed = true;
             }
@@ -297,7 +297,7 @@ impl Feed {
         self.batches += 1;
         let rank = batch.worker as usize;
         let workers = self.ledgers.len();
-        let (obs_dim, act_dim) = (trainer.norm.width(), trainer.spec.act_dim);
+        let (obs_dim, act_dim) = (trainer.norm().width(), trainer.spec().act_dim);
         let refuse = |why: String, refused: &mut u64| {
             *refused += 1;
             tracing::error!(
@@ -344,19 +344,7 @@ impl Feed {
         if receipt.back {
             tracing::info!("worker {rank} is back");
         }
-        let steps = receipt.new_env_steps;
-        let env_obs_dim = trainer.spec.obs_dim;
-        let w = &mut trainer.workers[rank];
-        let mut seen = Vec::new();
-        for row in &rows {
-            w.push(row, 0.0)?;
-            if !is_absorbing(&row.obs) {
-                seen.extend_from_slice(&row.obs[..env_obs_dim]);
-            }
-        }
-        w.env_steps += steps;
-        trainer.env_steps += steps;
-        trainer.norm.update(&seen)?;
+        trainer.receive_rows(rank, &rows, receipt.new_env_steps)?;
         Ok(())
     }
 }
@@ -535,8 +523,8 @@ pub fn open_trainer<T: Transport>(
         tracing::info!(
             "resuming from {} at iteration {}, {} env steps, weights version {}",
             ckpt.display(),
-            trainer.iteration,
-            trainer.env_steps,
+            trainer.iterations(),
+            trainer.env_steps(),
             state.weights_version
         );
         (trainer, Some(state))
@@ -556,61 +544,42 @@ pub fn open_trainer<T: Transport>(
 /// Writes a trainer node's checkpoints into `<run dir>/checkpoints/`.
 pub struct NodeCheckpoints {
     run_dir: std::path::PathBuf,
-    rollout_len: usize,
-    param_noise: bool,
     version_margin: u64,
 }
 
 impl NodeCheckpoints {
-    /// Takes `trainer` (as [`open_trainer`] gave it) into a node. Its rollouts are the
-    /// policy nodes': its workers only hold the replays (`rollout_len` 0 from now on), and
-    /// the parameter noise is adapted where the perturbed actors live; the checkpoints
-    /// keep the params as the run's file gave them.
+    /// Takes `trainer` (as [`open_trainer`] gave it) into a node: its rollouts are the
+    /// policy nodes' ([`Trainer::take_rollouts_from_nodes`]).
     pub fn hold(trainer: &mut Trainer, run_dir: std::path::PathBuf) -> NodeCheckpoints {
-        let (rollout, workers) = (trainer.cfg.rollout_len as u64, trainer.workers.len() as u64);
+        let (rollout, workers) = (trainer.cfg().rollout_len as u64, trainer.worker_count() as u64);
         // Iterations between two checkpoints: each pays `rollout` env steps of at least one
         // worker, and a burst may pay what every worker had in credit. Without periodic
         // checkpoints a crash may follow any number of versions.
-        let version_margin = match trainer.cfg.checkpoint_every {
+        let version_margin = match trainer.cfg().checkpoint_every {
             0 => u64::from(u32::MAX),
             every => every.div_ceil(rollout.max(1)) + 2 * workers + 1,
         };
-        let held = NodeCheckpoints {
+        trainer.take_rollouts_from_nodes();
+        NodeCheckpoints {
             run_dir,
-            rollout_len: trainer.cfg.rollout_len,
-            param_noise: trainer.cfg.param_noise,
             version_margin,
-        };
-        trainer.cfg.rollout_len = 0;
-        trainer.cfg.param_noise = false;
-        held
+        }
     }
 
     /// Whether a periodic checkpoint is due (every `checkpoint.every_env_steps`); if so,
     /// the next one is scheduled.
     pub fn due(&self, trainer: &mut Trainer) -> bool {
-        let every = trainer.cfg.checkpoint_every;
-        if every == 0 || trainer.env_steps < trainer.next_checkpoint {
-            return false;
-        }
-        trainer.next_checkpoint += every * ((trainer.env_steps - trainer.next_checkpoint) / every + 1);
-        true
+        trainer.checkpoint_due()
     }
 
     /// A checkpoint of `trainer` and the node's `weights_version`.
     pub fn save(&self, trainer: &mut Trainer, weights_version: u64, elapsed_s: f64, csv_rows: u64) -> anyhow::Result<()> {
-        // The params as the run's file gave them (the checkpoint must load as a trainer).
-        let held = (trainer.cfg.rollout_len, trainer.cfg.param_noise);
-        trainer.cfg.rollout_len = self.rollout_len;
-        trainer.cfg.param_noise = self.param_noise;
         let state = NodeState {
             weights_version,
             version_margin: self.version_margin,
         };
-        let saved = liayn_train::checkpoint::save_with(trainer, &self.run_dir, elapsed_s, csv_rows, serde_json::to_value(state)?);
-        (trainer.cfg.rollout_len, trainer.cfg.param_noise) = held;
-        let dir = saved?;
-        tracing::info!("checkpoint {} (iteration {}, weights version {weights_version})", dir.display(), trainer.iteration);
+        let dir = liayn_train::checkpoint::save_with(trainer, &self.run_dir, elapsed_s, csv_rows, serde_json::to_value(state)?)?;
+        tracing::info!("checkpoint {} (iteration {}, weights version {weights_version})", dir.display(), trainer.iterations());
         Ok(())
     }
 }
@@ -693,8 +662,8 @@ impl RemoteSet {
             // this node: its iteration p is this node's p. Counting from its first message
             // instead would make this node wait, at the budget, for an iteration the producer
             // never trains.
-            let peer = w.counters.learner_step.min(trainer.iteration);
-            self.base = Some((w.incarnation, trainer.iteration, peer));
+            let peer = w.counters.learner_step.min(trainer.iterations());
+            self.base = Some((w.incarnation, trainer.iterations(), peer));
         }
         let first = self.version == 0;
         self.held = w.counters.learner_step;
@@ -745,7 +714,7 @@ impl Budget {
     /// Whether batches are still taken (the budget not reached): what comes after it
     /// would only make more iterations due.
     pub fn taking(&self, trainer: &Trainer) -> bool {
-        self.total == 0 || trainer.env_steps < self.total
+        self.total == 0 || trainer.env_steps() < self.total
     }
 
     /// Whether the loop goes on.
@@ -753,22 +722,22 @@ impl Budget {
         if shutdown.requested() {
             return false;
         }
-        if self.total == 0 || trainer.env_steps < self.total {
+        if self.total == 0 || trainer.env_steps() < self.total {
             return true;
         }
         if !feed.owes(Instant::now()) {
             return false;
         }
         match self.draining {
-            Some((it, since)) if it == trainer.iteration => {
+            Some((it, since)) if it == trainer.iterations() => {
                 if since.elapsed() < Self::DRAIN_WAIT {
                     return true;
                 }
-                tracing::warn!("budget reached; iteration {} waited {:?} for a peer trainer: stopping", trainer.iteration + 1, Self::DRAIN_WAIT);
+                tracing::warn!("budget reached; iteration {} waited {:?} for a peer trainer: stopping", trainer.iterations() + 1, Self::DRAIN_WAIT);
                 false
             }
             _ => {
-                self.draining = Some((trainer.iteration, Instant::now()));
+                self.draining = Some((trainer.iterations(), Instant::now()));
                 true
             }
         }

@@ -59,6 +59,7 @@ use liayn_msgs::msg::{TransitionBatch, Weights};
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::shutdown::Shutdown;
 use liayn_train::config::Mode;
+use liayn_train::metrics::{CsvLog, Keep, EVAL_COLUMNS};
 use liayn_train::{LiveSettings, TrainConfig, Trainer};
 use liayn_transport::{Counters, QosKind, Transport, WeightsDecoder, WeightsEncoder, WeightsReceiver};
 
@@ -141,29 +142,27 @@ pub fn serve<T: Transport>(
     };
     // The run's own settings (a resumed run keeps its checkpoint's; only the budget is
     // this launch's), read before the checkpoints take rollout_len over.
-    let rollout = trainer.cfg.rollout_len as u64;
-    let mut eval_every = trainer.cfg.eval_every;
-    let weights_every = trainer.cfg.weights_every.max(1);
+    let rollout = trainer.cfg().rollout_len as u64;
+    let mut eval_every = trainer.cfg().eval_every;
+    let weights_every = trainer.cfg().weights_every.max(1);
     // Split trainers: a peer's weights may come `weights.lag` iterations late.
-    let lag = trainer.cfg.weights_lag;
+    let lag = trainer.cfg().weights_lag;
     // `ros2 param set` of `eval.every` and `paused` (DDS only), applied between iterations.
     let live = t.live_parameters();
     let mut paused = false;
     let checkpoints = NodeCheckpoints::hold(&mut trainer, opts.run_dir.clone());
-    let workers = trainer.workers.len();
+    let workers = trainer.worker_count();
     let save = |trainer: &mut Trainer, actor_version: u64, elapsed_s: f64, csv_rows: u64| {
         checkpoints.save(trainer, actor_version, elapsed_s, csv_rows)
     };
 
-    let mut batches = t.stream_subscription::<TransitionBatch>("/transitions", trainer.workers.len())?;
+    let mut batches = t.stream_subscription::<TransitionBatch>("/transitions", trainer.worker_count())?;
     let mut diagnostics = DiagnosticsOut::new(t, NODE_NAME, DEFAULT_WARN_BELOW)?;
     let mut remote_d = if opts.remote_discriminator {
-        let disc = trainer
-            .disc
-            .as_ref()
+        let disc = trainer.discriminator()
             .ok_or_else(|| anyhow::anyhow!("--remote-discriminator: this run has no discriminator"))?;
-        trainer.remote_discriminator = true;
         let layout = discriminator_layout(disc);
+        trainer.take_discriminator_from_node();
         Some(RemoteSet::new(WeightsReceiver::new(
             t.subscription::<Weights>("/weights/discriminator", QosKind::Latest)?,
             WeightsDecoder::new(DISCRIMINATOR_SET, layout),
@@ -176,19 +175,19 @@ pub fn serve<T: Transport>(
     // TD target) that the policy trainer publishes.
     let mut remote_actor = if opts.remote_actor {
         anyhow::ensure!(
-            !trainer.cfg.composite_gradient,
+            !trainer.cfg().composite_gradient,
             "--remote-actor: actor.composite_gradient needs D in the policy trainer, which it does not hold yet"
         );
-        trainer.remote_actor = true;
-        let stats = trainer.norm.rms.mean().len();
+        trainer.take_actor_from_node();
+        let stats = trainer.norm().rms.mean().len();
         Some((
             RemoteSet::new(WeightsReceiver::new(
                 t.subscription::<Weights>("/weights/actor", QosKind::Latest)?,
-                WeightsDecoder::new(ACTOR_SET, actor_layout(&trainer.agent.actor, stats)),
+                WeightsDecoder::new(ACTOR_SET, actor_layout(&trainer.agent().actor, stats)),
             )),
             RemoteSet::new(WeightsReceiver::new(
                 t.subscription::<Weights>("/weights/actor_target", QosKind::Latest)?,
-                WeightsDecoder::for_params(ACTOR_TARGET_SET, trainer.agent.actor_target.params()),
+                WeightsDecoder::for_params(ACTOR_TARGET_SET, trainer.agent().actor_target.params()),
             )),
         ))
     } else {
@@ -204,14 +203,14 @@ pub fn serve<T: Transport>(
     // trainer, after every iteration.
     let publish = |trainer: &Trainer, encoder: &mut WeightsEncoder| -> anyhow::Result<u64> {
         let tensors = if opts.remote_actor {
-            liayn_transport::weights::tensors_of(trainer.agent.critic.params(), CRITIC_SET)?
+            liayn_transport::weights::tensors_of(trainer.agent().critic.params(), CRITIC_SET)?
         } else {
-            let rms = &trainer.norm.rms;
-            actor_tensors(&trainer.agent.actor, rms.mean(), &rms.var())?
+            let rms = &trainer.norm().rms;
+            actor_tensors(&trainer.agent().actor, rms.mean(), &rms.var())?
         };
         let counters = Counters {
-            learner_step: trainer.iteration,
-            env_steps: trainer.env_steps,
+            learner_step: trainer.iterations(),
+            env_steps: trainer.env_steps(),
         };
         let msg = encoder.encode(tensors, counters, Default::default())?;
         if let Err(e) = weights_out.publish(msg) {
@@ -222,53 +221,57 @@ pub fn serve<T: Transport>(
     };
     // The initial (or resumed) weights at once, so the workers act with mu_theta from the start.
     let mut published = Published::default();
-    published.record(publish(&trainer, &mut encoder)?, trainer.iteration);
+    published.record(publish(&trainer, &mut encoder)?, trainer.iterations());
     tracing::info!(
         "taking {} from {workers} workers, publishing {}, /eval and /diagnostics",
         batches.topic(),
         weights_out.topic(),
     );
 
-    if let Some(limit) = trainer.cfg.unlimited_budget_note(false) {
+    if let Some(limit) = trainer.cfg().unlimited_budget_note(false) {
         tracing::info!("{limit}");
     }
     std::fs::create_dir_all(&opts.run_dir)
         .with_context(|| format!("{}: cannot create the run directory", opts.run_dir.display()))?;
     diagnostics.record_to(&opts.run_dir.join("diagnostics"))?;
     let csv_path = opts.run_dir.join("eval.csv");
-    let (mut csv, mut curve) = eval_rows(&csv_path, resumed.map(|_| trainer.iteration))?;
-    let mut csv_rows = csv.lines().count().saturating_sub(1) as u64;
-    let elapsed_before = trainer.elapsed_before_s;
+    let keep = resumed.map_or(Keep::Nothing, |_| Keep::UpToIteration(trainer.iterations()));
+    let mut csv = CsvLog::open_with(&csv_path, EVAL_COLUMNS, EVAL_COLUMNS.len(), keep)?;
+    let mut curve = liayn_train::metrics::read_curve(&csv_path)?;
+    let elapsed_before = trainer.elapsed_before_s();
     let start = Instant::now();
     let mut feed = Feed::new(&trainer, rollout);
     let mut summary = LearnerSummary::default();
     // The largest weight staleness of the batches since the last evaluation.
     let mut staleness = 0u32;
-    let mut progress = Progress::new(total, trainer.env_steps, trainer.iteration);
+    let mut progress = Progress::new(total, trainer.env_steps(), trainer.iterations());
     let mut budget = Budget::new(total);
     while budget.go_on(&trainer, &feed, shutdown) {
-        let expert_return = trainer.expert.as_ref().map(|e| e.return_mean);
-        progress.report(trainer.env_steps, trainer.iteration, summary.last_return, expert_return);
-        for (name, value) in live.as_ref().map(|l| l.take()).unwrap_or_default() {
-            let mut settings = LiveSettings {
-                eval_every,
-                checkpoint_every: trainer.cfg.checkpoint_every,
-                paused,
-            };
-            if !liayn_train::config::apply_live_parameter(&mut settings, &name, &value)
-                || settings.checkpoint_every != trainer.cfg.checkpoint_every
-            {
-                tracing::warn!("parameter {name} = {value} is not live here; ignored");
-                continue;
-            }
-            tracing::info!("parameter {name} set to {value} (from iteration {})", trainer.iteration);
-            (eval_every, paused) = (settings.eval_every, settings.paused);
+        let expert_return = trainer.expert_return();
+        progress.report(trainer.env_steps(), trainer.iterations(), summary.last_return, expert_return);
+        if let Some(live) = &live {
+            // Live here: eval.every and paused (a node's checkpoints keep their period).
+            live.apply(|name, value| {
+                let mut settings = LiveSettings {
+                    eval_every,
+                    checkpoint_every: trainer.cfg().checkpoint_every,
+                    paused,
+                };
+                if !liayn_train::config::apply_live_parameter(&mut settings, name, value)
+                    || settings.checkpoint_every != trainer.cfg().checkpoint_every
+                {
+                    return false;
+                }
+                tracing::info!("parameter {name} set to {value} (from iteration {})", trainer.iterations());
+                (eval_every, paused) = (settings.eval_every, settings.paused);
+                true
+            });
         }
         // With the env steps of the next iteration in hand, only a peer trainer's weights
         // can hold it up: wait on that peer's topic, so that their arrival starts the
         // iteration (a wait on the transitions would sleep through it).
         let wait = Duration::from_millis(20);
-        let k = trainer.iteration;
+        let k = trainer.iterations();
         let owed = !paused && feed.owes(Instant::now());
         let blocking = if owed { blocking_peer(k, lag, &mut remote_d, &mut remote_actor) } else { None };
         let waited = blocking.is_some();
@@ -292,7 +295,7 @@ pub fn serve<T: Transport>(
             if batch.actor_version > 0 {
                 let behind = match remote_actor.as_ref() {
                     Some((a, _)) => a.version.saturating_sub(batch.actor_version),
-                    None => published.iterations_behind(batch.actor_version, trainer.iteration),
+                    None => published.iterations_behind(batch.actor_version, trainer.iterations()),
                 };
                 staleness = staleness.max(u32::try_from(behind).unwrap_or(u32::MAX));
             }
@@ -304,31 +307,31 @@ pub fn serve<T: Transport>(
             r.take(&mut trainer, load_remote_discriminator)?;
         }
         if let Some((actor, target)) = remote_actor.as_mut() {
-            actor.take(&mut trainer, |t, w| load_actor(&t.agent.actor, w))?;
+            actor.take(&mut trainer, |t, w| load_actor(&t.agent().actor, w))?;
             target.take(&mut trainer, load_remote_actor_target)?;
         }
         while !paused
             && !shutdown.requested()
-            && blocking_peer(trainer.iteration, lag, &mut remote_d, &mut remote_actor).is_none()
+            && blocking_peer(trainer.iterations(), lag, &mut remote_d, &mut remote_actor).is_none()
             && feed.take_iteration(Instant::now())
         {
-            trainer.iteration()?;
-            summary.iterations = trainer.iteration;
+            trainer.run_iteration()?;
+            summary.iterations = trainer.iterations();
             // The critic for a policy trainer goes out every iteration (its iteration k
             // waits for our k); the actor for the policy nodes every `weights.every`.
-            if opts.remote_actor || trainer.iteration.is_multiple_of(weights_every) {
-                published.record(publish(&trainer, &mut encoder)?, trainer.iteration);
+            if opts.remote_actor || trainer.iterations().is_multiple_of(weights_every) {
+                published.record(publish(&trainer, &mut encoder)?, trainer.iterations());
             }
             summary.actor_version = remote_actor.as_ref().map_or(encoder.last_version(), |(a, _)| a.version);
-            if trainer.iteration.is_multiple_of(eval_every) {
+            if trainer.iterations().is_multiple_of(eval_every) {
                 let e = trainer.evaluate()?;
                 let wall = elapsed_before + start.elapsed().as_secs_f64();
                 summary.evaluations += 1;
                 summary.last_return = Some(e.return_mean);
                 tracing::info!(
                     "it {:>7} | env steps {:>8} | eval return {:>9.2} +- {:>7.2} (len {:>6.1}) | C {:.3} | actor v{} | {:.0} s",
-                    trainer.iteration,
-                    trainer.env_steps,
+                    trainer.iterations(),
+                    trainer.env_steps(),
                     e.return_mean,
                     e.return_std,
                     e.length_mean,
@@ -336,19 +339,17 @@ pub fn serve<T: Transport>(
                     summary.actor_version,
                     wall
                 );
-                csv += &format!(
-                    "{},{},{wall:.3},{},{},{},{},{}\n",
-                    trainer.iteration,
-                    trainer.env_steps,
+                csv.write(&[
+                    trainer.iterations() as f64,
+                    trainer.env_steps() as f64,
+                    wall,
                     e.return_mean,
                     e.return_std,
                     e.length_mean,
                     e.c_validity,
-                    summary.actor_version
-                );
-                std::fs::write(&csv_path, &csv)?;
-                csv_rows += 1;
-                curve.push((trainer.env_steps as f64, e.return_mean, e.return_std));
+                    summary.actor_version as f64,
+                ])?;
+                curve.push((trainer.env_steps() as f64, e.return_mean, e.return_std));
                 diagnostics.publish(&trainer, &e, summary.actor_version, staleness);
                 summary.max_staleness = summary.max_staleness.max(staleness);
                 staleness = 0;
@@ -358,13 +359,13 @@ pub fn serve<T: Transport>(
                     &mut trainer,
                     encoder.last_version(),
                     elapsed_before + start.elapsed().as_secs_f64(),
-                    csv_rows,
+                    csv.rows,
                 )?;
             }
         }
     }
-    summary.env_steps = trainer.env_steps;
-    if !opts.remote_actor && !trainer.iteration.is_multiple_of(weights_every) {
+    summary.env_steps = trainer.env_steps();
+    if !opts.remote_actor && !trainer.iterations().is_multiple_of(weights_every) {
         publish(&trainer, &mut encoder)?;
         summary.actor_version = encoder.last_version();
     }
@@ -373,7 +374,7 @@ pub fn serve<T: Transport>(
         &mut trainer,
         encoder.last_version(),
         elapsed_before + start.elapsed().as_secs_f64(),
-        csv_rows,
+        csv.rows,
     )?;
     // A policy trainer's last iteration waits for our last critic.
     weights_out.flush(crate::feed::LAST_WEIGHTS_WAIT);
@@ -381,7 +382,7 @@ pub fn serve<T: Transport>(
     if !curve.is_empty() {
         let title = format!(
             "{}: SAM over DDS, {workers} policy nodes, seed {}",
-            trainer.cfg.env, trainer.cfg.seed
+            trainer.cfg().env, trainer.cfg().seed
         );
         liayn_train::metrics::plot_curve(&opts.run_dir.join("learning_curve.png"), &title, &curve)?;
     }
@@ -482,11 +483,11 @@ impl Progress {
 type LoadWeights = fn(&mut Trainer, &liayn_transport::ReceivedWeights) -> Result<(), liayn_transport::weights::WeightsError>;
 
 fn load_remote_discriminator(t: &mut Trainer, w: &liayn_transport::ReceivedWeights) -> Result<(), liayn_transport::weights::WeightsError> {
-    load_discriminator(t.disc.as_mut().expect("a remote D is only opened for a trainer with D"), w)
+    load_discriminator(t.discriminator_mut().expect("a remote D is only opened for a trainer with D"), w)
 }
 
 fn load_remote_actor_target(t: &mut Trainer, w: &liayn_transport::ReceivedWeights) -> Result<(), liayn_transport::weights::WeightsError> {
-    w.load_into(t.agent.actor_target.params())
+    w.load_into(t.agent().actor_target.params())
 }
 
 /// The peer trainer whose weights iteration `k + 1` still lacks, if any (the D first), and
@@ -522,46 +523,6 @@ fn clock(seconds: f64) -> String {
         (0, m, sec) => format!("{m}m{sec:02}s"),
         (h, m, _) => format!("{h}h{m:02}m"),
     }
-}
-
-/// (env steps, return mean, return std) per evaluation.
-type Curve = Vec<(f64, f64, f64)>;
-
-/// The evaluation CSV to go on with and its learning curve: a fresh header, or (resuming
-/// at `iteration`) the rows of `path` up to that iteration, since later ones belong to a
-/// run that was lost after the checkpoint.
-fn eval_rows(path: &std::path::Path, resume_at: Option<u64>) -> anyhow::Result<(String, Curve)> {
-    const HEADER: &str =
-        "iteration,env_steps,wall_clock_s,eval_return_mean,eval_return_std,eval_length_mean,c_validity,actor_version\n";
-    let mut csv = String::from(HEADER);
-    let mut curve = Vec::new();
-    let Some(iteration) = resume_at else {
-        return Ok((csv, curve));
-    };
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((csv, curve)),
-        Err(e) => anyhow::bail!("{}: {e}", path.display()),
-    };
-    for (n, line) in text.lines().enumerate().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        let num = |i: usize| -> anyhow::Result<f64> {
-            f.get(i).and_then(|v| v.parse::<f64>().ok()).ok_or_else(|| {
-                anyhow::anyhow!(
-                    "{} line {}: column {i} is not a number: {line:?}",
-                    path.display(),
-                    n + 1
-                )
-            })
-        };
-        if num(0)? as u64 > iteration {
-            break;
-        }
-        curve.push((num(1)?, num(3)?, num(4)?));
-        csv.push_str(line);
-        csv.push('\n');
-    }
-    Ok((csv, curve))
 }
 
 #[cfg(test)]

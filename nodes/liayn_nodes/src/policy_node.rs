@@ -280,14 +280,15 @@ pub fn serve<T: Transport>(
     // `ros2 param set` of `action_noise_std` (DDS only), applied before the next step.
     let live = t.live_parameters();
     while !shutdown.requested() && (config.max_steps == 0 || summary.env_steps < config.max_steps) {
-        for (name, value) in live.as_ref().map(|l| l.take()).unwrap_or_default() {
-            match (name.as_str(), &value) {
-                ("action_noise_std", liayn_ros::params::ParamValue::Double(std)) => {
-                    explorer.set_action_noise_std(*std);
+        if let Some(live) = &live {
+            live.apply(|name, value| match (name, value) {
+                ("action_noise_std", &liayn_ros::params::ParamValue::Double(std)) => {
+                    explorer.set_action_noise_std(std);
                     tracing::info!("parameter action_noise_std set to {std} (from env step {})", summary.env_steps);
+                    true
                 }
-                _ => tracing::warn!("parameter {name} = {value} is not live here; ignored"),
-            }
+                _ => false,
+            });
         }
         if let Some(w) = weights.poll()? {
             accept(

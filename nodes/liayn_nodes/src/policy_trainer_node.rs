@@ -89,13 +89,13 @@ pub fn serve<T: Transport>(
     };
     // The run's own settings (a resumed run keeps its checkpoint's; only the budget is
     // this launch's), read before the checkpoints take rollout_len over.
-    let rollout = trainer.cfg.rollout_len as u64;
+    let rollout = trainer.cfg().rollout_len as u64;
     let checkpoints = NodeCheckpoints::hold(&mut trainer, opts.run_dir.clone());
-    let (start, elapsed_before) = (Instant::now(), trainer.elapsed_before_s);
-    let mut batches = t.stream_subscription::<TransitionBatch>("/transitions", trainer.workers.len())?;
+    let (start, elapsed_before) = (Instant::now(), trainer.elapsed_before_s());
+    let mut batches = t.stream_subscription::<TransitionBatch>("/transitions", trainer.worker_count())?;
     let mut critic = RemoteSet::new(WeightsReceiver::new(
         t.subscription::<Weights>("/weights/critic", QosKind::Latest)?,
-        WeightsDecoder::for_params(CRITIC_SET, trainer.agent.critic.params()),
+        WeightsDecoder::for_params(CRITIC_SET, trainer.agent().critic.params()),
     ));
     let actor_out = t.publisher::<Weights>("/weights/actor", QosKind::Latest)?;
     let target_out = t.publisher::<Weights>("/weights/actor_target", QosKind::Latest)?;
@@ -107,21 +107,21 @@ pub fn serve<T: Transport>(
     // The actor target after every iteration (the critic trainer's next one waits for it);
     // the actor for the policy nodes every `weights.every` iterations, as the learner sends
     // its own, and at the start and the end.
-    let weights_every = trainer.cfg.weights_every.max(1);
+    let weights_every = trainer.cfg().weights_every.max(1);
     // Returns the versions of the actor and of the target: the target's, one per iteration,
     // is the one checkpoints keep (both encoders resume after it, so neither goes back).
     let mut publish = |trainer: &Trainer, with_actor: bool| -> anyhow::Result<(u64, u64)> {
         let counters = Counters {
-            learner_step: trainer.iteration,
-            env_steps: trainer.env_steps,
+            learner_step: trainer.iterations(),
+            env_steps: trainer.env_steps(),
         };
-        let target = target_enc.encode(tensors_of(trainer.agent.actor_target.params(), ACTOR_TARGET_SET)?, counters, Default::default())?;
+        let target = target_enc.encode(tensors_of(trainer.agent().actor_target.params(), ACTOR_TARGET_SET)?, counters, Default::default())?;
         if let Err(e) = target_out.publish(target) {
             tracing::debug!("{}: {e}", target_out.topic());
         }
         if with_actor {
-            let rms = &trainer.norm.rms;
-            let actor = actor_enc.encode(actor_tensors(&trainer.agent.actor, rms.mean(), &rms.var())?, counters, Default::default())?;
+            let rms = &trainer.norm().rms;
+            let actor = actor_enc.encode(actor_tensors(&trainer.agent().actor, rms.mean(), &rms.var())?, counters, Default::default())?;
             if let Err(e) = actor_out.publish(actor) {
                 tracing::debug!("{}: {e}", actor_out.topic());
             }
@@ -134,22 +134,22 @@ pub fn serve<T: Transport>(
     tracing::info!(
         "taking {} from {} workers and {}, publishing {} and {}",
         batches.topic(),
-        trainer.workers.len(),
+        trainer.worker_count(),
         critic.weights.subscription().topic(),
         actor_out.topic(),
         target_out.topic()
     );
     let mut feed = Feed::new(&trainer, rollout);
     // The critic iteration that our iteration k + 1 needs (`weights.lag` late).
-    let lag = trainer.cfg.weights_lag;
+    let lag = trainer.cfg().weights_lag;
     let critic_for_next = move |k: u64| (k + 1).saturating_sub(lag);
     let mut last_log = Instant::now();
     let mut budget = Budget::new(total);
     while budget.go_on(&trainer, &feed, shutdown) {
         // With the env steps of the next iteration in hand, only the critic can hold it
         // up: wait on its topic, so that its arrival starts the iteration.
-        if feed.owes(Instant::now()) && !critic.ready_for(critic_for_next(trainer.iteration)) {
-            critic.wait(&mut trainer, Duration::from_millis(20), |t, w| w.load_into(t.agent.critic.params()))?;
+        if feed.owes(Instant::now()) && !critic.ready_for(critic_for_next(trainer.iterations())) {
+            critic.wait(&mut trainer, Duration::from_millis(20), |t, w| w.load_into(t.agent().critic.params()))?;
         } else {
             match batches.recv_timeout(Duration::from_millis(20)) {
                 Ok(Some(batch)) if budget.taking(&trainer) => feed.ingest(&mut trainer, &batch, batches.topic())?,
@@ -158,12 +158,12 @@ pub fn serve<T: Transport>(
                 Err(e) => tracing::error!("{}: {e}", batches.topic()),
             }
             feed.report_wait(Instant::now(), batches.topic(), Some(batches.publisher_count()));
-            critic.take(&mut trainer, |t, w| w.load_into(t.agent.critic.params()))?;
+            critic.take(&mut trainer, |t, w| w.load_into(t.agent().critic.params()))?;
         }
         // Iteration k takes the critic of the critic trainer's iteration k.
-        while !shutdown.requested() && critic.ready_for(critic_for_next(trainer.iteration)) && feed.take_iteration(Instant::now()) {
+        while !shutdown.requested() && critic.ready_for(critic_for_next(trainer.iterations())) && feed.take_iteration(Instant::now()) {
             summary.actor_steps += trainer.actor_iteration()? as u64;
-            (summary.version, saved_version) = publish(&trainer, trainer.iteration.is_multiple_of(weights_every))?;
+            (summary.version, saved_version) = publish(&trainer, trainer.iterations().is_multiple_of(weights_every))?;
             if checkpoints.due(&mut trainer) {
                 checkpoints.save(&mut trainer, saved_version, elapsed_before + start.elapsed().as_secs_f64(), 0)?;
             }
@@ -171,23 +171,23 @@ pub fn serve<T: Transport>(
         if last_log.elapsed() >= Duration::from_secs(10) {
             tracing::info!(
                 "it {:>7} | env steps {:>8} | actor steps {} | actor v{}",
-                trainer.iteration,
-                trainer.env_steps,
+                trainer.iterations(),
+                trainer.env_steps(),
                 summary.actor_steps,
                 summary.version
             );
             last_log = Instant::now();
         }
     }
-    if !trainer.iteration.is_multiple_of(weights_every) {
+    if !trainer.iterations().is_multiple_of(weights_every) {
         (summary.version, saved_version) = publish(&trainer, true)?;
     }
     checkpoints.save(&mut trainer, saved_version, elapsed_before + start.elapsed().as_secs_f64(), 0)?;
     // The critic trainer's last iteration waits for our last actor target.
     target_out.flush(LAST_WEIGHTS_WAIT);
     actor_out.flush(LAST_WEIGHTS_WAIT);
-    summary.iterations = trainer.iteration;
-    summary.env_steps = trainer.env_steps;
+    summary.iterations = trainer.iterations();
+    summary.env_steps = trainer.env_steps();
     (summary.batches, summary.refused_batches) = (feed.batches, feed.refused);
     tracing::info!("{NODE_NAME}: {}", summary.line());
     Ok(summary)

@@ -52,6 +52,17 @@ impl LiveParams {
     pub fn take(&self) -> Vec<(String, ParamValue)> {
         std::mem::take(&mut *self.lock())
     }
+
+    /// The one way a node applies its live parameters: each set accepted since the last
+    /// call, oldest first, goes to `apply`, which says whether it took it (and logs what
+    /// changed); one it did not take is logged and ignored.
+    pub fn apply(&self, mut apply: impl FnMut(&str, &ParamValue) -> bool) {
+        for (name, value) in self.take() {
+            if !apply(&name, &value) {
+                tracing::warn!("parameter {name} = {value} is not live here; ignored");
+            }
+        }
+    }
 }
 
 impl RosNode {

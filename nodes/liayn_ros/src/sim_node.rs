@@ -551,20 +551,20 @@ impl Simulation {
     /// Applies the live parameters set since the last step (`rate`: pacing goes on from
     /// this step at the new factor).
     pub fn apply_live_parameters(&mut self) {
-        for (name, value) in self.live.take() {
-            match (name.as_str(), value) {
-                ("rate", ParamValue::Double(rate)) => {
-                    tracing::info!(
-                        "parameter rate set: {} -> {rate} (from step {})",
-                        self.config.rate,
-                        self.summary.steps
-                    );
-                    self.config.rate = rate;
-                    self.paced_from = Some((Instant::now(), self.summary.steps));
-                }
-                (name, value) => tracing::warn!("parameter {name} = {value} is not live here; ignored"),
+        let live = self.live.clone();
+        live.apply(|name, value| match (name, value) {
+            ("rate", &ParamValue::Double(rate)) => {
+                tracing::info!(
+                    "parameter rate set: {} -> {rate} (from step {})",
+                    self.config.rate,
+                    self.summary.steps
+                );
+                self.config.rate = rate;
+                self.paced_from = Some((Instant::now(), self.summary.steps));
+                true
             }
-        }
+            _ => false,
+        });
     }
 
     fn now(&self) -> Time {

@@ -93,7 +93,7 @@ fn forward_model_and_purple_cost_per_iteration() {
     // Warm up: a replay with full n-step windows, the allocator and caches.
     for t in &mut trainers {
         for _ in 0..20 {
-            t.iteration().unwrap();
+            t.run_iteration().unwrap();
         }
     }
     let mut times = vec![Vec::new(); trainers.len()];
@@ -101,7 +101,7 @@ fn forward_model_and_purple_cost_per_iteration() {
         for (t, v) in trainers.iter_mut().zip(&mut times) {
             let start = Instant::now();
             for _ in 0..per_round {
-                t.iteration().unwrap();
+                t.run_iteration().unwrap();
             }
             v.push(start.elapsed().as_secs_f64() / per_round as f64);
         }

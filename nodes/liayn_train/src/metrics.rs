@@ -189,59 +189,121 @@ pub fn cell(x: f64) -> String {
     }
 }
 
-/// The metrics CSV, appended row by row.
+/// The columns of a node's `eval.csv` (the learner node's): one row per evaluation.
+pub const EVAL_COLUMNS: &[&str] = &[
+    "iteration",
+    "env_steps",
+    "wall_clock_s",
+    "eval_return_mean",
+    "eval_return_std",
+    "eval_length_mean",
+    "c_validity",
+    "actor_version",
+];
+
+/// The columns of the evaluator node's `eval.csv`.
+pub const EVALUATOR_COLUMNS: &[&str] = &[
+    "iteration",
+    "env_steps",
+    "eval_return_mean",
+    "eval_return_std",
+    "eval_length_mean",
+    "actor_version",
+];
+
+/// Which rows of an existing CSV a resumed run keeps; the later ones were written after the
+/// checkpoint it resumes from, by a run that was then lost.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Keep {
+    /// None: a fresh file with its header.
+    Nothing,
+    /// The first `n` rows (the checkpoint's count); fewer is an error.
+    FirstRows(u64),
+    /// The rows whose first column (the iteration) is at most this; a missing file is a
+    /// fresh one.
+    UpToIteration(u64),
+}
+
+/// A run's CSV of fixed columns, appended a row at a time and flushed: the one writer of
+/// the single process's `metrics.csv` ([`COLUMNS`]) and the nodes' `eval.csv`
+/// ([`EVAL_COLUMNS`], [`EVALUATOR_COLUMNS`]).
 pub struct CsvLog {
     path: PathBuf,
     file: File,
+    /// Rows in the file (the header not counted).
     pub rows: u64,
 }
 
 impl CsvLog {
-    /// Creates the file with its header, or (resuming) keeps its header and first `rows` rows
-    /// and drops any later ones (written after the checkpoint resumed from). A file of an
-    /// older trainer (its header a prefix of [`COLUMNS`]) gets the new header, its rows empty
+    /// The metrics CSV ([`COLUMNS`]): created with its header, or (resuming) with its
+    /// header and first `rows` rows kept and any later ones dropped. A file of an older
+    /// trainer (its header a prefix of [`COLUMNS`]) gets the new header, its rows empty
     /// cells in the new columns.
     pub fn open(path: &Path, resume_rows: Option<u64>) -> Result<Self> {
-        let header = COLUMNS.join(",");
-        let rows = match resume_rows {
-            None => {
-                std::fs::write(path, format!("{header}\n")).map_err(io_err(path))?;
-                0
-            }
-            Some(n) => {
-                let f = File::open(path).map_err(io_err(path))?;
-                let lines: Vec<String> = BufReader::new(f)
+        let keep = resume_rows.map_or(Keep::Nothing, Keep::FirstRows);
+        Self::open_with(path, COLUMNS, COLUMNS_V1, keep)
+    }
+
+    /// A CSV of `columns`, keeping what `keep` says of an existing file. An existing
+    /// header may be a prefix of `columns` of at least `min_columns`: its rows get empty
+    /// cells in the columns it lacks.
+    pub fn open_with(path: &Path, columns: &[&str], min_columns: usize, keep: Keep) -> Result<Self> {
+        let header = columns.join(",");
+        let lines: Vec<String> = match keep {
+            Keep::Nothing => Vec::new(),
+            Keep::FirstRows(_) | Keep::UpToIteration(_) => match File::open(path) {
+                Ok(f) => BufReader::new(f)
                     .lines()
                     .collect::<std::io::Result<_>>()
-                    .map_err(io_err(path))?;
-                let old_cols = lines
-                    .first()
-                    .map(|h| h.split(',').collect::<Vec<_>>())
-                    .unwrap_or_default();
-                let prefix = old_cols.len() >= COLUMNS_V1
-                    && old_cols.len() <= COLUMNS.len()
-                    && old_cols[..] == COLUMNS[..old_cols.len()];
-                if !prefix || (lines.len() as u64) < n + 1 {
-                    return Err(TrainError::Checkpoint {
-                        path: path.to_owned(),
-                        problem: format!(
-                            "metrics CSV has {} rows or another header, the checkpoint expects {n}",
-                            lines.len().saturating_sub(1)
-                        ),
-                    });
+                    .map_err(io_err(path))?,
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound && matches!(keep, Keep::UpToIteration(_)) => {
+                    Vec::new()
                 }
-                let pad = ",".repeat(COLUMNS.len() - old_cols.len());
-                let kept: String = std::iter::once(format!("{header}\n"))
-                    .chain(
-                        lines[1..n as usize + 1]
-                            .iter()
-                            .map(|l| format!("{l}{pad}\n")),
-                    )
-                    .collect();
-                std::fs::write(path, kept).map_err(io_err(path))?;
-                n
-            }
+                Err(e) => return Err(io_err(path)(e)),
+            },
         };
+        let kept = if lines.is_empty() {
+            if let Keep::FirstRows(n @ 1..) = keep {
+                return Err(bad_csv(path, format!("it is empty, the checkpoint expects {n} rows")));
+            }
+            Vec::new()
+        } else {
+            let old_cols: Vec<&str> = lines[0].split(',').collect();
+            let prefix = old_cols.len() >= min_columns
+                && old_cols.len() <= columns.len()
+                && old_cols[..] == columns[..old_cols.len()];
+            if !prefix {
+                return Err(bad_csv(path, format!("its header is not {header}")));
+            }
+            let pad = ",".repeat(columns.len() - old_cols.len());
+            let rows = &lines[1..];
+            let n = match keep {
+                Keep::FirstRows(n) if (rows.len() as u64) < n => {
+                    return Err(bad_csv(
+                        path,
+                        format!("it has {} rows, the checkpoint expects {n}", rows.len()),
+                    ))
+                }
+                Keep::FirstRows(n) => n as usize,
+                Keep::UpToIteration(it) => {
+                    let mut n = 0;
+                    for (k, line) in rows.iter().enumerate() {
+                        let first = line.split(',').next().and_then(|v| v.parse::<f64>().ok()).ok_or_else(|| {
+                            bad_csv(path, format!("line {}: its iteration is not a number: {line:?}", k + 2))
+                        })?;
+                        if first > it as f64 {
+                            break;
+                        }
+                        n += 1;
+                    }
+                    n
+                }
+                Keep::Nothing => 0,
+            };
+            rows[..n].iter().map(|l| format!("{l}{pad}")).collect()
+        };
+        let text: String = std::iter::once(&header).chain(&kept).map(|l| format!("{l}\n")).collect();
+        std::fs::write(path, text).map_err(io_err(path))?;
         let file = OpenOptions::new()
             .append(true)
             .open(path)
@@ -249,7 +311,7 @@ impl CsvLog {
         Ok(CsvLog {
             path: path.to_owned(),
             file,
-            rows,
+            rows: kept.len() as u64,
         })
     }
 
@@ -259,6 +321,18 @@ impl CsvLog {
         self.file.flush().map_err(io_err(&self.path))?;
         self.rows += 1;
         Ok(())
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+/// A CSV a resume cannot go on with.
+fn bad_csv(path: &Path, problem: String) -> TrainError {
+    TrainError::Checkpoint {
+        path: path.to_owned(),
+        problem: format!("the CSV cannot be resumed: {problem}"),
     }
 }
 
@@ -588,6 +662,32 @@ mod tests {
         assert_eq!(a.state().len(), COLUMNS.len());
         assert!(Accumulator::from_state(vec![(1.0, 1); 3]).is_none());
         assert_eq!(COLUMNS[COLUMNS_V1 - 1], "env_steps_per_s");
+    }
+
+    #[test]
+    fn an_eval_csv_resumes_up_to_its_checkpoints_iteration() {
+        let dir = std::env::temp_dir().join(format!("liayn_eval_csv_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("eval.csv");
+        let _ = std::fs::remove_file(&p);
+        // A missing file resumes as a fresh one.
+        let mut log = CsvLog::open_with(&p, EVAL_COLUMNS, EVAL_COLUMNS.len(), Keep::UpToIteration(20)).unwrap();
+        for it in [10.0, 20.0, 30.0] {
+            log.write(&[it, it * 2.0, 1.5, -3.25, 0.5, 100.0, f64::NAN, 7.0]).unwrap();
+        }
+        assert_eq!(log.rows, 3);
+        let text = std::fs::read_to_string(&p).unwrap();
+        assert_eq!(text.lines().nth(1), Some("10,20,1.5,-3.25,0.5,100,,7"));
+        // Iteration 30 came after the checkpoint at 20: dropped.
+        let log = CsvLog::open_with(&p, EVAL_COLUMNS, EVAL_COLUMNS.len(), Keep::UpToIteration(20)).unwrap();
+        assert_eq!(log.rows, 2);
+        assert_eq!(read_curve(&p).unwrap(), vec![(20.0, -3.25, 0.5), (40.0, -3.25, 0.5)]);
+        // A fresh run starts a fresh file; another file's header is refused.
+        assert_eq!(CsvLog::open_with(&p, EVAL_COLUMNS, 8, Keep::Nothing).unwrap().rows, 0);
+        std::fs::write(&p, "a,b\n1,2\n").unwrap();
+        let e = CsvLog::open_with(&p, EVAL_COLUMNS, 8, Keep::UpToIteration(5)).err().unwrap().to_string();
+        assert!(e.contains("header"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

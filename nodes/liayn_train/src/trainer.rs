@@ -170,50 +170,213 @@ pub struct Summary {
 
 /// The whole learning state of a run.
 pub struct Trainer {
-    pub cfg: TrainConfig,
-    pub spec: &'static EnvSpec,
-    pub bounds: ActionBounds,
-    pub agent: Td3Agent,
-    pub disc: Option<DiscriminatorLearner>,
-    pub expert: Option<ExpertData>,
-    pub workers: Vec<Worker>,
-    pub norm: ObsNormalizer,
-    pub param_noise: AdaptiveParamNoise,
-    pub learner_rng: ChaCha8Rng,
-    pub eval_env: Env,
+    pub(crate) cfg: TrainConfig,
+    pub(crate) spec: &'static EnvSpec,
+    pub(crate) bounds: ActionBounds,
+    pub(crate) agent: Td3Agent,
+    pub(crate) disc: Option<DiscriminatorLearner>,
+    pub(crate) expert: Option<ExpertData>,
+    pub(crate) workers: Vec<Worker>,
+    pub(crate) norm: ObsNormalizer,
+    pub(crate) param_noise: AdaptiveParamNoise,
+    pub(crate) learner_rng: ChaCha8Rng,
+    pub(crate) eval_env: Env,
     /// Iterations done.
-    pub iteration: u64,
+    pub(crate) iteration: u64,
     /// Env steps done, all workers.
-    pub env_steps: u64,
+    pub(crate) env_steps: u64,
     /// Evaluations done.
-    pub evaluations: u64,
+    pub(crate) evaluations: u64,
     /// Wall-clock seconds of training before this process (resumes).
-    pub elapsed_before_s: f64,
+    pub(crate) elapsed_before_s: f64,
     /// Env steps at which the next checkpoint is due.
-    pub next_checkpoint: u64,
-    pub last_distance: f64,
-    pub last_eval: Option<EvalResult>,
-    pub best_eval_return: f64,
-    pub acc: Accumulator,
+    pub(crate) next_checkpoint: u64,
+    pub(crate) last_distance: f64,
+    pub(crate) last_eval: Option<EvalResult>,
+    pub(crate) best_eval_return: f64,
+    pub(crate) acc: Accumulator,
     /// The forward model `f_psi` and its Adam (imitation with `forward_model.enabled`).
-    pub forward_model: Option<ForwardModelLearner>,
+    pub(crate) forward_model: Option<ForwardModelLearner>,
     /// D is trained elsewhere (a discriminator trainer node) and its weights loaded into
     /// `disc`: [`Trainer::iteration`] then takes no D steps.
-    pub remote_discriminator: bool,
+    pub(crate) remote_discriminator: bool,
     /// The actor is trained elsewhere (a policy trainer node) and the actor and its target
     /// loaded into `agent`: the agent steps are critic steps only.
-    pub remote_actor: bool,
+    pub(crate) remote_actor: bool,
     /// The iterations of the warm-up (actions at random, no learning): those that start
     /// with fewer than `warmup_steps` env steps per worker behind them. Fixed at the start,
     /// so that trainer nodes, which count the steps they received, agree on it.
-    pub warmup_iterations: u64,
+    pub(crate) warmup_iterations: u64,
+    /// The rollouts are a node suite's policy nodes' ([`Trainer::take_rollouts_from_nodes`]):
+    /// the workers only hold the replays the nodes fill, and the parameter noise is adapted
+    /// where the perturbed actors live. The configuration stays as the run's file gave it.
+    pub(crate) rollouts_elsewhere: bool,
     /// PURPLE's preconditioner and its running `sigma_on` (with `purple.enabled`).
-    pub purple: Option<Purple>,
+    pub(crate) purple: Option<Purple>,
     /// The Lipschitz diagnostics of the last evaluation (imitation), for the metrics row and
     /// a diagnostics topic ([`crate::diagnostics::lipschitz_message`]).
-    pub last_diagnostics: Option<EvalDiagnostics>,
+    pub(crate) last_diagnostics: Option<EvalDiagnostics>,
     /// The reward and critic values of the last evaluation.
-    pub last_values: ValueProbe,
+    pub(crate) last_values: ValueProbe,
+}
+
+impl Trainer {
+    /// The run's configuration (with any live change applied).
+    pub fn cfg(&self) -> &TrainConfig {
+        &self.cfg
+    }
+
+    pub fn spec(&self) -> &'static EnvSpec {
+        self.spec
+    }
+
+    /// Iterations done.
+    pub fn iterations(&self) -> u64 {
+        self.iteration
+    }
+
+    /// Env steps done, all workers.
+    pub fn env_steps(&self) -> u64 {
+        self.env_steps
+    }
+
+    pub fn worker_count(&self) -> usize {
+        self.workers.len()
+    }
+
+    /// Whether worker `rank`'s replay holds any transition.
+    pub fn worker_has_data(&self, rank: usize) -> bool {
+        self.workers.get(rank).is_some_and(|w| !w.replay.is_empty())
+    }
+
+    /// The actor, critics and their targets.
+    pub fn agent(&self) -> &Td3Agent {
+        &self.agent
+    }
+
+    pub fn norm(&self) -> &ObsNormalizer {
+        &self.norm
+    }
+
+    /// D (imitation).
+    pub fn discriminator(&self) -> Option<&DiscriminatorLearner> {
+        self.disc.as_ref()
+    }
+
+    /// D, to load a discriminator trainer node's weights into.
+    pub fn discriminator_mut(&mut self) -> Option<&mut DiscriminatorLearner> {
+        self.disc.as_mut()
+    }
+
+    /// The mean return of the kept demonstrations (imitation).
+    pub fn expert_return(&self) -> Option<f64> {
+        self.expert.as_ref().map(|e| e.return_mean)
+    }
+
+    /// Wall-clock seconds of training before this process (a resumed run's).
+    pub fn elapsed_before_s(&self) -> f64 {
+        self.elapsed_before_s
+    }
+
+    /// The Lipschitz diagnostics of the last evaluation (imitation).
+    pub fn last_diagnostics(&self) -> Option<&EvalDiagnostics> {
+        self.last_diagnostics.as_ref()
+    }
+
+    /// The reward and critic values of the last evaluation.
+    pub fn last_values(&self) -> &ValueProbe {
+        &self.last_values
+    }
+
+    /// The iterations of the warm-up (random actions, no learning), fixed at the start.
+    pub fn warmup_iterations(&self) -> u64 {
+        self.warmup_iterations
+    }
+
+    /// Kept demonstration pairs `(s, a)` (imitation), 0 without.
+    pub fn expert_pairs(&self) -> usize {
+        self.expert.as_ref().map_or(0, |e| e.rows)
+    }
+
+    /// Whether the replays store the env's task reward (task-reward mode only: in
+    /// imitation no learner can read it).
+    pub fn replays_hold_task_rewards(&self) -> bool {
+        self.workers.iter().any(|w| w.task_rewards.is_some())
+    }
+
+    /// Whether some worker is in the middle of an episode.
+    pub fn mid_episode(&self) -> bool {
+        self.workers.iter().any(|w| !w.episode_actions.is_empty())
+    }
+
+    /// The forward model `f_psi` and its optimiser (with `forward_model.enabled`).
+    pub fn forward_model(&self) -> Option<&ForwardModelLearner> {
+        self.forward_model.as_ref()
+    }
+
+    /// PURPLE's preconditioner (with `purple.enabled`).
+    pub fn purple(&self) -> Option<&Purple> {
+        self.purple.as_ref()
+    }
+
+    /// Hands the rollouts to a node suite's policy nodes: from now on an iteration takes
+    /// no env steps and adapts no parameter noise; [`Trainer::receive_rows`] fills the
+    /// replays. The configuration, and so every checkpoint, stays as the run's file gave it.
+    pub fn take_rollouts_from_nodes(&mut self) {
+        self.rollouts_elsewhere = true;
+    }
+
+    /// D is trained by a discriminator trainer node, whose weights are loaded into
+    /// [`Trainer::discriminator`]: iterations take no D steps.
+    pub fn take_discriminator_from_node(&mut self) {
+        self.remote_discriminator = true;
+    }
+
+    /// The actor is trained by a policy trainer node, whose actor and actor target are
+    /// loaded into [`Trainer::agent`]: the agent steps are critic steps only.
+    pub fn take_actor_from_node(&mut self) {
+        self.remote_actor = true;
+    }
+
+    /// Stores transitions a policy node of worker `rank` took into that worker's replay,
+    /// counts `new_env_steps` (its env steps not counted before) and updates the
+    /// normaliser with the rows' non-absorbing observations.
+    pub fn receive_rows(
+        &mut self,
+        rank: usize,
+        rows: &[liayn_core::replay::Transition],
+        new_env_steps: u64,
+    ) -> Result<()> {
+        let env_obs_dim = self.spec.obs_dim;
+        let w = self
+            .workers
+            .get_mut(rank)
+            .ok_or_else(|| TrainError::Config {
+                key: "workers",
+                problem: format!("no worker {rank} in this run"),
+            })?;
+        let mut seen = Vec::new();
+        for row in rows {
+            w.push(row, 0.0)?;
+            if !is_absorbing(&row.obs) {
+                seen.extend_from_slice(&row.obs[..env_obs_dim]);
+            }
+        }
+        w.env_steps += new_env_steps;
+        self.env_steps += new_env_steps;
+        self.norm.update(&seen)
+    }
+
+    /// Whether a periodic checkpoint is due (every `checkpoint.every_env_steps` env steps);
+    /// if so, the next one is scheduled past the current step.
+    pub fn checkpoint_due(&mut self) -> bool {
+        let every = self.cfg.checkpoint_every;
+        if every == 0 || self.env_steps < self.next_checkpoint {
+            return false;
+        }
+        self.next_checkpoint += every * ((self.env_steps - self.next_checkpoint) / every + 1);
+        true
+    }
 }
 
 /// The evaluation env's base seed: `seed + 1e6` (the reference's).
@@ -367,6 +530,7 @@ impl Trainer {
             evaluations: 0,
             remote_discriminator: false,
             remote_actor: false,
+            rollouts_elsewhere: false,
             warmup_iterations,
             elapsed_before_s: 0.0,
             last_distance: f64::NAN,
@@ -460,14 +624,17 @@ impl Trainer {
     }
 
     /// One iteration of Algorithm 1 (without the evaluation).
-    pub fn iteration(&mut self) -> Result<()> {
+    pub fn run_iteration(&mut self) -> Result<()> {
         self.iteration += 1;
         let warm = self.in_warmup();
-        let mut seen =
-            Vec::with_capacity(self.workers.len() * self.cfg.rollout_len * self.spec.obs_dim);
-        let (param_noise, std) = (self.cfg.param_noise, self.param_noise.std);
+        // In a node suite the policy nodes roll out (and their batches are received into
+        // the replays, see `receive_rows`): no env steps here.
+        let rollout_len = if self.rollouts_elsewhere { 0 } else { self.cfg.rollout_len };
+        let param_noise = self.cfg.param_noise && !self.rollouts_elsewhere;
+        let mut seen = Vec::with_capacity(self.workers.len() * rollout_len * self.spec.obs_dim);
+        let std = self.param_noise.std;
         for w in &mut self.workers {
-            for _ in 0..self.cfg.rollout_len {
+            for _ in 0..rollout_len {
                 seen.extend(w.obs.iter().map(|&x| x as f32));
                 let a = w.act(&self.agent.actor, &self.norm, &self.bounds, warm)?;
                 if w.step(&a)? {
@@ -476,7 +643,9 @@ impl Trainer {
                 }
             }
         }
-        self.env_steps += self.cfg.env_steps_per_iteration();
+        if !self.rollouts_elsewhere {
+            self.env_steps += self.cfg.env_steps_per_iteration();
+        }
         self.norm.update(&seen)?;
         if warm {
             return Ok(());
@@ -491,7 +660,7 @@ impl Trainer {
                 self.agent_step()?;
             }
         }
-        if self.cfg.param_noise && self.iteration.is_multiple_of(self.cfg.param_noise_every) {
+        if param_noise && self.iteration.is_multiple_of(self.cfg.param_noise_every) {
             let mut d = 0.0;
             for w in &mut self.workers {
                 d += w.param_noise_distance(
@@ -506,7 +675,7 @@ impl Trainer {
         }
         self.acc.add(
             "param_noise_std",
-            if self.cfg.param_noise {
+            if param_noise {
                 self.param_noise.std
             } else {
                 f64::NAN
@@ -1095,7 +1264,7 @@ impl Trainer {
                 ));
                 break;
             }
-            self.iteration()?;
+            self.run_iteration()?;
             pb.set_position(self.env_steps);
             if self.iteration.is_multiple_of(self.cfg.eval_every) {
                 let best_before = self.best_eval_return;

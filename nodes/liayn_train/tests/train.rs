@@ -223,8 +223,8 @@ fn imitation_run_writes_csv_png_and_checkpoint() {
     );
     // The task reward is stored nowhere a learner reads in imitation mode.
     let t = checkpoint::load(&dir, |_| {}).unwrap();
-    assert!(t.workers.iter().all(|w| w.task_rewards.is_none()));
-    assert!(t.expert.as_ref().unwrap().rows > 0);
+    assert!(!t.replays_hold_task_rewards());
+    assert!(t.expert_pairs() > 0);
 }
 
 #[test]
@@ -280,9 +280,9 @@ fn resume_is_bit_identical_to_an_uninterrupted_run() {
         };
         let (full, part) = full_and_half(&base, &format!("{mode:?}"));
         let t = checkpoint::load(&part, |_| {}).unwrap();
-        assert_eq!(t.iteration, 25);
+        assert_eq!(t.iterations(), 25);
         assert!(
-            t.workers.iter().any(|w| !w.episode_actions.is_empty()),
+            t.mid_episode(),
             "checkpoint not mid-episode"
         );
         let s = resume(&part, Some(200), false, false).unwrap();
@@ -313,8 +313,8 @@ fn resume_is_bit_identical_with_forward_model_and_purple() {
         };
         let (full, part) = full_and_half(&base, &format!("purple_{kappa:?}"));
         let t = checkpoint::load(&part, |_| {}).unwrap();
-        assert!(t.forward_model.is_some() && t.purple.is_some());
-        assert!(t.purple.as_ref().unwrap().moments().count() > 0.0);
+        assert!(t.forward_model().is_some() && t.purple().is_some());
+        assert!(t.purple().unwrap().moments().count() > 0.0);
         resume(&part, Some(200), false, false).unwrap();
         let m = metrics(&full);
         assert_eq!(metrics(&part), m, "{kappa:?}: resumed metrics differ");
@@ -437,7 +437,7 @@ fn damaged_checkpoints_are_refused_and_resume_falls_back_to_the_newest_intact_on
         let e = checkpoint::load(&newest, |_| {}).err().expect("a damaged checkpoint loads").to_string();
         assert!(e.contains("state.safetensors") && e.contains(tensor) && e.contains(says), "{e}");
         let (t, from) = checkpoint::load_newest_intact(&dir, |_| {}).unwrap();
-        assert_eq!((from, t.env_steps), (older.clone(), 300));
+        assert_eq!((from, t.env_steps()), (older.clone(), 300));
     }
     std::fs::write(&state, &intact[..intact.len() / 2]).unwrap();
     let (_, from) = checkpoint::load_newest_intact(&dir, |_| {}).unwrap();
@@ -474,8 +474,8 @@ fn a_resume_whose_latest_is_missing_empty_or_dangling_keeps_the_runs_settings() 
         assert_eq!(from, newest, "{case}");
         assert_eq!((saved.eval_every, saved.checkpoint_every), (30, 100), "{case}");
         let (t, from) = checkpoint::load_newest_intact(&dir, |_| {}).unwrap();
-        assert_eq!((from, t.env_steps), (newest.clone(), 400), "{case}");
-        assert_eq!((t.cfg.eval_every, t.cfg.checkpoint_every), (30, 100), "{case}");
+        assert_eq!((from, t.env_steps()), (newest.clone(), 400), "{case}");
+        assert_eq!((t.cfg().eval_every, t.cfg().checkpoint_every), (30, 100), "{case}");
         std::fs::write(&latest, "step_000000000400").unwrap();
     }
     // A resume after such a fallback checkpoints on the run's own schedule.
@@ -506,18 +506,23 @@ fn warm_up_is_counted_in_iterations_so_trainer_nodes_agree() {
         ..small(Mode::TaskReward)
     };
     let mut single = Trainer::from_config(cfg.clone()).unwrap();
-    assert_eq!(single.warmup_iterations, 3);
+    assert_eq!(single.warmup_iterations(), 3);
     for _ in 0..3 {
-        single.iteration().unwrap();
+        single.run_iteration().unwrap();
     }
-    assert_eq!(single.agent.critic_steps(), 0);
-    single.iteration().unwrap();
-    assert_eq!(single.agent.critic_steps(), cfg.train_steps as u64 * cfg.agent_steps as u64);
-    // A trainer node holds no rollouts (rollout_len 0) and counts only received steps:
-    // it keeps the warm-up it was built with.
+    assert_eq!(single.agent().critic_steps(), 0);
+    single.run_iteration().unwrap();
+    assert_eq!(single.agent().critic_steps(), cfg.train_steps as u64 * cfg.agent_steps as u64);
+    // A trainer node holds no rollouts and counts only received steps: it keeps the
+    // warm-up it was built with, and its iterations take no env step, though its
+    // configuration (and so its checkpoints) keeps the run's rollout_len.
     let mut node = Trainer::from_config(cfg).unwrap();
-    node.cfg.rollout_len = 0;
-    assert_eq!(node.warmup_iterations, 3);
+    node.take_rollouts_from_nodes();
+    assert_eq!(node.warmup_iterations(), 3);
+    for _ in 0..3 {
+        node.run_iteration().unwrap();
+    }
+    assert_eq!((node.iterations(), node.env_steps(), node.cfg().rollout_len), (3, 0, 2));
 }
 
 /// `diagnostics.skip_constant_dims` changes the diagnostics and nothing else: on

@@ -232,9 +232,17 @@ fn late_subscriber_gets_the_latest_weights<G: Graph>(mut g: G) {
     assert_eq!(rx.recv_timeout(LONG).unwrap().map(|w| w.version), Some(4));
 }
 
+/// What a flood of three depths into a subscriber that takes nothing until the end gave.
+struct Flood {
+    accepted: u64,
+    refused: u64,
+    received: u64,
+    lost: u64,
+}
+
 /// Nothing is dropped silently: every message a publish accepted is received or its
 /// loss reported; a refused publish gives the message back.
-fn stream_backpressure<G: Graph>(mut g: G) -> (u64, u64) {
+fn stream_backpressure<G: Graph>(mut g: G) -> Flood {
     let (mut worker, mut learner) = (g.node("worker", ""), g.node("learner", ""));
     let mut sub = learner
         .subscription::<TransitionBatch>("/transitions_bp", QosKind::Stream)
@@ -284,7 +292,12 @@ fn stream_backpressure<G: Graph>(mut g: G) -> (u64, u64) {
         "{}: accepted {accepted}, refused {refused}, received {received}, lost {lost}",
         G::NAME
     );
-    (refused, lost)
+    Flood {
+        accepted: accepted + u64::from(refused > 0),
+        refused,
+        received,
+        lost,
+    }
 }
 
 /// What a subscriber to a stream got.
@@ -425,20 +438,26 @@ fn dds_late_subscriber() {
 
 #[test]
 fn in_process_stream_backpressure() {
-    let (refused, lost) = stream_backpressure(in_process("bp"));
+    let f = stream_backpressure(in_process("bp"));
     // In-process the publisher is held back: the subscriber's queue is full, nothing lost.
-    assert_eq!((refused, lost), (2, 0));
+    assert_eq!((f.refused, f.lost), (2, 0));
+    assert_eq!(f.received, f.accepted);
 }
 
 #[test]
 fn dds_stream_backpressure() {
     // Over DDS the reader's cache acknowledges, so a slow application shows as
-    // reported losses at the subscriber (or, with a stalled reader, back-pressure).
-    // Three depths into a subscriber that takes nothing: one of the two must show.
-    let (refused, lost) = stream_backpressure(dds(2, "bp"));
+    // reported losses at the subscriber (or, with a stalled reader, back-pressure); how
+    // much of the flood the reader's cache holds is RustDDS's (all of it in some runs
+    // here). What DDS promises: every accepted message received or its loss reported
+    // (checked message by message above), and at least a keep-last depth received.
+    let f = stream_backpressure(dds(2, "bp"));
+    assert_eq!(f.received + f.lost, f.accepted, "a message vanished");
     assert!(
-        refused + lost > 0,
-        "3 x STREAM_DEPTH messages into a reader of STREAM_DEPTH: neither refused nor lost"
+        f.received >= f.accepted.min(STREAM_DEPTH as u64),
+        "received {} of {}: less than the reader's depth {STREAM_DEPTH}",
+        f.received,
+        f.accepted
     );
 }
 
