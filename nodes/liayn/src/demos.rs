@@ -83,20 +83,56 @@ pub fn run(args: Args, mut ros: RosArgs) -> anyhow::Result<()> {
     }
     let seed = i64::try_from(args.seed).context("--seed is too large")?;
     let episodes = i64::try_from(args.episodes).context("--episodes is too large")?;
+    let setups = node_setups(&env, &output, seed, episodes, ros)?;
+    println!(
+        "recording {} episodes of {env} by {} ({} env steps{}) into {}",
+        args.episodes,
+        policy_path.display(),
+        policy.provenance.env_steps,
+        match policy.provenance.eval_return {
+            Some((m, s)) => format!(", evaluated {m:.1} +- {s:.1}"),
+            None => String::new(),
+        },
+        output.display()
+    );
+    let (sim, record, interrupted) = record_episodes(setups, policy, &env)?;
+    println!(
+        "recorded {} messages on {} topics in {:.1} s",
+        record.messages(),
+        record.topics.len(),
+        record.seconds
+    );
+    if interrupted {
+        bail!(
+            "interrupted after {} episodes; {} holds what was recorded",
+            sim.episodes,
+            output.display()
+        );
+    }
+    read_back(&output, &record, &env, args.episodes as usize, &sim.returns)
+}
 
-    let sim_setup = NodeSetup::new(
+/// The simulator, the recorder and the expert agent of `liayn demos`.
+struct Setups {
+    sim: NodeSetup,
+    record: NodeSetup,
+    agent: NodeSetup,
+}
+
+fn node_setups(env: &str, output: &std::path::Path, seed: i64, episodes: i64, ros: RosArgs) -> anyhow::Result<Setups> {
+    let sim = NodeSetup::new(
         sim_node::NODE_NAME,
         sim_node::declarations(),
         ros.clone(),
         &[
-            ("env", "--env", ParamValue::String(env.clone())),
+            ("env", "--env", ParamValue::String(env.to_owned())),
             ("seed", "--seed", ParamValue::Integer(seed)),
             ("max_episodes", "--episodes", ParamValue::Integer(episodes)),
             // The agent and the recorder.
             ("wait_for_subscribers", "liayn demos", ParamValue::Integer(2)),
         ],
     )?;
-    let record_setup = NodeSetup::new(
+    let record = NodeSetup::new(
         liayn_rosbag::record::NODE_NAME,
         liayn_rosbag::record::declarations(),
         ros.clone(),
@@ -120,34 +156,28 @@ pub fn run(args: Args, mut ros: RosArgs) -> anyhow::Result<()> {
             ("use_sim_time", "liayn demos", ParamValue::Bool(true)),
         ],
     )?;
-    let agent_setup = NodeSetup::new(
-        AGENT_NODE,
-        liayn_ros::params::common_decls(),
-        ros,
-        &[],
-    )?;
-    let shutdown = sim_setup.shutdown.clone();
-    println!(
-        "recording {} episodes of {env} by {} ({} env steps{}) into {}",
-        args.episodes,
-        policy_path.display(),
-        policy.provenance.env_steps,
-        match policy.provenance.eval_return {
-            Some((m, s)) => format!(", evaluated {m:.1} +- {s:.1}"),
-            None => String::new(),
-        },
-        output.display()
-    );
+    let agent = NodeSetup::new(AGENT_NODE, liayn_ros::params::common_decls(), ros, &[])?;
+    Ok(Setups { sim, record, agent })
+}
 
+/// Runs the three nodes until the simulator has played its episodes (or a signal): what
+/// the simulator and the recorder report, and whether it was interrupted.
+fn record_episodes(
+    setups: Setups,
+    policy: liayn_train::policy::Policy,
+    env: &str,
+) -> anyhow::Result<(sim_node::SimSummary, liayn_rosbag::record::RecordSummary, bool)> {
+    let Setups { sim, record, agent } = setups;
+    let shutdown = sim.shutdown.clone();
     let written = Arc::new(AtomicU64::new(0));
     let recorder = {
         let written = written.clone();
         thread::Builder::new()
             .name("recorder".into())
-            .spawn(move || liayn_rosbag::record::run_node_counting(record_setup, written))?
+            .spawn(move || liayn_rosbag::record::run_node_counting(record, written))?
     };
-    let obs_dim = liayn_env::spec(&env)?.obs_dim;
-    let agent_env = env.clone();
+    let obs_dim = liayn_env::spec(env)?.obs_dim;
+    let agent_env = env.to_owned();
     let agent = thread::Builder::new()
         .name("expert_agent".into())
         .spawn(move || {
@@ -156,14 +186,14 @@ pub fn run(args: Args, mut ros: RosArgs) -> anyhow::Result<()> {
                 env: &agent_env,
                 obs_dim,
             };
-            serve(agent_setup, spec, |step| {
+            serve(agent, spec, |step| {
                 policy.act(&step.observation).map_err(|e| e.to_string())
             })
         })?;
-    let sim = sim_node::run(sim_setup);
+    let sim = sim_node::run(sim);
     // The recorder subscribes reliably: wait until it has written every step and joint
     // state the simulator published (a loaded machine delays the last ones by seconds),
-    // or give up after a while and let the read-back below name what is missing.
+    // or give up after a while and let the read-back name what is missing.
     if let Ok(summary) = &sim {
         let expected = 2 * summary.published;
         let deadline = Instant::now() + RECORDER_CATCH_UP;
@@ -184,44 +214,41 @@ pub fn run(args: Args, mut ros: RosArgs) -> anyhow::Result<()> {
     let sim = sim.context("the simulator node failed")?;
     agent.context("the agent node failed")?;
     let record = recorder.context("the recorder node failed")?;
-    println!(
-        "recorded {} messages on {} topics in {:.1} s",
-        record.messages(),
-        record.topics.len(),
-        record.seconds
-    );
-    if interrupted {
-        bail!(
-            "interrupted after {} episodes; {} holds what was recorded",
-            sim.episodes,
-            output.display()
-        );
-    }
+    Ok((sim, record, interrupted))
+}
 
-    // Read the bag back as the learners will, and hold it to what the simulator did.
-    let topic = format!("{}/step", namespace_of(&output, &record)?);
+/// Reads the bag back as the learners will, and holds it to what the simulator did: the
+/// same returns, episode by episode.
+fn read_back(
+    output: &std::path::Path,
+    record: &liayn_rosbag::record::RecordSummary,
+    env: &str,
+    episodes: usize,
+    sim_returns: &[f64],
+) -> anyhow::Result<()> {
+    let topic = format!("{}/step", namespace_of(output, record)?);
+    let spec = liayn_env::spec(env)?;
     let options = liayn_bag::DemoOptions {
         topic: topic.clone(),
-        num_episodes: args.episodes as usize,
+        num_episodes: episodes,
         subsample_every: 1,
         seed: 0,
-        expect_obs_dim: Some(obs_dim),
-        expect_act_dim: Some(liayn_env::spec(&env)?.act_dim),
-        env_name: Some(env.clone()),
+        expect_obs_dim: Some(spec.obs_dim),
+        expect_act_dim: Some(spec.act_dim),
+        env_name: Some(env.to_owned()),
         read_mode: liayn_bag::ReadMode::Strict,
     };
-    let set = liayn_bag::DemoSet::load(&output, &options)
+    let set = liayn_bag::DemoSet::load(output, &options)
         .with_context(|| format!("reading back {}", output.display()))?;
     for w in &set.warnings {
         eprintln!("liayn demos: warning: {w}");
     }
     let returns: Vec<f64> = set.episodes.iter().map(|e| e.expert_return).collect();
-    if returns != sim.returns {
+    if returns != sim_returns {
         bail!(
-            "{}: the bag's episode returns {returns:?} differ from the simulator's {:?}: \
+            "{}: the bag's episode returns {returns:?} differ from the simulator's {sim_returns:?}: \
              messages were lost between the nodes",
             output.display(),
-            sim.returns
         );
     }
     for (j, e) in set.episodes.iter().enumerate() {

@@ -33,7 +33,7 @@ use liayn_ros::params::{common_decls, ParamDecl, ParamError, ParamValue, Params}
 use liayn_ros::shutdown::Shutdown;
 use liayn_transport::batch::{batch_of, BatchOrigin};
 use liayn_transport::{
-    Dds, PublishError, QosKind, ReceivedWeights, Transport, WeightsDecoder, WeightsReceiver,
+    Dds, PublishError, Publisher, QosKind, ReceivedWeights, Transport, WeightsDecoder, WeightsReceiver,
 };
 
 use crate::explorer::{ActionNoise, Explorer, ExplorerConfig, ACTOR_SET};
@@ -194,7 +194,13 @@ pub fn serve<T: Transport>(
 ) -> anyhow::Result<PolicySummary> {
     let mut steps = t.subscription::<EnvStep>("step", QosKind::Events)?;
     let actions = t.publisher::<Action>("action", QosKind::Events)?;
-    let transitions = t.publisher::<TransitionBatch>("/transitions", QosKind::Stream)?;
+    let mut out = BatchOut {
+        transitions: t.publisher::<TransitionBatch>("/transitions", QosKind::Stream)?,
+        config,
+        incarnation: liayn_transport::weights::incarnation(),
+        sequence: 0,
+        queue: Vec::new(),
+    };
     let mut explorer = Explorer::new(config.explorer.clone());
     let mut weights = WeightsReceiver::new(
         t.subscription::<Weights>("/weights/actor", QosKind::Latest)?,
@@ -204,79 +210,20 @@ pub fn serve<T: Transport>(
         "answering {} on {}, publishing {}, actor from {}",
         steps.topic(),
         actions.topic(),
-        transitions.topic(),
+        out.transitions.topic(),
         weights.subscription().topic()
     );
-    // Transitions nobody takes would be lost: act only once a learner listens (then half
-    // a second more, for its side of discovery to see us).
-    // (The node's graph learns of its own writer a moment after creating it.)
-    t.idle(Duration::from_millis(200));
-    if transitions.subscription_count() < config.trainers {
-        tracing::info!("waiting for {} trainer(s) on {}", config.trainers, transitions.topic());
-        while transitions.subscription_count() < config.trainers {
-            if shutdown.requested() {
-                return Ok(PolicySummary::default());
-            }
-            t.idle(Duration::from_millis(50));
-        }
-        t.idle(Duration::from_millis(500));
+    if !wait_for_trainers(t, &out.transitions, config, shutdown) {
+        return Ok(PolicySummary::default());
     }
     let obs_dim = config.explorer.obs_dim;
     let mut summary = PolicySummary::default();
     let mut previous: Option<EnvStep> = None;
     let mut last_answer: Option<Action> = None;
-    let mut queue: Vec<Transition> = Vec::new();
     let mut since_publish = 0u64;
-    let mut sequence = 0u64;
-    let incarnation = liayn_transport::weights::incarnation();
     let mut warned_random = false;
     let mut pacing = Pacing::default();
     let mut loads = 0u64;
-    let mut flush = |queue: &mut Vec<Transition>,
-                     summary: &mut PolicySummary,
-                     actor_version: u64|
-     -> anyhow::Result<bool> {
-        if queue.is_empty() {
-            return Ok(true);
-        }
-        let origin = BatchOrigin {
-            worker: config.rank,
-            incarnation,
-            sequence,
-            env_steps: summary.env_steps,
-            actor_version,
-        };
-        let stamp = liayn_msgs::builtin_interfaces::Time::default();
-        let mut batch = batch_of(
-            origin,
-            config.absorbing.obs_dim(obs_dim),
-            config.explorer.bounds.dim(),
-            queue,
-            config.absorbing,
-            stamp,
-        )?;
-        loop {
-            match transitions.publish(batch) {
-                Ok(()) => break,
-                Err(PublishError::Backpressure { message, .. }) => {
-                    if shutdown.requested() {
-                        return Ok(false);
-                    }
-                    tracing::debug!(
-                        "{}: learners behind, retrying batch {sequence}",
-                        transitions.topic()
-                    );
-                    batch = message;
-                }
-                Err(e) => anyhow::bail!("{}: {e}", transitions.topic()),
-            }
-        }
-        summary.batches += 1;
-        summary.rows += queue.len() as u64;
-        sequence += 1;
-        queue.clear();
-        Ok(true)
-    };
     // `ros2 param set` of `action_noise_std` (DDS only), applied before the next step.
     let live = t.live_parameters();
     while !shutdown.requested() && (config.max_steps == 0 || summary.env_steps < config.max_steps) {
@@ -291,14 +238,7 @@ pub fn serve<T: Transport>(
             });
         }
         if let Some(w) = weights.poll()? {
-            accept(
-                &mut explorer,
-                &w,
-                &mut pacing,
-                summary.env_steps,
-                &mut loads,
-                weights.subscription().topic(),
-            );
+            accept(&mut explorer, &w, &mut pacing, summary.env_steps, &mut loads, weights.subscription().topic());
         }
         let Some(step) = steps.recv_timeout(Duration::from_millis(50))? else {
             continue;
@@ -321,32 +261,14 @@ pub fn serve<T: Transport>(
             continue;
         }
         if let Some(prev) = previous.take() {
-            if step.step > 0 && prev.episode == step.episode && prev.step + 1 == step.step {
-                let f = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
-                queue.extend(wrap_transition(
-                    &f(&prev.observation),
-                    &f(&step.action),
-                    &f(&step.observation),
-                    step.terminated,
-                    step.truncated,
-                    config.absorbing,
-                ));
+            if out.add_transition(&prev, &step, steps.topic()) {
                 summary.env_steps += 1;
                 since_publish += 1;
-            } else if step.step > 0 {
-                tracing::warn!(
-                    "{}: episode {} step {} does not follow episode {} step {}; no transition",
-                    steps.topic(),
-                    step.episode,
-                    step.step,
-                    prev.episode,
-                    prev.step
-                );
             }
         }
         let last = step.terminated || step.truncated;
         if since_publish >= config.rollout_len || last {
-            if !flush(&mut queue, &mut summary, explorer.version)? {
+            if !out.flush(&mut summary, explorer.version, shutdown)? {
                 break;
             }
             since_publish = 0;
@@ -358,26 +280,14 @@ pub fn serve<T: Transport>(
             continue;
         }
         if config.max_lead_steps > 0 {
-            let mut waited = false;
-            while pacing.lead(summary.env_steps, config.rollout_len) > config.max_lead_steps
-                && !shutdown.requested()
-            {
-                if !waited {
-                    tracing::debug!(
-                        "{} env steps ahead of the learner; waiting",
-                        pacing.lead(summary.env_steps, config.rollout_len)
-                    );
-                    waited = true;
-                }
+            // Ahead of the learner by more than the lead: wait for its weights.
+            let lead = pacing.lead(summary.env_steps, config.rollout_len);
+            if lead > config.max_lead_steps {
+                tracing::debug!("{lead} env steps ahead of the learner; waiting");
+            }
+            while pacing.lead(summary.env_steps, config.rollout_len) > config.max_lead_steps && !shutdown.requested() {
                 if let Some(w) = weights.recv_timeout(Duration::from_millis(50))? {
-                    accept(
-                        &mut explorer,
-                        &w,
-                        &mut pacing,
-                        summary.env_steps,
-                        &mut loads,
-                        weights.subscription().topic(),
-                    );
+                    accept(&mut explorer, &w, &mut pacing, summary.env_steps, &mut loads, weights.subscription().topic());
                 }
             }
         }
@@ -399,11 +309,122 @@ pub fn serve<T: Transport>(
         last_answer = Some(answer);
         previous = Some(step);
     }
-    flush(&mut queue, &mut summary, explorer.version)?;
+    out.flush(&mut summary, explorer.version, shutdown)?;
     summary.actor_version = explorer.version;
     summary.refused_weights = weights.refused();
     tracing::info!("{NODE_NAME}: {}", summary.line());
     Ok(summary)
+}
+
+/// Transitions nobody takes would be lost: acts only once the trainers listen (then half a
+/// second more, for their side of discovery to see us). False if asked to stop first.
+fn wait_for_trainers<T: Transport>(
+    t: &mut T,
+    transitions: &Publisher<TransitionBatch>,
+    config: &PolicyConfig,
+    shutdown: &Shutdown,
+) -> bool {
+    // (The node's graph learns of its own writer a moment after creating it.)
+    t.idle(Duration::from_millis(200));
+    if transitions.subscription_count() < config.trainers {
+        tracing::info!("waiting for {} trainer(s) on {}", config.trainers, transitions.topic());
+        while transitions.subscription_count() < config.trainers {
+            if shutdown.requested() {
+                return false;
+            }
+            t.idle(Duration::from_millis(50));
+        }
+        t.idle(Duration::from_millis(500));
+    }
+    true
+}
+
+/// The worker's transitions on their way to the trainers, a batch every `rollout_len` env
+/// steps and at each episode's end.
+struct BatchOut<'c> {
+    transitions: Publisher<TransitionBatch>,
+    config: &'c PolicyConfig,
+    incarnation: u64,
+    sequence: u64,
+    queue: Vec<Transition>,
+}
+
+impl BatchOut<'_> {
+    /// Queues the transition from `prev` to `step` (with the absorbing rows); false, with a
+    /// WARN, when `step` does not follow `prev` (a new episode's first step is no
+    /// transition).
+    fn add_transition(&mut self, prev: &EnvStep, step: &EnvStep, topic: &str) -> bool {
+        if step.step > 0 && prev.episode == step.episode && prev.step + 1 == step.step {
+            let f = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+            self.queue.extend(wrap_transition(
+                &f(&prev.observation),
+                &f(&step.action),
+                &f(&step.observation),
+                step.terminated,
+                step.truncated,
+                self.config.absorbing,
+            ));
+            return true;
+        }
+        if step.step > 0 {
+            tracing::warn!(
+                "{topic}: episode {} step {} does not follow episode {} step {}; no transition",
+                step.episode,
+                step.step,
+                prev.episode,
+                prev.step
+            );
+        }
+        false
+    }
+
+    /// Publishes the queued transitions as one batch, retrying while the trainers are
+    /// behind (back-pressure: the worker waits rather than drops); false if asked to stop
+    /// while it waited.
+    fn flush(&mut self, summary: &mut PolicySummary, actor_version: u64, shutdown: &Shutdown) -> anyhow::Result<bool> {
+        if self.queue.is_empty() {
+            return Ok(true);
+        }
+        let config = self.config;
+        let origin = BatchOrigin {
+            worker: config.rank,
+            incarnation: self.incarnation,
+            sequence: self.sequence,
+            env_steps: summary.env_steps,
+            actor_version,
+        };
+        let stamp = liayn_msgs::builtin_interfaces::Time::default();
+        let mut batch = batch_of(
+            origin,
+            config.absorbing.obs_dim(config.explorer.obs_dim),
+            config.explorer.bounds.dim(),
+            &self.queue,
+            config.absorbing,
+            stamp,
+        )?;
+        loop {
+            match self.transitions.publish(batch) {
+                Ok(()) => break,
+                Err(PublishError::Backpressure { message, .. }) => {
+                    if shutdown.requested() {
+                        return Ok(false);
+                    }
+                    tracing::debug!(
+                        "{}: learners behind, retrying batch {}",
+                        self.transitions.topic(),
+                        self.sequence
+                    );
+                    batch = message;
+                }
+                Err(e) => anyhow::bail!("{}: {e}", self.transitions.topic()),
+            }
+        }
+        summary.batches += 1;
+        summary.rows += self.queue.len() as u64;
+        self.sequence += 1;
+        self.queue.clear();
+        Ok(true)
+    }
 }
 
 /// How far this worker is ahead of the learner, from the counters: env steps taken minus

@@ -318,10 +318,9 @@ fn publish(out: &mut Output, msg: RawMessage, stop_requested: &dyn Fn() -> bool)
     }
 }
 
-/// Plays the bag until its end (every pass, with `loop`) or a signal.
-pub fn run_node(setup: NodeSetup) -> Result<PlaySummary> {
-    let config = PlayConfig::from_params(&setup.params)?;
-    // The bag first: a bad one fails before anything joins the graph.
+/// The bag of `config`, its warnings and truncations logged, and the topics to play (the
+/// names checked now; the message iterator is made for each pass).
+fn open_bag(config: &PlayConfig) -> Result<(BagReader, Vec<String>)> {
     let bag = BagReader::open(&config.bag, config.mode)?;
     for w in bag.warnings() {
         tracing::warn!("{w}");
@@ -335,14 +334,77 @@ pub fn run_node(setup: NodeSetup) -> Result<PlaySummary> {
             t.complete_chunks
         );
     }
-    let wanted: Vec<&str> = config.topics.iter().map(String::as_str).collect();
-    // Checks the names now; the iterator itself is made for each pass.
-    let selected: Vec<String> = if wanted.is_empty() {
+    let selected: Vec<String> = if config.topics.is_empty() {
         bag.topics().iter().map(|t| t.name.clone()).collect()
     } else {
+        let wanted: Vec<&str> = config.topics.iter().map(String::as_str).collect();
         drop(bag.messages_on(&wanted)?);
         config.topics.clone()
     };
+    Ok((bag, selected))
+}
+
+/// The writer of one bag topic, on its resolved name, with the QoS its recording offered.
+fn output_for(
+    topic: &liayn_bag::reader::Topic,
+    node: &mut liayn_ros::node::RosNode,
+    publisher: &rustdds::Publisher,
+    config: &PlayConfig,
+) -> Result<Output> {
+    let unplayable = |reason: String| Error::Unplayable {
+        bag: config.bag.clone(),
+        topic: topic.name.clone(),
+        reason,
+    };
+    let (pkg, ty) = split_ros_type(&topic.type_name)
+        .ok_or_else(|| unplayable(format!("type {} is not pkg/msg/Type", topic.type_name)))?;
+    let published_as = node
+        .resolve(&topic.name)
+        .map_err(|e| unplayable(e.to_string()))?;
+    let (qos, notes) = playback_qos(&topic.offered_qos_profiles);
+    for n in notes {
+        tracing::warn!("{}: {n}", topic.name);
+    }
+    let dds_topic = node
+        .inner()
+        .create_topic(
+            &to_ros2_name(&published_as)?,
+            MessageTypeName::new(pkg, ty),
+            &qos,
+        )
+        .map_err(|source| Error::Create {
+            what: format!("topic {published_as}"),
+            source,
+        })?;
+    let writer = RawWriter::new(publisher.clone(), dds_topic, (&qos).into()).map_err(|source| Error::Create {
+        what: format!("a publisher on {published_as}"),
+        source,
+    })?;
+    tracing::info!(
+        "{} -> {published_as} ({}): {} messages, offered {}",
+        topic.name,
+        topic.type_name,
+        topic.message_count,
+        describe(&qos)
+    );
+    Ok(Output {
+        writer,
+        reliable: matches!(qos.reliability, ros2_client::qos::Reliability::Reliable { .. }),
+        played: PlayedTopic {
+            name: topic.name.clone(),
+            published_as,
+            type_name: topic.type_name.clone(),
+            messages: 0,
+        },
+    })
+}
+
+/// Plays the bag until its end (every pass, with `loop`) or a signal.
+pub fn run_node(setup: NodeSetup) -> Result<PlaySummary> {
+    let config = PlayConfig::from_params(&setup.params)?;
+    // The bag first: a bad one fails before anything joins the graph.
+    let (bag, selected) = open_bag(&config)?;
+    let wanted: Vec<&str> = config.topics.iter().map(String::as_str).collect();
     let Some((bag_start, bag_end)) = bag.time_range() else {
         tracing::warn!(
             "{}: the bag has no messages; nothing to play",
@@ -368,59 +430,8 @@ pub fn run_node(setup: NodeSetup) -> Result<PlaySummary> {
     let mut outputs: Vec<Output> = Vec::new();
     let mut by_name: HashMap<String, usize> = HashMap::new();
     for topic in bag.topics().iter().filter(|t| selected.contains(&t.name)) {
-        let unplayable = |reason: String| Error::Unplayable {
-            bag: config.bag.clone(),
-            topic: topic.name.clone(),
-            reason,
-        };
-        let (pkg, ty) = split_ros_type(&topic.type_name)
-            .ok_or_else(|| unplayable(format!("type {} is not pkg/msg/Type", topic.type_name)))?;
-        let published_as = node
-            .resolve(&topic.name)
-            .map_err(|e| unplayable(e.to_string()))?;
-        let (qos, notes) = playback_qos(&topic.offered_qos_profiles);
-        for n in notes {
-            tracing::warn!("{}: {n}", topic.name);
-        }
-        let dds_topic = node
-            .inner()
-            .create_topic(
-                &to_ros2_name(&published_as)?,
-                MessageTypeName::new(pkg, ty),
-                &qos,
-            )
-            .map_err(|source| Error::Create {
-                what: format!("topic {published_as}"),
-                source,
-            })?;
-        let writer =
-            RawWriter::new(publisher.clone(), dds_topic, (&qos).into()).map_err(|source| {
-                Error::Create {
-                    what: format!("a publisher on {published_as}"),
-                    source,
-                }
-            })?;
-        tracing::info!(
-            "{} -> {published_as} ({}): {} messages, offered {}",
-            topic.name,
-            topic.type_name,
-            topic.message_count,
-            describe(&qos)
-        );
         by_name.insert(topic.name.clone(), outputs.len());
-        outputs.push(Output {
-            writer,
-            reliable: matches!(
-                qos.reliability,
-                ros2_client::qos::Reliability::Reliable { .. }
-            ),
-            played: PlayedTopic {
-                name: topic.name.clone(),
-                published_as,
-                type_name: topic.type_name.clone(),
-                messages: 0,
-            },
-        });
+        outputs.push(output_for(topic, &mut node, &publisher, &config)?);
     }
     let mut clock = if config.clock_frequency > 0.0 {
         let (publisher, _) = node.publisher::<Clock>("/clock", node_qos::clock())?;

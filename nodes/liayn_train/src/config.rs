@@ -559,6 +559,9 @@ pub fn apply_live_parameter(live: &mut crate::LiveSettings, name: &str, value: &
     true
 }
 
+/// A domain check's verdict: the key at fault and the problem.
+type Check = std::result::Result<(), (&'static str, String)>;
+
 impl TrainConfig {
     /// Reads `path` (ROS 2 parameter file, node `liayn_train`), defaults for what it leaves out.
     pub fn from_file(path: &Path) -> Result<Self> {
@@ -614,7 +617,19 @@ impl TrainConfig {
             .map_err(|(key, problem)| TrainError::Config { key, problem })
     }
 
-    fn check(&self) -> std::result::Result<(), (&'static str, String)> {
+    fn check(&self) -> Check {
+        self.check_basics()?;
+        self.check_actor_critic()?;
+        self.check_discriminator()?;
+        self.check_exploration()?;
+        self.check_budget_and_demos()?;
+        self.check_forward_model_and_purple()?;
+        self.check_schedules()?;
+        Ok(())
+    }
+
+    /// The domains of the env, the sizes, the discount and the learning rates.
+    fn check_basics(&self) -> Check {
         let err = |key: &'static str, p: &str| Err((key, p.to_owned()));
         // The env error says which names exist, or what is wrong in a task file.
         if let Err(e) = liayn_env::spec(&self.env) {
@@ -657,6 +672,12 @@ impl TrainConfig {
                 return err(key, "every layer needs at least one unit");
             }
         }
+        Ok(())
+    }
+
+    /// The domains of the actor's and the critics' steps.
+    fn check_actor_critic(&self) -> Check {
+        let err = |key: &'static str, p: &str| Err((key, p.to_owned()));
         if self.actor_update_delay == 0 {
             return err("actor.update_delay", "must be >= 1");
         }
@@ -675,6 +696,12 @@ impl TrainConfig {
         if !(self.target_noise >= 0.0 && self.target_noise_clip >= 0.0) {
             return err("critic.target_noise", "noise and clip must be >= 0");
         }
+        Ok(())
+    }
+
+    /// The domains of D, its loss and its gradient penalty.
+    fn check_discriminator(&self) -> Check {
+        let err = |key: &'static str, p: &str| Err((key, p.to_owned()));
         if !(self.d_leaky_slope > 0.0 && self.d_leaky_slope < 1.0) {
             return err("discriminator.leaky_slope", "must be in (0, 1)");
         }
@@ -706,6 +733,12 @@ impl TrainConfig {
         if !(self.penalty_noise_variance >= 0.0) {
             return err("penalty.noise_variance", "must be >= 0");
         }
+        Ok(())
+    }
+
+    /// The domains of the parameter, action and OU noise.
+    fn check_exploration(&self) -> Check {
+        let err = |key: &'static str, p: &str| Err((key, p.to_owned()));
         if !(self.param_noise_std > 0.0) {
             return err("noise.param_std", "must be > 0");
         }
@@ -724,6 +757,12 @@ impl TrainConfig {
         if !(self.ou_theta >= 0.0 && self.ou_dt > 0.0) {
             return err("noise.ou_theta", "theta >= 0 and dt > 0");
         }
+        Ok(())
+    }
+
+    /// The domains of the budget, and what imitation needs.
+    fn check_budget_and_demos(&self) -> Check {
+        let err = |key: &'static str, p: &str| Err((key, p.to_owned()));
         if self.total_env_steps == 0 && self.wall_clock_hours == 0.0 {
             return err(
                 "total_env_steps",
@@ -760,6 +799,12 @@ impl TrainConfig {
                 "needs a learned reward (mode: imitation)",
             );
         }
+        Ok(())
+    }
+
+    /// The domains of the forward model and PURPLE.
+    fn check_forward_model_and_purple(&self) -> Check {
+        let err = |key: &'static str, p: &str| Err((key, p.to_owned()));
         if !(self.fm_lr > 0.0) {
             return err("forward_model.lr", "must be > 0");
         }
@@ -796,6 +841,12 @@ impl TrainConfig {
         if self.purple_window == 0 {
             return err("purple.window", "must be >= 1");
         }
+        Ok(())
+    }
+
+    /// The domains of the evaluation, weights and checkpoint schedules.
+    fn check_schedules(&self) -> Check {
+        let err = |key: &'static str, p: &str| Err((key, p.to_owned()));
         if self.eval_every == 0 {
             return err("eval.every", "must be >= 1");
         }

@@ -1160,6 +1160,118 @@ impl Trainer {
         self.run_observed(opts, &mut NoObserver)
     }
 
+    /// The progress bar of a run to `total_env_steps` (hidden without one, or when not asked).
+    fn progress_bar(&self, shown: bool) -> ProgressBar {
+        let total = self.cfg.total_env_steps;
+        if !shown || total == 0 {
+            return ProgressBar::hidden();
+        }
+        let pb = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr_with_hz(4));
+        pb.set_style(
+            ProgressStyle::with_template("{elapsed_precise} [{bar:32}] {human_pos}/{human_len} env steps | {msg}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        pb.set_position(self.env_steps);
+        pb
+    }
+
+    /// The lines a run starts with: what it trains, where, and on which demonstrations.
+    fn announce(&self, resumed: bool, dir: &Path, say: &dyn Fn(String)) {
+        say(format!(
+            "liayn_train: {} {} on {} with {} workers, seed {}, run dir {}{}",
+            if resumed { "resuming" } else { "starting" },
+            match self.cfg.mode {
+                Mode::Imitation => "SAM imitation",
+                Mode::TaskReward => "TD3 (task reward)",
+            },
+            self.cfg.env,
+            self.cfg.workers,
+            self.cfg.seed,
+            dir.display(),
+            if resumed {
+                format!(" at iteration {}", self.iteration)
+            } else {
+                String::new()
+            },
+        ));
+        if let Some(limit) = self.cfg.unlimited_budget_note(true) {
+            say(format!("liayn_train: {limit}"));
+        }
+        if let Some(e) = &self.expert {
+            say(format!(
+                "demonstrations: {} trajectories, {} pairs, expert return {:.1} ({:.1})",
+                e.trajectories, e.rows, e.return_mean, e.return_std
+            ));
+        }
+    }
+
+    /// Holds the run while the live `paused` is set (or until asked to stop); how long.
+    fn pause(&mut self, live: &mut LiveSettings, observer: &mut dyn Observer, say: &dyn Fn(String)) -> Duration {
+        let paused_at = Instant::now();
+        say(format!("liayn_train: paused at iteration {} (parameter paused)", self.iteration));
+        while live.paused && !observer.should_stop() {
+            std::thread::sleep(Duration::from_millis(50));
+            observer.adjust(live);
+            self.apply_live(live, say);
+        }
+        say(format!(
+            "liayn_train: resumed at iteration {} after {:.1} s paused",
+            self.iteration,
+            paused_at.elapsed().as_secs_f64()
+        ));
+        paused_at.elapsed()
+    }
+
+    /// The log line of an evaluation, from its metrics row.
+    fn eval_line(&self, eval: &EvalResult, row: &[f64], sps: f64, its: f64, wall: f64) -> String {
+        let get = |name: &str| {
+            row[crate::metrics::COLUMNS
+                .iter()
+                .position(|c| *c == name)
+                .unwrap_or(0)]
+        };
+        let mut line = format!(
+            "it {:>8} | env steps {:>9} | eval return {:>9.2} +- {:>7.2} (len {:>6.1}) | critic {:.4} q1 {:.2}",
+            self.iteration, self.env_steps, eval.return_mean, eval.return_std, eval.length_mean, get("critic_loss"), get("q1_mean"),
+        );
+        if self.disc.is_some() {
+            line += &format!(
+                " | D(e) {:.3} D(a) {:.3} pen {:.4} C {:.3} |gD| {:.3} M {:.2} |gQ| {:.1}",
+                get("d_expert"),
+                get("d_agent"),
+                get("penalty"),
+                eval.c_validity,
+                get("eval_grad_d_norm_mean"),
+                get("eval_actor_jacobian_mean"),
+                get("eval_q_grad_norm_mean"),
+            );
+        }
+        if self.forward_model.is_some() {
+            line += &format!(
+                " | G {:.2} (max {:.2}) H {:.1} (max {:.1}) premise {}",
+                get("eval_g_mean"),
+                get("eval_g_max"),
+                get("eval_h_mean"),
+                get("eval_h_max"),
+                if get("eval_premise_holds") == 1.0 {
+                    "yes"
+                } else {
+                    "no"
+                },
+            );
+        }
+        if self.purple.is_some() {
+            line += &format!(
+                " | kappa {:.3} (min {:.3})",
+                get("kappa_mean"),
+                get("kappa_min")
+            );
+        }
+        line += &format!(" | {sps:.0} steps/s, {its:.1} it/s, {:.0} s", wall);
+        line
+    }
+
     /// [`Trainer::run`], telling `observer` about each evaluation (a node publishing the
     /// diagnostics, say).
     pub fn run_observed(&mut self, opts: &RunOptions, observer: &mut dyn Observer) -> Result<Summary> {
@@ -1173,21 +1285,7 @@ impl Trainer {
         let mut csv = CsvLog::open(&csv_path, resumed.then_some(self.evaluations))?;
         let total = self.cfg.total_env_steps;
         let limit_s = self.cfg.wall_clock_hours * 3600.0;
-        let pb = if opts.progress && total > 0 {
-            let pb =
-                ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr_with_hz(4));
-            pb.set_style(
-                ProgressStyle::with_template(
-                    "{elapsed_precise} [{bar:32}] {human_pos}/{human_len} env steps | {msg}",
-                )
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> "),
-            );
-            pb.set_position(self.env_steps);
-            pb
-        } else {
-            ProgressBar::hidden()
-        };
+        let pb = self.progress_bar(opts.progress);
         let say = |line: String| {
             if opts.log {
                 if pb.is_hidden() {
@@ -1198,32 +1296,7 @@ impl Trainer {
             }
         };
         if opts.log {
-            say(format!(
-                "liayn_train: {} {} on {} with {} workers, seed {}, run dir {}{}",
-                if resumed { "resuming" } else { "starting" },
-                match self.cfg.mode {
-                    Mode::Imitation => "SAM imitation",
-                    Mode::TaskReward => "TD3 (task reward)",
-                },
-                self.cfg.env,
-                self.cfg.workers,
-                self.cfg.seed,
-                dir.display(),
-                if resumed {
-                    format!(" at iteration {}", self.iteration)
-                } else {
-                    String::new()
-                },
-            ));
-            if let Some(limit) = self.cfg.unlimited_budget_note(true) {
-                say(format!("liayn_train: {limit}"));
-            }
-            if let Some(e) = &self.expert {
-                say(format!(
-                    "demonstrations: {} trajectories, {} pairs, expert return {:.1} ({:.1})",
-                    e.trajectories, e.rows, e.return_mean, e.return_std
-                ));
-            }
+            self.announce(resumed, dir, &say);
         }
         let mut start = Instant::now();
         let (start_steps, start_iter) = (self.env_steps, self.iteration);
@@ -1241,21 +1314,10 @@ impl Trainer {
             observer.adjust(&mut live);
             self.apply_live(&live, &say);
             if live.paused {
-                let paused_at = Instant::now();
-                say(format!("liayn_train: paused at iteration {} (parameter paused)", self.iteration));
-                while live.paused && !observer.should_stop() {
-                    std::thread::sleep(Duration::from_millis(50));
-                    observer.adjust(&mut live);
-                    self.apply_live(&live, &say);
-                }
                 // The budget and the rates count training time, not the pause.
-                start += paused_at.elapsed();
-                window.0 += paused_at.elapsed();
-                say(format!(
-                    "liayn_train: resumed at iteration {} after {:.1} s paused",
-                    self.iteration,
-                    paused_at.elapsed().as_secs_f64()
-                ));
+                let paused = self.pause(&mut live, observer, &say);
+                start += paused;
+                window.0 += paused;
             }
             if observer.should_stop() {
                 say(format!(
@@ -1281,59 +1343,13 @@ impl Trainer {
                 let wall = self.elapsed_before_s + start.elapsed().as_secs_f64();
                 let row = self.metrics_row(&eval, wall, sps);
                 csv.write(&row)?;
-                let get = |name: &str| {
-                    row[crate::metrics::COLUMNS
-                        .iter()
-                        .position(|c| *c == name)
-                        .unwrap_or(0)]
-                };
-                let mut line = format!(
-                    "it {:>8} | env steps {:>9} | eval return {:>9.2} +- {:>7.2} (len {:>6.1}) | critic {:.4} q1 {:.2}",
-                    self.iteration, self.env_steps, eval.return_mean, eval.return_std, eval.length_mean, get("critic_loss"), get("q1_mean"),
-                );
-                if self.disc.is_some() {
-                    line += &format!(
-                        " | D(e) {:.3} D(a) {:.3} pen {:.4} C {:.3} |gD| {:.3} M {:.2} |gQ| {:.1}",
-                        get("d_expert"),
-                        get("d_agent"),
-                        get("penalty"),
-                        eval.c_validity,
-                        get("eval_grad_d_norm_mean"),
-                        get("eval_actor_jacobian_mean"),
-                        get("eval_q_grad_norm_mean"),
-                    );
-                }
-                if self.forward_model.is_some() {
-                    line += &format!(
-                        " | G {:.2} (max {:.2}) H {:.1} (max {:.1}) premise {}",
-                        get("eval_g_mean"),
-                        get("eval_g_max"),
-                        get("eval_h_mean"),
-                        get("eval_h_max"),
-                        if get("eval_premise_holds") == 1.0 {
-                            "yes"
-                        } else {
-                            "no"
-                        },
-                    );
-                }
-                if self.purple.is_some() {
-                    line += &format!(
-                        " | kappa {:.3} (min {:.3})",
-                        get("kappa_mean"),
-                        get("kappa_min")
-                    );
-                }
-                line += &format!(" | {sps:.0} steps/s, {its:.1} it/s, {:.0} s", wall);
-                say(line);
+                say(self.eval_line(&eval, &row, sps, its, wall));
                 pb.set_message(format!(
                     "{sps:.0} steps/s, {its:.1} it/s | last eval {:.1}",
                     eval.return_mean
                 ));
             }
-            if self.cfg.checkpoint_every > 0 && self.env_steps >= self.next_checkpoint {
-                self.next_checkpoint += self.cfg.checkpoint_every
-                    * ((self.env_steps - self.next_checkpoint) / self.cfg.checkpoint_every + 1);
+            if self.checkpoint_due() {
                 self.save_checkpoint(
                     dir,
                     self.elapsed_before_s + start.elapsed().as_secs_f64(),
