@@ -158,41 +158,7 @@ pub fn serve<T: Transport>(
 
     let mut batches = t.stream_subscription::<TransitionBatch>("/transitions", trainer.worker_count())?;
     let mut diagnostics = DiagnosticsOut::new(t, NODE_NAME, DEFAULT_WARN_BELOW)?;
-    let mut remote_d = if opts.remote_discriminator {
-        let disc = trainer.discriminator()
-            .ok_or_else(|| anyhow::anyhow!("--remote-discriminator: this run has no discriminator"))?;
-        let layout = discriminator_layout(disc);
-        trainer.take_discriminator_from_node();
-        Some(RemoteSet::new(WeightsReceiver::new(
-            t.subscription::<Weights>("/weights/discriminator", QosKind::Latest)?,
-            WeightsDecoder::new(DISCRIMINATOR_SET, layout),
-        )))
-    } else {
-        None
-    };
-    // With a policy trainer, this node is the critic trainer: it publishes the critic and
-    // holds the actor (for evaluation and the diagnostics) and the actor target (for the
-    // TD target) that the policy trainer publishes.
-    let mut remote_actor = if opts.remote_actor {
-        anyhow::ensure!(
-            !trainer.cfg().composite_gradient,
-            "--remote-actor: actor.composite_gradient needs D in the policy trainer, which it does not hold yet"
-        );
-        trainer.take_actor_from_node();
-        let stats = trainer.norm().rms.mean().len();
-        Some((
-            RemoteSet::new(WeightsReceiver::new(
-                t.subscription::<Weights>("/weights/actor", QosKind::Latest)?,
-                WeightsDecoder::new(ACTOR_SET, actor_layout(&trainer.agent().actor, stats)),
-            )),
-            RemoteSet::new(WeightsReceiver::new(
-                t.subscription::<Weights>("/weights/actor_target", QosKind::Latest)?,
-                WeightsDecoder::for_params(ACTOR_TARGET_SET, trainer.agent().actor_target.params()),
-            )),
-        ))
-    } else {
-        None
-    };
+    let (mut remote_d, mut remote_actor) = open_remote_sets(t, &mut trainer, opts)?;
     let out_set = if opts.remote_actor { CRITIC_SET } else { ACTOR_SET };
     let weights_out = t.publisher::<Weights>(&format!("/weights/{out_set}"), QosKind::Latest)?;
     let mut encoder = match resumed {
@@ -236,8 +202,11 @@ pub fn serve<T: Transport>(
     diagnostics.record_to(&opts.run_dir.join("diagnostics"))?;
     let csv_path = opts.run_dir.join("eval.csv");
     let keep = resumed.map_or(Keep::Nothing, |_| Keep::UpToIteration(trainer.iterations()));
-    let mut csv = CsvLog::open_with(&csv_path, EVAL_COLUMNS, EVAL_COLUMNS.len(), keep)?;
-    let mut curve = liayn_train::metrics::read_curve(&csv_path)?;
+    let mut evaluations = Evaluations {
+        csv: CsvLog::open_with(&csv_path, EVAL_COLUMNS, EVAL_COLUMNS.len(), keep)?,
+        curve: liayn_train::metrics::read_curve(&csv_path)?,
+        diagnostics,
+    };
     let elapsed_before = trainer.elapsed_before_s();
     let start = Instant::now();
     let mut feed = Feed::new(&trainer, rollout);
@@ -324,34 +293,8 @@ pub fn serve<T: Transport>(
             }
             summary.actor_version = remote_actor.as_ref().map_or(encoder.last_version(), |(a, _)| a.version);
             if trainer.iterations().is_multiple_of(eval_every) {
-                let e = trainer.evaluate()?;
                 let wall = elapsed_before + start.elapsed().as_secs_f64();
-                summary.evaluations += 1;
-                summary.last_return = Some(e.return_mean);
-                tracing::info!(
-                    "it {:>7} | env steps {:>8} | eval return {:>9.2} +- {:>7.2} (len {:>6.1}) | C {:.3} | actor v{} | {:.0} s",
-                    trainer.iterations(),
-                    trainer.env_steps(),
-                    e.return_mean,
-                    e.return_std,
-                    e.length_mean,
-                    e.c_validity,
-                    summary.actor_version,
-                    wall
-                );
-                csv.write(&[
-                    trainer.iterations() as f64,
-                    trainer.env_steps() as f64,
-                    wall,
-                    e.return_mean,
-                    e.return_std,
-                    e.length_mean,
-                    e.c_validity,
-                    summary.actor_version as f64,
-                ])?;
-                curve.push((trainer.env_steps() as f64, e.return_mean, e.return_std));
-                diagnostics.publish(&trainer, &e, summary.actor_version, staleness);
-                summary.max_staleness = summary.max_staleness.max(staleness);
+                evaluations.record(&mut trainer, wall, &mut summary, staleness)?;
                 staleness = 0;
             }
             if checkpoints.due(&mut trainer) {
@@ -359,7 +302,7 @@ pub fn serve<T: Transport>(
                     &mut trainer,
                     encoder.last_version(),
                     elapsed_before + start.elapsed().as_secs_f64(),
-                    csv.rows,
+                    evaluations.csv.rows,
                 )?;
             }
         }
@@ -374,10 +317,11 @@ pub fn serve<T: Transport>(
         &mut trainer,
         encoder.last_version(),
         elapsed_before + start.elapsed().as_secs_f64(),
-        csv.rows,
+        evaluations.csv.rows,
     )?;
     // A policy trainer's last iteration waits for our last critic.
     weights_out.flush(crate::feed::LAST_WEIGHTS_WAIT);
+    let Evaluations { curve, mut diagnostics, .. } = evaluations;
     diagnostics.finish();
     if !curve.is_empty() {
         let title = format!(
@@ -388,6 +332,95 @@ pub fn serve<T: Transport>(
     }
     tracing::info!("{NODE_NAME}: {}", summary.line());
     Ok(summary)
+}
+
+/// The D of a discriminator trainer node (`--remote-discriminator`) and the actor and actor
+/// target of a policy trainer node (`--remote-actor`: this node is then the critic trainer,
+/// publishing the critic and holding the actor, for evaluation and the diagnostics, and the
+/// actor target, for the TD target), as the trainer takes them from those nodes.
+#[allow(clippy::type_complexity)]
+fn open_remote_sets<T: Transport>(
+    t: &mut T,
+    trainer: &mut Trainer,
+    opts: &LearnerOptions,
+) -> anyhow::Result<(Option<RemoteSet>, Option<(RemoteSet, RemoteSet)>)> {
+    let remote_d = if opts.remote_discriminator {
+        let disc = trainer
+            .discriminator()
+            .ok_or_else(|| anyhow::anyhow!("--remote-discriminator: this run has no discriminator"))?;
+        let layout = discriminator_layout(disc);
+        trainer.take_discriminator_from_node();
+        Some(RemoteSet::new(WeightsReceiver::new(
+            t.subscription::<Weights>("/weights/discriminator", QosKind::Latest)?,
+            WeightsDecoder::new(DISCRIMINATOR_SET, layout),
+        )))
+    } else {
+        None
+    };
+    let remote_actor = if opts.remote_actor {
+        anyhow::ensure!(
+            !trainer.cfg().composite_gradient,
+            "--remote-actor: actor.composite_gradient needs D in the policy trainer, which it does not hold yet"
+        );
+        trainer.take_actor_from_node();
+        let stats = trainer.norm().rms.mean().len();
+        Some((
+            RemoteSet::new(WeightsReceiver::new(
+                t.subscription::<Weights>("/weights/actor", QosKind::Latest)?,
+                WeightsDecoder::new(ACTOR_SET, actor_layout(&trainer.agent().actor, stats)),
+            )),
+            RemoteSet::new(WeightsReceiver::new(
+                t.subscription::<Weights>("/weights/actor_target", QosKind::Latest)?,
+                WeightsDecoder::for_params(ACTOR_TARGET_SET, trainer.agent().actor_target.params()),
+            )),
+        ))
+    } else {
+        None
+    };
+    Ok((remote_d, remote_actor))
+}
+
+/// Where the learner's evaluations go: `eval.csv`, the learning curve, `/eval` and
+/// `/diagnostics` (and their bag).
+struct Evaluations {
+    csv: CsvLog,
+    curve: Vec<(f64, f64, f64)>,
+    diagnostics: DiagnosticsOut,
+}
+
+impl Evaluations {
+    /// Evaluates the clean actor (the trainer's protocol) at `wall` seconds of the run, and
+    /// writes, logs and publishes the result with the largest `staleness` since the last.
+    fn record(&mut self, trainer: &mut Trainer, wall: f64, summary: &mut LearnerSummary, staleness: u32) -> anyhow::Result<()> {
+        let e = trainer.evaluate()?;
+        summary.evaluations += 1;
+        summary.last_return = Some(e.return_mean);
+        tracing::info!(
+            "it {:>7} | env steps {:>8} | eval return {:>9.2} +- {:>7.2} (len {:>6.1}) | C {:.3} | actor v{} | {:.0} s",
+            trainer.iterations(),
+            trainer.env_steps(),
+            e.return_mean,
+            e.return_std,
+            e.length_mean,
+            e.c_validity,
+            summary.actor_version,
+            wall
+        );
+        self.csv.write(&[
+            trainer.iterations() as f64,
+            trainer.env_steps() as f64,
+            wall,
+            e.return_mean,
+            e.return_std,
+            e.length_mean,
+            e.c_validity,
+            summary.actor_version as f64,
+        ])?;
+        self.curve.push((trainer.env_steps() as f64, e.return_mean, e.return_std));
+        self.diagnostics.publish(trainer, &e, summary.actor_version, staleness);
+        summary.max_staleness = summary.max_staleness.max(staleness);
+        Ok(())
+    }
 }
 
 /// The learner iteration at which each recent actor version went out, so that a batch's

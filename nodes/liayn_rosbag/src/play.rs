@@ -399,6 +399,35 @@ fn output_for(
     })
 }
 
+/// What a play did; a finished one first waits (briefly) for its reliable subscribers to
+/// acknowledge the last messages.
+fn summary_of(outputs: &[Output], clock: Option<&ClockOut>, loops: u64, seconds: f64, finished: bool) -> PlaySummary {
+    if finished {
+        for o in outputs.iter().filter(|o| o.reliable) {
+            if !o.writer.wait_for_acknowledgments(ACK_WAIT) {
+                tracing::warn!(
+                    "{}: not every subscriber acknowledged the last messages",
+                    o.played.published_as
+                );
+            }
+        }
+        std::thread::sleep(LINGER);
+    }
+    let summary = PlaySummary {
+        topics: outputs.iter().map(|o| o.played.clone()).collect(),
+        loops,
+        clock_ticks: clock.map_or(0, |c| c.ticks),
+        seconds,
+        interrupted: !finished,
+    };
+    tracing::info!(
+        "played {} messages in {seconds:.3} s{}",
+        summary.messages(),
+        if finished { "" } else { " (stopped)" }
+    );
+    summary
+}
+
 /// Plays the bag until its end (every pass, with `loop`) or a signal.
 pub fn run_node(setup: NodeSetup) -> Result<PlaySummary> {
     let config = PlayConfig::from_params(&setup.params)?;
@@ -526,30 +555,7 @@ pub fn run_node(setup: NodeSetup) -> Result<PlaySummary> {
         }
     });
     let seconds = first_message.map_or(0.0, |t| t.elapsed().as_secs_f64());
-    let finished = matches!(result, Ok(true));
-    if finished {
-        for o in outputs.iter().filter(|o| o.reliable) {
-            if !o.writer.wait_for_acknowledgments(ACK_WAIT) {
-                tracing::warn!(
-                    "{}: not every subscriber acknowledged the last messages",
-                    o.played.published_as
-                );
-            }
-        }
-        std::thread::sleep(LINGER);
-    }
-    let summary = PlaySummary {
-        topics: outputs.iter().map(|o| o.played.clone()).collect(),
-        loops,
-        clock_ticks: clock.as_ref().map_or(0, |c| c.ticks),
-        seconds,
-        interrupted: !finished,
-    };
-    tracing::info!(
-        "played {} messages in {seconds:.3} s{}",
-        summary.messages(),
-        if finished { "" } else { " (stopped)" }
-    );
+    let summary = summary_of(&outputs, clock.as_ref(), loops, seconds, matches!(result, Ok(true)));
     // Endpoints first, then the node (and its spinner), then the participant.
     drop((outputs, clock, publisher));
     spinning.finish(node);

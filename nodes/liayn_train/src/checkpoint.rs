@@ -610,75 +610,9 @@ pub fn load(path: &Path, adjust: impl FnOnce(&mut TrainConfig)) -> Result<Traine
         st: SafeTensors::deserialize(&bytes).map_err(|e| ckpt_err(&st_path, e.to_string()))?,
         path: &st_path,
     };
-    let expert = match cfg.mode {
-        crate::config::Mode::TaskReward => None,
-        crate::config::Mode::Imitation => {
-            let pairs = st.f32("expert.pairs")?;
-            let shape = st.view("expert.pairs", Dtype::F32)?.shape().to_vec();
-            let e = &m["expert"];
-            Some(ExpertData {
-                rows: shape[0],
-                width: shape[1],
-                pairs,
-                return_mean: get_f64(e, "return_mean", &dir)?,
-                return_std: get_f64(e, "return_std", &dir)?,
-                trajectories: get_u64(e, "trajectories", &dir)? as usize,
-            })
-        }
-    };
+    let expert = load_expert(&cfg, &st, &m, &dir)?;
     let mut t = Trainer::new(cfg, expert)?;
-    st.params("actor", t.agent.actor.params())?;
-    st.params("actor_target", t.agent.actor_target.params())?;
-    st.params("critic", t.agent.critic.params())?;
-    st.params("critic_target", t.agent.critic_target.params())?;
-    let at = &m["adam_t"];
-    st.adam(
-        "opt.actor",
-        t.agent.actor_opt_mut(),
-        get_u64(at, "actor", &dir)?,
-    )?;
-    st.adam(
-        "opt.critic",
-        t.agent.critic_opt_mut(),
-        get_u64(at, "critic", &dir)?,
-    )?;
-    t.agent.set_critic_steps(get_u64(&m, "critic_steps", &dir)?);
-    if let Some(d) = t.disc.as_mut() {
-        st.params("discriminator", d.d.params())?;
-        st.adam(
-            "opt.discriminator",
-            d.opt_mut(),
-            get_u64(at, "discriminator", &dir)?,
-        )?;
-        let mut uv = Vec::new();
-        for (l, shapes) in d.d.sn_shapes().into_iter().enumerate() {
-            uv.push(match shapes {
-                Some((su, sv)) => Some((
-                    Tensor::from_vec(st.f32(&format!("sn.{l}.u"))?, su, &Device::Cpu)?,
-                    Tensor::from_vec(st.f32(&format!("sn.{l}.v"))?, sv, &Device::Cpu)?,
-                )),
-                None => None,
-            });
-        }
-        d.d.set_sn_vectors(uv)?;
-    }
-    if let Some(fm) = t.forward_model.as_mut() {
-        st.params("forward_model", fm.model.params())?;
-        st.adam(
-            "opt.forward_model",
-            fm.opt_mut(),
-            get_u64(at, "forward_model", &dir)?,
-        )?;
-    }
-    if let Some(p) = t.purple.as_mut() {
-        *p = from_json::<liayn_core::purple::Purple>(&m["purple"], "purple", &dir)?;
-        if p.config() != &t.cfg.purple_config() {
-            return Err(ckpt_err(
-                &dir,
-                "PURPLE's saved options differ from params.yaml",
-            ));
-        }
-    }
+    load_networks(&mut t, &st, &m, &dir)?;
     let (sums, counts) = (st.f64("metrics.sums")?, st.f64("metrics.counts")?);
     t.acc = crate::metrics::Accumulator::from_state(
         sums.into_iter()
@@ -725,62 +659,147 @@ pub fn load(path: &Path, adjust: impl FnOnce(&mut TrainConfig)) -> Result<Traine
         ));
     }
     for (w, wm) in t.workers.iter_mut().zip(ws) {
-        let p = format!("w{}", w.rank);
-        let (o, a) = (w.replay.obs_dim(), w.replay.act_dim());
-        let (obs, act, next) = (
-            st.f32(&format!("{p}.replay.obs"))?,
-            st.f32(&format!("{p}.replay.action"))?,
-            st.f32(&format!("{p}.replay.next_obs"))?,
-        );
-        let (term, end) = (
-            st.u8(&format!("{p}.replay.terminal"))?,
-            st.u8(&format!("{p}.replay.episode_end"))?,
-        );
-        let rewards = match w.task_rewards {
-            Some(_) => Some(st.f32(&format!("{p}.replay.task_reward"))?),
-            None => None,
-        };
-        let len = term.len();
-        if obs.len() != len * o || act.len() != len * a || next.len() != len * o || end.len() != len
-        {
-            return Err(ckpt_err(
-                &st_path,
-                format!("{p}: replay arrays of inconsistent sizes"),
-            ));
-        }
-        for k in 0..len {
-            let tr = Transition {
-                obs: obs[k * o..(k + 1) * o].to_vec(),
-                action: act[k * a..(k + 1) * a].to_vec(),
-                next_obs: next[k * o..(k + 1) * o].to_vec(),
-                terminal: term[k] != 0,
-                episode_end: end[k] != 0,
-            };
-            w.push(&tr, rewards.as_ref().map_or(0.0, |r| r[k]))?;
-        }
-        if let Some(pa) = &w.perturbed {
-            st.params(&format!("{p}.perturbed"), pa.params())?;
-        }
-        w.episode = get_u64(wm, "episode", &dir)?;
-        w.env_steps = get_u64(wm, "env_steps", &dir)?;
-        w.episode_return = get_f64(wm, "episode_return", &dir)?;
-        w.rng = rng_from_json(&wm["rng"], &dir)?;
-        if let Some(ou) = w.ou.as_mut() {
-            *ou = from_json::<OrnsteinUhlenbeck>(&wm["ou"], "ou", &dir)?;
-        }
-        w.finished = wm["finished"]
-            .as_array()
-            .map(|v| {
-                v.iter()
-                    .filter_map(|x| Some((x[0].as_f64()?, x[1].as_u64()? as usize)))
-                    .collect()
-            })
-            .unwrap_or_default();
-        let expect = st.f64(&format!("{p}.obs"))?;
-        w.replay_episode(st.f64(&format!("{p}.episode_actions"))?, &expect)
-            .map_err(|e| ckpt_err(&dir, e.to_string()))?;
+        load_worker(w, wm, &st, &dir)?;
     }
     Ok(t)
+}
+
+/// The demonstration pairs D trains on, as saved (imitation).
+fn load_expert(cfg: &TrainConfig, st: &Loaded, m: &Value, dir: &Path) -> Result<Option<ExpertData>> {
+    Ok(match cfg.mode {
+        crate::config::Mode::TaskReward => None,
+        crate::config::Mode::Imitation => {
+            let pairs = st.f32("expert.pairs")?;
+            let shape = st.view("expert.pairs", Dtype::F32)?.shape().to_vec();
+            let e = &m["expert"];
+            Some(ExpertData {
+                rows: shape[0],
+                width: shape[1],
+                pairs,
+                return_mean: get_f64(e, "return_mean", dir)?,
+                return_std: get_f64(e, "return_std", dir)?,
+                trajectories: get_u64(e, "trajectories", dir)? as usize,
+            })
+        }
+    })
+}
+
+/// The networks and their optimisers' states: the agent's, D's (with its spectral-norm
+/// vectors), the forward model's, and PURPLE's moments.
+fn load_networks(t: &mut Trainer, st: &Loaded, m: &Value, dir: &Path) -> Result<()> {
+    st.params("actor", t.agent.actor.params())?;
+    st.params("actor_target", t.agent.actor_target.params())?;
+    st.params("critic", t.agent.critic.params())?;
+    st.params("critic_target", t.agent.critic_target.params())?;
+    let at = &m["adam_t"];
+    st.adam(
+        "opt.actor",
+        t.agent.actor_opt_mut(),
+        get_u64(at, "actor", dir)?,
+    )?;
+    st.adam(
+        "opt.critic",
+        t.agent.critic_opt_mut(),
+        get_u64(at, "critic", dir)?,
+    )?;
+    t.agent.set_critic_steps(get_u64(&m, "critic_steps", dir)?);
+    if let Some(d) = t.disc.as_mut() {
+        st.params("discriminator", d.d.params())?;
+        st.adam(
+            "opt.discriminator",
+            d.opt_mut(),
+            get_u64(at, "discriminator", dir)?,
+        )?;
+        let mut uv = Vec::new();
+        for (l, shapes) in d.d.sn_shapes().into_iter().enumerate() {
+            uv.push(match shapes {
+                Some((su, sv)) => Some((
+                    Tensor::from_vec(st.f32(&format!("sn.{l}.u"))?, su, &Device::Cpu)?,
+                    Tensor::from_vec(st.f32(&format!("sn.{l}.v"))?, sv, &Device::Cpu)?,
+                )),
+                None => None,
+            });
+        }
+        d.d.set_sn_vectors(uv)?;
+    }
+    if let Some(fm) = t.forward_model.as_mut() {
+        st.params("forward_model", fm.model.params())?;
+        st.adam(
+            "opt.forward_model",
+            fm.opt_mut(),
+            get_u64(at, "forward_model", dir)?,
+        )?;
+    }
+    if let Some(p) = t.purple.as_mut() {
+        *p = from_json::<liayn_core::purple::Purple>(&m["purple"], "purple", dir)?;
+        if p.config() != &t.cfg.purple_config() {
+            return Err(ckpt_err(
+                dir,
+                "PURPLE's saved options differ from params.yaml",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// One worker as saved: its replay, perturbed actor, counters, generator, OU state and
+/// the episode in progress (replayed to the saved observation).
+fn load_worker(w: &mut crate::worker::Worker, wm: &Value, st: &Loaded, dir: &Path) -> Result<()> {
+    let p = format!("w{}", w.rank);
+    let (o, a) = (w.replay.obs_dim(), w.replay.act_dim());
+    let (obs, act, next) = (
+        st.f32(&format!("{p}.replay.obs"))?,
+        st.f32(&format!("{p}.replay.action"))?,
+        st.f32(&format!("{p}.replay.next_obs"))?,
+    );
+    let (term, end) = (
+        st.u8(&format!("{p}.replay.terminal"))?,
+        st.u8(&format!("{p}.replay.episode_end"))?,
+    );
+    let rewards = match w.task_rewards {
+        Some(_) => Some(st.f32(&format!("{p}.replay.task_reward"))?),
+        None => None,
+    };
+    let len = term.len();
+    if obs.len() != len * o || act.len() != len * a || next.len() != len * o || end.len() != len
+    {
+        return Err(ckpt_err(
+            st.path,
+            format!("{p}: replay arrays of inconsistent sizes"),
+        ));
+    }
+    for k in 0..len {
+        let tr = Transition {
+            obs: obs[k * o..(k + 1) * o].to_vec(),
+            action: act[k * a..(k + 1) * a].to_vec(),
+            next_obs: next[k * o..(k + 1) * o].to_vec(),
+            terminal: term[k] != 0,
+            episode_end: end[k] != 0,
+        };
+        w.push(&tr, rewards.as_ref().map_or(0.0, |r| r[k]))?;
+    }
+    if let Some(pa) = &w.perturbed {
+        st.params(&format!("{p}.perturbed"), pa.params())?;
+    }
+    w.episode = get_u64(wm, "episode", dir)?;
+    w.env_steps = get_u64(wm, "env_steps", dir)?;
+    w.episode_return = get_f64(wm, "episode_return", dir)?;
+    w.rng = rng_from_json(&wm["rng"], dir)?;
+    if let Some(ou) = w.ou.as_mut() {
+        *ou = from_json::<OrnsteinUhlenbeck>(&wm["ou"], "ou", dir)?;
+    }
+    w.finished = wm["finished"]
+        .as_array()
+        .map(|v| {
+            v.iter()
+                .filter_map(|x| Some((x[0].as_f64()?, x[1].as_u64()? as usize)))
+                .collect()
+        })
+        .unwrap_or_default();
+    let expect = st.f64(&format!("{p}.obs"))?;
+    w.replay_episode(st.f64(&format!("{p}.episode_actions"))?, &expect)
+        .map_err(|e| ckpt_err(dir, e.to_string()))?;
+    Ok(())
 }
 
 impl From<safetensors::SafeTensorError> for TrainError {

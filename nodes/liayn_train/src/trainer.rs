@@ -900,29 +900,7 @@ impl Trainer {
                 _ => {}
             }
         }
-        let m = if self.remote_actor {
-            // The actor and its target are a policy trainer's: the critic step, and the
-            // critic target's Polyak step where the actor step would follow.
-            let critic = self.agent.critic_update(&batch, &mut self.learner_rng)?;
-            if self.agent.actor_due() {
-                self.agent.polyak_critic_target()?;
-            }
-            liayn_core::agent::AgentMetrics { critic, actor: None }
-        } else {
-            match (self.cfg.composite_gradient, self.disc.as_mut()) {
-            (true, Some(disc)) => {
-                // D's graph to the actions stays: the composite gradient goes through it.
-                let w = disc.d.weights(false)?;
-                let disc = &*disc;
-                let r = |a: &Tensor| -> liayn_core::Result<Tensor> {
-                    let x = disc.clip_inputs(&Tensor::cat(&[&raw_obs, a], 1)?)?;
-                    reward_from_logits(&w.logits(&x)?, form)
-                };
-                self.agent.update(&batch, Some(&r), &mut self.learner_rng)?
-            }
-            _ => self.agent.update(&batch, None, &mut self.learner_rng)?,
-            }
-        };
+        let m = self.update_agent(&batch, &raw_obs)?;
         let acc = &mut self.acc;
         if let Some(p) = &self.purple {
             acc.add("kappa_mean", kappa_sum / kappa_n.max(1) as f64);
@@ -942,6 +920,34 @@ impl Trainer {
             }
         }
         Ok(())
+    }
+
+    /// The agent's step on an n-step batch: critic, then (every `update_delay`-th) actor and
+    /// the targets; with `actor.composite_gradient` the actor's gradient also goes through
+    /// D's reward at `(raw_obs, mu(s))`. With a policy trainer holding the actor: the critic
+    /// step, and the critic target's Polyak step where the actor step would follow.
+    fn update_agent(&mut self, batch: &NStepBatch, raw_obs: &Tensor) -> Result<liayn_core::agent::AgentMetrics> {
+        if self.remote_actor {
+            let critic = self.agent.critic_update(batch, &mut self.learner_rng)?;
+            if self.agent.actor_due() {
+                self.agent.polyak_critic_target()?;
+            }
+            return Ok(liayn_core::agent::AgentMetrics { critic, actor: None });
+        }
+        let form = self.cfg.reward_form;
+        Ok(match (self.cfg.composite_gradient, self.disc.as_mut()) {
+            (true, Some(disc)) => {
+                // D's graph to the actions stays: the composite gradient goes through it.
+                let w = disc.d.weights(false)?;
+                let disc = &*disc;
+                let r = |a: &Tensor| -> liayn_core::Result<Tensor> {
+                    let x = disc.clip_inputs(&Tensor::cat(&[raw_obs, a], 1)?)?;
+                    reward_from_logits(&w.logits(&x)?, form)
+                };
+                self.agent.update(batch, Some(&r), &mut self.learner_rng)?
+            }
+            _ => self.agent.update(batch, None, &mut self.learner_rng)?,
+        })
     }
 
     /// Evaluates the clean actor for `eval.episodes` episodes with the task reward on the
