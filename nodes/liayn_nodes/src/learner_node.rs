@@ -157,56 +157,31 @@ pub fn serve<T: Transport>(
     };
 
     let mut batches = t.stream_subscription::<TransitionBatch>("/transitions", trainer.worker_count())?;
-    let mut diagnostics = DiagnosticsOut::new(t, NODE_NAME, DEFAULT_WARN_BELOW)?;
+    let diagnostics = DiagnosticsOut::new(t, NODE_NAME, DEFAULT_WARN_BELOW)?;
     let (mut remote_d, mut remote_actor) = open_remote_sets(t, &mut trainer, opts)?;
     let out_set = if opts.remote_actor { CRITIC_SET } else { ACTOR_SET };
-    let weights_out = t.publisher::<Weights>(&format!("/weights/{out_set}"), QosKind::Latest)?;
-    let mut encoder = match resumed {
-        Some(state) => WeightsEncoder::resuming(out_set, state.next_version_after()),
-        None => WeightsEncoder::new(out_set),
-    };
-    // The actor (and its normaliser) for the policy nodes, or the critic for the policy
-    // trainer, after every iteration.
-    let publish = |trainer: &Trainer, encoder: &mut WeightsEncoder| -> anyhow::Result<u64> {
-        let tensors = if opts.remote_actor {
-            liayn_transport::weights::tensors_of(trainer.agent().critic.params(), CRITIC_SET)?
-        } else {
-            let rms = &trainer.norm().rms;
-            actor_tensors(&trainer.agent().actor, rms.mean(), &rms.var())?
-        };
-        let counters = Counters {
-            learner_step: trainer.iterations(),
-            env_steps: trainer.env_steps(),
-        };
-        let msg = encoder.encode(tensors, counters, Default::default())?;
-        if let Err(e) = weights_out.publish(msg) {
-            // Latest value: the next version goes out after the next iteration anyway.
-            tracing::debug!("{}: {e}", weights_out.topic());
-        }
-        Ok(encoder.last_version())
+    let mut weights = WeightsOut {
+        publisher: t.publisher::<Weights>(&format!("/weights/{out_set}"), QosKind::Latest)?,
+        encoder: match resumed {
+            Some(state) => WeightsEncoder::resuming(out_set, state.next_version_after()),
+            None => WeightsEncoder::new(out_set),
+        },
+        critic: opts.remote_actor,
+        published: Published::default(),
     };
     // The initial (or resumed) weights at once, so the workers act with mu_theta from the start.
-    let mut published = Published::default();
-    published.record(publish(&trainer, &mut encoder)?, trainer.iterations());
+    weights.publish(&trainer)?;
     tracing::info!(
         "taking {} from {workers} workers, publishing {}, /eval and /diagnostics",
         batches.topic(),
-        weights_out.topic(),
+        weights.publisher.topic(),
     );
 
     if let Some(limit) = trainer.cfg().unlimited_budget_note(false) {
         tracing::info!("{limit}");
     }
-    std::fs::create_dir_all(&opts.run_dir)
-        .with_context(|| format!("{}: cannot create the run directory", opts.run_dir.display()))?;
-    diagnostics.record_to(&opts.run_dir.join("diagnostics"))?;
-    let csv_path = opts.run_dir.join("eval.csv");
-    let keep = resumed.map_or(Keep::Nothing, |_| Keep::UpToIteration(trainer.iterations()));
-    let mut evaluations = Evaluations {
-        csv: CsvLog::open_with(&csv_path, EVAL_COLUMNS, EVAL_COLUMNS.len(), keep)?,
-        curve: liayn_train::metrics::read_curve(&csv_path)?,
-        diagnostics,
-    };
+    let resumed_at = resumed.map(|_| trainer.iterations());
+    let mut evaluations = Evaluations::open(&opts.run_dir, resumed_at, diagnostics)?;
     let elapsed_before = trainer.elapsed_before_s();
     let start = Instant::now();
     let mut feed = Feed::new(&trainer, rollout);
@@ -219,22 +194,7 @@ pub fn serve<T: Transport>(
         let expert_return = trainer.expert_return();
         progress.report(trainer.env_steps(), trainer.iterations(), summary.last_return, expert_return);
         if let Some(live) = &live {
-            // Live here: eval.every and paused (a node's checkpoints keep their period).
-            live.apply(|name, value| {
-                let mut settings = LiveSettings {
-                    eval_every,
-                    checkpoint_every: trainer.cfg().checkpoint_every,
-                    paused,
-                };
-                if !liayn_train::config::apply_live_parameter(&mut settings, name, value)
-                    || settings.checkpoint_every != trainer.cfg().checkpoint_every
-                {
-                    return false;
-                }
-                tracing::info!("parameter {name} set to {value} (from iteration {})", trainer.iterations());
-                (eval_every, paused) = (settings.eval_every, settings.paused);
-                true
-            });
+            apply_live(live, &trainer, &mut eval_every, &mut paused);
         }
         // With the env steps of the next iteration in hand, only a peer trainer's weights
         // can hold it up: wait on that peer's topic, so that their arrival starts the
@@ -259,26 +219,13 @@ pub fn serve<T: Transport>(
             feed.report_wait(Instant::now(), batches.topic(), Some(batches.publisher_count()));
         }
         if let Some(batch) = received.filter(|_| budget.taking(&trainer)) {
-            // How far behind the learner the acting actor was: in iterations for our own
-            // actor, in versions for a policy trainer's.
-            if batch.actor_version > 0 {
-                let behind = match remote_actor.as_ref() {
-                    Some((a, _)) => a.version.saturating_sub(batch.actor_version),
-                    None => published.iterations_behind(batch.actor_version, trainer.iterations()),
-                };
-                staleness = staleness.max(u32::try_from(behind).unwrap_or(u32::MAX));
-            }
+            let actor = remote_actor.as_ref().map(|(a, _)| a.version);
+            staleness = staleness.max(weights.staleness(batch.actor_version, actor, trainer.iterations()));
             feed.ingest(&mut trainer, &batch, batches.topic())?;
             (summary.batches, summary.refused_batches) = (feed.batches, feed.refused);
         }
+        take_peer_weights(&mut trainer, &mut remote_d, &mut remote_actor)?;
         // Algorithm 1: an iteration per `rollout_len` env steps of every worker taking part.
-        if let Some(r) = remote_d.as_mut() {
-            r.take(&mut trainer, load_remote_discriminator)?;
-        }
-        if let Some((actor, target)) = remote_actor.as_mut() {
-            actor.take(&mut trainer, |t, w| load_actor(&t.agent().actor, w))?;
-            target.take(&mut trainer, load_remote_actor_target)?;
-        }
         while !paused
             && !shutdown.requested()
             && blocking_peer(trainer.iterations(), lag, &mut remote_d, &mut remote_actor).is_none()
@@ -289,9 +236,9 @@ pub fn serve<T: Transport>(
             // The critic for a policy trainer goes out every iteration (its iteration k
             // waits for our k); the actor for the policy nodes every `weights.every`.
             if opts.remote_actor || trainer.iterations().is_multiple_of(weights_every) {
-                published.record(publish(&trainer, &mut encoder)?, trainer.iterations());
+                weights.publish(&trainer)?;
             }
-            summary.actor_version = remote_actor.as_ref().map_or(encoder.last_version(), |(a, _)| a.version);
+            summary.actor_version = remote_actor.as_ref().map_or(weights.encoder.last_version(), |(a, _)| a.version);
             if trainer.iterations().is_multiple_of(eval_every) {
                 let wall = elapsed_before + start.elapsed().as_secs_f64();
                 evaluations.record(&mut trainer, wall, &mut summary, staleness)?;
@@ -300,7 +247,7 @@ pub fn serve<T: Transport>(
             if checkpoints.due(&mut trainer) {
                 save(
                     &mut trainer,
-                    encoder.last_version(),
+                    weights.encoder.last_version(),
                     elapsed_before + start.elapsed().as_secs_f64(),
                     evaluations.csv.rows,
                 )?;
@@ -309,27 +256,19 @@ pub fn serve<T: Transport>(
     }
     summary.env_steps = trainer.env_steps();
     if !opts.remote_actor && !trainer.iterations().is_multiple_of(weights_every) {
-        publish(&trainer, &mut encoder)?;
-        summary.actor_version = encoder.last_version();
+        weights.publish(&trainer)?;
+        summary.actor_version = weights.encoder.last_version();
     }
     // The last state, on Ctrl-C as at the end of the budget: `--resume` goes on from here.
     save(
         &mut trainer,
-        encoder.last_version(),
+        weights.encoder.last_version(),
         elapsed_before + start.elapsed().as_secs_f64(),
         evaluations.csv.rows,
     )?;
     // A policy trainer's last iteration waits for our last critic.
-    weights_out.flush(crate::feed::LAST_WEIGHTS_WAIT);
-    let Evaluations { curve, mut diagnostics, .. } = evaluations;
-    diagnostics.finish();
-    if !curve.is_empty() {
-        let title = format!(
-            "{}: SAM over DDS, {workers} policy nodes, seed {}",
-            trainer.cfg().env, trainer.cfg().seed
-        );
-        liayn_train::metrics::plot_curve(&opts.run_dir.join("learning_curve.png"), &title, &curve)?;
-    }
+    weights.publisher.flush(crate::feed::LAST_WEIGHTS_WAIT);
+    evaluations.finish(&trainer, &opts.run_dir)?;
     tracing::info!("{NODE_NAME}: {}", summary.line());
     Ok(summary)
 }
@@ -380,6 +319,86 @@ fn open_remote_sets<T: Transport>(
     Ok((remote_d, remote_actor))
 }
 
+/// Loads what the peer trainers sent since the last look: D, and the actor and its target.
+fn take_peer_weights(
+    trainer: &mut Trainer,
+    remote_d: &mut Option<RemoteSet>,
+    remote_actor: &mut Option<(RemoteSet, RemoteSet)>,
+) -> anyhow::Result<()> {
+    if let Some(r) = remote_d.as_mut() {
+        r.take(trainer, load_remote_discriminator)?;
+    }
+    if let Some((actor, target)) = remote_actor.as_mut() {
+        actor.take(trainer, |t, w| load_actor(&t.agent().actor, w))?;
+        target.take(trainer, load_remote_actor_target)?;
+    }
+    Ok(())
+}
+
+/// The live parameters of the learner: `eval.every` and `paused` (a node's checkpoints
+/// keep their period), applied between iterations.
+fn apply_live(live: &liayn_ros::node::LiveParams, trainer: &Trainer, eval_every: &mut u64, paused: &mut bool) {
+    live.apply(|name, value| {
+        let mut settings = LiveSettings {
+            eval_every: *eval_every,
+            checkpoint_every: trainer.cfg().checkpoint_every,
+            paused: *paused,
+        };
+        if !liayn_train::config::apply_live_parameter(&mut settings, name, value)
+            || settings.checkpoint_every != trainer.cfg().checkpoint_every
+        {
+            return false;
+        }
+        tracing::info!("parameter {name} set to {value} (from iteration {})", trainer.iterations());
+        (*eval_every, *paused) = (settings.eval_every, settings.paused);
+        true
+    });
+}
+
+/// The learner's weights out: the actor (and its normaliser) for the policy nodes, or the
+/// critic for a policy trainer (`critic`), and when each actor version went out.
+struct WeightsOut {
+    publisher: liayn_transport::Publisher<Weights>,
+    encoder: WeightsEncoder,
+    critic: bool,
+    published: Published,
+}
+
+impl WeightsOut {
+    /// How far behind the learner the actor that acted for a batch (`actor_version`) was:
+    /// in iterations for our own actor, in versions for a policy trainer's (at `remote`).
+    fn staleness(&self, actor_version: u64, remote: Option<u64>, iteration: u64) -> u32 {
+        if actor_version == 0 {
+            return 0;
+        }
+        let behind = match remote {
+            Some(v) => v.saturating_sub(actor_version),
+            None => self.published.iterations_behind(actor_version, iteration),
+        };
+        u32::try_from(behind).unwrap_or(u32::MAX)
+    }
+
+    fn publish(&mut self, trainer: &Trainer) -> anyhow::Result<()> {
+        let tensors = if self.critic {
+            liayn_transport::weights::tensors_of(trainer.agent().critic.params(), CRITIC_SET)?
+        } else {
+            let rms = &trainer.norm().rms;
+            actor_tensors(&trainer.agent().actor, rms.mean(), &rms.var())?
+        };
+        let counters = Counters {
+            learner_step: trainer.iterations(),
+            env_steps: trainer.env_steps(),
+        };
+        let msg = self.encoder.encode(tensors, counters, Default::default())?;
+        if let Err(e) = self.publisher.publish(msg) {
+            // Latest value: the next version goes out after the next iteration anyway.
+            tracing::debug!("{}: {e}", self.publisher.topic());
+        }
+        self.published.record(self.encoder.last_version(), trainer.iterations());
+        Ok(())
+    }
+}
+
 /// Where the learner's evaluations go: `eval.csv`, the learning curve, `/eval` and
 /// `/diagnostics` (and their bag).
 struct Evaluations {
@@ -389,6 +408,37 @@ struct Evaluations {
 }
 
 impl Evaluations {
+    /// The diagnostics' bag closed, the learning curve drawn.
+    fn finish(self, trainer: &Trainer, run_dir: &std::path::Path) -> anyhow::Result<()> {
+        let Evaluations { curve, mut diagnostics, .. } = self;
+        diagnostics.finish();
+        if !curve.is_empty() {
+            let title = format!(
+                "{}: SAM over DDS, {} policy nodes, seed {}",
+                trainer.cfg().env,
+                trainer.worker_count(),
+                trainer.cfg().seed
+            );
+            liayn_train::metrics::plot_curve(&run_dir.join("learning_curve.png"), &title, &curve)?;
+        }
+        Ok(())
+    }
+
+    /// Into `run_dir`: `eval.csv` afresh, or (a run resumed at iteration `resumed_at`) with
+    /// its rows up to there; the diagnostics' bag in `diagnostics/`.
+    fn open(run_dir: &std::path::Path, resumed_at: Option<u64>, mut diagnostics: DiagnosticsOut) -> anyhow::Result<Self> {
+        std::fs::create_dir_all(run_dir)
+            .with_context(|| format!("{}: cannot create the run directory", run_dir.display()))?;
+        diagnostics.record_to(&run_dir.join("diagnostics"))?;
+        let csv_path = run_dir.join("eval.csv");
+        let keep = resumed_at.map_or(Keep::Nothing, Keep::UpToIteration);
+        Ok(Evaluations {
+            csv: CsvLog::open_with(&csv_path, EVAL_COLUMNS, EVAL_COLUMNS.len(), keep)?,
+            curve: liayn_train::metrics::read_curve(&csv_path)?,
+            diagnostics,
+        })
+    }
+
     /// Evaluates the clean actor (the trainer's protocol) at `wall` seconds of the run, and
     /// writes, logs and publishes the result with the largest `staleness` since the last.
     fn record(&mut self, trainer: &mut Trainer, wall: f64, summary: &mut LearnerSummary, staleness: u32) -> anyhow::Result<()> {

@@ -550,3 +550,58 @@ fn skipping_constant_dimensions_changes_only_the_jacobian_diagnostics() {
         }
     }
 }
+
+/// Behaviour kept: the card's protocol on InvertedDoublePendulum, seed 0 (the shipped bag,
+/// `params/sam_wgangp_idp.yaml`, 1 worker, 1 thread, an evaluation every 1000 iterations),
+/// gives the first metrics row of `tests/fixtures/idp_seed0_card_first_evaluation.csv` to
+/// the printed digits, every column but the timing ones. The fixture was written by a
+/// binary built before the refactoring of issue 33 (2026-12-23); a change that moves the
+/// numbers on purpose rewrites it and says why.
+#[test]
+fn the_card_protocol_reproduces_its_first_evaluation_to_the_printed_digits() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let args: Vec<String> = [
+        "--ros-args".to_owned(),
+        "--params-file".to_owned(),
+        root.join("params/sam_wgangp_idp.yaml").display().to_string(),
+    ]
+    .into_iter()
+    .chain(
+        [
+            "env:=InvertedDoublePendulum".to_owned(),
+            format!("demos.path:={}", root.join("bags/idp_expert").display()),
+            "seed:=0".into(),
+            "workers:=1".into(),
+            "threads:=1".into(),
+            "total_env_steps:=2000".into(),
+            "wall_clock_hours:=0.0".into(),
+            "eval.every:=1000".into(),
+            "eval.episodes:=10".into(),
+            "checkpoint.every_env_steps:=20000".into(),
+        ]
+        .into_iter()
+        .flat_map(|p| ["-p".to_owned(), p]),
+    )
+    .collect();
+    let (_, ros) = liayn_ros::ros_args::split_ros_args(args).unwrap();
+    let cfg = TrainConfig::from_ros_args(&ros).unwrap();
+    let dir = tmp("card_first_evaluation");
+    train(cfg, &opts(&dir)).unwrap();
+    let rows = |path: &Path| -> Vec<Vec<String>> {
+        std::fs::read_to_string(path)
+            .unwrap()
+            .lines()
+            .map(|l| l.split(',').map(str::to_owned).collect())
+            .collect()
+    };
+    let expected = rows(&Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/idp_seed0_card_first_evaluation.csv"));
+    let got = rows(&dir.join("metrics.csv"));
+    assert_eq!(got[0], expected[0], "the metrics columns changed");
+    for (k, column) in expected[0].iter().enumerate() {
+        if TIMING_COLUMNS.contains(&column.as_str()) {
+            continue;
+        }
+        assert_eq!(got[1][k], expected[1][k], "column {column} of the first evaluation");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
