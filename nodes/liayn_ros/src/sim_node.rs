@@ -369,6 +369,9 @@ pub enum Rejection {
 /// take about a second here).
 pub const STALL_WARNING_S: f64 = 5.0;
 
+/// How often a simulator waiting for its first agent says so.
+const AGENT_WAIT_REPORT_EVERY: Duration = Duration::from_secs(10);
+
 /// What a re-send of an unanswered step tells the user.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ResendReport {
@@ -1031,9 +1034,23 @@ async fn lock_step(
     // than making new ones (each is a registration with the reactor).
     let stop = shutdown.wait().fuse();
     futures::pin_mut!(stop);
-    futures::select! {
-        () = out.step.wait_for_subscription(node.inner()).fuse() => {}
-        () = stop => return Ok(()),
+    // A simulator waits for its agent as long as it takes (a robot for its controller),
+    // saying every 10 s what it waits for.
+    {
+        let waiting_since = Instant::now();
+        let first_reader = out.step.wait_for_subscription(node.inner()).fuse();
+        futures::pin_mut!(first_reader);
+        loop {
+            futures::select! {
+                () = first_reader => break,
+                _ = FutureExt::fuse(tokio::time::sleep(AGENT_WAIT_REPORT_EVERY)) => tracing::info!(
+                    "lock-step: still no agent after {:.0} s: waiting for a subscriber of {} (and a publisher on {action_topic})",
+                    waiting_since.elapsed().as_secs_f64(),
+                    out.step_topic,
+                ),
+                () = stop => return Ok(()),
+            }
+        }
     }
     let wanted = sim.config.wait_for_subscribers;
     if wanted > 1 {
