@@ -31,13 +31,15 @@ HERE = Path(__file__).resolve().parent
 
 
 def step_log_times(bag: Path, topic: str) -> list[tuple[int, int, int, bool]]:
-    """(log time, episode, step, episode ended) of every message on `topic`, in order."""
+    """(log time, episode, step, episode ended) of every message on `topic`, in the order the
+    recorder took them. That is the stream's order; the log time is when a sample arrived,
+    so a sample lost once and repaired carries a later log time than the ones after it."""
     (mcap_path,) = bag.glob("*.mcap")
     out = []
     with mcap_path.open("rb") as f:
         for _s, channel, message, msg in make_reader(
             f, decoder_factories=[DecoderFactory()]
-        ).iter_decoded_messages(topics=[topic]):
+        ).iter_decoded_messages(topics=[topic], log_time_order=False):
             out.append((message.log_time, msg.episode, msg.step, msg.terminated or msg.truncated))
     return out
 
@@ -68,7 +70,8 @@ def test_a_killed_reader_does_not_stall_the_simulator(liayn, tmp_path, ros_names
     steps = step_log_times(live_bag, topic)
     after = [lt for lt, *_ in steps if lt > killed_at]
     assert len(after) > 5000, len(after)  # the run went on well past the kill
-    gaps = [(b[0] - a[0]) / 1e9 for a, b in zip(steps, steps[1:])]
+    arrivals = sorted(lt for lt, *_ in steps)
+    gaps = [(b - a) / 1e9 for a, b in zip(arrivals, arrivals[1:])]
     worst = max(gaps)
     assert worst < 2.0, f"the simulator stalled {worst:.2f} s after its reader was killed"
     # nothing lost for the live reader: consecutive transitions throughout
