@@ -23,7 +23,7 @@ use liayn_ros::agent::{serve, AgentSpec};
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::params::ParamValue;
 use liayn_ros::ros_args::{RemapRule, RosArgs};
-use liayn_ros::sim_node;
+use liayn_nodes::sim_node;
 
 use crate::expert::{load_policy, short_name};
 

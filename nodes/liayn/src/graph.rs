@@ -19,12 +19,15 @@ use std::thread;
 
 use anyhow::Context;
 use liayn_nodes::feed::TrainerNodeOptions;
+use liayn_nodes::discriminator_node::DiscriminatorRole;
+use liayn_nodes::policy_trainer_node::PolicyTrainerRole;
+use liayn_nodes::trainer_node::{self, TrainerNodeSummary};
 use liayn_nodes::{learner_node, policy_node};
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::params::ParamValue;
 use liayn_ros::ros_args::{RemapRule, RosArgs};
 use liayn_ros::shutdown::Shutdown;
-use liayn_ros::sim_node;
+use liayn_nodes::sim_node;
 use liayn_train::config::{DemoSourceKind, Mode};
 use liayn_train::TrainConfig;
 use liayn_transport::{Bus, InProcess};
@@ -331,20 +334,20 @@ struct SplitTrainer<S> {
     line: fn(&S) -> String,
 }
 
-const POLICY_TRAINER: SplitTrainer<liayn_nodes::policy_trainer_node::PolicyTrainerSummary> = SplitTrainer {
+const POLICY_TRAINER: SplitTrainer<TrainerNodeSummary> = SplitTrainer {
     name: liayn_nodes::policy_trainer_node::NODE_NAME,
     label: "policy trainer",
-    serve: liayn_nodes::policy_trainer_node::serve::<InProcess>,
-    run: liayn_nodes::policy_trainer_node::run,
-    line: liayn_nodes::policy_trainer_node::PolicyTrainerSummary::line,
+    serve: trainer_node::serve::<PolicyTrainerRole, InProcess>,
+    run: trainer_node::run::<PolicyTrainerRole>,
+    line: TrainerNodeSummary::line,
 };
 
-const DISCRIMINATOR: SplitTrainer<liayn_nodes::discriminator_node::DiscriminatorSummary> = SplitTrainer {
+const DISCRIMINATOR: SplitTrainer<TrainerNodeSummary> = SplitTrainer {
     name: liayn_nodes::discriminator_node::NODE_NAME,
     label: "discriminator",
-    serve: liayn_nodes::discriminator_node::serve::<InProcess>,
-    run: liayn_nodes::discriminator_node::run,
-    line: liayn_nodes::discriminator_node::DiscriminatorSummary::line,
+    serve: trainer_node::serve::<DiscriminatorRole, InProcess>,
+    run: trainer_node::run::<DiscriminatorRole>,
+    line: TrainerNodeSummary::line,
 };
 
 /// What every split trainer node of the run is started with.

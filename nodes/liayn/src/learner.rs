@@ -102,7 +102,7 @@ pub fn run_discriminator(args: TrainerNodeArgs, ros: RosArgs) -> anyhow::Result<
     use liayn_nodes::discriminator_node as d;
     let (cfg, run_dir, setup) = node_of(d::NODE_NAME, args.run_dir, args.resume, ros)?;
     let opts = TrainerNodeOptions { run_dir, resume: args.resume };
-    println!("{}", d::run(setup, cfg, &opts)?.line());
+    println!("{}", liayn_nodes::trainer_node::run::<d::DiscriminatorRole>(setup, cfg, &opts)?.line());
     Ok(())
 }
 
@@ -112,7 +112,7 @@ pub fn run_policy_trainer(args: TrainerNodeArgs, ros: RosArgs) -> anyhow::Result
     use liayn_nodes::policy_trainer_node as p;
     let (cfg, run_dir, setup) = node_of(p::NODE_NAME, args.run_dir, args.resume, ros)?;
     let opts = TrainerNodeOptions { run_dir, resume: args.resume };
-    println!("{}", p::run(setup, cfg, &opts)?.line());
+    println!("{}", liayn_nodes::trainer_node::run::<p::PolicyTrainerRole>(setup, cfg, &opts)?.line());
     Ok(())
 }
 

@@ -1,9 +1,9 @@
 //! `liayn random-agent`: answers each simulator step with a uniform random action
-//! ([`liayn_ros::random_agent`]).
+//! ([`liayn_nodes::random_agent`]).
 
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::params::ParamValue;
-use liayn_ros::random_agent;
+use liayn_nodes::random_agent;
 use liayn_ros::ros_args::RosArgs;
 
 #[derive(clap::Args)]

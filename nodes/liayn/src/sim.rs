@@ -1,4 +1,4 @@
-//! `liayn sim`: the simulator node ([`liayn_ros::sim_node`]).
+//! `liayn sim`: the simulator node ([`liayn_nodes::sim_node`]).
 //!
 //! The flags are shorthands for the node's parameters; giving one and also `-p` for the
 //! same parameter is an error.
@@ -6,7 +6,7 @@
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::params::ParamValue;
 use liayn_ros::ros_args::RosArgs;
-use liayn_ros::sim_node;
+use liayn_nodes::sim_node;
 
 #[derive(clap::Args)]
 pub struct Args {

@@ -50,7 +50,7 @@
 use candle_core::{DType, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::discriminator::sigmoid;
+use crate::logistic::sigmoid;
 use crate::nets::DiscriminatorWeights;
 use crate::penalty::row_norms;
 use crate::reward::{RewardForm, REWARD_EPS};

@@ -31,6 +31,7 @@ use crate::nets::Discriminator;
 use crate::optim::{Adam, AdamConfig};
 use crate::penalty::{penalty_from_gradient, penalty_points, row_norms, PenaltyConfig};
 use crate::reward::{reward_from_logits, RewardForm};
+pub use crate::logistic::{sigmoid, softplus};
 use crate::Result;
 
 /// Options of the discriminator loss; `Default` is the paper's configuration.
@@ -94,20 +95,6 @@ pub struct DiscriminatorMetrics {
     pub agent_accuracy: f64,
     /// The total classification loss (penalty excluded).
     pub loss: f64,
-}
-
-/// `softplus(x) = log(1 + e^x) = max(x, 0) + log(1 + e^{-|x|})`, differentiable.
-pub fn softplus(x: &Tensor) -> Result<Tensor> {
-    Ok((x.relu()? + (x.abs()?.neg()?.exp()? + 1.0)?.log()?)?)
-}
-
-/// `sigmoid(x) = exp(-softplus(-x))`, from differentiable primitives. Not as
-/// `1 / (1 + e^-x)`: where `e^-x` overflows (x < -88 in f32, a confident unconstrained D)
-/// that form's gradient is `0 x inf = NaN`, which reached the weights through the entropy
-/// bonus and the penalty and made NoGP-SN runs stop with NaN actions. (`(1 + tanh(x/2)) / 2`
-/// is stable too but loses the tail's relative precision that `log D` needs.)
-pub fn sigmoid(x: &Tensor) -> Result<Tensor> {
-    Ok(softplus(&x.neg()?)?.neg()?.exp()?)
 }
 
 fn scalar(t: &Tensor) -> Result<f64> {

@@ -7,6 +7,7 @@
 //! | [`ops`] | fused CPU kernels as candle custom ops (dense + LayerNorm + activation, Polyak) |
 //! | [`nets`] | MLP, actor, twin critics, spectrally normalised discriminator, parameter sets |
 //! | [`penalty`] | gradient penalties (WGAN-GP, DRAGAN, NAGARD, NoGP), soft C-validity |
+//! | [`logistic`] | sigmoid and softplus, finite with finite gradients at any logit |
 //! | [`discriminator`] | the discriminator's loss: BCE, label smoothing, entropy, PU |
 //! | [`reward`] | the surrogate reward from D: minimax, non-saturating, sum |
 //! | [`pool`] | the kernels' second thread, handed work at spin-lock latency |
@@ -51,6 +52,7 @@ pub mod diagnostics;
 pub mod discriminator;
 pub mod error;
 pub mod forward_model;
+pub mod logistic;
 pub mod nets;
 pub mod noise;
 pub mod normalizer;

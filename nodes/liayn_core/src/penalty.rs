@@ -159,7 +159,7 @@ fn chain_sigmoid(logits: &Tensor, g: &Tensor, on_logit: bool) -> Result<Tensor> 
     }
     // dD/df = D (1 - D), from the logits with differentiable primitives (a sigmoid whose
     // own gradient stays finite at saturated logits).
-    let p = crate::discriminator::sigmoid(logits)?;
+    let p = crate::logistic::sigmoid(logits)?;
     let dsig = (&p * (1.0 - &p)?)?;
     Ok(g.broadcast_mul(&dsig.unsqueeze(1)?)?)
 }

@@ -12,7 +12,7 @@
 use candle_core::Tensor;
 use serde::{Deserialize, Serialize};
 
-use crate::discriminator::sigmoid;
+use crate::logistic::sigmoid;
 use crate::Result;
 
 /// The `eps` inside the logarithms.

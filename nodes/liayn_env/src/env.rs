@@ -117,7 +117,7 @@ impl Env {
         let (task, model): (&'static dyn Task, _) = match resolve(name)? {
             Resolved::Builtin(slot) => {
                 let task = crate::tasks::TASKS[slot];
-                (task, crate::sim::cached_model(slot, task)?)
+                (task, crate::tasks::cached_model(slot, task)?)
             }
             Resolved::File(task) => (task, task.model()),
         };

@@ -3,7 +3,7 @@
 //! Every environment is a [`Task`] (the task-specific parts: observation, reward,
 //! termination, noise scales) on top of one [`Sim`] (the MuJoCo parts, identical for all).
 
-use std::sync::{Arc, OnceLock};
+use std::sync::Arc;
 
 use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase, MjtTrn};
 use rand::Rng;
@@ -93,26 +93,6 @@ pub(crate) trait Task: Sync {
     /// Reward terms and termination after the step. `action` is the action as given,
     /// `dt` the env step length in seconds.
     fn outcome(&self, data: &Data, before: [f64; 2], action: &[f64], dt: f64) -> Outcome;
-}
-
-/// One compiled model per task, shared by every `Env` of that task (`mjModel` is read-only
-/// during simulation). Compilation errors are kept so every later `Env::new` reports them too.
-pub(crate) fn cached_model(slot: usize, task: &dyn Task) -> Result<Arc<MjModel>> {
-    static MODELS: [OnceLock<std::result::Result<Arc<MjModel>, String>>; crate::tasks::BUILTIN] =
-        [const { OnceLock::new() }; crate::tasks::BUILTIN];
-    let env = task.spec().name;
-    let cell = MODELS.get(slot).ok_or_else(|| EnvError::Model {
-        env,
-        reason: format!("no model slot {slot}"),
-    })?;
-    cell.get_or_init(|| {
-        check_library_version()?;
-        MjModel::from_xml_string(task.xml())
-            .map(Arc::new)
-            .map_err(|e| e.to_string())
-    })
-    .clone()
-    .map_err(|reason| EnvError::Model { env, reason })
 }
 
 /// mujoco-rs panics when the loaded `libmujoco` is not the version its bindings were made

@@ -24,19 +24,16 @@
 //! Policy nodes should wait for both trainers before acting (`-p trainers:=2`), so that
 //! neither misses the first batches.
 
-use std::time::{Duration, Instant};
-
 use candle_core::{Device, Tensor as CandleTensor};
-use liayn_msgs::msg::{TransitionBatch, Weights};
-use liayn_ros::launch::NodeSetup;
-use liayn_ros::shutdown::Shutdown;
+use liayn_msgs::msg::Weights;
 use liayn_train::config::Mode;
 use liayn_core::discriminator::DiscriminatorLearner;
 use liayn_train::{TrainConfig, Trainer};
 use liayn_transport::weights::{tensors_of, Layout, NamedTensor, ReceivedWeights, WeightsError};
 use liayn_transport::{Counters, QosKind, Transport, WeightsEncoder};
 
-use crate::feed::{LAST_WEIGHTS_WAIT, open_trainer, Budget, Feed, NodeCheckpoints, TrainerNodeOptions};
+use crate::feed::{NodeState, LAST_WEIGHTS_WAIT};
+use crate::trainer_node::Role;
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "discriminator";
@@ -110,106 +107,76 @@ pub fn load_discriminator(disc: &mut DiscriminatorLearner, w: &ReceivedWeights) 
     })
 }
 
-/// What a run did.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct DiscriminatorSummary {
-    pub iterations: u64,
-    pub env_steps: u64,
-    pub batches: u64,
-    pub refused_batches: u64,
-    pub version: u64,
+/// The discriminator trainer's part of the trainer-node loop ([`crate::trainer_node`]):
+/// an iteration is D's steps, and D's weights go out after each.
+pub struct DiscriminatorRole {
+    out: liayn_transport::Publisher<Weights>,
+    encoder: WeightsEncoder,
+    version: u64,
 }
 
-impl DiscriminatorSummary {
-    pub fn line(&self) -> String {
-        format!(
-            "summary: iterations={} env_steps={} batches={} refused_batches={} version={}",
-            self.iterations, self.env_steps, self.batches, self.refused_batches, self.version
-        )
-    }
-}
-
-/// Runs the node on DDS until a signal asks it to stop or `total_env_steps` is reached.
-pub fn run(setup: NodeSetup, cfg: TrainConfig, opts: &TrainerNodeOptions) -> anyhow::Result<DiscriminatorSummary> {
-    let shutdown = setup.shutdown.clone();
-    crate::feed::on_dds(&setup, NODE_NAME, &cfg.clone(), |t| serve(t, cfg, opts, &shutdown))
-}
-
-/// The node's loop on any transport.
-pub fn serve<T: Transport>(
-    t: &mut T,
-    cfg: TrainConfig,
-    opts: &TrainerNodeOptions,
-    shutdown: &Shutdown,
-) -> anyhow::Result<DiscriminatorSummary> {
-    anyhow::ensure!(cfg.mode == Mode::Imitation, "the discriminator trainer runs imitation (mode: imitation)");
-    let total = cfg.total_env_steps;
-    let Some((mut trainer, resumed)) = open_trainer(t, cfg, &opts.run_dir, opts.resume, shutdown)? else {
-        return Ok(DiscriminatorSummary::default());
-    };
-    // The run's own settings (a resumed run keeps its checkpoint's; only the budget is
-    // this launch's), read before the checkpoints take rollout_len over.
-    let rollout = trainer.cfg().rollout_len as u64;
-    let checkpoints = NodeCheckpoints::hold(&mut trainer, opts.run_dir.clone());
-    let start = Instant::now();
-    let elapsed_before = trainer.elapsed_before_s();
-    let mut batches = t.stream_subscription::<TransitionBatch>("/transitions", trainer.worker_count())?;
-    let out = t.publisher::<Weights>("/weights/discriminator", QosKind::Latest)?;
-    let mut encoder = match resumed {
-        Some(state) => WeightsEncoder::resuming(DISCRIMINATOR_SET, state.next_version_after()),
-        None => WeightsEncoder::new(DISCRIMINATOR_SET),
-    };
-    let publish = |trainer: &Trainer, encoder: &mut WeightsEncoder| -> anyhow::Result<u64> {
+impl DiscriminatorRole {
+    fn publish(&mut self, trainer: &Trainer) -> anyhow::Result<()> {
         let disc = trainer.discriminator().expect("imitation has a discriminator");
         let counters = Counters {
             learner_step: trainer.iterations(),
             env_steps: trainer.env_steps(),
         };
-        let msg = encoder.encode(discriminator_tensors(disc)?, counters, Default::default())?;
-        if let Err(e) = out.publish(msg) {
-            tracing::debug!("{}: {e}", out.topic());
+        let msg = self.encoder.encode(discriminator_tensors(disc)?, counters, Default::default())?;
+        if let Err(e) = self.out.publish(msg) {
+            tracing::debug!("{}: {e}", self.out.topic());
         }
-        Ok(encoder.last_version())
-    };
-    publish(&trainer, &mut encoder)?;
-    tracing::info!("taking {} from {} workers, publishing {}", batches.topic(), trainer.worker_count(), out.topic());
-    let mut feed = Feed::new(&trainer, rollout);
-    let mut summary = DiscriminatorSummary::default();
-    let mut last_log = Instant::now();
-    let mut budget = Budget::new(total);
-    while budget.go_on(&trainer, &feed, shutdown) {
-        match batches.recv_timeout(Duration::from_millis(20)) {
-            Ok(Some(batch)) if budget.taking(&trainer) => feed.ingest(&mut trainer, &batch, batches.topic())?,
-            Ok(Some(_)) => {}
-            Ok(None) => {}
-            Err(e) => tracing::error!("{}: {e}", batches.topic()),
-        }
-        feed.report_wait(Instant::now(), batches.topic(), Some(batches.publisher_count()));
-        while !shutdown.requested() && feed.take_iteration(Instant::now()) {
-            trainer.discriminator_iteration()?;
-            summary.version = publish(&trainer, &mut encoder)?;
-            if checkpoints.due(&mut trainer) {
-                checkpoints.save(&mut trainer, encoder.last_version(), elapsed_before + start.elapsed().as_secs_f64(), 0)?;
-            }
-        }
-        if last_log.elapsed() >= Duration::from_secs(10) {
-            tracing::info!(
-                "it {:>7} | env steps {:>8} | D version {}",
-                trainer.iterations(),
-                trainer.env_steps(),
-                summary.version
-            );
-            last_log = Instant::now();
-        }
+        self.version = self.encoder.last_version();
+        Ok(())
     }
-    checkpoints.save(&mut trainer, encoder.last_version(), elapsed_before + start.elapsed().as_secs_f64(), 0)?;
-    // The critic trainer's last iteration waits for our last D.
-    out.flush(LAST_WEIGHTS_WAIT);
-    summary.iterations = trainer.iterations();
-    summary.env_steps = trainer.env_steps();
-    (summary.batches, summary.refused_batches) = (feed.batches, feed.refused);
-    tracing::info!("{NODE_NAME}: {}", summary.line());
-    Ok(summary)
+}
+
+impl Role for DiscriminatorRole {
+    const NAME: &'static str = NODE_NAME;
+
+    fn check(cfg: &TrainConfig) -> anyhow::Result<()> {
+        anyhow::ensure!(cfg.mode == Mode::Imitation, "the discriminator trainer runs imitation (mode: imitation)");
+        Ok(())
+    }
+
+    fn open<T: Transport>(t: &mut T, trainer: &Trainer, resumed: Option<NodeState>) -> anyhow::Result<Self> {
+        let mut role = DiscriminatorRole {
+            out: t.publisher::<Weights>("/weights/discriminator", QosKind::Latest)?,
+            encoder: match resumed {
+                Some(state) => WeightsEncoder::resuming(DISCRIMINATOR_SET, state.next_version_after()),
+                None => WeightsEncoder::new(DISCRIMINATOR_SET),
+            },
+            version: 0,
+        };
+        role.publish(trainer)?;
+        Ok(role)
+    }
+
+    fn topics(&self) -> String {
+        format!(", publishing {}", self.out.topic())
+    }
+
+    fn iterate(&mut self, trainer: &mut Trainer) -> anyhow::Result<()> {
+        trainer.discriminator_iteration()?;
+        self.publish(trainer)
+    }
+
+    fn saved_version(&self) -> u64 {
+        self.encoder.last_version()
+    }
+
+    fn version(&self) -> u64 {
+        self.version
+    }
+
+    fn status(&self) -> String {
+        format!("D version {}", self.version)
+    }
+
+    fn flush(&self) {
+        // The critic trainer's last iteration waits for our last D.
+        self.out.flush(LAST_WEIGHTS_WAIT);
+    }
 }
 
 #[cfg(test)]

@@ -566,12 +566,6 @@ impl NodeCheckpoints {
         }
     }
 
-    /// Whether a periodic checkpoint is due (every `checkpoint.every_env_steps`); if so,
-    /// the next one is scheduled.
-    pub fn due(&self, trainer: &mut Trainer) -> bool {
-        trainer.checkpoint_due()
-    }
-
     /// A checkpoint of `trainer` and the node's `weights_version`.
     pub fn save(&self, trainer: &mut Trainer, weights_version: u64, elapsed_s: f64, csv_rows: u64) -> anyhow::Result<()> {
         let state = NodeState {

@@ -244,7 +244,7 @@ pub fn serve<T: Transport>(
                 evaluations.record(&mut trainer, wall, &mut summary, staleness)?;
                 staleness = 0;
             }
-            if checkpoints.due(&mut trainer) {
+            if trainer.checkpoint_due() {
                 save(
                     &mut trainer,
                     weights.encoder.last_version(),

@@ -10,9 +10,12 @@
 //! | [`explorer`] | acting with parameter + OU noise, away from the env (pure) |
 //! | [`feed`] | transitions into a trainer's replays, and Algorithm 1's schedule over the workers |
 //! | [`learner_node`] | SAM's learners fed by the policy nodes' transitions, actor weights out |
+//! | [`trainer_node`] | the loop every trainer node split off the learner shares, generic over its role |
 //! | [`policy_trainer_node`] | the policy trainer: actor steps against the critic trainer's critic, actor and actor target out |
 //! | [`policy_node`] | the policy node: lock-step with a simulator, transitions out, actor in |
+//! | [`sim_node`] | the MuJoCo simulator node on DDS, and the simulation it steps |
 //! | [`sim`] | the simulator node on any transport (the composed graph's in-process bus) |
+//! | [`random_agent`] | a node answering each step with a uniform random action |
 
 pub mod diagnostics;
 pub mod discriminator_node;
@@ -23,4 +26,7 @@ pub mod learner_node;
 pub mod deploy_node;
 pub mod policy_node;
 pub mod policy_trainer_node;
+pub mod random_agent;
 pub mod sim;
+pub mod sim_node;
+pub mod trainer_node;

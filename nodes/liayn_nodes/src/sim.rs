@@ -3,7 +3,7 @@
 //! topics (`step`, `joint_states`, `/clock` out; `action`, `reset` in), in lock-step with a
 //! policy node: publish a step, apply the first action that answers it, publish the next.
 //! A stale answer or a bad action is logged and dropped; an unanswered step is published
-//! again after `resend_period` seconds. On DDS, `liayn_ros::sim_node::run` stays the node,
+//! again after `resend_period` seconds. On DDS, [`crate::sim_node::run`] stays the node,
 //! with the QoS profiles that ROS 2 tools match.
 
 use std::time::{Duration, Instant};
@@ -12,7 +12,7 @@ use liayn_msgs::msg::{Action, EnvStep, Reset};
 use liayn_msgs::rosgraph_msgs::Clock;
 use liayn_msgs::sensor_msgs::JointState;
 use liayn_ros::shutdown::Shutdown;
-use liayn_ros::sim_node::{log_resend, Policy, SimConfig, SimOutputs, SimSummary, Simulation};
+use crate::sim_node::{log_resend, Policy, SimConfig, SimOutputs, SimSummary, Simulation};
 use liayn_transport::{PublishError, Publisher, QosKind, Transport};
 
 /// How often the loop looks at `reset` and the shutdown flag while it waits for an action.
@@ -36,10 +36,13 @@ impl SimOutputs for TransportOutputs {
         let _ = self.joint_states.publish(msg);
     }
 
-    fn step(&mut self, msg: EnvStep) -> liayn_ros::Result<()> {
-        self.step.publish(msg).map_err(|e: PublishError<EnvStep>| liayn_ros::Error::Publish {
-            topic: self.step.topic().to_owned(),
-            reason: e.to_string(),
+    fn step(&mut self, msg: EnvStep) -> crate::sim_node::Result<()> {
+        self.step.publish(msg).map_err(|e: PublishError<EnvStep>| {
+            liayn_ros::Error::Publish {
+                topic: self.step.topic().to_owned(),
+                reason: e.to_string(),
+            }
+            .into()
         })
     }
 }
@@ -66,7 +69,7 @@ pub fn serve<T: Transport>(t: &mut T, config: SimConfig, shutdown: &Shutdown) ->
     let action_topic = actions.topic().to_owned();
     tracing::info!(
         "{}: env {}, seed {}, lock-step: publishing {}, waiting for an agent on {action_topic}",
-        liayn_ros::sim_node::NODE_NAME,
+        crate::sim_node::NODE_NAME,
         sim.config().env,
         sim.config().seed,
         out.step.topic()
@@ -146,8 +149,8 @@ mod tests {
         let mut flags = vec![("env", "test", ParamValue::String("InvertedDoublePendulum".into()))];
         flags.extend(extra.iter().map(|(k, v)| (*k, "test", v.clone())));
         let setup = NodeSetup::new(
-            liayn_ros::sim_node::NODE_NAME,
-            liayn_ros::sim_node::declarations(),
+            crate::sim_node::NODE_NAME,
+            crate::sim_node::declarations(),
             RosArgs::default(),
             &flags,
         )

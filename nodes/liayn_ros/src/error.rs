@@ -25,8 +25,6 @@ pub enum Error {
     Node { node: String, reason: String },
     #[error("DDS: publishing on {topic} failed: {reason}")]
     Publish { topic: String, reason: String },
-    #[error(transparent)]
-    Env(#[from] liayn_env::EnvError),
     #[error("cannot install the signal handlers: {0}")]
     Signals(#[source] std::io::Error),
 }

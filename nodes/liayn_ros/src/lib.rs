@@ -1,4 +1,5 @@
-//! ROS 2 plumbing for liayn, shared by every node, and the simulator node itself.
+//! ROS 2 plumbing for liayn, shared by every node. No MuJoCo and no env here: the
+//! simulator node is `liayn_nodes::sim_node`.
 //!
 //! | module | what |
 //! |---|---|
@@ -12,9 +13,7 @@
 //! | [`logging`] | tracing output with `--log-level` |
 //! | [`entry`] | the `main` of every executable: arguments, logging, errors, exit codes, allocator |
 //! | [`launch`] | the start-up every node binary shares |
-//! | [`sim_node`] | the MuJoCo simulator node |
 //! | [`agent`] | the agent side of lock-step, for any policy |
-//! | [`random_agent`] | a node answering each step with a uniform random action |
 
 // The errors carry the key, the node and where a value came from, so a person can fix the
 // command line from the message alone; they occur at start-up, never per message.
@@ -30,10 +29,8 @@ pub mod names;
 pub mod node;
 pub mod params;
 pub mod qos;
-pub mod random_agent;
 pub mod ros_args;
 pub mod rosout;
 pub mod shutdown;
-pub mod sim_node;
 
 pub use error::{Error, Result};

@@ -13,7 +13,7 @@ use liayn_ros::ros_args::RosArgs;
 
 use crate::config::TrainConfig;
 use crate::error::{Result, TrainError};
-use crate::trainer::RunOptions;
+use crate::run::RunOptions;
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct TrainArgs {

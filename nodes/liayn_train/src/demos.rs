@@ -16,7 +16,7 @@ use liayn_core::absorbing::{absorbing_state, AbsorbingMode};
 use liayn_env::Env;
 use rand::Rng;
 
-use crate::checkpoint::Policy;
+use crate::policy::Policy;
 use crate::error::{Result, TrainError};
 use crate::worker::mix_seed;
 

@@ -4,13 +4,18 @@
 //! | module | what |
 //! |---|---|
 //! | [`config`] | [`TrainConfig`]: every hyper-parameter and ablation switch, paper defaults, ROS 2 params YAML |
-//! | [`learner`] | the TD3 and discriminator learners on liayn_core's losses, with exportable state |
 //! | [`worker`] | a rollout worker: env, seeds, exploration noise, replay |
 //! | [`demos`] | demonstration sources, temporal dropout, absorbing wrapping of expert pairs |
-//! | [`trainer`] | the loop of Algorithm 1, evaluation, the run directory |
-//! | [`checkpoint`] | exact checkpoints (safetensors + JSON manifest), resume, trained policies |
+//! | [`trainer`] | the state of a run and one iteration of Algorithm 1 (D steps, agent steps), the evaluation |
+//! | [`run`] | a run: the iterations to the budget, evaluations, checkpoints, progress, live settings |
+//! | [`checkpoint`] | exact checkpoints of a run's whole state, resume |
+//! | [`tensor_files`] | safetensors files read back checked, the checkpoint directory and its manifest |
+//! | [`policy`] | trained policies: the actor and normaliser, exported and loaded |
+//! | [`onnx`] | a policy as an ONNX model |
 //! | [`metrics`] | the metrics CSV, the learning-curve PNG |
 //! | [`diagnostics`] | the Lipschitz diagnostics of an evaluation (C-validity, G, M, H, the bound), the `LipschitzDiagnostics` message |
+//! | [`cli`] | `liayn train`'s command line |
+//! | [`error`] | the crate's error type |
 //!
 //! ```no_run
 //! # fn main() -> liayn_train::Result<()> {
@@ -34,12 +39,15 @@ pub mod error;
 pub mod metrics;
 pub mod onnx;
 pub mod policy;
+pub mod run;
+pub mod tensor_files;
 pub mod trainer;
 pub mod worker;
 
 pub use config::TrainConfig;
 pub use error::{Result, TrainError};
-pub use trainer::{EvalResult, LiveSettings, NoObserver, Observer, RunOptions, Summary, Trainer};
+pub use run::{LiveSettings, NoObserver, Observer, RunOptions, Summary};
+pub use trainer::{EvalResult, Trainer};
 
 /// Trains a fresh run with `cfg` into `opts.run_dir` (Algorithm 1, or TD3 with
 /// `mode: task_reward`).

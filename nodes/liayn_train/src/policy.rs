@@ -45,7 +45,7 @@ use rand_chacha::ChaCha8Rng;
 use safetensors::SafeTensors;
 use serde_json::json;
 
-use crate::checkpoint::{self, Loaded, Tensors};
+use crate::tensor_files::{self, Loaded, Tensors};
 use crate::config::TrainConfig;
 use crate::error::{ckpt_err, io_err, Result};
 use crate::worker::{act_clean, ObsNormalizer};
@@ -79,7 +79,7 @@ pub struct Policy {
 
 impl Policy {
     /// Loads a policy from `path`: an exported policy (its `policy.safetensors` or the
-    /// directory holding one) or a training checkpoint (see [`checkpoint::resolve`]).
+    /// directory holding one) or a training checkpoint (see [`crate::checkpoint::resolve`]).
     pub fn load(path: &Path) -> Result<Self> {
         if path.is_file() {
             return Self::load_exported(path);
@@ -92,8 +92,8 @@ impl Policy {
 
     /// The actor of checkpoint `path`.
     pub fn load_checkpoint(path: &Path) -> Result<Self> {
-        let dir = checkpoint::resolve(path)?;
-        let m = checkpoint::read_manifest(&dir)?;
+        let dir = tensor_files::resolve(path)?;
+        let m = tensor_files::read_manifest(&dir)?;
         let cfg = TrainConfig::from_file(&dir.join("params.yaml"))?;
         let spec = liayn_env::spec(&cfg.env)?;
         let actor = new_actor(&cfg.env, cfg.obs_dim(spec.obs_dim), cfg.actor_hidden.clone())?;
@@ -204,7 +204,7 @@ impl Policy {
                         ),
                     ));
                 }
-                crate::checkpoint::check_weights(file, &format!("actor.l{i}.{what}"), &data)?;
+                crate::tensor_files::check_weights(file, &format!("actor.l{i}.{what}"), &data)?;
                 v.set(&Tensor::from_vec(data, v.shape(), &Device::Cpu)?)?;
             }
         }

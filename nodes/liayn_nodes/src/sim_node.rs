@@ -43,12 +43,28 @@ use rand::{Rng, SeedableRng};
 use ros2_client::log::LogLevel;
 use ros2_client::{Publisher, WriteError};
 
-use crate::error::{Error, Result};
-use crate::launch::NodeSetup;
-use crate::node::{LiveParams, RosNode};
-use crate::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
-use crate::qos;
-use crate::shutdown::Shutdown;
+use liayn_ros::launch::NodeSetup;
+use liayn_ros::node::{LiveParams, RosNode};
+use liayn_ros::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
+use liayn_ros::qos;
+use liayn_ros::shutdown::Shutdown;
+
+/// What stops a simulator: its ROS side (DDS, parameters, signals) or its model.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error(transparent)]
+    Ros(#[from] liayn_ros::Error),
+    #[error(transparent)]
+    Env(#[from] liayn_env::EnvError),
+}
+
+impl From<ParamError> for SimError {
+    fn from(e: ParamError) -> SimError {
+        SimError::Ros(e.into())
+    }
+}
+
+pub type Result<T, E = SimError> = std::result::Result<T, E>;
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "sim";
@@ -115,7 +131,7 @@ pub fn declarations() -> Vec<ParamDecl> {
             "real-time factor: 1.0 is real time, 0 as fast as possible (live: takes effect at \
              the next step)",
         )
-        .live(crate::params::live::non_negative),
+        .live(liayn_ros::params::live::non_negative),
         ParamDecl::new(
             "resend_period",
             ParamValue::Double(1.0),
@@ -493,7 +509,7 @@ pub struct Simulation {
     start_pending: bool,
     /// Refused actions are logged once a second with a count: a namesake simulator's
     /// agent sends one per step (22887 lines in 20 s, once).
-    rejections_logged: crate::logging::RateLimit,
+    rejections_logged: liayn_ros::logging::RateLimit,
 }
 
 impl Simulation {
@@ -508,7 +524,7 @@ impl Simulation {
             env.joint_efforts().len(),
         );
         if p != n || v != n || e != n {
-            return Err(Error::Env(liayn_env::EnvError::Model {
+            return Err(SimError::Env(liayn_env::EnvError::Model {
                 env: spec.name,
                 reason: format!("{n} joint names but {p} positions, {v} velocities, {e} efforts"),
             }));
@@ -530,7 +546,7 @@ impl Simulation {
             last_progress: (Instant::now(), 0),
             live: LiveParams::default(),
             start_pending: false,
-            rejections_logged: crate::logging::RateLimit::new(Duration::from_secs(1)),
+            rejections_logged: liayn_ros::logging::RateLimit::new(Duration::from_secs(1)),
         })
     }
 
@@ -847,10 +863,11 @@ fn publish_control<M: serde::Serialize>(
                 msg = data;
             }
             Err(e) => {
-                return Err(Error::Publish {
+                return Err(liayn_ros::Error::Publish {
                     topic: topic.to_owned(),
                     reason: e.to_string(),
-                })
+                }
+                .into())
             }
         }
     }
@@ -1135,7 +1152,7 @@ async fn lock_step(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ros_args::split_ros_args;
+    use liayn_ros::ros_args::split_ros_args;
 
     #[test]
     fn a_resend_warns_only_once_the_agent_has_answered_and_then_stalled() {

@@ -1,5 +1,5 @@
 //! A node that answers every `step` with a uniform random action on `action`: the
-//! smallest agent for the simulator's lock-step mode ([`crate::agent`]), used by the tests
+//! smallest agent for the simulator's lock-step mode ([`liayn_ros::agent`]), used by the tests
 //! and the closed-loop benchmark.
 //!
 //! The action bounds come from the environment named by `env`, which must be the
@@ -8,10 +8,9 @@
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
-use crate::agent::{serve, AgentSpec};
-use crate::error::Result;
-use crate::launch::NodeSetup;
-use crate::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
+use liayn_ros::agent::{serve, AgentSpec};
+use liayn_ros::launch::NodeSetup;
+use liayn_ros::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "random_agent";
@@ -40,7 +39,7 @@ pub struct AgentConfig {
 }
 
 impl AgentConfig {
-    pub fn from_params(p: &Params) -> Result<AgentConfig, ParamError> {
+    pub fn from_params(p: &Params) -> std::result::Result<AgentConfig, ParamError> {
         let env = liayn_env::spec(p.get_str("env"))
             .map_err(|e| p.invalid("env", e.to_string()))?
             .name
@@ -53,7 +52,7 @@ impl AgentConfig {
 }
 
 /// Runs until a signal asks it to stop; returns the number of actions sent.
-pub fn run(setup: NodeSetup) -> Result<u64> {
+pub fn run(setup: NodeSetup) -> crate::sim_node::Result<u64> {
     let config = AgentConfig::from_params(&setup.params)?;
     let env = liayn_env::Env::new(&config.env, config.seed)?;
     let (low, high) = (env.action_low().to_vec(), env.action_high().to_vec());
@@ -65,11 +64,11 @@ pub fn run(setup: NodeSetup) -> Result<u64> {
         env: &config.env,
         obs_dim,
     };
-    serve(setup, spec, |_| {
+    Ok(serve(setup, spec, |_| {
         Ok(low
             .iter()
             .zip(&high)
             .map(|(lo, hi)| rng.random_range(*lo..=*hi))
             .collect())
-    })
+    })?)
 }

@@ -1,0 +1,186 @@
+//! The shape of a trainer node split off the learner (the discriminator trainer, the policy
+//! trainer), written once: open or resume its trainer, take `/transitions` into its
+//! replays on Algorithm 1's schedule ([`crate::feed`]), run an iteration whenever one is due
+//! and the role is ready for it, send what the role sends, checkpoint every
+//! `checkpoint.every_env_steps` and at the end, and wait for the last weights to be
+//! acknowledged before leaving. A [`Role`] says only what differs: what else it reads,
+//! what an iteration is, what goes out.
+//!
+//! The learner node keeps its own loop: it also evaluates, publishes the diagnostics and
+//! takes live parameters (`learner_node`).
+
+use std::time::{Duration, Instant};
+
+use liayn_msgs::msg::TransitionBatch;
+use liayn_ros::shutdown::Shutdown;
+use liayn_train::{TrainConfig, Trainer};
+use liayn_transport::Transport;
+
+use crate::feed::{open_trainer, Budget, Feed, NodeCheckpoints, NodeState, TrainerNodeOptions};
+
+/// How long one pass of the loop waits for a batch (or for the role's own input).
+pub const POLL: Duration = Duration::from_millis(20);
+/// How often the node logs where it stands.
+const LOG_EVERY: Duration = Duration::from_secs(10);
+
+/// What one kind of trainer node does besides the shared loop.
+pub trait Role: Sized {
+    /// The node's name before remapping (its log lines).
+    const NAME: &'static str;
+
+    /// Refuses a configuration the role cannot run, saying why.
+    fn check(cfg: &TrainConfig) -> anyhow::Result<()>;
+
+    /// Opens the role's own topics once its trainer is open, and sends its first weights.
+    fn open<T: Transport>(t: &mut T, trainer: &Trainer, resumed: Option<NodeState>) -> anyhow::Result<Self>;
+
+    /// What it reads and writes, for the start-up line after "taking /transitions from W
+    /// workers".
+    fn topics(&self) -> String;
+
+    /// When the env steps of the next iteration are in hand (`owed`) and only the role's
+    /// own input holds it up, waits up to [`POLL`] for that input instead of a batch and
+    /// returns true. The default never waits.
+    fn wait_for_input(&mut self, _trainer: &mut Trainer, _owed: bool) -> anyhow::Result<bool> {
+        Ok(false)
+    }
+
+    /// Takes what has come of the role's own input, without waiting.
+    fn take_input(&mut self, _trainer: &mut Trainer) -> anyhow::Result<()> {
+        Ok(())
+    }
+
+    /// Whether the role holds what the next iteration needs besides the env steps.
+    fn ready(&mut self, _trainer: &Trainer) -> bool {
+        true
+    }
+
+    /// One iteration, and what goes out after it.
+    fn iterate(&mut self, trainer: &mut Trainer) -> anyhow::Result<()>;
+
+    /// The weights version a checkpoint keeps (a resumed node's encoders go on after it).
+    fn saved_version(&self) -> u64;
+
+    /// The version last sent, for the summary.
+    fn version(&self) -> u64;
+
+    /// The end of the periodic log line, after the iteration and the env steps.
+    fn status(&self) -> String;
+
+    /// Sends what must go out last, before the final checkpoint.
+    fn finish(&mut self, _trainer: &Trainer) -> anyhow::Result<()> {
+        Ok(())
+    }
+
+    /// Waits (bounded) for the last weights to be acknowledged: a peer's last iteration
+    /// waits for them.
+    fn flush(&self);
+
+    /// Counters of its own for the summary line, after the shared ones.
+    fn counters(&self) -> Vec<(&'static str, u64)> {
+        Vec::new()
+    }
+}
+
+/// What a trainer node's run did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TrainerNodeSummary {
+    pub iterations: u64,
+    pub env_steps: u64,
+    pub batches: u64,
+    pub refused_batches: u64,
+    /// The last weights version sent.
+    pub version: u64,
+    /// The role's own counters (the policy trainer's `actor_steps`).
+    pub counters: Vec<(&'static str, u64)>,
+}
+
+impl TrainerNodeSummary {
+    /// `summary: iterations=.. env_steps=.. batches=.. refused_batches=.. version=..` and the
+    /// role's counters, as the tests and launchers read it.
+    pub fn line(&self) -> String {
+        let mut line = format!(
+            "summary: iterations={} env_steps={} batches={} refused_batches={} version={}",
+            self.iterations, self.env_steps, self.batches, self.refused_batches, self.version
+        );
+        for (name, value) in &self.counters {
+            line.push_str(&format!(" {name}={value}"));
+        }
+        line
+    }
+
+    /// One of the role's counters, by name.
+    pub fn counter(&self, name: &str) -> Option<u64> {
+        self.counters.iter().find(|(n, _)| *n == name).map(|(_, v)| *v)
+    }
+}
+
+/// Runs role `R` on `t` until a signal asks it to stop or `total_env_steps` is reached.
+pub fn serve<R: Role, T: Transport>(
+    t: &mut T,
+    cfg: TrainConfig,
+    opts: &TrainerNodeOptions,
+    shutdown: &Shutdown,
+) -> anyhow::Result<TrainerNodeSummary> {
+    R::check(&cfg)?;
+    let total = cfg.total_env_steps;
+    let Some((mut trainer, resumed)) = open_trainer(t, cfg, &opts.run_dir, opts.resume, shutdown)? else {
+        return Ok(TrainerNodeSummary::default());
+    };
+    // The run's own settings (a resumed run keeps its checkpoint's; only the budget is
+    // this launch's), read before the checkpoints take rollout_len over.
+    let rollout = trainer.cfg().rollout_len as u64;
+    let checkpoints = NodeCheckpoints::hold(&mut trainer, opts.run_dir.clone());
+    let (start, elapsed_before) = (Instant::now(), trainer.elapsed_before_s());
+    let elapsed = || elapsed_before + start.elapsed().as_secs_f64();
+    let mut batches = t.stream_subscription::<TransitionBatch>("/transitions", trainer.worker_count())?;
+    let mut role = R::open(t, &trainer, resumed)?;
+    tracing::info!("taking {} from {} workers{}", batches.topic(), trainer.worker_count(), role.topics());
+    let mut feed = Feed::new(&trainer, rollout);
+    let mut last_log = Instant::now();
+    let mut budget = Budget::new(total);
+    while budget.go_on(&trainer, &feed, shutdown) {
+        if !role.wait_for_input(&mut trainer, feed.owes(Instant::now()))? {
+            match batches.recv_timeout(POLL) {
+                Ok(Some(batch)) if budget.taking(&trainer) => feed.ingest(&mut trainer, &batch, batches.topic())?,
+                Ok(_) => {}
+                Err(e) => tracing::error!("{}: {e}", batches.topic()),
+            }
+            feed.report_wait(Instant::now(), batches.topic(), Some(batches.publisher_count()));
+            role.take_input(&mut trainer)?;
+        }
+        while !shutdown.requested() && role.ready(&trainer) && feed.take_iteration(Instant::now()) {
+            role.iterate(&mut trainer)?;
+            if trainer.checkpoint_due() {
+                checkpoints.save(&mut trainer, role.saved_version(), elapsed(), 0)?;
+            }
+        }
+        if last_log.elapsed() >= LOG_EVERY {
+            tracing::info!("it {:>7} | env steps {:>8} | {}", trainer.iterations(), trainer.env_steps(), role.status());
+            last_log = Instant::now();
+        }
+    }
+    role.finish(&trainer)?;
+    checkpoints.save(&mut trainer, role.saved_version(), elapsed(), 0)?;
+    role.flush();
+    let summary = TrainerNodeSummary {
+        iterations: trainer.iterations(),
+        env_steps: trainer.env_steps(),
+        batches: feed.batches,
+        refused_batches: feed.refused,
+        version: role.version(),
+        counters: role.counters(),
+    };
+    tracing::info!("{}: {}", R::NAME, summary.line());
+    Ok(summary)
+}
+
+/// [`serve`] on DDS, as a node of its own.
+pub fn run<R: Role>(
+    setup: liayn_ros::launch::NodeSetup,
+    cfg: TrainConfig,
+    opts: &TrainerNodeOptions,
+) -> anyhow::Result<TrainerNodeSummary> {
+    let shutdown = setup.shutdown.clone();
+    crate::feed::on_dds(&setup, R::NAME, &cfg.clone(), |t| serve::<R, _>(t, cfg, opts, &shutdown))
+}
