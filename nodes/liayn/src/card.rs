@@ -269,7 +269,12 @@ pub fn build(setup: &CardSetup, dir: &Path) -> anyhow::Result<String> {
         "Rebuilt by `liayn card build` from the CSVs under `{}` (one per run). A collapse: after the first \
          evaluation at 90% of the expert's return, a stretch of at least {}k env steps in which every \
          evaluation is below 50% of it. Times are wall clock on this project's 2-core machine, usually \
-         with two runs sharing it.\n",
+         with two runs sharing it. A fixed seed's numbers repeat to the bit with the same build on the \
+         same kind of CPU. InvertedDoublePendulum seed 0's first evaluation, 124.72 here, is 140.27 when \
+         its own commit (e155e4d) is built and run on the project's machine of 2026-12-24 (AMD EPYC, \
+         AVX2 + FMA), as it is from main: the host of the earlier runs differed in a way nobody \
+         recorded (the SIMD paths chosen at run time are the likely cause). Since then a run \
+         directory's `hosts.log` names its host.\n",
         dir.display(),
         COLLAPSE_MIN_STEPS / 1000.0
     );

@@ -218,3 +218,9 @@ fn slot_of(name: &str) -> Result<usize> {
             known: builtin_specs().iter().map(|s| s.name.to_string()).collect(),
         })
 }
+
+/// The version of the loaded `libmujoco` (3017000 for 3.17.0), for a run's provenance.
+pub fn mujoco_library_version() -> i32 {
+    // SAFETY: `mj_version` only returns a constant of the loaded library.
+    unsafe { mujoco_rs::mujoco_c::mj_version() }
+}

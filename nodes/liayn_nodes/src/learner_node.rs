@@ -430,6 +430,8 @@ impl Evaluations {
         std::fs::create_dir_all(run_dir)
             .with_context(|| format!("{}: cannot create the run directory", run_dir.display()))?;
         diagnostics.record_to(&run_dir.join("diagnostics"))?;
+        let start = resumed_at.map_or("fresh".to_owned(), |k| format!("resumed at iteration {k}"));
+        liayn_train::provenance::record_start(run_dir, &format!("{NODE_NAME} node, {start}"))?;
         let csv_path = run_dir.join("eval.csv");
         let keep = resumed_at.map_or(Keep::Nothing, Keep::UpToIteration);
         Ok(Evaluations {

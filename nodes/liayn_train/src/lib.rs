@@ -12,6 +12,7 @@
 //! | [`tensor_files`] | safetensors files read back checked, the checkpoint directory and its manifest |
 //! | [`policy`] | trained policies: the actor and normaliser, exported and loaded |
 //! | [`onnx`] | a policy as an ONNX model |
+//! | [`provenance`] | `hosts.log`: what ran each start of a run (CPU, SIMD, MuJoCo, threads) |
 //! | [`metrics`] | the metrics CSV, the learning-curve PNG |
 //! | [`diagnostics`] | the Lipschitz diagnostics of an evaluation (C-validity, G, M, H, the bound), the `LipschitzDiagnostics` message |
 //! | [`cli`] | `liayn train`'s command line |
@@ -39,6 +40,7 @@ pub mod error;
 pub mod metrics;
 pub mod onnx;
 pub mod policy;
+pub mod provenance;
 pub mod run;
 pub mod tensor_files;
 pub mod trainer;

@@ -232,6 +232,8 @@ impl Trainer {
         std::fs::write(&params, self.cfg.to_yaml()).map_err(io_err(&params))?;
         let csv_path = dir.join("metrics.csv");
         let resumed = self.iteration > 0;
+        let start = if resumed { format!("resumed at iteration {}", self.iteration) } else { "fresh".to_owned() };
+        crate::provenance::record_start(dir, &format!("liayn train, {start}"))?;
         let mut csv = CsvLog::open(&csv_path, resumed.then_some(self.evaluations))?;
         let total = self.cfg.total_env_steps;
         let limit_s = self.cfg.wall_clock_hours * 3600.0;
