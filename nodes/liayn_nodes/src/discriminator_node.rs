@@ -29,10 +29,11 @@ use liayn_msgs::msg::Weights;
 use liayn_train::config::Mode;
 use liayn_core::discriminator::DiscriminatorLearner;
 use liayn_train::{TrainConfig, Trainer};
-use liayn_transport::weights::{tensors_of, Layout, NamedTensor, ReceivedWeights, WeightsError};
+use liayn_transport::weights::{Layout, NamedTensor, ReceivedWeights, WeightsError};
 use liayn_transport::{Counters, QosKind, Transport, WeightsEncoder};
 
 use crate::feed::{NodeState, LAST_WEIGHTS_WAIT};
+use crate::network_weights::tensors_of;
 use crate::trainer_node::Role;
 
 /// The node's name before remapping.
@@ -61,7 +62,7 @@ pub fn discriminator_tensors(disc: &DiscriminatorLearner) -> Result<Vec<NamedTen
 
 /// The layout of [`discriminator_tensors`] for a receiver holding `disc`.
 pub fn discriminator_layout(disc: &DiscriminatorLearner) -> Layout {
-    let mut entries = Layout::of_params(disc.d.params()).entries().to_vec();
+    let mut entries = crate::network_weights::layout_of(disc.d.params()).entries().to_vec();
     for (l, shapes) in disc.d.sn_shapes().into_iter().enumerate() {
         if let Some((u, v)) = shapes {
             entries.push((format!("sn.{l}.u"), u));
@@ -75,11 +76,11 @@ pub fn discriminator_layout(disc: &DiscriminatorLearner) -> Layout {
 pub fn load_discriminator(disc: &mut DiscriminatorLearner, w: &ReceivedWeights) -> Result<(), WeightsError> {
     let n = disc.d.params().vars().len();
     let (params, sn) = w.tensors.split_at(n.min(w.tensors.len()));
-    ReceivedWeights {
+    let own = ReceivedWeights {
         tensors: params.to_vec(),
         ..w.clone()
-    }
-    .load_into(disc.d.params())?;
+    };
+    crate::network_weights::load_into(&own, disc.d.params())?;
     let mut sn = sn.iter();
     let mut next = || -> Result<CandleTensor, WeightsError> {
         let t = sn.next().ok_or_else(|| WeightsError::Tensor {

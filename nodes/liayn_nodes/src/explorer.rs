@@ -54,7 +54,7 @@ pub struct ExplorerConfig {
 /// The layout of the `actor` weight set for an actor of `input` inputs (`obs_dim`, plus
 /// one with the absorbing flag) and `obs_dim` normaliser columns.
 pub fn actor_layout(actor: &Actor, obs_dim: usize) -> Layout {
-    let mut entries = Layout::of_params(actor.params()).entries().to_vec();
+    let mut entries = crate::network_weights::layout_of(actor.params()).entries().to_vec();
     entries.push(("obs.mean".into(), vec![obs_dim]));
     entries.push(("obs.var".into(), vec![obs_dim]));
     Layout::new(entries)
@@ -66,7 +66,7 @@ pub fn actor_tensors(
     obs_mean: &[f64],
     obs_var: &[f64],
 ) -> Result<Vec<NamedTensor>, WeightsError> {
-    let mut t = liayn_transport::weights::tensors_of(actor.params(), ACTOR_SET)?;
+    let mut t = crate::network_weights::tensors_of(actor.params(), ACTOR_SET)?;
     let f = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
     t.push(NamedTensor::new(
         "obs.mean",
@@ -81,11 +81,11 @@ pub fn actor_tensors(
 /// [`actor_layout`]) into `actor`; the normaliser statistics after them are not loaded.
 pub fn load_actor(actor: &Actor, w: &ReceivedWeights) -> Result<(), WeightsError> {
     let n = actor.params().vars().len();
-    ReceivedWeights {
+    let own = ReceivedWeights {
         tensors: w.tensors[..n.min(w.tensors.len())].to_vec(),
         ..w.clone()
-    }
-    .load_into(actor.params())
+    };
+    crate::network_weights::load_into(&own, actor.params())
 }
 
 /// The acting half of a rollout worker.
@@ -180,7 +180,7 @@ impl Explorer {
             ..w.clone()
         };
         let had = self.version > 0;
-        if let Err(e) = sub.load_into(actor.params()) {
+        if let Err(e) = crate::network_weights::load_into(&sub, actor.params()) {
             // Validated before, so unexpected; act on with what there was.
             self.actor = old_stats.map(|(mean, var)| (actor, mean, var));
             return Err(e);

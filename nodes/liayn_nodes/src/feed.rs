@@ -21,7 +21,7 @@ use liayn_msgs::msg::{EnvStep, TransitionBatch};
 use liayn_ros::shutdown::Shutdown;
 use liayn_train::demos::{DemoTrajectory, EpisodeAssembler, InMemory};
 use liayn_train::{TrainConfig, Trainer};
-use liayn_transport::batch::rows_of;
+use crate::batch::rows_of;
 use liayn_transport::Transport;
 
 /// Per worker: what was received, and the env steps not yet paid for by an iteration.

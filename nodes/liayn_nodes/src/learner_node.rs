@@ -310,7 +310,7 @@ fn open_remote_sets<T: Transport>(
             )),
             RemoteSet::new(WeightsReceiver::new(
                 t.subscription::<Weights>("/weights/actor_target", QosKind::Latest)?,
-                WeightsDecoder::for_params(ACTOR_TARGET_SET, trainer.agent().actor_target.params()),
+                crate::network_weights::decoder_for(ACTOR_TARGET_SET, trainer.agent().actor_target.params()),
             )),
         ))
     } else {
@@ -380,7 +380,7 @@ impl WeightsOut {
 
     fn publish(&mut self, trainer: &Trainer) -> anyhow::Result<()> {
         let tensors = if self.critic {
-            liayn_transport::weights::tensors_of(trainer.agent().critic.params(), CRITIC_SET)?
+            crate::network_weights::tensors_of(trainer.agent().critic.params(), CRITIC_SET)?
         } else {
             let rms = &trainer.norm().rms;
             actor_tensors(&trainer.agent().actor, rms.mean(), &rms.var())?
@@ -572,7 +572,7 @@ fn load_remote_discriminator(t: &mut Trainer, w: &liayn_transport::ReceivedWeigh
 }
 
 fn load_remote_actor_target(t: &mut Trainer, w: &liayn_transport::ReceivedWeights) -> Result<(), liayn_transport::weights::WeightsError> {
-    w.load_into(t.agent().actor_target.params())
+    crate::network_weights::load_into(w, t.agent().actor_target.params())
 }
 
 /// The peer trainer whose weights iteration `k + 1` still lacks, if any (the D first), and

@@ -4,6 +4,8 @@
 //!
 //! | module | what |
 //! |---|---|
+//! | [`batch`] | `TransitionBatch` to and from the replay's rows |
+//! | [`network_weights`] | a network's parameters as a weights message's tensors, and back |
 //! | [`diagnostics`] | `/diagnostics/lipschitz`, `/diagnostics`, `/eval` after each evaluation, and a bag of them |
 //! | [`discriminator_node`] | the discriminator trainer: D steps on its replays and the demonstrations, D weights out |
 //! | [`evaluator_node`] | the evaluator: the clean actor of `/weights/actor`, the trainer's protocol, `/eval/evaluator` out |
@@ -17,12 +19,14 @@
 //! | [`sim`] | the simulator node on any transport (the composed graph's in-process bus) |
 //! | [`random_agent`] | a node answering each step with a uniform random action |
 
+pub mod batch;
 pub mod diagnostics;
 pub mod discriminator_node;
 pub mod evaluator_node;
 pub mod explorer;
 pub mod feed;
 pub mod learner_node;
+pub mod network_weights;
 pub mod deploy_node;
 pub mod policy_node;
 pub mod policy_trainer_node;

@@ -31,7 +31,7 @@ use liayn_msgs::std_msgs::Header;
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
 use liayn_ros::shutdown::Shutdown;
-use liayn_transport::batch::{batch_of, BatchOrigin};
+use crate::batch::{batch_of, BatchOrigin};
 use liayn_transport::{
     Dds, PublishError, Publisher, QosKind, ReceivedWeights, Transport, WeightsDecoder, WeightsReceiver,
 };

@@ -24,8 +24,8 @@
 use liayn_msgs::msg::Weights;
 use liayn_train::config::{DemoSourceKind, Mode};
 use liayn_train::{TrainConfig, Trainer};
-use liayn_transport::weights::tensors_of;
-use liayn_transport::{Counters, QosKind, Transport, WeightsDecoder, WeightsEncoder, WeightsReceiver};
+use crate::network_weights::tensors_of;
+use liayn_transport::{Counters, QosKind, Transport, WeightsEncoder, WeightsReceiver};
 
 use crate::explorer::{actor_tensors, ACTOR_SET};
 use crate::feed::{NodeState, RemoteSet, LAST_WEIGHTS_WAIT};
@@ -101,7 +101,7 @@ impl Role for PolicyTrainerRole {
     fn open<T: Transport>(t: &mut T, trainer: &Trainer, resumed: Option<NodeState>) -> anyhow::Result<Self> {
         let critic = RemoteSet::new(WeightsReceiver::new(
             t.subscription::<Weights>("/weights/critic", QosKind::Latest)?,
-            WeightsDecoder::for_params(CRITIC_SET, trainer.agent().critic.params()),
+            crate::network_weights::decoder_for(CRITIC_SET, trainer.agent().critic.params()),
         ));
         let actor_out = t.publisher::<Weights>("/weights/actor", QosKind::Latest)?;
         let target_out = t.publisher::<Weights>("/weights/actor_target", QosKind::Latest)?;
@@ -138,12 +138,12 @@ impl Role for PolicyTrainerRole {
         if !owed || self.critic.ready_for(next) {
             return Ok(false);
         }
-        self.critic.wait(trainer, POLL, |t, w| w.load_into(t.agent().critic.params()))?;
+        self.critic.wait(trainer, POLL, |t, w| crate::network_weights::load_into(w, t.agent().critic.params()))?;
         Ok(true)
     }
 
     fn take_input(&mut self, trainer: &mut Trainer) -> anyhow::Result<()> {
-        self.critic.take(trainer, |t, w| w.load_into(t.agent().critic.params()))
+        self.critic.take(trainer, |t, w| crate::network_weights::load_into(w, t.agent().critic.params()))
     }
 
     fn ready(&mut self, trainer: &Trainer) -> bool {

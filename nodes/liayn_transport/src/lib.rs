@@ -1,4 +1,5 @@
 //! The transport layer of the liayn nodes: typed publish/subscribe on ROS topic names
+//! (messages only: what they mean to the method, replay rows and networks, is `liayn_nodes`'s)
 //! with two implementations, so that a node is written once and runs either composed in
 //! one process or as its own process on DDS.
 //!
@@ -11,7 +12,6 @@
 //! | [`weights`] | the weights codec: [`WeightsEncoder`], the validating [`WeightsDecoder`] |
 //! | [`checksum`] | FNV-1a 64 of a weight set, as `msgs/msg/Weights.msg` defines it |
 //! | [`receiver`] | [`WeightsReceiver`]: a weights subscription that refuses bad messages and goes on |
-//! | [`batch`] | `TransitionBatch` to and from the replay's rows |
 //!
 //! ```
 //! use liayn_msgs::msg::Weights;
@@ -28,7 +28,6 @@
 //! assert_eq!(sub.try_recv().unwrap().unwrap().version, 1);
 //! ```
 
-pub mod batch;
 pub mod checksum;
 pub mod dds;
 pub mod in_process;

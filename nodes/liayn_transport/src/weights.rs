@@ -1,4 +1,4 @@
-//! The weights codec: named tensors (or a [`ParamSet`]) to a `liayn_msgs/Weights`
+//! The weights codec: named tensors to a `liayn_msgs/Weights`
 //! message and back, the way back validating everything a receiver must not trust.
 //!
 //! A producer keeps one [`WeightsEncoder`] per parameter set (it numbers the versions);
@@ -20,8 +20,6 @@
 //! The checks run in that order, so a message that is wrong in several ways is refused
 //! for the first.
 
-use candle_core::{DType, Tensor as CandleTensor};
-use liayn_core::nets::ParamSet;
 use liayn_msgs::builtin_interfaces::Time;
 use liayn_msgs::msg::{Tensor, Weights};
 use liayn_msgs::std_msgs::Header;
@@ -62,17 +60,6 @@ impl Layout {
         }
     }
 
-    /// The layout of a network's parameters (its [`ParamSet`] names and shapes).
-    pub fn of_params(params: &ParamSet) -> Layout {
-        Layout::new(
-            params
-                .names()
-                .iter()
-                .zip(params.vars())
-                .map(|(n, v)| (n.clone(), v.dims().to_vec())),
-        )
-    }
-
     pub fn of_tensors(tensors: &[NamedTensor]) -> Layout {
         Layout::new(tensors.iter().map(|t| (t.name.clone(), t.shape.clone())))
     }
@@ -106,26 +93,6 @@ pub struct ReceivedWeights {
     pub stamp: Time,
     /// In the order of the decoder's layout.
     pub tensors: Vec<NamedTensor>,
-}
-
-impl ReceivedWeights {
-    /// Writes the values into `params` (same names and shapes, any dtype and device).
-    pub fn load_into(&self, params: &ParamSet) -> Result<(), WeightsError> {
-        let want = Layout::of_params(params);
-        let got = Layout::of_tensors(&self.tensors);
-        check_layout(&self.name, self.version, &want, &got)?;
-        for (var, t) in params.vars().iter().zip(&self.tensors) {
-            CandleTensor::from_slice(&t.data, t.shape.as_slice(), var.device())
-                .and_then(|x| x.to_dtype(var.dtype()))
-                .and_then(|x| var.set(&x))
-                .map_err(|e| WeightsError::Tensor {
-                    set: self.name.clone(),
-                    tensor: t.name.clone(),
-                    reason: e.to_string(),
-                })?;
-        }
-        Ok(())
-    }
 }
 
 /// Why weights cannot be encoded or were refused.
@@ -206,7 +173,7 @@ pub enum WeightsError {
 }
 
 /// Same names and shapes, in the same order.
-fn check_layout(set: &str, version: u64, want: &Layout, got: &Layout) -> Result<(), WeightsError> {
+pub fn check_layout(set: &str, version: u64, want: &Layout, got: &Layout) -> Result<(), WeightsError> {
     check_names(set, version, want, got)?;
     check_shapes(set, version, want, got)
 }
@@ -279,29 +246,6 @@ fn check_length(
             got,
         })
     }
-}
-
-/// The named `f32` tensors of `params`, in their order (values converted from the
-/// parameters' dtype).
-pub fn tensors_of(params: &ParamSet, set: &str) -> Result<Vec<NamedTensor>, WeightsError> {
-    params
-        .names()
-        .iter()
-        .zip(params.vars())
-        .map(|(name, var)| {
-            let data = var
-                .as_tensor()
-                .flatten_all()
-                .and_then(|x| x.to_dtype(DType::F32))
-                .and_then(|x| x.to_vec1::<f32>())
-                .map_err(|e| WeightsError::Tensor {
-                    set: set.to_owned(),
-                    tensor: name.clone(),
-                    reason: e.to_string(),
-                })?;
-            Ok(NamedTensor::new(name.clone(), var.dims().to_vec(), data))
-        })
-        .collect()
 }
 
 /// A value that differs between two starts of a producer or worker (even under the same
@@ -394,17 +338,6 @@ impl WeightsEncoder {
             tensors: out,
         })
     }
-
-    /// The message of the next version, from a network's parameters.
-    pub fn encode_params(
-        &mut self,
-        params: &ParamSet,
-        counters: Counters,
-        stamp: Time,
-    ) -> Result<Weights, WeightsError> {
-        let tensors = tensors_of(params, &self.name)?;
-        self.encode(tensors, counters, stamp)
-    }
 }
 
 /// Validates the messages of one parameter set against the layout the receiver expects
@@ -423,11 +356,6 @@ impl WeightsDecoder {
             layout,
             last_version: None,
         }
-    }
-
-    /// For set `name`, to be loaded into `params`.
-    pub fn for_params(name: impl Into<String>, params: &ParamSet) -> WeightsDecoder {
-        WeightsDecoder::new(name, Layout::of_params(params))
     }
 
     pub fn name(&self) -> &str {
@@ -520,9 +448,6 @@ impl WeightsDecoder {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use candle_core::Device;
-    use liayn_core::nets::{Discriminator, DiscriminatorConfig};
-    use rand::SeedableRng;
 
     fn tensors() -> Vec<NamedTensor> {
         vec![
@@ -600,48 +525,6 @@ mod tests {
             .encode(t.to_vec(), Counters::default(), Time::default())
             .unwrap()
             .checksum
-    }
-
-    #[test]
-    fn a_network_round_trips_through_its_param_set() {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
-        let cfg = DiscriminatorConfig::paper(5);
-        let source = Discriminator::new(cfg.clone(), DType::F32, &Device::Cpu, &mut rng).unwrap();
-        let target = Discriminator::new(cfg, DType::F32, &Device::Cpu, &mut rng).unwrap();
-        assert_ne!(
-            source.params().to_flat().unwrap(),
-            target.params().to_flat().unwrap()
-        );
-        let mut enc = WeightsEncoder::new("discriminator");
-        let msg = enc
-            .encode_params(source.params(), COUNTERS, Time::default())
-            .unwrap();
-        assert_eq!(msg.tensors.len(), source.params().names().len());
-        let mut dec = WeightsDecoder::for_params("discriminator", target.params());
-        dec.decode(msg).unwrap().load_into(target.params()).unwrap();
-        assert_eq!(
-            source.params().to_flat().unwrap(),
-            target.params().to_flat().unwrap()
-        );
-        // Loading into a network of another shape is refused.
-        let other = Discriminator::new(
-            DiscriminatorConfig::paper(4),
-            DType::F32,
-            &Device::Cpu,
-            &mut rng,
-        )
-        .unwrap();
-        let w = WeightsDecoder::for_params("discriminator", source.params())
-            .decode(
-                enc.encode_params(source.params(), COUNTERS, Time::default())
-                    .unwrap(),
-            )
-            .unwrap();
-        let err = w.load_into(other.params()).unwrap_err();
-        assert!(
-            matches!(err, WeightsError::Shape { ref tensor, .. } if tensor == "l0.weight"),
-            "{err}"
-        );
     }
 
     #[test]
