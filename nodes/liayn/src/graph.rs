@@ -162,16 +162,12 @@ fn node_args(ros: &RosArgs, ns: Option<String>) -> RosArgs {
     r
 }
 
-/// The configuration of a resumed run: the one its latest checkpoint saved. Parameters
-/// given beside `--resume` are refused: a run goes on as it started.
+/// The configuration of a resumed run: the one its latest checkpoint saved, under the one
+/// resume rule ([`TrainConfig::resumed`]: parameters given must agree with it, but for a
+/// new budget and the threads).
 fn resumed_config(run_dir: Option<&PathBuf>, ros: &RosArgs) -> anyhow::Result<TrainConfig> {
     let dir = run_dir.context("--resume goes on from a run: give its --run-dir")?;
-    anyhow::ensure!(
-        ros.params_files.is_empty() && ros.params.is_empty(),
-        "--resume goes on with the configuration saved in {}'s latest checkpoint; give no --params-file or -p",
-        dir.display()
-    );
-    saved_config(dir)
+    Ok(TrainConfig::resumed(saved_config(dir)?, ros)?)
 }
 
 /// The configuration saved in the latest checkpoint of the run in `dir`.

@@ -59,20 +59,20 @@ pub struct TrainerNodeArgs {
 /// (`--run-dir`, default `runs/<env>_<node>_seed<seed>`) and the node's setup (names,
 /// remaps and logging from the ROS arguments) of a trainer-side node.
 ///
-/// Resuming with no params file and no `-p`, the configuration is the one the run's latest
-/// checkpoint saved, so `--resume --run-dir DIR` alone goes on; with them, the checkpoint's
-/// configuration is still the one trained with, and only their `total_env_steps` applies (a
-/// new budget).
+/// Resuming, the configuration is the one the run's latest checkpoint saved, so `--resume
+/// --run-dir DIR` alone goes on; parameters given beside it must agree with it, but for a
+/// new budget and the threads (the one resume rule, [`TrainConfig::resumed`]), so that a
+/// launcher may pass the run's params file again.
 fn node_of(
     node: &'static str,
     run_dir: Option<PathBuf>,
     resume: bool,
     ros: RosArgs,
 ) -> anyhow::Result<(TrainConfig, PathBuf, NodeSetup)> {
-    let cfg = match (&run_dir, resume && ros.params_files.is_empty() && ros.params.is_empty()) {
-        (Some(dir), true) => crate::graph::saved_config(dir)?,
+    let cfg = match (&run_dir, resume) {
+        (Some(dir), true) => TrainConfig::resumed(crate::graph::saved_config(dir)?, &ros)?,
         (None, true) => anyhow::bail!("--resume goes on from a run: give its --run-dir"),
-        _ => TrainConfig::from_ros_args(&ros)?,
+        (_, false) => TrainConfig::from_ros_args(&ros)?,
     };
     let run_dir = run_dir.unwrap_or_else(|| PathBuf::from("runs").join(format!("{}_{node}_seed{}", cfg.env, cfg.seed)));
     let node_ros = RosArgs {

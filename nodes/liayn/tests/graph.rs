@@ -268,7 +268,11 @@ fn the_graph_composed_on_the_in_process_bus_runs_to_its_budget_without_dds() {
     // ... parameters beside --resume are refused with the reason ...
     let mut with_p = spawn_liayn("bus_resume_p", domain_for(9), &["graph", "--in-process", "--resume", "--run-dir", dir, "--ros-args", "-p", "seed:=3"]);
     assert!(!with_p.wait_exit(Duration::from_secs(30)).unwrap().success());
-    assert!(with_p.stderr_text().contains("give no --params-file or -p"), "{}", with_p.stderr_text());
+    assert!(
+        with_p.stderr_text().contains("seed: 3 from command line -p, 0 saved"),
+        "{}",
+        with_p.stderr_text()
+    );
     // ... and --resume --run-dir alone goes on with the saved configuration, to a new budget
     // only where one is given in the saved params (here the same: it ends at once, well).
     let mut resumed = spawn_liayn("bus_resume", domain_for(9), &["graph", "--in-process", "--resume", "--run-dir", dir]);

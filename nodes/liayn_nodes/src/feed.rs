@@ -506,9 +506,14 @@ pub fn open_trainer<T: Transport>(
     resume: bool,
     shutdown: &Shutdown,
 ) -> anyhow::Result<Option<(Trainer, Option<NodeState>)>> {
-    let total = cfg.total_env_steps;
     let (trainer, resumed) = if resume {
-        let (trainer, ckpt) = liayn_train::checkpoint::load_newest_intact(run_dir, |c| c.total_env_steps = total)?;
+        // What a resume may change (TrainConfig::resumed): the budget and the threads.
+        let adjust = |c: &mut TrainConfig| {
+            c.total_env_steps = cfg.total_env_steps;
+            c.wall_clock_hours = cfg.wall_clock_hours;
+            c.threads = cfg.threads;
+        };
+        let (trainer, ckpt) = liayn_train::checkpoint::load_newest_intact(run_dir, adjust)?;
         liayn_train::checkpoint::check_room_for_a_checkpoint(run_dir, &ckpt)?;
         let node = liayn_train::checkpoint::node_state(&ckpt)?;
         anyhow::ensure!(

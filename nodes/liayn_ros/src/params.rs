@@ -694,6 +694,15 @@ impl Params {
         self.values.iter().map(|(k, (v, _))| (*k, v))
     }
 
+    /// The parameters given a value (by a params file, `-p` or a flag), not left at their
+    /// defaults, with where each came from.
+    pub fn given(&self) -> impl Iterator<Item = (&'static str, &ParamValue, &Source)> {
+        self.values
+            .iter()
+            .filter(|(_, (_, source))| !matches!(source, Source::Default))
+            .map(|(k, (v, source))| (*k, v, source))
+    }
+
     /// The declarations, for `--help`-like listings.
     pub fn decls(&self) -> &[ParamDecl] {
         &self.decls

@@ -59,14 +59,17 @@ pub fn run_observed(
     observer: &mut dyn crate::Observer,
 ) -> Result<()> {
     if let Some(dir) = &args.resume {
-        if !ros.params_files.is_empty() || !ros.params.is_empty() {
-            return Err(TrainError::Config {
-                key: "--resume",
-                problem: "a resumed run keeps its saved configuration; give no --params-file or -p"
-                    .into(),
-            });
-        }
-        crate::resume_observed(dir, args.total_env_steps, !args.no_progress, true, observer)?;
+        // The one resume rule (TrainConfig::resumed): parameters given must agree with the
+        // saved configuration, but for a new budget and the threads; --total-env-steps last.
+        let (saved, _) = crate::checkpoint::saved_config(dir)?;
+        let cfg = TrainConfig::resumed(saved, ros)?;
+        let total = args.total_env_steps.unwrap_or(cfg.total_env_steps);
+        let adjust = move |c: &mut TrainConfig| {
+            c.total_env_steps = total;
+            c.wall_clock_hours = cfg.wall_clock_hours;
+            c.threads = cfg.threads;
+        };
+        crate::resume_with(dir, adjust, !args.no_progress, true, observer)?;
         return Ok(());
     }
     if args.print_params {

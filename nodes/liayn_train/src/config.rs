@@ -130,6 +130,10 @@ impl ParamField for f64 {
     }
 }
 
+/// The keys a resumed run takes from the parameters given beside `--resume`
+/// ([`TrainConfig::resumed`]): its budget, and the threads of the machine it goes on on.
+pub const RESUME_MAY_CHANGE: [&str; 3] = ["total_env_steps", "wall_clock_hours", "threads"];
+
 /// Counts that must be at least 1 ([`TrainConfig::check`]).
 const AT_LEAST_ONE: [&str; 7] = [
     "workers",
@@ -579,6 +583,48 @@ impl TrainConfig {
         let (cfg, params) = Self::resolve(ros)?;
         cfg.check()
             .map_err(|(key, problem)| params.invalid(key, problem))?;
+        Ok(cfg)
+    }
+
+    /// The one resume rule of every command (`liayn train --resume`, `liayn graph --resume`,
+    /// the trainer nodes' `--resume`): a run goes on with the configuration its checkpoint
+    /// saved. A parameter given beside the resume (in a params file or by `-p`) must agree
+    /// with it, but for [`RESUME_MAY_CHANGE`] (a new budget, the threads of this machine),
+    /// which it sets; one that differs is refused, named with both values and where it came
+    /// from, so that nothing given is silently ignored. A launcher may pass the run's own
+    /// params file again.
+    pub fn resumed(saved: TrainConfig, ros: &RosArgs) -> Result<TrainConfig> {
+        if ros.params_files.is_empty() && ros.params.is_empty() {
+            return Ok(saved);
+        }
+        let (given, params) = Self::resolve(ros)?;
+        let ours: std::collections::BTreeMap<&str, ParamValue> = saved.to_params().into_iter().collect();
+        let differ: Vec<String> = params
+            .given()
+            .filter(|(key, value, _)| !RESUME_MAY_CHANGE.contains(key) && ours.get(key).is_some_and(|v| v != *value))
+            .map(|(key, value, source)| format!("{key}: {value} from {source}, {} saved", ours[key]))
+            .collect();
+        if !differ.is_empty() {
+            return Err(TrainError::Config {
+                key: "--resume",
+                problem: format!(
+                    "a resumed run goes on with the configuration its checkpoint saved, and {} of the \
+                     parameters given differ from it ({}); give only {} beside --resume, or start a new \
+                     run in another directory",
+                    differ.len(),
+                    differ.join("; "),
+                    RESUME_MAY_CHANGE.join(", ")
+                ),
+            });
+        }
+        let set = |key: &str| params.given().any(|(k, _, _)| k == key);
+        let cfg = TrainConfig {
+            total_env_steps: if set("total_env_steps") { given.total_env_steps } else { saved.total_env_steps },
+            wall_clock_hours: if set("wall_clock_hours") { given.wall_clock_hours } else { saved.wall_clock_hours },
+            threads: if set("threads") { given.threads } else { saved.threads },
+            ..saved
+        };
+        cfg.validate()?;
         Ok(cfg)
     }
 
@@ -1054,6 +1100,30 @@ mod tests {
         let p = dir.join(name);
         std::fs::write(&p, text).unwrap();
         p
+    }
+
+    #[test]
+    fn a_resume_keeps_the_saved_configuration_and_refuses_a_parameter_that_differs() {
+        let ros = |args: &[&str]| {
+            let mut all = vec!["--ros-args"];
+            all.extend_from_slice(args);
+            liayn_ros::ros_args::split_ros_args(all).unwrap().1
+        };
+        let file = write("resume.yaml", "liayn_train:\n  ros__parameters:\n    env: Hopper\n    mode: task_reward\n    seed: 2\n    batch_size: 32\n");
+        let saved = TrainConfig::from_ros_args(&ros(&["--params-file", file.to_str().unwrap()])).unwrap();
+        // Nothing given: the saved configuration. The same file again (a launcher): the same.
+        assert_eq!(TrainConfig::resumed(saved.clone(), &ros(&[])).unwrap(), saved);
+        assert_eq!(TrainConfig::resumed(saved.clone(), &ros(&["--params-file", file.to_str().unwrap()])).unwrap(), saved);
+        // A new budget and the threads apply; every other key stays the saved one.
+        let more = TrainConfig::resumed(saved.clone(), &ros(&["-p", "total_env_steps:=5000", "-p", "threads:=1"])).unwrap();
+        assert_eq!((more.total_env_steps, more.threads, more.batch_size, more.seed), (5000, 1, 32, 2));
+        // Any other key that differs is refused, named with both values and its source.
+        let e = TrainConfig::resumed(saved.clone(), &ros(&["-p", "seed:=3", "-p", "batch_size:=32"])).unwrap_err().to_string();
+        assert!(e.contains("seed: 3 from command line -p, 2 saved") && !e.contains("batch_size"), "{e}");
+        assert!(e.contains("total_env_steps, wall_clock_hours, threads"), "{e}");
+        // A default given explicitly that the run did not use is a difference too.
+        let e = TrainConfig::resumed(saved, &ros(&["-p", "batch_size:=64"])).unwrap_err().to_string();
+        assert!(e.contains("batch_size: 64 from command line -p, 32 saved"), "{e}");
     }
 
     #[test]

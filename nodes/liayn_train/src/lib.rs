@@ -76,11 +76,24 @@ pub fn resume_observed(
     log: bool,
     observer: &mut dyn Observer,
 ) -> Result<Summary> {
-    let (mut trainer, ckpt) = checkpoint::load_newest_intact(path, |c| {
+    let adjust = |c: &mut TrainConfig| {
         if let Some(n) = total_env_steps {
             c.total_env_steps = n;
         }
-    })?;
+    };
+    resume_with(path, adjust, progress, log, observer)
+}
+
+/// [`resume_observed`] with the saved configuration changed by `adjust` before the run goes
+/// on (the keys [`config::RESUME_MAY_CHANGE`] names, as [`TrainConfig::resumed`] gives them).
+pub fn resume_with(
+    path: &std::path::Path,
+    adjust: impl Fn(&mut TrainConfig),
+    progress: bool,
+    log: bool,
+    observer: &mut dyn Observer,
+) -> Result<Summary> {
+    let (mut trainer, ckpt) = checkpoint::load_newest_intact(path, adjust)?;
     let run_dir = checkpoint::run_dir_of(&ckpt).ok_or_else(|| TrainError::Checkpoint {
         path: ckpt.clone(),
         problem: "not inside a run directory (run/checkpoints/step_x)".into(),
