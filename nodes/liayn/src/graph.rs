@@ -32,14 +32,6 @@ use liayn_train::config::{DemoSourceKind, Mode};
 use liayn_train::TrainConfig;
 use liayn_transport::{Bus, InProcess};
 
-/// A trainer node's parameters (discriminator, policy trainer): the run's configuration,
-/// shown, not live.
-fn trainer_declarations() -> Vec<liayn_ros::params::ParamDecl> {
-    let mut d = liayn_ros::params::common_decls();
-    d.extend(TrainConfig::declarations());
-    d
-}
-
 /// How fast the composed graph's bag player feeds the demonstrations to the learner, in
 /// messages per second: the learner only needs them in order, and this is a pace it keeps
 /// on a loaded machine (its subscription keeps a bounded history; faster, it loses steps).
@@ -210,11 +202,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
     }
     // The learner shows the run's configuration as its parameters (`ros2 param get
     // /learner gamma`); `eval.every` and `paused` can be set while it trains.
-    let run_values: Vec<_> = cfg
-        .to_params()
-        .into_iter()
-        .map(|(key, value)| (key, "the run's configuration", value))
-        .collect();
+    let run_values = cfg.node_values();
     let learner_setup = NodeSetup::new(
         learner_node::NODE_NAME,
         liayn_train::config::node_declarations(false),
@@ -358,7 +346,7 @@ struct SplitRun<'a> {
 
 impl SplitRun<'_> {
     fn spawn<S: 'static>(&self, trainer: SplitTrainer<S>) -> anyhow::Result<NodeThread> {
-        let setup = NodeSetup::new(trainer.name, trainer_declarations(), node_args(self.ros, None), self.run_values)?;
+        let setup = NodeSetup::new(trainer.name, liayn_train::config::shown_declarations(), node_args(self.ros, None), self.run_values)?;
         let cfg = self.cfg.clone();
         let opts = TrainerNodeOptions {
             run_dir: self.run_dir.join(trainer.name),

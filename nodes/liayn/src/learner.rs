@@ -85,16 +85,9 @@ fn node_of(
     let declarations = if node == learner_node::NODE_NAME {
         liayn_train::config::node_declarations(false)
     } else {
-        let mut d = liayn_ros::params::common_decls();
-        d.extend(TrainConfig::declarations());
-        d
+        liayn_train::config::shown_declarations()
     };
-    let values: Vec<_> = cfg
-        .to_params()
-        .into_iter()
-        .map(|(key, value)| (key, "the run's configuration", value))
-        .collect();
-    let setup = NodeSetup::new(node, declarations, node_ros, &values)?;
+    let setup = NodeSetup::new(node, declarations, node_ros, &cfg.node_values())?;
     Ok((cfg, run_dir, setup))
 }
 

@@ -62,11 +62,7 @@ pub fn run(args: TrainArgs, ros: RosArgs) -> anyhow::Result<()> {
         None => TrainConfig::from_ros_args_unchecked(&ros).ok(),
     }
     .unwrap_or_default();
-    let values: Vec<_> = shown
-        .to_params()
-        .into_iter()
-        .map(|(key, value)| (key, "the run's configuration", value))
-        .collect();
+    let values = shown.node_values();
     let setup = NodeSetup::new(
         liayn_train::config::NODE_NAME,
         liayn_train::config::node_declarations(true),

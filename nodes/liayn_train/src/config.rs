@@ -45,7 +45,7 @@ use liayn_core::reward::RewardForm;
 use liayn_ros::params::{
     node_matches, read_params_file, ParamDecl, ParamError, ParamValue, Params,
 };
-use liayn_ros::ros_args::{split_ros_args, RosArgs};
+use liayn_ros::ros_args::RosArgs;
 
 use crate::error::{Result, TrainError};
 
@@ -551,6 +551,14 @@ pub fn node_declarations(live_checkpoints: bool) -> Vec<ParamDecl> {
     d
 }
 
+/// A trainer node's parameters that are not live (the discriminator and policy trainers):
+/// the run's configuration, shown (`ros2 param get`), set only at start.
+pub fn shown_declarations() -> Vec<ParamDecl> {
+    let mut d = liayn_ros::params::common_decls();
+    d.extend(TrainConfig::declarations());
+    d
+}
+
 /// A change of a learner node's live parameters (from [`liayn_ros::node::LiveParams`])
 /// applied to `live`; false for a parameter that is not live there.
 pub fn apply_live_parameter(live: &mut crate::LiveSettings, name: &str, value: &ParamValue) -> bool {
@@ -569,12 +577,10 @@ type Check = std::result::Result<(), (&'static str, String)>;
 impl TrainConfig {
     /// Reads `path` (ROS 2 parameter file, node `liayn_train`), defaults for what it leaves out.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let (_, ros) = split_ros_args([
-            "--ros-args".to_owned(),
-            "--params-file".to_owned(),
-            path.display().to_string(),
-        ])?;
-        Self::from_ros_args(&ros)
+        Self::from_ros_args(&RosArgs {
+            params_files: vec![path.to_owned()],
+            ..RosArgs::default()
+        })
     }
 
     /// Resolves the `--ros-args` block of a command line: its `--params-file`s in order, then
@@ -584,6 +590,15 @@ impl TrainConfig {
         cfg.check()
             .map_err(|(key, problem)| params.invalid(key, problem))?;
         Ok(cfg)
+    }
+
+    /// The configuration as a node's parameter values, each from "the run's configuration":
+    /// every trainer-side node shows the run it trains as its parameters.
+    pub fn node_values(&self) -> Vec<(&'static str, &'static str, ParamValue)> {
+        self.to_params()
+            .into_iter()
+            .map(|(key, value)| (key, "the run's configuration", value))
+            .collect()
     }
 
     /// The one resume rule of every command (`liayn train --resume`, `liayn graph --resume`,
