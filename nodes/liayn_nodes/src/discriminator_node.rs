@@ -32,9 +32,9 @@ use liayn_train::{TrainConfig, Trainer};
 use liayn_transport::weights::{Layout, NamedTensor, ReceivedWeights, WeightsError};
 use liayn_transport::{Counters, QosKind, Transport, WeightsEncoder};
 
-use crate::feed::{NodeState, LAST_WEIGHTS_WAIT};
+use crate::feed::{NodeState, TrainerNodeOptions, LAST_WEIGHTS_WAIT};
 use crate::network_weights::tensors_of;
-use crate::trainer_node::Role;
+use crate::trainer_node::{Role, TrainerNodeSummary};
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "discriminator";
@@ -134,13 +134,20 @@ impl DiscriminatorRole {
 
 impl Role for DiscriminatorRole {
     const NAME: &'static str = NODE_NAME;
+    type Options = TrainerNodeOptions;
+    type Summary = TrainerNodeSummary;
 
     fn check(cfg: &TrainConfig) -> anyhow::Result<()> {
         anyhow::ensure!(cfg.mode == Mode::Imitation, "the discriminator trainer runs imitation (mode: imitation)");
         Ok(())
     }
 
-    fn open<T: Transport>(t: &mut T, trainer: &Trainer, resumed: Option<NodeState>) -> anyhow::Result<Self> {
+    fn open<T: Transport>(
+        t: &mut T,
+        trainer: &mut Trainer,
+        resumed: Option<NodeState>,
+        _opts: &TrainerNodeOptions,
+    ) -> anyhow::Result<Self> {
         let mut role = DiscriminatorRole {
             out: t.publisher::<Weights>("/weights/discriminator", QosKind::Latest)?,
             encoder: match resumed {
@@ -170,13 +177,18 @@ impl Role for DiscriminatorRole {
         self.version
     }
 
-    fn status(&self) -> String {
-        format!("D version {}", self.version)
+    fn status(&self) -> Option<String> {
+        Some(format!("D version {}", self.version))
     }
 
-    fn flush(&self) {
+    fn close(self, _trainer: &Trainer, _run_dir: &std::path::Path, shared: TrainerNodeSummary) -> anyhow::Result<TrainerNodeSummary> {
         // The critic trainer's last iteration waits for our last D.
         self.out.flush(LAST_WEIGHTS_WAIT);
+        Ok(shared)
+    }
+
+    fn summary_line(summary: &TrainerNodeSummary) -> String {
+        summary.line()
     }
 }
 

@@ -66,7 +66,8 @@ use liayn_transport::{Counters, QosKind, Transport, WeightsDecoder, WeightsEncod
 use crate::diagnostics::{DiagnosticsOut, DEFAULT_WARN_BELOW};
 use crate::discriminator_node::{discriminator_layout, load_discriminator, DISCRIMINATOR_SET};
 use crate::explorer::{actor_layout, actor_tensors, load_actor, ACTOR_SET};
-use crate::feed::{open_trainer, Budget, Feed, NodeCheckpoints, RemoteSet};
+use crate::feed::{NodeState, RemoteSet};
+use crate::trainer_node::{NodeOptions, Role, TrainerNodeSummary, POLL};
 use crate::policy_trainer_node::{ACTOR_TARGET_SET, CRITIC_SET};
 
 /// The node's name before remapping.
@@ -119,10 +120,18 @@ impl LearnerSummary {
     }
 }
 
+impl NodeOptions for LearnerOptions {
+    fn run_dir(&self) -> &std::path::Path {
+        &self.run_dir
+    }
+    fn resume(&self) -> bool {
+        self.resume
+    }
+}
+
 /// Runs the node on DDS until a signal asks it to stop or `total_env_steps` is reached.
 pub fn run(setup: NodeSetup, cfg: TrainConfig, opts: &LearnerOptions) -> anyhow::Result<LearnerSummary> {
-    let shutdown = setup.shutdown.clone();
-    crate::feed::on_dds(&setup, NODE_NAME, &cfg.clone(), |t| serve(t, cfg, opts, &shutdown))
+    crate::trainer_node::run::<LearnerRole>(setup, cfg, opts)
 }
 
 /// The node's loop on any transport.
@@ -132,145 +141,191 @@ pub fn serve<T: Transport>(
     opts: &LearnerOptions,
     shutdown: &Shutdown,
 ) -> anyhow::Result<LearnerSummary> {
-    anyhow::ensure!(
-        cfg.mode == Mode::Imitation,
-        "the learner node runs imitation (mode: imitation); task-reward runs need rewards in the transitions"
-    );
-    let total = cfg.total_env_steps;
-    let Some((mut trainer, resumed)) = open_trainer(t, cfg, &opts.run_dir, opts.resume, shutdown)? else {
-        return Ok(LearnerSummary::default());
-    };
-    // The run's own settings (a resumed run keeps its checkpoint's; only the budget is
-    // this launch's), read before the checkpoints take rollout_len over.
-    let rollout = trainer.cfg().rollout_len as u64;
-    let mut eval_every = trainer.cfg().eval_every;
-    let weights_every = trainer.cfg().weights_every.max(1);
-    // Split trainers: a peer's weights may come `weights.lag` iterations late.
-    let lag = trainer.cfg().weights_lag;
-    // `ros2 param set` of `eval.every` and `paused` (DDS only), applied between iterations.
-    let live = t.live_parameters();
-    let mut paused = false;
-    let checkpoints = NodeCheckpoints::hold(&mut trainer, opts.run_dir.clone());
-    let workers = trainer.worker_count();
-    let save = |trainer: &mut Trainer, actor_version: u64, elapsed_s: f64, csv_rows: u64| {
-        checkpoints.save(trainer, actor_version, elapsed_s, csv_rows)
-    };
+    crate::trainer_node::serve::<LearnerRole, T>(t, cfg, opts, shutdown)
+}
 
-    let mut batches = t.stream_subscription::<TransitionBatch>("/transitions", trainer.worker_count())?;
-    let diagnostics = DiagnosticsOut::new(t, NODE_NAME, DEFAULT_WARN_BELOW)?;
-    let (mut remote_d, mut remote_actor) = open_remote_sets(t, &mut trainer, opts)?;
-    let out_set = if opts.remote_actor { CRITIC_SET } else { ACTOR_SET };
-    let mut weights = WeightsOut {
-        publisher: t.publisher::<Weights>(&format!("/weights/{out_set}"), QosKind::Latest)?,
-        encoder: match resumed {
-            Some(state) => WeightsEncoder::resuming(out_set, state.next_version_after()),
-            None => WeightsEncoder::new(out_set),
-        },
-        critic: opts.remote_actor,
-        published: Published::default(),
-    };
-    // The initial (or resumed) weights at once, so the workers act with mu_theta from the start.
-    weights.publish(&trainer)?;
-    tracing::info!(
-        "taking {} from {workers} workers, publishing {}, /eval and /diagnostics",
-        batches.topic(),
-        weights.publisher.topic(),
-    );
+/// The learner's part of the trainer-node loop ([`crate::trainer_node`]): an iteration is
+/// Algorithm 1's (the D steps and agent steps its peers do not take), the actor (or, for a
+/// policy trainer, the critic) goes out after it, and every `eval.every` iterations the
+/// evaluation (`eval.csv`, `/eval`, `/diagnostics`). `eval.every` and `paused` are live.
+pub struct LearnerRole {
+    remote_actor_opt: bool,
+    eval_every: u64,
+    weights_every: u64,
+    /// Split trainers: a peer's weights may come `weights.lag` iterations late.
+    lag: u64,
+    /// `ros2 param set` of `eval.every` and `paused` (DDS only), applied between iterations.
+    live: Option<liayn_ros::node::LiveParams>,
+    paused: bool,
+    remote_d: Option<RemoteSet>,
+    remote_actor: Option<(RemoteSet, RemoteSet)>,
+    weights: WeightsOut,
+    evaluations: Evaluations,
+    summary: LearnerSummary,
+    /// The largest weight staleness of the batches since the last evaluation.
+    staleness: u32,
+    progress: Progress,
+    start: Instant,
+    elapsed_before: f64,
+}
 
-    if let Some(limit) = trainer.cfg().unlimited_budget_note(false) {
-        tracing::info!("{limit}");
+impl Role for LearnerRole {
+    const NAME: &'static str = NODE_NAME;
+    type Options = LearnerOptions;
+    type Summary = LearnerSummary;
+
+    fn check(cfg: &TrainConfig) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            cfg.mode == Mode::Imitation,
+            "the learner node runs imitation (mode: imitation); task-reward runs need rewards in the transitions"
+        );
+        Ok(())
     }
-    let resumed_at = resumed.map(|_| trainer.iterations());
-    let mut evaluations = Evaluations::open(&opts.run_dir, resumed_at, diagnostics)?;
-    let elapsed_before = trainer.elapsed_before_s();
-    let start = Instant::now();
-    let mut feed = Feed::new(&trainer, rollout);
-    let mut summary = LearnerSummary::default();
-    // The largest weight staleness of the batches since the last evaluation.
-    let mut staleness = 0u32;
-    let mut progress = Progress::new(total, trainer.env_steps(), trainer.iterations());
-    let mut budget = Budget::new(total);
-    while budget.go_on(&trainer, &feed, shutdown) {
-        let expert_return = trainer.expert_return();
-        progress.report(trainer.env_steps(), trainer.iterations(), summary.last_return, expert_return);
-        if let Some(live) = &live {
-            apply_live(live, &trainer, &mut eval_every, &mut paused);
+
+    fn open<T: Transport>(
+        t: &mut T,
+        trainer: &mut Trainer,
+        resumed: Option<NodeState>,
+        opts: &LearnerOptions,
+    ) -> anyhow::Result<Self> {
+        let diagnostics = DiagnosticsOut::new(t, NODE_NAME, DEFAULT_WARN_BELOW)?;
+        let (remote_d, remote_actor) = open_remote_sets(t, trainer, opts)?;
+        let out_set = if opts.remote_actor { CRITIC_SET } else { ACTOR_SET };
+        let mut weights = WeightsOut {
+            publisher: t.publisher::<Weights>(&format!("/weights/{out_set}"), QosKind::Latest)?,
+            encoder: match resumed {
+                Some(state) => WeightsEncoder::resuming(out_set, state.next_version_after()),
+                None => WeightsEncoder::new(out_set),
+            },
+            critic: opts.remote_actor,
+            published: Published::default(),
+        };
+        // The initial (or resumed) weights at once, so the workers act with mu_theta from the start.
+        weights.publish(trainer)?;
+        if let Some(limit) = trainer.cfg().unlimited_budget_note(false) {
+            tracing::info!("{limit}");
         }
+        let resumed_at = resumed.map(|_| trainer.iterations());
+        Ok(LearnerRole {
+            remote_actor_opt: opts.remote_actor,
+            eval_every: trainer.cfg().eval_every,
+            weights_every: trainer.cfg().weights_every.max(1),
+            lag: trainer.cfg().weights_lag,
+            live: t.live_parameters(),
+            paused: false,
+            remote_d,
+            remote_actor,
+            weights,
+            evaluations: Evaluations::open(&opts.run_dir, resumed_at, diagnostics)?,
+            summary: LearnerSummary::default(),
+            staleness: 0,
+            progress: Progress::new(trainer.cfg().total_env_steps, trainer.env_steps(), trainer.iterations()),
+            start: Instant::now(),
+            elapsed_before: trainer.elapsed_before_s(),
+        })
+    }
+
+    fn topics(&self) -> String {
+        format!(", publishing {}, /eval and /diagnostics", self.weights.publisher.topic())
+    }
+
+    fn before_pass(&mut self, trainer: &Trainer) {
+        self.progress.report(trainer.env_steps(), trainer.iterations(), self.summary.last_return, trainer.expert_return());
+        if let Some(live) = &self.live {
+            apply_live(live, trainer, &mut self.eval_every, &mut self.paused);
+        }
+    }
+
+    fn paused(&self) -> bool {
+        self.paused
+    }
+
+    fn on_batch(&mut self, trainer: &Trainer, batch: &TransitionBatch) {
+        let actor = self.remote_actor.as_ref().map(|(a, _)| a.version);
+        self.staleness = self.staleness.max(self.weights.staleness(batch.actor_version, actor, trainer.iterations()));
+    }
+
+    fn wait_for_input(&mut self, trainer: &mut Trainer, owed: bool) -> anyhow::Result<bool> {
         // With the env steps of the next iteration in hand, only a peer trainer's weights
         // can hold it up: wait on that peer's topic, so that their arrival starts the
         // iteration (a wait on the transitions would sleep through it).
-        let wait = Duration::from_millis(20);
-        let k = trainer.iterations();
-        let owed = !paused && feed.owes(Instant::now());
-        let blocking = if owed { blocking_peer(k, lag, &mut remote_d, &mut remote_actor) } else { None };
-        let waited = blocking.is_some();
-        if let Some((peer, load)) = blocking {
-            peer.wait(&mut trainer, wait, load)?;
+        if !owed {
+            return Ok(false);
         }
-        let received = if waited {
-            None
-        } else {
-            batches.recv_timeout(wait).unwrap_or_else(|e| {
-                tracing::error!("{}: {e}", batches.topic());
-                None
-            })
+        let Some((peer, load)) = blocking_peer(trainer.iterations(), self.lag, &mut self.remote_d, &mut self.remote_actor)
+        else {
+            return Ok(false);
         };
-        if !paused && !waited {
-            feed.report_wait(Instant::now(), batches.topic(), Some(batches.publisher_count()));
-        }
-        if let Some(batch) = received.filter(|_| budget.taking(&trainer)) {
-            let actor = remote_actor.as_ref().map(|(a, _)| a.version);
-            staleness = staleness.max(weights.staleness(batch.actor_version, actor, trainer.iterations()));
-            feed.ingest(&mut trainer, &batch, batches.topic())?;
-            (summary.batches, summary.refused_batches) = (feed.batches, feed.refused);
-        }
-        take_peer_weights(&mut trainer, &mut remote_d, &mut remote_actor)?;
-        // Algorithm 1: an iteration per `rollout_len` env steps of every worker taking part.
-        while !paused
-            && !shutdown.requested()
-            && blocking_peer(trainer.iterations(), lag, &mut remote_d, &mut remote_actor).is_none()
-            && feed.take_iteration(Instant::now())
-        {
-            trainer.run_iteration()?;
-            summary.iterations = trainer.iterations();
-            // The critic for a policy trainer goes out every iteration (its iteration k
-            // waits for our k); the actor for the policy nodes every `weights.every`.
-            if opts.remote_actor || trainer.iterations().is_multiple_of(weights_every) {
-                weights.publish(&trainer)?;
-            }
-            summary.actor_version = remote_actor.as_ref().map_or(weights.encoder.last_version(), |(a, _)| a.version);
-            if trainer.iterations().is_multiple_of(eval_every) {
-                let wall = elapsed_before + start.elapsed().as_secs_f64();
-                evaluations.record(&mut trainer, wall, &mut summary, staleness)?;
-                staleness = 0;
-            }
-            if trainer.checkpoint_due() {
-                save(
-                    &mut trainer,
-                    weights.encoder.last_version(),
-                    elapsed_before + start.elapsed().as_secs_f64(),
-                    evaluations.csv.rows,
-                )?;
-            }
-        }
+        peer.wait(trainer, POLL, load)?;
+        take_peer_weights(trainer, &mut self.remote_d, &mut self.remote_actor)?;
+        Ok(true)
     }
-    summary.env_steps = trainer.env_steps();
-    if !opts.remote_actor && !trainer.iterations().is_multiple_of(weights_every) {
-        weights.publish(&trainer)?;
-        summary.actor_version = weights.encoder.last_version();
+
+    fn take_input(&mut self, trainer: &mut Trainer) -> anyhow::Result<()> {
+        take_peer_weights(trainer, &mut self.remote_d, &mut self.remote_actor)
     }
-    // The last state, on Ctrl-C as at the end of the budget: `--resume` goes on from here.
-    save(
-        &mut trainer,
-        weights.encoder.last_version(),
-        elapsed_before + start.elapsed().as_secs_f64(),
-        evaluations.csv.rows,
-    )?;
-    // A policy trainer's last iteration waits for our last critic.
-    weights.publisher.flush(crate::feed::LAST_WEIGHTS_WAIT);
-    evaluations.finish(&trainer, &opts.run_dir)?;
-    tracing::info!("{NODE_NAME}: {}", summary.line());
-    Ok(summary)
+
+    fn ready(&mut self, trainer: &Trainer) -> bool {
+        blocking_peer(trainer.iterations(), self.lag, &mut self.remote_d, &mut self.remote_actor).is_none()
+    }
+
+    fn iterate(&mut self, trainer: &mut Trainer) -> anyhow::Result<()> {
+        trainer.run_iteration()?;
+        // The critic for a policy trainer goes out every iteration (its iteration k waits
+        // for our k); the actor for the policy nodes every `weights.every`.
+        if self.remote_actor_opt || trainer.iterations().is_multiple_of(self.weights_every) {
+            self.weights.publish(trainer)?;
+        }
+        self.summary.actor_version =
+            self.remote_actor.as_ref().map_or(self.weights.encoder.last_version(), |(a, _)| a.version);
+        if trainer.iterations().is_multiple_of(self.eval_every) {
+            let wall = self.elapsed_before + self.start.elapsed().as_secs_f64();
+            self.evaluations.record(trainer, wall, &mut self.summary, self.staleness)?;
+            self.staleness = 0;
+        }
+        Ok(())
+    }
+
+    fn saved_version(&self) -> u64 {
+        self.weights.encoder.last_version()
+    }
+
+    fn version(&self) -> u64 {
+        self.summary.actor_version
+    }
+
+    fn status(&self) -> Option<String> {
+        None // the progress line says it (before_pass)
+    }
+
+    fn csv_rows(&self) -> u64 {
+        self.evaluations.csv.rows
+    }
+
+    fn finish(&mut self, trainer: &Trainer) -> anyhow::Result<()> {
+        if !self.remote_actor_opt && !trainer.iterations().is_multiple_of(self.weights_every) {
+            self.weights.publish(trainer)?;
+            self.summary.actor_version = self.weights.encoder.last_version();
+        }
+        Ok(())
+    }
+
+    fn close(self, trainer: &Trainer, run_dir: &std::path::Path, shared: TrainerNodeSummary) -> anyhow::Result<LearnerSummary> {
+        // A policy trainer's last iteration waits for our last critic.
+        self.weights.publisher.flush(crate::feed::LAST_WEIGHTS_WAIT);
+        self.evaluations.finish(trainer, run_dir)?;
+        Ok(LearnerSummary {
+            iterations: shared.iterations,
+            env_steps: shared.env_steps,
+            batches: shared.batches,
+            refused_batches: shared.refused_batches,
+            ..self.summary
+        })
+    }
+
+    fn summary_line(summary: &LearnerSummary) -> String {
+        summary.line()
+    }
 }
 
 /// The D of a discriminator trainer node (`--remote-discriminator`) and the actor and actor

@@ -12,7 +12,7 @@
 //! | [`explorer`] | acting with parameter + OU noise, away from the env (pure) |
 //! | [`feed`] | transitions into a trainer's replays, and Algorithm 1's schedule over the workers |
 //! | [`learner_node`] | SAM's learners fed by the policy nodes' transitions, actor weights out |
-//! | [`trainer_node`] | the loop every trainer node split off the learner shares, generic over its role |
+//! | [`trainer_node`] | the loop every trainer node shares (learner, discriminator, policy trainer), generic over its role |
 //! | [`policy_trainer_node`] | the policy trainer: actor steps against the critic trainer's critic, actor and actor target out |
 //! | [`policy_node`] | the policy node: lock-step with a simulator, transitions out, actor in |
 //! | [`sim_node`] | the MuJoCo simulator node on DDS, and the simulation it steps |

@@ -28,8 +28,8 @@ use crate::network_weights::tensors_of;
 use liayn_transport::{Counters, QosKind, Transport, WeightsEncoder, WeightsReceiver};
 
 use crate::explorer::{actor_tensors, ACTOR_SET};
-use crate::feed::{NodeState, RemoteSet, LAST_WEIGHTS_WAIT};
-use crate::trainer_node::{Role, POLL};
+use crate::feed::{NodeState, RemoteSet, TrainerNodeOptions, LAST_WEIGHTS_WAIT};
+use crate::trainer_node::{Role, TrainerNodeSummary, POLL};
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "policy_trainer";
@@ -84,6 +84,8 @@ impl PolicyTrainerRole {
 
 impl Role for PolicyTrainerRole {
     const NAME: &'static str = NODE_NAME;
+    type Options = TrainerNodeOptions;
+    type Summary = TrainerNodeSummary;
 
     fn check(cfg: &TrainConfig) -> anyhow::Result<()> {
         anyhow::ensure!(cfg.mode == Mode::Imitation, "the policy trainer runs imitation (mode: imitation)");
@@ -98,7 +100,12 @@ impl Role for PolicyTrainerRole {
         Ok(())
     }
 
-    fn open<T: Transport>(t: &mut T, trainer: &Trainer, resumed: Option<NodeState>) -> anyhow::Result<Self> {
+    fn open<T: Transport>(
+        t: &mut T,
+        trainer: &mut Trainer,
+        resumed: Option<NodeState>,
+        _opts: &TrainerNodeOptions,
+    ) -> anyhow::Result<Self> {
         let critic = RemoteSet::new(WeightsReceiver::new(
             t.subscription::<Weights>("/weights/critic", QosKind::Latest)?,
             crate::network_weights::decoder_for(CRITIC_SET, trainer.agent().critic.params()),
@@ -165,8 +172,8 @@ impl Role for PolicyTrainerRole {
         self.actor_enc.last_version()
     }
 
-    fn status(&self) -> String {
-        format!("actor steps {} | actor v{}", self.actor_steps, self.actor_enc.last_version())
+    fn status(&self) -> Option<String> {
+        Some(format!("actor steps {} | actor v{}", self.actor_steps, self.actor_enc.last_version()))
     }
 
     fn finish(&mut self, trainer: &Trainer) -> anyhow::Result<()> {
@@ -176,13 +183,17 @@ impl Role for PolicyTrainerRole {
         Ok(())
     }
 
-    fn flush(&self) {
+    fn close(self, _trainer: &Trainer, _run_dir: &std::path::Path, shared: TrainerNodeSummary) -> anyhow::Result<TrainerNodeSummary> {
         // The critic trainer's last iteration waits for our last actor target.
         self.target_out.flush(LAST_WEIGHTS_WAIT);
         self.actor_out.flush(LAST_WEIGHTS_WAIT);
+        Ok(TrainerNodeSummary {
+            counters: vec![("actor_steps", self.actor_steps)],
+            ..shared
+        })
     }
 
-    fn counters(&self) -> Vec<(&'static str, u64)> {
-        vec![("actor_steps", self.actor_steps)]
+    fn summary_line(summary: &TrainerNodeSummary) -> String {
+        summary.line()
     }
 }

@@ -1,13 +1,11 @@
-//! The shape of a trainer node split off the learner (the discriminator trainer, the policy
-//! trainer), written once: open or resume its trainer, take `/transitions` into its
-//! replays on Algorithm 1's schedule ([`crate::feed`]), run an iteration whenever one is due
-//! and the role is ready for it, send what the role sends, checkpoint every
-//! `checkpoint.every_env_steps` and at the end, and wait for the last weights to be
-//! acknowledged before leaving. A [`Role`] says only what differs: what else it reads,
-//! what an iteration is, what goes out.
-//!
-//! The learner node keeps its own loop: it also evaluates, publishes the diagnostics and
-//! takes live parameters (`learner_node`).
+//! The shape of every trainer node that holds replays (the learner, the discriminator
+//! trainer, the policy trainer), written once: open or resume its trainer, take
+//! `/transitions` into its replays on Algorithm 1's schedule ([`crate::feed`]), run an
+//! iteration whenever one is due and the role is ready for it, send what the role sends,
+//! checkpoint every `checkpoint.every_env_steps` and at the end, and wait for the last
+//! weights to be acknowledged before leaving. A [`Role`] says only what differs: what else
+//! it reads, what an iteration is (the learner's includes its evaluations), what goes out,
+//! whether it is paused.
 
 use std::time::{Duration, Instant};
 
@@ -16,7 +14,22 @@ use liayn_ros::shutdown::Shutdown;
 use liayn_train::{TrainConfig, Trainer};
 use liayn_transport::Transport;
 
-use crate::feed::{open_trainer, Budget, Feed, NodeCheckpoints, NodeState, TrainerNodeOptions};
+use crate::feed::{open_trainer, Budget, Feed, NodeCheckpoints, NodeState};
+
+/// Where a trainer node writes, and whether it goes on from there.
+pub trait NodeOptions {
+    fn run_dir(&self) -> &std::path::Path;
+    fn resume(&self) -> bool;
+}
+
+impl NodeOptions for crate::feed::TrainerNodeOptions {
+    fn run_dir(&self) -> &std::path::Path {
+        &self.run_dir
+    }
+    fn resume(&self) -> bool {
+        self.resume
+    }
+}
 
 /// How long one pass of the loop waits for a batch (or for the role's own input).
 pub const POLL: Duration = Duration::from_millis(20);
@@ -27,12 +40,33 @@ const LOG_EVERY: Duration = Duration::from_secs(10);
 pub trait Role: Sized {
     /// The node's name before remapping (its log lines).
     const NAME: &'static str;
+    /// What it is started with.
+    type Options: NodeOptions;
+    /// What its run reports (the default: a run asked to stop before it began).
+    type Summary: Default;
 
     /// Refuses a configuration the role cannot run, saying why.
     fn check(cfg: &TrainConfig) -> anyhow::Result<()>;
 
-    /// Opens the role's own topics once its trainer is open, and sends its first weights.
-    fn open<T: Transport>(t: &mut T, trainer: &Trainer, resumed: Option<NodeState>) -> anyhow::Result<Self>;
+    /// Opens the role's own topics once its trainer is open (taking from the trainer what a
+    /// peer node trains instead), and sends its first weights.
+    fn open<T: Transport>(
+        t: &mut T,
+        trainer: &mut Trainer,
+        resumed: Option<NodeState>,
+        opts: &Self::Options,
+    ) -> anyhow::Result<Self>;
+
+    /// At the top of each pass of the loop: progress, live parameters.
+    fn before_pass(&mut self, _trainer: &Trainer) {}
+
+    /// Whether training is held (a live `paused`): no iteration runs, batches still come.
+    fn paused(&self) -> bool {
+        false
+    }
+
+    /// A batch about to go into the replays (taken within the budget).
+    fn on_batch(&mut self, _trainer: &Trainer, _batch: &TransitionBatch) {}
 
     /// What it reads and writes, for the start-up line after "taking /transitions from W
     /// workers".
@@ -64,22 +98,26 @@ pub trait Role: Sized {
     /// The version last sent, for the summary.
     fn version(&self) -> u64;
 
-    /// The end of the periodic log line, after the iteration and the env steps.
-    fn status(&self) -> String;
+    /// The end of the periodic log line, after the iteration and the env steps; `None`: the
+    /// role reports its progress itself.
+    fn status(&self) -> Option<String>;
+
+    /// The rows of its evaluations file that a checkpoint accounts for.
+    fn csv_rows(&self) -> u64 {
+        0
+    }
 
     /// Sends what must go out last, before the final checkpoint.
     fn finish(&mut self, _trainer: &Trainer) -> anyhow::Result<()> {
         Ok(())
     }
 
-    /// Waits (bounded) for the last weights to be acknowledged: a peer's last iteration
-    /// waits for them.
-    fn flush(&self);
+    /// After the last checkpoint: waits (bounded) for the last weights to be acknowledged
+    /// (a peer's last iteration waits for them), and closes its files.
+    fn close(self, trainer: &Trainer, run_dir: &std::path::Path, shared: TrainerNodeSummary) -> anyhow::Result<Self::Summary>;
 
-    /// Counters of its own for the summary line, after the shared ones.
-    fn counters(&self) -> Vec<(&'static str, u64)> {
-        Vec::new()
-    }
+    /// The run's report from the shared counts and its own.
+    fn summary_line(summary: &Self::Summary) -> String;
 }
 
 /// What a trainer node's run did.
@@ -113,65 +151,81 @@ impl TrainerNodeSummary {
     pub fn counter(&self, name: &str) -> Option<u64> {
         self.counters.iter().find(|(n, _)| *n == name).map(|(_, v)| *v)
     }
+
+    /// The shared counts of a run so far.
+    pub fn of(trainer: &Trainer, feed: &Feed, version: u64, counters: Vec<(&'static str, u64)>) -> TrainerNodeSummary {
+        TrainerNodeSummary {
+            iterations: trainer.iterations(),
+            env_steps: trainer.env_steps(),
+            batches: feed.batches,
+            refused_batches: feed.refused,
+            version,
+            counters,
+        }
+    }
 }
 
 /// Runs role `R` on `t` until a signal asks it to stop or `total_env_steps` is reached.
 pub fn serve<R: Role, T: Transport>(
     t: &mut T,
     cfg: TrainConfig,
-    opts: &TrainerNodeOptions,
+    opts: &R::Options,
     shutdown: &Shutdown,
-) -> anyhow::Result<TrainerNodeSummary> {
+) -> anyhow::Result<R::Summary> {
     R::check(&cfg)?;
     let total = cfg.total_env_steps;
-    let Some((mut trainer, resumed)) = open_trainer(t, cfg, &opts.run_dir, opts.resume, shutdown)? else {
-        return Ok(TrainerNodeSummary::default());
+    let run_dir = opts.run_dir().to_owned();
+    let Some((mut trainer, resumed)) = open_trainer(t, cfg, &run_dir, opts.resume(), shutdown)? else {
+        return Ok(R::Summary::default());
     };
     // The run's own settings (a resumed run keeps its checkpoint's; only the budget is
     // this launch's), read before the checkpoints take rollout_len over.
     let rollout = trainer.cfg().rollout_len as u64;
-    let checkpoints = NodeCheckpoints::hold(&mut trainer, opts.run_dir.clone());
+    let checkpoints = NodeCheckpoints::hold(&mut trainer, run_dir.clone());
     let (start, elapsed_before) = (Instant::now(), trainer.elapsed_before_s());
     let elapsed = || elapsed_before + start.elapsed().as_secs_f64();
     let mut batches = t.stream_subscription::<TransitionBatch>("/transitions", trainer.worker_count())?;
-    let mut role = R::open(t, &trainer, resumed)?;
+    let mut role = R::open(t, &mut trainer, resumed, opts)?;
     tracing::info!("taking {} from {} workers{}", batches.topic(), trainer.worker_count(), role.topics());
     let mut feed = Feed::new(&trainer, rollout);
     let mut last_log = Instant::now();
     let mut budget = Budget::new(total);
     while budget.go_on(&trainer, &feed, shutdown) {
-        if !role.wait_for_input(&mut trainer, feed.owes(Instant::now()))? {
+        role.before_pass(&trainer);
+        let owed = !role.paused() && feed.owes(Instant::now());
+        if !role.wait_for_input(&mut trainer, owed)? {
             match batches.recv_timeout(POLL) {
-                Ok(Some(batch)) if budget.taking(&trainer) => feed.ingest(&mut trainer, &batch, batches.topic())?,
+                Ok(Some(batch)) if budget.taking(&trainer) => {
+                    role.on_batch(&trainer, &batch);
+                    feed.ingest(&mut trainer, &batch, batches.topic())?;
+                }
                 Ok(_) => {}
                 Err(e) => tracing::error!("{}: {e}", batches.topic()),
             }
-            feed.report_wait(Instant::now(), batches.topic(), Some(batches.publisher_count()));
+            if !role.paused() {
+                feed.report_wait(Instant::now(), batches.topic(), Some(batches.publisher_count()));
+            }
             role.take_input(&mut trainer)?;
         }
-        while !shutdown.requested() && role.ready(&trainer) && feed.take_iteration(Instant::now()) {
+        while !role.paused() && !shutdown.requested() && role.ready(&trainer) && feed.take_iteration(Instant::now()) {
             role.iterate(&mut trainer)?;
             if trainer.checkpoint_due() {
-                checkpoints.save(&mut trainer, role.saved_version(), elapsed(), 0)?;
+                checkpoints.save(&mut trainer, role.saved_version(), elapsed(), role.csv_rows())?;
             }
         }
         if last_log.elapsed() >= LOG_EVERY {
-            tracing::info!("it {:>7} | env steps {:>8} | {}", trainer.iterations(), trainer.env_steps(), role.status());
+            if let Some(status) = role.status() {
+                tracing::info!("it {:>7} | env steps {:>8} | {status}", trainer.iterations(), trainer.env_steps());
+            }
             last_log = Instant::now();
         }
     }
     role.finish(&trainer)?;
-    checkpoints.save(&mut trainer, role.saved_version(), elapsed(), 0)?;
-    role.flush();
-    let summary = TrainerNodeSummary {
-        iterations: trainer.iterations(),
-        env_steps: trainer.env_steps(),
-        batches: feed.batches,
-        refused_batches: feed.refused,
-        version: role.version(),
-        counters: role.counters(),
-    };
-    tracing::info!("{}: {}", R::NAME, summary.line());
+    // The last state, on Ctrl-C as at the end of the budget: `--resume` goes on from here.
+    checkpoints.save(&mut trainer, role.saved_version(), elapsed(), role.csv_rows())?;
+    let shared = TrainerNodeSummary::of(&trainer, &feed, role.version(), Vec::new());
+    let summary = role.close(&trainer, &run_dir, shared)?;
+    tracing::info!("{}: {}", R::NAME, R::summary_line(&summary));
     Ok(summary)
 }
 
@@ -179,8 +233,8 @@ pub fn serve<R: Role, T: Transport>(
 pub fn run<R: Role>(
     setup: liayn_ros::launch::NodeSetup,
     cfg: TrainConfig,
-    opts: &TrainerNodeOptions,
-) -> anyhow::Result<TrainerNodeSummary> {
+    opts: &R::Options,
+) -> anyhow::Result<R::Summary> {
     let shutdown = setup.shutdown.clone();
     crate::feed::on_dds(&setup, R::NAME, &cfg.clone(), |t| serve::<R, _>(t, cfg, opts, &shutdown))
 }
