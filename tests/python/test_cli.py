@@ -393,3 +393,11 @@ def test_every_shipped_trainer_file_loads_and_names_a_bag_of_its_env(params_file
     assert metadata.is_file(), f"{params_file}: no bag at {metadata.parent}"
     assert f"liayn_env: {printed['env']}\n" in metadata.read_text(), \
         f"{params_file}: {metadata.parent.name} was not recorded in {printed['env']}"
+
+
+def test_a_node_starting_logs_no_live_parameter_as_set():
+    # ros2-client runs the set action for every declared value at start; the node once
+    # logged `parameter rate set: 0 -> 0` for it, as if someone had set it.
+    out = run_liayn("sim", "--env", "Hopper", "--policy", "random", "--steps", "300", timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "parameter rate set" not in out.stderr and "set to" not in out.stderr, out.stderr

@@ -115,10 +115,23 @@ impl RosNode {
             check(&new).map_err(|reason| format!("parameter `{name}` {reason}"))
         }));
         let pending = live.clone();
+        // Only a change is passed on: ros2-client also runs this action for each declared
+        // value as the node starts, which the node would otherwise log as a set.
+        let latest_lock: std::sync::Mutex<BTreeMap<String, ParamValue>> = std::sync::Mutex::new(
+            params
+                .iter()
+                .filter(|(k, _)| live_checks.contains_key(k))
+                .map(|(k, v)| (k.to_owned(), v.clone()))
+                .collect(),
+        );
         let options = options.parameter_set_action(Box::new(move |name, value| {
             if live_checks.contains_key(name) {
                 if let Some(v) = ParamValue::from_ros2(value) {
-                    pending.push(name, v);
+                    let mut latest = latest_lock.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+                    if latest.get(name) != Some(&v) {
+                        latest.insert(name.to_owned(), v.clone());
+                        pending.push(name, v);
+                    }
                 }
             }
             Ok(())
