@@ -12,6 +12,10 @@ pub struct Args {
     /// Print `[{"name", "obs_dim", "act_dim", "horizon", ...}, ...]` as JSON instead of a table.
     #[arg(long)]
     json: bool,
+    /// Print the MJCF model of each task file instead (for a URDF, the model liayn compiled
+    /// from it: what MuJoCo simulates).
+    #[arg(long, conflicts_with = "json")]
+    mjcf: bool,
 }
 
 #[derive(Serialize)]
@@ -29,6 +33,9 @@ struct Row {
     model: Option<PathBuf>,
     #[serde(skip_serializing_if = "Option::is_none")]
     command_interface: Option<&'static str>,
+    /// What compiling the model left out (a URDF's unreadable visual meshes, say).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    notes: Vec<String>,
 }
 
 /// The task files among `paths` (folders searched one level deep, sorted by name).
@@ -67,12 +74,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             task_file: None,
             model: None,
             command_interface: None,
+            notes: Vec::new(),
         })
         .collect();
     for file in task_files(&args.paths)? {
         let name = file.to_string_lossy();
         // A task file that does not load is an error: saying why is the point of listing it.
         let spec = liayn_env::spec(&name)?;
+        if args.mjcf {
+            print!("{}", liayn_env::model_xml(&name)?);
+            continue;
+        }
         let info = liayn_env::task_file_info(&name)?.expect("a task file has task-file info");
         rows.push(Row {
             name: spec.name.to_string(),
@@ -83,7 +95,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             task_file: Some(file.clone()),
             model: Some(info.model),
             command_interface: Some(info.command_interface.as_str()),
+            notes: info.notes,
         });
+    }
+    if args.mjcf {
+        return Ok(());
     }
     if args.json {
         println!("{}", serde_json::to_string(&rows)?);
@@ -102,6 +118,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "{:<24} {:>7} {:>7} {:>7} {:>8.4}  {source}",
             r.name, r.obs_dim, r.act_dim, r.horizon, r.dt
         );
+        for note in &r.notes {
+            println!("  note: {note}");
+        }
     }
     Ok(())
 }

@@ -106,9 +106,13 @@
 mod commands;
 mod env;
 mod error;
+pub mod robot_mjcf;
+pub mod ros2_control;
 mod sim;
 mod task_file;
+mod task_robot;
 mod tasks;
+pub mod urdf;
 
 pub use commands::CommandLayout;
 pub use env::{Env, FreeJointState, JointStateMap, RewardTerms, Step};

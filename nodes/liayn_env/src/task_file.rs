@@ -26,6 +26,8 @@ use crate::{EnvSpec, RewardTerms};
 struct TaskFileText {
     name: String,
     model: String,
+    /// Only for a URDF model: how it becomes a MuJoCo model (`task_robot`).
+    robot: Option<crate::task_robot::RobotText>,
     control: ControlText,
     observation: Vec<ObservationTerm>,
     #[serde(default)]
@@ -45,7 +47,10 @@ fn default_horizon() -> usize {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ControlText {
-    frame_skip: usize,
+    /// Physics steps per env step; or `rate_hz`, the controller's update rate, from which
+    /// it follows (`1 / (rate_hz × timestep)`, a whole number).
+    frame_skip: Option<usize>,
+    rate_hz: Option<f64>,
     /// `all` (model order) or a list of actuator names (the action's order).
     actuators: Option<Selection>,
     command_interface: CommandInterface,
@@ -114,6 +119,9 @@ struct NamesTerm {
 #[serde(deny_unknown_fields)]
 struct ResetText {
     keyframe: Option<String>,
+    /// Hinge and slide positions set over the keyframe (or `qpos0`): a URDF has no keyframes.
+    #[serde(default)]
+    joint_positions: std::collections::BTreeMap<String, f64>,
     #[serde(default)]
     qpos_noise: Noise,
     #[serde(default)]
@@ -233,6 +241,8 @@ pub(crate) struct FileTask {
     model_path: PathBuf,
     model_text: &'static str,
     model: Arc<MjModel>,
+    /// What compiling the model left out (a URDF's unreadable visual meshes, say).
+    notes: Vec<String>,
     /// `ctrl` index of each action entry.
     actuators: Vec<usize>,
     actuator_names: Vec<String>,
@@ -265,6 +275,8 @@ pub struct TaskFileInfo {
     pub safe_command: Option<Vec<f64>>,
     /// Whether the file defines a reward (for evaluation and experts).
     pub has_reward: bool,
+    /// What compiling the model left out, e.g. a URDF's visual meshes MuJoCo cannot read.
+    pub notes: Vec<String>,
 }
 
 impl FileTask {
@@ -283,6 +295,7 @@ impl FileTask {
                 || self.healthy_reward != 0.0
                 || self.control_cost_weight != 0.0
                 || self.distance.is_some(),
+            notes: self.notes.clone(),
         }
     }
 
@@ -501,14 +514,12 @@ fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Pro
     let model_path = model_path
         .canonicalize()
         .map_err(|e| Problem(format!("model: {}: {e}", model_path.display())))?;
-    let model_text =
-        std::fs::read_to_string(&model_path).map_err(|e| Problem(format!("model: {}: {e}", model_path.display())))?;
     crate::sim::check_library_version().map_err(Problem)?;
-    let model = MjModel::from_xml(&model_path)
-        .map_err(|e| Problem(format!("model: MuJoCo cannot load {}: {e}", model_path.display())))?;
+    let (model_text, model, notes) = compile_model(&text, &model_path, path)?;
     let model = Arc::new(model);
     let names = Lookup::of(&model);
 
+    let frame_skip = resolve_frame_skip(&text.control, model.opt().timestep)?;
     let (actuators, actuator_names) = resolve_control(&text.control, &names)?;
     let terms = resolve_observation(&text.observation, &names)?;
     let reset = resolve_reset(&text.reset, &model, &names)?;
@@ -531,7 +542,7 @@ fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Pro
         obs_dim: obs.len(),
         act_dim: actuators.len(),
         horizon: text.horizon,
-        frame_skip: text.control.frame_skip,
+        frame_skip,
         timestep: model.opt().timestep,
     }));
     Ok(FileTask {
@@ -540,6 +551,7 @@ fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Pro
         model_path,
         model_text: Box::leak(model_text.into_boxed_str()),
         model,
+        notes,
         actuators,
         actuator_names,
         command_interface: text.control.command_interface,
@@ -555,6 +567,55 @@ fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Pro
         control_cost_weight: text.reward.control_cost,
         distance,
     })
+}
+
+/// The model's MJCF text and compiled model: the MJCF file as written, or the MJCF compiled
+/// from a URDF (`task_robot`), with notes on what that left out.
+fn compile_model(
+    text: &TaskFileText,
+    model_path: &Path,
+    task_path: &Path,
+) -> std::result::Result<(String, MjModel, Vec<String>), Problem> {
+    let task_dir = task_path.parent().unwrap_or(Path::new("."));
+    if crate::task_robot::is_urdf(model_path) {
+        let expand = |t: &str| expand_env_vars(t).map_err(|Problem(p)| p);
+        let (mjcf, notes) =
+            crate::task_robot::compile(model_path, text.robot.as_ref(), task_dir, text.control.command_interface, expand)
+                .map_err(Problem)?;
+        let model = MjModel::from_xml_string(&mjcf).map_err(|e| {
+            Problem(format!("model: MuJoCo cannot compile the robot of {}: {e}", model_path.display()))
+        })?;
+        return Ok((mjcf, model, notes));
+    }
+    if text.robot.is_some() {
+        return problem("robot: only a URDF model (model: FILE.urdf) takes a robot: section");
+    }
+    let mjcf =
+        std::fs::read_to_string(model_path).map_err(|e| Problem(format!("model: {}: {e}", model_path.display())))?;
+    let model = MjModel::from_xml(model_path)
+        .map_err(|e| Problem(format!("model: MuJoCo cannot load {}: {e}", model_path.display())))?;
+    Ok((mjcf, model, Vec::new()))
+}
+
+/// `control.frame_skip`, or the one `control.rate_hz` gives over the model's time step.
+fn resolve_frame_skip(control: &ControlText, timestep: f64) -> std::result::Result<usize, Problem> {
+    match (control.frame_skip, control.rate_hz) {
+        (Some(0), None) => problem("control.frame_skip: must be at least 1"),
+        (Some(n), None) => Ok(n),
+        (None, Some(rate)) => {
+            let steps = 1.0 / (rate * timestep);
+            let whole = steps.round();
+            if !(rate > 0.0) || !steps.is_finite() || whole < 1.0 || (steps - whole).abs() > 1e-6 * whole {
+                return problem(format!(
+                    "control.rate_hz: {rate} Hz is not a whole number of {timestep} s physics steps \
+                     (1 / (rate x timestep) = {steps})"
+                ));
+            }
+            Ok(whole as usize)
+        }
+        (Some(_), Some(_)) => problem("control: give frame_skip or rate_hz, not both"),
+        (None, None) => problem("control: give frame_skip (physics steps per env step) or rate_hz"),
+    }
 }
 
 /// A task's name: a file-system and ROS friendly word, not a built-in environment's.
@@ -619,9 +680,6 @@ fn resolve_control(
     names: &Lookup,
 ) -> std::result::Result<(Vec<usize>, Vec<String>), Problem> {
     let model = names.model;
-    if control.frame_skip == 0 {
-        return problem("control.frame_skip: must be at least 1");
-    }
     let actuators: Vec<usize> = match &control.actuators {
         None => (0..model.nu() as usize).collect(),
         Some(Selection::Keyword(k)) if k == "all" => (0..model.nu() as usize).collect(),
@@ -806,6 +864,18 @@ fn resolve_reset(reset: &ResetText, model: &Arc<MjModel>, names: &Lookup) -> std
             .map_err(|e| Problem(format!("reset.keyframe: {e}")))?;
     } else {
         data.reset();
+    }
+    for (joint, &value) in &reset.joint_positions {
+        let key = format!("reset.joint_positions.{joint}");
+        let j = names.joint(joint, &key)?;
+        if !matches!(model.jnt_type()[j], MjtJoint::mjJNT_HINGE | MjtJoint::mjJNT_SLIDE) {
+            return problem(format!("{key}: joint {joint:?} is not a hinge or slide"));
+        }
+        if !value.is_finite() {
+            return problem(format!("{key}: {value} is not finite"));
+        }
+        let adr = model.jnt_qposadr()[j] as usize;
+        data.qpos_mut()[adr] = value;
     }
     let tagged = |n: Noise, key: &str| {
         let t = match n {
@@ -1097,6 +1167,18 @@ reward:
     }
 
     #[test]
+    fn a_control_rate_gives_the_frame_skip_and_joint_positions_set_the_reset() {
+        let task = TASK
+            .replace("frame_skip: 2", "rate_hz: 50")
+            .replace("keyframe: tilted", "keyframe: tilted\n  joint_positions: {swing: 0.3}");
+        let (path, _) = write_task(&task);
+        let mut env = Env::new(path.to_str().unwrap(), 0).unwrap();
+        assert_eq!(env.spec().frame_skip, 2, "50 Hz over 10 ms steps");
+        env.reset();
+        assert_eq!(env.qpos(), [0.25, 0.3], "the keyframe's cart, the given swing");
+    }
+
+    #[test]
     fn a_task_file_maps_names_to_the_models_data() {
         let (path, name) = write_task(TASK);
         let mut env = Env::new(path.to_str().unwrap(), 0).unwrap();
@@ -1225,6 +1307,11 @@ reward:
             ),
             ("name: NAME", "name: Hopper", &["name:", "built-in"]),
             ("frame_skip: 2", "frame_skip: 0", &["control.frame_skip"]),
+            ("frame_skip: 2", "rate_hz: 33", &["control.rate_hz", "33 Hz is not a whole number of 0.01 s"]),
+            ("frame_skip: 2", "frame_skip: 2\n  rate_hz: 50", &["frame_skip or rate_hz, not both"]),
+            ("keyframe: tilted", "joint_positions: {swing: .nan}", &["reset.joint_positions.swing", "not finite"]),
+            ("keyframe: tilted", "joint_positions: {swang: 0.1}", &["reset.joint_positions.swang", "swing"]),
+            ("model: cart.xml", "model: cart.xml\nrobot: {base: fixed}", &["robot:", "only a URDF model"]),
             ("- joint_positions: {}", "- joint_angles: {}", &["joint_angles"]),
             (
                 "command_interface: effort",

@@ -1,0 +1,204 @@
+"""Robots from their URDF (docs/robots.md): the Unitree Go2 and the Franka Panda of
+example-robot-data (PyPI), with no hand-written MJCF, compiled by liayn into MuJoCo.
+
+An independent URDF reader (yourdfpy) reads each URDF; MuJoCo's own Python bindings compile
+the MJCF liayn made of it (`liayn envs --mjcf`). The compiled model must have the URDF's
+links as bodies, its movable joints with their types, axes, limits and masses, and exactly
+the actuators the robot's hardware description names, in its order: for the Go2 a
+ros2_control file written as a ROS 2 user writes one (read here with ElementTree), for the
+Panda the task file's own list. Then rclpy reads the Go2's JointState from `liayn sim`, and
+broken descriptions are refused with the file, element or joint named.
+
+Run after `cargo build --release --workspace --bins`.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sysconfig
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+import yaml
+
+from conftest import ROOT, run_liayn
+
+yourdfpy = pytest.importorskip("yourdfpy")
+
+ROBOTS_TASKS = ROOT / "tasks" / "robots"
+ERD = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share" / "example-robot-data"
+URDFS = {
+    "go2": ERD / "robots" / "go2_description" / "urdf" / "go2.urdf",
+    "panda": ERD / "robots" / "panda_description" / "urdf" / "panda.urdf",
+}
+MOVABLE = {"revolute": mujoco.mjtJoint.mjJNT_HINGE, "continuous": mujoco.mjtJoint.mjJNT_HINGE,
+           "prismatic": mujoco.mjtJoint.mjJNT_SLIDE}
+
+
+@pytest.fixture(autouse=True)
+def robot_data(monkeypatch, tmp_path):
+    if not ERD.is_dir():
+        pytest.fail(f"example-robot-data is not installed at {ERD}: run launch_scripts/setup.sh")
+    monkeypatch.setenv("EXAMPLE_ROBOT_DATA", str(ERD))
+    monkeypatch.chdir(tmp_path)
+
+
+def compiled(task: Path) -> mujoco.MjModel:
+    out = run_liayn("envs", "--mjcf", str(task))
+    assert out.returncode == 0, out.stderr
+    return mujoco.MjModel.from_xml_string(out.stdout)
+
+
+def described_joints(name: str) -> list[str]:
+    """The driven joints as the robot's hardware description names them, read independently."""
+    task = yaml.safe_load((ROBOTS_TASKS / f"{name}.yaml").read_text())
+    robot = task["robot"]
+    if "ros2_control" in robot:
+        tree = ET.parse(ROBOTS_TASKS / robot["ros2_control"])
+        return [j.get("name") for block in tree.getroot().iter("ros2_control") for j in block.findall("joint")]
+    return robot["actuated_joints"]
+
+
+@pytest.mark.parametrize("name", ["go2", "panda"])
+def test_a_robot_compiles_from_its_urdf_with_the_urdfs_joints_and_the_described_actuators(name):
+    urdf = yourdfpy.URDF.load(str(URDFS[name]), load_meshes=False, build_scene_graph=False,
+                              load_collision_meshes=False, build_collision_scene_graph=False)
+    m = compiled(ROBOTS_TASKS / f"{name}.yaml")
+
+    bodies = {m.body(i).name for i in range(1, m.nbody)}
+    assert bodies == {link.name for link in urdf.robot.links}, "one body per link, named as the link"
+    masses = sum(link.inertial.mass for link in urdf.robot.links if link.inertial is not None)
+    assert m.body_mass.sum() == pytest.approx(masses, rel=1e-12)
+
+    movable = [j for j in urdf.robot.joints if j.type in MOVABLE]
+    mj_joints = {m.joint(i).name: i for i in range(m.njnt) if m.jnt_type[i] != mujoco.mjtJoint.mjJNT_FREE}
+    assert set(mj_joints) == {j.name for j in movable}, "the movable joints, and no fixed one"
+    for joint in movable:
+        i = mj_joints[joint.name]
+        assert m.jnt_type[i] == MOVABLE[joint.type], joint.name
+        axis = np.asarray(joint.axis, dtype=float)
+        np.testing.assert_allclose(m.jnt_axis[i], axis / np.linalg.norm(axis), atol=1e-12, err_msg=joint.name)
+        assert m.body(m.jnt_bodyid[i]).name == joint.child, "the joint moves its child link"
+        if joint.type == "continuous":
+            assert not m.jnt_limited[i], joint.name
+        else:
+            assert m.jnt_limited[i], joint.name
+            np.testing.assert_allclose(m.jnt_range[i], [joint.limit.lower, joint.limit.upper], err_msg=joint.name)
+        np.testing.assert_allclose(m.jnt_actfrcrange[i], [-joint.limit.effort, joint.limit.effort], err_msg=joint.name)
+    mimics = [j for j in movable if j.mimic is not None]
+    assert m.neq == len(mimics)
+
+    described = described_joints(name)
+    actuators = [m.actuator(a).name for a in range(m.nu)]
+    assert actuators == described, "the actuators are the description's joints, in its order"
+    for a in range(m.nu):
+        assert m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+        assert m.joint(m.actuator_trnid[a, 0]).name == described[a]
+    free = [i for i in range(m.njnt) if m.jnt_type[i] == mujoco.mjtJoint.mjJNT_FREE]
+    task = yaml.safe_load((ROBOTS_TASKS / f"{name}.yaml").read_text())
+    assert len(free) == (1 if task["robot"]["base"] == "floating" else 0)
+
+
+def test_the_go2_stands_on_its_feet_under_a_pd_hold_in_mujoco():
+    """The compiled physics is sane: from the task's reset pose, a joint PD through the
+    effort actuators (within the URDF's torque limits) keeps the base off the floor and level."""
+    m = compiled(ROBOTS_TASKS / "go2.yaml")
+    d = mujoco.MjData(m)
+    task = yaml.safe_load((ROBOTS_TASKS / "go2.yaml").read_text())
+    d.qpos[2] = task["robot"]["base_height"]
+    for joint, value in task["reset"]["joint_positions"].items():
+        d.qpos[m.joint(joint).qposadr[0]] = value
+    target = d.qpos.copy()
+    mujoco.mj_forward(m, d)
+    for _ in range(1500):  # 3 s
+        for a in range(m.nu):
+            j = m.actuator_trnid[a, 0]
+            q, v = m.jnt_qposadr[j], m.jnt_dofadr[j]
+            d.ctrl[a] = 60.0 * (target[q] - d.qpos[q]) - 2.0 * d.qvel[v]
+        mujoco.mj_step(m, d)
+    assert d.qpos[2] > 0.2, f"the base sank to {d.qpos[2]:.3f} m"
+    up = np.zeros(9)
+    mujoco.mju_quat2Mat(up, d.qpos[3:7])
+    assert up[8] > 0.95, "the base stays level"
+    assert np.abs(d.qvel).max() < 0.05, "and comes to rest"
+
+
+def write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def go2_task(tmp_path: Path, **robot_overrides) -> Path:
+    task = yaml.safe_load((ROBOTS_TASKS / "go2.yaml").read_text())
+    task["name"] = f"go2_{len(list(tmp_path.iterdir()))}"
+    task["robot"]["ros2_control"] = str(ROBOTS_TASKS / "go2.ros2_control.xml")
+    task["robot"].update(robot_overrides)
+    return write(tmp_path / f"{task['name']}.yaml", yaml.safe_dump(task))
+
+
+def refused(task: Path) -> str:
+    out = run_liayn("envs", str(task))
+    assert out.returncode != 0, f"{task} was accepted"
+    return out.stderr
+
+
+def test_bad_urdfs_and_descriptions_are_refused_with_what_is_at_fault(tmp_path):
+    control = (ROBOTS_TASKS / "go2.ros2_control.xml").read_text()
+    unknown = write(tmp_path / "unknown.xml", control.replace('name="FL_hip_joint"', 'name="FL_hip"'))
+    err = refused(go2_task(tmp_path, ros2_control=str(unknown)))
+    assert 'joint "FL_hip": the URDF has no such joint' in err and "unknown.xml" in err, err
+
+    odd = control.replace('<command_interface name="effort"/>', '<command_interface name="acceleration"/>', 1)
+    err = refused(go2_task(tmp_path, ros2_control=str(write(tmp_path / "odd.xml", odd))))
+    assert 'joint "FL_hip_joint": it offers acceleration, none of which liayn drives' in err, err
+
+    err = refused(_go2_copy(tmp_path, "gone"))
+    assert "thigh_gone.stl resolves to" in err and "does not exist" in err, err
+
+    err = refused(_go2_copy(tmp_path, "nowhere"))
+    assert 'no package "nowhere_robot_data"' in err and "AMENT_PREFIX_PATH" in err, err
+
+    err = refused(go2_task(tmp_path, base="flying"))
+    assert "robot.base: unknown variant `flying`" in err, err
+
+
+def _go2_copy(tmp_path: Path, fault: str) -> Path:
+    """The Go2's URDF copied with one mesh made missing, or its package made unknown."""
+    text = URDFS["go2"].read_text()
+    if fault == "gone":
+        text = text.replace("collisions/thigh_convex.stl", "collisions/thigh_gone.stl", 1)
+    else:
+        text = text.replace("package://example-robot-data/", "package://nowhere_robot_data/", 1)
+    urdf = write(tmp_path / f"go2_{fault}.urdf", text)
+    task = yaml.safe_load((ROBOTS_TASKS / "go2.yaml").read_text())
+    task["name"] = f"go2_{fault}"
+    task["model"] = str(urdf)
+    task["robot"]["ros2_control"] = str(ROBOTS_TASKS / "go2.ros2_control.xml")
+    return write(tmp_path / f"go2_{fault}.yaml", yaml.safe_dump(task))
+
+
+# ------------------------------------------------- the simulator node, seen by an independent peer
+
+rclpy = pytest.importorskip("rclpy")
+from sensor_msgs.msg import JointState  # noqa: E402
+from test_rclpy import ros  # noqa: E402,F401  (the rclpy node fixture)
+
+
+def test_rclpy_reads_the_go2s_joint_states_from_liayn_sim(liayn, ros, ros_namespace):  # noqa: F811
+    ns = ros_namespace
+    states = []
+    ros.create_subscription(JointState, f"{ns}/joint_states", states.append, 10)
+    sim = liayn("sim", "--task", str(ROBOTS_TASKS / "go2.yaml"), "--policy", "random", "--rate", "1",
+                "--ros-args", "-r", f"__ns:={ns}")
+    assert ros.spin_until(lambda: len(states) >= 10, 30), sim.stderr()
+    m = compiled(ROBOTS_TASKS / "go2.yaml")
+    hinges = [m.joint(i).name for i in range(m.njnt) if m.jnt_type[i] != mujoco.mjtJoint.mjJNT_FREE]
+    last = states[-1]
+    assert list(last.name) == hinges
+    assert set(last.name) == set(described_joints("go2")), "every joint the ros2_control file drives"
+    assert len(last.position) == len(last.velocity) == 12
+    assert ros.spin_until(lambda: len({tuple(s.position) for s in states}) >= 5, 10), "the robot moves"
+    sim.kill()
