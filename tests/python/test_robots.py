@@ -202,3 +202,51 @@ def test_rclpy_reads_the_go2s_joint_states_from_liayn_sim(liayn, ros, ros_namesp
     assert len(last.position) == len(last.velocity) == 12
     assert ros.spin_until(lambda: len({tuple(s.position) for s in states}) >= 5, 10), "the robot moves"
     sim.kill()
+
+
+def test_a_randomised_robot_draws_and_logs_its_dynamics_every_episode(tmp_path, domain_id):
+    task = go2_task(tmp_path, base_height=0.33)
+    text = yaml.safe_load(task.read_text())
+    text["randomize"] = {"mass": [0.8, 1.2], "friction": [0.7, 1.3], "actuator_gain": [0.9, 1.1],
+                         "latency_steps": [0, 2], "push": {"body": "base", "every_steps": 20, "force": 30}}
+    task.write_text(yaml.safe_dump(text))
+    run = run_liayn("sim", "--task", str(task), "--policy", "random", "--episodes", "3", "--rate", "0",
+                    "--ros-args", "-r", "__ns:=/dr", domain=domain_id, timeout=60)
+    assert run.returncode == 0, run.stderr
+    lines = [line.split("dynamics: ", 1)[1] for line in run.stderr.splitlines() if "dynamics: " in line]
+    assert len(lines) >= 3 and len(set(lines)) == len(lines), lines
+    import re
+    for line in lines:
+        lo, hi = map(float, re.search(r"mass x([\d.]+)-([\d.]+)", line).groups())
+        assert 0.8 <= lo < hi <= 1.2 and "push 30 N every 20 steps" in line, line
+
+
+# ------------------------------------------------------------ the gap: a policy under model error
+
+def test_evaluate_measures_the_return_kept_under_each_perturbation(tmp_path):
+    import csv
+    out = tmp_path / "gap"
+    run = run_liayn("evaluate", str(ROOT / "experts" / "Hopper") + ":expert", "--perturb", "mass=0.8:1.2:3",
+                    "--perturb", "latency=0:1", "--episodes", "2", "-o", str(out), timeout=120)
+    assert run.returncode == 0, run.stderr
+    rows = list(csv.DictReader((out / "robustness.csv").open()))
+    assert [(r["quantity"], float(r["value"])) for r in rows] == [
+        ("nominal", 1.0), ("mass", 0.8), ("mass", 1.0), ("mass", 1.2), ("latency", 0.0), ("latency", 1.0)]
+    by = {(r["quantity"], float(r["value"])): r for r in rows}
+    nominal = float(by[("nominal", 1.0)]["return_mean"])
+    assert nominal > 3000, "the expert holds on the nominal model"
+    for same in [("mass", 1.0), ("latency", 0.0)]:
+        assert float(by[same]["return_mean"]) == nominal, "the nominal value plays the same episodes"
+        assert float(by[same]["kept"]) == 1.0
+    assert float(by[("latency", 1.0)]["kept"]) < 0.9, "an action a step late costs the expert"
+    for name in ["mass", "latency"]:
+        assert (out / f"return_vs_{name}.png").stat().st_size > 1000
+    assert "| mass 1.2 |" in run.stdout and "| nominal |" in run.stdout
+
+    again = run_liayn("evaluate", str(ROOT / "experts" / "Hopper"), "--perturb", "mass=1,2", "-o", str(out))
+    assert again.returncode != 0 and "robustness.csv exists" in again.stderr, again.stderr
+    bad = run_liayn("evaluate", str(ROOT / "experts" / "Hopper"), "--perturb", "weight=1:2:3", "-o", str(tmp_path / "b"))
+    assert bad.returncode != 0 and '"weight" is not a perturbation' in bad.stderr, bad.stderr
+    other = run_liayn("evaluate", str(ROOT / "experts" / "Hopper"), "--task", "Walker2d", "--perturb", "mass=1,2",
+                      "-o", str(tmp_path / "c"))
+    assert other.returncode != 0 and "is for Hopper" in other.stderr, other.stderr

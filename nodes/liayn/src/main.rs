@@ -15,6 +15,7 @@ mod card;
 mod demos;
 mod deploy;
 mod envs;
+mod evaluate;
 mod expert;
 mod graph;
 mod learner;
@@ -77,6 +78,10 @@ enum Command {
     ExportPolicy(expert::ExportArgs),
     /// Roll out an expert through the simulator node and record the episodes into a bag.
     Demos(demos::Args),
+    /// A policy's return under model error: the evaluation protocol on the nominal model,
+    /// then with one quantity perturbed at a time (mass, friction, latency, ...); a table, a
+    /// CSV and a plot per quantity.
+    Evaluate(evaluate::Args),
     /// Plot runs side by side (return, indicator, G, ... against env steps) into one PNG,
     /// with a markdown table of their last and best values.
     Plot(plot::Args),
@@ -125,6 +130,7 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
         Command::Train(args) => train::run(args, ros),
         Command::Policy(args) => policy::run(args, ros),
         Command::Plot(args) => plot::run(args),
+        Command::Evaluate(args) => evaluate::run(args),
         Command::Card { command } => card::run(command),
         Command::Graph(args) => graph::run(args, ros),
         Command::Learner(args) => learner::run(args, ros),

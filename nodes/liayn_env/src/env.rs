@@ -4,6 +4,7 @@ use mujoco_rs::prelude::{MjtJoint, MjtObjBase};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
+use crate::dynamics::Dynamics;
 use crate::error::{EnvError, Result};
 use crate::sim::{EnvRng, ObservedState, Sim, Task};
 use crate::{resolve, EnvSpec, Resolved};
@@ -105,6 +106,22 @@ pub struct Env {
     joint_names: Vec<String>,
     joint_slots: Vec<JointSlot>,
     free_joint: Option<(String, JointSlot)>,
+    /// Domain randomisation and set perturbations (`dynamics.rs`).
+    episode: EpisodeDynamics,
+}
+
+/// What the current episode's physics and sensing are, beside the nominal model.
+struct EpisodeDynamics {
+    /// The model as compiled, which every perturbation starts from.
+    nominal: std::sync::Arc<mujoco_rs::prelude::MjModel>,
+    /// Set by [`Env::fix_dynamics`]: used at every reset instead of a draw.
+    fixed: Option<Dynamics>,
+    /// This episode's, if it is not the nominal model.
+    current: Option<Dynamics>,
+    /// Whether the simulation runs a perturbed copy of the model.
+    model_perturbed: bool,
+    /// The actions of the last `latency_steps + 1` steps, oldest first.
+    actions: std::collections::VecDeque<Vec<f64>>,
 }
 
 impl Env {
@@ -122,6 +139,7 @@ impl Env {
             Resolved::File(task) => (task, task.model()),
         };
         let spec = task.spec();
+        let nominal = model.clone();
         let mut sim = Sim::load(model, task)?;
         sim.reset_data();
         sim.data.forward();
@@ -169,6 +187,13 @@ impl Env {
             joint_names,
             joint_slots,
             free_joint,
+            episode: EpisodeDynamics {
+                nominal,
+                fixed: None,
+                current: None,
+                model_perturbed: false,
+                actions: Default::default(),
+            },
         };
         // Compiled model and task must agree; a mismatch is a build defect, reported once here.
         let obs_len = env.observation().len();
@@ -194,13 +219,114 @@ impl Env {
     /// Starts an episode: `mj_resetData`, then the reference pose plus the env's reset noise
     /// (drawn from the env's own generator), then `mj_forward`. Returns the first observation.
     pub fn reset(&mut self) -> Vec<f64> {
+        self.start_episode_dynamics();
         self.sim.reset_data();
         let (nq, nv) = (self.sim.nq(), self.sim.nv());
         let qpos0 = self.sim.model().qpos0()[..nq].to_vec();
         let (qpos, qvel) = self.task.initial_state(&qpos0, nv, &mut self.rng);
         self.sim.write_state(&qpos, &qvel);
         self.elapsed_steps = 0;
-        self.observation()
+        let mut obs = self.observation();
+        self.add_observation_noise(&mut obs);
+        obs
+    }
+
+    /// This episode's dynamics: the fixed ones, a draw of the task's `randomize:`, or the
+    /// nominal model; the simulation's model swapped to match.
+    fn start_episode_dynamics(&mut self) {
+        let episode = &mut self.episode;
+        episode.actions.clear();
+        let nbody = episode.nominal.nbody() as usize;
+        episode.current = match (&episode.fixed, self.task.randomization()) {
+            (Some(fixed), _) => Some(fixed.clone()),
+            (None, Some((randomization, push))) => {
+                Some(randomization.draw(push, nbody, self.spec.act_dim, &mut self.rng))
+            }
+            (None, None) => None,
+        };
+        let changes_model = episode.current.as_ref().is_some_and(Dynamics::changes_model);
+        if changes_model {
+            let actuators = self.task.actuator_ids(episode.nominal.nu() as usize);
+            let dynamics = episode.current.as_ref().expect("checked");
+            let model = crate::dynamics::perturbed_model(&episode.nominal, dynamics, &actuators);
+            self.sim.data.swap_model(std::sync::Arc::new(model));
+        } else if episode.model_perturbed {
+            self.sim.data.swap_model(episode.nominal.clone());
+        }
+        episode.model_perturbed = changes_model;
+    }
+
+    fn add_observation_noise(&mut self, obs: &mut [f64]) {
+        let std = self.episode.current.as_ref().map_or(0.0, |d| d.observation_noise);
+        if std > 0.0 {
+            for x in obs.iter_mut() {
+                *x += std * crate::sim::standard_normal(&mut self.rng);
+            }
+        }
+    }
+
+    /// Evaluates under set dynamics: every later [`reset`](Env::reset) uses `dynamics`
+    /// instead of the task's randomisation (`None`: back to the task's own). Scales apply to
+    /// the nominal model, whose body count and action size `dynamics` must have.
+    pub fn fix_dynamics(&mut self, dynamics: Option<Dynamics>) -> Result<()> {
+        if let Some(d) = &dynamics {
+            let nbody = self.episode.nominal.nbody() as usize;
+            if d.mass.len() != nbody || d.actuator_gain.len() != self.spec.act_dim {
+                return Err(EnvError::BadState {
+                    env: self.spec.name,
+                    reason: format!(
+                        "dynamics for {} bodies and {} actuators, the model has {nbody} and {}",
+                        d.mass.len(),
+                        d.actuator_gain.len(),
+                        self.spec.act_dim
+                    ),
+                });
+            }
+        }
+        self.episode.fixed = dynamics;
+        Ok(())
+    }
+
+    /// The current episode's dynamics; `None` for the nominal model.
+    pub fn dynamics(&self) -> Option<&Dynamics> {
+        self.episode.current.as_ref()
+    }
+
+    /// The nominal model's dynamics, to start a perturbation from.
+    pub fn nominal_dynamics(&self) -> Dynamics {
+        Dynamics::nominal(self.episode.nominal.nbody() as usize, self.spec.act_dim)
+    }
+
+    /// The action to apply now: the one given `latency_steps` steps ago (the episode's
+    /// first until there is one that old), and the push due at this step.
+    fn delayed_action(&mut self, action: &[f64]) -> Vec<f64> {
+        let Some(dynamics) = &self.episode.current else {
+            return action.to_vec();
+        };
+        let queue = &mut self.episode.actions;
+        queue.push_back(action.to_vec());
+        while queue.len() > dynamics.latency_steps + 1 {
+            queue.pop_front();
+        }
+        queue.front().expect("just pushed").clone()
+    }
+
+    /// Sets the push of this step on its body (a horizontal force in a drawn direction), or
+    /// clears the last one.
+    fn apply_push(&mut self) {
+        let Some(push) = self.episode.current.as_ref().and_then(|d| d.push) else {
+            return;
+        };
+        let due = self.elapsed_steps > 0 && self.elapsed_steps % push.every_steps == 0;
+        let force = if due {
+            let angle = std::f64::consts::TAU * rand::Rng::random::<f64>(&mut self.rng);
+            [push.force * angle.cos(), push.force * angle.sin()]
+        } else {
+            [0.0, 0.0]
+        };
+        let wrench = &mut self.sim.data.xfrc_applied_mut()[push.body];
+        wrench[0] = force[0];
+        wrench[1] = force[1];
     }
 
     /// Applies `action` for one env step (`frame_skip` physics steps).
@@ -212,11 +338,16 @@ impl Env {
     pub fn step(&mut self, action: &[f64]) -> Result<Step> {
         self.check_action(action)?;
         let before = self.task.before_step(&self.sim.data);
-        self.sim.advance(action);
+        let applied = self.delayed_action(action);
+        self.apply_push();
+        self.sim.advance(&applied);
         self.elapsed_steps += 1;
+        // The control cost charges the action as commanded, whenever it lands.
         let outcome = self.task.outcome(&self.sim.data, before, action, self.sim.dt());
+        let mut obs = self.observation();
+        self.add_observation_noise(&mut obs);
         Ok(Step {
-            obs: self.observation(),
+            obs,
             reward: outcome.reward,
             terminated: outcome.terminated,
             truncated: self.elapsed_steps >= self.spec.horizon,

@@ -104,6 +104,7 @@
 //! read it with [`Env::free_joint`].
 
 mod commands;
+pub mod dynamics;
 mod env;
 mod error;
 pub mod robot_mjcf;

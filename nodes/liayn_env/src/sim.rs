@@ -93,6 +93,12 @@ pub(crate) trait Task: Sync {
     /// Reward terms and termination after the step. `action` is the action as given,
     /// `dt` the env step length in seconds.
     fn outcome(&self, data: &Data, before: [f64; 2], action: &[f64], dt: f64) -> Outcome;
+
+    /// Domain randomisation, drawn at every reset (a task file's `randomize:`), with its
+    /// push resolved against the model. The built-in tasks have none.
+    fn randomization(&self) -> Option<(&crate::dynamics::Randomization, Option<crate::dynamics::Push>)> {
+        None
+    }
 }
 
 /// mujoco-rs panics when the loaded `libmujoco` is not the version its bindings were made

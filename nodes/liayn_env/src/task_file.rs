@@ -38,6 +38,8 @@ struct TaskFileText {
     terminate_when: Vec<Bound>,
     #[serde(default)]
     reward: RewardText,
+    /// Domain randomisation per episode (`dynamics.rs`).
+    randomize: Option<crate::dynamics::Randomization>,
 }
 
 fn default_horizon() -> usize {
@@ -243,6 +245,7 @@ pub(crate) struct FileTask {
     model: Arc<MjModel>,
     /// What compiling the model left out (a URDF's unreadable visual meshes, say).
     notes: Vec<String>,
+    randomize: Option<(crate::dynamics::Randomization, Option<crate::dynamics::Push>)>,
     /// `ctrl` index of each action entry.
     actuators: Vec<usize>,
     actuator_names: Vec<String>,
@@ -370,6 +373,10 @@ impl Task for FileTask {
 
     fn actuator_ids(&self, _nu: usize) -> Vec<usize> {
         self.actuators.clone()
+    }
+
+    fn randomization(&self) -> Option<(&crate::dynamics::Randomization, Option<crate::dynamics::Push>)> {
+        self.randomize.as_ref().map(|(r, push)| (r, *push))
     }
 
     fn xml(&self) -> &'static str {
@@ -528,6 +535,13 @@ fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Pro
     }
     let healthy_bounds = resolve_termination(&text.terminate_when, &names)?;
     let (forward, distance) = resolve_reward(&text.reward, &names)?;
+    let randomize = match &text.randomize {
+        Some(r) => {
+            let push = r.check(|b| model.name_to_id(MjtObjBase::mjOBJ_BODY, b)).map_err(Problem)?;
+            Some((r.clone(), push))
+        }
+        None => None,
+    };
 
     let mut data = reset.data;
     data.forward();
@@ -552,6 +566,7 @@ fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Pro
         model_text: Box::leak(model_text.into_boxed_str()),
         model,
         notes,
+        randomize,
         actuators,
         actuator_names,
         command_interface: text.control.command_interface,
@@ -1164,6 +1179,99 @@ reward:
                 e.to_string()
             }
         }
+    }
+
+    /// The cart task, randomised as `randomize` says (its keyframe and no reset noise).
+    fn randomized(randomize: &str) -> Env {
+        let (path, _) = write_task(&format!("{TASK}randomize: {randomize}\n"));
+        Env::new(path.to_str().unwrap(), 7).unwrap()
+    }
+
+    fn rollout(env: &mut Env, actions: &[[f64; 2]]) -> Vec<Vec<f64>> {
+        env.reset();
+        actions.iter().map(|a| env.step(a).unwrap().obs).collect()
+    }
+
+    #[test]
+    fn randomized_dynamics_are_drawn_per_episode_from_the_seed_within_their_ranges() {
+        let text = "{mass: [0.5, 2.0], friction: [0.7, 1.3], actuator_gain: [0.9, 1.1], latency_steps: [0, 3]}";
+        let mut env = randomized(text);
+        let mut draws = Vec::new();
+        for _ in 0..20 {
+            env.reset();
+            draws.push(env.dynamics().unwrap().clone());
+        }
+        for d in &draws {
+            assert_eq!(d.mass[0], 1.0, "the world body keeps its mass");
+            assert!(d.mass[1..].iter().all(|m| (0.5..=2.0).contains(m)), "{d:?}");
+            assert!((0.7..=1.3).contains(&d.friction) && d.latency_steps <= 3);
+            assert!(d.actuator_gain.iter().all(|g| (0.9..=1.1).contains(g)));
+        }
+        assert!(draws.windows(2).all(|w| w[0] != w[1]), "every episode draws anew");
+        assert!((0..=3).all(|k| draws.iter().any(|d| d.latency_steps == k)), "every latency comes up");
+        let mut again = randomized(text);
+        for d in &draws {
+            again.reset();
+            assert_eq!(again.dynamics(), Some(d), "the same seed draws the same dynamics");
+        }
+        let mut plain = Env::new(write_task(TASK).0.to_str().unwrap(), 7).unwrap();
+        plain.reset();
+        assert_eq!(plain.dynamics(), None, "no randomize: section, the nominal model");
+        let e = load_error(&format!("{TASK}randomize: {{mass: [1.2, 0.8]}}\n"));
+        assert!(e.contains("randomize.mass: [1.2, 0.8] is not a range"), "{e}");
+        let e = load_error(&format!("{TASK}randomize: {{push: {{body: wagon, every_steps: 5, force: 1}}}}\n"));
+        assert!(e.contains("randomize.push.body: \"wagon\""), "{e}");
+    }
+
+    #[test]
+    fn a_late_action_is_the_one_given_latency_steps_before() {
+        let actions: Vec<[f64; 2]> = (0..8).map(|k| [0.3 * (k as f64).sin(), 1.0 - 0.25 * k as f64]).collect();
+        let mut late = randomized("{latency_steps: [2, 2]}");
+        let delayed: Vec<[f64; 2]> = (0..8).map(|k| actions[k.max(2) - 2]).collect();
+        let mut on_time = Env::new(write_task(TASK).0.to_str().unwrap(), 7).unwrap();
+        // No reset noise in the cart task: the same start, so the same states step by step.
+        assert_eq!(rollout(&mut late, &actions), rollout(&mut on_time, &delayed));
+    }
+
+    #[test]
+    fn set_dynamics_scale_the_model_and_the_nominal_ones_change_nothing() {
+        let actions = [[0.5, 1.0]; 6];
+        let mut env = randomized("{observation_noise: 0.0}");
+        let nominal_run = {
+            env.fix_dynamics(Some(env.nominal_dynamics())).unwrap();
+            rollout(&mut env, &actions)
+        };
+        let mut plain = Env::new(write_task(TASK).0.to_str().unwrap(), 7).unwrap();
+        assert_eq!(nominal_run, rollout(&mut plain, &actions), "scales of 1 leave the model as it is");
+        let mut heavy = env.nominal_dynamics();
+        heavy.mass.iter_mut().skip(1).for_each(|m| *m = 2.0);
+        env.fix_dynamics(Some(heavy.clone())).unwrap();
+        let heavy_run = rollout(&mut env, &actions);
+        assert_eq!(env.dynamics(), Some(&heavy));
+        // Gravity scales with the mass, the motors' forces do not: the pushed cart moves
+        // less far (obs[0] is the cart's position).
+        assert!(heavy_run[5][0].abs() < nominal_run[5][0].abs(), "{heavy_run:?} vs {nominal_run:?}");
+        env.fix_dynamics(None).unwrap();
+        assert_eq!(rollout(&mut env, &actions), nominal_run, "back to the task's own (here nominal) model");
+        let mut wrong = env.nominal_dynamics();
+        wrong.actuator_gain.push(1.0);
+        assert!(env.fix_dynamics(Some(wrong)).is_err());
+    }
+
+    #[test]
+    fn pushes_and_observation_noise_act_on_the_episode() {
+        let actions = [[0.0, 0.0]; 12];
+        let mut plain = Env::new(write_task(TASK).0.to_str().unwrap(), 7).unwrap();
+        let still = rollout(&mut plain, &actions);
+        let mut pushed = randomized("{push: {body: cart, every_steps: 3, force: 50}}");
+        let moved = rollout(&mut pushed, &actions);
+        assert_eq!(moved[..2], still[..2], "no push before step 3");
+        assert_ne!(moved[4][0], still[4][0], "the cart is pushed along its rail");
+        let mut noisy = randomized("{observation_noise: 0.01}");
+        let seen = rollout(&mut noisy, &actions);
+        let errors: Vec<f64> = seen.iter().zip(&still).flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| x - y)).collect();
+        let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+        assert!((0.005..0.02).contains(&rms), "noise of std 0.01 on the observation, rms {rms}");
     }
 
     #[test]

@@ -613,6 +613,10 @@ impl Simulation {
     /// Resets the env and publishes step 0 of the current episode index.
     pub fn start_episode(&mut self, out: &mut impl SimOutputs) -> Result<()> {
         let observation = self.env.reset();
+        if let Some(dynamics) = self.env.dynamics() {
+            // Domain randomisation: each episode's draw goes into the log beside it.
+            tracing::info!("episode {} dynamics: {}", self.episode, dynamics.summary());
+        }
         self.step = 0;
         self.episode_return = 0.0;
         let msg = EnvStep {

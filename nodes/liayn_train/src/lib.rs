@@ -12,6 +12,7 @@
 //! | [`tensor_files`] | safetensors files read back checked, the checkpoint directory and its manifest |
 //! | [`policy`] | trained policies: the actor and normaliser, exported and loaded |
 //! | [`onnx`] | a policy as an ONNX model |
+//! | [`robustness`] | a policy's return under model error: one quantity perturbed at a time |
 //! | [`provenance`] | `hosts.log`: what ran each start of a run (CPU, SIMD, MuJoCo, threads) |
 //! | [`metrics`] | the metrics CSV, the learning-curve PNG |
 //! | [`diagnostics`] | the Lipschitz diagnostics of an evaluation (C-validity, G, M, H, the bound), the `LipschitzDiagnostics` message |
@@ -41,6 +42,7 @@ pub mod metrics;
 pub mod onnx;
 pub mod policy;
 pub mod provenance;
+pub mod robustness;
 pub mod run;
 pub mod tensor_files;
 pub mod trainer;

@@ -498,7 +498,9 @@ pub fn merge_seeds(series: &[Series]) -> Vec<(Series, usize)> {
         .collect()
 }
 
-/// Several curves on one chart (a band of +- half the spread around each), into a PNG.
+/// Several curves on one chart (a band of +- half the spread around each), into a PNG. An x
+/// axis of counts (env steps, up from 0) starts at 0; one of small values (a perturbation's
+/// scale, say) spans them, with decimals.
 pub fn plot_series(path: &Path, title: &str, x_desc: &str, y_desc: &str, series: &[Series]) -> Result<()> {
     let err = |e: String| TrainError::Plot {
         path: path.to_owned(),
@@ -506,6 +508,14 @@ pub fn plot_series(path: &Path, title: &str, x_desc: &str, y_desc: &str, series:
     };
     let all = || series.iter().flat_map(|s| s.points.iter());
     let x_max = all().map(|p| p.0).fold(1.0, f64::max);
+    let x_min_seen = all().map(|p| p.0).fold(f64::INFINITY, f64::min);
+    let small_values = x_max <= 100.0;
+    let (x_min, x_max) = if small_values && x_min_seen < x_max {
+        let pad = (x_max - x_min_seen) * 0.03;
+        (x_min_seen - pad, x_max + pad)
+    } else {
+        (0.0, x_max)
+    };
     let (lo, hi) = all().fold((f64::MAX, f64::MIN), |(l, h), p| (l.min(p.1 - 0.5 * p.2), h.max(p.1 + 0.5 * p.2)));
     let (lo, hi) = if lo > hi { (0.0, 1.0) } else { (lo, hi) };
     let pad = ((hi - lo) * 0.05).max(1e-3);
@@ -517,7 +527,7 @@ pub fn plot_series(path: &Path, title: &str, x_desc: &str, y_desc: &str, series:
         .margin(16)
         .x_label_area_size(48)
         .y_label_area_size(80)
-        .build_cartesian_2d(0.0..x_max, (lo - pad)..(hi + pad))
+        .build_cartesian_2d(x_min..x_max, (lo - pad)..(hi + pad))
         .map_err(|e| err(e.to_string()))?;
     chart
         .configure_mesh()
@@ -526,6 +536,7 @@ pub fn plot_series(path: &Path, title: &str, x_desc: &str, y_desc: &str, series:
         .x_label_formatter(&|x| match *x {
             x if x >= 1e6 => format!("{:.2}M", x / 1e6),
             x if x >= 1e4 => format!("{:.0}k", x / 1e3),
+            x if small_values => format!("{x:.2}"),
             x => format!("{x:.0}"),
         })
         .label_style(("sans-serif", 16))
