@@ -81,9 +81,15 @@ pub fn run_observed(
         let mode = match cfg.mode {
             crate::config::Mode::Imitation => "sam",
             crate::config::Mode::TaskReward => "td3",
+            crate::config::Mode::BehaviourCloning => "bc",
         };
         PathBuf::from("runs").join(format!("{}_{mode}_seed{}", cfg.env, cfg.seed))
     });
+    if cfg.mode == crate::config::Mode::BehaviourCloning {
+        // Its lines are a validation each (a few dozen): printed with or without --no-progress.
+        crate::bc::run(&cfg, &run_dir, true)?;
+        return Ok(());
+    }
     if run_dir.join("checkpoints").join("latest").exists() {
         return Err(TrainError::Config {
             key: "--run-dir",

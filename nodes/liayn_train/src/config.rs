@@ -59,6 +59,9 @@ pub enum Mode {
     Imitation,
     /// TD3 on the environment's reward, no discriminator (trains the experts).
     TaskReward,
+    /// Behaviour cloning: the actor regressed on the demonstrations' actions, no
+    /// environment interaction (the baseline; `bc.rs`).
+    BehaviourCloning,
 }
 
 /// Action-space exploration noise `eta_t`.
@@ -229,7 +232,7 @@ macro_rules! choice {
     };
 }
 
-choice!(Mode { "imitation" => Mode::Imitation, "task_reward" => Mode::TaskReward });
+choice!(Mode { "imitation" => Mode::Imitation, "task_reward" => Mode::TaskReward, "bc" => Mode::BehaviourCloning });
 choice!(ActionNoiseKind {
     "ou" => ActionNoiseKind::Ou,
     "gaussian" => ActionNoiseKind::Gaussian,
@@ -334,7 +337,7 @@ impl TrainConfig {
 train_config! {
     /// Environment (see `liayn envs`); the paper runs all six.
     env: String = "Hopper".to_owned() => "env",
-    /// `imitation` (SAM: reward `r_phi` from D, D never sees the task reward) or `task_reward` (TD3 on the env reward, no D); default imitation.
+    /// `imitation` (SAM: reward `r_phi` from D, D never sees the task reward), `task_reward` (TD3 on the env reward, no D) or `bc` (behaviour cloning from the same demonstrations, the baseline); default imitation.
     mode: Mode = Mode::Imitation => "mode",
     /// Base random seed; worker r uses `seed + 1e6 (r + 1)` (reference formula); the paper: seeds 0-4.
     seed: u64 = 0 => "seed",
@@ -466,6 +469,18 @@ train_config! {
     demo_topic: String = "/w0/step".to_owned() => "demos.topic",
     /// Number of demonstrations N (the first N of the pool), 10.
     demo_count: usize = 10 => "demos.num",
+    /// Behaviour cloning: Adam's learning rate, 1e-3.
+    bc_lr: f64 = 1e-3 => "bc.lr",
+    /// Behaviour cloning: pairs per gradient step, 256.
+    bc_batch_size: usize = 256 => "bc.batch_size",
+    /// Behaviour cloning: gradient steps at most, 20000.
+    bc_max_steps: u64 = 20_000 => "bc.max_steps",
+    /// Behaviour cloning: gradient steps between two validations (held-out loss and an evaluation), 500.
+    bc_validate_every: u64 = 500 => "bc.validate_every",
+    /// Behaviour cloning: stop after this many validations without a lower held-out loss, 5.
+    bc_patience: u64 = 5 => "bc.patience",
+    /// Behaviour cloning: demonstrations held out for early stopping (the last of the N), 1.
+    bc_holdout: usize = 1 => "bc.holdout",
     /// Temporal dropout `u`: keep transitions `i0 + k u`, `i0 ~ U{0..u-1}`, 20.
     demo_subsample: usize = 20 => "demos.subsample",
     /// Seed of the subsampling offsets (and of the expert rollouts), 0.
@@ -833,6 +848,17 @@ impl TrainConfig {
         }
         if !(self.wall_clock_hours >= 0.0) {
             return err("wall_clock_hours", "must be >= 0 (0: no limit)");
+        }
+        if self.mode == Mode::BehaviourCloning {
+            if self.demo_path.is_empty() {
+                return err("demos.path", "bc needs demonstrations: an expert checkpoint or a bag");
+            }
+            if self.bc_holdout >= self.demo_count {
+                return err("bc.holdout", "must leave at least one of the demos.num demonstrations to train on");
+            }
+            if !(self.bc_lr > 0.0) || self.bc_batch_size == 0 || self.bc_validate_every == 0 || self.bc_patience == 0 {
+                return err("bc", "bc.lr must be > 0, and bc.batch_size, bc.validate_every and bc.patience at least 1");
+            }
         }
         if self.mode == Mode::Imitation {
             if self.d_steps == 0 {

@@ -308,6 +308,32 @@ impl ExpertData {
     }
 }
 
+/// The demonstrations `demos.source` and `demos.path` name: an expert checkpoint rolled
+/// out, or a bag (a topic is heard by the learner node, not here).
+pub fn configured_source(cfg: &crate::config::TrainConfig) -> Result<Box<dyn DemoSource>> {
+    use crate::config::DemoSourceKind;
+    Ok(match cfg.demo_source {
+        DemoSourceKind::Expert => Box::new(ExpertRollout {
+            checkpoint: PathBuf::from(&cfg.demo_path),
+            env: cfg.env.clone(),
+            seed: cfg.demo_seed,
+        }),
+        DemoSourceKind::Bag => Box::new(BagDemos {
+            bag: PathBuf::from(&cfg.demo_path),
+            topic: cfg.demo_topic.clone(),
+            env: cfg.env.clone(),
+        }),
+        DemoSourceKind::Topic => {
+            return Err(TrainError::Config {
+                key: "demos.source",
+                problem: "`topic` is heard by the learner node (liayn learner, liayn graph); \
+                          here use `bag` (demos.path: the bag) or `expert`"
+                    .into(),
+            })
+        }
+    })
+}
+
 /// Mean and population standard deviation (ddof 0).
 pub fn mean_std(v: &[f64]) -> (f64, f64) {
     if v.is_empty() {

@@ -8,6 +8,7 @@
 //! | [`demos`] | demonstration sources, temporal dropout, absorbing wrapping of expert pairs |
 //! | [`trainer`] | the state of a run and one iteration of Algorithm 1 (D steps, agent steps), the evaluation |
 //! | [`run`] | a run: the iterations to the budget, evaluations, checkpoints, progress, live settings |
+//! | [`bc`] | behaviour cloning (`mode: bc`), the baseline: the same actor, normaliser and demonstrations |
 //! | [`checkpoint`] | exact checkpoints of a run's whole state, resume |
 //! | [`tensor_files`] | safetensors files read back checked, the checkpoint directory and its manifest |
 //! | [`policy`] | trained policies: the actor and normaliser, exported and loaded |
@@ -32,6 +33,7 @@
 // `!(x > 0.0)` rejects NaN too, on purpose; ParamError is large but met once, at start-up.
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::result_large_err)]
 
+pub mod bc;
 pub mod checkpoint;
 pub mod cli;
 pub mod config;

@@ -134,6 +134,7 @@ impl Trainer {
             match self.cfg.mode {
                 Mode::Imitation => "SAM imitation",
                 Mode::TaskReward => "TD3 (task reward)",
+                Mode::BehaviourCloning => "behaviour cloning",
             },
             self.cfg.env,
             self.cfg.workers,
@@ -363,6 +364,7 @@ impl Trainer {
                 )
             }
             Mode::TaskReward => "TD3, task reward".to_owned(),
+            Mode::BehaviourCloning => "behaviour cloning".to_owned(),
         };
         format!(
             "{}: {what}, {} workers, seed {}",

@@ -43,9 +43,8 @@ use liayn_env::{Env, EnvSpec};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::DemoSourceKind;
 use crate::config::{Mode, TrainConfig};
-use crate::demos::{mean_std, BagDemos, DemoSource, ExpertData, ExpertRollout};
+use crate::demos::{mean_std, DemoSource, ExpertData};
 use crate::diagnostics::{evaluation_diagnostics, DiagnosticsInputs, EvalDiagnostics};
 use crate::error::{Result, TrainError};
 use crate::metrics::Accumulator;
@@ -313,6 +312,14 @@ impl Trainer {
     }
 }
 
+/// Behaviour cloning has no replay, critic or discriminator: `bc::run` trains it.
+fn bc_trains_no_agent() -> TrainError {
+    TrainError::Config {
+        key: "mode",
+        problem: "bc trains the actor alone (liayn train runs it through liayn_train::bc), not an agent".into(),
+    }
+}
+
 /// The evaluation env's base seed: `seed + 1e6` (the reference's).
 fn eval_seed(seed: u64) -> u64 {
     seed.wrapping_add(1_000_000)
@@ -384,6 +391,7 @@ impl Trainer {
             &mut init_rng,
         )?;
         let disc = match cfg.mode {
+            Mode::BehaviourCloning => return Err(bc_trains_no_agent()),
             Mode::Imitation => {
                 let d_cfg = DiscriminatorConfig {
                     input: obs_dim + spec.act_dim,
@@ -489,6 +497,7 @@ impl Trainer {
     pub fn from_config_with(cfg: TrainConfig, demos: Option<&mut dyn DemoSource>) -> Result<Self> {
         let expert = match (cfg.mode, demos) {
             (Mode::TaskReward, _) => None,
+            (Mode::BehaviourCloning, _) => return Err(bc_trains_no_agent()),
             (Mode::Imitation, Some(src)) => Some(ExpertData::build(
                 src,
                 cfg.demo_count,
@@ -497,26 +506,7 @@ impl Trainer {
                 cfg.absorbing_mode(),
             )?),
             (Mode::Imitation, None) => {
-                let mut src: Box<dyn DemoSource> = match cfg.demo_source {
-                    DemoSourceKind::Expert => Box::new(ExpertRollout {
-                        checkpoint: PathBuf::from(&cfg.demo_path),
-                        env: cfg.env.clone(),
-                        seed: cfg.demo_seed,
-                    }),
-                    DemoSourceKind::Bag => Box::new(BagDemos {
-                        bag: PathBuf::from(&cfg.demo_path),
-                        topic: cfg.demo_topic.clone(),
-                        env: cfg.env.clone(),
-                    }),
-                    DemoSourceKind::Topic => {
-                        return Err(TrainError::Config {
-                            key: "demos.source",
-                            problem: "`topic` is heard by the learner node (liayn learner, liayn graph); \
-                                      here use `bag` (demos.path: the bag) or `expert`"
-                                .into(),
-                        })
-                    }
-                };
+                let mut src = crate::demos::configured_source(&cfg)?;
                 Some(ExpertData::build(
                     src.as_mut(),
                     cfg.demo_count,

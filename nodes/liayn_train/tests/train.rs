@@ -276,7 +276,7 @@ fn resume_is_bit_identical_to_an_uninterrupted_run() {
     for mode in [Mode::Imitation, Mode::TaskReward] {
         let base = match mode {
             Mode::Imitation => imitation(),
-            Mode::TaskReward => small(Mode::TaskReward),
+            Mode::TaskReward | Mode::BehaviourCloning => small(Mode::TaskReward),
         };
         let (full, part) = full_and_half(&base, &format!("{mode:?}"));
         let t = checkpoint::load(&part, |_| {}).unwrap();
@@ -604,4 +604,54 @@ fn the_card_protocol_reproduces_its_first_evaluation_to_the_printed_digits() {
         assert_eq!(got[1][k], expected[1][k], "column {column} of the first evaluation");
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Behaviour cloning from the shipped IDP bag: the held-out loss falls from the first
+/// validation to the kept one, the run directory holds its CSVs and a policy, and the kept
+/// policy, loaded back, plays the evaluation recorded for it.
+#[test]
+fn behaviour_cloning_keeps_the_actor_of_the_lowest_held_out_loss_and_exports_it() {
+    use liayn_train::policy::Policy;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let cfg = TrainConfig {
+        env: "InvertedDoublePendulum".into(),
+        mode: Mode::BehaviourCloning,
+        seed: 1,
+        demo_source: liayn_train::config::DemoSourceKind::Bag,
+        demo_path: root.join("bags/idp_expert").display().to_string(),
+        demo_count: 4,
+        demo_subsample: 5,
+        bc_max_steps: 1500,
+        bc_validate_every: 300,
+        bc_patience: 10,
+        bc_holdout: 1,
+        eval_episodes: 2,
+        actor_hidden: vec![64, 64],
+        ..TrainConfig::default()
+    };
+    let dir = tmp("bc");
+    let summary = liayn_train::bc::run(&cfg, &dir, false).unwrap();
+    assert_eq!(summary.steps, 1500);
+    let rows: Vec<Vec<f64>> = std::fs::read_to_string(dir.join("bc.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|c| c.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 5, "a row per validation");
+    let best = rows.iter().find(|r| r[0] as u64 == summary.best_step).unwrap();
+    assert_eq!(best[3], summary.best_validation_loss);
+    assert!(rows.iter().all(|r| r[3] >= summary.best_validation_loss));
+    assert!(summary.best_validation_loss < rows[0][3] || summary.best_step == 300, "{rows:?}");
+    let eval = std::fs::read_to_string(dir.join("eval.csv")).unwrap();
+    assert!(eval.lines().skip(1).all(|l| l.starts_with("0,")), "no env steps: {eval}");
+
+    let policy = Policy::load(&summary.policy).unwrap();
+    let mut env = liayn_env::Env::new("InvertedDoublePendulum", 0).unwrap();
+    let k = rows.iter().position(|r| r[0] as u64 == summary.best_step).unwrap() as u64;
+    let (returns, _) = liayn_train::trainer::run_evaluation(&mut env, cfg.seed, k, 2, |s, _| Ok(policy.act(s)?)).unwrap();
+    let mean = returns.iter().sum::<f64>() / 2.0;
+    assert_eq!(mean, summary.return_mean, "the kept policy plays its recorded evaluation again");
+    let again = liayn_train::bc::run(&cfg, &dir, false).unwrap_err().to_string();
+    assert!(again.contains("already holds a behaviour-cloning run"), "{again}");
 }
