@@ -1,32 +1,53 @@
 #!/usr/bin/env bash
 # Your own robot, end to end, on a model nobody here wrote: Gymnasium's reacher under the
-# task file tasks/gym_reacher.yaml.
+# task file tasks/gym_reacher.yaml (effort commands), or with ROBOT=panda the Franka Panda
+# from its URDF under tasks/robots/panda.yaml (position commands, docs/robots.md).
 #
 #   1. the robot: `liayn sim --policy commands --rate 1` runs the model in real time and takes
 #      ros2_control-style effort commands (a 0.5 s pause between episodes, as a robot put back);
-#   2. a scripted controller, a real ROS 2 peer (rclpy, launch_scripts/scripted_reacher.py),
-#      drives it, and `liayn record` records /reacher/joint_states and its commands;
+#   2. a scripted controller, a real ROS 2 peer (rclpy: launch_scripts/scripted_reacher.py,
+#      a Jacobian-transpose PD in effort; scripted_arm.py, damped least squares in position),
+#      drives it, and `liayn record` records its joint_states and its commands;
 #   3. `liayn bag convert` makes the demonstrations;
 #   4. SAM trains from them with the task file (1 worker, as the benchmark card);
 #   5. `liayn deploy` runs the learnt policy against the simulator, and the task returns of
 #      the scripted controller, the imitation and zero commands are printed side by side.
 #
-#   launch_scripts/example_own_robot.sh [OUT_DIR] [DEMO_EPISODES] [ENV_STEPS]
-#                                        (default runs/example_reacher 20 50000)
+#   [ROBOT=reacher|panda] launch_scripts/example_own_robot.sh [OUT_DIR] [DEMO_EPISODES] [ENV_STEPS]
+#                                        (default runs/example_<robot> 20 50000)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-out=${1:-runs/example_reacher}
+robot=${ROBOT:-reacher}
+out=${1:-runs/example_$robot}
 episodes=${2:-20}
 steps=${3:-50000}
 liayn=target/release/liayn
-task=tasks/gym_reacher.yaml
-ns=/reacher
-commands=$ns/forward_effort_controller/commands
-export GYMNASIUM_MUJOCO_ASSETS
-GYMNASIUM_MUJOCO_ASSETS=$(.venv/bin/python -c "import gymnasium, os; print(os.path.dirname(gymnasium.__file__))")/envs/mujoco/assets
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-59} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 [[ -e $out ]] && { echo "$out exists; give another OUT_DIR or remove it" >&2; exit 2; }
 mkdir -p "$out"
+case $robot in
+    reacher)
+        task=tasks/gym_reacher.yaml
+        ns=/reacher
+        commands=$ns/forward_effort_controller/commands
+        command_joints=joint0,joint1
+        export GYMNASIUM_MUJOCO_ASSETS
+        GYMNASIUM_MUJOCO_ASSETS=$(.venv/bin/python -c "import gymnasium, os; print(os.path.dirname(gymnasium.__file__))")/envs/mujoco/assets
+        controller_cmd=(.venv/bin/python launch_scripts/scripted_reacher.py)
+        ;;
+    panda)
+        task=tasks/robots/panda.yaml
+        ns=/panda
+        commands=$ns/forward_position_controller/commands
+        command_joints=panda_joint1,panda_joint2,panda_joint3,panda_joint4,panda_joint5,panda_joint6,panda_joint7
+        export EXAMPLE_ROBOT_DATA
+        EXAMPLE_ROBOT_DATA=$(.venv/bin/python -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")/cmeel.prefix/share/example-robot-data
+        # The controller's kinematics: the model liayn compiles from the URDF.
+        "$liayn" envs --mjcf "$task" >"$out/panda.xml"
+        controller_cmd=(.venv/bin/python launch_scripts/scripted_arm.py --mjcf "$out/panda.xml")
+        ;;
+    *) echo "ROBOT=$robot: reacher or panda" >&2; exit 2 ;;
+esac
 pids=()
 trap 'for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done' EXIT
 
@@ -41,7 +62,8 @@ robot() {  # robot N S LOG
 echo "1-2. recording $episodes episodes of the scripted controller (rclpy) on $task"
 "$liayn" record -o "$out/plain" $ns/joint_states $commands >"$out/record.log" 2>&1 &
 recorder=$!; pids+=($recorder)
-.venv/bin/python launch_scripts/scripted_reacher.py --ros-args -r __ns:=$ns >"$out/controller.log" 2>&1 &
+# The controller's topic relative (forward_*_controller/commands), resolved in the namespace.
+"${controller_cmd[@]}" --ros-args -r __ns:=$ns >"$out/controller.log" 2>&1 &
 controller=$!; pids+=($controller)
 sleep 2  # both discovered before the first state
 robot $((episodes + 1)) 1 "$out/sim_scripted.log"
@@ -55,7 +77,7 @@ echo "   scripted controller returns: $scripted"
 
 echo "3. converting"
 "$liayn" bag convert "$out/plain" --task "$task" -o "$out/demos" --joint-states $ns/joint_states \
-    --commands $commands --command-joints joint0,joint1 --split gap:0.25 | tee "$out/convert.log"
+    --commands $commands --command-joints $command_joints --split gap:0.25 | tee "$out/convert.log"
 
 echo "4. SAM from the demonstrations, $steps env steps"
 "$liayn" train --run-dir "$out/sam" --no-progress --ros-args --params-file params/sam_wgangp_hopper.yaml \
@@ -65,13 +87,13 @@ tail -n 2 "$out/train.log"
 
 echo "5. the learnt policy as a controller (liayn deploy) against the simulator"
 "$liayn" deploy --env "$task" --policy "$out/sam" --ros-args -r __ns:=$ns -r commands:=$commands \
-    -p command_joints:="[joint0, joint1]" >"$out/deploy.log" 2>&1 &
+    -p command_joints:="[${command_joints//,/, }]" >"$out/deploy.log" 2>&1 &
 deploy=$!; pids+=($deploy)
 sleep 2
 robot $((episodes + 1)) 1 "$out/sim_deployed.log"
 kill -INT $deploy; wait $deploy || true
 deployed=$(value "$out/sim_deployed.log" returns | cut -d, -f2-)
-robot $((episodes + 1)) 1 "$out/sim_zero.log"  # nobody commands: zero torques
+robot $((episodes + 1)) 1 "$out/sim_zero.log"  # nobody commands: zero torques, or servos at 0
 zero=$(value "$out/sim_zero.log" returns | cut -d, -f2-)
 
 {

@@ -67,14 +67,20 @@ def test_a_robot_compiles_from_its_urdf_with_the_urdfs_joints_and_the_described_
     urdf = yourdfpy.URDF.load(str(URDFS[name]), load_meshes=False, build_scene_graph=False,
                               load_collision_meshes=False, build_collision_scene_graph=False)
     m = compiled(ROBOTS_TASKS / f"{name}.yaml")
+    task = yaml.safe_load((ROBOTS_TASKS / f"{name}.yaml").read_text())
+    # A reaching task's target (robot.target) is a body of the task's, not of the robot's.
+    has_target = "target" in task["robot"]
+    target_joints = {"target_x", "target_y", "target_z"} if has_target else set()
 
-    bodies = {m.body(i).name for i in range(1, m.nbody)}
+    bodies = {m.body(i).name for i in range(1, m.nbody)} - ({"target"} if has_target else set())
     assert bodies == {link.name for link in urdf.robot.links}, "one body per link, named as the link"
     masses = sum(link.inertial.mass for link in urdf.robot.links if link.inertial is not None)
-    assert m.body_mass.sum() == pytest.approx(masses, rel=1e-12)
+    robot_mass = sum(m.body_mass[i] for i in range(1, m.nbody) if m.body(i).name != "target")
+    assert robot_mass == pytest.approx(masses, rel=1e-12)
 
     movable = [j for j in urdf.robot.joints if j.type in MOVABLE]
-    mj_joints = {m.joint(i).name: i for i in range(m.njnt) if m.jnt_type[i] != mujoco.mjtJoint.mjJNT_FREE}
+    mj_joints = {m.joint(i).name: i for i in range(m.njnt)
+                 if m.jnt_type[i] != mujoco.mjtJoint.mjJNT_FREE and m.joint(i).name not in target_joints}
     assert set(mj_joints) == {j.name for j in movable}, "the movable joints, and no fixed one"
     for joint in movable:
         i = mj_joints[joint.name]
@@ -98,7 +104,6 @@ def test_a_robot_compiles_from_its_urdf_with_the_urdfs_joints_and_the_described_
         assert m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
         assert m.joint(m.actuator_trnid[a, 0]).name == described[a]
     free = [i for i in range(m.njnt) if m.jnt_type[i] == mujoco.mjtJoint.mjJNT_FREE]
-    task = yaml.safe_load((ROBOTS_TASKS / f"{name}.yaml").read_text())
     assert len(free) == (1 if task["robot"]["base"] == "floating" else 0)
 
 
@@ -124,6 +129,52 @@ def test_the_go2_stands_on_its_feet_under_a_pd_hold_in_mujoco():
     mujoco.mju_quat2Mat(up, d.qpos[3:7])
     assert up[8] > 0.95, "the base stays level"
     assert np.abs(d.qvel).max() < 0.05, "and comes to rest"
+
+
+def test_the_panda_reach_target_stays_put_and_the_scripted_controller_reaches_it():
+    """The target liayn adds (robot.target) is a body on three slides that neither falls nor
+    collides, and launch_scripts/scripted_arm.py, the demonstrator, brings the hand to it
+    through the position servos, well ahead of holding the start pose."""
+    import sys
+    sys.path.insert(0, str(ROOT / "launch_scripts"))
+    from scripted_arm import ARM, TARGET, ReachController
+
+    out = run_liayn("envs", "--mjcf", str(ROBOTS_TASKS / "panda.yaml"))
+    assert out.returncode == 0, out.stderr
+    m = mujoco.MjModel.from_xml_string(out.stdout)
+    d = mujoco.MjData(m)
+    task = yaml.safe_load((ROBOTS_TASKS / "panda.yaml").read_text())
+    box = np.array([task["reset"]["joint_noise"][n] for n in TARGET])
+    rng = np.random.default_rng(0)
+    tcp, target = m.body("panda_hand_tcp").id, m.body("target").id
+    ready = np.array([task["reset"]["joint_positions"].get(n, 0.0) for n in ARM])
+
+    def episode(policy, offset):
+        mujoco.mj_resetData(m, d)
+        d.qpos[[m.joint(n).qposadr[0] for n in ARM]] = ready
+        d.qpos[[m.joint(n).qposadr[0] for n in TARGET]] = offset
+        mujoco.mj_forward(m, d)
+        start = d.xpos[target].copy()
+        distance = 0.0
+        for _ in range(task["horizon"]):
+            q = d.qpos[[m.joint(n).qposadr[0] for n in ARM]].copy()
+            d.ctrl[:] = policy(q, offset)
+            for _ in range(10):  # 50 Hz over 2 ms
+                mujoco.mj_step(m, d)
+            distance += np.linalg.norm(d.xpos[tcp] - d.xpos[target])
+        np.testing.assert_allclose(d.xpos[target], start, atol=1e-6, err_msg="the target stays where the reset put it")
+        return -distance, np.linalg.norm(d.xpos[tcp] - d.xpos[target])
+
+    controller = ReachController(out.stdout)
+    scripted, held, final = [], [], []
+    for _ in range(5):
+        offset = rng.uniform(-1, 1, 3) * box
+        ret, end = episode(controller.command, offset)
+        scripted.append(ret)
+        final.append(end)
+        held.append(episode(lambda q, o: ready, offset)[0])
+    assert sum(e < 0.02 for e in final) >= 4, f"the hand ends within 2 cm of most targets: {final}"
+    assert np.mean(scripted) > 0.5 * np.mean(held), f"scripted {scripted}, holding the pose {held}"
 
 
 def write(path: Path, text: str) -> Path:

@@ -61,6 +61,10 @@ pub struct Options {
     /// checks). Off, only the world (the floor) collides with the robot.
     pub self_collision: bool,
     pub unreadable_collision: Unreadable,
+    /// A target to reach, at this centre: a body `target` on three slides `target_x`,
+    /// `target_y`, `target_z` (no contacts, gravity compensated, so it stays where a reset
+    /// puts it), whose positions a JointState carries like any joint's.
+    pub target: Option<[f64; 3]>,
 }
 
 /// The MJCF text, and notes on what was left out.
@@ -80,6 +84,21 @@ pub fn compile(robot: &Robot, hardware: &Hardware, options: &Options) -> Result<
         );
     }
     world.push_str("    <light pos=\"0 0 4\" dir=\"0 0 -1\" directional=\"true\"/>\n");
+    if let Some([x, y, z]) = options.target {
+        if robot.link("target").is_some() {
+            return Err("robot.target: the URDF already has a link named `target`".into());
+        }
+        let _ = write!(
+            world,
+            "    <body name=\"target\" pos=\"{x} {y} {z}\" gravcomp=\"1\">\n\
+             \x20     <joint name=\"target_x\" type=\"slide\" axis=\"1 0 0\"/>\n\
+             \x20     <joint name=\"target_y\" type=\"slide\" axis=\"0 1 0\"/>\n\
+             \x20     <joint name=\"target_z\" type=\"slide\" axis=\"0 0 1\"/>\n\
+             \x20     <inertial pos=\"0 0 0\" mass=\"0.01\" diaginertia=\"1e-6 1e-6 1e-6\"/>\n\
+             \x20     <geom type=\"sphere\" size=\"0.02\" contype=\"0\" conaffinity=\"0\" rgba=\"0.9 0.2 0.2 0.6\"/>\n\
+             \x20   </body>\n"
+        );
+    }
     if robot.root == "world" {
         // The URDF convention for a robot fixed to the world: the link `world` has no body.
         if let Base::Floating { .. } = options.base {
@@ -452,6 +471,7 @@ mod tests {
             floor: true,
             self_collision: true,
             unreadable_collision: Unreadable::Refuse,
+            target: None,
         }
     }
 

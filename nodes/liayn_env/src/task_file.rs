@@ -124,6 +124,9 @@ struct ResetText {
     /// Hinge and slide positions set over the keyframe (or `qpos0`): a URDF has no keyframes.
     #[serde(default)]
     joint_positions: std::collections::BTreeMap<String, f64>,
+    /// Uniform half-widths of extra noise on single hinges and slides (a target's, say).
+    #[serde(default)]
+    joint_noise: std::collections::BTreeMap<String, f64>,
     #[serde(default)]
     qpos_noise: Noise,
     #[serde(default)]
@@ -256,6 +259,8 @@ pub(crate) struct FileTask {
     reset_qvel: Vec<f64>,
     qpos_noise: TaggedNoise,
     qvel_noise: TaggedNoise,
+    /// `reset.joint_noise`: (qpos address, uniform half-width).
+    joint_noise: Vec<(usize, f64)>,
     healthy_bounds: Vec<(Quantity, f64, f64)>,
     forward: Option<(usize, f64)>,
     healthy_reward: f64,
@@ -384,11 +389,15 @@ impl Task for FileTask {
     }
 
     fn initial_state(&self, _qpos0: &[f64], _nv: usize, rng: &mut EnvRng) -> (Vec<f64>, Vec<f64>) {
-        let qpos = self
+        let mut qpos: Vec<f64> = self
             .reset_qpos
             .iter()
             .map(|&q| q + draw(self.qpos_noise, rng))
             .collect();
+        // After the model-wide noise, so a task without joint noise draws what it always did.
+        for &(adr, half_width) in &self.joint_noise {
+            qpos[adr] += draw(TaggedNoise::Uniform(half_width), rng);
+        }
         let qvel = self
             .reset_qvel
             .iter()
@@ -575,6 +584,7 @@ fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Pro
         reset_qpos: reset.qpos,
         reset_qvel: reset.qvel,
         qpos_noise: reset.qpos_noise,
+        joint_noise: reset.joint_noise,
         qvel_noise: reset.qvel_noise,
         healthy_bounds,
         forward,
@@ -867,6 +877,7 @@ struct Reset {
     qvel: Vec<f64>,
     qpos_noise: TaggedNoise,
     qvel_noise: TaggedNoise,
+    joint_noise: Vec<(usize, f64)>,
 }
 
 fn resolve_reset(reset: &ResetText, model: &Arc<MjModel>, names: &Lookup) -> std::result::Result<Reset, Problem> {
@@ -880,16 +891,7 @@ fn resolve_reset(reset: &ResetText, model: &Arc<MjModel>, names: &Lookup) -> std
     } else {
         data.reset();
     }
-    for (joint, &value) in &reset.joint_positions {
-        let key = format!("reset.joint_positions.{joint}");
-        let j = names.joint(joint, &key)?;
-        if !matches!(model.jnt_type()[j], MjtJoint::mjJNT_HINGE | MjtJoint::mjJNT_SLIDE) {
-            return problem(format!("{key}: joint {joint:?} is not a hinge or slide"));
-        }
-        if !value.is_finite() {
-            return problem(format!("{key}: {value} is not finite"));
-        }
-        let adr = model.jnt_qposadr()[j] as usize;
+    for (adr, value) in one_dof_joints(&reset.joint_positions, "reset.joint_positions", (model, names), f64::is_finite, "finite")? {
         data.qpos_mut()[adr] = value;
     }
     let tagged = |n: Noise, key: &str| {
@@ -908,9 +910,40 @@ fn resolve_reset(reset: &ResetText, model: &Arc<MjModel>, names: &Lookup) -> std
         qpos: data.qpos().to_vec(),
         qvel: data.qvel().to_vec(),
         qpos_noise: tagged(reset.qpos_noise, "reset.qpos_noise")?,
+        joint_noise: one_dof_joints(
+            &reset.joint_noise,
+            "reset.joint_noise",
+            (model, names),
+            |w| w.is_finite() && w >= 0.0,
+            "a finite half-width >= 0",
+        )?,
         qvel_noise: tagged(reset.qvel_noise, "reset.qvel_noise")?,
         data,
     })
+}
+
+/// A map of hinge or slide names to numbers, as (qpos address, number); each number must
+/// pass `valid`, else the error says it is not `what`.
+fn one_dof_joints(
+    map: &std::collections::BTreeMap<String, f64>,
+    key: &str,
+    (model, names): (&MjModel, &Lookup),
+    valid: fn(f64) -> bool,
+    what: &str,
+) -> std::result::Result<Vec<(usize, f64)>, Problem> {
+    map.iter()
+        .map(|(joint, &value)| {
+            let key = format!("{key}.{joint}");
+            let j = names.joint(joint, &key)?;
+            if !matches!(model.jnt_type()[j], MjtJoint::mjJNT_HINGE | MjtJoint::mjJNT_SLIDE) {
+                return problem(format!("{key}: joint {joint:?} is not a hinge or slide"));
+            }
+            if !valid(value) {
+                return problem(format!("{key}: {value} is not {what}"));
+            }
+            Ok((model.jnt_qposadr()[j] as usize, value))
+        })
+        .collect()
 }
 
 /// `terminate_when`: the healthy region, one `(quantity, min, max)` per bound.
@@ -1284,6 +1317,12 @@ reward:
         assert_eq!(env.spec().frame_skip, 2, "50 Hz over 10 ms steps");
         env.reset();
         assert_eq!(env.qpos(), [0.25, 0.3], "the keyframe's cart, the given swing");
+        let (path, _) = write_task(&task.replace("joint_positions: {swing: 0.3}", "joint_positions: {swing: 0.3}\n  joint_noise: {swing: 0.1}"));
+        let mut env = Env::new(path.to_str().unwrap(), 0).unwrap();
+        let swings: Vec<f64> = (0..5).map(|_| { env.reset(); env.qpos()[1] }).collect();
+        assert!(swings.iter().all(|s| (0.2..=0.4).contains(s)), "{swings:?}");
+        assert!(swings.windows(2).all(|w| w[0] != w[1]), "drawn per reset: {swings:?}");
+        assert_eq!(env.qpos()[0], 0.25, "the other joints keep their start");
     }
 
     #[test]

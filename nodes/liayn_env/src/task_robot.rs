@@ -18,6 +18,7 @@
 //!   floor: true
 //!   self_collision: true         # false: only the world (the floor) touches the robot
 //!   unreadable_collision: refuse # or drop: a collision mesh MuJoCo cannot read (.dae)
+//!   target: [0.5, 0.0, 0.4]      # optional: a body `target` on slides target_x/y/z there
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -49,6 +50,7 @@ pub(crate) struct RobotText {
     self_collision: bool,
     #[serde(default)]
     unreadable_collision: UnreadableText,
+    target: Option<[f64; 3]>,
 }
 
 fn default_timestep() -> f64 {
@@ -156,6 +158,7 @@ pub(crate) fn compile(
             UnreadableText::Refuse => Unreadable::Refuse,
             UnreadableText::Drop => Unreadable::Drop,
         },
+        target: text.target,
     };
     robot_mjcf::compile(&robot, &hardware, &options)
 }
