@@ -149,7 +149,6 @@ pub fn serve<T: Transport>(
 /// policy trainer, the critic) goes out after it, and every `eval.every` iterations the
 /// evaluation (`eval.csv`, `/eval`, `/diagnostics`). `eval.every` and `paused` are live.
 pub struct LearnerRole {
-    remote_actor_opt: bool,
     eval_every: u64,
     weights_every: u64,
     /// Split trainers: a peer's weights may come `weights.lag` iterations late.
@@ -207,7 +206,6 @@ impl Role for LearnerRole {
         }
         let resumed_at = resumed.map(|_| trainer.iterations());
         Ok(LearnerRole {
-            remote_actor_opt: opts.remote_actor,
             eval_every: trainer.cfg().eval_every,
             weights_every: trainer.cfg().weights_every.max(1),
             lag: trainer.cfg().weights_lag,
@@ -273,7 +271,7 @@ impl Role for LearnerRole {
         trainer.run_iteration()?;
         // The critic for a policy trainer goes out every iteration (its iteration k waits
         // for our k); the actor for the policy nodes every `weights.every`.
-        if self.remote_actor_opt || trainer.iterations().is_multiple_of(self.weights_every) {
+        if self.weights.critic || trainer.iterations().is_multiple_of(self.weights_every) {
             self.weights.publish(trainer)?;
         }
         self.summary.actor_version =
@@ -303,7 +301,7 @@ impl Role for LearnerRole {
     }
 
     fn finish(&mut self, trainer: &Trainer) -> anyhow::Result<()> {
-        if !self.remote_actor_opt && !trainer.iterations().is_multiple_of(self.weights_every) {
+        if !self.weights.critic && !trainer.iterations().is_multiple_of(self.weights_every) {
             self.weights.publish(trainer)?;
             self.summary.actor_version = self.weights.encoder.last_version();
         }

@@ -147,11 +147,6 @@ impl TrainerNodeSummary {
         line
     }
 
-    /// One of the role's counters, by name.
-    pub fn counter(&self, name: &str) -> Option<u64> {
-        self.counters.iter().find(|(n, _)| *n == name).map(|(_, v)| *v)
-    }
-
     /// The shared counts of a run so far.
     pub fn of(trainer: &Trainer, feed: &Feed, version: u64, counters: Vec<(&'static str, u64)>) -> TrainerNodeSummary {
         TrainerNodeSummary {
