@@ -255,6 +255,16 @@ impl DiscriminatorLearner {
         })
     }
 
+    /// Where the penalty is taken, clipped like every input of D: WGAN-GP's interpolations of
+    /// clipped rows lie in the box already, but DRAGAN's and NAGARD's noise (std sqrt 10)
+    /// would put most points outside it, where neither the reward nor the diagnostics ever
+    /// evaluate D (the reference clamps inside D's forward).
+    pub fn penalty_points<R: Rng + ?Sized>(&self, agent: &Tensor, expert: &Tensor, rng: &mut R) -> Result<Option<Tensor>> {
+        penalty_points(&self.penalty_cfg, agent, expert, self.state_dim, rng)?
+            .map(|p| self.clip_inputs(&p))
+            .transpose()
+    }
+
     /// One step on an expert batch and an agent (replay) batch, both `[B, d]` raw `(s, a)`:
     /// one power iteration, `l_phi` with the penalty, one Adam step.
     pub fn update<R: Rng + ?Sized>(
@@ -266,7 +276,7 @@ impl DiscriminatorLearner {
         let (expert, agent) = (self.clip_inputs(expert)?, self.clip_inputs(agent)?);
         let w = self.d.weights(true)?;
         let (be, ba) = (expert.dim(0)?, agent.dim(0)?);
-        let points = penalty_points(&self.penalty_cfg, &agent, &expert, self.state_dim, rng)?;
+        let points = self.penalty_points(&agent, &expert, rng)?;
         // One forward for the expert, agent and penalty rows; input gradients of the last.
         let x = match &points {
             Some(p) => Tensor::cat(&[&expert, &agent, p], 0)?,
@@ -625,6 +635,21 @@ mod tests {
         assert_eq!(m1, m2);
         assert_eq!(l.d.params().to_flat().unwrap(), twin.d.params().to_flat().unwrap());
         assert!(f32_learner(1, crate::nets::SpectralNormScope::Off).with_input_clip(-1.0).is_err());
+    }
+
+    #[test]
+    fn dragan_and_nagard_points_are_clipped_into_the_box_d_is_used_in() {
+        use crate::penalty::PenaltyKind;
+        let mut r = rng(21);
+        let x = f32_randn(&[64, 4], 0.0, &mut r);
+        for kind in [PenaltyKind::Dragan, PenaltyKind::Nagard, PenaltyKind::WganGp] {
+            let mut l = f32_learner(22, crate::nets::SpectralNormScope::AllLayers).with_input_clip(0.5).unwrap();
+            l.penalty_cfg.kind = kind;
+            let (e, a) = (l.clip_inputs(&(&x + 0.2).unwrap()).unwrap(), l.clip_inputs(&x).unwrap());
+            let points = l.penalty_points(&a, &e, &mut r).unwrap().unwrap();
+            let worst = points.abs().unwrap().max_all().unwrap().to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap();
+            assert!(worst <= 0.5, "{kind:?}: a penalty point at {worst}");
+        }
     }
 
     /// What a checkpoint does: D's weights, its power-iteration vectors and its Adam copied
