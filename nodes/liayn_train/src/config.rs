@@ -469,6 +469,13 @@ train_config! {
     demo_topic: String = "/w0/step".to_owned() => "demos.topic",
     /// Number of demonstrations N (the first N of the pool), 10.
     demo_count: usize = 10 => "demos.num",
+    /// Temporal dropout `u`: keep transitions `i0 + k u`, `i0 ~ U{0..u-1}`, 20.
+    demo_subsample: usize = 20 => "demos.subsample",
+    /// Seed of the subsampling offsets (and of the expert rollouts), 0.
+    demo_seed: u64 = 0 => "demos.seed",
+    /// `demos.source: topic`: how long to wait for the first demonstration message, in seconds, before failing with what was heard; once messages came, a silence of 10 s (or this, if shorter) ends the wait; 300.
+    demo_timeout_s: f64 = 300.0 => "demos.timeout_s",
+    // The `bc.` keys, together: `to_yaml` nests consecutive keys of one prefix as one map.
     /// Behaviour cloning: Adam's learning rate, 1e-3.
     bc_lr: f64 = 1e-3 => "bc.lr",
     /// Behaviour cloning: pairs per gradient step, 256.
@@ -481,12 +488,6 @@ train_config! {
     bc_patience: u64 = 5 => "bc.patience",
     /// Behaviour cloning: demonstrations held out for early stopping (the last of the N), 1.
     bc_holdout: usize = 1 => "bc.holdout",
-    /// Temporal dropout `u`: keep transitions `i0 + k u`, `i0 ~ U{0..u-1}`, 20.
-    demo_subsample: usize = 20 => "demos.subsample",
-    /// Seed of the subsampling offsets (and of the expert rollouts), 0.
-    demo_seed: u64 = 0 => "demos.seed",
-    /// `demos.source: topic`: how long to wait for the first demonstration message, in seconds, before failing with what was heard; once messages came, a silence of 10 s (or this, if shorter) ends the wait; 300.
-    demo_timeout_s: f64 = 300.0 => "demos.timeout_s",
     /// Evaluate the clean actor every this many iterations (rank 0, own env), 10.
     eval_every: u64 = 10 => "eval.every",
     /// Evaluation episodes, with the task reward, 10.
