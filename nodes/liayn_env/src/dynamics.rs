@@ -26,7 +26,6 @@ use mujoco_rs::prelude::{MjData, MjModel};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::sim::EnvRng;
 
 /// The `randomize:` section, as written.
 #[derive(Debug, Clone, PartialEq, Deserialize, Default)]
@@ -173,7 +172,7 @@ impl Randomization {
     }
 
     /// This episode's dynamics, drawn from `rng`.
-    pub fn draw(&self, push: Option<Push>, nbody: usize, nact: usize, rng: &mut EnvRng) -> Dynamics {
+    pub fn draw<R: Rng + ?Sized>(&self, push: Option<Push>, nbody: usize, nact: usize, rng: &mut R) -> Dynamics {
         let mut scale = |range: Option<[f64; 2]>| match range {
             Some([lo, hi]) if lo < hi => lo + (hi - lo) * rng.random::<f64>(),
             Some([lo, _]) => lo,
