@@ -111,6 +111,16 @@ pub struct ParseError {
 /// A type without a package (`Other`) is resolved in the package of `message_type`, as
 /// rosidl does.
 pub fn parse_msg(message_type: &str, text: &str) -> Result<MsgLayout, ParseError> {
+    parse(message_type, text, false)
+}
+
+/// [`parse_msg`], but `byte` stays `Primitive("byte")`: the type hash tells it from
+/// `uint8` (`char` is `uint8` there too, as rosidl maps it).
+pub fn parse_msg_for_hash(message_type: &str, text: &str) -> Result<MsgLayout, ParseError> {
+    parse(message_type, text, true)
+}
+
+fn parse(message_type: &str, text: &str, keep_byte: bool) -> Result<MsgLayout, ParseError> {
     let package = message_type.split('/').next().unwrap_or_default();
     let mut layout = MsgLayout::default();
     for (index, raw) in text.lines().enumerate() {
@@ -124,7 +134,7 @@ pub fn parse_msg(message_type: &str, text: &str) -> Result<MsgLayout, ParseError
             continue;
         }
         let (type_token, rest) = split_token(line);
-        let ty = parse_type(type_token, package).map_err(err)?;
+        let ty = parse_type(type_token, package, keep_byte).map_err(err)?;
         let rest = rest.trim_start();
         if rest.is_empty() {
             return Err(err(format!("`{type_token}` has no field name")));
@@ -174,12 +184,12 @@ fn split_token(s: &str) -> (&str, &str) {
     }
 }
 
-fn parse_type(token: &str, package: &str) -> Result<RosType, String> {
+fn parse_type(token: &str, package: &str, keep_byte: bool) -> Result<RosType, String> {
     if let Some(open) = token.find('[') {
         let Some(inner) = token[open + 1..].strip_suffix(']') else {
             return Err(format!("`{token}`: unbalanced `[`"));
         };
-        let element = parse_type(&token[..open], package)?;
+        let element = parse_type(&token[..open], package, keep_byte)?;
         if inner.is_empty() {
             return Ok(RosType::Sequence(Box::new(element)));
         }
@@ -193,6 +203,9 @@ fn parse_type(token: &str, package: &str) -> Result<RosType, String> {
     }
     if let Some(bound) = token.strip_prefix("string<=") {
         return Ok(RosType::BoundedString(parse_size(bound, token)?));
+    }
+    if keep_byte && token == "byte" {
+        return Ok(RosType::Primitive("byte"));
     }
     if let Some(p) = RosType::primitive(token) {
         return Ok(p);

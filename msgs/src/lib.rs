@@ -20,6 +20,9 @@
 //! | [`sensor_msgs`] | `sensor_msgs` |
 //! | [`rosgraph_msgs`] | `rosgraph_msgs` |
 //! | [`diagnostic_msgs`] | `diagnostic_msgs` |
+//!
+//! [`definition`] parses `.msg` texts; [`type_hash`] computes the REP 2011 hash of each
+//! type from them ([`RosMessage::type_hash`]).
 
 // The macro names serde as `liayn_msgs::__serde`, which must resolve in this crate too.
 extern crate self as liayn_msgs;
@@ -32,6 +35,7 @@ pub mod rosgraph_msgs;
 pub mod sensor_msgs;
 pub mod std_msgs;
 pub mod trajectory_msgs;
+pub mod type_hash;
 
 pub use definition::{Field, RosType};
 
@@ -52,6 +56,15 @@ pub trait RosMessage: serde::Serialize + serde::de::DeserializeOwned + Clone + '
     /// Calls `visit` with (full type name, definition) of every message this one
     /// contains, directly or not, depth first, each once per call path.
     fn visit_dependencies(visit: &mut dyn FnMut(&'static str, &'static str));
+
+    /// The REP 2011 hash of this type (`RIHS01_...`), as ROS 2 announces it in discovery
+    /// and rosbag2 stores it ([`type_hash`]).
+    fn type_hash() -> String {
+        let mut referenced: Vec<(&'static str, &'static str)> = Vec::new();
+        Self::visit_dependencies(&mut |name, text| referenced.push((name, text)));
+        type_hash::type_hash(Self::TYPE_NAME, Self::DEFINITION, &referenced)
+            .unwrap_or_else(|e| panic!("the definition of {} does not parse: {e}", Self::TYPE_NAME))
+    }
 
     /// The DDS type name ROS 2 uses on the wire, e.g. `sensor_msgs::msg::dds_::JointState_`.
     fn dds_type_name() -> String {
@@ -209,6 +222,7 @@ pub struct MessageSpec {
     pub definition: &'static str,
     pub fields: fn() -> Vec<Field>,
     pub schema_text: fn() -> String,
+    pub type_hash: fn() -> String,
 }
 
 impl MessageSpec {
@@ -218,6 +232,7 @@ impl MessageSpec {
             definition: M::DEFINITION,
             fields: M::fields,
             schema_text: M::schema_text,
+            type_hash: M::type_hash,
         }
     }
 }

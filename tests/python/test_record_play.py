@@ -142,6 +142,12 @@ def ros_joint_state(k: int, stamp_ns: int):
     )
 
 
+def load_metadata(bag: Path) -> dict:
+    import yaml
+
+    return yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+
+
 def info_counts(text: str) -> tuple[int, dict[str, tuple[str, int]]]:
     total = int(re.search(r"^Messages:\s+(\d+)$", text, re.M).group(1))
     topics = {
@@ -257,6 +263,62 @@ def test_record_the_simulator(liayn, tmp_path, ros_namespace):
     slope = (stamp_ns(steps[-1].header) - stamp_ns(steps[0].header)) / (logs[-1] - logs[0])
     assert 1.5 < slope < 2.5, slope
     assert all(pt <= lt for lt, pt, _ in decoded[f"{ns}/step"])
+    sim.kill()
+
+
+def test_a_split_compressed_recording_reads_everywhere(liayn, tmp_path, ros_namespace):
+    """`liayn record -d 1 --compression zstd --use-sim-time` of a running simulator: several
+    files, each whole, read by rosbags, by mcap (file by file) and by `liayn bag info`, with
+    the REP 2011 type hashes in metadata.yaml and in the channels."""
+    bag = tmp_path / "split_bag"
+    ns = ros_namespace
+    topics = [f"{ns}/joint_states", f"{ns}/step", "/clock"]
+    rec = liayn("record", "-o", str(bag), *topics, "-d", "1", "--compression", "zstd", "--use-sim-time",
+                tag="record")
+    assert rec.wait_for_stderr(f"into {bag}"), rec.stderr()
+    sim = liayn("sim", "--env", "Hopper", "--policy", "random", "--steps", "2000", "--rate", "2",
+                "--ros-args", "-r", f"__ns:={ns}", tag="sim")
+    assert sim.wait(timeout=90) == 0, sim.stderr()
+    time.sleep(0.5)
+    rec.interrupt()
+    assert rec.wait(timeout=30) == 0, rec.stderr()
+
+    meta = load_metadata(bag)
+    files = meta["relative_file_paths"]
+    # 2000 steps of 8 ms: 16 s of simulated time in files of at most 1 s.
+    assert len(files) >= 8 and files == [f"split_bag_{i}.mcap" for i in range(len(files))], files
+    assert [f["path"] for f in meta["files"]] == files
+    assert sum(f["message_count"] for f in meta["files"]) == meta["message_count"]
+    hashes = {t["topic_metadata"]["type"]: t["topic_metadata"]["type_description_hash"]
+              for t in meta["topics_with_message_count"]}
+    standard = ("sensor_msgs/msg/JointState", "rosgraph_msgs/msg/Clock")
+    assert {ty: hashes[ty] for ty in standard} == {ty: TYPESTORE.hash_rihs01(ty) for ty in standard}
+    assert hashes["liayn_msgs/msg/EnvStep"].startswith("RIHS01_")
+
+    info = run_liayn("bag", "info", str(bag))
+    assert info.returncode == 0, info.stderr
+    total, _ = info_counts(info.stdout)
+    assert total == meta["message_count"]
+
+    # Every file on its own, through mcap: zstd chunks, every channel, the type hash.
+    per_file = 0
+    for name in files:
+        with (bag / name).open("rb") as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            summary = reader.get_summary()
+            assert {c.compression for c in summary.chunk_indexes} <= {"zstd"}
+            assert {ch.topic for ch in summary.channels.values()} == set(topics)
+            assert all(ch.metadata["topic_type_hash"].startswith("RIHS01_") for ch in summary.channels.values())
+            per_file += sum(1 for _ in reader.iter_decoded_messages())
+    assert per_file == total
+
+    # rosbags reads the folder as one bag, in simulated time (--use-sim-time).
+    from rosbags.rosbag2 import Reader
+
+    with Reader(bag) as reader:
+        assert reader.message_count == total
+        stamps = [ts for _, ts, _ in reader.messages()]
+    assert stamps == sorted(stamps) and stamps[-1] - stamps[0] < 20 * 10**9
     sim.kill()
 
 

@@ -18,6 +18,7 @@ mod envs;
 mod evaluate;
 mod expert;
 mod graph;
+mod interface;
 mod learner;
 mod plot;
 mod policy;
@@ -94,6 +95,12 @@ enum Command {
         #[command(subcommand)]
         command: card::Command,
     },
+    /// The message types liayn speaks: `liayn interface list [--hashes]`, `liayn interface
+    /// show TYPE` (as `ros2 interface`).
+    Interface {
+        #[command(subcommand)]
+        command: interface::Command,
+    },
     /// Tools on bags: `liayn bag info BAG`, `liayn bag convert BAG --task FILE -o OUT ...`.
     Bag {
         #[command(subcommand)]
@@ -147,6 +154,10 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
         }
         Command::Play(args) => {
             print!("{}", liayn_rosbag::play::run(args, ros)?.report());
+            Ok(())
+        }
+        Command::Interface { command } => {
+            print!("{}", interface::run(command)?);
             Ok(())
         }
         Command::Bag { command: BagCommand::Tools(command) } => {

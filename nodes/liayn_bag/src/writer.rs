@@ -67,6 +67,13 @@ pub struct WriterOptions {
     pub ros_distro: String,
     /// `custom_data` in `metadata.yaml`.
     pub custom_data: BTreeMap<String, String>,
+    /// Go on in the next file (`<stem>_1.mcap`, `<stem>_2.mcap`, ...) once the current one
+    /// holds at least this many bytes, as `ros2 bag record -b`; checked as each chunk
+    /// closes, so a file ends at most a chunk past it. `None` (the default): one file.
+    pub max_file_size: Option<u64>,
+    /// Also go on in the next file once the log times in the current one span this many
+    /// nanoseconds, as `ros2 bag record -d`. `None` (the default): no bound.
+    pub max_file_duration_ns: Option<u64>,
 }
 
 impl Default for WriterOptions {
@@ -80,6 +87,8 @@ impl Default for WriterOptions {
             sync_on_flush: false,
             ros_distro: "jazzy".into(),
             custom_data: BTreeMap::new(),
+            max_file_size: None,
+            max_file_duration_ns: None,
         }
     }
 }
@@ -102,18 +111,22 @@ pub struct TopicSpec {
 }
 
 impl TopicSpec {
-    /// A topic with the default publisher QoS and no type hash.
+    /// A topic with the default publisher QoS, and the type hash of `liayn_msgs`' mirror
+    /// of the type if it has one (else none).
     pub fn new(
         name: impl Into<String>,
         type_name: impl Into<String>,
         schema: impl Into<String>,
     ) -> Self {
+        let type_name = type_name.into();
         TopicSpec {
             name: name.into(),
-            type_name: type_name.into(),
+            type_description_hash: liayn_msgs::find_message(&type_name)
+                .map(|m| (m.type_hash)())
+                .unwrap_or_default(),
+            type_name,
             schema: schema.into(),
             offered_qos_profiles: vec![QosProfile::default()],
-            type_description_hash: String::new(),
         }
     }
 
@@ -170,8 +183,16 @@ type McapWriter = mcap::Writer<BufWriter<File>>;
 /// but swallows any error.
 pub struct BagWriter {
     dir: PathBuf,
+    /// Files are `<stem>_<index>.mcap`.
+    stem: String,
+    file_index: usize,
     file_name: String,
     mcap_path: PathBuf,
+    /// The files already finished (split off by size or duration), in order.
+    closed_files: Vec<FileInformation>,
+    /// Messages in the finished files, and log times of the current file's flushed ones.
+    closed_count: u64,
+    file_span: Span,
     options: WriterOptions,
     mcap: Option<McapWriter>,
     topics: Vec<TopicState>,
@@ -246,6 +267,37 @@ pub fn check_new_bag_folder(dir: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Creates `path` (which must not exist) as an MCAP file of the `ros2` profile.
+fn open_mcap(path: &Path, options: &WriterOptions) -> Result<McapWriter> {
+    let file = File::create_new(path).map_err(|e| Error::io(path, "create", e))?;
+
+    let compression = match options.compression {
+        ChunkCompression::None => None,
+        ChunkCompression::Zstd => Some(mcap::Compression::Zstd),
+        ChunkCompression::Lz4 => Some(mcap::Compression::Lz4),
+    };
+    let mcap = mcap::WriteOptions::new()
+        .profile("ros2")
+        .library(concat!(
+            "liayn_bag/",
+            env!("CARGO_PKG_VERSION"),
+            "; ",
+            "mcap-rust"
+        ))
+        .compression(compression)
+        .compression_level(options.compression_level)
+        .compression_threads(options.compression_threads)
+        // Chunks are closed by `after_write`, which also flushes the file.
+        .chunk_size(None)
+        .create(BufWriter::new(file))
+        .map_err(|source| Error::Mcap {
+            path: path.to_owned(),
+            source,
+        })?;
+
+    Ok(mcap)
+}
+
 impl BagWriter {
     /// Creates the bag folder `dir` (which must not exist, or be empty) and starts
     /// `<folder name>_0.mcap` in it, as `ros2 bag record -s mcap -o dir` does.
@@ -272,36 +324,22 @@ impl BagWriter {
         std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, "create folder", e))?;
         let file_name = file_name.to_owned();
         let mcap_path = dir.join(&file_name);
-        let file = File::create_new(&mcap_path).map_err(|e| Error::io(&mcap_path, "create", e))?;
-
-        let compression = match options.compression {
-            ChunkCompression::None => None,
-            ChunkCompression::Zstd => Some(mcap::Compression::Zstd),
-            ChunkCompression::Lz4 => Some(mcap::Compression::Lz4),
-        };
-        let mcap = mcap::WriteOptions::new()
-            .profile("ros2")
-            .library(concat!(
-                "liayn_bag/",
-                env!("CARGO_PKG_VERSION"),
-                "; ",
-                "mcap-rust"
-            ))
-            .compression(compression)
-            .compression_level(options.compression_level)
-            .compression_threads(options.compression_threads)
-            // Chunks are closed by `after_write`, which also flushes the file.
-            .chunk_size(None)
-            .create(BufWriter::new(file))
-            .map_err(|source| Error::Mcap {
-                path: mcap_path.clone(),
-                source,
-            })?;
-
+        let mcap = open_mcap(&mcap_path, &options)?;
+        // A split bag goes on as `<stem>_1.mcap`, ...: the stem of `<stem>_0.mcap`.
+        let stem = file_name
+            .strip_suffix(".mcap")
+            .map(|s| s.rsplit_once('_').filter(|(_, n)| n.parse::<u64>().is_ok()).map_or(s, |(stem, _)| stem))
+            .unwrap_or(&file_name)
+            .to_owned();
         let mut writer = BagWriter {
             dir,
+            stem,
+            file_index: 0,
             file_name,
             mcap_path,
+            closed_files: Vec::new(),
+            closed_count: 0,
+            file_span: Span::default(),
             options,
             mcap: Some(mcap),
             topics: Vec::new(),
@@ -312,7 +350,7 @@ impl BagWriter {
             chunks: 0,
         };
         // The magic and header are on disk and metadata.yaml names the file from the start.
-        writer.flush()?;
+        writer.close_chunk()?;
         Ok(writer)
     }
 
@@ -355,6 +393,21 @@ impl BagWriter {
             });
         }
         validate_topic(&spec)?;
+        let channel_id = self.add_channel(&spec)?;
+        let id = TopicId(self.topics.len());
+        self.by_name.insert(spec.name.clone(), id);
+        self.topics.push(TopicState {
+            spec,
+            channel_id,
+            count: 0,
+            flushed: 0,
+        });
+        self.write_metadata_yaml()?;
+        Ok(id)
+    }
+
+    /// The schema and channel of `spec` in the current file; returns the channel id.
+    fn add_channel(&mut self, spec: &TopicSpec) -> Result<u16> {
         let encoding = spec.schema_encoding();
         let qos_text = qos_profiles_to_yaml(&spec.offered_qos_profiles);
         let channel_metadata = BTreeMap::from([
@@ -382,16 +435,7 @@ impl BagWriter {
                 .map(|(k, v)| (k.len() + v.len()) as u64)
                 .sum::<u64>()
             + 32;
-        let id = TopicId(self.topics.len());
-        self.by_name.insert(spec.name.clone(), id);
-        self.topics.push(TopicState {
-            spec,
-            channel_id,
-            count: 0,
-            flushed: 0,
-        });
-        self.write_metadata_yaml()?;
-        Ok(id)
+        Ok(channel_id)
     }
 
     /// Writes one message: `cdr` is the serialized payload (with its encapsulation header),
@@ -451,6 +495,86 @@ impl BagWriter {
         Ok(())
     }
 
+    /// Whether the current file has reached [`WriterOptions::max_file_size`] or
+    /// [`WriterOptions::max_file_duration_ns`] (with its open chunk flushed).
+    fn file_is_full(&self) -> Result<bool> {
+        if let Some(max) = self.options.max_file_size {
+            let size = std::fs::metadata(&self.mcap_path)
+                .map_err(|e| Error::io(&self.mcap_path, "stat", e))?
+                .len();
+            if size >= max {
+                return Ok(true);
+            }
+        }
+        Ok(match (self.options.max_file_duration_ns, self.file_span.bounds) {
+            (Some(max), Some((a, b))) => b - a >= max,
+            _ => false,
+        })
+    }
+
+    /// Finishes the current file and goes on in `<stem>_<index + 1>.mcap`, with every
+    /// topic's schema and channel again (each file reads on its own, as rosbag2's do).
+    fn next_file(&mut self) -> Result<()> {
+        let finished = self.finish_file()?;
+        self.closed_count += finished.message_count;
+        self.closed_files.push(finished);
+        self.file_index += 1;
+        self.file_name = format!("{}_{}.mcap", self.stem, self.file_index);
+        self.mcap_path = self.dir.join(&self.file_name);
+        self.mcap = Some(open_mcap(&self.mcap_path, &self.options)?);
+        self.file_span = Span::default();
+        for i in 0..self.topics.len() {
+            let spec = self.topics[i].spec.clone();
+            self.topics[i].channel_id = self.add_channel(&spec)?;
+        }
+        self.close_chunk()
+    }
+
+    /// Writes the current file's last chunk, its rosbag2 metadata record (the bag as of
+    /// now), its summary and footer; returns what `metadata.yaml` lists for it.
+    fn finish_file(&mut self) -> Result<FileInformation> {
+        let Some(mut mcap) = self.mcap.take() else {
+            return Err(Error::WriterClosed {
+                path: self.mcap_path.clone(),
+            });
+        };
+        let mut span = self.flushed_span;
+        span.merge(self.chunk_span);
+        let mut file_span = self.file_span;
+        file_span.merge(self.chunk_span);
+        let metadata = self.build_metadata(|t| t.count, span, file_span);
+        // rosbag2 also keeps its bag information inside the file, so a bare .mcap is self-describing.
+        let record = mcap::records::Metadata {
+            name: "rosbag2".into(),
+            metadata: BTreeMap::from([(
+                "serialized_metadata".to_string(),
+                metadata.to_inner_yaml(),
+            )]),
+        };
+        let result = mcap
+            .write_metadata(&record)
+            .and_then(|_| mcap.finish().map(|_| ()));
+        if let Err(e) = result {
+            return Err(self.mcap_err(e));
+        }
+        let buffered = mcap.into_inner();
+        let file = buffered
+            .into_inner()
+            .map_err(|e| Error::io(&self.mcap_path, "write", e.into_error()))?;
+        if self.options.sync_on_flush {
+            file.sync_all()
+                .map_err(|e| Error::io(&self.mcap_path, "sync", e))?;
+        }
+        for t in &mut self.topics {
+            t.flushed = t.count;
+        }
+        self.flushed_span = span;
+        self.file_span = file_span;
+        self.chunk_span = Span::default();
+        self.chunk_bytes = 0;
+        Ok(metadata.files.last().cloned().expect("the current file is listed"))
+    }
+
     /// Closes the open chunk if its first message was logged at least
     /// [`WriterOptions::max_chunk_duration_ns`] before `now_ns` (nanoseconds since the epoch, the
     /// clock of the log times). A recorder calls this on a timer, so that messages on a topic
@@ -469,8 +593,18 @@ impl BagWriter {
     }
 
     /// Closes the open chunk, flushes the file (and syncs it if asked) and rewrites
-    /// `metadata.yaml` to count what is now safely in the file.
+    /// `metadata.yaml` to count what is now safely in the file; then goes on in the next
+    /// file if this one has reached its split bound.
     pub fn flush(&mut self) -> Result<()> {
+        self.close_chunk()?;
+        if self.file_is_full()? {
+            self.next_file()?;
+        }
+        Ok(())
+    }
+
+    /// [`flush`](Self::flush) without the split check.
+    fn close_chunk(&mut self) -> Result<()> {
         let sync = self.options.sync_on_flush;
         let had_chunk = self.chunk_bytes > 0;
         let mcap = self.mcap()?;
@@ -493,16 +627,19 @@ impl BagWriter {
         }
         let chunk_span = std::mem::take(&mut self.chunk_span);
         self.flushed_span.merge(chunk_span);
+        self.file_span.merge(chunk_span);
         self.chunk_bytes = 0;
         self.write_metadata_yaml()
     }
 
     /// The bag information as of now: counting only messages in flushed chunks.
     pub fn metadata(&self) -> BagMetadata {
-        self.build_metadata(|t| t.flushed, self.flushed_span)
+        self.build_metadata(|t| t.flushed, self.flushed_span, self.file_span)
     }
 
-    fn build_metadata(&self, count: impl Fn(&TopicState) -> u64, span: Span) -> BagMetadata {
+    /// The bag's metadata with `count` messages per topic and `span` of log times in all;
+    /// `file_span` of them in the current file.
+    fn build_metadata(&self, count: impl Fn(&TopicState) -> u64, span: Span, file_span: Span) -> BagMetadata {
         let (start, end) = span.bounds.unwrap_or((0, 0));
         let message_count: u64 = self.topics.iter().map(&count).sum();
         let starting_time = TimeSinceEpoch {
@@ -534,13 +671,28 @@ impl BagWriter {
             // MCAP chunk compression is the storage's own; rosbag2 compression is off.
             compression_format: String::new(),
             compression_mode: String::new(),
-            relative_file_paths: vec![self.file_name.clone()],
-            files: vec![FileInformation {
-                path: self.file_name.clone(),
-                starting_time,
-                duration,
-                message_count,
-            }],
+            relative_file_paths: self
+                .closed_files
+                .iter()
+                .map(|f| f.path.clone())
+                .chain([self.file_name.clone()])
+                .collect(),
+            files: self
+                .closed_files
+                .iter()
+                .cloned()
+                .chain([{
+                    let (start, end) = file_span.bounds.unwrap_or((0, 0));
+                    FileInformation {
+                        path: self.file_name.clone(),
+                        starting_time: TimeSinceEpoch {
+                            nanoseconds_since_epoch: start,
+                        },
+                        duration: Nanoseconds { nanoseconds: end - start },
+                        message_count: message_count - self.closed_count,
+                    }
+                }])
+                .collect(),
             custom_data: self.options.custom_data.clone(),
             ros_distro: self.options.ros_distro.clone(),
         }
@@ -557,41 +709,8 @@ impl BagWriter {
     }
 
     fn finish_inner(&mut self) -> Result<BagMetadata> {
-        let Some(mut mcap) = self.mcap.take() else {
-            return Err(Error::WriterClosed {
-                path: self.mcap_path.clone(),
-            });
-        };
-        let mut span = self.flushed_span;
-        span.merge(self.chunk_span);
-        let final_metadata = self.build_metadata(|t| t.count, span);
-        // rosbag2 also keeps its bag information inside the file, so a bare .mcap is self-describing.
-        let record = mcap::records::Metadata {
-            name: "rosbag2".into(),
-            metadata: BTreeMap::from([(
-                "serialized_metadata".to_string(),
-                final_metadata.to_inner_yaml(),
-            )]),
-        };
-        let result = mcap
-            .write_metadata(&record)
-            .and_then(|_| mcap.finish().map(|_| ()));
-        if let Err(e) = result {
-            return Err(self.mcap_err(e));
-        }
-        let buffered = mcap.into_inner();
-        let file = buffered
-            .into_inner()
-            .map_err(|e| Error::io(&self.mcap_path, "write", e.into_error()))?;
-        if self.options.sync_on_flush {
-            file.sync_all()
-                .map_err(|e| Error::io(&self.mcap_path, "sync", e))?;
-        }
-        for t in &mut self.topics {
-            t.flushed = t.count;
-        }
-        self.flushed_span = span;
-        self.chunk_span = Span::default();
+        self.finish_file()?;
+        let final_metadata = self.metadata();
         final_metadata.write_atomically(&self.dir)?;
         Ok(final_metadata)
     }

@@ -852,3 +852,35 @@ fn split_bag_files_are_merged_in_time_order() {
     expected.sort();
     assert_eq!(times, expected);
 }
+
+/// `-b` and `-d`: a bag split by size, or by duration, lists its files in order in
+/// `metadata.yaml`, each with its own count and times, and reads back whole.
+#[test]
+fn split_bags_list_every_file_and_read_back_whole() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (name, options) in [
+        ("by_size", WriterOptions { max_file_size: Some(8 * 1024), ..small_chunks() }),
+        ("by_duration", WriterOptions { max_file_duration_ns: Some(500_000_000), ..small_chunks() }),
+    ] {
+        let dir = tmp.path().join(name);
+        let (meta, written) = write_sample(&dir, options, 200);
+        assert_eq!(meta.message_count, 420, "{name}");
+        assert!(meta.files.len() >= 3, "{name}: {} files", meta.files.len());
+        let names: Vec<String> = (0..meta.files.len()).map(|i| format!("{name}_{i}.mcap")).collect();
+        assert_eq!(meta.relative_file_paths, names, "{name}");
+        assert_eq!(meta.files.iter().map(|f| f.message_count).sum::<u64>(), 420, "{name}");
+        for pair in meta.files.windows(2) {
+            let end = pair[0].starting_time.nanoseconds_since_epoch + pair[0].duration.nanoseconds;
+            assert!(end < pair[1].starting_time.nanoseconds_since_epoch, "{name}: files in time order");
+        }
+        if name == "by_duration" {
+            assert!(meta.files.iter().all(|f| f.duration.nanoseconds < 600_000_000), "{name}");
+        }
+        let bag = BagReader::open(&dir, ReadMode::Strict).unwrap();
+        assert!(bag.warnings().is_empty(), "{name}: {:?}", bag.warnings());
+        assert_eq!(read_all(&bag), written, "{name}");
+        // Each file is a bag of its own, with every topic's channel.
+        let first = BagReader::open(dir.join(&names[0]), ReadMode::Strict).unwrap();
+        assert_eq!(first.topics().len(), 3, "{name}");
+    }
+}

@@ -26,6 +26,9 @@ pub struct AgentConfig {
     pub critic: CriticConfig,
     /// Polyak scale `tau` of both targets, 0.005.
     pub tau: f64,
+    /// Both targets take their Polyak step after every critic step (Algorithm 1), not only
+    /// with each delayed actor step (TD3's code, the default).
+    pub targets_every_step: bool,
 }
 
 impl Default for AgentConfig {
@@ -34,6 +37,7 @@ impl Default for AgentConfig {
             actor: ActorConfig::default(),
             critic: CriticConfig::default(),
             tau: 0.005,
+            targets_every_step: false,
         }
     }
 }
@@ -136,16 +140,17 @@ impl Td3Agent {
         let actor = if self.actor_due() {
             // The actor loss leaves the absorbing rows out; with none left it takes no step
             // (DAC), the targets still move.
-            let m = match batch.actor_obs()? {
+            match batch.actor_obs()? {
                 Some(obs) => Some(self.actor_update(&obs, reward)?),
                 None => None,
-            };
-            self.polyak_actor_target()?;
-            self.polyak_critic_target()?;
-            m
+            }
         } else {
             None
         };
+        if self.targets_due() {
+            self.polyak_actor_target()?;
+            self.polyak_critic_target()?;
+        }
         Ok(AgentMetrics { critic, actor })
     }
 
@@ -185,6 +190,12 @@ impl Td3Agent {
     pub fn actor_due(&self) -> bool {
         self.critic_steps
             .is_multiple_of(self.cfg.actor.update_delay)
+    }
+
+    /// Whether the targets take their Polyak step after the critic step just counted: on
+    /// the actor's schedule, or after every one with [`AgentConfig::targets_every_step`].
+    pub fn targets_due(&self) -> bool {
+        self.cfg.targets_every_step || self.actor_due()
     }
 
     /// The actor's half: one Adam step on `-Q_1(s, mu(s))` over the (normalised) states `obs`.
@@ -229,6 +240,19 @@ mod tests {
     use crate::testutil::*;
     use candle_core::{DType, Device, Tensor};
 
+    /// `b` terminal transitions (3-d states, 1-d actions) of return 1.
+    fn terminal_batch(b: usize, r: &mut rand_chacha::ChaCha8Rng) -> NStepBatch {
+        NStepBatch {
+            obs: randn(&[b, 3], 1.0, r),
+            action: randn(&[b, 1], 0.5, r).clamp(-1.0, 1.0).unwrap(),
+            returns: Tensor::ones(b, DType::F64, &Device::Cpu).unwrap(),
+            bootstrap_obs: randn(&[b, 3], 1.0, r),
+            discount: Tensor::zeros(b, DType::F64, &Device::Cpu).unwrap(),
+            bootstrap_absorbing: None,
+            actor_rows: None,
+        }
+    }
+
     #[test]
     fn actor_and_targets_move_every_second_step_and_critic_fits_a_constant_return() {
         let mut r = rng(1);
@@ -250,17 +274,8 @@ mod tests {
             ..Default::default()
         };
         let mut agent = Td3Agent::new(actor, critic, cfg).unwrap();
-        let b = 32;
         // Terminal transitions with return 1: Q must go to 1 whatever the targets do.
-        let batch = NStepBatch {
-            obs: randn(&[b, 3], 1.0, &mut r),
-            action: randn(&[b, 1], 0.5, &mut r).clamp(-1.0, 1.0).unwrap(),
-            returns: Tensor::ones(b, DType::F64, &Device::Cpu).unwrap(),
-            bootstrap_obs: randn(&[b, 3], 1.0, &mut r),
-            discount: Tensor::zeros(b, DType::F64, &Device::Cpu).unwrap(),
-            bootstrap_absorbing: None,
-            actor_rows: None,
-        };
+        let batch = terminal_batch(32, &mut r);
         let at0 = agent.actor_target.params().to_flat().unwrap();
         let m1 = agent.update(&batch, None, &mut r).unwrap();
         assert!(m1.actor.is_none());
@@ -274,6 +289,36 @@ mod tests {
         let q = to_vec(&agent.critic.forward(&batch.obs, &batch.action).unwrap());
         assert!(q.iter().all(|v| (v - 1.0).abs() < 0.1), "{:?}", &q[..4]);
         assert!(m1.critic.loss > 0.0 && m1.critic.grad_norm > 0.0);
+    }
+
+    /// With `targets_every_step` (Algorithm 1) both targets move after the first critic
+    /// step, before any actor step; by default (TD3) they wait for the delayed actor step.
+    #[test]
+    fn targets_move_on_the_chosen_schedule() {
+        for every_step in [false, true] {
+            let mut r = rng(3);
+            let actor = Actor::new(3, ActionBounds::symmetric(1, 1.0), vec![8], DType::F64, &Device::Cpu, &mut r)
+                .unwrap();
+            let critic = TwinCritic::new(3, 1, vec![8], DType::F64, &Device::Cpu, &mut r).unwrap();
+            let cfg = AgentConfig {
+                targets_every_step: every_step,
+                ..Default::default()
+            };
+            let mut agent = Td3Agent::new(actor, critic, cfg).unwrap();
+            let batch = terminal_batch(8, &mut r);
+            let (at0, ct0) = (
+                agent.actor_target.params().to_flat().unwrap(),
+                agent.critic_target.params().to_flat().unwrap(),
+            );
+            let m = agent.update(&batch, None, &mut r).unwrap();
+            assert!(m.actor.is_none(), "the first critic step has no actor step");
+            // The online actor has not changed yet, so only the critic target shows the step.
+            let moved_critic = agent.critic_target.params().to_flat().unwrap() != ct0;
+            assert_eq!(moved_critic, every_step, "every_step {every_step}");
+            if !every_step {
+                assert_eq!(agent.actor_target.params().to_flat().unwrap(), at0);
+            }
+        }
     }
 
     /// The paper's agent at Hopper's sizes and batch 256 (every kernel split taken) trains

@@ -151,6 +151,9 @@ impl DdsConfig {
             ),
         }
         let participant = builder.build()?;
+        // Before the context creates the graph's endpoints: every endpoint announces its
+        // type hash, as ROS 2 does.
+        crate::type_hashes::register(&participant);
         Context::from_domain_participant(participant)
     }
 }

@@ -8,6 +8,7 @@
 //! | [`names`] | node and topic names: expansion and remapping |
 //! | [`context`] | the DDS participant: `ROS_DOMAIN_ID`, loopback only by default |
 //! | [`qos`] | QoS profiles by what a topic carries |
+//! | [`type_hashes`] | the REP 2011 type hash of every endpoint, announced in discovery |
 //! | [`node`] | a node: remapped topics, parameters declared to ROS, `/rosout` |
 //! | [`shutdown`] | SIGINT / SIGTERM |
 //! | [`logging`] | tracing output with `--log-level` |
@@ -32,5 +33,6 @@ pub mod qos;
 pub mod ros_args;
 pub mod rosout;
 pub mod shutdown;
+pub mod type_hashes;
 
 pub use error::{Error, Result};

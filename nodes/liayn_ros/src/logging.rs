@@ -13,9 +13,9 @@ use crate::ros_args::{LogLevel, RosArgs};
 /// multicast" warning and its error on leaving a group it never joined (`lo` has no
 /// multicast), the warning that `ROS_DISTRO` is unset (no ROS install is needed), and
 /// the sender's warning about discovery datagrams over 1500 bytes (loopback's MTU is 64
-/// KiB), the discovery database's "inconsistent topic" error for `/clock`: ros2-client's node
-/// spinner reads `/clock` as `builtin_interfaces/Time` where ROS 2 (and our simulator)
-/// publish `rosgraph_msgs/Clock`; the two have the same CDR layout, so it is harmless.
+/// KiB), the discovery database's "inconsistent topic" error: it is the peer's type that
+/// differs, reported at ERROR on every discovery round (the unpatched ros2-client read
+/// `/clock` as `builtin_interfaces/Time` in every node; third_party/README.md).
 pub const DEFAULT_FILTER: &str = "info,rustdds=warn,rustdds::rtps::writer=error,\
     rustdds::network::udp_listener=off,rustdds::network::udp_sender=error,\
     rustdds::discovery::discovery_db=off,\

@@ -293,6 +293,12 @@ impl RosNode {
         })
     }
 
+    /// Lists `reader`, a DataReader made on this node's participant without ros2-client
+    /// (of a type known only at run time), as this node's subscription in the ROS graph.
+    pub fn register_reader(&mut self, reader: rustdds::GUID) {
+        self.node.register_reader(reader);
+    }
+
     /// The ros2-client node, for what this wrapper does not cover.
     pub fn inner(&self) -> &ros2_client::Node {
         &self.node

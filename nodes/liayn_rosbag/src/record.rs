@@ -92,6 +92,16 @@ pub fn declarations() -> Vec<ParamDecl> {
             ParamValue::Double(2.0),
             "seconds between progress lines (0: none)",
         ),
+        ParamDecl::new(
+            "max_bag_size",
+            ParamValue::Integer(0),
+            "go on in the next file (<bag>_1.mcap, ...) once one holds this many bytes (ros2 bag record -b; 0: one file)",
+        ),
+        ParamDecl::new(
+            "max_bag_duration",
+            ParamValue::Double(0.0),
+            "go on in the next file once one spans this many seconds of log time (ros2 bag record -d; 0: no bound)",
+        ),
     ]);
     d
 }
@@ -114,6 +124,9 @@ pub struct RecordConfig {
     pub compression: ChunkCompression,
     pub progress_period: f64,
     pub custom_data: BTreeMap<String, String>,
+    /// Split bounds of each file: bytes and nanoseconds of log time.
+    pub max_file_size: Option<u64>,
+    pub max_file_duration_ns: Option<u64>,
 }
 
 /// The value of a string-array parameter.
@@ -154,6 +167,16 @@ impl RecordConfig {
         if !(progress_period.is_finite() && progress_period >= 0.0) {
             return Err(p.invalid("progress_period", "must be a finite number >= 0"));
         }
+        let max_file_size = match p.get_i64("max_bag_size") {
+            0 => None,
+            n if n > 0 => Some(n as u64),
+            _ => return Err(p.invalid("max_bag_size", "must be a number of bytes >= 0")),
+        };
+        let seconds = p.get_f64("max_bag_duration");
+        if !(seconds.is_finite() && seconds >= 0.0) {
+            return Err(p.invalid("max_bag_duration", "must be a finite number of seconds >= 0"));
+        }
+        let max_file_duration_ns = (seconds > 0.0).then(|| (seconds * 1e9) as u64);
         let output = match p.get_str("output") {
             "" => PathBuf::from(default_bag_name(std::time::SystemTime::now())),
             path => PathBuf::from(path),
@@ -180,6 +203,8 @@ impl RecordConfig {
             unknown_types,
             compression,
             progress_period,
+            max_file_size,
+            max_file_duration_ns,
         })
     }
 }
@@ -344,7 +369,7 @@ fn type_hash(user_data: &[u8]) -> Option<String> {
 
 /// The recorder's DDS side: the node, where to subscribe, what it has seen.
 struct Graph<'a> {
-    node: &'a RosNode,
+    node: &'a mut RosNode,
     participant: rustdds::DomainParticipant,
     subscriber: rustdds::Subscriber,
     config: &'a RecordConfig,
@@ -433,14 +458,19 @@ impl Graph<'_> {
                 .collect();
             let qos = recording_qos(&offers);
             let reader = self.subscribe(&topic, &type_name, &qos)?;
+            // The recording reader is the recorder node's subscription, as rosbag2's is.
+            self.node.register_reader(rustdds::RTPSEntity::guid(&reader));
             let spec = TopicSpec {
                 name: topic.clone(),
                 type_name: type_name.clone(),
                 schema,
                 offered_qos_profiles: offers,
+                // What the publishers announce, else the hash of liayn's mirror of the
+                // type (the schema written is that mirror's definition too).
                 type_description_hash: writers
                     .iter()
                     .find_map(|w| type_hash(&w.user_data))
+                    .or_else(|| liayn_msgs::find_message(&type_name).map(|m| (m.type_hash)()))
                     .unwrap_or_default(),
             };
             let mut rec = recording.borrow_mut();
@@ -561,6 +591,8 @@ fn record(setup: NodeSetup, written: Option<Arc<AtomicU64>>) -> Result<RecordSum
     let options = WriterOptions {
         compression: config.compression,
         custom_data: config.custom_data.clone(),
+        max_file_size: config.max_file_size,
+        max_file_duration_ns: config.max_file_duration_ns,
         ..WriterOptions::default()
     };
     // The bag first: a folder that exists fails before anything joins the graph.
@@ -610,7 +642,7 @@ fn record(setup: NodeSetup, written: Option<Arc<AtomicU64>>) -> Result<RecordSum
     );
     let spinning = node.start_spinner()?;
     let mut graph = Graph {
-        node: &node,
+        node: &mut node,
         participant,
         subscriber,
         config: &config,
@@ -756,6 +788,15 @@ pub struct Args {
     /// KEY=VALUE stored as custom_data in metadata.yaml; repeatable (parameter `custom_data`).
     #[arg(long, value_name = "KEY=VALUE")]
     pub custom_data: Vec<String>,
+    /// Go on in the next file once one holds this many bytes (parameter `max_bag_size`).
+    #[arg(short = 'b', long, value_name = "BYTES")]
+    pub max_bag_size: Option<i64>,
+    /// Go on in the next file once one spans this many seconds (parameter `max_bag_duration`).
+    #[arg(short = 'd', long, value_name = "SECONDS")]
+    pub max_bag_duration: Option<f64>,
+    /// Stamp messages with the newest /clock (parameter `use_sim_time`).
+    #[arg(long)]
+    pub use_sim_time: bool,
 }
 
 /// Runs the recorder with command-line arguments `args` and the ROS arguments `ros`.
@@ -775,6 +816,15 @@ pub fn run(args: Args, ros: RosArgs) -> Result<RecordSummary> {
     }
     if let Some(c) = args.compression {
         flags.push(("compression", "--compression", ParamValue::String(c)));
+    }
+    if let Some(b) = args.max_bag_size {
+        flags.push(("max_bag_size", "--max-bag-size", ParamValue::Integer(b)));
+    }
+    if let Some(d) = args.max_bag_duration {
+        flags.push(("max_bag_duration", "--max-bag-duration", ParamValue::Double(d)));
+    }
+    if args.use_sim_time {
+        flags.push(("use_sim_time", "--use-sim-time", ParamValue::Bool(true)));
     }
     if !args.custom_data.is_empty() {
         flags.push((

@@ -405,6 +405,8 @@ train_config! {
     target_noise_clip: f64 = 0.5 => "critic.target_noise_clip",
     /// Polyak scale `tau` of the actor and critic targets, 0.005.
     tau: f64 = 0.005 => "tau",
+    /// Polyak steps of both targets after every critic step (Algorithm 1; the reference after every critic step) instead of with each delayed actor step (TD3's code); off.
+    targets_every_step: bool = false => "targets_every_step",
     /// Discriminator `D_phi` hidden sizes, 100-100.
     d_hidden: Vec<usize> = vec![100, 100] => "discriminator.hidden",
     /// Discriminator learning rate, 5e-4.
@@ -1007,6 +1009,7 @@ impl TrainConfig {
                 weight_decay: self.critic_weight_decay,
             },
             tau: self.tau,
+            targets_every_step: self.targets_every_step,
         }
     }
 

@@ -616,6 +616,9 @@ impl Trainer {
         for _ in 0..self.cfg.train_steps * self.cfg.agent_steps {
             self.agent.count_remote_critic_step();
             if !self.agent.actor_due() {
+                if self.agent.targets_due() {
+                    self.agent.polyak_actor_target()?;
+                }
                 continue;
             }
             let b = self.cfg.batch_size;
@@ -831,7 +834,7 @@ impl Trainer {
     fn update_agent(&mut self, batch: &NStepBatch, raw_obs: &Tensor) -> Result<liayn_core::agent::AgentMetrics> {
         if self.remote_actor {
             let critic = self.agent.critic_update(batch, &mut self.learner_rng)?;
-            if self.agent.actor_due() {
+            if self.agent.targets_due() {
                 self.agent.polyak_critic_target()?;
             }
             return Ok(liayn_core::agent::AgentMetrics { critic, actor: None });
