@@ -202,6 +202,8 @@ pub struct BagWriter {
     chunk_span: Span,
     /// estimated uncompressed bytes in the open chunk
     chunk_bytes: u64,
+    /// When (by this machine's clock) the open chunk took its first message.
+    chunk_opened: Option<std::time::Instant>,
     chunks: u64,
 }
 
@@ -347,6 +349,7 @@ impl BagWriter {
             flushed_span: Span::default(),
             chunk_span: Span::default(),
             chunk_bytes: 0,
+            chunk_opened: None,
             chunks: 0,
         };
         // The magic and header are on disk and metadata.yaml names the file from the start.
@@ -468,6 +471,9 @@ impl BagWriter {
         mcap.write_to_known_channel(&header, cdr)
             .map_err(|e| self.mcap_err(e))?;
         self.topics[topic.0].count += 1;
+        if self.chunk_span.bounds.is_none() {
+            self.chunk_opened = Some(std::time::Instant::now());
+        }
         self.chunk_span.add(log_time_ns);
         self.chunk_bytes += RECORD_OVERHEAD + MESSAGE_HEADER + cdr.len() as u64;
         self.after_write()
@@ -571,21 +577,22 @@ impl BagWriter {
         self.flushed_span = span;
         self.file_span = file_span;
         self.chunk_span = Span::default();
+        self.chunk_opened = None;
         self.chunk_bytes = 0;
         Ok(metadata.files.last().cloned().expect("the current file is listed"))
     }
 
-    /// Closes the open chunk if its first message was logged at least
-    /// [`WriterOptions::max_chunk_duration_ns`] before `now_ns` (nanoseconds since the epoch, the
-    /// clock of the log times). A recorder calls this on a timer, so that messages on a topic
-    /// that has gone quiet are safe in the file within that bound even though no later message
-    /// closes their chunk. Returns whether it flushed.
-    pub fn flush_if_older_than_bound(&mut self, now_ns: u64) -> Result<bool> {
-        let (Some(max), Some((first, _))) = (self.options.max_chunk_duration_ns, self.chunk_span.bounds)
-        else {
+    /// Closes the open chunk if its first message was written at least
+    /// [`WriterOptions::max_chunk_duration_ns`] ago by this machine's clock. A recorder calls
+    /// this on a timer, so that messages on a topic that has gone quiet are safe in the file
+    /// within that bound even though no later message closes their chunk. The machine's
+    /// clock, not the log times: with `use_sim_time` those are simulated time, which may
+    /// run at any rate or stop. Returns whether it flushed.
+    pub fn flush_if_open_too_long(&mut self) -> Result<bool> {
+        let (Some(max), Some(opened)) = (self.options.max_chunk_duration_ns, self.chunk_opened) else {
             return Ok(false);
         };
-        if now_ns.saturating_sub(first) < max {
+        if opened.elapsed() < std::time::Duration::from_nanos(max) {
             return Ok(false);
         }
         self.flush()?;
@@ -626,6 +633,7 @@ impl BagWriter {
             t.flushed = t.count;
         }
         let chunk_span = std::mem::take(&mut self.chunk_span);
+        self.chunk_opened = None;
         self.flushed_span.merge(chunk_span);
         self.file_span.merge(chunk_span);
         self.chunk_bytes = 0;

@@ -308,10 +308,7 @@ impl Recording {
             return;
         }
         let Some(bag) = self.bag.as_mut() else { return };
-        let now_ns = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos() as u64);
-        if let Err(e) = bag.flush_if_older_than_bound(now_ns) {
+        if let Err(e) = bag.flush_if_open_too_long() {
             tracing::error!("recording stops: {e}");
             self.failed = Some(e);
             self.shutdown.request();
