@@ -185,13 +185,11 @@ pub struct BagWriter {
     dir: PathBuf,
     /// Files are `<stem>_<index>.mcap`.
     stem: String,
-    file_index: usize,
     file_name: String,
     mcap_path: PathBuf,
     /// The files already finished (split off by size or duration), in order.
     closed_files: Vec<FileInformation>,
-    /// Messages in the finished files, and log times of the current file's flushed ones.
-    closed_count: u64,
+    /// Log times of the current file's flushed messages.
     file_span: Span,
     options: WriterOptions,
     mcap: Option<McapWriter>,
@@ -336,11 +334,9 @@ impl BagWriter {
         let mut writer = BagWriter {
             dir,
             stem,
-            file_index: 0,
             file_name,
             mcap_path,
             closed_files: Vec::new(),
-            closed_count: 0,
             file_span: Span::default(),
             options,
             mcap: Some(mcap),
@@ -522,10 +518,8 @@ impl BagWriter {
     /// topic's schema and channel again (each file reads on its own, as rosbag2's do).
     fn next_file(&mut self) -> Result<()> {
         let finished = self.finish_file()?;
-        self.closed_count += finished.message_count;
         self.closed_files.push(finished);
-        self.file_index += 1;
-        self.file_name = format!("{}_{}.mcap", self.stem, self.file_index);
+        self.file_name = format!("{}_{}.mcap", self.stem, self.closed_files.len());
         self.mcap_path = self.dir.join(&self.file_name);
         self.mcap = Some(open_mcap(&self.mcap_path, &self.options)?);
         self.file_span = Span::default();
@@ -697,7 +691,8 @@ impl BagWriter {
                             nanoseconds_since_epoch: start,
                         },
                         duration: Nanoseconds { nanoseconds: end - start },
-                        message_count: message_count - self.closed_count,
+                        message_count: message_count
+                            - self.closed_files.iter().map(|f| f.message_count).sum::<u64>(),
                     }
                 }])
                 .collect(),
