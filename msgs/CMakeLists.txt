@@ -8,6 +8,7 @@ project(liayn_msgs)
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
+include(cmake/relocate_wheel_targets.cmake)
 
 set(msg_files
   "msg/Action.msg"
