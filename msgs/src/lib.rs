@@ -31,6 +31,7 @@ pub mod builtin_interfaces;
 pub mod definition;
 pub mod diagnostic_msgs;
 pub mod msg;
+pub mod rcl_interfaces;
 pub mod rosgraph_msgs;
 pub mod sensor_msgs;
 pub mod std_msgs;
@@ -250,6 +251,7 @@ pub fn all_messages() -> Vec<MessageSpec> {
         MessageSpec::of::<trajectory_msgs::JointTrajectoryPoint>(),
         MessageSpec::of::<trajectory_msgs::JointTrajectory>(),
         MessageSpec::of::<rosgraph_msgs::Clock>(),
+        MessageSpec::of::<rcl_interfaces::Log>(),
         MessageSpec::of::<diagnostic_msgs::KeyValue>(),
         MessageSpec::of::<diagnostic_msgs::DiagnosticStatus>(),
         MessageSpec::of::<diagnostic_msgs::DiagnosticArray>(),

@@ -90,6 +90,9 @@ enum Command {
     Record(liayn_rosbag::record::Args),
     /// Play a rosbag2 MCAP bag onto its topics, like `ros2 bag play` (node player).
     Play(liayn_rosbag::play::Args),
+    /// Serve the graph's topics to Foxglove over its WebSocket protocol, on loopback unless
+    /// asked (node foxglove_bridge; no ROS install needed).
+    Foxglove(liayn_rosbag::foxglove::Args),
     /// The benchmark card: `liayn card import RUN --env ENV --seed K`, `liayn card build`.
     Card {
         #[command(subcommand)]
@@ -154,6 +157,10 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
         }
         Command::Play(args) => {
             print!("{}", liayn_rosbag::play::run(args, ros)?.report());
+            Ok(())
+        }
+        Command::Foxglove(args) => {
+            print!("{}", liayn_rosbag::foxglove::run(args, ros)?.report());
             Ok(())
         }
         Command::Interface { command } => {

@@ -299,6 +299,12 @@ impl RosNode {
         self.node.register_reader(reader);
     }
 
+    /// Takes a reader of [`RosNode::register_reader`] off the node's graph entry (once it
+    /// is dropped).
+    pub fn unregister_reader(&mut self, reader: rustdds::GUID) {
+        self.node.unregister_reader(reader);
+    }
+
     /// The ros2-client node, for what this wrapper does not cover.
     pub fn inner(&self) -> &ros2_client::Node {
         &self.node

@@ -16,6 +16,9 @@ pub enum Error {
         #[source]
         source: ros2_client::CreateError,
     },
+    /// The Foxglove bridge's WebSocket server or one of its channels.
+    #[error("Foxglove: cannot create {what}: {reason}")]
+    Foxglove { what: String, reason: String },
     #[error("DDS: publishing on {topic} failed: {reason}")]
     Publish { topic: String, reason: String },
     /// A topic of the bag that cannot be played.

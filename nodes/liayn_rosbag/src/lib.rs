@@ -5,6 +5,8 @@
 //! |---|---|
 //! | [`record`] | the recorder node: subscribe, store with receive times and offered QoS |
 //! | [`play`] | the player node: publish with the recorded QoS and timing, `/clock` |
+//! | [`foxglove`] | the Foxglove bridge node: the graph's topics over the Foxglove WebSocket protocol |
+//! | [`discovery`] | the topics of the graph, taken raw as their publishers appear (recorder, bridge) |
 //! | [`bag`] | `liayn bag info` |
 //! | [`qos`] | QoS from discovery into the bag and from the bag onto DDS |
 //! | [`raw`] | rustdds readers and writers of serialized bytes; ROS names on the wire |
@@ -24,7 +26,9 @@
 #![allow(clippy::result_large_err)]
 
 pub mod bag;
+pub mod discovery;
 mod error;
+pub mod foxglove;
 pub mod play;
 pub mod qos;
 pub mod raw;

@@ -30,23 +30,17 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use futures::{FutureExt, StreamExt};
+use futures::FutureExt;
 use liayn_bag::{BagWriter, ChunkCompression, TopicId, TopicSpec, WriterOptions};
-use liayn_msgs::rosgraph_msgs::Clock;
 use liayn_ros::launch::NodeSetup;
-use liayn_ros::names::to_ros2_name;
-use liayn_ros::node::RosNode;
 use liayn_ros::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
 use liayn_ros::ros_args::RosArgs;
 use liayn_ros::shutdown::Shutdown;
-use ros2_client::MessageTypeName;
-use rustdds::discovery::DiscoveredWriterData;
 
-use crate::error::{Error, Result};
-use crate::qos::{describe, offered_profile, recording_qos};
-use crate::raw::{
-    ros_topic_of, ros_type_of, split_ros_type, timestamp_ns, RawAdapter, RawMessage, RawReader,
-};
+pub use crate::discovery::UnknownTypes;
+use crate::discovery::{read_topic, SimClock, TopicSink, Topics, Wanted};
+use crate::error::Result;
+use crate::raw::RawMessage;
 
 /// The node's name before remapping.
 pub const NODE_NAME: &str = "recorder";
@@ -104,13 +98,6 @@ pub fn declarations() -> Vec<ParamDecl> {
         ),
     ]);
     d
-}
-
-/// What to do with a type whose definition liayn_msgs does not have.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum UnknownTypes {
-    Skip,
-    EmptySchema,
 }
 
 /// The parameters, checked.
@@ -278,7 +265,29 @@ struct Recording {
     written: Option<Arc<AtomicU64>>,
 }
 
-impl Recording {
+impl TopicSink for Recording {
+    fn add_topic(&mut self, spec: TopicSpec) -> Result<Option<usize>> {
+        let Some(bag) = self.bag.as_mut() else {
+            // Only after the run, when the bag is being finished.
+            return Ok(None);
+        };
+        let count = TopicCount {
+            name: spec.name.clone(),
+            type_name: spec.type_name.clone(),
+            messages: 0,
+        };
+        let id = bag.add_topic(spec)?;
+        self.topics.push((id, count));
+        Ok(Some(self.topics.len() - 1))
+    }
+
+    fn topic_name(&self, index: usize) -> String {
+        self.topics
+            .get(index)
+            .map(|(_, t)| t.name.clone())
+            .unwrap_or_default()
+    }
+
     fn store(&mut self, index: usize, msg: &RawMessage, log_time: u64, publish_time: u64) {
         if self.failed.is_some() {
             return;
@@ -301,6 +310,9 @@ impl Recording {
         }
     }
 
+}
+
+impl Recording {
     /// Closes the open chunk once it is a chunk period old, so a kill loses at most that much
     /// of a topic that went quiet (the writer closes chunks on writes; this is the timer).
     fn flush_quiet_chunk(&mut self) {
@@ -323,252 +335,6 @@ impl Recording {
             .map(|(_, t)| format!("{} {}", t.name, t.messages))
             .collect();
         format!("{total} messages: {}", per_topic.join(", "))
-    }
-}
-
-/// What the node knows of one ROS topic it saw on the graph.
-enum Seen {
-    /// Subscribed, with the reader's reliability and durability.
-    Recording {
-        type_name: String,
-        reliable: bool,
-        latched: bool,
-        writers: BTreeSet<rustdds::GUID>,
-    },
-    /// Not recorded, and the reason was logged.
-    Skipped,
-}
-
-/// The topics of the graph, grouped: (type name, writers' data).
-fn graph_topics(
-    participant: &rustdds::DomainParticipant,
-) -> BTreeMap<String, Vec<(String, DiscoveredWriterData)>> {
-    let mut topics: BTreeMap<String, Vec<(String, DiscoveredWriterData)>> = BTreeMap::new();
-    for w in participant.discovered_writers() {
-        let data = &w.publication_topic_data;
-        if let Some(topic) = ros_topic_of(&data.topic_name) {
-            let dds_type = data.type_name.clone();
-            topics.entry(topic).or_default().push((dds_type, w));
-        }
-    }
-    topics
-}
-
-/// The RIHS01 type hash that ROS 2 (Jazzy) middlewares put in an endpoint's user data as
-/// `typehash=RIHS01_...;`.
-fn type_hash(user_data: &[u8]) -> Option<String> {
-    let text = std::str::from_utf8(user_data).ok()?;
-    text.split(';')
-        .find_map(|kv| kv.trim().strip_prefix("typehash="))
-        .filter(|h| h.starts_with("RIHS01_"))
-        .map(str::to_owned)
-}
-
-/// The recorder's DDS side: the node, where to subscribe, what it has seen.
-struct Graph<'a> {
-    node: &'a mut RosNode,
-    participant: rustdds::DomainParticipant,
-    subscriber: rustdds::Subscriber,
-    config: &'a RecordConfig,
-    /// Resolved names of the requested topics (empty with `all`).
-    wanted: BTreeSet<String>,
-    seen: BTreeMap<String, Seen>,
-    skipped: Vec<(String, String)>,
-}
-
-impl Graph<'_> {
-    fn skip(&mut self, topic: &str, reason: String, requested: bool) {
-        if requested {
-            tracing::warn!("not recording {topic}: {reason}");
-        } else {
-            tracing::info!("not recording {topic}: {reason}");
-        }
-        self.skipped.push((topic.to_owned(), reason));
-        self.seen.insert(topic.to_owned(), Seen::Skipped);
-    }
-
-    /// Subscribes to the wanted topics that have appeared since the last call; returns the
-    /// new readers with their indexes in the recording.
-    fn discover(&mut self, recording: &RefCell<Recording>) -> Result<Vec<(usize, RawReader)>> {
-        let mut new = Vec::new();
-        for (topic, writers) in graph_topics(&self.participant) {
-            let requested = self.wanted.contains(&topic);
-            if !self.config.all && !requested {
-                continue;
-            }
-            if let Some(seen) = self.seen.get_mut(&topic) {
-                if let Seen::Recording {
-                    type_name,
-                    reliable,
-                    latched,
-                    writers: known,
-                } = seen
-                {
-                    check_late_writers(&topic, type_name, *reliable, *latched, known, &writers);
-                }
-                continue;
-            }
-            let dds_type = &writers[0].0;
-            let Some(type_name) = ros_type_of(dds_type) else {
-                self.skip(
-                    &topic,
-                    format!("DDS type {dds_type} is not a ROS 2 message type"),
-                    requested,
-                );
-                continue;
-            };
-            if writers.iter().any(|(t, _)| t != dds_type) {
-                tracing::warn!(
-                    "{topic}: publishers of several types; recording those of {type_name}"
-                );
-            }
-            let writers: Vec<&DiscoveredWriterData> = writers
-                .iter()
-                .filter(|(t, _)| t == dds_type)
-                .map(|(_, w)| w)
-                .collect();
-            let schema = match liayn_msgs::find_message(&type_name) {
-                Some(spec) => (spec.schema_text)(),
-                None if self.config.unknown_types == UnknownTypes::EmptySchema => {
-                    tracing::warn!(
-                        "{topic}: liayn_msgs does not define {type_name}; recording it with an \
-                         empty schema (readers that decode by schema cannot decode it)"
-                    );
-                    String::new()
-                }
-                None => {
-                    self.skip(
-                        &topic,
-                        format!(
-                            "liayn_msgs does not define {type_name}, so the bag would have no \
-                             schema for it (record it anyway with unknown_types:=empty_schema, \
-                             --unknown-types empty_schema)"
-                        ),
-                        requested,
-                    );
-                    continue;
-                }
-            };
-            let offers: Vec<_> = writers
-                .iter()
-                .map(|w| offered_profile(&w.publication_topic_data))
-                .collect();
-            let qos = recording_qos(&offers);
-            let reader = self.subscribe(&topic, &type_name, &qos)?;
-            // The recording reader is the recorder node's subscription, as rosbag2's is.
-            self.node.register_reader(rustdds::RTPSEntity::guid(&reader));
-            let spec = TopicSpec {
-                name: topic.clone(),
-                type_name: type_name.clone(),
-                schema,
-                offered_qos_profiles: offers,
-                // What the publishers announce, else the hash of liayn's mirror of the
-                // type (the schema written is that mirror's definition too).
-                type_description_hash: writers
-                    .iter()
-                    .find_map(|w| type_hash(&w.user_data))
-                    .or_else(|| liayn_msgs::find_message(&type_name).map(|m| (m.type_hash)()))
-                    .unwrap_or_default(),
-            };
-            let mut rec = recording.borrow_mut();
-            let Some(bag) = rec.bag.as_mut() else {
-                // Only after the run, when the bag is being finished.
-                return Ok(new);
-            };
-            let id = bag.add_topic(spec)?;
-            let index = rec.topics.len();
-            rec.topics.push((
-                id,
-                TopicCount {
-                    name: topic.clone(),
-                    type_name: type_name.clone(),
-                    messages: 0,
-                },
-            ));
-            tracing::info!(
-                "recording {topic} ({type_name}): {} publisher(s), subscribed {}",
-                writers.len(),
-                describe(&qos)
-            );
-            self.seen.insert(
-                topic,
-                Seen::Recording {
-                    type_name,
-                    reliable: matches!(
-                        qos.reliability,
-                        ros2_client::qos::Reliability::Reliable { .. }
-                    ),
-                    latched: qos.durability == ros2_client::qos::Durability::TransientLocal,
-                    writers: writers
-                        .iter()
-                        .map(|w| w.publication_topic_data.key)
-                        .collect(),
-                },
-            );
-            new.push((index, reader));
-        }
-        Ok(new)
-    }
-
-    fn subscribe(
-        &self,
-        topic: &str,
-        type_name: &str,
-        qos: &ros2_client::QosProfile,
-    ) -> Result<RawReader> {
-        let create = |source| Error::Create {
-            what: format!("a subscription to {topic}"),
-            source,
-        };
-        let (pkg, ty) = split_ros_type(type_name).ok_or_else(|| Error::Create {
-            what: format!("a subscription to {topic}"),
-            source: ros2_client::CreateError::BadParameter {
-                reason: format!("type {type_name} is not pkg/msg/Type"),
-            },
-        })?;
-        let dds_topic = self
-            .node
-            .inner()
-            .create_topic(&to_ros2_name(topic)?, MessageTypeName::new(pkg, ty), qos)
-            .map_err(create)?;
-        self.subscriber
-            .create_simple_datareader_no_key::<RawMessage, RawAdapter>(&dds_topic, Some(qos.into()))
-            .map_err(|e| create(e.into()))
-    }
-}
-
-/// Warns once about each publisher that joined a recorded topic and that the subscription
-/// cannot match (or that publishes another type).
-fn check_late_writers(
-    topic: &str,
-    type_name: &str,
-    reliable: bool,
-    latched: bool,
-    known: &mut BTreeSet<rustdds::GUID>,
-    writers: &[(String, DiscoveredWriterData)],
-) {
-    for (dds_type, w) in writers {
-        let data = &w.publication_topic_data;
-        if !known.insert(data.key) {
-            continue;
-        }
-        let offer = offered_profile(data);
-        let problem = if ros_type_of(dds_type).as_deref() != Some(type_name) {
-            Some(format!("it publishes {dds_type}"))
-        } else if reliable && offer.reliability == liayn_bag::qos::Reliability::BestEffort {
-            Some("it is best effort and the subscription reliable".to_owned())
-        } else if latched && offer.durability == liayn_bag::qos::Durability::Volatile {
-            Some("it is volatile and the subscription transient local".to_owned())
-        } else {
-            None
-        };
-        match problem {
-            Some(p) => tracing::warn!(
-                "{topic}: a publisher joined whose messages are not recorded: {p} \
-                 (the subscription was made for the publishers present when it was created)"
-            ),
-            None => tracing::info!("{topic}: another publisher joined"),
-        }
     }
 }
 
@@ -602,22 +368,11 @@ fn record(setup: NodeSetup, written: Option<Arc<AtomicU64>>) -> Result<RecordSum
         .map(|t| node.resolve(t))
         .collect::<Result<BTreeSet<_>, _>>()?;
     let sim_clock = if setup.params.get_bool("use_sim_time") {
-        let (clock, name) = node.subscription::<Clock>("/clock", liayn_ros::qos::clock())?;
-        tracing::info!("use_sim_time: log times are the simulated time of {name}");
-        Some(Rc::new(SimClock {
-            clock,
-            now_ns: std::cell::Cell::new(0),
-        }))
+        Some(Rc::new(SimClock::new(&mut node)?))
     } else {
         None
     };
     let participant = context.domain_participant();
-    let subscriber = participant
-        .create_subscriber(&rustdds::QosPolicyBuilder::new().build())
-        .map_err(|e| Error::Create {
-            what: "a DDS subscriber".into(),
-            source: e.into(),
-        })?;
     let recording = Rc::new(RefCell::new(Recording {
         bag: Some(bag),
         topics: Vec::new(),
@@ -638,15 +393,15 @@ fn record(setup: NodeSetup, written: Option<Arc<AtomicU64>>) -> Result<RecordSum
         bag_path.display()
     );
     let spinning = node.start_spinner()?;
-    let mut graph = Graph {
-        node: &mut node,
-        participant,
-        subscriber,
-        config: &config,
-        wanted,
-        seen: BTreeMap::new(),
-        skipped: Vec::new(),
+    let wanted = Wanted {
+        all: config.all,
+        names: wanted,
+        unknown_types: config.unknown_types,
+        verb: "recording",
+        unknown_types_hint: " (record it anyway with unknown_types:=empty_schema, \
+                             --unknown-types empty_schema)",
     };
+    let mut graph = Topics::new(&mut node, participant, wanted)?;
 
     let started = Instant::now();
     // The readers are tasks of this thread (they share the recording); dropping the set
@@ -658,7 +413,12 @@ fn record(setup: NodeSetup, written: Option<Arc<AtomicU64>>) -> Result<RecordSum
         futures::pin_mut!(stop);
         let mut last_progress = Instant::now();
         loop {
-            for (index, reader) in graph.discover(&recording)? {
+            for found in graph.discover() {
+                // None: the bag is being finished.
+                let Some(index) = recording.borrow_mut().add_topic(found.spec.clone())? else {
+                    break;
+                };
+                let reader = graph.take(&found)?;
                 tokio::task::spawn_local(read_topic(reader, index, recording.clone(), sim_clock.clone()));
             }
             recording.borrow_mut().flush_quiet_chunk();
@@ -703,65 +463,6 @@ fn record(setup: NodeSetup, written: Option<Arc<AtomicU64>>) -> Result<RecordSum
         skipped,
         seconds,
     })
-}
-
-/// The node's time with `use_sim_time`: the newest `/clock` heard.
-struct SimClock {
-    clock: ros2_client::Subscription<Clock>,
-    now_ns: std::cell::Cell<u64>,
-}
-
-impl SimClock {
-    /// The newest `/clock` (every sample the subscription holds is taken first, so a
-    /// message that follows its step's clock on the wire gets that step's time).
-    fn now_ns(&self) -> u64 {
-        while let Ok(Some((msg, _))) = self.clock.take() {
-            let t = msg.clock;
-            let ns = u64::try_from(t.sec).unwrap_or(0) * 1_000_000_000 + u64::from(t.nanosec);
-            self.now_ns.set(self.now_ns.get().max(ns));
-        }
-        self.now_ns.get()
-    }
-}
-
-/// Stores every message that arrives on `reader` as topic `index` of the recording.
-async fn read_topic(
-    reader: RawReader,
-    index: usize,
-    recording: Rc<RefCell<Recording>>,
-    sim_clock: Option<Rc<SimClock>>,
-) {
-    let stream = reader.as_async_stream();
-    futures::pin_mut!(stream);
-    let mut errors = 0u64;
-    while let Some(received) = stream.next().await {
-        match received {
-            Ok(change) => {
-                let received = timestamp_ns(change.receive_instant);
-                let log_time = sim_clock.as_ref().map_or(received, |c| c.now_ns());
-                let publish_time = change
-                    .source_timestamp()
-                    .filter(|t| *t != rustdds::Timestamp::INVALID)
-                    .map_or(received, timestamp_ns);
-                let msg = change.into_value();
-                recording
-                    .borrow_mut()
-                    .store(index, &msg, log_time, publish_time);
-            }
-            Err(e) => {
-                errors += 1;
-                if errors.is_power_of_two() {
-                    let topic = recording
-                        .borrow()
-                        .topics
-                        .get(index)
-                        .map(|(_, t)| t.name.clone())
-                        .unwrap_or_default();
-                    tracing::warn!("{topic}: a sample could not be read ({errors} so far): {e}");
-                }
-            }
-        }
-    }
 }
 
 /// Command-line arguments of `liayn record`: shorthands for the node's parameters.
@@ -878,17 +579,5 @@ mod tests {
             default_bag_name(std::time::UNIX_EPOCH),
             "rosbag2_1970_01_01-00_00_00"
         );
-    }
-
-    #[test]
-    fn type_hashes_come_from_user_data() {
-        let h = "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18";
-        assert_eq!(
-            type_hash(format!("typehash={h};").as_bytes()).as_deref(),
-            Some(h)
-        );
-        assert_eq!(type_hash(b"other=1;"), None);
-        assert_eq!(type_hash(b"typehash=md5;"), None);
-        assert_eq!(type_hash(&[0xff, 0xfe]), None);
     }
 }
