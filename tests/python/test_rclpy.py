@@ -187,6 +187,55 @@ def test_a_bag_recorded_from_rclpy_plays_back_to_rclpy(liayn, ros, ros_namespace
     assert list(heard[7].name) == ["a", "b"] and list(heard[7].position) == [7.0, -3.5]
 
 
+def test_qos_overrides_shape_the_recorder_and_the_player(liayn, ros, ros_namespace, tmp_path):
+    # `--qos-profile-overrides-path`, as ros2 bag takes it; rclpy's graph shows the QoS each
+    # liayn endpoint asks for or offers.
+    topic, replay = f"{ros_namespace}/latched", f"{ros_namespace}/replay"
+    latched = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    publisher = ros.create_publisher(JointState, topic, latched)
+    overrides = tmp_path / "overrides.yaml"
+    overrides.write_text(f"{topic}:\n  reliability: best_effort\n  durability: volatile\n  depth: 7\n")
+    bag = tmp_path / "bag"
+    rec = liayn("record", "-o", str(bag), topic, "--qos-profile-overrides-path", str(overrides), tag="record")
+    assert rec.wait_for_stderr(f"recording {topic} (", timeout=30), rec.stderr()
+
+    def endpoint(infos, node_name):
+        return next((i for i in infos if i.node_name == node_name), None)
+
+    assert ros.spin_until(lambda: endpoint(ros.get_subscriptions_info_by_topic(topic), "recorder"), 10)
+    sub = endpoint(ros.get_subscriptions_info_by_topic(topic), "recorder").qos_profile
+    # Without the file the recorder would ask for what every publisher offers: reliable,
+    # transient local.
+    assert (sub.reliability, sub.durability) == (ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE), sub
+    assert "best_effort volatile keep_last 7" in rec.stderr(), rec.stderr()
+    for i in range(20):
+        publisher.publish(joint_state(i))
+        ros.spin_until(lambda: False, 0.02)
+    ros.spin_until(lambda: False, 1.0)
+    rec.interrupt()
+    assert rec.wait(timeout=30) == 0, rec.stderr()
+
+    # The player offers what the bag recorded (reliable, transient local) unless told.
+    overrides.write_text(f"{topic}:\n  durability: volatile\n")
+    player = liayn("play", str(bag), "--loop", "--remap", f"{topic}:={replay}",
+                   "--qos-profile-overrides-path", str(overrides), tag="play")
+    # (The player's raw writers are not listed as its node's: any publisher on the topic.)
+    assert ros.spin_until(lambda: ros.get_publishers_info_by_topic(replay), 15), player.stderr()
+    (pub,) = [i.qos_profile for i in ros.get_publishers_info_by_topic(replay)]
+    assert (pub.reliability, pub.durability) == (ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE), pub
+    player.interrupt()
+    assert player.wait(timeout=30) == 0, player.stderr()
+
+    # A bad file is refused at start, naming the parameter, the file and the topic's key.
+    overrides.write_text(f"{topic}:\n  durabilty: volatile\n")
+    bad = liayn("record", "-o", str(tmp_path / "never"), topic, "--qos-profile-overrides-path", str(overrides),
+                tag="bad")
+    assert bad.wait(timeout=30) != 0
+    assert "qos_profile_overrides_path" in bad.stderr() and "durabilty" in bad.stderr() and topic in bad.stderr(), \
+        bad.stderr()
+    assert not (tmp_path / "never").exists()
+
+
 def test_training_diagnostics_reach_rclpy(liayn, ros, tmp_path):
     arrays = []
     ros.create_subscription(DiagnosticArray, "/diagnostics", arrays.append, 10)

@@ -62,7 +62,7 @@ pub use demos::{
 pub use error::{Error, Result};
 pub use info::BagInfo;
 pub use metadata::BagMetadata;
-pub use qos::QosProfile;
+pub use qos::{QosOverride, QosProfile};
 pub use reader::{
     BagMessage, BagReader, FileSummary, Messages, ReadMode, Schema, Topic, Truncation,
 };

@@ -256,6 +256,103 @@ fn parse_one(item: &Value) -> Result<QosProfile, String> {
     })
 }
 
+/// One topic's entry of a QoS overrides file (`ros2 bag record|play
+/// --qos-profile-overrides-path`): the policies it sets; the others stay as the recorder or
+/// player would choose them.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct QosOverride {
+    pub history: Option<History>,
+    pub depth: Option<u64>,
+    pub reliability: Option<Reliability>,
+    pub durability: Option<Durability>,
+    pub deadline: Option<QosTime>,
+    pub lifespan: Option<QosTime>,
+    pub liveliness: Option<Liveliness>,
+    pub liveliness_lease_duration: Option<QosTime>,
+}
+
+/// The keys an override entry may have (rosbag2's, minus `avoid_ros_namespace_conventions`,
+/// which a subscription of an existing topic cannot change).
+const OVERRIDE_KEYS: [&str; 8] = [
+    "history",
+    "depth",
+    "reliability",
+    "durability",
+    "deadline",
+    "lifespan",
+    "liveliness",
+    "liveliness_lease_duration",
+];
+
+/// Parses a QoS overrides file as rosbag2 reads one: a mapping from topic names to
+/// profiles whose policies are names (`keep_last`, `reliable`, `transient_local`, ...) or
+/// rmw integers, durations as `{sec, nsec}`. Every problem names the topic and the key.
+pub fn parse_qos_overrides(text: &str) -> Result<std::collections::BTreeMap<String, QosOverride>, String> {
+    let value: Value = serde_yaml_ng::from_str(text).map_err(|e| format!("not YAML: {e}"))?;
+    let map = match &value {
+        Value::Null => return Ok(Default::default()),
+        Value::Mapping(m) => m,
+        other => return Err(format!("expected a mapping of topic names, found {}", kind(other))),
+    };
+    let mut out = std::collections::BTreeMap::new();
+    for (topic, entry) in map {
+        let topic = topic
+            .as_str()
+            .filter(|t| t.starts_with('/'))
+            .ok_or_else(|| format!("{topic:?}: a topic name must be a string starting with /"))?;
+        let o = parse_override(entry).map_err(|e| format!("{topic}: {e}"))?;
+        out.insert(topic.to_owned(), o);
+    }
+    Ok(out)
+}
+
+fn parse_override(entry: &Value) -> Result<QosOverride, String> {
+    let map = entry
+        .as_mapping()
+        .ok_or_else(|| format!("expected a mapping of QoS policies, found {}", kind(entry)))?;
+    for key in map.keys() {
+        let key = key.as_str().unwrap_or("");
+        if !OVERRIDE_KEYS.contains(&key) {
+            return Err(format!("unknown key {key:?} (known: {})", OVERRIDE_KEYS.join(", ")));
+        }
+    }
+    let bad = |key: &str| format!("unknown {key} value {:?}", map.get(key));
+    let time = |key: &str| -> Result<Option<QosTime>, String> {
+        let Some(v) = map.get(key) else { return Ok(None) };
+        let sec = v.get("sec").and_then(Value::as_u64);
+        let nsec = v.get("nsec").and_then(Value::as_u64);
+        match (sec, nsec) {
+            (Some(sec), Some(nsec)) => Ok(Some(QosTime { sec, nsec }.normalised())),
+            _ => Err(format!("{key:?} must have unsigned integer sec and nsec")),
+        }
+    };
+    Ok(QosOverride {
+        history: map
+            .get("history")
+            .map(|v| History::from_value(v).ok_or_else(|| bad("history")))
+            .transpose()?,
+        depth: map
+            .get("depth")
+            .map(|v| v.as_u64().ok_or_else(|| "\"depth\" must be an unsigned integer".to_string()))
+            .transpose()?,
+        reliability: map
+            .get("reliability")
+            .map(|v| Reliability::from_value(v).ok_or_else(|| bad("reliability")))
+            .transpose()?,
+        durability: map
+            .get("durability")
+            .map(|v| Durability::from_value(v).ok_or_else(|| bad("durability")))
+            .transpose()?,
+        deadline: time("deadline")?,
+        lifespan: time("lifespan")?,
+        liveliness: map
+            .get("liveliness")
+            .map(|v| Liveliness::from_value(v).ok_or_else(|| bad("liveliness")))
+            .transpose()?,
+        liveliness_lease_duration: time("liveliness_lease_duration")?,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -293,5 +390,25 @@ mod tests {
         assert!(parse_qos_profiles_text("[unclosed")
             .unwrap_err()
             .contains("not YAML"));
+    }
+
+    #[test]
+    fn overrides_are_partial_profiles_per_topic() {
+        let text = "/chatter:\n  reliability: best_effort\n  depth: 5\n/clock:\n  durability: 1\n  \
+                    deadline: {sec: 2, nsec: 0}\n";
+        let o = parse_qos_overrides(text).unwrap();
+        assert_eq!(o["/chatter"].reliability, Some(Reliability::BestEffort));
+        assert_eq!(o["/chatter"].depth, Some(5));
+        assert_eq!(o["/chatter"].history, None);
+        assert_eq!(o["/clock"].durability, Some(Durability::TransientLocal));
+        assert_eq!(o["/clock"].deadline, Some(QosTime { sec: 2, nsec: 0 }));
+        assert!(parse_qos_overrides("").unwrap().is_empty());
+        let e = parse_qos_overrides("/a:\n  reliablity: reliable\n").unwrap_err();
+        assert!(e.contains("/a") && e.contains("reliablity") && e.contains("known"), "{e}");
+        let e = parse_qos_overrides("/a:\n  durability: sometimes\n").unwrap_err();
+        assert!(e.contains("/a") && e.contains("durability"), "{e}");
+        let e = parse_qos_overrides("chatter:\n  depth: 1\n").unwrap_err();
+        assert!(e.contains("starting with /"), "{e}");
+        assert!(parse_qos_overrides("- a\n").unwrap_err().contains("mapping"));
     }
 }

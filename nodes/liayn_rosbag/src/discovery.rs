@@ -22,7 +22,7 @@ use ros2_client::MessageTypeName;
 use rustdds::discovery::DiscoveredWriterData;
 
 use crate::error::{Error, Result};
-use crate::qos::{describe, offered_profile, recording_qos};
+use crate::qos::{describe, offered_profile, recording_qos, with_override};
 use crate::raw::{
     ros_topic_of, ros_type_of, split_ros_type, timestamp_ns, RawAdapter, RawMessage, RawReader,
 };
@@ -52,6 +52,8 @@ pub struct Wanted {
     /// Resolved topic names (ignored with `all`).
     pub names: BTreeSet<String>,
     pub unknown_types: UnknownTypes,
+    /// Per-topic QoS policies that replace the chosen ones (`--qos-profile-overrides-path`).
+    pub qos_overrides: BTreeMap<String, liayn_bag::QosOverride>,
     /// `recording`, `bridging`: the log lines say "recording /x", "not bridging /y".
     pub verb: &'static str,
     /// How to take a topic of an unknown type anyway, for the line that skips one
@@ -226,7 +228,10 @@ impl<'a> Topics<'a> {
                 .iter()
                 .map(|w| offered_profile(&w.publication_topic_data))
                 .collect();
-            let qos = recording_qos(&offers);
+            let qos = match self.wanted.qos_overrides.get(&topic) {
+                Some(o) => with_override(recording_qos(&offers), o),
+                None => recording_qos(&offers),
+            };
             self.seen.insert(
                 topic.clone(),
                 Seen::Taken {

@@ -270,6 +270,7 @@ pub fn run_node(setup: NodeSetup) -> Result<BridgeSummary> {
         all: names.is_empty(),
         names,
         unknown_types: UnknownTypes::Skip,
+        qos_overrides: Default::default(),
         verb: "bridging",
         unknown_types_hint: "",
     };

@@ -44,7 +44,7 @@ use liayn_ros::ros_args::{RemapRule, RosArgs};
 use ros2_client::{MessageTypeName, Publisher};
 
 use crate::error::{Error, Result};
-use crate::qos::{describe, playback_qos};
+use crate::qos::{describe, playback_qos, with_override};
 use crate::raw::{split_ros_type, RawMessage, RawWriter, WriteFailure};
 use crate::record::string_array;
 
@@ -103,6 +103,7 @@ pub fn declarations() -> Vec<ParamDecl> {
             ParamValue::Bool(false),
             "play the complete chunks of a truncated bag (a killed recording)",
         ),
+        crate::qos::overrides_declaration(),
     ]);
     d
 }
@@ -118,6 +119,8 @@ pub struct PlayConfig {
     pub delay: f64,
     pub wait_for_subscribers: bool,
     pub mode: ReadMode,
+    /// Per-topic QoS policies that replace the recorded ones (bag topic names).
+    pub qos_overrides: std::collections::BTreeMap<String, liayn_bag::QosOverride>,
 }
 
 impl PlayConfig {
@@ -151,6 +154,7 @@ impl PlayConfig {
             } else {
                 ReadMode::Strict
             },
+            qos_overrides: crate::qos::overrides_from_params(p)?,
         })
     }
 }
@@ -362,6 +366,10 @@ fn output_for(
         .resolve(&topic.name)
         .map_err(|e| unplayable(e.to_string()))?;
     let (qos, notes) = playback_qos(&topic.offered_qos_profiles);
+    let qos = match config.qos_overrides.get(&topic.name) {
+        Some(o) => with_override(qos, o),
+        None => qos,
+    };
     for n in notes {
         tracing::warn!("{}: {n}", topic.name);
     }
@@ -594,6 +602,10 @@ pub struct Args {
     /// Play the complete chunks of a truncated bag (parameter `recover`).
     #[arg(long)]
     pub recover: bool,
+    /// A YAML file of per-topic QoS policies to publish with instead of the recorded ones
+    /// (parameter `qos_profile_overrides_path`).
+    #[arg(long, value_name = "FILE")]
+    pub qos_profile_overrides_path: Option<String>,
 }
 
 /// `FROM:=TO` as a remap rule for every node.
@@ -645,6 +657,9 @@ pub fn run(args: Args, ros: RosArgs) -> Result<PlaySummary> {
     }
     if args.recover {
         flags.push(("recover", "--recover", ParamValue::Bool(true)));
+    }
+    if let Some(path) = args.qos_profile_overrides_path {
+        flags.push((crate::qos::OVERRIDES_KEY, "--qos-profile-overrides-path", ParamValue::String(path)));
     }
     let setup = NodeSetup::new(NODE_NAME, declarations(), ros, &flags)?;
     run_node(setup)

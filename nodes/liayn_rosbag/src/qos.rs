@@ -16,7 +16,13 @@
 
 use std::time::Duration as StdDuration;
 
-use liayn_bag::qos::{Durability, History, Liveliness, QosProfile as BagQos, QosTime, Reliability};
+use std::collections::BTreeMap;
+
+use liayn_ros::params::{ParamDecl, ParamError, ParamValue, Params};
+
+use liayn_bag::qos::{
+    Durability, History, Liveliness, QosOverride, QosProfile as BagQos, QosTime, Reliability,
+};
 use ros2_client::qos::{self as rq, WhenFull};
 use ros2_client::QosProfile;
 use rustdds::discovery::PublicationBuiltinTopicData;
@@ -180,6 +186,81 @@ pub fn playback_qos(offers: &[BagQos]) -> (QosProfile, Vec<String>) {
         .liveliness(rq::Liveliness::Automatic)
         .liveliness_lease(same(&|o| o.liveliness_lease_duration));
     (profile, notes)
+}
+
+/// `base` with the policies an overrides file sets for the topic (`ros2 bag record|play
+/// --qos-profile-overrides-path`). `system_default` and `unknown` leave a policy as it was;
+/// a depth alone changes a keep-last history's depth.
+pub fn with_override(base: QosProfile, o: &QosOverride) -> QosProfile {
+    let mut p = base;
+    let depth = |p: &QosProfile| match p.history {
+        rq::History::KeepLast { depth } => depth,
+        rq::History::KeepAll => DEFAULT_DEPTH,
+    };
+    match o.history {
+        Some(History::KeepLast) => {
+            p.history = rq::History::KeepLast {
+                depth: o.depth.map_or(depth(&p), |d| d as usize),
+            }
+        }
+        Some(History::KeepAll) => p.history = rq::History::KeepAll,
+        _ => {
+            if let (Some(d), rq::History::KeepLast { .. }) = (o.depth, p.history) {
+                p.history = rq::History::KeepLast { depth: d as usize };
+            }
+        }
+    }
+    match o.reliability {
+        Some(Reliability::Reliable) if matches!(p.reliability, rq::Reliability::BestEffort) => {
+            p.reliability = rq::Reliability::Reliable {
+                when_full: WhenFull::Wait(RELIABLE_WAIT),
+            }
+        }
+        Some(Reliability::BestEffort) => p.reliability = rq::Reliability::BestEffort,
+        _ => {}
+    }
+    match o.durability {
+        Some(Durability::Volatile) => p.durability = rq::Durability::Volatile,
+        Some(Durability::TransientLocal) => p.durability = rq::Durability::TransientLocal,
+        _ => {}
+    }
+    match o.liveliness {
+        Some(Liveliness::Automatic) => p.liveliness = rq::Liveliness::Automatic,
+        Some(Liveliness::ManualByTopic) => p.liveliness = rq::Liveliness::ManualByTopic,
+        _ => {}
+    }
+    if let Some(t) = o.deadline {
+        p.deadline = std_duration(t);
+    }
+    if let Some(t) = o.lifespan {
+        p.lifespan = std_duration(t);
+    }
+    if let Some(t) = o.liveliness_lease_duration {
+        p.liveliness_lease = std_duration(t);
+    }
+    p
+}
+
+/// The parameter naming an overrides file, as the recorder and the player declare it.
+pub const OVERRIDES_KEY: &str = "qos_profile_overrides_path";
+
+pub fn overrides_declaration() -> ParamDecl {
+    ParamDecl::new(
+        OVERRIDES_KEY,
+        ParamValue::String(String::new()),
+        "a YAML file of per-topic QoS policies to use instead of the chosen ones \
+         (ros2 bag --qos-profile-overrides-path; empty: none)",
+    )
+}
+
+/// The overrides file the parameter names, read and checked (none: no overrides).
+pub fn overrides_from_params(p: &Params) -> Result<BTreeMap<String, QosOverride>, ParamError> {
+    let path = p.get_str(OVERRIDES_KEY);
+    if path.is_empty() {
+        return Ok(BTreeMap::new());
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| p.invalid(OVERRIDES_KEY, format!("{path}: {e}")))?;
+    liayn_bag::qos::parse_qos_overrides(&text).map_err(|e| p.invalid(OVERRIDES_KEY, format!("{path}: {e}")))
 }
 
 /// One line for a log: `reliable transient_local keep_last 10`.

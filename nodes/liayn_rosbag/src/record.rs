@@ -96,6 +96,7 @@ pub fn declarations() -> Vec<ParamDecl> {
             ParamValue::Double(0.0),
             "go on in the next file once one spans this many seconds of log time (ros2 bag record -d; 0: no bound)",
         ),
+        crate::qos::overrides_declaration(),
     ]);
     d
 }
@@ -114,6 +115,8 @@ pub struct RecordConfig {
     /// Split bounds of each file: bytes and nanoseconds of log time.
     pub max_file_size: Option<u64>,
     pub max_file_duration_ns: Option<u64>,
+    /// Per-topic QoS policies that replace the chosen ones.
+    pub qos_overrides: BTreeMap<String, liayn_bag::QosOverride>,
 }
 
 /// The value of a string-array parameter.
@@ -183,6 +186,7 @@ impl RecordConfig {
             }
         }
         Ok(RecordConfig {
+            qos_overrides: crate::qos::overrides_from_params(p)?,
             custom_data,
             output,
             topics,
@@ -397,6 +401,7 @@ fn record(setup: NodeSetup, written: Option<Arc<AtomicU64>>) -> Result<RecordSum
         all: config.all,
         names: wanted,
         unknown_types: config.unknown_types,
+        qos_overrides: config.qos_overrides.clone(),
         verb: "recording",
         unknown_types_hint: " (record it anyway with unknown_types:=empty_schema, \
                              --unknown-types empty_schema)",
@@ -495,6 +500,10 @@ pub struct Args {
     /// Stamp messages with the newest /clock (parameter `use_sim_time`).
     #[arg(long)]
     pub use_sim_time: bool,
+    /// A YAML file of per-topic QoS policies to subscribe with (parameter
+    /// `qos_profile_overrides_path`).
+    #[arg(long, value_name = "FILE")]
+    pub qos_profile_overrides_path: Option<String>,
 }
 
 /// Runs the recorder with command-line arguments `args` and the ROS arguments `ros`.
@@ -523,6 +532,9 @@ pub fn run(args: Args, ros: RosArgs) -> Result<RecordSummary> {
     }
     if args.use_sim_time {
         flags.push(("use_sim_time", "--use-sim-time", ParamValue::Bool(true)));
+    }
+    if let Some(path) = args.qos_profile_overrides_path {
+        flags.push((crate::qos::OVERRIDES_KEY, "--qos-profile-overrides-path", ParamValue::String(path)));
     }
     if !args.custom_data.is_empty() {
         flags.push((
