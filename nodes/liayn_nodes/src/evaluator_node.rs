@@ -26,6 +26,7 @@ use liayn_msgs::msg::{Evaluation, Weights};
 use liayn_msgs::std_msgs::Header;
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::shutdown::Shutdown;
+use liayn_train::demos::mean_std;
 use liayn_train::metrics::{CsvLog, Keep, EVALUATOR_COLUMNS};
 use liayn_train::trainer::run_evaluation;
 use liayn_train::TrainConfig;
@@ -149,11 +150,3 @@ pub fn serve<T: Transport>(t: &mut T, cfg: TrainConfig, run_dir: &std::path::Pat
     Ok(summary)
 }
 
-/// Mean and population standard deviation (NaN for none).
-fn mean_std(x: &[f64]) -> (f64, f64) {
-    if x.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    let m = x.iter().sum::<f64>() / x.len() as f64;
-    (m, (x.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / x.len() as f64).sqrt())
-}

@@ -26,7 +26,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::TrainConfig;
-use crate::demos::{configured_source, mean_std, subsample_offset, DemoTrajectory};
+use crate::demos::{configured_source, kept_steps, mean_std, DemoTrajectory};
+use crate::metrics::{CsvLog, Keep};
 use crate::error::{io_err, Result, TrainError};
 use crate::policy::{Policy, Provenance};
 use crate::trainer::run_evaluation;
@@ -65,6 +66,7 @@ pub fn run(cfg: &TrainConfig, run_dir: &Path, log: bool) -> Result<BcSummary> {
     }
     std::fs::create_dir_all(run_dir).map_err(io_err(run_dir))?;
     std::fs::write(run_dir.join("params.yaml"), cfg.to_yaml()).map_err(io_err(run_dir.join("params.yaml")))?;
+    crate::provenance::record_start(run_dir, "liayn bc, fresh")?;
     let mut source = configured_source(cfg)?;
     let trajectories = source.trajectories(cfg.demo_count)?;
     let (train, held_out) = trajectories.split_at(cfg.demo_count - cfg.bc_holdout);
@@ -165,16 +167,14 @@ pub fn run(cfg: &TrainConfig, run_dir: &Path, log: bool) -> Result<BcSummary> {
 
 /// The training trajectories' steps as SAM's demonstrations keep them (temporal dropout).
 fn subsample<'t>(trajectories: &'t [DemoTrajectory], cfg: &TrainConfig) -> Vec<(&'t [f64], &'t [f64])> {
-    let u = cfg.demo_subsample.max(1);
-    let mut out = Vec::new();
-    for (j, t) in trajectories.iter().enumerate() {
-        let i0 = subsample_offset(cfg.demo_seed, j, u);
-        for k in 0..t.obs.len() / u {
-            let i = i0 + k * u;
-            out.push((t.obs[i].as_slice(), t.actions[i].as_slice()));
-        }
-    }
-    out
+    trajectories
+        .iter()
+        .enumerate()
+        .flat_map(|(j, t)| {
+            kept_steps(cfg.demo_seed, j, t.obs.len(), cfg.demo_subsample)
+                .map(move |i| (t.obs[i].as_slice(), t.actions[i].as_slice()))
+        })
+        .collect()
 }
 
 fn pairs_of(steps: &[(&[f64], &[f64])], norm: &ObsNormalizer) -> Pairs {
@@ -223,36 +223,44 @@ fn mse(actor: &Actor, pairs: &Pairs) -> Result<f64> {
     Ok((pred - y)?.sqr()?.mean_all()?.to_dtype(DType::F64)?.to_scalar::<f64>()?)
 }
 
+/// The columns of `bc.csv`, a row per validation.
+const BC_COLUMNS: &[&str] = &[
+    "step",
+    "wall_clock_s",
+    "train_loss",
+    "validation_loss",
+    "eval_return_mean",
+    "eval_return_std",
+    "eval_length_mean",
+];
+
+/// The columns of a BC run's `eval.csv`, the card's format (env steps are 0: BC takes none).
+const BC_EVAL_COLUMNS: &[&str] = &[
+    "env_steps",
+    "wall_clock_s",
+    "eval_return_mean",
+    "eval_return_std",
+    "eval_length_mean",
+];
+
 /// `bc.csv` and the card-format `eval.csv`, a row per validation.
 struct BcLog {
-    bc: std::fs::File,
-    eval: std::fs::File,
-    dir: PathBuf,
+    bc: CsvLog,
+    eval: CsvLog,
 }
 
 impl BcLog {
     fn create(dir: &Path) -> Result<Self> {
-        use std::io::Write;
-        let open = |name: &str, header: &str| -> Result<std::fs::File> {
-            let path = dir.join(name);
-            let mut f = std::fs::File::create(&path).map_err(io_err(&path))?;
-            writeln!(f, "{header}").map_err(io_err(&path))?;
-            Ok(f)
-        };
+        let open = |name: &str, columns: &[&str]| CsvLog::open_with(&dir.join(name), columns, columns.len(), Keep::Nothing);
         Ok(BcLog {
-            bc: open(
-                "bc.csv",
-                "step,wall_clock_s,train_loss,validation_loss,eval_return_mean,eval_return_std,eval_length_mean",
-            )?,
-            eval: open("eval.csv", "env_steps,wall_clock_s,eval_return_mean,eval_return_std,eval_length_mean")?,
-            dir: dir.to_owned(),
+            bc: open("bc.csv", BC_COLUMNS)?,
+            eval: open("eval.csv", BC_EVAL_COLUMNS)?,
         })
     }
 
     #[allow(clippy::too_many_arguments)]
     fn row(&mut self, step: u64, wall: f64, train: f64, held_out: f64, ret: f64, std: f64, len: f64) -> Result<()> {
-        use std::io::Write;
-        writeln!(self.bc, "{step},{wall},{train},{held_out},{ret},{std},{len}").map_err(io_err(self.dir.join("bc.csv")))?;
-        writeln!(self.eval, "0,{wall},{ret},{std},{len}").map_err(io_err(self.dir.join("eval.csv")))
+        self.bc.write(&[step as f64, wall, train, held_out, ret, std, len])?;
+        self.eval.write(&[0.0, wall, ret, std, len])
     }
 }

@@ -273,9 +273,7 @@ impl ExpertData {
                     "trajectory {j}: inconsistent sizes"
                 )));
             }
-            let i0 = subsample_offset(seed, j, u);
-            for k in 0..l / u.max(1) {
-                let i = i0 + k * u.max(1);
+            for i in kept_steps(seed, j, l, u) {
                 pairs.extend(t.obs[i].iter().map(|&x| x as f32));
                 if absorbing == AbsorbingMode::On {
                     pairs.push(0.0);
@@ -332,6 +330,14 @@ pub fn configured_source(cfg: &crate::config::TrainConfig) -> Result<Box<dyn Dem
             })
         }
     })
+}
+
+/// The steps of trajectory `j` (of `len` steps) that temporal dropout keeps: every `u`-th
+/// from the trajectory's seeded offset (`u <= 1`: every step).
+pub fn kept_steps(seed: u64, j: usize, len: usize, u: usize) -> impl Iterator<Item = usize> {
+    let u = u.max(1);
+    let i0 = subsample_offset(seed, j, u);
+    (0..len / u).map(move |k| i0 + k * u)
 }
 
 /// Mean and population standard deviation (ddof 0).

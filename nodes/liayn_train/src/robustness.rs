@@ -178,10 +178,8 @@ pub fn sweep(
     let evaluate = |env: &mut Env, dynamics: Dynamics| -> Result<(f64, f64, f64)> {
         env.fix_dynamics(Some(dynamics))?;
         let (returns, lengths) = run_evaluation(env, seed, 0, episodes, |s, _| policy.act(s))?;
-        let n = returns.len() as f64;
-        let mean = returns.iter().sum::<f64>() / n;
-        let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
-        let length = lengths.iter().map(|&l| f64::from(l)).sum::<f64>() / n;
+        let (mean, std) = crate::demos::mean_std(&returns);
+        let length = lengths.iter().map(|&l| f64::from(l)).sum::<f64>() / returns.len() as f64;
         Ok((mean, std, length))
     };
     let (m, s, l) = evaluate(env, nominal.clone())?;

@@ -632,6 +632,9 @@ fn behaviour_cloning_keeps_the_actor_of_the_lowest_held_out_loss_and_exports_it(
     let dir = tmp("bc");
     let summary = liayn_train::bc::run(&cfg, &dir, false).unwrap();
     assert_eq!(summary.steps, 1500);
+    // Its host is on record, as a SAM run's is.
+    let hosts = std::fs::read_to_string(dir.join("hosts.log")).unwrap();
+    assert!(hosts.contains("liayn bc, fresh"), "{hosts}");
     let rows: Vec<Vec<f64>> = std::fs::read_to_string(dir.join("bc.csv"))
         .unwrap()
         .lines()
