@@ -111,19 +111,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// The policy must be for this task: equal sizes, and the same task unless forced.
 fn check_task(policy: &Policy, source: &str, task: &str, force: bool) -> anyhow::Result<()> {
-    let (theirs, ours) = (liayn_env::spec(&policy.env)?, liayn_env::spec(task)?);
-    anyhow::ensure!(
-        (theirs.obs_dim, theirs.act_dim) == (ours.obs_dim, ours.act_dim),
-        "the policy {source} is for {} ({} observations, {} actions), the task {} has {} and {}",
-        theirs.name,
-        theirs.obs_dim,
-        theirs.act_dim,
-        ours.name,
-        ours.obs_dim,
-        ours.act_dim
-    );
-    if theirs.name != ours.name {
-        let what = format!("the policy {source} was trained on {}, not on {}", theirs.name, ours.name);
+    if let Some(what) = policy.mismatch_with(source, liayn_env::spec(task)?).map_err(anyhow::Error::msg)? {
         anyhow::ensure!(force, "{what}; refused (--force evaluates it anyway)");
         eprintln!("evaluate: WARN {what}; evaluating it because of --force");
     }

@@ -864,27 +864,7 @@ pub fn run(setup: NodeSetup) -> anyhow::Result<DeploySummary> {
 /// disagree always; another task of the same sizes unless `force` (with a WARN).
 fn load_policy_for(config: &DeployConfig, env: &Env, force: bool) -> anyhow::Result<Policy> {
     let policy = Policy::load(std::path::Path::new(&config.policy))?;
-    let spec = env.spec();
-    let policy_spec = liayn_env::spec(&policy.env)?;
-    if (policy_spec.obs_dim, policy_spec.act_dim) != (spec.obs_dim, spec.act_dim) {
-        anyhow::bail!(
-            "the policy {} is for {} ({} observations, {} actions), the task {} has {} and {}",
-            config.policy,
-            policy_spec.name,
-            policy_spec.obs_dim,
-            policy_spec.act_dim,
-            spec.name,
-            spec.obs_dim,
-            spec.act_dim
-        );
-    }
-    // Sizes that agree say nothing of what the numbers mean (HalfCheetah's and Walker2d's
-    // are both 17 and 6): the policy's own task must be this one.
-    if policy_spec.name != spec.name {
-        let what = format!(
-            "the policy {} was trained on {}, not on the task {} (the sizes agree: {} observations, {} actions)",
-            config.policy, policy_spec.name, spec.name, spec.obs_dim, spec.act_dim
-        );
+    if let Some(what) = policy.mismatch_with(&config.policy, env.spec()).map_err(anyhow::Error::msg)? {
         anyhow::ensure!(force, "{what}; refused (`-p force:=true` or --force runs it anyway)");
         tracing::warn!("{what}; running it because of force");
     }

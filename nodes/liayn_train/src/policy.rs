@@ -359,6 +359,26 @@ impl Policy {
     pub fn act(&self, obs: &[f64]) -> Result<Vec<f64>> {
         act_clean(&self.actor, self.norm.input(obs))
     }
+
+    /// Whether this policy (from `source`, for messages) can run on `task`. Sizes that
+    /// differ are an error. Sizes that agree say nothing of what the numbers mean
+    /// (HalfCheetah's and Walker2d's are both 17 and 6), so another task than the policy's
+    /// own is `Ok(Some(why))`, for the caller to refuse unless forced; its own is `Ok(None)`.
+    pub fn mismatch_with(&self, source: &str, task: &liayn_env::EnvSpec) -> std::result::Result<Option<String>, String> {
+        let theirs = liayn_env::spec(&self.env).map_err(|e| e.to_string())?;
+        if (theirs.obs_dim, theirs.act_dim) != (task.obs_dim, task.act_dim) {
+            return Err(format!(
+                "the policy {source} is for {} ({} observations, {} actions), the task {} has {} and {}",
+                theirs.name, theirs.obs_dim, theirs.act_dim, task.name, task.obs_dim, task.act_dim
+            ));
+        }
+        Ok((theirs.name != task.name).then(|| {
+            format!(
+                "the policy {source} was trained on {}, not on the task {} (the sizes agree: {} observations, {} actions)",
+                theirs.name, task.name, task.obs_dim, task.act_dim
+            )
+        }))
+    }
 }
 
 /// An actor of `env`'s action bounds, initialised (its weights are overwritten next).
