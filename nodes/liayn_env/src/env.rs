@@ -103,6 +103,8 @@ pub struct Env {
     action_low: Vec<f64>,
     action_high: Vec<f64>,
     actuator_names: Vec<String>,
+    /// The actuators (`ctrl` indices) the action's entries drive, in action order.
+    actuator_ids: Vec<usize>,
     joint_names: Vec<String>,
     joint_slots: Vec<JointSlot>,
     free_joint: Option<(String, JointSlot)>,
@@ -184,6 +186,7 @@ impl Env {
             action_low,
             action_high,
             actuator_names,
+            actuator_ids,
             joint_names,
             joint_slots,
             free_joint,
@@ -246,9 +249,8 @@ impl Env {
         };
         let changes_model = episode.current.as_ref().is_some_and(Dynamics::changes_model);
         if changes_model {
-            let actuators = self.task.actuator_ids(episode.nominal.nu() as usize);
             let dynamics = episode.current.as_ref().expect("checked");
-            let model = crate::dynamics::perturbed_model(&episode.nominal, dynamics, &actuators);
+            let model = crate::dynamics::perturbed_model(&episode.nominal, dynamics, &self.actuator_ids);
             self.sim.data.swap_model(std::sync::Arc::new(model));
         } else if episode.model_perturbed {
             self.sim.data.swap_model(episode.nominal.clone());
@@ -524,10 +526,9 @@ impl Env {
     /// is the entry's value.
     pub fn actuator_joint_names(&self) -> Vec<Option<String>> {
         let model = self.sim.model();
-        self.task
-            .actuator_ids(model.nu() as usize)
-            .into_iter()
-            .map(|a| {
+        self.actuator_ids
+            .iter()
+            .map(|&a| {
                 (model.actuator_trntype()[a] == mujoco_rs::prelude::MjtTrn::mjTRN_JOINT)
                     .then(|| model.id_to_name(MjtObjBase::mjOBJ_JOINT, model.actuator_trnid()[a][0] as usize))
                     .flatten()

@@ -119,8 +119,9 @@ pub(crate) fn compile(
         })
         .collect::<Result<Vec<PathBuf>, String>>()?;
     let packages = PackagePath::with_ros_environment(roots);
-    let robot = urdf::read(urdf_path, &packages)?;
-    let hardware = hardware(&robot, urdf_path, text, task_dir, interface)?;
+    // Read once: the robot and its `<ros2_control>` come from the same text.
+    let (robot, urdf_text) = urdf::read(urdf_path, &packages)?;
+    let hardware = hardware(&robot, (urdf_path, &urdf_text), text, task_dir, interface)?;
     let base = match text.base {
         BaseText::Fixed => Base::Fixed,
         BaseText::Floating => Base::Floating {
@@ -167,7 +168,7 @@ pub(crate) fn compile(
 /// task file's `actuated_joints`, or the URDF's `<transmission>` elements, in that order.
 fn hardware(
     robot: &Robot,
-    urdf_path: &Path,
+    (urdf_path, urdf_text): (&Path, &str),
     text: &RobotText,
     task_dir: &Path,
     interface: CommandInterface,
@@ -178,9 +179,8 @@ fn hardware(
         let described = ros2_control::from_text(&read(&path)?, &path.display().to_string())?;
         return described.ok_or_else(|| format!("robot.ros2_control: {} holds no <ros2_control> element", path.display()));
     }
-    let urdf_text = read(urdf_path)?;
     let source = urdf_path.display().to_string();
-    if let Some(described) = ros2_control::from_text(&urdf_text, &source)? {
+    if let Some(described) = ros2_control::from_text(urdf_text, &source)? {
         return Ok(described);
     }
     if let Some(selection) = &text.actuated_joints {

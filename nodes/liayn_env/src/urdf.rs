@@ -240,11 +240,13 @@ impl PackagePath {
     }
 }
 
-/// Reads a URDF file; mesh URIs are resolved through `packages` and must exist.
-pub fn read(path: &Path, packages: &PackagePath) -> Result<Robot, String> {
+/// Reads a URDF file (mesh URIs are resolved through `packages` and must exist): the robot,
+/// and the text it was read from (which may hold its `<ros2_control>` too).
+pub fn read(path: &Path, packages: &PackagePath) -> Result<(Robot, String), String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("URDF {}: {e}", path.display()))?;
     let base_dir = path.parent().unwrap_or(Path::new("."));
-    parse(&text, &path.display().to_string(), base_dir, packages)
+    let robot = parse(&text, &path.display().to_string(), base_dir, packages)?;
+    Ok((robot, text))
 }
 
 /// Parses a URDF document; `source` names it in errors, `base_dir` anchors relative URIs.
