@@ -14,9 +14,7 @@ Panda run.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
-import time
 
 import mujoco
 import numpy as np
@@ -63,42 +61,22 @@ class ReachController:
 
 
 def main() -> int:
-    import rclpy
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
+    from scripted_node import positions, run
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--mjcf", required=True, help="the compiled model (liayn envs --mjcf TASK)")
     parser.add_argument("--seconds", type=float, default=0.0, help="stop after this long (0: on Ctrl-C)")
     args, ros_args = parser.parse_known_args()
     controller = ReachController(open(args.mjcf).read())
-    rclpy.init(args=[sys.argv[0], *ros_args])
-    node = rclpy.create_node("scripted_arm")
-    commands = node.create_publisher(Float64MultiArray, "forward_position_controller/commands", 10)
-    answered = [0]
 
-    def on_state(msg: JointState) -> None:
-        at = {n: i for i, n in enumerate(msg.name)}
-        try:
-            q = np.array([msg.position[at[n]] for n in ARM])
-            target = np.array([msg.position[at[n]] for n in TARGET])
-        except (KeyError, IndexError):
-            node.get_logger().error(f"joint state without the arm's and the target's joints: {list(msg.name)}")
-            return
-        commands.publish(Float64MultiArray(data=controller.command(q, target).tolist()))
-        answered[0] += 1
+    def answer(msg, logger):
+        q, target = positions(msg, ARM), positions(msg, TARGET)
+        if q is None or target is None:
+            logger.error(f"joint state without the arm's and the target's joints: {list(msg.name)}")
+            return None
+        return controller.command(np.array(q), np.array(target)).tolist()
 
-    node.create_subscription(JointState, "joint_states", on_state, 10)
-    end = time.monotonic() + args.seconds if args.seconds > 0 else math.inf
-    try:
-        while rclpy.ok() and time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except KeyboardInterrupt:
-        pass
-    node.get_logger().info(f"answered {answered[0]} joint states")
-    node.destroy_node()
-    rclpy.try_shutdown()
-    return 0
+    return run("scripted_arm", "forward_position_controller/commands", answer, args.seconds, ros_args)
 
 
 if __name__ == "__main__":

@@ -13,11 +13,8 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import time
 
-import rclpy
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from scripted_node import positions, run
 
 # reacher.xml: links of 0.1 m and 0.11 m (to the fingertip); the target body sits at
 # (0.1, -0.1) and moves with its slides target_x, target_y.
@@ -40,33 +37,16 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=0.0, help="stop after this long (0: on Ctrl-C)")
     args, ros_args = parser.parse_known_args()
-    rclpy.init(args=[sys.argv[0], *ros_args])
-    node = rclpy.create_node("scripted_reacher")
-    commands = node.create_publisher(Float64MultiArray, "forward_effort_controller/commands", 10)
-    answered = [0]
 
-    def on_state(msg: JointState) -> None:
-        at = {n: i for i, n in enumerate(msg.name)}
-        try:
-            q0, q1, tx, ty = (msg.position[at[n]] for n in ("joint0", "joint1", "target_x", "target_y"))
-            qd0, qd1 = (msg.velocity[at[n]] for n in ("joint0", "joint1"))
-        except (KeyError, IndexError):
-            node.get_logger().error(f"joint state without the reacher's joints: {list(msg.name)}")
-            return
-        commands.publish(Float64MultiArray(data=control(q0, q1, qd0, qd1, tx, ty)))
-        answered[0] += 1
+    def answer(msg, logger):
+        q = positions(msg, ("joint0", "joint1", "target_x", "target_y"))
+        qd = positions(msg, ("joint0", "joint1"), "velocity")
+        if q is None or qd is None:
+            logger.error(f"joint state without the reacher's joints: {list(msg.name)}")
+            return None
+        return control(q[0], q[1], qd[0], qd[1], q[2], q[3])
 
-    node.create_subscription(JointState, "joint_states", on_state, 10)
-    end = time.monotonic() + args.seconds if args.seconds > 0 else math.inf
-    try:
-        while rclpy.ok() and time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=0.05)
-    except KeyboardInterrupt:
-        pass
-    print(f"summary: answered={answered[0]}")
-    node.destroy_node()
-    rclpy.try_shutdown()
-    return 0
+    return run("scripted_reacher", "forward_effort_controller/commands", answer, args.seconds, ros_args)
 
 
 if __name__ == "__main__":
