@@ -187,7 +187,8 @@ macro_rules! ros_message {
             fn fields() -> Vec<$crate::Field> {
                 vec![$(
                     $crate::Field {
-                        name: stringify!($field).to_owned(),
+                        // A field named as a Rust keyword is written `r#type`.
+                        name: stringify!($field).trim_start_matches("r#").to_owned(),
                         ty: <$fty as $crate::RosField>::ros_type(),
                     },
                 )*]
@@ -252,6 +253,9 @@ pub fn all_messages() -> Vec<MessageSpec> {
         MessageSpec::of::<trajectory_msgs::JointTrajectory>(),
         MessageSpec::of::<rosgraph_msgs::Clock>(),
         MessageSpec::of::<rcl_interfaces::Log>(),
+        MessageSpec::of::<rcl_interfaces::ParameterValue>(),
+        MessageSpec::of::<rcl_interfaces::Parameter>(),
+        MessageSpec::of::<rcl_interfaces::ParameterEvent>(),
         MessageSpec::of::<diagnostic_msgs::KeyValue>(),
         MessageSpec::of::<diagnostic_msgs::DiagnosticStatus>(),
         MessageSpec::of::<diagnostic_msgs::DiagnosticArray>(),

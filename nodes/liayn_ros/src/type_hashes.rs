@@ -16,7 +16,6 @@ use rustdds::DomainParticipant;
 /// The types ros2-client's nodes use on their own, with their ROS 2 Kilted hashes. A
 /// service's hash is announced on its request and its response endpoints, as rmw does.
 pub const ROS2_CLIENT_TYPES: &[(&str, &str)] = &[
-    ("rcl_interfaces/msg/ParameterEvent", "RIHS01_043e627780fcad87a22d225bc2a037361dba713fca6a6b9f4b869a5aa0393204"),
     (
         "rmw_dds_common/msg/ParticipantEntitiesInfo",
         "RIHS01_91a0593bacdcc50ea9bdcf849a938b128412cc1ea821245c663bcd26f83c295e",
