@@ -218,6 +218,16 @@ fn kind(v: &Value) -> &'static str {
     }
 }
 
+/// A QoS duration `{sec, nsec}` (key `key`, for the error).
+fn qos_time(key: &str, v: &Value) -> Result<QosTime, String> {
+    let sec = v.get("sec").and_then(Value::as_u64);
+    let nsec = v.get("nsec").and_then(Value::as_u64);
+    match (sec, nsec) {
+        (Some(sec), Some(nsec)) => Ok(QosTime { sec, nsec }.normalised()),
+        _ => Err(format!("{key:?} must have unsigned integer sec and nsec")),
+    }
+}
+
 fn parse_one(item: &Value) -> Result<QosProfile, String> {
     let map = item
         .as_mapping()
@@ -226,15 +236,7 @@ fn parse_one(item: &Value) -> Result<QosProfile, String> {
         map.get(key)
             .ok_or_else(|| format!("profile has no {key:?}"))
     };
-    let time = |key: &str| -> Result<QosTime, String> {
-        let v = field(key)?;
-        let sec = v.get("sec").and_then(Value::as_u64);
-        let nsec = v.get("nsec").and_then(Value::as_u64);
-        match (sec, nsec) {
-            (Some(sec), Some(nsec)) => Ok(QosTime { sec, nsec }.normalised()),
-            _ => Err(format!("{key:?} must have unsigned integer sec and nsec")),
-        }
-    };
+    let time = |key: &str| qos_time(key, field(key)?);
     let bad = |key: &str| format!("unknown {key} value {:?}", map.get(key));
     Ok(QosProfile {
         history: History::from_value(field("history")?).ok_or_else(|| bad("history"))?,
@@ -317,15 +319,7 @@ fn parse_override(entry: &Value) -> Result<QosOverride, String> {
         }
     }
     let bad = |key: &str| format!("unknown {key} value {:?}", map.get(key));
-    let time = |key: &str| -> Result<Option<QosTime>, String> {
-        let Some(v) = map.get(key) else { return Ok(None) };
-        let sec = v.get("sec").and_then(Value::as_u64);
-        let nsec = v.get("nsec").and_then(Value::as_u64);
-        match (sec, nsec) {
-            (Some(sec), Some(nsec)) => Ok(Some(QosTime { sec, nsec }.normalised())),
-            _ => Err(format!("{key:?} must have unsigned integer sec and nsec")),
-        }
-    };
+    let time = |key: &str| map.get(key).map(|v| qos_time(key, v)).transpose();
     Ok(QosOverride {
         history: map
             .get("history")
