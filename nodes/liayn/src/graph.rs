@@ -407,9 +407,9 @@ fn spawn_worker(
             sim_setup,
             |t, shutdown| {
                 let config = sim_node::SimConfig::from_params(&sim_setup.params)?;
-                liayn_nodes::sim::serve(&mut t, config, &shutdown)
+                sim_node::serve(&mut t, config, &shutdown)
             },
-            sim_node::run(sim_setup).map_err(anyhow::Error::from)
+            sim_node::run(sim_setup)
         )
         .map(|_| ())
     })?;

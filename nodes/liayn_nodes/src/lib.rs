@@ -15,8 +15,7 @@
 //! | [`trainer_node`] | the loop every trainer node shares (learner, discriminator, policy trainer), generic over its role |
 //! | [`policy_trainer_node`] | the policy trainer: actor steps against the critic trainer's critic, actor and actor target out |
 //! | [`policy_node`] | the policy node: lock-step with a simulator, transitions out, actor in |
-//! | [`sim_node`] | the MuJoCo simulator node on DDS, and the simulation it steps |
-//! | [`sim`] | the simulator node on any transport (the composed graph's in-process bus) |
+//! | [`sim_node`] | the MuJoCo simulator node, lock-step or free-running, on any transport |
 //! | [`random_agent`] | a node answering each step with a uniform random action |
 
 pub mod batch;
@@ -31,6 +30,5 @@ pub mod deploy_node;
 pub mod policy_node;
 pub mod policy_trainer_node;
 pub mod random_agent;
-pub mod sim;
 pub mod sim_node;
 pub mod trainer_node;

@@ -192,8 +192,8 @@ pub fn serve<T: Transport>(
     config: &PolicyConfig,
     shutdown: &Shutdown,
 ) -> anyhow::Result<PolicySummary> {
-    let mut steps = t.subscription::<EnvStep>("step", QosKind::Events)?;
-    let actions = t.publisher::<Action>("action", QosKind::Events)?;
+    let mut steps = t.subscription::<EnvStep>("step", QosKind::Control)?;
+    let actions = t.publisher::<Action>("action", QosKind::Control)?;
     let mut out = BatchOut {
         transitions: t.publisher::<TransitionBatch>("/transitions", QosKind::Stream)?,
         config,

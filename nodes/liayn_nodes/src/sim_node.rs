@@ -1,13 +1,14 @@
-//! The simulator node: one [`liayn_env::Env`] on ROS 2.
+//! The simulator node: one [`liayn_env::Env`] on a transport, written once: on DDS it is
+//! `liayn sim` ([`run`]), in the composed graph's in-process bus the same loop ([`serve`]).
 //!
-//! | topic (relative to the node's namespace) | type | QoS | |
+//! | topic (relative to the node's namespace) | type | QoS ([`QosKind`]) | |
 //! |---|---|---|---|
-//! | `joint_states` | `sensor_msgs/JointState` | [`qos::state_stream`] | out, every step and reset |
-//! | `/clock` | `rosgraph_msgs/Clock` | [`qos::clock`] | out, unless `publish_clock` is false |
-//! | `step` | `liayn_msgs/EnvStep` | [`qos::control`] | out, every step and reset |
-//! | `action` | `liayn_msgs/Action` | [`qos::control`] | in, lock-step mode |
-//! | `reset` | `liayn_msgs/Reset` | [`qos::control`] | in |
-//! | `commands` | `std_msgs/Float64MultiArray` | [`qos::state_stream`] | in, `policy: commands` |
+//! | `joint_states` | `sensor_msgs/JointState` | `Monitor` (liayn_ros's `qos::state_stream`) | out, every step and reset |
+//! | `/clock` | `rosgraph_msgs/Clock` | `Monitor` (`qos::clock`) | out, unless `publish_clock` is false |
+//! | `step` | `liayn_msgs/EnvStep` | `Control` (`qos::control`) | out, every step and reset |
+//! | `action` | `liayn_msgs/Action` | `Control` | in, lock-step mode |
+//! | `reset` | `liayn_msgs/Reset` | `Control` | in |
+//! | `commands` | `std_msgs/Float64MultiArray` | `Monitor` | in, `policy: commands` |
 //!
 //! With `policy: none` the node runs in lock-step: it publishes a step and applies the
 //! first action that answers it (same episode and step), then publishes the next step.
@@ -31,7 +32,6 @@
 
 use std::time::{Duration, Instant};
 
-use futures::{FutureExt, StreamExt};
 use liayn_env::{Env, RewardTerms};
 use liayn_msgs::builtin_interfaces::Time;
 use liayn_msgs::msg::{Action, EnvStep, Reset};
@@ -40,14 +40,11 @@ use liayn_msgs::sensor_msgs::JointState;
 use liayn_msgs::std_msgs::{Float64MultiArray, Header};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
-use ros2_client::log::LogLevel;
-use ros2_client::{Publisher, WriteError};
-
 use liayn_ros::launch::NodeSetup;
-use liayn_ros::node::{LiveParams, RosNode};
+use liayn_ros::node::LiveParams;
 use liayn_ros::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
-use liayn_ros::qos;
 use liayn_ros::shutdown::Shutdown;
+use liayn_transport::{self as transport, Dds, PublishError, QosKind, Subscription, Transport};
 
 /// What stops a simulator: its ROS side (DDS, parameters, signals) or its model.
 #[derive(Debug, thiserror::Error)]
@@ -329,8 +326,8 @@ fn action_problem(action: &[f64], act_dim: usize) -> Option<String> {
         .map(|i| format!("data[{i}] is {}", action[i]))
 }
 
-/// Where a simulation's messages go: ros2-client publishers in this node, any
-/// transport in the node suite's composed graph (liayn_nodes::sim).
+/// Where a simulation's messages go: the node's publishers on its transport, or a test's
+/// record of them.
 pub trait SimOutputs {
     /// Monitoring (`/clock`): may be dropped for a slow reader.
     fn clock(&mut self, msg: Clock);
@@ -340,15 +337,54 @@ pub trait SimOutputs {
     fn step(&mut self, msg: EnvStep) -> Result<()>;
 }
 
-/// Topics and their final names.
+/// The node's publishers on its transport.
 struct Outputs {
-    joint_states: Publisher<JointState>,
-    clock: Option<Publisher<Clock>>,
-    step: Publisher<EnvStep>,
-    step_topic: String,
+    joint_states: transport::Publisher<JointState>,
+    clock: Option<transport::Publisher<Clock>>,
+    step: transport::Publisher<EnvStep>,
     /// Monitoring samples dropped because a slow reader's window was full.
     dropped: u64,
     shutdown: Shutdown,
+}
+
+impl Outputs {
+    fn open<T: Transport>(t: &mut T, publish_clock: bool, shutdown: &Shutdown) -> anyhow::Result<Outputs> {
+        Ok(Outputs {
+            joint_states: t.publisher::<JointState>("joint_states", QosKind::Monitor)?,
+            clock: if publish_clock {
+                Some(t.publisher::<Clock>("/clock", QosKind::Monitor)?)
+            } else {
+                None
+            },
+            step: t.publisher::<EnvStep>("step", QosKind::Control)?,
+            dropped: 0,
+            shutdown: shutdown.clone(),
+        })
+    }
+
+    /// Done by its own limits: the last steps may still be on their way (a reliable writer
+    /// resends until acknowledged, which needs the participant alive). Waits, up to
+    /// [`FINAL_LINGER`] in all, until the readers have acknowledged the last step and joint
+    /// state, so that a recorder gets the final episode whole.
+    fn flush(&self) {
+        let deadline = Instant::now() + FINAL_LINGER;
+        self.step.flush(FINAL_LINGER);
+        self.joint_states.flush(deadline.saturating_duration_since(Instant::now()));
+    }
+}
+
+/// Publishing a monitoring sample: dropping it is fine when a slow reader is behind.
+fn monitor<M>(result: std::result::Result<(), PublishError<M>>, dropped: &mut u64) {
+    match result {
+        Ok(()) => {}
+        Err(PublishError::Backpressure { .. }) => {
+            *dropped += 1;
+            if dropped.is_power_of_two() {
+                tracing::debug!("{dropped} monitoring samples dropped for a slow reader");
+            }
+        }
+        Err(e) => tracing::warn!("publishing a monitoring sample failed: {e}"),
+    }
 }
 
 impl SimOutputs for Outputs {
@@ -362,8 +398,32 @@ impl SimOutputs for Outputs {
         monitor(self.joint_states.publish(msg), &mut self.dropped);
     }
 
+    /// A control message is retried while a reader is behind, never dropped, and given
+    /// up when the node is asked to stop.
     fn step(&mut self, msg: EnvStep) -> Result<()> {
-        publish_control(&self.step, &self.step_topic, msg, &self.shutdown)
+        let mut msg = msg;
+        let started = Instant::now();
+        let mut warned = false;
+        loop {
+            match self.step.publish(msg) {
+                Ok(()) => return Ok(()),
+                Err(PublishError::Backpressure { .. }) if self.shutdown.requested() => return Ok(()),
+                Err(PublishError::Backpressure { message, .. }) => {
+                    if !warned && started.elapsed() >= Duration::from_secs(1) {
+                        warned = true;
+                        tracing::warn!("{}: a reliable reader has not acknowledged for 1 s", self.step.topic());
+                    }
+                    msg = message;
+                }
+                Err(e) => {
+                    return Err(liayn_ros::Error::Publish {
+                        topic: self.step.topic().to_owned(),
+                        reason: e.to_string(),
+                    }
+                    .into())
+                }
+            }
+        }
     }
 }
 
@@ -675,12 +735,12 @@ impl Simulation {
 
     /// Free-running modes with `episode_pause`: waits it out (simulated time runs on as
     /// much, times the real-time factor), then starts the next episode, paced from now.
-    async fn pause_then_start(&mut self, out: &mut impl SimOutputs) -> Result<()> {
+    fn pause_then_start<T: Transport>(&mut self, t: &T, out: &mut impl SimOutputs) -> Result<()> {
         if !std::mem::take(&mut self.start_pending) {
             return Ok(());
         }
         let pause = self.config.episode_pause;
-        tokio::time::sleep(Duration::from_secs_f64(pause)).await;
+        t.idle(Duration::from_secs_f64(pause));
         self.time_offset += pause * if self.config.rate > 0.0 { self.config.rate } else { 1.0 };
         self.paced_from = Some((Instant::now(), self.summary.steps));
         self.start_episode(out)
@@ -784,10 +844,11 @@ impl Simulation {
         Some(from + Duration::from_secs_f64(sim_elapsed / rate)).filter(|due| *due > Instant::now())
     }
 
-    async fn throttle(&mut self) {
+    /// Applies the live parameters, then waits until the next step is due ([`Self::due`]).
+    fn throttle<T: Transport>(&mut self, t: &T) {
         self.apply_live_parameters();
         if let Some(due) = self.due() {
-            tokio::time::sleep_until(due.into()).await;
+            t.idle(due.saturating_duration_since(Instant::now()));
         }
     }
 
@@ -831,183 +892,209 @@ impl Simulation {
     }
 }
 
-/// Publishing a monitoring sample: dropping it is fine when a slow reader is behind.
-fn monitor<M>(result: ros2_client::WriteResult<(), M>, dropped: &mut u64) {
-    match result {
-        Ok(()) => {}
-        Err(WriteError::WouldBlock { .. }) => {
-            *dropped += 1;
-            if dropped.is_power_of_two() {
-                tracing::debug!("{dropped} monitoring samples dropped for a slow reader");
-            }
-        }
-        Err(e) => tracing::warn!("publishing a monitoring sample failed: {e}"),
-    }
-}
+/// How often lock-step looks at `reset` and the shutdown flag while it waits for an action.
+const POLL: Duration = Duration::from_millis(50);
 
-/// Publishing on a control topic: retried while readers are behind, never dropped, but
-/// given up when the node is asked to stop.
-fn publish_control<M: serde::Serialize>(
-    publisher: &Publisher<M>,
-    topic: &str,
-    msg: M,
-    shutdown: &Shutdown,
-) -> Result<()> {
-    let mut msg = msg;
-    let mut waits = 0u32;
-    loop {
-        match publisher.publish(msg) {
-            Ok(()) => return Ok(()),
-            Err(WriteError::WouldBlock { .. }) if shutdown.requested() => return Ok(()),
-            Err(WriteError::WouldBlock { data }) => {
-                waits += 1;
-                if waits == 10 {
-                    tracing::warn!("{topic}: a reliable reader has not acknowledged for 1 s");
-                }
-                msg = data;
-            }
-            Err(e) => {
-                return Err(liayn_ros::Error::Publish {
-                    topic: topic.to_owned(),
-                    reason: e.to_string(),
-                }
-                .into())
-            }
-        }
-    }
-}
-
-/// Runs the simulator node until its step or episode budget is spent or a signal asks
-/// it to stop.
-pub fn run(setup: NodeSetup) -> Result<SimSummary> {
+/// Runs the simulator node on DDS until its step or episode budget is spent or a signal
+/// asks it to stop.
+pub fn run(setup: NodeSetup) -> anyhow::Result<SimSummary> {
     let config = SimConfig::from_params(&setup.params)?;
-    let mut sim = Simulation::new(config.clone())?;
-    let (context, mut node) = setup.create_node()?;
-    sim.live = node.live_parameters();
-
-    let (joint_states, _) = node.publisher::<JointState>("joint_states", qos::state_stream())?;
-    let clock = if config.publish_clock {
-        Some(node.publisher::<Clock>("/clock", qos::clock())?.0)
-    } else {
-        None
-    };
-    let (step, step_topic) = node.publisher::<EnvStep>("step", qos::control())?;
-    let (resets, reset_topic) = node.subscription::<Reset>("reset", qos::control())?;
-    let actions = match config.policy {
-        Policy::None => Some(node.subscription::<Action>("action", qos::control())?),
-        Policy::Random | Policy::Commands => None,
-    };
-    let commands = match config.policy {
-        Policy::Commands => {
-            let map = liayn_env::CommandLayout::new(&sim.env, &config.command_joints)
-                .map_err(|problem| setup.params.invalid("command_joints", problem))?;
-            let (sub, topic) = node.subscription::<Float64MultiArray>("commands", qos::state_stream())?;
-            tracing::info!("free-running at rate {}, applying the newest command of {topic}", config.rate);
-            Some((sub, topic, map))
-        }
-        _ => None,
-    };
-    let mut out = Outputs {
-        joint_states,
-        clock,
-        step,
-        step_topic,
-        dropped: 0,
-        shutdown: setup.shutdown.clone(),
-    };
-
+    let (context, node) = setup.create_node()?;
+    let mut transport = Dds::new(node)?;
     tracing::info!(
-        "{} on {} (domain {}): env {}, seed {}, policy {:?}, publishing {} and {}",
-        NODE_NAME,
-        node.fully_qualified_name(),
-        context.domain_id(),
-        config.env,
-        config.seed,
-        config.policy,
-        out.step_topic,
-        node.resolve("joint_states")?,
+        "{NODE_NAME} on {} (domain {})",
+        transport.fully_qualified_name(),
+        context.domain_id()
     );
-    let spinning = node.start_spinner()?;
-    let shutdown = setup.shutdown.clone();
-    let result = spinning.run(async {
-        match &actions {
-            Some((actions, action_topic)) => {
-                let topics = LockStepTopics {
-                    actions,
-                    action_topic,
-                    resets: &resets,
-                    reset_topic: &reset_topic,
-                };
-                lock_step(&mut sim, &mut out, &node, topics, &shutdown).await
-            }
-            None => free_run(&mut sim, &mut out, &resets, commands.as_ref(), &shutdown).await,
-        }?;
-        // Done by its own limits: the last steps may still be on their way (a reliable
-        // writer resends until acknowledged, which needs the participant alive, and
-        // ros2-client does not expose the writer's wait for acknowledgements). Stay up a
-        // moment before leaving the graph, so a recorder gets the final episode whole.
-        if !shutdown.requested() {
-            tokio::time::sleep(FINAL_LINGER).await;
+    let summary = serve(&mut transport, config, &setup.shutdown);
+    transport.finish();
+    drop(context);
+    summary
+}
+
+/// The simulator's loop on any transport (DDS, or the composed graph's in-process bus):
+/// lock-step with an agent (`policy: none`), or free-running (`random`, `commands`), until
+/// its step or episode budget is spent or `shutdown` is requested.
+pub fn serve<T: Transport>(t: &mut T, config: SimConfig, shutdown: &Shutdown) -> anyhow::Result<SimSummary> {
+    let mut sim = Simulation::new(config)?;
+    sim.live = t.live_parameters().unwrap_or_default();
+    let mut out = Outputs::open(t, sim.config.publish_clock, shutdown)?;
+    let mut resets = t.subscription::<Reset>("reset", QosKind::Control)?;
+    tracing::info!(
+        "{NODE_NAME}: env {}, seed {}, policy {:?}, publishing {} and {}",
+        sim.config.env,
+        sim.config.seed,
+        sim.config.policy,
+        out.step.topic(),
+        out.joint_states.topic(),
+    );
+    let finished = match sim.config.policy {
+        Policy::None => {
+            let mut actions = t.subscription::<Action>("action", QosKind::Control)?;
+            lock_step(t, &mut sim, &mut out, &mut actions, &mut resets, shutdown)
         }
-        Ok(())
-    });
+        Policy::Random => free_run(t, &mut sim, &mut out, &mut resets, None, shutdown),
+        Policy::Commands => {
+            let layout = liayn_env::CommandLayout::new(&sim.env, &sim.config.command_joints).map_err(|problem| {
+                anyhow::anyhow!("parameter `command_joints` ({:?}): {problem}", sim.config.command_joints)
+            })?;
+            let mut commands = t.subscription::<Float64MultiArray>("commands", QosKind::Monitor)?;
+            tracing::info!(
+                "free-running at rate {}, applying the newest command of {}",
+                sim.config.rate,
+                commands.topic()
+            );
+            free_run(t, &mut sim, &mut out, &mut resets, Some((&mut commands, &layout)), shutdown)
+        }
+    };
+    if finished.is_ok() && !shutdown.requested() {
+        out.flush();
+    }
     if out.dropped > 0 {
-        tracing::info!(
-            "{} monitoring samples dropped for slow readers",
-            out.dropped
-        );
+        tracing::info!("{} monitoring samples dropped for slow readers", out.dropped);
     }
     sim.report_progress(true);
-    let summary = sim.finish();
-    // Endpoints first, then the node (and its spinner), then the participant.
-    drop((out, actions, resets, commands));
-    spinning.finish(node);
-    drop(context);
-    result.map(|()| summary)
+    finished.map(|()| sim.finish())
 }
 
-async fn free_run(
+/// Takes every `reset` request waiting; true if any restarted the episode.
+fn take_resets(sim: &mut Simulation, out: &mut Outputs, resets: &mut Subscription<Reset>) -> anyhow::Result<bool> {
+    let mut any = false;
+    loop {
+        match resets.try_recv() {
+            Ok(Some(request)) => {
+                sim.reset(out, &request)?;
+                any = true;
+            }
+            Ok(None) => return Ok(any),
+            Err(e) => {
+                tracing::error!("{}: {e}", resets.topic());
+                return Ok(any);
+            }
+        }
+    }
+}
+
+/// Waits until `wanted` readers (at least one: the agent) are matched on `step`, saying
+/// every [`AGENT_WAIT_REPORT_EVERY`] what it waits for: a simulator waits for its agent as
+/// long as it takes, as a robot does for its controller. False if asked to stop first.
+fn wait_for_agent<T: Transport>(t: &T, out: &Outputs, wanted: usize, action_topic: &str, shutdown: &Shutdown) -> bool {
+    let since = Instant::now();
+    let mut report = since + AGENT_WAIT_REPORT_EVERY;
+    while out.step.subscription_count() < wanted.max(1) {
+        if shutdown.requested() {
+            return false;
+        }
+        if Instant::now() >= report {
+            report += AGENT_WAIT_REPORT_EVERY;
+            tracing::info!(
+                "lock-step: still no agent after {:.0} s: waiting for {} subscriber(s) of {} (and a publisher on {action_topic})",
+                since.elapsed().as_secs_f64(),
+                wanted.max(1),
+                out.step.topic(),
+            );
+        }
+        t.idle(Duration::from_millis(20));
+    }
+    if wanted > 1 {
+        // Everyone who must see the first step (a recorder besides the agent): the re-send
+        // would reach them later, but a recording should start at step 0. Matching is
+        // one-sided: our writer has seen their readers, they may not yet have seen our
+        // writer and would drop what comes first.
+        t.idle(Duration::from_millis(500));
+    }
+    !shutdown.requested()
+}
+
+/// Lock-step: publish a step, apply the first action that answers it, publish the next.
+/// A stale answer or a bad action is logged and dropped; an unanswered step is published
+/// again (with its joint state and time) after `resend_period` seconds, so an agent that
+/// joins late or restarts picks the loop up.
+fn lock_step<T: Transport>(
+    t: &T,
     sim: &mut Simulation,
     out: &mut Outputs,
-    resets: &ros2_client::Subscription<Reset>,
-    commands: Option<&(ros2_client::Subscription<Float64MultiArray>, String, liayn_env::CommandLayout)>,
+    actions: &mut Subscription<Action>,
+    resets: &mut Subscription<Reset>,
     shutdown: &Shutdown,
-) -> Result<()> {
+) -> anyhow::Result<()> {
+    let action_topic = actions.topic().to_owned();
+    tracing::info!("lock-step: waiting for an agent on {action_topic}");
+    if !wait_for_agent(t, out, sim.config.wait_for_subscribers, &action_topic, shutdown) {
+        return Ok(());
+    }
+    let resend_period = Duration::from_secs_f64(sim.config.resend_period);
+    sim.start_episode(out)?;
+    let mut answered = false;
+    'run: while !sim.done() {
+        let mut since = Instant::now();
+        let mut published = since;
+        let mut reported = false;
+        let action = loop {
+            if shutdown.requested() {
+                break 'run;
+            }
+            if take_resets(sim, out, resets)? {
+                since = Instant::now();
+                (published, reported) = (since, false);
+            }
+            let msg = match actions.recv_timeout(POLL) {
+                Ok(Some(msg)) => msg,
+                Ok(None) => {
+                    if !resend_period.is_zero() && since.elapsed() >= resend_period {
+                        let p = sim.pending();
+                        log_resend(answered, &action_topic, resend_period.as_secs_f64(),
+                            published.elapsed().as_secs_f64(), (p.episode, p.step), &mut reported);
+                        sim.resend(out)?;
+                        since = Instant::now();
+                    }
+                    continue;
+                }
+                Err(e) => {
+                    tracing::error!("{action_topic}: {e}");
+                    continue;
+                }
+            };
+            match sim.answer(&msg) {
+                Ok(()) => {
+                    answered = true;
+                    break msg.data;
+                }
+                Err(r) => sim.log_rejection(&r, &action_topic),
+            }
+        };
+        sim.throttle(t);
+        sim.apply(out, action)?;
+    }
+    Ok(())
+}
+
+/// Free-running: at `rate` (real time at 1; as fast as it goes at 0), a uniform random
+/// action (`policy: random`) or the newest command received, held (`policy: commands`;
+/// zeros until the first).
+fn free_run<T: Transport>(
+    t: &T,
+    sim: &mut Simulation,
+    out: &mut Outputs,
+    resets: &mut Subscription<Reset>,
+    mut commands: Option<(&mut Subscription<Float64MultiArray>, &liayn_env::CommandLayout)>,
+    shutdown: &Shutdown,
+) -> anyhow::Result<()> {
     let mut rng = StdRng::seed_from_u64(sim.config.seed);
-    let (low, high) = (
-        sim.env.action_low().to_vec(),
-        sim.env.action_high().to_vec(),
-    );
-    // Policy commands: zeros until the first command, then the newest one, held.
+    let (low, high) = (sim.env.action_low().to_vec(), sim.env.action_high().to_vec());
     let mut held: Option<Vec<f64>> = None;
     sim.start_episode(out)?;
     while !sim.done() && !shutdown.requested() {
-        while let Ok(Some((request, _))) = resets.take() {
-            sim.reset(out, &request)?;
-        }
-        sim.throttle().await;
-        let action = match commands {
+        take_resets(sim, out, resets)?;
+        sim.throttle(t);
+        let action = match &mut commands {
             None => low
                 .iter()
                 .zip(&high)
                 .map(|(lo, hi)| rng.random_range(*lo..=*hi))
                 .collect(),
-            Some((sub, topic, map)) => {
-                while let Ok(Some((command, _))) = sub.take() {
-                    sim.summary.commands += 1;
-                    match map.action_of(&command.data) {
-                        Ok(action) => held = Some(action),
-                        Err(problem) => {
-                            sim.summary.rejected_commands += 1;
-                            if sim.summary.rejected_commands.is_power_of_two() {
-                                tracing::error!(
-                                    "refused a command on {topic}: {problem} ({} refused so far)",
-                                    sim.summary.rejected_commands
-                                );
-                            }
-                        }
-                    }
-                }
+            Some((sub, layout)) => {
+                take_commands(sim, sub, layout, &mut held);
                 match &held {
                     Some(action) => action.clone(),
                     None => {
@@ -1018,139 +1105,42 @@ async fn free_run(
             }
         };
         sim.apply(out, action)?;
-        sim.pause_then_start(out).await?;
-        if sim.summary.steps.is_multiple_of(64) {
-            // Let the spinner (discovery, parameter services) run.
-            tokio::task::yield_now().await;
-        }
+        sim.pause_then_start(t, out)?;
     }
     Ok(())
 }
 
-/// What lock-step reads.
-struct LockStepTopics<'a> {
-    actions: &'a ros2_client::Subscription<Action>,
-    action_topic: &'a str,
-    resets: &'a ros2_client::Subscription<Reset>,
-    reset_topic: &'a str,
-}
-
-async fn lock_step(
+/// Takes the commands received since the last step; the newest valid one is held.
+fn take_commands(
     sim: &mut Simulation,
-    out: &mut Outputs,
-    node: &RosNode,
-    topics: LockStepTopics<'_>,
-    shutdown: &Shutdown,
-) -> Result<()> {
-    let LockStepTopics {
-        actions,
-        action_topic,
-        resets,
-        reset_topic,
-    } = topics;
-    tracing::info!("lock-step: waiting for an agent on {action_topic}");
-    // Publish the first step once someone listens; the periodic re-send covers a reader
-    // that matched us but that we have not matched yet.
-    // One stop future and one timer for the whole run: re-arming them per step is cheaper
-    // than making new ones (each is a registration with the reactor).
-    let stop = shutdown.wait().fuse();
-    futures::pin_mut!(stop);
-    // A simulator waits for its agent as long as it takes (a robot for its controller),
-    // saying every 10 s what it waits for.
-    {
-        let waiting_since = Instant::now();
-        let first_reader = out.step.wait_for_subscription(node.inner()).fuse();
-        futures::pin_mut!(first_reader);
-        loop {
-            futures::select! {
-                () = first_reader => break,
-                _ = FutureExt::fuse(tokio::time::sleep(AGENT_WAIT_REPORT_EVERY)) => tracing::info!(
-                    "lock-step: still no agent after {:.0} s: waiting for a subscriber of {} (and a publisher on {action_topic})",
-                    waiting_since.elapsed().as_secs_f64(),
-                    out.step_topic,
-                ),
-                () = stop => return Ok(()),
-            }
-        }
-    }
-    let wanted = sim.config.wait_for_subscribers;
-    if wanted > 1 {
-        // Everyone who must see the first step (a recorder besides the agent): the re-send
-        // would reach them later, but a recording should start at step 0.
-        while out.step.get_subscription_count(node.inner()) < wanted {
-            futures::select! {
-                _ = FutureExt::fuse(tokio::time::sleep(Duration::from_millis(20))) => {}
-                () = stop => return Ok(()),
-            }
-        }
-        // Matching is one-sided: our writer has seen their readers, they may not yet have
-        // seen our writer and would drop what comes first.
-        futures::select! {
-            _ = FutureExt::fuse(tokio::time::sleep(Duration::from_millis(500))) => {}
-            () = stop => return Ok(()),
-        }
-    }
-    let action_stream = actions.async_stream();
-    let reset_stream = resets.async_stream();
-    futures::pin_mut!(action_stream, reset_stream);
-    let resend_period = Duration::from_secs_f64(sim.config.resend_period);
-    // One timer for the whole run, re-armed at each step: cheaper than a new one per step.
-    let resend_enabled = sim.config.resend_period > 0.0;
-    let resend_timer = tokio::time::sleep(resend_period);
-    futures::pin_mut!(resend_timer);
-    sim.start_episode(out)?;
-    let mut answered = false;
-    while !sim.done() {
-        if resend_enabled {
-            resend_timer.as_mut().reset(tokio::time::Instant::now() + resend_period);
-        }
-        let mut published = Instant::now();
-        let mut reported = false;
-        let action = loop {
-            tokio::select! {
-                received = action_stream.select_next_some() => {
-                    let msg = match received {
-                        Ok((msg, _info)) => msg,
-                        Err(e) => {
-                            node.log(LogLevel::Error, &format!("unreadable message on {action_topic}: {e}"));
-                            continue;
-                        }
-                    };
-                    match sim.answer(&msg) {
-                        Ok(()) => {
-                            answered = true;
-                            break msg.data;
-                        }
-                        Err(r @ Rejection::Invalid { .. }) => node.log(LogLevel::Error, &r.describe(&action_topic)),
-                        Err(r) => sim.log_rejection(&r, &action_topic),
-                    }
-                }
-                received = reset_stream.select_next_some() => {
-                    match received {
-                        Ok((request, _)) => {
-                            sim.reset(out, &request)?;
-                            (published, reported) = (Instant::now(), false);
-                        }
-                        Err(e) => node.log(LogLevel::Error, &format!("unreadable message on {reset_topic}: {e}")),
-                    }
-                }
-                () = resend_timer.as_mut(), if resend_enabled => {
-                    resend_timer.as_mut().reset(tokio::time::Instant::now() + resend_period);
-                    log_resend(answered, &action_topic, sim.config.resend_period,
-                        published.elapsed().as_secs_f64(), (sim.pending.episode, sim.pending.step), &mut reported);
-                    // The whole frame: a late joiner also wants the state and the time.
-                    sim.resend(out)?;
-                }
-                () = &mut stop => return Ok(()),
+    sub: &mut Subscription<Float64MultiArray>,
+    layout: &liayn_env::CommandLayout,
+    held: &mut Option<Vec<f64>>,
+) {
+    loop {
+        let command = match sub.try_recv() {
+            Ok(Some(command)) => command,
+            Ok(None) => return,
+            Err(e) => {
+                tracing::error!("{}: {e}", sub.topic());
+                return;
             }
         };
-        sim.throttle().await;
-        sim.apply(out, action)?;
-        if shutdown.requested() {
-            break;
+        sim.summary.commands += 1;
+        match layout.action_of(&command.data) {
+            Ok(action) => *held = Some(action),
+            Err(problem) => {
+                sim.summary.rejected_commands += 1;
+                if sim.summary.rejected_commands.is_power_of_two() {
+                    tracing::error!(
+                        "refused a command on {}: {problem} ({} refused so far)",
+                        sub.topic(),
+                        sim.summary.rejected_commands
+                    );
+                }
+            }
         }
     }
-    Ok(())
 }
 
 #[cfg(test)]
@@ -1324,5 +1314,86 @@ mod tests {
         assert!(out.steps.last().unwrap().is_last());
         assert_eq!(summary.returns.len(), 2);
         assert_eq!(summary.returns[0], out.steps[last_of_first].episode_return);
+    }
+
+    // The loop on the composed graph's in-process bus.
+    use liayn_ros::launch::NodeSetup;
+    use liayn_ros::params::ParamValue;
+    use liayn_ros::ros_args::RosArgs;
+    use liayn_transport::{Bus, InProcess};
+
+    fn sim_config(extra: &[(&'static str, ParamValue)]) -> (NodeSetup, SimConfig) {
+        let mut flags = vec![("env", "test", ParamValue::String("InvertedDoublePendulum".into()))];
+        flags.extend(extra.iter().map(|(k, v)| (*k, "test", v.clone())));
+        let setup = NodeSetup::new(
+            NODE_NAME,
+            declarations(),
+            RosArgs::default(),
+            &flags,
+        )
+        .unwrap();
+        let config = SimConfig::from_params(&setup.params).unwrap();
+        (setup, config)
+    }
+
+    #[test]
+    fn lock_step_on_the_bus_answers_each_step_drops_stale_and_bad_actions_and_resends() {
+        let bus = Bus::new();
+        let (setup, config) = sim_config(&[
+            ("max_episodes", ParamValue::Integer(1)),
+            ("resend_period", ParamValue::Double(0.2)),
+        ]);
+        let mut t = InProcess::for_setup(bus.clone(), &setup);
+        let shutdown = setup.shutdown.clone();
+        let sim = std::thread::spawn(move || serve(&mut t, config, &shutdown));
+
+        let (agent_setup, _) = sim_config(&[]);
+        let mut agent = InProcess::for_setup(bus, &agent_setup);
+        let mut steps = agent.subscription::<EnvStep>("step", QosKind::Control).unwrap();
+        let actions = agent.publisher::<Action>("action", QosKind::Control).unwrap();
+        let next = |steps: &mut liayn_transport::Subscription<EnvStep>| loop {
+            if let Some(s) = steps.recv_timeout(Duration::from_secs(5)).unwrap() {
+                break s;
+            }
+            panic!("no step within 5 s");
+        };
+        let first = next(&mut steps);
+        assert_eq!((first.episode, first.step), (0, 0));
+        // Unanswered: the same step comes again.
+        let again = next(&mut steps);
+        assert_eq!(again, first);
+        let answer = |step: &EnvStep, data: Vec<f64>| Action {
+            episode: step.episode,
+            step: step.step,
+            data,
+            ..Action::default()
+        };
+        actions.publish(answer(&EnvStep { step: 7, ..first.clone() }, vec![0.0])).unwrap();
+        actions.publish(answer(&first, vec![f64::NAN])).unwrap();
+        actions.publish(answer(&first, vec![0.0, 0.0])).unwrap();
+        let mut step = first;
+        let mut seen = 1;
+        loop {
+            actions.publish(answer(&step, vec![1.0])).unwrap();
+            // Re-sends of the step just answered are skipped, not answered twice.
+            let next_step = loop {
+                let s = next(&mut steps);
+                if s != step {
+                    break s;
+                }
+            };
+            assert_eq!(next_step.step, step.step + 1);
+            step = next_step;
+            seen += 1;
+            if step.is_last() {
+                break;
+            }
+        }
+        let summary = sim.join().unwrap().unwrap();
+        assert_eq!(summary.episodes, 1);
+        assert_eq!(summary.steps + 1, seen);
+        assert_eq!((summary.foreign_actions, summary.stale_actions), (1, 0));
+        assert_eq!(summary.rejected_actions, 2);
+        assert!(summary.published >= seen + 1, "{summary:?}");
     }
 }

@@ -21,7 +21,7 @@ use liayn_ros::node::{RosNode, Spinning};
 use ros2_client::Gid;
 use ros2_client::{MessageInfo, WriteError};
 
-use crate::qos::{QosKind, EVENTS_WAIT, LATEST_WAIT, STREAM_WAIT};
+use crate::qos::QosKind;
 use crate::transport::{
     Error, Message, PublishBackend, PublishError, Publisher, RecvError, SubscribeBackend,
     Subscription, Transport,
@@ -88,11 +88,7 @@ impl Transport for Dds {
             .node
             .borrow_mut()
             .publisher::<M>(topic, kind.profile())?;
-        let waited = match kind {
-            QosKind::Latest => LATEST_WAIT,
-            QosKind::Stream => STREAM_WAIT,
-            QosKind::Events => EVENTS_WAIT,
-        };
+        let waited = kind.wait();
         Ok(Publisher::new(
             name,
             kind,

@@ -114,7 +114,7 @@ impl<M: Clone> Topic<M> {
                 }
                 state.latest = Some(msg);
             }
-            QosKind::Events => {
+            QosKind::Events | QosKind::Control | QosKind::Monitor => {
                 for q in state.queues.values_mut() {
                     if q.len() >= depth {
                         q.pop_front();

@@ -1,10 +1,15 @@
-//! The three kinds of topic the nodes use, and what each means on either transport.
+//! The five kinds of topic the nodes use, and what each means on either transport.
 //!
 //! | kind | carries | DDS profile | in-process | publisher when a reader is behind |
 //! |---|---|---|---|---|
 //! | [`QosKind::Latest`] | weights | reliable, transient local, keep last 1 | one slot per subscriber, replaced; a new subscriber gets the current value at once | never waits in-process; DDS waits up to [`LATEST_WAIT`] for the previous version's ack, then [`PublishError::Backpressure`] |
 //! | [`QosKind::Stream`] | transitions | reliable, volatile, keep last [`STREAM_DEPTH`] | a bounded queue of [`STREAM_DEPTH`] per subscriber | waits up to [`STREAM_WAIT`] for room, then [`PublishError::Backpressure`] with the message given back |
 //! | [`QosKind::Events`] | evaluations, diagnostics | reliable, volatile, keep last [`EVENTS_DEPTH`] | a queue of [`EVENTS_DEPTH`] per subscriber, oldest overwritten | never waits (DDS: up to [`EVENTS_WAIT`]) |
+//! | [`QosKind::Control`] | lock-step `step`, `action`, `reset` | [`liayn_ros::qos::control`]: reliable, volatile, keep last [`CONTROL_DEPTH`] | a queue of [`CONTROL_DEPTH`] per subscriber, oldest overwritten (lock-step has one step in flight) | DDS: waits up to [`CONTROL_WAIT`], then [`PublishError::Backpressure`], and the simulator tries again |
+//! | [`QosKind::Monitor`] | `joint_states`, `/clock`, `commands` | [`liayn_ros::qos::state_stream`]: reliable, volatile, keep last [`MONITOR_DEPTH`], failing at once when full | a queue of [`MONITOR_DEPTH`] per subscriber, oldest overwritten | never waits: DDS reports back-pressure at once and the sample is dropped, as keep-last does in other DDS implementations |
+//!
+//! `Control` and `Monitor` are the profiles that ROS 2 tools match for the simulator's
+//! topics (`ros2 topic echo`, `ros2 bag record`, rclpy and Cyclone peers in the tests).
 //!
 //! A stream never loses a message silently: in-process the publisher gets the
 //! back-pressure error; over DDS a reader's history can still overwrite samples its
@@ -29,6 +34,10 @@ pub enum QosKind {
     Stream,
     /// Occasional events (evaluations, diagnostics).
     Events,
+    /// Lock-step control between a simulator (or robot) and its agent.
+    Control,
+    /// Monitoring streams published every step, which must never slow the publisher.
+    Monitor,
 }
 
 /// Queue depth of a stream, per subscriber (and the DDS history depth).
@@ -43,6 +52,12 @@ pub const EVENTS_DEPTH: usize = 10;
 pub const LATEST_WAIT: Duration = Duration::from_millis(20);
 /// DDS only: how long an events writer waits for room.
 pub const EVENTS_WAIT: Duration = Duration::from_millis(100);
+/// Depth of a lock-step control topic (liayn_ros's `qos::control`).
+pub const CONTROL_DEPTH: usize = 64;
+/// DDS only: how long a control writer waits for room before it reports back-pressure.
+pub const CONTROL_WAIT: Duration = Duration::from_millis(100);
+/// Depth of a monitoring stream (liayn_ros's `qos::state_stream`, the ROS 2 default).
+pub const MONITOR_DEPTH: usize = 10;
 
 impl QosKind {
     /// The queue depth per subscriber.
@@ -51,16 +66,32 @@ impl QosKind {
             QosKind::Latest => 1,
             QosKind::Stream => STREAM_DEPTH,
             QosKind::Events => EVENTS_DEPTH,
+            QosKind::Control => CONTROL_DEPTH,
+            QosKind::Monitor => MONITOR_DEPTH,
+        }
+    }
+
+    /// DDS only: how long a publisher of this kind waits for room before it reports
+    /// back-pressure (zero: at once).
+    pub fn wait(self) -> Duration {
+        match self {
+            QosKind::Latest => LATEST_WAIT,
+            QosKind::Stream => STREAM_WAIT,
+            QosKind::Events => EVENTS_WAIT,
+            QosKind::Control => CONTROL_WAIT,
+            QosKind::Monitor => Duration::ZERO,
         }
     }
 
     /// The DDS profile of this kind, for writers and readers alike.
     pub fn profile(self) -> QosProfile {
-        let (durability, wait) = match self {
-            QosKind::Latest => (Durability::TransientLocal, LATEST_WAIT),
-            QosKind::Stream => (Durability::Volatile, STREAM_WAIT),
-            QosKind::Events => (Durability::Volatile, EVENTS_WAIT),
+        let durability = match self {
+            QosKind::Latest => Durability::TransientLocal,
+            QosKind::Stream | QosKind::Events => Durability::Volatile,
+            QosKind::Control => return liayn_ros::qos::control(),
+            QosKind::Monitor => return liayn_ros::qos::state_stream(),
         };
+        let wait = self.wait();
         QosProfile::publisher_default()
             .reliability_reliable(WhenFull::Wait(wait))
             .durability(durability)
@@ -98,5 +129,26 @@ mod tests {
             QosKind::Events.profile().history,
             History::KeepLast { depth: 10 }
         );
+    }
+
+    #[test]
+    fn the_simulators_kinds_are_the_profiles_ros_tools_match() {
+        let control = QosKind::Control.profile();
+        assert_eq!(control.history, History::KeepLast { depth: CONTROL_DEPTH });
+        assert_eq!(
+            control.reliability,
+            Reliability::Reliable {
+                when_full: WhenFull::Wait(CONTROL_WAIT)
+            }
+        );
+        let monitor = QosKind::Monitor.profile();
+        assert_eq!(monitor.history, History::KeepLast { depth: MONITOR_DEPTH });
+        assert_eq!(
+            monitor.reliability,
+            Reliability::Reliable {
+                when_full: WhenFull::Fail
+            }
+        );
+        assert_eq!(monitor.durability, Durability::Volatile);
     }
 }
