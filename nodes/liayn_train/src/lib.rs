@@ -6,10 +6,12 @@
 //! | [`config`] | [`TrainConfig`]: every hyper-parameter and ablation switch, paper defaults, ROS 2 params YAML |
 //! | [`worker`] | a rollout worker: env, seeds, exploration noise, replay |
 //! | [`demos`] | demonstration sources, temporal dropout, absorbing wrapping of expert pairs |
-//! | [`trainer`] | the state of a run and one iteration of Algorithm 1 (D steps, agent steps), the evaluation |
+//! | [`trainer`] | the state of a run, composed of its parts, and one iteration of Algorithm 1 (D steps, agent steps) |
+//! | [`progress`] | where a run stands: iterations, env steps, evaluations, the warm-up, the next checkpoint |
+//! | [`evaluation`] | the evaluation protocol and the record of a run's evaluations |
 //! | [`run`] | a run: the iterations to the budget, evaluations, checkpoints, progress, live settings |
 //! | [`bc`] | behaviour cloning (`mode: bc`), the baseline: the same actor, normaliser and demonstrations |
-//! | [`checkpoint`] | exact checkpoints of a run's whole state, resume |
+//! | [`checkpoint`] | exact checkpoints of a run's whole state, composed of what each part saves (`state`), resume |
 //! | [`tensor_files`] | safetensors files read back checked, the checkpoint directory and its manifest |
 //! | [`policy`] | trained policies: the actor and normaliser, exported and loaded |
 //! | [`onnx`] | a policy as an ONNX model |
@@ -40,12 +42,15 @@ pub mod config;
 pub mod demos;
 pub mod diagnostics;
 pub mod error;
+pub mod evaluation;
 pub mod metrics;
 pub mod onnx;
 pub mod policy;
+pub mod progress;
 pub mod provenance;
 pub mod robustness;
 pub mod run;
+mod state;
 pub mod tensor_files;
 pub mod trainer;
 pub mod worker;

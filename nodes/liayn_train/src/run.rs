@@ -88,19 +88,17 @@ impl Trainer {
         if live.eval_every != self.cfg.eval_every && live.eval_every > 0 {
             say(format!(
                 "liayn_train: eval.every {} -> {} (from iteration {})",
-                self.cfg.eval_every, live.eval_every, self.iteration
+                self.cfg.eval_every, live.eval_every, self.progress.iterations()
             ));
             self.cfg.eval_every = live.eval_every;
         }
         if live.checkpoint_every != self.cfg.checkpoint_every {
             say(format!(
                 "liayn_train: checkpoint.every_env_steps {} -> {} (at env step {})",
-                self.cfg.checkpoint_every, live.checkpoint_every, self.env_steps
+                self.cfg.checkpoint_every, live.checkpoint_every, self.progress.env_steps()
             ));
             self.cfg.checkpoint_every = live.checkpoint_every;
-            if live.checkpoint_every > 0 {
-                self.next_checkpoint = (self.env_steps / live.checkpoint_every + 1) * live.checkpoint_every;
-            }
+            self.progress.reschedule_checkpoints(live.checkpoint_every);
         }
     }
 
@@ -122,7 +120,7 @@ impl Trainer {
                 .unwrap_or_else(|_| ProgressStyle::default_bar())
                 .progress_chars("=> "),
         );
-        pb.set_position(self.env_steps);
+        pb.set_position(self.progress.env_steps());
         pb
     }
 
@@ -141,7 +139,7 @@ impl Trainer {
             self.cfg.seed,
             dir.display(),
             if resumed {
-                format!(" at iteration {}", self.iteration)
+                format!(" at iteration {}", self.progress.iterations())
             } else {
                 String::new()
             },
@@ -160,7 +158,7 @@ impl Trainer {
     /// Holds the run while the live `paused` is set (or until asked to stop); how long.
     fn pause(&mut self, live: &mut LiveSettings, observer: &mut dyn Observer, say: &dyn Fn(String)) -> Duration {
         let paused_at = Instant::now();
-        say(format!("liayn_train: paused at iteration {} (parameter paused)", self.iteration));
+        say(format!("liayn_train: paused at iteration {} (parameter paused)", self.progress.iterations()));
         while live.paused && !observer.should_stop() {
             std::thread::sleep(Duration::from_millis(50));
             observer.adjust(live);
@@ -168,7 +166,7 @@ impl Trainer {
         }
         say(format!(
             "liayn_train: resumed at iteration {} after {:.1} s paused",
-            self.iteration,
+            self.progress.iterations(),
             paused_at.elapsed().as_secs_f64()
         ));
         paused_at.elapsed()
@@ -184,7 +182,7 @@ impl Trainer {
         };
         let mut line = format!(
             "it {:>8} | env steps {:>9} | eval return {:>9.2} +- {:>7.2} (len {:>6.1}) | critic {:.4} q1 {:.2}",
-            self.iteration, self.env_steps, eval.return_mean, eval.return_std, eval.length_mean, get("critic_loss"), get("q1_mean"),
+            self.progress.iterations(), self.progress.env_steps(), eval.return_mean, eval.return_std, eval.length_mean, get("critic_loss"), get("q1_mean"),
         );
         if self.disc.is_some() {
             line += &format!(
@@ -232,10 +230,10 @@ impl Trainer {
         let params = dir.join("params.yaml");
         std::fs::write(&params, self.cfg.to_yaml()).map_err(io_err(&params))?;
         let csv_path = dir.join("metrics.csv");
-        let resumed = self.iteration > 0;
-        let start = if resumed { format!("resumed at iteration {}", self.iteration) } else { "fresh".to_owned() };
+        let resumed = self.progress.iterations() > 0;
+        let start = if resumed { format!("resumed at iteration {}", self.progress.iterations()) } else { "fresh".to_owned() };
         crate::provenance::record_start(dir, &format!("liayn train, {start}"))?;
-        let mut csv = CsvLog::open(&csv_path, resumed.then_some(self.evaluations))?;
+        let mut csv = CsvLog::open(&csv_path, resumed.then_some(self.progress.evaluations()))?;
         let total = self.cfg.total_env_steps;
         let limit_s = self.cfg.wall_clock_hours * 3600.0;
         let pb = self.progress_bar(opts.progress);
@@ -252,11 +250,11 @@ impl Trainer {
             self.announce(resumed, dir, &say);
         }
         let mut start = Instant::now();
-        let (start_steps, start_iter) = (self.env_steps, self.iteration);
-        let mut window = (Instant::now(), self.env_steps, self.iteration);
+        let (start_steps, start_iter) = (self.progress.env_steps(), self.progress.iterations());
+        let mut window = (Instant::now(), self.progress.env_steps(), self.progress.iterations());
         loop {
-            let elapsed = self.elapsed_before_s + start.elapsed().as_secs_f64();
-            if (total > 0 && self.env_steps >= total) || (limit_s > 0.0 && elapsed >= limit_s) {
+            let elapsed = self.progress.elapsed_before_s() + start.elapsed().as_secs_f64();
+            if (total > 0 && self.progress.env_steps() >= total) || (limit_s > 0.0 && elapsed >= limit_s) {
                 break;
             }
             let mut live = LiveSettings {
@@ -275,25 +273,25 @@ impl Trainer {
             if observer.should_stop() {
                 say(format!(
                     "liayn_train: stopping at iteration {} as asked; writing the checkpoint",
-                    self.iteration
+                    self.progress.iterations()
                 ));
                 break;
             }
             self.run_iteration()?;
-            pb.set_position(self.env_steps);
-            if self.iteration.is_multiple_of(self.cfg.eval_every) {
-                let best_before = self.best_eval_return;
+            pb.set_position(self.progress.env_steps());
+            if self.progress.iterations().is_multiple_of(self.cfg.eval_every) {
+                let best_before = self.record.best_return();
                 let eval = self.evaluate()?;
                 observer.evaluated(self, &eval);
-                if self.best_eval_return > best_before {
+                if self.record.best_return() > best_before {
                     let source = format!("run {}, best evaluation so far", dir.display());
                     self.export_policy(&dir.join(BEST_POLICY_DIR), source, Some(&eval))?;
                 }
                 let dt = window.0.elapsed().as_secs_f64().max(1e-9);
-                let sps = (self.env_steps - window.1) as f64 / dt;
-                let its = (self.iteration - window.2) as f64 / dt;
-                window = (Instant::now(), self.env_steps, self.iteration);
-                let wall = self.elapsed_before_s + start.elapsed().as_secs_f64();
+                let sps = (self.progress.env_steps() - window.1) as f64 / dt;
+                let its = (self.progress.iterations() - window.2) as f64 / dt;
+                window = (Instant::now(), self.progress.env_steps(), self.progress.iterations());
+                let wall = self.progress.elapsed_before_s() + start.elapsed().as_secs_f64();
                 let row = self.metrics_row(&eval, wall, sps);
                 csv.write(&row)?;
                 say(self.eval_line(&eval, &row, sps, its, wall));
@@ -305,7 +303,7 @@ impl Trainer {
             if self.checkpoint_due() {
                 self.save_checkpoint(
                     dir,
-                    self.elapsed_before_s + start.elapsed().as_secs_f64(),
+                    self.progress.elapsed_before_s() + start.elapsed().as_secs_f64(),
                     csv.rows,
                 )?;
                 plot_curve(
@@ -315,8 +313,8 @@ impl Trainer {
                 )?;
             }
         }
-        let wall = self.elapsed_before_s + start.elapsed().as_secs_f64();
-        if self.iteration > start_iter || !resumed {
+        let wall = self.progress.elapsed_before_s() + start.elapsed().as_secs_f64();
+        if self.progress.iterations() > start_iter || !resumed {
             self.save_checkpoint(dir, wall, csv.rows)?;
         }
         plot_curve(
@@ -329,18 +327,18 @@ impl Trainer {
         let dt = start.elapsed().as_secs_f64().max(1e-9);
         say(format!(
             "liayn_train: done: {} iterations, {} env steps ({:.0} steps/s this session), {:.0} s in all, best eval return {:.2}",
-            self.iteration,
-            self.env_steps,
-            (self.env_steps - start_steps) as f64 / dt,
+            self.progress.iterations(),
+            self.progress.env_steps(),
+            (self.progress.env_steps() - start_steps) as f64 / dt,
             wall,
-            self.best_eval_return
+            self.record.best_return()
         ));
         Ok(Summary {
-            iterations: self.iteration,
-            env_steps: self.env_steps,
+            iterations: self.progress.iterations(),
+            env_steps: self.progress.env_steps(),
             wall_clock_s: wall,
-            last_eval: self.last_eval.clone(),
-            best_eval_return: self.best_eval_return,
+            last_eval: self.record.last().cloned(),
+            best_eval_return: self.record.best_return(),
             run_dir: dir.clone(),
         })
     }

@@ -47,59 +47,12 @@ use crate::config::{Mode, TrainConfig};
 use crate::demos::{mean_std, DemoSource, ExpertData};
 use crate::diagnostics::{evaluation_diagnostics, DiagnosticsInputs, EvalDiagnostics};
 use crate::error::{Result, TrainError};
+pub use crate::evaluation::{run_evaluation, EvalRecord, EvalResult, ValueProbe};
+use crate::evaluation::eval_seed;
 use crate::metrics::Accumulator;
-use crate::worker::{act_clean, mix_seed, ObsNormalizer, Worker};
-
-/// The result of one evaluation of the clean actor.
-#[derive(Clone, Debug, PartialEq)]
-pub struct EvalResult {
-    pub return_mean: f64,
-    pub return_std: f64,
-    pub length_mean: f64,
-    /// Mean soft C-validity indicator at `(s, mu(s))` (imitation), NaN otherwise.
-    pub c_validity: f64,
-    /// Per episode (empty for an evaluation restored from a checkpoint).
-    pub returns: Vec<f64>,
-    pub lengths: Vec<u32>,
-}
-
-/// The reward and critic values of one evaluation ([`Trainer::value_probe`]); NaN where
-/// they do not apply (no discriminator, no absorbing states, no pairs).
-#[derive(Clone, Debug, PartialEq)]
-pub struct ValueProbe {
-    /// Mean `r_phi` and mean `Q_1` at the evaluation pairs `(s, mu(s))`.
-    pub eval_reward_mean: f64,
-    pub eval_q1_mean: f64,
-    /// `D(s_abs, 0)` and `r_phi(s_abs, 0)`.
-    pub d_absorbing: f64,
-    pub reward_absorbing: f64,
-    /// `Q_1(s_abs, 0)`, `Q_2(s_abs, 0)`: what the critics fit at the absorbing pair.
-    pub q1_absorbing: f64,
-    pub q2_absorbing: f64,
-    /// `min_i Q'_i(s_abs, 0)`: the bootstrap value at `s_abs` with `absorbing_zero_action`.
-    pub q_target_absorbing_zero: f64,
-    /// `min_i Q'_i(s_abs, mu'(s_abs))`: the bootstrap value without it.
-    pub q_target_absorbing_policy: f64,
-    /// Share of the stored transitions (all workers) whose state is `s_abs`.
-    pub replay_absorbing_fraction: f64,
-}
-
-impl Default for ValueProbe {
-    fn default() -> Self {
-        let nan = f64::NAN;
-        ValueProbe {
-            eval_reward_mean: nan,
-            eval_q1_mean: nan,
-            d_absorbing: nan,
-            reward_absorbing: nan,
-            q1_absorbing: nan,
-            q2_absorbing: nan,
-            q_target_absorbing_zero: nan,
-            q_target_absorbing_policy: nan,
-            replay_absorbing_fraction: nan,
-        }
-    }
-}
+use crate::progress::Progress;
+use crate::state::{Checkpointed, StateIn, StateOut};
+use crate::worker::{act_clean, ObsNormalizer, Worker};
 
 /// The whole learning state of a run.
 pub struct Trainer {
@@ -114,19 +67,11 @@ pub struct Trainer {
     pub(crate) param_noise: AdaptiveParamNoise,
     pub(crate) learner_rng: ChaCha8Rng,
     pub(crate) eval_env: Env,
-    /// Iterations done.
-    pub(crate) iteration: u64,
-    /// Env steps done, all workers.
-    pub(crate) env_steps: u64,
-    /// Evaluations done.
-    pub(crate) evaluations: u64,
-    /// Wall-clock seconds of training before this process (resumes).
-    pub(crate) elapsed_before_s: f64,
-    /// Env steps at which the next checkpoint is due.
-    pub(crate) next_checkpoint: u64,
+    /// Iterations, env steps and evaluations done; the warm-up; the next checkpoint.
+    pub(crate) progress: Progress,
     pub(crate) last_distance: f64,
-    pub(crate) last_eval: Option<EvalResult>,
-    pub(crate) best_eval_return: f64,
+    /// The last evaluation, its diagnostics and values, and the best return.
+    pub(crate) record: EvalRecord,
     pub(crate) acc: Accumulator,
     /// The forward model `f_psi` and its Adam (imitation with `forward_model.enabled`).
     pub(crate) forward_model: Option<ForwardModelLearner>,
@@ -136,21 +81,12 @@ pub struct Trainer {
     /// The actor is trained elsewhere (a policy trainer node) and the actor and its target
     /// loaded into `agent`: the agent steps are critic steps only.
     pub(crate) remote_actor: bool,
-    /// The iterations of the warm-up (actions at random, no learning): those that start
-    /// with fewer than `warmup_steps` env steps per worker behind them. Fixed at the start,
-    /// so that trainer nodes, which count the steps they received, agree on it.
-    pub(crate) warmup_iterations: u64,
     /// The rollouts are a node suite's policy nodes' ([`Trainer::take_rollouts_from_nodes`]):
     /// the workers only hold the replays the nodes fill, and the parameter noise is adapted
     /// where the perturbed actors live. The configuration stays as the run's file gave it.
     pub(crate) rollouts_elsewhere: bool,
     /// PURPLE's preconditioner and its running `sigma_on` (with `purple.enabled`).
     pub(crate) purple: Option<Purple>,
-    /// The Lipschitz diagnostics of the last evaluation (imitation), for the metrics row and
-    /// a diagnostics topic ([`crate::diagnostics::lipschitz_message`]).
-    pub(crate) last_diagnostics: Option<EvalDiagnostics>,
-    /// The reward and critic values of the last evaluation.
-    pub(crate) last_values: ValueProbe,
 }
 
 impl Trainer {
@@ -163,14 +99,24 @@ impl Trainer {
         self.spec
     }
 
+    /// Iterations, env steps and evaluations done.
+    pub fn progress(&self) -> &Progress {
+        &self.progress
+    }
+
     /// Iterations done.
     pub fn iterations(&self) -> u64 {
-        self.iteration
+        self.progress.iterations()
     }
 
     /// Env steps done, all workers.
     pub fn env_steps(&self) -> u64 {
-        self.env_steps
+        self.progress.env_steps()
+    }
+
+    /// The last evaluation, its diagnostics and values, and the best return.
+    pub fn record(&self) -> &EvalRecord {
+        &self.record
     }
 
     pub fn worker_count(&self) -> usize {
@@ -208,22 +154,22 @@ impl Trainer {
 
     /// Wall-clock seconds of training before this process (a resumed run's).
     pub fn elapsed_before_s(&self) -> f64 {
-        self.elapsed_before_s
+        self.progress.elapsed_before_s()
     }
 
     /// The Lipschitz diagnostics of the last evaluation (imitation).
     pub fn last_diagnostics(&self) -> Option<&EvalDiagnostics> {
-        self.last_diagnostics.as_ref()
+        self.record.diagnostics()
     }
 
     /// The reward and critic values of the last evaluation.
     pub fn last_values(&self) -> &ValueProbe {
-        &self.last_values
+        self.record.values()
     }
 
     /// The iterations of the warm-up (random actions, no learning), fixed at the start.
     pub fn warmup_iterations(&self) -> u64 {
-        self.warmup_iterations
+        self.progress.warmup_iterations()
     }
 
     /// Kept demonstration pairs `(s, a)` (imitation), 0 without.
@@ -296,19 +242,14 @@ impl Trainer {
             }
         }
         w.env_steps += new_env_steps;
-        self.env_steps += new_env_steps;
+        self.progress.add_env_steps(new_env_steps);
         self.norm.update(&seen)
     }
 
     /// Whether a periodic checkpoint is due (every `checkpoint.every_env_steps` env steps);
     /// if so, the next one is scheduled past the current step.
     pub fn checkpoint_due(&mut self) -> bool {
-        let every = self.cfg.checkpoint_every;
-        if every == 0 || self.env_steps < self.next_checkpoint {
-            return false;
-        }
-        self.next_checkpoint += every * ((self.env_steps - self.next_checkpoint) / every + 1);
-        true
+        self.progress.checkpoint_due(self.cfg.checkpoint_every)
     }
 }
 
@@ -320,49 +261,10 @@ fn bc_trains_no_agent() -> TrainError {
     }
 }
 
-/// The evaluation env's base seed: `seed + 1e6` (the reference's).
-fn eval_seed(seed: u64) -> u64 {
-    seed.wrapping_add(1_000_000)
-}
-
-/// The evaluation protocol (the paper's: the clean actor, the task reward): evaluation
-/// `index` (0-based) of a run of `seed` plays `episodes` episodes on `env`, episode `j`
-/// starting after `reseed(mix_seed(mix_seed(seed + 1e6, index), j))`; `act(s, t)` gives the
-/// action at step `t` of the episode. Returns the episodes' returns and lengths.
-pub fn run_evaluation(
-    env: &mut Env,
-    seed: u64,
-    index: u64,
-    episodes: usize,
-    mut act: impl FnMut(&[f64], usize) -> Result<Vec<f64>>,
-) -> Result<(Vec<f64>, Vec<u32>)> {
-    let base = mix_seed(eval_seed(seed), index);
-    let (mut returns, mut lengths) = (Vec::new(), Vec::new());
-    for j in 0..episodes {
-        env.reseed(mix_seed(base, j as u64));
-        let mut s = env.reset();
-        let (mut ret, mut len) = (0.0, 0usize);
-        loop {
-            let a = act(&s, len)?;
-            let step = env.step(&a)?;
-            ret += step.reward;
-            len += 1;
-            s = step.obs;
-            if step.terminated || step.truncated {
-                break;
-            }
-        }
-        returns.push(ret);
-        lengths.push(len as u32);
-    }
-    Ok((returns, lengths))
-}
-
 impl Trainer {
     /// A fresh trainer (iteration 0). `expert` is required in imitation mode.
     pub fn new(cfg: TrainConfig, expert: Option<ExpertData>) -> Result<Self> {
         cfg.validate()?;
-        let warmup_iterations = cfg.warmup_steps.div_ceil(cfg.rollout_len.max(1) as u64);
         liayn_core::ops::set_num_threads(cfg.threads);
         let spec = liayn_env::spec(&cfg.env)?;
         let eval_env = Env::new(&cfg.env, eval_seed(cfg.seed))?;
@@ -456,7 +358,7 @@ impl Trainer {
         learner_rng.set_stream(1);
         Ok(Trainer {
             norm: ObsNormalizer::new(spec.obs_dim, cfg.normalize_obs, cfg.absorbing),
-            next_checkpoint: cfg.checkpoint_every,
+            progress: Progress::new(&cfg),
             cfg,
             spec,
             bounds,
@@ -467,22 +369,14 @@ impl Trainer {
             param_noise,
             learner_rng,
             eval_env,
-            iteration: 0,
-            env_steps: 0,
-            evaluations: 0,
             remote_discriminator: false,
             remote_actor: false,
             rollouts_elsewhere: false,
-            warmup_iterations,
-            elapsed_before_s: 0.0,
             last_distance: f64::NAN,
-            last_eval: None,
-            best_eval_return: f64::NEG_INFINITY,
+            record: EvalRecord::default(),
             acc: Accumulator::new(),
             forward_model,
             purple,
-            last_diagnostics: None,
-            last_values: ValueProbe::default(),
         })
     }
 
@@ -519,16 +413,9 @@ impl Trainer {
         Self::new(cfg, expert)
     }
 
-    /// Whether the iteration in progress (`self.iteration`, already counted) is one of the
-    /// warm-up's: iteration `k` starts with `(k - 1) x rollout_len` env steps per worker.
-    fn in_warmup(&self) -> bool {
-        self.iteration <= self.warmup_iterations
-    }
-
     /// One iteration of Algorithm 1 (without the evaluation).
     pub fn run_iteration(&mut self) -> Result<()> {
-        self.iteration += 1;
-        let warm = self.in_warmup();
+        let warm = self.progress.begin_iteration();
         // In a node suite the policy nodes roll out (and their batches are received into
         // the replays, see `receive_rows`): no env steps here.
         let rollout_len = if self.rollouts_elsewhere { 0 } else { self.cfg.rollout_len };
@@ -546,7 +433,7 @@ impl Trainer {
             }
         }
         if !self.rollouts_elsewhere {
-            self.env_steps += self.cfg.env_steps_per_iteration();
+            self.progress.add_env_steps(self.cfg.env_steps_per_iteration());
         }
         self.norm.update(&seen)?;
         if warm {
@@ -562,7 +449,7 @@ impl Trainer {
                 self.agent_step()?;
             }
         }
-        if param_noise && self.iteration.is_multiple_of(self.cfg.param_noise_every) {
+        if param_noise && self.progress.iterations().is_multiple_of(self.cfg.param_noise_every) {
             let mut d = 0.0;
             for w in &mut self.workers {
                 d += w.param_noise_distance(
@@ -593,8 +480,7 @@ impl Trainer {
     /// `train_steps x d_steps` D steps of [`Trainer::iteration`] on the replays as they
     /// stand, none during the warm-up, no rollouts and no agent steps.
     pub fn discriminator_iteration(&mut self) -> Result<()> {
-        self.iteration += 1;
-        if self.in_warmup() || self.cfg.mode != Mode::Imitation {
+        if self.progress.begin_iteration() || self.cfg.mode != Mode::Imitation {
             return Ok(());
         }
         for _ in 0..self.cfg.train_steps * self.cfg.d_steps {
@@ -608,8 +494,7 @@ impl Trainer {
     /// critic steps, one actor step on `B` states from each worker's replay (normalised),
     /// then the actor target's Polyak step. None in the warm-up. Returns the actor steps.
     pub fn actor_iteration(&mut self) -> Result<usize> {
-        self.iteration += 1;
-        if self.in_warmup() {
+        if self.progress.begin_iteration() {
             return Ok(0);
         }
         let mut steps = 0;
@@ -859,8 +744,7 @@ impl Trainer {
     /// evaluation env. Episode `j` of evaluation `e` starts after
     /// `reseed(mix_seed(mix_seed(seed + 1e6, e), j))`.
     pub fn evaluate(&mut self) -> Result<EvalResult> {
-        let index = self.evaluations;
-        self.evaluations += 1;
+        let index = self.progress.begin_evaluation();
         let mut pairs = Vec::new();
         let (actor, norm, absorbing, collect) = (&self.agent.actor, &self.norm, self.cfg.absorbing, self.disc.is_some());
         let (returns, lengths) = run_evaluation(&mut self.eval_env, self.cfg.seed, index, self.cfg.eval_episodes, |s, t| {
@@ -877,12 +761,9 @@ impl Trainer {
         })?;
         let lengths_f: Vec<f64> = lengths.iter().map(|&l| f64::from(l)).collect();
         let (return_mean, return_std) = mean_std(&returns);
-        self.last_values = self.value_probe(&pairs)?;
-        self.last_diagnostics = self.diagnose(pairs)?;
-        let c_validity = self
-            .last_diagnostics
-            .as_ref()
-            .map_or(f64::NAN, |d| d.c_validity.mean);
+        let values = self.value_probe(&pairs)?;
+        let diagnostics = self.diagnose(pairs)?;
+        let c_validity = diagnostics.as_ref().map_or(f64::NAN, |d| d.c_validity.mean);
         let r = EvalResult {
             return_mean,
             return_std,
@@ -891,10 +772,7 @@ impl Trainer {
             returns,
             lengths,
         };
-        if r.return_mean > self.best_eval_return {
-            self.best_eval_return = r.return_mean;
-        }
-        self.last_eval = Some(r.clone());
+        self.record.record(r.clone(), diagnostics, values);
         Ok(r)
     }
 
@@ -993,8 +871,8 @@ impl Trainer {
             .flat_map(|w| std::mem::take(&mut w.finished))
             .collect();
         let acc = &mut self.acc;
-        acc.set("iteration", self.iteration as f64);
-        acc.set("env_steps", self.env_steps as f64);
+        acc.set("iteration", self.progress.iterations() as f64);
+        acc.set("env_steps", self.progress.env_steps() as f64);
         acc.set("eval_return_mean", eval.return_mean);
         acc.set("eval_return_std", eval.return_std);
         acc.set("eval_length_mean", eval.length_mean);
@@ -1006,7 +884,7 @@ impl Trainer {
         }
         acc.set("wall_clock_s", wall_clock_s);
         acc.set("env_steps_per_s", steps_per_s);
-        let v = &self.last_values;
+        let v = self.record.values();
         for (name, x) in [
             ("eval_reward_mean", v.eval_reward_mean),
             ("eval_q1_mean", v.eval_q1_mean),
@@ -1020,7 +898,7 @@ impl Trainer {
         ] {
             acc.set(name, x);
         }
-        if let Some(d) = &self.last_diagnostics {
+        if let Some(d) = self.record.diagnostics() {
             let opt = |s: Option<&liayn_core::diagnostics::Stats>,
                        f: fn(&liayn_core::diagnostics::Stats) -> f64| {
                 s.map_or(f64::NAN, f)
@@ -1065,6 +943,44 @@ impl Trainer {
         acc.take()
     }
 
+    /// Adds every part's state to a checkpoint being written ([`crate::checkpoint`]):
+    /// the agent, D, the forward model, the normaliser, the workers, the progress and the
+    /// evaluation record.
+    pub(crate) fn save_parts(&self, out: &mut StateOut) -> Result<()> {
+        self.agent.save_state(out)?;
+        match &self.disc {
+            Some(d) => d.save_state(out)?,
+            None => out.adam_steps("discriminator", None),
+        }
+        match &self.forward_model {
+            Some(f) => f.save_state(out)?,
+            None => out.adam_steps("forward_model", None),
+        }
+        self.norm.save_state(out)?;
+        for w in &self.workers {
+            w.save_state(out)?;
+        }
+        self.progress.save_state(out)?;
+        self.record.save_state(out)
+    }
+
+    /// Restores every part that [`Trainer::save_parts`] saved into this fresh trainer.
+    pub(crate) fn load_parts(&mut self, from: &StateIn) -> Result<()> {
+        self.agent.load_state(from)?;
+        if let Some(d) = self.disc.as_mut() {
+            d.load_state(from)?;
+        }
+        if let Some(f) = self.forward_model.as_mut() {
+            f.load_state(from)?;
+        }
+        self.norm.load_state(from)?;
+        for w in &mut self.workers {
+            w.load_state(from)?;
+        }
+        self.progress.load_state(from)?;
+        self.record.load_state(from)
+    }
+
     /// Exports the clean actor and the normaliser as it is now (see [`crate::policy`]).
     pub fn export_policy(
         &self,
@@ -1077,8 +993,8 @@ impl Trainer {
             actor: self.agent.actor.deep_copy()?,
             norm: self.norm.clone(),
             provenance: crate::policy::Provenance {
-                source: format!("{source}, iteration {}", self.iteration),
-                env_steps: self.env_steps,
+                source: format!("{source}, iteration {}", self.progress.iterations()),
+                env_steps: self.progress.env_steps(),
                 eval_return: eval.map(|e| (e.return_mean, e.return_std)),
             },
         };

@@ -479,3 +479,120 @@ mod tests {
         }
     }
 }
+
+/// Worker `rank`'s replay (obs, action, next obs, terminal, episode end, task reward), its
+/// perturbed actor, counters, generator, OU state and the episode in progress: its actions
+/// in the tensors, and an entry of the manifest's `workers`, in rank order. Restoring
+/// replays the episode from its reset with the saved actions, which must land on the saved
+/// observation bit for bit.
+impl crate::state::Checkpointed for Worker {
+    fn save_state(&self, out: &mut crate::state::StateOut) -> Result<()> {
+        use serde_json::json;
+        let p = format!("w{}", self.rank);
+        let (len, o, a) = (self.replay.len(), self.replay.obs_dim(), self.replay.act_dim());
+        let (mut obs, mut act, mut next) = (
+            Vec::with_capacity(len * o),
+            Vec::with_capacity(len * a),
+            Vec::with_capacity(len * o),
+        );
+        let (mut term, mut end) = (Vec::with_capacity(len), Vec::with_capacity(len));
+        for k in 0..len {
+            let tr = self
+                .replay
+                .get(k)
+                .ok_or_else(|| crate::error::ckpt_err(&out.dir, "replay shorter than its length"))?;
+            obs.extend(tr.obs);
+            act.extend(tr.action);
+            next.extend(tr.next_obs);
+            term.push(tr.terminal as u8);
+            end.push(tr.episode_end as u8);
+        }
+        let ts = &mut out.tensors;
+        ts.f32(format!("{p}.replay.obs"), vec![len, o], &obs);
+        ts.f32(format!("{p}.replay.action"), vec![len, a], &act);
+        ts.f32(format!("{p}.replay.next_obs"), vec![len, o], &next);
+        ts.u8(format!("{p}.replay.terminal"), term);
+        ts.u8(format!("{p}.replay.episode_end"), end);
+        if let Some(r) = &self.task_rewards {
+            let r: Vec<f32> = r.iter().copied().collect();
+            ts.f32(format!("{p}.replay.task_reward"), vec![r.len()], &r);
+        }
+        if let Some(pa) = &self.perturbed {
+            ts.params(&format!("{p}.perturbed"), pa.params())?;
+        }
+        ts.f64(format!("{p}.episode_actions"), &self.episode_actions);
+        ts.f64(format!("{p}.obs"), &self.obs);
+        let ou = self.ou.as_ref().map(|ou| out.json(ou)).transpose()?;
+        out.push(
+            "workers",
+            json!({
+                "rank": self.rank,
+                "episode": self.episode,
+                "env_steps": self.env_steps,
+                "episode_return": self.episode_return,
+                "rng": crate::state::rng_json(&self.rng),
+                "ou": ou,
+                "finished": self.finished.iter().map(|(r, l)| json!([r, l])).collect::<Vec<_>>(),
+            }),
+        );
+        Ok(())
+    }
+
+    fn load_state(&mut self, from: &crate::state::StateIn) -> Result<()> {
+        use crate::error::ckpt_err;
+        use crate::state::{from_json, get_f64, get_u64, rng_from_json};
+        let (st, dir) = (from.tensors, from.dir);
+        let wm = &from.manifest["workers"][self.rank];
+        let p = format!("w{}", self.rank);
+        let (o, a) = (self.replay.obs_dim(), self.replay.act_dim());
+        let (obs, act, next) = (
+            st.f32(&format!("{p}.replay.obs"))?,
+            st.f32(&format!("{p}.replay.action"))?,
+            st.f32(&format!("{p}.replay.next_obs"))?,
+        );
+        let (term, end) = (
+            st.u8(&format!("{p}.replay.terminal"))?,
+            st.u8(&format!("{p}.replay.episode_end"))?,
+        );
+        let rewards = match self.task_rewards {
+            Some(_) => Some(st.f32(&format!("{p}.replay.task_reward"))?),
+            None => None,
+        };
+        let len = term.len();
+        if obs.len() != len * o || act.len() != len * a || next.len() != len * o || end.len() != len {
+            return Err(ckpt_err(st.path, format!("{p}: replay arrays of inconsistent sizes")));
+        }
+        for k in 0..len {
+            let tr = liayn_core::replay::Transition {
+                obs: obs[k * o..(k + 1) * o].to_vec(),
+                action: act[k * a..(k + 1) * a].to_vec(),
+                next_obs: next[k * o..(k + 1) * o].to_vec(),
+                terminal: term[k] != 0,
+                episode_end: end[k] != 0,
+            };
+            self.push(&tr, rewards.as_ref().map_or(0.0, |r| r[k]))?;
+        }
+        if let Some(pa) = &self.perturbed {
+            st.params(&format!("{p}.perturbed"), pa.params())?;
+        }
+        self.episode = get_u64(wm, "episode", dir)?;
+        self.env_steps = get_u64(wm, "env_steps", dir)?;
+        self.episode_return = get_f64(wm, "episode_return", dir)?;
+        self.rng = rng_from_json(&wm["rng"], dir)?;
+        if let Some(ou) = self.ou.as_mut() {
+            *ou = from_json::<OrnsteinUhlenbeck>(&wm["ou"], "ou", dir)?;
+        }
+        self.finished = wm["finished"]
+            .as_array()
+            .map(|v| {
+                v.iter()
+                    .filter_map(|x| Some((x[0].as_f64()?, x[1].as_u64()? as usize)))
+                    .collect()
+            })
+            .unwrap_or_default();
+        let expect = st.f64(&format!("{p}.obs"))?;
+        self.replay_episode(st.f64(&format!("{p}.episode_actions"))?, &expect)
+            .map_err(|e| ckpt_err(dir, e.to_string()))?;
+        Ok(())
+    }
+}
