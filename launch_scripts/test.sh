@@ -23,4 +23,12 @@ if $quick; then
     exit
 fi
 cargo test --release --workspace
-.venv/bin/python -m pytest tests/python -q --durations=10
+# Most Python tests wait on processes and DDS discovery rather than compute: two pytest
+# workers (LIAYN_TEST_JOBS to change; 1 runs them in this process), each test on a DDS
+# domain of its own (tests/python/conftest.py).
+jobs=${LIAYN_TEST_JOBS:-2}
+if [[ $jobs -gt 1 ]]; then
+    .venv/bin/python -m pytest tests/python -q -n "$jobs" --durations=10
+else
+    .venv/bin/python -m pytest tests/python -q --durations=10
+fi
