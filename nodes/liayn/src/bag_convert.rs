@@ -98,7 +98,7 @@ pub fn run(args: Args) -> anyhow::Result<String> {
 fn convert_into(args: &Args, dir: &std::path::Path, file_name: &str) -> anyhow::Result<String> {
     let mut env = Env::new(&args.task, 0)?;
     let spec = *env.spec();
-    let interface = liayn_env::task_file_info(&args.task)?.map_or(CommandInterface::Effort, |i| i.command_interface);
+    let interface = env.task().task_file_info().map_or(CommandInterface::Effort, |i| i.command_interface);
     let period_ns = ns(spec.dt(), "the control period")?;
     let options = ConvertOptions {
         joint_states_topic: args.joint_states.clone(),

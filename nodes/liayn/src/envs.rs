@@ -80,12 +80,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for file in task_files(&args.paths)? {
         let name = file.to_string_lossy();
         // A task file that does not load is an error: saying why is the point of listing it.
-        let spec = liayn_env::spec(&name)?;
+        let task = liayn_env::TaskHandle::open(&name)?;
+        let spec = task.spec();
         if args.mjcf {
-            print!("{}", liayn_env::model_xml(&name)?);
+            print!("{}", task.model_xml());
             continue;
         }
-        let info = liayn_env::task_file_info(&name)?.expect("a task file has task-file info");
+        let info = task.task_file_info().expect("a task file has task-file info");
         rows.push(Row {
             name: spec.name.to_string(),
             obs_dim: spec.obs_dim,

@@ -66,8 +66,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         };
         let policy = Policy::load(Path::new(&source)).with_context(|| format!("policy {source}"))?;
         let task_name = task.get_or_insert_with(|| policy.env.clone()).clone();
-        check_task(&policy, &source, &task_name, args.force)?;
-        let mut env = liayn_env::Env::new(&task_name, args.seed)?;
+        let handle = liayn_env::TaskHandle::open(&task_name)?;
+        check_task(&policy, &source, handle.spec(), args.force)?;
+        let mut env = liayn_env::Env::with_task(&handle, args.seed)?;
         let started = std::time::Instant::now();
         let (nominal, rows) = sweep(&policy, &mut env, &args.perturbations, args.episodes, args.seed)?;
         eprintln!(
@@ -110,8 +111,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 /// The policy must be for this task: equal sizes, and the same task unless forced.
-fn check_task(policy: &Policy, source: &str, task: &str, force: bool) -> anyhow::Result<()> {
-    if let Some(what) = policy.mismatch_with(source, liayn_env::spec(task)?).map_err(anyhow::Error::msg)? {
+fn check_task(policy: &Policy, source: &str, task: &liayn_env::EnvSpec, force: bool) -> anyhow::Result<()> {
+    if let Some(what) = policy.mismatch_with(source, task).map_err(anyhow::Error::msg)? {
         anyhow::ensure!(force, "{what}; refused (--force evaluates it anyway)");
         eprintln!("evaluate: WARN {what}; evaluating it because of --force");
     }

@@ -26,7 +26,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use liayn_env::{all_specs, model_xml, Env, EnvSpec};
+use liayn_env::{all_specs, Env, EnvSpec, TaskHandle};
 use mujoco_rs::prelude::{MjData, MjModel};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -107,7 +107,7 @@ fn env_rate(spec: &EnvSpec, budget: Duration, by_episode: bool) -> anyhow::Resul
 }
 
 fn raw_rust_rate(spec: &EnvSpec, budget: Duration) -> anyhow::Result<f64> {
-    let model = MjModel::from_xml_string(model_xml(spec.name)?)?;
+    let model = MjModel::from_xml_string(TaskHandle::open(spec.name)?.model_xml())?;
     let (low, high): (Vec<f64>, Vec<f64>) = model
         .actuator_ctrlrange()
         .iter()

@@ -6,8 +6,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::dynamics::Dynamics;
 use crate::error::{EnvError, Result};
-use crate::sim::{EnvRng, ObservedState, Sim, Task};
-use crate::{resolve, EnvSpec, Resolved};
+use crate::sim::{EnvRng, ObservedState, Sim};
+use crate::{EnvSpec, TaskHandle};
 
 /// The parts of one step's reward. Costs are positive numbers that the reward subtracts.
 ///
@@ -96,7 +96,7 @@ struct JointSlot {
 /// so it is not shared between threads.
 pub struct Env {
     spec: &'static EnvSpec,
-    task: &'static dyn Task,
+    task: TaskHandle,
     sim: Sim,
     rng: EnvRng,
     elapsed_steps: usize,
@@ -127,19 +127,20 @@ struct EpisodeDynamics {
 }
 
 impl Env {
-    /// Builds environment `name` (canonical name or Gym id, see [`spec`](crate::spec)) with
-    /// its noise generator seeded by `seed`.
+    /// Builds environment `name` (a built-in env's name or Gym id, or a task file's path:
+    /// [`TaskHandle::open`]) with its noise generator seeded by `seed`.
     ///
     /// The simulation starts at the model's reference pose, without noise. Call
     /// [`reset`](Env::reset) to start an episode, as with Gym.
     pub fn new(name: &str, seed: u64) -> Result<Env> {
-        let (task, model): (&'static dyn Task, _) = match resolve(name)? {
-            Resolved::Builtin(slot) => {
-                let task = crate::tasks::TASKS[slot];
-                (task, crate::tasks::cached_model(slot, task)?)
-            }
-            Resolved::File(task) => (task, task.model()),
-        };
+        Env::with_task(&TaskHandle::open(name)?, seed)
+    }
+
+    /// [`Env::new`] for a task already opened: what a process that builds several envs of
+    /// one task (workers, an evaluation env) does, reading a task file once.
+    pub fn with_task(handle: &TaskHandle, seed: u64) -> Result<Env> {
+        let model = handle.model()?;
+        let task = handle.task();
         let spec = task.spec();
         let nominal = model.clone();
         let mut sim = Sim::load(model, task)?;
@@ -179,7 +180,7 @@ impl Env {
 
         let env = Env {
             spec,
-            task,
+            task: handle.clone(),
             sim,
             rng: EnvRng::seed_from_u64(seed),
             elapsed_steps: 0,
@@ -226,7 +227,7 @@ impl Env {
         self.sim.reset_data();
         let (nq, nv) = (self.sim.nq(), self.sim.nv());
         let qpos0 = self.sim.model().qpos0()[..nq].to_vec();
-        let (qpos, qvel) = self.task.initial_state(&qpos0, nv, &mut self.rng);
+        let (qpos, qvel) = self.task.task().initial_state(&qpos0, nv, &mut self.rng);
         self.sim.write_state(&qpos, &qvel);
         self.elapsed_steps = 0;
         let mut obs = self.observation();
@@ -240,7 +241,7 @@ impl Env {
         let episode = &mut self.episode;
         episode.actions.clear();
         let nbody = episode.nominal.nbody() as usize;
-        episode.current = match (&episode.fixed, self.task.randomization()) {
+        episode.current = match (&episode.fixed, self.task.task().randomization()) {
             (Some(fixed), _) => Some(fixed.clone()),
             (None, Some((randomization, push))) => {
                 Some(randomization.draw(push, nbody, self.spec.act_dim, &mut self.rng))
@@ -339,13 +340,13 @@ impl Env {
     /// simulation (and `truncated` stays true); call [`reset`](Env::reset) to start anew.
     pub fn step(&mut self, action: &[f64]) -> Result<Step> {
         self.check_action(action)?;
-        let before = self.task.before_step(&self.sim.data);
+        let before = self.task.task().before_step(&self.sim.data);
         let applied = self.delayed_action(action);
         self.apply_push();
         self.sim.advance(&applied);
         self.elapsed_steps += 1;
         // The control cost charges the action as commanded, whenever it lands.
-        let outcome = self.task.outcome(&self.sim.data, before, action, self.sim.dt());
+        let outcome = self.task.task().outcome(&self.sim.data, before, action, self.sim.dt());
         let mut obs = self.observation();
         self.add_observation_noise(&mut obs);
         Ok(Step {
@@ -418,7 +419,7 @@ impl Env {
                 .to_string()
         };
         let (nq, nv) = (self.sim.nq(), self.sim.nv());
-        let (need_qpos, need_qvel): (Vec<usize>, Vec<usize>) = match self.task.observed_state() {
+        let (need_qpos, need_qvel): (Vec<usize>, Vec<usize>) = match self.task.task().observed_state() {
             ObservedState::All => ((0..nq).collect(), (0..nv).collect()),
             ObservedState::Parts { qpos, qvel } => (qpos, qvel),
         };
@@ -494,7 +495,7 @@ impl Env {
     /// The observation of the current simulation data (`obs_dim` entries).
     pub fn observation(&self) -> Vec<f64> {
         let mut obs = Vec::with_capacity(self.spec.obs_dim);
-        self.task.observe(&self.sim.data, &mut obs);
+        self.task.task().observe(&self.sim.data, &mut obs);
         obs
     }
 
@@ -595,8 +596,13 @@ impl Env {
     }
 
     /// The MJCF text this env was compiled from.
-    pub fn model_xml(&self) -> &'static str {
-        self.task.xml()
+    pub fn model_xml(&self) -> &str {
+        self.task.model_xml()
+    }
+
+    /// The task this env was built from.
+    pub fn task(&self) -> &TaskHandle {
+        &self.task
     }
 }
 

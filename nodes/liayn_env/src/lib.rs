@@ -93,7 +93,8 @@
 //! joint, sensor and body name; driven actuators and their command interface; frame skip;
 //! reset keyframe and noise; termination bounds; horizon; optional reward terms). Its path
 //! works wherever a name does: `Env::new("robot/task.yaml", 0)`. It is read and checked
-//! against its compiled model once per process, and every error names the key at fault
+//! against its compiled model when it is opened ([`TaskHandle::open`]; a process opens it
+//! once and passes the handle on), and every error names the key at fault
 //! ([`EnvError::TaskFile`]). The format: `docs/task_files.md` in the repository.
 //!
 //! # Joints
@@ -164,53 +165,108 @@ pub fn builtin_specs() -> &'static [EnvSpec] {
     &tasks::SPECS
 }
 
-/// Looks an environment up by its canonical name (`"Hopper"`), its Gym id
-/// (`"Hopper-v3"`, `"InvertedDoublePendulum-v2"`), a task file's path (`robot/task.yaml`,
-/// read and checked on first use, see [`task_file_info`]) or the name of a task file
-/// already loaded in this process. Case-sensitive.
-pub fn spec(name: &str) -> Result<&'static EnvSpec> {
-    Ok(match resolve(name)? {
-        Resolved::Builtin(slot) => &tasks::SPECS[slot],
-        Resolved::File(task) => sim::Task::spec(task),
-    })
+/// An environment resolved once, at the edge of a process (a command's `--env`, a node's
+/// `env` parameter, a run's configuration), and passed down: a built-in env, or a task
+/// file read, compiled and checked. Clones share it; there is no process-wide registry,
+/// so two task files may give their tasks one name, and a file is read again only by
+/// whoever opens it again.
+#[derive(Clone)]
+pub struct TaskHandle {
+    source: Source,
 }
 
-/// The MJCF text of an environment's model: embedded in the crate, or a task file's model
-/// file as read (without the files it includes).
-pub fn model_xml(name: &str) -> Result<&'static str> {
-    Ok(match resolve(name)? {
-        Resolved::Builtin(slot) => tasks::TASKS[slot].xml(),
-        Resolved::File(task) => sim::Task::xml(task),
-    })
-}
-
-/// What a task file says beyond its spec (its paths, actuators and command interface), or
-/// `None` for a built-in environment. Loads the task file if `name` is its path.
-pub fn task_file_info(name: &str) -> Result<Option<TaskFileInfo>> {
-    Ok(match resolve(name)? {
-        Resolved::Builtin(_) => None,
-        Resolved::File(task) => Some(task.info()),
-    })
-}
-
-/// Where an environment's definition comes from.
-pub(crate) enum Resolved {
+#[derive(Clone)]
+enum Source {
     /// One of the built-in eight, by its index in [`builtin_specs`].
     Builtin(usize),
-    File(&'static task_file::FileTask),
+    File(std::sync::Arc<task_file::FileTask>),
 }
 
-pub(crate) fn resolve(name: &str) -> Result<Resolved> {
-    if let Ok(slot) = slot_of(name) {
-        return Ok(Resolved::Builtin(slot));
+impl TaskHandle {
+    /// Resolves `name`: a built-in env's canonical name (`"Hopper"`) or Gym id
+    /// (`"Hopper-v3"`, `"InvertedDoublePendulum-v2"`), or a task file's path
+    /// (`robot/task.yaml`, read and checked now). Case-sensitive.
+    pub fn open(name: &str) -> Result<TaskHandle> {
+        let source = match slot_of(name) {
+            Ok(slot) => Source::Builtin(slot),
+            Err(_) if task_file::looks_like_task_file(name) => Source::File(std::sync::Arc::new(task_file::load(name)?)),
+            Err(unknown) => return Err(unknown),
+        };
+        Ok(TaskHandle { source })
     }
-    if let Some(task) = task_file::registered(name) {
-        return Ok(Resolved::File(task));
+
+    pub fn spec(&self) -> &'static EnvSpec {
+        sim::Task::spec(self.task())
     }
-    if task_file::looks_like_task_file(name) {
-        return task_file::load(name).map(Resolved::File);
+
+    /// The task's name (a built-in env's canonical name, or a task file's `name:`).
+    pub fn name(&self) -> &'static str {
+        self.spec().name
     }
-    slot_of(name).map(Resolved::Builtin)
+
+    /// The task file it was read from, as an absolute path (`None` for a built-in env).
+    pub fn path(&self) -> Option<&std::path::Path> {
+        match &self.source {
+            Source::Builtin(_) => None,
+            Source::File(task) => Some(task.path()),
+        }
+    }
+
+    /// The MJCF text of its model: embedded in the crate, or the task file's model file as
+    /// read (without the files it includes).
+    pub fn model_xml(&self) -> &str {
+        sim::Task::xml(self.task())
+    }
+
+    /// What a task file says beyond its spec (its paths, actuators and command interface);
+    /// `None` for a built-in env.
+    pub fn task_file_info(&self) -> Option<TaskFileInfo> {
+        match &self.source {
+            Source::Builtin(_) => None,
+            Source::File(task) => Some(task.info()),
+        }
+    }
+
+    pub(crate) fn task(&self) -> &dyn sim::Task {
+        match &self.source {
+            Source::Builtin(slot) => tasks::TASKS[*slot],
+            Source::File(task) => task.as_ref(),
+        }
+    }
+
+    /// The compiled model (a built-in env's from the model cache).
+    pub(crate) fn model(&self) -> Result<std::sync::Arc<mujoco_rs::prelude::MjModel>> {
+        match &self.source {
+            Source::Builtin(slot) => tasks::cached_model(*slot, tasks::TASKS[*slot]),
+            Source::File(task) => Ok(task.model()),
+        }
+    }
+}
+
+impl std::fmt::Debug for TaskHandle {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.path() {
+            None => write!(f, "TaskHandle({})", self.name()),
+            Some(path) => write!(f, "TaskHandle({} from {})", self.name(), path.display()),
+        }
+    }
+}
+
+/// The same built-in env, or the same task file.
+impl PartialEq for TaskHandle {
+    fn eq(&self, other: &TaskHandle) -> bool {
+        match (&self.source, &other.source) {
+            (Source::Builtin(a), Source::Builtin(b)) => a == b,
+            (Source::File(a), Source::File(b)) => a.path() == b.path(),
+            _ => false,
+        }
+    }
+}
+
+/// The spec of environment `name` ([`TaskHandle::open`]: a task file's path is read and
+/// checked at each call; hold a [`TaskHandle`] where the task is used more than once).
+pub fn spec(name: &str) -> Result<&'static EnvSpec> {
+    TaskHandle::open(name).map(|t| t.spec())
 }
 
 /// Index of a built-in env's `name` in the paper's order (also the model-cache slot).

@@ -67,7 +67,7 @@ pub(crate) trait Task: Sync {
     fn spec(&self) -> &'static EnvSpec;
 
     /// The MJCF text, embedded at build time (a task file's: its model file as read).
-    fn xml(&self) -> &'static str;
+    fn xml(&self) -> &str;
 
     /// The parts of the state the observation reads, for building it from joint states.
     fn observed_state(&self) -> ObservedState {

@@ -2,13 +2,13 @@
 //! observe, what to actuate, how often to act, how to reset, when an episode ends and,
 //! optionally, how to score it. The format is documented in `docs/task_files.md`.
 //!
-//! A task file is read, checked against its compiled model and registered once per process
-//! ([`load`]); afterwards its name and its path both work wherever a built-in env's name
-//! does (`Env::new`, [`spec`](crate::spec), every node's `env` parameter).
+//! A task file is read and checked against its compiled model when it is opened
+//! ([`crate::TaskHandle::open`], [`load`]); its path works wherever a built-in env's name
+//! does (`Env::new`, every node's `env` parameter). A process opens it once, at its edge,
+//! and passes the handle down.
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use mujoco_rs::prelude::{MjData, MjModel, MjtBias, MjtJoint, MjtObjBase};
 use serde::Deserialize;
@@ -244,7 +244,7 @@ pub(crate) struct FileTask {
     spec: &'static EnvSpec,
     path: PathBuf,
     model_path: PathBuf,
-    model_text: &'static str,
+    model_text: String,
     model: Arc<MjModel>,
     /// What compiling the model left out (a URDF's unreadable visual meshes, say).
     notes: Vec<String>,
@@ -288,6 +288,11 @@ pub struct TaskFileInfo {
 }
 
 impl FileTask {
+    /// The task file, as an absolute path.
+    pub(crate) fn path(&self) -> &Path {
+        &self.path
+    }
+
     pub(crate) fn model(&self) -> Arc<MjModel> {
         self.model.clone()
     }
@@ -384,8 +389,8 @@ impl Task for FileTask {
         self.randomize.as_ref().map(|(r, push)| (r, *push))
     }
 
-    fn xml(&self) -> &'static str {
-        self.model_text
+    fn xml(&self) -> &str {
+        &self.model_text
     }
 
     fn initial_state(&self, _qpos0: &[f64], _nv: usize, rng: &mut EnvRng) -> (Vec<f64>, Vec<f64>) {
@@ -559,7 +564,8 @@ fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Pro
     if obs.is_empty() {
         return problem("observation: the terms select nothing");
     }
-    // Leaked: a task lives as long as the process (see `load`), like a built-in env's spec.
+    // Leaked, a few bytes per task file opened (at the edges of a process), so that its
+    // spec is `'static` and `Copy` like a built-in env's.
     let spec: &'static EnvSpec = Box::leak(Box::new(EnvSpec {
         name: Box::leak(text.name.clone().into_boxed_str()),
         obs_dim: obs.len(),
@@ -572,7 +578,7 @@ fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Pro
         spec,
         path: path.to_path_buf(),
         model_path,
-        model_text: Box::leak(model_text.into_boxed_str()),
+        model_text,
         model,
         notes,
         randomize,
@@ -1063,40 +1069,13 @@ fn check_interface(
     Ok(())
 }
 
-// ---------------------------------------------------------------------------------------
-// The registry
-// ---------------------------------------------------------------------------------------
-
-/// Task files loaded in this process, by absolute path and by task name.
-#[derive(Default)]
-struct Registry {
-    by_path: HashMap<PathBuf, &'static FileTask>,
-    by_name: HashMap<String, &'static FileTask>,
-}
-
-fn registry() -> &'static Mutex<Registry> {
-    static REGISTRY: std::sync::OnceLock<Mutex<Registry>> = std::sync::OnceLock::new();
-    REGISTRY.get_or_init(Default::default)
-}
-
 /// Whether an env name is a task file's path rather than a name.
 pub(crate) fn looks_like_task_file(name: &str) -> bool {
     name.ends_with(".yaml") || name.ends_with(".yml")
 }
 
-/// A task file already loaded under this name or path.
-pub(crate) fn registered(name: &str) -> Option<&'static FileTask> {
-    let registry = registry().lock().unwrap_or_else(|e| e.into_inner());
-    if let Some(t) = registry.by_name.get(name) {
-        return Some(t);
-    }
-    let path = Path::new(name).canonicalize().ok()?;
-    registry.by_path.get(&path).copied()
-}
-
-/// Reads, checks and registers a task file (once per process and path; a second load of
-/// the same path returns the first). The task is kept for the life of the process.
-pub(crate) fn load(path: &str) -> Result<&'static FileTask> {
+/// Reads and checks a task file against its compiled model.
+pub(crate) fn load(path: &str) -> Result<FileTask> {
     let fail = |reason: String| EnvError::TaskFile {
         path: path.to_string(),
         reason,
@@ -1104,35 +1083,12 @@ pub(crate) fn load(path: &str) -> Result<&'static FileTask> {
     let absolute = Path::new(path)
         .canonicalize()
         .map_err(|e| fail(format!("cannot read it: {e}")))?;
-    if let Some(t) = registry()
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
-        .by_path
-        .get(&absolute)
-    {
-        return Ok(t);
-    }
     let text = std::fs::read_to_string(&absolute).map_err(|e| fail(format!("cannot read it: {e}")))?;
     // Enums as one-key maps (`- joint_positions: {..}`), not YAML tags.
     let parsed: TaskFileText =
         serde_yaml_ng::with::singleton_map_recursive::deserialize(serde_yaml_ng::Deserializer::from_str(&text))
             .map_err(|e| fail(e.to_string()))?;
-    let task = resolve(parsed, &absolute).map_err(|Problem(p)| fail(p))?;
-    let mut registry = registry().lock().unwrap_or_else(|e| e.into_inner());
-    if let Some(t) = registry.by_path.get(&absolute) {
-        return Ok(t); // another thread loaded it meanwhile
-    }
-    if let Some(other) = registry.by_name.get(task.spec.name) {
-        return Err(fail(format!(
-            "name: {:?} is already the name of the task loaded from {}",
-            task.spec.name,
-            other.path.display()
-        )));
-    }
-    let task: &'static FileTask = Box::leak(Box::new(task));
-    registry.by_path.insert(absolute, task);
-    registry.by_name.insert(task.spec.name.to_string(), task);
-    Ok(task)
+    resolve(parsed, &absolute).map_err(|Problem(p)| fail(p))
 }
 
 #[cfg(test)]
@@ -1201,6 +1157,29 @@ reward:
         let path = dir.join("task.yaml");
         std::fs::write(&path, task.replace("NAME", &name)).unwrap();
         (path, name)
+    }
+
+    #[test]
+    fn a_task_is_opened_where_it_is_used_and_shared_from_there_with_no_registry() {
+        // Two files whose tasks share a name: each handle is its own file's.
+        let (a, _) = write_task(&TASK.replace("NAME", "twin"));
+        let (b, _) = write_task(&TASK.replace("NAME", "twin").replace("horizon: 7", "horizon: 9"));
+        let (ta, tb) = (
+            crate::TaskHandle::open(a.to_str().unwrap()).unwrap(),
+            crate::TaskHandle::open(b.to_str().unwrap()).unwrap(),
+        );
+        assert_eq!((ta.name(), tb.name()), ("twin", "twin"));
+        assert_eq!((ta.spec().horizon, tb.spec().horizon), (7, 9));
+        assert_ne!(ta, tb);
+        assert_eq!(tb.path(), Some(b.canonicalize().unwrap().as_path()));
+        // A task file's name is not an env name anywhere: only its path opens it.
+        assert!(matches!(crate::TaskHandle::open("twin"), Err(EnvError::UnknownEnv { .. })));
+        // Envs built from one handle share its compiled model and its file, read once.
+        std::fs::remove_file(&a).unwrap();
+        let (e1, e2) = (Env::with_task(&ta, 1).unwrap(), Env::with_task(&ta, 2).unwrap());
+        assert_eq!(e1.task(), &ta);
+        assert_eq!(e1.model_xml(), e2.model_xml());
+        assert!(crate::TaskHandle::open(a.to_str().unwrap()).is_err(), "the file is gone; the handle still works");
     }
 
     fn load_error(task: &str) -> String {
@@ -1341,9 +1320,9 @@ reward:
             (&[-1.0, -2.0][..], &[1.0, 2.0][..])
         );
         assert_eq!(env.joint_names(), ["x", "swing"]);
-        // Known by its name from now on, in this process.
-        assert_eq!(crate::spec(&name).unwrap(), env.spec());
-        let info = crate::task_file_info(&name).unwrap().unwrap();
+        let info = env.task().task_file_info().unwrap();
+        assert_eq!(info.path, path.canonicalize().unwrap());
+        assert_eq!(env.task().path(), Some(info.path.as_path()));
         assert_eq!(info.command_interface, CommandInterface::Effort);
         assert!(info.has_reward);
         assert_eq!(info.safe_command, None);
@@ -1387,7 +1366,7 @@ reward:
             "command_interface: effort\n  safe_command: [0.5, -1.5]",
         );
         let (path, _) = write_task(&task);
-        let info = crate::task_file_info(path.to_str().unwrap()).unwrap().unwrap();
+        let info = crate::TaskHandle::open(path.to_str().unwrap()).unwrap().task_file_info().unwrap();
         assert_eq!(info.safe_command, Some(vec![0.5, -1.5]));
     }
 

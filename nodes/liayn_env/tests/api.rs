@@ -1,6 +1,6 @@
 //! The public surface: names, dimensions, errors, accessors.
 
-use liayn_env::{all_specs, model_xml, spec, Env, EnvError};
+use liayn_env::{all_specs, spec, Env, EnvError, TaskHandle};
 
 const NAMES: [&str; 6] = [
     "InvertedDoublePendulum",
@@ -55,7 +55,7 @@ fn unknown_names_are_refused_with_the_list_of_valid_ones() {
             assert!(message.contains(valid), "{message:?} lists {valid}");
         }
         assert!(matches!(Env::new(bad, 0), Err(EnvError::UnknownEnv { .. })));
-        assert!(matches!(model_xml(bad), Err(EnvError::UnknownEnv { .. })));
+        assert!(matches!(TaskHandle::open(bad), Err(EnvError::UnknownEnv { .. })));
     }
 }
 
@@ -67,7 +67,7 @@ fn model_timestep_and_frame_skip_match_the_spec() {
         assert_eq!(env.dt(), s.timestep * s.frame_skip as f64);
         assert_eq!(env.dt(), s.dt());
         assert!(env.model_xml().contains(&format!("timestep=\"{}\"", s.timestep)));
-        assert_eq!(env.model_xml(), model_xml(s.name).unwrap());
+        assert_eq!(env.model_xml(), TaskHandle::open(s.name).unwrap().model_xml());
     }
 }
 

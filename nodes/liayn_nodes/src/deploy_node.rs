@@ -134,7 +134,10 @@ pub enum CommandType {
 /// The parameters, checked.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DeployConfig {
+    /// The `env` parameter as given.
     pub env: String,
+    /// The task it names, opened once.
+    pub task: liayn_env::TaskHandle,
     pub policy: String,
     pub command_type: CommandType,
     pub command_joints: Vec<String>,
@@ -148,7 +151,8 @@ pub struct DeployConfig {
 
 impl DeployConfig {
     pub fn from_params(p: &Params) -> Result<DeployConfig, ParamError> {
-        let spec = liayn_env::spec(p.get_str("env")).map_err(|e| p.invalid("env", e.to_string()))?;
+        let task = liayn_env::TaskHandle::open(p.get_str("env")).map_err(|e| p.invalid("env", e.to_string()))?;
+        let spec = task.spec();
         let positive = |key: &str| {
             let x = p.get_f64(key);
             if x.is_finite() && x > 0.0 {
@@ -168,6 +172,7 @@ impl DeployConfig {
         }
         Ok(DeployConfig {
             env: p.get_str("env").to_string(),
+            task,
             policy: p.get_str("policy").to_string(),
             command_type: match p.get_str("command_type") {
                 "float64_multi_array" => CommandType::Float64MultiArray,
@@ -733,7 +738,7 @@ fn stop_on_panic(shutdown: liayn_ros::shutdown::Shutdown) {
 
 pub fn run(setup: NodeSetup) -> anyhow::Result<DeploySummary> {
     let config = DeployConfig::from_params(&setup.params)?;
-    let env = Env::new(&config.env, 0)?;
+    let env = Env::with_task(&config.task, 0)?;
     let policy = load_policy_for(&config, &env, setup.params.get_bool("force"))?;
     let layout = CommandLayout::new(&env, &config.command_joints)
         .and_then(|l| match l.undriven().as_slice() {
@@ -741,7 +746,7 @@ pub fn run(setup: NodeSetup) -> anyhow::Result<DeploySummary> {
             undriven => Err(format!("no actuator of the task drives {}", undriven.join(", "))),
         })
         .map_err(|problem| setup.params.invalid("command_joints", problem))?;
-    let info = liayn_env::task_file_info(&config.env)?;
+    let info = config.task.task_file_info();
     let interface = info.as_ref().map_or(CommandInterface::Effort, |i| i.command_interface);
     let configured_safe: Option<Vec<f64>> = info
         .as_ref()

@@ -83,9 +83,9 @@ pub fn worker_seed(seed: u64, rank: u32) -> u64 {
 
 impl PolicyConfig {
     pub fn from_params(p: &Params) -> Result<PolicyConfig, ParamError> {
-        let spec =
-            liayn_env::spec(p.get_str("env")).map_err(|e| p.invalid("env", e.to_string()))?;
-        let env = liayn_env::Env::new(spec.name, 0).map_err(|e| p.invalid("env", e.to_string()))?;
+        let task = liayn_env::TaskHandle::open(p.get_str("env")).map_err(|e| p.invalid("env", e.to_string()))?;
+        let spec = task.spec();
+        let env = liayn_env::Env::with_task(&task, 0).map_err(|e| p.invalid("env", e.to_string()))?;
         let bounds = ActionBounds {
             low: env.action_low().to_vec(),
             high: env.action_high().to_vec(),

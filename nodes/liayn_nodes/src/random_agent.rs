@@ -34,18 +34,18 @@ pub fn declarations() -> Vec<ParamDecl> {
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct AgentConfig {
+    /// The task's name (for the log).
     pub env: String,
+    pub task: liayn_env::TaskHandle,
     pub seed: u64,
 }
 
 impl AgentConfig {
     pub fn from_params(p: &Params) -> std::result::Result<AgentConfig, ParamError> {
-        let env = liayn_env::spec(p.get_str("env"))
-            .map_err(|e| p.invalid("env", e.to_string()))?
-            .name
-            .to_owned();
+        let task = liayn_env::TaskHandle::open(p.get_str("env")).map_err(|e| p.invalid("env", e.to_string()))?;
         Ok(AgentConfig {
-            env,
+            env: task.name().to_owned(),
+            task,
             seed: p.get_u64("seed")?,
         })
     }
@@ -54,7 +54,7 @@ impl AgentConfig {
 /// Runs until a signal asks it to stop; returns the number of actions sent.
 pub fn run(setup: NodeSetup) -> crate::sim_node::Result<u64> {
     let config = AgentConfig::from_params(&setup.params)?;
-    let env = liayn_env::Env::new(&config.env, config.seed)?;
+    let env = liayn_env::Env::with_task(&config.task, config.seed)?;
     let (low, high) = (env.action_low().to_vec(), env.action_high().to_vec());
     let obs_dim = env.spec().obs_dim;
     drop(env);

@@ -157,7 +157,10 @@ pub fn declarations() -> Vec<ParamDecl> {
 /// The parameters, checked.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimConfig {
+    /// The task's name (for the log).
     pub env: String,
+    /// The task, opened once (a task file read and checked) when the parameters were.
+    pub task: liayn_env::TaskHandle,
     pub seed: u64,
     pub policy: Policy,
     /// `policy: commands`: the joints of the command entries (empty: the actuators in order).
@@ -175,11 +178,7 @@ pub struct SimConfig {
 
 impl SimConfig {
     pub fn from_params(p: &Params) -> Result<SimConfig, ParamError> {
-        let env = p.get_str("env").to_owned();
-        let env = liayn_env::spec(&env)
-            .map_err(|e| p.invalid("env", e.to_string()))?
-            .name
-            .to_owned();
+        let task = liayn_env::TaskHandle::open(p.get_str("env")).map_err(|e| p.invalid("env", e.to_string()))?;
         let policy = match p.get_str("policy") {
             "none" => Policy::None,
             "random" => Policy::Random,
@@ -201,7 +200,8 @@ impl SimConfig {
             ));
         }
         Ok(SimConfig {
-            env,
+            env: task.name().to_owned(),
+            task,
             seed: p.get_u64("seed")?,
             policy,
             command_joints: p.get_strings("command_joints").to_vec(),
@@ -574,7 +574,7 @@ pub struct Simulation {
 
 impl Simulation {
     pub fn new(config: SimConfig) -> Result<Simulation> {
-        let env = Env::new(&config.env, config.seed)?;
+        let env = Env::with_task(&config.task, config.seed)?;
         let spec = env.spec();
         let joint_names = env.joint_names().to_vec();
         let (n, p, v, e) = (

@@ -690,6 +690,12 @@ impl TrainConfig {
         Ok((Self::from_resolved(&params)?, params))
     }
 
+    /// Opens the run's task (a built-in env, or the task file read and checked), once per
+    /// trainer: every env of the run is built from the handle.
+    pub fn open_task(&self) -> Result<liayn_env::TaskHandle> {
+        Ok(liayn_env::TaskHandle::open(&self.env)?)
+    }
+
     /// Checks every domain; the error names the key.
     pub fn validate(&self) -> Result<()> {
         self.check()
@@ -710,8 +716,13 @@ impl TrainConfig {
     /// The domains of the env, the sizes, the discount and the learning rates.
     fn check_basics(&self) -> Check {
         let err = |key: &'static str, p: &str| Err((key, p.to_owned()));
-        // The env error says which names exist, or what is wrong in a task file.
-        if let Err(e) = liayn_env::spec(&self.env) {
+        // The env error says which names exist. A task file is read and checked where the
+        // run opens its task (`TrainConfig::open_task`), once; here only that it is there.
+        if self.env.ends_with(".yaml") || self.env.ends_with(".yml") {
+            if !std::path::Path::new(&self.env).is_file() {
+                return Err(("env", format!("task file {}: cannot read it: no such file", self.env)));
+            }
+        } else if let Err(e) = liayn_env::spec(&self.env) {
             return Err(("env", e.to_string()));
         }
         for (key, v) in AT_LEAST_ONE.into_iter().zip([

@@ -95,8 +95,8 @@ impl Policy {
         let dir = tensor_files::resolve(path)?;
         let m = tensor_files::read_manifest(&dir)?;
         let cfg = TrainConfig::from_file(&dir.join("params.yaml"))?;
-        let spec = liayn_env::spec(&cfg.env)?;
-        let actor = new_actor(&cfg.env, cfg.obs_dim(spec.obs_dim), cfg.actor_hidden.clone())?;
+        let task = cfg.open_task()?;
+        let actor = new_actor(&task, cfg.obs_dim(task.spec().obs_dim), cfg.actor_hidden.clone())?;
         let st_path = dir.join("state.safetensors");
         let bytes = std::fs::read(&st_path).map_err(io_err(&st_path))?;
         let st = Loaded {
@@ -104,7 +104,7 @@ impl Policy {
             path: &st_path,
         };
         st.params("actor", actor.params())?;
-        let mut norm = ObsNormalizer::new(spec.obs_dim, cfg.normalize_obs, cfg.absorbing);
+        let mut norm = ObsNormalizer::new(task.spec().obs_dim, cfg.normalize_obs, cfg.absorbing);
         norm.rms = serde_json::from_value(m["normalizer"].clone())
             .map_err(|e| ckpt_err(&dir, format!("manifest: normalizer: {e}")))?;
         let eval = &m["last_eval"];
@@ -156,7 +156,8 @@ impl Policy {
                 .map_err(|_| ckpt_err(file, format!("metadata `{key}` is not true/false")))
         };
         let env = get("env")?.to_owned();
-        let spec = liayn_env::spec(&env)?;
+        let task = liayn_env::TaskHandle::open(&env)?;
+        let spec = task.spec();
         let hidden = get("hidden")?
             .split(',')
             .filter(|s| !s.is_empty())
@@ -167,7 +168,7 @@ impl Policy {
             return Err(ckpt_err(file, "only relu actors are supported"));
         }
         let (normalize, absorbing) = (parse_bool("normalize_obs")?, parse_bool("absorbing_flag")?);
-        let actor = new_actor(&env, spec.obs_dim + absorbing as usize, hidden)?;
+        let actor = new_actor(&task, spec.obs_dim + absorbing as usize, hidden)?;
         let st = Loaded {
             st: SafeTensors::deserialize(&bytes).map_err(|e| ckpt_err(file, e.to_string()))?,
             path: file,
@@ -382,8 +383,8 @@ impl Policy {
 }
 
 /// An actor of `env`'s action bounds, initialised (its weights are overwritten next).
-fn new_actor(env: &str, input: usize, hidden: Vec<usize>) -> Result<Actor> {
-    let e = liayn_env::Env::new(env, 0)?;
+fn new_actor(task: &liayn_env::TaskHandle, input: usize, hidden: Vec<usize>) -> Result<Actor> {
+    let e = liayn_env::Env::with_task(task, 0)?;
     let bounds = ActionBounds {
         low: e.action_low().to_vec(),
         high: e.action_high().to_vec(),

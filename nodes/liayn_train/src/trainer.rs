@@ -39,7 +39,7 @@ use liayn_core::noise::AdaptiveParamNoise;
 use liayn_core::purple::Purple;
 use liayn_core::replay::TransitionBatch;
 use liayn_core::reward::reward_from_logits;
-use liayn_env::{Env, EnvSpec};
+use liayn_env::{Env, EnvSpec, TaskHandle};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -58,6 +58,8 @@ use crate::worker::{act_clean, ObsNormalizer, Worker};
 pub struct Trainer {
     pub(crate) cfg: TrainConfig,
     pub(crate) spec: &'static EnvSpec,
+    /// The run's task, opened once: every env of the run (workers, evaluation) is built from it.
+    pub(crate) task: TaskHandle,
     pub(crate) bounds: ActionBounds,
     pub(crate) agent: Td3Agent,
     pub(crate) disc: Option<DiscriminatorLearner>,
@@ -97,6 +99,11 @@ impl Trainer {
 
     pub fn spec(&self) -> &'static EnvSpec {
         self.spec
+    }
+
+    /// The run's task, as opened when the trainer was made.
+    pub fn task(&self) -> &TaskHandle {
+        &self.task
     }
 
     /// Iterations, env steps and evaluations done.
@@ -266,8 +273,9 @@ impl Trainer {
     pub fn new(cfg: TrainConfig, expert: Option<ExpertData>) -> Result<Self> {
         cfg.validate()?;
         liayn_core::ops::set_num_threads(cfg.threads);
-        let spec = liayn_env::spec(&cfg.env)?;
-        let eval_env = Env::new(&cfg.env, eval_seed(cfg.seed))?;
+        let task = cfg.open_task()?;
+        let spec = task.spec();
+        let eval_env = Env::with_task(&task, eval_seed(cfg.seed))?;
         let bounds = ActionBounds {
             low: eval_env.action_low().to_vec(),
             high: eval_env.action_high().to_vec(),
@@ -352,7 +360,7 @@ impl Trainer {
             coefficient: cfg.param_noise_coefficient,
         };
         let workers = (0..cfg.workers)
-            .map(|r| Worker::new(&cfg, r, &agent.actor, param_noise.std))
+            .map(|r| Worker::new(&cfg, &task, r, &agent.actor, param_noise.std))
             .collect::<Result<Vec<_>>>()?;
         let mut learner_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         learner_rng.set_stream(1);
@@ -361,6 +369,7 @@ impl Trainer {
             progress: Progress::new(&cfg),
             cfg,
             spec,
+            task,
             bounds,
             agent,
             disc,

@@ -155,10 +155,11 @@ pub struct Worker {
 }
 
 impl Worker {
-    /// A worker with an empty replay, at the start of its first episode.
-    pub fn new(cfg: &TrainConfig, rank: usize, actor: &Actor, param_std: f64) -> Result<Self> {
+    /// A worker with an empty replay, at the start of its first episode, on an env of the
+    /// run's `task`.
+    pub fn new(cfg: &TrainConfig, task: &liayn_env::TaskHandle, rank: usize, actor: &Actor, param_std: f64) -> Result<Self> {
         let seed = worker_seed(cfg.seed, rank);
-        let env = Env::new(&cfg.env, seed)?;
+        let env = Env::with_task(task, seed)?;
         let spec = env.spec();
         let (act_dim, absorbing) = (spec.act_dim, cfg.absorbing_mode());
         let mut w = Worker {
@@ -406,7 +407,7 @@ mod tests {
             &mut r,
         )
         .unwrap();
-        let mut w = Worker::new(&cfg, 0, &actor, 0.2).unwrap();
+        let mut w = Worker::new(&cfg, &cfg.open_task().unwrap(), 0, &actor, 0.2).unwrap();
         let mut id = 0.0f32;
         // Episodes of 3, 2 (failure, wrapped into 2 + absorbing self-loop), 4 steps.
         for (len, fail) in [(3, false), (2, true), (4, false), (1, true), (3, false)] {
@@ -460,7 +461,7 @@ mod tests {
                 absorbing_bootstrap: bootstrap,
                 ..TrainConfig::default()
             };
-            let mut w = Worker::new(&cfg, 0, &actor, 0.2).unwrap();
+            let mut w = Worker::new(&cfg, &cfg.open_task().unwrap(), 0, &actor, 0.2).unwrap();
             let s = [1.0f32; 11];
             // A failure after 2 steps: (s, a, s), (s, a, s_abs), (s_abs, 0, s_abs).
             for (t, fail) in [(0, false), (1, true)] {

@@ -28,7 +28,7 @@ use std::collections::HashMap;
 use std::io::{BufRead, BufWriter, Write};
 
 use anyhow::{bail, Context};
-use liayn_env::{all_specs, model_xml, Env};
+use liayn_env::{all_specs, Env, TaskHandle};
 use serde::Deserialize;
 use serde_json::{json, Value};
 
@@ -132,7 +132,7 @@ fn main() -> anyhow::Result<()> {
         .as_slice()
     {
         ["--dump-xml", name] => {
-            out.write_all(model_xml(name)?.as_bytes())?;
+            out.write_all(TaskHandle::open(name)?.model_xml().as_bytes())?;
         }
         ["--list"] => {
             writeln!(out, "{}", serde_json::to_string(all_specs())?)?;

@@ -69,7 +69,7 @@ impl Task for Ant {
         }
     }
 
-    fn xml(&self) -> &'static str {
+    fn xml(&self) -> &str {
         XML
     }
 

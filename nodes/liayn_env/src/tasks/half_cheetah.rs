@@ -35,7 +35,7 @@ impl Task for HalfCheetah {
         &SPEC
     }
 
-    fn xml(&self) -> &'static str {
+    fn xml(&self) -> &str {
         XML
     }
 

@@ -55,7 +55,7 @@ impl Task for Hopper {
         &SPEC
     }
 
-    fn xml(&self) -> &'static str {
+    fn xml(&self) -> &str {
         XML
     }
 

@@ -82,7 +82,7 @@ impl Task for Humanoid {
         }
     }
 
-    fn xml(&self) -> &'static str {
+    fn xml(&self) -> &str {
         XML
     }
 

@@ -40,7 +40,7 @@ impl Task for InvertedDoublePendulum {
         &SPEC
     }
 
-    fn xml(&self) -> &'static str {
+    fn xml(&self) -> &str {
         XML
     }
 

@@ -45,7 +45,7 @@ impl Task for Walker2d {
         &SPEC
     }
 
-    fn xml(&self) -> &'static str {
+    fn xml(&self) -> &str {
         XML
     }
 
