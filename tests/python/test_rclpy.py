@@ -24,6 +24,7 @@ from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters  # n
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
 
 from conftest import ROOT, run_liayn  # noqa: E402
 
@@ -61,6 +62,34 @@ def call(node, srv_type, name: str, request, timeout: float = 10.0):
     future = client.call_async(request)
     assert node.spin_until(future.done, timeout), f"{name} gave no answer in {timeout} s"
     return future.result()
+
+
+def test_the_free_running_simulator_resets_when_its_trigger_service_is_called(liayn, ros, ros_namespace):
+    """`~/reset` (std_srvs/srv/Trigger), as a robot offers one: rclpy's client calls it on a
+    simulator running free in real time, each call starts a new episode and is answered
+    with its index, and the node counts the resets it served."""
+    ns = ros_namespace
+    joints = []
+    ros.create_subscription(JointState, f"{ns}/joint_states", joints.append, 10)
+    sim = liayn("sim", "--env", "Hopper", "--policy", "commands", "--rate", "1", "--ros-args", "-r", f"__ns:={ns}")
+    assert ros.spin_until(lambda: len(joints) >= 10, 30), sim.stderr()
+    services = dict(ros.get_service_names_and_types_by_node("sim", ns))
+    assert services.get(f"{ns}/sim/reset") == ["std_srvs/srv/Trigger"], services
+    episodes = []
+    for _ in range(2):
+        answer = call(ros, Trigger, f"{ns}/sim/reset", Trigger.Request())
+        assert answer.success, answer.message
+        assert answer.message.startswith("episode ") and answer.message.endswith(" started"), answer.message
+        episodes.append(int(answer.message.split()[1]))
+    assert episodes[1] > episodes[0] >= 1, episodes
+    # The episode just started runs on in real time: joint states keep coming.
+    seen = len(joints)
+    assert ros.spin_until(lambda: len(joints) >= seen + 10, 10)
+    sim.interrupt()
+    assert sim.wait(10) == 0, sim.stderr()
+    summary = next(line for line in sim.stdout().splitlines() if line.startswith("summary:"))
+    assert " resets=2 " in summary, summary
+    assert sim.stderr().count("reset requested at episode") == 2, sim.stderr()
 
 
 def test_the_simulator_as_rclpy_sees_it(liayn, ros, ros_namespace):

@@ -9,6 +9,7 @@
 //! | `action` | `liayn_msgs/Action` | `Control` | in, lock-step mode |
 //! | `reset` | `liayn_msgs/Reset` | `Control` | in |
 //! | `commands` | `std_msgs/Float64MultiArray` | `Monitor` | in, `policy: commands` |
+//! | `~/reset` (service) | `std_srvs/srv/Trigger` | rmw's service default | DDS: a reset, answered once the next episode has started |
 //!
 //! With `policy: none` the node runs in lock-step: it publishes a step and applies the
 //! first action that answers it (same episode and step), then publishes the next step.
@@ -919,7 +920,7 @@ pub fn serve<T: Transport>(t: &mut T, config: SimConfig, shutdown: &Shutdown) ->
     let mut sim = Simulation::new(config)?;
     sim.live = t.live_parameters().unwrap_or_default();
     let mut out = Outputs::open(t, sim.config.publish_clock, shutdown)?;
-    let mut resets = t.subscription::<Reset>("reset", QosKind::Control)?;
+    let mut resets = ResetInputs::open(t)?;
     tracing::info!(
         "{NODE_NAME}: env {}, seed {}, policy {:?}, publishing {} and {}",
         sim.config.env,
@@ -957,9 +958,40 @@ pub fn serve<T: Transport>(t: &mut T, config: SimConfig, shutdown: &Shutdown) ->
     finished.map(|()| sim.finish())
 }
 
-/// Takes every `reset` request waiting; true if any restarted the episode.
-fn take_resets(sim: &mut Simulation, out: &mut Outputs, resets: &mut Subscription<Reset>) -> anyhow::Result<bool> {
+/// Where resets come from: the `reset` topic, and the `~/reset` service (DDS).
+struct ResetInputs {
+    topic: Subscription<Reset>,
+    service: Option<liayn_ros::service::TriggerServer>,
+}
+
+impl ResetInputs {
+    fn open<T: Transport>(t: &mut T) -> anyhow::Result<ResetInputs> {
+        Ok(ResetInputs {
+            topic: t.subscription::<Reset>("reset", QosKind::Control)?,
+            service: t.trigger_service("~/reset")?,
+        })
+    }
+}
+
+/// Takes every reset waiting, the service's calls first (each answered once its episode
+/// has started, with the episode's index); true if any restarted the episode.
+fn take_resets(sim: &mut Simulation, out: &mut Outputs, resets: &mut ResetInputs) -> anyhow::Result<bool> {
     let mut any = false;
+    if let Some(service) = &resets.service {
+        let mut failed = None;
+        any |= service.answer_calls(|| match sim.reset(out, &Reset::default()) {
+            Ok(()) => (true, format!("episode {} started", sim.pending().episode)),
+            Err(e) => {
+                let line = e.to_string();
+                failed = Some(e);
+                (false, line)
+            }
+        }) > 0;
+        if let Some(e) = failed {
+            return Err(e.into());
+        }
+    }
+    let resets = &mut resets.topic;
     loop {
         match resets.try_recv() {
             Ok(Some(request)) => {
@@ -1015,7 +1047,7 @@ fn lock_step<T: Transport>(
     sim: &mut Simulation,
     out: &mut Outputs,
     actions: &mut Subscription<Action>,
-    resets: &mut Subscription<Reset>,
+    resets: &mut ResetInputs,
     shutdown: &Shutdown,
 ) -> anyhow::Result<()> {
     let action_topic = actions.topic().to_owned();
@@ -1076,7 +1108,7 @@ fn free_run<T: Transport>(
     t: &T,
     sim: &mut Simulation,
     out: &mut Outputs,
-    resets: &mut Subscription<Reset>,
+    resets: &mut ResetInputs,
     mut commands: Option<(&mut Subscription<Float64MultiArray>, &liayn_env::CommandLayout)>,
     shutdown: &Shutdown,
 ) -> anyhow::Result<()> {

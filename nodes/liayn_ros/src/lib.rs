@@ -10,6 +10,7 @@
 //! | [`qos`] | QoS profiles by what a topic carries |
 //! | [`type_hashes`] | the REP 2011 type hash of every endpoint, announced in discovery |
 //! | [`node`] | a node: remapped topics, parameters declared to ROS, `/rosout` |
+//! | [`service`] | `std_srvs/srv/Trigger` servers (the simulator's `~/reset`) |
 //! | [`shutdown`] | SIGINT / SIGTERM |
 //! | [`logging`] | tracing output with `--log-level` |
 //! | [`entry`] | the `main` of every executable: arguments, logging, errors, exit codes, allocator |
@@ -32,6 +33,7 @@ pub mod params;
 pub mod qos;
 pub mod ros_args;
 pub mod rosout;
+pub mod service;
 pub mod shutdown;
 pub mod type_hashes;
 

@@ -310,6 +310,10 @@ impl RosNode {
         &self.node
     }
 
+    pub(crate) fn inner_mut(&mut self) -> &mut ros2_client::Node {
+        &mut self.node
+    }
+
     /// Logs `msg` to stderr and, unless `--disable-rosout-logs`, to `/rosout` (through
     /// [`crate::rosout`], as every record of the node's thread).
     pub fn log(&self, level: LogLevel, msg: &str) {

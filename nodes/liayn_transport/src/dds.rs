@@ -130,6 +130,10 @@ impl Transport for Dds {
     fn live_parameters(&self) -> Option<liayn_ros::node::LiveParams> {
         Some(self.shared.node.borrow().live_parameters())
     }
+
+    fn trigger_service(&mut self, name: &str) -> Result<Option<liayn_ros::service::TriggerServer>, Error> {
+        Ok(Some(self.shared.node.borrow_mut().trigger_server(name)?))
+    }
 }
 
 impl Dds {

@@ -118,6 +118,14 @@ pub trait Transport {
     fn live_parameters(&self) -> Option<liayn_ros::node::LiveParams> {
         None
     }
+
+    /// A `std_srvs/srv/Trigger` service of this node at `name` (the simulator's `~/reset`):
+    /// over DDS a ROS 2 service that `ros2 service call` reaches; `None` where the
+    /// transport has no services (the in-process bus, whose nodes reach each other by
+    /// topics).
+    fn trigger_service(&mut self, _name: &str) -> Result<Option<liayn_ros::service::TriggerServer>, Error> {
+        Ok(None)
+    }
 }
 
 /// What a transport implements for a publisher.
