@@ -743,26 +743,14 @@ impl Budget {
     }
 }
 
-/// Runs a trainer node's loop `serve` on a DDS participant of `setup`, logged as `node`.
+/// Runs a trainer node's loop `serve` on a DDS participant of `setup` ([`crate::on_dds`]).
 pub fn on_dds<R>(
     setup: &liayn_ros::launch::NodeSetup,
     node: &str,
     cfg: &TrainConfig,
     serve: impl FnOnce(&mut liayn_transport::Dds) -> anyhow::Result<R>,
 ) -> anyhow::Result<R> {
-    let (context, participant) = setup.create_node()?;
-    let mut transport = liayn_transport::Dds::new(participant)?;
-    tracing::info!(
-        "{node} on {} (domain {}): {} workers on {}",
-        transport.fully_qualified_name(),
-        context.domain_id(),
-        cfg.workers,
-        cfg.env
-    );
-    let result = serve(&mut transport);
-    transport.finish();
-    drop(context);
-    result
+    crate::on_dds(setup, node, &format!("{} workers on {}", cfg.workers, cfg.env), serve)
 }
 
 #[cfg(test)]

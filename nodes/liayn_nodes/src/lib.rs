@@ -32,3 +32,26 @@ pub mod policy_trainer_node;
 pub mod random_agent;
 pub mod sim_node;
 pub mod trainer_node;
+
+/// Runs a node's loop `serve` (written against [`liayn_transport::Transport`]) on a DDS
+/// participant of `setup`: the start-up line `<node> on <name> (domain <id>): <what>`, the
+/// loop, then the node leaves the graph (its endpoints dropped by `serve`, then the node,
+/// then the participant).
+pub fn on_dds<R>(
+    setup: &liayn_ros::launch::NodeSetup,
+    node: &str,
+    what: &str,
+    serve: impl FnOnce(&mut liayn_transport::Dds) -> anyhow::Result<R>,
+) -> anyhow::Result<R> {
+    let (context, participant) = setup.create_node()?;
+    let mut transport = liayn_transport::Dds::new(participant)?;
+    tracing::info!(
+        "{node} on {} (domain {}): {what}",
+        transport.fully_qualified_name(),
+        context.domain_id()
+    );
+    let result = serve(&mut transport);
+    transport.finish();
+    drop(context);
+    result
+}

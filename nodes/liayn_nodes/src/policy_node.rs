@@ -33,7 +33,7 @@ use liayn_ros::params::{common_decls, ParamDecl, ParamError, ParamValue, Params}
 use liayn_ros::shutdown::Shutdown;
 use crate::batch::{batch_of, BatchOrigin};
 use liayn_transport::{
-    Dds, PublishError, Publisher, QosKind, ReceivedWeights, Transport, WeightsDecoder, WeightsReceiver,
+    PublishError, Publisher, QosKind, ReceivedWeights, Transport, WeightsDecoder, WeightsReceiver,
 };
 
 use crate::explorer::{ActionNoise, Explorer, ExplorerConfig, ACTOR_SET};
@@ -170,20 +170,8 @@ impl PolicySummary {
 /// Runs the node on DDS until a signal asks it to stop (or `max_steps`).
 pub fn run(setup: NodeSetup) -> anyhow::Result<PolicySummary> {
     let config = PolicyConfig::from_params(&setup.params)?;
-    let (context, node) = setup.create_node()?;
-    let mut transport = Dds::new(node)?;
-    tracing::info!(
-        "{NODE_NAME} on {} (domain {}): worker {} of {}, seed {}",
-        transport.fully_qualified_name(),
-        context.domain_id(),
-        config.rank,
-        config.env,
-        config.explorer.seed
-    );
-    let summary = serve(&mut transport, &config, &setup.shutdown);
-    transport.finish();
-    drop(context);
-    summary
+    let what = format!("worker {} of {}, seed {}", config.rank, config.env, config.explorer.seed);
+    crate::on_dds(&setup, NODE_NAME, &what, |t| serve(t, &config, &setup.shutdown))
 }
 
 /// The node's loop on any transport (DDS or in-process).

@@ -45,7 +45,7 @@ use liayn_ros::launch::NodeSetup;
 use liayn_ros::node::LiveParams;
 use liayn_ros::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
 use liayn_ros::shutdown::Shutdown;
-use liayn_transport::{self as transport, Dds, PublishError, QosKind, Subscription, Transport};
+use liayn_transport::{self as transport, PublishError, QosKind, Subscription, Transport};
 
 /// What stops a simulator: its ROS side (DDS, parameters, signals) or its model.
 #[derive(Debug, thiserror::Error)]
@@ -900,17 +900,8 @@ const POLL: Duration = Duration::from_millis(50);
 /// asks it to stop.
 pub fn run(setup: NodeSetup) -> anyhow::Result<SimSummary> {
     let config = SimConfig::from_params(&setup.params)?;
-    let (context, node) = setup.create_node()?;
-    let mut transport = Dds::new(node)?;
-    tracing::info!(
-        "{NODE_NAME} on {} (domain {})",
-        transport.fully_qualified_name(),
-        context.domain_id()
-    );
-    let summary = serve(&mut transport, config, &setup.shutdown);
-    transport.finish();
-    drop(context);
-    summary
+    let what = format!("env {}, seed {}, policy {:?}", config.env, config.seed, config.policy);
+    crate::on_dds(&setup, NODE_NAME, &what, |t| serve(t, config, &setup.shutdown))
 }
 
 /// The simulator's loop on any transport (DDS, or the composed graph's in-process bus):
@@ -921,14 +912,7 @@ pub fn serve<T: Transport>(t: &mut T, config: SimConfig, shutdown: &Shutdown) ->
     sim.live = t.live_parameters().unwrap_or_default();
     let mut out = Outputs::open(t, sim.config.publish_clock, shutdown)?;
     let mut resets = ResetInputs::open(t)?;
-    tracing::info!(
-        "{NODE_NAME}: env {}, seed {}, policy {:?}, publishing {} and {}",
-        sim.config.env,
-        sim.config.seed,
-        sim.config.policy,
-        out.step.topic(),
-        out.joint_states.topic(),
-    );
+    tracing::info!("{NODE_NAME}: publishing {} and {}", out.step.topic(), out.joint_states.topic());
     let finished = match sim.config.policy {
         Policy::None => {
             let mut actions = t.subscription::<Action>("action", QosKind::Control)?;
@@ -1019,10 +1003,13 @@ fn wait_for_agent<T: Transport>(t: &T, out: &Outputs, wanted: usize, action_topi
         }
         if Instant::now() >= report {
             report += AGENT_WAIT_REPORT_EVERY;
+            let readers = match wanted {
+                0 | 1 => "a subscriber".to_owned(),
+                n => format!("{n} subscribers"),
+            };
             tracing::info!(
-                "lock-step: still no agent after {:.0} s: waiting for {} subscriber(s) of {} (and a publisher on {action_topic})",
+                "lock-step: still no agent after {:.0} s: waiting for {readers} of {} (and a publisher on {action_topic})",
                 since.elapsed().as_secs_f64(),
-                wanted.max(1),
                 out.step.topic(),
             );
         }
