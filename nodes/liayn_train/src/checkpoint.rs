@@ -11,7 +11,7 @@
 //!   each worker's episode index and current observation;
 //! - `params.yaml`: the configuration (the run's own file format).
 //!
-//! Each part of the trainer writes and reads its own share ([`crate::state::Checkpointed`]:
+//! Each part of the trainer writes and reads its own share (`state::Checkpointed`:
 //! the agent, D, the forward model, the normaliser, each worker, the progress counters,
 //! the evaluation record); this module composes them, adds what belongs to the run as a
 //! whole (the demonstrations, PURPLE, the parameter noise, the learner's generator, the

@@ -23,7 +23,7 @@ pub struct EvalResult {
     pub lengths: Vec<u32>,
 }
 
-/// The reward and critic values of one evaluation ([`Trainer::value_probe`]); NaN where
+/// The reward and critic values of one evaluation (the trainer's value probe); NaN where
 /// they do not apply (no discriminator, no absorbing states, no pairs).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ValueProbe {

@@ -486,7 +486,7 @@ impl Trainer {
     }
 
     /// The discriminator's share of one iteration (a discriminator trainer node's): the
-    /// `train_steps x d_steps` D steps of [`Trainer::iteration`] on the replays as they
+    /// `train_steps x d_steps` D steps of [`Trainer::run_iteration`] on the replays as they
     /// stand, none during the warm-up, no rollouts and no agent steps.
     pub fn discriminator_iteration(&mut self) -> Result<()> {
         if self.progress.begin_iteration() || self.cfg.mode != Mode::Imitation {
