@@ -57,7 +57,6 @@ use crate::worker::{act_clean, ObsNormalizer, Worker};
 /// The whole learning state of a run.
 pub struct Trainer {
     pub(crate) cfg: TrainConfig,
-    pub(crate) spec: &'static EnvSpec,
     /// The run's task, opened once: every env of the run (workers, evaluation) is built from it.
     pub(crate) task: TaskHandle,
     pub(crate) bounds: ActionBounds,
@@ -98,7 +97,7 @@ impl Trainer {
     }
 
     pub fn spec(&self) -> &'static EnvSpec {
-        self.spec
+        self.task.spec()
     }
 
     /// The run's task, as opened when the trainer was made.
@@ -233,7 +232,7 @@ impl Trainer {
         rows: &[liayn_core::replay::Transition],
         new_env_steps: u64,
     ) -> Result<()> {
-        let env_obs_dim = self.spec.obs_dim;
+        let env_obs_dim = self.task.spec().obs_dim;
         let w = self
             .workers
             .get_mut(rank)
@@ -368,7 +367,6 @@ impl Trainer {
             norm: ObsNormalizer::new(spec.obs_dim, cfg.normalize_obs, cfg.absorbing),
             progress: Progress::new(&cfg),
             cfg,
-            spec,
             task,
             bounds,
             agent,
@@ -429,7 +427,7 @@ impl Trainer {
         // the replays, see `receive_rows`): no env steps here.
         let rollout_len = if self.rollouts_elsewhere { 0 } else { self.cfg.rollout_len };
         let param_noise = self.cfg.param_noise && !self.rollouts_elsewhere;
-        let mut seen = Vec::with_capacity(self.workers.len() * rollout_len * self.spec.obs_dim);
+        let mut seen = Vec::with_capacity(self.workers.len() * rollout_len * self.task.spec().obs_dim);
         let std = self.param_noise.std;
         for w in &mut self.workers {
             for _ in 0..rollout_len {
@@ -679,7 +677,7 @@ impl Trainer {
             disc_v.extend(sample.discount);
         }
         let rows = ret.len();
-        let (od, ad) = (self.norm.width(), self.spec.act_dim);
+        let (od, ad) = (self.norm.width(), self.task.spec().act_dim);
         let mut raw_obs = Tensor::from_slice(&obs, (rows, od), &Device::Cpu)?;
         let mut batch = NStepBatch {
             obs: Tensor::from_vec(self.norm.normalize(&obs), (rows, od), &Device::Cpu)?,
@@ -791,7 +789,7 @@ impl Trainer {
     /// `replay_absorbing_fraction`, [`ValueProbe`]).
     fn value_probe(&mut self, pairs: &[f32]) -> Result<ValueProbe> {
         let mut v = ValueProbe::default();
-        let (width, m) = (self.norm.width(), self.spec.act_dim);
+        let (width, m) = (self.norm.width(), self.task.spec().act_dim);
         let form = self.cfg.reward_form;
         let dev = Device::Cpu;
         let mean = |t: &Tensor| -> Result<f64> { Ok(t.to_dtype(DType::F64)?.mean_all()?.to_scalar::<f64>()?) };
@@ -809,7 +807,7 @@ impl Trainer {
         if !self.cfg.absorbing {
             return Ok(v);
         }
-        let s_abs = liayn_core::absorbing::absorbing_state(self.spec.obs_dim);
+        let s_abs = liayn_core::absorbing::absorbing_state(self.task.spec().obs_dim);
         let s_n = Tensor::from_vec(self.norm.normalize(&s_abs), (1, width), &dev)?;
         let zero = Tensor::zeros((1, m), DType::F32, &dev)?;
         let q = self.agent.critic.forward_frozen(&s_n, &zero)?.flatten_all()?.to_vec1::<f32>()?;
@@ -841,7 +839,7 @@ impl Trainer {
         if pairs.is_empty() {
             return Ok(None);
         }
-        let (width, m) = (self.norm.width(), self.spec.act_dim);
+        let (width, m) = (self.norm.width(), self.task.spec().act_dim);
         let rows = pairs.len() / (width + m);
         let x = Tensor::from_vec(pairs, (rows, width + m), &Device::Cpu)?;
         let expert = Tensor::from_slice(&expert.pairs, (expert.rows, expert.width), &Device::Cpu)?;
