@@ -1070,7 +1070,7 @@ fn check_interface(
 }
 
 /// Whether an env name is a task file's path rather than a name.
-pub(crate) fn looks_like_task_file(name: &str) -> bool {
+pub fn looks_like_task_file(name: &str) -> bool {
     name.ends_with(".yaml") || name.ends_with(".yml")
 }
 

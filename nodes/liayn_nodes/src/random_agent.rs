@@ -34,8 +34,6 @@ pub fn declarations() -> Vec<ParamDecl> {
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct AgentConfig {
-    /// The task's name (for the log).
-    pub env: String,
     pub task: liayn_env::TaskHandle,
     pub seed: u64,
 }
@@ -44,7 +42,6 @@ impl AgentConfig {
     pub fn from_params(p: &Params) -> std::result::Result<AgentConfig, ParamError> {
         let task = liayn_env::TaskHandle::open(p.get_str("env")).map_err(|e| p.invalid("env", e.to_string()))?;
         Ok(AgentConfig {
-            env: task.name().to_owned(),
             task,
             seed: p.get_u64("seed")?,
         })
@@ -61,7 +58,7 @@ pub fn run(setup: NodeSetup) -> crate::sim_node::Result<u64> {
     let mut rng = StdRng::seed_from_u64(config.seed);
     let spec = AgentSpec {
         node_name: NODE_NAME,
-        env: &config.env,
+        env: config.task.name(),
         obs_dim,
     };
     Ok(serve(setup, spec, |_| {

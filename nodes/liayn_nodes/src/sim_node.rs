@@ -158,8 +158,6 @@ pub fn declarations() -> Vec<ParamDecl> {
 /// The parameters, checked.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimConfig {
-    /// The task's name (for the log).
-    pub env: String,
     /// The task, opened once (a task file read and checked) when the parameters were.
     pub task: liayn_env::TaskHandle,
     pub seed: u64,
@@ -201,7 +199,6 @@ impl SimConfig {
             ));
         }
         Ok(SimConfig {
-            env: task.name().to_owned(),
             task,
             seed: p.get_u64("seed")?,
             policy,
@@ -824,7 +821,7 @@ impl Simulation {
         };
         tracing::info!(
             "{}: {} steps ({rate:.0} steps/s), {} episodes{returns}",
-            self.config.env,
+            self.config.task.name(),
             s.steps,
             s.episodes
         );
@@ -900,7 +897,7 @@ const POLL: Duration = Duration::from_millis(50);
 /// asks it to stop.
 pub fn run(setup: NodeSetup) -> anyhow::Result<SimSummary> {
     let config = SimConfig::from_params(&setup.params)?;
-    let what = format!("env {}, seed {}, policy {:?}", config.env, config.seed, config.policy);
+    let what = format!("env {}, seed {}, policy {:?}", config.task.name(), config.seed, config.policy);
     crate::on_dds(&setup, NODE_NAME, &what, |t| serve(t, config, &setup.shutdown))
 }
 
@@ -1194,10 +1191,10 @@ mod tests {
     #[test]
     fn parameters_are_checked_with_the_key_named() {
         let c = config("").unwrap();
-        assert_eq!(c.env, "Hopper");
+        assert_eq!(c.task.name(), "Hopper");
         assert_eq!(c.policy, Policy::None);
         let c = config("-p env:=Walker2d-v3 -p policy:=random -p rate:=1").unwrap();
-        assert_eq!(c.env, "Walker2d");
+        assert_eq!(c.task.name(), "Walker2d");
         assert_eq!(c.policy, Policy::Random);
         assert_eq!(c.rate, 1.0);
         for (args, key) in [

@@ -718,7 +718,7 @@ impl TrainConfig {
         let err = |key: &'static str, p: &str| Err((key, p.to_owned()));
         // The env error says which names exist. A task file is read and checked where the
         // run opens its task (`TrainConfig::open_task`), once; here only that it is there.
-        if self.env.ends_with(".yaml") || self.env.ends_with(".yml") {
+        if liayn_env::looks_like_task_file(&self.env) {
             if !std::path::Path::new(&self.env).is_file() {
                 return Err(("env", format!("task file {}: cannot read it: no such file", self.env)));
             }
