@@ -1,4 +1,4 @@
-//! `std_msgs`: the message header.
+//! `std_msgs`: the message header, multi-arrays, Bool.
 
 use crate::builtin_interfaces::Time;
 use crate::ros_message;
@@ -73,5 +73,17 @@ ros_message! {
     pub struct Float64MultiArray("std_msgs", "Float64MultiArray", FLOAT64_MULTI_ARRAY_MSG) {
         pub layout: MultiArrayLayout,
         pub data: Vec<f64>,
+    }
+}
+
+/// `std_msgs/msg/Bool`.
+pub const BOOL_MSG: &str = "\
+bool data
+";
+
+ros_message! {
+    /// One flag (an e-stop's state: `ros2 topic pub /estop std_msgs/msg/Bool "{data: true}"`).
+    pub struct Bool("std_msgs", "Bool", BOOL_MSG) {
+        pub data: bool,
     }
 }

@@ -23,6 +23,7 @@ mod learner;
 mod plot;
 mod policy;
 mod random_agent;
+mod robot;
 mod sim;
 mod train;
 
@@ -73,6 +74,10 @@ enum Command {
     /// Run a policy as a controller: joint states in, commands out at the task's control
     /// rate, a watchdog and the loop's timing on /diagnostics.
     Deploy(deploy::Args),
+    /// Run SAM's rollout worker on a robot, in real time: joint states in, exploratory
+    /// commands out at the control rate, transitions to `liayn learner`, resets through the
+    /// robot's service, an e-stop, the safety layer and the loop's timing on /diagnostics.
+    Robot(robot::Args),
     /// Train an expert with the task reward (TD3) from params/td3_expert_<env>.yaml.
     Expert(expert::Args),
     /// Write the clean actor of a checkpoint (or a policy) as a policy file for other tools.
@@ -149,6 +154,7 @@ fn run(command: Command, ros: RosArgs) -> anyhow::Result<()> {
         Command::Evaluator(args) => learner::run_evaluator(args, ros),
         Command::Expert(args) => expert::run(args, ros),
         Command::Deploy(args) => deploy::run(args, ros),
+        Command::Robot(args) => robot::run(args, ros),
         Command::ExportPolicy(args) => expert::export(args),
         Command::Demos(args) => demos::run(args, ros),
         Command::Record(args) => {

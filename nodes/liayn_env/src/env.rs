@@ -492,6 +492,16 @@ impl Env {
         Ok(self.observation())
     }
 
+    /// Whether the task's termination rule holds at the current state (a fall, for the
+    /// locomotion tasks): what a worker that only sees states (a robot's) ends its
+    /// episodes on.
+    pub fn terminated(&self) -> bool {
+        let task = self.task.task();
+        let before = task.before_step(&self.sim.data);
+        let idle = vec![0.0; self.spec.act_dim];
+        task.outcome(&self.sim.data, before, &idle, self.sim.dt()).terminated
+    }
+
     /// The observation of the current simulation data (`obs_dim` entries).
     pub fn observation(&self) -> Vec<f64> {
         let mut obs = Vec::with_capacity(self.spec.obs_dim);

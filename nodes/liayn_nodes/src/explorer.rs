@@ -272,6 +272,30 @@ impl Explorer {
         Ok(a)
     }
 
+    /// The exploratory action for `obs`, each entry within `bound` of the clean actor's
+    /// (`None`: no bound; before the first weights there is no clean actor to bound by),
+    /// and whether the bound cut it.
+    pub fn act_within(&mut self, obs: &[f64], bound: Option<f64>) -> anyhow::Result<(Vec<f64>, bool)> {
+        let mut a = self.act(obs)?;
+        let (Some(bound), Some((actor, _, _))) = (bound, &self.actor) else {
+            return Ok((a, false));
+        };
+        let x = self.input(obs);
+        let n = x.len();
+        let clean = actor
+            .forward_frozen(&Tensor::from_vec(x, (1, n), &Device::Cpu)?)?
+            .flatten_all()?
+            .to_dtype(DType::F64)?
+            .to_vec1::<f64>()?;
+        let mut cut = false;
+        for (v, c) in a.iter_mut().zip(clean) {
+            let bounded = v.clamp(c - bound, c + bound);
+            cut |= bounded != *v;
+            *v = bounded;
+        }
+        Ok((a, cut))
+    }
+
     /// Adapts the parameter-noise scale on the recent inputs.
     fn adapt(&mut self) -> anyhow::Result<()> {
         let (Some((actor, _, _)), Some(perturbed)) = (&self.actor, &self.perturbed) else {

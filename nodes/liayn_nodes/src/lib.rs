@@ -5,6 +5,7 @@
 //! | module | what |
 //! |---|---|
 //! | [`batch`] | `TransitionBatch` to and from the replay's rows |
+//! | [`control_loop`] | the real-time loop on a robot's joint states: the watchdog, the safety layer, timing diagnostics; its brain a policy or a learner |
 //! | [`network_weights`] | a network's parameters as a weights message's tensors, and back |
 //! | [`diagnostics`] | `/diagnostics/lipschitz`, `/diagnostics`, `/eval` after each evaluation, and a bag of them |
 //! | [`discriminator_node`] | the discriminator trainer: D steps on its replays and the demonstrations, D weights out |
@@ -14,11 +15,14 @@
 //! | [`learner_node`] | SAM's learners fed by the policy nodes' transitions, actor weights out |
 //! | [`trainer_node`] | the loop every trainer node shares (learner, discriminator, policy trainer), generic over its role |
 //! | [`policy_trainer_node`] | the policy trainer: actor steps against the critic trainer's critic, actor and actor target out |
+//! | [`deploy_node`] | a trained policy as a controller on the control loop |
+//! | [`robot_node`] | a learning rollout worker on the control loop: SAM on the robot, in real time |
 //! | [`policy_node`] | the policy node: lock-step with a simulator, transitions out, actor in |
 //! | [`sim_node`] | the MuJoCo simulator node, lock-step or free-running, on any transport |
 //! | [`random_agent`] | a node answering each step with a uniform random action |
 
 pub mod batch;
+pub mod control_loop;
 pub mod diagnostics;
 pub mod discriminator_node;
 pub mod evaluator_node;
@@ -30,6 +34,7 @@ pub mod deploy_node;
 pub mod policy_node;
 pub mod policy_trainer_node;
 pub mod random_agent;
+pub mod robot_node;
 pub mod sim_node;
 pub mod trainer_node;
 

@@ -43,8 +43,16 @@ pub const NODE_NAME: &str = "policy";
 
 pub fn declarations() -> Vec<ParamDecl> {
     let mut d = common_decls();
-    d.extend([
-        ParamDecl::new("env", ParamValue::String("Hopper".into()), "the simulator's environment"),
+    d.push(ParamDecl::new("env", ParamValue::String("Hopper".into()), "the simulator's environment"));
+    d.extend(worker_declarations());
+    d.push(ParamDecl::new("max_lead_steps", ParamValue::Integer(100), "wait before acting while this worker is more env steps ahead of what the learner consumed (0: never wait)"));
+    d
+}
+
+/// What every rollout worker declares (this node, and the robot worker of
+/// [`crate::robot_node`]): its rank and seed, its explorer, its batches.
+pub fn worker_declarations() -> Vec<ParamDecl> {
+    vec![
         ParamDecl::new("seed", ParamValue::Integer(0), "the base seed of the run"),
         ParamDecl::new("rank", ParamValue::Integer(0), "this worker's rank; its seed is seed + 1e6 (rank + 1), as the reference's"),
         ParamDecl::new("absorbing", ParamValue::Bool(true), "wrap failure terminations with absorbing states"),
@@ -55,11 +63,9 @@ pub fn declarations() -> Vec<ParamDecl> {
         ParamDecl::new("param_noise", ParamValue::Bool(true), "adaptive parameter-space noise"),
         ParamDecl::new("adapt_every", ParamValue::Integer(100), "env steps between parameter-noise adaptations (50 iterations of 2 steps)"),
         ParamDecl::new("rollout_len", ParamValue::Integer(2), "env steps per transition batch: the learner's rollout_len (Algorithm 1 collects 2 per iteration)"),
-        ParamDecl::new("max_lead_steps", ParamValue::Integer(100), "wait before acting while this worker is more env steps ahead of what the learner consumed (0: never wait)"),
         ParamDecl::new("max_steps", ParamValue::Integer(0), "stop after this many env steps (0: no limit)"),
         ParamDecl::new("trainers", ParamValue::Integer(1), "act once this many nodes take /transitions (2: a learner and a discriminator trainer), so none misses the first batches"),
-    ]);
-    d
+    ]
 }
 
 /// The parameters, checked.
@@ -138,7 +144,12 @@ impl PolicyConfig {
                 seed: worker_seed(p.get_u64("seed")?, rank),
             },
             rollout_len: positive("rollout_len")?,
-            max_lead_steps: p.get_u64("max_lead_steps")?,
+            // A robot worker cannot wait: it declares no lead.
+            max_lead_steps: if p.iter().any(|(k, _)| k == "max_lead_steps") {
+                p.get_u64("max_lead_steps")?
+            } else {
+                0
+            },
             max_steps: p.get_u64("max_steps")?,
             trainers: usize::try_from(positive("trainers")?).map_err(|_| p.invalid("trainers", "too large"))?,
         })

@@ -27,7 +27,9 @@
 //! zeros; a command of the wrong length or with a non-finite value is refused and logged.
 //!
 //! An episode ends when the task terminates or reaches its horizon; that last step is
-//! published with its flag, not answered, and the node resets at once. Simulated time
+//! published with its flag, not answered, and the node resets at once (free-running with
+//! `reset_on_end: false`, as a robot: the physics runs on, still flagged, until a reset
+//! is asked on `reset` or `~/reset`). Simulated time
 //! (`/clock` and every stamp) runs on across episodes: each episode starts one `dt` after
 //! the previous one ended, so stamps strictly increase.
 
@@ -108,6 +110,12 @@ pub fn declarations() -> Vec<ParamDecl> {
              robot being put back, and the gap that splits a recording into episodes",
         ),
         ParamDecl::new(
+            "reset_on_end",
+            ParamValue::Bool(true),
+            "policy random or commands: start the next episode when one ends (false: the physics \
+             runs on, as a fallen robot lies, until a reset is asked on `reset` or `~/reset`)",
+        ),
+        ParamDecl::new(
             "command_joints",
             ParamValue::StringArray(Vec::new()),
             "policy commands: the joints the entries of `commands` are for, in order (a forward \
@@ -166,6 +174,8 @@ pub struct SimConfig {
     pub command_joints: Vec<String>,
     /// Free-running modes: wall-clock seconds of silence between episodes.
     pub episode_pause: f64,
+    /// Free-running modes: false, an ended episode runs on until a reset is asked.
+    pub reset_on_end: bool,
     pub max_steps: u64,
     pub max_episodes: u64,
     pub rate: f64,
@@ -204,6 +214,7 @@ impl SimConfig {
             policy,
             command_joints: p.get_strings("command_joints").to_vec(),
             episode_pause: non_negative("episode_pause")?,
+            reset_on_end: p.get_bool("reset_on_end"),
             max_steps: p.get_u64("max_steps")?,
             max_episodes: p.get_u64("max_episodes")?,
             rate: non_negative("rate")?,
@@ -565,6 +576,8 @@ pub struct Simulation {
     live: LiveParams,
     /// An episode ended and the next starts after `episode_pause`.
     start_pending: bool,
+    /// `reset_on_end` false: the episode ended and runs on until a reset.
+    ended: bool,
     /// Refused actions are logged once a second with a count: a namesake simulator's
     /// agent sends one per step (22887 lines in 20 s, once).
     rejections_logged: liayn_ros::logging::RateLimit,
@@ -604,6 +617,7 @@ impl Simulation {
             last_progress: (Instant::now(), 0),
             live: LiveParams::default(),
             start_pending: false,
+            ended: false,
             rejections_logged: liayn_ros::logging::RateLimit::new(Duration::from_secs(1)),
         })
     }
@@ -715,7 +729,14 @@ impl Simulation {
         };
         let last = msg.is_last();
         self.publish(out, msg)?;
-        if last {
+        if last && !self.config.reset_on_end && self.config.policy != Policy::None {
+            // A robot's episode: it ended, the physics runs on until a reset is asked.
+            if !std::mem::replace(&mut self.ended, true) {
+                self.summary.episodes += 1;
+                self.summary.returns.push(self.episode_return);
+                tracing::info!("episode {} ended at step {}: running on until a reset", self.episode, self.step);
+            }
+        } else if last {
             self.summary.episodes += 1;
             self.summary.returns.push(self.episode_return);
             self.next_episode();
@@ -765,6 +786,8 @@ impl Simulation {
                 String::new()
             }
         );
+        // An episode that ended and ran on was counted when it ended.
+        self.ended = false;
         self.next_episode();
         self.start_episode(out)
     }

@@ -63,7 +63,81 @@ impl TriggerServer {
     }
 }
 
+/// A `std_srvs/srv/Trigger` client (a worker asking its robot for a reset), polled: a call
+/// goes out at once and its answer is taken when it has come.
+pub struct TriggerClient {
+    client: ros2_client::service::Client<TriggerRequest, TriggerResponse>,
+    name: String,
+    pending: Option<RmwRequestId>,
+}
+
+impl TriggerClient {
+    /// The service's final name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Sends a call (forgetting the answer of any earlier one still due).
+    pub fn call(&mut self) -> Result<()> {
+        let id = self
+            .client
+            .send_request(TriggerRequest::default())
+            .map_err(|e| Error::Publish {
+                topic: self.name.clone(),
+                reason: format!("the call could not be sent: {e:?}"),
+            })?;
+        self.pending = Some(id);
+        Ok(())
+    }
+
+    /// The answer to the last call, once it has come.
+    pub fn answer(&mut self) -> Option<TriggerResponse> {
+        let pending = self.pending?;
+        loop {
+            match self.client.receive_response() {
+                Ok(Some((id, response))) if id == pending => {
+                    self.pending = None;
+                    return Some(response);
+                }
+                // An answer to an earlier call, given up on.
+                Ok(Some(_)) => {}
+                Ok(None) => return None,
+                Err(e) => {
+                    tracing::error!("{}: unreadable answer: {e}", self.name);
+                    return None;
+                }
+            }
+        }
+    }
+}
+
 impl RosNode {
+    /// A `std_srvs/srv/Trigger` client of the service `name` (resolved and remapped like
+    /// a topic), with rmw's default service QoS.
+    pub fn trigger_client(&mut self, name: &str) -> Result<TriggerClient> {
+        let fqn = self.resolve(name)?;
+        let ros_name = to_ros2_name(&fqn)?;
+        let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 10 });
+        let client = self
+            .inner_mut()
+            .create_client(
+                ServiceMapping::Enhanced,
+                &ros_name,
+                &ServiceTypeName::new("std_srvs", "Trigger"),
+                qos.clone(),
+                qos,
+            )
+            .map_err(|source| Error::Create {
+                what: format!("service client {fqn}"),
+                source,
+            })?;
+        Ok(TriggerClient {
+            client,
+            name: fqn,
+            pending: None,
+        })
+    }
+
     /// A `std_srvs/srv/Trigger` server at `name` (resolved and remapped like a topic:
     /// `~/reset` is `<namespace>/<node>/reset`), with rmw's default service QoS (reliable,
     /// volatile, keep last 10).

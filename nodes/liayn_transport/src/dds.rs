@@ -82,6 +82,10 @@ impl Transport for Dds {
         Ok(self.shared.node.borrow().resolve(topic)?)
     }
 
+    fn node_name(&self) -> String {
+        self.fully_qualified_name()
+    }
+
     fn publisher<M: Message>(&mut self, topic: &str, kind: QosKind) -> Result<Publisher<M>, Error> {
         let (publisher, name) = self
             .shared
@@ -133,6 +137,10 @@ impl Transport for Dds {
 
     fn trigger_service(&mut self, name: &str) -> Result<Option<liayn_ros::service::TriggerServer>, Error> {
         Ok(Some(self.shared.node.borrow_mut().trigger_server(name)?))
+    }
+
+    fn trigger_client(&mut self, name: &str) -> Result<Option<liayn_ros::service::TriggerClient>, Error> {
+        Ok(Some(self.shared.node.borrow_mut().trigger_client(name)?))
     }
 }
 
@@ -248,6 +256,20 @@ impl<M: Message> SubscribeBackend<M> for DdsSubscription<M> {
         }
         match self.subscription.take() {
             Ok(Some((msg, info))) => self.accept(topic, msg, &info),
+            Ok(None) => Ok(None),
+            Err(e) => Err(Self::read_error(topic, e)),
+        }
+    }
+
+    fn try_recv_stamped(&mut self, topic: &str) -> Result<Option<(M, Option<i64>)>, RecvError> {
+        if let Some(msg) = self.after_gap.take() {
+            return Ok(Some((msg, None)));
+        }
+        match self.subscription.take() {
+            Ok(Some((msg, info))) => {
+                let stamp = info.source_timestamp().map(|t| t.to_nanos());
+                Ok(self.accept(topic, msg, &info)?.map(|m| (m, stamp)))
+            }
             Ok(None) => Ok(None),
             Err(e) => Err(Self::read_error(topic, e)),
         }

@@ -276,6 +276,10 @@ impl InProcess {
 }
 
 impl Transport for InProcess {
+    fn node_name(&self) -> String {
+        self.node.fully_qualified_name()
+    }
+
     fn resolve(&self, topic: &str) -> Result<String, Error> {
         Ok(resolve_topic_name(
             topic,

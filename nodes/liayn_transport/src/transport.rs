@@ -90,6 +90,8 @@ pub enum RecvError {
 pub trait Transport {
     /// The fully qualified name `topic` has for this node.
     fn resolve(&self, topic: &str) -> Result<String, Error>;
+    /// The node's fully qualified name (`/namespace/name`).
+    fn node_name(&self) -> String;
     /// A publisher of `M` on `topic`.
     fn publisher<M: Message>(&mut self, topic: &str, kind: QosKind) -> Result<Publisher<M>, Error>;
     /// A subscription to `M` on `topic`.
@@ -126,6 +128,11 @@ pub trait Transport {
     fn trigger_service(&mut self, _name: &str) -> Result<Option<liayn_ros::service::TriggerServer>, Error> {
         Ok(None)
     }
+    /// A `std_srvs/srv/Trigger` client of the service `name` (a robot's reset); `None`
+    /// where the transport has no services.
+    fn trigger_client(&mut self, _name: &str) -> Result<Option<liayn_ros::service::TriggerClient>, Error> {
+        Ok(None)
+    }
 }
 
 /// What a transport implements for a publisher.
@@ -140,6 +147,11 @@ pub(crate) trait PublishBackend<M> {
 /// What a transport implements for a subscription.
 pub(crate) trait SubscribeBackend<M> {
     fn try_recv(&mut self, topic: &str) -> Result<Option<M>, RecvError>;
+    /// The next message with when its publisher wrote it (wall clock, ns since the Unix
+    /// epoch; DDS: the sample's source timestamp), `None` where the transport has no stamp.
+    fn try_recv_stamped(&mut self, topic: &str) -> Result<Option<(M, Option<i64>)>, RecvError> {
+        Ok(self.try_recv(topic)?.map(|m| (m, None)))
+    }
     fn recv_timeout(&mut self, topic: &str, timeout: Duration) -> Result<Option<M>, RecvError>;
     fn publisher_count(&self) -> usize;
     fn idle(&self, duration: Duration);
@@ -255,6 +267,12 @@ impl<M> Subscription<M> {
     /// The next message, waiting up to `timeout` for one.
     pub fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<M>, RecvError> {
         self.backend.recv_timeout(&self.topic, timeout)
+    }
+
+    /// The next message if one is waiting, with when its publisher wrote it (wall clock, ns
+    /// since the Unix epoch; DDS: the sample's source timestamp; `None` in-process).
+    pub fn try_recv_stamped(&mut self) -> Result<Option<(M, Option<i64>)>, RecvError> {
+        self.backend.try_recv_stamped(&self.topic)
     }
 
     /// The publishers matched now (DDS: as discovery knows them).

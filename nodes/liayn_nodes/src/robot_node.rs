@@ -1,0 +1,819 @@
+//! The robot worker: SAM's rollout worker on a robot, in real time (`liayn robot`).
+//!
+//! | topic / service | type | QoS kind | |
+//! |---|---|---|---|
+//! | `joint_states`, `commands`, `/diagnostics` | see [`crate::control_loop`] | | the robot's states in, commands out, at the control rate |
+//! | `/transitions` | `liayn_msgs/TransitionBatch` | Stream | out, to the learner, as a policy node's |
+//! | `/weights/actor` | `liayn_msgs/Weights` | Latest | in, the newest actor ([`crate::explorer`]) |
+//! | `estop` | `std_msgs/Bool` | Latest | in: `true` stops the policy's commands (the safe command holds), `false` releases |
+//! | `reset_done` | `std_msgs/Bool` | Events | in, `reset: operator`: the operator says the robot is back at its start |
+//! | `reset_service` (a service client) | `std_srvs/srv/Trigger` | rmw's default | out, `reset: service`: the robot's reset (`liayn sim`'s `~/reset`) |
+//!
+//! It is the control loop of `liayn deploy` with a learning brain: at each tick the newest
+//! joint state becomes the task's observation, the explorer acts on it (the newest actor
+//! plus parameter and OU noise, each entry within `noise_bound` of the clean actor's), and
+//! the safety layer bounds what goes out. The robot does not wait for anyone: states
+//! stream at its rate, and a transition `(s, a, s')` is the observation of one tick, the
+//! command *actually sent* at it, and the observation of the next. Every `rollout_len`
+//! env steps and at each episode's end the transitions go to the learner as one batch,
+//! exactly as a policy node's; the learner, its replays and D are unchanged. Unlike a
+//! policy node it never waits for the learner (a robot cannot): if the learner falls
+//! behind, it owes iterations and the actor it sends is older (see docs/robot_learning.md).
+//!
+//! **Episodes.** An episode ends when the task's termination rule holds at a state (a
+//! fall: a terminal transition), at `max_episode_steps` (the task's horizon by default: a
+//! truncation), or when the loop cannot go on with it (stale or bad states, the envelope,
+//! an e-stop: a truncation at the last complete transition). Then the worker holds the
+//! safe command and asks for a reset (`reset`):
+//! - `service`: calls the `std_srvs/srv/Trigger` service `reset_service`, and begins the
+//!   next episode at the first state its robot stamped after the call was answered;
+//! - `operator`: says on `/diagnostics` and in the log that the robot needs a reset and
+//!   waits for `true` on `reset_done` (`ros2 topic pub --once /reset_done std_msgs/msg/Bool
+//!   "{data: true}"`);
+//! - `none`: begins the next episode at once (a robot that resets itself).
+//!
+//! A call not answered within `reset_timeout` is made again. A start state farther than
+//! `start_tolerance` (in any observation entry) from the task's nominal start is logged and
+//! counted: it is outside the reset distribution the task describes.
+//!
+//! **E-stop.** `estop` (a parameter, settable with `ros2 param set`, or `true` on the
+//! topic) holds the safe command from the next tick on, ends the episode in progress and
+//! keeps everything learnt; releasing it (both false) starts a new episode with a reset.
+
+use std::time::{Duration, Instant};
+
+use liayn_core::absorbing::wrap_transition;
+use liayn_core::replay::Transition;
+use liayn_msgs::builtin_interfaces::Time;
+use liayn_msgs::diagnostic_msgs::KeyValue;
+use liayn_msgs::msg::{TransitionBatch, Weights};
+use liayn_msgs::std_msgs::Bool;
+use liayn_ros::launch::NodeSetup;
+use liayn_ros::node::LiveParams;
+use liayn_ros::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
+use liayn_ros::service::TriggerClient;
+use liayn_transport::{PublishError, Publisher, QosKind, Subscription, Transport, WeightsDecoder, WeightsReceiver};
+
+use crate::batch::{batch_of, BatchOrigin};
+use crate::control_loop::{self, wall_nanos, Brain, ControlConfig, ControlSummary, Held, Observed, Sent};
+use crate::explorer::{Explorer, ACTOR_SET};
+use crate::policy_node::PolicyConfig;
+
+pub const NODE_NAME: &str = "robot";
+
+/// How many batches the worker keeps while the learner cannot take them (a learner that
+/// stopped acknowledging); beyond that the oldest are dropped, counted and logged.
+const OUTBOX_LIMIT: usize = 4096;
+
+pub fn declarations() -> Vec<ParamDecl> {
+    let mut d = common_decls();
+    d.extend(control_loop::declarations());
+    d.extend(crate::policy_node::worker_declarations());
+    d.extend([
+        ParamDecl::new(
+            "reset",
+            ParamValue::String("service".into()),
+            "how an episode's reset happens: service (call reset_service), operator (wait for \
+             true on reset_done) or none (the robot resets itself)",
+        ),
+        ParamDecl::new(
+            "reset_service",
+            ParamValue::String("/sim/reset".into()),
+            "the robot's std_srvs/srv/Trigger reset service (reset: service)",
+        ),
+        ParamDecl::new(
+            "reset_timeout",
+            ParamValue::Double(5.0),
+            "seconds before an unanswered reset call is made again",
+        ),
+        ParamDecl::new(
+            "max_episode_steps",
+            ParamValue::Integer(0),
+            "env steps after which an episode is truncated (0: the task's horizon)",
+        ),
+        ParamDecl::new(
+            "noise_bound",
+            ParamValue::Double(0.0),
+            "the most an exploratory action entry may differ from the clean actor's, in action \
+             units (0: no bound beyond the action bounds)",
+        ),
+        ParamDecl::new(
+            "start_tolerance",
+            ParamValue::Double(0.2),
+            "an episode's first observation farther than this (any entry) from the task's \
+             nominal start is logged and counted as outside the reset distribution",
+        ),
+        ParamDecl::new(
+            "estop",
+            ParamValue::Bool(false),
+            "the e-stop (live): true holds the safe command and pauses learning on the robot",
+        )
+        .live(liayn_ros::params::live::any),
+    ]);
+    d
+}
+
+/// How resets happen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ResetMode {
+    Service,
+    Operator,
+    None,
+}
+
+/// The parameters, checked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotConfig {
+    pub control: ControlConfig,
+    pub worker: PolicyConfig,
+    pub reset: ResetMode,
+    pub reset_service: String,
+    pub reset_timeout: Duration,
+    pub max_episode_steps: u64,
+    pub noise_bound: Option<f64>,
+    pub start_tolerance: f64,
+    pub estop: bool,
+}
+
+impl RobotConfig {
+    pub fn from_params(p: &Params) -> Result<RobotConfig, ParamError> {
+        let control = ControlConfig::from_params(p)?;
+        let worker = PolicyConfig::from_params(p)?;
+        let non_negative = |key: &str| {
+            let x = p.get_f64(key);
+            if x.is_finite() && x >= 0.0 {
+                Ok(x)
+            } else {
+                Err(p.invalid(key, "must be a finite number >= 0"))
+            }
+        };
+        let horizon = control.task.spec().horizon as u64;
+        Ok(RobotConfig {
+            reset: match p.get_str("reset") {
+                "service" => ResetMode::Service,
+                "operator" => ResetMode::Operator,
+                "none" => ResetMode::None,
+                _ => return Err(p.invalid("reset", "must be service, operator or none")),
+            },
+            reset_service: p.get_str("reset_service").to_string(),
+            reset_timeout: match non_negative("reset_timeout")? {
+                0.0 => return Err(p.invalid("reset_timeout", "must be > 0")),
+                s => Duration::from_secs_f64(s),
+            },
+            max_episode_steps: match p.get_u64("max_episode_steps")? {
+                0 => horizon,
+                n => n,
+            },
+            noise_bound: Some(non_negative("noise_bound")?).filter(|&b| b > 0.0),
+            start_tolerance: non_negative("start_tolerance")?,
+            estop: p.get_bool("estop"),
+            control,
+            worker,
+        })
+    }
+}
+
+/// Where the worker is in its episodes.
+#[derive(Debug, Clone, PartialEq)]
+enum Phase {
+    /// Nobody takes `/transitions` yet: what it would learn would be lost.
+    WaitingForLearner,
+    /// An episode ended (or never began): a reset is to be asked at the next good state.
+    NeedsReset,
+    /// A reset asked at `asked_ns` (wall clock); `answered`: the robot said it is done.
+    Resetting { asked_ns: i64, since: Instant, answered: bool },
+    /// An episode: its env steps so far, the observation of this tick and the action sent at
+    /// the last one.
+    Running { steps: u64, last: Option<(Vec<f64>, Vec<f64>)> },
+}
+
+/// What the worker did, over the run.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RobotCounts {
+    pub env_steps: u64,
+    pub episodes: u64,
+    pub terminations: u64,
+    pub truncations: u64,
+    /// Episodes cut short by the loop (stale or bad states, the envelope, an e-stop).
+    pub interrupted: u64,
+    pub resets: u64,
+    pub reset_retries: u64,
+    pub off_distribution_starts: u64,
+    pub noise_bounded: u64,
+    pub batches: u64,
+    pub batches_dropped: u64,
+    pub refused_weights: u64,
+    pub actor_version: u64,
+}
+
+/// The learning brain of the loop.
+struct RobotBrain<'c> {
+    config: &'c RobotConfig,
+    explorer: Explorer,
+    weights: WeightsReceiver,
+    transitions: Publisher<TransitionBatch>,
+    estop_topic: Subscription<Bool>,
+    reset_done: Subscription<Bool>,
+    reset_client: Option<TriggerClient>,
+    live: Option<LiveParams>,
+    estop_param: bool,
+    estop_topic_value: bool,
+    reset_done_seen: bool,
+    phase: Phase,
+    /// The last complete transition, held back one step so that an episode that breaks
+    /// can still mark it as the last (truncated).
+    held_back: Option<(Vec<f64>, Vec<f64>, Vec<f64>)>,
+    /// The observation of this tick, until the action sent at it is known.
+    current: Option<Vec<f64>>,
+    queue: Vec<Transition>,
+    since_batch: u64,
+    outbox: std::collections::VecDeque<TransitionBatch>,
+    incarnation: u64,
+    sequence: u64,
+    nominal_start: Vec<f64>,
+    counts: RobotCounts,
+    episode_started: Option<Instant>,
+}
+
+impl RobotBrain<'_> {
+    fn estopped(&self) -> bool {
+        self.estop_param || self.estop_topic_value
+    }
+
+    /// Queues `(s, a, s')` wrapped for absorbing states.
+    fn emit(&mut self, (s, a, s2): (Vec<f64>, Vec<f64>, Vec<f64>), terminated: bool, truncated: bool) {
+        let f = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+        self.queue.extend(wrap_transition(
+            &f(&s),
+            &f(&a),
+            &f(&s2),
+            terminated,
+            truncated,
+            self.config.worker.absorbing,
+        ));
+        self.counts.env_steps += 1;
+        self.since_batch += 1;
+        if self.since_batch >= self.config.worker.rollout_len || terminated || truncated {
+            self.batch();
+        }
+    }
+
+    /// The queued transitions as one batch, into the outbox.
+    fn batch(&mut self) {
+        if self.queue.is_empty() {
+            return;
+        }
+        let w = &self.config.worker;
+        let origin = BatchOrigin {
+            worker: w.rank,
+            incarnation: self.incarnation,
+            sequence: self.sequence,
+            env_steps: self.counts.env_steps,
+            actor_version: self.explorer.version,
+        };
+        match batch_of(
+            origin,
+            w.absorbing.obs_dim(w.explorer.obs_dim),
+            w.explorer.bounds.dim(),
+            &self.queue,
+            w.absorbing,
+            Time::from_nanos(wall_nanos()),
+        ) {
+            Ok(b) => {
+                self.outbox.push_back(b);
+                self.sequence += 1;
+                if self.outbox.len() > OUTBOX_LIMIT {
+                    self.outbox.pop_front();
+                    self.counts.batches_dropped += 1;
+                    tracing::error!(
+                        "{}: the learner has taken nothing for {OUTBOX_LIMIT} batches; dropped the oldest",
+                        self.transitions.topic()
+                    );
+                }
+            }
+            Err(e) => tracing::error!("{e}"),
+        }
+        self.queue.clear();
+        self.since_batch = 0;
+        // Out at once (a failure is returned by the next tick's poll).
+        let _ = self.send();
+    }
+
+    /// Publishes what the outbox holds, oldest first, until the learner has no room.
+    fn send(&mut self) -> anyhow::Result<()> {
+        while let Some(b) = self.outbox.pop_front() {
+            match self.transitions.publish(b) {
+                Ok(()) => self.counts.batches += 1,
+                Err(PublishError::Backpressure { message, .. }) => {
+                    self.outbox.push_front(message);
+                    return Ok(());
+                }
+                Err(e) => anyhow::bail!("{}: {e}", self.transitions.topic()),
+            }
+        }
+        Ok(())
+    }
+
+    /// Ends the episode in progress: the held-back transition goes out as its last
+    /// (truncated), and a reset is due.
+    fn interrupt(&mut self, why: &str) {
+        if let Phase::Running { steps, .. } = self.phase {
+            if let Some(t) = self.held_back.take() {
+                self.emit(t, false, true);
+            }
+            self.counts.interrupted += 1;
+            tracing::warn!("episode {} interrupted after {steps} env steps: {why}", self.counts.episodes);
+            self.phase = Phase::NeedsReset;
+        }
+    }
+
+    /// Asks the robot for a reset, as `reset` says.
+    fn ask_reset(&mut self) -> anyhow::Result<()> {
+        let asked_ns = wall_nanos();
+        match self.config.reset {
+            ResetMode::Service => {
+                if let Some(c) = &mut self.reset_client {
+                    c.call()?;
+                }
+            }
+            ResetMode::Operator => {
+                self.reset_done_seen = false;
+                tracing::warn!(
+                    "episode {} over: put the robot back at its start, then publish true on {}",
+                    self.counts.episodes,
+                    self.reset_done.topic()
+                );
+            }
+            ResetMode::None => {}
+        }
+        self.counts.resets += 1;
+        self.phase = Phase::Resetting {
+            asked_ns,
+            since: Instant::now(),
+            answered: self.config.reset == ResetMode::None,
+        };
+        Ok(())
+    }
+
+    /// Begins an episode at `obs`.
+    fn begin(&mut self, obs: &[f64]) {
+        self.explorer.begin_episode();
+        self.counts.episodes += 1;
+        let off = obs
+            .iter()
+            .zip(&self.nominal_start)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        if off > self.config.start_tolerance {
+            self.counts.off_distribution_starts += 1;
+            tracing::warn!(
+                "episode {} starts {off:.3} from the task's nominal start (start_tolerance {}): \
+                 outside the reset distribution",
+                self.counts.episodes,
+                self.config.start_tolerance
+            );
+        }
+        self.episode_started = Some(Instant::now());
+        self.phase = Phase::Running { steps: 0, last: None };
+    }
+
+    fn take_weights(&mut self) -> anyhow::Result<()> {
+        if let Some(w) = self.weights.poll()? {
+            let first = self.explorer.version == 0;
+            match self.explorer.load(&w) {
+                Ok(()) if first || w.version.is_multiple_of(100) => tracing::info!(
+                    "loaded actor version {} (learner step {})",
+                    w.version,
+                    w.counters.learner_step
+                ),
+                Ok(()) => {}
+                Err(e) => tracing::error!("{}: {e}", self.weights.subscription().topic()),
+            }
+        }
+        Ok(())
+    }
+}
+
+impl<'c> RobotBrain<'c> {
+    /// The brain's endpoints on `t`, and its state before the first tick.
+    fn open<T: Transport>(t: &mut T, config: &'c RobotConfig) -> anyhow::Result<RobotBrain<'c>> {
+        let explorer = Explorer::new(config.worker.explorer.clone());
+        let weights = WeightsReceiver::new(
+            t.subscription::<Weights>("/weights/actor", QosKind::Latest)?,
+            WeightsDecoder::new(ACTOR_SET, explorer.layout()),
+        );
+        let reset_client = match config.reset {
+            ResetMode::Service => match t.trigger_client(&config.reset_service)? {
+                Some(c) => Some(c),
+                None => anyhow::bail!("reset: service needs a transport with services (DDS)"),
+            },
+            _ => None,
+        };
+        // The centre of the task's reset distribution: the mean of 32 start observations.
+        let mut env = liayn_env::Env::with_task(&config.control.task, 0)?;
+        let mut nominal_start = vec![0.0; config.worker.explorer.obs_dim];
+        const STARTS: usize = 32;
+        for _ in 0..STARTS {
+            for (m, o) in nominal_start.iter_mut().zip(env.reset()) {
+                *m += o / STARTS as f64;
+            }
+        }
+        Ok(RobotBrain {
+            config,
+            explorer,
+            weights,
+            transitions: t.publisher::<TransitionBatch>("/transitions", QosKind::Stream)?,
+            estop_topic: t.subscription::<Bool>("estop", QosKind::Latest)?,
+            reset_done: t.subscription::<Bool>("reset_done", QosKind::Events)?,
+            reset_client,
+            live: t.live_parameters(),
+            estop_param: config.estop,
+            estop_topic_value: false,
+            reset_done_seen: false,
+            phase: Phase::WaitingForLearner,
+            held_back: None,
+            current: None,
+            queue: Vec::new(),
+            since_batch: 0,
+            outbox: Default::default(),
+            incarnation: liayn_transport::weights::incarnation(),
+            sequence: 0,
+            nominal_start,
+            counts: RobotCounts::default(),
+            episode_started: None,
+        })
+    }
+}
+
+impl Brain for RobotBrain<'_> {
+    fn describe(&self) -> String {
+        format!(
+            "learning worker {} (reset: {:?}, episodes of at most {} env steps)",
+            self.config.worker.rank, self.config.reset, self.config.max_episode_steps
+        )
+    }
+
+    fn poll(&mut self) -> anyhow::Result<()> {
+        if let Some(live) = &self.live {
+            let (mut estop, mut noise) = (None, None);
+            live.apply(|name, value| match (name, value) {
+                ("estop", &ParamValue::Bool(b)) => {
+                    estop = Some(b);
+                    true
+                }
+                ("action_noise_std", &ParamValue::Double(std)) => {
+                    noise = Some(std);
+                    true
+                }
+                _ => false,
+            });
+            if let Some(b) = estop {
+                tracing::warn!("parameter estop set to {b}");
+                self.estop_param = b;
+            }
+            if let Some(std) = noise {
+                self.explorer.set_action_noise_std(std);
+            }
+        }
+        while let Some(m) = self.estop_topic.try_recv()? {
+            if m.data != self.estop_topic_value {
+                tracing::warn!("{}: e-stop {}", self.estop_topic.topic(), if m.data { "on" } else { "released" });
+            }
+            self.estop_topic_value = m.data;
+        }
+        while let Some(m) = self.reset_done.try_recv()? {
+            self.reset_done_seen |= m.data;
+        }
+        if let (Phase::Resetting { answered, .. }, Some(c)) = (&mut self.phase, &mut self.reset_client) {
+            if let Some(response) = c.answer() {
+                if response.success {
+                    *answered = true;
+                } else {
+                    tracing::warn!("{}: the reset failed ({}); asking again", c.name(), response.message);
+                    self.phase = Phase::NeedsReset;
+                    self.counts.reset_retries += 1;
+                }
+            }
+        }
+        if let Phase::Resetting { answered, .. } = &mut self.phase {
+            if self.config.reset == ResetMode::Operator && self.reset_done_seen {
+                *answered = true;
+            }
+        }
+        self.take_weights()?;
+        if self.estopped() {
+            self.interrupt("e-stop");
+        }
+        self.send()
+    }
+
+    fn act(&mut self, state: &Observed<'_>) -> anyhow::Result<Result<Vec<f64>, Held>> {
+        self.current = None;
+        if self.estopped() {
+            return Ok(Err(Held::warn("e-stop (estop parameter or topic): learning paused")));
+        }
+        if self.phase == Phase::WaitingForLearner {
+            if self.transitions.subscription_count() < self.config.worker.trainers {
+                return Ok(Err(Held::ok(format!("waiting for a learner on {}", self.transitions.topic()))));
+            }
+            self.phase = Phase::NeedsReset;
+        }
+        if self.phase == Phase::NeedsReset {
+            self.ask_reset()?;
+        }
+        if let Phase::Resetting { asked_ns, since, answered } = self.phase.clone() {
+            // After a reset by the robot, the first state it stamped after the call; a robot
+            // that resets itself goes on at once.
+            let fresh = self.config.reset == ResetMode::None || state.stamped_ns > asked_ns;
+            if !(answered && fresh) {
+                if since.elapsed() > self.config.reset_timeout {
+                    self.counts.reset_retries += 1;
+                    tracing::warn!("no reset within {:?}; asking again", self.config.reset_timeout);
+                    self.ask_reset()?;
+                }
+                return Ok(Err(Held::ok(match self.config.reset {
+                    ResetMode::Operator => format!("waiting for the operator's reset ({})", self.reset_done.topic()),
+                    _ => "resetting".to_string(),
+                })));
+            }
+            self.begin(state.obs);
+        }
+        let Phase::Running { steps, last } = &mut self.phase else {
+            unreachable!("every phase but running returned above");
+        };
+        if let Some((s, a)) = last.take() {
+            *steps += 1;
+            let steps = *steps;
+            let t = (s, a, state.obs.to_vec());
+            let end = if state.terminated {
+                Some((true, false))
+            } else if steps >= self.config.max_episode_steps {
+                Some((false, true))
+            } else {
+                None
+            };
+            if let Some(prev) = self.held_back.take() {
+                self.emit(prev, false, false);
+            }
+            match end {
+                None => self.held_back = Some(t),
+                Some((terminated, truncated)) => {
+                    self.emit(t, terminated, truncated);
+                    if terminated {
+                        self.counts.terminations += 1;
+                    } else {
+                        self.counts.truncations += 1;
+                    }
+                    tracing::info!(
+                        "episode {} {} after {steps} env steps ({:.1} s); {} env steps in all",
+                        self.counts.episodes,
+                        if terminated { "terminated" } else { "truncated" },
+                        self.episode_started.map_or(0.0, |t| t.elapsed().as_secs_f64()),
+                        self.counts.env_steps
+                    );
+                    self.ask_reset()?;
+                    return Ok(Err(Held::ok("episode over: resetting")));
+                }
+            }
+        }
+        let (action, cut) = self.explorer.act_within(state.obs, self.config.noise_bound)?;
+        self.counts.noise_bounded += u64::from(cut);
+        self.current = Some(state.obs.to_vec());
+        Ok(Ok(action))
+    }
+
+    fn sent(&mut self, sent: Sent<'_>) {
+        match sent {
+            Sent::Action(a) => {
+                if let (Some(obs), Phase::Running { last, .. }) = (self.current.take(), &mut self.phase) {
+                    *last = Some((obs, a.to_vec()));
+                }
+            }
+            Sent::SafeForState => self.interrupt("no good joint state"),
+            Sent::SafeForEnvelope => self.interrupt("outside the velocity envelope"),
+            Sent::SafeForBrain => {}
+        }
+    }
+
+    fn finished(&self) -> bool {
+        let max = self.config.worker.max_steps;
+        max > 0 && self.counts.env_steps >= max
+    }
+
+    fn status_values(&self) -> Vec<KeyValue> {
+        let c = &self.counts;
+        let kv = |key: &str, value: String| KeyValue { key: key.into(), value };
+        vec![
+            kv("phase", match &self.phase {
+                Phase::WaitingForLearner => "waiting for a learner".into(),
+                Phase::NeedsReset | Phase::Resetting { .. } => "resetting".into(),
+                Phase::Running { steps, .. } => format!("episode {} step {steps}", c.episodes),
+            }),
+            kv("estop", self.estopped().to_string()),
+            kv("env_steps", c.env_steps.to_string()),
+            kv("episodes", c.episodes.to_string()),
+            kv("interrupted", c.interrupted.to_string()),
+            kv("off_distribution_starts", c.off_distribution_starts.to_string()),
+            kv("noise_bounded", c.noise_bounded.to_string()),
+            kv("actor_version", self.explorer.version.to_string()),
+            kv("batches_waiting", self.outbox.len().to_string()),
+        ]
+    }
+}
+
+/// What a run did: the loop's timing and the worker's counts.
+#[derive(Debug, Clone, Default)]
+pub struct RobotSummary {
+    pub control: ControlSummary,
+    pub counts: RobotCounts,
+}
+
+impl RobotSummary {
+    pub fn line(&self) -> String {
+        let c = &self.counts;
+        format!(
+            "{} env_steps={} episodes={} terminations={} truncations={} interrupted={} resets={} \
+             reset_retries={} off_distribution_starts={} noise_bounded={} batches={} batches_dropped={} \
+             actor_version={} refused_weights={}",
+            self.control.line(),
+            c.env_steps,
+            c.episodes,
+            c.terminations,
+            c.truncations,
+            c.interrupted,
+            c.resets,
+            c.reset_retries,
+            c.off_distribution_starts,
+            c.noise_bounded,
+            c.batches,
+            c.batches_dropped,
+            c.actor_version,
+            c.refused_weights
+        )
+    }
+}
+
+pub fn run(setup: NodeSetup) -> anyhow::Result<RobotSummary> {
+    let config = RobotConfig::from_params(&setup.params)?;
+    let what = format!(
+        "worker {} of {}, seed {}",
+        config.worker.rank,
+        config.control.task.name(),
+        config.worker.explorer.seed
+    );
+    crate::on_dds(&setup, NODE_NAME, &what, |t| serve(t, &config, &setup.shutdown))
+}
+
+/// The worker on any transport (resets by service need DDS).
+pub fn serve<T: Transport>(
+    t: &mut T,
+    config: &RobotConfig,
+    shutdown: &liayn_ros::shutdown::Shutdown,
+) -> anyhow::Result<RobotSummary> {
+    let mut brain = RobotBrain::open(t, config)?;
+    let control = control_loop::serve(t, &config.control, &mut brain, shutdown)?;
+    // What the learner has not taken yet: one more try, briefly.
+    brain.batch();
+    let _ = brain.send();
+    brain.transitions.flush(Duration::from_secs(1));
+    let mut counts = brain.counts.clone();
+    counts.actor_version = brain.explorer.version;
+    counts.refused_weights = brain.weights.refused();
+    let summary = RobotSummary { control, counts };
+    tracing::info!("{NODE_NAME}: {}", summary.line());
+    Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use liayn_transport::{Bus, InProcess};
+
+    fn params(extra: &[&str]) -> Params {
+        let mut args = vec!["--ros-args".to_string()];
+        for e in extra {
+            args.push("-p".into());
+            args.push((*e).into());
+        }
+        let ros = liayn_ros::ros_args::split_ros_args(args).unwrap().1;
+        Params::resolve("/robot", "robot", declarations(), &ros, &[]).unwrap()
+    }
+
+    fn node(bus: &Bus, name: &str) -> InProcess {
+        InProcess::new(bus.clone(), ros2_client::NodeName::new("/", name).unwrap(), name, vec![])
+    }
+
+    #[test]
+    fn the_declarations_resolve_to_a_config() {
+        let c = RobotConfig::from_params(&params(&[])).unwrap();
+        assert_eq!(c.reset, ResetMode::Service);
+        assert_eq!(c.max_episode_steps, 1000);
+        assert_eq!(c.worker.max_lead_steps, 0, "a robot worker never waits for the learner");
+        assert_eq!(c.noise_bound, None);
+        let e = RobotConfig::from_params(&params(&["reset:=magic"])).unwrap_err();
+        assert!(e.to_string().contains("service, operator or none"), "{e}");
+    }
+
+    /// A standing hopper's observation (healthy), and one that fell (its torso low).
+    fn hopper_obs(z: f64) -> Vec<f64> {
+        let mut o = vec![0.0; 11];
+        o[0] = z;
+        o
+    }
+
+    fn observed(obs: &[f64], terminated: bool) -> Observed<'_> {
+        Observed { obs, terminated, stamped_ns: wall_nanos(), age_s: 0.0 }
+    }
+
+    /// One tick of the loop as it calls the brain: act, then what was sent.
+    fn tick(brain: &mut RobotBrain<'_>, obs: &[f64], terminated: bool) -> Option<Vec<f64>> {
+        brain.poll().unwrap();
+        match brain.act(&observed(obs, terminated)).unwrap() {
+            Ok(a) => {
+                brain.sent(Sent::Action(&a));
+                Some(a)
+            }
+            Err(_) => {
+                brain.sent(Sent::SafeForBrain);
+                None
+            }
+        }
+    }
+
+    #[test]
+    fn transitions_pair_each_state_with_the_command_sent_and_the_next_state() {
+        let config = RobotConfig::from_params(&params(&["reset:=none", "rollout_len:=2", "max_episode_steps:=5"])).unwrap();
+        let bus = Bus::new();
+        let mut learner = node(&bus, "learner");
+        let mut taken = learner.subscription::<TransitionBatch>("/transitions", QosKind::Stream).unwrap();
+        let mut t = node(&bus, "robot");
+        let mut brain = RobotBrain::open(&mut t, &config).unwrap();
+        // The first tick waits for a learner (there is one) and resets (at once: none).
+        let mut sent = Vec::new();
+        let states: Vec<Vec<f64>> = (0..9).map(|i| hopper_obs(1.25 + 0.01 * i as f64)).collect();
+        for s in &states[..6] {
+            sent.push(tick(&mut brain, s, false));
+        }
+        // Five env steps: the horizon; the sixth state ended the episode (truncated), and
+        // the brain held for the reset.
+        assert!(sent[..5].iter().all(Option::is_some) && sent[5].is_none(), "{sent:?}");
+        let mut rows = Vec::new();
+        while let Some(b) = taken.try_recv().unwrap() {
+            rows.push(b);
+        }
+        assert_eq!(rows.iter().map(|b| b.terminated.len()).sum::<usize>(), 5, "{rows:?}");
+        assert_eq!(rows.last().unwrap().env_steps, 5);
+        let all_obs: Vec<f32> = rows.iter().flat_map(|b| b.obs.clone()).collect();
+        let all_next: Vec<f32> = rows.iter().flat_map(|b| b.next_obs.clone()).collect();
+        let all_actions: Vec<f32> = rows.iter().flat_map(|b| b.action.clone()).collect();
+        let truncated: Vec<bool> = rows.iter().flat_map(|b| b.truncated.clone()).collect();
+        let w = 12; // 11 + the absorbing flag
+        for k in 0..5 {
+            // s_k, the action sent at tick k, s_{k+1}.
+            assert!((all_obs[k * w] as f64 - states[k][0]).abs() < 1e-6);
+            assert!((all_next[k * w] as f64 - states[k + 1][0]).abs() < 1e-6);
+            let a = sent[k].as_ref().unwrap();
+            for j in 0..3 {
+                assert!((all_actions[k * 3 + j] as f64 - a[j]).abs() < 1e-6);
+            }
+        }
+        assert_eq!(truncated, [false, false, false, false, true]);
+        assert_eq!(brain.counts.truncations, 1);
+
+        // The next episode begins at the next state; a fall ends it with a terminal row.
+        assert!(tick(&mut brain, &states[6], false).is_some());
+        assert!(tick(&mut brain, &hopper_obs(0.5), true).is_none());
+        let b = taken.try_recv().unwrap().unwrap();
+        // (s, a, s_abs) and the absorbing self-loop, which ends the episode.
+        assert_eq!(b.terminated.len(), 2);
+        assert!(b.absorbing[0] && b.absorbing[1] && b.truncated[1], "{b:?}");
+        assert_eq!(brain.counts.terminations, 1);
+        assert_eq!(brain.counts.episodes, 2);
+    }
+
+    #[test]
+    fn an_interrupted_episode_ends_at_its_last_complete_transition() {
+        let config = RobotConfig::from_params(&params(&["reset:=none", "rollout_len:=100"])).unwrap();
+        let bus = Bus::new();
+        let mut learner = node(&bus, "learner");
+        let mut taken = learner.subscription::<TransitionBatch>("/transitions", QosKind::Stream).unwrap();
+        let mut t = node(&bus, "robot");
+        let mut brain = RobotBrain::open(&mut t, &config).unwrap();
+        for i in 0..4 {
+            assert!(tick(&mut brain, &hopper_obs(1.25 + 0.01 * f64::from(i)), false).is_some());
+        }
+        // The states go stale: the loop sends the safe command and tells the brain.
+        brain.sent(Sent::SafeForState);
+        let b = taken.try_recv().unwrap().unwrap();
+        // Three complete transitions; the action of the fourth tick had no next state.
+        assert_eq!(b.truncated, [false, false, true]);
+        assert_eq!(brain.counts.interrupted, 1);
+        assert_eq!(brain.phase, Phase::NeedsReset);
+        // The e-stop holds and keeps holding; released, a new episode begins.
+        brain.estop_param = true;
+        assert!(tick(&mut brain, &hopper_obs(1.25), false).is_none());
+        brain.estop_param = false;
+        assert!(tick(&mut brain, &hopper_obs(1.25), false).is_some());
+        assert_eq!(brain.counts.episodes, 2);
+    }
+}
