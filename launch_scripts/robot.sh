@@ -14,7 +14,8 @@
 #
 # The learner's budget and the environment come from the params file (`liayn_train:`),
 # with `workers: 1`. The learner writes into runs/robot_<params>/ (LIAYN_RUN_DIR: another
-# folder); LIAYN_RESUME=1 goes on from its latest checkpoint there. The learner ends the
+# folder); LIAYN_RESUME=1 goes on from its latest checkpoint there. LIAYN_SEED=K runs seed K
+# (the learner's, the stand-in's and the worker's) instead of the params file's. The learner ends the
 # run (its budget, or Ctrl-C); the worker and the stand-in are workers of supervise.bash:
 # LIAYN_RESPAWN=1 restarts one that ended. LIAYN=PATH runs another liayn binary. Runs on
 # ROS_DOMAIN_ID (default 0), loopback.
@@ -36,7 +37,7 @@ fi
 field() { sed -n "s/^ *$1: *\([^ #]*\).*/\1/p" "$params" | head -n 1; }
 env_name=$(field env)
 seed=$(field seed)
-seed=${seed:-0}
+seed=${LIAYN_SEED:-${seed:-0}}
 run_dir=${LIAYN_RUN_DIR:-runs/robot_$(basename "$params" .yaml)}
 logs=$run_dir/logs
 mkdir -p "$logs"
@@ -49,7 +50,7 @@ source launch_scripts/supervise.bash
 learner_flags=()
 [[ ${LIAYN_RESUME:-0} == 1 ]] && learner_flags+=(--resume)
 sv_start learner end learner --run-dir "$run_dir" "${learner_flags[@]}" --ros-args --params-file "$params" \
-    -p workers:=1 -p threads:=1
+    -p workers:=1 -p threads:=1 -p seed:="$seed"
 if [[ ${LIAYN_STAND_IN:-1} == 1 ]]; then
     sv_start sim worker sim --env "$env_name" --seed "$seed" --policy commands --rate 1 \
         --ros-args -p reset_on_end:=false -p publish_clock:=false

@@ -34,6 +34,19 @@ pub(crate) struct WorkerLedger {
     credit: u64,
     /// When its last batch came; `None` before the first.
     last_seen: Option<Instant>,
+    /// What this learner's own checkpoint held of the worker (a resumed learner): batches
+    /// of that incarnation up to its env steps are duplicates.
+    floor: Option<Heard>,
+    /// The worker's env steps before the first batch this learner heard of its incarnation:
+    /// what it holds live is (heard_from, env_steps].
+    heard_from: u64,
+}
+
+/// How far a learner has a worker's batches: its incarnation and env steps.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Heard {
+    pub incarnation: u64,
+    pub env_steps: u64,
 }
 
 /// A worker silent this long is left out of the schedule (until it sends again), so that
@@ -51,6 +64,11 @@ struct Receipt {
     back: bool,
     /// Env steps the batch adds (credit for the schedule).
     new_env_steps: u64,
+    /// A batch the learner already has (a robot worker re-sends what a learner that
+    /// restarted may lack): its rows are dropped.
+    duplicate: bool,
+    /// A re-sent batch older than the newest, which the learner lacked: its rows are taken.
+    late: bool,
 }
 
 impl WorkerLedger {
@@ -70,9 +88,44 @@ impl WorkerLedger {
         // from 0 again; its first batches may have been lost to discovery, so neither
         // sequence 0 nor fewer env steps is a reliable sign.
         let restarted = self.incarnation.is_some_and(|known| known != incarnation);
+        if self.incarnation == Some(incarnation) && env_steps <= self.env_steps {
+            // Re-sent, older than the newest: new only outside what this learner holds.
+            let live = env_steps > self.heard_from;
+            let checkpointed = self
+                .floor
+                .is_some_and(|f| f.incarnation == incarnation && env_steps <= f.env_steps);
+            let duplicate = live || checkpointed;
+            self.last_seen = Some(now);
+            let new_env_steps = if duplicate { 0 } else { batch_steps };
+            self.credit += new_env_steps;
+            return Receipt {
+                restarted: false,
+                missing: 0,
+                back: false,
+                new_env_steps,
+                duplicate,
+                late: !duplicate,
+            };
+        }
         if restarted || self.incarnation.is_none() {
             self.next_sequence = None;
             self.env_steps = env_steps.saturating_sub(batch_steps);
+            self.heard_from = self.env_steps;
+            if let Some(f) = self.floor.filter(|f| f.incarnation == incarnation && env_steps <= f.env_steps) {
+                // The first batch this learner hears is one its checkpoint holds.
+                self.env_steps = f.env_steps;
+                self.heard_from = f.env_steps;
+                self.incarnation = Some(incarnation);
+                self.last_seen = Some(now);
+                return Receipt {
+                    restarted,
+                    missing: 0,
+                    back: false,
+                    new_env_steps: 0,
+                    duplicate: true,
+                    late: false,
+                };
+            }
         }
         self.incarnation = Some(incarnation);
         let missing = self
@@ -91,6 +144,8 @@ impl WorkerLedger {
             missing,
             back,
             new_env_steps,
+            duplicate: false,
+            late: false,
         }
     }
 
@@ -117,9 +172,10 @@ pub struct Feed {
     started: Instant,
     last_iteration: Instant,
     last_wait_report: Option<Instant>,
-    /// Batches received, and of them refused.
+    /// Batches received, and of them refused, and dropped as duplicates.
     pub batches: u64,
     pub refused: u64,
+    pub duplicates: u64,
 }
 
 impl Feed {
@@ -150,6 +206,28 @@ impl Feed {
             last_wait_report: None,
             batches: 0,
             refused: 0,
+            duplicates: 0,
+        }
+    }
+
+    /// What a checkpoint keeps: how far the learner has each worker's batches.
+    pub fn heard(&self) -> Vec<Option<Heard>> {
+        self.ledgers
+            .iter()
+            .map(|l| {
+                l.incarnation.map(|incarnation| Heard {
+                    incarnation,
+                    env_steps: l.env_steps,
+                })
+            })
+            .collect()
+    }
+
+    /// A resumed learner: what its checkpoint held of each worker (`heard` of the feed
+    /// that saved it), so that re-sent batches are not taken twice.
+    pub fn remember(&mut self, heard: &[Option<Heard>]) {
+        for (ledger, h) in self.ledgers.iter_mut().zip(heard) {
+            ledger.floor = *h;
         }
     }
 
@@ -344,6 +422,14 @@ impl Feed {
         if receipt.back {
             tracing::info!("worker {rank} is back");
         }
+        if receipt.duplicate {
+            self.duplicates += 1;
+            tracing::debug!("{topic}: batch {} of worker {rank} is held already; dropped", batch.sequence);
+            return Ok(());
+        }
+        if receipt.late {
+            tracing::debug!("{topic}: batch {} of worker {rank}, re-sent, taken", batch.sequence);
+        }
         trainer.receive_rows(rank, &rows, receipt.new_env_steps)?;
         Ok(())
     }
@@ -477,8 +563,11 @@ pub struct TrainerNodeOptions {
 }
 
 /// What a trainer node keeps in its checkpoints besides the trainer's state.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct NodeState {
+    /// How far the node had each worker's batches (absent in checkpoints of before it).
+    #[serde(default)]
+    pub heard: Vec<Option<Heard>>,
     /// The last weights version the node published before the checkpoint.
     pub weights_version: u64,
     /// The most iterations (hence versions) that can follow a checkpoint before the next
@@ -572,8 +661,9 @@ impl NodeCheckpoints {
     }
 
     /// A checkpoint of `trainer` and the node's `weights_version`.
-    pub fn save(&self, trainer: &mut Trainer, weights_version: u64, elapsed_s: f64, csv_rows: u64) -> anyhow::Result<()> {
+    pub fn save(&self, trainer: &mut Trainer, feed: &Feed, weights_version: u64, elapsed_s: f64, csv_rows: u64) -> anyhow::Result<()> {
         let state = NodeState {
+            heard: feed.heard(),
             weights_version,
             version_margin: self.version_margin,
         };
@@ -817,7 +907,9 @@ mod tests {
                 restarted: false,
                 missing: 0,
                 back: false,
-                new_env_steps: 40
+                new_env_steps: 40,
+                duplicate: false,
+                late: false,
             }
         );
         // Batch 1 lost: a gap of one, credit for both batches' steps.
@@ -838,13 +930,47 @@ mod tests {
                 restarted: true,
                 missing: 0,
                 back: false,
-                new_env_steps: 40
+                new_env_steps: 40,
+                duplicate: false,
+                late: false,
             }
         );
         assert_eq!(l.credit, 160 + 40);
         // The same incarnation again is no restart.
         assert!(!l.receive(8, 5, 240, 40, later).restarted);
         assert_eq!(l.credit, 160 + 80);
+    }
+
+    #[test]
+    fn a_resumed_learner_takes_what_a_robot_worker_sends_again_only_once() {
+        let t0 = Instant::now();
+        // Its checkpoint held the worker (incarnation 7) up to env step 100; the worker went
+        // on to 140 while the learner was down, and its next live batch is 140..142.
+        let mut l = WorkerLedger {
+            floor: Some(Heard { incarnation: 7, env_steps: 100 }),
+            ..Default::default()
+        };
+        let r = l.receive(7, 71, 142, 2, t0);
+        assert!(!r.duplicate && !r.late && r.new_env_steps == 2, "{r:?}");
+        // The worker hears the new learner and sends its last batches again, 90..142: what
+        // the checkpoint holds is dropped, the gap 100..140 taken and credited, the live
+        // batch dropped.
+        let mut taken = 0;
+        let mut credited = 0;
+        for (seq, env) in (45..=70).zip((92..=142).step_by(2)) {
+            let r = l.receive(7, seq, env, 2, t0);
+            assert_eq!(r.duplicate, env <= 100 || env > 140, "{env}: {r:?}");
+            taken += u64::from(r.late);
+            credited += r.new_env_steps;
+        }
+        assert_eq!((taken, credited), (20, 40));
+        // Live batches go on as before, in sequence.
+        let r = l.receive(7, 72, 144, 2, t0);
+        assert!(!r.duplicate && r.missing == 0 && r.new_env_steps == 2, "{r:?}");
+        // A fresh learner (no floor) given old batches first takes them all.
+        let mut fresh = WorkerLedger::default();
+        assert_eq!(fresh.receive(7, 10, 22, 2, t0).new_env_steps, 2);
+        assert_eq!(fresh.receive(7, 11, 24, 2, t0).new_env_steps, 2);
     }
 
     #[test]

@@ -193,7 +193,7 @@ impl Role for LearnerRole {
         let mut weights = WeightsOut {
             publisher: t.publisher::<Weights>(&format!("/weights/{out_set}"), QosKind::Latest)?,
             encoder: match resumed {
-                Some(state) => WeightsEncoder::resuming(out_set, state.next_version_after()),
+                Some(ref state) => WeightsEncoder::resuming(out_set, state.next_version_after()),
                 None => WeightsEncoder::new(out_set),
             },
             critic: opts.remote_actor,

@@ -5,7 +5,7 @@
 //! | `joint_states`, `commands`, `/diagnostics` | see [`crate::control_loop`] | | the robot's states in, commands out, at the control rate |
 //! | `/transitions` | `liayn_msgs/TransitionBatch` | Stream | out, to the learner, as a policy node's |
 //! | `/weights/actor` | `liayn_msgs/Weights` | Latest | in, the newest actor ([`crate::explorer`]) |
-//! | `estop` | `std_msgs/Bool` | Latest | in: `true` stops the policy's commands (the safe command holds), `false` releases |
+//! | `estop` | `std_msgs/Bool` | Events (volatile: any publisher matches) | in: `true` stops the policy's commands (the safe command holds), `false` releases |
 //! | `reset_done` | `std_msgs/Bool` | Events | in, `reset: operator`: the operator says the robot is back at its start |
 //! | `reset_service` (a service client) | `std_srvs/srv/Trigger` | rmw's default | out, `reset: service`: the robot's reset (`liayn sim`'s `~/reset`) |
 //!
@@ -42,7 +42,7 @@
 
 use std::time::{Duration, Instant};
 
-use liayn_core::absorbing::wrap_transition;
+use liayn_core::absorbing::{is_absorbing, wrap_transition, AbsorbingMode};
 use liayn_core::replay::Transition;
 use liayn_msgs::builtin_interfaces::Time;
 use liayn_msgs::diagnostic_msgs::KeyValue;
@@ -64,6 +64,11 @@ pub const NODE_NAME: &str = "robot";
 /// How many batches the worker keeps while the learner cannot take them (a learner that
 /// stopped acknowledging); beyond that the oldest are dropped, counted and logged.
 const OUTBOX_LIMIT: usize = 4096;
+
+/// Batches sent again per tick to a learner that restarted: a burst its reader's history
+/// (256 batches per worker) takes without overwriting any, well above the worker's own
+/// rate (one batch every `rollout_len` ticks).
+const RESEND_PER_TICK: usize = 16;
 
 pub fn declarations() -> Vec<ParamDecl> {
     let mut d = common_decls();
@@ -104,6 +109,13 @@ pub fn declarations() -> Vec<ParamDecl> {
              nominal start is logged and counted as outside the reset distribution",
         ),
         ParamDecl::new(
+            "resend_window",
+            ParamValue::Integer(40000),
+            "env steps of sent batches kept, and sent again to a learner that restarted (it \
+             drops what its checkpoint holds): at least its checkpoint.every_env_steps, so that \
+             a killed learner loses nothing",
+        ),
+        ParamDecl::new(
             "estop",
             ParamValue::Bool(false),
             "the e-stop (live): true holds the safe command and pauses learning on the robot",
@@ -132,6 +144,7 @@ pub struct RobotConfig {
     pub max_episode_steps: u64,
     pub noise_bound: Option<f64>,
     pub start_tolerance: f64,
+    pub resend_window: u64,
     pub estop: bool,
 }
 
@@ -166,6 +179,7 @@ impl RobotConfig {
             },
             noise_bound: Some(non_negative("noise_bound")?).filter(|&b| b > 0.0),
             start_tolerance: non_negative("start_tolerance")?,
+            resend_window: p.get_u64("resend_window")?,
             estop: p.get_bool("estop"),
             control,
             worker,
@@ -202,6 +216,8 @@ pub struct RobotCounts {
     pub noise_bounded: u64,
     pub batches: u64,
     pub batches_dropped: u64,
+    /// Batches sent again to a learner that restarted.
+    pub batches_resent: u64,
     pub refused_weights: u64,
     pub actor_version: u64,
 }
@@ -228,6 +244,13 @@ struct RobotBrain<'c> {
     queue: Vec<Transition>,
     since_batch: u64,
     outbox: std::collections::VecDeque<TransitionBatch>,
+    /// Sent batches, the last `resend_window` env steps of them.
+    history: std::collections::VecDeque<TransitionBatch>,
+    /// Batches to send again, oldest first, [`RESEND_PER_TICK`] at a tick.
+    resend: std::collections::VecDeque<TransitionBatch>,
+    history_steps: u64,
+    /// The learner's incarnation, from its weights.
+    learner: Option<u64>,
     incarnation: u64,
     sequence: u64,
     nominal_start: Vec<f64>,
@@ -299,11 +322,29 @@ impl RobotBrain<'_> {
         let _ = self.send();
     }
 
-    /// Publishes what the outbox holds, oldest first, until the learner has no room.
+    /// Publishes what the outbox holds, oldest first, until the learner has no room; and
+    /// the next of the batches to send again.
     fn send(&mut self) -> anyhow::Result<()> {
+        for _ in 0..RESEND_PER_TICK {
+            let Some(b) = self.resend.pop_front() else { break };
+            match self.transitions.publish(b.clone()) {
+                Ok(()) => self.keep(b),
+                Err(PublishError::Backpressure { message, .. }) => {
+                    self.resend.push_front(message);
+                    break;
+                }
+                Err(e) => anyhow::bail!("{}: {e}", self.transitions.topic()),
+            }
+        }
         while let Some(b) = self.outbox.pop_front() {
+            let kept = (self.config.resend_window > 0).then(|| b.clone());
             match self.transitions.publish(b) {
-                Ok(()) => self.counts.batches += 1,
+                Ok(()) => {
+                    self.counts.batches += 1;
+                    if let Some(b) = kept {
+                        self.keep(b);
+                    }
+                }
                 Err(PublishError::Backpressure { message, .. }) => {
                     self.outbox.push_front(message);
                     return Ok(());
@@ -312,6 +353,35 @@ impl RobotBrain<'_> {
             }
         }
         Ok(())
+    }
+
+    /// Keeps a sent batch for a learner that may restart, within `resend_window`.
+    fn keep(&mut self, b: TransitionBatch) {
+        self.history_steps += steps_in(&b, self.config.worker.absorbing);
+        self.history.push_back(b);
+        while self.history_steps > self.config.resend_window {
+            match self.history.pop_front() {
+                Some(old) => self.history_steps -= steps_in(&old, self.config.worker.absorbing),
+                None => break,
+            }
+        }
+    }
+
+    /// A learner that restarted (a new incarnation in its weights): everything kept goes
+    /// out again, before what is waiting; the learner drops what its checkpoint holds.
+    fn resend_to(&mut self, learner: u64) {
+        let before = self.learner.replace(learner);
+        if before.is_none_or(|b| b == learner) || self.history.is_empty() {
+            return;
+        }
+        let n = self.history.len();
+        tracing::info!(
+            "a new learner: sending the last {n} batches ({} env steps) again, for what its checkpoint lacks",
+            self.history_steps
+        );
+        self.counts.batches_resent += n as u64;
+        self.resend.extend(self.history.drain(..));
+        self.history_steps = 0;
     }
 
     /// Ends the episode in progress: the held-back transition goes out as its last
@@ -379,6 +449,7 @@ impl RobotBrain<'_> {
 
     fn take_weights(&mut self) -> anyhow::Result<()> {
         if let Some(w) = self.weights.poll()? {
+            self.resend_to(w.incarnation);
             let first = self.explorer.version == 0;
             match self.explorer.load(&w) {
                 Ok(()) if first || w.version.is_multiple_of(100) => tracing::info!(
@@ -423,7 +494,9 @@ impl<'c> RobotBrain<'c> {
             explorer,
             weights,
             transitions: t.publisher::<TransitionBatch>("/transitions", QosKind::Stream)?,
-            estop_topic: t.subscription::<Bool>("estop", QosKind::Latest)?,
+            // Volatile, so that it matches every publisher (`ros2 topic pub`'s default and a
+            // latched one alike).
+            estop_topic: t.subscription::<Bool>("estop", QosKind::Events)?,
             reset_done: t.subscription::<Bool>("reset_done", QosKind::Events)?,
             reset_client,
             live: t.live_parameters(),
@@ -436,6 +509,10 @@ impl<'c> RobotBrain<'c> {
             queue: Vec::new(),
             since_batch: 0,
             outbox: Default::default(),
+            history: Default::default(),
+            resend: Default::default(),
+            history_steps: 0,
+            learner: None,
             incarnation: liayn_transport::weights::incarnation(),
             sequence: 0,
             nominal_start,
@@ -589,7 +666,14 @@ impl Brain for RobotBrain<'_> {
                     *last = Some((obs, a.to_vec()));
                 }
             }
-            Sent::SafeForState => self.interrupt("no good joint state"),
+            Sent::SafeForState => {
+                if matches!(self.phase, Phase::Resetting { .. }) {
+                    // The robot went silent while resetting (it may have restarted, and
+                    // its answer may never come): ask again once its states are back.
+                    self.phase = Phase::NeedsReset;
+                }
+                self.interrupt("no good joint state");
+            }
             Sent::SafeForEnvelope => self.interrupt("outside the velocity envelope"),
             Sent::SafeForBrain => {}
         }
@@ -621,6 +705,19 @@ impl Brain for RobotBrain<'_> {
     }
 }
 
+/// The env steps a batch holds: its rows but the absorbing self-loops (whose state is
+/// the absorbing state; only with absorbing-state wrapping on, whose flag ends a row).
+fn steps_in(b: &TransitionBatch, mode: AbsorbingMode) -> u64 {
+    let w = b.obs_dim as usize;
+    let rows = b.terminated.len();
+    match mode {
+        AbsorbingMode::Off => rows as u64,
+        AbsorbingMode::On => (0..rows)
+            .filter(|&i| !b.obs.get(i * w..(i + 1) * w).is_some_and(is_absorbing))
+            .count() as u64,
+    }
+}
+
 /// What a run did: the loop's timing and the worker's counts.
 #[derive(Debug, Clone, Default)]
 pub struct RobotSummary {
@@ -634,7 +731,7 @@ impl RobotSummary {
         format!(
             "{} env_steps={} episodes={} terminations={} truncations={} interrupted={} resets={} \
              reset_retries={} off_distribution_starts={} noise_bounded={} batches={} batches_dropped={} \
-             actor_version={} refused_weights={}",
+             batches_resent={} actor_version={} refused_weights={}",
             self.control.line(),
             c.env_steps,
             c.episodes,
@@ -647,6 +744,7 @@ impl RobotSummary {
             c.noise_bounded,
             c.batches,
             c.batches_dropped,
+            c.batches_resent,
             c.actor_version,
             c.refused_weights
         )

@@ -180,9 +180,12 @@ pub fn serve<R: Role, T: Transport>(
     let (start, elapsed_before) = (Instant::now(), trainer.elapsed_before_s());
     let elapsed = || elapsed_before + start.elapsed().as_secs_f64();
     let mut batches = t.stream_subscription::<TransitionBatch>("/transitions", trainer.worker_count())?;
+    let mut feed = Feed::new(&trainer, rollout);
+    if let Some(state) = &resumed {
+        feed.remember(&state.heard);
+    }
     let mut role = R::open(t, &mut trainer, resumed, opts)?;
     tracing::info!("taking {} from {} workers{}", batches.topic(), trainer.worker_count(), role.topics());
-    let mut feed = Feed::new(&trainer, rollout);
     let mut last_log = Instant::now();
     let mut budget = Budget::new(total);
     while budget.go_on(&trainer, &feed, shutdown) {
@@ -197,6 +200,7 @@ pub fn serve<R: Role, T: Transport>(
                 Ok(_) => {}
                 Err(e) => tracing::error!("{}: {e}", batches.topic()),
             }
+            take_waiting(&mut batches, &mut role, &mut feed, &mut trainer, &budget)?;
             if !role.paused() {
                 feed.report_wait(Instant::now(), batches.topic(), Some(batches.publisher_count()));
             }
@@ -205,8 +209,11 @@ pub fn serve<R: Role, T: Transport>(
         while !role.paused() && !shutdown.requested() && role.ready(&trainer) && feed.take_iteration(Instant::now()) {
             role.iterate(&mut trainer)?;
             if trainer.checkpoint_due() {
-                checkpoints.save(&mut trainer, role.saved_version(), elapsed(), role.csv_rows())?;
+                checkpoints.save(&mut trainer, &feed, role.saved_version(), elapsed(), role.csv_rows())?;
             }
+            // What came meanwhile: a worker that does not wait for the learner (a robot)
+            // must not overrun the reader's history while iterations are owed.
+            take_waiting(&mut batches, &mut role, &mut feed, &mut trainer, &budget)?;
         }
         if last_log.elapsed() >= LOG_EVERY {
             if let Some(status) = role.status() {
@@ -215,13 +222,36 @@ pub fn serve<R: Role, T: Transport>(
             last_log = Instant::now();
         }
     }
+    // What the workers sent before the end, into the replays the last checkpoint keeps.
+    take_waiting(&mut batches, &mut role, &mut feed, &mut trainer, &budget)?;
     role.finish(&trainer)?;
     // The last state, on Ctrl-C as at the end of the budget: `--resume` goes on from here.
-    checkpoints.save(&mut trainer, role.saved_version(), elapsed(), role.csv_rows())?;
+    checkpoints.save(&mut trainer, &feed, role.saved_version(), elapsed(), role.csv_rows())?;
     let shared = TrainerNodeSummary::of(&trainer, &feed, role.version(), Vec::new());
     let summary = role.close(&trainer, &run_dir, shared)?;
     tracing::info!("{}: {}", R::NAME, R::summary_line(&summary));
     Ok(summary)
+}
+
+/// Takes every batch waiting, without waiting for more (within the budget).
+fn take_waiting<R: Role>(
+    batches: &mut liayn_transport::Subscription<TransitionBatch>,
+    role: &mut R,
+    feed: &mut Feed,
+    trainer: &mut Trainer,
+    budget: &Budget,
+) -> anyhow::Result<()> {
+    loop {
+        match batches.try_recv() {
+            Ok(Some(batch)) if budget.taking(trainer) => {
+                role.on_batch(trainer, &batch);
+                feed.ingest(trainer, &batch, batches.topic())?;
+            }
+            Ok(Some(_)) => {}
+            Ok(None) => return Ok(()),
+            Err(e) => tracing::error!("{}: {e}", batches.topic()),
+        }
+    }
 }
 
 /// [`serve`] on DDS, as a node of its own.
