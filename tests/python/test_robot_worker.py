@@ -3,7 +3,7 @@ client library on Fast DDS) as the robot: its joint states at 250 Hz, its
 `std_srvs/srv/Trigger` reset service, and its command topic; a real `liayn learner` takes
 the worker's transitions. Shown here: resets through the robot's service after a fall, the
 transitions reaching the learner, the watchdog's safe command within two control periods of
-the states stopping, and the e-stop's within one period.
+the states stopping, the e-stop's within one period, and a human taking over on `teleop`.
 
 Run after `cargo build --release --workspace --bins`.
 """
@@ -18,7 +18,7 @@ import pytest
 from conftest import ROOT
 
 rclpy = pytest.importorskip("rclpy")
-from std_msgs.msg import Bool  # noqa: E402
+from std_msgs.msg import Bool, Float64MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from test_deploy import PERIOD_NS, STANDING, Robot, is_safe, level, summary  # noqa: E402
 from test_rclpy import ros  # noqa: E402,F401  (the rclpy node fixture)
@@ -47,6 +47,7 @@ class RobotWithReset(Robot):
 
         self.service = ros.create_service(Trigger, f"{ns}/reset", reset)
         self.estop = ros.create_publisher(Bool, f"{ns}/estop", 10)
+        self.teleop = ros.create_publisher(Float64MultiArray, f"{ns}/teleop", 10)
 
         # The states go out from a thread of their own at 500 Hz, so that they stay fresh
         # within the worker's state_timeout of one control period while the test spins.
@@ -135,6 +136,24 @@ def test_the_robot_worker_resets_through_the_robots_service_and_fails_safe(liayn
     robot.publish_for(5.0, until=lambda: len(robot.resets) > n_resets and not is_safe(robot.commands[-1][1]))
     assert len(robot.resets) > n_resets and not is_safe(robot.commands[-1][1]), worker.stderr()[-3000:]
 
+    # A human takes over (a joystick node's commands on teleop): their commands reach the
+    # robot, and their transitions go to the learner's demonstrations.
+    robot.publish_for(1.0)
+    human = [0.25, -0.5, 0.75]
+    taken_over = time.time_ns()
+    end = time.monotonic() + 2.0
+    while time.monotonic() < end:
+        robot.teleop.publish(Float64MultiArray(data=human))
+        robot.ros.spin_until(lambda: False, 0.01)
+    during = [d for ts, d in robot.commands_between(taken_over + 50_000_000, time.time_ns())]
+    assert len(during) > 100, len(during)
+    # All the human's, but at the ticks of a fall and its reset (the safe command).
+    humans = [d for d in during if d == human]
+    assert len(humans) > 0.8 * len(during), during[:5]
+    assert all(d == human or is_safe(d) for d in during), [d for d in during if d != human and not is_safe(d)][:3]
+    robot.publish_for(1.0)
+    assert not is_safe(robot.commands[-1][1]) and robot.commands[-1][1] != human, "the policy acts again"
+
     robot.done = True
     worker.interrupt()
     assert worker.wait(timeout=15) == 0, worker.stderr()[-3000:]
@@ -146,6 +165,10 @@ def test_the_robot_worker_resets_through_the_robots_service_and_fails_safe(liayn
     assert int(ln["batches"]) >= int(w["batches"]) - 2 and int(ln["refused_batches"]) == 0, (w, ln)
     assert int(w["terminations"]) >= 1 and int(w["interrupted"]) >= 2, w
     assert int(w["held_ticks"]) > 0 and int(w["stale_ticks"]) > 0, w
+    # Every step a human acted at became a demonstration row of the learner's D (one per
+    # step; two for a fall, with its absorbing pair).
+    assert int(w["human_steps"]) > 150, w
+    assert int(ln["demonstration_rows"]) >= int(w["human_steps"]) - 2, (w, ln)
 
 
 class WorkerStatus:

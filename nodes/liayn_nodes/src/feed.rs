@@ -176,6 +176,9 @@ pub struct Feed {
     pub batches: u64,
     pub refused: u64,
     pub duplicates: u64,
+    /// Rows a human demonstrated (a robot worker under teleoperation), added to D's
+    /// demonstrations.
+    pub demonstration_rows: u64,
 }
 
 impl Feed {
@@ -207,6 +210,7 @@ impl Feed {
             batches: 0,
             refused: 0,
             duplicates: 0,
+            demonstration_rows: 0,
         }
     }
 
@@ -431,6 +435,22 @@ impl Feed {
             tracing::debug!("{topic}: batch {} of worker {rank}, re-sent, taken", batch.sequence);
         }
         trainer.receive_rows(rank, &rows, receipt.new_env_steps)?;
+        Ok(())
+    }
+}
+
+impl Feed {
+    /// A batch of `/transitions/demonstrations` (what a human did while taking over a
+    /// robot worker) into D's demonstrations; refused with a logged error when malformed.
+    pub fn ingest_demonstrations(&mut self, trainer: &mut Trainer, batch: &TransitionBatch, topic: &str) -> anyhow::Result<()> {
+        let (obs_dim, act_dim) = (trainer.norm().width(), trainer.spec().act_dim);
+        match rows_of(batch, obs_dim, act_dim) {
+            Ok(rows) => match trainer.add_demonstrations(&rows) {
+                Ok(n) => self.demonstration_rows += n as u64,
+                Err(e) => tracing::error!("{topic}: batch {} of worker {}: {e}; refused", batch.sequence, batch.worker),
+            },
+            Err(e) => tracing::error!("{topic}: batch {} of worker {}: {e}; refused", batch.sequence, batch.worker),
+        }
         Ok(())
     }
 }

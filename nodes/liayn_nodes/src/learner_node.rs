@@ -97,6 +97,8 @@ pub struct LearnerSummary {
     pub env_steps: u64,
     pub batches: u64,
     pub refused_batches: u64,
+    /// Rows a human demonstrated (robot workers under teleoperation), added to D's.
+    pub demonstration_rows: u64,
     pub evaluations: u64,
     pub last_return: Option<f64>,
     pub actor_version: u64,
@@ -107,11 +109,12 @@ pub struct LearnerSummary {
 impl LearnerSummary {
     pub fn line(&self) -> String {
         format!(
-            "summary: iterations={} env_steps={} batches={} refused_batches={} evaluations={} actor_version={} max_staleness={} last_return={}",
+            "summary: iterations={} env_steps={} batches={} refused_batches={} demonstration_rows={} evaluations={} actor_version={} max_staleness={} last_return={}",
             self.iterations,
             self.env_steps,
             self.batches,
             self.refused_batches,
+            self.demonstration_rows,
             self.evaluations,
             self.actor_version,
             self.max_staleness,
@@ -317,6 +320,7 @@ impl Role for LearnerRole {
             env_steps: shared.env_steps,
             batches: shared.batches,
             refused_batches: shared.refused_batches,
+            demonstration_rows: shared.demonstration_rows,
             ..self.summary
         })
     }

@@ -7,6 +7,8 @@
 //! | `/weights/actor` | `liayn_msgs/Weights` | Latest | in, the newest actor ([`crate::explorer`]) |
 //! | `estop` | `std_msgs/Bool` | Events (volatile: any publisher matches) | in: `true` stops the policy's commands (the safe command holds), `false` releases |
 //! | `reset_done` | `std_msgs/Bool` | Events | in, `reset: operator`: the operator says the robot is back at its start |
+//! | `teleop` | `std_msgs/Float64MultiArray` | Events | in: a human's commands (a joystick node), in `command_joints` order; while fresh they override the policy |
+//! | `/transitions/demonstrations` | `liayn_msgs/TransitionBatch` | Stream | out: the transitions a human's command acted at, for D's demonstrations |
 //! | `reset_service` (a service client) | `std_srvs/srv/Trigger` | rmw's default | out, `reset: service`: the robot's reset (`liayn sim`'s `~/reset`) |
 //!
 //! It is the control loop of `liayn deploy` with a learning brain: at each tick the newest
@@ -36,6 +38,12 @@
 //! `start_tolerance` (in any observation entry) from the task's nominal start is logged and
 //! counted: it is outside the reset distribution the task describes.
 //!
+//! **Human takeover.** While commands come on `teleop` (each one acts for `teleop_timeout`
+//! after it arrived), they replace the explorer's action, through the same safety layer.
+//! Their transitions go to the agent's replay as every other, and also, as HIL-SERL does,
+//! to D's demonstrations (`/transitions/demonstrations`): the human's corrections become
+//! expert data for the reward.
+//!
 //! **E-stop.** `estop` (a parameter, settable with `ros2 param set`, or `true` on the
 //! topic) holds the safe command from the next tick on, ends the episode in progress and
 //! keeps everything learnt; releasing it (both false) starts a new episode with a reset.
@@ -47,7 +55,7 @@ use liayn_core::replay::Transition;
 use liayn_msgs::builtin_interfaces::Time;
 use liayn_msgs::diagnostic_msgs::KeyValue;
 use liayn_msgs::msg::{TransitionBatch, Weights};
-use liayn_msgs::std_msgs::Bool;
+use liayn_msgs::std_msgs::{Bool, Float64MultiArray};
 use liayn_ros::launch::NodeSetup;
 use liayn_ros::node::LiveParams;
 use liayn_ros::params::{common_decls, ParamDecl, ParamError, ParamValue, Params};
@@ -109,6 +117,12 @@ pub fn declarations() -> Vec<ParamDecl> {
              nominal start is logged and counted as outside the reset distribution",
         ),
         ParamDecl::new(
+            "teleop_timeout",
+            ParamValue::Double(0.2),
+            "seconds a command on `teleop` overrides the policy (a human taking over, e.g. a \
+             joystick node); its transitions also become demonstrations",
+        ),
+        ParamDecl::new(
             "resend_window",
             ParamValue::Integer(40000),
             "env steps of sent batches kept, and sent again to a learner that restarted (it \
@@ -145,6 +159,7 @@ pub struct RobotConfig {
     pub noise_bound: Option<f64>,
     pub start_tolerance: f64,
     pub resend_window: u64,
+    pub teleop_timeout: Duration,
     pub estop: bool,
 }
 
@@ -180,6 +195,7 @@ impl RobotConfig {
             noise_bound: Some(non_negative("noise_bound")?).filter(|&b| b > 0.0),
             start_tolerance: non_negative("start_tolerance")?,
             resend_window: p.get_u64("resend_window")?,
+            teleop_timeout: Duration::from_secs_f64(non_negative("teleop_timeout")?),
             estop: p.get_bool("estop"),
             control,
             worker,
@@ -198,7 +214,16 @@ enum Phase {
     Resetting { asked_ns: i64, since: Instant, answered: bool },
     /// An episode: its env steps so far, the observation of this tick and the action sent at
     /// the last one.
-    Running { steps: u64, last: Option<(Vec<f64>, Vec<f64>)> },
+    Running { steps: u64, last: Option<(Vec<f64>, Vec<f64>, bool)> },
+}
+
+/// One transition as the worker sent it: `(s, a, s')`, and whether a human acted.
+#[derive(Debug, Clone, PartialEq)]
+struct Step {
+    s: Vec<f64>,
+    a: Vec<f64>,
+    s2: Vec<f64>,
+    human: bool,
 }
 
 /// What the worker did, over the run.
@@ -214,6 +239,9 @@ pub struct RobotCounts {
     pub reset_retries: u64,
     pub off_distribution_starts: u64,
     pub noise_bounded: u64,
+    /// Env steps a human's teleoperation command acted at.
+    pub human_steps: u64,
+    pub teleop_refused: u64,
     pub batches: u64,
     pub batches_dropped: u64,
     /// Batches sent again to a learner that restarted.
@@ -238,9 +266,20 @@ struct RobotBrain<'c> {
     phase: Phase,
     /// The last complete transition, held back one step so that an episode that breaks
     /// can still mark it as the last (truncated).
-    held_back: Option<(Vec<f64>, Vec<f64>, Vec<f64>)>,
-    /// The observation of this tick, until the action sent at it is known.
+    held_back: Option<Step>,
+    /// The observation of this tick, until the action sent at it is known, and whether a
+    /// human's command acts at it.
     current: Option<Vec<f64>>,
+    current_human: bool,
+    /// Teleoperation: the commands' layout, the newest command (as an action) and when it
+    /// came.
+    layout: liayn_env::CommandLayout,
+    teleop: Subscription<Float64MultiArray>,
+    human: Option<(Vec<f64>, Instant)>,
+    human_active: bool,
+    demonstrations: Publisher<TransitionBatch>,
+    human_queue: Vec<Transition>,
+    human_sequence: u64,
     queue: Vec<Transition>,
     since_batch: u64,
     outbox: std::collections::VecDeque<TransitionBatch>,
@@ -263,17 +302,21 @@ impl RobotBrain<'_> {
         self.estop_param || self.estop_topic_value
     }
 
-    /// Queues `(s, a, s')` wrapped for absorbing states.
-    fn emit(&mut self, (s, a, s2): (Vec<f64>, Vec<f64>, Vec<f64>), terminated: bool, truncated: bool) {
+    /// Queues `(s, a, s')` wrapped for absorbing states (a human's also as demonstrations).
+    fn emit(&mut self, step: Step, terminated: bool, truncated: bool) {
         let f = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
-        self.queue.extend(wrap_transition(
-            &f(&s),
-            &f(&a),
-            &f(&s2),
+        let rows = wrap_transition(
+            &f(&step.s),
+            &f(&step.a),
+            &f(&step.s2),
             terminated,
             truncated,
             self.config.worker.absorbing,
-        ));
+        );
+        if step.human {
+            self.human_queue.extend(rows.iter().cloned());
+        }
+        self.queue.extend(rows);
         self.counts.env_steps += 1;
         self.since_batch += 1;
         if self.since_batch >= self.config.worker.rollout_len || terminated || truncated {
@@ -281,8 +324,10 @@ impl RobotBrain<'_> {
         }
     }
 
-    /// The queued transitions as one batch, into the outbox.
+    /// The queued transitions as one batch, into the outbox; a human's, also on
+    /// `/transitions/demonstrations`.
     fn batch(&mut self) {
+        self.batch_demonstrations();
         if self.queue.is_empty() {
             return;
         }
@@ -322,6 +367,39 @@ impl RobotBrain<'_> {
         let _ = self.send();
     }
 
+    /// What a human did since the last batch, for D's demonstrations (sent once: a learner
+    /// that restarts keeps those of its checkpoint only).
+    fn batch_demonstrations(&mut self) {
+        if self.human_queue.is_empty() {
+            return;
+        }
+        let w = &self.config.worker;
+        let origin = BatchOrigin {
+            worker: w.rank,
+            incarnation: self.incarnation,
+            sequence: self.human_sequence,
+            env_steps: self.counts.env_steps,
+            actor_version: self.explorer.version,
+        };
+        let rows = std::mem::take(&mut self.human_queue);
+        match batch_of(
+            origin,
+            w.absorbing.obs_dim(w.explorer.obs_dim),
+            w.explorer.bounds.dim(),
+            &rows,
+            w.absorbing,
+            Time::from_nanos(wall_nanos()),
+        ) {
+            Ok(b) => {
+                self.human_sequence += 1;
+                if let Err(e) = self.demonstrations.publish(b) {
+                    tracing::error!("{}: {e}", self.demonstrations.topic());
+                }
+            }
+            Err(e) => tracing::error!("{e}"),
+        }
+    }
+
     /// Publishes what the outbox holds, oldest first, until the learner has no room; and
     /// the next of the batches to send again.
     fn send(&mut self) -> anyhow::Result<()> {
@@ -353,6 +431,25 @@ impl RobotBrain<'_> {
             }
         }
         Ok(())
+    }
+
+    /// The human's action while their teleoperation commands are fresh (newer than
+    /// `teleop_timeout`); the change of who acts is logged.
+    fn human_action(&mut self) -> Option<Vec<f64>> {
+        let fresh = self
+            .human
+            .as_ref()
+            .filter(|(_, at)| at.elapsed() <= self.config.teleop_timeout)
+            .map(|(a, _)| a.clone());
+        if fresh.is_some() != self.human_active {
+            self.human_active = fresh.is_some();
+            if self.human_active {
+                tracing::warn!("{}: a human has taken over", self.teleop.topic());
+            } else {
+                tracing::info!("{}: the human let go; the policy acts again", self.teleop.topic());
+            }
+        }
+        fresh
     }
 
     /// Keeps a sent batch for a learner that may restart, within `resend_window`.
@@ -506,6 +603,15 @@ impl<'c> RobotBrain<'c> {
             phase: Phase::WaitingForLearner,
             held_back: None,
             current: None,
+            current_human: false,
+            layout: liayn_env::CommandLayout::new(&env, &config.control.command_joints)
+                .map_err(|problem| anyhow::anyhow!("parameter command_joints: {problem}"))?,
+            teleop: t.subscription::<Float64MultiArray>("teleop", QosKind::Events)?,
+            human: None,
+            human_active: false,
+            demonstrations: t.publisher::<TransitionBatch>(crate::trainer_node::HUMAN_DEMONSTRATIONS, QosKind::Stream)?,
+            human_queue: Vec::new(),
+            human_sequence: 0,
             queue: Vec::new(),
             since_batch: 0,
             outbox: Default::default(),
@@ -557,6 +663,21 @@ impl Brain for RobotBrain<'_> {
                 tracing::warn!("{}: e-stop {}", self.estop_topic.topic(), if m.data { "on" } else { "released" });
             }
             self.estop_topic_value = m.data;
+        }
+        while let Some(m) = self.teleop.try_recv()? {
+            match self.layout.action_of(&m.data) {
+                Ok(action) => self.human = Some((action, Instant::now())),
+                Err(problem) => {
+                    self.counts.teleop_refused += 1;
+                    if self.counts.teleop_refused.is_power_of_two() {
+                        tracing::error!(
+                            "refused a command on {}: {problem} ({} refused so far)",
+                            self.teleop.topic(),
+                            self.counts.teleop_refused
+                        );
+                    }
+                }
+            }
         }
         while let Some(m) = self.reset_done.try_recv()? {
             self.reset_done_seen |= m.data;
@@ -618,10 +739,10 @@ impl Brain for RobotBrain<'_> {
         let Phase::Running { steps, last } = &mut self.phase else {
             unreachable!("every phase but running returned above");
         };
-        if let Some((s, a)) = last.take() {
+        if let Some((s, a, human)) = last.take() {
             *steps += 1;
             let steps = *steps;
-            let t = (s, a, state.obs.to_vec());
+            let t = Step { s, a, s2: state.obs.to_vec(), human };
             let end = if state.terminated {
                 Some((true, false))
             } else if steps >= self.config.max_episode_steps {
@@ -653,9 +774,17 @@ impl Brain for RobotBrain<'_> {
                 }
             }
         }
+        self.current = Some(state.obs.to_vec());
+        if let Some(action) = self.human_action() {
+            // A human has taken over: their command, no noise (the safety layer still
+            // applies).
+            self.counts.human_steps += 1;
+            self.current_human = true;
+            return Ok(Ok(action));
+        }
+        self.current_human = false;
         let (action, cut) = self.explorer.act_within(state.obs, self.config.noise_bound)?;
         self.counts.noise_bounded += u64::from(cut);
-        self.current = Some(state.obs.to_vec());
         Ok(Ok(action))
     }
 
@@ -663,7 +792,7 @@ impl Brain for RobotBrain<'_> {
         match sent {
             Sent::Action(a) => {
                 if let (Some(obs), Phase::Running { last, .. }) = (self.current.take(), &mut self.phase) {
-                    *last = Some((obs, a.to_vec()));
+                    *last = Some((obs, a.to_vec(), self.current_human));
                 }
             }
             Sent::SafeForState => {
@@ -699,6 +828,8 @@ impl Brain for RobotBrain<'_> {
             kv("interrupted", c.interrupted.to_string()),
             kv("off_distribution_starts", c.off_distribution_starts.to_string()),
             kv("noise_bounded", c.noise_bounded.to_string()),
+            kv("teleop", self.human_active.to_string()),
+            kv("human_steps", c.human_steps.to_string()),
             kv("actor_version", self.explorer.version.to_string()),
             kv("batches_waiting", self.outbox.len().to_string()),
         ]
@@ -730,7 +861,7 @@ impl RobotSummary {
         let c = &self.counts;
         format!(
             "{} env_steps={} episodes={} terminations={} truncations={} interrupted={} resets={} \
-             reset_retries={} off_distribution_starts={} noise_bounded={} batches={} batches_dropped={} \
+             reset_retries={} off_distribution_starts={} noise_bounded={} human_steps={} teleop_refused={} batches={} batches_dropped={} \
              batches_resent={} actor_version={} refused_weights={}",
             self.control.line(),
             c.env_steps,
@@ -742,6 +873,8 @@ impl RobotSummary {
             c.reset_retries,
             c.off_distribution_starts,
             c.noise_bounded,
+            c.human_steps,
+            c.teleop_refused,
             c.batches,
             c.batches_dropped,
             c.batches_resent,

@@ -127,6 +127,8 @@ pub struct TrainerNodeSummary {
     pub env_steps: u64,
     pub batches: u64,
     pub refused_batches: u64,
+    /// Rows a human demonstrated, added to D's demonstrations.
+    pub demonstration_rows: u64,
     /// The last weights version sent.
     pub version: u64,
     /// The role's own counters (the policy trainer's `actor_steps`).
@@ -154,6 +156,7 @@ impl TrainerNodeSummary {
             env_steps: trainer.env_steps(),
             batches: feed.batches,
             refused_batches: feed.refused,
+            demonstration_rows: feed.demonstration_rows,
             version,
             counters,
         }
@@ -180,6 +183,8 @@ pub fn serve<R: Role, T: Transport>(
     let (start, elapsed_before) = (Instant::now(), trainer.elapsed_before_s());
     let elapsed = || elapsed_before + start.elapsed().as_secs_f64();
     let mut batches = t.stream_subscription::<TransitionBatch>("/transitions", trainer.worker_count())?;
+    // What a human did while taking over a robot worker: into D's demonstrations too.
+    let mut demonstrated = t.stream_subscription::<TransitionBatch>(HUMAN_DEMONSTRATIONS, trainer.worker_count())?;
     let mut feed = Feed::new(&trainer, rollout);
     if let Some(state) = &resumed {
         feed.remember(&state.heard);
@@ -201,6 +206,7 @@ pub fn serve<R: Role, T: Transport>(
                 Err(e) => tracing::error!("{}: {e}", batches.topic()),
             }
             take_waiting(&mut batches, &mut role, &mut feed, &mut trainer, &budget)?;
+            take_demonstrations(&mut demonstrated, &mut feed, &mut trainer)?;
             if !role.paused() {
                 feed.report_wait(Instant::now(), batches.topic(), Some(batches.publisher_count()));
             }
@@ -224,6 +230,7 @@ pub fn serve<R: Role, T: Transport>(
     }
     // What the workers sent before the end, into the replays the last checkpoint keeps.
     take_waiting(&mut batches, &mut role, &mut feed, &mut trainer, &budget)?;
+    take_demonstrations(&mut demonstrated, &mut feed, &mut trainer)?;
     role.finish(&trainer)?;
     // The last state, on Ctrl-C as at the end of the budget: `--resume` goes on from here.
     checkpoints.save(&mut trainer, &feed, role.saved_version(), elapsed(), role.csv_rows())?;
@@ -248,6 +255,24 @@ fn take_waiting<R: Role>(
                 feed.ingest(trainer, &batch, batches.topic())?;
             }
             Ok(Some(_)) => {}
+            Ok(None) => return Ok(()),
+            Err(e) => tracing::error!("{}: {e}", batches.topic()),
+        }
+    }
+}
+
+/// The topic of the transitions a human demonstrated (a robot worker under teleoperation).
+pub const HUMAN_DEMONSTRATIONS: &str = "/transitions/demonstrations";
+
+/// Takes every batch of human demonstrations waiting into D's demonstrations.
+fn take_demonstrations(
+    batches: &mut liayn_transport::Subscription<TransitionBatch>,
+    feed: &mut Feed,
+    trainer: &mut Trainer,
+) -> anyhow::Result<()> {
+    loop {
+        match batches.try_recv() {
+            Ok(Some(batch)) => feed.ingest_demonstrations(trainer, &batch, batches.topic())?,
             Ok(None) => return Ok(()),
             Err(e) => tracing::error!("{}: {e}", batches.topic()),
         }

@@ -252,6 +252,31 @@ impl Trainer {
         self.norm.update(&seen)
     }
 
+    /// Adds `rows` (a worker's transitions, absorbing-wrapped as the replays hold them: a
+    /// human's, who took over a robot) to the demonstrations D trains on, as `(s, a)`
+    /// pairs; how many were added. None without demonstrations (not imitation).
+    pub fn add_demonstrations(&mut self, rows: &[liayn_core::replay::Transition]) -> Result<usize> {
+        let Some(expert) = self.expert.as_mut() else {
+            return Ok(0);
+        };
+        for row in rows {
+            if row.obs.len() + row.action.len() != expert.width {
+                return Err(TrainError::Demos(format!(
+                    "a demonstration row of {} + {} values; D takes pairs of {}",
+                    row.obs.len(),
+                    row.action.len(),
+                    expert.width
+                )));
+            }
+        }
+        for row in rows {
+            expert.pairs.extend_from_slice(&row.obs);
+            expert.pairs.extend_from_slice(&row.action);
+        }
+        expert.rows += rows.len();
+        Ok(rows.len())
+    }
+
     /// Whether a periodic checkpoint is due (every `checkpoint.every_env_steps` env steps);
     /// if so, the next one is scheduled past the current step.
     pub fn checkpoint_due(&mut self) -> bool {
