@@ -12,7 +12,8 @@
 # called, as a robot's would. LIAYN_STAND_IN=0 leaves the robot to you: remap the worker's
 # `joint_states`, `commands` and `reset_service` to your robot's (docs/robot_learning.md).
 #
-# The learner's budget and the environment come from the params file (`liayn_train:`),
+# The worker appends a row per episode to <run dir>/robot_timing.csv (its control period,
+# jitter, the states' age when acted on, late ticks). The learner's budget and the environment come from the params file (`liayn_train:`),
 # with `workers: 1`. The learner writes into runs/robot_<params>/ (LIAYN_RUN_DIR: another
 # folder); LIAYN_RESUME=1 goes on from its latest checkpoint there. LIAYN_SEED=K runs seed K
 # (the learner's, the stand-in's and the worker's) instead of the params file's. The learner ends the
@@ -55,7 +56,7 @@ if [[ ${LIAYN_STAND_IN:-1} == 1 ]]; then
     sv_start sim worker sim --env "$env_name" --seed "$seed" --policy commands --rate 1 \
         --ros-args -p reset_on_end:=false -p publish_clock:=false
 fi
-sv_start robot worker robot --env "$env_name" --seed "$seed" --ros-args "$@"
+sv_start robot worker robot --env "$env_name" --seed "$seed" --ros-args -p timing_log:="$run_dir/robot_timing.csv" "$@"
 echo "logs in $logs; the learner's evaluations:"
 tail -n +1 -F -s 0.2 "$logs/learner.log" 2>/dev/null --pid "${sv_pid[learner]}" | grep --line-buffered "eval return\|progress:\|summary:\|error" &
 tail_pid=$!

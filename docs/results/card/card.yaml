@@ -2,7 +2,10 @@
 # expert_return: the mean return of the demonstrations the runs imitate (the first 10
 # episodes of the shipped bag, as the trainer prints it: "expert return").
 # variant_seeds: the seeds asked of a second topology (its folder, e.g. node_suite), where
-# they differ from seeds.
+# they differ from seeds; variant_budgets: its env steps, where they differ from budget.
+# online_robot: `liayn robot` on a simulator free-running in real time, as a robot
+# (launch_scripts/robot.sh params/sam_online_hopper.yaml; docs/robot_learning.md), 150k env
+# steps = 20 minutes of the robot's time.
 protocol: >
   SAM with the defaults of docs/decisions/0005 (`params/sam_wgangp_<env>.yaml` or the Hopper
   file with `env` and `demos.path` set; the files of HalfCheetah, Ant and Humanoid take
@@ -18,7 +21,7 @@ anchors:
   - "The paper: 10M env steps with 16 workers (12 h of wall clock)."
 envs:
   - {env: InvertedDoublePendulum, expert_return: 9327.5, budget: 200000, seeds: 5}
-  - {env: Hopper, expert_return: 3337.3, budget: 500000, seeds: 5, variant_seeds: {node_suite: 3}}
+  - {env: Hopper, expert_return: 3337.3, budget: 500000, seeds: 5, variant_seeds: {node_suite: 3, online_robot: 3}, variant_budgets: {online_robot: 150000}}
   - {env: Walker2d, expert_return: 4317.9, budget: 500000, seeds: 3}
   - {env: HalfCheetah, expert_return: 9559.8, budget: 500000, seeds: 3}
   - {env: AntZeroContacts, expert_return: 5166.6, budget: 1000000, seeds: 3}

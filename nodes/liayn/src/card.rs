@@ -84,6 +84,10 @@ pub struct EnvSetup {
     /// asks fewer or more than `seeds`.
     #[serde(default)]
     pub variant_seeds: std::collections::BTreeMap<String, usize>,
+    /// Env steps of each run of a second topology, where it differs from `budget` (the
+    /// online runs on a robot: 20 minutes of its time).
+    #[serde(default)]
+    pub variant_budgets: std::collections::BTreeMap<String, f64>,
 }
 
 /// One evaluation row of a card CSV.
@@ -293,11 +297,14 @@ pub fn build(setup: &CardSetup, dir: &Path) -> anyhow::Result<String> {
             variants.extend(subs.into_iter().map(|p| (p.file_name().unwrap().to_string_lossy().replace('_', " "), p)));
         }
         for (variant, folder) in variants {
-            let asked = if variant == "single process" {
-                s.seeds
+            let name = folder.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            let (asked, budget) = if variant == "single process" {
+                (s.seeds, s.budget)
             } else {
-                let name = folder.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-                s.variant_seeds.get(&name).copied().unwrap_or(s.seeds)
+                (
+                    s.variant_seeds.get(&name).copied().unwrap_or(s.seeds),
+                    s.variant_budgets.get(&name).copied().unwrap_or(s.budget),
+                )
             };
             let seeds = seeds_in(&folder)?;
             if seeds.is_empty() && variant != "single process" {
@@ -319,15 +326,15 @@ pub fn build(setup: &CardSetup, dir: &Path) -> anyhow::Result<String> {
             let frac = mean(&results.iter().map(|r| r.last5_mean / s.expert_return).collect::<Vec<_>>());
             let collapses: usize = results.iter().map(|r| r.collapses.len()).sum();
             let late: usize =
-                results.iter().map(|r| r.collapses.iter().filter(|c| c.0 >= 0.5 * s.budget).count()).sum();
-            let short = results.iter().filter(|r| r.last_env_steps < 0.98 * s.budget).count();
+                results.iter().map(|r| r.collapses.iter().filter(|c| c.0 >= 0.5 * budget).count()).sum();
+            let short = results.iter().filter(|r| r.last_env_steps < 0.98 * budget).count();
             let _ = writeln!(
                 md,
                 "| {env} | {variant} | {:.0} | {} of {}{} | {}/{} | {} | {} | {} | {} | {} ({}) | {} |",
                 s.expert_return,
                 results.len(),
                 asked,
-                if short > 0 { format!(" ({short} not yet at {})", ksteps(s.budget)) } else { String::new() },
+                if short > 0 { format!(" ({short} not yet at {})", ksteps(budget)) } else { String::new() },
                 reached.len(),
                 results.len(),
                 fmt_range(steps, &ksteps),

@@ -647,6 +647,8 @@ pub struct Observed<'a> {
     pub stamped_ns: i64,
     /// How long it waited for this tick, seconds.
     pub age_s: f64,
+    /// Seconds since the previous tick (`None` at the first).
+    pub interval_s: Option<f64>,
 }
 
 /// What went out at a tick, as the brain is told.
@@ -1001,6 +1003,7 @@ pub fn serve<T: Transport, B: Brain>(
         window: LoopStats::default(),
         latest: None,
         last_tick: None,
+        tick_interval: None,
         last_positions: None,
         previous: None,
         last_diagnostics: Instant::now(),
@@ -1064,6 +1067,8 @@ struct Controller<'c, B: Brain> {
     window: LoopStats,
     latest: Option<Latest>,
     last_tick: Option<Instant>,
+    /// Seconds between the last two ticks.
+    tick_interval: Option<f64>,
     last_positions: Option<Vec<f64>>,
     previous: Option<Condition>,
     last_diagnostics: Instant,
@@ -1080,6 +1085,7 @@ impl<B: Brain> Controller<'_, B> {
     /// safety layer) or the safe command published, and the change of condition reported.
     fn tick(&mut self, exit: &mut SafeExit<CommandOut>, diagnostics: &Publisher<DiagnosticArray>) -> anyhow::Result<()> {
         let tick = Instant::now();
+        self.tick_interval = self.last_tick.map(|prev| tick.duration_since(prev).as_secs_f64());
         if let Some(prev) = self.last_tick {
             let dt = tick.duration_since(prev).as_secs_f64();
             let period = self.config.period.as_secs_f64();
@@ -1262,6 +1268,7 @@ impl<B: Brain> Controller<'_, B> {
             terminated: env.terminated(),
             stamped_ns: l.stamped_ns,
             age_s: (wall_nanos() - l.stamped_ns) as f64 * 1e-9,
+            interval_s: self.tick_interval,
         };
         let action = match self.brain.act(&state)? {
             Ok(action) => action,

@@ -63,7 +63,7 @@ use liayn_ros::service::TriggerClient;
 use liayn_transport::{PublishError, Publisher, QosKind, Subscription, Transport, WeightsDecoder, WeightsReceiver};
 
 use crate::batch::{batch_of, BatchOrigin};
-use crate::control_loop::{self, wall_nanos, Brain, ControlConfig, ControlSummary, Held, Observed, Sent};
+use crate::control_loop::{self, wall_nanos, Brain, ControlConfig, ControlSummary, Held, Observed, Sent, Stat};
 use crate::explorer::{Explorer, ACTOR_SET};
 use crate::policy_node::PolicyConfig;
 
@@ -117,6 +117,13 @@ pub fn declarations() -> Vec<ParamDecl> {
              nominal start is logged and counted as outside the reset distribution",
         ),
         ParamDecl::new(
+            "timing_log",
+            ParamValue::String(String::new()),
+            "a CSV file that gets a row per episode: its end, env steps, the control period's \
+             mean and jitter, the states' age when acted on, late ticks, human steps (appended \
+             to when it exists; empty: none)",
+        ),
+        ParamDecl::new(
             "teleop_timeout",
             ParamValue::Double(0.2),
             "seconds a command on `teleop` overrides the policy (a human taking over, e.g. a \
@@ -160,6 +167,7 @@ pub struct RobotConfig {
     pub start_tolerance: f64,
     pub resend_window: u64,
     pub teleop_timeout: Duration,
+    pub timing_log: Option<std::path::PathBuf>,
     pub estop: bool,
 }
 
@@ -196,6 +204,7 @@ impl RobotConfig {
             start_tolerance: non_negative("start_tolerance")?,
             resend_window: p.get_u64("resend_window")?,
             teleop_timeout: Duration::from_secs_f64(non_negative("teleop_timeout")?),
+            timing_log: Some(p.get_str("timing_log")).filter(|s| !s.is_empty()).map(Into::into),
             estop: p.get_bool("estop"),
             control,
             worker,
@@ -224,6 +233,53 @@ struct Step {
     a: Vec<f64>,
     s2: Vec<f64>,
     human: bool,
+}
+
+/// One episode's timing, for the timing log.
+#[derive(Debug, Clone, Default)]
+struct EpisodeTiming {
+    interval: Stat,
+    deviation: Stat,
+    age: Stat,
+    late: u64,
+    human: u64,
+}
+
+/// The timing log: a CSV row per episode.
+struct TimingLog {
+    file: std::io::BufWriter<std::fs::File>,
+    path: std::path::PathBuf,
+}
+
+impl TimingLog {
+    const HEADER: &'static str = "episode,end,env_steps,env_steps_total,seconds,unix_time_s,period_mean_ms,\
+        jitter_std_ms,jitter_max_ms,state_age_mean_ms,state_age_max_ms,late_ticks,human_steps";
+
+    /// Appends to `path` (its header written when the file is new).
+    fn open(path: &std::path::Path) -> anyhow::Result<TimingLog> {
+        use std::io::Write;
+        let new = !path.exists();
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(|e| anyhow::anyhow!("timing_log {}: {e}", path.display()))?;
+        let mut file = std::io::BufWriter::new(file);
+        if new {
+            writeln!(file, "{}", Self::HEADER)?;
+        }
+        Ok(TimingLog {
+            file,
+            path: path.to_owned(),
+        })
+    }
+
+    fn row(&mut self, line: String) {
+        use std::io::Write;
+        if let Err(e) = writeln!(self.file, "{line}").and_then(|()| self.file.flush()) {
+            tracing::error!("timing_log {}: {e}", self.path.display());
+        }
+    }
 }
 
 /// What the worker did, over the run.
@@ -295,6 +351,8 @@ struct RobotBrain<'c> {
     nominal_start: Vec<f64>,
     counts: RobotCounts,
     episode_started: Option<Instant>,
+    timing: EpisodeTiming,
+    timing_log: Option<TimingLog>,
 }
 
 impl RobotBrain<'_> {
@@ -490,8 +548,30 @@ impl RobotBrain<'_> {
             }
             self.counts.interrupted += 1;
             tracing::warn!("episode {} interrupted after {steps} env steps: {why}", self.counts.episodes);
+            self.log_episode("interrupted", steps);
             self.phase = Phase::NeedsReset;
         }
+    }
+
+    /// The timing log's row of the episode that ended (`end`) after `steps` env steps.
+    fn log_episode(&mut self, end: &str, steps: u64) {
+        let Some(log) = &mut self.timing_log else { return };
+        let t = &self.timing;
+        let ms = |x: f64| format!("{:.3}", x * 1e3);
+        let unix = wall_nanos() as f64 * 1e-9;
+        log.row(format!(
+            "{},{end},{steps},{},{:.3},{unix:.3},{},{},{},{},{},{},{}",
+            self.counts.episodes,
+            self.counts.env_steps,
+            self.episode_started.map_or(0.0, |s| s.elapsed().as_secs_f64()),
+            ms(t.interval.mean()),
+            ms(t.interval.std()),
+            ms(t.deviation.max()),
+            ms(t.age.mean()),
+            ms(t.age.max()),
+            t.late,
+            t.human
+        ));
     }
 
     /// Asks the robot for a reset, as `reset` says.
@@ -541,6 +621,7 @@ impl RobotBrain<'_> {
             );
         }
         self.episode_started = Some(Instant::now());
+        self.timing = EpisodeTiming::default();
         self.phase = Phase::Running { steps: 0, last: None };
     }
 
@@ -624,6 +705,8 @@ impl<'c> RobotBrain<'c> {
             nominal_start,
             counts: RobotCounts::default(),
             episode_started: None,
+            timing: EpisodeTiming::default(),
+            timing_log: config.timing_log.as_deref().map(TimingLog::open).transpose()?,
         })
     }
 }
@@ -736,6 +819,13 @@ impl Brain for RobotBrain<'_> {
             }
             self.begin(state.obs);
         }
+        let period = self.config.control.period.as_secs_f64();
+        if let (Some(dt), Phase::Running { steps: 1.., .. }) = (state.interval_s, &self.phase) {
+            self.timing.interval.add(dt);
+            self.timing.deviation.add((dt - period).abs());
+            self.timing.late += u64::from(dt >= 2.0 * period);
+        }
+        self.timing.age.add(state.age_s.max(0.0));
         let Phase::Running { steps, last } = &mut self.phase else {
             unreachable!("every phase but running returned above");
         };
@@ -762,6 +852,7 @@ impl Brain for RobotBrain<'_> {
                     } else {
                         self.counts.truncations += 1;
                     }
+                    self.log_episode(if terminated { "terminated" } else { "truncated" }, steps);
                     tracing::info!(
                         "episode {} {} after {steps} env steps ({:.1} s); {} env steps in all",
                         self.counts.episodes,
@@ -779,6 +870,7 @@ impl Brain for RobotBrain<'_> {
             // A human has taken over: their command, no noise (the safety layer still
             // applies).
             self.counts.human_steps += 1;
+            self.timing.human += 1;
             self.current_human = true;
             return Ok(Ok(action));
         }
@@ -953,7 +1045,7 @@ mod tests {
     }
 
     fn observed(obs: &[f64], terminated: bool) -> Observed<'_> {
-        Observed { obs, terminated, stamped_ns: wall_nanos(), age_s: 0.0 }
+        Observed { obs, terminated, stamped_ns: wall_nanos(), age_s: 0.0, interval_s: Some(0.008) }
     }
 
     /// One tick of the loop as it calls the brain: act, then what was sent.
@@ -973,7 +1065,13 @@ mod tests {
 
     #[test]
     fn transitions_pair_each_state_with_the_command_sent_and_the_next_state() {
-        let config = RobotConfig::from_params(&params(&["reset:=none", "rollout_len:=2", "max_episode_steps:=5"])).unwrap();
+        let dir = std::env::temp_dir().join(format!("liayn_robot_timing_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let log = dir.join("timing.csv");
+        let _ = std::fs::remove_file(&log);
+        let timing = format!("timing_log:={}", log.display());
+        let config =
+            RobotConfig::from_params(&params(&["reset:=none", "rollout_len:=2", "max_episode_steps:=5", &timing])).unwrap();
         let bus = Bus::new();
         let mut learner = node(&bus, "learner");
         let mut taken = learner.subscription::<TransitionBatch>("/transitions", QosKind::Stream).unwrap();
@@ -1020,6 +1118,12 @@ mod tests {
         assert!(b.absorbing[0] && b.absorbing[1] && b.truncated[1], "{b:?}");
         assert_eq!(brain.counts.terminations, 1);
         assert_eq!(brain.counts.episodes, 2);
+        // A timing row per episode: its end and env steps.
+        let text = std::fs::read_to_string(&log).unwrap();
+        let rows: Vec<&str> = text.lines().collect();
+        assert_eq!(rows[0], TimingLog::HEADER);
+        assert!(rows[1].starts_with("1,truncated,5,5,") && rows[2].starts_with("2,terminated,1,6,"), "{rows:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -7,7 +7,7 @@ use tracing_subscriber::{fmt, EnvFilter};
 use crate::ros_args::{LogLevel, RosArgs};
 
 /// What is shown when neither `RUST_LOG` nor `--log-level` says otherwise: liayn at info,
-/// the DDS stack only when something is wrong. Three rustdds and ros2-client records are
+/// the DDS stack only when something is wrong. These rustdds and ros2-client records are
 /// expected on loopback and silenced: the writer's warning for our own participant's
 /// readers (which loopback discovery never gives a locator), the listener's "no
 /// multicast" warning and its error on leaving a group it never joined (`lo` has no
@@ -15,11 +15,15 @@ use crate::ros_args::{LogLevel, RosArgs};
 /// the sender's warning about discovery datagrams over 1500 bytes (loopback's MTU is 64
 /// KiB), the discovery database's "inconsistent topic" error: it is the peer's type that
 /// differs, reported at ERROR on every discovery round (the unpatched ros2-client read
-/// `/clock` as `builtin_interfaces/Time` in every node; third_party/README.md).
+/// `/clock` as `builtin_interfaces/Time` in every node; third_party/README.md), and a
+/// service server's warning that a request carries no related sample identity: in the
+/// Enhanced mapping ros2-client's own client never sends one (by design), and the server
+/// then answers to the request's own identity, which is what that client waits for (a
+/// robot worker's reset call to `liayn sim` printed it at every reset).
 pub const DEFAULT_FILTER: &str = "info,rustdds=warn,rustdds::rtps::writer=error,\
     rustdds::network::udp_listener=off,rustdds::network::udp_sender=error,\
     rustdds::discovery::discovery_db=off,\
-    ros2_client=warn,ros2_client::distributions=error";
+    ros2_client=warn,ros2_client::distributions=error,ros2_client::service::wrappers=error";
 
 /// The filter for `ros`: `RUST_LOG` (or the default), then `--log-level LEVEL` for all
 /// targets, then each `--log-level target:=LEVEL`.
