@@ -64,7 +64,10 @@ class RobotWithReset(Robot):
     def stream(self) -> None:
         while not self.done:
             if self.streaming:
-                self.states.publish(self.now())
+                try:
+                    self.states.publish(self.now())
+                except Exception:  # the node went (a test that failed): stop quietly
+                    return
             time.sleep(0.002)
 
     def publish_for(self, seconds: float, make=None, until=None) -> None:
@@ -81,14 +84,50 @@ def test_the_robot_worker_resets_through_the_robots_service_and_fails_safe(liayn
                     "--params-file", str(ROOT / "params" / "sam_wgangp_hopper.yaml"),
                     "-p", "workers:=1", "-p", "threads:=1", "-p", "total_env_steps:=1000000",
                     "-p", "eval.every:=1000000", "-p", "wall_clock_hours:=0.0", tag="learner")
-    worker = liayn("robot", "--env", "Hopper", "--ros-args", "-r", f"__ns:={ns}",
-                   "-p", f"reset_service:={ns}/reset", "-p", "state_timeout:=0.008",
-                   "-p", "diagnostics_period:=0.25", tag="robot")
+    def start_worker(state_timeout: float, tag: str):
+        return liayn("robot", "--env", "Hopper", "--ros-args", "-r", f"__ns:={ns}",
+                     "-p", f"reset_service:={ns}/reset", "-p", f"state_timeout:={state_timeout}",
+                     "-p", "diagnostics_period:=0.25", tag=tag)
+
+    def acting(worker) -> None:
+        robot.publish_for(60, until=lambda: robot.commands and not is_safe(robot.commands[-1][1]))
+        robot.publish_for(0.5)
+        assert not is_safe(robot.commands[-1][1]), worker.stderr()[-3000:]
+
+    # The watchdog, with state_timeout one control period (8 ms): the states stop, and
+    # within two control periods the worker holds the safe command. (Python's stream of
+    # states is not always fresh within 8 ms on a busy machine, so the rest of the test
+    # runs a worker with a timeout of 50 ms.)
+    watched = start_worker(0.008, "robot_watchdog")
+    stops = 0
+    while stops < 5:
+        acting(watched)
+        robot.streaming = False
+        stopped = time.time_ns()
+        robot.ros.spin_until(lambda: False, 0.3)
+        robot.streaming = True
+        before = [d for ts, d in robot.commands if ts <= stopped]
+        after = robot.commands_between(stopped, time.time_ns())
+        stops += 1
+        # Acting when the states stopped (not holding for a stale state of its own).
+        if before and not is_safe(before[-1]):
+            break
+    first_safe = next((ts for ts, d in after if is_safe(d)), None)
+    assert first_safe is not None, after[:5]
+    print(f"watchdog: first safe command {(first_safe - stopped) / 1e6:.2f} ms after the last state")
+    assert first_safe - stopped <= 2 * PERIOD_NS + SLACK_NS, (first_safe - stopped) / 1e6
+    assert all(is_safe(d) for ts, d in after if ts > first_safe), "a policy command after the watchdog"
+    watched.interrupt()
+    assert watched.wait(timeout=15) == 0, watched.stderr()[-3000:]
+    assert int(summary(watched.stdout())["stale_ticks"]) > 0
 
     # It waits for the learner, asks the robot for a reset, then acts (random actions
     # before the first actor weights: non-zero torques).
-    robot.publish_for(60, until=lambda: robot.resets and robot.commands and not is_safe(robot.commands[-1][1]))
-    assert robot.resets, worker.stderr()[-3000:]
+    n_resets = len(robot.resets)
+    worker = start_worker(0.05, "robot")
+    robot.publish_for(60, until=lambda: len(robot.resets) > n_resets and robot.commands
+                      and not is_safe(robot.commands[-1][1]))
+    assert len(robot.resets) > n_resets, worker.stderr()[-3000:]
     assert not is_safe(robot.commands[-1][1]), worker.stderr()[-3000:]
 
     # A fall ends the episode: the worker holds the safe command and calls the reset again.
@@ -100,19 +139,6 @@ def test_the_robot_worker_resets_through_the_robots_service_and_fails_safe(liayn
     assert "terminated after" in worker.stderr(), worker.stderr()[-3000:]
     robot.publish_for(1.0, until=lambda: robot.commands and not is_safe(robot.commands[-1][1]))
     assert not is_safe(robot.commands[-1][1])
-
-    # The watchdog: the states stop; the safe command within two control periods.
-    robot.publish_for(1.0)
-    robot.streaming = False
-    stopped = time.time_ns()
-    robot.ros.spin_until(lambda: False, 0.3)
-    robot.streaming = True
-    after = robot.commands_between(stopped, time.time_ns())
-    first_safe = next((ts for ts, d in after if is_safe(d)), None)
-    assert first_safe is not None, after[:5]
-    print(f"watchdog: first safe command {(first_safe - stopped) / 1e6:.2f} ms after the last state")
-    assert first_safe - stopped <= 2 * PERIOD_NS + SLACK_NS, (first_safe - stopped) / 1e6
-    assert all(is_safe(d) for ts, d in after if ts > first_safe), "a policy command after the watchdog"
 
     # The e-stop, on its topic: from one control period on, only the safe command.
     robot.publish_for(2.0, until=lambda: robot.commands and not is_safe(robot.commands[-1][1]))
@@ -159,12 +185,13 @@ def test_the_robot_worker_resets_through_the_robots_service_and_fails_safe(liayn
     assert worker.wait(timeout=15) == 0, worker.stderr()[-3000:]
     learner.interrupt()
     assert learner.wait(timeout=30) == 0, learner.stderr()[-3000:]
-    w, ln = summary(worker.stdout()), summary(learner.stdout())
-    # What the worker sent, the learner took: every batch, none refused.
+    w, w0, ln = summary(worker.stdout()), summary(watched.stdout()), summary(learner.stdout())
+    # What the workers sent, the learner took: every batch, none refused.
     assert int(w["batches"]) > 100 and int(w["batches_dropped"]) == 0, w
-    assert int(ln["batches"]) >= int(w["batches"]) - 2 and int(ln["refused_batches"]) == 0, (w, ln)
-    assert int(w["terminations"]) >= 1 and int(w["interrupted"]) >= 2, w
-    assert int(w["held_ticks"]) > 0 and int(w["stale_ticks"]) > 0, w
+    sent = int(w["batches"]) + int(w0["batches"])
+    assert int(ln["batches"]) >= sent - 2 and int(ln["refused_batches"]) == 0, (w0, w, ln)
+    assert int(w["terminations"]) >= 1 and int(w["interrupted"]) >= 1, w
+    assert int(w["held_ticks"]) > 0, w
     # Every step a human acted at became a demonstration row of the learner's D (one per
     # step; two for a fall, with its absorbing pair).
     assert int(w["human_steps"]) > 150, w
