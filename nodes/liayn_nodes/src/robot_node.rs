@@ -175,14 +175,7 @@ impl RobotConfig {
     pub fn from_params(p: &Params) -> Result<RobotConfig, ParamError> {
         let control = ControlConfig::from_params(p)?;
         let worker = PolicyConfig::from_params(p)?;
-        let non_negative = |key: &str| {
-            let x = p.get_f64(key);
-            if x.is_finite() && x >= 0.0 {
-                Ok(x)
-            } else {
-                Err(p.invalid(key, "must be a finite number >= 0"))
-            }
-        };
+        let non_negative = |key: &str| p.get_non_negative(key);
         let horizon = control.task.spec().horizon as u64;
         Ok(RobotConfig {
             reset: match p.get_str("reset") {

@@ -194,14 +194,7 @@ impl SimConfig {
             "commands" => Policy::Commands,
             _ => return Err(p.invalid("policy", "must be `none`, `random` or `commands`")),
         };
-        let non_negative = |key: &str| {
-            let x = p.get_f64(key);
-            if x.is_finite() && x >= 0.0 {
-                Ok(x)
-            } else {
-                Err(p.invalid(key, "must be a finite number >= 0"))
-            }
-        };
+        let non_negative = |key: &str| p.get_non_negative(key);
         if policy == Policy::Commands && p.get_f64("rate") <= 0.0 {
             return Err(p.invalid(
                 "rate",

@@ -677,6 +677,16 @@ impl Params {
     }
 
     /// A non-negative integer parameter as `u64`.
+    /// A double parameter that must be finite and >= 0 (seconds, rates, tolerances).
+    pub fn get_non_negative(&self, key: &str) -> Result<f64, ParamError> {
+        let x = self.get_f64(key);
+        if x.is_finite() && x >= 0.0 {
+            Ok(x)
+        } else {
+            Err(self.invalid(key, "must be a finite number >= 0"))
+        }
+    }
+
     pub fn get_u64(&self, key: &str) -> Result<u64, ParamError> {
         u64::try_from(self.get_i64(key)).map_err(|_| self.invalid(key, "must be >= 0"))
     }

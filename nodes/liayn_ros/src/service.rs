@@ -111,29 +111,42 @@ impl TriggerClient {
     }
 }
 
+/// A service's final name, its ROS 2 name, and rmw's default service QoS (reliable,
+/// volatile, keep last 10), for a server or a client of it.
+struct ServiceEnds {
+    fqn: String,
+    ros_name: ros2_client::Name,
+    qos: QosProfile,
+}
+
+impl ServiceEnds {
+    fn of(node: &RosNode, name: &str) -> Result<ServiceEnds> {
+        let fqn = node.resolve(name)?;
+        let ros_name = to_ros2_name(&fqn)?;
+        let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 10 });
+        Ok(ServiceEnds { fqn, ros_name, qos })
+    }
+}
+
+fn trigger_type() -> ServiceTypeName {
+    ServiceTypeName::new("std_srvs", "Trigger")
+}
+
 impl RosNode {
     /// A `std_srvs/srv/Trigger` client of the service `name` (resolved and remapped like
     /// a topic), with rmw's default service QoS.
     pub fn trigger_client(&mut self, name: &str) -> Result<TriggerClient> {
-        let fqn = self.resolve(name)?;
-        let ros_name = to_ros2_name(&fqn)?;
-        let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 10 });
+        let ends = ServiceEnds::of(self, name)?;
         let client = self
             .inner_mut()
-            .create_client(
-                ServiceMapping::Enhanced,
-                &ros_name,
-                &ServiceTypeName::new("std_srvs", "Trigger"),
-                qos.clone(),
-                qos,
-            )
+            .create_client(ServiceMapping::Enhanced, &ends.ros_name, &trigger_type(), ends.qos.clone(), ends.qos)
             .map_err(|source| Error::Create {
-                what: format!("service client {fqn}"),
+                what: format!("service client {}", ends.fqn),
                 source,
             })?;
         Ok(TriggerClient {
             client,
-            name: fqn,
+            name: ends.fqn,
             pending: None,
         })
     }
@@ -142,22 +155,14 @@ impl RosNode {
     /// `~/reset` is `<namespace>/<node>/reset`), with rmw's default service QoS (reliable,
     /// volatile, keep last 10).
     pub fn trigger_server(&mut self, name: &str) -> Result<TriggerServer> {
-        let fqn = self.resolve(name)?;
-        let ros_name = to_ros2_name(&fqn)?;
-        let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 10 });
+        let ends = ServiceEnds::of(self, name)?;
         let server = self
             .inner_mut()
-            .create_server(
-                ServiceMapping::Enhanced,
-                &ros_name,
-                &ServiceTypeName::new("std_srvs", "Trigger"),
-                qos.clone(),
-                qos,
-            )
+            .create_server(ServiceMapping::Enhanced, &ends.ros_name, &trigger_type(), ends.qos.clone(), ends.qos)
             .map_err(|source| Error::Create {
-                what: format!("service {fqn}"),
+                what: format!("service {}", ends.fqn),
                 source,
             })?;
-        Ok(TriggerServer { server, name: fqn })
+        Ok(TriggerServer { server, name: ends.fqn })
     }
 }

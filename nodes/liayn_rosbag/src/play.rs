@@ -133,14 +133,7 @@ impl PlayConfig {
         if !(rate.is_finite() && rate > 0.0) {
             return Err(p.invalid("rate", "must be a finite number > 0"));
         }
-        let non_negative = |key: &str| {
-            let x = p.get_f64(key);
-            if x.is_finite() && x >= 0.0 {
-                Ok(x)
-            } else {
-                Err(p.invalid(key, "must be a finite number >= 0"))
-            }
-        };
+        let non_negative = |key: &str| p.get_non_negative(key);
         Ok(PlayConfig {
             bag: PathBuf::from(bag),
             rate,
