@@ -573,7 +573,10 @@ impl RobotBrain<'_> {
         match self.config.reset {
             ResetMode::Service => {
                 if let Some(c) = &mut self.reset_client {
-                    c.call()?;
+                    // A call that cannot go out now is made again after reset_timeout.
+                    if let Err(e) = c.call() {
+                        tracing::error!("{e}; asking again in {:?}", self.config.reset_timeout);
+                    }
                 }
             }
             ResetMode::Operator => {
