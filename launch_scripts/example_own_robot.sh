@@ -21,7 +21,7 @@ robot=${ROBOT:-reacher}
 out=${1:-runs/example_$robot}
 episodes=${2:-20}
 steps=${3:-50000}
-liayn=target/release/liayn
+liayn=${LIAYN:-target/release/liayn}
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-59} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 [[ -e $out ]] && { echo "$out exists; give another OUT_DIR or remove it" >&2; exit 2; }
 mkdir -p "$out"

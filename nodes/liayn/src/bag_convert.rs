@@ -153,6 +153,7 @@ fn convert_into(args: &Args, dir: &std::path::Path, file_name: &str) -> anyhow::
     }
     let (low, high) = (env.action_low().to_vec(), env.action_high().to_vec());
     let mut outside_bounds = 0usize;
+    let mut largest_step = vec![0.0f64; low.len()];
     let mut writer = DemoBagWriter::create_named(
         dir,
         file_name,
@@ -166,17 +167,22 @@ fn convert_into(args: &Args, dir: &std::path::Path, file_name: &str) -> anyhow::
     let mut lengths = Vec::new();
     for steps in &episodes {
         let mut observations = Vec::with_capacity(steps.len());
-        for s in steps {
+        let mut actions = Vec::with_capacity(steps.len() - 1);
+        for (k, s) in steps.iter().enumerate() {
             observations.push(env.observe_joint_state(&map, &s.position, &s.velocity)?);
-        }
-        let actions: Vec<Vec<f64>> = steps[..steps.len() - 1]
-            .iter()
-            .map(|s| {
-                layout
+            if k + 1 < steps.len() {
+                let command = layout
                     .action_of(&s.command)
-                    .map_err(|p| anyhow::anyhow!("a command on {}: {p}", args.commands))
-            })
-            .collect::<anyhow::Result<_>>()?;
+                    .map_err(|p| anyhow::anyhow!("a command on {}: {p}", args.commands))?;
+                // A delta action: the step from the state just observed to the command.
+                actions.push(env.action_of_command(&command));
+            }
+        }
+        for a in &actions {
+            for (m, v) in largest_step.iter_mut().zip(a) {
+                *m = m.max(v.abs());
+            }
+        }
         outside_bounds += actions
             .iter()
             .filter(|a| {
@@ -226,10 +232,19 @@ fn convert_into(args: &Args, dir: &std::path::Path, file_name: &str) -> anyhow::
             .join(", ")
     ));
     out.push_str(&format!("resampled at {:.4} s: {report}\n", spec.dt()));
-    out.push_str(&format!(
-        "episode lengths (transitions): {}; actions outside the actuators' ranges: {outside_bounds} (kept as \
-         recorded; MuJoCo clamps them)\n",
-        lengths.iter().map(usize::to_string).collect::<Vec<_>>().join(", ")
-    ));
+    let lengths = lengths.iter().map(usize::to_string).collect::<Vec<_>>().join(", ");
+    if env.action_is_delta() {
+        out.push_str(&format!(
+            "episode lengths (transitions): {lengths}; steps outside +-control.max_delta ({}): {outside_bounds} \
+             (kept as recorded, where the policy cannot reach); the largest step per entry: {}\n",
+            high[0],
+            largest_step.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(", ")
+        ));
+    } else {
+        out.push_str(&format!(
+            "episode lengths (transitions): {lengths}; actions outside the actuators' ranges: {outside_bounds} \
+             (kept as recorded; MuJoCo clamps them)\n"
+        ));
+    }
     Ok(out)
 }

@@ -33,6 +33,10 @@ struct Row {
     model: Option<PathBuf>,
     #[serde(skip_serializing_if = "Option::is_none")]
     command_interface: Option<&'static str>,
+    /// `control.action: delta`: the action is a step, within this bound, from the measured
+    /// positions.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    max_delta: Option<f64>,
     /// What compiling the model left out (a URDF's unreadable visual meshes, say).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     notes: Vec<String>,
@@ -74,6 +78,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             task_file: None,
             model: None,
             command_interface: None,
+            max_delta: None,
             notes: Vec::new(),
         })
         .collect();
@@ -96,6 +101,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             task_file: Some(file.clone()),
             model: Some(info.model),
             command_interface: Some(info.command_interface.as_str()),
+            max_delta: info.max_delta,
             notes: info.notes,
         });
     }
@@ -111,8 +117,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "name", "obs_dim", "act_dim", "horizon", "dt (s)"
     );
     for r in rows {
-        let source = match (&r.task_file, r.command_interface) {
-            (Some(f), Some(c)) => format!("{} ({c})", f.display()),
+        let source = match (&r.task_file, r.command_interface, r.max_delta) {
+            (Some(f), Some(c), Some(d)) => format!("{} ({c}; the action a step of at most {d} from the measured positions)", f.display()),
+            (Some(f), Some(c), None) => format!("{} ({c})", f.display()),
             _ => "built in".to_string(),
         };
         println!(

@@ -66,7 +66,9 @@ impl CommandLayout {
             .collect()
     }
 
-    /// The action a command asks for, or why it cannot be one (wrong length, non-finite).
+    /// A command's entries for the action's actuators, in action order, or why it cannot
+    /// be one (wrong length, non-finite). That is the action itself unless the task's
+    /// action is a delta; then [`Env::action_of_command`] makes it one.
     pub fn action_of(&self, command: &[f64]) -> Result<Vec<f64>, String> {
         if command.len() != self.joints.len() {
             return Err(format!(
@@ -82,7 +84,8 @@ impl CommandLayout {
         Ok(self.entry_of_action.iter().map(|&i| command[i]).collect())
     }
 
-    /// The command of an action; entries of undriven joints are 0.
+    /// The command holding these entries (one per action entry, as the actuators take them:
+    /// [`Env::command_of_action`] for a delta action); entries of undriven joints are 0.
     pub fn command_of(&self, action: &[f64]) -> Vec<f64> {
         let mut command = vec![0.0; self.joints.len()];
         for (&i, &a) in self.entry_of_action.iter().zip(action) {

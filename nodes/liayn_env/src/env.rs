@@ -102,6 +102,10 @@ pub struct Env {
     elapsed_steps: usize,
     action_low: Vec<f64>,
     action_high: Vec<f64>,
+    /// The driven actuators' `ctrlrange`: the commands' bounds (the action's too, unless
+    /// the action is a delta).
+    command_low: Vec<f64>,
+    command_high: Vec<f64>,
     actuator_names: Vec<String>,
     /// The actuators (`ctrl` indices) the action's entries drive, in action order.
     actuator_ids: Vec<usize>,
@@ -149,10 +153,14 @@ impl Env {
 
         let model = sim.model();
         let actuator_ids = task.actuator_ids(model.nu() as usize);
-        let (action_low, action_high) = actuator_ids
+        let (command_low, command_high): (Vec<f64>, Vec<f64>) = actuator_ids
             .iter()
             .map(|&a| (model.actuator_ctrlrange()[a][0], model.actuator_ctrlrange()[a][1]))
             .unzip();
+        let (action_low, action_high) = match task.delta_action() {
+            Some(delta) => (vec![-delta.max; actuator_ids.len()], vec![delta.max; actuator_ids.len()]),
+            None => (command_low.clone(), command_high.clone()),
+        };
         let actuator_names = actuator_ids
             .iter()
             .map(|&a| crate::sim::actuator_name(model, a))
@@ -186,6 +194,8 @@ impl Env {
             elapsed_steps: 0,
             action_low,
             action_high,
+            command_low,
+            command_high,
             actuator_names,
             actuator_ids,
             joint_names,
@@ -341,7 +351,8 @@ impl Env {
     pub fn step(&mut self, action: &[f64]) -> Result<Step> {
         self.check_action(action)?;
         let before = self.task.task().before_step(&self.sim.data);
-        let applied = self.delayed_action(action);
+        let command = self.command_of_action(action);
+        let applied = self.delayed_action(&command);
         self.apply_push();
         self.sim.advance(&applied);
         self.elapsed_steps += 1;
@@ -419,10 +430,14 @@ impl Env {
                 .to_string()
         };
         let (nq, nv) = (self.sim.nq(), self.sim.nv());
-        let (need_qpos, need_qvel): (Vec<usize>, Vec<usize>) = match self.task.task().observed_state() {
+        let (mut need_qpos, need_qvel): (Vec<usize>, Vec<usize>) = match self.task.task().observed_state() {
             ObservedState::All => ((0..nq).collect(), (0..nv).collect()),
             ObservedState::Parts { qpos, qvel } => (qpos, qvel),
         };
+        // A delta action steps from the driven joints' positions, observed or not.
+        if let Some(delta) = self.task.task().delta_action() {
+            need_qpos.extend(delta.qpos.iter().filter(|q| !need_qpos.contains(q)).collect::<Vec<_>>());
+        }
         let mut map = JointStateMap::default();
         let mut missing = Vec::new();
         for j in 0..njnt {
@@ -517,14 +532,56 @@ impl Env {
         self.sim.data.qvel().to_vec()
     }
 
-    /// Lower action bounds, the actuators' `ctrlrange` minima.
+    /// Lower action bounds: the actuators' `ctrlrange` minima, or `-max_delta` for a delta
+    /// action.
     pub fn action_low(&self) -> &[f64] {
         &self.action_low
     }
 
-    /// Upper action bounds, the actuators' `ctrlrange` maxima.
+    /// Upper action bounds: the actuators' `ctrlrange` maxima, or `max_delta`.
     pub fn action_high(&self) -> &[f64] {
         &self.action_high
+    }
+
+    /// Whether the action is a step from the measured joint positions (`control.action:
+    /// delta`) rather than the command itself.
+    pub fn action_is_delta(&self) -> bool {
+        self.task.task().delta_action().is_some()
+    }
+
+    /// The command (one value per action entry, what the actuators take) that `action`
+    /// asks for at the current state: the action itself, or for a delta action the driven
+    /// joints' positions plus the action, kept within the actuators' ranges. A controller
+    /// that has just observed a joint state ([`observe_joint_state`](Env::observe_joint_state))
+    /// gets the command to send for it.
+    pub fn command_of_action(&self, action: &[f64]) -> Vec<f64> {
+        let Some(delta) = self.task.task().delta_action() else {
+            return action.to_vec();
+        };
+        let qpos = self.sim.data.qpos();
+        delta
+            .qpos
+            .iter()
+            .zip(action)
+            .enumerate()
+            .map(|(k, (&q, &a))| (qpos[q] + a).clamp(self.command_low[k], self.command_high[k]))
+            .collect()
+    }
+
+    /// The action a command (one value per action entry) stands for at the current state:
+    /// the inverse of [`command_of_action`](Env::command_of_action), without its clamp.
+    /// What turns a recorded or a human's command into the transition's action.
+    pub fn action_of_command(&self, command: &[f64]) -> Vec<f64> {
+        let Some(delta) = self.task.task().delta_action() else {
+            return command.to_vec();
+        };
+        let qpos = self.sim.data.qpos();
+        delta.qpos.iter().zip(command).map(|(&q, &c)| c - qpos[q]).collect()
+    }
+
+    /// The commands' bounds, the driven actuators' `ctrlrange`, in action order.
+    pub fn command_bounds(&self) -> (&[f64], &[f64]) {
+        (&self.command_low, &self.command_high)
     }
 
     /// Names of the actuators the action's entries drive, in action order.

@@ -119,7 +119,7 @@ pub mod urdf;
 pub use commands::CommandLayout;
 pub use env::{Env, FreeJointState, JointStateMap, RewardTerms, Step};
 pub use error::{EnvError, Result};
-pub use task_file::{looks_like_task_file, CommandInterface, TaskFileInfo};
+pub use task_file::{looks_like_task_file, ActionMode, CommandInterface, TaskFileInfo};
 
 /// The fixed description of one environment.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]

@@ -80,6 +80,12 @@ pub(crate) trait Task: Sync {
         (0..nu).collect()
     }
 
+    /// `control.action: delta` of a task file: the action is a step from the driven joints'
+    /// measured positions. The built-in tasks command their actuators directly.
+    fn delta_action(&self) -> Option<&DeltaAction> {
+        None
+    }
+
     /// Start state: the model's reference pose `qpos0` (and zero velocity) plus noise.
     fn initial_state(&self, qpos0: &[f64], nv: usize, rng: &mut EnvRng) -> (Vec<f64>, Vec<f64>);
 
@@ -99,6 +105,15 @@ pub(crate) trait Task: Sync {
     fn randomization(&self) -> Option<(&crate::dynamics::Randomization, Option<crate::dynamics::Push>)> {
         None
     }
+}
+
+/// A delta action (`control.action: delta`): `target = measured + action`, per entry.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct DeltaAction {
+    /// The action bound, `±max` on every entry.
+    pub max: f64,
+    /// The `qpos` address of each action entry's joint.
+    pub qpos: Vec<usize>,
 }
 
 /// mujoco-rs panics when the loaded `libmujoco` is not the version its bindings were made

@@ -14,7 +14,7 @@ use mujoco_rs::prelude::{MjData, MjModel, MjtBias, MjtJoint, MjtObjBase};
 use serde::Deserialize;
 
 use crate::error::{EnvError, Result};
-use crate::sim::{standard_normal, sum_of_squares, uniform, Data, EnvRng, ObservedState, Outcome, Task};
+use crate::sim::{standard_normal, DeltaAction, sum_of_squares, uniform, Data, EnvRng, ObservedState, Outcome, Task};
 use crate::{EnvSpec, RewardTerms};
 
 // ---------------------------------------------------------------------------------------
@@ -56,9 +56,30 @@ struct ControlText {
     /// `all` (model order) or a list of actuator names (the action's order).
     actuators: Option<Selection>,
     command_interface: CommandInterface,
+    /// What the policy's action is: the command itself, or (position interfaces) the step
+    /// from the measured position to the target.
+    #[serde(default)]
+    action: ActionMode,
+    /// `action: delta`: the largest step per control step (rad, or m on a slide), which
+    /// makes the action bounds `±max_delta`.
+    max_delta: Option<f64>,
     /// What `liayn deploy` holds the actuators at when it cannot act (one value per action
     /// entry); default: zero effort or velocity, the last measured positions.
     safe_command: Option<Vec<f64>>,
+}
+
+/// What the policy's action means on the actuators (`control.action`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActionMode {
+    /// The action is the command: a target position, a target velocity or an effort.
+    #[default]
+    Absolute,
+    /// Position interfaces only: the action is the step from each joint's measured
+    /// position to its target, `target = measured + action`, within `±max_delta`. A
+    /// policy then learns small steps near zero, where an absolute target would have to
+    /// be right to a hundredth of a radian across a range of several.
+    Delta,
 }
 
 /// What the action's entries command on the robot, as a ros2_control command interface.
@@ -253,6 +274,8 @@ pub(crate) struct FileTask {
     actuators: Vec<usize>,
     actuator_names: Vec<String>,
     command_interface: CommandInterface,
+    /// `action: delta`: the bound and each action entry's joint.
+    delta: Option<DeltaAction>,
     safe_command: Option<Vec<f64>>,
     terms: Vec<Term>,
     reset_qpos: Vec<f64>,
@@ -278,6 +301,10 @@ pub struct TaskFileInfo {
     /// The actuators the action's entries drive, in order.
     pub actuators: Vec<String>,
     pub command_interface: CommandInterface,
+    /// `control.action`: the command itself, or the step towards it.
+    pub action: ActionMode,
+    /// `control.max_delta`, with `action: delta`.
+    pub max_delta: Option<f64>,
     /// `control.safe_command`: what a controller holds the actuators at when it cannot act,
     /// one value per action entry (in action order), within each actuator's `ctrlrange`.
     pub safe_command: Option<Vec<f64>>,
@@ -303,6 +330,8 @@ impl FileTask {
             model: self.model_path.clone(),
             actuators: self.actuator_names.clone(),
             command_interface: self.command_interface,
+            action: if self.delta.is_some() { ActionMode::Delta } else { ActionMode::Absolute },
+            max_delta: self.delta.as_ref().map(|d| d.max),
             safe_command: self.safe_command.clone(),
             has_reward: self.forward.is_some()
                 || self.healthy_reward != 0.0
@@ -383,6 +412,10 @@ impl Task for FileTask {
 
     fn actuator_ids(&self, _nu: usize) -> Vec<usize> {
         self.actuators.clone()
+    }
+
+    fn delta_action(&self) -> Option<&DeltaAction> {
+        self.delta.as_ref()
     }
 
     fn randomization(&self) -> Option<(&crate::dynamics::Randomization, Option<crate::dynamics::Push>)> {
@@ -542,6 +575,7 @@ fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Pro
 
     let frame_skip = resolve_frame_skip(&text.control, model.opt().timestep)?;
     let (actuators, actuator_names) = resolve_control(&text.control, &names)?;
+    let delta = resolve_delta(&text.control, &model, &actuators, &actuator_names)?;
     let terms = resolve_observation(&text.observation, &names)?;
     let reset = resolve_reset(&text.reset, &model, &names)?;
     if text.horizon == 0 {
@@ -585,6 +619,7 @@ fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Pro
         actuators,
         actuator_names,
         command_interface: text.control.command_interface,
+        delta,
         safe_command: text.control.safe_command.clone(),
         terms,
         reset_qpos: reset.qpos,
@@ -773,6 +808,54 @@ fn resolve_control(
         }
     }
     Ok((actuators, actuator_names))
+}
+
+/// `control.action: delta`: checked against the interface and the actuators, each of
+/// which must drive a hinge or a slide, whose measured position the step starts from.
+fn resolve_delta(
+    control: &ControlText,
+    model: &MjModel,
+    actuators: &[usize],
+    actuator_names: &[String],
+) -> std::result::Result<Option<DeltaAction>, Problem> {
+    let max = match (control.action, control.max_delta) {
+        (ActionMode::Absolute, None) => return Ok(None),
+        (ActionMode::Absolute, Some(_)) => {
+            return problem("control.max_delta: only with action: delta (the action is the command itself)")
+        }
+        (ActionMode::Delta, None) => {
+            return problem(
+                "control.action: delta needs control.max_delta, the largest step per control step \
+                 (rad, or m on a slide), which bounds the action",
+            )
+        }
+        (ActionMode::Delta, Some(max)) if !(max.is_finite() && max > 0.0) => {
+            return problem(format!("control.max_delta: {max}; give a positive step"))
+        }
+        (ActionMode::Delta, Some(max)) => max,
+    };
+    if control.command_interface != CommandInterface::Position {
+        return problem(format!(
+            "control.action: delta is a step towards a target position, but command_interface is {}",
+            control.command_interface.as_str()
+        ));
+    }
+    let mut qpos = Vec::with_capacity(actuators.len());
+    for (&a, name) in actuators.iter().zip(actuator_names) {
+        let joint = (model.actuator_trntype()[a] == mujoco_rs::prelude::MjtTrn::mjTRN_JOINT)
+            .then(|| model.actuator_trnid()[a][0] as usize)
+            .filter(|&j| matches!(model.jnt_type()[j], MjtJoint::mjJNT_HINGE | MjtJoint::mjJNT_SLIDE));
+        match joint {
+            Some(j) => qpos.push(model.jnt_qposadr()[j] as usize),
+            None => {
+                return problem(format!(
+                    "control.action: delta: actuator {name:?} does not drive a hinge or a slide, \
+                     so it has no measured position to step from"
+                ))
+            }
+        }
+    }
+    Ok(Some(DeltaAction { max, qpos }))
 }
 
 /// `observation`: each term's slice of MuJoCo's data.
@@ -1368,6 +1451,62 @@ reward:
         let (path, _) = write_task(&task);
         let info = crate::TaskHandle::open(path.to_str().unwrap()).unwrap().task_file_info().unwrap();
         assert_eq!(info.safe_command, Some(vec![0.5, -1.5]));
+    }
+
+    #[test]
+    fn a_delta_action_steps_from_the_measured_position() {
+        let delta = TASK
+            .replace("actuators: [twist, push]", "actuators: [hold]")
+            .replace("command_interface: effort", "command_interface: position\n  action: delta\n  max_delta: 0.1");
+        let (path, _) = write_task(&delta);
+        let mut env = Env::new(path.to_str().unwrap(), 0).unwrap();
+        assert!(env.action_is_delta());
+        assert_eq!((env.action_low(), env.action_high()), (&[-0.1][..], &[0.1][..]));
+        assert_eq!(env.command_bounds(), (&[-1.0][..], &[1.0][..]));
+        let info = env.task().task_file_info().unwrap();
+        assert_eq!((info.action, info.max_delta), (ActionMode::Delta, Some(0.1)));
+        env.reset();
+        // The keyframe's swing is 0.5: a step of 0.05 targets 0.55, and a command of 0.55
+        // is that step; the target stays within the servo's range.
+        assert!((env.command_of_action(&[0.05])[0] - 0.55).abs() < 1e-12);
+        assert!((env.action_of_command(&[0.55])[0] - 0.05).abs() < 1e-12);
+        env.set_state(&[0.0, 0.98], &[0.0, 0.0]).unwrap();
+        assert_eq!(env.command_of_action(&[0.1]), [1.0], "clamped to ctrlrange");
+        // Stepping with the same command in either form moves the same.
+        let absolute = delta.replace("\n  action: delta\n  max_delta: 0.1", "");
+        let (absolute, _) = write_task(&absolute);
+        let (mut a, mut b) = (Env::new(path.to_str().unwrap(), 0).unwrap(), Env::new(absolute.to_str().unwrap(), 0).unwrap());
+        assert!(!b.action_is_delta());
+        a.reset();
+        b.reset();
+        for k in 0..20 {
+            let target = 0.3 + 0.02 * k as f64;
+            let step = a.action_of_command(&[target]);
+            a.step(&step).unwrap();
+            b.step(&[target]).unwrap();
+        }
+        assert!(a.qpos().iter().zip(b.qpos()).all(|(x, y)| (x - y).abs() < 1e-9), "{:?} {:?}", a.qpos(), b.qpos());
+        // The joints a delta steps from are needed from a joint state, observed or not.
+        let names: Vec<String> = vec!["x".into()];
+        let err = env.joint_state_map(&names, true).unwrap_err().to_string();
+        assert!(err.contains("swing"), "{err}");
+
+        let cases: &[(&str, &str, &[&str])] = &[
+            ("max_delta: 0.1", "max_delta: 0", &["control.max_delta: 0"]),
+            ("\n  max_delta: 0.1", "", &["needs control.max_delta"]),
+            ("action: delta\n  ", "", &["max_delta: only with action: delta"]),
+        ];
+        for (from, to, want) in cases {
+            let (path, _) = write_task(&delta.replace(from, to));
+            let err = crate::TaskHandle::open(path.to_str().unwrap()).unwrap_err().to_string();
+            for w in *want {
+                assert!(err.contains(w), "{from} -> {to}: {err}");
+            }
+        }
+        let effort = TASK.replace("command_interface: effort", "command_interface: effort\n  action: delta\n  max_delta: 0.1");
+        let (path, _) = write_task(&effort);
+        let err = crate::TaskHandle::open(path.to_str().unwrap()).unwrap_err().to_string();
+        assert!(err.contains("command_interface is effort"), "{err}");
     }
 
     #[test]

@@ -649,6 +649,9 @@ pub struct Observed<'a> {
     pub age_s: f64,
     /// Seconds since the previous tick (`None` at the first).
     pub interval_s: Option<f64>,
+    /// The task's env, at this state: what turns a command into the action it stands for
+    /// here ([`Env::action_of_command`], a step for a delta action).
+    pub env: &'a Env,
 }
 
 /// What went out at a tick, as the brain is told.
@@ -1269,6 +1272,7 @@ impl<B: Brain> Controller<'_, B> {
             stamped_ns: l.stamped_ns,
             age_s: (wall_nanos() - l.stamped_ns) as f64 * 1e-9,
             interval_s: self.tick_interval,
+            env: &*env,
         };
         let action = match self.brain.act(&state)? {
             Ok(action) => action,
@@ -1284,7 +1288,8 @@ impl<B: Brain> Controller<'_, B> {
             s.rate_limited += u64::from(did.rate_limited);
         });
         self.brain.sent(Sent::Action(&action));
-        Ok(Ok(self.layout.command_of(&action)))
+        // A delta action steps from the positions just observed.
+        Ok(Ok(self.layout.command_of(&self.env.command_of_action(&action))))
     }
 
     /// Refuses the newest state from now on, with a WARN.

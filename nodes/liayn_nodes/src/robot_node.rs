@@ -484,8 +484,8 @@ impl RobotBrain<'_> {
         Ok(())
     }
 
-    /// The human's action while their teleoperation commands are fresh (newer than
-    /// `teleop_timeout`); the change of who acts is logged.
+    /// The human's command (per action entry) while their teleoperation commands are fresh
+    /// (newer than `teleop_timeout`); the change of who acts is logged.
     fn human_action(&mut self) -> Option<Vec<f64>> {
         let fresh = self
             .human
@@ -868,7 +868,7 @@ impl Brain for RobotBrain<'_> {
             self.counts.human_steps += 1;
             self.timing.human += 1;
             self.current_human = true;
-            return Ok(Ok(action));
+            return Ok(Ok(state.env.action_of_command(&action)));
         }
         self.current_human = false;
         let (action, cut) = self.explorer.act_within(state.obs, self.config.noise_bound)?;
@@ -1040,14 +1040,15 @@ mod tests {
         o
     }
 
-    fn observed(obs: &[f64], terminated: bool) -> Observed<'_> {
-        Observed { obs, terminated, stamped_ns: wall_nanos(), age_s: 0.0, interval_s: Some(0.008) }
+    fn observed<'a>(obs: &'a [f64], terminated: bool, env: &'a liayn_env::Env) -> Observed<'a> {
+        Observed { obs, terminated, stamped_ns: wall_nanos(), age_s: 0.0, interval_s: Some(0.008), env }
     }
 
     /// One tick of the loop as it calls the brain: act, then what was sent.
     fn tick(brain: &mut RobotBrain<'_>, obs: &[f64], terminated: bool) -> Option<Vec<f64>> {
         brain.poll().unwrap();
-        match brain.act(&observed(obs, terminated)).unwrap() {
+        let env = liayn_env::Env::new("Hopper", 0).unwrap();
+        match brain.act(&observed(obs, terminated, &env)).unwrap() {
             Ok(a) => {
                 brain.sent(Sent::Action(&a));
                 Some(a)

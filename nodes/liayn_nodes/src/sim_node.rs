@@ -1128,7 +1128,9 @@ fn free_run<T: Transport>(
             Some((sub, layout)) => {
                 take_commands(sim, sub, layout, &mut held);
                 match &held {
-                    Some(action) => action.clone(),
+                    // The held target, as the step towards it from here (a delta action).
+                    Some(command) => sim.env.action_of_command(command),
+                    // The zero action: zero commands, or for a delta action holding still.
                     None => {
                         sim.summary.steps_before_first_command += 1;
                         vec![0.0; low.len()]
@@ -1142,7 +1144,8 @@ fn free_run<T: Transport>(
     Ok(())
 }
 
-/// Takes the commands received since the last step; the newest valid one is held.
+/// Takes the commands received since the last step; the newest valid one is held (one
+/// value per action entry, as the actuators take it).
 fn take_commands(
     sim: &mut Simulation,
     sub: &mut Subscription<Float64MultiArray>,
@@ -1160,7 +1163,7 @@ fn take_commands(
         };
         sim.summary.commands += 1;
         match layout.action_of(&command.data) {
-            Ok(action) => *held = Some(action),
+            Ok(command) => *held = Some(command),
             Err(problem) => {
                 sim.summary.rejected_commands += 1;
                 if sim.summary.rejected_commands.is_power_of_two() {
