@@ -1,20 +1,23 @@
 #!/usr/bin/env bash
 # Your own robot, end to end, on a model nobody here wrote: Gymnasium's reacher under the
-# task file tasks/gym_reacher.yaml (effort commands), or with ROBOT=panda the Franka Panda
-# from its URDF under tasks/robots/panda.yaml (position commands, docs/robots.md).
+# task file tasks/gym_reacher.yaml (effort commands), with ROBOT=panda the Franka Panda from
+# its URDF under tasks/robots/panda.yaml (position steps), or with ROBOT=go2 the Unitree Go2
+# from its URDF and ros2_control description under tasks/robots/go2_trot.yaml (position
+# targets, a scripted trot); docs/robots.md.
 #
 #   1. the robot: `liayn sim --policy commands --rate 1` runs the model in real time and takes
 #      ros2_control-style effort commands (a 0.5 s pause between episodes, as a robot put back);
 #   2. a scripted controller, a real ROS 2 peer (rclpy: launch_scripts/scripted_reacher.py,
-#      a Jacobian-transpose PD in effort; scripted_arm.py, damped least squares in position),
+#      a Jacobian-transpose PD in effort; scripted_arm.py, damped least squares in position; scripted_trot.py, an open-loop trot),
 #      drives it, and `liayn record` records its joint_states and its commands;
 #   3. `liayn bag convert` makes the demonstrations;
 #   4. SAM trains from them with the task file (1 worker, as the benchmark card);
 #   5. `liayn deploy` runs the learnt policy against the simulator, and the task returns of
 #      the scripted controller, the imitation and zero commands are printed side by side.
 #
-#   [ROBOT=reacher|panda] launch_scripts/example_own_robot.sh [OUT_DIR] [DEMO_EPISODES] [ENV_STEPS]
-#                                        (default runs/example_<robot> 20 50000)
+#   [ROBOT=reacher|panda|go2] launch_scripts/example_own_robot.sh [OUT_DIR] [DEMO_EPISODES] [ENV_STEPS]
+#                                        (default runs/example_<robot> 20 50000; ENV_STEPS 0:
+#                                        record and convert only)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 robot=${ROBOT:-reacher}
@@ -46,7 +49,17 @@ case $robot in
         "$liayn" envs --mjcf "$task" >"$out/panda.xml"
         controller_cmd=(.venv/bin/python launch_scripts/scripted_arm.py --mjcf "$out/panda.xml")
         ;;
-    *) echo "ROBOT=$robot: reacher or panda" >&2; exit 2 ;;
+    go2)
+        task=tasks/robots/go2_trot.yaml
+        ns=/go2
+        commands=$ns/forward_position_controller/commands
+        command_joints=$(for leg in FL FR RL RR; do printf '%s_hip_joint,%s_thigh_joint,%s_calf_joint,' $leg $leg $leg; done)
+        command_joints=${command_joints%,}
+        export EXAMPLE_ROBOT_DATA
+        EXAMPLE_ROBOT_DATA=$(.venv/bin/python -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")/cmeel.prefix/share/example-robot-data
+        controller_cmd=(.venv/bin/python launch_scripts/scripted_trot.py)
+        ;;
+    *) echo "ROBOT=$robot: reacher, panda or go2" >&2; exit 2 ;;
 esac
 pids=()
 trap 'for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done' EXIT
@@ -79,10 +92,13 @@ echo "3. converting"
 "$liayn" bag convert "$out/plain" --task "$task" -o "$out/demos" --joint-states $ns/joint_states \
     --commands $commands --command-joints $command_joints --split gap:0.25 | tee "$out/convert.log"
 
+[[ $steps == 0 ]] && { echo "ENV_STEPS 0: the demonstrations are in $out/demos"; exit 0; }
 echo "4. SAM from the demonstrations, $steps env steps"
+# TRAIN_ARGS: more trainer parameters, e.g. "-p seed:=1".
 "$liayn" train --run-dir "$out/sam" --no-progress --ros-args --params-file params/sam_wgangp_hopper.yaml \
     -p env:="$task" -p demos.path:="$out/demos" -p demos.num:="$episodes" -p demos.subsample:=1 \
-    -p total_env_steps:="$steps" -p workers:=1 -p eval.every:=1000 -p eval.episodes:=10 -p threads:=1 >"$out/train.log" 2>&1
+    -p total_env_steps:="$steps" -p workers:=1 -p eval.every:=1000 -p eval.episodes:=10 -p threads:=1 \
+    ${TRAIN_ARGS:-} >"$out/train.log" 2>&1
 tail -n 2 "$out/train.log"
 
 echo "5. the learnt policy as a controller (liayn deploy) against the simulator"

@@ -24,13 +24,16 @@ TARGET = ["target_x", "target_y", "target_z"]
 GAIN = 0.3        # the share of the remaining Cartesian error asked for in one 20 ms step
 DAMPING = 0.05    # the least squares' damping (m), keeps the step bounded near singularities
 MAX_STEP = 0.08   # rad per joint and step
+MAX_LEAD = 0.1    # rad: how far a command may run ahead of the measured position
 
 
 class ReachController:
     """`command(q, target)`: the arm's next joint targets, from its joint positions and the
     target's offsets on its slides. The step goes onto the last command, not onto the
     measured position, which gravity holds below the command: an integral action, so the
-    hand reaches the target instead of stopping where the servos' sag balances the step. A
+    hand reaches the target instead of stopping where the servos' sag balances the step. The
+    integral is kept within MAX_LEAD of the measured position (anti-windup): a servo at its
+    effort limit cannot follow, and a target a radian ahead of a real arm is a hazard. A
     new target (a new episode) starts again from the measured position."""
 
     def __init__(self, mjcf_text: str):
@@ -56,7 +59,8 @@ class ReachController:
         if self.last_target is None or np.abs(target_offset - self.last_target).max() > 1e-9:
             self.last_command = q.copy()
         self.last_target = target_offset.copy()
-        self.last_command = np.clip(self.last_command + np.clip(dq, -MAX_STEP, MAX_STEP), limits[:, 0], limits[:, 1])
+        command = np.clip(self.last_command + np.clip(dq, -MAX_STEP, MAX_STEP), q - MAX_LEAD, q + MAX_LEAD)
+        self.last_command = np.clip(command, limits[:, 0], limits[:, 1])
         return self.last_command
 
 

@@ -23,6 +23,8 @@ control:
   rate_hz: 50                 # frame_skip 10 of 2 ms
   actuators: all              # actuated_joints' order
   command_interface: position
+  action: delta               # the action is a step from the measured joint positions ...
+  max_delta: 0.15             # ... of at most 0.15 rad per 20 ms control step (action 1)
 observation:
   - joint_positions: {joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5,
                                panda_joint6, panda_joint7, target_x, target_y, target_z]}

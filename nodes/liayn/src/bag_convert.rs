@@ -233,11 +233,10 @@ fn convert_into(args: &Args, dir: &std::path::Path, file_name: &str) -> anyhow::
     ));
     out.push_str(&format!("resampled at {:.4} s: {report}\n", spec.dt()));
     let lengths = lengths.iter().map(usize::to_string).collect::<Vec<_>>().join(", ");
-    if env.action_is_delta() {
+    if let Some(max_delta) = env.task().task_file_info().and_then(|i| i.max_delta) {
         out.push_str(&format!(
-            "episode lengths (transitions): {lengths}; steps outside +-control.max_delta ({}): {outside_bounds} \
-             (kept as recorded, where the policy cannot reach); the largest step per entry: {}\n",
-            high[0],
+            "episode lengths (transitions): {lengths}; steps beyond control.max_delta ({max_delta}): {outside_bounds} \
+             (kept as recorded, where the policy cannot reach); the largest step per entry (in max_delta): {}\n",
             largest_step.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(", ")
         ));
     } else {

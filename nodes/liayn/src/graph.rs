@@ -231,7 +231,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
         remote_discriminator: args.remote_discriminator,
         remote_actor: args.remote_actor,
     };
-    let (env, seed, workers) = (cfg.env.clone(), cfg.seed, cfg.workers);
+    let (env, seed, workers, relative_noise) = (cfg.env.clone(), cfg.seed, cfg.workers, cfg.noise_relative);
     let learner_bus = bus.clone();
     let learner = thread::Builder::new().name("learner".into()).spawn(move || -> anyhow::Result<()> {
         let summary = on_split_threads(trainers > 1, || {
@@ -246,7 +246,7 @@ pub fn run(args: Args, ros: RosArgs) -> anyhow::Result<()> {
         Ok(())
     })?;
     for rank in 0..workers {
-        nodes.extend(spawn_worker(rank, (&env, seed, trainers), &ros, &bus)?);
+        nodes.extend(spawn_worker(rank, (&env, seed, trainers, relative_noise), &ros, &bus)?);
     }
     supervise(learner, nodes, &shutdown)?;
     if run_dir.exists() {
@@ -372,7 +372,7 @@ impl SplitRun<'_> {
 /// The simulator and policy nodes of worker `rank`, in `/w<rank>`.
 fn spawn_worker(
     rank: usize,
-    (env, seed, trainers): (&str, u64, usize),
+    (env, seed, trainers, relative_noise): (&str, u64, usize, bool),
     ros: &RosArgs,
     bus: &Option<Bus>,
 ) -> anyhow::Result<[NodeThread; 2]> {
@@ -398,6 +398,8 @@ fn spawn_worker(
             ("seed", "liayn graph", int(seed)),
             ("rank", "liayn graph", int(rank as u64)),
             ("trainers", "liayn graph", int(trainers as u64)),
+            // The trainer's noise.relative: the workers explore in the same units.
+            ("relative_noise", "liayn graph", ParamValue::Bool(relative_noise)),
         ],
     )?;
     let (sim_bus, policy_bus) = (bus.clone(), bus.clone());

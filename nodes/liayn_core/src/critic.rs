@@ -44,6 +44,10 @@ pub struct CriticConfig {
     pub target_noise: f64,
     /// Target smoothing noise clip `c`, 0.5.
     pub target_noise_clip: f64,
+    /// `sigma` and `c` in units of each action entry's half-range
+    /// ([`noise_units`](crate::noise::noise_units)); off: in action units.
+    #[serde(default)]
+    pub relative_noise: bool,
     /// Huber threshold `delta`, 1.
     pub huber_delta: f64,
     /// Optional gradient clipping of the critic by global norm (the paper: none).
@@ -61,6 +65,7 @@ impl Default for CriticConfig {
             target_smoothing: true,
             target_noise: 0.2,
             target_noise_clip: 0.5,
+            relative_noise: false,
             huber_delta: 1.0,
             clip_norm: None,
             weight_decay: 0.0,
@@ -181,12 +186,14 @@ fn target_action<R: Rng + ?Sized>(
         return Ok(a_n);
     }
     let c = cfg.target_noise_clip;
-    let noise: Vec<f64> = (0..a_n.elem_count())
-        .map(|_| (cfg.target_noise * rng.sample::<f64, _>(StandardNormal)).clamp(-c, c))
-        .collect();
-    let noise = Tensor::from_vec(noise, a_n.shape(), a_n.device())?.to_dtype(a_n.dtype())?;
     let b = actor_target.bounds();
     let m = b.dim();
+    let units = crate::noise::noise_units(b, cfg.relative_noise);
+    // Row-major (batch, m): entry k of the flat noise belongs to action entry k % m.
+    let noise: Vec<f64> = (0..a_n.elem_count())
+        .map(|k| (cfg.target_noise * rng.sample::<f64, _>(StandardNormal)).clamp(-c, c) * units[k % m])
+        .collect();
+    let noise = Tensor::from_vec(noise, a_n.shape(), a_n.device())?.to_dtype(a_n.dtype())?;
     let low = Tensor::from_slice(&b.low, (1, m), a_n.device())?.to_dtype(a_n.dtype())?;
     let high = Tensor::from_slice(&b.high, (1, m), a_n.device())?.to_dtype(a_n.dtype())?;
     Ok((a_n + noise)?

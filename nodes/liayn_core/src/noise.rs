@@ -55,6 +55,28 @@ pub fn action_distance(a: &Tensor, b: &Tensor) -> Result<f64> {
     Ok(d.sqr()?.mean_all()?.to_scalar::<f64>()?.sqrt())
 }
 
+/// [`action_distance`] of rows of actions with each entry measured in its noise unit
+/// ([`noise_units`]).
+pub fn action_distance_in(a: &Tensor, b: &Tensor, units: &[f64]) -> Result<f64> {
+    let units = Tensor::from_slice(units, (1, units.len()), a.device())?;
+    let d = (a.to_dtype(DType::F64)? - b.to_dtype(DType::F64)?)?.broadcast_div(&units)?;
+    Ok(d.sqr()?.mean_all()?.to_scalar::<f64>()?.sqrt())
+}
+
+/// The unit each action entry's noise is drawn in (`noise.relative`): its half-range
+/// `(high - low) / 2`, as TD3's reference scales its noises by `max_action`, so one noise
+/// setting explores a joint target of +-3 rad and a step of +-0.1 rad alike; or 1 for
+/// every entry (noise in the action's own units, the card's runs: the Gym tasks' ranges are
+/// +-1, Humanoid's +-0.4).
+pub fn noise_units(bounds: &crate::nets::ActionBounds, relative: bool) -> Vec<f64> {
+    bounds
+        .low
+        .iter()
+        .zip(&bounds.high)
+        .map(|(l, h)| if relative { (h - l) / 2.0 } else { 1.0 })
+        .collect()
+}
+
 /// Ornstein-Uhlenbeck action noise, one process per action dimension.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct OrnsteinUhlenbeck {

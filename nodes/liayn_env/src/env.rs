@@ -157,8 +157,10 @@ impl Env {
             .iter()
             .map(|&a| (model.actuator_ctrlrange()[a][0], model.actuator_ctrlrange()[a][1]))
             .unzip();
+        // A delta action is the step in units of max_delta: its bounds are +-1 as the Gym
+        // tasks' are, so D's unit Lipschitz bound and the noises mean what they mean there.
         let (action_low, action_high) = match task.delta_action() {
-            Some(delta) => (vec![-delta.max; actuator_ids.len()], vec![delta.max; actuator_ids.len()]),
+            Some(_) => (vec![-1.0; actuator_ids.len()], vec![1.0; actuator_ids.len()]),
             None => (command_low.clone(), command_high.clone()),
         };
         let actuator_names = actuator_ids
@@ -532,13 +534,12 @@ impl Env {
         self.sim.data.qvel().to_vec()
     }
 
-    /// Lower action bounds: the actuators' `ctrlrange` minima, or `-max_delta` for a delta
-    /// action.
+    /// Lower action bounds: the actuators' `ctrlrange` minima, or -1 for a delta action.
     pub fn action_low(&self) -> &[f64] {
         &self.action_low
     }
 
-    /// Upper action bounds: the actuators' `ctrlrange` maxima, or `max_delta`.
+    /// Upper action bounds: the actuators' `ctrlrange` maxima, or 1 for a delta action.
     pub fn action_high(&self) -> &[f64] {
         &self.action_high
     }
@@ -551,7 +552,7 @@ impl Env {
 
     /// The command (one value per action entry, what the actuators take) that `action`
     /// asks for at the current state: the action itself, or for a delta action the driven
-    /// joints' positions plus the action, kept within the actuators' ranges. A controller
+    /// joints' positions plus `action x max_delta`, kept within the actuators' ranges. A controller
     /// that has just observed a joint state ([`observe_joint_state`](Env::observe_joint_state))
     /// gets the command to send for it.
     pub fn command_of_action(&self, action: &[f64]) -> Vec<f64> {
@@ -564,19 +565,20 @@ impl Env {
             .iter()
             .zip(action)
             .enumerate()
-            .map(|(k, (&q, &a))| (qpos[q] + a).clamp(self.command_low[k], self.command_high[k]))
+            .map(|(k, (&q, &a))| (qpos[q] + a * delta.max).clamp(self.command_low[k], self.command_high[k]))
             .collect()
     }
 
     /// The action a command (one value per action entry) stands for at the current state:
-    /// the inverse of [`command_of_action`](Env::command_of_action), without its clamp.
+    /// the inverse of [`command_of_action`](Env::command_of_action), without its clamp
+    /// (`(command - measured) / max_delta` for a delta action).
     /// What turns a recorded or a human's command into the transition's action.
     pub fn action_of_command(&self, command: &[f64]) -> Vec<f64> {
         let Some(delta) = self.task.task().delta_action() else {
             return command.to_vec();
         };
         let qpos = self.sim.data.qpos();
-        delta.qpos.iter().zip(command).map(|(&q, &c)| c - qpos[q]).collect()
+        delta.qpos.iter().zip(command).map(|(&q, &c)| (c - qpos[q]) / delta.max).collect()
     }
 
     /// The commands' bounds, the driven actuators' `ctrlrange`, in action order.

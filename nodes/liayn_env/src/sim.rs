@@ -107,10 +107,11 @@ pub(crate) trait Task: Sync {
     }
 }
 
-/// A delta action (`control.action: delta`): `target = measured + action`, per entry.
+/// A delta action (`control.action: delta`): `target = measured + max x action`, per
+/// entry, the action in [-1, 1].
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct DeltaAction {
-    /// The action bound, `±max` on every entry.
+    /// The largest step, `max_delta` (rad, or m on a slide).
     pub max: f64,
     /// The `qpos` address of each action entry's joint.
     pub qpos: Vec<usize>,

@@ -1461,17 +1461,17 @@ reward:
         let (path, _) = write_task(&delta);
         let mut env = Env::new(path.to_str().unwrap(), 0).unwrap();
         assert!(env.action_is_delta());
-        assert_eq!((env.action_low(), env.action_high()), (&[-0.1][..], &[0.1][..]));
+        assert_eq!((env.action_low(), env.action_high()), (&[-1.0][..], &[1.0][..]));
         assert_eq!(env.command_bounds(), (&[-1.0][..], &[1.0][..]));
         let info = env.task().task_file_info().unwrap();
         assert_eq!((info.action, info.max_delta), (ActionMode::Delta, Some(0.1)));
         env.reset();
-        // The keyframe's swing is 0.5: a step of 0.05 targets 0.55, and a command of 0.55
-        // is that step; the target stays within the servo's range.
-        assert!((env.command_of_action(&[0.05])[0] - 0.55).abs() < 1e-12);
-        assert!((env.action_of_command(&[0.55])[0] - 0.05).abs() < 1e-12);
+        // The keyframe's swing is 0.5: an action of 0.5, a step of 0.05, targets 0.55, and
+        // a command of 0.55 is that action; the target stays within the servo's range.
+        assert!((env.command_of_action(&[0.5])[0] - 0.55).abs() < 1e-12);
+        assert!((env.action_of_command(&[0.55])[0] - 0.5).abs() < 1e-12);
         env.set_state(&[0.0, 0.98], &[0.0, 0.0]).unwrap();
-        assert_eq!(env.command_of_action(&[0.1]), [1.0], "clamped to ctrlrange");
+        assert_eq!(env.command_of_action(&[1.0]), [1.0], "clamped to ctrlrange");
         // Stepping with the same command in either form moves the same.
         let absolute = delta.replace("\n  action: delta\n  max_delta: 0.1", "");
         let (absolute, _) = write_task(&absolute);

@@ -75,6 +75,7 @@ pub fn serve<T: Transport>(t: &mut T, cfg: TrainConfig, run_dir: &std::path::Pat
         absorbing_flag: cfg.absorbing,
         action_noise: ActionNoise::None,
         action_noise_std: 0.0,
+        relative_noise: false,
         param_noise: false,
         adapt_every: 1,
         seed: cfg.seed,

@@ -14,7 +14,7 @@
 use candle_core::{DType, Device, Tensor};
 use liayn_core::nets::{ActionBounds, Actor};
 use liayn_core::noise::{
-    action_distance, AdaptiveParamNoise, GaussianActionNoise, OrnsteinUhlenbeck,
+    action_distance_in, noise_units, AdaptiveParamNoise, GaussianActionNoise, OrnsteinUhlenbeck,
 };
 use liayn_core::normalizer::NORMALIZER_CLIP;
 use liayn_transport::{Layout, NamedTensor, ReceivedWeights, WeightsError};
@@ -45,6 +45,8 @@ pub struct ExplorerConfig {
     pub absorbing_flag: bool,
     pub action_noise: ActionNoise,
     pub action_noise_std: f64,
+    /// The noises in units of each action entry's half-range (the trainer's `noise.relative`).
+    pub relative_noise: bool,
     pub param_noise: bool,
     /// Steps between adaptations of the parameter-noise scale.
     pub adapt_every: u64,
@@ -100,6 +102,8 @@ pub struct Explorer {
     ou: Option<OrnsteinUhlenbeck>,
     gaussian: Option<GaussianActionNoise>,
     recent: Vec<Vec<f32>>,
+    /// Each action entry's noise unit.
+    noise_units: Vec<f64>,
     steps: u64,
     /// The version of the weights acting now (0: none yet).
     pub version: u64,
@@ -118,6 +122,7 @@ impl Explorer {
             gaussian: (cfg.action_noise == ActionNoise::Gaussian)
                 .then(|| GaussianActionNoise::new(m, cfg.action_noise_std)),
             recent: Vec::new(),
+            noise_units: noise_units(&cfg.bounds, cfg.relative_noise),
             steps: 0,
             version: 0,
             cfg,
@@ -249,13 +254,13 @@ impl Explorer {
             .to_dtype(DType::F64)?
             .to_vec1::<f64>()?;
         if let Some(ou) = &mut self.ou {
-            for (v, e) in a.iter_mut().zip(ou.sample(&mut self.rng)) {
-                *v += e;
+            for ((v, e), u) in a.iter_mut().zip(ou.sample(&mut self.rng)).zip(&self.noise_units) {
+                *v += e * u;
             }
         }
         if let Some(g) = &self.gaussian {
-            for (v, e) in a.iter_mut().zip(g.sample(&mut self.rng)) {
-                *v += e;
+            for ((v, e), u) in a.iter_mut().zip(g.sample(&mut self.rng)).zip(&self.noise_units) {
+                *v += e * u;
             }
         }
         for (i, v) in a.iter_mut().enumerate() {
@@ -304,7 +309,7 @@ impl Explorer {
         let rows = self.recent.len();
         let width = self.recent[0].len();
         let x = Tensor::from_vec(self.recent.concat(), (rows, width), &Device::Cpu)?;
-        let d = action_distance(&actor.forward(&x)?, &perturbed.forward(&x)?)?;
+        let d = action_distance_in(&actor.forward(&x)?, &perturbed.forward(&x)?, &self.noise_units)?;
         self.param_noise.adapt(d);
         Ok(())
     }
@@ -329,6 +334,7 @@ mod tests {
             absorbing_flag: true,
             action_noise: noise,
             action_noise_std: 0.2,
+            relative_noise: false,
             param_noise,
             adapt_every: 5,
             seed: 3,

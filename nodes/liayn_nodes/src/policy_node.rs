@@ -61,6 +61,11 @@ pub fn worker_declarations() -> Vec<ParamDecl> {
         ParamDecl::new("action_noise_std", ParamValue::Double(0.2), "sigma of the action noise (live: from the next step)")
             .live(liayn_ros::params::live::non_negative),
         ParamDecl::new("param_noise", ParamValue::Bool(true), "adaptive parameter-space noise"),
+        ParamDecl::new(
+            "relative_noise",
+            ParamValue::Bool(false),
+            "the noises in units of each action entry's half-range (the trainer's noise.relative)",
+        ),
         ParamDecl::new("adapt_every", ParamValue::Integer(100), "env steps between parameter-noise adaptations (50 iterations of 2 steps)"),
         ParamDecl::new("rollout_len", ParamValue::Integer(2), "env steps per transition batch: the learner's rollout_len (Algorithm 1 collects 2 per iteration)"),
         ParamDecl::new("max_steps", ParamValue::Integer(0), "stop after this many env steps (0: no limit)"),
@@ -139,6 +144,7 @@ impl PolicyConfig {
                 absorbing_flag: absorbing,
                 action_noise,
                 action_noise_std: std,
+                relative_noise: p.get_bool("relative_noise"),
                 param_noise: p.get_bool("param_noise"),
                 adapt_every: positive("adapt_every")?,
                 seed: worker_seed(p.get_u64("seed")?, rank),

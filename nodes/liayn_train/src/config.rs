@@ -459,6 +459,8 @@ train_config! {
     action_noise: ActionNoiseKind = ActionNoiseKind::Ou => "noise.action",
     /// Action noise std `sigma_b`, 0.2.
     action_noise_std: f64 = 0.2 => "noise.action_std",
+    /// The noises (`noise.action_std`, `noise.param_target_distance`, `critic.target_noise` and its clip) in units of each action entry's half-range `(high - low) / 2`, as TD3's reference scales them by `max_action`: for robots whose ranges are not +-1 (joint targets, steps); off: in action units (the card's runs).
+    noise_relative: bool = false => "noise.relative",
     /// OU mean reversion `theta` (the baselines' 0.15).
     ou_theta: f64 = 0.15 => "noise.ou_theta",
     /// OU time step `dt` (the baselines' 0.01).
@@ -1010,6 +1012,7 @@ impl TrainConfig {
                 target_smoothing: self.target_smoothing,
                 target_noise: self.target_noise,
                 target_noise_clip: self.target_noise_clip,
+                relative_noise: self.noise_relative,
                 // Huber with an infinite threshold is exactly 0.5 d^2.
                 huber_delta: if self.huber {
                     self.huber_delta

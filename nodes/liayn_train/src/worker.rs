@@ -19,7 +19,7 @@ use std::collections::VecDeque;
 use candle_core::{DType, Device, Tensor};
 use liayn_core::absorbing::{is_absorbing, wrap_transition, AbsorbingMode};
 use liayn_core::nets::{ActionBounds, Actor};
-use liayn_core::noise::{action_distance, GaussianActionNoise, OrnsteinUhlenbeck};
+use liayn_core::noise::{action_distance_in, noise_units, GaussianActionNoise, OrnsteinUhlenbeck};
 use liayn_core::normalizer::RunningMeanStd;
 use liayn_core::replay::ReplayBuffer;
 use liayn_env::Env;
@@ -152,6 +152,8 @@ pub struct Worker {
     /// `absorbing_bootstrap: false`: the stored self-loop `(s_abs, 0, s_abs)` is terminal.
     absorbing_loop_terminal: bool,
     act_dim: usize,
+    /// Each action entry's noise unit (`noise.relative`).
+    noise_units: Vec<f64>,
 }
 
 impl Worker {
@@ -162,6 +164,8 @@ impl Worker {
         let env = Env::with_task(task, seed)?;
         let spec = env.spec();
         let (act_dim, absorbing) = (spec.act_dim, cfg.absorbing_mode());
+        let bounds = ActionBounds { low: env.action_low().to_vec(), high: env.action_high().to_vec() };
+        let noise_units = noise_units(&bounds, cfg.noise_relative);
         let mut w = Worker {
             rank,
             seed,
@@ -191,6 +195,7 @@ impl Worker {
             absorbing,
             absorbing_loop_terminal: cfg.absorbing && !cfg.absorbing_bootstrap,
             act_dim,
+            noise_units,
             env,
         };
         w.begin_episode(cfg.param_noise.then_some((actor, param_std)))?;
@@ -231,13 +236,13 @@ impl Worker {
         let policy = self.perturbed.as_ref().unwrap_or(actor);
         let mut a = act_clean(policy, norm.input(&self.obs))?;
         if let Some(ou) = &mut self.ou {
-            for (x, n) in a.iter_mut().zip(ou.sample(&mut self.rng)) {
-                *x += n;
+            for ((x, n), u) in a.iter_mut().zip(ou.sample(&mut self.rng)).zip(&self.noise_units) {
+                *x += n * u;
             }
         }
         if let Some(g) = &self.gaussian {
-            for (x, n) in a.iter_mut().zip(g.sample(&mut self.rng)) {
-                *x += n;
+            for ((x, n), u) in a.iter_mut().zip(g.sample(&mut self.rng)).zip(&self.noise_units) {
+                *x += n * u;
             }
         }
         for (i, x) in a.iter_mut().enumerate() {
@@ -346,7 +351,7 @@ impl Worker {
             &Device::Cpu,
         )?;
         let noisy = actor.perturbed(std, &mut self.rng)?;
-        Ok(action_distance(&noisy.forward(&x)?, &actor.forward(&x)?)?)
+        Ok(action_distance_in(&noisy.forward(&x)?, &actor.forward(&x)?, &self.noise_units)?)
     }
 
     /// Replays the current episode after a restore: reseed, reset, the saved actions. The
