@@ -488,6 +488,26 @@ mod tests {
     }
 
     #[test]
+    fn relative_target_noise_is_drawn_in_each_entrys_half_range() {
+        // Entry 0 spans +-10, entry 1 +-0.01: with noise.relative the clip c = 0.5 moves
+        // them by at most 5 and 0.005 from the unsmoothed target action, and the first
+        // entry's noise does reach past the second's reach.
+        let mut r = rng(8);
+        let bounds = ActionBounds { low: vec![-10.0, -0.01], high: vec![10.0, 0.01] };
+        let actor = Actor::new(3, bounds, vec![8], DType::F64, &Device::Cpu, &mut r).unwrap();
+        let obs = randn(&[64, 3], 1.0, &mut r);
+        let cfg = CriticConfig { relative_noise: true, ..Default::default() };
+        let clean = actor.forward_frozen(&obs).unwrap().to_dtype(DType::F64).unwrap().to_vec2::<f64>().unwrap();
+        let noisy = target_action(&obs, &actor, &cfg, &mut rng(10)).unwrap();
+        let noisy = noisy.to_dtype(DType::F64).unwrap().to_vec2::<f64>().unwrap();
+        let moved: Vec<[f64; 2]> = clean.iter().zip(&noisy).map(|(c, n)| [(n[0] - c[0]).abs(), (n[1] - c[1]).abs()]).collect();
+        assert!(moved.iter().all(|m| m[0] <= 5.0 + 1e-9 && m[1] <= 0.005 + 1e-12), "{moved:?}");
+        assert!(moved.iter().any(|m| m[0] > 0.5), "the wide entry's noise is in its own units: {moved:?}");
+        assert_eq!(crate::noise::noise_units(actor.bounds(), false), vec![1.0, 1.0]);
+        assert_eq!(crate::noise::noise_units(actor.bounds(), true), vec![10.0, 0.01]);
+    }
+
+    #[test]
     fn huber_is_quadratic_then_linear() {
         let d = Tensor::new(&[-3.0f64, -1.0, -0.5, 0.0, 0.5, 2.0], &Device::Cpu).unwrap();
         let h = to_vec(&huber(&d, 1.0).unwrap());
