@@ -31,6 +31,7 @@ observation:
   - joint_velocities: {joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5,
                                 panda_joint6, panda_joint7]}
   - body_positions: {names: [panda_hand_tcp]}
+  - offset: {from: {body: panda_hand_tcp}, to: {body: target}}   # what is left to reach
 reset:
   joint_positions:            # the Panda's "ready" pose
     panda_joint2: -0.785

@@ -120,6 +120,17 @@ enum ObservationTerm {
     Sensors(NamesTerm),
     BodyPositions(NamesTerm),
     BodyVelocities(NamesTerm),
+    Offset(OffsetTerm),
+}
+
+/// `offset: {from: {body|site}, to: {body|site}}`: the world-frame vector from one point to
+/// the other (3 values), what a reaching policy needs to see of its target.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OffsetTerm {
+    from: PointText,
+    to: PointText,
+    clip: Option<[f64; 2]>,
 }
 
 #[derive(Deserialize)]
@@ -239,6 +250,8 @@ enum Source {
     BodyPositions(Vec<usize>),
     /// `mj_objectVelocity` of each body in the world frame: angular (3) then linear (3).
     BodyVelocities(Vec<usize>),
+    /// `to - from`, world frame.
+    Offset(Point, Point),
 }
 
 #[derive(Debug, Clone)]
@@ -350,10 +363,15 @@ impl FileTask {
     }
 
     fn point(&self, data: &Data, p: Point) -> [f64; 3] {
-        match p {
-            Point::Body(b) => data.xpos()[b],
-            Point::Site(s) => data.site_xpos()[s],
-        }
+        point_of(data, p)
+    }
+}
+
+/// A body's or a site's world position.
+fn point_of(data: &Data, p: Point) -> [f64; 3] {
+    match p {
+        Point::Body(b) => data.xpos()[b],
+        Point::Site(s) => data.site_xpos()[s],
     }
 }
 
@@ -374,6 +392,10 @@ fn observe_terms(terms: &[Term], data: &Data, obs: &mut Vec<f64>) {
                 for &b in bodies {
                     obs.extend(data.object_velocity(MjtObjBase::mjOBJ_BODY, b, false));
                 }
+            }
+            Source::Offset(from, to) => {
+                let (f, t) = (point_of(data, *from), point_of(data, *to));
+                obs.extend((0..3).map(|i| t[i] - f[i]));
             }
         }
         if let Some([lo, hi]) = term.clip {
@@ -901,6 +923,13 @@ fn resolve_observation(terms: &[ObservationTerm], names: &Lookup) -> std::result
                     clip: check_clip(t.clip, &key(&format!("{kind}.clip")))?,
                 }
             }
+            ObservationTerm::Offset(t) => Term {
+                source: Source::Offset(
+                    resolve_point(&t.from, &key("offset.from"), names)?,
+                    resolve_point(&t.to, &key("offset.to"), names)?,
+                ),
+                clip: check_clip(t.clip, &key("offset.clip"))?,
+            },
         };
         out.push(term);
     }
@@ -1076,6 +1105,15 @@ fn resolve_termination(bounds: &[Bound], names: &Lookup) -> std::result::Result<
 /// The forward and distance terms of a resolved reward.
 type ResolvedReward = (Option<(usize, f64)>, Option<(Point, Point, f64)>);
 
+/// A `{body: NAME}` or `{site: NAME}` point of the model.
+fn resolve_point(p: &PointText, key: &str, names: &Lookup) -> std::result::Result<Point, Problem> {
+    match (&p.body, &p.site) {
+        (Some(b), None) => Ok(Point::Body(names.body(b, &format!("{key}.body"))?)),
+        (None, Some(s)) => Ok(Point::Site(names.site(s, &format!("{key}.site"))?)),
+        _ => problem(format!("{key}: give exactly one of body or site")),
+    }
+}
+
 /// `reward`: its forward and distance terms (the healthy and control-cost weights are
 /// numbers, checked finite).
 fn resolve_reward(reward: &RewardText, names: &Lookup) -> std::result::Result<ResolvedReward, Problem> {
@@ -1083,11 +1121,7 @@ fn resolve_reward(reward: &RewardText, names: &Lookup) -> std::result::Result<Re
         Some(f) => Some((names.body(&f.body, "reward.forward.body")?, f.weight)),
         None => None,
     };
-    let point = |p: &PointText, key: &str| match (&p.body, &p.site) {
-        (Some(b), None) => Ok(Point::Body(names.body(b, &format!("{key}.body"))?)),
-        (None, Some(s)) => Ok(Point::Site(names.site(s, &format!("{key}.site"))?)),
-        _ => problem(format!("{key}: give exactly one of body or site")),
-    };
+    let point = |p: &PointText, key: &str| resolve_point(p, key, names);
     let distance = match &reward.distance {
         Some(d) => Some((
             point(&d.from, "reward.distance.from")?,
@@ -1507,6 +1541,26 @@ reward:
         let (path, _) = write_task(&effort);
         let err = crate::TaskHandle::open(path.to_str().unwrap()).unwrap_err().to_string();
         assert!(err.contains("command_interface is effort"), "{err}");
+    }
+
+    #[test]
+    fn an_offset_term_is_the_vector_from_one_point_to_the_other() {
+        let task = TASK.replace(
+            "  - body_positions: {names: [pole]}\n",
+            "  - offset: {from: {site: tip}, to: {body: goal}, clip: [-10, 10]}\n",
+        );
+        let (path, _) = write_task(&task);
+        let mut env = Env::new(path.to_str().unwrap(), 0).unwrap();
+        let obs = env.reset();
+        // The keyframe: cart at x 0.25, pole tilted 0.5 rad about y, its tip 0.5 m up it;
+        // the goal at (1, 0, 0).
+        let tip = [0.25 + 0.5 * 0.5f64.sin(), 0.0, 0.5 + 0.5 * 0.5f64.cos()];
+        let want = [1.0 - tip[0], -tip[1], -tip[2]];
+        let got = &obs[obs.len() - 3..];
+        assert!(got.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-9), "{got:?} {want:?}");
+        let (bad, _) = write_task(&task.replace("to: {body: goal}", "to: {body: nowhere}"));
+        let err = crate::TaskHandle::open(bad.to_str().unwrap()).unwrap_err().to_string();
+        assert!(err.contains("observation[3].offset.to.body") && err.contains("nowhere"), "{err}");
     }
 
     #[test]
