@@ -177,6 +177,35 @@ def test_the_panda_reach_target_stays_put_and_the_scripted_controller_reaches_it
     assert np.mean(scripted) > 0.5 * np.mean(held), f"scripted {scripted}, holding the pose {held}"
 
 
+def test_the_scripted_trot_walks_the_go2_forward_through_its_position_servos():
+    """tasks/robots/go2_trot.yaml drives the Go2 in position, the interface its ros2_control
+    description offers beside effort, with the servo gains of the task file; the trot of
+    launch_scripts/scripted_trot.py, the demonstrator, carries the base forward upright."""
+    import sys
+    sys.path.insert(0, str(ROOT / "launch_scripts"))
+    from scripted_trot import JOINTS, Trot
+
+    task = yaml.safe_load((ROBOTS_TASKS / "go2_trot.yaml").read_text())
+    m = compiled(ROBOTS_TASKS / "go2_trot.yaml")
+    d = mujoco.MjData(m)
+    assert [m.actuator(a).name for a in range(m.nu)] == JOINTS == described_joints("go2")
+    kp = task["robot"]["servo"]["kp"]
+    assert all(m.actuator_gainprm[a, 0] == kp for a in range(m.nu)), "position servos of the task's gain"
+    d.qpos[2] = task["robot"]["base_height"]
+    for joint, value in task["reset"]["joint_positions"].items():
+        d.qpos[m.joint(joint).qposadr[0]] = value
+    mujoco.mj_forward(m, d)
+    trot, base = Trot(), m.body("base").id
+    for k in range(250):  # 5 s at 50 Hz
+        d.ctrl[:] = trot.command(0.02 * k)
+        for _ in range(10):
+            mujoco.mj_step(m, d)
+    up = np.zeros(9)
+    mujoco.mju_quat2Mat(up, d.qpos[3:7])
+    assert d.xpos[base][0] > 2.0, f"the base went {d.xpos[base][0]:.2f} m in 5 s"
+    assert d.xpos[base][2] > 0.2 and up[8] > 0.9, "and stays up"
+
+
 def write(path: Path, text: str) -> Path:
     path.write_text(text)
     return path
@@ -202,7 +231,9 @@ def test_bad_urdfs_and_descriptions_are_refused_with_what_is_at_fault(tmp_path):
     err = refused(go2_task(tmp_path, ros2_control=str(unknown)))
     assert 'joint "FL_hip": the URDF has no such joint' in err and "unknown.xml" in err, err
 
-    odd = control.replace('<command_interface name="effort"/>', '<command_interface name="acceleration"/>', 1)
+    both = '<command_interface name="effort"/>\n      <command_interface name="position"/>'
+    assert both in control
+    odd = control.replace(both, '<command_interface name="acceleration"/>', 1)
     err = refused(go2_task(tmp_path, ros2_control=str(write(tmp_path / "odd.xml", odd))))
     assert 'joint "FL_hip_joint": it offers acceleration, none of which liayn drives' in err, err
 
