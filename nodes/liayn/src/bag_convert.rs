@@ -232,18 +232,23 @@ fn convert_into(args: &Args, dir: &std::path::Path, file_name: &str) -> anyhow::
             .join(", ")
     ));
     out.push_str(&format!("resampled at {:.4} s: {report}\n", spec.dt()));
+    out.push_str(&lengths_line(&env, &lengths, outside_bounds, &largest_step));
+    Ok(out)
+}
+
+/// The report's last line: the episodes' lengths, and the actions the policy could not take
+/// (outside the actuators' ranges, or steps beyond `control.max_delta`).
+fn lengths_line(env: &liayn_env::Env, lengths: &[usize], outside_bounds: usize, largest_step: &[f64]) -> String {
     let lengths = lengths.iter().map(usize::to_string).collect::<Vec<_>>().join(", ");
-    if let Some(max_delta) = env.task().task_file_info().and_then(|i| i.max_delta) {
-        out.push_str(&format!(
+    match env.task().task_file_info().and_then(|i| i.max_delta) {
+        Some(max_delta) => format!(
             "episode lengths (transitions): {lengths}; steps beyond control.max_delta ({max_delta}): {outside_bounds} \
              (kept as recorded, where the policy cannot reach); the largest step per entry (in max_delta): {}\n",
             largest_step.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(", ")
-        ));
-    } else {
-        out.push_str(&format!(
+        ),
+        None => format!(
             "episode lengths (transitions): {lengths}; actions outside the actuators' ranges: {outside_bounds} \
              (kept as recorded; MuJoCo clamps them)\n"
-        ));
+        ),
     }
-    Ok(out)
 }
