@@ -87,6 +87,11 @@ impl Policy {
         if path.join(POLICY_FILE).is_file() {
             return Self::load_exported(&path.join(POLICY_FILE));
         }
+        // A behaviour-cloning run directory: no checkpoints, its kept actor in best_policy/.
+        let kept = path.join("best_policy").join(POLICY_FILE);
+        if !path.join("checkpoints").exists() && !path.join("manifest.json").exists() && kept.is_file() {
+            return Self::load_exported(&kept);
+        }
         Self::load_checkpoint(path)
     }
 

@@ -650,7 +650,10 @@ fn behaviour_cloning_keeps_the_actor_of_the_lowest_held_out_loss_and_exports_it(
     assert!(eval.lines().skip(1).all(|l| l.starts_with("0,")), "no env steps: {eval}");
 
     let policy = Policy::load(&summary.policy).unwrap();
+    let from_run_dir = Policy::load(&dir).unwrap();
     let mut env = liayn_env::Env::new("InvertedDoublePendulum", 0).unwrap();
+    let s0 = liayn_env::Env::new("InvertedDoublePendulum", 1).unwrap().reset();
+    assert_eq!(from_run_dir.act(&s0).unwrap(), policy.act(&s0).unwrap(), "the run directory loads its kept actor");
     let k = rows.iter().position(|r| r[0] as u64 == summary.best_step).unwrap() as u64;
     let (returns, _) = liayn_train::trainer::run_evaluation(&mut env, cfg.seed, k, 2, |s, _| Ok(policy.act(s)?)).unwrap();
     let mean = returns.iter().sum::<f64>() / 2.0;
