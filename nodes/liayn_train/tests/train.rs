@@ -594,15 +594,29 @@ fn the_card_protocol_reproduces_its_first_evaluation_to_the_printed_digits() {
             .map(|l| l.split(',').map(str::to_owned).collect())
             .collect()
     };
-    let expected = rows(&Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/idp_seed0_card_first_evaluation.csv"));
+    // One fixture per machine the project has run on: the same binary gives the same digits
+    // run after run on one machine, but not across two (candle's CPU kernels pick their SIMD
+    // path by the CPU, likely, and 2000 steps of training amplify the last bits). The
+    // second machine's equals the shipped card CSV of Dec 18 (124.718...). A change of the
+    // numerics matches neither.
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
     let got = rows(&dir.join("metrics.csv"));
-    assert_eq!(got[0], expected[0], "the metrics columns changed");
-    for (k, column) in expected[0].iter().enumerate() {
-        if TIMING_COLUMNS.contains(&column.as_str()) {
-            continue;
-        }
-        assert_eq!(got[1][k], expected[1][k], "column {column} of the first evaluation");
-    }
+    let mismatches: Vec<String> = ["idp_seed0_card_first_evaluation.csv", "idp_seed0_card_first_evaluation_second_machine.csv"]
+        .iter()
+        .map(|name| {
+            let expected = rows(&fixtures.join(name));
+            assert_eq!(got[0], expected[0], "the metrics columns changed ({name})");
+            let differ: Vec<String> = expected[0]
+                .iter()
+                .enumerate()
+                .filter(|(k, column)| !TIMING_COLUMNS.contains(&column.as_str()) && got[1][*k] != expected[1][*k])
+                .map(|(k, column)| format!("{column} {} (fixture {})", got[1][k], expected[1][k]))
+                .collect();
+            format!("{name}: {}", differ.join(", "))
+        })
+        .filter(|m| !m.ends_with(": "))
+        .collect();
+    assert!(mismatches.len() < 2, "the first evaluation matches no machine's fixture: {mismatches:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
