@@ -138,6 +138,32 @@ impl GaussianActionNoise {
     }
 }
 
+/// Adds the action noises (either, both or neither) to a policy's action, each entry scaled
+/// by its noise unit ([`noise_units`]), and clamps the result to `bounds`: the one
+/// exploration step of the in-process worker and the policy node alike.
+pub fn add_action_noise<R: Rng + ?Sized>(
+    action: &mut [f64],
+    ou: Option<&mut OrnsteinUhlenbeck>,
+    gaussian: Option<&GaussianActionNoise>,
+    units: &[f64],
+    bounds: &crate::nets::ActionBounds,
+    rng: &mut R,
+) {
+    if let Some(ou) = ou {
+        for ((x, n), u) in action.iter_mut().zip(ou.sample(rng)).zip(units) {
+            *x += n * u;
+        }
+    }
+    if let Some(g) = gaussian {
+        for ((x, n), u) in action.iter_mut().zip(g.sample(rng)).zip(units) {
+            *x += n * u;
+        }
+    }
+    for (i, x) in action.iter_mut().enumerate() {
+        *x = x.clamp(bounds.low[i], bounds.high[i]);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

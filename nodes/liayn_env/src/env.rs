@@ -1,5 +1,7 @@
 //! [`Env`]: one environment instance, its episode bookkeeping and its public accessors.
 
+use std::borrow::Cow;
+
 use mujoco_rs::prelude::{MjtJoint, MjtObjBase};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
@@ -314,16 +316,16 @@ impl Env {
 
     /// The action to apply now: the one given `latency_steps` steps ago (the episode's
     /// first until there is one that old), and the push due at this step.
-    fn delayed_action(&mut self, action: &[f64]) -> Vec<f64> {
+    fn delayed_action<'a>(&mut self, action: &'a [f64]) -> Cow<'a, [f64]> {
         let Some(dynamics) = &self.episode.current else {
-            return action.to_vec();
+            return Cow::Borrowed(action);
         };
         let queue = &mut self.episode.actions;
         queue.push_back(action.to_vec());
         while queue.len() > dynamics.latency_steps + 1 {
             queue.pop_front();
         }
-        queue.front().expect("just pushed").clone()
+        Cow::Owned(queue.front().expect("just pushed").clone())
     }
 
     /// Sets the push of this step on its body (a horizontal force in a drawn direction), or
@@ -544,20 +546,15 @@ impl Env {
         &self.action_high
     }
 
-    /// Whether the action is a step from the measured joint positions (`control.action:
-    /// delta`) rather than the command itself.
-    pub fn action_is_delta(&self) -> bool {
-        self.task.task().delta_action().is_some()
-    }
-
     /// The command (one value per action entry, what the actuators take) that `action`
     /// asks for at the current state: the action itself, or for a delta action the driven
     /// joints' positions plus `action x max_delta`, kept within the actuators' ranges. A controller
     /// that has just observed a joint state ([`observe_joint_state`](Env::observe_joint_state))
     /// gets the command to send for it.
-    pub fn command_of_action(&self, action: &[f64]) -> Vec<f64> {
+    /// Borrows `action` where it is the command (no allocation on the step path).
+    pub fn command_of_action<'a>(&self, action: &'a [f64]) -> Cow<'a, [f64]> {
         let Some(delta) = self.task.task().delta_action() else {
-            return action.to_vec();
+            return Cow::Borrowed(action);
         };
         let qpos = self.sim.data.qpos();
         delta
@@ -566,7 +563,8 @@ impl Env {
             .zip(action)
             .enumerate()
             .map(|(k, (&q, &a))| (qpos[q] + a * delta.max).clamp(self.command_low[k], self.command_high[k]))
-            .collect()
+            .collect::<Vec<_>>()
+            .into()
     }
 
     /// The action a command (one value per action entry) stands for at the current state:

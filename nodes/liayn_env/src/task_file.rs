@@ -1494,7 +1494,6 @@ reward:
             .replace("command_interface: effort", "command_interface: position\n  action: delta\n  max_delta: 0.1");
         let (path, _) = write_task(&delta);
         let mut env = Env::new(path.to_str().unwrap(), 0).unwrap();
-        assert!(env.action_is_delta());
         assert_eq!((env.action_low(), env.action_high()), (&[-1.0][..], &[1.0][..]));
         assert_eq!(env.command_bounds(), (&[-1.0][..], &[1.0][..]));
         let info = env.task().task_file_info().unwrap();
@@ -1505,12 +1504,12 @@ reward:
         assert!((env.command_of_action(&[0.5])[0] - 0.55).abs() < 1e-12);
         assert!((env.action_of_command(&[0.55])[0] - 0.5).abs() < 1e-12);
         env.set_state(&[0.0, 0.98], &[0.0, 0.0]).unwrap();
-        assert_eq!(env.command_of_action(&[1.0]), [1.0], "clamped to ctrlrange");
+        assert_eq!(*env.command_of_action(&[1.0]), [1.0], "clamped to ctrlrange");
         // Stepping with the same command in either form moves the same.
         let absolute = delta.replace("\n  action: delta\n  max_delta: 0.1", "");
         let (absolute, _) = write_task(&absolute);
         let (mut a, mut b) = (Env::new(path.to_str().unwrap(), 0).unwrap(), Env::new(absolute.to_str().unwrap(), 0).unwrap());
-        assert!(!b.action_is_delta());
+        assert_eq!(b.task().task_file_info().unwrap().action, ActionMode::Absolute);
         a.reset();
         b.reset();
         for k in 0..20 {

@@ -14,7 +14,7 @@
 use candle_core::{DType, Device, Tensor};
 use liayn_core::nets::{ActionBounds, Actor};
 use liayn_core::noise::{
-    action_distance_in, noise_units, AdaptiveParamNoise, GaussianActionNoise, OrnsteinUhlenbeck,
+    action_distance_in, add_action_noise, noise_units, AdaptiveParamNoise, GaussianActionNoise, OrnsteinUhlenbeck,
 };
 use liayn_core::normalizer::NORMALIZER_CLIP;
 use liayn_transport::{Layout, NamedTensor, ReceivedWeights, WeightsError};
@@ -253,19 +253,7 @@ impl Explorer {
             .flatten_all()?
             .to_dtype(DType::F64)?
             .to_vec1::<f64>()?;
-        if let Some(ou) = &mut self.ou {
-            for ((v, e), u) in a.iter_mut().zip(ou.sample(&mut self.rng)).zip(&self.noise_units) {
-                *v += e * u;
-            }
-        }
-        if let Some(g) = &self.gaussian {
-            for ((v, e), u) in a.iter_mut().zip(g.sample(&mut self.rng)).zip(&self.noise_units) {
-                *v += e * u;
-            }
-        }
-        for (i, v) in a.iter_mut().enumerate() {
-            *v = v.clamp(b.low[i], b.high[i]);
-        }
+        add_action_noise(&mut a, self.ou.as_mut(), self.gaussian.as_ref(), &self.noise_units, b, &mut self.rng);
         if self.recent.len() == RECENT {
             self.recent.remove(0);
         }

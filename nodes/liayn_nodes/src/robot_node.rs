@@ -1044,11 +1044,16 @@ mod tests {
         Observed { obs, terminated, stamped_ns: wall_nanos(), age_s: 0.0, interval_s: Some(0.008), env }
     }
 
+    thread_local! {
+        // The env an observation refers to, built once per test (each test has its thread).
+        static HOPPER: liayn_env::Env = liayn_env::Env::new("Hopper", 0).unwrap();
+    }
+
     /// One tick of the loop as it calls the brain: act, then what was sent.
     fn tick(brain: &mut RobotBrain<'_>, obs: &[f64], terminated: bool) -> Option<Vec<f64>> {
         brain.poll().unwrap();
-        let env = liayn_env::Env::new("Hopper", 0).unwrap();
-        match brain.act(&observed(obs, terminated, &env)).unwrap() {
+        let acted = HOPPER.with(|env| brain.act(&observed(obs, terminated, env)).unwrap());
+        match acted {
             Ok(a) => {
                 brain.sent(Sent::Action(&a));
                 Some(a)

@@ -19,7 +19,7 @@ use std::collections::VecDeque;
 use candle_core::{DType, Device, Tensor};
 use liayn_core::absorbing::{is_absorbing, wrap_transition, AbsorbingMode};
 use liayn_core::nets::{ActionBounds, Actor};
-use liayn_core::noise::{action_distance_in, noise_units, GaussianActionNoise, OrnsteinUhlenbeck};
+use liayn_core::noise::{action_distance_in, add_action_noise, noise_units, GaussianActionNoise, OrnsteinUhlenbeck};
 use liayn_core::normalizer::RunningMeanStd;
 use liayn_core::replay::ReplayBuffer;
 use liayn_env::Env;
@@ -235,19 +235,7 @@ impl Worker {
         }
         let policy = self.perturbed.as_ref().unwrap_or(actor);
         let mut a = act_clean(policy, norm.input(&self.obs))?;
-        if let Some(ou) = &mut self.ou {
-            for ((x, n), u) in a.iter_mut().zip(ou.sample(&mut self.rng)).zip(&self.noise_units) {
-                *x += n * u;
-            }
-        }
-        if let Some(g) = &self.gaussian {
-            for ((x, n), u) in a.iter_mut().zip(g.sample(&mut self.rng)).zip(&self.noise_units) {
-                *x += n * u;
-            }
-        }
-        for (i, x) in a.iter_mut().enumerate() {
-            *x = x.clamp(bounds.low[i], bounds.high[i]);
-        }
+        add_action_noise(&mut a, self.ou.as_mut(), self.gaussian.as_ref(), &self.noise_units, bounds, &mut self.rng);
         Ok(a)
     }
 
