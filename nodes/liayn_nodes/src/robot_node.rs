@@ -568,7 +568,7 @@ impl RobotBrain<'_> {
     }
 
     /// Asks the robot for a reset, as `reset` says.
-    fn ask_reset(&mut self) -> anyhow::Result<()> {
+    fn ask_reset(&mut self) {
         let asked_ns = wall_nanos();
         match self.config.reset {
             ResetMode::Service => {
@@ -595,7 +595,6 @@ impl RobotBrain<'_> {
             since: Instant::now(),
             answered: self.config.reset == ResetMode::None,
         };
-        Ok(())
     }
 
     /// Begins an episode at `obs`.
@@ -796,7 +795,7 @@ impl Brain for RobotBrain<'_> {
             self.phase = Phase::NeedsReset;
         }
         if self.phase == Phase::NeedsReset {
-            self.ask_reset()?;
+            self.ask_reset();
         }
         if let Phase::Resetting { asked_ns, since, answered } = self.phase.clone() {
             // After a reset by the robot, the first state it stamped after the call; a robot
@@ -806,7 +805,7 @@ impl Brain for RobotBrain<'_> {
                 if since.elapsed() > self.config.reset_timeout {
                     self.counts.reset_retries += 1;
                     tracing::warn!("no reset within {:?}; asking again", self.config.reset_timeout);
-                    self.ask_reset()?;
+                    self.ask_reset();
                 }
                 return Ok(Err(Held::ok(match self.config.reset {
                     ResetMode::Operator => format!("waiting for the operator's reset ({})", self.reset_done.topic()),
@@ -856,7 +855,7 @@ impl Brain for RobotBrain<'_> {
                         self.episode_started.map_or(0.0, |t| t.elapsed().as_secs_f64()),
                         self.counts.env_steps
                     );
-                    self.ask_reset()?;
+                    self.ask_reset();
                     return Ok(Err(Held::ok("episode over: resetting")));
                 }
             }
