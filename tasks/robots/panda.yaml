@@ -25,13 +25,15 @@ control:
   command_interface: position
   action: delta               # the action is a step from the measured joint positions ...
   max_delta: 0.15             # ... of at most 0.15 rad per 20 ms control step (action 1)
-observation:
+observation:                  # goal-relative: the arm's state and what is left to reach
   - joint_positions: {joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5,
-                               panda_joint6, panda_joint7, target_x, target_y, target_z]}
+                               panda_joint6, panda_joint7]}
   - joint_velocities: {joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5,
-                                panda_joint6, panda_joint7]}
-  - body_positions: {names: [panda_hand_tcp]}
-  - offset: {from: {body: panda_hand_tcp}, to: {body: target}}   # what is left to reach
+                               panda_joint6, panda_joint7]}
+  # Hand to target, in decimetres: the discriminator's Lipschitz bound is per unit of its raw
+  # input, and in metres a reach's last centimetres would be a change it may barely see
+  # (docs/decisions/0016).
+  - offset: {from: {body: panda_hand_tcp}, to: {body: target}, scale: 10}
 reset:
   joint_positions:            # the Panda's "ready" pose
     panda_joint2: -0.785

@@ -131,6 +131,7 @@ struct OffsetTerm {
     from: PointText,
     to: PointText,
     clip: Option<[f64; 2]>,
+    scale: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -140,6 +141,7 @@ struct JointsTerm {
     #[serde(default)]
     exclude: Vec<String>,
     clip: Option<[f64; 2]>,
+    scale: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -147,6 +149,7 @@ struct JointsTerm {
 struct NamesTerm {
     names: Vec<String>,
     clip: Option<[f64; 2]>,
+    scale: Option<f64>,
 }
 
 #[derive(Deserialize, Default)]
@@ -257,7 +260,13 @@ enum Source {
 #[derive(Debug, Clone)]
 struct Term {
     source: Source,
+    /// In the term's own units (before `scale`).
     clip: Option<[f64; 2]>,
+    /// The factor the values are observed at (`scale`, 1 by default): the discriminator's
+    /// Lipschitz bound holds per unit of its raw input, so a term whose meaningful changes
+    /// are small in its own units (a reach's last centimetres) is given units where they are
+    /// not (docs/decisions/0016).
+    scale: f64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -401,6 +410,11 @@ fn observe_terms(terms: &[Term], data: &Data, obs: &mut Vec<f64>) {
         if let Some([lo, hi]) = term.clip {
             for v in &mut obs[start..] {
                 *v = v.clamp(lo, hi);
+            }
+        }
+        if term.scale != 1.0 {
+            for v in &mut obs[start..] {
+                *v *= term.scale;
             }
         }
     }
@@ -902,6 +916,7 @@ fn resolve_observation(terms: &[ObservationTerm], names: &Lookup) -> std::result
                 Term {
                     source: Source::Sensors(idx),
                     clip: check_clip(t.clip, &key("sensors.clip"))?,
+                    scale: check_scale(t.scale, &key("sensors.scale"))?,
                 }
             }
             ObservationTerm::BodyPositions(t) | ObservationTerm::BodyVelocities(t) => {
@@ -921,6 +936,7 @@ fn resolve_observation(terms: &[ObservationTerm], names: &Lookup) -> std::result
                 Term {
                     source,
                     clip: check_clip(t.clip, &key(&format!("{kind}.clip")))?,
+                    scale: check_scale(t.scale, &key(&format!("{kind}.scale")))?,
                 }
             }
             ObservationTerm::Offset(t) => Term {
@@ -929,6 +945,7 @@ fn resolve_observation(terms: &[ObservationTerm], names: &Lookup) -> std::result
                     resolve_point(&t.to, &key("offset.to"), names)?,
                 ),
                 clip: check_clip(t.clip, &key("offset.clip"))?,
+                scale: check_scale(t.scale, &key("offset.scale"))?,
             },
         };
         out.push(term);
@@ -985,6 +1002,7 @@ fn joints_term(t: &JointsTerm, positions: bool, k: usize, names: &Lookup) -> std
     Ok(Term {
         source,
         clip: check_clip(t.clip, &key("clip"))?,
+        scale: check_scale(t.scale, &key("scale"))?,
     })
 }
 
@@ -1145,6 +1163,14 @@ fn check_clip(clip: Option<[f64; 2]>, key: &str) -> std::result::Result<Option<[
     match clip {
         Some([lo, hi]) if !(lo < hi) => problem(format!("{key}: [{lo}, {hi}] needs lo < hi")),
         other => Ok(other),
+    }
+}
+
+fn check_scale(scale: Option<f64>, key: &str) -> std::result::Result<f64, Problem> {
+    match scale {
+        None => Ok(1.0),
+        Some(f) if f.is_finite() && f > 0.0 => Ok(f),
+        Some(f) => problem(format!("{key}: {f} needs a finite factor > 0")),
     }
 }
 
@@ -1560,6 +1586,31 @@ reward:
         let (bad, _) = write_task(&task.replace("to: {body: goal}", "to: {body: nowhere}"));
         let err = crate::TaskHandle::open(bad.to_str().unwrap()).unwrap_err().to_string();
         assert!(err.contains("observation[3].offset.to.body") && err.contains("nowhere"), "{err}");
+    }
+
+    #[test]
+    fn a_scaled_term_is_observed_at_its_factor_after_its_clip() {
+        let term = |extra: &str| TASK.replace(
+            "  - body_positions: {names: [pole]}\n",
+            &format!("  - offset: {{from: {{site: tip}}, to: {{body: goal}}{extra}}}\n"),
+        );
+        let observe = |task: &str| {
+            let (path, _) = write_task(task);
+            let mut env = Env::new(path.to_str().unwrap(), 0).unwrap();
+            let obs = env.reset();
+            obs[obs.len() - 3..].to_vec()
+        };
+        let plain = observe(&term(""));
+        let scaled = observe(&term(", scale: 10"));
+        assert!(plain.iter().zip(&scaled).all(|(p, s)| (10.0 * p - s).abs() < 1e-9), "{plain:?} {scaled:?}");
+        // The clip is in metres, the term's own units: the x offset (about 0.51) clipped at 0.1 is observed as 1.
+        let clipped = observe(&term(", clip: [-0.1, 0.1], scale: 10"));
+        assert!((clipped[0] - 1.0).abs() < 1e-12 && plain[0] > 0.1, "{clipped:?}");
+        for bad in ["0", "-2", ".nan"] {
+            let (path, _) = write_task(&term(&format!(", scale: {bad}")));
+            let err = crate::TaskHandle::open(path.to_str().unwrap()).unwrap_err().to_string();
+            assert!(err.contains("observation[3].offset.scale") && err.contains("finite factor > 0"), "{bad}: {err}");
+        }
     }
 
     #[test]
