@@ -325,6 +325,14 @@ def test_evaluate_measures_the_return_kept_under_each_perturbation(tmp_path):
         assert (out / f"return_vs_{name}.png").stat().st_size > 1000
     assert "| mass 1.2 |" in run.stdout and "| nominal |" in run.stdout
 
+    # --floor: the share kept is measured from the return of doing nothing.
+    floored = run_liayn("evaluate", str(ROOT / "experts" / "Hopper"), "--perturb", "latency=0:1", "--episodes", "2",
+                        "--floor", "-500", "-o", str(tmp_path / "floored"), timeout=120)
+    assert floored.returncode == 0, floored.stderr
+    late = {r["quantity"] + r["value"]: r for r in csv.DictReader((tmp_path / "floored" / "robustness.csv").open())}
+    want = (float(late["latency1"]["return_mean"]) + 500) / (nominal + 500)
+    assert float(late["latency1"]["kept"]) == pytest.approx(want, rel=1e-12)
+
     again = run_liayn("evaluate", str(ROOT / "experts" / "Hopper"), "--perturb", "mass=1,2", "-o", str(out))
     assert again.returncode != 0 and "robustness.csv exists" in again.stderr, again.stderr
     bad = run_liayn("evaluate", str(ROOT / "experts" / "Hopper"), "--perturb", "weight=1:2:3", "-o", str(tmp_path / "b"))

@@ -34,6 +34,11 @@ pub struct Args {
     /// The evaluation protocol's seed (episode j starts as the trainer's evaluation 0, episode j).
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// The return that counts as keeping nothing (doing nothing's: the robot holding still
+    /// on a reach whose return is minus a distance); the share kept is `(R - floor) /
+    /// (nominal - floor)`.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    floor: f64,
     /// A folder for robustness.csv and return_vs_<name>.png (made; an existing robustness.csv is
     /// not overwritten).
     #[arg(short, long)]
@@ -70,7 +75,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         check_task(&policy, &source, handle.spec(), args.force)?;
         let mut env = liayn_env::Env::with_task(&handle, args.seed)?;
         let started = std::time::Instant::now();
-        let (nominal, rows) = sweep(&policy, &mut env, &args.perturbations, args.episodes, args.seed)?;
+        let (nominal, rows) = sweep(&policy, &mut env, &args.perturbations, args.episodes, args.seed, args.floor)?;
         eprintln!(
             "evaluate: {label}: {} values x {} episodes in {:.1} s",
             rows.len() + 1,

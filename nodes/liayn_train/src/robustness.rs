@@ -155,18 +155,22 @@ pub struct SweepRow {
     pub return_mean: f64,
     pub return_std: f64,
     pub length_mean: f64,
-    /// `return_mean` over the nominal model's.
+    /// The share of the nominal return kept, measured from a floor (the return of doing
+    /// nothing; 0 by default): `(return_mean - floor) / (nominal - floor)`. With a negative
+    /// return (a distance to reduce) a plain ratio would grow as the policy got worse.
     pub kept: f64,
 }
 
 /// The nominal model's evaluation, then every value of every perturbation, each on the
-/// same `episodes` episodes (evaluation 0 of `seed`'s protocol).
+/// same `episodes` episodes (evaluation 0 of `seed`'s protocol); `kept` measured from
+/// `floor` ([`SweepRow::kept`]).
 pub fn sweep(
     policy: &Policy,
     env: &mut Env,
     perturbations: &[Perturbation],
     episodes: usize,
     seed: u64,
+    floor: f64,
 ) -> Result<(SweepRow, Vec<SweepRow>)> {
     if episodes == 0 {
         return Err(TrainError::Config {
@@ -201,7 +205,7 @@ pub fn sweep(
                 return_mean,
                 return_std,
                 length_mean,
-                kept: return_mean / m,
+                kept: (return_mean - floor) / (m - floor),
             });
         }
     }
