@@ -48,7 +48,7 @@ def task_observation(m, d):
 def record_scripted_controller(bag: Path, episodes: int = 3, steps: int = 60, drop_joint: str | None = None,
                                nan_command_in_episode: int | None = None):
     """Runs the controller; writes the plain bag; returns per episode the (observation,
-    action in actuator order) pairs the controller had."""
+    action in actuator order, torso x) triples the controller had."""
     m = mujoco.MjModel.from_xml_path(str(SUITE / "walker.xml"))
     d = mujoco.MjData(m)
     JointState = TYPESTORE.types["sensor_msgs/msg/JointState"]
@@ -61,6 +61,11 @@ def record_scripted_controller(bag: Path, episodes: int = 3, steps: int = 60, dr
     actuator_joints = [m.joint(m.actuator_trnid[a][0]).name for a in range(m.nu)]
     rng = np.random.default_rng(7)
     truth = []
+
+    def torso_x():  # of the current qpos (after mj_step, xpos is still the step's start's)
+        mujoco.mj_kinematics(m, d)
+        return d.xpos[m.body("torso").id][0]
+
     writer = RosbagsWriter(bag, version=9, storage_plugin=StoragePlugin.MCAP)
     with writer:
         js_conn = writer.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=TYPESTORE)
@@ -95,9 +100,9 @@ def record_scripted_controller(bag: Path, episodes: int = 3, steps: int = 60, dr
                     writer.write(cmd_conn, t + 1_000_000,
                                  bytes(TYPESTORE.serialize_cdr(cmd, "std_msgs/msg/Float64MultiArray")))
                     d.ctrl[:] = action
-                    pairs.append((obs, action))
+                    pairs.append((obs, action, torso_x()))
                 elif k == steps * FRAME_SKIP:
-                    pairs.append((task_observation(m, d), None))
+                    pairs.append((task_observation(m, d), None, torso_x()))
                 mujoco.mj_step(m, d)
                 t += 2_500_000
             truth.append(pairs)
@@ -132,11 +137,17 @@ def test_a_plain_bag_becomes_demonstrations_rosbags_reads(tmp_path):
         got = episodes[e]
         assert [s.step for s in got] == list(range(len(pairs)))
         assert got[-1].truncated and not got[-1].terminated
-        for k, (obs, action) in enumerate(pairs):
+        for k, (obs, action, _) in enumerate(pairs):
             np.testing.assert_allclose(got[k].observation, obs, rtol=0, atol=1e-12, err_msg=f"episode {e} step {k}")
             if k > 0:
-                # Step k carries the action taken at step k - 1, in the task's actuator order.
+                # Step k carries the action taken at step k - 1, in the task's actuator order,
+                # and that step's task reward (the task file's: forward speed of the torso,
+                # healthy 1, control cost 0.001), scored between the recorded states.
                 np.testing.assert_allclose(got[k].action, pairs[k - 1][1], rtol=0, atol=0)
+                forward = (pairs[k][2] - pairs[k - 1][2]) / (FRAME_SKIP * 0.0025)
+                want = forward + 1.0 - 0.001 * float(np.sum(np.square(pairs[k - 1][1])))
+                assert got[k].reward == pytest.approx(want, abs=1e-9), f"episode {e} step {k}"
+    assert "rewards: the task's, scored between the recorded states" in out.stdout, out.stdout
 
 
 def test_a_plain_bag_that_lacks_a_joint_is_refused_with_its_name(tmp_path):

@@ -165,11 +165,22 @@ fn convert_into(args: &Args, dir: &std::path::Path, file_name: &str) -> anyhow::
         },
     )?;
     let mut lengths = Vec::new();
+    // The task's reward between recorded states, as the simulator scores its steps, where
+    // the joint states are the whole state: a floating base's pose is not one of them.
+    let uncovered = map.positions_not_covered(env.qpos().len());
+    let scored = uncovered == 0 && env.task().task_file_info().is_none_or(|i| i.has_reward);
+    let mut returns = Vec::new();
     for steps in &episodes {
         let mut observations = Vec::with_capacity(steps.len());
-        let mut actions = Vec::with_capacity(steps.len() - 1);
+        let mut actions: Vec<Vec<f64>> = Vec::with_capacity(steps.len() - 1);
+        let mut rewards = Vec::with_capacity(steps.len() - 1);
+        let mut start = [0.0; 2];
         for (k, s) in steps.iter().enumerate() {
             observations.push(env.observe_joint_state(&map, &s.position, &s.velocity)?);
+            if k > 0 {
+                rewards.push(if scored { env.reward_since(start, &actions[k - 1]) } else { 0.0 });
+            }
+            start = env.step_start();
             if k + 1 < steps.len() {
                 let command = layout
                     .action_of(&s.command)
@@ -191,12 +202,12 @@ fn convert_into(args: &Args, dir: &std::path::Path, file_name: &str) -> anyhow::
                     .any(|(v, (lo, hi))| v < lo || v > hi)
             })
             .count();
-        let t = actions.len();
-        lengths.push(t);
+        lengths.push(actions.len());
+        returns.push(rewards.iter().sum::<f64>());
         writer.write_episode(&EpisodeRecord {
             observations,
             actions,
-            rewards: vec![0.0; t],
+            rewards,
             end: EpisodeEnd::Truncated,
         })?;
     }
@@ -232,6 +243,14 @@ fn convert_into(args: &Args, dir: &std::path::Path, file_name: &str) -> anyhow::
             .join(", ")
     ));
     out.push_str(&format!("resampled at {:.4} s: {report}\n", spec.dt()));
+    out.push_str(&if scored {
+        let mean = returns.iter().sum::<f64>() / returns.len() as f64;
+        format!("rewards: the task's, scored between the recorded states; mean episode return {mean:.2}\n")
+    } else if uncovered > 0 {
+        format!("rewards: 0 (the joint states leave {uncovered} of the model's positions unknown, a floating base's pose: the task's reward cannot be scored from them)\n")
+    } else {
+        "rewards: 0 (the task file has no reward)\n".to_string()
+    });
     out.push_str(&lengths_line(&env, &lengths, outside_bounds, &largest_step));
     Ok(out)
 }

@@ -82,6 +82,13 @@ impl JointStateMap {
     pub fn velocity_entries(&self) -> impl Iterator<Item = usize> + '_ {
         self.velocity.iter().map(|&(i, _)| i)
     }
+
+    /// How many of the model's `nq` positions the message leaves at `qpos0` (a floating
+    /// base's 7: its pose is not a joint state).
+    pub fn positions_not_covered(&self, nq: usize) -> usize {
+        let covered: std::collections::BTreeSet<usize> = self.position.iter().map(|&(_, q)| q).collect();
+        nq - covered.len()
+    }
 }
 
 /// Where a one-dof joint lives in `qpos` and `qvel`.
@@ -509,6 +516,20 @@ impl Env {
         }
         self.set_state(&qpos, &qvel)?;
         Ok(self.observation())
+    }
+
+    /// What the task's reward of a step starting at the current state starts from (the
+    /// bodies' positions a forward reward measures from), for [`reward_since`](Env::reward_since).
+    pub fn step_start(&self) -> [f64; 2] {
+        self.task.task().before_step(&self.sim.data)
+    }
+
+    /// The task reward of a step that began at `start` ([`step_start`](Env::step_start))
+    /// with `action` and ended at the current state: a recorded step (states set by
+    /// [`observe_joint_state`](Env::observe_joint_state)) scored as [`step`](Env::step)
+    /// scores its own.
+    pub fn reward_since(&self, start: [f64; 2], action: &[f64]) -> f64 {
+        self.task.task().outcome(&self.sim.data, start, action, self.sim.dt()).reward
     }
 
     /// Whether the task's termination rule holds at the current state (a fall, for the

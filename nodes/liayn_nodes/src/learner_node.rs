@@ -613,9 +613,12 @@ impl Progress {
         };
         let last = match (last_return, expert_return) {
             (None, _) => "no evaluation yet".to_owned(),
-            (Some(r), None) => format!("last eval return {r:.1}"),
-            // Side by side with the demonstrations' return: how far imitation has come.
-            (Some(r), Some(e)) => format!("last eval return {r:.1} | expert {e:.1} ({:.0}%)", 100.0 * r / e),
+            // Side by side with the demonstrations' return: how far imitation has come. A
+            // share only of a positive return (a reach's is minus a distance; a converted
+            // recording's rewards may be all 0).
+            (Some(r), Some(e)) if e > 0.0 => format!("last eval return {r:.1} | expert {e:.1} ({:.0}%)", 100.0 * r / e),
+            (Some(r), Some(e)) if e < 0.0 => format!("last eval return {r:.1} | expert {e:.1}"),
+            (Some(r), _) => format!("last eval return {r:.1}"),
         };
         tracing::info!("progress: {budget} | {steps_per_s:.0} env steps/s, {its_per_s:.1} it/s | {last}");
     }
