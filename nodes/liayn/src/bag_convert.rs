@@ -171,24 +171,7 @@ fn convert_into(args: &Args, dir: &std::path::Path, file_name: &str) -> anyhow::
     let scored = uncovered == 0 && env.task().task_file_info().is_none_or(|i| i.has_reward);
     let mut returns = Vec::new();
     for steps in &episodes {
-        let mut observations = Vec::with_capacity(steps.len());
-        let mut actions: Vec<Vec<f64>> = Vec::with_capacity(steps.len() - 1);
-        let mut rewards = Vec::with_capacity(steps.len() - 1);
-        let mut start = [0.0; 2];
-        for (k, s) in steps.iter().enumerate() {
-            observations.push(env.observe_joint_state(&map, &s.position, &s.velocity)?);
-            if k > 0 {
-                rewards.push(if scored { env.reward_since(start, &actions[k - 1]) } else { 0.0 });
-            }
-            start = env.step_start();
-            if k + 1 < steps.len() {
-                let command = layout
-                    .action_of(&s.command)
-                    .map_err(|p| anyhow::anyhow!("a command on {}: {p}", args.commands))?;
-                // A delta action: the step from the state just observed to the command.
-                actions.push(env.action_of_command(&command));
-            }
-        }
+        let (observations, actions, rewards) = episode_of(&mut env, &map, &layout, steps, scored, &args.commands)?;
         for a in &actions {
             for (m, v) in largest_step.iter_mut().zip(a) {
                 *m = m.max(v.abs());
@@ -253,6 +236,37 @@ fn convert_into(args: &Args, dir: &std::path::Path, file_name: &str) -> anyhow::
     });
     out.push_str(&lengths_line(&env, &lengths, outside_bounds, &largest_step));
     Ok(out)
+}
+
+/// One aligned episode as the task sees it: the observations of its joint states, the
+/// actions of its commands (a delta action: the step from the state each was sent at), and
+/// the task's reward of each step where `scored` (else 0). `Err`: a joint state or a
+/// command (on the topic `commands`) that does not fit.
+#[allow(clippy::type_complexity)]
+fn episode_of(
+    env: &mut Env,
+    map: &liayn_env::JointStateMap,
+    layout: &CommandLayout,
+    steps: &[liayn_bag::convert::AlignedStep],
+    scored: bool,
+    commands: &str,
+) -> anyhow::Result<(Vec<Vec<f64>>, Vec<Vec<f64>>, Vec<f64>)> {
+    let mut observations = Vec::with_capacity(steps.len());
+    let mut actions: Vec<Vec<f64>> = Vec::with_capacity(steps.len() - 1);
+    let mut rewards = Vec::with_capacity(steps.len() - 1);
+    let mut start = [0.0; 2];
+    for (k, s) in steps.iter().enumerate() {
+        observations.push(env.observe_joint_state(map, &s.position, &s.velocity)?);
+        if k > 0 {
+            rewards.push(if scored { env.reward_since(start, &actions[k - 1]) } else { 0.0 });
+        }
+        start = env.step_start();
+        if k + 1 < steps.len() {
+            let command = layout.action_of(&s.command).map_err(|p| anyhow::anyhow!("a command on {commands}: {p}"))?;
+            actions.push(env.action_of_command(&command));
+        }
+    }
+    Ok((observations, actions, rewards))
 }
 
 /// The report's last line: the episodes' lengths, and the actions the policy could not take
