@@ -19,12 +19,13 @@
 //! The command range is the ros2_control `min`/`max` params when given, else the URDF's
 //! limits: `±effort`, `[lower, upper]`, `±velocity`. Meshes MuJoCo cannot read (COLLADA
 //! `.dae`, say) are left out of the visuals with a note; as collision geometry they are
-//! refused, or left out when the task file says `unreadable_collision: drop`.
+//! refused, left out when the task file says `unreadable_collision: drop`, or replaced by
+//! the box of the link's mass and inertia with `inertia_box`.
 
 use std::fmt::Write;
 
 use crate::ros2_control::Hardware;
-use crate::urdf::{Geometry, Joint, JointKind, Link, Pose, Robot, Shape};
+use crate::urdf::{Geometry, Inertial, Joint, JointKind, Link, Pose, Robot, Shape};
 use crate::CommandInterface;
 
 /// How the robot meets the world.
@@ -41,6 +42,8 @@ pub enum Base {
 pub enum Unreadable {
     Refuse,
     Drop,
+    /// The solid box of the link's mass and inertia ([`inertia_box`]), at its inertial frame.
+    InertiaBox,
 }
 
 /// The choices URDF leaves open, from the task file's `robot:` section.
@@ -332,6 +335,14 @@ impl Writer<'_> {
                 Some(shape) => {
                     let _ = writeln!(out, "{indent}<geom{shape}{}/>", placement(&geometry.origin));
                 }
+                None if self.options.unreadable_collision == Unreadable::InertiaBox => {
+                    let inertial = link.inertial.as_ref().ok_or_else(|| {
+                        format!("URDF {}: link {:?}: no <inertial> to size a box from (robot.unreadable_collision: inertia_box)", self.robot.source, link.name)
+                    })?;
+                    let [x, y, z] = inertia_box(inertial);
+                    let _ = writeln!(out, "{indent}<geom type=\"box\" size=\"{x} {y} {z}\"{}/>", placement(&inertial.origin));
+                    self.notes.push(format!("link {:?}: its collision mesh replaced by the box of its inertia, {:.3} x {:.3} x {:.3} m", link.name, 2.0 * x, 2.0 * y, 2.0 * z));
+                }
                 None => continue,
             }
         }
@@ -366,11 +377,13 @@ impl Writer<'_> {
                     }
                     if self.options.unreadable_collision == Unreadable::Refuse {
                         return Err(format!(
-                            "URDF {}: {what}; convert it, or say robot.unreadable_collision: drop",
+                            "URDF {}: {what}; convert it, or say robot.unreadable_collision: drop (or inertia_box)",
                             self.robot.source
                         ));
                     }
-                    self.notes.push(format!("{what}: left out"));
+                    if self.options.unreadable_collision == Unreadable::Drop {
+                        self.notes.push(format!("{what}: left out"));
+                    }
                     return Ok(None);
                 }
                 // One asset per file and scale, however many links use it.
@@ -390,6 +403,17 @@ impl Writer<'_> {
             }
         }))
     }
+}
+
+/// The half sides of the solid box with the link's mass and the diagonal of its inertia
+/// (in the inertial frame; products of inertia left out): `I_xx = m (b^2 + c^2) / 12` and
+/// its two likes, solved for the sides. A side the inertia leaves at or below zero (a
+/// diagonal that breaks the triangle inequality) is 1 mm.
+pub fn inertia_box(inertial: &Inertial) -> [f64; 3] {
+    let [ixx, _, _, iyy, _, izz] = inertial.inertia;
+    let m = inertial.mass.max(f64::MIN_POSITIVE);
+    let side = |a: f64, b: f64, c: f64| (6.0 * (b + c - a) / m).max(1e-6).sqrt() / 2.0;
+    [side(ixx, iyy, izz), side(iyy, ixx, izz), side(izz, ixx, iyy)]
 }
 
 /// ` pos="..." quat="..."` of a pose (each left out when it is the identity).
@@ -575,6 +599,25 @@ mod tests {
         opts.unreadable_collision = Unreadable::Drop;
         let (_, notes) = compile(&robot, &hardware, &opts).unwrap();
         assert!(notes.iter().any(|n| n.contains("base.dae") && n.contains("left out")), "{notes:?}");
+        // inertia_box: the box MuJoCo's own inertia of a solid box gives back.
+        opts.unreadable_collision = Unreadable::InertiaBox;
+        let (mjcf, notes) = compile(&robot, &hardware, &opts).unwrap();
+        assert!(notes.iter().any(|n| n.contains("\"base\"") && n.contains("box of its inertia")), "{notes:?}");
+        let model = MjModel::from_xml_string(&mjcf).unwrap();
+        let base = robot.links.iter().find(|l| l.name == "base").unwrap().inertial.clone().unwrap();
+        let g = (0..model.ngeom() as usize).find(|&g| model.geom_bodyid()[g] == 1 && model.geom_contype()[g] != 0).unwrap();
+        let [a, b, c] = model.geom_size()[g].map(|h| 2.0 * h);
+        let m = base.mass;
+        let want = [m * (b * b + c * c) / 12.0, m * (a * a + c * c) / 12.0, m * (a * a + b * b) / 12.0];
+        let got = [base.inertia[0], base.inertia[3], base.inertia[5]];
+        for (w, g) in want.iter().zip(got) {
+            assert!((w - g).abs() < 1e-9 * g.max(1e-12), "{want:?} {got:?}");
+        }
+        // The tool has no <inertial>: nothing to size its box from.
+        let bare = ARM.replace(r#"<sphere radius="0.02"/>"#, r#"<mesh filename="base.dae"/>"#);
+        let robot_bare = urdf::parse(&bare, "arm.urdf", &dir, &PackagePath::default()).unwrap();
+        let e = compile(&robot_bare, &hardware, &opts).unwrap_err();
+        assert!(e.contains(r#"link "tool": no <inertial> to size a box from"#), "{e}");
         std::fs::remove_dir_all(&dir).ok();
 
         let world = ARM.replace(

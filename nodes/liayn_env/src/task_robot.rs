@@ -17,7 +17,7 @@
 //!   armature: 0.0                # rotor inertia added to every movable joint
 //!   floor: true
 //!   self_collision: true         # false: only the world (the floor) touches the robot
-//!   unreadable_collision: refuse # or drop: a collision mesh MuJoCo cannot read (.dae)
+//!   unreadable_collision: refuse # or drop, or inertia_box: a collision mesh MuJoCo cannot read (.dae)
 //!   target: [0.5, 0.0, 0.4]      # optional: a body `target` on slides target_x/y/z there
 //! ```
 
@@ -74,6 +74,7 @@ enum UnreadableText {
     #[default]
     Refuse,
     Drop,
+    InertiaBox,
 }
 
 #[derive(Deserialize)]
@@ -158,6 +159,7 @@ pub(crate) fn compile(
         unreadable_collision: match text.unreadable_collision {
             UnreadableText::Refuse => Unreadable::Refuse,
             UnreadableText::Drop => Unreadable::Drop,
+            UnreadableText::InertiaBox => Unreadable::InertiaBox,
         },
         target: text.target,
     };
