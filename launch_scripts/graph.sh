@@ -111,17 +111,5 @@ for ((rank = 0; rank < workers; rank++)); do
     sv_start "policy$rank" worker policy --env "$env_name" --rank "$rank" --seed "$seed" \
         --ros-args -r "__ns:=/w$rank" -p "trainers:=$trainers"
 done
-echo "logs in $logs; the learner's evaluations:"
-tail -n +1 -F -s 0.2 "$logs/learner.log" 2>/dev/null --pid "${sv_pid[learner]}" | grep --line-buffered "eval return\|progress:\|summary:\|error" &
-tail_pid=$!
-
-sv_run
-status=$?
-# tail -F --pid ends within 0.2 s of the learner: let it print the learner's last lines
-# (its summary) before the pipe is cut.
-for _ in $(seq 10); do kill -0 "$tail_pid" 2>/dev/null || break; sleep 0.1; done
-kill "$tail_pid" 2>/dev/null
-if [[ $status -eq 0 ]]; then
-    echo "every node ended well; results in $run_dir"
-fi
-exit "$status"
+sv_run_showing_learner "$run_dir"
+exit $?

@@ -57,15 +57,5 @@ if [[ ${LIAYN_STAND_IN:-1} == 1 ]]; then
         --ros-args -p reset_on_end:=false -p publish_clock:=false
 fi
 sv_start robot worker robot --env "$env_name" --seed "$seed" --ros-args -p timing_log:="$run_dir/robot_timing.csv" "$@"
-echo "logs in $logs; the learner's evaluations:"
-tail -n +1 -F -s 0.2 "$logs/learner.log" 2>/dev/null --pid "${sv_pid[learner]}" | grep --line-buffered "eval return\|progress:\|summary:\|error" &
-tail_pid=$!
-
-sv_run
-status=$?
-for _ in $(seq 10); do kill -0 "$tail_pid" 2>/dev/null || break; sleep 0.1; done
-kill "$tail_pid" 2>/dev/null
-if [[ $status -eq 0 ]]; then
-    echo "every node ended well; results in $run_dir"
-fi
-exit "$status"
+sv_run_showing_learner "$run_dir"
+exit $?

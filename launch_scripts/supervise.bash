@@ -250,3 +250,24 @@ sv_run() {
     fi
     return "$sv_status"
 }
+
+# sv_run with the learner's evaluations, progress and summary shown as they come (the
+# learner must have been started as `learner`), and a last line saying where the results
+# are; the script's exit status, as sv_run's. robot.sh and graph.sh end with it.
+sv_run_showing_learner() {  # RUN_DIR
+    local run_dir=$1 tail_pid status
+    echo "logs in $sv_logs; the learner's evaluations:"
+    tail -n +1 -F -s 0.2 "$sv_logs/learner.log" 2>/dev/null --pid "${sv_pid[learner]}" |
+        grep --line-buffered "eval return\|progress:\|summary:\|error" &
+    tail_pid=$!
+    sv_run
+    status=$?
+    # tail -F --pid ends within 0.2 s of the learner: let it print the learner's last lines
+    # (its summary) before the pipe is cut.
+    for _ in $(seq 10); do kill -0 "$tail_pid" 2>/dev/null || break; sleep 0.1; done
+    kill "$tail_pid" 2>/dev/null
+    if [[ $status -eq 0 ]]; then
+        echo "every node ended well; results in $run_dir"
+    fi
+    return "$status"
+}
