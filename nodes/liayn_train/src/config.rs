@@ -1444,7 +1444,28 @@ mod tests {
             {
                 continue;
             }
-            let c = TrainConfig::from_file(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+            // A robot's task file (tasks/robots/..., its URDF from example-robot-data) resolves
+            // from the repository root, where the scripts run: it must be there, and the
+            // rest of the file is checked against a built-in env (tests/python/test_robots.py
+            // compiles the task itself).
+            let text = std::fs::read_to_string(&path).unwrap();
+            let task = text.lines().find_map(|l| l.trim().strip_prefix("env: ")).filter(|e| e.ends_with(".yaml"));
+            let c = match task {
+                Some(task) => {
+                    assert!(dir.join("..").join(task).is_file(), "{name}: env {task} is not in the repository");
+                    TrainConfig::from_ros_args(&RosArgs {
+                        params_files: vec![path.clone()],
+                        params: vec![liayn_ros::ros_args::ParamArg {
+                            node: None,
+                            name: "env".into(),
+                            value: liayn_ros::params::ParamValue::String("Hopper".into()),
+                        }],
+                        ..RosArgs::default()
+                    })
+                }
+                None => TrainConfig::from_file(&path),
+            }
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
             if name.starts_with("td3_") {
                 assert_eq!(c.mode, Mode::TaskReward, "{name}");
             } else {

@@ -113,7 +113,11 @@ impl std::str::FromStr for Perturbation {
                 if n < 2 {
                     return Err(format!("{text:?}: LO:HI:N needs N of 2 or more"));
                 }
-                (0..n).map(|k| lo + (hi - lo) * k as f64 / (n - 1) as f64).collect()
+                // Rounded to 12 significant digits: 0.8, not 0.7999999999999999, in the table.
+                (0..n)
+                    .map(|k| lo + (hi - lo) * k as f64 / (n - 1) as f64)
+                    .map(|v: f64| format!("{v:.11e}").parse().unwrap_or(v))
+                    .collect()
             }
             [lo, hi] => {
                 let (lo, hi) = (number(lo)?, number(hi)?);
@@ -221,9 +225,7 @@ mod tests {
     fn perturbations_parse_as_ranges_counts_and_lists_or_say_what_is_wrong() {
         let p: Perturbation = "mass=0.8:1.2:5".parse().unwrap();
         assert_eq!(p.quantity, Quantity::Mass);
-        for (got, want) in p.values.iter().zip([0.8, 0.9, 1.0, 1.1, 1.2]) {
-            assert!((got - want).abs() < 1e-12);
-        }
+        assert_eq!(p.values, [0.8, 0.9, 1.0, 1.1, 1.2], "the steps as written, not 0.7999999999999999");
         assert_eq!("latency=0:2".parse::<Perturbation>().unwrap().values, [0.0, 1.0, 2.0]);
         assert_eq!("friction=0.7,1.3".parse::<Perturbation>().unwrap().values, [0.7, 1.3]);
         let e = "weight=1:2:3".parse::<Perturbation>().unwrap_err();
