@@ -391,8 +391,12 @@ def test_every_shipped_trainer_file_loads_and_names_a_bag_of_its_env(params_file
         return
     metadata = ROOT / printed["demos"]["path"] / "metadata.yaml"
     assert metadata.is_file(), f"{params_file}: no bag at {metadata.parent}"
-    assert f"liayn_env: {printed['env']}\n" in metadata.read_text(), \
-        f"{params_file}: {metadata.parent.name} was not recorded in {printed['env']}"
+    # A task file records its demonstrations under its `name:`.
+    env = printed["env"]
+    if env.endswith(".yaml"):
+        env = yaml.safe_load((ROOT / env).read_text())["name"]
+    assert f"liayn_env: {env}\n" in metadata.read_text(), \
+        f"{params_file}: {metadata.parent.name} was not recorded in {env}"
 
 
 def test_a_node_starting_logs_no_live_parameter_as_set():

@@ -45,26 +45,29 @@ def summary(text: str) -> dict[str, str]:
 
 def test_the_deployed_expert_drives_the_free_running_simulator(liayn, ros_namespace):
     ns = ros_namespace
-    sim = liayn("sim", "--env", "Hopper", "--policy", "commands", "--rate", "1", "--episodes", "2",
+    sim = liayn("sim", "--env", "Hopper", "--policy", "commands", "--rate", "1", "--episodes", "3",
                 "--ros-args", "-r", f"__ns:={ns}")
     deploy = liayn("deploy", "--env", "Hopper", "--policy", str(ROOT / "experts" / "Hopper"),
                    "--ros-args", "-r", f"__ns:={ns}", "-p", "state_timeout:=0.05")
-    # Two episodes of 1000 steps at 8 ms: 16 s of real time, plus discovery.
+    # Three episodes of 1000 steps at 8 ms: 24 s of real time, plus discovery.
     assert sim.wait(timeout=60) == 0, sim.stderr()
     deploy.interrupt()
     assert deploy.wait(timeout=15) == 0, deploy.stderr()
     s, d = summary(sim.stdout()), summary(deploy.stdout())
     # The first commands arrive after discovery: a few steps with zero torque first.
     assert int(s["rejected_commands"]) == 0 and int(s["steps_before_first_command"]) < 300, s
-    assert int(s["episodes"]) == 2
+    assert int(s["episodes"]) == 3
     # At 125 Hz against an unsynchronised simulator the expert acts on states up to a
     # control period old, a delay that varies with the phase of the two clocks. It hops
     # through most episodes at its lock-step return, but can fall in one (CI saw 1 of 2
     # episodes end at step 441 once; 14 of 14 episodes here held, 8 of them with both cores
     # busy). So: one episode at the expert's lock-step return shows the loop holds the gait,
-    # and neither episode may be a zero-torque collapse (Gymnasium's Hopper-v4 with zero
+    # and neither judged episode may be a zero-torque collapse (Gymnasium's Hopper-v4 with zero
     # action returns 119-149, seeds 0-2), which is what a broken loop gives.
-    returns = [float(r) for r in s["returns"].split(",")]
+    # The first episode is left out, as in docs/robots.md's deployed protocol: it starts
+    # while the two processes are still discovering each other (a clean-clone CI run once
+    # saw it fall at once, 25.5, with the second at 3345.8).
+    returns = [float(r) for r in s["returns"].split(",")][1:]
     report = f"sim: {line_of(sim.stdout())}\ndeploy: {line_of(deploy.stdout())}"
     assert max(returns) > 0.8 * HOPPER_EXPERT_LOCK_STEP, report
     assert min(returns) > ZERO_TORQUE_RETURN_BOUND, report
