@@ -571,8 +571,8 @@ impl Env {
     /// asks for at the current state: the action itself, or for a delta action the driven
     /// joints' positions plus `action x max_delta`, kept within the actuators' ranges. A controller
     /// that has just observed a joint state ([`observe_joint_state`](Env::observe_joint_state))
-    /// gets the command to send for it.
-    /// Borrows `action` where it is the command (no allocation on the step path).
+    /// gets the command to send for it. Borrows `action` where it is the command (no
+    /// allocation on the step path).
     pub fn command_of_action<'a>(&self, action: &'a [f64]) -> Cow<'a, [f64]> {
         let Some(delta) = self.task.task().delta_action() else {
             return Cow::Borrowed(action);
