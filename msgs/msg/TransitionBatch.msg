@@ -26,3 +26,7 @@ bool[] terminated           # s'_i is terminal: the TD target does not bootstrap
 bool[] truncated            # the episode ends after row i though s'_i is not terminal
                             # (a time-out, or the absorbing self-loop (s_abs, 0, s_abs))
 bool[] absorbing            # s'_i is the absorbing state s_abs (both rows of a wrapped failure)
+float32[] latency           # per row, seconds from s_i's source timestamp (its publisher's stamp)
+                            # to a_i's command being sent: what the robot's state had aged by when
+                            # the action reached it (`liayn robot`; the absorbing self-loop repeats
+                            # its failure's). Empty: not measured (a lock-step simulator's worker)

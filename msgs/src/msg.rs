@@ -90,6 +90,7 @@ ros_message! {
         pub terminated: Vec<bool>,
         pub truncated: Vec<bool>,
         pub absorbing: Vec<bool>,
+        pub latency: Vec<f32>,
     }
 }
 

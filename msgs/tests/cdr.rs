@@ -288,6 +288,7 @@ fn transition_batch() {
         terminated: vec![false, true],
         truncated: vec![false, false],
         absorbing: vec![false, false],
+        latency: vec![0.004, 0.0125],
     };
     let mut e = Cdr::default();
     e.header(1, 0, "")
@@ -303,7 +304,8 @@ fn transition_batch() {
         .f32s(&[3.0, 4.0, 5.0, 6.0])
         .bools(&[false, true])
         .bools(&[false, false])
-        .bools(&[false, false]);
+        .bools(&[false, false])
+        .f32s(&[0.004, 0.0125]);
     check(&msg, &e.0);
     assert_eq!(msg.rows(), 2);
 }

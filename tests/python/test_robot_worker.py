@@ -3,16 +3,20 @@ client library on Fast DDS) as the robot: its joint states at 250 Hz, its
 `std_srvs/srv/Trigger` reset service, and its command topic; a real `liayn learner` takes
 the worker's transitions. Shown here: resets through the robot's service after a fall, the
 transitions reaching the learner, the watchdog's safe command within two control periods of
-the states stopping, the e-stop's within one period, and a human taking over on `teleop`.
+the states stopping, the e-stop's within one period, a human taking over on `teleop`, and
+the reset routine's move home on the Panda.
 
 Run after `cargo build --release --workspace --bins`.
 """
 
 from __future__ import annotations
 
+import sysconfig
 import threading
 import time
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import ROOT
@@ -293,3 +297,74 @@ def test_a_killed_robot_or_learner_costs_seconds_and_no_replay(liayn, ros, ros_n
     # Every env step the worker took is in the learner's replay, once.
     assert int(ln["env_steps"]) == int(w["env_steps"]), (w, ln)
     assert int(ln["refused_batches"]) == 0, ln
+
+
+ERD = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share" / "example-robot-data"
+PANDA_ARM = [f"panda_joint{i}" for i in range(1, 8)]
+# tasks/robots/panda.yaml's start pose (its "ready" pose); the target's slides are not driven.
+PANDA_HOME = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
+
+
+def test_the_reset_routine_moves_the_panda_home_at_its_speed(liayn, ros, ros_namespace, tmp_path, monkeypatch):  # noqa: F811
+    """`reset: routine` on the Panda compiled from its URDF, `liayn sim` in real time as the
+    robot (no reset service used): after each short episode the worker moves the arm's
+    seven joints home at `reset_speed`, and the next episode begins there. Read
+    independently from the robot's own joint states (rclpy). The learner also reports the
+    state-to-command latency that the worker's transitions carried."""
+    from sensor_msgs.msg import JointState
+
+    if not ERD.is_dir():
+        pytest.fail(f"example-robot-data is not installed at {ERD}: run launch_scripts/setup.sh")
+    monkeypatch.setenv("EXAMPLE_ROBOT_DATA", str(ERD))
+    ns, task, speed, tolerance = ros_namespace, str(ROOT / "tasks" / "robots" / "panda.yaml"), 1.0, 0.05
+    states: list[tuple[float, list[float], list[float]]] = []
+
+    def take(msg) -> None:
+        idx = [msg.name.index(j) for j in PANDA_ARM]
+        states.append((time.monotonic(), [msg.position[i] for i in idx], [msg.velocity[i] for i in idx]))
+
+    ros.create_subscription(JointState, f"{ns}/joint_states", take, 100)
+    learner = liayn("learner", "--run-dir", str(tmp_path / "run"), "--ros-args",
+                    "--params-file", str(ROOT / "params" / "sam_online_panda.yaml"),
+                    "-p", "total_env_steps:=1000000", "-p", "eval.every:=1000000",
+                    "-p", "wall_clock_hours:=0.0", tag="learner")
+    liayn("sim", "--env", task, "--policy", "commands", "--rate", "1", "--ros-args", "-r", f"__ns:={ns}",
+          "-p", "reset_on_end:=false", "-p", "publish_clock:=false", tag="sim")
+    worker = liayn("robot", "--env", task, "--ros-args", "-r", f"__ns:={ns}", "-p", "reset:=routine",
+                   "-p", f"reset_speed:={speed}", "-p", f"reset_tolerance:={tolerance}",
+                   "-p", "max_episode_steps:=25", tag="robot")
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and worker.stderr().count("home after") < 4:
+        ros.spin_until(lambda: False, 0.05)
+    worker.interrupt()
+    assert worker.wait(timeout=15) == 0, worker.stderr()[-3000:]
+    learner.interrupt()
+    assert learner.wait(timeout=30) == 0, learner.stderr()[-3000:]
+    homes = worker.stderr().count("home after")
+    assert homes >= 4, worker.stderr()[-3000:]
+    assert "not home within" not in worker.stderr(), worker.stderr()[-3000:]
+
+    # From the robot's joint states: the arm is home (every joint within the tolerance, at
+    # rest) again and again, each time after an excursion away from it (an episode of
+    # random actions, before the first actor, or the actor's).
+    q = np.array([s[1] for s in states])
+    v = np.array([s[2] for s in states])
+    t = np.array([s[0] for s in states])
+    off = np.abs(q - np.array(PANDA_HOME)).max(axis=1)
+    at_home = (off <= tolerance) & (np.abs(v).max(axis=1) <= tolerance)
+    arrivals = [i for i in range(1, len(q)) if at_home[i] and not at_home[i - 1] and off[:i].max() > 0.1]
+    assert len(arrivals) >= 3, (len(arrivals), off.max())
+    # On the way home no joint moves faster than reset_speed (plus a servo's overshoot):
+    # the last 0.3 s before each arrival, which is all routine.
+    for i in arrivals:
+        window = (t > t[i] - 0.3) & (t <= t[i])
+        fastest = np.abs(v[window]).max()
+        print(f"arrival at {t[i] - t[0]:.2f} s: fastest joint on the way in {fastest:.3f} rad/s")
+        assert fastest <= 1.3 * speed, fastest
+
+    w, ln = summary(worker.stdout()), summary(learner.stdout())
+    print(f"worker: {w}\nlearner: {ln}")
+    assert int(w["reset_retries"]) == 0 and int(w["resets"]) >= homes, w
+    # Every transition the learner took carried its latency: a few ms here.
+    latency, worst = float(ln["transition_latency_mean_ms"]), float(ln["transition_latency_max_ms"])
+    assert 0.0 < latency < 50.0 and latency <= worst, ln

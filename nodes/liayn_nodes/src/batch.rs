@@ -122,6 +122,16 @@ pub fn rows_of(
             return Err(err(format!("`{name}`[{i}] is {}", values[i])));
         }
     }
+    // Measured by a robot worker (one per row), or not at all.
+    if !batch.latency.is_empty() && batch.latency.len() != rows {
+        return Err(err(format!(
+            "`latency` has {} values, expected {rows} (one per row) or none",
+            batch.latency.len()
+        )));
+    }
+    if let Some(i) = batch.latency.iter().position(|x| !(x.is_finite() && *x >= 0.0)) {
+        return Err(err(format!("`latency`[{i}] is {}, not a number of seconds >= 0", batch.latency[i])));
+    }
     Ok((0..rows)
         .map(|i| Transition {
             obs: batch.obs[i * obs_dim..(i + 1) * obs_dim].to_vec(),
@@ -216,6 +226,14 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("`absorbing`"));
+        // A latency per row, or none; never negative.
+        let mut timed = good.clone();
+        timed.latency = vec![0.012];
+        assert!(rows_of(&timed, 2, 1).is_ok());
+        timed.latency = vec![0.012, 0.01];
+        assert!(rows_of(&timed, 2, 1).unwrap_err().to_string().contains("`latency` has 2 values, expected 1"));
+        timed.latency = vec![-0.5];
+        assert!(rows_of(&timed, 2, 1).unwrap_err().to_string().contains("`latency`[0] is -0.5"));
         let mut nan = good;
         nan.action[0] = f32::NAN;
         assert!(rows_of(&nan, 2, 1)

@@ -179,6 +179,8 @@ pub struct Feed {
     /// Rows a human demonstrated (a robot worker under teleoperation), added to D's
     /// demonstrations.
     pub demonstration_rows: u64,
+    /// The state-to-command latency of the transitions that carry one (a robot worker's).
+    pub latency: crate::control_loop::Stat,
 }
 
 impl Feed {
@@ -211,6 +213,7 @@ impl Feed {
             refused: 0,
             duplicates: 0,
             demonstration_rows: 0,
+            latency: Default::default(),
         }
     }
 
@@ -433,6 +436,9 @@ impl Feed {
         }
         if receipt.late {
             tracing::debug!("{topic}: batch {} of worker {rank}, re-sent, taken", batch.sequence);
+        }
+        for &l in &batch.latency {
+            self.latency.add(f64::from(l));
         }
         trainer.receive_rows(rank, &rows, receipt.new_env_steps)?;
         Ok(())

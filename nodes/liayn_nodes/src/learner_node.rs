@@ -99,6 +99,10 @@ pub struct LearnerSummary {
     pub refused_batches: u64,
     /// Rows a human demonstrated (robot workers under teleoperation), added to D's.
     pub demonstration_rows: u64,
+    /// The state-to-command latency of the transitions that carried one (a robot
+    /// worker's), seconds; NaN when none did.
+    pub latency_mean_s: f64,
+    pub latency_max_s: f64,
     pub evaluations: u64,
     pub last_return: Option<f64>,
     pub actor_version: u64,
@@ -109,12 +113,16 @@ pub struct LearnerSummary {
 impl LearnerSummary {
     pub fn line(&self) -> String {
         format!(
-            "summary: iterations={} env_steps={} batches={} refused_batches={} demonstration_rows={} evaluations={} actor_version={} max_staleness={} last_return={}",
+            "summary: iterations={} env_steps={} batches={} refused_batches={} demonstration_rows={} \
+             transition_latency_mean_ms={:.3} transition_latency_max_ms={:.3} evaluations={} actor_version={} \
+             max_staleness={} last_return={}",
             self.iterations,
             self.env_steps,
             self.batches,
             self.refused_batches,
             self.demonstration_rows,
+            self.latency_mean_s * 1e3,
+            self.latency_max_s * 1e3,
             self.evaluations,
             self.actor_version,
             self.max_staleness,
@@ -321,6 +329,8 @@ impl Role for LearnerRole {
             batches: shared.batches,
             refused_batches: shared.refused_batches,
             demonstration_rows: shared.demonstration_rows,
+            latency_mean_s: shared.latency.mean(),
+            latency_max_s: shared.latency.max(),
             ..self.summary
         })
     }

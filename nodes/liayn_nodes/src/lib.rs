@@ -17,6 +17,7 @@
 //! | [`policy_trainer_node`] | the policy trainer: actor steps against the critic trainer's critic, actor and actor target out |
 //! | [`deploy_node`] | a trained policy as a controller on the control loop |
 //! | [`robot_node`] | a learning rollout worker on the control loop: SAM on the robot, in real time |
+//! | [`reset_routine`] | the robot worker's move home at a bounded speed (`reset: routine`), pure |
 //! | [`policy_node`] | the policy node: lock-step with a simulator, transitions out, actor in |
 //! | [`sim_node`] | the MuJoCo simulator node, lock-step or free-running, on any transport |
 //! | [`random_agent`] | a node answering each step with a uniform random action |
@@ -34,6 +35,7 @@ pub mod deploy_node;
 pub mod policy_node;
 pub mod policy_trainer_node;
 pub mod random_agent;
+pub mod reset_routine;
 pub mod robot_node;
 pub mod sim_node;
 pub mod trainer_node;

@@ -3,7 +3,7 @@
 //! | topic / service | type | QoS kind | |
 //! |---|---|---|---|
 //! | `joint_states`, `commands`, `/diagnostics` | see [`crate::control_loop`] | | the robot's states in, commands out, at the control rate |
-//! | `/transitions` | `liayn_msgs/TransitionBatch` | Stream | out, to the learner, as a policy node's |
+//! | `/transitions` | `liayn_msgs/TransitionBatch` | Stream | out, to the learner, as a policy node's, with each row's state-to-command latency |
 //! | `/weights/actor` | `liayn_msgs/Weights` | Latest | in, the newest actor ([`crate::explorer`]) |
 //! | `estop` | `std_msgs/Bool` | Events (volatile: any publisher matches) | in: `true` stops the policy's commands (the safe command holds), `false` releases |
 //! | `reset_done` | `std_msgs/Bool` | Events | in, `reset: operator`: the operator says the robot is back at its start |
@@ -32,9 +32,15 @@
 //! - `operator`: says on `/diagnostics` and in the log that the robot needs a reset and
 //!   waits for `true` on `reset_done` (`ros2 topic pub --once /reset_done std_msgs/msg/Bool
 //!   "{data: true}"`);
+//! - `routine`: moves the driven joints to `reset_home` (the task's start pose unless
+//!   given) at `reset_speed`, through the safety layer, and begins the next episode once
+//!   they are there and at rest ([`crate::reset_routine`]): an arm on a position or
+//!   velocity controller. What the joints cannot reach (a target, an object) stays where
+//!   it is;
 //! - `none`: begins the next episode at once (a robot that resets itself).
 //!
-//! A call not answered within `reset_timeout` is made again. A start state farther than
+//! A call not answered within `reset_timeout` is made again; a routine not home within
+//! its move's time plus `reset_timeout` begins again from where the joints are. A start state farther than
 //! `start_tolerance` (in any observation entry) from the task's nominal start is logged and
 //! counted: it is outside the reset distribution the task describes.
 //!
@@ -66,6 +72,7 @@ use crate::batch::{batch_of, BatchOrigin};
 use crate::control_loop::{self, wall_nanos, Brain, ControlConfig, ControlSummary, Held, Observed, Sent, Stat};
 use crate::explorer::{Explorer, ACTOR_SET};
 use crate::policy_node::PolicyConfig;
+use crate::reset_routine::{ResetRoutine, RoutineStep};
 
 pub const NODE_NAME: &str = "robot";
 
@@ -87,7 +94,25 @@ pub fn declarations() -> Vec<ParamDecl> {
             "reset",
             ParamValue::String("service".into()),
             "how an episode's reset happens: service (call reset_service), operator (wait for \
-             true on reset_done) or none (the robot resets itself)",
+             true on reset_done), routine (move the driven joints to reset_home at reset_speed) \
+             or none (the robot resets itself)",
+        ),
+        ParamDecl::new(
+            "reset_home",
+            ParamValue::DoubleArray(Vec::new()),
+            "reset: routine: the home pose, one position per command joint (command_joints \
+             order); empty: the task's start pose",
+        ),
+        ParamDecl::new(
+            "reset_speed",
+            ParamValue::Double(0.5),
+            "reset: routine: the most any joint moves per second on its way home (rad/s or m/s)",
+        ),
+        ParamDecl::new(
+            "reset_tolerance",
+            ParamValue::Double(0.05),
+            "reset: routine: home is within this of the home pose (rad or m) and slower than \
+             this per second, in every driven joint",
         ),
         ParamDecl::new(
             "reset_service",
@@ -151,6 +176,7 @@ pub fn declarations() -> Vec<ParamDecl> {
 pub enum ResetMode {
     Service,
     Operator,
+    Routine,
     None,
 }
 
@@ -162,6 +188,10 @@ pub struct RobotConfig {
     pub reset: ResetMode,
     pub reset_service: String,
     pub reset_timeout: Duration,
+    /// `reset: routine`: command order; empty: the task's start pose.
+    pub reset_home: Vec<f64>,
+    pub reset_speed: f64,
+    pub reset_tolerance: f64,
     pub max_episode_steps: u64,
     pub noise_bound: Option<f64>,
     pub start_tolerance: f64,
@@ -181,8 +211,26 @@ impl RobotConfig {
             reset: match p.get_str("reset") {
                 "service" => ResetMode::Service,
                 "operator" => ResetMode::Operator,
+                "routine" => ResetMode::Routine,
                 "none" => ResetMode::None,
-                _ => return Err(p.invalid("reset", "must be service, operator or none")),
+                _ => return Err(p.invalid("reset", "must be service, operator, routine or none")),
+            },
+            reset_home: p.get_doubles("reset_home").to_vec(),
+            reset_speed: match non_negative("reset_speed")? {
+                0.0 => return Err(p.invalid("reset_speed", "must be > 0")),
+                v => match control.velocity_limit {
+                    Some(limit) if v > limit => {
+                        return Err(p.invalid(
+                            "reset_speed",
+                            format!("must not exceed velocity_limit ({limit}): the move home would trip the envelope"),
+                        ))
+                    }
+                    _ => v,
+                },
+            },
+            reset_tolerance: match non_negative("reset_tolerance")? {
+                0.0 => return Err(p.invalid("reset_tolerance", "must be > 0")),
+                t => t,
             },
             reset_service: p.get_str("reset_service").to_string(),
             reset_timeout: match non_negative("reset_timeout")? {
@@ -214,18 +262,30 @@ enum Phase {
     NeedsReset,
     /// A reset asked at `asked_ns` (wall clock); `answered`: the robot said it is done.
     Resetting { asked_ns: i64, since: Instant, answered: bool },
-    /// An episode: its env steps so far, the observation of this tick and the action sent at
-    /// the last one.
-    Running { steps: u64, last: Option<(Vec<f64>, Vec<f64>, bool)> },
+    /// An episode: its env steps so far, and the last tick's observation and what was sent
+    /// at it.
+    Running { steps: u64, last: Option<Acted> },
 }
 
-/// One transition as the worker sent it: `(s, a, s')`, and whether a human acted.
+/// A tick's observation, the action sent at it, whether a human's, and the seconds from
+/// the state's source timestamp to the action being handed to the command publisher.
+#[derive(Debug, Clone, PartialEq)]
+struct Acted {
+    s: Vec<f64>,
+    a: Vec<f64>,
+    human: bool,
+    latency: f32,
+}
+
+/// One transition as the worker sent it: `(s, a, s')`, whether a human acted, and its
+/// state-to-command latency.
 #[derive(Debug, Clone, PartialEq)]
 struct Step {
     s: Vec<f64>,
     a: Vec<f64>,
     s2: Vec<f64>,
     human: bool,
+    latency: f32,
 }
 
 /// One episode's timing, for the timing log.
@@ -299,6 +359,63 @@ pub struct RobotCounts {
     pub actor_version: u64,
 }
 
+/// `reset: routine`: the move home, the driven joints' places among the env's joints, and
+/// how long the move in progress may take before it begins again.
+struct HomeMove {
+    routine: ResetRoutine,
+    joints: Vec<usize>,
+    patience: Option<Duration>,
+}
+
+/// Where a move home is at a tick.
+enum Homing {
+    Moving(Vec<f64>),
+    Home,
+    GaveUp,
+}
+
+/// The move home of `reset: routine`: to `reset_home`, or to the task's start pose
+/// (`start_pose`, one position per env joint).
+fn plan_home_move(env: &liayn_env::Env, layout: &liayn_env::CommandLayout, config: &RobotConfig, start_pose: &[f64]) -> anyhow::Result<HomeMove> {
+    let names = env.joint_names();
+    let joints = env
+        .actuator_joint_names()
+        .into_iter()
+        .zip(env.actuator_names())
+        .map(|(joint, actuator)| {
+            joint.and_then(|j| names.iter().position(|n| *n == j)).ok_or_else(|| {
+                anyhow::anyhow!("reset: routine: the actuator {actuator} drives no hinge or slide joint to move home")
+            })
+        })
+        .collect::<anyhow::Result<Vec<usize>>>()?;
+    let home: Vec<f64> = if config.reset_home.is_empty() {
+        joints.iter().map(|&i| start_pose[i]).collect()
+    } else {
+        layout
+            .action_of(&config.reset_home)
+            .map_err(|problem| anyhow::anyhow!("parameter reset_home: {problem}"))?
+    };
+    let (low, high) = env.command_bounds();
+    for (k, &h) in home.iter().enumerate() {
+        if !(low[k]..=high[k]).contains(&h) {
+            anyhow::bail!(
+                "parameter reset_home: {} at {h} is outside its command range [{}, {}]",
+                names[joints[k]],
+                low[k],
+                high[k]
+            );
+        }
+    }
+    let interface = config
+        .control
+        .task
+        .task_file_info()
+        .map_or(liayn_env::CommandInterface::Effort, |i| i.command_interface);
+    let routine = ResetRoutine::new(home, config.reset_speed, config.reset_tolerance, config.control.period, interface)
+        .map_err(anyhow::Error::msg)?;
+    Ok(HomeMove { routine, joints, patience: None })
+}
+
 /// The learning brain of the loop.
 struct RobotBrain<'c> {
     config: &'c RobotConfig,
@@ -308,6 +425,7 @@ struct RobotBrain<'c> {
     estop_topic: Subscription<Bool>,
     reset_done: Subscription<Bool>,
     reset_client: Option<TriggerClient>,
+    home_move: Option<HomeMove>,
     live: Option<LiveParams>,
     estop_param: bool,
     estop_topic_value: bool,
@@ -320,6 +438,8 @@ struct RobotBrain<'c> {
     /// human's command acts at it.
     current: Option<Vec<f64>>,
     current_human: bool,
+    /// The source timestamp of this tick's state (ns).
+    current_stamp_ns: i64,
     /// Teleoperation: the commands' layout, the newest command (as an action) and when it
     /// came.
     layout: liayn_env::CommandLayout,
@@ -330,6 +450,8 @@ struct RobotBrain<'c> {
     human_queue: Vec<Transition>,
     human_sequence: u64,
     queue: Vec<Transition>,
+    /// One per row of `queue`.
+    queue_latency: Vec<f32>,
     since_batch: u64,
     outbox: std::collections::VecDeque<TransitionBatch>,
     /// Sent batches, the last `resend_window` env steps of them.
@@ -367,6 +489,7 @@ impl RobotBrain<'_> {
         if step.human {
             self.human_queue.extend(rows.iter().cloned());
         }
+        self.queue_latency.extend(std::iter::repeat_n(step.latency, rows.len()));
         self.queue.extend(rows);
         self.counts.env_steps += 1;
         self.since_batch += 1;
@@ -398,7 +521,8 @@ impl RobotBrain<'_> {
             w.absorbing,
             Time::from_nanos(wall_nanos()),
         ) {
-            Ok(b) => {
+            Ok(mut b) => {
+                b.latency = std::mem::take(&mut self.queue_latency);
                 self.outbox.push_back(b);
                 self.sequence += 1;
                 if self.outbox.len() > OUTBOX_LIMIT {
@@ -413,6 +537,7 @@ impl RobotBrain<'_> {
             Err(e) => tracing::error!("{e}"),
         }
         self.queue.clear();
+        self.queue_latency.clear();
         self.since_batch = 0;
         // Out at once (a failure is returned by the next tick's poll).
         let _ = self.send();
@@ -587,6 +712,12 @@ impl RobotBrain<'_> {
                     self.reset_done.topic()
                 );
             }
+            ResetMode::Routine => {
+                if let Some(m) = &mut self.home_move {
+                    m.routine.start();
+                    m.patience = None;
+                }
+            }
             ResetMode::None => {}
         }
         self.counts.resets += 1;
@@ -595,6 +726,33 @@ impl RobotBrain<'_> {
             since: Instant::now(),
             answered: self.config.reset == ResetMode::None,
         };
+    }
+
+    /// One tick of the move home at `state`; begun again when it takes longer than the
+    /// move's time at `reset_speed` plus `reset_timeout`.
+    fn move_home(&mut self, state: &Observed<'_>, since: Instant) -> Homing {
+        let timeout = self.config.reset_timeout;
+        let m = self.home_move.as_mut().expect("reset: routine has its move");
+        let pick = |all: Vec<f64>| m.joints.iter().map(|&i| all[i]).collect::<Vec<f64>>();
+        let (q, v) = (pick(state.env.joint_positions()), pick(state.env.joint_velocities()));
+        let patience = *m.patience.get_or_insert_with(|| m.routine.duration_from(&q) + timeout);
+        match m.routine.step(&q, &v) {
+            RoutineStep::Home => {
+                tracing::info!(
+                    "home after {:.2} s (the move's time at reset_speed: {:.2} s)",
+                    since.elapsed().as_secs_f64(),
+                    (patience - timeout).as_secs_f64()
+                );
+                Homing::Home
+            }
+            RoutineStep::Move(_) if since.elapsed() > patience => {
+                self.counts.reset_retries += 1;
+                tracing::warn!("not home within {patience:?}; moving home again from where the joints are");
+                self.ask_reset();
+                Homing::GaveUp
+            }
+            RoutineStep::Move(command) => Homing::Moving(state.env.action_of_command(&command)),
+        }
     }
 
     /// Begins an episode at `obs`.
@@ -653,15 +811,26 @@ impl<'c> RobotBrain<'c> {
             },
             _ => None,
         };
-        // The centre of the task's reset distribution: the mean of 32 start observations.
+        // The centre of the task's reset distribution: the mean of 32 start observations
+        // (and of the joints' positions, the routine's home).
         let mut env = liayn_env::Env::with_task(&config.control.task, 0)?;
         let mut nominal_start = vec![0.0; config.worker.explorer.obs_dim];
+        let mut start_pose = vec![0.0; env.joint_names().len()];
         const STARTS: usize = 32;
         for _ in 0..STARTS {
             for (m, o) in nominal_start.iter_mut().zip(env.reset()) {
                 *m += o / STARTS as f64;
             }
+            for (m, q) in start_pose.iter_mut().zip(env.joint_positions()) {
+                *m += q / STARTS as f64;
+            }
         }
+        let layout = liayn_env::CommandLayout::new(&env, &config.control.command_joints)
+            .map_err(|problem| anyhow::anyhow!("parameter command_joints: {problem}"))?;
+        let home_move = match config.reset {
+            ResetMode::Routine => Some(plan_home_move(&env, &layout, config, &start_pose)?),
+            _ => None,
+        };
         Ok(RobotBrain {
             config,
             explorer,
@@ -672,6 +841,7 @@ impl<'c> RobotBrain<'c> {
             estop_topic: t.subscription::<Bool>("estop", QosKind::Events)?,
             reset_done: t.subscription::<Bool>("reset_done", QosKind::Events)?,
             reset_client,
+            home_move,
             live: t.live_parameters(),
             estop_param: config.estop,
             estop_topic_value: false,
@@ -680,8 +850,8 @@ impl<'c> RobotBrain<'c> {
             held_back: None,
             current: None,
             current_human: false,
-            layout: liayn_env::CommandLayout::new(&env, &config.control.command_joints)
-                .map_err(|problem| anyhow::anyhow!("parameter command_joints: {problem}"))?,
+            current_stamp_ns: 0,
+            layout,
             teleop: t.subscription::<Float64MultiArray>("teleop", QosKind::Events)?,
             human: None,
             human_active: false,
@@ -689,6 +859,7 @@ impl<'c> RobotBrain<'c> {
             human_queue: Vec::new(),
             human_sequence: 0,
             queue: Vec::new(),
+            queue_latency: Vec::new(),
             since_batch: 0,
             outbox: Default::default(),
             history: Default::default(),
@@ -797,7 +968,14 @@ impl Brain for RobotBrain<'_> {
         if self.phase == Phase::NeedsReset {
             self.ask_reset();
         }
-        if let Phase::Resetting { asked_ns, since, answered } = self.phase.clone() {
+        if let Phase::Resetting { asked_ns, since, mut answered } = self.phase.clone() {
+            if self.config.reset == ResetMode::Routine && !answered {
+                match self.move_home(state, since) {
+                    Homing::Moving(action) => return Ok(Ok(action)),
+                    Homing::GaveUp => return Ok(Err(Held::warn("the move home took too long: beginning it again"))),
+                    Homing::Home => answered = true,
+                }
+            }
             // After a reset by the robot, the first state it stamped after the call; a robot
             // that resets itself goes on at once.
             let fresh = self.config.reset == ResetMode::None || state.stamped_ns > asked_ns;
@@ -809,6 +987,7 @@ impl Brain for RobotBrain<'_> {
                 }
                 return Ok(Err(Held::ok(match self.config.reset {
                     ResetMode::Operator => format!("waiting for the operator's reset ({})", self.reset_done.topic()),
+                    ResetMode::Routine => "moving home".to_string(),
                     _ => "resetting".to_string(),
                 })));
             }
@@ -824,10 +1003,10 @@ impl Brain for RobotBrain<'_> {
         let Phase::Running { steps, last } = &mut self.phase else {
             unreachable!("every phase but running returned above");
         };
-        if let Some((s, a, human)) = last.take() {
+        if let Some(Acted { s, a, human, latency }) = last.take() {
             *steps += 1;
             let steps = *steps;
-            let t = Step { s, a, s2: state.obs.to_vec(), human };
+            let t = Step { s, a, s2: state.obs.to_vec(), human, latency };
             let end = if state.terminated {
                 Some((true, false))
             } else if steps >= self.config.max_episode_steps {
@@ -861,6 +1040,7 @@ impl Brain for RobotBrain<'_> {
             }
         }
         self.current = Some(state.obs.to_vec());
+        self.current_stamp_ns = state.stamped_ns;
         if let Some(action) = self.human_action() {
             // A human has taken over: their command, no noise (the safety layer still
             // applies).
@@ -878,8 +1058,9 @@ impl Brain for RobotBrain<'_> {
     fn sent(&mut self, sent: Sent<'_>) {
         match sent {
             Sent::Action(a) => {
-                if let (Some(obs), Phase::Running { last, .. }) = (self.current.take(), &mut self.phase) {
-                    *last = Some((obs, a.to_vec(), self.current_human));
+                if let (Some(s), Phase::Running { last, .. }) = (self.current.take(), &mut self.phase) {
+                    let latency = ((wall_nanos() - self.current_stamp_ns) as f64 * 1e-9).max(0.0) as f32;
+                    *last = Some(Acted { s, a: a.to_vec(), human: self.current_human, latency });
                 }
             }
             Sent::SafeForState => {
@@ -906,6 +1087,7 @@ impl Brain for RobotBrain<'_> {
         vec![
             kv("phase", match &self.phase {
                 Phase::WaitingForLearner => "waiting for a learner".into(),
+                Phase::Resetting { answered: false, .. } if self.config.reset == ResetMode::Routine => "moving home".into(),
                 Phase::NeedsReset | Phase::Resetting { .. } => "resetting".into(),
                 Phase::Running { steps, .. } => format!("episode {} step {steps}", c.episodes),
             }),
@@ -1029,7 +1211,14 @@ mod tests {
         assert_eq!(c.worker.max_lead_steps, 0, "a robot worker never waits for the learner");
         assert_eq!(c.noise_bound, None);
         let e = RobotConfig::from_params(&params(&["reset:=magic"])).unwrap_err();
-        assert!(e.to_string().contains("service, operator or none"), "{e}");
+        assert!(e.to_string().contains("service, operator, routine or none"), "{e}");
+        let e = RobotConfig::from_params(&params(&["reset:=routine", "velocity_limit:=1.0", "reset_speed:=2.0"])).unwrap_err();
+        assert!(e.to_string().contains("velocity_limit"), "{e}");
+        // A routine cannot move a motor-driven robot home: refused when the worker opens.
+        let config = RobotConfig::from_params(&params(&["reset:=routine"])).unwrap();
+        let mut t = node(&Bus::new(), "robot");
+        let e = RobotBrain::open(&mut t, &config).err().expect("refused").to_string();
+        assert!(e.contains("take effort"), "{e}");
     }
 
     /// A standing hopper's observation (healthy), and one that fell (its torso low).
@@ -1093,6 +1282,12 @@ mod tests {
         }
         assert_eq!(rows.iter().map(|b| b.terminated.len()).sum::<usize>(), 5, "{rows:?}");
         assert_eq!(rows.last().unwrap().env_steps, 5);
+        // Each row carries the seconds from its state's stamp to its command (here the
+        // brain's own compute).
+        for b in &rows {
+            assert_eq!(b.latency.len(), b.terminated.len(), "{b:?}");
+            assert!(b.latency.iter().all(|&l| (0.0..1.0).contains(&l)), "{:?}", b.latency);
+        }
         let all_obs: Vec<f32> = rows.iter().flat_map(|b| b.obs.clone()).collect();
         let all_next: Vec<f32> = rows.iter().flat_map(|b| b.next_obs.clone()).collect();
         let all_actions: Vec<f32> = rows.iter().flat_map(|b| b.action.clone()).collect();

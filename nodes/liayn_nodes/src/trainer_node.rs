@@ -129,6 +129,8 @@ pub struct TrainerNodeSummary {
     pub refused_batches: u64,
     /// Rows a human demonstrated, added to D's demonstrations.
     pub demonstration_rows: u64,
+    /// The state-to-command latency the transitions carried (robot workers').
+    pub latency: crate::control_loop::Stat,
     /// The last weights version sent.
     pub version: u64,
     /// The role's own counters (the policy trainer's `actor_steps`).
@@ -157,6 +159,7 @@ impl TrainerNodeSummary {
             batches: feed.batches,
             refused_batches: feed.refused,
             demonstration_rows: feed.demonstration_rows,
+            latency: feed.latency.clone(),
             version,
             counters,
         }

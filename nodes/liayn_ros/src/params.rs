@@ -653,6 +653,13 @@ impl Params {
         }
     }
 
+    pub fn get_doubles(&self, key: &str) -> &[f64] {
+        match self.value(key) {
+            ParamValue::DoubleArray(v) => v,
+            other => panic!("parameter `{key}` is declared as {}", other.param_type()),
+        }
+    }
+
     pub fn get_strings(&self, key: &str) -> &[String] {
         match self.value(key) {
             ParamValue::StringArray(v) => v,
@@ -676,7 +683,6 @@ impl Params {
         }
     }
 
-    /// A non-negative integer parameter as `u64`.
     /// A double parameter that must be finite and >= 0 (seconds, rates, tolerances).
     pub fn get_non_negative(&self, key: &str) -> Result<f64, ParamError> {
         let x = self.get_f64(key);
@@ -687,11 +693,11 @@ impl Params {
         }
     }
 
+    /// A non-negative integer parameter as `u64`.
     pub fn get_u64(&self, key: &str) -> Result<u64, ParamError> {
         u64::try_from(self.get_i64(key)).map_err(|_| self.invalid(key, "must be >= 0"))
     }
 
-    /// Every parameter with its value, in name order (to declare them to ROS).
     /// The parameters settable while the node runs, with their checks.
     pub fn live(&self) -> BTreeMap<&'static str, LiveCheck> {
         self.decls
@@ -700,6 +706,7 @@ impl Params {
             .collect()
     }
 
+    /// Every parameter with its value, in name order (to declare them to ROS).
     pub fn iter(&self) -> impl Iterator<Item = (&'static str, &ParamValue)> {
         self.values.iter().map(|(k, (v, _))| (*k, v))
     }
