@@ -105,6 +105,7 @@
 //! read it with [`Env::free_joint`].
 
 mod commands;
+pub mod controller_manager;
 pub mod dynamics;
 mod env;
 mod error;

@@ -66,6 +66,12 @@ struct ControlText {
     /// What `liayn deploy` holds the actuators at when it cannot act (one value per action
     /// entry); default: zero effort or velocity, the last measured positions.
     safe_command: Option<Vec<f64>>,
+    /// The robot's controller_manager parameters file (`controllers.yaml`, relative to the
+    /// task file) and the controller in it that takes the commands: its `update_rate` is
+    /// the control rate, its joints the actuators in order, its interface the command
+    /// interface ([`crate::controller_manager`]).
+    controllers: Option<String>,
+    controller: Option<String>,
 }
 
 /// What the policy's action means on the actuators (`control.action`).
@@ -609,8 +615,9 @@ fn resolve(text: TaskFileText, path: &Path) -> std::result::Result<FileTask, Pro
     let model = Arc::new(model);
     let names = Lookup::of(&model);
 
-    let frame_skip = resolve_frame_skip(&text.control, model.opt().timestep)?;
-    let (actuators, actuator_names) = resolve_control(&text.control, &names)?;
+    let controller = resolve_controllers(&text.control, path)?;
+    let frame_skip = resolve_frame_skip(&text.control, model.opt().timestep, controller.as_ref())?;
+    let (actuators, actuator_names) = resolve_control(&text.control, &names, controller.as_ref())?;
     let delta = resolve_delta(&text.control, &model, &actuators, &actuator_names)?;
     let terms = resolve_observation(&text.observation, &names)?;
     let reset = resolve_reset(&text.reset, &model, &names)?;
@@ -699,9 +706,58 @@ fn compile_model(
     Ok((mjcf, model, Vec::new()))
 }
 
-/// `control.frame_skip`, or the one `control.rate_hz` gives over the model's time step.
-fn resolve_frame_skip(control: &ControlText, timestep: f64) -> std::result::Result<usize, Problem> {
-    match (control.frame_skip, control.rate_hz) {
+/// `control.controllers` and `control.controller`, read, when the task names them.
+fn resolve_controllers(
+    control: &ControlText,
+    task_path: &Path,
+) -> std::result::Result<Option<crate::controller_manager::ControllerSpec>, Problem> {
+    let (file, name) = match (&control.controllers, &control.controller) {
+        (None, None) => return Ok(None),
+        (Some(f), Some(n)) => (f, n),
+        _ => return problem("control: controllers (the controller_manager file) and controller (its name) go together"),
+    };
+    let path = task_path.parent().unwrap_or(Path::new(".")).join(expand_env_vars(file)?);
+    let text = std::fs::read_to_string(&path).map_err(|e| Problem(format!("control.controllers: {}: {e}", path.display())))?;
+    let spec = crate::controller_manager::read(&text, &path.display().to_string(), name)
+        .map_err(|e| Problem(format!("control.controllers: {e}")))?;
+    if spec.interface != control.command_interface {
+        return problem(format!(
+            "control.command_interface is {}, but controller {name:?} of {} commands {} ({})",
+            control.command_interface.as_str(),
+            path.display(),
+            spec.interface.as_str(),
+            spec.kind
+        ));
+    }
+    Ok(Some(spec))
+}
+
+/// `control.frame_skip`, or the one `control.rate_hz` (or the controller_manager's
+/// `update_rate`) gives over the model's time step; both given must agree.
+fn resolve_frame_skip(
+    control: &ControlText,
+    timestep: f64,
+    controller: Option<&crate::controller_manager::ControllerSpec>,
+) -> std::result::Result<usize, Problem> {
+    let manager_rate = controller.and_then(|c| c.update_rate);
+    if let (Some(given), Some(rate)) = (control.rate_hz, manager_rate) {
+        if (given - rate).abs() > 1e-9 * rate {
+            return problem(format!(
+                "control.rate_hz is {given} Hz, but the controller_manager's update_rate is {rate} Hz"
+            ));
+        }
+    }
+    if let (Some(n), Some(rate)) = (control.frame_skip, manager_rate) {
+        let implied = 1.0 / (rate * timestep);
+        if (implied - n as f64).abs() > 1e-6 * implied {
+            return problem(format!(
+                "control.frame_skip {n} of {timestep} s is {} Hz, but the controller_manager's update_rate is {rate} Hz",
+                1.0 / (n as f64 * timestep)
+            ));
+        }
+    }
+    let rate_hz = control.rate_hz.or(if control.frame_skip.is_none() { manager_rate } else { None });
+    match (control.frame_skip, rate_hz) {
         (Some(0), None) => problem("control.frame_skip: must be at least 1"),
         (Some(n), None) => Ok(n),
         (None, Some(rate)) => {
@@ -776,13 +832,39 @@ impl<'m> Lookup<'m> {
     }
 }
 
+/// The actuators driving the controller's joints, in the controller's order.
+fn actuators_of_controller(
+    spec: &crate::controller_manager::ControllerSpec,
+    names: &Lookup,
+) -> std::result::Result<Vec<usize>, Problem> {
+    let model = names.model;
+    let joint_of = |a: usize| {
+        (model.actuator_trntype()[a] == mujoco_rs::prelude::MjtTrn::mjTRN_JOINT)
+            .then(|| names.joints.get(model.actuator_trnid()[a][0] as usize))
+            .flatten()
+    };
+    spec.joints
+        .iter()
+        .enumerate()
+        .map(|(k, j)| {
+            (0..model.nu() as usize).find(|&a| joint_of(a).is_some_and(|n| n == j)).ok_or_else(|| {
+                Problem(format!(
+                    "control.controllers: the controller's joints[{k}] {j:?} has no actuator in the model; its actuators drive: {}",
+                    (0..model.nu() as usize).filter_map(joint_of).cloned().collect::<Vec<_>>().join(", ")
+                ))
+            })
+        })
+        .collect()
+}
+
 /// `control`: the driven actuators (model indices, in the action's order) and their names.
 fn resolve_control(
     control: &ControlText,
     names: &Lookup,
+    controller: Option<&crate::controller_manager::ControllerSpec>,
 ) -> std::result::Result<(Vec<usize>, Vec<String>), Problem> {
     let model = names.model;
-    let actuators: Vec<usize> = match &control.actuators {
+    let listed: Vec<usize> = match &control.actuators {
         None => (0..model.nu() as usize).collect(),
         Some(Selection::Keyword(k)) if k == "all" => (0..model.nu() as usize).collect(),
         Some(Selection::Keyword(k)) => {
@@ -802,6 +884,23 @@ fn resolve_control(
                 })
             })
             .collect::<std::result::Result<_, _>>()?,
+    };
+    // With a controller: its joints' actuators, in its order (`all`: all of them); a list
+    // given as well must be the same.
+    let actuators = match controller {
+        None => listed,
+        Some(spec) => {
+            let of_controller = actuators_of_controller(spec, names)?;
+            if matches!(control.actuators, Some(Selection::Names(_))) && listed != of_controller {
+                let say = |v: &[usize]| v.iter().map(|&a| names.actuators[a].as_str()).collect::<Vec<_>>();
+                return problem(format!(
+                    "control.actuators {:?} differ from the actuators of the controller's joints, in its order: {:?}",
+                    say(&listed),
+                    say(&of_controller)
+                ));
+            }
+            of_controller
+        }
     };
     if actuators.is_empty() {
         return problem("control.actuators: the model has no actuators to drive");
@@ -1340,6 +1439,51 @@ reward:
     fn randomized(randomize: &str) -> Env {
         let (path, _) = write_task(&format!("{TASK}randomize: {randomize}\n"));
         Env::new(path.to_str().unwrap(), 7).unwrap()
+    }
+
+    /// The task with `control.controllers` naming `controllers` (written beside it).
+    fn with_controllers(control: &str, controllers: &str) -> std::result::Result<Env, String> {
+        let task = TASK.replace("  frame_skip: 2\n  actuators: [twist, push]\n", control);
+        let (path, _) = write_task(&task);
+        std::fs::write(path.parent().unwrap().join("controllers.yaml"), controllers).unwrap();
+        Env::new(path.to_str().unwrap(), 0).map_err(|e| e.to_string())
+    }
+
+    const CONTROLLERS: &str = "\
+controller_manager:
+  ros__parameters:
+    update_rate: 50
+    cart_controller:
+      type: effort_controllers/JointGroupEffortController
+cart_controller:
+  ros__parameters:
+    joints: [swing, x]
+";
+
+    #[test]
+    fn a_controller_manager_file_gives_the_rate_the_actuators_and_their_order() {
+        let named = "  controllers: controllers.yaml\n  controller: cart_controller\n";
+        let env = with_controllers(named, CONTROLLERS).unwrap();
+        // 50 Hz over the model's 10 ms: frame_skip 2; the controller's joints swing, x are
+        // the actuators twist, push.
+        assert_eq!(env.spec().frame_skip, 2);
+        assert_eq!(env.actuator_names(), ["twist", "push"]);
+        let only_x = CONTROLLERS.replace("[swing, x]", "[x]");
+        assert_eq!(with_controllers(named, &only_x).unwrap().actuator_names(), ["push"]);
+        // Given twice, they must agree.
+        let e = with_controllers(&format!("  rate_hz: 25\n{named}"), CONTROLLERS).err().unwrap();
+        assert!(e.contains("rate_hz is 25 Hz, but the controller_manager's update_rate is 50 Hz"), "{e}");
+        let e = with_controllers(&format!("  actuators: [push, twist]\n{named}"), CONTROLLERS).err().unwrap();
+        assert!(e.contains("differ from the actuators of the controller's joints"), "{e}");
+        // A joint nothing drives, an interface the task does not command, a missing file.
+        let e = with_controllers(named, &CONTROLLERS.replace("[swing, x]", "[swing, hinge9]")).err().unwrap();
+        assert!(e.contains("joints[1] \"hinge9\" has no actuator"), "{e}");
+        let e = with_controllers(named, &CONTROLLERS.replace("effort_controllers/JointGroupEffortController", "position_controllers/JointGroupPositionController")).err().unwrap();
+        assert!(e.contains("command_interface is effort, but controller \"cart_controller\"") && e.contains("commands position"), "{e}");
+        let e = with_controllers("  controllers: nowhere.yaml\n  controller: cart_controller\n", CONTROLLERS).err().unwrap();
+        assert!(e.contains("control.controllers") && e.contains("nowhere.yaml"), "{e}");
+        let e = with_controllers("  controllers: controllers.yaml\n", CONTROLLERS).err().unwrap();
+        assert!(e.contains("go together"), "{e}");
     }
 
     fn rollout(env: &mut Env, actions: &[[f64; 2]]) -> Vec<Vec<f64>> {
