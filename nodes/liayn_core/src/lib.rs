@@ -21,6 +21,7 @@
 //! | [`normalizer`] | running mean/std, mergeable, clipped standardisation |
 //! | [`forward_model`] | the forward model `f_psi` of PURPLE, regression on replay transitions |
 //! | [`diagnostics`] | exact per-sample Jacobians: `G`, `\|d mu/ds\|`, `H`; soft C-validity |
+//! | [`ppo`] | PPO (clipped surrogate, GAE) with a Gaussian policy around an actor: on-policy GAIL's optimiser |
 //! | [`purple`] | the model-based reward preconditioner `kappa`, running `sigma_on` |
 //! | [`bound`] | the paper's bound on `\|grad Q\|` (Theorem 2, Corollary 1) and a corrected one |
 //! | [`red`] | the RED baseline: random target, predictor on expert pairs, reward |
@@ -60,6 +61,7 @@ pub mod ops;
 pub mod optim;
 pub mod penalty;
 pub mod pool;
+pub mod ppo;
 pub mod purple;
 pub mod red;
 pub mod replay;

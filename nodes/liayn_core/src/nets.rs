@@ -31,14 +31,29 @@ pub struct ParamSet {
 }
 
 impl ParamSet {
-    fn new() -> Self {
+    pub(crate) fn new() -> Self {
         ParamSet {
             vars: Vec::new(),
             names: Vec::new(),
         }
     }
 
-    fn push(&mut self, name: String, t: Tensor) -> Result<Var> {
+    /// The variables of both sets, this one's first (one optimiser over two networks); the
+    /// variables are shared, not copied.
+    pub(crate) fn joined(&self, other: &ParamSet) -> ParamSet {
+        ParamSet {
+            vars: self.vars.iter().chain(&other.vars).cloned().collect(),
+            names: self.names.iter().chain(&other.names).cloned().collect(),
+        }
+    }
+
+    /// Adds an existing variable (shared, not copied).
+    pub(crate) fn push_var(&mut self, name: String, v: Var) {
+        self.vars.push(v);
+        self.names.push(name);
+    }
+
+    pub(crate) fn push(&mut self, name: String, t: Tensor) -> Result<Var> {
         let v = Var::from_tensor(&t)?;
         self.vars.push(v.clone());
         self.names.push(name);

@@ -325,7 +325,7 @@ pub fn load(path: &Path, adjust: impl FnOnce(&mut TrainConfig)) -> Result<Traine
 /// The demonstration pairs D trains on, as saved (imitation).
 fn load_expert(cfg: &TrainConfig, st: &Loaded, m: &Value, dir: &Path) -> Result<Option<ExpertData>> {
     Ok(match cfg.mode {
-        crate::config::Mode::TaskReward | crate::config::Mode::BehaviourCloning => None,
+        crate::config::Mode::TaskReward | crate::config::Mode::BehaviourCloning | crate::config::Mode::Gail => None,
         crate::config::Mode::Imitation => {
             let pairs = st.f32("expert.pairs")?;
             let shape = st.view("expert.pairs", Dtype::F32)?.shape().to_vec();

@@ -82,12 +82,17 @@ pub fn run_observed(
             crate::config::Mode::Imitation => "sam",
             crate::config::Mode::TaskReward => "td3",
             crate::config::Mode::BehaviourCloning => "bc",
+            crate::config::Mode::Gail => "gail",
         };
         PathBuf::from("runs").join(format!("{}_{mode}_seed{}", cfg.env, cfg.seed))
     });
     if cfg.mode == crate::config::Mode::BehaviourCloning {
         // Its lines are a validation each (a few dozen): printed with or without --no-progress.
         crate::bc::run(&cfg, &run_dir, true)?;
+        return Ok(());
+    }
+    if cfg.mode == crate::config::Mode::Gail {
+        crate::gail::run(&cfg, &run_dir, true)?;
         return Ok(());
     }
     if run_dir.join("checkpoints").join("latest").exists() {

@@ -62,6 +62,9 @@ pub enum Mode {
     /// Behaviour cloning: the actor regressed on the demonstrations' actions, no
     /// environment interaction (the baseline; `bc.rs`).
     BehaviourCloning,
+    /// On-policy GAIL: PPO on the discriminator's reward, the same D and penalty switch as
+    /// SAM (the paper's on-policy baseline; `gail.rs`).
+    Gail,
 }
 
 /// Action-space exploration noise `eta_t`.
@@ -232,7 +235,7 @@ macro_rules! choice {
     };
 }
 
-choice!(Mode { "imitation" => Mode::Imitation, "task_reward" => Mode::TaskReward, "bc" => Mode::BehaviourCloning });
+choice!(Mode { "imitation" => Mode::Imitation, "task_reward" => Mode::TaskReward, "bc" => Mode::BehaviourCloning, "gail" => Mode::Gail });
 choice!(ActionNoiseKind {
     "ou" => ActionNoiseKind::Ou,
     "gaussian" => ActionNoiseKind::Gaussian,
@@ -337,7 +340,7 @@ impl TrainConfig {
 train_config! {
     /// Environment (see `liayn envs`); the paper runs all six.
     env: String = "Hopper".to_owned() => "env",
-    /// `imitation` (SAM: reward `r_phi` from D, D never sees the task reward), `task_reward` (TD3 on the env reward, no D) or `bc` (behaviour cloning from the same demonstrations, the baseline); default imitation.
+    /// `imitation` (SAM: reward `r_phi` from D, D never sees the task reward), `task_reward` (TD3 on the env reward, no D) `bc` (behaviour cloning from the same demonstrations, the baseline) or `gail` (on-policy GAIL: PPO on the same D's reward, the paper's on-policy baseline); default imitation.
     mode: Mode = Mode::Imitation => "mode",
     /// Base random seed; worker r uses `seed + 1e6 (r + 1)` (reference formula); the paper: seeds 0-4.
     seed: u64 = 0 => "seed",
@@ -492,7 +495,32 @@ train_config! {
     bc_patience: u64 = 5 => "bc.patience",
     /// Behaviour cloning: demonstrations held out for early stopping (the last of the N), 1.
     bc_holdout: usize = 1 => "bc.holdout",
-    /// Evaluate the clean actor every this many iterations (rank 0, own env), 10.
+    // The `ppo.` and `gail.` keys of on-policy GAIL (`mode: gail`), together. The paper gives no PPO settings: Schulman et al. (2017)'s MuJoCo ones.
+    /// On-policy GAIL: env steps per PPO rollout (one policy update each), 2048.
+    ppo_rollout: usize = 2048 => "ppo.rollout",
+    /// On-policy GAIL: passes over each rollout, 10.
+    ppo_epochs: usize = 10 => "ppo.epochs",
+    /// On-policy GAIL: rows per PPO minibatch, 64.
+    ppo_minibatch: usize = 64 => "ppo.minibatch",
+    /// On-policy GAIL: Adam's learning rate of the policy and of the value function, 3e-4.
+    ppo_lr: f64 = 3e-4 => "ppo.lr",
+    /// On-policy GAIL: the clip range of PPO's probability ratio, 0.2.
+    ppo_clip: f64 = 0.2 => "ppo.clip",
+    /// On-policy GAIL: GAE's lambda, 0.95 (the discount is `gamma`).
+    ppo_gae_lambda: f64 = 0.95 => "ppo.gae_lambda",
+    /// On-policy GAIL: hidden sizes of the policy's mean (an actor: ReLU, LayerNorm, tanh into the bounds) and of the value function (ReLU), [64, 64].
+    ppo_hidden: Vec<usize> = vec![64, 64] => "ppo.hidden",
+    /// On-policy GAIL: the policy's initial log standard deviation per action entry, -0.5.
+    ppo_log_std_init: f64 = -0.5 => "ppo.log_std_init",
+    /// On-policy GAIL: weight of the policy's entropy in its loss, 0.
+    ppo_entropy_coef: f64 = 0.0 => "ppo.entropy_coef",
+    /// On-policy GAIL: global gradient-norm clip of each PPO step, 0.5 (0: none).
+    ppo_max_grad_norm: f64 = 0.5 => "ppo.max_grad_norm",
+    /// On-policy GAIL: discriminator steps per rollout, each on `gail.d_batch` of its pairs and as many demonstration pairs, 8.
+    gail_d_steps: usize = 8 => "gail.d_steps",
+    /// On-policy GAIL: pairs per discriminator step (agent and expert each), 256.
+    gail_d_batch: usize = 256 => "gail.d_batch",
+    /// Evaluate the clean actor every this many iterations (rank 0, own env; on-policy GAIL: PPO rollouts), 10.
     eval_every: u64 = 10 => "eval.every",
     /// Evaluation episodes, with the task reward, 10.
     eval_episodes: usize = 10 => "eval.episodes",
@@ -874,6 +902,20 @@ impl TrainConfig {
             }
             if !(self.bc_lr > 0.0) || self.bc_batch_size == 0 || self.bc_validate_every == 0 || self.bc_patience == 0 {
                 return err("bc", "bc.lr must be > 0, and bc.batch_size, bc.validate_every and bc.patience at least 1");
+            }
+        }
+        if self.mode == Mode::Gail {
+            if self.demo_path.is_empty() {
+                return err("demos.path", "gail needs demonstrations: an expert checkpoint or a bag");
+            }
+            if self.ppo_rollout == 0 || self.ppo_epochs == 0 || self.ppo_minibatch == 0 || self.gail_d_batch == 0 {
+                return err("ppo", "ppo.rollout, ppo.epochs, ppo.minibatch and gail.d_batch must be at least 1");
+            }
+            if !(self.ppo_lr > 0.0 && self.ppo_clip > 0.0 && (0.0..=1.0).contains(&self.ppo_gae_lambda)) {
+                return err("ppo", "ppo.lr and ppo.clip must be > 0, ppo.gae_lambda in [0, 1]");
+            }
+            if self.ppo_hidden.is_empty() || self.ppo_hidden.contains(&0) {
+                return err("ppo.hidden", "needs at least one layer, each of at least one unit");
             }
         }
         if self.mode == Mode::Imitation {

@@ -11,6 +11,7 @@
 //! | [`evaluation`] | the evaluation protocol and the record of a run's evaluations |
 //! | [`run`] | a run: the iterations to the budget, evaluations, checkpoints, progress, live settings |
 //! | [`bc`] | behaviour cloning (`mode: bc`), the baseline: the same actor, normaliser and demonstrations |
+//! | [`gail`] | on-policy GAIL (`mode: gail`), the paper's on-policy baseline: PPO on the same discriminator's reward |
 //! | [`checkpoint`] | exact checkpoints of a run's whole state, composed of what each part saves (`state`), resume |
 //! | [`tensor_files`] | safetensors files read back checked, the checkpoint directory and its manifest |
 //! | [`policy`] | trained policies: the actor and normaliser, exported and loaded |
@@ -36,6 +37,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::result_large_err)]
 
 pub mod bc;
+pub mod gail;
 pub mod checkpoint;
 pub mod cli;
 pub mod config;

@@ -133,6 +133,7 @@ impl Trainer {
                 Mode::Imitation => "SAM imitation",
                 Mode::TaskReward => "TD3 (task reward)",
                 Mode::BehaviourCloning => "behaviour cloning",
+                Mode::Gail => "on-policy GAIL",
             },
             self.cfg.env,
             self.cfg.workers,
@@ -363,6 +364,7 @@ impl Trainer {
             }
             Mode::TaskReward => "TD3, task reward".to_owned(),
             Mode::BehaviourCloning => "behaviour cloning".to_owned(),
+            Mode::Gail => "on-policy GAIL".to_owned(),
         };
         format!(
             "{}: {what}, {} workers, seed {}",

@@ -292,6 +292,13 @@ fn bc_trains_no_agent() -> TrainError {
     }
 }
 
+fn gail_trains_no_sam_agent() -> TrainError {
+    TrainError::Config {
+        key: "mode",
+        problem: "gail trains PPO (liayn train runs it through liayn_train::gail), not SAM's agent".into(),
+    }
+}
+
 impl Trainer {
     /// A fresh trainer (iteration 0). `expert` is required in imitation mode.
     pub fn new(cfg: TrainConfig, expert: Option<ExpertData>) -> Result<Self> {
@@ -326,6 +333,7 @@ impl Trainer {
         )?;
         let disc = match cfg.mode {
             Mode::BehaviourCloning => return Err(bc_trains_no_agent()),
+            Mode::Gail => return Err(gail_trains_no_sam_agent()),
             Mode::Imitation => {
                 let d_cfg = DiscriminatorConfig {
                     input: obs_dim + spec.act_dim,
@@ -424,6 +432,7 @@ impl Trainer {
         let expert = match (cfg.mode, demos) {
             (Mode::TaskReward, _) => None,
             (Mode::BehaviourCloning, _) => return Err(bc_trains_no_agent()),
+            (Mode::Gail, _) => return Err(gail_trains_no_sam_agent()),
             (Mode::Imitation, Some(src)) => Some(ExpertData::build(
                 src,
                 cfg.demo_count,

@@ -276,7 +276,7 @@ fn resume_is_bit_identical_to_an_uninterrupted_run() {
     for mode in [Mode::Imitation, Mode::TaskReward] {
         let base = match mode {
             Mode::Imitation => imitation(),
-            Mode::TaskReward | Mode::BehaviourCloning => small(Mode::TaskReward),
+            Mode::TaskReward | Mode::BehaviourCloning | Mode::Gail => small(Mode::TaskReward),
         };
         let (full, part) = full_and_half(&base, &format!("{mode:?}"));
         let t = checkpoint::load(&part, |_| {}).unwrap();
@@ -674,4 +674,64 @@ fn behaviour_cloning_keeps_the_actor_of_the_lowest_held_out_loss_and_exports_it(
     assert_eq!(mean, summary.return_mean, "the kept policy plays its recorded evaluation again");
     let again = liayn_train::bc::run(&cfg, &dir, false).unwrap_err().to_string();
     assert!(again.contains("already holds a behaviour-cloning run"), "{again}");
+}
+
+/// On-policy GAIL from the shipped IDP bag, a few short rollouts: a row of the card's
+/// columns per evaluation at the env steps taken, the penalty only when asked, the best
+/// policy in the run directory playing its recorded evaluation again, and a run directory
+/// that is not written over.
+#[test]
+fn on_policy_gail_evaluates_on_schedule_and_exports_its_best_policy() {
+    use liayn_train::policy::Policy;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let base = TrainConfig {
+        env: "InvertedDoublePendulum".into(),
+        mode: Mode::Gail,
+        seed: 2,
+        demo_source: liayn_train::config::DemoSourceKind::Bag,
+        demo_path: root.join("bags/idp_expert").display().to_string(),
+        demo_count: 4,
+        demo_subsample: 5,
+        ppo_rollout: 256,
+        ppo_epochs: 2,
+        gail_d_steps: 2,
+        gail_d_batch: 64,
+        total_env_steps: 1536,
+        eval_every: 2,
+        eval_episodes: 2,
+        wall_clock_hours: 0.0,
+        ..TrainConfig::default()
+    };
+    let read = |dir: &Path| -> (Vec<String>, Vec<Vec<f64>>) {
+        let text = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+        let mut lines = text.lines();
+        let header = lines.next().unwrap().split(',').map(str::to_string).collect();
+        (header, lines.map(|l| l.split(',').map(|c| c.parse().unwrap()).collect()).collect())
+    };
+    for (kind, penalised) in [(liayn_core::penalty::PenaltyKind::WganGp, true), (liayn_core::penalty::PenaltyKind::NoGp, false)] {
+        let cfg = TrainConfig { penalty_kind: kind, ..base.clone() };
+        let dir = tmp(&format!("gail_{penalised}"));
+        let summary = liayn_train::gail::run(&cfg, &dir, false).unwrap();
+        assert_eq!((summary.iterations, summary.env_steps), (6, 1536));
+        let (header, rows) = read(&dir);
+        let col = |name: &str| header.iter().position(|h| h == name).unwrap_or_else(|| panic!("{name}: {header:?}"));
+        assert_eq!(rows.len(), 3, "every 2 of 6 rollouts: {rows:?}");
+        let steps: Vec<f64> = rows.iter().map(|r| r[col("env_steps")]).collect();
+        assert_eq!(steps, [512.0, 1024.0, 1536.0]);
+        // The mean gradient norm at the penalty points: none without the penalty.
+        let at_points: f64 = rows.iter().map(|r| r[col("penalty_grad_norm")]).sum();
+        assert_eq!(at_points > 0.0, penalised, "penalty_grad_norm column {at_points}");
+        assert!(rows.iter().all(|r| (0.0..=1.0).contains(&r[col("eval_c_validity")])));
+
+        // The best policy plays its evaluation again.
+        let policy = Policy::load(&dir.join("best_policy")).unwrap();
+        let returns: Vec<f64> = rows.iter().map(|r| r[col("eval_return_mean")]).collect();
+        let k = returns.iter().enumerate().fold(0, |b, (i, &r)| if r > returns[b] { i } else { b });
+        let mut env = liayn_env::Env::new("InvertedDoublePendulum", 0).unwrap();
+        let (again, _) = liayn_train::trainer::run_evaluation(&mut env, cfg.seed, k as u64, 2, |s, _| Ok(policy.act(s)?)).unwrap();
+        assert!((again.iter().sum::<f64>() / 2.0 - returns[k]).abs() < 1e-6 * returns[k].abs().max(1.0), "{again:?} vs {}", returns[k]);
+        let e = liayn_train::gail::run(&cfg, &dir, false).unwrap_err().to_string();
+        assert!(e.contains("already holds a run"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
