@@ -21,15 +21,14 @@
 
 use serde_yaml_ng::{Mapping, Value};
 
-use crate::task_file::CommandInterface;
-
 /// What a task takes from the file: the manager's rate and the controller's joints and
 /// command interface.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControllerSpec {
     pub update_rate: Option<f64>,
     pub joints: Vec<String>,
-    pub interface: CommandInterface,
+    /// `position`, `velocity` or `effort` (a ros2_control command interface's name).
+    pub interface: &'static str,
     /// The controller's `type`.
     pub kind: String,
 }
@@ -43,11 +42,11 @@ fn node_params<'a>(top: &'a Mapping, name: &str) -> Option<&'a Mapping> {
         .and_then(Value::as_mapping)
 }
 
-fn interface_named(name: &str, key: &str, source: &str) -> Result<CommandInterface, String> {
+fn interface_named(name: &str, key: &str, source: &str) -> Result<&'static str, String> {
     match name {
-        "position" => Ok(CommandInterface::Position),
-        "velocity" => Ok(CommandInterface::Velocity),
-        "effort" => Ok(CommandInterface::Effort),
+        "position" => Ok("position"),
+        "velocity" => Ok("velocity"),
+        "effort" => Ok("effort"),
         other => Err(format!("{source}: {key}: {other:?} is not a command interface liayn drives (position, velocity or effort)")),
     }
 }
@@ -105,9 +104,9 @@ pub fn read(text: &str, source: &str, controller: &str) -> Result<ControllerSpec
         .ok_or_else(|| format!("{source}: {controller}: joints must be a list of joint names"))?;
     let key = |k: &str| format!("{controller}.{k}");
     let interface = match kind.as_str() {
-        "position_controllers/JointGroupPositionController" => CommandInterface::Position,
-        "velocity_controllers/JointGroupVelocityController" => CommandInterface::Velocity,
-        "effort_controllers/JointGroupEffortController" => CommandInterface::Effort,
+        "position_controllers/JointGroupPositionController" => "position",
+        "velocity_controllers/JointGroupVelocityController" => "velocity",
+        "effort_controllers/JointGroupEffortController" => "effort",
         "forward_command_controller/ForwardCommandController" => {
             let name = params
                 .get("interface_name")
@@ -166,9 +165,9 @@ trajectory_controller:
         let arm = read(FILE, "c.yaml", "arm_controller").unwrap();
         assert_eq!(arm.update_rate, Some(100.0));
         assert_eq!(arm.joints, ["shoulder", "elbow"]);
-        assert_eq!(arm.interface, CommandInterface::Position);
+        assert_eq!(arm.interface, "position");
         let traj = read(FILE, "c.yaml", "trajectory_controller").unwrap();
-        assert_eq!((traj.joints.as_slice(), traj.interface), (&["elbow".to_string()][..], CommandInterface::Velocity));
+        assert_eq!((traj.joints.as_slice(), traj.interface), (&["elbow".to_string()][..], "velocity"));
     }
 
     #[test]

@@ -720,12 +720,12 @@ fn resolve_controllers(
     let text = std::fs::read_to_string(&path).map_err(|e| Problem(format!("control.controllers: {}: {e}", path.display())))?;
     let spec = crate::controller_manager::read(&text, &path.display().to_string(), name)
         .map_err(|e| Problem(format!("control.controllers: {e}")))?;
-    if spec.interface != control.command_interface {
+    if spec.interface != control.command_interface.as_str() {
         return problem(format!(
             "control.command_interface is {}, but controller {name:?} of {} commands {} ({})",
             control.command_interface.as_str(),
             path.display(),
-            spec.interface.as_str(),
+            spec.interface,
             spec.kind
         ));
     }

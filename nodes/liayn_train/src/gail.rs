@@ -28,7 +28,7 @@ use candle_core::{DType, Device, Tensor};
 use liayn_core::discriminator::DiscriminatorLearner;
 use liayn_core::nets::{ActionBounds, Discriminator, DiscriminatorConfig};
 use liayn_core::penalty::soft_c_validity;
-use liayn_core::ppo::{gae, GaussianPolicy, PpoBatch, PpoConfig, PpoLearner, PpoMetrics, ValueFunction};
+use liayn_core::ppo::{gae, GaussianPolicy, PpoBatch, PpoConfig, PpoLearner, ValueFunction};
 use liayn_env::Env;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -140,38 +140,8 @@ fn standard_normal<R: Rng + ?Sized>(rng: &mut R) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
-/// Trains on-policy GAIL as `cfg` says into `run_dir` (which must not hold a run); `log`
-/// prints a line per evaluation to stderr.
-pub fn run(cfg: &TrainConfig, run_dir: &Path, log: bool) -> Result<GailSummary> {
-    let csv_path = run_dir.join("metrics.csv");
-    if csv_path.exists() {
-        return Err(TrainError::Config {
-            key: "--run-dir",
-            problem: format!("{} already holds a run; give another --run-dir", run_dir.display()),
-        });
-    }
-    std::fs::create_dir_all(run_dir).map_err(io_err(run_dir))?;
-    std::fs::write(run_dir.join("params.yaml"), cfg.to_yaml()).map_err(io_err(run_dir.join("params.yaml")))?;
-    crate::provenance::record_start(run_dir, "liayn gail, fresh")?;
-    let say = |line: String| {
-        if log {
-            eprintln!("{line}");
-        }
-    };
-
-    let mut source = configured_source(cfg)?;
-    let trajectories = source.trajectories(cfg.demo_count)?;
-    let mut actor = RolloutEnv {
-        env: Env::new(&cfg.env, worker_seed(cfg.seed, 0))?,
-        s: Vec::new(),
-        episode_return: 0.0,
-        rng: ChaCha8Rng::seed_from_u64(worker_seed(cfg.seed, 0).wrapping_add(1)),
-    };
-    actor.s = actor.env.reset();
-    let mut eval_env = Env::new(&cfg.env, cfg.seed)?;
-    let spec = *eval_env.spec();
-    let (n, m) = (spec.obs_dim, spec.act_dim);
-    // The expert's pairs, raw `(s, a)` rows as D sees them.
+/// The demonstrations' kept pairs, raw `(s, a)` rows as D sees them (flat), and their count.
+fn expert_pairs(cfg: &TrainConfig, trajectories: &[crate::demos::DemoTrajectory], width: usize) -> Result<(Vec<f32>, usize)> {
     let expert: Vec<f32> = trajectories
         .iter()
         .enumerate()
@@ -180,16 +150,19 @@ pub fn run(cfg: &TrainConfig, run_dir: &Path, log: bool) -> Result<GailSummary> 
                 .flat_map(move |i| t.obs[i].iter().chain(&t.actions[i]).map(|&x| x as f32))
         })
         .collect();
-    let expert_rows = expert.len() / (n + m);
-    if expert_rows == 0 {
+    let rows = expert.len() / width;
+    if rows == 0 {
         return Err(TrainError::Config { key: "demos.num", problem: "the demonstrations kept no pair".into() });
     }
+    Ok((expert, rows))
+}
 
-    let mut init_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let mut norm = ObsNormalizer::new(n, cfg.normalize_obs, false);
-    let bounds = ActionBounds { low: eval_env.action_low().to_vec(), high: eval_env.action_high().to_vec() };
-    let policy = GaussianPolicy::new(n, bounds, cfg.ppo_hidden.clone(), cfg.ppo_log_std_init, &mut init_rng)?;
-    let value = ValueFunction::new(n, cfg.ppo_hidden.clone(), &mut init_rng)?;
+/// PPO's learner and the discriminator, as `cfg` sizes them.
+fn learners(cfg: &TrainConfig, env: &Env, rng: &mut ChaCha8Rng) -> Result<(PpoLearner, DiscriminatorLearner)> {
+    let (n, m) = (env.spec().obs_dim, env.spec().act_dim);
+    let bounds = ActionBounds { low: env.action_low().to_vec(), high: env.action_high().to_vec() };
+    let policy = GaussianPolicy::new(n, bounds, cfg.ppo_hidden.clone(), cfg.ppo_log_std_init, rng)?;
+    let value = ValueFunction::new(n, cfg.ppo_hidden.clone(), rng)?;
     let ppo_cfg = PpoConfig {
         gamma: cfg.gamma,
         gae_lambda: cfg.ppo_gae_lambda,
@@ -201,23 +174,144 @@ pub fn run(cfg: &TrainConfig, run_dir: &Path, log: bool) -> Result<GailSummary> 
         entropy_coef: cfg.ppo_entropy_coef,
         log_std_init: cfg.ppo_log_std_init,
     };
-    let mut ppo = PpoLearner::new(policy, value, ppo_cfg)?;
     let d_cfg = DiscriminatorConfig {
         input: n + m,
         hidden: cfg.d_hidden.clone(),
         slope: cfg.d_leaky_slope,
         spectral_norm: cfg.spectral_norm,
     };
-    let mut disc = DiscriminatorLearner::new(
-        Discriminator::new(d_cfg, DType::F32, &Device::Cpu, &mut init_rng)?,
+    let disc = DiscriminatorLearner::new(
+        Discriminator::new(d_cfg, DType::F32, &Device::Cpu, rng)?,
         cfg.d_lr,
         cfg.d_loss_config(),
         cfg.penalty_config(),
         n,
     )?
     .with_input_clip(cfg.d_input_clip)?;
+    Ok((PpoLearner::new(policy, value, ppo_cfg)?, disc))
+}
+
+/// What D's steps of one rollout reported, averaged.
+#[derive(Default)]
+struct DiscriminatorRound {
+    d_expert: f64,
+    d_agent: f64,
+    penalty: f64,
+    penalty_grad_norm: f64,
+}
+
+/// `gail.d_steps` steps of D, each on `gail.d_batch` agent pairs of `agent` (the rollout's)
+/// against as many of `expert`, drawn with replacement.
+fn train_discriminator(
+    disc: &mut DiscriminatorLearner,
+    cfg: &TrainConfig,
+    (expert, agent): (&[f32], &[f32]),
+    width: usize,
+    rng: &mut ChaCha8Rng,
+) -> Result<DiscriminatorRound> {
+    let b = cfg.gail_d_batch;
+    let pick = |data: &[f32], rng: &mut ChaCha8Rng| -> Result<Tensor> {
+        let total = data.len() / width;
+        let rows: Vec<f32> = (0..b)
+            .flat_map(|_| {
+                let i = rng.random_range(0..total);
+                data[i * width..(i + 1) * width].to_vec()
+            })
+            .collect();
+        Ok(Tensor::from_vec(rows, (b, width), &Device::Cpu)?)
+    };
+    let mut round = DiscriminatorRound::default();
+    let k = cfg.gail_d_steps as f64;
+    for _ in 0..cfg.gail_d_steps {
+        let (e, a) = (pick(expert, rng)?, pick(agent, rng)?);
+        let step = disc.update(&e, &a, rng)?;
+        round.d_expert += step.d_expert / k;
+        round.d_agent += step.d_agent / k;
+        round.penalty += step.penalty / k;
+        round.penalty_grad_norm += step.penalty_grad_norm / k;
+    }
+    Ok(round)
+}
+
+/// The rollout as PPO's batch: normalised states, GAE advantages and value targets from the
+/// value function, and the samples' log-likelihoods under the policy that drew them.
+fn ppo_batch(ppo: &PpoLearner, norm: &ObsNormalizer, rollout: Rollout, rewards: &[f64], cfg: &TrainConfig) -> Result<PpoBatch> {
+    let rows = rollout.terminal.len();
+    let (n, m) = (rollout.states.len() / rows, rollout.sampled.len() / rows);
+    let states = norm.normalize(&rollout.states);
+    let next_states = norm.normalize(&rollout.next_states);
+    let value_of = |flat: &[f32]| -> Result<Vec<f64>> {
+        let t = Tensor::from_vec(flat.to_vec(), (rows, n), &Device::Cpu)?;
+        Ok(ppo.value.forward(&t)?.to_dtype(DType::F64)?.to_vec1()?)
+    };
+    let (values, next_values) = (value_of(&states)?, value_of(&next_states)?);
+    let (advantages, returns) =
+        gae(rewards, &values, &next_values, &rollout.terminal, &rollout.episode_end, cfg.gamma, cfg.ppo_gae_lambda);
+    let s = Tensor::from_vec(states.clone(), (rows, n), &Device::Cpu)?;
+    let a = Tensor::from_vec(rollout.sampled.clone(), (rows, m), &Device::Cpu)?;
+    let old_logp: Vec<f32> = ppo.policy.log_prob(&s, &a)?.detach().to_vec1()?;
+    Ok(PpoBatch {
+        states,
+        actions: rollout.sampled,
+        old_logp,
+        advantages: advantages.iter().map(|&x| x as f32).collect(),
+        returns: returns.iter().map(|&x| x as f32).collect(),
+        state_dim: n,
+        action_dim: m,
+    })
+}
+
+/// A run directory for a fresh run: refused if it holds one.
+fn fresh_run_dir(cfg: &TrainConfig, run_dir: &Path) -> Result<CsvLog> {
+    let csv_path = run_dir.join("metrics.csv");
+    if csv_path.exists() {
+        return Err(TrainError::Config {
+            key: "--run-dir",
+            problem: format!("{} already holds a run; give another --run-dir", run_dir.display()),
+        });
+    }
+    std::fs::create_dir_all(run_dir).map_err(io_err(run_dir))?;
+    std::fs::write(run_dir.join("params.yaml"), cfg.to_yaml()).map_err(io_err(run_dir.join("params.yaml")))?;
+    crate::provenance::record_start(run_dir, "liayn gail, fresh")?;
+    CsvLog::open_with(&csv_path, GAIL_COLUMNS, GAIL_COLUMNS.len(), Keep::Nothing)
+}
+
+/// Where a run is, between its iterations.
+struct Progress {
+    iteration: u64,
+    env_steps: u64,
+    evaluations: u64,
+    best: f64,
+    last: f64,
+    /// Task returns of the training episodes since the last evaluation.
+    finished: Vec<f64>,
+    started: Instant,
+}
+
+/// Trains on-policy GAIL as `cfg` says into `run_dir` (which must not hold a run); `log`
+/// prints a line per evaluation to stderr.
+pub fn run(cfg: &TrainConfig, run_dir: &Path, log: bool) -> Result<GailSummary> {
+    let mut csv = fresh_run_dir(cfg, run_dir)?;
+    let say = |line: String| {
+        if log {
+            eprintln!("{line}");
+        }
+    };
+    let mut source = configured_source(cfg)?;
+    let trajectories = source.trajectories(cfg.demo_count)?;
+    let mut actor = RolloutEnv {
+        env: Env::new(&cfg.env, worker_seed(cfg.seed, 0))?,
+        s: Vec::new(),
+        episode_return: 0.0,
+        rng: ChaCha8Rng::seed_from_u64(worker_seed(cfg.seed, 0).wrapping_add(1)),
+    };
+    actor.s = actor.env.reset();
+    let mut eval_env = Env::new(&cfg.env, cfg.seed)?;
+    let (n, m) = (eval_env.spec().obs_dim, eval_env.spec().act_dim);
+    let (expert, expert_rows) = expert_pairs(cfg, &trajectories, n + m)?;
+    let mut norm = ObsNormalizer::new(n, cfg.normalize_obs, false);
+    let (mut ppo, mut disc) = learners(cfg, &eval_env, &mut ChaCha8Rng::seed_from_u64(cfg.seed))?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_add(11));
-    let mut csv = CsvLog::open_with(&csv_path, GAIL_COLUMNS, GAIL_COLUMNS.len(), Keep::Nothing)?;
     say(format!(
         "liayn_train: on-policy GAIL (PPO, penalty {:?}) on {} from {} ({expert_rows} expert pairs of {} demonstrations), seed {}, run dir {}",
         cfg.penalty_kind,
@@ -228,136 +322,84 @@ pub fn run(cfg: &TrainConfig, run_dir: &Path, log: bool) -> Result<GailSummary> 
         run_dir.display()
     ));
 
-    let started = Instant::now();
     let wall_limit = (cfg.wall_clock_hours > 0.0).then(|| cfg.wall_clock_hours * 3600.0);
-    let (mut iteration, mut env_steps, mut evaluations) = (0u64, 0u64, 0u64);
-    let (mut best, mut last) = (f64::NEG_INFINITY, f64::NAN);
-    let mut finished_since: Vec<f64> = Vec::new();
-    loop {
-        let done_by_steps = cfg.total_env_steps > 0 && env_steps >= cfg.total_env_steps;
-        let done_by_clock = wall_limit.is_some_and(|w| started.elapsed().as_secs_f64() >= w);
-        if done_by_steps || done_by_clock {
-            break;
-        }
+    let mut p = Progress {
+        iteration: 0,
+        env_steps: 0,
+        evaluations: 0,
+        best: f64::NEG_INFINITY,
+        last: f64::NAN,
+        finished: Vec::new(),
+        started: Instant::now(),
+    };
+    let over = |p: &Progress| {
+        (cfg.total_env_steps > 0 && p.env_steps >= cfg.total_env_steps)
+            || wall_limit.is_some_and(|w| p.started.elapsed().as_secs_f64() >= w)
+    };
+    while !over(&p) {
         let rollout = actor.rollout(&ppo.policy, &norm, cfg.ppo_rollout)?;
         let rows = rollout.terminal.len();
-        env_steps += rows as u64;
-        iteration += 1;
-        finished_since.extend(&rollout.finished);
+        p.env_steps += rows as u64;
+        p.iteration += 1;
+        p.finished.extend(&rollout.finished);
         norm.update(&rollout.states)?;
-
-        // D on the rollout's pairs against the demonstrations'.
         let agent_pairs: Vec<f32> = (0..rows)
             .flat_map(|i| rollout.states[i * n..(i + 1) * n].iter().chain(&rollout.applied[i * m..(i + 1) * m]).copied())
             .collect();
-        let (mut d_expert, mut d_agent, mut penalty, mut penalty_grad) = (0.0, 0.0, 0.0, 0.0);
-        for _ in 0..cfg.gail_d_steps {
-            let b = cfg.gail_d_batch;
-            let pick = |data: &[f32], total: usize, rng: &mut ChaCha8Rng| -> Vec<f32> {
-                (0..b)
-                    .flat_map(|_| {
-                        let i = rng.random_range(0..total);
-                        data[i * (n + m)..(i + 1) * (n + m)].to_vec()
-                    })
-                    .collect()
-            };
-            let e = Tensor::from_vec(pick(&expert, expert_rows, &mut rng), (b, n + m), &Device::Cpu)?;
-            let a = Tensor::from_vec(pick(&agent_pairs, rows, &mut rng), (b, n + m), &Device::Cpu)?;
-            let step = disc.update(&e, &a, &mut rng)?;
-            d_expert += step.d_expert / cfg.gail_d_steps as f64;
-            d_agent += step.d_agent / cfg.gail_d_steps as f64;
-            penalty += step.penalty / cfg.gail_d_steps as f64;
-            penalty_grad += step.penalty_grad_norm / cfg.gail_d_steps as f64;
-        }
+        let round = train_discriminator(&mut disc, cfg, (&expert, &agent_pairs), n + m, &mut rng)?;
         let x = Tensor::from_vec(agent_pairs, (rows, n + m), &Device::Cpu)?;
         let rewards: Vec<f64> = disc.reward(&x, cfg.reward_form)?.to_dtype(DType::F64)?.to_vec1()?;
-
-        // GAE from the value function at the normalised states, then PPO's epochs.
-        let states = norm.normalize(&rollout.states);
-        let next_states = norm.normalize(&rollout.next_states);
-        let value_of = |flat: &[f32]| -> Result<Vec<f64>> {
-            let t = Tensor::from_vec(flat.to_vec(), (rows, n), &Device::Cpu)?;
-            Ok(ppo.value.forward(&t)?.to_dtype(DType::F64)?.to_vec1()?)
-        };
-        let (values, next_values) = (value_of(&states)?, value_of(&next_states)?);
-        let (advantages, returns) =
-            gae(&rewards, &values, &next_values, &rollout.terminal, &rollout.episode_end, cfg.gamma, cfg.ppo_gae_lambda);
-        let s = Tensor::from_vec(states.clone(), (rows, n), &Device::Cpu)?;
-        let a = Tensor::from_vec(rollout.sampled.clone(), (rows, m), &Device::Cpu)?;
-        let old_logp: Vec<f32> = ppo.policy.log_prob(&s, &a)?.detach().to_vec1()?;
-        let batch = PpoBatch {
-            states,
-            actions: rollout.sampled,
-            old_logp,
-            advantages: advantages.iter().map(|&x| x as f32).collect(),
-            returns: returns.iter().map(|&x| x as f32).collect(),
-            state_dim: n,
-            action_dim: m,
-        };
-        let metrics: PpoMetrics = ppo.update(&batch, &mut rng)?;
-
-        let last_iteration = (cfg.total_env_steps > 0 && env_steps >= cfg.total_env_steps)
-            || wall_limit.is_some_and(|w| started.elapsed().as_secs_f64() >= w);
-        if iteration.is_multiple_of(cfg.eval_every.max(1)) || last_iteration {
+        let batch = ppo_batch(&ppo, &norm, rollout, &rewards, cfg)?;
+        let metrics = ppo.update(&batch, &mut rng)?;
+        if p.iteration.is_multiple_of(cfg.eval_every.max(1)) || over(&p) {
+            let mut row = vec![p.iteration as f64, p.env_steps as f64, p.started.elapsed().as_secs_f64()];
             let mean = &ppo.policy.mean;
-            let (eval_returns, lengths) =
-                run_evaluation(&mut eval_env, cfg.seed, evaluations, cfg.eval_episodes, |s, _| act_clean(mean, norm.input(s)))?;
-            evaluations += 1;
-            let (ret, ret_std) = mean_std(&eval_returns);
+            let (returns, lengths) =
+                run_evaluation(&mut eval_env, cfg.seed, p.evaluations, cfg.eval_episodes, |s, _| act_clean(mean, norm.input(s)))?;
+            p.evaluations += 1;
+            let (ret, ret_std) = mean_std(&returns);
             let len = lengths.iter().map(|&l| f64::from(l)).sum::<f64>() / lengths.len().max(1) as f64;
-            // The indicator at the agent's pairs of this rollout (at most 1024 of them).
-            let probe_rows = rows.min(1024);
-            let probe = disc.probe(&x.narrow(0, rows - probe_rows, probe_rows)?)?;
-            let c = soft_c_validity(&probe.grad_norm, cfg.penalty_k);
+            // The indicator at the agent's pairs of this rollout (the last 1024 of them).
+            let probed = rows.min(1024);
+            let c = soft_c_validity(&disc.probe(&x.narrow(0, rows - probed, probed)?)?.grad_norm, cfg.penalty_k);
             let c_validity = c.iter().sum::<f64>() / c.len().max(1) as f64;
-            let (rollout_return, _) = mean_std(&finished_since);
             let std_mean = ppo.policy.std()?.iter().sum::<f64>() / m as f64;
-            let wall = started.elapsed().as_secs_f64();
-            csv.write(&[
-                iteration as f64,
-                env_steps as f64,
-                wall,
-                ret,
-                ret_std,
-                len,
-                c_validity,
-                rollout_return,
-                finished_since.len() as f64,
-                rewards.iter().sum::<f64>() / rows as f64,
-                d_expert,
-                d_agent,
-                penalty,
-                penalty_grad,
-                metrics.policy_loss,
-                metrics.value_loss,
-                metrics.entropy,
-                metrics.clip_fraction,
-                metrics.approx_kl,
-                std_mean,
-            ])?;
+            row.extend([ret, ret_std, len, c_validity, mean_std(&p.finished).0, p.finished.len() as f64]);
+            row.extend([rewards.iter().sum::<f64>() / rows as f64, round.d_expert, round.d_agent, round.penalty]);
+            row.extend([round.penalty_grad_norm, metrics.policy_loss, metrics.value_loss, metrics.entropy]);
+            row.extend([metrics.clip_fraction, metrics.approx_kl, std_mean]);
+            csv.write(&row)?;
             say(format!(
-                "gail it {iteration:>5} | env steps {env_steps:>9} | eval return {ret:>9.2} +- {ret_std:>7.2} (len {len:.1}) | \
-                 D(e) {d_expert:.3} D(a) {d_agent:.3} pen {penalty:.4} C {c_validity:.3} | kl {:.4} clip {:.2} std {std_mean:.3} | \
-                 {:.0} steps/s, {wall:.0} s",
+                "gail it {:>5} | env steps {:>9} | eval return {ret:>9.2} +- {ret_std:>7.2} (len {len:.1}) | \
+                 D(e) {:.3} D(a) {:.3} pen {:.4} C {c_validity:.3} | kl {:.4} clip {:.2} std {std_mean:.3} | {:.0} steps/s, {:.0} s",
+                p.iteration,
+                p.env_steps,
+                round.d_expert,
+                round.d_agent,
+                round.penalty,
                 metrics.approx_kl,
                 metrics.clip_fraction,
-                env_steps as f64 / wall.max(1e-9)
+                p.env_steps as f64 / row[2].max(1e-9),
+                row[2]
             ));
-            finished_since.clear();
-            last = ret;
-            if ret > best {
-                best = ret;
-                export(cfg, &ppo.policy, &norm, run_dir, "best_policy", env_steps, (ret, ret_std))?;
+            p.finished.clear();
+            p.last = ret;
+            if ret > p.best {
+                p.best = ret;
+                export(cfg, &ppo.policy, &norm, run_dir, "best_policy", p.env_steps, (ret, ret_std))?;
             }
         }
     }
-    let policy = export(cfg, &ppo.policy, &norm, run_dir, "final_policy", env_steps, (last, f64::NAN))?;
+    let policy = export(cfg, &ppo.policy, &norm, run_dir, "final_policy", p.env_steps, (p.last, f64::NAN))?;
     say(format!(
-        "liayn_train: on-policy GAIL done: {iteration} iterations, {env_steps} env steps, {:.0} s; best eval return {best:.2}; policy {}",
-        started.elapsed().as_secs_f64(),
+        "liayn_train: on-policy GAIL done: {} iterations, {} env steps, {:.0} s; best eval return {:.2}; policy {}",
+        p.iteration,
+        p.env_steps,
+        p.started.elapsed().as_secs_f64(),
+        p.best,
         policy.display()
     ));
-    Ok(GailSummary { iterations: iteration, env_steps, best_return: best, last_return: last, policy })
+    Ok(GailSummary { iterations: p.iteration, env_steps: p.env_steps, best_return: p.best, last_return: p.last, policy })
 }
 
 /// The clean policy (the Gaussian's mean) as a policy file in `run_dir/name`.
