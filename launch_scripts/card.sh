@@ -17,7 +17,8 @@
 # it with a checkpoint. Each run has a ROS_DOMAIN_ID of its own (its diagnostics topics),
 # 30 + a number from ENV and SEED, unless ROS_DOMAIN_ID is set.
 # `-p` values after ENV SEED are extra overrides of a fresh run (an ablation; give such a run
-# another folder with CARD_RUNS=runs/ablation/NAME).
+# another folder with CARD_RUNS=runs/ablation/NAME). On a resume only `-p total_env_steps:=N`
+# counts: the ablation's budget in place of card.yaml's.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 liayn=${LIAYN:-target/release/liayn}
@@ -77,6 +78,8 @@ run)
     fi
     dir=$runs/$env/seed$seed
     if [[ -e $dir/checkpoints/latest ]]; then
+        # An ablation's own budget (-p total_env_steps:=N among the overrides) holds on resume.
+        for x in "${extra[@]}"; do [[ $x == total_env_steps:=* ]] && budget=${x#total_env_steps:=}; done
         exec $liayn train --resume "$dir" --total-env-steps "$budget" --no-progress
     fi
     mkdir -p "$(dirname "$dir")"
