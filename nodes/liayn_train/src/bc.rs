@@ -28,7 +28,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::config::TrainConfig;
 use crate::demos::{configured_source, kept_steps, mean_std, DemoTrajectory};
 use crate::metrics::{CsvLog, Keep};
-use crate::error::{io_err, Result, TrainError};
+use crate::error::Result;
 use crate::policy::{Policy, Provenance};
 use crate::trainer::run_evaluation;
 use crate::worker::{act_clean, ObsNormalizer};
@@ -57,16 +57,7 @@ pub struct BcSummary {
 /// Trains behaviour cloning as `cfg` says into `run_dir` (which must not hold a BC run);
 /// `log` prints a line per validation to stderr.
 pub fn run(cfg: &TrainConfig, run_dir: &Path, log: bool) -> Result<BcSummary> {
-    let csv_path = run_dir.join("bc.csv");
-    if csv_path.exists() {
-        return Err(TrainError::Config {
-            key: "--run-dir",
-            problem: format!("{} already holds a behaviour-cloning run; give another --run-dir", run_dir.display()),
-        });
-    }
-    std::fs::create_dir_all(run_dir).map_err(io_err(run_dir))?;
-    std::fs::write(run_dir.join("params.yaml"), cfg.to_yaml()).map_err(io_err(run_dir.join("params.yaml")))?;
-    crate::provenance::record_start(run_dir, "liayn bc, fresh")?;
+    crate::run::begin_fresh_run(cfg, run_dir, "bc.csv", ("bc", "behaviour-cloning"))?;
     let mut source = configured_source(cfg)?;
     let trajectories = source.trajectories(cfg.demo_count)?;
     let (train, held_out) = trajectories.split_at(cfg.demo_count - cfg.bc_holdout);

@@ -35,7 +35,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::config::TrainConfig;
 use crate::demos::{configured_source, kept_steps, mean_std};
-use crate::error::{io_err, Result, TrainError};
+use crate::error::{Result, TrainError};
 use crate::metrics::{CsvLog, Keep};
 use crate::policy::{Policy, Provenance};
 use crate::trainer::run_evaluation;
@@ -261,20 +261,6 @@ fn ppo_batch(ppo: &PpoLearner, norm: &ObsNormalizer, rollout: Rollout, rewards: 
     })
 }
 
-/// A run directory for a fresh run: refused if it holds one.
-fn fresh_run_dir(cfg: &TrainConfig, run_dir: &Path) -> Result<CsvLog> {
-    let csv_path = run_dir.join("metrics.csv");
-    if csv_path.exists() {
-        return Err(TrainError::Config {
-            key: "--run-dir",
-            problem: format!("{} already holds a run; give another --run-dir", run_dir.display()),
-        });
-    }
-    std::fs::create_dir_all(run_dir).map_err(io_err(run_dir))?;
-    std::fs::write(run_dir.join("params.yaml"), cfg.to_yaml()).map_err(io_err(run_dir.join("params.yaml")))?;
-    crate::provenance::record_start(run_dir, "liayn gail, fresh")?;
-    CsvLog::open_with(&csv_path, GAIL_COLUMNS, GAIL_COLUMNS.len(), Keep::Nothing)
-}
 
 /// Where a run is, between its iterations.
 struct Progress {
@@ -291,7 +277,8 @@ struct Progress {
 /// Trains on-policy GAIL as `cfg` says into `run_dir` (which must not hold a run); `log`
 /// prints a line per evaluation to stderr.
 pub fn run(cfg: &TrainConfig, run_dir: &Path, log: bool) -> Result<GailSummary> {
-    let mut csv = fresh_run_dir(cfg, run_dir)?;
+    let csv_path = crate::run::begin_fresh_run(cfg, run_dir, "metrics.csv", ("gail", "gail"))?;
+    let mut csv = CsvLog::open_with(&csv_path, GAIL_COLUMNS, GAIL_COLUMNS.len(), Keep::Nothing)?;
     let say = |line: String| {
         if log {
             eprintln!("{line}");

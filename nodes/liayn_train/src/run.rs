@@ -17,6 +17,28 @@ use crate::error::{io_err, Result};
 use crate::metrics::{plot_curve, read_curve, CsvLog};
 use crate::trainer::{EvalResult, Trainer};
 
+/// Begins a fresh run of a mode without checkpoints (behaviour cloning, on-policy GAIL) in
+/// `run_dir`: refused where `marker` (its CSV) is there already, a run of `what`; else the
+/// directory made, `params.yaml` written and the host recorded (as `liayn <mode>, fresh`).
+pub(crate) fn begin_fresh_run(
+    cfg: &crate::config::TrainConfig,
+    run_dir: &Path,
+    marker: &str,
+    (mode, what): (&str, &str),
+) -> Result<PathBuf> {
+    let marker = run_dir.join(marker);
+    if marker.exists() {
+        return Err(crate::error::TrainError::Config {
+            key: "--run-dir",
+            problem: format!("{} already holds a {what} run; give another --run-dir", run_dir.display()),
+        });
+    }
+    std::fs::create_dir_all(run_dir).map_err(io_err(run_dir))?;
+    std::fs::write(run_dir.join("params.yaml"), cfg.to_yaml()).map_err(io_err(run_dir.join("params.yaml")))?;
+    crate::provenance::record_start(run_dir, &format!("liayn {mode}, fresh"))?;
+    Ok(marker)
+}
+
 /// Told about each evaluation of a run ([`Trainer::run_observed`]); an observer that
 /// fails says so itself (logs) and the run goes on.
 pub trait Observer {

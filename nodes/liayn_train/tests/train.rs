@@ -731,7 +731,7 @@ fn on_policy_gail_evaluates_on_schedule_and_exports_its_best_policy() {
         let (again, _) = liayn_train::trainer::run_evaluation(&mut env, cfg.seed, k as u64, 2, |s, _| Ok(policy.act(s)?)).unwrap();
         assert!((again.iter().sum::<f64>() / 2.0 - returns[k]).abs() < 1e-6 * returns[k].abs().max(1.0), "{again:?} vs {}", returns[k]);
         let e = liayn_train::gail::run(&cfg, &dir, false).unwrap_err().to_string();
-        assert!(e.contains("already holds a run"), "{e}");
+        assert!(e.contains("already holds a gail run"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
