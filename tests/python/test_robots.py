@@ -340,3 +340,40 @@ def test_evaluate_measures_the_return_kept_under_each_perturbation(tmp_path):
     other = run_liayn("evaluate", str(ROOT / "experts" / "Hopper"), "--task", "Walker2d", "--perturb", "mass=1,2",
                       "-o", str(tmp_path / "c"))
     assert other.returncode != 0 and "is for Hopper" in other.stderr, other.stderr
+
+
+def test_the_pandas_rate_and_actuators_come_from_its_controller_manager_file(tmp_path):
+    """tasks/robots/panda_controllers.yaml (a ros2_control controller_manager file) stands for
+    the Panda task's rate and actuators: the same env as tasks/robots/panda.yaml's own keys,
+    and a controller whose joints or interface the robot cannot take is refused by name."""
+    def panda_with(controllers: str, name: str, **control) -> Path:
+        task = yaml.safe_load((ROBOTS_TASKS / "panda.yaml").read_text())
+        task["name"] = name
+        task["model"] = str(URDFS["panda"])
+        task["robot"]["package_paths"] = [str(ERD / "..")]
+        del task["control"]["rate_hz"]
+        task["control"].update(controllers=controllers, controller="arm_controller", **control)
+        return write(tmp_path / f"{name}.yaml", yaml.safe_dump(task))
+
+    shipped = str(ROBOTS_TASKS / "panda_controllers.yaml")
+    out = run_liayn("envs", str(panda_with(shipped, "panda_cm")))
+    assert out.returncode == 0, out.stderr
+    own = run_liayn("envs", str(ROBOTS_TASKS / "panda.yaml"))
+
+    def row(text: str, name: str) -> list[str]:
+        return next(line.split()[1:5] for line in text.splitlines() if line.startswith(name + " "))
+
+    # obs, act, horizon and dt (50 Hz: 0.0200 s) as the task's own control keys give them.
+    assert row(out.stdout, "panda_cm") == row(own.stdout, "panda") == ["17", "7", "150", "0.0200"], out.stdout
+
+    text = Path(shipped).read_text()
+    fingers = write(tmp_path / "fingers.yaml", text.replace("panda_joint7]", "panda_joint7, panda_finger_joint1]"))
+    err = refused(panda_with(str(fingers), "panda_fingers"))
+    assert 'joints[7] "panda_finger_joint1" has no actuator' in err, err
+    effort = write(tmp_path / "effort.yaml", text.replace("position_controllers/JointGroupPositionController",
+                                                         "effort_controllers/JointGroupEffortController"))
+    err = refused(panda_with(str(effort), "panda_effort"))
+    assert "command_interface is position" in err and "commands effort" in err, err
+    fast = write(tmp_path / "fast.yaml", text.replace("update_rate: 50", "update_rate: 1000"))
+    err = refused(panda_with(str(fast), "panda_fast", rate_hz=50))
+    assert "rate_hz is 50 Hz, but the controller_manager's update_rate is 1000 Hz" in err, err
