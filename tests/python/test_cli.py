@@ -387,7 +387,7 @@ def test_every_shipped_trainer_file_loads_and_names_a_bag_of_its_env(params_file
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     printed = yaml.safe_load(out.stdout)["liayn_train"]["ros__parameters"]
-    if printed["mode"] != "imitation" or printed["demos"]["source"] != "bag":
+    if printed["mode"] not in ("imitation", "gail") or printed["demos"]["source"] != "bag":
         return
     metadata = ROOT / printed["demos"]["path"] / "metadata.yaml"
     assert metadata.is_file(), f"{params_file}: no bag at {metadata.parent}"
