@@ -386,6 +386,10 @@ train_config! {
     actor_update_delay: u64 = 2 => "actor.update_delay",
     /// Composite gradient `g_c = g_m + max(0, cos(g_m, g_a)) g_a` (imitation only); off.
     composite_gradient: bool = false => "actor.composite_gradient",
+    /// A warm start: a policy file or run directory (`liayn deploy`'s, e.g. a `mode: bc` run's) whose actor and observation normaliser a fresh run's actor, actor target and normaliser start from, the normaliser then kept as it is; its actor must have `actor.hidden` and this run's observation; empty: a fresh actor.
+    actor_init: String = String::new() => "actor.init",
+    /// Env steps (summed over the workers) during which only the critic and D learn and the actor stays as it started: the critic learns a warm-started actor's value before the actor follows it; 0.
+    actor_warmup_env_steps: u64 = 0 => "actor.warmup_env_steps",
     /// Twin critics `Q_omega1/2` hidden sizes, 400-300.
     critic_hidden: Vec<usize> = vec![400, 300] => "critic.hidden",
     /// Critic learning rate, 2.5e-4.

@@ -249,7 +249,17 @@ impl Trainer {
         }
         w.env_steps += new_env_steps;
         self.progress.add_env_steps(new_env_steps);
-        self.norm.update(&seen)
+        self.observe_states(&seen)
+    }
+
+    /// The agent's states into the observation statistics; a warm-started run keeps its
+    /// policy's (the actor was fitted to inputs standardised by them: moving them moves
+    /// what the actor does, before it has learnt anything).
+    fn observe_states(&mut self, env_rows: &[f32]) -> Result<()> {
+        if self.cfg.actor_init.is_empty() {
+            self.norm.update(env_rows)?;
+        }
+        Ok(())
     }
 
     /// Adds `rows` (a worker's transitions, absorbing-wrapped as the replays hold them: a
@@ -285,6 +295,33 @@ impl Trainer {
 }
 
 /// Behaviour cloning has no replay, critic or discriminator: `bc::run` trains it.
+/// `actor.init`: `actor` and `norm` take the policy's parameters and statistics; refused
+/// where the policy's env, observation or actor sizes are not this run's.
+fn warm_start(cfg: &TrainConfig, actor: &liayn_core::nets::Actor, norm: &mut ObsNormalizer, p: &crate::policy::Policy) -> Result<()> {
+    let refuse = |problem: String| TrainError::Config { key: "actor.init", problem: format!("{}: {problem}", cfg.actor_init) };
+    if p.env != cfg.env {
+        return Err(refuse(format!("its policy is of env {}, this run's is {}", p.env, cfg.env)));
+    }
+    if (p.norm.width(), p.norm.enabled) != (norm.width(), norm.enabled) {
+        return Err(refuse(format!(
+            "its observations are {} wide (normalised: {}), this run's {} (normalised: {})",
+            p.norm.width(),
+            p.norm.enabled,
+            norm.width(),
+            norm.enabled
+        )));
+    }
+    actor.params().copy_from(p.actor.params()).map_err(|_| {
+        refuse(format!(
+            "its actor's hidden sizes are {:?}, this run's actor.hidden {:?}",
+            p.actor.mlp().config().hidden,
+            cfg.actor_hidden
+        ))
+    })?;
+    *norm = p.norm.clone();
+    Ok(())
+}
+
 fn bc_trains_no_agent() -> TrainError {
     TrainError::Config {
         key: "mode",
@@ -302,6 +339,12 @@ fn gail_trains_no_sam_agent() -> TrainError {
 impl Trainer {
     /// A fresh trainer (iteration 0). `expert` is required in imitation mode.
     pub fn new(cfg: TrainConfig, expert: Option<ExpertData>) -> Result<Self> {
+        Self::new_from(cfg, expert, None)
+    }
+
+    /// [`Trainer::new`] with the actor and the observation normaliser of `start` (a warm
+    /// start, `actor.init`) in place of fresh ones.
+    fn new_from(cfg: TrainConfig, expert: Option<ExpertData>, start: Option<&crate::policy::Policy>) -> Result<Self> {
         cfg.validate()?;
         liayn_core::ops::set_num_threads(cfg.threads);
         let task = cfg.open_task()?;
@@ -331,6 +374,10 @@ impl Trainer {
             &dev,
             &mut init_rng,
         )?;
+        let mut norm = ObsNormalizer::new(spec.obs_dim, cfg.normalize_obs, cfg.absorbing);
+        if let Some(p) = start {
+            warm_start(&cfg, &actor, &mut norm, p)?;
+        }
         let disc = match cfg.mode {
             Mode::BehaviourCloning => return Err(bc_trains_no_agent()),
             Mode::Gail => return Err(gail_trains_no_sam_agent()),
@@ -397,7 +444,7 @@ impl Trainer {
         let mut learner_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         learner_rng.set_stream(1);
         Ok(Trainer {
-            norm: ObsNormalizer::new(spec.obs_dim, cfg.normalize_obs, cfg.absorbing),
+            norm,
             progress: Progress::new(&cfg),
             cfg,
             task,
@@ -451,7 +498,14 @@ impl Trainer {
                 )?)
             }
         };
-        Self::new(cfg, expert)
+        let start = match cfg.actor_init.as_str() {
+            "" => None,
+            path => Some(crate::policy::Policy::load(std::path::Path::new(path)).map_err(|e| TrainError::Config {
+                key: "actor.init",
+                problem: format!("{path}: {e}"),
+            })?),
+        };
+        Self::new_from(cfg, expert, start.as_ref())
     }
 
     /// One iteration of Algorithm 1 (without the evaluation).
@@ -476,7 +530,7 @@ impl Trainer {
         if !self.rollouts_elsewhere {
             self.progress.add_env_steps(self.cfg.env_steps_per_iteration());
         }
-        self.norm.update(&seen)?;
+        self.observe_states(&seen)?;
         if warm {
             return Ok(());
         }
@@ -758,7 +812,9 @@ impl Trainer {
     /// D's reward at `(raw_obs, mu(s))`. With a policy trainer holding the actor: the critic
     /// step, and the critic target's Polyak step where the actor step would follow.
     fn update_agent(&mut self, batch: &NStepBatch, raw_obs: &Tensor) -> Result<liayn_core::agent::AgentMetrics> {
-        if self.remote_actor {
+        // The actor's warm-up (`actor.warmup_env_steps`) takes the critic's half alone, as a
+        // run whose actor a policy trainer holds does.
+        if self.remote_actor || self.progress.env_steps() < self.cfg.actor_warmup_env_steps {
             let critic = self.agent.critic_update(batch, &mut self.learner_rng)?;
             if self.agent.targets_due() {
                 self.agent.polyak_critic_target()?;

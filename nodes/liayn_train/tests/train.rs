@@ -735,3 +735,55 @@ fn on_policy_gail_evaluates_on_schedule_and_exports_its_best_policy() {
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
+
+/// `actor.init` from a behaviour-cloning run: SAM's actor, its target and the normaliser
+/// start as the policy's; during `actor.warmup_env_steps` only the critic moves, after it
+/// the actor too. A policy of other sizes is refused with both named.
+#[test]
+fn a_warm_start_takes_the_policys_actor_and_holds_it_through_the_critics_warm_up() {
+    use liayn_train::policy::Policy;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let bc = TrainConfig {
+        env: "InvertedDoublePendulum".into(),
+        mode: Mode::BehaviourCloning,
+        demo_source: liayn_train::config::DemoSourceKind::Bag,
+        demo_path: root.join("bags/idp_expert").display().to_string(),
+        demo_count: 3,
+        demo_subsample: 5,
+        bc_max_steps: 200,
+        bc_validate_every: 100,
+        eval_episodes: 1,
+        actor_hidden: vec![32, 24],
+        ..TrainConfig::default()
+    };
+    let bc_dir = tmp("warm_bc");
+    liayn_train::bc::run(&bc, &bc_dir, false).unwrap();
+    let policy = Policy::load(&bc_dir).unwrap();
+    let warm = TrainConfig {
+        actor_init: bc_dir.display().to_string(),
+        actor_warmup_env_steps: 100,
+        ..imitation()
+    };
+    let mut t = liayn_train::Trainer::from_config(warm.clone()).unwrap();
+    let bc_params = policy.actor.params().to_flat().unwrap();
+    assert_eq!(t.agent().actor.params().to_flat().unwrap(), bc_params);
+    assert_eq!(t.agent().actor_target.params().to_flat().unwrap(), bc_params);
+    assert_eq!(t.norm(), &policy.norm);
+    let critic0 = t.agent().critic.params().to_flat().unwrap();
+    // 4 env steps an iteration (2 workers x 2): the 24th ends at 96, before the warm-up's end.
+    while t.env_steps() < 96 {
+        t.run_iteration().unwrap();
+    }
+    assert_eq!(t.agent().actor.params().to_flat().unwrap(), bc_params, "the actor waits for the critic");
+    assert_eq!(t.norm(), &policy.norm, "the policy's statistics are kept");
+    assert_ne!(t.agent().critic.params().to_flat().unwrap(), critic0, "the critic learns meanwhile");
+    while t.env_steps() < 140 {
+        t.run_iteration().unwrap();
+    }
+    assert_ne!(t.agent().actor.params().to_flat().unwrap(), bc_params, "then the actor learns");
+
+    let other = TrainConfig { actor_hidden: vec![16, 16], ..warm };
+    let e = liayn_train::Trainer::from_config(other).err().unwrap().to_string();
+    assert!(e.contains("actor.init") && e.contains("[32, 24]") && e.contains("[16, 16]"), "{e}");
+    let _ = std::fs::remove_dir_all(&bc_dir);
+}
