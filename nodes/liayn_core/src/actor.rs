@@ -10,6 +10,16 @@
 //! (the reward's action gradient pulled back through the actor),
 //! `g_c = g_m + max(0, cos(g_m, g_a)) g_a`: the reward's direction is added only where it
 //! agrees with the critic's.
+//!
+//! Option, a behaviour-cloning term (TD3+BC, Fujimoto & Gu 2021), for demonstrations
+//! whose actions the reward alone does not lead back to:
+//!
+//! ```text
+//! l = -E_s[Q_1(s, mu(s))] / E_s|Q_1(s, mu(s))|  +  beta E_(s_e, a_e)[ mean_j ((mu_j(s_e) - a_e,j) / h_j)^2 ]
+//! ```
+//!
+//! with the scale `E|Q_1|` held constant (TD3+BC's `lambda = alpha / E|Q|`, `beta = 1 / alpha`)
+//! and `h` each action entry's half-range, so that `beta` means the same on every robot.
 
 use candle_core::{DType, Tensor};
 use serde::{Deserialize, Serialize};
@@ -31,6 +41,8 @@ pub struct ActorConfig {
     pub update_delay: u64,
     /// Add the reward's gradient where it agrees with the critic's (off by default).
     pub composite_gradient: bool,
+    /// `beta` of the behaviour-cloning term on demonstration pairs; 0: none (the paper).
+    pub bc_weight: f64,
 }
 
 impl Default for ActorConfig {
@@ -40,6 +52,7 @@ impl Default for ActorConfig {
             clip_norm: 40.0,
             update_delay: 2,
             composite_gradient: false,
+            bc_weight: 0.0,
         }
     }
 }
@@ -55,6 +68,9 @@ impl ActorConfig {
         if self.update_delay == 0 {
             return Err(config_err("actor.update_delay", ">= 1"));
         }
+        if !(self.bc_weight >= 0.0 && self.bc_weight.is_finite()) {
+            return Err(config_err("actor.bc_weight", ">= 0 and finite"));
+        }
         Ok(())
     }
 }
@@ -68,6 +84,15 @@ pub struct ActorMetrics {
     pub grad_norm: f64,
     /// `cos(g_m, g_a)` when the composite gradient is on.
     pub composite_cos: Option<f64>,
+    /// The behaviour-cloning term's mean squared error (in half-ranges) when it is on.
+    pub bc_loss: Option<f64>,
+}
+
+/// Demonstration pairs for the behaviour-cloning term: normalised states `[B, n]` and their
+/// actions `[B, m]` (no absorbing rows).
+pub struct DemoPairs {
+    pub obs: Tensor,
+    pub actions: Tensor,
 }
 
 /// `l_theta`: a scalar with its graph to the actor only (the critic is frozen, so none of
@@ -78,7 +103,7 @@ pub fn actor_loss(actor: &Actor, critic: &TwinCritic, obs: &Tensor) -> Result<Te
 }
 
 /// The deterministic policy gradient of [`actor_loss`] (aligned with the actor's
-/// [`crate::nets::ParamSet`]) and the loss, without candle's autograd: actor forward,
+/// [`crate::nets::ParamSet`]), the loss and `E|Q_1|`, without candle's autograd: actor forward,
 /// squashing, `Q_1` forward, then `Q_1`'s backward to the action (no critic weight gradient)
 /// and the actor's backward, on each half of the batch, the halves side by side when two
 /// kernel threads are allowed. The halves' gradients are summed in the same order either
@@ -88,7 +113,7 @@ pub fn policy_gradients(
     actor: &Actor,
     critic: &TwinCritic,
     obs: &Tensor,
-) -> Result<Option<(Vec<Option<Tensor>>, f64)>> {
+) -> Result<Option<(Vec<Option<Tensor>>, f64, f64)>> {
     if !obs.device().is_cpu() {
         return Ok(None);
     }
@@ -104,7 +129,7 @@ fn policy_gradients_typed<T: Real>(
     actor: &Actor,
     critic: &TwinCritic,
     obs: &Tensor,
-) -> Result<Option<(Vec<Option<Tensor>>, f64)>> {
+) -> Result<Option<(Vec<Option<Tensor>>, f64, f64)>> {
     let (batch, n) = obs.dims2()?;
     let m = actor.bounds().dim();
     if actor.mlp().config().input != n || critic.mlp().config().input != n + m {
@@ -128,8 +153,8 @@ fn policy_gradients_typed<T: Real>(
     let (os, ol) = obs.storage_and_layout();
     let s_all: &[T] = cpu_slice(&os, ol)?;
     let neg_inv_b = T::zero() - T::from_f64(1.0 / batch as f64);
-    // One block of rows: its share of the loss, and its gradients into `grads`.
-    let run = |rows: std::ops::Range<usize>, grads: &mut [LayerGrads<'_, T>]| -> f64 {
+    // One block of rows: its shares of the loss and of E|Q_1|, and its gradients into `grads`.
+    let run = |rows: std::ops::Range<usize>, grads: &mut [LayerGrads<'_, T>]| -> (f64, f64) {
         let nb = rows.len();
         let s = &s_all[rows.start * n..rows.end * n];
         let tape = member_forward(&actor_layers, s, nb);
@@ -142,6 +167,7 @@ fn policy_gradients_typed<T: Real>(
         }
         let q_tape = member_forward(&q1_layers, &xq, nb);
         let loss: f64 = q_tape.output().iter().map(|q| -q.to_f64()).sum::<f64>() / batch as f64;
+        let abs_q: f64 = q_tape.output().iter().map(|q| q.to_f64().abs()).sum::<f64>() / batch as f64;
         // d loss / d Q_1 = -1/B per row; Q_1 is frozen: only the gradient to its input.
         let dxq = member_backward(&q1_layers, &xq, nb, &q_tape, vec![neg_inv_b; nb], None, true)
             .expect("asked for dx");
@@ -157,12 +183,12 @@ fn policy_gradients_typed<T: Real>(
             );
         }
         member_backward(&actor_layers, s, nb, &tape, dz, Some(grads), false);
-        loss
+        (loss, abs_q)
     };
     // Two blocks of rows, each with its own gradient buffers, summed after.
     let b1 = batch / 2;
     let (mut bufs_a, mut bufs_b) = (actor_view.grad_buffers::<T>(), actor_view.grad_buffers::<T>());
-    let (mut loss_a, mut loss_b) = (0.0, 0.0);
+    let (mut loss_a, mut loss_b) = ((0.0, 0.0), (0.0, 0.0));
     {
         let mut ga = member_grads(&mut bufs_a, 1);
         let mut gb = member_grads(&mut bufs_b, 1);
@@ -180,30 +206,85 @@ fn policy_gradients_typed<T: Real>(
         }
     }
     let grads = actor_view.grads_to_tensors(bufs_a)?;
-    Ok(Some((grads, loss_a + loss_b)))
+    Ok(Some((grads, loss_a.0 + loss_b.0, loss_a.1 + loss_b.1)))
 }
 
 /// The reward of actions for the states of the batch, `[B, m] -> [B]`, differentiable in the
 /// actions (the closure captures the states in D's input space).
 pub type RewardOfActions<'a> = &'a dyn Fn(&Tensor) -> Result<Tensor>;
 
-/// The descent direction for the actor's parameters (aligned with its [`crate::nets::ParamSet`]):
-/// `-g_m`, or `-g_c` with `reward` given and the composite gradient on. Returns the
-/// gradients, the loss and the composite cosine.
+/// The descent direction for the actor's parameters (aligned with its [`crate::nets::ParamSet`])
+/// and what it was made of.
+pub struct ActorGradients {
+    pub grads: Vec<Option<Tensor>>,
+    /// `l_theta = -E[Q_1(s, mu(s))]`, before any scaling.
+    pub loss: f64,
+    /// `cos(g_m, g_a)` when the composite gradient is on.
+    pub composite_cos: Option<f64>,
+    /// The behaviour-cloning term's error when it is on.
+    pub bc_loss: Option<f64>,
+}
+
+/// `-g_m`, or `-g_c` with `reward` given and the composite gradient on; with `demos` given
+/// and `bc_weight > 0`, that divided by `E|Q_1|` plus `beta` times the behaviour-cloning
+/// term's gradient (the module's doc).
 pub fn actor_gradients(
     actor: &Actor,
     critic: &TwinCritic,
     obs: &Tensor,
     reward: Option<RewardOfActions<'_>>,
+    demos: Option<&DemoPairs>,
     cfg: &ActorConfig,
-) -> Result<(Vec<Option<Tensor>>, f64, Option<f64>)> {
+) -> Result<ActorGradients> {
+    let (grads, loss, abs_q, composite_cos) = q_gradients(actor, critic, obs, reward, cfg)?;
+    let (Some(demos), true) = (demos, cfg.bc_weight > 0.0) else {
+        return Ok(ActorGradients { grads, loss, composite_cos, bc_loss: None });
+    };
+    let bc = bc_loss(actor, demos)?;
+    let bc_value = bc.to_dtype(DType::F64)?.to_scalar::<f64>()?;
+    let bc_grads = bc.backward()?;
+    // TD3+BC's lambda: the critic's term in units of its own scale, held constant.
+    let q_scale = 1.0 / abs_q.max(1e-6);
+    let grads = grads
+        .into_iter()
+        .zip(actor.params().vars())
+        .map(|(g, v)| -> Result<Option<Tensor>> {
+            let b = bc_grads.get(v.as_tensor());
+            Ok(match (g, b) {
+                (Some(g), Some(b)) => Some(((g * q_scale)? + (b * cfg.bc_weight)?)?),
+                (Some(g), None) => Some((g * q_scale)?),
+                (None, Some(b)) => Some((b * cfg.bc_weight)?),
+                (None, None) => None,
+            })
+        })
+        .collect::<Result<_>>()?;
+    Ok(ActorGradients { grads, loss, composite_cos, bc_loss: Some(bc_value) })
+}
+
+/// `mean_(rows, j) ((mu_j(s_e) - a_e,j) / h_j)^2`, with its graph to the actor.
+pub fn bc_loss(actor: &Actor, demos: &DemoPairs) -> Result<Tensor> {
+    let (half, _) = actor.squash_affine();
+    let err = (actor.forward(&demos.obs)? - &demos.actions)?.broadcast_div(half)?;
+    Ok(err.sqr()?.mean_all()?)
+}
+
+/// `-g_m` or `-g_c`, the loss, `E|Q_1|` and the composite cosine.
+fn q_gradients(
+    actor: &Actor,
+    critic: &TwinCritic,
+    obs: &Tensor,
+    reward: Option<RewardOfActions<'_>>,
+    cfg: &ActorConfig,
+) -> Result<(Vec<Option<Tensor>>, f64, f64, Option<f64>)> {
     let composite = cfg.composite_gradient && reward.is_some();
     if !composite {
-        if let Some((g, loss)) = policy_gradients(actor, critic, obs)? {
-            return Ok((g, loss, None));
+        if let Some((g, loss, abs_q)) = policy_gradients(actor, critic, obs)? {
+            return Ok((g, loss, abs_q, None));
         }
     }
-    let loss = actor_loss(actor, critic, obs)?;
+    let q = critic.q1_frozen(obs, &actor.forward(obs)?)?;
+    let loss = q.mean_all()?.neg()?;
+    let abs_q = q.abs()?.mean_all()?.to_dtype(DType::F64)?.to_scalar::<f64>()?;
     let grads = loss.backward()?;
     let vars = actor.params().vars();
     let g_m: Vec<Option<Tensor>> = vars
@@ -212,7 +293,7 @@ pub fn actor_gradients(
         .collect();
     let loss_value = loss.to_dtype(DType::F64)?.to_scalar::<f64>()?;
     let (true, Some(reward)) = (cfg.composite_gradient, reward) else {
-        return Ok((g_m, loss_value, None));
+        return Ok((g_m, loss_value, abs_q, None));
     };
     let r = reward(&actor.forward(obs)?)?.mean_all()?.neg()?;
     let grads_r = r.backward()?;
@@ -247,7 +328,7 @@ pub fn actor_gradients(
             })
         })
         .collect::<Result<_>>()?;
-    Ok((g_c, loss_value, Some(cos)))
+    Ok((g_c, loss_value, abs_q, Some(cos)))
 }
 
 /// One actor step: gradients, clipping to `clip_norm`, Adam.
@@ -257,15 +338,17 @@ pub fn actor_update(
     opt: &mut Adam,
     obs: &Tensor,
     reward: Option<RewardOfActions<'_>>,
+    demos: Option<&DemoPairs>,
     cfg: &ActorConfig,
 ) -> Result<ActorMetrics> {
-    let (g, loss, composite_cos) = actor_gradients(actor, critic, obs, reward, cfg)?;
-    let grad_norm = global_norm(&g)?;
-    opt.step_with(&g, clip_scale(grad_norm, cfg.clip_norm))?;
+    let g = actor_gradients(actor, critic, obs, reward, demos, cfg)?;
+    let grad_norm = global_norm(&g.grads)?;
+    opt.step_with(&g.grads, clip_scale(grad_norm, cfg.clip_norm))?;
     Ok(ActorMetrics {
-        loss,
+        loss: g.loss,
         grad_norm,
-        composite_cos,
+        composite_cos: g.composite_cos,
+        bc_loss: g.bc_loss,
     })
 }
 
@@ -302,8 +385,9 @@ mod tests {
         let (actor, critic) = nets(1);
         let obs = randn(&[5, 3], 1.0, &mut rng(2));
         let cfg = ActorConfig::default();
-        let (g, _, cos) = actor_gradients(&actor, &critic, &obs, None, &cfg).unwrap();
-        assert!(cos.is_none());
+        let ActorGradients { grads: g, composite_cos: cos, bc_loss, .. } =
+            actor_gradients(&actor, &critic, &obs, None, None, &cfg).unwrap();
+        assert!(cos.is_none() && bc_loss.is_none());
         for (i, v) in actor.params().vars().iter().enumerate() {
             let fd = finite_diff(v, 1e-6, || {
                 actor_loss(&actor, &critic, &obs)
@@ -337,6 +421,7 @@ mod tests {
                 &mut opt,
                 &obs,
                 None,
+                None,
                 &ActorConfig::default(),
             )
             .unwrap();
@@ -360,11 +445,11 @@ mod tests {
         let flat = |g: &[Option<Tensor>]| -> Vec<f64> {
             g.iter().flat_map(|t| to_vec(t.as_ref().unwrap())).collect()
         };
-        let (g_m, _, _) = actor_gradients(&actor, &critic, &obs, None, &cfg).unwrap();
-        let g_m = flat(&g_m);
+        let g_m = flat(&actor_gradients(&actor, &critic, &obs, None, None, &cfg).unwrap().grads);
         // r = the critic itself: g_a = g_m, cos = 1, g_c = 2 g_m.
         let same = |a: &Tensor| -> Result<Tensor> { Ok(critic.forward_frozen(&obs, a)?.get(0)?) };
-        let (g_c, _, cos) = actor_gradients(&actor, &critic, &obs, Some(&same), &cfg).unwrap();
+        let ActorGradients { grads: g_c, composite_cos: cos, .. } =
+            actor_gradients(&actor, &critic, &obs, Some(&same), None, &cfg).unwrap();
         assert!((cos.unwrap() - 1.0).abs() < 1e-9);
         assert_close(
             &flat(&g_c),
@@ -376,9 +461,47 @@ mod tests {
         // r = -Q_1: cos = -1, the reward's direction is dropped.
         let opposite =
             |a: &Tensor| -> Result<Tensor> { Ok(critic.forward_frozen(&obs, a)?.get(0)?.neg()?) };
-        let (g_c, _, cos) = actor_gradients(&actor, &critic, &obs, Some(&opposite), &cfg).unwrap();
+        let ActorGradients { grads: g_c, composite_cos: cos, .. } =
+            actor_gradients(&actor, &critic, &obs, Some(&opposite), None, &cfg).unwrap();
         assert!((cos.unwrap() + 1.0).abs() < 1e-9);
         assert_close(&flat(&g_c), &g_m, 1e-12, 1e-9, "opposed");
+    }
+
+    /// With demonstrations and `bc_weight`, the gradient is that of
+    /// `l_theta / E|Q_1| + beta * bc`, the scale held at its value: against central differences
+    /// over every actor parameter, on an action range that is not +-1.
+    #[test]
+    fn bc_term_gradient_matches_finite_differences() {
+        let mut r = rng(11);
+        let bounds = ActionBounds { low: vec![-2.0, 0.0], high: vec![2.0, 0.5] };
+        let actor = Actor::new(3, bounds, vec![8, 6], DType::F64, &Device::Cpu, &mut r).unwrap();
+        let critic = TwinCritic::new(3, 2, vec![7, 6], DType::F64, &Device::Cpu, &mut r).unwrap();
+        let obs = randn(&[6, 3], 1.0, &mut rng(12));
+        let demos = DemoPairs {
+            obs: randn(&[4, 3], 1.0, &mut rng(13)),
+            actions: Tensor::new(&[[1.5f64, 0.1], [-0.5, 0.4], [0.0, 0.25], [1.9, 0.0]], &Device::Cpu).unwrap(),
+        };
+        let cfg = ActorConfig { bc_weight: 0.4, ..Default::default() };
+        let g = actor_gradients(&actor, &critic, &obs, None, Some(&demos), &cfg).unwrap();
+        let q = critic.q1_frozen(&obs, &actor.forward_frozen(&obs).unwrap()).unwrap();
+        let abs_q = q.abs().unwrap().mean_all().unwrap().to_scalar::<f64>().unwrap();
+        let bc0 = bc_loss(&actor, &demos).unwrap().to_scalar::<f64>().unwrap();
+        assert!((g.bc_loss.unwrap() - bc0).abs() < 1e-12);
+        assert!(bc0 > 0.01, "the demonstrations' actions are off the actor's: {bc0}");
+        for (i, v) in actor.params().vars().iter().enumerate() {
+            let fd = finite_diff(v, 1e-6, || {
+                let l = actor_loss(&actor, &critic, &obs).unwrap().to_scalar::<f64>().unwrap();
+                l / abs_q + 0.4 * bc_loss(&actor, &demos).unwrap().to_scalar::<f64>().unwrap()
+            });
+            assert_close(&to_vec(g.grads[i].as_ref().unwrap()), &fd, 1e-6, 1e-5, &format!("actor param {i}"));
+        }
+        // Weight 0, or no demonstrations: the plain policy gradient.
+        let plain = actor_gradients(&actor, &critic, &obs, None, None, &cfg).unwrap();
+        let off = actor_gradients(&actor, &critic, &obs, None, Some(&demos), &ActorConfig::default()).unwrap();
+        assert!(plain.bc_loss.is_none() && off.bc_loss.is_none());
+        for (a, b) in plain.grads.iter().zip(&off.grads) {
+            assert_eq!(to_vec(a.as_ref().unwrap()), to_vec(b.as_ref().unwrap()));
+        }
     }
 
     /// The tape-free policy gradient gives autograd's loss and gradients (f64, LayerNorm in
@@ -393,7 +516,7 @@ mod tests {
             let g_ref = loss.backward().unwrap();
             let loss_ref = loss.to_scalar::<f64>().unwrap();
             for threads in [1, 2] {
-                let (g, l) = crate::ops::with_num_threads(threads, || {
+                let (g, l, _) = crate::ops::with_num_threads(threads, || {
                     policy_gradients(&actor, &critic, &obs).unwrap().unwrap()
                 });
                 assert!((l - loss_ref).abs() < 1e-12, "batch {b}: {l} vs {loss_ref}");

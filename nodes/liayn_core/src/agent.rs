@@ -12,7 +12,7 @@ use candle_core::Tensor;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::actor::{actor_update, ActorConfig, ActorMetrics, RewardOfActions};
+use crate::actor::{actor_update, ActorConfig, ActorMetrics, DemoPairs, RewardOfActions};
 use crate::critic::{critic_gradients, critic_loss, td_target, CriticConfig, CriticMetrics, NStepBatch};
 use crate::error::config_err;
 use crate::nets::{Actor, TwinCritic};
@@ -129,11 +129,12 @@ impl Td3Agent {
 
     /// One agent step on `batch`: the critic step, then on every `update_delay`-th the
     /// actor step (on [`NStepBatch::actor_obs`]) and both Polyak updates. `reward` is used by the composite actor
-    /// gradient only.
+    /// gradient only, `demos` by the behaviour-cloning term only.
     pub fn update<R: Rng + ?Sized>(
         &mut self,
         batch: &NStepBatch,
         reward: Option<RewardOfActions<'_>>,
+        demos: Option<&DemoPairs>,
         rng: &mut R,
     ) -> Result<AgentMetrics> {
         let critic = self.critic_update(batch, rng)?;
@@ -141,7 +142,7 @@ impl Td3Agent {
             // The actor loss leaves the absorbing rows out; with none left it takes no step
             // (DAC), the targets still move.
             match batch.actor_obs()? {
-                Some(obs) => Some(self.actor_update(&obs, reward)?),
+                Some(obs) => Some(self.actor_update(&obs, reward, demos)?),
                 None => None,
             }
         } else {
@@ -198,11 +199,13 @@ impl Td3Agent {
         self.cfg.targets_every_step || self.actor_due()
     }
 
-    /// The actor's half: one Adam step on `-Q_1(s, mu(s))` over the (normalised) states `obs`.
+    /// The actor's half: one Adam step on `-Q_1(s, mu(s))` over the (normalised) states `obs`
+    /// (and the behaviour-cloning term on `demos` when `actor.bc_weight` > 0).
     pub fn actor_update(
         &mut self,
         obs: &Tensor,
         reward: Option<RewardOfActions<'_>>,
+        demos: Option<&DemoPairs>,
     ) -> Result<ActorMetrics> {
         actor_update(
             &self.actor,
@@ -210,6 +213,7 @@ impl Td3Agent {
             &mut self.actor_opt,
             obs,
             reward,
+            demos,
             &self.cfg.actor,
         )
     }
@@ -277,14 +281,14 @@ mod tests {
         // Terminal transitions with return 1: Q must go to 1 whatever the targets do.
         let batch = terminal_batch(32, &mut r);
         let at0 = agent.actor_target.params().to_flat().unwrap();
-        let m1 = agent.update(&batch, None, &mut r).unwrap();
+        let m1 = agent.update(&batch, None, None, &mut r).unwrap();
         assert!(m1.actor.is_none());
         assert_eq!(agent.actor_target.params().to_flat().unwrap(), at0);
-        let m2 = agent.update(&batch, None, &mut r).unwrap();
+        let m2 = agent.update(&batch, None, None, &mut r).unwrap();
         assert!(m2.actor.is_some());
         assert_ne!(agent.actor_target.params().to_flat().unwrap(), at0);
         for _ in 0..300 {
-            agent.update(&batch, None, &mut r).unwrap();
+            agent.update(&batch, None, None, &mut r).unwrap();
         }
         let q = to_vec(&agent.critic.forward(&batch.obs, &batch.action).unwrap());
         assert!(q.iter().all(|v| (v - 1.0).abs() < 0.1), "{:?}", &q[..4]);
@@ -310,7 +314,7 @@ mod tests {
                 agent.actor_target.params().to_flat().unwrap(),
                 agent.critic_target.params().to_flat().unwrap(),
             );
-            let m = agent.update(&batch, None, &mut r).unwrap();
+            let m = agent.update(&batch, None, None, &mut r).unwrap();
             assert!(m.actor.is_none(), "the first critic step has no actor step");
             // The online actor has not changed yet, so only the critic target shows the step.
             let moved_critic = agent.critic_target.params().to_flat().unwrap() != ct0;
@@ -353,7 +357,7 @@ mod tests {
                         bootstrap_absorbing: None,
                         actor_rows: None,
                     };
-                    metrics.push(agent.update(&batch, None, &mut r).unwrap());
+                    metrics.push(agent.update(&batch, None, None, &mut r).unwrap());
                 }
                 let flat = |p: &crate::nets::ParamSet| -> Vec<u64> {
                     p.to_flat().unwrap().iter().map(|v| v.to_bits()).collect()
@@ -413,7 +417,7 @@ mod tests {
         let mut a = small_agent(2, cfg.clone());
         let mut r = rng(3);
         for i in 0..3 {
-            a.update(&f32_batch(10 + i), None, &mut r).unwrap();
+            a.update(&f32_batch(10 + i), None, None, &mut r).unwrap();
         }
         let mut b = small_agent(4, cfg);
         for (to, from) in [
@@ -435,8 +439,8 @@ mod tests {
         for i in 0..3 {
             let batch = f32_batch(20 + i);
             let (ma, mb) = (
-                a.update(&batch, None, &mut r).unwrap(),
-                b.update(&batch, None, &mut r2).unwrap(),
+                a.update(&batch, None, None, &mut r).unwrap(),
+                b.update(&batch, None, None, &mut r2).unwrap(),
             );
             assert_eq!(ma, mb, "metrics at step {i}");
             assert_eq!(

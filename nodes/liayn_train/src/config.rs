@@ -388,6 +388,8 @@ train_config! {
     composite_gradient: bool = false => "actor.composite_gradient",
     /// A warm start: a policy file or run directory (`liayn deploy`'s, e.g. a `mode: bc` run's) whose actor and observation normaliser a fresh run's actor, actor target and normaliser start from, the normaliser then kept as it is; its actor must have `actor.hidden` and this run's observation; empty: a fresh actor.
     actor_init: String = String::new() => "actor.init",
+    /// Weight `beta` of a behaviour-cloning term in the actor's loss (TD3+BC, docs/method.md): `-Q_1 / E|Q_1| + beta * mean(((mu(s_e) - a_e) / half-range)^2)` on demonstration pairs, for demonstrations whose actions the reward does not lead back to (a legged robot's gait); TD3+BC's alpha 2.5 is 0.4; 0: none (the paper).
+    actor_bc_weight: f64 = 0.0 => "actor.bc_weight",
     /// Env steps (summed over the workers) during which only the critic and D learn and the actor stays as it started: the critic learns a warm-started actor's value before the actor follows it; 0.
     actor_warmup_env_steps: u64 = 0 => "actor.warmup_env_steps",
     /// Twin critics `Q_omega1/2` hidden sizes, 400-300.
@@ -948,6 +950,12 @@ impl TrainConfig {
                 "needs a learned reward (mode: imitation)",
             );
         }
+        if !(self.actor_bc_weight >= 0.0) {
+            return err("actor.bc_weight", "must be >= 0");
+        }
+        if self.actor_bc_weight > 0.0 && self.mode != Mode::Imitation {
+            return err("actor.bc_weight", "needs demonstrations (mode: imitation)");
+        }
         Ok(())
     }
 
@@ -1051,6 +1059,7 @@ impl TrainConfig {
                 clip_norm: self.actor_clip_norm,
                 update_delay: self.actor_update_delay,
                 composite_gradient: self.composite_gradient,
+                bc_weight: self.actor_bc_weight,
             },
             critic: CriticConfig {
                 lr: self.critic_lr,
@@ -1286,6 +1295,7 @@ mod tests {
         assert!(
             !c.label_smoothing && !c.positive_unlabeled && !c.composite_gradient
         );
+        assert_eq!(c.actor_bc_weight, 0.0);
         // PURPLE (section "Towards fulfilling the premise"): off, tau 6, alpha 1, kappa_min
         // 0.7, per pair, Frobenius G; the forward model on (imitation) at the actor's lr.
         assert_eq!(
@@ -1423,6 +1433,12 @@ mod tests {
         );
         let e = TrainConfig::from_file(&p).unwrap_err().to_string();
         assert!(e.contains("total_env_steps") && e.contains("never end"), "{e}");
+        // The behaviour-cloning term: a weight >= 0, and demonstrations to clone.
+        for (v, mode, says) in [("-0.5", "imitation", "must be >= 0"), ("0.4", "task_reward", "mode: imitation")] {
+            let p = write("bcw.yaml", &format!("liayn_train:\n  ros__parameters:\n    mode: {mode}\n    demos: {{path: bags/idp_expert}}\n    actor: {{bc_weight: {v}}}\n"));
+            let e = TrainConfig::from_file(&p).unwrap_err().to_string();
+            assert!(e.contains("actor.bc_weight") && e.contains(says), "{e}");
+        }
         let p = write("other.yaml", "sim:\n  ros__parameters:\n    seed: 1\n");
         let e = TrainConfig::from_file(&p).unwrap_err().to_string();
         assert!(e.contains("liayn_train") && e.contains("other.yaml"), "{e}");

@@ -27,7 +27,8 @@ use crate::error::{io_err, Result, TrainError};
 /// `eval_d_absorbing` / `eval_reward_absorbing` (D and r_phi at `(s_abs, 0)`),
 /// `eval_q1_absorbing` / `eval_q2_absorbing` (`Q_i(s_abs, 0)`),
 /// `eval_q_target_absorbing_zero` / `_policy` (`min Q'(s_abs, 0)` and
-/// `min Q'(s_abs, mu'(s_abs))`), `replay_absorbing_fraction`.
+/// `min Q'(s_abs, mu'(s_abs))`), `replay_absorbing_fraction`. `actor_bc_loss`: the actor's
+/// behaviour-cloning term (`actor.bc_weight`).
 pub const COLUMNS: &[&str] = &[
     "iteration",
     "env_steps",
@@ -95,6 +96,7 @@ pub const COLUMNS: &[&str] = &[
     "eval_q_target_absorbing_zero",
     "eval_q_target_absorbing_policy",
     "replay_absorbing_fraction",
+    "actor_bc_loss",
 ];
 
 /// The columns of the first format (before the diagnostics), a prefix of [`COLUMNS`].

@@ -30,6 +30,7 @@ use std::path::{Path, PathBuf};
 
 use candle_core::{DType, Device, Tensor};
 use liayn_core::absorbing::is_absorbing;
+use liayn_core::actor::DemoPairs;
 use liayn_core::agent::Td3Agent;
 use liayn_core::critic::NStepBatch;
 use liayn_core::discriminator::DiscriminatorLearner;
@@ -622,10 +623,14 @@ impl Trainer {
             }
             let rows = obs.len() / od;
             let x = Tensor::from_vec(self.norm.normalize(&obs), (rows, od), &Device::Cpu)?;
-            let m = self.agent.actor_update(&x, None)?;
+            let demos = self.bc_demos()?;
+            let m = self.agent.actor_update(&x, None, demos.as_ref())?;
             self.agent.polyak_actor_target()?;
             self.acc.add("actor_loss", m.loss);
             self.acc.add("actor_grad_norm", m.grad_norm);
+            if let Some(l) = m.bc_loss {
+                self.acc.add("actor_bc_loss", l);
+            }
             steps += 1;
         }
         Ok(steps)
@@ -803,6 +808,9 @@ impl Trainer {
             if let Some(c) = a.composite_cos {
                 acc.add("composite_cos", c);
             }
+            if let Some(l) = a.bc_loss {
+                acc.add("actor_bc_loss", l);
+            }
         }
         Ok(())
     }
@@ -822,6 +830,10 @@ impl Trainer {
             return Ok(liayn_core::agent::AgentMetrics { critic, actor: None });
         }
         let form = self.cfg.reward_form;
+        // Demonstration pairs only for the calls whose critic step the actor step follows.
+        let actor_follows = (self.agent.critic_steps() + 1).is_multiple_of(self.cfg.actor_update_delay);
+        let demos = if actor_follows { self.bc_demos()? } else { None };
+        let demos = demos.as_ref();
         Ok(match (self.cfg.composite_gradient, self.disc.as_mut()) {
             (true, Some(disc)) => {
                 // D's graph to the actions stays: the composite gradient goes through it.
@@ -831,10 +843,39 @@ impl Trainer {
                     let x = disc.clip_inputs(&Tensor::cat(&[raw_obs, a], 1)?)?;
                     reward_from_logits(&w.logits(&x)?, form)
                 };
-                self.agent.update(batch, Some(&r), &mut self.learner_rng)?
+                self.agent.update(batch, Some(&r), demos, &mut self.learner_rng)?
             }
-            _ => self.agent.update(batch, None, &mut self.learner_rng)?,
+            _ => self.agent.update(batch, None, demos, &mut self.learner_rng)?,
         })
+    }
+
+    /// With `actor.bc_weight` > 0: `B` demonstration pairs per worker for the actor's
+    /// behaviour-cloning term, the states normalised as the actor sees them and the absorbing
+    /// rows left out (the actor loss leaves them out of the agent's too).
+    fn bc_demos(&mut self) -> Result<Option<DemoPairs>> {
+        let (true, Some(expert)) = (self.cfg.actor_bc_weight > 0.0, self.expert.as_ref()) else {
+            return Ok(None);
+        };
+        let od = self.norm.width();
+        let ad = expert.width - od;
+        let mut rows = Vec::new();
+        expert.sample(self.cfg.batch_size * self.workers.len().max(1), &mut self.learner_rng, &mut rows);
+        let (mut obs, mut actions) = (Vec::new(), Vec::new());
+        for row in rows.chunks_exact(expert.width) {
+            let (s, a) = row.split_at(od);
+            if !(self.cfg.absorbing && is_absorbing(s)) {
+                obs.extend_from_slice(s);
+                actions.extend_from_slice(a);
+            }
+        }
+        let n = actions.len() / ad.max(1);
+        if n == 0 {
+            return Ok(None);
+        }
+        Ok(Some(DemoPairs {
+            obs: Tensor::from_vec(self.norm.normalize(&obs), (n, od), &Device::Cpu)?,
+            actions: Tensor::from_vec(actions, (n, ad), &Device::Cpu)?,
+        }))
     }
 
     /// Evaluates the clean actor for `eval.episodes` episodes with the task reward on the

@@ -166,7 +166,7 @@ fn imitation_run_writes_csv_png_and_checkpoint() {
     // Every Lipschitz diagnostic, the forward model on by default; the bounds and kappa below.
     for c in COLUMNS[liayn_train::metrics::COLUMNS_V1..]
         .iter()
-        .filter(|c| !c.contains("bound") && !c.contains("kappa") && **c != "purple_sigma")
+        .filter(|c| !c.contains("bound") && !c.contains("kappa") && !["purple_sigma", "actor_bc_loss"].contains(*c))
     {
         assert!(column(&m, c).iter().all(|x| x.is_finite()), "{c}");
     }
@@ -225,6 +225,23 @@ fn imitation_run_writes_csv_png_and_checkpoint() {
     let t = checkpoint::load(&dir, |_| {}).unwrap();
     assert!(!t.replays_hold_task_rewards());
     assert!(t.expert_pairs() > 0);
+}
+
+/// `actor.bc_weight`: the actor's error on the demonstrations' actions, logged as
+/// `actor_bc_loss`, falls over a short run; without it the column stays empty.
+#[test]
+fn the_behaviour_cloning_term_pulls_the_actor_to_the_demonstrations_and_is_logged() {
+    let dir = tmp("bc_term");
+    train(TrainConfig { actor_bc_weight: 10.0, total_env_steps: 800, ..imitation() }, &opts(&dir)).unwrap();
+    let bc = column(&metrics(&dir), "actor_bc_loss");
+    assert!(bc.iter().all(|x| x.is_finite() && *x >= 0.0), "{bc:?}");
+    let (first, last) = (bc[0], bc[bc.len() - 1]);
+    assert!(last < 0.5 * first, "the error on the demonstrations falls: {first} -> {last} ({bc:?})");
+    let plain = tmp("bc_term_off");
+    train(TrainConfig { total_env_steps: 800, ..imitation() }, &opts(&plain)).unwrap();
+    assert!(column(&metrics(&plain), "actor_bc_loss").iter().all(|x| x.is_nan()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&plain);
 }
 
 #[test]
