@@ -9,7 +9,8 @@
 #      ros2_control-style effort commands (a 0.5 s pause between episodes, as a robot put back);
 #   2. a scripted controller, a real ROS 2 peer (rclpy: launch_scripts/scripted_reacher.py,
 #      a Jacobian-transpose PD in effort; scripted_arm.py, damped least squares in position; scripted_trot.py, an open-loop trot),
-#      drives it, and `liayn record` records its joint_states and its commands;
+#      drives it, and `liayn record` records its joint_states and its commands (and the
+#      Go2's odometry, its floating base);
 #   3. `liayn bag convert` makes the demonstrations;
 #   4. SAM trains from them with the task file (1 worker, as the benchmark card);
 #   5. `liayn deploy` runs the learnt policy against the simulator, and the task returns of
@@ -58,6 +59,8 @@ case $robot in
         export EXAMPLE_ROBOT_DATA
         EXAMPLE_ROBOT_DATA=$(.venv/bin/python -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")/cmeel.prefix/share/example-robot-data
         controller_cmd=(.venv/bin/python launch_scripts/scripted_trot.py)
+        # The floating base's pose and twist, as a robot's state estimator publishes them.
+        odometry=$ns/odom
         ;;
     *) echo "ROBOT=$robot: reacher, panda or go2" >&2; exit 2 ;;
 esac
@@ -73,7 +76,8 @@ robot() {  # robot N S LOG
 }
 
 echo "1-2. recording $episodes episodes of the scripted controller (rclpy) on $task"
-"$liayn" record -o "$out/plain" $ns/joint_states $commands >"$out/record.log" 2>&1 &
+odometry=${odometry:-}
+"$liayn" record -o "$out/plain" $ns/joint_states $commands ${odometry:+$odometry} >"$out/record.log" 2>&1 &
 recorder=$!; pids+=($recorder)
 # The controller's topic relative (forward_*_controller/commands), resolved in the namespace.
 "${controller_cmd[@]}" --ros-args -r __ns:=$ns >"$out/controller.log" 2>&1 &
@@ -90,7 +94,7 @@ echo "   scripted controller returns: $scripted"
 
 echo "3. converting"
 "$liayn" bag convert "$out/plain" --task "$task" -o "$out/demos" --joint-states $ns/joint_states \
-    --commands $commands --command-joints $command_joints --split gap:0.25 | tee "$out/convert.log"
+    --commands $commands --command-joints $command_joints --split gap:0.25 ${odometry:+--odometry $odometry} | tee "$out/convert.log"
 
 [[ $steps == 0 ]] && { echo "ENV_STEPS 0: the demonstrations are in $out/demos"; exit 0; }
 echo "4. SAM from the demonstrations, $steps env steps"

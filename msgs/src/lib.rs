@@ -20,6 +20,8 @@
 //! | [`sensor_msgs`] | `sensor_msgs` |
 //! | [`rosgraph_msgs`] | `rosgraph_msgs` |
 //! | [`diagnostic_msgs`] | `diagnostic_msgs` |
+//! | [`geometry_msgs`] | `geometry_msgs` |
+//! | [`nav_msgs`] | `nav_msgs` |
 //!
 //! [`definition`] parses `.msg` texts; [`type_hash`] computes the REP 2011 hash of each
 //! type from them ([`RosMessage::type_hash`]).
@@ -30,7 +32,9 @@ extern crate self as liayn_msgs;
 pub mod builtin_interfaces;
 pub mod definition;
 pub mod diagnostic_msgs;
+pub mod geometry_msgs;
 pub mod msg;
+pub mod nav_msgs;
 pub mod rcl_interfaces;
 pub mod rosgraph_msgs;
 pub mod sensor_msgs;
@@ -259,6 +263,14 @@ pub fn all_messages() -> Vec<MessageSpec> {
         MessageSpec::of::<diagnostic_msgs::KeyValue>(),
         MessageSpec::of::<diagnostic_msgs::DiagnosticStatus>(),
         MessageSpec::of::<diagnostic_msgs::DiagnosticArray>(),
+        MessageSpec::of::<geometry_msgs::Point>(),
+        MessageSpec::of::<geometry_msgs::Quaternion>(),
+        MessageSpec::of::<geometry_msgs::Vector3>(),
+        MessageSpec::of::<geometry_msgs::Pose>(),
+        MessageSpec::of::<geometry_msgs::Twist>(),
+        MessageSpec::of::<geometry_msgs::PoseWithCovariance>(),
+        MessageSpec::of::<geometry_msgs::TwistWithCovariance>(),
+        MessageSpec::of::<nav_msgs::Odometry>(),
         MessageSpec::of::<msg::EnvStep>(),
         MessageSpec::of::<msg::Action>(),
         MessageSpec::of::<msg::Reset>(),

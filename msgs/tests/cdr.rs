@@ -9,6 +9,8 @@ use liayn_msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
 use liayn_msgs::msg::{
     Action, EnvStep, Evaluation, LipschitzDiagnostics, Reset, Tensor, TransitionBatch, Weights,
 };
+use liayn_msgs::geometry_msgs::{Covariance, Point, Pose, PoseWithCovariance, Quaternion, Twist, TwistWithCovariance, Vector3};
+use liayn_msgs::nav_msgs::Odometry;
 use liayn_msgs::rosgraph_msgs::Clock;
 use liayn_msgs::sensor_msgs::JointState;
 use liayn_msgs::std_msgs::Header;
@@ -182,6 +184,47 @@ fn joint_state() {
         .f64s(&[0.1, 0.2])
         .f64s(&[-1.0, 1.0])
         .f64s(&[]);
+    check(&msg, &e.0);
+}
+
+/// The covariances are 36 doubles each with no count before them (fixed arrays).
+#[test]
+fn odometry() {
+    let mut cov = [0.0; 36];
+    cov[0] = 0.5;
+    cov[35] = -2.0;
+    let msg = Odometry {
+        header: header(7, 20, "odom"),
+        child_frame_id: "base".into(),
+        pose: PoseWithCovariance {
+            pose: Pose {
+                position: Point { x: 1.0, y: 2.0, z: 0.3 },
+                orientation: Quaternion { x: 0.0, y: 0.1, z: 0.0, w: 0.99 },
+            },
+            covariance: Covariance(cov),
+        },
+        twist: TwistWithCovariance {
+            twist: Twist {
+                linear: Vector3 { x: 0.4, y: 0.0, z: -0.1 },
+                angular: Vector3 { x: 0.0, y: 0.0, z: 0.2 },
+            },
+            covariance: Covariance::default(),
+        },
+    };
+    let mut e = Cdr::default();
+    e.header(7, 20, "odom").str("base");
+    for v in [1.0, 2.0, 0.3, 0.0, 0.1, 0.0, 0.99] {
+        e.f64(v);
+    }
+    for v in cov {
+        e.f64(v);
+    }
+    for v in [0.4, 0.0, -0.1, 0.0, 0.0, 0.2] {
+        e.f64(v);
+    }
+    for _ in 0..36 {
+        e.f64(0.0);
+    }
     check(&msg, &e.0);
 }
 

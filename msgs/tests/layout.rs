@@ -8,7 +8,7 @@ use liayn_msgs::{all_messages, find_message, RosMessage};
 #[test]
 fn every_rust_type_matches_its_msg_definition() {
     let specs = all_messages();
-    assert_eq!(specs.len(), 25);
+    assert_eq!(specs.len(), 33);
     for spec in specs {
         check_layout(spec.type_name, spec.definition, &(spec.fields)())
             .unwrap_or_else(|e| panic!("{e}"));

@@ -192,3 +192,105 @@ def test_sam_trains_from_a_converted_bag(tmp_path):
     assert out.returncode == 0, out.stderr
     rows = (run / "metrics.csv").read_text().splitlines()
     assert len(rows) >= 3 and rows[-1].split(",")[1] == "1200", rows[-3:]
+
+
+# ------------------------------------------------------------------------ a floating base
+
+ANT_XML = Path(importlib.util.find_spec("gymnasium").submodule_search_locations[0]) / "envs" / "mujoco" / "assets" / "ant.xml"
+
+
+def record_ant_with_odometry(bag: Path, steps: int = 40):
+    """Gymnasium's Ant in the `mujoco` bindings under random torques at the control rate
+    (frame skip 5 of 10 ms), recorded by rosbags' writer as a legged robot's stack publishes
+    it: hinge joint states, the torso's `nav_msgs/Odometry` (pose in the world, twist in the
+    torso's frame) 0.3 ms later, and the effort commands 1 ms after the state. Returns the
+    (observation, action, torso x) the controller had at each step."""
+    m = mujoco.MjModel.from_xml_path(str(ANT_XML))
+    d = mujoco.MjData(m)
+    T = TYPESTORE.types
+    hinges = [i for i in range(m.njnt) if m.jnt_type[i] == mujoco.mjtJoint.mjJNT_HINGE]
+    names = [m.joint(i).name for i in hinges]
+    actuator_joints = [m.joint(m.actuator_trnid[a][0]).name for a in range(m.nu)]
+    rng = np.random.default_rng(3)
+    mujoco.mj_resetData(m, d)
+    d.qpos[:] = m.qpos0 + rng.uniform(-0.1, 0.1, m.nq)
+    d.qpos[3:7] /= np.linalg.norm(d.qpos[3:7])
+    mujoco.mj_forward(m, d)
+    truth = []
+    t = START_NS
+
+    def stamp(ns):
+        return T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
+
+    with RosbagsWriter(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        js = writer.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=TYPESTORE)
+        odom = writer.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=TYPESTORE)
+        cmd = writer.add_connection("/effort_controller/commands", "std_msgs/msg/Float64MultiArray", typestore=TYPESTORE)
+        for k in range(steps + 1):
+            header = T["std_msgs/msg/Header"](stamp=stamp(t), frame_id="")
+            msg = T["sensor_msgs/msg/JointState"](
+                header=header, name=names, position=np.array([d.qpos[m.jnt_qposadr[i]] for i in hinges]),
+                velocity=np.array([d.qvel[m.jnt_dofadr[i]] for i in hinges]), effort=np.zeros(len(names)))
+            writer.write(js, t, bytes(TYPESTORE.serialize_cdr(msg, "sensor_msgs/msg/JointState")))
+            rot = np.zeros(9)
+            mujoco.mju_quat2Mat(rot, d.qpos[3:7])
+            linear_body = rot.reshape(3, 3).T @ d.qvel[0:3]
+            w, x, y, z = d.qpos[3:7]
+            V3, P = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Point"]
+            o = T["nav_msgs/msg/Odometry"](
+                header=T["std_msgs/msg/Header"](stamp=stamp(t), frame_id="odom"), child_frame_id="torso",
+                pose=T["geometry_msgs/msg/PoseWithCovariance"](
+                    pose=T["geometry_msgs/msg/Pose"](position=P(x=d.qpos[0], y=d.qpos[1], z=d.qpos[2]),
+                                                     orientation=T["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)),
+                    covariance=np.zeros(36)),
+                twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                    twist=T["geometry_msgs/msg/Twist"](linear=V3(x=linear_body[0], y=linear_body[1], z=linear_body[2]),
+                                                       angular=V3(x=d.qvel[3], y=d.qvel[4], z=d.qvel[5])),
+                    covariance=np.zeros(36)))
+            writer.write(odom, t + 300_000, bytes(TYPESTORE.serialize_cdr(o, "nav_msgs/msg/Odometry")))
+            obs = np.concatenate([d.qpos[2:], d.qvel, np.zeros(84)])  # no contact forces (AntZeroContacts)
+            torso_x = d.xpos[m.body("torso").id][0]
+            if k == steps:
+                truth.append((obs, None, torso_x))
+                break
+            action = rng.uniform(-1, 1, m.nu)
+            by_joint = dict(zip(actuator_joints, action))
+            c = T["std_msgs/msg/Float64MultiArray"](layout=T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0),
+                                                    data=np.array([by_joint[j] for j in actuator_joints]))
+            writer.write(cmd, t + 1_000_000, bytes(TYPESTORE.serialize_cdr(c, "std_msgs/msg/Float64MultiArray")))
+            truth.append((obs, action, torso_x))
+            d.ctrl[:] = action
+            for _ in range(5):
+                mujoco.mj_step(m, d)
+            mujoco.mj_kinematics(m, d)
+            t += 50_000_000
+    return truth, actuator_joints
+
+
+def test_a_floating_base_comes_from_its_odometry(tmp_path):
+    plain, demos = tmp_path / "plain", tmp_path / "demos"
+    truth, joints = record_ant_with_odometry(plain)
+    args = ["bag", "convert", str(plain), "--task", "AntZeroContacts", "--commands", "/effort_controller/commands",
+            "--command-joints", ",".join(joints)]
+    # Without the odometry the torso's pose is not in the recording, and the task observes it.
+    out = run_liayn(*args, "-o", str(tmp_path / "no_base"), timeout=120)
+    assert out.returncode != 0 and "root" in out.stderr and "odometry" in out.stderr, out.stderr
+    out = run_liayn(*args, "--odometry", "/odom", "-o", str(demos), timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "rewards: the task's, scored between the recorded states" in out.stdout, out.stdout
+    with AnyReader([demos], default_typestore=TYPESTORE) as reader:
+        (conn,) = [c for c in reader.connections if c.topic == "/w0/step"]
+        steps = [reader.deserialize(raw, conn.msgtype) for conn, _, raw in reader.messages(connections=[conn])]
+    assert [s.step for s in steps] == list(range(len(truth)))
+    for k, (obs, _, x) in enumerate(truth):
+        # The torso's height, orientation and twist (turned back into the world frame) are
+        # the simulation's, as are the hinges.
+        np.testing.assert_allclose(steps[k].observation, obs, rtol=0, atol=1e-9, err_msg=f"step {k}")
+        if k > 0:
+            forward = (x - truth[k - 1][2]) / 0.05
+            want = forward + 1.0 - 0.5 * float(np.sum(np.square(truth[k - 1][1])))
+            assert steps[k].reward == pytest.approx(want, abs=1e-6), f"step {k}"
+    # A task without a floating base has no use for odometry.
+    out = run_liayn("bag", "convert", str(plain), "--task", str(TASK), "--odometry", "/odom", "-o", str(tmp_path / "w"),
+                    "--commands", "/effort_controller/commands", "--command-joints", ",".join(joints))
+    assert out.returncode != 0 and "no floating base" in out.stderr, out.stderr

@@ -265,14 +265,16 @@ def _go2_copy(tmp_path: Path, fault: str) -> Path:
 # ------------------------------------------------- the simulator node, seen by an independent peer
 
 rclpy = pytest.importorskip("rclpy")
+from nav_msgs.msg import Odometry  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from test_rclpy import ros  # noqa: E402,F401  (the rclpy node fixture)
 
 
-def test_rclpy_reads_the_go2s_joint_states_from_liayn_sim(liayn, ros, ros_namespace):  # noqa: F811
+def test_rclpy_reads_the_go2s_joint_states_and_odometry_from_liayn_sim(liayn, ros, ros_namespace):  # noqa: F811
     ns = ros_namespace
-    states = []
+    states, odometry = [], []
     ros.create_subscription(JointState, f"{ns}/joint_states", states.append, 10)
+    ros.create_subscription(Odometry, f"{ns}/odom", odometry.append, 10)
     sim = liayn("sim", "--task", str(ROBOTS_TASKS / "go2.yaml"), "--policy", "random", "--rate", "1",
                 "--ros-args", "-r", f"__ns:={ns}")
     assert ros.spin_until(lambda: len(states) >= 10, 30), sim.stderr()
@@ -283,6 +285,17 @@ def test_rclpy_reads_the_go2s_joint_states_from_liayn_sim(liayn, ros, ros_namesp
     assert set(last.name) == set(described_joints("go2")), "every joint the ros2_control file drives"
     assert len(last.position) == len(last.velocity) == 12
     assert ros.spin_until(lambda: len({tuple(s.position) for s in states}) >= 5, 10), "the robot moves"
+    # The floating base, as a state estimator publishes it: each joint state's stamp, the
+    # base link's pose in `odom` (a unit quaternion, the base above the floor), its twist.
+    assert ros.spin_until(lambda: len(odometry) >= 10, 10), sim.stderr()
+    stamps = {(s.header.stamp.sec, s.header.stamp.nanosec) for s in states}
+    assert any((o.header.stamp.sec, o.header.stamp.nanosec) in stamps for o in odometry)
+    o = odometry[-1]
+    assert (o.header.frame_id, o.child_frame_id) == ("odom", "base")
+    q = o.pose.pose.orientation
+    assert abs(np.linalg.norm([q.x, q.y, q.z, q.w]) - 1) < 1e-6
+    assert 0.05 < o.pose.pose.position.z < 0.6
+    assert len(o.pose.covariance) == 36
     sim.kill()
 
 

@@ -1,6 +1,7 @@
-//! `liayn bag convert`: a plain ROS 2 bag of joint states and controller commands as a
-//! demonstration bag of `liayn_msgs/EnvStep` for a task ([`liayn_bag::convert`] aligns,
-//! [`liayn_env::Env::observe_joint_state`] makes the task's observations).
+//! `liayn bag convert`: a plain ROS 2 bag of joint states and controller commands (and, for
+//! a floating base, its odometry) as a demonstration bag of `liayn_msgs/EnvStep` for a task
+//! ([`liayn_bag::convert`] aligns, [`liayn_env::Env::observe_robot_state`] makes the task's
+//! observations).
 
 use std::path::PathBuf;
 
@@ -46,6 +47,12 @@ pub struct Args {
     /// (default: three control periods, at least 0.1 s).
     #[arg(long)]
     pub max_state_age: Option<f64>,
+    /// The floating base's `nav_msgs/Odometry` topic (a legged robot's state estimator, or
+    /// `liayn sim`'s `odom`): its pose and twist join each joint state, so a task may observe
+    /// the base and its reward is scored from the recording. Without it the base sits at the
+    /// model's reference pose, at rest.
+    #[arg(long)]
+    pub odometry: Option<String>,
     /// The EnvStep topic to write (the trainers' `demos.topic`).
     #[arg(long, default_value = liayn_bag::demos::DEFAULT_TOPIC)]
     pub topic: String,
@@ -120,7 +127,11 @@ fn convert_into(args: &Args, dir: &std::path::Path, file_name: &str) -> anyhow::
         },
         split: args.split.clone(),
         alignment: args.align,
+        odometry_topic: args.odometry.clone(),
     };
+    if args.odometry.is_some() && env.free_joint().is_none() {
+        bail!("--odometry: {} has no floating base (a free root joint) for it", args.task);
+    }
     let mode = if args.recover {
         ReadMode::Lenient
     } else {
@@ -131,7 +142,7 @@ fn convert_into(args: &Args, dir: &std::path::Path, file_name: &str) -> anyhow::
 
     // Joint states to observations: refused, with the missing names, if they fall short.
     let map = env
-        .joint_state_map(&streams.joint_names, streams.has_velocities)
+        .robot_state_map(&streams.joint_names, streams.has_velocities, streams.has_base)
         .with_context(|| format!("{} on {}", args.bag.display(), args.joint_states))?;
     let model_joints = env.joint_names().to_vec();
     let ignored: Vec<&String> = streams
@@ -230,7 +241,7 @@ fn convert_into(args: &Args, dir: &std::path::Path, file_name: &str) -> anyhow::
         let mean = returns.iter().sum::<f64>() / returns.len() as f64;
         format!("rewards: the task's, scored between the recorded states; mean episode return {mean:.2}\n")
     } else if uncovered > 0 {
-        format!("rewards: 0 (the joint states leave {uncovered} of the model's positions unknown, a floating base's pose: the task's reward cannot be scored from them)\n")
+        format!("rewards: 0 (the joint states leave {uncovered} of the model's positions unknown, a floating base's pose: the task's reward cannot be scored from them; give its --odometry)\n")
     } else {
         "rewards: 0 (the task file has no reward)\n".to_string()
     });
@@ -255,8 +266,24 @@ fn episode_of(
     let mut actions: Vec<Vec<f64>> = Vec::with_capacity(steps.len() - 1);
     let mut rewards = Vec::with_capacity(steps.len() - 1);
     let mut start = [0.0; 2];
+    // The free root's names, for a base from odometry.
+    let root = env.free_joint();
     for (k, s) in steps.iter().enumerate() {
-        observations.push(env.observe_joint_state(map, &s.position, &s.velocity)?);
+        let base = match (s.base, &root) {
+            (Some(b), Some(root)) => {
+                let [x, y, z, w] = b.orientation_xyzw;
+                Some(liayn_env::FreeJointState::from_body_frame_twist(
+                    root.name.clone(),
+                    root.body.clone(),
+                    b.position,
+                    [w, x, y, z],
+                    b.linear_body,
+                    b.angular_body,
+                ))
+            }
+            _ => None,
+        };
+        observations.push(env.observe_robot_state(map, &s.position, &s.velocity, base.as_ref())?);
         if k > 0 {
             rewards.push(if scored { env.reward_since(start, &actions[k - 1]) } else { 0.0 });
         }

@@ -25,9 +25,18 @@
 //!
 //! Times are the bag's log times (receive times; `ros2 bag record --use-sim-time` makes
 //! them simulated time), the one clock every message has.
+//!
+//! # A floating base
+//!
+//! A legged robot's base is not a joint: its pose and twist come from its state estimator
+//! as `nav_msgs/Odometry`. With an odometry topic, each joint state takes the odometry
+//! message nearest to it in log time, within half a control period; a joint state with
+//! none that near is refused, with its time. The values stay in ROS's conventions
+//! ([`BaseState`]); the caller puts them into the model.
 
 use std::fmt;
 
+use liayn_msgs::nav_msgs::Odometry;
 use liayn_msgs::sensor_msgs::JointState;
 use liayn_msgs::std_msgs::Float64MultiArray;
 use liayn_msgs::trajectory_msgs::JointTrajectory;
@@ -103,6 +112,31 @@ pub struct ConvertOptions {
     pub max_state_age_ns: u64,
     pub split: Split,
     pub alignment: Alignment,
+    /// A `nav_msgs/Odometry` topic of the floating base, if the robot has one.
+    pub odometry_topic: Option<String>,
+}
+
+/// A floating base's state from `nav_msgs/Odometry`, in its conventions: the position and
+/// the orientation (`x, y, z, w`) in the odometry frame, the linear and angular velocity in
+/// the base's own frame (`child_frame_id`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BaseState {
+    pub position: [f64; 3],
+    pub orientation_xyzw: [f64; 4],
+    pub linear_body: [f64; 3],
+    pub angular_body: [f64; 3],
+}
+
+impl BaseState {
+    fn of(o: &Odometry) -> BaseState {
+        let (p, q, v, w) = (&o.pose.pose.position, &o.pose.pose.orientation, &o.twist.twist.linear, &o.twist.twist.angular);
+        BaseState {
+            position: [p.x, p.y, p.z],
+            orientation_xyzw: [q.x, q.y, q.z, q.w],
+            linear_body: [v.x, v.y, v.z],
+            angular_body: [w.x, w.y, w.z],
+        }
+    }
 }
 
 /// What a step of the converted episodes is.
@@ -136,6 +170,8 @@ struct Sample {
     time_ns: u64,
     values: Vec<f64>,
     velocities: Vec<f64>,
+    /// A joint state's base, with an odometry topic.
+    base: Option<BaseState>,
 }
 
 /// The plain bag's data, decoded, with joint states in the first message's name order.
@@ -148,6 +184,8 @@ pub struct PlainStreams {
     /// The joints the commands' entries are for, in their order.
     pub command_joints: Vec<String>,
     pub command_kind: CommandKind,
+    /// Whether every joint state has its base's odometry (an odometry topic was read).
+    pub has_base: bool,
     joint_states: Vec<Sample>,
     commands: Vec<Sample>,
     resets: Vec<u64>,
@@ -161,6 +199,8 @@ pub struct AlignedStep {
     pub position: Vec<f64>,
     pub velocity: Vec<f64>,
     pub command: Vec<f64>,
+    /// The floating base, with an odometry topic.
+    pub base: Option<BaseState>,
 }
 
 /// What the conversion matched, held, skipped and dropped.
@@ -266,6 +306,14 @@ pub fn read_plain(bag: &BagReader, options: &ConvertOptions) -> Result<PlainStre
         topic_type(t)?;
         topics.push(t);
     }
+    if let Some(t) = &options.odometry_topic {
+        let ty = topic_type(t)?;
+        if ty != Odometry::TYPE_NAME {
+            return err(format!("{t} is {ty}, not {}", Odometry::TYPE_NAME));
+        }
+        topics.push(t);
+    }
+    let mut odometry: Vec<(u64, BaseState)> = Vec::new();
 
     let mut joint_names: Option<Vec<String>> = None;
     let mut has_velocities = true;
@@ -297,7 +345,20 @@ pub fn read_plain(bag: &BagReader, options: &ConvertOptions) -> Result<PlainStre
                 time_ns: m.log_time,
                 values: position,
                 velocities: velocity,
+                base: None,
             });
+        } else if Some(m.topic_name()) == options.odometry_topic.as_deref() {
+            let o: Odometry = decode_cdr(&m.data).map_err(|e| ConvertError(at(&e.to_string())))?;
+            let mut base = BaseState::of(&o);
+            let finite = base.position.iter().chain(&base.orientation_xyzw).chain(&base.linear_body).chain(&base.angular_body).all(|v| v.is_finite());
+            // A unit quaternion, up to what a float32 estimator or an integrator leaves; the
+            // pose is taken normalised.
+            let norm = base.orientation_xyzw.iter().map(|c| c * c).sum::<f64>().sqrt();
+            if !finite || (norm - 1.0).abs() > 0.05 {
+                return err(at(&format!("not a pose and twist (a value is not finite, or the orientation's norm is {norm:.4}, not 1)")));
+            }
+            base.orientation_xyzw = base.orientation_xyzw.map(|c| c / norm);
+            odometry.push((m.log_time, base));
         } else if m.topic_name() == options.command_topic {
             let values = match command_kind {
                 CommandKind::Float64MultiArray => {
@@ -335,6 +396,7 @@ pub fn read_plain(bag: &BagReader, options: &ConvertOptions) -> Result<PlainStre
                 time_ns: m.log_time,
                 values,
                 velocities: Vec::new(),
+                base: None,
             });
         } else {
             resets.push(m.log_time);
@@ -346,15 +408,51 @@ pub fn read_plain(bag: &BagReader, options: &ConvertOptions) -> Result<PlainStre
     if commands.is_empty() {
         return err(format!("{} has no messages", options.command_topic));
     }
+    if let Some(topic) = &options.odometry_topic {
+        attach_bases(&mut joint_states, &odometry, topic, options.period_ns / 2)?;
+    }
     Ok(PlainStreams {
         joint_names,
         has_velocities: has_velocities && !joint_states.is_empty(),
         command_joints: command_joints.unwrap_or_default(),
         command_kind,
+        has_base: options.odometry_topic.is_some(),
         joint_states,
         commands,
         resets,
     })
+}
+
+/// Gives each joint state the odometry message nearest to it in log time (`odometry` in
+/// log order), within `window`; refused, naming the first and counting them all, where a
+/// joint state has none that near.
+fn attach_bases(states: &mut [Sample], odometry: &[(u64, BaseState)], topic: &str, window: u64) -> Result<(), ConvertError> {
+    if odometry.is_empty() {
+        return err(format!("{topic} has no messages"));
+    }
+    let mut lacking = Vec::new();
+    for s in states.iter_mut() {
+        let after = odometry.partition_point(|(t, _)| *t < s.time_ns);
+        let nearest = [after.checked_sub(1), (after < odometry.len()).then_some(after)]
+            .into_iter()
+            .flatten()
+            .min_by_key(|&i| odometry[i].0.abs_diff(s.time_ns))
+            .expect("odometry is not empty");
+        if odometry[nearest].0.abs_diff(s.time_ns) <= window {
+            s.base = Some(odometry[nearest].1);
+        } else {
+            lacking.push(s.time_ns);
+        }
+    }
+    match lacking.first() {
+        None => Ok(()),
+        Some(first) => err(format!(
+            "{} of {} joint states have no message on {topic} within {:.1} ms (half a control period), the first at log time {first} ns",
+            lacking.len(),
+            states.len(),
+            window as f64 / 1e6
+        )),
+    }
 }
 
 /// The index of the newest sample at or before `t` (samples sorted by time), if any.
@@ -438,6 +536,7 @@ impl Tally {
             position: states[si].values.clone(),
             velocity: states[si].velocities.clone(),
             command: command.1.to_vec(),
+            base: states[si].base,
         }
     }
 
@@ -652,6 +751,7 @@ mod tests {
             time_ns: t_ms * 1_000_000,
             values: vec![v],
             velocities: vec![-v],
+            base: None,
         }
     }
 
@@ -661,6 +761,7 @@ mod tests {
             has_velocities: true,
             command_joints: vec!["j".into()],
             command_kind: CommandKind::Float64MultiArray,
+            has_base: false,
             joint_states: states,
             commands,
             resets,
@@ -678,7 +779,25 @@ mod tests {
             max_state_age_ns: 2 * period_ms * 1_000_000,
             split,
             alignment: Alignment::Grid,
+            odometry_topic: None,
         }
+    }
+
+    /// Each joint state takes the nearest odometry within the window; one with none that
+    /// near is refused with its time, and the count.
+    #[test]
+    fn joint_states_take_the_nearest_odometry_or_are_refused() {
+        let base = |x: f64| BaseState { position: [x, 0.0, 0.3], orientation_xyzw: [0.0, 0.0, 0.0, 1.0], linear_body: [x; 3], angular_body: [0.0; 3] };
+        let odometry: Vec<(u64, BaseState)> = [1u64, 9, 11, 29].iter().map(|&ms| (ms * 1_000_000, base(ms as f64))).collect();
+        let mut states: Vec<Sample> = (0..2).map(|k| sample(10 * k, 0.0)).collect();
+        attach_bases(&mut states, &odometry, "/odom", 5_000_000).unwrap();
+        // 0 ms: 1 ms; 10 ms: 9 and 11 are as near, the earlier wins.
+        assert_eq!(states.iter().map(|s| s.base.unwrap().position[0]).collect::<Vec<_>>(), [1.0, 9.0]);
+        let mut late: Vec<Sample> = (0..3).map(|k| sample(10 * k, 0.0)).collect();
+        let e = attach_bases(&mut late, &odometry, "/odom", 5_000_000).unwrap_err().to_string();
+        assert!(e.contains("1 of 3 joint states") && e.contains("/odom") && e.contains("20000000 ns"), "{e}");
+        let e = attach_bases(&mut late, &[], "/odom", 5_000_000).unwrap_err().to_string();
+        assert!(e.contains("/odom has no messages"), "{e}");
     }
 
     #[test]
@@ -771,6 +890,7 @@ mod tests {
                 time_ns: ((20 * k + 100) as i64 + jitter[k as usize]) as u64 * 1_000_000,
                 values: vec![k as f64],
                 velocities: vec![0.0],
+                base: None,
             })
             .collect();
         let commands: Vec<Sample> = states

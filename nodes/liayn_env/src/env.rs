@@ -52,6 +52,8 @@ pub struct Step {
 pub struct FreeJointState {
     /// The joint's name in the model (`"root"`).
     pub name: String,
+    /// The body it moves (a URDF's root link: `nav_msgs/Odometry`'s `child_frame_id`).
+    pub body: String,
     /// Position of the body frame in the world frame (m).
     pub position: [f64; 3],
     /// Orientation of the body frame in the world frame, quaternion `w, x, y, z` (as stored
@@ -63,10 +65,52 @@ pub struct FreeJointState {
     pub angular_velocity_local: [f64; 3],
 }
 
+impl FreeJointState {
+    /// From a pose in the world and a twist in the body's own frame, as `nav_msgs/Odometry`
+    /// gives them (ROS: the twist in `child_frame_id`): the linear velocity is turned into
+    /// the world frame, MuJoCo's convention; the angular one is local in both.
+    pub fn from_body_frame_twist(
+        name: String,
+        body: String,
+        position: [f64; 3],
+        quaternion_wxyz: [f64; 4],
+        linear_body: [f64; 3],
+        angular_body: [f64; 3],
+    ) -> FreeJointState {
+        FreeJointState {
+            name,
+            body,
+            position,
+            quaternion_wxyz,
+            linear_velocity: rotate(quaternion_wxyz, linear_body),
+            angular_velocity_local: angular_body,
+        }
+    }
+
+    /// The linear velocity in the body's own frame (what `nav_msgs/Odometry` carries).
+    pub fn linear_velocity_local(&self) -> [f64; 3] {
+        let [w, x, y, z] = self.quaternion_wxyz;
+        rotate([w, -x, -y, -z], self.linear_velocity)
+    }
+}
+
+/// `v` rotated by the unit quaternion `q` (`w, x, y, z`): `v + 2 w (u x v) + 2 u x (u x v)`.
+fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
+    let n = q.iter().map(|c| c * c).sum::<f64>().sqrt();
+    let [w, x, y, z] = if n > 0.0 { q.map(|c| c / n) } else { [1.0, 0.0, 0.0, 0.0] };
+    let cross = |a: [f64; 3], b: [f64; 3]| [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+    let u = [x, y, z];
+    let t = cross(u, v);
+    let tt = cross(u, t);
+    [0, 1, 2].map(|i| v[i] + 2.0 * w * t[i] + 2.0 * tt[i])
+}
+
 /// Where the entries of a joint-state message go in `(qpos, qvel)`: pairs of (index in the
 /// message, index in the state). Made by [`Env::joint_state_map`].
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct JointStateMap {
+    /// Where the floating base's 7 positions start, when its odometry comes with the states.
+    base_qpos: Option<usize>,
     position: Vec<(usize, usize)>,
     velocity: Vec<(usize, usize)>,
 }
@@ -86,7 +130,10 @@ impl JointStateMap {
     /// How many of the model's `nq` positions the message leaves at `qpos0` (a floating
     /// base's 7: its pose is not a joint state).
     pub fn positions_not_covered(&self, nq: usize) -> usize {
-        let covered: std::collections::BTreeSet<usize> = self.position.iter().map(|&(_, q)| q).collect();
+        let mut covered: std::collections::BTreeSet<usize> = self.position.iter().map(|&(_, q)| q).collect();
+        if let Some(q0) = self.base_qpos {
+            covered.extend(q0..q0 + 7);
+        }
         nq - covered.len()
     }
 }
@@ -120,7 +167,8 @@ pub struct Env {
     actuator_ids: Vec<usize>,
     joint_names: Vec<String>,
     joint_slots: Vec<JointSlot>,
-    free_joint: Option<(String, JointSlot)>,
+    /// The free root joint's name, its body's and its slot.
+    free_joint: Option<(String, String, JointSlot)>,
     /// Domain randomisation and set perturbations (`dynamics.rs`).
     episode: EpisodeDynamics,
 }
@@ -190,7 +238,11 @@ impl Env {
                     joint_names.push(joint_name.to_string());
                     joint_slots.push(slot);
                 }
-                MjtJoint::mjJNT_FREE if free_joint.is_none() => free_joint = Some((joint_name.to_string(), slot)),
+                MjtJoint::mjJNT_FREE if free_joint.is_none() => {
+                    let body = model.jnt_bodyid()[j] as usize;
+                    let body_name = model.id_to_name(MjtObjBase::mjOBJ_BODY, body).unwrap_or_default();
+                    free_joint = Some((joint_name.to_string(), body_name.to_string(), slot));
+                }
                 // None of the six models has a ball joint; a task file's model may. Its
                 // orientation is not a `sensor_msgs/JointState` position.
                 _ => {}
@@ -430,7 +482,15 @@ impl Env {
     /// not carry, a velocity they lack (`has_velocities` false), or a free or ball joint
     /// (whose pose a JointState does not hold).
     pub fn joint_state_map(&self, names: &[String], has_velocities: bool) -> Result<JointStateMap> {
+        self.robot_state_map(names, has_velocities, false)
+    }
+
+    /// [`joint_state_map`](Env::joint_state_map) for messages that come with the floating
+    /// base's odometry (`with_base`, for [`observe_robot_state`](Env::observe_robot_state)):
+    /// the free root joint is then not missing.
+    pub fn robot_state_map(&self, names: &[String], has_velocities: bool, with_base: bool) -> Result<JointStateMap> {
         let model = self.sim.model();
+        let base_slot = self.free_joint.as_ref().map(|(_, _, slot)| slot.qpos);
         let njnt = model.njnt() as usize;
         let kinds = model.jnt_type();
         let (qpos_adr, dof_adr) = (model.jnt_qposadr(), model.jnt_dofadr());
@@ -473,8 +533,10 @@ impl Env {
                     }
                 }
                 (true, None) if wants_q || wants_v => missing.push(name),
+                // The base's pose and twist come from its odometry.
+                (false, _) if with_base && base_slot == Some(q0) => map.base_qpos = Some(q0),
                 (false, _) if wants_q || wants_v => {
-                    missing.push(format!("{name} (a free or ball joint: not in a JointState)"))
+                    missing.push(format!("{name} (a free or ball joint: not in a JointState; a floating base's pose comes with its odometry)"))
                 }
                 _ => {}
             }
@@ -494,6 +556,20 @@ impl Env {
     /// then `mj_forward` (and the contact forces). Lengths are checked; the episode's step
     /// count is left alone.
     pub fn observe_joint_state(&mut self, map: &JointStateMap, position: &[f64], velocity: &[f64]) -> Result<Vec<f64>> {
+        self.observe_robot_state(map, position, velocity, None)
+    }
+
+    /// [`observe_joint_state`](Env::observe_joint_state) with the floating base's pose and
+    /// twist too (a robot's odometry), where the model has a free root joint: without it the
+    /// base stays at the reference pose, at rest. A base for a model without a free joint is
+    /// refused.
+    pub fn observe_robot_state(
+        &mut self,
+        map: &JointStateMap,
+        position: &[f64],
+        velocity: &[f64],
+        base: Option<&FreeJointState>,
+    ) -> Result<Vec<f64>> {
         let short = map.position.iter().any(|&(i, _)| i >= position.len())
             || map.velocity.iter().any(|&(i, _)| i >= velocity.len());
         if short {
@@ -513,6 +589,18 @@ impl Env {
         }
         for &(i, d) in &map.velocity {
             qvel[d] = velocity[i];
+        }
+        if let Some(b) = base {
+            let Some((_, _, slot)) = &self.free_joint else {
+                return Err(EnvError::BadState {
+                    env: self.spec.name,
+                    reason: "a base pose and twist were given, but the model has no free root joint".into(),
+                });
+            };
+            qpos[slot.qpos..slot.qpos + 3].copy_from_slice(&b.position);
+            qpos[slot.qpos + 3..slot.qpos + 7].copy_from_slice(&b.quaternion_wxyz);
+            qvel[slot.dof..slot.dof + 3].copy_from_slice(&b.linear_velocity);
+            qvel[slot.dof + 3..slot.dof + 6].copy_from_slice(&b.angular_velocity_local);
         }
         self.set_state(&qpos, &qvel)?;
         Ok(self.observation())
@@ -657,10 +745,11 @@ impl Env {
 
     /// The free root joint's pose and velocity (Ant, Humanoid); `None` for the planar envs.
     pub fn free_joint(&self) -> Option<FreeJointState> {
-        let (name, slot) = self.free_joint.as_ref()?;
+        let (name, body, slot) = self.free_joint.as_ref()?;
         let (q, v) = (&self.sim.data.qpos()[slot.qpos..], &self.sim.data.qvel()[slot.dof..]);
         Some(FreeJointState {
             name: name.clone(),
+            body: body.clone(),
             position: [q[0], q[1], q[2]],
             quaternion_wxyz: [q[3], q[4], q[5], q[6]],
             linear_velocity: [v[0], v[1], v[2]],

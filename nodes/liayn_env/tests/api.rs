@@ -1,5 +1,6 @@
 //! The public surface: names, dimensions, errors, accessors.
 
+use liayn_env::FreeJointState;
 use liayn_env::{all_specs, spec, Env, EnvError, TaskHandle};
 
 const NAMES: [&str; 6] = [
@@ -204,6 +205,56 @@ fn joints_are_the_one_dof_joints_in_model_order() {
     }
     let ant = Env::new("Ant", 0).unwrap();
     assert_eq!(ant.joint_names()[..2], ["hip_1".to_string(), "ankle_1".to_string()]);
+}
+
+/// A joint state and the base's odometry (pose in the world, twist in the body frame, as
+/// `nav_msgs/Odometry` has them) give back the env's own observation, on Ant whose
+/// observation holds the root's height, orientation and velocities.
+#[test]
+fn a_joint_state_with_the_bases_odometry_gives_the_envs_observation() {
+    let mut env = Env::new("AntZeroContacts", 3).unwrap();
+    env.reset();
+    for k in 0..15 {
+        let a: Vec<f64> = (0..8).map(|j| ((k * 8 + j) as f64 * 0.7).sin()).collect();
+        env.step(&a).unwrap();
+    }
+    let root = env.free_joint().unwrap();
+    assert_eq!(root.body, "torso");
+    // Through the body frame and back.
+    let again = FreeJointState::from_body_frame_twist(
+        root.name.clone(),
+        root.body.clone(),
+        root.position,
+        root.quaternion_wxyz,
+        root.linear_velocity_local(),
+        root.angular_velocity_local,
+    );
+    for i in 0..3 {
+        assert!((again.linear_velocity[i] - root.linear_velocity[i]).abs() < 1e-12, "{again:?} {root:?}");
+    }
+    assert!(root.linear_velocity.iter().any(|v| v.abs() > 1e-3), "the base moves: {root:?}");
+    let names = env.joint_names().to_vec();
+    let mut other = Env::new("AntZeroContacts", 4).unwrap();
+    other.reset();
+    assert!(other.joint_state_map(&names, true).is_err(), "the root's pose is not in a JointState");
+    let map = other.robot_state_map(&names, true, true).unwrap();
+    let seen = other
+        .observe_robot_state(&map, &env.joint_positions(), &env.joint_velocities(), Some(&again))
+        .unwrap();
+    let own = env.observation();
+    assert_eq!(seen.len(), own.len());
+    for (i, (a, b)) in seen.iter().zip(&own).enumerate() {
+        assert!((a - b).abs() < 1e-9, "observation[{i}]: {a} from the messages, {b} the env's");
+    }
+    // Without the base, the root's entries are the reference pose's, not the env's.
+    let without = other.observe_robot_state(&map, &env.joint_positions(), &env.joint_velocities(), None).unwrap();
+    assert_ne!(without, own);
+    // A base for a model with no free joint is refused.
+    let mut hopper = Env::new("Hopper", 0).unwrap();
+    let hm = hopper.joint_state_map(&hopper.joint_names().to_vec(), true).unwrap();
+    let (p, v) = (hopper.joint_positions(), hopper.joint_velocities());
+    let e = hopper.observe_robot_state(&hm, &p, &v, Some(&again)).unwrap_err().to_string();
+    assert!(e.contains("no free root joint"), "{e}");
 }
 
 #[test]

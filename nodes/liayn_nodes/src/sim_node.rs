@@ -4,6 +4,7 @@
 //! | topic (relative to the node's namespace) | type | QoS ([`QosKind`]) | |
 //! |---|---|---|---|
 //! | `joint_states` | `sensor_msgs/JointState` | `Monitor` (liayn_ros's `qos::state_stream`) | out, every step and reset |
+//! | `odom` | `nav_msgs/Odometry` | `Monitor` | out, with each joint state, for a model with a floating base (a free root joint): its pose in `odom` and its twist in its own frame, as a state estimator publishes them |
 //! | `/clock` | `rosgraph_msgs/Clock` | `Monitor` (`qos::clock`) | out, unless `publish_clock` is false |
 //! | `step` | `liayn_msgs/EnvStep` | `Control` (`qos::control`) | out, every step and reset |
 //! | `action` | `liayn_msgs/Action` | `Control` | in, lock-step mode |
@@ -38,6 +39,8 @@ use std::time::{Duration, Instant};
 use liayn_env::{Env, RewardTerms};
 use liayn_msgs::builtin_interfaces::Time;
 use liayn_msgs::msg::{Action, EnvStep, Reset};
+use liayn_msgs::geometry_msgs::{Point, Pose, PoseWithCovariance, Quaternion, Twist, TwistWithCovariance, Vector3};
+use liayn_msgs::nav_msgs::Odometry;
 use liayn_msgs::rosgraph_msgs::Clock;
 use liayn_msgs::sensor_msgs::JointState;
 use liayn_msgs::std_msgs::{Float64MultiArray, Header};
@@ -328,6 +331,30 @@ fn action_problem(action: &[f64], act_dim: usize) -> Option<String> {
         .map(|i| format!("data[{i}] is {}", action[i]))
 }
 
+/// A floating base's state as a state estimator publishes it: the pose of its body in
+/// `odom` (the world), the twist in the body's own frame (ROS's convention for
+/// `nav_msgs/Odometry`), no covariance (the simulator's state is exact). The orientation
+/// is normalised: `qpos` may hold a reset's noisy quaternion, which MuJoCo normalises in use.
+pub fn odometry_of(base: &liayn_env::FreeJointState, stamp: Time) -> Odometry {
+    let norm = base.quaternion_wxyz.iter().map(|c| c * c).sum::<f64>().sqrt();
+    let [w, x, y, z] = if norm > 0.0 { base.quaternion_wxyz.map(|c| c / norm) } else { [1.0, 0.0, 0.0, 0.0] };
+    let [px, py, pz] = base.position;
+    let [vx, vy, vz] = base.linear_velocity_local();
+    let [ax, ay, az] = base.angular_velocity_local;
+    Odometry {
+        header: Header { stamp, frame_id: "odom".into() },
+        child_frame_id: base.body.clone(),
+        pose: PoseWithCovariance {
+            pose: Pose { position: Point { x: px, y: py, z: pz }, orientation: Quaternion { x, y, z, w } },
+            covariance: Default::default(),
+        },
+        twist: TwistWithCovariance {
+            twist: Twist { linear: Vector3 { x: vx, y: vy, z: vz }, angular: Vector3 { x: ax, y: ay, z: az } },
+            covariance: Default::default(),
+        },
+    }
+}
+
 /// Where a simulation's messages go: the node's publishers on its transport, or a test's
 /// record of them.
 pub trait SimOutputs {
@@ -335,6 +362,8 @@ pub trait SimOutputs {
     fn clock(&mut self, msg: Clock);
     /// Monitoring (`joint_states`): may be dropped for a slow reader.
     fn joint_state(&mut self, msg: JointState);
+    /// Monitoring (`odom`, a floating base's): may be dropped for a slow reader.
+    fn odometry(&mut self, msg: Odometry);
     /// Control (`step`): never dropped; an error ends the run.
     fn step(&mut self, msg: EnvStep) -> Result<()>;
 }
@@ -342,6 +371,8 @@ pub trait SimOutputs {
 /// The node's publishers on its transport.
 struct Outputs {
     joint_states: transport::Publisher<JointState>,
+    /// For a model with a floating base.
+    odometry: Option<transport::Publisher<Odometry>>,
     clock: Option<transport::Publisher<Clock>>,
     step: transport::Publisher<EnvStep>,
     /// Monitoring samples dropped because a slow reader's window was full.
@@ -350,9 +381,14 @@ struct Outputs {
 }
 
 impl Outputs {
-    fn open<T: Transport>(t: &mut T, publish_clock: bool, shutdown: &Shutdown) -> anyhow::Result<Outputs> {
+    fn open<T: Transport>(t: &mut T, publish_clock: bool, floating_base: bool, shutdown: &Shutdown) -> anyhow::Result<Outputs> {
         Ok(Outputs {
             joint_states: t.publisher::<JointState>("joint_states", QosKind::Monitor)?,
+            odometry: if floating_base {
+                Some(t.publisher::<Odometry>("odom", QosKind::Monitor)?)
+            } else {
+                None
+            },
             clock: if publish_clock {
                 Some(t.publisher::<Clock>("/clock", QosKind::Monitor)?)
             } else {
@@ -372,6 +408,9 @@ impl Outputs {
         let deadline = Instant::now() + FINAL_LINGER;
         self.step.flush(FINAL_LINGER);
         self.joint_states.flush(deadline.saturating_duration_since(Instant::now()));
+        if let Some(odometry) = &self.odometry {
+            odometry.flush(deadline.saturating_duration_since(Instant::now()));
+        }
     }
 }
 
@@ -398,6 +437,12 @@ impl SimOutputs for Outputs {
 
     fn joint_state(&mut self, msg: JointState) {
         monitor(self.joint_states.publish(msg), &mut self.dropped);
+    }
+
+    fn odometry(&mut self, msg: Odometry) {
+        if let Some(odometry) = &self.odometry {
+            monitor(odometry.publish(msg), &mut self.dropped);
+        }
     }
 
     /// A control message is retried while a reader is behind, never dropped, and given
@@ -805,6 +850,9 @@ impl Simulation {
             effort: self.env.joint_efforts(),
         };
         out.joint_state(joints);
+        if let Some(base) = self.env.free_joint() {
+            out.odometry(odometry_of(&base, stamp));
+        }
         self.summary.published += 1;
         self.pending = msg.clone();
         out.step(msg)?;
@@ -923,9 +971,18 @@ pub fn run(setup: NodeSetup) -> anyhow::Result<SimSummary> {
 pub fn serve<T: Transport>(t: &mut T, config: SimConfig, shutdown: &Shutdown) -> anyhow::Result<SimSummary> {
     let mut sim = Simulation::new(config)?;
     sim.live = t.live_parameters().unwrap_or_default();
-    let mut out = Outputs::open(t, sim.config.publish_clock, shutdown)?;
+    let floating_base = sim.env.free_joint().is_some();
+    let mut out = Outputs::open(t, sim.config.publish_clock, floating_base, shutdown)?;
     let mut resets = ResetInputs::open(t)?;
-    tracing::info!("{NODE_NAME}: publishing {} and {}", out.step.topic(), out.joint_states.topic());
+    match &out.odometry {
+        Some(odometry) => tracing::info!(
+            "{NODE_NAME}: publishing {}, {} and {} (the floating base)",
+            out.step.topic(),
+            out.joint_states.topic(),
+            odometry.topic()
+        ),
+        None => tracing::info!("{NODE_NAME}: publishing {} and {}", out.step.topic(), out.joint_states.topic()),
+    }
     let finished = match sim.config.policy {
         Policy::None => {
             let mut actions = t.subscription::<Action>("action", QosKind::Control)?;
@@ -1276,6 +1333,7 @@ mod tests {
     struct Recorded {
         clocks: Vec<Clock>,
         joint_states: Vec<JointState>,
+        odometry: Vec<Odometry>,
         steps: Vec<EnvStep>,
     }
 
@@ -1285,6 +1343,9 @@ mod tests {
         }
         fn joint_state(&mut self, msg: JointState) {
             self.joint_states.push(msg);
+        }
+        fn odometry(&mut self, msg: Odometry) {
+            self.odometry.push(msg);
         }
         fn step(&mut self, msg: EnvStep) -> Result<()> {
             self.steps.push(msg);
@@ -1349,6 +1410,38 @@ mod tests {
         assert!(out.steps.last().unwrap().is_last());
         assert_eq!(summary.returns.len(), 2);
         assert_eq!(summary.returns[0], out.steps[last_of_first].episode_return);
+        assert!(out.odometry.is_empty(), "the pendulum has no floating base");
+    }
+
+    /// A floating base (Ant's free root) goes out on `odom` with each joint state, at its
+    /// stamp: its pose in the world, its twist in its own frame.
+    #[test]
+    fn a_floating_base_is_published_as_odometry_with_each_joint_state() {
+        let mut sim = Simulation::new(config("-p env:=AntZeroContacts -p max_episodes:=1").unwrap()).unwrap();
+        let mut out = Recorded::default();
+        sim.start_episode(&mut out).unwrap();
+        for k in 0..10 {
+            let (episode, step) = (sim.pending().episode, sim.pending().step);
+            let a: Vec<f64> = (0..8).map(|j| ((k * 8 + j) as f64).sin()).collect();
+            sim.answer(&Action { episode, step, data: a.clone(), ..Default::default() }).unwrap();
+            sim.apply(&mut out, a).unwrap();
+        }
+        assert_eq!(out.odometry.len(), out.joint_states.len());
+        for (o, j) in out.odometry.iter().zip(&out.joint_states) {
+            assert_eq!(o.header.stamp, j.header.stamp);
+            assert_eq!((o.header.frame_id.as_str(), o.child_frame_id.as_str()), ("odom", "torso"));
+        }
+        let base = sim.env.free_joint().unwrap();
+        let last = out.odometry.last().unwrap();
+        let p = &last.pose.pose;
+        assert_eq!([p.position.x, p.position.y, p.position.z], base.position);
+        let n = base.quaternion_wxyz.iter().map(|c| c * c).sum::<f64>().sqrt();
+        for (got, want) in [p.orientation.w, p.orientation.x, p.orientation.y, p.orientation.z].iter().zip(base.quaternion_wxyz) {
+            assert!((got - want / n).abs() < 1e-15);
+        }
+        let t = &last.twist.twist;
+        assert_eq!([t.linear.x, t.linear.y, t.linear.z], base.linear_velocity_local());
+        assert_eq!([t.angular.x, t.angular.y, t.angular.z], base.angular_velocity_local);
     }
 
     // The loop on the composed graph's in-process bus.

@@ -297,11 +297,25 @@ impl Trainer {
 
 /// Behaviour cloning has no replay, critic or discriminator: `bc::run` trains it.
 /// `actor.init`: `actor` and `norm` take the policy's parameters and statistics; refused
-/// where the policy's env, observation or actor sizes are not this run's.
+/// where the policy's task, observation or actor sizes are not this run's. Two task files
+/// with one `name:` are one task (a randomised version of a task, say), as for demonstrations.
 fn warm_start(cfg: &TrainConfig, actor: &liayn_core::nets::Actor, norm: &mut ObsNormalizer, p: &crate::policy::Policy) -> Result<()> {
     let refuse = |problem: String| TrainError::Config { key: "actor.init", problem: format!("{}: {problem}", cfg.actor_init) };
     if p.env != cfg.env {
-        return Err(refuse(format!("its policy is of env {}, this run's is {}", p.env, cfg.env)));
+        let name = |env: &str| TaskHandle::open(env).map(|t| t.name());
+        match (name(&p.env), name(&cfg.env)) {
+            (Ok(a), Ok(b)) if a == b => {}
+            (a, b) => {
+                let said = |n: std::result::Result<&str, liayn_env::EnvError>| n.map_or_else(|e| e.to_string(), |n| format!("task {n}"));
+                return Err(refuse(format!(
+                    "its policy is of env {} ({}), this run's is {} ({})",
+                    p.env,
+                    said(a),
+                    cfg.env,
+                    said(b)
+                )));
+            }
+        }
     }
     if (p.norm.width(), p.norm.enabled) != (norm.width(), norm.enabled) {
         return Err(refuse(format!(
