@@ -128,14 +128,24 @@ pub struct BaseState {
 }
 
 impl BaseState {
-    fn of(o: &Odometry) -> BaseState {
+    /// The message's base, its orientation normalised; refused where a value is not finite
+    /// or the orientation is not a unit quaternion, up to what a float32 estimator or an
+    /// integrator leaves (0.05).
+    fn checked(o: &Odometry) -> Result<BaseState, String> {
         let (p, q, v, w) = (&o.pose.pose.position, &o.pose.pose.orientation, &o.twist.twist.linear, &o.twist.twist.angular);
-        BaseState {
+        let mut base = BaseState {
             position: [p.x, p.y, p.z],
             orientation_xyzw: [q.x, q.y, q.z, q.w],
             linear_body: [v.x, v.y, v.z],
             angular_body: [w.x, w.y, w.z],
+        };
+        let finite = base.position.iter().chain(&base.orientation_xyzw).chain(&base.linear_body).chain(&base.angular_body).all(|v| v.is_finite());
+        let norm = base.orientation_xyzw.iter().map(|c| c * c).sum::<f64>().sqrt();
+        if !finite || (norm - 1.0).abs() > 0.05 {
+            return Err(format!("not a pose and twist (a value is not finite, or the orientation's norm is {norm:.4}, not 1)"));
         }
+        base.orientation_xyzw = base.orientation_xyzw.map(|c| c / norm);
+        Ok(base)
     }
 }
 
@@ -272,14 +282,7 @@ pub fn read_plain(bag: &BagReader, options: &ConvertOptions) -> Result<PlainStre
             ConvertError(format!("the bag has no topic {name}; its topics: {}", known.join(", ")))
         })
     };
-    let js_type = topic_type(&options.joint_states_topic)?;
-    if js_type != JointState::TYPE_NAME {
-        return err(format!(
-            "{} is {js_type}, not {}",
-            options.joint_states_topic,
-            JointState::TYPE_NAME
-        ));
-    }
+    expect_type(&options.joint_states_topic, &topic_type(&options.joint_states_topic)?, JointState::TYPE_NAME)?;
     let cmd_type = topic_type(&options.command_topic)?;
     let command_kind = match cmd_type.as_str() {
         t if t == Float64MultiArray::TYPE_NAME => CommandKind::Float64MultiArray,
@@ -307,10 +310,7 @@ pub fn read_plain(bag: &BagReader, options: &ConvertOptions) -> Result<PlainStre
         topics.push(t);
     }
     if let Some(t) = &options.odometry_topic {
-        let ty = topic_type(t)?;
-        if ty != Odometry::TYPE_NAME {
-            return err(format!("{t} is {ty}, not {}", Odometry::TYPE_NAME));
-        }
+        expect_type(t, &topic_type(t)?, Odometry::TYPE_NAME)?;
         topics.push(t);
     }
     let mut odometry: Vec<(u64, BaseState)> = Vec::new();
@@ -349,16 +349,7 @@ pub fn read_plain(bag: &BagReader, options: &ConvertOptions) -> Result<PlainStre
             });
         } else if Some(m.topic_name()) == options.odometry_topic.as_deref() {
             let o: Odometry = decode_cdr(&m.data).map_err(|e| ConvertError(at(&e.to_string())))?;
-            let mut base = BaseState::of(&o);
-            let finite = base.position.iter().chain(&base.orientation_xyzw).chain(&base.linear_body).chain(&base.angular_body).all(|v| v.is_finite());
-            // A unit quaternion, up to what a float32 estimator or an integrator leaves; the
-            // pose is taken normalised.
-            let norm = base.orientation_xyzw.iter().map(|c| c * c).sum::<f64>().sqrt();
-            if !finite || (norm - 1.0).abs() > 0.05 {
-                return err(at(&format!("not a pose and twist (a value is not finite, or the orientation's norm is {norm:.4}, not 1)")));
-            }
-            base.orientation_xyzw = base.orientation_xyzw.map(|c| c / norm);
-            odometry.push((m.log_time, base));
+            odometry.push((m.log_time, BaseState::checked(&o).map_err(|problem| ConvertError(at(&problem)))?));
         } else if m.topic_name() == options.command_topic {
             let values = match command_kind {
                 CommandKind::Float64MultiArray => {
@@ -421,6 +412,15 @@ pub fn read_plain(bag: &BagReader, options: &ConvertOptions) -> Result<PlainStre
         commands,
         resets,
     })
+}
+
+/// Refuses a topic of another type than the one it must carry.
+fn expect_type(topic: &str, got: &str, want: &str) -> Result<(), ConvertError> {
+    if got == want {
+        Ok(())
+    } else {
+        err(format!("{topic} is {got}, not {want}"))
+    }
 }
 
 /// Gives each joint state the odometry message nearest to it in log time (`odometry` in
