@@ -870,6 +870,9 @@ impl Trainer {
         let (true, Some(expert)) = (self.cfg.actor_bc_weight > 0.0, self.expert.as_ref()) else {
             return Ok(None);
         };
+        if expert.rows == 0 {
+            return Ok(None); // a learner node's demonstrations on a topic, not heard yet
+        }
         let od = self.norm.width();
         let ad = expert.width - od;
         let mut rows = Vec::new();
