@@ -193,6 +193,13 @@ impl Td3Agent {
             .is_multiple_of(self.cfg.actor.update_delay)
     }
 
+    /// Whether the next critic step will be one the actor follows (what [`Td3Agent::update`]
+    /// asks of [`actor_due`](Td3Agent::actor_due) after it): inputs of the actor step alone
+    /// can then be made before the call.
+    pub fn actor_due_after_next_critic_step(&self) -> bool {
+        (self.critic_steps + 1).is_multiple_of(self.cfg.actor.update_delay)
+    }
+
     /// Whether the targets take their Polyak step after the critic step just counted: on
     /// the actor's schedule, or after every one with [`AgentConfig::targets_every_step`].
     pub fn targets_due(&self) -> bool {

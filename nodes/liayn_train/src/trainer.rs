@@ -295,7 +295,6 @@ impl Trainer {
     }
 }
 
-/// Behaviour cloning has no replay, critic or discriminator: `bc::run` trains it.
 /// `actor.init`: `actor` and `norm` take the policy's parameters and statistics; refused
 /// where the policy's task, observation or actor sizes are not this run's. Two task files
 /// with one `name:` are one task (a randomised version of a task, say), as for demonstrations.
@@ -337,6 +336,7 @@ fn warm_start(cfg: &TrainConfig, actor: &liayn_core::nets::Actor, norm: &mut Obs
     Ok(())
 }
 
+/// Behaviour cloning has no replay, critic or discriminator: `bc::run` trains it.
 fn bc_trains_no_agent() -> TrainError {
     TrainError::Config {
         key: "mode",
@@ -845,8 +845,7 @@ impl Trainer {
         }
         let form = self.cfg.reward_form;
         // Demonstration pairs only for the calls whose critic step the actor step follows.
-        let actor_follows = (self.agent.critic_steps() + 1).is_multiple_of(self.cfg.actor_update_delay);
-        let demos = if actor_follows { self.bc_demos()? } else { None };
+        let demos = if self.agent.actor_due_after_next_critic_step() { self.bc_demos()? } else { None };
         let demos = demos.as_ref();
         Ok(match (self.cfg.composite_gradient, self.disc.as_mut()) {
             (true, Some(disc)) => {

@@ -637,28 +637,35 @@ fn the_card_protocol_reproduces_its_first_evaluation_to_the_printed_digits() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Behaviour cloning on InvertedDoublePendulum from the shipped bag, every 5th transition.
+fn idp_bc() -> TrainConfig {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    TrainConfig {
+        env: "InvertedDoublePendulum".into(),
+        mode: Mode::BehaviourCloning,
+        demo_source: liayn_train::config::DemoSourceKind::Bag,
+        demo_path: root.join("bags/idp_expert").display().to_string(),
+        demo_subsample: 5,
+        ..TrainConfig::default()
+    }
+}
+
 /// Behaviour cloning from the shipped IDP bag: the held-out loss falls from the first
 /// validation to the kept one, the run directory holds its CSVs and a policy, and the kept
 /// policy, loaded back, plays the evaluation recorded for it.
 #[test]
 fn behaviour_cloning_keeps_the_actor_of_the_lowest_held_out_loss_and_exports_it() {
     use liayn_train::policy::Policy;
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let cfg = TrainConfig {
-        env: "InvertedDoublePendulum".into(),
-        mode: Mode::BehaviourCloning,
         seed: 1,
-        demo_source: liayn_train::config::DemoSourceKind::Bag,
-        demo_path: root.join("bags/idp_expert").display().to_string(),
         demo_count: 4,
-        demo_subsample: 5,
         bc_max_steps: 1500,
         bc_validate_every: 300,
         bc_patience: 10,
         bc_holdout: 1,
         eval_episodes: 2,
         actor_hidden: vec![64, 64],
-        ..TrainConfig::default()
+        ..idp_bc()
     };
     let dir = tmp("bc");
     let summary = liayn_train::bc::run(&cfg, &dir, false).unwrap();
@@ -759,19 +766,13 @@ fn on_policy_gail_evaluates_on_schedule_and_exports_its_best_policy() {
 #[test]
 fn a_warm_start_takes_the_policys_actor_and_holds_it_through_the_critics_warm_up() {
     use liayn_train::policy::Policy;
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let bc = TrainConfig {
-        env: "InvertedDoublePendulum".into(),
-        mode: Mode::BehaviourCloning,
-        demo_source: liayn_train::config::DemoSourceKind::Bag,
-        demo_path: root.join("bags/idp_expert").display().to_string(),
         demo_count: 3,
-        demo_subsample: 5,
         bc_max_steps: 200,
         bc_validate_every: 100,
         eval_episodes: 1,
         actor_hidden: vec![32, 24],
-        ..TrainConfig::default()
+        ..idp_bc()
     };
     let bc_dir = tmp("warm_bc");
     liayn_train::bc::run(&bc, &bc_dir, false).unwrap();
