@@ -1,7 +1,7 @@
 # tasks/robots/go2_trot.yaml with its dynamics drawn anew each episode (the `randomize:`
 # section at the end; docs/robots.md, "Domain randomisation"): for training a policy that
-# keeps its trot under model error, above all the one control step of latency a deployed
-# controller meets. The rest is go2_trot.yaml's, and its demonstrations serve both.
+# keeps its trot under model error in the masses and the feet's friction. The rest is
+# go2_trot.yaml's, and its demonstrations serve both.
 #   export EXAMPLE_ROBOT_DATA=$(python -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")/cmeel.prefix/share/example-robot-data
 #   liayn envs tasks/robots/go2_trot_randomized.yaml
 name: go2_trot
@@ -43,4 +43,6 @@ reward:
 randomize:
   mass: [0.9, 1.1]            # per body
   friction: [0.7, 1.3]
-  latency_steps: [0, 1]       # a deployed command can land a control step late
+  # No latency draw: `liayn deploy` against `liayn sim` lands each command within its
+  # control step, and one step late takes 50-90% of any trot's return (the policies
+  # trained with latency_steps [0, 1] fell back to standing: docs/robots.md).

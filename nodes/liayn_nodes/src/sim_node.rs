@@ -689,7 +689,7 @@ impl Simulation {
                     self.summary.steps
                 );
                 self.config.rate = rate;
-                self.paced_from = Some((Instant::now(), self.summary.steps));
+                self.pace_from_now();
                 true
             }
             _ => false,
@@ -799,7 +799,7 @@ impl Simulation {
         let pause = self.config.episode_pause;
         t.idle(Duration::from_secs_f64(pause));
         self.time_offset += pause * if self.config.rate > 0.0 { self.config.rate } else { 1.0 };
-        self.paced_from = Some((Instant::now(), self.summary.steps));
+        self.pace_from_now();
         self.start_episode(out)
     }
 
@@ -893,7 +893,10 @@ impl Simulation {
     }
 
     /// When the next step is due if `rate` asks for real time: the wall clock caught up
-    /// with the simulated time (divided by the real-time factor). None: at once.
+    /// with the simulated time after that step (divided by the real-time factor). None: at
+    /// once. Each published state so has one control period before the step that answers
+    /// it, the first of an episode included: a controller's command for the reset state
+    /// drives the first step, not the command it held at the end of the last episode.
     pub fn due(&self) -> Option<Instant> {
         let (Some(started), rate) = (self.started, self.config.rate) else {
             return None;
@@ -902,8 +905,13 @@ impl Simulation {
             return None;
         }
         let (from, steps_then) = self.paced_from.unwrap_or((started, 0));
-        let sim_elapsed = self.summary.steps.saturating_sub(steps_then) as f64 * self.dt;
+        let sim_elapsed = (self.summary.steps.saturating_sub(steps_then) + 1) as f64 * self.dt;
         Some(from + Duration::from_secs_f64(sim_elapsed / rate)).filter(|due| *due > Instant::now())
+    }
+
+    /// Real-time pacing counts from now (an episode starts after its pause, `rate` changed).
+    fn pace_from_now(&mut self) {
+        self.paced_from = Some((Instant::now(), self.summary.steps));
     }
 
     /// Applies the live parameters, then waits until the next step is due ([`Self::due`]).
@@ -1326,6 +1334,30 @@ mod tests {
             "{before} -> {after}"
         );
         assert_eq!(sim.episode, 1);
+    }
+
+    /// The step that answers a state is due one control period after it (divided by the
+    /// real-time factor), at the start of the run and of an episode after its pause: else
+    /// the first step of each episode took the command held from the last.
+    #[test]
+    fn each_state_has_one_control_period_before_the_step_that_answers_it() {
+        let mut sim = Simulation::new(config("-p env:=Hopper -p rate:=0.01").unwrap()).unwrap();
+        let period = Duration::from_secs_f64(sim.dt / 0.01);
+        let mut out = Recorded::default();
+        sim.start_episode(&mut out).unwrap();
+        let published = Instant::now();
+        let due = sim.due().expect("the first step waits for its command");
+        assert!(due + Duration::from_millis(50) > published + period, "{:?} early", published + period - due);
+        assert!(due <= published + period);
+        sim.apply(&mut out, vec![0.0; 3]).unwrap();
+        let next = sim.due().unwrap();
+        assert!((next - due).abs_diff(period) < Duration::from_micros(10), "{:?} between steps", next - due);
+        // An episode starting after its pause (`pause_then_start`) is paced from then.
+        sim.pace_from_now();
+        sim.start_episode(&mut out).unwrap();
+        let published = Instant::now();
+        let due = sim.due().expect("the reset state waits for its command");
+        assert!(due + Duration::from_millis(50) > published + period && due <= published + period);
     }
 
     /// What a simulation published, in order.
