@@ -827,6 +827,8 @@ impl Simulation {
         // An episode that ended and ran on was counted when it ended.
         self.ended = false;
         self.next_episode();
+        // The reset state, too, has a whole control period before the first step.
+        self.pace_from_now();
         self.start_episode(out)
     }
 
@@ -909,7 +911,8 @@ impl Simulation {
         Some(from + Duration::from_secs_f64(sim_elapsed / rate)).filter(|due| *due > Instant::now())
     }
 
-    /// Real-time pacing counts from now (an episode starts after its pause, `rate` changed).
+    /// Real-time pacing counts from now (an episode starts, after its pause or a reset;
+    /// `rate` changed).
     fn pace_from_now(&mut self) {
         self.paced_from = Some((Instant::now(), self.summary.steps));
     }
@@ -1355,6 +1358,12 @@ mod tests {
         // An episode starting after its pause (`pause_then_start`) is paced from then.
         sim.pace_from_now();
         sim.start_episode(&mut out).unwrap();
+        let published = Instant::now();
+        let due = sim.due().expect("the reset state waits for its command");
+        assert!(due + Duration::from_millis(50) > published + period && due <= published + period);
+        // And one asked for mid-episode (`reset`, `~/reset`: `liayn robot`'s resets).
+        sim.apply(&mut out, vec![0.0; 3]).unwrap();
+        sim.reset(&mut out, &Reset::default()).unwrap();
         let published = Instant::now();
         let due = sim.due().expect("the reset state waits for its command");
         assert!(due + Duration::from_millis(50) > published + period && due <= published + period);
