@@ -131,7 +131,7 @@ impl BaseState {
     /// The message's base, its orientation normalised; refused where a value is not finite
     /// or the orientation is not a unit quaternion, up to what a float32 estimator or an
     /// integrator leaves (0.05).
-    fn checked(o: &Odometry) -> Result<BaseState, String> {
+    pub fn from_odometry(o: &Odometry) -> Result<BaseState, String> {
         let (p, q, v, w) = (&o.pose.pose.position, &o.pose.pose.orientation, &o.twist.twist.linear, &o.twist.twist.angular);
         let mut base = BaseState {
             position: [p.x, p.y, p.z],
@@ -146,6 +146,12 @@ impl BaseState {
         }
         base.orientation_xyzw = base.orientation_xyzw.map(|c| c / norm);
         Ok(base)
+    }
+
+    /// The orientation in MuJoCo's order, `w, x, y, z`.
+    pub fn orientation_wxyz(&self) -> [f64; 4] {
+        let [x, y, z, w] = self.orientation_xyzw;
+        [w, x, y, z]
     }
 }
 
@@ -313,7 +319,9 @@ pub fn read_plain(bag: &BagReader, options: &ConvertOptions) -> Result<PlainStre
         expect_type(t, &topic_type(t)?, Odometry::TYPE_NAME)?;
         topics.push(t);
     }
-    let mut odometry: Vec<(u64, BaseState)> = Vec::new();
+    // Log time, header stamp (ns; 0 where unstamped), base.
+    let mut odometry: Vec<(u64, u64, BaseState)> = Vec::new();
+    let mut joint_stamps: Vec<u64> = Vec::new();
 
     let mut joint_names: Option<Vec<String>> = None;
     let mut has_velocities = true;
@@ -341,6 +349,7 @@ pub fn read_plain(bag: &BagReader, options: &ConvertOptions) -> Result<PlainStre
                 has_velocities = false;
                 Vec::new()
             };
+            joint_stamps.push(u64::try_from(js.header.stamp.to_nanos()).unwrap_or(0));
             joint_states.push(Sample {
                 time_ns: m.log_time,
                 values: position,
@@ -349,7 +358,8 @@ pub fn read_plain(bag: &BagReader, options: &ConvertOptions) -> Result<PlainStre
             });
         } else if Some(m.topic_name()) == options.odometry_topic.as_deref() {
             let o: Odometry = decode_cdr(&m.data).map_err(|e| ConvertError(at(&e.to_string())))?;
-            odometry.push((m.log_time, BaseState::checked(&o).map_err(|problem| ConvertError(at(&problem)))?));
+            let base = BaseState::from_odometry(&o).map_err(|problem| ConvertError(at(&problem)))?;
+            odometry.push((m.log_time, u64::try_from(o.header.stamp.to_nanos()).unwrap_or(0), base));
         } else if m.topic_name() == options.command_topic {
             let values = match command_kind {
                 CommandKind::Float64MultiArray => {
@@ -400,7 +410,17 @@ pub fn read_plain(bag: &BagReader, options: &ConvertOptions) -> Result<PlainStre
         return err(format!("{} has no messages", options.command_topic));
     }
     if let Some(topic) = &options.odometry_topic {
-        attach_bases(&mut joint_states, &odometry, topic, options.period_ns / 2)?;
+        // By header stamp where both streams are stamped: the time of the state each
+        // describes, which a recorder's receive times only approach (a busy machine delays
+        // one topic's message past the other's by more than the window).
+        let stamped = joint_stamps.iter().chain(odometry.iter().map(|o| &o.1)).all(|&t| t > 0);
+        let (keys, clock, mut bases): (Vec<u64>, &str, Vec<(u64, BaseState)>) = if stamped {
+            (joint_stamps, "header stamp", odometry.iter().map(|o| (o.1, o.2)).collect())
+        } else {
+            (joint_states.iter().map(|s| s.time_ns).collect(), "log time", odometry.iter().map(|o| (o.0, o.2)).collect())
+        };
+        bases.sort_by_key(|b| b.0);
+        attach_bases(&mut joint_states, &keys, &bases, topic, options.period_ns / 2, clock)?;
     }
     Ok(PlainStreams {
         joint_names,
@@ -426,28 +446,37 @@ fn expect_type(topic: &str, got: &str, want: &str) -> Result<(), ConvertError> {
 /// Gives each joint state the odometry message nearest to it in log time (`odometry` in
 /// log order), within `window`; refused, naming the first and counting them all, where a
 /// joint state has none that near.
-fn attach_bases(states: &mut [Sample], odometry: &[(u64, BaseState)], topic: &str, window: u64) -> Result<(), ConvertError> {
+/// Gives each joint state (at `keys[i]` on `clock`) the odometry message nearest it on the
+/// same clock (`odometry` sorted by it), within `window`.
+fn attach_bases(
+    states: &mut [Sample],
+    keys: &[u64],
+    odometry: &[(u64, BaseState)],
+    topic: &str,
+    window: u64,
+    clock: &str,
+) -> Result<(), ConvertError> {
     if odometry.is_empty() {
         return err(format!("{topic} has no messages"));
     }
     let mut lacking = Vec::new();
-    for s in states.iter_mut() {
-        let after = odometry.partition_point(|(t, _)| *t < s.time_ns);
+    for (s, &t) in states.iter_mut().zip(keys) {
+        let after = odometry.partition_point(|(o, _)| *o < t);
         let nearest = [after.checked_sub(1), (after < odometry.len()).then_some(after)]
             .into_iter()
             .flatten()
-            .min_by_key(|&i| odometry[i].0.abs_diff(s.time_ns))
+            .min_by_key(|&i| odometry[i].0.abs_diff(t))
             .expect("odometry is not empty");
-        if odometry[nearest].0.abs_diff(s.time_ns) <= window {
+        if odometry[nearest].0.abs_diff(t) <= window {
             s.base = Some(odometry[nearest].1);
         } else {
-            lacking.push(s.time_ns);
+            lacking.push(t);
         }
     }
     match lacking.first() {
         None => Ok(()),
         Some(first) => err(format!(
-            "{} of {} joint states have no message on {topic} within {:.1} ms (half a control period), the first at log time {first} ns",
+            "{} of {} joint states have no message on {topic} within {:.1} ms (half a control period) by {clock}, the first at {clock} {first} ns",
             lacking.len(),
             states.len(),
             window as f64 / 1e6
@@ -790,13 +819,20 @@ mod tests {
         let base = |x: f64| BaseState { position: [x, 0.0, 0.3], orientation_xyzw: [0.0, 0.0, 0.0, 1.0], linear_body: [x; 3], angular_body: [0.0; 3] };
         let odometry: Vec<(u64, BaseState)> = [1u64, 9, 11, 29].iter().map(|&ms| (ms * 1_000_000, base(ms as f64))).collect();
         let mut states: Vec<Sample> = (0..2).map(|k| sample(10 * k, 0.0)).collect();
-        attach_bases(&mut states, &odometry, "/odom", 5_000_000).unwrap();
+        let keys = |states: &[Sample]| states.iter().map(|s| s.time_ns).collect::<Vec<_>>();
+        let state_keys = keys(&states);
+        attach_bases(&mut states, &state_keys, &odometry, "/odom", 5_000_000, "log time").unwrap();
         // 0 ms: 1 ms; 10 ms: 9 and 11 are as near, the earlier wins.
         assert_eq!(states.iter().map(|s| s.base.unwrap().position[0]).collect::<Vec<_>>(), [1.0, 9.0]);
         let mut late: Vec<Sample> = (0..3).map(|k| sample(10 * k, 0.0)).collect();
-        let e = attach_bases(&mut late, &odometry, "/odom", 5_000_000).unwrap_err().to_string();
-        assert!(e.contains("1 of 3 joint states") && e.contains("/odom") && e.contains("20000000 ns"), "{e}");
-        let e = attach_bases(&mut late, &[], "/odom", 5_000_000).unwrap_err().to_string();
+        let late_keys = keys(&late);
+        let e = attach_bases(&mut late, &late_keys, &odometry, "/odom", 5_000_000, "log time").unwrap_err().to_string();
+        assert!(e.contains("1 of 3 joint states") && e.contains("/odom") && e.contains("log time 20000000 ns"), "{e}");
+        // Another clock (the header stamps) puts the 20 ms state within 1 ms of 21 ms.
+        let stamps = [0, 10_000_000, 28_500_000];
+        attach_bases(&mut late, &stamps, &odometry, "/odom", 5_000_000, "header stamp").unwrap();
+        assert_eq!(late[2].base.unwrap().position[0], 29.0);
+        let e = attach_bases(&mut late, &late_keys, &[], "/odom", 5_000_000, "log time").unwrap_err().to_string();
         assert!(e.contains("/odom has no messages"), "{e}");
     }
 

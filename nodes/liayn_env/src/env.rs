@@ -153,7 +153,7 @@ struct JointSlot {
 pub struct Env {
     spec: &'static EnvSpec,
     task: TaskHandle,
-    sim: Sim,
+    pub(crate) sim: Sim,
     rng: EnvRng,
     elapsed_steps: usize,
     action_low: Vec<f64>,
@@ -483,6 +483,21 @@ impl Env {
     /// (whose pose a JointState does not hold).
     pub fn joint_state_map(&self, names: &[String], has_velocities: bool) -> Result<JointStateMap> {
         self.robot_state_map(names, has_velocities, false)
+    }
+
+    /// Whether the observation reads the floating base (its pose or twist), which no
+    /// `JointState` carries: a robot's odometry must then come with its joint states.
+    pub fn observes_base(&self) -> bool {
+        let Some((_, _, slot)) = &self.free_joint else {
+            return false;
+        };
+        match self.task.task().observed_state() {
+            ObservedState::All => true,
+            ObservedState::Parts { qpos, qvel } => {
+                qpos.iter().any(|q| (slot.qpos..slot.qpos + 7).contains(q))
+                    || qvel.iter().any(|d| (slot.dof..slot.dof + 6).contains(d))
+            }
+        }
     }
 
     /// [`joint_state_map`](Env::joint_state_map) for messages that come with the floating

@@ -127,6 +127,20 @@ enum ObservationTerm {
     BodyPositions(NamesTerm),
     BodyVelocities(NamesTerm),
     Offset(OffsetTerm),
+    /// The floating base in its own frame, what a legged robot's IMU and state estimator
+    /// give: gravity's direction (3, unit), the angular velocity (3, rad/s), the linear
+    /// velocity (3, m/s; `nav_msgs/Odometry`'s twist, in `child_frame_id`).
+    BaseGravity(BaseTerm),
+    BaseAngularVelocity(BaseTerm),
+    BaseLinearVelocity(BaseTerm),
+}
+
+/// A term of the floating base (the model's free joint): nothing to name.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BaseTerm {
+    clip: Option<[f64; 2]>,
+    scale: Option<f64>,
 }
 
 /// `offset: {from: {body|site}, to: {body|site}}`: the world-frame vector from one point to
@@ -261,6 +275,10 @@ enum Source {
     BodyVelocities(Vec<usize>),
     /// `to - from`, world frame.
     Offset(Point, Point),
+    /// Of the free joint at these `qpos` and `qvel` addresses, in its body's frame.
+    BaseGravity { qpos: usize },
+    BaseAngularVelocity { dof: usize },
+    BaseLinearVelocity { qpos: usize, dof: usize },
 }
 
 #[derive(Debug, Clone)]
@@ -390,6 +408,19 @@ fn point_of(data: &Data, p: Point) -> [f64; 3] {
     }
 }
 
+/// A world-frame vector in the frame of the body whose orientation is the quaternion `q`
+/// (`w, x, y, z`, as MuJoCo's qpos holds it; normalised here, as MuJoCo does in use).
+fn to_body_frame(q: &[f64], v: [f64; 3]) -> [f64; 3] {
+    let n = q.iter().map(|c| c * c).sum::<f64>().sqrt();
+    let [w, x, y, z] = if n > 0.0 { [q[0] / n, q[1] / n, q[2] / n, q[3] / n] } else { [1.0, 0.0, 0.0, 0.0] };
+    // The conjugate's rotation: v + 2 w (u x v) + 2 u x (u x v) with u = -(x, y, z).
+    let u = [-x, -y, -z];
+    let cross = |a: [f64; 3], b: [f64; 3]| [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+    let uv = cross(u, v);
+    let uuv = cross(u, uv);
+    [0, 1, 2].map(|i| v[i] + 2.0 * (w * uv[i] + uuv[i]))
+}
+
 /// Appends the observation terms' values, in order, clipped where a term says so.
 fn observe_terms(terms: &[Term], data: &Data, obs: &mut Vec<f64>) {
     for term in terms {
@@ -411,6 +442,13 @@ fn observe_terms(terms: &[Term], data: &Data, obs: &mut Vec<f64>) {
             Source::Offset(from, to) => {
                 let (f, t) = (point_of(data, *from), point_of(data, *to));
                 obs.extend((0..3).map(|i| t[i] - f[i]));
+            }
+            Source::BaseGravity { qpos } => obs.extend(to_body_frame(&data.qpos()[qpos + 3..qpos + 7], [0.0, 0.0, -1.0])),
+            // MuJoCo's free joint keeps the angular velocity in the body's frame already.
+            Source::BaseAngularVelocity { dof } => obs.extend_from_slice(&data.qvel()[dof + 3..dof + 6]),
+            Source::BaseLinearVelocity { qpos, dof } => {
+                let v = &data.qvel()[*dof..dof + 3];
+                obs.extend(to_body_frame(&data.qpos()[qpos + 3..qpos + 7], [v[0], v[1], v[2]]));
             }
         }
         if let Some([lo, hi]) = term.clip {
@@ -446,6 +484,12 @@ impl Task for FileTask {
             match &term.source {
                 Source::Qpos(idx) => qpos.extend(idx),
                 Source::Qvel(idx) => qvel.extend(idx),
+                Source::BaseGravity { qpos: q } => qpos.extend(q + 3..q + 7),
+                Source::BaseAngularVelocity { dof } => qvel.extend(dof + 3..dof + 6),
+                Source::BaseLinearVelocity { qpos: q, dof } => {
+                    qpos.extend(q + 3..q + 7);
+                    qvel.extend(*dof..dof + 3);
+                }
                 _ => return ObservedState::All,
             }
         }
@@ -1046,10 +1090,39 @@ fn resolve_observation(terms: &[ObservationTerm], names: &Lookup) -> std::result
                 clip: check_clip(t.clip, &key("offset.clip"))?,
                 scale: check_scale(t.scale, &key("offset.scale"))?,
             },
+            ObservationTerm::BaseGravity(t) | ObservationTerm::BaseAngularVelocity(t) | ObservationTerm::BaseLinearVelocity(t) => {
+                let kind = match term {
+                    ObservationTerm::BaseGravity(_) => "base_gravity",
+                    ObservationTerm::BaseAngularVelocity(_) => "base_angular_velocity",
+                    _ => "base_linear_velocity",
+                };
+                let (qpos, dof) = free_joint_of(model, &key(kind))?;
+                Term {
+                    source: match term {
+                        ObservationTerm::BaseGravity(_) => Source::BaseGravity { qpos },
+                        ObservationTerm::BaseAngularVelocity(_) => Source::BaseAngularVelocity { dof },
+                        _ => Source::BaseLinearVelocity { qpos, dof },
+                    },
+                    clip: check_clip(t.clip, &key(&format!("{kind}.clip")))?,
+                    scale: check_scale(t.scale, &key(&format!("{kind}.scale")))?,
+                }
+            }
         };
         out.push(term);
     }
     Ok(out)
+}
+
+/// The `qpos` and `qvel` addresses of the model's one free joint (its floating base).
+fn free_joint_of(model: &MjModel, key: &str) -> std::result::Result<(usize, usize), Problem> {
+    let free: Vec<usize> = (0..model.njnt() as usize)
+        .filter(|&j| model.jnt_type()[j] == MjtJoint::mjJNT_FREE)
+        .collect();
+    match free.as_slice() {
+        [j] => Ok((model.jnt_qposadr()[*j] as usize, model.jnt_dofadr()[*j] as usize)),
+        [] => problem(format!("{key}: the model has no floating base (a free joint; a URDF robot gets one with robot.base: floating)")),
+        _ => problem(format!("{key}: the model has {} free joints; a base term needs one floating base", free.len())),
+    }
 }
 
 /// A `joint_positions` (`positions`) or `joint_velocities` term, the `k`-th.
@@ -1730,6 +1803,52 @@ cart_controller:
         let (bad, _) = write_task(&task.replace("to: {body: goal}", "to: {body: nowhere}"));
         let err = crate::TaskHandle::open(bad.to_str().unwrap()).unwrap_err().to_string();
         assert!(err.contains("observation[3].offset.to.body") && err.contains("nowhere"), "{err}");
+    }
+
+    /// The base terms against MuJoCo's own rotation of the body (`xmat`, world from body):
+    /// gravity's direction and the linear velocity in the body's frame are `xmat^T` times
+    /// the world's; the angular velocity is the free joint's, local already.
+    #[test]
+    fn base_terms_are_the_floating_base_in_its_own_frame() {
+        let dir = std::env::temp_dir().join(format!("liayn_task_file_base_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(
+            dir.join("box.xml"),
+            r#"<mujoco><worldbody><body name="base" pos="0 0 1"><freejoint name="root"/>
+               <geom type="box" size="0.2 0.1 0.05" mass="1"/></body>
+               <body name="fixed"><joint name="hinge"/><geom size="0.1" mass="1"/></body></worldbody>
+               <actuator><motor name="m" joint="hinge" ctrlrange="-1 1" ctrllimited="true"/></actuator></mujoco>"#,
+        )
+        .unwrap();
+        let task = "name: base_terms\nmodel: box.xml\ncontrol: {frame_skip: 1, actuators: all, command_interface: effort}\n\
+                    observation:\n  - base_gravity: {}\n  - base_angular_velocity: {}\n  - base_linear_velocity: {scale: 2}\n";
+        std::fs::write(dir.join("base.yaml"), task).unwrap();
+        let mut env = Env::new(dir.join("base.yaml").to_str().unwrap(), 0).unwrap();
+        assert!(env.observes_base());
+        // Tilted and turned: a quaternion of no special axis.
+        let q: [f64; 4] = [0.8, 0.3, -0.4, 0.2];
+        let n = q.iter().map(|c| c * c).sum::<f64>().sqrt();
+        let (v, w) = ([0.5, -1.0, 0.25], [0.1, 0.2, -0.3]);
+        let mut qpos = vec![0.0, 0.0, 1.0, q[0], q[1], q[2], q[3], 0.0];
+        qpos[3..7].iter_mut().for_each(|c| *c /= n);
+        let qvel = [v[0], v[1], v[2], w[0], w[1], w[2], 0.0];
+        env.set_state(&qpos, &qvel).unwrap();
+        let obs = env.observation();
+        let r = env.sim.data.xmat()[1];
+        let body_of = |x: [f64; 3]| [0, 1, 2].map(|j| (0..3).map(|i| r[3 * i + j] * x[i]).sum::<f64>());
+        let want: Vec<f64> = body_of([0.0, 0.0, -1.0])
+            .into_iter()
+            .chain(w)
+            .chain(body_of(v).map(|x| 2.0 * x))
+            .collect();
+        assert_eq!(obs.len(), 9);
+        assert!(obs.iter().zip(&want).all(|(a, b)| (a - b).abs() < 1e-9), "{obs:?} {want:?}");
+        // A model with no floating base is told so, by the term's key.
+        let (path, _) = write_task(&TASK.replace("  - body_positions: {names: [pole]}\n", "  - base_gravity: {}\n"));
+        let err = crate::TaskHandle::open(path.to_str().unwrap()).unwrap_err().to_string();
+        assert!(err.contains("observation[3].base_gravity: the model has no floating base"), "{err}");
+        let (path, _) = write_task(TASK);
+        assert!(!Env::new(path.to_str().unwrap(), 0).unwrap().observes_base());
     }
 
     #[test]

@@ -5,12 +5,14 @@
 //! | topic | type | |
 //! |---|---|---|
 //! | `joint_states` | `sensor_msgs/JointState` | in: the robot's (or `liayn sim`'s) joint states |
+//! | `odom` | `nav_msgs/Odometry` | in, where the observation reads a floating base: its pose and twist (a state estimator's, or `liayn sim`'s) |
 //! | `commands` | `std_msgs/Float64MultiArray` or `trajectory_msgs/JointTrajectory` | out, every tick |
 //! | `/diagnostics` | `diagnostic_msgs/DiagnosticArray` | out: the loop's period, jitter, latency, watchdog, bad states, safety layer |
 //!
 //! On a wall-clock timer at the task's control period it takes the newest joint state,
 //! computes the task's observation from it (joints matched by name,
-//! [`liayn_env::Env::observe_joint_state`]), asks the brain for an action, passes it
+//! [`liayn_env::Env::observe_robot_state`], with the newest odometry stamped within half a
+//! period of it where the task observes a floating base), asks the brain for an action, passes it
 //! through the **safety layer** ([`Safety`]: the action bounds, a rate limit, a velocity
 //! envelope), and publishes it as the command of each actuator's joint, in `command_joints`
 //! order: what a ros2_control forward command controller (`<controller>/commands`) or a
@@ -45,9 +47,11 @@
 
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use liayn_env::{CommandInterface, CommandLayout, Env, JointStateMap};
+use liayn_bag::convert::BaseState;
+use liayn_env::{CommandInterface, CommandLayout, Env, FreeJointState, JointStateMap};
 use liayn_msgs::builtin_interfaces::{Duration as RosDuration, Time};
 use liayn_msgs::diagnostic_msgs::{DiagnosticArray, DiagnosticStatus, KeyValue};
+use liayn_msgs::nav_msgs::Odometry;
 use liayn_msgs::sensor_msgs::JointState;
 use liayn_msgs::std_msgs::{Float64MultiArray, Header};
 use liayn_msgs::trajectory_msgs::{JointTrajectory, JointTrajectoryPoint};
@@ -359,6 +363,8 @@ pub enum BadKind {
     FromTheFuture,
     /// Published long before it arrived, or its header stamp jumped back.
     FromThePast,
+    /// The observation reads the floating base, and no good odometry is near the state.
+    NoBase,
 }
 
 impl BadKind {
@@ -369,6 +375,7 @@ impl BadKind {
             BadKind::NonFinite => "not finite",
             BadKind::FromTheFuture => "from the future",
             BadKind::FromThePast => "from the past",
+            BadKind::NoBase => "no base odometry",
         }
     }
 }
@@ -404,6 +411,8 @@ pub struct StateCheck {
     task_joints: Vec<String>,
     /// Joints whose positions the message must carry besides the observation's.
     held_joints: Vec<String>,
+    /// The observation reads the floating base, whose pose comes with its odometry.
+    with_base: bool,
     map: Option<(Vec<String>, bool, Result<JointStateMap, BadState>)>,
 }
 
@@ -414,6 +423,7 @@ impl StateCheck {
         StateCheck {
             task_joints: env.joint_names().to_vec(),
             held_joints,
+            with_base: env.observes_base(),
             map: None,
         }
     }
@@ -446,7 +456,7 @@ impl StateCheck {
             .is_some_and(|(names, v, _)| *names == msg.name && *v == has_velocities);
         if !cached {
             let mapped = env
-                .joint_state_map(&msg.name, has_velocities)
+                .robot_state_map(&msg.name, has_velocities, self.with_base)
                 .map_err(|e| self.missing(e.to_string(), &msg.name))
                 .and_then(|m| match self.held_joints.iter().find(|j| !msg.name.contains(j)) {
                     Some(j) => Err(self.missing(
@@ -858,6 +868,64 @@ impl<S: CommandSink> Drop for SafeExit<S> {
     }
 }
 
+/// A floating base's odometry (`odom`, `nav_msgs/Odometry`), for a task that observes the
+/// base: no `JointState` carries its pose and twist.
+struct Odometer {
+    sub: Subscription<Odometry>,
+    /// The newest message: its header stamp (ns) and its base, or why it was refused.
+    newest: Option<(i64, Result<BaseState, String>)>,
+    /// The model's free root joint (its name and body).
+    root: FreeJointState,
+}
+
+impl Odometer {
+    /// Takes every message that arrived; keeps the newest, checked.
+    fn take(&mut self) {
+        loop {
+            match self.sub.try_recv() {
+                Ok(Some(o)) => self.newest = Some((o.header.stamp.to_nanos(), BaseState::from_odometry(&o))),
+                Ok(None) => return,
+                Err(e) => {
+                    self.newest = Some((0, Err(format!("cannot decode it: {e}"))));
+                    return;
+                }
+            }
+        }
+    }
+}
+
+/// The floating base at a joint state stamped `joint_stamp_ns` (header stamps, ns): the
+/// newest odometry, if it is good and stamped within `window_ns` of the joint state (a
+/// simulator stamps both alike; a state estimator at its own rate is within its period).
+fn base_at(
+    newest: Option<&(i64, Result<BaseState, String>)>,
+    topic: &str,
+    root: &FreeJointState,
+    joint_stamp_ns: i64,
+    window_ns: i64,
+) -> Result<FreeJointState, BadState> {
+    let bad = |detail: String| BadState::new(BadKind::NoBase, detail);
+    let Some((stamp, base)) = newest else {
+        return Err(bad(format!("no odometry on {topic} yet; the observation reads the floating base")));
+    };
+    let base = base.as_ref().map_err(|problem| bad(format!("odometry on {topic}: {problem}")))?;
+    if (stamp - joint_stamp_ns).abs() > window_ns {
+        return Err(bad(format!(
+            "the newest odometry on {topic} is stamped {:+.1} ms from the joint state, more than {:.1} ms",
+            (stamp - joint_stamp_ns) as f64 * 1e-6,
+            window_ns as f64 * 1e-6
+        )));
+    }
+    Ok(FreeJointState::from_body_frame_twist(
+        root.name.clone(),
+        root.body.clone(),
+        base.position,
+        base.orientation_wxyz(),
+        base.linear_body,
+        base.angular_body,
+    ))
+}
+
 /// The newest joint state, when its publisher stamped it (wall-clock ns), when it was taken,
 /// and the verdict of the checks.
 struct Latest {
@@ -940,6 +1008,14 @@ pub fn serve<T: Transport, B: Brain>(
         },
     );
     let states = t.subscription::<JointState>("joint_states", QosKind::Monitor)?;
+    let odometry = match env.free_joint() {
+        Some(root) if env.observes_base() => {
+            let sub = t.subscription::<Odometry>("odom", QosKind::Monitor)?;
+            tracing::info!("the observation reads the floating base {}: its odometry from {}", root.body, sub.topic());
+            Some(Odometer { sub, newest: None, root })
+        }
+        _ => None,
+    };
     let (f64_out, traj_out) = match config.command_type {
         CommandType::Float64MultiArray => (Some(t.publisher::<Float64MultiArray>("commands", QosKind::Monitor)?), None),
         CommandType::JointTrajectory => (None, Some(t.publisher::<JointTrajectory>("commands", QosKind::Monitor)?)),
@@ -1001,6 +1077,7 @@ pub fn serve<T: Transport, B: Brain>(
         interface,
         configured_safe,
         states,
+        odometry,
         status_name,
         stats: LoopStats::default(),
         window: LoopStats::default(),
@@ -1064,6 +1141,8 @@ struct Controller<'c, B: Brain> {
     /// The task file's `control.safe_command`, in command order.
     configured_safe: Option<Vec<f64>>,
     states: Subscription<JointState>,
+    /// The floating base's odometry, where the observation reads the base.
+    odometry: Option<Odometer>,
     status_name: String,
     /// Since the start, and since the last diagnostics.
     stats: LoopStats,
@@ -1181,6 +1260,9 @@ impl<B: Brain> Controller<'_, B> {
                 }
             }
         }
+        if let Some(o) = &mut self.odometry {
+            o.take();
+        }
         let now_ns = wall_nanos();
         if let Some(problem) = undecodable {
             self.latest = Some(Latest {
@@ -1244,8 +1326,14 @@ impl<B: Brain> Controller<'_, B> {
             return Ok(Err(Condition::Waiting));
         };
         let env = &mut self.env;
+        let window_ns = self.config.period.as_nanos() as i64 / 2;
+        let base = match &self.odometry {
+            None => Ok(None),
+            Some(o) => base_at(o.newest.as_ref(), o.sub.topic(), &o.root, l.msg.header.stamp.to_nanos(), window_ns).map(Some),
+        };
         let observed = self.check.check(env, &l.msg).map(Clone::clone).and_then(|map| {
-            env.observe_joint_state(&map, &l.msg.position, &l.msg.velocity)
+            let base = base?;
+            env.observe_robot_state(&map, &l.msg.position, &l.msg.velocity, base.as_ref())
                 .map_err(|e| BadState::new(BadKind::NonFinite, e.to_string()))
         });
         let obs = match observed {
@@ -1555,6 +1643,45 @@ mod tests {
         st.forget();
         let t = restart + 200 * tick;
         assert!(st.check(99_999 * SEC, t, t).is_ok());
+    }
+
+    /// The base comes from the newest odometry stamped near the joint state; none yet, a bad
+    /// one, or one too far off holds the safe command with the topic named.
+    #[test]
+    fn the_floating_base_comes_from_odometry_near_the_joint_state() {
+        let root = FreeJointState {
+            name: "floating_base".into(),
+            body: "base".into(),
+            position: [0.0; 3],
+            quaternion_wxyz: [1.0, 0.0, 0.0, 0.0],
+            linear_velocity: [0.0; 3],
+            angular_velocity_local: [0.0; 3],
+        };
+        // Turned a quarter about z, moving forward in its own frame at 0.5 m/s.
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let base = BaseState {
+            position: [1.0, 2.0, 0.3],
+            orientation_xyzw: [0.0, 0.0, h, h],
+            linear_body: [0.5, 0.0, 0.0],
+            angular_body: [0.0, 0.0, 0.1],
+        };
+        let (ms, window) = (1_000_000i64, 10_000_000i64);
+        let odom = (100 * ms, Ok(base));
+        let got = base_at(Some(&odom), "/go2/odom", &root, 104 * ms, window).unwrap();
+        assert_eq!((got.name.as_str(), got.body.as_str()), ("floating_base", "base"));
+        assert_eq!(got.quaternion_wxyz, [h, 0.0, 0.0, h]);
+        // MuJoCo's free joint: the linear velocity in the world (+y after the quarter turn).
+        assert!((got.linear_velocity[0]).abs() < 1e-12 && (got.linear_velocity[1] - 0.5).abs() < 1e-12);
+        assert_eq!(got.angular_velocity_local, [0.0, 0.0, 0.1]);
+        let err = |newest: Option<&(i64, Result<BaseState, String>)>, at: i64| {
+            let bad = base_at(newest, "/go2/odom", &root, at, window).unwrap_err();
+            assert_eq!(bad.kind, BadKind::NoBase);
+            bad.detail
+        };
+        assert!(err(None, 0).contains("no odometry on /go2/odom yet"));
+        assert!(err(Some(&odom), 125 * ms).contains("stamped -25.0 ms from the joint state"));
+        let refused = (100 * ms, Err("the orientation's norm is 2".to_string()));
+        assert!(err(Some(&refused), 100 * ms).contains("odometry on /go2/odom: the orientation's norm is 2"));
     }
 
     #[test]
