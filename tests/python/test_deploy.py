@@ -75,6 +75,38 @@ def test_the_deployed_expert_drives_the_free_running_simulator(liayn, ros_namesp
     assert float(d["latency_mean_ms"]) < 8.0 + 5.0, d
 
 
+# Ant's expert (AntZeroContacts, 5167 in lock-step) and what the Ant returns sitting still
+# under zero torque: the healthy bonus, 1 a step, over its 1000 steps.
+ANT_SITTING_RETURN = 1000.0
+
+
+def test_a_floating_base_comes_from_odometry_and_none_holds_the_safe_command(liayn, ros_namespace):
+    """Ant's observation reads its free root (torso pose and twist), which no JointState
+    carries: the deployed policy takes it from `liayn sim`'s nav_msgs/Odometry on `odom`.
+    Without odometry it acts on nothing and holds the safe command, saying why."""
+    ns = ros_namespace
+    task = ["--env", "AntZeroContacts", "--policy", str(ROOT / "experts" / "AntZeroContacts")]
+    blind = liayn("deploy", *task, "--ros-args", "-r", f"__ns:={ns}", "-r", "odom:=no_odometry")
+    sim = liayn("sim", "--env", "AntZeroContacts", "--policy", "commands", "--rate", "1", "--episodes", "1",
+                "--ros-args", "-r", f"__ns:={ns}")
+    assert blind.wait_for_stderr("no odometry on", 30), blind.stderr()
+    assert "reads the floating base torso" in blind.stderr(), blind.stderr()
+    blind.interrupt()
+    assert blind.wait(timeout=15) == 0, blind.stderr()
+    b = summary(blind.stdout())
+    assert int(b["bad_ticks"]) > 0 and int(b["commands"]) > 0, b
+    deploy = liayn("deploy", *task, "--ros-args", "-r", f"__ns:={ns}")
+    # One episode of 1000 steps at 50 ms: 50 s of real time.
+    assert sim.wait(timeout=120) == 0, sim.stderr()
+    deploy.interrupt()
+    assert deploy.wait(timeout=15) == 0, deploy.stderr()
+    s, d = summary(sim.stdout()), summary(deploy.stdout())
+    report = f"sim: {line_of(sim.stdout())}\ndeploy: {line_of(deploy.stdout())}"
+    # The blind node held zero torque for its first seconds; then the expert walks.
+    assert float(s["returns"].split(",")[0]) > 2 * ANT_SITTING_RETURN, report
+    assert int(d["bad_ticks"]) == 0, report
+
+
 def test_the_watchdog_holds_a_safe_command_and_warns(liayn, ros, ros_namespace):  # noqa: F811
     ns = ros_namespace
     statuses, commands = [], []
