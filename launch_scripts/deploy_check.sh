@@ -7,7 +7,10 @@
 # the controller's first command, so the mean left out of it is printed.
 #
 #   ROBOT=panda|go2 launch_scripts/deploy_check.sh POLICY OUT_DIR
+#   ROBOT=go2 TASK=tasks/robots/go2_trot_base.yaml launch_scripts/deploy_check.sh POLICY OUT_DIR
 #
+# TASK: another task file of the robot (one observing the Go2's base takes the simulator's
+# odometry, on <namespace>/odom).
 # OUT_DIR gets deploy.log and sim.log (their last lines are the `summary:` lines).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -22,6 +25,7 @@ case ${ROBOT:-panda} in
     *) echo "ROBOT=$ROBOT: panda or go2" >&2; exit 2 ;;
 esac
 joints=${joints%, }
+task=${TASK:-$task}
 commands=$ns/forward_position_controller/commands
 export EXAMPLE_ROBOT_DATA
 EXAMPLE_ROBOT_DATA=${EXAMPLE_ROBOT_DATA:-$(.venv/bin/python -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")/cmeel.prefix/share/example-robot-data}

@@ -661,13 +661,17 @@ fn align_on_commands(
         let mut steps: Vec<AlignedStep> = Vec::new();
         let mut last_s = None;
         let first_state = states.partition_point(|s| s.time_ns < start);
+        let past_last_state = states.partition_point(|s| s.time_ns < end);
+        // A command belongs to the episode of the state it answered: the first command of
+        // an episode may be logged just before that episode's first state (the order
+        // tolerance), and must not end the episode before with a step across the reset.
         for (ci, c) in commands
             .iter()
             .enumerate()
-            .filter(|(_, c)| start <= c.time_ns && c.time_ns < end)
+            .filter(|(_, c)| start <= c.time_ns + tolerance && c.time_ns < end)
         {
             let si = match newest_at(states, c.time_ns + tolerance) {
-                Some(si) if si >= first_state => si,
+                Some(si) if si >= first_state && si < past_last_state => si,
                 _ => continue,
             };
             if c.time_ns.saturating_sub(states[si].time_ns) > options.max_state_age_ns {
@@ -860,6 +864,28 @@ mod tests {
             ),
             (0, 0, 0, 0)
         );
+    }
+
+    /// The command answering an episode's first state, logged 1 ms before it (a busy
+    /// recorder), is that episode's first step, not a last step of the one before that
+    /// crosses the reset.
+    #[test]
+    fn a_command_logged_just_before_its_episodes_first_state_stays_in_that_episode() {
+        let mut options = options(10, Split::Gap(0.25));
+        options.alignment = Alignment::Commands;
+        // Two episodes of 500 states 10 ms apart, 0.5 s between them; each answered 2 ms
+        // later, but the one answering the second episode's first state 1 ms before it.
+        let states: Vec<Sample> = (0..500)
+            .map(|k| sample(10 * k, k as f64))
+            .chain((0..500).map(|k| sample(5490 + 10 * k, 1000.0 + k as f64)))
+            .collect();
+        let mut commands: Vec<Sample> = states.iter().map(|s| sample(s.time_ns / 1_000_000 + 2, s.values[0])).collect();
+        commands[500].time_ns = states[500].time_ns - 1_000_000;
+        let (episodes, report) = align(&streams(states, commands, vec![]), &options).unwrap();
+        let positions: Vec<Vec<f64>> = episodes.iter().map(|e| e.iter().map(|s| s.position[0]).collect()).collect();
+        let want: Vec<Vec<f64>> = vec![(0..500).map(f64::from).collect(), (1000..1500).map(f64::from).collect()];
+        assert_eq!(positions, want, "{report}");
+        assert_eq!(episodes[1][0].command[0], 1000.0);
     }
 
     #[test]
