@@ -90,7 +90,7 @@ def test_a_floating_base_comes_from_odometry_and_none_holds_the_safe_command(lia
     sim = liayn("sim", "--env", "AntZeroContacts", "--policy", "commands", "--rate", "1", "--episodes", "1",
                 "--ros-args", "-r", f"__ns:={ns}")
     assert blind.wait_for_stderr("no odometry on", 30), blind.stderr()
-    assert "reads the floating base torso" in blind.stderr(), blind.stderr()
+    assert "reads the floating base (body torso)" in blind.stderr(), blind.stderr()
     blind.interrupt()
     assert blind.wait(timeout=15) == 0, blind.stderr()
     b = summary(blind.stdout())

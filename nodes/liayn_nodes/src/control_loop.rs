@@ -1011,7 +1011,7 @@ pub fn serve<T: Transport, B: Brain>(
     let odometry = match env.free_joint() {
         Some(root) if env.observes_base() => {
             let sub = t.subscription::<Odometry>("odom", QosKind::Monitor)?;
-            tracing::info!("the observation reads the floating base {}: its odometry from {}", root.body, sub.topic());
+            tracing::info!("the observation reads the floating base (body {}): its odometry from {}", root.body, sub.topic());
             Some(Odometer { sub, newest: None, root })
         }
         _ => None,
