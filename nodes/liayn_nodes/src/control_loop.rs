@@ -878,7 +878,29 @@ struct Odometer {
     root: FreeJointState,
 }
 
+/// The longest a tick waits for the odometry of its joint state, at most a tenth of the
+/// control period: a simulator publishes both at once, and a tick can fall between their
+/// arrivals (a robot's estimator, at its own rate, is seldom behind by less).
+const BASE_WAIT: Duration = Duration::from_millis(2);
+
 impl Odometer {
+    /// Waits (at most `max_wait`) while the newest odometry is older than the joint state
+    /// stamped `joint_stamp_ns` by more than `window_ns`: its own may be on its way.
+    fn wait_for(&mut self, joint_stamp_ns: i64, window_ns: i64, max_wait: Duration) {
+        let deadline = Instant::now() + max_wait;
+        loop {
+            self.take();
+            let behind = match &self.newest {
+                None => true,
+                Some((stamp, _)) => joint_stamp_ns - stamp > window_ns,
+            };
+            if !behind || Instant::now() >= deadline {
+                return;
+            }
+            std::thread::sleep(Duration::from_micros(100));
+        }
+    }
+
     /// Takes every message that arrived; keeps the newest, checked.
     fn take(&mut self) {
         loop {
@@ -1327,6 +1349,9 @@ impl<B: Brain> Controller<'_, B> {
         };
         let env = &mut self.env;
         let window_ns = self.config.period.as_nanos() as i64 / 2;
+        if let Some(o) = &mut self.odometry {
+            o.wait_for(l.msg.header.stamp.to_nanos(), window_ns, BASE_WAIT.min(self.config.period / 10));
+        }
         let base = match &self.odometry {
             None => Ok(None),
             Some(o) => base_at(o.newest.as_ref(), o.sub.topic(), &o.root, l.msg.header.stamp.to_nanos(), window_ns).map(Some),
