@@ -270,14 +270,7 @@ fn episode_of(
     let root = env.free_joint();
     for (k, s) in steps.iter().enumerate() {
         let base = match (s.base, &root) {
-            (Some(b), Some(root)) => Some(liayn_env::FreeJointState::from_body_frame_twist(
-                root.name.clone(),
-                root.body.clone(),
-                b.position,
-                b.orientation_wxyz(),
-                b.linear_body,
-                b.angular_body,
-            )),
+            (Some(b), Some(root)) => Some(liayn_nodes::control_loop::base_in_model(root, &b)),
             _ => None,
         };
         observations.push(env.observe_robot_state(map, &s.position, &s.velocity, base.as_ref())?);

@@ -410,17 +410,7 @@ pub fn read_plain(bag: &BagReader, options: &ConvertOptions) -> Result<PlainStre
         return err(format!("{} has no messages", options.command_topic));
     }
     if let Some(topic) = &options.odometry_topic {
-        // By header stamp where both streams are stamped: the time of the state each
-        // describes, which a recorder's receive times only approach (a busy machine delays
-        // one topic's message past the other's by more than the window).
-        let stamped = joint_stamps.iter().chain(odometry.iter().map(|o| &o.1)).all(|&t| t > 0);
-        let (keys, clock, mut bases): (Vec<u64>, &str, Vec<(u64, BaseState)>) = if stamped {
-            (joint_stamps, "header stamp", odometry.iter().map(|o| (o.1, o.2)).collect())
-        } else {
-            (joint_states.iter().map(|s| s.time_ns).collect(), "log time", odometry.iter().map(|o| (o.0, o.2)).collect())
-        };
-        bases.sort_by_key(|b| b.0);
-        attach_bases(&mut joint_states, &keys, &bases, topic, options.period_ns / 2, clock)?;
+        attach_odometry(&mut joint_states, joint_stamps, &odometry, topic, options.period_ns / 2)?;
     }
     Ok(PlainStreams {
         joint_names,
@@ -446,6 +436,27 @@ fn expect_type(topic: &str, got: &str, want: &str) -> Result<(), ConvertError> {
 /// Gives each joint state the odometry message nearest to it in log time (`odometry` in
 /// log order), within `window`; refused, naming the first and counting them all, where a
 /// joint state has none that near.
+/// Gives each joint state (header stamps `joint_stamps`) its base from `odometry` (log
+/// time, header stamp, base), by header stamp where both streams are stamped: the time of
+/// the state each describes, which a recorder's receive times only approach (a busy
+/// machine delays one topic's message past the other's by more than the window).
+fn attach_odometry(
+    joint_states: &mut [Sample],
+    joint_stamps: Vec<u64>,
+    odometry: &[(u64, u64, BaseState)],
+    topic: &str,
+    window: u64,
+) -> Result<(), ConvertError> {
+    let stamped = joint_stamps.iter().chain(odometry.iter().map(|o| &o.1)).all(|&t| t > 0);
+    let (keys, clock, mut bases): (Vec<u64>, &str, Vec<(u64, BaseState)>) = if stamped {
+        (joint_stamps, "header stamp", odometry.iter().map(|o| (o.1, o.2)).collect())
+    } else {
+        (joint_states.iter().map(|s| s.time_ns).collect(), "log time", odometry.iter().map(|o| (o.0, o.2)).collect())
+    };
+    bases.sort_by_key(|b| b.0);
+    attach_bases(joint_states, &keys, &bases, topic, window, clock)
+}
+
 /// Gives each joint state (at `keys[i]` on `clock`) the odometry message nearest it on the
 /// same clock (`odometry` sorted by it), within `window`.
 fn attach_bases(

@@ -938,14 +938,20 @@ fn base_at(
             window_ns as f64 * 1e-6
         )));
     }
-    Ok(FreeJointState::from_body_frame_twist(
+    Ok(base_in_model(root, base))
+}
+
+/// An odometry message's base as the model's free root joint `root` holds it (its name and
+/// body; the linear velocity turned into the world frame, MuJoCo's convention).
+pub fn base_in_model(root: &FreeJointState, base: &BaseState) -> FreeJointState {
+    FreeJointState::from_body_frame_twist(
         root.name.clone(),
         root.body.clone(),
         base.position,
         base.orientation_wxyz(),
         base.linear_body,
         base.angular_body,
-    ))
+    )
 }
 
 /// The newest joint state, when its publisher stamped it (wall-clock ns), when it was taken,
