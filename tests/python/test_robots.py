@@ -390,3 +390,29 @@ def test_the_pandas_rate_and_actuators_come_from_its_controller_manager_file(tmp
     fast = write(tmp_path / "fast.yaml", text.replace("update_rate: 50", "update_rate: 1000"))
     err = refused(panda_with(str(fast), "panda_fast", rate_hz=50))
     assert "rate_hz is 50 Hz, but the controller_manager's update_rate is 1000 Hz" in err, err
+
+
+def test_the_shipped_go2_demonstrations_carry_the_base_in_its_own_frame():
+    """bags/go2_trot_base, read by mcap's own ROS 2 decoder (the schema the bag carries):
+    the scripted trot's 21 recorded episodes (joint states, commands and odometry, converted
+    under tasks/robots/go2_trot_base.yaml). Each observation is the 12 joints' positions and
+    velocities and the base's gravity direction, angular and linear velocity in its frame;
+    the rewards were scored from the recording (the simulator's own returns were 394-408)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    episodes: dict[int, list] = {}
+    with open(ROOT / "bags" / "go2_trot_base" / "go2_trot_base_0.mcap", "rb") as f:
+        for _, _, _, step in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            episodes.setdefault(step.episode, []).append(step)
+    assert len(episodes) == 21
+    returns = []
+    for steps in episodes.values():
+        obs = np.array([s.observation for s in steps])
+        assert obs.shape[1] == 12 + 12 + 9
+        gravity, linear = obs[:, 24:27], obs[:, 30:33]
+        assert np.allclose(np.linalg.norm(gravity, axis=1), 1.0, atol=1e-6)
+        assert (gravity[:, 2] < -0.85).all(), "upright: gravity along the base's -z, within 30 degrees"
+        assert 0.3 < linear[:, 0].mean() < 1.5, "trotting forward along the base's +x (m/s)"
+        returns.append(sum(s.reward for s in steps))
+    assert all(r > 380 for r in returns[1:]), returns  # the first is a fragment: the controller joined late
