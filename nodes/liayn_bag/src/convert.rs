@@ -653,12 +653,18 @@ fn align_on_commands(
     tally: &mut Tally,
 ) -> Result<(), ConvertError> {
     let (states, commands) = (&streams.joint_states, &streams.commands);
-    let mean = mean_interval(commands.iter().map(|c| c.time_ns), bounds).unwrap_or(options.period_ns);
     // Two topics' receive times may come in either order: a command may be logged just
     // before the state it answers. Up to a quarter of a state interval (and at most 5 ms)
     // after the command, a state still counts as the one it answered.
     let state_interval = mean_interval(states.iter().map(|s| s.time_ns), bounds).unwrap_or(options.period_ns);
     let tolerance = (state_interval / 4).min(ORDER_TOLERANCE_NS);
+    // The commands' episodes start that much earlier: the first may come just before its
+    // state, and must not stretch the episode before over the pause.
+    let command_bounds: Vec<(u64, u64)> = bounds
+        .iter()
+        .map(|&(a, b)| (a.saturating_sub(tolerance), b.saturating_sub(tolerance)))
+        .collect();
+    let mean = mean_interval(commands.iter().map(|c| c.time_ns), &command_bounds).unwrap_or(options.period_ns);
     let off = mean.abs_diff(options.period_ns) as f64 / options.period_ns as f64;
     if off > 0.25 {
         return err(format!(
@@ -884,17 +890,19 @@ mod tests {
     fn a_command_logged_just_before_its_episodes_first_state_stays_in_that_episode() {
         let mut options = options(10, Split::Gap(0.25));
         options.alignment = Alignment::Commands;
-        // Two episodes of 500 states 10 ms apart, 0.5 s between them; each answered 2 ms
-        // later, but the one answering the second episode's first state 1 ms before it.
-        let states: Vec<Sample> = (0..500)
+        // Two episodes of 50 states 10 ms apart, 0.5 s between them; each answered 2 ms
+        // later, but the one answering the second episode's first state 1 ms before it
+        // (which, counted in the first episode, also stretched its commands' mean interval
+        // over the pause: 19.7 ms, refused as off the control period).
+        let states: Vec<Sample> = (0..50)
             .map(|k| sample(10 * k, k as f64))
-            .chain((0..500).map(|k| sample(5490 + 10 * k, 1000.0 + k as f64)))
+            .chain((0..50).map(|k| sample(990 + 10 * k, 1000.0 + k as f64)))
             .collect();
         let mut commands: Vec<Sample> = states.iter().map(|s| sample(s.time_ns / 1_000_000 + 2, s.values[0])).collect();
-        commands[500].time_ns = states[500].time_ns - 1_000_000;
+        commands[50].time_ns = states[50].time_ns - 1_000_000;
         let (episodes, report) = align(&streams(states, commands, vec![]), &options).unwrap();
         let positions: Vec<Vec<f64>> = episodes.iter().map(|e| e.iter().map(|s| s.position[0]).collect()).collect();
-        let want: Vec<Vec<f64>> = vec![(0..500).map(f64::from).collect(), (1000..1500).map(f64::from).collect()];
+        let want: Vec<Vec<f64>> = vec![(0..50).map(f64::from).collect(), (1000..1050).map(f64::from).collect()];
         assert_eq!(positions, want, "{report}");
         assert_eq!(episodes[1][0].command[0], 1000.0);
     }
