@@ -1183,10 +1183,21 @@ fn free_run<T: Transport>(
     let mut rng = StdRng::seed_from_u64(sim.config.seed);
     let (low, high) = (sim.env.action_low().to_vec(), sim.env.action_high().to_vec());
     let mut held: Option<Vec<f64>> = None;
+    let mut commanders = 0;
     sim.start_episode(out)?;
     while !sim.done() && !shutdown.requested() {
         take_resets(sim, out, resets)?;
         sim.throttle(t);
+        if let Some((sub, _)) = &commands {
+            // Discovery changes slowly: a look every 50 steps.
+            if sim.summary.steps % 50 == 0 {
+                let now = sub.publisher_count();
+                if let Some(warning) = commanders_changed(commanders, now, sub.topic()) {
+                    tracing::warn!("{warning}");
+                }
+                commanders = now;
+            }
+        }
         let action = match &mut commands {
             None => low
                 .iter()
@@ -1210,6 +1221,18 @@ fn free_run<T: Transport>(
         sim.pause_then_start(t, out)?;
     }
     Ok(())
+}
+
+/// A warning when the publishers on the command topic become more than one: each step
+/// applies the newest command of any of them, so two controllers (or two deploy nodes on
+/// one ROS domain and namespace) fight over the robot.
+fn commanders_changed(before: usize, now: usize, topic: &str) -> Option<String> {
+    (now > 1 && now != before).then(|| {
+        format!(
+            "{now} publishers on {topic}: each step applies the newest command of any of them \
+             (a second controller, or another one's on this ROS domain and namespace?)"
+        )
+    })
 }
 
 /// Takes the commands received since the last step; the newest valid one is held (one
@@ -1258,6 +1281,16 @@ mod tests {
         assert_eq!(ResendReport::of(true, 1.0), ResendReport::Routine);
         assert_eq!(ResendReport::of(true, STALL_WARNING_S - 0.1), ResendReport::Routine);
         assert_eq!(ResendReport::of(true, STALL_WARNING_S), ResendReport::Stalled);
+    }
+
+    #[test]
+    fn more_than_one_commander_is_warned_of_at_each_change() {
+        assert_eq!(commanders_changed(0, 1, "/go2/commands"), None);
+        let two = commanders_changed(1, 2, "/go2/commands").unwrap();
+        assert!(two.starts_with("2 publishers on /go2/commands"), "{two}");
+        assert_eq!(commanders_changed(2, 2, "/go2/commands"), None, "once per change");
+        assert!(commanders_changed(2, 3, "/go2/commands").is_some());
+        assert_eq!(commanders_changed(3, 1, "/go2/commands"), None);
     }
 
     #[test]
