@@ -94,8 +94,9 @@ impl FreeJointState {
     }
 }
 
-/// `v` rotated by the unit quaternion `q` (`w, x, y, z`): `v + 2 w (u x v) + 2 u x (u x v)`.
-fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
+/// `v` rotated by the unit quaternion `q` (`w, x, y, z`; normalised here, as MuJoCo does in
+/// use): `v + 2 w (u x v) + 2 u x (u x v)`.
+pub(crate) fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
     let n = q.iter().map(|c| c * c).sum::<f64>().sqrt();
     let [w, x, y, z] = if n > 0.0 { q.map(|c| c / n) } else { [1.0, 0.0, 0.0, 0.0] };
     let cross = |a: [f64; 3], b: [f64; 3]| [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];

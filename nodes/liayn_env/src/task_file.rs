@@ -409,16 +409,9 @@ fn point_of(data: &Data, p: Point) -> [f64; 3] {
 }
 
 /// A world-frame vector in the frame of the body whose orientation is the quaternion `q`
-/// (`w, x, y, z`, as MuJoCo's qpos holds it; normalised here, as MuJoCo does in use).
+/// (`w, x, y, z`, as MuJoCo's qpos holds it): rotated by its conjugate.
 fn to_body_frame(q: &[f64], v: [f64; 3]) -> [f64; 3] {
-    let n = q.iter().map(|c| c * c).sum::<f64>().sqrt();
-    let [w, x, y, z] = if n > 0.0 { [q[0] / n, q[1] / n, q[2] / n, q[3] / n] } else { [1.0, 0.0, 0.0, 0.0] };
-    // The conjugate's rotation: v + 2 w (u x v) + 2 u x (u x v) with u = -(x, y, z).
-    let u = [-x, -y, -z];
-    let cross = |a: [f64; 3], b: [f64; 3]| [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
-    let uv = cross(u, v);
-    let uuv = cross(u, uv);
-    [0, 1, 2].map(|i| v[i] + 2.0 * (w * uv[i] + uuv[i]))
+    crate::env::rotate([q[0], -q[1], -q[2], -q[3]], v)
 }
 
 /// Appends the observation terms' values, in order, clipped where a term says so.

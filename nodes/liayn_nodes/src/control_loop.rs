@@ -1288,9 +1288,6 @@ impl<B: Brain> Controller<'_, B> {
                 }
             }
         }
-        if let Some(o) = &mut self.odometry {
-            o.take();
-        }
         let now_ns = wall_nanos();
         if let Some(problem) = undecodable {
             self.latest = Some(Latest {
@@ -1355,12 +1352,14 @@ impl<B: Brain> Controller<'_, B> {
         };
         let env = &mut self.env;
         let window_ns = self.config.period.as_nanos() as i64 / 2;
-        if let Some(o) = &mut self.odometry {
-            o.wait_for(l.msg.header.stamp.to_nanos(), window_ns, BASE_WAIT.min(self.config.period / 10));
-        }
-        let base = match &self.odometry {
+        let stamp_ns = l.msg.header.stamp.to_nanos();
+        // The odometry is taken here only, where the base is read (`wait_for` takes first).
+        let base = match &mut self.odometry {
             None => Ok(None),
-            Some(o) => base_at(o.newest.as_ref(), o.sub.topic(), &o.root, l.msg.header.stamp.to_nanos(), window_ns).map(Some),
+            Some(o) => {
+                o.wait_for(stamp_ns, window_ns, BASE_WAIT.min(self.config.period / 10));
+                base_at(o.newest.as_ref(), o.sub.topic(), &o.root, stamp_ns, window_ns).map(Some)
+            }
         };
         let observed = self.check.check(env, &l.msg).map(Clone::clone).and_then(|map| {
             let base = base?;
