@@ -109,7 +109,8 @@ build)
         [[ ${#csvs[@]} -gt 0 ]] || continue
         series=()
         for c in "${csvs[@]}"; do s=${c##*/seed}; series+=("$c:seed ${s%.csv}"); done
-        $liayn plot -o "docs/results/card/$env.png" --spread "" \
+        budget=$(budget_of "$env")  # the curves end where the card stops reading the runs
+        $liayn plot -o "docs/results/card/$env.png" --spread "" ${budget:+--until "$budget"} \
             --title "$env: SAM, every seed (card protocol)" "${series[@]}" > /dev/null
     done
     $liayn card build

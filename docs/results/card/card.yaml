@@ -3,6 +3,9 @@
 # episodes of the shipped bag, as the trainer prints it: "expert return").
 # variant_seeds: the seeds asked of a second topology (its folder, e.g. node_suite), where
 # they differ from seeds; variant_budgets: its env steps, where they differ from budget.
+# budget: each run is read up to it. Ant and Humanoid were asked 1M and lowered to 500k
+# (2026-12-25, issue 37): at 2 h per 500k on this machine, no seed of either ran 1M but
+# Ant's seed 2; at 500k all three Humanoid seeds have run it.
 # online_robot: `liayn robot` on a simulator free-running in real time, as a robot
 # (launch_scripts/robot.sh params/sam_online_hopper.yaml; docs/robot_learning.md), 150k env
 # steps = 20 minutes of the robot's time.
@@ -24,5 +27,5 @@ envs:
   - {env: Hopper, expert_return: 3337.3, budget: 500000, seeds: 5, variant_seeds: {node_suite: 3, online_robot: 3}, variant_budgets: {online_robot: 150000}}
   - {env: Walker2d, expert_return: 4317.9, budget: 500000, seeds: 3}
   - {env: HalfCheetah, expert_return: 9559.8, budget: 500000, seeds: 3}
-  - {env: AntZeroContacts, expert_return: 5166.6, budget: 1000000, seeds: 3}
-  - {env: HumanoidZeroContacts, expert_return: 5436.3, budget: 1000000, seeds: 3}
+  - {env: AntZeroContacts, expert_return: 5166.6, budget: 500000, seeds: 3}
+  - {env: HumanoidZeroContacts, expert_return: 5436.3, budget: 500000, seeds: 3}

@@ -9,7 +9,8 @@
 //! for) is `docs/results/card/card.yaml`; each run's evaluations are
 //! `docs/results/card/<ENV>/seed<k>.csv` (`env_steps,wall_clock_s,eval_return_mean,
 //! eval_c_validity`), and a second topology of the same env (the node suite, say) is
-//! `<ENV>/<variant>/seed<k>.csv`. Per environment and variant, over its seeds:
+//! `<ENV>/<variant>/seed<k>.csv`. Each run is read up to its budget (evaluations after it
+//! are left out). Per environment and variant, over its seeds:
 //! - env steps and wall clock to the first evaluation at 90% of the expert's return (median
 //!   and range over the seeds that got there, and how many did);
 //! - the mean of the last 5 evaluations per seed, and as a fraction of the expert's;
@@ -189,6 +190,13 @@ fn mean(v: &[f64]) -> f64 {
     }
 }
 
+/// A run's evaluations up to the card's budget: a seed that ran on past it (before the
+/// budget was lowered, say) is judged on the same span as the others.
+pub fn up_to_budget(mut evals: Vec<Eval>, budget: f64) -> Vec<Eval> {
+    evals.retain(|e| e.env_steps <= budget);
+    evals
+}
+
 /// The statistics of one seed's evaluations (see the module docs).
 pub fn seed_result(seed: u64, evals: &[Eval], expert: f64) -> SeedResult {
     let first = evals.iter().position(|e| e.ret >= 0.9 * expert);
@@ -313,7 +321,8 @@ pub fn build(setup: &CardSetup, dir: &Path) -> anyhow::Result<String> {
             let results: Vec<SeedResult> = seeds
                 .iter()
                 .map(|(k, p)| {
-                    read_columns(p, &CARD_COLUMNS[..3], &CARD_COLUMNS[3..]).map(|e| seed_result(*k, &e, s.expert_return))
+                    read_columns(p, &CARD_COLUMNS[..3], &CARD_COLUMNS[3..])
+                        .map(|e| seed_result(*k, &up_to_budget(e, budget), s.expert_return))
                 })
                 .collect::<anyhow::Result<_>>()?;
             let reached: Vec<&SeedResult> = results.iter().filter(|r| r.first_90.is_some()).collect();
@@ -437,6 +446,14 @@ mod tests {
         .unwrap();
         let md = build(&setup, &card).unwrap();
         assert!(md.contains("| Hopper | single process | 100 | 1 of 5 | 1/1 | 4k (4k-4k) |"), "{md}");
+        // A budget lowered below a run's end: the card reads the run up to it (here the
+        // evaluation at 2k alone: 90% never reached, last 5 = 50).
+        let lowered: CardSetup = serde_yaml_ng::from_str(
+            "protocol: test\nenvs:\n  - {env: Hopper, expert_return: 100.0, budget: 2000, seeds: 5}\n",
+        )
+        .unwrap();
+        let md = build(&lowered, &card).unwrap();
+        assert!(md.contains("| Hopper | single process | 100 | 1 of 5 | 0/1 | - | - | 50 |"), "{md}");
         // The node suite's eval.csv names the indicator `c_validity`.
         let suite = dir.join("suite");
         std::fs::create_dir_all(&suite).unwrap();

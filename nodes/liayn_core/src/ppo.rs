@@ -12,6 +12,7 @@
 //! is a separate network with its own Adam.
 
 use candle_core::{DType, Device, Tensor, Var};
+use rand::seq::SliceRandom;
 use rand::Rng;
 
 use crate::nets::{ActionBounds, Actor, Mlp, MlpConfig, ParamSet};
@@ -221,7 +222,7 @@ impl PpoLearner {
         let mut count = 0.0;
         let dev = Device::Cpu;
         for _ in 0..self.cfg.epochs {
-            shuffle(&mut order, rng);
+            order.shuffle(rng);
             for rows in order.chunks(self.cfg.minibatch.max(1)) {
                 let b = rows.len();
                 let pick = |v: &[f32], width: usize| -> Vec<f32> {
@@ -283,13 +284,6 @@ fn standardise(x: &mut [f32]) {
     let scale = if var > 1e-12 { 1.0 / (var.sqrt() + 1e-8) } else { 1.0 };
     for v in x.iter_mut() {
         *v = ((f64::from(*v) - mean) * scale) as f32;
-    }
-}
-
-fn shuffle<R: Rng + ?Sized>(v: &mut [usize], rng: &mut R) {
-    for i in (1..v.len()).rev() {
-        let j = rng.random_range(0..=i);
-        v.swap(i, j);
     }
 }
 

@@ -32,6 +32,7 @@ use liayn_core::ppo::{gae, GaussianPolicy, PpoBatch, PpoConfig, PpoLearner, Valu
 use liayn_env::Env;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 
 use crate::config::TrainConfig;
 use crate::demos::{configured_source, kept_steps, mean_std};
@@ -108,7 +109,7 @@ impl RolloutEnv {
             let sample: Vec<f64> = mean
                 .iter()
                 .zip(&std)
-                .map(|(m, sd)| m + sd * standard_normal(&mut self.rng))
+                .map(|(m, sd)| m + sd * self.rng.sample::<f64, _>(StandardNormal))
                 .collect();
             let applied: Vec<f64> = sample.iter().enumerate().map(|(i, a)| a.clamp(low[i], high[i])).collect();
             let step = self.env.step(&applied)?;
@@ -131,13 +132,6 @@ impl RolloutEnv {
         }
         Ok(r)
     }
-}
-
-fn standard_normal<R: Rng + ?Sized>(rng: &mut R) -> f64 {
-    // Box-Muller.
-    let u1: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
-    let u2: f64 = rng.random::<f64>();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
 /// The demonstrations' kept pairs, raw `(s, a)` rows as D sees them (flat), and their count.
