@@ -191,9 +191,10 @@ fn mean(v: &[f64]) -> f64 {
 }
 
 /// A run's evaluations up to the card's budget: a seed that ran on past it (before the
-/// budget was lowered, say) is judged on the same span as the others.
+/// budget was lowered, say) is judged on the same span as the others. A last evaluation a
+/// few steps past it still counts (the online robot's run ends at 150001 of 150000).
 pub fn up_to_budget(mut evals: Vec<Eval>, budget: f64) -> Vec<Eval> {
-    evals.retain(|e| e.env_steps <= budget);
+    evals.retain(|e| e.env_steps <= budget * 1.001);
     evals
 }
 
