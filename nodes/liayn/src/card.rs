@@ -381,7 +381,7 @@ pub fn build(setup: &CardSetup, dir: &Path) -> anyhow::Result<String> {
         }
     }
     let _ = writeln!(md, "\n## Per seed\n");
-    let _ = writeln!(md, "| env | topology | seed | env steps run | first at 90% (wall clock) | mean of last 5 | collapses |");
+    let _ = writeln!(md, "| env | topology | seed | env steps read (to the budget) | first at 90% (wall clock) | mean of last 5 | collapses |");
     let _ = writeln!(md, "|---|---|---|---|---|---|---|");
     md.push_str(&details);
     if !setup.anchors.is_empty() {
