@@ -6,6 +6,13 @@
 # budget: each run is read up to it. Ant and Humanoid were asked 1M and lowered to 500k
 # (2026-12-25, issue 37): at 2 h per 500k on this machine, no seed of either ran 1M but
 # Ant's seed 2; at 500k all three Humanoid seeds have run it.
+# The baselines and ablations of issue 37, as variants (their CSVs copied by `liayn card
+# import RUN --env ENV --seed K --variant NAME` from docs/results/<method>/, where their
+# READMEs give the commands): nogp, SAM without the penalty, spectral norm kept
+# (docs/results/nogp); purple, SAM with PURPLE at tau 6 (docs/results/purple); gail_gp and
+# gail_nogp, on-policy GAIL (PPO) with and without the penalty, 3M env steps
+# (docs/results/gail). Behaviour cloning interacts with no env, so it has no env steps to
+# chart: its table is docs/results/bc/README.md.
 # online_robot: `liayn robot` on a simulator free-running in real time, as a robot
 # (launch_scripts/robot.sh params/sam_online_hopper.yaml; docs/robot_learning.md), 150k env
 # steps = 20 minutes of the robot's time.
@@ -16,7 +23,10 @@ protocol: >
   by u = 20), 1 worker of batch 64 at the reduced budget of the experiments: an evaluation of
   10 episodes every 1000 iterations (2000 env steps), `threads: 1`; runs made by
   `launch_scripts/card.sh`. The paper runs 16 workers (effective batch 1024) for 10M env
-  steps or 12 h.
+  steps or 12 h. On Hopper and Walker2d the rows nogp, purple, gail gp and gail nogp are
+  issue 37's baselines and ablations on the same demonstrations and evaluation: SAM without
+  the penalty (spectral norm kept) and SAM with PURPLE (tau 6) to 300k, on-policy GAIL (PPO)
+  with and without the penalty to 3M (evaluated every 20,480 env steps).
 anchors:
   - "DAC (Kostrikov et al. 2019): 1M env steps."
   - "IQ-Learn (Garg et al. 2021): 500k env steps."
@@ -24,8 +34,8 @@ anchors:
   - "The paper: 10M env steps with 16 workers (12 h of wall clock)."
 envs:
   - {env: InvertedDoublePendulum, expert_return: 9327.5, budget: 200000, seeds: 5}
-  - {env: Hopper, expert_return: 3337.3, budget: 500000, seeds: 5, variant_seeds: {node_suite: 3, online_robot: 3}, variant_budgets: {online_robot: 150000}}
-  - {env: Walker2d, expert_return: 4317.9, budget: 500000, seeds: 3}
+  - {env: Hopper, expert_return: 3337.3, budget: 500000, seeds: 5, variant_seeds: {node_suite: 3, online_robot: 3, nogp: 3, purple: 3, gail_gp: 3, gail_nogp: 3}, variant_budgets: {online_robot: 150000, nogp: 300000, purple: 300000, gail_gp: 3000000, gail_nogp: 3000000}}
+  - {env: Walker2d, expert_return: 4317.9, budget: 500000, seeds: 3, variant_budgets: {nogp: 300000, purple: 300000, gail_gp: 3000000, gail_nogp: 3000000}}
   - {env: HalfCheetah, expert_return: 9559.8, budget: 500000, seeds: 3}
   - {env: AntZeroContacts, expert_return: 5166.6, budget: 500000, seeds: 3}
   - {env: HumanoidZeroContacts, expert_return: 5436.3, budget: 500000, seeds: 3}

@@ -246,7 +246,10 @@ fn ksteps(x: f64) -> String {
 }
 
 fn minutes(s: f64) -> String {
-    if s.is_finite() {
+    if s.is_finite() && s < 60.0 {
+        // On-policy GAIL gets there in seconds on this machine.
+        format!("{s:.0} s")
+    } else if s.is_finite() {
         format!("{:.0} min", s / 60.0)
     } else {
         "-".into()
