@@ -11,8 +11,9 @@
 # READMEs give the commands): nogp, SAM without the penalty, spectral norm kept
 # (docs/results/nogp); purple, SAM with PURPLE at tau 6 (docs/results/purple); gail_gp and
 # gail_nogp, on-policy GAIL (PPO) with and without the penalty, 3M env steps
-# (docs/results/gail). Behaviour cloning interacts with no env, so it has no env steps to
-# chart: its table is docs/results/bc/README.md.
+# (docs/results/gail). bc, behaviour cloning on every env (docs/results/bc): it interacts
+# with no env, so its CSV is one row at 0 env steps, the evaluation of the actor it kept
+# (the lowest held-out loss), and its budget is 0.
 # online_robot: `liayn robot` on a simulator free-running in real time, as a robot
 # (launch_scripts/robot.sh params/sam_online_hopper.yaml; docs/robot_learning.md), 150k env
 # steps = 20 minutes of the robot's time.
@@ -26,16 +27,18 @@ protocol: >
   steps or 12 h. On Hopper and Walker2d the rows nogp, purple, gail gp and gail nogp are
   issue 37's baselines and ablations on the same demonstrations and evaluation: SAM without
   the penalty (spectral norm kept) and SAM with PURPLE (tau 6) to 300k, on-policy GAIL (PPO)
-  with and without the penalty to 3M (evaluated every 20,480 env steps).
+  with and without the penalty to 3M (evaluated every 20,480 env steps). On every env the
+  row bc is behaviour cloning from the same demonstrations (no env steps: the evaluation of
+  the actor it kept).
 anchors:
   - "DAC (Kostrikov et al. 2019): 1M env steps."
   - "IQ-Learn (Garg et al. 2021): 500k env steps."
   - "ValueDICE (Kostrikov et al. 2020): 100k env steps."
   - "The paper: 10M env steps with 16 workers (12 h of wall clock)."
 envs:
-  - {env: InvertedDoublePendulum, expert_return: 9327.5, budget: 200000, seeds: 5}
-  - {env: Hopper, expert_return: 3337.3, budget: 500000, seeds: 5, variant_seeds: {node_suite: 3, online_robot: 3, nogp: 3, purple: 3, gail_gp: 3, gail_nogp: 3}, variant_budgets: {online_robot: 150000, nogp: 300000, purple: 300000, gail_gp: 3000000, gail_nogp: 3000000}}
-  - {env: Walker2d, expert_return: 4317.9, budget: 500000, seeds: 3, variant_budgets: {nogp: 300000, purple: 300000, gail_gp: 3000000, gail_nogp: 3000000}}
-  - {env: HalfCheetah, expert_return: 9559.8, budget: 500000, seeds: 3}
-  - {env: AntZeroContacts, expert_return: 5166.6, budget: 500000, seeds: 3}
-  - {env: HumanoidZeroContacts, expert_return: 5436.3, budget: 500000, seeds: 3}
+  - {env: InvertedDoublePendulum, expert_return: 9327.5, budget: 200000, seeds: 5, variant_seeds: {bc: 3}, variant_budgets: {bc: 0}}
+  - {env: Hopper, expert_return: 3337.3, budget: 500000, seeds: 5, variant_seeds: {bc: 3, node_suite: 3, online_robot: 3, nogp: 3, purple: 3, gail_gp: 3, gail_nogp: 3}, variant_budgets: {bc: 0, online_robot: 150000, nogp: 300000, purple: 300000, gail_gp: 3000000, gail_nogp: 3000000}}
+  - {env: Walker2d, expert_return: 4317.9, budget: 500000, seeds: 3, variant_budgets: {bc: 0, nogp: 300000, purple: 300000, gail_gp: 3000000, gail_nogp: 3000000}}
+  - {env: HalfCheetah, expert_return: 9559.8, budget: 500000, seeds: 3, variant_budgets: {bc: 0}}
+  - {env: AntZeroContacts, expert_return: 5166.6, budget: 500000, seeds: 3, variant_budgets: {bc: 0}}
+  - {env: HumanoidZeroContacts, expert_return: 5436.3, budget: 500000, seeds: 3, variant_budgets: {bc: 0}}

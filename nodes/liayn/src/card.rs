@@ -356,7 +356,11 @@ pub fn build(setup: &CardSetup, dir: &Path) -> anyhow::Result<String> {
                 if frac.is_finite() { format!("{:.2}", frac) } else { "-".into() },
                 collapses,
                 late,
-                if results.is_empty() { "-".into() } else { format!("{:.3}", mean(&results.iter().map(|r| r.c_validity_last5).collect::<Vec<_>>())) },
+                {
+                    // None for a method without a discriminator (behaviour cloning).
+                    let c = mean(&results.iter().map(|r| r.c_validity_last5).collect::<Vec<_>>());
+                    if c.is_finite() { format!("{c:.3}") } else { "-".into() }
+                },
             );
             for r in &results {
                 let _ = writeln!(
